@@ -1,0 +1,156 @@
+"""``gcomreg estimate``: rigid motion of moving images relative to a reference."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+import numpy as np
+from rich.table import Table
+
+from gcomreg.cli.console import err_console, out_console, progress_bar
+from gcomreg.errors import InputError
+from gcomreg.estimate import Estimate, estimate_motion
+from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX
+from gcomreg.io.images import read_series, read_volume
+from gcomreg.io.itk import write_itk_transform
+from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
+from gcomreg.motion import RigidMotion
+from gcomreg.volume import Volume
+
+
+def parse_sigmas(text: str) -> tuple[float, ...]:
+    """``"0:5.5:0.5"`` (start:stop:step, inclusive) or ``"0,1,2.5"``, in voxels."""
+    try:
+        if ":" in text:
+            parts = [float(p) for p in text.split(":")]
+            if len(parts) != 3 or parts[2] <= 0:
+                raise ValueError
+            start, stop, step = parts
+            n = int(np.floor((stop - start) / step + 1e-9)) + 1
+            vals = tuple(round(start + i * step, 10) for i in range(max(n, 0)))
+        else:
+            vals = tuple(float(p) for p in text.split(",") if p.strip())
+    except ValueError as exc:
+        raise click.BadParameter(f"{text!r}: use START:STOP:STEP or a comma list, in voxels") from exc
+    if not vals or min(vals) < 0:
+        raise click.BadParameter(f"{text!r}: sigmas must be >= 0 voxels")
+    return vals
+
+
+def itk_paths(path: Path, n: int) -> list[Path]:
+    """One ITK file per moving image: the path itself for one, ``stem_<k>.tfm`` for several."""
+    if n == 1:
+        return [path]
+    return [path.with_name(f"{path.stem}_{k}{path.suffix}") for k in range(1, n + 1)]
+
+
+def _table(estimates: list[tuple[str, Estimate]]) -> Table:
+    t = Table(title="Estimated motion (moving relative to reference; about the reference centre of mass)")
+    for col in ("moving", "method", "rot x/y/z (deg)", "trans x/y/z (mm)", "RMSD", "rel. RMSD", "RMSD unmoved", "time (s)"):
+        t.add_column(col, justify="right" if col not in ("moving", "method") else "left")
+    for name, e in estimates:
+        v = e.motion.describe(e.center_mm)
+        rot = " ".join(f"{x:+.2f}" for x in v["rotation_deg"])  # type: ignore[union-attr]
+        tr = " ".join(f"{x:+.2f}" for x in v["translation_mm"])  # type: ignore[union-attr]
+        extra = ""
+        if e.gcom is not None:
+            extra = f" σ={e.gcom.sigma_vox:g} n={','.join(map(str, e.gcom.powers))}"
+        t.add_row(name, e.method + extra, rot, tr, f"{e.rmsd:.4g}", f"{e.relative_rmsd:.4g}",
+                  f"{e.rmsd_unmoved:.4g}", f"{e.seconds:.2f}")
+    return t
+
+
+@click.command(short_help="Estimate rigid motion (GCOM points, principal axes, refinement).")
+@click.argument("reference", type=click.Path(dir_okay=True, path_type=Path))
+@click.argument("moving", nargs=-1, type=click.Path(dir_okay=True, path_type=Path))
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path),
+              help="Motion file (JSON, gcomreg-motion/1); '-' writes it to stdout.")
+@click.option("--method", type=click.Choice(["gcom", "pa"]), default="gcom", show_default=True,
+              help="gcom: generalized centre-of-mass points (Feng 2006); pa: principal axes.")
+@click.option("--refine/--no-refine", default=False, show_default=True,
+              help="Refine the estimate by minimising the RMSD over the six rigid parameters.")
+@click.option("--refine-sigma", type=click.FloatRange(min=0), default=1.0, show_default=True,
+              help="Presmoothing (voxels) of both images inside the refinement objective.")
+@click.option("--itk-out", type=click.Path(path_type=Path),
+              help="Also write an ITK transform (.tfm); with several moving images, FILE_<k>.tfm.")
+@click.option("--powers", type=click.IntRange(min=3, max=12), default=5, show_default=True,
+              help="Number N of GCOM power functions I^1..I^N.")
+@click.option("--sigmas", default="0:5.5:0.5", show_default=True,
+              help="Presmoothing sigmas in voxels: START:STOP:STEP or a comma list.")
+@click.option("--points", type=click.Choice(["best3", "all"]), default="best3", show_default=True,
+              help="best3: best triple of powers by RMSD; all: least squares on all N points.")
+@click.option("--interp", type=click.Choice(["linear", "cubic"]), default="linear", show_default=True,
+              help="Interpolation used to move the moving image for the RMSD.")
+@click.option("--threads", type=click.IntRange(min=1), default=None, help="Threads (default: all CPUs).")
+@click.option("-q", "--quiet", is_flag=True, help="No table and no progress display.")
+def estimate(
+    reference: Path,
+    moving: tuple[Path, ...],
+    output: Path,
+    method: str,
+    refine: bool,
+    refine_sigma: float,
+    itk_out: Path | None,
+    powers: int,
+    sigmas: str,
+    points: str,
+    interp: str,
+    threads: int | None,
+    quiet: bool,
+) -> None:
+    """Estimate the motion of each MOVING image relative to REFERENCE.
+
+    A 4-D REFERENCE with no MOVING estimates every frame against frame 0 (the baseline);
+    the motion file then has one frame per input frame, frame 0 being the identity.
+    Motions map reference points to moving points (world mm, RAS+).
+
+    \b
+    Examples:
+      gcomreg estimate ref.nii.gz mov.nii.gz -o motion.json
+      gcomreg estimate ref.nii.gz mov.nii.gz -o motion.json --refine --itk-out mov.tfm
+      gcomreg estimate gates.nii.gz -o - --method pa --quiet | jq '.frames[].translation_mm'
+    """
+    sigma_grid = parse_sigmas(sigmas) if sigmas != "0:5.5:0.5" else DEFAULT_SIGMAS_VOX
+    pairs: list[tuple[str, int, Volume]] = []
+    records: list[MotionRecord] = []
+    if moving:
+        ref = read_volume(reference)
+        for p in moving:
+            frames = read_series(p)
+            for k, vol in enumerate(frames):
+                label = str(p) if len(frames) == 1 else f"{p}#{k}"
+                pairs.append((label, len(pairs), vol))
+    else:
+        frames = read_series(reference)
+        if len(frames) < 2:
+            raise InputError(f"{reference}: give MOVING images, or a 4-D REFERENCE with two or more frames")
+        ref = frames[0]
+        records.append(MotionRecord(motion=RigidMotion.identity(), index=0, moving=f"{reference}#0",
+                                    method="baseline", rmsd=0.0, relative_rmsd=0.0))
+        pairs = [(f"{reference}#{k}", k, vol) for k, vol in enumerate(frames) if k > 0]
+    results: list[tuple[str, Estimate]] = []
+    with progress_bar(enabled=not quiet) as bar:
+        for label, index, vol in pairs:
+            try:
+                est = estimate_motion(
+                    ref, vol, method=method, refine=refine, n_powers=powers, sigmas_vox=sigma_grid,
+                    points=points, interp=interp, refine_sigma_vox=refine_sigma, threads=threads,
+                    progress=bar,
+                )
+            except InputError as exc:
+                raise InputError(f"{label}: {exc}") from exc
+            results.append((label, est))
+            records.append(MotionRecord(
+                motion=est.motion, index=index, moving=label, method=est.method,
+                center_mm=tuple(est.center_mm), rmsd=est.rmsd, relative_rmsd=est.relative_rmsd,
+                extra=est.details(),
+            ))
+    ms = MotionSet(frames=records, reference=str(reference))
+    write_motion_file(output, ms)
+    if itk_out is not None:
+        for path, (_, est) in zip(itk_paths(itk_out, len(results)), results, strict=True):
+            write_itk_transform(path, est.motion)
+    if not quiet:
+        console = err_console if str(output) == "-" else out_console
+        console.print(_table(results))

@@ -1,0 +1,101 @@
+"""Entry point: the ``gcomreg`` click group and the error policy.
+
+Policy: a user-facing problem (bad input, bad option, unreadable file) prints one line
+``Error: <message>`` on stderr and exits with status 1 (2 for usage errors), with no
+traceback. An unexpected internal failure prints ``Error: internal error ...`` and exits
+with status 3; ``--debug`` (or ``GCOMREG_DEBUG=1``) shows the traceback instead.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import sys
+from collections.abc import Sequence
+
+import click
+
+from gcomreg import __version__
+from gcomreg.cli.console import err_console, route_warnings
+from gcomreg.errors import GcomregError
+
+
+@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+@click.version_option(__version__, prog_name="gcomreg")
+@click.option("-v", "--verbose", count=True, help="More log output (repeatable).")
+@click.option("--debug", is_flag=True, envvar="GCOMREG_DEBUG", help="Show tracebacks of internal errors.")
+@click.pass_context
+def cli(ctx: click.Context, verbose: int, debug: bool) -> None:
+    """Rigid-body motion in emission tomography (SPECT, PET).
+
+    Generalized centre-of-mass points (Feng et al., IEEE TNS 53(5), 2006), principal
+    axes and intensity refinement; SPECT simulation, OSEM, motion compensation.
+    Motions map reference points to moving points in world mm (RAS+).
+    """
+    level = logging.WARNING - 10 * verbose
+    logging.basicConfig(level=max(level, logging.DEBUG), format="%(levelname)s %(name)s: %(message)s")
+    ctx.ensure_object(dict)
+    ctx.obj["debug"] = debug
+
+
+def _register() -> None:
+    from gcomreg.cli import estimate
+
+    cli.add_command(estimate.estimate)
+
+
+_register()
+
+
+def _one_line(msg: str) -> str:
+    return " ".join(str(msg).split())
+
+
+def main(args: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns (and, as a console script, exits with) the status code."""
+    argv = list(sys.argv[1:] if args is None else args)
+    debug = "--debug" in argv or os.environ.get("GCOMREG_DEBUG") == "1"
+    try:
+        with route_warnings():
+            cli.main(args=argv, prog_name="gcomreg", standalone_mode=False)
+        return 0
+    except click.exceptions.Exit as exc:
+        return int(exc.exit_code or 0)
+    except click.exceptions.Abort:
+        err_console.print("Error: aborted", markup=False)
+        return 1
+    except click.UsageError as exc:
+        hint = ""
+        if exc.ctx is not None:
+            hint = f" (see '{exc.ctx.command_path} --help')"
+        err_console.print(f"Error: {_one_line(exc.format_message())}{hint}", markup=False)
+        return 2
+    except click.ClickException as exc:
+        err_console.print(f"Error: {_one_line(exc.format_message())}", markup=False)
+        return exc.exit_code or 1
+    except GcomregError as exc:
+        err_console.print(f"Error: {_one_line(str(exc))}", markup=False)
+        return 1
+    except (OSError, MemoryError) as exc:
+        err_console.print(f"Error: {_one_line(str(exc))}", markup=False)
+        return 1
+    except KeyboardInterrupt:
+        err_console.print("Error: interrupted", markup=False)
+        return 130
+    except Exception as exc:  # the last line of defence: never a bare traceback
+        if debug:
+            raise
+        err_console.print(
+            f"Error: internal error ({type(exc).__name__}: {_one_line(str(exc))}); "
+            "rerun with --debug for the traceback",
+            markup=False,
+        )
+        return 3
+
+
+def entry() -> None:  # pragma: no cover - console script shim
+    sys.exit(main())
+
+
+if __name__ == "__main__":  # pragma: no cover
+    entry()

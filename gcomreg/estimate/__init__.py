@@ -1,0 +1,160 @@
+"""Motion estimation from pairs of 3-D images (pure numpy/scipy).
+
+* :func:`estimate_motion` — the entry point the CLI and the workflow runner call;
+* :mod:`.gcom` — generalized centre-of-mass points (Feng et al. 2006, eqs. 1–3);
+* :mod:`.principal_axes` — principal axes (paper eqs. 4–6);
+* :mod:`.refine` — intensity-based refinement (beyond the paper).
+
+Every motion maps reference points to moving points (world mm, RAS+); see
+:mod:`gcomreg.motion`.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcomreg.errors import InputError, MethodWarning
+from gcomreg.estimate.common import Progress, check_pair, nonnegative_weights, weighted_moments
+from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, GcomResult, RmsdScorer, estimate_gcom
+from gcomreg.estimate.principal_axes import PaResult, estimate_principal_axes
+from gcomreg.estimate.refine import RefineResult, refine_motion
+from gcomreg.metrics import relative_rmsd
+from gcomreg.motion import RigidMotion
+from gcomreg.volume import Volume, voxel_to_world
+
+__all__ = ["METHODS", "Estimate", "estimate_motion"]
+
+METHODS = ("gcom", "pa")
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One motion estimate (moving relative to reference) with everything a report needs.
+
+    ``motion`` maps reference points to moving points (world mm). ``center_mm`` is the
+    reference centre of mass: ``rotation_deg``/``translation_mm`` views are about it.
+    ``rmsd`` is eq. (3) on the unsmoothed images at ``motion``; ``relative_rmsd`` divides it
+    by the mean reference voxel value (see :mod:`gcomreg.metrics`).
+    """
+
+    motion: RigidMotion
+    method: str
+    center_mm: NDArray[np.float64]
+    rmsd: float
+    relative_rmsd: float
+    rmsd_unmoved: float
+    seconds: float
+    gcom: GcomResult | None = None
+    pa: PaResult | None = None
+    refine: RefineResult | None = None
+    warnings: tuple[str, ...] = field(default=())
+
+    def details(self) -> dict[str, Any]:
+        """Method details for the motion file (JSON-friendly)."""
+        d: dict[str, Any] = {"rmsd_unmoved": self.rmsd_unmoved, "seconds": round(self.seconds, 4)}
+        if self.gcom is not None:
+            d["gcom"] = {
+                "sigma_vox": self.gcom.sigma_vox,
+                "powers": list(self.gcom.powers),
+                "rmsd": self.gcom.rmsd,
+                "points_reference_mm": self.gcom.points_reference_mm.tolist(),
+                "points_moving_mm": self.gcom.points_moving_mm.tolist(),
+                "conditioning_mm": self.gcom.conditioning_mm,
+                "candidates": len(self.gcom.candidates),
+                "scored_full_grid": self.gcom.n_scored_full,
+            }
+        if self.pa is not None:
+            d["pa"] = {
+                "center_reference_mm": self.pa.reference_axes.center_mm.tolist(),
+                "center_moving_mm": self.pa.moving_axes.center_mm.tolist(),
+                "eigenvalues_reference_mm2": self.pa.reference_axes.eigenvalues_mm2.tolist(),
+                "eigenvalues_moving_mm2": self.pa.moving_axes.eigenvalues_mm2.tolist(),
+            }
+        if self.refine is not None:
+            r = self.refine
+            d["refine"] = {
+                "sigma_vox": r.sigma_vox,
+                "objective_start": r.objective_start,
+                "objective_end": r.objective_end,
+                "improved": r.improved,
+                "levels": list(r.levels),
+                "iterations": list(r.iterations),
+                "start_matrix": r.start.matrix.tolist(),
+            }
+        if self.warnings:
+            d["warnings"] = list(self.warnings)
+        return d
+
+
+def estimate_motion(
+    reference: Volume,
+    moving: Volume,
+    *,
+    method: str = "gcom",
+    refine: bool = False,
+    n_powers: int = 5,
+    sigmas_vox: tuple[float, ...] = DEFAULT_SIGMAS_VOX,
+    points: str = "best3",
+    interp: str = "linear",
+    refine_sigma_vox: float = 1.0,
+    threads: int | None = None,
+    progress: Progress | None = None,
+) -> Estimate:
+    """Estimate the rigid motion of ``moving`` relative to ``reference``.
+
+    ``method``: ``gcom`` (generalized centre-of-mass points, the paper's method) or ``pa``
+    (principal axes). ``refine`` then minimises the RMSD over the six parameters, starting
+    from that estimate. Warnings about weak assumptions are issued as
+    :class:`~gcomreg.errors.MethodWarning` and also kept in ``Estimate.warnings``.
+    """
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    t0 = time.perf_counter()
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", MethodWarning)
+        check_pair(reference, moving)
+        gres = pres = rres = None
+        if method == "gcom":
+            gres = estimate_gcom(
+                reference, moving, n_powers=n_powers, sigmas_vox=sigmas_vox, points=points,
+                interp=interp, threads=threads, progress=progress,
+            )
+            motion = gres.motion
+        else:
+            pres = estimate_principal_axes(reference, moving, threads=threads)
+            motion = pres.motion
+        ref_w = nonnegative_weights(reference.data, name="reference")
+        center = voxel_to_world(reference.affine, weighted_moments(ref_w, threads=threads).mean_ijk)
+        if refine:
+            rres = refine_motion(
+                reference, moving, motion, sigma_vox=refine_sigma_vox, interp=interp,
+                center_mm=center, threads=threads, progress=progress,
+            )
+            motion = rres.motion
+        scorer = RmsdScorer(reference, moving, interp=interp, threads=threads)
+        rmsd_final = gres.rmsd if (gres is not None and rres is None) else scorer.score(motion)
+        rmsd_unmoved = scorer.score(RigidMotion.identity())
+    msgs = []
+    for w in caught:
+        if issubclass(w.category, MethodWarning):
+            msgs.append(str(w.message))
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    return Estimate(
+        motion=motion,
+        method=method + ("+refine" if refine else ""),
+        center_mm=center,
+        rmsd=rmsd_final,
+        relative_rmsd=relative_rmsd(rmsd_final, reference.data),
+        rmsd_unmoved=rmsd_unmoved,
+        seconds=time.perf_counter() - t0,
+        gcom=gres,
+        pa=pres,
+        refine=rres,
+        warnings=tuple(dict.fromkeys(msgs)),
+    )

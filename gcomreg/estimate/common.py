@@ -1,0 +1,264 @@
+"""Shared pieces of the estimators: input checks, smoothing, moments, progress protocol.
+
+Everything here is pure numpy/scipy. Arrays are ``(i, j, k)`` voxel order; world
+coordinates are mm RAS+ through the volume's affine.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+import scipy.fft as sfft
+from numpy.typing import NDArray
+
+from gcomreg.errors import InputError, MethodWarning
+from gcomreg.parallel import default_threads, slabs, thread_map
+from gcomreg.volume import Volume
+
+__all__ = [
+    "GAUSSIAN_TRUNCATE",
+    "Progress",
+    "SmoothingBank",
+    "check_pair",
+    "gaussian_kernel_1d",
+    "nonnegative_weights",
+    "weighted_moments",
+]
+
+#: Presmoothing kernels are truncated at this many sigmas (as scipy.ndimage's default).
+GAUSSIAN_TRUNCATE = 4.0
+
+#: ``progress(stage, fraction_done)``; the CLI turns it into a progress bar.
+Progress = Callable[[str, float], None]
+
+
+def _noop(stage: str, fraction: float) -> None:
+    return None
+
+
+def warn(message: str) -> None:
+    warnings.warn(message, MethodWarning, stacklevel=3)
+
+
+def check_pair(reference: Volume, moving: Volume, *, names: tuple[str, str] = ("reference", "moving")) -> None:
+    """Refuse inputs no estimator can use; warn about inputs that weaken the methods.
+
+    * all-zero (or all-negative) image → :class:`InputError`;
+    * voxel sizes that differ → :class:`InputError` (presmoothing sigmas are in voxels);
+      different shapes, positions and orientations are fine (everything is in world mm and
+      the moving image is resampled onto the reference grid);
+    * an object touching the border of the field of view → warning (the support changes with
+      motion, so the generalized centre-of-mass points no longer move exactly with the object).
+    """
+    for vol, name in zip((reference, moving), names, strict=True):
+        if not np.any(vol.data > 0):
+            raise InputError(f"the {name} image has no positive voxel (all zero or negative)")
+    sr, sm = reference.spacing_mm, moving.spacing_mm
+    if not np.allclose(sr, sm, rtol=1e-3):
+        raise InputError(
+            f"the {names[0]} and {names[1]} images have different voxel sizes "
+            f"({_fmt(sr)} mm vs {_fmt(sm)} mm); resample one onto the other's voxel size first"
+        )
+    for vol, name in zip((reference, moving), names, strict=True):
+        frac = border_fraction(vol.data)
+        if frac > 0.05:
+            warn(
+                f"the {name} image reaches the edge of the field of view (border voxels up to "
+                f"{100 * frac:.0f}% of the maximum): the object's support changes as it moves, "
+                "so centre-of-mass points and principal axes are biased"
+            )
+
+
+def _fmt(v: NDArray[np.float64]) -> str:
+    return " x ".join(f"{x:.4g}" for x in v)
+
+
+def border_fraction(data: NDArray[np.floating]) -> float:
+    """Largest value on the six faces of the grid, as a fraction of the image maximum."""
+    mx = float(data.max())
+    if mx <= 0:
+        return 0.0
+    faces = (data[0], data[-1], data[:, 0], data[:, -1], data[:, :, 0], data[:, :, -1])
+    return max(float(f.max()) for f in faces) / mx
+
+
+def nonnegative_weights(data: NDArray[np.floating], *, name: str) -> NDArray[np.float32]:
+    """Intensities usable as masses: negative voxels are set to zero (with a warning).
+
+    A centre of mass needs non-negative weights and ``I**n`` of a negative value
+    changes sign with ``n``. Reconstructions from OSEM are non-negative; FBP or
+    scatter-subtracted images may not be. The RMSD criterion (eq. 3) still uses
+    the original values.
+    """
+    d = np.asarray(data, dtype=np.float32)
+    neg = d < 0
+    if neg.any():
+        neg_mass = float(-d[neg].sum())
+        pos_mass = float(d[~neg].sum())
+        warn(
+            f"the {name} image has {int(neg.sum())} negative voxels ({100 * neg_mass / max(pos_mass, 1e-30):.2g}% "
+            "of the positive mass); they are treated as zero when computing centre-of-mass points "
+            "and moments"
+        )
+        d = np.where(neg, np.float32(0), d)
+    return d
+
+
+@lru_cache(maxsize=64)
+def gaussian_kernel_1d(sigma_vox: float, truncate: float = GAUSSIAN_TRUNCATE) -> NDArray[np.float64]:
+    """The sampled, normalised Gaussian kernel scipy.ndimage.gaussian_filter uses."""
+    radius = int(truncate * float(sigma_vox) + 0.5)
+    x = np.arange(-radius, radius + 1, dtype=np.float64)
+    k = np.exp(-0.5 * (x / sigma_vox) ** 2)
+    return k / k.sum()
+
+
+class SmoothingBank:
+    """Gaussian presmoothing of one image at many sigmas, sharing one FFT.
+
+    The image is zero-padded (zero outside the field of view) to a length where
+    circular convolution equals linear convolution over the kept voxels, and
+    transformed once. Each sigma then costs one separable multiply and one
+    inverse FFT. The result equals ``scipy.ndimage.gaussian_filter(image,
+    sigma, mode='constant', cval=0, truncate=4)`` up to float32 round-off
+    (the transfer function is the DFT of that exact sampled kernel).
+    """
+
+    def __init__(self, image: NDArray[np.floating], *, max_sigma_vox: float, workers: int | None = None) -> None:
+        self.shape = tuple(int(n) for n in image.shape)
+        self.workers = default_threads() if workers is None else workers
+        radius = int(GAUSSIAN_TRUNCATE * max_sigma_vox + 0.5)
+        self.padded = tuple(sfft.next_fast_len(n + radius, real=True) for n in self.shape)
+        buf = np.zeros(self.padded, dtype=np.float32)
+        buf[: self.shape[0], : self.shape[1], : self.shape[2]] = image
+        self._spectrum = sfft.rfftn(buf, workers=self.workers)
+
+    def _transfer(self, sigma: float, axis: int) -> NDArray[np.float32]:
+        # The kernel is symmetric about index 0 (circularly), so its DFT is real.
+        n = self.padded[axis]
+        k = gaussian_kernel_1d(sigma)
+        r = (len(k) - 1) // 2
+        h = np.zeros(n)
+        h[: r + 1] = k[r:]
+        if r:
+            h[-r:] = k[:r]
+        f = np.fft.rfft(h) if axis == 2 else np.fft.fft(h)
+        return np.ascontiguousarray(f.real, dtype=np.float32)
+
+    def smooth(self, sigma_vox: float) -> NDArray[np.float32]:
+        """The image smoothed with a Gaussian of ``sigma_vox`` voxels (same on every axis)."""
+        tx = self._transfer(sigma_vox, 0)
+        ty = self._transfer(sigma_vox, 1)
+        tz = self._transfer(sigma_vox, 2)
+        txy = np.multiply.outer(tx, ty)[:, :, None]
+        spec = np.multiply(self._spectrum, txy)
+        spec *= tz[None, None, :]
+        full = sfft.irfftn(spec, s=self.padded, workers=self.workers, overwrite_x=True)
+        return np.ascontiguousarray(full[: self.shape[0], : self.shape[1], : self.shape[2]], dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class Moments:
+    """Zeroth, first and second moments of a non-negative weight image, in voxel indices.
+
+    ``mass = Σ w``, ``mean_ijk = Σ w·(i,j,k) / mass``, ``cov_ijk = Σ w·(p−mean)(p−mean)ᵀ / mass``.
+    """
+
+    mass: float
+    mean_ijk: NDArray[np.float64]
+    cov_ijk: NDArray[np.float64] | None
+
+
+def weighted_moments(
+    w: NDArray[np.floating], *, second: bool = False, threads: int | None = None
+) -> Moments:
+    """Moments of ``w`` over its voxel grid, without looping over voxels.
+
+    The last axis is reduced by one matrix product against ``[1, k, k²]`` (BLAS),
+    the remaining two axes by small dot products. Accumulation is float64 after
+    the first reduction (each of those partial sums covers one row of voxels).
+    """
+    nx, ny, nz = w.shape
+    kk = np.arange(nz, dtype=np.float32)
+    basis = np.stack([np.ones(nz, np.float32), kk, kk * kk] if second else [np.ones(nz, np.float32), kk], axis=1)
+    n_threads = default_threads() if threads is None else threads
+    parts = list(slabs(nx, n_threads))
+
+    def reduce(s: slice) -> NDArray[np.float64]:
+        return (w[s].reshape(-1, nz) @ basis).astype(np.float64)
+
+    red = np.concatenate(thread_map(reduce, parts, threads=n_threads), axis=0).reshape(nx, ny, -1)
+    ii = np.arange(nx, dtype=np.float64)
+    jj = np.arange(ny, dtype=np.float64)
+    s0 = red[..., 0]  # Σ_k w           (nx, ny)
+    sk = red[..., 1]  # Σ_k w k
+    mass = float(s0.sum())
+    if mass <= 0:
+        return Moments(0.0, np.full(3, np.nan), None)
+    m_i = float(ii @ s0.sum(axis=1)) / mass
+    m_j = float(s0.sum(axis=0) @ jj) / mass
+    m_k = float(sk.sum()) / mass
+    mean = np.array([m_i, m_j, m_k])
+    if not second:
+        return Moments(mass, mean, None)
+    skk = red[..., 2]
+    e_ii = float((ii * ii) @ s0.sum(axis=1)) / mass
+    e_jj = float(s0.sum(axis=0) @ (jj * jj)) / mass
+    e_kk = float(skk.sum()) / mass
+    e_ij = float(ii @ s0 @ jj) / mass
+    e_ik = float(ii @ sk.sum(axis=1)) / mass
+    e_jk = float(sk.sum(axis=0) @ jj) / mass
+    second_m = np.array([[e_ii, e_ij, e_ik], [e_ij, e_jj, e_jk], [e_ik, e_jk, e_kk]])
+    cov = second_m - np.outer(mean, mean)
+    return Moments(mass, mean, cov)
+
+
+def power_centroids(
+    image: NDArray[np.float32], n_powers: int, *, threads: int | None = None, chunk_planes: int = 4
+) -> list[Moments]:
+    """Mass and centroid (voxel indices) of ``image**n`` for ``n = 1..n_powers``.
+
+    ``image`` should be non-negative and scaled to a maximum of 1. The volume is walked in
+    blocks of a few planes so that the successive powers of a block stay in cache; each
+    block is reduced along the last axis by one BLAS product with ``[1, k]``.
+    """
+    nx, ny, nz = image.shape
+    kk = np.arange(nz, dtype=np.float32)
+    basis = np.stack([np.ones(nz, np.float32), kk], axis=1)
+    n_threads = default_threads() if threads is None else threads
+    blocks = [slice(a, min(a + chunk_planes, nx)) for a in range(0, nx, chunk_planes)]
+    red = np.empty((n_powers, nx, ny, 2), dtype=np.float64)
+
+    def work(group: list[slice]) -> None:
+        for s in group:
+            b = image[s]
+            w = np.array(b, dtype=np.float32, copy=True)
+            for n in range(n_powers):
+                if n:
+                    np.multiply(w, b, out=w)
+                red[n, s] = (w.reshape(-1, nz) @ basis).reshape(s.stop - s.start, ny, 2)
+
+    groups = [blocks[i::n_threads] for i in range(n_threads)]
+    thread_map(work, groups, threads=n_threads)
+    ii = np.arange(nx, dtype=np.float64)
+    jj = np.arange(ny, dtype=np.float64)
+    out = []
+    for n in range(n_powers):
+        s0 = red[n, ..., 0]
+        mass = float(s0.sum())
+        if mass <= 0:
+            out.append(Moments(0.0, np.full(3, np.nan), None))
+            continue
+        mean = np.array(
+            [float(ii @ s0.sum(axis=1)), float(s0.sum(axis=0) @ jj), float(red[n, ..., 1].sum())]
+        ) / mass
+        out.append(Moments(mass, mean, None))
+    return out
+
+
+def progress_or_noop(progress: Progress | None) -> Progress:
+    return progress if progress is not None else _noop

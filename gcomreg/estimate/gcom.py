@@ -1,0 +1,336 @@
+"""Generalized centre-of-mass (GCOM) points and the motion they imply (Feng et al. 2006, sec. II.A).
+
+Eq. (1): for an image ``I`` and power ``n``, ``p_n = Σ_i x_i I_i^n / Σ_i I_i^n`` (world mm).
+Eq. (2): under a rigid motion the points move with the object, so three (or more)
+matched points fix the six degrees of freedom by SVD least squares (their ref. [28]).
+Eq. (3): among the candidates — every presmoothing sigma (0 to 5.5 voxels, step 0.5) and
+every triple of the powers ``1..N`` — the one with the lowest RMSD between the reference and
+the moved, **unsmoothed** moving image wins.
+
+The search here returns the same winner as scoring all candidates at full resolution
+(tested against a plain implementation kept in ``tests/reference_gcom.py``) but does far less
+work: presmoothing shares one FFT per image; the power sums reduce the volume with one BLAS
+product per power; the RMSD of every candidate is first computed on the 4x sub-lattice of the
+reference grid (exact RMSD of those voxels, full-resolution moving image), the best survivors
+on the 2x sub-lattice, and only the finalists on the full grid.
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gcomreg.errors import InputError
+from gcomreg.estimate.common import (
+    Progress,
+    SmoothingBank,
+    nonnegative_weights,
+    power_centroids,
+    progress_or_noop,
+    warn,
+)
+from gcomreg.motion import RigidMotion, fit_rigid
+from gcomreg.parallel import default_threads, thread_map
+from gcomreg.resample import VoxelMap, resample, voxel_map
+from gcomreg.volume import Volume, voxel_to_world
+
+__all__ = [
+    "DEFAULT_SIGMAS_VOX",
+    "GcomCandidate",
+    "GcomResult",
+    "estimate_gcom",
+    "gcom_points",
+    "point_set_conditioning",
+]
+
+#: The paper's presmoothing grid: 0 to 5.5 voxels in steps of 0.5 (12 values).
+DEFAULT_SIGMAS_VOX: tuple[float, ...] = tuple(0.5 * i for i in range(12))
+
+#: Candidates kept after the first sub-lattice round, and after each later one.
+KEEP_FIRST_ROUND = 16
+KEEP_LATER_ROUNDS = 4
+#: Warn of a near-symmetric object when no triple of points is this far (voxels) from a line.
+NEAR_SYMMETRIC_VOX = 0.05
+#: The first scoring round uses the coarsest sub-lattice with at least this many voxels.
+MIN_COARSE_VOXELS = 32768
+
+
+def scoring_strides(shape: tuple[int, ...]) -> list[int]:
+    """Sub-lattice strides of the scoring rounds, coarse to fine, ending with the full grid.
+
+    128³ gives ``[4, 2, 1]`` (32³ voxels in the first round), 64³ gives ``[2, 1]``, and
+    images under 2·32³ voxels are scored on the full grid only.
+    """
+    n = float(np.prod(shape))
+    first = 1
+    for s in (4, 2):
+        if n / s**3 >= MIN_COARSE_VOXELS:
+            first = s
+            break
+    return [s for s in (4, 2, 1) if s <= first]
+
+
+def _powers_of(image: NDArray[np.float32], n_powers: int, threads: int) -> list[NDArray[np.float64]]:
+    """Index-space centroids of ``image**n`` for ``n = 1..n_powers`` (image max normalised to 1)."""
+    mx = float(image.max())
+    if mx <= 0:
+        raise InputError("an image has no positive voxel after presmoothing")
+    base = image * np.float32(1.0 / mx)
+    out = []
+    for n, m in enumerate(power_centroids(base, n_powers, threads=threads), start=1):
+        if m.mass <= 0:
+            raise InputError(f"power {n} of an image underflows to zero; use fewer powers")
+        out.append(m.mean_ijk)
+    return out
+
+
+def gcom_points(
+    volume: Volume, *, n_powers: int = 5, sigma_vox: float = 0.0, threads: int | None = None
+) -> NDArray[np.float64]:
+    """GCOM points ``p_1..p_N`` (eq. 1) in world mm, shape ``(N, 3)``, after optional presmoothing.
+
+    Negative voxels count as zero; intensities are divided by their maximum first
+    (this does not change the points, and keeps ``I**5`` in floating-point range).
+    """
+    w = nonnegative_weights(volume.data, name="input")
+    if sigma_vox > 0:
+        w = SmoothingBank(w, max_sigma_vox=sigma_vox, workers=threads).smooth(sigma_vox)
+        np.maximum(w, 0, out=w)
+    n_threads = default_threads() if threads is None else threads
+    return voxel_to_world(volume.affine, np.array(_powers_of(w, n_powers, n_threads)))
+
+
+def point_set_conditioning(points_mm: ArrayLike) -> float:
+    """How well a set of matched points pins down a rotation, in mm.
+
+    The second singular value of the centred ``(n, 3)`` point matrix divided by
+    ``sqrt(n)``: the RMS distance of the points from their best-fit line. Near zero,
+    the points are (nearly) collinear and the rotation about that line is undetermined.
+    """
+    p = np.asarray(points_mm, dtype=float)
+    s = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
+    return float(s[1] / np.sqrt(len(p))) if len(s) > 1 else 0.0
+
+
+@dataclass(frozen=True)
+class GcomCandidate:
+    """One (sigma, powers) choice and the motion its points give."""
+
+    sigma_vox: float
+    powers: tuple[int, ...]
+    motion: RigidMotion
+    rmsd_coarse: float = float("nan")  # RMSD over the 4x sub-lattice of the reference grid
+    rmsd_medium: float = float("nan")  # RMSD over the 2x sub-lattice
+    rmsd: float = float("nan")  # RMSD over the whole grid (eq. 3); NaN if not scored there
+
+
+@dataclass(frozen=True)
+class GcomResult:
+    """The chosen GCOM estimate and how it was found."""
+
+    motion: RigidMotion
+    sigma_vox: float
+    powers: tuple[int, ...]
+    rmsd: float  # eq. (3), unsmoothed images, full reference grid
+    points_reference_mm: NDArray[np.float64]  # (N, 3): all N GCOM points at the chosen sigma
+    points_moving_mm: NDArray[np.float64]
+    conditioning_mm: float  # point_set_conditioning of the chosen reference points
+    widest_conditioning_mm: float  # the largest over all sigmas and triples
+    candidates: tuple[GcomCandidate, ...] = field(repr=False)  # distinct candidates, as scored
+    n_scored_full: int = 0
+
+
+def _point_table(
+    vol: Volume, *, sigmas: tuple[float, ...], n_powers: int, threads: int, name: str, progress: Progress,
+    stage_offset: float, stage_span: float,
+) -> dict[float, NDArray[np.float64]]:
+    w = nonnegative_weights(vol.data, name=name)
+    bank = SmoothingBank(w, max_sigma_vox=max(sigmas), workers=threads) if max(sigmas) > 0 else None
+    table: dict[float, NDArray[np.float64]] = {}
+    for i, s in enumerate(sigmas):
+        img = w if s <= 0 or bank is None else bank.smooth(s)
+        if s > 0:
+            np.maximum(img, 0, out=img)  # FFT round-off can leave tiny negatives
+        table[s] = voxel_to_world(vol.affine, np.array(_powers_of(img, n_powers, threads)))
+        progress("GCOM points", stage_offset + stage_span * (i + 1) / len(sigmas))
+    return table
+
+
+def _is_binary(data: NDArray[np.floating]) -> bool:
+    nz = data[data > 0]
+    return nz.size > 0 and float(nz.min()) == float(nz.max())
+
+
+def candidate_motions(
+    points_ref: dict[float, NDArray[np.float64]],
+    points_mov: dict[float, NDArray[np.float64]],
+    *,
+    points: str,
+) -> list[GcomCandidate]:
+    """Every (sigma, powers) candidate: a triple of powers (``best3``) or all powers (``all``)."""
+    cands = []
+    for s, pr in points_ref.items():
+        pm = points_mov[s]
+        n = len(pr)
+        groups = [tuple(range(n))] if points == "all" else list(itertools.combinations(range(n), 3))
+        for g in groups:
+            idx = list(g)
+            cands.append(
+                GcomCandidate(sigma_vox=s, powers=tuple(i + 1 for i in g), motion=fit_rigid(pr[idx], pm[idx]))
+            )
+    return cands
+
+
+class RmsdScorer:
+    """RMSD (eq. 3) between the reference and the moved moving image, on sub-lattices or the full grid.
+
+    ``score(motion, stride)`` samples the full-resolution moving image at ``M·x`` for the
+    reference voxels ``x`` with indices divisible by ``stride``, so stride 1 is the exact
+    full-grid RMSD and larger strides are exact RMSDs over a regular subset of voxels.
+    """
+
+    def __init__(self, reference: Volume, moving: Volume, *, interp: str = "linear", threads: int | None = None):
+        self.reference = reference
+        self.moving = moving
+        self.interp = interp
+        self.threads = default_threads() if threads is None else threads
+        self._ref_sub: dict[int, NDArray[np.float32]] = {}
+
+    def _ref(self, stride: int) -> NDArray[np.float32]:
+        if stride not in self._ref_sub:
+            r = self.reference.data
+            self._ref_sub[stride] = np.ascontiguousarray(r[::stride, ::stride, ::stride])
+        return self._ref_sub[stride]
+
+    def vmap(self, motion: RigidMotion) -> VoxelMap:
+        return voxel_map(
+            reference_affine=self.reference.affine, moving_affine=self.moving.affine, motion=motion
+        )
+
+    def moved(self, motion: RigidMotion, *, stride: int = 1, threads: int | None = None) -> NDArray[np.float32]:
+        return resample(
+            self.moving.data,
+            self.vmap(motion),
+            output_shape=self.reference.shape,
+            interp=self.interp,
+            stride=stride,
+            threads=self.threads if threads is None else threads,
+        )
+
+    def score(self, motion: RigidMotion, *, stride: int = 1, threads: int | None = None) -> float:
+        moved = self.moved(motion, stride=stride, threads=threads)
+        d = moved - self._ref(stride)
+        return float(np.sqrt(np.mean(np.square(d, dtype=np.float32), dtype=np.float64)))
+
+    def score_many(self, motions: list[RigidMotion], *, stride: int) -> list[float]:
+        """Score several motions, one per thread (each resample single-threaded)."""
+        self._ref(stride)
+        if stride == 1:
+            return [self.score(m, stride=1) for m in motions]
+        return thread_map(lambda m: self.score(m, stride=stride, threads=1), motions, threads=self.threads)
+
+
+def _dedupe(cands: list[GcomCandidate]) -> list[GcomCandidate]:
+    """Candidates with distinct motions (matrices equal to 1e-9 are scored once)."""
+    seen: set[bytes] = set()
+    uniq = []
+    for c in cands:
+        k = np.round(c.motion.matrix[:3], 9).tobytes()
+        if k not in seen:
+            seen.add(k)
+            uniq.append(c)
+    return uniq
+
+
+def estimate_gcom(
+    reference: Volume,
+    moving: Volume,
+    *,
+    n_powers: int = 5,
+    sigmas_vox: tuple[float, ...] = DEFAULT_SIGMAS_VOX,
+    points: str = "best3",
+    interp: str = "linear",
+    exhaustive: bool = False,
+    threads: int | None = None,
+    progress: Progress | None = None,
+) -> GcomResult:
+    """The GCOM motion estimate of ``moving`` relative to ``reference`` (paper sec. II.A).
+
+    ``points``: ``best3`` tries every triple of the powers ``1..n_powers``; ``all`` fits all
+    ``n_powers`` points at once (the paper's alternative). ``interp`` is the interpolation
+    used to move the moving image when scoring (trilinear by default). ``exhaustive`` scores
+    every candidate on the full grid (the plain search; slow, for checking).
+    """
+    if n_powers < 3:
+        raise InputError(f"at least three powers are needed to fix a rotation, got {n_powers}")
+    if points not in ("best3", "all"):
+        raise InputError(f"points must be 'best3' or 'all', got {points!r}")
+    sig = tuple(sorted({float(s) for s in sigmas_vox}))
+    if not sig or min(sig) < 0:
+        raise InputError("presmoothing sigmas must be a non-empty list of values >= 0 (voxels)")
+    for vol, name in ((reference, "reference"), (moving, "moving")):
+        if _is_binary(vol.data):
+            raise InputError(
+                f"the {name} image is binary (one non-zero value): every power gives the same "
+                "centre-of-mass point, so GCOM cannot fix a rotation; use --method pa"
+            )
+    n_threads = default_threads() if threads is None else threads
+    prog = progress_or_noop(progress)
+    prog("GCOM points", 0.0)
+    pref = _point_table(reference, sigmas=sig, n_powers=n_powers, threads=n_threads, name="reference",
+                        progress=prog, stage_offset=0.0, stage_span=0.5)
+    pmov = _point_table(moving, sigmas=sig, n_powers=n_powers, threads=n_threads, name="moving",
+                        progress=prog, stage_offset=0.5, stage_span=0.5)
+    spread = max(float(np.linalg.norm(p - p[0], axis=1).max()) for p in pref.values())
+    if spread < 1e-3 * float(reference.spacing_mm.min()):
+        raise InputError(
+            "all generalized centre-of-mass points coincide (a binary or constant object), so "
+            "GCOM cannot fix a rotation; use --method pa"
+        )
+    cands = candidate_motions(pref, pmov, points=points)
+    scorer = RmsdScorer(reference, moving, interp=interp, threads=n_threads)
+    uniq = _dedupe(cands)
+    prog("scoring", 0.0)
+    strides = [1] if exhaustive else scoring_strides(reference.shape)
+    table = dict(enumerate(uniq))
+    alive = list(table)
+    for si, stride in enumerate(strides):
+        values = scorer.score_many([table[i].motion for i in alive], stride=stride)
+        field_name = {1: "rmsd", 2: "rmsd_medium"}.get(stride, "rmsd_coarse")
+        for i, v in zip(alive, values, strict=True):
+            table[i] = replace(table[i], **{field_name: v})
+        if stride != 1:
+            keep = KEEP_FIRST_ROUND if si == 0 else KEEP_LATER_ROUNDS
+            alive = [alive[j] for j in np.argsort(values, kind="stable")[:keep]]
+        prog("scoring", (si + 1) / len(strides))
+    finalists = [table[i] for i in alive]
+    best = min(finalists, key=lambda c: c.rmsd)
+    idx = [p - 1 for p in best.powers]
+    cond = point_set_conditioning(pref[best.sigma_vox][idx])
+    widest = max(
+        point_set_conditioning(p[list(tri)]) for p in pref.values()
+        for tri in itertools.combinations(range(n_powers), 3)
+    )
+    voxel = float(reference.spacing_mm.min())
+    if widest < NEAR_SYMMETRIC_VOX * voxel:
+        warn(
+            "the object looks symmetric about a line: every triple of GCOM points at every sigma "
+            f"lies within {widest:.3g} mm ({widest / voxel:.2g} voxel) of a common line, so the "
+            "rotation about that line is poorly determined; compare with --method pa or use --refine"
+        )
+    return GcomResult(
+        motion=best.motion,
+        sigma_vox=best.sigma_vox,
+        powers=best.powers,
+        rmsd=best.rmsd,
+        points_reference_mm=pref[best.sigma_vox],
+        points_moving_mm=pmov[best.sigma_vox],
+        conditioning_mm=cond,
+        widest_conditioning_mm=widest,
+        candidates=tuple(table.values()),
+        n_scored_full=len(finalists),
+    )
+

@@ -1,0 +1,70 @@
+"""ITK transform files (``.tfm``, text ``#Insight Transform File V1.0``).
+
+ITK works in LPS+ physical coordinates and a transform maps points of the
+*fixed* image to the *moving* image. gcomreg's motion maps reference (= fixed)
+points to moving points in RAS+, so the export only changes the frame:
+``M_lps = F · M · F`` with ``F = diag(−1, −1, 1)``. Then
+``SimpleITK.Resample(moving, reference, SimpleITK.ReadTransform(path))`` lands
+the moving image on the reference. The transform is written as
+``AffineTransform_double_3_3`` (rigid matrix, centre 0), which ITK, SimpleITK,
+elastix' transformix (via ITK) and 3D Slicer read.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from gcomreg.errors import FileFormatError
+from gcomreg.io.atomic import atomic_write_text
+from gcomreg.motion import RigidMotion, ras_to_lps
+
+__all__ = ["read_itk_transform", "write_itk_transform"]
+
+
+def format_itk_transform(motion: RigidMotion) -> str:
+    m = ras_to_lps(motion.matrix)
+    params = [*m[:3, :3].ravel(), *m[:3, 3]]
+    return (
+        "#Insight Transform File V1.0\n"
+        "#Transform 0\n"
+        "Transform: AffineTransform_double_3_3\n"
+        "Parameters: " + " ".join(f"{v:.17g}" for v in params) + "\n"
+        "FixedParameters: 0 0 0\n"
+    )
+
+
+def write_itk_transform(path: str | os.PathLike[str], motion: RigidMotion) -> None:
+    """Write ``motion`` as an ITK text transform (fixed = reference → moving, LPS)."""
+    atomic_write_text(path, format_itk_transform(motion))
+
+
+def read_itk_transform(path: str | os.PathLike[str]) -> RigidMotion:
+    """Read a single affine/rigid ITK text transform back into a RAS motion."""
+    p = Path(path)
+    try:
+        lines = p.read_text(encoding="utf-8").splitlines()
+    except OSError as exc:
+        raise FileFormatError(f"{p}: cannot read ({exc})") from exc
+    fields: dict[str, str] = {}
+    for line in lines:
+        if ":" in line and not line.startswith("#"):
+            key, _, val = line.partition(":")
+            fields.setdefault(key.strip(), val.strip())
+    kind = fields.get("Transform", "")
+    if not kind.startswith(("AffineTransform", "MatrixOffsetTransformBase")):
+        raise FileFormatError(f"{p}: unsupported ITK transform {kind!r}")
+    try:
+        par = np.array(fields["Parameters"].split(), dtype=float)
+        fix = np.array(fields.get("FixedParameters", "0 0 0").split(), dtype=float)
+    except (KeyError, ValueError) as exc:
+        raise FileFormatError(f"{p}: malformed Parameters/FixedParameters") from exc
+    if par.size != 12 or fix.size != 3:
+        raise FileFormatError(f"{p}: expected 12 parameters and a 3-D centre")
+    a = par[:9].reshape(3, 3)
+    m = np.eye(4)
+    m[:3, :3] = a
+    m[:3, 3] = par[9:] + fix - a @ fix
+    return RigidMotion.from_matrix(ras_to_lps(m), orthonormalize=True)

@@ -1,0 +1,162 @@
+"""Motion files: JSON, schema ``gcomreg-motion/1`` (docs/formats.md).
+
+``matrix`` (4x4, world mm RAS+, reference point → moving point) is the one
+source of truth; ``center_mm``, ``rotation_deg`` (Euler, R = Rz·Ry·Rx) and
+``translation_mm`` (about ``center_mm``) are views of it written for people.
+Readers ignore keys they do not know; method details travel in ``details``-like
+extra keys that are kept on read and written back unchanged.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcomreg.errors import FileFormatError
+from gcomreg.io.atomic import atomic_write_text
+from gcomreg.motion import RigidMotion
+
+__all__ = ["SCHEMA", "MotionRecord", "MotionSet", "read_motion_file", "write_motion_file"]
+
+SCHEMA = "gcomreg-motion/1"
+_VIEW_KEYS = {"matrix", "center_mm", "rotation_deg", "translation_mm", "rotation_angle_deg"}
+_CORE_KEYS = {"moving", "index", "method", "rmsd", "relative_rmsd"}
+
+
+@dataclass
+class MotionRecord:
+    """One frame of a motion file: the motion of one moving image relative to the reference."""
+
+    motion: RigidMotion
+    index: int = 0
+    moving: str | None = None
+    method: str = "unknown"
+    center_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rmsd: float | None = None
+    relative_rmsd: float | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "moving": self.moving,
+            "index": self.index,
+            "method": self.method,
+            "matrix": [[float(v) for v in row] for row in self.motion.matrix],
+        }
+        d.update(self.motion.describe(self.center_mm))
+        d["rmsd"] = _num(self.rmsd)
+        d["relative_rmsd"] = _num(self.relative_rmsd)
+        d.update(_jsonable(self.extra))
+        return d
+
+
+@dataclass
+class MotionSet:
+    """A motion file: one reference and one record per moving image, in order."""
+
+    frames: list[MotionRecord]
+    reference: str | None = None
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"schema": SCHEMA, "reference": self.reference}
+        d.update(_jsonable(self.extra))
+        d["frames"] = [f.to_json() for f in self.frames]
+        return d
+
+    def motions(self) -> list[RigidMotion]:
+        return [f.motion for f in self.frames]
+
+
+def _num(v: float | None) -> float | None:
+    if v is None:
+        return None
+    f = float(v)
+    return f if math.isfinite(f) else None
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, np.integer):
+        return int(obj)
+    if isinstance(obj, np.floating | float):
+        return _num(float(obj))
+    if isinstance(obj, RigidMotion):
+        return _jsonable(obj.matrix)
+    return obj
+
+
+def dumps_motion(ms: MotionSet) -> str:
+    return json.dumps(ms.to_json(), indent=2) + "\n"
+
+
+def write_motion_file(path: str | os.PathLike[str], ms: MotionSet) -> None:
+    """Write atomically; ``-`` writes to standard output."""
+    text = dumps_motion(ms)
+    if str(path) == "-":
+        sys.stdout.write(text)
+        sys.stdout.flush()
+        return
+    atomic_write_text(path, text)
+
+
+def read_motion_file(path: str | os.PathLike[str]) -> MotionSet:
+    """Read and validate a ``gcomreg-motion/1`` file."""
+    p = Path(path)
+    try:
+        raw = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise FileFormatError(f"{p}: no such motion file") from exc
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FileFormatError(f"{p}: not a readable JSON motion file ({exc})") from exc
+    return parse_motion_json(raw, source=str(p))
+
+
+def parse_motion_json(raw: Any, *, source: str = "<motion>") -> MotionSet:
+    if not isinstance(raw, dict):
+        raise FileFormatError(f"{source}: a motion file is a JSON object")
+    schema = raw.get("schema")
+    if schema != SCHEMA:
+        raise FileFormatError(f"{source}: schema is {schema!r}, expected {SCHEMA!r}")
+    frames_raw = raw.get("frames")
+    if not isinstance(frames_raw, list) or not frames_raw:
+        raise FileFormatError(f"{source}: 'frames' must be a non-empty list")
+    frames = []
+    for i, fr in enumerate(frames_raw):
+        if not isinstance(fr, dict) or "matrix" not in fr:
+            raise FileFormatError(f"{source}: frame {i} has no 'matrix'")
+        try:
+            m = np.asarray(fr["matrix"], dtype=float)
+            motion = RigidMotion.from_matrix(m, orthonormalize=True)
+            if not np.allclose(m[:3, :3], motion.matrix[:3, :3], atol=1e-4):
+                raise ValueError("the 3x3 block is not a rotation (error above 1e-4)")
+        except (TypeError, ValueError) as exc:
+            raise FileFormatError(f"{source}: frame {i}: bad matrix ({exc})") from exc
+        center = fr.get("center_mm") or [0.0, 0.0, 0.0]
+        extra = {k: v for k, v in fr.items() if k not in _VIEW_KEYS | _CORE_KEYS}
+        frames.append(
+            MotionRecord(
+                motion=motion,
+                index=int(fr.get("index", i)),
+                moving=fr.get("moving"),
+                method=str(fr.get("method", "unknown")),
+                center_mm=(float(center[0]), float(center[1]), float(center[2])),
+                rmsd=fr.get("rmsd"),
+                relative_rmsd=fr.get("relative_rmsd"),
+                extra=extra,
+            )
+        )
+    extra = {k: v for k, v in raw.items() if k not in ("schema", "reference", "frames")}
+    return MotionSet(frames=frames, reference=raw.get("reference"), extra=extra)

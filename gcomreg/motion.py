@@ -1,0 +1,351 @@
+"""Rigid-body motion algebra: the one module that owns every conversion.
+
+Convention (binding, see docs/conventions.md)
+--------------------------------------------
+A rigid motion is one 4x4 homogeneous matrix ``M`` in world millimetres (the
+NIfTI scanner frame, RAS+). **The point at world position x in the reference
+image is at M·x in the moving image**, so ``moving(M·x) ≈ reference(x)``. To
+bring a moving image back onto the reference grid, sample ``moving`` at ``M·x``
+for every reference voxel centre ``x``.
+
+Feng et al. (2006), section II.A, write the same motion as
+``x' = R (x − c) + c + t`` (rotation ``R`` about the centre ``c``, then the
+translation ``t``); then ``M = [[R, t + c − R c], [0, 0, 0, 1]]``.
+
+Euler angles are degrees with ``R = Rz · Ry · Rx``: rotation about the fixed x
+axis first, then y, then z (right-handed, counter-clockwise when looking down
+the axis towards the origin).
+
+Examples
+--------
+>>> m = RigidMotion.from_euler((0, 15, 0), translation_mm=(10, 0, -5))
+>>> [round(v, 6) for v in m.euler_deg()]
+[0.0, 15.0, 0.0]
+>>> back = m.inverse() @ m
+>>> bool(np.allclose(back.matrix, np.eye(4)))
+True
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "RigidMotion",
+    "euler_to_rotation",
+    "rotation_to_euler",
+    "rotation_vector_to_matrix",
+    "rotation_matrix_to_vector",
+    "nearest_rotation",
+    "ras_to_lps",
+]
+
+#: Tolerance used when checking that a 3x3 block is a proper rotation.
+ORTHONORMAL_ATOL = 1e-5
+
+#: The 4x4 matrix that maps RAS+ world coordinates to LPS+ (and back: it is its own inverse).
+RAS_TO_LPS = np.diag([-1.0, -1.0, 1.0, 1.0])
+
+
+def _rx(a: float) -> NDArray[np.float64]:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _ry(a: float) -> NDArray[np.float64]:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _rz(a: float) -> NDArray[np.float64]:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def euler_to_rotation(angles_deg: ArrayLike) -> NDArray[np.float64]:
+    """3x3 rotation ``R = Rz·Ry·Rx`` from Euler angles ``(rx, ry, rz)`` in degrees.
+
+    >>> bool(np.allclose(euler_to_rotation((0, 0, 90)) @ [1, 0, 0], [0, 1, 0]))
+    True
+    """
+    rx, ry, rz = np.deg2rad(np.asarray(angles_deg, dtype=float).reshape(3))
+    return _rz(rz) @ _ry(ry) @ _rx(rx)
+
+
+def rotation_to_euler(rotation: ArrayLike) -> NDArray[np.float64]:
+    """Euler angles ``(rx, ry, rz)`` in degrees with ``R = Rz·Ry·Rx``.
+
+    ``ry`` is in [−90, 90]; at gimbal lock (``|ry| = 90``) ``rx`` is set to 0 and
+    the whole in-plane rotation is carried by ``rz``.
+    """
+    r = np.asarray(rotation, dtype=float)
+    sy = -r[2, 0]
+    sy = float(np.clip(sy, -1.0, 1.0))
+    ry = np.arcsin(sy)
+    if abs(sy) < 1.0 - 1e-12:
+        rx = np.arctan2(r[2, 1], r[2, 2])
+        rz = np.arctan2(r[1, 0], r[0, 0])
+    else:  # gimbal lock: cos(ry) = 0
+        rx = 0.0
+        rz = np.arctan2(-r[0, 1], r[1, 1])
+    return np.rad2deg(np.array([rx, ry, rz]))
+
+
+def rotation_vector_to_matrix(omega_rad: ArrayLike) -> NDArray[np.float64]:
+    """Rodrigues: rotation by ``|ω|`` radians about the axis ``ω/|ω|``."""
+    w = np.asarray(omega_rad, dtype=float).reshape(3)
+    theta = float(np.linalg.norm(w))
+    k = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    if theta < 1e-12:
+        return np.eye(3) + k
+    a = np.sin(theta) / theta
+    b = (1.0 - np.cos(theta)) / theta**2
+    return np.eye(3) + a * k + b * (k @ k)
+
+
+def rotation_matrix_to_vector(rotation: ArrayLike) -> NDArray[np.float64]:
+    """Inverse of :func:`rotation_vector_to_matrix` (angle in radians, in [0, π])."""
+    r = np.asarray(rotation, dtype=float)
+    cos_t = float(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))
+    theta = np.arccos(cos_t)
+    v = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    if theta < 1e-7:
+        return v / 2.0
+    if np.pi - theta < 1e-5:
+        # Near 180 degrees: axis from the symmetric part, sign fixed by v.
+        b = (r + np.eye(3)) / 2.0
+        axis = np.sqrt(np.clip(np.diag(b), 0.0, None))
+        i = int(np.argmax(axis))
+        axis = b[:, i] / np.sqrt(b[i, i])
+        if np.dot(axis, v) < 0:
+            axis = -axis
+        return axis * theta
+    return v * (theta / (2.0 * np.sin(theta)))
+
+
+def nearest_rotation(m: ArrayLike) -> NDArray[np.float64]:
+    """Closest proper rotation to a 3x3 matrix in the Frobenius norm (SVD, det +1)."""
+    u, _, vt = np.linalg.svd(np.asarray(m, dtype=float))
+    d = np.sign(np.linalg.det(u @ vt)) or 1.0
+    return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
+def ras_to_lps(matrix: ArrayLike) -> NDArray[np.float64]:
+    """Express a 4x4 point map given in RAS+ world coordinates in LPS+ coordinates."""
+    m = np.asarray(matrix, dtype=float)
+    return RAS_TO_LPS @ m @ RAS_TO_LPS
+
+
+def _as_vec3(v: ArrayLike, name: str) -> NDArray[np.float64]:
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be three finite numbers, got {v!r}")
+    return a
+
+
+@dataclass(frozen=True)
+class RigidMotion:
+    """A rigid motion as a 4x4 world-mm matrix (reference point x → moving point M·x).
+
+    ``matrix`` is the single source of truth; every other quantity is derived.
+    Composition follows matrix order: ``(a @ b).apply(x) == a.apply(b.apply(x))``.
+    """
+
+    matrix: NDArray[np.float64] = field(default_factory=lambda: np.eye(4))
+
+    def __post_init__(self) -> None:
+        m = np.array(self.matrix, dtype=float)
+        if m.shape != (4, 4):
+            raise ValueError(f"a rigid motion needs a 4x4 matrix, got shape {m.shape}")
+        if not np.all(np.isfinite(m)):
+            raise ValueError("the motion matrix holds NaN or Inf")
+        if not np.allclose(m[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
+            raise ValueError(f"the last row of a rigid motion must be 0 0 0 1, got {m[3]}")
+        r = m[:3, :3]
+        if not np.allclose(r @ r.T, np.eye(3), atol=ORTHONORMAL_ATOL) or np.linalg.det(r) < 0:
+            raise ValueError(
+                "the 3x3 block of the motion matrix is not a proper rotation "
+                f"(orthonormality error {np.abs(r @ r.T - np.eye(3)).max():.2e}, "
+                f"det {np.linalg.det(r):+.4f})"
+            )
+        m.setflags(write=False)
+        object.__setattr__(self, "matrix", m)
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def identity(cls) -> RigidMotion:
+        return cls(np.eye(4))
+
+    @classmethod
+    def from_matrix(cls, matrix: ArrayLike, *, orthonormalize: bool = False) -> RigidMotion:
+        """From a 4x4 matrix; with ``orthonormalize`` the 3x3 block is snapped to the
+        nearest rotation first (for matrices that went through text with few digits)."""
+        m = np.array(matrix, dtype=float)
+        if orthonormalize and m.shape == (4, 4):
+            m[:3, :3] = nearest_rotation(m[:3, :3])
+        return cls(m)
+
+    @classmethod
+    def from_rotation(
+        cls,
+        rotation: ArrayLike,
+        *,
+        center_mm: ArrayLike = (0.0, 0.0, 0.0),
+        translation_mm: ArrayLike = (0.0, 0.0, 0.0),
+    ) -> RigidMotion:
+        """``x' = R (x − c) + c + t`` (Feng et al. 2006, sec. II.A), all in world mm."""
+        r = np.asarray(rotation, dtype=float)
+        c = _as_vec3(center_mm, "center_mm")
+        t = _as_vec3(translation_mm, "translation_mm")
+        m = np.eye(4)
+        m[:3, :3] = r
+        m[:3, 3] = t + c - r @ c
+        return cls(m)
+
+    @classmethod
+    def from_euler(
+        cls,
+        rotation_deg: ArrayLike,
+        *,
+        translation_mm: ArrayLike = (0.0, 0.0, 0.0),
+        center_mm: ArrayLike = (0.0, 0.0, 0.0),
+    ) -> RigidMotion:
+        """Euler angles ``(rx, ry, rz)`` in degrees (``R = Rz·Ry·Rx``) about ``center_mm``,
+        then ``translation_mm``."""
+        return cls.from_rotation(
+            euler_to_rotation(rotation_deg), center_mm=center_mm, translation_mm=translation_mm
+        )
+
+    @classmethod
+    def from_translation(cls, translation_mm: ArrayLike) -> RigidMotion:
+        return cls.from_rotation(np.eye(3), translation_mm=translation_mm)
+
+    @classmethod
+    def from_rotation_vector(
+        cls,
+        omega_rad: ArrayLike,
+        *,
+        translation_mm: ArrayLike = (0.0, 0.0, 0.0),
+        center_mm: ArrayLike = (0.0, 0.0, 0.0),
+    ) -> RigidMotion:
+        """Rotation vector ``ω`` (axis·angle, radians) about ``center_mm``, then ``translation_mm``."""
+        return cls.from_rotation(
+            rotation_vector_to_matrix(omega_rad), center_mm=center_mm, translation_mm=translation_mm
+        )
+
+    # ------------------------------------------------------------------ views
+    @property
+    def rotation(self) -> NDArray[np.float64]:
+        """The 3x3 rotation ``R`` (a copy)."""
+        return np.array(self.matrix[:3, :3])
+
+    @property
+    def offset_mm(self) -> NDArray[np.float64]:
+        """The translation column of the matrix (the translation about the world origin)."""
+        return np.array(self.matrix[:3, 3])
+
+    def translation_mm(self, center_mm: ArrayLike = (0.0, 0.0, 0.0)) -> NDArray[np.float64]:
+        """``t`` in ``x' = R (x − c) + c + t``: where the centre ``c`` goes, minus ``c``."""
+        c = _as_vec3(center_mm, "center_mm")
+        return self.apply(c) - c
+
+    def euler_deg(self) -> NDArray[np.float64]:
+        """Euler angles ``(rx, ry, rz)`` in degrees, ``R = Rz·Ry·Rx``."""
+        return rotation_to_euler(self.matrix[:3, :3])
+
+    def rotation_vector_rad(self) -> NDArray[np.float64]:
+        return rotation_matrix_to_vector(self.matrix[:3, :3])
+
+    @property
+    def rotation_angle_deg(self) -> float:
+        """Total rotation angle (degrees, in [0, 180]) regardless of axis."""
+        cos_t = np.clip((np.trace(self.matrix[:3, :3]) - 1.0) / 2.0, -1.0, 1.0)
+        return float(np.rad2deg(np.arccos(cos_t)))
+
+    # ------------------------------------------------------------------ algebra
+    def inverse(self) -> RigidMotion:
+        """The motion that maps moving-image points back to reference points."""
+        r = self.matrix[:3, :3]
+        m = np.eye(4)
+        m[:3, :3] = r.T
+        m[:3, 3] = -r.T @ self.matrix[:3, 3]
+        return RigidMotion(m)
+
+    def compose(self, other: RigidMotion) -> RigidMotion:
+        """``self ∘ other``: apply ``other`` first, then ``self``."""
+        m = self.matrix @ other.matrix
+        m[:3, :3] = nearest_rotation(m[:3, :3])  # keep round-off from accumulating
+        return RigidMotion(m)
+
+    def __matmul__(self, other: RigidMotion) -> RigidMotion:
+        if not isinstance(other, RigidMotion):
+            return NotImplemented
+        return self.compose(other)
+
+    def apply(self, points_mm: ArrayLike) -> NDArray[np.float64]:
+        """Move points (world mm, shape ``(..., 3)``) from the reference to the moving pose."""
+        p = np.asarray(points_mm, dtype=float)
+        if p.shape[-1] != 3:
+            raise ValueError(f"points must have a last axis of length 3, got shape {p.shape}")
+        return p @ self.matrix[:3, :3].T + self.matrix[:3, 3]
+
+    def to_lps_matrix(self) -> NDArray[np.float64]:
+        """The same point map expressed in LPS+ world coordinates (DICOM/ITK frame)."""
+        return ras_to_lps(self.matrix)
+
+    def allclose(self, other: RigidMotion, *, atol: float = 1e-9) -> bool:
+        return bool(np.allclose(self.matrix, other.matrix, atol=atol))
+
+    def describe(self, center_mm: ArrayLike = (0.0, 0.0, 0.0)) -> dict[str, list[float] | float]:
+        """JSON-friendly views of the motion about ``center_mm``."""
+        return {
+            "center_mm": [float(v) for v in _as_vec3(center_mm, "center_mm")],
+            "rotation_deg": [float(v) for v in self.euler_deg()],
+            "translation_mm": [float(v) for v in self.translation_mm(center_mm)],
+            "rotation_angle_deg": self.rotation_angle_deg,
+        }
+
+
+def mean_displacement_mm(a: RigidMotion, b: RigidMotion, points_mm: ArrayLike) -> float:
+    """Mean distance (mm) between where motions ``a`` and ``b`` send the given points."""
+    p = np.asarray(points_mm, dtype=float).reshape(-1, 3)
+    return float(np.mean(np.linalg.norm(a.apply(p) - b.apply(p), axis=1)))
+
+
+def max_displacement_mm(a: RigidMotion, b: RigidMotion, points_mm: ArrayLike) -> float:
+    """Largest distance (mm) between where motions ``a`` and ``b`` send the given points."""
+    p = np.asarray(points_mm, dtype=float).reshape(-1, 3)
+    return float(np.max(np.linalg.norm(a.apply(p) - b.apply(p), axis=1)))
+
+
+def rotation_error_deg(estimate: RigidMotion, truth: RigidMotion) -> float:
+    """Angle (degrees) of the rotation ``R_truthᵀ R_estimate`` that separates the two."""
+    return (truth.inverse() @ estimate).rotation_angle_deg
+
+
+def fit_rigid(
+    source_mm: ArrayLike, target_mm: ArrayLike, *, weights: Sequence[float] | None = None
+) -> RigidMotion:
+    """Least-squares rigid motion sending ``source`` points onto ``target`` points.
+
+    Arun, Huang & Blostein (1987) / Umeyama (1991): SVD of the cross-covariance,
+    with the reflection guard (det = +1). This is the SVD least-squares step of
+    Feng et al. (2006), sec. II.A (their ref. [28]). Points are ``(n, 3)`` in mm.
+    """
+    src = np.asarray(source_mm, dtype=float).reshape(-1, 3)
+    dst = np.asarray(target_mm, dtype=float).reshape(-1, 3)
+    if src.shape != dst.shape:
+        raise ValueError(f"point sets differ in shape: {src.shape} vs {dst.shape}")
+    w = np.ones(len(src)) if weights is None else np.asarray(weights, dtype=float)
+    w = w / w.sum()
+    cs = w @ src
+    cd = w @ dst
+    h = (src - cs).T @ ((dst - cd) * w[:, None])
+    u, _, vt = np.linalg.svd(h)
+    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
+    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    return RigidMotion.from_rotation(r, center_mm=cs, translation_mm=cd - cs)

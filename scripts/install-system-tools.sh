@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# Install the Debian packages used by the interoperability tests and benchmarks,
+# if they are missing and we may install packages (root, or passwordless sudo).
+#   dicom3tools: dciodvfy (DICOM IOD conformance)   dcmtk: dcmdump
+#   nifti-bin:   nifti_tool                         elastix: benchmark baseline
+set -uo pipefail
+need=()
+command -v dciodvfy   >/dev/null 2>&1 || need+=(dicom3tools)
+command -v dcmdump    >/dev/null 2>&1 || need+=(dcmtk)
+command -v nifti_tool >/dev/null 2>&1 || need+=(nifti-bin)
+if [ "${1:-}" = "--bench" ]; then
+  command -v elastix >/dev/null 2>&1 || need+=(elastix)
+fi
+[ ${#need[@]} -eq 0 ] && exit 0
+if [ "$(id -u)" -eq 0 ]; then SUDO=""; elif sudo -n true 2>/dev/null; then SUDO="sudo -n"; else
+  echo "install-system-tools: cannot install ${need[*]} (not root); the tests that need them will skip" >&2
+  exit 0
+fi
+export DEBIAN_FRONTEND=noninteractive
+$SUDO apt-get update -qq >/dev/null 2>&1 || true
+$SUDO apt-get install -y -qq "${need[@]}" >/dev/null 2>&1 || {
+  echo "install-system-tools: apt-get install ${need[*]} failed" >&2; exit 1; }

@@ -1,0 +1,62 @@
+"""A plain, slow implementation of the GCOM search, kept as a cross-check (not used by gcomreg).
+
+Straight from Feng et al. (2006) sec. II.A: smooth with scipy.ndimage.gaussian_filter (zero
+outside the field of view), compute p_n = Σ x I^n / Σ I^n with explicit voxel coordinates,
+fit every triple of powers by SVD, move the unsmoothed moving image with trilinear
+interpolation on the full grid, and keep the lowest RMSD. Deliberately shares no code with
+gcomreg.estimate.gcom except the 3x3 SVD fit, which has its own test.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+from scipy import ndimage as ndi
+
+
+def plain_points(data, affine, *, sigma, n_powers=5):
+    img = np.clip(np.asarray(data, dtype=np.float64), 0, None)
+    if sigma > 0:
+        img = ndi.gaussian_filter(img, sigma, mode="constant", cval=0.0, truncate=4.0)
+        img = np.clip(img, 0, None)
+    img = img / img.max()
+    ijk = np.indices(img.shape).reshape(3, -1).T.astype(np.float64)
+    world = ijk @ affine[:3, :3].T + affine[:3, 3]
+    flat = img.ravel()
+    pts = []
+    for n in range(1, n_powers + 1):
+        w = flat**n
+        pts.append(world.T @ w / w.sum())
+    return np.array(pts)
+
+
+def plain_fit(src, dst):
+    cs, cd = src.mean(0), dst.mean(0)
+    u, _, vt = np.linalg.svd((src - cs).T @ (dst - cd))
+    d = np.sign(np.linalg.det(vt.T @ u.T))
+    r = vt.T @ np.diag([1, 1, d]) @ u.T
+    m = np.eye(4)
+    m[:3, :3] = r
+    m[:3, 3] = cd - r @ cs
+    return m
+
+
+def plain_rmsd(ref, ref_affine, mov, mov_affine, m):
+    t = np.linalg.inv(mov_affine) @ m @ ref_affine
+    moved = ndi.affine_transform(mov.astype(np.float64), t[:3, :3], offset=t[:3, 3], order=1,
+                                 mode="constant", cval=0.0)
+    return float(np.sqrt(np.mean((moved - ref) ** 2)))
+
+
+def plain_search(ref, ref_affine, mov, mov_affine, *, sigmas, n_powers=5):
+    """All (sigma, triple) candidates with their full-grid RMSD, best first."""
+    out = []
+    for s in sigmas:
+        pr = plain_points(ref, ref_affine, sigma=s, n_powers=n_powers)
+        pm = plain_points(mov, mov_affine, sigma=s, n_powers=n_powers)
+        for tri in itertools.combinations(range(n_powers), 3):
+            m = plain_fit(pr[list(tri)], pm[list(tri)])
+            out.append((plain_rmsd(ref, ref_affine, mov, mov_affine, m), s, tuple(i + 1 for i in tri), m))
+    out.sort(key=lambda x: x[0])
+    return out
