@@ -1,0 +1,210 @@
+"""SPECT acquisition geometry: views, orbit, collimator, energy windows, image grid (pure).
+
+Conventions (docs/conventions.md, "SPECT geometry")
+---------------------------------------------------
+* The rotation axis is the world z axis (superior), through world x = y = 0.
+* View angle ``θ`` (degrees) is the gantry angle of the detector: the unit vector from the
+  rotation axis towards the detector face is ``d(θ) = (sin θ, cos θ, 0)`` in world RAS.
+  ``θ = 0`` puts the detector anterior (+y, above a supine patient); ``θ = 90`` on the
+  patient's right (+x). Increasing θ is counter-clockwise when viewed from the feet.
+* Detector coordinates: ``u(θ) = (cos θ, −sin θ, 0)`` (transaxial) and ``v = +z`` (axial).
+  A projection array is ``(n_views, n_u, n_v)``; bin ``(a, b)`` is centred at
+  ``u = (a − (n_u − 1)/2)·bin_mm`` and ``v = (b − (n_v − 1)/2)·bin_mm``.
+* ``radius_mm`` is the distance from the rotation axis to the collimator face, per view.
+* Collimator response: a Gaussian whose FWHM grows linearly with the distance ``d`` (mm)
+  from the collimator face, ``FWHM(d) = fwhm_at_face_mm + fwhm_slope · d``. The defaults
+  (4.0 mm + 0.035·d: 7.5 mm at 10 cm, 11 mm at 20 cm) are LEHR-like (low-energy
+  high-resolution parallel hole, Tc-99m, intrinsic resolution about 3.8 mm included).
+* The reconstruction / phantom grid (``image_affine``) is ``n_u × n_u × n_v`` cubic voxels of
+  ``bin_mm``, centred on the rotation axis and on the axial centre of the detector.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcomreg.errors import InputError
+
+__all__ = [
+    "PHOTOPEAK",
+    "AcquisitionGeometry",
+    "Collimator",
+    "EnergyWindow",
+    "ProjectionData",
+    "image_affine",
+    "orbit",
+]
+
+
+@dataclass(frozen=True)
+class Collimator:
+    """Distance-dependent Gaussian response: ``FWHM(d) = fwhm_at_face_mm + fwhm_slope · d`` (mm)."""
+
+    fwhm_at_face_mm: float = 4.0
+    fwhm_slope: float = 0.035  # mm of FWHM per mm of distance from the collimator face
+    name: str = "LEHR-like"
+
+    def fwhm_mm(self, distance_mm: NDArray[np.floating] | float) -> NDArray[np.float64]:
+        return self.fwhm_at_face_mm + self.fwhm_slope * np.maximum(np.asarray(distance_mm, dtype=float), 0.0)
+
+    def sigma_mm(self, distance_mm: NDArray[np.floating] | float) -> NDArray[np.float64]:
+        return self.fwhm_mm(distance_mm) / (2.0 * np.sqrt(2.0 * np.log(2.0)))
+
+
+@dataclass(frozen=True)
+class EnergyWindow:
+    """An energy window: name (``photopeak``, ``scatter_lower``, ``scatter_upper``), centre and width (keV)."""
+
+    name: str
+    center_kev: float
+    width_kev: float
+
+
+#: The Tc-99m photopeak window (20% wide at 140.5 keV).
+PHOTOPEAK = EnergyWindow("photopeak", 140.5, 28.1)
+
+
+@dataclass(frozen=True)
+class AcquisitionGeometry:
+    """Where the detector was for each view, and what it measured.
+
+    ``angles_deg``, ``radius_mm`` and ``head`` have one entry per view. ``bin_mm`` is the
+    (square) detector pixel size; ``n_u`` transaxial and ``n_v`` axial bins.
+    """
+
+    angles_deg: tuple[float, ...]
+    radius_mm: tuple[float, ...]
+    n_u: int
+    n_v: int
+    bin_mm: float
+    head: tuple[int, ...] = ()
+    collimator: Collimator = field(default_factory=Collimator)
+    windows: tuple[EnergyWindow, ...] = (PHOTOPEAK,)
+
+    def __post_init__(self) -> None:
+        n = len(self.angles_deg)
+        if n == 0:
+            raise InputError("an acquisition needs at least one view")
+        object.__setattr__(self, "angles_deg", tuple(float(a) for a in self.angles_deg))
+        r = tuple(float(x) for x in self.radius_mm)
+        if len(r) == 1 and n > 1:
+            r = r * n
+        if len(r) != n:
+            raise InputError(f"radius_mm has {len(r)} entries for {n} views")
+        object.__setattr__(self, "radius_mm", r)
+        h = tuple(int(x) for x in self.head) or (0,) * n
+        if len(h) != n:
+            raise InputError(f"head has {len(h)} entries for {n} views")
+        object.__setattr__(self, "head", h)
+        if self.n_u < 1 or self.n_v < 1 or not self.bin_mm > 0:
+            raise InputError("detector size and bin size must be positive")
+        if min(r) <= 0:
+            raise InputError("the radius of rotation must be positive (mm)")
+        if not self.windows or self.windows[0].name != "photopeak":
+            raise InputError("the first energy window must be the photopeak")
+
+    @property
+    def n_views(self) -> int:
+        return len(self.angles_deg)
+
+    @property
+    def image_shape(self) -> tuple[int, int, int]:
+        """Shape of the matching image grid: ``(n_u, n_u, n_v)`` (i = x, j = y, k = z)."""
+        return (self.n_u, self.n_u, self.n_v)
+
+    def image_affine(self) -> NDArray[np.float64]:
+        return image_affine(self.image_shape, self.bin_mm)
+
+    def detector_direction(self) -> NDArray[np.float64]:
+        """``(n_views, 3)`` unit vectors from the rotation axis towards the detector (world RAS)."""
+        t = np.deg2rad(np.asarray(self.angles_deg))
+        return np.stack([np.sin(t), np.cos(t), np.zeros_like(t)], axis=1)
+
+    def detector_u(self) -> NDArray[np.float64]:
+        """``(n_views, 3)`` unit vectors of the transaxial detector axis u (world RAS)."""
+        t = np.deg2rad(np.asarray(self.angles_deg))
+        return np.stack([np.cos(t), -np.sin(t), np.zeros_like(t)], axis=1)
+
+    def window(self, name: str) -> EnergyWindow:
+        for w in self.windows:
+            if w.name == name:
+                return w
+        raise InputError(f"no energy window {name!r} (have {', '.join(w.name for w in self.windows)})")
+
+    def with_windows(self, windows: tuple[EnergyWindow, ...]) -> AcquisitionGeometry:
+        return replace(self, windows=windows)
+
+    def subset(self, views: NDArray[np.integer] | list[int]) -> AcquisitionGeometry:
+        idx = [int(v) for v in views]
+        return replace(
+            self,
+            angles_deg=tuple(self.angles_deg[i] for i in idx),
+            radius_mm=tuple(self.radius_mm[i] for i in idx),
+            head=tuple(self.head[i] for i in idx),
+        )
+
+
+def image_affine(shape: tuple[int, int, int], voxel_mm: float) -> NDArray[np.float64]:
+    """Axis-aligned affine of cubic voxels, grid centre at world (0, 0, 0) (on the rotation axis)."""
+    a = np.diag([voxel_mm, voxel_mm, voxel_mm, 1.0])
+    a[:3, 3] = -voxel_mm * (np.asarray(shape, dtype=float) - 1.0) / 2.0
+    return a
+
+
+def orbit(
+    *,
+    n_views: int,
+    arc_deg: float,
+    start_deg: float = 0.0,
+    heads: int = 1,
+    head_spacing_deg: float | None = None,
+) -> tuple[tuple[float, ...], tuple[int, ...]]:
+    """View angles (degrees) and head indices of a step-and-shoot circular orbit.
+
+    ``n_views`` steps per head over ``arc_deg`` per head (the step is ``arc_deg / n_views``),
+    starting at ``start_deg``; head ``h`` is offset by ``h · head_spacing_deg`` (default
+    ``arc_deg``, i.e. heads cover adjacent arcs). Examples: the paper's MCAT study,
+    ``orbit(n_views=60, arc_deg=180)``; its anthropomorphic study (two heads, 204 degrees in
+    total, 34 steps each), ``orbit(n_views=34, arc_deg=102, heads=2)``.
+    """
+    if n_views < 1 or heads < 1:
+        raise InputError("need at least one view and one head")
+    step = arc_deg / n_views
+    spacing = arc_deg if head_spacing_deg is None else head_spacing_deg
+    angles: list[float] = []
+    head: list[int] = []
+    for h in range(heads):
+        for k in range(n_views):
+            angles.append((start_deg + h * spacing + k * step) % 360.0)
+            head.append(h)
+    return tuple(angles), tuple(head)
+
+
+@dataclass(frozen=True)
+class ProjectionData:
+    """Measured (or simulated) projections: one ``(n_views, n_u, n_v)`` float32 array per window.
+
+    ``windows`` maps window names (those of ``geometry.windows``; ``photopeak`` first) to count
+    arrays. ``metadata`` holds provenance (phantom, total counts, seed, ...), JSON-friendly.
+    """
+
+    geometry: AcquisitionGeometry
+    windows: dict[str, NDArray[np.float32]]
+    metadata: dict[str, object] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        g = self.geometry
+        shape = (g.n_views, g.n_u, g.n_v)
+        names = [w.name for w in g.windows]
+        if set(self.windows) != set(names):
+            raise InputError(f"projection windows {sorted(self.windows)} do not match the geometry's {names}")
+        for name, arr in self.windows.items():
+            if arr.shape != shape:
+                raise InputError(f"window {name!r} has shape {arr.shape}, expected {shape} (views, u, v)")
+
+    @property
+    def photopeak(self) -> NDArray[np.float32]:
+        return self.windows["photopeak"]

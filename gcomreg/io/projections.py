@@ -1,0 +1,173 @@
+"""Projection files: a NIfTI array plus a JSON sidecar (schema ``gcomreg-projections/1``).
+
+``name.nii.gz`` holds the counts as ``(n_u, n_v, n_views)`` float32 for one energy window, or
+``(n_u, n_v, n_views, n_windows)`` for several (window order as in the sidecar). Its affine is
+``diag(bin_mm, bin_mm, 1)`` with the u and v origins at the detector centre (a detector frame,
+not a world frame). ``name.json`` (same stem) holds the acquisition geometry — angles,
+radius per view, heads, bin size, collimator, energy windows — and provenance (phantom,
+counts, seed). See docs/formats.md.
+
+Motion schedules (``gcomreg-schedule/1``, JSON) are read and written here too.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+import nibabel as nib
+import numpy as np
+
+from gcomreg.errors import FileFormatError, InputError
+from gcomreg.geometry import AcquisitionGeometry, Collimator, EnergyWindow, ProjectionData
+from gcomreg.io.atomic import atomic_path, atomic_write_text, full_suffix
+from gcomreg.io.motionfile import _jsonable
+from gcomreg.motion import RigidMotion
+from gcomreg.schedule import MotionSchedule
+
+__all__ = [
+    "PROJECTIONS_SCHEMA",
+    "SCHEDULE_SCHEMA",
+    "read_projections",
+    "read_schedule",
+    "sidecar_path",
+    "write_projections",
+    "write_schedule",
+]
+
+PROJECTIONS_SCHEMA = "gcomreg-projections/1"
+SCHEDULE_SCHEMA = "gcomreg-schedule/1"
+
+
+def sidecar_path(path: str | os.PathLike[str]) -> Path:
+    p = Path(path)
+    suffix = full_suffix(p)
+    return p.with_name(p.name[: len(p.name) - len(suffix)] + ".json")
+
+
+def geometry_to_json(g: AcquisitionGeometry) -> dict[str, Any]:
+    return {
+        "angles_deg": list(g.angles_deg),
+        "radius_mm": list(g.radius_mm),
+        "head": list(g.head),
+        "n_u": g.n_u,
+        "n_v": g.n_v,
+        "bin_mm": g.bin_mm,
+        "collimator": {"name": g.collimator.name, "fwhm_at_face_mm": g.collimator.fwhm_at_face_mm,
+                       "fwhm_slope": g.collimator.fwhm_slope},
+        "windows": [{"name": w.name, "center_kev": w.center_kev, "width_kev": w.width_kev} for w in g.windows],
+        "conventions": "angles: detector direction (sin t, cos t, 0) in world RAS; u = (cos t, -sin t, 0); "
+                       "v = +z; radius_mm: rotation axis to collimator face",
+    }
+
+
+def geometry_from_json(d: dict[str, Any], *, source: str) -> AcquisitionGeometry:
+    try:
+        col = d.get("collimator", {})
+        return AcquisitionGeometry(
+            angles_deg=tuple(d["angles_deg"]),
+            radius_mm=tuple(d["radius_mm"]),
+            head=tuple(d.get("head", ())),
+            n_u=int(d["n_u"]),
+            n_v=int(d["n_v"]),
+            bin_mm=float(d["bin_mm"]),
+            collimator=Collimator(
+                fwhm_at_face_mm=float(col.get("fwhm_at_face_mm", Collimator.fwhm_at_face_mm)),
+                fwhm_slope=float(col.get("fwhm_slope", Collimator.fwhm_slope)),
+                name=str(col.get("name", "custom")),
+            ),
+            windows=tuple(EnergyWindow(str(w["name"]), float(w["center_kev"]), float(w["width_kev"]))
+                          for w in d.get("windows", [{"name": "photopeak", "center_kev": 140.5, "width_kev": 28.1}])),
+        )
+    except (KeyError, TypeError, ValueError, InputError) as exc:
+        raise FileFormatError(f"{source}: bad acquisition geometry ({exc})") from exc
+
+
+def write_projections(path: str | os.PathLike[str], data: ProjectionData) -> Path:
+    """Write ``name.nii.gz`` (or ``.nii``) and its ``name.json`` sidecar, each atomically."""
+    p = Path(path)
+    if not str(p).lower().endswith((".nii", ".nii.gz")):
+        raise FileFormatError(f"{p}: projections are written as .nii or .nii.gz (plus a .json sidecar)")
+    g = data.geometry
+    names = [w.name for w in g.windows]
+    arrs = [np.transpose(data.windows[n], (1, 2, 0)) for n in names]  # (u, v, view)
+    arr = arrs[0] if len(arrs) == 1 else np.stack(arrs, axis=-1)
+    affine = np.diag([g.bin_mm, g.bin_mm, 1.0, 1.0])
+    affine[0, 3] = -g.bin_mm * (g.n_u - 1) / 2.0
+    affine[1, 3] = -g.bin_mm * (g.n_v - 1) / 2.0
+    img = nib.Nifti1Image(np.asarray(arr, dtype=np.float32), affine)
+    img.header.set_data_dtype(np.float32)
+    img.header.set_xyzt_units(xyz="mm")
+    img.header["descrip"] = b"gcomreg projections (u, v, view[, window])"
+    with atomic_path(p) as tmp:
+        nib.save(img, str(tmp))
+    side = {"schema": PROJECTIONS_SCHEMA, "data": p.name, "axes": ["u", "v", "view", "window"][: arr.ndim],
+            "geometry": geometry_to_json(g), "metadata": _jsonable(data.metadata)}
+    atomic_write_text(sidecar_path(p), json.dumps(side, indent=2) + "\n")
+    return p
+
+
+def read_projections(path: str | os.PathLike[str]) -> ProjectionData:
+    """Read projections and their sidecar; refuses NaN/Inf and negative counts."""
+    p = Path(path)
+    side_p = sidecar_path(p)
+    if not p.exists():
+        raise FileFormatError(f"{p}: no such projection file")
+    if not side_p.exists():
+        raise FileFormatError(f"{p}: the sidecar {side_p.name} with the acquisition geometry is missing")
+    try:
+        side = json.loads(side_p.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise FileFormatError(f"{side_p}: not readable JSON ({exc})") from exc
+    if side.get("schema") != PROJECTIONS_SCHEMA:
+        raise FileFormatError(f"{side_p}: schema {side.get('schema')!r}, expected {PROJECTIONS_SCHEMA!r}")
+    g = geometry_from_json(side.get("geometry", {}), source=str(side_p))
+    try:
+        arr = np.asarray(nib.load(str(p)).dataobj, dtype=np.float32)
+    except Exception as exc:
+        raise FileFormatError(f"{p}: cannot read as NIfTI ({exc})") from exc
+    if arr.ndim == 3:
+        arr = arr[..., None]
+    if arr.ndim != 4 or arr.shape[:3] != (g.n_u, g.n_v, g.n_views) or arr.shape[3] != len(g.windows):
+        raise FileFormatError(
+            f"{p}: array shape {arr.shape} does not match the sidecar "
+            f"(u={g.n_u}, v={g.n_v}, views={g.n_views}, windows={len(g.windows)})"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise FileFormatError(f"{p}: projections hold NaN or Inf")
+    if np.any(arr < 0):
+        raise FileFormatError(f"{p}: projections hold negative counts")
+    windows = {w.name: np.ascontiguousarray(np.transpose(arr[..., i], (2, 0, 1))) for i, w in enumerate(g.windows)}
+    return ProjectionData(geometry=g, windows=windows, metadata=dict(side.get("metadata", {})))
+
+
+def write_schedule(path: str | os.PathLike[str], schedule: MotionSchedule) -> None:
+    d = {
+        "schema": SCHEDULE_SCHEMA,
+        "states": [{"name": n, "matrix": m.matrix.tolist()} for n, m in zip(schedule.names, schedule.states, strict=True)],
+        "weights": schedule.weights.tolist(),
+        "metadata": _jsonable(schedule.metadata),
+        "conventions": "matrix: reference point -> state point, world mm RAS+; weights[view][state] = time fraction",
+    }
+    atomic_write_text(path, json.dumps(d, indent=1) + "\n")
+
+
+def read_schedule(path: str | os.PathLike[str]) -> MotionSchedule:
+    p = Path(path)
+    try:
+        d = json.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise FileFormatError(f"{p}: no such schedule file") from exc
+    except (OSError, json.JSONDecodeError) as exc:
+        raise FileFormatError(f"{p}: not readable JSON ({exc})") from exc
+    if d.get("schema") != SCHEDULE_SCHEMA:
+        raise FileFormatError(f"{p}: schema {d.get('schema')!r}, expected {SCHEDULE_SCHEMA!r}")
+    try:
+        states = tuple(RigidMotion.from_matrix(s["matrix"], orthonormalize=True) for s in d["states"])
+        names = tuple(str(s.get("name", f"state{i}")) for i, s in enumerate(d["states"]))
+        return MotionSchedule(states=states, weights=np.asarray(d["weights"], dtype=float), names=names,
+                              metadata=dict(d.get("metadata", {})))
+    except (KeyError, TypeError, ValueError, InputError) as exc:
+        raise FileFormatError(f"{p}: bad schedule ({exc})") from exc

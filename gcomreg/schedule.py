@@ -1,0 +1,77 @@
+"""Motion schedules: which rigid motion states are present at each projection view (pure).
+
+A schedule has ``n_states`` rigid motions (each maps reference points to that state's
+points, world mm) and a ``(n_views, n_states)`` weight matrix: ``weights[θ, s]`` is the
+fraction of view θ's acquisition time spent in state ``s`` (rows sum to 1). The paper's MCAT
+mixed acquisition (back and forth between two configurations at every angle) is
+``weights[θ] = (0.5, 0.5)``; its anthropomorphic mixed acquisition cycles through four
+positions periodically over the views.
+
+Forward model of a motion-present acquisition (paper sec. II.A, their ref. [20]):
+``y_θ = Σ_s w_θs H_θ(μ_s) M_s x``, where ``M_s`` moves the object (and ``μ_s`` is the
+attenuation map moved the same way).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcomreg.errors import InputError
+from gcomreg.motion import RigidMotion
+
+__all__ = ["MotionSchedule", "alternating", "periodic"]
+
+
+@dataclass(frozen=True)
+class MotionSchedule:
+    states: tuple[RigidMotion, ...]
+    weights: NDArray[np.float64]  # (n_views, n_states), rows sum to 1
+    names: tuple[str, ...] = ()
+    metadata: dict[str, object] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        w = np.asarray(self.weights, dtype=float)
+        if w.ndim != 2 or w.shape[1] != len(self.states):
+            raise InputError(f"schedule weights must be (n_views, {len(self.states)}), got shape {w.shape}")
+        if np.any(w < 0) or not np.all(np.isfinite(w)):
+            raise InputError("schedule weights must be finite and non-negative")
+        if not np.allclose(w.sum(axis=1), 1.0, atol=1e-6):
+            raise InputError("schedule weights must sum to 1 at every view")
+        object.__setattr__(self, "weights", w)
+        names = tuple(self.names) or tuple(f"state{s}" for s in range(len(self.states)))
+        if len(names) != len(self.states):
+            raise InputError("one name per motion state")
+        object.__setattr__(self, "names", names)
+
+    @property
+    def n_views(self) -> int:
+        return int(self.weights.shape[0])
+
+    @property
+    def n_states(self) -> int:
+        return len(self.states)
+
+    def with_states(self, states: tuple[RigidMotion, ...]) -> MotionSchedule:
+        """The same timing with other motions (e.g. estimated instead of true)."""
+        if len(states) != self.n_states:
+            raise InputError(f"the schedule has {self.n_states} states, got {len(states)} motions")
+        return MotionSchedule(states=tuple(states), weights=self.weights, names=self.names, metadata=self.metadata)
+
+
+def alternating(states: tuple[RigidMotion, ...], *, n_views: int, names: tuple[str, ...] = ()) -> MotionSchedule:
+    """Every state present at every view with equal weight (the paper's MCAT mixed data)."""
+    n = len(states)
+    return MotionSchedule(states=states, weights=np.full((n_views, n), 1.0 / n), names=names)
+
+
+def periodic(
+    states: tuple[RigidMotion, ...], *, n_views: int, period_views: int = 1, names: tuple[str, ...] = ()
+) -> MotionSchedule:
+    """State ``(view // period_views) mod n_states`` at each view (a periodic mixed acquisition)."""
+    n = len(states)
+    w = np.zeros((n_views, n))
+    w[np.arange(n_views), (np.arange(n_views) // max(period_views, 1)) % n] = 1.0
+    return MotionSchedule(states=states, weights=w, names=names)
