@@ -37,11 +37,11 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "RigidMotion",
     "euler_to_rotation",
-    "rotation_to_euler",
-    "rotation_vector_to_matrix",
-    "rotation_matrix_to_vector",
     "nearest_rotation",
     "ras_to_lps",
+    "rotation_matrix_to_vector",
+    "rotation_to_euler",
+    "rotation_vector_to_matrix",
 ]
 
 #: Tolerance used when checking that a 3x3 block is a proper rotation.

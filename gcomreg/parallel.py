@@ -8,6 +8,7 @@ overrides the thread count (``1`` makes everything serial).
 
 from __future__ import annotations
 
+import itertools
 import os
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -59,6 +60,6 @@ def slabs(length: int, parts: int) -> Iterator[slice]:
     """Split ``range(length)`` into ``parts`` contiguous, nearly equal slices."""
     parts = max(1, min(parts, length))
     edges = [round(i * length / parts) for i in range(parts + 1)]
-    for a, b in zip(edges[:-1], edges[1:], strict=True):
+    for a, b in itertools.pairwise(edges):
         if b > a:
             yield slice(a, b)

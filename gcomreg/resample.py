@@ -115,7 +115,7 @@ def resample(
     out_shape = tuple(-(-int(n) // stride) for n in output_shape)
     if interp == "gaussian":
         mat = interpolation_matrix(
-            input_shape=moving.shape,  # type: ignore[arg-type]
+            input_shape=moving.shape,
             output_shape=out_shape,  # type: ignore[arg-type]
             vmap=vm,
             interp="gaussian",

@@ -9,7 +9,7 @@ import warnings
 from collections.abc import Iterator
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
 
 from gcomreg.errors import MethodWarning
 
@@ -19,7 +19,7 @@ err_console = Console(stderr=True, highlight=False, soft_wrap=True)
 out_console = Console(highlight=False, soft_wrap=True)
 
 
-def _showwarning(message, category, filename, lineno, file=None, line=None):  # type: ignore[no-untyped-def]
+def _showwarning(message, category, filename, lineno, file=None, line=None):
     text = str(message).replace("\n", " ")
     err_console.print(f"Warning: {text}", markup=False, highlight=False)
 
@@ -43,7 +43,7 @@ class _Bar:
 
     def __init__(self, progress: Progress | None, delay_s: float) -> None:
         self._progress = progress
-        self._tasks: dict[str, int] = {}
+        self._tasks: dict[str, TaskID] = {}
         self._t0 = time.monotonic()
         self._delay = delay_s
         self._started = False

@@ -47,7 +47,8 @@ def itk_paths(path: Path, n: int) -> list[Path]:
 
 def _table(estimates: list[tuple[str, Estimate]]) -> Table:
     t = Table(title="Estimated motion (moving relative to reference; about the reference centre of mass)")
-    for col in ("moving", "method", "rot x/y/z (deg)", "trans x/y/z (mm)", "RMSD", "rel. RMSD", "RMSD unmoved", "time (s)"):
+    cols = ("moving", "method", "rot x/y/z (deg)", "trans x/y/z (mm)", "RMSD", "rel. RMSD", "RMSD unmoved", "time (s)")
+    for col in cols:
         t.add_column(col, justify="right" if col not in ("moving", "method") else "left")
     for name, e in estimates:
         v = e.motion.describe(e.center_mm)

@@ -80,9 +80,12 @@ class Estimate:
             r = self.refine
             d["refine"] = {
                 "sigma_vox": r.sigma_vox,
+                "rmsd_start": r.rmsd_start,
+                "rmsd_end": r.rmsd_end,
                 "objective_start": r.objective_start,
                 "objective_end": r.objective_end,
                 "improved": r.improved,
+                "polished": r.polished,
                 "levels": list(r.levels),
                 "iterations": list(r.iterations),
                 "start_matrix": r.start.matrix.tolist(),
@@ -138,7 +141,12 @@ def estimate_motion(
             )
             motion = rres.motion
         scorer = RmsdScorer(reference, moving, interp=interp, threads=threads)
-        rmsd_final = gres.rmsd if (gres is not None and rres is None) else scorer.score(motion)
+        if rres is not None:
+            rmsd_final = rres.rmsd_end
+        elif gres is not None:
+            rmsd_final = gres.rmsd
+        else:
+            rmsd_final = scorer.score(motion)
         rmsd_unmoved = scorer.score(RigidMotion.identity())
     msgs = []
     for w in caught:

@@ -301,7 +301,7 @@ def estimate_gcom(
         values = scorer.score_many([table[i].motion for i in alive], stride=stride)
         field_name = {1: "rmsd", 2: "rmsd_medium"}.get(stride, "rmsd_coarse")
         for i, v in zip(alive, values, strict=True):
-            table[i] = replace(table[i], **{field_name: v})
+            table[i] = replace(table[i], **{field_name: v})  # type: ignore[arg-type]
         if stride != 1:
             keep = KEEP_FIRST_ROUND if si == 0 else KEEP_LATER_ROUNDS
             alive = [alive[j] for j in np.argsort(values, kind="stable")[:keep]]

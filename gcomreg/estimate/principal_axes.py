@@ -16,6 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from gcomreg.errors import InputError
 from gcomreg.estimate.common import nonnegative_weights, warn, weighted_moments
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import default_threads
@@ -47,6 +48,8 @@ def principal_axes(volume: Volume, *, threads: int | None = None) -> Axes:
     """Centre of mass and inertia-tensor eigen-decomposition of a volume (world mm)."""
     w = nonnegative_weights(volume.data, name="input")
     m = weighted_moments(w, second=True, threads=default_threads() if threads is None else threads)
+    if m.cov_ijk is None:
+        raise InputError("the image has no positive voxel")
     a = volume.affine[:3, :3]
     cov = a @ m.cov_ijk @ a.T  # second central moments in world mm² (per unit mass)
     inertia = np.trace(cov) * np.eye(3) - cov  # Faber & Stokely (1988) eq. 9, per unit mass

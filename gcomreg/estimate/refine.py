@@ -15,9 +15,11 @@ Parameterisation: the update ``M ← M ∘ Δ(ω, v)``, with ``Δ(ω, v)·x = R(
 For the warped image ``W(x) = moving(M·x)`` and its gradient ``h(x) = ∇W(x)`` on the
 reference grid, the Jacobian of ``W`` in ``(ω, v)`` at zero is ``[(x − c) × h, h]``.
 
-Guarantee: the returned motion never has a higher full-resolution objective than the
-start; if the optimisation does not improve it, the start is returned (``improved``
-false).
+Guarantee: the returned motion never has a higher RMSD (eq. 3, the unsmoothed images, full
+grid) than the start. Because the presmoothed objective's minimum and eq. (3)'s minimum
+differ slightly (the interpolation bias above), a result whose eq. (3) RMSD came out higher
+than the start's is polished by minimising eq. (3) itself from there (``polished``); if even
+that does not beat the start, the start is returned (``improved`` false).
 """
 
 from __future__ import annotations
@@ -56,10 +58,13 @@ class RefineResult:
     motion: RigidMotion
     start: RigidMotion
     sigma_vox: float
-    objective_start: float
+    rmsd_start: float  # eq. (3), unsmoothed images, full grid
+    rmsd_end: float  # eq. (3) at ``motion``; never above rmsd_start
+    objective_start: float  # RMSD of the sigma_vox-presmoothed pair
     objective_end: float
-    improved: bool
-    iterations: tuple[int, ...]  # per level
+    improved: bool  # rmsd_end < rmsd_start
+    polished: bool  # a final eq. (3) minimisation was needed (see the module docstring)
+    iterations: tuple[int, ...]  # per level (and the polish, if any)
     levels: tuple[int, ...]
 
 
@@ -73,7 +78,9 @@ class _Level:
     arm: NDArray[np.float32]  # (n, 3) world mm of reference voxels minus the centre
 
 
-def _pyramid_image(bank: SmoothingBank | None, raw: NDArray[np.float32], sigma: float, factor: int) -> NDArray[np.float32]:
+def _pyramid_image(
+    bank: SmoothingBank | None, raw: NDArray[np.float32], sigma: float, factor: int
+) -> NDArray[np.float32]:
     s = max(sigma, 0.5 * factor) if factor > 1 else sigma
     img = raw if s <= 0 or bank is None else bank.smooth(s)
     if factor > 1:
@@ -89,7 +96,7 @@ def _scale_affine(affine: NDArray[np.float64], factor: int) -> NDArray[np.float6
 
 def _objective(level: _Level, motion: RigidMotion, interp: str, threads: int) -> tuple[float, NDArray[np.float32]]:
     vm = voxel_map(reference_affine=level.ref_affine, moving_affine=level.mov_affine, motion=motion)
-    w = resample(level.mov, vm, output_shape=level.ref.shape, interp=interp, threads=threads)  # type: ignore[arg-type]
+    w = resample(level.mov, vm, output_shape=level.ref.shape, interp=interp, threads=threads)
     d = w - level.ref
     return float(np.sqrt(np.mean(np.square(d, dtype=np.float32), dtype=np.float64))), w
 
@@ -105,7 +112,8 @@ def _normal_equations(
     def part(s: slice) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         lo, hi = max(s.start - 1, 0), min(s.stop + 1, nx)
         block = warped[lo:hi]
-        g = np.stack(np.gradient(block), axis=-1)[s.start - lo : s.start - lo + (s.stop - s.start)]
+        grads: list[NDArray[np.float32]] = list(np.gradient(block))
+        g = np.stack(grads, axis=-1)[s.start - lo : s.start - lo + (s.stop - s.start)]
         g = g.reshape(-1, 3)
         # np.gradient on a slab: edges of the slab that are interior to the volume need
         # central differences, which we get by including one neighbour plane on each side.
@@ -141,7 +149,7 @@ def _optimise_level(
         for _ in range(8):
             a = hess + lam * np.diag(np.diag(hess) + 1e-12 * np.trace(hess))
             try:
-                delta = -np.linalg.solve(a, grad)
+                delta = np.asarray(-np.linalg.solve(a, grad), dtype=np.float64)
             except np.linalg.LinAlgError:
                 lam *= 10
                 continue
@@ -200,6 +208,10 @@ def refine_motion(
         return _Level(factor, ref, ra, mov, _scale_affine(moving.affine, factor), arm)
 
     full = build(1)
+    ra, ma = reference.affine, moving.affine
+    plain = _Level(1, np.asarray(reference.data, np.float32), ra, np.asarray(moving.data, np.float32), ma,
+                   full.arm)
+    rmsd_start, _ = _objective(plain, start, interp, n_threads)
     obj_start, _ = _objective(full, start, interp, n_threads)
     motion = start
     iters = []
@@ -209,17 +221,27 @@ def refine_motion(
                                         max_iter=_MAX_ITER.get(f, 15))
         iters.append(it)
         prog("refine", (li + 1) / len(levels))
-    obj_end, _ = _objective(full, motion, interp, n_threads)
-    improved = obj_end < obj_start
+    rmsd_end, _ = _objective(plain, motion, interp, n_threads)
+    polished = False
+    if rmsd_end > rmsd_start and sigma_vox > 0:
+        motion, rmsd_end, it = _optimise_level(plain, motion, center, interp=interp, threads=n_threads,
+                                               max_iter=_MAX_ITER[1])
+        iters.append(it)
+        polished = True
+    improved = rmsd_end < rmsd_start
     if not improved:
-        motion, obj_end = start, obj_start
+        motion, rmsd_end = start, rmsd_start
+    obj_end, _ = _objective(full, motion, interp, n_threads)
     return RefineResult(
         motion=motion,
         start=start,
         sigma_vox=sigma_vox,
+        rmsd_start=rmsd_start,
+        rmsd_end=rmsd_end,
         objective_start=obj_start,
         objective_end=obj_end,
         improved=improved,
+        polished=polished,
         iterations=tuple(iters),
         levels=levels,
     )

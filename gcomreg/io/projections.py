@@ -125,7 +125,7 @@ def read_projections(path: str | os.PathLike[str]) -> ProjectionData:
         raise FileFormatError(f"{side_p}: schema {side.get('schema')!r}, expected {PROJECTIONS_SCHEMA!r}")
     g = geometry_from_json(side.get("geometry", {}), source=str(side_p))
     try:
-        arr = np.asarray(nib.load(str(p)).dataobj, dtype=np.float32)
+        arr = np.asarray(nib.load(str(p)).dataobj, dtype=np.float32)  # type: ignore[attr-defined]
     except Exception as exc:
         raise FileFormatError(f"{p}: cannot read as NIfTI ({exc})") from exc
     if arr.ndim == 3:
@@ -146,7 +146,9 @@ def read_projections(path: str | os.PathLike[str]) -> ProjectionData:
 def write_schedule(path: str | os.PathLike[str], schedule: MotionSchedule) -> None:
     d = {
         "schema": SCHEDULE_SCHEMA,
-        "states": [{"name": n, "matrix": m.matrix.tolist()} for n, m in zip(schedule.names, schedule.states, strict=True)],
+        "states": [
+            {"name": n, "matrix": m.matrix.tolist()} for n, m in zip(schedule.names, schedule.states, strict=True)
+        ],
         "weights": schedule.weights.tolist(),
         "metadata": _jsonable(schedule.metadata),
         "conventions": "matrix: reference point -> state point, world mm RAS+; weights[view][state] = time fraction",

@@ -1,0 +1,144 @@
+"""Principal axes (paper eqs. 4–6) and the intensity refinement (beyond the paper)."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from phantoms_for_tests import blob_phantom, grid_affine, noisy
+
+from gcomreg.errors import MethodWarning
+from gcomreg.estimate import estimate_motion
+from gcomreg.estimate.gcom import RmsdScorer
+from gcomreg.estimate.principal_axes import estimate_principal_axes, match_axes, principal_axes
+from gcomreg.estimate.refine import refine_motion
+from gcomreg.metrics import motion_error
+from gcomreg.motion import RigidMotion, euler_to_rotation
+from gcomreg.volume import Volume, grid_points_mm
+
+
+def object_points(vol):
+    return grid_points_mm(vol, vol.data > 0.05 * vol.data.max())
+
+
+def ellipsoid(shape, semi_axes_mm, *, motion=None, voxel_mm=4.0):
+    a = grid_affine(shape, voxel_mm)
+    ijk = np.indices(shape).reshape(3, -1).T
+    w = ijk @ a[:3, :3].T + a[:3, 3]
+    if motion is not None:
+        w = motion.inverse().apply(w)
+    q = (w / np.asarray(semi_axes_mm)) ** 2
+    return Volume(np.exp(-q.sum(axis=1)).reshape(shape).astype(np.float32), a)
+
+
+def test_inertia_axes_of_an_aligned_ellipsoid():
+    vol = ellipsoid((40, 40, 40), (40.0, 25.0, 15.0))
+    ax = principal_axes(vol)
+    np.testing.assert_allclose(ax.center_mm, 0.0, atol=1e-6)
+    # Largest extent along x -> smallest moment of inertia about x.
+    assert abs(ax.axes[:, 0] @ [1, 0, 0]) > 0.999
+    assert abs(ax.axes[:, 2] @ [0, 0, 1]) > 0.999
+
+
+def test_match_axes_right_handed_and_within_90_degrees():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        p, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        e, f = match_axes(q, p)
+        assert np.linalg.det(e) == pytest.approx(1.0) and np.linalg.det(f) == pytest.approx(1.0)
+        assert e[:, 0] @ f[:, 0] >= 0 and e[:, 1] @ f[:, 1] >= 0
+
+
+def test_rotation_maps_axes(true_motion):
+    ref = blob_phantom((48, 48, 48))
+    mov = blob_phantom((48, 48, 48), motion=true_motion)
+    res = estimate_principal_axes(ref, mov)
+    e, f = match_axes(res.reference_axes.axes, res.moving_axes.axes)
+    np.testing.assert_allclose(res.motion.rotation @ e, f, atol=1e-9)  # eq. 6
+
+
+def test_pa_recovers_known_motion(true_motion):
+    ref = noisy(blob_phantom((48, 48, 48)), peak_counts=200, seed=31)
+    mov = noisy(blob_phantom((48, 48, 48), motion=true_motion), peak_counts=200, seed=32)
+    est = estimate_motion(ref, mov, method="pa")
+    err = motion_error(est.motion, true_motion, points_mm=object_points(ref), center_mm=est.center_mm)
+    assert err.rotation_error_deg < 1.0 and err.mean_displacement_error_mm < 1.0
+    np.testing.assert_allclose(est.motion.translation_mm(est.center_mm),
+                               est.pa.moving_axes.center_mm - est.pa.reference_axes.center_mm, atol=1e-9)
+
+
+def test_degenerate_eigenvalues_warn():
+    m = RigidMotion.from_euler((0, 0, 20))
+    ref = ellipsoid((40, 40, 40), (30.0, 30.2, 15.0))  # nearly a body of revolution about z
+    mov = ellipsoid((40, 40, 40), (30.0, 30.2, 15.0), motion=m)
+    with pytest.warns(MethodWarning, match="nearly degenerate"):
+        estimate_principal_axes(ref, mov)
+
+
+def test_refine_reaches_a_tenth_of_a_degree_and_millimetre(true_motion, smooth_pair):
+    ref, mov = smooth_pair
+    start = RigidMotion.from_euler((1.5, 1.0, -1.0), translation_mm=(1.5, -1.0, 1.0)) @ true_motion
+    res = refine_motion(ref, mov, start, sigma_vox=1.0)
+    err = motion_error(res.motion, true_motion, points_mm=object_points(ref), center_mm=(0, 0, 0))
+    assert err.rotation_error_deg < 0.1, err
+    assert err.mean_displacement_error_mm < 0.1, err
+    assert res.objective_end < res.objective_start and res.improved
+    assert res.rmsd_end < res.rmsd_start
+
+
+def test_gcom_plus_refine_is_accurate_and_no_worse(true_motion, smooth_pair):
+    # Cubic interpolation: with trilinear, this phantom's 4 mm voxels bias the minimum of
+    # eq. (3) itself by about 0.16 degrees, so refine (which never raises eq. 3) keeps GCOM's.
+    ref, mov = smooth_pair
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MethodWarning)
+        plain = estimate_motion(ref, mov, method="gcom", interp="cubic")
+        refined = estimate_motion(ref, mov, method="gcom", refine=True, interp="cubic")
+    pts = object_points(ref)
+    e0 = motion_error(plain.motion, true_motion, points_mm=pts, center_mm=plain.center_mm)
+    e1 = motion_error(refined.motion, true_motion, points_mm=pts, center_mm=refined.center_mm)
+    assert e1.rotation_error_deg < 0.1 and e1.mean_displacement_error_mm < 0.1
+    assert e1.mean_displacement_error_mm <= e0.mean_displacement_error_mm + 0.01
+    assert refined.rmsd <= plain.rmsd
+    assert refined.method == "gcom+refine"
+
+
+@pytest.mark.parametrize("seed", [41, 42])
+def test_refine_never_returns_a_worse_rmsd(true_motion, seed):
+    ref = noisy(blob_phantom((40, 40, 40)), peak_counts=20, seed=seed)
+    mov = noisy(blob_phantom((40, 40, 40), motion=true_motion), peak_counts=20, seed=seed + 1)
+    scorer = RmsdScorer(ref, mov)
+    for start in (true_motion, RigidMotion.from_euler((0, 4, 0)) @ true_motion):
+        res = refine_motion(ref, mov, start, sigma_vox=1.0)
+        assert res.rmsd_end <= res.rmsd_start
+        assert res.rmsd_start == pytest.approx(scorer.score(start), rel=1e-6)
+        assert res.rmsd_end == pytest.approx(scorer.score(res.motion), rel=1e-6)
+        if not res.improved:
+            assert res.motion is start
+
+
+def test_refine_keeps_the_start_when_eq3_cannot_improve(true_motion, smooth_pair):
+    # Trilinear on 4 mm voxels: the start is (near) the minimum of eq. (3) itself.
+    ref, mov = smooth_pair
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MethodWarning)
+        est = estimate_motion(ref, mov, method="gcom", refine=True)
+    assert est.refine is not None
+    assert est.refine.rmsd_end <= est.refine.rmsd_start
+    assert est.rmsd == est.refine.rmsd_end
+
+
+def test_refine_with_plain_rmsd_objective(true_motion, smooth_pair):
+    ref, mov = smooth_pair
+    start = RigidMotion.from_euler((0, 1.0, 0), translation_mm=(1.0, 0, 0)) @ true_motion
+    res = refine_motion(ref, mov, start, sigma_vox=0.0, levels=(2, 1))
+    assert res.objective_end < res.objective_start
+    assert res.objective_end == pytest.approx(res.rmsd_end)
+    err = motion_error(res.motion, true_motion, points_mm=object_points(ref), center_mm=(0, 0, 0))
+    assert err.rotation_error_deg < 0.2
+
+
+def test_euler_helper_sanity():
+    assert np.allclose(euler_to_rotation((0, 0, 0)), np.eye(3))

@@ -1,0 +1,158 @@
+"""Rigid-motion algebra: analytic cases and hypothesis properties."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from gcomreg.motion import (
+    RigidMotion,
+    euler_to_rotation,
+    fit_rigid,
+    mean_displacement_mm,
+    nearest_rotation,
+    ras_to_lps,
+    rotation_error_deg,
+    rotation_matrix_to_vector,
+    rotation_to_euler,
+    rotation_vector_to_matrix,
+)
+
+angle = st.floats(-179.0, 179.0, allow_nan=False)
+small_angle = st.floats(-89.0, 89.0, allow_nan=False)
+coord = st.floats(-300.0, 300.0, allow_nan=False)
+vec3 = st.tuples(coord, coord, coord)
+
+
+@st.composite
+def motions(draw):
+    e = (draw(angle), draw(small_angle), draw(angle))
+    return RigidMotion.from_euler(e, translation_mm=draw(vec3), center_mm=draw(vec3))
+
+
+def test_euler_order_is_rz_ry_rx():
+    rx, ry, rz = 10.0, 20.0, 30.0
+    r = euler_to_rotation((rx, ry, rz))
+    c, s = np.cos, np.sin
+    a, b, g = np.deg2rad([rx, ry, rz])
+    rx_m = np.array([[1, 0, 0], [0, c(a), -s(a)], [0, s(a), c(a)]])
+    ry_m = np.array([[c(b), 0, s(b)], [0, 1, 0], [-s(b), 0, c(b)]])
+    rz_m = np.array([[c(g), -s(g), 0], [s(g), c(g), 0], [0, 0, 1]])
+    np.testing.assert_allclose(r, rz_m @ ry_m @ rx_m, atol=1e-12)
+
+
+def test_rotation_about_y_is_right_handed():
+    # 90 degrees about +y sends +z to +x.
+    np.testing.assert_allclose(euler_to_rotation((0, 90, 0)) @ [0, 0, 1], [1, 0, 0], atol=1e-12)
+
+
+def test_paper_form_matches_matrix():
+    r = euler_to_rotation((0, 15, 0))
+    c = np.array([10.0, -20.0, 5.0])
+    t = np.array([3.0, 4.0, -1.0])
+    m = RigidMotion.from_rotation(r, center_mm=c, translation_mm=t)
+    x = np.array([[1.0, 2.0, 3.0], [-40.0, 8.0, 0.5]])
+    np.testing.assert_allclose(m.apply(x), (x - c) @ r.T + c + t, atol=1e-12)
+    np.testing.assert_allclose(m.matrix[:3, 3], t + c - r @ c, atol=1e-12)
+    np.testing.assert_allclose(m.translation_mm(c), t, atol=1e-12)
+
+
+def test_gimbal_lock_round_trip():
+    r = euler_to_rotation((30.0, 90.0, 10.0))
+    np.testing.assert_allclose(euler_to_rotation(rotation_to_euler(r)), r, atol=1e-9)
+
+
+def test_rejects_non_rotations():
+    with pytest.raises(ValueError, match="proper rotation"):
+        RigidMotion(np.diag([1.0, 1.0, -1.0, 1.0]))
+    with pytest.raises(ValueError, match="4x4"):
+        RigidMotion(np.eye(3))
+    with pytest.raises(ValueError, match="last row"):
+        m = np.eye(4)
+        m[3, 0] = 1
+        RigidMotion(m)
+
+
+@settings(max_examples=60, deadline=None)
+@given(motions())
+def test_euler_round_trip(m):
+    e = m.euler_deg()
+    np.testing.assert_allclose(euler_to_rotation(e), m.rotation, atol=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(motions(), st.lists(vec3, min_size=1, max_size=5))
+def test_inverse_undoes(m, pts):
+    p = np.array(pts)
+    np.testing.assert_allclose(m.inverse().apply(m.apply(p)), p, atol=1e-8)
+    assert (m.inverse() @ m).allclose(RigidMotion.identity(), atol=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(motions(), motions(), motions(), vec3)
+def test_composition_order_and_associativity(a, b, c, x):
+    p = np.array(x)
+    np.testing.assert_allclose((a @ b).apply(p), a.apply(b.apply(p)), atol=1e-8)
+    assert ((a @ b) @ c).allclose(a @ (b @ c), atol=1e-8)
+
+
+@settings(max_examples=60, deadline=None)
+@given(motions())
+def test_lps_conversion_is_an_involution_and_consistent(m):
+    f = np.diag([-1.0, -1.0, 1.0])
+    lps = m.to_lps_matrix()
+    np.testing.assert_allclose(ras_to_lps(lps), m.matrix, atol=1e-12)
+    x = np.array([12.0, -7.0, 30.0])
+    # Converting a point to LPS, moving it there, and converting back = moving in RAS.
+    np.testing.assert_allclose(f @ (lps[:3, :3] @ (f @ x) + lps[:3, 3]), m.apply(x), atol=1e-9)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3)))
+def test_rotation_vector_round_trip(w):
+    w = np.array(w)
+    if np.linalg.norm(w) > np.pi - 1e-3:
+        w = w / np.linalg.norm(w) * (np.pi - 1e-3)
+    r = rotation_vector_to_matrix(w)
+    np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+    np.testing.assert_allclose(rotation_matrix_to_vector(r), w, atol=1e-7)
+
+
+def test_rotation_vector_near_pi():
+    axis = np.array([1.0, 2.0, -2.0]) / 3.0
+    r = rotation_vector_to_matrix(axis * np.pi)
+    np.testing.assert_allclose(rotation_vector_to_matrix(rotation_matrix_to_vector(r)), r, atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(motions(), st.integers(0, 2**31 - 1))
+def test_fit_rigid_recovers_motion(m, seed):
+    rng = np.random.default_rng(seed)
+    src = rng.normal(scale=50.0, size=(6, 3))
+    fit = fit_rigid(src, m.apply(src))
+    assert fit.allclose(m, atol=1e-7)
+
+
+def test_fit_rigid_reflection_guard():
+    # A mirrored point set: the best proper rotation, never a reflection.
+    src = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [0, 0, 0]])
+    dst = src * np.array([1, 1, -1])
+    fit = fit_rigid(src, dst)
+    assert np.linalg.det(fit.rotation) > 0
+
+
+def test_errors_between_motions():
+    a = RigidMotion.from_euler((0, 10, 0))
+    b = RigidMotion.from_euler((0, 13, 0), translation_mm=(1.0, 0, 0))
+    assert rotation_error_deg(b, a) == pytest.approx(3.0, abs=1e-9)
+    pts = np.zeros((1, 3))
+    assert mean_displacement_mm(a, b, pts) == pytest.approx(1.0, abs=1e-9)
+
+
+def test_nearest_rotation_snaps():
+    r = euler_to_rotation((5, 6, 7)) + 1e-5
+    snapped = nearest_rotation(r)
+    np.testing.assert_allclose(snapped @ snapped.T, np.eye(3), atol=1e-12)
+    assert abs(np.linalg.det(snapped) - 1) < 1e-12
