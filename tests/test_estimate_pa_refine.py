@@ -77,14 +77,18 @@ def test_degenerate_eigenvalues_warn():
         estimate_principal_axes(ref, mov)
 
 
-def test_refine_reaches_a_tenth_of_a_degree_and_millimetre(true_motion, smooth_pair):
-    ref, mov = smooth_pair
+@pytest.mark.parametrize(("shape", "voxel_mm", "interp"), [(64, 3.0, "linear"), (48, 4.0, "cubic")])
+def test_refine_reaches_a_tenth_of_a_degree_and_millimetre(true_motion, shape, voxel_mm, interp):
+    # (With trilinear interpolation on 4 mm voxels, interpolating this phantom's small blobs
+    # moves the minimum of the objective itself by about 0.1 degree.)
+    ref = blob_phantom((shape,) * 3, voxel_mm=voxel_mm)
+    mov = blob_phantom((shape,) * 3, voxel_mm=voxel_mm, motion=true_motion)
     start = RigidMotion.from_euler((1.5, 1.0, -1.0), translation_mm=(1.5, -1.0, 1.0)) @ true_motion
-    res = refine_motion(ref, mov, start, sigma_vox=1.0)
+    res = refine_motion(ref, mov, start, sigma_vox=1.0, interp=interp)
     err = motion_error(res.motion, true_motion, points_mm=object_points(ref), center_mm=(0, 0, 0))
     assert err.rotation_error_deg < 0.1, err
     assert err.mean_displacement_error_mm < 0.1, err
-    assert res.objective_end < res.objective_start and res.improved
+    assert all(end <= start for start, end in res.level_objectives) and res.improved
     assert res.rmsd_end < res.rmsd_start
 
 
@@ -134,8 +138,7 @@ def test_refine_with_plain_rmsd_objective(true_motion, smooth_pair):
     ref, mov = smooth_pair
     start = RigidMotion.from_euler((0, 1.0, 0), translation_mm=(1.0, 0, 0)) @ true_motion
     res = refine_motion(ref, mov, start, sigma_vox=0.0, levels=(2, 1))
-    assert res.objective_end < res.objective_start
-    assert res.objective_end == pytest.approx(res.rmsd_end)
+    assert res.level_objectives[-1][1] == pytest.approx(res.rmsd_end)
     err = motion_error(res.motion, true_motion, points_mm=object_points(ref), center_mm=(0, 0, 0))
     assert err.rotation_error_deg < 0.2
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import sys
+import threading
 import time
 import warnings
 from collections.abc import Iterator
@@ -47,10 +48,16 @@ class _Bar:
         self._t0 = time.monotonic()
         self._delay = delay_s
         self._started = False
+        self._lock = threading.Lock()
 
     def __call__(self, stage: str, fraction: float) -> None:
         if self._progress is None:
             return
+        with self._lock:
+            self._update(stage, fraction)
+
+    def _update(self, stage: str, fraction: float) -> None:
+        assert self._progress is not None
         if not self._started:
             if time.monotonic() - self._t0 < self._delay and fraction < 1.0:
                 return

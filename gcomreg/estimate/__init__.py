@@ -82,8 +82,7 @@ class Estimate:
                 "sigma_vox": r.sigma_vox,
                 "rmsd_start": r.rmsd_start,
                 "rmsd_end": r.rmsd_end,
-                "objective_start": r.objective_start,
-                "objective_end": r.objective_end,
+                "level_objectives": [list(v) for v in r.level_objectives],
                 "improved": r.improved,
                 "polished": r.polished,
                 "levels": list(r.levels),
@@ -137,7 +136,8 @@ def estimate_motion(
         if refine:
             rres = refine_motion(
                 reference, moving, motion, sigma_vox=refine_sigma_vox, interp=interp,
-                center_mm=center, threads=threads, progress=progress,
+                center_mm=center, rmsd_start=gres.rmsd if gres is not None else None,
+                threads=threads, progress=progress,
             )
             motion = rres.motion
         scorer = RmsdScorer(reference, moving, interp=interp, threads=threads)

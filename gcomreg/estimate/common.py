@@ -32,6 +32,9 @@ __all__ = [
 #: Presmoothing kernels are truncated at this many sigmas (as scipy.ndimage's default).
 GAUSSIAN_TRUNCATE = 4.0
 
+#: Below this (relative to a maximum of 1), values are 0 in powers n >= 2 (see power_centroids).
+SUBNORMAL_GUARD = np.float32(2e-8)
+
 #: ``progress(stage, fraction_done)``; the CLI turns it into a progress bar.
 Progress = Callable[[str, float], None]
 
@@ -126,16 +129,28 @@ class SmoothingBank:
     inverse FFT. The result equals ``scipy.ndimage.gaussian_filter(image,
     sigma, mode='constant', cval=0, truncate=4)`` up to float32 round-off
     (the transfer function is the DFT of that exact sampled kernel).
+
+    The inverse transform is done one axis at a time and skips work that cannot
+    reach the result: z frequencies where the transfer function is below
+    ``FREQ_CUTOFF`` and output lines outside the original grid. The forward
+    transform likewise skips the all-zero lines of the padding.
     """
+
+    #: Frequencies whose 1-D transfer factor is below this are dropped (relative to 1 at DC).
+    FREQ_CUTOFF = 1e-12
 
     def __init__(self, image: NDArray[np.floating], *, max_sigma_vox: float, workers: int | None = None) -> None:
         self.shape = tuple(int(n) for n in image.shape)
         self.workers = default_threads() if workers is None else workers
         radius = int(GAUSSIAN_TRUNCATE * max_sigma_vox + 0.5)
         self.padded = tuple(sfft.next_fast_len(n + radius, real=True) for n in self.shape)
-        buf = np.zeros(self.padded, dtype=np.float32)
-        buf[: self.shape[0], : self.shape[1], : self.shape[2]] = image
-        self._spectrum = sfft.rfftn(buf, workers=self.workers)
+        nx, ny, _ = self.shape
+        lx, ly, lz = self.padded
+        w = self.workers
+        # Forward: z (real-to-complex) on the image's own lines, then y on rows with x < nx, then x.
+        zline = sfft.rfft(np.asarray(image, dtype=np.float32), n=lz, axis=2, workers=w)  # (nx, ny, lz//2+1)
+        yline = sfft.fft(zline, n=ly, axis=1, workers=w)  # (nx, ly, .)
+        self._spectrum = sfft.fft(yline, n=lx, axis=0, workers=w).astype(np.complex64)  # (lx, ly, lz//2+1)
 
     def _transfer(self, sigma: float, axis: int) -> NDArray[np.float32]:
         # The kernel is symmetric about index 0 (circularly), so its DFT is real.
@@ -151,14 +166,18 @@ class SmoothingBank:
 
     def smooth(self, sigma_vox: float) -> NDArray[np.float32]:
         """The image smoothed with a Gaussian of ``sigma_vox`` voxels (same on every axis)."""
-        tx = self._transfer(sigma_vox, 0)
-        ty = self._transfer(sigma_vox, 1)
-        tz = self._transfer(sigma_vox, 2)
-        txy = np.multiply.outer(tx, ty)[:, :, None]
-        spec = np.multiply(self._spectrum, txy)
-        spec *= tz[None, None, :]
-        full = sfft.irfftn(spec, s=self.padded, workers=self.workers, overwrite_x=True)
-        return np.ascontiguousarray(full[: self.shape[0], : self.shape[1], : self.shape[2]], dtype=np.float32)
+        nx, ny, nz = self.shape
+        lz = self.padded[2]
+        w = self.workers
+        tx, ty, tz = (self._transfer(sigma_vox, ax) for ax in range(3))
+        # Highest kept z frequency (rfft half-spectrum): beyond it the transfer is negligible.
+        mz = int(np.flatnonzero(np.abs(tz) >= self.FREQ_CUTOFF).max()) + 1
+        spec = self._spectrum[:, :, :mz] * np.multiply.outer(tx, ty)[:, :, None]
+        spec *= tz[None, None, :mz]
+        ax = sfft.ifft(spec, axis=0, workers=w, overwrite_x=True)[:nx]  # outputs x < nx only
+        ay = sfft.ifft(ax, axis=1, workers=w, overwrite_x=True)[:, :ny]  # outputs y < ny only
+        out = sfft.irfft(ay, n=lz, axis=2, workers=w)[:, :, :nz]
+        return np.ascontiguousarray(out, dtype=np.float32)
 
 
 @dataclass(frozen=True)
@@ -225,6 +244,11 @@ def power_centroids(
     ``image`` should be non-negative and scaled to a maximum of 1. The volume is walked in
     blocks of a few planes so that the successive powers of a block stay in cache; each
     block is reduced along the last axis by one BLAS product with ``[1, k]``.
+
+    For powers ``n >= 2`` values below ``SUBNORMAL_GUARD`` are treated as 0: their powers
+    would be float32 subnormals, which are two orders of magnitude slower to compute with,
+    and their total contribution (under ``N · 4e-16`` for a maximum of 1) is negligible
+    against the maximum voxel's own contribution of 1.
     """
     nx, ny, nz = image.shape
     kk = np.arange(nz, dtype=np.float32)
@@ -236,10 +260,13 @@ def power_centroids(
     def work(group: list[slice]) -> None:
         for s in group:
             b = image[s]
-            w = np.array(b, dtype=np.float32, copy=True)
-            for n in range(n_powers):
-                if n:
-                    np.multiply(w, b, out=w)
+            red[0, s] = (b.reshape(-1, nz) @ basis).reshape(s.stop - s.start, ny, 2)
+            if n_powers == 1:
+                continue
+            bh = np.where(b < SUBNORMAL_GUARD, np.float32(0), b)
+            w = bh.copy()
+            for n in range(1, n_powers):
+                np.multiply(w, bh, out=w)
                 red[n, s] = (w.reshape(-1, nz) @ basis).reshape(s.stop - s.start, ny, 2)
 
     groups = [blocks[i::n_threads] for i in range(n_threads)]

@@ -50,8 +50,8 @@ __all__ = [
 DEFAULT_SIGMAS_VOX: tuple[float, ...] = tuple(0.5 * i for i in range(12))
 
 #: Candidates kept after the first sub-lattice round, and after each later one.
-KEEP_FIRST_ROUND = 16
-KEEP_LATER_ROUNDS = 4
+KEEP_FIRST_ROUND = 20
+KEEP_LATER_ROUNDS = 3
 #: Warn of a near-symmetric object when no triple of points is this far (voxels) from a line.
 NEAR_SYMMETRIC_VOX = 0.05
 #: The first scoring round uses the coarsest sub-lattice with at least this many voxels.
@@ -280,10 +280,23 @@ def estimate_gcom(
     n_threads = default_threads() if threads is None else threads
     prog = progress_or_noop(progress)
     prog("GCOM points", 0.0)
-    pref = _point_table(reference, sigmas=sig, n_powers=n_powers, threads=n_threads, name="reference",
-                        progress=prog, stage_offset=0.0, stage_span=0.5)
-    pmov = _point_table(moving, sigmas=sig, n_powers=n_powers, threads=n_threads, name="moving",
-                        progress=prog, stage_offset=0.5, stage_span=0.5)
+    # The two images are independent: one thread each (FFT and reductions single-threaded
+    # inside), which uses two cores better than splitting every FFT in two.
+    outer = min(2, n_threads)
+    inner = max(1, n_threads // outer)
+    done = [0.0, 0.0]
+
+    def table(which: int) -> dict[float, NDArray[np.float64]]:
+        vol, name = ((reference, "reference"), (moving, "moving"))[which]
+
+        def report(stage: str, fraction: float) -> None:
+            done[which] = fraction
+            prog(stage, 0.5 * (done[0] + done[1]))
+
+        return _point_table(vol, sigmas=sig, n_powers=n_powers, threads=inner, name=name, progress=report,
+                            stage_offset=0.0, stage_span=1.0)
+
+    pref, pmov = thread_map(table, [0, 1], threads=outer)
     spread = max(float(np.linalg.norm(p - p[0], axis=1).max()) for p in pref.values())
     if spread < 1e-3 * float(reference.spacing_mm.min()):
         raise InputError(

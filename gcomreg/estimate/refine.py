@@ -60,35 +60,27 @@ class RefineResult:
     sigma_vox: float
     rmsd_start: float  # eq. (3), unsmoothed images, full grid
     rmsd_end: float  # eq. (3) at ``motion``; never above rmsd_start
-    objective_start: float  # RMSD of the sigma_vox-presmoothed pair
-    objective_end: float
+    level_objectives: tuple[tuple[float, float], ...]  # per level: objective on entry and on exit
     improved: bool  # rmsd_end < rmsd_start
     polished: bool  # a final eq. (3) minimisation was needed (see the module docstring)
     iterations: tuple[int, ...]  # per level (and the polish, if any)
-    levels: tuple[int, ...]
+    levels: tuple[int, ...]  # sub-lattice factors, coarse to fine
 
 
 @dataclass
 class _Level:
+    """One pyramid level: the reference on a sub-lattice, the moving image at full resolution."""
+
     factor: int
-    ref: NDArray[np.float32]
-    ref_affine: NDArray[np.float64]
-    mov: NDArray[np.float32]
+    ref: NDArray[np.float32]  # presmoothed reference, every ``factor``-th voxel
+    ref_affine: NDArray[np.float64]  # affine of that sub-lattice
+    mov: NDArray[np.float32]  # presmoothed moving image, full grid
     mov_affine: NDArray[np.float64]
-    arm: NDArray[np.float32]  # (n, 3) world mm of reference voxels minus the centre
-
-
-def _pyramid_image(
-    bank: SmoothingBank | None, raw: NDArray[np.float32], sigma: float, factor: int
-) -> NDArray[np.float32]:
-    s = max(sigma, 0.5 * factor) if factor > 1 else sigma
-    img = raw if s <= 0 or bank is None else bank.smooth(s)
-    if factor > 1:
-        img = np.ascontiguousarray(img[::factor, ::factor, ::factor])
-    return img
+    arm: tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]  # world x, y, z − centre (mm)
 
 
 def _scale_affine(affine: NDArray[np.float64], factor: int) -> NDArray[np.float64]:
+    """Affine of the sub-lattice that keeps every ``factor``-th voxel (same origin)."""
     a = affine.copy()
     a[:3, :3] = a[:3, :3] * factor
     return a
@@ -101,35 +93,48 @@ def _objective(level: _Level, motion: RigidMotion, interp: str, threads: int) ->
     return float(np.sqrt(np.mean(np.square(d, dtype=np.float32), dtype=np.float64))), w
 
 
+def _arm(shape: tuple[int, ...], affine: NDArray[np.float64], center: NDArray[np.float64]) -> tuple[
+    NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]
+]:
+    """World coordinates (mm) of every voxel minus ``center``, one ``shape`` array per axis."""
+    ii, jj, kk = (np.arange(n, dtype=np.float32) for n in shape)
+    out = []
+    for row in range(3):
+        a = affine[row].astype(np.float32)
+        v = (a[0] * ii)[:, None, None] + (a[1] * jj)[None, :, None] + (a[2] * kk)[None, None, :]
+        out.append((v + np.float32(a[3] - center[row])).astype(np.float32))
+    return out[0], out[1], out[2]
+
+
 def _normal_equations(
     level: _Level, warped: NDArray[np.float32], threads: int
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """``H = JᵀJ`` and ``b = Jᵀr`` for the residual ``r = W − ref`` (6 parameters)."""
-    grad_to_world = np.linalg.inv(level.ref_affine[:3, :3]).T.astype(np.float32)
+    """``H = JᵀJ`` and ``b = Jᵀr`` for the residual ``r = W − ref`` (6 parameters).
+
+    The Jacobian rows are ``[(x − c) × h, h]`` with ``h`` the world-mm gradient of the warped
+    image (central differences; one-sided at the grid's faces, as ``np.gradient``).
+    """
+    g = np.linalg.inv(level.ref_affine[:3, :3]).T.astype(np.float32)  # index gradient -> world gradient
     nx = warped.shape[0]
-    n_threads = threads
+    ax, ay, az = level.arm
 
     def part(s: slice) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         lo, hi = max(s.start - 1, 0), min(s.stop + 1, nx)
-        block = warped[lo:hi]
-        grads: list[NDArray[np.float32]] = list(np.gradient(block))
-        g = np.stack(grads, axis=-1)[s.start - lo : s.start - lo + (s.stop - s.start)]
-        g = g.reshape(-1, 3)
-        # np.gradient on a slab: edges of the slab that are interior to the volume need
-        # central differences, which we get by including one neighbour plane on each side.
-        h = g @ grad_to_world.T  # world-mm gradient of W
-        ny, nz = warped.shape[1:]
-        arm = level.arm[s.start * ny * nz : s.stop * ny * nz]
-        jac = np.empty((h.shape[0], 6), dtype=np.float32)
-        jac[:, :3] = np.cross(arm, h)
-        jac[:, 3:] = h
+        grads = np.gradient(warped[lo:hi])  # the neighbour planes make slab edges central differences
+        off = s.start - lo
+        gi, gj, gk = (d[off : off + (s.stop - s.start)] for d in grads)
+        hx = g[0, 0] * gi + g[0, 1] * gj + g[0, 2] * gk
+        hy = g[1, 0] * gi + g[1, 1] * gj + g[1, 2] * gk
+        hz = g[2, 0] * gi + g[2, 1] * gj + g[2, 2] * gk
+        x, y, z = ax[s], ay[s], az[s]
+        jac = np.stack([y * hz - z * hy, z * hx - x * hz, x * hy - y * hx, hx, hy, hz]).reshape(6, -1)
         r = (warped[s] - level.ref[s]).reshape(-1)
-        return (jac.T @ jac).astype(np.float64), (jac.T @ r).astype(np.float64)
+        return (jac @ jac.T).astype(np.float64), (jac @ r).astype(np.float64)
 
-    parts = thread_map(part, list(slabs(nx, n_threads)), threads=n_threads)
-    hess = sum(p[0] for p in parts)
-    grad = sum(p[1] for p in parts)
-    return hess, grad  # type: ignore[return-value]
+    parts = thread_map(part, list(slabs(nx, threads)), threads=threads)
+    hess = np.sum([p[0] for p in parts], axis=0)
+    grad = np.sum([p[1] for p in parts], axis=0)
+    return hess, grad
 
 
 def _step(motion: RigidMotion, delta: NDArray[np.float64], center: NDArray[np.float64]) -> RigidMotion:
@@ -138,9 +143,10 @@ def _step(motion: RigidMotion, delta: NDArray[np.float64], center: NDArray[np.fl
 
 def _optimise_level(
     level: _Level, start: RigidMotion, center: NDArray[np.float64], *, interp: str, threads: int, max_iter: int
-) -> tuple[RigidMotion, float, int]:
+) -> tuple[RigidMotion, float, float, int]:
     motion = start
     cost, warped = _objective(level, motion, interp, threads)
+    cost_start = cost
     lam = 1e-3
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
@@ -165,7 +171,7 @@ def _optimise_level(
             break
         if np.linalg.norm(delta[:3]) < _ROT_TOL_RAD and np.linalg.norm(delta[3:]) < _TRANS_TOL_MM:
             break
-    return motion, cost, it
+    return motion, cost_start, cost, it
 
 
 def refine_motion(
@@ -177,69 +183,78 @@ def refine_motion(
     levels: tuple[int, ...] = DEFAULT_LEVELS,
     interp: str = "linear",
     center_mm: NDArray[np.float64] | None = None,
+    rmsd_start: float | None = None,
     threads: int | None = None,
     progress: Progress | None = None,
 ) -> RefineResult:
     """Refine ``start`` (reference point → moving point, world mm) by minimising the RMSD.
 
-    ``levels`` are downsampling factors, coarse to fine (each level smooths with at least
-    ``factor/2`` voxels before taking every ``factor``-th voxel). ``center_mm`` is the centre
-    of the rotation parameters (default: the reference centre of mass); it changes the path
-    of the optimiser, not the objective.
+    ``levels`` are sub-lattice factors, coarse to fine: at factor ``f`` the objective is the
+    RMSD over every ``f``-th reference voxel, both images presmoothed with
+    ``max(sigma_vox, f/2)`` voxels, the moving image sampled at full resolution.
+    ``center_mm`` is the centre of the rotation parameters (default: the reference centre of
+    mass); it changes the optimiser's path, not the objective. ``rmsd_start`` may pass the
+    known eq. (3) RMSD of ``start`` (it is recomputed otherwise).
     """
     n_threads = default_threads() if threads is None else threads
     prog = progress_or_noop(progress)
     ref_raw = nonnegative_weights(reference.data, name="reference")
     mov_raw = nonnegative_weights(moving.data, name="moving")
     levels = tuple(sorted({int(f) for f in levels}, reverse=True)) or (1,)
-    max_sigma = max([sigma_vox, *[0.5 * f for f in levels if f > 1]])
+    level_sigma = {f: max(sigma_vox, 0.5 * f) if f > 1 else sigma_vox for f in levels}
+    max_sigma = max(level_sigma.values())
     bank_r = SmoothingBank(ref_raw, max_sigma_vox=max_sigma, workers=n_threads) if max_sigma > 0 else None
     bank_m = SmoothingBank(mov_raw, max_sigma_vox=max_sigma, workers=n_threads) if max_sigma > 0 else None
     if center_mm is None:
         center_mm = voxel_to_world(reference.affine, weighted_moments(ref_raw, threads=n_threads).mean_ijk)
     center = np.asarray(center_mm, dtype=float)
+    smoothed: dict[tuple[str, float], NDArray[np.float32]] = {}
 
-    def build(factor: int) -> _Level:
-        ref = _pyramid_image(bank_r, ref_raw, sigma_vox, factor)
-        mov = _pyramid_image(bank_m, mov_raw, sigma_vox, factor)
+    def smooth(which: str, sigma: float) -> NDArray[np.float32]:
+        key = (which, sigma)
+        if key not in smoothed:
+            bank, raw = (bank_r, ref_raw) if which == "ref" else (bank_m, mov_raw)
+            smoothed[key] = raw if sigma <= 0 or bank is None else bank.smooth(sigma)
+        return smoothed[key]
+
+    def build(factor: int, sigma: float) -> _Level:
+        ref = smooth("ref", sigma)
+        if factor > 1:
+            ref = np.ascontiguousarray(ref[::factor, ::factor, ::factor])
         ra = _scale_affine(reference.affine, factor)
-        ijk = np.indices(ref.shape, dtype=np.float32).reshape(3, -1).T
-        arm = (voxel_to_world(ra, ijk) - center).astype(np.float32)
-        return _Level(factor, ref, ra, mov, _scale_affine(moving.affine, factor), arm)
+        return _Level(factor, ref, ra, smooth("mov", sigma), moving.affine, _arm(ref.shape, ra, center))
 
-    full = build(1)
-    ra, ma = reference.affine, moving.affine
-    plain = _Level(1, np.asarray(reference.data, np.float32), ra, np.asarray(moving.data, np.float32), ma,
-                   full.arm)
-    rmsd_start, _ = _objective(plain, start, interp, n_threads)
-    obj_start, _ = _objective(full, start, interp, n_threads)
+    plain = _Level(1, np.asarray(reference.data, np.float32), reference.affine,
+                   np.asarray(moving.data, np.float32), moving.affine, _arm(reference.shape, reference.affine, center))
+    if rmsd_start is None:
+        rmsd_start, _ = _objective(plain, start, interp, n_threads)
     motion = start
     iters = []
+    objectives = []
     for li, f in enumerate(levels):
-        level = full if f == 1 else build(f)
-        motion, _, it = _optimise_level(level, motion, center, interp=interp, threads=n_threads,
-                                        max_iter=_MAX_ITER.get(f, 15))
+        motion, c0, c1, it = _optimise_level(build(f, level_sigma[f]), motion, center, interp=interp,
+                                             threads=n_threads, max_iter=_MAX_ITER.get(f, 15))
         iters.append(it)
+        objectives.append((c0, c1))
         prog("refine", (li + 1) / len(levels))
     rmsd_end, _ = _objective(plain, motion, interp, n_threads)
     polished = False
     if rmsd_end > rmsd_start and sigma_vox > 0:
-        motion, rmsd_end, it = _optimise_level(plain, motion, center, interp=interp, threads=n_threads,
-                                               max_iter=_MAX_ITER[1])
+        motion, c0, rmsd_end, it = _optimise_level(plain, motion, center, interp=interp, threads=n_threads,
+                                                   max_iter=_MAX_ITER[1])
         iters.append(it)
+        objectives.append((c0, rmsd_end))
         polished = True
     improved = rmsd_end < rmsd_start
     if not improved:
         motion, rmsd_end = start, rmsd_start
-    obj_end, _ = _objective(full, motion, interp, n_threads)
     return RefineResult(
         motion=motion,
         start=start,
         sigma_vox=sigma_vox,
         rmsd_start=rmsd_start,
         rmsd_end=rmsd_end,
-        objective_start=obj_start,
-        objective_end=obj_end,
+        level_objectives=tuple(objectives),
         improved=improved,
         polished=polished,
         iterations=tuple(iters),
