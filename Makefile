@@ -30,6 +30,7 @@ test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 bench: $(VENV)/.installed-test
+	scripts/install-system-tools.sh --bench
 	$(BIN)/python benchmarks/run.py --out docs/benchmarks.md
 
 lint: $(VENV)/.installed-dev

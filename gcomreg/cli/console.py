@@ -16,13 +16,26 @@ from gcomreg.errors import MethodWarning
 
 __all__ = ["err_console", "out_console", "progress_bar", "route_warnings"]
 
-err_console = Console(stderr=True, highlight=False, soft_wrap=True)
-out_console = Console(highlight=False, soft_wrap=True)
+def _console(*, stderr: bool) -> Console:
+    stream = sys.stderr if stderr else sys.stdout
+    tty = bool(getattr(stream, "isatty", lambda: False)())
+    # Files and pipes get wide lines instead of tables squeezed into 80 columns.
+    return Console(stderr=stderr, highlight=False, soft_wrap=True, width=None if tty else 160)
+
+
+def err_console() -> Console:
+    """A rich console on the current stderr (progress, warnings, errors)."""
+    return _console(stderr=True)
+
+
+def out_console() -> Console:
+    """A rich console on the current stdout (results)."""
+    return _console(stderr=False)
 
 
 def _showwarning(message, category, filename, lineno, file=None, line=None):
     text = str(message).replace("\n", " ")
-    err_console.print(f"Warning: {text}", markup=False, highlight=False)
+    err_console().print(f"Warning: {text}", markup=False, highlight=False)
 
 
 @contextlib.contextmanager
@@ -83,7 +96,7 @@ def progress_bar(*, enabled: bool = True, delay_s: float = 0.5) -> Iterator[_Bar
             BarColumn(),
             TextColumn("{task.percentage:>3.0f}%"),
             TimeElapsedColumn(),
-            console=err_console,
+            console=err_console(),
             transient=True,
         )
         if show

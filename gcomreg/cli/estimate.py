@@ -46,19 +46,23 @@ def itk_paths(path: Path, n: int) -> list[Path]:
 
 
 def _table(estimates: list[tuple[str, Estimate]]) -> Table:
-    t = Table(title="Estimated motion (moving relative to reference; about the reference centre of mass)")
-    cols = ("moving", "method", "rot x/y/z (deg)", "trans x/y/z (mm)", "RMSD", "rel. RMSD", "RMSD unmoved", "time (s)")
-    for col in cols:
-        t.add_column(col, justify="right" if col not in ("moving", "method") else "left")
+    """One row per moving image; rotations (Euler, deg) and translations (mm) about the
+    reference centre of mass."""
+    t = Table(title="Estimated motion (moving relative to reference)", title_justify="left",
+              caption="angles: Euler Rz·Ry·Rx (deg); translations (mm) about the reference centre of mass; "
+                      "RMSD: eq. 3 (image units); rel.: RMSD / mean reference voxel",
+              caption_justify="left")
+    for col in ("moving", "method", "Rx", "Ry", "Rz", "Tx", "Ty", "Tz", "RMSD", "rel.", "s"):
+        t.add_column(col, justify="left" if col in ("moving", "method") else "right", no_wrap=True)
     for name, e in estimates:
         v = e.motion.describe(e.center_mm)
-        rot = " ".join(f"{x:+.2f}" for x in v["rotation_deg"])  # type: ignore[union-attr]
-        tr = " ".join(f"{x:+.2f}" for x in v["translation_mm"])  # type: ignore[union-attr]
-        extra = ""
+        rot = [f"{x:+.2f}" for x in v["rotation_deg"]]  # type: ignore[union-attr]
+        tr = [f"{x:+.2f}" for x in v["translation_mm"]]  # type: ignore[union-attr]
+        method = e.method
         if e.gcom is not None:
-            extra = f" σ={e.gcom.sigma_vox:g} n={','.join(map(str, e.gcom.powers))}"
-        t.add_row(name, e.method + extra, rot, tr, f"{e.rmsd:.4g}", f"{e.relative_rmsd:.4g}",
-                  f"{e.rmsd_unmoved:.4g}", f"{e.seconds:.2f}")
+            method += f" σ={e.gcom.sigma_vox:g} n={''.join(map(str, e.gcom.powers))}"
+        t.add_row(Path(name.split("#")[0]).name + (f"#{name.split('#')[1]}" if "#" in name else ""), method,
+                  *rot, *tr, f"{e.rmsd:.4g}", f"{e.relative_rmsd:.3g}", f"{e.seconds:.1f}")
     return t
 
 
@@ -153,5 +157,5 @@ def estimate(
         for path, (_, est) in zip(itk_paths(itk_out, len(results)), results, strict=True):
             write_itk_transform(path, est.motion)
     if not quiet:
-        console = err_console if str(output) == "-" else out_console
+        console = err_console() if str(output) == "-" else out_console()
         console.print(_table(results))

@@ -62,30 +62,30 @@ def main(args: Sequence[str] | None = None) -> int:
     except click.exceptions.Exit as exc:
         return int(exc.exit_code or 0)
     except click.exceptions.Abort:
-        err_console.print("Error: aborted", markup=False)
+        err_console().print("Error: aborted", markup=False)
         return 1
     except click.UsageError as exc:
         hint = ""
         if exc.ctx is not None:
             hint = f" (see '{exc.ctx.command_path} --help')"
-        err_console.print(f"Error: {_one_line(exc.format_message())}{hint}", markup=False)
+        err_console().print(f"Error: {_one_line(exc.format_message())}{hint}", markup=False)
         return 2
     except click.ClickException as exc:
-        err_console.print(f"Error: {_one_line(exc.format_message())}", markup=False)
+        err_console().print(f"Error: {_one_line(exc.format_message())}", markup=False)
         return exc.exit_code or 1
     except GcomregError as exc:
-        err_console.print(f"Error: {_one_line(str(exc))}", markup=False)
+        err_console().print(f"Error: {_one_line(str(exc))}", markup=False)
         return 1
     except (OSError, MemoryError) as exc:
-        err_console.print(f"Error: {_one_line(str(exc))}", markup=False)
+        err_console().print(f"Error: {_one_line(str(exc))}", markup=False)
         return 1
     except KeyboardInterrupt:
-        err_console.print("Error: interrupted", markup=False)
+        err_console().print("Error: interrupted", markup=False)
         return 130
     except Exception as exc:  # the last line of defence: never a bare traceback
         if debug:
             raise
-        err_console.print(
+        err_console().print(
             f"Error: internal error ({type(exc).__name__}: {_one_line(str(exc))}); "
             "rerun with --debug for the traceback",
             markup=False,

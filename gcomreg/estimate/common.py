@@ -144,7 +144,6 @@ class SmoothingBank:
         self.workers = default_threads() if workers is None else workers
         radius = int(GAUSSIAN_TRUNCATE * max_sigma_vox + 0.5)
         self.padded = tuple(sfft.next_fast_len(n + radius, real=True) for n in self.shape)
-        nx, ny, _ = self.shape
         lx, ly, lz = self.padded
         w = self.workers
         # Forward: z (real-to-complex) on the image's own lines, then y on rows with x < nx, then x.
