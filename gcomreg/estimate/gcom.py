@@ -286,7 +286,7 @@ def estimate_gcom(
     inner = max(1, n_threads // outer)
     done = [0.0, 0.0]
 
-    def table(which: int) -> dict[float, NDArray[np.float64]]:
+    def points_of(which: int) -> dict[float, NDArray[np.float64]]:
         vol, name = ((reference, "reference"), (moving, "moving"))[which]
 
         def report(stage: str, fraction: float) -> None:
@@ -296,7 +296,7 @@ def estimate_gcom(
         return _point_table(vol, sigmas=sig, n_powers=n_powers, threads=inner, name=name, progress=report,
                             stage_offset=0.0, stage_span=1.0)
 
-    pref, pmov = thread_map(table, [0, 1], threads=outer)
+    pref, pmov = thread_map(points_of, [0, 1], threads=outer)
     spread = max(float(np.linalg.norm(p - p[0], axis=1).max()) for p in pref.values())
     if spread < 1e-3 * float(reference.spacing_mm.min()):
         raise InputError(

@@ -120,7 +120,8 @@ def _normal_equations(
 
     def part(s: slice) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         lo, hi = max(s.start - 1, 0), min(s.stop + 1, nx)
-        grads = np.gradient(warped[lo:hi])  # the neighbour planes make slab edges central differences
+        # The neighbour planes make the slab's edges central differences, as in the whole volume.
+        grads: list[NDArray[np.float32]] = list(np.gradient(warped[lo:hi]))
         off = s.start - lo
         gi, gj, gk = (d[off : off + (s.stop - s.start)] for d in grads)
         hx = g[0, 0] * gi + g[0, 1] * gj + g[0, 2] * gk
