@@ -113,17 +113,10 @@ def resample(
         raise ValueError(f"unknown interpolation {interp!r}; choose from {', '.join(INTERPOLATIONS)}")
     vm = vmap.strided(stride) if stride != 1 else vmap
     out_shape = tuple(-(-int(n) // stride) for n in output_shape)
+    n_threads = default_threads() if threads is None else threads
     if interp == "gaussian":
-        mat = interpolation_matrix(
-            input_shape=moving.shape,
-            output_shape=out_shape,  # type: ignore[arg-type]
-            vmap=vm,
-            interp="gaussian",
-            gaussian_sigma_vox=gaussian_sigma_vox,
-        )
-        return np.asarray(mat @ np.ravel(moving).astype(np.float32), dtype=np.float32).reshape(
-            out_shape
-        )
+        return _gaussian_gather(np.asarray(moving, dtype=np.float32), vm, out_shape,  # type: ignore[arg-type]
+                                gaussian_sigma_vox, n_threads)
     order = _ORDER[interp]
     src = moving
     prefilter = False
@@ -135,7 +128,6 @@ def resample(
                                    mode="constant")
         )
     out = np.empty(out_shape, dtype=np.float32)
-    n_threads = default_threads() if threads is None else threads
     parts = list(slabs(out_shape[0], n_threads if out_shape[0] * out_shape[1] > 4096 else 1))
 
     def work(s: slice) -> None:
@@ -177,6 +169,51 @@ def resample_volume(
         gaussian_sigma_vox=gaussian_sigma_vox,
         threads=threads,
     )
+
+
+def _gaussian_gather(
+    moving: NDArray[np.float32], vm: VoxelMap, out_shape: tuple[int, int, int], sigma: float, threads: int
+) -> NDArray[np.float32]:
+    """3-D Gaussian interpolation by 27 gathers (the same values as ``interpolation_matrix``)."""
+    padded = np.pad(moving, 2)  # zeros around the grid: the taps of any point near it read 0
+    flat = padded.ravel()
+    n_in = np.array(moving.shape, dtype=np.int64)
+    st = (int(padded.shape[1] * padded.shape[2]), int(padded.shape[2]), 1)
+    out = np.empty(out_shape, dtype=np.float32)
+    ny, nz = out_shape[1], out_shape[2]
+    jj, kk = np.meshgrid(np.arange(ny, dtype=np.float64), np.arange(nz, dtype=np.float64), indexing="ij")
+    planes_per_chunk = max(1, (1 << 17) // max(ny * nz, 1))
+
+    def work(s: slice) -> None:
+        for i0 in range(s.start, s.stop, planes_per_chunk):
+            i1 = min(i0 + planes_per_chunk, s.stop)
+            ii = np.repeat(np.arange(i0, i1, dtype=np.float64), ny * nz)
+            ijk = np.column_stack([ii, np.tile(jj.ravel(), i1 - i0), np.tile(kk.ravel(), i1 - i0)])
+            y = ijk @ vm.matrix.T + vm.offset
+            base = np.rint(y)
+            d = y - base
+            # 1-D weights for taps -1, 0, +1 on each axis, normalised (n, 3 axes, 3 taps).
+            w = np.exp(-((d[:, :, None] - np.array([-1.0, 0.0, 1.0])) ** 2) / (2.0 * sigma * sigma))
+            w /= w.sum(axis=2, keepdims=True)
+            b = base.astype(np.int64)
+            far = np.any((b < -1) | (b > n_in), axis=1)  # every tap outside the grid
+            b[far] = 0
+            w[far] = 0.0
+            w32 = np.ascontiguousarray(w.transpose(1, 2, 0), dtype=np.float32)  # (axis, tap, n)
+            lin0 = (b[:, 0] + 2) * st[0] + (b[:, 1] + 2) * st[1] + (b[:, 2] + 2)
+            acc = np.zeros(len(y), dtype=np.float32)
+            for o1 in range(3):
+                l1 = lin0 + (o1 - 1) * st[0]
+                w1 = w32[0, o1]
+                for o2 in range(3):
+                    l12 = l1 + (o2 - 1) * st[1]
+                    w12 = w1 * w32[1, o2]
+                    for o3 in range(3):
+                        acc += w12 * w32[2, o3] * flat[l12 + (o3 - 1)]
+            out[i0:i1] = acc.reshape(i1 - i0, ny, nz)
+
+    thread_map(work, list(slabs(out_shape[0], threads)), threads=threads)
+    return out
 
 
 def _axis_weights_linear(y: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDArray[np.float64]]:

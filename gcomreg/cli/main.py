@@ -39,9 +39,12 @@ def cli(ctx: click.Context, verbose: int, debug: bool) -> None:
 
 
 def _register() -> None:
-    from gcomreg.cli import estimate
+    from gcomreg.cli import compare, estimate
+    from gcomreg.cli import sum as sum_cmd
 
     cli.add_command(estimate.estimate)
+    cli.add_command(sum_cmd.sum_command)
+    cli.add_command(compare.compare)
 
 
 _register()

@@ -23,7 +23,7 @@ from gcomreg.errors import FileFormatError
 from gcomreg.io.atomic import atomic_write_text
 from gcomreg.motion import RigidMotion
 
-__all__ = ["SCHEMA", "MotionRecord", "MotionSet", "read_motion_file", "write_motion_file"]
+__all__ = ["SCHEMA", "MotionRecord", "MotionSet", "match_motions", "read_motion_file", "write_motion_file"]
 
 SCHEMA = "gcomreg-motion/1"
 _VIEW_KEYS = {"matrix", "center_mm", "rotation_deg", "translation_mm", "rotation_angle_deg"}
@@ -160,3 +160,61 @@ def parse_motion_json(raw: Any, *, source: str = "<motion>") -> MotionSet:
         )
     extra = {k: v for k, v in raw.items() if k not in ("schema", "reference", "frames")}
     return MotionSet(frames=frames, reference=raw.get("reference"), extra=extra)
+
+
+def _label_key(label: str, base: Path | None) -> tuple[str, str]:
+    path, _, frame = label.partition("#")
+    p = Path(path)
+    if base is not None and not p.is_absolute():
+        p = base / p
+    try:
+        resolved = str(p.resolve())
+    except OSError:
+        resolved = str(p)
+    return resolved, frame
+
+
+def match_motions(
+    labels: list[str], ms: MotionSet, *, motion_file: str | os.PathLike[str] | None = None
+) -> list[RigidMotion]:
+    """The motion of each image label (``path`` or ``path#k`` for frame k of a 4-D file).
+
+    A label matches the record whose ``moving`` names the same file (paths are compared after
+    resolving them, relative paths in the motion file against the current directory and then
+    the motion file's folder; then by file name) and frame; the motion file's ``reference``
+    gets the identity. If no label matches any record by name and the counts are equal, the
+    records are taken in order. Anything else is an error naming the unmatched images.
+    """
+    bases: list[Path | None] = [None]
+    if motion_file is not None:
+        bases.append(Path(motion_file).resolve().parent)
+    records = [(f, [_label_key(f.moving, b) for b in bases]) for f in ms.frames if f.moving]
+    ref_keys = [_label_key(ms.reference, b) for b in bases] if ms.reference else []
+    out: list[RigidMotion | None] = []
+    for label in labels:
+        key = _label_key(label, None)
+        found = None
+        for rec, keys in records:
+            if key in keys:
+                found = rec.motion
+                break
+        if found is None:
+            for rec, _ in records:
+                path, _, frame = str(rec.moving).partition("#")
+                lpath, _, lframe = label.partition("#")
+                if Path(path).name == Path(lpath).name and frame == lframe:
+                    found = rec.motion
+                    break
+        if found is None and (key in ref_keys or (key[1] == "" and (key[0], "0") in ref_keys)):
+            found = RigidMotion.identity()
+        out.append(found)
+    if all(m is None for m in out) and len(labels) == len(ms.frames):
+        return ms.motions()
+    missing = [lab for lab, m in zip(labels, out, strict=True) if m is None]
+    if missing:
+        raise FileFormatError(
+            f"the motion file has no frame for {', '.join(missing)} "
+            f"({len(ms.frames)} frames for {len(labels)} images; frames name: "
+            f"{', '.join(str(f.moving) for f in ms.frames)})"
+        )
+    return [m for m in out if m is not None]

@@ -1,0 +1,247 @@
+"""``gcomreg compare``: the paper's numbers and figures from files.
+
+* ``compare images REFERENCE IMAGE...`` — RMSD (eq. 3) and relative RMSD of each image against
+  a reference or truth image (the paper's Tables I–III);
+* ``compare motion ESTIMATE.json --truth TRUTH.json`` — per-axis translations (mm, cm) and
+  rotations (deg), rotation-angle, translation and mean-displacement errors (Tables I, II, IV);
+* ``compare slices IMAGE... -o fig.png`` — the same slice of several images on one scale
+  (Figs. 1–4, 6);
+* ``compare polar IMAGE... -o fig.png`` — LV polar maps with the 17-segment overlay (Fig. 5).
+
+Tables print on the terminal and can be written as Markdown, CSV and JSON (``--md``, ``--csv``,
+``--json``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+import numpy as np
+from rich.table import Table
+
+from gcomreg.cli.console import out_console
+from gcomreg.errors import InputError
+from gcomreg.io.images import read_series, read_volume
+from gcomreg.io.motionfile import MotionSet, read_motion_file
+from gcomreg.io.tables import save_figure, write_table
+from gcomreg.metrics import motion_error, relative_rmsd, rmsd
+from gcomreg.motion import RigidMotion
+from gcomreg.report.tables import ResultTable
+from gcomreg.volume import Volume, check_same_grid, grid_points_mm
+
+
+def table_outputs(f):
+    for opt in (
+        click.option("--md", "md_path", type=click.Path(path_type=Path), help="Also write the table as Markdown."),
+        click.option("--csv", "csv_path", type=click.Path(path_type=Path), help="Also write the table as CSV."),
+        click.option("--json", "json_path", type=click.Path(path_type=Path), help="Also write the table as JSON."),
+        click.option("-q", "--quiet", is_flag=True, help="Do not print the table."),
+    ):
+        f = opt(f)
+    return f
+
+
+def emit(table: ResultTable, *, md_path: Path | None, csv_path: Path | None, json_path: Path | None,
+         quiet: bool) -> None:
+    for path, fmt in ((md_path, "md"), (csv_path, "csv"), (json_path, "json")):
+        if path is not None:
+            write_table(path, table, fmt=fmt)
+    if quiet:
+        return
+    t = Table(title=table.title, title_justify="left")
+    for c in table.columns:
+        t.add_column(c, justify="right" if c not in table.columns[:1] else "left", no_wrap=True)
+    for r in table.rows:
+        t.add_row(*[f"{v:.4g}" if isinstance(v, float) else str(v) for v in r])
+    console = out_console()
+    console.print(t)
+    for n in table.notes:
+        console.print(n, markup=False)
+
+
+def labelled_frames(paths: tuple[Path, ...]) -> list[tuple[str, Volume]]:
+    out = []
+    for p in paths:
+        series = read_series(p)
+        for k, v in enumerate(series):
+            out.append((p.name if len(series) == 1 else f"{p.name}#{k}", v))
+    return out
+
+
+@click.group(short_help="Compare images and motions; figures and polar maps.")
+def compare() -> None:
+    """The paper's figures of merit and figures, from files."""
+
+
+@compare.command("images", short_help="RMSD / relative RMSD of images against a reference or truth.")
+@click.argument("reference", type=click.Path(path_type=Path))
+@click.argument("images", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--mask", type=click.Path(path_type=Path),
+              help="Restrict the comparison to voxels where this image is > 0 (e.g. a heart label image).")
+@click.option("--title", default="RMSD against the reference (eq. 3)", show_default=True)
+@table_outputs
+def compare_images(reference: Path, images: tuple[Path, ...], mask: Path | None, title: str,
+                   md_path: Path | None, csv_path: Path | None, json_path: Path | None, quiet: bool) -> None:
+    """RMSD (paper eq. 3) of each IMAGE against REFERENCE, and the relative RMSD (RMSD divided by
+    the reference's mean voxel value). With a truth image as REFERENCE this is the paper's RMSE
+    (Table III)."""
+    ref = read_volume(reference)
+    sel = None
+    if mask is not None:
+        m = read_volume(mask)
+        check_same_grid(ref, m, what="reference and mask")
+        sel = m.data > 0
+        if not sel.any():
+            raise InputError(f"{mask}: the mask selects no voxel")
+    rows = []
+    for name, img in labelled_frames(images):
+        try:
+            check_same_grid(ref, img, what=f"reference and {name}")
+        except InputError as exc:
+            raise InputError(f"{exc}; compare images on one grid") from exc
+        a, b = (ref.data, img.data) if sel is None else (ref.data[sel], img.data[sel])
+        r = rmsd(b, a)
+        rows.append((name, r, relative_rmsd(r, a), float(b.mean()), float(img.data.sum(dtype=np.float64))))
+    table = ResultTable(title=title, columns=("image", "RMSD", "relative RMSD", "mean (per voxel)", "total counts"),
+                        rows=tuple(rows),
+                        notes=(f"reference: {reference.name}" + (f"; voxels where {mask.name} > 0" if mask else ""),
+                               "relative RMSD = RMSD / mean reference voxel value (dimensionless)"))
+    emit(table, md_path=md_path, csv_path=csv_path, json_path=json_path, quiet=quiet)
+
+
+def _pair_frames(est: MotionSet, truth: MotionSet) -> list[tuple[int, str, RigidMotion, RigidMotion, str]]:
+    """Match estimated and true frames: by moving-image file name, else in order."""
+    def key(m: str | None) -> str:
+        return Path(str(m).split("#")[0]).name + ("#" + str(m).split("#")[1] if m and "#" in m else "")
+
+    t_by_name = {key(f.moving): f for f in truth.frames if f.moving}
+    pairs = []
+    if all(f.moving and key(f.moving) in t_by_name for f in est.frames):
+        for f in est.frames:
+            t = t_by_name[key(f.moving)]
+            pairs.append((f.index, key(f.moving), f.motion, t.motion, f.method))
+        return pairs
+    if len(est.frames) != len(truth.frames):
+        raise InputError(
+            f"the estimate has {len(est.frames)} frames and the truth {len(truth.frames)}, and their "
+            "moving-image names do not match"
+        )
+    for f, t in zip(est.frames, truth.frames, strict=True):
+        pairs.append((f.index, key(f.moving) if f.moving else str(f.index), f.motion, t.motion, f.method))
+    return pairs
+
+
+@compare.command("motion", short_help="Estimated motion against the true motion.")
+@click.argument("estimate", type=click.Path(path_type=Path))
+@click.option("--truth", required=True, type=click.Path(path_type=Path), help="Motion file with the true motion.")
+@click.option("--object", "object_image", type=click.Path(path_type=Path),
+              help="Image whose voxels above --threshold × max are the object (default: the estimate's reference).")
+@click.option("--threshold", type=click.FloatRange(0, 1), default=0.1, show_default=True,
+              help="Object voxels: at least this fraction of the object image's maximum.")
+@click.option("--title", default="Estimated against true motion", show_default=True)
+@table_outputs
+def compare_motion(estimate: Path, truth: Path, object_image: Path | None, threshold: float, title: str,
+                   md_path: Path | None, csv_path: Path | None, json_path: Path | None, quiet: bool) -> None:
+    """Per-axis translations (mm and cm, about the object's centre of mass) and Euler rotations
+    (deg) of ESTIMATE and the truth, the angle of the rotation between them, the translation error
+    and the mean displacement error over the object's voxels."""
+    est = read_motion_file(estimate)
+    tru = read_motion_file(truth)
+    obj_path = object_image
+    if obj_path is None:
+        if not est.reference:
+            raise InputError("give --object IMAGE (the estimate names no reference image)")
+        obj_path = Path(est.reference)
+        if not obj_path.is_absolute() and not obj_path.exists():
+            obj_path = estimate.parent / obj_path
+    obj = read_volume(obj_path)
+    pts = grid_points_mm(obj, obj.data >= threshold * float(obj.data.max()))
+    if len(pts) == 0:
+        raise InputError(f"{obj_path}: no voxel above the threshold; no object to measure displacements over")
+    center = pts.mean(axis=0)
+    rows = []
+    for index, name, m_est, m_true, method in _pair_frames(est, tru):
+        e = motion_error(m_est, m_true, points_mm=pts, center_mm=center)
+        te, tt = m_est.translation_mm(center), m_true.translation_mm(center)
+        re, rt = m_est.euler_deg(), m_true.euler_deg()
+        rows.append((name, method, *[float(v) for v in te], *[float(v) / 10 for v in te], *[float(v) for v in tt],
+                     *[float(v) for v in re], *[float(v) for v in rt], e.rotation_error_deg, e.translation_error_mm,
+                     e.mean_displacement_error_mm, index))
+    cols = ("frame", "method", "Tx (mm)", "Ty (mm)", "Tz (mm)", "Tx (cm)", "Ty (cm)", "Tz (cm)", "true Tx (mm)",
+            "true Ty (mm)", "true Tz (mm)", "Rx (deg)", "Ry (deg)", "Rz (deg)", "true Rx (deg)", "true Ry (deg)",
+            "true Rz (deg)", "rotation error (deg)", "translation error (mm)", "mean displacement error (mm)",
+            "index")
+    notes = (f"translations about the object's centre of mass {np.round(center, 2).tolist()} mm; Euler Rz·Ry·Rx",
+             f"object: {len(pts)} voxels of {obj_path.name} at or above {threshold:g} × max")
+    emit(ResultTable(title=title, columns=cols, rows=tuple(rows), notes=notes),
+         md_path=md_path, csv_path=csv_path, json_path=json_path, quiet=quiet)
+
+
+@compare.command("slices", short_help="The same slice of several images side by side (PNG).")
+@click.argument("images", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), help="PNG file.")
+@click.option("--titles", help="Comma-separated panel titles (default: file names).")
+@click.option("--plane", type=click.Choice(["transaxial", "coronal", "sagittal", "orthogonal"]),
+              default="transaxial", show_default=True)
+@click.option("--at", "at_mm", nargs=3, type=float, help="World point X Y Z (mm) the slices go through "
+              "(default: the first image's centre of mass).")
+@click.option("--vmax", type=float, help="Top of the shared colour scale (default: the brightest panel).")
+@click.option("--cmap", default="gray", show_default=True, help="matplotlib colour map.")
+@click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
+@click.option("--title", "suptitle", help="Figure title.")
+def compare_slices(images: tuple[Path, ...], output: Path, titles: str | None, plane: str,
+                   at_mm: tuple[float, float, float] | None, vmax: float | None, cmap: str, dpi: int,
+                   suptitle: str | None) -> None:
+    """Side-by-side slices on one colour scale, radiological orientation (paper Figs. 1–4, 6)."""
+    from gcomreg.report.figures import slices_figure
+
+    frames = labelled_frames(images)
+    names = [t.strip() for t in titles.split(",")] if titles else [n for n, _ in frames]
+    if len(names) != len(frames):
+        raise InputError(f"{len(names)} titles for {len(frames)} images")
+    fig = slices_figure([v for _, v in frames], names, plane=plane, at_mm=at_mm, vmax=vmax, cmap=cmap,
+                        suptitle=suptitle)
+    save_figure(output, fig, dpi=dpi)
+
+
+@compare.command("polar", short_help="LV polar maps (bull's-eye) with the 17-segment overlay (PNG).")
+@click.argument("images", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), help="PNG file.")
+@click.option("--titles", help="Comma-separated panel titles (default: file names).")
+@click.option("--normalize", type=click.Choice(["max", "none"]), default="max", show_default=True,
+              help="max: each map in percent of its maximum; none: counts on one shared scale.")
+@click.option("--lv-mask", type=click.Path(path_type=Path), help="Myocardium mask (image > 0) for the LV axis.")
+@click.option("--apex-dir", nargs=3, type=float, help="Long-axis direction towards the apex (world RAS).")
+@click.option("--per-image-axis", is_flag=True,
+              help="Find the LV axis in every image (default: in the first, used for all).")
+@click.option("--segments-csv", type=click.Path(path_type=Path), help="Also write the 17 segment means as CSV.")
+@click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
+def compare_polar(images: tuple[Path, ...], output: Path, titles: str | None, normalize: str, lv_mask: Path | None,
+                  apex_dir: tuple[float, float, float] | None, per_image_axis: bool, segments_csv: Path | None,
+                  dpi: int) -> None:
+    """Bull's-eye maps of the LV, maximum-count sampling, apex at the centre (paper Fig. 5)."""
+    from gcomreg.report.figures import polar_figure
+    from gcomreg.report.polar import SEGMENT_NAMES, find_lv, polar_map
+
+    frames = labelled_frames(images)
+    names = [t.strip() for t in titles.split(",")] if titles else [n for n, _ in frames]
+    if len(names) != len(frames):
+        raise InputError(f"{len(names)} titles for {len(frames)} images")
+    mask = None
+    if lv_mask is not None:
+        mv = read_volume(lv_mask)
+        check_same_grid(frames[0][1], mv, what="first image and LV mask")
+        mask = mv.data > 0
+    geometry = find_lv(frames[0][1], mask=mask, apex_dir=apex_dir)
+    maps = []
+    for _, v in frames:
+        g = find_lv(v, apex_dir=apex_dir) if per_image_axis else geometry
+        maps.append(polar_map(v, geometry=g))
+    if segments_csv is not None:
+        rows = []
+        for seg in range(1, 18):
+            rows.append((seg, SEGMENT_NAMES[seg], *[pm.segment_means()[seg] for pm in maps]))
+        write_table(segments_csv, ResultTable(title="Polar-map segment means (maximum counts)",
+                                              columns=("segment", "name", *names), rows=tuple(rows)), fmt="csv")
+    save_figure(output, polar_figure(maps, names, normalize=normalize), dpi=dpi)

@@ -1,0 +1,82 @@
+"""``gcomreg sum``: move every frame back onto the reference grid and sum (motion compensation)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from gcomreg.cli.console import err_console, progress_bar
+from gcomreg.compensate import sum_frames
+from gcomreg.errors import InputError
+from gcomreg.io.images import read_series, read_volume, write_image
+from gcomreg.io.motionfile import match_motions, read_motion_file
+from gcomreg.resample import GAUSSIAN_SIGMA_VOX
+from gcomreg.volume import Volume
+
+
+def load_frames(paths: tuple[Path, ...]) -> tuple[list[str], list[Volume]]:
+    """Every frame of every input, labelled ``path`` (3-D) or ``path#k`` (frame k of a 4-D file)."""
+    labels: list[str] = []
+    frames: list[Volume] = []
+    for p in paths:
+        series = read_series(p)
+        for k, v in enumerate(series):
+            labels.append(str(p) if len(series) == 1 else f"{p}#{k}")
+            frames.append(v)
+    return labels, frames
+
+
+@click.command(name="sum", short_help="Sum frames after moving them back with their motion.")
+@click.argument("frames", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.option("--motion", "motion_file", type=click.Path(path_type=Path),
+              help="Motion file (gcomreg-motion/1) with a frame for every input image.")
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), help="Summed image.")
+@click.option("--interp", type=click.Choice(["gaussian", "linear", "cubic"]), default="gaussian", show_default=True,
+              help="Interpolation used to move the frames (gaussian: 3-D Gaussian, the paper's ref. [20]).")
+@click.option("--gaussian-sigma", type=click.FloatRange(min=0.05), default=GAUSSIAN_SIGMA_VOX, show_default=True,
+              help="Width (voxels) of the Gaussian interpolation kernel.")
+@click.option("--no-compensation", is_flag=True, help="Sum the frames as they are (the uncompensated sum).")
+@click.option("--reference", type=click.Path(path_type=Path),
+              help="Image whose grid the sum is on (default: the first frame's grid).")
+@click.option("-q", "--quiet", is_flag=True, help="No summary line.")
+def sum_command(
+    frames: tuple[Path, ...],
+    motion_file: Path | None,
+    output: Path,
+    interp: str,
+    gaussian_sigma: float,
+    no_compensation: bool,
+    reference: Path | None,
+    quiet: bool,
+) -> None:
+    """Sum FRAMES on the reference grid, each moved back by its motion (paper Figs. 1, 3, 6).
+
+    A 4-D file counts as its frames (path#0, path#1, ...). Each frame is matched to the motion
+    file's frame that names it (the motion file's reference gets the identity).
+
+    \b
+    Examples:
+      gcomreg estimate ref.nii.gz mov.nii.gz -o motion.json
+      gcomreg sum ref.nii.gz mov.nii.gz --motion motion.json -o summed.nii.gz
+      gcomreg sum ref.nii.gz mov.nii.gz --no-compensation -o uncompensated.nii.gz
+    """
+    if not no_compensation and motion_file is None:
+        raise click.UsageError("give --motion FILE, or --no-compensation for a plain sum")
+    labels, vols = load_frames(frames)
+    grid = read_volume(reference) if reference is not None else None
+    motions = None
+    if not no_compensation:
+        assert motion_file is not None
+        motions = match_motions(labels, read_motion_file(motion_file), motion_file=motion_file)
+    with progress_bar(enabled=not quiet):
+        try:
+            res = sum_frames(vols, motions, reference=grid, interp=interp, gaussian_sigma_vox=gaussian_sigma)
+        except InputError as exc:
+            raise InputError(f"{exc} (frames: {', '.join(labels)})") from exc
+    write_image(output, res.image)
+    if not quiet:
+        what = f"compensated ({interp})" if res.compensated else "uncompensated"
+        err_console().print(
+            f"{output}: {what} sum of {len(vols)} frames; total counts {sum(res.counts_moved):.6g} "
+            f"({100 * res.count_change:+.2f}% from moving)", markup=False)

@@ -1,0 +1,90 @@
+"""Post-reconstruction motion compensation: move every frame back and sum (paper sec. II.A, Fig. 1, 3, 6).
+
+Frame ``k`` was acquired with the object moved by ``M_k`` (reference point → frame point, world
+mm). Moving it back onto the reference grid samples it at ``M_k·x`` for every reference voxel
+centre ``x`` (``gcomreg.resample``); the compensated sum is ``Σ_k frame_k(M_k·x)``. The paper
+moves images with 3-D Gaussian interpolation (its ref. [20]), the default here; trilinear and
+cubic B-spline are available. Without compensation the frames are summed as they are. All
+frames must be on one grid.
+
+Counts: the interpolations are normalised, so a rigid motion keeps the total counts of an object
+that stays inside the field of view (within about 0.5% for Gaussian and trilinear interpolation,
+tested); ``SumResult`` reports the totals before and after.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcomreg.errors import InputError
+from gcomreg.motion import RigidMotion
+from gcomreg.resample import GAUSSIAN_SIGMA_VOX, INTERPOLATIONS, resample_volume
+from gcomreg.volume import Volume, check_same_grid
+
+__all__ = ["SumResult", "sum_frames"]
+
+
+@dataclass(frozen=True)
+class SumResult:
+    """The summed image (on the reference grid) and the counts of every frame before/after moving."""
+
+    image: Volume
+    counts_in: tuple[float, ...]  # Σ of each input frame
+    counts_moved: tuple[float, ...]  # Σ of each frame after moving it onto the reference grid
+    compensated: bool
+    interp: str
+
+    @property
+    def count_change(self) -> float:
+        """Relative change of the total counts caused by moving the frames."""
+        a, b = sum(self.counts_in), sum(self.counts_moved)
+        return (b - a) / a if a else 0.0
+
+
+def sum_frames(
+    frames: list[Volume],
+    motions: list[RigidMotion] | None,
+    *,
+    reference: Volume | None = None,
+    interp: str = "gaussian",
+    gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
+    threads: int | None = None,
+) -> SumResult:
+    """Sum ``frames`` on the reference grid, each moved back by its motion (``None``: no compensation).
+
+    All frames must be on one grid (shape and affine); ``reference`` (default: the first frame)
+    must be on it too. Reconstructions of one acquisition protocol are; resample first if not.
+    """
+    if not frames:
+        raise InputError("no frames to sum")
+    if interp not in INTERPOLATIONS:
+        raise InputError(f"unknown interpolation {interp!r}; choose from {', '.join(INTERPOLATIONS)}")
+    grid = reference if reference is not None else frames[0]
+    if motions is not None and len(motions) != len(frames):
+        raise InputError(f"{len(frames)} frames but {len(motions)} motions")
+    for k, f in enumerate(frames):
+        check_same_grid(grid, f, what=f"reference grid and frame {k}")
+    total: NDArray[np.float64] = np.zeros(grid.shape, dtype=np.float64)
+    counts_in, counts_moved = [], []
+    for k, f in enumerate(frames):
+        m = motions[k] if motions is not None else None
+        if m is None or m.allclose(RigidMotion.identity(), atol=1e-12):
+            moved = f.data
+        else:
+            moved = resample_volume(
+                f.data, moving_affine=f.affine, reference_shape=grid.shape, reference_affine=grid.affine,
+                motion=m, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox, threads=threads,
+            )
+        counts_in.append(float(f.data.sum(dtype=np.float64)))
+        counts_moved.append(float(moved.sum(dtype=np.float64)))
+        total += moved
+    return SumResult(
+        image=grid.with_data(total.astype(np.float32)),
+        counts_in=tuple(counts_in),
+        counts_moved=tuple(counts_moved),
+        compensated=motions is not None,
+        interp=interp,
+    )
