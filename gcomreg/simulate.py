@@ -1,0 +1,717 @@
+"""SPECT acquisitions of phantoms: motion states, counts, Poisson noise, scatter windows (pure).
+
+The projector is a parameter. Anything with ``forward(image, *, views=None)`` returning
+``(n_views, n_u, n_v)`` projections of an image on ``geometry.image_affine()`` works
+(:class:`Projector`); a :data:`ProjectorFactory` builds one for a given μ-map (cm⁻¹), because
+the attenuation moves with the object. ``gcomreg.projector.SpectProjector`` is the real one.
+
+Forward model of a motion-present acquisition (docs/conventions.md, "SPECT geometry")::
+
+    primary_θ = Σ_s w_θs · H_θ(μ_s) a_s
+
+with ``a_s`` and ``μ_s`` the activity and μ-map of motion state ``s`` (each phantom evaluated
+analytically at that pose) and ``w`` the schedule's per-view time fractions. Only views with
+``w_θs > 0`` are projected for state ``s``.
+
+Counts (docs/phantoms.md, "Counts")
+-----------------------------------
+* ``counts_heart=C``: the expected number of *primary photopeak* counts, summed over all views,
+  that originate in the heart (the compartments of organ ``heart``) is ``C``. It is computed
+  by projecting the heart's part of the activity on its own (the projector is linear, so the
+  rest is projected separately and the two add up to the whole). Scatter, when simulated, is
+  added on top of these counts.
+* ``counts_total=C``: the expected photopeak counts (primary plus scatter), summed over all
+  views and bins, is ``C``.
+Both scale the expected projections exactly; Poisson noise is then drawn with
+``numpy.random.default_rng(seed)``, one draw per energy window in window order.
+
+Scatter (beyond the paper)
+--------------------------
+The photopeak's scatter is ``S = SF · G ⊗ P``: the primary projections ``P`` of each view
+blurred by a normalised 2-D Gaussian ``G`` in the detector plane (FWHM ``kernel_fwhm_mm``,
+counts blurred beyond the detector edge are lost) times the scatter fraction ``SF`` (0.3 by
+default, the order of the scatter-to-primary ratio of Tc-99m in a torso with a 20 % window).
+The side windows follow the trapezoid that the triple-energy-window method (TEW; Ogawa et
+al. 1991) assumes: the scatter spectrum is linear across the photopeak between heights
+``h_l`` (lower window) and ``h_u = ρ h_l`` (upper window), so per bin
+
+    C_lower = h_l · w_lower,   C_upper = h_u · w_upper,   S = (h_l + h_u) · w_peak / 2.
+
+TEW's estimate ``(C_lower/w_lower + C_upper/w_upper) · w_peak/2`` is then exactly ``S`` in
+expectation; with ``ρ = 0`` (the default: Tc-99m has no emission above 140.5 keV to
+down-scatter) the dual-window estimate ``k · C_lower`` with ``k = w_peak / (2 w_lower)`` is
+exact too (k = 2.34 for the paper's 5 % window at 120 keV and a 20 % photopeak).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage as ndi
+
+from gcomreg.errors import InputError
+from gcomreg.geometry import (
+    AcquisitionGeometry,
+    Collimator,
+    EnergyWindow,
+    ProjectionData,
+    image_affine,
+    orbit,
+)
+from gcomreg.motion import RigidMotion
+from gcomreg.phantoms import PhantomImages, make_phantom
+from gcomreg.schedule import MotionSchedule, alternating, periodic
+from gcomreg.volume import Volume, grid_points_mm
+
+__all__ = [
+    "LOWER_SCATTER_WINDOW",
+    "UPPER_SCATTER_WINDOW",
+    "ObjectState",
+    "PhantomAcquisition",
+    "PrimaryProjections",
+    "Projector",
+    "ProjectorFactory",
+    "ScatterModel",
+    "SimulatedAcquisition",
+    "acquisition_geometry",
+    "center_of_mass_mm",
+    "check_orbit_clearance",
+    "counts_scale",
+    "fresh_seed",
+    "geometry_for_image",
+    "orbit_schedule",
+    "poisson_counts",
+    "pose_jitter",
+    "project_states",
+    "simulate_acquisition",
+    "simulate_phantom_acquisition",
+    "time_steps",
+    "tracker_motions",
+    "window_expectations",
+]
+
+#: The paper's scatter window: 5 % wide at 120 keV.
+LOWER_SCATTER_WINDOW = EnergyWindow("scatter_lower", 120.0, 6.0)
+#: An upper window for TEW just above the Tc-99m photopeak (155–161 keV).
+UPPER_SCATTER_WINDOW = EnergyWindow("scatter_upper", 158.0, 6.0)
+
+Progress = Callable[[str, float], None]
+
+
+class Projector(Protocol):
+    """A linear SPECT forward projector for one attenuation map."""
+
+    def forward(
+        self, image: NDArray[np.float32], *, views: NDArray[np.intp] | None = None
+    ) -> NDArray[np.floating]:
+        """Project ``image`` (on the geometry's image grid) for the given view indices
+        (all views if None): ``(len(views), n_u, n_v)``."""
+        ...
+
+
+#: Builds the projector of the acquisition geometry for a μ-map (Volume, cm⁻¹).
+ProjectorFactory = Callable[[Volume], Projector]
+
+
+@dataclass(frozen=True)
+class ObjectState:
+    """The object in one motion state, on the acquisition's image grid.
+
+    ``activity`` in any unit (projections are scaled to counts afterwards), ``mu`` in cm⁻¹,
+    ``heart`` the heart's part of ``activity`` (needed for ``counts_heart``), or None.
+    """
+
+    activity: Volume
+    mu: Volume
+    heart: Volume | None = None
+
+    @classmethod
+    def from_phantom(cls, phantom: PhantomImages) -> ObjectState:
+        return cls(
+            activity=phantom.activity, mu=phantom.mu, heart=phantom.activity_of(organs=("heart",))
+        )
+
+
+@dataclass(frozen=True)
+class PrimaryProjections:
+    """Noise-free primary (unscattered) photopeak projections in projector units.
+
+    ``total`` is the whole object, ``heart`` the part that comes from the heart (or None),
+    both ``(n_views, n_u, n_v)`` float64.
+    """
+
+    total: NDArray[np.float64]
+    heart: NDArray[np.float64] | None
+
+
+@dataclass(frozen=True)
+class ScatterModel:
+    """Scatter in the photopeak and the side windows (module docstring, "Scatter").
+
+    ``fraction``: photopeak scatter over primary counts before edge losses; ``kernel_fwhm_mm``:
+    FWHM of the 2-D Gaussian in the detector plane; ``upper``: the upper window or None (dual
+    window); ``upper_to_lower``: ``ρ = h_u / h_l``, the scatter spectrum's height in the upper
+    window relative to the lower one.
+    """
+
+    fraction: float = 0.3
+    kernel_fwhm_mm: float = 70.0
+    lower: EnergyWindow = LOWER_SCATTER_WINDOW
+    upper: EnergyWindow | None = None
+    upper_to_lower: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.fraction) and self.fraction >= 0):
+            raise InputError(f"the scatter fraction must be >= 0, got {self.fraction}")
+        if not (math.isfinite(self.kernel_fwhm_mm) and self.kernel_fwhm_mm > 0):
+            raise InputError(f"the scatter kernel FWHM must be > 0 mm, got {self.kernel_fwhm_mm}")
+        if not (math.isfinite(self.upper_to_lower) and self.upper_to_lower >= 0):
+            raise InputError(f"upper_to_lower must be >= 0, got {self.upper_to_lower}")
+        for w in (self.lower, self.upper):
+            if w is not None and not w.width_kev > 0:
+                raise InputError(f"energy window {w.name} needs a positive width (keV)")
+        if self.lower.name != "scatter_lower" or (
+            self.upper is not None and self.upper.name != "scatter_upper"
+        ):
+            raise InputError("the scatter windows are named scatter_lower and scatter_upper")
+
+    @property
+    def windows(self) -> tuple[EnergyWindow, ...]:
+        return (self.lower,) if self.upper is None else (self.lower, self.upper)
+
+    def describe(self) -> dict[str, object]:
+        return {
+            "model": "photopeak scatter = fraction * Gaussian(FWHM) blur of the primary; "
+            "side windows "
+            "from the TEW trapezoid (see docs/phantoms.md)",
+            "fraction": self.fraction,
+            "kernel_fwhm_mm": self.kernel_fwhm_mm,
+            "upper_to_lower": self.upper_to_lower,
+            "windows": [w.name for w in self.windows],
+        }
+
+
+@dataclass(frozen=True)
+class SimulatedAcquisition:
+    """The simulated data and what went into them.
+
+    ``projections`` holds counts per window (float32; Poisson draws or, noise-free, the
+    expectation); ``expected`` the noise-free expectation per window (float64); ``scale`` the
+    counts per projector unit; ``heart_counts`` the expected primary photopeak counts from the
+    heart (None if no heart was given); ``total_counts`` the expected photopeak counts; ``seed``
+    the seed of the Poisson draws (None when noise-free).
+    """
+
+    projections: ProjectionData
+    expected: dict[str, NDArray[np.float64]]
+    scale: float
+    heart_counts: float | None
+    total_counts: float
+    seed: int | None
+
+
+# --------------------------------------------------------------------------- geometry helpers
+def acquisition_geometry(
+    *,
+    n_u: int,
+    n_v: int,
+    bin_mm: float,
+    n_views: int,
+    arc_deg: float,
+    heads: int = 1,
+    start_deg: float = 0.0,
+    radius_mm: float = 250.0,
+    collimator: Collimator | None = None,
+) -> AcquisitionGeometry:
+    """A step-and-shoot circular orbit (``gcomreg.geometry.orbit``): ``n_views`` per head over
+    ``arc_deg`` per head, heads on adjacent arcs, the photopeak window only."""
+    angles, head = orbit(n_views=n_views, arc_deg=arc_deg, start_deg=start_deg, heads=heads)
+    return AcquisitionGeometry(
+        angles_deg=angles,
+        radius_mm=(radius_mm,),
+        n_u=n_u,
+        n_v=n_v,
+        bin_mm=bin_mm,
+        head=head,
+        collimator=collimator or Collimator(),
+    )
+
+
+def geometry_for_image(
+    volume: Volume,
+    *,
+    n_views: int,
+    arc_deg: float,
+    heads: int = 1,
+    start_deg: float = 0.0,
+    radius_mm: float = 250.0,
+) -> AcquisitionGeometry:
+    """The acquisition whose image grid is ``volume``'s; refuses grids that are not a SPECT
+    image grid (``n × n × m`` cubic voxels, axis-aligned, centred on the rotation axis)."""
+    nx, ny, nz = volume.shape
+    sp = volume.spacing_mm
+    if nx != ny or not np.allclose(sp, sp[0], rtol=1e-5):
+        raise InputError(
+            f"the image is {nx}×{ny}×{nz} with voxels {sp.round(4).tolist()} mm; a SPECT image "
+            "grid has n×n×m cubic voxels"
+        )
+    expected = image_affine(volume.shape, float(sp[0]))
+    if not np.allclose(volume.affine, expected, atol=1e-3 * float(sp[0])):
+        raise InputError(
+            "the image grid is not axis-aligned and centred on the rotation axis (world x = y = 0, "
+            "z centred); write images on gcomreg.geometry.image_affine, as "
+            "'gcomreg simulate phantom' does"
+        )
+    return acquisition_geometry(
+        n_u=nx,
+        n_v=nz,
+        bin_mm=float(sp[0]),
+        n_views=n_views,
+        arc_deg=arc_deg,
+        heads=heads,
+        start_deg=start_deg,
+        radius_mm=radius_mm,
+    )
+
+
+def check_orbit_clearance(volumes: Sequence[Volume], geometry: AcquisitionGeometry) -> None:
+    """Refuse an orbit whose detector would pass through the object (any voxel with a non-zero
+    value farther from the rotation axis than the smallest radius of rotation)."""
+    reach = 0.0
+    for v in volumes:
+        nz = v.data != 0
+        if np.any(nz):
+            p = grid_points_mm(v, nz)
+            reach = max(reach, float(np.sqrt(p[:, 0] ** 2 + p[:, 1] ** 2).max()))
+    r = min(geometry.radius_mm)
+    if reach >= r:
+        raise InputError(
+            f"the object reaches {reach:.0f} mm from the rotation axis but the detector passes at "
+            f"{r:.0f} mm; use a radius of rotation above {math.ceil(reach)} mm"
+        )
+
+
+def time_steps(geometry: AcquisitionGeometry) -> NDArray[np.intp]:
+    """Time step of each view: its rank among the views of the same head (the heads of a
+    multi-head camera acquire their k-th views at the same time)."""
+    head = np.asarray(geometry.head)
+    steps = np.zeros(head.size, dtype=np.intp)
+    for h in np.unique(head):
+        idx = np.flatnonzero(head == h)
+        steps[idx] = np.arange(idx.size)
+    return steps
+
+
+def orbit_schedule(
+    states: Sequence[RigidMotion],
+    geometry: AcquisitionGeometry,
+    *,
+    kind: Literal["alternating", "periodic"],
+    period_steps: int = 1,
+    names: Sequence[str] = (),
+) -> MotionSchedule:
+    """The schedule of a motion-present acquisition on ``geometry``'s views.
+
+    ``alternating``: every state at every view with equal time (the paper's MCAT data, moving
+    back and forth between configurations at each angle). ``periodic``: state
+    ``(step // period_steps) mod n_states`` at time step ``step`` (:func:`time_steps`; all heads
+    see the same state at the same time), the paper's anthropomorphic mixed data.
+    """
+    if not states:
+        raise InputError("a schedule needs at least one motion state")
+    st = tuple(states)
+    if kind == "alternating":
+        return alternating(st, n_views=geometry.n_views, names=tuple(names))
+    if kind == "periodic":
+        if period_steps < 1:
+            raise InputError(f"the period must be at least one time step, got {period_steps}")
+        steps = time_steps(geometry)
+        base = periodic(
+            st, n_views=int(steps.max()) + 1, period_views=period_steps, names=tuple(names)
+        )
+        return MotionSchedule(states=st, weights=base.weights[steps], names=base.names)
+    raise InputError(f"unknown schedule {kind!r}; choose alternating or periodic")
+
+
+# ------------------------------------------------------------------ projection, counts, noise
+def _check_state(state: ObjectState, geometry: AcquisitionGeometry, index: int) -> None:
+    shape = geometry.image_shape
+    affine = geometry.image_affine()
+    for what, v in (
+        ("activity", state.activity),
+        ("mu-map", state.mu),
+        ("heart activity", state.heart),
+    ):
+        if v is None:
+            continue
+        if v.shape != shape:
+            raise InputError(
+                f"state {index}: the {what} is {v.shape}, the acquisition's image grid is {shape}"
+            )
+        if not np.allclose(v.affine, affine, atol=1e-3 * geometry.bin_mm):
+            raise InputError(
+                f"state {index}: the {what} is not on the acquisition's image grid "
+                f"({geometry.bin_mm:g} mm voxels centred on the rotation axis)"
+            )
+        if np.any(v.data < 0):
+            raise InputError(f"state {index}: the {what} has negative values")
+
+
+def project_states(
+    states: Sequence[ObjectState],
+    geometry: AcquisitionGeometry,
+    *,
+    projector_for: ProjectorFactory,
+    schedule: MotionSchedule | None = None,
+    progress: Progress | None = None,
+) -> PrimaryProjections:
+    """``Σ_s w_θs H_θ(μ_s) a_s`` for every view θ (and the same for the heart's part).
+
+    Without a schedule there must be one state, present at every view. One projector is built
+    per state (its μ-map); state ``s`` is projected only at the views where ``w_θs > 0``.
+    """
+    if not states:
+        raise InputError("nothing to project: no object states")
+    if schedule is None:
+        if len(states) != 1:
+            raise InputError(
+                f"{len(states)} object states need a schedule saying when each is present"
+            )
+        weights = np.ones((geometry.n_views, 1))
+    else:
+        if schedule.n_states != len(states):
+            raise InputError(
+                f"the schedule has {schedule.n_states} states but {len(states)} object "
+                "states were given"
+            )
+        if schedule.n_views != geometry.n_views:
+            raise InputError(
+                f"the schedule has {schedule.n_views} views, the acquisition {geometry.n_views}"
+            )
+        weights = schedule.weights
+    for s, st in enumerate(states):
+        _check_state(st, geometry, s)
+    with_heart = any(st.heart is not None for st in states)
+    if with_heart and any(st.heart is None for st in states):
+        raise InputError("give the heart activity for every state or for none")
+    shape = (geometry.n_views, geometry.n_u, geometry.n_v)
+    total = np.zeros(shape)
+    heart = np.zeros(shape) if with_heart else None
+    report = progress or (lambda stage, fraction: None)
+    n_states = len(states)
+    for s, st in enumerate(states):
+        views = np.flatnonzero(weights[:, s] > 0)
+        if views.size == 0:
+            continue
+        w = weights[views, s][:, None, None]
+        proj = projector_for(st.mu)
+        parts: list[tuple[NDArray[np.float32], bool]] = []
+        if st.heart is not None:
+            rest = np.maximum(st.activity.data - st.heart.data, np.float32(0))
+            parts.append((st.heart.data, True))
+            if np.any(rest > 0):
+                parts.append((rest, False))
+        else:
+            parts.append((st.activity.data, False))
+        for image, is_heart in parts:
+            p = np.asarray(proj.forward(image, views=views), dtype=np.float64)
+            if p.shape != (views.size, geometry.n_u, geometry.n_v):
+                raise ValueError(
+                    f"the projector returned shape {p.shape} for {views.size} views, expected "
+                    f"{(views.size, geometry.n_u, geometry.n_v)}"
+                )
+            total[views] += w * p
+            if is_heart and heart is not None:
+                heart[views] += w * p
+        report("project", (s + 1) / n_states)
+    return PrimaryProjections(total=total, heart=heart)
+
+
+def window_expectations(
+    primary: NDArray[np.floating],
+    geometry: AcquisitionGeometry,
+    *,
+    scatter: ScatterModel | None = None,
+) -> dict[str, NDArray[np.float64]]:
+    """Expected counts per window from primary photopeak projections ``(n_views, n_u, n_v)``:
+    the photopeak (primary plus scatter) and, with ``scatter``, its side windows (module
+    docstring, "Scatter"). Keys in window order, photopeak first."""
+    p = np.asarray(primary, dtype=np.float64)
+    if scatter is None:
+        return {"photopeak": p.copy()}
+    sigma_bins = scatter.kernel_fwhm_mm / (2.0 * math.sqrt(2.0 * math.log(2.0))) / geometry.bin_mm
+    s = scatter.fraction * ndi.gaussian_filter(
+        p, sigma=(0.0, sigma_bins, sigma_bins), mode="constant", cval=0.0
+    )
+    s = np.maximum(s, 0.0)
+    w_peak = geometry.windows[0].width_kev
+    rho = scatter.upper_to_lower
+    h_lower = 2.0 * s / (w_peak * (1.0 + rho))
+    out = {"photopeak": p + s, "scatter_lower": h_lower * scatter.lower.width_kev}
+    if scatter.upper is not None:
+        out["scatter_upper"] = rho * h_lower * scatter.upper.width_kev
+    return out
+
+
+def counts_scale(
+    primary: PrimaryProjections,
+    windows: Mapping[str, NDArray[np.floating]],
+    *,
+    counts_heart: float | None = None,
+    counts_total: float | None = None,
+) -> float:
+    """Counts per projector unit that give ``counts_heart`` expected primary photopeak counts
+    from the heart, or ``counts_total`` expected photopeak counts; 1 if neither is given."""
+    if counts_heart is not None and counts_total is not None:
+        raise InputError("give the counts in the heart or the total counts, not both")
+    if counts_heart is None and counts_total is None:
+        return 1.0
+    target = float(counts_heart if counts_heart is not None else counts_total)  # type: ignore[arg-type]
+    if not (math.isfinite(target) and target > 0):
+        raise InputError(f"the number of counts must be positive, got {target:g}")
+    if counts_heart is not None:
+        if primary.heart is None:
+            raise InputError(
+                "counts in the heart need the heart's activity (a phantom, or a heart-only image)"
+            )
+        base = float(primary.heart.sum())
+        if not base > 0:
+            raise InputError("the heart holds no activity that reaches the detector")
+    else:
+        base = float(np.asarray(windows["photopeak"]).sum())
+        if not base > 0:
+            raise InputError(
+                "the object projects to zero counts (no activity in the field of view)"
+            )
+    return target / base
+
+
+def poisson_counts(
+    expected: Mapping[str, NDArray[np.floating]],
+    *,
+    seed: int | Sequence[int] | None,
+) -> dict[str, NDArray[np.float32]]:
+    """Independent Poisson draws of every window (in the mapping's order) from one
+    ``numpy.random.default_rng(seed)``. Negative expectations (round-off) count as 0."""
+    rng = np.random.default_rng(seed)
+    return {
+        name: rng.poisson(np.maximum(np.asarray(lam, dtype=np.float64), 0.0)).astype(np.float32)
+        for name, lam in expected.items()
+    }
+
+
+def simulate_acquisition(
+    states: Sequence[ObjectState],
+    geometry: AcquisitionGeometry,
+    *,
+    projector_for: ProjectorFactory,
+    schedule: MotionSchedule | None = None,
+    counts_heart: float | None = None,
+    counts_total: float | None = None,
+    scatter: ScatterModel | None = None,
+    noise: bool = True,
+    seed: int | None = None,
+    metadata: Mapping[str, object] | None = None,
+    progress: Progress | None = None,
+) -> SimulatedAcquisition:
+    """Projections of one or several object states: project, scale to counts, add scatter
+    windows, draw Poisson noise (module docstring). ``seed=None`` with noise draws a fresh
+    seed, recorded in the result and the metadata."""
+    primary = project_states(
+        states, geometry, projector_for=projector_for, schedule=schedule, progress=progress
+    )
+    windows = window_expectations(primary.total, geometry, scatter=scatter)
+    scale = counts_scale(primary, windows, counts_heart=counts_heart, counts_total=counts_total)
+    expected = {k: v * scale for k, v in windows.items()}
+    heart_counts = None if primary.heart is None else float(primary.heart.sum() * scale)
+    used_seed: int | None = None
+    if noise:
+        used_seed = fresh_seed() if seed is None else int(seed)
+        counts = poisson_counts(expected, seed=used_seed)
+    else:
+        counts = {k: v.astype(np.float32) for k, v in expected.items()}
+    out_geometry = geometry.with_windows(
+        (geometry.windows[0], *(scatter.windows if scatter else ()))
+    )
+    total_counts = float(expected["photopeak"].sum())
+    meta: dict[str, object] = dict(metadata or {})
+    meta.update(
+        {
+            "counts_heart_requested": counts_heart,
+            "counts_total_requested": counts_total,
+            "expected_counts_photopeak": total_counts,
+            "expected_primary_counts_heart": heart_counts,
+            "counts_definition": "counts_heart: expected primary photopeak counts from the "
+            "heart over all views; "
+            "counts_total: expected photopeak counts (primary + scatter) over all views",
+            "scale_counts_per_unit": scale,
+            "noise": "poisson" if noise else "none",
+            "seed": used_seed,
+            "scatter": scatter.describe() if scatter else None,
+            "n_states": len(states),
+            "schedule_states": list(schedule.names) if schedule is not None else None,
+        }
+    )
+    data = ProjectionData(geometry=out_geometry, windows=counts, metadata=meta)
+    return SimulatedAcquisition(
+        projections=data,
+        expected=expected,
+        scale=scale,
+        heart_counts=heart_counts,
+        total_counts=total_counts,
+        seed=used_seed,
+    )
+
+
+def fresh_seed() -> int:
+    """A new random seed (from the operating system's entropy), to be recorded."""
+    return int(np.random.SeedSequence().generate_state(1, np.uint32)[0])
+
+
+# --------------------------------------------------------------------------- tracker
+def pose_jitter(
+    n: int,
+    *,
+    rotation_sd_deg: float,
+    translation_sd_mm: float,
+    center_mm: ArrayLike = (0.0, 0.0, 0.0),
+    rng: np.random.Generator,
+) -> tuple[RigidMotion, ...]:
+    """``n`` small random motions: a rotation vector with independent Gaussian components of
+    ``rotation_sd_deg`` (about ``center_mm``) and a translation with independent Gaussian
+    components of ``translation_sd_mm`` (the error of one tracker pose measurement)."""
+    if rotation_sd_deg < 0 or translation_sd_mm < 0:
+        raise InputError("jitter standard deviations must be >= 0")
+    omega = rng.normal(0.0, math.radians(rotation_sd_deg), size=(n, 3))
+    trans = rng.normal(0.0, translation_sd_mm, size=(n, 3))
+    return tuple(
+        RigidMotion.from_rotation_vector(o, translation_mm=t, center_mm=center_mm)
+        for o, t in zip(omega, trans, strict=True)
+    )
+
+
+def tracker_motions(
+    states: Sequence[RigidMotion],
+    *,
+    rotation_sd_deg: float = 0.1,
+    translation_sd_mm: float = 0.1,
+    center_mm: ArrayLike = (0.0, 0.0, 0.0),
+    seed: int | Sequence[int] | None = None,
+) -> tuple[RigidMotion, ...]:
+    """The motion of every state relative to state 0 as an optical tracker (a Polaris) reports it.
+
+    Each pose ``T_k`` (reference → state) is measured with an independent error ``J_k``
+    (:func:`pose_jitter`, default 0.1° and 0.1 mm per axis), and the reported motion is
+    ``J_k T_k (J_0 T_0)⁻¹``: frame 0 (the baseline) is the identity, the others carry the
+    errors of two measurements. Zero standard deviations give the exact ``T_k T_0⁻¹``.
+    """
+    if not states:
+        raise InputError("no motion states to measure")
+    rng = np.random.default_rng(seed)
+    jit = pose_jitter(
+        len(states),
+        rotation_sd_deg=rotation_sd_deg,
+        translation_sd_mm=translation_sd_mm,
+        center_mm=center_mm,
+        rng=rng,
+    )
+    measured = [j @ t for j, t in zip(jit, states, strict=True)]
+    base_inv = measured[0].inverse()
+    return (RigidMotion.identity(), *(m @ base_inv for m in measured[1:]))
+
+
+def center_of_mass_mm(volume: Volume) -> NDArray[np.float64]:
+    """Intensity-weighted centre of the voxel centres (world mm)."""
+    w = volume.data.reshape(-1).astype(np.float64)
+    total = w.sum()
+    if not total > 0:
+        raise InputError("the image holds no activity")
+    idx = np.indices(volume.shape, dtype=np.float64).reshape(3, -1)
+    ijk = (idx @ w) / total
+    return np.asarray(volume.affine[:3, :3] @ ijk + volume.affine[:3, 3], dtype=np.float64)
+
+
+# --------------------------------------------------------------------------- phantoms end to end
+@dataclass(frozen=True)
+class PhantomAcquisition:
+    """A phantom acquisition: the simulated data, its schedule, and the centre of mass of the
+    activity in state 0 (world mm; motion files describe motions from state 0 about it)."""
+
+    simulated: SimulatedAcquisition
+    schedule: MotionSchedule
+    baseline_center_mm: NDArray[np.float64] = field(repr=False)
+
+
+def simulate_phantom_acquisition(
+    name: str,
+    states: Sequence[tuple[str, RigidMotion]],
+    geometry: AcquisitionGeometry,
+    *,
+    projector_for: ProjectorFactory,
+    schedule_kind: Literal["alternating", "periodic"] = "alternating",
+    period_steps: int = 1,
+    cardiac_state: Literal["ed", "es"] | None = None,
+    supersample: int = 3,
+    counts_heart: float | None = None,
+    counts_total: float | None = None,
+    scatter: ScatterModel | None = None,
+    noise: bool = True,
+    seed: int | None = None,
+    progress: Progress | None = None,
+) -> PhantomAcquisition:
+    """The named phantom evaluated analytically at every state ``(name, reference → state)`` on
+    the geometry's image grid and acquired with the schedule ``schedule_kind``."""
+    if not states:
+        raise InputError("a phantom acquisition needs at least one motion state")
+    report = progress or (lambda stage, fraction: None)
+    objects: list[ObjectState] = []
+    baseline_com = np.zeros(3)
+    n_u, n_v = geometry.n_u, geometry.n_v
+    for s, (_, motion) in enumerate(states):
+
+        def phantom_progress(stage: str, fraction: float, s: int = s) -> None:
+            report("phantoms", (s + fraction) / len(states))
+
+        ph = make_phantom(
+            name,
+            size=(n_u, n_u, n_v),
+            voxel_mm=geometry.bin_mm,
+            motion=motion,
+            supersample=supersample,
+            cardiac_state=cardiac_state,
+            progress=phantom_progress,
+        )
+        check_orbit_clearance([ph.mu], geometry)
+        objects.append(ObjectState.from_phantom(ph))
+        if s == 0:
+            baseline_com = center_of_mass_mm(ph.activity)
+    names = tuple(n for n, _ in states)
+    schedule = orbit_schedule(
+        [m for _, m in states], geometry, kind=schedule_kind, period_steps=period_steps, names=names
+    )
+    meta = {
+        "phantom": name,
+        "cardiac_state": cardiac_state,
+        "supersample": supersample,
+        "schedule_kind": schedule_kind,
+        "period_steps": period_steps if schedule_kind == "periodic" else None,
+    }
+    sim = simulate_acquisition(
+        objects,
+        geometry,
+        projector_for=projector_for,
+        schedule=schedule,
+        counts_heart=counts_heart,
+        counts_total=counts_total,
+        scatter=scatter,
+        noise=noise,
+        seed=seed,
+        metadata=meta,
+        progress=progress,
+    )
+    return PhantomAcquisition(simulated=sim, schedule=schedule, baseline_center_mm=baseline_com)
