@@ -42,6 +42,8 @@ def _register() -> None:
     from gcomreg.cli import estimate
 
     cli.add_command(estimate.estimate)
+    from gcomreg.cli import simulate
+    cli.add_command(simulate.simulate)
 
 
 _register()

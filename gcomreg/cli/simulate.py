@@ -1,0 +1,802 @@
+"""``gcomreg simulate``: analytic phantoms and SPECT acquisitions, motion-free or motion-present.
+
+Three commands, each load → pure core → save:
+
+* ``simulate phantom NAME -o DIR`` — the phantom at one pose: activity, μ-map, labels, the
+  heart's activity and the true motion (files in docs/formats.md, numbers in docs/phantoms.md).
+* ``simulate project ACTIVITY --mu MU -o PROJ.nii.gz`` — projections of images (any source)
+  for one motion state.
+* ``simulate acquisition NAME -o PROJ.nii.gz`` — the phantom evaluated analytically at every
+  motion state and acquired with a schedule (the paper's motion-present data), plus the
+  schedule file that ``recon-mc`` reads and a tracker-like motion file.
+
+The SPECT projector (``gcomreg.projector.SpectProjector``) is imported when a command
+projects, so ``simulate phantom`` works without it.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Literal, cast
+
+import click
+import numpy as np
+
+from gcomreg.cli.console import out_console, progress_bar
+from gcomreg.errors import InputError, MethodWarning
+from gcomreg.geometry import AcquisitionGeometry
+from gcomreg.io.atomic import full_suffix
+from gcomreg.io.images import read_volume, write_image
+from gcomreg.io.labels import LabelImage, write_labels
+from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
+from gcomreg.io.nifti import is_nifti_path
+from gcomreg.io.projections import write_projections, write_schedule
+from gcomreg.motion import RigidMotion
+from gcomreg.phantoms import PAPER_ORBITS, PHANTOM_NAMES, make_phantom, paper_states
+from gcomreg.simulate import (
+    LOWER_SCATTER_WINDOW,
+    UPPER_SCATTER_WINDOW,
+    ObjectState,
+    Projector,
+    ProjectorFactory,
+    ScatterModel,
+    acquisition_geometry,
+    center_of_mass_mm,
+    check_orbit_clearance,
+    fresh_seed,
+    geometry_for_image,
+    simulate_acquisition,
+    simulate_phantom_acquisition,
+    tracker_motions,
+)
+from gcomreg.volume import Volume, check_same_grid
+
+PROJECTOR_NAME = "gcomreg.projector.SpectProjector"
+
+
+def _projector_factory(geometry: AcquisitionGeometry) -> ProjectorFactory:
+    """The real SPECT projector for ``geometry``, one per μ-map (imported only here)."""
+    try:
+        from gcomreg.projector import SpectProjector
+    except ImportError as exc:
+        raise InputError(
+            f"projecting needs {PROJECTOR_NAME}, which this installation lacks ({exc})"
+        ) from exc
+
+    def factory(mu: Volume) -> Projector:
+        return cast(Projector, SpectProjector(geometry, mu_map_cm=mu.data))
+
+    return factory
+
+
+# --------------------------------------------------------------------------- shared options
+def _orbit_options(defaults: bool) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Orbit options; with ``defaults`` False they default to the phantom's paper orbit."""
+
+    def note(value: object) -> str:
+        return (
+            f" [default: {value}]" if defaults else " [default: the paper's orbit for the phantom]"
+        )
+
+    opts = [
+        click.option(
+            "--views",
+            "n_views",
+            type=click.IntRange(min=1),
+            default=60 if defaults else None,
+            help="Views per head." + note(60),
+        ),
+        click.option(
+            "--arc-deg",
+            type=click.FloatRange(min=0, min_open=True, max=360),
+            default=180.0 if defaults else None,
+            help="Arc per head (degrees)." + note(180),
+        ),
+        click.option(
+            "--heads",
+            type=click.IntRange(min=1, max=4),
+            default=1 if defaults else None,
+            help="Detector heads, on adjacent arcs." + note(1),
+        ),
+        click.option(
+            "--start-deg",
+            type=float,
+            default=0.0,
+            show_default=True,
+            help="Gantry angle of the first view (0 = detector anterior).",
+        ),
+        click.option(
+            "--radius-mm",
+            type=click.FloatRange(min=0, min_open=True),
+            default=250.0,
+            show_default=True,
+            help="Rotation axis to collimator face (mm).",
+        ),
+    ]
+
+    def deco(f: Callable[..., Any]) -> Callable[..., Any]:
+        for o in reversed(opts):
+            f = o(f)
+        return f
+
+    return deco
+
+
+def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    opts = [
+        click.option(
+            "--counts-heart",
+            type=click.FloatRange(min=0, min_open=True),
+            default=None,
+            help="Expected primary photopeak counts from the heart, all views (the paper: "
+            "1e6, 5e5, 1e5).",
+        ),
+        click.option(
+            "--counts-total",
+            type=click.FloatRange(min=0, min_open=True),
+            default=None,
+            help="Expected photopeak counts (primary + scatter), summed over all views.",
+        ),
+        click.option(
+            "--noise-free", is_flag=True, help="Write the expected counts (no Poisson noise)."
+        ),
+        click.option(
+            "--seed",
+            type=click.IntRange(min=0),
+            default=None,
+            help="Seed of the Poisson noise (default: a fresh one, recorded in the sidecar).",
+        ),
+        click.option(
+            "--scatter",
+            is_flag=True,
+            help="Add photopeak scatter and a lower scatter window (120 keV, 5%).",
+        ),
+        click.option(
+            "--scatter-fraction",
+            type=click.FloatRange(min=0),
+            default=0.3,
+            show_default=True,
+            help="Photopeak scatter over primary counts.",
+        ),
+        click.option(
+            "--scatter-fwhm-mm",
+            type=click.FloatRange(min=0, min_open=True),
+            default=70.0,
+            show_default=True,
+            help="FWHM of the scatter blur in the detector plane (mm).",
+        ),
+        click.option(
+            "--upper-window",
+            is_flag=True,
+            help="With --scatter, also an upper window (155-161 keV) for triple-window correction.",
+        ),
+        click.option(
+            "--upper-to-lower",
+            type=click.FloatRange(min=0),
+            default=0.0,
+            show_default=True,
+            help="Scatter spectrum height in the upper window relative to the lower one.",
+        ),
+        click.option("-q", "--quiet", is_flag=True, help="No summary and no progress display."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
+def _scatter_model(
+    scatter: bool, fraction: float, fwhm: float, upper: bool, ratio: float
+) -> ScatterModel | None:
+    if not scatter:
+        if upper:
+            raise click.UsageError("--upper-window needs --scatter")
+        return None
+    return ScatterModel(
+        fraction=fraction,
+        kernel_fwhm_mm=fwhm,
+        lower=LOWER_SCATTER_WINDOW,
+        upper=UPPER_SCATTER_WINDOW if upper else None,
+        upper_to_lower=ratio,
+    )
+
+
+def _check_counts(counts_heart: float | None, counts_total: float | None) -> None:
+    if counts_heart is not None and counts_total is not None:
+        raise click.UsageError("give --counts-heart or --counts-total, not both")
+
+
+def _check_projection_path(output: Path) -> None:
+    if not is_nifti_path(output):
+        raise click.UsageError(
+            f"{output}: projections are written as .nii or .nii.gz (plus a .json sidecar)"
+        )
+
+
+def _beside(output: Path, suffix: str) -> Path:
+    """``proj.nii.gz`` → ``proj<suffix>`` in the same folder."""
+    return output.with_name(output.name[: len(output.name) - len(full_suffix(output))] + suffix)
+
+
+def _motion_option(
+    rotate_deg: tuple[float, float, float] | None,
+    translate_mm: tuple[float, float, float] | None,
+    center_mm: tuple[float, float, float],
+) -> RigidMotion:
+    return RigidMotion.from_euler(
+        rotate_deg or (0.0, 0.0, 0.0),
+        translation_mm=translate_mm or (0.0, 0.0, 0.0),
+        center_mm=center_mm,
+    )
+
+
+def _paper_position(name: str, position: int) -> tuple[str, RigidMotion]:
+    states = paper_states(name)
+    if not 1 <= position <= len(states):
+        raise click.BadParameter(
+            f"the {name} phantom has positions 1 to {len(states)}", param_hint="--position"
+        )
+    return states[position - 1]
+
+
+def _check_mu(mu: Volume, what: str) -> None:
+    mx = float(mu.data.max())
+    if mx > 1.0:
+        warnings.warn(
+            f"{what}: the largest attenuation coefficient is {mx:.3g}; μ-maps are in cm⁻¹ "
+            "(water at 140 keV: 0.15)",
+            MethodWarning,
+            stacklevel=2,
+        )
+    elif 0.0 < mx < 0.03:
+        warnings.warn(
+            f"{what}: the largest attenuation coefficient is {mx:.3g} cm⁻¹; is the μ-map in mm⁻¹? "
+            "(water at 140 keV: 0.15 cm⁻¹)",
+            MethodWarning,
+            stacklevel=2,
+        )
+
+
+# --------------------------------------------------------------------------- commands
+@click.group(short_help="Simulate analytic phantoms and SPECT acquisitions.")
+def simulate() -> None:
+    """Analytic phantoms (mcat, anthropomorphic, gated) and SPECT projections.
+
+    \b
+    Examples:
+      gcomreg simulate phantom mcat -o ph/
+      gcomreg simulate phantom mcat --position 2 -o ph2/
+      gcomreg simulate project ph/activity.nii.gz --mu ph/mu.nii.gz --heart ph/heart.nii.gz \\
+          --counts-heart 1e6 --seed 1 -o config1.nii.gz
+      gcomreg simulate acquisition mcat --counts-heart 1e6 --seed 1 -o mixed.nii.gz
+    """
+
+
+@simulate.command(
+    "phantom", short_help="Write a phantom's activity, μ-map, labels and true motion."
+)
+@click.argument("name", type=click.Choice(PHANTOM_NAMES))
+@click.option(
+    "-o",
+    "--output",
+    "outdir",
+    required=True,
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Output folder (created if needed).",
+)
+@click.option(
+    "--size",
+    type=click.IntRange(min=8, max=512),
+    default=64,
+    show_default=True,
+    help="Grid of N×N×N voxels.",
+)
+@click.option(
+    "--voxel-mm",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Voxel size (mm) [default: 400/N, a 400 mm field of view].",
+)
+@click.option(
+    "--rotate-deg",
+    nargs=3,
+    type=float,
+    default=None,
+    metavar="RX RY RZ",
+    help="Euler angles (deg, R = Rz·Ry·Rx) of the motion, about --center-mm.",
+)
+@click.option(
+    "--translate-mm",
+    nargs=3,
+    type=float,
+    default=None,
+    metavar="TX TY TZ",
+    help="Translation of the motion (mm).",
+)
+@click.option(
+    "--center-mm",
+    nargs=3,
+    type=float,
+    default=(0.0, 0.0, 0.0),
+    show_default=True,
+    metavar="CX CY CZ",
+    help="Centre of the rotation (world mm).",
+)
+@click.option(
+    "--position",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Use the paper's K-th pose of the phantom instead (1 = reference).",
+)
+@click.option(
+    "--state",
+    "cardiac_state",
+    type=click.Choice(["ed", "es"]),
+    default=None,
+    help="Cardiac state of the gated phantom [default: ed].",
+)
+@click.option(
+    "--supersample",
+    type=click.IntRange(min=1, max=6),
+    default=3,
+    show_default=True,
+    help="Sub-samples per axis and voxel (partial volume at edges).",
+)
+@click.option("-q", "--quiet", is_flag=True, help="No summary and no progress display.")
+def phantom(
+    name: str,
+    outdir: Path,
+    size: int,
+    voxel_mm: float | None,
+    rotate_deg: tuple[float, float, float] | None,
+    translate_mm: tuple[float, float, float] | None,
+    center_mm: tuple[float, float, float],
+    position: int | None,
+    cardiac_state: str | None,
+    supersample: int,
+    quiet: bool,
+) -> None:
+    """Evaluate phantom NAME at one pose and write it to a folder.
+
+    The motion (reference point x → moved point M·x, world mm RAS+) is applied to the
+    analytic description, not by resampling. Writes activity.nii.gz, mu.nii.gz (cm⁻¹),
+    labels.nii.gz + labels.json, heart.nii.gz (the heart's activity, for --counts-heart) and
+    motion.json (the true motion, gcomreg-motion/1, method "truth").
+    """
+    if cardiac_state is not None and name != "gated":
+        raise click.UsageError(f"--state applies to the gated phantom only, not {name}")
+    if position is not None and (rotate_deg is not None or translate_mm is not None):
+        raise click.UsageError(
+            "--position replaces --rotate-deg/--translate-mm; give one or the other"
+        )
+    if position is not None:
+        pose_name, motion = _paper_position(name, position)
+    else:
+        moved = rotate_deg is not None or translate_mm is not None
+        pose_name = "custom" if moved else "reference"
+        motion = _motion_option(rotate_deg, translate_mm, center_mm)
+    state = cast(Literal["ed", "es"] | None, cardiac_state)
+    with progress_bar(enabled=not quiet) as bar:
+        ph = make_phantom(
+            name,
+            size=size,
+            voxel_mm=voxel_mm,
+            motion=motion,
+            supersample=supersample,
+            cardiac_state=state,
+            progress=bar,
+        )
+    heart = ph.activity_of(organs=("heart",))
+    ref_com = motion.inverse().apply(center_of_mass_mm(ph.activity))
+    meta = {
+        "phantom": name,
+        "cardiac_state": ph.cardiac_state,
+        "pose": pose_name,
+        "supersample": supersample,
+        "activity_unit": ph.activity_unit,
+        "motion_matrix": motion.matrix,
+        "mu_unit": "cm^-1 at 140 keV",
+        "description": ph.model.description,
+    }
+    labels = LabelImage(volume=ph.labels, table=tuple(ph.label_table()), metadata=meta)
+    record = MotionRecord(
+        motion=motion,
+        index=0,
+        moving="activity.nii.gz",
+        method="truth",
+        center_mm=(float(ref_com[0]), float(ref_com[1]), float(ref_com[2])),
+        extra={"pose": pose_name},
+    )
+    motion_set = MotionSet(
+        frames=[record],
+        reference=f"{name} phantom, reference pose",
+        extra={"phantom": name, "cardiac_state": ph.cardiac_state},
+    )
+    outdir.mkdir(parents=True, exist_ok=True)
+    write_image(outdir / "activity.nii.gz", ph.activity)
+    write_image(outdir / "mu.nii.gz", ph.mu)
+    write_image(outdir / "heart.nii.gz", heart)
+    write_labels(outdir / "labels.nii.gz", labels)
+    write_motion_file(outdir / "motion.json", motion_set)
+    if not quiet:
+        vox = float(ph.activity.spacing_mm[0])
+        out_console.print(
+            f"{name} phantom ({ph.cardiac_state or 'static'}, pose {pose_name}) on "
+            f"{'×'.join(map(str, ph.activity.shape))} voxels of {vox:g} mm, activity in "
+            f"{ph.activity_unit}: wrote activity, mu, heart, labels (+json), motion.json in "
+            f"{outdir}",
+            markup=False,
+        )
+
+
+@simulate.command("project", short_help="Project activity images into SPECT projections.")
+@click.argument("activity", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--mu",
+    "mu_path",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="μ-map (cm⁻¹ at 140 keV) on the activity's grid.",
+)
+@click.option(
+    "--heart",
+    "heart_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="The heart's part of the activity (heart.nii.gz of 'simulate phantom'), for "
+    "--counts-heart.",
+)
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Projections (.nii.gz; the .json sidecar is written beside it).",
+)
+@_orbit_options(True)
+@_counts_options
+def project(
+    activity: Path,
+    mu_path: Path,
+    heart_path: Path | None,
+    output: Path,
+    n_views: int,
+    arc_deg: float,
+    heads: int,
+    start_deg: float,
+    radius_mm: float,
+    counts_heart: float | None,
+    counts_total: float | None,
+    noise_free: bool,
+    seed: int | None,
+    scatter: bool,
+    scatter_fraction: float,
+    scatter_fwhm_mm: float,
+    upper_window: bool,
+    upper_to_lower: float,
+    quiet: bool,
+) -> None:
+    """Project ACTIVITY (one motion state) with attenuation from --mu.
+
+    ACTIVITY must be on a SPECT image grid (n×n×m cubic voxels centred on the rotation axis,
+    as 'gcomreg simulate phantom' writes): the detector has n×m bins of the voxel size.
+    Counts: --counts-heart C (with --heart) or --counts-total C.
+    """
+    _check_counts(counts_heart, counts_total)
+    if counts_heart is None and counts_total is None:
+        raise click.UsageError(
+            "give the counts: --counts-heart C (with --heart) or --counts-total C"
+        )
+    if counts_heart is not None and heart_path is None:
+        raise click.UsageError(
+            "--counts-heart needs --heart HEART.nii.gz (the heart's activity, which "
+            "'gcomreg simulate phantom' writes as heart.nii.gz)"
+        )
+    _check_projection_path(output)
+    model = _scatter_model(scatter, scatter_fraction, scatter_fwhm_mm, upper_window, upper_to_lower)
+    act = read_volume(activity)
+    mu = read_volume(mu_path)
+    check_same_grid(act, mu, what=f"activity {activity.name} and μ-map {mu_path.name}")
+    heart = None
+    if heart_path is not None:
+        heart = read_volume(heart_path)
+        check_same_grid(act, heart, what=f"activity {activity.name} and heart {heart_path.name}")
+    _check_mu(mu, str(mu_path))
+    geometry = geometry_for_image(
+        act, n_views=n_views, arc_deg=arc_deg, heads=heads, start_deg=start_deg, radius_mm=radius_mm
+    )
+    check_orbit_clearance([act, mu], geometry)
+    factory = _projector_factory(geometry)
+    meta = {
+        "activity": str(activity),
+        "mu": str(mu_path),
+        "heart": None if heart_path is None else str(heart_path),
+        "projector": PROJECTOR_NAME,
+    }
+    with progress_bar(enabled=not quiet) as bar:
+        sim = simulate_acquisition(
+            [ObjectState(activity=act, mu=mu, heart=heart)],
+            geometry,
+            projector_for=factory,
+            counts_heart=counts_heart,
+            counts_total=counts_total,
+            scatter=model,
+            noise=not noise_free,
+            seed=seed,
+            metadata=meta,
+            progress=bar,
+        )
+    write_projections(output, sim.projections)
+    if not quiet:
+        _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
+
+
+@simulate.command("acquisition", short_help="Simulate a (motion-present) acquisition of a phantom.")
+@click.argument("name", type=click.Choice(PHANTOM_NAMES))
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Projections (.nii.gz; the .json sidecar is written beside it).",
+)
+@click.option(
+    "--states",
+    "states_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Motion file whose frames are the motion states (reference → state) [default: the "
+    "paper's states of the phantom].",
+)
+@click.option(
+    "--position",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Only the paper's K-th pose (a motion-free acquisition of that pose).",
+)
+@click.option(
+    "--schedule",
+    "schedule_kind",
+    type=click.Choice(["alternating", "periodic"]),
+    default=None,
+    help="alternating: every state at every view (MCAT); periodic: state (step // P) mod n at "
+    "time step step (anthropomorphic) [default: the paper's for the phantom].",
+)
+@click.option(
+    "--period-steps",
+    type=click.IntRange(min=1),
+    default=1,
+    show_default=True,
+    help="Time steps per state of the periodic schedule.",
+)
+@click.option(
+    "--size",
+    type=click.IntRange(min=8, max=512),
+    default=64,
+    show_default=True,
+    help="Detector of N×N bins; image grid N×N×N.",
+)
+@click.option(
+    "--voxel-mm",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Bin and voxel size (mm) [default: 400/N].",
+)
+@click.option(
+    "--state",
+    "cardiac_state",
+    type=click.Choice(["ed", "es"]),
+    default=None,
+    help="Cardiac state of the gated phantom [default: ed].",
+)
+@click.option(
+    "--supersample",
+    type=click.IntRange(min=1, max=6),
+    default=3,
+    show_default=True,
+    help="Sub-samples per axis and voxel.",
+)
+@click.option(
+    "--schedule-out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Schedule file (gcomreg-schedule/1) [default: OUTPUT stem + _schedule.json].",
+)
+@click.option(
+    "--tracker-out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Tracker-like motion file (gcomreg-motion/1) [default: OUTPUT stem + _tracker.json].",
+)
+@click.option(
+    "--tracker-jitter",
+    nargs=2,
+    type=click.FloatRange(min=0),
+    default=None,
+    metavar="DEG MM",
+    help="Measurement error of each tracker pose: SD per axis of rotation (deg) and "
+    "translation (mm), e.g. 0.1 0.1 for a Polaris [default: exact].",
+)
+@_orbit_options(False)
+@_counts_options
+def acquisition(
+    name: str,
+    output: Path,
+    states_path: Path | None,
+    position: int | None,
+    schedule_kind: str | None,
+    period_steps: int,
+    size: int,
+    voxel_mm: float | None,
+    cardiac_state: str | None,
+    supersample: int,
+    schedule_out: Path | None,
+    tracker_out: Path | None,
+    tracker_jitter: tuple[float, float] | None,
+    n_views: int | None,
+    arc_deg: float | None,
+    heads: int | None,
+    start_deg: float,
+    radius_mm: float,
+    counts_heart: float | None,
+    counts_total: float | None,
+    noise_free: bool,
+    seed: int | None,
+    scatter: bool,
+    scatter_fraction: float,
+    scatter_fwhm_mm: float,
+    upper_window: bool,
+    upper_to_lower: float,
+    quiet: bool,
+) -> None:
+    """Acquire phantom NAME while it moves between motion states.
+
+    Each state is the phantom evaluated analytically at that pose (activity and μ-map move
+    together); each view is Σ_s w_θs · projection of state s. Writes OUTPUT (+ .json), the
+    schedule (for recon-mc) and a tracker-like motion file: frame k is state k relative to
+    state 0 (the baseline), as a Polaris would report it. Counts default to 1e6 in the heart.
+
+    \b
+    Examples:
+      gcomreg simulate acquisition mcat --seed 1 -o mcat_mixed.nii.gz
+      gcomreg simulate acquisition mcat --position 2 --counts-heart 1e5 -o mcat_cfg2.nii.gz
+      gcomreg simulate acquisition anthropomorphic --scatter --tracker-jitter 0.1 0.1 \\
+          -o anthro.nii.gz
+    """
+    _check_counts(counts_heart, counts_total)
+    if counts_heart is None and counts_total is None:
+        counts_heart = 1e6
+    _check_projection_path(output)
+    if states_path is not None and position is not None:
+        raise click.UsageError("give --states or --position, not both")
+    if cardiac_state is not None and name != "gated":
+        raise click.UsageError(f"--state applies to the gated phantom only, not {name}")
+    model = _scatter_model(scatter, scatter_fraction, scatter_fwhm_mm, upper_window, upper_to_lower)
+    if states_path is not None:
+        ms = read_motion_file(states_path)
+        states = [(fr.moving or f"state{k}", fr.motion) for k, fr in enumerate(ms.frames)]
+    elif position is not None:
+        states = [_paper_position(name, position)]
+    else:
+        states = list(paper_states(name))
+    names = [n for n, _ in states]
+    if len(set(names)) != len(names):
+        states = [(f"state{k}", m) for k, (_, m) in enumerate(states)]
+    orbit_defaults = PAPER_ORBITS[name]
+    kind = schedule_kind or ("periodic" if name == "anthropomorphic" else "alternating")
+    vox = 400.0 / size if voxel_mm is None else voxel_mm
+    geometry = acquisition_geometry(
+        n_u=size,
+        n_v=size,
+        bin_mm=vox,
+        n_views=int(n_views if n_views is not None else orbit_defaults["n_views"]),
+        arc_deg=float(arc_deg if arc_deg is not None else orbit_defaults["arc_deg"]),
+        heads=int(heads if heads is not None else orbit_defaults["heads"]),
+        start_deg=start_deg,
+        radius_mm=radius_mm,
+    )
+    schedule_path = schedule_out or _beside(output, "_schedule.json")
+    tracker_path = tracker_out or _beside(output, "_tracker.json")
+    factory = _projector_factory(geometry)
+    with progress_bar(enabled=not quiet) as bar:
+        acq = simulate_phantom_acquisition(
+            name,
+            states,
+            geometry,
+            projector_for=factory,
+            schedule_kind=cast(Literal["alternating", "periodic"], kind),
+            period_steps=period_steps,
+            cardiac_state=cast(Literal["ed", "es"] | None, cardiac_state),
+            supersample=supersample,
+            counts_heart=counts_heart,
+            counts_total=counts_total,
+            scatter=model,
+            noise=not noise_free,
+            seed=seed,
+            progress=bar,
+        )
+    sim = acq.simulated
+    rot_sd, trans_sd = tracker_jitter or (0.0, 0.0)
+    base_seed = sim.seed if sim.seed is not None else (seed if seed is not None else fresh_seed())
+    jitter_seed = [base_seed, 1]  # a stream of its own, so the jitter never repeats the noise
+    measured = tracker_motions(
+        [m for _, m in states],
+        rotation_sd_deg=rot_sd,
+        translation_sd_mm=trans_sd,
+        center_mm=acq.baseline_center_mm,
+        seed=jitter_seed,
+    )
+    tracker = _tracker_file(
+        name, states, measured, acq.baseline_center_mm, rot_sd, trans_sd, jitter_seed
+    )
+    sim.projections.metadata.update(
+        {
+            "schedule_file": schedule_path.name,
+            "tracker_file": tracker_path.name,
+            "states": names,
+            "projector": PROJECTOR_NAME,
+        }
+    )
+    write_projections(output, sim.projections)
+    write_schedule(schedule_path, acq.schedule)
+    write_motion_file(tracker_path, tracker)
+    if not quiet:
+        _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
+        out_console.print(
+            f"{len(states)} state(s), {kind} schedule: {schedule_path}; tracker: {tracker_path}",
+            markup=False,
+        )
+
+
+def _tracker_file(
+    name: str,
+    states: list[tuple[str, RigidMotion]],
+    measured: tuple[RigidMotion, ...],
+    center: np.ndarray,
+    rot_sd: float,
+    trans_sd: float,
+    seed: list[int],
+) -> MotionSet:
+    truth0_inv = states[0][1].inverse()
+    c = (float(center[0]), float(center[1]), float(center[2]))
+    frames = []
+    for k, ((state_name, truth), m) in enumerate(zip(states, measured, strict=True)):
+        frames.append(
+            MotionRecord(
+                motion=m,
+                index=k,
+                moving=state_name,
+                method="baseline" if k == 0 else "tracker",
+                center_mm=c,
+                extra={"truth_matrix": (truth @ truth0_inv).matrix},
+            )
+        )
+    return MotionSet(
+        frames=frames,
+        reference=states[0][0],
+        extra={
+            "phantom": name,
+            "source": "simulated tracker (gcomreg simulate acquisition)",
+            "jitter": {
+                "rotation_sd_deg": rot_sd,
+                "translation_sd_mm": trans_sd,
+                "seed": seed,
+                "model": "each pose measured with Gaussian errors; frame k = J_k T_k (J_0 T_0)^-1",
+            },
+        },
+    )
+
+
+def _summary(
+    output: Path, total: float, heart: float | None, seed: int | None, g: AcquisitionGeometry
+) -> None:
+    heart_txt = "" if heart is None else f", {heart:.4g} from the heart"
+    seed_txt = "noise-free" if seed is None else f"Poisson noise, seed {seed}"
+    out_console.print(
+        f"Wrote {output} (+ sidecar): {g.n_views} views of {g.n_u}×{g.n_v} bins of "
+        f"{g.bin_mm:g} mm, "
+        f"windows {', '.join(w.name for w in g.windows)}; expected photopeak counts {total:.4g}"
+        f"{heart_txt}; {seed_txt}",
+        markup=False,
+    )
