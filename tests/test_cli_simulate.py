@@ -524,3 +524,33 @@ def test_project_and_acquisition_with_the_real_spect_projector(mcat_dir, tmp_pat
     )
     assert code == 0, err
     assert read_projections(tmp_path / "m.nii.gz").geometry.n_views == 8
+
+
+def test_label_files_round_trip_and_refuse_bad_content(tmp_path):
+    from gcomreg.errors import FileFormatError, InputError
+    from gcomreg.io.images import write_image
+    from gcomreg.io.labels import LabelImage, write_labels
+
+    ph = P.gated(size=16, supersample=1)
+    lab = LabelImage(volume=ph.labels, table=tuple(ph.label_table()), metadata={"phantom": "gated"})
+    write_labels(tmp_path / "l.nii.gz", lab)
+    back = read_labels(tmp_path / "l.nii.gz")
+    np.testing.assert_array_equal(back.volume.data, ph.labels.data)
+    assert back.table == lab.table and back.metadata == {"phantom": "gated"}
+    assert back.value_of("lv_wall") == 9
+    np.testing.assert_array_equal(back.mask("lv_wall", "rv_wall"), np.isin(ph.labels.data, [7, 9]))
+    with pytest.raises(InputError, match="no label"):
+        back.mask("liver")  # the gated phantom has none
+    with pytest.raises(InputError, match="not in the label table"):
+        LabelImage(volume=ph.labels, table=({"value": 0, "name": "air"},))
+    with pytest.raises(InputError, match="integers"):
+        LabelImage(volume=ph.labels.with_data(ph.labels.data + 0.5), table=lab.table)
+    write_image(tmp_path / "bare.nii.gz", ph.labels)
+    with pytest.raises(FileFormatError, match="sidecar"):
+        read_labels(tmp_path / "bare.nii.gz")
+    (tmp_path / "bare.json").write_text('{"schema": "other"}')
+    with pytest.raises(FileFormatError, match="schema"):
+        read_labels(tmp_path / "bare.nii.gz")
+    (tmp_path / "bare.json").write_text('{"schema": "gcomreg-labels/1", "labels": [{"value": 0}]}')
+    with pytest.raises(FileFormatError, match="bad label"):
+        read_labels(tmp_path / "bare.nii.gz")
