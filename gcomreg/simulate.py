@@ -203,7 +203,7 @@ class SimulatedAcquisition:
     ``projections`` holds counts per window (float32; Poisson draws or, noise-free, the
     expectation); ``expected`` the noise-free expectation per window (float64); ``scale`` the
     counts per projector unit; ``heart_counts`` the expected primary photopeak counts from the
-    heart (None if no heart was given); ``total_counts`` the expected photopeak counts; ``seed``
+    heart (None unless ``counts_heart`` was given); ``total_counts`` the expected photopeak counts; ``seed``
     the seed of the Poisson draws (None when noise-free).
     """
 
@@ -521,7 +521,10 @@ def simulate_acquisition(
 ) -> SimulatedAcquisition:
     """Projections of one or several object states: project, scale to counts, add scatter
     windows, draw Poisson noise (module docstring). ``seed=None`` with noise draws a fresh
-    seed, recorded in the result and the metadata."""
+    seed, recorded in the result and the metadata. The heart is projected apart from the
+    rest only for ``counts_heart`` (otherwise ``heart_counts`` is None)."""
+    if counts_heart is None:
+        states = [ObjectState(activity=s.activity, mu=s.mu) for s in states]
     primary = project_states(
         states, geometry, projector_for=projector_for, schedule=schedule, progress=progress
     )

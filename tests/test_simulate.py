@@ -361,3 +361,17 @@ def test_geometry_from_image_grid_and_orbit_clearance():
     slab = Volume(np.zeros((N, N // 2, N), np.float32), image_affine((N, N // 2, N), BIN))
     with pytest.raises(InputError, match="n×n×m"):
         S.geometry_for_image(slab, n_views=4, arc_deg=180.0)
+
+
+def test_the_heart_is_projected_apart_only_for_counts_in_the_heart(mcat_states, geometry):
+    for kw, calls, heart in (({"counts_heart": 1e5}, 2, True), ({"counts_total": 1e5}, 1, False)):
+        log = []
+        sim = S.simulate_acquisition(
+            mcat_states[:1],
+            geometry,
+            projector_for=sum_projector_factory(geometry, log),
+            noise=False,
+            **kw,
+        )
+        assert len(log) == 1 and len(log[0].calls) == calls
+        assert (sim.heart_counts is not None) == heart
