@@ -203,8 +203,8 @@ class SimulatedAcquisition:
     ``projections`` holds counts per window (float32; Poisson draws or, noise-free, the
     expectation); ``expected`` the noise-free expectation per window (float64); ``scale`` the
     counts per projector unit; ``heart_counts`` the expected primary photopeak counts from the
-    heart (None unless ``counts_heart`` was given); ``total_counts`` the expected photopeak counts; ``seed``
-    the seed of the Poisson draws (None when noise-free).
+    heart (None unless ``counts_heart`` was given); ``total_counts`` the expected photopeak
+    counts; ``seed`` the seed of the Poisson draws (None when noise-free).
     """
 
     projections: ProjectionData
