@@ -421,7 +421,7 @@ def phantom(
     write_motion_file(outdir / "motion.json", motion_set)
     if not quiet:
         vox = float(ph.activity.spacing_mm[0])
-        out_console.print(
+        out_console().print(
             f"{name} phantom ({ph.cardiac_state or 'static'}, pose {pose_name}) on "
             f"{'×'.join(map(str, ph.activity.shape))} voxels of {vox:g} mm, activity in "
             f"{ph.activity_unit}: wrote activity, mu, heart, labels (+json), motion.json in "
@@ -743,7 +743,7 @@ def acquisition(
     write_motion_file(tracker_path, tracker)
     if not quiet:
         _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
-        out_console.print(
+        out_console().print(
             f"{len(states)} state(s), {kind} schedule: {schedule_path}; tracker: {tracker_path}",
             markup=False,
         )
@@ -793,7 +793,7 @@ def _summary(
 ) -> None:
     heart_txt = "" if heart is None else f", {heart:.4g} from the heart"
     seed_txt = "noise-free" if seed is None else f"Poisson noise, seed {seed}"
-    out_console.print(
+    out_console().print(
         f"Wrote {output} (+ sidecar): {g.n_views} views of {g.n_u}×{g.n_v} bins of "
         f"{g.bin_mm:g} mm, "
         f"windows {', '.join(w.name for w in g.windows)}; expected photopeak counts {total:.4g}"
