@@ -1,28 +1,70 @@
 """Format dispatch for images: every subcommand reads and writes images through here.
 
-NIfTI (``.nii``, ``.nii.gz``) is handled by :mod:`gcomreg.io.nifti`.
+NIfTI (``.nii``, ``.nii.gz``) is handled by :mod:`gcomreg.io.nifti`; DICOM (a ``.dcm`` file,
+a folder of one series, or a file with the DICM marker) by :mod:`gcomreg.io.dicom`. Writing
+chooses by the path: ``.nii``/``.nii.gz`` → NIfTI; ``.dcm`` or a folder (an existing
+directory, a path ending in a separator, or a path without suffix) → DICOM NM images.
+Projections (``ProjectionData``) dispatch the same way: ``.nii``/``.nii.gz`` plus the JSON
+sidecar, or NM TOMO ``.dcm``.
 """
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
+from typing import Any
 
-from gcomreg.errors import FileFormatError
+from gcomreg.errors import FileFormatError, InputError
+from gcomreg.geometry import ProjectionData
+from gcomreg.io.dicom import (
+    dicom_kind,
+    is_dicom_output,
+    is_dicom_path,
+    read_dicom_projections,
+    read_dicom_series,
+    write_dicom_image,
+    write_dicom_projections,
+)
+from gcomreg.io.motionfile import SCHEMA as MOTION_SCHEMA
 from gcomreg.io.nifti import is_nifti_path, read_nifti_series, write_nifti
+from gcomreg.io.projections import (
+    PROJECTIONS_SCHEMA,
+    read_projections,
+    sidecar_path,
+    write_projections,
+)
 from gcomreg.volume import Volume
 
-__all__ = ["read_series", "read_volume", "write_image"]
+__all__ = [
+    "DICOM_OPTIONS",
+    "data_kind",
+    "read_projection_file",
+    "read_series",
+    "read_volume",
+    "write_image",
+    "write_projection_file",
+]
+
+#: Keyword options of :func:`write_image` that only DICOM output uses (NIfTI ignores them):
+#: ``like`` (a DICOM dataset, file or folder whose patient, study and frame of reference are
+#: carried over), ``series_description``, ``series_number``.
+DICOM_OPTIONS = frozenset({"like", "series_description", "series_number"})
+FORMATS = ("nifti", "dicom")
 
 
 def read_series(path: str | os.PathLike[str]) -> list[Volume]:
-    """Every frame in an image file (3-D → one frame, 4-D → one per frame)."""
+    """Every frame in an image file or DICOM folder (3-D → one frame, 4-D → one per frame)."""
     p = Path(path)
     if is_nifti_path(p):
         return read_nifti_series(p)
+    if p.exists() and is_dicom_path(p):
+        return read_dicom_series(p)
     if not p.exists():
         raise FileFormatError(f"{p}: no such file")
-    raise FileFormatError(f"{p}: unknown image format (expected .nii or .nii.gz)")
+    raise FileFormatError(
+        f"{p}: unknown image format (expected .nii, .nii.gz, .dcm or a DICOM folder)"
+    )
 
 
 def read_volume(path: str | os.PathLike[str]) -> Volume:
@@ -33,9 +75,112 @@ def read_volume(path: str | os.PathLike[str]) -> Volume:
     return frames[0]
 
 
-def write_image(path: str | os.PathLike[str], volumes: Volume | list[Volume]) -> Path:
-    """Write a volume, or a series on one grid, to the format the path names."""
+def _output_format(p: Path, image_format: str | None) -> str:
+    if image_format is not None:
+        if image_format not in FORMATS:
+            raise InputError(f"unknown image format {image_format!r} (use {' or '.join(FORMATS)})")
+        if image_format == "nifti" and not is_nifti_path(p):
+            raise FileFormatError(f"{p}: NIfTI output needs a .nii or .nii.gz path")
+        if image_format == "dicom" and is_nifti_path(p):
+            raise FileFormatError(
+                f"{p}: DICOM output needs a .dcm path or a folder, not a NIfTI name"
+            )
+        return image_format
+    if is_nifti_path(p):
+        return "nifti"
+    if is_dicom_output(p):
+        return "dicom"
+    raise FileFormatError(
+        f"{p}: unknown output format (use .nii, .nii.gz, .dcm or a folder for DICOM)"
+    )
+
+
+def write_image(
+    path: str | os.PathLike[str],
+    volumes: Volume | list[Volume],
+    *,
+    image_format: str | None = None,
+    **options: Any,
+) -> Path:
+    """Write a volume, or a series on one grid, to the format the path names.
+
+    ``image_format`` (``"nifti"`` or ``"dicom"``) overrides the choice by path. DICOM output is
+    NM Image Storage (multi-frame RECON TOMO), one file per volume (a folder for a series);
+    ``options`` are the DICOM options in :data:`DICOM_OPTIONS`, ignored for NIfTI.
+    """
+    unknown = set(options) - DICOM_OPTIONS
+    if unknown:
+        raise TypeError(f"write_image got unknown options {sorted(unknown)}")
+    p = Path(path)
+    if _output_format(p, image_format) == "nifti":
+        return write_nifti(p, volumes)
+    return write_dicom_image(p, volumes, **options)
+
+
+def read_projection_file(
+    path: str | os.PathLike[str], *, radius_mm: float | None = None
+) -> ProjectionData:
+    """Projections from ``name.nii.gz`` + ``name.json`` or from an NM TOMO ``.dcm`` (or folder).
+
+    ``radius_mm`` is used only for a DICOM file without Radial Position.
+    """
     p = Path(path)
     if is_nifti_path(p):
-        return write_nifti(p, volumes)
-    raise FileFormatError(f"{p}: unknown output format (use .nii or .nii.gz)")
+        return read_projections(p)
+    if p.exists() and is_dicom_path(p):
+        return read_dicom_projections(p, radius_mm=radius_mm)
+    if not p.exists():
+        raise FileFormatError(f"{p}: no such projection file")
+    raise FileFormatError(
+        f"{p}: unknown projection format (expected .nii.gz + .json or NM TOMO .dcm)"
+    )
+
+
+def write_projection_file(
+    path: str | os.PathLike[str], data: ProjectionData, **options: Any
+) -> Path:
+    """Write projections as ``.nii``/``.nii.gz`` + sidecar, or as NM TOMO (``.dcm`` or a folder)."""
+    unknown = set(options) - DICOM_OPTIONS
+    if unknown:
+        raise TypeError(f"write_projection_file got unknown options {sorted(unknown)}")
+    p = Path(path)
+    if is_nifti_path(p):
+        return write_projections(p, data)
+    if is_dicom_output(p):
+        return write_dicom_projections(p, data, **options)
+    raise FileFormatError(f"{p}: unknown projection output (use .nii.gz or .dcm)")
+
+
+def data_kind(path: str | os.PathLike[str]) -> str:
+    """What an input holds: ``"image"``, ``"projections"`` (gcomreg projections with their
+    sidecar, or NM TOMO), ``"motion"`` (a ``gcomreg-motion/1`` JSON file) or ``"registration"``
+    (a DICOM Spatial Registration)."""
+    p = Path(path)
+    if not p.exists():
+        raise FileFormatError(f"{p}: no such file or folder")
+    if p.suffix.lower() == ".json":
+        try:
+            schema = json.loads(p.read_text(encoding="utf-8")).get("schema")
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError) as exc:
+            raise FileFormatError(f"{p}: not a readable JSON file ({exc})") from exc
+        if schema == MOTION_SCHEMA:
+            return "motion"
+        if schema == PROJECTIONS_SCHEMA:
+            raise FileFormatError(
+                f"{p}: a projection sidecar; give its data file ({p.stem}.nii.gz)"
+            )
+        raise FileFormatError(f"{p}: JSON with schema {schema!r}, not a motion file")
+    if is_nifti_path(p):
+        side = sidecar_path(p)
+        if side.exists():
+            try:
+                if json.loads(side.read_text(encoding="utf-8")).get("schema") == PROJECTIONS_SCHEMA:
+                    return "projections"
+            except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+                pass
+        return "image"
+    if is_dicom_path(p):
+        return dicom_kind(p)
+    raise FileFormatError(
+        f"{p}: unknown format (expected .nii, .nii.gz, .dcm, a DICOM folder or a motion .json)"
+    )

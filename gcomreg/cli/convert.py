@@ -1,0 +1,130 @@
+"""``gcomreg convert``: images, projections and motions between NIfTI/JSON and DICOM."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import click
+
+from gcomreg.cli.console import err_console
+from gcomreg.errors import InputError
+from gcomreg.io.dicom import (
+    motions_from_registration,
+    read_dicom_header,
+    read_dicom_registration,
+    registration_from_motions,
+    write_dicom_registration,
+)
+from gcomreg.io.images import (
+    data_kind,
+    read_projection_file,
+    read_series,
+    write_image,
+    write_projection_file,
+)
+from gcomreg.io.motionfile import read_motion_file, write_motion_file
+
+
+@click.command(short_help="Convert images, projections and motions between NIfTI/JSON and DICOM.")
+@click.argument("input_path", metavar="INPUT", type=click.Path(exists=True, path_type=Path))
+@click.argument("output", type=click.Path(path_type=Path))
+@click.option(
+    "--like",
+    type=click.Path(exists=True, path_type=Path),
+    help="DICOM file or folder whose patient, study and frame of reference the "
+    "DICOM output carries (default: new identifiers).",
+)
+@click.option("--series-description", default=None, help="Series Description of DICOM output.")
+@click.option(
+    "--radius-mm",
+    type=click.FloatRange(min=0, min_open=True),
+    default=None,
+    help="Radius of rotation (mm) for NM TOMO input that lacks Radial Position.",
+)
+@click.option(
+    "--reference",
+    type=click.Path(exists=True, path_type=Path),
+    default=None,
+    help="Motion → registration: the reference DICOM series (default: the motion "
+    "file's 'reference').",
+)
+@click.option(
+    "--moving",
+    multiple=True,
+    type=click.Path(path_type=Path),
+    help="Motion → registration: the moving DICOM series, one per motion frame "
+    "(default: the motion file's 'moving'; PATH#K selects volume K).",
+)
+@click.option("-q", "--quiet", is_flag=True, help="Do not report what was written.")
+def convert(
+    input_path: Path,
+    output: Path,
+    like: Path | None,
+    series_description: str | None,
+    radius_mm: float | None,
+    reference: Path | None,
+    moving: tuple[Path, ...],
+    quiet: bool,
+) -> None:
+    """Convert INPUT to OUTPUT; the formats follow from the paths.
+
+    \b
+    Images:       .nii/.nii.gz  <->  .dcm file or folder (NM Image Storage, RECON TOMO)
+    Projections:  .nii.gz + .json sidecar  <->  .dcm (NM TOMO)
+    Motions:      motion .json (gcomreg-motion/1)  <->  .dcm (Spatial Registration)
+
+    DICOM input is a file or a folder holding one series (CT, MR, NM, PT slices; NM
+    multi-frame; enhanced multi-frame; RT Dose). A folder OUTPUT (a path without suffix)
+    receives one file per volume. Counts are stored as 16-bit integers with one Rescale
+    Slope per file (error at most slope/2).
+
+    \b
+    Examples:
+      gcomreg convert recon.nii.gz recon.dcm --like ct_series/
+      gcomreg convert ct_series/ ct.nii.gz
+      gcomreg convert proj.nii.gz proj.dcm && gcomreg convert proj.dcm proj2.nii.gz
+      gcomreg convert motion.json registration.dcm
+    """
+    kind = data_kind(input_path)
+    options: dict[str, Any] = {}
+    if like is not None:
+        options["like"] = read_dicom_header(like)
+    if series_description is not None:
+        options["series_description"] = series_description
+    if kind == "image":
+        volumes = read_series(input_path)
+        write_image(output, volumes, **options)
+        what = f"{len(volumes)} volume(s)"
+    elif kind == "projections":
+        data = read_projection_file(input_path, radius_mm=radius_mm)
+        write_projection_file(output, data, **options)
+        g = data.geometry
+        what = f"{g.n_views} views x {len(g.windows)} window(s)"
+    elif kind == "motion":
+        if not str(output).lower().endswith(".dcm"):
+            raise InputError(
+                f"{output}: a motion file converts to a DICOM Spatial Registration (.dcm)"
+            )
+        ms = read_motion_file(input_path)
+        ref, ref_volume, series = registration_from_motions(
+            ms, base_dir=input_path.parent, reference=reference, moving=list(moving) or None
+        )
+        write_dicom_registration(
+            output,
+            ref,
+            series,
+            reference_volume=ref_volume,
+            description=series_description or "gcomreg motion",
+        )
+        what = f"{len(series)} registration(s)"
+    else:
+        if not (str(output).lower().endswith(".json") or str(output) == "-"):
+            raise InputError(f"{output}: a Spatial Registration converts to a motion file (.json)")
+        items = read_dicom_registration(input_path)
+        write_motion_file(output, motions_from_registration(items, source=str(input_path)))
+        what = f"{max(len(items) - 1, 1)} motion(s)"
+    if not quiet and str(output) != "-":
+        err_console.print(
+            f"{input_path} -> {output}: {kind}, {what}", markup=False, highlight=False
+        )

@@ -1,0 +1,411 @@
+"""Shared DICOM plumbing: the LPS ↔ RAS helper, file discovery, headers, identifiers, atomic output.
+
+The one LPS ↔ RAS conversion of the DICOM code is :func:`lps_ras`. DICOM patient coordinates
+are LPS+ (+x patient Left, +y Posterior, +z Superior); gcomreg's world is RAS+. Point maps
+(registration matrices) go through :func:`gcomreg.motion.ras_to_lps`, which owns that algebra.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime
+import os
+import shutil
+import tempfile
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pydicom
+from numpy.typing import ArrayLike, NDArray
+from pydicom.dataset import Dataset, FileMetaDataset
+from pydicom.errors import InvalidDicomError
+from pydicom.uid import PYDICOM_IMPLEMENTATION_UID, UID, ExplicitVRLittleEndian, generate_uid
+from pydicom.valuerep import format_number_as_ds
+
+from gcomreg import __version__
+from gcomreg.errors import FileFormatError, InputError
+from gcomreg.motion import RAS_TO_LPS
+
+__all__ = [
+    "DicomSource",
+    "atomic_dicom_folder",
+    "base_dataset",
+    "dicom_files",
+    "ds_str",
+    "is_dicom_file",
+    "is_dicom_path",
+    "is_folder_target",
+    "lps_ras",
+    "read_dicom_header",
+    "read_header",
+]
+
+#: Suffixes that name a DICOM file.
+DICOM_SUFFIXES = (".dcm", ".dicom")
+
+#: Patient and study attributes carried over from a ``like`` dataset (Patient and General Study
+#: modules, plus the Frame of Reference: the written images lie in the same patient space).
+IDENTITY_KEYWORDS = (
+    "PatientName",
+    "PatientID",
+    "IssuerOfPatientID",
+    "PatientBirthDate",
+    "PatientSex",
+    "PatientAge",
+    "PatientSize",
+    "PatientWeight",
+    "OtherPatientIDsSequence",
+    "StudyInstanceUID",
+    "StudyDate",
+    "StudyTime",
+    "StudyID",
+    "AccessionNumber",
+    "ReferringPhysicianName",
+    "StudyDescription",
+    "FrameOfReferenceUID",
+    "PositionReferenceIndicator",
+    "BodyPartExamined",
+)
+
+
+def lps_ras(x: ArrayLike) -> NDArray[np.float64]:
+    """Convert between DICOM patient coordinates (LPS+) and gcomreg world coordinates (RAS+).
+
+    ``x`` is either a 4x4 voxel-to-world affine (the world side is converted: ``diag(−1, −1,
+    1, 1) @ x``) or points / directions with a last axis of length 3 (x and y change sign).
+    The map is its own inverse, so the same call goes either way. Point-to-point maps (motions,
+    registration matrices) are converted on both sides by :func:`gcomreg.motion.ras_to_lps`.
+
+    >>> lps_ras([10.0, 20.0, 30.0]).tolist()
+    [-10.0, -20.0, 30.0]
+    """
+    a = np.asarray(x, dtype=float)
+    if a.shape == (4, 4):
+        return RAS_TO_LPS @ a
+    if a.shape[-1:] != (3,):
+        raise ValueError(f"expected a 4x4 affine or (..., 3) coordinates, got shape {a.shape}")
+    return a * np.array([-1.0, -1.0, 1.0])
+
+
+def ds_str(value: float) -> str:
+    """A number as a DICOM Decimal String (at most 16 characters, full precision that fits)."""
+    v = float(value)
+    if v == 0.0:
+        return "0"
+    return str(format_number_as_ds(v))
+
+
+def is_folder_target(path: str | os.PathLike[str]) -> bool:
+    """Whether an output path names a DICOM folder: an existing directory, a path ending in a
+    separator, or a path without any suffix."""
+    s = str(path)
+    p = Path(s)
+    return p.is_dir() or s.endswith((os.sep, "/")) or p.suffix == ""
+
+
+def is_dicom_file(path: Path) -> bool:
+    """A file with a ``.dcm``/``.dicom`` suffix, or with the ``DICM`` marker after the preamble."""
+    if path.suffix.lower() in DICOM_SUFFIXES:
+        return True
+    try:
+        with path.open("rb") as f:
+            head = f.read(132)
+    except OSError:
+        return False
+    return len(head) == 132 and head[128:] == b"DICM"
+
+
+def is_dicom_path(path: str | os.PathLike[str]) -> bool:
+    """Whether an input path is DICOM: a DICOM file (see :func:`is_dicom_file`) or a folder."""
+    p = Path(path)
+    if p.is_dir():
+        return True
+    if p.suffix.lower() in DICOM_SUFFIXES:
+        return True
+    return p.is_file() and is_dicom_file(p)
+
+
+def dicom_files(path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]) -> list[Path]:
+    """The DICOM files named by a file, a folder (its files, not sub-folders), or a list of files.
+
+    In a folder, hidden files and ``DICOMDIR`` are skipped, as are files that are not DICOM
+    (no ``.dcm`` suffix and no ``DICM`` marker).
+    """
+    if isinstance(path, str | os.PathLike):
+        p = Path(path)
+        if p.is_dir():
+            files = sorted(
+                f
+                for f in p.iterdir()
+                if f.is_file()
+                and not f.name.startswith(".")
+                and f.name.upper() != "DICOMDIR"
+                and is_dicom_file(f)
+            )
+            if not files:
+                raise FileFormatError(f"{p}: the folder holds no DICOM files")
+            return files
+        if not p.exists():
+            raise FileFormatError(f"{p}: no such file or folder")
+        return [p]
+    files = [Path(f) for f in path]
+    if not files:
+        raise FileFormatError("no DICOM files given")
+    for f in files:
+        if not f.is_file():
+            raise FileFormatError(f"{f}: no such file")
+    return files
+
+
+def read_header(path: Path, *, pixels: bool = False) -> Dataset:
+    """Read one DICOM file (without its pixel data unless ``pixels``); errors → FileFormatError."""
+    try:
+        return pydicom.dcmread(str(path), stop_before_pixels=not pixels)
+    except InvalidDicomError as exc:
+        raise FileFormatError(f"{path}: not a DICOM file ({exc})") from exc
+    except (OSError, ValueError, EOFError, KeyError, TypeError) as exc:
+        raise FileFormatError(f"{path}: cannot read as DICOM ({exc})") from exc
+
+
+def read_dicom_header(path: str | os.PathLike[str]) -> Dataset:
+    """The header (no pixel data) of the first DICOM file of a file or folder: a ``like``
+    dataset whose patient, study and frame of reference the written files carry over."""
+    return read_header(dicom_files(path)[0])
+
+
+def _now() -> tuple[str, str]:
+    t = datetime.datetime.now()
+    return t.strftime("%Y%m%d"), t.strftime("%H%M%S")
+
+
+@dataclass(frozen=True)
+class DicomSource:
+    """Where a volume came from: enough to reference its series in a Spatial Registration.
+
+    ``instances`` lists ``(SOP Class UID, SOP Instance UID)`` of the files of the series in
+    Instance Number order; ``volume_per_instance`` tells that each file holds one volume
+    (multi-frame files), so volume ``k`` of the series is instance ``k``.
+    """
+
+    study_uid: str
+    series_uid: str
+    frame_of_reference_uid: str | None
+    instances: tuple[tuple[str, str], ...]
+    patient: Dataset
+    volume_per_instance: bool = False
+
+    @classmethod
+    def from_path(cls, path: str | os.PathLike[str]) -> DicomSource:
+        """Read the identifiers of the (single) series in a DICOM file or folder."""
+        files = dicom_files(path)
+        headers = [read_header(f) for f in files]
+        series = {str(h.get("SeriesInstanceUID", "")) for h in headers}
+        if len(series) != 1:
+            raise FileFormatError(
+                f"{path}: holds {len(series)} series; a registration references one"
+            )
+        headers.sort(key=lambda h: int(h.get("InstanceNumber", 0) or 0))
+        h0 = headers[0]
+        for key in ("StudyInstanceUID", "SeriesInstanceUID", "SOPClassUID", "SOPInstanceUID"):
+            if key not in h0:
+                raise FileFormatError(f"{files[0]}: has no {key}")
+        patient = Dataset()
+        for key in (
+            "PatientName",
+            "PatientID",
+            "PatientBirthDate",
+            "PatientSex",
+            "StudyDate",
+            "StudyTime",
+            "StudyID",
+            "AccessionNumber",
+            "ReferringPhysicianName",
+        ):
+            if key in h0:
+                patient[key] = h0[key]
+        multi = all(
+            int(h.get("NumberOfFrames", 1) or 1) > 1 or str(h.get("Modality", "")) == "NM"
+            for h in headers
+        )
+        return cls(
+            study_uid=str(h0.StudyInstanceUID),
+            series_uid=str(h0.SeriesInstanceUID),
+            frame_of_reference_uid=(
+                str(h0.FrameOfReferenceUID) if h0.get("FrameOfReferenceUID") else None
+            ),
+            instances=tuple((str(h.SOPClassUID), str(h.SOPInstanceUID)) for h in headers),
+            patient=patient,
+            volume_per_instance=multi,
+        )
+
+    def volume(self, index: int | None) -> tuple[tuple[str, str], ...]:
+        """The instances holding volume ``index`` of the series (all of them for ``None`` or
+        when the volumes are not one per file)."""
+        if index is None or not self.volume_per_instance:
+            return self.instances
+        if not 0 <= index < len(self.instances):
+            raise InputError(f"the series has {len(self.instances)} volumes, no volume #{index}")
+        return (self.instances[index],)
+
+
+def base_dataset(
+    sop_class_uid: str,
+    *,
+    like: Dataset | None,
+    modality: str,
+    series_uid: str,
+    series_number: int,
+    series_description: str,
+    instance_number: int,
+    frame_of_reference_uid: str | None,
+) -> Dataset:
+    """A dataset with the file meta, SOP Common, Patient, General Study, General Series,
+    Frame of Reference and General Equipment attributes filled in.
+
+    Patient and study identifiers (and the frame of reference) come from ``like`` when it is
+    given; otherwise the patient attributes are empty (type 2) and new UIDs are generated.
+    """
+    date, time = _now()
+    ds = Dataset()
+    meta = FileMetaDataset()
+    meta.MediaStorageSOPClassUID = UID(sop_class_uid)
+    meta.MediaStorageSOPInstanceUID = generate_uid()
+    meta.TransferSyntaxUID = ExplicitVRLittleEndian
+    meta.ImplementationClassUID = PYDICOM_IMPLEMENTATION_UID
+    meta.ImplementationVersionName = f"GCOMREG_{__version__}"[:16]
+    ds.file_meta = meta
+    ds.SpecificCharacterSet = "ISO_IR 192"
+    ds.SOPClassUID = sop_class_uid
+    ds.SOPInstanceUID = meta.MediaStorageSOPInstanceUID
+    ds.InstanceCreationDate = date
+    ds.InstanceCreationTime = time
+    # Patient and General Study modules (type 2 attributes present, possibly empty)
+    ds.PatientName = ""
+    ds.PatientID = ""
+    ds.PatientBirthDate = ""
+    ds.PatientSex = ""
+    ds.StudyInstanceUID = generate_uid()
+    ds.StudyDate = date
+    ds.StudyTime = time
+    ds.ReferringPhysicianName = ""
+    ds.StudyID = ""
+    ds.AccessionNumber = ""
+    if like is not None:
+        for key in IDENTITY_KEYWORDS:
+            if key in like and key not in ("FrameOfReferenceUID", "PositionReferenceIndicator"):
+                ds[key] = like[key]
+        if like.get("SpecificCharacterSet"):
+            ds.SpecificCharacterSet = like.SpecificCharacterSet
+    # General Series
+    ds.Modality = modality
+    ds.SeriesInstanceUID = series_uid
+    ds.SeriesNumber = series_number
+    ds.SeriesDescription = series_description[:64]
+    ds.SeriesDate = date
+    if "BodyPartExamined" not in ds:  # Laterality is type 2C: empty = unknown
+        ds.Laterality = ""
+    ds.SeriesTime = time
+    # Frame of Reference
+    if frame_of_reference_uid is not None:
+        ds.FrameOfReferenceUID = frame_of_reference_uid
+        ds.PositionReferenceIndicator = (
+            like.get("PositionReferenceIndicator", "") if like is not None else ""
+        )
+    # General Equipment
+    ds.Manufacturer = "gcomreg"
+    ds.SoftwareVersions = __version__
+    ds.InstanceNumber = instance_number
+    ds.ContentDate = date
+    ds.ContentTime = time
+    return ds
+
+
+def frame_of_reference_for(like: Dataset | None) -> str:
+    """The template's Frame of Reference UID, or a new one."""
+    if like is not None and like.get("FrameOfReferenceUID"):
+        return str(like.FrameOfReferenceUID)
+    return generate_uid()
+
+
+def save_dataset(ds: Dataset, path: Path) -> None:
+    """Write a dataset as a DICOM Part 10 file (explicit VR little endian)."""
+    ds.save_as(str(path), enforce_file_format=True)
+
+
+@contextlib.contextmanager
+def atomic_dicom_folder(path: str | os.PathLike[str]) -> Iterator[Path]:
+    """Yield a temporary folder beside ``path``; on success it replaces ``path``.
+
+    An existing ``path`` must be an empty folder or hold only DICOM files (a previous output);
+    it is replaced whole. On an exception the temporary folder is removed and ``path`` is
+    left as it was.
+    """
+    final = Path(path)
+    if final.exists():
+        if not final.is_dir():
+            raise InputError(f"{final}: exists and is not a folder")
+        other = [f.name for f in final.iterdir() if not (f.is_file() and is_dicom_file(f))]
+        if other:
+            raise InputError(
+                f"{final}: the folder holds other things than DICOM files "
+                f"({', '.join(sorted(other)[:3])}); give a new or empty folder"
+            )
+    final.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
+    try:
+        yield tmp
+        if final.exists():
+            old = final.with_name(f".{final.name}.old-{os.getpid()}")
+            os.replace(final, old)
+            os.replace(tmp, final)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, final)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def as_like(like: Dataset | str | os.PathLike[str] | None) -> Dataset | None:
+    """A ``like`` argument as a header dataset (a path is read with :func:`read_dicom_header`)."""
+    if like is None or isinstance(like, Dataset):
+        return like
+    return read_dicom_header(like)
+
+
+def describe_series(h: Dataset) -> str:
+    """``#3 'NM recon' (1.2.3...)``: how an error message names a series."""
+    num = h.get("SeriesNumber", "?")
+    desc = str(h.get("SeriesDescription", "") or "").strip()
+    uid = str(h.get("SeriesInstanceUID", "?"))
+    return f"#{num} {desc!r} ({uid})" if desc else f"#{num} ({uid})"
+
+
+def get_float(ds: Dataset, keyword: str, default: float | None = None) -> float | None:
+    """A numeric attribute as a float (the first value of a multi-valued one), or ``default``."""
+    v: Any = ds.get(keyword)
+    if v is None or v == "":
+        return default
+    if isinstance(v, pydicom.multival.MultiValue | list | tuple):
+        if len(v) == 0:
+            return default
+        v = v[0]
+    try:
+        return float(v)
+    except (TypeError, ValueError):
+        return default
+
+
+def dicom_kind(path: str | os.PathLike[str]) -> str:
+    """``"registration"`` (Spatial Registration), ``"projections"`` (NM TOMO) or ``"image"``,
+    judged from the first DICOM file of a file or folder."""
+    h = read_header(dicom_files(path)[0])
+    if str(h.get("SOPClassUID", "")) == "1.2.840.10008.5.1.4.1.1.66.1":
+        return "registration"
+    itype = [str(v).upper() for v in h.get("ImageType", [])]
+    if str(h.get("Modality", "")) == "NM" and itype[2:3] in (["TOMO"], ["GATED TOMO"]):
+        return "projections"
+    return "image"

@@ -1,0 +1,493 @@
+"""SPECT projections as NM Image Storage multi-frame TOMO (docs/dicom.md).
+
+Angles. DICOM (PS3.3 C.8.4.12, Start Angle): zero degrees is the detector normal pointing to
+the patient's back (detector anterior); seen from the patient's feet the angle increases
+counter-clockwise (normal turning from the back to the patient's left, detector moving to the
+patient's right); Rotation Direction CC = increasing angle, CW = decreasing angle. gcomreg's θ
+(docs/conventions.md) puts the detector at ``d(θ) = (sin θ, cos θ, 0)`` RAS: anterior at 0,
+the patient's right at 90, counter-clockwise seen from the feet. The two are the same angle:
+``θ = DICOM angle``; view ``k`` (0-based) of detector ``h`` in rotation ``r`` is at
+``θ = StartAngle_h,r + s·k·AngularStep_r`` with ``s = +1`` for CC and ``−1`` for CW, where
+``StartAngle_h,r = StartAngle_r + (StartAngle_h − StartAngle_1)`` (the rotation's start angle
+is detector 1's, the detector items give the heads' offsets).
+
+Pixels. A frame shows the patient as seen from the detector face, head at the top: the column
+index runs along ``−u(θ)`` and the row index along ``−z`` (inferior), so at θ = 0 (anterior
+view) the patient's right is on the left of the image. In LPS the detector item's Image
+Orientation (Patient) is ``(cos θ₀, −sin θ₀, 0, 0, 0, −1)`` for the head's first view θ₀.
+Bin ``(a, b)`` of gcomreg's ``(n_u, n_v)`` array is frame pixel ``(row n_v−1−b, column n_u−1−a)``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from pydicom.dataset import Dataset
+from pydicom.sequence import Sequence as DicomSequence
+from pydicom.tag import Tag
+from pydicom.uid import NuclearMedicineImageStorage, generate_uid
+
+from gcomreg.errors import FileFormatError, InputError, MethodWarning
+from gcomreg.geometry import AcquisitionGeometry, Collimator, EnergyWindow, ProjectionData
+from gcomreg.io.dicom.common import (
+    as_like,
+    base_dataset,
+    dicom_files,
+    ds_str,
+    frame_of_reference_for,
+    get_float,
+    lps_ras,
+    read_header,
+)
+from gcomreg.io.dicom.reading import NM_STORAGE, decode_pixels
+from gcomreg.io.dicom.writing import (
+    nm_common_modules,
+    pixel_module,
+    quantize_uint16,
+    write_datasets,
+)
+from gcomreg.io.motionfile import _jsonable
+
+__all__ = ["detector_orientation_lps", "read_dicom_projections", "write_dicom_projections"]
+
+#: ImageComments prefix carrying gcomreg's collimator model and provenance through DICOM.
+COMMENT_PREFIX = "gcomreg-projections/1 "
+_FRAME_VECTORS = ("EnergyWindowVector", "DetectorVector", "RotationVector", "AngularViewVector")
+
+
+def detector_orientation_lps(theta_deg: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Row and column directions (LPS) of a projection frame taken at gantry angle θ (degrees).
+
+    Row direction (increasing column index) ``−u(θ)``, column direction (increasing row index)
+    ``−z``, both converted from RAS.
+
+    >>> [round(float(v), 6) + 0.0 for v in detector_orientation_lps(0.0)[0]]
+    [1.0, 0.0, 0.0]
+    """
+    t = np.deg2rad(theta_deg)
+    minus_u_ras = np.array([-np.cos(t), np.sin(t), 0.0])
+    return lps_ras(minus_u_ras), lps_ras(np.array([0.0, 0.0, -1.0]))
+
+
+def _frames_from_bins(proj: NDArray[np.floating]) -> NDArray[np.floating]:
+    """``(views, n_u, n_v)`` → frames ``(views, rows = n_v, columns = n_u)``, both reversed."""
+    return np.transpose(proj, (0, 2, 1))[:, ::-1, ::-1]
+
+
+def _bins_from_frames(frames: NDArray[np.floating]) -> NDArray[np.floating]:
+    """Inverse of :func:`_frames_from_bins`."""
+    return np.transpose(frames[:, ::-1, ::-1], (0, 2, 1))
+
+
+# ----------------------------------------------------------------------------- writing
+def _head_orbits(g: AcquisitionGeometry) -> tuple[list[int], list[list[int]], float]:
+    """Heads, each head's view indices (in order) and the common signed angular step (deg)."""
+    heads = sorted(set(g.head))
+    views = [[i for i in range(g.n_views) if g.head[i] == h] for h in heads]
+    counts = {len(v) for v in views}
+    if len(counts) != 1:
+        raise InputError(
+            "NM TOMO needs the same number of views on every head; got "
+            + ", ".join(f"head {h}: {len(v)}" for h, v in zip(heads, views, strict=True))
+        )
+    m = counts.pop()
+    if m < 2:
+        raise InputError("NM TOMO needs at least two views per head")
+    steps = []
+    for h, idx in zip(heads, views, strict=True):
+        a = np.asarray([g.angles_deg[i] for i in idx])
+        d = (np.diff(a) + 180.0) % 360.0 - 180.0
+        if np.max(np.abs(d - d[0])) > 1e-4 or abs(d[0]) < 1e-6:
+            raise InputError(
+                f"head {h}: the view angles are not equally spaced; NM TOMO stores a "
+                "start angle and one angular step per head"
+            )
+        steps.append(float(d[0]))
+    if max(steps) - min(steps) > 1e-4:
+        raise InputError(
+            f"the heads have different angular steps ({', '.join(f'{s:g}' for s in steps)} deg)"
+        )
+    return heads, views, steps[0]
+
+
+def projections_dataset(
+    data: ProjectionData,
+    *,
+    like: Dataset | None,
+    series_description: str,
+    series_number: int,
+) -> Dataset:
+    """One NM Image Storage dataset (TOMO) holding all windows, heads and views."""
+    g = data.geometry
+    heads, views, step = _head_orbits(g)
+    m = len(views[0])
+    ds = base_dataset(
+        NuclearMedicineImageStorage,
+        like=like,
+        modality="NM",
+        series_uid=generate_uid(),
+        series_number=series_number,
+        series_description=series_description,
+        instance_number=1,
+        frame_of_reference_uid=frame_of_reference_for(like),
+    )
+    nm_common_modules(ds, like)
+    ds.ImageType = ["ORIGINAL", "PRIMARY", "TOMO", "EMISSION"]
+    ds.PatientOrientation = ""
+    blocks = []
+    for w in g.windows:
+        arr = data.windows[w.name]
+        for idx in views:
+            blocks.append(_frames_from_bins(arr[idx]))
+    frames = np.concatenate(blocks, axis=0)
+    q = quantize_uint16(frames, what="projections")
+    n = frames.shape[0]
+    pixel_module(ds, q, g.n_v, g.n_u, n, (g.bin_mm, g.bin_mm))
+    ds.CountsAccumulated = round(float(np.sum(q.values, dtype=np.float64)) * q.slope)
+    # NM Multi-frame: frames ordered by energy window, detector, rotation, angular view
+    ds.FrameIncrementPointer = [Tag(k) for k in _FRAME_VECTORS]
+    nw, nd = len(g.windows), len(heads)
+    iw, idet, iview = np.meshgrid(np.arange(nw), np.arange(nd), np.arange(m), indexing="ij")
+    ds.EnergyWindowVector = [int(v) + 1 for v in iw.ravel()]
+    ds.DetectorVector = [int(v) + 1 for v in idet.ravel()]
+    ds.RotationVector = [1] * n
+    ds.AngularViewVector = [int(v) + 1 for v in iview.ravel()]
+    ds.NumberOfEnergyWindows = nw
+    ds.NumberOfDetectors = nd
+    ds.NumberOfRotations = 1
+    # NM Isotope: the energy windows
+    items = []
+    for w in g.windows:
+        item, rng = Dataset(), Dataset()
+        rng.EnergyWindowLowerLimit = ds_str(w.center_kev - w.width_kev / 2)
+        rng.EnergyWindowUpperLimit = ds_str(w.center_kev + w.width_kev / 2)
+        item.EnergyWindowRangeSequence = DicomSequence([rng])
+        item.EnergyWindowName = w.name[:64]
+        items.append(item)
+    ds.EnergyWindowInformationSequence = DicomSequence(items)
+    # NM Detector: one item per head, with its start angle, radii and first-view plane
+    dets = []
+    half_u, half_v = (g.n_u - 1) / 2 * g.bin_mm, (g.n_v - 1) / 2 * g.bin_mm
+    for idx in views:
+        t0 = g.angles_deg[idx[0]]
+        row, col = detector_orientation_lps(t0)
+        th = np.deg2rad(t0)
+        d_ras = np.array([np.sin(th), np.cos(th), 0.0])
+        u_ras = np.array([np.cos(th), -np.sin(th), 0.0])
+        first_pixel_ras = (
+            g.radius_mm[idx[0]] * d_ras + half_u * u_ras + np.array([0.0, 0.0, half_v])
+        )
+        det = Dataset()
+        det.CollimatorGridName = g.collimator.name[:64]
+        det.CollimatorType = "PARA"
+        det.FocalDistance = "0"
+        det.ImagePositionPatient = [ds_str(v) for v in lps_ras(first_pixel_ras)]
+        det.ImageOrientationPatient = [ds_str(v) for v in (*row, *col)]
+        det.StartAngle = ds_str(t0 % 360.0)
+        det.RadialPosition = [ds_str(g.radius_mm[i]) for i in idx]
+        dets.append(det)
+    ds.DetectorInformationSequence = DicomSequence(dets)
+    # NM TOMO Acquisition
+    rot = Dataset()
+    rot.StartAngle = ds_str(g.angles_deg[views[0][0]] % 360.0)
+    rot.AngularStep = ds_str(abs(step))
+    rot.RotationDirection = "CC" if step > 0 else "CW"
+    rot.ScanArc = ds_str(abs(step) * m)
+    duration = data.metadata.get("frame_duration_ms", 0)
+    rot.ActualFrameDuration = int(duration) if isinstance(duration, int | float) else 0
+    rot.NumberOfFramesInRotation = m
+    ds.RotationInformationSequence = DicomSequence([rot])
+    ds.TypeOfDetectorMotion = "STEP AND SHOOT"
+    extra = {
+        "collimator": {
+            "name": g.collimator.name,
+            "fwhm_at_face_mm": g.collimator.fwhm_at_face_mm,
+            "fwhm_slope": g.collimator.fwhm_slope,
+        },
+        "metadata": _jsonable(data.metadata),
+    }
+    comment = COMMENT_PREFIX + json.dumps(extra, separators=(",", ":"))
+    if len(comment) <= 10240:
+        ds.ImageComments = comment
+    return ds
+
+
+def write_dicom_projections(
+    path: str | os.PathLike[str],
+    data: ProjectionData,
+    *,
+    like: Dataset | str | os.PathLike[str] | None = None,
+    series_description: str = "gcomreg projections",
+    series_number: int | None = None,
+) -> Path:
+    """Write projections as one NM Image Storage multi-frame TOMO file (``.dcm`` or a folder).
+
+    Frames are ordered by energy window, detector (head), rotation and angular view (the
+    Frame Increment Pointer); every head must have equally spaced views with one common step.
+    Counts are quantised to uint16 with one Rescale Slope (exact for integer counts ≤ 65535).
+    The collimator model and the metadata travel in Image Comments as JSON.
+    """
+    tmpl = as_like(like)
+    number = (
+        series_number
+        if series_number is not None
+        else (
+            int(tmpl.SeriesNumber) + 1000
+            if tmpl is not None and tmpl.get("SeriesNumber") not in (None, "")
+            else 1
+        )
+    )
+    ds = projections_dataset(
+        data, like=tmpl, series_description=series_description, series_number=number
+    )
+    return write_datasets(path, [ds])
+
+
+# ----------------------------------------------------------------------------- reading
+def _values(item: Dataset, keyword: str) -> list[float]:
+    v = item.get(keyword)
+    if v is None or v == "":
+        return []
+    if isinstance(v, str | int | float):
+        return [float(v)]
+    return [float(x) for x in v]
+
+
+def _radius(items: list[Dataset], r: int, k: int, m: int, n_rot: int) -> float | None:
+    for item in items:
+        rp = _values(item, "RadialPosition")
+        if len(rp) == 1:
+            return rp[0]
+        if len(rp) == m:
+            return rp[k]
+        if len(rp) == m * n_rot:
+            return rp[r * m + k]
+    return None
+
+
+def _tomo_file(path: str | os.PathLike[str]) -> Path:
+    files = dicom_files(path)
+    if len(files) == 1:
+        return files[0]
+    tomo = [
+        f
+        for f in files
+        if [str(v).upper() for v in read_header(f).get("ImageType", [])][2:3] == ["TOMO"]
+    ]
+    if len(tomo) != 1:
+        raise FileFormatError(f"{path}: holds {len(tomo)} NM TOMO files; give one")
+    return tomo[0]
+
+
+def _window_names(items: list[Dataset]) -> list[str]:
+    names = [str(it.get("EnergyWindowName", "") or "").strip() for it in items]
+    if "photopeak" in names and len(set(names)) == len(names):
+        return names
+    out = ["photopeak"]
+    for i, name in enumerate(names[1:], start=2):
+        out.append(name if name and name not in out else f"window{i}")
+    return out
+
+
+def read_dicom_projections(
+    path: str | os.PathLike[str], *, radius_mm: float | None = None
+) -> ProjectionData:
+    """Read an NM TOMO file (or the one in a folder) as :class:`ProjectionData`.
+
+    Angles follow the mapping in the module docstring (θ = DICOM angle). The radius per view
+    comes from Radial Position (Detector Information, else Rotation Information Sequence);
+    ``radius_mm`` is used only when the file has none. Views are ordered by head, rotation and
+    angular view; windows by the energy window vector, the photopeak first.
+    """
+    f = _tomo_file(path)
+    src = str(f)
+    ds = read_header(f, pixels=True)
+    if str(ds.get("SOPClassUID", "")) != NM_STORAGE:
+        raise FileFormatError(f"{src}: not an NM image (SOP class {ds.get('SOPClassUID', '?')})")
+    itype = [str(v).upper() for v in ds.get("ImageType", [])]
+    kind = itype[2] if len(itype) > 2 else ""
+    if kind != "TOMO":
+        raise FileFormatError(f"{src}: NM Image Type {kind or '(none)'}, not TOMO projections")
+    slope = get_float(ds, "RescaleSlope", 1.0) or 1.0
+    intercept = get_float(ds, "RescaleIntercept", 0.0) or 0.0
+    pix = decode_pixels(ds, src) * slope + intercept
+    n = pix.shape[0]
+    vec: dict[str, list[int]] = {}
+    for kw in _FRAME_VECTORS[:3]:
+        v = ds.get(kw)
+        vals = [int(x) for x in v] if v not in (None, "") else [1] * n
+        if len(vals) != n:
+            raise FileFormatError(f"{src}: {kw} has {len(vals)} values for {n} frames")
+        vec[kw] = vals
+    v = ds.get("AngularViewVector")
+    if v not in (None, ""):
+        views = [int(x) for x in v]
+        if len(views) != n:
+            raise FileFormatError(
+                f"{src}: AngularViewVector has {len(views)} values for {n} frames"
+            )
+    else:  # frames of one (window, detector, rotation) follow each other in view order
+        seen: dict[tuple[int, int, int], int] = {}
+        views = []
+        for i in range(n):
+            key = (vec["EnergyWindowVector"][i], vec["DetectorVector"][i], vec["RotationVector"][i])
+            seen[key] = seen.get(key, 0) + 1
+            views.append(seen[key])
+    rots = list(ds.get("RotationInformationSequence") or [])
+    dets = list(ds.get("DetectorInformationSequence") or [])
+    if not rots:
+        raise FileFormatError(
+            f"{src}: missing geometry: no Rotation Information Sequence "
+            "(start angle, angular step, direction)"
+        )
+    tilt = [get_float(d, "GantryDetectorTilt", 0.0) or 0.0 for d in dets]
+    if any(abs(t) > 1e-3 for t in tilt):
+        raise FileFormatError(
+            f"{src}: detector tilt {max(tilt, key=abs):g} deg is not supported "
+            "(the rotation axis must be parallel to the detector's v axis)"
+        )
+    cor = [get_float(d, "CenterOfRotationOffset", 0.0) or 0.0 for d in dets]
+    if any(abs(c) > 1e-3 for c in cor):
+        warnings.warn(
+            f"{src}: a centre-of-rotation offset of {max(cor, key=abs):g} mm is ignored",
+            MethodWarning,
+            stacklevel=2,
+        )
+    det0_start = get_float(dets[0], "StartAngle") if dets else None
+    m = int(ds.get("NumberOfFramesInRotation", 0) or 0)
+    keys = sorted(
+        {(vec["DetectorVector"][i], vec["RotationVector"][i], views[i]) for i in range(n)}
+    )
+    angles, radii, heads = [], [], []
+    missing_radius = False
+    for d, r, k in keys:
+        if not 1 <= r <= len(rots):
+            raise FileFormatError(f"{src}: rotation {r} has no Rotation Information item")
+        ri = rots[r - 1]
+        start, step = get_float(ri, "StartAngle"), get_float(ri, "AngularStep")
+        direction = str(ri.get("RotationDirection", "")).upper()
+        if start is None or step is None or direction not in ("CW", "CC"):
+            raise FileFormatError(
+                f"{src}: missing geometry: rotation {r} lacks Start Angle, "
+                "Angular Step or Rotation Direction (CW/CC)"
+            )
+        det = dets[d - 1] if 1 <= d <= len(dets) else Dataset()
+        det_start = get_float(det, "StartAngle")
+        head_start = (
+            start + (det_start - det0_start)
+            if det_start is not None and det0_start is not None
+            else start
+        )
+        sign = 1.0 if direction == "CC" else -1.0
+        angles.append((head_start + sign * (k - 1) * step) % 360.0)
+        per_rot = (
+            m
+            or int(ri.get("NumberOfFramesInRotation", 0) or 0)
+            or max(kk for _, rr, kk in keys if rr == r)
+        )
+        rad = _radius([det, ri], r - 1, k - 1, per_rot, len(rots))
+        if rad is None:
+            missing_radius = True
+            rad = radius_mm if radius_mm is not None else 0.0
+        radii.append(rad)
+        heads.append(d - 1)
+    if missing_radius and radius_mm is None:
+        raise FileFormatError(
+            f"{src}: missing geometry: no Radial Position (radius of rotation); "
+            "give the radius explicitly"
+        )
+    sp = ds.get("PixelSpacing")
+    if sp is None or len(sp) != 2:
+        raise FileFormatError(f"{src}: missing geometry: no Pixel Spacing")
+    if abs(float(sp[0]) - float(sp[1])) > 1e-4 * float(sp[0]):
+        raise FileFormatError(
+            f"{src}: non-square detector bins ({float(sp[0]):g} x {float(sp[1]):g} mm)"
+        )
+    # the frames' orientation: gcomreg's convention unless the detector item says otherwise
+    flip_cols = flip_rows = False
+    if dets and dets[0].get("ImageOrientationPatient") not in (None, ""):
+        iop = np.array([float(x) for x in dets[0].ImageOrientationPatient])
+        row, col = detector_orientation_lps(angles[0])
+        cr, cc = float(iop[:3] @ row), float(iop[3:] @ col)
+        if abs(abs(cr) - 1) > 1e-3 or abs(abs(cc) - 1) > 1e-3:
+            raise FileFormatError(
+                f"{src}: the detector orientation {iop.tolist()} is not a view of "
+                "the patient with the rotation axis along the columns"
+            )
+        flip_cols, flip_rows = cr < 0, cc < 0
+    ew_items = list(ds.get("EnergyWindowInformationSequence") or [])
+    n_windows = max(vec["EnergyWindowVector"])
+    while len(ew_items) < n_windows:
+        ew_items.append(Dataset())
+    names = _window_names(ew_items[:n_windows])
+    windows_def = []
+    for item, name in zip(ew_items[:n_windows], names, strict=True):
+        rng = (
+            item.EnergyWindowRangeSequence[0]
+            if item.get("EnergyWindowRangeSequence")
+            else Dataset()
+        )
+        lo = get_float(rng, "EnergyWindowLowerLimit", 0.0) or 0.0
+        hi = get_float(rng, "EnergyWindowUpperLimit", 0.0) or 0.0
+        windows_def.append(EnergyWindow(name, (lo + hi) / 2, hi - lo))
+    extra: dict[str, Any] = {}
+    comment = str(ds.get("ImageComments", "") or "")
+    if comment.startswith(COMMENT_PREFIX):
+        try:
+            extra = json.loads(comment[len(COMMENT_PREFIX) :])
+        except json.JSONDecodeError:
+            extra = {}
+    col_d = extra.get("collimator", {}) if isinstance(extra.get("collimator"), dict) else {}
+    collimator = Collimator(
+        fwhm_at_face_mm=float(col_d.get("fwhm_at_face_mm", Collimator.fwhm_at_face_mm)),
+        fwhm_slope=float(col_d.get("fwhm_slope", Collimator.fwhm_slope)),
+        name=str(
+            col_d.get(
+                "name", (dets[0].get("CollimatorGridName") if dets else None) or Collimator.name
+            )
+        ),
+    )
+    order = sorted(range(n_windows), key=lambda i: names[i] != "photopeak")
+    try:
+        geometry = AcquisitionGeometry(
+            angles_deg=tuple(angles),
+            radius_mm=tuple(radii),
+            head=tuple(heads),
+            n_u=int(ds.Columns),
+            n_v=int(ds.Rows),
+            bin_mm=float(sp[0]),
+            collimator=collimator,
+            windows=tuple(windows_def[i] for i in order),
+        )
+    except InputError as exc:
+        raise FileFormatError(f"{src}: bad acquisition geometry ({exc})") from exc
+    view_of = {key: i for i, key in enumerate(keys)}
+    stacks = {
+        w.name: np.zeros((len(keys), int(ds.Rows), int(ds.Columns)), dtype=np.float64)
+        for w in windows_def
+    }
+    filled = {w.name: np.zeros(len(keys), dtype=bool) for w in windows_def}
+    for i in range(n):
+        name = names[vec["EnergyWindowVector"][i] - 1]
+        j = view_of[(vec["DetectorVector"][i], vec["RotationVector"][i], views[i])]
+        stacks[name][j] = pix[i]
+        filled[name][j] = True
+    out: dict[str, NDArray[np.float32]] = {}
+    for name, frames in stacks.items():
+        if not filled[name].all():
+            raise FileFormatError(
+                f"{src}: window {name!r} lacks {int((~filled[name]).sum())} of the views"
+            )
+        if flip_cols:
+            frames = frames[:, :, ::-1]
+        if flip_rows:
+            frames = frames[:, ::-1, :]
+        out[name] = np.ascontiguousarray(_bins_from_frames(frames), dtype=np.float32)
+    metadata = dict(extra.get("metadata", {})) if isinstance(extra.get("metadata"), dict) else {}
+    return ProjectionData(geometry=geometry, windows=out, metadata=metadata)
