@@ -296,6 +296,8 @@ def base_dataset(
     if like is not None:
         for key in IDENTITY_KEYWORDS:
             if key in like and key not in ("FrameOfReferenceUID", "PositionReferenceIndicator"):
+                if key in ("PatientSize", "PatientWeight") and not get_float(like, key):
+                    continue  # 0 or empty: unknown, and 0 is not a valid value
                 ds[key] = like[key]
         if like.get("SpecificCharacterSet"):
             ds.SpecificCharacterSet = like.SpecificCharacterSet
