@@ -42,7 +42,9 @@ def dciodvfy(path: Path) -> tuple[list[str], list[str]]:
     exe = require_tool("dciodvfy")
     res = subprocess.run([exe, str(path)], capture_output=True, text=True, timeout=60)
     lines = (res.stdout + res.stderr).splitlines()
-    return [x for x in lines if x.startswith("Error")], [x for x in lines if x.startswith("Warning")]
+    return [x for x in lines if x.startswith("Error")], [
+        x for x in lines if x.startswith("Warning")
+    ]
 
 
 def affine_from_tags(ipp, iop, pixel_spacing, step_lps) -> np.ndarray:
@@ -65,8 +67,20 @@ def _meta(sop_class: str) -> FileMetaDataset:
     return m
 
 
-def mr_slice(pixels, *, ipp, iop, spacing=(2.0, 1.5), series_uid, slope=1.0, intercept=0.0,
-             instance=1, series_number=1, description="test series", thickness=None) -> Dataset:
+def mr_slice(
+    pixels,
+    *,
+    ipp,
+    iop,
+    spacing=(2.0, 1.5),
+    series_uid,
+    slope=1.0,
+    intercept=0.0,
+    instance=1,
+    series_number=1,
+    description="test series",
+    thickness=None,
+) -> Dataset:
     """One single-frame MR slice (uint16 pixels) with the given geometry."""
     ds = Dataset()
     ds.file_meta = _meta(MRImageStorage)

@@ -60,11 +60,13 @@ def _projections(*, heads: int, windows: int, clockwise: bool = False) -> Projec
     if clockwise:
         angles = tuple((20.0 - a) % 360.0 for a in angles)
     wins = (PHOTOPEAK, EnergyWindow("scatter_lower", 120.0, 14.0))[:windows]
-    g = AcquisitionGeometry(angles_deg=angles, radius_mm=(230.0,), head=head, n_u=10, n_v=8,
-                            bin_mm=4.8, windows=wins)
+    g = AcquisitionGeometry(
+        angles_deg=angles, radius_mm=(230.0,), head=head, n_u=10, n_v=8, bin_mm=4.8, windows=wins
+    )
     rng = np.random.default_rng(30)
-    return ProjectionData(g, {w.name: rng.poisson(30.0, (g.n_views, 10, 8)).astype(np.float32)
-                              for w in wins})
+    return ProjectionData(
+        g, {w.name: rng.poisson(30.0, (g.n_views, 10, 8)).astype(np.float32) for w in wins}
+    )
 
 
 def test_nm_recon_tomo_passes_dciodvfy(tmp_path: Path) -> None:
@@ -84,10 +86,15 @@ def test_nm_recon_series_folder_passes_dciodvfy(tmp_path: Path) -> None:
         _check(f)
 
 
-@pytest.mark.parametrize(("heads", "windows", "clockwise"), [(1, 1, False), (2, 2, False), (2, 1, True)])
+@pytest.mark.parametrize(
+    ("heads", "windows", "clockwise"), [(1, 1, False), (2, 2, False), (2, 1, True)]
+)
 def test_nm_tomo_passes_dciodvfy(tmp_path: Path, heads: int, windows: int, clockwise: bool) -> None:
-    _check(write_dicom_projections(tmp_path / "p.dcm", _projections(heads=heads, windows=windows,
-                                                                     clockwise=clockwise)))
+    _check(
+        write_dicom_projections(
+            tmp_path / "p.dcm", _projections(heads=heads, windows=windows, clockwise=clockwise)
+        )
+    )
 
 
 def test_spatial_registration_passes_dciodvfy(tmp_path: Path) -> None:
@@ -96,16 +103,24 @@ def test_spatial_registration_passes_dciodvfy(tmp_path: Path) -> None:
     same = write_dicom_image(tmp_path / "same", [_volume(), _volume()], like=ref)  # shares it
     m = RigidMotion.from_euler((3.0, -2.0, 5.0), translation_mm=(1.0, 2.0, -3.0))
     reg = write_dicom_registration(
-        tmp_path / "reg.dcm", DicomSource.from_path(ref),
-        [RegisteredSeries(DicomSource.from_path(other), m),
-         RegisteredSeries(DicomSource.from_path(same), m.inverse(), volume=1)])
+        tmp_path / "reg.dcm",
+        DicomSource.from_path(ref),
+        [
+            RegisteredSeries(DicomSource.from_path(other), m),
+            RegisteredSeries(DicomSource.from_path(same), m.inverse(), volume=1),
+        ],
+    )
     _check(reg)
 
 
 @pytest.mark.parametrize(
     ("oblique", "flip"),
-    [((0.0, 0.0, 0.0), False), ((15.0, -10.0, 35.0), False), ((0.0, 0.0, 0.0), True),
-     ((-20.0, 5.0, 120.0), True)],
+    [
+        ((0.0, 0.0, 0.0), False),
+        ((15.0, -10.0, 35.0), False),
+        ((0.0, 0.0, 0.0), True),
+        ((-20.0, 5.0, 120.0), True),
+    ],
     ids=["axial", "oblique", "flipped", "oblique-flipped"],
 )
 def test_simpleitk_places_dicom_like_nifti(tmp_path: Path, oblique, flip) -> None:
@@ -120,5 +135,9 @@ def test_simpleitk_places_dicom_like_nifti(tmp_path: Path, oblique, flip) -> Non
     np.testing.assert_allclose(a.GetSpacing(), b.GetSpacing(), atol=1e-5)
     np.testing.assert_allclose(a.GetDirection(), b.GetDirection(), atol=1e-6)
     top = float(vol.data.max())
-    np.testing.assert_allclose(sitk.GetArrayFromImage(a), sitk.GetArrayFromImage(b), rtol=0,
-                               atol=top / 65535 / 2 * 1.0001 + top * 2.0**-23)
+    np.testing.assert_allclose(
+        sitk.GetArrayFromImage(a),
+        sitk.GetArrayFromImage(b),
+        rtol=0,
+        atol=top / 65535 / 2 * 1.0001 + top * 2.0**-23,
+    )

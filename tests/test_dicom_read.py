@@ -58,8 +58,12 @@ def test_single_slices_from_pydicom(name: str) -> None:
     ds = pydicom.dcmread(str(path))
     step = float(ds.get("SpacingBetweenSlices") or ds.SliceThickness)
     vol = read_volume(path)
-    want = affine_from_tags(ds.ImagePositionPatient, ds.ImageOrientationPatient, ds.PixelSpacing,
-                            _normal(ds.ImageOrientationPatient) * step)
+    want = affine_from_tags(
+        ds.ImagePositionPatient,
+        ds.ImageOrientationPatient,
+        ds.PixelSpacing,
+        _normal(ds.ImageOrientationPatient) * step,
+    )
     np.testing.assert_allclose(vol.affine, want, atol=1e-9)
     assert vol.shape == (ds.Columns, ds.Rows, 1)
     slope, intercept = float(ds.get("RescaleSlope", 1)), float(ds.get("RescaleIntercept", 0))
@@ -86,8 +90,12 @@ def test_rtdose_multiframe_grid() -> None:
     offsets = np.array([float(v) for v in ds.GridFrameOffsetVector])
     vol = read_volume(path)
     assert vol.shape == (ds.Columns, ds.Rows, int(ds.NumberOfFrames))
-    want = affine_from_tags(ds.ImagePositionPatient, ds.ImageOrientationPatient, ds.PixelSpacing,
-                            _normal(ds.ImageOrientationPatient) * (offsets[1] - offsets[0]))
+    want = affine_from_tags(
+        ds.ImagePositionPatient,
+        ds.ImageOrientationPatient,
+        ds.PixelSpacing,
+        _normal(ds.ImageOrientationPatient) * (offsets[1] - offsets[0]),
+    )
     np.testing.assert_allclose(vol.affine, want, atol=1e-9)
     dose = ds.pixel_array.astype(float) * float(ds.DoseGridScaling)  # (frames, rows, cols)
     np.testing.assert_allclose(vol.data, np.transpose(dose, (2, 1, 0)), rtol=1e-6)
@@ -103,8 +111,9 @@ def test_rtdose_and_ct_agree_with_simpleitk() -> None:
         path = pydicom_file(name)
         vol = read_volume(path)
         img = sitk.ReadImage(str(path))
-        np.testing.assert_allclose(img.GetOrigin(), (vol.affine @ [0, 0, 0, 1])[:3] * [-1, -1, 1],
-                                   atol=1e-4)
+        np.testing.assert_allclose(
+            img.GetOrigin(), (vol.affine @ [0, 0, 0, 1])[:3] * [-1, -1, 1], atol=1e-4
+        )
         np.testing.assert_allclose(img.GetSpacing(), vol.spacing_mm, atol=1e-4)
         arr = sitk.GetArrayFromImage(img).transpose(2, 1, 0)
         scale = float(pydicom.dcmread(str(path)).get("DoseGridScaling", 1.0))
@@ -125,8 +134,10 @@ def test_compressed_pixels_decode_or_name_the_transfer_syntax() -> None:
 
 
 def test_rle_decodes_like_uncompressed() -> None:
-    np.testing.assert_array_equal(read_volume(pydicom_file("MR_small_RLE.dcm")).data,
-                                  read_volume(pydicom_file("MR_small.dcm")).data)
+    np.testing.assert_array_equal(
+        read_volume(pydicom_file("MR_small_RLE.dcm")).data,
+        read_volume(pydicom_file("MR_small.dcm")).data,
+    )
 
 
 def test_missing_geometry_is_refused() -> None:
@@ -139,12 +150,17 @@ def test_nibabel_oblique_with_rescale(tmp_path: Path) -> None:
     path = nibabel_file("decimal_rescale.dcm", tmp_path)
     ds = pydicom.dcmread(str(path))
     vol = read_volume(path)
-    want = affine_from_tags(ds.ImagePositionPatient, ds.ImageOrientationPatient, ds.PixelSpacing,
-                            _normal(ds.ImageOrientationPatient) * float(ds.SliceThickness))
+    want = affine_from_tags(
+        ds.ImagePositionPatient,
+        ds.ImageOrientationPatient,
+        ds.PixelSpacing,
+        _normal(ds.ImageOrientationPatient) * float(ds.SliceThickness),
+    )
     np.testing.assert_allclose(vol.affine, want, atol=1e-9)
     stored = ds.pixel_array.astype(float).T
-    np.testing.assert_allclose(vol.data[:, :, 0], stored * float(ds.RescaleSlope)
-                               + float(ds.RescaleIntercept))
+    np.testing.assert_allclose(
+        vol.data[:, :, 0], stored * float(ds.RescaleSlope) + float(ds.RescaleIntercept)
+    )
     assert float(ds.RescaleIntercept) == -4096 and np.all(vol.data == -4096)
 
 
@@ -154,8 +170,12 @@ def test_nibabel_jpeg2000_oblique_without_thickness(tmp_path: Path) -> None:
     ds = pydicom.dcmread(str(path))
     with pytest.warns(MethodWarning, match="1 mm assumed"):
         vol = read_volume(path)
-    want = affine_from_tags(ds.ImagePositionPatient, ds.ImageOrientationPatient, ds.PixelSpacing,
-                            _normal(ds.ImageOrientationPatient) * 1.0)
+    want = affine_from_tags(
+        ds.ImagePositionPatient,
+        ds.ImageOrientationPatient,
+        ds.PixelSpacing,
+        _normal(ds.ImageOrientationPatient) * 1.0,
+    )
     np.testing.assert_allclose(vol.affine, want, atol=1e-9)
     arr = sitk.GetArrayFromImage(sitk.ReadImage(str(path)))[0].T  # GDCM's own decoder
     np.testing.assert_array_equal(vol.data[:, :, 0], arr)
@@ -165,7 +185,9 @@ def test_nibabel_enhanced_multiframe(tmp_path: Path) -> None:
     path = nibabel_file("philips_mprage.dcm.gz", tmp_path)
     ds = pydicom.dcmread(str(path))
     per = ds.PerFrameFunctionalGroupsSequence
-    pos = np.array([[float(v) for v in fg.PlanePositionSequence[0].ImagePositionPatient] for fg in per])
+    pos = np.array(
+        [[float(v) for v in fg.PlanePositionSequence[0].ImagePositionPatient] for fg in per]
+    )
     iop = [float(v) for v in per[0].PlaneOrientationSequence[0].ImageOrientationPatient]
     sp = [float(v) for v in per[0].PixelMeasuresSequence[0].PixelSpacing]
     s = pos @ _normal(iop)
@@ -195,8 +217,13 @@ def test_shuffled_file_order_reads_identically(tmp_path: Path) -> None:
     write_mr_series(tmp_path / "ordered", stored, positions_lps=positions, iop=iop)
     perm = rng.permutation(7)
     # shuffled: file names and instance numbers no longer follow the position
-    write_mr_series(tmp_path / "shuffled", stored[perm], positions_lps=[positions[i] for i in perm],
-                    iop=iop, names=[f"z{rng.integers(1e6)}_{k}.dcm" for k in range(7)])
+    write_mr_series(
+        tmp_path / "shuffled",
+        stored[perm],
+        positions_lps=[positions[i] for i in perm],
+        iop=iop,
+        names=[f"z{rng.integers(1e6)}_{k}.dcm" for k in range(7)],
+    )
     a, b = read_volume(tmp_path / "ordered"), read_volume(tmp_path / "shuffled")
     np.testing.assert_array_equal(a.data, b.data)
     np.testing.assert_allclose(a.affine, b.affine)
@@ -222,8 +249,16 @@ def test_rescale_per_slice(tmp_path: Path) -> None:
     folder = tmp_path / "s"
     uid = "1.2.826.0.1.3680043.8.498.77"
     for k, slope in enumerate((0.5, 2.0, 1.25)):
-        write_mr_series(folder, stored[k:k + 1], positions_lps=[np.array([0, 0, 4.0 * k])],
-                        iop=AXIAL, names=[f"{k}.dcm"], slope=slope, intercept=-10, series_uid=uid)
+        write_mr_series(
+            folder,
+            stored[k : k + 1],
+            positions_lps=[np.array([0, 0, 4.0 * k])],
+            iop=AXIAL,
+            names=[f"{k}.dcm"],
+            slope=slope,
+            intercept=-10,
+            series_uid=uid,
+        )
     vol = read_volume(folder)
     for k, slope in enumerate((0.5, 2.0, 1.25)):
         np.testing.assert_allclose(vol.data[:, :, k], stored[k].T * slope - 10)
@@ -232,10 +267,24 @@ def test_rescale_per_slice(tmp_path: Path) -> None:
 def test_two_series_are_named(tmp_path: Path) -> None:
     stored = _stored(2, np.random.default_rng(6))
     pos = [np.array([0, 0, 0.0]), np.array([0, 0, 3.0])]
-    u1 = write_mr_series(tmp_path, stored, positions_lps=pos, iop=AXIAL, names=["a1.dcm", "a2.dcm"],
-                         series_number=3, description="T1 axial")
-    u2 = write_mr_series(tmp_path, stored, positions_lps=pos, iop=AXIAL, names=["b1.dcm", "b2.dcm"],
-                         series_number=7, description="NM recon")
+    u1 = write_mr_series(
+        tmp_path,
+        stored,
+        positions_lps=pos,
+        iop=AXIAL,
+        names=["a1.dcm", "a2.dcm"],
+        series_number=3,
+        description="T1 axial",
+    )
+    u2 = write_mr_series(
+        tmp_path,
+        stored,
+        positions_lps=pos,
+        iop=AXIAL,
+        names=["b1.dcm", "b2.dcm"],
+        series_number=7,
+        description="NM recon",
+    )
     with pytest.raises(FileFormatError) as err:
         read_series(tmp_path)
     msg = str(err.value)
@@ -253,12 +302,20 @@ def test_missing_slice_is_refused(tmp_path: Path) -> None:
 
 def test_uneven_spacing_is_refused_and_jitter_warned(tmp_path: Path) -> None:
     stored = _stored(4, np.random.default_rng(8))
-    write_mr_series(tmp_path / "uneven", stored, iop=AXIAL,
-                    positions_lps=[np.array([0, 0, v]) for v in (0.0, 3.0, 7.0, 10.0)])
+    write_mr_series(
+        tmp_path / "uneven",
+        stored,
+        iop=AXIAL,
+        positions_lps=[np.array([0, 0, v]) for v in (0.0, 3.0, 7.0, 10.0)],
+    )
     with pytest.raises(FileFormatError, match="uneven slice spacing"):
         read_series(tmp_path / "uneven")
-    write_mr_series(tmp_path / "jitter", stored, iop=AXIAL,
-                    positions_lps=[np.array([0, 0, v]) for v in (0.0, 3.05, 6.0, 9.0)])
+    write_mr_series(
+        tmp_path / "jitter",
+        stored,
+        iop=AXIAL,
+        positions_lps=[np.array([0, 0, v]) for v in (0.0, 3.05, 6.0, 9.0)],
+    )
     with pytest.warns(MethodWarning, match="slice spacing varies"):
         vol = read_volume(tmp_path / "jitter")
     assert vol.affine[2, 2] == pytest.approx(3.0)
@@ -275,8 +332,13 @@ def test_repeated_positions_are_several_volumes(tmp_path: Path) -> None:
 
 def _nm_recon(stored, **attrs):
     return nm_multiframe(
-        stored, image_type="RECON TOMO", FrameIncrementPointer=pydicom.tag.Tag("SliceVector"),
-        SliceVector=list(range(1, len(stored) + 1)), NumberOfSlices=len(stored), **attrs)
+        stored,
+        image_type="RECON TOMO",
+        FrameIncrementPointer=pydicom.tag.Tag("SliceVector"),
+        SliceVector=list(range(1, len(stored) + 1)),
+        NumberOfSlices=len(stored),
+        **attrs,
+    )
 
 
 def test_nm_recon_tomo_negative_spacing(tmp_path: Path) -> None:
@@ -284,9 +346,15 @@ def test_nm_recon_tomo_negative_spacing(tmp_path: Path) -> None:
     stored = _stored(4, np.random.default_rng(10))
     iop = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0)
     ipp = (-12.0, -10.0, 40.0)
-    ds = _nm_recon(stored, SpacingBetweenSlices="-4.0", RescaleSlope="0.25", RescaleIntercept="0",
-                   DetectorInformationSequence=seq(item(ImagePositionPatient=list(ipp),
-                                                        ImageOrientationPatient=list(iop))))
+    ds = _nm_recon(
+        stored,
+        SpacingBetweenSlices="-4.0",
+        RescaleSlope="0.25",
+        RescaleIntercept="0",
+        DetectorInformationSequence=seq(
+            item(ImagePositionPatient=list(ipp), ImageOrientationPatient=list(iop))
+        ),
+    )
     vol = read_volume(save(ds, tmp_path / "nm.dcm"))
     # stacked from the last frame (z = 40 - 12) upwards
     want = affine_from_tags((-12.0, -10.0, 28.0), iop, (4.0, 4.0), (0, 0, 4.0))
@@ -309,12 +377,17 @@ def test_nm_recon_slice_thickness_fallback_and_missing_geometry(tmp_path: Path) 
 def test_nm_recon_gated_gives_one_volume_per_time_slot(tmp_path: Path) -> None:
     stored = _stored(6, np.random.default_rng(12))
     ds = nm_multiframe(
-        stored, image_type="RECON GATED TOMO",
+        stored,
+        image_type="RECON GATED TOMO",
         FrameIncrementPointer=[pydicom.tag.Tag("TimeSlotVector"), pydicom.tag.Tag("SliceVector")],
-        TimeSlotVector=[1, 1, 1, 2, 2, 2], SliceVector=[1, 2, 3, 1, 2, 3], NumberOfSlices=3,
+        TimeSlotVector=[1, 1, 1, 2, 2, 2],
+        SliceVector=[1, 2, 3, 1, 2, 3],
+        NumberOfSlices=3,
         SpacingBetweenSlices="4",
-        DetectorInformationSequence=seq(item(ImagePositionPatient=[0, 0, 0],
-                                             ImageOrientationPatient=list(AXIAL))))
+        DetectorInformationSequence=seq(
+            item(ImagePositionPatient=[0, 0, 0], ImageOrientationPatient=list(AXIAL))
+        ),
+    )
     vols = read_series(save(ds, tmp_path / "g.dcm"))
     assert len(vols) == 2
     np.testing.assert_array_equal(vols[1].data, np.transpose(stored[3:], (2, 1, 0)))
@@ -328,7 +401,9 @@ def test_nm_tomo_is_not_an_image(tmp_path: Path) -> None:
 
 def test_file_list_input(tmp_path: Path) -> None:
     stored = _stored(3, np.random.default_rng(14))
-    write_mr_series(tmp_path, stored, iop=AXIAL, positions_lps=[np.array([0, 0, 2.0 * k]) for k in range(3)])
+    write_mr_series(
+        tmp_path, stored, iop=AXIAL, positions_lps=[np.array([0, 0, 2.0 * k]) for k in range(3)]
+    )
     files = sorted(tmp_path.glob("*.dcm"), reverse=True)
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -94,8 +94,11 @@ def test_left_handed_grid_keeps_every_voxel_in_place(tmp_path: Path) -> None:
     ijk = np.array([[0, 0, 0], [3, 5, 2], [13, 10, 8]], dtype=float)
     flipped = ijk.copy()
     flipped[:, 1] = SHAPE[1] - 1 - ijk[:, 1]
-    np.testing.assert_allclose(flipped @ back.affine[:3, :3].T + back.affine[:3, 3],
-                               ijk @ a[:3, :3].T + a[:3, 3], atol=1e-6)
+    np.testing.assert_allclose(
+        flipped @ back.affine[:3, :3].T + back.affine[:3, 3],
+        ijk @ a[:3, :3].T + a[:3, 3],
+        atol=1e-6,
+    )
 
 
 def test_sheared_grid_is_refused(tmp_path: Path) -> None:
@@ -108,8 +111,12 @@ def test_sheared_grid_is_refused(tmp_path: Path) -> None:
 
 def test_like_carries_patient_study_and_frame_of_reference(tmp_path: Path) -> None:
     ct = pydicom.dcmread(get_testdata_file("CT_small.dcm"))
-    write_image(tmp_path / "r.dcm", _phantom(grid_affine(SHAPE, 4.0)), like=ct,
-                series_description="OSEM recon")
+    write_image(
+        tmp_path / "r.dcm",
+        _phantom(grid_affine(SHAPE, 4.0)),
+        like=ct,
+        series_description="OSEM recon",
+    )
     ds = pydicom.dcmread(str(tmp_path / "r.dcm"))
     for key in ("PatientName", "PatientID", "StudyInstanceUID", "FrameOfReferenceUID", "StudyDate"):
         assert ds[key].value == ct[key].value, key
@@ -138,7 +145,7 @@ def test_series_to_a_folder_and_back(tmp_path: Path) -> None:
     assert len(back) == 3
     for v, b in zip(vols, back, strict=True):
         np.testing.assert_allclose(b.data, v.data, rtol=0, atol=_tolerance(v))
-    with pytest.raises(InputError, match="a .dcm file holds one volume"):
+    with pytest.raises(InputError, match=r"a \.dcm file holds one volume"):
         write_image(tmp_path / "x.dcm", vols)
 
 
