@@ -141,3 +141,20 @@ def test_simpleitk_places_dicom_like_nifti(tmp_path: Path, oblique, flip) -> Non
         rtol=0,
         atol=top / 65535 / 2 * 1.0001 + top * 2.0**-23,
     )
+
+
+def test_pet_slices_pass_dciodvfy_and_simpleitk_places_them(tmp_path: Path) -> None:
+    sitk = pytest.importorskip("SimpleITK")
+    vol = _volume(oblique=(10.0, -5.0, 25.0))
+    out = write_dicom_image(tmp_path / "pet", [vol, vol.with_data(vol.data * 2)], modality="PT")
+    files = sorted(out.iterdir())
+    assert len(files) == 2 * SHAPE[2]
+    for f in (files[0], files[-1]):
+        _check(f)
+    write_nifti(tmp_path / "v.nii.gz", vol)
+    reader = sitk.ImageSeriesReader()
+    reader.SetFileNames([str(f) for f in files[: SHAPE[2]]])
+    a, b = reader.Execute(), sitk.ReadImage(str(tmp_path / "v.nii.gz"))
+    np.testing.assert_allclose(a.GetOrigin(), b.GetOrigin(), atol=1e-4)
+    np.testing.assert_allclose(a.GetSpacing(), b.GetSpacing(), atol=1e-5)
+    np.testing.assert_allclose(a.GetDirection(), b.GetDirection(), atol=1e-6)

@@ -194,3 +194,21 @@ def test_format_choice_and_nifti_unchanged(tmp_path: Path) -> None:
 def test_write_dicom_image_returns_the_path(tmp_path: Path) -> None:
     p = write_dicom_image(tmp_path / "one.dcm", _phantom(grid_affine(SHAPE, 4.0)), series_number=42)
     assert p == tmp_path / "one.dcm" and pydicom.dcmread(str(p)).SeriesNumber == 42
+
+
+def test_pet_series_round_trip_with_a_slope_per_slice(tmp_path: Path) -> None:
+    vols = [
+        _phantom(grid_affine(SHAPE, 3.0, oblique_deg=(5.0, 0.0, 30.0)), scale=s) for s in (1.0, 4.0)
+    ]
+    out = write_image(tmp_path / "pet", vols, modality="PT")
+    headers = [pydicom.dcmread(str(f)) for f in sorted(out.iterdir())]
+    assert len(headers) == 2 * SHAPE[2] and {h.Modality for h in headers} == {"PT"}
+    slopes = [float(h.RescaleSlope) for h in headers[: SHAPE[2]]]
+    assert len(set(slopes)) > 1  # one slope per slice file
+    back = read_series(out)
+    assert len(back) == 2
+    for v, b in zip(vols, back, strict=True):
+        np.testing.assert_allclose(b.affine, v.affine, atol=1e-6)
+        np.testing.assert_allclose(b.data, v.data, rtol=0, atol=_tolerance(v))
+    with pytest.raises(InputError, match="one file per slice"):
+        write_image(tmp_path / "pet.dcm", vols[0], modality="PT")

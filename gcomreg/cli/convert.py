@@ -35,6 +35,14 @@ from gcomreg.io.motionfile import read_motion_file, write_motion_file
     help="DICOM file or folder whose patient, study and frame of reference the "
     "DICOM output carries (default: new identifiers).",
 )
+@click.option(
+    "--modality",
+    type=click.Choice(["NM", "PT"]),
+    default="NM",
+    show_default=True,
+    help="DICOM image output: NM (NM Image Storage, one multi-frame file per volume) "
+    "or PT (PET Image Storage, one file per slice, into a folder).",
+)
 @click.option("--series-description", default=None, help="Series Description of DICOM output.")
 @click.option(
     "--radius-mm",
@@ -61,6 +69,7 @@ def convert(
     input_path: Path,
     output: Path,
     like: Path | None,
+    modality: str,
     series_description: str | None,
     radius_mm: float | None,
     reference: Path | None,
@@ -70,7 +79,7 @@ def convert(
     """Convert INPUT to OUTPUT; the formats follow from the paths.
 
     \b
-    Images:       .nii/.nii.gz  <->  .dcm file or folder (NM Image Storage, RECON TOMO)
+    Images:       .nii/.nii.gz  <->  .dcm file or folder (NM RECON TOMO; --modality PT: PET)
     Projections:  .nii.gz + .json sidecar  <->  .dcm (NM TOMO)
     Motions:      motion .json (gcomreg-motion/1)  <->  .dcm (Spatial Registration)
 
@@ -83,6 +92,7 @@ def convert(
     Examples:
       gcomreg convert recon.nii.gz recon.dcm --like ct_series/
       gcomreg convert ct_series/ ct.nii.gz
+      gcomreg convert pet.nii.gz pet_dicom/ --modality PT
       gcomreg convert proj.nii.gz proj.dcm && gcomreg convert proj.dcm proj2.nii.gz
       gcomreg convert motion.json registration.dcm
     """
@@ -92,6 +102,8 @@ def convert(
         options["like"] = read_dicom_header(like)
     if series_description is not None:
         options["series_description"] = series_description
+    if modality != "NM":
+        options["modality"] = modality
     if kind == "image":
         volumes = read_series(input_path)
         write_image(output, volumes, **options)

@@ -48,8 +48,9 @@ __all__ = [
 
 #: Keyword options of :func:`write_image` that only DICOM output uses (NIfTI ignores them):
 #: ``like`` (a DICOM dataset, file or folder whose patient, study and frame of reference are
-#: carried over), ``series_description``, ``series_number``.
-DICOM_OPTIONS = frozenset({"like", "series_description", "series_number"})
+#: carried over), ``series_description``, ``series_number``, ``modality`` (``"NM"``: NM Image
+#: Storage, one multi-frame file per volume; ``"PT"``: PET Image Storage, one file per slice).
+DICOM_OPTIONS = frozenset({"like", "series_description", "series_number", "modality"})
 FORMATS = ("nifti", "dicom")
 
 
@@ -143,6 +144,8 @@ def write_projection_file(
     unknown = set(options) - DICOM_OPTIONS
     if unknown:
         raise TypeError(f"write_projection_file got unknown options {sorted(unknown)}")
+    if options.pop("modality", "NM") != "NM":
+        raise InputError("projections are written as NM TOMO only (modality NM)")
     p = Path(path)
     if is_nifti_path(p):
         return write_projections(p, data)

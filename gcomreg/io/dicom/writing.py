@@ -39,6 +39,8 @@ from gcomreg.volume import Volume
 __all__ = ["Quantized", "VolumePlanes", "quantize_uint16", "volume_planes", "write_dicom_image"]
 
 UINT16_MAX = 65535
+#: Modalities :func:`write_dicom_image` writes: NM Image Storage, PET Image Storage.
+MODALITIES = ("NM", "PT")
 
 
 @dataclass(frozen=True)
@@ -263,15 +265,22 @@ def write_dicom_image(
     like: Dataset | str | os.PathLike[str] | None = None,
     series_description: str = "gcomreg",
     series_number: int | None = None,
+    modality: str = "NM",
 ) -> Path:
-    """Write volumes as NM Image Storage (multi-frame RECON TOMO), one file per volume.
+    """Write volumes as DICOM images of one new series.
 
-    ``path`` is a ``.dcm`` file (one volume) or a folder (one ``NNNN.dcm`` per volume, all in
-    one series, Instance Number = position in the series). ``like`` (a dataset, or a DICOM
-    file or folder) gives the patient, study and frame of reference; otherwise new UIDs are
-    generated. Counts are quantised to uint16 with a per-file Rescale Slope (error ≤ slope/2).
+    ``modality="NM"`` (default): NM Image Storage, multi-frame RECON TOMO, one file per volume;
+    ``path`` is a ``.dcm`` file (one volume) or a folder (``NNNN.dcm`` per volume, Instance
+    Number = position in the series). ``modality="PT"``: PET Image Storage, one file per
+    slice, into a folder. ``like`` (a dataset, or a DICOM file or folder) gives the patient,
+    study and frame of reference; otherwise new UIDs are generated. Counts are quantised to
+    uint16 with a Rescale Slope per file (error ≤ slope/2).
     """
     vols = _volumes_list(volumes)
+    if modality not in MODALITIES:
+        raise InputError(
+            f"cannot write DICOM modality {modality!r} (use {' or '.join(MODALITIES)})"
+        )
     tmpl = as_like(like)
     series_uid = generate_uid()
     number = (
@@ -284,6 +293,23 @@ def write_dicom_image(
         )
     )
     for_uid = frame_of_reference_for(tmpl)
+    if modality == "PT":
+        from gcomreg.io.dicom.pet import pet_datasets
+
+        n_slices = sum(v.shape[2] for v in vols)
+        if not is_folder_target(path) and n_slices > 1:
+            raise InputError(
+                f"{path}: PET images are one file per slice; give a folder (a path without suffix)"
+            )
+        pet = pet_datasets(
+            vols,
+            like=tmpl,
+            series_uid=series_uid,
+            series_number=number,
+            series_description=series_description,
+            frame_of_reference_uid=for_uid,
+        )
+        return write_datasets(path, pet)
     datasets = [
         nm_recon_dataset(
             v,
