@@ -198,8 +198,40 @@ def test_nibabel_enhanced_multiframe(tmp_path: Path) -> None:
     np.testing.assert_allclose(vol.affine, want, atol=1e-6)
 
 
-def test_nibabel_siemens_mosaic_is_refused(tmp_path: Path) -> None:
-    with pytest.raises(FileFormatError, match="mosaic"):
+def test_nibabel_siemens_mosaic(tmp_path: Path) -> None:
+    """A 7x7 mosaic of 48 slices (128x128): geometry from the tags and the CSA header, and
+    the same as nibabel's own MosaicWrapper (whose first two axes are row, column)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # nibabel calls its DICOM readers experimental
+        from nibabel.nicom import csareader, dicomwrappers
+
+    path = nibabel_file("siemens_dwi_0.dcm.gz", tmp_path)
+    ds = pydicom.dcmread(str(path))
+    csa = csareader.get_csa_header(ds, "image")
+    n, normal = csareader.get_n_mosaic(csa), np.asarray(csareader.get_slice_normal(csa))
+    assert n == 48 and (ds.Rows, ds.Columns) == (896, 896)
+    iop = [float(v) for v in ds.ImageOrientationPatient]
+    dr, dc = (float(v) for v in ds.PixelSpacing)
+    first = (
+        np.array([float(v) for v in ds.ImagePositionPatient])
+        + np.array(iop[:3]) * dc * (896 - 128) / 2
+        + np.array(iop[3:]) * dr * (896 - 128) / 2
+    )
+    want = affine_from_tags(first, iop, (dr, dc), normal * float(ds.SpacingBetweenSlices))
+    vol = read_volume(path)
+    assert vol.shape == (128, 128, 48)
+    np.testing.assert_allclose(vol.affine, want, atol=1e-3)  # cosines stored to 1e-6 of unit
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # nibabel calls its DICOM readers experimental
+        nib_lps = dicomwrappers.wrapper_from_data(ds).affine
+    np.testing.assert_allclose(
+        vol.affine, (np.diag([-1.0, -1.0, 1.0, 1.0]) @ nib_lps)[:, [1, 0, 2, 3]], atol=1e-3
+    )
+
+
+def test_nibabel_truncated_mosaic_is_refused(tmp_path: Path) -> None:
+    """nibabel's 0.dcm is a mosaic header (48 slices) on a 256x256 image: no 7x7 tiling."""
+    with pytest.raises(FileFormatError, match="does not tile"):
         read_volume(nibabel_file("0.dcm", tmp_path))
 
 
@@ -409,3 +441,21 @@ def test_file_list_input(tmp_path: Path) -> None:
         warnings.simplefilter("error")
         vols = read_dicom_series(files)
     assert len(vols) == 1 and vols[0].shape == (5, 6, 3)
+
+
+def test_nested_export_folder(tmp_path: Path) -> None:
+    stored = _stored(3, np.random.default_rng(15))
+    pos = [np.array([0, 0, 2.0 * k]) for k in range(3)]
+    write_mr_series(
+        tmp_path / "DICOM" / "S1" / "A",
+        stored,
+        positions_lps=pos,
+        iop=AXIAL,
+        names=["IM0", "IM1", "IM2"],
+    )  # no suffix: found by their DICM marker
+    (tmp_path / "DICOM" / "readme.txt").write_text("not DICOM")
+    assert read_volume(tmp_path).shape == (5, 6, 3)
+    (tmp_path / "empty").mkdir()
+    (tmp_path / "empty" / "notes.txt").write_text("nothing here")
+    with pytest.raises(FileFormatError, match="no DICOM files"):
+        read_series(tmp_path / "empty")

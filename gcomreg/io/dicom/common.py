@@ -128,23 +128,29 @@ def is_dicom_path(path: str | os.PathLike[str]) -> bool:
     return p.is_file() and is_dicom_file(p)
 
 
-def dicom_files(path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]) -> list[Path]:
-    """The DICOM files named by a file, a folder (its files, not sub-folders), or a list of files.
+def _dicom_in(folder: Path, *, recursive: bool) -> list[Path]:
+    found = folder.rglob("*") if recursive else folder.iterdir()
+    return sorted(
+        f
+        for f in found
+        if f.is_file()
+        and not any(part.startswith(".") for part in f.relative_to(folder).parts)
+        and f.name.upper() != "DICOMDIR"
+        and is_dicom_file(f)
+    )
 
-    In a folder, hidden files and ``DICOMDIR`` are skipped, as are files that are not DICOM
-    (no ``.dcm`` suffix and no ``DICM`` marker).
+
+def dicom_files(path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]) -> list[Path]:
+    """The DICOM files named by a file, a folder, or a list of files.
+
+    A folder contributes its own files; if it has none, those in its sub-folders (as in an
+    export with a DICOMDIR tree). Hidden files and ``DICOMDIR`` are skipped, as are files
+    that are not DICOM (no ``.dcm`` suffix and no ``DICM`` marker).
     """
     if isinstance(path, str | os.PathLike):
         p = Path(path)
         if p.is_dir():
-            files = sorted(
-                f
-                for f in p.iterdir()
-                if f.is_file()
-                and not f.name.startswith(".")
-                and f.name.upper() != "DICOMDIR"
-                and is_dicom_file(f)
-            )
+            files = _dicom_in(p, recursive=False) or _dicom_in(p, recursive=True)
             if not files:
                 raise FileFormatError(f"{p}: the folder holds no DICOM files")
             return files

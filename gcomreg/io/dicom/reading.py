@@ -140,12 +140,8 @@ def _rescale(ds: Dataset) -> tuple[float, float]:
     return float(slope), float(intercept)
 
 
-def _single_frame(ds: Dataset, source: str) -> Frame:
-    if "MOSAIC" in [str(v).upper() for v in ds.get("ImageType", [])]:
-        raise FileFormatError(
-            f"{source}: a Siemens mosaic (many slices tiled in one image) is "
-            "not supported; convert it with dcm2niix first"
-        )
+def _single_frames(ds: Dataset, source: str) -> list[Frame]:
+    """The frame of a single-frame slice (the slices of a Siemens mosaic)."""
     ipp = _vec(ds, "ImagePositionPatient", 3, source)
     iop = _vec(ds, "ImageOrientationPatient", 6, source)
     if (
@@ -164,7 +160,62 @@ def _single_frame(ds: Dataset, source: str) -> Frame:
     row, col = _orientation(iop, source)
     slope, intercept = _rescale(ds)
     pix = decode_pixels(ds, source)[0] * slope + intercept
-    return Frame(pix.astype(np.float32), ipp, row, col, _spacing(ds, source))
+    spacing = _spacing(ds, source)
+    if "MOSAIC" in [str(v).upper() for v in ds.get("ImageType", [])]:
+        return _mosaic_frames(ds, pix, ipp, row, col, spacing, source)
+    return [Frame(pix.astype(np.float32), ipp, row, col, spacing)]
+
+
+def _mosaic_frames(
+    ds: Dataset,
+    pix: NDArray[np.float64],
+    ipp: NDArray[np.float64],
+    row: NDArray[np.float64],
+    col: NDArray[np.float64],
+    spacing: tuple[float, float],
+    source: str,
+) -> list[Frame]:
+    """The slices of a Siemens mosaic: ``n`` tiles (NumberOfImagesInMosaic) of a
+    ``ceil(√n)``-square grid, in row-major order. Image Position (Patient) is that of the
+    whole mosaic's first pixel, so the first tile's lies ``(Columns − tile columns)/2`` pixels
+    along the rows and ``(Rows − tile rows)/2`` down the columns from it; slice ``s`` is then
+    ``s · Spacing Between Slices`` along the CSA header's SliceNormalVector."""
+    from nibabel.nicom import csareader
+
+    try:
+        csa = csareader.get_csa_header(ds, "image")
+    except Exception as exc:  # nibabel raises several types for a malformed CSA header
+        raise FileFormatError(
+            f"{source}: a Siemens mosaic with an unreadable CSA header ({exc})"
+        ) from exc
+    n = csareader.get_n_mosaic(csa) if csa is not None else None
+    if n is None and (0x0019, 0x100A) in ds:
+        n = int(ds[0x0019, 0x100A].value)
+    normal = csareader.get_slice_normal(csa) if csa is not None else None
+    if not n:
+        raise FileFormatError(f"{source}: a Siemens mosaic without NumberOfImagesInMosaic")
+    n_normal = np.cross(row, col)
+    normal_v = n_normal if normal is None else np.asarray(normal, dtype=float)
+    normal_v = normal_v / np.linalg.norm(normal_v)
+    if abs(abs(float(normal_v @ n_normal)) - 1) > 1e-3:
+        raise FileFormatError(
+            f"{source}: the mosaic's slice normal is not perpendicular to its rows"
+        )
+    side = int(np.ceil(np.sqrt(n)))
+    rows, cols = pix.shape
+    if rows % side or cols % side:
+        raise FileFormatError(f"{source}: a {rows}x{cols} mosaic does not tile into {side}x{side}")
+    tr, tc = rows // side, cols // side
+    tiles = pix.reshape(side, tr, side, tc).transpose(0, 2, 1, 3).reshape(side * side, tr, tc)
+    step = get_float(ds, "SpacingBetweenSlices") or get_float(ds, "SliceThickness")
+    if not step:
+        raise FileFormatError(f"{source}: missing geometry: the mosaic has no slice spacing")
+    rs, cs = spacing
+    first = ipp + row * cs * (cols - tc) / 2 + col * rs * (rows - tr) / 2
+    return [
+        Frame(tiles[s].astype(np.float32), first + s * abs(step) * normal_v, row, col, spacing)
+        for s in range(n)
+    ]
 
 
 def _fg_value(per: Dataset | None, shared: Dataset | None, seq: str, keyword: str) -> Any:
@@ -541,7 +592,10 @@ def read_dicom_series(
             "single-frame files in one series"
         )
     if single:
-        frames = [_single_frame(read_header(f, pixels=True), str(f)) for f, _ in single]
+        single.sort(key=lambda fh: (int(fh[1].get("InstanceNumber", 0) or 0), str(fh[0])))
+        frames = [
+            fr for f, _ in single for fr in _single_frames(read_header(f, pixels=True), str(f))
+        ]
         h0 = single[0][1]
         thick = get_float(h0, "SpacingBetweenSlices") or get_float(h0, "SliceThickness")
         return stack_frames(frames, source=source, thickness_mm=abs(thick) if thick else None)
