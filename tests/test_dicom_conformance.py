@@ -25,6 +25,9 @@ from gcomreg.motion import RigidMotion
 
 SHAPE = (16, 12, 10)
 
+#: pydicom warns (UserWarning) about values that break their VR: none may occur here
+pytestmark = pytest.mark.filterwarnings("error::UserWarning")
+
 #: The warnings dciodvfy may give on gcomreg's files, and why they are accepted:
 ACCEPTED_WARNINGS = (
     # no template: the patient and study are unknown, so these type 2 attributes are empty

@@ -44,6 +44,17 @@ def test_quantisation_error_is_at_most_half_a_slope(scale: float) -> None:
     assert q.values.max() > 65000  # the range is used, not wasted
 
 
+def test_decimal_strings_fit_and_keep_precision() -> None:
+    from gcomreg.io.dicom.common import ds_str
+
+    rng = np.random.default_rng(22)
+    values = np.concatenate([rng.standard_normal(500) * 10.0**e for e in range(-12, 12, 3)])
+    for v in [*values, 9.999999999999998, -0.7071067811865476, 1e-300, 65535.0]:
+        text = ds_str(v)
+        assert len(text) <= 16
+        assert abs(float(text) - v) <= 1e-9 * abs(v)
+
+
 def test_integer_counts_are_stored_exactly() -> None:
     counts = np.random.default_rng(21).poisson(40, size=(8, 8, 8)).astype(np.float32)
     q = quantize_uint16(counts)

@@ -23,7 +23,6 @@ from numpy.typing import ArrayLike, NDArray
 from pydicom.dataset import Dataset, FileMetaDataset
 from pydicom.errors import InvalidDicomError
 from pydicom.uid import PYDICOM_IMPLEMENTATION_UID, UID, ExplicitVRLittleEndian, generate_uid
-from pydicom.valuerep import format_number_as_ds
 
 from gcomreg import __version__
 from gcomreg.errors import FileFormatError, InputError
@@ -91,11 +90,21 @@ def lps_ras(x: ArrayLike) -> NDArray[np.float64]:
 
 
 def ds_str(value: float) -> str:
-    """A number as a DICOM Decimal String (at most 16 characters, full precision that fits)."""
+    """A number as a DICOM Decimal String: the most significant digits that fit in 16 characters.
+
+    >>> ds_str(9.999999999999998), ds_str(-0.7071067811865476), ds_str(1.5e-7)
+    ('10', '-0.7071067811865', '1.5e-07')
+    """
     v = float(value)
+    if not np.isfinite(v):
+        raise ValueError(f"a Decimal String must be finite, got {v}")
     if v == 0.0:
         return "0"
-    return str(format_number_as_ds(v))
+    for digits in range(16, 0, -1):
+        text = f"{v:.{digits}g}"
+        if len(text) <= 16:
+            return text
+    raise ValueError(f"{v} does not fit a Decimal String")
 
 
 def is_folder_target(path: str | os.PathLike[str]) -> bool:
