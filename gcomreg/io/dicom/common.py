@@ -67,6 +67,7 @@ IDENTITY_KEYWORDS = (
     "FrameOfReferenceUID",
     "PositionReferenceIndicator",
     "BodyPartExamined",
+    "Laterality",
 )
 
 

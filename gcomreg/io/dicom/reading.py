@@ -124,6 +124,8 @@ def decode_pixels(ds: Dataset, source: str) -> NDArray[np.float64]:
             "install a pydicom decoder for it (pylibjpeg, pyjpegls or gdcm) or decompress "
             "the file (e.g. dcmdjpeg, dcmdjpls, gdcmconv --raw)"
         ) from exc
+    if not np.all(np.isfinite(arr)):
+        raise FileFormatError(f"{source}: the pixel data hold NaN or Inf")
     n = int(ds.get("NumberOfFrames", 1) or 1)
     if arr.ndim == 2:
         arr = arr[None]
@@ -296,7 +298,7 @@ def _nm_vector(ds: Dataset, keyword: str, n: int, source: str) -> list[int] | No
     return vals
 
 
-def _nm_recon_frames(ds: Dataset, source: str) -> tuple[list[Frame], float]:
+def _nm_recon_frames(ds: Dataset, source: str) -> tuple[list[Frame], float | None]:
     """Frames of an NM RECON TOMO / RECON GATED TOMO multi-frame image."""
     det = ds.DetectorInformationSequence[0] if ds.get("DetectorInformationSequence") else Dataset()
     ipp = _vec(ds, "ImagePositionPatient", 3, source)
@@ -319,7 +321,7 @@ def _nm_recon_frames(ds: Dataset, source: str) -> tuple[list[Frame], float]:
                     f"{source}: missing geometry: neither Spacing Between Slices "
                     "nor Slice Thickness gives the distance between slices"
                 )
-            thick = 1.0
+            thick = None  # a single slice: the stacker assumes 1 mm, with a warning
         elif n_frames > 1:
             warnings.warn(
                 f"{source}: no Spacing Between Slices; using Slice Thickness "
@@ -328,6 +330,7 @@ def _nm_recon_frames(ds: Dataset, source: str) -> tuple[list[Frame], float]:
                 stacklevel=3,
             )
         spacing = thick
+    step = 0.0 if spacing is None else spacing
     slope, intercept = _rescale(ds)
     pix = decode_pixels(ds, source) * slope + intercept
     n = pix.shape[0]
@@ -352,7 +355,7 @@ def _nm_recon_frames(ds: Dataset, source: str) -> tuple[list[Frame], float]:
     frames = [
         Frame(
             pix[f].astype(np.float32),
-            ipp + slice_index[f] * spacing * normal,
+            ipp + slice_index[f] * step * normal,
             row,
             col,
             pixel_spacing,
@@ -360,7 +363,7 @@ def _nm_recon_frames(ds: Dataset, source: str) -> tuple[list[Frame], float]:
         )
         for f in range(n)
     ]
-    return frames, abs(spacing)
+    return frames, None if spacing is None else abs(spacing)
 
 
 def _rtdose_frames(ds: Dataset, source: str) -> list[Frame]:

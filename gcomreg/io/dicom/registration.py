@@ -244,9 +244,9 @@ def split_volume_label(label: str) -> tuple[str, int | None]:
 
 def _resolve(label: str, base_dir: Path) -> Path:
     p = Path(label)
-    if p.exists() or p.is_absolute():
-        return p
-    return base_dir / p
+    if not (p.exists() or p.is_absolute()):
+        p = base_dir / p
+    return p.resolve()
 
 
 def registration_from_motions(

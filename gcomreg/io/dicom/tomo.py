@@ -360,7 +360,6 @@ def read_dicom_projections(
             stacklevel=2,
         )
     det0_start = get_float(dets[0], "StartAngle") if dets else None
-    m = int(ds.get("NumberOfFramesInRotation", 0) or 0)
     keys = sorted(
         {(vec["DetectorVector"][i], vec["RotationVector"][i], views[i]) for i in range(n)}
     )
@@ -386,10 +385,8 @@ def read_dicom_projections(
         )
         sign = 1.0 if direction == "CC" else -1.0
         angles.append((head_start + sign * (k - 1) * step) % 360.0)
-        per_rot = (
-            m
-            or int(ri.get("NumberOfFramesInRotation", 0) or 0)
-            or max(kk for _, rr, kk in keys if rr == r)
+        per_rot = int(ri.get("NumberOfFramesInRotation", 0) or 0) or max(
+            kk for _, rr, kk in keys if rr == r
         )
         rad = _radius([det, ri], r - 1, k - 1, per_rot, len(rots))
         if rad is None:
