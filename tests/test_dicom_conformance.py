@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import SimpleITK as sitk
 from dicom_for_tests import dciodvfy, require_tool
 from phantoms_for_tests import blob_phantom, grid_affine
 from pydicom.data import get_testdata_file
@@ -127,7 +128,6 @@ def test_spatial_registration_passes_dciodvfy(tmp_path: Path) -> None:
     ids=["axial", "oblique", "flipped", "oblique-flipped"],
 )
 def test_simpleitk_places_dicom_like_nifti(tmp_path: Path, oblique, flip) -> None:
-    sitk = pytest.importorskip("SimpleITK")
     vol = _volume(oblique=oblique, flip=flip)
     write_nifti(tmp_path / "v.nii.gz", vol)
     write_dicom_image(tmp_path / "v.dcm", vol)
@@ -147,7 +147,6 @@ def test_simpleitk_places_dicom_like_nifti(tmp_path: Path, oblique, flip) -> Non
 
 
 def test_pet_slices_pass_dciodvfy_and_simpleitk_places_them(tmp_path: Path) -> None:
-    sitk = pytest.importorskip("SimpleITK")
     vol = _volume(oblique=(10.0, -5.0, 25.0))
     out = write_dicom_image(tmp_path / "pet", [vol, vol.with_data(vol.data * 2)], modality="PT")
     files = sorted(out.iterdir())

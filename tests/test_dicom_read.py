@@ -12,6 +12,7 @@ import nibabel
 import numpy as np
 import pydicom
 import pytest
+import SimpleITK as sitk
 from dicom_for_tests import (
     affine_from_tags,
     item,
@@ -106,7 +107,6 @@ def test_rtdose_multiframe_grid() -> None:
 
 
 def test_rtdose_and_ct_agree_with_simpleitk() -> None:
-    sitk = pytest.importorskip("SimpleITK")
     for name in ("CT_small.dcm", "rtdose.dcm"):
         path = pydicom_file(name)
         vol = read_volume(path)
@@ -165,7 +165,6 @@ def test_nibabel_oblique_with_rescale(tmp_path: Path) -> None:
 
 
 def test_nibabel_jpeg2000_oblique_without_thickness(tmp_path: Path) -> None:
-    sitk = pytest.importorskip("SimpleITK")
     path = nibabel_file("slicethickness_empty_string.dcm", tmp_path)
     ds = pydicom.dcmread(str(path))
     with pytest.warns(MethodWarning, match="1 mm assumed"):

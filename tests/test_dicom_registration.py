@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pydicom
 import pytest
+import SimpleITK as sitk
 from phantoms_for_tests import blob_phantom, grid_affine
 
 from gcomreg.cli.main import main
@@ -85,7 +86,6 @@ def test_round_trip(tmp_path: Path) -> None:
 
 
 def test_simpleitk_lands_the_moving_image_with_the_stored_matrix(tmp_path: Path) -> None:
-    sitk = pytest.importorskip("SimpleITK")
     ref, mov = _pair(tmp_path)
     reg = write_dicom_registration(
         tmp_path / "reg.dcm",

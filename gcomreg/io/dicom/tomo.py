@@ -321,13 +321,13 @@ def read_dicom_projections(
     vec: dict[str, list[int]] = {}
     for kw in _FRAME_VECTORS[:3]:
         v = ds.get(kw)
-        vals = [int(x) for x in v] if v not in (None, "") else [1] * n
+        vals = [int(x) for x in _values(ds, kw)] if v not in (None, "") else [1] * n
         if len(vals) != n:
             raise FileFormatError(f"{src}: {kw} has {len(vals)} values for {n} frames")
         vec[kw] = vals
     v = ds.get("AngularViewVector")
     if v not in (None, ""):
-        views = [int(x) for x in v]
+        views = [int(x) for x in _values(ds, "AngularViewVector")]
         if len(views) != n:
             raise FileFormatError(
                 f"{src}: AngularViewVector has {len(views)} values for {n} frames"
