@@ -182,7 +182,9 @@ def _mosaic_frames(
     whole mosaic's first pixel, so the first tile's lies ``(Columns − tile columns)/2`` pixels
     along the rows and ``(Rows − tile rows)/2`` down the columns from it; slice ``s`` is then
     ``s · Spacing Between Slices`` along the CSA header's SliceNormalVector."""
-    from nibabel.nicom import csareader
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # nibabel.nicom warns on import
+        from nibabel.nicom import csareader
 
     try:
         csa = csareader.get_csa_header(ds, "image")
