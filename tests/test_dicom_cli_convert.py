@@ -116,3 +116,11 @@ def test_third_party_dicom_to_nifti(tmp_path: Path, name: str) -> None:
     src = get_testdata_file(name)
     assert main(["convert", src, str(tmp_path / "x.nii.gz"), "-q"]) == 0
     np.testing.assert_allclose(read_volume(tmp_path / "x.nii.gz").affine, read_volume(src).affine)
+
+
+def test_format_option(tmp_path: Path, capsys) -> None:
+    src = _nifti(tmp_path)
+    assert main(["convert", str(src), str(tmp_path / "out"), "--format", "dicom", "-q"]) == 0
+    assert (tmp_path / "out" / "0001.dcm").exists()
+    assert main(["convert", str(src), str(tmp_path / "x.dcm"), "--format", "nifti"]) == 1
+    assert "NIfTI output needs" in capsys.readouterr().err

@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import click
 
 from gcomreg.cli.console import err_console
+from gcomreg.cli.image_options import image_output_options, image_write_options
 from gcomreg.errors import InputError
 from gcomreg.io.dicom import (
     motions_from_registration,
-    read_dicom_header,
     read_dicom_registration,
     registration_from_motions,
     write_dicom_registration,
@@ -29,12 +28,7 @@ from gcomreg.io.motionfile import read_motion_file, write_motion_file
 @click.command(short_help="Convert images, projections and motions between NIfTI/JSON and DICOM.")
 @click.argument("input_path", metavar="INPUT", type=click.Path(exists=True, path_type=Path))
 @click.argument("output", type=click.Path(path_type=Path))
-@click.option(
-    "--like",
-    type=click.Path(exists=True, path_type=Path),
-    help="DICOM file or folder whose patient, study and frame of reference the "
-    "DICOM output carries (default: new identifiers).",
-)
+@image_output_options
 @click.option(
     "--modality",
     type=click.Choice(["NM", "PT"]),
@@ -68,6 +62,7 @@ from gcomreg.io.motionfile import read_motion_file, write_motion_file
 def convert(
     input_path: Path,
     output: Path,
+    image_format: str | None,
     like: Path | None,
     modality: str,
     series_description: str | None,
@@ -97,16 +92,15 @@ def convert(
       gcomreg convert motion.json registration.dcm
     """
     kind = data_kind(input_path)
-    options: dict[str, Any] = {}
-    if like is not None:
-        options["like"] = read_dicom_header(like)
+    options = image_write_options(image_format, like)
+    image_format = options.pop("image_format")
     if series_description is not None:
         options["series_description"] = series_description
     if modality != "NM":
         options["modality"] = modality
     if kind == "image":
         volumes = read_series(input_path)
-        write_image(output, volumes, **options)
+        write_image(output, volumes, image_format=image_format, **options)
         what = f"{len(volumes)} volume(s)"
     elif kind == "projections":
         data = read_projection_file(input_path, radius_mm=radius_mm)
