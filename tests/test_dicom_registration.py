@@ -184,3 +184,26 @@ def test_a_reference_without_dicom_is_refused(tmp_path: Path, capsys) -> None:
 def test_no_moving_series() -> None:
     with pytest.raises(InputError, match="no moving"):
         write_dicom_registration("x.dcm", DicomSource("1", "2", "3", (), pydicom.Dataset()), [])
+
+
+def test_gated_series_motions_reference_each_gate(tmp_path: Path) -> None:
+    a = grid_affine(SHAPE, 4.0)
+    second = RigidMotion.from_euler((0.0, 0.0, -7.0), translation_mm=(-4.0, 2.0, 0.0))
+    gates = write_dicom_image(
+        tmp_path / "gates",
+        [blob_phantom(SHAPE, affine=a, motion=m) for m in (RigidMotion.identity(), MOTION, second)],
+    )
+    motion_file = tmp_path / "m.json"
+    assert main(["estimate", str(gates), "-o", str(motion_file), "--method", "pa", "--quiet"]) == 0
+    assert main(["convert", str(motion_file), str(tmp_path / "reg.dcm"), "-q"]) == 0
+    ds = pydicom.dcmread(str(tmp_path / "reg.dcm"))
+    uids = [pydicom.dcmread(str(f)).SOPInstanceUID for f in sorted(gates.iterdir())]
+    items = ds.RegistrationSequence
+    assert len(items) == 3  # the reference gate and the two others (the baseline is left out)
+    assert items[0].ReferencedImageSequence[0].ReferencedSOPInstanceUID == uids[0]
+    for k in (1, 2):
+        assert "FrameOfReferenceUID" not in items[k]  # the same frame as the reference
+        assert items[k].ReferencedImageSequence[0].ReferencedSOPInstanceUID == uids[k]
+    got = read_dicom_registration(tmp_path / "reg.dcm")
+    assert got[1].motion.rotation_angle_deg == pytest.approx(MOTION.rotation_angle_deg, abs=1.0)
+    assert got[2].motion.rotation_angle_deg == pytest.approx(7.0, abs=1.0)

@@ -261,7 +261,8 @@ def registration_from_motions(
     Paths default to the motion file's ``reference`` and ``frames[].moving`` labels (``path#k``
     selects volume k), resolved against ``base_dir`` when relative and not found as given;
     ``reference`` / ``moving`` (one per frame) override them. Frames that are the reference
-    volume itself (a baseline) are left out. Returns the reference source, the reference
+    volume itself (a baseline) are left out; a baseline frame also tells which volume of a
+    4-D reference is the reference. Returns the reference source, the reference
     volume index, and the moving series with their motions.
     """
     base = Path(base_dir)
@@ -281,6 +282,12 @@ def registration_from_motions(
     labels = [str(m) for m in moving] if moving else [f.moving or "" for f in motions.frames]
     if len(labels) != len(motions.frames):
         raise InputError(f"{len(labels)} moving series given for {len(motions.frames)} motions")
+    if ref_volume is None:  # a 4-D reference estimated against its own frame: the baseline's
+        for frame, label in zip(motions.frames, labels, strict=True):
+            path, volume = split_volume_label(label)
+            if frame.method == "baseline" and path and _resolve(path, base) == ref_file:
+                ref_volume = volume
+                break
     sources: dict[Path, DicomSource] = {ref_file: ref_src}
     out: list[RegisteredSeries] = []
     for frame, label in zip(motions.frames, labels, strict=True):
