@@ -113,17 +113,17 @@ def convert(
                 f"{output}: a motion file converts to a DICOM Spatial Registration (.dcm)"
             )
         ms = read_motion_file(input_path)
-        ref, ref_volume, series = registration_from_motions(
+        plan = registration_from_motions(
             ms, base_dir=input_path.parent, reference=reference, moving=list(moving) or None
         )
         write_dicom_registration(
             output,
-            ref,
-            series,
-            reference_volume=ref_volume,
+            plan.reference,
+            plan.moving,
+            reference_volume=plan.reference_volume,
             description=series_description or "gcomreg motion",
         )
-        what = f"{len(series)} registration(s)"
+        what = f"{len(plan.moving)} registration(s)"
     else:
         if not (str(output).lower().endswith(".json") or str(output) == "-"):
             raise InputError(f"{output}: a Spatial Registration converts to a motion file (.json)")

@@ -43,6 +43,7 @@ from gcomreg.motion import RigidMotion, ras_to_lps
 __all__ = [
     "RegisteredSeries",
     "RegistrationItem",
+    "RegistrationPlan",
     "motions_from_registration",
     "read_dicom_registration",
     "registration_from_motions",
@@ -234,6 +235,17 @@ def read_dicom_registration(path: str | os.PathLike[str]) -> list[RegistrationIt
     return out
 
 
+@dataclass(frozen=True)
+class RegistrationPlan:
+    """The series a motion file speaks of: the reference (its volume ``reference_volume``, or
+    all of it) and the moving series with their motions, ready for
+    :func:`write_dicom_registration`."""
+
+    reference: DicomSource
+    reference_volume: int | None
+    moving: list[RegisteredSeries]
+
+
 def split_volume_label(label: str) -> tuple[str, int | None]:
     """A motion-file label: ``"gates#3"`` → ``("gates", 3)``, ``"a.dcm"`` → ``("a.dcm", None)``."""
     head, sep, tail = label.rpartition("#")
@@ -255,15 +267,14 @@ def registration_from_motions(
     base_dir: str | os.PathLike[str],
     reference: str | os.PathLike[str] | None = None,
     moving: Sequence[str | os.PathLike[str]] | None = None,
-) -> tuple[DicomSource, int | None, list[RegisteredSeries]]:
+) -> RegistrationPlan:
     """The DICOM series a motion file speaks of: its reference and one moving series per frame.
 
     Paths default to the motion file's ``reference`` and ``frames[].moving`` labels (``path#k``
     selects volume k), resolved against ``base_dir`` when relative and not found as given;
     ``reference`` / ``moving`` (one per frame) override them. Frames that are the reference
     volume itself (a baseline) are left out; a baseline frame also tells which volume of a
-    4-D reference is the reference. Returns the reference source, the reference
-    volume index, and the moving series with their motions.
+    4-D reference is the reference.
     """
     base = Path(base_dir)
     ref_label = str(reference) if reference is not None else motions.reference
@@ -304,7 +315,7 @@ def registration_from_motions(
         out.append(RegisteredSeries(sources[f], frame.motion, volume))
     if not out:
         raise InputError("the motion file holds no motion other than the reference itself")
-    return ref_src, ref_volume, out
+    return RegistrationPlan(ref_src, ref_volume, out)
 
 
 def motions_from_registration(items: Sequence[RegistrationItem], *, source: str) -> MotionSet:
