@@ -6,14 +6,12 @@ gcomreg's readers against geometry stated here, tag by tag.
 
 from __future__ import annotations
 
-import os
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pydicom
-import pytest
+from conftest import require_tool
 from pydicom.dataset import Dataset, FileMetaDataset
 from pydicom.sequence import Sequence
 from pydicom.uid import (
@@ -25,16 +23,6 @@ from pydicom.uid import (
 
 #: LPS <-> RAS for affines, written out here rather than imported (an independent check).
 FLIP = np.diag([-1.0, -1.0, 1.0, 1.0])
-
-
-def require_tool(name: str) -> str:
-    """The path of an external tool; skip if missing, unless GCOMREG_REQUIRE_TOOLS is set (fail)."""
-    path = shutil.which(name)
-    if path is None:
-        if os.environ.get("GCOMREG_REQUIRE_TOOLS"):
-            pytest.fail(f"{name} is required (GCOMREG_REQUIRE_TOOLS is set) but not installed")
-        pytest.skip(f"{name} is not installed (scripts/install-system-tools.sh installs it)")
-    return path
 
 
 def dciodvfy(path: Path) -> tuple[list[str], list[str]]:

@@ -131,6 +131,6 @@ def convert(
         write_motion_file(output, motions_from_registration(items, source=str(input_path)))
         what = f"{max(len(items) - 1, 1)} motion(s)"
     if not quiet and str(output) != "-":
-        err_console.print(
+        err_console().print(
             f"{input_path} -> {output}: {kind}, {what}", markup=False, highlight=False
         )
