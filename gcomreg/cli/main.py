@@ -39,13 +39,14 @@ def cli(ctx: click.Context, verbose: int, debug: bool) -> None:
 
 
 def _register() -> None:
-    from gcomreg.cli import compare, estimate, simulate
+    from gcomreg.cli import compare, convert, estimate, simulate
     from gcomreg.cli import sum as sum_cmd
 
     cli.add_command(simulate.simulate)
     cli.add_command(estimate.estimate)
     cli.add_command(sum_cmd.sum_command)
     cli.add_command(compare.compare)
+    cli.add_command(convert.convert)
 
 
 _register()
