@@ -1,0 +1,290 @@
+"""What runs inside a worker process: one step, its captured output, its output digests.
+
+:func:`run_step_task` is the only function the executors send to workers (a local process
+pool or Dask). It runs a command step through the CLI's entry point
+(``gcomreg.cli.main:main(argv)``, the code a shell user runs) or a python step's
+``module:function(ctx)``, captures everything the step prints into its log file, checks
+that every declared output was written, and returns a :class:`StepOutcome` (status, exit
+code, message, wall-clock start/end, output digests). A failed step's declared outputs are
+removed, so nothing of a failed step is left behind. Data travel as file paths only.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import io
+import logging
+import os
+import shutil
+import socket
+import sys
+import threading
+import time
+import traceback
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gcomreg.errors import GcomregError
+from gcomreg.io.atomic import atomic_write_text
+from gcomreg.workflow.hashing import FileDigest, HashCache, code_fingerprint
+
+__all__ = ["StepContext", "StepOutcome", "StepTask", "resolve_callable", "run_step_task"]
+
+PathValue = Path | list[Path]
+
+
+@dataclass(frozen=True)
+class StepContext:
+    """What a python step's function receives (its only argument).
+
+    ``inputs``/``outputs`` map the declared names to absolute paths (a list where the
+    workflow declared or referenced several); ``params`` are the step's interpolated
+    ``params``; ``matrix`` is this expansion's combination (empty for a plain step);
+    ``input_matrix[name]`` gives, for an input written as one reference to a matrix step
+    (``${recon.image}``), the combination that produced each path, in the same order.
+    ``out_dir`` is the run's output folder; the folders holding the declared outputs exist
+    when the function is called. Write every output atomically
+    (:func:`gcomreg.io.atomic.atomic_path`); print freely, the text goes to the step's log.
+    """
+
+    step_id: str
+    inputs: dict[str, PathValue]
+    outputs: dict[str, PathValue]
+    params: dict[str, Any]
+    matrix: dict[str, Any]
+    input_matrix: dict[str, list[dict[str, Any]]]
+    out_dir: Path
+
+
+@dataclass(frozen=True)
+class StepTask:
+    """Everything a worker needs to run one step; plain data, picklable, paths absolute.
+
+    ``run_index`` and ``step_id`` identify the step in the runner; ``entry_point`` is the
+    ``module:function`` that runs a command line; ``code`` is the runner's code fingerprint
+    (a worker with other gcomreg code refuses the step); ``attempt`` counts from 1.
+    """
+
+    run_index: int
+    step_id: str
+    kind: str
+    target: str
+    entry_point: str
+    argv: list[str]
+    params: dict[str, Any]
+    inputs: dict[str, str | list[str]]
+    outputs: dict[str, str | list[str]]
+    matrix: dict[str, Any]
+    input_matrix: dict[str, list[dict[str, Any]]]
+    out_dir: str
+    log_path: str
+    code: str
+    python_path: list[str] = field(default_factory=list)
+    attempt: int = 1
+
+    def output_paths(self) -> list[Path]:
+        out: list[Path] = []
+        for v in self.outputs.values():
+            out.extend(Path(x) for x in (v if isinstance(v, list) else [v]))
+        return out
+
+
+@dataclass(frozen=True)
+class StepOutcome:
+    """The result of one attempt at a step.
+
+    ``started``/``ended`` are wall-clock seconds since the epoch (comparable across
+    processes on one machine), ``seconds`` the step's own duration. ``outputs`` maps each
+    declared output path to its digest (only when ``ok``); ``digests`` are the file digests
+    computed, for the runner's hash cache. ``worker`` is ``host:pid``.
+    """
+
+    run_index: int
+    step_id: str
+    ok: bool
+    exit_code: int | None
+    message: str
+    started: float
+    ended: float
+    seconds: float
+    worker: str
+    attempt: int
+    outputs: dict[str, str] = field(default_factory=dict)
+    digests: dict[str, FileDigest] = field(default_factory=dict)
+
+
+_STEP_LOCK = threading.Lock()  # steps capture the process's stdout/stderr: one at a time
+
+
+class _CurrentStderrHandler(logging.StreamHandler):  # type: ignore[type-arg,unused-ignore]
+    """A logging handler writing to whatever ``sys.stderr`` is now (each step's capture)."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        self.setStream(sys.stderr)
+        super().emit(record)
+
+
+def _ensure_logging() -> None:
+    root = logging.getLogger()
+    if not root.handlers:
+        handler = _CurrentStderrHandler()
+        handler.setFormatter(logging.Formatter("%(levelname)s %(name)s: %(message)s"))
+        root.addHandler(handler)
+
+
+def resolve_callable(target: str) -> Any:
+    """``"package.module:function"`` → the function (imported now)."""
+    module, _, name = target.partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def _remove(path: Path) -> None:
+    with contextlib.suppress(FileNotFoundError):
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path)
+        else:
+            path.unlink()
+
+
+def _remove_stale_temporaries(paths: list[Path]) -> None:
+    """Delete temporary files an earlier, killed attempt left beside the outputs.
+
+    :func:`gcomreg.io.atomic.atomic_path` writes ``.NAME.<random>.tmp<suffix>`` next to
+    ``NAME`` and renames it; a process killed in between leaves that file.
+    """
+    for p in paths:
+        if p.parent.is_dir():
+            for stale in p.parent.glob(f".{p.name}.*.tmp*"):
+                _remove(stale)
+
+
+def _error_line(text: str) -> str:
+    for line in reversed(text.splitlines()):
+        if line.startswith("Error: "):
+            return line[len("Error: ") :].strip()
+    return ""
+
+
+def _run(task: StepTask, buf: io.StringIO) -> tuple[int, str]:
+    """Run the step with output captured into ``buf``: (exit code, failure message)."""
+    if task.kind == "command":
+        entry = resolve_callable(task.entry_point)
+        code = int(entry(list(task.argv)))
+        if code == 0:
+            return 0, ""
+        return code, _error_line(buf.getvalue()) or f"exit status {code}"
+    for entry in task.python_path:
+        if entry not in sys.path:
+            sys.path.insert(0, entry)
+    fn = resolve_callable(task.target)
+
+    def paths(v: str | list[str]) -> PathValue:
+        return [Path(x) for x in v] if isinstance(v, list) else Path(v)
+
+    ctx = StepContext(
+        step_id=task.step_id,
+        inputs={k: paths(v) for k, v in task.inputs.items()},
+        outputs={k: paths(v) for k, v in task.outputs.items()},
+        params=dict(task.params),
+        matrix=dict(task.matrix),
+        input_matrix={k: list(v) for k, v in task.input_matrix.items()},
+        out_dir=Path(task.out_dir),
+    )
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        try:
+            fn(ctx)
+        finally:
+            for w in caught:
+                buf.write(f"Warning: {w.message}\n")
+    return 0, ""
+
+
+def run_step_task(task: StepTask) -> StepOutcome:
+    """Run one step in this process and report how it went (never raises for step errors)."""
+    with _STEP_LOCK:
+        return _run_locked(task)
+
+
+def _run_locked(task: StepTask) -> StepOutcome:
+    _ensure_logging()
+    started = time.time()
+    t0 = time.perf_counter()
+    worker = f"{socket.gethostname()}:{os.getpid()}"
+    outputs = task.output_paths()
+    _remove_stale_temporaries(outputs)
+    for p in outputs:
+        with contextlib.suppress(OSError):
+            p.parent.mkdir(parents=True, exist_ok=True)
+    buf = io.StringIO()
+    code: int | None
+    here = code_fingerprint().text
+    if here != task.code:
+        code, message = (
+            None,
+            (
+                f"this worker runs gcomreg {here}, the runner {task.code}; "
+                "install the same gcomreg on every worker"
+            ),
+        )
+    else:
+        try:
+            with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+                code, message = _run(task, buf)
+        except KeyboardInterrupt:
+            code, message = 130, "interrupted"
+        except SystemExit as exc:
+            code = exc.code if isinstance(exc.code, int) else 1
+            message = f"exited with status {code}"
+        except GcomregError as exc:
+            code, message = 1, " ".join(str(exc).split())
+            buf.write(f"Error: {message}\n")
+        except Exception as exc:
+            code, message = 1, f"{type(exc).__name__}: {' '.join(str(exc).split())}"
+            buf.write(traceback.format_exc())
+    digests: dict[str, str] = {}
+    cache = HashCache()
+    if code == 0:
+        for p in outputs:
+            d = cache.digest(p)
+            if d is None:
+                code, message = 1, f"did not write its declared output {p}"
+                break
+            digests[str(p)] = d
+    ok = code == 0
+    if not ok:
+        digests = {}
+        for p in outputs:
+            _remove(p)
+    seconds = time.perf_counter() - t0
+    ended = time.time()
+    header = [
+        f"step: {task.step_id}",
+        f"attempt: {task.attempt}",
+        f"worker: {worker}",
+        ("command: gcomreg " + " ".join(task.argv))
+        if task.kind == "command"
+        else f"python: {task.target}",
+        f"exit: {code}" + (f" ({message})" if message else ""),
+        f"seconds: {seconds:.3f}",
+        "",
+    ]
+    with contextlib.suppress(OSError):
+        atomic_write_text(task.log_path, "\n".join(header) + buf.getvalue())
+    return StepOutcome(
+        run_index=task.run_index,
+        step_id=task.step_id,
+        ok=ok,
+        exit_code=code,
+        message=message if not ok else "",
+        started=started,
+        ended=ended,
+        seconds=seconds,
+        worker=worker,
+        attempt=task.attempt,
+        outputs=digests,
+        digests=cache.new_entries(),
+    )
