@@ -39,9 +39,10 @@ def cli(ctx: click.Context, verbose: int, debug: bool) -> None:
 
 
 def _register() -> None:
-    from gcomreg.cli import estimate
+    from gcomreg.cli import estimate, run
 
     cli.add_command(estimate.estimate)
+    cli.add_command(run.run)
 
 
 _register()

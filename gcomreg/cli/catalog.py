@@ -1,0 +1,195 @@
+"""The workflow runner's view of the click group: names and command lines of subcommands.
+
+:class:`ClickCatalog` implements :class:`gcomreg.workflow.plan.CommandCatalog`: it checks a
+step's parameters against the subcommand's click parameters (unknown names, missing
+required ones, values the parameter's type refuses, file parameters not declared as inputs
+or outputs) and builds the command line that ``gcomreg.cli.main.main`` runs in a worker,
+exactly as a shell user would type it.
+"""
+
+from __future__ import annotations
+
+import difflib
+from collections.abc import Collection, Mapping
+from typing import Any
+
+import click
+
+from gcomreg.workflow.plan import ArgvProblem, CommandLine
+from gcomreg.workflow.variables import Unresolved, format_scalar
+
+__all__ = ["ClickCatalog"]
+
+#: Subcommands a workflow step may not run (a workflow does not start workflows).
+EXCLUDED = frozenset({"run"})
+
+
+def _text(value: Any) -> str:
+    try:
+        return format_scalar(value)
+    except Unresolved as exc:
+        raise ValueError(f"value {exc}") from None
+
+
+def _scalars(value: Any) -> list[Any]:
+    if isinstance(value, list):
+        return [x for v in value for x in _scalars(v)]
+    return [] if value is None else [value]
+
+
+def _long_name(opt: click.Option, opts: list[str]) -> str:
+    longs = [o for o in opts if o.startswith("--")]
+    return max(longs, key=len) if longs else opts[0]
+
+
+def _label(param: click.Parameter) -> str:
+    if isinstance(param, click.Option):
+        return _long_name(param, list(param.opts))
+    return (param.name or "").upper()
+
+
+def _is_file_param(param: click.Parameter) -> bool:
+    return isinstance(param.type, click.Path | click.File)
+
+
+class ClickCatalog:
+    """Subcommands of a click group, for workflow steps (``entry_point`` runs one command line)."""
+
+    def __init__(self, group: click.Group, *, entry_point: str = "gcomreg.cli.main:main") -> None:
+        self._group = group
+        self._entry_point = entry_point
+
+    @property
+    def entry_point(self) -> str:
+        return self._entry_point
+
+    def names(self) -> Collection[str]:
+        return [n for n in self._group.commands if n not in EXCLUDED]
+
+    def build_argv(
+        self,
+        command: str,
+        *,
+        inputs: Mapping[str, str | list[str]],
+        outputs: Mapping[str, str | list[str]],
+        args: Mapping[str, Any],
+    ) -> CommandLine:
+        cmd = self._group.commands[command]
+        params = {p.name: p for p in cmd.params if p.name}
+        problems: list[ArgvProblem] = []
+        given: dict[str, tuple[str, str, Any]] = {}
+        for section, mapping in (("inputs", inputs), ("outputs", outputs), ("args", args)):
+            for key, value in mapping.items():
+                name = key.replace("-", "_")
+                param = params.get(name)
+                if param is None:
+                    known = [p.name.replace("_", "-") for p in cmd.params if p.name]
+                    close = difflib.get_close_matches(key.replace("_", "-"), known, n=1)
+                    hint = f"; did you mean '{close[0]}'?" if close else ""
+                    problems.append(
+                        ArgvProblem(
+                            section,
+                            key,
+                            f"'gcomreg {command}' has no parameter "
+                            f"'{key}'{hint} (parameters: {', '.join(known)})",
+                        )
+                    )
+                    continue
+                if name in given:
+                    problems.append(
+                        ArgvProblem(
+                            section, key, f"'{key}' is given twice (also under {given[name][0]})"
+                        )
+                    )
+                    continue
+                if section == "args" and _is_file_param(param):
+                    problems.append(
+                        ArgvProblem(
+                            section,
+                            key,
+                            f"'{key}' is a file parameter of "
+                            f"'gcomreg {command}'; declare it under inputs "
+                            "or outputs so the runner knows the dependency",
+                        )
+                    )
+                    continue
+                given[name] = (section, key, value)
+        for p in cmd.params:
+            if p.required and p.name not in given:
+                where = "inputs or outputs" if _is_file_param(p) else "args"
+                problems.append(
+                    ArgvProblem(
+                        "",
+                        "",
+                        f"'gcomreg {command}' needs {_label(p)} (declare '{p.name}' under {where})",
+                    )
+                )
+        options: list[str] = []
+        positional: list[str] = []
+        for p in cmd.params:
+            if p.name not in given:
+                continue
+            section, key, value = given[p.name]
+            try:
+                tokens = self._tokens(p, value)
+            except ValueError as exc:
+                problems.append(ArgvProblem(section, key, str(exc)))
+                continue
+            if not _is_file_param(p) and not (
+                isinstance(p, click.Option) and (p.is_flag or p.count)
+            ):
+                for item in _scalars(value):
+                    try:
+                        p.type.convert(_text(item), p, None)
+                    except click.BadParameter as exc:
+                        problems.append(ArgvProblem(section, key, exc.format_message()))
+            (positional if isinstance(p, click.Argument) else options).extend(tokens)
+        argv = [command, *options]
+        if positional:
+            argv += ["--", *positional]
+        return CommandLine(argv=argv, problems=problems)
+
+    @staticmethod
+    def _tokens(p: click.Parameter, value: Any) -> list[str]:
+        """Command-line tokens for one parameter value (the option name included)."""
+        items = value if isinstance(value, list) else [value]
+        if isinstance(p, click.Argument):
+            if p.nargs == 1 and len(items) != 1:
+                raise ValueError(f"takes one value, got {len(items)}")
+            if p.nargs > 1 and len(items) != p.nargs:
+                raise ValueError(f"takes {p.nargs} values, got {len(items)}")
+            return [_text(v) for v in items]
+        assert isinstance(p, click.Option)
+        name = _long_name(p, list(p.opts))
+        if p.is_flag and not p.count:
+            if not isinstance(value, bool):
+                raise ValueError(f"{name} is a flag: write true or false, got {value!r}")
+            if value:
+                return [name]
+            if p.secondary_opts:
+                return [_long_name(p, list(p.secondary_opts))]
+            if p.default:
+                raise ValueError(f"{name} is on by default and has no option to turn it off")
+            return []
+        if p.count:
+            if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+                raise ValueError(f"{name} counts: write a whole number, got {value!r}")
+            return [name] * value
+        if value is None:
+            return []
+        if p.multiple:
+            out: list[str] = []
+            for item in items:
+                out += [name, *ClickCatalog._values(p, item, name)]
+            return out
+        return [name, *ClickCatalog._values(p, value, name)]
+
+    @staticmethod
+    def _values(p: click.Option, value: Any, name: str) -> list[str]:
+        if p.nargs > 1:
+            if not isinstance(value, list) or len(value) != p.nargs:
+                raise ValueError(f"{name} takes {p.nargs} values, got {value!r}")
+            return [_text(v) for v in value]
+        if isinstance(value, list):
+            raise ValueError(f"{name} takes one value, got a list")
+        return [_text(value)]
