@@ -136,7 +136,7 @@ def _batch_table(
     t = Table(title=escape(f"Batch → {out_dir}"))
     t.add_column("subject")
     t.add_column("status")
-    t.add_column("steps done/skipped/failed/blocked", justify="right")
+    t.add_column("steps d/s/f/b", justify="right")
     t.add_column("time (s)", justify="right")
     for name in figure_names:
         t.add_column(name, justify="right")
