@@ -31,7 +31,7 @@ from gcomreg.workflow.batch import (
 from gcomreg.workflow.errors import WorkflowError
 from gcomreg.workflow.executors import DaskExecutor, Executor, LocalExecutor
 from gcomreg.workflow.plan import Plan, PlannedStep, plan_run
-from gcomreg.workflow.provenance import environment, file_sha256, write_json
+from gcomreg.workflow.provenance import environment, workflow_file_digest, write_json
 from gcomreg.workflow.runner import (
     PreviewItem,
     RunReporter,
@@ -359,11 +359,11 @@ def run(
             "workflow": {
                 "name": spec.name,
                 "file": str(spec.file),
-                "sha256": file_sha256(spec.file),
+                "sha256": workflow_file_digest(spec.file),
             },
             "subjects_file": {
                 "file": str(subjects_path),
-                "sha256": file_sha256(subjects_path),
+                "sha256": workflow_file_digest(subjects_path),
             },
             "command_line": command_line,
             "executor": executor.description,

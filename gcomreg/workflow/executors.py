@@ -33,6 +33,7 @@ from collections.abc import Sequence
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
+from gcomreg.parallel import default_threads
 from gcomreg.workflow.errors import WorkflowError
 from gcomreg.workflow.worker import StepOutcome, StepTask, run_step_task
 
@@ -42,7 +43,6 @@ __all__ = [
     "DaskUnavailableError",
     "Executor",
     "LocalExecutor",
-    "available_cpus",
     "dask_address",
 ]
 
@@ -55,13 +55,6 @@ CONNECT_TIMEOUT_S = 10.0
 
 class DaskUnavailableError(WorkflowError):
     """``--scheduler`` was given but ``dask.distributed`` cannot be imported."""
-
-
-def available_cpus() -> int:
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # pragma: no cover - not Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def _failed(task: StepTask, message: str) -> StepOutcome:
@@ -134,7 +127,7 @@ class LocalExecutor(Executor):
         self.jobs = jobs
         self.capacity = jobs
         self.description = f"local process pool ({jobs} job{'s' if jobs > 1 else ''})"
-        self._threads = max(1, available_cpus() // jobs) if jobs > 1 else None
+        self._threads = max(1, default_threads() // jobs) if jobs > 1 else None
         self._preload = tuple(preload)
         self._pool: cf.ProcessPoolExecutor | None = None
         self._futures: dict[cf.Future[StepOutcome], tuple[StepTask, cf.ProcessPoolExecutor]] = {}

@@ -27,6 +27,7 @@ __all__ = [
     "FileDigest",
     "HashCache",
     "code_fingerprint",
+    "file_sha256",
     "json_digest",
     "module_source_digest",
 ]
@@ -43,7 +44,8 @@ class FileDigest:
     mtime_ns: int
 
 
-def _file_sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """SHA-256 (hex) of a file's bytes, read in 1 MiB chunks."""
     h = hashlib.sha256()
     with path.open("rb") as f:
         while chunk := f.read(_CHUNK):
@@ -74,13 +76,11 @@ class HashCache:
             entries = {}
         return cls(entries)
 
-    def save(self, path: Path) -> None:
-        """Write the cache atomically, keeping only entries whose files still exist."""
-        files = {
-            k: [d.sha256, d.size, d.mtime_ns]
-            for k, d in sorted(self.entries.items())
-            if os.path.exists(k)
-        }
+    def save(self, path: Path, *, prune: bool = False) -> None:
+        """Write the cache atomically; ``prune`` first drops entries of files now gone."""
+        if prune:
+            self.entries = {k: d for k, d in self.entries.items() if os.path.exists(k)}
+        files = {k: [d.sha256, d.size, d.mtime_ns] for k, d in sorted(self.entries.items())}
         atomic_write_text(path, json.dumps({"schema": "gcomreg-hashes/1", "files": files}) + "\n")
 
     def new_entries(self) -> dict[str, FileDigest]:
@@ -95,7 +95,7 @@ class HashCache:
         known = self.entries.get(key)
         if known is not None and known.size == st.st_size and known.mtime_ns == st.st_mtime_ns:
             return known.sha256
-        digest = FileDigest(_file_sha256(path), st.st_size, st.st_mtime_ns)
+        digest = FileDigest(file_sha256(path), st.st_size, st.st_mtime_ns)
         self.entries[key] = digest
         self._new[key] = digest
         return digest.sha256
@@ -169,4 +169,4 @@ def module_source_digest(module: str) -> str | None:
         return None
     if spec is None or not spec.origin or not os.path.isfile(spec.origin):
         return None
-    return hashlib.sha256(Path(spec.origin).read_bytes()).hexdigest()
+    return file_sha256(Path(spec.origin))

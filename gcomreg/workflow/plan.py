@@ -16,6 +16,7 @@ otherwise it is relative to the folder of the workflow file. Absolute paths are 
 from __future__ import annotations
 
 import contextlib
+import functools
 import importlib
 import itertools
 import os
@@ -159,11 +160,13 @@ class Plan:
     def state_dir(self) -> Path:
         return self.out_dir / STATE_DIR
 
+    @functools.cached_property
+    def _by_id(self) -> dict[str, PlannedStep]:
+        return {s.id: s for s in self.steps}
+
     def step(self, step_id: str) -> PlannedStep:
-        for s in self.steps:
-            if s.id == step_id:
-                return s
-        raise KeyError(step_id)
+        """The step with this (expanded) id; ``KeyError`` if there is none."""
+        return self._by_id[step_id]
 
 
 def _flatten_files(files: Mapping[str, FileValue]) -> list[Path]:

@@ -11,7 +11,6 @@ parameters, and the run's start and end.
 from __future__ import annotations
 
 import datetime as _dt
-import hashlib
 import json
 import platform
 import sys
@@ -20,9 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from gcomreg.io.atomic import atomic_write_text
-from gcomreg.workflow.hashing import code_fingerprint
+from gcomreg.workflow.hashing import code_fingerprint, file_sha256
 
-__all__ = ["PROVENANCE_SCHEMA", "environment", "iso_time", "write_json"]
+__all__ = ["PROVENANCE_SCHEMA", "environment", "iso_time", "workflow_file_digest", "write_json"]
 
 PROVENANCE_SCHEMA = "gcomreg-provenance/1"
 _PACKAGES = (
@@ -74,9 +73,10 @@ def environment() -> dict[str, Any]:
     }
 
 
-def file_sha256(path: Path) -> str | None:
+def workflow_file_digest(path: Path) -> str | None:
+    """SHA-256 of a file recorded in the provenance (the workflow, the CSV); None if unreadable."""
     try:
-        return hashlib.sha256(path.read_bytes()).hexdigest()
+        return file_sha256(path)
     except OSError:
         return None
 

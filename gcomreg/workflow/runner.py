@@ -31,8 +31,8 @@ from gcomreg.workflow.plan import FileValue, Plan, PlannedStep
 from gcomreg.workflow.provenance import (
     PROVENANCE_SCHEMA,
     environment,
-    file_sha256,
     iso_time,
+    workflow_file_digest,
     write_json,
 )
 from gcomreg.workflow.state import Decision, RunState, StepRecord, decide, lock_run_folder, path_key
@@ -218,9 +218,9 @@ class _Run:
     decisions: dict[str, Decision] = field(default_factory=dict)
     rank: dict[str, int] = field(default_factory=dict)
 
-    def save(self) -> None:
+    def save(self, *, prune: bool = False) -> None:
         self.state.save()
-        self.cache.save(self.plan.state_dir / "hashes.json")
+        self.cache.save(self.plan.state_dir / "hashes.json", prune=prune)
 
 
 def execute(
@@ -361,7 +361,7 @@ def execute(
                     run.results[step.id] = StepResult(
                         step_id=step.id, status="not run", message="the run was interrupted"
                     )
-            run.save()
+            run.save(prune=True)
             result = RunResult(
                 plan=run.plan,
                 steps=[run.results[s.id] for s in run.plan.steps],
@@ -425,7 +425,7 @@ def run_provenance(
         "workflow": {
             "name": plan.spec.name,
             "file": str(plan.spec.file),
-            "sha256": file_sha256(plan.spec.file),
+            "sha256": workflow_file_digest(plan.spec.file),
             "description": plan.spec.description,
         },
         "subject": plan.label or None,
