@@ -39,7 +39,7 @@ def cli(ctx: click.Context, verbose: int, debug: bool) -> None:
 
 
 def _register() -> None:
-    from gcomreg.cli import compare, convert, estimate, simulate
+    from gcomreg.cli import compare, convert, estimate, run, simulate
     from gcomreg.cli import sum as sum_cmd
 
     cli.add_command(simulate.simulate)
@@ -47,6 +47,7 @@ def _register() -> None:
     cli.add_command(sum_cmd.sum_command)
     cli.add_command(compare.compare)
     cli.add_command(convert.convert)
+    cli.add_command(run.run)
 
 
 _register()
