@@ -73,7 +73,7 @@ class RichReporter(RunReporter):
             MofNCompleteColumn(),
             TimeElapsedColumn(),
             TextColumn("{task.description}"),
-            console=err_console,
+            console=err_console(),
             transient=True,
         )
         self._task = self._progress.add_task("", total=sum(len(p.steps) for p in plans))
@@ -310,12 +310,12 @@ def run(
         plans = [plan_run(spec, out_dir=out, catalog=catalog, overrides=overrides)]
     if dry_run:
         items = preview(plans, force=force)
-        out_console.print(_plan_table(items, batch=batch is not None))
+        out_console().print(_plan_table(items, batch=batch is not None))
         if batch is not None:
             for sid, message in batch.invalid.items():
-                err_console.print(f"Warning: subject {sid} is invalid: {message}", markup=False)
+                err_console().print(f"Warning: subject {sid} is invalid: {message}", markup=False)
         n_run = sum(it.run for it in items)
-        out_console.print(f"{n_run} step(s) would run, {len(items) - n_run} would be skipped.")
+        out_console().print(f"{n_run} step(s) would run, {len(items) - n_run} would be skipped.")
         return
     executor = _executor(scheduler, jobs, catalog)
     reporter = RichReporter(enabled=not quiet and sys.stderr.isatty())
@@ -330,9 +330,9 @@ def run(
     if batch is None:
         result = results[0]
         if not quiet:
-            out_console.print(_run_table(result))
+            out_console().print(_run_table(result))
             c = result.counts()
-            out_console.print(
+            out_console().print(
                 f"{len(result.steps)} steps: {c['done']} done, {c['skipped']} skipped, "
                 f"{c['failed']} failed, {c['blocked']} blocked in {result.seconds:.1f} s; "
                 f"provenance: {result.provenance}",
@@ -383,8 +383,8 @@ def run(
         },
     )
     if not quiet:
-        out_console.print(_batch_table(rows, names, batch.out_dir))
-        out_console.print(f"summary: {summary_csv}", markup=False)
+        out_console().print(_batch_table(rows, names, batch.out_dir))
+        out_console().print(f"summary: {summary_csv}", markup=False)
     bad = [r for r in rows if r.status not in ("done", "skipped")]
     if bad:
         raise WorkflowError(
