@@ -124,18 +124,39 @@ def _orbit_options(defaults: bool) -> Callable[[Callable[..., Any]], Callable[..
     return deco
 
 
+class Counts(click.ParamType):
+    """A positive number of counts: ``1e6``, ``500000``, or with a suffix ``1M``, ``0.5M``, ``100k``."""
+
+    name = "COUNTS"
+    _SUFFIX = {"k": 1e3, "K": 1e3, "m": 1e6, "M": 1e6, "g": 1e9, "G": 1e9}
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> float:
+        if isinstance(value, int | float):
+            v = float(value)
+        else:
+            text = str(value).strip()
+            scale = self._SUFFIX.get(text[-1:], 1.0)
+            try:
+                v = float(text[:-1] if scale != 1.0 else text) * scale
+            except ValueError:
+                self.fail(f"{value!r} is not a number of counts (e.g. 1e6, 1M, 0.5M, 100k)", param, ctx)
+        if not v > 0:
+            self.fail(f"{value!r}: counts must be positive", param, ctx)
+        return v
+
+
 def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
     opts = [
         click.option(
             "--counts-heart",
-            type=click.FloatRange(min=0, min_open=True),
+            type=Counts(),
             default=None,
             help="Expected primary photopeak counts from the heart, all views (the paper: "
-            "1e6, 5e5, 1e5).",
+            "1M, 0.5M, 0.1M; suffixes k and M allowed).",
         ),
         click.option(
             "--counts-total",
-            type=click.FloatRange(min=0, min_open=True),
+            type=Counts(),
             default=None,
             help="Expected photopeak counts (primary + scatter), summed over all views.",
         ),
