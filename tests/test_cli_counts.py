@@ -15,3 +15,14 @@ def test_counts_values(text, value):
 def test_counts_refused(text):
     with pytest.raises(click.BadParameter):
         Counts().convert(text, None, None)
+
+
+def test_seed_text_is_hashed_reproducibly():
+    from gcomreg.cli.simulate import Seed
+
+    s = Seed()
+    assert s.convert("17", None, None) == 17 and s.convert(5, None, None) == 5
+    a, b = s.convert("2006-1M-config1", None, None), s.convert("2006-1M-config2", None, None)
+    assert a != b and a == s.convert("2006-1M-config1", None, None)
+    with pytest.raises(click.BadParameter):
+        s.convert(-3, None, None)

@@ -16,10 +16,11 @@ projects, so ``simulate phantom`` works without it.
 
 from __future__ import annotations
 
+import hashlib
 import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Literal, cast
+from typing import Any, ClassVar, Literal, cast
 
 import click
 import numpy as np
@@ -128,7 +129,7 @@ class Counts(click.ParamType):
     """A positive number of counts: ``1e6``, ``500000``, or with a suffix ``1M``, ``0.5M``, ``100k``."""
 
     name = "COUNTS"
-    _SUFFIX = {"k": 1e3, "K": 1e3, "m": 1e6, "M": 1e6, "g": 1e9, "G": 1e9}
+    _SUFFIX: ClassVar[dict[str, float]] = {"k": 1e3, "K": 1e3, "m": 1e6, "M": 1e6, "g": 1e9, "G": 1e9}
 
     def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> float:
         if isinstance(value, int | float):
@@ -143,6 +144,28 @@ class Counts(click.ParamType):
         if not v > 0:
             self.fail(f"{value!r}: counts must be positive", param, ctx)
         return v
+
+
+class Seed(click.ParamType):
+    """A random seed: a non-negative integer, or text turned into one by SHA-256 (first 8 bytes).
+
+    Text seeds let a workflow give every case its own, reproducible stream from one base seed
+    (``--seed 2006-0.5M-config2``) without arithmetic.
+    """
+
+    name = "SEED"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> int:
+        if isinstance(value, int) and not isinstance(value, bool):
+            if value < 0:
+                self.fail("a seed must be >= 0", param, ctx)
+            return value
+        text = str(value).strip()
+        if text.isdigit():
+            return int(text)
+        if not text:
+            self.fail("an empty seed", param, ctx)
+        return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest()[:8], "little")
 
 
 def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -165,9 +188,10 @@ def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
         ),
         click.option(
             "--seed",
-            type=click.IntRange(min=0),
+            type=Seed(),
             default=None,
-            help="Seed of the Poisson noise (default: a fresh one, recorded in the sidecar).",
+            help="Seed of the Poisson noise: an integer, or any text (hashed to an integer, so "
+            "workflows can write '2006-1M-config1'); default: a fresh one. Recorded in the sidecar.",
         ),
         click.option(
             "--scatter",
