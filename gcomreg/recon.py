@@ -1,0 +1,700 @@
+"""OSEM for SPECT, and OSEM that models known rigid motion (pure numpy/scipy).
+
+OSEM (Hudson & Larkin 1994; MLEM is one subset)
+-----------------------------------------------
+For the views ``S_m`` of subset ``m``::
+
+    x ← x / s_m · H_mᵀ ( y_m / (H_m x + r_m) ),   s_m = H_mᵀ 1
+
+with ``y`` the measured photopeak counts, ``r`` an additive term (the scatter estimate, or 0),
+and ``s_m`` the subset's sensitivity image, computed once before the first iteration. The
+update is multiplicative, so a non-negative start stays non-negative. Voxels that no view of a
+subset sees (``s_m`` below 1e-6 of its maximum) are set to 0. The start is a uniform image
+scaled so that its projections hold as many counts as ``y − r``.
+
+Subsets and their order
+-----------------------
+Subset ``m`` of ``M`` holds the views ``m, m + M, m + 2M, …`` (acquisition order), so every
+subset spans the whole arc. Subsets are visited in a **greedy maximin order**
+(:func:`subset_order`): each next subset is the unvisited one farthest in angle from all
+subsets visited so far, ties broken by the distance from the previous one. For ``M = 2^k`` this
+is the bit-reversal order (``M = 8``: 0 4 2 6 1 5 3 7; ``M = 10``: 0 5 2 7 1 6 3 8 4 9);
+successive subsets are always at least ``M // 4`` view steps apart.
+
+Scatter (``scatter='dew' | 'tew'``)
+-----------------------------------
+The scatter estimate ``r`` is **added** to the forward model (``y ≈ H x + r``), never
+subtracted from the data, so the counts keep their Poisson statistics:
+
+* ``dew`` (dual energy window, Jaszczak et al. 1984): ``r = k · C_lower``, the counts of the
+  ``scatter_lower`` window times ``k`` (default 0.5, Jaszczak's value);
+* ``tew`` (triple energy window, Ogawa et al. 1991):
+  ``r = (C_lower / W_lower + C_upper / W_upper) · W_peak / 2``, the ``W`` window widths in keV
+  from the acquisition geometry.
+
+Motion-modelled OSEM (Feng et al., paper sec. II.A and their ref. [20])
+-----------------------------------------------------------------------
+With a :class:`~gcomreg.schedule.MotionSchedule` (states ``M_s``: reference point → state point;
+weights ``w_θs``: time fraction of view θ in state s) the system matrix of view θ is::
+
+    forward:  y_θ = Σ_s w_θs H_θ(μ_s) M_s x        back:  Σ_s w_θs M_sᵀ H_θ(μ_s)ᵀ y_θ
+
+``M_s`` moves the image content by the motion: the moved image at ``y`` is the reference image
+sampled at ``M_s⁻¹·y`` (:func:`gcomreg.resample.voxel_map` with ``motion = M_s.inverse()``),
+as an explicit sparse matrix (3-D Gaussian interpolation, the paper's ref. [20], or
+trilinear), whose transpose is the exact adjoint. ``μ_s`` is the μ-map moved by the same
+matrix, and each state's attenuation factors are computed once. A state whose weight is 0 at a
+view is skipped there, and a state whose motion is the identity (within 1e-9; the reference
+state) is not resampled at all (so, with Gaussian interpolation, not smoothed either).
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+import scipy.sparse as sp
+from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage as ndi
+
+from gcomreg.errors import InputError, MethodWarning
+from gcomreg.estimate.common import Progress, progress_or_noop
+from gcomreg.geometry import ProjectionData
+from gcomreg.parallel import slabs, thread_map
+from gcomreg.projector import DEFAULT_KERNEL_TRUNCATE, SpectProjector, back_mixture, forward_mixture
+from gcomreg.resample import GAUSSIAN_SIGMA_VOX, interpolation_matrix, voxel_map
+from gcomreg.schedule import MotionSchedule
+
+__all__ = [
+    "DEW_K_DEFAULT",
+    "MOTION_INTERPOLATIONS",
+    "SCATTER_METHODS",
+    "IterationCallback",
+    "MotionModelledSystem",
+    "OsemResult",
+    "Reconstruction",
+    "SystemModel",
+    "osem",
+    "postfilter",
+    "reconstruct",
+    "reconstruct_motion",
+    "scatter_estimate",
+    "subset_order",
+    "subset_views",
+]
+
+SCATTER_METHODS = ("none", "dew", "tew")
+#: Jaszczak's DEW factor: scatter in the photopeak = k · counts in the lower window.
+DEW_K_DEFAULT = 0.5
+MOTION_INTERPOLATIONS = ("gaussian", "linear")
+
+#: ``callback(iteration, image)`` after each iteration (1-based; the image is an unfiltered copy).
+IterationCallback = Callable[[int, NDArray[np.float32]], None]
+
+_FWHM_PER_SIGMA = 2.0 * np.sqrt(2.0 * np.log(2.0))
+_SENSITIVITY_FLOOR = 1e-6
+#: A state motion within this of the identity matrix (mm, and radians) is not resampled.
+_IDENTITY_ATOL = 1e-9
+
+
+class SystemModel(Protocol):
+    """A linear system ``H`` (image → projections) with its exact adjoint, view by view."""
+
+    @property
+    def n_views(self) -> int: ...
+
+    @property
+    def image_shape(self) -> tuple[int, int, int]: ...
+
+    def forward(
+        self, image: ArrayLike, *, views: Sequence[int] | NDArray[np.integer] | None = None
+    ) -> NDArray[np.float32]: ...
+
+    def back(
+        self, projections: ArrayLike, *, views: Sequence[int] | NDArray[np.integer] | None = None
+    ) -> NDArray[np.float32]: ...
+
+
+# ---------------------------------------------------------------------- subsets
+def subset_views(n_views: int, n_subsets: int) -> tuple[NDArray[np.int64], ...]:
+    """Interleaved subsets: subset ``m`` holds views ``m, m + M, m + 2M, …`` (``M = n_subsets``)."""
+    if not 1 <= n_subsets <= n_views:
+        raise InputError(
+            f"the number of subsets must be between 1 and the number of views ({n_views}), "
+            f"got {n_subsets}"
+        )
+    return tuple(np.arange(m, n_views, n_subsets, dtype=np.int64) for m in range(n_subsets))
+
+
+def subset_order(n_subsets: int) -> tuple[int, ...]:
+    """Visiting order of ``n_subsets`` interleaved subsets, spread as widely as possible.
+
+    Subset ``m`` is offset by ``m`` view steps, so the angular distance between subsets ``a``
+    and ``b`` is their circular index distance ``min(|a − b|, M − |a − b|)``. Starting from
+    subset 0, each next subset is the unvisited one farthest from *all* visited subsets,
+    ties broken by the distance from the previous subset, then by the lowest index (a greedy
+    maximin order). For ``M = 2^k`` this is the bit-reversal order; successive subsets are
+    always at least ``M // 4`` apart.
+
+    >>> subset_order(8)
+    (0, 4, 2, 6, 1, 5, 3, 7)
+    >>> subset_order(10)
+    (0, 5, 2, 7, 1, 6, 3, 8, 4, 9)
+    """
+    if n_subsets < 1:
+        raise InputError("need at least one subset")
+    m = n_subsets
+
+    def dist(a: int, b: int) -> int:
+        return min((a - b) % m, (b - a) % m)
+
+    order = [0]
+    left = list(range(1, m))
+    while left:
+        best = max(left, key=lambda c: (min(dist(c, v) for v in order), dist(c, order[-1]), -c))
+        order.append(best)
+        left.remove(best)
+    return tuple(order)
+
+
+# ---------------------------------------------------------------------- OSEM
+@dataclass(frozen=True)
+class OsemResult:
+    """The OSEM estimate (``(n_u, n_u, n_v)`` float32, unfiltered) and how it was obtained.
+
+    ``subsets`` lists the views of each subset in the order they were visited.
+    """
+
+    image: NDArray[np.float32]
+    iterations: int
+    subsets: tuple[tuple[int, ...], ...]
+    seconds_setup: float
+    seconds_per_iteration: tuple[float, ...]
+
+
+def _check_counts(y: NDArray[np.float32], name: str) -> None:
+    if not np.all(np.isfinite(y)):
+        raise InputError(f"the {name} hold NaN or Inf")
+    if y.size and float(y.min()) < 0:
+        raise InputError(f"the {name} hold negative values (min {float(y.min()):.4g})")
+
+
+def osem(
+    counts: ArrayLike,
+    system: SystemModel,
+    *,
+    iterations: int,
+    subsets: int,
+    additive: ArrayLike | None = None,
+    initial: ArrayLike | None = None,
+    progress: Progress | None = None,
+    callback: IterationCallback | None = None,
+) -> OsemResult:
+    """OSEM of ``counts`` (``(n_views, n_u, n_v)``) for ``system``; MLEM with ``subsets=1``.
+
+    ``additive`` (same shape, ≥ 0) is the term ``r`` in ``y ≈ H x + r`` (scatter). ``initial``
+    (non-negative, image shape) replaces the uniform start. ``progress("sensitivity" |
+    "osem", fraction)`` is called per subset; ``callback(iteration, image)`` after each iteration.
+    """
+    report = progress_or_noop(progress)
+    y = np.asarray(counts, dtype=np.float32)
+    n_views = system.n_views
+    if y.ndim != 3 or y.shape[0] != n_views:
+        raise InputError(f"the projections have shape {y.shape}, expected ({n_views}, n_u, n_v)")
+    _check_counts(y, "projections")
+    r = None
+    if additive is not None:
+        r = np.asarray(additive, dtype=np.float32)
+        if r.shape != y.shape:
+            raise InputError(f"the additive (scatter) term has shape {r.shape}, expected {y.shape}")
+        _check_counts(r, "additive (scatter) term")
+    if iterations < 1:
+        raise InputError(f"need at least one iteration, got {iterations}")
+    groups = subset_views(n_views, subsets)
+    order = subset_order(subsets)
+    t0 = time.perf_counter()
+
+    inv_sens: list[NDArray[np.float32]] = []
+    seen = np.zeros(system.image_shape, dtype=bool)
+    total_sens = 0.0
+    for n, m in enumerate(order):
+        v = groups[m]
+        s = system.back(np.ones((len(v), *y.shape[1:]), dtype=np.float32), views=v)
+        ok = (
+            s > _SENSITIVITY_FLOOR * float(s.max())
+            if s.size and float(s.max()) > 0
+            else np.zeros(s.shape, bool)
+        )
+        inv = np.zeros(s.shape, dtype=np.float32)
+        np.divide(np.float32(1.0), s, out=inv, where=ok)
+        inv_sens.append(inv)
+        seen |= ok
+        total_sens += float(s.sum(dtype=np.float64))
+        report("sensitivity", (n + 1) / len(order))
+
+    if initial is None:
+        net = float(y.sum(dtype=np.float64)) - (
+            float(r.sum(dtype=np.float64)) if r is not None else 0.0
+        )
+        level = net / total_sens if total_sens > 0 and net > 0 else 1.0
+        x = np.where(seen, np.float32(level), np.float32(0.0)).astype(np.float32)
+    else:
+        x = np.array(initial, dtype=np.float32)
+        if x.shape != system.image_shape:
+            raise InputError(
+                f"the initial image has shape {x.shape}, expected {system.image_shape}"
+            )
+        _check_counts(x, "initial image")
+    setup = time.perf_counter() - t0
+
+    per_iter: list[float] = []
+    total_steps = iterations * len(order)
+    step = 0
+    for it in range(iterations):
+        t_it = time.perf_counter()
+        for n, m in enumerate(order):
+            v = groups[m]
+            est = system.forward(x, views=v)
+            if r is not None:
+                est += r[v]
+            ratio = np.zeros_like(est)
+            np.divide(y[v], est, out=ratio, where=est > 0)
+            x *= system.back(ratio, views=v)
+            x *= inv_sens[n]
+            step += 1
+            report("osem", step / total_steps)
+        per_iter.append(time.perf_counter() - t_it)
+        if callback is not None:
+            callback(it + 1, x.copy())
+    return OsemResult(
+        image=x,
+        iterations=iterations,
+        subsets=tuple(tuple(int(i) for i in groups[m]) for m in order),
+        seconds_setup=setup,
+        seconds_per_iteration=tuple(per_iter),
+    )
+
+
+# ---------------------------------------------------------------------- scatter, post-filter
+def scatter_estimate(
+    data: ProjectionData, *, method: str, dew_k: float = DEW_K_DEFAULT
+) -> NDArray[np.float32] | None:
+    """Scatter in the photopeak window, ``(n_views, n_u, n_v)`` counts (``None`` for ``none``).
+
+    ``dew``: ``k · C_lower``; ``tew``: ``(C_lower/W_lower + C_upper/W_upper) · W_peak / 2``
+    (window widths W in keV). The windows are named ``scatter_lower`` / ``scatter_upper``.
+    """
+    if method not in SCATTER_METHODS:
+        raise InputError(
+            f"unknown scatter correction {method!r}; choose from {', '.join(SCATTER_METHODS)}"
+        )
+    if method == "none":
+        return None
+    need = ("scatter_lower",) if method == "dew" else ("scatter_lower", "scatter_upper")
+    have = [w.name for w in data.geometry.windows]
+    missing = [n for n in need if n not in data.windows]
+    if missing:
+        raise InputError(
+            f"{method.upper()} scatter correction needs the energy window(s) {', '.join(missing)}; "
+            f"the projections have {', '.join(have)}"
+        )
+    lower = data.windows["scatter_lower"].astype(np.float64)
+    if method == "dew":
+        if not dew_k >= 0:
+            raise InputError(f"the DEW factor k must be non-negative, got {dew_k}")
+        return (dew_k * lower).astype(np.float32)
+    g = data.geometry
+    w_pk = g.window("photopeak").width_kev
+    w_lo = g.window("scatter_lower").width_kev
+    w_up = g.window("scatter_upper").width_kev
+    if not (w_lo > 0 and w_up > 0 and w_pk > 0):
+        raise InputError("TEW scatter correction needs positive window widths (keV)")
+    upper = data.windows["scatter_upper"].astype(np.float64)
+    return ((lower / w_lo + upper / w_up) * (w_pk / 2.0)).astype(np.float32)
+
+
+def postfilter(image: ArrayLike, *, fwhm_mm: float, voxel_mm: float) -> NDArray[np.float32]:
+    """3-D Gaussian post-filter of ``fwhm_mm`` (zero outside the grid, kernel to 4 sigmas)."""
+    x = np.asarray(image, dtype=np.float32)
+    if fwhm_mm < 0:
+        raise InputError(f"the post-filter FWHM must be >= 0 mm, got {fwhm_mm}")
+    if fwhm_mm == 0:
+        return x.copy()
+    sigma = fwhm_mm / _FWHM_PER_SIGMA / voxel_mm
+    return ndi.gaussian_filter(x, sigma, mode="constant", cval=0.0, truncate=4.0).astype(np.float32)
+
+
+# ---------------------------------------------------------------------- motion
+class _RowBlocks:
+    """A CSR matrix split into row blocks that are multiplied on worker threads.
+
+    scipy.sparse releases the GIL in its matrix-vector product, so the blocks run in
+    parallel (measured 1.6x faster on two cores for a 64³ Gaussian interpolation matrix).
+    """
+
+    def __init__(self, matrix: sp.csr_matrix, *, parts: int) -> None:
+        self.shape = matrix.shape
+        self.slices = list(slabs(int(matrix.shape[0]), parts))
+        self.blocks = [sp.csr_matrix(matrix[s]) for s in self.slices]
+
+    def matvec(self, x: NDArray[np.float32], *, threads: int) -> NDArray[np.float32]:
+        out = np.empty(self.shape[0], dtype=np.float32)
+
+        def work(k: int) -> None:
+            out[self.slices[k]] = self.blocks[k] @ x
+
+        thread_map(work, range(len(self.blocks)), threads=threads)
+        return out
+
+
+class MotionModelledSystem:
+    """``y_θ = Σ_s w_θs H_θ(μ_s) M_s x`` and its exact adjoint ``Σ_s w_θs M_sᵀ H_θ(μ_s)ᵀ``.
+
+    ``projector`` supplies the geometry, the collimator model and the reference μ-map (cm⁻¹,
+    or none); ``schedule`` the states (reference → state, world mm) and per-view weights.
+    ``interp`` is ``gaussian`` (3-D Gaussian interpolation, σ = ``gaussian_sigma_vox``) or
+    ``linear`` (trilinear). A state whose motion is the identity is not resampled.
+    """
+
+    def __init__(
+        self,
+        projector: SpectProjector,
+        schedule: MotionSchedule,
+        *,
+        interp: str = "gaussian",
+        gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
+    ) -> None:
+        if interp not in MOTION_INTERPOLATIONS:
+            raise InputError(
+                f"unknown interpolation {interp!r}; choose from {', '.join(MOTION_INTERPOLATIONS)}"
+            )
+        if schedule.n_views != projector.n_views:
+            raise InputError(
+                f"the motion schedule has {schedule.n_views} views but the projections have "
+                f"{projector.n_views}"
+            )
+        self.projector = projector
+        self.schedule = schedule
+        self.interp = interp
+        shape = projector.image_shape
+        affine = projector.image_affine()
+        self._weights = np.asarray(schedule.weights, dtype=np.float32)
+        threads = projector.threads
+        self._moves: list[_RowBlocks | None] = []
+        self._moves_t: list[_RowBlocks | None] = []
+        self._projectors: list[SpectProjector] = []
+        mu = projector.mu_map_cm
+        for s, motion in enumerate(schedule.states):
+            used = np.flatnonzero(self._weights[:, s] > 0)
+            if np.allclose(motion.matrix, np.eye(4), rtol=0.0, atol=_IDENTITY_ATOL):
+                self._moves.append(None)
+                self._moves_t.append(None)
+                self._projectors.append(projector)
+                projector.precompute(views=used)
+                continue
+            # Moving content by M: the moved image at y is the reference image at M⁻¹·y.
+            vmap = voxel_map(reference_affine=affine, moving_affine=affine, motion=motion.inverse())
+            w = interpolation_matrix(
+                input_shape=shape,
+                output_shape=shape,
+                vmap=vmap,
+                interp=interp,
+                gaussian_sigma_vox=gaussian_sigma_vox,
+            )
+            self._moves.append(_RowBlocks(w, parts=threads))
+            self._moves_t.append(_RowBlocks(sp.csr_matrix(w.T), parts=threads))
+            if mu is None:
+                self._projectors.append(projector)
+            else:
+                mu_s = (w @ np.ravel(mu)).reshape(shape)
+                p_s = projector.with_mu_map(mu_s)
+                p_s.precompute(views=used)
+                self._projectors.append(p_s)
+
+    @property
+    def n_views(self) -> int:
+        return self.projector.n_views
+
+    @property
+    def image_shape(self) -> tuple[int, int, int]:
+        return self.projector.image_shape
+
+    @property
+    def n_states(self) -> int:
+        return self.schedule.n_states
+
+    def move(self, image: ArrayLike, *, state: int) -> NDArray[np.float32]:
+        """``M_s x``: the image content moved into state ``s`` (same grid)."""
+        x = np.asarray(image, dtype=np.float32)
+        w = self._moves[state]
+        if w is None:
+            return x.copy()
+        return w.matvec(np.ascontiguousarray(x).ravel(), threads=self.projector.threads).reshape(
+            x.shape
+        )
+
+    def move_adjoint(self, image: ArrayLike, *, state: int) -> NDArray[np.float32]:
+        """``M_sᵀ b``: the exact transpose of :meth:`move`."""
+        b = np.asarray(image, dtype=np.float32)
+        wt = self._moves_t[state]
+        if wt is None:
+            return b.copy()
+        return wt.matvec(np.ascontiguousarray(b).ravel(), threads=self.projector.threads).reshape(
+            b.shape
+        )
+
+    def _index(self, views: Sequence[int] | NDArray[np.integer] | None) -> NDArray[np.int64]:
+        if views is None:
+            return np.arange(self.n_views, dtype=np.int64)
+        return np.asarray(views, dtype=np.int64).reshape(-1)
+
+    def _present(self, idx: NDArray[np.int64]) -> tuple[list[int], NDArray[np.float32]]:
+        w = self._weights[idx]
+        present = [s for s in range(self.n_states) if bool(np.any(w[:, s] > 0))]
+        return present, np.ascontiguousarray(w[:, present])
+
+    def forward(
+        self, image: ArrayLike, *, views: Sequence[int] | NDArray[np.integer] | None = None
+    ) -> NDArray[np.float32]:
+        """``Σ_s w_θs H_θ(μ_s) M_s x`` for the selected views → ``(len(views), n_u, n_v)``."""
+        x = np.asarray(image, dtype=np.float32)
+        if x.shape != self.image_shape:
+            raise InputError(f"the image has shape {x.shape}, expected {self.image_shape}")
+        idx = self._index(views)
+        present, w = self._present(idx)
+        if not present:
+            g = self.projector.geometry
+            return np.zeros((len(idx), g.n_u, g.n_v), dtype=np.float32)
+        images = [x if self._moves[s] is None else self.move(x, state=s) for s in present]
+        return forward_mixture([self._projectors[s] for s in present], images, weights=w, views=idx)
+
+    def back(
+        self, projections: ArrayLike, *, views: Sequence[int] | NDArray[np.integer] | None = None
+    ) -> NDArray[np.float32]:
+        """``Σ_s M_sᵀ Σ_θ w_θs H_θ(μ_s)ᵀ y_θ``: the exact adjoint of :meth:`forward`."""
+        idx = self._index(views)
+        g = self.projector.geometry
+        y = np.asarray(projections, dtype=np.float32)
+        if y.shape != (len(idx), g.n_u, g.n_v):
+            raise InputError(
+                f"the projections have shape {y.shape}, expected {(len(idx), g.n_u, g.n_v)}"
+            )
+        present, w = self._present(idx)
+        acc = np.zeros(self.image_shape, dtype=np.float32)
+        if not present:
+            return acc
+        parts = back_mixture([self._projectors[s] for s in present], y, weights=w, views=idx)
+        for s, b in zip(present, parts, strict=True):
+            acc += b if self._moves[s] is None else self.move_adjoint(b, state=s)
+        return acc
+
+
+# ---------------------------------------------------------------------- high level
+@dataclass(frozen=True)
+class Reconstruction:
+    """A reconstructed image on the acquisition's image grid and how it was made.
+
+    ``image``: ``(n_u, n_u, n_v)`` float32, post-filtered if asked; ``affine``:
+    ``geometry.image_affine()`` (voxel → world mm RAS+). ``subsets``: views per subset in
+    visiting order. ``motion_states``: number of motion states modelled (0 for plain OSEM).
+    """
+
+    image: NDArray[np.float32]
+    affine: NDArray[np.float64]
+    iterations: int
+    subsets: tuple[tuple[int, ...], ...]
+    attenuation_correction: bool
+    resolution_recovery: bool
+    scatter: str
+    postfilter_fwhm_mm: float
+    motion_states: int
+    interp: str | None
+    seconds_setup: float
+    seconds_per_iteration: tuple[float, ...]
+
+    @property
+    def seconds(self) -> float:
+        return self.seconds_setup + sum(self.seconds_per_iteration)
+
+
+def _prepare(
+    data: ProjectionData,
+    *,
+    mu_map_cm: ArrayLike | None,
+    resolution_recovery: bool,
+    scatter: str,
+    dew_k: float,
+    kernel_truncate_sigma: float,
+    threads: int | None,
+) -> tuple[SpectProjector, NDArray[np.float32] | None]:
+    y = data.photopeak
+    _check_counts(np.asarray(y), "projections")
+    for name, arr in data.windows.items():
+        if name != "photopeak":
+            _check_counts(np.asarray(arr), f"{name} projections")
+    r = scatter_estimate(data, method=scatter, dew_k=dew_k)
+    if r is not None and float(r.sum()) > float(np.asarray(y).sum()):
+        warnings.warn(
+            f"the {scatter.upper()} scatter estimate holds more counts than the photopeak window "
+            "itself; check the energy windows",
+            MethodWarning,
+            stacklevel=3,
+        )
+    proj = SpectProjector(
+        data.geometry,
+        mu_map_cm=mu_map_cm,
+        resolution_model=resolution_recovery,
+        kernel_truncate_sigma=kernel_truncate_sigma,
+        threads=threads,
+    )
+    return proj, r
+
+
+def _filtered_callback(
+    callback: IterationCallback | None, *, fwhm_mm: float, voxel_mm: float
+) -> IterationCallback | None:
+    if callback is None:
+        return None
+
+    def cb(iteration: int, image: NDArray[np.float32]) -> None:
+        callback(iteration, postfilter(image, fwhm_mm=fwhm_mm, voxel_mm=voxel_mm))
+
+    return cb
+
+
+def reconstruct(
+    data: ProjectionData,
+    *,
+    mu_map_cm: ArrayLike | None = None,
+    resolution_recovery: bool = True,
+    scatter: str = "none",
+    dew_k: float = DEW_K_DEFAULT,
+    iterations: int = 6,
+    subsets: int = 10,
+    postfilter_fwhm_mm: float = 0.0,
+    kernel_truncate_sigma: float = DEFAULT_KERNEL_TRUNCATE,
+    progress: Progress | None = None,
+    callback: IterationCallback | None = None,
+    threads: int | None = None,
+) -> Reconstruction:
+    """OSEM of the photopeak window of ``data``.
+
+    Attenuation correction when ``mu_map_cm`` (cm⁻¹ on ``data.geometry.image_affine()``'s grid)
+    is given; resolution recovery models the collimator response; ``scatter`` adds a DEW/TEW
+    estimate to the forward model. ``callback(iteration, image)`` receives post-filtered copies.
+    """
+    report = progress_or_noop(progress)
+    t0 = time.perf_counter()
+    report("setup", 0.0)
+    proj, r = _prepare(
+        data,
+        mu_map_cm=mu_map_cm,
+        resolution_recovery=resolution_recovery,
+        scatter=scatter,
+        dew_k=dew_k,
+        kernel_truncate_sigma=kernel_truncate_sigma,
+        threads=threads,
+    )
+    proj.precompute()
+    report("setup", 1.0)
+    setup = time.perf_counter() - t0
+    g = data.geometry
+    res = osem(
+        data.photopeak,
+        proj,
+        iterations=iterations,
+        subsets=subsets,
+        additive=r,
+        progress=progress,
+        callback=_filtered_callback(callback, fwhm_mm=postfilter_fwhm_mm, voxel_mm=g.bin_mm),
+    )
+    return Reconstruction(
+        image=postfilter(res.image, fwhm_mm=postfilter_fwhm_mm, voxel_mm=g.bin_mm),
+        affine=g.image_affine(),
+        iterations=res.iterations,
+        subsets=res.subsets,
+        attenuation_correction=proj.attenuation,
+        resolution_recovery=resolution_recovery,
+        scatter=scatter,
+        postfilter_fwhm_mm=float(postfilter_fwhm_mm),
+        motion_states=0,
+        interp=None,
+        seconds_setup=setup + res.seconds_setup,
+        seconds_per_iteration=res.seconds_per_iteration,
+    )
+
+
+def reconstruct_motion(
+    data: ProjectionData,
+    schedule: MotionSchedule,
+    *,
+    mu_map_cm: ArrayLike | None = None,
+    interp: str = "gaussian",
+    gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
+    resolution_recovery: bool = True,
+    scatter: str = "none",
+    dew_k: float = DEW_K_DEFAULT,
+    iterations: int = 6,
+    subsets: int = 10,
+    postfilter_fwhm_mm: float = 0.0,
+    kernel_truncate_sigma: float = DEFAULT_KERNEL_TRUNCATE,
+    progress: Progress | None = None,
+    callback: IterationCallback | None = None,
+    threads: int | None = None,
+) -> Reconstruction:
+    """Motion-modelled OSEM: the image in the reference pose from data acquired in motion.
+
+    ``schedule`` holds the motion states (reference point → state point, world mm RAS+) and
+    the per-view time fractions; ``mu_map_cm`` is the μ-map in the reference pose.
+    Other arguments as in :func:`reconstruct`.
+    """
+    report = progress_or_noop(progress)
+    t0 = time.perf_counter()
+    if schedule.n_views != data.geometry.n_views:
+        raise InputError(
+            f"the motion schedule has {schedule.n_views} views but the projections have "
+            f"{data.geometry.n_views}"
+        )
+    report("setup", 0.0)
+    proj, r = _prepare(
+        data,
+        mu_map_cm=mu_map_cm,
+        resolution_recovery=resolution_recovery,
+        scatter=scatter,
+        dew_k=dew_k,
+        kernel_truncate_sigma=kernel_truncate_sigma,
+        threads=threads,
+    )
+    system = MotionModelledSystem(
+        proj, schedule, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox
+    )
+    report("setup", 1.0)
+    setup = time.perf_counter() - t0
+    g = data.geometry
+    res = osem(
+        data.photopeak,
+        system,
+        iterations=iterations,
+        subsets=subsets,
+        additive=r,
+        progress=progress,
+        callback=_filtered_callback(callback, fwhm_mm=postfilter_fwhm_mm, voxel_mm=g.bin_mm),
+    )
+    return Reconstruction(
+        image=postfilter(res.image, fwhm_mm=postfilter_fwhm_mm, voxel_mm=g.bin_mm),
+        affine=g.image_affine(),
+        iterations=res.iterations,
+        subsets=res.subsets,
+        attenuation_correction=proj.attenuation,
+        resolution_recovery=resolution_recovery,
+        scatter=scatter,
+        postfilter_fwhm_mm=float(postfilter_fwhm_mm),
+        motion_states=schedule.n_states,
+        interp=interp,
+        seconds_setup=setup + res.seconds_setup,
+        seconds_per_iteration=res.seconds_per_iteration,
+    )
