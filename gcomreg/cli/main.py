@@ -42,6 +42,10 @@ def _register() -> None:
     from gcomreg.cli import estimate
 
     cli.add_command(estimate.estimate)
+    from gcomreg.cli import reconstruct  # gcomreg reconstruct, gcomreg recon-mc
+
+    cli.add_command(reconstruct.reconstruct_cmd)
+    cli.add_command(reconstruct.recon_mc_cmd)
 
 
 _register()

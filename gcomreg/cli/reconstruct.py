@@ -1,0 +1,316 @@
+"""``gcomreg reconstruct`` and ``gcomreg recon-mc``: OSEM, and OSEM modelling known motion."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import click
+import numpy as np
+
+from gcomreg.cli.console import out_console, progress_bar
+from gcomreg.errors import InputError
+from gcomreg.geometry import AcquisitionGeometry
+from gcomreg.io.atomic import full_suffix
+from gcomreg.io.images import read_volume, write_image
+from gcomreg.io.motionfile import read_motion_file
+from gcomreg.io.projections import read_projections, read_schedule
+from gcomreg.recon import (
+    DEW_K_DEFAULT,
+    SCATTER_METHODS,
+    Reconstruction,
+    reconstruct,
+    reconstruct_motion,
+)
+from gcomreg.volume import Volume, check_same_grid
+
+F = Callable[..., Any]
+
+
+def _osem_options(fn: F) -> F:
+    """Options shared by ``reconstruct`` and ``recon-mc`` (applied bottom-up)."""
+    opts = [
+        click.option(
+            "-o",
+            "--output",
+            required=True,
+            type=click.Path(dir_okay=False, path_type=Path),
+            help="Output image (.nii or .nii.gz) on the acquisition's image grid.",
+        ),
+        click.option(
+            "--mu",
+            "mu_path",
+            type=click.Path(dir_okay=False, path_type=Path),
+            help="μ-map in cm⁻¹ (NIfTI) on the image grid; enables attenuation correction.",
+        ),
+        click.option(
+            "--iterations",
+            type=click.IntRange(min=1),
+            default=6,
+            show_default=True,
+            help="OSEM iterations.",
+        ),
+        click.option(
+            "--subsets",
+            type=click.IntRange(min=1),
+            default=10,
+            show_default=True,
+            help="OSEM subsets (1 = MLEM); at most the number of views.",
+        ),
+        click.option(
+            "--no-ac", is_flag=True, help="No attenuation correction even if --mu is given."
+        ),
+        click.option(
+            "--no-rr",
+            is_flag=True,
+            help="No resolution recovery (collimator response not modelled).",
+        ),
+        click.option(
+            "--scatter",
+            type=click.Choice(SCATTER_METHODS),
+            default="none",
+            show_default=True,
+            help="Scatter estimate added to the forward model: dual (dew) or triple (tew) "
+            "energy window.",
+        ),
+        click.option(
+            "--dew-k",
+            type=click.FloatRange(min=0),
+            default=DEW_K_DEFAULT,
+            show_default=True,
+            help="DEW factor k: scatter = k · lower-window counts.",
+        ),
+        click.option(
+            "--postfilter",
+            "postfilter_mm",
+            type=click.FloatRange(min=0),
+            default=0.0,
+            show_default=True,
+            help="Gaussian post-filter FWHM in mm (0: none).",
+        ),
+        click.option(
+            "--save-every",
+            type=click.IntRange(min=1),
+            default=None,
+            help="Also save every K-th iteration as OUTPUT_iterNNN.nii.gz (post-filtered).",
+        ),
+        click.option(
+            "--threads",
+            type=click.IntRange(min=1),
+            default=None,
+            help="Threads (default: all CPUs).",
+        ),
+        click.option("-q", "--quiet", is_flag=True, help="No summary and no progress display."),
+    ]
+    for opt in reversed(opts):
+        fn = opt(fn)
+    return fn
+
+
+def iteration_path(output: Path, iteration: int) -> Path:
+    """``out.nii.gz`` → ``out_iter004.nii.gz``: where ``--save-every`` writes iteration 4."""
+    suffix = full_suffix(output)
+    stem = output.name[: len(output.name) - len(suffix)]
+    return output.with_name(f"{stem}_iter{iteration:03d}{suffix}")
+
+
+def _check_output(output: Path) -> None:
+    if not str(output).lower().endswith((".nii", ".nii.gz")):
+        raise InputError(f"{output}: the output image must be .nii or .nii.gz")
+
+
+def _load_mu(
+    mu_path: Path | None, geometry: AcquisitionGeometry, *, no_ac: bool
+) -> np.ndarray | None:
+    if mu_path is None or no_ac:
+        return None
+    mu = read_volume(mu_path)
+    grid = Volume(np.zeros(geometry.image_shape, np.float32), geometry.image_affine())
+    try:
+        check_same_grid(mu, grid, what="μ-map and the projections' image grid")
+    except InputError as exc:
+        raise InputError(
+            f"{mu_path}: {exc} (expected shape {geometry.image_shape} with voxels of "
+            f"{geometry.bin_mm} mm "
+            "centred on the rotation axis, the grid of geometry.image_affine())"
+        ) from exc
+    return mu.data
+
+
+def _saver(
+    output: Path, every: int | None, affine: np.ndarray
+) -> Callable[[int, np.ndarray], None] | None:
+    if every is None:
+        return None
+
+    def save(iteration: int, image: np.ndarray) -> None:
+        if iteration % every == 0:
+            write_image(iteration_path(output, iteration), Volume(image, affine))
+
+    return save
+
+
+def _summary(rec: Reconstruction, output: Path) -> str:
+    parts = [
+        f"{rec.iterations} iterations x {len(rec.subsets)} subsets",
+        "AC" if rec.attenuation_correction else "no AC",
+        "RR" if rec.resolution_recovery else "no RR",
+    ]
+    if rec.scatter != "none":
+        parts.append(f"{rec.scatter.upper()} scatter")
+    if rec.motion_states:
+        parts.append(f"{rec.motion_states} motion states ({rec.interp} interpolation)")
+    if rec.postfilter_fwhm_mm:
+        parts.append(f"post-filter {rec.postfilter_fwhm_mm:g} mm")
+    shape = "x".join(str(n) for n in rec.image.shape)
+    return f"{output}: {shape} image, {', '.join(parts)}; {rec.seconds:.1f} s"
+
+
+@click.command(
+    "reconstruct",
+    short_help="OSEM reconstruction with attenuation, resolution and scatter modelling.",
+)
+@click.argument("projections", type=click.Path(dir_okay=False, path_type=Path))
+@_osem_options
+def reconstruct_cmd(
+    projections: Path,
+    output: Path,
+    mu_path: Path | None,
+    iterations: int,
+    subsets: int,
+    no_ac: bool,
+    no_rr: bool,
+    scatter: str,
+    dew_k: float,
+    postfilter_mm: float,
+    save_every: int | None,
+    threads: int | None,
+    quiet: bool,
+) -> None:
+    """Reconstruct PROJECTIONS (NIfTI + JSON sidecar) with OSEM into an image.
+
+    Attenuation correction needs --mu (cm⁻¹, on the acquisition's image grid). The output
+    carries the image grid's affine (voxel → world mm, RAS+).
+
+    \b
+    Examples:
+      gcomreg reconstruct proj.nii.gz --mu mu.nii.gz -o recon.nii.gz
+      gcomreg reconstruct proj.nii.gz --mu mu.nii.gz --scatter tew --postfilter 8 -o recon.nii.gz
+      gcomreg reconstruct proj.nii.gz --no-rr --iterations 10 --subsets 1 -o mlem.nii.gz
+    """
+    _check_output(output)
+    data = read_projections(projections)
+    mu = _load_mu(mu_path, data.geometry, no_ac=no_ac)
+    affine = data.geometry.image_affine()
+    with progress_bar(enabled=not quiet) as bar:
+        rec = reconstruct(
+            data,
+            mu_map_cm=mu,
+            resolution_recovery=not no_rr,
+            scatter=scatter,
+            dew_k=dew_k,
+            iterations=iterations,
+            subsets=subsets,
+            postfilter_fwhm_mm=postfilter_mm,
+            progress=bar,
+            callback=_saver(output, save_every, affine),
+            threads=threads,
+        )
+    write_image(output, Volume(rec.image, rec.affine))
+    if not quiet:
+        out_console.print(_summary(rec, output), markup=False)
+
+
+@click.command(
+    "recon-mc", short_help="OSEM that models known rigid motion per view (motion compensation)."
+)
+@click.argument("projections", type=click.Path(dir_okay=False, path_type=Path))
+@click.option(
+    "--motion",
+    "schedule_path",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Motion schedule (JSON, gcomreg-schedule/1): states and per-view weights.",
+)
+@click.option(
+    "--states-from",
+    "states_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Motion file (gcomreg-motion/1) whose frames replace the schedule's states, in order.",
+)
+@click.option(
+    "--interp",
+    type=click.Choice(["gaussian", "linear"]),
+    default="gaussian",
+    show_default=True,
+    help="Interpolation that moves the image: 3-D Gaussian (paper ref. [20]) or trilinear.",
+)
+@_osem_options
+def recon_mc_cmd(
+    projections: Path,
+    schedule_path: Path,
+    states_path: Path | None,
+    interp: str,
+    output: Path,
+    mu_path: Path | None,
+    iterations: int,
+    subsets: int,
+    no_ac: bool,
+    no_rr: bool,
+    scatter: str,
+    dew_k: float,
+    postfilter_mm: float,
+    save_every: int | None,
+    threads: int | None,
+    quiet: bool,
+) -> None:
+    """Reconstruct motion-present PROJECTIONS in the reference pose, modelling the motion.
+
+    The forward model of view θ is Σ_s w_θs H_θ(μ_s) M_s x with the schedule's states M_s
+    (reference point → state point, world mm RAS+) and weights w_θs. --states-from takes the
+    states from a motion file (e.g. from 'gcomreg estimate') and keeps the schedule's timing.
+    --mu is the μ-map in the reference pose.
+
+    \b
+    Examples:
+      gcomreg recon-mc mixed.nii.gz --motion schedule.json --mu mu.nii.gz -o mc.nii.gz
+      gcomreg recon-mc mixed.nii.gz --motion schedule.json --states-from motion.json -o mc.nii.gz
+    """
+    _check_output(output)
+    data = read_projections(projections)
+    schedule = read_schedule(schedule_path)
+    if schedule.n_views != data.geometry.n_views:
+        raise InputError(
+            f"{schedule_path}: the schedule has {schedule.n_views} views but {projections} has "
+            f"{data.geometry.n_views}"
+        )
+    if states_path is not None:
+        motions = read_motion_file(states_path).motions()
+        if len(motions) != schedule.n_states:
+            raise InputError(
+                f"{states_path}: {len(motions)} motion frames for the schedule's "
+                f"{schedule.n_states} states"
+            )
+        schedule = schedule.with_states(tuple(motions))
+    mu = _load_mu(mu_path, data.geometry, no_ac=no_ac)
+    affine = data.geometry.image_affine()
+    with progress_bar(enabled=not quiet) as bar:
+        rec = reconstruct_motion(
+            data,
+            schedule,
+            mu_map_cm=mu,
+            interp=interp,
+            resolution_recovery=not no_rr,
+            scatter=scatter,
+            dew_k=dew_k,
+            iterations=iterations,
+            subsets=subsets,
+            postfilter_fwhm_mm=postfilter_mm,
+            progress=bar,
+            callback=_saver(output, save_every, affine),
+            threads=threads,
+        )
+    write_image(output, Volume(rec.image, rec.affine))
+    if not quiet:
+        out_console.print(_summary(rec, output), markup=False)
