@@ -371,7 +371,7 @@ class SpectProjector:
             tau *= np.float32(g.bin_mm / 10.0)
             tail = np.cumsum(tau[::-1], axis=0, dtype=np.float32)[::-1]  # Σ_{c' ≥ c}
             tail -= np.float32(0.5) * tau
-            att = np.exp(-tail).astype(np.float32)
+            att = np.ascontiguousarray(np.exp(-tail), dtype=np.float32)
             self._att[view] = att
         return att
 

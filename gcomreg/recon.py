@@ -8,9 +8,9 @@ For the views ``S_m`` of subset ``m``::
 
 with ``y`` the measured photopeak counts, ``r`` an additive term (the scatter estimate, or 0),
 and ``s_m`` the subset's sensitivity image, computed once before the first iteration. The
-update is multiplicative, so a non-negative start stays non-negative. Voxels that no view of a
-subset sees (``s_m`` below 1e-6 of its maximum) are set to 0. The start is a uniform image
-scaled so that its projections hold as many counts as ``y − r``.
+update is multiplicative, so a non-negative start stays non-negative. A subset leaves the voxels
+it does not see (``s_m`` below 1e-6 of its maximum) unchanged; voxels no subset sees are 0. The
+start is a uniform image scaled so that its projections hold as many counts as ``y − r``.
 
 Subsets and their order
 -----------------------
@@ -219,6 +219,7 @@ def osem(
     t0 = time.perf_counter()
 
     inv_sens: list[NDArray[np.float32]] = []
+    unseen: list[NDArray[np.intp]] = []  # flat indices a subset does not see: left unchanged
     seen = np.zeros(system.image_shape, dtype=bool)
     total_sens = 0.0
     for n, m in enumerate(order):
@@ -232,6 +233,7 @@ def osem(
         inv = np.zeros(s.shape, dtype=np.float32)
         np.divide(np.float32(1.0), s, out=inv, where=ok)
         inv_sens.append(inv)
+        unseen.append(np.flatnonzero(~ok))
         seen |= ok
         total_sens += float(s.sum(dtype=np.float64))
         report("sensitivity", (n + 1) / len(order))
@@ -263,8 +265,11 @@ def osem(
                 est += r[v]
             ratio = np.zeros_like(est)
             np.divide(y[v], est, out=ratio, where=est > 0)
-            x *= system.back(ratio, views=v)
-            x *= inv_sens[n]
+            update = system.back(ratio, views=v)
+            update *= inv_sens[n]
+            if unseen[n].size:
+                update.flat[unseen[n]] = 1.0
+            x *= update
             step += 1
             report("osem", step / total_steps)
         per_iter.append(time.perf_counter() - t_it)

@@ -18,7 +18,7 @@ from spect_helpers import (
 )
 
 from gcomreg.errors import InputError
-from gcomreg.geometry import PHOTOPEAK, EnergyWindow, ProjectionData
+from gcomreg.geometry import PHOTOPEAK, AcquisitionGeometry, EnergyWindow, ProjectionData
 from gcomreg.metrics import rmse
 from gcomreg.motion import RigidMotion
 from gcomreg.projector import SpectProjector
@@ -92,6 +92,19 @@ def test_mlem_keeps_the_counts_and_positivity():
     assert np.allclose(sums, y.sum(), rtol=1e-4)
     assert res.image.min() >= 0.0
     assert len(res.seconds_per_iteration) == 3
+
+
+def test_a_subset_leaves_the_voxels_it_does_not_see_unchanged():
+    # Regression: a voxel outside one subset's detector field of view used to be set to 0 by
+    # that subset's update, for good, although the other subset sees it.
+    g = AcquisitionGeometry(angles_deg=(45.0, 135.0), radius_mm=(150.0,), n_u=16, n_v=4, bin_mm=4.0)
+    corner = (14, 14, 2)  # x = y = +26 mm: u = 0 at 45°, u = −36.8 mm (off the detector) at 135°
+    proj = SpectProjector(g, resolution_model=False)
+    y = proj.forward(point(g, corner, value=100.0))
+    assert y[1].sum() == 0.0 and y[0].sum() > 0.0
+    assert proj.back(np.ones((1, 16, 4), np.float32), views=[1])[corner] == 0.0
+    img = osem(y, proj, iterations=2, subsets=2).image
+    assert img[corner] > 0.1 * img.max()
 
 
 def test_noise_free_phantom_with_ac_and_rr_approaches_the_blurred_truth():
