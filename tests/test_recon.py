@@ -148,6 +148,26 @@ def test_uniform_cylinder_is_flat_with_ac_and_cups_without():
     assert without[0] < 0.85 * without[-1]
 
 
+def test_progress_is_reported_per_subset_and_iterations_are_called_back():
+    g = make_geometry(n_u=12, n_v=4, n_views=6)
+    data = ProjectionData(geometry=g, windows={"photopeak": np.ones((6, 12, 4), np.float32)})
+    calls: list[tuple[str, float]] = []
+    its: list[int] = []
+    rec = reconstruct(
+        data,
+        iterations=2,
+        subsets=3,
+        progress=lambda st, f: calls.append((st, f)),
+        callback=lambda it, img: its.append(it),
+    )
+    osem_steps = [f for st, f in calls if st == "osem"]
+    assert osem_steps == pytest.approx([k / 6 for k in range(1, 7)])
+    assert [f for st, f in calls if st == "sensitivity"] == pytest.approx([1 / 3, 2 / 3, 1.0])
+    assert its == [1, 2]
+    assert [len(v) for v in rec.subsets] == [2, 2, 2]
+    assert sorted(sum(rec.subsets, ())) == list(range(6))
+
+
 def test_postfilter_has_the_requested_fwhm():
     g = make_geometry(n_u=32, n_v=32, n_views=1)
     out = postfilter(point(g, (16, 16, 16)), fwhm_mm=12.0, voxel_mm=g.bin_mm)
