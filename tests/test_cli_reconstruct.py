@@ -46,6 +46,7 @@ def files(tmp_path_factory):
             ]
         ),
     )
+    write_motion_file(d / "motion1.json", MotionSet(frames=[MotionRecord(motion=MOTION, index=1)]))
     write_motion_file(
         d / "motion3.json",
         MotionSet(frames=[MotionRecord(motion=MOTION, index=k) for k in range(3)]),
@@ -228,30 +229,39 @@ def test_missing_sidecar_and_bad_output_name(files, capsys, tmp_path):
 
 def test_recon_mc_runs_with_the_schedule_and_with_estimated_states(files, capsys, tmp_path):
     d, g = files
-    for extra in ([], ["--states-from", d / "motion.json", "--interp", "linear"]):
-        out = tmp_path / f"mc{len(extra)}.nii.gz"
-        code, stdout, err = _run(
-            capsys,
-            [
-                "recon-mc",
-                d / "mixed.nii.gz",
-                "--motion",
-                d / "schedule.json",
-                "--mu",
-                d / "mu.nii.gz",
-                "-o",
-                out,
-                "--iterations",
-                2,
-                "--subsets",
-                2,
-                *extra,
-            ],
-        )
+    images = []
+    for k, extra in enumerate(
+        [
+            [],
+            ["--states-from", d / "motion.json", "--interp", "linear"],
+            ["--states-from", d / "motion1.json"],  # as from 'gcomreg estimate REF MOV'
+        ]
+    ):
+        out = tmp_path / f"mc{k}.nii.gz"
+        args = [
+            "recon-mc",
+            d / "mixed.nii.gz",
+            "--motion",
+            d / "schedule.json",
+            "--mu",
+            d / "mu.nii.gz",
+            "-o",
+            out,
+            "--iterations",
+            2,
+            "--subsets",
+            2,
+            *extra,
+        ]
+        code, stdout, err = _run(capsys, args)
         assert code == 0, err
         assert "2 motion states" in stdout
         vol = read_volume(out)
         assert vol.shape == g.image_shape and np.allclose(vol.affine, g.image_affine())
+        images.append(vol.data)
+    # One frame for two states: state 1 is the reference, so the states equal the schedule's.
+    assert np.allclose(images[2], images[0], rtol=1e-4, atol=1e-4 * float(images[0].max()))
+    assert not np.allclose(images[1], images[0], rtol=1e-3)  # trilinear differs from Gaussian
 
 
 @pytest.mark.parametrize(

@@ -16,6 +16,7 @@ from gcomreg.io.atomic import full_suffix
 from gcomreg.io.images import read_volume, write_image
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.io.projections import read_projections, read_schedule
+from gcomreg.motion import RigidMotion
 from gcomreg.recon import (
     DEW_K_DEFAULT,
     SCATTER_METHODS,
@@ -113,6 +114,25 @@ def iteration_path(output: Path, iteration: int) -> Path:
     suffix = full_suffix(output)
     stem = output.name[: len(output.name) - len(suffix)]
     return output.with_name(f"{stem}_iter{iteration:03d}{suffix}")
+
+
+def states_from(
+    motions: list[RigidMotion], *, n_states: int, source: Path
+) -> tuple[RigidMotion, ...]:
+    """The schedule's state motions from a motion file's frames, in order.
+
+    ``n_states`` frames replace the states one for one. ``n_states − 1`` frames (what
+    ``gcomreg estimate REF MOV1 … MOVk`` writes) are the states 2…n, and state 1 is the motion
+    file's reference pose itself (the identity), which is then the pose of the reconstruction.
+    """
+    if len(motions) == n_states:
+        return tuple(motions)
+    if len(motions) == n_states - 1:
+        return (RigidMotion.identity(), *motions)
+    raise InputError(
+        f"{source}: {len(motions)} motion frames for the schedule's {n_states} states (give "
+        f"{n_states} frames, or {n_states - 1} with state 1 as the reference)"
+    )
 
 
 def _check_output(output: Path) -> None:
@@ -237,7 +257,8 @@ def reconstruct_cmd(
     "--states-from",
     "states_path",
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Motion file (gcomreg-motion/1) whose frames replace the schedule's states, in order.",
+    help="Motion file (gcomreg-motion/1) whose frames replace the schedule's states, in order "
+    "(with one frame fewer, state 1 is the motion file's reference).",
 )
 @click.option(
     "--interp",
@@ -269,7 +290,8 @@ def recon_mc_cmd(
 
     The forward model of view θ is Σ_s w_θs H_θ(μ_s) M_s x with the schedule's states M_s
     (reference point → state point, world mm RAS+) and weights w_θs. --states-from takes the
-    states from a motion file (e.g. from 'gcomreg estimate') and keeps the schedule's timing.
+    states from a motion file (e.g. from 'gcomreg estimate') and keeps the schedule's timing;
+    a file with one frame fewer than the schedule has states leaves state 1 as the reference.
     --mu is the μ-map in the reference pose.
 
     \b
@@ -286,13 +308,13 @@ def recon_mc_cmd(
             f"{data.geometry.n_views}"
         )
     if states_path is not None:
-        motions = read_motion_file(states_path).motions()
-        if len(motions) != schedule.n_states:
-            raise InputError(
-                f"{states_path}: {len(motions)} motion frames for the schedule's "
-                f"{schedule.n_states} states"
+        schedule = schedule.with_states(
+            states_from(
+                read_motion_file(states_path).motions(),
+                n_states=schedule.n_states,
+                source=states_path,
             )
-        schedule = schedule.with_states(tuple(motions))
+        )
     mu = _load_mu(mu_path, data.geometry, no_ac=no_ac)
     affine = data.geometry.image_affine()
     with progress_bar(enabled=not quiet) as bar:
