@@ -6,7 +6,6 @@ The projecting commands run with the stand-in projector of tests/projector_doubl
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
 
@@ -476,10 +475,6 @@ def test_acquisition_refuses_a_bad_output_name(tmp_path, capsys, stand_in):
     assert got == 2 and ".nii or .nii.gz" in err
 
 
-@pytest.mark.skipif(
-    importlib.util.find_spec("gcomreg.projector") is None,
-    reason="gcomreg.projector (SpectProjector, issue 3) is developed on another branch",
-)
 def test_project_and_acquisition_with_the_real_spect_projector(mcat_dir, tmp_path, capsys):
     out_p = tmp_path / "p.nii.gz"
     code, _, err = run(

@@ -39,10 +39,12 @@ def cli(ctx: click.Context, verbose: int, debug: bool) -> None:
 
 
 def _register() -> None:
-    from gcomreg.cli import compare, convert, estimate, run, simulate
+    from gcomreg.cli import compare, convert, estimate, reconstruct, run, simulate
     from gcomreg.cli import sum as sum_cmd
 
     cli.add_command(simulate.simulate)
+    cli.add_command(reconstruct.reconstruct_cmd)
+    cli.add_command(reconstruct.recon_mc_cmd)
     cli.add_command(estimate.estimate)
     cli.add_command(sum_cmd.sum_command)
     cli.add_command(compare.compare)

@@ -58,16 +58,13 @@ PROJECTOR_NAME = "gcomreg.projector.SpectProjector"
 
 
 def _projector_factory(geometry: AcquisitionGeometry) -> ProjectorFactory:
-    """The real SPECT projector for ``geometry``, one per μ-map (imported only here)."""
-    try:
-        from gcomreg.projector import SpectProjector
-    except ImportError as exc:
-        raise InputError(
-            f"projecting needs {PROJECTOR_NAME}, which this installation lacks ({exc})"
-        ) from exc
+    """The SPECT projector for ``geometry``, one per μ-map; all share rotations and kernels."""
+    from gcomreg.projector import SpectProjector
+
+    base = SpectProjector(geometry)
 
     def factory(mu: Volume) -> Projector:
-        return cast(Projector, SpectProjector(geometry, mu_map_cm=mu.data))
+        return cast(Projector, base.with_mu_map(mu.data))
 
     return factory
 
