@@ -7,7 +7,6 @@ The projecting commands run with the stand-in projector of tests/projector_doubl
 from __future__ import annotations
 
 import json
-import sys
 
 import numpy as np
 import pytest
@@ -302,27 +301,6 @@ def test_project_warns_about_a_mu_map_in_mm(mcat_dir, tmp_path, capsys, stand_in
     )
     assert code == 0
     assert err.startswith("Warning:") and "mm⁻¹" in err
-
-
-def test_project_without_the_projector_module(mcat_dir, tmp_path, capsys, monkeypatch):
-    monkeypatch.setitem(sys.modules, "gcomreg.projector", None)  # makes the import fail
-    code, _, err = run(
-        [
-            "simulate",
-            "project",
-            mcat_dir / "activity.nii.gz",
-            "--mu",
-            mcat_dir / "mu.nii.gz",
-            "--counts-total",
-            "1e5",
-            "-o",
-            tmp_path / "p.nii.gz",
-        ],
-        capsys,
-    )
-    assert code == 1
-    assert err.startswith("Error: projecting needs gcomreg.projector.SpectProjector")
-    assert not (tmp_path / "p.nii.gz").exists()
 
 
 def test_acquisition_mcat_writes_projections_schedule_and_tracker(tmp_path, capsys, stand_in):

@@ -26,7 +26,7 @@ import click
 import numpy as np
 
 from gcomreg.cli.console import out_console, progress_bar
-from gcomreg.errors import InputError, MethodWarning
+from gcomreg.errors import MethodWarning
 from gcomreg.geometry import AcquisitionGeometry
 from gcomreg.io.atomic import full_suffix
 from gcomreg.io.images import read_volume, write_image
