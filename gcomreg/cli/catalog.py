@@ -63,8 +63,14 @@ class ClickCatalog:
     def entry_point(self) -> str:
         return self._entry_point
 
+    def _command(self, name: str) -> click.Command:
+        cmd = self._group.get_command(click.Context(self._group), name)
+        if cmd is None:
+            raise KeyError(name)
+        return cmd
+
     def names(self) -> Collection[str]:
-        return [n for n in self._group.commands if n not in EXCLUDED]
+        return [n for n in self._group.list_commands(click.Context(self._group)) if n not in EXCLUDED]
 
     def build_argv(
         self,
@@ -74,7 +80,7 @@ class ClickCatalog:
         outputs: Mapping[str, str | list[str]],
         args: Mapping[str, Any],
     ) -> CommandLine:
-        cmd = self._group.commands[command]
+        cmd = self._command(command)
         params = {p.name: p for p in cmd.params if p.name}
         problems: list[ArgvProblem] = []
         given: dict[str, tuple[str, str, Any]] = {}

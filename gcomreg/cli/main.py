@@ -8,6 +8,7 @@ with status 3; ``--debug`` (or ``GCOMREG_DEBUG=1``) shows the traceback instead.
 
 from __future__ import annotations
 
+import importlib
 import logging
 import os
 import sys
@@ -19,8 +20,34 @@ from gcomreg import __version__
 from gcomreg.cli.console import err_console, route_warnings
 from gcomreg.errors import GcomregError
 
+#: Subcommands, imported only when used (start-up time of a pipeline step matters).
+COMMANDS = {
+    "simulate": "gcomreg.cli.simulate:simulate",
+    "reconstruct": "gcomreg.cli.reconstruct:reconstruct_cmd",
+    "recon-mc": "gcomreg.cli.reconstruct:recon_mc_cmd",
+    "estimate": "gcomreg.cli.estimate:estimate",
+    "sum": "gcomreg.cli.sum:sum_command",
+    "compare": "gcomreg.cli.compare:compare",
+    "convert": "gcomreg.cli.convert:convert",
+    "run": "gcomreg.cli.run:run",
+}
 
-@click.group(context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
+
+class LazyGroup(click.Group):
+    """A click group whose subcommands are imported on first use (``COMMANDS``)."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(set(super().list_commands(ctx)) | set(COMMANDS))
+
+    def get_command(self, ctx: click.Context, cmd_name: str) -> click.Command | None:
+        if cmd_name not in self.commands and cmd_name in COMMANDS:
+            module, _, attr = COMMANDS[cmd_name].partition(":")
+            cmd = getattr(importlib.import_module(module), attr)
+            self.add_command(cmd, cmd_name)
+        return super().get_command(ctx, cmd_name)
+
+
+@click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
 @click.version_option(__version__, prog_name="gcomreg")
 @click.option("-v", "--verbose", count=True, help="More log output (repeatable).")
 @click.option("--debug", is_flag=True, envvar="GCOMREG_DEBUG", help="Show tracebacks of internal errors.")
@@ -38,21 +65,6 @@ def cli(ctx: click.Context, verbose: int, debug: bool) -> None:
     ctx.obj["debug"] = debug
 
 
-def _register() -> None:
-    from gcomreg.cli import compare, convert, estimate, reconstruct, run, simulate
-    from gcomreg.cli import sum as sum_cmd
-
-    cli.add_command(simulate.simulate)
-    cli.add_command(reconstruct.reconstruct_cmd)
-    cli.add_command(reconstruct.recon_mc_cmd)
-    cli.add_command(estimate.estimate)
-    cli.add_command(sum_cmd.sum_command)
-    cli.add_command(compare.compare)
-    cli.add_command(convert.convert)
-    cli.add_command(run.run)
-
-
-_register()
 
 
 def _one_line(msg: str) -> str:

@@ -13,19 +13,11 @@ from __future__ import annotations
 import json
 import os
 from pathlib import Path
+from types import ModuleType
 from typing import Any
 
 from gcomreg.errors import FileFormatError, InputError
 from gcomreg.geometry import ProjectionData
-from gcomreg.io.dicom import (
-    dicom_kind,
-    is_dicom_output,
-    is_dicom_path,
-    read_dicom_projections,
-    read_dicom_series,
-    write_dicom_image,
-    write_dicom_projections,
-)
 from gcomreg.io.motionfile import SCHEMA as MOTION_SCHEMA
 from gcomreg.io.nifti import is_nifti_path, read_nifti_series, write_nifti
 from gcomreg.io.projections import (
@@ -54,13 +46,20 @@ DICOM_OPTIONS = frozenset({"like", "series_description", "series_number", "modal
 FORMATS = ("nifti", "dicom")
 
 
+def _dicom() -> ModuleType:
+    """gcomreg.io.dicom, imported on first use (pydicom is not needed for NIfTI-only work)."""
+    from gcomreg.io import dicom
+
+    return dicom
+
+
 def read_series(path: str | os.PathLike[str]) -> list[Volume]:
     """Every frame in an image file or DICOM folder (3-D → one frame, 4-D → one per frame)."""
     p = Path(path)
     if is_nifti_path(p):
         return read_nifti_series(p)
-    if p.exists() and is_dicom_path(p):
-        return read_dicom_series(p)
+    if p.exists() and _dicom().is_dicom_path(p):
+        return _dicom().read_dicom_series(p)
     if not p.exists():
         raise FileFormatError(f"{p}: no such file")
     raise FileFormatError(
@@ -89,7 +88,7 @@ def _output_format(p: Path, image_format: str | None) -> str:
         return image_format
     if is_nifti_path(p):
         return "nifti"
-    if is_dicom_output(p):
+    if _dicom().is_dicom_output(p):
         return "dicom"
     raise FileFormatError(
         f"{p}: unknown output format (use .nii, .nii.gz, .dcm or a folder for DICOM)"
@@ -115,7 +114,7 @@ def write_image(
     p = Path(path)
     if _output_format(p, image_format) == "nifti":
         return write_nifti(p, volumes)
-    return write_dicom_image(p, volumes, **options)
+    return _dicom().write_dicom_image(p, volumes, **options)
 
 
 def read_projection_file(
@@ -128,8 +127,8 @@ def read_projection_file(
     p = Path(path)
     if is_nifti_path(p):
         return read_projections(p)
-    if p.exists() and is_dicom_path(p):
-        return read_dicom_projections(p, radius_mm=radius_mm)
+    if p.exists() and _dicom().is_dicom_path(p):
+        return _dicom().read_dicom_projections(p, radius_mm=radius_mm)
     if not p.exists():
         raise FileFormatError(f"{p}: no such projection file")
     raise FileFormatError(
@@ -149,8 +148,8 @@ def write_projection_file(
     p = Path(path)
     if is_nifti_path(p):
         return write_projections(p, data)
-    if is_dicom_output(p):
-        return write_dicom_projections(p, data, **options)
+    if _dicom().is_dicom_output(p):
+        return _dicom().write_dicom_projections(p, data, **options)
     raise FileFormatError(f"{p}: unknown projection output (use .nii.gz or .dcm)")
 
 
@@ -182,8 +181,8 @@ def data_kind(path: str | os.PathLike[str]) -> str:
             except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
                 pass
         return "image"
-    if is_dicom_path(p):
-        return dicom_kind(p)
+    if _dicom().is_dicom_path(p):
+        return _dicom().dicom_kind(p)
     raise FileFormatError(
         f"{p}: unknown format (expected .nii, .nii.gz, .dcm, a DICOM folder or a motion .json)"
     )
