@@ -161,7 +161,7 @@ def test_symmetric_object_warns():
     m = RigidMotion.from_euler((0, 10, 0), translation_mm=(3, 0, 0))
     ref = Volume(body(w).reshape(shape).astype(np.float32), a)
     mov = Volume(body(m.inverse().apply(w)).reshape(shape).astype(np.float32), a)
-    with pytest.warns(MethodWarning, match="symmetric about a line"):
+    with pytest.warns(MethodWarning, match="nearly collinear"):
         estimate_gcom(ref, mov)
 
 

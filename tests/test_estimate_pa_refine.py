@@ -145,3 +145,12 @@ def test_refine_with_plain_rmsd_objective(true_motion, smooth_pair):
 
 def test_euler_helper_sanity():
     assert np.allclose(euler_to_rotation((0, 0, 0)), np.eye(3))
+
+
+def test_default_levels():
+    from gcomreg.estimate.refine import default_levels
+
+    assert default_levels((128, 128, 128)) == (4, 2)
+    assert default_levels((64, 64, 64)) == (4, 2, 1)
+    assert default_levels((40, 40, 40)) == (2, 1)
+    assert default_levels((12, 12, 12)) == (1,)

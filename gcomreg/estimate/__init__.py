@@ -24,7 +24,7 @@ from gcomreg.estimate.common import Progress, check_pair, nonnegative_weights, w
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, GcomResult, RmsdScorer, estimate_gcom
 from gcomreg.estimate.principal_axes import PaResult, estimate_principal_axes
 from gcomreg.estimate.refine import RefineResult, refine_motion
-from gcomreg.metrics import relative_rmsd
+from gcomreg.metrics import relative_rmsd, rmsd
 from gcomreg.motion import RigidMotion
 from gcomreg.volume import Volume, voxel_to_world
 
@@ -147,7 +147,8 @@ def estimate_motion(
             rmsd_final = gres.rmsd
         else:
             rmsd_final = scorer.score(motion)
-        rmsd_unmoved = scorer.score(RigidMotion.identity())
+        same_grid = reference.shape == moving.shape and np.allclose(reference.affine, moving.affine, atol=1e-9)
+        rmsd_unmoved = rmsd(reference.data, moving.data) if same_grid else scorer.score(RigidMotion.identity())
     msgs = []
     for w in caught:
         if issubclass(w.category, MethodWarning):

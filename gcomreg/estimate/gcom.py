@@ -330,9 +330,10 @@ def estimate_gcom(
     voxel = float(reference.spacing_mm.min())
     if widest < NEAR_SYMMETRIC_VOX * voxel:
         warn(
-            "the object looks symmetric about a line: every triple of GCOM points at every sigma "
-            f"lies within {widest:.3g} mm ({widest / voxel:.2g} voxel) of a common line, so the "
-            "rotation about that line is poorly determined; compare with --method pa or use --refine"
+            "the GCOM points are nearly collinear: every triple at every sigma lies within "
+            f"{widest:.3g} mm ({widest / voxel:.2g} voxel) of a common line (the object is close to "
+            "symmetric about it, or its activity sits in two compartments), so the rotation about "
+            "that line is poorly determined; compare with --method pa or use --refine"
         )
     return GcomResult(
         motion=best.motion,

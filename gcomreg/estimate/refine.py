@@ -41,10 +41,25 @@ from gcomreg.parallel import default_threads, slabs, thread_map
 from gcomreg.resample import resample, voxel_map
 from gcomreg.volume import Volume, voxel_to_world
 
-__all__ = ["DEFAULT_LEVELS", "RefineResult", "refine_motion"]
+__all__ = ["DEFAULT_LEVELS", "RefineResult", "default_levels", "refine_motion"]
 
-#: Downsampling factors of the coarse-to-fine pyramid.
+#: Sub-lattice factors of the coarse-to-fine pyramid, before :func:`default_levels` trims them.
 DEFAULT_LEVELS: tuple[int, ...] = (4, 2, 1)
+#: A level is used only if its sub-lattice has at least this many voxels ...
+MIN_LEVEL_VOXELS = 4096
+#: ... and the full grid is skipped when the 2x sub-lattice already has this many: the
+#: presmoothed objective is then sampled finely enough (on a noisy 128³ torso pair the full
+#: level changed the result by under 0.001 degree and 0.001 mm, for twice the time).
+FULL_GRID_SKIP_VOXELS = 262144
+
+
+def default_levels(shape: tuple[int, ...]) -> tuple[int, ...]:
+    """Pyramid factors for an image of ``shape``: 128³ → (4, 2); 64³ → (4, 2, 1); 40³ → (2, 1)."""
+    n = float(np.prod(shape))
+    levels = [f for f in DEFAULT_LEVELS if n / f**3 >= MIN_LEVEL_VOXELS or f == 1]
+    if 2 in levels and n / 8 >= FULL_GRID_SKIP_VOXELS:
+        levels.remove(1)
+    return tuple(levels)
 
 _MAX_ITER = {4: 25, 2: 15, 1: 10}
 _ROT_TOL_RAD = 2e-5  # stop when a step rotates by less than this ...
@@ -181,7 +196,7 @@ def refine_motion(
     start: RigidMotion,
     *,
     sigma_vox: float = 1.0,
-    levels: tuple[int, ...] = DEFAULT_LEVELS,
+    levels: tuple[int, ...] | None = None,
     interp: str = "linear",
     center_mm: NDArray[np.float64] | None = None,
     rmsd_start: float | None = None,
@@ -190,9 +205,10 @@ def refine_motion(
 ) -> RefineResult:
     """Refine ``start`` (reference point → moving point, world mm) by minimising the RMSD.
 
-    ``levels`` are sub-lattice factors, coarse to fine: at factor ``f`` the objective is the
-    RMSD over every ``f``-th reference voxel, both images presmoothed with
-    ``max(sigma_vox, f/2)`` voxels, the moving image sampled at full resolution.
+    ``levels`` are sub-lattice factors, coarse to fine (default: :func:`default_levels`): at
+    factor ``f`` the objective is the RMSD over every ``f``-th reference voxel, both images
+    presmoothed with ``max(sigma_vox, f/2)`` voxels, the moving image sampled at full
+    resolution. Whatever the levels, the guarantee below is checked on the full grid.
     ``center_mm`` is the centre of the rotation parameters (default: the reference centre of
     mass); it changes the optimiser's path, not the objective. ``rmsd_start`` may pass the
     known eq. (3) RMSD of ``start`` (it is recomputed otherwise).
@@ -201,6 +217,7 @@ def refine_motion(
     prog = progress_or_noop(progress)
     ref_raw = nonnegative_weights(reference.data, name="reference")
     mov_raw = nonnegative_weights(moving.data, name="moving")
+    levels = default_levels(reference.shape) if levels is None else levels
     levels = tuple(sorted({int(f) for f in levels}, reverse=True)) or (1,)
     level_sigma = {f: max(sigma_vox, 0.5 * f) if f > 1 else sigma_vox for f in levels}
     max_sigma = max(level_sigma.values())
