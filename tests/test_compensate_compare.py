@@ -55,6 +55,11 @@ def test_match_motions_by_name_reference_and_order(tmp_path):
     assert [m.allclose(n) for m, n in zip(match_motions(["p", "q"], ms), [a, b], strict=True)] == [True, True]
     with pytest.raises(Exception, match="no frame for"):
         match_motions(["x/ref.nii.gz", "x/m1.nii.gz", "x/m3.nii.gz"], ms)
+    # Unnamed: one frame fewer than images means the first image is the reference.
+    three = match_motions(["p", "q", "r"], ms)
+    assert three[0].allclose(RigidMotion.identity()) and three[1].allclose(a) and three[2].allclose(b)
+    with pytest.raises(Exception, match="no frame for"):
+        match_motions(["p", "q", "r", "s"], ms)  # two fewer: refused
 
 
 # ---------------------------------------------------------------- metrics, by hand

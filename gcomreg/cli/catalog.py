@@ -48,6 +48,15 @@ def _label(param: click.Parameter) -> str:
     return (param.name or "").upper()
 
 
+def _public_name(param: click.Parameter) -> str:
+    """How ``gcomreg CMD --help`` names a parameter: its long option without ``--``, or the
+    argument's name."""
+    for opt in getattr(param, "opts", []):
+        if opt.startswith("--"):
+            return opt[2:]
+    return (param.name or "").replace("_", "-")
+
+
 def _is_file_param(param: click.Parameter) -> bool:
     return isinstance(param.type, click.Path | click.File)
 
@@ -64,13 +73,32 @@ class ClickCatalog:
         return self._entry_point
 
     def _command(self, name: str) -> click.Command:
-        cmd = self._group.get_command(click.Context(self._group), name)
-        if cmd is None:
+        """The command for ``name``; a subcommand of a group is named by its path,
+        e.g. ``"simulate phantom"`` or ``"compare images"``."""
+        cmd: click.Command | None = self._group
+        for part in name.split():
+            if not isinstance(cmd, click.Group):
+                raise KeyError(name)
+            cmd = cmd.get_command(click.Context(cmd), part)
+            if cmd is None:
+                raise KeyError(name)
+        if cmd is None or isinstance(cmd, click.Group):
             raise KeyError(name)
         return cmd
 
     def names(self) -> Collection[str]:
-        return [n for n in self._group.list_commands(click.Context(self._group)) if n not in EXCLUDED]
+        """Every runnable command: plain subcommands and ``group sub`` paths (not groups)."""
+        out: list[str] = []
+        ctx = click.Context(self._group)
+        for n in self._group.list_commands(ctx):
+            if n in EXCLUDED:
+                continue
+            cmd = self._group.get_command(ctx, n)
+            if isinstance(cmd, click.Group):
+                out += [f"{n} {sub}" for sub in cmd.list_commands(click.Context(cmd))]
+            elif cmd is not None:
+                out.append(n)
+        return out
 
     def build_argv(
         self,
@@ -81,7 +109,16 @@ class ClickCatalog:
         args: Mapping[str, Any],
     ) -> CommandLine:
         cmd = self._command(command)
-        params = {p.name: p for p in cmd.params if p.name}
+        # A parameter is named by its long option (``mu`` for --mu, ``states-from``) or by
+        # click's name for it (``mu_path``); arguments by their name; '-' and '_' alike.
+        params: dict[str, click.Parameter] = {}
+        for p in cmd.params:
+            if not p.name:
+                continue
+            params[p.name] = p
+            for opt in getattr(p, "opts", []):
+                if opt.startswith("--"):
+                    params.setdefault(opt[2:].replace("-", "_"), p)
         problems: list[ArgvProblem] = []
         given: dict[str, tuple[str, str, Any]] = {}
         for section, mapping in (("inputs", inputs), ("outputs", outputs), ("args", args)):
@@ -89,7 +126,7 @@ class ClickCatalog:
                 name = key.replace("-", "_")
                 param = params.get(name)
                 if param is None:
-                    known = [p.name.replace("_", "-") for p in cmd.params if p.name]
+                    known = [_public_name(p) for p in cmd.params if p.name]
                     close = difflib.get_close_matches(key.replace("_", "-"), known, n=1)
                     hint = f"; did you mean '{close[0]}'?" if close else ""
                     problems.append(
@@ -101,6 +138,7 @@ class ClickCatalog:
                         )
                     )
                     continue
+                name = param.name  # one key per parameter, whichever spelling was used
                 if name in given:
                     problems.append(
                         ArgvProblem(
@@ -127,7 +165,7 @@ class ClickCatalog:
                     ArgvProblem(
                         "",
                         "",
-                        f"'gcomreg {command}' needs {_label(p)} (declare '{p.name}' under {where})",
+                        f"'gcomreg {command}' needs {_label(p)} (declare '{_public_name(p)}' under {where})",
                     )
                 )
         options: list[str] = []
@@ -150,7 +188,7 @@ class ClickCatalog:
                     except click.BadParameter as exc:
                         problems.append(ArgvProblem(section, key, exc.format_message()))
             (positional if isinstance(p, click.Argument) else options).extend(tokens)
-        argv = [command, *options]
+        argv = [*command.split(), *options]
         if positional:
             argv += ["--", *positional]
         return CommandLine(argv=argv, problems=problems)

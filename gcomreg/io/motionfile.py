@@ -182,8 +182,10 @@ def match_motions(
     A label matches the record whose ``moving`` names the same file (paths are compared after
     resolving them, relative paths in the motion file against the current directory and then
     the motion file's folder; then by file name) and frame; the motion file's ``reference``
-    gets the identity. If no label matches any record by name and the counts are equal, the
-    records are taken in order. Anything else is an error naming the unmatched images.
+    gets the identity. If no label matches any record by name, the records are taken in order:
+    as many records as labels, or one fewer (the first label is then the reference, as in the
+    file ``gcomreg estimate REF MOV`` writes). Anything else is an error naming the unmatched
+    images.
     """
     bases: list[Path | None] = [None]
     if motion_file is not None:
@@ -208,8 +210,11 @@ def match_motions(
         if found is None and (key in ref_keys or (key[1] == "" and (key[0], "0") in ref_keys)):
             found = RigidMotion.identity()
         out.append(found)
-    if all(m is None for m in out) and len(labels) == len(ms.frames):
-        return ms.motions()
+    if all(m is None for m in out):
+        if len(labels) == len(ms.frames):
+            return ms.motions()
+        if len(labels) == len(ms.frames) + 1:
+            return [RigidMotion.identity(), *ms.motions()]
     missing = [lab for lab, m in zip(labels, out, strict=True) if m is None]
     if missing:
         raise FileFormatError(

@@ -23,7 +23,7 @@ from gcomreg.errors import InputError
 from gcomreg.report.polar import PolarMap, raster
 from gcomreg.volume import Volume
 
-__all__ = ["PLANES", "polar_figure", "slices_figure", "to_ras"]
+__all__ = ["PLANES", "grid_figure", "polar_figure", "slices_figure", "to_ras"]
 
 PLANES = ("transaxial", "coronal", "sagittal", "orthogonal")
 
@@ -206,4 +206,59 @@ def polar_figure(
     if im is not None:
         cb = fig.colorbar(im, ax=list(axes), shrink=0.8)
         cb.set_label("% of maximum" if normalize == "max" else "counts", fontsize=8)
+    return fig
+
+
+def grid_figure(
+    rows: Sequence[Sequence[Volume]],
+    *,
+    row_titles: Sequence[str],
+    col_titles: Sequence[str],
+    plane: str = "transaxial",
+    at_mm: ArrayLike | None = None,
+    scale: str = "column",
+    cmap: str = "gray",
+    panel_inches: float = 2.0,
+    suptitle: str | None = None,
+) -> Figure:
+    """A grid of slices (the paper's Figs. 1, 2): one image per cell, ``rows[r][c]``.
+
+    ``scale='column'`` shares one colour scale down each column (e.g. one noise level: the
+    compensated and uncompensated images of the same counts); ``'all'`` one scale for the grid.
+    The slice goes through ``at_mm`` (default: the first image's centre of mass).
+    """
+    if plane not in ("transaxial", "coronal", "sagittal"):
+        raise InputError("grid figures show one plane: transaxial, coronal or sagittal")
+    if scale not in ("column", "all"):
+        raise InputError("scale must be 'column' or 'all'")
+    n_r, n_c = len(rows), len(rows[0]) if rows else 0
+    if n_r == 0 or n_c == 0 or any(len(r) != n_c for r in rows):
+        raise InputError("a grid figure needs rows of equal length")
+    if len(row_titles) != n_r or len(col_titles) != n_c:
+        raise InputError("one title per row and per column")
+    axis = {"transaxial": 2, "coronal": 1, "sagittal": 0}[plane]
+    ref_data, ref_sp, ref_or = to_ras(rows[0][0])
+    point = None if at_mm is None else np.asarray(at_mm, dtype=float)
+    idx = _index(ref_data, ref_sp, ref_or, axis, None if point is None else float(point[axis]))
+    panels = [[_slice(to_ras(v)[0], plane, idx) for v in row] for row in rows]
+    col_top = [max(float(np.max(panels[r][c])) for r in range(n_r)) or 1.0 for c in range(n_c)]
+    if scale == "all":
+        col_top = [max(col_top)] * n_c
+    fig = Figure(figsize=(panel_inches * n_c + 0.6, panel_inches * n_r + (0.5 if suptitle else 0.2)),
+                 layout="constrained")
+    axes = fig.subplots(n_r, n_c, squeeze=False)
+    sp = ref_sp[[0, 1]] if plane == "transaxial" else (ref_sp[[0, 2]] if plane == "coronal" else ref_sp[[1, 2]])
+    for r in range(n_r):
+        for c in range(n_c):
+            ax = axes[r][c]
+            ax.imshow(panels[r][c], cmap=cmap, vmin=0.0, vmax=col_top[c], interpolation="nearest",
+                      aspect=float(sp[1] / sp[0]))
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if r == 0:
+                ax.set_title(col_titles[c], fontsize=9)
+            if c == 0:
+                ax.set_ylabel(row_titles[r], fontsize=9)
+    if suptitle:
+        fig.suptitle(suptitle, fontsize=10)
     return fig

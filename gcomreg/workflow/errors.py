@@ -7,6 +7,7 @@ as one :class:`WorkflowValidationError` before anything runs.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -30,9 +31,26 @@ class Issue:
         return f"{self.where}: {self.message}" if self.where else self.message
 
 
+#: How many distinct problems the one-line message shows.
+SHOWN_ISSUES = 3
+
+
+def _unexpanded(text: str) -> str:
+    """An issue's text without the matrix expansion it came from (``(recon[noise=1M])``)."""
+    return re.sub(r" \([\w-]+\[[^\]]*\]\)", "", text)
+
+
 class WorkflowValidationError(WorkflowError):
-    """Every problem found in one validation phase; ``str()`` lists them all, ``; ``-separated."""
+    """Every problem found in one validation phase (``issues``).
+
+    ``str()`` is one line: the first few distinct problems (a problem repeated by every
+    expansion of a matrix step counts once), ``; ``-separated, and how many more there are.
+    """
 
     def __init__(self, issues: Sequence[Issue]) -> None:
         self.issues = tuple(issues)
-        super().__init__("; ".join(str(i) for i in self.issues))
+        distinct = list(dict.fromkeys(_unexpanded(str(i)) for i in self.issues))
+        text = "; ".join(distinct[:SHOWN_ISSUES])
+        if len(distinct) > SHOWN_ISSUES:
+            text += f"; and {len(distinct) - SHOWN_ISSUES} more problem(s) (gcomreg run --dry-run lists the steps)"
+        super().__init__(text)

@@ -516,7 +516,7 @@ class _Planner:
                 return namespaces[ns][key]
             return d.lookup(name)
 
-        argv = [step.target]
+        argv = step.target.split()
         for i, tok in enumerate(d.args):
             value = self.interp(d, tok, (*step.path, "args", i), lookup)
             if isinstance(value, list):

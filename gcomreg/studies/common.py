@@ -1,0 +1,186 @@
+"""Shared pieces of the study reports: motion errors, tables, results.json, report.md."""
+
+from __future__ import annotations
+
+import json
+import platform
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcomreg import __version__
+from gcomreg.io.atomic import atomic_write_text
+from gcomreg.io.images import read_volume
+from gcomreg.io.motionfile import MotionRecord, _jsonable, read_motion_file
+from gcomreg.io.tables import save_figure
+from gcomreg.metrics import motion_error, relative_rmsd, rmsd
+from gcomreg.motion import RigidMotion
+from gcomreg.volume import Volume, grid_points_mm
+
+__all__ = [
+    "PAPER_TIMING_S",
+    "EstimateRow",
+    "ObjectRegion",
+    "estimate_row",
+    "image_rmse",
+    "md_table",
+    "write_outputs",
+]
+
+#: The paper's timings on a 2.8 GHz Xeon for a pair of 128³ images (sec. III.A).
+PAPER_TIMING_S = {"gcom": 50.0, "pa": 14.0}
+
+
+@dataclass(frozen=True)
+class ObjectRegion:
+    """The object's voxels (world mm) over which displacement errors are averaged, and their centre."""
+
+    points_mm: NDArray[np.float64]
+    center_mm: NDArray[np.float64]
+
+    @classmethod
+    def from_image(cls, path: Path, *, threshold: float = 0.0) -> ObjectRegion:
+        vol = read_volume(path)
+        pts = grid_points_mm(vol, vol.data > threshold * float(vol.data.max()))
+        return cls(points_mm=pts, center_mm=pts.mean(axis=0))
+
+
+@dataclass(frozen=True)
+class EstimateRow:
+    """One estimated motion against the truth, with the views the paper's tables show."""
+
+    study: str
+    case: str
+    method: str
+    record: MotionRecord
+    truth: RigidMotion
+    rotation_error_deg: float
+    mean_displacement_error_mm: float
+    translation_mm: tuple[float, float, float]  # about the object's centre of mass
+    rotation_deg: tuple[float, float, float]  # Euler Rz·Ry·Rx
+
+    def results_entry(self) -> dict[str, Any]:
+        """The ``estimates`` entry of results.json (docs/formats.md), plus details."""
+        g = self.record.extra.get("gcom") or {}
+        return {
+            "study": self.study,
+            "case": self.case,
+            "method": self.method,
+            "matrix": self.record.motion.matrix.tolist(),
+            "truth_matrix": self.truth.matrix.tolist(),
+            "rotation_error_deg": self.rotation_error_deg,
+            "mean_displacement_error_mm": self.mean_displacement_error_mm,
+            "translation_cm": [v / 10.0 for v in self.translation_mm],
+            "rotation_deg": list(self.rotation_deg),
+            "rmsd": self.record.rmsd,
+            "relative_rmsd": self.record.relative_rmsd,
+            "sigma_vox": g.get("sigma_vox"),
+            "powers": g.get("powers"),
+            "seconds": self.record.extra.get("seconds"),
+        }
+
+
+def estimate_row(
+    study: str, case: str, method: str, path: Path, *, truth: RigidMotion, region: ObjectRegion, frame: int = -1
+) -> EstimateRow:
+    """Read frame ``frame`` of a motion file and compare it with ``truth``."""
+    rec = read_motion_file(path).frames[frame]
+    err = motion_error(rec.motion, truth, points_mm=region.points_mm, center_mm=region.center_mm)
+    t = rec.motion.translation_mm(region.center_mm)
+    r = rec.motion.euler_deg()
+    return EstimateRow(
+        study=study, case=case, method=method, record=rec, truth=truth,
+        rotation_error_deg=err.rotation_error_deg, mean_displacement_error_mm=err.mean_displacement_error_mm,
+        translation_mm=(float(t[0]), float(t[1]), float(t[2])), rotation_deg=(float(r[0]), float(r[1]), float(r[2])),
+    )
+
+
+def image_rmse(image: Volume, truth: Volume) -> tuple[float, float]:
+    """RMSE of an image against a truth image (paper Table III) and the relative RMSE
+    (RMSE divided by the truth's mean voxel value, "scaled by counts")."""
+    e = rmsd(image.data, truth.data)
+    return e, relative_rmsd(e, truth.data)
+
+
+def md_table(header: Sequence[str], rows: Sequence[Sequence[Any]], *, digits: int = 4) -> str:
+    def cell(v: Any) -> str:
+        if v is None:
+            return "–"
+        if isinstance(v, float):
+            return f"{v:.{digits}g}"
+        return str(v)
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(cell(v) for v in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def estimate_table(rows: Sequence[EstimateRow]) -> str:
+    """The paper's Table I/II layout: translations (cm), rotation about y (deg), RMSD, errors."""
+    body = []
+    for r in rows:
+        g = r.record.extra.get("gcom") or {}
+        body.append([
+            r.case,
+            g.get("sigma_vox"),
+            ",".join(str(p) for p in g.get("powers", [])) or None,
+            *[round(v / 10.0, 3) for v in r.translation_mm],
+            round(r.rotation_deg[1], 2),
+            r.record.rmsd,
+            r.record.relative_rmsd,
+            round(r.rotation_error_deg, 3),
+            round(r.mean_displacement_error_mm, 3),
+            r.record.extra.get("seconds"),
+        ])
+    return md_table(["case", "σ (vox)", "powers", "Tx (cm)", "Ty (cm)", "Tz (cm)", "Rot y (deg)", "RMSD",
+                     "rel. RMSD", "rot. err. (deg)", "mean displ. err. (mm)", "time (s)"], body)
+
+
+def truth_line(truth: RigidMotion, region: ObjectRegion) -> str:
+    t = truth.translation_mm(region.center_mm) / 10.0
+    e = truth.euler_deg()
+    return (f"True motion (about the object's centre of mass): translation ({t[0]:.3f}, {t[1]:.3f}, "
+            f"{t[2]:.3f}) cm, rotation ({e[0]:.2f}, {e[1]:.2f}, {e[2]:.2f}) deg (Euler Rz·Ry·Rx).")
+
+
+def timing_lines(rows: Sequence[EstimateRow], *, size: int) -> str:
+    by: dict[str, list[float]] = {}
+    for r in rows:
+        s = r.record.extra.get("seconds")
+        if isinstance(s, int | float):
+            by.setdefault(r.method, []).append(float(s))
+    parts = [f"{m}: {np.mean(v):.2f} s" for m, v in sorted(by.items())]
+    return (f"Estimation time per pair on this machine ({size}³, in-process, mean): " + "; ".join(parts)
+            + f". The paper (2.8 GHz Xeon, 128³): GCOM {PAPER_TIMING_S['gcom']:.0f} s, principal axes "
+            f"{PAPER_TIMING_S['pa']:.0f} s. 128³ figures for gcomreg are in docs/benchmarks.md.")
+
+
+def write_outputs(ctx: Any, *, study: str, report_md: str, results: dict[str, Any],
+                  figures: dict[str, Any]) -> None:
+    """Write figures (PNG), results.json and report.md — each atomically, report last."""
+    for name, fig in figures.items():
+        save_figure(ctx.outputs[name], fig, dpi=90)
+    doc = {"schema": "gcomreg-results/1", "study": study, "gcomreg_version": __version__,
+           "python": platform.python_version(), **results}
+    atomic_write_text(ctx.outputs["results"], json.dumps(_jsonable(doc), indent=2) + "\n")
+    atomic_write_text(ctx.outputs["report"], report_md)
+
+
+def hot_point_mm(vol: Volume, *, fraction: float = 0.9) -> NDArray[np.float64]:
+    """Centre (world mm) of the voxels above ``fraction`` of the maximum (e.g. the LV wall)."""
+    pts = grid_points_mm(vol, vol.data >= fraction * float(vol.data.max()))
+    return pts.mean(axis=0)
+
+
+def by_case(paths: Sequence[Path], cases: Sequence[dict[str, Any]], key: str | tuple[str, ...]) -> dict[Any, Path]:
+    """Map matrix combinations (one key's value, or a tuple of values) to the paths they produced."""
+    keys = (key,) if isinstance(key, str) else key
+    out: dict[Any, Path] = {}
+    for p, c in zip(paths, cases, strict=True):
+        k = tuple(c[x] for x in keys)
+        out[k[0] if len(k) == 1 else k] = Path(p)
+    return out
