@@ -32,7 +32,7 @@ class Issue:
 
 
 #: How many distinct problems the one-line message shows.
-SHOWN_ISSUES = 3
+SHOWN_ISSUES = 6
 
 
 def _unexpanded(text: str) -> str:
@@ -49,7 +49,10 @@ class WorkflowValidationError(WorkflowError):
 
     def __init__(self, issues: Sequence[Issue]) -> None:
         self.issues = tuple(issues)
-        distinct = list(dict.fromkeys(_unexpanded(str(i)) for i in self.issues))
+        first: dict[str, str] = {}
+        for i in self.issues:  # the first occurrence of each problem, with its expansion label
+            first.setdefault(_unexpanded(str(i)), str(i))
+        distinct = list(first.values())
         text = "; ".join(distinct[:SHOWN_ISSUES])
         if len(distinct) > SHOWN_ISSUES:
             text += f"; and {len(distinct) - SHOWN_ISSUES} more problem(s) (gcomreg run --dry-run lists the steps)"
