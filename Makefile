@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 PIP    := $(BIN)/python -m pip
 
-.PHONY: demo test bench lint reproduce clean
+.PHONY: demo example test bench lint reproduce clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -23,8 +23,21 @@ $(VENV)/.installed-dev: pyproject.toml | $(BIN)/python
 	$(PIP) install -q -e ".[test,dev]"
 	@touch $@
 
+# The quick MCAT noise study (64³, about 2 minutes on 2 cores): the paper's Tables I-III, Figs. 1-2.
 demo: $(VENV)/.installed-base
+	$(BIN)/gcomreg run workflows/mcat_noise.yaml --set profile=quick --out out/mcat_noise-quick --jobs 2
+	@echo "Report: out/mcat_noise-quick/report.md (results.json, figures and provenance.json beside it)"
+
+# Estimate a known motion between two images the example makes (a few seconds).
+example: $(VENV)/.installed-base
 	$(BIN)/python examples/estimate_known_motion.py
+
+# The paper's three studies at the paper's sizes (128³; allow an hour or more on 2 cores).
+reproduce: $(VENV)/.installed-base
+	$(BIN)/gcomreg run workflows/mcat_noise.yaml --out out/mcat_noise --jobs 2
+	$(BIN)/gcomreg run workflows/anthropomorphic.yaml --out out/anthropomorphic --jobs 2
+	$(BIN)/gcomreg run workflows/gated_ed_es.yaml --out out/gated_ed_es --jobs 2
+	@echo "Reports: out/mcat_noise/report.md out/anthropomorphic/report.md out/gated_ed_es/report.md"
 
 test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup

@@ -62,6 +62,21 @@ def _slice(data: NDArray[np.float32], plane: str, idx: int) -> NDArray[np.float3
     raise InputError(f"unknown plane {plane!r}; choose from {', '.join(PLANES)}")
 
 
+def _crop_box(panels: Sequence[NDArray[np.float32]], *, level: float = 0.02,
+              margin: float = 0.15) -> tuple[slice, slice]:
+    """Rows and columns that hold every panel's content (above ``level`` × its maximum), padded."""
+    mask = np.zeros(panels[0].shape, dtype=bool)
+    for p in panels:
+        top = float(np.max(p))
+        if top > 0:
+            mask |= p > level * top
+    if not mask.any():
+        return slice(None), slice(None)
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    pad = int(np.ceil(margin * max(rows[-1] - rows[0] + 1, cols[-1] - cols[0] + 1))) + 1
+    return (slice(max(rows[0] - pad, 0), rows[-1] + pad + 1), slice(max(cols[0] - pad, 0), cols[-1] + pad + 1))
+
+
 def _index(data: NDArray[np.float32], spacing: NDArray[np.float64], origin: NDArray[np.float64],
            axis: int, at_mm: float | None) -> int:
     n = data.shape[axis]
@@ -82,9 +97,12 @@ def slices_figure(
     vmax: float | None = None,
     cmap: str = "gray",
     panel_inches: float = 2.5,
+    crop: bool = False,
     suptitle: str | None = None,
 ) -> Figure:
     """The same slice of several images side by side, one shared colour scale.
+
+    ``crop`` trims each row of panels to where any of them has content (with a margin).
 
     ``at_mm`` is the world position (x, y, z mm) the slices go through (default: the centre of
     mass of the first image). ``plane='orthogonal'`` shows transaxial, coronal and sagittal rows.
@@ -108,6 +126,9 @@ def slices_figure(
                 raise InputError("images shown side by side must share one grid")
             row.append(_slice(data, pl, idx))
         panels.append(row)
+    if crop:
+        panels = [[p[rs, cs] for p in row] for row, (rs, cs) in
+                  ((row, _crop_box(row)) for row in panels)]
     top = vmax if vmax is not None else max(float(np.max(p)) for row in panels for p in row)
     top = top if top > 0 else 1.0
     n = len(volumes)
@@ -219,9 +240,13 @@ def grid_figure(
     scale: str = "column",
     cmap: str = "gray",
     panel_inches: float = 2.0,
+    crop: bool = True,
     suptitle: str | None = None,
 ) -> Figure:
     """A grid of slices (the paper's Figs. 1, 2): one image per cell, ``rows[r][c]``.
+
+    ``crop`` trims every panel to the region where any panel has content (above 2% of its
+    maximum), with a margin, so a small object in a large field of view stays readable.
 
     ``scale='column'`` shares one colour scale down each column (e.g. one noise level: the
     compensated and uncompensated images of the same counts); ``'all'`` one scale for the grid.
@@ -241,6 +266,9 @@ def grid_figure(
     point = None if at_mm is None else np.asarray(at_mm, dtype=float)
     idx = _index(ref_data, ref_sp, ref_or, axis, None if point is None else float(point[axis]))
     panels = [[_slice(to_ras(v)[0], plane, idx) for v in row] for row in rows]
+    if crop:
+        rs, cs = _crop_box([p for row in panels for p in row])
+        panels = [[p[rs, cs] for p in row] for row in panels]
     col_top = [max(float(np.max(panels[r][c])) for r in range(n_r)) or 1.0 for c in range(n_c)]
     if scale == "all":
         col_top = [max(col_top)] * n_c

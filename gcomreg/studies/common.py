@@ -126,6 +126,7 @@ def estimate_table(rows: Sequence[EstimateRow]) -> str:
         g = r.record.extra.get("gcom") or {}
         body.append([
             r.case,
+            r.method,
             g.get("sigma_vox"),
             ",".join(str(p) for p in g.get("powers", [])) or None,
             *[round(v / 10.0, 3) for v in r.translation_mm],
@@ -136,7 +137,7 @@ def estimate_table(rows: Sequence[EstimateRow]) -> str:
             round(r.mean_displacement_error_mm, 3),
             r.record.extra.get("seconds"),
         ])
-    return md_table(["case", "σ (vox)", "powers", "Tx (cm)", "Ty (cm)", "Tz (cm)", "Rot y (deg)", "RMSD",
+    return md_table(["case", "method", "σ (vox)", "powers", "Tx (cm)", "Ty (cm)", "Tz (cm)", "Rot y (deg)", "RMSD",
                      "rel. RMSD", "rot. err. (deg)", "mean displ. err. (mm)", "time (s)"], body)
 
 
