@@ -10,12 +10,13 @@ import click
 import numpy as np
 
 from gcomreg.cli.console import out_console, progress_bar
+from gcomreg.cli.image_options import image_output_options, image_write_options
 from gcomreg.errors import InputError
 from gcomreg.geometry import AcquisitionGeometry
 from gcomreg.io.atomic import full_suffix
-from gcomreg.io.images import read_volume, write_image
+from gcomreg.io.images import read_projection_file, read_volume, write_image
 from gcomreg.io.motionfile import read_motion_file
-from gcomreg.io.projections import read_projections, read_schedule
+from gcomreg.io.projections import read_schedule
 from gcomreg.motion import RigidMotion
 from gcomreg.recon import (
     DEW_K_DEFAULT,
@@ -36,8 +37,9 @@ def _osem_options(fn: F) -> F:
             "-o",
             "--output",
             required=True,
-            type=click.Path(dir_okay=False, path_type=Path),
-            help="Output image (.nii or .nii.gz) on the acquisition's image grid.",
+            type=click.Path(path_type=Path),
+            help="Output image on the acquisition's image grid: .nii/.nii.gz, or .dcm / a folder "
+            "for DICOM NM.",
         ),
         click.option(
             "--mu",
@@ -135,9 +137,10 @@ def states_from(
     )
 
 
-def _check_output(output: Path) -> None:
-    if not str(output).lower().endswith((".nii", ".nii.gz")):
-        raise InputError(f"{output}: the output image must be .nii or .nii.gz")
+def _check_output(output: Path, image_format: str | None) -> None:
+    s = str(output).lower()
+    if image_format is None and not (s.endswith((".nii", ".nii.gz", ".dcm")) or not Path(s).suffix):
+        raise InputError(f"{output}: the output image must be .nii, .nii.gz, .dcm or a folder (DICOM)")
 
 
 def _load_mu(
@@ -191,8 +194,9 @@ def _summary(rec: Reconstruction, output: Path) -> str:
     "reconstruct",
     short_help="OSEM reconstruction with attenuation, resolution and scatter modelling.",
 )
-@click.argument("projections", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("projections", type=click.Path(path_type=Path))
 @_osem_options
+@image_output_options
 def reconstruct_cmd(
     projections: Path,
     output: Path,
@@ -207,8 +211,10 @@ def reconstruct_cmd(
     save_every: int | None,
     threads: int | None,
     quiet: bool,
+    image_format: str | None,
+    like: Path | None,
 ) -> None:
-    """Reconstruct PROJECTIONS (NIfTI + JSON sidecar) with OSEM into an image.
+    """Reconstruct PROJECTIONS (NIfTI + JSON sidecar, or NM TOMO DICOM) with OSEM into an image.
 
     Attenuation correction needs --mu (cm⁻¹, on the acquisition's image grid). The output
     carries the image grid's affine (voxel → world mm, RAS+).
@@ -219,8 +225,8 @@ def reconstruct_cmd(
       gcomreg reconstruct proj.nii.gz --mu mu.nii.gz --scatter tew --postfilter 8 -o recon.nii.gz
       gcomreg reconstruct proj.nii.gz --no-rr --iterations 10 --subsets 1 -o mlem.nii.gz
     """
-    _check_output(output)
-    data = read_projections(projections)
+    _check_output(output, image_format)
+    data = read_projection_file(projections)
     mu = _load_mu(mu_path, data.geometry, no_ac=no_ac)
     affine = data.geometry.image_affine()
     with progress_bar(enabled=not quiet) as bar:
@@ -237,7 +243,7 @@ def reconstruct_cmd(
             callback=_saver(output, save_every, affine),
             threads=threads,
         )
-    write_image(output, Volume(rec.image, rec.affine))
+    write_image(output, Volume(rec.image, rec.affine), **image_write_options(image_format, like))
     if not quiet:
         out_console().print(_summary(rec, output), markup=False)
 
@@ -245,7 +251,7 @@ def reconstruct_cmd(
 @click.command(
     "recon-mc", short_help="OSEM that models known rigid motion per view (motion compensation)."
 )
-@click.argument("projections", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("projections", type=click.Path(path_type=Path))
 @click.option(
     "--motion",
     "schedule_path",
@@ -268,6 +274,7 @@ def reconstruct_cmd(
     help="Interpolation that moves the image: 3-D Gaussian (paper ref. [20]) or trilinear.",
 )
 @_osem_options
+@image_output_options
 def recon_mc_cmd(
     projections: Path,
     schedule_path: Path,
@@ -285,6 +292,8 @@ def recon_mc_cmd(
     save_every: int | None,
     threads: int | None,
     quiet: bool,
+    image_format: str | None,
+    like: Path | None,
 ) -> None:
     """Reconstruct motion-present PROJECTIONS in the reference pose, modelling the motion.
 
@@ -299,8 +308,8 @@ def recon_mc_cmd(
       gcomreg recon-mc mixed.nii.gz --motion schedule.json --mu mu.nii.gz -o mc.nii.gz
       gcomreg recon-mc mixed.nii.gz --motion schedule.json --states-from motion.json -o mc.nii.gz
     """
-    _check_output(output)
-    data = read_projections(projections)
+    _check_output(output, image_format)
+    data = read_projection_file(projections)
     schedule = read_schedule(schedule_path)
     if schedule.n_views != data.geometry.n_views:
         raise InputError(
@@ -333,6 +342,6 @@ def recon_mc_cmd(
             callback=_saver(output, save_every, affine),
             threads=threads,
         )
-    write_image(output, Volume(rec.image, rec.affine))
+    write_image(output, Volume(rec.image, rec.affine), **image_write_options(image_format, like))
     if not quiet:
         out_console().print(_summary(rec, output), markup=False)

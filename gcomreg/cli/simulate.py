@@ -29,11 +29,11 @@ from gcomreg.cli.console import out_console, progress_bar
 from gcomreg.errors import MethodWarning
 from gcomreg.geometry import AcquisitionGeometry
 from gcomreg.io.atomic import full_suffix
-from gcomreg.io.images import read_volume, write_image
+from gcomreg.io.images import read_volume, write_image, write_projection_file
 from gcomreg.io.labels import LabelImage, write_labels
 from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
 from gcomreg.io.nifti import is_nifti_path
-from gcomreg.io.projections import write_projections, write_schedule
+from gcomreg.io.projections import write_schedule
 from gcomreg.motion import RigidMotion
 from gcomreg.phantoms import PAPER_ORBITS, PHANTOM_NAMES, make_phantom, paper_states
 from gcomreg.simulate import (
@@ -250,9 +250,10 @@ def _check_counts(counts_heart: float | None, counts_total: float | None) -> Non
 
 
 def _check_projection_path(output: Path) -> None:
-    if not is_nifti_path(output):
+    if not (is_nifti_path(output) or output.suffix.lower() == ".dcm"):
         raise click.UsageError(
-            f"{output}: projections are written as .nii or .nii.gz (plus a .json sidecar)"
+            f"{output}: projections are written as .nii or .nii.gz (plus a .json sidecar), "
+            "or as DICOM NM TOMO (.dcm)"
         )
 
 
@@ -385,6 +386,14 @@ def simulate() -> None:
     show_default=True,
     help="Sub-samples per axis and voxel (partial volume at edges).",
 )
+@click.option(
+    "--format",
+    "image_format",
+    type=click.Choice(["nifti", "dicom"]),
+    default="nifti",
+    show_default=True,
+    help="Activity, mu-map and heart images as NIfTI (.nii.gz) or DICOM NM (.dcm); labels stay NIfTI.",
+)
 @click.option("-q", "--quiet", is_flag=True, help="No summary and no progress display.")
 def phantom(
     name: str,
@@ -397,6 +406,7 @@ def phantom(
     position: int | None,
     cardiac_state: str | None,
     supersample: int,
+    image_format: str,
     quiet: bool,
 ) -> None:
     """Evaluate phantom NAME at one pose and write it to a folder.
@@ -442,10 +452,11 @@ def phantom(
         "description": ph.model.description,
     }
     labels = LabelImage(volume=ph.labels, table=tuple(ph.label_table()), metadata=meta)
+    ext = ".dcm" if image_format == "dicom" else ".nii.gz"
     record = MotionRecord(
         motion=motion,
         index=0,
-        moving="activity.nii.gz",
+        moving=f"activity{ext}",
         method="truth",
         center_mm=(float(ref_com[0]), float(ref_com[1]), float(ref_com[2])),
         extra={"pose": pose_name},
@@ -456,9 +467,10 @@ def phantom(
         extra={"phantom": name, "cardiac_state": ph.cardiac_state},
     )
     outdir.mkdir(parents=True, exist_ok=True)
-    write_image(outdir / "activity.nii.gz", ph.activity)
-    write_image(outdir / "mu.nii.gz", ph.mu)
-    write_image(outdir / "heart.nii.gz", heart)
+    dicom_options = {"series_description": f"gcomreg {name} phantom"} if image_format == "dicom" else {}
+    write_image(outdir / f"activity{ext}", ph.activity, **dicom_options)
+    write_image(outdir / f"mu{ext}", ph.mu, **dicom_options)
+    write_image(outdir / f"heart{ext}", heart, **dicom_options)
     write_labels(outdir / "labels.nii.gz", labels)
     write_motion_file(outdir / "motion.json", motion_set)
     if not quiet:
@@ -569,7 +581,7 @@ def project(
             metadata=meta,
             progress=bar,
         )
-    write_projections(output, sim.projections)
+    write_projection_file(output, sim.projections)
     if not quiet:
         _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
 
@@ -780,7 +792,7 @@ def acquisition(
             "projector": PROJECTOR_NAME,
         }
     )
-    write_projections(output, sim.projections)
+    write_projection_file(output, sim.projections)
     write_schedule(schedule_path, acq.schedule)
     write_motion_file(tracker_path, tracker)
     if not quiet:

@@ -7,6 +7,7 @@ from pathlib import Path
 import click
 
 from gcomreg.cli.console import err_console, progress_bar
+from gcomreg.cli.image_options import image_output_options, image_write_options
 from gcomreg.compensate import sum_frames
 from gcomreg.errors import InputError
 from gcomreg.io.images import read_series, read_volume, write_image
@@ -31,7 +32,8 @@ def load_frames(paths: tuple[Path, ...]) -> tuple[list[str], list[Volume]]:
 @click.argument("frames", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("--motion", "motion_file", type=click.Path(path_type=Path),
               help="Motion file (gcomreg-motion/1) with a frame for every input image.")
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), help="Summed image.")
+@click.option("-o", "--output", required=True, type=click.Path(path_type=Path),
+              help="Summed image: .nii/.nii.gz, or .dcm / a folder for DICOM NM.")
 @click.option("--interp", type=click.Choice(["gaussian", "linear", "cubic"]), default="gaussian", show_default=True,
               help="Interpolation used to move the frames (gaussian: 3-D Gaussian, the paper's ref. [20]).")
 @click.option("--gaussian-sigma", type=click.FloatRange(min=0.05), default=GAUSSIAN_SIGMA_VOX, show_default=True,
@@ -40,6 +42,7 @@ def load_frames(paths: tuple[Path, ...]) -> tuple[list[str], list[Volume]]:
 @click.option("--reference", type=click.Path(path_type=Path),
               help="Image whose grid the sum is on (default: the first frame's grid).")
 @click.option("-q", "--quiet", is_flag=True, help="No summary line.")
+@image_output_options
 def sum_command(
     frames: tuple[Path, ...],
     motion_file: Path | None,
@@ -49,6 +52,8 @@ def sum_command(
     no_compensation: bool,
     reference: Path | None,
     quiet: bool,
+    image_format: str | None,
+    like: Path | None,
 ) -> None:
     """Sum FRAMES on the reference grid, each moved back by its motion (paper Figs. 1, 3, 6).
 
@@ -74,7 +79,7 @@ def sum_command(
             res = sum_frames(vols, motions, reference=grid, interp=interp, gaussian_sigma_vox=gaussian_sigma)
         except InputError as exc:
             raise InputError(f"{exc} (frames: {', '.join(labels)})") from exc
-    write_image(output, res.image)
+    write_image(output, res.image, **image_write_options(image_format, like))
     if not quiet:
         what = f"compensated ({interp})" if res.compensated else "uncompensated"
         err_console().print(
