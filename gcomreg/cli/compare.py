@@ -15,6 +15,7 @@ Tables print on the terminal and can be written as Markdown, CSV and JSON (``--m
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 import numpy as np
@@ -43,12 +44,14 @@ def table_outputs(f):
 
 
 def emit(table: ResultTable, *, md_path: Path | None, csv_path: Path | None, json_path: Path | None,
-         quiet: bool) -> None:
+         quiet: bool, display: ResultTable | None = None) -> None:
+    """Write ``table`` to the requested files and print it (or the compact ``display`` version)."""
     for path, fmt in ((md_path, "md"), (csv_path, "csv"), (json_path, "json")):
         if path is not None:
             write_table(path, table, fmt=fmt)
     if quiet:
         return
+    table = display if display is not None else table
     t = Table(title=table.title, title_justify="left")
     for c in table.columns:
         t.add_column(c, justify="right" if c not in table.columns[:1] else "left", no_wrap=True)
@@ -174,8 +177,19 @@ def compare_motion(estimate: Path, truth: Path, object_image: Path | None, thres
             "index")
     notes = (f"translations about the object's centre of mass {np.round(center, 2).tolist()} mm; Euler Rz·Ry·Rx",
              f"object: {len(pts)} voxels of {obj_path.name} at or above {threshold:g} × max")
+    def xyz(v: tuple[Any, ...]) -> str:
+        return " ".join(f"{x:+.2f}" for x in v)
+
+    compact = ResultTable(
+        title=title,
+        columns=("frame", "method", "T (mm)", "true T (mm)", "R (deg)", "true R (deg)", "rot. err. (deg)",
+                 "trans. err. (mm)", "mean displ. err. (mm)"),
+        rows=tuple((r[0], r[1], xyz(r[2:5]), xyz(r[8:11]), xyz(r[11:14]), xyz(r[14:17]), r[17], r[18], r[19])
+                   for r in rows),
+        notes=(*notes, "--md/--csv/--json files hold every column (also cm)"),
+    )
     emit(ResultTable(title=title, columns=cols, rows=tuple(rows), notes=notes),
-         md_path=md_path, csv_path=csv_path, json_path=json_path, quiet=quiet)
+         md_path=md_path, csv_path=csv_path, json_path=json_path, quiet=quiet, display=compact)
 
 
 @compare.command("slices", short_help="The same slice of several images side by side (PNG).")

@@ -20,7 +20,7 @@ def _console(*, stderr: bool) -> Console:
     stream = sys.stderr if stderr else sys.stdout
     tty = bool(getattr(stream, "isatty", lambda: False)())
     # Files and pipes get wide lines instead of tables squeezed into 80 columns.
-    return Console(stderr=stderr, highlight=False, soft_wrap=True, width=None if tty else 160)
+    return Console(stderr=stderr, highlight=False, soft_wrap=True, width=None if tty else 200)
 
 
 def err_console() -> Console:
