@@ -62,9 +62,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.estimate.common import Progress, progress_or_noop
 from gcomreg.geometry import ProjectionData
 from gcomreg.parallel import slabs, thread_map
+from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.projector import DEFAULT_KERNEL_TRUNCATE, SpectProjector, back_mixture, forward_mixture
 from gcomreg.resample import GAUSSIAN_SIGMA_VOX, interpolation_matrix, voxel_map
 from gcomreg.schedule import MotionSchedule
@@ -606,14 +606,36 @@ def reconstruct(
     )
     proj.precompute()
     report("setup", 1.0)
-    setup = time.perf_counter() - t0
+    return _run(data, proj, proj, r, setup_s=time.perf_counter() - t0, iterations=iterations, subsets=subsets,
+                resolution_recovery=resolution_recovery, scatter=scatter, postfilter_fwhm_mm=postfilter_fwhm_mm,
+                motion_states=0, interp=None, progress=progress, callback=callback)
+
+
+def _run(
+    data: ProjectionData,
+    system: SpectProjector | MotionModelledSystem,
+    proj: SpectProjector,
+    additive: NDArray[np.float32] | None,
+    *,
+    setup_s: float,
+    iterations: int,
+    subsets: int,
+    resolution_recovery: bool,
+    scatter: str,
+    postfilter_fwhm_mm: float,
+    motion_states: int,
+    interp: str | None,
+    progress: Progress | None,
+    callback: IterationCallback | None,
+) -> Reconstruction:
+    """OSEM on ``system`` and the :class:`Reconstruction` record (shared by both front doors)."""
     g = data.geometry
     res = osem(
         data.photopeak,
-        proj,
+        system,
         iterations=iterations,
         subsets=subsets,
-        additive=r,
+        additive=additive,
         progress=progress,
         callback=_filtered_callback(callback, fwhm_mm=postfilter_fwhm_mm, voxel_mm=g.bin_mm),
     )
@@ -626,9 +648,9 @@ def reconstruct(
         resolution_recovery=resolution_recovery,
         scatter=scatter,
         postfilter_fwhm_mm=float(postfilter_fwhm_mm),
-        motion_states=0,
-        interp=None,
-        seconds_setup=setup + res.seconds_setup,
+        motion_states=motion_states,
+        interp=interp,
+        seconds_setup=setup_s + res.seconds_setup,
         seconds_per_iteration=res.seconds_per_iteration,
     )
 
@@ -678,28 +700,6 @@ def reconstruct_motion(
         proj, schedule, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox
     )
     report("setup", 1.0)
-    setup = time.perf_counter() - t0
-    g = data.geometry
-    res = osem(
-        data.photopeak,
-        system,
-        iterations=iterations,
-        subsets=subsets,
-        additive=r,
-        progress=progress,
-        callback=_filtered_callback(callback, fwhm_mm=postfilter_fwhm_mm, voxel_mm=g.bin_mm),
-    )
-    return Reconstruction(
-        image=postfilter(res.image, fwhm_mm=postfilter_fwhm_mm, voxel_mm=g.bin_mm),
-        affine=g.image_affine(),
-        iterations=res.iterations,
-        subsets=res.subsets,
-        attenuation_correction=proj.attenuation,
-        resolution_recovery=resolution_recovery,
-        scatter=scatter,
-        postfilter_fwhm_mm=float(postfilter_fwhm_mm),
-        motion_states=schedule.n_states,
-        interp=interp,
-        seconds_setup=setup + res.seconds_setup,
-        seconds_per_iteration=res.seconds_per_iteration,
-    )
+    return _run(data, system, proj, r, setup_s=time.perf_counter() - t0, iterations=iterations, subsets=subsets,
+                resolution_recovery=resolution_recovery, scatter=scatter, postfilter_fwhm_mm=postfilter_fwhm_mm,
+                motion_states=schedule.n_states, interp=interp, progress=progress, callback=callback)

@@ -20,12 +20,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.estimate.common import Progress, check_pair, nonnegative_weights, weighted_moments
+from gcomreg.estimate.common import check_pair, nonnegative_weights, weighted_moments
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, GcomResult, RmsdScorer, estimate_gcom
 from gcomreg.estimate.principal_axes import PaResult, estimate_principal_axes
 from gcomreg.estimate.refine import RefineResult, refine_motion
 from gcomreg.metrics import relative_rmsd, rmsd
 from gcomreg.motion import RigidMotion
+from gcomreg.progress import Progress
 from gcomreg.volume import Volume, voxel_to_world
 
 __all__ = ["METHODS", "Estimate", "estimate_motion"]

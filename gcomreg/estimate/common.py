@@ -7,7 +7,6 @@ coordinates are mm RAS+ through the volume's affine.
 from __future__ import annotations
 
 import warnings
-from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -21,7 +20,6 @@ from gcomreg.volume import Volume
 
 __all__ = [
     "GAUSSIAN_TRUNCATE",
-    "Progress",
     "SmoothingBank",
     "check_pair",
     "gaussian_kernel_1d",
@@ -34,14 +32,6 @@ GAUSSIAN_TRUNCATE = 4.0
 
 #: Below this (relative to a maximum of 1), values are 0 in powers n >= 2 (see power_centroids).
 SUBNORMAL_GUARD = np.float32(2e-8)
-
-#: ``progress(stage, fraction_done)``; the CLI turns it into a progress bar.
-Progress = Callable[[str, float], None]
-
-
-def _noop(stage: str, fraction: float) -> None:
-    return None
-
 
 def warn(message: str) -> None:
     warnings.warn(message, MethodWarning, stacklevel=3)
@@ -284,7 +274,3 @@ def power_centroids(
         ) / mass
         out.append(Moments(mass, mean, None))
     return out
-
-
-def progress_or_noop(progress: Progress | None) -> Progress:
-    return progress if progress is not None else _noop

@@ -25,15 +25,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from gcomreg.errors import InputError
 from gcomreg.estimate.common import (
-    Progress,
     SmoothingBank,
     nonnegative_weights,
     power_centroids,
-    progress_or_noop,
     warn,
 )
 from gcomreg.motion import RigidMotion, fit_rigid
 from gcomreg.parallel import default_threads, thread_map
+from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.resample import VoxelMap, resample, voxel_map
 from gcomreg.volume import Volume, voxel_to_world
 

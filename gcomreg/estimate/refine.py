@@ -30,14 +30,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcomreg.estimate.common import (
-    Progress,
     SmoothingBank,
     nonnegative_weights,
-    progress_or_noop,
     weighted_moments,
 )
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import default_threads, slabs, thread_map
+from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.resample import resample, voxel_map
 from gcomreg.volume import Volume, voxel_to_world
 
