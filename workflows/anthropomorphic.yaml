@@ -1,0 +1,189 @@
+schema: gcomreg-workflow/1
+name: anthropomorphic
+description: >
+  Feng et al. (2006), sec. II.C / III.B: the Data Spectrum-like torso phantom with cardiac insert
+  acquired separately in four positions (two heads, 34 steps each, 204 degrees in all, with
+  scatter windows), each reconstructed by OSEM (6 iterations) with attenuation (its own mu-map),
+  resolution recovery and TEW scatter correction; the motions of positions 2-4 from position 1
+  estimated by GCOM points and principal axes (and gcomreg's refinement) and compared with a
+  simulated Polaris tracker and the exact motion (Table IV); the four reconstructions summed with
+  and without compensation (Fig. 3); the periodic motion-present acquisition reconstructed with
+  the tracker motion, without compensation and with the GCOM motion (Fig. 4) and their LV polar
+  maps (Fig. 5).
+
+vars:
+  size: 128            # grid N^3 (400 mm field of view); detector N x N bins
+  views: 34            # steps per head (the paper: 34 steps of 3 degrees, 102 degrees per head)
+  arc: 102             # degrees per head; two heads on adjacent arcs: 204 degrees in all
+  heads: 2
+  # Gantry angle of the first view (0 = detector anterior, 90 = the patient's right): from 213
+  # the 204 degrees run from left posterior oblique through left lateral and anterior to 57
+  # (right anterior oblique), centred on LAO 45 as cardiac orbits are. From 0 they would pass
+  # over the patient's right and back, and the LV wall comes out far from uniform (noise-free,
+  # 64³, 6 iterations: polar-map segments with a 19 % coefficient of variation, against 5.5 %
+  # with this orbit; docs/studies.md).
+  start: 213
+  iterations: 6        # the paper: six OSEM iterations
+  # Subsets interleave the views (subset m: views m, m+S, ...) and the mixed acquisition is in
+  # position (step mod 4) at time step `step`: a multiple of 4 gives each subset one position
+  # (S = 4: recon-mc 0.44 relative RMSE from a 60-iteration MLEM at 64³, against 0.17 with
+  # S = 7), S = 2 mod 4 (the default 10) two; an odd S with at least four steps per head and
+  # subset (S <= 8 for 34 steps) lets every subset see all four positions.
+  subsets: 7
+  counts: 1M           # expected primary counts from the heart wall per acquisition
+  jitter: [0.1, 0.1]   # tracker measurement error: SD of rotation (deg) and translation (mm)
+  seed: 2006
+
+profiles:
+  full: {}
+  quick: {size: 64}                                      # under 3 minutes on 2 cores (--jobs 2)
+  tiny: {size: 32, iterations: 2}                        # the test suite's run
+
+steps:
+  - id: phantom
+    description: the torso in the paper's four positions (position 1 is the baseline)
+    command: simulate phantom
+    matrix: {position: [1, 2, 3, 4]}
+    outputs: {output: "phantom/pos${position}"}
+    args: {name: anthropomorphic, size: "${size}", position: "${position}", quiet: true}
+
+  - id: project
+    description: one motion-free acquisition per position, with lower and upper scatter windows
+    command: simulate project
+    matrix: {position: [1, 2, 3, 4]}
+    inputs:
+      activity: "phantom/pos${position}/activity.nii.gz"
+      mu: "phantom/pos${position}/mu.nii.gz"
+      heart: "phantom/pos${position}/heart.nii.gz"
+    outputs: {output: "proj/pos${position}.nii.gz"}
+    args: {views: "${views}", arc-deg: "${arc}", heads: "${heads}", start-deg: "${start}", counts-heart: "${counts}",
+           seed: "${seed}-pos${position}", scatter: true, upper-window: true, quiet: true}
+
+  - id: recon
+    description: OSEM with attenuation (the position's own mu-map), resolution recovery and TEW
+    command: reconstruct
+    matrix: {position: [1, 2, 3, 4]}
+    inputs: {projections: "proj/pos${position}.nii.gz", mu: "phantom/pos${position}/mu.nii.gz"}
+    outputs: {output: "recon/pos${position}.nii.gz"}
+    args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+
+  - id: estimate
+    description: positions 2-4 against the baseline, one frame each (Table IV)
+    command: estimate
+    matrix: {method: [gcom, pa]}
+    inputs:
+      reference: recon/pos1.nii.gz
+      moving: [recon/pos2.nii.gz, recon/pos3.nii.gz, recon/pos4.nii.gz]
+    outputs: {output: "motion/${method}.json"}
+    args: {method: "${method}", quiet: true}
+
+  - id: estimate_refine
+    description: beyond the paper - GCOM followed by the intensity refinement
+    command: estimate
+    inputs:
+      reference: recon/pos1.nii.gz
+      moving: [recon/pos2.nii.gz, recon/pos3.nii.gz, recon/pos4.nii.gz]
+    outputs: {output: motion/refine.json}
+    args: {method: gcom, refine: true, quiet: true}
+
+  - id: exact_motion
+    description: the exact motions of positions 2-4 from position 1, as one motion file
+    python: gcomreg.studies.anthropomorphic:exact_motion
+    inputs:
+      truths: [phantom/pos1/motion.json, phantom/pos2/motion.json, phantom/pos3/motion.json,
+               phantom/pos4/motion.json]
+    outputs: {motion: motion/exact.json}
+
+  - id: mixed
+    description: >
+      the motion-present acquisition: a new position at every time step (periodic schedule),
+      with a Polaris-like tracker measuring the four positions
+    command: simulate acquisition
+    outputs:
+      output: mixed/mixed.nii.gz
+      schedule-out: mixed/mixed_schedule.json
+      tracker-out: mixed/mixed_tracker.json
+    args: {name: anthropomorphic, size: "${size}", views: "${views}", arc-deg: "${arc}", heads: "${heads}",
+           start-deg: "${start}", schedule: periodic, counts-heart: "${counts}", seed: "${seed}-mixed", tracker-jitter: "${jitter}",
+           scatter: true, upper-window: true, quiet: true}
+
+  - id: sum
+    description: the four reconstructions moved back onto position 1 and summed (Fig. 3)
+    command: sum
+    matrix: {motion: [gcom, pa, refine, exact]}
+    inputs:
+      frames: [recon/pos1.nii.gz, recon/pos2.nii.gz, recon/pos3.nii.gz, recon/pos4.nii.gz]
+      motion: "motion/${motion}.json"
+    outputs: {output: "sum/${motion}.nii.gz"}
+    args: {quiet: true}
+
+  - id: sum_tracker
+    command: sum
+    inputs:
+      frames: [recon/pos1.nii.gz, recon/pos2.nii.gz, recon/pos3.nii.gz, recon/pos4.nii.gz]
+      motion: mixed/mixed_tracker.json
+    outputs: {output: sum/tracker.nii.gz}
+    args: {quiet: true}
+
+  - id: sum_none
+    command: sum
+    inputs: {frames: [recon/pos1.nii.gz, recon/pos2.nii.gz, recon/pos3.nii.gz, recon/pos4.nii.gz]}
+    outputs: {output: sum/none.nii.gz}
+    args: {no-compensation: true, quiet: true}
+
+  - id: mc_tracker
+    description: the mixed data, OSEM modelling the tracker's motion (the truth of Fig. 4)
+    command: recon-mc
+    inputs: {projections: mixed/mixed.nii.gz, motion: mixed/mixed_schedule.json,
+             states-from: mixed/mixed_tracker.json, mu: phantom/pos1/mu.nii.gz}
+    outputs: {output: mc/tracker.nii.gz}
+    args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+
+  - id: mc_exact
+    description: beyond the paper - modelling the exact motion (the schedule's own states)
+    command: recon-mc
+    inputs: {projections: mixed/mixed.nii.gz, motion: mixed/mixed_schedule.json, mu: phantom/pos1/mu.nii.gz}
+    outputs: {output: mc/exact.nii.gz}
+    args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+
+  - id: mc_none
+    description: the mixed data reconstructed without motion compensation
+    command: reconstruct
+    inputs: {projections: mixed/mixed.nii.gz, mu: phantom/pos1/mu.nii.gz}
+    outputs: {output: mc/none.nii.gz}
+    args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+
+  - id: mc_est
+    description: OSEM modelling the estimated motion (GCOM; GCOM + refinement beyond the paper)
+    command: recon-mc
+    matrix: {motion: [gcom, refine]}
+    inputs: {projections: mixed/mixed.nii.gz, motion: mixed/mixed_schedule.json,
+             states-from: "motion/${motion}.json", mu: phantom/pos1/mu.nii.gz}
+    outputs: {output: "mc/${motion}.nii.gz"}
+    args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+
+  - id: report
+    python: gcomreg.studies.anthropomorphic:report
+    inputs:
+      exact: motion/exact.json
+      tracker: mixed/mixed_tracker.json
+      object: phantom/pos1/activity.nii.gz
+      labels: phantom/pos1/labels.nii.gz
+      estimates: "${estimate.output}"
+      refined: "${estimate_refine.output}"
+      recon: "${recon.output}"
+      sums: "${sum.output}"
+      sum_none: "${sum_none.output}"
+      sum_tracker: "${sum_tracker.output}"
+      mc_tracker: "${mc_tracker.output}"
+      mc_exact: "${mc_exact.output}"
+      mc_none: "${mc_none.output}"
+      mc_est: "${mc_est.output}"
+    params: {size: "${size}", views: "${views}", arc: "${arc}", heads: "${heads}", start: "${start}",
+             iterations: "${iterations}", subsets: "${subsets}", counts: "${counts}"}
+    outputs:
+      report: report.md
+      results: results.json
+      fig3: fig3_sums.png
+      fig4: fig4_mc.png
+      fig5: fig5_polar.png
