@@ -25,10 +25,11 @@ vars:
   start: 213
   iterations: 6        # the paper: six OSEM iterations
   # Subsets interleave the views (subset m: views m, m+S, ...) and the mixed acquisition is in
-  # position (step mod 4) at time step `step`: a multiple of 4 gives each subset one position
-  # (S = 4: recon-mc 0.44 relative RMSE from a 60-iteration MLEM at 64³, against 0.17 with
-  # S = 7), S = 2 mod 4 (the default 10) two; an odd S with at least four steps per head and
-  # subset (S <= 8 for 34 steps) lets every subset see all four positions.
+  # position (step mod 4) at time step `step`: S a multiple of 4 gives each subset one position,
+  # S = 2 mod 4 (the default 10) two, and each subset then pulls the uncompensated image towards
+  # its own positions (at 64³, about 40 subset updates: 0.36 relative RMSD from a 60-iteration
+  # MLEM of the same data with S = 5 or 7, 1.0-1.1 with S = 10 or 14, 1.4-1.6 with S = 4 or 8).
+  # An odd S of at most 8 (34 steps per head) puts every position in every subset.
   subsets: 7
   counts: 1M           # expected primary counts from the heart wall per acquisition
   jitter: [0.1, 0.1]   # tracker measurement error: SD of rotation (deg) and translation (mm)
@@ -36,8 +37,8 @@ vars:
 
 profiles:
   full: {}
-  quick: {size: 64}                                      # under 3 minutes on 2 cores (--jobs 2)
-  tiny: {size: 32, iterations: 2}                        # the test suite's run
+  quick: {size: 64}                                      # 25-60 s on 2 cores (--jobs 2), by load
+  tiny: {size: 32, iterations: 2}                        # the test suite's run, about 10 s
 
 steps:
   - id: phantom
