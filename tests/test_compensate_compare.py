@@ -127,6 +127,23 @@ def test_defect_shows_in_its_segment(psi, segment):
     assert means[segment] < 0.93 * others
 
 
+def test_a_given_base_makes_maps_of_two_images_sample_the_same_rays():
+    # Regression: with a shared geometry, polar_map still searched the base in each image, so a
+    # map of an image with a faint basal half covered a shorter LV and its segments other rays.
+    vol, _ = lv_shell()
+    faint_base, _ = lv_shell(defect=(0.0, 360.0, 0.5, 1.0, 0.5))
+    ref = polar_map(vol)
+    searched = polar_map(faint_base, geometry=ref.geometry)
+    assert searched.geometry.length_mm < 0.8 * ref.geometry.length_mm
+    shared = polar_map(faint_base, geometry=ref.geometry, base_mm=ref.geometry.length_mm)
+    assert shared.geometry.length_mm == ref.geometry.length_mm
+    np.testing.assert_array_equal(shared.rho, ref.rho)
+    means = shared.segment_means()
+    assert max(means[s] for s in range(1, 7)) < 0.75 * min(means[s] for s in range(13, 18))  # faint base
+    with pytest.raises(InputError):
+        polar_map(vol, base_mm=0.0)
+
+
 # ---------------------------------------------------------------- figures
 def test_to_ras_reorients_flipped_grids():
     vol = blob_phantom((20, 22, 24))

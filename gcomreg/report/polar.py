@@ -180,11 +180,15 @@ def polar_map(
     cap_rings: int = 8,
     body_rings: int = 24,
     base_level: float = 0.9,
+    base_mm: float | None = None,
 ) -> PolarMap:
     """Maximum-count polar map of the LV in ``volume`` (see the module docstring).
 
     The base (valve plane) is placed where the mean maximum count of a short-axis ring falls
-    below ``base_level`` times the median ring of the body, searching from the apex outwards.
+    below ``base_level`` times the median ring of the body, searching from the apex outwards;
+    ``base_mm`` (distance from the cap centre to the base along the long axis, mm) places it
+    instead, e.g. ``other_map.geometry.length_mm``, so that maps of several images sample the
+    same rays (the search would find another base in an image whose LV is blurred or moved).
     """
     g = geometry if geometry is not None else find_lv(volume)
     step = 0.5 * float(volume.spacing_mm.min())
@@ -206,13 +210,18 @@ def polar_map(
         dirs = np.broadcast_to(d_sa[None, :, :], (n, n_angles, 3))
         return depth, _max_rays(volume, origins, dirs, r)
 
-    # Find the base on a fine profile over the whole extent, then sample the body up to it.
-    probe_depth, probe = body(g.length_mm * 1.2, 4 * body_rings)
-    ring_mean = probe.mean(axis=1)
-    ref_level = float(np.median(ring_mean[: max(len(ring_mean) // 2, 1)]))
-    below = np.flatnonzero(ring_mean < base_level * ref_level)
-    length = float(probe_depth[below[0]]) if below.size else g.length_mm * 1.2
-    length = max(length, 2.0 * step)
+    if base_mm is not None:
+        if not base_mm > 0:
+            raise InputError(f"the base must lie beyond the cap centre, got base_mm={base_mm}")
+        length = float(base_mm)
+    else:
+        # Find the base on a fine profile over the whole extent, then sample the body up to it.
+        probe_depth, probe = body(g.length_mm * 1.2, 4 * body_rings)
+        ring_mean = probe.mean(axis=1)
+        ref_level = float(np.median(ring_mean[: max(len(ring_mean) // 2, 1)]))
+        below = np.flatnonzero(ring_mean < base_level * ref_level)
+        length = float(probe_depth[below[0]]) if below.size else g.length_mm * 1.2
+        length = max(length, 2.0 * step)
     depth, body_vals = body(length, body_rings)
     values = np.concatenate([cap_vals, body_vals], axis=0)
     cap_arc = g.radius_mm * np.pi / 2.0
