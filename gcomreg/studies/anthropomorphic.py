@@ -200,11 +200,12 @@ def _listing(cases: Sequence[str], n: int) -> str:
     return "dataset" + ("s " if len(cases) > 1 else " ") + ", ".join(cases)
 
 
-def _polar(name: str, title: str, volume: Volume, *, geometry: LvGeometry,
-           lv_wall: NDArray[np.bool_]) -> PolarResult:
+def _polar(name: str, title: str, volume: Volume, *, geometry: LvGeometry, lv_wall: NDArray[np.bool_],
+           base_mm: float | None = None) -> PolarResult:
     """Polar map of ``volume`` sampled within the LV wall mask (zero elsewhere): the rays reach two
-    LV radii from the axis, and the hot liver lies within one voxel or two of the inferoseptal wall."""
-    pm = polar_map(volume.with_data(np.where(lv_wall, volume.data, 0.0)), geometry=geometry)
+    LV radii from the axis, and the hot liver lies within one voxel or two of the inferoseptal wall.
+    ``base_mm``: the base's distance from the cap centre (default: found in this image)."""
+    pm = polar_map(volume.with_data(np.where(lv_wall, volume.data, 0.0)), geometry=geometry, base_mm=base_mm)
     means = pm.segment_means()
     top = float(np.max(pm.values))
     mean = float(np.mean(list(means.values())))
@@ -317,7 +318,12 @@ def report(ctx: Any) -> None:
     polar_inputs = [("tracker", "Polaris motion", mc_tracker), ("none", "no compensation", mc_imgs["none"]),
                     ("gcom", "GCOM motion", mc_imgs["gcom"]), ("gcom+refine", "GCOM + refine", mc_imgs["gcom+refine"]),
                     ("exact", "exact motion", mc_imgs["exact"])]
-    polars = [_polar(n, t, v, geometry=geometry, lv_wall=lv_mask) for n, t, v in polar_inputs]
+    # The base is found on the tracker-compensated image and shared: in the uncompensated one the
+    # search would stop within a few mm of the apex, and its segments would be other rays.
+    first = _polar(*polar_inputs[0], geometry=geometry, lv_wall=lv_mask)
+    base = first.map.geometry.length_mm
+    polars = [first, *[_polar(n, t, v, geometry=geometry, lv_wall=lv_mask, base_mm=base)
+                       for n, t, v in polar_inputs[1:]]]
     polar_results = []
     polar_rows = []
     for p in polars:
@@ -413,8 +419,8 @@ Fig. 4; relative: RMSE / its mean voxel).
 
 ![Fig. 5](fig5_polar.png)
 
-Maximum-count polar maps with one LV geometry (found on the tracker-compensated image within the
-phantom's LV wall label), sampled within that label (the liver lies next to the inferoseptal wall
+Maximum-count polar maps with one LV geometry and one base (found on the tracker-compensated image
+within the phantom's LV wall label), sampled within that label (the liver lies next to the inferoseptal wall
 and would otherwise enter the maximum-count rays), each in percent of its own maximum; AHA
 segment means (table below) and, per map, the lowest segment, the coefficient of variation of the
 17 segment means (the insert's wall is uniform) and the differences from the tracker-compensated
