@@ -102,12 +102,14 @@ LABELS: dict[str, int] = {
 
 PHANTOM_NAMES = ("mcat", "anthropomorphic", "gated")
 
-#: The paper's orbits (per head: views, arc in degrees; heads). MCAT: 60 views over 180°;
-#: anthropomorphic: two heads, 34 steps of 3° each over 102° (204° in total).
+#: The paper's orbits (per head: views, arc in degrees; heads; first gantry angle). MCAT: 60
+#: views over 180°; anthropomorphic: two heads, 34 steps of 3° each over 102° (204° in total).
+#: The arcs are the usual cardiac ones, centred on LAO 45° (gantry angle 315° in gcomreg's
+#: convention, docs/conventions.md): 180° from LPO 45° (225°) to RAO 45°, and 204° from 213°.
 PAPER_ORBITS: dict[str, dict[str, int | float]] = {
-    "mcat": {"n_views": 60, "arc_deg": 180.0, "heads": 1},
-    "gated": {"n_views": 60, "arc_deg": 180.0, "heads": 1},
-    "anthropomorphic": {"n_views": 34, "arc_deg": 102.0, "heads": 2},
+    "mcat": {"n_views": 60, "arc_deg": 180.0, "heads": 1, "start_deg": 225.0},
+    "gated": {"n_views": 60, "arc_deg": 180.0, "heads": 1, "start_deg": 225.0},
+    "anthropomorphic": {"n_views": 34, "arc_deg": 102.0, "heads": 2, "start_deg": 213.0},
 }
 
 Vec3 = tuple[float, float, float]

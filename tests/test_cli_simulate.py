@@ -312,7 +312,7 @@ def test_acquisition_mcat_writes_projections_schedule_and_tracker(tmp_path, caps
     assert "alternating schedule" in out
     data = read_projections(out_p)
     assert (
-        data.geometry.n_views == 60 and data.geometry.angles_deg[1] == 3.0
+        data.geometry.n_views == 60 and data.geometry.angles_deg[:2] == (225.0, 228.0)
     )  # the paper's 60 views over 180°
     md = data.metadata
     assert md["counts_heart_requested"] == 1e6 and md["phantom"] == "mcat"

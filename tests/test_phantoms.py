@@ -287,7 +287,7 @@ def test_paper_states():
     assert len(anth) == 4 and anth[0][1].allclose(RigidMotion.identity())
     for _, m in anth[1:]:
         assert 10.0 < np.linalg.norm(m.translation_mm()) < 50.0
-    assert P.PAPER_ORBITS["anthropomorphic"] == {"n_views": 34, "arc_deg": 102.0, "heads": 2}
+    assert P.PAPER_ORBITS["anthropomorphic"] == {"n_views": 34, "arc_deg": 102.0, "heads": 2, "start_deg": 213.0}
 
 
 def test_label_table_and_masks(mcat40):

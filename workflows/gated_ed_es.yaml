@@ -11,6 +11,7 @@ vars:
   size: 128
   views: 60
   arc: 180
+  start: 225           # first gantry angle: a cardiac 180° arc from LPO 45° to RAO 45° (over the heart)
   iterations: 6
   subsets: 10
   counts: 1M          # counts from the heart in each frame's acquisition
@@ -48,7 +49,7 @@ steps:
       mu: "phantom/${frame}/mu.nii.gz"
       heart: "phantom/${frame}/heart.nii.gz"
     outputs: {output: "proj/${frame}.nii.gz"}
-    args: {views: "${views}", arc-deg: "${arc}", counts-heart: "${counts}", seed: "${seed}-${frame}", quiet: true}
+    args: {views: "${views}", arc-deg: "${arc}", start-deg: "${start}", counts-heart: "${counts}", seed: "${seed}-${frame}", quiet: true}
 
   - id: recon
     command: reconstruct

@@ -12,6 +12,7 @@ vars:
   size: 128            # grid N^3 (400 mm field of view); detector N x N bins
   views: 60            # one head, 60 views over 180 degrees (the paper)
   arc: 180
+  start: 225           # first gantry angle: a cardiac 180° arc from LPO 45° to RAO 45° (over the heart)
   iterations: 6
   subsets: 10
   noisy: [1M, 0.5M, 0.1M]      # counts in the heart (Poisson noise)
@@ -39,7 +40,7 @@ steps:
       mu: "phantom/config${config}/mu.nii.gz"
       heart: "phantom/config${config}/heart.nii.gz"
     outputs: {output: "proj/nf/config${config}.nii.gz"}
-    args: {views: "${views}", arc-deg: "${arc}", counts-heart: 1M, noise-free: true, quiet: true}
+    args: {views: "${views}", arc-deg: "${arc}", start-deg: "${start}", counts-heart: 1M, noise-free: true, quiet: true}
 
   - id: project
     command: simulate project
@@ -49,7 +50,7 @@ steps:
       mu: "phantom/config${config}/mu.nii.gz"
       heart: "phantom/config${config}/heart.nii.gz"
     outputs: {output: "proj/${noise}/config${config}.nii.gz"}
-    args: {views: "${views}", arc-deg: "${arc}", counts-heart: "${noise}", seed: "${seed}-${noise}-config${config}",
+    args: {views: "${views}", arc-deg: "${arc}", start-deg: "${start}", counts-heart: "${noise}", seed: "${seed}-${noise}-config${config}",
            quiet: true}
 
   - id: recon
@@ -108,7 +109,7 @@ steps:
       output: mixed/nf.nii.gz
       schedule-out: mixed/nf_schedule.json
       tracker-out: mixed/nf_tracker.json
-    args: {name: mcat, size: "${size}", views: "${views}", arc-deg: "${arc}", schedule: alternating,
+    args: {name: mcat, size: "${size}", views: "${views}", arc-deg: "${arc}", start-deg: "${start}", schedule: alternating,
            counts-heart: 1M, noise-free: true, quiet: true}
 
   - id: mixed
@@ -118,7 +119,7 @@ steps:
       output: "mixed/${noise}.nii.gz"
       schedule-out: "mixed/${noise}_schedule.json"
       tracker-out: "mixed/${noise}_tracker.json"
-    args: {name: mcat, size: "${size}", views: "${views}", arc-deg: "${arc}", schedule: alternating,
+    args: {name: mcat, size: "${size}", views: "${views}", arc-deg: "${arc}", start-deg: "${start}", schedule: alternating,
            counts-heart: "${noise}", seed: "${seed}-${noise}-mixed", quiet: true}
 
   - id: mc_none

@@ -101,9 +101,9 @@ def _orbit_options(defaults: bool) -> Callable[[Callable[..., Any]], Callable[..
         click.option(
             "--start-deg",
             type=float,
-            default=0.0,
-            show_default=True,
-            help="Gantry angle of the first view (0 = detector anterior).",
+            default=0.0 if defaults else None,
+            help="Gantry angle of the first view (0 = detector anterior, 90 = patient's right; "
+            "a cardiac 180° arc from LPO 45° to RAO 45° starts at 225)." + note(0.0),
         ),
         click.option(
             "--radius-mm",
@@ -691,7 +691,7 @@ def acquisition(
     n_views: int | None,
     arc_deg: float | None,
     heads: int | None,
-    start_deg: float,
+    start_deg: float | None,
     radius_mm: float,
     counts_heart: float | None,
     counts_total: float | None,
@@ -747,7 +747,7 @@ def acquisition(
         n_views=int(n_views if n_views is not None else orbit_defaults["n_views"]),
         arc_deg=float(arc_deg if arc_deg is not None else orbit_defaults["arc_deg"]),
         heads=int(heads if heads is not None else orbit_defaults["heads"]),
-        start_deg=start_deg,
+        start_deg=float(start_deg if start_deg is not None else orbit_defaults["start_deg"]),
         radius_mm=radius_mm,
     )
     schedule_path = schedule_out or _beside(output, "_schedule.json")
