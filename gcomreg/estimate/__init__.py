@@ -23,7 +23,7 @@ from gcomreg.errors import InputError, MethodWarning
 from gcomreg.estimate.common import check_pair, nonnegative_weights, weighted_moments
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, GcomResult, RmsdScorer, estimate_gcom
 from gcomreg.estimate.principal_axes import PaResult, estimate_principal_axes
-from gcomreg.estimate.refine import RefineResult, refine_motion
+from gcomreg.estimate.refine import RefineResult, refine_motion, refine_presmoothing
 from gcomreg.metrics import relative_rmsd, rmsd
 from gcomreg.motion import RigidMotion
 from gcomreg.progress import Progress
@@ -124,9 +124,10 @@ def estimate_motion(
         check_pair(reference, moving)
         gres = pres = rres = None
         if method == "gcom":
+            keep = tuple(refine_presmoothing(reference.shape, refine_sigma_vox)) if refine else ()
             gres = estimate_gcom(
                 reference, moving, n_powers=n_powers, sigmas_vox=sigmas_vox, points=points,
-                interp=interp, threads=threads, progress=progress,
+                interp=interp, keep_smoothed=keep, threads=threads, progress=progress,
             )
             motion = gres.motion
         else:
@@ -138,6 +139,7 @@ def estimate_motion(
             rres = refine_motion(
                 reference, moving, motion, sigma_vox=refine_sigma_vox, interp=interp,
                 center_mm=center, rmsd_start=gres.rmsd if gres is not None else None,
+                presmoothed=gres.smoothed if gres is not None else None,
                 threads=threads, progress=progress,
             )
             motion = rres.motion

@@ -140,22 +140,28 @@ class GcomResult:
     widest_conditioning_mm: float  # the largest over all sigmas and triples
     candidates: tuple[GcomCandidate, ...] = field(repr=False)  # distinct candidates, as scored
     n_scored_full: int = 0
+    #: Presmoothed (non-negative) images kept on request: ``{("ref" | "mov", sigma_vox): image}``.
+    smoothed: dict[tuple[str, float], NDArray[np.float32]] = field(default_factory=dict, repr=False)
 
 
 def _point_table(
     vol: Volume, *, sigmas: tuple[float, ...], n_powers: int, threads: int, name: str, progress: Progress,
-    stage_offset: float, stage_span: float,
-) -> dict[float, NDArray[np.float64]]:
+    stage_offset: float, stage_span: float, keep: tuple[float, ...] = (),
+) -> tuple[dict[float, NDArray[np.float64]], dict[float, NDArray[np.float32]]]:
+    """GCOM points at every sigma, and the presmoothed images for the sigmas in ``keep``."""
     w = nonnegative_weights(vol.data, name=name)
     bank = SmoothingBank(w, max_sigma_vox=max(sigmas), workers=threads) if max(sigmas) > 0 else None
     table: dict[float, NDArray[np.float64]] = {}
+    kept: dict[float, NDArray[np.float32]] = {}
     for i, s in enumerate(sigmas):
         img = w if s <= 0 or bank is None else bank.smooth(s)
         if s > 0:
             np.maximum(img, 0, out=img)  # FFT round-off can leave tiny negatives
+        if s in keep:
+            kept[s] = img
         table[s] = voxel_to_world(vol.affine, np.array(_powers_of(img, n_powers, threads)))
         progress("GCOM points", stage_offset + stage_span * (i + 1) / len(sigmas))
-    return table
+    return table, kept
 
 
 def _is_binary(data: NDArray[np.floating]) -> bool:
@@ -253,6 +259,7 @@ def estimate_gcom(
     points: str = "best3",
     interp: str = "linear",
     exhaustive: bool = False,
+    keep_smoothed: tuple[float, ...] = (),
     threads: int | None = None,
     progress: Progress | None = None,
 ) -> GcomResult:
@@ -261,7 +268,9 @@ def estimate_gcom(
     ``points``: ``best3`` tries every triple of the powers ``1..n_powers``; ``all`` fits all
     ``n_powers`` points at once (the paper's alternative). ``interp`` is the interpolation
     used to move the moving image when scoring (trilinear by default). ``exhaustive`` scores
-    every candidate on the full grid (the plain search; slow, for checking).
+    every candidate on the full grid (the plain search; slow, for checking). ``keep_smoothed``
+    lists presmoothing sigmas whose smoothed images the result keeps (``smoothed``), so a
+    refinement that presmooths with them need not smooth again.
     """
     if n_powers < 3:
         raise InputError(f"at least three powers are needed to fix a rotation, got {n_powers}")
@@ -285,7 +294,7 @@ def estimate_gcom(
     inner = max(1, n_threads // outer)
     done = [0.0, 0.0]
 
-    def points_of(which: int) -> dict[float, NDArray[np.float64]]:
+    def points_of(which: int) -> tuple[dict[float, NDArray[np.float64]], dict[float, NDArray[np.float32]]]:
         vol, name = ((reference, "reference"), (moving, "moving"))[which]
 
         def report(stage: str, fraction: float) -> None:
@@ -293,9 +302,9 @@ def estimate_gcom(
             prog(stage, 0.5 * (done[0] + done[1]))
 
         return _point_table(vol, sigmas=sig, n_powers=n_powers, threads=inner, name=name, progress=report,
-                            stage_offset=0.0, stage_span=1.0)
+                            stage_offset=0.0, stage_span=1.0, keep=tuple(keep_smoothed))
 
-    pref, pmov = thread_map(points_of, [0, 1], threads=outer)
+    (pref, kept_ref), (pmov, kept_mov) = thread_map(points_of, [0, 1], threads=outer)
     spread = max(float(np.linalg.norm(p - p[0], axis=1).max()) for p in pref.values())
     if spread < 1e-3 * float(reference.spacing_mm.min()):
         raise InputError(
@@ -345,5 +354,6 @@ def estimate_gcom(
         widest_conditioning_mm=widest,
         candidates=tuple(table.values()),
         n_scored_full=len(finalists),
+        smoothed={**{("ref", s): v for s, v in kept_ref.items()}, **{("mov", s): v for s, v in kept_mov.items()}},
     )
 

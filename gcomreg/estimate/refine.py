@@ -52,6 +52,11 @@ MIN_LEVEL_VOXELS = 4096
 FULL_GRID_SKIP_VOXELS = 262144
 
 
+def refine_presmoothing(shape: tuple[int, ...], sigma_vox: float) -> set[float]:
+    """The presmoothing sigmas (voxels) the default levels of :func:`refine_motion` use."""
+    return {max(sigma_vox, 0.5 * f) if f > 1 else sigma_vox for f in default_levels(shape)} - {0.0}
+
+
 def default_levels(shape: tuple[int, ...]) -> tuple[int, ...]:
     """Pyramid factors for an image of ``shape``: 128³ → (4, 2); 64³ → (4, 2, 1); 40³ → (2, 1)."""
     n = float(np.prod(shape))
@@ -199,6 +204,7 @@ def refine_motion(
     interp: str = "linear",
     center_mm: NDArray[np.float64] | None = None,
     rmsd_start: float | None = None,
+    presmoothed: dict[tuple[str, float], NDArray[np.float32]] | None = None,
     threads: int | None = None,
     progress: Progress | None = None,
 ) -> RefineResult:
@@ -210,7 +216,8 @@ def refine_motion(
     resolution. Whatever the levels, the guarantee below is checked on the full grid.
     ``center_mm`` is the centre of the rotation parameters (default: the reference centre of
     mass); it changes the optimiser's path, not the objective. ``rmsd_start`` may pass the
-    known eq. (3) RMSD of ``start`` (it is recomputed otherwise).
+    known eq. (3) RMSD of ``start`` (it is recomputed otherwise), and ``presmoothed`` images
+    already smoothed (``{("ref" | "mov", sigma_vox): image}``, e.g. from the GCOM search).
     """
     n_threads = default_threads() if threads is None else threads
     prog = progress_or_noop(progress)
@@ -219,19 +226,22 @@ def refine_motion(
     levels = default_levels(reference.shape) if levels is None else levels
     levels = tuple(sorted({int(f) for f in levels}, reverse=True)) or (1,)
     level_sigma = {f: max(sigma_vox, 0.5 * f) if f > 1 else sigma_vox for f in levels}
-    max_sigma = max(level_sigma.values())
-    bank_r = SmoothingBank(ref_raw, max_sigma_vox=max_sigma, workers=n_threads) if max_sigma > 0 else None
-    bank_m = SmoothingBank(mov_raw, max_sigma_vox=max_sigma, workers=n_threads) if max_sigma > 0 else None
     if center_mm is None:
         center_mm = voxel_to_world(reference.affine, weighted_moments(ref_raw, threads=n_threads).mean_ijk)
     center = np.asarray(center_mm, dtype=float)
-    smoothed: dict[tuple[str, float], NDArray[np.float32]] = {}
+    smoothed: dict[tuple[str, float], NDArray[np.float32]] = dict(presmoothed or {})
+    banks: dict[str, SmoothingBank] = {}
 
     def smooth(which: str, sigma: float) -> NDArray[np.float32]:
         key = (which, sigma)
         if key not in smoothed:
-            bank, raw = (bank_r, ref_raw) if which == "ref" else (bank_m, mov_raw)
-            smoothed[key] = raw if sigma <= 0 or bank is None else bank.smooth(sigma)
+            raw = ref_raw if which == "ref" else mov_raw
+            if sigma <= 0:
+                smoothed[key] = raw
+            else:
+                if which not in banks:
+                    banks[which] = SmoothingBank(raw, max_sigma_vox=max(level_sigma.values()), workers=n_threads)
+                smoothed[key] = banks[which].smooth(sigma)
         return smoothed[key]
 
     def build(factor: int, sigma: float) -> _Level:
