@@ -244,6 +244,23 @@ def _scatter_model(
     )
 
 
+def _phantom_grid_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    """--size, --voxel-mm, --state and --supersample, shared by ``phantom`` and ``acquisition``."""
+    opts = [
+        click.option("--size", type=click.IntRange(min=8, max=512), default=64, show_default=True,
+                     help="Grid of N×N×N voxels (and a detector of N×N bins)."),
+        click.option("--voxel-mm", type=click.FloatRange(min=0, min_open=True), default=None,
+                     help="Voxel (and bin) size in mm [default: 400/N, a 400 mm field of view]."),
+        click.option("--state", "cardiac_state", type=click.Choice(["ed", "es"]), default=None,
+                     help="Cardiac state of the gated phantom [default: ed]."),
+        click.option("--supersample", type=click.IntRange(min=1, max=6), default=3, show_default=True,
+                     help="Sub-samples per axis and voxel (partial volume at edges)."),
+    ]
+    for o in reversed(opts):
+        f = o(f)
+    return f
+
+
 def _check_counts(counts_heart: float | None, counts_total: float | None) -> None:
     if counts_heart is not None and counts_total is not None:
         raise click.UsageError("give --counts-heart or --counts-total, not both")
@@ -328,19 +345,7 @@ def simulate() -> None:
     type=click.Path(file_okay=False, path_type=Path),
     help="Output folder (created if needed).",
 )
-@click.option(
-    "--size",
-    type=click.IntRange(min=8, max=512),
-    default=64,
-    show_default=True,
-    help="Grid of N×N×N voxels.",
-)
-@click.option(
-    "--voxel-mm",
-    type=click.FloatRange(min=0, min_open=True),
-    default=None,
-    help="Voxel size (mm) [default: 400/N, a 400 mm field of view].",
-)
+@_phantom_grid_options
 @click.option(
     "--rotate-deg",
     nargs=3,
@@ -371,20 +376,6 @@ def simulate() -> None:
     type=click.IntRange(min=1),
     default=None,
     help="Use the paper's K-th pose of the phantom instead (1 = reference).",
-)
-@click.option(
-    "--state",
-    "cardiac_state",
-    type=click.Choice(["ed", "es"]),
-    default=None,
-    help="Cardiac state of the gated phantom [default: ed].",
-)
-@click.option(
-    "--supersample",
-    type=click.IntRange(min=1, max=6),
-    default=3,
-    show_default=True,
-    help="Sub-samples per axis and voxel (partial volume at edges).",
 )
 @click.option(
     "--format",
@@ -624,33 +615,7 @@ def project(
     show_default=True,
     help="Time steps per state of the periodic schedule.",
 )
-@click.option(
-    "--size",
-    type=click.IntRange(min=8, max=512),
-    default=64,
-    show_default=True,
-    help="Detector of N×N bins; image grid N×N×N.",
-)
-@click.option(
-    "--voxel-mm",
-    type=click.FloatRange(min=0, min_open=True),
-    default=None,
-    help="Bin and voxel size (mm) [default: 400/N].",
-)
-@click.option(
-    "--state",
-    "cardiac_state",
-    type=click.Choice(["ed", "es"]),
-    default=None,
-    help="Cardiac state of the gated phantom [default: ed].",
-)
-@click.option(
-    "--supersample",
-    type=click.IntRange(min=1, max=6),
-    default=3,
-    show_default=True,
-    help="Sub-samples per axis and voxel.",
-)
+@_phantom_grid_options
 @click.option(
     "--schedule-out",
     type=click.Path(dir_okay=False, path_type=Path),
