@@ -497,7 +497,7 @@ def phantom(
     "--output",
     required=True,
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Projections (.nii.gz; the .json sidecar is written beside it).",
+    help="Projections: .nii.gz (the .json sidecar is written beside it) or .dcm (DICOM NM TOMO).",
 )
 @_orbit_options(True)
 @_counts_options
@@ -584,7 +584,7 @@ def project(
     "--output",
     required=True,
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Projections (.nii.gz; the .json sidecar is written beside it).",
+    help="Projections: .nii.gz (the .json sidecar is written beside it) or .dcm (DICOM NM TOMO).",
 )
 @click.option(
     "--states",
