@@ -79,6 +79,7 @@ __all__ = [
     "ScatterModel",
     "SimulatedAcquisition",
     "acquisition_geometry",
+    "add_poisson_noise",
     "center_of_mass_mm",
     "check_orbit_clearance",
     "counts_scale",
@@ -568,6 +569,75 @@ def simulate_acquisition(
         heart_counts=heart_counts,
         total_counts=total_counts,
         seed=used_seed,
+    )
+
+
+def add_poisson_noise(
+    data: ProjectionData,
+    *,
+    counts_heart: float | None = None,
+    counts_total: float | None = None,
+    seed: int,
+) -> SimulatedAcquisition:
+    """Poisson noise on noise-free simulated projections, rescaled to other counts first.
+
+    ``data`` must be the expectation a noise-free simulation wrote (``metadata["noise"] ==
+    "none"``, as :func:`simulate_acquisition` with ``noise=False`` records). Every window is
+    multiplied by one factor — ``counts_heart`` over the recorded expected primary counts from
+    the heart, or ``counts_total`` over the recorded expected photopeak counts, or 1 — which is
+    exact because the expectation is linear in the counts, and then drawn as
+    :func:`simulate_acquisition` draws (:func:`poisson_counts`, one ``default_rng(seed)``, one
+    draw per window in window order). So one noise-free projection serves many noise
+    replicates and count levels without projecting again.
+    """
+    meta = dict(data.metadata)
+    if meta.get("noise") != "none":
+        raise InputError(
+            "the projections are not a noise-free simulation (their metadata must say noise: none; "
+            "write them with 'simulate project|acquisition --noise-free')"
+        )
+    if counts_heart is not None and counts_total is not None:
+        raise InputError("give the counts in the heart or the total counts, not both")
+    recorded_total = meta.get("expected_counts_photopeak")
+    recorded_heart = meta.get("expected_primary_counts_heart")
+    factor = 1.0
+    if counts_heart is not None:
+        if not isinstance(recorded_heart, int | float) or not recorded_heart > 0:
+            raise InputError(
+                "the projections do not record their expected counts from the heart "
+                "(simulate them with --counts-heart), so --counts-heart cannot rescale them"
+            )
+        factor = float(counts_heart) / float(recorded_heart)
+    elif counts_total is not None:
+        if not isinstance(recorded_total, int | float) or not recorded_total > 0:
+            raise InputError("the projections do not record their expected photopeak counts")
+        factor = float(counts_total) / float(recorded_total)
+    if not (math.isfinite(factor) and factor > 0):
+        raise InputError(f"the number of counts must be positive (scale factor {factor:g})")
+    expected = {k: np.asarray(v, dtype=np.float64) * factor for k, v in data.windows.items()}
+    counts = poisson_counts(expected, seed=seed)
+    heart = None if not isinstance(recorded_heart, int | float) else float(recorded_heart) * factor
+    total = float(expected["photopeak"].sum())
+    scale = meta.get("scale_counts_per_unit")
+    meta.update(
+        {
+            "counts_heart_requested": counts_heart,
+            "counts_total_requested": counts_total,
+            "expected_counts_photopeak": total,
+            "expected_primary_counts_heart": heart,
+            "scale_counts_per_unit": float(scale) * factor if isinstance(scale, int | float) else None,
+            "noise": "poisson",
+            "seed": int(seed),
+            "noise_added_to_expectation": {"rescaled_by": factor},
+        }
+    )
+    return SimulatedAcquisition(
+        projections=ProjectionData(geometry=data.geometry, windows=counts, metadata=meta),
+        expected=expected,
+        scale=float(scale) * factor if isinstance(scale, int | float) else factor,
+        heart_counts=heart,
+        total_counts=total,
+        seed=int(seed),
     )
 
 

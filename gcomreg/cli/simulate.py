@@ -819,3 +819,66 @@ def _summary(
         f"{heart_txt}; {seed_txt}",
         markup=False,
     )
+
+
+@simulate.command("noise", short_help="Poisson noise on noise-free simulated projections.")
+@click.argument("projections", type=click.Path(path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Noisy projections: .nii.gz (+ .json sidecar) or .dcm (DICOM NM TOMO).",
+)
+@click.option(
+    "--counts-heart",
+    type=Counts(),
+    default=None,
+    help="Rescale to these expected primary counts from the heart first (1M, 0.5M, ...).",
+)
+@click.option(
+    "--counts-total",
+    type=Counts(),
+    default=None,
+    help="Rescale to these expected photopeak counts first.",
+)
+@click.option(
+    "--seed",
+    type=Seed(),
+    required=True,
+    help="Seed of the Poisson noise: an integer, or any text (hashed to an integer).",
+)
+@click.option("-q", "--quiet", is_flag=True, help="No summary.")
+def noise(
+    projections: Path,
+    output: Path,
+    counts_heart: float | None,
+    counts_total: float | None,
+    seed: int,
+    quiet: bool,
+) -> None:
+    """Draw Poisson noise on PROJECTIONS, the expectation 'simulate project|acquisition
+    --noise-free' wrote, after rescaling every window to --counts-heart or --counts-total
+    (default: the counts the file records).
+
+    The same seed and counts give the same draw as simulating with noise directly (one draw per
+    window, in window order), so one noise-free projection serves every noise replicate and
+    count level of a study without projecting again.
+
+    \b
+    Example:
+      gcomreg simulate project act.nii.gz --mu mu.nii.gz --heart heart.nii.gz \\
+          --counts-heart 1M --noise-free -o nf.nii.gz
+      gcomreg simulate noise nf.nii.gz --counts-heart 0.1M --seed 2006-r3 -o r3.nii.gz
+    """
+    from gcomreg.io.images import read_projection_file
+    from gcomreg.simulate import add_poisson_noise
+
+    _check_counts(counts_heart, counts_total)
+    _check_projection_path(output)
+    data = read_projection_file(projections)
+    sim = add_poisson_noise(data, counts_heart=counts_heart, counts_total=counts_total, seed=seed)
+    sim.projections.metadata["noise_free_source"] = str(projections)
+    write_projection_file(output, sim.projections)
+    if not quiet:
+        _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)

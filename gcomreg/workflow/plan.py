@@ -300,8 +300,13 @@ class _Planner:
             except Unresolved as exc:
                 self.add((*step.path, "matrix", key), str(exc))
                 continue
+            if isinstance(values, int) and not isinstance(values, bool):
+                if values < 1:
+                    self.add((*step.path, "matrix", key), f"a count N takes the values 0..N-1; got {values}")
+                    continue
+                values = list(range(values))  # a count: 0, 1, ..., N-1 (replicates)
             if not isinstance(values, list) or not values:
-                self.add((*step.path, "matrix", key), f"expected a non-empty list, got {values!r}")
+                self.add((*step.path, "matrix", key), f"expected a non-empty list or a count, got {values!r}")
                 continue
             if any(isinstance(v, list | dict) or v is None for v in values):
                 self.add(

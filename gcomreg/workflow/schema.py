@@ -271,10 +271,13 @@ def _parse_step(chk: _Checker, raw: Any, index: int) -> StepSpec | None:
         if isinstance(values, list):
             if not values:
                 chk.add((*path, "matrix", key), "an empty list would remove the step")
+        elif isinstance(values, int) and not isinstance(values, bool):
+            if values < 1:
+                chk.add((*path, "matrix", key), f"a count N takes the values 0..N-1; got {values}")
         elif not isinstance(values, str):
             chk.add(
                 (*path, "matrix", key),
-                f"a list of values (or '${{variable}}' holding one), got {_type_name(values)}",
+                f"a list of values, a count, or '${{variable}}' holding one; got {_type_name(values)}",
             )
     after_raw = raw.get("after", [])
     after: tuple[str, ...] = ()
