@@ -35,7 +35,8 @@ def test_summary_is_mean_sample_sd_and_range():
     assert s.sd == pytest.approx(math.sqrt(((1 - 3) ** 2 + (2 - 3) ** 2 + (6 - 3) ** 2) / 2))
     assert s.text(digits=3) == "3 ± 2.65 (1–6)"
     one = summarize([0.5])
-    assert one.n == 1 and math.isnan(one.sd) and one.text() == "0.5 (n = 1)"
+    assert one.n == 1 and math.isnan(one.sd) and one.text() == "0.5"
+    assert s.text(spread=False) == "3 ± 2.65"
     assert one.as_dict()["sd"] is None
     with pytest.raises(ValueError, match="finite"):
         summarize([1.0, float("nan")])
@@ -101,3 +102,15 @@ def test_spearman_rank_correlation():
     y = np.array([2.0, 1.0, 4.0, 3.0, 5.0])
     d = np.argsort(np.argsort(x)) - np.argsort(np.argsort(y))
     assert spearman(x, y).rho == pytest.approx(1 - 6 * np.sum(d**2) / (5 * (25 - 1)))
+
+
+def test_gcom_point_spread_and_line_distance():
+    from gcomreg.estimate.gcom import point_set_conditioning, point_set_spread
+
+    pts = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0], [0.0, 4.0, 0.0]])
+    assert point_set_spread(pts) == pytest.approx(5.0)
+    assert point_set_spread(pts[:1]) == 0.0
+    line = np.array([[0.0, 0, 0], [1.0, 1, 1], [2.5, 2.5, 2.5]])
+    assert point_set_spread(line) == pytest.approx(2.5 * math.sqrt(3))
+    assert point_set_conditioning(line) == pytest.approx(0.0, abs=1e-12)
+    assert point_set_conditioning(pts) > 0.5

@@ -6,7 +6,11 @@ description: >
   and 0.1M counts in the heart; OSEM with attenuation and resolution compensation; GCOM and
   principal-axes estimates (and gcomreg's refinement); compensated and uncompensated sums (Fig. 1);
   a mixed two-state acquisition reconstructed with no compensation, the true motion and the GCOM
-  motion (Fig. 2, Table III); Tables I and II.
+  motion (Fig. 2, Table III); Tables I and II. Every noisy case is repeated `replicates` times, each
+  replicate with its own Poisson seeds; what does not depend on the noise (the phantoms, the
+  noise-free projections, the noise-free case itself) is computed once and shared. The report gives
+  mean ± SD and min-max over the replicates, paired comparisons of the methods (Wilcoxon signed-rank)
+  and tests the paper's claims.
 
 vars:
   size: 128            # grid N^3 (400 mm field of view); detector N x N bins
@@ -15,16 +19,17 @@ vars:
   start: 225           # first gantry angle: a cardiac 180° arc from LPO 45° to RAO 45° (over the heart)
   iterations: 6
   subsets: 10
-  noisy: [1M, 0.5M, 0.1M]      # counts in the heart (Poisson noise)
-  levels: [nf, 1M, 0.5M, 0.1M]  # nf: noise-free (expected counts of 1M)
+  noisy: [1M, 0.5M, 0.1M]      # counts in the heart (Poisson noise); the noise-free case (nf) always runs
+  replicates: 20       # noise replicates per noisy case (replicate r: seeds "${seed}-r<r>-...")
   seed: 2006
 
 profiles:
   full: {}
-  quick: {size: 64, iterations: 4}                       # about 2 minutes on 2 cores
-  tiny: {size: 32, views: 24, iterations: 2, subsets: 4}  # the test suite's smoke run
+  quick: {size: 64, iterations: 4, replicates: 5}                       # 3-4 minutes on 2 cores
+  tiny: {size: 32, views: 24, iterations: 2, subsets: 4, replicates: 2}  # the test suite's smoke run
 
 steps:
+  # ---- shared by every replicate: phantoms, noise-free projections, the noise-free case ----
   - id: phantom
     description: the MCAT torso in configuration 1 (reference) and 2 (the paper's moved pose)
     command: simulate phantom
@@ -33,6 +38,7 @@ steps:
     args: {name: mcat, size: "${size}", position: "${config}", quiet: true}
 
   - id: project_nf
+    description: noise-free projections (the expectation of 1M counts in the heart), projected once
     command: simulate project
     matrix: {config: [1, 2]}
     inputs:
@@ -42,68 +48,8 @@ steps:
     outputs: {output: "proj/nf/config${config}.nii.gz"}
     args: {views: "${views}", arc-deg: "${arc}", start-deg: "${start}", counts-heart: 1M, noise-free: true, quiet: true}
 
-  - id: project
-    command: simulate project
-    matrix: {noise: "${noisy}", config: [1, 2]}
-    inputs:
-      activity: "phantom/config${config}/activity.nii.gz"
-      mu: "phantom/config${config}/mu.nii.gz"
-      heart: "phantom/config${config}/heart.nii.gz"
-    outputs: {output: "proj/${noise}/config${config}.nii.gz"}
-    args: {views: "${views}", arc-deg: "${arc}", start-deg: "${start}", counts-heart: "${noise}", seed: "${seed}-${noise}-config${config}",
-           quiet: true}
-
-  - id: recon
-    description: OSEM with attenuation (the configuration's own mu-map) and resolution recovery
-    command: reconstruct
-    matrix: {noise: "${levels}", config: [1, 2]}
-    inputs: {projections: "proj/${noise}/config${config}.nii.gz", mu: "phantom/config${config}/mu.nii.gz"}
-    outputs: {output: "recon/${noise}/config${config}.nii.gz"}
-    args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
-
-  - id: estimate
-    command: estimate
-    matrix: {noise: "${levels}", method: [gcom, pa]}
-    inputs: {reference: "recon/${noise}/config1.nii.gz", moving: ["recon/${noise}/config2.nii.gz"]}
-    outputs: {output: "motion/${noise}/${method}.json"}
-    args: {method: "${method}", quiet: true}
-
-  - id: estimate_refine
-    description: beyond the paper - GCOM followed by the intensity refinement
-    command: estimate
-    matrix: {noise: "${levels}"}
-    inputs: {reference: "recon/${noise}/config1.nii.gz", moving: ["recon/${noise}/config2.nii.gz"]}
-    outputs: {output: "motion/${noise}/refine.json"}
-    args: {method: gcom, refine: true, quiet: true}
-
-  - id: sum
-    description: the configuration-2 image moved back and summed into configuration 1 (Fig. 1)
-    command: sum
-    matrix: {noise: "${levels}", motion: [gcom, refine]}
-    inputs:
-      frames: ["recon/${noise}/config1.nii.gz", "recon/${noise}/config2.nii.gz"]
-      motion: "motion/${noise}/${motion}.json"
-    outputs: {output: "sum/${noise}/${motion}.nii.gz"}
-    args: {quiet: true}
-
-  - id: sum_true
-    command: sum
-    matrix: {noise: "${levels}"}
-    inputs:
-      frames: ["recon/${noise}/config1.nii.gz", "recon/${noise}/config2.nii.gz"]
-      motion: "phantom/config2/motion.json"
-    outputs: {output: "sum/${noise}/true.nii.gz"}
-    args: {quiet: true}
-
-  - id: sum_none
-    command: sum
-    matrix: {noise: "${levels}"}
-    inputs: {frames: ["recon/${noise}/config1.nii.gz", "recon/${noise}/config2.nii.gz"]}
-    outputs: {output: "sum/${noise}/none.nii.gz"}
-    args: {no-compensation: true, quiet: true}
-
   - id: mixed_nf
-    description: the motion-present acquisition, back and forth between the configurations at every view
+    description: the motion-present acquisition, back and forth between the configurations at every view (noise-free)
     command: simulate acquisition
     outputs:
       output: mixed/nf.nii.gz
@@ -112,40 +58,155 @@ steps:
     args: {name: mcat, size: "${size}", views: "${views}", arc-deg: "${arc}", start-deg: "${start}", schedule: alternating,
            counts-heart: 1M, noise-free: true, quiet: true}
 
+  - id: recon_nf
+    description: OSEM with attenuation (the configuration's own mu-map) and resolution recovery
+    command: reconstruct
+    matrix: {config: [1, 2]}
+    inputs: {projections: "proj/nf/config${config}.nii.gz", mu: "phantom/config${config}/mu.nii.gz"}
+    outputs: {output: "recon/nf/config${config}.nii.gz"}
+    args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
+
+  - id: estimate_nf
+    command: estimate
+    matrix: {method: [gcom, pa]}
+    inputs: {reference: recon/nf/config1.nii.gz, moving: [recon/nf/config2.nii.gz]}
+    outputs: {output: "motion/nf/${method}.json"}
+    args: {method: "${method}", quiet: true}
+
+  - id: estimate_refine_nf
+    command: estimate
+    inputs: {reference: recon/nf/config1.nii.gz, moving: [recon/nf/config2.nii.gz]}
+    outputs: {output: motion/nf/refine.json}
+    args: {method: gcom, refine: true, quiet: true}
+
+  - id: sum_nf
+    command: sum
+    matrix: {motion: [gcom, refine]}
+    inputs: {frames: [recon/nf/config1.nii.gz, recon/nf/config2.nii.gz], motion: "motion/nf/${motion}.json"}
+    outputs: {output: "sum/nf/${motion}.nii.gz"}
+    args: {quiet: true}
+
+  - id: sum_true_nf
+    command: sum
+    inputs: {frames: [recon/nf/config1.nii.gz, recon/nf/config2.nii.gz], motion: phantom/config2/motion.json}
+    outputs: {output: sum/nf/true.nii.gz}
+    args: {quiet: true}
+
+  - id: sum_none_nf
+    command: sum
+    inputs: {frames: [recon/nf/config1.nii.gz, recon/nf/config2.nii.gz]}
+    outputs: {output: sum/nf/none.nii.gz}
+    args: {no-compensation: true, quiet: true}
+
+  - id: mc_none_nf
+    command: reconstruct
+    inputs: {projections: mixed/nf.nii.gz, mu: phantom/config1/mu.nii.gz}
+    outputs: {output: mc/nf/none.nii.gz}
+    args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
+
+  - id: mc_true_nf
+    command: recon-mc
+    inputs: {projections: mixed/nf.nii.gz, motion: mixed/nf_schedule.json, mu: phantom/config1/mu.nii.gz}
+    outputs: {output: mc/nf/true.nii.gz}
+    args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
+
+  - id: mc_est_nf
+    command: recon-mc
+    matrix: {motion: [gcom, refine]}
+    inputs: {projections: mixed/nf.nii.gz, motion: mixed/nf_schedule.json, states-from: "motion/nf/${motion}.json",
+             mu: phantom/config1/mu.nii.gz}
+    outputs: {output: "mc/nf/${motion}.nii.gz"}
+    args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
+
+  # ---- per replicate and noise level: Poisson draws on the shared noise-free projections ----
+  - id: project
+    description: Poisson noise at the case's counts on the noise-free projections (no second projection)
+    command: simulate noise
+    matrix: {replicate: "${replicates}", noise: "${noisy}", config: [1, 2]}
+    inputs: {projections: "proj/nf/config${config}.nii.gz"}
+    outputs: {output: "proj/r${replicate}/${noise}/config${config}.nii.gz"}
+    args: {counts-heart: "${noise}", seed: "${seed}-r${replicate}-${noise}-config${config}", quiet: true}
+
+  - id: recon
+    command: reconstruct
+    matrix: {replicate: "${replicates}", noise: "${noisy}", config: [1, 2]}
+    inputs: {projections: "proj/r${replicate}/${noise}/config${config}.nii.gz", mu: "phantom/config${config}/mu.nii.gz"}
+    outputs: {output: "recon/r${replicate}/${noise}/config${config}.nii.gz"}
+    args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
+
+  - id: estimate
+    command: estimate
+    matrix: {replicate: "${replicates}", noise: "${noisy}", method: [gcom, pa]}
+    inputs: {reference: "recon/r${replicate}/${noise}/config1.nii.gz", moving: ["recon/r${replicate}/${noise}/config2.nii.gz"]}
+    outputs: {output: "motion/r${replicate}/${noise}/${method}.json"}
+    args: {method: "${method}", quiet: true}
+
+  - id: estimate_refine
+    description: beyond the paper - GCOM followed by the intensity refinement
+    command: estimate
+    matrix: {replicate: "${replicates}", noise: "${noisy}"}
+    inputs: {reference: "recon/r${replicate}/${noise}/config1.nii.gz", moving: ["recon/r${replicate}/${noise}/config2.nii.gz"]}
+    outputs: {output: "motion/r${replicate}/${noise}/refine.json"}
+    args: {method: gcom, refine: true, quiet: true}
+
+  - id: sum
+    description: the configuration-2 image moved back and summed into configuration 1 (Fig. 1)
+    command: sum
+    matrix: {replicate: "${replicates}", noise: "${noisy}", motion: [gcom, refine]}
+    inputs:
+      frames: ["recon/r${replicate}/${noise}/config1.nii.gz", "recon/r${replicate}/${noise}/config2.nii.gz"]
+      motion: "motion/r${replicate}/${noise}/${motion}.json"
+    outputs: {output: "sum/r${replicate}/${noise}/${motion}.nii.gz"}
+    args: {quiet: true}
+
+  - id: sum_true
+    command: sum
+    matrix: {replicate: "${replicates}", noise: "${noisy}"}
+    inputs:
+      frames: ["recon/r${replicate}/${noise}/config1.nii.gz", "recon/r${replicate}/${noise}/config2.nii.gz"]
+      motion: phantom/config2/motion.json
+    outputs: {output: "sum/r${replicate}/${noise}/true.nii.gz"}
+    args: {quiet: true}
+
+  - id: sum_none
+    command: sum
+    matrix: {replicate: "${replicates}", noise: "${noisy}"}
+    inputs: {frames: ["recon/r${replicate}/${noise}/config1.nii.gz", "recon/r${replicate}/${noise}/config2.nii.gz"]}
+    outputs: {output: "sum/r${replicate}/${noise}/none.nii.gz"}
+    args: {no-compensation: true, quiet: true}
+
   - id: mixed
-    command: simulate acquisition
-    matrix: {noise: "${noisy}"}
-    outputs:
-      output: "mixed/${noise}.nii.gz"
-      schedule-out: "mixed/${noise}_schedule.json"
-      tracker-out: "mixed/${noise}_tracker.json"
-    args: {name: mcat, size: "${size}", views: "${views}", arc-deg: "${arc}", start-deg: "${start}", schedule: alternating,
-           counts-heart: "${noise}", seed: "${seed}-${noise}-mixed", quiet: true}
+    description: the mixed acquisition with Poisson noise (the noise-free one's schedule)
+    command: simulate noise
+    matrix: {replicate: "${replicates}", noise: "${noisy}"}
+    inputs: {projections: mixed/nf.nii.gz}
+    outputs: {output: "mixed/r${replicate}/${noise}.nii.gz"}
+    args: {counts-heart: "${noise}", seed: "${seed}-r${replicate}-${noise}-mixed", quiet: true}
 
   - id: mc_none
     description: the mixed data reconstructed without motion compensation
     command: reconstruct
-    matrix: {noise: "${levels}"}
-    inputs: {projections: "mixed/${noise}.nii.gz", mu: phantom/config1/mu.nii.gz}
-    outputs: {output: "mc/${noise}/none.nii.gz"}
+    matrix: {replicate: "${replicates}", noise: "${noisy}"}
+    inputs: {projections: "mixed/r${replicate}/${noise}.nii.gz", mu: phantom/config1/mu.nii.gz}
+    outputs: {output: "mc/r${replicate}/${noise}/none.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
 
   - id: mc_true
     description: OSEM modelling the true motion at every view (the truth of Table III)
     command: recon-mc
-    matrix: {noise: "${levels}"}
-    inputs: {projections: "mixed/${noise}.nii.gz", motion: "mixed/${noise}_schedule.json",
+    matrix: {replicate: "${replicates}", noise: "${noisy}"}
+    inputs: {projections: "mixed/r${replicate}/${noise}.nii.gz", motion: mixed/nf_schedule.json,
              mu: phantom/config1/mu.nii.gz}
-    outputs: {output: "mc/${noise}/true.nii.gz"}
+    outputs: {output: "mc/r${replicate}/${noise}/true.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
 
   - id: mc_est
     description: OSEM modelling the estimated motion (GCOM, and GCOM + refinement)
     command: recon-mc
-    matrix: {noise: "${levels}", motion: [gcom, refine]}
-    inputs: {projections: "mixed/${noise}.nii.gz", motion: "mixed/${noise}_schedule.json",
-             states-from: "motion/${noise}/${motion}.json", mu: phantom/config1/mu.nii.gz}
-    outputs: {output: "mc/${noise}/${motion}.nii.gz"}
+    matrix: {replicate: "${replicates}", noise: "${noisy}", motion: [gcom, refine]}
+    inputs: {projections: "mixed/r${replicate}/${noise}.nii.gz", motion: mixed/nf_schedule.json,
+             states-from: "motion/r${replicate}/${noise}/${motion}.json", mu: phantom/config1/mu.nii.gz}
+    outputs: {output: "mc/r${replicate}/${noise}/${motion}.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
 
   - id: report
@@ -153,16 +214,24 @@ steps:
     inputs:
       truth: phantom/config2/motion.json
       object: phantom/config1/activity.nii.gz
+      estimates_nf: "${estimate_nf.output}"
+      refined_nf: "${estimate_refine_nf.output}"
+      sums_nf: "${sum_nf.output}"
+      sums_true_nf: "${sum_true_nf.output}"
+      sums_none_nf: "${sum_none_nf.output}"
+      mc_none_nf: "${mc_none_nf.output}"
+      mc_true_nf: "${mc_true_nf.output}"
+      mc_est_nf: "${mc_est_nf.output}"
       estimates: "${estimate.output}"
       refined: "${estimate_refine.output}"
-      recon: "${recon.output}"
       sums: "${sum.output}"
       sums_true: "${sum_true.output}"
       sums_none: "${sum_none.output}"
       mc_none: "${mc_none.output}"
       mc_true: "${mc_true.output}"
       mc_est: "${mc_est.output}"
-    params: {levels: "${levels}", size: "${size}", views: "${views}", iterations: "${iterations}"}
+    params: {noisy: "${noisy}", replicates: "${replicates}", size: "${size}", views: "${views}",
+             iterations: "${iterations}", subsets: "${subsets}", seed: "${seed}"}
     outputs:
       report: report.md
       results: results.json

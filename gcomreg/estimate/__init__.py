@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.estimate.common import check_pair, nonnegative_weights, weighted_moments
-from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, GcomResult, RmsdScorer, estimate_gcom
+from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, GcomResult, RmsdScorer, estimate_gcom, point_set_spread
 from gcomreg.estimate.principal_axes import PaResult, estimate_principal_axes
 from gcomreg.estimate.refine import RefineResult, refine_motion, refine_presmoothing
 from gcomreg.metrics import relative_rmsd, rmsd
@@ -67,6 +67,9 @@ class Estimate:
                 "points_reference_mm": self.gcom.points_reference_mm.tolist(),
                 "points_moving_mm": self.gcom.points_moving_mm.tolist(),
                 "conditioning_mm": self.gcom.conditioning_mm,
+                "spread_mm": point_set_spread(
+                    self.gcom.points_reference_mm[[p - 1 for p in self.gcom.powers]]
+                ),
                 "candidates": len(self.gcom.candidates),
                 "scored_full_grid": self.gcom.n_scored_full,
             }

@@ -43,6 +43,7 @@ __all__ = [
     "estimate_gcom",
     "gcom_points",
     "point_set_conditioning",
+    "point_set_spread",
 ]
 
 #: The paper's presmoothing grid: 0 to 5.5 voxels in steps of 0.5 (12 values).
@@ -112,6 +113,17 @@ def point_set_conditioning(points_mm: ArrayLike) -> float:
     p = np.asarray(points_mm, dtype=float)
     s = np.linalg.svd(p - p.mean(axis=0), compute_uv=False)
     return float(s[1] / np.sqrt(len(p))) if len(s) > 1 else 0.0
+
+
+def point_set_spread(points_mm: ArrayLike) -> float:
+    """The largest distance between two of a set of points (mm): how far apart the matched
+    points lie. With :func:`point_set_conditioning` (their distance from a line) it says how
+    well they fix a rotation: spread points far from a line fix it well."""
+    p = np.asarray(points_mm, dtype=float)
+    if len(p) < 2:
+        return 0.0
+    diff = p[:, None, :] - p[None, :, :]
+    return float(np.sqrt((diff**2).sum(axis=-1)).max())
 
 
 @dataclass(frozen=True)

@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcomreg import __version__
+from gcomreg.estimate.gcom import point_set_conditioning, point_set_spread
 from gcomreg.io.atomic import atomic_write_text
 from gcomreg.io.images import read_volume
 from gcomreg.io.motionfile import MotionRecord, _jsonable, read_motion_file
@@ -62,14 +63,28 @@ class EstimateRow:
     mean_displacement_error_mm: float
     translation_mm: tuple[float, float, float]  # about the object's centre of mass
     rotation_deg: tuple[float, float, float]  # Euler Rz·Ry·Rx
+    replicate: int = 0  # the noise replicate (0 for a case computed once, e.g. noise-free)
+
+    @property
+    def conditioning(self) -> tuple[float | None, float | None]:
+        """The chosen GCOM points' spread (largest distance between two, mm) and RMS distance
+        from their best-fit line (mm); ``(None, None)`` when the estimate has no GCOM points."""
+        g = self.record.extra.get("gcom") or {}
+        pts, powers = g.get("points_reference_mm"), g.get("powers")
+        if not pts or not powers:
+            return None, None
+        chosen = np.asarray(pts, dtype=float)[[int(p) - 1 for p in powers]]
+        return point_set_spread(chosen), point_set_conditioning(chosen)
 
     def results_entry(self) -> dict[str, Any]:
         """The ``estimates`` entry of results.json (docs/formats.md), plus details."""
         g = self.record.extra.get("gcom") or {}
+        spread, line = self.conditioning
         return {
             "study": self.study,
             "case": self.case,
             "method": self.method,
+            "replicate": self.replicate,
             "matrix": self.record.motion.matrix.tolist(),
             "truth_matrix": self.truth.matrix.tolist(),
             "rotation_error_deg": self.rotation_error_deg,
@@ -80,12 +95,15 @@ class EstimateRow:
             "relative_rmsd": self.record.relative_rmsd,
             "sigma_vox": g.get("sigma_vox"),
             "powers": g.get("powers"),
+            "points_spread_mm": spread,
+            "points_line_distance_mm": line,
             "seconds": self.record.extra.get("seconds"),
         }
 
 
 def estimate_row(
-    study: str, case: str, method: str, path: Path, *, truth: RigidMotion, region: ObjectRegion, frame: int = -1
+    study: str, case: str, method: str, path: Path, *, truth: RigidMotion, region: ObjectRegion, frame: int = -1,
+    replicate: int = 0,
 ) -> EstimateRow:
     """Read frame ``frame`` of a motion file and compare it with ``truth``."""
     rec = read_motion_file(path).frames[frame]
@@ -96,6 +114,7 @@ def estimate_row(
         study=study, case=case, method=method, record=rec, truth=truth,
         rotation_error_deg=err.rotation_error_deg, mean_displacement_error_mm=err.mean_displacement_error_mm,
         translation_mm=(float(t[0]), float(t[1]), float(t[2])), rotation_deg=(float(r[0]), float(r[1]), float(r[2])),
+        replicate=replicate,
     )
 
 

@@ -1,13 +1,20 @@
-"""Report of the MCAT noise study (``workflows/mcat_noise.yaml``): Tables I–III, Figs. 1–2.
+"""Report of the MCAT noise study (``workflows/mcat_noise.yaml``): Tables I–III, Figs. 1–2,
+over noise replicates.
 
 Feng et al. (2006), sec. II.B and III.A. The paper's table values did not survive in the text we
-have; its findings are quoted beside ours: principal axes estimated the motion more accurately
-than GCOM at every noise level, GCOM gave the lower RMSD, both sums looked artefact-free, and
+have; its findings are tested against ours, replicate by replicate: principal axes estimated the
+motion more accurately than GCOM at every noise level, GCOM gave the lower RMSD (eq. 3), and
 modelling the motion in OSEM greatly reduced the artefact (Table III).
+
+Every noisy case runs ``replicates`` times with its own seeds; the noise-free case is computed
+once (replicate 0). Tables give mean ± SD (min–max) over the replicates; methods are compared
+in pairs over the same replicates (:mod:`gcomreg.studies.stats`). Figures show replicate 0.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from gcomreg.io.images import read_volume
@@ -15,9 +22,7 @@ from gcomreg.io.motionfile import read_motion_file
 from gcomreg.report.figures import grid_figure
 from gcomreg.studies.common import (
     ObjectRegion,
-    by_case,
     estimate_row,
-    estimate_table,
     hot_point_mm,
     image_rmse,
     md_table,
@@ -25,89 +30,278 @@ from gcomreg.studies.common import (
     truth_line,
     write_outputs,
 )
+from gcomreg.studies.replicates import (
+    Claim,
+    Column,
+    Measure,
+    brief,
+    claims_markdown,
+    comparison_table,
+    labelled,
+    pivot_table,
+    replicate_note,
+    stats_table,
+)
+from gcomreg.studies.stats import group_by, paired, spearman, summarize
 
 STUDY = "mcat_noise"
 LABEL = {"nf": "noise-free", "1M": "1M counts", "0.5M": "0.5M counts", "0.1M": "0.1M counts"}
+METHOD_TITLE = {"gcom": "GCOM", "pa": "PA", "gcom+refine": "GCOM + refine", "none": "none"}
+
+#: Measures of the estimate tables (lower is better for the errors and the RMSD).
+ROT_ERR = ("rot. err. (deg)", "rotation_error_deg")
+DISPL_ERR = ("mean displ. err. (mm)", "mean_displacement_error_mm")
+RMSD = ("RMSD (eq. 3)", "rmsd")
+ESTIMATE_COLUMNS: list[Column | Measure] = [
+    brief("Tx (cm)", lambda r: r["translation_cm"][0]),
+    brief("Ty (cm)", lambda r: r["translation_cm"][1]),
+    brief("Tz (cm)", lambda r: r["translation_cm"][2]),
+    brief("Rot y (deg)", lambda r: r["rotation_deg"][1]),
+    RMSD,
+    ("rel. RMSD", "relative_rmsd"),
+    ROT_ERR,
+    DISPL_ERR,
+]
+GCOM_COLUMNS: list[Column | Measure] = [brief("σ (vox)", "sigma_vox"), *ESTIMATE_COLUMNS,
+                brief("points' spread (mm)", "points_spread_mm"),
+                ("points' distance from a line (mm)", "points_line_distance_mm")]
+
+
+def _label(key: str, value: Any) -> str:
+    return LABEL.get(str(value), str(value)) if key == "case" else str(value)
+
+
+def _cases(ctx: Any, name: str, keys: Sequence[str]) -> dict[tuple[Any, ...], Path]:
+    """Paths of the noise-free step ``name_nf`` and the replicate step ``name`` by ``keys``
+    (``case`` is the noise level; the noise-free case is replicate 0)."""
+    out: dict[tuple[Any, ...], Path] = {}
+    for suffix, defaults in (("_nf", {"noise": "nf", "replicate": 0}), ("", {})):
+        key = name + suffix
+        paths = ctx.inputs[key] if isinstance(ctx.inputs[key], list) else [ctx.inputs[key]]
+        for combo, path in labelled(paths, ctx.input_matrix.get(key, []), **defaults):
+            out[tuple(combo[k] for k in keys)] = path
+    return out
+
+
+def _level_claim(claim: str, source: str, cases: Sequence[str], checks: dict[str, tuple[bool, str]],
+                 numbers: dict[str, Any]) -> Claim:
+    ok = all(checks[c][0] for c in cases)
+    failing = [LABEL.get(c, c) for c in cases if not checks[c][0]]
+    tail = "" if ok else f" Not at: {', '.join(failing)}."
+    return Claim(claim=claim, source=source, holds=ok,
+                 evidence="; ".join(f"{LABEL.get(c, c)}: {checks[c][1]}" for c in cases) + "." + tail,
+                 numbers=numbers)
+
+
+def _claims(estimates: list[dict[str, Any]], rmse: list[dict[str, Any]], cases: Sequence[str]) -> list[Claim]:
+    by = group_by(estimates, ("case", "method"))
+
+    def vals(case: str, method: str, key: str) -> list[float]:
+        recs = sorted(by[(case, method)], key=lambda r: r["replicate"])
+        return [float(r[key]) for r in recs]
+
+    acc: dict[str, tuple[bool, str]] = {}
+    acc_num: dict[str, Any] = {}
+    rm: dict[str, tuple[bool, str]] = {}
+    rm_num: dict[str, Any] = {}
+    for c in cases:
+        rot = paired(vals(c, "gcom", "rotation_error_deg"), vals(c, "pa", "rotation_error_deg"))
+        md = paired(vals(c, "gcom", "mean_displacement_error_mm"), vals(c, "pa", "mean_displacement_error_mm"))
+        acc[c] = (rot.mean_difference > 0 and md.mean_difference > 0,
+                  f"GCOM − PA rotation error {rot.mean_difference:+.3g}° (PA lower in {rot.losses}/{rot.n}, "
+                  f"p = {rot.p_value:.2g}), mean displacement {md.mean_difference:+.3g} mm (PA lower in "
+                  f"{md.losses}/{md.n}, p = {md.p_value:.2g})")
+        acc_num[c] = {"rotation_error_deg": rot.as_dict(), "mean_displacement_error_mm": md.as_dict()}
+        d = paired(vals(c, "gcom", "rmsd"), vals(c, "pa", "rmsd"))
+        rm[c] = (d.mean_difference < 0, f"GCOM − PA {d.mean_difference:+.3g} (GCOM lower in {d.wins}/{d.n}, "
+                                         f"p = {d.p_value:.2g})")
+        rm_num[c] = {"rmsd": d.as_dict()}
+    claims = [
+        _level_claim("Principal axes estimate the motion more accurately than GCOM at every noise level "
+                     "(lower rotation error and lower mean displacement error on average over the replicates)",
+                     "sec. III.A, Tables I-II", cases, acc, acc_num),
+        _level_claim("GCOM's RMSD (eq. 3) is lower than principal axes' at every noise level", "sec. III.A", cases,
+                     rm, rm_num),
+    ]
+    # Table III: "greatly reduced": the GCOM-modelled reconstruction's RMSE at most half the
+    # uncompensated one's, in every replicate at every noise level.
+    rel = {(r["case"], r["replicate"], r["reconstruction"]): r["relative_rmse"] for r in rmse}
+    ratios: dict[str, list[float]] = {c: [] for c in cases}
+    for (c, rep, name), v in rel.items():
+        if name == "gcom":
+            ratios[c].append(v / rel[(c, rep, "none")])
+    worst = max(max(v) for v in ratios.values())
+    parts = []
+    for c in cases:
+        s = summarize(ratios[c])
+        parts.append(f"{LABEL.get(c, c)} {s.text(digits=2)}")
+    claims.append(Claim(
+        claim="Modelling the estimated (GCOM) motion in OSEM greatly reduces the motion artefact against no "
+              "compensation (here: relative RMSE against the true-motion reconstruction at most half the "
+              "uncompensated one's, in every replicate)",
+        source="sec. III.A, Table III, Fig. 2", holds=worst <= 0.5,
+        evidence="RMSE ratio GCOM / none, mean ± SD (min–max): " + "; ".join(parts) + f"; the largest {worst:.2g}.",
+        numbers={c: summarize(ratios[c]).as_dict() for c in cases},
+    ))
+    return claims
+
+
+def _conditioning(estimates: list[dict[str, Any]], cases: Sequence[str]) -> tuple[str, dict[str, Any]]:
+    """The chosen GCOM points' line distance and spread against GCOM's rotation error: Spearman
+    rho per noise level over the replicates, and over all noisy replicates pooled."""
+    g = [r for r in estimates if r["method"] == "gcom" and r["points_line_distance_mm"] is not None]
+    rows, out = [], {}
+    noisy = [c for c in cases if c != "nf"]
+    for label, sel in [*[(c, [c]) for c in noisy], ("all noisy levels", noisy)]:
+        recs = [r for r in g if r["case"] in sel]
+        err = [r["rotation_error_deg"] for r in recs]
+        line = spearman([r["points_line_distance_mm"] for r in recs], err)
+        spread = spearman([r["points_spread_mm"] for r in recs], err)
+        rows.append([LABEL.get(label, label), len(recs), line.text(), spread.text()])
+        out[label] = {"line_distance_vs_rotation_error": line.as_dict(),
+                      "spread_vs_rotation_error": spread.as_dict()}
+    table = md_table(["noise", "n", "distance from a line vs rot. err.", "spread vs rot. err."], rows)
+    return table, out
 
 
 def report(ctx: Any) -> None:
-    levels = [str(v) for v in ctx.params["levels"]]
+    noisy = [str(v) for v in ctx.params["noisy"]]
+    cases = ["nf", *noisy]
+    n_rep = int(ctx.params["replicates"])
     truth = read_motion_file(ctx.inputs["truth"]).frames[0].motion
     region = ObjectRegion.from_image(ctx.inputs["object"])
-    est = by_case(ctx.inputs["estimates"], ctx.input_matrix["estimates"], ("noise", "method"))
-    ref = by_case(ctx.inputs["refined"], ctx.input_matrix["refined"], "noise")
-    rows = {m: [estimate_row(STUDY, n, m, est[(n, m)], truth=truth, region=region) for n in levels]
-            for m in ("gcom", "pa")}
-    rows["gcom+refine"] = [estimate_row(STUDY, n, "gcom+refine", ref[n], truth=truth, region=region) for n in levels]
+
+    est = _cases(ctx, "estimates", ("noise", "method", "replicate"))
+    ref = _cases(ctx, "refined", ("noise", "replicate"))
+    rows = []
+    for (n, m, rep), p in est.items():
+        rows.append(estimate_row(STUDY, n, m, p, truth=truth, region=region, replicate=int(rep)))
+    for (n, rep), p in ref.items():
+        rows.append(estimate_row(STUDY, n, "gcom+refine", p, truth=truth, region=region, replicate=int(rep)))
+    order = {c: i for i, c in enumerate(cases)}
+    morder = {"gcom": 0, "pa": 1, "gcom+refine": 2}
+    rows.sort(key=lambda r: (morder[r.method], order[r.case], r.replicate))
+    estimates = [r.results_entry() for r in rows]
 
     # Table III: RMSE of the motion-present reconstructions against the true-motion one.
-    mc_none = by_case(ctx.inputs["mc_none"], ctx.input_matrix["mc_none"], "noise")
-    mc_true = by_case(ctx.inputs["mc_true"], ctx.input_matrix["mc_true"], "noise")
-    mc_est = by_case(ctx.inputs["mc_est"], ctx.input_matrix["mc_est"], ("noise", "motion"))
-    rmse_rows, rmse_results = [], []
-    mc_images: dict[str, list[Any]] = {"true motion": [], "no compensation": [], "GCOM motion": []}
-    for n in levels:
-        truth_img = read_volume(mc_true[n])
-        imgs = {"none": read_volume(mc_none[n]), "gcom": read_volume(mc_est[(n, "gcom")]),
-                "gcom+refine": read_volume(mc_est[(n, "refine")])}
-        vals = {k: image_rmse(v, truth_img) for k, v in imgs.items()}
-        rmse_rows.append([LABEL.get(n, n), *[vals[k][1] for k in ("none", "gcom", "gcom+refine")],
-                          *[vals[k][0] for k in ("none", "gcom", "gcom+refine")]])
-        for k, (e, rel) in vals.items():
-            rmse_results.append({"study": STUDY, "case": n, "reconstruction": k, "truth": "true-motion recon-mc",
-                                 "rmse": e, "relative_rmse": rel})
-        mc_images["true motion"].append(truth_img)
-        mc_images["no compensation"].append(imgs["none"])
-        mc_images["GCOM motion"].append(imgs["gcom"])
+    mc_none = _cases(ctx, "mc_none", ("noise", "replicate"))
+    mc_true = _cases(ctx, "mc_true", ("noise", "replicate"))
+    mc_est = _cases(ctx, "mc_est", ("noise", "motion", "replicate"))
+    rmse_results: list[dict[str, Any]] = []
+    fig2_cols: dict[str, list[Any]] = {"true motion": [], "no compensation": [], "GCOM motion": []}
+    for n, rep in sorted(mc_true, key=lambda k: (order[k[0]], k[1])):
+        truth_img = read_volume(mc_true[(n, rep)])
+        imgs = {"none": read_volume(mc_none[(n, rep)]), "gcom": read_volume(mc_est[(n, "gcom", rep)]),
+                "gcom+refine": read_volume(mc_est[(n, "refine", rep)])}
+        for k, img in imgs.items():
+            e, rel = image_rmse(img, truth_img)
+            rmse_results.append({"study": STUDY, "case": n, "replicate": int(rep), "reconstruction": k,
+                                 "truth": "true-motion recon-mc", "rmse": e, "relative_rmse": rel})
+        if rep == 0:
+            fig2_cols["true motion"].append(truth_img)
+            fig2_cols["no compensation"].append(imgs["none"])
+            fig2_cols["GCOM motion"].append(imgs["gcom"])
 
     # Summed images (Fig. 1) and their RMSD against the sum compensated with the true motion.
-    sums = by_case(ctx.inputs["sums"], ctx.input_matrix["sums"], ("noise", "motion"))
-    s_true = by_case(ctx.inputs["sums_true"], ctx.input_matrix["sums_true"], "noise")
-    s_none = by_case(ctx.inputs["sums_none"], ctx.input_matrix["sums_none"], "noise")
-    sum_rows, sum_results = [], []
-    sum_images: dict[str, list[Any]] = {"no compensation": [], "GCOM compensation": []}
-    for n in levels:
-        t_img = read_volume(s_true[n])
-        imgs = {"none": read_volume(s_none[n]), "gcom": read_volume(sums[(n, "gcom")]),
-                "gcom+refine": read_volume(sums[(n, "refine")])}
-        vals = {k: image_rmse(v, t_img) for k, v in imgs.items()}
-        sum_rows.append([LABEL.get(n, n), *[vals[k][1] for k in ("none", "gcom", "gcom+refine")]])
-        for k, (e, rel) in vals.items():
-            sum_results.append({"study": STUDY, "case": n, "sum": k, "truth": "sum with the true motion",
-                                "rmsd": e, "relative_rmsd": rel})
-        sum_images["no compensation"].append(imgs["none"])
-        sum_images["GCOM compensation"].append(imgs["gcom"])
+    sums = _cases(ctx, "sums", ("noise", "motion", "replicate"))
+    s_true = _cases(ctx, "sums_true", ("noise", "replicate"))
+    s_none = _cases(ctx, "sums_none", ("noise", "replicate"))
+    sum_results: list[dict[str, Any]] = []
+    fig1_cols: dict[str, list[Any]] = {"no compensation": [], "GCOM compensation": []}
+    for n, rep in sorted(s_true, key=lambda k: (order[k[0]], k[1])):
+        t_img = read_volume(s_true[(n, rep)])
+        imgs = {"none": read_volume(s_none[(n, rep)]), "gcom": read_volume(sums[(n, "gcom", rep)]),
+                "gcom+refine": read_volume(sums[(n, "refine", rep)])}
+        for k, img in imgs.items():
+            e, rel = image_rmse(img, t_img)
+            sum_results.append({"study": STUDY, "case": n, "replicate": int(rep), "sum": k,
+                                "truth": "sum with the true motion", "rmsd": e, "relative_rmsd": rel})
+        if rep == 0:
+            fig1_cols["no compensation"].append(imgs["none"])
+            fig1_cols["GCOM compensation"].append(imgs["gcom"])
 
     at = hot_point_mm(read_volume(ctx.inputs["object"]))
-    cols = [LABEL.get(n, n) for n in levels]
-    fig1 = grid_figure(list(sum_images.values()), row_titles=list(sum_images), col_titles=cols, at_mm=at,
-                       suptitle="Fig. 1: summed images (configuration 2 moved back onto 1); no postsmoothing")
-    fig2 = grid_figure(list(mc_images.values()), row_titles=list(mc_images), col_titles=cols, at_mm=at,
-                       suptitle="Fig. 2: OSEM of the mixed acquisition, modelling the motion or not")
+    cols = [LABEL.get(n, n) for n in cases]
+    fig1 = grid_figure(list(fig1_cols.values()), row_titles=list(fig1_cols), col_titles=cols, at_mm=at,
+                       suptitle="Fig. 1: summed images (configuration 2 moved back onto 1), replicate 0; "
+                                "no postsmoothing")
+    fig2 = grid_figure(list(fig2_cols.values()), row_titles=list(fig2_cols), col_titles=cols, at_mm=at,
+                       suptitle="Fig. 2: OSEM of the mixed acquisition, modelling the motion or not; replicate 0")
+
+    by_case = [("noise", "case")]
+    tables: dict[str, list[dict[str, Any]]] = {}
+    md_tables: dict[str, str] = {}
+    for method in ("gcom", "pa", "gcom+refine"):
+        recs = [e for e in estimates if e["method"] == method]
+        columns = GCOM_COLUMNS if method != "pa" else ESTIMATE_COLUMNS
+        md_tables[method], tables[method] = stats_table(recs, by=by_case, columns=columns, label=_label)
+    comp_md, comparisons = comparison_table(
+        estimates, by=by_case, contrast="method", pairs=[("gcom", "pa"), ("gcom+refine", "pa")],
+        measures=[ROT_ERR, DISPL_ERR, RMSD], label=_label, title=lambda m: METHOD_TITLE.get(m, m))
+    recon_values = [("GCOM", "gcom"), ("GCOM + refine", "gcom+refine"), ("none", "none")]
+    rmse_md = pivot_table(rmse_results, by=by_case, across="reconstruction",
+                          values=[("rel. RMSE none", "none"), ("rel. RMSE GCOM", "gcom"),
+                                  ("rel. RMSE GCOM + refine", "gcom+refine")],
+                          measure="relative_rmse", label=_label)
+    rmse_abs_md = pivot_table(rmse_results, by=by_case, across="reconstruction",
+                              values=[("RMSE " + t, v) for t, v in recon_values], measure="rmse", label=_label)
+    sum_md = pivot_table(sum_results, by=by_case, across="sum",
+                         values=[("no compensation", "none"), ("GCOM", "gcom"), ("GCOM + refine", "gcom+refine")],
+                         measure="relative_rmsd", label=_label)
+    claims = _claims(estimates, rmse_results, cases)
+    cond_md, cond = _conditioning(estimates, cases)
+
     size = int(ctx.params["size"])
-    all_rows = [r for rs in rows.values() for r in rs]
+    p = ctx.params
     md = f"""# MCAT noise study (Feng et al. 2006, sec. II.B / III.A)
 
-Grid {size}³ (400 mm field of view), one head, {ctx.params['views']} views over 180°, OSEM with
-attenuation and resolution compensation, {ctx.params['iterations']} iterations. Configuration 2 is
-configuration 1 moved analytically. {truth_line(truth, region)} Errors are against that motion:
+Grid {size}³ (400 mm field of view), one head, {p['views']} views over 180°, OSEM with attenuation
+and resolution compensation, {p['iterations']} iterations × {p['subsets']} subsets. Configuration 2
+is configuration 1 moved analytically. {truth_line(truth, region)} Errors are against that motion:
 the angle of the residual rotation and the mean displacement over the phantom's voxels.
 
-## Table I — GCOM points (chosen presmoothing σ and powers by the lowest RMSD, eq. 3)
+**Replicates.** Every noisy case ({', '.join(LABEL.get(n, n) for n in noisy)}) ran {n_rep} times, each
+replicate with its own Poisson seeds (`{p['seed']}-r<replicate>-<counts>-<acquisition>`) drawn on
+one set of noise-free projections; the noise-free case is deterministic and ran once (n = 1).
+Cells are mean ± SD (min–max) over the replicates; `results.json` holds every replicate. The
+figures show replicate 0.
 
-{estimate_table(rows['gcom'])}
+## The paper's claims, tested
+
+{claims_markdown(claims)}
+
+{replicate_note(n_rep)}
+
+## Table I — GCOM points (σ and powers chosen by the lowest RMSD, eq. 3)
+
+{md_tables['gcom']}
 
 ## Table II — principal axes
 
-{estimate_table(rows['pa'])}
+{md_tables['pa']}
 
 ## Beyond the paper — GCOM followed by the intensity refinement
 
-{estimate_table(rows['gcom+refine'])}
+{md_tables['gcom+refine']}
 
-The paper reports (its table values are lost in the text we have) that principal axes were more
-accurate than GCOM at all four noise levels while GCOM gave the lower RMSD; compare the columns
-above. {timing_lines(all_rows, size=size)}
+{timing_lines(rows, size=size)}
+
+## Paired comparisons (same replicates; lower is better)
+
+Mean of the paired differences (first − second) ± their SD, the replicates in which the first
+method is lower ("wins"), and the two-sided Wilcoxon signed-rank p (zero differences dropped).
+
+{comp_md}
+
+## Conditioning of the GCOM points
+
+The three chosen points of each GCOM estimate (reference image): their spread (the largest
+distance between two of them) and their RMS distance from their best-fit line, both in mm (Table
+I, last two columns). Points close to a line leave the rotation about it poorly determined.
+Spearman's rank correlation of each with GCOM's rotation error over the replicates (pooled over
+the noise levels, the correlation also carries the noise level's own effect):
+
+{cond_md}
 
 ## Fig. 1 — summed images
 
@@ -116,27 +310,29 @@ above. {timing_lines(all_rows, size=size)}
 Relative RMSD of each summed image against the sum compensated with the true motion
 (RMSD / mean voxel of that sum):
 
-{md_table(["noise", "no compensation", "GCOM", "GCOM + refine"], sum_rows)}
+{sum_md}
 
 ## Table III and Fig. 2 — motion modelled in OSEM (mixed acquisition, two states at every view)
 
 Relative RMSE (scaled by counts: RMSE / mean voxel of the truth) against the reconstruction that
 models the true motion; the absolute RMSE follows.
 
-{md_table(["noise", "rel. RMSE none", "rel. RMSE GCOM", "rel. RMSE GCOM + refine", "RMSE none", "RMSE GCOM",
-           "RMSE GCOM + refine"], rmse_rows)}
+{rmse_md}
+
+{rmse_abs_md}
 
 ![Fig. 2](fig2_mc.png)
-
-The paper: modelling the estimated motion in reconstruction greatly reduced the motion artefact
-compared with no compensation (its Fig. 2, Table III).
 """
     results = {
-        "estimates": [r.results_entry() for r in all_rows],
+        "estimates": estimates,
         "rmse": rmse_results,
         "rmsd": sum_results,
+        "statistics": {"estimates": tables, "comparisons": comparisons},
+        "conditioning": cond,
+        "claims": [c.as_dict() for c in claims],
         "truth_matrix": truth.matrix.tolist(),
-        "parameters": {k: ctx.params[k] for k in ("size", "views", "iterations")},
+        "replicates": n_rep,
+        "parameters": {k: p[k] for k in ("size", "views", "iterations", "subsets", "noisy", "replicates", "seed")},
     }
     write_outputs(ctx, study=STUDY, report_md=md, results=results, figures={"fig1": fig1, "fig2": fig2})
 

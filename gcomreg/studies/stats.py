@@ -61,14 +61,14 @@ class Summary:
     min: float
     max: float
 
-    def text(self, *, digits: int = 3) -> str:
-        """``mean ± SD (min–max)``; a single value as itself, with ``(n = 1)``."""
+    def text(self, *, digits: int = 3, spread: bool = True) -> str:
+        """``mean ± SD (min–max)`` (``mean ± SD`` without ``spread``); a single value as itself."""
         if self.n == 0:
             return "–"
         if self.n == 1:
-            return f"{_fmt(self.mean, digits)} (n = 1)"
-        return (f"{_fmt(self.mean, digits)} ± {_fmt(self.sd, digits)} "
-                f"({_fmt(self.min, digits)}–{_fmt(self.max, digits)})")
+            return _fmt(self.mean, digits)
+        core = f"{_fmt(self.mean, digits)} ± {_fmt(self.sd, digits)}"
+        return core + (f" ({_fmt(self.min, digits)}–{_fmt(self.max, digits)})" if spread else "")
 
     def as_dict(self) -> dict[str, float | int | None]:
         def clean(v: float) -> float | None:
