@@ -9,7 +9,10 @@ description: >
   simulated Polaris tracker and the exact motion (Table IV); the four reconstructions summed with
   and without compensation (Fig. 3); the periodic motion-present acquisition reconstructed with
   the tracker motion, without compensation and with the GCOM motion (Fig. 4) and their LV polar
-  maps (Fig. 5).
+  maps (Fig. 5). Every acquisition (and the tracker's measurement error) is repeated `replicates`
+  times with its own seeds; the phantoms and the noise-free projections are computed once and
+  shared. The report gives mean ± SD and min-max over the replicates, paired comparisons and the
+  paper's claims tested.
 
 vars:
   size: 128            # grid N^3 (400 mm field of view); detector N x N bins
@@ -33,14 +36,16 @@ vars:
   subsets: 7
   counts: 1M           # expected primary counts from the heart wall per acquisition
   jitter: [0.1, 0.1]   # tracker measurement error: SD of rotation (deg) and translation (mm)
+  replicates: 20       # noise replicates (replicate r: Poisson and tracker seeds "${seed}-r<r>-...")
   seed: 2006
 
 profiles:
   full: {}
-  quick: {size: 64}                                      # 25-60 s on 2 cores (--jobs 2), by load
-  tiny: {size: 32, iterations: 2}                        # the test suite's run, about 10 s
+  quick: {size: 64, replicates: 5}                       # 25-60 s per replicate on 2 cores (--jobs 2), by load
+  tiny: {size: 32, iterations: 2, replicates: 2}         # the test suite's run
 
 steps:
+  # ---- shared by every replicate: phantoms, noise-free projections, exact motions ----
   - id: phantom
     description: the torso in the paper's four positions (position 1 is the baseline)
     command: simulate phantom
@@ -48,44 +53,17 @@ steps:
     outputs: {output: "phantom/pos${position}"}
     args: {name: anthropomorphic, size: "${size}", position: "${position}", quiet: true}
 
-  - id: project
-    description: one motion-free acquisition per position, with lower and upper scatter windows
+  - id: project_nf
+    description: one motion-free acquisition per position, with lower and upper scatter windows (noise-free, once)
     command: simulate project
     matrix: {position: [1, 2, 3, 4]}
     inputs:
       activity: "phantom/pos${position}/activity.nii.gz"
       mu: "phantom/pos${position}/mu.nii.gz"
       heart: "phantom/pos${position}/heart.nii.gz"
-    outputs: {output: "proj/pos${position}.nii.gz"}
+    outputs: {output: "proj/nf/pos${position}.nii.gz"}
     args: {views: "${views}", arc-deg: "${arc}", heads: "${heads}", start-deg: "${start}", counts-heart: "${counts}",
-           seed: "${seed}-pos${position}", scatter: true, upper-window: true, quiet: true}
-
-  - id: recon
-    description: OSEM with attenuation (the position's own mu-map), resolution recovery and TEW
-    command: reconstruct
-    matrix: {position: [1, 2, 3, 4]}
-    inputs: {projections: "proj/pos${position}.nii.gz", mu: "phantom/pos${position}/mu.nii.gz"}
-    outputs: {output: "recon/pos${position}.nii.gz"}
-    args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
-
-  - id: estimate
-    description: positions 2-4 against the baseline, one frame each (Table IV)
-    command: estimate
-    matrix: {method: [gcom, pa]}
-    inputs:
-      reference: recon/pos1.nii.gz
-      moving: [recon/pos2.nii.gz, recon/pos3.nii.gz, recon/pos4.nii.gz]
-    outputs: {output: "motion/${method}.json"}
-    args: {method: "${method}", quiet: true}
-
-  - id: estimate_refine
-    description: beyond the paper - GCOM followed by the intensity refinement
-    command: estimate
-    inputs:
-      reference: recon/pos1.nii.gz
-      moving: [recon/pos2.nii.gz, recon/pos3.nii.gz, recon/pos4.nii.gz]
-    outputs: {output: motion/refine.json}
-    args: {method: gcom, refine: true, quiet: true}
+           noise-free: true, scatter: true, upper-window: true, quiet: true}
 
   - id: exact_motion
     description: the exact motions of positions 2-4 from position 1, as one motion file
@@ -95,85 +73,158 @@ steps:
                phantom/pos4/motion.json]
     outputs: {motion: motion/exact.json}
 
-  - id: mixed
+  - id: mixed_nf
     description: >
-      the motion-present acquisition: a new position at every time step (periodic schedule),
-      with a Polaris-like tracker measuring the four positions
+      the motion-present acquisition (noise-free, once): a new position at every time step
+      (periodic schedule); its schedule and the exact tracker poses
     command: simulate acquisition
     outputs:
-      output: mixed/mixed.nii.gz
-      schedule-out: mixed/mixed_schedule.json
-      tracker-out: mixed/mixed_tracker.json
+      output: mixed/nf.nii.gz
+      schedule-out: mixed/schedule.json
+      tracker-out: mixed/nf_tracker.json
     args: {name: anthropomorphic, size: "${size}", views: "${views}", arc-deg: "${arc}", heads: "${heads}",
-           start-deg: "${start}", schedule: periodic, counts-heart: "${counts}", seed: "${seed}-mixed", tracker-jitter: "${jitter}",
+           start-deg: "${start}", schedule: periodic, counts-heart: "${counts}", noise-free: true,
            scatter: true, upper-window: true, quiet: true}
+
+  # ---- per replicate ----
+  - id: project
+    description: Poisson noise on the noise-free acquisition of each position (all windows)
+    command: simulate noise
+    matrix: {replicate: "${replicates}", position: [1, 2, 3, 4]}
+    inputs: {projections: "proj/nf/pos${position}.nii.gz"}
+    outputs: {output: "proj/r${replicate}/pos${position}.nii.gz"}
+    args: {seed: "${seed}-r${replicate}-pos${position}", quiet: true}
+
+  - id: recon
+    description: OSEM with attenuation (the position's own mu-map), resolution recovery and TEW
+    command: reconstruct
+    matrix: {replicate: "${replicates}", position: [1, 2, 3, 4]}
+    inputs: {projections: "proj/r${replicate}/pos${position}.nii.gz", mu: "phantom/pos${position}/mu.nii.gz"}
+    outputs: {output: "recon/r${replicate}/pos${position}.nii.gz"}
+    args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+
+  - id: estimate
+    description: positions 2-4 against the baseline, one frame each (Table IV)
+    command: estimate
+    matrix: {replicate: "${replicates}", method: [gcom, pa]}
+    inputs:
+      reference: "recon/r${replicate}/pos1.nii.gz"
+      moving: ["recon/r${replicate}/pos2.nii.gz", "recon/r${replicate}/pos3.nii.gz", "recon/r${replicate}/pos4.nii.gz"]
+    outputs: {output: "motion/r${replicate}/${method}.json"}
+    args: {method: "${method}", quiet: true}
+
+  - id: estimate_refine
+    description: beyond the paper - GCOM followed by the intensity refinement
+    command: estimate
+    matrix: {replicate: "${replicates}"}
+    inputs:
+      reference: "recon/r${replicate}/pos1.nii.gz"
+      moving: ["recon/r${replicate}/pos2.nii.gz", "recon/r${replicate}/pos3.nii.gz", "recon/r${replicate}/pos4.nii.gz"]
+    outputs: {output: "motion/r${replicate}/refine.json"}
+    args: {method: gcom, refine: true, quiet: true}
+
+  - id: mixed
+    description: the motion-present acquisition with Poisson noise
+    command: simulate noise
+    matrix: {replicate: "${replicates}"}
+    inputs: {projections: mixed/nf.nii.gz}
+    outputs: {output: "mixed/r${replicate}/mixed.nii.gz"}
+    args: {seed: "${seed}-r${replicate}-mixed", quiet: true}
+
+  - id: tracker
+    description: a Polaris-like tracker measuring the four positions, its own error draw per replicate
+    python: gcomreg.studies.anthropomorphic:tracker
+    matrix: {replicate: "${replicates}"}
+    inputs: {poses: mixed/nf_tracker.json}
+    params: {jitter: "${jitter}", seed: "${seed}-r${replicate}-tracker"}
+    outputs: {motion: "mixed/r${replicate}/tracker.json"}
 
   - id: sum
     description: the four reconstructions moved back onto position 1 and summed (Fig. 3)
     command: sum
-    matrix: {motion: [gcom, pa, refine, exact]}
+    matrix: {replicate: "${replicates}", motion: [gcom, pa, refine]}
     inputs:
-      frames: [recon/pos1.nii.gz, recon/pos2.nii.gz, recon/pos3.nii.gz, recon/pos4.nii.gz]
-      motion: "motion/${motion}.json"
-    outputs: {output: "sum/${motion}.nii.gz"}
+      frames: ["recon/r${replicate}/pos1.nii.gz", "recon/r${replicate}/pos2.nii.gz", "recon/r${replicate}/pos3.nii.gz",
+               "recon/r${replicate}/pos4.nii.gz"]
+      motion: "motion/r${replicate}/${motion}.json"
+    outputs: {output: "sum/r${replicate}/${motion}.nii.gz"}
+    args: {quiet: true}
+
+  - id: sum_exact
+    command: sum
+    matrix: {replicate: "${replicates}"}
+    inputs:
+      frames: ["recon/r${replicate}/pos1.nii.gz", "recon/r${replicate}/pos2.nii.gz", "recon/r${replicate}/pos3.nii.gz",
+               "recon/r${replicate}/pos4.nii.gz"]
+      motion: motion/exact.json
+    outputs: {output: "sum/r${replicate}/exact.nii.gz"}
     args: {quiet: true}
 
   - id: sum_tracker
     command: sum
+    matrix: {replicate: "${replicates}"}
     inputs:
-      frames: [recon/pos1.nii.gz, recon/pos2.nii.gz, recon/pos3.nii.gz, recon/pos4.nii.gz]
-      motion: mixed/mixed_tracker.json
-    outputs: {output: sum/tracker.nii.gz}
+      frames: ["recon/r${replicate}/pos1.nii.gz", "recon/r${replicate}/pos2.nii.gz", "recon/r${replicate}/pos3.nii.gz",
+               "recon/r${replicate}/pos4.nii.gz"]
+      motion: "mixed/r${replicate}/tracker.json"
+    outputs: {output: "sum/r${replicate}/tracker.nii.gz"}
     args: {quiet: true}
 
   - id: sum_none
     command: sum
-    inputs: {frames: [recon/pos1.nii.gz, recon/pos2.nii.gz, recon/pos3.nii.gz, recon/pos4.nii.gz]}
-    outputs: {output: sum/none.nii.gz}
+    matrix: {replicate: "${replicates}"}
+    inputs:
+      frames: ["recon/r${replicate}/pos1.nii.gz", "recon/r${replicate}/pos2.nii.gz", "recon/r${replicate}/pos3.nii.gz",
+               "recon/r${replicate}/pos4.nii.gz"]
+    outputs: {output: "sum/r${replicate}/none.nii.gz"}
     args: {no-compensation: true, quiet: true}
 
   - id: mc_tracker
     description: the mixed data, OSEM modelling the tracker's motion (the truth of Fig. 4)
     command: recon-mc
-    inputs: {projections: mixed/mixed.nii.gz, motion: mixed/mixed_schedule.json,
-             states-from: mixed/mixed_tracker.json, mu: phantom/pos1/mu.nii.gz}
-    outputs: {output: mc/tracker.nii.gz}
+    matrix: {replicate: "${replicates}"}
+    inputs: {projections: "mixed/r${replicate}/mixed.nii.gz", motion: mixed/schedule.json,
+             states-from: "mixed/r${replicate}/tracker.json", mu: phantom/pos1/mu.nii.gz}
+    outputs: {output: "mc/r${replicate}/tracker.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
 
   - id: mc_exact
     description: beyond the paper - modelling the exact motion (the schedule's own states)
     command: recon-mc
-    inputs: {projections: mixed/mixed.nii.gz, motion: mixed/mixed_schedule.json, mu: phantom/pos1/mu.nii.gz}
-    outputs: {output: mc/exact.nii.gz}
+    matrix: {replicate: "${replicates}"}
+    inputs: {projections: "mixed/r${replicate}/mixed.nii.gz", motion: mixed/schedule.json, mu: phantom/pos1/mu.nii.gz}
+    outputs: {output: "mc/r${replicate}/exact.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
 
   - id: mc_none
     description: the mixed data reconstructed without motion compensation
     command: reconstruct
-    inputs: {projections: mixed/mixed.nii.gz, mu: phantom/pos1/mu.nii.gz}
-    outputs: {output: mc/none.nii.gz}
+    matrix: {replicate: "${replicates}"}
+    inputs: {projections: "mixed/r${replicate}/mixed.nii.gz", mu: phantom/pos1/mu.nii.gz}
+    outputs: {output: "mc/r${replicate}/none.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
 
   - id: mc_est
     description: OSEM modelling the estimated motion (GCOM; GCOM + refinement beyond the paper)
     command: recon-mc
-    matrix: {motion: [gcom, refine]}
-    inputs: {projections: mixed/mixed.nii.gz, motion: mixed/mixed_schedule.json,
-             states-from: "motion/${motion}.json", mu: phantom/pos1/mu.nii.gz}
-    outputs: {output: "mc/${motion}.nii.gz"}
+    matrix: {replicate: "${replicates}", motion: [gcom, refine]}
+    inputs: {projections: "mixed/r${replicate}/mixed.nii.gz", motion: mixed/schedule.json,
+             states-from: "motion/r${replicate}/${motion}.json", mu: phantom/pos1/mu.nii.gz}
+    outputs: {output: "mc/r${replicate}/${motion}.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
 
   - id: report
     python: gcomreg.studies.anthropomorphic:report
     inputs:
       exact: motion/exact.json
-      tracker: mixed/mixed_tracker.json
+      trackers: "${tracker.motion}"
       object: phantom/pos1/activity.nii.gz
       labels: phantom/pos1/labels.nii.gz
       estimates: "${estimate.output}"
       refined: "${estimate_refine.output}"
       recon: "${recon.output}"
       sums: "${sum.output}"
+      sum_exact: "${sum_exact.output}"
       sum_none: "${sum_none.output}"
       sum_tracker: "${sum_tracker.output}"
       mc_tracker: "${mc_tracker.output}"
@@ -181,7 +232,8 @@ steps:
       mc_none: "${mc_none.output}"
       mc_est: "${mc_est.output}"
     params: {size: "${size}", views: "${views}", arc: "${arc}", heads: "${heads}", start: "${start}",
-             iterations: "${iterations}", subsets: "${subsets}", counts: "${counts}"}
+             iterations: "${iterations}", subsets: "${subsets}", counts: "${counts}", replicates: "${replicates}",
+             seed: "${seed}", jitter: "${jitter}"}
     outputs:
       report: report.md
       results: results.json

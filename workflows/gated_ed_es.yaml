@@ -5,7 +5,10 @@ description: >
   gated MCAT-like heart (LV shortening and wall thickening: a non-rigid change); the ES frame moved
   by an exaggerated translation and 15 degrees about y; GCOM and principal-axes estimates of the
   rigid part; ES summed into ED with and without compensation (Fig. 6). Beyond the paper: the
-  refinement, and the apparent motion the non-rigid change alone produces (ES not moved).
+  refinement, and the apparent motion the non-rigid change alone produces (ES not moved). Every
+  acquisition is repeated `replicates` times with its own Poisson seeds, drawn on noise-free
+  projections computed once; the report gives mean ± SD and min-max over the replicates and paired
+  comparisons of the methods.
 
 vars:
   size: 128
@@ -15,12 +18,13 @@ vars:
   iterations: 6
   subsets: 10
   counts: 1M          # counts from the heart in each frame's acquisition
+  replicates: 20      # noise replicates (replicate r: seeds "${seed}-r<r>-<frame>")
   seed: 2006
 
 profiles:
   full: {}
-  quick: {size: 64, iterations: 4}
-  tiny: {size: 32, views: 24, iterations: 2, subsets: 4}
+  quick: {size: 64, iterations: 4, replicates: 5}
+  tiny: {size: 32, views: 24, iterations: 2, subsets: 4, replicates: 2}
 
 steps:
   - id: phantom_ed
@@ -41,55 +45,68 @@ steps:
     outputs: {output: phantom/es0}
     args: {name: gated, size: "${size}", state: es, quiet: true}
 
-  - id: project
+  - id: project_nf
+    description: noise-free projections of each frame (once)
     command: simulate project
     matrix: {frame: [ed, es, es0]}
     inputs:
       activity: "phantom/${frame}/activity.nii.gz"
       mu: "phantom/${frame}/mu.nii.gz"
       heart: "phantom/${frame}/heart.nii.gz"
-    outputs: {output: "proj/${frame}.nii.gz"}
-    args: {views: "${views}", arc-deg: "${arc}", start-deg: "${start}", counts-heart: "${counts}", seed: "${seed}-${frame}", quiet: true}
+    outputs: {output: "proj/nf/${frame}.nii.gz"}
+    args: {views: "${views}", arc-deg: "${arc}", start-deg: "${start}", counts-heart: "${counts}", noise-free: true,
+           quiet: true}
+
+  - id: project
+    description: Poisson noise per replicate on the noise-free projections
+    command: simulate noise
+    matrix: {replicate: "${replicates}", frame: [ed, es, es0]}
+    inputs: {projections: "proj/nf/${frame}.nii.gz"}
+    outputs: {output: "proj/r${replicate}/${frame}.nii.gz"}
+    args: {seed: "${seed}-r${replicate}-${frame}", quiet: true}
 
   - id: recon
     command: reconstruct
-    matrix: {frame: [ed, es, es0]}
-    inputs: {projections: "proj/${frame}.nii.gz", mu: "phantom/${frame}/mu.nii.gz"}
-    outputs: {output: "recon/${frame}.nii.gz"}
+    matrix: {replicate: "${replicates}", frame: [ed, es, es0]}
+    inputs: {projections: "proj/r${replicate}/${frame}.nii.gz", mu: "phantom/${frame}/mu.nii.gz"}
+    outputs: {output: "recon/r${replicate}/${frame}.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
 
   - id: estimate
     command: estimate
-    matrix: {moving: [es, es0], method: [gcom, pa]}
-    inputs: {reference: recon/ed.nii.gz, moving: ["recon/${moving}.nii.gz"]}
-    outputs: {output: "motion/${moving}_${method}.json"}
+    matrix: {replicate: "${replicates}", moving: [es, es0], method: [gcom, pa]}
+    inputs: {reference: "recon/r${replicate}/ed.nii.gz", moving: ["recon/r${replicate}/${moving}.nii.gz"]}
+    outputs: {output: "motion/r${replicate}/${moving}_${method}.json"}
     args: {method: "${method}", quiet: true}
 
   - id: estimate_refine
     command: estimate
-    matrix: {moving: [es, es0]}
-    inputs: {reference: recon/ed.nii.gz, moving: ["recon/${moving}.nii.gz"]}
-    outputs: {output: "motion/${moving}_refine.json"}
+    matrix: {replicate: "${replicates}", moving: [es, es0]}
+    inputs: {reference: "recon/r${replicate}/ed.nii.gz", moving: ["recon/r${replicate}/${moving}.nii.gz"]}
+    outputs: {output: "motion/r${replicate}/${moving}_refine.json"}
     args: {method: gcom, refine: true, quiet: true}
 
   - id: sum
     description: ES moved back and summed into ED (Fig. 6)
     command: sum
-    matrix: {motion: [gcom, pa, refine]}
-    inputs: {frames: [recon/ed.nii.gz, recon/es.nii.gz], motion: "motion/es_${motion}.json"}
-    outputs: {output: "sum/${motion}.nii.gz"}
+    matrix: {replicate: "${replicates}", motion: [gcom, pa, refine]}
+    inputs: {frames: ["recon/r${replicate}/ed.nii.gz", "recon/r${replicate}/es.nii.gz"],
+             motion: "motion/r${replicate}/es_${motion}.json"}
+    outputs: {output: "sum/r${replicate}/${motion}.nii.gz"}
     args: {quiet: true}
 
   - id: sum_true
     command: sum
-    inputs: {frames: [recon/ed.nii.gz, recon/es.nii.gz], motion: phantom/es/motion.json}
-    outputs: {output: sum/true.nii.gz}
+    matrix: {replicate: "${replicates}"}
+    inputs: {frames: ["recon/r${replicate}/ed.nii.gz", "recon/r${replicate}/es.nii.gz"], motion: phantom/es/motion.json}
+    outputs: {output: "sum/r${replicate}/true.nii.gz"}
     args: {quiet: true}
 
   - id: sum_none
     command: sum
-    inputs: {frames: [recon/ed.nii.gz, recon/es.nii.gz]}
-    outputs: {output: sum/none.nii.gz}
+    matrix: {replicate: "${replicates}"}
+    inputs: {frames: ["recon/r${replicate}/ed.nii.gz", "recon/r${replicate}/es.nii.gz"]}
+    outputs: {output: "sum/r${replicate}/none.nii.gz"}
     args: {no-compensation: true, quiet: true}
 
   - id: report
@@ -97,12 +114,12 @@ steps:
     inputs:
       truth: phantom/es/motion.json
       object: phantom/ed/activity.nii.gz
-      ed: recon/ed.nii.gz
-      es: recon/es.nii.gz
+      recon: "${recon.output}"
       estimates: "${estimate.output}"
       refined: "${estimate_refine.output}"
       sums: "${sum.output}"
-      sum_true: sum/true.nii.gz
-      sum_none: sum/none.nii.gz
-    params: {size: "${size}", views: "${views}", iterations: "${iterations}"}
+      sum_true: "${sum_true.output}"
+      sum_none: "${sum_none.output}"
+    params: {size: "${size}", views: "${views}", iterations: "${iterations}", replicates: "${replicates}",
+             seed: "${seed}"}
     outputs: {report: report.md, results: results.json, fig6: fig6_gated.png}

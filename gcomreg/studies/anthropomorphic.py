@@ -14,8 +14,8 @@ estimate is also compared with the exact motion of the phantom.
 
 from __future__ import annotations
 
+import hashlib
 import itertools
-from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,16 +32,28 @@ from gcomreg.metrics import MotionError, motion_error
 from gcomreg.motion import RigidMotion, mean_displacement_mm
 from gcomreg.report.figures import grid_figure, polar_figure
 from gcomreg.report.polar import SEGMENT_NAMES, LvGeometry, PolarMap, find_lv, polar_map
+from gcomreg.simulate import tracker_motions
 from gcomreg.studies.common import (
     EstimateRow,
     ObjectRegion,
-    by_case,
     estimate_row,
     image_rmse,
     md_table,
     timing_lines,
     write_outputs,
 )
+from gcomreg.studies.replicates import (
+    Claim,
+    Column,
+    Measure,
+    brief,
+    claims_markdown,
+    comparison_table,
+    labelled,
+    replicate_note,
+    stats_table,
+)
+from gcomreg.studies.stats import PairedComparison, group_by, paired_by, summarize
 from gcomreg.volume import Volume, check_same_grid, grid_points_mm
 
 STUDY = "anthropomorphic"
@@ -137,67 +149,16 @@ def _table_row(study_row: EstimateRow, tracker: RigidMotion, region: ObjectRegio
     return TableRow(row=study_row, vs_tracker=vs)
 
 
-def _exact_row(case: str, truth: MotionRecord, tracker: RigidMotion, region: ObjectRegion) -> TableRow:
+def _exact_row(case: str, truth: MotionRecord, tracker: RigidMotion, region: ObjectRegion, *,
+               replicate: int) -> TableRow:
     t = truth.motion.translation_mm(region.center_mm)
     r = truth.motion.euler_deg()
     row = EstimateRow(
         study=STUDY, case=case, method="exact", record=truth, truth=truth.motion, rotation_error_deg=0.0,
         mean_displacement_error_mm=0.0, translation_mm=(float(t[0]), float(t[1]), float(t[2])),
-        rotation_deg=(float(r[0]), float(r[1]), float(r[2])),
+        rotation_deg=(float(r[0]), float(r[1]), float(r[2])), replicate=replicate,
     )
     return _table_row(row, tracker, region)
-
-
-def table_iv(rows: Sequence[TableRow]) -> str:
-    """Table IV layout: translations (cm) and Euler rotations (deg) about the phantom's centre,
-    errors against the exact motion and differences from the tracker."""
-    body = []
-    for t in rows:
-        r = t.row
-        exact = r.method == "exact"
-        tracker = r.method == "tracker"
-        body.append([
-            r.case.replace("position", ""),
-            METHOD_TITLE.get(r.method, r.method),
-            *[round(v / 10.0, 3) + 0.0 for v in r.translation_mm],  # + 0.0: no "-0"
-            *[round(v, 2) + 0.0 for v in r.rotation_deg],
-            None if exact else round(r.rotation_error_deg, 3),
-            None if exact else round(r.mean_displacement_error_mm, 3),
-            None if tracker else round(t.vs_tracker.rotation_error_deg, 3),
-            None if tracker else round(t.vs_tracker.mean_displacement_error_mm, 3),
-            r.record.rmsd,
-            r.record.extra.get("seconds"),
-        ])
-    return md_table(["dataset", "motion", "X (cm)", "Y (cm)", "Z (cm)", "Rx (deg)", "Ry (deg)", "Rz (deg)",
-                     "rot. err. (deg)", "mean displ. err. (mm)", "rot. vs Polaris (deg)",
-                     "displ. vs Polaris (mm)", "RMSD", "time (s)"], body)
-
-
-def _closer(rows: Sequence[TableRow], key: str) -> list[str]:
-    """Datasets where GCOM is closer to the tracker than PA by ``key`` of the difference."""
-    out = []
-    for case in dict.fromkeys(r.row.case for r in rows):
-        got = {r.row.method: getattr(r.vs_tracker, key) for r in rows if r.row.case == case}
-        if got["gcom"] < got["pa"]:
-            out.append(case.replace("position", ""))
-    return out
-
-
-def _closer_to_exact(rows: Sequence[TableRow], key: str) -> list[str]:
-    out = []
-    for case in dict.fromkeys(r.row.case for r in rows):
-        got = {r.row.method: getattr(r.row, key) for r in rows if r.row.case == case}
-        if got["gcom"] < got["pa"]:
-            out.append(case.replace("position", ""))
-    return out
-
-
-def _listing(cases: Sequence[str], n: int) -> str:
-    if not cases:
-        return "none of the datasets"
-    if len(cases) == n:
-        return "every dataset"
-    return "dataset" + ("s " if len(cases) > 1 else " ") + ", ".join(cases)
 
 
 def _polar(name: str, title: str, volume: Volume, *, geometry: LvGeometry, lv_wall: NDArray[np.bool_],
@@ -235,7 +196,7 @@ def _check_tracker(tracker: MotionSet, exact: MotionSet, *, source: Path) -> Non
 
 
 def _table_iv_rows(exact: MotionSet, tracker_path: Path, paths: dict[str, Path], *,
-                   region: ObjectRegion) -> tuple[list[TableRow], list[dict[str, Any]]]:
+                   region: ObjectRegion, replicate: int) -> tuple[list[TableRow], list[dict[str, Any]]]:
     """Per dataset: the exact motion, the tracker's, and the estimates of ``paths`` (frame k of
     each motion file is dataset k + 2); and the tracker's errors against the exact motion."""
     tracker = read_motion_file(tracker_path)
@@ -244,15 +205,18 @@ def _table_iv_rows(exact: MotionSet, tracker_path: Path, paths: dict[str, Path],
     for k, truth in enumerate(exact.frames):
         case = str(truth.moving)
         tracked = tracker.frames[k + 1].motion
-        rows.append(_exact_row(case, truth, tracked, region))
-        tr = estimate_row(STUDY, case, "tracker", tracker_path, truth=truth.motion, region=region, frame=k + 1)
+        rows.append(_exact_row(case, truth, tracked, region, replicate=replicate))
+        tr = estimate_row(STUDY, case, "tracker", tracker_path, truth=truth.motion, region=region, frame=k + 1,
+                          replicate=replicate)
         rows.append(_table_row(tr, tracked, region))
-        tracker_errors.append({"study": STUDY, "case": case, "matrix": tr.record.motion.matrix.tolist(),
+        tracker_errors.append({"study": STUDY, "case": case, "replicate": replicate,
+                               "matrix": tr.record.motion.matrix.tolist(),
                                "truth_matrix": truth.motion.matrix.tolist(),
                                "rotation_error_deg": tr.rotation_error_deg,
                                "mean_displacement_error_mm": tr.mean_displacement_error_mm})
         for key, method in METHODS.items():
-            er = estimate_row(STUDY, case, method, paths[key], truth=truth.motion, region=region, frame=k)
+            er = estimate_row(STUDY, case, method, paths[key], truth=truth.motion, region=region, frame=k,
+                              replicate=replicate)
             rows.append(_table_row(er, tracked, region))
     return rows, tracker_errors
 
@@ -271,98 +235,276 @@ def _eigenvalue_note(pa_path: Path) -> str:
             "rotations follow the noise.")
 
 
-def report(ctx: Any) -> None:
-    region = ObjectRegion.from_image(ctx.inputs["object"])
-    exact_path = Path(ctx.inputs["exact"])
-    tracker_path = Path(ctx.inputs["tracker"])
-    exact = read_motion_file(exact_path)
-    tracker = read_motion_file(tracker_path)
-    _check_tracker(tracker, exact, source=tracker_path)
-    est = by_case(ctx.inputs["estimates"], ctx.input_matrix["estimates"], "method")
-    paths = {"gcom": est["gcom"], "pa": est["pa"], "refine": Path(ctx.inputs["refined"])}
+def text_seed(seed: int | str) -> int:
+    """A seed from an integer or from text, by the rule of ``gcomreg simulate --seed`` (text:
+    the first 8 bytes of its SHA-256, little-endian), so workflows can write ``2006-r3-tracker``."""
+    if isinstance(seed, int) and not isinstance(seed, bool):
+        return seed
+    text = str(seed).strip()
+    if text.isdigit():
+        return int(text)
+    return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest()[:8], "little")
 
-    rows, tracker_errors = _table_iv_rows(exact, tracker_path, paths, region=region)
-    estimated = [r for r in rows if r.row.method in METHODS.values()]
-    n_sets = len(exact.frames)
 
-    # Fig. 3: the four reconstructions summed; RMSD against the sum with the exact motion.
-    recon = by_case(ctx.inputs["recon"], ctx.input_matrix["recon"], "position")
-    baseline = read_volume(recon[min(recon)])
-    sums = by_case(ctx.inputs["sums"], ctx.input_matrix["sums"], "motion")
-    sum_exact = read_volume(sums["exact"])
-    sum_imgs = {"none": read_volume(ctx.inputs["sum_none"]), "gcom": read_volume(sums["gcom"]),
-                "pa": read_volume(sums["pa"]), "gcom+refine": read_volume(sums["refine"]),
-                "tracker": read_volume(ctx.inputs["sum_tracker"])}
-    sum_results = []
+def tracker(ctx: Any) -> None:
+    """A simulated Polaris measuring the poses of ``inputs["poses"]`` (the exact tracker file of a
+    noise-free ``simulate acquisition``: frame k's ``truth_matrix`` is state k relative to the
+    baseline) with a fresh measurement error per replicate: ``params["jitter"]`` = (SD of the
+    rotation per axis in deg, SD of the translation per axis in mm), ``params["seed"]`` an
+    integer or text. The model is ``simulate acquisition --tracker-jitter``'s
+    (:func:`gcomreg.simulate.tracker_motions`, about the frames' centre, the baseline's centre of
+    mass); the file has the same layout, so ``recon-mc --states-from`` and ``sum`` read it."""
+    poses = read_motion_file(ctx.inputs["poses"])
+    truths = []
+    for k, f in enumerate(poses.frames):
+        tm = f.extra.get("truth_matrix")
+        if tm is None:
+            raise InputError(f"{ctx.inputs['poses']}: frame {k} has no truth_matrix (not a simulated tracker file)")
+        truths.append(RigidMotion.from_matrix(tm, orthonormalize=True))
+    rot_sd, trans_sd = (float(v) for v in ctx.params["jitter"])
+    seed = text_seed(ctx.params["seed"])
+    center = poses.frames[0].center_mm
+    measured = tracker_motions(truths, rotation_sd_deg=rot_sd, translation_sd_mm=trans_sd, center_mm=center,
+                               seed=seed)
+    frames = [MotionRecord(motion=m, index=k, moving=f.moving, method="baseline" if k == 0 else "tracker",
+                           center_mm=f.center_mm, extra={"truth_matrix": t.matrix})
+              for k, (f, m, t) in enumerate(zip(poses.frames, measured, truths, strict=True))]
+    extra = {**poses.extra, "source": "simulated tracker (gcomreg.studies.anthropomorphic:tracker)",
+             "jitter": {"rotation_sd_deg": rot_sd, "translation_sd_mm": trans_sd, "seed": seed,
+                        "model": "each pose measured with Gaussian errors; frame k = J_k T_k (J_0 T_0)^-1"}}
+    write_motion_file(ctx.outputs["motion"], MotionSet(frames=frames, reference=poses.reference, extra=extra))
+
+
+def _replicate_paths(ctx: Any, name: str, key: str | None = None) -> dict[Any, Path]:
+    """``{replicate: path}`` (or ``{(replicate, key value): path}``) of a replicate step's outputs."""
+    out: dict[Any, Path] = {}
+    for combo, path in labelled(ctx.inputs[name], ctx.input_matrix[name]):
+        rep = int(combo["replicate"])
+        out[rep if key is None else (rep, combo[key])] = path
+    return out
+
+
+def _entry(t: TableRow) -> dict[str, Any]:
+    """A Table IV record: the ``estimates`` entry, with the views the table shows; errors that
+    do not apply (the exact motion against itself, the tracker against itself) are None."""
+    e = t.results_entry()
+    if t.row.method == "exact":
+        e["rotation_error_deg"] = e["mean_displacement_error_mm"] = None
+    if t.row.method == "tracker":
+        e["rotation_error_vs_tracker_deg"] = e["mean_displacement_error_vs_tracker_mm"] = None
+        e["translation_error_vs_tracker_mm"] = None
+    e["dataset"] = t.row.case.replace("position", "")
+    e["motion"] = METHOD_TITLE.get(t.row.method, t.row.method)
+    return e
+
+
+TABLE_IV_COLUMNS: list[Column | Measure] = [
+    brief("X (cm)", lambda r: r["translation_cm"][0]),
+    brief("Y (cm)", lambda r: r["translation_cm"][1]),
+    brief("Z (cm)", lambda r: r["translation_cm"][2]),
+    brief("Rx (deg)", lambda r: r["rotation_deg"][0]),
+    brief("Ry (deg)", lambda r: r["rotation_deg"][1]),
+    brief("Rz (deg)", lambda r: r["rotation_deg"][2]),
+    ("rot. err. (deg)", "rotation_error_deg"),
+    ("mean displ. err. (mm)", "mean_displacement_error_mm"),
+    ("rot. vs Polaris (deg)", "rotation_error_vs_tracker_deg"),
+    ("displ. vs Polaris (mm)", "mean_displacement_error_vs_tracker_mm"),
+    ("RMSD", "rmsd"),
+    brief("time (s)", "seconds"),
+]
+
+
+def _by_dataset(records: list[dict[str, Any]], a: str, b: str, key: str) -> dict[str, PairedComparison]:
+    got = paired_by(records, keys=("dataset",), contrast="method", a=a, b=b, value=key)
+    return {g[0]: c for g, c in got.items()}
+
+
+def _datasets_claim(claim: str, source: str, comps: dict[str, PairedComparison], *, first: str, second: str,
+                    what: str, unit: str, need: int, paper: str) -> Claim:
+    """Holds when ``first`` is lower than ``second`` on average (mean paired difference < 0) in
+    at least ``need`` datasets."""
+    better = [d for d, c in comps.items() if c.mean_difference < 0]
+    parts = [f"dataset {d}: {first} − {second} {c.mean_difference:+.3g} {unit} ({first} lower in {c.wins}/{c.n}, "
+             f"p = {c.p_value:.2g})" for d, c in comps.items()]
+    return Claim(claim=claim, source=source, holds=len(better) >= need,
+                 evidence=f"{what}: " + "; ".join(parts) + f". {first} lower on average in "
+                          f"{len(better)} of {len(comps)} datasets ({', '.join(better) or 'none'}); {paper}",
+                 numbers={d: c.as_dict() for d, c in comps.items()})
+
+
+def _per_replicate_counts(records: list[dict[str, Any]], key: str) -> str:
+    """How many replicates had GCOM closer than PA in 0, 1, 2, 3 datasets."""
+    wins: dict[int, int] = {}
+    for (_rep,), recs in group_by(records, ("replicate",)).items():
+        got = {(r["dataset"], r["method"]): r[key] for r in recs if r["method"] in ("gcom", "pa")}
+        n = sum(1 for d in {d for d, _ in got} if got[(d, "gcom")] < got[(d, "pa")])
+        wins[n] = wins.get(n, 0) + 1
+    return ", ".join(f"{k} of 3 datasets in {v} replicate{'s' if v != 1 else ''}" for k, v in sorted(wins.items()))
+
+
+def _claims(table: list[dict[str, Any]], rmse: list[dict[str, Any]], polar: list[dict[str, Any]]) -> list[Claim]:
+    closer = _by_dataset(table, "gcom", "pa", "mean_displacement_error_vs_tracker_mm")
+    closer_t = _by_dataset(table, "gcom", "pa", "translation_error_vs_tracker_mm")
+    rot = _by_dataset(table, "pa", "gcom", "rotation_error_deg")
+    claims = [
+        _datasets_claim("GCOM approximates the Polaris' motion more closely than principal axes in two of three "
+                        "datasets (here: lower mean displacement from the tracker's motion on average)",
+                        "sec. III.B, Table IV", closer, first="GCOM", second="PA",
+                        what="mean displacement from the Polaris (mm)", unit="mm", need=2,
+                        paper="the paper: datasets 2 and 4. Per replicate, GCOM was closer in "
+                              + _per_replicate_counts(table, "mean_displacement_error_vs_tracker_mm") + "."),
+        _datasets_claim("GCOM's translations agree better with the Polaris than principal axes' in two of three "
+                        "cases", "sec. IV", closer_t, first="GCOM", second="PA",
+                        what="translation difference from the Polaris (mm)", unit="mm", need=2,
+                        paper="the paper: two of three."),
+        _datasets_claim("Principal axes estimate the rotation more accurately than GCOM in most cases (here: lower "
+                        "rotation error against the exact motion on average in at least two of three datasets)",
+                        "sec. IV", rot, first="PA", second="GCOM", what="rotation error (deg)", unit="°", need=2,
+                        paper="the paper compared with the Polaris; the exact motion is the truth here."),
+    ]
+    # "Compensation greatly reduced the motion artifact" (Fig. 5): the GCOM-compensated polar map's
+    # largest segment difference from the tracker-compensated one at most half the uncompensated
+    # map's, in every replicate; and the reconstruction's RMSE likewise.
+    pm = {(r["replicate"], r["reconstruction"]): r for r in polar}
+    ratio = [pm[(rep, "gcom")]["max_abs_shape_difference_vs_tracker_pct"]
+             / pm[(rep, "none")]["max_abs_shape_difference_vs_tracker_pct"] for rep, name in pm if name == "gcom"]
+    mc = {(r["replicate"], r["reconstruction"]): r["relative_rmse"] for r in rmse}
+    rratio = [mc[(rep, "gcom")] / mc[(rep, "none")] for rep, name in mc if name == "gcom"]
+    sp, sr = summarize(ratio), summarize(rratio)
+    claims.append(Claim(
+        claim="Compensation for the rigid-body motion (GCOM motion modelled in OSEM) greatly reduces the motion "
+              "artefact on the polar maps (here: the largest segment difference from the Polaris-compensated map "
+              "at most half the uncompensated map's, and likewise the RMSE, in every replicate)",
+        source="sec. III.B, Fig. 5", holds=max(ratio) <= 0.5 and max(rratio) <= 0.5,
+        evidence=f"ratio GCOM / none of the largest segment difference {sp.text(digits=2)}, of the relative RMSE "
+                 f"{sr.text(digits=2)} (mean ± SD (min–max) over {sp.n} replicates).",
+        numbers={"polar_ratio": sp.as_dict(), "rmse_ratio": sr.as_dict()},
+    ))
+    return claims
+
+
+def _one_replicate(ctx: Any, rep: int, *, exact: MotionSet, region: ObjectRegion, labels: Any,
+                   paths: dict[str, dict[Any, Path]]) -> dict[str, Any]:
+    """Table IV rows, sum RMSDs, mixed-data RMSEs, polar maps and the figure images of replicate ``rep``."""
+    tracker_path = paths["trackers"][rep]
+    _check_tracker(read_motion_file(tracker_path), exact, source=tracker_path)
+    est = {"gcom": paths["estimates"][(rep, "gcom")], "pa": paths["estimates"][(rep, "pa")],
+           "refine": paths["refined"][rep]}
+    rows, tracker_errors = _table_iv_rows(exact, tracker_path, est, region=region, replicate=rep)
+
+    sum_exact = read_volume(paths["sum_exact"][rep])
+    sum_imgs = {"none": read_volume(paths["sum_none"][rep]), "gcom": read_volume(paths["sums"][(rep, "gcom")]),
+                "pa": read_volume(paths["sums"][(rep, "pa")]),
+                "gcom+refine": read_volume(paths["sums"][(rep, "refine")]),
+                "tracker": read_volume(paths["sum_tracker"][rep])}
+    sums = []
     for name, img in sum_imgs.items():
         e, rel = image_rmse(img, sum_exact)
-        sum_results.append({"study": STUDY, "sum": name, "truth": "sum with the exact motion", "rmsd": e,
-                            "relative_rmsd": rel})
+        sums.append({"study": STUDY, "replicate": rep, "sum": name, "truth": "sum with the exact motion", "rmsd": e,
+                     "relative_rmsd": rel})
 
-    # Fig. 4: the mixed acquisition; RMSE against the reconstruction modelling the tracker's motion.
-    mc_tracker = read_volume(ctx.inputs["mc_tracker"])
-    mc_est = by_case(ctx.inputs["mc_est"], ctx.input_matrix["mc_est"], "motion")
-    mc_imgs = {"none": read_volume(ctx.inputs["mc_none"]), "gcom": read_volume(mc_est["gcom"]),
-               "gcom+refine": read_volume(mc_est["refine"]), "exact": read_volume(ctx.inputs["mc_exact"])}
-    rmse_results = []
+    mc_tracker = read_volume(paths["mc_tracker"][rep])
+    mc_imgs = {"none": read_volume(paths["mc_none"][rep]), "gcom": read_volume(paths["mc_est"][(rep, "gcom")]),
+               "gcom+refine": read_volume(paths["mc_est"][(rep, "refine")]),
+               "exact": read_volume(paths["mc_exact"][rep])}
+    rmse = []
     for name, img in mc_imgs.items():
         e, rel = image_rmse(img, mc_tracker)
-        rmse_results.append({"study": STUDY, "reconstruction": name, "truth": "recon-mc with the tracker's motion",
-                             "rmse": e, "relative_rmse": rel})
+        rmse.append({"study": STUDY, "replicate": rep, "reconstruction": name,
+                     "truth": "recon-mc with the tracker's motion", "rmse": e, "relative_rmse": rel})
 
-    # Fig. 5: polar maps, one LV geometry (from the tracker-compensated image and the LV wall label).
-    labels = read_labels(ctx.inputs["labels"])
+    # Polar maps: one LV geometry and one base per replicate, found on its tracker-compensated
+    # image within the LV wall label (in the uncompensated one the base search stops near the apex).
     check_same_grid(labels.volume, mc_tracker, what="the label image and the reconstructions")
     lv_mask = labels.mask("lv_wall")
     geometry = find_lv(mc_tracker, mask=lv_mask)
     polar_inputs = [("tracker", "Polaris motion", mc_tracker), ("none", "no compensation", mc_imgs["none"]),
                     ("gcom", "GCOM motion", mc_imgs["gcom"]), ("gcom+refine", "GCOM + refine", mc_imgs["gcom+refine"]),
                     ("exact", "exact motion", mc_imgs["exact"])]
-    # The base is found on the tracker-compensated image and shared: in the uncompensated one the
-    # search would stop within a few mm of the apex, and its segments would be other rays.
     first = _polar(*polar_inputs[0], geometry=geometry, lv_wall=lv_mask)
     base = first.map.geometry.length_mm
     polars = [first, *[_polar(n, t, v, geometry=geometry, lv_wall=lv_mask, base_mm=base)
                        for n, t, v in polar_inputs[1:]]]
-    polar_results = []
-    polar_rows = []
+    polar = []
     for p in polars:
         mean_d, max_d = _shape_difference(p, polars[0])
-        polar_results.append({"study": STUDY, "reconstruction": p.name, "segment_means": p.segment_means,
-                              "segment_percent_of_max": p.segment_percent,
-                              "segment_percent_of_mean": p.segment_shape, "cv_pct": p.cv_pct,
-                              "mean_abs_shape_difference_vs_tracker_pct": mean_d,
-                              "max_abs_shape_difference_vs_tracker_pct": max_d})
-        pct = np.array([p.segment_percent[s] for s in range(1, 18)])
-        polar_rows.append([p.title, float(pct.min()), p.cv_pct, mean_d, max_d])
+        polar.append({"study": STUDY, "replicate": rep, "reconstruction": p.name, "title": p.title,
+                      "segment_means": p.segment_means, "segment_percent_of_max": p.segment_percent,
+                      "segment_percent_of_mean": p.segment_shape, "cv_pct": p.cv_pct,
+                      "lowest_segment_pct_of_max": min(p.segment_percent.values()),
+                      "mean_abs_shape_difference_vs_tracker_pct": mean_d,
+                      "max_abs_shape_difference_vs_tracker_pct": max_d})
+    return {"rows": rows, "tracker": tracker_errors, "rmsd": sums, "rmse": rmse, "polar": polar, "polars": polars,
+            "sum_imgs": sum_imgs, "mc_tracker": mc_tracker, "mc_imgs": mc_imgs,
+            "at": grid_points_mm(labels.volume, lv_mask).mean(axis=0)}
 
-    # Figures: transaxial slices through the LV wall's centre.
-    at = grid_points_mm(labels.volume, lv_mask).mean(axis=0)
-    fig3 = grid_figure([[baseline, sum_imgs["none"], sum_imgs["gcom"]]], row_titles=["transaxial"],
+
+def report(ctx: Any) -> None:
+    region = ObjectRegion.from_image(ctx.inputs["object"])
+    exact = read_motion_file(Path(ctx.inputs["exact"]))
+    labels = read_labels(ctx.inputs["labels"])
+    paths: dict[str, dict[Any, Path]] = {
+        name: _replicate_paths(ctx, name) for name in ("trackers", "refined", "sum_exact", "sum_none", "sum_tracker",
+                                                       "mc_tracker", "mc_exact", "mc_none")}
+    paths["estimates"] = _replicate_paths(ctx, "estimates", "method")
+    paths["sums"] = _replicate_paths(ctx, "sums", "motion")
+    paths["mc_est"] = _replicate_paths(ctx, "mc_est", "motion")
+    paths["recon"] = _replicate_paths(ctx, "recon", "position")
+    reps = sorted(paths["trackers"])
+    per = [_one_replicate(ctx, r, exact=exact, region=region, labels=labels, paths=paths) for r in reps]
+
+    rows = [t for x in per for t in x["rows"]]
+    estimated = [t for t in rows if t.row.method in METHODS.values()]
+    table = [_entry(t) for t in rows]
+    rmse = [e for x in per for e in x["rmse"]]
+    sums = [e for x in per for e in x["rmsd"]]
+    polar = [e for x in per for e in x["polar"]]
+    claims = _claims(table, rmse, polar)
+    n_rep = len(reps)
+
+    by_dm = [("dataset", "dataset"), ("motion", "motion")]
+    table_md, table_stats = stats_table(table, by=by_dm, columns=TABLE_IV_COLUMNS)
+    comp_md, comparisons = comparison_table(
+        [e for e in table if e["method"] in METHODS.values()], by=[("dataset", "dataset")], contrast="method",
+        pairs=[("gcom", "pa"), ("gcom+refine", "pa")],
+        measures=[("rot. err. (deg)", "rotation_error_deg"), ("mean displ. err. (mm)", "mean_displacement_error_mm"),
+                  ("displ. vs Polaris (mm)", "mean_displacement_error_vs_tracker_mm"), ("RMSD", "rmsd")],
+        title=lambda m: METHOD_TITLE.get(m, m))
+    for e in sums:
+        e["title"] = METHOD_TITLE[str(e["sum"])]
+    for e in rmse:
+        e["title"] = METHOD_TITLE[str(e["reconstruction"])]
+    sum_md, sum_stats = stats_table(sums, by=[("sum", "title")], columns=[("RMSD", "rmsd"),
+                                                                           ("relative RMSD", "relative_rmsd")])
+    mc_md, mc_stats = stats_table(rmse, by=[("reconstruction", "title")],
+                                  columns=[("RMSE", "rmse"), ("relative RMSE", "relative_rmse")])
+    polar_md, polar_stats = stats_table(
+        polar, by=[("reconstruction", "title")],
+        columns=[("lowest segment (% of max)", "lowest_segment_pct_of_max"), ("segment CV (%)", "cv_pct"),
+                 ("mean abs. diff. vs Polaris (%)", "mean_abs_shape_difference_vs_tracker_pct"),
+                 ("max abs. diff. vs Polaris (%)", "max_abs_shape_difference_vs_tracker_pct")])
+    polars0 = per[0]["polars"]
+    seg_table = md_table(["segment", *[q.title for q in polars0]],
+                         [[f"{s} {SEGMENT_NAMES[s]}", *[round(q.segment_percent[s], 1) for q in polars0]]
+                          for s in range(1, 18)])
+
+    # Figures: replicate 0, transaxial slices through the LV wall's centre.
+    r0 = per[0]
+    baseline = read_volume(paths["recon"][(reps[0], min(p for _, p in paths["recon"]))])
+    at = r0["at"]
+    fig3 = grid_figure([[baseline, r0["sum_imgs"]["none"], r0["sum_imgs"]["gcom"]]], row_titles=["transaxial"],
                        col_titles=["baseline (position 1)", "sum, no compensation", "sum, GCOM compensation"],
-                       at_mm=at, suptitle="Fig. 3: baseline and the sums of the four positions; no postsmoothing")
-    fig4 = grid_figure([[mc_tracker, mc_imgs["none"], mc_imgs["gcom"]]], row_titles=["transaxial"],
+                       at_mm=at, suptitle="Fig. 3: baseline and the sums of the four positions, replicate 0; "
+                                          "no postsmoothing")
+    fig4 = grid_figure([[r0["mc_tracker"], r0["mc_imgs"]["none"], r0["mc_imgs"]["gcom"]]], row_titles=["transaxial"],
                        col_titles=["Polaris motion", "no compensation", "GCOM motion"], at_mm=at, scale="all",
-                       suptitle="Fig. 4: OSEM of the motion-present data; no postsmoothing")
-    fig5 = polar_figure([p.map for p in polars[:3]], [p.title for p in polars[:3]])
+                       suptitle="Fig. 4: OSEM of the motion-present data, replicate 0; no postsmoothing")
+    fig5 = polar_figure([q.map for q in polars0[:3]], [f"{q.title} (replicate 0)" for q in polars0[:3]])
 
     p = ctx.params
     size = int(p["size"])
-    closer_md = _closer(estimated, "mean_displacement_error_mm")
-    closer_tr = _closer(estimated, "translation_error_mm")
-    closer_rot = _closer(estimated, "rotation_error_deg")
-    exact_md = _closer_to_exact(estimated, "mean_displacement_error_mm")
-    eig_text = _eigenvalue_note(paths["pa"])
-    sum_table = md_table(["sum", "RMSD", "relative RMSD"],
-                         [[METHOD_TITLE[str(r["sum"])], r["rmsd"], r["relative_rmsd"]] for r in sum_results])
-    mc_table = md_table(["reconstruction", "RMSE", "relative RMSE"],
-                        [[METHOD_TITLE[str(r["reconstruction"])], r["rmse"], r["relative_rmse"]] for r in rmse_results])
-    polar_table = md_table(["reconstruction", "lowest segment (% of max)", "segment CV (%)",
-                            "mean abs. diff. vs Polaris (%)", "max abs. diff. vs Polaris (%)"], polar_rows)
-    seg_table = md_table(["segment", *[q.title for q in polars]],
-                         [[f"{s} {SEGMENT_NAMES[s]}", *[round(q.segment_percent[s], 1) for q in polars]]
-                          for s in range(1, 18)])
-    jitter = tracker.extra.get("jitter") or {}
+    eig_text = _eigenvalue_note(paths["estimates"][(reps[0], "pa")])
+    jitter = p.get("jitter") or [0, 0]
     orbit = (f"{float(p['arc']) / float(p['views']):.1f}° each ({float(p['arc']) * int(p['heads']):g}° in all, from "
              f"{p['start']}° over the heart's side)")
     md = f"""# Anthropomorphic phantom study (Feng et al. 2006, sec. II.C / III.B)
@@ -374,27 +516,42 @@ the heart per acquisition, scatter in the photopeak and in a lower (120 keV) and
 OSEM, {p['iterations']} iterations × {p['subsets']} subsets, attenuation correction with each position's own μ-map,
 resolution recovery, TEW scatter estimate; no postsmoothing. The motion-present acquisition takes a
 new position at every time step (periodic schedule), and a simulated Polaris measures the four
-positions with errors of SD {jitter.get('rotation_sd_deg', 0)}° and {jitter.get('translation_sd_mm', 0)} mm per axis
+positions with errors of SD {jitter[0]}° and {jitter[1]} mm per axis
 (each motion carries the errors of two measurements, the baseline's shared by all three).
+
+**Replicates.** The whole experiment ran {n_rep} times: every acquisition with its own Poisson
+seeds (`{p['seed']}-r<replicate>-pos<k>`, `...-mixed`) drawn on one set of noise-free projections,
+and the tracker with its own measurement errors (`...-tracker`). Cells are mean ± SD (min–max)
+over the replicates (poses: mean ± SD); `results.json` holds every replicate. The figures show
+replicate 0.
+
+## The paper's claims, tested
+
+{claims_markdown(claims)}
+
+{replicate_note(n_rep)}
 
 ## Table IV — motions of positions 2–4 from the baseline
 
 Translations (cm) of the phantom's centre ({', '.join(f'{v:.1f}' for v in region.center_mm)} mm, the
 centre of its voxels) and Euler rotations (deg, R = Rz·Ry·Rx). Errors: against the exact motion of
 the phantom (residual rotation angle; mean displacement over the phantom's voxels); "vs Polaris":
-the same measures against the simulated tracker's motion.
+the same measures against the simulated tracker's motion (of the same replicate).
 
-{table_iv(rows)}
+{table_md}
 
-The paper: "{PAPER_TABLE_IV}" (sec. III.B), and "{PAPER_DISCUSSION}" (sec. IV).
-
-Ours: GCOM is closer to the tracker than PA in {_listing(closer_md, n_sets)} by mean
-displacement, in {_listing(closer_tr, n_sets)} by translation and in {_listing(closer_rot, n_sets)} by
-rotation; closer to the exact motion in {_listing(exact_md, n_sets)} (mean displacement).{eig_text}
+The paper: "{PAPER_TABLE_IV}" (sec. III.B), and "{PAPER_DISCUSSION}" (sec. IV).{eig_text}
 The paper also notes sub-pixel translations left unreported for its datasets 3 and 4; our positions
 (gcomreg.phantoms.paper_states) all translate by 1.5–3 cm.
 
 {timing_lines([r.row for r in estimated], size=size)}
+
+## Paired comparisons (same replicates; lower is better)
+
+Mean of the paired differences (first − second) ± their SD, the replicates in which the first
+method is lower ("wins"), and the two-sided Wilcoxon signed-rank p (zero differences dropped).
+
+{comp_md}
 
 ## Fig. 3 — summed images
 
@@ -404,7 +561,7 @@ RMSD of each sum of the four reconstructions against the sum compensated with th
 (relative: RMSD / mean voxel of that sum). The summed images hold four times the counts of the
 baseline.
 
-{sum_table}
+{sum_md}
 
 ## Fig. 4 — the motion-present data reconstructed with and without the motion
 
@@ -413,44 +570,42 @@ baseline.
 RMSE against the reconstruction modelling the tracker's motion (the paper's reference image of
 Fig. 4; relative: RMSE / its mean voxel).
 
-{mc_table}
+{mc_md}
 
 ## Fig. 5 — polar maps
 
 ![Fig. 5](fig5_polar.png)
 
-Maximum-count polar maps with one LV geometry and one base (found on the tracker-compensated image
-within the phantom's LV wall label), sampled within that label (the liver lies next to the inferoseptal wall
-and would otherwise enter the maximum-count rays), each in percent of its own maximum; AHA
-segment means (table below) and, per map, the lowest segment, the coefficient of variation of the
-17 segment means (the insert's wall is uniform) and the differences from the tracker-compensated
-map after scaling both to the mean of their segments (percent of that mean):
+Maximum-count polar maps with one LV geometry and one base per replicate (found on the
+tracker-compensated image within the phantom's LV wall label), sampled within that label (the
+liver lies next to the inferoseptal wall and would otherwise enter the maximum-count rays), each
+in percent of its own maximum; per map, the lowest segment, the coefficient of variation of the 17
+segment means (the insert's wall is uniform) and the differences from the tracker-compensated map
+after scaling both to the mean of their segments (percent of that mean):
 
-{polar_table}
+{polar_md}
 
-Segment means, percent of each map's maximum (as displayed):
+Segment means of replicate 0, percent of each map's maximum (as displayed):
 
 {seg_table}
 
 The paper: "{PAPER_FIG5}" (sec. III.B).
 """
     results = {
-        "estimates": [r.results_entry() for r in estimated],
-        "tracker": tracker_errors,
-        "rmse": rmse_results,
-        "rmsd": sum_results,
-        "polar_maps": polar_results,
-        "findings": {
-            "gcom_closer_to_tracker_than_pa": {"mean_displacement": closer_md, "translation": closer_tr,
-                                               "rotation": closer_rot},
-            "gcom_closer_to_exact_than_pa": {"mean_displacement": exact_md},
-            "paper": {"gcom_closer_to_tracker_than_pa": ["2", "4"]},
-        },
+        "estimates": [t.results_entry() for t in estimated],
+        "tracker": [e for x in per for e in x["tracker"]],
+        "rmse": rmse,
+        "rmsd": sums,
+        "polar_maps": polar,
+        "statistics": {"table_iv": table_stats, "comparisons": comparisons, "rmsd": sum_stats, "rmse": mc_stats,
+                       "polar_maps": polar_stats},
+        "claims": [c.as_dict() for c in claims],
+        "replicates": n_rep,
         "parameters": {k: p[k] for k in ("size", "views", "arc", "heads", "start", "iterations", "subsets",
-                                          "counts")},
+                                          "counts", "replicates", "seed", "jitter")},
     }
     write_outputs(ctx, study=STUDY, report_md=md, results=results,
                   figures={"fig3": fig3, "fig4": fig4, "fig5": fig5})
 
 
-__all__ = ["exact_motion", "report"]
+__all__ = ["exact_motion", "report", "text_seed", "tracker"]

@@ -138,28 +138,6 @@ def md_table(header: Sequence[str], rows: Sequence[Sequence[Any]], *, digits: in
     return "\n".join(lines)
 
 
-def estimate_table(rows: Sequence[EstimateRow]) -> str:
-    """The paper's Table I/II layout: translations (cm), rotation about y (deg), RMSD, errors."""
-    body = []
-    for r in rows:
-        g = r.record.extra.get("gcom") or {}
-        body.append([
-            r.case,
-            r.method,
-            g.get("sigma_vox"),
-            ",".join(str(p) for p in g.get("powers", [])) or None,
-            *[round(v / 10.0, 3) for v in r.translation_mm],
-            round(r.rotation_deg[1], 2),
-            r.record.rmsd,
-            r.record.relative_rmsd,
-            round(r.rotation_error_deg, 3),
-            round(r.mean_displacement_error_mm, 3),
-            r.record.extra.get("seconds"),
-        ])
-    return md_table(["case", "method", "σ (vox)", "powers", "Tx (cm)", "Ty (cm)", "Tz (cm)", "Rot y (deg)", "RMSD",
-                     "rel. RMSD", "rot. err. (deg)", "mean displ. err. (mm)", "time (s)"], body)
-
-
 def truth_line(truth: RigidMotion, region: ObjectRegion) -> str:
     t = truth.translation_mm(region.center_mm) / 10.0
     e = truth.euler_deg()
@@ -194,13 +172,3 @@ def hot_point_mm(vol: Volume, *, fraction: float = 0.9) -> NDArray[np.float64]:
     """Centre (world mm) of the voxels above ``fraction`` of the maximum (e.g. the LV wall)."""
     pts = grid_points_mm(vol, vol.data >= fraction * float(vol.data.max()))
     return pts.mean(axis=0)
-
-
-def by_case(paths: Sequence[Path], cases: Sequence[dict[str, Any]], key: str | tuple[str, ...]) -> dict[Any, Path]:
-    """Map matrix combinations (one key's value, or a tuple of values) to the paths they produced."""
-    keys = (key,) if isinstance(key, str) else key
-    out: dict[Any, Path] = {}
-    for p, c in zip(paths, cases, strict=True):
-        k = tuple(c[x] for x in keys)
-        out[k[0] if len(k) == 1 else k] = Path(p)
-    return out

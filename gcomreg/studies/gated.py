@@ -20,15 +20,22 @@ from gcomreg.metrics import motion_error
 from gcomreg.report.figures import grid_figure
 from gcomreg.studies.common import (
     ObjectRegion,
-    by_case,
     estimate_row,
-    estimate_table,
     hot_point_mm,
     image_rmse,
     md_table,
     timing_lines,
     truth_line,
     write_outputs,
+)
+from gcomreg.studies.replicates import (
+    Column,
+    Measure,
+    brief,
+    comparison_table,
+    labelled,
+    replicate_note,
+    stats_table,
 )
 
 STUDY = "gated_ed_es"
@@ -40,73 +47,128 @@ PAPER_ESTIMATES: dict[str, dict[str, Any]] = {
 }
 
 
+TABLE_COLUMNS: list[Column | Measure] = [
+    brief("X (cm)", lambda r: r["translation_cm"][0]),
+    brief("Y (cm)", lambda r: r["translation_cm"][1]),
+    brief("Z (cm)", lambda r: r["translation_cm"][2]),
+    brief("rot. Y (deg)", lambda r: r["rotation_deg"][1]),
+    ("RMSD", "rmsd"),
+    ("rot. err. (deg)", "rotation_error_deg"),
+    ("mean displ. err. (mm)", "mean_displacement_error_mm"),
+    brief("time (s)", "seconds"),
+]
+MEASURES: list[Measure] = [("rot. err. (deg)", "rotation_error_deg"),
+                           ("mean displ. err. (mm)", "mean_displacement_error_mm"), ("RMSD", "rmsd")]
+
+
+def _paths(ctx: Any, name: str, *keys: str) -> dict[Any, Path]:
+    out: dict[Any, Path] = {}
+    for combo, path in labelled(ctx.inputs[name], ctx.input_matrix[name]):
+        k = (int(combo["replicate"]), *(combo[x] for x in keys))
+        out[k if keys else k[0]] = path
+    return out
+
+
 def report(ctx: Any) -> None:
     truth = read_motion_file(ctx.inputs["truth"]).frames[0].motion
     region = ObjectRegion.from_image(ctx.inputs["object"])
-    est = by_case(ctx.inputs["estimates"], ctx.input_matrix["estimates"], ("moving", "method"))
-    ref = by_case(ctx.inputs["refined"], ctx.input_matrix["refined"], "moving")
+    est = _paths(ctx, "estimates", "moving", "method")
+    ref = _paths(ctx, "refined", "moving")
+    recon = _paths(ctx, "recon", "frame")
+    reps = sorted({k[0] for k in est})
     methods = ("gcom", "pa", "gcom+refine")
 
-    def path(moving: str, method: str) -> Path:
-        return ref[moving] if method == "gcom+refine" else est[(moving, method)]
+    def path(rep: int, moving: str, method: str) -> Path:
+        return ref[(rep, moving)] if method == "gcom+refine" else est[(rep, moving, method)]
 
-    rows = [estimate_row(STUDY, "ES moved", m, path("es", m), truth=truth, region=region) for m in methods]
-    apparent = [estimate_row(STUDY, "ES not moved", m, path("es0", m), truth=truth.identity(), region=region)
-                for m in methods]
-    # The estimate with the non-rigid change's apparent motion removed: M_est · M_apparent⁻¹.
-    corrected = []
-    for r, a in zip(rows, apparent, strict=True):
-        m = r.record.motion @ a.record.motion.inverse()
-        t = m.translation_mm(region.center_mm) / 10.0
-        e = m.euler_deg()
-        err = motion_error(m, truth, points_mm=region.points_mm, center_mm=region.center_mm)
-        corrected.append([r.method, *np.round(t, 3).tolist(), round(float(e[1]), 2), round(err.rotation_error_deg, 3),
-                          round(err.mean_displacement_error_mm, 3)])
+    rows, apparent, corrected = [], [], []
+    for rep in reps:
+        moved = [estimate_row(STUDY, "ES moved", m, path(rep, "es", m), truth=truth, region=region, replicate=rep)
+                 for m in methods]
+        still = [estimate_row(STUDY, "ES not moved", m, path(rep, "es0", m), truth=truth.identity(), region=region,
+                              replicate=rep) for m in methods]
+        rows += moved
+        apparent += still
+        # The estimate with the non-rigid change's apparent motion removed: M_est · M_apparent⁻¹.
+        for r, a in zip(moved, still, strict=True):
+            m = r.record.motion @ a.record.motion.inverse()
+            t = m.translation_mm(region.center_mm) / 10.0
+            err = motion_error(m, truth, points_mm=region.points_mm, center_mm=region.center_mm)
+            corrected.append({"study": STUDY, "case": "ES moved, apparent motion removed", "method": r.method,
+                              "replicate": rep, "matrix": m.matrix.tolist(), "translation_cm": t.tolist(),
+                              "rotation_deg": m.euler_deg().tolist(), "rotation_error_deg": err.rotation_error_deg,
+                              "mean_displacement_error_mm": err.mean_displacement_error_mm})
+    entries = [r.results_entry() for r in rows]
+    apparent_entries = [a.results_entry() for a in apparent]
+
     t_true = truth.translation_mm(region.center_mm) / 10.0
     paper_rows = [[f"paper: {k}", *v["translation_cm"], v["rotation_y_deg"]] for k, v in PAPER_ESTIMATES.items()]
-    ours_rows = [[r.method, *[round(x / 10.0, 3) for x in r.translation_mm], round(r.rotation_deg[1], 2)] for r in rows]
     truth_row = [["truth (this simulation)", *np.round(t_true, 3).tolist(), round(float(truth.euler_deg()[1]), 2)]]
+    ours_md, ours_stats = stats_table(entries, by=[("method", "method")], columns=TABLE_COLUMNS)
+    app_md, app_stats = stats_table(apparent_entries, by=[("method", "method")], columns=TABLE_COLUMNS)
+    corr_md, corr_stats = stats_table(corrected, by=[("method", "method")], columns=[
+        c for c in TABLE_COLUMNS if (c.title if isinstance(c, Column) else c[0]) not in ("RMSD", "time (s)")])
+    comp_md, comparisons = comparison_table(
+        entries, by=[("case", "case")], contrast="method", pairs=[("gcom", "pa"), ("gcom+refine", "pa")],
+        measures=MEASURES, title=lambda m: {"gcom": "GCOM", "pa": "PA", "gcom+refine": "GCOM + refine"}.get(m, m))
 
-    ed, es = read_volume(ctx.inputs["ed"]), read_volume(ctx.inputs["es"])
-    s_true = read_volume(ctx.inputs["sum_true"])
-    s_none = read_volume(ctx.inputs["sum_none"])
-    sums = {k: read_volume(p) for k, p in by_case(ctx.inputs["sums"], ctx.input_matrix["sums"], "motion").items()}
-    sum_results, sum_rows = [], []
-    for name, img in (("none", s_none), ("gcom", sums["gcom"]), ("pa", sums["pa"]), ("gcom+refine", sums["refine"])):
-        dev, rel = image_rmse(img, s_true)
-        sum_rows.append([name, dev, rel])
-        sum_results.append({"study": STUDY, "case": "ES moved", "sum": name, "truth": "sum with the true motion",
-                            "rmsd": dev, "relative_rmsd": rel})
-    fig6 = grid_figure([[ed, es, s_none, sums["gcom"]]], row_titles=["transaxial"],
+    sum_paths = _paths(ctx, "sums", "motion")
+    s_true, s_none = _paths(ctx, "sum_true"), _paths(ctx, "sum_none")
+    sum_results = []
+    images0: dict[str, Any] = {}
+    for rep in reps:
+        t_img = read_volume(s_true[rep])
+        imgs = {"none": read_volume(s_none[rep]), "gcom": read_volume(sum_paths[(rep, "gcom")]),
+                "pa": read_volume(sum_paths[(rep, "pa")]), "gcom+refine": read_volume(sum_paths[(rep, "refine")])}
+        for name, img in imgs.items():
+            dev, rel = image_rmse(img, t_img)
+            sum_results.append({"study": STUDY, "case": "ES moved", "replicate": rep, "sum": name,
+                                "truth": "sum with the true motion", "rmsd": dev, "relative_rmsd": rel})
+        if rep == reps[0]:
+            images0 = imgs
+    sum_md, sum_stats = stats_table(sum_results, by=[("sum", "sum")],
+                                    columns=[("RMSD", "rmsd"), ("relative RMSD", "relative_rmsd")])
+    ed, es = read_volume(recon[(reps[0], "ed")]), read_volume(recon[(reps[0], "es")])
+    fig6 = grid_figure([[ed, es, images0["none"], images0["gcom"]]], row_titles=["transaxial"],
                        col_titles=["ED", "ES (moved)", "ED + ES, no compensation", "ED + ES, GCOM compensation"],
-                       at_mm=hot_point_mm(ed), suptitle="Fig. 6: gated MCAT heart, ED and moved ES")
+                       at_mm=hot_point_mm(ed), suptitle="Fig. 6: gated MCAT heart, ED and moved ES; replicate 0")
     size = int(ctx.params["size"])
+    n_rep = len(reps)
     md = f"""# Gated ED/ES heart (Feng et al. 2006, sec. II.D / III.C)
 
 Grid {size}³, one head, {ctx.params['views']} views over 180°, OSEM {ctx.params['iterations']}
 iterations. The ES frame differs from ED by LV shortening and wall thickening (non-rigid) and is
 moved by an exaggerated rigid motion. {truth_line(truth, region)}
 
+**Replicates.** Every acquisition ran {n_rep} times with its own Poisson seeds
+(`{ctx.params['seed']}-r<replicate>-<frame>`) drawn on one set of noise-free projections. Cells are
+mean ± SD (min–max) over the replicates (poses and times: mean ± SD); `results.json` holds every
+replicate. The figure shows replicate 0.
+
 ## Estimated rigid motion, ED → moved ES
 
 Translations X, Y, Z (cm) about the ED heart's centre of mass; rotation about Y (deg).
 
-{md_table(["", "X (cm)", "Y (cm)", "Z (cm)", "rot. Y (deg)"], truth_row + ours_rows + paper_rows)}
+{md_table(["", "X (cm)", "Y (cm)", "Z (cm)", "rot. Y (deg)"], truth_row + paper_rows)}
 
 The paper's values are for its own gated MCAT phantom and motion (the true motion's numbers did
-not survive in the text we have); ours are for this simulation. Full errors:
+not survive in the text we have); ours are for this simulation:
 
-{estimate_table(rows)}
+{ours_md}
+
+Paired comparisons (same replicates; mean of the differences first − second ± SD, wins of the
+first, two-sided Wilcoxon signed-rank p; lower is better). {replicate_note(n_rep)}
+
+{comp_md}
 
 ## The apparent motion of the non-rigid change alone (ES not moved)
 
-{estimate_table(apparent)}
+{app_md}
 
 The paper suggests the displacement between ED and ES explains part of its errors. With that
-apparent motion removed (estimate · apparent⁻¹):
+apparent motion removed (estimate · apparent⁻¹, per replicate):
 
-{md_table(["method", "X (cm)", "Y (cm)", "Z (cm)", "rot. Y (deg)", "rot. err. (deg)", "mean displ. err. (mm)"],
-          corrected)}
+{corr_md}
 
 {timing_lines(rows, size=size)}
 
@@ -116,18 +178,22 @@ apparent motion removed (estimate · apparent⁻¹):
 
 RMSD of each sum against the sum compensated with the true rigid motion (relative: / mean voxel):
 
-{md_table(["sum", "RMSD", "relative RMSD"], sum_rows)}
+{sum_md}
 
 A rigid correction cannot undo the non-rigid part, so even the true-motion sum keeps ED and ES
 differences (as the paper notes); compensation removes the gross misregistration.
 """
     results = {
-        "estimates": [r.results_entry() for r in rows],
-        "apparent_nonrigid_motion": [a.results_entry() for a in apparent],
+        "estimates": entries,
+        "apparent_nonrigid_motion": apparent_entries,
+        "apparent_motion_removed": corrected,
         "rmsd": sum_results,
+        "statistics": {"estimates": ours_stats, "apparent_nonrigid_motion": app_stats,
+                       "apparent_motion_removed": corr_stats, "comparisons": comparisons, "rmsd": sum_stats},
         "paper": PAPER_ESTIMATES,
         "truth_matrix": truth.matrix.tolist(),
-        "parameters": {k: ctx.params[k] for k in ("size", "views", "iterations")},
+        "replicates": n_rep,
+        "parameters": {k: ctx.params[k] for k in ("size", "views", "iterations", "replicates", "seed")},
     }
     write_outputs(ctx, study=STUDY, report_md=md, results=results, figures={"fig6": fig6})
 

@@ -228,24 +228,24 @@ def report(ctx: Any) -> None:
     fig2 = grid_figure(list(fig2_cols.values()), row_titles=list(fig2_cols), col_titles=cols, at_mm=at,
                        suptitle="Fig. 2: OSEM of the mixed acquisition, modelling the motion or not; replicate 0")
 
-    by_case = [("noise", "case")]
+    by_noise = [("noise", "case")]
     tables: dict[str, list[dict[str, Any]]] = {}
     md_tables: dict[str, str] = {}
     for method in ("gcom", "pa", "gcom+refine"):
         recs = [e for e in estimates if e["method"] == method]
         columns = GCOM_COLUMNS if method != "pa" else ESTIMATE_COLUMNS
-        md_tables[method], tables[method] = stats_table(recs, by=by_case, columns=columns, label=_label)
+        md_tables[method], tables[method] = stats_table(recs, by=by_noise, columns=columns, label=_label)
     comp_md, comparisons = comparison_table(
-        estimates, by=by_case, contrast="method", pairs=[("gcom", "pa"), ("gcom+refine", "pa")],
+        estimates, by=by_noise, contrast="method", pairs=[("gcom", "pa"), ("gcom+refine", "pa")],
         measures=[ROT_ERR, DISPL_ERR, RMSD], label=_label, title=lambda m: METHOD_TITLE.get(m, m))
     recon_values = [("GCOM", "gcom"), ("GCOM + refine", "gcom+refine"), ("none", "none")]
-    rmse_md = pivot_table(rmse_results, by=by_case, across="reconstruction",
+    rmse_md = pivot_table(rmse_results, by=by_noise, across="reconstruction",
                           values=[("rel. RMSE none", "none"), ("rel. RMSE GCOM", "gcom"),
                                   ("rel. RMSE GCOM + refine", "gcom+refine")],
                           measure="relative_rmse", label=_label)
-    rmse_abs_md = pivot_table(rmse_results, by=by_case, across="reconstruction",
+    rmse_abs_md = pivot_table(rmse_results, by=by_noise, across="reconstruction",
                               values=[("RMSE " + t, v) for t, v in recon_values], measure="rmse", label=_label)
-    sum_md = pivot_table(sum_results, by=by_case, across="sum",
+    sum_md = pivot_table(sum_results, by=by_noise, across="sum",
                          values=[("no compensation", "none"), ("GCOM", "gcom"), ("GCOM + refine", "gcom+refine")],
                          measure="relative_rmsd", label=_label)
     claims = _claims(estimates, rmse_results, cases)
