@@ -1,5 +1,6 @@
 """The shipped anthropomorphic study (workflows/anthropomorphic.yaml) runs end to end at the tiny
-profile (32³, 2 OSEM iterations) and its results.json holds sane numbers.
+profile (32³, 2 OSEM iterations, 2 noise replicates) and its results.json holds sane numbers, for
+every replicate, with statistics that follow from the per-replicate values.
 
 Bounds are the values measured at this profile with margin (docs/studies.md lists them): GCOM at
 most 2.5° / 3.8 mm mean displacement from the exact motion (bound 4° / 6 mm), GCOM + refine 0.97° /
@@ -16,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy import stats as sps
 
 from gcomreg.cli.main import main
 from gcomreg.io.motionfile import read_motion_file
@@ -43,11 +45,13 @@ def _by(entries: list[dict], *keys: str) -> dict:
     return {tuple(e[k] for k in keys) if len(keys) > 1 else e[keys[0]]: e for e in entries}
 
 
-def test_one_estimate_per_position_and_method_against_the_exact_motion(results):
-    est = _by(results["estimates"], "case", "method")
-    assert sorted(est) == sorted((c, m) for c in POSITIONS for m in METHODS)
+@pytest.mark.slow
+def test_one_estimate_per_position_method_and_replicate_against_the_exact_motion(results):
+    est = _by(results["estimates"], "case", "method", "replicate")
+    assert results["replicates"] == 2
+    assert sorted(est) == sorted((c, m, r) for c in POSITIONS for m in METHODS for r in (0, 1))
     exact = dict(paper_states("anthropomorphic"))
-    for (case, _), e in est.items():
+    for (case, _, _), e in est.items():
         assert e["study"] == "anthropomorphic"
         truth = RigidMotion.from_matrix(e["truth_matrix"])
         assert truth.allclose(exact[case], atol=1e-9)  # position 1 is the identity
@@ -56,54 +60,100 @@ def test_one_estimate_per_position_and_method_against_the_exact_motion(results):
         for key in ("rotation_error_deg", "mean_displacement_error_mm", "rotation_error_vs_tracker_deg",
                     "mean_displacement_error_vs_tracker_mm", "displacement_error_at_center_mm"):
             assert math.isfinite(e[key]) and e[key] >= 0.0, (case, key)
+    # The replicates are different noise draws: different estimates.
+    assert est[("position2", "gcom", 0)]["matrix"] != est[("position2", "gcom", 1)]["matrix"]
 
 
+@pytest.mark.slow
 def test_gcom_and_refinement_recover_the_positions_and_pa_the_centre_of_mass(results):
-    est = _by(results["estimates"], "case", "method")
+    est = _by(results["estimates"], "case", "method", "replicate")
     for case in POSITIONS:
-        gcom, pa, ref = (est[(case, m)] for m in METHODS)
-        assert gcom["mean_displacement_error_mm"] < 6.0 and gcom["rotation_error_deg"] < 4.0, case
-        assert ref["mean_displacement_error_mm"] < 3.0 and ref["rotation_error_deg"] < 2.0, case
-        assert ref["mean_displacement_error_mm"] <= gcom["mean_displacement_error_mm"] + 0.5, case
-        assert pa["displacement_error_at_center_mm"] < 3.0, case
-        assert pa["rotation_error_deg"] < 180.0
+        for rep in (0, 1):
+            gcom, pa, ref = (est[(case, m, rep)] for m in METHODS)
+            assert gcom["mean_displacement_error_mm"] < 6.0 and gcom["rotation_error_deg"] < 4.0, case
+            assert ref["mean_displacement_error_mm"] < 3.0 and ref["rotation_error_deg"] < 2.0, case
+            assert ref["mean_displacement_error_mm"] <= gcom["mean_displacement_error_mm"] + 0.5, case
+            assert pa["displacement_error_at_center_mm"] < 3.0, case
+            assert pa["rotation_error_deg"] < 180.0
     # The simulated Polaris: 0.1 deg and 0.1 mm per axis and measurement.
+    assert len(results["tracker"]) == 6
     for t in results["tracker"]:
         assert t["rotation_error_deg"] < 1.0 and t["mean_displacement_error_mm"] < 1.5
 
 
+@pytest.mark.slow
 def test_the_tracker_measures_the_four_positions_that_were_acquired(study):
     exact = [m for _, m in paper_states("anthropomorphic")]
-    tracker = read_motion_file(study / "mixed" / "mixed_tracker.json")
-    assert len(tracker.frames) == 4
-    for frame, m in zip(tracker.frames, exact, strict=True):
-        assert RigidMotion.from_matrix(frame.extra["truth_matrix"]).allclose(m, atol=1e-9)
+    trackers = [read_motion_file(study / "mixed" / f"r{r}" / "tracker.json") for r in (0, 1)]
+    for tracker in trackers:
+        assert len(tracker.frames) == 4
+        for frame, m in zip(tracker.frames, exact, strict=True):
+            assert RigidMotion.from_matrix(frame.extra["truth_matrix"]).allclose(m, atol=1e-9)
+        # Measured with errors of about 0.1 deg: close to, but not at, the exact poses.
+        for frame, m in zip(tracker.frames[1:], exact[1:], strict=True):
+            assert 0.0 < rotation_error_deg(frame.motion, m) < 1.0
+    # Each replicate draws its own measurement errors.
+    assert not trackers[0].frames[1].motion.allclose(trackers[1].frames[1].motion, atol=1e-6)
     for k in range(2, 5):
         phantom = read_motion_file(study / "phantom" / f"pos{k}" / "motion.json").frames[0].motion
         assert phantom.allclose(exact[k - 1], atol=1e-9)
 
 
+@pytest.mark.slow
 def test_compensation_beats_no_compensation(results):
-    mc = _by(results["rmse"], "reconstruction")
-    assert mc["gcom"]["truth"].startswith("recon-mc with the tracker")
-    assert mc["gcom"]["relative_rmse"] < 0.25 * mc["none"]["relative_rmse"]
-    assert mc["gcom+refine"]["rmse"] < mc["none"]["rmse"] and mc["exact"]["rmse"] < mc["none"]["rmse"]
-    sums = _by(results["rmsd"], "sum")
-    for name in ("gcom", "gcom+refine", "tracker"):
-        assert sums[name]["rmsd"] < 0.25 * sums["none"]["rmsd"], name
-    polar = _by(results["polar_maps"], "reconstruction")
-    assert set(polar) == {"tracker", "none", "gcom", "gcom+refine", "exact"}
-    assert polar["tracker"]["mean_abs_shape_difference_vs_tracker_pct"] == 0.0
-    assert (polar["gcom"]["max_abs_shape_difference_vs_tracker_pct"]
-            < 0.5 * polar["none"]["mean_abs_shape_difference_vs_tracker_pct"])
-    for p in polar.values():
-        means = np.array([p["segment_means"][str(s)] for s in range(1, 18)])
-        assert np.all(np.isfinite(means)) and np.all(means > 0)
+    for rep in (0, 1):
+        mc = _by([r for r in results["rmse"] if r["replicate"] == rep], "reconstruction")
+        assert mc["gcom"]["truth"].startswith("recon-mc with the tracker")
+        assert mc["gcom"]["relative_rmse"] < 0.25 * mc["none"]["relative_rmse"]
+        assert mc["gcom+refine"]["rmse"] < mc["none"]["rmse"] and mc["exact"]["rmse"] < mc["none"]["rmse"]
+        sums = _by([r for r in results["rmsd"] if r["replicate"] == rep], "sum")
+        for name in ("gcom", "gcom+refine", "tracker"):
+            assert sums[name]["rmsd"] < 0.25 * sums["none"]["rmsd"], name
+        polar = _by([r for r in results["polar_maps"] if r["replicate"] == rep], "reconstruction")
+        assert set(polar) == {"tracker", "none", "gcom", "gcom+refine", "exact"}
+        assert polar["tracker"]["mean_abs_shape_difference_vs_tracker_pct"] == 0.0
+        assert (polar["gcom"]["max_abs_shape_difference_vs_tracker_pct"]
+                < 0.5 * polar["none"]["mean_abs_shape_difference_vs_tracker_pct"])
+        for p in polar.values():
+            means = np.array([p["segment_means"][str(s)] for s in range(1, 18)])
+            assert np.all(np.isfinite(means)) and np.all(means > 0)
 
 
+@pytest.mark.slow
+def test_statistics_follow_from_the_replicates(results):
+    """Table IV's mean ± SD (min–max) and the paired comparisons, recomputed from the estimates."""
+    title = {"GCOM": "gcom", "PA": "pa", "GCOM + refine": "gcom+refine"}
+    keys = {"rot. err. (deg)": "rotation_error_deg", "mean displ. err. (mm)": "mean_displacement_error_mm",
+            "displ. vs Polaris (mm)": "mean_displacement_error_vs_tracker_mm", "RMSD": "rmsd"}
+    est = results["estimates"]
+    checked = 0
+    for s in results["statistics"]["table_iv"]:
+        if s["motion"] not in title or s["measure"] not in keys:
+            continue
+        vals = np.array([e[keys[s["measure"]]] for e in est
+                         if e["dataset"] == s["dataset"] and e["method"] == title[s["motion"]]])
+        assert vals.size == s["n"] == 2
+        assert s["mean"] == pytest.approx(vals.mean()) and s["sd"] == pytest.approx(vals.std(ddof=1))
+        assert (s["min"], s["max"]) == (pytest.approx(vals.min()), pytest.approx(vals.max()))
+        checked += 1
+    assert checked == 3 * 3 * 4
+    for c in results["statistics"]["comparisons"]:
+        side = {m: {e["replicate"]: e[keys[c["measure"]]] for e in est
+                    if e["dataset"] == c["dataset"] and e["method"] == m} for m in (c["a"], c["b"])}
+        d = np.array([side[c["a"]][r] - side[c["b"]][r] for r in (0, 1)])
+        assert c["mean_difference"] == pytest.approx(d.mean()) and c["wins"] == int(np.sum(d < 0))
+        assert c["p_value"] == pytest.approx(float(sps.wilcoxon(d[d != 0], method="exact").pvalue))
+    claim = next(c for c in results["claims"] if c["source"] == "sec. III.B, Table IV")
+    closer = sum(1 for v in claim["numbers"].values() if v["mean_difference"] < 0)
+    assert claim["holds"] == (closer >= 2)
+
+
+@pytest.mark.slow
 def test_report_and_figures_are_written(study, results):
     md = (study / "report.md").read_text(encoding="utf-8")
-    assert "## Table IV" in md and "datasets 2 and 4" in md
+    assert "## Table IV" in md and "datasets 2 and 4" in md and "## The paper's claims, tested" in md
+    assert " ± " in md and "replicate 0" in md
+    assert md.count("**holds**") + md.count("**does not hold**") == len(results["claims"]) == 4
     for name in ("fig3_sums.png", "fig4_mc.png", "fig5_polar.png"):
         assert f"]({name})" in md
         data = (study / name).read_bytes()

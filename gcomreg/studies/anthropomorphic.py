@@ -592,7 +592,7 @@ Segment means of replicate 0, percent of each map's maximum (as displayed):
 The paper: "{PAPER_FIG5}" (sec. III.B).
 """
     results = {
-        "estimates": [t.results_entry() for t in estimated],
+        "estimates": [_entry(t) for t in estimated],
         "tracker": [e for x in per for e in x["tracker"]],
         "rmse": rmse,
         "rmsd": sums,
