@@ -1,0 +1,137 @@
+"""The machinery behind the studies' noise replicates: a matrix key given a count, Poisson noise
+on shared noise-free projections (``simulate noise``), and the per-replicate tracker."""
+
+from __future__ import annotations
+
+import types
+from pathlib import Path
+
+import numpy as np
+import pytest
+from workflow_helpers import write_workflow
+
+from gcomreg.cli.catalog import ClickCatalog
+from gcomreg.cli.main import cli, main
+from gcomreg.io.motionfile import read_motion_file
+from gcomreg.io.projections import read_projections
+from gcomreg.motion import RigidMotion, rotation_error_deg
+from gcomreg.studies.anthropomorphic import text_seed, tracker
+from gcomreg.workflow import load_workflow, plan_run
+from gcomreg.workflow.errors import WorkflowValidationError
+from gcomreg.workflow.variables import parse_override
+
+REPLICATED = """
+schema: gcomreg-workflow/1
+name: reps
+vars:
+  replicates: 3
+steps:
+  - id: sim
+    python: workflow_helpers:write_text
+    matrix: {replicate: "${replicates}", noise: [1M, 0.1M]}
+    params: {text: "r${replicate}-${noise}", seed: "7-r${replicate}-${noise}"}
+    outputs: {out: "sim/r${replicate}/${noise}.txt"}
+  - id: fixed
+    python: workflow_helpers:write_text
+    matrix: {k: 2}
+    params: {text: "k${k}"}
+    outputs: {out: "fixed/${k}.txt"}
+"""
+
+
+def test_a_matrix_count_expands_to_replicates_0_to_n_minus_1(tmp_path):
+    wf = write_workflow(tmp_path, REPLICATED)
+    p = plan_run(load_workflow(wf), out_dir=tmp_path / "out", catalog=ClickCatalog(cli))
+    sims = [s for s in p.steps if s.base_id == "sim"]
+    assert [s.matrix for s in sims] == [{"replicate": r, "noise": n} for r in (0, 1, 2) for n in ("1M", "0.1M")]
+    assert sims[0].id == "sim[replicate=0,noise=1M]" and sims[-1].params["seed"] == "7-r2-0.1M"
+    assert [s.matrix["k"] for s in p.steps if s.base_id == "fixed"] == [0, 1]
+    one = plan_run(load_workflow(wf), out_dir=tmp_path / "out", catalog=ClickCatalog(cli),
+                   overrides=[parse_override("replicates=1")])
+    assert [s.id for s in one.steps if s.base_id == "sim"] == ["sim[replicate=0,noise=1M]", "sim[replicate=0,noise=0.1M]"]
+    with pytest.raises(WorkflowValidationError, match="0..N-1"):
+        plan_run(load_workflow(wf), out_dir=tmp_path / "out", catalog=ClickCatalog(cli),
+                 overrides=[parse_override("replicates=0")])
+    bad = write_workflow(tmp_path / "bad", REPLICATED.replace("{k: 2}", "{k: 0}"))
+    with pytest.raises(WorkflowValidationError, match="0..N-1"):
+        load_workflow(bad)
+
+
+@pytest.fixture(scope="module")
+def phantom(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("noise")
+    assert main(["simulate", "phantom", "mcat", "--size", "16", "--supersample", "1", "-o", str(d / "ph"), "-q"]) == 0
+    return d
+
+
+def _project(d: Path, name: str, *extra: str) -> Path:
+    out = d / f"{name}.nii.gz"
+    ph = d / "ph"
+    assert main(["simulate", "project", str(ph / "activity.nii.gz"), "--mu", str(ph / "mu.nii.gz"), "--heart",
+                 str(ph / "heart.nii.gz"), "--views", "8", "-o", str(out), "-q", *extra]) == 0
+    return out
+
+
+def test_noise_on_shared_projections_is_the_direct_simulation(phantom):
+    d = phantom
+    nf = _project(d, "nf", "--counts-heart", "1M", "--noise-free", "--scatter", "--upper-window")
+    direct = read_projections(_project(d, "direct", "--counts-heart", "0.1M", "--seed", "2006-r1",
+                                       "--scatter", "--upper-window"))
+    assert main(["simulate", "noise", str(nf), "--counts-heart", "0.1M", "--seed", "2006-r1", "-o",
+                 str(d / "noisy.nii.gz"), "-q"]) == 0
+    noisy = read_projections(d / "noisy.nii.gz")
+    assert list(noisy.windows) == ["photopeak", "scatter_lower", "scatter_upper"]
+    # The same expectation and the same draws (one default_rng, one draw per window in order):
+    # the expectation is rescaled from float32, so a rare bin may differ by a count.
+    for w in noisy.windows:
+        a, b = noisy.windows[w], direct.windows[w]
+        assert np.mean(a != b) < 1e-3 and np.abs(a - b).max() <= 1, w
+    meta = noisy.metadata
+    assert meta["noise"] == "poisson" and meta["seed"] == direct.metadata["seed"]
+    assert meta["expected_primary_counts_heart"] == pytest.approx(1e5)
+    assert meta["expected_counts_photopeak"] == pytest.approx(direct.metadata["expected_counts_photopeak"], rel=1e-6)
+    # Without counts: the file's own counts; another seed, another draw.
+    assert main(["simulate", "noise", str(nf), "--seed", "5", "-o", str(d / "own.nii.gz"), "-q"]) == 0
+    own = read_projections(d / "own.nii.gz")
+    expected = read_projections(nf).photopeak
+    assert own.photopeak.sum() == pytest.approx(expected.sum(), rel=0.01)
+    assert not np.array_equal(own.photopeak, noisy.photopeak)
+
+
+def test_noise_refuses_noisy_input_and_two_counts(phantom, capsys):
+    d = phantom
+    noisy = _project(d, "noisy_in", "--counts-heart", "1M", "--seed", "1")
+    out = d / "x.nii.gz"
+    assert main(["simulate", "noise", str(noisy), "--seed", "1", "-o", str(out)]) == 1
+    assert "not a noise-free simulation" in capsys.readouterr().err and not out.exists()
+    nf = _project(d, "nf_total", "--counts-total", "1M", "--noise-free")
+    assert main(["simulate", "noise", str(nf), "--counts-heart", "1M", "--seed", "1", "-o", str(out)]) == 1
+    assert "expected counts from the heart" in capsys.readouterr().err and not out.exists()
+    assert main(["simulate", "noise", str(nf), "--counts-heart", "1M", "--counts-total", "1M", "--seed", "1",
+                 "-o", str(out)]) == 2
+    assert main(["simulate", "noise", str(nf), "--counts-total", "2M", "--seed", "1", "-o", str(out), "-q"]) == 0
+    assert read_projections(out).photopeak.sum() == pytest.approx(2e6, rel=0.01)
+
+
+def test_tracker_redraws_the_measurement_error_per_seed(tmp_path):
+    d = tmp_path
+    assert main(["simulate", "acquisition", "anthropomorphic", "--size", "16", "--supersample", "1", "--views", "4",
+                 "--noise-free", "-o", str(d / "mixed.nii.gz"), "-q"]) == 0
+    poses = d / "mixed_tracker.json"
+
+    def draw(seed: str, name: str):
+        ctx = types.SimpleNamespace(inputs={"poses": poses}, outputs={"motion": d / name},
+                                    params={"jitter": [0.1, 0.1], "seed": seed})
+        tracker(ctx)
+        return read_motion_file(d / name)
+
+    a, b, a2 = draw("2006-r0-tracker", "a.json"), draw("2006-r1-tracker", "b.json"), draw("2006-r0-tracker", "c.json")
+    exact = read_motion_file(poses)
+    assert len(a.frames) == len(exact.frames) == 4
+    assert a.frames[0].motion.allclose(RigidMotion.identity(), atol=1e-12)
+    for fa, fb, fa2, fe in zip(a.frames[1:], b.frames[1:], a2.frames[1:], exact.frames[1:], strict=True):
+        assert np.allclose(fa.extra["truth_matrix"], fe.extra["truth_matrix"])
+        assert fa.motion.allclose(fa2.motion, atol=1e-12)  # same seed, same draw
+        assert not fa.motion.allclose(fb.motion, atol=1e-6)
+        assert 0.0 < rotation_error_deg(fa.motion, fe.motion) < 1.0
+    assert a.extra["jitter"]["seed"] == text_seed("2006-r0-tracker") and text_seed(12) == 12
