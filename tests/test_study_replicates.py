@@ -48,12 +48,13 @@ def test_a_matrix_count_expands_to_replicates_0_to_n_minus_1(tmp_path):
     assert [s.matrix["k"] for s in p.steps if s.base_id == "fixed"] == [0, 1]
     one = plan_run(load_workflow(wf), out_dir=tmp_path / "out", catalog=ClickCatalog(cli),
                    overrides=[parse_override("replicates=1")])
-    assert [s.id for s in one.steps if s.base_id == "sim"] == ["sim[replicate=0,noise=1M]", "sim[replicate=0,noise=0.1M]"]
-    with pytest.raises(WorkflowValidationError, match="0..N-1"):
+    assert [s.id for s in one.steps if s.base_id == "sim"] == ["sim[replicate=0,noise=1M]",
+                                                             "sim[replicate=0,noise=0.1M]"]
+    with pytest.raises(WorkflowValidationError, match=r"0\.\.N-1"):
         plan_run(load_workflow(wf), out_dir=tmp_path / "out", catalog=ClickCatalog(cli),
                  overrides=[parse_override("replicates=0")])
     bad = write_workflow(tmp_path / "bad", REPLICATED.replace("{k: 2}", "{k: 0}"))
-    with pytest.raises(WorkflowValidationError, match="0..N-1"):
+    with pytest.raises(WorkflowValidationError, match=r"0\.\.N-1"):
         load_workflow(bad)
 
 
