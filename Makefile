@@ -23,9 +23,14 @@ $(VENV)/.installed-dev: pyproject.toml | $(BIN)/python
 	$(PIP) install -q -e ".[test,dev]"
 	@touch $@
 
-# The quick MCAT noise study (64³, about 2 minutes on 2 cores): the paper's Tables I-III, Figs. 1-2.
+# The quick MCAT noise study (64³): the paper's Tables I-III, Figs. 1-2 and its claims tested over
+# noise replicates. The quick profile has 5 replicates (3-4 minutes on 2 cores); the demo runs
+# DEMO_REPLICATES of them (3: about 2 minutes). make demo DEMO_REPLICATES=5 runs them all.
+DEMO_REPLICATES ?= 3
 demo: $(VENV)/.installed-base
-	$(BIN)/gcomreg run workflows/mcat_noise.yaml --set profile=quick --out out/mcat_noise-quick --jobs 2
+	@echo "Quick MCAT study with $(DEMO_REPLICATES) noise replicates (the quick profile has 5; make demo DEMO_REPLICATES=5)"
+	$(BIN)/gcomreg run workflows/mcat_noise.yaml --set profile=quick --set replicates=$(DEMO_REPLICATES) \
+		--out out/mcat_noise-quick --jobs 2
 	@echo "Report: out/mcat_noise-quick/report.md (results.json, figures and provenance.json beside it)"
 
 # Estimate a known motion between two images the example makes (a few seconds).
