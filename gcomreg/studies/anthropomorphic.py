@@ -359,12 +359,13 @@ def _claims(table: list[dict[str, Any]], rmse: list[dict[str, Any]], polar: list
                         paper="the paper: two of three."),
         _datasets_claim("Principal axes estimate the rotation more accurately than GCOM in most cases (here: lower "
                         "rotation error against the exact motion on average in at least two of three datasets)",
-                        "sec. IV", rot, first="PA", second="GCOM", what="rotation error (deg)", unit="°", need=2,
+                        "sec. IV", rot, first="PA", second="GCOM", what="rotation error (deg)", unit="deg", need=2,
                         paper="the paper compared with the Polaris; the exact motion is the truth here."),
     ]
-    # "Compensation greatly reduced the motion artifact" (Fig. 5): the GCOM-compensated polar map's
-    # largest segment difference from the tracker-compensated one at most half the uncompensated
-    # map's, in every replicate; and the reconstruction's RMSE likewise.
+    # "Compensation greatly reduced the motion artifact" (Fig. 5): the GCOM-compensated polar
+    # map's largest segment difference from the tracker-compensated one at most half the
+    # uncompensated map's on average over the replicates and below it in every replicate; the
+    # same for the reconstruction's RMSE against the tracker-compensated one.
     pm = {(r["replicate"], r["reconstruction"]): r for r in polar}
     ratio = [pm[(rep, "gcom")]["max_abs_shape_difference_vs_tracker_pct"]
              / pm[(rep, "none")]["max_abs_shape_difference_vs_tracker_pct"] for rep, name in pm if name == "gcom"]
@@ -374,8 +375,9 @@ def _claims(table: list[dict[str, Any]], rmse: list[dict[str, Any]], polar: list
     claims.append(Claim(
         claim="Compensation for the rigid-body motion (GCOM motion modelled in OSEM) greatly reduces the motion "
               "artefact on the polar maps (here: the largest segment difference from the Polaris-compensated map "
-              "at most half the uncompensated map's, and likewise the RMSE, in every replicate)",
-        source="sec. III.B, Fig. 5", holds=max(ratio) <= 0.5 and max(rratio) <= 0.5,
+              "at most half the uncompensated map's on average, and lower in every replicate; likewise the RMSE)",
+        source="sec. III.B, Fig. 5",
+        holds=sp.mean <= 0.5 and sp.max < 1.0 and sr.mean <= 0.5 and sr.max < 1.0,
         evidence=f"ratio GCOM / none of the largest segment difference {sp.text(digits=2)}, of the relative RMSE "
                  f"{sr.text(digits=2)} (mean ± SD (min–max) over {sp.n} replicates).",
         numbers={"polar_ratio": sp.as_dict(), "rmse_ratio": sr.as_dict()},

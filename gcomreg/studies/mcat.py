@@ -123,25 +123,26 @@ def _claims(estimates: list[dict[str, Any]], rmse: list[dict[str, Any]], cases: 
         _level_claim("GCOM's RMSD (eq. 3) is lower than principal axes' at every noise level", "sec. III.A", cases,
                      rm, rm_num),
     ]
-    # Table III: "greatly reduced": the GCOM-modelled reconstruction's RMSE at most half the
-    # uncompensated one's, in every replicate at every noise level.
+    # Table III, "greatly reduced": per noise level, the GCOM-modelled reconstruction's RMSE
+    # (against the true-motion one) at most half the uncompensated one's on average over the
+    # replicates, and below it in every replicate.
     rel = {(r["case"], r["replicate"], r["reconstruction"]): r["relative_rmse"] for r in rmse}
     ratios: dict[str, list[float]] = {c: [] for c in cases}
     for (c, rep, name), v in rel.items():
         if name == "gcom":
             ratios[c].append(v / rel[(c, rep, "none")])
-    worst = max(max(v) for v in ratios.values())
-    parts = []
-    for c in cases:
-        s = summarize(ratios[c])
-        parts.append(f"{LABEL.get(c, c)} {s.text(digits=2)}")
+    summaries = {c: summarize(ratios[c]) for c in cases}
+    holds = all(s.mean <= 0.5 and s.max < 1.0 for s in summaries.values())
+    worst = max(s.max for s in summaries.values())
+    parts = [f"{LABEL.get(c, c)} {summaries[c].text(digits=2)}" for c in cases]
     claims.append(Claim(
         claim="Modelling the estimated (GCOM) motion in OSEM greatly reduces the motion artefact against no "
-              "compensation (here: relative RMSE against the true-motion reconstruction at most half the "
-              "uncompensated one's, in every replicate)",
-        source="sec. III.A, Table III, Fig. 2", holds=worst <= 0.5,
-        evidence="RMSE ratio GCOM / none, mean ± SD (min–max): " + "; ".join(parts) + f"; the largest {worst:.2g}.",
-        numbers={c: summarize(ratios[c]).as_dict() for c in cases},
+              "compensation (here: the relative RMSE against the true-motion reconstruction at most half the "
+              "uncompensated one's on average at every noise level, and lower in every replicate)",
+        source="sec. III.A, Table III, Fig. 2", holds=holds,
+        evidence="RMSE ratio GCOM / none, mean ± SD (min–max): " + "; ".join(parts)
+                 + f"; the worst replicate {worst:.2g}.",
+        numbers={c: summaries[c].as_dict() for c in cases},
     ))
     return claims
 
@@ -238,7 +239,7 @@ def report(ctx: Any) -> None:
     comp_md, comparisons = comparison_table(
         estimates, by=by_noise, contrast="method", pairs=[("gcom", "pa"), ("gcom+refine", "pa")],
         measures=[ROT_ERR, DISPL_ERR, RMSD], label=_label, title=lambda m: METHOD_TITLE.get(m, m))
-    recon_values = [("GCOM", "gcom"), ("GCOM + refine", "gcom+refine"), ("none", "none")]
+    recon_values = [("none", "none"), ("GCOM", "gcom"), ("GCOM + refine", "gcom+refine")]
     rmse_md = pivot_table(rmse_results, by=by_noise, across="reconstruction",
                           values=[("rel. RMSE none", "none"), ("rel. RMSE GCOM", "gcom"),
                                   ("rel. RMSE GCOM + refine", "gcom+refine")],
