@@ -25,8 +25,8 @@ $(VENV)/.installed-dev: pyproject.toml | $(BIN)/python
 
 # The quick MCAT noise study (64³): the paper's Tables I-III, Figs. 1-2 and its claims tested over
 # noise replicates. The quick profile has 5 replicates (3-4 minutes on 2 cores); the demo runs
-# DEMO_REPLICATES of them (3: about 2 minutes). make demo DEMO_REPLICATES=5 runs them all.
-DEMO_REPLICATES ?= 3
+# DEMO_REPLICATES of them (2: about 2 minutes). make demo DEMO_REPLICATES=5 runs them all.
+DEMO_REPLICATES ?= 2
 demo: $(VENV)/.installed-base
 	@echo "Quick MCAT study with $(DEMO_REPLICATES) noise replicates (the quick profile has 5; make demo DEMO_REPLICATES=5)"
 	$(BIN)/gcomreg run workflows/mcat_noise.yaml --set profile=quick --set replicates=$(DEMO_REPLICATES) \
