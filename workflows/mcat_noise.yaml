@@ -25,7 +25,7 @@ vars:
 
 profiles:
   full: {}
-  quick: {size: 64, iterations: 4, replicates: 5}                       # 3-4 minutes on 2 cores
+  quick: {size: 64, iterations: 4, replicates: 5}                       # about 4 min on 2 quiet cores (docs/studies.md)
   tiny: {size: 32, views: 24, iterations: 2, subsets: 4, replicates: 2}  # the test suite's smoke run
 
 steps:
