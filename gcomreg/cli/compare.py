@@ -4,8 +4,9 @@
   a reference or truth image (the paper's Tables I–III);
 * ``compare motion ESTIMATE.json --truth TRUTH.json`` — per-axis translations (mm, cm) and
   rotations (deg), rotation-angle, translation and mean-displacement errors (Tables I, II, IV);
-* ``compare slices IMAGE... -o fig.png`` — the same slice of several images on one scale
-  (Figs. 1–4, 6);
+* ``compare slices IMAGE... -o fig.png`` — the same slice of several images side by side
+  (Figs. 1–4, 6), or the cardiac standard views (``--cardiac``: short axis, vertical and
+  horizontal long axis), with a colour bar, orientation letters and ``--scale shared|each|total``;
 * ``compare polar IMAGE... -o fig.png`` — LV polar maps with the 17-segment overlay (Fig. 5).
 
 Tables print on the terminal and can be written as Markdown, CSV and JSON (``--md``, ``--csv``,
@@ -192,30 +193,112 @@ def compare_motion(estimate: Path, truth: Path, object_image: Path | None, thres
          md_path=md_path, csv_path=csv_path, json_path=json_path, quiet=quiet, display=compact)
 
 
-@compare.command("slices", short_help="The same slice of several images side by side (PNG).")
+def _lv_mask(path: Path | None, label: str | None, like: Volume) -> np.ndarray | None:
+    """The myocardium mask of ``--lv-mask`` (image > 0, or the ``--lv-label`` of a label image)."""
+    if path is None:
+        if label is not None:
+            raise InputError("--lv-label names a label of the --lv-mask label image; give --lv-mask too")
+        return None
+    if label is not None:
+        from gcomreg.io.labels import read_labels
+
+        labels = read_labels(path)
+        check_same_grid(like, labels.volume, what="first image and LV label image")
+        mask = labels.mask(label)
+    else:
+        mv = read_volume(path)
+        check_same_grid(like, mv, what="first image and LV mask")
+        mask = mv.data > 0
+    if not mask.any():
+        raise InputError(f"{path}: the LV mask selects no voxel")
+    return mask
+
+
+lv_mask_option = click.option(
+    "--lv-mask", type=click.Path(path_type=Path),
+    help="Myocardium mask on the first image's grid (voxels > 0; or a label image with --lv-label) for the "
+         "LV axis and centre (default: found in the first image).")
+lv_label_option = click.option(
+    "--lv-label", help="With --lv-mask LABELS.nii.gz: the label (name from its .json sidecar, e.g. lv_wall) "
+                       "that is the myocardium.")
+
+
+class _SlicesCommand(click.Command):
+    """``--at heart`` beside ``--at X Y Z``: the word is turned into the hidden ``--at-heart`` flag."""
+
+    def parse_args(self, ctx: click.Context, args: list[str]) -> list[str]:
+        out: list[str] = []
+        k = 0
+        while k < len(args):
+            a = args[k]
+            if a == "--at" and k + 1 < len(args) and args[k + 1].lower() == "heart":
+                out.append("--at-heart")
+                k += 2
+                continue
+            if a.lower() == "--at=heart":
+                out.append("--at-heart")
+                k += 1
+                continue
+            out.append(a)
+            k += 1
+        return super().parse_args(ctx, out)
+
+
+@compare.command("slices", cls=_SlicesCommand,
+                 short_help="Slices of several images side by side, or the cardiac standard views (PNG).")
 @click.argument("images", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("-o", "--output", required=True, type=click.Path(path_type=Path), help="PNG file.")
 @click.option("--titles", help="Comma-separated panel titles (default: file names).")
 @click.option("--plane", type=click.Choice(["transaxial", "coronal", "sagittal", "orthogonal"]),
               default="transaxial", show_default=True)
-@click.option("--at", "at_mm", nargs=3, type=float, help="World point X Y Z (mm) the slices go through "
-              "(default: the first image's centre of mass).")
-@click.option("--vmax", type=float, help="Top of the shared colour scale (default: the brightest panel).")
+@click.option("--cardiac", is_flag=True,
+              help="The cardiac standard views instead of a plane: short axis (apex to base), vertical long axis "
+                   "(septal to lateral), horizontal long axis (inferior to anterior), one row per image and view.")
+@click.option("--at", "at_mm", nargs=3, type=float, metavar="X Y Z | heart",
+              help="World point X Y Z (mm) the slices go through, or 'heart': the LV centre found as for polar maps "
+                   "(default: the LV centre with --lv-mask, else the first image's centre of mass).")
+@click.option("--at-heart", is_flag=True, hidden=True)
+@lv_mask_option
+@lv_label_option
+@click.option("--scale", type=click.Choice(["auto", "shared", "each", "total"]), default="auto", show_default=True,
+              help="shared: one colour scale; each: every panel to its own maximum; total: every image scaled to the "
+                   "first one's total counts, then one scale; auto: total when the totals differ by more than 10%, "
+                   "else shared. The figure says which.")
+@click.option("--sa-slices", type=click.IntRange(1, 24), default=7, show_default=True,
+              help="--cardiac: short-axis slices, apex to base.")
+@click.option("--la-slices", type=click.IntRange(1, 24), default=5, show_default=True,
+              help="--cardiac: slices of each long-axis view.")
+@click.option("--vmax", type=float, help="Top of a shared colour scale (default: the brightest panel).")
 @click.option("--cmap", default="gray", show_default=True, help="matplotlib colour map.")
 @click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
 @click.option("--title", "suptitle", help="Figure title.")
-def compare_slices(images: tuple[Path, ...], output: Path, titles: str | None, plane: str,
-                   at_mm: tuple[float, float, float] | None, vmax: float | None, cmap: str, dpi: int,
-                   suptitle: str | None) -> None:
-    """Side-by-side slices on one colour scale, radiological orientation (paper Figs. 1–4, 6)."""
-    from gcomreg.report.figures import slices_figure
+def compare_slices(images: tuple[Path, ...], output: Path, titles: str | None, plane: str, cardiac: bool,
+                   at_mm: tuple[float, float, float] | None, at_heart: bool, lv_mask: Path | None,
+                   lv_label: str | None, scale: str, sa_slices: int, la_slices: int, vmax: float | None, cmap: str,
+                   dpi: int, suptitle: str | None) -> None:
+    """Side-by-side slices in radiological orientation (paper Figs. 1–4, 6), or with --cardiac the
+    short-axis, vertical and horizontal long-axis views in the orientation of the AHA/ASNC
+    guidelines (docs/compare.md). Orientation letters on every panel, one colour bar, and a line
+    saying how the panels are scaled."""
+    from gcomreg.report.figures import cardiac_figure, slices_figure
 
     frames = labelled_frames(images)
     names = [t.strip() for t in titles.split(",")] if titles else [n for n, _ in frames]
     if len(names) != len(frames):
         raise InputError(f"{len(names)} titles for {len(frames)} images")
-    fig = slices_figure([v for _, v in frames], names, plane=plane, at_mm=at_mm, vmax=vmax, cmap=cmap,
-                        suptitle=suptitle)
+    if at_heart and at_mm is not None:
+        raise InputError("give --at X Y Z or --at heart, not both")
+    vols = [v for _, v in frames]
+    mask = _lv_mask(lv_mask, lv_label, vols[0])
+    if cardiac:
+        if at_mm is not None:
+            raise InputError("--cardiac cuts through the LV's own axes; --at X Y Z does not apply")
+        fig = cardiac_figure(vols, names, lv_mask=mask, n_short_axis=sa_slices, n_long_axis=la_slices, scale=scale,
+                             vmax=vmax, cmap=cmap, suptitle=suptitle)
+    else:
+        at: Any = "heart" if at_heart else at_mm
+        fig = slices_figure(vols, names, plane=plane, at_mm=at, lv_mask=mask, scale=scale, vmax=vmax, cmap=cmap,
+                            suptitle=suptitle)
     save_figure(output, fig, dpi=dpi)
 
 
@@ -225,16 +308,18 @@ def compare_slices(images: tuple[Path, ...], output: Path, titles: str | None, p
 @click.option("--titles", help="Comma-separated panel titles (default: file names).")
 @click.option("--normalize", type=click.Choice(["max", "none"]), default="max", show_default=True,
               help="max: each map in percent of its maximum; none: counts on one shared scale.")
-@click.option("--lv-mask", type=click.Path(path_type=Path), help="Myocardium mask (image > 0) for the LV axis.")
+@lv_mask_option
+@lv_label_option
 @click.option("--apex-dir", nargs=3, type=float, help="Long-axis direction towards the apex (world RAS).")
 @click.option("--per-image-axis", is_flag=True,
               help="Find the LV axis in every image (default: in the first, used for all).")
 @click.option("--segments-csv", type=click.Path(path_type=Path), help="Also write the 17 segment means as CSV.")
 @click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
 def compare_polar(images: tuple[Path, ...], output: Path, titles: str | None, normalize: str, lv_mask: Path | None,
-                  apex_dir: tuple[float, float, float] | None, per_image_axis: bool, segments_csv: Path | None,
-                  dpi: int) -> None:
+                  lv_label: str | None, apex_dir: tuple[float, float, float] | None, per_image_axis: bool,
+                  segments_csv: Path | None, dpi: int) -> None:
     """Bull's-eye maps of the LV, maximum-count sampling, apex at the centre (paper Fig. 5)."""
+    from gcomreg.report.cardiac import find_lv_geometry
     from gcomreg.report.figures import polar_figure
     from gcomreg.report.polar import SEGMENT_NAMES, find_lv, polar_map
 
@@ -242,12 +327,11 @@ def compare_polar(images: tuple[Path, ...], output: Path, titles: str | None, no
     names = [t.strip() for t in titles.split(",")] if titles else [n for n, _ in frames]
     if len(names) != len(frames):
         raise InputError(f"{len(names)} titles for {len(frames)} images")
-    mask = None
-    if lv_mask is not None:
-        mv = read_volume(lv_mask)
-        check_same_grid(frames[0][1], mv, what="first image and LV mask")
-        mask = mv.data > 0
-    geometry = find_lv(frames[0][1], mask=mask, apex_dir=apex_dir)
+    mask = _lv_mask(lv_mask, lv_label, frames[0][1])
+    if mask is None and apex_dir is None:
+        geometry = find_lv_geometry(frames[0][1])  # a hot, hollow region: not the liver
+    else:
+        geometry = find_lv(frames[0][1], mask=mask, apex_dir=apex_dir)
     maps = []
     for _, v in frames:
         g = find_lv(v, apex_dir=apex_dir) if per_image_axis else geometry

@@ -119,7 +119,7 @@ def find_lv_region(
     smooth_vox: float = 1.0,
     min_voxels: int = 20,
     max_length_mm: float = 180.0,
-    hollow_ratio: float = 0.6,
+    hollow_ratio: float = 0.8,
     max_fill: float = 0.8,
 ) -> NDArray[np.bool_]:
     """The LV (myocardium, with the RV wall where it touches) as a mask: a hot, hollow region.

@@ -23,6 +23,7 @@ Functions return a ``matplotlib.figure.Figure`` (no pyplot state, no file I/O); 
 
 from __future__ import annotations
 
+import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -174,6 +175,12 @@ def _show_panels(fig: Figure, axes, panels: list[list[NDArray[np.float32]]], gro
             cb.ax.tick_params(labelsize=6)
 
 
+def _footer(fig: Figure, text: str, *, width_in: float) -> None:
+    """A small line (wrapped to the figure's width) under the panels, inside the layout."""
+    chars = max(int(width_in * 17), 40)
+    fig.supxlabel("\n".join(textwrap.wrap(text, chars)), fontsize=6, ha="left", x=0.01)
+
+
 def _slice(data: NDArray[np.float32], plane: str, idx: int) -> NDArray[np.float32]:
     """A 2-D slice in display orientation (row 0 at the top of the panel)."""
     if plane == "transaxial":  # rows: anterior at top; columns: patient's right on the left
@@ -307,7 +314,7 @@ def slices_figure(
                 ax.set_title(titles[c], fontsize=9)
             if c == 0:
                 ax.set_ylabel(pl, fontsize=8)
-    fig.text(0.01, 0.005, f"slices {where}; {scaling.note}", fontsize=6, ha="left", va="bottom", wrap=True)
+    _footer(fig, f"slices {where}; {scaling.note}", width_in=float(fig.get_size_inches()[0]))
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
     return fig
@@ -390,7 +397,7 @@ def cardiac_figure(
     spacing = "; ".join(f"{first[v].short_name} {first[v].order}, {first[v].spacing_mm:.1f} mm apart" for v in views)
     how = "LV frame from the mask" if (geometry is None and lv_mask is not None) else (
         "LV frame given" if geometry is not None else "LV frame from the first image (no mask)")
-    fig.text(0.01, 0.005, f"{spacing}; {how}; {scaling.note}", fontsize=6, ha="left", va="bottom", wrap=True)
+    _footer(fig, f"{spacing}; {how}; {scaling.note}", width_in=float(fig.get_size_inches()[0]))
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
     return fig
@@ -541,7 +548,7 @@ def grid_figure(
     where = (f"{plane} slice through the LV centre" if point is not None and (at_mm is None or at_mm == "heart")
              else (f"{plane} slice through the first image's centre of mass" if point is None
                    else f"{plane} slice through ({point[0]:.1f}, {point[1]:.1f}, {point[2]:.1f}) mm"))
-    fig.text(0.01, 0.005, f"{where}; {scaling.note}", fontsize=6, ha="left", va="bottom", wrap=True)
+    _footer(fig, f"{where}; {scaling.note}", width_in=float(fig.get_size_inches()[0]))
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
     return fig
