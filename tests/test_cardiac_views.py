@@ -218,3 +218,14 @@ def test_compare_slices_cardiac_and_at_heart(tmp_path, capsys, three_totals):
         code, _, err = run(["compare", "slices", tmp_path / "a.nii.gz", "-o", tmp_path / "x.png", *bad], capsys)
         assert code != 0 and err.startswith("Error:") and msg in err
         assert not (tmp_path / "x.png").exists()
+
+
+def test_figures_take_the_slice_point_as_an_array_or_heart(three_totals):
+    # Regression: the study reports pass a numpy point; comparing it with 'heart' was ambiguous.
+    vols, mask = three_totals
+    at = np.asarray(heart_point_mm(vols[0], lv_mask=mask))
+    for a in (at, "heart", None):
+        grid_figure([vols[:2]], row_titles=["r"], col_titles=["a", "b"], at_mm=a, lv_mask=mask)
+        slices_figure(vols[:2], ["a", "b"], at_mm=a, lv_mask=mask)
+    with pytest.raises(InputError):
+        slices_figure(vols[:1], ["a"], at_mm="liver")

@@ -293,7 +293,7 @@ def slices_figure(
         panels = [[p[rs, cs] for p in row] for row, (rs, cs) in
                   ((row, _crop_box(row)) for row in panels)]
     n = len(volumes)
-    where = ("through the LV centre" if point is not None and (at_mm == "heart" or (at_mm is None))
+    where = ("through the LV centre" if point is not None and (isinstance(at_mm, str) or at_mm is None)
              else ("through the first image's centre of mass" if point is None else
                    f"through ({point[0]:.1f}, {point[1]:.1f}, {point[2]:.1f}) mm"))
     fig = Figure(figsize=(panel_inches * n + 1.0, panel_inches * len(planes) + (0.8 if suptitle else 0.5)),
@@ -545,7 +545,7 @@ def grid_figure(
                 ax.set_title(col_titles[c], fontsize=9)
             if c == 0:
                 ax.set_ylabel(row_titles[r], fontsize=9)
-    where = (f"{plane} slice through the LV centre" if point is not None and (at_mm is None or at_mm == "heart")
+    where = (f"{plane} slice through the LV centre" if point is not None and (at_mm is None or isinstance(at_mm, str))
              else (f"{plane} slice through the first image's centre of mass" if point is None
                    else f"{plane} slice through ({point[0]:.1f}, {point[1]:.1f}, {point[2]:.1f}) mm"))
     _footer(fig, f"{where}; {scaling.note}", width_in=float(fig.get_size_inches()[0]))
