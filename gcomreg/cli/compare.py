@@ -319,7 +319,7 @@ def compare_polar(images: tuple[Path, ...], output: Path, titles: str | None, no
                   lv_label: str | None, apex_dir: tuple[float, float, float] | None, per_image_axis: bool,
                   segments_csv: Path | None, dpi: int) -> None:
     """Bull's-eye maps of the LV, maximum-count sampling, apex at the centre (paper Fig. 5)."""
-    from gcomreg.report.cardiac import find_lv_geometry
+    from gcomreg.report.cardiac import find_lv_geometry, find_lv_region
     from gcomreg.report.figures import polar_figure
     from gcomreg.report.polar import SEGMENT_NAMES, find_lv, polar_map
 
@@ -327,14 +327,16 @@ def compare_polar(images: tuple[Path, ...], output: Path, titles: str | None, no
     names = [t.strip() for t in titles.split(",")] if titles else [n for n, _ in frames]
     if len(names) != len(frames):
         raise InputError(f"{len(names)} titles for {len(frames)} images")
-    mask = _lv_mask(lv_mask, lv_label, frames[0][1])
-    if mask is None and apex_dir is None:
-        geometry = find_lv_geometry(frames[0][1])  # a hot, hollow region: not the liver
-    else:
-        geometry = find_lv(frames[0][1], mask=mask, apex_dir=apex_dir)
+    def lv_of(v: Volume, mask: np.ndarray | None) -> Any:
+        # Without a mask: a hot, hollow region (find_lv_region), not the brightest one (the liver).
+        if apex_dir is None:
+            return find_lv_geometry(v, mask=mask)
+        return find_lv(v, mask=find_lv_region(v) if mask is None else mask, apex_dir=apex_dir)
+
+    geometry = lv_of(frames[0][1], _lv_mask(lv_mask, lv_label, frames[0][1]))
     maps = []
     for _, v in frames:
-        g = find_lv(v, apex_dir=apex_dir) if per_image_axis else geometry
+        g = lv_of(v, None) if per_image_axis else geometry
         maps.append(polar_map(v, geometry=g))
     if segments_csv is not None:
         rows = []
