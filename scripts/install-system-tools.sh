@@ -2,15 +2,14 @@
 # Install the Debian packages used by the interoperability tests and benchmarks,
 # if they are missing and we may install packages (root, or passwordless sudo).
 #   dicom3tools: dciodvfy (DICOM IOD conformance)   dcmtk: dcmdump
-#   nifti-bin:   nifti_tool                         elastix: benchmark baseline
+#   nifti-bin:   nifti_tool                         elastix: transformix (elastix export test),
+#                                                    elastix (benchmark baseline)
 set -uo pipefail
 need=()
 command -v dciodvfy   >/dev/null 2>&1 || need+=(dicom3tools)
 command -v dcmdump    >/dev/null 2>&1 || need+=(dcmtk)
 command -v nifti_tool >/dev/null 2>&1 || need+=(nifti-bin)
-if [ "${1:-}" = "--bench" ]; then
-  command -v elastix >/dev/null 2>&1 || need+=(elastix)
-fi
+command -v transformix >/dev/null 2>&1 || need+=(elastix)
 [ ${#need[@]} -eq 0 ] && exit 0
 if [ "$(id -u)" -eq 0 ]; then SUDO=""; elif sudo -n true 2>/dev/null; then SUDO="sudo -n"; else
   echo "install-system-tools: cannot install ${need[*]} (not root); the tests that need them will skip" >&2

@@ -12,6 +12,7 @@ from gcomreg.cli.console import err_console, out_console, progress_bar
 from gcomreg.errors import InputError
 from gcomreg.estimate import Estimate, estimate_motion
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX
+from gcomreg.io.elastix import write_elastix_transform
 from gcomreg.io.images import read_series, read_volume
 from gcomreg.io.itk import write_itk_transform
 from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
@@ -39,7 +40,7 @@ def parse_sigmas(text: str) -> tuple[float, ...]:
 
 
 def itk_paths(path: Path, n: int) -> list[Path]:
-    """One ITK file per moving image: the path itself for one, ``stem_<k>.tfm`` for several."""
+    """One transform file per moving image: the path itself for one, ``stem_<k>.<suffix>`` for several."""
     if n == 1:
         return [path]
     return [path.with_name(f"{path.stem}_{k}{path.suffix}") for k in range(1, n + 1)]
@@ -79,6 +80,9 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
               help="Presmoothing (voxels) of both images inside the refinement objective.")
 @click.option("--itk-out", type=click.Path(path_type=Path),
               help="Also write an ITK transform (.tfm); with several moving images, FILE_<k>.tfm.")
+@click.option("--elastix-out", type=click.Path(path_type=Path),
+              help="Also write an elastix TransformParameters file for transformix (EulerTransform on the "
+                   "reference grid); with several moving images, FILE_<k>.txt.")
 @click.option("--powers", type=click.IntRange(min=3, max=12), default=5, show_default=True,
               help="Number N of GCOM power functions I^1..I^N.")
 @click.option("--sigmas", default="0:5.5:0.5", show_default=True,
@@ -97,6 +101,7 @@ def estimate(
     refine: bool,
     refine_sigma: float,
     itk_out: Path | None,
+    elastix_out: Path | None,
     powers: int,
     sigmas: str,
     points: str,
@@ -114,6 +119,8 @@ def estimate(
     Examples:
       gcomreg estimate ref.nii.gz mov.nii.gz -o motion.json
       gcomreg estimate ref.nii.gz mov.nii.gz -o motion.json --refine --itk-out mov.tfm
+      gcomreg estimate ref.nii.gz mov.nii.gz -o motion.json --elastix-out tp.txt
+        && transformix -in mov.nii.gz -tp tp.txt -out landed/
       gcomreg estimate gates.nii.gz -o - --method pa --quiet | jq '.frames[].translation_mm'
     """
     sigma_grid = parse_sigmas(sigmas) if sigmas != "0:5.5:0.5" else DEFAULT_SIGMAS_VOX
@@ -156,6 +163,9 @@ def estimate(
     if itk_out is not None:
         for path, (_, est) in zip(itk_paths(itk_out, len(results)), results, strict=True):
             write_itk_transform(path, est.motion)
+    if elastix_out is not None:
+        for path, (_, est) in zip(itk_paths(elastix_out, len(results)), results, strict=True):
+            write_elastix_transform(path, est.motion, ref)
     if not quiet:
         console = err_console() if str(output) == "-" else out_console()
         console.print(_table(results))
