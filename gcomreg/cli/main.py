@@ -29,6 +29,7 @@ COMMANDS = {
     "sum": "gcomreg.cli.sum:sum_command",
     "compare": "gcomreg.cli.compare:compare",
     "convert": "gcomreg.cli.convert:convert",
+    "motion": "gcomreg.cli.motion:motion",
     "run": "gcomreg.cli.run:run",
 }
 

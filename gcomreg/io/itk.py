@@ -8,6 +8,13 @@ points to moving points in RAS+, so the export only changes the frame:
 the moving image on the reference. The transform is written as
 ``AffineTransform_double_3_3`` (rigid matrix, centre 0), which ITK, SimpleITK,
 elastix' transformix (via ITK) and 3D Slicer read.
+
+ANTs (``antsApplyTransforms -t FILE.mat``) reads ITK's binary MATLAB form instead: a MATLAB
+v4 ``.mat`` file (ITK's ``MatlabTransformIO``) holding two double column vectors, one named
+after the transform class (``MatrixOffsetTransformBase_double_3_3``: the 9 matrix entries row
+by row, then the 3 translation entries) and ``fixed`` (the centre of rotation, here 0). The
+direction and frame are those of the text form, so ``antsApplyTransforms -i moving -r
+reference -t FILE.mat`` lands the moving image on the reference.
 """
 
 from __future__ import annotations
@@ -18,10 +25,13 @@ from pathlib import Path
 import numpy as np
 
 from gcomreg.errors import FileFormatError
-from gcomreg.io.atomic import atomic_write_text
+from gcomreg.io.atomic import atomic_path, atomic_write_text
 from gcomreg.motion import RigidMotion, ras_to_lps
 
-__all__ = ["read_itk_transform", "write_itk_transform"]
+__all__ = ["ITK_MAT_TRANSFORM", "read_itk_mat", "read_itk_transform", "write_itk_mat", "write_itk_transform"]
+
+#: The transform class name ANTs writes for rigid and affine ``.mat`` files.
+ITK_MAT_TRANSFORM = "MatrixOffsetTransformBase_double_3_3"
 
 
 def format_itk_transform(motion: RigidMotion) -> str:
@@ -61,6 +71,43 @@ def read_itk_transform(path: str | os.PathLike[str]) -> RigidMotion:
         fix = np.array(fields.get("FixedParameters", "0 0 0").split(), dtype=float)
     except (KeyError, ValueError) as exc:
         raise FileFormatError(f"{p}: malformed Parameters/FixedParameters") from exc
+    if par.size != 12 or fix.size != 3:
+        raise FileFormatError(f"{p}: expected 12 parameters and a 3-D centre")
+    a = par[:9].reshape(3, 3)
+    m = np.eye(4)
+    m[:3, :3] = a
+    m[:3, 3] = par[9:] + fix - a @ fix
+    return RigidMotion.from_matrix(ras_to_lps(m), orthonormalize=True)
+
+
+def write_itk_mat(path: str | os.PathLike[str], motion: RigidMotion) -> Path:
+    """Write ``motion`` as an ITK/ANTs MATLAB v4 ``.mat`` transform (fixed = reference → moving, LPS)."""
+    from scipy.io import savemat
+
+    p = Path(path)
+    if p.suffix.lower() != ".mat":
+        raise FileFormatError(f"{p}: an ANTs/ITK MATLAB transform needs a .mat name")
+    m = ras_to_lps(motion.matrix)
+    params = np.concatenate([m[:3, :3].ravel(), m[:3, 3]]).reshape(12, 1)
+    with atomic_path(p) as tmp:
+        savemat(str(tmp), {ITK_MAT_TRANSFORM: params, "fixed": np.zeros((3, 1))}, format="4")
+    return p
+
+
+def read_itk_mat(path: str | os.PathLike[str]) -> RigidMotion:
+    """Read an ITK/ANTs MATLAB ``.mat`` rigid or affine transform (as ANTs writes it) as a RAS motion."""
+    from scipy.io import loadmat
+
+    p = Path(path)
+    try:
+        d = loadmat(str(p))
+    except Exception as exc:  # scipy raises assorted errors on non-MATLAB bytes
+        raise FileFormatError(f"{p}: not a readable MATLAB .mat transform ({exc})") from exc
+    names = [k for k in d if not k.startswith("__") and k != "fixed"]
+    if len(names) != 1 or not names[0].startswith(("MatrixOffsetTransformBase", "AffineTransform", "Euler3D")):
+        raise FileFormatError(f"{p}: expected one ITK matrix-offset transform, found {names}")
+    par = np.asarray(d[names[0]], dtype=float).ravel()
+    fix = np.asarray(d.get("fixed", np.zeros(3)), dtype=float).ravel()
     if par.size != 12 or fix.size != 3:
         raise FileFormatError(f"{p}: expected 12 parameters and a 3-D centre")
     a = par[:9].reshape(3, 3)
