@@ -139,8 +139,9 @@ def states_from(
 
 def _check_output(output: Path, image_format: str | None) -> None:
     s = str(output).lower()
-    if image_format is None and not (s.endswith((".nii", ".nii.gz", ".dcm")) or not Path(s).suffix):
-        raise InputError(f"{output}: the output image must be .nii, .nii.gz, .dcm or a folder (DICOM)")
+    if image_format is None and not (s.endswith((".nii", ".nii.gz", ".dcm", ".hv")) or not Path(s).suffix):
+        raise InputError(f"{output}: the output image must be .nii, .nii.gz, .hv (STIR Interfile), .dcm or a "
+                         "folder (DICOM)")
 
 
 def _load_mu(

@@ -267,10 +267,10 @@ def _check_counts(counts_heart: float | None, counts_total: float | None) -> Non
 
 
 def _check_projection_path(output: Path) -> None:
-    if not (is_nifti_path(output) or output.suffix.lower() == ".dcm"):
+    if not (is_nifti_path(output) or output.suffix.lower() in (".dcm", ".h00", ".hs")):
         raise click.UsageError(
             f"{output}: projections are written as .nii or .nii.gz (plus a .json sidecar), "
-            "or as DICOM NM TOMO (.dcm)"
+            "as DICOM NM TOMO (.dcm), or as Interfile (.h00: SIMIND-style, .hs: STIR)"
         )
 
 
@@ -497,7 +497,8 @@ def phantom(
     "--output",
     required=True,
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Projections: .nii.gz (the .json sidecar is written beside it) or .dcm (DICOM NM TOMO).",
+    help="Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
+    ".h00 (SIMIND-style Interfile, data in .a00) or .hs (STIR Interfile, data in .s).",
 )
 @_orbit_options(True)
 @_counts_options
@@ -584,7 +585,8 @@ def project(
     "--output",
     required=True,
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Projections: .nii.gz (the .json sidecar is written beside it) or .dcm (DICOM NM TOMO).",
+    help="Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
+    ".h00 (SIMIND-style Interfile, data in .a00) or .hs (STIR Interfile, data in .s).",
 )
 @click.option(
     "--states",

@@ -18,6 +18,7 @@ from typing import Any
 
 from gcomreg.errors import FileFormatError, InputError
 from gcomreg.geometry import ProjectionData
+from gcomreg.io import interfile
 from gcomreg.io.motionfile import SCHEMA as MOTION_SCHEMA
 from gcomreg.io.nifti import is_nifti_path, read_nifti_series, write_nifti
 from gcomreg.io.projections import (
@@ -43,7 +44,7 @@ __all__ = [
 #: carried over), ``series_description``, ``series_number``, ``modality`` (``"NM"``: NM Image
 #: Storage, one multi-frame file per volume; ``"PT"``: PET Image Storage, one file per slice).
 DICOM_OPTIONS = frozenset({"like", "series_description", "series_number", "modality"})
-FORMATS = ("nifti", "dicom")
+FORMATS = ("nifti", "dicom", "interfile")
 
 
 def _dicom() -> ModuleType:
@@ -58,12 +59,14 @@ def read_series(path: str | os.PathLike[str]) -> list[Volume]:
     p = Path(path)
     if is_nifti_path(p):
         return read_nifti_series(p)
+    if interfile.is_interfile_path(p) and not interfile.is_interfile_projection_path(p):
+        return [interfile.read_interfile_volume(p)]
     if p.exists() and _dicom().is_dicom_path(p):
         return _dicom().read_dicom_series(p)
     if not p.exists():
         raise FileFormatError(f"{p}: no such file")
     raise FileFormatError(
-        f"{p}: unknown image format (expected .nii, .nii.gz, .dcm or a DICOM folder)"
+        f"{p}: unknown image format (expected .nii, .nii.gz, .hv, .hct, .dcm or a DICOM folder)"
     )
 
 
@@ -88,10 +91,12 @@ def _output_format(p: Path, image_format: str | None) -> str:
         return image_format
     if is_nifti_path(p):
         return "nifti"
+    if p.suffix.lower() == ".hv":
+        return "interfile"
     if _dicom().is_dicom_output(p):
         return "dicom"
     raise FileFormatError(
-        f"{p}: unknown output format (use .nii, .nii.gz, .dcm or a folder for DICOM)"
+        f"{p}: unknown output format (use .nii, .nii.gz, .hv, .dcm or a folder for DICOM)"
     )
 
 
@@ -112,8 +117,14 @@ def write_image(
     if unknown:
         raise TypeError(f"write_image got unknown options {sorted(unknown)}")
     p = Path(path)
-    if _output_format(p, image_format) == "nifti":
+    fmt = _output_format(p, image_format)
+    if fmt == "nifti":
         return write_nifti(p, volumes)
+    if fmt == "interfile":
+        vols = [volumes] if isinstance(volumes, Volume) else list(volumes)
+        if len(vols) != 1:
+            raise FileFormatError(f"{p}: a STIR .hv image holds one volume, got {len(vols)}")
+        return interfile.write_stir_volume(p, vols[0])
     return _dicom().write_dicom_image(p, volumes, **options)
 
 
@@ -127,12 +138,14 @@ def read_projection_file(
     p = Path(path)
     if is_nifti_path(p):
         return read_projections(p)
+    if interfile.is_interfile_projection_path(p):
+        return interfile.read_interfile_projections(p)
     if p.exists() and _dicom().is_dicom_path(p):
         return _dicom().read_dicom_projections(p, radius_mm=radius_mm)
     if not p.exists():
         raise FileFormatError(f"{p}: no such projection file")
     raise FileFormatError(
-        f"{p}: unknown projection format (expected .nii.gz + .json or NM TOMO .dcm)"
+        f"{p}: unknown projection format (expected .nii.gz + .json, .h00, .hs or NM TOMO .dcm)"
     )
 
 
@@ -148,9 +161,13 @@ def write_projection_file(
     p = Path(path)
     if is_nifti_path(p):
         return write_projections(p, data)
+    if p.suffix.lower() == ".h00":
+        return interfile.write_simind_projections(p, data)
+    if p.suffix.lower() == ".hs":
+        return interfile.write_stir_projections(p, data)
     if _dicom().is_dicom_output(p):
         return _dicom().write_dicom_projections(p, data, **options)
-    raise FileFormatError(f"{p}: unknown projection output (use .nii.gz or .dcm)")
+    raise FileFormatError(f"{p}: unknown projection output (use .nii.gz, .h00, .hs or .dcm)")
 
 
 def data_kind(path: str | os.PathLike[str]) -> str:
@@ -181,6 +198,8 @@ def data_kind(path: str | os.PathLike[str]) -> str:
             except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
                 pass
         return "image"
+    if interfile.is_interfile_path(p):
+        return "projections" if interfile.is_interfile_projection_path(p) else "image"
     if _dicom().is_dicom_path(p):
         return _dicom().dicom_kind(p)
     raise FileFormatError(
