@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 PIP    := $(BIN)/python -m pip
 
-.PHONY: demo example test bench lint reproduce clean
+.PHONY: demo example test bench peers lint reproduce clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -42,7 +42,18 @@ reproduce: $(VENV)/.installed-base
 test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
-bench: $(VENV)/.installed-test
+# The peers' own environment for the side-by-side benchmark (PyTomography with the CPU build of
+# torch; kept out of .venv and out of the test extras). If it cannot be built the benchmark says so.
+PEERS := .venv-peers
+$(PEERS)/.installed:
+	$(PYTHON) -m venv $(PEERS)
+	$(PEERS)/bin/python -m pip install -q torch==2.13.0 pytomography
+	@touch $@
+
+peers:
+	@$(MAKE) $(PEERS)/.installed || echo "peers: could not build $(PEERS); the peer benchmarks will skip PyTomography"
+
+bench: $(VENV)/.installed-test peers
 	scripts/install-system-tools.sh --bench
 	$(BIN)/python benchmarks/run.py --out docs/benchmarks.md
 
@@ -51,4 +62,4 @@ lint: $(VENV)/.installed-dev
 	$(BIN)/mypy
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(PEERS) .pytest_cache .mypy_cache .ruff_cache
