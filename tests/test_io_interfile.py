@@ -128,11 +128,17 @@ def test_simind_header_with_energy_window_files(tmp_path):
     assert np.array_equal(again.photopeak, data.photopeak)
 
 
-def test_dew_reconstruction_reads_simind_windows(tmp_path, capsys):
+def test_dew_reconstruction_reads_simind_windows_and_density_map(tmp_path, capsys):
     data = acquisition(n_views=12, windows=WINDOWS[:2])
     write_projection_file(tmp_path / "acq.h00", data)
-    code = main(["reconstruct", str(tmp_path / "acq.h00"), "--scatter", "dew", "--iterations", "1",
-                 "--subsets", "2", "-o", str(tmp_path / "r.hv"), "-q"])
+    # A SIMIND density map on the acquisition's grid (8 × 8 × 6 voxels of 4.5 mm) is the μ-map grid.
+    np.full((6, 8, 8), 0.15, "<f4").tofile(tmp_path / "mu.ict")
+    (tmp_path / "mu.hct").write_text("\n".join([
+        "!INTERFILE :=", "!name of data file := mu.ict", "!matrix size [1] := 8", "!matrix size [2] := 8",
+        "!matrix size [3] := 6", *[f"scaling factor (mm/pixel) [{i}] := 4.5" for i in (1, 2, 3)],
+        "!number format := short float", "!number of bytes per pixel := 4", "!END OF INTERFILE :=", ""]))
+    code = main(["reconstruct", str(tmp_path / "acq.h00"), "--mu", str(tmp_path / "mu.hct"), "--scatter", "dew",
+                 "--iterations", "1", "--subsets", "2", "-o", str(tmp_path / "r.hv"), "-q"])
     assert code == 0, capsys.readouterr().err
     vol = read_volume(tmp_path / "r.hv")
     np.testing.assert_allclose(vol.affine, data.geometry.image_affine(), atol=1e-9)
@@ -249,8 +255,11 @@ def test_stir_hv_round_trip_and_hand_written(tmp_path):
         "!END OF INTERFILE :=", ""]))
     s_vol = read_interfile_volume(tmp_path / "s.hv")
     assert s_vol.shape == (4, 5, 6)
-    assert s_vol.data[1, 2, 3] == raw.reshape(6, 5, 4)[3, 2, 1]
-    np.testing.assert_allclose(s_vol.affine, [[-2, 0, 0, 3], [0, -2, 0, 4], [0, 0, 3.27, 0], [0, 0, 0, 1]])
+    # STIR voxel (x=1, y=2, z=3) at LPS (−3 + 2, −4 + 4, 3·3.27), i.e. RAS (1, 0, 9.81); gcomreg
+    # returns the array along +R, +A, so it is voxel (4−1−1, 5−1−2, 3).
+    assert s_vol.data[2, 2, 3] == raw.reshape(6, 5, 4)[3, 2, 1]
+    np.testing.assert_allclose(s_vol.affine @ [2, 2, 3, 1], [1.0, 0.0, 9.81, 1.0])
+    np.testing.assert_allclose(s_vol.affine[:3, :3], np.diag([2.0, 2.0, 3.27]))
 
 
 def test_simind_density_map_hct(tmp_path):
@@ -264,9 +273,11 @@ def test_simind_density_map_hct(tmp_path):
         "imagedata byte order := LITTLEENDIAN", "!END OF INTERFILE :=", ""]))
     vol = read_volume(tmp_path / "d.hct")
     assert vol.shape == (4, 5, 6)
-    assert vol.data[1, 2, 0] == raw[5, 2, 1]  # PyTomography's "mu" layout: the last axis reversed
-    np.testing.assert_allclose(vol.affine[:3, :3], np.diag([-4.0, -4.0, 4.0]))
-    np.testing.assert_allclose(vol.center_mm(), 0.0, atol=1e-9)
+    # PyTomography's "mu" layout: object (L, P, S) = stored (column, row, reversed image); gcomreg's
+    # array runs along +R, +A: voxel (i, j, k) is PyTomography's (3 − i, 4 − j, k).
+    assert vol.data[2, 2, 0] == raw[5, 2, 1]
+    np.testing.assert_allclose(vol.affine, np.array([[4.0, 0, 0, -6.0], [0, 4.0, 0, -8.0], [0, 0, 4.0, -10.0],
+                                                     [0, 0, 0, 1]]))
 
 
 def test_convert_and_simulate_write_interfile(tmp_path, capsys, smooth_pair):

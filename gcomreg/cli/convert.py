@@ -1,4 +1,4 @@
-"""``gcomreg convert``: images, projections and motions between NIfTI/JSON and DICOM."""
+"""``gcomreg convert``: images, projections and motions between NIfTI/JSON, DICOM and Interfile."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ from gcomreg.io.images import (
 from gcomreg.io.motionfile import read_motion_file, write_motion_file
 
 
-@click.command(short_help="Convert images, projections and motions between NIfTI/JSON and DICOM.")
+@click.command(short_help="Convert images, projections and motions between NIfTI/JSON, DICOM and Interfile.")
 @click.argument("input_path", metavar="INPUT", type=click.Path(exists=True, path_type=Path))
 @click.argument("output", type=click.Path(path_type=Path))
 @image_output_options
@@ -75,7 +75,9 @@ def convert(
 
     \b
     Images:       .nii/.nii.gz  <->  .dcm file or folder (NM RECON TOMO; --modality PT: PET)
+                  <->  .hv + .v (STIR Interfile); .hct (SIMIND density map) in
     Projections:  .nii.gz + .json sidecar  <->  .dcm (NM TOMO)
+                  <->  .h00 + .a00 (SIMIND-style Interfile)  <->  .hs + .s (STIR)
     Motions:      motion .json (gcomreg-motion/1)  <->  .dcm (Spatial Registration)
 
     DICOM input is a file or a folder holding one series (CT, MR, NM, PT slices; NM

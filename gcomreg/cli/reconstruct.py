@@ -38,7 +38,7 @@ def _osem_options(fn: F) -> F:
             "--output",
             required=True,
             type=click.Path(path_type=Path),
-            help="Output image on the acquisition's image grid: .nii/.nii.gz, or .dcm / a folder "
+            help="Output image on the acquisition's image grid: .nii/.nii.gz, .hv (STIR Interfile), or .dcm / a folder "
             "for DICOM NM.",
         ),
         click.option(

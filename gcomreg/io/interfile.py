@@ -593,7 +593,9 @@ def read_interfile_volume(path: str | os.PathLike[str]) -> Volume:
     comment key when present (files gcomreg wrote); for ``.hv`` STIR's keys with x, y, z =
     patient left, posterior, superior (LPS, head-first supine), the grid centred where ``first
     pixel offset`` is missing; for SIMIND's ``.hct`` PyTomography's layout (last axis reversed,
-    LPS, centred), which matches the projections read from ``.h00``.
+    LPS, centred), which matches the projections read from ``.h00``. Such volumes are returned
+    with the x and y axes reversed (array along +R, +A; the same voxel centres), so that a
+    centred grid is gcomreg's image grid.
     """
     h = read_interfile_header(path)
     shape = (h.integer("matrix size [1]"), h.integer("matrix size [2]"),
@@ -606,18 +608,25 @@ def read_interfile_volume(path: str | os.PathLike[str]) -> Volume:
     if own is not None:
         if len(own) != 16:
             raise FileFormatError(f"{path}: 'gcomreg affine (RAS mm)' needs 16 numbers")
-        affine: np.ndarray = np.asarray(own).reshape(4, 4)
-    elif Path(path).suffix.lower() == ".hct":
+        return Volume(data, np.asarray(own).reshape(4, 4))
+    if Path(path).suffix.lower() == ".hct":
         # SIMIND density map, as PyTomography 3.4 reads it (simind.get_attenuation_map, "mu"
         # layout): the last axis reversed, object axes x, y, z = L, P, S, centred on the axis.
-        data = np.ascontiguousarray(data[:, :, ::-1])
+        data = data[:, :, ::-1]
         sp = [h.number(f"scaling factor (mm/pixel) [{i}]", 1.0) for i in (1, 2, 3)]
         lps = np.diag([*sp, 1.0])
         lps[:3, 3] = -np.asarray(sp) * (np.asarray(shape) - 1) / 2.0
         affine = _RAS_TO_LPS @ lps
     else:
         affine = _affine_from_stir_keys(h, shape)
-    return Volume(data, affine)
+    # Reverse the L and P axes so the array runs along +R and +A: the same voxel centres, and on a
+    # centred grid exactly gcomreg's image grid (geometry.image_affine), e.g. for a μ-map.
+    data = np.ascontiguousarray(data[::-1, ::-1, :])
+    flipped = affine.copy()
+    flipped[:3, 3] = affine[:3, 3] + affine[:3, 0] * (shape[0] - 1) + affine[:3, 1] * (shape[1] - 1)
+    flipped[:3, 0] = -affine[:3, 0]
+    flipped[:3, 1] = -affine[:3, 1]
+    return Volume(data, flipped)
 
 
 def write_stir_volume(path: str | os.PathLike[str], volume: Volume) -> Path:
