@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -237,9 +238,21 @@ def test_stir_hv_round_trip_and_hand_written(tmp_path):
     # An oblique grid: exact for gcomreg, axis-aligned for STIR (with a warning).
     c, s = np.cos(0.2), np.sin(0.2)
     obl = Volume(vol.data, np.array([[2 * c, -2 * s, 0, 1], [2 * s, 2 * c, 0, 2], [0, 0, 3, 3], [0, 0, 0, 1]]))
-    with pytest.warns(MethodWarning, match="axis-aligned"):
+    with pytest.warns(MethodWarning, match="oblique"):
         write_image(tmp_path / "o.hv", obl)
     assert np.array_equal(read_volume(tmp_path / "o.hv").affine, obl.affine)
+    # gcomreg's usual grid (+R, +A, +S) is stored along L, P, S: STIR's keys alone give the same
+    # voxel centres (the header without gcomreg's comment keys).
+    grid = Volume(vol.data, np.array([[2.0, 0, 0, -4.0], [0, 2.5, 0, -6.25], [0, 0, 3.0, -9.0], [0, 0, 0, 1]]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        write_image(tmp_path / "g.hv", grid)
+    assert np.array_equal(read_volume(tmp_path / "g.hv").data, grid.data)
+    text = (tmp_path / "g.hv").read_text()
+    (tmp_path / "g_stir.hv").write_text("\n".join(ln for ln in text.splitlines() if "gcomreg" not in ln) + "\n")
+    as_stir = read_volume(tmp_path / "g_stir.hv")
+    np.testing.assert_allclose(as_stir.affine, grid.affine, atol=1e-6)
+    assert np.array_equal(as_stir.data, grid.data)
     # A header as STIR writes it (no gcomreg key): x fastest, LPS axes, first pixel offset.
     raw = np.arange(4 * 5 * 6, dtype="<f4")
     raw.tofile(tmp_path / "s.v")
@@ -337,3 +350,29 @@ def test_pytomography_reads_our_h00(tmp_path):
         d_ang = np.mod(np.asarray(res["angles"]) - np.asarray(g.angles_deg) + 180, 360) - 180
         assert np.abs(d_ang).max() < 1e-3
         assert res["max_centroid_offset_bins"] < 0.05
+
+
+def test_simulate_acquisition_writes_h00_and_hs(tmp_path, capsys, monkeypatch):
+    from projector_double import sum_projector_factory
+
+    from gcomreg.cli import simulate as cli_simulate
+
+    monkeypatch.setattr(cli_simulate, "_projector_factory", lambda geometry: sum_projector_factory(geometry))
+    small = ["--size", "16", "--supersample", "1", "--seed", "1"]
+    assert main(["simulate", "acquisition", "mcat", "-o", str(tmp_path / "ref.nii.gz"), *small, "-q"]) == 0
+    for name in ("acq.h00", "acq.hs"):
+        code = main(["simulate", "acquisition", "mcat", "-o", str(tmp_path / name), *small, "-q"])
+        assert code == 0, capsys.readouterr().err
+        ref, got = read_projection_file(tmp_path / "ref.nii.gz"), read_projection_file(tmp_path / name)
+        assert np.array_equal(got.photopeak, ref.photopeak)
+        np.testing.assert_allclose(got.geometry.angles_deg, ref.geometry.angles_deg, atol=1e-6)
+        assert (tmp_path / "acq_schedule.json").exists()
+
+
+def test_estimate_reads_hv_images(tmp_path, capsys, smooth_pair):
+    ref, mov = smooth_pair
+    write_image(tmp_path / "ref.hv", ref)
+    write_image(tmp_path / "mov.hv", mov)
+    code = main(["estimate", str(tmp_path / "ref.hv"), str(tmp_path / "mov.hv"), "-o", str(tmp_path / "m.json"),
+                 "--method", "pa", "-q"])
+    assert code == 0, capsys.readouterr().err

@@ -608,7 +608,11 @@ def read_interfile_volume(path: str | os.PathLike[str]) -> Volume:
     if own is not None:
         if len(own) != 16:
             raise FileFormatError(f"{path}: 'gcomreg affine (RAS mm)' needs 16 numbers")
-        return Volume(data, np.asarray(own).reshape(4, 4))
+        for axis in h.floats("gcomreg reversed axes") or []:
+            if int(axis) not in (1, 2, 3):
+                raise FileFormatError(f"{path}: 'gcomreg reversed axes' lists axes 1, 2, 3 only")
+            data = np.flip(data, axis=int(axis) - 1)
+        return Volume(np.ascontiguousarray(data), np.asarray(own).reshape(4, 4))
     if Path(path).suffix.lower() == ".hct":
         # SIMIND density map, as PyTomography 3.4 reads it (simind.get_attenuation_map, "mu"
         # layout): the last axis reversed, object axes x, y, z = L, P, S, centred on the axis.
@@ -630,17 +634,32 @@ def read_interfile_volume(path: str | os.PathLike[str]) -> Volume:
 
 
 def write_stir_volume(path: str | os.PathLike[str], volume: Volume) -> Path:
-    """Write ``NAME.hv`` + ``NAME.v`` (float32, x fastest) with STIR's keys; the exact affine goes
-    into a comment key too. STIR sees an axis-aligned LPS grid; an oblique or permuted affine is
-    written with a warning (STIR would see it axis-aligned)."""
+    """Write ``NAME.hv`` + ``NAME.v`` (float32, x fastest) with STIR's keys (axes L, P, S).
+
+    An axis-aligned grid is stored with its axes reversed where they run against L, P or S
+    (gcomreg's usual grids run along +R, +A), so STIR sees the right geometry. The exact affine
+    and the reversed axes go into comment keys, which gcomreg reads back (round trip exact). An
+    oblique or permuted grid is written as it is, with a warning: STIR would see it axis-aligned.
+    """
     p = Path(path)
     if p.suffix.lower() != ".hv":
         raise FileFormatError(f"{p}: STIR images are written as NAME.hv (+ NAME.v)")
-    lps = _RAS_TO_LPS @ volume.affine
     sp = volume.spacing_mm
-    if not np.allclose(lps[:3, :3], np.diag(sp), atol=1e-6 * float(sp.max())):
-        warnings.warn(f"{p}: the image grid is not axis-aligned in LPS; STIR's keys describe it as if it were "
-                      "(gcomreg reads the exact affine back)", MethodWarning, stacklevel=2)
+    lps_in = _RAS_TO_LPS @ volume.affine
+    data = volume.data
+    flips: list[int] = []
+    if np.allclose(np.abs(lps_in[:3, :3]), np.diag(sp), atol=1e-6 * float(sp.max())):
+        flips = [i for i in range(3) if lps_in[i, i] < 0]
+        for i in flips:
+            data = np.flip(data, axis=i)
+    else:
+        warnings.warn(f"{p}: the image grid is oblique or permuted; STIR's keys describe it as if it were "
+                      "axis-aligned (gcomreg reads the exact affine back)", MethodWarning, stacklevel=2)
+    stored = volume.affine.copy()
+    for i in flips:
+        stored[:3, 3] = stored[:3, 3] + stored[:3, i] * (volume.shape[i] - 1)
+        stored[:3, i] = -stored[:3, i]
+    lps = _RAS_TO_LPS @ stored
     nx, ny, nz = volume.shape
     lines = [
         "!INTERFILE :=",
@@ -674,9 +693,10 @@ def write_stir_volume(path: str | os.PathLike[str], volume: Volume) -> Path:
         f"first pixel offset (mm) [3] := {lps[2, 3]:.9g}",
         "number of time frames := 1",
         ";# gcomreg affine (RAS mm) := {" + ", ".join(f"{v:.17g}" for v in volume.affine.ravel()) + "}",
+        ";# gcomreg reversed axes := {" + ", ".join(str(i + 1) for i in flips) + "}",
         "!END OF INTERFILE :=",
     ]
-    _write_data(p.with_suffix(".v"), np.transpose(volume.data, (2, 1, 0)))
+    _write_data(p.with_suffix(".v"), np.transpose(data, (2, 1, 0)))
     atomic_write_text(p, "\n".join(lines) + "\n")
     return p
 
