@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 from gcomreg.cli.main import main
 from gcomreg.errors import FileFormatError, InputError, MethodWarning
@@ -376,3 +378,17 @@ def test_estimate_reads_hv_images(tmp_path, capsys, smooth_pair):
     code = main(["estimate", str(tmp_path / "ref.hv"), str(tmp_path / "mov.hv"), "-o", str(tmp_path / "m.json"),
                  "--method", "pa", "-q"])
     assert code == 0, capsys.readouterr().err
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(start=st.floats(0, 359.9), step=st.sampled_from([-30.0, -6.0, -3.0, 2.0, 3.0, 7.5, 45.0]),
+       n=st.integers(2, 16), suffix=st.sampled_from([".h00", ".hs"]))
+def test_orbit_round_trip_property(tmp_path_factory, start, step, n, suffix):
+    if suffix == ".hs":
+        start = float(round(start))  # STIR's start angle is a whole number
+    g = AcquisitionGeometry(angles_deg=tuple((start + step * np.arange(n)) % 360), radius_mm=(210.0,), n_u=3,
+                            n_v=2, bin_mm=3.0)
+    data = ProjectionData(g, {"photopeak": np.arange(n * 6, dtype=np.float32).reshape(n, 3, 2)})
+    d = tmp_path_factory.mktemp("orbit")
+    write_projection_file(d / f"p{suffix}", data)
+    assert_same(data, read_projection_file(d / f"p{suffix}"))

@@ -444,7 +444,7 @@ def _orbit_params(g: AcquisitionGeometry, path: Path) -> tuple[float, float, flo
 
 
 def _fmt(x: float) -> str:
-    return f"{x:.6g}"
+    return f"{x:.10g}"
 
 
 def _projection_lines(data: ProjectionData, window: EnergyWindow, data_name: str, *, simind: bool,
