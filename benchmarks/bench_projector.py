@@ -7,7 +7,7 @@ with two motion states against plain OSEM, and a plain rotate–attenuate–blur
 pass written here with scipy.ndimage (rotate, order 1; gaussian_filter per depth plane),
 timed in the same run. The PyTomography figures are the external reference numbers quoted
 in the reconstruction issue (PyTomography 3.4.0, torch on this machine's 2 CPU threads,
-attenuation + Gaussian PSF); PyTomography is not installed here.
+attenuation + Gaussian PSF); bench_peers.py measures PyTomography itself in the same run.
 """
 
 from __future__ import annotations
@@ -254,7 +254,8 @@ kernels, attenuation factors) not included: {p64["setup"]:.2g} s at 64³ / 60 vi
 
 Targets (issue 4): at most 0.7 s per OSEM iteration at 64³ / 60 views and 10 s at 128³ / 60 views.
 The PyTomography column is the issue's reference measurement (PyTomography 3.4.0, torch, 2 threads,
-attenuation + Gaussian collimator PSF), not re-measured here. The baseline column is the plain
+attenuation + Gaussian collimator PSF), quoted; PyTomography is measured in the same run, on the
+same phantom, in the "Peers side by side" section. The baseline column is the plain
 rotate–attenuate–blur–sum forward pass in this file (scipy.ndimage.rotate order 1,
 gaussian_filter per depth plane with truncate 4, attenuation factors precomputed and not timed),
 timed in this run. Its projections differ from gcomreg's by {100 * b64["rel_diff"]:.1f} % (64³)
