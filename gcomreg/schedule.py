@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from gcomreg.errors import InputError
 from gcomreg.motion import RigidMotion
 
-__all__ = ["MotionSchedule", "alternating", "periodic"]
+__all__ = ["MotionSchedule", "alternating", "check_steps", "periodic", "step_views", "view_states"]
 
 
 @dataclass(frozen=True)
@@ -75,3 +75,44 @@ def periodic(
     w = np.zeros((n_views, n))
     w[np.arange(n_views), (np.arange(n_views) // max(period_views, 1)) % n] = 1.0
     return MotionSchedule(states=states, weights=w, names=names)
+
+
+def check_steps(step_at: tuple[int, ...] | list[int], *, n_views: int, n_states: int) -> tuple[int, ...]:
+    """``step_at`` validated (strictly increasing, within ``1 … n_views − 1``, at most
+    ``n_states − 1`` steps); raises :class:`InputError` with the reason otherwise."""
+    k = tuple(int(v) for v in step_at)
+    if not k:
+        raise InputError("a step schedule needs at least one step view")
+    if len(k) > n_states - 1:
+        raise InputError(
+            f"{len(k)} step(s) need {len(k) + 1} motion states, but there are {n_states}"
+        )
+    if any(b <= a for a, b in zip(k, k[1:], strict=False)):
+        raise InputError(f"the step views must be strictly increasing, got {', '.join(map(str, k))}")
+    if k[0] < 1 or k[-1] > n_views - 1:
+        raise InputError(
+            f"step views must lie between 1 and {n_views - 1} (the first view of the next state), "
+            f"got {', '.join(map(str, k))}"
+        )
+    return k
+
+
+def view_states(schedule: MotionSchedule) -> NDArray[np.int64]:
+    """The state of every view of a 0/1 schedule (one state per view); :class:`InputError`
+    if some view mixes states (the weights are not 0/1)."""
+    w = schedule.weights
+    label = np.argmax(w, axis=1)
+    one = w[np.arange(w.shape[0]), label]
+    if not np.allclose(one, 1.0, atol=1e-6):
+        bad = int(np.flatnonzero(~np.isclose(one, 1.0, atol=1e-6))[0])
+        raise InputError(
+            f"view {bad} of the schedule is shared between states (weights {w[bad].round(3).tolist()}); "
+            "a schedule of patient motion has one state per view (0/1 weights)"
+        )
+    return label.astype(np.int64)
+
+
+def step_views(labels: NDArray[np.integer]) -> tuple[int, ...]:
+    """Views where the state changes (``labels[k] != labels[k − 1]``)."""
+    lab = np.asarray(labels)
+    return tuple(int(v) for v in np.flatnonzero(lab[1:] != lab[:-1]) + 1)

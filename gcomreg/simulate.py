@@ -65,7 +65,7 @@ from gcomreg.geometry import (
 )
 from gcomreg.motion import RigidMotion
 from gcomreg.phantoms import PhantomImages, make_phantom
-from gcomreg.schedule import MotionSchedule, alternating, periodic
+from gcomreg.schedule import MotionSchedule, alternating, check_steps, periodic
 from gcomreg.volume import Volume, grid_points_mm
 
 __all__ = [
@@ -311,8 +311,9 @@ def orbit_schedule(
     states: Sequence[RigidMotion],
     geometry: AcquisitionGeometry,
     *,
-    kind: Literal["alternating", "periodic"],
+    kind: Literal["alternating", "periodic", "step"],
     period_steps: int = 1,
+    step_at: Sequence[int] = (),
     names: Sequence[str] = (),
 ) -> MotionSchedule:
     """The schedule of a motion-present acquisition on ``geometry``'s views.
@@ -320,7 +321,9 @@ def orbit_schedule(
     ``alternating``: every state at every view with equal time (the paper's MCAT data, moving
     back and forth between configurations at each angle). ``periodic``: state
     ``(step // period_steps) mod n_states`` at time step ``step`` (:func:`time_steps`; all heads
-    see the same state at the same time), the paper's anthropomorphic mixed data.
+    see the same state at the same time), the paper's anthropomorphic mixed data. ``step``:
+    state 0 until time step ``step_at[0]``, state 1 until ``step_at[1]``, … (a patient who moves
+    once or twice during the acquisition; all heads move together).
     """
     if not states:
         raise InputError("a schedule needs at least one motion state")
@@ -335,7 +338,16 @@ def orbit_schedule(
             st, n_views=int(steps.max()) + 1, period_views=period_steps, names=tuple(names)
         )
         return MotionSchedule(states=st, weights=base.weights[steps], names=base.names)
-    raise InputError(f"unknown schedule {kind!r}; choose alternating or periodic")
+    if kind == "step":
+        steps = time_steps(geometry)
+        k = check_steps(list(step_at), n_views=int(steps.max()) + 1, n_states=len(st))
+        label = np.searchsorted(np.asarray(k, dtype=np.int64), steps, side="right")
+        w = np.zeros((geometry.n_views, len(st)))
+        w[np.arange(geometry.n_views), label] = 1.0
+        return MotionSchedule(
+            states=st, weights=w, names=tuple(names), metadata={"step_at_views": list(k)}
+        )
+    raise InputError(f"unknown schedule {kind!r}; choose alternating, periodic or step")
 
 
 # ------------------------------------------------------------------ projection, counts, noise
@@ -656,8 +668,9 @@ def simulate_phantom_acquisition(
     geometry: AcquisitionGeometry,
     *,
     projector_for: ProjectorFactory,
-    schedule_kind: Literal["alternating", "periodic"] = "alternating",
+    schedule_kind: Literal["alternating", "periodic", "step"] = "alternating",
     period_steps: int = 1,
+    step_at: Sequence[int] = (),
     cardiac_state: Literal["ed", "es"] | None = None,
     supersample: int = 3,
     counts_heart: float | None = None,
@@ -671,6 +684,8 @@ def simulate_phantom_acquisition(
     the geometry's image grid and acquired with the schedule ``schedule_kind``."""
     if not states:
         raise InputError("a phantom acquisition needs at least one motion state")
+    if schedule_kind == "step":  # bad step views fail before the phantoms are made
+        check_steps(list(step_at), n_views=int(time_steps(geometry).max()) + 1, n_states=len(states))
     report = progress or (lambda stage, fraction: None)
     objects: list[ObjectState] = []
     baseline_com = np.zeros(3)
@@ -695,7 +710,12 @@ def simulate_phantom_acquisition(
             baseline_com = center_of_mass_mm(ph.activity)
     names = tuple(n for n, _ in states)
     schedule = orbit_schedule(
-        [m for _, m in states], geometry, kind=schedule_kind, period_steps=period_steps, names=names
+        [m for _, m in states],
+        geometry,
+        kind=schedule_kind,
+        period_steps=period_steps,
+        step_at=step_at,
+        names=names,
     )
     meta = {
         "phantom": name,
@@ -703,6 +723,7 @@ def simulate_phantom_acquisition(
         "supersample": supersample,
         "schedule_kind": schedule_kind,
         "period_steps": period_steps if schedule_kind == "periodic" else None,
+        "step_at_views": list(step_at) if schedule_kind == "step" else None,
     }
     sim = simulate_acquisition(
         objects,

@@ -603,10 +603,19 @@ def project(
 @click.option(
     "--schedule",
     "schedule_kind",
-    type=click.Choice(["alternating", "periodic"]),
+    type=click.Choice(["alternating", "periodic", "step"]),
     default=None,
     help="alternating: every state at every view (MCAT); periodic: state (step // P) mod n at "
-    "time step step (anthropomorphic) [default: the paper's for the phantom].",
+    "time step step (anthropomorphic); step: state 0 until --step-at-views K1, state 1 until "
+    "K2, ... (patient motion) [default: the paper's for the phantom].",
+)
+@click.option(
+    "--step-at-views",
+    "step_at_text",
+    default=None,
+    metavar="K1[,K2...]",
+    help="With --schedule step: the time steps (views per head, from 0) at which the object "
+    "moves to the next state; all heads move together.",
 )
 @click.option(
     "--period-steps",
@@ -645,6 +654,7 @@ def acquisition(
     states_path: Path | None,
     position: int | None,
     schedule_kind: str | None,
+    step_at_text: str | None,
     period_steps: int,
     size: int,
     voxel_mm: float | None,
@@ -682,6 +692,8 @@ def acquisition(
       gcomreg simulate acquisition mcat --position 2 --counts-heart 1e5 -o mcat_cfg2.nii.gz
       gcomreg simulate acquisition anthropomorphic --scatter --tracker-jitter 0.1 0.1 \\
           -o anthro.nii.gz
+      gcomreg simulate acquisition mcat --states moved.json --schedule step --step-at-views 25 \\
+          -o mcat_step.nii.gz
     """
     _check_counts(counts_heart, counts_total)
     if counts_heart is None and counts_total is None:
@@ -704,6 +716,7 @@ def acquisition(
         states = [(f"state{k}", m) for k, (_, m) in enumerate(states)]
     orbit_defaults = PAPER_ORBITS[name]
     kind = schedule_kind or ("periodic" if name == "anthropomorphic" else "alternating")
+    step_at = _step_views_option(step_at_text, kind)
     vox = 400.0 / size if voxel_mm is None else voxel_mm
     geometry = acquisition_geometry(
         n_u=size,
@@ -724,8 +737,9 @@ def acquisition(
             states,
             geometry,
             projector_for=factory,
-            schedule_kind=cast(Literal["alternating", "periodic"], kind),
+            schedule_kind=cast(Literal["alternating", "periodic", "step"], kind),
             period_steps=period_steps,
+            step_at=step_at,
             cardiac_state=cast(Literal["ed", "es"] | None, cardiac_state),
             supersample=supersample,
             counts_heart=counts_heart,
@@ -766,6 +780,22 @@ def acquisition(
             f"{len(states)} state(s), {kind} schedule: {schedule_path}; tracker: {tracker_path}",
             markup=False,
         )
+
+
+def _step_views_option(text: str | None, kind: str) -> tuple[int, ...]:
+    """``--step-at-views 20,40`` → ``(20, 40)``; only with ``--schedule step``, which needs it."""
+    if kind != "step":
+        if text is not None:
+            raise click.UsageError("--step-at-views needs --schedule step")
+        return ()
+    if text is None:
+        raise click.UsageError("--schedule step needs --step-at-views K1[,K2...]")
+    try:
+        return tuple(int(t) for t in text.replace(" ", "").split(",") if t)
+    except ValueError:
+        raise click.BadParameter(
+            f"{text!r} is not a comma-separated list of view numbers", param_hint="--step-at-views"
+        ) from None
 
 
 def _tracker_file(
