@@ -25,6 +25,7 @@ COMMANDS = {
     "simulate": "gcomreg.cli.simulate:simulate",
     "reconstruct": "gcomreg.cli.reconstruct:reconstruct_cmd",
     "recon-mc": "gcomreg.cli.reconstruct:recon_mc_cmd",
+    "estimate-projections": "gcomreg.cli.estimate_projections:estimate_projections",
     "estimate": "gcomreg.cli.estimate:estimate",
     "sum": "gcomreg.cli.sum:sum_command",
     "compare": "gcomreg.cli.compare:compare",

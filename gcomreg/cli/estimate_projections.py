@@ -1,0 +1,169 @@
+"""``gcomreg estimate-projections``: step motion inside one acquisition, from its projections.
+
+Load → :func:`gcomreg.projmotion.estimate_projection_motion` → save (the motion file, one
+frame per state with frame 0 the identity, as the tracker file of ``simulate acquisition`` is
+laid out; optionally the schedule with the estimated states).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+import numpy as np
+
+from gcomreg.cli.console import out_console, progress_bar
+from gcomreg.cli.reconstruct import _load_mu
+from gcomreg.errors import InputError
+from gcomreg.io.images import read_projection_file, read_volume
+from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
+from gcomreg.io.projections import read_schedule, write_schedule
+from gcomreg.volume import Volume, check_same_grid
+
+
+def motion_set(result: object, *, source: str) -> MotionSet:
+    """The motion file of a :class:`~gcomreg.projmotion.ProjectionMotionResult`."""
+    from gcomreg.projmotion import ProjectionMotionResult
+
+    assert isinstance(result, ProjectionMotionResult)
+    sched = result.schedule
+    labels = np.argmax(sched.weights, axis=1)
+    fits = {s + 1: f for s, f in enumerate(result.fits)} if len(result.fits) == sched.n_states - 1 else {}
+    frames = []
+    for k, (name, m) in enumerate(zip(sched.names, result.motions, strict=True)):
+        extra: dict[str, object] = {"views": int(np.sum(labels == k))}
+        if k in fits:
+            extra["sd_rotation_deg"] = list(fits[k].sd_rotation_deg)
+            extra["sd_translation_mm"] = list(fits[k].sd_translation_mm)
+            extra["deviance_per_view"] = fits[k].deviance_per_view
+        frames.append(MotionRecord(motion=m, index=k, moving=name, method="baseline" if k == 0 else "projections",
+                                   center_mm=result.center_mm, extra=extra))
+    det = result.detection
+    info: dict[str, object] = {
+        "segments": "detected" if det is not None else "given",
+        "step_at_views": [int(v) for v in np.flatnonzero(labels[1:] != labels[:-1]) + 1],
+        "rounds": [
+            {"round": r.round, "seconds_reference": r.seconds_reference, "seconds_fit": r.seconds_fit,
+             "matrices": [m.matrix.tolist() for m in r.motions]}
+            for r in result.rounds
+        ],
+        "seconds": result.seconds,
+    }
+    if det is not None:
+        info["detection"] = {
+            "step_at_time_steps": list(det.step_at),
+            "ranges_95": [list(r) for r in det.ranges],
+            "delta_chi2": list(det.chi2),
+            "threshold_chi2": det.threshold,
+            "shift_mm": list(det.shift_mm),
+            "noise_inflation": det.noise_inflation,
+        }
+    return MotionSet(frames=frames, reference=sched.names[0],
+                     extra={"source": source, "estimate_projections": info})
+
+
+@click.command(
+    "estimate-projections",
+    short_help="Motion inside one acquisition: find the steps, fit each segment's pose.",
+)
+@click.argument("projections", type=click.Path(path_type=Path))
+@click.option("--mu", "mu_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="μ-map (cm⁻¹) in the pose of the first segment, on the projections' image grid "
+                   "[default: no attenuation].")
+@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
+              help="Motion file (gcomreg-motion/1): one frame per state, frame 0 the identity.")
+@click.option("--schedule", "schedule_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Schedule (gcomreg-schedule/1) whose timing gives the segments (0/1 weights; its "
+                   "states are ignored) [default: detect the steps].")
+@click.option("--schedule-out", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Write the schedule (segments and estimated states), ready for recon-mc --motion.")
+@click.option("--reference-image", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Starting reference image (first segment's pose) [default: the uncorrected OSEM].")
+@click.option("--rounds", type=click.IntRange(min=1), default=3, show_default=True,
+              help="Rounds of fit ⇄ motion-modelled OSEM.")
+@click.option("--iterations", type=click.IntRange(min=1), default=6, show_default=True,
+              help="OSEM iterations of each reference image.")
+@click.option("--subsets", type=click.IntRange(min=1), default=10, show_default=True,
+              help="OSEM subsets.")
+@click.option("--min-step-mm", type=click.FloatRange(min=0), default=1.0, show_default=True,
+              help="Detection: smallest translation change reported as a step (mm).")
+@click.option("--min-segment", type=click.IntRange(min=1), default=3, show_default=True,
+              help="Detection: shortest segment (time steps).")
+@click.option("--no-rr", is_flag=True, help="No collimator response in the model.")
+@click.option("--threads", type=click.IntRange(min=1), default=None, help="Threads (default: all CPUs).")
+@click.option("-q", "--quiet", is_flag=True, help="No progress display and no summary.")
+def estimate_projections(
+    projections: Path,
+    mu_path: Path | None,
+    output: Path,
+    schedule_path: Path | None,
+    schedule_out: Path | None,
+    reference_image: Path | None,
+    rounds: int,
+    iterations: int,
+    subsets: int,
+    min_step_mm: float,
+    min_segment: int,
+    no_rr: bool,
+    threads: int | None,
+    quiet: bool,
+) -> None:
+    """Estimate the rigid motion of a patient who moved during the acquisition PROJECTIONS.
+
+    The views split into segments (from --schedule, or detected from the projections' centres
+    of mass); each segment's 6-parameter motion (relative to the first segment) is the one whose
+    forward projection of the reference image, μ-map moved along, best explains the segment's
+    counts (Poisson likelihood); the reference image is then reconstructed again modelling the
+    motions (recon-mc), for --rounds rounds. The motion file has one frame per state (frame 0
+    the identity), for 'recon-mc --motion SCHEDULE --states-from MOTION.json'.
+
+    \b
+    Examples:
+      gcomreg estimate-projections step.nii.gz --mu mu.nii.gz --schedule-out seg.json -o motion.json
+      gcomreg estimate-projections step.nii.gz --mu mu.nii.gz --schedule step_schedule.json -o m.json
+      gcomreg recon-mc step.nii.gz --motion seg.json --states-from motion.json --mu mu.nii.gz -o mc.nii.gz
+    """
+    from gcomreg.projmotion import estimate_projection_motion, segments_from_schedule
+
+    data = read_projection_file(projections)
+    g = data.geometry
+    mu = _load_mu(mu_path, g, no_ac=False)
+    labels = None
+    names: tuple[str, ...] = ()
+    if schedule_path is not None:
+        sched = read_schedule(schedule_path)
+        try:
+            labels = segments_from_schedule(sched, g)
+        except InputError as exc:
+            raise InputError(f"{schedule_path}: {exc}") from exc
+        names = sched.names
+    ref = None
+    if reference_image is not None:
+        vol = read_volume(reference_image)
+        check_same_grid(vol, Volume(np.zeros(g.image_shape, np.float32), g.image_affine()),
+                        what=f"reference image {reference_image.name} and the projections' image grid")
+        ref = vol.data
+    console = out_console()
+
+    def log(line: str) -> None:
+        if not quiet:
+            console.print(line, markup=False)
+
+    with progress_bar(enabled=not quiet) as bar:
+        result = estimate_projection_motion(
+            data, mu_map_cm=mu, labels=labels, reference_image=ref, rounds=rounds, iterations=iterations,
+            subsets=subsets, resolution_recovery=not no_rr, min_step_mm=min_step_mm,
+            min_segment_steps=min_segment, names=names, progress=bar, log=log, threads=threads)
+    write_motion_file(output, motion_set(result, source=str(projections)))
+    if schedule_out is not None:
+        write_schedule(schedule_out, result.schedule)
+    if not quiet:
+        c = result.center_mm
+        for k, m in enumerate(result.motions[1:], start=1):
+            d = m.describe(c)
+            console.print(
+                f"state {k}: rotation {m.rotation_angle_deg:.2f}° (Euler "
+                f"{', '.join(f'{v:+.2f}' for v in d['rotation_deg'])}), translation "  # type: ignore[union-attr]
+                f"{', '.join(f'{v:+.2f}' for v in d['translation_mm'])} mm about the centre of mass",  # type: ignore[union-attr]
+                markup=False)
+        console.print(f"{output}: {len(result.motions)} state(s); {result.seconds:.1f} s", markup=False)

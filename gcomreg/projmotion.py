@@ -1,0 +1,810 @@
+"""Rigid motion inside one SPECT acquisition, estimated from the projections (pure numpy/scipy).
+
+The paper's GCOM method needs an angularly complete image of every motion state; a patient who
+moves once or twice during one acquisition gives none. This module estimates such *step*
+motion from the projections themselves (``gcomreg estimate-projections``, docs/methods.md).
+
+Model
+-----
+The views split into segments (time steps ``[K_s, K_{s+1})``), one rigid state per segment,
+state 0 the reference. The expected counts of a view ``θ`` in segment ``s`` are::
+
+    ŷ_θ(M_s) = H_θ(μ ∘ M_s⁻¹) (x ∘ M_s⁻¹)
+
+``x`` the reference image, ``μ`` the μ-map (reference pose), ``M_s`` the state's motion
+(reference point → state point, world mm), ``x ∘ M⁻¹`` the content moved by ``M``
+(:func:`move_image`). ``M_s`` maximises the Poisson log-likelihood ``Σ y log ŷ − ŷ`` of the
+segment's views only, by Levenberg–Marquardt on the Fisher scoring system ``(Jᵀ W J + λ D) δ =
+Jᵀ W (y − ŷ)``, ``W = 1/ŷ``. The update ``δ = (ω, t)`` (rotation vector, rad, about the
+reference image's centre of mass ``c``; translation, mm) is composed on the left,
+``M ← D(δ)·M`` with ``D(δ)y = R(ω)(y − c) + c + t``; the Jacobian is analytic in the image,
+``∂ŷ/∂t_k = −H(∂_k x_M)``, ``∂ŷ/∂ω_k = −H(((y − c) × ∇x_M)_k)`` (the μ-map's dependence is left
+out of the Jacobian but kept in ŷ). The fit runs coarse to fine: detector bins summed 4×4 and
+2×2 (counts stay Poisson), the image summed over 4³ and 2³ voxels, the μ-map averaged.
+
+Alternation (``estimate_projection_motion``): the reference image is the motion-modelled OSEM
+of all the data with the current motions (:func:`gcomreg.recon.reconstruct_motion`), then the
+motions are refitted, ``rounds`` times. Round 0 starts from the uncorrected OSEM (a blend of
+all poses) and fits *every* segment to it, segment 0 included; the motions are then expressed
+relative to segment 0 (``M_s M_0⁻¹``), so the blend's pose does not bias the others.
+
+Detection (:func:`detect_steps`)
+--------------------------------
+Per view the centre of mass of the counts, transaxial ``u_c`` and axial ``v_c`` (mm), minus
+that of the forward projection of the uncorrected reconstruction (the track a static object
+gives, attenuation included). Without attenuation a static object's track is
+``u_c = x cos θ − y sin θ``, ``v_c = z`` with ``(x, y, z)`` its centre of mass (the first
+Helgason–Ludwig consistency condition), so a step gives each segment its own ``(x, y, z)``:
+the difference is modelled per segment as ``(α cos θ + β sin θ, γ)`` plus smooth terms shared
+by all segments (harmonics up to order 3, what the reconstruction's track leaves over).
+Binary segmentation: the split that most reduces the weighted residual sum of squares is
+accepted if the reduction ``Δχ²`` exceeds the Bonferroni-corrected χ²₃ quantile (``alpha``
+over the candidate steps) **and** the centre of mass moves by more than ``min_step_mm``
+(default 1 mm). Variances are Poisson, scaled by the robust spread of the residuals' first
+differences, or by the current model's residual when that is larger. The reported range of a
+step is the set of positions whose ``Δχ²`` is within 3.84 (χ²₁, 95 %) of the best.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import stats
+
+from gcomreg.errors import InputError
+from gcomreg.geometry import AcquisitionGeometry, ProjectionData
+from gcomreg.motion import RigidMotion
+from gcomreg.progress import Progress, progress_or_noop
+from gcomreg.projector import SpectProjector
+from gcomreg.recon import reconstruct, reconstruct_motion
+from gcomreg.resample import resample_volume
+from gcomreg.schedule import MotionSchedule
+
+__all__ = [
+    "ProjectionMotionResult",
+    "RoundRecord",
+    "SegmentFit",
+    "StepDetection",
+    "bin_projections",
+    "coarse_geometry",
+    "detect_steps",
+    "estimate_projection_motion",
+    "fit_segment_motion",
+    "move_image",
+    "segments_from_schedule",
+    "step_schedule",
+    "time_steps",
+]
+
+#: A fit stops when the update is below this (rad and mm).
+_STEP_TOL = (2e-5, 2e-3)
+
+
+# ---------------------------------------------------------------------- small pieces
+def time_steps(geometry: AcquisitionGeometry) -> NDArray[np.int64]:
+    """Time step of each view: its rank among the views of its head (heads acquire together)."""
+    head = np.asarray(geometry.head)
+    steps = np.zeros(head.size, dtype=np.int64)
+    for h in np.unique(head):
+        idx = np.flatnonzero(head == h)
+        steps[idx] = np.arange(idx.size)
+    return steps
+
+
+def move_image(
+    image: ArrayLike, *, affine: ArrayLike, motion: RigidMotion, interp: str = "linear"
+) -> NDArray[np.float32]:
+    """The content of ``image`` moved by ``motion`` on the same grid: ``out(y) = image(M⁻¹·y)``.
+
+    (The same as h13's ``gcomreg.resample.move_image``; kept here until the two are merged.)
+    """
+    x = np.asarray(image, dtype=np.float32)
+    return resample_volume(
+        x,
+        moving_affine=affine,
+        reference_shape=x.shape,  # type: ignore[arg-type]
+        reference_affine=affine,
+        motion=motion.inverse(),
+        interp=interp,
+    )
+
+
+def coarse_geometry(geometry: AcquisitionGeometry, factor: int) -> AcquisitionGeometry:
+    """The geometry with ``factor × factor`` detector bins merged (``n_u``, ``n_v`` divisible)."""
+    if factor == 1:
+        return geometry
+    if geometry.n_u % factor or geometry.n_v % factor:
+        raise InputError(f"the detector ({geometry.n_u}×{geometry.n_v}) is not divisible by {factor}")
+    return replace(
+        geometry,
+        n_u=geometry.n_u // factor,
+        n_v=geometry.n_v // factor,
+        bin_mm=geometry.bin_mm * factor,
+    )
+
+
+def bin_projections(counts: ArrayLike, factor: int) -> NDArray[np.float32]:
+    """``(n, n_u, n_v)`` counts summed over ``factor × factor`` bins (still Poisson counts)."""
+    y = np.asarray(counts, dtype=np.float32)
+    if factor == 1:
+        return y
+    n, nu, nv = y.shape
+    return y.reshape(n, nu // factor, factor, nv // factor, factor).sum(axis=(2, 4), dtype=np.float32)
+
+
+def _bin_image(x: NDArray[np.float32], factor: int, *, mean: bool) -> NDArray[np.float32]:
+    """Image summed (activity: projections keep their counts) or averaged (μ) over ``factor³``."""
+    if factor == 1:
+        return x
+    a, b, c = (s // factor for s in x.shape)
+    out = x.reshape(a, factor, b, factor, c, factor).sum(axis=(1, 3, 5), dtype=np.float32)
+    if mean:
+        out /= np.float32(factor**3)
+    return out
+
+
+def _levels(geometry: AcquisitionGeometry, *, min_size: int = 16) -> list[int]:
+    """Coarse-to-fine factors (…, 4, 2, 1) whose grids keep at least ``min_size`` bins."""
+    out = [1]
+    f = 2
+    while (
+        geometry.n_u % f == 0
+        and geometry.n_v % f == 0
+        and geometry.n_u // f >= min_size
+        and geometry.n_v // f >= min(min_size, geometry.n_v)
+        and f <= 4
+    ):
+        out.insert(0, f)
+        f *= 2
+    return out
+
+
+def _center_of_mass(image: NDArray[np.float32], affine: NDArray[np.float64]) -> NDArray[np.float64]:
+    w = np.clip(image, 0, None).astype(np.float64)
+    tot = w.sum()
+    if not tot > 0:
+        raise InputError("the reference image holds no activity")
+    ijk = np.array([(w.sum(axis=tuple(j for j in range(3) if j != i)) * np.arange(w.shape[i])).sum()
+                    for i in range(3)]) / tot
+    return np.asarray(affine[:3, :3] @ ijk + affine[:3, 3], dtype=np.float64)
+
+
+def _log(m: RigidMotion, c: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``(ω, t)``: rotation vector (rad) about ``c`` and the displacement of ``c`` (mm)."""
+    return np.concatenate([m.rotation_vector_rad(), m.apply(c[None, :])[0] - c])
+
+
+#: Parameter vectors (ω rad, t mm) are compared with ω scaled by this (mm per rad: a 5 cm lever).
+_SCALE = np.array([50.0, 50.0, 50.0, 1.0, 1.0, 1.0])
+
+
+def _anderson(ps: list[NDArray[np.float64]], gs: list[NDArray[np.float64]], *, memory: int = 3) -> NDArray[np.float64]:
+    """Anderson acceleration of the fixed-point iteration ``p ← G(p)`` (Walker & Ni 2011).
+
+    ``ps[k]`` the iterates, ``gs[k] = G(ps[k])``. With residuals ``f_k = g_k − p_k`` the next
+    iterate is ``g_k − ΔG γ``, ``γ`` minimising ``|f_k − ΔF γ|`` over the last ``memory``
+    differences; the extrapolation is capped at three times the plain step.
+    """
+    g = gs[-1]
+    f = [gk - pk for pk, gk in zip(ps, gs, strict=True)]
+    k = len(f)
+    if k < 2:
+        return g
+    lo = max(0, k - 1 - memory)
+    d_f = np.stack([f[i + 1] - f[i] for i in range(lo, k - 1)], axis=1)
+    d_g = np.stack([gs[i + 1] - gs[i] for i in range(lo, k - 1)], axis=1)
+    gamma = np.linalg.lstsq(d_f, f[-1], rcond=1e-8)[0]
+    nxt = g - d_g @ gamma
+    cap = 3.0 * float(np.linalg.norm(f[-1])) + 1e-9
+    jump = nxt - g
+    n = float(np.linalg.norm(jump))
+    if n > cap:
+        nxt = g + jump * (cap / n)
+    return nxt
+
+
+def _delta(omega_rad: NDArray[np.float64], t_mm: NDArray[np.float64], c: NDArray[np.float64]) -> RigidMotion:
+    return RigidMotion.from_rotation_vector(omega_rad, translation_mm=t_mm, center_mm=c)
+
+
+# ---------------------------------------------------------------------- one segment
+@dataclass(frozen=True)
+class SegmentFit:
+    """The motion of one segment (reference point → segment point, world mm) and its fit.
+
+    ``sd`` are Cramér–Rao standard deviations at the solution (rotation vector about
+    ``center_mm`` in deg, then translation in mm, x y z): the degrees of freedom the segment's
+    arc leaves weak show up as large values. ``deviance`` is the Poisson deviance per view.
+    """
+
+    views: tuple[int, ...]
+    motion: RigidMotion
+    iterations: int
+    deviance_per_view: float
+    sd_rotation_deg: tuple[float, float, float]
+    sd_translation_mm: tuple[float, float, float]
+    seconds: float
+
+
+class _Level:
+    """One resolution level: binned data, coarse projector, image and μ-map for a segment."""
+
+    def __init__(
+        self,
+        geometry: AcquisitionGeometry,
+        counts: NDArray[np.float32],
+        views: NDArray[np.int64],
+        image: NDArray[np.float32],
+        mu: NDArray[np.float32] | None,
+        factor: int,
+        *,
+        resolution_model: bool,
+        threads: int | None,
+        projector: SpectProjector | None = None,
+    ) -> None:
+        self.geometry = coarse_geometry(geometry, factor)
+        self.views = views
+        self.y = bin_projections(counts, factor)
+        self.x = _bin_image(image, factor, mean=False)
+        self.mu = None if mu is None else _bin_image(mu, factor, mean=True)
+        self.affine = self.geometry.image_affine()
+        self.base = projector if projector is not None else SpectProjector(
+            self.geometry, resolution_model=resolution_model, threads=threads
+        )
+        self.floor = np.float32(1e-3 * max(float(self.y.max()), 1e-12))
+        self.total = float(self.y.sum(dtype=np.float64))
+
+    def model(self, motion: RigidMotion, mu_motion: RigidMotion) -> tuple[NDArray[np.float32], NDArray[np.float32], SpectProjector]:
+        """ŷ (scaled to the segment's counts), the moved image (scaled alike), its projector."""
+        xm = move_image(self.x, affine=self.affine, motion=motion)
+        mu_m = None if self.mu is None else move_image(self.mu, affine=self.affine, motion=mu_motion)
+        p = self.base.with_mu_map(mu_m)
+        yhat = p.forward(xm, views=self.views)
+        # The scale is profiled out (Poisson ML: Σŷ = Σy), so the image may be in any unit.
+        tot = float(yhat.sum(dtype=np.float64))
+        k = np.float32(self.total / tot) if tot > 0 else np.float32(1.0)
+        return yhat * k, xm * k, p
+
+    def nll(self, yhat: NDArray[np.float32]) -> float:
+        yh = np.maximum(yhat, self.floor).astype(np.float64)
+        return float(np.sum(yh - self.y * np.log(yh)))
+
+
+def _jacobian(
+    level: _Level, xm: NDArray[np.float32], p: SpectProjector, c: NDArray[np.float64],
+    yhat: NDArray[np.float32],
+) -> NDArray[np.float64]:
+    """``(n_meas, 6)``: derivatives of ŷ by (ω_x, ω_y, ω_z) rad about ``c`` and (t_x, t_y, t_z) mm."""
+    a = level.affine
+    grad_vox = np.gradient(xm.astype(np.float64))
+    inv = np.linalg.inv(a[:3, :3])
+    g = [sum(inv[j, i] * grad_vox[j] for j in range(3)) for i in range(3)]  # world ∂/∂x_i
+    ijk = np.meshgrid(*(np.arange(n, dtype=np.float64) for n in xm.shape), indexing="ij")
+    r = [a[i, 0] * ijk[0] + a[i, 1] * ijk[1] + a[i, 2] * ijk[2] + a[i, 3] - c[i] for i in range(3)]
+    cross = [r[1] * g[2] - r[2] * g[1], r[2] * g[0] - r[0] * g[2], r[0] * g[1] - r[1] * g[0]]
+    cols = [*cross, *g]
+    jac = np.stack([-p.forward(col.astype(np.float32), views=level.views).ravel() for col in cols],
+                   axis=1).astype(np.float64)
+    # With the scale profiled out (ŷ ← ŷ·Σy/Σŷ), each column loses its share of the total.
+    y64 = yhat.ravel().astype(np.float64)
+    tot = y64.sum()
+    if tot > 0:
+        jac -= y64[:, None] * (jac.sum(axis=0) / tot)[None, :]
+    return jac
+
+
+def _fit_level(
+    level: _Level,
+    motion: RigidMotion,
+    *,
+    mu_offset: RigidMotion | None,
+    center: NDArray[np.float64],
+    max_iterations: int,
+    fresh_jacobian: bool = True,
+) -> tuple[RigidMotion, int, float, NDArray[np.float64]]:
+    """Levenberg–Marquardt on one level; returns motion, iterations, NLL and the Fisher matrix.
+
+    The μ-map moves by ``M·mu_offset`` (``mu_offset=None``: it stays where it is). With
+    ``fresh_jacobian`` False the Jacobian of the first iterate is kept (a chord method: one
+    projection per iteration instead of seven, for the finest level)."""
+
+    def mu_motion(m: RigidMotion) -> RigidMotion:
+        return RigidMotion.identity() if mu_offset is None else m @ mu_offset
+
+    yhat, xm, p = level.model(motion, mu_motion(motion))
+    f = level.nll(yhat)
+    lam = 1e-3
+    fisher = np.zeros((6, 6))
+    it = 0
+    jac = None
+    for it in range(1, max_iterations + 1):
+        if jac is None or fresh_jacobian:
+            jac = _jacobian(level, xm, p, center, yhat)
+        w = 1.0 / np.maximum(yhat.ravel(), level.floor).astype(np.float64)
+        res = (level.y.ravel() - yhat.ravel()).astype(np.float64)
+        fisher = jac.T @ (jac * w[:, None])
+        grad = jac.T @ (w * res)
+        d = np.diag(fisher).copy()
+        d[d <= 0] = 1.0
+        accepted = False
+        for _ in range(6):
+            try:
+                step = np.linalg.solve(fisher + lam * np.diag(d), grad)
+            except np.linalg.LinAlgError:
+                lam *= 10.0
+                continue
+            cand = _delta(step[:3], step[3:], center) @ motion
+            y2, x2, p2 = level.model(cand, mu_motion(cand))
+            f2 = level.nll(y2)
+            if f2 <= f:
+                motion, yhat, xm, p, f = cand, y2, x2, p2, f2
+                lam = max(lam / 3.0, 1e-7)
+                accepted = True
+                break
+            lam *= 8.0
+        if not accepted:
+            break
+        if np.linalg.norm(step[:3]) < _STEP_TOL[0] and np.linalg.norm(step[3:]) < _STEP_TOL[1]:
+            break
+    return motion, it, f, fisher
+
+
+def fit_segment_motion(
+    counts: ArrayLike,
+    geometry: AcquisitionGeometry,
+    reference_image: ArrayLike,
+    *,
+    views: Sequence[int] | NDArray[np.integer],
+    mu_map_cm: ArrayLike | None,
+    initial: RigidMotion | None = None,
+    mu_offset: RigidMotion | None = None,
+    mu_moves: bool = True,
+    center_mm: ArrayLike | None = None,
+    levels: Sequence[int] | None = None,
+    max_iterations: Sequence[int] | int | None = None,
+    resolution_model: bool = True,
+    threads: int | None = None,
+    projectors: dict[int, SpectProjector] | None = None,
+) -> SegmentFit:
+    """The rigid motion that best explains ``counts[views]`` (Poisson ML, coarse to fine).
+
+    ``counts``: all the acquisition's photopeak counts ``(n_views, n_u, n_v)``;
+    ``reference_image``: the object in the reference pose on ``geometry.image_affine()``'s grid;
+    ``mu_map_cm``: the μ-map, cm⁻¹, in the pose ``mu_offset⁻¹`` relative to the reference
+    (default: the reference pose) — the model moves it by ``M·mu_offset`` (not at all with
+    ``mu_moves=False``: a μ-map already in the segment's pose). ``initial`` is the
+    starting motion (default identity), ``center_mm`` the rotation centre of the update
+    (default the image's centre of mass). ``levels``: bin factors coarse → fine (default down to
+    16 bins, e.g. 4, 2, 1 at 64); ``max_iterations`` per level. ``projectors`` caches
+    μ-free projectors per factor (made on first use).
+    """
+    t0 = time.perf_counter()
+    y = np.asarray(counts, dtype=np.float32)
+    x = np.asarray(reference_image, dtype=np.float32)
+    if x.shape != geometry.image_shape:
+        raise InputError(f"the reference image has shape {x.shape}, expected {geometry.image_shape}")
+    idx = np.asarray(views, dtype=np.int64).reshape(-1)
+    if idx.size == 0:
+        raise InputError("a segment needs at least one view")
+    mu = None if mu_map_cm is None else np.asarray(mu_map_cm, dtype=np.float32)
+    affine = geometry.image_affine()
+    c = _center_of_mass(x, affine) if center_mm is None else np.asarray(center_mm, dtype=np.float64)
+    lv = list(levels) if levels is not None else _levels(geometry)
+    if max_iterations is None:  # most iterations where they are cheap
+        iters = [10] * (len(lv) - 1) + [8]
+    elif isinstance(max_iterations, int):
+        iters = [max_iterations] * len(lv)
+    else:
+        iters = list(max_iterations)
+    motion = initial or RigidMotion.identity()
+    offset = (mu_offset or RigidMotion.identity()) if mu_moves else None
+    total_it = 0
+    nll = 0.0
+    fisher = np.eye(6)
+    level = None
+    for factor, n_it in zip(lv, iters, strict=True):
+        cache = projectors if projectors is not None else {}
+        level = _Level(geometry, y[idx], idx, x, mu, factor, resolution_model=resolution_model,
+                       threads=threads, projector=cache.get(factor))
+        cache[factor] = level.base
+        motion, n, nll, fisher = _fit_level(level, motion, mu_offset=offset, center=c, max_iterations=n_it,
+                                            fresh_jacobian=factor != 1 or len(lv) == 1)
+        total_it += n
+    assert level is not None
+    try:
+        cov = np.linalg.inv(fisher)
+        sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    except np.linalg.LinAlgError:
+        sd = np.full(6, np.inf)
+    yy = level.y.astype(np.float64)
+    mu_m = RigidMotion.identity() if offset is None else motion @ offset
+    yh = np.maximum(level.model(motion, mu_m)[0], level.floor).astype(np.float64)
+    dev = 2.0 * float(np.sum(yh - yy + np.where(yy > 0, yy * np.log(np.where(yy > 0, yy, 1.0) / yh), 0.0)))
+    return SegmentFit(
+        views=tuple(int(v) for v in idx),
+        motion=motion,
+        iterations=total_it,
+        deviance_per_view=dev / idx.size,
+        sd_rotation_deg=tuple(float(v) for v in np.rad2deg(sd[:3])),  # type: ignore[arg-type]
+        sd_translation_mm=tuple(float(v) for v in sd[3:]),  # type: ignore[arg-type]
+        seconds=time.perf_counter() - t0,
+    )
+
+
+# ---------------------------------------------------------------------- detection
+@dataclass(frozen=True)
+class StepDetection:
+    """Steps found in the projections' centres of mass (time steps, i.e. views per head).
+
+    ``step_at``: first time step of each new segment; ``ranges``: the 95 % range of each step
+    (inclusive); ``chi2``: each accepted split's ``Δχ²`` (3 degrees of freedom) and
+    ``threshold`` the Bonferroni-corrected quantile it had to exceed; ``shift_mm``: the
+    translation change each step implies; ``labels``: the segment of every view.
+    ``com_difference_mm``: ``(n_views, 2)`` measured centres (u, v) minus the fitted track;
+    ``noise_inflation``: the factor applied to the Poisson variances at the last test.
+    """
+
+    step_at: tuple[int, ...]
+    ranges: tuple[tuple[int, int], ...]
+    chi2: tuple[float, ...]
+    shift_mm: tuple[float, ...]
+    threshold: float
+    labels: NDArray[np.int64] = field(repr=False)
+    com_difference_mm: NDArray[np.float64] = field(repr=False)
+    noise_inflation: float = 1.0
+
+    @property
+    def n_segments(self) -> int:
+        return len(self.step_at) + 1
+
+
+def _centres(y: NDArray[np.float32], bin_mm: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Per view: centres (u, v) in mm and their Poisson variances (mm²)."""
+    y64 = y.astype(np.float64)
+    n_u, n_v = y.shape[1:]
+    u = (np.arange(n_u) - (n_u - 1) / 2.0) * bin_mm
+    v = (np.arange(n_v) - (n_v - 1) / 2.0) * bin_mm
+    tot = y64.sum(axis=(1, 2))
+    tot = np.where(tot > 0, tot, 1.0)
+    pu = y64.sum(axis=2)
+    pv = y64.sum(axis=1)
+    cu = pu @ u / tot
+    cv = pv @ v / tot
+    var_u = (pu * (u[None, :] - cu[:, None]) ** 2).sum(axis=1) / tot**2
+    var_v = (pv * (v[None, :] - cv[:, None]) ** 2).sum(axis=1) / tot**2
+    return np.stack([cu, cv], axis=1), np.stack([var_u, var_v], axis=1)
+
+
+def _design(theta: NDArray[np.float64], labels: NDArray[np.int64], n_seg: int, harmonics: int) -> NDArray[np.float64]:
+    """Rows: transaxial centres (first n) then axial centres (next n); columns: per segment
+    (cos θ, sin θ | 0), (0 | 1), then the shared smooth terms of attenuation and blur:
+    transaxial 1, cos kθ, sin kθ (k = 2 … harmonics); axial cos kθ, sin kθ (k = 1 … harmonics − 1)."""
+    n = theta.size
+    z = np.zeros(n)
+    cols: list[NDArray[np.float64]] = []
+    for s in range(n_seg):
+        m = (labels == s).astype(np.float64)
+        cols += [np.concatenate([np.cos(theta) * m, z]), np.concatenate([np.sin(theta) * m, z]),
+                 np.concatenate([z, m])]
+    cols.append(np.concatenate([np.ones(n), z]))
+    for k in range(2, harmonics + 1):
+        cols += [np.concatenate([np.cos(k * theta), z]), np.concatenate([np.sin(k * theta), z])]
+    for k in range(1, harmonics):
+        cols += [np.concatenate([z, np.cos(k * theta)]), np.concatenate([z, np.sin(k * theta)])]
+    return np.stack(cols, axis=1)
+
+
+def _wls(a: NDArray[np.float64], b: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
+    p, *_ = np.linalg.lstsq(a, b, rcond=1e-10)
+    r = b - a @ p
+    return float(r @ r), p
+
+
+def detect_steps(
+    counts: ArrayLike,
+    geometry: AcquisitionGeometry,
+    *,
+    static_model: ArrayLike | None = None,
+    min_segment_steps: int = 3,
+    max_steps: int = 4,
+    alpha: float = 1e-3,
+    min_step_mm: float = 1.0,
+    harmonics: int = 3,
+) -> StepDetection:
+    """Steps of patient motion in ``counts`` (``(n_views, n_u, n_v)`` photopeak counts).
+
+    Per view the centres of mass ``(u_c, v_c)`` (mm), minus those of ``static_model`` (the
+    forward projection of a reconstruction of all the data; without it the raw centres, which
+    attenuation bends far from a sinusoid). The track is modelled per segment as
+    ``(α cos θ + β sin θ, γ)`` (Helgason–Ludwig order 1: the centre of mass ``(α, −β, γ)``)
+    plus harmonics shared by all segments up to ``harmonics``. Binary
+    segmentation accepts a split when its weighted ``Δχ²`` (3 degrees of freedom, the
+    variance scaled by the larger of the first-difference and the current residual estimates)
+    exceeds the Bonferroni-corrected ``χ²₃`` quantile at ``alpha`` **and** the centre of mass
+    moves by more than ``min_step_mm``. ``min_segment_steps``: shortest segment (time steps);
+    ``max_steps``: most steps reported.
+    """
+    y = np.asarray(counts, dtype=np.float32)
+    if y.ndim != 3 or y.shape[0] != geometry.n_views:
+        raise InputError(f"the counts must be ({geometry.n_views}, n_u, n_v), got {y.shape}")
+    steps = time_steps(geometry)
+    n = int(steps.max()) + 1
+    theta = np.deg2rad(np.asarray(geometry.angles_deg))
+    cy, var_y = _centres(y, geometry.bin_mm)
+    if static_model is not None:
+        cm, _ = _centres(np.asarray(static_model, dtype=np.float32), geometry.bin_mm)
+        cy = cy - cm
+    var = np.maximum(var_y, (1e-3 * geometry.bin_mm) ** 2)
+    w = 1.0 / np.sqrt(np.concatenate([var[:, 0], var[:, 1]]))
+    b = np.concatenate([cy[:, 0], cy[:, 1]]) * w
+    threshold = float(stats.chi2.isf(alpha / max(1, n - 1), 3))
+
+    def fit(ks: list[int]) -> tuple[float, NDArray[np.float64], int]:
+        lab = np.searchsorted(np.asarray(ks, dtype=np.int64), steps, side="right")
+        a = _design(theta, lab, len(ks) + 1, harmonics) * w[:, None]
+        rss, p = _wls(a, b)
+        return rss, p, a.shape[1]
+
+    # Noise beyond Poisson: the robust spread of the first differences (along time) of the
+    # weighted residuals of the static track; a step is one outlier among the differences.
+    _, p_static, _ = fit([])
+    res = (b - (_design(theta, np.zeros(theta.size, np.int64), 1, harmonics) * w[:, None]) @ p_static)
+    res = res.reshape(2, -1).T
+    order = np.argsort(steps * 16 + np.asarray(geometry.head), kind="stable")
+    dd = np.diff(res[order], axis=0) / np.sqrt(2.0)
+    phi_diff = 1.0
+    if dd.shape[0] >= 4:
+        mad = np.median(np.abs(dd - np.median(dd, axis=0)), axis=0) * 1.4826
+        phi_diff = float(max(1.0, float(np.max(mad)) ** 2))
+    ks: list[int] = []
+    found: dict[int, tuple[float, float, tuple[int, int]]] = {}
+    phi = phi_diff
+    while len(ks) < max_steps:
+        rss0, _, q0 = fit(ks)
+        phi = max(phi_diff, rss0 / max(1, b.size - q0)) if ks else phi_diff
+        bounds = [0, *ks, n]
+        best: tuple[float, int, float, tuple[int, int]] | None = None
+        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+            cands = np.arange(lo + min_segment_steps, hi - min_segment_steps + 1)
+            if cands.size == 0:
+                continue
+            gains = np.empty(cands.size)
+            shifts = np.empty(cands.size)
+            seg = bounds.index(lo)
+            for i, k in enumerate(cands):
+                rss1, p1, _ = fit(sorted([*ks, int(k)]))
+                gains[i] = (rss0 - rss1) / phi
+                # the new segment is seg + 1: its centre against the one before it
+                shifts[i] = float(np.linalg.norm(p1[3 * (seg + 1): 3 * (seg + 2)] - p1[3 * seg: 3 * (seg + 1)]))
+            i = int(np.argmax(gains))
+            if gains[i] > threshold and shifts[i] > min_step_mm and (best is None or gains[i] > best[0]):
+                near = cands[gains >= gains[i] - 3.84]
+                best = (float(gains[i]), int(cands[i]), float(shifts[i]), (int(near.min()), int(near.max())))
+        if best is None:
+            break
+        found[best[1]] = (best[0], best[2], best[3])
+        ks = sorted([*ks, best[1]])
+    labels = np.searchsorted(np.asarray(ks, dtype=np.int64), steps, side="right").astype(np.int64)
+    _, p_final, _ = fit(ks)
+    track = _design(theta, labels, len(ks) + 1, harmonics) @ p_final
+    resid = cy - np.stack([track[: theta.size], track[theta.size:]], axis=1)
+    return StepDetection(
+        step_at=tuple(ks),
+        ranges=tuple(found[k][2] for k in ks),
+        chi2=tuple(found[k][0] for k in ks),
+        shift_mm=tuple(found[k][1] for k in ks),
+        threshold=threshold,
+        labels=labels,
+        com_difference_mm=resid,
+        noise_inflation=phi,
+    )
+
+
+# ---------------------------------------------------------------------- schedules
+def segments_from_schedule(schedule: MotionSchedule, geometry: AcquisitionGeometry) -> NDArray[np.int64]:
+    """The state of every view of a 0/1 schedule; clear errors when it does not fit the data."""
+    from gcomreg.schedule import view_states
+
+    if schedule.n_views != geometry.n_views:
+        raise InputError(
+            f"the schedule has {schedule.n_views} views but the projections have {geometry.n_views}"
+        )
+    labels = view_states(schedule)
+    empty = [s for s in range(schedule.n_states) if not np.any(labels == s)]
+    if empty:
+        raise InputError(
+            f"state(s) {', '.join(str(s) for s in empty)} of the schedule have no views; "
+            "every state needs at least one view to be estimated"
+        )
+    if labels[0] != 0:
+        raise InputError("the first view must be in state 0 (the reference segment)")
+    return labels
+
+
+def step_schedule(labels: NDArray[np.integer], motions: Sequence[RigidMotion], *,
+                  names: Sequence[str] = (), metadata: dict[str, object] | None = None) -> MotionSchedule:
+    """A 0/1 schedule from per-view state labels and the states' motions."""
+    lab = np.asarray(labels, dtype=np.int64)
+    w = np.zeros((lab.size, len(motions)))
+    w[np.arange(lab.size), lab] = 1.0
+    return MotionSchedule(states=tuple(motions), weights=w,
+                          names=tuple(names) or tuple(f"state{s}" for s in range(len(motions))),
+                          metadata=dict(metadata or {}))
+
+
+# ---------------------------------------------------------------------- alternation
+@dataclass(frozen=True)
+class RoundRecord:
+    """One round: the motions after it (state 0 the identity) and its timing (s)."""
+
+    round: int
+    motions: tuple[RigidMotion, ...]
+    fits: tuple[SegmentFit, ...]
+    seconds_reference: float
+    seconds_fit: float
+
+
+@dataclass(frozen=True)
+class ProjectionMotionResult:
+    """Motions of every state (``motions[0]`` the identity; reference → state, world mm),
+    the schedule (timing and these motions), the last reference image (reference pose,
+    unfiltered OSEM), the detection (``None`` when the segments were given), the rounds and
+    ``center_mm``, the reference image's centre of mass about which rotations are described."""
+
+    motions: tuple[RigidMotion, ...]
+    schedule: MotionSchedule
+    reference_image: NDArray[np.float32] = field(repr=False)
+    detection: StepDetection | None
+    rounds: tuple[RoundRecord, ...]
+    center_mm: tuple[float, float, float]
+    fits: tuple[SegmentFit, ...]
+    seconds: float
+
+
+def estimate_projection_motion(
+    data: ProjectionData,
+    *,
+    mu_map_cm: ArrayLike | None,
+    labels: NDArray[np.integer] | None = None,
+    reference_image: ArrayLike | None = None,
+    rounds: int = 3,
+    iterations: int = 6,
+    subsets: int = 10,
+    resolution_recovery: bool = True,
+    min_step_mm: float = 1.0,
+    min_segment_steps: int = 3,
+    max_iterations: int | None = None,
+    accelerate: bool = True,
+    names: Sequence[str] = (),
+    progress: Progress | None = None,
+    log: Callable[[str], None] | None = None,
+    threads: int | None = None,
+) -> ProjectionMotionResult:
+    """Step motion inside one acquisition: segments (given ``labels`` per view, or detected)
+    and each segment's rigid motion, alternating with the motion-modelled reconstruction.
+
+    ``mu_map_cm``: μ-map in the reference (first segment's) pose, cm⁻¹, or ``None`` (no
+    attenuation). ``reference_image``: the starting reference image (reference pose); default
+    the uncorrected OSEM. ``rounds``: fits after the start (each but the first preceded by a
+    recon-mc); ``iterations``/``subsets``: the OSEM of the reference images. ``log`` receives one
+    line per round.
+    """
+    t0 = time.perf_counter()
+    report = progress_or_noop(progress)
+    say = log or (lambda s: None)
+    if rounds < 1:
+        raise InputError(f"need at least one round, got {rounds}")
+    g = data.geometry
+    y = np.asarray(data.photopeak, dtype=np.float32)
+    if float(y.sum()) <= 0:
+        raise InputError("the projections hold no counts")
+    mu = None if mu_map_cm is None else np.asarray(mu_map_cm, dtype=np.float32)
+    affine = g.image_affine()
+    rec_kw = dict(mu_map_cm=mu, resolution_recovery=resolution_recovery, iterations=iterations,
+                  subsets=subsets, threads=threads)
+    ts = time.perf_counter()
+    uncorrected = reconstruct(data, **rec_kw).image  # type: ignore[arg-type]
+    detection = None
+    if labels is None:
+        static = SpectProjector(g, mu_map_cm=mu, resolution_model=resolution_recovery,
+                                threads=threads).forward(uncorrected)
+        detection = detect_steps(y, g, static_model=static, min_step_mm=min_step_mm,
+                                 min_segment_steps=min_segment_steps)
+        lab = detection.labels
+        if detection.step_at:
+            say("detected step(s) at time step " + ", ".join(
+                f"{k} (95% range {r[0]}-{r[1]}, Δχ² {c:.0f} > {detection.threshold:.0f}, {s:.1f} mm)"
+                for k, r, c, s in zip(detection.step_at, detection.ranges, detection.chi2, detection.shift_mm,
+                                      strict=True)))
+        else:
+            say(f"no step detected (threshold Δχ² {detection.threshold:.0f}, {min_step_mm:g} mm): no motion")
+    else:
+        lab = np.asarray(labels, dtype=np.int64)
+        if lab.shape != (g.n_views,):
+            raise InputError(f"need one state label per view ({g.n_views}), got shape {lab.shape}")
+    n_states = int(lab.max()) + 1
+    segs = [np.flatnonzero(lab == s) for s in range(n_states)]
+    state_names = tuple(names) if len(names) == n_states else tuple(f"state{s}" for s in range(n_states))
+    meta: dict[str, object] = {"source": "gcomreg estimate-projections"}
+    if detection is not None:
+        meta["detected_step_at_views"] = list(detection.step_at)
+    if n_states == 1:
+        sched = step_schedule(lab, [RigidMotion.identity()], names=state_names, metadata=meta)
+        x0 = uncorrected if reference_image is None else np.asarray(reference_image, np.float32)
+        return ProjectionMotionResult(
+            motions=(RigidMotion.identity(),), schedule=sched, reference_image=x0, detection=detection,
+            rounds=(), center_mm=tuple(float(v) for v in _center_of_mass(x0, affine)),  # type: ignore[arg-type]
+            fits=(), seconds=time.perf_counter() - t0)
+    start_given = reference_image is not None
+    x = np.asarray(reference_image, dtype=np.float32) if start_given else uncorrected
+    if x.shape != g.image_shape:
+        raise InputError(f"the reference image has shape {x.shape}, expected {g.image_shape}")
+    center = _center_of_mass(x, affine)
+    t_ref = time.perf_counter() - ts
+    motions: list[RigidMotion] = [RigidMotion.identity()] * n_states
+    cache: dict[int, SpectProjector] = {}
+    records: list[RoundRecord] = []
+    fits: list[SegmentFit] = []
+    history_p: list[NDArray[np.float64]] = []
+    history_g: list[NDArray[np.float64]] = []
+    vec = np.zeros(6 * (n_states - 1))
+    for r in range(rounds):
+        if r > 0:
+            ts = time.perf_counter()
+            sched = step_schedule(lab, motions)
+            # Trilinear, as the fit moves images: both steps then climb one joint likelihood.
+            x = reconstruct_motion(data, sched, interp="linear", **rec_kw).image  # type: ignore[arg-type]
+            t_ref = time.perf_counter() - ts
+        tf = time.perf_counter()
+        blend = r == 0 and not start_given
+        fits = []
+        if blend:
+            # The uncorrected image is a blend of all poses: fit every segment, then refer to segment 0.
+            f0 = fit_segment_motion(y, g, x, views=segs[0], mu_map_cm=mu, mu_moves=False, center_mm=center,
+                                    max_iterations=max_iterations, resolution_model=resolution_recovery,
+                                    threads=threads, projectors=cache)
+            m0_inv = f0.motion.inverse()
+            fits.append(f0)
+        for s in range(1, n_states):
+            if blend:
+                fit = fit_segment_motion(y, g, x, views=segs[s], mu_map_cm=mu, center_mm=center,
+                                         mu_offset=m0_inv, max_iterations=max_iterations,
+                                         resolution_model=resolution_recovery, threads=threads, projectors=cache)
+                fits.append(replace(fit, motion=fit.motion @ m0_inv))
+            else:
+                fits.append(fit_segment_motion(
+                    y, g, x, views=segs[s], mu_map_cm=mu, initial=motions[s], center_mm=center,
+                    levels=None if r == 0 else _levels(g)[-2:], max_iterations=max_iterations,
+                    resolution_model=resolution_recovery, threads=threads, projectors=cache))
+            report("fit", (r + s / n_states) / rounds)
+        own = fits[1:] if blend else fits
+        fitted = np.concatenate([_log(f.motion, center) * _SCALE for f in own])
+        if blend:
+            vec = fitted  # the start of the fixed-point iteration p ← G(p)
+        else:
+            history_p.append(vec)
+            history_g.append(fitted)
+            vec = _anderson(history_p, history_g) if accelerate else fitted
+        new = [RigidMotion.identity()]
+        for s in range(1, n_states):
+            v = vec[6 * (s - 1): 6 * s] / _SCALE
+            new.append(_delta(v[:3], v[3:], center))
+        motions = new
+        if blend:
+            fits = own
+        rec = RoundRecord(round=r + 1, motions=tuple(motions), fits=tuple(fits), seconds_reference=t_ref,
+                          seconds_fit=time.perf_counter() - tf)
+        records.append(rec)
+        say(f"round {r + 1}/{rounds}: " + "; ".join(
+            f"state {s}: {m.rotation_angle_deg:.2f}°, {np.linalg.norm(m.translation_mm(center)):.2f} mm"
+            for s, m in enumerate(motions) if s > 0) + f" (reference {t_ref:.1f} s, fit {rec.seconds_fit:.1f} s)")
+        report("rounds", (r + 1) / rounds)
+    sched = step_schedule(lab, motions, names=state_names, metadata=meta)
+    return ProjectionMotionResult(
+        motions=tuple(motions), schedule=sched, reference_image=x, detection=detection, rounds=tuple(records),
+        center_mm=(float(center[0]), float(center[1]), float(center[2])), fits=tuple(fits),
+        seconds=time.perf_counter() - t0)
