@@ -47,6 +47,7 @@ step is the set of positions whose ``Δχ²`` is within 3.84 (χ²₁, 95 %) of 
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
@@ -106,7 +107,7 @@ def move_image(
     return resample_volume(
         x,
         moving_affine=affine,
-        reference_shape=x.shape,  # type: ignore[arg-type]
+        reference_shape=(x.shape[0], x.shape[1], x.shape[2]),
         reference_affine=affine,
         motion=motion.inverse(),
         interp=interp,
@@ -187,7 +188,7 @@ def _anderson(ps: list[NDArray[np.float64]], gs: list[NDArray[np.float64]], *, m
 
     ``ps[k]`` the iterates, ``gs[k] = G(ps[k])``. With residuals ``f_k = g_k − p_k`` the next
     iterate is ``g_k − ΔG γ``, ``γ`` minimising ``|f_k − ΔF γ|`` over the last ``memory``
-    differences; the extrapolation is capped at three times the plain step.
+    differences; the extrapolation is capped at ten times the plain step.
     """
     g = gs[-1]
     f = [gk - pk for pk, gk in zip(ps, gs, strict=True)]
@@ -199,7 +200,7 @@ def _anderson(ps: list[NDArray[np.float64]], gs: list[NDArray[np.float64]], *, m
     d_g = np.stack([gs[i + 1] - gs[i] for i in range(lo, k - 1)], axis=1)
     gamma = np.linalg.lstsq(d_f, f[-1], rcond=1e-8)[0]
     nxt = g - d_g @ gamma
-    cap = 3.0 * float(np.linalg.norm(f[-1])) + 1e-9
+    cap = 10.0 * float(np.linalg.norm(f[-1])) + 1e-9
     jump = nxt - g
     n = float(np.linalg.norm(jump))
     if n > cap:
@@ -258,7 +259,9 @@ class _Level:
         self.floor = np.float32(1e-3 * max(float(self.y.max()), 1e-12))
         self.total = float(self.y.sum(dtype=np.float64))
 
-    def model(self, motion: RigidMotion, mu_motion: RigidMotion) -> tuple[NDArray[np.float32], NDArray[np.float32], SpectProjector]:
+    def model(
+        self, motion: RigidMotion, mu_motion: RigidMotion
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32], SpectProjector]:
         """ŷ (scaled to the segment's counts), the moved image (scaled alike), its projector."""
         xm = move_image(self.x, affine=self.affine, motion=motion)
         mu_m = None if self.mu is None else move_image(self.mu, affine=self.affine, motion=mu_motion)
@@ -319,9 +322,10 @@ def _fit_level(
     f = level.nll(yhat)
     lam = 1e-3
     fisher = np.zeros((6, 6))
-    it = 0
+    done = 0
     jac = None
     for it in range(1, max_iterations + 1):
+        done = it
         if jac is None or fresh_jacobian:
             jac = _jacobian(level, xm, p, center, yhat)
         w = 1.0 / np.maximum(yhat.ravel(), level.floor).astype(np.float64)
@@ -350,7 +354,7 @@ def _fit_level(
             break
         if np.linalg.norm(step[:3]) < _STEP_TOL[0] and np.linalg.norm(step[3:]) < _STEP_TOL[1]:
             break
-    return motion, it, f, fisher
+    return motion, done, f, fisher
 
 
 def fit_segment_motion(
@@ -403,7 +407,6 @@ def fit_segment_motion(
     motion = initial or RigidMotion.identity()
     offset = (mu_offset or RigidMotion.identity()) if mu_moves else None
     total_it = 0
-    nll = 0.0
     fisher = np.eye(6)
     level = None
     for factor, n_it in zip(lv, iters, strict=True):
@@ -411,7 +414,7 @@ def fit_segment_motion(
         level = _Level(geometry, y[idx], idx, x, mu, factor, resolution_model=resolution_model,
                        threads=threads, projector=cache.get(factor))
         cache[factor] = level.base
-        motion, n, nll, fisher = _fit_level(level, motion, mu_offset=offset, center=c, max_iterations=n_it,
+        motion, n, _nll, fisher = _fit_level(level, motion, mu_offset=offset, center=c, max_iterations=n_it,
                                             fresh_jacobian=factor != 1 or len(lv) == 1)
         total_it += n
     assert level is not None
@@ -499,7 +502,7 @@ def _design(theta: NDArray[np.float64], labels: NDArray[np.int64], n_seg: int, h
 
 
 def _wls(a: NDArray[np.float64], b: NDArray[np.float64]) -> tuple[float, NDArray[np.float64]]:
-    p, *_ = np.linalg.lstsq(a, b, rcond=1e-10)
+    p = np.asarray(np.linalg.lstsq(a, b, rcond=1e-10)[0], dtype=np.float64)
     r = b - a @ p
     return float(r @ r), p
 
@@ -568,7 +571,7 @@ def detect_steps(
         phi = max(phi_diff, rss0 / max(1, b.size - q0)) if ks else phi_diff
         bounds = [0, *ks, n]
         best: tuple[float, int, float, tuple[int, int]] | None = None
-        for lo, hi in zip(bounds[:-1], bounds[1:], strict=True):
+        for lo, hi in itertools.pairwise(bounds):
             cands = np.arange(lo + min_segment_steps, hi - min_segment_steps + 1)
             if cands.size == 0:
                 continue

@@ -14,6 +14,7 @@ attenuation map moved the same way).
 
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -87,7 +88,7 @@ def check_steps(step_at: tuple[int, ...] | list[int], *, n_views: int, n_states:
         raise InputError(
             f"{len(k)} step(s) need {len(k) + 1} motion states, but there are {n_states}"
         )
-    if any(b <= a for a, b in zip(k, k[1:], strict=False)):
+    if any(b <= a for a, b in itertools.pairwise(k)):
         raise InputError(f"the step views must be strictly increasing, got {', '.join(map(str, k))}")
     if k[0] < 1 or k[-1] > n_views - 1:
         raise InputError(
