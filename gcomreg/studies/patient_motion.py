@@ -1,0 +1,226 @@
+"""The patient-motion study (``workflows/patient_motion.yaml``): motion inside one acquisition.
+
+Beyond the paper (its limitation: GCOM needs an angularly complete image of every motion state).
+The MCAT phantom steps once (about 1 cm and 5°) or twice during one 180° acquisition;
+``gcomreg estimate-projections`` estimates each segment's motion from the projections with the
+segments given or detected. The report gives the motion errors per replicate (mean ± SD, range),
+the detected step views, the false steps on motion-free data, the recon-mc RMSE against the
+true-motion reconstruction, the Cramér–Rao SDs of the fit (which degrees of freedom the segment's
+arc leaves weak), slices and LV polar maps.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcomreg.io.images import read_volume
+from gcomreg.io.labels import read_labels
+from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
+from gcomreg.metrics import motion_error
+from gcomreg.motion import RigidMotion
+from gcomreg.report.figures import grid_figure, polar_figure
+from gcomreg.report.polar import find_lv, polar_map
+from gcomreg.simulate import center_of_mass_mm
+from gcomreg.studies.common import ObjectRegion, by_case, image_rmse, md_table, write_outputs
+from gcomreg.volume import check_same_grid
+
+STUDY = "patient_motion"
+
+#: The moves, about the heart's centre of mass: state 1 about 1 cm and 5° from the reference pose;
+#: state 2 (the two-step variant) a further move back and sideways.
+STATE1 = {"rotation_deg": (2.0, -3.0, 3.5), "translation_mm": (6.0, -5.0, 6.0)}
+STATE2 = {"rotation_deg": (-3.0, 1.0, 6.0), "translation_mm": (-4.0, 7.0, 9.0)}
+
+
+def _motion(spec: dict[str, tuple[float, float, float]], center: np.ndarray) -> RigidMotion:
+    return RigidMotion.from_euler(spec["rotation_deg"], translation_mm=spec["translation_mm"], center_mm=center)
+
+
+def states(ctx: Any) -> None:
+    """Write the motion states (reference → state, world mm) of the one- and two-step cases,
+    described about the heart's centre of mass (``inputs["heart"]``)."""
+    c = center_of_mass_mm(read_volume(ctx.inputs["heart"]))
+    cc = (float(c[0]), float(c[1]), float(c[2]))
+    m1, m2 = _motion(STATE1, c), _motion(STATE2, c)
+    for key, motions in (("one", [RigidMotion.identity(), m1]), ("two", [RigidMotion.identity(), m1, m2])):
+        frames = [MotionRecord(motion=m, index=k, moving=f"pose{k}", method="truth", center_mm=cc)
+                  for k, m in enumerate(motions)]
+        write_motion_file(ctx.outputs[key], MotionSet(frames=frames, reference="pose0",
+                                                      extra={"source": "patient_motion study states"}))
+
+
+def _truths(tracker: Path) -> list[RigidMotion]:
+    return [RigidMotion.from_matrix(f.extra["truth_matrix"], orthonormalize=True) for f in read_motion_file(tracker).frames]
+
+
+def _summary(values: list[float]) -> str:
+    if not values:
+        return "–"
+    a = np.asarray(values, dtype=float)
+    sd = float(a.std(ddof=1)) if a.size > 1 else 0.0
+    return f"{a.mean():.2f} ± {sd:.2f} ({a.min():.2f}–{a.max():.2f})"
+
+
+def report(ctx: Any) -> None:
+    region = ObjectRegion.from_image(ctx.inputs["object"], threshold=0.05)
+    one_steps = [str(v) for v in ctx.params["one_steps"]]
+    two_steps = [str(v) for v in ctx.params["two_steps"]]
+    cases = [("one", k, "step") for k in one_steps] + [("two", k, "steps") for k in two_steps]
+
+    def get(name: str, key: str) -> dict[str, Path]:
+        return {str(k): v for k, v in by_case(ctx.inputs[name], ctx.input_matrix[name], key).items()}
+
+    estimates: list[dict[str, Any]] = []
+    detections: list[dict[str, Any]] = []
+    rmse: list[dict[str, Any]] = []
+    est_rows, det_rows, rmse_rows, weak_rows = [], [], [], []
+    errs: dict[str, list[float]] = {"given_rot": [], "given_disp": [], "detect_rot": [], "detect_disp": []}
+    rmse_ratio: dict[str, list[float]] = {"none": [], "given": [], "detect": []}
+    images: list[tuple[str, dict[str, Any]]] = []
+    for fam, k, key in cases:
+        trackers, given, detect = get(f"{fam}_tracker", key), get(f"{fam}_given", key), get(f"{fam}_detect", key)
+        truths = _truths(trackers[k])
+        true_steps = [int(v) for v in k.split(",")]
+        case = f"{fam}-step K={k}"
+        for mode, files in (("given", given), ("detect", detect)):
+            ms = read_motion_file(files[k])
+            info = ms.extra.get("estimate_projections", {})
+            if mode == "detect":
+                found = [int(v) for v in info.get("step_at_views", [])]
+                ok = len(found) == len(true_steps) and all(abs(a - b) <= 1 for a, b in zip(found, true_steps,
+                                                                                            strict=True))
+                det = info.get("detection", {})
+                detections.append({"study": STUDY, "case": case, "true_steps": true_steps, "detected_steps": found,
+                                   "within_one_view": ok, "ranges_95": det.get("ranges_95"),
+                                   "delta_chi2": det.get("delta_chi2")})
+                det_rows.append([case, ",".join(map(str, true_steps)), ",".join(map(str, found)) or "none",
+                                 "yes" if ok else "NO", ", ".join(f"{c:.0f}" for c in det.get("delta_chi2", []))])
+                if len(ms.frames) != len(truths):
+                    continue  # a wrong number of segments: no state-by-state errors
+            for s in range(1, len(truths)):
+                rec = ms.frames[s]
+                e = motion_error(rec.motion, truths[s], points_mm=region.points_mm, center_mm=region.center_mm)
+                n_views = int(rec.extra.get("views", 0))
+                estimates.append({"study": STUDY, "case": f"{case} state {s}", "method": f"projections ({mode})",
+                                  "matrix": rec.motion.matrix, "truth_matrix": truths[s].matrix,
+                                  "rotation_error_deg": e.rotation_error_deg,
+                                  "mean_displacement_error_mm": e.mean_displacement_error_mm,
+                                  "segment_views": n_views, "replicate": len(images)})
+                est_rows.append([case, s, mode, n_views, round(e.rotation_error_deg, 3),
+                                 round(e.mean_displacement_error_mm, 3)])
+                if n_views >= int(ctx.params["views"]) / 3:
+                    errs[f"{mode}_rot"].append(e.rotation_error_deg)
+                    errs[f"{mode}_disp"].append(e.mean_displacement_error_mm)
+                if mode == "given":
+                    sd_r = rec.extra.get("sd_rotation_deg") or [float("nan")] * 3
+                    sd_t = rec.extra.get("sd_translation_mm") or [float("nan")] * 3
+                    weak_rows.append([case, s, n_views, *[round(float(v), 3) for v in sd_r],
+                                      *[round(float(v), 3) for v in sd_t]])
+        recs = {m: read_volume(get(f"{fam}_{m}", key)[k]) for m in ("none", "true")}
+        recs["given"] = read_volume(get(f"{fam}_given_mc", key)[k])
+        recs["detect"] = read_volume(get(f"{fam}_detect_mc", key)[k])
+        base = None
+        row: list[Any] = [case]
+        for m in ("none", "given", "detect"):
+            e, rel = image_rmse(recs[m], recs["true"])
+            rmse.append({"study": STUDY, "case": case, "reconstruction": m, "truth": "true-motion recon-mc",
+                         "rmse": e, "relative_rmse": rel})
+            row.append(rel)
+        # the true-motion recon-mc's own error: against the noise-free object is not available here, so the
+        # goal (corrected within 1.5x the true-motion one) is read as RMSE(corrected, true-motion recon-mc)
+        # against RMSE(no correction, true-motion recon-mc)
+        base = row[1]
+        for m, v in zip(("none", "given", "detect"), row[1:], strict=True):
+            rmse_ratio[m].append(v / base if base else float("nan"))
+        rmse_rows.append(row)
+        images.append((case, recs))
+
+    # motion-free acquisitions: no step may be found
+    static = by_case(ctx.inputs["static"], ctx.input_matrix["static"], "replicate")
+    false_steps = []
+    for r, p in sorted(static.items()):
+        info = read_motion_file(p).extra.get("estimate_projections", {})
+        found = [int(v) for v in info.get("step_at_views", [])]
+        false_steps.append(found)
+        detections.append({"study": STUDY, "case": f"motion-free r{r}", "true_steps": [], "detected_steps": found,
+                           "within_one_view": not found, "replicate": int(r)})
+        det_rows.append([f"motion-free r{r}", "none", ",".join(map(str, found)) or "none", "yes" if not found else "NO",
+                         ""])
+
+    # figures: transaxial slices through the heart, and LV polar maps, of the first case
+    first_case, first = images[0]
+    labels = read_labels(ctx.inputs["labels"])
+    check_same_grid(labels.volume, first["true"], what="the label image and the reconstructions")
+    order = [("true", "true motion"), ("none", "no correction"), ("given", "segments given"),
+             ("detect", "segments detected")]
+    at = center_of_mass_mm(read_volume(ctx.inputs["object"]))
+    fig_slices = grid_figure([[first[m] for m, _ in order]], row_titles=[first_case],
+                             col_titles=[t for _, t in order], at_mm=at, scale="all")
+    lv_mask = labels.mask("lv_wall")
+    geometry = find_lv(first["true"], mask=lv_mask)
+    maps = []
+    base_mm = None
+    for m, _ in order:
+        pm = polar_map(first[m].with_data(np.where(lv_mask, first[m].data, 0.0)), geometry=geometry, base_mm=base_mm)
+        base_mm = pm.geometry.length_mm if base_mm is None else base_mm
+        maps.append(pm)
+    fig_polar = polar_figure(maps, [t for _, t in order])
+
+    n_static = len(false_steps)
+    n_false = sum(1 for f in false_steps if f)
+    n_det_ok = sum(1 for d in detections if d["true_steps"] and d["within_one_view"])
+    n_det = sum(1 for d in detections if d["true_steps"])
+    goals = [
+        f"- Segments given, moving segments of at least a third of the views: rotation error "
+        f"{_summary(errs['given_rot'])}°, mean displacement error {_summary(errs['given_disp'])} mm "
+        f"(goal 1° / 1 mm, aim 0.5° / 0.5 mm; n = {len(errs['given_rot'])}).",
+        f"- Segments detected: rotation error {_summary(errs['detect_rot'])}°, mean displacement error "
+        f"{_summary(errs['detect_disp'])} mm (n = {len(errs['detect_rot'])}).",
+        f"- Detection within ±1 view of every true step: {n_det_ok} of {n_det} acquisitions; false steps on "
+        f"motion-free data: {n_false} of {n_static} replicates.",
+        f"- recon-mc relative RMSE against the true-motion recon-mc: no correction "
+        f"{_summary([r[1] for r in rmse_rows])}, segments given {_summary([r[2] for r in rmse_rows])}, "
+        f"segments detected {_summary([r[3] for r in rmse_rows])}.",
+    ]
+    md = [
+        "# Patient motion inside one acquisition (estimate-projections)",
+        "",
+        f"MCAT phantom, {ctx.params['size']}³, {ctx.params['views']} views over 180° (LPO 45° → RAO 45°), "
+        f"1M counts in the heart, {ctx.params['rounds']} rounds of fit ⇄ recon-mc. State 1: rotation "
+        f"{STATE1['rotation_deg']}° (Euler) and translation {STATE1['translation_mm']} mm about the heart's "
+        f"centre of mass; state 2 (two-step variant): {STATE2['rotation_deg']}°, {STATE2['translation_mm']} mm. "
+        "Errors: rotation angle of R_trueᵀR_est, mean displacement over the heart's voxels.",
+        "",
+        "## Summary (mean ± SD (range) over the replicates)",
+        "",
+        *goals,
+        "",
+        "## Motion errors per state",
+        "",
+        md_table(["case", "state", "segments", "views", "rot. err. (deg)", "mean displ. err. (mm)"], est_rows),
+        "",
+        "## Detected steps",
+        "",
+        md_table(["acquisition", "true step views", "detected", "within ±1", "Δχ² of each step"], det_rows),
+        "",
+        "## recon-mc relative RMSE against the true-motion recon-mc",
+        "",
+        md_table(["case", "no correction", "segments given", "segments detected"], rmse_rows),
+        "",
+        "## What the arc leaves weak: Cramér–Rao SDs of the final fit (segments given)",
+        "",
+        "SDs of the rotation vector (deg, about x, y, z) and of the translation (mm) at the solution, for the "
+        "segment's views with the reference image held fixed; the profile over the reference image is wider "
+        "(the image can absorb part of a segment's motion along the directions its arc does not see).",
+        "",
+        md_table(["case", "state", "views", "σ rot x", "σ rot y", "σ rot z", "σ tx", "σ ty", "σ tz"], weak_rows),
+        "",
+        "Figures: fig_slices.png (transaxial slices through the heart, first case), fig_polar.png (LV polar maps).",
+        "",
+    ]
+    write_outputs(ctx, study=STUDY, report_md="\n".join(md),
+                  results={"estimates": estimates, "detections": detections, "rmse": rmse},
+                  figures={"slices": fig_slices, "polar": fig_polar})
