@@ -39,9 +39,10 @@ the difference is modelled per segment as ``(α cos θ + β sin θ, γ)`` plus s
 by all segments (harmonics up to order 3, what the reconstruction's track leaves over).
 Binary segmentation: the split that most reduces the weighted residual sum of squares is
 accepted if the reduction ``Δχ²`` exceeds the Bonferroni-corrected χ²₃ quantile (``alpha``
-over the candidate steps) **and** the centre of mass moves by more than ``min_step_mm``
-(default 1 mm). Variances are Poisson, scaled by the robust spread of the residuals' first
-differences, or by the current model's residual when that is larger. The reported range of a
+over the candidate steps) **and** the track moves by more than ``min_step_mm`` (default 1 mm;
+RMS over the two segments' views of the change in ``(u_c, v_c)``). Variances are Poisson,
+scaled by the robust spread of the residuals' first differences, or by the current model's
+residual when that is larger. The reported range of a
 step is the set of positions whose ``Δχ²`` is within 3.84 (χ²₁, 95 %) of the best.
 """
 
@@ -445,8 +446,9 @@ class StepDetection:
 
     ``step_at``: first time step of each new segment; ``ranges``: the 95 % range of each step
     (inclusive); ``chi2``: each accepted split's ``Δχ²`` (3 degrees of freedom) and
-    ``threshold`` the Bonferroni-corrected quantile it had to exceed; ``shift_mm``: the
-    translation change each step implies; ``labels``: the segment of every view.
+    ``threshold`` the Bonferroni-corrected quantile it had to exceed; ``shift_mm``: the change
+    of the centre-of-mass track each step implies (RMS over the two segments' views);
+    ``labels``: the segment of every view.
     ``com_difference_mm``: ``(n_views, 2)`` measured centres (u, v) minus the fitted track;
     ``noise_inflation``: the factor applied to the Poisson variances at the last test.
     """
@@ -527,8 +529,9 @@ def detect_steps(
     plus harmonics shared by all segments up to ``harmonics``. Binary
     segmentation accepts a split when its weighted ``Δχ²`` (3 degrees of freedom, the
     variance scaled by the larger of the first-difference and the current residual estimates)
-    exceeds the Bonferroni-corrected ``χ²₃`` quantile at ``alpha`` **and** the centre of mass
-    moves by more than ``min_step_mm``. ``min_segment_steps``: shortest segment (time steps);
+    exceeds the Bonferroni-corrected ``χ²₃`` quantile at ``alpha`` **and** the track moves by more
+    than ``min_step_mm`` (RMS over the two segments' views of the change in ``(u_c, v_c)``).
+    ``min_segment_steps``: shortest segment (time steps);
     ``max_steps``: most steps reported.
     """
     y = np.asarray(counts, dtype=np.float32)
@@ -581,8 +584,12 @@ def detect_steps(
             for i, k in enumerate(cands):
                 rss1, p1, _ = fit(sorted([*ks, int(k)]))
                 gains[i] = (rss0 - rss1) / phi
-                # the new segment is seg + 1: its centre against the one before it
-                shifts[i] = float(np.linalg.norm(p1[3 * (seg + 1): 3 * (seg + 2)] - p1[3 * seg: 3 * (seg + 1)]))
+                # the new segment is seg + 1: the change of the track it implies, RMS over the views of
+                # the two segments (what the data see; a short arc cannot pin a 3-D centre on its own)
+                dp = p1[3 * (seg + 1): 3 * (seg + 2)] - p1[3 * seg: 3 * (seg + 1)]
+                near_views = (steps >= lo) & (steps < hi)
+                du = dp[0] * np.cos(theta[near_views]) + dp[1] * np.sin(theta[near_views])
+                shifts[i] = float(np.sqrt(np.mean(du**2) + dp[2] ** 2))
             i = int(np.argmax(gains))
             if gains[i] > threshold and shifts[i] > min_step_mm and (best is None or gains[i] > best[0]):
                 near = cands[gains >= gains[i] - 3.84]

@@ -69,3 +69,15 @@ def test_gated_study(tmp_path, capsys):
     sums = {r["sum"]: r["rmsd"] for r in res["rmsd"]}
     assert sums["gcom"] < sums["none"] and sums["gcom+refine"] < sums["none"]
     assert (tmp_path / "gated" / "fig6_gated.png").exists()
+
+
+@pytest.mark.xdist_group("studies")
+def test_patient_motion_study(tmp_path, capsys):
+    res = run_study("patient_motion", tmp_path / "pm", capsys)
+    check_estimates(res)
+    assert {e["method"] for e in res["estimates"]} <= {"projections (given)", "projections (detect)"}
+    det = {d["case"]: d for d in res["detections"]}
+    assert det["one-step K=10"]["detected_steps"] == [10]
+    assert det["motion-free r0"]["detected_steps"] == []
+    assert {r["reconstruction"] for r in res["rmse"]} == {"none", "given", "detect"}
+    assert (tmp_path / "pm" / "fig_polar.png").stat().st_size > 1000

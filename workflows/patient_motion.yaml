@@ -30,7 +30,7 @@ vars:
 profiles:
   full: {}
   quick: {size: 64, one_steps: [20, 30, 40], two_steps: ["18,40"], replicates: [0, 1, 2]}
-  tiny: {size: 32, views: 24, iterations: 2, subsets: 4, rounds: 1, one_steps: [10], two_steps: ["8,16"],
+  tiny: {size: 32, views: 24, iterations: 4, subsets: 4, rounds: 1, one_steps: [10], two_steps: ["8,16"],
          replicates: [0]}
 
 steps:
@@ -183,6 +183,7 @@ steps:
     python: gcomreg.studies.patient_motion:report
     inputs:
       object: phantom/heart.nii.gz
+      activity: phantom/activity.nii.gz
       labels: phantom/labels.nii.gz
       one_tracker: "${acq_one.tracker-out}"
       two_tracker: "${acq_two.tracker-out}"

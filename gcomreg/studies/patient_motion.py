@@ -53,7 +53,17 @@ def states(ctx: Any) -> None:
 
 
 def _truths(tracker: Path) -> list[RigidMotion]:
-    return [RigidMotion.from_matrix(f.extra["truth_matrix"], orthonormalize=True) for f in read_motion_file(tracker).frames]
+    frames = read_motion_file(tracker).frames
+    return [RigidMotion.from_matrix(f.extra["truth_matrix"], orthonormalize=True) for f in frames]
+
+
+def _object_rmse(image: Any, truth: np.ndarray) -> float:
+    """RMSE against the phantom's activity after the least-squares scale (images in counts,
+    the phantom in relative units), relative to the mean activity of the object's voxels."""
+    x = image.data.astype(np.float64)
+    t = truth.astype(np.float64)
+    k = float((x * t).sum() / max(float((x * x).sum()), 1e-30))
+    return float(np.sqrt(np.mean((k * x - t) ** 2)) / t[t > 0].mean())
 
 
 def _summary(values: list[float]) -> str:
@@ -66,6 +76,7 @@ def _summary(values: list[float]) -> str:
 
 def report(ctx: Any) -> None:
     region = ObjectRegion.from_image(ctx.inputs["object"], threshold=0.05)
+    activity = read_volume(ctx.inputs["activity"]).data
     one_steps = [str(v) for v in ctx.params["one_steps"]]
     two_steps = [str(v) for v in ctx.params["two_steps"]]
     cases = [("one", k, "step") for k in one_steps] + [("two", k, "steps") for k in two_steps]
@@ -122,19 +133,19 @@ def report(ctx: Any) -> None:
         recs = {m: read_volume(get(f"{fam}_{m}", key)[k]) for m in ("none", "true")}
         recs["given"] = read_volume(get(f"{fam}_given_mc", key)[k])
         recs["detect"] = read_volume(get(f"{fam}_detect_mc", key)[k])
-        base = None
         row: list[Any] = [case]
         for m in ("none", "given", "detect"):
-            e, rel = image_rmse(recs[m], recs["true"])
+            err_abs, rel = image_rmse(recs[m], recs["true"])
             rmse.append({"study": STUDY, "case": case, "reconstruction": m, "truth": "true-motion recon-mc",
-                         "rmse": e, "relative_rmse": rel})
+                         "rmse": err_abs, "relative_rmse": rel})
             row.append(rel)
-        # the true-motion recon-mc's own error: against the noise-free object is not available here, so the
-        # goal (corrected within 1.5x the true-motion one) is read as RMSE(corrected, true-motion recon-mc)
-        # against RMSE(no correction, true-motion recon-mc)
-        base = row[1]
-        for m, v in zip(("none", "given", "detect"), row[1:], strict=True):
-            rmse_ratio[m].append(v / base if base else float("nan"))
+        # The goal: the corrected recon-mc's error against the phantom within 1.5x the true-motion one's.
+        obj = {m: _object_rmse(recs[m], activity) for m in ("true", "none", "given", "detect")}
+        for m in ("none", "given", "detect"):
+            rmse_ratio[m].append(obj[m] / obj["true"])
+            rmse.append({"study": STUDY, "case": case, "reconstruction": m, "truth": "phantom activity (scaled)",
+                         "relative_rmse": obj[m], "ratio_to_true_motion": obj[m] / obj["true"]})
+        row += [obj["true"], obj["none"] / obj["true"], obj["given"] / obj["true"], obj["detect"] / obj["true"]]
         rmse_rows.append(row)
         images.append((case, recs))
 
@@ -184,6 +195,9 @@ def report(ctx: Any) -> None:
         f"- recon-mc relative RMSE against the true-motion recon-mc: no correction "
         f"{_summary([r[1] for r in rmse_rows])}, segments given {_summary([r[2] for r in rmse_rows])}, "
         f"segments detected {_summary([r[3] for r in rmse_rows])}.",
+        f"- RMSE against the phantom over that of the true-motion recon-mc (goal ≤ 1.5): no correction "
+        f"{_summary(rmse_ratio['none'])}, segments given {_summary(rmse_ratio['given'])}, segments detected "
+        f"{_summary(rmse_ratio['detect'])}.",
     ]
     md = [
         "# Patient motion inside one acquisition (estimate-projections)",
@@ -206,9 +220,14 @@ def report(ctx: Any) -> None:
         "",
         md_table(["acquisition", "true step views", "detected", "within ±1", "Δχ² of each step"], det_rows),
         "",
-        "## recon-mc relative RMSE against the true-motion recon-mc",
+        "## recon-mc RMSE",
         "",
-        md_table(["case", "no correction", "segments given", "segments detected"], rmse_rows),
+        md_table(["case", "no correction", "segments given", "segments detected", "true motion vs phantom",
+                  "no corr. / true", "given / true", "detected / true"], rmse_rows),
+        "",
+        "Columns 2–4: relative RMSE against the true-motion recon-mc. Columns 5–8: relative RMSE against the "
+        "phantom's activity (least-squares scale) of the true-motion recon-mc, and each reconstruction's over it "
+        "(the goal: at most 1.5 with the estimated motion).",
         "",
         "## What the arc leaves weak: Cramér–Rao SDs of the final fit (segments given)",
         "",
