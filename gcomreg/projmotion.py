@@ -770,28 +770,25 @@ def estimate_projection_motion(
             x = reconstruct_motion(data, sched, interp="linear", **rec_kw).image  # type: ignore[arg-type]
             t_ref = time.perf_counter() - ts
         tf = time.perf_counter()
-        blend = r == 0 and not start_given
+        levels = None if r == 0 else _levels(g)[-2:]
+        # Every segment is fitted to the reference image, segment 0 too, and the motions are then
+        # referred to segment 0 (M_s M_0⁻¹): the uncorrected image of round 1 is a blend of all
+        # poses, and a recon-mc image drifts from pose 0 by what it absorbs of the others' errors.
+        # The μ-map is in pose 0: it stays for segment 0 and moves by M_s M_0⁻¹ for the others.
+        f0 = fit_segment_motion(y, g, x, views=segs[0], mu_map_cm=mu, mu_moves=False, center_mm=center,
+                                levels=levels, max_iterations=max_iterations, resolution_model=resolution_recovery,
+                                threads=threads, projectors=cache)
+        m0_inv = f0.motion.inverse()
         fits = []
-        if blend:
-            # The uncorrected image is a blend of all poses: fit every segment, then refer to segment 0.
-            f0 = fit_segment_motion(y, g, x, views=segs[0], mu_map_cm=mu, mu_moves=False, center_mm=center,
-                                    max_iterations=max_iterations, resolution_model=resolution_recovery,
-                                    threads=threads, projectors=cache)
-            m0_inv = f0.motion.inverse()
-            fits.append(f0)
         for s in range(1, n_states):
-            if blend:
-                fit = fit_segment_motion(y, g, x, views=segs[s], mu_map_cm=mu, center_mm=center,
-                                         mu_offset=m0_inv, max_iterations=max_iterations,
-                                         resolution_model=resolution_recovery, threads=threads, projectors=cache)
-                fits.append(replace(fit, motion=fit.motion @ m0_inv))
-            else:
-                fits.append(fit_segment_motion(
-                    y, g, x, views=segs[s], mu_map_cm=mu, initial=motions[s], center_mm=center,
-                    levels=None if r == 0 else _levels(g)[-2:], max_iterations=max_iterations,
-                    resolution_model=resolution_recovery, threads=threads, projectors=cache))
+            fit = fit_segment_motion(y, g, x, views=segs[s], mu_map_cm=mu, center_mm=center, mu_offset=m0_inv,
+                                     initial=None if r == 0 else motions[s] @ f0.motion, levels=levels,
+                                     max_iterations=max_iterations, resolution_model=resolution_recovery,
+                                     threads=threads, projectors=cache)
+            fits.append(replace(fit, motion=fit.motion @ m0_inv))
             report("fit", (r + s / n_states) / rounds)
-        own = fits[1:] if blend else fits
+        own = fits
+        blend = r == 0 and not start_given
         fitted = np.concatenate([_log(f.motion, center) * _SCALE for f in own])
         if blend:
             vec = fitted  # the start of the fixed-point iteration p ← G(p)
@@ -804,8 +801,6 @@ def estimate_projection_motion(
             v = vec[6 * (s - 1): 6 * s] / _SCALE
             new.append(_delta(v[:3], v[3:], center))
         motions = new
-        if blend:
-            fits = own
         rec = RoundRecord(round=r + 1, motions=tuple(motions), fits=tuple(fits), seconds_reference=t_ref,
                           seconds_fit=time.perf_counter() - tf)
         records.append(rec)
