@@ -38,7 +38,7 @@ def _osem_options(fn: F) -> F:
             "--output",
             required=True,
             type=click.Path(path_type=Path),
-            help="Output image on the acquisition's image grid: .nii/.nii.gz, or .dcm / a folder "
+            help="Output image on the acquisition's image grid: .nii/.nii.gz, .hv (STIR Interfile), or .dcm / a folder "
             "for DICOM NM.",
         ),
         click.option(
@@ -139,8 +139,9 @@ def states_from(
 
 def _check_output(output: Path, image_format: str | None) -> None:
     s = str(output).lower()
-    if image_format is None and not (s.endswith((".nii", ".nii.gz", ".dcm")) or not Path(s).suffix):
-        raise InputError(f"{output}: the output image must be .nii, .nii.gz, .dcm or a folder (DICOM)")
+    if image_format is None and not (s.endswith((".nii", ".nii.gz", ".dcm", ".hv")) or not Path(s).suffix):
+        raise InputError(f"{output}: the output image must be .nii, .nii.gz, .hv (STIR Interfile), .dcm or a "
+                         "folder (DICOM)")
 
 
 def _load_mu(
