@@ -17,7 +17,7 @@ from gcomreg.io.projections import read_projections
 
 WORKFLOWS = Path(__file__).resolve().parent.parent / "workflows"
 ESTIMATE_KEYS = {"study", "case", "method", "matrix", "truth_matrix", "rotation_error_deg",
-                 "mean_displacement_error_mm", "replicate"}
+                 "mean_displacement_error_mm"}
 #: Measure titles of the report tables → results.json keys.
 MEASURE_KEYS = {"rot. err. (deg)": "rotation_error_deg", "mean displ. err. (mm)": "mean_displacement_error_mm",
                 "RMSD (eq. 3)": "rmsd", "RMSD": "rmsd"}
@@ -32,11 +32,12 @@ def run_study(name: str, out: Path, capsys) -> dict:
     return json.loads((out / "results.json").read_text())
 
 
-def check_estimates(results: dict) -> None:
+def check_estimates(results: dict, *, replicates: bool = False) -> None:
     assert results["estimates"]
     for e in results["estimates"]:
         assert ESTIMATE_KEYS <= set(e)
-        assert isinstance(e["replicate"], int) and e["replicate"] >= 0
+        if replicates:
+            assert isinstance(e["replicate"], int) and e["replicate"] >= 0
         assert math.isfinite(e["rotation_error_deg"]) and math.isfinite(e["mean_displacement_error_mm"])
         assert len(e["matrix"]) == 4 and len(e["truth_matrix"]) == 4
 
@@ -87,7 +88,7 @@ def check_statistics(results: dict, *, group: tuple[str, ...], summaries: list[d
 def test_mcat_noise_study(tmp_path, capsys):
     out = tmp_path / "mcat"
     res = run_study("mcat_noise", out, capsys)
-    check_estimates(res)
+    check_estimates(res, replicates=True)
     assert res["replicates"] == 2
     assert {e["method"] for e in res["estimates"]} == {"gcom", "pa", "gcom+refine"}
     reps = {(e["case"], e["method"]): set() for e in res["estimates"]}
@@ -146,7 +147,7 @@ def test_mcat_noise_study(tmp_path, capsys):
 @pytest.mark.xdist_group("studies")
 def test_gated_study(tmp_path, capsys):
     res = run_study("gated_ed_es", tmp_path / "gated", capsys)
-    check_estimates(res)
+    check_estimates(res, replicates=True)
     assert {e["method"] for e in res["estimates"]} == {"gcom", "pa", "gcom+refine"}
     assert sorted({e["replicate"] for e in res["estimates"]}) == [0, 1]
     assert res["paper"]["gcom"]["translation_cm"] == [2.47, 2.93, 1.99]

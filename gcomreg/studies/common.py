@@ -26,6 +26,7 @@ __all__ = [
     "PAPER_TIMING_S",
     "EstimateRow",
     "ObjectRegion",
+    "by_case",
     "estimate_row",
     "image_rmse",
     "md_table",
@@ -172,3 +173,13 @@ def hot_point_mm(vol: Volume, *, fraction: float = 0.9) -> NDArray[np.float64]:
     """Centre (world mm) of the voxels above ``fraction`` of the maximum (e.g. the LV wall)."""
     pts = grid_points_mm(vol, vol.data >= fraction * float(vol.data.max()))
     return pts.mean(axis=0)
+
+
+def by_case(paths: Sequence[Path], cases: Sequence[dict[str, Any]], key: str | tuple[str, ...]) -> dict[Any, Path]:
+    """Map matrix combinations (one key's value, or a tuple of values) to the paths they produced."""
+    keys = (key,) if isinstance(key, str) else key
+    out: dict[Any, Path] = {}
+    for p, c in zip(paths, cases, strict=True):
+        k = tuple(c[x] for x in keys)
+        out[k[0] if len(k) == 1 else k] = Path(p)
+    return out
