@@ -190,8 +190,9 @@ def run() -> str:
         f"The fast search's choice: σ = {fast.sigma_vox:g} voxels, powers {fast.powers}; its full-grid RMSD is "
         f"{100 * (chosen_ratio - 1):+.3f}% from the best of all 120 candidates of the plain search "
         f"(σ = {plain[0][1]:g}, powers {plain[0][2]}); the requirement is within 1%. "
-        f"Speed-up over the plain search: {t_plain / t_fast:.0f}x; over the paper's 50 s (2.8 GHz Xeon): "
-        f"{50.0 / t_fast:.0f}x.",
+        f"Speed-up over the plain search (same machine, same run): {t_plain / t_fast:.0f}x. The paper's "
+        f"50 s for its search was measured on another machine (a 2.8 GHz Xeon of 2006) with another "
+        f"implementation: {50.0 / t_fast:.0f}x that time is not a like-for-like speed-up.",
         "",
         md_table(["command", "time (s)", "rot. err. (deg)", "mean displ. err. (mm)"], rows_cmd),
         "",
