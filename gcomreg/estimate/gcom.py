@@ -7,12 +7,15 @@ Eq. (3): among the candidates — every presmoothing sigma (0 to 5.5 voxels, ste
 every triple of the powers ``1..N`` — the one with the lowest RMSD between the reference and
 the moved, **unsmoothed** moving image wins.
 
-The search here returns the same winner as scoring all candidates at full resolution
-(tested against a plain implementation kept in ``tests/reference_gcom.py``) but does far less
-work: presmoothing shares one FFT per image; the power sums reduce the volume with one BLAS
-product per power; the RMSD of every candidate is first computed on the 4x sub-lattice of the
-reference grid (exact RMSD of those voxels, full-resolution moving image), the best survivors
-on the 2x sub-lattice, and only the finalists on the full grid.
+The search here prunes, so it does far less work than scoring every candidate at full size:
+presmoothing shares one FFT per image; the power sums reduce the volume with one BLAS product
+per power; the RMSD of every candidate is first computed on a sub-lattice of the reference grid
+(4x at 128³, 2x at 64³; exact RMSD of those voxels, full-resolution moving image), the best
+survivors on the next finer one, and only the finalists on the full grid. Pruning can lose the
+exhaustive winner: the tests require the choice's full-grid RMSD within 1 % of the best of all
+candidates (against the plain search in ``tests/reference_gcom.py``); docs/benchmarks.md counts
+how often the choice differs over many noisy pairs ("GCOM search: pruning against scoring every
+candidate").
 """
 
 from __future__ import annotations
@@ -61,7 +64,8 @@ def scoring_strides(shape: tuple[int, ...]) -> list[int]:
     """Sub-lattice strides of the scoring rounds, coarse to fine, ending with the full grid.
 
     128³ gives ``[4, 2, 1]`` (32³ voxels in the first round), 64³ gives ``[2, 1]``, and
-    images under 2·32³ voxels are scored on the full grid only.
+    images under 64³ voxels (whose 2× sub-lattice would hold under 32³) are scored on the full
+    grid only.
     """
     n = float(np.prod(shape))
     first = 1
