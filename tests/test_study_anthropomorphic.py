@@ -154,7 +154,7 @@ def test_report_and_figures_are_written(study, results):
     assert "## Table IV" in md and "datasets 2 and 4" in md and "## The paper's claims, tested" in md
     assert " ± " in md and "replicate 0" in md
     assert md.count("**holds**") + md.count("**does not hold**") == len(results["claims"]) == 4
-    for name in ("fig3_sums.png", "fig4_mc.png", "fig5_polar.png"):
+    for name in ("fig3_sums.png", "fig4_mc.png", "fig5_polar.png", "fig_cardiac.png"):
         assert f"]({name})" in md
         data = (study / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000, name

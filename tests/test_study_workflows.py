@@ -135,7 +135,7 @@ def test_mcat_noise_study(tmp_path, capsys):
     assert len(seeds) == 2
     prov = json.loads((out / "provenance.json").read_text())
     assert sum(1 for s in prov["steps"] if s.get("command") == "simulate project") == 2
-    for fig in ("fig1_sums.png", "fig2_mc.png"):
+    for fig in ("fig1_sums.png", "fig2_mc.png", "fig_cardiac.png"):
         assert (out / fig).stat().st_size > 5000
     # A second run is a no-op.
     code = main(["run", str(WORKFLOWS / "mcat_noise.yaml"), "--out", str(out), "--set", "profile=tiny", "--jobs", "2"])

@@ -240,3 +240,4 @@ steps:
       fig3: fig3_sums.png
       fig4: fig4_mc.png
       fig5: fig5_polar.png
+      fig_cardiac: fig_cardiac.png

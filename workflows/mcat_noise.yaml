@@ -214,6 +214,7 @@ steps:
     inputs:
       truth: phantom/config2/motion.json
       object: phantom/config1/activity.nii.gz
+      labels: phantom/config1/labels.nii.gz
       estimates_nf: "${estimate_nf.output}"
       refined_nf: "${estimate_refine_nf.output}"
       sums_nf: "${sum_nf.output}"
@@ -237,3 +238,4 @@ steps:
       results: results.json
       fig1: fig1_sums.png
       fig2: fig2_mc.png
+      fig_cardiac: fig_cardiac.png

@@ -30,7 +30,7 @@ from gcomreg.io.labels import read_labels
 from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
 from gcomreg.metrics import MotionError, motion_error
 from gcomreg.motion import RigidMotion, mean_displacement_mm
-from gcomreg.report.figures import grid_figure, polar_figure
+from gcomreg.report.figures import cardiac_figure, grid_figure, polar_figure
 from gcomreg.report.polar import SEGMENT_NAMES, LvGeometry, PolarMap, find_lv, polar_map
 from gcomreg.simulate import tracker_motions
 from gcomreg.studies.common import (
@@ -502,6 +502,11 @@ def report(ctx: Any) -> None:
                        col_titles=["Polaris motion", "no compensation", "GCOM motion"], at_mm=at, scale="all",
                        suptitle="Fig. 4: OSEM of the motion-present data, replicate 0; no postsmoothing")
     fig5 = polar_figure([q.map for q in polars0[:3]], [f"{q.title} (replicate 0)" for q in polars0[:3]])
+    fig_cardiac = cardiac_figure(
+        [r0["mc_tracker"], r0["mc_imgs"]["none"], r0["mc_imgs"]["gcom"]],
+        ["Polaris motion", "no compensation", "GCOM motion"], geometry=polars0[0].map.geometry,
+        n_short_axis=5, n_long_axis=3,
+        suptitle="Cardiac views of Fig. 4's reconstructions, replicate 0 (the polar maps' LV frame)")
 
     p = ctx.params
     size = int(p["size"])
@@ -574,6 +579,15 @@ Fig. 4; relative: RMSE / its mean voxel).
 
 {mc_md}
 
+## Cardiac views — Fig. 4's reconstructions
+
+Short axis (apex → base), vertical and horizontal long axis (AHA/ASNC orientation,
+docs/compare.md), replicate 0, cut along the polar maps' LV frame (found on the
+tracker-compensated image within the LV wall label); the figure states the slice spacing and the
+colour scaling.
+
+![Cardiac views](fig_cardiac.png)
+
 ## Fig. 5 — polar maps
 
 ![Fig. 5](fig5_polar.png)
@@ -607,7 +621,7 @@ The paper: "{PAPER_FIG5}" (sec. III.B).
                                           "counts", "replicates", "seed", "jitter")},
     }
     write_outputs(ctx, study=STUDY, report_md=md, results=results,
-                  figures={"fig3": fig3, "fig4": fig4, "fig5": fig5})
+                  figures={"fig3": fig3, "fig4": fig4, "fig5": fig5, "fig_cardiac": fig_cardiac})
 
 
 __all__ = ["exact_motion", "report", "text_seed", "tracker"]

@@ -18,12 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from gcomreg.io.images import read_volume
+from gcomreg.io.labels import read_labels
 from gcomreg.io.motionfile import read_motion_file
-from gcomreg.report.figures import grid_figure
+from gcomreg.report.figures import cardiac_figure, grid_figure
 from gcomreg.studies.common import (
     ObjectRegion,
     estimate_row,
-    hot_point_mm,
     image_rmse,
     md_table,
     timing_lines,
@@ -189,6 +189,8 @@ def report(ctx: Any) -> None:
     mc_true = _cases(ctx, "mc_true", ("noise", "replicate"))
     mc_est = _cases(ctx, "mc_est", ("noise", "motion", "replicate"))
     rmse_results: list[dict[str, Any]] = []
+    cardiac_case = cases[1] if len(cases) > 1 else cases[0]  # the first noisy level (1M in the paper)
+    cardiac_imgs: dict[str, Any] = {}
     fig2_cols: dict[str, list[Any]] = {"true motion": [], "no compensation": [], "GCOM motion": []}
     for n, rep in sorted(mc_true, key=lambda k: (order[k[0]], k[1])):
         truth_img = read_volume(mc_true[(n, rep)])
@@ -198,6 +200,8 @@ def report(ctx: Any) -> None:
             e, rel = image_rmse(img, truth_img)
             rmse_results.append({"study": STUDY, "case": n, "replicate": int(rep), "reconstruction": k,
                                  "truth": "true-motion recon-mc", "rmse": e, "relative_rmse": rel})
+        if rep == 0 and n == cardiac_case:
+            cardiac_imgs = {"true motion": truth_img, "no compensation": imgs["none"], "GCOM motion": imgs["gcom"]}
         if rep == 0:
             fig2_cols["true motion"].append(truth_img)
             fig2_cols["no compensation"].append(imgs["none"])
@@ -221,13 +225,18 @@ def report(ctx: Any) -> None:
             fig1_cols["no compensation"].append(imgs["none"])
             fig1_cols["GCOM compensation"].append(imgs["gcom"])
 
-    at = hot_point_mm(read_volume(ctx.inputs["object"]))
+    lv_mask = read_labels(ctx.inputs["labels"]).mask("lv_wall")  # slices through the LV centre
     cols = [LABEL.get(n, n) for n in cases]
-    fig1 = grid_figure(list(fig1_cols.values()), row_titles=list(fig1_cols), col_titles=cols, at_mm=at,
+    fig1 = grid_figure(list(fig1_cols.values()), row_titles=list(fig1_cols), col_titles=cols, lv_mask=lv_mask,
                        suptitle="Fig. 1: summed images (configuration 2 moved back onto 1), replicate 0; "
                                 "no postsmoothing")
-    fig2 = grid_figure(list(fig2_cols.values()), row_titles=list(fig2_cols), col_titles=cols, at_mm=at,
+    fig2 = grid_figure(list(fig2_cols.values()), row_titles=list(fig2_cols), col_titles=cols, lv_mask=lv_mask,
                        suptitle="Fig. 2: OSEM of the mixed acquisition, modelling the motion or not; replicate 0")
+
+    fig_cardiac = cardiac_figure(
+        list(cardiac_imgs.values()), list(cardiac_imgs), lv_mask=lv_mask, n_short_axis=5, n_long_axis=3,
+        suptitle=f"Cardiac views, {LABEL.get(cardiac_case, cardiac_case)}, replicate 0: OSEM of the mixed "
+                 "acquisition (the LV frame of configuration 1's LV wall)")
 
     by_noise = [("noise", "case")]
     tables: dict[str, list[dict[str, Any]]] = {}
@@ -323,6 +332,14 @@ models the true motion; the absolute RMSE follows.
 {rmse_abs_md}
 
 ![Fig. 2](fig2_mc.png)
+
+## Cardiac views — the motion-modelled reconstructions of Fig. 2
+
+Short axis (apex → base), vertical and horizontal long axis (AHA/ASNC orientation,
+docs/compare.md) at {LABEL.get(cardiac_case, cardiac_case)}, replicate 0; the LV frame from
+configuration 1's LV-wall label; the figure states the slice spacing and the colour scaling.
+
+![Cardiac views](fig_cardiac.png)
 """
     results = {
         "estimates": estimates,
@@ -335,7 +352,8 @@ models the true motion; the absolute RMSE follows.
         "replicates": n_rep,
         "parameters": {k: p[k] for k in ("size", "views", "iterations", "subsets", "noisy", "replicates", "seed")},
     }
-    write_outputs(ctx, study=STUDY, report_md=md, results=results, figures={"fig1": fig1, "fig2": fig2})
+    write_outputs(ctx, study=STUDY, report_md=md, results=results, figures={"fig1": fig1, "fig2": fig2,
+                                                                           "fig_cardiac": fig_cardiac})
 
 
 __all__ = ["report"]
