@@ -338,7 +338,8 @@ class _RowBlocks:
     """A CSR matrix split into row blocks that are multiplied on worker threads.
 
     scipy.sparse releases the GIL in its matrix-vector product, so the blocks run in
-    parallel (measured 1.6x faster on two cores for a 64³ Gaussian interpolation matrix).
+    parallel (1.6x faster on two cores for a 64³ Gaussian interpolation matrix, measured once
+    when this was written; not in a benchmark).
     """
 
     def __init__(self, matrix: sp.csr_matrix, *, parts: int) -> None:
