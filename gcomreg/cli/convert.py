@@ -9,6 +9,7 @@ import click
 from gcomreg.cli.console import err_console
 from gcomreg.cli.image_options import image_output_options, image_write_options
 from gcomreg.errors import InputError
+from gcomreg.io.atomic import output_transaction
 from gcomreg.io.dicom import (
     motions_from_registration,
     read_dicom_registration,
@@ -16,6 +17,7 @@ from gcomreg.io.dicom import (
     write_dicom_registration,
 )
 from gcomreg.io.images import (
+    check_output,
     data_kind,
     read_projection_file,
     read_series,
@@ -70,6 +72,7 @@ def convert(
     reference: Path | None,
     moving: tuple[Path, ...],
     quiet: bool,
+    overwrite: bool,
 ) -> None:
     """Convert INPUT to OUTPUT; the formats follow from the paths.
 
@@ -92,7 +95,30 @@ def convert(
       gcomreg convert motion.json registration.dcm
     """
     kind = data_kind(input_path)
-    options = image_write_options(image_format, like)
+    check_output(output, image_format=image_format, overwrite=overwrite)
+    with output_transaction():  # projections: the data file and its sidecar, both or neither
+        what = _convert(kind, input_path, output, image_format, like, modality,
+                        series_description, radius_mm, reference, moving, overwrite)
+    if not quiet and str(output) != "-":
+        err_console().print(
+            f"{input_path} -> {output}: {kind}, {what}", markup=False, highlight=False
+        )
+
+
+def _convert(
+    kind: str,
+    input_path: Path,
+    output: Path,
+    image_format: str | None,
+    like: Path | None,
+    modality: str,
+    series_description: str | None,
+    radius_mm: float | None,
+    reference: Path | None,
+    moving: tuple[Path, ...],
+    overwrite: bool,
+) -> str:
+    options = image_write_options(image_format, like, overwrite=overwrite)
     image_format = options.pop("image_format")
     if series_description is not None:
         options["series_description"] = series_description
@@ -122,6 +148,7 @@ def convert(
             plan.moving,
             reference_volume=plan.reference_volume,
             description=series_description or "gcomreg motion",
+            overwrite=overwrite,
         )
         what = f"{len(plan.moving)} registration(s)"
     else:
@@ -130,7 +157,4 @@ def convert(
         items = read_dicom_registration(input_path)
         write_motion_file(output, motions_from_registration(items, source=str(input_path)))
         what = f"{max(len(items) - 1, 1)} motion(s)"
-    if not quiet and str(output) != "-":
-        err_console().print(
-            f"{input_path} -> {output}: {kind}, {what}", markup=False, highlight=False
-        )
+    return what

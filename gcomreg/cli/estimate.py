@@ -12,6 +12,7 @@ from gcomreg.cli.console import err_console, out_console, progress_bar
 from gcomreg.errors import InputError
 from gcomreg.estimate import Estimate, estimate_motion
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX
+from gcomreg.io.atomic import check_writable, output_transaction
 from gcomreg.io.images import read_series, read_volume
 from gcomreg.io.itk import write_itk_transform
 from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
@@ -117,6 +118,27 @@ def estimate(
       gcomreg estimate gates.nii.gz -o - --method pa --quiet | jq '.frames[].translation_mm'
     """
     sigma_grid = parse_sigmas(sigmas) if sigmas != "0:5.5:0.5" else DEFAULT_SIGMAS_VOX
+    # every output is checked now and renamed into place together at the end (all or nothing)
+    with output_transaction([output, itk_out]):
+        _estimate(reference, moving, output, method, refine, refine_sigma, itk_out, powers,
+                  sigma_grid, points, interp, threads, quiet)
+
+
+def _estimate(
+    reference: Path,
+    moving: tuple[Path, ...],
+    output: Path,
+    method: str,
+    refine: bool,
+    refine_sigma: float,
+    itk_out: Path | None,
+    powers: int,
+    sigma_grid: tuple[float, ...],
+    points: str,
+    interp: str,
+    threads: int | None,
+    quiet: bool,
+) -> None:
     pairs: list[tuple[str, int, Volume]] = []
     records: list[MotionRecord] = []
     if moving:
@@ -152,9 +174,10 @@ def estimate(
                 extra=est.details(),
             ))
     ms = MotionSet(frames=records, reference=str(reference))
-    write_motion_file(output, ms)
+    write_motion_file(output, ms)  # staged: renamed into place with the ITK files, at the end
     if itk_out is not None:
         for path, (_, est) in zip(itk_paths(itk_out, len(results)), results, strict=True):
+            check_writable(path)
             write_itk_transform(path, est.motion)
     if not quiet:
         console = err_console() if str(output) == "-" else out_console()

@@ -6,9 +6,9 @@ A command that writes images decorates itself with :func:`image_output_options` 
     @click.command()
     @click.option("-o", "--output", required=True, type=click.Path(path_type=Path))
     @image_output_options
-    def recon(output, image_format, like):
+    def recon(output, image_format, like, overwrite):
         ...
-        write_image(output, volume, **image_write_options(image_format, like))
+        write_image(output, volume, **image_write_options(image_format, like, overwrite=overwrite))
 """
 
 from __future__ import annotations
@@ -21,13 +21,24 @@ import click
 
 from gcomreg.io.dicom import read_dicom_header
 
-__all__ = ["image_output_options", "image_write_options"]
+__all__ = ["image_output_options", "image_write_options", "overwrite_option"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
 
+#: ``--overwrite``: the one option that lets an output replace data gcomreg did not write.
+overwrite_option = click.option(
+    "--overwrite",
+    is_flag=True,
+    help="Let DICOM output replace an existing file or folder of DICOM files that gcomreg did "
+    "not write (without it such outputs are refused; gcomreg's own earlier output is replaced).",
+)
+
+
 def image_output_options(f: F) -> F:
-    """Add ``--format [nifti|dicom]`` (parameter ``image_format``) and ``--like DICOM``."""
+    """Add ``--format [nifti|dicom]`` (parameter ``image_format``), ``--like DICOM`` and
+    ``--overwrite``."""
+    f = overwrite_option(f)
     f = click.option(
         "--like",
         type=click.Path(exists=True, path_type=Path),
@@ -46,9 +57,13 @@ def image_output_options(f: F) -> F:
     return f
 
 
-def image_write_options(image_format: str | None, like: Path | None) -> dict[str, Any]:
-    """Keyword arguments for :func:`gcomreg.io.images.write_image` from the two options."""
+def image_write_options(
+    image_format: str | None, like: Path | None, *, overwrite: bool = False
+) -> dict[str, Any]:
+    """Keyword arguments for :func:`gcomreg.io.images.write_image` from the options."""
     options: dict[str, Any] = {"image_format": image_format}
     if like is not None:
         options["like"] = read_dicom_header(like)
+    if overwrite:
+        options["overwrite"] = True
     return options

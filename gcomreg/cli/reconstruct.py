@@ -13,8 +13,8 @@ from gcomreg.cli.console import out_console, progress_bar
 from gcomreg.cli.image_options import image_output_options, image_write_options
 from gcomreg.errors import InputError
 from gcomreg.geometry import AcquisitionGeometry
-from gcomreg.io.atomic import full_suffix
-from gcomreg.io.images import read_projection_file, read_volume, write_image
+from gcomreg.io.atomic import full_suffix, output_transaction
+from gcomreg.io.images import check_output, read_projection_file, read_volume, write_image
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.io.projections import read_schedule
 from gcomreg.motion import RigidMotion
@@ -137,10 +137,13 @@ def states_from(
     )
 
 
-def _check_output(output: Path, image_format: str | None) -> None:
+def _check_output(output: Path, image_format: str | None, *, overwrite: bool) -> None:
+    """The output (and the ``--save-every`` files beside it) can be written: checked before
+    the reconstruction, which then writes them all or none (:func:`output_transaction`)."""
     s = str(output).lower()
     if image_format is None and not (s.endswith((".nii", ".nii.gz", ".dcm")) or not Path(s).suffix):
         raise InputError(f"{output}: the output image must be .nii, .nii.gz, .dcm or a folder (DICOM)")
+    check_output(output, image_format=image_format, overwrite=overwrite)
 
 
 def _load_mu(
@@ -213,6 +216,7 @@ def reconstruct_cmd(
     quiet: bool,
     image_format: str | None,
     like: Path | None,
+    overwrite: bool,
 ) -> None:
     """Reconstruct PROJECTIONS (NIfTI + JSON sidecar, or NM TOMO DICOM) with OSEM into an image.
 
@@ -225,11 +229,11 @@ def reconstruct_cmd(
       gcomreg reconstruct proj.nii.gz --mu mu.nii.gz --scatter tew --postfilter 8 -o recon.nii.gz
       gcomreg reconstruct proj.nii.gz --no-rr --iterations 10 --subsets 1 -o mlem.nii.gz
     """
-    _check_output(output, image_format)
+    _check_output(output, image_format, overwrite=overwrite)
     data = read_projection_file(projections)
     mu = _load_mu(mu_path, data.geometry, no_ac=no_ac)
     affine = data.geometry.image_affine()
-    with progress_bar(enabled=not quiet) as bar:
+    with output_transaction(), progress_bar(enabled=not quiet) as bar:
         rec = reconstruct(
             data,
             mu_map_cm=mu,
@@ -243,7 +247,10 @@ def reconstruct_cmd(
             callback=_saver(output, save_every, affine),
             threads=threads,
         )
-    write_image(output, Volume(rec.image, rec.affine), **image_write_options(image_format, like))
+        write_image(
+            output, Volume(rec.image, rec.affine),
+            **image_write_options(image_format, like, overwrite=overwrite),
+        )
     if not quiet:
         out_console().print(_summary(rec, output), markup=False)
 
@@ -294,6 +301,7 @@ def recon_mc_cmd(
     quiet: bool,
     image_format: str | None,
     like: Path | None,
+    overwrite: bool,
 ) -> None:
     """Reconstruct motion-present PROJECTIONS in the reference pose, modelling the motion.
 
@@ -308,7 +316,7 @@ def recon_mc_cmd(
       gcomreg recon-mc mixed.nii.gz --motion schedule.json --mu mu.nii.gz -o mc.nii.gz
       gcomreg recon-mc mixed.nii.gz --motion schedule.json --states-from motion.json -o mc.nii.gz
     """
-    _check_output(output, image_format)
+    _check_output(output, image_format, overwrite=overwrite)
     data = read_projection_file(projections)
     schedule = read_schedule(schedule_path)
     if schedule.n_views != data.geometry.n_views:
@@ -326,7 +334,7 @@ def recon_mc_cmd(
         )
     mu = _load_mu(mu_path, data.geometry, no_ac=no_ac)
     affine = data.geometry.image_affine()
-    with progress_bar(enabled=not quiet) as bar:
+    with output_transaction(), progress_bar(enabled=not quiet) as bar:
         rec = reconstruct_motion(
             data,
             schedule,
@@ -342,6 +350,9 @@ def recon_mc_cmd(
             callback=_saver(output, save_every, affine),
             threads=threads,
         )
-    write_image(output, Volume(rec.image, rec.affine), **image_write_options(image_format, like))
+        write_image(
+            output, Volume(rec.image, rec.affine),
+            **image_write_options(image_format, like, overwrite=overwrite),
+        )
     if not quiet:
         out_console().print(_summary(rec, output), markup=False)

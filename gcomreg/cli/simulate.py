@@ -26,10 +26,11 @@ import click
 import numpy as np
 
 from gcomreg.cli.console import out_console, progress_bar
+from gcomreg.cli.image_options import overwrite_option
 from gcomreg.errors import MethodWarning
 from gcomreg.geometry import AcquisitionGeometry
-from gcomreg.io.atomic import full_suffix
-from gcomreg.io.images import read_volume, write_image, write_projection_file
+from gcomreg.io.atomic import check_writable, full_suffix, output_transaction
+from gcomreg.io.images import check_output, read_volume, write_image, write_projection_file
 from gcomreg.io.labels import LabelImage, write_labels
 from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
 from gcomreg.io.nifti import is_nifti_path
@@ -386,6 +387,7 @@ def simulate() -> None:
     help="Activity, mu-map and heart images as NIfTI (.nii.gz) or DICOM NM (.dcm); labels stay NIfTI.",
 )
 @click.option("-q", "--quiet", is_flag=True, help="No summary and no progress display.")
+@overwrite_option
 def phantom(
     name: str,
     outdir: Path,
@@ -399,6 +401,7 @@ def phantom(
     supersample: int,
     image_format: str,
     quiet: bool,
+    overwrite: bool,
 ) -> None:
     """Evaluate phantom NAME at one pose and write it to a folder.
 
@@ -420,6 +423,31 @@ def phantom(
         pose_name = "custom" if moved else "reference"
         motion = _motion_option(rotate_deg, translate_mm, center_mm)
     state = cast(Literal["ed", "es"] | None, cardiac_state)
+    ext = ".dcm" if image_format == "dicom" else ".nii.gz"
+    files = [outdir / f"{stem}{ext}" for stem in ("activity", "mu", "heart")]
+    check_writable(outdir, folder=True)
+    for f in files:
+        check_output(f, overwrite=overwrite)
+    tx_files = [*files, outdir / "labels.nii.gz", outdir / "labels.json", outdir / "motion.json"]
+    with output_transaction(tx_files):  # every file of the folder, or none
+        _phantom_files(name, outdir, ext, motion, pose_name, size, voxel_mm, supersample,
+                       state, image_format, quiet, overwrite)
+
+
+def _phantom_files(
+    name: str,
+    outdir: Path,
+    ext: str,
+    motion: RigidMotion,
+    pose_name: str,
+    size: int,
+    voxel_mm: float | None,
+    supersample: int,
+    state: Literal["ed", "es"] | None,
+    image_format: str,
+    quiet: bool,
+    overwrite: bool,
+) -> None:
     with progress_bar(enabled=not quiet) as bar:
         ph = make_phantom(
             name,
@@ -443,7 +471,6 @@ def phantom(
         "description": ph.model.description,
     }
     labels = LabelImage(volume=ph.labels, table=tuple(ph.label_table()), metadata=meta)
-    ext = ".dcm" if image_format == "dicom" else ".nii.gz"
     record = MotionRecord(
         motion=motion,
         index=0,
@@ -457,8 +484,11 @@ def phantom(
         reference=f"{name} phantom, reference pose",
         extra={"phantom": name, "cardiac_state": ph.cardiac_state},
     )
-    outdir.mkdir(parents=True, exist_ok=True)
-    dicom_options = {"series_description": f"gcomreg {name} phantom"} if image_format == "dicom" else {}
+    dicom_options: dict[str, Any] = (
+        {"series_description": f"gcomreg {name} phantom", "overwrite": overwrite}
+        if image_format == "dicom"
+        else {}
+    )
     write_image(outdir / f"activity{ext}", ph.activity, **dicom_options)
     write_image(outdir / f"mu{ext}", ph.mu, **dicom_options)
     write_image(outdir / f"heart{ext}", heart, **dicom_options)
@@ -501,6 +531,7 @@ def phantom(
 )
 @_orbit_options(True)
 @_counts_options
+@overwrite_option
 def project(
     activity: Path,
     mu_path: Path,
@@ -521,6 +552,7 @@ def project(
     upper_window: bool,
     upper_to_lower: float,
     quiet: bool,
+    overwrite: bool,
 ) -> None:
     """Project ACTIVITY (one motion state) with attenuation from --mu.
 
@@ -539,6 +571,7 @@ def project(
             "'gcomreg simulate phantom' writes as heart.nii.gz)"
         )
     _check_projection_path(output)
+    check_output(output, overwrite=overwrite)
     model = _scatter_model(scatter, scatter_fraction, scatter_fwhm_mm, upper_window, upper_to_lower)
     act = read_volume(activity)
     mu = read_volume(mu_path)
@@ -559,20 +592,21 @@ def project(
         "heart": None if heart_path is None else str(heart_path),
         "projector": PROJECTOR_NAME,
     }
-    with progress_bar(enabled=not quiet) as bar:
-        sim = simulate_acquisition(
-            [ObjectState(activity=act, mu=mu, heart=heart)],
-            geometry,
-            projector_for=factory,
-            counts_heart=counts_heart,
-            counts_total=counts_total,
-            scatter=model,
-            noise=not noise_free,
-            seed=seed,
-            metadata=meta,
-            progress=bar,
-        )
-    write_projection_file(output, sim.projections)
+    with output_transaction([output, _beside(output, ".json")]):  # data and sidecar together
+        with progress_bar(enabled=not quiet) as bar:
+            sim = simulate_acquisition(
+                [ObjectState(activity=act, mu=mu, heart=heart)],
+                geometry,
+                projector_for=factory,
+                counts_heart=counts_heart,
+                counts_total=counts_total,
+                scatter=model,
+                noise=not noise_free,
+                seed=seed,
+                metadata=meta,
+                progress=bar,
+            )
+        write_projection_file(output, sim.projections, overwrite=overwrite)
     if not quiet:
         _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
 
@@ -639,6 +673,7 @@ def project(
 )
 @_orbit_options(False)
 @_counts_options
+@overwrite_option
 def acquisition(
     name: str,
     output: Path,
@@ -668,6 +703,7 @@ def acquisition(
     upper_window: bool,
     upper_to_lower: float,
     quiet: bool,
+    overwrite: bool,
 ) -> None:
     """Acquire phantom NAME while it moves between motion states.
 
@@ -717,49 +753,52 @@ def acquisition(
     )
     schedule_path = schedule_out or _beside(output, "_schedule.json")
     tracker_path = tracker_out or _beside(output, "_tracker.json")
+    check_output(output, overwrite=overwrite)
     factory = _projector_factory(geometry)
-    with progress_bar(enabled=not quiet) as bar:
-        acq = simulate_phantom_acquisition(
-            name,
-            states,
-            geometry,
-            projector_for=factory,
-            schedule_kind=cast(Literal["alternating", "periodic"], kind),
-            period_steps=period_steps,
-            cardiac_state=cast(Literal["ed", "es"] | None, cardiac_state),
-            supersample=supersample,
-            counts_heart=counts_heart,
-            counts_total=counts_total,
-            scatter=model,
-            noise=not noise_free,
-            seed=seed,
-            progress=bar,
+    outputs = [output, _beside(output, ".json"), schedule_path, tracker_path]
+    with output_transaction(outputs):  # the four files are renamed into place together
+        with progress_bar(enabled=not quiet) as bar:
+            acq = simulate_phantom_acquisition(
+                name,
+                states,
+                geometry,
+                projector_for=factory,
+                schedule_kind=cast(Literal["alternating", "periodic"], kind),
+                period_steps=period_steps,
+                cardiac_state=cast(Literal["ed", "es"] | None, cardiac_state),
+                supersample=supersample,
+                counts_heart=counts_heart,
+                counts_total=counts_total,
+                scatter=model,
+                noise=not noise_free,
+                seed=seed,
+                progress=bar,
+            )
+        sim = acq.simulated
+        rot_sd, trans_sd = tracker_jitter or (0.0, 0.0)
+        base_seed = sim.seed if sim.seed is not None else (seed if seed is not None else fresh_seed())
+        jitter_seed = [base_seed, 1]  # a stream of its own, so the jitter never repeats the noise
+        measured = tracker_motions(
+            [m for _, m in states],
+            rotation_sd_deg=rot_sd,
+            translation_sd_mm=trans_sd,
+            center_mm=acq.baseline_center_mm,
+            seed=jitter_seed,
         )
-    sim = acq.simulated
-    rot_sd, trans_sd = tracker_jitter or (0.0, 0.0)
-    base_seed = sim.seed if sim.seed is not None else (seed if seed is not None else fresh_seed())
-    jitter_seed = [base_seed, 1]  # a stream of its own, so the jitter never repeats the noise
-    measured = tracker_motions(
-        [m for _, m in states],
-        rotation_sd_deg=rot_sd,
-        translation_sd_mm=trans_sd,
-        center_mm=acq.baseline_center_mm,
-        seed=jitter_seed,
-    )
-    tracker = _tracker_file(
-        name, states, measured, acq.baseline_center_mm, rot_sd, trans_sd, jitter_seed
-    )
-    sim.projections.metadata.update(
-        {
-            "schedule_file": schedule_path.name,
-            "tracker_file": tracker_path.name,
-            "states": names,
-            "projector": PROJECTOR_NAME,
-        }
-    )
-    write_projection_file(output, sim.projections)
-    write_schedule(schedule_path, acq.schedule)
-    write_motion_file(tracker_path, tracker)
+        tracker = _tracker_file(
+            name, states, measured, acq.baseline_center_mm, rot_sd, trans_sd, jitter_seed
+        )
+        sim.projections.metadata.update(
+            {
+                "schedule_file": schedule_path.name,
+                "tracker_file": tracker_path.name,
+                "states": names,
+                "projector": PROJECTOR_NAME,
+            }
+        )
+        write_projection_file(output, sim.projections, overwrite=overwrite)
+        write_schedule(schedule_path, acq.schedule)
+        write_motion_file(tracker_path, tracker)
     if not quiet:
         _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
         out_console().print(

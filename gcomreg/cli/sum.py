@@ -10,7 +10,7 @@ from gcomreg.cli.console import err_console, progress_bar
 from gcomreg.cli.image_options import image_output_options, image_write_options
 from gcomreg.compensate import sum_frames
 from gcomreg.errors import InputError
-from gcomreg.io.images import read_series, read_volume, write_image
+from gcomreg.io.images import check_output, read_series, read_volume, write_image
 from gcomreg.io.motionfile import match_motions, read_motion_file
 from gcomreg.resample import GAUSSIAN_SIGMA_VOX
 from gcomreg.volume import Volume
@@ -54,6 +54,7 @@ def sum_command(
     quiet: bool,
     image_format: str | None,
     like: Path | None,
+    overwrite: bool,
 ) -> None:
     """Sum FRAMES on the reference grid, each moved back by its motion (paper Figs. 1, 3, 6).
 
@@ -68,6 +69,7 @@ def sum_command(
     """
     if not no_compensation and motion_file is None:
         raise click.UsageError("give --motion FILE, or --no-compensation for a plain sum")
+    check_output(output, image_format=image_format, overwrite=overwrite)
     labels, vols = load_frames(frames)
     grid = read_volume(reference) if reference is not None else None
     motions = None
@@ -79,7 +81,7 @@ def sum_command(
             res = sum_frames(vols, motions, reference=grid, interp=interp, gaussian_sigma_vox=gaussian_sigma)
         except InputError as exc:
             raise InputError(f"{exc} (frames: {', '.join(labels)})") from exc
-    write_image(output, res.image, **image_write_options(image_format, like))
+    write_image(output, res.image, **image_write_options(image_format, like, overwrite=overwrite))
     if not quiet:
         what = f"compensated ({interp})" if res.compensated else "uncompensated"
         err_console().print(

@@ -18,6 +18,7 @@ from typing import Any
 
 from gcomreg.errors import FileFormatError, InputError
 from gcomreg.geometry import ProjectionData
+from gcomreg.io.atomic import check_writable
 from gcomreg.io.motionfile import SCHEMA as MOTION_SCHEMA
 from gcomreg.io.nifti import is_nifti_path, read_nifti_series, write_nifti
 from gcomreg.io.projections import (
@@ -30,6 +31,7 @@ from gcomreg.volume import Volume
 
 __all__ = [
     "DICOM_OPTIONS",
+    "check_output",
     "data_kind",
     "read_projection_file",
     "read_series",
@@ -41,8 +43,9 @@ __all__ = [
 #: Keyword options of :func:`write_image` that only DICOM output uses (NIfTI ignores them):
 #: ``like`` (a DICOM dataset, file or folder whose patient, study and frame of reference are
 #: carried over), ``series_description``, ``series_number``, ``modality`` (``"NM"``: NM Image
-#: Storage, one multi-frame file per volume; ``"PT"``: PET Image Storage, one file per slice).
-DICOM_OPTIONS = frozenset({"like", "series_description", "series_number", "modality"})
+#: Storage, one multi-frame file per volume; ``"PT"``: PET Image Storage, one file per slice),
+#: ``overwrite`` (replace an existing file or folder that gcomreg did not write).
+DICOM_OPTIONS = frozenset({"like", "series_description", "series_number", "modality", "overwrite"})
 FORMATS = ("nifti", "dicom")
 
 
@@ -115,6 +118,31 @@ def write_image(
     if _output_format(p, image_format) == "nifti":
         return write_nifti(p, volumes)
     return _dicom().write_dicom_image(p, volumes, **options)
+
+
+def check_output(
+    path: str | os.PathLike[str] | None,
+    *,
+    image_format: str | None = None,
+    overwrite: bool = False,
+) -> None:
+    """Check, before any work, that an image or projection output can be written and would
+    not replace data gcomreg did not write (``InputError`` otherwise).
+
+    NIfTI and other file outputs: the folder must be writable and the path not a folder.
+    DICOM outputs (``.dcm`` or a folder): in addition an existing target must be gcomreg's own
+    earlier output, unless ``overwrite`` (:func:`gcomreg.io.dicom.check_dicom_output`).
+    """
+    if path is None or str(path) == "-":
+        return
+    p = Path(path)
+    dicom = image_format == "dicom" or (
+        image_format is None and not is_nifti_path(p) and _dicom().is_dicom_output(p)
+    )
+    folder = dicom and _dicom().is_folder_target(p) and p.suffix.lower() not in (".dcm", ".dicom")
+    check_writable(p, folder=folder)
+    if dicom:
+        _dicom().check_dicom_output(p, overwrite=overwrite)
 
 
 def read_projection_file(

@@ -8,6 +8,7 @@ patient coordinates meet gcomreg's RAS+ world in :func:`~gcomreg.io.dicom.common
 
 from gcomreg.io.dicom.common import (
     DicomSource,
+    check_dicom_output,
     dicom_kind,
     is_dicom_path,
     is_folder_target,
@@ -30,6 +31,7 @@ __all__ = [
     "DicomSource",
     "RegisteredSeries",
     "RegistrationItem",
+    "check_dicom_output",
     "dicom_kind",
     "is_dicom_output",
     "is_dicom_path",

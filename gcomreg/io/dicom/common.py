@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import json
 import os
-import shutil
-import tempfile
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,12 +25,15 @@ from pydicom.uid import PYDICOM_IMPLEMENTATION_UID, UID, ExplicitVRLittleEndian,
 
 from gcomreg import __version__
 from gcomreg.errors import FileFormatError, InputError
+from gcomreg.io.atomic import atomic_folder
 from gcomreg.motion import RAS_TO_LPS
 
 __all__ = [
+    "OUTPUT_MARKER",
     "DicomSource",
     "atomic_dicom_folder",
     "base_dataset",
+    "check_dicom_output",
     "dicom_files",
     "ds_str",
     "is_dicom_file",
@@ -353,38 +355,111 @@ def save_dataset(ds: Dataset, path: Path) -> None:
     ds.save_as(str(path), enforce_file_format=True)
 
 
-@contextlib.contextmanager
-def atomic_dicom_folder(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """Yield a temporary folder beside ``path``; on success it replaces ``path``.
+#: The file gcomreg writes into every DICOM folder it creates, naming the folder (absolute
+#: path) and the files written; a folder is replaced only when this proves it is gcomreg's own
+#: earlier output for the same path (docs/reliability.md).
+OUTPUT_MARKER = ".gcomreg-output.json"
+OUTPUT_MARKER_SCHEMA = "gcomreg-output/1"
 
-    An existing ``path`` must be an empty folder or hold only DICOM files (a previous output);
-    it is replaced whole. On an exception the temporary folder is removed and ``path`` is
-    left as it was.
+
+def _marker_files(folder: Path) -> set[str] | None:
+    """The files the marker of ``folder`` says gcomreg wrote there, or None (no valid marker
+    for this very path)."""
+    try:
+        doc = json.loads((folder / OUTPUT_MARKER).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    if not isinstance(doc, dict) or doc.get("schema") != OUTPUT_MARKER_SCHEMA:
+        return None
+    files = doc.get("files")
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        return None
+    try:
+        same_path = Path(str(doc.get("path", ""))).resolve() == folder.resolve()
+    except OSError:
+        return None
+    return set(files) if same_path else None
+
+
+def _is_own_dicom_file(path: Path) -> bool:
+    """Whether a DICOM file says gcomreg wrote it (Implementation Version Name and Manufacturer)."""
+    try:
+        ds = pydicom.dcmread(str(path), stop_before_pixels=True, specific_tags=["Manufacturer"])
+        name = str(getattr(ds.file_meta, "ImplementationVersionName", "") or "")
+        return name.startswith("GCOMREG_") and str(ds.get("Manufacturer", "")) == "gcomreg"
+    except Exception:  # unreadable: certainly not provably ours
+        return False
+
+
+def check_dicom_output(path: str | os.PathLike[str], *, overwrite: bool = False) -> None:
+    """Refuse (``InputError``, one line saying how to proceed) a DICOM output that would
+    replace data gcomreg did not write.
+
+    A folder target may be new, empty, or gcomreg's own earlier output for this path (its
+    :data:`OUTPUT_MARKER` lists every entry in it). Anything else needs ``overwrite``, and even
+    then only a folder holding nothing but DICOM files is replaced. An existing ``.dcm`` file
+    target is replaced only if gcomreg wrote it, or with ``overwrite``.
     """
-    final = Path(path)
-    if final.exists():
-        if not final.is_dir():
-            raise InputError(f"{final}: exists and is not a folder")
-        other = [f.name for f in final.iterdir() if not (f.is_file() and is_dicom_file(f))]
+    p = Path(path)
+    if not (p.exists() or p.is_symlink()):
+        return
+    if is_folder_target(p) and not (p.is_file() and p.suffix.lower() in DICOM_SUFFIXES):
+        if not p.is_dir():
+            raise InputError(f"{p}: exists and is not a folder; give a new folder for DICOM output")
+        entries = list(p.iterdir())
+        if not entries:
+            return
+        ours = _marker_files(p)
+        names = {e.name for e in entries} - {OUTPUT_MARKER}
+        if ours is not None and names <= ours and all(e.is_file() for e in entries):
+            return
+        other = sorted(
+            e.name
+            for e in entries
+            if e.name != OUTPUT_MARKER and not (e.is_file() and is_dicom_file(e))
+        )
         if other:
             raise InputError(
-                f"{final}: the folder holds other things than DICOM files "
-                f"({', '.join(sorted(other)[:3])}); give a new or empty folder"
+                f"{p}: the folder holds files that are not gcomreg's DICOM output "
+                f"({', '.join(other[:3])}{', ...' if len(other) > 3 else ''}); give a new or "
+                "empty folder"
             )
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
-    try:
+        if not overwrite:
+            raise InputError(
+                f"{p}: the folder holds {len(entries)} DICOM file(s) that gcomreg did not write "
+                "there; give a new folder, or --overwrite to replace them"
+            )
+        return
+    if p.is_dir():
+        raise InputError(f"{p}: is a folder; give a .dcm file name or a folder path")
+    if not overwrite and not _is_own_dicom_file(p):
+        raise InputError(
+            f"{p}: exists and was not written by gcomreg; give a new file name, or "
+            "--overwrite to replace it"
+        )
+
+
+@contextlib.contextmanager
+def atomic_dicom_folder(
+    path: str | os.PathLike[str], *, overwrite: bool = False
+) -> Iterator[Path]:
+    """Yield a temporary folder beside ``path``; on success it replaces ``path``.
+
+    An existing ``path`` is replaced only as :func:`check_dicom_output` allows; the new folder
+    holds an :data:`OUTPUT_MARKER` naming its files, so a later run may replace it. On an
+    exception the temporary folder is removed and ``path`` is left as it was.
+    """
+    final = Path(path)
+    check_dicom_output(final, overwrite=overwrite)
+    with atomic_folder(final) as tmp:
         yield tmp
-        if final.exists():
-            old = final.with_name(f".{final.name}.old-{os.getpid()}")
-            os.replace(final, old)
-            os.replace(tmp, final)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        marker = {
+            "schema": OUTPUT_MARKER_SCHEMA,
+            "writer": f"gcomreg {__version__}",
+            "path": str(final.absolute()),
+            "files": sorted(f.name for f in tmp.iterdir()),
+        }
+        (tmp / OUTPUT_MARKER).write_text(json.dumps(marker, indent=1) + "\n", encoding="utf-8")
 
 
 def as_like(like: Dataset | str | os.PathLike[str] | None) -> Dataset | None:

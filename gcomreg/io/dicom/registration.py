@@ -32,6 +32,7 @@ from gcomreg.io.atomic import atomic_path
 from gcomreg.io.dicom.common import (
     DicomSource,
     base_dataset,
+    check_dicom_output,
     ds_str,
     is_dicom_path,
     read_header,
@@ -187,9 +188,12 @@ def write_dicom_registration(
     *,
     reference_volume: int | None = None,
     description: str = "gcomreg motion",
+    overwrite: bool = False,
 ) -> Path:
     """Write a Spatial Registration (``.dcm``) of the moving series onto the reference
-    (volume ``reference_volume`` of its series, or all of it), atomically."""
+    (volume ``reference_volume`` of its series, or all of it), atomically. An existing file
+    is replaced only if gcomreg wrote it, or with ``overwrite``."""
+    check_dicom_output(path, overwrite=overwrite)
     if not moving:
         raise InputError("no moving series to register")
     ds = registration_dataset(

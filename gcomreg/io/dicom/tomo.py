@@ -38,6 +38,7 @@ from gcomreg.geometry import AcquisitionGeometry, Collimator, EnergyWindow, Proj
 from gcomreg.io.dicom.common import (
     as_like,
     base_dataset,
+    check_dicom_output,
     dicom_files,
     ds_str,
     frame_of_reference_for,
@@ -225,14 +226,17 @@ def write_dicom_projections(
     like: Dataset | str | os.PathLike[str] | None = None,
     series_description: str = "gcomreg projections",
     series_number: int | None = None,
+    overwrite: bool = False,
 ) -> Path:
     """Write projections as one NM Image Storage multi-frame TOMO file (``.dcm`` or a folder).
 
     Frames are ordered by energy window, detector (head), rotation and angular view (the
     Frame Increment Pointer); every head must have equally spaced views with one common step.
     Counts are quantised to uint16 with one Rescale Slope (exact for integer counts ≤ 65535).
-    The collimator model and the metadata travel in Image Comments as JSON.
+    The collimator model and the metadata travel in Image Comments as JSON. An existing
+    ``path`` is replaced only if gcomreg wrote it, or with ``overwrite``.
     """
+    check_dicom_output(path, overwrite=overwrite)
     tmpl = as_like(like)
     number = (
         series_number
@@ -246,7 +250,7 @@ def write_dicom_projections(
     ds = projections_dataset(
         data, like=tmpl, series_description=series_description, series_number=number
     )
-    return write_datasets(path, [ds])
+    return write_datasets(path, [ds], overwrite=overwrite)
 
 
 # ----------------------------------------------------------------------------- reading

@@ -28,6 +28,7 @@ from gcomreg.io.dicom.common import (
     as_like,
     atomic_dicom_folder,
     base_dataset,
+    check_dicom_output,
     ds_str,
     frame_of_reference_for,
     is_folder_target,
@@ -239,12 +240,18 @@ def _volumes_list(volumes: Volume | Sequence[Volume]) -> list[Volume]:
     return vols
 
 
-def write_datasets(path: str | os.PathLike[str], datasets: list[Dataset]) -> Path:
+def write_datasets(
+    path: str | os.PathLike[str], datasets: list[Dataset], *, overwrite: bool = False
+) -> Path:
     """Write one dataset to a ``.dcm`` path, or datasets to a folder (``0001.dcm``, ...),
-    atomically (temporary file or folder renamed into place)."""
+    atomically (temporary file or folder renamed into place).
+
+    An existing target is replaced only if gcomreg wrote it, or with ``overwrite``
+    (:func:`~gcomreg.io.dicom.common.check_dicom_output`).
+    """
     out = Path(path)
     if is_folder_target(out):
-        with atomic_dicom_folder(out) as tmp:
+        with atomic_dicom_folder(out, overwrite=overwrite) as tmp:
             for k, ds in enumerate(datasets):
                 save_dataset(ds, tmp / f"{k + 1:04d}.dcm")
         return out
@@ -253,6 +260,7 @@ def write_datasets(path: str | os.PathLike[str], datasets: list[Dataset]) -> Pat
             f"{out}: a .dcm file holds one volume; write {len(datasets)} volumes "
             "to a folder (a path without suffix)"
         )
+    check_dicom_output(out, overwrite=overwrite)
     with atomic_path(out) as tmp:
         save_dataset(datasets[0], tmp)
     return out
@@ -266,6 +274,7 @@ def write_dicom_image(
     series_description: str = "gcomreg",
     series_number: int | None = None,
     modality: str = "NM",
+    overwrite: bool = False,
 ) -> Path:
     """Write volumes as DICOM images of one new series.
 
@@ -274,9 +283,11 @@ def write_dicom_image(
     Number = position in the series). ``modality="PT"``: PET Image Storage, one file per
     slice, into a folder. ``like`` (a dataset, or a DICOM file or folder) gives the patient,
     study and frame of reference; otherwise new UIDs are generated. Counts are quantised to
-    uint16 with a Rescale Slope per file (error ≤ slope/2).
+    uint16 with a Rescale Slope per file (error ≤ slope/2). An existing ``path`` is replaced
+    only if it is gcomreg's own earlier output, or with ``overwrite``.
     """
     vols = _volumes_list(volumes)
+    check_dicom_output(path, overwrite=overwrite)
     if modality not in MODALITIES:
         raise InputError(
             f"cannot write DICOM modality {modality!r} (use {' or '.join(MODALITIES)})"
@@ -309,7 +320,7 @@ def write_dicom_image(
             series_description=series_description,
             frame_of_reference_uid=for_uid,
         )
-        return write_datasets(path, pet)
+        return write_datasets(path, pet, overwrite=overwrite)
     datasets = [
         nm_recon_dataset(
             v,
@@ -322,4 +333,4 @@ def write_dicom_image(
         )
         for k, v in enumerate(vols)
     ]
-    return write_datasets(path, datasets)
+    return write_datasets(path, datasets, overwrite=overwrite)
