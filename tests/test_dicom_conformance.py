@@ -86,7 +86,7 @@ def test_nm_recon_tomo_from_templates_passes_dciodvfy(tmp_path: Path) -> None:
 
 def test_nm_recon_series_folder_passes_dciodvfy(tmp_path: Path) -> None:
     out = write_dicom_image(tmp_path / "gates", [_volume(scale=s) for s in (1.0, 3.0)])
-    for f in sorted(out.iterdir()):
+    for f in sorted(out.glob("*.dcm")):
         _check(f)
 
 
@@ -149,7 +149,7 @@ def test_simpleitk_places_dicom_like_nifti(tmp_path: Path, oblique, flip) -> Non
 def test_pet_slices_pass_dciodvfy_and_simpleitk_places_them(tmp_path: Path) -> None:
     vol = _volume(oblique=(10.0, -5.0, 25.0))
     out = write_dicom_image(tmp_path / "pet", [vol, vol.with_data(vol.data * 2)], modality="PT")
-    files = sorted(out.iterdir())
+    files = sorted(out.glob("*.dcm"))
     assert len(files) == 2 * SHAPE[2]
     for f in (files[0], files[-1]):
         _check(f)

@@ -197,7 +197,7 @@ def test_gated_series_motions_reference_each_gate(tmp_path: Path) -> None:
     assert main(["estimate", str(gates), "-o", str(motion_file), "--method", "pa", "--quiet"]) == 0
     assert main(["convert", str(motion_file), str(tmp_path / "reg.dcm"), "-q"]) == 0
     ds = pydicom.dcmread(str(tmp_path / "reg.dcm"))
-    uids = [pydicom.dcmread(str(f)).SOPInstanceUID for f in sorted(gates.iterdir())]
+    uids = [pydicom.dcmread(str(f)).SOPInstanceUID for f in sorted(gates.glob("*.dcm"))]
     items = ds.RegistrationSequence
     assert len(items) == 3  # the reference gate and the two others (the baseline is left out)
     assert items[0].ReferencedImageSequence[0].ReferencedSOPInstanceUID == uids[0]

@@ -149,8 +149,9 @@ def test_new_identifiers_without_like(tmp_path: Path) -> None:
 def test_series_to_a_folder_and_back(tmp_path: Path) -> None:
     vols = [_phantom(grid_affine(SHAPE, 4.0), scale=s) for s in (1.0, 2.0, 3.0)]
     out = write_image(tmp_path / "gates", vols)
-    files = sorted(out.iterdir())
+    files = sorted(out.glob("*.dcm"))
     assert [f.name for f in files] == ["0001.dcm", "0002.dcm", "0003.dcm"]
+    assert sorted(f.name for f in out.iterdir()) == [".gcomreg-output.json", *[f.name for f in files]]
     assert len({pydicom.dcmread(str(f)).SeriesInstanceUID for f in files}) == 1
     back = read_series(out)
     assert len(back) == 3
@@ -183,7 +184,7 @@ def test_folder_output_is_atomic(tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 def test_folder_with_other_files_is_not_replaced(tmp_path: Path) -> None:
     (tmp_path / "mixed").mkdir()
     (tmp_path / "mixed" / "notes.txt").write_text("keep me")
-    with pytest.raises(InputError, match="other things"):
+    with pytest.raises(InputError, match="not gcomreg's DICOM output"):
         write_image(tmp_path / "mixed", _phantom(grid_affine(SHAPE, 4.0)))
     assert (tmp_path / "mixed" / "notes.txt").read_text() == "keep me"
 
@@ -212,7 +213,7 @@ def test_pet_series_round_trip_with_a_slope_per_slice(tmp_path: Path) -> None:
         _phantom(grid_affine(SHAPE, 3.0, oblique_deg=(5.0, 0.0, 30.0)), scale=s) for s in (1.0, 4.0)
     ]
     out = write_image(tmp_path / "pet", vols, modality="PT")
-    headers = [pydicom.dcmread(str(f)) for f in sorted(out.iterdir())]
+    headers = [pydicom.dcmread(str(f)) for f in sorted(out.glob("*.dcm"))]
     assert len(headers) == 2 * SHAPE[2] and {h.Modality for h in headers} == {"PT"}
     slopes = [float(h.RescaleSlope) for h in headers[: SHAPE[2]]]
     assert len(set(slopes)) > 1  # one slope per slice file
