@@ -142,24 +142,63 @@ def parse_motion_json(raw: Any, *, source: str = "<motion>") -> MotionSet:
             motion = RigidMotion.from_matrix(m, orthonormalize=True)
             if not np.allclose(m[:3, :3], motion.matrix[:3, :3], atol=1e-4):
                 raise ValueError("the 3x3 block is not a rotation (error above 1e-4)")
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             raise FileFormatError(f"{source}: frame {i}: bad matrix ({exc})") from exc
-        center = fr.get("center_mm") or [0.0, 0.0, 0.0]
+        where = f"{source}: frame {i}"
         extra = {k: v for k, v in fr.items() if k not in _VIEW_KEYS | _CORE_KEYS}
         frames.append(
             MotionRecord(
                 motion=motion,
-                index=int(fr.get("index", i)),
-                moving=fr.get("moving"),
+                index=_int_field(fr, "index", i, where),
+                moving=_optional_str(fr, "moving", where),
                 method=str(fr.get("method", "unknown")),
-                center_mm=(float(center[0]), float(center[1]), float(center[2])),
-                rmsd=fr.get("rmsd"),
-                relative_rmsd=fr.get("relative_rmsd"),
+                center_mm=_center(fr.get("center_mm"), where),
+                rmsd=_optional_number(fr, "rmsd", where),
+                relative_rmsd=_optional_number(fr, "relative_rmsd", where),
                 extra=extra,
             )
         )
+    reference = raw.get("reference")
+    if reference is not None and not isinstance(reference, str):
+        raise FileFormatError(f"{source}: 'reference' must be a file name (text) or null")
     extra = {k: v for k, v in raw.items() if k not in ("schema", "reference", "frames")}
-    return MotionSet(frames=frames, reference=raw.get("reference"), extra=extra)
+    return MotionSet(frames=frames, reference=reference, extra=extra)
+
+
+def _int_field(d: dict[str, Any], key: str, default: int, where: str) -> int:
+    v = d.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, int):
+        if isinstance(v, float) and v.is_integer():
+            return int(v)
+        raise FileFormatError(f"{where}: {key!r} must be an integer, got {v!r}")
+    return v
+
+
+def _optional_str(d: dict[str, Any], key: str, where: str) -> str | None:
+    v = d.get(key)
+    if v is not None and not isinstance(v, str):
+        raise FileFormatError(f"{where}: {key!r} must be text or null, got {v!r}")
+    return v
+
+
+def _optional_number(d: dict[str, Any], key: str, where: str) -> float | None:
+    v = d.get(key)
+    if v is None:
+        return None
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise FileFormatError(f"{where}: {key!r} must be a number or null, got {v!r}")
+    return _num(v)
+
+
+def _center(v: Any, where: str) -> tuple[float, float, float]:
+    if v is None:
+        return (0.0, 0.0, 0.0)
+    ok = isinstance(v, list) and len(v) == 3 and all(
+        isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v
+    )
+    if not ok:
+        raise FileFormatError(f"{where}: 'center_mm' must be 3 finite numbers (mm), got {v!r}")
+    return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def _label_key(label: str, base: Path | None) -> tuple[str, str]:

@@ -24,6 +24,7 @@ from gcomreg.errors import FileFormatError, InputError
 from gcomreg.geometry import AcquisitionGeometry, Collimator, EnergyWindow, ProjectionData
 from gcomreg.io.atomic import atomic_path, atomic_write_text, full_suffix
 from gcomreg.io.motionfile import _jsonable
+from gcomreg.io.nifti import load_nifti_array
 from gcomreg.motion import RigidMotion
 from gcomreg.schedule import MotionSchedule
 
@@ -63,15 +64,48 @@ def geometry_to_json(g: AcquisitionGeometry) -> dict[str, Any]:
     }
 
 
+def _object(v: Any, what: str, source: str) -> dict[str, Any]:
+    if not isinstance(v, dict):
+        raise FileFormatError(f"{source}: {what} must be a JSON object, got {type(v).__name__}")
+    return v
+
+
+def _integer(v: Any, what: str) -> int:
+    """A JSON integer (an integral float is accepted); anything else is a ValueError."""
+    if isinstance(v, bool) or not isinstance(v, int | float) or not float(v).is_integer():
+        raise ValueError(f"{what} must be an integer, got {v!r}")
+    return int(v)
+
+
+def _numbers(v: Any, what: str) -> tuple[float, ...]:
+    if not isinstance(v, list) or not all(
+        isinstance(x, int | float) and not isinstance(x, bool) for x in v
+    ):
+        raise ValueError(f"{what} must be a list of numbers")
+    out = tuple(float(x) for x in v)
+    if not all(np.isfinite(out)):
+        raise ValueError(f"{what} must be finite")
+    return out
+
+
 def geometry_from_json(d: dict[str, Any], *, source: str) -> AcquisitionGeometry:
+    d = _object(d, "'geometry'", source)
     try:
-        col = d.get("collimator", {})
+        col = _object(d.get("collimator", {}), "'collimator'", source)
+        windows = d.get("windows", [{"name": "photopeak", "center_kev": 140.5, "width_kev": 28.1}])
+        if not isinstance(windows, list) or not all(isinstance(w, dict) for w in windows):
+            raise ValueError("'windows' must be a list of objects")
+        head = d.get("head", [])
+        if not isinstance(head, list) or not all(
+            isinstance(h, int) and not isinstance(h, bool) for h in head
+        ):
+            raise ValueError("'head' must be a list of integers")
         return AcquisitionGeometry(
-            angles_deg=tuple(d["angles_deg"]),
-            radius_mm=tuple(d["radius_mm"]),
-            head=tuple(d.get("head", ())),
-            n_u=int(d["n_u"]),
-            n_v=int(d["n_v"]),
+            angles_deg=_numbers(d["angles_deg"], "'angles_deg'"),
+            radius_mm=_numbers(d["radius_mm"], "'radius_mm'"),
+            head=tuple(head),
+            n_u=_integer(d["n_u"], "'n_u'"),
+            n_v=_integer(d["n_v"], "'n_v'"),
             bin_mm=float(d["bin_mm"]),
             collimator=Collimator(
                 fwhm_at_face_mm=float(col.get("fwhm_at_face_mm", Collimator.fwhm_at_face_mm)),
@@ -79,9 +113,9 @@ def geometry_from_json(d: dict[str, Any], *, source: str) -> AcquisitionGeometry
                 name=str(col.get("name", "custom")),
             ),
             windows=tuple(EnergyWindow(str(w["name"]), float(w["center_kev"]), float(w["width_kev"]))
-                          for w in d.get("windows", [{"name": "photopeak", "center_kev": 140.5, "width_kev": 28.1}])),
+                          for w in windows),
         )
-    except (KeyError, TypeError, ValueError, InputError) as exc:
+    except (KeyError, TypeError, ValueError, OverflowError, InputError) as exc:
         raise FileFormatError(f"{source}: bad acquisition geometry ({exc})") from exc
 
 
@@ -119,15 +153,13 @@ def read_projections(path: str | os.PathLike[str]) -> ProjectionData:
         raise FileFormatError(f"{p}: the sidecar {side_p.name} with the acquisition geometry is missing")
     try:
         side = json.loads(side_p.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise FileFormatError(f"{side_p}: not readable JSON ({exc})") from exc
+    side = _object(side, "the sidecar", str(side_p))
     if side.get("schema") != PROJECTIONS_SCHEMA:
         raise FileFormatError(f"{side_p}: schema {side.get('schema')!r}, expected {PROJECTIONS_SCHEMA!r}")
     g = geometry_from_json(side.get("geometry", {}), source=str(side_p))
-    try:
-        arr = np.asarray(nib.load(str(p)).dataobj, dtype=np.float32)  # type: ignore[attr-defined]
-    except Exception as exc:
-        raise FileFormatError(f"{p}: cannot read as NIfTI ({exc})") from exc
+    arr, _ = load_nifti_array(p)
     if arr.ndim == 3:
         arr = arr[..., None]
     if arr.ndim != 4 or arr.shape[:3] != (g.n_u, g.n_v, g.n_views) or arr.shape[3] != len(g.windows):
@@ -140,7 +172,11 @@ def read_projections(path: str | os.PathLike[str]) -> ProjectionData:
     if np.any(arr < 0):
         raise FileFormatError(f"{p}: projections hold negative counts")
     windows = {w.name: np.ascontiguousarray(np.transpose(arr[..., i], (2, 0, 1))) for i, w in enumerate(g.windows)}
-    return ProjectionData(geometry=g, windows=windows, metadata=dict(side.get("metadata", {})))
+    metadata = side.get("metadata") or {}
+    try:
+        return ProjectionData(geometry=g, windows=windows, metadata=_object(metadata, "'metadata'", str(side_p)))
+    except InputError as exc:
+        raise FileFormatError(f"{p}: {exc}") from exc
 
 
 def write_schedule(path: str | os.PathLike[str], schedule: MotionSchedule) -> None:
@@ -162,14 +198,23 @@ def read_schedule(path: str | os.PathLike[str]) -> MotionSchedule:
         d = json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
         raise FileFormatError(f"{p}: no such schedule file") from exc
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise FileFormatError(f"{p}: not readable JSON ({exc})") from exc
+    d = _object(d, "a schedule", str(p))
     if d.get("schema") != SCHEDULE_SCHEMA:
         raise FileFormatError(f"{p}: schema {d.get('schema')!r}, expected {SCHEDULE_SCHEMA!r}")
     try:
-        states = tuple(RigidMotion.from_matrix(s["matrix"], orthonormalize=True) for s in d["states"])
-        names = tuple(str(s.get("name", f"state{i}")) for i, s in enumerate(d["states"]))
-        return MotionSchedule(states=states, weights=np.asarray(d["weights"], dtype=float), names=names,
-                              metadata=dict(d.get("metadata", {})))
-    except (KeyError, TypeError, ValueError, InputError) as exc:
+        raw_states = d["states"]
+        if not isinstance(raw_states, list) or not raw_states or not all(isinstance(s, dict) for s in raw_states):
+            raise ValueError("'states' must be a non-empty list of objects")
+        states = tuple(
+            RigidMotion.from_matrix(np.asarray(s["matrix"], dtype=float), orthonormalize=True) for s in raw_states
+        )
+        names = tuple(str(s.get("name", f"state{i}")) for i, s in enumerate(raw_states))
+        weights = np.asarray(d["weights"], dtype=float)
+        if weights.ndim != 2:
+            raise ValueError(f"'weights' must be a (views, states) table, got shape {weights.shape}")
+        return MotionSchedule(states=states, weights=weights, names=names,
+                              metadata=_object(d.get("metadata") or {}, "'metadata'", str(p)))
+    except (KeyError, TypeError, ValueError, OverflowError, InputError) as exc:
         raise FileFormatError(f"{p}: bad schedule ({exc})") from exc

@@ -9,22 +9,24 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import functools
 import json
 import os
-from collections.abc import Iterator, Sequence
+import struct
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar, cast
 
 import numpy as np
 import pydicom
 from numpy.typing import ArrayLike, NDArray
 from pydicom.dataset import Dataset, FileMetaDataset
-from pydicom.errors import InvalidDicomError
+from pydicom.errors import BytesLengthException, InvalidDicomError
 from pydicom.uid import PYDICOM_IMPLEMENTATION_UID, UID, ExplicitVRLittleEndian, generate_uid
 
 from gcomreg import __version__
-from gcomreg.errors import FileFormatError, InputError
+from gcomreg.errors import FileFormatError, GcomregError, InputError
 from gcomreg.io.atomic import atomic_folder
 from gcomreg.motion import RAS_TO_LPS
 
@@ -43,6 +45,45 @@ __all__ = [
     "read_dicom_header",
     "read_header",
 ]
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+#: What pydicom and numpy raise for malformed files, values decoded lazily included.
+MALFORMED_ERRORS: tuple[type[BaseException], ...] = (
+    ValueError, TypeError, KeyError, IndexError, AttributeError, OverflowError,
+    NotImplementedError, EOFError, struct.error, ZeroDivisionError, RuntimeError,
+    BytesLengthException,
+)
+
+
+def _source(args: tuple[Any, ...]) -> str:
+    for a in args:
+        if isinstance(a, str | os.PathLike):
+            return str(a)
+        if isinstance(a, list | tuple) and a and isinstance(a[0], str | os.PathLike):
+            return f"{Path(a[0]).parent} ({len(a)} files)"
+    return "DICOM input"
+
+
+def dicom_errors(fn: F) -> F:
+    """Turn what pydicom raises for a malformed file (anywhere in ``fn``) into a
+    FileFormatError naming the input: a bad DICOM file is the user's problem to fix, never an
+    internal error. GcomregErrors pass through unchanged."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except GcomregError:
+            raise
+        except MemoryError as exc:
+            raise FileFormatError(f"{_source(args)}: does not fit in memory") from exc
+        except MALFORMED_ERRORS as exc:
+            text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise FileFormatError(f"{_source(args)}: malformed DICOM ({text})") from exc
+
+    return cast(F, wrapper)
+
 
 #: Suffixes that name a DICOM file.
 DICOM_SUFFIXES = (".dcm", ".dicom")
@@ -181,13 +222,20 @@ def dicom_files(path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]])
 def read_header(path: Path, *, pixels: bool = False) -> Dataset:
     """Read one DICOM file (without its pixel data unless ``pixels``); errors → FileFormatError."""
     try:
-        return pydicom.dcmread(str(path), stop_before_pixels=not pixels)
+        ds = pydicom.dcmread(str(path), stop_before_pixels=not pixels)
+        for _ in ds.iterall():  # decode every element now, so a malformed one is named here
+            pass
+        return ds
     except InvalidDicomError as exc:
         raise FileFormatError(f"{path}: not a DICOM file ({exc})") from exc
-    except (OSError, ValueError, EOFError, KeyError, TypeError) as exc:
+    except OSError as exc:
         raise FileFormatError(f"{path}: cannot read as DICOM ({exc})") from exc
+    except MALFORMED_ERRORS as exc:
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise FileFormatError(f"{path}: cannot read as DICOM ({text})") from exc
 
 
+@dicom_errors
 def read_dicom_header(path: str | os.PathLike[str]) -> Dataset:
     """The header (no pixel data) of the first DICOM file of a file or folder: a ``like``
     dataset whose patient, study and frame of reference the written files carry over."""
@@ -216,6 +264,7 @@ class DicomSource:
     volume_per_instance: bool = False
 
     @classmethod
+    @dicom_errors
     def from_path(cls, path: str | os.PathLike[str]) -> DicomSource:
         """Read the identifiers of the (single) series in a DICOM file or folder."""
         files = dicom_files(path)
@@ -225,7 +274,7 @@ class DicomSource:
             raise FileFormatError(
                 f"{path}: holds {len(series)} series; a registration references one"
             )
-        headers.sort(key=lambda h: int(h.get("InstanceNumber", 0) or 0))
+        headers.sort(key=lambda h: get_int(h, "InstanceNumber", 0, source=str(path)))
         h0 = headers[0]
         for key in ("StudyInstanceUID", "SeriesInstanceUID", "SOPClassUID", "SOPInstanceUID"):
             if key not in h0:
@@ -245,7 +294,8 @@ class DicomSource:
             if key in h0:
                 patient[key] = h0[key]
         multi = all(
-            int(h.get("NumberOfFrames", 1) or 1) > 1 or str(h.get("Modality", "")) == "NM"
+            get_int(h, "NumberOfFrames", 1, source=str(path)) > 1
+            or str(h.get("Modality", "")) == "NM"
             for h in headers
         )
         return cls(
@@ -492,6 +542,57 @@ def get_float(ds: Dataset, keyword: str, default: float | None = None) -> float 
         return default
 
 
+def get_int(ds: Dataset, keyword: str, default: int, *, source: str = "") -> int:
+    """An integer attribute (IS, US, ...) or ``default`` when absent or empty; a value that is
+    not one integer (text, several values, NaN, a fraction) is a FileFormatError naming it."""
+    try:
+        v: Any = ds.get(keyword)
+    except Exception as exc:  # pydicom converts lazily and may fail here
+        raise FileFormatError(f"{source or 'DICOM'}: unreadable {keyword} ({exc})") from exc
+    if isinstance(v, pydicom.multival.MultiValue | list | tuple):
+        if len(v) == 0:
+            return default
+        if len(v) != 1:
+            raise FileFormatError(
+                f"{source or 'DICOM'}: {keyword} must be one integer, got {len(v)} values"
+            )
+        v = v[0]
+    if v is None or v == "":
+        return default
+    try:
+        f = float(v)
+        if not np.isfinite(f) or f != round(f):
+            raise ValueError(v)
+        return int(f)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise FileFormatError(f"{source or 'DICOM'}: {keyword} is not an integer ({v!r})") from exc
+
+
+def int_values(ds: Dataset, keyword: str, *, source: str = "") -> list[int] | None:
+    """A multi-valued integer attribute (e.g. Slice Vector) as a list, None when absent/empty;
+    non-integers are a FileFormatError naming the attribute."""
+    try:
+        v: Any = ds.get(keyword)
+    except Exception as exc:
+        raise FileFormatError(f"{source or 'DICOM'}: unreadable {keyword} ({exc})") from exc
+    if v is None or v == "":
+        return None
+    items = list(v) if isinstance(v, pydicom.multival.MultiValue | list | tuple) else [v]
+    out = []
+    for x in items:
+        try:
+            f = float(x)
+            if not np.isfinite(f) or f != round(f):
+                raise ValueError(x)
+            out.append(int(f))
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise FileFormatError(
+                f"{source or 'DICOM'}: {keyword} holds a value that is not an integer ({x!r})"
+            ) from exc
+    return out
+
+
+@dicom_errors
 def dicom_kind(path: str | os.PathLike[str]) -> str:
     """``"registration"`` (Spatial Registration), ``"projections"`` (NM TOMO) or ``"image"``,
     judged from the first DICOM file of a file or folder."""

@@ -29,7 +29,16 @@ from numpy.typing import NDArray
 from pydicom.dataset import Dataset
 
 from gcomreg.errors import FileFormatError, MethodWarning
-from gcomreg.io.dicom.common import describe_series, dicom_files, get_float, lps_ras, read_header
+from gcomreg.io.dicom.common import (
+    describe_series,
+    dicom_errors,
+    dicom_files,
+    get_float,
+    get_int,
+    int_values,
+    lps_ras,
+    read_header,
+)
 from gcomreg.volume import Volume
 
 __all__ = ["Frame", "decode_pixels", "read_dicom_series", "stack_frames"]
@@ -98,6 +107,34 @@ def _spacing(ds: Dataset, source: str) -> tuple[float, float]:
     return float(sp[0]), float(sp[1])
 
 
+def _check_native_pixel_length(ds: Dataset, ts: Any, source: str) -> None:
+    """For uncompressed pixel data, the length the header implies must be there: a truncated
+    file or an inconsistent header is named as such (not as a codec problem), and nothing is
+    allocated for frames the file does not hold."""
+    if ts is not None and getattr(ts, "is_compressed", False):
+        return
+    if "PixelData" not in ds:
+        return
+    rows = get_int(ds, "Rows", 0, source=source)
+    cols = get_int(ds, "Columns", 0, source=source)
+    bits = get_int(ds, "BitsAllocated", 0, source=source)
+    frames = get_int(ds, "NumberOfFrames", 1, source=source) or 1
+    if rows <= 0 or cols <= 0 or bits <= 0 or frames <= 0:
+        raise FileFormatError(
+            f"{source}: impossible image size in the header (Rows {rows}, Columns {cols}, "
+            f"Bits Allocated {bits}, Number of Frames {frames})"
+        )
+    if bits not in (1, 8, 16, 32, 64):
+        raise FileFormatError(f"{source}: Bits Allocated {bits} is not supported")
+    need = (rows * cols * frames * bits + 7) // 8
+    have = len(ds.PixelData)
+    if have < need:
+        raise FileFormatError(
+            f"{source}: the pixel data hold {have} bytes but the header's {frames} frame(s) of "
+            f"{rows}x{cols} pixels at {bits} bits need {need} (a truncated file or a wrong header)"
+        )
+
+
 def decode_pixels(ds: Dataset, source: str) -> NDArray[np.float64]:
     """The stored pixel values as ``(frames, rows, columns)`` float64 (not yet rescaled).
 
@@ -106,15 +143,16 @@ def decode_pixels(ds: Dataset, source: str) -> NDArray[np.float64]:
     """
     if "PixelData" not in ds and "FloatPixelData" not in ds and "DoubleFloatPixelData" not in ds:
         raise FileFormatError(f"{source}: holds no pixel data")
-    if int(ds.get("SamplesPerPixel", 1)) != 1:
+    if get_int(ds, "SamplesPerPixel", 1, source=source) != 1:
         raise FileFormatError(
             f"{source}: colour images (Samples per Pixel "
             f"{ds.SamplesPerPixel}) are not volumes of counts"
         )
+    ts = getattr(getattr(ds, "file_meta", None), "TransferSyntaxUID", None)
+    _check_native_pixel_length(ds, ts, source)
     try:
         arr = np.asarray(ds.pixel_array, dtype=float)
     except Exception as exc:  # pydicom raises RuntimeError, NotImplementedError, ValueError...
-        ts = getattr(getattr(ds, "file_meta", None), "TransferSyntaxUID", None)
         name = f"{ts.name} ({ts})" if ts is not None else "unknown transfer syntax"
         first = (
             str(exc).strip().splitlines()[0].rstrip(":") if str(exc).strip() else type(exc).__name__
@@ -126,7 +164,7 @@ def decode_pixels(ds: Dataset, source: str) -> NDArray[np.float64]:
         ) from exc
     if not np.all(np.isfinite(arr)):
         raise FileFormatError(f"{source}: the pixel data hold NaN or Inf")
-    n = int(ds.get("NumberOfFrames", 1) or 1)
+    n = get_int(ds, "NumberOfFrames", 1, source=source) or 1
     if arr.ndim == 2:
         arr = arr[None]
     if arr.ndim != 3 or arr.shape[0] != n:
@@ -194,7 +232,7 @@ def _mosaic_frames(
         ) from exc
     n = csareader.get_n_mosaic(csa) if csa is not None else None
     if n is None and (0x0019, 0x100A) in ds:
-        n = int(ds[0x0019, 0x100A].value)
+        n = int(ds[0x0019, 0x100A].value)  # a malformed value: FileFormatError (dicom_errors)
     normal = csareader.get_slice_normal(csa) if csa is not None else None
     if not n:
         raise FileFormatError(f"{source}: a Siemens mosaic without NumberOfImagesInMosaic")
@@ -291,10 +329,9 @@ def _enhanced_frames(ds: Dataset, source: str) -> tuple[list[Frame], float | Non
 
 
 def _nm_vector(ds: Dataset, keyword: str, n: int, source: str) -> list[int] | None:
-    v = ds.get(keyword)
-    if v is None or v == "":
+    vals = int_values(ds, keyword, source=source)
+    if vals is None:
         return None
-    vals = [int(x) for x in (v if hasattr(v, "__len__") else [v])]
     if len(vals) != n:
         raise FileFormatError(f"{source}: {keyword} has {len(vals)} values for {n} frames")
     return vals
@@ -316,7 +353,7 @@ def _nm_recon_frames(ds: Dataset, source: str) -> tuple[list[Frame], float | Non
     spacing = get_float(ds, "SpacingBetweenSlices")
     if spacing is None or spacing == 0:
         thick = get_float(ds, "SliceThickness")
-        n_frames = int(ds.get("NumberOfFrames", 1) or 1)
+        n_frames = get_int(ds, "NumberOfFrames", 1, source=source) or 1
         if thick is None or thick <= 0:
             if n_frames > 1:
                 raise FileFormatError(
@@ -422,7 +459,7 @@ def _multiframe_frames(ds: Dataset, source: str) -> tuple[list[Frame], float | N
 
 def _is_multiframe(ds: Dataset) -> bool:
     return (
-        int(ds.get("NumberOfFrames", 1) or 1) > 1
+        get_int(ds, "NumberOfFrames", 1) > 1
         or str(ds.get("SOPClassUID", "")) == NM_STORAGE
         or bool(ds.get("PerFrameFunctionalGroupsSequence"))
     )
@@ -572,6 +609,7 @@ def _one_series(headers: list[tuple[Path, Dataset]], source: str) -> None:
         )
 
 
+@dicom_errors
 def read_dicom_series(
     path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
 ) -> list[Volume]:
@@ -597,7 +635,7 @@ def read_dicom_series(
             "single-frame files in one series"
         )
     if single:
-        single.sort(key=lambda fh: (int(fh[1].get("InstanceNumber", 0) or 0), str(fh[0])))
+        single.sort(key=lambda fh: (get_int(fh[1], "InstanceNumber", 0, source=str(fh[0])), str(fh[0])))
         frames = [
             fr for f, _ in single for fr in _single_frames(read_header(f, pixels=True), str(f))
         ]
@@ -606,7 +644,7 @@ def read_dicom_series(
         return stack_frames(frames, source=source, thickness_mm=abs(thick) if thick else None)
     volumes: list[Volume] = []
     for f, _ in sorted(
-        multi, key=lambda fh: (int(fh[1].get("InstanceNumber", 0) or 0), str(fh[0]))
+        multi, key=lambda fh: (get_int(fh[1], "InstanceNumber", 0, source=str(fh[0])), str(fh[0]))
     ):
         frames, thick = _multiframe_frames(read_header(f, pixels=True), str(f))
         volumes.extend(stack_frames(frames, source=str(f), thickness_mm=thick))

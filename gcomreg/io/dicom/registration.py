@@ -33,6 +33,7 @@ from gcomreg.io.dicom.common import (
     DicomSource,
     base_dataset,
     check_dicom_output,
+    dicom_errors,
     ds_str,
     is_dicom_path,
     read_header,
@@ -205,6 +206,7 @@ def write_dicom_registration(
     return out
 
 
+@dicom_errors
 def read_dicom_registration(path: str | os.PathLike[str]) -> list[RegistrationItem]:
     """The items of a Spatial Registration file, with RIGID matrices converted to motions."""
     p = Path(path)

@@ -39,10 +39,13 @@ from gcomreg.io.dicom.common import (
     as_like,
     base_dataset,
     check_dicom_output,
+    dicom_errors,
     dicom_files,
     ds_str,
     frame_of_reference_for,
     get_float,
+    get_int,
+    int_values,
     lps_ras,
     read_header,
 )
@@ -299,6 +302,7 @@ def _window_names(items: list[Dataset]) -> list[str]:
     return out
 
 
+@dicom_errors
 def read_dicom_projections(
     path: str | os.PathLike[str], *, radius_mm: float | None = None
 ) -> ProjectionData:
@@ -324,14 +328,13 @@ def read_dicom_projections(
     n = pix.shape[0]
     vec: dict[str, list[int]] = {}
     for kw in _FRAME_VECTORS[:3]:
-        v = ds.get(kw)
-        vals = [int(x) for x in _values(ds, kw)] if v not in (None, "") else [1] * n
+        vals = int_values(ds, kw, source=src) or [1] * n
         if len(vals) != n:
             raise FileFormatError(f"{src}: {kw} has {len(vals)} values for {n} frames")
         vec[kw] = vals
-    v = ds.get("AngularViewVector")
-    if v not in (None, ""):
-        views = [int(x) for x in _values(ds, "AngularViewVector")]
+    given_views = int_values(ds, "AngularViewVector", source=src)
+    if given_views is not None:
+        views = given_views
         if len(views) != n:
             raise FileFormatError(
                 f"{src}: AngularViewVector has {len(views)} values for {n} frames"
@@ -389,7 +392,7 @@ def read_dicom_projections(
         )
         sign = 1.0 if direction == "CC" else -1.0
         angles.append((head_start + sign * (k - 1) * step) % 360.0)
-        per_rot = int(ri.get("NumberOfFramesInRotation", 0) or 0) or max(
+        per_rot = get_int(ri, "NumberOfFramesInRotation", 0, source=src) or max(
             kk for _, rr, kk in keys if rr == r
         )
         rad = _radius([det, ri], r - 1, k - 1, per_rot, len(rots))
@@ -460,8 +463,8 @@ def read_dicom_projections(
             angles_deg=tuple(angles),
             radius_mm=tuple(radii),
             head=tuple(heads),
-            n_u=int(ds.Columns),
-            n_v=int(ds.Rows),
+            n_u=get_int(ds, "Columns", 0, source=src),
+            n_v=get_int(ds, "Rows", 0, source=src),
             bin_mm=float(sp[0]),
             collimator=collimator,
             windows=tuple(windows_def[i] for i in order),
@@ -470,7 +473,7 @@ def read_dicom_projections(
         raise FileFormatError(f"{src}: bad acquisition geometry ({exc})") from exc
     view_of = {key: i for i, key in enumerate(keys)}
     stacks = {
-        w.name: np.zeros((len(keys), int(ds.Rows), int(ds.Columns)), dtype=np.float64)
+        w.name: np.zeros((len(keys), pix.shape[1], pix.shape[2]), dtype=np.float64)
         for w in windows_def
     }
     filled = {w.name: np.zeros(len(keys), dtype=bool) for w in windows_def}
