@@ -14,17 +14,42 @@ tested); ``SumResult`` reports the totals before and after.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from gcomreg.errors import InputError
+from gcomreg.errors import InputError, MethodWarning
 from gcomreg.motion import RigidMotion
 from gcomreg.resample import GAUSSIAN_SIGMA_VOX, INTERPOLATIONS, resample_volume
 from gcomreg.volume import Volume, check_same_grid
 
-__all__ = ["SumResult", "sum_frames"]
+__all__ = ["KEPT_COUNTS_WARN", "SumResult", "sum_frames", "warn_counts_outside"]
+
+#: A moved frame (or motion state) that keeps less than this fraction of its counts inside the
+#: grid gets a warning: most of the object left the field of view, which a real patient motion
+#: does not do; the motion is most likely wrong (units, direction, the wrong file).
+KEPT_COUNTS_WARN = 0.5
+
+
+def warn_counts_outside(what: str, counts_before: float, counts_after: float, motion: RigidMotion) -> None:
+    """Warn (MethodWarning) when moving ``what`` by ``motion`` kept less than
+    :data:`KEPT_COUNTS_WARN` of its counts on the grid."""
+    if not counts_before > 0:
+        return
+    kept = counts_after / counts_before
+    if kept < KEPT_COUNTS_WARN:
+        shift = float(np.linalg.norm(motion.matrix[:3, 3]))
+        angle = float(np.degrees(np.arccos(np.clip((np.trace(motion.matrix[:3, :3]) - 1) / 2, -1, 1))))
+        warnings.warn(
+            f"{what}: its motion ({angle:.3g} deg, {shift:.4g} mm at the world origin) leaves "
+            f"{100 * (1 - kept):.0f}% of its counts outside the image grid; a patient does not "
+            "leave the field of view, so the motion is probably wrong (units, direction, or the "
+            "wrong motion file)",
+            MethodWarning,
+            stacklevel=3,
+        )
 
 
 @dataclass(frozen=True)
@@ -57,6 +82,8 @@ def sum_frames(
 
     All frames must be on one grid (shape and affine); ``reference`` (default: the first frame)
     must be on it too. Reconstructions of one acquisition protocol are; resample first if not.
+    A frame whose move leaves most of its counts outside the grid is warned about
+    (:func:`warn_counts_outside`).
     """
     if not frames:
         raise InputError("no frames to sum")
@@ -80,6 +107,8 @@ def sum_frames(
             )
         counts_in.append(float(f.data.sum(dtype=np.float64)))
         counts_moved.append(float(moved.sum(dtype=np.float64)))
+        if m is not None:
+            warn_counts_outside(f"frame {k}", counts_in[-1], counts_moved[-1], m)
         total += moved
     return SumResult(
         image=grid.with_data(total.astype(np.float32)),

@@ -700,6 +700,21 @@ def reconstruct_motion(
         proj, schedule, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox
     )
     report("setup", 1.0)
-    return _run(data, system, proj, r, setup_s=time.perf_counter() - t0, iterations=iterations, subsets=subsets,
-                resolution_recovery=resolution_recovery, scatter=scatter, postfilter_fwhm_mm=postfilter_fwhm_mm,
-                motion_states=schedule.n_states, interp=interp, progress=progress, callback=callback)
+    rec = _run(data, system, proj, r, setup_s=time.perf_counter() - t0, iterations=iterations, subsets=subsets,
+               resolution_recovery=resolution_recovery, scatter=scatter, postfilter_fwhm_mm=postfilter_fwhm_mm,
+               motion_states=schedule.n_states, interp=interp, progress=progress, callback=callback)
+    _warn_states_outside(system, rec.image)
+    return rec
+
+
+def _warn_states_outside(system: MotionModelledSystem, image: NDArray[np.float32]) -> None:
+    """Warn for every used motion state that moves most of the reconstructed image's counts
+    off the grid (those views then cannot be modelled: a wrong motion, most likely)."""
+    from gcomreg.compensate import warn_counts_outside
+
+    total = float(np.sum(image, dtype=np.float64))
+    used = np.flatnonzero(np.any(np.asarray(system.schedule.weights) > 0, axis=0))
+    for s in used:
+        kept = float(np.sum(system.move(image, state=int(s)), dtype=np.float64))
+        name = system.schedule.names[s] if s < len(system.schedule.names) else f"{s}"
+        warn_counts_outside(f"motion state {int(s) + 1} ({name})", total, kept, system.schedule.states[s])

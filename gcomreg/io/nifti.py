@@ -32,6 +32,7 @@ def is_nifti_path(path: str | os.PathLike[str]) -> bool:
     return str(path).lower().endswith(NIFTI_SUFFIXES)
 
 
+NIFTI1_HEADER_BYTES = 348
 #: The most a deflate stream can expand (zlib's theoretical limit is about 1032:1).
 DEFLATE_MAX_RATIO = 1032
 
@@ -127,6 +128,11 @@ def load_nifti_array(path: str | os.PathLike[str]) -> tuple[NDArray[np.float32],
         raise FileFormatError(f"{p}: no such file")
     if p.is_dir():
         raise FileFormatError(f"{p}: is a folder, not a NIfTI file")
+    if not p.name.lower().endswith(".gz") and p.stat().st_size < NIFTI1_HEADER_BYTES:
+        raise FileFormatError(
+            f"{p}: {p.stat().st_size} bytes, too short for a NIfTI header "
+            f"({NIFTI1_HEADER_BYTES} bytes)"
+        )
     try:
         img = nib.load(str(p))
     except Exception as exc:  # nibabel raises many types for corrupt files
