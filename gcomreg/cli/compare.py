@@ -14,6 +14,7 @@ Tables print on the terminal and can be written as Markdown, CSV and JSON (``--m
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,7 @@ from rich.table import Table
 
 from gcomreg.cli.console import out_console
 from gcomreg.errors import InputError
+from gcomreg.io.atomic import output_transaction
 from gcomreg.io.images import read_series, read_volume
 from gcomreg.io.motionfile import MotionSet, read_motion_file
 from gcomreg.io.tables import save_figure, write_table
@@ -32,7 +34,23 @@ from gcomreg.report.tables import ResultTable
 from gcomreg.volume import Volume, check_same_grid, grid_points_mm
 
 
+def all_or_nothing(*keys: str) -> Any:
+    """Run the command inside one output transaction: the files named by the parameters
+    ``keys`` are checked before the work and written all together, or none of them."""
+
+    def deco(f: Any) -> Any:
+        @functools.wraps(f)
+        def wrapper(**kwargs: Any) -> Any:
+            with output_transaction([kwargs.get(k) for k in keys]):
+                return f(**kwargs)
+
+        return wrapper
+
+    return deco
+
+
 def table_outputs(f):
+    f = all_or_nothing("md_path", "csv_path", "json_path")(f)
     for opt in (
         click.option("--md", "md_path", type=click.Path(path_type=Path), help="Also write the table as Markdown."),
         click.option("--csv", "csv_path", type=click.Path(path_type=Path), help="Also write the table as CSV."),
@@ -204,6 +222,7 @@ def compare_motion(estimate: Path, truth: Path, object_image: Path | None, thres
 @click.option("--cmap", default="gray", show_default=True, help="matplotlib colour map.")
 @click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
 @click.option("--title", "suptitle", help="Figure title.")
+@all_or_nothing("output")
 def compare_slices(images: tuple[Path, ...], output: Path, titles: str | None, plane: str,
                    at_mm: tuple[float, float, float] | None, vmax: float | None, cmap: str, dpi: int,
                    suptitle: str | None) -> None:
@@ -231,6 +250,7 @@ def compare_slices(images: tuple[Path, ...], output: Path, titles: str | None, p
               help="Find the LV axis in every image (default: in the first, used for all).")
 @click.option("--segments-csv", type=click.Path(path_type=Path), help="Also write the 17 segment means as CSV.")
 @click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
+@all_or_nothing("output", "segments_csv")
 def compare_polar(images: tuple[Path, ...], output: Path, titles: str | None, normalize: str, lv_mask: Path | None,
                   apex_dir: tuple[float, float, float] | None, per_image_axis: bool, segments_csv: Path | None,
                   dpi: int) -> None:

@@ -1,6 +1,6 @@
 """Atomic outputs: write a temporary file beside the target, make it durable, rename it.
 
-Three guarantees (docs/reliability.md):
+Three guarantees (docs/formats.md, "Writing outputs"):
 
 * **No half-written file.** Every writer goes through :func:`atomic_path` (or
   :func:`atomic_folder`): the data go to ``.NAME.<random>.tmp<suffix>`` beside ``NAME``, are

@@ -407,7 +407,7 @@ def save_dataset(ds: Dataset, path: Path) -> None:
 
 #: The file gcomreg writes into every DICOM folder it creates, naming the folder (absolute
 #: path) and the files written; a folder is replaced only when this proves it is gcomreg's own
-#: earlier output for the same path (docs/reliability.md).
+#: earlier output for the same path (docs/dicom.md).
 OUTPUT_MARKER = ".gcomreg-output.json"
 OUTPUT_MARKER_SCHEMA = "gcomreg-output/1"
 
