@@ -422,3 +422,72 @@ def test_recon_mc_warns_when_a_motion_state_leaves_the_grid():
 def test_atomic_module_never_calls_umask():
     source = Path(atomic.__file__).read_text()
     assert "os.umask(" not in source
+
+
+def test_commands_refuse_a_foreign_dicom_output_before_computing(tmp_path, capsys, monkeypatch):
+    import gcomreg.cli.reconstruct as rc
+    import gcomreg.cli.sum as sm
+
+    def never(*_a, **_k):
+        raise AssertionError("the computation ran although the output would be refused")
+
+    monkeypatch.setattr(rc, "reconstruct", never)
+    monkeypatch.setattr(sm, "sum_frames", never)
+    ct = tmp_path / "ct"
+    before = _clinical_series(ct)
+    write_nifti(tmp_path / "a.nii.gz", _vol())
+    g = make_geometry(n_u=8, n_v=6, n_views=4)
+    from gcomreg.io.projections import write_projections
+
+    write_projections(tmp_path / "p.nii.gz",
+                      ProjectionData(geometry=g, windows={"photopeak": np.ones((4, 8, 6), np.float32)}))
+    import gcomreg.cli.simulate as sim
+
+    monkeypatch.setattr(sim, "simulate_acquisition", never)
+    foreign = tmp_path / "f.dcm"
+    mr_slice(np.ones((4, 5), np.uint16), ipp=(0.0, 0.0, 0.0), iop=(1, 0, 0, 0, 1, 0),
+             series_uid=pydicom.uid.generate_uid()).save_as(str(foreign), enforce_file_format=True)
+    foreign_bytes = foreign.read_bytes()
+    g16 = Volume(np.ones((16, 16, 16), np.float32), np.diag([4.0, 4.0, 4.0, 1.0]))
+    write_nifti(tmp_path / "act.nii.gz", g16)
+    write_nifti(tmp_path / "mu.nii.gz", g16.with_data(np.full((16, 16, 16), 0.15, np.float32)))
+    cases = [
+        ["sum", str(tmp_path / "a.nii.gz"), "--no-compensation", "-o", str(ct)],
+        ["reconstruct", str(tmp_path / "p.nii.gz"), "-o", str(ct)],
+        ["reconstruct", str(tmp_path / "p.nii.gz"), "-o", str(ct / "IM0000"), "--format", "dicom"],
+        ["simulate", "project", str(tmp_path / "act.nii.gz"), "--mu", str(tmp_path / "mu.nii.gz"),
+         "--counts-total", "1000", "-o", str(foreign)],
+        ["convert", str(tmp_path / "a.nii.gz"), str(foreign)],
+    ]
+    for args in cases:
+        code, err = _run(args, capsys)
+        assert code == 1 and err.startswith("Error:") and "internal" not in err, (args, err)
+        assert "--overwrite" in err or "not a folder" in err, (args, err)
+    assert _contents(ct) == before and foreign.read_bytes() == foreign_bytes
+
+
+def test_simulate_phantom_dicom_into_a_folder_with_a_foreign_file_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "ph"
+    out.mkdir()
+    foreign = mr_slice(np.ones((4, 5), np.uint16), ipp=(0.0, 0.0, 0.0), iop=(1, 0, 0, 0, 1, 0),
+                       series_uid=pydicom.uid.generate_uid())
+    foreign.save_as(str(out / "mu.dcm"), enforce_file_format=True)
+    before = _contents(out)
+    code, err = _run(["simulate", "phantom", "mcat", "--size", "16", "--format", "dicom", "-o", str(out),
+                      "-q"], capsys)
+    assert code == 1 and "mu.dcm" in err and "--overwrite" in err
+    assert _contents(out) == before  # not even activity.dcm, which had no conflict
+    code, err = _run(["simulate", "phantom", "mcat", "--size", "16", "--format", "dicom", "-o", str(out),
+                      "-q", "--overwrite"], capsys)
+    assert code == 0, err
+    assert {"activity.dcm", "mu.dcm", "heart.dcm", "labels.nii.gz", "labels.json", "motion.json"} <= {
+        p.name for p in out.iterdir()}
+
+
+def test_compare_polar_checks_its_csv_before_drawing(tmp_path, capsys):
+    write_nifti(tmp_path / "a.nii.gz", _vol())
+    (tmp_path / "afile").write_text("x")
+    code, err = _run(["compare", "polar", str(tmp_path / "a.nii.gz"), "-o", str(tmp_path / "p.png"),
+                      "--segments-csv", str(tmp_path / "afile" / "s.csv")], capsys)
+    assert code == 1 and "afile" in err
+    assert not (tmp_path / "p.png").exists()
