@@ -46,6 +46,7 @@ from gcomreg.io.dicom import (
     write_dicom_image,
     write_dicom_projections,
 )
+from gcomreg.io.itk import format_itk_transform, read_itk_transform
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.io.nifti import read_nifti_series
 from gcomreg.io.projections import read_projections, read_schedule, write_projections, write_schedule
@@ -396,6 +397,41 @@ def test_mutated_projection_sidecar_is_read_or_refused_cleanly(workdir: Path, te
     (workdir / "p.nii").write_bytes(PROJ_DATA)
     (workdir / "p.json").write_text(text)
     _clean_or_fail(read_projections, workdir / "p.nii")
+
+
+# ----------------------------------------------------------------------------- ITK transforms
+ITK_BASE = format_itk_transform(RigidMotion.from_euler([3, -2, 5], translation_mm=[1, 2, 3]))
+_itk_tokens = st.sampled_from(["nan", "inf", "-inf", "1e308", "0", "1", "-1", "x", "", "1 2", ":"])
+
+
+@st.composite
+def itk_mutations(draw: st.DrawFn) -> bytes:
+    lines = ITK_BASE.splitlines()
+    for _ in range(draw(st.integers(1, 4))):
+        i = draw(st.integers(0, len(lines) - 1))
+        key, sep, value = lines[i].partition(": ")
+        words = value.split()
+        action = draw(st.integers(0, 3))
+        if action == 0 and words:
+            words[draw(st.integers(0, len(words) - 1))] = draw(_itk_tokens)
+        elif action == 1 and words:
+            words.pop()
+        elif action == 2:
+            words.append(draw(_itk_tokens))
+        else:
+            key = draw(st.sampled_from([key, "Transform", "Parameters", "FixedParameters", "#x"]))
+        lines[i] = key + sep + " ".join(words)
+    raw = "\n".join(lines).encode()
+    if draw(st.integers(0, 5)) == 0:
+        raw = draw(st.binary(max_size=40)) + raw
+    return raw
+
+
+@fuzz_settings(N_JSON)
+@given(raw=itk_mutations())
+def test_mutated_itk_transform_is_read_or_refused_cleanly(workdir: Path, raw: bytes) -> None:
+    (workdir / "t.tfm").write_bytes(raw)
+    _clean_or_fail(read_itk_transform, workdir / "t.tfm")
 
 
 # ----------------------------------------------------------------------------- the CLI

@@ -46,7 +46,7 @@ def read_itk_transform(path: str | os.PathLike[str]) -> RigidMotion:
     p = Path(path)
     try:
         lines = p.read_text(encoding="utf-8").splitlines()
-    except OSError as exc:
+    except (OSError, UnicodeDecodeError) as exc:
         raise FileFormatError(f"{p}: cannot read ({exc})") from exc
     fields: dict[str, str] = {}
     for line in lines:
@@ -63,8 +63,16 @@ def read_itk_transform(path: str | os.PathLike[str]) -> RigidMotion:
         raise FileFormatError(f"{p}: malformed Parameters/FixedParameters") from exc
     if par.size != 12 or fix.size != 3:
         raise FileFormatError(f"{p}: expected 12 parameters and a 3-D centre")
+    if not (np.all(np.isfinite(par)) and np.all(np.isfinite(fix))):
+        raise FileFormatError(f"{p}: the parameters are not all finite")
     a = par[:9].reshape(3, 3)
     m = np.eye(4)
     m[:3, :3] = a
     m[:3, 3] = par[9:] + fix - a @ fix
-    return RigidMotion.from_matrix(ras_to_lps(m), orthonormalize=True)
+    try:
+        motion = RigidMotion.from_matrix(ras_to_lps(m), orthonormalize=True)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        raise FileFormatError(f"{p}: not a rigid transform ({exc})") from exc
+    if not np.allclose(ras_to_lps(m)[:3, :3], motion.matrix[:3, :3], atol=1e-4):
+        raise FileFormatError(f"{p}: the 3x3 matrix is not a rotation (a scaling or shear?)")
+    return motion

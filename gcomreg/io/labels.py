@@ -102,5 +102,5 @@ def read_labels(path: str | os.PathLike[str]) -> LabelImage:
             e["value"] = int(e["value"])
             e["name"] = str(e["name"])
         return LabelImage(volume=vol, table=table, metadata=dict(side.get("metadata", {})))
-    except (KeyError, TypeError, ValueError, InputError) as exc:
+    except (KeyError, TypeError, ValueError, OverflowError, InputError) as exc:
         raise FileFormatError(f"{p}: bad label image or table ({exc})") from exc
