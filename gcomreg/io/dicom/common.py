@@ -13,6 +13,7 @@ import functools
 import json
 import os
 import struct
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -223,8 +224,10 @@ def read_header(path: Path, *, pixels: bool = False) -> Dataset:
     """Read one DICOM file (without its pixel data unless ``pixels``); errors → FileFormatError."""
     try:
         ds = pydicom.dcmread(str(path), stop_before_pixels=not pixels)
-        for _ in ds.iterall():  # decode every element now, so a malformed one is named here
-            pass
+        with warnings.catch_warnings():  # pydicom's value-validation noise (odd UIDs, ...)
+            warnings.simplefilter("ignore", UserWarning)
+            for _ in ds.iterall():  # decode every element now, so a malformed one is named here
+                pass
         return ds
     except InvalidDicomError as exc:
         raise FileFormatError(f"{path}: not a DICOM file ({exc})") from exc
