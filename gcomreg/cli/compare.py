@@ -15,7 +15,6 @@ Tables print on the terminal and can be written as Markdown, CSV and JSON (``--m
 
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 from typing import Any
 
@@ -24,8 +23,8 @@ import numpy as np
 from rich.table import Table
 
 from gcomreg.cli.console import out_console
+from gcomreg.cli.image_options import all_or_nothing
 from gcomreg.errors import InputError
-from gcomreg.io.atomic import output_transaction
 from gcomreg.io.images import read_series, read_volume
 from gcomreg.io.motionfile import MotionSet, read_motion_file
 from gcomreg.io.tables import save_figure, write_table
@@ -33,21 +32,6 @@ from gcomreg.metrics import motion_error, relative_rmsd, rmsd
 from gcomreg.motion import RigidMotion
 from gcomreg.report.tables import ResultTable
 from gcomreg.volume import Volume, check_same_grid, grid_points_mm
-
-
-def all_or_nothing(*keys: str) -> Any:
-    """Run the command inside one output transaction: the files named by the parameters
-    ``keys`` are checked before the work and written all together, or none of them."""
-
-    def deco(f: Any) -> Any:
-        @functools.wraps(f)
-        def wrapper(**kwargs: Any) -> Any:
-            with output_transaction([kwargs.get(k) for k in keys]):
-                return f(**kwargs)
-
-        return wrapper
-
-    return deco
 
 
 def table_outputs(f):

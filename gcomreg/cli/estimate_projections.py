@@ -13,6 +13,7 @@ import click
 import numpy as np
 
 from gcomreg.cli.console import out_console, progress_bar
+from gcomreg.cli.image_options import all_or_nothing
 from gcomreg.cli.reconstruct import _load_mu
 from gcomreg.errors import InputError
 from gcomreg.io.images import read_projection_file, read_volume
@@ -92,6 +93,7 @@ def motion_set(result: object, *, source: str) -> MotionSet:
 @click.option("--no-rr", is_flag=True, help="No collimator response in the model.")
 @click.option("--threads", type=click.IntRange(min=1), default=None, help="Threads (default: all CPUs).")
 @click.option("-q", "--quiet", is_flag=True, help="No progress display and no summary.")
+@all_or_nothing("output", "schedule_out")  # both checked before the search, written together
 def estimate_projections(
     projections: Path,
     mu_path: Path | None,

@@ -13,15 +13,17 @@ A command that writes images decorates itself with :func:`image_output_options` 
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
 import click
 
+from gcomreg.io.atomic import output_transaction
 from gcomreg.io.dicom import read_dicom_header
 
-__all__ = ["image_output_options", "image_write_options", "overwrite_option"]
+__all__ = ["all_or_nothing", "image_output_options", "image_write_options", "overwrite_option"]
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -67,3 +69,18 @@ def image_write_options(
     if overwrite:
         options["overwrite"] = True
     return options
+
+
+def all_or_nothing(*keys: str) -> Any:
+    """Run the command inside one output transaction: the files named by the parameters
+    ``keys`` are checked before the work and written all together, or none of them."""
+
+    def deco(f: Any) -> Any:
+        @functools.wraps(f)
+        def wrapper(**kwargs: Any) -> Any:
+            with output_transaction([kwargs.get(k) for k in keys]):
+                return f(**kwargs)
+
+        return wrapper
+
+    return deco
