@@ -13,6 +13,7 @@ from gcomreg.errors import InputError
 from gcomreg.estimate import Estimate, estimate_motion
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX
 from gcomreg.io.atomic import check_writable, output_transaction
+from gcomreg.io.elastix import write_elastix_transform
 from gcomreg.io.images import read_series, read_volume
 from gcomreg.io.itk import write_itk_transform
 from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
@@ -40,7 +41,7 @@ def parse_sigmas(text: str) -> tuple[float, ...]:
 
 
 def itk_paths(path: Path, n: int) -> list[Path]:
-    """One ITK file per moving image: the path itself for one, ``stem_<k>.tfm`` for several."""
+    """One transform file per moving image: the path itself for one, ``stem_<k>.<suffix>`` for several."""
     if n == 1:
         return [path]
     return [path.with_name(f"{path.stem}_{k}{path.suffix}") for k in range(1, n + 1)]
@@ -80,6 +81,9 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
               help="Presmoothing (voxels) of both images inside the refinement objective.")
 @click.option("--itk-out", type=click.Path(path_type=Path),
               help="Also write an ITK transform (.tfm); with several moving images, FILE_<k>.tfm.")
+@click.option("--elastix-out", type=click.Path(path_type=Path),
+              help="Also write an elastix TransformParameters file for transformix (EulerTransform on the "
+                   "reference grid); with several moving images, FILE_<k>.txt.")
 @click.option("--powers", type=click.IntRange(min=3, max=12), default=5, show_default=True,
               help="Number N of GCOM power functions I^1..I^N.")
 @click.option("--sigmas", default="0:5.5:0.5", show_default=True,
@@ -98,6 +102,7 @@ def estimate(
     refine: bool,
     refine_sigma: float,
     itk_out: Path | None,
+    elastix_out: Path | None,
     powers: int,
     sigmas: str,
     points: str,
@@ -115,13 +120,15 @@ def estimate(
     Examples:
       gcomreg estimate ref.nii.gz mov.nii.gz -o motion.json
       gcomreg estimate ref.nii.gz mov.nii.gz -o motion.json --refine --itk-out mov.tfm
+      gcomreg estimate ref.nii.gz mov.nii.gz -o motion.json --elastix-out tp.txt
+        && transformix -in mov.nii.gz -tp tp.txt -out landed/
       gcomreg estimate gates.nii.gz -o - --method pa --quiet | jq '.frames[].translation_mm'
     """
     sigma_grid = parse_sigmas(sigmas) if sigmas != "0:5.5:0.5" else DEFAULT_SIGMAS_VOX
     # every output is checked now and renamed into place together at the end (all or nothing)
-    with output_transaction([output, itk_out]):
-        _estimate(reference, moving, output, method, refine, refine_sigma, itk_out, powers,
-                  sigma_grid, points, interp, threads, quiet)
+    with output_transaction([output, itk_out, elastix_out]):
+        _estimate(reference, moving, output, method, refine, refine_sigma, itk_out, elastix_out,
+                  powers, sigma_grid, points, interp, threads, quiet)
 
 
 def _estimate(
@@ -132,6 +139,7 @@ def _estimate(
     refine: bool,
     refine_sigma: float,
     itk_out: Path | None,
+    elastix_out: Path | None,
     powers: int,
     sigma_grid: tuple[float, ...],
     points: str,
@@ -174,11 +182,15 @@ def _estimate(
                 extra=est.details(),
             ))
     ms = MotionSet(frames=records, reference=str(reference))
-    write_motion_file(output, ms)  # staged: renamed into place with the ITK files, at the end
+    write_motion_file(output, ms)  # staged: renamed into place with the transforms, at the end
     if itk_out is not None:
         for path, (_, est) in zip(itk_paths(itk_out, len(results)), results, strict=True):
             check_writable(path)
             write_itk_transform(path, est.motion)
+    if elastix_out is not None:
+        for path, (_, est) in zip(itk_paths(elastix_out, len(results)), results, strict=True):
+            check_writable(path)
+            write_elastix_transform(path, est.motion, ref)
     if not quiet:
         console = err_console() if str(output) == "-" else out_console()
         console.print(_table(results))
