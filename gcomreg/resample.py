@@ -44,6 +44,7 @@ __all__ = [
     "INTERPOLATIONS",
     "VoxelMap",
     "interpolation_matrix",
+    "move_image",
     "resample",
     "resample_volume",
     "voxel_map",
@@ -165,6 +166,51 @@ def resample_volume(
         moving,
         vm,
         output_shape=reference_shape,
+        interp=interp,
+        gaussian_sigma_vox=gaussian_sigma_vox,
+        threads=threads,
+    )
+
+
+def move_image(
+    image: NDArray[np.floating],
+    *,
+    affine: ArrayLike,
+    motion: RigidMotion,
+    interp: str = "linear",
+    gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
+    threads: int | None = None,
+) -> NDArray[np.float32]:
+    """The content of ``image`` moved by ``motion``, on the same grid (``affine``: voxel → world mm).
+
+    The point at ``x`` goes to ``M·x`` (reference point → moving point), so the moved image at
+    ``y`` is ``image(M⁻¹·y)``: this puts an image given in the reference pose (a μ-map from one
+    CT, an activity map) into the moving pose. It is the inverse direction of
+    :func:`resample_volume`, which brings a moving image back onto the reference.
+
+    ``linear`` (trilinear, the default) conserves values: inside a uniform region the moved
+    image holds exactly the region's value, and only voxels within one voxel of an edge mix
+    the two sides (partial-volume weights summing to 1); nothing is blurred beyond those edge
+    voxels, and no overshoot (the moved values lie between the neighbouring input values).
+    Content moved beyond the grid is lost and the space it leaves is 0 (scipy's ``constant``
+    mode). ``gaussian`` adds the 3-D Gaussian kernel's smoothing (σ ``gaussian_sigma_vox``);
+    ``cubic`` can overshoot at edges (negative μ) and is not recommended for μ-maps.
+
+    >>> a = np.eye(4); img = np.zeros((5, 5, 5), np.float32); img[1, 2, 2] = 1.0
+    >>> moved = move_image(img, affine=a, motion=RigidMotion.from_translation((2.0, 0.0, 0.0)))
+    >>> [int(i) for i in np.argwhere(moved > 0.5)[0]]
+    [3, 2, 2]
+    """
+    x = np.asarray(image)
+    if x.ndim != 3:
+        raise ValueError(f"move_image needs a 3-D image, got shape {x.shape}")
+    shape = (int(x.shape[0]), int(x.shape[1]), int(x.shape[2]))
+    return resample_volume(
+        x,
+        moving_affine=affine,
+        reference_shape=shape,
+        reference_affine=affine,
+        motion=motion.inverse(),
         interp=interp,
         gaussian_sigma_vox=gaussian_sigma_vox,
         threads=threads,
