@@ -63,10 +63,11 @@ from scipy import ndimage as ndi
 
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.geometry import ProjectionData
+from gcomreg.motion import RigidMotion
 from gcomreg.parallel import slabs, thread_map
 from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.projector import DEFAULT_KERNEL_TRUNCATE, SpectProjector, back_mixture, forward_mixture
-from gcomreg.resample import GAUSSIAN_SIGMA_VOX, interpolation_matrix, voxel_map
+from gcomreg.resample import GAUSSIAN_SIGMA_VOX, interpolation_matrix, move_image, voxel_map
 from gcomreg.schedule import MotionSchedule
 
 __all__ = [
@@ -78,6 +79,7 @@ __all__ = [
     "OsemResult",
     "Reconstruction",
     "SystemModel",
+    "mu_map_in_pose",
     "osem",
     "postfilter",
     "reconstruct",
@@ -571,10 +573,27 @@ def _filtered_callback(
     return cb
 
 
+def mu_map_in_pose(
+    mu_map_cm: ArrayLike, *, affine: ArrayLike, motion: RigidMotion | None, threads: int | None = None
+) -> NDArray[np.float32]:
+    """The μ-map (cm⁻¹, given in the reference pose) moved into the pose ``motion`` leads to.
+
+    ``motion`` maps reference points to moving points (world mm, RAS+; ``affine``: voxel →
+    world mm of the μ-map's grid), so the moved μ-map at ``y`` is ``μ(M⁻¹·y)``, resampled
+    trilinearly (:func:`gcomreg.resample.move_image`: uniform regions keep their value, only
+    edge voxels mix; no negative values). ``None`` or the identity returns the μ-map unchanged.
+    """
+    mu = np.asarray(mu_map_cm, dtype=np.float32)
+    if motion is None or np.allclose(motion.matrix, np.eye(4), rtol=0.0, atol=_IDENTITY_ATOL):
+        return mu
+    return move_image(mu, affine=affine, motion=motion, interp="linear", threads=threads)
+
+
 def reconstruct(
     data: ProjectionData,
     *,
     mu_map_cm: ArrayLike | None = None,
+    mu_motion: RigidMotion | None = None,
     resolution_recovery: bool = True,
     scatter: str = "none",
     dew_k: float = DEW_K_DEFAULT,
@@ -589,12 +608,18 @@ def reconstruct(
     """OSEM of the photopeak window of ``data``.
 
     Attenuation correction when ``mu_map_cm`` (cm⁻¹ on ``data.geometry.image_affine()``'s grid)
-    is given; resolution recovery models the collimator response; ``scatter`` adds a DEW/TEW
+    is given. ``mu_motion`` (reference point → this acquisition's point, world mm) says that
+    the μ-map is in the reference pose and moves it into the acquisition's pose first
+    (:func:`mu_map_in_pose`, trilinear); resolution recovery models the collimator response; ``scatter`` adds a DEW/TEW
     estimate to the forward model. ``callback(iteration, image)`` receives post-filtered copies.
     """
     report = progress_or_noop(progress)
     t0 = time.perf_counter()
     report("setup", 0.0)
+    if mu_map_cm is not None and mu_motion is not None:
+        mu_map_cm = mu_map_in_pose(
+            mu_map_cm, affine=data.geometry.image_affine(), motion=mu_motion, threads=threads
+        )
     proj, r = _prepare(
         data,
         mu_map_cm=mu_map_cm,

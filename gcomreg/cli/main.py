@@ -26,6 +26,7 @@ COMMANDS = {
     "reconstruct": "gcomreg.cli.reconstruct:reconstruct_cmd",
     "recon-mc": "gcomreg.cli.reconstruct:recon_mc_cmd",
     "estimate": "gcomreg.cli.estimate:estimate",
+    "realign": "gcomreg.cli.realign:realign_cmd",
     "sum": "gcomreg.cli.sum:sum_command",
     "compare": "gcomreg.cli.compare:compare",
     "convert": "gcomreg.cli.convert:convert",

@@ -15,7 +15,7 @@ from gcomreg.errors import InputError
 from gcomreg.geometry import AcquisitionGeometry
 from gcomreg.io.atomic import full_suffix
 from gcomreg.io.images import read_projection_file, read_volume, write_image
-from gcomreg.io.motionfile import read_motion_file
+from gcomreg.io.motionfile import read_motion_file, read_motion_frame
 from gcomreg.io.projections import read_schedule
 from gcomreg.motion import RigidMotion
 from gcomreg.recon import (
@@ -195,10 +195,20 @@ def _summary(rec: Reconstruction, output: Path) -> str:
     short_help="OSEM reconstruction with attenuation, resolution and scatter modelling.",
 )
 @click.argument("projections", type=click.Path(path_type=Path))
+@click.option(
+    "--mu-motion",
+    "mu_motion_spec",
+    metavar="MOTION.json[#k]",
+    help="The --mu map is in the reference pose: move it by this motion (frame k of a "
+    "gcomreg-motion/1 file, from 0; default its only frame; reference point → this "
+    "acquisition's point) into the acquisition's pose before attenuation correction "
+    "(trilinear resampling).",
+)
 @_osem_options
 @image_output_options
 def reconstruct_cmd(
     projections: Path,
+    mu_motion_spec: str | None,
     output: Path,
     mu_path: Path | None,
     iterations: int,
@@ -216,16 +226,22 @@ def reconstruct_cmd(
 ) -> None:
     """Reconstruct PROJECTIONS (NIfTI + JSON sidecar, or NM TOMO DICOM) with OSEM into an image.
 
-    Attenuation correction needs --mu (cm⁻¹, on the acquisition's image grid). The output
-    carries the image grid's affine (voxel → world mm, RAS+).
+    Attenuation correction needs --mu (cm⁻¹, on the acquisition's image grid). With one
+    μ-map for several poses (one CT), --mu-motion moves it from the reference pose into this
+    acquisition's pose: the moved μ-map at y is μ(M⁻¹·y), trilinear. The output carries the
+    image grid's affine (voxel → world mm, RAS+).
 
     \b
     Examples:
       gcomreg reconstruct proj.nii.gz --mu mu.nii.gz -o recon.nii.gz
       gcomreg reconstruct proj.nii.gz --mu mu.nii.gz --scatter tew --postfilter 8 -o recon.nii.gz
       gcomreg reconstruct proj.nii.gz --no-rr --iterations 10 --subsets 1 -o mlem.nii.gz
+      gcomreg reconstruct proj2.nii.gz --mu mu1.nii.gz --mu-motion motion.json#0 -o recon2.nii.gz
     """
     _check_output(output, image_format)
+    if mu_motion_spec is not None and mu_path is None:
+        raise click.UsageError("--mu-motion moves the --mu map: give --mu too")
+    mu_motion = read_motion_frame(mu_motion_spec) if mu_motion_spec is not None else None
     data = read_projection_file(projections)
     mu = _load_mu(mu_path, data.geometry, no_ac=no_ac)
     affine = data.geometry.image_affine()
@@ -233,6 +249,7 @@ def reconstruct_cmd(
         rec = reconstruct(
             data,
             mu_map_cm=mu,
+            mu_motion=mu_motion,
             resolution_recovery=not no_rr,
             scatter=scatter,
             dew_k=dew_k,

@@ -23,7 +23,15 @@ from gcomreg.errors import FileFormatError
 from gcomreg.io.atomic import atomic_write_text
 from gcomreg.motion import RigidMotion
 
-__all__ = ["SCHEMA", "MotionRecord", "MotionSet", "match_motions", "read_motion_file", "write_motion_file"]
+__all__ = [
+    "SCHEMA",
+    "MotionRecord",
+    "MotionSet",
+    "match_motions",
+    "read_motion_file",
+    "read_motion_frame",
+    "write_motion_file",
+]
 
 SCHEMA = "gcomreg-motion/1"
 _VIEW_KEYS = {"matrix", "center_mm", "rotation_deg", "translation_mm", "rotation_angle_deg"}
@@ -122,6 +130,34 @@ def read_motion_file(path: str | os.PathLike[str]) -> MotionSet:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise FileFormatError(f"{p}: not a readable JSON motion file ({exc})") from exc
     return parse_motion_json(raw, source=str(p))
+
+
+def split_frame_spec(spec: str | os.PathLike[str]) -> tuple[Path, int | None]:
+    """``motion.json#2`` → ``(Path("motion.json"), 2)``; ``motion.json`` → ``(…, None)``."""
+    text = str(spec)
+    path, sep, frame = text.rpartition("#")
+    if sep and frame.strip().isdigit():
+        return Path(path), int(frame)
+    if sep and frame and not Path(text).exists():
+        raise FileFormatError(f"{text}: the frame after '#' must be a number (FILE.json#k, k from 0)")
+    return Path(text), None
+
+
+def read_motion_frame(spec: str | os.PathLike[str]) -> RigidMotion:
+    """One motion from ``FILE.json#k`` (frame ``k`` of ``frames``, counted from 0) or ``FILE.json``
+    (its only frame; a file with several frames needs ``#k``)."""
+    path, k = split_frame_spec(spec)
+    ms = read_motion_file(path)
+    n = len(ms.frames)
+    if k is None:
+        if n != 1:
+            raise FileFormatError(
+                f"{path}: the motion file has {n} frames; pick one with {path}#k (k = 0 … {n - 1})"
+            )
+        k = 0
+    if not 0 <= k < n:
+        raise FileFormatError(f"{path}: no frame {k} (the motion file has {n}: 0 … {n - 1})")
+    return ms.frames[k].motion
 
 
 def parse_motion_json(raw: Any, *, source: str = "<motion>") -> MotionSet:

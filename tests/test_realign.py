@@ -1,0 +1,239 @@
+"""One μ-map for every pose: ``move_image``, ``reconstruct --mu-motion`` and ``gcomreg realign``."""
+
+from __future__ import annotations
+
+import itertools
+import json
+
+import numpy as np
+import pytest
+from scipy import ndimage as ndi
+
+from gcomreg.cli.main import main
+from gcomreg.cli.realign import recon_paths
+from gcomreg.errors import InputError
+from gcomreg.io.images import read_projection_file, read_volume, write_image
+from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
+from gcomreg.metrics import motion_error
+from gcomreg.motion import RigidMotion
+from gcomreg.phantoms import MCAT_MOTION, make_phantom
+from gcomreg.realign import motion_change, realign
+from gcomreg.recon import mu_map_in_pose, reconstruct
+from gcomreg.resample import move_image
+from gcomreg.volume import Volume, grid_points_mm
+
+
+def _run(capsys, args):
+    code = main([str(a) for a in args])
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def _assert_error(code, err, match):
+    assert code != 0
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("Error:"), err
+    assert match in lines[0], lines[0]
+
+
+# ---------------------------------------------------------------------- move_image
+def test_move_image_follows_the_motion_convention():
+    """A point at x in the reference is at M·x after the move: its voxel lands at A⁻¹·M·A·ijk."""
+    affine = np.diag([2.0, 2.0, 2.0, 1.0])
+    affine[:3, 3] = -15.0
+    img = np.zeros((16, 16, 16), np.float32)
+    img[5, 6, 7] = 1.0
+    m = RigidMotion.from_euler((0, 0, 90), translation_mm=(2.0, 0.0, 4.0))
+    moved = move_image(img, affine=affine, motion=m, interp="nearest")
+    x = affine[:3, :3] @ [5, 6, 7] + affine[:3, 3]
+    ijk = np.linalg.solve(affine[:3, :3], m.apply(x) - affine[:3, 3])
+    assert [int(v) for v in np.argwhere(moved > 0.5)[0]] == [round(v) for v in ijk]
+    # ... and moving back by the inverse undoes it.
+    back = move_image(moved, affine=affine, motion=m.inverse(), interp="nearest")
+    assert np.array_equal(back, img)
+
+
+@pytest.fixture(scope="module")
+def mcat_mu_pair():
+    """The MCAT μ-map in configuration 1 and, simulated analytically, in configuration 2."""
+    ref = make_phantom("mcat", size=64)
+    moved = make_phantom("mcat", size=64, motion=MCAT_MOTION)
+    return ref.mu, moved.mu
+
+
+def test_mu_motion_reproduces_the_mu_map_simulated_in_the_moved_pose(mcat_mu_pair):
+    """The reference μ-map moved by the paper's MCAT motion (15° about y + translation) against
+    the phantom evaluated in that pose (64³, partial-volume rasterised): relative L2 0.062
+    (measured; the unmoved μ-map is 0.55 away). The residual sits at the edges: voxels whose
+    3×3×3 neighbourhood is uniform in the simulated moved map keep their value exactly."""
+    mu1, mu2 = mcat_mu_pair
+    moved = mu_map_in_pose(mu1.data, affine=mu1.affine, motion=MCAT_MOTION)
+    truth = mu2.data
+    rel = np.linalg.norm(moved - truth) / np.linalg.norm(truth)
+    rel_unmoved = np.linalg.norm(mu1.data - truth) / np.linalg.norm(truth)
+    assert rel < 0.08, rel
+    assert rel < 0.15 * rel_unmoved
+    uniform = (ndi.maximum_filter(truth, size=5) == ndi.minimum_filter(truth, size=5)) & (truth > 0)
+    assert uniform.sum() > 0.2 * (truth > 0).sum()
+    assert np.abs(moved[uniform] - truth[uniform]).max() < 1e-5
+    # Value-conserving: no overshoot beyond the input's range, no negative μ.
+    assert moved.min() >= 0 and moved.max() <= mu1.data.max() + 1e-6
+
+
+def test_mu_map_in_pose_leaves_the_identity_alone(mcat_mu_pair):
+    mu1, _ = mcat_mu_pair
+    same = mu_map_in_pose(mu1.data, affine=mu1.affine, motion=RigidMotion.identity())
+    assert np.array_equal(same, mu1.data)
+
+
+# ---------------------------------------------------------------------- the tiny MCAT pair
+@pytest.fixture(scope="module")
+def pair(tmp_path_factory):
+    """The MCAT pair at 32³: configurations 1 and 2, 60 views over 180°, 1M counts in the heart."""
+    d = tmp_path_factory.mktemp("realign")
+    for c in (1, 2):
+        ph = d / f"config{c}"
+        assert main(["simulate", "phantom", "mcat", "--size", "32", "--position", str(c), "-o", str(ph),
+                     "-q"]) == 0
+        assert main(["simulate", "project", str(ph / "activity.nii.gz"), "--mu", str(ph / "mu.nii.gz"),
+                     "--heart", str(ph / "heart.nii.gz"), "--views", "60", "--arc-deg", "180",
+                     "--start-deg", "225", "--counts-heart", "1M", "--seed", f"13-{c}",
+                     "-o", str(d / f"p{c}.nii.gz"), "-q"]) == 0
+    write_motion_file(d / "truth2.json", MotionSet(frames=[
+        MotionRecord(motion=RigidMotion.identity(), index=0), MotionRecord(motion=MCAT_MOTION, index=1)]))
+    return d
+
+
+def test_reconstruct_mu_motion_moves_the_mu_map_before_attenuation_correction(pair, capsys, tmp_path):
+    """``--mu mu1 --mu-motion truth.json#1`` is the reconstruction with the moved μ-map itself."""
+    d = pair
+    out = tmp_path / "r.nii.gz"
+    code, _, err = _run(capsys, ["reconstruct", d / "p2.nii.gz", "--mu", d / "config1/mu.nii.gz",
+                                      "--mu-motion", f"{d / 'truth2.json'}#1", "-o", out,
+                                      "--iterations", 1, "--subsets", 10])
+    assert code == 0, err
+    data = read_projection_file(d / "p2.nii.gz")
+    mu1 = read_volume(d / "config1/mu.nii.gz")
+    expected = reconstruct(data, mu_map_cm=move_image(mu1.data, affine=mu1.affine, motion=MCAT_MOTION),
+                           iterations=1, subsets=10)
+    assert np.allclose(read_volume(out).data, expected.image, rtol=1e-5, atol=1e-6 * expected.image.max())
+    unmoved = reconstruct(data, mu_map_cm=mu1.data, iterations=1, subsets=10)
+    assert not np.allclose(unmoved.image, expected.image, rtol=1e-3)
+
+
+@pytest.mark.parametrize(
+    ("spec", "extra", "match"),
+    [
+        ("truth2.json", [], "has 2 frames; pick one"),
+        ("truth2.json#5", [], "no frame 5"),
+        ("truth2.json#x", [], "must be a number"),
+        ("missing.json", [], "no such motion file"),
+    ],
+)
+def test_reconstruct_mu_motion_bad_specs_are_one_line_errors(pair, capsys, tmp_path, spec, extra, match):
+    d = pair
+    out = tmp_path / "r.nii.gz"
+    code, _, err = _run(capsys, ["reconstruct", d / "p2.nii.gz", "--mu", d / "config1/mu.nii.gz",
+                                 "--mu-motion", d / spec, "-o", out, *extra])
+    _assert_error(code, err, match)
+    assert not out.exists()
+
+
+def test_reconstruct_mu_motion_needs_mu(pair, capsys, tmp_path):
+    code, _, err = _run(capsys, ["reconstruct", pair / "p2.nii.gz", "--mu-motion", pair / "truth2.json#1",
+                                 "-o", tmp_path / "r.nii.gz"])
+    _assert_error(code, err, "give --mu too")
+
+
+def test_realign_converges_and_ends_closer_to_the_truth_than_its_first_round(pair, capsys, tmp_path):
+    """From the identity (the reference μ-map for both poses, the clinic without realignment),
+    GCOM + refine on the 32³ pair: round 1 is 5 mm off (mean displacement); the rounds settle
+    within the tolerances and end at least 2x closer to the truth than round 1 (measured over
+    three seeds: round 1 4.3–5.1° / 5.4–5.8 mm, final 0.6–2.2° / 0.7–1.8 mm)."""
+    d = pair
+    out = tmp_path / "motion.json"
+    rec = tmp_path / "rec"
+    code, stdout, err = _run(capsys, ["realign", d / "p1.nii.gz", d / "p2.nii.gz", "--mu", d / "config1/mu.nii.gz",
+                                      "-o", out, "--refine", "--start", "identity", "--rounds", 10,
+                                      "--tol-deg", 0.1, "--tol-mm", 0.1, "--iterations", 2, "--subsets", 10,
+                                      "--recon-dir", rec])
+    assert code == 0, err
+    assert "round 1: change" in err and "(settled)" in err
+    assert "realign: settled after" in stdout
+    doc = json.loads(out.read_text())
+    hist = doc["realign"]
+    assert hist["converged"] is True and hist["start"] == "identity"
+    rounds = hist["rounds"]
+    assert rounds[0]["round"] == 0 and len(rounds) == hist["rounds_run"] + 1
+    last = rounds[-1]["frames"][0]
+    assert last["change_deg"] < 0.1 and last["change_mm"] < 0.1
+    # The μ-map of each round is the previous round's motion.
+    for prev, cur in itertools.pairwise(rounds[1:]):
+        assert np.allclose(cur["frames"][0]["mu_matrix"], prev["frames"][0]["matrix"])
+    ms = read_motion_file(out)
+    assert len(ms.frames) == 1 and ms.frames[0].moving == str(rec / "p2.nii.gz")
+    assert np.allclose(ms.frames[0].motion.matrix, last["matrix"])
+    obj = read_volume(d / "config1/activity.nii.gz")
+    pts = grid_points_mm(obj, obj.data > 0)
+
+    def err_deg_mm(matrix):
+        e = motion_error(RigidMotion.from_matrix(matrix, orthonormalize=True), MCAT_MOTION,
+                         points_mm=pts, center_mm=pts.mean(axis=0))
+        return e.rotation_error_deg, e.mean_displacement_error_mm
+
+    first = err_deg_mm(rounds[1]["frames"][0]["matrix"])
+    final = err_deg_mm(last["matrix"])
+    assert first[0] > 2.0 and first[1] > 2.0, first
+    assert final[0] < first[0] / 2 and final[1] < first[1] / 2, (first, final)
+    # --recon-dir kept both reconstructions; the moving one was made with the μ-map moved.
+    assert read_volume(rec / "p1.nii.gz").shape == (32, 32, 32)
+    assert read_volume(rec / "p2.nii.gz").data.max() > 0
+
+
+def test_realign_core_nac_start_and_history(pair):
+    """The NAC start estimates round 0 without a μ-map; a one-round run reports no convergence
+    unless the change is within the tolerances, and round 1's μ-map is the start's motion."""
+    d = pair
+    p1, p2 = read_projection_file(d / "p1.nii.gz"), read_projection_file(d / "p2.nii.gz")
+    mu = read_volume(d / "config1/mu.nii.gz").data
+    seen = []
+    res = realign(p1, [p2], mu_map_cm=mu, start="nac", rounds=1, method="pa", iterations=1, subsets=10,
+                  on_round=seen.append)
+    assert [r.round for r in seen] == [0, 1] and res.n_rounds == 1
+    assert seen[0].rmsd and seen[0].max_change_deg > 5.0  # the start is already near the 15° motion
+    assert res.rounds[1].mu_motions[0].allclose(res.rounds[0].motions[0])
+    deg, _ = motion_change(res.motions[0], res.rounds[0].motions[0], points_mm=np.zeros((1, 3)))
+    assert deg == pytest.approx(res.rounds[1].change_deg[0], abs=1e-9)
+    assert res.converged == (res.rounds[1].max_change_deg < 0.05 and res.rounds[1].max_change_mm < 0.05)
+    assert res.history_json()["rounds"][1]["frames"][0]["mu_matrix"] == res.rounds[0].motions[0].matrix.tolist()
+
+
+def test_realign_refuses_inputs_it_cannot_use(pair, capsys, tmp_path):
+    d = pair
+    p1 = read_projection_file(d / "p1.nii.gz")
+    mu = read_volume(d / "config1/mu.nii.gz")
+    with pytest.raises(InputError, match="at least one moving"):
+        realign(p1, [], mu_map_cm=mu.data)
+    with pytest.raises(InputError, match="no positive voxel"):
+        realign(p1, [p1], mu_map_cm=np.zeros_like(mu.data))
+    with pytest.raises(InputError, match="unknown start"):
+        realign(p1, [p1], mu_map_cm=mu.data, start="psychic")
+    write_image(tmp_path / "mu_small.nii.gz", Volume(mu.data[:, :, :30], mu.affine))
+    out = tmp_path / "m.json"
+    code, _, err = _run(capsys, ["realign", d / "p1.nii.gz", d / "p2.nii.gz", "--mu", tmp_path / "mu_small.nii.gz",
+                                 "-o", out])
+    _assert_error(code, err, "mu_small.nii.gz")
+    assert not out.exists()
+    code, _, err = _run(capsys, ["realign", d / "p1.nii.gz", tmp_path / "nothing.nii.gz", "--mu",
+                                 d / "config1/mu.nii.gz", "-o", out])
+    _assert_error(code, err, "nothing.nii.gz")
+    assert not out.exists()
+
+
+def test_recon_paths_are_unique():
+    from pathlib import Path
+
+    assert recon_paths(Path("r"), [Path("a/p1.nii.gz"), Path("b/p2.dcm")]) == [Path("r/p1.nii.gz"),
+                                                                               Path("r/p2.nii.gz")]
+    assert recon_paths(Path("r"), [Path("a/p.nii.gz"), Path("b/p.nii.gz")]) == [Path("r/0_p.nii.gz"),
+                                                                               Path("r/1_p.nii.gz")]
