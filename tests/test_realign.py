@@ -237,3 +237,39 @@ def test_recon_paths_are_unique():
                                                                                Path("r/p2.nii.gz")]
     assert recon_paths(Path("r"), [Path("a/p.nii.gz"), Path("b/p.nii.gz")]) == [Path("r/0_p.nii.gz"),
                                                                                Path("r/1_p.nii.gz")]
+
+
+def test_recon_mc_moves_the_mu_map_with_each_state_from_an_estimated_motion_file():
+    """recon-mc --states-from: the states come from the motion file (as 'estimate' or 'realign'
+    writes it, one frame fewer than states) and each state's attenuation uses the reference
+    μ-map moved by that state's motion, with the state's interpolation (here Gaussian); the
+    reference state keeps the μ-map unresampled."""
+    from pathlib import Path
+
+    from spect_helpers import ellipsoid, make_geometry
+
+    from gcomreg.cli.reconstruct import states_from
+    from gcomreg.projector import SpectProjector
+    from gcomreg.recon import MotionModelledSystem
+    from gcomreg.resample import interpolation_matrix, voxel_map
+    from gcomreg.schedule import alternating
+
+    g = make_geometry(n_u=16, n_v=8, bin_mm=6.0, n_views=8)
+    mu = ellipsoid(g, center_mm=(0, 0, 0), semi_axes_mm=(40, 28, 20), value=0.15)
+    true = RigidMotion.from_euler((0, 0, 10), translation_mm=(6, -4, 0))
+    estimated = RigidMotion.from_euler((0, 0, 8), translation_mm=(5, -3, 1))
+    schedule = alternating((RigidMotion.identity(), true), n_views=8)
+    schedule = schedule.with_states(states_from([estimated], n_states=2, source=Path("motion.json")))
+    system = MotionModelledSystem(SpectProjector(g, mu_map_cm=mu), schedule, interp="gaussian")
+    affine = g.image_affine()
+    w = interpolation_matrix(input_shape=mu.shape, output_shape=mu.shape, interp="gaussian",
+                             vmap=voxel_map(reference_affine=affine, moving_affine=affine,
+                                            motion=estimated.inverse()))
+    mu_state = system._projectors[1].mu_map_cm
+    assert mu_state is not None
+    assert np.allclose(mu_state, (w @ mu.ravel()).reshape(mu.shape), atol=1e-6)
+    # The same pose as the trilinear move reconstruct --mu-motion makes, up to the kernel's blur.
+    trilinear = move_image(mu, affine=affine, motion=estimated)
+    assert np.linalg.norm(mu_state - trilinear) < 0.15 * np.linalg.norm(trilinear)
+    assert np.linalg.norm(mu_state - mu) > 0.3 * np.linalg.norm(mu)
+    assert np.array_equal(system._projectors[0].mu_map_cm, mu)

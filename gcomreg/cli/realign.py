@@ -172,6 +172,7 @@ def realign_cmd(
     write_motion_file(output, MotionSet(frames=records, reference=ref_label, extra={"realign": history}))
     if not quiet:
         out = err_console() if str(output) == "-" else out_console()
-        status = "settled" if res.converged else f"not settled within {rounds} rounds"
-        out.print(f"realign: {status} after {res.n_rounds} round(s), {res.seconds:.1f} s", markup=False)
+        status = (f"settled after {res.n_rounds} round(s)" if res.converged
+                  else f"not settled after {res.n_rounds} round(s) (--rounds {rounds}); the last estimate is written")
+        out.print(f"realign: {status}, {res.seconds:.1f} s", markup=False)
         out.print(_table(list(zip(mov_labels, res.estimates, strict=True))))

@@ -262,7 +262,8 @@ def reconstruct_cmd(
         )
     write_image(output, Volume(rec.image, rec.affine), **image_write_options(image_format, like))
     if not quiet:
-        out_console().print(_summary(rec, output), markup=False)
+        moved = f"; μ-map moved by {mu_motion_spec}" if mu_motion is not None and mu is not None else ""
+        out_console().print(_summary(rec, output) + moved, markup=False)
 
 
 @click.command(
