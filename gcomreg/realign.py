@@ -272,6 +272,15 @@ def realign(
         raise InputError(f"realign needs at least one round, got {rounds}")
     if not (tol_deg >= 0 and tol_mm >= 0):
         raise InputError(f"the tolerances must be >= 0, got {tol_deg} deg and {tol_mm} mm")
+    if method == "gcom" and not refine:
+        warnings.warn(
+            "GCOM points alone are unstable in realign: the best-RMSD triple jumps when the "
+            "μ-map moves, and a wrong estimate misplaces the μ-map further (on the 64³ MCAT pair "
+            "its error grew from about 1° to tens of degrees within 4 rounds, "
+            "docs/methods.md); use --refine, or --method pa",
+            MethodWarning,
+            stacklevel=2,
+        )
     report = progress_or_noop(progress)
     t_start = time.perf_counter()
     mu = np.asarray(mu_map_cm, dtype=np.float32)

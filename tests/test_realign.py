@@ -273,3 +273,20 @@ def test_recon_mc_moves_the_mu_map_with_each_state_from_an_estimated_motion_file
     assert np.linalg.norm(mu_state - trilinear) < 0.15 * np.linalg.norm(trilinear)
     assert np.linalg.norm(mu_state - mu) > 0.3 * np.linalg.norm(mu)
     assert np.array_equal(system._projectors[0].mu_map_cm, mu)
+
+
+def test_realign_handles_several_moving_acquisitions_in_order(pair, capsys, tmp_path):
+    """Two moving acquisitions (the moved pose and the reference's own projections): one frame
+    each, in order; the second stays near the identity; --recon-dir names clash-free files."""
+    d = pair
+    out = tmp_path / "m.json"
+    code, _, err = _run(capsys, ["realign", d / "p1.nii.gz", d / "p2.nii.gz", d / "p1.nii.gz", "--mu",
+                                 d / "config1/mu.nii.gz", "-o", out, "--method", "pa", "--rounds", 1,
+                                 "--iterations", 1, "-q", "--recon-dir", tmp_path / "rec"])
+    assert code == 0, err
+    ms = read_motion_file(out)
+    assert [f.index for f in ms.frames] == [0, 1]
+    assert ms.frames[0].motion.rotation_angle_deg > 10.0
+    assert ms.frames[1].motion.rotation_angle_deg < 1.0
+    assert ms.frames[1].moving == str(tmp_path / "rec" / "2_p1.nii.gz")
+    assert len(json.loads(out.read_text())["realign"]["rounds"][1]["frames"]) == 2
