@@ -281,7 +281,7 @@ def test_realign_handles_several_moving_acquisitions_in_order(pair, capsys, tmp_
     d = pair
     out = tmp_path / "m.json"
     code, _, err = _run(capsys, ["realign", d / "p1.nii.gz", d / "p2.nii.gz", d / "p1.nii.gz", "--mu",
-                                 d / "config1/mu.nii.gz", "-o", out, "--method", "pa", "--rounds", 1,
+                                 d / "config1/mu.nii.gz", "-o", out, "--method", "pa", "--no-refine", "--rounds", 1,
                                  "--iterations", 1, "-q", "--recon-dir", tmp_path / "rec"])
     assert code == 0, err
     ms = read_motion_file(out)

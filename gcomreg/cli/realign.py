@@ -59,8 +59,9 @@ def _round_line(r: RealignRound, tol_deg: float, tol_mm: float) -> str:
               "'realign' history); '-' writes it to stdout.")
 @click.option("--method", type=click.Choice(["gcom", "pa"]), default="gcom", show_default=True,
               help="gcom: generalized centre-of-mass points (Feng 2006); pa: principal axes.")
-@click.option("--refine/--no-refine", default=False, show_default=True,
-              help="Refine each estimate by minimising the RMSD over the six rigid parameters.")
+@click.option("--refine/--no-refine", default=True, show_default=True,
+              help="Refine each estimate by minimising the RMSD over the six rigid parameters "
+              "(on by default here, unlike 'estimate': GCOM alone is unstable in the loop).")
 @click.option("--refine-sigma", type=click.FloatRange(min=0), default=1.0, show_default=True,
               help="Presmoothing (voxels) of both images inside the refinement objective.")
 @click.option("--powers", type=click.IntRange(min=3, max=12), default=5, show_default=True,
@@ -123,7 +124,8 @@ def realign_cmd(
 
     \b
     Examples:
-      gcomreg realign proj1.nii.gz proj2.nii.gz --mu mu1.nii.gz -o motion.json --refine
+      gcomreg realign proj1.nii.gz proj2.nii.gz --mu mu1.nii.gz -o motion.json
+      gcomreg realign proj1.nii.gz proj2.nii.gz --mu mu1.nii.gz -o motion.json --method pa --no-refine
       gcomreg realign ref.dcm mov.dcm --mu ct_mu.nii.gz -o motion.json --recon-dir recon/
       gcomreg recon-mc mixed.nii.gz --motion schedule.json --states-from motion.json --mu mu1.nii.gz -o mc.nii.gz
     """
