@@ -102,7 +102,9 @@ reconstructs the moving acquisition with the μ-map moved by its current motion 
 its motion against the reference reconstruction (made once, in round 1); the start reconstructs
 both acquisitions without attenuation correction and estimates once. One run per size
 (`benchmarks/bench_realign.py`); load average at the start {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f}
-(1 / 5 / 15 min).
+(1 / 5 / 15 min): with a load average well above the 2 cores every time here is inflated (compare
+the columns with each other — a round is about one reconstruction plus one estimate — not with
+the other sections).
 
 {table}
 """
