@@ -63,7 +63,7 @@ from gcomreg.motion import RigidMotion
 from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.projector import SpectProjector
 from gcomreg.recon import reconstruct, reconstruct_motion
-from gcomreg.resample import resample_volume
+from gcomreg.resample import move_image
 from gcomreg.schedule import MotionSchedule
 
 __all__ = [
@@ -95,24 +95,6 @@ def time_steps(geometry: AcquisitionGeometry) -> NDArray[np.int64]:
         idx = np.flatnonzero(head == h)
         steps[idx] = np.arange(idx.size)
     return steps
-
-
-def move_image(
-    image: ArrayLike, *, affine: ArrayLike, motion: RigidMotion, interp: str = "linear"
-) -> NDArray[np.float32]:
-    """The content of ``image`` moved by ``motion`` on the same grid: ``out(y) = image(M⁻¹·y)``.
-
-    (The same as h13's ``gcomreg.resample.move_image``; kept here until the two are merged.)
-    """
-    x = np.asarray(image, dtype=np.float32)
-    return resample_volume(
-        x,
-        moving_affine=affine,
-        reference_shape=(x.shape[0], x.shape[1], x.shape[2]),
-        reference_affine=affine,
-        motion=motion.inverse(),
-        interp=interp,
-    )
 
 
 def coarse_geometry(geometry: AcquisitionGeometry, factor: int) -> AcquisitionGeometry:
