@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 PIP    := $(BIN)/python -m pip
 
-.PHONY: demo example test bench lint reproduce clean
+.PHONY: demo example test bench peers lint reproduce clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -23,9 +23,14 @@ $(VENV)/.installed-dev: pyproject.toml | $(BIN)/python
 	$(PIP) install -q -e ".[test,dev]"
 	@touch $@
 
-# The quick MCAT noise study (64³, about 2 minutes on 2 cores): the paper's Tables I-III, Figs. 1-2.
+# The quick MCAT noise study (64³): the paper's Tables I-III, Figs. 1-2 and its claims tested over
+# noise replicates. The quick profile has 5 replicates (3-4 minutes on 2 cores); the demo runs
+# DEMO_REPLICATES of them (2: about 2 minutes). make demo DEMO_REPLICATES=5 runs them all.
+DEMO_REPLICATES ?= 2
 demo: $(VENV)/.installed-base
-	$(BIN)/gcomreg run workflows/mcat_noise.yaml --set profile=quick --out out/mcat_noise-quick --jobs 2
+	@echo "Quick MCAT study with $(DEMO_REPLICATES) noise replicates (the quick profile has 5; make demo DEMO_REPLICATES=5)"
+	$(BIN)/gcomreg run workflows/mcat_noise.yaml --set profile=quick --set replicates=$(DEMO_REPLICATES) \
+		--out out/mcat_noise-quick --jobs 2
 	@echo "Report: out/mcat_noise-quick/report.md (results.json, figures and provenance.json beside it)"
 
 # Estimate a known motion between two images the example makes (a few seconds).
@@ -42,7 +47,18 @@ reproduce: $(VENV)/.installed-base
 test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
-bench: $(VENV)/.installed-test
+# The peers' own environment for the side-by-side benchmark (PyTomography with the CPU build of
+# torch; kept out of .venv and out of the test extras). If it cannot be built the benchmark says so.
+PEERS := .venv-peers
+$(PEERS)/.installed:
+	$(PYTHON) -m venv $(PEERS)
+	$(PEERS)/bin/python -m pip install -q torch==2.13.0 pytomography
+	@touch $@
+
+peers:
+	@$(MAKE) $(PEERS)/.installed || echo "peers: could not build $(PEERS); the peer benchmarks will skip PyTomography"
+
+bench: $(VENV)/.installed-test peers
 	scripts/install-system-tools.sh --bench
 	$(BIN)/python benchmarks/run.py --out docs/benchmarks.md
 
@@ -51,4 +67,4 @@ lint: $(VENV)/.installed-dev
 	$(BIN)/mypy
 
 clean:
-	rm -rf $(VENV) .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) $(PEERS) .pytest_cache .mypy_cache .ruff_cache
