@@ -11,7 +11,7 @@ from gcomreg.cli.estimate import _table, parse_sigmas
 from gcomreg.cli.reconstruct import _load_mu
 from gcomreg.errors import InputError
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX
-from gcomreg.io.atomic import full_suffix
+from gcomreg.io.atomic import full_suffix, output_transaction
 from gcomreg.io.images import read_projection_file, write_image
 from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
 from gcomreg.realign import (
@@ -130,6 +130,37 @@ def realign_cmd(
       gcomreg recon-mc mixed.nii.gz --motion schedule.json --states-from motion.json --mu mu1.nii.gz -o mc.nii.gz
     """
     sigma_grid = parse_sigmas(sigmas) if sigmas != "0:5.5:0.5" else DEFAULT_SIGMAS_VOX
+    kept = recon_paths(recon_dir, [reference, *moving]) if recon_dir is not None else []
+    # every output is checked now and renamed into place together at the end (all or nothing)
+    with output_transaction([output, *kept], folders=[recon_dir]):
+        _realign(reference, moving, mu_path, output, method, refine, refine_sigma, powers, sigma_grid,
+                 start, rounds, tol_deg, tol_mm, iterations, subsets, no_rr, scatter, dew_k, kept,
+                 threads, quiet)
+
+
+def _realign(
+    reference: Path,
+    moving: tuple[Path, ...],
+    mu_path: Path,
+    output: Path,
+    method: str,
+    refine: bool,
+    refine_sigma: float,
+    powers: int,
+    sigma_grid: tuple[float, ...],
+    start: str,
+    rounds: int,
+    tol_deg: float,
+    tol_mm: float,
+    iterations: int,
+    subsets: int,
+    no_rr: bool,
+    scatter: str,
+    dew_k: float,
+    kept: list[Path],
+    threads: int | None,
+    quiet: bool,
+) -> None:
     ref_data = read_projection_file(reference)
     mov_data = [read_projection_file(p) for p in moving]
     mu = _load_mu(mu_path, ref_data.geometry, no_ac=False)
@@ -155,11 +186,10 @@ def realign_cmd(
                 msg = msg.replace(f"moving acquisition {k}:", f"{p}:")
             raise InputError(msg) from exc
     ref_label, mov_labels = str(reference), [str(p) for p in moving]
-    if recon_dir is not None:
-        paths = recon_paths(recon_dir, [reference, *moving])
-        for path, rec in zip(paths, (res.reference, *res.moving), strict=True):
+    if kept:
+        for path, rec in zip(kept, (res.reference, *res.moving), strict=True):
             write_image(path, Volume(rec.image, rec.affine))
-        ref_label, mov_labels = str(paths[0]), [str(p) for p in paths[1:]]
+        ref_label, mov_labels = str(kept[0]), [str(p) for p in kept[1:]]
     records = [
         MotionRecord(
             motion=e.motion, index=k, moving=label, method=e.method, center_mm=tuple(e.center_mm),
