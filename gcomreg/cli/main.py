@@ -27,6 +27,7 @@ COMMANDS = {
     "recon-mc": "gcomreg.cli.reconstruct:recon_mc_cmd",
     "estimate-projections": "gcomreg.cli.estimate_projections:estimate_projections",
     "estimate": "gcomreg.cli.estimate:estimate",
+    "realign": "gcomreg.cli.realign:realign_cmd",
     "sum": "gcomreg.cli.sum:sum_command",
     "compare": "gcomreg.cli.compare:compare",
     "convert": "gcomreg.cli.convert:convert",
