@@ -54,16 +54,42 @@ class Subject:
     values: dict[str, str]
 
 
+#: Names the batch itself writes in its output folder; no subject may be named so.
+BATCH_FILES = ("summary.csv", "batch.json")
+#: Bounds on a subjects file: its size and the number of subjects.
+MAX_SUBJECTS_BYTES = 16 << 20
+MAX_SUBJECTS = 100_000
+
+
 def read_subjects(path: str | os.PathLike[str]) -> list[Subject]:
-    """Read a subjects CSV (UTF-8, header row, a ``subject`` or ``id`` column)."""
+    """Read a subjects CSV (UTF-8, header row, a ``subject`` or ``id`` column).
+
+    Every problem is a :class:`WorkflowError` naming the file and line: unreadable or
+    binary text, a malformed row, missing or duplicated columns, bad or repeated subject
+    ids (also ids differing only in case, which share a folder on case-insensitive
+    storage), and ids the batch uses for its own files (``summary.csv``, ``batch.json``).
+    """
     p = Path(path)
     try:
+        size = p.stat().st_size
+        if size > MAX_SUBJECTS_BYTES:
+            raise WorkflowError(f"{p}: {size} bytes; a subjects file is at most {MAX_SUBJECTS_BYTES} bytes")
         text = p.read_text(encoding="utf-8-sig")
     except FileNotFoundError as exc:
         raise WorkflowError(f"{p}: no such subjects file") from exc
     except (OSError, UnicodeDecodeError) as exc:
         raise WorkflowError(f"{p}: cannot read the subjects file ({exc})") from exc
-    reader = csv.DictReader(io.StringIO(text), restkey="\0extra")
+    if "\0" in text:
+        line = text.count("\n", 0, text.index("\0")) + 1
+        raise WorkflowError(f"{p}:{line}: a NUL character: not a text CSV file")
+    try:
+        return _parse_subjects(p, text)
+    except csv.Error as exc:
+        raise WorkflowError(f"{p}: not a valid CSV file ({exc})") from exc
+
+
+def _parse_subjects(p: Path, text: str) -> list[Subject]:
+    reader = csv.DictReader(io.StringIO(text, newline=""), restkey="\0extra")
     header = [h.strip() for h in (reader.fieldnames or [])]
     if not header:
         raise WorkflowError(f"{p}: empty; expected a header row with a 'subject' column")
@@ -74,7 +100,7 @@ def read_subjects(path: str | os.PathLike[str]) -> list[Subject]:
         raise WorkflowError(f"{p}:1: no 'subject' (or 'id') column naming each subject's folder")
     reader.fieldnames = header
     subjects: list[Subject] = []
-    seen: dict[str, int] = {}
+    seen: dict[str, tuple[int, str]] = {}
     for row in reader:
         line = reader.line_num
         if "\0extra" in row:
@@ -85,17 +111,27 @@ def read_subjects(path: str | os.PathLike[str]) -> list[Subject]:
         if not any(cells.values()):
             continue
         sid = cells[id_col]
-        if not SUBJECT_ID_RE.match(sid):
+        if not SUBJECT_ID_RE.match(sid) or len(sid) > 200:
             raise WorkflowError(
-                f"{p}:{line}: subject {sid!r}: use letters, digits, '_', '-' and '.' "
-                "(it names a folder)"
+                f"{p}:{line}: subject {sid[:80]!r}: use letters, digits, '_', '-' and '.' "
+                "(at most 200; it names a folder)"
             )
-        if sid in seen:
-            raise WorkflowError(f"{p}:{line}: subject '{sid}' is also on line {seen[sid]}")
-        seen[sid] = line
+        if sid.lower() in BATCH_FILES:
+            raise WorkflowError(
+                f"{p}:{line}: subject '{sid}': the batch writes its own '{sid.lower()}' in the "
+                "output folder; rename the subject"
+            )
+        folded = sid.casefold()
+        if folded in seen:
+            other_line, other = seen[folded]
+            same = "also" if other == sid else f"the same folder as '{other}' (case differs)"
+            raise WorkflowError(f"{p}:{line}: subject '{sid}' is {same} on line {other_line}")
+        seen[folded] = (line, sid)
         subjects.append(
             Subject(id=sid, line=line, values={k: v for k, v in cells.items() if k != id_col})
         )
+        if len(subjects) > MAX_SUBJECTS:
+            raise WorkflowError(f"{p}: more than {MAX_SUBJECTS} subjects; split the batch")
     if not subjects:
         raise WorkflowError(f"{p}: no subjects (only a header row)")
     return subjects
@@ -139,6 +175,7 @@ def plan_batch(
             ]
         )
     base = Path(os.path.abspath(out_dir))
+    _check_subject_folders(spec, subjects, base, subjects_label=subjects_label)
     plans: list[Plan] = []
     invalid: dict[str, str] = {}
     errors: list[WorkflowValidationError] = []
@@ -174,7 +211,59 @@ def plan_batch(
     if not plans:
         first = errors[0]
         raise WorkflowValidationError([Issue(f"subject {subjects[0].id}", str(first))]) from first
+    _check_cross_subject_writes(plans)
     return BatchPlan(out_dir=base, subjects=list(subjects), plans=plans, invalid=invalid)
+
+
+def _inside(path: Path, folder: Path) -> bool:
+    return path == folder or folder in path.parents
+
+
+def _check_subject_folders(
+    spec: WorkflowSpec, subjects: Sequence[Subject], base: Path, *, subjects_label: str
+) -> None:
+    """Refuse subjects whose folder would collide with files the batch does not own."""
+    issues: list[Issue] = []
+    csv_path = Path(os.path.abspath(subjects_label))
+    for s in subjects:
+        folder = base / s.id
+        where = f"{subjects_label}:{s.line}: subject '{s.id}'"
+        if folder.exists() and not folder.is_dir():
+            issues.append(Issue(where, f"{folder} exists and is not a folder; rename the subject or choose another --out"))
+            continue
+        for what, f in (("the workflow file", spec.file), ("the subjects file", csv_path)):
+            if _inside(Path(os.path.abspath(f)), folder):
+                issues.append(
+                    Issue(where, f"its output folder {folder} holds {what} {f}; choose another --out")
+                )
+    if issues:
+        raise WorkflowValidationError(issues)
+
+
+def _check_cross_subject_writes(plans: Sequence[Plan]) -> None:
+    """Refuse a batch where one subject's outputs would replace another's input files."""
+    writers: dict[Path, str] = {
+        p: plan.label for plan in plans for step in plan.steps for p in step.output_paths()
+    }
+    issues: list[Issue] = []
+    for plan in plans:
+        for step in plan.steps:
+            for p in step.input_paths():
+                if _inside(p, plan.out_dir):
+                    continue  # its own run's files: the planner linked them to their steps
+                for q in (p, *p.parents):
+                    label = writers.get(q)
+                    if label is not None:
+                        issues.append(
+                            Issue(
+                                f"subject {plan.label}: {step.id}",
+                                f"reads {p}, which subject {label}'s run would write; "
+                                "keep inputs outside the batch's output folder",
+                            )
+                        )
+                        break
+    if issues:
+        raise WorkflowValidationError(issues)
 
 
 def json_pointer(doc: Any, pointer: str) -> Any:

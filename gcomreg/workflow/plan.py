@@ -56,6 +56,9 @@ STATE_DIR = ".gcomreg-run"
 
 FileValue = Path | list[Path]
 
+#: The most steps one matrix step may expand to.
+MAX_EXPANSIONS = 10_000
+
 
 @dataclass(frozen=True)
 class ArgvProblem:
@@ -312,6 +315,16 @@ class _Planner:
             keys.append(key)
             lists.append(values)
         if len(keys) != len(step.matrix):
+            return []
+        n_combos = 1
+        for values in lists:
+            n_combos *= len(values)
+        if n_combos > MAX_EXPANSIONS:
+            self.add(
+                (*step.path, "matrix"),
+                f"expands to {n_combos} steps; at most {MAX_EXPANSIONS} per step "
+                "(split the study into several workflows or batches)",
+            )
             return []
         drafts = []
         for values in itertools.product(*lists) if keys else [()]:

@@ -35,6 +35,12 @@ __all__ = [
     "resolve_variables",
 ]
 
+#: The longest text one interpolated string may become, and the most values one variable may
+#: hold once the variables it uses are filled in (variables that each use the previous one
+#: twice would otherwise double in size at every step: an expansion bomb).
+MAX_TEXT = 1 << 20
+MAX_VALUE_ITEMS = 100_000
+
 _PLACEHOLDER = re.compile(r"\$\$\{|\$\{([^{}$]*)\}")
 
 
@@ -151,16 +157,23 @@ def _interpolate_str(text: str, lookup: Lookup) -> Any:
     ):
         return lookup(matches[0].group(1).strip())
 
+    total = len(text)
+
     def repl(m: re.Match[str]) -> str:
+        nonlocal total
         if m.group(1) is None:  # "$${" → literal "${"
             return "${"
         name = m.group(1).strip()
         try:
-            return format_scalar(lookup(name))
+            piece = format_scalar(lookup(name))
         except Unresolved as exc:
             if str(exc).startswith("${"):
                 raise
             raise Unresolved(f"${{{name}}} {exc}") from None
+        total += len(piece)
+        if total > MAX_TEXT:
+            raise Unresolved(f"${{{name}}}: the text grows beyond {MAX_TEXT} characters")
+        return piece
 
     return _PLACEHOLDER.sub(repl, text)
 
@@ -189,6 +202,23 @@ class ResolvedVariables:
 
 class _DependsOnFailed(Exception):
     """A variable used another variable that could not be resolved (reported there)."""
+
+
+def _items(value: Any, memo: dict[int, int]) -> int:
+    """How many values ``value`` holds, counting shared sub-lists once per use (memoised)."""
+    if not isinstance(value, list | dict):
+        return 1
+    known = memo.get(id(value))
+    if known is not None:
+        return known
+    children = value.values() if isinstance(value, dict) else value
+    n = 1
+    for c in children:
+        n += _items(c, memo)
+        if n > MAX_VALUE_ITEMS:
+            break
+    memo[id(value)] = n
+    return n
 
 
 def resolve_variables(raw: Mapping[str, Any], *, builtins: Mapping[str, Any]) -> ResolvedVariables:
@@ -221,6 +251,9 @@ def resolve_variables(raw: Mapping[str, Any], *, builtins: Mapping[str, Any]) ->
             raise _DependsOnFailed(name) from None
         finally:
             active.pop()
+        if _items(v, {}) > MAX_VALUE_ITEMS:
+            errors[name] = f"expands to more than {MAX_VALUE_ITEMS} values (an expansion bomb?)"
+            raise _DependsOnFailed(name)
         done[name] = v
         return v
 
@@ -229,4 +262,7 @@ def resolve_variables(raw: Mapping[str, Any], *, builtins: Mapping[str, Any]) ->
             value_of(key)
         except _DependsOnFailed:
             pass
+        except RecursionError:
+            errors[key] = "variables use each other in a chain too long to follow"
+            active.clear()
     return ResolvedVariables(values=done, errors=errors)
