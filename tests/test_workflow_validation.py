@@ -60,7 +60,7 @@ CASES = [
     ),
     (
         doc("steps:", "  - id: a", "    python: no_such_module_xyz:f"),
-        ["wf.yaml:4: steps[0].python: cannot import module 'no_such_module_xyz'"],
+        ["wf.yaml:4: steps[0].python: cannot find module 'no_such_module_xyz'"],
     ),
     (
         doc("steps:", "  - id: a", f"    {PY}:write_text", "    outputs: out.txt"),

@@ -18,7 +18,7 @@ import click
 from gcomreg.workflow.plan import ArgvProblem, CommandLine
 from gcomreg.workflow.variables import Unresolved, format_scalar
 
-__all__ = ["ClickCatalog"]
+__all__ = ["ClickCatalog", "is_output_param"]
 
 #: Subcommands a workflow step may not run (a workflow does not start workflows).
 EXCLUDED = frozenset({"run"})
@@ -59,6 +59,32 @@ def _public_name(param: click.Parameter) -> str:
 
 def _is_file_param(param: click.Parameter) -> bool:
     return isinstance(param.type, click.Path | click.File)
+
+
+#: Click names of file parameters that a command writes although their name does not say so.
+_WRITTEN = frozenset({"json_path", "csv_path", "md_path", "outdir", "out_dir", "out"})
+
+
+def is_output_param(param: click.Parameter) -> bool:
+    """Does the command write the file this parameter names?
+
+    A file parameter whose path must exist (``click.Path(exists=True)``) is read. Otherwise it
+    is written when click names it ``output`` (``-o``), ``*_out`` (``--itk-out``,
+    ``--schedule-out``), ``*_csv`` (``--segments-csv``), one of the table outputs
+    (``--json/--csv/--md``), a file opened for writing, or its help begins "Also write" or
+    "Output". tests/test_hardening_workflow.py checks every file parameter of every command.
+    """
+    if not _is_file_param(param):
+        return False
+    if isinstance(param.type, click.File):
+        return any(c in param.type.mode for c in "wax+")
+    if getattr(param.type, "exists", False):
+        return False
+    name = param.name or ""
+    if name == "output" or name.endswith(("_out", "_csv")) or name in _WRITTEN:
+        return True
+    text = (getattr(param, "help", None) or "").lower()
+    return text.startswith(("also write", "output"))
 
 
 class ClickCatalog:
@@ -146,6 +172,16 @@ class ClickCatalog:
                         )
                     )
                     continue
+                if section == "inputs" and is_output_param(param):
+                    problems.append(
+                        ArgvProblem(
+                            section,
+                            key,
+                            f"'{key}' is a file 'gcomreg {command}' writes; declare it under "
+                            "outputs (a workflow writes only inside its output folder)",
+                        )
+                    )
+                    continue
                 if section == "args" and _is_file_param(param):
                     problems.append(
                         ArgvProblem(
@@ -192,6 +228,29 @@ class ClickCatalog:
         if positional:
             argv += ["--", *positional]
         return CommandLine(argv=argv, problems=problems)
+
+    def written_paths(self, command: str, tokens: list[str]) -> tuple[list[tuple[str, str]], str]:
+        """The files a raw command line would write: ``[(option, path)]``, and a problem.
+
+        ``tokens`` are the arguments after the subcommand's name. They are parsed as click
+        would, without running anything; the problem is non-empty when they cannot be parsed.
+        """
+        cmd = self._command(command)
+        try:
+            ctx = cmd.make_context(command, list(tokens), resilient_parsing=True)
+        except click.ClickException as exc:
+            return [], exc.format_message()
+        except Exception as exc:  # a parser surprise is the user's command line to fix
+            return [], f"{type(exc).__name__}: {exc}"
+        out: list[tuple[str, str]] = []
+        for p in cmd.params:
+            if not is_output_param(p):
+                continue
+            value = ctx.params.get(p.name or "")
+            for v in value if isinstance(value, list | tuple) else [value]:
+                if v is not None and str(v) != "-":
+                    out.append((_label(p), str(v)))
+        return out, ""
 
     @staticmethod
     def _tokens(p: click.Parameter, value: Any) -> list[str]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import signal
 import sys
 import time
 from collections.abc import Sequence
@@ -34,13 +35,14 @@ from gcomreg.workflow.plan import Plan, PlannedStep, plan_run
 from gcomreg.workflow.provenance import environment, workflow_file_digest, write_json
 from gcomreg.workflow.runner import (
     PreviewItem,
+    RunInterrupted,
     RunReporter,
     RunResult,
     StepResult,
     execute,
     preview,
 )
-from gcomreg.workflow.schema import load_workflow
+from gcomreg.workflow.schema import load_workflow, parse_duration
 from gcomreg.workflow.state import path_key
 from gcomreg.workflow.variables import Override, parse_override
 
@@ -260,6 +262,12 @@ def _executor(scheduler: str | None, jobs: int | None, catalog: ClickCatalog) ->
     help="Run the steps on a Dask distributed scheduler (tcp://HOST:PORT or dask://HOST:PORT); "
     "the output folder must be on storage the workers share.",
 )
+@click.option(
+    "--step-timeout",
+    metavar="SECONDS",
+    help="Time limit of every step without its own 'timeout:' (seconds, or 90s, 10m, 2h): a "
+    "step running longer is ended and fails.",
+)
 @click.option("-q", "--quiet", is_flag=True, help="No progress display and no tables.")
 def run(
     workflow: Path,
@@ -270,6 +278,7 @@ def run(
     dry_run: bool,
     subjects: Path | None,
     scheduler: str | None,
+    step_timeout: str | None,
     quiet: bool,
 ) -> None:
     """Run the steps of WORKFLOW (YAML, schema gcomreg-workflow/1) that are not up to date.
@@ -277,7 +286,8 @@ def run(
     Steps run in dependency order, independent ones in parallel with --jobs. A step is
     skipped when its inputs, arguments and the gcomreg code are unchanged and its outputs
     are intact; a failed step blocks only the steps that need it. The state, logs and
-    provenance.json are kept in the output folder. See docs/workflows.md.
+    provenance.json are kept in the output folder. SIGINT (Ctrl-C) or SIGTERM ends the
+    running steps, saves the state and exits with 130 or 143. See docs/workflows.md.
 
     \b
     Examples:
@@ -286,6 +296,12 @@ def run(
       gcomreg run examples/batch/workflow.yaml --subjects examples/batch/subjects.csv
       gcomreg run study.yaml --subjects subjects.csv --scheduler tcp://head:8786
     """
+    timeout_s = None
+    if step_timeout is not None:
+        try:
+            timeout_s = parse_duration(step_timeout)
+        except ValueError as exc:
+            raise click.BadParameter(str(exc), param_hint="--step-timeout") from exc
     spec = load_workflow(workflow)
     overrides: list[Override] = []
     for item in settings:
@@ -320,11 +336,31 @@ def run(
     executor = _executor(scheduler, jobs, catalog)
     reporter = RichReporter(enabled=not quiet and sys.stderr.isatty())
     command_line = _command_line(workflow, out, settings, jobs, force, subjects, scheduler)
+    if step_timeout is not None:
+        command_line += ["--step-timeout", step_timeout]
     try:
         with executor:
             results = execute(
-                plans, executor=executor, force=force, reporter=reporter, command_line=command_line
+                plans,
+                executor=executor,
+                force=force,
+                reporter=reporter,
+                command_line=command_line,
+                step_timeout=timeout_s,
             )
+    except RunInterrupted as exc:
+        reporter.stop()
+        partial: list[RunResult] = getattr(exc, "results", [])
+        n = sum(r.counts()["interrupted"] for r in partial)
+        name = signal.Signals(exc.signum).name
+        where = ", ".join(str(r.provenance) for r in partial[:1])
+        err_console().print(
+            f"Error: interrupted by {name}: {n} running step(s) ended and recorded as "
+            f"interrupted; finished steps are kept, run again to resume"
+            + (f" (provenance: {where})" if where else ""),
+            markup=False,
+        )
+        raise click.exceptions.Exit(exc.exit_status) from None
     finally:
         reporter.stop()
     if batch is None:

@@ -29,8 +29,8 @@ from typing import Any, Protocol
 
 from gcomreg.workflow.errors import Issue, WorkflowValidationError
 from gcomreg.workflow.graph import Graph, find_cycle, producer_of, topological_order
-from gcomreg.workflow.hashing import json_digest, module_source_digest
-from gcomreg.workflow.schema import RESERVED_NAMESPACES, StepSpec, WorkflowSpec
+from gcomreg.workflow.hashing import defines_name, json_digest, locate_module, module_source_digest
+from gcomreg.workflow.schema import RESERVED_NAMESPACES, StepSpec, WorkflowSpec, parse_duration
 from gcomreg.workflow.variables import (
     Override,
     Unresolved,
@@ -116,7 +116,8 @@ class PlannedStep:
     matrix step (``${recon.image}``), the matrix combination of each of its paths.
     ``spec_digest`` fingerprints the invocation (paths written relative to the output and
     workflow folders, so a moved output folder does not re-run); ``seeds`` lists every
-    parameter whose name contains ``seed``.
+    parameter whose name contains ``seed``; ``timeout_s`` is the step's own time limit
+    (seconds, None for none; not part of the digest: changing it does not re-run the step).
     """
 
     id: str
@@ -133,6 +134,7 @@ class PlannedStep:
     deps: frozenset[str]
     spec_digest: str
     seeds: dict[str, Any]
+    timeout_s: float | None = None
 
     def input_paths(self) -> list[Path]:
         return _flatten_files(self.inputs)
@@ -196,6 +198,7 @@ class _Draft:
     args: dict[str, Any] | list[Any] = field(default_factory=dict)
     params: dict[str, Any] = field(default_factory=dict)
     argv: list[str] = field(default_factory=list)
+    timeout_s: float | None = None
     ok: bool = True
 
 
@@ -381,6 +384,14 @@ class _Planner:
             d.args = list(step.args)  # raw tokens: interpolated in pass B (they may name inputs)
         if step.params:
             d.params = self.interp(d, step.params, (*step.path, "params"), d.lookup) or {}
+        if step.timeout is not None:
+            value = self.interp(d, step.timeout, (*step.path, "timeout"), d.lookup)
+            if value is not None:
+                try:
+                    d.timeout_s = parse_duration(value)
+                except ValueError as exc:
+                    self.add((*step.path, "timeout"), str(exc), note=d.note)
+                    d.ok = False
 
     def file_texts(self, d: _Draft, value: Any, path: tuple[str | int, ...]) -> list[str]:
         items = value if isinstance(value, list) else [value]
@@ -400,6 +411,15 @@ class _Planner:
             and self.out_dir in p.parents
             and STATE_DIR not in p.relative_to(self.out_dir).parts
         ):
+            if not _resolves_inside(p, self.out_dir):
+                self.add(
+                    path,
+                    f"{text!r}: a symbolic link in the way leads outside the output folder "
+                    f"{self.out_dir} ({os.path.realpath(p)})",
+                    note=d.note,
+                )
+                d.ok = False
+                return None
             return p
         self.add(
             path,
@@ -537,6 +557,25 @@ class _Planner:
             elif value is not None:
                 argv.append(format_scalar(value))
         d.argv = argv
+        written = getattr(self.catalog, "written_paths", None)
+        if written is None or not d.ok:
+            return
+        paths, problem = written(step.target, argv[len(step.target.split()) :])
+        if problem:
+            self.add((*step.path, "args"), f"cannot be parsed as 'gcomreg {step.target}' arguments: {problem}", note=d.note)
+            d.ok = False
+            return
+        declared = [str(p) for p in _flatten_files(d.outputs)]
+        for option, text in paths:
+            if not any(text == p or text.startswith(p + os.sep) for p in declared):
+                self.add(
+                    (*step.path, "args"),
+                    f"{option} writes {text!r}, which is not a declared output; declare the file "
+                    "under outputs and write '${outputs.NAME}' (a workflow writes only inside "
+                    "its output folder)",
+                    note=d.note,
+                )
+                d.ok = False
 
     def check_python_targets(self, drafts: Sequence[_Draft]) -> None:
         problems: dict[str, str | None] = {}
@@ -607,17 +646,32 @@ def _path_text(v: FileValue) -> str | list[str]:
     return [str(x) for x in v] if isinstance(v, list) else str(v)
 
 
+def _resolves_inside(path: Path, folder: Path) -> bool:
+    """Does ``path`` (or its nearest existing ancestor), links resolved, lie in ``folder``?"""
+    probe = path
+    while not os.path.lexists(probe) and probe != folder and probe != probe.parent:
+        probe = probe.parent
+    real, top = os.path.realpath(probe), os.path.realpath(folder)
+    return real == top or real.startswith(top.rstrip(os.sep) + os.sep)
+
+
 def _python_target_problem(target: str) -> str | None:
+    """Why ``module:function`` cannot be called, found without importing (None if fine).
+
+    The module's file is located on ``sys.path`` and its source parsed (:func:`locate_module`,
+    :func:`gcomreg.workflow.hashing.defines_name`): planning, and ``--dry-run`` above all,
+    runs none of the workflow's code. The worker imports the module when the step runs.
+    """
     module, _, func = target.partition(":")
     try:
-        mod = importlib.import_module(module)
-    except Exception as exc:  # any import failure is the user's to fix
-        return f"cannot import module '{module}' ({type(exc).__name__}: {exc})"
-    fn = getattr(mod, func, None)
-    if fn is None:
-        return f"module '{module}' has no function '{func}'"
-    if not callable(fn):
-        return f"'{target}' is not callable"
+        origin = locate_module(module)
+    except ModuleNotFoundError as exc:
+        return f"cannot find module '{module}' ({exc}; the workflow's folder is searched first)"
+    if origin is None:
+        return None  # a module without a Python source (built in, compiled): checked when run
+    found = defines_name(origin, func)
+    if found is False:
+        return f"module '{module}' has no function '{func}' ({origin})"
     return None
 
 
@@ -773,6 +827,7 @@ def plan_run(
                 deps=frozenset(deps[d.id]),
                 spec_digest=digest,
                 seeds=seeds,
+                timeout_s=d.timeout_s,
             )
         )
     return Plan(

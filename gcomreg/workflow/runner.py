@@ -17,10 +17,15 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import os
 import re
+import shutil
+import signal
+import threading
 import time
+import uuid
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -42,6 +47,7 @@ __all__ = [
     "STATUSES",
     "PreviewItem",
     "RunReporter",
+    "RunInterrupted",
     "RunResult",
     "StepResult",
     "execute",
@@ -146,34 +152,219 @@ class PreviewItem:
 
 def log_path(plan: Plan, step_id: str) -> Path:
     """``OUT/.gcomreg-run/logs/<step id made filename-safe>.log``."""
-    safe = re.sub(r"[^A-Za-z0-9._=-]+", "_", step_id).strip("_")
-    if safe != step_id:
-        safe += "-" + hashlib.sha256(step_id.encode()).hexdigest()[:8]
-    return plan.state_dir / "logs" / f"{safe}.log"
+    return plan.state_dir / "logs" / f"{_safe_name(step_id)}.log"
 
 
 def _files_text(value: FileValue) -> str | list[str]:
     return [str(p) for p in value] if isinstance(value, list) else str(value)
 
 
-def _task(plan: Plan, run_index: int, step: PlannedStep, code: str) -> StepTask:
+STAGE = "stage"
+TRASH = "trash"
+_SHORT_OPT = re.compile(r"^-[A-Za-z0-9]$")
+
+
+def _safe_name(step_id: str) -> str:
+    safe = re.sub(r"[^A-Za-z0-9._=-]+", "_", step_id).strip("_")
+    if safe != step_id:
+        safe += "-" + hashlib.sha256(step_id.encode()).hexdigest()[:8]
+    return safe
+
+
+def _stage_token(token: str, mapping: dict[str, str]) -> str:
+    """``token`` with a declared output path in it replaced by its staged path.
+
+    The path (a declared output, or a path inside one) may be the whole token, follow
+    ``--option=``, or follow a one-letter option written together with it (``-oPATH``).
+    """
+    candidates = [("", token)]
+    if "=" in token and token.startswith("--"):
+        head, _, rest = token.partition("=")
+        candidates.append((head + "=", rest))
+    if _SHORT_OPT.match(token[:2]) and len(token) > 2:
+        candidates.append((token[:2], token[2:]))
+    for head, path in candidates:
+        for final, staged in mapping.items():
+            if path == final:
+                return head + staged
+            if path.startswith(final + os.sep):
+                return head + staged + path[len(final) :]
+    return token
+
+
+def _task(
+    plan: Plan, run_index: int, step: PlannedStep, code: str, *, timeout_s: float | None
+) -> StepTask:
+    """The task for one attempt, its outputs redirected into a fresh staging folder."""
+    root = plan.state_dir / STAGE / f"{_safe_name(step.id)}.{uuid.uuid4().hex[:8]}"
+    root.mkdir(parents=True, exist_ok=False)
+
+    def staged(p: Path) -> Path:
+        return root / p.relative_to(plan.out_dir)
+
+    mapping = {str(p): str(staged(p)) for p in step.output_paths()}
+    outputs: dict[str, str | list[str]] = {
+        k: [str(staged(p)) for p in v] if isinstance(v, list) else str(staged(v))
+        for k, v in step.outputs.items()
+    }
     return StepTask(
         run_index=run_index,
         step_id=step.id,
         kind=step.kind,
         target=step.target,
         entry_point=plan.entry_point,
-        argv=list(step.argv),
+        argv=[_stage_token(t, mapping) for t in step.argv],
         params=dict(step.params),
         inputs={k: _files_text(v) for k, v in step.inputs.items()},
-        outputs={k: _files_text(v) for k, v in step.outputs.items()},
+        outputs=outputs,
         matrix=dict(step.matrix),
         input_matrix=dict(step.input_matrix),
         out_dir=str(plan.out_dir),
         log_path=str(log_path(plan, step.id)),
         code=code,
         python_path=[str(plan.spec.directory)] if step.kind == "python" else [],
+        timeout_s=timeout_s,
+        stage_dir=str(root),
     )
+
+
+class PromotionError(Exception):
+    """The outputs of a successful attempt could not be moved into place (message says why)."""
+
+
+def _remove_tree(path: Path) -> None:
+    with contextlib.suppress(FileNotFoundError):
+        if path.is_dir() and not path.is_symlink():
+            shutil.rmtree(path, ignore_errors=True)
+        else:
+            path.unlink()
+
+
+def _inside_real(path: Path, real_out: str) -> bool:
+    """Does ``path`` (perhaps not yet existing) resolve to a place inside ``real_out``?"""
+    probe = path
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    real = os.path.realpath(probe)
+    return real == real_out or real.startswith(real_out.rstrip(os.sep) + os.sep)
+
+
+def _promote(
+    plan: Plan, step: PlannedStep, task: StepTask, previous: StepRecord | None
+) -> list[tuple[str, Path]]:
+    """Move a successful attempt's files from its staging folder into the output folder.
+
+    Declared outputs replace what is there; a folder (or a file standing where the step
+    writes a folder) is replaced only when it is this step's own earlier output (recorded in
+    the state) or empty: nothing the workflow did not write is deleted. Every other file the
+    step wrote beside its outputs (a projection's sidecar, a schedule) is moved too. Nothing
+    lands outside the real output folder (symbolic links are resolved). Returns (staged path,
+    final path) of every file or folder moved.
+    """
+    root = Path(task.stage_dir)
+    real_out = os.path.realpath(plan.out_dir)
+    recorded = set(previous.outputs) if previous is not None else set()
+    declared = [(root / p.relative_to(plan.out_dir), p) for p in step.output_paths()]
+    declared_staged = {src for src, _ in declared}
+    extras: list[tuple[Path, Path]] = []
+    for src in sorted(root.rglob("*")):
+        if src in declared_staged or any(d in src.parents for d in declared_staged):
+            continue
+        if src.is_dir() or src.name.startswith("."):
+            continue  # folders come with their files; hidden files are temporaries
+        extras.append((src, plan.out_dir / src.relative_to(root)))
+    moves = extras + declared
+    for src, final in moves:
+        if not _inside_real(final, real_out):
+            raise PromotionError(f"{final} resolves outside the output folder {real_out} (a symbolic link?)")
+        if final.is_dir() and not final.is_symlink():
+            key = path_key(final, plan.out_dir)
+            if key not in recorded and any(final.iterdir()):
+                raise PromotionError(
+                    f"{final} is a folder this step did not write; move it away (a workflow "
+                    "never replaces a folder it did not write)"
+                )
+        elif src.is_dir() and final.exists() and path_key(final, plan.out_dir) not in recorded:
+            raise PromotionError(f"{final} exists and is not a folder this step wrote; move it away")
+    done: list[tuple[str, Path]] = []
+    for src, final in moves:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        if final.is_dir() and not final.is_symlink():
+            trash = plan.state_dir / TRASH / f"{root.name}-{len(done)}"
+            trash.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(final, trash)
+            os.replace(src, final)
+            _remove_tree(trash)
+        else:
+            os.replace(src, final)
+        done.append((str(src), final))
+    return done
+
+
+def _discard_stage(task: StepTask) -> None:
+    if task.stage_dir:
+        _remove_tree(Path(task.stage_dir))
+
+
+def _clear_stale_stages(plan: Plan) -> None:
+    """Staging and trash folders left by an earlier run that was killed: the runner's own."""
+    for name in (STAGE, TRASH):
+        _remove_tree(plan.state_dir / name)
+
+
+class RunInterrupted(KeyboardInterrupt):
+    """The run was stopped by a signal (``signum``: SIGINT or SIGTERM)."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+    @property
+    def exit_status(self) -> int:
+        """The shell's convention: 128 + the signal number (130 SIGINT, 143 SIGTERM)."""
+        return 128 + self.signum
+
+
+class _Signals:
+    """SIGINT/SIGTERM → :class:`RunInterrupted`, held back inside critical sections.
+
+    Installed only in the main thread (signal handlers live there). Inside ``with
+    signals.critical():`` (moving outputs into place, saving the state) a signal is noted and
+    raised when the section ends, so the state never disagrees with the files.
+    """
+
+    def __init__(self) -> None:
+        self._old: dict[int, Any] = {}
+        self._depth = 0
+        self.pending: int | None = None
+        self.quiet = False
+
+    def _handler(self, signum: int, frame: object) -> None:
+        if self.pending is None:
+            self.pending = signum
+        if self._depth == 0 and not self.quiet:
+            raise RunInterrupted(signum)
+
+    def install(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            self._old[sig] = signal.signal(sig, self._handler)
+
+    def restore(self) -> None:
+        for sig, old in self._old.items():
+            signal.signal(sig, old)
+        self._old.clear()
+
+    @contextlib.contextmanager
+    def critical(self) -> Iterator[None]:
+        self._depth += 1
+        try:
+            yield
+        finally:
+            self._depth -= 1
+        if self._depth == 0 and self.pending is not None and not self.quiet:
+            raise RunInterrupted(self.pending)
 
 
 def preview(plans: Sequence[Plan], *, force: bool = False) -> list[PreviewItem]:
@@ -230,18 +421,28 @@ def execute(
     force: bool = False,
     reporter: RunReporter | None = None,
     command_line: Sequence[str] = (),
+    step_timeout: float | None = None,
 ) -> list[RunResult]:
     """Run every plan through ``executor``; one :class:`RunResult` per plan, in order.
 
-    ``force`` runs every step regardless of the skipping rule. ``command_line`` is recorded
-    in the provenance. On ``KeyboardInterrupt`` the executor's steps are cancelled, the
-    state and provenance are written, and the interrupt is raised again.
+    ``force`` runs every step regardless of the skipping rule. ``step_timeout`` (seconds) is
+    the time limit of steps without their own ``timeout``. ``command_line`` is recorded in
+    the provenance.
+
+    Each attempt writes into its own staging folder (``OUT/.gcomreg-run/stage/``); only
+    when it succeeded are its files moved into place, so a failed, crashed, timed-out or
+    interrupted attempt leaves the previous outputs as they were, and a worker can never
+    write into the output folder after the runner stopped. On SIGINT or SIGTERM (in the main
+    thread) the executor's steps are cancelled, the state and provenance are written, and
+    :class:`RunInterrupted` is raised (a ``KeyboardInterrupt``).
     """
     rep = reporter or RunReporter()
     code = code_fingerprint().text
+    signals = _Signals()
     with contextlib.ExitStack() as locks:
         for plan in plans:
             locks.enter_context(lock_run_folder(plan.state_dir))
+            _clear_stale_stages(plan)
         runs = [
             _Run(
                 plan=p,
@@ -257,7 +458,7 @@ def execute(
         ready: deque[tuple[int, str]] = deque(
             (i, s.id) for i, run in enumerate(runs) for s in run.plan.steps if not s.deps
         )
-        in_flight: set[tuple[int, str]] = set()
+        in_flight: dict[tuple[int, str], StepTask] = {}
         rep.run_started(plans, executor=executor.description)
 
         def finish(ri: int, result: StepResult) -> None:
@@ -282,32 +483,79 @@ def execute(
                     run.results[dep] = blocked
                     rep.step_finished(run.plan, blocked)
 
+        def promote(run: _Run, step: PlannedStep, task: StepTask, outcome: StepOutcome) -> dict[str, str]:
+            """Move the outputs into place; their digests by state key (raises PromotionError)."""
+            plan = run.plan
+            root = task.stage_dir
+            run.cache.update(outcome.digests)
+            try:
+                moved = _promote(plan, step, task, run.state.steps.get(step.id))
+            except OSError as exc:
+                raise PromotionError(f"could not move its outputs into place ({exc})") from exc
+            for src, final in moved:
+                if final.is_dir():
+                    for f in final.rglob("*"):
+                        run.cache.moved(src + "/" + f.relative_to(final).as_posix(), f)
+                else:
+                    run.cache.moved(src, final)
+            outputs: dict[str, str] = {}
+            staged_digests = dict(outcome.outputs)
+            for p in step.output_paths():
+                staged = root + "/" + p.relative_to(plan.out_dir).as_posix()
+                digest = staged_digests.get(staged) or run.cache.digest(p)
+                if digest is not None:
+                    outputs[path_key(p, plan.out_dir)] = digest
+            for _, final in moved:
+                key = path_key(final, plan.out_dir)
+                if key not in outputs:
+                    digest = run.cache.digest(final)
+                    if digest is not None:
+                        outputs[key] = digest
+            return outputs
+
         def record(outcome: StepOutcome) -> None:
             run = runs[outcome.run_index]
             plan = run.plan
             step = plan.step(outcome.step_id)
-            run.cache.update(outcome.digests)
+            task = in_flight.pop((outcome.run_index, outcome.step_id))
             decision = run.decisions.pop(step.id)
-            rec = StepRecord(
-                status="done" if outcome.ok else "failed",
-                spec_digest=step.spec_digest,
-                code=code,
-                inputs=decision.inputs if outcome.ok else {},
-                outputs={path_key(Path(p), plan.out_dir): d for p, d in outcome.outputs.items()},
-                started=outcome.started,
-                ended=outcome.ended,
-                seconds=outcome.seconds,
-                message=outcome.message,
-            )
-            run.state.steps[step.id] = rec
-            run.save()
+            ok, message = outcome.ok, outcome.message
+            outputs: dict[str, str] = {}
+            with signals.critical():
+                if ok:
+                    try:
+                        outputs = promote(run, step, task, outcome)
+                    except PromotionError as exc:
+                        ok, message = False, str(exc)
+                else:
+                    run.cache.update(
+                        {k: v for k, v in outcome.digests.items() if not k.startswith(task.stage_dir)}
+                    )
+                _discard_stage(task)
+                rec = StepRecord(
+                    status="done" if ok else "failed",
+                    spec_digest=step.spec_digest,
+                    code=code,
+                    inputs=decision.inputs if ok else {},
+                    outputs=outputs if ok else {},
+                    started=outcome.started,
+                    ended=outcome.ended,
+                    seconds=outcome.seconds,
+                    message=message,
+                )
+                previous = run.state.steps.get(step.id)
+                if not ok and previous is not None and previous.status == "done":
+                    # its earlier outputs are still in place: keep them known, not trusted
+                    rec.outputs = dict(previous.outputs)
+                run.state.steps[step.id] = rec
+                run.save()
             finish(
                 outcome.run_index,
                 StepResult(
                     step_id=step.id,
-                    status="done" if outcome.ok else "failed",
+                    status="done" if ok else "failed",
                     reason=decision.reason,
-                    message=outcome.message,
+                    message=message,
                     started=outcome.started,
                     ended=outcome.ended,
                     seconds=outcome.seconds,
@@ -318,65 +566,79 @@ def execute(
                 ),
             )
 
-        interrupted = False
+        interrupted: RunInterrupted | None = None
+        signals.install()
         try:
-            while ready or in_flight:
-                while ready and len(in_flight) < executor.capacity:
-                    ri, sid = ready.popleft()
-                    run = runs[ri]
-                    step = run.plan.step(sid)
-                    decision = decide(
-                        step,
-                        run.state.steps.get(sid),
-                        out_dir=run.plan.out_dir,
-                        cache=run.cache,
-                        code=code,
-                        force=force,
-                    )
-                    if not decision.run:
-                        finish(
-                            ri, StepResult(step_id=sid, status="skipped", reason=decision.reason)
+            try:
+                while ready or in_flight:
+                    while ready and len(in_flight) < executor.capacity:
+                        ri, sid = ready.popleft()
+                        run = runs[ri]
+                        step = run.plan.step(sid)
+                        decision = decide(
+                            step,
+                            run.state.steps.get(sid),
+                            out_dir=run.plan.out_dir,
+                            cache=run.cache,
+                            code=code,
+                            force=force,
                         )
+                        if not decision.run:
+                            finish(
+                                ri, StepResult(step_id=sid, status="skipped", reason=decision.reason)
+                            )
+                            continue
+                        run.decisions[sid] = decision
+                        timeout = step.timeout_s if step.timeout_s is not None else step_timeout
+                        task = _task(run.plan, ri, step, code, timeout_s=timeout)
+                        in_flight[(ri, sid)] = task
+                        executor.submit(task)
+                        rep.step_started(run.plan, step)
+                    if not in_flight:
                         continue
-                    run.decisions[sid] = decision
-                    executor.submit(_task(run.plan, ri, step, code))
-                    in_flight.add((ri, sid))
-                    rep.step_started(run.plan, step)
-                if not in_flight:
-                    continue
-                for outcome in executor.wait(_POLL_S):
-                    in_flight.discard((outcome.run_index, outcome.step_id))
-                    record(outcome)
-        except KeyboardInterrupt:
-            interrupted = True
-            executor.close(cancel=True)
-            for ri, sid in in_flight:
-                runs[ri].results[sid] = StepResult(
-                    step_id=sid, status="interrupted", message="the run was interrupted"
-                )
-        results: list[RunResult] = []
-        for run in runs:
-            for step in run.plan.steps:
-                if step.id not in run.results:
-                    run.results[step.id] = StepResult(
-                        step_id=step.id, status="not run", message="the run was interrupted"
+                    for outcome in executor.wait(_POLL_S):
+                        record(outcome)
+            except RunInterrupted as exc:
+                interrupted = exc
+            except KeyboardInterrupt:
+                interrupted = RunInterrupted(signal.SIGINT)
+            if interrupted is not None:
+                signals.quiet = True  # a second Ctrl-C must not cut the clean-up short
+                executor.close(cancel=True)
+                for (ri, sid), task in in_flight.items():
+                    _discard_stage(task)
+                    runs[ri].decisions.pop(sid, None)
+                    runs[ri].results[sid] = StepResult(
+                        step_id=sid,
+                        status="interrupted",
+                        message=f"the run was interrupted ({signal.Signals(interrupted.signum).name})",
                     )
-            run.save(prune=True)
-            result = RunResult(
-                plan=run.plan,
-                steps=[run.results[s.id] for s in run.plan.steps],
-                started=run.started,
-                ended=time.time(),
-                interrupted=interrupted,
-            )
-            result.provenance = run.plan.out_dir / "provenance.json"
-            write_json(
-                result.provenance,
-                run_provenance(result, executor=executor.description, command_line=command_line),
-            )
-            results.append(result)
-    if interrupted:
-        raise KeyboardInterrupt
+            results: list[RunResult] = []
+            for run in runs:
+                for step in run.plan.steps:
+                    if step.id not in run.results:
+                        run.results[step.id] = StepResult(
+                            step_id=step.id, status="not run", message="the run was interrupted"
+                        )
+                run.save(prune=True)
+                result = RunResult(
+                    plan=run.plan,
+                    steps=[run.results[s.id] for s in run.plan.steps],
+                    started=run.started,
+                    ended=time.time(),
+                    interrupted=interrupted is not None,
+                )
+                result.provenance = run.plan.out_dir / "provenance.json"
+                write_json(
+                    result.provenance,
+                    run_provenance(result, executor=executor.description, command_line=command_line),
+                )
+                results.append(result)
+        finally:
+            signals.restore()
+    if interrupted is not None:
+        interrupted.results = results  # type: ignore[attr-defined]
+        raise interrupted
     return results
 
 

@@ -24,6 +24,7 @@ __all__ = [
     "StepSpec",
     "WorkflowSpec",
     "load_workflow",
+    "parse_duration",
     "parse_workflow",
 ]
 
@@ -63,6 +64,7 @@ STEP_KEYS = (
     "params",
     "matrix",
     "after",
+    "timeout",
 )
 
 
@@ -87,6 +89,7 @@ class StepSpec:
     matrix: dict[str, Any]
     after: tuple[str, ...]
     description: str = ""
+    timeout: Any = None
 
     @property
     def path(self) -> KeyPath:
@@ -288,6 +291,15 @@ def _parse_step(chk: _Checker, raw: Any, index: int) -> StepSpec | None:
     if not isinstance(description, str):
         chk.add((*path, "description"), "must be a string")
         description = ""
+    timeout = raw.get("timeout")
+    if timeout is not None:
+        if isinstance(timeout, str) and "${" in timeout:
+            pass  # checked once interpolated
+        else:
+            try:
+                parse_duration(timeout)
+            except ValueError as exc:
+                chk.add((*path, "timeout"), str(exc))
     if len(chk.issues) > n_before or not isinstance(step_id, str):
         return None
     return StepSpec(
@@ -302,7 +314,30 @@ def _parse_step(chk: _Checker, raw: Any, index: int) -> StepSpec | None:
         matrix=matrix,
         after=after,
         description=description,
+        timeout=timeout,
     )
+
+
+_DURATION = re.compile(r"^\s*(\d+(?:\.\d*)?|\.\d+)\s*(s|m|min|h)?\s*$")
+
+
+def parse_duration(value: Any) -> float:
+    """A time limit in seconds: a positive number, or text such as ``90s``, ``10m``, ``1.5h``.
+
+    Raises ``ValueError`` saying what is expected.
+    """
+    if isinstance(value, bool) or not isinstance(value, int | float | str):
+        raise ValueError(f"a time limit is seconds (a number) or text like '10m', got {value!r}")
+    if isinstance(value, str):
+        m = _DURATION.match(value)
+        if m is None:
+            raise ValueError(f"{value!r}: a time limit is seconds (a number) or text like '90s', '10m', '2h'")
+        seconds = float(m.group(1)) * {None: 1, "s": 1, "m": 60, "min": 60, "h": 3600}[m.group(2)]
+    else:
+        seconds = float(value)
+    if not (seconds > 0 and seconds < 1e9):
+        raise ValueError(f"{value!r}: a time limit must be more than 0 seconds")
+    return seconds
 
 
 def parse_workflow(doc: Document, *, file: str | os.PathLike[str]) -> WorkflowSpec:

@@ -2,7 +2,8 @@
 
 ``state.json`` (schema ``gcomreg-run-state/1``) records, for every step that finished,
 its status, the digest of its invocation, the code fingerprint, and the digests of its
-inputs and outputs. It is rewritten atomically after each step, so an interrupted run
+inputs (with their companion files: sidecars, data files) and of its outputs (with every
+file the step wrote beside them). It is rewritten atomically after each step, so an interrupted run
 loses nothing that finished. A step is **skipped** when its last recorded attempt was
 done, with the same invocation digest and code, its inputs have the same digests now, and
 every output still exists with the digest recorded; otherwise it runs, and
@@ -21,7 +22,7 @@ from typing import IO
 
 from gcomreg.io.atomic import atomic_write_text
 from gcomreg.workflow.errors import WorkflowError
-from gcomreg.workflow.hashing import HashCache
+from gcomreg.workflow.hashing import HashCache, companions
 from gcomreg.workflow.plan import PlannedStep
 
 __all__ = [
@@ -30,6 +31,7 @@ __all__ = [
     "RunState",
     "StepRecord",
     "decide",
+    "input_digests",
     "lock_run_folder",
     "path_key",
 ]
@@ -97,6 +99,28 @@ class Decision:
     inputs: dict[str, str]
 
 
+def input_digests(step: PlannedStep, *, out_dir: Path, cache: HashCache) -> tuple[dict[str, str], list[str]]:
+    """Digests of every file ``step`` reads now, and the declared inputs that are missing.
+
+    Each declared input counts with its companions (:func:`gcomreg.workflow.hashing.companions`:
+    JSON sidecars, Interfile data files); a folder with every file below it.
+    """
+    inputs: dict[str, str] = {}
+    missing: list[str] = []
+    for p in step.input_paths():
+        key = path_key(p, out_dir)
+        digest = cache.digest(p)
+        if digest is None:
+            missing.append(key)
+            continue
+        inputs[key] = digest
+        for c in companions(p):
+            d = cache.digest(c)
+            if d is not None:
+                inputs.setdefault(path_key(c, out_dir), d)
+    return inputs, missing
+
+
 def decide(
     step: PlannedStep,
     record: StepRecord | None,
@@ -107,15 +131,7 @@ def decide(
     force: bool,
 ) -> Decision:
     """Apply the skipping rule to ``step`` given its last ``record`` (see the module doc)."""
-    inputs: dict[str, str] = {}
-    missing: list[str] = []
-    for p in step.input_paths():
-        key = path_key(p, out_dir)
-        digest = cache.digest(p)
-        if digest is None:
-            missing.append(key)
-        else:
-            inputs[key] = digest
+    inputs, missing = input_digests(step, out_dir=out_dir, cache=cache)
     if force:
         return Decision(True, "forced (--force)", inputs)
     if missing:
@@ -131,14 +147,23 @@ def decide(
     for key, digest in inputs.items():
         if record.inputs.get(key) != digest:
             return Decision(True, f"input changed: {key}", inputs)
-    if set(record.inputs) != set(inputs):
-        return Decision(True, "inputs changed", inputs)
-    for p in step.output_paths():
-        key = path_key(p, out_dir)
+    for key in record.inputs:
+        if key not in inputs:
+            return Decision(True, f"input removed: {key}", inputs)
+    declared = {path_key(p, out_dir): p for p in step.output_paths()}
+    for key, p in declared.items():
         digest = cache.digest(p)
         if digest is None:
             return Decision(True, f"output missing: {key}", inputs)
         if record.outputs.get(key) != digest:
+            return Decision(True, f"output changed: {key}", inputs)
+    for key, recorded in record.outputs.items():  # files the step wrote beside its outputs
+        if key in declared:
+            continue
+        digest = cache.digest(out_dir / key)
+        if digest is None:
+            return Decision(True, f"output missing: {key}", inputs)
+        if digest != recorded:
             return Decision(True, f"output changed: {key}", inputs)
     return Decision(False, "up to date", inputs)
 

@@ -5,8 +5,9 @@ pool or Dask). It runs a command step through the CLI's entry point
 (``gcomreg.cli.main:main(argv)``, the code a shell user runs) or a python step's
 ``module:function(ctx)``, captures everything the step prints into its log file, checks
 that every declared output was written, and returns a :class:`StepOutcome` (status, exit
-code, message, wall-clock start/end, output digests). A failed step's declared outputs are
-removed, so nothing of a failed step is left behind. Data travel as file paths only.
+code, message, wall-clock start/end, output digests). The step writes into its attempt's
+staging folder; the runner moves the outputs into place when the step succeeded and discards
+the folder otherwise. Data travel as file paths only.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ import importlib
 import io
 import logging
 import os
-import shutil
 import socket
 import sys
 import threading
@@ -66,6 +66,9 @@ class StepTask:
     ``run_index`` and ``step_id`` identify the step in the runner; ``entry_point`` is the
     ``module:function`` that runs a command line; ``code`` is the runner's code fingerprint
     (a worker with other gcomreg code refuses the step); ``attempt`` counts from 1.
+    ``outputs`` (and the output paths in ``argv``) point into ``stage_dir``, this attempt's
+    staging folder: the runner moves what the step wrote into place only after it succeeded.
+    ``timeout_s`` is the step's time limit (enforced by the executor), None for none.
     """
 
     run_index: int
@@ -84,6 +87,8 @@ class StepTask:
     code: str
     python_path: list[str] = field(default_factory=list)
     attempt: int = 1
+    timeout_s: float | None = None
+    stage_dir: str = ""
 
     def output_paths(self) -> list[Path]:
         out: list[Path] = []
@@ -141,26 +146,6 @@ def resolve_callable(target: str) -> Any:
     return getattr(importlib.import_module(module), name)
 
 
-def _remove(path: Path) -> None:
-    with contextlib.suppress(FileNotFoundError):
-        if path.is_dir() and not path.is_symlink():
-            shutil.rmtree(path)
-        else:
-            path.unlink()
-
-
-def _remove_stale_temporaries(paths: list[Path]) -> None:
-    """Delete temporary files an earlier, killed attempt left beside the outputs.
-
-    :func:`gcomreg.io.atomic.atomic_path` writes ``.NAME.<random>.tmp<suffix>`` next to
-    ``NAME`` and renames it; a process killed in between leaves that file.
-    """
-    for p in paths:
-        if p.parent.is_dir():
-            for stale in p.parent.glob(f".{p.name}.*.tmp*"):
-                _remove(stale)
-
-
 def _error_line(text: str) -> str:
     for line in reversed(text.splitlines()):
         if line.startswith("Error: "):
@@ -215,7 +200,21 @@ def _run_locked(task: StepTask) -> StepOutcome:
     t0 = time.perf_counter()
     worker = f"{socket.gethostname()}:{os.getpid()}"
     outputs = task.output_paths()
-    _remove_stale_temporaries(outputs)
+    if task.stage_dir and not os.path.isdir(task.stage_dir):
+        # the runner withdrew this attempt (interrupted or timed out) before it started
+        now = time.time()
+        return StepOutcome(
+            run_index=task.run_index,
+            step_id=task.step_id,
+            ok=False,
+            exit_code=None,
+            message="withdrawn by the runner before it started",
+            started=now,
+            ended=now,
+            seconds=0.0,
+            worker=worker,
+            attempt=task.attempt,
+        )
     for p in outputs:
         with contextlib.suppress(OSError):
             p.parent.mkdir(parents=True, exist_ok=True)
@@ -256,9 +255,7 @@ def _run_locked(task: StepTask) -> StepOutcome:
             digests[str(p)] = d
     ok = code == 0
     if not ok:
-        digests = {}
-        for p in outputs:
-            _remove(p)
+        digests = {}  # the runner discards the staging folder: nothing of a failure is kept
     seconds = time.perf_counter() - t0
     ended = time.time()
     header = [
@@ -268,6 +265,7 @@ def _run_locked(task: StepTask) -> StepOutcome:
         ("command: gcomreg " + " ".join(task.argv))
         if task.kind == "command"
         else f"python: {task.target}",
+        *([f"staged in: {task.stage_dir}"] if task.stage_dir else []),
         f"exit: {code}" + (f" ({message})" if message else ""),
         f"seconds: {seconds:.3f}",
         "",
