@@ -77,8 +77,9 @@ def main(args: Sequence[str] | None = None) -> int:
     debug = "--debug" in argv or os.environ.get("GCOMREG_DEBUG") == "1"
     try:
         with route_warnings():
-            cli.main(args=argv, prog_name="gcomreg", standalone_mode=False)
-        return 0
+            rv = cli.main(args=argv, prog_name="gcomreg", standalone_mode=False)
+        # click returns the code of a ``click.exceptions.Exit`` (e.g. 143 after SIGTERM)
+        return rv if isinstance(rv, int) and not isinstance(rv, bool) else 0
     except click.exceptions.Exit as exc:
         return int(exc.exit_code or 0)
     except click.exceptions.Abort:

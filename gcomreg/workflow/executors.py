@@ -129,19 +129,34 @@ def _die_with_parent() -> None:
             os._exit(1)
 
 
+def _watch_lifeline(life: multiprocessing.connection.Connection) -> None:
+    """Kill this worker's process group as soon as the runner's end of ``life`` closes."""
+    with contextlib.suppress(Exception):
+        life.poll(None)  # the runner never writes: this returns at EOF, when the runner is gone
+    with contextlib.suppress(Exception):
+        os.killpg(os.getpgid(0), signal.SIGKILL)
+    os._exit(1)
+
+
 def _local_worker_main(
-    conn: multiprocessing.connection.Connection, sys_path: list[str], threads: int | None
+    conn: multiprocessing.connection.Connection,
+    life: multiprocessing.connection.Connection,
+    sys_path: list[str],
+    threads: int | None,
 ) -> None:
     """A local worker: run the tasks sent over ``conn`` one at a time until told to stop.
 
     The worker is its own process group (the runner ends it and anything it started with
     one ``killpg``) and ignores SIGINT: a Ctrl-C in the terminal reaches the runner only,
-    which then ends the workers itself.
+    which then ends the workers itself. A thread watches ``life``, a pipe only the runner
+    holds open: when the runner ends in any way (``kill -9`` included), the worker and
+    everything it started are killed at once, so no step writes after its runner has gone.
     """
     with contextlib.suppress(OSError):
         os.setpgid(0, 0)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
+    threading.Thread(target=_watch_lifeline, args=(life,), daemon=True, name="lifeline").start()
     _init_local_worker(sys_path, threads)
     while True:
         try:
@@ -182,6 +197,7 @@ class _LocalWorker:
 
     process: Any
     conn: multiprocessing.connection.Connection
+    lifeline: multiprocessing.connection.Connection | None = None
     task: StepTask | None = None
     started: float = 0.0  # time.monotonic() when the task was handed over
 
@@ -222,15 +238,17 @@ class LocalExecutor(Executor):
         if self._ctx is None:
             self._ctx = _mp_context(self._preload)
         parent, child = self._ctx.Pipe(duplex=True)
+        life_r, life_w = self._ctx.Pipe(duplex=False)
         proc = self._ctx.Process(  # type: ignore[attr-defined]
             target=_local_worker_main,
-            args=(child, list(sys.path), self._threads),
+            args=(child, life_r, list(sys.path), self._threads),
             name="gcomreg-step-worker",
             daemon=True,
         )
         proc.start()
         child.close()
-        worker = _LocalWorker(process=proc, conn=parent)
+        life_r.close()
+        worker = _LocalWorker(process=proc, conn=parent, lifeline=life_w)
         self._workers.append(worker)
         return worker
 
@@ -273,6 +291,9 @@ class LocalExecutor(Executor):
             proc.join(2.0)
         with contextlib.suppress(Exception):
             worker.conn.close()
+        if worker.lifeline is not None:
+            with contextlib.suppress(Exception):
+                worker.lifeline.close()
         if worker in self._workers:
             self._workers.remove(worker)
 
@@ -358,6 +379,9 @@ class LocalExecutor(Executor):
                 self._kill(w)
             with contextlib.suppress(Exception):
                 w.conn.close()
+            if w.lifeline is not None:
+                with contextlib.suppress(Exception):
+                    w.lifeline.close()
         self._workers = []
 
 
