@@ -329,6 +329,15 @@ def defines_name(source_file: str, name: str) -> bool | None:
     True for a ``def``, ``class``, assignment or import of that name; None when it cannot be
     told (a ``from x import *``, a syntax error: the import in the worker will tell).
     """
+    try:
+        st = os.stat(source_file)
+    except OSError:
+        return None
+    return _defines_name(source_file, st.st_mtime_ns, st.st_size, name)
+
+
+@functools.lru_cache(maxsize=256)
+def _defines_name(source_file: str, mtime_ns: int, size: int, name: str) -> bool | None:
     import ast
 
     try:
