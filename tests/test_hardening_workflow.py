@@ -620,13 +620,19 @@ def _bomb(levels: int = 9) -> str:
     for i in range(1, levels):
         refs = ", ".join([f"*l{i - 1}"] * 10)
         lines.append(f"  l{i}: &l{i} [{refs}]")
-    lines += ["steps:", "  - {id: a, python: workflow_helpers:write_text, params: {t: *l%d}}" % (levels - 1)]
+    lines += ["steps:", f"  - {{id: a, python: workflow_helpers:write_text, params: {{t: *l{levels - 1}}}}}"]
     return "\n".join(lines) + "\n"
 
 
 HOSTILE_YAML = {
-    "self-referencing anchor (list)": ("schema: gcomreg-workflow/1\nvars: &v {a: *v}\nsteps: []\n", "refers to the anchor"),
-    "self-referencing anchor (merge)": ("schema: gcomreg-workflow/1\nvars: &v {<<: *v}\nsteps: []\n", "refers to the anchor"),
+    "self-referencing anchor (list)": (
+        "schema: gcomreg-workflow/1\nvars: &v {a: *v}\nsteps: []\n",
+        "refers to the anchor",
+    ),
+    "self-referencing anchor (merge)": (
+        "schema: gcomreg-workflow/1\nvars: &v {<<: *v}\nsteps: []\n",
+        "refers to the anchor",
+    ),
     "alias expansion bomb": (_bomb(), "expansion bomb"),
     "deep nesting": ("schema: gcomreg-workflow/1\nvars: {a: " + "[" * 5000 + "]" * 5000 + "}\n", "nest"),
     "python tag": ("schema: gcomreg-workflow/1\nvars: {a: !!python/object/apply:os.system [ls]}\n", "not supported"),

@@ -61,7 +61,7 @@ summary: {n: "a.txt:/0"}
 """,
 ]
 
-SPECIALS = list("&*!|>:{}[],-?#%@`'\"\n\t $<.~") + ["${", "}", "<<: ", "*v", "&v ", "!!int ", "\x00", "\u2028"]
+SPECIALS = [*"&*!|>:{}[],-?#%@`'\"\n\t $<.~", "${", "}", "<<: ", "*v", "&v ", "!!int ", "\x00", "\u2028"]
 
 
 def _mutate(data: st.DataObject, text: str) -> str:
@@ -127,13 +127,14 @@ def test_mutated_workflow_files_give_a_plan_or_a_clean_error(folder, data):
 CSV_WORKFLOW = """schema: gcomreg-workflow/1
 vars: {text: x, n: 1, src: in.nii.gz}
 steps:
-  - {id: a, python: workflow_helpers:write_text, params: {text: "${text} ${n}"}, inputs: {x: "${src}"}, outputs: {out: a.txt}}
+  - {id: a, python: workflow_helpers:write_text, params: {text: "${text} ${n}"},
+     inputs: {x: "${src}"}, outputs: {out: a.txt}}
 """
 CSV_SEEDS = [
     "subject,text,n\ns01,alpha,1\ns02,\"be,ta\",2\n\ns03,gamma,3\n",
     "id,src\r\nA.1,in.nii.gz\r\nB-2,in.nii.gz\r\n",
 ]
-CSV_SPECIALS = list(",\"\n\r;\t =.-_/\\\x00\xff") + ["\ufeff", "summary.csv", "S01", "..", "${", "[1, 2]"]
+CSV_SPECIALS = [*",\"\n\r;\t =.-_/\\\x00\xff", "\ufeff", "summary.csv", "S01", "..", "${", "[1, 2]"]
 
 
 _SPECS: dict[Path, object] = {}

@@ -229,7 +229,9 @@ def _check_subject_folders(
         folder = base / s.id
         where = f"{subjects_label}:{s.line}: subject '{s.id}'"
         if folder.exists() and not folder.is_dir():
-            issues.append(Issue(where, f"{folder} exists and is not a folder; rename the subject or choose another --out"))
+            issues.append(
+                Issue(where, f"{folder} exists and is not a folder; rename the subject or choose another --out")
+            )
             continue
         for what, f in (("the workflow file", spec.file), ("the subjects file", csv_path)):
             if _inside(Path(os.path.abspath(f)), folder):

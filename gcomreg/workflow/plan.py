@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import contextlib
 import functools
-import importlib
 import itertools
 import os
 import re
@@ -562,7 +561,11 @@ class _Planner:
             return
         paths, problem = written(step.target, argv[len(step.target.split()) :])
         if problem:
-            self.add((*step.path, "args"), f"cannot be parsed as 'gcomreg {step.target}' arguments: {problem}", note=d.note)
+            self.add(
+                (*step.path, "args"),
+                f"cannot be parsed as 'gcomreg {step.target}' arguments: {problem}",
+                note=d.note,
+            )
             d.ok = False
             return
         declared = [str(p) for p in _flatten_files(d.outputs)]

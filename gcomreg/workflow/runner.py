@@ -46,8 +46,8 @@ from gcomreg.workflow.worker import StepOutcome, StepTask
 __all__ = [
     "STATUSES",
     "PreviewItem",
-    "RunReporter",
     "RunInterrupted",
+    "RunReporter",
     "RunResult",
     "StepResult",
     "execute",

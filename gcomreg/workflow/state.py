@@ -152,18 +152,18 @@ def decide(
             return Decision(True, f"input removed: {key}", inputs)
     declared = {path_key(p, out_dir): p for p in step.output_paths()}
     for key, p in declared.items():
-        digest = cache.digest(p)
-        if digest is None:
+        now = cache.digest(p)
+        if now is None:
             return Decision(True, f"output missing: {key}", inputs)
-        if record.outputs.get(key) != digest:
+        if record.outputs.get(key) != now:
             return Decision(True, f"output changed: {key}", inputs)
     for key, recorded in record.outputs.items():  # files the step wrote beside its outputs
         if key in declared:
             continue
-        digest = cache.digest(out_dir / key)
-        if digest is None:
+        now = cache.digest(out_dir / key)
+        if now is None:
             return Decision(True, f"output missing: {key}", inputs)
-        if digest != recorded:
+        if now != recorded:
             return Decision(True, f"output changed: {key}", inputs)
     return Decision(False, "up to date", inputs)
 
