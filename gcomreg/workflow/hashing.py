@@ -139,7 +139,24 @@ def companions(path: str | os.PathLike[str]) -> list[Path]:
             data = Path(os.path.normpath(p.parent / name))
             if data != p and data.is_file():
                 found.add(data)
+    for extra in _io_companions(p):  # what the format readers themselves say they read
+        if extra != p and extra.is_file():
+            found.add(extra)
     return sorted(found)
+
+
+def _io_companions(path: Path) -> list[Path]:
+    """``gcomreg.io.interfile.companion_files(path)`` where that reader exists, else []."""
+    import importlib
+
+    try:
+        fn = importlib.import_module("gcomreg.io.interfile").companion_files
+    except (ImportError, AttributeError):
+        return []
+    try:
+        return [Path(os.path.normpath(Path(q))) for q in fn(path)]
+    except Exception:  # a header it cannot parse: the step's own read will say so
+        return []
 
 
 class HashCache:
