@@ -734,3 +734,32 @@ def test_a_subject_reading_another_subjects_output_is_refused(capsys, tmp_path):
     csv_path.write_text(f"subject,src\ns1,{tmp_path / 'in.txt'}\ns2,{out / 's1' / 'a.txt'}\n")
     assert run(wf, "--subjects", csv_path, "--out", out) == 1
     assert "which subject s1's run would write" in _error_line(capsys)
+
+
+def test_sigterm_during_a_batch_still_writes_the_summary(tmp_path):
+    wf = write_workflow(
+        tmp_path,
+        """
+    schema: gcomreg-workflow/1
+    vars: {pidfile: ""}
+    steps:
+      - {id: slow, python: hostile_steps:sleep_then_write, params: {sleep: 2, pidfile: "${pidfile}"},
+         outputs: {out: slow.txt}}
+    """,
+    )
+    pidfile = tmp_path / "worker.pid"
+    csv_path = tmp_path / "subjects.csv"
+    csv_path.write_text(f"subject,pidfile\ns1,{pidfile}\ns2,{pidfile}\n")
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])}
+    proc = subprocess.Popen(
+        [sys.executable, "-c", "from gcomreg.cli.main import entry; entry()", "run", str(wf),
+         "--subjects", str(csv_path), "--out", str(out), "-q"],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    assert _wait_for(lambda: pidfile.exists() and pidfile.read_text().strip())
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 143, err
+    summary = (out / "summary.csv").read_text()
+    assert "s1,interrupted" in summary and "s2,interrupted" in summary

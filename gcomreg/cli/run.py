@@ -215,6 +215,22 @@ def _command_line(
     return argv
 
 
+def _stop_after_interrupt(
+    exc: RunInterrupted, results: Sequence[RunResult], *, summary: Path | None = None
+) -> None:
+    """One ``Error:`` line saying what the signal stopped, then exit 128 + the signal number."""
+    n = sum(r.counts()["interrupted"] for r in results)
+    name = signal.Signals(exc.signum).name
+    where = summary if summary is not None else (results[0].provenance if results else None)
+    err_console().print(
+        f"Error: interrupted by {name}: {n} running step(s) ended and recorded as "
+        "interrupted; finished steps are kept, run again to resume"
+        + (f" (see {where})" if where else ""),
+        markup=False,
+    )
+    raise click.exceptions.Exit(exc.exit_status)
+
+
 def _executor(scheduler: str | None, jobs: int | None, catalog: ClickCatalog) -> Executor:
     if scheduler:
         return DaskExecutor(scheduler, jobs=jobs)
@@ -338,6 +354,7 @@ def run(
     command_line = _command_line(workflow, out, settings, jobs, force, subjects, scheduler)
     if step_timeout is not None:
         command_line += ["--step-timeout", step_timeout]
+    interrupted: RunInterrupted | None = None
     try:
         with executor:
             results = execute(
@@ -349,20 +366,12 @@ def run(
                 step_timeout=timeout_s,
             )
     except RunInterrupted as exc:
-        reporter.stop()
-        partial: list[RunResult] = getattr(exc, "results", [])
-        n = sum(r.counts()["interrupted"] for r in partial)
-        name = signal.Signals(exc.signum).name
-        where = ", ".join(str(r.provenance) for r in partial[:1])
-        err_console().print(
-            f"Error: interrupted by {name}: {n} running step(s) ended and recorded as "
-            f"interrupted; finished steps are kept, run again to resume"
-            + (f" (provenance: {where})" if where else ""),
-            markup=False,
-        )
-        raise click.exceptions.Exit(exc.exit_status) from None
+        interrupted = exc
+        results = list(getattr(exc, "results", []))
     finally:
         reporter.stop()
+    if interrupted is not None and (batch is None or not results):
+        _stop_after_interrupt(interrupted, results)
     if batch is None:
         result = results[0]
         if not quiet:
@@ -421,6 +430,8 @@ def run(
     if not quiet:
         out_console().print(_batch_table(rows, names, batch.out_dir))
         out_console().print(f"summary: {summary_csv}", markup=False)
+    if interrupted is not None:
+        _stop_after_interrupt(interrupted, results, summary=summary_csv)
     bad = [r for r in rows if r.status not in ("done", "skipped")]
     if bad:
         raise WorkflowError(
