@@ -763,3 +763,38 @@ def test_sigterm_during_a_batch_still_writes_the_summary(tmp_path):
     assert proc.returncode == 143, err
     summary = (out / "summary.csv").read_text()
     assert "s1,interrupted" in summary and "s2,interrupted" in summary
+
+
+def test_an_edited_projection_sidecar_reconstructs_again_with_the_new_geometry(tmp_path):
+    """The issue's own example: `reconstruct` must not stay "up to date" with a stale image."""
+    from gcomreg.cli.main import main
+
+    data = tmp_path / "data"
+    assert main(["simulate", "phantom", "mcat", "--size", "16", "-o", str(data / "ph"), "-q"]) == 0
+    assert main(["simulate", "project", str(data / "ph" / "activity.nii.gz"), "--mu",
+                 str(data / "ph" / "mu.nii.gz"), "--views", "8", "--counts-total", "100000",
+                 "--noise-free", "-o", str(data / "p.nii.gz"), "-q"]) == 0
+    wf = write_workflow(
+        tmp_path,
+        """
+    schema: gcomreg-workflow/1
+    steps:
+      - id: recon
+        command: reconstruct
+        inputs: {projections: data/p.nii.gz}
+        outputs: {output: img.nii.gz}
+        args: {iterations: 1, subsets: 1, quiet: true}
+    """,
+    )
+    out = tmp_path / "out"
+    assert run(wf, "--out", out) == 0
+    assert run(wf, "--out", out) == 0 and statuses(out) == {"recon": "skipped"}
+    first = (out / "img.nii.gz").read_bytes()
+    sidecar = data / "p.json"
+    side = json.loads(sidecar.read_text())
+    side["geometry"]["radius_mm"] = [r + 100.0 for r in side["geometry"]["radius_mm"]]
+    sidecar.write_text(json.dumps(side, indent=2) + "\n")
+    assert run(wf, "--out", out) == 0
+    step = provenance(out)["steps"][0]
+    assert step["status"] == "done" and step["reason"] == f"input changed: {sidecar}"
+    assert (out / "img.nii.gz").read_bytes() != first, "the new geometry gives a new image"
