@@ -134,7 +134,7 @@ def _watch_lifeline(life: multiprocessing.connection.Connection) -> None:
     with contextlib.suppress(Exception):
         life.poll(None)  # the runner never writes: this returns at EOF, when the runner is gone
     with contextlib.suppress(Exception):
-        os.killpg(os.getpgid(0), signal.SIGKILL)
+        os.killpg(os.getpgid(0), signal.SIGKILL)  # type: ignore[attr-defined,unused-ignore]
     os._exit(1)
 
 
@@ -152,7 +152,7 @@ def _local_worker_main(
     holds open: when the runner ends in any way (``kill -9`` included), the worker and
     everything it started are killed at once, so no step writes after its runner has gone.
     """
-    with contextlib.suppress(OSError):
+    with contextlib.suppress(OSError, AttributeError):
         os.setpgid(0, 0)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent()
@@ -255,18 +255,31 @@ class LocalExecutor(Executor):
     def _dispatch(self) -> list[StepOutcome]:
         """Hand queued tasks to idle workers, starting workers up to ``jobs``."""
         failed: list[StepOutcome] = []
+        lost = 0  # workers found dead before they took a task (not the task's fault)
         while self._queue:
             worker = next((w for w in self._workers if w.task is None), None)
+            if worker is not None and not worker.process.is_alive():
+                self._kill(worker)  # an idle worker died (say, the OOM killer chose it)
+                continue
             if worker is None:
                 if len(self._workers) >= self.jobs:
                     return failed
-                worker = self._start_worker()
+                try:
+                    worker = self._start_worker()
+                except OSError as exc:
+                    task = self._queue.pop(0)
+                    failed.append(_failed(task, f"could not start a worker process ({exc})"))
+                    continue
             task = self._queue.pop(0)
             try:
                 worker.conn.send(task)
-            except (BrokenPipeError, OSError):
+            except (BrokenPipeError, OSError) as exc:
                 self._kill(worker)
-                self._queue.insert(0, task)
+                lost += 1
+                if lost > 3 * self.jobs:
+                    failed.append(_failed(task, f"no worker process would take it ({exc})"))
+                else:
+                    self._queue.insert(0, task)
                 continue
             except Exception as exc:  # e.g. a task that cannot be pickled
                 failed.append(_failed(task, f"could not be sent to a worker ({type(exc).__name__}: {exc})"))
@@ -283,7 +296,7 @@ class LocalExecutor(Executor):
         """End ``worker``'s process group now, and forget the worker."""
         proc = worker.process
         with contextlib.suppress(ProcessLookupError, PermissionError, OSError):
-            if proc.pid is not None:
+            if proc.pid is not None and hasattr(os, "killpg"):
                 os.killpg(proc.pid, signal.SIGKILL)
         with contextlib.suppress(Exception):
             proc.kill()
@@ -361,7 +374,7 @@ class LocalExecutor(Executor):
         if cancel:
             for w in workers:  # first signal every group, then reap: the end is immediate
                 with contextlib.suppress(ProcessLookupError, PermissionError, OSError):
-                    if w.process.pid is not None:
+                    if w.process.pid is not None and hasattr(os, "killpg"):
                         os.killpg(w.process.pid, signal.SIGKILL)
             for w in workers:
                 self._workers.append(w)
