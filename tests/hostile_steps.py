@@ -73,3 +73,15 @@ def write_beside(ctx) -> None:
     out = ctx.outputs["out"]
     atomic_write_text(out, "data\n")
     atomic_write_text(out.with_name(out.name.split(".")[0] + ".json"), '{"sidecar": 1}\n')
+
+
+def litter_then_die_once(ctx) -> None:
+    """First attempt: write a stray file beside the output, then kill the worker."""
+    _start(ctx)
+    out = ctx.outputs["out"]
+    marker = Path(ctx.params["marker"])
+    if not marker.exists():
+        marker.write_text("died once\n")
+        atomic_write_text(out.with_name("stray.txt"), "from the attempt that died\n")
+        os._exit(9)
+    atomic_write_text(out, "second attempt\n")

@@ -798,3 +798,21 @@ def test_an_edited_projection_sidecar_reconstructs_again_with_the_new_geometry(t
     step = provenance(out)["steps"][0]
     assert step["status"] == "done" and step["reason"] == f"input changed: {sidecar}"
     assert (out / "img.nii.gz").read_bytes() != first, "the new geometry gives a new image"
+
+
+def test_what_a_crashed_attempt_wrote_is_not_moved_into_place(tmp_path):
+    wf = write_workflow(
+        tmp_path,
+        """
+    schema: gcomreg-workflow/1
+    vars: {marker: ""}
+    steps:
+      - {id: a, python: hostile_steps:litter_then_die_once, params: {marker: "${marker}"},
+         outputs: {out: a.txt}}
+    """,
+    )
+    out = tmp_path / "out"
+    assert run(wf, "--out", out, "--set", f"marker={tmp_path / 'm'}") == 0
+    assert provenance(out)["steps"][0]["attempts"] == 2
+    assert (out / "a.txt").read_text() == "second attempt\n"
+    assert not (out / "stray.txt").exists()

@@ -17,6 +17,7 @@ import importlib
 import io
 import logging
 import os
+import shutil
 import socket
 import sys
 import threading
@@ -45,8 +46,10 @@ class StepContext:
     ``params``; ``matrix`` is this expansion's combination (empty for a plain step);
     ``input_matrix[name]`` gives, for an input written as one reference to a matrix step
     (``${recon.image}``), the combination that produced each path, in the same order.
-    ``out_dir`` is the run's output folder; the folders holding the declared outputs exist
-    when the function is called. Write every output atomically
+    ``out_dir`` is the run's output folder. ``outputs`` point into this attempt's staging
+    folder (mirroring the output folder), whose files the runner moves into place when the
+    function returned; the folders holding them exist when the function is called. Write
+    every output (and anything written beside it) there, atomically
     (:func:`gcomreg.io.atomic.atomic_path`); print freely, the text goes to the step's log.
     """
 
@@ -215,6 +218,13 @@ def _run_locked(task: StepTask) -> StepOutcome:
             worker=worker,
             attempt=task.attempt,
         )
+    if task.stage_dir and task.attempt > 1:  # what a crashed earlier attempt left: ours only
+        for leftover in Path(task.stage_dir).iterdir():
+            if leftover.is_dir() and not leftover.is_symlink():
+                shutil.rmtree(leftover, ignore_errors=True)
+            else:
+                with contextlib.suppress(FileNotFoundError):
+                    leftover.unlink()
     for p in outputs:
         with contextlib.suppress(OSError):
             p.parent.mkdir(parents=True, exist_ok=True)
