@@ -65,7 +65,7 @@ from gcomreg.geometry import (
 )
 from gcomreg.motion import RigidMotion
 from gcomreg.phantoms import PhantomImages, make_phantom
-from gcomreg.schedule import MotionSchedule, alternating, periodic
+from gcomreg.schedule import MotionSchedule, alternating, check_steps, periodic
 from gcomreg.volume import Volume, grid_points_mm
 
 __all__ = [
@@ -79,6 +79,7 @@ __all__ = [
     "ScatterModel",
     "SimulatedAcquisition",
     "acquisition_geometry",
+    "add_poisson_noise",
     "center_of_mass_mm",
     "check_orbit_clearance",
     "counts_scale",
@@ -311,8 +312,9 @@ def orbit_schedule(
     states: Sequence[RigidMotion],
     geometry: AcquisitionGeometry,
     *,
-    kind: Literal["alternating", "periodic"],
+    kind: Literal["alternating", "periodic", "step"],
     period_steps: int = 1,
+    step_at: Sequence[int] = (),
     names: Sequence[str] = (),
 ) -> MotionSchedule:
     """The schedule of a motion-present acquisition on ``geometry``'s views.
@@ -320,7 +322,9 @@ def orbit_schedule(
     ``alternating``: every state at every view with equal time (the paper's MCAT data, moving
     back and forth between configurations at each angle). ``periodic``: state
     ``(step // period_steps) mod n_states`` at time step ``step`` (:func:`time_steps`; all heads
-    see the same state at the same time), the paper's anthropomorphic mixed data.
+    see the same state at the same time), the paper's anthropomorphic mixed data. ``step``:
+    state 0 until time step ``step_at[0]``, state 1 until ``step_at[1]``, … (a patient who moves
+    once or twice during the acquisition; all heads move together).
     """
     if not states:
         raise InputError("a schedule needs at least one motion state")
@@ -335,7 +339,16 @@ def orbit_schedule(
             st, n_views=int(steps.max()) + 1, period_views=period_steps, names=tuple(names)
         )
         return MotionSchedule(states=st, weights=base.weights[steps], names=base.names)
-    raise InputError(f"unknown schedule {kind!r}; choose alternating or periodic")
+    if kind == "step":
+        steps = time_steps(geometry)
+        k = check_steps(list(step_at), n_views=int(steps.max()) + 1, n_states=len(st))
+        label = np.searchsorted(np.asarray(k, dtype=np.int64), steps, side="right")
+        w = np.zeros((geometry.n_views, len(st)))
+        w[np.arange(geometry.n_views), label] = 1.0
+        return MotionSchedule(
+            states=st, weights=w, names=tuple(names), metadata={"step_at_views": list(k)}
+        )
+    raise InputError(f"unknown schedule {kind!r}; choose alternating, periodic or step")
 
 
 # ------------------------------------------------------------------ projection, counts, noise
@@ -571,6 +584,75 @@ def simulate_acquisition(
     )
 
 
+def add_poisson_noise(
+    data: ProjectionData,
+    *,
+    counts_heart: float | None = None,
+    counts_total: float | None = None,
+    seed: int,
+) -> SimulatedAcquisition:
+    """Poisson noise on noise-free simulated projections, rescaled to other counts first.
+
+    ``data`` must be the expectation a noise-free simulation wrote (``metadata["noise"] ==
+    "none"``, as :func:`simulate_acquisition` with ``noise=False`` records). Every window is
+    multiplied by one factor — ``counts_heart`` over the recorded expected primary counts from
+    the heart, or ``counts_total`` over the recorded expected photopeak counts, or 1 — which is
+    exact because the expectation is linear in the counts, and then drawn as
+    :func:`simulate_acquisition` draws (:func:`poisson_counts`, one ``default_rng(seed)``, one
+    draw per window in window order). So one noise-free projection serves many noise
+    replicates and count levels without projecting again.
+    """
+    meta = dict(data.metadata)
+    if meta.get("noise") != "none":
+        raise InputError(
+            "the projections are not a noise-free simulation (their metadata must say noise: none; "
+            "write them with 'simulate project|acquisition --noise-free')"
+        )
+    if counts_heart is not None and counts_total is not None:
+        raise InputError("give the counts in the heart or the total counts, not both")
+    recorded_total = meta.get("expected_counts_photopeak")
+    recorded_heart = meta.get("expected_primary_counts_heart")
+    factor = 1.0
+    if counts_heart is not None:
+        if not isinstance(recorded_heart, int | float) or not recorded_heart > 0:
+            raise InputError(
+                "the projections do not record their expected counts from the heart "
+                "(simulate them with --counts-heart), so --counts-heart cannot rescale them"
+            )
+        factor = float(counts_heart) / float(recorded_heart)
+    elif counts_total is not None:
+        if not isinstance(recorded_total, int | float) or not recorded_total > 0:
+            raise InputError("the projections do not record their expected photopeak counts")
+        factor = float(counts_total) / float(recorded_total)
+    if not (math.isfinite(factor) and factor > 0):
+        raise InputError(f"the number of counts must be positive (scale factor {factor:g})")
+    expected = {k: np.asarray(v, dtype=np.float64) * factor for k, v in data.windows.items()}
+    counts = poisson_counts(expected, seed=seed)
+    heart = None if not isinstance(recorded_heart, int | float) else float(recorded_heart) * factor
+    total = float(expected["photopeak"].sum())
+    scale = meta.get("scale_counts_per_unit")
+    meta.update(
+        {
+            "counts_heart_requested": counts_heart,
+            "counts_total_requested": counts_total,
+            "expected_counts_photopeak": total,
+            "expected_primary_counts_heart": heart,
+            "scale_counts_per_unit": float(scale) * factor if isinstance(scale, int | float) else None,
+            "noise": "poisson",
+            "seed": int(seed),
+            "noise_added_to_expectation": {"rescaled_by": factor},
+        }
+    )
+    return SimulatedAcquisition(
+        projections=ProjectionData(geometry=data.geometry, windows=counts, metadata=meta),
+        expected=expected,
+        scale=float(scale) * factor if isinstance(scale, int | float) else factor,
+        heart_counts=heart,
+        total_counts=total,
+        seed=int(seed),
+    )
+
+
 def fresh_seed() -> int:
     """A new random seed (from the operating system's entropy), to be recorded."""
     return int(np.random.SeedSequence().generate_state(1, np.uint32)[0])
@@ -656,8 +738,9 @@ def simulate_phantom_acquisition(
     geometry: AcquisitionGeometry,
     *,
     projector_for: ProjectorFactory,
-    schedule_kind: Literal["alternating", "periodic"] = "alternating",
+    schedule_kind: Literal["alternating", "periodic", "step"] = "alternating",
     period_steps: int = 1,
+    step_at: Sequence[int] = (),
     cardiac_state: Literal["ed", "es"] | None = None,
     supersample: int = 3,
     counts_heart: float | None = None,
@@ -671,6 +754,8 @@ def simulate_phantom_acquisition(
     the geometry's image grid and acquired with the schedule ``schedule_kind``."""
     if not states:
         raise InputError("a phantom acquisition needs at least one motion state")
+    if schedule_kind == "step":  # bad step views fail before the phantoms are made
+        check_steps(list(step_at), n_views=int(time_steps(geometry).max()) + 1, n_states=len(states))
     report = progress or (lambda stage, fraction: None)
     objects: list[ObjectState] = []
     baseline_com = np.zeros(3)
@@ -695,7 +780,12 @@ def simulate_phantom_acquisition(
             baseline_com = center_of_mass_mm(ph.activity)
     names = tuple(n for n, _ in states)
     schedule = orbit_schedule(
-        [m for _, m in states], geometry, kind=schedule_kind, period_steps=period_steps, names=names
+        [m for _, m in states],
+        geometry,
+        kind=schedule_kind,
+        period_steps=period_steps,
+        step_at=step_at,
+        names=names,
     )
     meta = {
         "phantom": name,
@@ -703,6 +793,7 @@ def simulate_phantom_acquisition(
         "supersample": supersample,
         "schedule_kind": schedule_kind,
         "period_steps": period_steps if schedule_kind == "periodic" else None,
+        "step_at_views": list(step_at) if schedule_kind == "step" else None,
     }
     sim = simulate_acquisition(
         objects,

@@ -25,10 +25,13 @@ COMMANDS = {
     "simulate": "gcomreg.cli.simulate:simulate",
     "reconstruct": "gcomreg.cli.reconstruct:reconstruct_cmd",
     "recon-mc": "gcomreg.cli.reconstruct:recon_mc_cmd",
+    "estimate-projections": "gcomreg.cli.estimate_projections:estimate_projections",
     "estimate": "gcomreg.cli.estimate:estimate",
+    "realign": "gcomreg.cli.realign:realign_cmd",
     "sum": "gcomreg.cli.sum:sum_command",
     "compare": "gcomreg.cli.compare:compare",
     "convert": "gcomreg.cli.convert:convert",
+    "motion": "gcomreg.cli.motion:motion",
     "run": "gcomreg.cli.run:run",
 }
 

@@ -18,6 +18,8 @@ from typing import Any
 
 from gcomreg.errors import FileFormatError, InputError
 from gcomreg.geometry import ProjectionData
+from gcomreg.io import interfile
+from gcomreg.io.atomic import check_writable
 from gcomreg.io.motionfile import SCHEMA as MOTION_SCHEMA
 from gcomreg.io.nifti import is_nifti_path, read_nifti_series, write_nifti
 from gcomreg.io.projections import (
@@ -30,6 +32,7 @@ from gcomreg.volume import Volume
 
 __all__ = [
     "DICOM_OPTIONS",
+    "check_output",
     "data_kind",
     "read_projection_file",
     "read_series",
@@ -41,9 +44,10 @@ __all__ = [
 #: Keyword options of :func:`write_image` that only DICOM output uses (NIfTI ignores them):
 #: ``like`` (a DICOM dataset, file or folder whose patient, study and frame of reference are
 #: carried over), ``series_description``, ``series_number``, ``modality`` (``"NM"``: NM Image
-#: Storage, one multi-frame file per volume; ``"PT"``: PET Image Storage, one file per slice).
-DICOM_OPTIONS = frozenset({"like", "series_description", "series_number", "modality"})
-FORMATS = ("nifti", "dicom")
+#: Storage, one multi-frame file per volume; ``"PT"``: PET Image Storage, one file per slice),
+#: ``overwrite`` (replace an existing file or folder that gcomreg did not write).
+DICOM_OPTIONS = frozenset({"like", "series_description", "series_number", "modality", "overwrite"})
+FORMATS = ("nifti", "dicom", "interfile")
 
 
 def _dicom() -> ModuleType:
@@ -58,12 +62,14 @@ def read_series(path: str | os.PathLike[str]) -> list[Volume]:
     p = Path(path)
     if is_nifti_path(p):
         return read_nifti_series(p)
+    if interfile.is_interfile_path(p) and not interfile.is_interfile_projection_path(p):
+        return [interfile.read_interfile_volume(p)]
     if p.exists() and _dicom().is_dicom_path(p):
         return _dicom().read_dicom_series(p)
     if not p.exists():
         raise FileFormatError(f"{p}: no such file")
     raise FileFormatError(
-        f"{p}: unknown image format (expected .nii, .nii.gz, .dcm or a DICOM folder)"
+        f"{p}: unknown image format (expected .nii, .nii.gz, .hv, .hct, .dcm or a DICOM folder)"
     )
 
 
@@ -88,10 +94,12 @@ def _output_format(p: Path, image_format: str | None) -> str:
         return image_format
     if is_nifti_path(p):
         return "nifti"
+    if p.suffix.lower() == ".hv":
+        return "interfile"
     if _dicom().is_dicom_output(p):
         return "dicom"
     raise FileFormatError(
-        f"{p}: unknown output format (use .nii, .nii.gz, .dcm or a folder for DICOM)"
+        f"{p}: unknown output format (use .nii, .nii.gz, .hv, .dcm or a folder for DICOM)"
     )
 
 
@@ -112,9 +120,40 @@ def write_image(
     if unknown:
         raise TypeError(f"write_image got unknown options {sorted(unknown)}")
     p = Path(path)
-    if _output_format(p, image_format) == "nifti":
+    fmt = _output_format(p, image_format)
+    if fmt == "nifti":
         return write_nifti(p, volumes)
+    if fmt == "interfile":
+        vols = [volumes] if isinstance(volumes, Volume) else list(volumes)
+        if len(vols) != 1:
+            raise FileFormatError(f"{p}: a STIR .hv image holds one volume, got {len(vols)}")
+        return interfile.write_stir_volume(p, vols[0])
     return _dicom().write_dicom_image(p, volumes, **options)
+
+
+def check_output(
+    path: str | os.PathLike[str] | None,
+    *,
+    image_format: str | None = None,
+    overwrite: bool = False,
+) -> None:
+    """Check, before any work, that an image or projection output can be written and would
+    not replace data gcomreg did not write (``InputError`` otherwise).
+
+    NIfTI and other file outputs: the folder must be writable and the path not a folder.
+    DICOM outputs (``.dcm`` or a folder): in addition an existing target must be gcomreg's own
+    earlier output, unless ``overwrite`` (:func:`gcomreg.io.dicom.check_dicom_output`).
+    """
+    if path is None or str(path) == "-":
+        return
+    p = Path(path)
+    dicom = image_format == "dicom" or (
+        image_format is None and not is_nifti_path(p) and _dicom().is_dicom_output(p)
+    )
+    folder = dicom and _dicom().is_folder_target(p) and p.suffix.lower() not in (".dcm", ".dicom")
+    check_writable(p, folder=folder)
+    if dicom:
+        _dicom().check_dicom_output(p, overwrite=overwrite)
 
 
 def read_projection_file(
@@ -127,12 +166,14 @@ def read_projection_file(
     p = Path(path)
     if is_nifti_path(p):
         return read_projections(p)
+    if interfile.is_interfile_projection_path(p):
+        return interfile.read_interfile_projections(p)
     if p.exists() and _dicom().is_dicom_path(p):
         return _dicom().read_dicom_projections(p, radius_mm=radius_mm)
     if not p.exists():
         raise FileFormatError(f"{p}: no such projection file")
     raise FileFormatError(
-        f"{p}: unknown projection format (expected .nii.gz + .json or NM TOMO .dcm)"
+        f"{p}: unknown projection format (expected .nii.gz + .json, .h00, .hs or NM TOMO .dcm)"
     )
 
 
@@ -148,9 +189,13 @@ def write_projection_file(
     p = Path(path)
     if is_nifti_path(p):
         return write_projections(p, data)
+    if p.suffix.lower() == ".h00":
+        return interfile.write_simind_projections(p, data)
+    if p.suffix.lower() == ".hs":
+        return interfile.write_stir_projections(p, data)
     if _dicom().is_dicom_output(p):
         return _dicom().write_dicom_projections(p, data, **options)
-    raise FileFormatError(f"{p}: unknown projection output (use .nii.gz or .dcm)")
+    raise FileFormatError(f"{p}: unknown projection output (use .nii.gz, .h00, .hs or .dcm)")
 
 
 def data_kind(path: str | os.PathLike[str]) -> str:
@@ -181,6 +226,8 @@ def data_kind(path: str | os.PathLike[str]) -> str:
             except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
                 pass
         return "image"
+    if interfile.is_interfile_path(p):
+        return "projections" if interfile.is_interfile_projection_path(p) else "image"
     if _dicom().is_dicom_path(p):
         return _dicom().dicom_kind(p)
     raise FileFormatError(
