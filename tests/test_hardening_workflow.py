@@ -816,3 +816,26 @@ def test_what_a_crashed_attempt_wrote_is_not_moved_into_place(tmp_path):
     assert provenance(out)["steps"][0]["attempts"] == 2
     assert (out / "a.txt").read_text() == "second attempt\n"
     assert not (out / "stray.txt").exists()
+
+
+def test_a_dicom_folder_a_step_wrote_can_be_replaced_by_gcomreg_later(tmp_path):
+    """Its ownership marker names where it ended up, not the staging folder it was written in."""
+    from gcomreg.cli.main import main
+    from workflow_helpers import write_pair
+
+    ref, _, _ = write_pair(tmp_path / "data", size=16)
+    wf = write_workflow(
+        tmp_path,
+        f"""
+    schema: gcomreg-workflow/1
+    steps:
+      - {{id: dcm, command: convert, inputs: {{input_path: {ref}}}, outputs: {{output: ct}},
+         args: {{format: dicom, quiet: true}}}}
+    """,
+    )
+    out = tmp_path / "out"
+    assert run(wf, "--out", out) == 0
+    marker = json.loads((out / "ct" / ".gcomreg-output.json").read_text())
+    assert marker["path"] == str(out / "ct")
+    assert run(wf, "--out", out) == 0 and statuses(out) == {"dcm": "skipped"}
+    assert main(["convert", str(ref), str(out / "ct"), "--format", "dicom", "-q"]) == 0

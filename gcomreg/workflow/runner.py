@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gcomreg.io.atomic import atomic_write_text
 from gcomreg.workflow.executors import Executor
 from gcomreg.workflow.hashing import HashCache, code_fingerprint
 from gcomreg.workflow.plan import FileValue, Plan, PlannedStep
@@ -298,7 +299,30 @@ def _promote(
         else:
             os.replace(src, final)
         done.append((str(src), final))
+    for _, final in done:
+        if final.is_dir():
+            _repoint_output_markers(final, root, plan.out_dir)
     return done
+
+
+def _repoint_output_markers(folder: Path, stage_root: Path, out_dir: Path) -> None:
+    """DICOM output folders name their own path in a marker file; after the move, fix it.
+
+    The marker (``gcomreg.io.dicom.common.OUTPUT_MARKER``) lets a later command replace the
+    folder it names; written in the staging folder, it names the staging path.
+    """
+    import json
+
+    from gcomreg.io.dicom.common import OUTPUT_MARKER
+
+    stage = str(stage_root)
+    for marker in folder.rglob(OUTPUT_MARKER):
+        with contextlib.suppress(OSError, ValueError, TypeError, AttributeError):
+            doc = json.loads(marker.read_text(encoding="utf-8"))
+            path = str(doc.get("path", ""))
+            if path == stage or path.startswith(stage + os.sep):
+                doc["path"] = str(out_dir) + path[len(stage) :]
+                atomic_write_text(marker, json.dumps(doc, indent=1) + "\n")
 
 
 def _discard_stage(task: StepTask) -> None:
@@ -502,7 +526,9 @@ def execute(
             staged_digests = dict(outcome.outputs)
             for p in step.output_paths():
                 staged = root + "/" + p.relative_to(plan.out_dir).as_posix()
-                digest = staged_digests.get(staged) or run.cache.digest(p)
+                # a folder's files may have been touched on the way (ownership markers)
+                digest = run.cache.digest(p) if p.is_dir() else staged_digests.get(staged)
+                digest = digest or run.cache.digest(p)
                 if digest is not None:
                     outputs[path_key(p, plan.out_dir)] = digest
             for _, final in moved:
