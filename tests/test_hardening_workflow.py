@@ -820,8 +820,9 @@ def test_what_a_crashed_attempt_wrote_is_not_moved_into_place(tmp_path):
 
 def test_a_dicom_folder_a_step_wrote_can_be_replaced_by_gcomreg_later(tmp_path):
     """Its ownership marker names where it ended up, not the staging folder it was written in."""
-    from gcomreg.cli.main import main
     from workflow_helpers import write_pair
+
+    from gcomreg.cli.main import main
 
     ref, _, _ = write_pair(tmp_path / "data", size=16)
     wf = write_workflow(
