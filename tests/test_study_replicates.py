@@ -136,3 +136,20 @@ def test_tracker_redraws_the_measurement_error_per_seed(tmp_path):
         assert not fa.motion.allclose(fb.motion, atol=1e-6)
         assert 0.0 < rotation_error_deg(fa.motion, fe.motion) < 1.0
     assert a.extra["jitter"]["seed"] == text_seed("2006-r0-tracker") and text_seed(12) == 12
+
+
+def test_study_report_modules_are_found_without_the_source_tree_on_sys_path(monkeypatch):
+    """The workflow validator locates python-step modules without importing them; in an
+    installed (also editable) gcomreg, ``gcomreg`` is not found by a sys.path scan from another
+    folder, so the lookup must use the loaded package or the import system's other finders."""
+    import sys
+
+    import gcomreg
+    from gcomreg.workflow.hashing import locate_module
+
+    root = str(Path(gcomreg.__file__).resolve().parent.parent)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if Path(p or ".").resolve() != Path(root)])
+    origin = locate_module("gcomreg.studies.mcat")
+    assert origin is not None and origin.endswith("mcat.py")
+    with pytest.raises(ModuleNotFoundError):
+        locate_module("gcomreg.studies.no_such_study")

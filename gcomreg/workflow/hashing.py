@@ -327,6 +327,20 @@ def locate_module(module: str) -> str | None:
     for i in range(len(parts)):
         name = ".".join(parts[: i + 1])
         spec = importlib.machinery.PathFinder.find_spec(name, search)
+        if spec is None and i == 0:
+            # A package imported already (gcomreg itself, in the runner) or found by another
+            # finder on sys.meta_path (an editable install's): a top-level lookup imports nothing.
+            loaded = sys.modules.get(name)
+            spec = getattr(loaded, "__spec__", None) if loaded is not None else None
+            for finder in sys.meta_path if spec is None else ():
+                if finder is importlib.machinery.PathFinder or not hasattr(finder, "find_spec"):
+                    continue
+                try:
+                    spec = finder.find_spec(name, None)
+                except Exception:  # a third-party finder; treat as not found
+                    spec = None
+                if spec is not None:
+                    break
         if spec is None:
             raise ModuleNotFoundError(f"no module named '{name}' on the search path")
         if i < len(parts) - 1:
