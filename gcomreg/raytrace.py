@@ -29,7 +29,7 @@ Model, for one view
    ``∫μ ≈ Δs·(μ_r/2 + Σ_{r' nearer the detector} μ_r')`` over the μ samples of the same ray
    (μ in **cm⁻¹**, converted to mm⁻¹), zero beyond the grid.
 3. **Depth.** Each attenuated sample ``x·e^{−∫μ}·Δs/bin_mm`` is split linearly between the two
-   nearest of a stack of depth slabs ``t_c = (c − (n_c − 1)/2)·δ`` (δ apart), keeping its
+   nearest of a stack of depth slabs ``t_c = (c − (K n_u − 1)/2)·δ`` (δ apart), keeping its
    total and its mean depth.
 4. **Collimator response**, per depth: slab ``c`` is blurred in ``u`` and ``v`` by the
    Gaussian of ``FWHM(d_c) = a + b·d_c`` at ``d_c = radius − t_c`` (the collimator of the
@@ -209,7 +209,7 @@ class RayProjector:
 
     Memory: about ``16·(K n_u)²·K n_v`` bytes per thread for one view's samples (at most
     ``_CHUNK_SAMPLES`` samples at once) plus the depth stack, ``4·n_c·(K n_u)·K n_v`` bytes per
-    image (``n_c ≈ 1.41·K n_u``): about 0.3 GB per thread for 128³ with K = 2.
+    image (``n_c ≤ 1.41·K n_u + 2`` slabs reach the object): about 0.3 GB per thread for 128³ with K = 2.
     """
 
     def __init__(
@@ -386,9 +386,8 @@ class RayProjector:
         else:
             flat0, flat1 = line * n + a0, line * n + a1  # (i, j) = (line, other)
 
-        # depth slabs δ apart, centred on the voxel centres of axis-aligned views
-        n_c = n + 2 * int(math.ceil((math.sqrt(2.0) - 1.0) * (h + 1.0))) + 2
-        hc = (n_c - 1) / 2.0
+        # depth slabs δ apart at t_c = (c − h)·δ: on the voxel centres of axis-aligned views
+        hc = h
         fc = t / delta + hc
         c0 = np.floor(fc).astype(np.int64)
         gc = (fc - c0).astype(np.float32)

@@ -88,8 +88,10 @@ __all__ = [
     "poisson_counts",
     "pose_jitter",
     "project_states",
+    "replicate_state",
     "simulate_acquisition",
     "simulate_phantom_acquisition",
+    "state_grid",
     "time_steps",
     "tracker_motions",
     "window_expectations",
@@ -339,9 +341,45 @@ def orbit_schedule(
 
 
 # ------------------------------------------------------------------ projection, counts, noise
-def _check_state(state: ObjectState, geometry: AcquisitionGeometry, index: int) -> None:
-    shape = geometry.image_shape
-    affine = geometry.image_affine()
+def state_grid(
+    geometry: AcquisitionGeometry, *, oversample: int = 1
+) -> tuple[tuple[int, int, int], NDArray[np.float64]]:
+    """Shape and affine of the grid the object states live on: the acquisition's image grid,
+    or with ``oversample=K`` the K-times finer grid of the same field of view
+    (``K·n_u × K·n_u × K·n_v`` voxels of ``bin_mm / K``, :mod:`gcomreg.raytrace`)."""
+    k = int(oversample)
+    if k != oversample or k < 1:
+        raise InputError(f"the oversampling factor must be a positive integer, got {oversample}")
+    shape = (k * geometry.n_u, k * geometry.n_u, k * geometry.n_v)
+    return shape, image_affine(shape, geometry.bin_mm / k)
+
+
+def replicate_state(
+    state: ObjectState, geometry: AcquisitionGeometry, *, oversample: int
+) -> ObjectState:
+    """A state on the acquisition's image grid moved to the K-times finer grid
+    (:func:`state_grid`) by replication: every voxel becomes ``K³`` voxels of its value (for
+    voxel inputs, which cannot be evaluated again; analytic phantoms are evaluated on the
+    fine grid instead, :func:`simulate_phantom_acquisition`)."""
+    from gcomreg.raytrace import replicate
+
+    _check_state(state, geometry, 0)
+    _, affine = state_grid(geometry, oversample=oversample)
+
+    def fine(v: Volume) -> Volume:
+        return Volume(replicate(v.data, oversample), affine)
+
+    return ObjectState(
+        activity=fine(state.activity),
+        mu=fine(state.mu),
+        heart=None if state.heart is None else fine(state.heart),
+    )
+
+
+def _check_state(
+    state: ObjectState, geometry: AcquisitionGeometry, index: int, *, oversample: int = 1
+) -> None:
+    shape, affine = state_grid(geometry, oversample=oversample)
     for what, v in (
         ("activity", state.activity),
         ("mu-map", state.mu),
@@ -356,7 +394,7 @@ def _check_state(state: ObjectState, geometry: AcquisitionGeometry, index: int) 
         if not np.allclose(v.affine, affine, atol=1e-3 * geometry.bin_mm):
             raise InputError(
                 f"state {index}: the {what} is not on the acquisition's image grid "
-                f"({geometry.bin_mm:g} mm voxels centred on the rotation axis)"
+                f"({geometry.bin_mm / oversample:g} mm voxels centred on the rotation axis)"
             )
         if np.any(v.data < 0):
             raise InputError(f"state {index}: the {what} has negative values")
@@ -368,12 +406,17 @@ def project_states(
     *,
     projector_for: ProjectorFactory,
     schedule: MotionSchedule | None = None,
+    oversample: int = 1,
     progress: Progress | None = None,
 ) -> PrimaryProjections:
     """``Σ_s w_θs H_θ(μ_s) a_s`` for every view θ (and the same for the heart's part).
 
     Without a schedule there must be one state, present at every view. One projector is built
     per state (its μ-map); state ``s`` is projected only at the views where ``w_θs > 0``.
+    With ``oversample=K`` the states are on the K-times finer grid (:func:`state_grid`) and
+    ``projector_for`` must project that grid onto the acquisition's detector (e.g.
+    :class:`gcomreg.raytrace.RayProjector`). A projector with ``forward_many(images, *,
+    views)`` projects the heart and the rest of a state in one pass.
     """
     if not states:
         raise InputError("nothing to project: no object states")
@@ -395,7 +438,7 @@ def project_states(
             )
         weights = schedule.weights
     for s, st in enumerate(states):
-        _check_state(st, geometry, s)
+        _check_state(st, geometry, s, oversample=oversample)
     with_heart = any(st.heart is not None for st in states)
     if with_heart and any(st.heart is None for st in states):
         raise InputError("give the heart activity for every state or for none")
@@ -418,8 +461,13 @@ def project_states(
                 parts.append((rest, False))
         else:
             parts.append((st.activity.data, False))
-        for image, is_heart in parts:
-            p = np.asarray(proj.forward(image, views=views), dtype=np.float64)
+        many = getattr(proj, "forward_many", None)
+        if callable(many) and len(parts) > 1:
+            projected = list(many([im for im, _ in parts], views=views))
+        else:
+            projected = [proj.forward(im, views=views) for im, _ in parts]
+        for (_, is_heart), raw in zip(parts, projected, strict=True):
+            p = np.asarray(raw, dtype=np.float64)
             if p.shape != (views.size, geometry.n_u, geometry.n_v):
                 raise ValueError(
                     f"the projector returned shape {p.shape} for {views.size} views, expected "
@@ -517,16 +565,23 @@ def simulate_acquisition(
     noise: bool = True,
     seed: int | None = None,
     metadata: Mapping[str, object] | None = None,
+    oversample: int = 1,
     progress: Progress | None = None,
 ) -> SimulatedAcquisition:
     """Projections of one or several object states: project, scale to counts, add scatter
     windows, draw Poisson noise (module docstring). ``seed=None`` with noise draws a fresh
     seed, recorded in the result and the metadata. The heart is projected apart from the
-    rest only for ``counts_heart`` (otherwise ``heart_counts`` is None)."""
+    rest only for ``counts_heart`` (otherwise ``heart_counts`` is None). ``oversample``: the
+    states are on the K-times finer grid (:func:`project_states`)."""
     if counts_heart is None:
         states = [ObjectState(activity=s.activity, mu=s.mu) for s in states]
     primary = project_states(
-        states, geometry, projector_for=projector_for, schedule=schedule, progress=progress
+        states,
+        geometry,
+        projector_for=projector_for,
+        schedule=schedule,
+        oversample=oversample,
+        progress=progress,
     )
     windows = window_expectations(primary.total, geometry, scatter=scatter)
     scale = counts_scale(primary, windows, counts_heart=counts_heart, counts_total=counts_total)
@@ -555,6 +610,7 @@ def simulate_acquisition(
             "scale_counts_per_unit": scale,
             "noise": "poisson" if noise else "none",
             "seed": used_seed,
+            "oversample": int(oversample),
             "scatter": scatter.describe() if scatter else None,
             "n_states": len(states),
             "schedule_states": list(schedule.names) if schedule is not None else None,
@@ -665,16 +721,21 @@ def simulate_phantom_acquisition(
     scatter: ScatterModel | None = None,
     noise: bool = True,
     seed: int | None = None,
+    oversample: int = 1,
     progress: Progress | None = None,
 ) -> PhantomAcquisition:
     """The named phantom evaluated analytically at every state ``(name, reference → state)`` on
-    the geometry's image grid and acquired with the schedule ``schedule_kind``."""
+    the geometry's image grid and acquired with the schedule ``schedule_kind``.
+
+    ``oversample=K`` evaluates every state on the K-times finer grid (:func:`state_grid`;
+    ``supersample`` then counts sub-samples per fine voxel) for a ``projector_for`` that
+    projects that grid, such as :class:`gcomreg.raytrace.RayProjector`."""
     if not states:
         raise InputError("a phantom acquisition needs at least one motion state")
     report = progress or (lambda stage, fraction: None)
     objects: list[ObjectState] = []
     baseline_com = np.zeros(3)
-    n_u, n_v = geometry.n_u, geometry.n_v
+    fine_shape, _ = state_grid(geometry, oversample=oversample)
     for s, (_, motion) in enumerate(states):
 
         def phantom_progress(stage: str, fraction: float, s: int = s) -> None:
@@ -682,8 +743,8 @@ def simulate_phantom_acquisition(
 
         ph = make_phantom(
             name,
-            size=(n_u, n_u, n_v),
-            voxel_mm=geometry.bin_mm,
+            size=fine_shape,
+            voxel_mm=geometry.bin_mm / oversample,
             motion=motion,
             supersample=supersample,
             cardiac_state=cardiac_state,
@@ -715,6 +776,7 @@ def simulate_phantom_acquisition(
         noise=noise,
         seed=seed,
         metadata=meta,
+        oversample=oversample,
         progress=progress,
     )
     return PhantomAcquisition(simulated=sim, schedule=schedule, baseline_center_mm=baseline_com)

@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.special import ndtr
+from spect_helpers import centroid, fwhm_from_variance, make_geometry
 
 from gcomreg.errors import InputError
 from gcomreg.geometry import AcquisitionGeometry, Collimator
 from gcomreg.projector import SpectProjector
 from gcomreg.raytrace import RayProjector, oversampled_affine, oversampled_shape, replicate
-from spect_helpers import centroid, fwhm_from_variance, make_geometry
 
 MU_CM = 0.15
 

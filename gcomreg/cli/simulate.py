@@ -48,6 +48,7 @@ from gcomreg.simulate import (
     check_orbit_clearance,
     fresh_seed,
     geometry_for_image,
+    replicate_state,
     simulate_acquisition,
     simulate_phantom_acquisition,
     tracker_motions,
@@ -55,6 +56,7 @@ from gcomreg.simulate import (
 from gcomreg.volume import Volume, check_same_grid
 
 PROJECTOR_NAME = "gcomreg.projector.SpectProjector"
+RAY_PROJECTOR_NAME = "gcomreg.raytrace.RayProjector"
 
 
 def _projector_factory(geometry: AcquisitionGeometry) -> ProjectorFactory:
@@ -67,6 +69,37 @@ def _projector_factory(geometry: AcquisitionGeometry) -> ProjectorFactory:
         return cast(Projector, base.with_mu_map(mu.data))
 
     return factory
+
+
+def _ray_projector_factory(geometry: AcquisitionGeometry, oversample: int) -> ProjectorFactory:
+    """The independent ray-driven projector of the K-times finer grid (``--oversample K``)."""
+    from gcomreg.raytrace import RayProjector
+
+    base = RayProjector(geometry, oversample=oversample)
+
+    def factory(mu: Volume) -> Projector:
+        return cast(Projector, base.with_mu_map(mu.data))
+
+    return factory
+
+
+def _forward_model(geometry: AcquisitionGeometry, oversample: int) -> tuple[ProjectorFactory, str]:
+    """The projector factory and its name: the reconstruction's projector for ``K = 1``."""
+    if oversample == 1:
+        return _projector_factory(geometry), PROJECTOR_NAME
+    return _ray_projector_factory(geometry, oversample), RAY_PROJECTOR_NAME
+
+
+def _oversample_option(f: Callable[..., Any]) -> Callable[..., Any]:
+    return click.option(
+        "--oversample",
+        type=click.IntRange(min=1, max=4),
+        default=1,
+        show_default=True,
+        help="Simulate with a forward model independent of the reconstruction: the object on "
+        "a K-times finer grid (phantoms evaluated there, images replicated), projected by the "
+        "ray-driven projector and binned to the detector; 1 = the reconstruction's projector.",
+    )(f)
 
 
 # --------------------------------------------------------------------------- shared options
@@ -501,6 +534,7 @@ def phantom(
 )
 @_orbit_options(True)
 @_counts_options
+@_oversample_option
 def project(
     activity: Path,
     mu_path: Path,
@@ -521,6 +555,7 @@ def project(
     upper_window: bool,
     upper_to_lower: float,
     quiet: bool,
+    oversample: int,
 ) -> None:
     """Project ACTIVITY (one motion state) with attenuation from --mu.
 
@@ -552,18 +587,22 @@ def project(
         act, n_views=n_views, arc_deg=arc_deg, heads=heads, start_deg=start_deg, radius_mm=radius_mm
     )
     check_orbit_clearance([act, mu], geometry)
-    factory = _projector_factory(geometry)
+    state = ObjectState(activity=act, mu=mu, heart=heart)
+    if oversample > 1:
+        state = replicate_state(state, geometry, oversample=oversample)
+    factory, projector_name = _forward_model(geometry, oversample)
     meta = {
         "activity": str(activity),
         "mu": str(mu_path),
         "heart": None if heart_path is None else str(heart_path),
-        "projector": PROJECTOR_NAME,
+        "projector": projector_name,
     }
     with progress_bar(enabled=not quiet) as bar:
         sim = simulate_acquisition(
-            [ObjectState(activity=act, mu=mu, heart=heart)],
+            [state],
             geometry,
             projector_for=factory,
+            oversample=oversample,
             counts_heart=counts_heart,
             counts_total=counts_total,
             scatter=model,
@@ -639,6 +678,7 @@ def project(
 )
 @_orbit_options(False)
 @_counts_options
+@_oversample_option
 def acquisition(
     name: str,
     output: Path,
@@ -668,6 +708,7 @@ def acquisition(
     upper_window: bool,
     upper_to_lower: float,
     quiet: bool,
+    oversample: int,
 ) -> None:
     """Acquire phantom NAME while it moves between motion states.
 
@@ -717,7 +758,7 @@ def acquisition(
     )
     schedule_path = schedule_out or _beside(output, "_schedule.json")
     tracker_path = tracker_out or _beside(output, "_tracker.json")
-    factory = _projector_factory(geometry)
+    factory, projector_name = _forward_model(geometry, oversample)
     with progress_bar(enabled=not quiet) as bar:
         acq = simulate_phantom_acquisition(
             name,
@@ -733,6 +774,7 @@ def acquisition(
             scatter=model,
             noise=not noise_free,
             seed=seed,
+            oversample=oversample,
             progress=bar,
         )
     sim = acq.simulated
@@ -754,7 +796,7 @@ def acquisition(
             "schedule_file": schedule_path.name,
             "tracker_file": tracker_path.name,
             "states": names,
-            "projector": PROJECTOR_NAME,
+            "projector": projector_name,
         }
     )
     write_projection_file(output, sim.projections)
