@@ -28,9 +28,11 @@ Model, for one view
 2. **Attenuation**, integrated along the ray from each sample to the detector:
    ``∫μ ≈ Δs·(μ_r/2 + Σ_{r' nearer the detector} μ_r')`` over the μ samples of the same ray
    (μ in **cm⁻¹**, converted to mm⁻¹), zero beyond the grid.
-3. **Depth.** Each attenuated sample ``x·e^{−∫μ}·Δs/bin_mm`` is split linearly between the two
-   nearest of a stack of depth slabs ``t_c = (c − (K n_u − 1)/2)·δ`` (δ apart), keeping its
-   total and its mean depth.
+3. **Depth.** Each attenuated sample ``x·e^{−∫μ}·Δs/bin_mm`` is added to the nearest of a
+   stack of depth slabs ``t_c = (c − (K n_u − 1)/2)·δ`` (δ apart; the samples of one ray are at
+   least δ apart, so each slab holds at most one sample per ray). The depth is then off by at
+   most δ/2, the FWHM by at most ``b·δ/2`` (0.03 mm at δ = 1.6 mm); axis-aligned views put
+   every voxel centre on a slab.
 4. **Collimator response**, per depth: slab ``c`` is blurred in ``u`` and ``v`` by the
    Gaussian of ``FWHM(d_c) = a + b·d_c`` at ``d_c = radius − t_c`` (the collimator of the
    geometry, :class:`~gcomreg.geometry.Collimator`), integrated over each fine bin. It is done
@@ -39,9 +41,11 @@ Model, for one view
    ``[ε, 1 − 2ε, ε]`` of variance ``σ²(d_c) − σ²(d_{c+1})`` (several taps of ``ε ≤ 0.25`` when
    larger) before the next slab is added, and the sum by the nearest slab's bin-integrated
    Gaussian at the end. Variances add exactly under convolution, so every slab receives
-   exactly its model variance ``σ²(d_c) + δ²/12`` (the shape becomes Gaussian by the central
-   limit theorem); counts blurred past the detector edge are lost.
-5. **Binning.** The ``K × K`` fine bins of each detector bin are averaged.
+   exactly its model variance (that of the bin-integrated Gaussian, ``σ²(d_c) + δ²/12``; the
+   shape becomes Gaussian by the central limit theorem, tested to 1 % of the peak); counts
+   blurred past the detector edge are lost.
+5. **Binning.** The ``K × K`` fine bins of each detector bin are averaged (the sum of the
+   fine bins' integrals of the Gaussian is its integral over the detector bin).
 
 Units: the result is the reconstruction projector's unit, the line integral of the image value
 in coarse voxels (``∫x ds / bin_mm``); without attenuation and blur losses the counts of a view
@@ -49,9 +53,9 @@ sum to ``Σ x_fine / K³``, the sum of the image on the coarse grid.
 
 Known approximations: Joseph's interpolation does not conserve the counts of an *isolated*
 fine voxel at oblique angles (up to about ±25 % at 45°, the price of one ray per fine bin);
-smooth objects, and anything several fine voxels wide, are not affected. Depth slabs are
-``δ`` apart (the blur of a slab is within ``b·δ/2`` of its sample's FWHM, 0.03 mm at
-δ = 1.6 mm). Scatter and septal penetration are not modelled (as in the reconstruction).
+smooth objects, and anything several fine voxels wide, are not affected (a smooth blob keeps
+its counts to 0.2 % at every angle, tested). Scatter and septal penetration are not modelled
+(as in the reconstruction).
 
 Example
 -------
@@ -148,12 +152,13 @@ def _joseph(
     w0: NDArray[np.float32],
     w1: NDArray[np.float32],
 ) -> NDArray[np.float32]:
-    """Joseph samples ``w0·data[flat0] + w1·data[flat1]`` of the rows of ``data`` (``(N², W)``)
-    for index/weight arrays of shape ``(rows, n)`` → ``(rows, n, W)``."""
+    """Joseph samples ``w0·data[flat0] + w1·data[flat1]`` of the rows of ``data`` (``(N², …)``)
+    for index/weight arrays of shape ``(rows, n)`` → ``(rows, n, …)``."""
+    tail = (1,) * (data.ndim - 1)
     out = np.take(data, flat0, axis=0)
-    out *= w0[..., None]
+    out *= w0.reshape(w0.shape + tail)
     other = np.take(data, flat1, axis=0)
-    other *= w1[..., None]
+    other *= w1.reshape(w1.shape + tail)
     out += other
     return out
 
@@ -327,8 +332,9 @@ class RayProjector:
                 )
             parts.append(a.reshape(-1, 1, shape[2]))
         n_parts = len(parts)
-        # one gather per sample for all images at once: (N², P·Nz)
-        stack = np.ascontiguousarray(np.concatenate(parts, axis=1).reshape(-1, n_parts * shape[2]))
+        # one gather per sample for all images and the μ-map at once: (N², P [+ 1], Nz)
+        mu = [] if self._mu is None else [self._mu.reshape(-1, 1, shape[2])]
+        stack = np.ascontiguousarray(np.concatenate(parts + mu, axis=1))
         g = self.geometry
         out = np.empty((n_parts, len(idx), g.n_u, g.n_v), dtype=np.float32)
 
@@ -388,45 +394,39 @@ class RayProjector:
 
         # depth slabs δ apart at t_c = (c − h)·δ: on the voxel centres of axis-aligned views
         hc = h
-        fc = t / delta + hc
-        c0 = np.floor(fc).astype(np.int64)
-        gc = (fc - c0).astype(np.float32)
+        c0 = np.floor(t / delta + hc + 0.5).astype(np.int64)  # the nearest slab
         touched = (w0 > 0) | (w1 > 0)
         if not touched.any():
             return np.zeros((n_parts, g.n_u, g.n_v), dtype=np.float32)
         cmin = int(c0[touched].min())
-        n_slab = int(c0[touched].max()) + 2 - cmin
-        # samples that miss the grid go to two scratch slabs past the end (their values are 0)
-        c0 = np.where(touched, c0 - cmin, n_slab)
-        slot0 = c0 * n + np.arange(n)[None, :]
-        slot1 = slot0 + n
+        n_slab = int(c0[touched].max()) + 1 - cmin
+        # samples that miss the grid go to a scratch slab past the end (their values are 0);
+        # for one ray, successive samples are ≥ δ apart in depth, so no other slot repeats
+        slot = np.where(touched, c0 - cmin, n_slab) * n + np.arange(n)[None, :]
         scale = np.float32(ds / g.bin_mm)
         w0 *= scale
         w1 *= scale
-        width = n_parts * nz
-        depth = np.zeros(((n_slab + 2) * n, width), dtype=np.float32)
+        depth = np.zeros(((n_slab + 1) * n, n_parts, nz), dtype=np.float32)
         mu_scale = np.float32(g.bin_mm / 10.0)  # (μ·Δs/bin_mm, cm⁻¹) → optical depth
-        mu = self._mu
+        with_mu = stack.shape[1] > n_parts
         carry = np.zeros((n, nz), dtype=np.float32)  # optical depth between chunk and detector
-        rows = max(1, _CHUNK_SAMPLES // max(1, n * (width + nz)))
+        rows = max(1, _CHUNK_SAMPLES // max(1, n * stack.shape[1] * nz))
         for r0 in range(0, n, rows):
             r1 = min(n, r0 + rows)
             sl = slice(r0, r1)
-            vals = _joseph(stack, flat0[sl], flat1[sl], w0[sl], w1[sl])  # (rows, n, P·nz)
-            if mu is not None:
-                tau = _joseph(mu, flat0[sl], flat1[sl], w0[sl], w1[sl])  # (rows, n, nz)
-                tau *= mu_scale
-                v4 = vals.reshape(r1 - r0, n, n_parts, nz)
-                for r in range(r1 - r0):  # nearest the detector first
-                    half = carry + np.float32(0.5) * tau[r]
-                    carry += tau[r]
-                    np.exp(-half, out=half)
-                    v4[r] *= half[:, None, :]
-            gg = gc[sl, :, None]
-            # for one ray, successive samples are ≥ δ apart in depth: no slot repeats here
-            depth[slot1[sl]] += vals * gg
-            vals *= np.float32(1.0) - gg
-            depth[slot0[sl]] += vals
+            samp = _joseph(stack, flat0[sl], flat1[sl], w0[sl], w1[sl])  # (rows, n, P [+ 1], nz)
+            vals = samp[:, :, :n_parts]
+            if with_mu:
+                tau = samp[:, :, n_parts] * mu_scale  # (rows, n, nz), nearest the detector first
+                half = tau * np.float32(0.5)
+                tau[0] += carry
+                for r in range(1, r1 - r0):
+                    tau[r] += tau[r - 1]
+                carry = tau[-1].copy()
+                tau -= half  # Δs·(μ_r/2 + Σ_{r' nearer} μ_r')
+                np.exp(-tau, out=tau)
+                vals *= tau[:, :, None, :]
+            depth[slot[sl]] += vals
         depth = depth[: n_slab * n]
         slabs = depth.reshape(n_slab, n, n_parts, nz)
 
@@ -453,7 +453,7 @@ class RayProjector:
                 acc += slabs[ci]
             ku = _gaussian_matrix(float(sig[-1]), n)
             kv = ku if nz == n else _gaussian_matrix(float(sig[-1]), nz)
-            acc = (ku @ acc.reshape(n, width)).reshape(n, n_parts, nz)  # u blur
+            acc = (ku @ acc.reshape(n, n_parts * nz)).reshape(n, n_parts, nz)  # u blur
             acc = np.matmul(acc, kv)  # v blur (kv is symmetric)
         binned = acc.reshape(g.n_u, k, n_parts, g.n_v, k).sum(axis=(1, 4)) / np.float32(k * k)
         return np.ascontiguousarray(binned.transpose(1, 0, 2), dtype=np.float32)
