@@ -52,7 +52,7 @@ in coarse voxels (``∫x ds / bin_mm``); without attenuation and blur losses the
 sum to ``Σ x_fine / K³``, the sum of the image on the coarse grid.
 
 Known approximations: Joseph's interpolation does not conserve the counts of an *isolated*
-fine voxel at oblique angles (up to about ±25 % at 45°, the price of one ray per fine bin);
+fine voxel at oblique angles (−17 % to +26 % over 0–85°, the price of one ray per fine bin);
 smooth objects, and anything several fine voxels wide, are not affected (a smooth blob keeps
 its counts to 0.2 % at every angle, tested). Scatter and septal penetration are not modelled
 (as in the reconstruction).

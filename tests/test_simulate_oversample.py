@@ -148,3 +148,26 @@ def test_replicated_voxel_image_is_projected_on_the_fine_grid():
     assert st.activity.shape == (24, 24, 24) and st.heart is None
     with pytest.raises(InputError, match="image grid"):
         replicate_state(st, g, oversample=2)
+
+
+def test_a_workflow_step_turns_oversampling_on_with_the_oversample_arg():
+    from gcomreg.cli.catalog import ClickCatalog
+    from gcomreg.cli.main import cli
+
+    catalog = ClickCatalog(cli)
+    ok = catalog.build_argv(
+        "simulate acquisition",
+        inputs={},
+        outputs={"output": "mixed/nf.nii.gz"},
+        args={"name": "mcat", "oversample": 2, "noise-free": True},
+    )
+    assert not ok.problems
+    i = ok.argv.index("--oversample")
+    assert ok.argv[i + 1] == "2"
+    bad = catalog.build_argv(
+        "simulate project",
+        inputs={"activity": "a.nii.gz", "mu": "mu.nii.gz"},
+        outputs={"output": "p.nii.gz"},
+        args={"oversample": 9, "counts-total": "1M"},
+    )
+    assert bad.problems

@@ -721,6 +721,7 @@ def acquisition(
     Examples:
       gcomreg simulate acquisition mcat --seed 1 -o mcat_mixed.nii.gz
       gcomreg simulate acquisition mcat --position 2 --counts-heart 1e5 -o mcat_cfg2.nii.gz
+      gcomreg simulate acquisition mcat --oversample 2 --seed 1 -o mcat_mixed_k2.nii.gz
       gcomreg simulate acquisition anthropomorphic --scatter --tracker-jitter 0.1 0.1 \\
           -o anthro.nii.gz
     """
