@@ -109,6 +109,7 @@ def bench_acquisition(n: int, k: int) -> float:
         supersample=SUPERSAMPLE,
         counts_heart=1e6,
         noise=False,
+        oversample=k,
     )
     return time.perf_counter() - t0
 
