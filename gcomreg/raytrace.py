@@ -212,9 +212,9 @@ class RayProjector:
     threads:
         Worker threads over views (default :func:`gcomreg.parallel.default_threads`).
 
-    Memory: about ``16·(K n_u)²·K n_v`` bytes per thread for one view's samples (at most
-    ``_CHUNK_SAMPLES`` samples at once) plus the depth stack, ``4·n_c·(K n_u)·K n_v`` bytes per
-    image (``n_c ≤ 1.41·K n_u + 2`` slabs reach the object): about 0.3 GB per thread for 128³ with K = 2.
+    Memory per thread: one view's attenuated samples, ``4·P·(K n_u)²·K n_v`` bytes for ``P``
+    images, plus the Joseph temporaries of at most ``_CHUNK_SAMPLES`` samples (about 70 MB):
+    0.13 GB per image for 128³ with K = 2.
     """
 
     def __init__(
@@ -392,21 +392,16 @@ class RayProjector:
         else:
             flat0, flat1 = line * n + a0, line * n + a1  # (i, j) = (line, other)
 
-        # depth slabs δ apart at t_c = (c − h)·δ: on the voxel centres of axis-aligned views
-        hc = h
-        c0 = np.floor(t / delta + hc + 0.5).astype(np.int64)  # the nearest slab
-        touched = (w0 > 0) | (w1 > 0)
-        if not touched.any():
-            return np.zeros((n_parts, g.n_u, g.n_v), dtype=np.float32)
-        cmin = int(c0[touched].min())
-        n_slab = int(c0[touched].max()) + 1 - cmin
-        # samples that miss the grid go to a scratch slab past the end (their values are 0);
-        # for one ray, successive samples are ≥ δ apart in depth, so no other slot repeats
-        slot = np.where(touched, c0 - cmin, n_slab) * n + np.arange(n)[None, :]
         scale = np.float32(ds / g.bin_mm)
         w0 *= scale
         w1 *= scale
-        depth = np.zeros(((n_slab + 1) * n, n_parts, nz), dtype=np.float32)
+        touched = (w0 > 0) | (w1 > 0)
+        if not touched.any():
+            return np.zeros((n_parts, g.n_u, g.n_v), dtype=np.float32)
+        # attenuated samples x·e^{−∫μ}·Δs/bin_mm of every ray, nearest the detector first; one
+        # zero row at the end stands for "no sample"
+        vals = np.empty((n * n + 1, n_parts, nz), dtype=np.float32)
+        vals[-1] = 0.0
         mu_scale = np.float32(g.bin_mm / 10.0)  # (μ·Δs/bin_mm, cm⁻¹) → optical depth
         with_mu = stack.shape[1] > n_parts
         carry = np.zeros((n, nz), dtype=np.float32)  # optical depth between chunk and detector
@@ -415,9 +410,9 @@ class RayProjector:
             r1 = min(n, r0 + rows)
             sl = slice(r0, r1)
             samp = _joseph(stack, flat0[sl], flat1[sl], w0[sl], w1[sl])  # (rows, n, P [+ 1], nz)
-            vals = samp[:, :, :n_parts]
+            out = vals[r0 * n : r1 * n].reshape(r1 - r0, n, n_parts, nz)
             if with_mu:
-                tau = samp[:, :, n_parts] * mu_scale  # (rows, n, nz), nearest the detector first
+                tau = samp[:, :, n_parts] * mu_scale  # (rows, n, nz)
                 half = tau * np.float32(0.5)
                 tau[0] += carry
                 for r in range(1, r1 - r0):
@@ -425,23 +420,33 @@ class RayProjector:
                 carry = tau[-1].copy()
                 tau -= half  # Δs·(μ_r/2 + Σ_{r' nearer} μ_r')
                 np.exp(-tau, out=tau)
-                vals *= tau[:, :, None, :]
-            depth[slot[sl]] += vals
-        depth = depth[: n_slab * n]
-        slabs = depth.reshape(n_slab, n, n_parts, nz)
+                np.multiply(samp[:, :, :n_parts], tau[:, :, None, :], out=out)
+            else:
+                out[...] = samp[:, :, :n_parts]
 
         if not self.resolution_model:
-            acc = slabs.sum(axis=0)
+            acc = vals[:-1].reshape(n, n, n_parts, nz).sum(axis=0)
         else:
-            t_c = (np.arange(cmin, cmin + n_slab) - hc) * delta
+            # depth slabs δ apart at t_c = (c − h)·δ (on the voxel centres of axis-aligned
+            # views); each sample belongs to the nearest. The samples of one ray are ≥ δ apart
+            # in depth, so a slab holds at most one per ray: slab c of ray m is the sample
+            # ``pick[c, m]`` (or the zero row), gathered slab by slab.
+            c0 = np.floor(t / delta + h + 0.5).astype(np.int64)
+            cmin = int(c0[touched].min())
+            n_slab = int(c0[touched].max()) + 1 - cmin
+            flat_pick = np.full(n_slab * n, n * n, dtype=np.int64)
+            ray = np.broadcast_to(np.arange(n), (n, n))
+            flat_pick[(c0[touched] - cmin) * n + ray[touched]] = np.flatnonzero(touched)
+            pick = flat_pick.reshape(n_slab, n)
+            t_c = (np.arange(cmin, cmin + n_slab) - h) * delta
             sig = g.collimator.sigma_mm(g.radius_mm[view] - t_c) / delta  # fine bins
             var = sig**2
-            acc = slabs[0].copy()
+            acc = np.take(vals, pick[0], axis=0)
             # The tails of repeated 3-tap blurs fall below float32's normal range, and
             # arithmetic on denormal numbers is ~100x slower: every few slabs, values below
             # 1e-30 of the largest sample are flushed to zero by adding and subtracting
             # 1e-23·max (absolute change below 1e-30·max).
-            big = float(np.abs(depth).max())
+            big = float(np.abs(vals).max())
             flush = np.float32(1e-23 * big) if big > 0 else np.float32(0.0)
             for ci in range(1, n_slab):  # far → near
                 dv = float(var[ci - 1] - var[ci])
@@ -450,7 +455,7 @@ class RayProjector:
                     if ci % 4 == 0 and flush > 0:
                         acc += flush
                         acc -= flush
-                acc += slabs[ci]
+                acc += np.take(vals, pick[ci], axis=0)
             ku = _gaussian_matrix(float(sig[-1]), n)
             kv = ku if nz == n else _gaussian_matrix(float(sig[-1]), nz)
             acc = (ku @ acc.reshape(n, n_parts * nz)).reshape(n, n_parts, nz)  # u blur
