@@ -339,8 +339,11 @@ class RayProjector:
         out = np.empty((n_parts, len(idx), g.n_u, g.n_v), dtype=np.float32)
 
         def work(positions: list[int]) -> None:
+            # one sample buffer per worker, reused view after view (fresh large arrays cost
+            # page faults every view)
+            buf = np.empty((shape[0] * shape[1] + 1, n_parts, shape[2]), dtype=np.float32)
             for pos in positions:
-                out[:, pos] = self._project_view(stack, n_parts, int(idx[pos]))
+                out[:, pos] = self._project_view(stack, n_parts, int(idx[pos]), buf)
 
         groups = [list(range(w, len(idx), self.threads)) for w in range(min(self.threads, len(idx)))]
         with single_threaded_blas():
@@ -349,7 +352,7 @@ class RayProjector:
 
     # ------------------------------------------------------------------ one view
     def _project_view(
-        self, stack: NDArray[np.float32], n_parts: int, view: int
+        self, stack: NDArray[np.float32], n_parts: int, view: int, vals: NDArray[np.float32]
     ) -> NDArray[np.float32]:
         """``(P, n_u, n_v)`` projections of the ``P`` images in ``stack`` at one view."""
         g = self.geometry
@@ -400,8 +403,7 @@ class RayProjector:
             return np.zeros((n_parts, g.n_u, g.n_v), dtype=np.float32)
         # attenuated samples x·e^{−∫μ}·Δs/bin_mm of every ray, nearest the detector first; one
         # zero row at the end stands for "no sample"
-        vals = np.empty((n * n + 1, n_parts, nz), dtype=np.float32)
-        vals[-1] = 0.0
+        vals[-1] = 0.0  # vals: (n² + 1, P, nz), overwritten here
         mu_scale = np.float32(g.bin_mm / 10.0)  # (μ·Δs/bin_mm, cm⁻¹) → optical depth
         with_mu = stack.shape[1] > n_parts
         carry = np.zeros((n, nz), dtype=np.float32)  # optical depth between chunk and detector
