@@ -23,6 +23,7 @@ import numpy as np
 from rich.table import Table
 
 from gcomreg.cli.console import out_console
+from gcomreg.cli.image_options import all_or_nothing
 from gcomreg.errors import InputError
 from gcomreg.io.images import read_series, read_volume
 from gcomreg.io.motionfile import MotionSet, read_motion_file
@@ -34,6 +35,7 @@ from gcomreg.volume import Volume, check_same_grid, grid_points_mm
 
 
 def table_outputs(f):
+    f = all_or_nothing("md_path", "csv_path", "json_path")(f)
     for opt in (
         click.option("--md", "md_path", type=click.Path(path_type=Path), help="Also write the table as Markdown."),
         click.option("--csv", "csv_path", type=click.Path(path_type=Path), help="Also write the table as CSV."),
@@ -272,6 +274,7 @@ class _SlicesCommand(click.Command):
 @click.option("--cmap", default="gray", show_default=True, help="matplotlib colour map.")
 @click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
 @click.option("--title", "suptitle", help="Figure title.")
+@all_or_nothing("output")
 def compare_slices(images: tuple[Path, ...], output: Path, titles: str | None, plane: str, cardiac: bool,
                    at_mm: tuple[float, float, float] | None, at_heart: bool, lv_mask: Path | None,
                    lv_label: str | None, scale: str, sa_slices: int, la_slices: int, vmax: float | None, cmap: str,
@@ -315,6 +318,7 @@ def compare_slices(images: tuple[Path, ...], output: Path, titles: str | None, p
               help="Find the LV axis in every image (default: in the first, used for all).")
 @click.option("--segments-csv", type=click.Path(path_type=Path), help="Also write the 17 segment means as CSV.")
 @click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
+@all_or_nothing("output", "segments_csv")
 def compare_polar(images: tuple[Path, ...], output: Path, titles: str | None, normalize: str, lv_mask: Path | None,
                   lv_label: str | None, apex_dir: tuple[float, float, float] | None, per_image_axis: bool,
                   segments_csv: Path | None, dpi: int) -> None:

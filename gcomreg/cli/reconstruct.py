@@ -13,9 +13,9 @@ from gcomreg.cli.console import out_console, progress_bar
 from gcomreg.cli.image_options import image_output_options, image_write_options
 from gcomreg.errors import InputError
 from gcomreg.geometry import AcquisitionGeometry
-from gcomreg.io.atomic import full_suffix
-from gcomreg.io.images import read_projection_file, read_volume, write_image
-from gcomreg.io.motionfile import read_motion_file
+from gcomreg.io.atomic import full_suffix, output_transaction
+from gcomreg.io.images import check_output, read_projection_file, read_volume, write_image
+from gcomreg.io.motionfile import read_motion_file, read_motion_frame
 from gcomreg.io.projections import read_schedule
 from gcomreg.motion import RigidMotion
 from gcomreg.recon import (
@@ -137,11 +137,14 @@ def states_from(
     )
 
 
-def _check_output(output: Path, image_format: str | None) -> None:
+def _check_output(output: Path, image_format: str | None, *, overwrite: bool) -> None:
+    """The output (and the ``--save-every`` files beside it) can be written: checked before
+    the reconstruction, which then writes them all or none (:func:`output_transaction`)."""
     s = str(output).lower()
     if image_format is None and not (s.endswith((".nii", ".nii.gz", ".dcm", ".hv")) or not Path(s).suffix):
         raise InputError(f"{output}: the output image must be .nii, .nii.gz, .hv (STIR Interfile), .dcm or a "
                          "folder (DICOM)")
+    check_output(output, image_format=image_format, overwrite=overwrite)
 
 
 def _load_mu(
@@ -196,10 +199,20 @@ def _summary(rec: Reconstruction, output: Path) -> str:
     short_help="OSEM reconstruction with attenuation, resolution and scatter modelling.",
 )
 @click.argument("projections", type=click.Path(path_type=Path))
+@click.option(
+    "--mu-motion",
+    "mu_motion_spec",
+    metavar="MOTION.json[#k]",
+    help="The --mu map is in the reference pose: move it by this motion (frame k of a "
+    "gcomreg-motion/1 file, from 0; default its only frame; reference point → this "
+    "acquisition's point) into the acquisition's pose before attenuation correction "
+    "(trilinear resampling).",
+)
 @_osem_options
 @image_output_options
 def reconstruct_cmd(
     projections: Path,
+    mu_motion_spec: str | None,
     output: Path,
     mu_path: Path | None,
     iterations: int,
@@ -214,26 +227,34 @@ def reconstruct_cmd(
     quiet: bool,
     image_format: str | None,
     like: Path | None,
+    overwrite: bool,
 ) -> None:
     """Reconstruct PROJECTIONS (NIfTI + JSON sidecar, or NM TOMO DICOM) with OSEM into an image.
 
-    Attenuation correction needs --mu (cm⁻¹, on the acquisition's image grid). The output
-    carries the image grid's affine (voxel → world mm, RAS+).
+    Attenuation correction needs --mu (cm⁻¹, on the acquisition's image grid). With one
+    μ-map for several poses (one CT), --mu-motion moves it from the reference pose into this
+    acquisition's pose: the moved μ-map at y is μ(M⁻¹·y), trilinear. The output carries the
+    image grid's affine (voxel → world mm, RAS+).
 
     \b
     Examples:
       gcomreg reconstruct proj.nii.gz --mu mu.nii.gz -o recon.nii.gz
       gcomreg reconstruct proj.nii.gz --mu mu.nii.gz --scatter tew --postfilter 8 -o recon.nii.gz
       gcomreg reconstruct proj.nii.gz --no-rr --iterations 10 --subsets 1 -o mlem.nii.gz
+      gcomreg reconstruct proj2.nii.gz --mu mu1.nii.gz --mu-motion motion.json#0 -o recon2.nii.gz
     """
-    _check_output(output, image_format)
+    _check_output(output, image_format, overwrite=overwrite)
+    if mu_motion_spec is not None and mu_path is None:
+        raise click.UsageError("--mu-motion moves the --mu map: give --mu too")
+    mu_motion = read_motion_frame(mu_motion_spec) if mu_motion_spec is not None else None
     data = read_projection_file(projections)
     mu = _load_mu(mu_path, data.geometry, no_ac=no_ac)
     affine = data.geometry.image_affine()
-    with progress_bar(enabled=not quiet) as bar:
+    with output_transaction(), progress_bar(enabled=not quiet) as bar:
         rec = reconstruct(
             data,
             mu_map_cm=mu,
+            mu_motion=mu_motion,
             resolution_recovery=not no_rr,
             scatter=scatter,
             dew_k=dew_k,
@@ -244,9 +265,13 @@ def reconstruct_cmd(
             callback=_saver(output, save_every, affine),
             threads=threads,
         )
-    write_image(output, Volume(rec.image, rec.affine), **image_write_options(image_format, like))
+        write_image(
+            output, Volume(rec.image, rec.affine),
+            **image_write_options(image_format, like, overwrite=overwrite),
+        )
     if not quiet:
-        out_console().print(_summary(rec, output), markup=False)
+        moved = f"; μ-map moved by {mu_motion_spec}" if mu_motion is not None and mu is not None else ""
+        out_console().print(_summary(rec, output) + moved, markup=False)
 
 
 @click.command(
@@ -295,6 +320,7 @@ def recon_mc_cmd(
     quiet: bool,
     image_format: str | None,
     like: Path | None,
+    overwrite: bool,
 ) -> None:
     """Reconstruct motion-present PROJECTIONS in the reference pose, modelling the motion.
 
@@ -309,7 +335,7 @@ def recon_mc_cmd(
       gcomreg recon-mc mixed.nii.gz --motion schedule.json --mu mu.nii.gz -o mc.nii.gz
       gcomreg recon-mc mixed.nii.gz --motion schedule.json --states-from motion.json -o mc.nii.gz
     """
-    _check_output(output, image_format)
+    _check_output(output, image_format, overwrite=overwrite)
     data = read_projection_file(projections)
     schedule = read_schedule(schedule_path)
     if schedule.n_views != data.geometry.n_views:
@@ -327,7 +353,7 @@ def recon_mc_cmd(
         )
     mu = _load_mu(mu_path, data.geometry, no_ac=no_ac)
     affine = data.geometry.image_affine()
-    with progress_bar(enabled=not quiet) as bar:
+    with output_transaction(), progress_bar(enabled=not quiet) as bar:
         rec = reconstruct_motion(
             data,
             schedule,
@@ -343,6 +369,9 @@ def recon_mc_cmd(
             callback=_saver(output, save_every, affine),
             threads=threads,
         )
-    write_image(output, Volume(rec.image, rec.affine), **image_write_options(image_format, like))
+        write_image(
+            output, Volume(rec.image, rec.affine),
+            **image_write_options(image_format, like, overwrite=overwrite),
+        )
     if not quiet:
         out_console().print(_summary(rec, output), markup=False)

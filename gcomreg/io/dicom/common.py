@@ -9,29 +9,34 @@ from __future__ import annotations
 
 import contextlib
 import datetime
+import functools
+import json
 import os
-import shutil
-import tempfile
-from collections.abc import Iterator, Sequence
+import struct
+import warnings
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar, cast
 
 import numpy as np
 import pydicom
 from numpy.typing import ArrayLike, NDArray
 from pydicom.dataset import Dataset, FileMetaDataset
-from pydicom.errors import InvalidDicomError
+from pydicom.errors import BytesLengthException, InvalidDicomError
 from pydicom.uid import PYDICOM_IMPLEMENTATION_UID, UID, ExplicitVRLittleEndian, generate_uid
 
 from gcomreg import __version__
-from gcomreg.errors import FileFormatError, InputError
+from gcomreg.errors import FileFormatError, GcomregError, InputError
+from gcomreg.io.atomic import atomic_folder
 from gcomreg.motion import RAS_TO_LPS
 
 __all__ = [
+    "OUTPUT_MARKER",
     "DicomSource",
     "atomic_dicom_folder",
     "base_dataset",
+    "check_dicom_output",
     "dicom_files",
     "ds_str",
     "is_dicom_file",
@@ -41,6 +46,45 @@ __all__ = [
     "read_dicom_header",
     "read_header",
 ]
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+#: What pydicom and numpy raise for malformed files, values decoded lazily included.
+MALFORMED_ERRORS: tuple[type[BaseException], ...] = (
+    ValueError, TypeError, KeyError, IndexError, AttributeError, OverflowError,
+    NotImplementedError, EOFError, struct.error, ZeroDivisionError, RuntimeError,
+    BytesLengthException,
+)
+
+
+def _source(args: tuple[Any, ...]) -> str:
+    for a in args:
+        if isinstance(a, str | os.PathLike):
+            return str(a)
+        if isinstance(a, list | tuple) and a and isinstance(a[0], str | os.PathLike):
+            return f"{Path(a[0]).parent} ({len(a)} files)"
+    return "DICOM input"
+
+
+def dicom_errors(fn: F) -> F:
+    """Turn what pydicom raises for a malformed file (anywhere in ``fn``) into a
+    FileFormatError naming the input: a bad DICOM file is the user's problem to fix, never an
+    internal error. GcomregErrors pass through unchanged."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except GcomregError:
+            raise
+        except MemoryError as exc:
+            raise FileFormatError(f"{_source(args)}: does not fit in memory") from exc
+        except MALFORMED_ERRORS as exc:
+            text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise FileFormatError(f"{_source(args)}: malformed DICOM ({text})") from exc
+
+    return cast(F, wrapper)
+
 
 #: Suffixes that name a DICOM file.
 DICOM_SUFFIXES = (".dcm", ".dicom")
@@ -179,13 +223,22 @@ def dicom_files(path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]])
 def read_header(path: Path, *, pixels: bool = False) -> Dataset:
     """Read one DICOM file (without its pixel data unless ``pixels``); errors → FileFormatError."""
     try:
-        return pydicom.dcmread(str(path), stop_before_pixels=not pixels)
+        ds = pydicom.dcmread(str(path), stop_before_pixels=not pixels)
+        with warnings.catch_warnings():  # pydicom's value-validation noise (odd UIDs, ...)
+            warnings.simplefilter("ignore", UserWarning)
+            for _ in ds.iterall():  # decode every element now, so a malformed one is named here
+                pass
+        return ds
     except InvalidDicomError as exc:
         raise FileFormatError(f"{path}: not a DICOM file ({exc})") from exc
-    except (OSError, ValueError, EOFError, KeyError, TypeError) as exc:
+    except OSError as exc:
         raise FileFormatError(f"{path}: cannot read as DICOM ({exc})") from exc
+    except MALFORMED_ERRORS as exc:
+        text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise FileFormatError(f"{path}: cannot read as DICOM ({text})") from exc
 
 
+@dicom_errors
 def read_dicom_header(path: str | os.PathLike[str]) -> Dataset:
     """The header (no pixel data) of the first DICOM file of a file or folder: a ``like``
     dataset whose patient, study and frame of reference the written files carry over."""
@@ -214,6 +267,7 @@ class DicomSource:
     volume_per_instance: bool = False
 
     @classmethod
+    @dicom_errors
     def from_path(cls, path: str | os.PathLike[str]) -> DicomSource:
         """Read the identifiers of the (single) series in a DICOM file or folder."""
         files = dicom_files(path)
@@ -223,7 +277,7 @@ class DicomSource:
             raise FileFormatError(
                 f"{path}: holds {len(series)} series; a registration references one"
             )
-        headers.sort(key=lambda h: int(h.get("InstanceNumber", 0) or 0))
+        headers.sort(key=lambda h: get_int(h, "InstanceNumber", 0, source=str(path)))
         h0 = headers[0]
         for key in ("StudyInstanceUID", "SeriesInstanceUID", "SOPClassUID", "SOPInstanceUID"):
             if key not in h0:
@@ -243,7 +297,8 @@ class DicomSource:
             if key in h0:
                 patient[key] = h0[key]
         multi = all(
-            int(h.get("NumberOfFrames", 1) or 1) > 1 or str(h.get("Modality", "")) == "NM"
+            get_int(h, "NumberOfFrames", 1, source=str(path)) > 1
+            or str(h.get("Modality", "")) == "NM"
             for h in headers
         )
         return cls(
@@ -353,38 +408,111 @@ def save_dataset(ds: Dataset, path: Path) -> None:
     ds.save_as(str(path), enforce_file_format=True)
 
 
-@contextlib.contextmanager
-def atomic_dicom_folder(path: str | os.PathLike[str]) -> Iterator[Path]:
-    """Yield a temporary folder beside ``path``; on success it replaces ``path``.
+#: The file gcomreg writes into every DICOM folder it creates, naming the folder (absolute
+#: path) and the files written; a folder is replaced only when this proves it is gcomreg's own
+#: earlier output for the same path (docs/dicom.md).
+OUTPUT_MARKER = ".gcomreg-output.json"
+OUTPUT_MARKER_SCHEMA = "gcomreg-output/1"
 
-    An existing ``path`` must be an empty folder or hold only DICOM files (a previous output);
-    it is replaced whole. On an exception the temporary folder is removed and ``path`` is
-    left as it was.
+
+def _marker_files(folder: Path) -> set[str] | None:
+    """The files the marker of ``folder`` says gcomreg wrote there, or None (no valid marker
+    for this very path)."""
+    try:
+        doc = json.loads((folder / OUTPUT_MARKER).read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
+    if not isinstance(doc, dict) or doc.get("schema") != OUTPUT_MARKER_SCHEMA:
+        return None
+    files = doc.get("files")
+    if not isinstance(files, list) or not all(isinstance(f, str) for f in files):
+        return None
+    try:
+        same_path = Path(str(doc.get("path", ""))).resolve() == folder.resolve()
+    except OSError:
+        return None
+    return set(files) if same_path else None
+
+
+def _is_own_dicom_file(path: Path) -> bool:
+    """Whether a DICOM file says gcomreg wrote it (Implementation Version Name and Manufacturer)."""
+    try:
+        ds = pydicom.dcmread(str(path), stop_before_pixels=True, specific_tags=["Manufacturer"])
+        name = str(getattr(ds.file_meta, "ImplementationVersionName", "") or "")
+        return name.startswith("GCOMREG_") and str(ds.get("Manufacturer", "")) == "gcomreg"
+    except Exception:  # unreadable: certainly not provably ours
+        return False
+
+
+def check_dicom_output(path: str | os.PathLike[str], *, overwrite: bool = False) -> None:
+    """Refuse (``InputError``, one line saying how to proceed) a DICOM output that would
+    replace data gcomreg did not write.
+
+    A folder target may be new, empty, or gcomreg's own earlier output for this path (its
+    :data:`OUTPUT_MARKER` lists every entry in it). Anything else needs ``overwrite``, and even
+    then only a folder holding nothing but DICOM files is replaced. An existing ``.dcm`` file
+    target is replaced only if gcomreg wrote it, or with ``overwrite``.
     """
-    final = Path(path)
-    if final.exists():
-        if not final.is_dir():
-            raise InputError(f"{final}: exists and is not a folder")
-        other = [f.name for f in final.iterdir() if not (f.is_file() and is_dicom_file(f))]
+    p = Path(path)
+    if not (p.exists() or p.is_symlink()):
+        return
+    if is_folder_target(p) and not (p.is_file() and p.suffix.lower() in DICOM_SUFFIXES):
+        if not p.is_dir():
+            raise InputError(f"{p}: exists and is not a folder; give a new folder for DICOM output")
+        entries = list(p.iterdir())
+        if not entries:
+            return
+        ours = _marker_files(p)
+        names = {e.name for e in entries} - {OUTPUT_MARKER}
+        if ours is not None and names <= ours and all(e.is_file() for e in entries):
+            return
+        other = sorted(
+            e.name
+            for e in entries
+            if e.name != OUTPUT_MARKER and not (e.is_file() and is_dicom_file(e))
+        )
         if other:
             raise InputError(
-                f"{final}: the folder holds other things than DICOM files "
-                f"({', '.join(sorted(other)[:3])}); give a new or empty folder"
+                f"{p}: the folder holds files that are not gcomreg's DICOM output "
+                f"({', '.join(other[:3])}{', ...' if len(other) > 3 else ''}); give a new or "
+                "empty folder"
             )
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
-    try:
+        if not overwrite:
+            raise InputError(
+                f"{p}: the folder holds {len(entries)} DICOM file(s) that gcomreg did not write "
+                "there; give a new folder, or --overwrite to replace them"
+            )
+        return
+    if p.is_dir():
+        raise InputError(f"{p}: is a folder; give a .dcm file name or a folder path")
+    if not overwrite and not _is_own_dicom_file(p):
+        raise InputError(
+            f"{p}: exists and was not written by gcomreg; give a new file name, or "
+            "--overwrite to replace it"
+        )
+
+
+@contextlib.contextmanager
+def atomic_dicom_folder(
+    path: str | os.PathLike[str], *, overwrite: bool = False
+) -> Iterator[Path]:
+    """Yield a temporary folder beside ``path``; on success it replaces ``path``.
+
+    An existing ``path`` is replaced only as :func:`check_dicom_output` allows; the new folder
+    holds an :data:`OUTPUT_MARKER` naming its files, so a later run may replace it. On an
+    exception the temporary folder is removed and ``path`` is left as it was.
+    """
+    final = Path(path)
+    check_dicom_output(final, overwrite=overwrite)
+    with atomic_folder(final) as tmp:
         yield tmp
-        if final.exists():
-            old = final.with_name(f".{final.name}.old-{os.getpid()}")
-            os.replace(final, old)
-            os.replace(tmp, final)
-            shutil.rmtree(old, ignore_errors=True)
-        else:
-            os.replace(tmp, final)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
+        marker = {
+            "schema": OUTPUT_MARKER_SCHEMA,
+            "writer": f"gcomreg {__version__}",
+            "path": str(final.absolute()),
+            "files": sorted(f.name for f in tmp.iterdir()),
+        }
+        (tmp / OUTPUT_MARKER).write_text(json.dumps(marker, indent=1) + "\n", encoding="utf-8")
 
 
 def as_like(like: Dataset | str | os.PathLike[str] | None) -> Dataset | None:
@@ -417,6 +545,57 @@ def get_float(ds: Dataset, keyword: str, default: float | None = None) -> float 
         return default
 
 
+def get_int(ds: Dataset, keyword: str, default: int, *, source: str = "") -> int:
+    """An integer attribute (IS, US, ...) or ``default`` when absent or empty; a value that is
+    not one integer (text, several values, NaN, a fraction) is a FileFormatError naming it."""
+    try:
+        v: Any = ds.get(keyword)
+    except Exception as exc:  # pydicom converts lazily and may fail here
+        raise FileFormatError(f"{source or 'DICOM'}: unreadable {keyword} ({exc})") from exc
+    if isinstance(v, pydicom.multival.MultiValue | list | tuple):
+        if len(v) == 0:
+            return default
+        if len(v) != 1:
+            raise FileFormatError(
+                f"{source or 'DICOM'}: {keyword} must be one integer, got {len(v)} values"
+            )
+        v = v[0]
+    if v is None or v == "":
+        return default
+    try:
+        f = float(v)
+        if not np.isfinite(f) or f != round(f):
+            raise ValueError(v)
+        return int(f)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise FileFormatError(f"{source or 'DICOM'}: {keyword} is not an integer ({v!r})") from exc
+
+
+def int_values(ds: Dataset, keyword: str, *, source: str = "") -> list[int] | None:
+    """A multi-valued integer attribute (e.g. Slice Vector) as a list, None when absent/empty;
+    non-integers are a FileFormatError naming the attribute."""
+    try:
+        v: Any = ds.get(keyword)
+    except Exception as exc:
+        raise FileFormatError(f"{source or 'DICOM'}: unreadable {keyword} ({exc})") from exc
+    if v is None or v == "":
+        return None
+    items = list(v) if isinstance(v, pydicom.multival.MultiValue | list | tuple) else [v]
+    out = []
+    for x in items:
+        try:
+            f = float(x)
+            if not np.isfinite(f) or f != round(f):
+                raise ValueError(x)
+            out.append(int(f))
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise FileFormatError(
+                f"{source or 'DICOM'}: {keyword} holds a value that is not an integer ({x!r})"
+            ) from exc
+    return out
+
+
+@dicom_errors
 def dicom_kind(path: str | os.PathLike[str]) -> str:
     """``"registration"`` (Spatial Registration), ``"projections"`` (NM TOMO) or ``"image"``,
     judged from the first DICOM file of a file or folder."""
