@@ -392,3 +392,39 @@ def test_orbit_round_trip_property(tmp_path_factory, start, step, n, suffix):
     d = tmp_path_factory.mktemp("orbit")
     write_projection_file(d / f"p{suffix}", data)
     assert_same(data, read_projection_file(d / f"p{suffix}"))
+
+
+def test_written_headers_have_the_keys_the_readers_need(tmp_path):
+    """Line by line against the documents (runs without the peers environment): the keys STIR's
+    InterfilePDFSHeaderSPECT.cxx parses, and the substrings PyTomography 3.4's simind reader
+    searches for (its get_header_value takes the first line containing the key)."""
+    data = acquisition(step=-30.0, start=30.0, windows=WINDOWS[:1])
+    write_projection_file(tmp_path / "a.hs", data)
+    write_projection_file(tmp_path / "a.h00", data)
+    stir = (tmp_path / "a.hs").read_text().splitlines()
+    need = {"name of data file": "a.s", "!number of projections": "12", "!extent of rotation": "360",
+            "!direction of rotation": "CW", "start angle": "30", "orbit": "circular", "Radius": "200",
+            "!matrix size [1]": "8", "!matrix size [2]": "6", "!scaling factor (mm/pixel) [1]": "4.5",
+            "!scaling factor (mm/pixel) [2]": "4.5", "!number format": "float", "!number of bytes per pixel": "4",
+            "imagedata byte order": "LITTLEENDIAN", "matrix axis label [1]": "bin coordinate",
+            "matrix axis label [2]": "axial coordinate"}
+    for key, value in need.items():
+        lines = [ln for ln in stir if ln.split(":=")[0].strip().lstrip("!").lower() == key.lstrip("!").lower()]
+        assert lines and lines[0].split(":=")[1].strip() == value, (key, lines)
+    assert stir[0].startswith("!INTERFILE") and stir[-1].startswith("!END OF INTERFILE")
+    simind = (tmp_path / "a.h00").read_text().splitlines()
+
+    def first(sub: str) -> str:  # as PyTomography: the first line containing the key
+        hit = [ln for ln in simind if sub in ln]
+        assert hit, sub
+        return hit[0].split(":=")[-1].replace(" ", "")
+
+    assert first("program version ")[1:2] == "8"  # PyTomography: mm keys from V8 on
+    assert first("matrix size [1]") == "8" and first("matrix size [2]") == "6"
+    assert first("scaling factor (mm/pixel) [1]") == "4.5" and first("scaling factor (mm/pixel) [2]") == "4.5"
+    assert first("extent of rotation") == "360" and first("number of projections") == "12"
+    assert first("start angle") == "30" and first("direction of rotation") == "CW"
+    assert first("Radius") == "200" and first("total number of images") == "12"
+    assert first("number format") == "shortfloat" and first("number of bytes per pixel") == "4"
+    assert first("name of data file") == "a.a00"
+    assert first("energy window lower level") == "126.45" and first("energy window upper level") == "154.55"
