@@ -35,7 +35,8 @@ def acquisition(*, n_views=12, step=30.0, start=30.0, radii=None, windows=WINDOW
     r = radii if radii is not None else (200.0,)
     g = AcquisitionGeometry(angles_deg=angles, radius_mm=r, n_u=8, n_v=6, bin_mm=4.5, windows=windows)
     rng = np.random.default_rng(seed)
-    return ProjectionData(g, {w.name: rng.poisson(5.0, (n_views, 8, 6)).astype(np.float32) for w in windows})
+    return ProjectionData(g, {w.name: rng.poisson(5.0, (n_views, 8, 6)).astype(np.float32) for w in windows},
+                          metadata={"phantom": "test", "seed": seed, "counts": 1.5e6})
 
 
 def assert_same(a: ProjectionData, b: ProjectionData) -> None:
@@ -60,6 +61,7 @@ def test_projection_round_trip(tmp_path, suffix, step, radii):
     write_projection_file(tmp_path / f"acq{suffix}", data)
     back = read_projection_file(tmp_path / f"acq{suffix}")
     assert_same(data, back)
+    assert {k: back.metadata[k] for k in data.metadata} == data.metadata  # provenance kept
     assert data_kind(tmp_path / f"acq{suffix}") == "projections"
     dat = ".a00" if suffix == ".h00" else ".s"
     deps = {p.name for p in companion_files(tmp_path / f"acq{suffix}")}

@@ -35,6 +35,7 @@ positions along +z (by the documents; STIR itself is not run here).
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import warnings
@@ -423,8 +424,16 @@ def read_interfile_projections(
         if np.any(arr < 0):
             raise FileFormatError(f"{p}: the {role} window holds negative counts")
     geometry = g0.with_windows(tuple(w for _, _, w in assigned))
-    meta: dict[str, object] = {"source": str(p), "format": "simind" if simind else "stir",
-                               "window_files": {role: str(hh.path.name) for role, hh, _ in assigned}}
+    meta: dict[str, object] = {}
+    raw_meta = h.get("gcomreg metadata")
+    if raw_meta:
+        try:
+            loaded = json.loads(raw_meta)
+            meta.update(loaded if isinstance(loaded, dict) else {})
+        except json.JSONDecodeError:
+            warnings.warn(f"{p}: 'gcomreg metadata' is not JSON; ignored", MethodWarning, stacklevel=2)
+    meta.update({"source": str(p), "format": "simind" if simind else "stir",
+                 "window_files": {role: str(hh.path.name) for role, hh, _ in assigned}})
     return ProjectionData(geometry=geometry, windows=arrays, metadata=meta)
 
 
@@ -516,6 +525,10 @@ def _projection_lines(data: ProjectionData, window: EnergyWindow, data_name: str
     ]
     if simind:
         lines.append(f";# SIMIND: Photon Energy := {_fmt(data.geometry.windows[0].center_kev)}")
+    if data.metadata:
+        from gcomreg.io.motionfile import _jsonable
+
+        lines.append(";# gcomreg metadata := " + json.dumps(_jsonable(data.metadata), separators=(",", ":")))
     lines.append("!END OF INTERFILE :=")
     return lines
 
