@@ -274,8 +274,8 @@ class _Level:
             return self.base
         if self._mu_cache is not None:
             used, proj = self._mu_cache
-            if not refresh or float(np.max(np.linalg.norm(mu_motion.apply(self._probe) - used.apply(self._probe), axis=1))) \
-                    < MU_REFRESH_MM:
+            moved = np.linalg.norm(mu_motion.apply(self._probe) - used.apply(self._probe), axis=1)
+            if not refresh or float(np.max(moved)) < MU_REFRESH_MM:
                 return proj
         proj = self.base.with_mu_map(move_image(self.mu, affine=self.affine, motion=mu_motion))
         self._mu_cache = (mu_motion, proj)
