@@ -5,7 +5,8 @@ the heart (Poisson, seed 14), stepping once at view 25 to a pose 5.3° and 9.8 m
 origin); μ-map of the reference pose. Timed in-process: the start (uncorrected OSEM, 6 × 10, plus
 the detection), each round's reference reconstruction (recon-mc, 6 × 10, trilinear; none in
 round 1, which fits against the uncorrected image) and each round's fit (both segments: segment
-0's drift and segment 1's motion, coarse to fine), with the segments detected. Set ``GCOMREG_BENCH_PROJMOTION_SIZES=64`` to skip 128³.
+0's drift and segment 1's motion, coarse to fine), with the segments detected.
+Set ``GCOMREG_BENCH_PROJMOTION_SIZES=64`` to skip 128³.
 """
 
 from __future__ import annotations

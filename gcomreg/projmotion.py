@@ -82,9 +82,6 @@ __all__ = [
     "time_steps",
 ]
 
-#: The fit moves the μ-map again once it would move by this much (mm) within 10 cm of the centre.
-MU_REFRESH_MM = 0.25
-
 #: A fit stops when the update is below this (rad and mm).
 _STEP_TOL = (2e-5, 2e-3)
 
@@ -262,35 +259,14 @@ class _Level:
         )
         self.floor = np.float32(1e-3 * max(float(self.y.max()), 1e-12))
         self.total = float(self.y.sum(dtype=np.float64))
-        self._mu_cache: tuple[RigidMotion, SpectProjector] | None = None
-        c = self.affine[:3, :3] @ ((np.asarray(self.x.shape) - 1) / 2.0) + self.affine[:3, 3]
-        self._probe = c[None, :] + np.array([[0.0, 0.0, 0.0], [100.0, 0, 0], [0, 100.0, 0], [0, 0, 100.0]])
-
-    def _mu_projector(self, mu_motion: RigidMotion, *, refresh: bool = True) -> SpectProjector:
-        """The projector with the μ-map moved by ``mu_motion``, reused while the μ-map would move
-        by less than ``MU_REFRESH_MM`` anywhere within 10 cm of the grid centre (its attenuation
-        factors are the costly part of a projection; the μ-map's effect on ŷ is smooth)."""
-        if self.mu is None:
-            return self.base
-        if self._mu_cache is not None:
-            used, proj = self._mu_cache
-            moved = np.linalg.norm(mu_motion.apply(self._probe) - used.apply(self._probe), axis=1)
-            if not refresh or float(np.max(moved)) < MU_REFRESH_MM:
-                return proj
-        proj = self.base.with_mu_map(move_image(self.mu, affine=self.affine, motion=mu_motion))
-        self._mu_cache = (mu_motion, proj)
-        return proj
-
 
     def model(
-        self, motion: RigidMotion, mu_motion: RigidMotion, *, refresh: bool = True
+        self, motion: RigidMotion, mu_motion: RigidMotion
     ) -> tuple[NDArray[np.float32], NDArray[np.float32], SpectProjector]:
-        """ŷ (scaled to the segment's counts), the moved image (scaled alike), its projector.
-
-        ``refresh=False`` keeps the cached μ-map whatever ``mu_motion`` (the candidates of one
-        iteration are compared on one μ-map)."""
+        """ŷ (scaled to the segment's counts), the moved image (scaled alike), its projector."""
         xm = move_image(self.x, affine=self.affine, motion=motion)
-        p = self._mu_projector(mu_motion, refresh=refresh)
+        mu_m = None if self.mu is None else move_image(self.mu, affine=self.affine, motion=mu_motion)
+        p = self.base.with_mu_map(mu_m)
         yhat = p.forward(xm, views=self.views)
         # The scale is profiled out (Poisson ML: Σŷ = Σy), so the image may be in any unit.
         tot = float(yhat.sum(dtype=np.float64))
@@ -351,9 +327,6 @@ def _fit_level(
     jac = None
     for it in range(1, max_iterations + 1):
         done = it
-        if it > 1:  # the μ-map follows the accepted motion (if it moved enough); f on that μ-map
-            yhat, xm, p = level.model(motion, mu_motion(motion))
-            f = level.nll(yhat)
         if jac is None or fresh_jacobian:
             jac = _jacobian(level, xm, p, center, yhat)
         w = 1.0 / np.maximum(yhat.ravel(), level.floor).astype(np.float64)
@@ -370,7 +343,7 @@ def _fit_level(
                 lam *= 10.0
                 continue
             cand = _delta(step[:3], step[3:], center) @ motion
-            y2, x2, p2 = level.model(cand, mu_motion(cand), refresh=False)
+            y2, x2, p2 = level.model(cand, mu_motion(cand))
             f2 = level.nll(y2)
             if f2 <= f:
                 motion, yhat, xm, p, f = cand, y2, x2, p2, f2
@@ -443,7 +416,7 @@ def fit_segment_motion(
                        threads=threads, projector=cache.get(factor))
         cache[factor] = level.base
         motion, n, _nll, fisher = _fit_level(level, motion, mu_offset=offset, center=c, max_iterations=n_it,
-                                            fresh_jacobian=True)
+                                            fresh_jacobian=factor != 1 or len(lv) == 1)
         total_it += n
     assert level is not None
     try:
