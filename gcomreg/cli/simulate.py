@@ -26,10 +26,11 @@ import click
 import numpy as np
 
 from gcomreg.cli.console import out_console, progress_bar
+from gcomreg.cli.image_options import overwrite_option
 from gcomreg.errors import MethodWarning
 from gcomreg.geometry import AcquisitionGeometry
-from gcomreg.io.atomic import full_suffix
-from gcomreg.io.images import read_volume, write_image, write_projection_file
+from gcomreg.io.atomic import check_writable, full_suffix, output_transaction
+from gcomreg.io.images import check_output, read_volume, write_image, write_projection_file
 from gcomreg.io.labels import LabelImage, write_labels
 from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
 from gcomreg.io.nifti import is_nifti_path
@@ -48,6 +49,7 @@ from gcomreg.simulate import (
     check_orbit_clearance,
     fresh_seed,
     geometry_for_image,
+    replicate_state,
     simulate_acquisition,
     simulate_phantom_acquisition,
     tracker_motions,
@@ -55,6 +57,7 @@ from gcomreg.simulate import (
 from gcomreg.volume import Volume, check_same_grid
 
 PROJECTOR_NAME = "gcomreg.projector.SpectProjector"
+RAY_PROJECTOR_NAME = "gcomreg.raytrace.RayProjector"
 
 
 def _projector_factory(geometry: AcquisitionGeometry) -> ProjectorFactory:
@@ -67,6 +70,37 @@ def _projector_factory(geometry: AcquisitionGeometry) -> ProjectorFactory:
         return cast(Projector, base.with_mu_map(mu.data))
 
     return factory
+
+
+def _ray_projector_factory(geometry: AcquisitionGeometry, oversample: int) -> ProjectorFactory:
+    """The independent ray-driven projector of the K-times finer grid (``--oversample K``)."""
+    from gcomreg.raytrace import RayProjector
+
+    base = RayProjector(geometry, oversample=oversample)
+
+    def factory(mu: Volume) -> Projector:
+        return cast(Projector, base.with_mu_map(mu.data))
+
+    return factory
+
+
+def _forward_model(geometry: AcquisitionGeometry, oversample: int) -> tuple[ProjectorFactory, str]:
+    """The projector factory and its name: the reconstruction's projector for ``K = 1``."""
+    if oversample == 1:
+        return _projector_factory(geometry), PROJECTOR_NAME
+    return _ray_projector_factory(geometry, oversample), RAY_PROJECTOR_NAME
+
+
+def _oversample_option(f: Callable[..., Any]) -> Callable[..., Any]:
+    return click.option(
+        "--oversample",
+        type=click.IntRange(min=1, max=4),
+        default=1,
+        show_default=True,
+        help="Simulate with a forward model independent of the reconstruction: the object on "
+        "a K-times finer grid (phantoms evaluated there, images replicated), projected by the "
+        "ray-driven projector and binned to the detector; 1 = the reconstruction's projector.",
+    )(f)
 
 
 # --------------------------------------------------------------------------- shared options
@@ -267,10 +301,10 @@ def _check_counts(counts_heart: float | None, counts_total: float | None) -> Non
 
 
 def _check_projection_path(output: Path) -> None:
-    if not (is_nifti_path(output) or output.suffix.lower() == ".dcm"):
+    if not (is_nifti_path(output) or output.suffix.lower() in (".dcm", ".h00", ".hs")):
         raise click.UsageError(
             f"{output}: projections are written as .nii or .nii.gz (plus a .json sidecar), "
-            "or as DICOM NM TOMO (.dcm)"
+            "as DICOM NM TOMO (.dcm), or as Interfile (.h00: SIMIND-style, .hs: STIR)"
         )
 
 
@@ -386,6 +420,7 @@ def simulate() -> None:
     help="Activity, mu-map and heart images as NIfTI (.nii.gz) or DICOM NM (.dcm); labels stay NIfTI.",
 )
 @click.option("-q", "--quiet", is_flag=True, help="No summary and no progress display.")
+@overwrite_option
 def phantom(
     name: str,
     outdir: Path,
@@ -399,6 +434,7 @@ def phantom(
     supersample: int,
     image_format: str,
     quiet: bool,
+    overwrite: bool,
 ) -> None:
     """Evaluate phantom NAME at one pose and write it to a folder.
 
@@ -420,6 +456,31 @@ def phantom(
         pose_name = "custom" if moved else "reference"
         motion = _motion_option(rotate_deg, translate_mm, center_mm)
     state = cast(Literal["ed", "es"] | None, cardiac_state)
+    ext = ".dcm" if image_format == "dicom" else ".nii.gz"
+    files = [outdir / f"{stem}{ext}" for stem in ("activity", "mu", "heart")]
+    check_writable(outdir, folder=True)
+    for f in files:
+        check_output(f, overwrite=overwrite)
+    tx_files = [*files, outdir / "labels.nii.gz", outdir / "labels.json", outdir / "motion.json"]
+    with output_transaction(tx_files):  # every file of the folder, or none
+        _phantom_files(name, outdir, ext, motion, pose_name, size, voxel_mm, supersample,
+                       state, image_format, quiet, overwrite)
+
+
+def _phantom_files(
+    name: str,
+    outdir: Path,
+    ext: str,
+    motion: RigidMotion,
+    pose_name: str,
+    size: int,
+    voxel_mm: float | None,
+    supersample: int,
+    state: Literal["ed", "es"] | None,
+    image_format: str,
+    quiet: bool,
+    overwrite: bool,
+) -> None:
     with progress_bar(enabled=not quiet) as bar:
         ph = make_phantom(
             name,
@@ -443,7 +504,6 @@ def phantom(
         "description": ph.model.description,
     }
     labels = LabelImage(volume=ph.labels, table=tuple(ph.label_table()), metadata=meta)
-    ext = ".dcm" if image_format == "dicom" else ".nii.gz"
     record = MotionRecord(
         motion=motion,
         index=0,
@@ -457,8 +517,11 @@ def phantom(
         reference=f"{name} phantom, reference pose",
         extra={"phantom": name, "cardiac_state": ph.cardiac_state},
     )
-    outdir.mkdir(parents=True, exist_ok=True)
-    dicom_options = {"series_description": f"gcomreg {name} phantom"} if image_format == "dicom" else {}
+    dicom_options: dict[str, Any] = (
+        {"series_description": f"gcomreg {name} phantom", "overwrite": overwrite}
+        if image_format == "dicom"
+        else {}
+    )
     write_image(outdir / f"activity{ext}", ph.activity, **dicom_options)
     write_image(outdir / f"mu{ext}", ph.mu, **dicom_options)
     write_image(outdir / f"heart{ext}", heart, **dicom_options)
@@ -497,10 +560,13 @@ def phantom(
     "--output",
     required=True,
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Projections: .nii.gz (the .json sidecar is written beside it) or .dcm (DICOM NM TOMO).",
+    help="Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
+    ".h00 (SIMIND-style Interfile, data in .a00) or .hs (STIR Interfile, data in .s).",
 )
 @_orbit_options(True)
 @_counts_options
+@overwrite_option
+@_oversample_option
 def project(
     activity: Path,
     mu_path: Path,
@@ -521,6 +587,8 @@ def project(
     upper_window: bool,
     upper_to_lower: float,
     quiet: bool,
+    overwrite: bool,
+    oversample: int,
 ) -> None:
     """Project ACTIVITY (one motion state) with attenuation from --mu.
 
@@ -539,6 +607,7 @@ def project(
             "'gcomreg simulate phantom' writes as heart.nii.gz)"
         )
     _check_projection_path(output)
+    check_output(output, overwrite=overwrite)
     model = _scatter_model(scatter, scatter_fraction, scatter_fwhm_mm, upper_window, upper_to_lower)
     act = read_volume(activity)
     mu = read_volume(mu_path)
@@ -552,27 +621,32 @@ def project(
         act, n_views=n_views, arc_deg=arc_deg, heads=heads, start_deg=start_deg, radius_mm=radius_mm
     )
     check_orbit_clearance([act, mu], geometry)
-    factory = _projector_factory(geometry)
+    state = ObjectState(activity=act, mu=mu, heart=heart)
+    if oversample > 1:
+        state = replicate_state(state, geometry, oversample=oversample)
+    factory, projector_name = _forward_model(geometry, oversample)
     meta = {
         "activity": str(activity),
         "mu": str(mu_path),
         "heart": None if heart_path is None else str(heart_path),
-        "projector": PROJECTOR_NAME,
+        "projector": projector_name,
     }
-    with progress_bar(enabled=not quiet) as bar:
-        sim = simulate_acquisition(
-            [ObjectState(activity=act, mu=mu, heart=heart)],
-            geometry,
-            projector_for=factory,
-            counts_heart=counts_heart,
-            counts_total=counts_total,
-            scatter=model,
-            noise=not noise_free,
-            seed=seed,
-            metadata=meta,
-            progress=bar,
-        )
-    write_projection_file(output, sim.projections)
+    with output_transaction([output, _beside(output, ".json")]):  # data and sidecar together
+        with progress_bar(enabled=not quiet) as bar:
+            sim = simulate_acquisition(
+                [state],
+                geometry,
+                projector_for=factory,
+                oversample=oversample,
+                counts_heart=counts_heart,
+                counts_total=counts_total,
+                scatter=model,
+                noise=not noise_free,
+                seed=seed,
+                metadata=meta,
+                progress=bar,
+            )
+        write_projection_file(output, sim.projections, overwrite=overwrite)
     if not quiet:
         _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
 
@@ -584,7 +658,8 @@ def project(
     "--output",
     required=True,
     type=click.Path(dir_okay=False, path_type=Path),
-    help="Projections: .nii.gz (the .json sidecar is written beside it) or .dcm (DICOM NM TOMO).",
+    help="Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
+    ".h00 (SIMIND-style Interfile, data in .a00) or .hs (STIR Interfile, data in .s).",
 )
 @click.option(
     "--states",
@@ -648,6 +723,8 @@ def project(
 )
 @_orbit_options(False)
 @_counts_options
+@overwrite_option
+@_oversample_option
 def acquisition(
     name: str,
     output: Path,
@@ -678,6 +755,8 @@ def acquisition(
     upper_window: bool,
     upper_to_lower: float,
     quiet: bool,
+    overwrite: bool,
+    oversample: int,
 ) -> None:
     """Acquire phantom NAME while it moves between motion states.
 
@@ -690,6 +769,7 @@ def acquisition(
     Examples:
       gcomreg simulate acquisition mcat --seed 1 -o mcat_mixed.nii.gz
       gcomreg simulate acquisition mcat --position 2 --counts-heart 1e5 -o mcat_cfg2.nii.gz
+      gcomreg simulate acquisition mcat --oversample 2 --seed 1 -o mcat_mixed_k2.nii.gz
       gcomreg simulate acquisition anthropomorphic --scatter --tracker-jitter 0.1 0.1 \\
           -o anthro.nii.gz
       gcomreg simulate acquisition mcat --states moved.json --schedule step --step-at-views 25 \\
@@ -730,50 +810,54 @@ def acquisition(
     )
     schedule_path = schedule_out or _beside(output, "_schedule.json")
     tracker_path = tracker_out or _beside(output, "_tracker.json")
-    factory = _projector_factory(geometry)
-    with progress_bar(enabled=not quiet) as bar:
-        acq = simulate_phantom_acquisition(
-            name,
-            states,
-            geometry,
-            projector_for=factory,
-            schedule_kind=cast(Literal["alternating", "periodic", "step"], kind),
-            period_steps=period_steps,
-            step_at=step_at,
-            cardiac_state=cast(Literal["ed", "es"] | None, cardiac_state),
-            supersample=supersample,
-            counts_heart=counts_heart,
-            counts_total=counts_total,
-            scatter=model,
-            noise=not noise_free,
-            seed=seed,
-            progress=bar,
+    check_output(output, overwrite=overwrite)
+    factory, projector_name = _forward_model(geometry, oversample)
+    outputs = [output, _beside(output, ".json"), schedule_path, tracker_path]
+    with output_transaction(outputs):  # the four files are renamed into place together
+        with progress_bar(enabled=not quiet) as bar:
+            acq = simulate_phantom_acquisition(
+                name,
+                states,
+                geometry,
+                projector_for=factory,
+                schedule_kind=cast(Literal["alternating", "periodic", "step"], kind),
+                period_steps=period_steps,
+                step_at=step_at,
+                cardiac_state=cast(Literal["ed", "es"] | None, cardiac_state),
+                supersample=supersample,
+                counts_heart=counts_heart,
+                counts_total=counts_total,
+                scatter=model,
+                noise=not noise_free,
+                seed=seed,
+                oversample=oversample,
+                progress=bar,
+            )
+        sim = acq.simulated
+        rot_sd, trans_sd = tracker_jitter or (0.0, 0.0)
+        base_seed = sim.seed if sim.seed is not None else (seed if seed is not None else fresh_seed())
+        jitter_seed = [base_seed, 1]  # a stream of its own, so the jitter never repeats the noise
+        measured = tracker_motions(
+            [m for _, m in states],
+            rotation_sd_deg=rot_sd,
+            translation_sd_mm=trans_sd,
+            center_mm=acq.baseline_center_mm,
+            seed=jitter_seed,
         )
-    sim = acq.simulated
-    rot_sd, trans_sd = tracker_jitter or (0.0, 0.0)
-    base_seed = sim.seed if sim.seed is not None else (seed if seed is not None else fresh_seed())
-    jitter_seed = [base_seed, 1]  # a stream of its own, so the jitter never repeats the noise
-    measured = tracker_motions(
-        [m for _, m in states],
-        rotation_sd_deg=rot_sd,
-        translation_sd_mm=trans_sd,
-        center_mm=acq.baseline_center_mm,
-        seed=jitter_seed,
-    )
-    tracker = _tracker_file(
-        name, states, measured, acq.baseline_center_mm, rot_sd, trans_sd, jitter_seed
-    )
-    sim.projections.metadata.update(
-        {
-            "schedule_file": schedule_path.name,
-            "tracker_file": tracker_path.name,
-            "states": names,
-            "projector": PROJECTOR_NAME,
-        }
-    )
-    write_projection_file(output, sim.projections)
-    write_schedule(schedule_path, acq.schedule)
-    write_motion_file(tracker_path, tracker)
+        tracker = _tracker_file(
+            name, states, measured, acq.baseline_center_mm, rot_sd, trans_sd, jitter_seed
+        )
+        sim.projections.metadata.update(
+            {
+                "schedule_file": schedule_path.name,
+                "tracker_file": tracker_path.name,
+                "states": names,
+                "projector": projector_name,
+            }
+        )
+        write_projection_file(output, sim.projections, overwrite=overwrite)
+        write_schedule(schedule_path, acq.schedule)
+        write_motion_file(tracker_path, tracker)
     if not quiet:
         _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
         out_console().print(
@@ -849,3 +933,66 @@ def _summary(
         f"{heart_txt}; {seed_txt}",
         markup=False,
     )
+
+
+@simulate.command("noise", short_help="Poisson noise on noise-free simulated projections.")
+@click.argument("projections", type=click.Path(path_type=Path))
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Noisy projections: .nii.gz (+ .json sidecar) or .dcm (DICOM NM TOMO).",
+)
+@click.option(
+    "--counts-heart",
+    type=Counts(),
+    default=None,
+    help="Rescale to these expected primary counts from the heart first (1M, 0.5M, ...).",
+)
+@click.option(
+    "--counts-total",
+    type=Counts(),
+    default=None,
+    help="Rescale to these expected photopeak counts first.",
+)
+@click.option(
+    "--seed",
+    type=Seed(),
+    required=True,
+    help="Seed of the Poisson noise: an integer, or any text (hashed to an integer).",
+)
+@click.option("-q", "--quiet", is_flag=True, help="No summary.")
+def noise(
+    projections: Path,
+    output: Path,
+    counts_heart: float | None,
+    counts_total: float | None,
+    seed: int,
+    quiet: bool,
+) -> None:
+    """Draw Poisson noise on PROJECTIONS, the expectation 'simulate project|acquisition
+    --noise-free' wrote, after rescaling every window to --counts-heart or --counts-total
+    (default: the counts the file records).
+
+    The same seed and counts give the same draw as simulating with noise directly (one draw per
+    window, in window order), so one noise-free projection serves every noise replicate and
+    count level of a study without projecting again.
+
+    \b
+    Example:
+      gcomreg simulate project act.nii.gz --mu mu.nii.gz --heart heart.nii.gz \\
+          --counts-heart 1M --noise-free -o nf.nii.gz
+      gcomreg simulate noise nf.nii.gz --counts-heart 0.1M --seed 2006-r3 -o r3.nii.gz
+    """
+    from gcomreg.io.images import read_projection_file
+    from gcomreg.simulate import add_poisson_noise
+
+    _check_counts(counts_heart, counts_total)
+    _check_projection_path(output)
+    data = read_projection_file(projections)
+    sim = add_poisson_noise(data, counts_heart=counts_heart, counts_total=counts_total, seed=seed)
+    sim.projections.metadata["noise_free_source"] = str(projections)
+    write_projection_file(output, sim.projections)
+    if not quiet:
+        _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
