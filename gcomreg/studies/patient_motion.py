@@ -105,8 +105,8 @@ def report(ctx: Any) -> None:
                                                                                             strict=True))
                 det = info.get("detection", {})
                 detections.append({"study": STUDY, "case": case, "replicate": len(images),
-                                   "true_steps": true_steps, "detected_steps": found, "within_one_view": ok, "ranges_95": det.get("ranges_95"),
-                                   "delta_chi2": det.get("delta_chi2")})
+                                   "true_steps": true_steps, "detected_steps": found, "within_one_view": ok,
+                                   "ranges_95": det.get("ranges_95"), "delta_chi2": det.get("delta_chi2")})
                 det_rows.append([case, ",".join(map(str, true_steps)), ",".join(map(str, found)) or "none",
                                  "yes" if ok else "NO", ", ".join(f"{c:.0f}" for c in det.get("delta_chi2", []))])
                 if len(ms.frames) != len(truths):
