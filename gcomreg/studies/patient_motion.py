@@ -104,9 +104,9 @@ def report(ctx: Any) -> None:
                 ok = len(found) == len(true_steps) and all(abs(a - b) <= 1 for a, b in zip(found, true_steps,
                                                                                             strict=True))
                 det = info.get("detection", {})
-                detections.append({"study": STUDY, "case": case, "true_steps": true_steps, "detected_steps": found,
-                                   "within_one_view": ok, "ranges_95": det.get("ranges_95"),
-                                   "delta_chi2": det.get("delta_chi2")})
+                detections.append({"study": STUDY, "case": case, "replicate": len(images),
+                                   "true_steps": true_steps, "detected_steps": found, "within_one_view": ok,
+                                   "ranges_95": det.get("ranges_95"), "delta_chi2": det.get("delta_chi2")})
                 det_rows.append([case, ",".join(map(str, true_steps)), ",".join(map(str, found)) or "none",
                                  "yes" if ok else "NO", ", ".join(f"{c:.0f}" for c in det.get("delta_chi2", []))])
                 if len(ms.frames) != len(truths):
@@ -136,14 +136,15 @@ def report(ctx: Any) -> None:
         row: list[Any] = [case]
         for m in ("none", "given", "detect"):
             err_abs, rel = image_rmse(recs[m], recs["true"])
-            rmse.append({"study": STUDY, "case": case, "reconstruction": m, "truth": "true-motion recon-mc",
-                         "rmse": err_abs, "relative_rmse": rel})
+            rmse.append({"study": STUDY, "case": case, "replicate": len(images), "reconstruction": m,
+                         "truth": "true-motion recon-mc", "rmse": err_abs, "relative_rmse": rel})
             row.append(rel)
         # The goal: the corrected recon-mc's error against the phantom within 1.5x the true-motion one's.
         obj = {m: _object_rmse(recs[m], activity) for m in ("true", "none", "given", "detect")}
         for m in ("none", "given", "detect"):
             rmse_ratio[m].append(obj[m] / obj["true"])
-            rmse.append({"study": STUDY, "case": case, "reconstruction": m, "truth": "phantom activity (scaled)",
+            rmse.append({"study": STUDY, "case": case, "replicate": len(images), "reconstruction": m,
+                         "truth": "phantom activity (scaled)",
                          "relative_rmse": obj[m], "ratio_to_true_motion": obj[m] / obj["true"]})
         row += [obj["true"], obj["none"] / obj["true"], obj["given"] / obj["true"], obj["detect"] / obj["true"]]
         rmse_rows.append(row)
