@@ -113,6 +113,19 @@ def test_mcat_noise_study(tmp_path, capsys):
             none = next(x for x in res["rmse"] if x["reconstruction"] == "none" and x["case"] == r["case"]
                         and x["replicate"] == r["replicate"])
             assert r["relative_rmse"] < none["relative_rmse"]  # Table III: compensation helps
+    # The μ-map dimension (issue 13): own / reference / realigned at 1M, every replicate.
+    mu = res["mu_estimates"]
+    assert {(e["mu"], e["method"]) for e in mu} == {
+        ("own", "gcom"), ("own", "pa"), ("own", "gcom+refine"), ("reference", "gcom"), ("reference", "pa"),
+        ("reference", "gcom+refine"), ("realigned", "pa"), ("realigned", "gcom+refine")}
+    assert {(e["case"], e["replicate"]) for e in mu} == {("1M", 0), ("1M", 1)}
+    assert all(1 <= e["rounds"] <= 4 for e in mu if e["mu"] == "realigned")
+
+    def mean_err(mu_map, method):
+        return np.mean([e["mean_displacement_error_mm"] for e in mu if e["mu"] == mu_map and e["method"] == method])
+
+    assert mean_err("reference", "pa") > mean_err("own", "pa")  # one μ-map misplaces the correction
+    assert mean_err("realigned", "pa") < mean_err("reference", "pa")
     # GCOM conditioning is reported for every GCOM estimate.
     for e in res["estimates"]:
         if e["method"] != "pa":
@@ -129,6 +142,7 @@ def test_mcat_noise_study(tmp_path, capsys):
     assert claims["sec. III.A, Table III, Fig. 2"]["holds"]  # compensation: RMSE ratio < 0.5
     md = (out / "report.md").read_text(encoding="utf-8")
     assert "## The paper's claims, tested" in md and " ± " in md and "replicate 0" in md
+    assert "one μ-map for both poses (own / reference / realigned)" in md
     assert md.count("**holds**") + md.count("**does not hold**") == len(res["claims"]) == 3
     # Replicates have their own seeds; the noise-free projections are shared (projected once).
     seeds = {read_projections(out / f"proj/r{r}/1M/config1.nii.gz").metadata["seed"] for r in (0, 1)}

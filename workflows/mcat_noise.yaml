@@ -21,6 +21,7 @@ vars:
   subsets: 10
   noisy: [1M, 0.5M, 0.1M]      # counts in the heart (Poisson noise); the noise-free case (nf) always runs
   replicates: 20       # noise replicates per noisy case (replicate r: seeds "${seed}-r<r>-...")
+  mu_noise: [1M]       # noise levels of the mu dimension: own / reference / realigned mu-map (issue 13)
   seed: 2006
 
 profiles:
@@ -209,6 +210,47 @@ steps:
     outputs: {output: "mc/r${replicate}/${noise}/${motion}.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
 
+  # ---- the mu dimension (beyond the paper): one mu-map (configuration 1's, one CT) for both poses ----
+  - id: recon_refmu
+    description: configuration 2 reconstructed with configuration 1's mu-map (the clinic, no realignment)
+    command: reconstruct
+    matrix: {replicate: "${replicates}", noise: "${mu_noise}"}
+    inputs: {projections: "proj/r${replicate}/${noise}/config2.nii.gz", mu: phantom/config1/mu.nii.gz}
+    outputs: {output: "recon/r${replicate}/${noise}/config2_refmu.nii.gz"}
+    args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
+
+  - id: estimate_refmu
+    command: estimate
+    matrix: {replicate: "${replicates}", noise: "${mu_noise}", method: [gcom, pa]}
+    inputs: {reference: "recon/r${replicate}/${noise}/config1.nii.gz", moving: ["recon/r${replicate}/${noise}/config2_refmu.nii.gz"]}
+    outputs: {output: "motion/r${replicate}/${noise}/refmu_${method}.json"}
+    args: {method: "${method}", quiet: true}
+
+  - id: estimate_refine_refmu
+    command: estimate
+    matrix: {replicate: "${replicates}", noise: "${mu_noise}"}
+    inputs: {reference: "recon/r${replicate}/${noise}/config1.nii.gz", moving: ["recon/r${replicate}/${noise}/config2_refmu.nii.gz"]}
+    outputs: {output: "motion/r${replicate}/${noise}/refmu_refine.json"}
+    args: {method: gcom, refine: true, quiet: true}
+
+  - id: realign_pa
+    description: gcomreg realign with principal axes (configuration 1's mu-map moved into configuration 2's pose, rounds)
+    command: realign
+    matrix: {replicate: "${replicates}", noise: "${mu_noise}"}
+    inputs: {reference: "proj/r${replicate}/${noise}/config1.nii.gz", moving: ["proj/r${replicate}/${noise}/config2.nii.gz"],
+             mu: phantom/config1/mu.nii.gz}
+    outputs: {output: "motion/r${replicate}/${noise}/realigned_pa.json"}
+    args: {method: pa, refine: false, iterations: "${iterations}", subsets: "${subsets}", quiet: true}
+
+  - id: realign_refine
+    description: gcomreg realign with GCOM + refine (GCOM alone diverges in the loop, docs/methods.md)
+    command: realign
+    matrix: {replicate: "${replicates}", noise: "${mu_noise}"}
+    inputs: {reference: "proj/r${replicate}/${noise}/config1.nii.gz", moving: ["proj/r${replicate}/${noise}/config2.nii.gz"],
+             mu: phantom/config1/mu.nii.gz}
+    outputs: {output: "motion/r${replicate}/${noise}/realigned_refine.json"}
+    args: {method: gcom, refine: true, iterations: "${iterations}", subsets: "${subsets}", quiet: true}
+
   - id: report
     python: gcomreg.studies.mcat:report
     inputs:
@@ -230,6 +272,10 @@ steps:
       mc_none: "${mc_none.output}"
       mc_true: "${mc_true.output}"
       mc_est: "${mc_est.output}"
+      mu_reference: "${estimate_refmu.output}"
+      mu_reference_refine: "${estimate_refine_refmu.output}"
+      mu_realigned_pa: "${realign_pa.output}"
+      mu_realigned_refine: "${realign_refine.output}"
     params: {noisy: "${noisy}", replicates: "${replicates}", size: "${size}", views: "${views}",
              iterations: "${iterations}", subsets: "${subsets}", seed: "${seed}"}
     outputs:

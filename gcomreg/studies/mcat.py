@@ -165,6 +165,69 @@ def _conditioning(estimates: list[dict[str, Any]], cases: Sequence[str]) -> tupl
     return table, out
 
 
+#: The μ-map dimension (issue 13): report input → (μ-map, method); ``None``: the method is a matrix key.
+MU_INPUTS: dict[str, tuple[str, str | None]] = {
+    "mu_reference": ("reference", None),
+    "mu_reference_refine": ("reference", "gcom+refine"),
+    "mu_realigned_pa": ("realigned", "pa"),
+    "mu_realigned_refine": ("realigned", "gcom+refine"),
+}
+MU_ORDER = {"own": 0, "reference": 1, "realigned": 2}
+
+
+def _mu_estimates(
+    ctx: Any, estimates: list[dict[str, Any]], *, truth: Any, region: ObjectRegion
+) -> list[dict[str, Any]]:
+    """Estimates of configuration 2 with one μ-map (configuration 1's): ``reference`` (no
+    realignment) and ``realigned`` (``gcomreg realign``; with its rounds), beside ``own`` (the
+    paper's, from ``estimates``) at the same noise levels and replicates."""
+    out: list[dict[str, Any]] = []
+    for key, (mu, method) in MU_INPUTS.items():
+        if key not in ctx.inputs:
+            continue
+        paths = ctx.inputs[key] if isinstance(ctx.inputs[key], list) else [ctx.inputs[key]]
+        for combo, path in labelled(paths, ctx.input_matrix.get(key, [])):
+            m = method or str(combo["method"])
+            entry = estimate_row(STUDY, str(combo["noise"]), m, path, truth=truth, region=region,
+                                 replicate=int(combo["replicate"])).results_entry()
+            entry["mu"] = mu
+            if mu == "realigned":
+                hist = read_motion_file(path).extra.get("realign", {})
+                entry["rounds"] = hist.get("rounds_run")
+                entry["converged"] = hist.get("converged")
+            out.append(entry)
+    cases = {e["case"] for e in out}
+    own = [{**e, "mu": "own"} for e in estimates if e["case"] in cases]
+    rows = own + out
+    rows.sort(key=lambda e: (e["method"], e["case"], MU_ORDER[e["mu"]], e["replicate"]))
+    return rows
+
+
+def _mu_section(mu_rows: list[dict[str, Any]]) -> tuple[str, dict[str, Any]]:
+    if not mu_rows:
+        return "", {}
+    parts, tables = [], {}
+    for method in ("gcom", "pa", "gcom+refine"):
+        recs = [e for e in mu_rows if e["method"] == method]
+        if not recs:
+            continue
+        md, tables[method] = stats_table(
+            recs, by=[("noise", "case"), ("μ-map", "mu")],
+            columns=[ROT_ERR, DISPL_ERR, ("rounds", "rounds")], label=_label)
+        parts.append(f"**{METHOD_TITLE.get(method, method)}**\n\n{md}")
+    text = """## Beyond the paper — one μ-map for both poses (own / reference / realigned)
+
+A clinic has one CT. *own*: each configuration reconstructed with its own μ-map (the paper's
+idealisation, the tables above); *reference*: configuration 2 reconstructed with configuration
+1's μ-map; *realigned*: `gcomreg realign` (configuration 1's μ-map moved into configuration 2's
+pose by the current estimate, reconstruct ⇄ estimate until the motion changes by less than
+0.05° / 0.05 mm, at most 4 rounds, start from the non-attenuation-corrected estimate; rounds:
+how many it ran). GCOM alone is not realigned: it diverges in the loop (docs/methods.md).
+
+""" + "\n\n".join(parts)
+    return text, tables
+
+
 def report(ctx: Any) -> None:
     noisy = [str(v) for v in ctx.params["noisy"]]
     cases = ["nf", *noisy]
@@ -249,6 +312,8 @@ def report(ctx: Any) -> None:
     sum_md = pivot_table(sum_results, by=by_noise, across="sum",
                          values=[("no compensation", "none"), ("GCOM", "gcom"), ("GCOM + refine", "gcom+refine")],
                          measure="relative_rmsd", label=_label)
+    mu_rows = _mu_estimates(ctx, estimates, truth=truth, region=region)
+    mu_md, mu_tables = _mu_section(mu_rows)
     claims = _claims(estimates, rmse_results, cases)
     cond_md, cond = _conditioning(estimates, cases)
 
@@ -286,6 +351,8 @@ figures show replicate 0.
 {md_tables['gcom+refine']}
 
 {timing_lines(rows, size=size)}
+
+{mu_md}
 
 ## Paired comparisons (same replicates; lower is better)
 
@@ -330,6 +397,8 @@ models the true motion; the absolute RMSE follows.
         "rmsd": sum_results,
         "statistics": {"estimates": tables, "comparisons": comparisons},
         "conditioning": cond,
+        "mu_estimates": mu_rows,
+        "mu_statistics": mu_tables,
         "claims": [c.as_dict() for c in claims],
         "truth_matrix": truth.matrix.tolist(),
         "replicates": n_rep,
