@@ -159,3 +159,21 @@ def test_report_and_figures_are_written(study, results):
         data = (study / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000, name
     assert results["parameters"]["size"] == 32 and results["parameters"]["iterations"] == 2
+
+
+@pytest.mark.slow
+def test_one_mu_map_reference_and_realigned_beside_own(study, results):
+    """The μ-map dimension (issue 13): every position, method and replicate with its own μ-map,
+    with position 1's (reference) and realigned; realigned only for PA and GCOM + refine."""
+    mu = results["mu_estimates"]
+    assert {(e["mu"], e["method"]) for e in mu} == {
+        ("own", "gcom"), ("own", "pa"), ("own", "gcom+refine"), ("reference", "gcom"), ("reference", "pa"),
+        ("reference", "gcom+refine"), ("realigned", "pa"), ("realigned", "gcom+refine")}
+    for m in ("pa", "gcom+refine"):
+        for mu_map in ("own", "reference", "realigned"):
+            got = {(e["dataset"], e["replicate"]) for e in mu if e["mu"] == mu_map and e["method"] == m}
+            assert got == {(d, r) for d in ("2", "3", "4") for r in (0, 1)}, (m, mu_map)
+    assert all(1 <= e["rounds"] <= 4 for e in mu if e["mu"] == "realigned")
+    assert all(math.isfinite(e["mean_displacement_error_mm"]) for e in mu)
+    md = (study / "report.md").read_text(encoding="utf-8")
+    assert "one μ-map for every position (own / reference / realigned)" in md

@@ -213,6 +213,55 @@ steps:
     outputs: {output: "mc/r${replicate}/${motion}.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
 
+  # ---- the mu dimension (beyond the paper): one mu-map (position 1's, one CT) for every position ----
+  - id: recon_refmu
+    description: positions 2-4 reconstructed with position 1's mu-map (the clinic, no realignment)
+    command: reconstruct
+    matrix: {replicate: "${replicates}", position: [2, 3, 4]}
+    inputs: {projections: "proj/r${replicate}/pos${position}.nii.gz", mu: phantom/pos1/mu.nii.gz}
+    outputs: {output: "recon/r${replicate}/pos${position}_refmu.nii.gz"}
+    args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+
+  - id: estimate_refmu
+    command: estimate
+    matrix: {replicate: "${replicates}", method: [gcom, pa]}
+    inputs:
+      reference: "recon/r${replicate}/pos1.nii.gz"
+      moving: ["recon/r${replicate}/pos2_refmu.nii.gz", "recon/r${replicate}/pos3_refmu.nii.gz", "recon/r${replicate}/pos4_refmu.nii.gz"]
+    outputs: {output: "motion/r${replicate}/refmu_${method}.json"}
+    args: {method: "${method}", quiet: true}
+
+  - id: estimate_refine_refmu
+    command: estimate
+    matrix: {replicate: "${replicates}"}
+    inputs:
+      reference: "recon/r${replicate}/pos1.nii.gz"
+      moving: ["recon/r${replicate}/pos2_refmu.nii.gz", "recon/r${replicate}/pos3_refmu.nii.gz", "recon/r${replicate}/pos4_refmu.nii.gz"]
+    outputs: {output: "motion/r${replicate}/refmu_refine.json"}
+    args: {method: gcom, refine: true, quiet: true}
+
+  - id: realign_pa
+    description: gcomreg realign with principal axes (position 1's mu-map moved into each position, rounds)
+    command: realign
+    matrix: {replicate: "${replicates}"}
+    inputs:
+      reference: "proj/r${replicate}/pos1.nii.gz"
+      moving: ["proj/r${replicate}/pos2.nii.gz", "proj/r${replicate}/pos3.nii.gz", "proj/r${replicate}/pos4.nii.gz"]
+      mu: phantom/pos1/mu.nii.gz
+    outputs: {output: "motion/r${replicate}/realigned_pa.json"}
+    args: {method: pa, refine: false, iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+
+  - id: realign_refine
+    description: gcomreg realign with GCOM + refine (GCOM alone diverges in the loop, docs/methods.md)
+    command: realign
+    matrix: {replicate: "${replicates}"}
+    inputs:
+      reference: "proj/r${replicate}/pos1.nii.gz"
+      moving: ["proj/r${replicate}/pos2.nii.gz", "proj/r${replicate}/pos3.nii.gz", "proj/r${replicate}/pos4.nii.gz"]
+      mu: phantom/pos1/mu.nii.gz
+    outputs: {output: "motion/r${replicate}/realigned_refine.json"}
+    args: {method: gcom, refine: true, iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+
   - id: report
     python: gcomreg.studies.anthropomorphic:report
     inputs:
@@ -231,6 +280,10 @@ steps:
       mc_exact: "${mc_exact.output}"
       mc_none: "${mc_none.output}"
       mc_est: "${mc_est.output}"
+      mu_reference: "${estimate_refmu.output}"
+      mu_reference_refine: "${estimate_refine_refmu.output}"
+      mu_realigned_pa: "${realign_pa.output}"
+      mu_realigned_refine: "${realign_refine.output}"
     params: {size: "${size}", views: "${views}", arc: "${arc}", heads: "${heads}", start: "${start}",
              iterations: "${iterations}", subsets: "${subsets}", counts: "${counts}", replicates: "${replicates}",
              seed: "${seed}", jitter: "${jitter}"}

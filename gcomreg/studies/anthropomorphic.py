@@ -441,6 +441,65 @@ def _one_replicate(ctx: Any, rep: int, *, exact: MotionSet, region: ObjectRegion
             "at": grid_points_mm(labels.volume, lv_mask).mean(axis=0)}
 
 
+#: The μ-map dimension (issue 13): report input → (μ-map, method); ``None``: the method is a matrix key.
+MU_INPUTS: dict[str, tuple[str, str | None]] = {
+    "mu_reference": ("reference", None),
+    "mu_reference_refine": ("reference", "gcom+refine"),
+    "mu_realigned_pa": ("realigned", "pa"),
+    "mu_realigned_refine": ("realigned", "gcom+refine"),
+}
+MU_ORDER = {"own": 0, "reference": 1, "realigned": 2}
+
+
+def _mu_estimates(ctx: Any, own: list[dict[str, Any]], *, exact: MotionSet,
+                  region: ObjectRegion) -> list[dict[str, Any]]:
+    """Positions 2–4 with one μ-map (position 1's): ``reference`` (no realignment) and
+    ``realigned`` (``gcomreg realign``, with its rounds), beside ``own`` (Table IV's estimates)."""
+    out: list[dict[str, Any]] = [{**e, "mu": "own"} for e in own]
+    for key, (mu, method) in MU_INPUTS.items():
+        if key not in ctx.inputs:
+            continue
+        for combo, path in labelled(ctx.inputs[key], ctx.input_matrix[key]):
+            m = method or str(combo["method"])
+            hist = read_motion_file(path).extra.get("realign", {}) if mu == "realigned" else {}
+            for k, truth in enumerate(exact.frames):
+                case = str(truth.moving)
+                e = estimate_row(STUDY, case, m, path, truth=truth.motion, region=region, frame=k,
+                                 replicate=int(combo["replicate"])).results_entry()
+                e.update(mu=mu, dataset=case.replace("position", ""))
+                if hist:
+                    e["rounds"] = hist.get("rounds_run")
+                    e["converged"] = hist.get("converged")
+                out.append(e)
+    out.sort(key=lambda e: (e["method"], e["dataset"], MU_ORDER[e["mu"]], e["replicate"]))
+    return out
+
+
+def _mu_section(mu_rows: list[dict[str, Any]]) -> tuple[str, dict[str, Any]]:
+    if not any(e["mu"] != "own" for e in mu_rows):
+        return "", {}
+    parts, tables = [], {}
+    for method in ("gcom", "pa", "gcom+refine"):
+        recs = [e for e in mu_rows if e["method"] == method]
+        md, tables[method] = stats_table(
+            recs, by=[("dataset", "dataset"), ("μ-map", "mu")],
+            columns=[("rot. err. (deg)", "rotation_error_deg"), ("mean displ. err. (mm)", "mean_displacement_error_mm"),
+                     ("rounds", "rounds")])
+        parts.append(f"**{METHOD_TITLE.get(method, method)}**\n\n{md}")
+    text = """## Beyond the paper — one μ-map for every position (own / reference / realigned)
+
+A clinic has one CT. *own*: each position reconstructed with its own μ-map (the paper's
+idealisation, Table IV); *reference*: positions 2–4 reconstructed with position 1's μ-map;
+*realigned*: `gcomreg realign` (position 1's μ-map moved into each position by its current
+estimate, reconstruct ⇄ estimate until no motion changes by 0.05° / 0.05 mm, at most 4 rounds,
+start from the non-attenuation-corrected estimates; TEW scatter as above; rounds: how many it
+ran, for all three positions together). GCOM alone is not realigned: it diverges in the loop
+(docs/methods.md).
+
+""" + "\n\n".join(parts)
+    return text, tables
+
+
 def report(ctx: Any) -> None:
     region = ObjectRegion.from_image(ctx.inputs["object"])
     exact = read_motion_file(Path(ctx.inputs["exact"]))
@@ -463,6 +522,8 @@ def report(ctx: Any) -> None:
     polar = [e for x in per for e in x["polar"]]
     claims = _claims(table, rmse, polar)
     n_rep = len(reps)
+    mu_rows = _mu_estimates(ctx, [_entry(t) for t in estimated], exact=exact, region=region)
+    mu_md, mu_tables = _mu_section(mu_rows)
 
     by_dm = [("dataset", "dataset"), ("motion", "motion")]
     table_md, table_stats = stats_table(table, by=by_dm, columns=TABLE_IV_COLUMNS)
@@ -548,6 +609,8 @@ The paper also notes sub-pixel translations left unreported for its datasets 3 a
 
 {timing_lines([r.row for r in estimated], size=size)}
 
+{mu_md}
+
 ## Paired comparisons (same replicates; lower is better)
 
 Mean of the paired differences (first − second) ± their SD, the replicates in which the first
@@ -595,6 +658,8 @@ The paper: "{PAPER_FIG5}" (sec. III.B).
 """
     results = {
         "estimates": [_entry(t) for t in estimated],
+        "mu_estimates": mu_rows,
+        "mu_statistics": mu_tables,
         "tracker": [e for x in per for e in x["tracker"]],
         "rmse": rmse,
         "rmsd": sums,
