@@ -36,7 +36,7 @@ gives, attenuation included). Without attenuation a static object's track is
 ``u_c = x cos θ − y sin θ``, ``v_c = z`` with ``(x, y, z)`` its centre of mass (the first
 Helgason–Ludwig consistency condition), so a step gives each segment its own ``(x, y, z)``:
 the difference is modelled per segment as ``(α cos θ + β sin θ, γ)`` plus smooth terms shared
-by all segments (harmonics up to order 3, what the reconstruction's track leaves over).
+by all segments (harmonics up to order 4, what the reconstruction's track leaves over).
 Binary segmentation: the split that most reduces the weighted residual sum of squares is
 accepted if the reduction ``Δχ²`` exceeds the Bonferroni-corrected χ²₃ quantile (``alpha``
 over the candidate steps) **and** the track moves by more than ``min_step_mm`` (default 1 mm;
@@ -500,7 +500,7 @@ def detect_steps(
     max_steps: int = 4,
     alpha: float = 1e-3,
     min_step_mm: float = 1.0,
-    harmonics: int = 3,
+    harmonics: int = 4,
 ) -> StepDetection:
     """Steps of patient motion in ``counts`` (``(n_views, n_u, n_v)`` photopeak counts).
 
