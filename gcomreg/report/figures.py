@@ -112,7 +112,7 @@ def display_scaling(volumes: Sequence[Volume], *, scale: str = "auto") -> Displa
     why = ""
     if scale == "auto":
         mode = "total" if spread > TOTAL_TOLERANCE else "shared"
-        why = (f" (chosen: image totals differ by {100 * spread:.0f} %"
+        why = (f" (chosen: image totals differ by {100 * spread:.1f} %"
                + (f" > {100 * TOTAL_TOLERANCE:.0f} %)" if mode == "total" else f" ≤ {100 * TOTAL_TOLERANCE:.0f} %)"))
     if mode == "total":
         if any(t <= 0 for t in totals):
