@@ -49,6 +49,7 @@ from gcomreg.simulate import (
     check_orbit_clearance,
     fresh_seed,
     geometry_for_image,
+    replicate_state,
     simulate_acquisition,
     simulate_phantom_acquisition,
     tracker_motions,
@@ -56,6 +57,7 @@ from gcomreg.simulate import (
 from gcomreg.volume import Volume, check_same_grid
 
 PROJECTOR_NAME = "gcomreg.projector.SpectProjector"
+RAY_PROJECTOR_NAME = "gcomreg.raytrace.RayProjector"
 
 
 def _projector_factory(geometry: AcquisitionGeometry) -> ProjectorFactory:
@@ -68,6 +70,37 @@ def _projector_factory(geometry: AcquisitionGeometry) -> ProjectorFactory:
         return cast(Projector, base.with_mu_map(mu.data))
 
     return factory
+
+
+def _ray_projector_factory(geometry: AcquisitionGeometry, oversample: int) -> ProjectorFactory:
+    """The independent ray-driven projector of the K-times finer grid (``--oversample K``)."""
+    from gcomreg.raytrace import RayProjector
+
+    base = RayProjector(geometry, oversample=oversample)
+
+    def factory(mu: Volume) -> Projector:
+        return cast(Projector, base.with_mu_map(mu.data))
+
+    return factory
+
+
+def _forward_model(geometry: AcquisitionGeometry, oversample: int) -> tuple[ProjectorFactory, str]:
+    """The projector factory and its name: the reconstruction's projector for ``K = 1``."""
+    if oversample == 1:
+        return _projector_factory(geometry), PROJECTOR_NAME
+    return _ray_projector_factory(geometry, oversample), RAY_PROJECTOR_NAME
+
+
+def _oversample_option(f: Callable[..., Any]) -> Callable[..., Any]:
+    return click.option(
+        "--oversample",
+        type=click.IntRange(min=1, max=4),
+        default=1,
+        show_default=True,
+        help="Simulate with a forward model independent of the reconstruction: the object on "
+        "a K-times finer grid (phantoms evaluated there, images replicated), projected by the "
+        "ray-driven projector and binned to the detector; 1 = the reconstruction's projector.",
+    )(f)
 
 
 # --------------------------------------------------------------------------- shared options
@@ -533,6 +566,7 @@ def _phantom_files(
 @_orbit_options(True)
 @_counts_options
 @overwrite_option
+@_oversample_option
 def project(
     activity: Path,
     mu_path: Path,
@@ -554,6 +588,7 @@ def project(
     upper_to_lower: float,
     quiet: bool,
     overwrite: bool,
+    oversample: int,
 ) -> None:
     """Project ACTIVITY (one motion state) with attenuation from --mu.
 
@@ -586,19 +621,23 @@ def project(
         act, n_views=n_views, arc_deg=arc_deg, heads=heads, start_deg=start_deg, radius_mm=radius_mm
     )
     check_orbit_clearance([act, mu], geometry)
-    factory = _projector_factory(geometry)
+    state = ObjectState(activity=act, mu=mu, heart=heart)
+    if oversample > 1:
+        state = replicate_state(state, geometry, oversample=oversample)
+    factory, projector_name = _forward_model(geometry, oversample)
     meta = {
         "activity": str(activity),
         "mu": str(mu_path),
         "heart": None if heart_path is None else str(heart_path),
-        "projector": PROJECTOR_NAME,
+        "projector": projector_name,
     }
     with output_transaction([output, _beside(output, ".json")]):  # data and sidecar together
         with progress_bar(enabled=not quiet) as bar:
             sim = simulate_acquisition(
-                [ObjectState(activity=act, mu=mu, heart=heart)],
+                [state],
                 geometry,
                 projector_for=factory,
+                oversample=oversample,
                 counts_heart=counts_heart,
                 counts_total=counts_total,
                 scatter=model,
@@ -685,6 +724,7 @@ def project(
 @_orbit_options(False)
 @_counts_options
 @overwrite_option
+@_oversample_option
 def acquisition(
     name: str,
     output: Path,
@@ -716,6 +756,7 @@ def acquisition(
     upper_to_lower: float,
     quiet: bool,
     overwrite: bool,
+    oversample: int,
 ) -> None:
     """Acquire phantom NAME while it moves between motion states.
 
@@ -728,6 +769,7 @@ def acquisition(
     Examples:
       gcomreg simulate acquisition mcat --seed 1 -o mcat_mixed.nii.gz
       gcomreg simulate acquisition mcat --position 2 --counts-heart 1e5 -o mcat_cfg2.nii.gz
+      gcomreg simulate acquisition mcat --oversample 2 --seed 1 -o mcat_mixed_k2.nii.gz
       gcomreg simulate acquisition anthropomorphic --scatter --tracker-jitter 0.1 0.1 \\
           -o anthro.nii.gz
       gcomreg simulate acquisition mcat --states moved.json --schedule step --step-at-views 25 \\
@@ -769,7 +811,7 @@ def acquisition(
     schedule_path = schedule_out or _beside(output, "_schedule.json")
     tracker_path = tracker_out or _beside(output, "_tracker.json")
     check_output(output, overwrite=overwrite)
-    factory = _projector_factory(geometry)
+    factory, projector_name = _forward_model(geometry, oversample)
     outputs = [output, _beside(output, ".json"), schedule_path, tracker_path]
     with output_transaction(outputs):  # the four files are renamed into place together
         with progress_bar(enabled=not quiet) as bar:
@@ -788,6 +830,7 @@ def acquisition(
                 scatter=model,
                 noise=not noise_free,
                 seed=seed,
+                oversample=oversample,
                 progress=bar,
             )
         sim = acq.simulated
@@ -809,7 +852,7 @@ def acquisition(
                 "schedule_file": schedule_path.name,
                 "tracker_file": tracker_path.name,
                 "states": names,
-                "projector": PROJECTOR_NAME,
+                "projector": projector_name,
             }
         )
         write_projection_file(output, sim.projections, overwrite=overwrite)
