@@ -23,6 +23,8 @@ vars:
   replicates: 20       # noise replicates per noisy case (replicate r: seeds "${seed}-r<r>-...")
   mu_noise: [1M]       # noise levels of the mu dimension: own / reference / realigned mu-map (issue 13)
   seed: 2006
+  oversample: 1        # forward model of the noise-free projections: 1 = the reconstruction's own projector;
+                       # K = 2: the ray-driven projector of a 2x finer grid (simulate --oversample, docs/studies.md)
 
 profiles:
   full: {}
@@ -47,7 +49,8 @@ steps:
       mu: "phantom/config${config}/mu.nii.gz"
       heart: "phantom/config${config}/heart.nii.gz"
     outputs: {output: "proj/nf/config${config}.nii.gz"}
-    args: {views: "${views}", arc-deg: "${arc}", start-deg: "${start}", counts-heart: 1M, noise-free: true, quiet: true}
+    args: {views: "${views}", arc-deg: "${arc}", start-deg: "${start}", counts-heart: 1M, noise-free: true,
+           oversample: "${oversample}", quiet: true}
 
   - id: mixed_nf
     description: the motion-present acquisition, back and forth between the configurations at every view (noise-free)
@@ -57,7 +60,7 @@ steps:
       schedule-out: mixed/nf_schedule.json
       tracker-out: mixed/nf_tracker.json
     args: {name: mcat, size: "${size}", views: "${views}", arc-deg: "${arc}", start-deg: "${start}", schedule: alternating,
-           counts-heart: 1M, noise-free: true, quiet: true}
+           counts-heart: 1M, noise-free: true, oversample: "${oversample}", quiet: true}
 
   - id: recon_nf
     description: OSEM with attenuation (the configuration's own mu-map) and resolution recovery
