@@ -58,22 +58,8 @@ def full_suffix(path: Path) -> str:
 
 
 # ----------------------------------------------------------------------------- durability
-def fsync_file(path: Path) -> None:
-    """Flush a written file's data to the disk (``fsync``); a no-op where it is unsupported."""
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        with contextlib.suppress(OSError):
-            os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def fsync_dir(path: Path) -> None:
-    """Make renames and creations inside folder ``path`` durable (POSIX; a no-op elsewhere)."""
-    flags = os.O_RDONLY | getattr(os, "O_DIRECTORY", 0)
+def _fsync(path: Path, flags: int) -> None:
+    """``fsync`` the file or folder at ``path`` opened with ``flags``; silent where unsupported."""
     try:
         fd = os.open(path, flags)
     except OSError:
@@ -83,6 +69,16 @@ def fsync_dir(path: Path) -> None:
             os.fsync(fd)
     finally:
         os.close(fd)
+
+
+def fsync_file(path: Path) -> None:
+    """Flush a written file's data to the disk (``fsync``); a no-op where it is unsupported."""
+    _fsync(path, os.O_RDONLY)
+
+
+def fsync_dir(path: Path) -> None:
+    """Make renames and creations inside folder ``path`` durable (POSIX; a no-op elsewhere)."""
+    _fsync(path, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
 
 
 def _fsync_tree(folder: Path) -> None:
