@@ -21,12 +21,13 @@ Conventions (docs/conventions.md, "SPECT geometry")
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
 
-from gcomreg.errors import InputError
+from gcomreg.errors import InputError, MethodWarning
 
 __all__ = [
     "PHOTOPEAK",
@@ -34,6 +35,7 @@ __all__ = [
     "Collimator",
     "EnergyWindow",
     "ProjectionData",
+    "check_mu_map_units",
     "image_affine",
     "orbit",
 ]
@@ -144,6 +146,32 @@ class AcquisitionGeometry:
             angles_deg=tuple(self.angles_deg[i] for i in idx),
             radius_mm=tuple(self.radius_mm[i] for i in idx),
             head=tuple(self.head[i] for i in idx),
+        )
+
+
+#: The largest μ of a plausible μ-map at 140 keV (cm⁻¹): above it the map is not in cm⁻¹ (bone: 0.25).
+MU_MAX_PLAUSIBLE_CM = 1.0
+#: The smallest largest-μ of a plausible μ-map (cm⁻¹); below it (but above 0) the map looks like mm⁻¹.
+MU_MIN_PLAUSIBLE_CM = 0.03
+
+
+def check_mu_map_units(mu_map_cm: NDArray[np.floating], *, what: str) -> None:
+    """Warn (:class:`~gcomreg.errors.MethodWarning`) when a μ-map does not look like cm⁻¹ at 140 keV:
+    a largest value above 1 (water: 0.15 cm⁻¹), or between 0 and 0.03 (a map in mm⁻¹?).
+    ``what`` names the map in the message (e.g. its file)."""
+    mx = float(np.max(mu_map_cm)) if np.size(mu_map_cm) else 0.0
+    if mx > MU_MAX_PLAUSIBLE_CM:
+        warnings.warn(
+            f"{what}: the largest attenuation coefficient is {mx:.3g}; μ-maps are in cm⁻¹ (water at 140 keV: 0.15)",
+            MethodWarning,
+            stacklevel=2,
+        )
+    elif 0.0 < mx < MU_MIN_PLAUSIBLE_CM:
+        warnings.warn(
+            f"{what}: the largest attenuation coefficient is {mx:.3g} cm⁻¹; is the μ-map in mm⁻¹? "
+            "(water at 140 keV: 0.15 cm⁻¹)",
+            MethodWarning,
+            stacklevel=2,
         )
 
 

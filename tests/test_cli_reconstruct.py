@@ -290,3 +290,34 @@ def test_usage_errors_exit_2(files, capsys, tmp_path):
     assert code == 2 and err.startswith("Error:")
     code, _, err = _run(capsys, ["recon-mc", d / "mixed.nii.gz", "-o", tmp_path / "o.nii"])
     assert code == 2 and "--motion" in err
+
+
+@pytest.mark.parametrize(("scale", "match"), [(10.0, "μ-maps are in cm⁻¹"), (0.1, "in mm⁻¹?")])
+def test_reconstruct_warns_of_a_mu_map_in_the_wrong_unit_as_simulate_does(files, capsys, tmp_path, scale, match):
+    d, _ = files
+    mu = read_volume(d / "mu.nii.gz")
+    write_image(tmp_path / "mu_bad.nii.gz", mu.with_data(mu.data * scale))
+    for cmd in (["reconstruct", d / "proj.nii.gz"], ["recon-mc", d / "mixed.nii.gz", "--motion", d / "schedule.json"]):
+        code, _, err = _run(
+            capsys,
+            [*cmd, "--mu", tmp_path / "mu_bad.nii.gz", "-o", tmp_path / "o.nii", "--iterations", 1, "--subsets", 2,
+             "-q"],
+        )
+        assert code == 0, err
+        assert err.startswith("Warning:") and match in err and "mu_bad.nii.gz" in err
+    code, _, err = _run(capsys, ["reconstruct", d / "proj.nii.gz", "--mu", d / "mu.nii.gz", "-o",
+                                 tmp_path / "o.nii", "--iterations", 1, "--subsets", 2, "-q"])
+    assert code == 0 and "Warning" not in err  # a μ-map in cm⁻¹ passes quietly
+
+
+def test_no_rr_is_the_old_name_of_no_resolution_model(files, capsys, tmp_path):
+    d, _ = files
+    images = []
+    for flag in ("--no-resolution-model", "--no-rr", None):
+        out = tmp_path / f"{flag}.nii"
+        args = ["reconstruct", d / "proj.nii.gz", "-o", out, "--iterations", 2, "--subsets", 2, "-q"]
+        code, _, err = _run(capsys, [*args, *([flag] if flag else [])])
+        assert code == 0, err
+        images.append(read_volume(out).data)
+    assert np.array_equal(images[0], images[1])
+    assert not np.allclose(images[0], images[2])  # the collimator response does change the image

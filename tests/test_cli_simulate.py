@@ -247,7 +247,7 @@ def test_project_errors(mcat_dir, tmp_path, capsys, stand_in):
             2,
             "not both",
         ),
-        (["--mu", mu, "--counts-total", "1e5", "-o", tmp_path / "p.txt"], 2, ".nii or .nii.gz"),
+        (["--mu", mu, "--counts-total", "1e5", "-o", tmp_path / "p.txt"], 1, ".nii or .nii.gz"),  # a file name: 1
         (
             ["--mu", tmp_path / "other" / "mu.nii.gz", "--counts-total", "1e5", "-o", out_p],
             1,
@@ -450,7 +450,7 @@ def test_acquisition_refuses_a_bad_output_name(tmp_path, capsys, stand_in):
     got, _, err = run(
         ["simulate", "acquisition", "mcat", "-o", tmp_path / "a.json", *SMALL], capsys
     )
-    assert got == 2 and ".nii or .nii.gz" in err
+    assert got == 1 and ".nii or .nii.gz" in err  # a file name, not an option: an input error (1)
 
 
 def test_project_and_acquisition_with_the_real_spect_projector(mcat_dir, tmp_path, capsys):

@@ -106,7 +106,7 @@ def test_bad_output_and_missing_input(tmp_path: Path, capsys) -> None:
     _nifti(tmp_path)
     assert main(["convert", str(src), str(tmp_path / "img.txt")]) == 1
     assert "unknown output format" in capsys.readouterr().err
-    assert main(["convert", str(tmp_path / "nope.dcm"), str(tmp_path / "x.nii.gz")]) == 2
+    assert main(["convert", str(tmp_path / "nope.dcm"), str(tmp_path / "x.nii.gz")]) == 1  # a missing file: 1
     assert capsys.readouterr().err.startswith("Error:")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["img.nii.gz"]
 

@@ -23,7 +23,7 @@ import numpy as np
 from rich.table import Table
 
 from gcomreg.cli.console import out_console
-from gcomreg.cli.image_options import all_or_nothing
+from gcomreg.cli.options import all_or_nothing, apply_options, quiet_option
 from gcomreg.errors import InputError
 from gcomreg.io.images import read_series, read_volume
 from gcomreg.io.motionfile import MotionSet, read_motion_file
@@ -35,15 +35,12 @@ from gcomreg.volume import Volume, check_same_grid, grid_points_mm
 
 
 def table_outputs(f):
-    f = all_or_nothing("md_path", "csv_path", "json_path")(f)
-    for opt in (
+    return apply_options(all_or_nothing("md_path", "csv_path", "json_path")(f), [
         click.option("--md", "md_path", type=click.Path(path_type=Path), help="Also write the table as Markdown."),
         click.option("--csv", "csv_path", type=click.Path(path_type=Path), help="Also write the table as CSV."),
         click.option("--json", "json_path", type=click.Path(path_type=Path), help="Also write the table as JSON."),
-        click.option("-q", "--quiet", is_flag=True, help="Do not print the table."),
-    ):
-        f = opt(f)
-    return f
+        quiet_option,
+    ])
 
 
 def emit(table: ResultTable, *, md_path: Path | None, csv_path: Path | None, json_path: Path | None,
@@ -195,11 +192,14 @@ def compare_motion(estimate: Path, truth: Path, object_image: Path | None, thres
          md_path=md_path, csv_path=csv_path, json_path=json_path, quiet=quiet, display=compact)
 
 
+def _check_lv_options(path: Path | None, label: str | None) -> None:
+    if path is None and label is not None:
+        raise click.UsageError("--lv-label names a label of the --lv-mask label image; give --lv-mask too")
+
+
 def _lv_mask(path: Path | None, label: str | None, like: Volume) -> np.ndarray | None:
     """The myocardium mask of ``--lv-mask`` (image > 0, or the ``--lv-label`` of a label image)."""
     if path is None:
-        if label is not None:
-            raise InputError("--lv-label names a label of the --lv-mask label image; give --lv-mask too")
         return None
     if label is not None:
         from gcomreg.io.labels import read_labels
@@ -285,17 +285,18 @@ def compare_slices(images: tuple[Path, ...], output: Path, titles: str | None, p
     saying how the panels are scaled."""
     from gcomreg.report.figures import cardiac_figure, slices_figure
 
+    if at_heart and at_mm is not None:
+        raise click.UsageError("give --at X Y Z or --at heart, not both")
+    if cardiac and at_mm is not None:
+        raise click.UsageError("--cardiac cuts through the LV's own axes; --at X Y Z does not apply")
+    _check_lv_options(lv_mask, lv_label)
     frames = labelled_frames(images)
     names = [t.strip() for t in titles.split(",")] if titles else [n for n, _ in frames]
     if len(names) != len(frames):
-        raise InputError(f"{len(names)} titles for {len(frames)} images")
-    if at_heart and at_mm is not None:
-        raise InputError("give --at X Y Z or --at heart, not both")
+        raise click.BadParameter(f"{len(names)} titles for {len(frames)} images", param_hint="--titles")
     vols = [v for _, v in frames]
     mask = _lv_mask(lv_mask, lv_label, vols[0])
     if cardiac:
-        if at_mm is not None:
-            raise InputError("--cardiac cuts through the LV's own axes; --at X Y Z does not apply")
         fig = cardiac_figure(vols, names, lv_mask=mask, n_short_axis=sa_slices, n_long_axis=la_slices, scale=scale,
                              vmax=vmax, cmap=cmap, suptitle=suptitle)
     else:
@@ -327,10 +328,12 @@ def compare_polar(images: tuple[Path, ...], output: Path, titles: str | None, no
     from gcomreg.report.figures import polar_figure
     from gcomreg.report.polar import SEGMENT_NAMES, find_lv, polar_map
 
+    _check_lv_options(lv_mask, lv_label)
     frames = labelled_frames(images)
     names = [t.strip() for t in titles.split(",")] if titles else [n for n, _ in frames]
     if len(names) != len(frames):
-        raise InputError(f"{len(names)} titles for {len(frames)} images")
+        raise click.BadParameter(f"{len(names)} titles for {len(frames)} images", param_hint="--titles")
+
     def lv_of(v: Volume, mask: np.ndarray | None) -> Any:
         # Without a mask: a hot, hollow region (find_lv_region), not the brightest one (the liver).
         if apex_dir is None:

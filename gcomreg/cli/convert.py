@@ -7,7 +7,7 @@ from pathlib import Path
 import click
 
 from gcomreg.cli.console import err_console
-from gcomreg.cli.image_options import image_output_options, image_write_options
+from gcomreg.cli.options import ImageOutput, image_output_options, quiet_option
 from gcomreg.errors import InputError
 from gcomreg.io.atomic import output_transaction
 from gcomreg.io.dicom import (
@@ -28,7 +28,7 @@ from gcomreg.io.motionfile import read_motion_file, write_motion_file
 
 
 @click.command(short_help="Convert images, projections and motions between NIfTI/JSON, DICOM and Interfile.")
-@click.argument("input_path", metavar="INPUT", type=click.Path(exists=True, path_type=Path))
+@click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
 @click.argument("output", type=click.Path(path_type=Path))
 @image_output_options
 @click.option(
@@ -48,7 +48,7 @@ from gcomreg.io.motionfile import read_motion_file, write_motion_file
 )
 @click.option(
     "--reference",
-    type=click.Path(exists=True, path_type=Path),
+    type=click.Path(path_type=Path),
     default=None,
     help="Motion → registration: the reference DICOM series (default: the motion "
     "file's 'reference').",
@@ -60,19 +60,17 @@ from gcomreg.io.motionfile import read_motion_file, write_motion_file
     help="Motion → registration: the moving DICOM series, one per motion frame "
     "(default: the motion file's 'moving'; PATH#K selects volume K).",
 )
-@click.option("-q", "--quiet", is_flag=True, help="Do not report what was written.")
+@quiet_option
 def convert(
     input_path: Path,
     output: Path,
-    image_format: str | None,
-    like: Path | None,
+    image_out: ImageOutput,
     modality: str,
     series_description: str | None,
     radius_mm: float | None,
     reference: Path | None,
     moving: tuple[Path, ...],
     quiet: bool,
-    overwrite: bool,
 ) -> None:
     """Convert INPUT to OUTPUT; the formats follow from the paths.
 
@@ -97,66 +95,48 @@ def convert(
       gcomreg convert motion.json registration.dcm
     """
     kind = data_kind(input_path)
-    check_output(output, image_format=image_format, overwrite=overwrite)
+    check_output(output, image_format=image_out.image_format, overwrite=image_out.overwrite)
     with output_transaction():  # projections: the data file and its sidecar, both or neither
-        what = _convert(kind, input_path, output, image_format, like, modality,
-                        series_description, radius_mm, reference, moving, overwrite)
+        options = image_out.write_options()
+        image_format = options.pop("image_format")
+        if series_description is not None:
+            options["series_description"] = series_description
+        if modality != "NM":
+            options["modality"] = modality
+        if kind == "image":
+            volumes = read_series(input_path)
+            write_image(output, volumes, image_format=image_format, **options)
+            what = f"{len(volumes)} volume(s)"
+        elif kind == "projections":
+            data = read_projection_file(input_path, radius_mm=radius_mm)
+            write_projection_file(output, data, **options)
+            g = data.geometry
+            what = f"{g.n_views} views x {len(g.windows)} window(s)"
+        elif kind == "motion":
+            if not str(output).lower().endswith(".dcm"):
+                raise InputError(
+                    f"{output}: a motion file converts to a DICOM Spatial Registration (.dcm)"
+                )
+            ms = read_motion_file(input_path)
+            plan = registration_from_motions(
+                ms, base_dir=input_path.parent, reference=reference, moving=list(moving) or None
+            )
+            write_dicom_registration(
+                output,
+                plan.reference,
+                plan.moving,
+                reference_volume=plan.reference_volume,
+                description=series_description or "gcomreg motion",
+                overwrite=image_out.overwrite,
+            )
+            what = f"{len(plan.moving)} registration(s)"
+        else:
+            if not (str(output).lower().endswith(".json") or str(output) == "-"):
+                raise InputError(f"{output}: a Spatial Registration converts to a motion file (.json)")
+            items = read_dicom_registration(input_path)
+            write_motion_file(output, motions_from_registration(items, source=str(input_path)))
+            what = f"{max(len(items) - 1, 1)} motion(s)"
     if not quiet and str(output) != "-":
         err_console().print(
             f"{input_path} -> {output}: {kind}, {what}", markup=False, highlight=False
         )
-
-
-def _convert(
-    kind: str,
-    input_path: Path,
-    output: Path,
-    image_format: str | None,
-    like: Path | None,
-    modality: str,
-    series_description: str | None,
-    radius_mm: float | None,
-    reference: Path | None,
-    moving: tuple[Path, ...],
-    overwrite: bool,
-) -> str:
-    options = image_write_options(image_format, like, overwrite=overwrite)
-    image_format = options.pop("image_format")
-    if series_description is not None:
-        options["series_description"] = series_description
-    if modality != "NM":
-        options["modality"] = modality
-    if kind == "image":
-        volumes = read_series(input_path)
-        write_image(output, volumes, image_format=image_format, **options)
-        what = f"{len(volumes)} volume(s)"
-    elif kind == "projections":
-        data = read_projection_file(input_path, radius_mm=radius_mm)
-        write_projection_file(output, data, **options)
-        g = data.geometry
-        what = f"{g.n_views} views x {len(g.windows)} window(s)"
-    elif kind == "motion":
-        if not str(output).lower().endswith(".dcm"):
-            raise InputError(
-                f"{output}: a motion file converts to a DICOM Spatial Registration (.dcm)"
-            )
-        ms = read_motion_file(input_path)
-        plan = registration_from_motions(
-            ms, base_dir=input_path.parent, reference=reference, moving=list(moving) or None
-        )
-        write_dicom_registration(
-            output,
-            plan.reference,
-            plan.moving,
-            reference_volume=plan.reference_volume,
-            description=series_description or "gcomreg motion",
-            overwrite=overwrite,
-        )
-        what = f"{len(plan.moving)} registration(s)"
-    else:
-        if not (str(output).lower().endswith(".json") or str(output) == "-"):
-            raise InputError(f"{output}: a Spatial Registration converts to a motion file (.json)")
-        items = read_dicom_registration(input_path)
-        write_motion_file(output, motions_from_registration(items, source=str(input_path)))
-        what = f"{max(len(items) - 1, 1)} motion(s)"
-    return what

@@ -5,39 +5,19 @@ from __future__ import annotations
 from pathlib import Path
 
 import click
-import numpy as np
 from rich.table import Table
 
 from gcomreg.cli.console import err_console, out_console, progress_bar
+from gcomreg.cli.options import EstimationOptions, all_or_nothing, estimation_options, quiet_option, threads_option
 from gcomreg.errors import InputError
 from gcomreg.estimate import Estimate, estimate_motion
-from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX
-from gcomreg.io.atomic import check_writable, output_transaction
+from gcomreg.io.atomic import check_writable
 from gcomreg.io.elastix import write_elastix_transform
 from gcomreg.io.images import read_series, read_volume
 from gcomreg.io.itk import write_itk_transform
 from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
 from gcomreg.motion import RigidMotion
 from gcomreg.volume import Volume
-
-
-def parse_sigmas(text: str) -> tuple[float, ...]:
-    """``"0:5.5:0.5"`` (start:stop:step, inclusive) or ``"0,1,2.5"``, in voxels."""
-    try:
-        if ":" in text:
-            parts = [float(p) for p in text.split(":")]
-            if len(parts) != 3 or parts[2] <= 0:
-                raise ValueError
-            start, stop, step = parts
-            n = int(np.floor((stop - start) / step + 1e-9)) + 1
-            vals = tuple(round(start + i * step, 10) for i in range(max(n, 0)))
-        else:
-            vals = tuple(float(p) for p in text.split(",") if p.strip())
-    except ValueError as exc:
-        raise click.BadParameter(f"{text!r}: use START:STOP:STEP or a comma list, in voxels") from exc
-    if not vals or min(vals) < 0:
-        raise click.BadParameter(f"{text!r}: sigmas must be >= 0 voxels")
-    return vals
 
 
 def itk_paths(path: Path, n: int) -> list[Path]:
@@ -73,38 +53,26 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
 @click.argument("moving", nargs=-1, type=click.Path(dir_okay=True, path_type=Path))
 @click.option("-o", "--output", required=True, type=click.Path(path_type=Path),
               help="Motion file (JSON, gcomreg-motion/1); '-' writes it to stdout.")
-@click.option("--method", type=click.Choice(["gcom", "pa"]), default="gcom", show_default=True,
-              help="gcom: generalized centre-of-mass points (Feng 2006); pa: principal axes.")
-@click.option("--refine/--no-refine", default=False, show_default=True,
-              help="Refine the estimate by minimising the RMSD over the six rigid parameters.")
-@click.option("--refine-sigma", type=click.FloatRange(min=0), default=1.0, show_default=True,
-              help="Presmoothing (voxels) of both images inside the refinement objective.")
+@estimation_options(refine_default=False)
 @click.option("--itk-out", type=click.Path(path_type=Path),
               help="Also write an ITK transform (.tfm); with several moving images, FILE_<k>.tfm.")
 @click.option("--elastix-out", type=click.Path(path_type=Path),
               help="Also write an elastix TransformParameters file for transformix (EulerTransform on the "
                    "reference grid); with several moving images, FILE_<k>.txt.")
-@click.option("--powers", type=click.IntRange(min=3, max=12), default=5, show_default=True,
-              help="Number N of GCOM power functions I^1..I^N.")
-@click.option("--sigmas", default="0:5.5:0.5", show_default=True,
-              help="Presmoothing sigmas in voxels: START:STOP:STEP or a comma list.")
 @click.option("--points", type=click.Choice(["best3", "all"]), default="best3", show_default=True,
               help="best3: best triple of powers by RMSD; all: least squares on all N points.")
 @click.option("--interp", type=click.Choice(["linear", "cubic"]), default="linear", show_default=True,
               help="Interpolation used to move the moving image for the RMSD.")
-@click.option("--threads", type=click.IntRange(min=1), default=None, help="Threads (default: all CPUs).")
-@click.option("-q", "--quiet", is_flag=True, help="No table and no progress display.")
+@threads_option
+@quiet_option
+@all_or_nothing("output", "itk_out", "elastix_out")  # checked now, renamed into place together at the end
 def estimate(
     reference: Path,
     moving: tuple[Path, ...],
     output: Path,
-    method: str,
-    refine: bool,
-    refine_sigma: float,
+    estimation: EstimationOptions,
     itk_out: Path | None,
     elastix_out: Path | None,
-    powers: int,
-    sigmas: str,
     points: str,
     interp: str,
     threads: int | None,
@@ -124,29 +92,6 @@ def estimate(
         && transformix -in mov.nii.gz -tp tp.txt -out landed/
       gcomreg estimate gates.nii.gz -o - --method pa --quiet | jq '.frames[].translation_mm'
     """
-    sigma_grid = parse_sigmas(sigmas) if sigmas != "0:5.5:0.5" else DEFAULT_SIGMAS_VOX
-    # every output is checked now and renamed into place together at the end (all or nothing)
-    with output_transaction([output, itk_out, elastix_out]):
-        _estimate(reference, moving, output, method, refine, refine_sigma, itk_out, elastix_out,
-                  powers, sigma_grid, points, interp, threads, quiet)
-
-
-def _estimate(
-    reference: Path,
-    moving: tuple[Path, ...],
-    output: Path,
-    method: str,
-    refine: bool,
-    refine_sigma: float,
-    itk_out: Path | None,
-    elastix_out: Path | None,
-    powers: int,
-    sigma_grid: tuple[float, ...],
-    points: str,
-    interp: str,
-    threads: int | None,
-    quiet: bool,
-) -> None:
     pairs: list[tuple[str, int, Volume]] = []
     records: list[MotionRecord] = []
     if moving:
@@ -169,9 +114,7 @@ def _estimate(
         for label, index, vol in pairs:
             try:
                 est = estimate_motion(
-                    ref, vol, method=method, refine=refine, n_powers=powers, sigmas_vox=sigma_grid,
-                    points=points, interp=interp, refine_sigma_vox=refine_sigma, threads=threads,
-                    progress=bar,
+                    ref, vol, **estimation.kwargs(), points=points, interp=interp, threads=threads, progress=bar,
                 )
             except InputError as exc:
                 raise InputError(f"{label}: {exc}") from exc

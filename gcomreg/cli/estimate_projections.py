@@ -13,10 +13,16 @@ import click
 import numpy as np
 
 from gcomreg.cli.console import out_console, progress_bar
-from gcomreg.cli.image_options import all_or_nothing
-from gcomreg.cli.reconstruct import _load_mu
+from gcomreg.cli.options import (
+    OsemOptions,
+    all_or_nothing,
+    mu_option,
+    quiet_option,
+    recon_options,
+    threads_option,
+)
 from gcomreg.errors import InputError
-from gcomreg.io.images import read_projection_file, read_volume
+from gcomreg.io.images import read_mu_map, read_projection_file, read_volume
 from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
 from gcomreg.io.projections import read_schedule, write_schedule
 from gcomreg.volume import Volume, check_same_grid
@@ -68,9 +74,7 @@ def motion_set(result: object, *, source: str) -> MotionSet:
     short_help="Motion inside one acquisition: find the steps, fit each segment's pose.",
 )
 @click.argument("projections", type=click.Path(path_type=Path))
-@click.option("--mu", "mu_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="μ-map (cm⁻¹) in the pose of the first segment, on the projections' image grid "
-                   "[default: no attenuation].")
+@mu_option(required=False, pose="in the pose of the first segment [default: no attenuation]")
 @click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
               help="Motion file (gcomreg-motion/1): one frame per state, frame 0 the identity.")
 @click.option("--schedule", "schedule_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
@@ -82,17 +86,13 @@ def motion_set(result: object, *, source: str) -> MotionSet:
               help="Starting reference image (first segment's pose) [default: the uncorrected OSEM].")
 @click.option("--rounds", type=click.IntRange(min=1), default=3, show_default=True,
               help="Rounds of fit ⇄ motion-modelled OSEM.")
-@click.option("--iterations", type=click.IntRange(min=1), default=6, show_default=True,
-              help="OSEM iterations of each reference image.")
-@click.option("--subsets", type=click.IntRange(min=1), default=10, show_default=True,
-              help="OSEM subsets.")
 @click.option("--min-step-mm", type=click.FloatRange(min=0), default=1.0, show_default=True,
               help="Detection: smallest translation change reported as a step (mm).")
 @click.option("--min-segment", type=click.IntRange(min=1), default=3, show_default=True,
               help="Detection: shortest segment (time steps).")
-@click.option("--no-rr", is_flag=True, help="No collimator response in the model.")
-@click.option("--threads", type=click.IntRange(min=1), default=None, help="Threads (default: all CPUs).")
-@click.option("-q", "--quiet", is_flag=True, help="No progress display and no summary.")
+@recon_options(ac=False, scatter=False)
+@threads_option
+@quiet_option
 @all_or_nothing("output", "schedule_out")  # both checked before the search, written together
 def estimate_projections(
     projections: Path,
@@ -102,11 +102,9 @@ def estimate_projections(
     schedule_out: Path | None,
     reference_image: Path | None,
     rounds: int,
-    iterations: int,
-    subsets: int,
     min_step_mm: float,
     min_segment: int,
-    no_rr: bool,
+    osem: OsemOptions,
     threads: int | None,
     quiet: bool,
 ) -> None:
@@ -129,7 +127,7 @@ def estimate_projections(
 
     data = read_projection_file(projections)
     g = data.geometry
-    mu = _load_mu(mu_path, g, no_ac=False)
+    mu = read_mu_map(mu_path, g).data if mu_path is not None else None
     labels = None
     names: tuple[str, ...] = ()
     if schedule_path is not None:
@@ -153,8 +151,8 @@ def estimate_projections(
 
     with progress_bar(enabled=not quiet) as bar:
         result = estimate_projection_motion(
-            data, mu_map_cm=mu, labels=labels, reference_image=ref, rounds=rounds, iterations=iterations,
-            subsets=subsets, resolution_recovery=not no_rr, min_step_mm=min_step_mm,
+            data, mu_map_cm=mu, labels=labels, reference_image=ref, rounds=rounds, iterations=osem.iterations,
+            subsets=osem.subsets, resolution_recovery=osem.resolution_model, min_step_mm=min_step_mm,
             min_segment_steps=min_segment, names=names, progress=bar, log=log, threads=threads)
     write_motion_file(output, motion_set(result, source=str(projections)))
     if schedule_out is not None:

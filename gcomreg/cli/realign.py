@@ -7,12 +7,19 @@ from pathlib import Path
 import click
 
 from gcomreg.cli.console import err_console, out_console, progress_bar
-from gcomreg.cli.estimate import _table, parse_sigmas
-from gcomreg.cli.reconstruct import _load_mu
+from gcomreg.cli.estimate import _table
+from gcomreg.cli.options import (
+    EstimationOptions,
+    OsemOptions,
+    estimation_options,
+    mu_option,
+    quiet_option,
+    recon_options,
+    threads_option,
+)
 from gcomreg.errors import InputError
-from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX
 from gcomreg.io.atomic import full_suffix, output_transaction
-from gcomreg.io.images import read_projection_file, write_image
+from gcomreg.io.images import read_mu_map, read_projection_file, write_image
 from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
 from gcomreg.realign import (
     DEFAULT_ROUNDS,
@@ -23,7 +30,6 @@ from gcomreg.realign import (
     RealignRound,
     realign,
 )
-from gcomreg.recon import DEW_K_DEFAULT, SCATTER_METHODS
 from gcomreg.volume import Volume
 
 
@@ -51,23 +57,11 @@ def _round_line(r: RealignRound, tol_deg: float, tol_mm: float) -> str:
 @click.command(short_help="One μ-map for all poses: reconstruct and estimate until the motion settles.")
 @click.argument("reference", type=click.Path(path_type=Path))
 @click.argument("moving", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("--mu", "mu_path", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="μ-map in cm⁻¹ (NIfTI) in the REFERENCE acquisition's pose, on the image grid of "
-              "every acquisition.")
+@mu_option(required=True, pose="in the REFERENCE acquisition's pose, for every acquisition")
 @click.option("-o", "--output", required=True, type=click.Path(path_type=Path),
               help="Motion file (JSON, gcomreg-motion/1; one frame per moving acquisition, plus the "
               "'realign' history); '-' writes it to stdout.")
-@click.option("--method", type=click.Choice(["gcom", "pa"]), default="gcom", show_default=True,
-              help="gcom: generalized centre-of-mass points (Feng 2006); pa: principal axes.")
-@click.option("--refine/--no-refine", default=True, show_default=True,
-              help="Refine each estimate by minimising the RMSD over the six rigid parameters "
-              "(on by default here, unlike 'estimate': GCOM alone is unstable in the loop).")
-@click.option("--refine-sigma", type=click.FloatRange(min=0), default=1.0, show_default=True,
-              help="Presmoothing (voxels) of both images inside the refinement objective.")
-@click.option("--powers", type=click.IntRange(min=3, max=12), default=5, show_default=True,
-              help="Number N of GCOM power functions I^1..I^N.")
-@click.option("--sigmas", default="0:5.5:0.5", show_default=True,
-              help="GCOM presmoothing sigmas in voxels: START:STOP:STEP or a comma list.")
+@estimation_options(refine_default=True)
 @click.option("--start", type=click.Choice(STARTS), default=DEFAULT_START, show_default=True,
               help="First motion: nac estimates it from images without attenuation correction; "
               "identity starts from the μ-map as given (see docs/reconstruction.md for why nac).")
@@ -77,39 +71,23 @@ def _round_line(r: RealignRound, tol_deg: float, tol_mm: float) -> str:
               help="Stop when no motion's rotation changed by this many degrees in a round ...")
 @click.option("--tol-mm", type=click.FloatRange(min=0), default=DEFAULT_TOL_MM, show_default=True,
               help="... and no motion moved the μ-map's voxels by this many mm on average.")
-@click.option("--iterations", type=click.IntRange(min=1), default=6, show_default=True,
-              help="OSEM iterations.")
-@click.option("--subsets", type=click.IntRange(min=1), default=10, show_default=True,
-              help="OSEM subsets (1 = MLEM); at most the number of views.")
-@click.option("--no-rr", is_flag=True, help="No resolution recovery (collimator response not modelled).")
-@click.option("--scatter", type=click.Choice(SCATTER_METHODS), default="none", show_default=True,
-              help="Scatter estimate added to the forward model: dual (dew) or triple (tew) energy window.")
-@click.option("--dew-k", type=click.FloatRange(min=0), default=DEW_K_DEFAULT, show_default=True,
-              help="DEW factor k: scatter = k · lower-window counts.")
+@recon_options(ac=False)
 @click.option("--recon-dir", type=click.Path(file_okay=False, path_type=Path),
               help="Keep the last round's reconstructions here (DIR/<stem>.nii.gz per acquisition); "
               "the motion file then names them.")
-@click.option("--threads", type=click.IntRange(min=1), default=None, help="Threads (default: all CPUs).")
-@click.option("-q", "--quiet", is_flag=True, help="No round lines, table or progress display.")
+@threads_option
+@quiet_option
 def realign_cmd(
     reference: Path,
     moving: tuple[Path, ...],
     mu_path: Path,
     output: Path,
-    method: str,
-    refine: bool,
-    refine_sigma: float,
-    powers: int,
-    sigmas: str,
+    estimation: EstimationOptions,
     start: str,
     rounds: int,
     tol_deg: float,
     tol_mm: float,
-    iterations: int,
-    subsets: int,
-    no_rr: bool,
-    scatter: str,
-    dew_k: float,
+    osem: OsemOptions,
     recon_dir: Path | None,
     threads: int | None,
     quiet: bool,
@@ -120,7 +98,8 @@ def realign_cmd(
     the μ-map moved into its pose by its current motion estimate (trilinear), estimates the
     motion of that image against the reference image, and stops when no motion changed by more
     than --tol-deg and --tol-mm, or after --rounds. Projections: any format 'reconstruct' reads.
-    Motions map reference points to moving points (world mm, RAS+).
+    Motions map reference points to moving points (world mm, RAS+). Refinement is on by default
+    here, unlike 'estimate': GCOM alone is unstable in the loop.
 
     \b
     Examples:
@@ -129,79 +108,47 @@ def realign_cmd(
       gcomreg realign ref.dcm mov.dcm --mu ct_mu.nii.gz -o motion.json --recon-dir recon/
       gcomreg recon-mc mixed.nii.gz --motion schedule.json --states-from motion.json --mu mu1.nii.gz -o mc.nii.gz
     """
-    sigma_grid = parse_sigmas(sigmas) if sigmas != "0:5.5:0.5" else DEFAULT_SIGMAS_VOX
     kept = recon_paths(recon_dir, [reference, *moving]) if recon_dir is not None else []
     # every output is checked now and renamed into place together at the end (all or nothing)
     with output_transaction([output, *kept], folders=[recon_dir]):
-        _realign(reference, moving, mu_path, output, method, refine, refine_sigma, powers, sigma_grid,
-                 start, rounds, tol_deg, tol_mm, iterations, subsets, no_rr, scatter, dew_k, kept,
-                 threads, quiet)
+        ref_data = read_projection_file(reference)
+        mov_data = [read_projection_file(p) for p in moving]
+        mu = read_mu_map(mu_path, ref_data.geometry).data
+        console = err_console()
 
+        def on_round(r: RealignRound) -> None:
+            if not quiet:
+                console.print(_round_line(r, tol_deg, tol_mm), markup=False)
 
-def _realign(
-    reference: Path,
-    moving: tuple[Path, ...],
-    mu_path: Path,
-    output: Path,
-    method: str,
-    refine: bool,
-    refine_sigma: float,
-    powers: int,
-    sigma_grid: tuple[float, ...],
-    start: str,
-    rounds: int,
-    tol_deg: float,
-    tol_mm: float,
-    iterations: int,
-    subsets: int,
-    no_rr: bool,
-    scatter: str,
-    dew_k: float,
-    kept: list[Path],
-    threads: int | None,
-    quiet: bool,
-) -> None:
-    ref_data = read_projection_file(reference)
-    mov_data = [read_projection_file(p) for p in moving]
-    mu = _load_mu(mu_path, ref_data.geometry, no_ac=False)
-    assert mu is not None
-    console = err_console()
-
-    def on_round(r: RealignRound) -> None:
-        if not quiet:
-            console.print(_round_line(r, tol_deg, tol_mm), markup=False)
-
-    with progress_bar(enabled=not quiet) as bar:
-        try:
-            res = realign(
-                ref_data, mov_data, mu_map_cm=mu, start=start, rounds=rounds, tol_deg=tol_deg,
-                tol_mm=tol_mm, method=method, refine=refine, iterations=iterations, subsets=subsets,
-                resolution_recovery=not no_rr, scatter=scatter, dew_k=dew_k, n_powers=powers,
-                sigmas_vox=sigma_grid, refine_sigma_vox=refine_sigma, threads=threads, progress=bar,
-                on_round=on_round,
+        with progress_bar(enabled=not quiet) as bar:
+            try:
+                res = realign(
+                    ref_data, mov_data, mu_map_cm=mu, start=start, rounds=rounds, tol_deg=tol_deg,
+                    tol_mm=tol_mm, **estimation.kwargs(), **osem.kwargs(), threads=threads, progress=bar,
+                    on_round=on_round,
+                )
+            except InputError as exc:
+                msg = str(exc)
+                for k, p in enumerate(moving, start=1):
+                    msg = msg.replace(f"moving acquisition {k}:", f"{p}:")
+                raise InputError(msg) from exc
+        ref_label, mov_labels = str(reference), [str(p) for p in moving]
+        if kept:
+            for path, rec in zip(kept, (res.reference, *res.moving), strict=True):
+                write_image(path, Volume(rec.image, rec.affine))
+            ref_label, mov_labels = str(kept[0]), [str(p) for p in kept[1:]]
+        records = [
+            MotionRecord(
+                motion=e.motion, index=k, moving=label, method=e.method, center_mm=tuple(e.center_mm),
+                rmsd=e.rmsd, relative_rmsd=e.relative_rmsd,
+                extra={"projections": str(proj), **e.details()},
             )
-        except InputError as exc:
-            msg = str(exc)
-            for k, p in enumerate(moving, start=1):
-                msg = msg.replace(f"moving acquisition {k}:", f"{p}:")
-            raise InputError(msg) from exc
-    ref_label, mov_labels = str(reference), [str(p) for p in moving]
-    if kept:
-        for path, rec in zip(kept, (res.reference, *res.moving), strict=True):
-            write_image(path, Volume(rec.image, rec.affine))
-        ref_label, mov_labels = str(kept[0]), [str(p) for p in kept[1:]]
-    records = [
-        MotionRecord(
-            motion=e.motion, index=k, moving=label, method=e.method, center_mm=tuple(e.center_mm),
-            rmsd=e.rmsd, relative_rmsd=e.relative_rmsd,
-            extra={"projections": str(proj), **e.details()},
-        )
-        for k, (label, proj, e) in enumerate(zip(mov_labels, moving, res.estimates, strict=True))
-    ]
-    history = res.history_json()
-    history["reference_projections"] = str(reference)
-    history["mu"] = str(mu_path)
-    write_motion_file(output, MotionSet(frames=records, reference=ref_label, extra={"realign": history}))
+            for k, (label, proj, e) in enumerate(zip(mov_labels, moving, res.estimates, strict=True))
+        ]
+        history = res.history_json()
+        history["reference_projections"] = str(reference)
+        history["mu"] = str(mu_path)
+        write_motion_file(output, MotionSet(frames=records, reference=ref_label, extra={"realign": history}))
     if not quiet:
         out = err_console() if str(output) == "-" else out_console()
         status = (f"settled after {res.n_rounds} round(s)" if res.converged

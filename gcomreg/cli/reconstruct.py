@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -10,105 +11,61 @@ import click
 import numpy as np
 
 from gcomreg.cli.console import out_console, progress_bar
-from gcomreg.cli.image_options import image_output_options, image_write_options
+from gcomreg.cli.options import (
+    ImageOutput,
+    OsemOptions,
+    apply_options,
+    image_output_options,
+    mu_option,
+    quiet_option,
+    recon_options,
+    threads_option,
+)
 from gcomreg.errors import InputError
-from gcomreg.geometry import AcquisitionGeometry
+from gcomreg.geometry import ProjectionData
 from gcomreg.io.atomic import full_suffix, output_transaction
-from gcomreg.io.images import check_output, read_projection_file, read_volume, write_image
+from gcomreg.io.images import check_output, read_mu_map, read_projection_file, write_image
 from gcomreg.io.motionfile import read_motion_file, read_motion_frame
 from gcomreg.io.projections import read_schedule
 from gcomreg.motion import RigidMotion
-from gcomreg.recon import (
-    DEW_K_DEFAULT,
-    SCATTER_METHODS,
-    Reconstruction,
-    reconstruct,
-    reconstruct_motion,
-)
-from gcomreg.volume import Volume, check_same_grid
-
-F = Callable[..., Any]
+from gcomreg.recon import Reconstruction, reconstruct, reconstruct_motion
+from gcomreg.volume import Volume
 
 
-def _osem_options(fn: F) -> F:
-    """Options shared by ``reconstruct`` and ``recon-mc`` (applied bottom-up)."""
-    opts = [
-        click.option(
-            "-o",
-            "--output",
-            required=True,
-            type=click.Path(path_type=Path),
-            help="Output image on the acquisition's image grid: .nii/.nii.gz, .hv (STIR Interfile), or .dcm / a folder "
-            "for DICOM NM.",
-        ),
-        click.option(
-            "--mu",
-            "mu_path",
-            type=click.Path(dir_okay=False, path_type=Path),
-            help="μ-map in cm⁻¹ (NIfTI) on the image grid; enables attenuation correction.",
-        ),
-        click.option(
-            "--iterations",
-            type=click.IntRange(min=1),
-            default=6,
-            show_default=True,
-            help="OSEM iterations.",
-        ),
-        click.option(
-            "--subsets",
-            type=click.IntRange(min=1),
-            default=10,
-            show_default=True,
-            help="OSEM subsets (1 = MLEM); at most the number of views.",
-        ),
-        click.option(
-            "--no-ac", is_flag=True, help="No attenuation correction even if --mu is given."
-        ),
-        click.option(
-            "--no-rr",
-            is_flag=True,
-            help="No resolution recovery (collimator response not modelled).",
-        ),
-        click.option(
-            "--scatter",
-            type=click.Choice(SCATTER_METHODS),
-            default="none",
-            show_default=True,
-            help="Scatter estimate added to the forward model: dual (dew) or triple (tew) "
-            "energy window.",
-        ),
-        click.option(
-            "--dew-k",
-            type=click.FloatRange(min=0),
-            default=DEW_K_DEFAULT,
-            show_default=True,
-            help="DEW factor k: scatter = k · lower-window counts.",
-        ),
-        click.option(
-            "--postfilter",
-            "postfilter_mm",
-            type=click.FloatRange(min=0),
-            default=0.0,
-            show_default=True,
-            help="Gaussian post-filter FWHM in mm (0: none).",
-        ),
-        click.option(
-            "--save-every",
-            type=click.IntRange(min=1),
-            default=None,
-            help="Also save every K-th iteration as OUTPUT_iterNNN.nii.gz (post-filtered).",
-        ),
-        click.option(
-            "--threads",
-            type=click.IntRange(min=1),
-            default=None,
-            help="Threads (default: all CPUs).",
-        ),
-        click.option("-q", "--quiet", is_flag=True, help="No summary and no progress display."),
-    ]
-    for opt in reversed(opts):
-        fn = opt(fn)
-    return fn
+def _osem_options(fn: Callable[..., Any]) -> Callable[..., Any]:
+    """Options of ``reconstruct`` and ``recon-mc``: the output, the μ-map and the shared blocks."""
+    return apply_options(
+        fn,
+        [
+            click.option(
+                "-o",
+                "--output",
+                required=True,
+                type=click.Path(path_type=Path),
+                help="Output image on the acquisition's image grid: .nii/.nii.gz, .hv (STIR Interfile), or .dcm / "
+                "a folder for DICOM NM.",
+            ),
+            mu_option(required=False, pose="enables attenuation correction"),
+            recon_options(),
+            click.option(
+                "--postfilter",
+                "postfilter_mm",
+                type=click.FloatRange(min=0),
+                default=0.0,
+                show_default=True,
+                help="Gaussian post-filter FWHM in mm (0: none).",
+            ),
+            click.option(
+                "--save-every",
+                type=click.IntRange(min=1),
+                default=None,
+                help="Also save every K-th iteration as OUTPUT_iterNNN.nii.gz (post-filtered).",
+            ),
+            threads_option,
+            quiet_option,
+            image_output_options,
+        ],
+    )
 
 
 def iteration_path(output: Path, iteration: int) -> Path:
@@ -137,32 +94,14 @@ def states_from(
     )
 
 
-def _check_output(output: Path, image_format: str | None, *, overwrite: bool) -> None:
+def _check_output(output: Path, image_out: ImageOutput) -> None:
     """The output (and the ``--save-every`` files beside it) can be written: checked before
     the reconstruction, which then writes them all or none (:func:`output_transaction`)."""
     s = str(output).lower()
-    if image_format is None and not (s.endswith((".nii", ".nii.gz", ".dcm", ".hv")) or not Path(s).suffix):
+    if image_out.image_format is None and not (s.endswith((".nii", ".nii.gz", ".dcm", ".hv")) or not Path(s).suffix):
         raise InputError(f"{output}: the output image must be .nii, .nii.gz, .hv (STIR Interfile), .dcm or a "
                          "folder (DICOM)")
-    check_output(output, image_format=image_format, overwrite=overwrite)
-
-
-def _load_mu(
-    mu_path: Path | None, geometry: AcquisitionGeometry, *, no_ac: bool
-) -> np.ndarray | None:
-    if mu_path is None or no_ac:
-        return None
-    mu = read_volume(mu_path)
-    grid = Volume(np.zeros(geometry.image_shape, np.float32), geometry.image_affine())
-    try:
-        check_same_grid(mu, grid, what="μ-map and the projections' image grid")
-    except InputError as exc:
-        raise InputError(
-            f"{mu_path}: {exc} (expected shape {geometry.image_shape} with voxels of "
-            f"{geometry.bin_mm} mm "
-            "centred on the rotation axis, the grid of geometry.image_affine())"
-        ) from exc
-    return mu.data
+    check_output(output, image_format=image_out.image_format, overwrite=image_out.overwrite)
 
 
 def _saver(
@@ -194,6 +133,41 @@ def _summary(rec: Reconstruction, output: Path) -> str:
     return f"{output}: {shape} image, {', '.join(parts)}; {rec.seconds:.1f} s"
 
 
+def _run_osem(
+    projections: Path,
+    solver: Callable[[ProjectionData], Callable[..., Reconstruction]],
+    *,
+    mu_moved_by: str | None = None,
+    output: Path,
+    mu_path: Path | None,
+    osem: OsemOptions,
+    postfilter_mm: float,
+    save_every: int | None,
+    threads: int | None,
+    quiet: bool,
+    image_out: ImageOutput,
+) -> None:
+    """The body both commands share: read, ``solver(data)(**osem kwargs)``, write all or nothing, summary."""
+    data = read_projection_file(projections)
+    solve = solver(data)
+    mu = read_mu_map(mu_path, data.geometry).data if mu_path is not None and osem.attenuation_correction else None
+    with output_transaction(), progress_bar(enabled=not quiet) as bar:
+        rec = solve(
+            mu_map_cm=mu,
+            **osem.kwargs(),
+            postfilter_fwhm_mm=postfilter_mm,
+            progress=bar,
+            callback=_saver(output, save_every, data.geometry.image_affine()),
+            threads=threads,
+        )
+        write_image(
+            output, Volume(rec.image, rec.affine), **image_out.write_options()
+        )
+    if not quiet:
+        moved = f"; μ-map moved by {mu_moved_by}" if mu_moved_by is not None and mu is not None else ""
+        out_console().print(_summary(rec, output) + moved, markup=False)
+
+
 @click.command(
     "reconstruct",
     short_help="OSEM reconstruction with attenuation, resolution and scatter modelling.",
@@ -209,26 +183,7 @@ def _summary(rec: Reconstruction, output: Path) -> str:
     "(trilinear resampling).",
 )
 @_osem_options
-@image_output_options
-def reconstruct_cmd(
-    projections: Path,
-    mu_motion_spec: str | None,
-    output: Path,
-    mu_path: Path | None,
-    iterations: int,
-    subsets: int,
-    no_ac: bool,
-    no_rr: bool,
-    scatter: str,
-    dew_k: float,
-    postfilter_mm: float,
-    save_every: int | None,
-    threads: int | None,
-    quiet: bool,
-    image_format: str | None,
-    like: Path | None,
-    overwrite: bool,
-) -> None:
+def reconstruct_cmd(projections: Path, mu_motion_spec: str | None, **common: Any) -> None:
     """Reconstruct PROJECTIONS (NIfTI + JSON sidecar, or NM TOMO DICOM) with OSEM into an image.
 
     Attenuation correction needs --mu (cm⁻¹, on the acquisition's image grid). With one
@@ -240,38 +195,18 @@ def reconstruct_cmd(
     Examples:
       gcomreg reconstruct proj.nii.gz --mu mu.nii.gz -o recon.nii.gz
       gcomreg reconstruct proj.nii.gz --mu mu.nii.gz --scatter tew --postfilter 8 -o recon.nii.gz
-      gcomreg reconstruct proj.nii.gz --no-rr --iterations 10 --subsets 1 -o mlem.nii.gz
+      gcomreg reconstruct proj.nii.gz --no-resolution-model --iterations 10 --subsets 1 -o mlem.nii.gz
       gcomreg reconstruct proj2.nii.gz --mu mu1.nii.gz --mu-motion motion.json#0 -o recon2.nii.gz
     """
-    _check_output(output, image_format, overwrite=overwrite)
-    if mu_motion_spec is not None and mu_path is None:
+    _check_output(common["output"], common["image_out"])
+    if mu_motion_spec is not None and common["mu_path"] is None:
         raise click.UsageError("--mu-motion moves the --mu map: give --mu too")
     mu_motion = read_motion_frame(mu_motion_spec) if mu_motion_spec is not None else None
-    data = read_projection_file(projections)
-    mu = _load_mu(mu_path, data.geometry, no_ac=no_ac)
-    affine = data.geometry.image_affine()
-    with output_transaction(), progress_bar(enabled=not quiet) as bar:
-        rec = reconstruct(
-            data,
-            mu_map_cm=mu,
-            mu_motion=mu_motion,
-            resolution_recovery=not no_rr,
-            scatter=scatter,
-            dew_k=dew_k,
-            iterations=iterations,
-            subsets=subsets,
-            postfilter_fwhm_mm=postfilter_mm,
-            progress=bar,
-            callback=_saver(output, save_every, affine),
-            threads=threads,
-        )
-        write_image(
-            output, Volume(rec.image, rec.affine),
-            **image_write_options(image_format, like, overwrite=overwrite),
-        )
-    if not quiet:
-        moved = f"; μ-map moved by {mu_motion_spec}" if mu_motion is not None and mu is not None else ""
-        out_console().print(_summary(rec, output) + moved, markup=False)
+
+    def solver(data: ProjectionData) -> Callable[..., Reconstruction]:
+        return functools.partial(reconstruct, data, mu_motion=mu_motion)
+
+    _run_osem(projections, solver, mu_moved_by=mu_motion_spec, **common)
 
 
 @click.command(
@@ -300,27 +235,8 @@ def reconstruct_cmd(
     help="Interpolation that moves the image: 3-D Gaussian (paper ref. [20]) or trilinear.",
 )
 @_osem_options
-@image_output_options
 def recon_mc_cmd(
-    projections: Path,
-    schedule_path: Path,
-    states_path: Path | None,
-    interp: str,
-    output: Path,
-    mu_path: Path | None,
-    iterations: int,
-    subsets: int,
-    no_ac: bool,
-    no_rr: bool,
-    scatter: str,
-    dew_k: float,
-    postfilter_mm: float,
-    save_every: int | None,
-    threads: int | None,
-    quiet: bool,
-    image_format: str | None,
-    like: Path | None,
-    overwrite: bool,
+    projections: Path, schedule_path: Path, states_path: Path | None, interp: str, **common: Any
 ) -> None:
     """Reconstruct motion-present PROJECTIONS in the reference pose, modelling the motion.
 
@@ -335,43 +251,19 @@ def recon_mc_cmd(
       gcomreg recon-mc mixed.nii.gz --motion schedule.json --mu mu.nii.gz -o mc.nii.gz
       gcomreg recon-mc mixed.nii.gz --motion schedule.json --states-from motion.json -o mc.nii.gz
     """
-    _check_output(output, image_format, overwrite=overwrite)
-    data = read_projection_file(projections)
-    schedule = read_schedule(schedule_path)
-    if schedule.n_views != data.geometry.n_views:
-        raise InputError(
-            f"{schedule_path}: the schedule has {schedule.n_views} views but {projections} has "
-            f"{data.geometry.n_views}"
-        )
-    if states_path is not None:
-        schedule = schedule.with_states(
-            states_from(
-                read_motion_file(states_path).motions(),
-                n_states=schedule.n_states,
-                source=states_path,
+    _check_output(common["output"], common["image_out"])
+
+    def solver(data: ProjectionData) -> Callable[..., Reconstruction]:
+        schedule = read_schedule(schedule_path)
+        if schedule.n_views != data.geometry.n_views:
+            raise InputError(
+                f"{schedule_path}: the schedule has {schedule.n_views} views but {projections} has "
+                f"{data.geometry.n_views}"
             )
-        )
-    mu = _load_mu(mu_path, data.geometry, no_ac=no_ac)
-    affine = data.geometry.image_affine()
-    with output_transaction(), progress_bar(enabled=not quiet) as bar:
-        rec = reconstruct_motion(
-            data,
-            schedule,
-            mu_map_cm=mu,
-            interp=interp,
-            resolution_recovery=not no_rr,
-            scatter=scatter,
-            dew_k=dew_k,
-            iterations=iterations,
-            subsets=subsets,
-            postfilter_fwhm_mm=postfilter_mm,
-            progress=bar,
-            callback=_saver(output, save_every, affine),
-            threads=threads,
-        )
-        write_image(
-            output, Volume(rec.image, rec.affine),
-            **image_write_options(image_format, like, overwrite=overwrite),
-        )
-    if not quiet:
-        out_console().print(_summary(rec, output), markup=False)
+        if states_path is not None:
+            schedule = schedule.with_states(
+                states_from(read_motion_file(states_path).motions(), n_states=schedule.n_states, source=states_path)
+            )
+        return functools.partial(reconstruct_motion, data, schedule, interp=interp)
+
+    _run_osem(projections, solver, **common)

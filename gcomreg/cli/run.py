@@ -22,6 +22,7 @@ from rich.table import Table
 
 from gcomreg.cli.catalog import ClickCatalog
 from gcomreg.cli.console import err_console, out_console
+from gcomreg.cli.options import quiet_option
 from gcomreg.workflow.batch import (
     SubjectSummary,
     plan_batch,
@@ -284,7 +285,7 @@ def _executor(scheduler: str | None, jobs: int | None, catalog: ClickCatalog) ->
     help="Time limit of every step without its own 'timeout:' (seconds, or 90s, 10m, 2h): a "
     "step running longer is ended and fails.",
 )
-@click.option("-q", "--quiet", is_flag=True, help="No progress display and no tables.")
+@quiet_option
 def run(
     workflow: Path,
     out_dir: Path | None,

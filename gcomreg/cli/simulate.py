@@ -26,8 +26,15 @@ import click
 import numpy as np
 
 from gcomreg.cli.console import out_console, progress_bar
-from gcomreg.cli.image_options import overwrite_option
-from gcomreg.errors import MethodWarning
+from gcomreg.cli.options import (
+    apply_options,
+    format_option,
+    mu_option,
+    overwrite_option,
+    phantom_grid_options,
+    quiet_option,
+)
+from gcomreg.errors import InputError, MethodWarning
 from gcomreg.geometry import AcquisitionGeometry
 from gcomreg.io.atomic import check_writable, full_suffix, output_transaction
 from gcomreg.io.images import check_output, read_volume, write_image, write_projection_file
@@ -148,12 +155,7 @@ def _orbit_options(defaults: bool) -> Callable[[Callable[..., Any]], Callable[..
         ),
     ]
 
-    def deco(f: Callable[..., Any]) -> Callable[..., Any]:
-        for o in reversed(opts):
-            f = o(f)
-        return f
-
-    return deco
+    return lambda f: apply_options(f, opts)
 
 
 class Counts(click.ParamType):
@@ -255,11 +257,9 @@ def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
             show_default=True,
             help="Scatter spectrum height in the upper window relative to the lower one.",
         ),
-        click.option("-q", "--quiet", is_flag=True, help="No summary and no progress display."),
+        quiet_option,
     ]
-    for o in reversed(opts):
-        f = o(f)
-    return f
+    return apply_options(f, opts)
 
 
 def _scatter_model(
@@ -278,23 +278,6 @@ def _scatter_model(
     )
 
 
-def _phantom_grid_options(f: Callable[..., Any]) -> Callable[..., Any]:
-    """--size, --voxel-mm, --state and --supersample, shared by ``phantom`` and ``acquisition``."""
-    opts = [
-        click.option("--size", type=click.IntRange(min=8, max=512), default=64, show_default=True,
-                     help="Grid of N×N×N voxels (and a detector of N×N bins)."),
-        click.option("--voxel-mm", type=click.FloatRange(min=0, min_open=True), default=None,
-                     help="Voxel (and bin) size in mm [default: 400/N, a 400 mm field of view]."),
-        click.option("--state", "cardiac_state", type=click.Choice(["ed", "es"]), default=None,
-                     help="Cardiac state of the gated phantom [default: ed]."),
-        click.option("--supersample", type=click.IntRange(min=1, max=6), default=3, show_default=True,
-                     help="Sub-samples per axis and voxel (partial volume at edges)."),
-    ]
-    for o in reversed(opts):
-        f = o(f)
-    return f
-
-
 def _check_counts(counts_heart: float | None, counts_total: float | None) -> None:
     if counts_heart is not None and counts_total is not None:
         raise click.UsageError("give --counts-heart or --counts-total, not both")
@@ -302,7 +285,7 @@ def _check_counts(counts_heart: float | None, counts_total: float | None) -> Non
 
 def _check_projection_path(output: Path) -> None:
     if not (is_nifti_path(output) or output.suffix.lower() in (".dcm", ".h00", ".hs")):
-        raise click.UsageError(
+        raise InputError(
             f"{output}: projections are written as .nii or .nii.gz (plus a .json sidecar), "
             "as DICOM NM TOMO (.dcm), or as Interfile (.h00: SIMIND-style, .hs: STIR)"
         )
@@ -379,7 +362,7 @@ def simulate() -> None:
     type=click.Path(file_okay=False, path_type=Path),
     help="Output folder (created if needed).",
 )
-@_phantom_grid_options
+@phantom_grid_options
 @click.option(
     "--rotate-deg",
     nargs=3,
@@ -411,15 +394,8 @@ def simulate() -> None:
     default=None,
     help="Use the paper's K-th pose of the phantom instead (1 = reference).",
 )
-@click.option(
-    "--format",
-    "image_format",
-    type=click.Choice(["nifti", "dicom"]),
-    default="nifti",
-    show_default=True,
-    help="Activity, mu-map and heart images as NIfTI (.nii.gz) or DICOM NM (.dcm); labels stay NIfTI.",
-)
-@click.option("-q", "--quiet", is_flag=True, help="No summary and no progress display.")
+@format_option
+@quiet_option
 @overwrite_option
 def phantom(
     name: str,
@@ -432,7 +408,7 @@ def phantom(
     position: int | None,
     cardiac_state: str | None,
     supersample: int,
-    image_format: str,
+    image_format: str | None,
     quiet: bool,
     overwrite: bool,
 ) -> None:
@@ -477,7 +453,7 @@ def _phantom_files(
     voxel_mm: float | None,
     supersample: int,
     state: Literal["ed", "es"] | None,
-    image_format: str,
+    image_format: str | None,
     quiet: bool,
     overwrite: bool,
 ) -> None:
@@ -540,13 +516,7 @@ def _phantom_files(
 
 @simulate.command("project", short_help="Project activity images into SPECT projections.")
 @click.argument("activity", type=click.Path(dir_okay=False, path_type=Path))
-@click.option(
-    "--mu",
-    "mu_path",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="μ-map (cm⁻¹ at 140 keV) on the activity's grid.",
-)
+@mu_option(required=True, pose="the activity's grid")
 @click.option(
     "--heart",
     "heart_path",
@@ -699,7 +669,7 @@ def project(
     show_default=True,
     help="Time steps per state of the periodic schedule.",
 )
-@_phantom_grid_options
+@phantom_grid_options
 @click.option(
     "--schedule-out",
     type=click.Path(dir_okay=False, path_type=Path),
@@ -962,7 +932,7 @@ def _summary(
     required=True,
     help="Seed of the Poisson noise: an integer, or any text (hashed to an integer).",
 )
-@click.option("-q", "--quiet", is_flag=True, help="No summary.")
+@quiet_option
 def noise(
     projections: Path,
     output: Path,

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import click
 
-from gcomreg.cli.console import err_console, progress_bar
-from gcomreg.cli.image_options import image_output_options, image_write_options
+from gcomreg.cli.console import err_console
+from gcomreg.cli.options import ImageOutput, image_output_options, quiet_option, threads_option
 from gcomreg.compensate import sum_frames
 from gcomreg.errors import InputError
 from gcomreg.io.images import check_output, read_series, read_volume, write_image
@@ -41,7 +41,8 @@ def load_frames(paths: tuple[Path, ...]) -> tuple[list[str], list[Volume]]:
 @click.option("--no-compensation", is_flag=True, help="Sum the frames as they are (the uncompensated sum).")
 @click.option("--reference", type=click.Path(path_type=Path),
               help="Image whose grid the sum is on (default: the first frame's grid).")
-@click.option("-q", "--quiet", is_flag=True, help="No summary line.")
+@threads_option
+@quiet_option
 @image_output_options
 def sum_command(
     frames: tuple[Path, ...],
@@ -51,10 +52,9 @@ def sum_command(
     gaussian_sigma: float,
     no_compensation: bool,
     reference: Path | None,
+    threads: int | None,
     quiet: bool,
-    image_format: str | None,
-    like: Path | None,
-    overwrite: bool,
+    image_out: ImageOutput,
 ) -> None:
     """Sum FRAMES on the reference grid, each moved back by its motion (paper Figs. 1, 3, 6).
 
@@ -69,19 +69,20 @@ def sum_command(
     """
     if not no_compensation and motion_file is None:
         raise click.UsageError("give --motion FILE, or --no-compensation for a plain sum")
-    check_output(output, image_format=image_format, overwrite=overwrite)
+    check_output(output, image_format=image_out.image_format, overwrite=image_out.overwrite)
     labels, vols = load_frames(frames)
     grid = read_volume(reference) if reference is not None else None
     motions = None
     if not no_compensation:
         assert motion_file is not None
         motions = match_motions(labels, read_motion_file(motion_file), motion_file=motion_file)
-    with progress_bar(enabled=not quiet):
-        try:
-            res = sum_frames(vols, motions, reference=grid, interp=interp, gaussian_sigma_vox=gaussian_sigma)
-        except InputError as exc:
-            raise InputError(f"{exc} (frames: {', '.join(labels)})") from exc
-    write_image(output, res.image, **image_write_options(image_format, like, overwrite=overwrite))
+    try:
+        res = sum_frames(
+            vols, motions, reference=grid, interp=interp, gaussian_sigma_vox=gaussian_sigma, threads=threads
+        )
+    except InputError as exc:
+        raise InputError(f"{exc} (frames: {', '.join(labels)})") from exc
+    write_image(output, res.image, **image_out.write_options())
     if not quiet:
         what = f"compensated ({interp})" if res.compensated else "uncompensated"
         err_console().print(

@@ -16,8 +16,10 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+import numpy as np
+
 from gcomreg.errors import FileFormatError, InputError
-from gcomreg.geometry import ProjectionData
+from gcomreg.geometry import AcquisitionGeometry, ProjectionData, check_mu_map_units
 from gcomreg.io import interfile
 from gcomreg.io.atomic import check_writable
 from gcomreg.io.motionfile import SCHEMA as MOTION_SCHEMA
@@ -28,12 +30,13 @@ from gcomreg.io.projections import (
     sidecar_path,
     write_projections,
 )
-from gcomreg.volume import Volume
+from gcomreg.volume import Volume, check_same_grid
 
 __all__ = [
     "DICOM_OPTIONS",
     "check_output",
     "data_kind",
+    "read_mu_map",
     "read_projection_file",
     "read_series",
     "read_volume",
@@ -79,6 +82,24 @@ def read_volume(path: str | os.PathLike[str]) -> Volume:
     if len(frames) != 1:
         raise FileFormatError(f"{path}: expected a 3-D image, got {len(frames)} frames")
     return frames[0]
+
+
+def read_mu_map(path: str | os.PathLike[str], geometry: AcquisitionGeometry) -> Volume:
+    """The μ-map (cm⁻¹ at 140 keV) of an acquisition, on ``geometry.image_affine()``'s grid.
+
+    A map on another grid is an :class:`~gcomreg.errors.InputError`; values that do not look like
+    cm⁻¹ give a warning (:func:`gcomreg.geometry.check_mu_map_units`), as ``simulate`` does."""
+    mu = read_volume(path)
+    grid = Volume(np.zeros(geometry.image_shape, np.float32), geometry.image_affine())
+    try:
+        check_same_grid(mu, grid, what="μ-map and the projections' image grid")
+    except InputError as exc:
+        raise InputError(
+            f"{path}: {exc} (expected shape {geometry.image_shape} with voxels of {geometry.bin_mm} mm "
+            "centred on the rotation axis, the grid of geometry.image_affine())"
+        ) from exc
+    check_mu_map_units(mu.data, what=str(path))
+    return mu
 
 
 def _output_format(p: Path, image_format: str | None) -> str:

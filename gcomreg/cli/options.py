@@ -1,0 +1,414 @@
+"""The options several commands share, each declared once with one help text (rio's ``options.py``).
+
+A command takes an option by decorating itself with it; the parameter names below are what the
+command's function receives (and what a workflow step names in ``args:``)::
+
+    @click.command()
+    @click.option("-o", "--output", required=True, type=click.Path(path_type=Path))
+    @recon_options()
+    @image_output_options
+    @threads_option
+    @quiet_option
+    def recon(output, osem, image_format, like, overwrite, threads, quiet):
+        ...
+        rec = reconstruct(data, **osem.kwargs(), threads=threads)
+        write_image(output, volume, **image_write_options(image_format, like, overwrite=overwrite))
+
+Exit codes (every command, docs/conventions.md): a usage error — a bad or missing option, options
+that exclude each other — raises :class:`click.UsageError` / :class:`click.BadParameter` and exits
+with 2; bad input (a file that is missing, unreadable or inconsistent) raises
+:class:`gcomreg.errors.InputError` and exits with 1.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, TypeVar
+
+import click
+
+from gcomreg.io.atomic import output_transaction
+
+__all__ = [
+    "EstimationOptions",
+    "ImageOutput",
+    "OsemOptions",
+    "all_or_nothing",
+    "apply_options",
+    "bundle",
+    "estimation_options",
+    "format_option",
+    "image_output_options",
+    "image_write_options",
+    "mu_option",
+    "overwrite_option",
+    "parse_sigmas",
+    "phantom_grid_options",
+    "quiet_option",
+    "recon_options",
+    "threads_option",
+]
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def apply_options(f: F, options: list[Callable[[Any], Any]]) -> F:
+    """Decorate ``f`` with ``options`` so that they show in ``--help`` in the order listed."""
+    for opt in reversed(options):
+        f = opt(f)
+    return f
+
+
+#: ``-q/--quiet`` (parameter ``quiet``): results go to files only; errors and warnings still show.
+quiet_option = click.option(
+    "-q", "--quiet", is_flag=True, help="No summary, table or progress display (errors and warnings still show)."
+)
+
+#: ``--threads`` (parameter ``threads``): threads inside this one process. Not ``run --jobs``,
+#: which is the number of worker processes (steps at once).
+threads_option = click.option(
+    "--threads",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Threads of this process (BLAS, FFTs, projector views) [default: all CPUs].",
+)
+
+#: ``--overwrite``: the one option that lets an output replace data gcomreg did not write.
+overwrite_option = click.option(
+    "--overwrite",
+    is_flag=True,
+    help="Let DICOM output replace an existing file or folder of DICOM files that gcomreg did "
+    "not write (without it such outputs are refused; gcomreg's own earlier output is replaced).",
+)
+
+#: ``--format [nifti|dicom]`` (parameter ``image_format``) of commands that write images.
+format_option = click.option(
+    "--format",
+    "image_format",
+    type=click.Choice(["nifti", "dicom"]),
+    default=None,
+    help="Image output format (default: from the path: .nii/.nii.gz NIfTI; .dcm or a folder DICOM NM; NIfTI "
+    "where the command names the files).",
+)
+
+#: ``--like DICOM``: the identifiers DICOM output carries.
+like_option = click.option(
+    "--like",
+    type=click.Path(path_type=Path),
+    default=None,
+    help="DICOM file or folder whose patient, study and frame of reference DICOM output "
+    "carries (default: new identifiers).",
+)
+
+
+def bundle(name: str, make: Callable[..., Any], keys: tuple[str, ...]) -> Callable[[F], F]:
+    """Hand the command the parameters ``keys`` as one parameter ``name`` = ``make(**those)``."""
+
+    def deco(f: F) -> F:
+        @functools.wraps(f)
+        def wrapper(**kwargs: Any) -> Any:
+            kwargs[name] = make(**{k: kwargs.pop(k) for k in keys})
+            return f(**kwargs)
+
+        return wrapper  # type: ignore[return-value]
+
+    return deco
+
+
+@dataclass(frozen=True)
+class ImageOutput:
+    """``--format``, ``--like`` and ``--overwrite``, as the command's parameter ``image_out``."""
+
+    image_format: str | None = None
+    like: Path | None = None
+    overwrite: bool = False
+
+    def write_options(self) -> dict[str, Any]:
+        """Keyword arguments for :func:`gcomreg.io.images.write_image`."""
+        return image_write_options(self.image_format, self.like, overwrite=self.overwrite)
+
+
+def image_output_options(f: F) -> F:
+    """Add ``--format [nifti|dicom]``, ``--like DICOM`` and ``--overwrite``, handed to the command
+    as one parameter ``image_out`` (:class:`ImageOutput`)."""
+    wrapped = bundle("image_out", ImageOutput, ("image_format", "like", "overwrite"))(f)
+    return apply_options(wrapped, [format_option, like_option, overwrite_option])
+
+
+def image_write_options(
+    image_format: str | None, like: Path | None, *, overwrite: bool = False
+) -> dict[str, Any]:
+    """Keyword arguments for :func:`gcomreg.io.images.write_image` from the options."""
+    options: dict[str, Any] = {"image_format": image_format}
+    if like is not None:
+        from gcomreg.io.dicom import read_dicom_header  # imported on use: start-up time of every command
+
+        options["like"] = read_dicom_header(like)
+    if overwrite:
+        options["overwrite"] = True
+    return options
+
+
+def all_or_nothing(*keys: str) -> Any:
+    """Run the command inside one output transaction: the files named by the parameters
+    ``keys`` are checked before the work and written all together, or none of them."""
+
+    def deco(f: Any) -> Any:
+        @functools.wraps(f)
+        def wrapper(**kwargs: Any) -> Any:
+            with output_transaction([kwargs.get(k) for k in keys]):
+                return f(**kwargs)
+
+        return wrapper
+
+    return deco
+
+
+# --------------------------------------------------------------------------- reconstruction
+@dataclass(frozen=True)
+class OsemOptions:
+    """The reconstruction options block, as the command's parameter ``osem``."""
+
+    iterations: int
+    subsets: int
+    attenuation_correction: bool
+    resolution_model: bool
+    scatter: str
+    dew_k: float
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`gcomreg.recon.reconstruct` (and its relatives) but the μ-map,
+        which the command loads (only when ``attenuation_correction``)."""
+        return {
+            "iterations": self.iterations,
+            "subsets": self.subsets,
+            "resolution_recovery": self.resolution_model,
+            "scatter": self.scatter,
+            "dew_k": self.dew_k,
+        }
+
+
+_RECON_NAMES = ("iterations", "subsets", "no_ac", "no_resolution_model", "scatter", "dew_k")
+
+
+def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
+    """The reconstruction options block: ``--iterations``, ``--subsets``, ``--no-ac`` (with ``ac``),
+    ``--no-resolution-model`` (old spelling ``--no-rr`` still accepted), ``--scatter`` and ``--dew-k``
+    (with ``scatter``). The command receives them as one parameter ``osem`` (:class:`OsemOptions`)."""
+    from gcomreg.recon import DEW_K_DEFAULT, SCATTER_METHODS  # only the commands that reconstruct load it
+
+    opts: list[Callable[[Any], Any]] = [
+        click.option("--iterations", type=click.IntRange(min=1), default=6, show_default=True, help="OSEM iterations."),
+        click.option(
+            "--subsets",
+            type=click.IntRange(min=1),
+            default=10,
+            show_default=True,
+            help="OSEM subsets (1 = MLEM); at most the number of views.",
+        ),
+    ]
+    if ac:
+        opts.append(click.option("--no-ac", is_flag=True, help="No attenuation correction even if --mu is given."))
+    opts += [
+        click.option(
+            "--no-resolution-model",
+            "no_resolution_model",
+            is_flag=True,
+            help="No resolution modelling (the collimator response is not in the forward model).",
+        ),
+        click.option("--no-rr", "no_rr", is_flag=True, hidden=True, help="Old name of --no-resolution-model."),
+    ]
+    if scatter:
+        opts += [
+            click.option(
+                "--scatter",
+                type=click.Choice(SCATTER_METHODS),
+                default="none",
+                show_default=True,
+                help="Scatter estimate added to the forward model: dual (dew) or triple (tew) energy window.",
+            ),
+            click.option(
+                "--dew-k",
+                type=click.FloatRange(min=0),
+                default=DEW_K_DEFAULT,
+                show_default=True,
+                help="DEW factor k: scatter = k · lower-window counts.",
+            ),
+        ]
+
+    def deco(f: F) -> F:
+        @functools.wraps(f)
+        def wrapper(**kwargs: Any) -> Any:
+            no_rr = kwargs.pop("no_rr")
+            got = {k: kwargs.pop(k, None) for k in _RECON_NAMES}
+            osem = OsemOptions(
+                iterations=got["iterations"],
+                subsets=got["subsets"],
+                attenuation_correction=not got["no_ac"],
+                resolution_model=not (got["no_resolution_model"] or no_rr),
+                scatter=got["scatter"] or "none",
+                dew_k=DEW_K_DEFAULT if got["dew_k"] is None else got["dew_k"],
+            )
+            return f(osem=osem, **kwargs)
+
+        return apply_options(wrapper, opts)  # type: ignore[return-value]
+
+    return deco
+
+
+# --------------------------------------------------------------------------- phantoms
+def phantom_grid_options(f: F) -> F:
+    """``--size``, ``--voxel-mm``, ``--state`` (parameter ``cardiac_state``) and ``--supersample``
+    of the commands that evaluate a phantom."""
+    return apply_options(
+        f,
+        [
+            click.option(
+                "--size",
+                type=click.IntRange(min=8, max=512),
+                default=64,
+                show_default=True,
+                help="Grid of N×N×N voxels (and a detector of N×N bins).",
+            ),
+            click.option(
+                "--voxel-mm",
+                type=click.FloatRange(min=0, min_open=True),
+                default=None,
+                help="Voxel (and bin) size in mm [default: 400/N, a 400 mm field of view].",
+            ),
+            click.option(
+                "--state",
+                "cardiac_state",
+                type=click.Choice(["ed", "es"]),
+                default=None,
+                help="Cardiac state of the gated phantom [default: ed].",
+            ),
+            click.option(
+                "--supersample",
+                type=click.IntRange(min=1, max=6),
+                default=3,
+                show_default=True,
+                help="Sub-samples per axis and voxel (partial volume at edges).",
+            ),
+        ],
+    )
+
+
+# --------------------------------------------------------------------------- estimation
+class Sigmas(click.ParamType):
+    """GCOM presmoothing widths in voxels: ``START:STOP:STEP`` (inclusive) or a comma list ``0,1,2.5``.
+
+    The default is parsed like any value: ``"0:5.5:0.5"`` is
+    :data:`gcomreg.estimate.gcom.DEFAULT_SIGMAS_VOX`."""
+
+    name = "SIGMAS"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> tuple[float, ...]:
+        if isinstance(value, tuple):
+            return value
+        text = str(value)
+        try:
+            if ":" in text:
+                parts = [float(p) for p in text.split(":")]
+                if len(parts) != 3 or parts[2] <= 0:
+                    raise ValueError
+                start, stop, step = parts
+                n = math.floor((stop - start) / step + 1e-9) + 1
+                vals = tuple(round(start + i * step, 10) for i in range(max(n, 0)))
+            else:
+                vals = tuple(float(p) for p in text.split(",") if p.strip())
+        except ValueError:
+            self.fail(f"{text!r}: use START:STOP:STEP or a comma list, in voxels", param, ctx)
+        if not vals or min(vals) < 0:
+            self.fail(f"{text!r}: sigmas must be >= 0 voxels", param, ctx)
+        return vals
+
+
+def parse_sigmas(text: str) -> tuple[float, ...]:
+    """``"0:5.5:0.5"`` → ``(0.0, 0.5, …, 5.5)``; ``"0,1,2.5"`` → ``(0.0, 1.0, 2.5)`` (voxels)."""
+    return Sigmas().convert(text, None, None)
+
+
+@dataclass(frozen=True)
+class EstimationOptions:
+    """``--method``, ``--refine``, ``--refine-sigma``, ``--powers`` and ``--sigmas`` as the
+    command's parameter ``estimation``."""
+
+    method: str
+    refine: bool
+    refine_sigma: float
+    powers: int
+    sigmas: tuple[float, ...]
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`gcomreg.estimate.estimate_motion` and :func:`gcomreg.realign.realign`."""
+        return {
+            "method": self.method,
+            "refine": self.refine,
+            "refine_sigma_vox": self.refine_sigma,
+            "n_powers": self.powers,
+            "sigmas_vox": self.sigmas,
+        }
+
+
+def estimation_options(*, refine_default: bool) -> Callable[[F], F]:
+    """``--method``, ``--refine/--no-refine`` (default ``refine_default``), ``--refine-sigma``,
+    ``--powers`` and ``--sigmas`` (a tuple of voxels) of the commands that estimate motion from
+    images, handed to the command as one parameter ``estimation`` (:class:`EstimationOptions`)."""
+    keys = ("method", "refine", "refine_sigma", "powers", "sigmas")
+    return lambda f: apply_options(
+        bundle("estimation", EstimationOptions, keys)(f),
+        [
+            click.option(
+                "--method",
+                type=click.Choice(["gcom", "pa"]),
+                default="gcom",
+                show_default=True,
+                help="gcom: generalized centre-of-mass points (Feng 2006); pa: principal axes.",
+            ),
+            click.option(
+                "--refine/--no-refine",
+                default=refine_default,
+                show_default=True,
+                help="Refine the estimate by minimising the RMSD over the six rigid parameters.",
+            ),
+            click.option(
+                "--refine-sigma",
+                type=click.FloatRange(min=0),
+                default=1.0,
+                show_default=True,
+                help="Presmoothing (voxels) of both images inside the refinement objective.",
+            ),
+            click.option(
+                "--powers",
+                type=click.IntRange(min=3, max=12),
+                default=5,
+                show_default=True,
+                help="Number N of GCOM power functions I^1..I^N.",
+            ),
+            click.option(
+                "--sigmas",
+                type=Sigmas(),
+                default="0:5.5:0.5",
+                show_default=True,
+                help="GCOM presmoothing sigmas in voxels: START:STOP:STEP or a comma list.",
+            ),
+        ],
+    )
+
+
+# --------------------------------------------------------------------------- inputs
+def mu_option(*, required: bool, pose: str) -> Callable[[F], F]:
+    """``--mu MU`` (parameter ``mu_path``): the μ-map of the projections; ``pose`` completes the help
+    text (which pose the map is in, or what it enables)."""
+    return click.option(
+        "--mu",
+        "mu_path",
+        required=required,
+        type=click.Path(dir_okay=False, path_type=Path),
+        help=f"μ-map in cm⁻¹ at 140 keV (any image format gcomreg reads) on the projections' image grid; {pose}.",
+    )
