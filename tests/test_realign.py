@@ -259,7 +259,7 @@ def test_recon_mc_moves_the_mu_map_with_each_state_from_an_estimated_motion_file
     true = RigidMotion.from_euler((0, 0, 10), translation_mm=(6, -4, 0))
     estimated = RigidMotion.from_euler((0, 0, 8), translation_mm=(5, -3, 1))
     schedule = alternating((RigidMotion.identity(), true), n_views=8)
-    schedule = schedule.with_states(states_from([estimated], n_states=2, source=Path("motion.json")))
+    schedule = states_from(MotionSet(frames=[MotionRecord(motion=estimated)]), schedule, source=Path("motion.json"))
     system = MotionModelledSystem(SpectProjector(g, mu_map_cm=mu), schedule, interp="gaussian")
     affine = g.image_affine()
     w = interpolation_matrix(input_shape=mu.shape, output_shape=mu.shape, interp="gaussian",

@@ -24,9 +24,10 @@ from rich.table import Table
 
 from gcomreg.cli.console import out_console
 from gcomreg.cli.options import all_or_nothing, apply_options, quiet_option
-from gcomreg.errors import InputError
+from gcomreg.errors import FileFormatError, InputError
+from gcomreg.io.frames import FrameRef
 from gcomreg.io.images import read_series, read_volume
-from gcomreg.io.motionfile import MotionSet, read_motion_file
+from gcomreg.io.motionfile import MotionSet, match_motions, read_motion_file
 from gcomreg.io.tables import save_figure, write_table
 from gcomreg.metrics import motion_error, relative_rmsd, rmsd
 from gcomreg.motion import RigidMotion
@@ -64,11 +65,11 @@ def emit(table: ResultTable, *, md_path: Path | None, csv_path: Path | None, jso
 
 
 def labelled_frames(paths: tuple[Path, ...]) -> list[tuple[str, Volume]]:
+    """Every frame of every input with its label for tables: file name, ``#k`` for a 4-D file's frames."""
     out = []
     for p in paths:
         series = read_series(p)
-        for k, v in enumerate(series):
-            out.append((p.name if len(series) == 1 else f"{p.name}#{k}", v))
+        out += [(ref.display, v) for ref, v in zip(FrameRef.of_series(p, len(series)), series, strict=True)]
     return out
 
 
@@ -113,26 +114,20 @@ def compare_images(reference: Path, images: tuple[Path, ...], mask: Path | None,
     emit(table, md_path=md_path, csv_path=csv_path, json_path=json_path, quiet=quiet)
 
 
-def _pair_frames(est: MotionSet, truth: MotionSet) -> list[tuple[int, str, RigidMotion, RigidMotion, str]]:
-    """Match estimated and true frames: by moving-image file name, else in order."""
-    def key(m: str | None) -> str:
-        return Path(str(m).split("#")[0]).name + ("#" + str(m).split("#")[1] if m and "#" in m else "")
-
-    t_by_name = {key(f.moving): f for f in truth.frames if f.moving}
-    pairs = []
-    if all(f.moving and key(f.moving) in t_by_name for f in est.frames):
-        for f in est.frames:
-            t = t_by_name[key(f.moving)]
-            pairs.append((f.index, key(f.moving), f.motion, t.motion, f.method))
-        return pairs
-    if len(est.frames) != len(truth.frames):
-        raise InputError(
-            f"the estimate has {len(est.frames)} frames and the truth {len(truth.frames)}, and their "
-            "moving-image names do not match"
-        )
-    for f, t in zip(est.frames, truth.frames, strict=True):
-        pairs.append((f.index, key(f.moving) if f.moving else str(f.index), f.motion, t.motion, f.method))
-    return pairs
+def _pair_frames(
+    est: MotionSet, truth: MotionSet, *, truth_path: Path
+) -> list[tuple[int, str, RigidMotion, RigidMotion, str]]:
+    """Each estimated frame with its true motion: the truth file's frame for the image the
+    estimate names, by the rule of :func:`gcomreg.io.motionfile.match_motions` (by name, else in order)."""
+    labels = [FrameRef.parse(f.moving) if f.moving else None for f in est.frames]
+    try:
+        true = match_motions(labels, truth, motion_file=truth_path)
+    except FileFormatError as exc:
+        raise InputError(f"{truth_path}: {exc}") from exc
+    return [
+        (f.index, lab.display if lab is not None else str(f.index), f.motion, t, f.method)
+        for f, lab, t in zip(est.frames, labels, true, strict=True)
+    ]
 
 
 @compare.command("motion", short_help="Estimated motion against the true motion.")
@@ -164,7 +159,7 @@ def compare_motion(estimate: Path, truth: Path, object_image: Path | None, thres
         raise InputError(f"{obj_path}: no voxel above the threshold; no object to measure displacements over")
     center = pts.mean(axis=0)
     rows = []
-    for index, name, m_est, m_true, method in _pair_frames(est, tru):
+    for index, name, m_est, m_true, method in _pair_frames(est, tru, truth_path=truth):
         e = motion_error(m_est, m_true, points_mm=pts, center_mm=center)
         te, tt = m_est.translation_mm(center), m_true.translation_mm(center)
         re, rt = m_est.euler_deg(), m_true.euler_deg()

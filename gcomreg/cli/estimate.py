@@ -13,6 +13,7 @@ from gcomreg.errors import InputError
 from gcomreg.estimate import Estimate, estimate_motion
 from gcomreg.io.atomic import check_writable
 from gcomreg.io.elastix import write_elastix_transform
+from gcomreg.io.frames import FrameRef
 from gcomreg.io.images import read_series, read_volume
 from gcomreg.io.itk import write_itk_transform
 from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
@@ -43,7 +44,7 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
         method = e.method
         if e.gcom is not None:
             method += f" σ={e.gcom.sigma_vox:g} n={''.join(map(str, e.gcom.powers))}"
-        t.add_row(Path(name.split("#")[0]).name + (f"#{name.split('#')[1]}" if "#" in name else ""), method,
+        t.add_row(FrameRef.parse(name).display, method,
                   *rot, *tr, f"{e.rmsd:.4g}", f"{e.relative_rmsd:.3g}", f"{e.seconds:.1f}")
     return t
 
@@ -98,17 +99,16 @@ def estimate(
         ref = read_volume(reference)
         for p in moving:
             frames = read_series(p)
-            for k, vol in enumerate(frames):
-                label = str(p) if len(frames) == 1 else f"{p}#{k}"
-                pairs.append((label, len(pairs), vol))
+            for label, vol in zip(FrameRef.of_series(p, len(frames)), frames, strict=True):
+                pairs.append((str(label), len(pairs), vol))
     else:
         frames = read_series(reference)
         if len(frames) < 2:
             raise InputError(f"{reference}: give MOVING images, or a 4-D REFERENCE with two or more frames")
         ref = frames[0]
-        records.append(MotionRecord(motion=RigidMotion.identity(), index=0, moving=f"{reference}#0",
+        records.append(MotionRecord(motion=RigidMotion.identity(), index=0, moving=str(FrameRef(str(reference), 0)),
                                     method="baseline", rmsd=0.0, relative_rmsd=0.0))
-        pairs = [(f"{reference}#{k}", k, vol) for k, vol in enumerate(frames) if k > 0]
+        pairs = [(str(FrameRef(str(reference), k)), k, vol) for k, vol in enumerate(frames) if k > 0]
     results: list[tuple[str, Estimate]] = []
     with progress_bar(enabled=not quiet) as bar:
         for label, index, vol in pairs:

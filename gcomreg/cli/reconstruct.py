@@ -21,14 +21,14 @@ from gcomreg.cli.options import (
     recon_options,
     threads_option,
 )
-from gcomreg.errors import InputError
+from gcomreg.errors import FileFormatError, InputError
 from gcomreg.geometry import ProjectionData
 from gcomreg.io.atomic import full_suffix, output_transaction
 from gcomreg.io.images import check_output, read_mu_map, read_projection_file, write_image
-from gcomreg.io.motionfile import read_motion_file, read_motion_frame
+from gcomreg.io.motionfile import MotionSet, match_motions, read_motion_file, read_motion_frame
 from gcomreg.io.projections import read_schedule
-from gcomreg.motion import RigidMotion
 from gcomreg.recon import Reconstruction, reconstruct, reconstruct_motion
+from gcomreg.schedule import MotionSchedule
 from gcomreg.volume import Volume
 
 
@@ -75,23 +75,21 @@ def iteration_path(output: Path, iteration: int) -> Path:
     return output.with_name(f"{stem}_iter{iteration:03d}{suffix}")
 
 
-def states_from(
-    motions: list[RigidMotion], *, n_states: int, source: Path
-) -> tuple[RigidMotion, ...]:
-    """The schedule's state motions from a motion file's frames, in order.
-
-    ``n_states`` frames replace the states one for one. ``n_states − 1`` frames (what
-    ``gcomreg estimate REF MOV1 … MOVk`` writes) are the states 2…n, and state 1 is the motion
-    file's reference pose itself (the identity), which is then the pose of the reconstruction.
+def states_from(ms: MotionSet, schedule: MotionSchedule, *, source: Path) -> MotionSchedule:
+    """``schedule`` with its state motions taken from a motion file's frames, matched to the
+    schedule's state names by the rule of :func:`gcomreg.io.motionfile.match_motions`: by name
+    (the tracker and ``estimate-projections`` files name the states), else in order —
+    ``n_states`` frames one for one, or ``n_states − 1`` (what ``gcomreg estimate REF MOV1 … MOVk``
+    writes: state 1 is the motion file's reference pose, the identity, and the reconstruction's pose).
     """
-    if len(motions) == n_states:
-        return tuple(motions)
-    if len(motions) == n_states - 1:
-        return (RigidMotion.identity(), *motions)
-    raise InputError(
-        f"{source}: {len(motions)} motion frames for the schedule's {n_states} states (give "
-        f"{n_states} frames, or {n_states - 1} with state 1 as the reference)"
-    )
+    try:
+        motions = match_motions(list(schedule.names), ms, motion_file=source)
+    except FileFormatError as exc:
+        raise InputError(
+            f"{source}: {len(ms.frames)} motion frames for the schedule's {schedule.n_states} states (give "
+            f"{schedule.n_states} frames, or {schedule.n_states - 1} with state 1 as the reference; {exc})"
+        ) from exc
+    return schedule.with_states(tuple(motions))
 
 
 def _check_output(output: Path, image_out: ImageOutput) -> None:
@@ -261,9 +259,7 @@ def recon_mc_cmd(
                 f"{data.geometry.n_views}"
             )
         if states_path is not None:
-            schedule = schedule.with_states(
-                states_from(read_motion_file(states_path).motions(), n_states=schedule.n_states, source=states_path)
-            )
+            schedule = states_from(read_motion_file(states_path), schedule, source=states_path)
         return functools.partial(reconstruct_motion, data, schedule, interp=interp)
 
     _run_osem(projections, solver, **common)

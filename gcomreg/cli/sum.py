@@ -10,21 +10,21 @@ from gcomreg.cli.console import err_console
 from gcomreg.cli.options import ImageOutput, image_output_options, quiet_option, threads_option
 from gcomreg.compensate import sum_frames
 from gcomreg.errors import InputError
+from gcomreg.io.frames import FrameRef
 from gcomreg.io.images import check_output, read_series, read_volume, write_image
 from gcomreg.io.motionfile import match_motions, read_motion_file
 from gcomreg.resample import GAUSSIAN_SIGMA_VOX
 from gcomreg.volume import Volume
 
 
-def load_frames(paths: tuple[Path, ...]) -> tuple[list[str], list[Volume]]:
+def load_frames(paths: tuple[Path, ...]) -> tuple[list[FrameRef], list[Volume]]:
     """Every frame of every input, labelled ``path`` (3-D) or ``path#k`` (frame k of a 4-D file)."""
-    labels: list[str] = []
+    labels: list[FrameRef] = []
     frames: list[Volume] = []
     for p in paths:
         series = read_series(p)
-        for k, v in enumerate(series):
-            labels.append(str(p) if len(series) == 1 else f"{p}#{k}")
-            frames.append(v)
+        labels += FrameRef.of_series(p, len(series))
+        frames += series
     return labels, frames
 
 
@@ -81,7 +81,7 @@ def sum_command(
             vols, motions, reference=grid, interp=interp, gaussian_sigma_vox=gaussian_sigma, threads=threads
         )
     except InputError as exc:
-        raise InputError(f"{exc} (frames: {', '.join(labels)})") from exc
+        raise InputError(f"{exc} (frames: {', '.join(map(str, labels))})") from exc
     write_image(output, res.image, **image_out.write_options())
     if not quiet:
         what = f"compensated ({interp})" if res.compensated else "uncompensated"

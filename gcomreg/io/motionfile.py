@@ -13,6 +13,7 @@ import json
 import math
 import os
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -21,6 +22,7 @@ import numpy as np
 
 from gcomreg.errors import FileFormatError
 from gcomreg.io.atomic import atomic_write_text
+from gcomreg.io.frames import FrameRef
 from gcomreg.motion import RigidMotion
 
 __all__ = [
@@ -132,21 +134,13 @@ def read_motion_file(path: str | os.PathLike[str]) -> MotionSet:
     return parse_motion_json(raw, source=str(p))
 
 
-def split_frame_spec(spec: str | os.PathLike[str]) -> tuple[Path, int | None]:
-    """``motion.json#2`` → ``(Path("motion.json"), 2)``; ``motion.json`` → ``(…, None)``."""
-    text = str(spec)
-    path, sep, frame = text.rpartition("#")
-    if sep and frame.strip().isdigit():
-        return Path(path), int(frame)
-    if sep and frame and not Path(text).exists():
-        raise FileFormatError(f"{text}: the frame after '#' must be a number (FILE.json#k, k from 0)")
-    return Path(text), None
-
-
 def read_motion_frame(spec: str | os.PathLike[str]) -> RigidMotion:
     """One motion from ``FILE.json#k`` (frame ``k`` of ``frames``, counted from 0) or ``FILE.json``
-    (its only frame; a file with several frames needs ``#k``)."""
-    path, k = split_frame_spec(spec)
+    (its only frame; a file with several frames needs ``#k``). The label is a :class:`FrameRef`."""
+    ref = FrameRef.parse(spec)
+    path, k = Path(ref.path), ref.frame
+    if k is None and "#" in ref.path and not path.exists():
+        raise FileFormatError(f"{spec}: the frame after '#' must be a number (FILE.json#k, k from 0)")
     ms = read_motion_file(path)
     n = len(ms.frames)
     if k is None:
@@ -237,60 +231,75 @@ def _center(v: Any, where: str) -> tuple[float, float, float]:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
-def _label_key(label: str, base: Path | None) -> tuple[str, str]:
-    path, _, frame = label.partition("#")
-    p = Path(path)
-    if base is not None and not p.is_absolute():
-        p = base / p
-    try:
-        resolved = str(p.resolve())
-    except OSError:
-        resolved = str(p)
-    return resolved, frame
+def _keys(label: FrameRef, bases: list[Path | None]) -> set[tuple[str, int]]:
+    """The resolved paths a label may name (as given, and relative to each base folder), with its frame."""
+    out = set()
+    for base in bases:
+        p = Path(label.path)
+        if base is not None and not p.is_absolute():
+            p = base / p
+        try:
+            resolved = str(p.resolve())
+        except OSError:
+            resolved = str(p)
+        out.add((resolved, label.frame_or_zero))
+    return out
+
+
+def _name_key(label: FrameRef) -> tuple[str, int]:
+    return Path(label.path).name, label.frame_or_zero
 
 
 def match_motions(
-    labels: list[str], ms: MotionSet, *, motion_file: str | os.PathLike[str] | None = None
+    labels: Sequence[str | FrameRef | None],
+    ms: MotionSet,
+    *,
+    motion_file: str | os.PathLike[str] | None = None,
 ) -> list[RigidMotion]:
-    """The motion of each image label (``path`` or ``path#k`` for frame k of a 4-D file).
+    """The motion of each image from a motion file: the one rule every command that reads motions
+    for images uses (``sum``, ``compare motion``, ``recon-mc --states-from``; docs/formats.md,
+    "Matching motion-file frames to images").
 
-    A label matches the record whose ``moving`` names the same file (paths are compared after
-    resolving them, relative paths in the motion file against the current directory and then
-    the motion file's folder; then by file name) and frame; the motion file's ``reference``
-    gets the identity. If no label matches any record by name, the records are taken in order:
-    as many records as labels, or one fewer (the first label is then the reference, as in the
-    file ``gcomreg estimate REF MOV`` writes). Anything else is an error naming the unmatched
-    images.
+    ``labels`` name the images (:class:`FrameRef` or its text ``path``/``path#k``; ``None``: an
+    image without a name, e.g. a schedule state or a frame whose ``moving`` is empty).
+
+    1. **By name.** A label takes the first frame whose ``moving`` names the same image: the same
+       file — paths compared once resolved, a relative path in the motion file taken against the
+       current folder and then the motion file's folder; failing that, the same file name — and
+       the same frame (a lone image counts as frame 0: ``a.nii.gz`` and ``a.nii.gz#0`` match). A
+       label naming the motion file's ``reference`` gets the identity.
+    2. **In order**, only when no label matched by name: as many frames as labels (frame k for
+       label k), or one frame fewer (the first label is the reference and gets the identity: the
+       layout ``gcomreg estimate REF MOV…`` writes).
+    3. Anything else is an error naming the images left without a frame.
     """
+    refs = [None if lab is None else FrameRef.parse(lab) for lab in labels]
     bases: list[Path | None] = [None]
     if motion_file is not None:
         bases.append(Path(motion_file).resolve().parent)
-    records = [(f, [_label_key(f.moving, b) for b in bases]) for f in ms.frames if f.moving]
-    ref_keys = [_label_key(ms.reference, b) for b in bases] if ms.reference else []
+    records = [(f, _keys(FrameRef.parse(f.moving), bases), _name_key(FrameRef.parse(f.moving)))
+               for f in ms.frames if f.moving]
+    reference = FrameRef.parse(ms.reference) if ms.reference else None
+    ref_keys = _keys(reference, bases) if reference is not None else set()
     out: list[RigidMotion | None] = []
-    for label in labels:
-        key = _label_key(label, None)
+    for ref in refs:
         found = None
-        for rec, keys in records:
-            if key in keys:
-                found = rec.motion
-                break
-        if found is None:
-            for rec, _ in records:
-                path, _, frame = str(rec.moving).partition("#")
-                lpath, _, lframe = label.partition("#")
-                if Path(path).name == Path(lpath).name and frame == lframe:
-                    found = rec.motion
-                    break
-        if found is None and (key in ref_keys or (key[1] == "" and (key[0], "0") in ref_keys)):
-            found = RigidMotion.identity()
+        if ref is not None:
+            key = _keys(ref, [None])
+            found = next((rec.motion for rec, keys, _ in records if key & keys), None)
+            if found is None:
+                found = next((rec.motion for rec, _, name in records if name == _name_key(ref)), None)
+            if found is None and key & ref_keys:
+                found = RigidMotion.identity()
         out.append(found)
     if all(m is None for m in out):
         if len(labels) == len(ms.frames):
             return ms.motions()
         if len(labels) == len(ms.frames) + 1:
             return [RigidMotion.identity(), *ms.motions()]
-    missing = [lab for lab, m in zip(labels, out, strict=True) if m is None]
+    missing = [str(lab) if lab is not None else f"image {k + 1}" for k, (lab, m) in enumerate(zip(refs, out,
+                                                                                                   strict=True))
+               if m is None]
     if missing:
         raise FileFormatError(
             f"the motion file has no frame for {', '.join(missing)} "

@@ -39,6 +39,7 @@ from gcomreg.io.dicom.common import (
     read_header,
     save_dataset,
 )
+from gcomreg.io.frames import FrameRef
 from gcomreg.io.motionfile import MotionRecord, MotionSet
 from gcomreg.motion import RigidMotion, ras_to_lps
 
@@ -253,11 +254,10 @@ class RegistrationPlan:
 
 
 def split_volume_label(label: str) -> tuple[str, int | None]:
-    """A motion-file label: ``"gates#3"`` → ``("gates", 3)``, ``"a.dcm"`` → ``("a.dcm", None)``."""
-    head, sep, tail = label.rpartition("#")
-    if sep and tail.isdigit():
-        return head, int(tail)
-    return label, None
+    """A motion-file label: ``"gates#3"`` → ``("gates", 3)``, ``"a.dcm"`` → ``("a.dcm", None)``
+    (:class:`gcomreg.io.frames.FrameRef`)."""
+    ref = FrameRef.parse(label)
+    return ref.path, ref.frame
 
 
 def _resolve(label: str, base_dir: Path) -> Path:
