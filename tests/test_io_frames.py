@@ -91,7 +91,7 @@ def test_without_names_frames_are_taken_in_order_or_with_the_first_image_as_refe
 
 def test_a_partial_match_by_name_is_an_error_naming_the_images_without_a_frame():
     ms = MotionSet(frames=[MotionRecord(motion=A, moving="m1.nii.gz"), MotionRecord(motion=B, moving="m2.nii.gz")])
-    with pytest.raises(FileFormatError, match="no frame for m3.nii.gz"):
+    with pytest.raises(FileFormatError, match=r"no frame for m3\.nii\.gz"):
         match_motions(["m1.nii.gz", "m3.nii.gz"], ms)
 
 
