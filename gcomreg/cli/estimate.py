@@ -99,8 +99,8 @@ def estimate(
         ref = read_volume(reference)
         for p in moving:
             frames = read_series(p)
-            for label, vol in zip(FrameRef.of_series(p, len(frames)), frames, strict=True):
-                pairs.append((str(label), len(pairs), vol))
+            for frame_ref, vol in zip(FrameRef.of_series(p, len(frames)), frames, strict=True):
+                pairs.append((str(frame_ref), len(pairs), vol))
     else:
         frames = read_series(reference)
         if len(frames) < 2:
