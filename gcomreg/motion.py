@@ -28,17 +28,18 @@ True
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
 
 __all__ = [
     "RigidMotion",
     "euler_to_rotation",
     "nearest_rotation",
-    "ras_to_lps",
     "rotation_matrix_to_vector",
     "rotation_to_euler",
     "rotation_vector_to_matrix",
@@ -47,23 +48,12 @@ __all__ = [
 #: Tolerance used when checking that a 3x3 block is a proper rotation.
 ORTHONORMAL_ATOL = 1e-5
 
-#: The 4x4 matrix that maps RAS+ world coordinates to LPS+ (and back: it is its own inverse).
-RAS_TO_LPS = np.diag([-1.0, -1.0, 1.0, 1.0])
+#: scipy's Euler sequence for gcomreg's angles: intrinsic z-y'-x'' is the same matrix as the
+#: extrinsic x, y, z rotations of the convention (``R = Rz·Ry·Rx``); scipy returns the angles
+#: in sequence order (rz, ry, rx) and, at gimbal lock, sets the last one (rx) to 0.
+_EULER_SEQ = "ZYX"
 
-
-def _rx(a: float) -> NDArray[np.float64]:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _ry(a: float) -> NDArray[np.float64]:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def _rz(a: float) -> NDArray[np.float64]:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+_IDENTITY3 = np.eye(3)
 
 
 def euler_to_rotation(angles_deg: ArrayLike) -> NDArray[np.float64]:
@@ -72,8 +62,8 @@ def euler_to_rotation(angles_deg: ArrayLike) -> NDArray[np.float64]:
     >>> bool(np.allclose(euler_to_rotation((0, 0, 90)) @ [1, 0, 0], [0, 1, 0]))
     True
     """
-    rx, ry, rz = np.deg2rad(np.asarray(angles_deg, dtype=float).reshape(3))
-    return _rz(rz) @ _ry(ry) @ _rx(rx)
+    rx, ry, rz = np.asarray(angles_deg, dtype=float).reshape(3)
+    return np.asarray(Rotation.from_euler(_EULER_SEQ, [rz, ry, rx], degrees=True).as_matrix(), dtype=float)
 
 
 def rotation_to_euler(rotation: ArrayLike) -> NDArray[np.float64]:
@@ -82,62 +72,45 @@ def rotation_to_euler(rotation: ArrayLike) -> NDArray[np.float64]:
     ``ry`` is in [−90, 90]; at gimbal lock (``|ry| = 90``) ``rx`` is set to 0 and
     the whole in-plane rotation is carried by ``rz``.
     """
-    r = np.asarray(rotation, dtype=float)
-    sy = -r[2, 0]
-    sy = float(np.clip(sy, -1.0, 1.0))
-    ry = np.arcsin(sy)
-    if abs(sy) < 1.0 - 1e-12:
-        rx = np.arctan2(r[2, 1], r[2, 2])
-        rz = np.arctan2(r[1, 0], r[0, 0])
-    else:  # gimbal lock: cos(ry) = 0
-        rx = 0.0
-        rz = np.arctan2(-r[0, 1], r[1, 1])
-    return np.rad2deg(np.array([rx, ry, rz]))
+    rot = Rotation.from_matrix(np.asarray(rotation, dtype=float))
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="Gimbal lock detected", category=UserWarning)
+        rz, ry, rx = rot.as_euler(_EULER_SEQ, degrees=True)
+    return np.array([rx, ry, rz], dtype=float)
 
 
 def rotation_vector_to_matrix(omega_rad: ArrayLike) -> NDArray[np.float64]:
-    """Rodrigues: rotation by ``|ω|`` radians about the axis ``ω/|ω|``."""
+    """Rotation by ``|ω|`` radians about the axis ``ω/|ω|`` (Rodrigues)."""
     w = np.asarray(omega_rad, dtype=float).reshape(3)
-    theta = float(np.linalg.norm(w))
-    k = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if theta < 1e-12:
-        return np.eye(3) + k
-    a = np.sin(theta) / theta
-    b = (1.0 - np.cos(theta)) / theta**2
-    return np.eye(3) + a * k + b * (k @ k)
+    return np.asarray(Rotation.from_rotvec(w).as_matrix(), dtype=float)
 
 
 def rotation_matrix_to_vector(rotation: ArrayLike) -> NDArray[np.float64]:
     """Inverse of :func:`rotation_vector_to_matrix` (angle in radians, in [0, π])."""
-    r = np.asarray(rotation, dtype=float)
-    cos_t = float(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))
-    theta = np.arccos(cos_t)
-    v = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    if theta < 1e-7:
-        return v / 2.0
-    if np.pi - theta < 1e-5:
-        # Near 180 degrees: axis from the symmetric part, sign fixed by v.
-        b = (r + np.eye(3)) / 2.0
-        axis = np.sqrt(np.clip(np.diag(b), 0.0, None))
-        i = int(np.argmax(axis))
-        axis = b[:, i] / np.sqrt(b[i, i])
-        if np.dot(axis, v) < 0:
-            axis = -axis
-        return axis * theta
-    return v * (theta / (2.0 * np.sin(theta)))
+    return np.asarray(Rotation.from_matrix(np.asarray(rotation, dtype=float)).as_rotvec(), dtype=float)
 
 
 def nearest_rotation(m: ArrayLike) -> NDArray[np.float64]:
-    """Closest proper rotation to a 3x3 matrix in the Frobenius norm (SVD, det +1)."""
-    u, _, vt = np.linalg.svd(np.asarray(m, dtype=float))
-    d = np.sign(np.linalg.det(u @ vt)) or 1.0
-    return u @ np.diag([1.0, 1.0, d]) @ vt
+    """Closest proper rotation (det +1) to a 3x3 matrix in the Frobenius norm.
+
+    ``‖M − R‖²`` is ``Σ_i ‖m_i − R e_i‖²`` over the columns ``m_i`` of ``M``: the point-set
+    fit of the columns onto the unit axes, which :meth:`Rotation.align_vectors` solves (SVD,
+    with the reflection guard, so a mirrored ``M`` still gives a proper rotation).
+    """
+    cols = np.asarray(m, dtype=float).reshape(3, 3).T
+    return _align(cols, _IDENTITY3, None)
 
 
-def ras_to_lps(matrix: ArrayLike) -> NDArray[np.float64]:
-    """Express a 4x4 point map given in RAS+ world coordinates in LPS+ coordinates."""
-    m = np.asarray(matrix, dtype=float)
-    return RAS_TO_LPS @ m @ RAS_TO_LPS
+def _align(
+    target: NDArray[np.float64], source: NDArray[np.float64], weights: NDArray[np.float64] | None
+) -> NDArray[np.float64]:
+    """The proper rotation ``R`` minimising ``Σ w_i ‖target_i − R source_i‖²`` (Kabsch)."""
+    with warnings.catch_warnings():
+        # A degenerate set (collinear points) has no unique answer; any minimiser will do,
+        # as the SVD step always gave.
+        warnings.filterwarnings("ignore", message="Optimal rotation is not", category=UserWarning)
+        rot, _ = Rotation.align_vectors(target, source, weights=weights)
+    return np.asarray(rot.as_matrix(), dtype=float)
 
 
 def _as_vec3(v: ArrayLike, name: str) -> NDArray[np.float64]:
@@ -293,10 +266,6 @@ class RigidMotion:
             raise ValueError(f"points must have a last axis of length 3, got shape {p.shape}")
         return p @ self.matrix[:3, :3].T + self.matrix[:3, 3]
 
-    def to_lps_matrix(self) -> NDArray[np.float64]:
-        """The same point map expressed in LPS+ world coordinates (DICOM/ITK frame)."""
-        return ras_to_lps(self.matrix)
-
     def allclose(self, other: RigidMotion, *, atol: float = 1e-9) -> bool:
         return bool(np.allclose(self.matrix, other.matrix, atol=atol))
 
@@ -333,7 +302,8 @@ def fit_rigid(
     """Least-squares rigid motion sending ``source`` points onto ``target`` points.
 
     Arun, Huang & Blostein (1987) / Umeyama (1991): SVD of the cross-covariance,
-    with the reflection guard (det = +1). This is the SVD least-squares step of
+    with the reflection guard (det = +1), as :meth:`scipy.spatial.transform.Rotation.align_vectors`
+    solves it for the centred points. This is the SVD least-squares step of
     Feng et al. (2006), sec. II.A (their ref. [28]). Points are ``(n, 3)`` in mm.
     """
     src = np.asarray(source_mm, dtype=float).reshape(-1, 3)
@@ -344,8 +314,5 @@ def fit_rigid(
     w = w / w.sum()
     cs = w @ src
     cd = w @ dst
-    h = (src - cs).T @ ((dst - cd) * w[:, None])
-    u, _, vt = np.linalg.svd(h)
-    d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
-    r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
+    r = _align(dst - cd, src - cs, w)
     return RigidMotion.from_rotation(r, center_mm=cs, translation_mm=cd - cs)

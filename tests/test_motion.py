@@ -4,16 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import reference_motion as ref
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gcomreg.io.lps import ras_to_lps
 from gcomreg.motion import (
     RigidMotion,
     euler_to_rotation,
     fit_rigid,
     mean_displacement_mm,
     nearest_rotation,
-    ras_to_lps,
     rotation_error_deg,
     rotation_matrix_to_vector,
     rotation_to_euler,
@@ -102,7 +103,7 @@ def test_composition_order_and_associativity(a, b, c, x):
 @given(motions())
 def test_lps_conversion_is_an_involution_and_consistent(m):
     f = np.diag([-1.0, -1.0, 1.0])
-    lps = m.to_lps_matrix()
+    lps = ras_to_lps(m.matrix)
     np.testing.assert_allclose(ras_to_lps(lps), m.matrix, atol=1e-12)
     x = np.array([12.0, -7.0, 30.0])
     # Converting a point to LPS, moving it there, and converting back = moving in RAS.
@@ -156,3 +157,74 @@ def test_nearest_rotation_snaps():
     snapped = nearest_rotation(r)
     np.testing.assert_allclose(snapped @ snapped.T, np.eye(3), atol=1e-12)
     assert abs(np.linalg.det(snapped) - 1) < 1e-12
+
+
+# ---------------------------------------------------------------- scipy Rotation against the old algebra
+# gcomreg.motion calls scipy.spatial.transform.Rotation; tests/reference_motion.py keeps the
+# hand-written functions it replaced. Same convention means same numbers, angle for angle.
+full_angle = st.floats(-180.0, 180.0, allow_nan=False)
+
+
+def _wrapped_deg(a, b):
+    return np.abs((np.asarray(a) - np.asarray(b) + 180.0) % 360.0 - 180.0)
+
+
+@settings(max_examples=80, deadline=None)
+@given(full_angle, full_angle, full_angle)
+def test_euler_to_rotation_matches_the_reference(rx, ry, rz):
+    np.testing.assert_allclose(euler_to_rotation((rx, ry, rz)), ref.euler_to_rotation((rx, ry, rz)), atol=1e-12)
+
+
+@settings(max_examples=80, deadline=None)
+@given(full_angle, st.floats(-89.9, 89.9, allow_nan=False), full_angle)
+def test_rotation_to_euler_matches_the_reference(rx, ry, rz):
+    r = ref.euler_to_rotation((rx, ry, rz))
+    assert _wrapped_deg(rotation_to_euler(r), ref.rotation_to_euler(r)).max() < 1e-7
+
+
+@pytest.mark.parametrize("angles", [(30.0, 90.0, 10.0), (-20.0, -90.0, 5.0), (0.0, 90.0, 45.0), (170.0, -90.0, -60.0)])
+def test_gimbal_lock_puts_the_whole_in_plane_angle_on_rz(angles):
+    # At |ry| = 90 only rz - rx (ry = +90) or rz + rx (ry = -90) is defined: gcomreg's rule
+    # (docs/conventions.md) sets rx = 0, as the reference did; scipy's own default would zero rz.
+    r = ref.euler_to_rotation(angles)
+    e = rotation_to_euler(r)
+    assert e[0] == 0.0
+    assert _wrapped_deg(e, ref.rotation_to_euler(r)).max() < 1e-7
+    np.testing.assert_allclose(euler_to_rotation(e), r, atol=1e-9)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3)))
+def test_rotation_vectors_match_the_reference(w):
+    w = np.array(w)
+    if np.linalg.norm(w) > np.pi - 1e-3:
+        w = w / np.linalg.norm(w) * (np.pi - 1e-3)
+    np.testing.assert_allclose(rotation_vector_to_matrix(w), ref.rotation_vector_to_matrix(w), atol=1e-12)
+    r = ref.rotation_vector_to_matrix(w)
+    np.testing.assert_allclose(rotation_matrix_to_vector(r), ref.rotation_matrix_to_vector(r), atol=1e-8)
+
+
+@settings(max_examples=60, deadline=None)
+@given(motions(), st.integers(0, 2**31 - 1), st.booleans())
+def test_nearest_rotation_matches_the_reference(m, seed, mirrored):
+    noisy = m.rotation + 1e-3 * np.random.default_rng(seed).normal(size=(3, 3))
+    if mirrored:  # a reflection: both must still return a proper rotation, the same one
+        noisy = noisy @ np.diag([1.0, 1.0, -1.0])
+    np.testing.assert_allclose(nearest_rotation(noisy), ref.nearest_rotation(noisy), atol=1e-9)
+
+
+@settings(max_examples=40, deadline=None)
+@given(motions(), st.integers(0, 2**31 - 1))
+def test_fit_rigid_matches_the_reference_with_noise_and_weights(m, seed):
+    rng = np.random.default_rng(seed)
+    src = rng.normal(scale=50.0, size=(8, 3))
+    dst = m.apply(src) + rng.normal(scale=2.0, size=src.shape)
+    w = rng.uniform(0.1, 2.0, size=len(src))
+    np.testing.assert_allclose(fit_rigid(src, dst, weights=w).matrix, ref.fit_rigid(src, dst, weights=w), atol=1e-7)
+    np.testing.assert_allclose(fit_rigid(src, dst).matrix, ref.fit_rigid(src, dst), atol=1e-7)
+
+
+def test_fit_rigid_reflection_guard_matches_the_reference():
+    src = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [0, 0, 0]])
+    dst = src * np.array([1, 1, -1])
+    np.testing.assert_allclose(fit_rigid(src, dst).matrix, ref.fit_rigid(src, dst), atol=1e-9)

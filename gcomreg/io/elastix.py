@@ -26,7 +26,8 @@ import numpy as np
 
 from gcomreg.errors import FileFormatError
 from gcomreg.io.atomic import atomic_write_text
-from gcomreg.motion import RAS_TO_LPS, RigidMotion, euler_to_rotation, ras_to_lps, rotation_to_euler
+from gcomreg.io.lps import lps_ras, ras_to_lps
+from gcomreg.motion import RigidMotion, euler_to_rotation, rotation_to_euler
 from gcomreg.volume import Volume
 
 __all__ = ["format_elastix_transform", "read_elastix_transform", "write_elastix_transform"]
@@ -39,7 +40,7 @@ def _nums(values: np.ndarray | list[float]) -> str:
 def lps_grid(volume: Volume) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(origin_mm, spacing_mm, direction)`` of a volume's grid in LPS (ITK's image geometry:
     ``point = origin + direction · diag(spacing) · index``)."""
-    a = RAS_TO_LPS @ volume.affine
+    a = lps_ras(volume.affine)
     spacing = np.sqrt((a[:3, :3] ** 2).sum(axis=0))
     direction = a[:3, :3] / spacing
     return a[:3, 3].copy(), spacing, direction

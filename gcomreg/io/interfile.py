@@ -49,6 +49,7 @@ from numpy.typing import NDArray
 from gcomreg.errors import FileFormatError, InputError, MethodWarning
 from gcomreg.geometry import AcquisitionGeometry, Collimator, EnergyWindow, ProjectionData
 from gcomreg.io.atomic import atomic_path, atomic_write_text
+from gcomreg.io.lps import lps_ras
 from gcomreg.volume import Volume
 
 __all__ = [
@@ -72,7 +73,6 @@ PROJECTION_SUFFIXES = (".h00", ".hs")
 VOLUME_SUFFIXES = (".hv", ".hct")
 _DATA_SUFFIX = {".h00": ".a00", ".hs": ".s", ".hv": ".v", ".hct": ".ict"}
 
-_RAS_TO_LPS = np.diag([-1.0, -1.0, 1.0, 1.0])
 
 
 # --------------------------------------------------------------------------- header parsing
@@ -596,7 +596,7 @@ def _affine_from_stir_keys(h: InterfileHeader, shape: tuple[int, int, int]) -> n
         first.append(float(v) if v not in (None, "") else -sp[i - 1] * (shape[i - 1] - 1) / 2.0)
     lps = np.diag([*sp, 1.0])
     lps[:3, 3] = first
-    return _RAS_TO_LPS @ lps  # STIR axes x, y, z taken as patient L, P, S (head-first supine)
+    return lps_ras(lps)  # STIR axes x, y, z taken as patient L, P, S (head-first supine)
 
 
 def read_interfile_volume(path: str | os.PathLike[str]) -> Volume:
@@ -633,7 +633,7 @@ def read_interfile_volume(path: str | os.PathLike[str]) -> Volume:
         sp = [h.number(f"scaling factor (mm/pixel) [{i}]", 1.0) for i in (1, 2, 3)]
         lps = np.diag([*sp, 1.0])
         lps[:3, 3] = -np.asarray(sp) * (np.asarray(shape) - 1) / 2.0
-        affine = _RAS_TO_LPS @ lps
+        affine = lps_ras(lps)
     else:
         affine = _affine_from_stir_keys(h, shape)
     # Reverse the L and P axes so the array runs along +R and +A: the same voxel centres, and on a
@@ -658,7 +658,7 @@ def write_stir_volume(path: str | os.PathLike[str], volume: Volume) -> Path:
     if p.suffix.lower() != ".hv":
         raise FileFormatError(f"{p}: STIR images are written as NAME.hv (+ NAME.v)")
     sp = volume.spacing_mm
-    lps_in = _RAS_TO_LPS @ volume.affine
+    lps_in = lps_ras(volume.affine)
     data = volume.data
     flips: list[int] = []
     if np.allclose(np.abs(lps_in[:3, :3]), np.diag(sp), atol=1e-6 * float(sp.max())):
@@ -672,7 +672,7 @@ def write_stir_volume(path: str | os.PathLike[str], volume: Volume) -> Path:
     for i in flips:
         stored[:3, 3] = stored[:3, 3] + stored[:3, i] * (volume.shape[i] - 1)
         stored[:3, i] = -stored[:3, i]
-    lps = _RAS_TO_LPS @ stored
+    lps = lps_ras(stored)
     nx, ny, nz = volume.shape
     lines = [
         "!INTERFILE :=",

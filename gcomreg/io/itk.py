@@ -26,7 +26,8 @@ import numpy as np
 
 from gcomreg.errors import FileFormatError
 from gcomreg.io.atomic import atomic_path, atomic_write_text
-from gcomreg.motion import RigidMotion, ras_to_lps
+from gcomreg.io.lps import ras_to_lps
+from gcomreg.motion import RigidMotion
 
 __all__ = ["ITK_MAT_TRANSFORM", "read_itk_mat", "read_itk_transform", "write_itk_mat", "write_itk_transform"]
 

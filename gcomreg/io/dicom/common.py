@@ -1,8 +1,9 @@
 """Shared DICOM plumbing: the LPS ↔ RAS helper, file discovery, headers, identifiers, atomic output.
 
-The one LPS ↔ RAS conversion of the DICOM code is :func:`lps_ras`. DICOM patient coordinates
-are LPS+ (+x patient Left, +y Posterior, +z Superior); gcomreg's world is RAS+. Point maps
-(registration matrices) go through :func:`gcomreg.motion.ras_to_lps`, which owns that algebra.
+DICOM patient coordinates are LPS+ (+x patient Left, +y Posterior, +z Superior); gcomreg's world
+is RAS+. Both conversions, :func:`~gcomreg.io.lps.lps_ras` (affines, points) and
+:func:`~gcomreg.io.lps.ras_to_lps` (point maps such as registration matrices), live in
+:mod:`gcomreg.io.lps`, the one place LPS and RAS meet; ``lps_ras`` is re-exported here.
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from typing import Any, TypeVar, cast
 
 import numpy as np
 import pydicom
-from numpy.typing import ArrayLike, NDArray
 from pydicom.dataset import Dataset, FileMetaDataset
 from pydicom.errors import BytesLengthException, InvalidDicomError
 from pydicom.uid import PYDICOM_IMPLEMENTATION_UID, UID, ExplicitVRLittleEndian, generate_uid
@@ -29,7 +29,7 @@ from pydicom.uid import PYDICOM_IMPLEMENTATION_UID, UID, ExplicitVRLittleEndian,
 from gcomreg import __version__
 from gcomreg.errors import FileFormatError, GcomregError, InputError
 from gcomreg.io.atomic import atomic_folder
-from gcomreg.motion import RAS_TO_LPS
+from gcomreg.io.lps import lps_ras
 
 __all__ = [
     "OUTPUT_MARKER",
@@ -115,23 +115,6 @@ IDENTITY_KEYWORDS = (
 )
 
 
-def lps_ras(x: ArrayLike) -> NDArray[np.float64]:
-    """Convert between DICOM patient coordinates (LPS+) and gcomreg world coordinates (RAS+).
-
-    ``x`` is either a 4x4 voxel-to-world affine (the world side is converted: ``diag(−1, −1,
-    1, 1) @ x``) or points / directions with a last axis of length 3 (x and y change sign).
-    The map is its own inverse, so the same call goes either way. Point-to-point maps (motions,
-    registration matrices) are converted on both sides by :func:`gcomreg.motion.ras_to_lps`.
-
-    >>> lps_ras([10.0, 20.0, 30.0]).tolist()
-    [-10.0, -20.0, 30.0]
-    """
-    a = np.asarray(x, dtype=float)
-    if a.shape == (4, 4):
-        return RAS_TO_LPS @ a
-    if a.shape[-1:] != (3,):
-        raise ValueError(f"expected a 4x4 affine or (..., 3) coordinates, got shape {a.shape}")
-    return a * np.array([-1.0, -1.0, 1.0])
 
 
 def ds_str(value: float) -> str:

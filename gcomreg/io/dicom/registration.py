@@ -39,8 +39,9 @@ from gcomreg.io.dicom.common import (
     read_header,
     save_dataset,
 )
+from gcomreg.io.lps import ras_to_lps
 from gcomreg.io.motionfile import MotionRecord, MotionSet
-from gcomreg.motion import RigidMotion, ras_to_lps
+from gcomreg.motion import RigidMotion
 
 __all__ = [
     "RegisteredSeries",
