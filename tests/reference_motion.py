@@ -104,19 +104,10 @@ def fit_rigid(
     with the reflection guard (det = +1). This is the SVD least-squares step of
     Feng et al. (2006), sec. II.A (their ref. [28]). Points are ``(n, 3)`` in mm.
     """
-    src = np.asarray(source_mm, dtype=float).reshape(-1, 3)
-    dst = np.asarray(target_mm, dtype=float).reshape(-1, 3)
-    if src.shape != dst.shape:
-        raise ValueError(f"point sets differ in shape: {src.shape} vs {dst.shape}")
-    w = np.ones(len(src)) if weights is None else np.asarray(weights, dtype=float)
-    w = w / w.sum()
-    cs = w @ src
-    cd = w @ dst
-    h = (src - cs).T @ ((dst - cd) * w[:, None])
-    u, _, vt = np.linalg.svd(h)
+    src, dst = (np.asarray(p, dtype=float).reshape(-1, 3) for p in (source_mm, target_mm))
+    w = np.full(len(src), 1.0 / len(src)) if weights is None else np.asarray(weights, float) / np.sum(weights)
+    cs, cd = w @ src, w @ dst
+    u, _, vt = np.linalg.svd((src - cs).T @ ((dst - cd) * w[:, None]))
     d = np.sign(np.linalg.det(vt.T @ u.T)) or 1.0
     r = vt.T @ np.diag([1.0, 1.0, d]) @ u.T
-    m = np.eye(4)
-    m[:3, :3] = r
-    m[:3, 3] = cd - r @ cs
-    return m
+    return np.block([[r, (cd - r @ cs)[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]])

@@ -110,12 +110,18 @@ def test_lps_conversion_is_an_involution_and_consistent(m):
     np.testing.assert_allclose(f @ (lps[:3, :3] @ (f @ x) + lps[:3, 3]), m.apply(x), atol=1e-9)
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3)))
-def test_rotation_vector_round_trip(w):
+def _below_pi(w):
     w = np.array(w)
-    if np.linalg.norm(w) > np.pi - 1e-3:
-        w = w / np.linalg.norm(w) * (np.pi - 1e-3)
+    n = np.linalg.norm(w)
+    return w / n * (np.pi - 1e-3) if n > np.pi - 1e-3 else w
+
+
+rotation_vectors = st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3)).map(_below_pi)
+
+
+@settings(max_examples=60, deadline=None)
+@given(rotation_vectors)
+def test_rotation_vector_round_trip(w):
     r = rotation_vector_to_matrix(w)
     np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
     np.testing.assert_allclose(rotation_matrix_to_vector(r), w, atol=1e-7)
@@ -194,11 +200,8 @@ def test_gimbal_lock_puts_the_whole_in_plane_angle_on_rz(angles):
 
 
 @settings(max_examples=80, deadline=None)
-@given(st.tuples(st.floats(-3, 3), st.floats(-3, 3), st.floats(-3, 3)))
+@given(rotation_vectors)
 def test_rotation_vectors_match_the_reference(w):
-    w = np.array(w)
-    if np.linalg.norm(w) > np.pi - 1e-3:
-        w = w / np.linalg.norm(w) * (np.pi - 1e-3)
     np.testing.assert_allclose(rotation_vector_to_matrix(w), ref.rotation_vector_to_matrix(w), atol=1e-12)
     r = ref.rotation_vector_to_matrix(w)
     np.testing.assert_allclose(rotation_matrix_to_vector(r), ref.rotation_matrix_to_vector(r), atol=1e-8)
