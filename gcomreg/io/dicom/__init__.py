@@ -15,6 +15,7 @@ from gcomreg.io.dicom.common import (
     lps_ras,
     read_dicom_header,
 )
+from gcomreg.io.dicom.pixels import quantize_uint16
 from gcomreg.io.dicom.reading import read_dicom_series
 from gcomreg.io.dicom.registration import (
     RegisteredSeries,
@@ -25,7 +26,7 @@ from gcomreg.io.dicom.registration import (
     write_dicom_registration,
 )
 from gcomreg.io.dicom.tomo import read_dicom_projections, write_dicom_projections
-from gcomreg.io.dicom.writing import quantize_uint16, write_dicom_image
+from gcomreg.io.dicom.writing import write_dicom_image
 
 __all__ = [
     "DicomSource",

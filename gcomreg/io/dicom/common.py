@@ -34,6 +34,7 @@ from gcomreg.io.lps import lps_ras
 __all__ = [
     "OUTPUT_MARKER",
     "DicomSource",
+    "Series",
     "atomic_dicom_folder",
     "base_dataset",
     "check_dicom_output",
@@ -43,6 +44,7 @@ __all__ = [
     "is_dicom_path",
     "is_folder_target",
     "lps_ras",
+    "new_series",
     "read_dicom_header",
     "read_header",
 ]
@@ -305,16 +307,37 @@ class DicomSource:
         return (self.instances[index],)
 
 
+@dataclass(frozen=True)
+class Series:
+    """The General Series and Frame of Reference attributes shared by every dataset of one new
+    series (``frame_of_reference_uid`` None: the dataset has no Frame of Reference module)."""
+
+    uid: str
+    number: int
+    description: str
+    frame_of_reference_uid: str | None
+
+
+def new_series(like: Dataset | None, *, description: str, number: int | None = None) -> Series:
+    """A new series beside the template ``like``: a new Series UID, the template's frame of
+    reference (or a new one), and ``number``, or else the template's Series Number + 1000
+    (1 without a template)."""
+    if number is None:
+        number = (
+            int(like.SeriesNumber) + 1000
+            if like is not None and like.get("SeriesNumber") not in (None, "")
+            else 1
+        )
+    return Series(generate_uid(), number, description, frame_of_reference_for(like))
+
+
 def base_dataset(
     sop_class_uid: str,
     *,
     like: Dataset | None,
     modality: str,
-    series_uid: str,
-    series_number: int,
-    series_description: str,
+    series: Series,
     instance_number: int,
-    frame_of_reference_uid: str | None,
 ) -> Dataset:
     """A dataset with the file meta, SOP Common, Patient, General Study, General Series,
     Frame of Reference and General Equipment attributes filled in.
@@ -357,16 +380,16 @@ def base_dataset(
             ds.SpecificCharacterSet = like.SpecificCharacterSet
     # General Series
     ds.Modality = modality
-    ds.SeriesInstanceUID = series_uid
-    ds.SeriesNumber = series_number
-    ds.SeriesDescription = series_description[:64]
+    ds.SeriesInstanceUID = series.uid
+    ds.SeriesNumber = series.number
+    ds.SeriesDescription = series.description[:64]
     ds.SeriesDate = date
     if "BodyPartExamined" not in ds:  # Laterality is type 2C: empty = unknown
         ds.Laterality = ""
     ds.SeriesTime = time
     # Frame of Reference
-    if frame_of_reference_uid is not None:
-        ds.FrameOfReferenceUID = frame_of_reference_uid
+    if series.frame_of_reference_uid is not None:
+        ds.FrameOfReferenceUID = series.frame_of_reference_uid
         ds.PositionReferenceIndicator = (
             like.get("PositionReferenceIndicator", "") if like is not None else ""
         )

@@ -14,12 +14,11 @@ from collections.abc import Sequence
 
 import numpy as np
 from pydicom.dataset import Dataset
-from pydicom.sequence import Sequence as DicomSequence
 from pydicom.uid import PositronEmissionTomographyImageStorage
 
 from gcomreg.errors import MethodWarning
-from gcomreg.io.dicom.common import base_dataset, ds_str
-from gcomreg.io.dicom.writing import pixel_module, quantize_uint16, volume_planes
+from gcomreg.io.dicom.common import Series, base_dataset, ds_str
+from gcomreg.io.dicom.pixels import nm_common_modules, pixel_module, quantize_uint16, volume_planes
 from gcomreg.volume import Volume
 
 __all__ = ["pet_datasets"]
@@ -29,13 +28,9 @@ def pet_datasets(
     volumes: Sequence[Volume],
     *,
     like: Dataset | None,
-    series_uid: str,
-    series_number: int,
-    series_description: str,
-    frame_of_reference_uid: str,
+    series: Series,
 ) -> list[Dataset]:
     """One PET Image Storage dataset per slice of every volume (volume-major order)."""
-    pet_like = like is not None and str(like.get("Modality", "")) == "PT"
     n_vol = len(volumes)
     out: list[Dataset] = []
     for t, vol in enumerate(volumes):
@@ -54,22 +49,9 @@ def pet_datasets(
         for k in range(n_slices):
             index = t * n_slices + k + 1
             ds = base_dataset(
-                PositronEmissionTomographyImageStorage,
-                like=like,
-                modality="PT",
-                series_uid=series_uid,
-                series_number=series_number,
-                series_description=series_description,
-                instance_number=index,
-                frame_of_reference_uid=frame_of_reference_uid,
+                PositronEmissionTomographyImageStorage, like=like, modality="PT", series=series, instance_number=index
             )
-            for key in (
-                "PatientOrientationCodeSequence",
-                "PatientGantryRelationshipCodeSequence",
-                "RadiopharmaceuticalInformationSequence",
-            ):
-                value = like.get(key) if pet_like and like is not None else None
-                setattr(ds, key, DicomSequence(list(value) if value else []))
+            nm_common_modules(ds, like, like_modality="PT")
             # PET Series
             ds.Units = "PROPCNTS"
             ds.CountsSource = "EMISSION"

@@ -31,6 +31,7 @@ from gcomreg.errors import FileFormatError, InputError
 from gcomreg.io.atomic import atomic_path
 from gcomreg.io.dicom.common import (
     DicomSource,
+    Series,
     base_dataset,
     check_dicom_output,
     dicom_errors,
@@ -125,11 +126,8 @@ def registration_dataset(
         SpatialRegistrationStorage,
         like=like,
         modality="REG",
-        series_uid=generate_uid(),
-        series_number=999,
-        series_description=description,
+        series=Series(generate_uid(), 999, description, reference.frame_of_reference_uid),
         instance_number=1,
-        frame_of_reference_uid=reference.frame_of_reference_uid,
     )
     ds.ContentLabel = "GCOMREG_MOTION"
     ds.ContentDescription = description[:64]

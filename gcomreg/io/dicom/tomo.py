@@ -31,31 +31,28 @@ from numpy.typing import NDArray
 from pydicom.dataset import Dataset
 from pydicom.sequence import Sequence as DicomSequence
 from pydicom.tag import Tag
-from pydicom.uid import NuclearMedicineImageStorage, generate_uid
+from pydicom.uid import NuclearMedicineImageStorage
 
 from gcomreg.errors import FileFormatError, InputError, MethodWarning
 from gcomreg.geometry import AcquisitionGeometry, Collimator, EnergyWindow, ProjectionData
 from gcomreg.io.dicom.common import (
+    Series,
     as_like,
     base_dataset,
     check_dicom_output,
     dicom_errors,
     dicom_files,
     ds_str,
-    frame_of_reference_for,
     get_float,
     get_int,
     int_values,
     lps_ras,
+    new_series,
     read_header,
 )
+from gcomreg.io.dicom.pixels import nm_common_modules, pixel_module, quantize_uint16
 from gcomreg.io.dicom.reading import NM_STORAGE, decode_pixels
-from gcomreg.io.dicom.writing import (
-    nm_common_modules,
-    pixel_module,
-    quantize_uint16,
-    write_datasets,
-)
+from gcomreg.io.dicom.writing import write_datasets
 from gcomreg.io.motionfile import _jsonable
 
 __all__ = ["detector_orientation_lps", "read_dicom_projections", "write_dicom_projections"]
@@ -124,23 +121,13 @@ def projections_dataset(
     data: ProjectionData,
     *,
     like: Dataset | None,
-    series_description: str,
-    series_number: int,
+    series: Series,
 ) -> Dataset:
     """One NM Image Storage dataset (TOMO) holding all windows, heads and views."""
     g = data.geometry
     heads, views, step = _head_orbits(g)
     m = len(views[0])
-    ds = base_dataset(
-        NuclearMedicineImageStorage,
-        like=like,
-        modality="NM",
-        series_uid=generate_uid(),
-        series_number=series_number,
-        series_description=series_description,
-        instance_number=1,
-        frame_of_reference_uid=frame_of_reference_for(like),
-    )
+    ds = base_dataset(NuclearMedicineImageStorage, like=like, modality="NM", series=series, instance_number=1)
     nm_common_modules(ds, like)
     ds.ImageType = ["ORIGINAL", "PRIMARY", "TOMO", "EMISSION"]
     ds.PatientOrientation = ""
@@ -241,18 +228,8 @@ def write_dicom_projections(
     """
     check_dicom_output(path, overwrite=overwrite)
     tmpl = as_like(like)
-    number = (
-        series_number
-        if series_number is not None
-        else (
-            int(tmpl.SeriesNumber) + 1000
-            if tmpl is not None and tmpl.get("SeriesNumber") not in (None, "")
-            else 1
-        )
-    )
-    ds = projections_dataset(
-        data, like=tmpl, series_description=series_description, series_number=number
-    )
+    series = new_series(tmpl, description=series_description, number=series_number)
+    ds = projections_dataset(data, like=tmpl, series=series)
     return write_datasets(path, [ds], overwrite=overwrite)
 
 
