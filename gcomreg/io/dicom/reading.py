@@ -85,6 +85,22 @@ def _vec(ds: Dataset, keyword: str, n: int, source: str) -> NDArray[np.float64] 
     return a
 
 
+def _image_plane(ds: Dataset, source: str, *, missing: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(Image Position, row cosines, column cosines)`` (LPS) of a dataset, each taken from the
+    dataset or else from its first Detector Information Sequence item (NM); ``missing`` says what
+    is absent when neither has them."""
+    seq = ds.get("DetectorInformationSequence")
+    det = seq[0] if seq else Dataset()
+    ipp = _vec(ds, "ImagePositionPatient", 3, source)
+    iop = _vec(ds, "ImageOrientationPatient", 6, source)
+    ipp = ipp if ipp is not None else _vec(det, "ImagePositionPatient", 3, source)
+    iop = iop if iop is not None else _vec(det, "ImageOrientationPatient", 6, source)
+    if ipp is None or iop is None:
+        raise FileFormatError(f"{source}: missing geometry: {missing}")
+    row, col = _orientation(iop, source)
+    return ipp, row, col
+
+
 def _orientation(
     iop: NDArray[np.float64], source: str
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -182,22 +198,9 @@ def _rescale(ds: Dataset) -> tuple[float, float]:
 
 def _single_frames(ds: Dataset, source: str) -> list[Frame]:
     """The frame of a single-frame slice (the slices of a Siemens mosaic)."""
-    ipp = _vec(ds, "ImagePositionPatient", 3, source)
-    iop = _vec(ds, "ImageOrientationPatient", 6, source)
-    if (
-        (ipp is None or iop is None)
-        and "DetectorInformationSequence" in ds
-        and ds.DetectorInformationSequence
-    ):
-        det = ds.DetectorInformationSequence[0]
-        ipp = ipp if ipp is not None else _vec(det, "ImagePositionPatient", 3, source)
-        iop = iop if iop is not None else _vec(det, "ImageOrientationPatient", 6, source)
-    if ipp is None or iop is None:
-        raise FileFormatError(
-            f"{source}: missing geometry: no Image Position / Image "
-            "Orientation (Patient), so the slice cannot be placed"
-        )
-    row, col = _orientation(iop, source)
+    ipp, row, col = _image_plane(
+        ds, source, missing="no Image Position / Image Orientation (Patient), so the slice cannot be placed"
+    )
     slope, intercept = _rescale(ds)
     pix = decode_pixels(ds, source)[0] * slope + intercept
     spacing = _spacing(ds, source)
@@ -339,17 +342,12 @@ def _nm_vector(ds: Dataset, keyword: str, n: int, source: str) -> list[int] | No
 
 def _nm_recon_frames(ds: Dataset, source: str) -> tuple[list[Frame], float | None]:
     """Frames of an NM RECON TOMO / RECON GATED TOMO multi-frame image."""
-    det = ds.DetectorInformationSequence[0] if ds.get("DetectorInformationSequence") else Dataset()
-    ipp = _vec(ds, "ImagePositionPatient", 3, source)
-    iop = _vec(ds, "ImageOrientationPatient", 6, source)
-    ipp = ipp if ipp is not None else _vec(det, "ImagePositionPatient", 3, source)
-    iop = iop if iop is not None else _vec(det, "ImageOrientationPatient", 6, source)
-    if ipp is None or iop is None:
-        raise FileFormatError(
-            f"{source}: missing geometry: the NM reconstruction has no Image "
-            "Position / Orientation (Patient) in its Detector Information Sequence"
-        )
-    row, col = _orientation(iop, source)
+    ipp, row, col = _image_plane(
+        ds,
+        source,
+        missing="the NM reconstruction has no Image Position / Orientation (Patient) in its "
+        "Detector Information Sequence",
+    )
     spacing = get_float(ds, "SpacingBetweenSlices")
     if spacing is None or spacing == 0:
         thick = get_float(ds, "SliceThickness")
