@@ -36,6 +36,7 @@ import gcomreg.estimate.gcom as gcom_mod
 from gcomreg import phantoms
 from gcomreg.errors import MethodWarning
 from gcomreg.estimate.gcom import estimate_gcom, scoring_strides
+from gcomreg.geometry import fwhm_to_sigma
 from gcomreg.metrics import motion_error
 from gcomreg.motion import RigidMotion
 from gcomreg.volume import Volume, grid_points_mm
@@ -63,7 +64,7 @@ def _poisson(vol: Volume, scale: float, rng: np.random.Generator) -> Volume:
 
 def _torso_pairs(rng: np.random.Generator, size: int, levels: tuple[float, ...], per_level: int):
     voxel = 400.0 / size
-    sigma_vox = 12.0 / 2.3548 / voxel
+    sigma_vox = float(fwhm_to_sigma(12.0)) / voxel
 
     def torso(m: RigidMotion | None) -> tuple[Volume, float]:
         ph = phantoms.mcat(size=size, motion=m, supersample=2)

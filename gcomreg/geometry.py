@@ -24,19 +24,39 @@ from __future__ import annotations
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from gcomreg.errors import InputError
 
 __all__ = [
+    "FWHM_PER_SIGMA",
     "PHOTOPEAK",
     "AcquisitionGeometry",
     "Collimator",
     "EnergyWindow",
     "ProjectionData",
+    "fwhm_to_sigma",
     "image_affine",
     "orbit",
+    "sigma_to_fwhm",
 ]
+
+#: FWHM of a Gaussian in units of its standard deviation: ``2·sqrt(2·ln 2)`` ≈ 2.3548.
+FWHM_PER_SIGMA = 2.0 * np.sqrt(2.0 * np.log(2.0))
+
+
+def fwhm_to_sigma(fwhm: ArrayLike) -> NDArray[np.float64]:
+    """Standard deviation of a Gaussian of full width at half maximum ``fwhm`` (same unit).
+
+    >>> round(float(fwhm_to_sigma(2.3548200450309493)), 12)
+    1.0
+    """
+    return np.asarray(fwhm, dtype=float) / FWHM_PER_SIGMA
+
+
+def sigma_to_fwhm(sigma: ArrayLike) -> NDArray[np.float64]:
+    """Full width at half maximum of a Gaussian of standard deviation ``sigma`` (same unit)."""
+    return np.asarray(sigma, dtype=float) * FWHM_PER_SIGMA
 
 
 @dataclass(frozen=True)
@@ -51,7 +71,7 @@ class Collimator:
         return self.fwhm_at_face_mm + self.fwhm_slope * np.maximum(np.asarray(distance_mm, dtype=float), 0.0)
 
     def sigma_mm(self, distance_mm: NDArray[np.floating] | float) -> NDArray[np.float64]:
-        return self.fwhm_mm(distance_mm) / (2.0 * np.sqrt(2.0 * np.log(2.0)))
+        return fwhm_to_sigma(self.fwhm_mm(distance_mm))
 
 
 @dataclass(frozen=True)

@@ -19,7 +19,7 @@ the axis towards the origin).
 Examples
 --------
 >>> m = RigidMotion.from_euler((0, 15, 0), translation_mm=(10, 0, -5))
->>> [round(v, 6) for v in m.euler_deg()]
+>>> [round(float(v), 6) for v in m.euler_deg()]
 [0.0, 15.0, 0.0]
 >>> back = m.inverse() @ m
 >>> bool(np.allclose(back.matrix, np.eye(4)))

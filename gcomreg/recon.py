@@ -62,7 +62,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.geometry import ProjectionData
+from gcomreg.geometry import ProjectionData, fwhm_to_sigma
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import slabs, thread_map
 from gcomreg.progress import Progress, progress_or_noop
@@ -97,7 +97,6 @@ MOTION_INTERPOLATIONS = ("gaussian", "linear")
 #: ``callback(iteration, image)`` after each iteration (1-based; the image is an unfiltered copy).
 IterationCallback = Callable[[int, NDArray[np.float32]], None]
 
-_FWHM_PER_SIGMA = 2.0 * np.sqrt(2.0 * np.log(2.0))
 _SENSITIVITY_FLOOR = 1e-6
 #: A state motion within this of the identity matrix (mm, and radians) is not resampled.
 _IDENTITY_ATOL = 1e-9
@@ -331,7 +330,7 @@ def postfilter(image: ArrayLike, *, fwhm_mm: float, voxel_mm: float) -> NDArray[
         raise InputError(f"the post-filter FWHM must be >= 0 mm, got {fwhm_mm}")
     if fwhm_mm == 0:
         return x.copy()
-    sigma = fwhm_mm / _FWHM_PER_SIGMA / voxel_mm
+    sigma = float(fwhm_to_sigma(fwhm_mm)) / voxel_mm
     return ndi.gaussian_filter(x, sigma, mode="constant", cval=0.0, truncate=4.0).astype(np.float32)
 
 

@@ -36,6 +36,7 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
+from gcomreg.geometry import fwhm_to_sigma
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import default_threads, slabs, thread_map
 
@@ -53,7 +54,7 @@ __all__ = [
 INTERPOLATIONS = ("nearest", "linear", "cubic", "gaussian")
 
 #: Default width of the 3-D Gaussian interpolation kernel: FWHM = 1 voxel.
-GAUSSIAN_SIGMA_VOX = 1.0 / (2.0 * np.sqrt(2.0 * np.log(2.0)))
+GAUSSIAN_SIGMA_VOX = float(fwhm_to_sigma(1.0))
 
 _ORDER = {"nearest": 0, "linear": 1, "cubic": 3}
 

@@ -60,13 +60,14 @@ from gcomreg.geometry import (
     Collimator,
     EnergyWindow,
     ProjectionData,
+    fwhm_to_sigma,
     image_affine,
     orbit,
 )
 from gcomreg.motion import RigidMotion
 from gcomreg.phantoms import PhantomImages, make_phantom
 from gcomreg.schedule import MotionSchedule, alternating, check_steps, periodic
-from gcomreg.volume import Volume, grid_points_mm
+from gcomreg.volume import Volume, center_of_mass_mm, grid_points_mm
 
 __all__ = [
     "LOWER_SCATTER_WINDOW",
@@ -505,7 +506,7 @@ def window_expectations(
     p = np.asarray(primary, dtype=np.float64)
     if scatter is None:
         return {"photopeak": p.copy()}
-    sigma_bins = scatter.kernel_fwhm_mm / (2.0 * math.sqrt(2.0 * math.log(2.0))) / geometry.bin_mm
+    sigma_bins = float(fwhm_to_sigma(scatter.kernel_fwhm_mm)) / geometry.bin_mm
     s = scatter.fraction * ndi.gaussian_filter(
         p, sigma=(0.0, sigma_bins, sigma_bins), mode="constant", cval=0.0
     )
@@ -764,17 +765,6 @@ def tracker_motions(
     measured = [j @ t for j, t in zip(jit, states, strict=True)]
     base_inv = measured[0].inverse()
     return (RigidMotion.identity(), *(m @ base_inv for m in measured[1:]))
-
-
-def center_of_mass_mm(volume: Volume) -> NDArray[np.float64]:
-    """Intensity-weighted centre of the voxel centres (world mm)."""
-    w = volume.data.reshape(-1).astype(np.float64)
-    total = w.sum()
-    if not total > 0:
-        raise InputError("the image holds no activity")
-    idx = np.indices(volume.shape, dtype=np.float64).reshape(3, -1)
-    ijk = (idx @ w) / total
-    return np.asarray(volume.affine[:3, :3] @ ijk + volume.affine[:3, 3], dtype=np.float64)
 
 
 # --------------------------------------------------------------------------- phantoms end to end

@@ -2,7 +2,9 @@
 
 Axis order and units: ``data[i, j, k]`` is the voxel with index ``(i, j, k)``
 (NIfTI order); ``affine`` maps ``(i, j, k, 1)`` to world ``(x, y, z, 1)`` in mm,
-RAS+ (the NIfTI scanner frame). Pure numpy: no file I/O here.
+RAS+ (the NIfTI scanner frame). Pure numpy: no file I/O here. The affine arithmetic is
+:mod:`nibabel.affines` (``apply_affine``, ``voxel_sizes``: plain numpy, no file access), here
+in one place for the whole package.
 """
 
 from __future__ import annotations
@@ -10,11 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from nibabel.affines import apply_affine, voxel_sizes
 from numpy.typing import ArrayLike, NDArray
 
 from gcomreg.errors import InputError
 
-__all__ = ["Volume", "check_same_grid", "grid_points_mm", "voxel_to_world"]
+__all__ = ["Volume", "center_of_mass_mm", "check_same_grid", "grid_points_mm", "spacing_mm", "voxel_to_world"]
 
 
 @dataclass(frozen=True)
@@ -46,7 +49,7 @@ class Volume:
     @property
     def spacing_mm(self) -> NDArray[np.float64]:
         """Voxel size along i, j, k (mm): the column norms of the affine."""
-        return np.sqrt((self.affine[:3, :3] ** 2).sum(axis=0))
+        return spacing_mm(self.affine)
 
     @property
     def voxel_volume_ml(self) -> float:
@@ -63,10 +66,36 @@ class Volume:
 
 
 def voxel_to_world(affine: ArrayLike, ijk: ArrayLike) -> NDArray[np.float64]:
-    """World mm of voxel indices (shape ``(..., 3)``) through a 4x4 affine."""
-    a = np.asarray(affine, dtype=float)
-    p = np.asarray(ijk, dtype=float)
-    return p @ a[:3, :3].T + a[:3, 3]
+    """World mm of voxel indices (shape ``(..., 3)``) through a 4x4 affine.
+
+    >>> voxel_to_world(np.diag([2.0, 2.0, 3.0, 1.0]), [[1, 2, 3]]).tolist()
+    [[2.0, 4.0, 9.0]]
+    """
+    return np.asarray(apply_affine(np.asarray(affine, dtype=float), np.asarray(ijk, dtype=float)), dtype=np.float64)
+
+
+def spacing_mm(affine: ArrayLike) -> NDArray[np.float64]:
+    """Voxel size along i, j, k (mm) of a 4x4 voxel-to-world affine: its column norms."""
+    return np.asarray(voxel_sizes(np.asarray(affine, dtype=float)), dtype=np.float64)
+
+
+def center_of_mass_mm(volume: Volume, *, what: str = "image") -> NDArray[np.float64]:
+    """Intensity-weighted mean of the voxel centres (world mm, RAS+); negative voxels weigh 0.
+
+    The one centre-of-mass function of gcomreg (reports, estimators, the tracker, the
+    projection-space fit). Sums are float64; raises :class:`InputError` ("the {what} holds no
+    activity") when no voxel is positive.
+
+    >>> v = Volume(np.pad(np.ones((1, 1, 1), np.float32), ((2, 0), (0, 0), (0, 0))), np.eye(4))
+    >>> center_of_mass_mm(v).tolist()
+    [2.0, 0.0, 0.0]
+    """
+    w = np.clip(volume.data, 0.0, None).astype(np.float64)
+    total = float(w.sum())
+    if not total > 0:
+        raise InputError(f"the {what} holds no activity")
+    ijk = [float(w.sum(axis=tuple(a for a in range(3) if a != i)) @ np.arange(n)) for i, n in enumerate(w.shape)]
+    return voxel_to_world(volume.affine, np.array(ijk) / total)
 
 
 def grid_points_mm(volume: Volume, mask: NDArray[np.bool_] | None = None) -> NDArray[np.float64]:

@@ -231,3 +231,16 @@ def test_fit_rigid_reflection_guard_matches_the_reference():
     src = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [0, 0, 0]])
     dst = src * np.array([1, 1, -1])
     np.testing.assert_allclose(fit_rigid(src, dst).matrix, ref.fit_rigid(src, dst), atol=1e-9)
+
+
+def test_fwhm_and_sigma_are_one_conversion():
+    from gcomreg.geometry import Collimator, fwhm_to_sigma, sigma_to_fwhm
+
+    # The half maximum of exp(-x²/2σ²) is at x = σ·sqrt(2 ln 2): FWHM = 2 of those.
+    sigma = 3.0
+    half = sigma * np.sqrt(2.0 * np.log(2.0))
+    assert np.exp(-(half**2) / (2 * sigma**2)) == pytest.approx(0.5)
+    assert float(sigma_to_fwhm(sigma)) == pytest.approx(2 * half)
+    assert float(fwhm_to_sigma(sigma_to_fwhm(sigma))) == pytest.approx(sigma)
+    c = Collimator()
+    assert float(c.sigma_mm(100.0)) == pytest.approx(float(c.fwhm_mm(100.0)) / (2 * np.sqrt(2 * np.log(2))))

@@ -103,3 +103,18 @@ def test_unknown_interpolation():
     with pytest.raises(ValueError, match="unknown interpolation"):
         resample(np.zeros((4, 4, 4), np.float32), voxel_map(reference_affine=np.eye(4), moving_affine=np.eye(4)),
                  output_shape=(4, 4, 4), interp="sinc")
+
+
+def test_center_of_mass_is_the_weighted_mean_of_voxel_centres():
+    # By hand: two voxels, weights 1 and 3, on an oblique grid; a negative voxel weighs nothing.
+    from gcomreg.errors import InputError
+    from gcomreg.motion import RigidMotion
+    from gcomreg.volume import Volume, center_of_mass_mm, voxel_to_world
+
+    affine = RigidMotion.from_euler((10, -20, 30), translation_mm=(5, -7, 2)).matrix @ np.diag([2.0, 3.0, 4.0, 1.0])
+    data = np.zeros((4, 5, 6), np.float32)
+    data[1, 2, 3], data[3, 0, 5], data[0, 4, 0] = 1.0, 3.0, -2.0
+    want = (voxel_to_world(affine, [1, 2, 3]) + 3 * voxel_to_world(affine, [3, 0, 5])) / 4
+    np.testing.assert_allclose(center_of_mass_mm(Volume(data, affine)), want, atol=1e-9)
+    with pytest.raises(InputError, match="the phantom holds no activity"):
+        center_of_mass_mm(Volume(-np.abs(data), affine), what="phantom")

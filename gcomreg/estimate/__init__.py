@@ -20,14 +20,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.estimate.common import check_pair, nonnegative_weights, weighted_moments
+from gcomreg.estimate.common import check_pair, nonnegative_weights
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, GcomResult, RmsdScorer, estimate_gcom, point_set_spread
 from gcomreg.estimate.principal_axes import PaResult, estimate_principal_axes
 from gcomreg.estimate.refine import RefineResult, refine_motion, refine_presmoothing
 from gcomreg.metrics import relative_rmsd, rmsd
 from gcomreg.motion import RigidMotion
 from gcomreg.progress import Progress
-from gcomreg.volume import Volume, voxel_to_world
+from gcomreg.volume import Volume, center_of_mass_mm
 
 __all__ = ["METHODS", "Estimate", "estimate_motion"]
 
@@ -137,7 +137,7 @@ def estimate_motion(
             pres = estimate_principal_axes(reference, moving, threads=threads)
             motion = pres.motion
         ref_w = nonnegative_weights(reference.data, name="reference")
-        center = voxel_to_world(reference.affine, weighted_moments(ref_w, threads=threads).mean_ijk)
+        center = center_of_mass_mm(reference.with_data(ref_w), what="reference image")
         if refine:
             rres = refine_motion(
                 reference, moving, motion, sigma_vox=refine_sigma_vox, interp=interp,

@@ -32,13 +32,12 @@ from numpy.typing import NDArray
 from gcomreg.estimate.common import (
     SmoothingBank,
     nonnegative_weights,
-    weighted_moments,
 )
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import default_threads, slabs, thread_map
 from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.resample import resample, voxel_map
-from gcomreg.volume import Volume, voxel_to_world
+from gcomreg.volume import Volume, center_of_mass_mm
 
 __all__ = ["DEFAULT_LEVELS", "RefineResult", "default_levels", "refine_motion"]
 
@@ -227,7 +226,7 @@ def refine_motion(
     levels = tuple(sorted({int(f) for f in levels}, reverse=True)) or (1,)
     level_sigma = {f: max(sigma_vox, 0.5 * f) if f > 1 else sigma_vox for f in levels}
     if center_mm is None:
-        center_mm = voxel_to_world(reference.affine, weighted_moments(ref_raw, threads=n_threads).mean_ijk)
+        center_mm = center_of_mass_mm(reference.with_data(ref_raw), what="reference image")
     center = np.asarray(center_mm, dtype=float)
     smoothed: dict[tuple[str, float], NDArray[np.float32]] = dict(presmoothed or {})
     banks: dict[str, SmoothingBank] = {}

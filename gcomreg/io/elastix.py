@@ -28,7 +28,7 @@ from gcomreg.errors import FileFormatError
 from gcomreg.io.atomic import atomic_write_text
 from gcomreg.io.lps import lps_ras, ras_to_lps
 from gcomreg.motion import RigidMotion, euler_to_rotation, rotation_to_euler
-from gcomreg.volume import Volume
+from gcomreg.volume import Volume, spacing_mm
 
 __all__ = ["format_elastix_transform", "read_elastix_transform", "write_elastix_transform"]
 
@@ -41,7 +41,7 @@ def lps_grid(volume: Volume) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(origin_mm, spacing_mm, direction)`` of a volume's grid in LPS (ITK's image geometry:
     ``point = origin + direction · diag(spacing) · index``)."""
     a = lps_ras(volume.affine)
-    spacing = np.sqrt((a[:3, :3] ** 2).sum(axis=0))
+    spacing = spacing_mm(a)
     direction = a[:3, :3] / spacing
     return a[:3, 3].copy(), spacing, direction
 

@@ -39,7 +39,7 @@ from scipy import ndimage as ndi
 
 from gcomreg.errors import InputError
 from gcomreg.report.polar import LvGeometry, find_lv
-from gcomreg.volume import Volume
+from gcomreg.volume import Volume, voxel_to_world
 
 __all__ = [
     "CARDIAC_VIEWS",
@@ -159,7 +159,7 @@ def find_lv_region(
             region = lab == k
             ijk = np.argwhere(region).astype(np.float64)
             w = sm[region].astype(np.float64)
-            pts = ijk @ volume.affine[:3, :3].T + volume.affine[:3, 3]
+            pts = voxel_to_world(volume.affine, ijk)
             c = (w @ pts) / w.sum()
             cov = ((pts - c) * w[:, None]).T @ (pts - c) / w.sum()
             det = float(np.linalg.det(cov))
@@ -199,7 +199,7 @@ def find_lv_geometry(volume: Volume, *, mask: NDArray[np.bool_] | None = None) -
     if mask is not None:
         return find_lv(volume, mask=mask)
     region = find_lv_region(volume)
-    pts = np.argwhere(region) @ volume.affine[:3, :3].T + volume.affine[:3, 3]
+    pts = voxel_to_world(volume.affine, np.argwhere(region))
     w = np.clip(volume.data[region].astype(np.float64), 0.0, None) + 1e-12
     c = (w @ pts) / w.sum()
     cov = ((pts - c) * w[:, None]).T @ (pts - c) / w.sum()

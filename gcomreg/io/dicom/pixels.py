@@ -17,7 +17,7 @@ from pydicom.sequence import Sequence as DicomSequence
 
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.io.dicom.common import ds_str, lps_ras
-from gcomreg.volume import Volume
+from gcomreg.volume import Volume, spacing_mm
 
 __all__ = ["Quantized", "VolumePlanes", "nm_common_modules", "pixel_module", "quantize_uint16", "volume_planes"]
 
@@ -88,7 +88,7 @@ def volume_planes(volume: Volume) -> VolumePlanes:
     """
     a = lps_ras(volume.affine)
     cols = a[:3, :3]
-    di, dj, dk = np.linalg.norm(cols, axis=0)
+    di, dj, dk = spacing_mm(a)
     row, col, kdir = cols[:, 0] / di, cols[:, 1] / dj, cols[:, 2] / dk
     if abs(float(row @ col)) > 1e-6:
         raise InputError(
