@@ -268,7 +268,7 @@ def _jacobian(
     a = level.affine
     grad_vox = np.gradient(xm.astype(np.float64))
     inv = np.linalg.inv(a[:3, :3])
-    g = [sum(inv[j, i] * grad_vox[j] for j in range(3)) for i in range(3)]  # world ∂/∂x_i
+    g = [inv[0, i] * grad_vox[0] + inv[1, i] * grad_vox[1] + inv[2, i] * grad_vox[2] for i in range(3)]  # world ∂/∂x_i
     ijk = np.meshgrid(*(np.arange(n, dtype=np.float64) for n in xm.shape), indexing="ij")
     r = [a[i, 0] * ijk[0] + a[i, 1] * ijk[1] + a[i, 2] * ijk[2] + a[i, 3] - c[i] for i in range(3)]
     cross = [r[1] * g[2] - r[2] * g[1], r[2] * g[0] - r[0] * g[2], r[0] * g[1] - r[1] * g[0]]
