@@ -1,5 +1,9 @@
 """The dependency graph of a planned run: edges from declared files, cycles, order.
 
+Ordering and cycle detection are :class:`graphlib.TopologicalSorter` (standard library); this
+module adds gcomreg's two conventions on top: ties are broken by file order, and a cycle is
+named waiter first, from its first step in the file.
+
 An input that is another step's output (or lies inside an output folder) makes an edge
 from the producer to the consumer; ``after:`` adds edges without files. Pure functions
 over step ids and paths: nothing here touches the file system.
@@ -11,6 +15,7 @@ import heapq
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from graphlib import CycleError, TopologicalSorter
 
 __all__ = ["Graph", "find_cycle", "producer_of", "topological_order"]
 
@@ -57,33 +62,29 @@ def producer_of(path: str, outputs: Mapping[str, str]) -> str | None:
         p = parent
 
 
+def _sorter(deps: Mapping[str, frozenset[str] | set[str]], order: Sequence[str]) -> TopologicalSorter[str]:
+    """``graphlib``'s sorter over the steps, added in file order (which its cycle search follows)."""
+    sorter: TopologicalSorter[str] = TopologicalSorter()
+    rank = {s: i for i, s in enumerate(order)}
+    for s in order:
+        sorter.add(s, *sorted(deps[s], key=rank.__getitem__))
+    return sorter
+
+
 def find_cycle(
     deps: Mapping[str, frozenset[str] | set[str]], order: Sequence[str]
 ) -> list[str] | None:
-    """One dependency cycle as ``[a, b, ..., a]`` (a waits for b ...), or None."""
-    rank = {s: i for i, s in enumerate(order)}
-    state: dict[str, int] = {}
-    stack: list[str] = []
-
-    def visit(s: str) -> list[str] | None:
-        state[s] = 1
-        stack.append(s)
-        for d in sorted(deps[s], key=rank.__getitem__):
-            if state.get(d) == 1:
-                return [*stack[stack.index(d) :], d]
-            if d not in state:
-                found = visit(d)
-                if found:
-                    return found
-        stack.pop()
-        state[s] = 2
-        return None
-
-    for s in order:
-        if s not in state:
-            found = visit(s)
-            if found:
-                return found
+    """One dependency cycle as ``[a, b, ..., a]`` (a waits for b ...), starting at the cycle's
+    first step in ``order`` (file order), or None."""
+    try:
+        _sorter(deps, order).prepare()
+    except CycleError as e:
+        # graphlib lists each node before the one that waits for it; we name the waiter first.
+        ring = list(reversed(e.args[1]))[:-1]
+        rank = {s: i for i, s in enumerate(order)}
+        k = min(range(len(ring)), key=lambda i: rank[ring[i]])
+        ring = ring[k:] + ring[:k]
+        return [*ring, ring[0]]
     return None
 
 
@@ -92,24 +93,22 @@ def topological_order(
 ) -> list[str]:
     """Steps with every dependency first; ties keep the order of ``order`` (file order).
 
-    Raises ``ValueError`` if there is a cycle (use :func:`find_cycle` to name it).
+    ``graphlib.TopologicalSorter`` tells which steps are ready; of those, the first in file
+    order goes next. Raises ``ValueError`` if there is a cycle (use :func:`find_cycle` to name it).
     """
     rank = {s: i for i, s in enumerate(order)}
-    waiting = {s: len(deps[s]) for s in order}
-    dependents: dict[str, list[str]] = {s: [] for s in order}
-    for s in order:
-        for d in deps[s]:
-            dependents[d].append(s)
-    ready = [rank[s] for s in order if waiting[s] == 0]
+    sorter = _sorter(deps, order)
+    try:
+        sorter.prepare()
+    except CycleError as e:
+        raise ValueError("the steps depend on each other in a cycle") from e
+    ready = [rank[s] for s in sorter.get_ready()]
     heapq.heapify(ready)
     out: list[str] = []
     while ready:
         s = order[heapq.heappop(ready)]
         out.append(s)
-        for t in dependents[s]:
-            waiting[t] -= 1
-            if waiting[t] == 0:
-                heapq.heappush(ready, rank[t])
-    if len(out) != len(order):
-        raise ValueError("the steps depend on each other in a cycle")
+        sorter.done(s)
+        for t in sorter.get_ready():
+            heapq.heappush(ready, rank[t])
     return out
