@@ -254,6 +254,12 @@ class RigidMotion:
         m[:3, :3] = nearest_rotation(m[:3, :3])  # keep round-off from accumulating
         return RigidMotion(m)
 
+    def relative_to(self, base: RigidMotion) -> RigidMotion:
+        """The motion from ``base``'s pose to this one, ``self @ base⁻¹``: if ``base`` moves the
+        reference to pose 0 and ``self`` moves it to pose k, the result moves pose 0 to pose k
+        (how a tracker reports pose k against its baseline)."""
+        return self @ base.inverse()
+
     def __matmul__(self, other: RigidMotion) -> RigidMotion:
         if not isinstance(other, RigidMotion):
             return NotImplemented

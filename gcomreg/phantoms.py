@@ -53,10 +53,12 @@ from gcomreg.volume import Volume
 
 __all__ = [
     "BONE_MU_CM",
+    "DEFAULT_FOV_MM",
     "LABELS",
     "LUNG_MU_CM",
     "MCI_TO_MBQ",
     "PAPER_ORBITS",
+    "PAPER_SCHEDULES",
     "PHANTOM_NAMES",
     "SOFT_TISSUE_MU_CM",
     "Capsule",
@@ -106,6 +108,13 @@ PHANTOM_NAMES = ("mcat", "anthropomorphic", "gated")
 #: views over 180°; anthropomorphic: two heads, 34 steps of 3° each over 102° (204° in total).
 #: The arcs are the usual cardiac ones, centred on LAO 45° (gantry angle 315° in gcomreg's
 #: convention, docs/conventions.md): 180° from LPO 45° (225°) to RAO 45°, and 204° from 213°.
+#: The paper's acquisition schedule per phantom: every state at every view (MCAT, gated), or a
+#: state per time step (the anthropomorphic phantom's periodic motion).
+PAPER_SCHEDULES: dict[str, str] = {"mcat": "alternating", "gated": "alternating", "anthropomorphic": "periodic"}
+
+#: Field of view of a phantom grid whose voxel size is not given (mm): N voxels of 400/N mm.
+DEFAULT_FOV_MM = 400.0
+
 PAPER_ORBITS: dict[str, dict[str, int | float]] = {
     "mcat": {"n_views": 60, "arc_deg": 180.0, "heads": 1, "start_deg": 225.0},
     "gated": {"n_views": 60, "arc_deg": 180.0, "heads": 1, "start_deg": 225.0},
@@ -526,7 +535,7 @@ def evaluate(
     is called as the work proceeds.
     """
     shape = _grid_shape(size)
-    vox = 400.0 / shape[0] if voxel_mm is None else float(voxel_mm)
+    vox = DEFAULT_FOV_MM / shape[0] if voxel_mm is None else float(voxel_mm)
     if not (math.isfinite(vox) and vox > 0):
         raise InputError(f"the voxel size must be a positive number of mm, got {voxel_mm!r}")
     if not 1 <= int(supersample) <= 6:

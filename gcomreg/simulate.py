@@ -45,10 +45,11 @@ exact too (k = 2.34 for the paper's 5 % window at 120 keV and a 20 % photopeak).
 
 from __future__ import annotations
 
+import hashlib
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal, Protocol
+from typing import Literal, Protocol, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -65,12 +66,14 @@ from gcomreg.geometry import (
     orbit,
 )
 from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import PhantomImages, make_phantom
+from gcomreg.phantoms import DEFAULT_FOV_MM, PAPER_ORBITS, PhantomImages, make_phantom
 from gcomreg.schedule import MotionSchedule, alternating, check_steps, periodic
 from gcomreg.volume import Volume, center_of_mass_mm, grid_points_mm
 
 __all__ = [
+    "DEFAULT_COUNTS_HEART",
     "LOWER_SCATTER_WINDOW",
+    "TRACKER_STREAM",
     "UPPER_SCATTER_WINDOW",
     "ObjectState",
     "PhantomAcquisition",
@@ -84,18 +87,25 @@ __all__ = [
     "center_of_mass_mm",
     "check_orbit_clearance",
     "counts_scale",
+    "forward_model",
     "fresh_seed",
     "geometry_for_image",
     "orbit_schedule",
+    "phantom_geometry",
     "poisson_counts",
     "pose_jitter",
     "project_states",
+    "ray_projector_factory",
     "replicate_state",
+    "seed_from_text",
     "simulate_acquisition",
     "simulate_phantom_acquisition",
+    "spect_projector_factory",
     "state_grid",
     "time_steps",
     "tracker_motions",
+    "tracker_seed",
+    "unique_state_names",
     "window_expectations",
 ]
 
@@ -243,6 +253,33 @@ def acquisition_geometry(
         bin_mm=bin_mm,
         head=head,
         collimator=collimator or Collimator(),
+    )
+
+
+def phantom_geometry(
+    name: str,
+    *,
+    size: int = 64,
+    voxel_mm: float | None = None,
+    n_views: int | None = None,
+    arc_deg: float | None = None,
+    heads: int | None = None,
+    start_deg: float | None = None,
+    radius_mm: float = 250.0,
+) -> AcquisitionGeometry:
+    """The acquisition of phantom ``name`` on an N×N×N grid (``size``): a detector of N×N bins of
+    the voxel size (default ``DEFAULT_FOV_MM / N``, a 400 mm field of view), and the paper's orbit
+    for the phantom (:data:`gcomreg.phantoms.PAPER_ORBITS`) for each orbit value not given."""
+    paper = PAPER_ORBITS[name]
+    return acquisition_geometry(
+        n_u=size,
+        n_v=size,
+        bin_mm=DEFAULT_FOV_MM / size if voxel_mm is None else voxel_mm,
+        n_views=int(paper["n_views"] if n_views is None else n_views),
+        arc_deg=float(paper["arc_deg"] if arc_deg is None else arc_deg),
+        heads=int(paper["heads"] if heads is None else heads),
+        start_deg=float(paper["start_deg"] if start_deg is None else start_deg),
+        radius_mm=radius_mm,
     )
 
 
@@ -710,6 +747,54 @@ def add_poisson_noise(
     )
 
 
+#: The paper's count level where none is given: 1M expected primary photopeak counts from the heart.
+DEFAULT_COUNTS_HEART = 1e6
+
+
+def seed_from_text(seed: int | str) -> int:
+    """A random seed from a non-negative integer, or from text: digits are the integer, other text
+    the first 8 bytes of its SHA-256 (little-endian). Text seeds let a workflow give every case its
+    own reproducible stream from one base seed (``2006-0.5M-config2``) without arithmetic.
+
+    >>> seed_from_text(7), seed_from_text("7")
+    (7, 7)
+    >>> seed_from_text("2006-r3") == seed_from_text(" 2006-r3 ")
+    True
+    """
+    if isinstance(seed, bool):
+        raise InputError(f"{seed!r} is not a seed")
+    if isinstance(seed, int):
+        if seed < 0:
+            raise InputError("a seed must be >= 0")
+        return seed
+    text = str(seed).strip()
+    if text.isdigit():
+        return int(text)
+    if not text:
+        raise InputError("an empty seed")
+    return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest()[:8], "little")
+
+
+#: The random stream of a simulated tracker's measurement errors, beside the Poisson noise's.
+TRACKER_STREAM = 1
+
+
+def tracker_seed(noise_seed: int | None) -> list[int]:
+    """The seed of a simulated tracker's measurement errors: a stream of its own,
+    ``[noise_seed, TRACKER_STREAM]``, so the jitter never repeats the acquisition's Poisson noise
+    (a fresh base seed when the acquisition has none, e.g. noise-free)."""
+    return [fresh_seed() if noise_seed is None else int(noise_seed), TRACKER_STREAM]
+
+
+def unique_state_names(states: Sequence[tuple[str, RigidMotion]]) -> list[tuple[str, RigidMotion]]:
+    """``states`` with their names, or ``state0``, ``state1``, … when two share a name (a
+    schedule and a tracker file name every state once)."""
+    names = [n for n, _ in states]
+    if len(set(names)) == len(names):
+        return list(states)
+    return [(f"state{k}", m) for k, (_, m) in enumerate(states)]
+
+
 def fresh_seed() -> int:
     """A new random seed (from the operating system's entropy), to be recorded."""
     return int(np.random.SeedSequence().generate_state(1, np.uint32)[0])
@@ -763,8 +848,7 @@ def tracker_motions(
         rng=rng,
     )
     measured = [j @ t for j, t in zip(jit, states, strict=True)]
-    base_inv = measured[0].inverse()
-    return (RigidMotion.identity(), *(m @ base_inv for m in measured[1:]))
+    return (RigidMotion.identity(), *(m.relative_to(measured[0]) for m in measured[1:]))
 
 
 # --------------------------------------------------------------------------- phantoms end to end
@@ -861,3 +945,36 @@ def simulate_phantom_acquisition(
         progress=progress,
     )
     return PhantomAcquisition(simulated=sim, schedule=schedule, baseline_center_mm=baseline_com)
+
+
+# --------------------------------------------------------------------------- forward models
+#: Names of the two forward models, as the sidecar's ``projector`` records them.
+SPECT_PROJECTOR = "gcomreg.projector.SpectProjector"
+RAY_PROJECTOR = "gcomreg.raytrace.RayProjector"
+
+
+def spect_projector_factory(geometry: AcquisitionGeometry) -> ProjectorFactory:
+    """The reconstruction's SPECT projector for ``geometry``, one per μ-map; all share rotations
+    and kernels. (Imported when used: ``simulate phantom`` needs no projector.)"""
+    from gcomreg.projector import SpectProjector
+
+    base = SpectProjector(geometry)
+    return lambda mu: cast(Projector, base.with_mu_map(mu.data))
+
+
+def ray_projector_factory(geometry: AcquisitionGeometry, *, oversample: int) -> ProjectorFactory:
+    """The independent ray-driven projector of the ``oversample``-times finer grid."""
+    from gcomreg.raytrace import RayProjector
+
+    base = RayProjector(geometry, oversample=oversample)
+    return lambda mu: cast(Projector, base.with_mu_map(mu.data))
+
+
+def forward_model(geometry: AcquisitionGeometry, *, oversample: int = 1) -> tuple[ProjectorFactory, str]:
+    """The projector factory of a simulation and its name: the reconstruction's own projector
+    (:func:`spect_projector_factory`) for ``oversample = 1``, else the ray-driven projector of the
+    K-times finer grid (:func:`ray_projector_factory`), a forward model independent of the
+    reconstruction's."""
+    if oversample == 1:
+        return spect_projector_factory(geometry), SPECT_PROJECTOR
+    return ray_projector_factory(geometry, oversample=oversample), RAY_PROJECTOR

@@ -13,7 +13,7 @@ import pytest
 from projector_double import sum_projector_factory
 
 from gcomreg import phantoms as P
-from gcomreg.cli import simulate as cli_simulate
+from gcomreg import simulate as core_simulate
 from gcomreg.cli.main import main
 from gcomreg.io.images import read_volume
 from gcomreg.io.labels import read_labels
@@ -34,7 +34,7 @@ def run(args, capsys):
 @pytest.fixture()
 def stand_in(monkeypatch):
     monkeypatch.setattr(
-        cli_simulate, "_projector_factory", lambda geometry: sum_projector_factory(geometry)
+        core_simulate, "spect_projector_factory", lambda geometry: sum_projector_factory(geometry)
     )
 
 

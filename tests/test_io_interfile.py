@@ -359,9 +359,9 @@ def test_pytomography_reads_our_h00(tmp_path):
 def test_simulate_acquisition_writes_h00_and_hs(tmp_path, capsys, monkeypatch):
     from projector_double import sum_projector_factory
 
-    from gcomreg.cli import simulate as cli_simulate
+    from gcomreg import simulate as core_simulate
 
-    monkeypatch.setattr(cli_simulate, "_projector_factory", lambda geometry: sum_projector_factory(geometry))
+    monkeypatch.setattr(core_simulate, "spect_projector_factory", lambda geometry: sum_projector_factory(geometry))
     small = ["--size", "16", "--supersample", "1", "--seed", "1"]
     assert main(["simulate", "acquisition", "mcat", "-o", str(tmp_path / "ref.nii.gz"), *small, "-q"]) == 0
     for name in ("acq.h00", "acq.hs"):

@@ -15,7 +15,8 @@ from gcomreg.cli.main import cli, main
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.io.projections import read_projections
 from gcomreg.motion import RigidMotion, rotation_error_deg
-from gcomreg.studies.anthropomorphic import text_seed, tracker
+from gcomreg.simulate import seed_from_text
+from gcomreg.studies.anthropomorphic import tracker
 from gcomreg.workflow import load_workflow, plan_run
 from gcomreg.workflow.errors import WorkflowValidationError
 from gcomreg.workflow.variables import parse_override
@@ -135,7 +136,7 @@ def test_tracker_redraws_the_measurement_error_per_seed(tmp_path):
         assert fa.motion.allclose(fa2.motion, atol=1e-12)  # same seed, same draw
         assert not fa.motion.allclose(fb.motion, atol=1e-6)
         assert 0.0 < rotation_error_deg(fa.motion, fe.motion) < 1.0
-    assert a.extra["jitter"]["seed"] == text_seed("2006-r0-tracker") and text_seed(12) == 12
+    assert a.extra["jitter"]["seed"] == seed_from_text("2006-r0-tracker") and seed_from_text(12) == 12
 
 
 def test_study_report_modules_are_found_without_the_source_tree_on_sys_path(monkeypatch):

@@ -16,9 +16,8 @@ projects, so ``simulate phantom`` works without it.
 
 from __future__ import annotations
 
-import hashlib
-import warnings
 from collections.abc import Callable
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, ClassVar, Literal, cast
 
@@ -28,14 +27,15 @@ import numpy as np
 from gcomreg.cli.console import out_console, progress_bar
 from gcomreg.cli.options import (
     apply_options,
+    bundle,
     format_option,
     mu_option,
     overwrite_option,
     phantom_grid_options,
     quiet_option,
 )
-from gcomreg.errors import InputError, MethodWarning
-from gcomreg.geometry import AcquisitionGeometry
+from gcomreg.errors import InputError
+from gcomreg.geometry import AcquisitionGeometry, check_mu_map_units
 from gcomreg.io.atomic import check_writable, full_suffix, output_transaction
 from gcomreg.io.images import check_output, read_volume, write_image, write_projection_file
 from gcomreg.io.labels import LabelImage, write_labels
@@ -43,59 +43,27 @@ from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, wri
 from gcomreg.io.nifti import is_nifti_path
 from gcomreg.io.projections import write_schedule
 from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import PAPER_ORBITS, PHANTOM_NAMES, make_phantom, paper_states
+from gcomreg.phantoms import PAPER_SCHEDULES, PHANTOM_NAMES, make_phantom, paper_states
 from gcomreg.simulate import (
+    DEFAULT_COUNTS_HEART,
     LOWER_SCATTER_WINDOW,
     UPPER_SCATTER_WINDOW,
     ObjectState,
-    Projector,
-    ProjectorFactory,
     ScatterModel,
-    acquisition_geometry,
     center_of_mass_mm,
     check_orbit_clearance,
-    fresh_seed,
+    forward_model,
     geometry_for_image,
+    phantom_geometry,
     replicate_state,
+    seed_from_text,
     simulate_acquisition,
     simulate_phantom_acquisition,
     tracker_motions,
+    tracker_seed,
+    unique_state_names,
 )
-from gcomreg.volume import Volume, check_same_grid
-
-PROJECTOR_NAME = "gcomreg.projector.SpectProjector"
-RAY_PROJECTOR_NAME = "gcomreg.raytrace.RayProjector"
-
-
-def _projector_factory(geometry: AcquisitionGeometry) -> ProjectorFactory:
-    """The SPECT projector for ``geometry``, one per μ-map; all share rotations and kernels."""
-    from gcomreg.projector import SpectProjector
-
-    base = SpectProjector(geometry)
-
-    def factory(mu: Volume) -> Projector:
-        return cast(Projector, base.with_mu_map(mu.data))
-
-    return factory
-
-
-def _ray_projector_factory(geometry: AcquisitionGeometry, oversample: int) -> ProjectorFactory:
-    """The independent ray-driven projector of the K-times finer grid (``--oversample K``)."""
-    from gcomreg.raytrace import RayProjector
-
-    base = RayProjector(geometry, oversample=oversample)
-
-    def factory(mu: Volume) -> Projector:
-        return cast(Projector, base.with_mu_map(mu.data))
-
-    return factory
-
-
-def _forward_model(geometry: AcquisitionGeometry, oversample: int) -> tuple[ProjectorFactory, str]:
-    """The projector factory and its name: the reconstruction's projector for ``K = 1``."""
-    if oversample == 1:
-        return _projector_factory(geometry), PROJECTOR_NAME
-    return _ray_projector_factory(geometry, oversample), RAY_PROJECTOR_NAME
+from gcomreg.volume import check_same_grid
 
 
 def _oversample_option(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -155,7 +123,8 @@ def _orbit_options(defaults: bool) -> Callable[[Callable[..., Any]], Callable[..
         ),
     ]
 
-    return lambda f: apply_options(f, opts)
+    keys = ("n_views", "arc_deg", "heads", "start_deg", "radius_mm")
+    return lambda f: apply_options(bundle("orbit", dict, keys)(f), opts)
 
 
 class Counts(click.ParamType):
@@ -180,25 +149,15 @@ class Counts(click.ParamType):
 
 
 class Seed(click.ParamType):
-    """A random seed: a non-negative integer, or text turned into one by SHA-256 (first 8 bytes).
-
-    Text seeds let a workflow give every case its own, reproducible stream from one base seed
-    (``--seed 2006-0.5M-config2``) without arithmetic.
-    """
+    """A random seed: a non-negative integer, or text (:func:`gcomreg.simulate.seed_from_text`)."""
 
     name = "SEED"
 
     def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            if value < 0:
-                self.fail("a seed must be >= 0", param, ctx)
-            return value
-        text = str(value).strip()
-        if text.isdigit():
-            return int(text)
-        if not text:
-            self.fail("an empty seed", param, ctx)
-        return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest()[:8], "little")
+        try:
+            return seed_from_text(value)
+        except InputError as exc:
+            self.fail(str(exc), param, ctx)
 
 
 def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -257,9 +216,43 @@ def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
             show_default=True,
             help="Scatter spectrum height in the upper window relative to the lower one.",
         ),
-        quiet_option,
     ]
-    return apply_options(f, opts)
+    keys = ("counts_heart", "counts_total", "noise_free", "seed", "scatter", "scatter_fraction", "scatter_fwhm_mm",
+            "upper_window", "upper_to_lower")
+    return apply_options(bundle("counts", _counts, keys)(f), [*opts, quiet_option])
+
+
+@dataclass(frozen=True)
+class _Counts:
+    """The counts, noise and scatter options of ``project`` and ``acquisition`` (parameter ``counts``)."""
+
+    counts_heart: float | None
+    counts_total: float | None
+    noise: bool
+    seed: int | None
+    scatter: ScatterModel | None
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`gcomreg.simulate.simulate_acquisition` and its phantom variant."""
+        return {"counts_heart": self.counts_heart, "counts_total": self.counts_total, "scatter": self.scatter,
+                "noise": self.noise, "seed": self.seed}
+
+
+def _counts(
+    *,
+    counts_heart: float | None,
+    counts_total: float | None,
+    noise_free: bool,
+    seed: int | None,
+    scatter: bool,
+    scatter_fraction: float,
+    scatter_fwhm_mm: float,
+    upper_window: bool,
+    upper_to_lower: float,
+) -> _Counts:
+    _check_counts(counts_heart, counts_total)
+    model = _scatter_model(scatter, scatter_fraction, scatter_fwhm_mm, upper_window, upper_to_lower)
+    return _Counts(counts_heart, counts_total, not noise_free, seed, model)
 
 
 def _scatter_model(
@@ -315,24 +308,6 @@ def _paper_position(name: str, position: int) -> tuple[str, RigidMotion]:
             f"the {name} phantom has positions 1 to {len(states)}", param_hint="--position"
         )
     return states[position - 1]
-
-
-def _check_mu(mu: Volume, what: str) -> None:
-    mx = float(mu.data.max())
-    if mx > 1.0:
-        warnings.warn(
-            f"{what}: the largest attenuation coefficient is {mx:.3g}; μ-maps are in cm⁻¹ "
-            "(water at 140 keV: 0.15)",
-            MethodWarning,
-            stacklevel=2,
-        )
-    elif 0.0 < mx < 0.03:
-        warnings.warn(
-            f"{what}: the largest attenuation coefficient is {mx:.3g} cm⁻¹; is the μ-map in mm⁻¹? "
-            "(water at 140 keV: 0.15 cm⁻¹)",
-            MethodWarning,
-            stacklevel=2,
-        )
 
 
 # --------------------------------------------------------------------------- commands
@@ -542,20 +517,8 @@ def project(
     mu_path: Path,
     heart_path: Path | None,
     output: Path,
-    n_views: int,
-    arc_deg: float,
-    heads: int,
-    start_deg: float,
-    radius_mm: float,
-    counts_heart: float | None,
-    counts_total: float | None,
-    noise_free: bool,
-    seed: int | None,
-    scatter: bool,
-    scatter_fraction: float,
-    scatter_fwhm_mm: float,
-    upper_window: bool,
-    upper_to_lower: float,
+    orbit: dict[str, Any],
+    counts: _Counts,
     quiet: bool,
     overwrite: bool,
     oversample: int,
@@ -566,19 +529,17 @@ def project(
     as 'gcomreg simulate phantom' writes): the detector has n×m bins of the voxel size.
     Counts: --counts-heart C (with --heart) or --counts-total C.
     """
-    _check_counts(counts_heart, counts_total)
-    if counts_heart is None and counts_total is None:
+    if counts.counts_heart is None and counts.counts_total is None:
         raise click.UsageError(
             "give the counts: --counts-heart C (with --heart) or --counts-total C"
         )
-    if counts_heart is not None and heart_path is None:
+    if counts.counts_heart is not None and heart_path is None:
         raise click.UsageError(
             "--counts-heart needs --heart HEART.nii.gz (the heart's activity, which "
             "'gcomreg simulate phantom' writes as heart.nii.gz)"
         )
     _check_projection_path(output)
     check_output(output, overwrite=overwrite)
-    model = _scatter_model(scatter, scatter_fraction, scatter_fwhm_mm, upper_window, upper_to_lower)
     act = read_volume(activity)
     mu = read_volume(mu_path)
     check_same_grid(act, mu, what=f"activity {activity.name} and μ-map {mu_path.name}")
@@ -586,15 +547,15 @@ def project(
     if heart_path is not None:
         heart = read_volume(heart_path)
         check_same_grid(act, heart, what=f"activity {activity.name} and heart {heart_path.name}")
-    _check_mu(mu, str(mu_path))
+    check_mu_map_units(mu.data, what=str(mu_path))
     geometry = geometry_for_image(
-        act, n_views=n_views, arc_deg=arc_deg, heads=heads, start_deg=start_deg, radius_mm=radius_mm
+        act, **orbit
     )
     check_orbit_clearance([act, mu], geometry)
     state = ObjectState(activity=act, mu=mu, heart=heart)
     if oversample > 1:
         state = replicate_state(state, geometry, oversample=oversample)
-    factory, projector_name = _forward_model(geometry, oversample)
+    factory, projector_name = forward_model(geometry, oversample=oversample)
     meta = {
         "activity": str(activity),
         "mu": str(mu_path),
@@ -608,11 +569,7 @@ def project(
                 geometry,
                 projector_for=factory,
                 oversample=oversample,
-                counts_heart=counts_heart,
-                counts_total=counts_total,
-                scatter=model,
-                noise=not noise_free,
-                seed=seed,
+                **counts.kwargs(),
                 metadata=meta,
                 progress=bar,
             )
@@ -710,20 +667,8 @@ def acquisition(
     schedule_out: Path | None,
     tracker_out: Path | None,
     tracker_jitter: tuple[float, float] | None,
-    n_views: int | None,
-    arc_deg: float | None,
-    heads: int | None,
-    start_deg: float | None,
-    radius_mm: float,
-    counts_heart: float | None,
-    counts_total: float | None,
-    noise_free: bool,
-    seed: int | None,
-    scatter: bool,
-    scatter_fraction: float,
-    scatter_fwhm_mm: float,
-    upper_window: bool,
-    upper_to_lower: float,
+    orbit: dict[str, Any],
+    counts: _Counts,
     quiet: bool,
     overwrite: bool,
     oversample: int,
@@ -745,15 +690,13 @@ def acquisition(
       gcomreg simulate acquisition mcat --states moved.json --schedule step --step-at-views 25 \\
           -o mcat_step.nii.gz
     """
-    _check_counts(counts_heart, counts_total)
-    if counts_heart is None and counts_total is None:
-        counts_heart = 1e6
+    if counts.counts_heart is None and counts.counts_total is None:
+        counts = replace(counts, counts_heart=DEFAULT_COUNTS_HEART)
     _check_projection_path(output)
     if states_path is not None and position is not None:
         raise click.UsageError("give --states or --position, not both")
     if cardiac_state is not None and name != "gated":
         raise click.UsageError(f"--state applies to the gated phantom only, not {name}")
-    model = _scatter_model(scatter, scatter_fraction, scatter_fwhm_mm, upper_window, upper_to_lower)
     if states_path is not None:
         ms = read_motion_file(states_path)
         states = [(fr.moving or f"state{k}", fr.motion) for k, fr in enumerate(ms.frames)]
@@ -761,27 +704,20 @@ def acquisition(
         states = [_paper_position(name, position)]
     else:
         states = list(paper_states(name))
+    states = unique_state_names(states)
     names = [n for n, _ in states]
-    if len(set(names)) != len(names):
-        states = [(f"state{k}", m) for k, (_, m) in enumerate(states)]
-    orbit_defaults = PAPER_ORBITS[name]
-    kind = schedule_kind or ("periodic" if name == "anthropomorphic" else "alternating")
+    kind = schedule_kind or PAPER_SCHEDULES[name]
     step_at = _step_views_option(step_at_text, kind)
-    vox = 400.0 / size if voxel_mm is None else voxel_mm
-    geometry = acquisition_geometry(
-        n_u=size,
-        n_v=size,
-        bin_mm=vox,
-        n_views=int(n_views if n_views is not None else orbit_defaults["n_views"]),
-        arc_deg=float(arc_deg if arc_deg is not None else orbit_defaults["arc_deg"]),
-        heads=int(heads if heads is not None else orbit_defaults["heads"]),
-        start_deg=float(start_deg if start_deg is not None else orbit_defaults["start_deg"]),
-        radius_mm=radius_mm,
+    geometry = phantom_geometry(
+        name,
+        size=size,
+        voxel_mm=voxel_mm,
+        **orbit,
     )
     schedule_path = schedule_out or _beside(output, "_schedule.json")
     tracker_path = tracker_out or _beside(output, "_tracker.json")
     check_output(output, overwrite=overwrite)
-    factory, projector_name = _forward_model(geometry, oversample)
+    factory, projector_name = forward_model(geometry, oversample=oversample)
     outputs = [output, _beside(output, ".json"), schedule_path, tracker_path]
     with output_transaction(outputs):  # the four files are renamed into place together
         with progress_bar(enabled=not quiet) as bar:
@@ -795,18 +731,13 @@ def acquisition(
                 step_at=step_at,
                 cardiac_state=cast(Literal["ed", "es"] | None, cardiac_state),
                 supersample=supersample,
-                counts_heart=counts_heart,
-                counts_total=counts_total,
-                scatter=model,
-                noise=not noise_free,
-                seed=seed,
+                **counts.kwargs(),
                 oversample=oversample,
                 progress=bar,
             )
         sim = acq.simulated
         rot_sd, trans_sd = tracker_jitter or (0.0, 0.0)
-        base_seed = sim.seed if sim.seed is not None else (seed if seed is not None else fresh_seed())
-        jitter_seed = [base_seed, 1]  # a stream of its own, so the jitter never repeats the noise
+        jitter_seed = tracker_seed(sim.seed if sim.seed is not None else counts.seed)
         measured = tracker_motions(
             [m for _, m in states],
             rotation_sd_deg=rot_sd,
@@ -861,7 +792,6 @@ def _tracker_file(
     trans_sd: float,
     seed: list[int],
 ) -> MotionSet:
-    truth0_inv = states[0][1].inverse()
     c = (float(center[0]), float(center[1]), float(center[2]))
     frames = []
     for k, ((state_name, truth), m) in enumerate(zip(states, measured, strict=True)):
@@ -872,7 +802,7 @@ def _tracker_file(
                 moving=state_name,
                 method="baseline" if k == 0 else "tracker",
                 center_mm=c,
-                extra={"truth_matrix": (truth @ truth0_inv).matrix},
+                extra={"truth_matrix": truth.relative_to(states[0][1]).matrix},
             )
         )
     return MotionSet(

@@ -14,7 +14,6 @@ estimate is also compared with the exact motion of the phantom.
 
 from __future__ import annotations
 
-import hashlib
 import itertools
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,7 +31,7 @@ from gcomreg.metrics import MotionError, motion_error
 from gcomreg.motion import RigidMotion, mean_displacement_mm
 from gcomreg.report.figures import cardiac_figure, grid_figure, polar_figure
 from gcomreg.report.polar import SEGMENT_NAMES, LvGeometry, PolarMap, find_lv, polar_map
-from gcomreg.simulate import tracker_motions
+from gcomreg.simulate import seed_from_text, tracker_motions
 from gcomreg.studies.common import (
     EstimateRow,
     ObjectRegion,
@@ -235,17 +234,6 @@ def _eigenvalue_note(pa_path: Path) -> str:
             "rotations follow the noise.")
 
 
-def text_seed(seed: int | str) -> int:
-    """A seed from an integer or from text, by the rule of ``gcomreg simulate --seed`` (text:
-    the first 8 bytes of its SHA-256, little-endian), so workflows can write ``2006-r3-tracker``."""
-    if isinstance(seed, int) and not isinstance(seed, bool):
-        return seed
-    text = str(seed).strip()
-    if text.isdigit():
-        return int(text)
-    return int.from_bytes(hashlib.sha256(text.encode("utf-8")).digest()[:8], "little")
-
-
 def tracker(ctx: Any) -> None:
     """A simulated Polaris measuring the poses of ``inputs["poses"]`` (the exact tracker file of a
     noise-free ``simulate acquisition``: frame k's ``truth_matrix`` is state k relative to the
@@ -262,7 +250,7 @@ def tracker(ctx: Any) -> None:
             raise InputError(f"{ctx.inputs['poses']}: frame {k} has no truth_matrix (not a simulated tracker file)")
         truths.append(RigidMotion.from_matrix(tm, orthonormalize=True))
     rot_sd, trans_sd = (float(v) for v in ctx.params["jitter"])
-    seed = text_seed(ctx.params["seed"])
+    seed = seed_from_text(ctx.params["seed"])
     center = poses.frames[0].center_mm
     measured = tracker_motions(truths, rotation_sd_deg=rot_sd, translation_sd_mm=trans_sd, center_mm=center,
                                seed=seed)
@@ -689,4 +677,4 @@ The paper: "{PAPER_FIG5}" (sec. III.B).
                   figures={"fig3": fig3, "fig4": fig4, "fig5": fig5, "fig_cardiac": fig_cardiac})
 
 
-__all__ = ["exact_motion", "report", "text_seed", "tracker"]
+__all__ = ["exact_motion", "report", "tracker"]
