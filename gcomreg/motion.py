@@ -291,12 +291,6 @@ def mean_displacement_mm(a: RigidMotion, b: RigidMotion, points_mm: ArrayLike) -
     return float(np.mean(np.linalg.norm(a.apply(p) - b.apply(p), axis=1)))
 
 
-def max_displacement_mm(a: RigidMotion, b: RigidMotion, points_mm: ArrayLike) -> float:
-    """Largest distance (mm) between where motions ``a`` and ``b`` send the given points."""
-    p = np.asarray(points_mm, dtype=float).reshape(-1, 3)
-    return float(np.max(np.linalg.norm(a.apply(p) - b.apply(p), axis=1)))
-
-
 def rotation_error_deg(estimate: RigidMotion, truth: RigidMotion) -> float:
     """Angle (degrees) of the rotation ``R_truthᵀ R_estimate`` that separates the two."""
     return (truth.inverse() @ estimate).rotation_angle_deg

@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -49,6 +49,7 @@ from scipy import ndimage as ndi
 from gcomreg.errors import InputError
 from gcomreg.geometry import image_affine
 from gcomreg.motion import RigidMotion
+from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.volume import Volume
 
 __all__ = [
@@ -437,7 +438,7 @@ def _rasterise(
     supersample: int,
     adaptive: bool,
     chunk_points: int,
-    progress: Callable[[str, float], None] | None,
+    progress: Progress | None,
 ) -> NDArray[np.uint8]:
     """Occupancy counts ``(1 + n_compartments, *shape)`` (row 0: air) of each voxel."""
     a = index_to_reference[:3, :3]
@@ -446,7 +447,7 @@ def _rasterise(
     nx, ny, nz = shape
     n_vox = nx * ny * nz
     k3 = supersample**3
-    report = progress or (lambda stage, fraction: None)
+    report = progress_or_noop(progress)
 
     def world(
         i: NDArray[np.float64], j: NDArray[np.float64], k: NDArray[np.float64]
@@ -523,7 +524,7 @@ def evaluate(
     supersample: int = 3,
     adaptive: bool = True,
     chunk_points: int = 1 << 16,
-    progress: Callable[[str, float], None] | None = None,
+    progress: Progress | None = None,
 ) -> PhantomImages:
     """Evaluate ``model`` moved by ``motion`` on ``image_affine(shape, voxel_mm)``.
 
@@ -890,7 +891,7 @@ def mcat(
     motion: RigidMotion | None = None,
     supersample: int = 3,
     activity: Mapping[str, float] | None = None,
-    progress: Callable[[str, float], None] | None = None,
+    progress: Progress | None = None,
 ) -> PhantomImages:
     """The MCAT-like torso moved by ``motion`` (see :func:`evaluate` for the grid options)."""
     return evaluate(
@@ -910,7 +911,7 @@ def anthropomorphic(
     motion: RigidMotion | None = None,
     supersample: int = 3,
     activity_mci: Mapping[str, float] | None = None,
-    progress: Callable[[str, float], None] | None = None,
+    progress: Progress | None = None,
 ) -> PhantomImages:
     """The anthropomorphic torso with cardiac insert moved by ``motion`` (MBq/mL)."""
     return evaluate(
@@ -932,7 +933,7 @@ def gated(
     supersample: int = 3,
     shortening: float = ES_SHORTENING,
     thickening: float = ES_THICKENING,
-    progress: Callable[[str, float], None] | None = None,
+    progress: Progress | None = None,
 ) -> PhantomImages:
     """The gated heart at ``state`` (non-rigid ED → ES change), then moved rigidly by ``motion``."""
     return evaluate(
@@ -953,7 +954,7 @@ def make_phantom(
     motion: RigidMotion | None = None,
     supersample: int = 3,
     cardiac_state: Literal["ed", "es"] | None = None,
-    progress: Callable[[str, float], None] | None = None,
+    progress: Progress | None = None,
 ) -> PhantomImages:
     """Any phantom by name (:data:`PHANTOM_NAMES`); ``cardiac_state`` applies to ``gated`` only."""
     if name not in PHANTOM_NAMES:

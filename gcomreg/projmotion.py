@@ -666,7 +666,7 @@ def estimate_projection_motion(
     rounds: int = 3,
     iterations: int = 6,
     subsets: int = 10,
-    resolution_recovery: bool = True,
+    resolution_model: bool = True,
     min_step_mm: float = 1.0,
     min_segment_steps: int = 3,
     max_iterations: int | None = None,
@@ -696,13 +696,13 @@ def estimate_projection_motion(
         raise InputError("the projections hold no counts")
     mu = None if mu_map_cm is None else np.asarray(mu_map_cm, dtype=np.float32)
     affine = g.image_affine()
-    rec_kw = dict(mu_map_cm=mu, resolution_recovery=resolution_recovery, iterations=iterations,
+    rec_kw = dict(mu_map_cm=mu, resolution_model=resolution_model, iterations=iterations,
                   subsets=subsets, threads=threads)
     ts = time.perf_counter()
     uncorrected = reconstruct(data, **rec_kw).image  # type: ignore[arg-type]
     detection = None
     if labels is None:
-        static = SpectProjector(g, mu_map_cm=mu, resolution_model=resolution_recovery,
+        static = SpectProjector(g, mu_map_cm=mu, resolution_model=resolution_model,
                                 threads=threads).forward(uncorrected)
         detection = detect_steps(y, g, static_model=static, min_step_mm=min_step_mm,
                                  min_segment_steps=min_segment_steps)
@@ -758,14 +758,14 @@ def estimate_projection_motion(
         # poses, and a recon-mc image drifts from pose 0 by what it absorbs of the others' errors.
         # The μ-map is in pose 0: it stays for segment 0 and moves by M_s M_0⁻¹ for the others.
         f0 = fit_segment_motion(y, g, x, views=segs[0], mu_map_cm=mu, mu_moves=False, center_mm=center,
-                                levels=levels, max_iterations=max_iterations, resolution_model=resolution_recovery,
+                                levels=levels, max_iterations=max_iterations, resolution_model=resolution_model,
                                 threads=threads, projectors=cache)
         m0_inv = f0.motion.inverse()
         fits = []
         for s in range(1, n_states):
             fit = fit_segment_motion(y, g, x, views=segs[s], mu_map_cm=mu, center_mm=center, mu_offset=m0_inv,
                                      initial=None if r == 0 else motions[s] @ f0.motion, levels=levels,
-                                     max_iterations=max_iterations, resolution_model=resolution_recovery,
+                                     max_iterations=max_iterations, resolution_model=resolution_model,
                                      threads=threads, projectors=cache)
             fits.append(replace(fit, motion=fit.motion @ m0_inv))
             report("fit", (r + s / n_states) / rounds)

@@ -239,7 +239,7 @@ def realign(
     refine: bool = False,
     iterations: int = 6,
     subsets: int = 10,
-    resolution_recovery: bool = True,
+    resolution_model: bool = True,
     scatter: str = "none",
     dew_k: float = DEW_K_DEFAULT,
     postfilter_fwhm_mm: float = 0.0,
@@ -257,7 +257,7 @@ def realign(
     ``mu_map_cm`` (cm⁻¹) is in the reference acquisition's pose, on the image grid every
     acquisition reconstructs on (``geometry.image_affine()``). ``start``: ``identity`` or
     ``nac`` (module docstring). Each round reconstructs every moving acquisition with the μ-map
-    moved by its current motion (OSEM: ``iterations``, ``subsets``, ``resolution_recovery``,
+    moved by its current motion (OSEM: ``iterations``, ``subsets``, ``resolution_model``,
     ``scatter``, ``dew_k``, ``postfilter_fwhm_mm`` as :func:`gcomreg.recon.reconstruct`) and
     estimates its motion (``method``, ``refine`` and the rest as
     :func:`gcomreg.estimate.estimate_motion`). Stops when every motion changed by less than
@@ -289,7 +289,7 @@ def realign(
     n = len(moving)
 
     recon_kw: dict[str, Any] = {
-        "resolution_recovery": resolution_recovery,
+        "resolution_model": resolution_model,
         "scatter": scatter,
         "dew_k": dew_k,
         "iterations": iterations,
@@ -398,7 +398,7 @@ def realign(
         "method": method + ("+refine" if refine else ""),
         "iterations": iterations,
         "subsets": subsets,
-        "resolution_recovery": resolution_recovery,
+        "resolution_model": resolution_model,
         "scatter": scatter,
         "max_rounds": rounds,
     }

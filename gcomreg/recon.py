@@ -515,7 +515,7 @@ class Reconstruction:
     iterations: int
     subsets: tuple[tuple[int, ...], ...]
     attenuation_correction: bool
-    resolution_recovery: bool
+    resolution_model: bool
     scatter: str
     postfilter_fwhm_mm: float
     motion_states: int
@@ -532,7 +532,7 @@ def _prepare(
     data: ProjectionData,
     *,
     mu_map_cm: ArrayLike | None,
-    resolution_recovery: bool,
+    resolution_model: bool,
     scatter: str,
     dew_k: float,
     kernel_truncate_sigma: float,
@@ -554,7 +554,7 @@ def _prepare(
     proj = SpectProjector(
         data.geometry,
         mu_map_cm=mu_map_cm,
-        resolution_model=resolution_recovery,
+        resolution_model=resolution_model,
         kernel_truncate_sigma=kernel_truncate_sigma,
         threads=threads,
     )
@@ -594,7 +594,7 @@ def reconstruct(
     *,
     mu_map_cm: ArrayLike | None = None,
     mu_motion: RigidMotion | None = None,
-    resolution_recovery: bool = True,
+    resolution_model: bool = True,
     scatter: str = "none",
     dew_k: float = DEW_K_DEFAULT,
     iterations: int = 6,
@@ -610,8 +610,9 @@ def reconstruct(
     Attenuation correction when ``mu_map_cm`` (cm⁻¹ on ``data.geometry.image_affine()``'s grid)
     is given. ``mu_motion`` (reference point → this acquisition's point, world mm) says that
     the μ-map is in the reference pose and moves it into the acquisition's pose first
-    (:func:`mu_map_in_pose`, trilinear); resolution recovery models the collimator response; ``scatter`` adds a DEW/TEW
-    estimate to the forward model. ``callback(iteration, image)`` receives post-filtered copies.
+    (:func:`mu_map_in_pose`, trilinear); ``resolution_model`` puts the collimator response in
+    the forward model (resolution modelling); ``scatter`` adds a DEW/TEW estimate to it.
+    ``callback(iteration, image)`` receives post-filtered copies.
     """
     report = progress_or_noop(progress)
     t0 = time.perf_counter()
@@ -623,7 +624,7 @@ def reconstruct(
     proj, r = _prepare(
         data,
         mu_map_cm=mu_map_cm,
-        resolution_recovery=resolution_recovery,
+        resolution_model=resolution_model,
         scatter=scatter,
         dew_k=dew_k,
         kernel_truncate_sigma=kernel_truncate_sigma,
@@ -632,7 +633,7 @@ def reconstruct(
     proj.precompute()
     report("setup", 1.0)
     return _run(data, proj, proj, r, setup_s=time.perf_counter() - t0, iterations=iterations, subsets=subsets,
-                resolution_recovery=resolution_recovery, scatter=scatter, postfilter_fwhm_mm=postfilter_fwhm_mm,
+                resolution_model=resolution_model, scatter=scatter, postfilter_fwhm_mm=postfilter_fwhm_mm,
                 motion_states=0, interp=None, progress=progress, callback=callback)
 
 
@@ -645,7 +646,7 @@ def _run(
     setup_s: float,
     iterations: int,
     subsets: int,
-    resolution_recovery: bool,
+    resolution_model: bool,
     scatter: str,
     postfilter_fwhm_mm: float,
     motion_states: int,
@@ -670,7 +671,7 @@ def _run(
         iterations=res.iterations,
         subsets=res.subsets,
         attenuation_correction=proj.attenuation,
-        resolution_recovery=resolution_recovery,
+        resolution_model=resolution_model,
         scatter=scatter,
         postfilter_fwhm_mm=float(postfilter_fwhm_mm),
         motion_states=motion_states,
@@ -687,7 +688,7 @@ def reconstruct_motion(
     mu_map_cm: ArrayLike | None = None,
     interp: str = "gaussian",
     gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
-    resolution_recovery: bool = True,
+    resolution_model: bool = True,
     scatter: str = "none",
     dew_k: float = DEW_K_DEFAULT,
     iterations: int = 6,
@@ -715,7 +716,7 @@ def reconstruct_motion(
     proj, r = _prepare(
         data,
         mu_map_cm=mu_map_cm,
-        resolution_recovery=resolution_recovery,
+        resolution_model=resolution_model,
         scatter=scatter,
         dew_k=dew_k,
         kernel_truncate_sigma=kernel_truncate_sigma,
@@ -726,7 +727,7 @@ def reconstruct_motion(
     )
     report("setup", 1.0)
     rec = _run(data, system, proj, r, setup_s=time.perf_counter() - t0, iterations=iterations, subsets=subsets,
-               resolution_recovery=resolution_recovery, scatter=scatter, postfilter_fwhm_mm=postfilter_fwhm_mm,
+               resolution_model=resolution_model, scatter=scatter, postfilter_fwhm_mm=postfilter_fwhm_mm,
                motion_states=schedule.n_states, interp=interp, progress=progress, callback=callback)
     _warn_states_outside(system, rec.image)
     return rec

@@ -67,6 +67,7 @@ from gcomreg.geometry import (
 )
 from gcomreg.motion import RigidMotion
 from gcomreg.phantoms import DEFAULT_FOV_MM, PAPER_ORBITS, PhantomImages, make_phantom
+from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.schedule import MotionSchedule, alternating, check_steps, periodic
 from gcomreg.volume import Volume, center_of_mass_mm, grid_points_mm
 
@@ -113,8 +114,6 @@ __all__ = [
 LOWER_SCATTER_WINDOW = EnergyWindow("scatter_lower", 120.0, 6.0)
 #: An upper window for TEW just above the Tc-99m photopeak (155–161 keV).
 UPPER_SCATTER_WINDOW = EnergyWindow("scatter_upper", 158.0, 6.0)
-
-Progress = Callable[[str, float], None]
 
 
 class Projector(Protocol):
@@ -496,7 +495,7 @@ def project_states(
     shape = (geometry.n_views, geometry.n_u, geometry.n_v)
     total = np.zeros(shape)
     heart = np.zeros(shape) if with_heart else None
-    report = progress or (lambda stage, fraction: None)
+    report = progress_or_noop(progress)
     n_states = len(states)
     for s, st in enumerate(states):
         views = np.flatnonzero(weights[:, s] > 0)
@@ -891,7 +890,7 @@ def simulate_phantom_acquisition(
         raise InputError("a phantom acquisition needs at least one motion state")
     if schedule_kind == "step":  # bad step views fail before the phantoms are made
         check_steps(list(step_at), n_views=int(time_steps(geometry).max()) + 1, n_states=len(states))
-    report = progress or (lambda stage, fraction: None)
+    report = progress_or_noop(progress)
     objects: list[ObjectState] = []
     baseline_com = np.zeros(3)
     fine_shape, _ = state_grid(geometry, oversample=oversample)

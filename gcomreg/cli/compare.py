@@ -158,29 +158,38 @@ def compare_motion(estimate: Path, truth: Path, object_image: Path | None, thres
     if len(pts) == 0:
         raise InputError(f"{obj_path}: no voxel above the threshold; no object to measure displacements over")
     center = pts.mean(axis=0)
-    rows = []
+    records: list[dict[str, Any]] = []
     for index, name, m_est, m_true, method in _pair_frames(est, tru, truth_path=truth):
         e = motion_error(m_est, m_true, points_mm=pts, center_mm=center)
+        rec: dict[str, Any] = {"frame": name, "method": method}
         te, tt = m_est.translation_mm(center), m_true.translation_mm(center)
         re, rt = m_est.euler_deg(), m_true.euler_deg()
-        rows.append((name, method, *[float(v) for v in te], *[float(v) / 10 for v in te], *[float(v) for v in tt],
-                     *[float(v) for v in re], *[float(v) for v in rt], e.rotation_error_deg, e.translation_error_mm,
-                     e.mean_displacement_error_mm, index))
+        rec |= {f"T{a} (mm)": float(v) for a, v in zip("xyz", te, strict=True)}
+        rec |= {f"T{a} (cm)": float(v) / 10 for a, v in zip("xyz", te, strict=True)}
+        rec |= {f"true T{a} (mm)": float(v) for a, v in zip("xyz", tt, strict=True)}
+        rec |= {f"R{a} (deg)": float(v) for a, v in zip("xyz", re, strict=True)}
+        rec |= {f"true R{a} (deg)": float(v) for a, v in zip("xyz", rt, strict=True)}
+        rec |= {"rotation error (deg)": e.rotation_error_deg, "translation error (mm)": e.translation_error_mm,
+                "mean displacement error (mm)": e.mean_displacement_error_mm, "index": index}
+        records.append(rec)
     cols = ("frame", "method", "Tx (mm)", "Ty (mm)", "Tz (mm)", "Tx (cm)", "Ty (cm)", "Tz (cm)", "true Tx (mm)",
             "true Ty (mm)", "true Tz (mm)", "Rx (deg)", "Ry (deg)", "Rz (deg)", "true Rx (deg)", "true Ry (deg)",
             "true Rz (deg)", "rotation error (deg)", "translation error (mm)", "mean displacement error (mm)",
             "index")
+    rows = [tuple(r[c] for c in cols) for r in records]
     notes = (f"translations about the object's centre of mass {np.round(center, 2).tolist()} mm; Euler Rz·Ry·Rx",
              f"object: {len(pts)} voxels of {obj_path.name} at or above {threshold:g} × max")
-    def xyz(v: tuple[Any, ...]) -> str:
-        return " ".join(f"{x:+.2f}" for x in v)
+
+    def xyz(r: dict[str, Any], fmt: str) -> str:
+        return " ".join(f"{r[fmt.format(a)]:+.2f}" for a in "xyz")
 
     compact = ResultTable(
         title=title,
         columns=("frame", "method", "T (mm)", "true T (mm)", "R (deg)", "true R (deg)", "rot. err. (deg)",
                  "trans. err. (mm)", "mean displ. err. (mm)"),
-        rows=tuple((r[0], r[1], xyz(r[2:5]), xyz(r[8:11]), xyz(r[11:14]), xyz(r[14:17]), r[17], r[18], r[19])
-                   for r in rows),
+        rows=tuple((r["frame"], r["method"], xyz(r, "T{} (mm)"), xyz(r, "true T{} (mm)"), xyz(r, "R{} (deg)"),
+                    xyz(r, "true R{} (deg)"), r["rotation error (deg)"], r["translation error (mm)"],
+                    r["mean displacement error (mm)"]) for r in records),
         notes=(*notes, "--md/--csv/--json files hold every column (also cm)"),
     )
     emit(ResultTable(title=title, columns=cols, rows=tuple(rows), notes=notes),

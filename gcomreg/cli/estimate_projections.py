@@ -152,7 +152,7 @@ def estimate_projections(
     with progress_bar(enabled=not quiet) as bar:
         result = estimate_projection_motion(
             data, mu_map_cm=mu, labels=labels, reference_image=ref, rounds=rounds, iterations=osem.iterations,
-            subsets=osem.subsets, resolution_recovery=osem.resolution_model, min_step_mm=min_step_mm,
+            subsets=osem.subsets, resolution_model=osem.resolution_model, min_step_mm=min_step_mm,
             min_segment_steps=min_segment, names=names, progress=bar, log=log, threads=threads)
     write_motion_file(output, motion_set(result, source=str(projections)))
     if schedule_out is not None:

@@ -186,7 +186,7 @@ class OsemOptions:
         return {
             "iterations": self.iterations,
             "subsets": self.subsets,
-            "resolution_recovery": self.resolution_model,
+            "resolution_model": self.resolution_model,
             "scatter": self.scatter,
             "dew_k": self.dew_k,
         }

@@ -119,7 +119,7 @@ def _summary(rec: Reconstruction, output: Path) -> str:
     parts = [
         f"{rec.iterations} iterations x {len(rec.subsets)} subsets",
         "AC" if rec.attenuation_correction else "no AC",
-        "RR" if rec.resolution_recovery else "no RR",
+        "RR" if rec.resolution_model else "no RR",
     ]
     if rec.scatter != "none":
         parts.append(f"{rec.scatter.upper()} scatter")

@@ -129,13 +129,13 @@ class SmoothingBank:
     #: Frequencies whose 1-D transfer factor is below this are dropped (relative to 1 at DC).
     FREQ_CUTOFF = 1e-12
 
-    def __init__(self, image: NDArray[np.floating], *, max_sigma_vox: float, workers: int | None = None) -> None:
+    def __init__(self, image: NDArray[np.floating], *, max_sigma_vox: float, threads: int | None = None) -> None:
         self.shape = tuple(int(n) for n in image.shape)
-        self.workers = default_threads() if workers is None else workers
+        self.threads = default_threads() if threads is None else threads  # scipy.fft calls them workers
         radius = int(GAUSSIAN_TRUNCATE * max_sigma_vox + 0.5)
         self.padded = tuple(sfft.next_fast_len(n + radius, real=True) for n in self.shape)
         lx, ly, lz = self.padded
-        w = self.workers
+        w = self.threads
         # Forward: z (real-to-complex) on the image's own lines, then y on rows with x < nx, then x.
         zline = sfft.rfft(np.asarray(image, dtype=np.float32), n=lz, axis=2, workers=w)  # (nx, ny, lz//2+1)
         yline = sfft.fft(zline, n=ly, axis=1, workers=w)  # (nx, ly, .)
@@ -157,7 +157,7 @@ class SmoothingBank:
         """The image smoothed with a Gaussian of ``sigma_vox`` voxels (same on every axis)."""
         nx, ny, nz = self.shape
         lz = self.padded[2]
-        w = self.workers
+        w = self.threads
         tx, ty, tz = (self._transfer(sigma_vox, ax) for ax in range(3))
         # Highest kept z frequency (rfft half-spectrum): beyond it the transfer is negligible.
         mz = int(np.flatnonzero(np.abs(tz) >= self.FREQ_CUTOFF).max()) + 1

@@ -101,7 +101,7 @@ def gcom_points(
     """
     w = nonnegative_weights(volume.data, name="input")
     if sigma_vox > 0:
-        w = SmoothingBank(w, max_sigma_vox=sigma_vox, workers=threads).smooth(sigma_vox)
+        w = SmoothingBank(w, max_sigma_vox=sigma_vox, threads=threads).smooth(sigma_vox)
         np.maximum(w, 0, out=w)
     n_threads = default_threads() if threads is None else threads
     return voxel_to_world(volume.affine, np.array(_powers_of(w, n_powers, n_threads)))
@@ -166,7 +166,7 @@ def _point_table(
 ) -> tuple[dict[float, NDArray[np.float64]], dict[float, NDArray[np.float32]]]:
     """GCOM points at every sigma, and the presmoothed images for the sigmas in ``keep``."""
     w = nonnegative_weights(vol.data, name=name)
-    bank = SmoothingBank(w, max_sigma_vox=max(sigmas), workers=threads) if max(sigmas) > 0 else None
+    bank = SmoothingBank(w, max_sigma_vox=max(sigmas), threads=threads) if max(sigmas) > 0 else None
     table: dict[float, NDArray[np.float64]] = {}
     kept: dict[float, NDArray[np.float32]] = {}
     for i, s in enumerate(sigmas):

@@ -239,7 +239,7 @@ def refine_motion(
                 smoothed[key] = raw
             else:
                 if which not in banks:
-                    banks[which] = SmoothingBank(raw, max_sigma_vox=max(level_sigma.values()), workers=n_threads)
+                    banks[which] = SmoothingBank(raw, max_sigma_vox=max(level_sigma.values()), threads=n_threads)
                 smoothed[key] = banks[which].smooth(sigma)
         return smoothed[key]
 

@@ -326,11 +326,6 @@ def output_transaction(
     tx.commit()
 
 
-def current_transaction() -> OutputTransaction | None:
-    """The transaction open in this context, if any."""
-    return _CURRENT.get()
-
-
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path beside ``path`` (same suffixes); on success it becomes ``path``.

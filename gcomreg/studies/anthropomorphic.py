@@ -570,7 +570,7 @@ of view), acquired separately in each of its four positions: two heads, {p['view
 {orbit}, {p['counts']} expected primary counts from
 the heart per acquisition, scatter in the photopeak and in a lower (120 keV) and an upper window.
 OSEM, {p['iterations']} iterations × {p['subsets']} subsets, attenuation correction with each position's own μ-map,
-resolution recovery, TEW scatter estimate; no postsmoothing. The motion-present acquisition takes a
+resolution modelling, TEW scatter estimate; no postsmoothing. The motion-present acquisition takes a
 new position at every time step (periodic schedule), and a simulated Polaris measures the four
 positions with errors of SD {jitter[0]}° and {jitter[1]} mm per axis
 (each motion carries the errors of two measurements, the baseline's shared by all three).
