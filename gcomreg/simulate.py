@@ -850,6 +850,7 @@ def simulate_phantom_acquisition(
     )
     meta = {
         "phantom": name,
+        "fine_grid": "phantom evaluated analytically" if oversample > 1 else None,
         "cardiac_state": cardiac_state,
         "supersample": supersample,
         "schedule_kind": schedule_kind,

@@ -171,3 +171,76 @@ def test_a_workflow_step_turns_oversampling_on_with_the_oversample_arg():
         args={"oversample": 9, "counts-total": "1M"},
     )
     assert bad.problems
+
+
+# ------------------------------------------------------------- the phantom evaluated on the fine grid
+def test_a_phantom_evaluated_on_the_fine_grid_differs_from_its_replicated_voxels_at_edges_only():
+    """``oversample=2`` evaluates the analytic phantom on the finer grid: where a coarse voxel
+    straddles a boundary its replicated value is a partial-volume average, the fine evaluation
+    resolves it; elsewhere the two agree. The total activity is the same (both approximate the
+    same integral)."""
+    from scipy import ndimage as ndi
+
+    from gcomreg.raytrace import replicate
+
+    coarse = make_phantom("mcat", size=32, supersample=3)
+    fine = make_phantom("mcat", size=64, voxel_mm=400.0 / 64, supersample=3)
+    for name in ("activity", "mu"):
+        c = getattr(coarse, name).data
+        f = getattr(fine, name).data
+        rep = replicate(c, 2)
+        assert f.sum() / 8 == pytest.approx(c.sum(), rel=0.01)
+        # coarse voxels with another value among their 26 neighbours: the image's edges
+        edge = replicate((ndi.maximum_filter(c, size=3) != ndi.minimum_filter(c, size=3)).astype(np.float32), 2) > 0
+        diff = np.abs(f - rep)
+        assert diff[edge].max() > 0.3 * c.max()  # edges resolved, not copied
+        assert np.mean(diff[~edge] > 1e-3 * c.max()) < 0.002  # the interior is the same
+        assert np.mean(diff[edge] > 1e-3 * c.max()) > 0.2
+
+
+def test_an_oversampled_phantom_acquisition_projects_the_fine_evaluation_not_replicated_voxels():
+    g = geometry(n=16, views=6)
+    state = [paper_states("mcat")[1]]
+    kw = dict(counts_heart=1e5, noise=False, supersample=2)
+    acq = simulate_phantom_acquisition("mcat", state, g, projector_for=factory_for(g, 2), oversample=2, **kw)
+    sim = acq.simulated
+    assert sim.projections.metadata["fine_grid"] == "phantom evaluated analytically"
+    fine = make_phantom("mcat", size=32, voxel_mm=12.5, motion=state[0][1], supersample=2)
+    ray = RayProjector(g, oversample=2, mu_map_cm=fine.mu.data)
+    direct = ray.forward(fine.activity.data) * sim.scale
+    assert np.allclose(sim.expected["photopeak"], direct, rtol=1e-4, atol=1e-5 * direct.max())
+    coarse = ObjectState.from_phantom(make_phantom("mcat", size=16, motion=state[0][1], supersample=2))
+    rep = project_states([replicate_state(coarse, g, oversample=2)], g, projector_for=factory_for(g, 2),
+                         oversample=2)
+    err = rel_l2(rep.total * sim.scale, sim.expected["photopeak"])
+    assert err > 0.01  # another object, not the same voxels copied
+
+
+@pytest.mark.parametrize("theta_deg", [0.0, 30.0, 45.0, 200.0])
+def test_a_fine_evaluated_uniform_cylinder_projects_to_the_analytic_attenuated_line_integral(theta_deg):
+    """An analytic cylinder (radius R, activity 1, μ 0.15 cm⁻¹) evaluated on the 2× finer grid
+    and projected without the collimator blur: p(u) = (1 − e^{−μL(u)})/μ / bin_mm with
+    L = 2√(R² − u²), averaged over each bin's two fine rays."""
+    from gcomreg.geometry import AcquisitionGeometry
+    from gcomreg.phantoms import Compartment, EllipticCylinder, PhantomModel, evaluate
+
+    g = AcquisitionGeometry(angles_deg=(theta_deg,), radius_mm=(200.0,), n_u=32, n_v=4, bin_mm=4.0)
+    r_mm, mu_cm, k = 50.0, 0.15, 2
+    model = PhantomModel(
+        name="cylinder",
+        compartments=(Compartment("body", "body", EllipticCylinder((0.0, 0.0, 0.0), (r_mm, r_mm), 100.0),
+                                  1.0, mu_cm),),
+        activity_unit="relative",
+        heart_center_mm=(0.0, 0.0, 0.0),
+    )
+    ph = evaluate(model, size=state_grid(g, oversample=k)[0], voxel_mm=g.bin_mm / k, supersample=6)
+    rp = RayProjector(g, oversample=k, mu_map_cm=ph.mu.data, resolution_model=False)
+    prof = rp.forward(ph.activity.data)[0].mean(axis=1)
+    mu_mm = mu_cm / 10.0
+    fine_u = (np.arange(k * g.n_u) - (k * g.n_u - 1) / 2.0) * g.bin_mm / k
+    chord = 2.0 * np.sqrt(np.maximum(r_mm**2 - fine_u**2, 0.0))
+    expected = ((1.0 - np.exp(-mu_mm * chord)) / mu_mm / g.bin_mm).reshape(g.n_u, k).mean(axis=1)
+    u = (np.arange(g.n_u) - (g.n_u - 1) / 2.0) * g.bin_mm
+    core = np.abs(u) <= 0.8 * r_mm
+    assert np.allclose(prof[core], expected[core], rtol=0.01)
+    assert prof.max() < 0.6 * 2.0 * r_mm / g.bin_mm  # attenuated: half the unattenuated chord or less

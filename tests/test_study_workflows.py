@@ -148,7 +148,14 @@ def test_mcat_noise_study(tmp_path, capsys):
     seeds = {read_projections(out / f"proj/r{r}/1M/config1.nii.gz").metadata["seed"] for r in (0, 1)}
     assert len(seeds) == 2
     prov = json.loads((out / "provenance.json").read_text())
-    assert sum(1 for s in prov["steps"] if s.get("command") == "simulate project") == 2
+    assert sum(1 for s in prov["steps"] if s.get("command") == "simulate acquisition") == 3
+    # The default forward model is independent of the reconstruction's: the analytic phantom
+    # evaluated on the 2x finer grid and projected by the ray-driven projector (--oversample 2).
+    for nf in ("proj/nf/config1.nii.gz", "proj/nf/config2.nii.gz", "mixed/nf.nii.gz"):
+        meta = read_projections(out / nf).metadata
+        assert meta["projector"] == "gcomreg.raytrace.RayProjector" and meta["oversample"] == 2
+        assert meta["fine_grid"] == "phantom evaluated analytically"
+    assert res["parameters"]["oversample"] == 2
     for fig in ("fig1_sums.png", "fig2_mc.png", "fig_cardiac.png"):
         assert (out / fig).stat().st_size > 5000
     # A second run is a no-op.
@@ -171,6 +178,10 @@ def test_gated_study(tmp_path, capsys):
     summaries = [s | {"case": "ES moved"} for s in res["statistics"]["estimates"]]
     assert check_statistics(res, group=("case",), summaries=summaries) > 10
     assert (tmp_path / "gated" / "fig6_gated.png").exists()
+    for frame in ("ed", "es", "es0"):
+        meta = read_projections(tmp_path / "gated" / f"proj/nf/{frame}.nii.gz").metadata
+        assert meta["oversample"] == 2 and meta["fine_grid"] == "phantom evaluated analytically"
+    assert res["parameters"]["oversample"] == 2
 
 
 @pytest.mark.xdist_group("studies")

@@ -38,6 +38,9 @@ vars:
   jitter: [0.1, 0.1]   # tracker measurement error: SD of rotation (deg) and translation (mm)
   replicates: 20       # noise replicates (replicate r: Poisson and tracker seeds "${seed}-r<r>-...")
   seed: 2006
+  oversample: 2        # forward model of the simulation: the analytic phantom evaluated on a K-times finer grid
+                       # and projected by the ray-driven projector (simulate --oversample K); 1 = the
+                       # reconstruction's own projector and grid (the "inverse crime"; docs/studies.md)
 
 profiles:
   full: {}
@@ -54,16 +57,19 @@ steps:
     args: {name: anthropomorphic, size: "${size}", position: "${position}", quiet: true}
 
   - id: project_nf
-    description: one motion-free acquisition per position, with lower and upper scatter windows (noise-free, once)
-    command: simulate project
+    description: >
+      one motion-free acquisition per position, with lower and upper scatter windows (noise-free, once): the
+      analytic phantom evaluated on the simulation grid (K-times finer with oversample K), not the phantom
+      step's voxels
+    command: simulate acquisition
     matrix: {position: [1, 2, 3, 4]}
-    inputs:
-      activity: "phantom/pos${position}/activity.nii.gz"
-      mu: "phantom/pos${position}/mu.nii.gz"
-      heart: "phantom/pos${position}/heart.nii.gz"
-    outputs: {output: "proj/nf/pos${position}.nii.gz"}
-    args: {views: "${views}", arc-deg: "${arc}", heads: "${heads}", start-deg: "${start}", counts-heart: "${counts}",
-           noise-free: true, scatter: true, upper-window: true, quiet: true}
+    outputs:
+      output: "proj/nf/pos${position}.nii.gz"
+      schedule-out: "proj/nf/pos${position}_schedule.json"
+      tracker-out: "proj/nf/pos${position}_tracker.json"
+    args: {name: anthropomorphic, size: "${size}", position: "${position}", views: "${views}", arc-deg: "${arc}",
+           heads: "${heads}", start-deg: "${start}", counts-heart: "${counts}", noise-free: true, scatter: true,
+           upper-window: true, oversample: "${oversample}", quiet: true}
 
   - id: exact_motion
     description: the exact motions of positions 2-4 from position 1, as one motion file
@@ -84,7 +90,7 @@ steps:
       tracker-out: mixed/nf_tracker.json
     args: {name: anthropomorphic, size: "${size}", views: "${views}", arc-deg: "${arc}", heads: "${heads}",
            start-deg: "${start}", schedule: periodic, counts-heart: "${counts}", noise-free: true,
-           scatter: true, upper-window: true, quiet: true}
+           scatter: true, upper-window: true, oversample: "${oversample}", quiet: true}
 
   # ---- per replicate ----
   - id: project
@@ -286,7 +292,7 @@ steps:
       mu_realigned_refine: "${realign_refine.output}"
     params: {size: "${size}", views: "${views}", arc: "${arc}", heads: "${heads}", start: "${start}",
              iterations: "${iterations}", subsets: "${subsets}", counts: "${counts}", replicates: "${replicates}",
-             seed: "${seed}", jitter: "${jitter}"}
+             seed: "${seed}", jitter: "${jitter}", oversample: "${oversample}"}
     outputs:
       report: report.md
       results: results.json

@@ -20,6 +20,9 @@ vars:
   counts: 1M          # counts from the heart in each frame's acquisition
   replicates: 20      # noise replicates (replicate r: seeds "${seed}-r<r>-<frame>")
   seed: 2006
+  oversample: 2       # forward model of the simulation: the analytic phantom evaluated on a K-times finer grid
+                      # and projected by the ray-driven projector (simulate --oversample K); 1 = the
+                      # reconstruction's own projector and grid (the "inverse crime"; docs/studies.md)
 
 profiles:
   full: {}
@@ -45,17 +48,28 @@ steps:
     outputs: {output: phantom/es0}
     args: {name: gated, size: "${size}", state: es, quiet: true}
 
-  - id: project_nf
-    description: noise-free projections of each frame (once)
-    command: simulate project
-    matrix: {frame: [ed, es, es0]}
-    inputs:
-      activity: "phantom/${frame}/activity.nii.gz"
-      mu: "phantom/${frame}/mu.nii.gz"
-      heart: "phantom/${frame}/heart.nii.gz"
-    outputs: {output: "proj/nf/${frame}.nii.gz"}
-    args: {views: "${views}", arc-deg: "${arc}", start-deg: "${start}", counts-heart: "${counts}", noise-free: true,
-           quiet: true}
+  # Noise-free projections of each frame (once): the analytic phantom evaluated on the simulation grid
+  # (K-times finer with oversample K), not the phantom steps' voxels; proj/nf/<frame>.nii.gz
+  - id: project_nf_ed
+    description: noise-free projections of end-diastole (once)
+    command: simulate acquisition
+    outputs: {output: proj/nf/ed.nii.gz, schedule-out: proj/nf/ed_schedule.json, tracker-out: proj/nf/ed_tracker.json}
+    args: &project_nf {name: gated, size: "${size}", state: ed, position: 1, views: "${views}", arc-deg: "${arc}",
+                       start-deg: "${start}", counts-heart: "${counts}", noise-free: true, oversample: "${oversample}",
+                       quiet: true}
+
+  - id: project_nf_es
+    description: noise-free projections of end-systole moved by the rigid motion (once)
+    command: simulate acquisition
+    outputs: {output: proj/nf/es.nii.gz, schedule-out: proj/nf/es_schedule.json, tracker-out: proj/nf/es_tracker.json}
+    args: {<<: *project_nf, state: es, position: 2}
+
+  - id: project_nf_es0
+    description: noise-free projections of end-systole not moved (once)
+    command: simulate acquisition
+    outputs: {output: proj/nf/es0.nii.gz, schedule-out: proj/nf/es0_schedule.json,
+              tracker-out: proj/nf/es0_tracker.json}
+    args: {<<: *project_nf, state: es, position: 1}
 
   - id: project
     description: Poisson noise per replicate on the noise-free projections
@@ -121,5 +135,5 @@ steps:
       sum_true: "${sum_true.output}"
       sum_none: "${sum_none.output}"
     params: {size: "${size}", views: "${views}", iterations: "${iterations}", replicates: "${replicates}",
-             seed: "${seed}"}
+             seed: "${seed}", oversample: "${oversample}"}
     outputs: {report: report.md, results: results.json, fig6: fig6_gated.png}

@@ -23,8 +23,9 @@ vars:
   replicates: 20       # noise replicates per noisy case (replicate r: seeds "${seed}-r<r>-...")
   mu_noise: [1M]       # noise levels of the mu dimension: own / reference / realigned mu-map (issue 13)
   seed: 2006
-  oversample: 1        # forward model of the noise-free projections: 1 = the reconstruction's own projector;
-                       # K = 2: the ray-driven projector of a 2x finer grid (simulate --oversample, docs/studies.md)
+  oversample: 2        # forward model of the simulation: the analytic phantom evaluated on a K-times finer grid
+                       # and projected by the ray-driven projector (simulate --oversample K); 1 = the
+                       # reconstruction's own projector and grid (the "inverse crime"; docs/studies.md)
 
 profiles:
   full: {}
@@ -41,16 +42,18 @@ steps:
     args: {name: mcat, size: "${size}", position: "${config}", quiet: true}
 
   - id: project_nf
-    description: noise-free projections (the expectation of 1M counts in the heart), projected once
-    command: simulate project
+    description: >
+      noise-free projections of each configuration (the expectation of 1M counts in the heart), projected
+      once: the analytic phantom evaluated on the simulation grid (K-times finer with oversample K), not the
+      phantom step's voxels
+    command: simulate acquisition
     matrix: {config: [1, 2]}
-    inputs:
-      activity: "phantom/config${config}/activity.nii.gz"
-      mu: "phantom/config${config}/mu.nii.gz"
-      heart: "phantom/config${config}/heart.nii.gz"
-    outputs: {output: "proj/nf/config${config}.nii.gz"}
-    args: {views: "${views}", arc-deg: "${arc}", start-deg: "${start}", counts-heart: 1M, noise-free: true,
-           oversample: "${oversample}", quiet: true}
+    outputs:
+      output: "proj/nf/config${config}.nii.gz"
+      schedule-out: "proj/nf/config${config}_schedule.json"
+      tracker-out: "proj/nf/config${config}_tracker.json"
+    args: {name: mcat, size: "${size}", position: "${config}", views: "${views}", arc-deg: "${arc}",
+           start-deg: "${start}", counts-heart: 1M, noise-free: true, oversample: "${oversample}", quiet: true}
 
   - id: mixed_nf
     description: the motion-present acquisition, back and forth between the configurations at every view (noise-free)
@@ -281,7 +284,7 @@ steps:
       mu_realigned_pa: "${realign_pa.output}"
       mu_realigned_refine: "${realign_refine.output}"
     params: {noisy: "${noisy}", replicates: "${replicates}", size: "${size}", views: "${views}",
-             iterations: "${iterations}", subsets: "${subsets}", seed: "${seed}"}
+             iterations: "${iterations}", subsets: "${subsets}", seed: "${seed}", oversample: "${oversample}"}
     outputs:
       report: report.md
       results: results.json

@@ -91,16 +91,27 @@ def _forward_model(geometry: AcquisitionGeometry, oversample: int) -> tuple[Proj
     return _ray_projector_factory(geometry, oversample), RAY_PROJECTOR_NAME
 
 
-def _oversample_option(f: Callable[..., Any]) -> Callable[..., Any]:
+_OVERSAMPLE_HELP = {
+    "project": "Simulate with a forward model independent of the reconstruction: ACTIVITY, --mu "
+    "and --heart (voxel images, which cannot be evaluated again) replicated onto a K-times finer "
+    "grid (each voxel becomes K³ of its value), projected by the ray-driven projector and binned "
+    "to the detector; 1 = the reconstruction's projector. For a phantom, 'simulate acquisition "
+    "NAME --position P --oversample K' evaluates it analytically on the finer grid instead.",
+    "acquisition": "Simulate with a forward model independent of the reconstruction: the "
+    "phantom evaluated analytically on a K-times finer grid (activity and μ-map, --supersample "
+    "sub-samples per fine voxel), projected by the ray-driven projector and binned to the "
+    "detector; 1 = the reconstruction's projector and grid.",
+}
+
+
+def _oversample_option(command: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     return click.option(
         "--oversample",
         type=click.IntRange(min=1, max=4),
         default=1,
         show_default=True,
-        help="Simulate with a forward model independent of the reconstruction: the object on "
-        "a K-times finer grid (phantoms evaluated there, images replicated), projected by the "
-        "ray-driven projector and binned to the detector; 1 = the reconstruction's projector.",
-    )(f)
+        help=_OVERSAMPLE_HELP[command],
+    )
 
 
 # --------------------------------------------------------------------------- shared options
@@ -566,7 +577,7 @@ def _phantom_files(
 @_orbit_options(True)
 @_counts_options
 @overwrite_option
-@_oversample_option
+@_oversample_option("project")
 def project(
     activity: Path,
     mu_path: Path,
@@ -630,6 +641,7 @@ def project(
         "mu": str(mu_path),
         "heart": None if heart_path is None else str(heart_path),
         "projector": projector_name,
+        "fine_grid": "voxel images replicated" if oversample > 1 else None,
     }
     with output_transaction([output, _beside(output, ".json")]):  # data and sidecar together
         with progress_bar(enabled=not quiet) as bar:
@@ -724,7 +736,7 @@ def project(
 @_orbit_options(False)
 @_counts_options
 @overwrite_option
-@_oversample_option
+@_oversample_option("acquisition")
 def acquisition(
     name: str,
     output: Path,

@@ -37,6 +37,7 @@ from gcomreg.studies.common import (
     EstimateRow,
     ObjectRegion,
     estimate_row,
+    forward_model_line,
     image_rmse,
     md_table,
     timing_lines,
@@ -587,6 +588,8 @@ new position at every time step (periodic schedule), and a simulated Polaris mea
 positions with errors of SD {jitter[0]}° and {jitter[1]} mm per axis
 (each motion carries the errors of two measurements, the baseline's shared by all three).
 
+{forward_model_line(p.get('oversample', 1))}
+
 **Replicates.** The whole experiment ran {n_rep} times: every acquisition with its own Poisson
 seeds (`{p['seed']}-r<replicate>-pos<k>`, `...-mixed`) drawn on one set of noise-free projections,
 and the tracker with its own measurement errors (`...-tracker`). Cells are mean ± SD (min–max)
@@ -682,8 +685,9 @@ The paper: "{PAPER_FIG5}" (sec. III.B).
                        "polar_maps": polar_stats},
         "claims": [c.as_dict() for c in claims],
         "replicates": n_rep,
-        "parameters": {k: p[k] for k in ("size", "views", "arc", "heads", "start", "iterations", "subsets",
-                                          "counts", "replicates", "seed", "jitter")},
+        "parameters": {**{k: p[k] for k in ("size", "views", "arc", "heads", "start", "iterations", "subsets",
+                                            "counts", "replicates", "seed", "jitter")},
+                       "oversample": int(p.get("oversample", 1))},
     }
     write_outputs(ctx, study=STUDY, report_md=md, results=results,
                   figures={"fig3": fig3, "fig4": fig4, "fig5": fig5, "fig_cardiac": fig_cardiac})

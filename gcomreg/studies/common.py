@@ -28,6 +28,7 @@ __all__ = [
     "ObjectRegion",
     "by_case",
     "estimate_row",
+    "forward_model_line",
     "image_rmse",
     "md_table",
     "write_outputs",
@@ -156,6 +157,19 @@ def timing_lines(rows: Sequence[EstimateRow], *, size: int) -> str:
     return (f"Estimation time per pair on this machine ({size}³, in-process, mean): " + "; ".join(parts)
             + f". The paper (2.8 GHz Xeon, 128³): GCOM {PAPER_TIMING_S['gcom']:.0f} s, principal axes "
             f"{PAPER_TIMING_S['pa']:.0f} s. 128³ figures for gcomreg are in docs/benchmarks.md.")
+
+
+def forward_model_line(oversample: int) -> str:
+    """The report's sentence on how the data were simulated (the workflows' ``oversample``)."""
+    k = int(oversample)
+    if k == 1:
+        return ("**Forward model.** Simulated with the reconstruction's own projector on its own grid "
+                "(`oversample: 1`, the \"inverse crime\": the data are exactly what the reconstruction "
+                "models, up to the noise).")
+    return (f"**Forward model.** Independent of the reconstruction's (`oversample: {k}`): the analytic phantom "
+            f"evaluated on a {k}× finer grid, projected by the ray-driven projector (`gcomreg.raytrace`: "
+            "attenuation along each ray, the collimator's response per depth) and binned to the detector; "
+            "the reconstruction uses its rotation-based projector on the coarse grid.")
 
 
 def write_outputs(ctx: Any, *, study: str, report_md: str, results: dict[str, Any],

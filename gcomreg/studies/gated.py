@@ -21,6 +21,7 @@ from gcomreg.report.figures import grid_figure
 from gcomreg.studies.common import (
     ObjectRegion,
     estimate_row,
+    forward_model_line,
     hot_point_mm,
     image_rmse,
     md_table,
@@ -140,6 +141,8 @@ Grid {size}³, one head, {ctx.params['views']} views over 180°, OSEM {ctx.param
 iterations. The ES frame differs from ED by LV shortening and wall thickening (non-rigid) and is
 moved by an exaggerated rigid motion. {truth_line(truth, region)}
 
+{forward_model_line(ctx.params.get('oversample', 1))}
+
 **Replicates.** Every acquisition ran {n_rep} times with its own Poisson seeds
 (`{ctx.params['seed']}-r<replicate>-<frame>`) drawn on one set of noise-free projections. Cells are
 mean ± SD (min–max) over the replicates (poses and times: mean ± SD); `results.json` holds every
@@ -193,7 +196,8 @@ differences (as the paper notes); compensation removes the gross misregistration
         "paper": PAPER_ESTIMATES,
         "truth_matrix": truth.matrix.tolist(),
         "replicates": n_rep,
-        "parameters": {k: ctx.params[k] for k in ("size", "views", "iterations", "replicates", "seed")},
+        "parameters": {**{k: ctx.params[k] for k in ("size", "views", "iterations", "replicates", "seed")},
+                       "oversample": int(ctx.params.get("oversample", 1))},
     }
     write_outputs(ctx, study=STUDY, report_md=md, results=results, figures={"fig6": fig6})
 

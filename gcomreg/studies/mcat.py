@@ -24,6 +24,7 @@ from gcomreg.report.figures import cardiac_figure, grid_figure
 from gcomreg.studies.common import (
     ObjectRegion,
     estimate_row,
+    forward_model_line,
     image_rmse,
     md_table,
     timing_lines,
@@ -335,6 +336,8 @@ and resolution compensation, {p['iterations']} iterations × {p['subsets']} subs
 is configuration 1 moved analytically. {truth_line(truth, region)} Errors are against that motion:
 the angle of the residual rotation and the mean displacement over the phantom's voxels.
 
+{forward_model_line(p.get('oversample', 1))}
+
 **Replicates.** Every noisy case ({', '.join(LABEL.get(n, n) for n in noisy)}) ran {n_rep} times, each
 replicate with its own Poisson seeds (`{p['seed']}-r<replicate>-<counts>-<acquisition>`) drawn on
 one set of noise-free projections; the noise-free case is deterministic and ran once (n = 1).
@@ -419,7 +422,8 @@ configuration 1's LV-wall label; the figure states the slice spacing and the col
         "claims": [c.as_dict() for c in claims],
         "truth_matrix": truth.matrix.tolist(),
         "replicates": n_rep,
-        "parameters": {k: p[k] for k in ("size", "views", "iterations", "subsets", "noisy", "replicates", "seed")},
+        "parameters": {**{k: p[k] for k in ("size", "views", "iterations", "subsets", "noisy", "replicates", "seed")},
+                       "oversample": int(p.get("oversample", 1))},
     }
     write_outputs(ctx, study=STUDY, report_md=md, results=results, figures={"fig1": fig1, "fig2": fig2,
                                                                            "fig_cardiac": fig_cardiac})
