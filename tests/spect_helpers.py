@@ -124,3 +124,16 @@ def dot_test(forward, back, x_shape, y_shape, *, seed=0):
     lhs = float(np.vdot(forward(x).astype(np.float64), y.astype(np.float64)))
     rhs = float(np.vdot(x.astype(np.float64), back(y).astype(np.float64)))
     return abs(lhs - rhs) / abs(lhs)
+
+
+def attenuated_cylinder_profile(geometry, *, radius_mm, mu_cm, oversample):
+    """The analytic projection of a uniform cylinder (activity 1, μ ``mu_cm`` cm⁻¹, radius
+    ``radius_mm``, on the rotation axis) without blur: ``(1 − e^{−μL})/μ / bin_mm`` with
+    ``L = 2√(R² − u²)`` at each of the ``oversample`` fine rays of a bin, averaged over them;
+    and the bin centres ``u`` (mm). Returns ``(expected, u)``, each ``(n_u,)``."""
+    k, n, b = oversample, geometry.n_u, geometry.bin_mm
+    mu_mm = mu_cm / 10.0
+    fine_u = (np.arange(k * n) - (k * n - 1) / 2.0) * b / k
+    chord = 2.0 * np.sqrt(np.maximum(radius_mm**2 - fine_u**2, 0.0))
+    expected = ((1.0 - np.exp(-mu_mm * chord)) / mu_mm / b).reshape(n, k).mean(axis=1)
+    return expected, (np.arange(n) - (n - 1) / 2.0) * b

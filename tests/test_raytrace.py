@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy.special import ndtr
-from spect_helpers import centroid, fwhm_from_variance, make_geometry
+from spect_helpers import attenuated_cylinder_profile, centroid, fwhm_from_variance, make_geometry
 
 from gcomreg.errors import InputError
 from gcomreg.geometry import AcquisitionGeometry, Collimator
@@ -96,12 +96,7 @@ def test_uniform_attenuating_cylinder_profile_is_analytic(theta_deg):
     cyl = fine_cylinder(rp0, radius_mm=r_mm)
     rp = rp0.with_mu_map(MU_CM * cyl)
     prof = rp.forward(cyl)[0].mean(axis=1)  # (n_u,)
-    mu_mm = MU_CM / 10.0
-    k = 2
-    fine_u = (np.arange(k * g.n_u) - (k * g.n_u - 1) / 2.0) * g.bin_mm / k
-    chord = 2.0 * np.sqrt(np.maximum(r_mm**2 - fine_u**2, 0.0))
-    expected = ((1.0 - np.exp(-mu_mm * chord)) / mu_mm / g.bin_mm).reshape(g.n_u, k).mean(axis=1)
-    u = (np.arange(g.n_u) - (g.n_u - 1) / 2.0) * g.bin_mm
+    expected, u = attenuated_cylinder_profile(g, radius_mm=r_mm, mu_cm=MU_CM, oversample=2)
     core = np.abs(u) <= 0.7 * r_mm
     assert np.allclose(prof[core], expected[core], rtol=0.01)
 

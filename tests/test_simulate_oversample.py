@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from spect_helpers import attenuated_cylinder_profile
 
 from gcomreg.cli.main import main
 from gcomreg.errors import InputError
@@ -236,11 +237,7 @@ def test_a_fine_evaluated_uniform_cylinder_projects_to_the_analytic_attenuated_l
     ph = evaluate(model, size=state_grid(g, oversample=k)[0], voxel_mm=g.bin_mm / k, supersample=6)
     rp = RayProjector(g, oversample=k, mu_map_cm=ph.mu.data, resolution_model=False)
     prof = rp.forward(ph.activity.data)[0].mean(axis=1)
-    mu_mm = mu_cm / 10.0
-    fine_u = (np.arange(k * g.n_u) - (k * g.n_u - 1) / 2.0) * g.bin_mm / k
-    chord = 2.0 * np.sqrt(np.maximum(r_mm**2 - fine_u**2, 0.0))
-    expected = ((1.0 - np.exp(-mu_mm * chord)) / mu_mm / g.bin_mm).reshape(g.n_u, k).mean(axis=1)
-    u = (np.arange(g.n_u) - (g.n_u - 1) / 2.0) * g.bin_mm
+    expected, u = attenuated_cylinder_profile(g, radius_mm=r_mm, mu_cm=mu_cm, oversample=k)
     core = np.abs(u) <= 0.8 * r_mm
     assert np.allclose(prof[core], expected[core], rtol=0.01)
     assert prof.max() < 0.6 * 2.0 * r_mm / g.bin_mm  # attenuated: half the unattenuated chord or less

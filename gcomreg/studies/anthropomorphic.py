@@ -38,8 +38,9 @@ from gcomreg.studies.common import (
     ObjectRegion,
     estimate_row,
     forward_model_line,
-    image_rmse,
+    image_errors,
     md_table,
+    pose_columns,
     timing_lines,
     write_outputs,
 )
@@ -300,12 +301,7 @@ def _entry(t: TableRow) -> dict[str, Any]:
 
 
 TABLE_IV_COLUMNS: list[Column | Measure] = [
-    brief("X (cm)", lambda r: r["translation_cm"][0]),
-    brief("Y (cm)", lambda r: r["translation_cm"][1]),
-    brief("Z (cm)", lambda r: r["translation_cm"][2]),
-    brief("Rx (deg)", lambda r: r["rotation_deg"][0]),
-    brief("Ry (deg)", lambda r: r["rotation_deg"][1]),
-    brief("Rz (deg)", lambda r: r["rotation_deg"][2]),
+    *pose_columns(("X (cm)", "Y (cm)", "Z (cm)"), {"Rx (deg)": 0, "Ry (deg)": 1, "Rz (deg)": 2}),
     ("rot. err. (deg)", "rotation_error_deg"),
     ("mean displ. err. (mm)", "mean_displacement_error_mm"),
     ("rot. vs Polaris (deg)", "rotation_error_vs_tracker_deg"),
@@ -400,21 +396,15 @@ def _one_replicate(ctx: Any, rep: int, *, exact: MotionSet, region: ObjectRegion
                 "pa": read_volume(paths["sums"][(rep, "pa")]),
                 "gcom+refine": read_volume(paths["sums"][(rep, "refine")]),
                 "tracker": read_volume(paths["sum_tracker"][rep])}
-    sums = []
-    for name, img in sum_imgs.items():
-        e, rel = image_rmse(img, sum_exact)
-        sums.append({"study": STUDY, "replicate": rep, "sum": name, "truth": "sum with the exact motion", "rmsd": e,
-                     "relative_rmsd": rel})
+    sums = image_errors(sum_exact, sum_imgs, kind="sum", truth_name="sum with the exact motion", measure="rmsd",
+                        study=STUDY, replicate=rep)
 
     mc_tracker = read_volume(paths["mc_tracker"][rep])
     mc_imgs = {"none": read_volume(paths["mc_none"][rep]), "gcom": read_volume(paths["mc_est"][(rep, "gcom")]),
                "gcom+refine": read_volume(paths["mc_est"][(rep, "refine")]),
                "exact": read_volume(paths["mc_exact"][rep])}
-    rmse = []
-    for name, img in mc_imgs.items():
-        e, rel = image_rmse(img, mc_tracker)
-        rmse.append({"study": STUDY, "replicate": rep, "reconstruction": name,
-                     "truth": "recon-mc with the tracker's motion", "rmse": e, "relative_rmse": rel})
+    rmse = image_errors(mc_tracker, mc_imgs, kind="reconstruction", truth_name="recon-mc with the tracker's motion",
+                        measure="rmse", study=STUDY, replicate=rep)
 
     # Polar maps: one LV geometry and one base per replicate, found on its tracker-compensated
     # image within the LV wall label (in the uncompensated one the base search stops near the apex).

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import platform
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,6 +20,7 @@ from gcomreg.io.motionfile import MotionRecord, _jsonable, read_motion_file
 from gcomreg.io.tables import save_figure
 from gcomreg.metrics import motion_error, relative_rmsd, rmsd
 from gcomreg.motion import RigidMotion
+from gcomreg.studies.replicates import Column, brief
 from gcomreg.volume import Volume, grid_points_mm
 
 __all__ = [
@@ -29,8 +30,10 @@ __all__ = [
     "by_case",
     "estimate_row",
     "forward_model_line",
+    "image_errors",
     "image_rmse",
     "md_table",
+    "pose_columns",
     "write_outputs",
 ]
 
@@ -125,6 +128,31 @@ def image_rmse(image: Volume, truth: Volume) -> tuple[float, float]:
     (RMSE divided by the truth's mean voxel value, "scaled by counts")."""
     e = rmsd(image.data, truth.data)
     return e, relative_rmsd(e, truth.data)
+
+
+def image_errors(
+    truth: Volume, images: Mapping[str, Volume], *, kind: str, truth_name: str, measure: str, **keys: Any
+) -> list[dict[str, Any]]:
+    """One results.json record per image: ``keys`` (study, case, replicate, ...), the image's name
+    under ``kind`` ("reconstruction", "sum"), and its ``measure`` ("rmse" or "rmsd") against
+    ``truth`` with the relative value ``relative_<measure>`` (over the truth's mean voxel)."""
+    out = []
+    for name, img in images.items():
+        e, rel = image_rmse(img, truth)
+        out.append({**keys, kind: name, "truth": truth_name, measure: e, f"relative_{measure}": rel})
+    return out
+
+
+def pose_columns(translation: Sequence[str], rotation: Mapping[str, int]) -> list[Column]:
+    """mean ± SD table columns of an estimate's pose: ``translation`` titles for x, y, z
+    (``translation_cm``, about the object's centre of mass) and ``rotation`` title → Euler angle
+    index (``rotation_deg``, 0 = about x)."""
+    def component(key: str, i: int) -> Callable[[Mapping[str, Any]], float | None]:
+        return lambda r: r[key][i]
+
+    cols = [brief(t, component("translation_cm", i)) for i, t in enumerate(translation)]
+    cols += [brief(t, component("rotation_deg", i)) for t, i in rotation.items()]
+    return cols
 
 
 def md_table(header: Sequence[str], rows: Sequence[Sequence[Any]], *, digits: int = 4) -> str:

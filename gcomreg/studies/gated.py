@@ -23,8 +23,9 @@ from gcomreg.studies.common import (
     estimate_row,
     forward_model_line,
     hot_point_mm,
-    image_rmse,
+    image_errors,
     md_table,
+    pose_columns,
     timing_lines,
     truth_line,
     write_outputs,
@@ -49,10 +50,7 @@ PAPER_ESTIMATES: dict[str, dict[str, Any]] = {
 
 
 TABLE_COLUMNS: list[Column | Measure] = [
-    brief("X (cm)", lambda r: r["translation_cm"][0]),
-    brief("Y (cm)", lambda r: r["translation_cm"][1]),
-    brief("Z (cm)", lambda r: r["translation_cm"][2]),
-    brief("rot. Y (deg)", lambda r: r["rotation_deg"][1]),
+    *pose_columns(("X (cm)", "Y (cm)", "Z (cm)"), {"rot. Y (deg)": 1}),
     ("RMSD", "rmsd"),
     ("rot. err. (deg)", "rotation_error_deg"),
     ("mean displ. err. (mm)", "mean_displacement_error_mm"),
@@ -121,10 +119,8 @@ def report(ctx: Any) -> None:
         t_img = read_volume(s_true[rep])
         imgs = {"none": read_volume(s_none[rep]), "gcom": read_volume(sum_paths[(rep, "gcom")]),
                 "pa": read_volume(sum_paths[(rep, "pa")]), "gcom+refine": read_volume(sum_paths[(rep, "refine")])}
-        for name, img in imgs.items():
-            dev, rel = image_rmse(img, t_img)
-            sum_results.append({"study": STUDY, "case": "ES moved", "replicate": rep, "sum": name,
-                                "truth": "sum with the true motion", "rmsd": dev, "relative_rmsd": rel})
+        sum_results += image_errors(t_img, imgs, kind="sum", truth_name="sum with the true motion", measure="rmsd",
+                                    study=STUDY, case="ES moved", replicate=rep)
         if rep == reps[0]:
             images0 = imgs
     sum_md, sum_stats = stats_table(sum_results, by=[("sum", "sum")],

@@ -25,8 +25,9 @@ from gcomreg.studies.common import (
     ObjectRegion,
     estimate_row,
     forward_model_line,
-    image_rmse,
+    image_errors,
     md_table,
+    pose_columns,
     timing_lines,
     truth_line,
     write_outputs,
@@ -54,10 +55,7 @@ ROT_ERR = ("rot. err. (deg)", "rotation_error_deg")
 DISPL_ERR = ("mean displ. err. (mm)", "mean_displacement_error_mm")
 RMSD = ("RMSD (eq. 3)", "rmsd")
 ESTIMATE_COLUMNS: list[Column | Measure] = [
-    brief("Tx (cm)", lambda r: r["translation_cm"][0]),
-    brief("Ty (cm)", lambda r: r["translation_cm"][1]),
-    brief("Tz (cm)", lambda r: r["translation_cm"][2]),
-    brief("Rot y (deg)", lambda r: r["rotation_deg"][1]),
+    *pose_columns(("Tx (cm)", "Ty (cm)", "Tz (cm)"), {"Rot y (deg)": 1}),
     RMSD,
     ("rel. RMSD", "relative_rmsd"),
     ROT_ERR,
@@ -260,10 +258,8 @@ def report(ctx: Any) -> None:
         truth_img = read_volume(mc_true[(n, rep)])
         imgs = {"none": read_volume(mc_none[(n, rep)]), "gcom": read_volume(mc_est[(n, "gcom", rep)]),
                 "gcom+refine": read_volume(mc_est[(n, "refine", rep)])}
-        for k, img in imgs.items():
-            e, rel = image_rmse(img, truth_img)
-            rmse_results.append({"study": STUDY, "case": n, "replicate": int(rep), "reconstruction": k,
-                                 "truth": "true-motion recon-mc", "rmse": e, "relative_rmse": rel})
+        rmse_results += image_errors(truth_img, imgs, kind="reconstruction", truth_name="true-motion recon-mc",
+                                     measure="rmse", study=STUDY, case=n, replicate=int(rep))
         if rep == 0 and n == cardiac_case:
             cardiac_imgs = {"true motion": truth_img, "no compensation": imgs["none"], "GCOM motion": imgs["gcom"]}
         if rep == 0:
@@ -281,10 +277,8 @@ def report(ctx: Any) -> None:
         t_img = read_volume(s_true[(n, rep)])
         imgs = {"none": read_volume(s_none[(n, rep)]), "gcom": read_volume(sums[(n, "gcom", rep)]),
                 "gcom+refine": read_volume(sums[(n, "refine", rep)])}
-        for k, img in imgs.items():
-            e, rel = image_rmse(img, t_img)
-            sum_results.append({"study": STUDY, "case": n, "replicate": int(rep), "sum": k,
-                                "truth": "sum with the true motion", "rmsd": e, "relative_rmsd": rel})
+        sum_results += image_errors(t_img, imgs, kind="sum", truth_name="sum with the true motion", measure="rmsd",
+                                    study=STUDY, case=n, replicate=int(rep))
         if rep == 0:
             fig1_cols["no compensation"].append(imgs["none"])
             fig1_cols["GCOM compensation"].append(imgs["gcom"])
