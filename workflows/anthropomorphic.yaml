@@ -13,6 +13,9 @@ description: >
   times with its own seeds; the phantoms and the noise-free projections are computed once and
   shared. The report gives mean ± SD and min-max over the replicates, paired comparisons and the
   paper's claims tested.
+  Simulated with a forward model independent of the reconstruction's (`oversample`, default 2): the
+  analytic phantom evaluated on a 2x finer grid and projected by the ray-driven projector;
+  `--set oversample=1` simulates with the reconstruction's own projector and grid.
 
 vars:
   size: 128            # grid N^3 (400 mm field of view); detector N x N bins

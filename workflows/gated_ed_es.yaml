@@ -9,6 +9,9 @@ description: >
   acquisition is repeated `replicates` times with its own Poisson seeds, drawn on noise-free
   projections computed once; the report gives mean ± SD and min-max over the replicates and paired
   comparisons of the methods.
+  Simulated with a forward model independent of the reconstruction's (`oversample`, default 2): the
+  analytic phantom evaluated on a 2x finer grid and projected by the ray-driven projector;
+  `--set oversample=1` simulates with the reconstruction's own projector and grid.
 
 vars:
   size: 128

@@ -11,6 +11,9 @@ description: >
   noise-free projections, the noise-free case itself) is computed once and shared. The report gives
   mean ± SD and min-max over the replicates, paired comparisons of the methods (Wilcoxon signed-rank)
   and tests the paper's claims.
+  Simulated with a forward model independent of the reconstruction's (`oversample`, default 2): the
+  analytic phantom evaluated on a 2x finer grid and projected by the ray-driven projector;
+  `--set oversample=1` simulates with the reconstruction's own projector and grid.
 
 vars:
   size: 128            # grid N^3 (400 mm field of view); detector N x N bins
