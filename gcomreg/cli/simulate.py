@@ -65,7 +65,6 @@ from gcomreg.simulate import (
 )
 from gcomreg.volume import check_same_grid
 
-
 _OVERSAMPLE_HELP = {
     "project": "Simulate with a forward model independent of the reconstruction: ACTIVITY, --mu "
     "and --heart (voxel images, which cannot be evaluated again) replicated onto a K-times finer "
