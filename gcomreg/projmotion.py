@@ -52,6 +52,7 @@ import itertools
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -84,6 +85,9 @@ __all__ = [
 
 #: A fit stops when the update is below this (rad and mm).
 _STEP_TOL = (2e-5, 2e-3)
+#: ... or when the log-likelihood it predicts to gain is below this: a step of about a Cramér–Rao
+#: SD, below the bumps that trilinear interpolation leaves in the objective (tens of units at 1M).
+_MIN_GAIN = 0.5
 
 
 # ---------------------------------------------------------------------- small pieces
@@ -242,18 +246,21 @@ class _Level:
         self.floor = np.float32(1e-3 * max(float(self.y.max()), 1e-12))
         self.total = float(self.y.sum(dtype=np.float64))
 
-    def model(
-        self, motion: RigidMotion, mu_motion: RigidMotion
-    ) -> tuple[NDArray[np.float32], NDArray[np.float32], SpectProjector]:
-        """ŷ (scaled to the segment's counts), the moved image (scaled alike), its projector."""
-        xm = move_image(self.x, affine=self.affine, motion=motion)
+    def projector(self, mu_motion: RigidMotion) -> SpectProjector:
+        """The coarse projector with the μ-map moved by ``mu_motion`` (its factors made on use)."""
         mu_m = None if self.mu is None else move_image(self.mu, affine=self.affine, motion=mu_motion)
-        p = self.base.with_mu_map(mu_m)
-        yhat = p.forward(xm, views=self.views)
+        return self.base.with_mu_map(mu_m)
+
+    def model(
+        self, motion: RigidMotion, projector: SpectProjector
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """ŷ (scaled to the segment's counts) and the moved image (scaled alike) for ``projector``."""
+        xm = move_image(self.x, affine=self.affine, motion=motion)
+        yhat = projector.forward(xm, views=self.views)
         # The scale is profiled out (Poisson ML: Σŷ = Σy), so the image may be in any unit.
         tot = float(yhat.sum(dtype=np.float64))
         k = np.float32(self.total / tot) if tot > 0 else np.float32(1.0)
-        return yhat * k, xm * k, p
+        return yhat * k, xm * k
 
     def nll(self, yhat: NDArray[np.float32]) -> float:
         yh = np.maximum(yhat, self.floor).astype(np.float64)
@@ -273,7 +280,7 @@ def _jacobian(
     r = [a[i, 0] * ijk[0] + a[i, 1] * ijk[1] + a[i, 2] * ijk[2] + a[i, 3] - c[i] for i in range(3)]
     cross = [r[1] * g[2] - r[2] * g[1], r[2] * g[0] - r[0] * g[2], r[0] * g[1] - r[1] * g[0]]
     cols = [*cross, *g]
-    jac = np.stack([-p.forward(col.astype(np.float32), views=level.views).ravel() for col in cols],
+    jac = np.stack([-p.forward(np.asarray(col, dtype=np.float32), views=level.views).ravel() for col in cols],
                    axis=1).astype(np.float64)
     # With the scale profiled out (ŷ ← ŷ·Σy/Σŷ), each column loses its share of the total.
     y64 = yhat.ravel().astype(np.float64)
@@ -291,17 +298,30 @@ def _fit_level(
     center: NDArray[np.float64],
     max_iterations: int,
     fresh_jacobian: bool = True,
-) -> tuple[RigidMotion, int, float, NDArray[np.float64]]:
-    """Levenberg–Marquardt on one level; returns motion, iterations, NLL and the Fisher matrix.
+    mu_tolerance_mm: float = 0.0,
+) -> tuple[RigidMotion, int, NDArray[np.float32], NDArray[np.float64]]:
+    """Levenberg–Marquardt on one level; returns motion, iterations, the final ŷ and the Fisher matrix.
 
     The μ-map moves by ``M·mu_offset`` (``mu_offset=None``: it stays where it is). With
     ``fresh_jacobian`` False the Jacobian of the first iterate is kept (a chord method: one
-    projection per iteration instead of seven, for the finest level)."""
+    projection per iteration instead of seven). ``mu_tolerance_mm``: the μ-map (and its
+    attenuation factors) is moved again only when the motion has moved a point 5 cm from the
+    centre by more than this since it was last moved (0: for every candidate), and once the
+    iterations have converged with a μ-map left behind, it is moved into place and they go on.
+    The iterations stop when the predicted gain of the log-likelihood falls below ``_MIN_GAIN``
+    (a step of about one Cramér–Rao SD), or when no damped step improves it."""
 
     def mu_motion(m: RigidMotion) -> RigidMotion:
         return RigidMotion.identity() if mu_offset is None else m @ mu_offset
 
-    yhat, xm, p = level.model(motion, mu_motion(motion))
+    def moved_mm(a: RigidMotion, b: RigidMotion) -> float:
+        d = _log(a @ b.inverse(), center) * _SCALE
+        return float(max(np.linalg.norm(d[:3]), np.linalg.norm(d[3:])))
+
+    mu_at = motion
+    refreshes = 0
+    p = level.projector(mu_motion(motion))
+    yhat, xm = level.model(motion, p)
     f = level.nll(yhat)
     lam = 1e-3
     fisher = np.zeros((6, 6))
@@ -318,26 +338,48 @@ def _fit_level(
         d = np.diag(fisher).copy()
         d[d <= 0] = 1.0
         accepted = False
-        for _ in range(6):
+        converged = False
+        scale = 1.0  # < 1 after a rejected step: the minimum of the quadratic along it
+        for _ in range(4):
             try:
-                step = np.linalg.solve(fisher + lam * np.diag(d), grad)
+                step = scale * np.linalg.solve(fisher + lam * np.diag(d), grad)
             except np.linalg.LinAlgError:
                 lam *= 10.0
                 continue
+            if 0.5 * float(step @ grad) < _MIN_GAIN:  # the predicted gain: nothing left to find
+                converged = True
+                break
             cand = _delta(step[:3], step[3:], center) @ motion
-            y2, x2, p2 = level.model(cand, mu_motion(cand))
+            p2 = p
+            if mu_tolerance_mm <= 0 or moved_mm(cand, mu_at) > mu_tolerance_mm:
+                p2 = level.projector(mu_motion(cand))
+            y2, x2 = level.model(cand, p2)
             f2 = level.nll(y2)
             if f2 <= f:
+                if p2 is not p:
+                    mu_at = cand
                 motion, yhat, xm, p, f = cand, y2, x2, p2, f2
-                lam = max(lam / 3.0, 1e-7)
+                lam = max(lam / (3.0 if scale == 1.0 else 1.0), 1e-7)
                 accepted = True
                 break
-            lam *= 8.0
-        if not accepted:
-            break
-        if np.linalg.norm(step[:3]) < _STEP_TOL[0] and np.linalg.norm(step[3:]) < _STEP_TOL[1]:
-            break
-    return motion, done, f, fisher
+            # f(a) ≈ f − a g + a² c along the step, with f(1) = f2: its minimum, once; then damp more
+            g_lin = float(step @ grad)
+            if scale == 1.0:
+                scale = float(np.clip(0.5 * g_lin / (f2 - f + g_lin), 0.1, 0.7))
+            else:
+                scale = 1.0
+                lam *= 8.0
+        small = np.linalg.norm(step[:3]) < _STEP_TOL[0] and np.linalg.norm(step[3:]) < _STEP_TOL[1]
+        if converged or not accepted or small:
+            if mu_offset is None or refreshes >= 2 or moved_mm(motion, mu_at) < 0.1 * mu_tolerance_mm:
+                break
+            refreshes += 1
+            # converged with the μ-map where it was: move it into place and go on from there
+            mu_at = motion
+            p = level.projector(mu_motion(motion))
+            yhat, xm = level.model(motion, p)
+            f = level.nll(yhat)
+    return motion, done, yhat, fisher
 
 
 def fit_segment_motion(
@@ -356,6 +398,8 @@ def fit_segment_motion(
     resolution_model: bool = True,
     threads: int | None = None,
     projectors: dict[int, SpectProjector] | None = None,
+    mu_tolerance_mm: float = 0.0,
+    fresh_jacobian: bool | None = None,
 ) -> SegmentFit:
     """The rigid motion that best explains ``counts[views]`` (Poisson ML, coarse to fine).
 
@@ -367,7 +411,9 @@ def fit_segment_motion(
     starting motion (default identity), ``center_mm`` the rotation centre of the update
     (default the image's centre of mass). ``levels``: bin factors coarse → fine (default down to
     16 bins, e.g. 4, 2, 1 at 64); ``max_iterations`` per level. ``projectors`` caches
-    μ-free projectors per factor (made on first use).
+    μ-free projectors per factor (made on first use). ``mu_tolerance_mm``: on the finest
+    level, how far (mm, at 5 cm from the centre) a candidate may move before the μ-map is moved
+    again (0: for every candidate).
     """
     t0 = time.perf_counter()
     y = np.asarray(counts, dtype=np.float32)
@@ -382,7 +428,7 @@ def fit_segment_motion(
     c = _center_of_mass(x, affine) if center_mm is None else np.asarray(center_mm, dtype=np.float64)
     lv = list(levels) if levels is not None else _levels(geometry)
     if max_iterations is None:  # most iterations where they are cheap
-        iters = [10] * (len(lv) - 1) + [8]
+        iters = [10] * (len(lv) - 1) + [20]
     elif isinstance(max_iterations, int):
         iters = [max_iterations] * len(lv)
     else:
@@ -392,13 +438,16 @@ def fit_segment_motion(
     total_it = 0
     fisher = np.eye(6)
     level = None
+    yh_level = np.zeros(0, np.float32)
     for factor, n_it in zip(lv, iters, strict=True):
         cache = projectors if projectors is not None else {}
         level = _Level(geometry, y[idx], idx, x, mu, factor, resolution_model=resolution_model,
                        threads=threads, projector=cache.get(factor))
         cache[factor] = level.base
-        motion, n, _nll, fisher = _fit_level(level, motion, mu_offset=offset, center=c, max_iterations=n_it,
-                                            fresh_jacobian=factor != 1 or len(lv) == 1)
+        motion, n, yh_level, fisher = _fit_level(level, motion, mu_offset=offset, center=c, max_iterations=n_it,
+                                                fresh_jacobian=(factor != 1 or len(lv) == 1) if fresh_jacobian is None
+                                                else fresh_jacobian,
+                                                mu_tolerance_mm=mu_tolerance_mm if factor == 1 else 0.0)
         total_it += n
     assert level is not None
     try:
@@ -407,8 +456,7 @@ def fit_segment_motion(
     except np.linalg.LinAlgError:
         sd = np.full(6, np.inf)
     yy = level.y.astype(np.float64)
-    mu_m = RigidMotion.identity() if offset is None else motion @ offset
-    yh = np.maximum(level.model(motion, mu_m)[0], level.floor).astype(np.float64)
+    yh = np.maximum(yh_level, level.floor).astype(np.float64)
     dev = 2.0 * float(np.sum(yh - yy + np.where(yy > 0, yy * np.log(np.where(yy > 0, yy, 1.0) / yh), 0.0)))
     return SegmentFit(
         views=tuple(int(v) for v in idx),
@@ -663,7 +711,7 @@ def estimate_projection_motion(
     mu_map_cm: ArrayLike | None,
     labels: NDArray[np.integer] | None = None,
     reference_image: ArrayLike | None = None,
-    rounds: int = 3,
+    rounds: int = 6,
     iterations: int = 6,
     subsets: int = 10,
     resolution_recovery: bool = True,
@@ -671,6 +719,7 @@ def estimate_projection_motion(
     min_segment_steps: int = 3,
     max_iterations: int | None = None,
     accelerate: bool = True,
+    mu_tolerance_mm: float = 0.5,
     names: Sequence[str] = (),
     progress: Progress | None = None,
     log: Callable[[str], None] | None = None,
@@ -752,28 +801,34 @@ def estimate_projection_motion(
             x = reconstruct_motion(data, sched, interp="linear", **rec_kw).image  # type: ignore[arg-type]
             t_ref = time.perf_counter() - ts
         tf = time.perf_counter()
-        levels = None if r == 0 else _levels(g)[-2:]
+        # The first round searches from the identity, coarse to fine with a fresh Jacobian every
+        # iteration; later ones start near the answer: the finest level alone, one Jacobian per
+        # fit (a chord method).
+        first = r == 0
         # Every segment is fitted to the reference image, segment 0 too, and the motions are then
         # referred to segment 0 (M_s M_0⁻¹): the uncorrected image of round 1 is a blend of all
         # poses, and a recon-mc image drifts from pose 0 by what it absorbs of the others' errors.
         # The μ-map is in pose 0: it stays for segment 0 and moves by M_s M_0⁻¹ for the others.
-        f0 = fit_segment_motion(y, g, x, views=segs[0], mu_map_cm=mu, mu_moves=False, center_mm=center,
-                                levels=levels, max_iterations=max_iterations, resolution_model=resolution_recovery,
-                                threads=threads, projectors=cache)
+        # Early rounds only steer the alternation: a few chord iterations; the last one converges.
+        last = r == rounds - 1
+        n_it: Sequence[int] | int | None = max_iterations
+        if n_it is None:
+            n_it = (20 if last else 6) if not first else [10] * (len(_levels(g)) - 1) + [20 if last else 6]
+        kw: dict[str, Any] = dict(
+            levels=None if first else [1], max_iterations=n_it, resolution_model=resolution_recovery,
+            threads=threads, projectors=cache, mu_tolerance_mm=mu_tolerance_mm, center_mm=center,
+            fresh_jacobian=None if first else False)
+        f0 = fit_segment_motion(y, g, x, views=segs[0], mu_map_cm=mu, mu_moves=False, **kw)
         m0_inv = f0.motion.inverse()
         fits = []
         for s in range(1, n_states):
-            fit = fit_segment_motion(y, g, x, views=segs[s], mu_map_cm=mu, center_mm=center, mu_offset=m0_inv,
-                                     initial=None if r == 0 else motions[s] @ f0.motion, levels=levels,
-                                     max_iterations=max_iterations, resolution_model=resolution_recovery,
-                                     threads=threads, projectors=cache)
+            fit = fit_segment_motion(y, g, x, views=segs[s], mu_map_cm=mu, mu_offset=m0_inv,
+                                     initial=None if first else motions[s] @ f0.motion, **kw)
             fits.append(replace(fit, motion=fit.motion @ m0_inv))
             report("fit", (r + s / n_states) / rounds)
-        own = fits
-        blend = r == 0 and not start_given
-        fitted = np.concatenate([_log(f.motion, center) * _SCALE for f in own])
-        if blend:
-            vec = fitted  # the start of the fixed-point iteration p ← G(p)
+        fitted = np.concatenate([_log(f.motion, center) * _SCALE for f in fits])
+        if first and not start_given:
+            vec = fitted  # the start of the fixed-point iteration p ← G(p) (round 1 fits a blend of all poses)
         else:
             history_p.append(vec)
             history_g.append(fitted)

@@ -178,8 +178,12 @@ def test_patient_motion_study(tmp_path, capsys):
     res = run_study("patient_motion", tmp_path / "pm", capsys)
     check_estimates(res)
     assert {e["method"] for e in res["estimates"]} <= {"projections (given)", "projections (detect)"}
-    det = {d["case"]: d for d in res["detections"]}
-    assert det["one-step K=10"]["detected_steps"] == [10]
-    assert det["motion-free r0"]["detected_steps"] == []
+    det = {(d["case"], d["replicate"]): d for d in res["detections"]}
+    # the count form of replicates: two of each case, each replicate with its own step view(s)
+    assert set(det) == {(c, r) for c in ("one-step", "two-step", "motion-free") for r in (0, 1)}
+    assert det[("one-step", 0)]["true_steps"] != det[("one-step", 1)]["true_steps"]
+    assert all(len(det[("two-step", r)]["true_steps"]) == 2 for r in (0, 1))
+    assert all(det[("one-step", r)]["within_one_view"] for r in (0, 1))
+    assert all(det[("motion-free", r)]["detected_steps"] == [] for r in (0, 1))
     assert {r["reconstruction"] for r in res["rmse"]} == {"none", "given", "detect"}
     assert (tmp_path / "pm" / "fig_polar.png").stat().st_size > 1000

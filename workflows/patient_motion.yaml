@@ -3,13 +3,13 @@ name: patient_motion
 description: >
   Beyond the paper (issue 14): a patient who moves once or twice during one acquisition. The MCAT
   phantom at 1M counts in the heart is acquired over the cardiac 180° arc while it steps from its
-  reference pose to a second pose (one step, about 1 cm and 5°, at a view that varies between the
-  replicates) or through two further poses (two steps). `gcomreg estimate-projections` estimates
-  each segment's rigid motion from the projections, with the segments given (the true schedule's
-  timing) and detected from the data; motion-free acquisitions (one per replicate) test that no
-  step is found where there is none. Compared: no correction, segments given, segments detected and
-  the true motion - motion errors, detected step views, recon-mc RMSE against the true-motion
-  reconstruction, slices and LV polar maps.
+  reference pose to a second pose (one step, about 1 cm and 5°) or through two further poses (two
+  steps); every replicate draws its own step view(s) and Poisson seed. `gcomreg
+  estimate-projections` estimates each segment's rigid motion from the projections, with the
+  segments given (the true schedule's timing) and detected from the data; a motion-free
+  acquisition per replicate tests that no step is found where there is none. Compared: no
+  correction, segments given, segments detected and the true motion - motion errors, detected step
+  views, recon-mc RMSE against the true-motion reconstruction, slices and LV polar maps.
 
 vars:
   size: 128            # grid N^3 (400 mm field of view); detector N x N bins
@@ -18,20 +18,15 @@ vars:
   start: 225           # a cardiac 180° arc from LPO 45° to RAO 45°
   iterations: 6        # OSEM of every reconstruction (and of estimate-projections' references)
   subsets: 10
-  rounds: 3            # estimate-projections: fit ⇄ recon-mc rounds
+  rounds: 6            # estimate-projections: fit ⇄ recon-mc rounds
   counts: 1M
-  # Replicates: each one-step replicate steps at its own view (and has its own Poisson seed); each
-  # two-step replicate at its own pair of views; each motion-free replicate has its own seed.
-  one_steps: [15, 22, 30, 38, 45]
-  two_steps: ["15,35", "20,40", "25,45"]
-  replicates: [0, 1, 2, 3, 4]
+  replicates: 20       # replicate r: its own step view(s) and seeds, drawn from "${seed}" and r
   seed: 2006
 
 profiles:
   full: {}
-  quick: {size: 64, one_steps: [20, 30, 40], two_steps: ["18,40"], replicates: [0, 1, 2]}
-  tiny: {size: 32, views: 24, iterations: 4, subsets: 4, rounds: 1, one_steps: [10], two_steps: ["8,16"],
-         replicates: [0]}
+  quick: {size: 64, replicates: 5}
+  tiny: {size: 32, views: 24, iterations: 4, subsets: 4, rounds: 1, replicates: 2}
 
 steps:
   - id: phantom
@@ -46,137 +41,67 @@ steps:
     inputs: {heart: phantom/heart.nii.gz}
     outputs: {one: states/one.json, two: states/two.json}
 
-  - id: acq_one
-    description: one step, at the view `step`
-    command: simulate acquisition
-    matrix: {step: "${one_steps}"}
-    inputs: {states: states/one.json}
+  - id: acq
+    description: >
+      simulate acquisition of replicate r: one step (`one`), two steps (`two`) at views drawn for r
+      (gcomreg.studies.patient_motion.step_views), or no motion (`static`)
+    python: gcomreg.studies.patient_motion:acquire
+    matrix: {replicate: "${replicates}", case: [one, two, static]}
+    inputs: {one: states/one.json, two: states/two.json}
     outputs:
-      output: "acq/one_k${step}.nii.gz"
-      schedule-out: "acq/one_k${step}_schedule.json"
-      tracker-out: "acq/one_k${step}_tracker.json"
-    args: {name: mcat, size: "${size}", views: "${views}", arc-deg: "${arc}", start-deg: "${start}", schedule: step,
-           step-at-views: "${step}", counts-heart: "${counts}", seed: "${seed}-one-${step}", quiet: true}
-
-  - id: acq_two
-    description: two steps, at the views `steps`
-    command: simulate acquisition
-    matrix: {steps: "${two_steps}"}
-    inputs: {states: states/two.json}
-    outputs:
-      output: "acq/two_k${steps}.nii.gz"
-      schedule-out: "acq/two_k${steps}_schedule.json"
-      tracker-out: "acq/two_k${steps}_tracker.json"
-    args: {name: mcat, size: "${size}", views: "${views}", arc-deg: "${arc}", start-deg: "${start}", schedule: step,
-           step-at-views: "${steps}", counts-heart: "${counts}", seed: "${seed}-two-${steps}", quiet: true}
-
-  - id: acq_static
-    description: motion-free acquisitions (the no-false-step check)
-    command: simulate acquisition
-    matrix: {replicate: "${replicates}"}
-    outputs:
-      output: "acq/static_r${replicate}.nii.gz"
-      schedule-out: "acq/static_r${replicate}_schedule.json"
-      tracker-out: "acq/static_r${replicate}_tracker.json"
-    args: {name: mcat, size: "${size}", views: "${views}", arc-deg: "${arc}", start-deg: "${start}", position: 1,
-           counts-heart: "${counts}", seed: "${seed}-static-${replicate}", quiet: true}
+      output: "acq/${case}_r${replicate}.nii.gz"
+      schedule: "acq/${case}_r${replicate}_schedule.json"
+      tracker: "acq/${case}_r${replicate}_tracker.json"
+    params: {replicate: "${replicate}", case: "${case}", size: "${size}", views: "${views}", arc: "${arc}",
+             start: "${start}", counts: "${counts}", seed: "${seed}"}
 
   # ---- estimate-projections: segments given (the true schedule's timing) or detected ----
-  - id: est_one_given
+  - id: est_given
     command: estimate-projections
-    matrix: {step: "${one_steps}"}
-    inputs: {projections: "acq/one_k${step}.nii.gz", mu: phantom/mu.nii.gz, schedule: "acq/one_k${step}_schedule.json"}
-    outputs: {output: "motion/one_k${step}_given.json"}
+    matrix: {replicate: "${replicates}", case: [one, two]}
+    inputs: {projections: "acq/${case}_r${replicate}.nii.gz", mu: phantom/mu.nii.gz,
+             schedule: "acq/${case}_r${replicate}_schedule.json"}
+    outputs: {output: "motion/${case}_r${replicate}_given.json"}
     args: {rounds: "${rounds}", iterations: "${iterations}", subsets: "${subsets}", quiet: true}
 
-  - id: est_one_detect
+  - id: est_detect
     command: estimate-projections
-    matrix: {step: "${one_steps}"}
-    inputs: {projections: "acq/one_k${step}.nii.gz", mu: phantom/mu.nii.gz}
-    outputs: {output: "motion/one_k${step}_detect.json", schedule-out: "motion/one_k${step}_detect_schedule.json"}
-    args: {rounds: "${rounds}", iterations: "${iterations}", subsets: "${subsets}", quiet: true}
-
-  - id: est_two_given
-    command: estimate-projections
-    matrix: {steps: "${two_steps}"}
-    inputs: {projections: "acq/two_k${steps}.nii.gz", mu: phantom/mu.nii.gz,
-             schedule: "acq/two_k${steps}_schedule.json"}
-    outputs: {output: "motion/two_k${steps}_given.json"}
-    args: {rounds: "${rounds}", iterations: "${iterations}", subsets: "${subsets}", quiet: true}
-
-  - id: est_two_detect
-    command: estimate-projections
-    matrix: {steps: "${two_steps}"}
-    inputs: {projections: "acq/two_k${steps}.nii.gz", mu: phantom/mu.nii.gz}
-    outputs: {output: "motion/two_k${steps}_detect.json", schedule-out: "motion/two_k${steps}_detect_schedule.json"}
-    args: {rounds: "${rounds}", iterations: "${iterations}", subsets: "${subsets}", quiet: true}
-
-  - id: est_static
-    command: estimate-projections
-    matrix: {replicate: "${replicates}"}
-    inputs: {projections: "acq/static_r${replicate}.nii.gz", mu: phantom/mu.nii.gz}
-    outputs: {output: "motion/static_r${replicate}_detect.json"}
+    matrix: {replicate: "${replicates}", case: [one, two, static]}
+    inputs: {projections: "acq/${case}_r${replicate}.nii.gz", mu: phantom/mu.nii.gz}
+    outputs: {output: "motion/${case}_r${replicate}_detect.json",
+              schedule-out: "motion/${case}_r${replicate}_detect_schedule.json"}
     args: {rounds: "${rounds}", iterations: "${iterations}", subsets: "${subsets}", quiet: true}
 
   # ---- reconstructions: no correction, true motion, segments given, segments detected ----
-  - id: mc_one_none
+  - id: mc_none
     command: reconstruct
-    matrix: {step: "${one_steps}"}
-    inputs: {projections: "acq/one_k${step}.nii.gz", mu: phantom/mu.nii.gz}
-    outputs: {output: "mc/one_k${step}_none.nii.gz"}
+    matrix: {replicate: "${replicates}", case: [one, two]}
+    inputs: {projections: "acq/${case}_r${replicate}.nii.gz", mu: phantom/mu.nii.gz}
+    outputs: {output: "mc/${case}_r${replicate}_none.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
 
-  - id: mc_one_true
+  - id: mc_true
     command: recon-mc
-    matrix: {step: "${one_steps}"}
-    inputs: {projections: "acq/one_k${step}.nii.gz", motion: "acq/one_k${step}_schedule.json", mu: phantom/mu.nii.gz}
-    outputs: {output: "mc/one_k${step}_true.nii.gz"}
-    args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
-
-  - id: mc_one_given
-    command: recon-mc
-    matrix: {step: "${one_steps}"}
-    inputs: {projections: "acq/one_k${step}.nii.gz", motion: "acq/one_k${step}_schedule.json",
-             states-from: "motion/one_k${step}_given.json", mu: phantom/mu.nii.gz}
-    outputs: {output: "mc/one_k${step}_given.nii.gz"}
-    args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
-
-  - id: mc_one_detect
-    command: recon-mc
-    matrix: {step: "${one_steps}"}
-    inputs: {projections: "acq/one_k${step}.nii.gz", motion: "motion/one_k${step}_detect_schedule.json",
+    matrix: {replicate: "${replicates}", case: [one, two]}
+    inputs: {projections: "acq/${case}_r${replicate}.nii.gz", motion: "acq/${case}_r${replicate}_schedule.json",
              mu: phantom/mu.nii.gz}
-    outputs: {output: "mc/one_k${step}_detect.nii.gz"}
+    outputs: {output: "mc/${case}_r${replicate}_true.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
 
-  - id: mc_two_none
-    command: reconstruct
-    matrix: {steps: "${two_steps}"}
-    inputs: {projections: "acq/two_k${steps}.nii.gz", mu: phantom/mu.nii.gz}
-    outputs: {output: "mc/two_k${steps}_none.nii.gz"}
-    args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
-
-  - id: mc_two_true
+  - id: mc_given
     command: recon-mc
-    matrix: {steps: "${two_steps}"}
-    inputs: {projections: "acq/two_k${steps}.nii.gz", motion: "acq/two_k${steps}_schedule.json", mu: phantom/mu.nii.gz}
-    outputs: {output: "mc/two_k${steps}_true.nii.gz"}
+    matrix: {replicate: "${replicates}", case: [one, two]}
+    inputs: {projections: "acq/${case}_r${replicate}.nii.gz", motion: "acq/${case}_r${replicate}_schedule.json",
+             states-from: "motion/${case}_r${replicate}_given.json", mu: phantom/mu.nii.gz}
+    outputs: {output: "mc/${case}_r${replicate}_given.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
 
-  - id: mc_two_given
+  - id: mc_detect
     command: recon-mc
-    matrix: {steps: "${two_steps}"}
-    inputs: {projections: "acq/two_k${steps}.nii.gz", motion: "acq/two_k${steps}_schedule.json",
-             states-from: "motion/two_k${steps}_given.json", mu: phantom/mu.nii.gz}
-    outputs: {output: "mc/two_k${steps}_given.nii.gz"}
-    args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
-
-  - id: mc_two_detect
-    command: recon-mc
-    matrix: {steps: "${two_steps}"}
-    inputs: {projections: "acq/two_k${steps}.nii.gz", motion: "motion/two_k${steps}_detect_schedule.json",
-             mu: phantom/mu.nii.gz}
-    outputs: {output: "mc/two_k${steps}_detect.nii.gz"}
+    matrix: {replicate: "${replicates}", case: [one, two]}
+    inputs: {projections: "acq/${case}_r${replicate}.nii.gz",
+             motion: "motion/${case}_r${replicate}_detect_schedule.json", mu: phantom/mu.nii.gz}
+    outputs: {output: "mc/${case}_r${replicate}_detect.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
 
   - id: report
@@ -185,23 +110,15 @@ steps:
       object: phantom/heart.nii.gz
       activity: phantom/activity.nii.gz
       labels: phantom/labels.nii.gz
-      one_tracker: "${acq_one.tracker-out}"
-      two_tracker: "${acq_two.tracker-out}"
-      one_given: "${est_one_given.output}"
-      one_detect: "${est_one_detect.output}"
-      two_given: "${est_two_given.output}"
-      two_detect: "${est_two_detect.output}"
-      static: "${est_static.output}"
-      one_none: "${mc_one_none.output}"
-      one_true: "${mc_one_true.output}"
-      one_given_mc: "${mc_one_given.output}"
-      one_detect_mc: "${mc_one_detect.output}"
-      two_none: "${mc_two_none.output}"
-      two_true: "${mc_two_true.output}"
-      two_given_mc: "${mc_two_given.output}"
-      two_detect_mc: "${mc_two_detect.output}"
-    params: {size: "${size}", views: "${views}", rounds: "${rounds}", one_steps: "${one_steps}",
-             two_steps: "${two_steps}"}
+      schedule: "${acq.schedule}"
+      tracker: "${acq.tracker}"
+      given: "${est_given.output}"
+      detect: "${est_detect.output}"
+      none_mc: "${mc_none.output}"
+      true_mc: "${mc_true.output}"
+      given_mc: "${mc_given.output}"
+      detect_mc: "${mc_detect.output}"
+    params: {size: "${size}", views: "${views}", rounds: "${rounds}"}
     outputs:
       report: report.md
       results: results.json

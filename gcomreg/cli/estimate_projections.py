@@ -80,7 +80,7 @@ def motion_set(result: object, *, source: str) -> MotionSet:
               help="Write the schedule (segments and estimated states), ready for recon-mc --motion.")
 @click.option("--reference-image", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Starting reference image (first segment's pose) [default: the uncorrected OSEM].")
-@click.option("--rounds", type=click.IntRange(min=1), default=3, show_default=True,
+@click.option("--rounds", type=click.IntRange(min=1), default=6, show_default=True,
               help="Rounds of fit ⇄ motion-modelled OSEM.")
 @click.option("--iterations", type=click.IntRange(min=1), default=6, show_default=True,
               help="OSEM iterations of each reference image.")

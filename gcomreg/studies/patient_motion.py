@@ -1,28 +1,33 @@
 """The patient-motion study (``workflows/patient_motion.yaml``): motion inside one acquisition.
 
 Beyond the paper (its limitation: GCOM needs an angularly complete image of every motion state).
-The MCAT phantom steps once (about 1 cm and 5°) or twice during one 180° acquisition;
-``gcomreg estimate-projections`` estimates each segment's motion from the projections with the
-segments given or detected. The report gives the motion errors per replicate (mean ± SD, range),
-the detected step views, the false steps on motion-free data, the recon-mc RMSE against the
-true-motion reconstruction, the Cramér–Rao SDs of the fit (which degrees of freedom the segment's
-arc leaves weak), slices and LV polar maps.
+The MCAT phantom steps once (about 1 cm and 5°) or twice during one 180° acquisition, at views
+drawn per replicate (:func:`step_views`); ``gcomreg estimate-projections`` estimates each
+segment's motion from the projections with the segments given or detected. The report gives the
+motion errors per replicate (mean ± SD, range), the detected step views, the false steps on
+motion-free data, the recon-mc RMSE against the true-motion reconstruction, the Cramér–Rao SDs
+of the fit (which degrees of freedom the segment's arc leaves weak), slices and LV polar maps.
 """
 
 from __future__ import annotations
 
+import zlib
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from gcomreg.errors import InputError
 from gcomreg.io.images import read_volume
 from gcomreg.io.labels import read_labels
 from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
+from gcomreg.io.projections import read_schedule
 from gcomreg.metrics import motion_error
 from gcomreg.motion import RigidMotion
 from gcomreg.report.figures import grid_figure, polar_figure
 from gcomreg.report.polar import find_lv, polar_map
+from gcomreg.schedule import step_views as schedule_step_views
+from gcomreg.schedule import view_states
 from gcomreg.simulate import center_of_mass_mm
 from gcomreg.studies.common import ObjectRegion, by_case, image_rmse, md_table, write_outputs
 from gcomreg.volume import check_same_grid
@@ -52,6 +57,46 @@ def states(ctx: Any) -> None:
                                                       extra={"source": "patient_motion study states"}))
 
 
+def step_views(case: str, replicate: int, *, views: int, seed: int | str) -> tuple[int, ...]:
+    """The step view(s) of replicate ``replicate``: ``case`` ``"one"`` a view drawn uniformly from
+    the middle half of the acquisition (15–45 of 60), ``"two"`` one from 20–40 % and one from
+    55–80 % of it (12–24 and 33–48 of 60); ``"static"`` none. Seeded by ``seed`` and ``replicate``
+    (the same for every profile size)."""
+    if case == "static":
+        return ()
+    base = seed if isinstance(seed, int) else zlib.crc32(str(seed).encode())
+    rng = np.random.default_rng([int(base), int(replicate), 1 if case == "one" else 2])
+    if case == "one":
+        return (int(rng.integers(round(views / 4), round(3 * views / 4) + 1)),)
+    if case == "two":
+        k1 = int(rng.integers(round(0.2 * views), round(0.4 * views) + 1))
+        k2 = int(rng.integers(round(0.55 * views), round(0.8 * views) + 1))
+        return (k1, k2)
+    raise InputError(f"unknown case {case!r} (one, two, static)")
+
+
+def acquire(ctx: Any) -> None:
+    """``simulate acquisition`` of one replicate (``params``: replicate, case one | two | static,
+    size, views, arc, start, counts, seed): the step views from :func:`step_views`, run through
+    the command itself so that the files are the ones a shell user gets."""
+    from gcomreg.cli.main import main
+
+    pr = ctx.params
+    case, r = str(pr["case"]), int(pr["replicate"])
+    argv = ["simulate", "acquisition", "mcat", "--size", str(pr["size"]), "--views", str(pr["views"]),
+            "--arc-deg", str(pr["arc"]), "--start-deg", str(pr["start"]), "--counts-heart", str(pr["counts"]),
+            "--seed", f"{pr['seed']}-{case}-r{r}", "-o", str(ctx.outputs["output"]),
+            "--schedule-out", str(ctx.outputs["schedule"]), "--tracker-out", str(ctx.outputs["tracker"]), "-q"]
+    ks = step_views(case, r, views=int(pr["views"]), seed=pr["seed"])
+    if ks:
+        argv += ["--states", str(ctx.inputs[case]), "--schedule", "step", "--step-at-views", ",".join(map(str, ks))]
+    else:
+        argv += ["--position", "1"]
+    code = main(argv)
+    if code != 0:
+        raise InputError(f"simulate acquisition failed (exit {code}) for {case} replicate {r}")
+
+
 def _truths(tracker: Path) -> list[RigidMotion]:
     frames = read_motion_file(tracker).frames
     return [RigidMotion.from_matrix(f.extra["truth_matrix"], orthonormalize=True) for f in frames]
@@ -77,13 +122,14 @@ def _summary(values: list[float]) -> str:
 def report(ctx: Any) -> None:
     region = ObjectRegion.from_image(ctx.inputs["object"], threshold=0.05)
     activity = read_volume(ctx.inputs["activity"]).data
-    one_steps = [str(v) for v in ctx.params["one_steps"]]
-    two_steps = [str(v) for v in ctx.params["two_steps"]]
-    cases = [("one", k, "step") for k in one_steps] + [("two", k, "steps") for k in two_steps]
 
-    def get(name: str, key: str) -> dict[str, Path]:
-        return {str(k): v for k, v in by_case(ctx.inputs[name], ctx.input_matrix[name], key).items()}
+    def get(name: str) -> dict[tuple[int, str], Path]:
+        return {(int(k[0]), str(k[1])): v
+                for k, v in by_case(ctx.inputs[name], ctx.input_matrix[name], ("replicate", "case")).items()}
 
+    schedules, trackers, given, detect = get("schedule"), get("tracker"), get("given"), get("detect")
+    mcs = {m: get(f"{m}_mc") for m in ("none", "true", "given", "detect")}
+    cases = sorted(k for k in schedules if k[1] != "static")
     estimates: list[dict[str, Any]] = []
     detections: list[dict[str, Any]] = []
     rmse: list[dict[str, Any]] = []
@@ -91,20 +137,19 @@ def report(ctx: Any) -> None:
     errs: dict[str, list[float]] = {"given_rot": [], "given_disp": [], "detect_rot": [], "detect_disp": []}
     rmse_ratio: dict[str, list[float]] = {"none": [], "given": [], "detect": []}
     images: list[tuple[str, dict[str, Any]]] = []
-    for fam, k, key in cases:
-        trackers, given, detect = get(f"{fam}_tracker", key), get(f"{fam}_given", key), get(f"{fam}_detect", key)
-        truths = _truths(trackers[k])
-        true_steps = [int(v) for v in k.split(",")]
-        case = f"{fam}-step K={k}"
+    for r, fam in cases:
+        truths = _truths(trackers[(r, fam)])
+        true_steps = list(schedule_step_views(view_states(read_schedule(schedules[(r, fam)]))))
+        case = f"{fam}-step r{r} (K={','.join(map(str, true_steps))})"
         for mode, files in (("given", given), ("detect", detect)):
-            ms = read_motion_file(files[k])
+            ms = read_motion_file(files[(r, fam)])
             info = ms.extra.get("estimate_projections", {})
             if mode == "detect":
                 found = [int(v) for v in info.get("step_at_views", [])]
                 ok = len(found) == len(true_steps) and all(abs(a - b) <= 1 for a, b in zip(found, true_steps,
                                                                                             strict=True))
                 det = info.get("detection", {})
-                detections.append({"study": STUDY, "case": case, "replicate": len(images),
+                detections.append({"study": STUDY, "case": f"{fam}-step", "replicate": r,
                                    "true_steps": true_steps, "detected_steps": found, "within_one_view": ok,
                                    "ranges_95": det.get("ranges_95"), "delta_chi2": det.get("delta_chi2")})
                 det_rows.append([case, ",".join(map(str, true_steps)), ",".join(map(str, found)) or "none",
@@ -115,11 +160,11 @@ def report(ctx: Any) -> None:
                 rec = ms.frames[s]
                 e = motion_error(rec.motion, truths[s], points_mm=region.points_mm, center_mm=region.center_mm)
                 n_views = int(rec.extra.get("views", 0))
-                estimates.append({"study": STUDY, "case": f"{case} state {s}", "method": f"projections ({mode})",
+                estimates.append({"study": STUDY, "case": f"{fam}-step state {s}", "method": f"projections ({mode})",
                                   "matrix": rec.motion.matrix, "truth_matrix": truths[s].matrix,
                                   "rotation_error_deg": e.rotation_error_deg,
                                   "mean_displacement_error_mm": e.mean_displacement_error_mm,
-                                  "segment_views": n_views, "replicate": len(images)})
+                                  "segment_views": n_views, "step_at_views": true_steps, "replicate": r})
                 est_rows.append([case, s, mode, n_views, round(e.rotation_error_deg, 3),
                                  round(e.mean_displacement_error_mm, 3)])
                 if n_views >= int(ctx.params["views"]) / 3:
@@ -130,20 +175,18 @@ def report(ctx: Any) -> None:
                     sd_t = rec.extra.get("sd_translation_mm") or [float("nan")] * 3
                     weak_rows.append([case, s, n_views, *[round(float(v), 3) for v in sd_r],
                                       *[round(float(v), 3) for v in sd_t]])
-        recs = {m: read_volume(get(f"{fam}_{m}", key)[k]) for m in ("none", "true")}
-        recs["given"] = read_volume(get(f"{fam}_given_mc", key)[k])
-        recs["detect"] = read_volume(get(f"{fam}_detect_mc", key)[k])
+        recs = {m: read_volume(mcs[m][(r, fam)]) for m in ("none", "true", "given", "detect")}
         row: list[Any] = [case]
         for m in ("none", "given", "detect"):
             err_abs, rel = image_rmse(recs[m], recs["true"])
-            rmse.append({"study": STUDY, "case": case, "replicate": len(images), "reconstruction": m,
+            rmse.append({"study": STUDY, "case": f"{fam}-step", "replicate": r, "reconstruction": m,
                          "truth": "true-motion recon-mc", "rmse": err_abs, "relative_rmse": rel})
             row.append(rel)
         # The goal: the corrected recon-mc's error against the phantom within 1.5x the true-motion one's.
         obj = {m: _object_rmse(recs[m], activity) for m in ("true", "none", "given", "detect")}
         for m in ("none", "given", "detect"):
             rmse_ratio[m].append(obj[m] / obj["true"])
-            rmse.append({"study": STUDY, "case": case, "replicate": len(images), "reconstruction": m,
+            rmse.append({"study": STUDY, "case": f"{fam}-step", "replicate": r, "reconstruction": m,
                          "truth": "phantom activity (scaled)",
                          "relative_rmse": obj[m], "ratio_to_true_motion": obj[m] / obj["true"]})
         row += [obj["true"], obj["none"] / obj["true"], obj["given"] / obj["true"], obj["detect"] / obj["true"]]
@@ -151,14 +194,15 @@ def report(ctx: Any) -> None:
         images.append((case, recs))
 
     # motion-free acquisitions: no step may be found
-    static = by_case(ctx.inputs["static"], ctx.input_matrix["static"], "replicate")
     false_steps = []
-    for r, p in sorted(static.items()):
-        info = read_motion_file(p).extra.get("estimate_projections", {})
+    for (r, fam), path in sorted(detect.items()):
+        if fam != "static":
+            continue
+        info = read_motion_file(path).extra.get("estimate_projections", {})
         found = [int(v) for v in info.get("step_at_views", [])]
         false_steps.append(found)
-        detections.append({"study": STUDY, "case": f"motion-free r{r}", "true_steps": [], "detected_steps": found,
-                           "within_one_view": not found, "replicate": int(r)})
+        detections.append({"study": STUDY, "case": "motion-free", "true_steps": [], "detected_steps": found,
+                           "within_one_view": not found, "replicate": r})
         det_rows.append([f"motion-free r{r}", "none", ",".join(map(str, found)) or "none", "yes" if not found else "NO",
                          ""])
 
@@ -188,7 +232,10 @@ def report(ctx: Any) -> None:
     goals = [
         f"- Segments given, moving segments of at least a third of the views: rotation error "
         f"{_summary(errs['given_rot'])}°, mean displacement error {_summary(errs['given_disp'])} mm "
-        f"(goal 1° / 1 mm, aim 0.5° / 0.5 mm; n = {len(errs['given_rot'])}).",
+        f"(goal 1° / 1 mm, aim 0.5° / 0.5 mm; n = {len(errs['given_rot'])}): within 1° "
+        f"{sum(v <= 1.0 for v in errs['given_rot'])}, within 1 mm {sum(v <= 1.0 for v in errs['given_disp'])}, "
+        f"within 0.5° {sum(v <= 0.5 for v in errs['given_rot'])}, within 0.5 mm "
+        f"{sum(v <= 0.5 for v in errs['given_disp'])}.",
         f"- Segments detected: rotation error {_summary(errs['detect_rot'])}°, mean displacement error "
         f"{_summary(errs['detect_disp'])} mm (n = {len(errs['detect_rot'])}).",
         f"- Detection within ±1 view of every true step: {n_det_ok} of {n_det} acquisitions; false steps on "
