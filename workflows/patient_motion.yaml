@@ -43,15 +43,14 @@ steps:
 
   - id: acq
     description: >
-      simulate acquisition of replicate r: one step (`one`), two steps (`two`) at views drawn for r
-      (gcomreg.studies.patient_motion.step_views), or no motion (`static`)
+      the acquisition of replicate r, as simulate acquisition makes it: one step (`one`), two steps
+      (`two`) at views drawn for r (gcomreg.studies.patient_motion.step_views), or no motion (`static`)
     python: gcomreg.studies.patient_motion:acquire
     matrix: {replicate: "${replicates}", case: [one, two, static]}
     inputs: {one: states/one.json, two: states/two.json}
     outputs:
       output: "acq/${case}_r${replicate}.nii.gz"
       schedule: "acq/${case}_r${replicate}_schedule.json"
-      tracker: "acq/${case}_r${replicate}_tracker.json"
     params: {replicate: "${replicate}", case: "${case}", size: "${size}", views: "${views}", arc: "${arc}",
              start: "${start}", counts: "${counts}", seed: "${seed}"}
 
@@ -111,7 +110,6 @@ steps:
       activity: phantom/activity.nii.gz
       labels: phantom/labels.nii.gz
       schedule: "${acq.schedule}"
-      tracker: "${acq.tracker}"
       given: "${est_given.output}"
       detect: "${est_detect.output}"
       none_mc: "${mc_none.output}"

@@ -11,6 +11,7 @@ of the fit (which degrees of freedom the segment's arc leaves weak), slices and 
 
 from __future__ import annotations
 
+import hashlib
 import zlib
 from pathlib import Path
 from typing import Any
@@ -18,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from gcomreg.errors import InputError
-from gcomreg.io.images import read_volume
+from gcomreg.io.images import read_volume, write_projection_file
 from gcomreg.io.labels import read_labels
 from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
 from gcomreg.io.projections import read_schedule
@@ -75,31 +76,51 @@ def step_views(case: str, replicate: int, *, views: int, seed: int | str) -> tup
     raise InputError(f"unknown case {case!r} (one, two, static)")
 
 
+def _counts(value: object) -> float:
+    """``1M``, ``0.5M``, ``100k`` or a number → counts."""
+    text = str(value).strip()
+    scale = {"k": 1e3, "K": 1e3, "M": 1e6}.get(text[-1:], 1.0)
+    return float(text[:-1] if scale != 1.0 else text) * scale
+
+
+def text_seed(text: str) -> int:
+    """The integer seed of a text seed, as ``simulate --seed TEXT`` makes it (SHA-256, first 8
+    bytes, little-endian; digits alone are the number)."""
+    t = text.strip()
+    if t.isdigit():
+        return int(t)
+    return int.from_bytes(hashlib.sha256(t.encode("utf-8")).digest()[:8], "little")
+
+
 def acquire(ctx: Any) -> None:
-    """``simulate acquisition`` of one replicate (``params``: replicate, case one | two | static,
-    size, views, arc, start, counts, seed): the step views from :func:`step_views`, run through
-    the command itself so that the files are the ones a shell user gets."""
-    from gcomreg.cli.main import main
+    """The acquisition of one replicate (``params``: replicate, case one | two | static, size,
+    views, arc, start, counts, seed), as ``simulate acquisition mcat --schedule step
+    --step-at-views K…`` makes it (supersample 3, the reconstruction's projector, seed
+    ``SEED-CASE-rR``), with the step views of :func:`step_views`: writes the projections
+    (``outputs["output"]``) and the schedule (``outputs["schedule"]``; its states are the true
+    motions). ``inputs[case]``: the states file of the one- and two-step cases."""
+    from gcomreg.io.projections import write_schedule
+    from gcomreg.projector import SpectProjector
+    from gcomreg.simulate import acquisition_geometry, simulate_phantom_acquisition
 
     pr = ctx.params
     case, r = str(pr["case"]), int(pr["replicate"])
-    argv = ["simulate", "acquisition", "mcat", "--size", str(pr["size"]), "--views", str(pr["views"]),
-            "--arc-deg", str(pr["arc"]), "--start-deg", str(pr["start"]), "--counts-heart", str(pr["counts"]),
-            "--seed", f"{pr['seed']}-{case}-r{r}", "-o", str(ctx.outputs["output"]),
-            "--schedule-out", str(ctx.outputs["schedule"]), "--tracker-out", str(ctx.outputs["tracker"]), "-q"]
-    ks = step_views(case, r, views=int(pr["views"]), seed=pr["seed"])
+    size, views = int(pr["size"]), int(pr["views"])
+    g = acquisition_geometry(n_u=size, n_v=size, bin_mm=400.0 / size, n_views=views, arc_deg=float(pr["arc"]),
+                             heads=1, start_deg=float(pr["start"]), radius_mm=250.0)
+    ks = step_views(case, r, views=views, seed=pr["seed"])
     if ks:
-        argv += ["--states", str(ctx.inputs[case]), "--schedule", "step", "--step-at-views", ",".join(map(str, ks))]
+        frames = read_motion_file(ctx.inputs[case]).frames
+        states = [(f.moving or f"state{k}", f.motion) for k, f in enumerate(frames)]
     else:
-        argv += ["--position", "1"]
-    code = main(argv)
-    if code != 0:
-        raise InputError(f"simulate acquisition failed (exit {code}) for {case} replicate {r}")
-
-
-def _truths(tracker: Path) -> list[RigidMotion]:
-    frames = read_motion_file(tracker).frames
-    return [RigidMotion.from_matrix(f.extra["truth_matrix"], orthonormalize=True) for f in frames]
+        states = [("config1", RigidMotion.identity())]
+    base = SpectProjector(g)
+    acq = simulate_phantom_acquisition(
+        "mcat", states, g, projector_for=lambda mu: base.with_mu_map(mu.data),
+        schedule_kind="step" if ks else "alternating", step_at=ks, counts_heart=_counts(pr["counts"]),
+        seed=text_seed(f"{pr['seed']}-{case}-r{r}"))
+    write_projection_file(ctx.outputs["output"], acq.simulated.projections)
+    write_schedule(ctx.outputs["schedule"], acq.schedule)
 
 
 def _object_rmse(image: Any, truth: np.ndarray) -> float:
@@ -127,7 +148,7 @@ def report(ctx: Any) -> None:
         return {(int(k[0]), str(k[1])): v
                 for k, v in by_case(ctx.inputs[name], ctx.input_matrix[name], ("replicate", "case")).items()}
 
-    schedules, trackers, given, detect = get("schedule"), get("tracker"), get("given"), get("detect")
+    schedules, given, detect = get("schedule"), get("given"), get("detect")
     mcs = {m: get(f"{m}_mc") for m in ("none", "true", "given", "detect")}
     cases = sorted(k for k in schedules if k[1] != "static")
     estimates: list[dict[str, Any]] = []
@@ -138,8 +159,9 @@ def report(ctx: Any) -> None:
     rmse_ratio: dict[str, list[float]] = {"none": [], "given": [], "detect": []}
     images: list[tuple[str, dict[str, Any]]] = []
     for r, fam in cases:
-        truths = _truths(trackers[(r, fam)])
-        true_steps = list(schedule_step_views(view_states(read_schedule(schedules[(r, fam)]))))
+        true_sched = read_schedule(schedules[(r, fam)])  # its states: the true motions, state 0 the identity
+        truths = list(true_sched.states)
+        true_steps = list(schedule_step_views(view_states(true_sched)))
         case = f"{fam}-step r{r} (K={','.join(map(str, true_steps))})"
         for mode, files in (("given", given), ("detect", detect)):
             ms = read_motion_file(files[(r, fam)])
