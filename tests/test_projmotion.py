@@ -161,6 +161,23 @@ def test_fit_without_the_mu_map_moving_is_worse(tiny):
     assert err[1] > 2 * err[0]
 
 
+def test_mu_map_moved_lazily_ends_where_moving_it_for_every_candidate(tiny):
+    """The μ-map moved only when a candidate strays 0.5 mm from where it was last moved, and put
+    in place once the iterations converge: both within 0.1° / 0.1 mm of the truth (noise-free,
+    the model's own data) and within 0.05° of each other."""
+    x, mu, g = tiny
+    c = _center_of_mass(x, g.image_affine())
+    truth = RigidMotion.from_euler((2.0, -3.0, 4.0), translation_mm=(6.0, -5.0, 4.0), center_mm=c)
+    y = _step_data(x, mu, g, truth, 12)
+    views = np.arange(12, g.n_views)
+    fits = [fit_segment_motion(y, g, x, views=views, mu_map_cm=mu, center_mm=c, mu_tolerance_mm=tol,
+                               max_iterations=[10, 20]) for tol in (0.0, 0.5)]
+    for f in fits:
+        assert rotation_error_deg(f.motion, truth) < 0.1
+        assert np.linalg.norm(f.motion.apply(c[None])[0] - truth.apply(c[None])[0]) < 0.1
+    assert rotation_error_deg(fits[0].motion, fits[1].motion) < 0.05
+
+
 # ---------------------------------------------------------------------- detection
 def _poisson(y, seed):
     return np.random.default_rng(seed).poisson(y).astype(np.float32)
