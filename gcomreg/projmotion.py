@@ -679,13 +679,18 @@ def step_schedule(labels: NDArray[np.integer], motions: Sequence[RigidMotion], *
 # ---------------------------------------------------------------------- alternation
 @dataclass(frozen=True)
 class RoundRecord:
-    """One round: the motions after it (state 0 the identity) and its timing (s)."""
+    """One round: the motions after it (state 0 the identity), its timing (s) and
+    ``residual_mm``, the fixed-point residual ``|G(p) − p|`` (the fit's change of the motions
+    the reference was made with, mm, rotations at 5 cm; NaN in a first round from the
+    uncorrected image). The last round's motions are those of the round with the smallest
+    residual."""
 
     round: int
     motions: tuple[RigidMotion, ...]
     fits: tuple[SegmentFit, ...]
     seconds_reference: float
     seconds_fit: float
+    residual_mm: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -792,6 +797,8 @@ def estimate_projection_motion(
     fits: list[SegmentFit] = []
     history_p: list[NDArray[np.float64]] = []
     history_g: list[NDArray[np.float64]] = []
+    history_r: list[float] = []
+    best: tuple[float, list[RigidMotion]] = (float("inf"), [])
     vec = np.zeros(6 * (n_states - 1))
     for r in range(rounds):
         if r > 0:
@@ -827,9 +834,20 @@ def estimate_projection_motion(
             fits.append(replace(fit, motion=fit.motion @ m0_inv))
             report("fit", (r + s / n_states) / rounds)
         fitted = np.concatenate([_log(f.motion, center) * _SCALE for f in fits])
+        residual = float("nan")
         if first and not start_given:
             vec = fitted  # the start of the fixed-point iteration p ← G(p) (round 1 fits a blend of all poses)
         else:
+            # |G(p) − p| (mm; rotations at 5 cm): how far the fit moved from the motions the
+            # reference was reconstructed with. Anderson's extrapolation can overshoot along the
+            # valley when the fits are noisy: when the residual grows, its memory is dropped.
+            residual = float(np.linalg.norm(fitted - vec))
+            if history_r and residual > history_r[-1]:
+                history_p.clear()
+                history_g.clear()
+            history_r.append(residual)
+            if residual < best[0]:
+                best = (residual, [RigidMotion.identity(), *(f.motion for f in fits)])
             history_p.append(vec)
             history_g.append(fitted)
             vec = _anderson(history_p, history_g) if accelerate else fitted
@@ -838,8 +856,12 @@ def estimate_projection_motion(
             v = vec[6 * (s - 1): 6 * s] / _SCALE
             new.append(_delta(v[:3], v[3:], center))
         motions = new
+        if r == rounds - 1 and best[1]:
+            # the answer: the fit of the most self-consistent round (smallest |G(p) − p|), not an
+            # extrapolation no reference image has been reconstructed with
+            motions = best[1]
         rec = RoundRecord(round=r + 1, motions=tuple(motions), fits=tuple(fits), seconds_reference=t_ref,
-                          seconds_fit=time.perf_counter() - tf)
+                          seconds_fit=time.perf_counter() - tf, residual_mm=residual)
         records.append(rec)
         say(f"round {r + 1}/{rounds}: " + "; ".join(
             f"state {s}: {m.rotation_angle_deg:.2f}°, {np.linalg.norm(m.translation_mm(center)):.2f} mm"

@@ -45,6 +45,7 @@ def motion_set(result: object, *, source: str) -> MotionSet:
         "step_at_views": [int(v) for v in np.flatnonzero(labels[1:] != labels[:-1]) + 1],
         "rounds": [
             {"round": r.round, "seconds_reference": r.seconds_reference, "seconds_fit": r.seconds_fit,
+             "residual_mm": None if r.residual_mm != r.residual_mm else r.residual_mm,
              "matrices": [m.matrix.tolist() for m in r.motions]}
             for r in result.rounds
         ],
