@@ -21,9 +21,11 @@ from gcomreg.report.figures import grid_figure
 from gcomreg.studies.common import (
     ObjectRegion,
     estimate_row,
+    forward_model_line,
     hot_point_mm,
-    image_rmse,
+    image_errors,
     md_table,
+    pose_columns,
     timing_lines,
     truth_line,
     write_outputs,
@@ -48,10 +50,7 @@ PAPER_ESTIMATES: dict[str, dict[str, Any]] = {
 
 
 TABLE_COLUMNS: list[Column | Measure] = [
-    brief("X (cm)", lambda r: r["translation_cm"][0]),
-    brief("Y (cm)", lambda r: r["translation_cm"][1]),
-    brief("Z (cm)", lambda r: r["translation_cm"][2]),
-    brief("rot. Y (deg)", lambda r: r["rotation_deg"][1]),
+    *pose_columns(("X (cm)", "Y (cm)", "Z (cm)"), {"rot. Y (deg)": 1}),
     ("RMSD", "rmsd"),
     ("rot. err. (deg)", "rotation_error_deg"),
     ("mean displ. err. (mm)", "mean_displacement_error_mm"),
@@ -120,10 +119,8 @@ def report(ctx: Any) -> None:
         t_img = read_volume(s_true[rep])
         imgs = {"none": read_volume(s_none[rep]), "gcom": read_volume(sum_paths[(rep, "gcom")]),
                 "pa": read_volume(sum_paths[(rep, "pa")]), "gcom+refine": read_volume(sum_paths[(rep, "refine")])}
-        for name, img in imgs.items():
-            dev, rel = image_rmse(img, t_img)
-            sum_results.append({"study": STUDY, "case": "ES moved", "replicate": rep, "sum": name,
-                                "truth": "sum with the true motion", "rmsd": dev, "relative_rmsd": rel})
+        sum_results += image_errors(t_img, imgs, kind="sum", truth_name="sum with the true motion", measure="rmsd",
+                                    study=STUDY, case="ES moved", replicate=rep)
         if rep == reps[0]:
             images0 = imgs
     sum_md, sum_stats = stats_table(sum_results, by=[("sum", "sum")],
@@ -139,6 +136,8 @@ def report(ctx: Any) -> None:
 Grid {size}³, one head, {ctx.params['views']} views over 180°, OSEM {ctx.params['iterations']}
 iterations. The ES frame differs from ED by LV shortening and wall thickening (non-rigid) and is
 moved by an exaggerated rigid motion. {truth_line(truth, region)}
+
+{forward_model_line(ctx.params.get('oversample', 1))}
 
 **Replicates.** Every acquisition ran {n_rep} times with its own Poisson seeds
 (`{ctx.params['seed']}-r<replicate>-<frame>`) drawn on one set of noise-free projections. Cells are
@@ -193,7 +192,8 @@ differences (as the paper notes); compensation removes the gross misregistration
         "paper": PAPER_ESTIMATES,
         "truth_matrix": truth.matrix.tolist(),
         "replicates": n_rep,
-        "parameters": {k: ctx.params[k] for k in ("size", "views", "iterations", "replicates", "seed")},
+        "parameters": {**{k: ctx.params[k] for k in ("size", "views", "iterations", "replicates", "seed")},
+                       "oversample": int(ctx.params.get("oversample", 1))},
     }
     write_outputs(ctx, study=STUDY, report_md=md, results=results, figures={"fig6": fig6})
 
