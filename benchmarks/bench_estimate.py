@@ -27,10 +27,11 @@ from gcomreg.errors import MethodWarning
 from gcomreg.estimate import estimate_motion
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, estimate_gcom
 from gcomreg.estimate.principal_axes import estimate_principal_axes
+from gcomreg.io.lps import ras_to_lps
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.io.nifti import write_nifti
 from gcomreg.metrics import motion_error
-from gcomreg.motion import RigidMotion, ras_to_lps
+from gcomreg.motion import RigidMotion
 from gcomreg.volume import Volume, grid_points_mm
 
 ROOT = Path(__file__).resolve().parent.parent

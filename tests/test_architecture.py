@@ -21,7 +21,6 @@ ONLY_IN = {
     "click": ("cli",),
     "rich": ("cli",),
     "yaml": ("workflow",),
-    "jsonschema": ("workflow",),
     "pydicom": ("io",),
     "nibabel": ("io", "volume"),
     "matplotlib": ("report",),
@@ -150,3 +149,22 @@ def test_the_rules_catch_what_they_are_for():
         "gcomreg.recon imports click (only cli may)"
     ]
     assert _cycle({"gcomreg.io.a": {"gcomreg.io.b"}, "gcomreg.io.b": {"gcomreg.io.a"}})
+
+
+def test_benchmarks_and_examples_import_only_names_gcomreg_has():
+    # They are not collected by pytest, so a name moved out of a module breaks them silently
+    # (bench_estimate.py once imported ras_to_lps from gcomreg.motion after it moved to io.lps).
+    import importlib
+
+    root = PACKAGE.parent
+    missing = []
+    for path in sorted([*root.glob("benchmarks/*.py"), *root.glob("examples/**/*.py")]):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.module and node.module.split(".")[0] == "gcomreg":
+                module = importlib.import_module(node.module)
+                missing += [
+                    f"{path.relative_to(root)}: {node.module}.{a.name}"
+                    for a in node.names
+                    if not hasattr(module, a.name) and f"{node.module}.{a.name}" not in MODS
+                ]
+    assert not missing, "\n".join(missing)
