@@ -17,7 +17,15 @@ from numpy.typing import ArrayLike, NDArray
 
 from gcomreg.errors import InputError
 
-__all__ = ["Volume", "center_of_mass_mm", "check_same_grid", "grid_points_mm", "spacing_mm", "voxel_to_world"]
+__all__ = [
+    "Volume",
+    "center_of_mass_mm",
+    "check_same_grid",
+    "grid_points_mm",
+    "spacing_mm",
+    "voxel_to_world",
+    "world_to_voxel",
+]
 
 
 @dataclass(frozen=True)
@@ -72,6 +80,15 @@ def voxel_to_world(affine: ArrayLike, ijk: ArrayLike) -> NDArray[np.float64]:
     [[2.0, 4.0, 9.0]]
     """
     return np.asarray(apply_affine(np.asarray(affine, dtype=float), np.asarray(ijk, dtype=float)), dtype=np.float64)
+
+
+def world_to_voxel(affine: ArrayLike, xyz_mm: ArrayLike) -> NDArray[np.float64]:
+    """Voxel indices (fractional, shape ``(..., 3)``) of world points (mm) under a 4x4 affine.
+
+    >>> world_to_voxel(np.diag([2.0, 2.0, 3.0, 1.0]), [[2.0, 4.0, 9.0]]).tolist()
+    [[1.0, 2.0, 3.0]]
+    """
+    return voxel_to_world(np.linalg.inv(np.asarray(affine, dtype=float)), xyz_mm)
 
 
 def spacing_mm(affine: ArrayLike) -> NDArray[np.float64]:

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from gcomreg.errors import FileFormatError, InputError
 from gcomreg.io.atomic import atomic_write_text
 from gcomreg.io.images import read_volume, write_image
-from gcomreg.io.motionfile import _jsonable
+from gcomreg.io.motionfile import _jsonable, read_json
 from gcomreg.io.projections import sidecar_path
 from gcomreg.volume import Volume
 
@@ -86,12 +86,7 @@ def read_labels(path: str | os.PathLike[str]) -> LabelImage:
     """Read a label image and its sidecar; refuses non-integer labels and unknown values."""
     p = Path(path)
     side_p = sidecar_path(p)
-    if not side_p.exists():
-        raise FileFormatError(f"{p}: the sidecar {side_p.name} naming the labels is missing")
-    try:
-        side = json.loads(side_p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FileFormatError(f"{side_p}: not readable JSON ({exc})") from exc
+    side = read_json(side_p, missing=f"{p}: the sidecar {side_p.name} naming the labels is missing")
     if not isinstance(side, dict) or side.get("schema") != LABELS_SCHEMA:
         got = side.get("schema") if isinstance(side, dict) else None
         raise FileFormatError(f"{side_p}: schema {got!r}, expected {LABELS_SCHEMA!r}")

@@ -120,16 +120,22 @@ def write_motion_file(path: str | os.PathLike[str], ms: MotionSet) -> None:
     atomic_write_text(path, text)
 
 
-def read_motion_file(path: str | os.PathLike[str]) -> MotionSet:
-    """Read and validate a ``gcomreg-motion/1`` file."""
+def read_json(path: str | os.PathLike[str], *, missing: str, what: str = "readable JSON") -> Any:
+    """The JSON value in a file; :class:`FileFormatError` ``missing`` (the whole message) if there is
+    no such file, ``"{path}: not {what} (reason)"`` if it cannot be read or parsed."""
     p = Path(path)
     try:
-        raw = json.loads(p.read_text(encoding="utf-8"))
+        return json.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
-        raise FileFormatError(f"{p}: no such motion file") from exc
+        raise FileFormatError(missing) from exc
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FileFormatError(f"{p}: not a readable JSON motion file ({exc})") from exc
-    return parse_motion_json(raw, source=str(p))
+        raise FileFormatError(f"{p}: not {what} ({exc})") from exc
+
+
+def read_motion_file(path: str | os.PathLike[str]) -> MotionSet:
+    """Read and validate a ``gcomreg-motion/1`` file."""
+    raw = read_json(path, missing=f"{Path(path)}: no such motion file", what="a readable JSON motion file")
+    return parse_motion_json(raw, source=str(Path(path)))
 
 
 def split_frame_spec(spec: str | os.PathLike[str]) -> tuple[Path, int | None]:

@@ -23,7 +23,7 @@ import numpy as np
 from gcomreg.errors import FileFormatError, InputError
 from gcomreg.geometry import AcquisitionGeometry, Collimator, EnergyWindow, ProjectionData
 from gcomreg.io.atomic import atomic_path, atomic_write_text, full_suffix
-from gcomreg.io.motionfile import _jsonable
+from gcomreg.io.motionfile import _jsonable, read_json
 from gcomreg.io.nifti import load_nifti_array
 from gcomreg.motion import RigidMotion
 from gcomreg.schedule import MotionSchedule
@@ -149,12 +149,7 @@ def read_projections(path: str | os.PathLike[str]) -> ProjectionData:
     side_p = sidecar_path(p)
     if not p.exists():
         raise FileFormatError(f"{p}: no such projection file")
-    if not side_p.exists():
-        raise FileFormatError(f"{p}: the sidecar {side_p.name} with the acquisition geometry is missing")
-    try:
-        side = json.loads(side_p.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FileFormatError(f"{side_p}: not readable JSON ({exc})") from exc
+    side = read_json(side_p, missing=f"{p}: the sidecar {side_p.name} with the acquisition geometry is missing")
     side = _object(side, "the sidecar", str(side_p))
     if side.get("schema") != PROJECTIONS_SCHEMA:
         raise FileFormatError(f"{side_p}: schema {side.get('schema')!r}, expected {PROJECTIONS_SCHEMA!r}")
@@ -194,12 +189,7 @@ def write_schedule(path: str | os.PathLike[str], schedule: MotionSchedule) -> No
 
 def read_schedule(path: str | os.PathLike[str]) -> MotionSchedule:
     p = Path(path)
-    try:
-        d = json.loads(p.read_text(encoding="utf-8"))
-    except FileNotFoundError as exc:
-        raise FileFormatError(f"{p}: no such schedule file") from exc
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FileFormatError(f"{p}: not readable JSON ({exc})") from exc
+    d = read_json(p, missing=f"{p}: no such schedule file")
     d = _object(d, "a schedule", str(p))
     if d.get("schema") != SCHEDULE_SCHEMA:
         raise FileFormatError(f"{p}: schema {d.get('schema')!r}, expected {SCHEDULE_SCHEMA!r}")

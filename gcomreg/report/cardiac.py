@@ -38,8 +38,8 @@ from numpy.typing import NDArray
 from scipy import ndimage as ndi
 
 from gcomreg.errors import InputError
-from gcomreg.report.polar import LvGeometry, find_lv
-from gcomreg.volume import Volume, voxel_to_world
+from gcomreg.report.polar import LvGeometry, find_lv, sample_mm
+from gcomreg.volume import Volume, voxel_to_world, world_to_voxel
 
 __all__ = [
     "CARDIAC_VIEWS",
@@ -147,7 +147,6 @@ def find_lv_region(
     if not top > 0:
         raise InputError("the image has no positive voxel: no LV to find")
     vox_ml = volume.voxel_volume_ml
-    inv = np.linalg.inv(volume.affine)
     for level in LV_THRESHOLDS:
         lab, n = ndi.label(sm >= level * top)
         if n == 0:
@@ -169,7 +168,7 @@ def find_lv_region(
             ellipsoid_ml = 4.0 / 3.0 * np.pi * 5.0**1.5 * np.sqrt(det) / 1000.0
             if region.sum() * vox_ml > max_fill * ellipsoid_ml:
                 continue
-            c_ijk = inv[:3, :3] @ c + inv[:3, 3]
+            c_ijk = world_to_voxel(volume.affine, c)
             at_c = float(ndi.map_coordinates(sm, c_ijk[:, None], order=1, mode="constant")[0])
             if at_c >= hollow_ratio * float(w.mean()):
                 continue
@@ -208,14 +207,6 @@ def find_lv_geometry(volume: Volume, *, mask: NDArray[np.bool_] | None = None) -
     k = int(np.argmax(np.abs(dots)))
     axis = evecs[:, k] * np.sign(dots[k])
     return find_lv(volume, mask=region, apex_dir=axis)
-
-
-def _sample(volume: Volume, points_mm: NDArray[np.float64]) -> NDArray[np.float32]:
-    inv = np.linalg.inv(volume.affine)
-    ijk = points_mm @ inv[:3, :3].T + inv[:3, 3]
-    flat = ijk.reshape(-1, 3).T
-    vals = ndi.map_coordinates(volume.data, flat, order=1, mode="constant", cval=0.0)
-    return vals.reshape(points_mm.shape[:-1]).astype(np.float32)
 
 
 def cardiac_views(
@@ -260,7 +251,7 @@ def cardiac_views(
               right: NDArray[np.float64]) -> NDArray[np.float32]:
         pts = (center[None, None, None, :] + offsets[:, None, None, None] * normal
                + s[None, :, None, None] * down + s[None, None, :, None] * right)
-        return _sample(volume, pts)
+        return sample_mm(volume, pts).astype(np.float32)
 
     def spacing(off: NDArray[np.float64]) -> float:
         return float(abs(off[1] - off[0])) if len(off) > 1 else 0.0

@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
 from gcomreg.errors import InputError
-from gcomreg.volume import Volume, voxel_to_world
+from gcomreg.volume import Volume, voxel_to_world, world_to_voxel
 
 __all__ = [
     "SEGMENT_NAMES",
@@ -102,10 +102,9 @@ def _unit(v: NDArray[np.float64]) -> NDArray[np.float64]:
     return v / n
 
 
-def _sample(volume: Volume, points_mm: NDArray[np.float64]) -> NDArray[np.float64]:
-    inv = np.linalg.inv(volume.affine)
-    ijk = points_mm @ inv[:3, :3].T + inv[:3, 3]
-    flat = ijk.reshape(-1, 3).T
+def sample_mm(volume: Volume, points_mm: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Trilinear values of ``volume`` at world points (mm, shape ``(..., 3)``); 0 outside the grid."""
+    flat = world_to_voxel(volume.affine, points_mm).reshape(-1, 3).T
     vals = ndi.map_coordinates(volume.data, flat, order=1, mode="constant", cval=0.0)
     return vals.reshape(points_mm.shape[:-1]).astype(np.float64)
 
@@ -148,14 +147,14 @@ def find_lv(
         # The apex is the end where the axis line runs through the wall; the base is open.
         span = t_hi - t_lo
         ts = np.linspace(t_lo, t_hi, 200)
-        prof = _sample(volume, centroid + np.outer(ts, axis))
+        prof = sample_mm(volume, centroid + np.outer(ts, axis))
         lo_part = prof[ts < t_lo + 0.3 * span].max(initial=0.0)
         hi_part = prof[ts > t_hi - 0.3 * span].max(initial=0.0)
         if lo_part > hi_part:
             axis, t, (t_lo, t_hi) = -axis, -t, (-t_hi, -t_lo)
     # Apex wall position along the axis: the hottest point of the axis profile on the apex side.
     ts = np.linspace(0.0, t_hi + 2.0 * float(volume.spacing_mm.max()), 200)
-    prof = _sample(volume, centroid + np.outer(ts, axis))
+    prof = sample_mm(volume, centroid + np.outer(ts, axis))
     t_wall = float(ts[int(np.argmax(prof))])
     cap_center = centroid + axis * max(t_wall - radius, 0.0)
     length = float(((cap_center - centroid) @ axis) - t_lo)
@@ -169,7 +168,7 @@ def find_lv(
 def _max_rays(volume: Volume, origins: NDArray[np.float64], dirs: NDArray[np.float64], r: NDArray[np.float64]):
     """Maximum of the image along rays ``origins + r·dirs`` (broadcast over leading axes)."""
     pts = origins[..., None, :] + dirs[..., None, :] * r[:, None]
-    return _sample(volume, pts).max(axis=-1)
+    return sample_mm(volume, pts).max(axis=-1)
 
 
 def polar_map(
