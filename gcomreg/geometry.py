@@ -39,6 +39,7 @@ __all__ = [
     "image_affine",
     "orbit",
     "sigma_to_fwhm",
+    "time_steps",
 ]
 
 #: FWHM of a Gaussian in units of its standard deviation: ``2·sqrt(2·ln 2)`` ≈ 2.3548.
@@ -172,6 +173,17 @@ def image_affine(shape: tuple[int, int, int], voxel_mm: float) -> NDArray[np.flo
     a = np.diag([voxel_mm, voxel_mm, voxel_mm, 1.0])
     a[:3, 3] = -voxel_mm * (np.asarray(shape, dtype=float) - 1.0) / 2.0
     return a
+
+
+def time_steps(geometry: AcquisitionGeometry) -> NDArray[np.intp]:
+    """Time step of each view: its rank among the views of the same head (the heads of a
+    multi-head camera acquire their k-th views at the same time)."""
+    head = np.asarray(geometry.head)
+    steps = np.zeros(head.size, dtype=np.intp)
+    for h in np.unique(head):
+        idx = np.flatnonzero(head == h)
+        steps[idx] = np.arange(idx.size)
+    return steps
 
 
 def orbit(

@@ -58,13 +58,14 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
 from gcomreg.errors import InputError
-from gcomreg.geometry import AcquisitionGeometry, ProjectionData
+from gcomreg.geometry import AcquisitionGeometry, ProjectionData, time_steps
 from gcomreg.motion import RigidMotion
 from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.projector import SpectProjector
 from gcomreg.recon import reconstruct, reconstruct_motion
 from gcomreg.resample import move_image
 from gcomreg.schedule import MotionSchedule
+from gcomreg.volume import Volume, center_of_mass_mm
 
 __all__ = [
     "ProjectionMotionResult",
@@ -87,16 +88,6 @@ _STEP_TOL = (2e-5, 2e-3)
 
 
 # ---------------------------------------------------------------------- small pieces
-def time_steps(geometry: AcquisitionGeometry) -> NDArray[np.int64]:
-    """Time step of each view: its rank among the views of its head (heads acquire together)."""
-    head = np.asarray(geometry.head)
-    steps = np.zeros(head.size, dtype=np.int64)
-    for h in np.unique(head):
-        idx = np.flatnonzero(head == h)
-        steps[idx] = np.arange(idx.size)
-    return steps
-
-
 def coarse_geometry(geometry: AcquisitionGeometry, factor: int) -> AcquisitionGeometry:
     """The geometry with ``factor × factor`` detector bins merged (``n_u``, ``n_v`` divisible)."""
     if factor == 1:
@@ -148,13 +139,7 @@ def _levels(geometry: AcquisitionGeometry, *, min_size: int = 16) -> list[int]:
 
 
 def _center_of_mass(image: NDArray[np.float32], affine: NDArray[np.float64]) -> NDArray[np.float64]:
-    w = np.clip(image, 0, None).astype(np.float64)
-    tot = w.sum()
-    if not tot > 0:
-        raise InputError("the reference image holds no activity")
-    ijk = np.array([(w.sum(axis=tuple(j for j in range(3) if j != i)) * np.arange(w.shape[i])).sum()
-                    for i in range(3)]) / tot
-    return np.asarray(affine[:3, :3] @ ijk + affine[:3, 3], dtype=np.float64)
+    return center_of_mass_mm(Volume(image, affine), what="reference image")
 
 
 def _log(m: RigidMotion, c: NDArray[np.float64]) -> NDArray[np.float64]:

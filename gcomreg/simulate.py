@@ -63,6 +63,7 @@ from gcomreg.geometry import (
     fwhm_to_sigma,
     image_affine,
     orbit,
+    time_steps,
 )
 from gcomreg.motion import RigidMotion
 from gcomreg.phantoms import PhantomImages, make_phantom
@@ -298,17 +299,6 @@ def check_orbit_clearance(volumes: Sequence[Volume], geometry: AcquisitionGeomet
             f"the object reaches {reach:.0f} mm from the rotation axis but the detector passes at "
             f"{r:.0f} mm; use a radius of rotation above {math.ceil(reach)} mm"
         )
-
-
-def time_steps(geometry: AcquisitionGeometry) -> NDArray[np.intp]:
-    """Time step of each view: its rank among the views of the same head (the heads of a
-    multi-head camera acquire their k-th views at the same time)."""
-    head = np.asarray(geometry.head)
-    steps = np.zeros(head.size, dtype=np.intp)
-    for h in np.unique(head):
-        idx = np.flatnonzero(head == h)
-        steps[idx] = np.arange(idx.size)
-    return steps
 
 
 def orbit_schedule(

@@ -62,19 +62,7 @@ class DaskUnavailableError(WorkflowError):
 
 
 def _failed(task: StepTask, message: str) -> StepOutcome:
-    now = time.time()
-    return StepOutcome(
-        run_index=task.run_index,
-        step_id=task.step_id,
-        ok=False,
-        exit_code=None,
-        message=message,
-        started=now,
-        ended=now,
-        seconds=0.0,
-        worker="",
-        attempt=task.attempt,
-    )
+    return StepOutcome.not_run(task, message)
 
 
 class Executor(ABC):

@@ -123,6 +123,23 @@ class StepOutcome:
     outputs: dict[str, str] = field(default_factory=dict)
     digests: dict[str, FileDigest] = field(default_factory=dict)
 
+    @classmethod
+    def not_run(cls, task: StepTask, message: str, *, worker: str = "") -> StepOutcome:
+        """A failed attempt whose step never ran (refused, withdrawn, lost): no time, no outputs."""
+        now = time.time()
+        return cls(
+            run_index=task.run_index,
+            step_id=task.step_id,
+            ok=False,
+            exit_code=None,
+            message=message,
+            started=now,
+            ended=now,
+            seconds=0.0,
+            worker=worker,
+            attempt=task.attempt,
+        )
+
 
 _STEP_LOCK = threading.Lock()  # steps capture the process's stdout/stderr: one at a time
 
@@ -205,19 +222,7 @@ def _run_locked(task: StepTask) -> StepOutcome:
     outputs = task.output_paths()
     if task.stage_dir and not os.path.isdir(task.stage_dir):
         # the runner withdrew this attempt (interrupted or timed out) before it started
-        now = time.time()
-        return StepOutcome(
-            run_index=task.run_index,
-            step_id=task.step_id,
-            ok=False,
-            exit_code=None,
-            message="withdrawn by the runner before it started",
-            started=now,
-            ended=now,
-            seconds=0.0,
-            worker=worker,
-            attempt=task.attempt,
-        )
+        return StepOutcome.not_run(task, "withdrawn by the runner before it started", worker=worker)
     if task.stage_dir and task.attempt > 1:  # what a crashed earlier attempt left: ours only
         for leftover in Path(task.stage_dir).iterdir():
             if leftover.is_dir() and not leftover.is_symlink():
