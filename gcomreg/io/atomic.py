@@ -331,6 +331,17 @@ def current_transaction() -> OutputTransaction | None:
     return _CURRENT.get()
 
 
+def _begin(path: str | os.PathLike[str]) -> tuple[Path, OutputTransaction | None]:
+    """The final path and the running transaction, if any; missing parent folders are made
+    (and left to the transaction, which removes them again on a rollback)."""
+    final = Path(path)
+    tx = _CURRENT.get()
+    created = _make_parents(final.parent)
+    if tx is not None:
+        tx.created_dirs.extend(created)
+    return final, tx
+
+
 @contextlib.contextmanager
 def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     """Yield a temporary path beside ``path`` (same suffixes); on success it becomes ``path``.
@@ -340,11 +351,7 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     :func:`output_transaction` the rename waits for the transaction's commit. On an exception
     the temporary file is removed and ``path`` is untouched.
     """
-    final = Path(path)
-    tx = _CURRENT.get()
-    created = _make_parents(final.parent)
-    if tx is not None:
-        tx.created_dirs.extend(created)
+    final, tx = _begin(path)
     tmp = _new_temp_file(final)
     try:
         yield tmp
@@ -368,11 +375,7 @@ def atomic_folder(path: str | os.PathLike[str]) -> Iterator[Path]:
     that the folder is gcomreg's own earlier output, :mod:`gcomreg.io.dicom.common`). The
     folder gets umask permissions; its files are synced before the rename.
     """
-    final = Path(path)
-    tx = _CURRENT.get()
-    created = _make_parents(final.parent)
-    if tx is not None:
-        tx.created_dirs.extend(created)
+    final, tx = _begin(path)
     tmp = _new_temp_dir(final)
     try:
         yield tmp
