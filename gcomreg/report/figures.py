@@ -26,6 +26,7 @@ from __future__ import annotations
 import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -128,6 +129,26 @@ def display_scaling(volumes: Sequence[Volume], *, scale: str = "auto") -> Displa
     if len(volumes) > 1:
         note += "; totals " + ", ".join(f"{t:.3g}" for t in totals)
     return DisplayScaling(mode=mode, factors=factors, totals=totals, note=note)
+
+
+def _label_grid(
+    axes: Any,
+    letters: Sequence[tuple[str, str, str, str]],
+    col_titles: Sequence[str],
+    row_labels: Sequence[str],
+    *,
+    row_fontsize: int,
+) -> None:
+    """Bare panels: no ticks, each row's orientation letters, column titles on top, row labels left."""
+    for r, row in enumerate(axes):
+        for c, ax in enumerate(row):
+            ax.set_xticks([])
+            ax.set_yticks([])
+            _letters(ax, letters[r])
+            if r == 0:
+                ax.set_title(col_titles[c], fontsize=9)
+            if c == 0:
+                ax.set_ylabel(row_labels[r], fontsize=row_fontsize)
 
 
 def _letters(ax, letters: tuple[str, str, str, str], *, fontsize: float = 6.0) -> None:
@@ -304,16 +325,7 @@ def slices_figure(
         sp = _plane_spacing(ref_sp, pl)
         aspects.append(float(sp[1] / sp[0]))
     _show_panels(fig, axes, panels, [list(range(n))], scaling, cmap=cmap, aspects=aspects, vmax=vmax)
-    for r, pl in enumerate(planes):
-        for c in range(n):
-            ax = axes[r][c]
-            ax.set_xticks([])
-            ax.set_yticks([])
-            _letters(ax, PLANE_LETTERS[pl])
-            if r == 0:
-                ax.set_title(titles[c], fontsize=9)
-            if c == 0:
-                ax.set_ylabel(pl, fontsize=8)
+    _label_grid(axes, [PLANE_LETTERS[pl] for pl in planes], titles, list(planes), row_fontsize=8)
     _footer(fig, f"slices {where}; {scaling.note}", width_in=float(fig.get_size_inches()[0]))
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
@@ -535,16 +547,7 @@ def grid_figure(
     sp = _plane_spacing(ref_sp, plane)
     groups = [[c] for c in range(n_c)] if scale == "column" else [list(range(n_c))]
     _show_panels(fig, axes, panels, groups, scaling, cmap=cmap, aspects=[float(sp[1] / sp[0])] * n_r)
-    for r in range(n_r):
-        for c in range(n_c):
-            ax = axes[r][c]
-            ax.set_xticks([])
-            ax.set_yticks([])
-            _letters(ax, PLANE_LETTERS[plane])
-            if r == 0:
-                ax.set_title(col_titles[c], fontsize=9)
-            if c == 0:
-                ax.set_ylabel(row_titles[r], fontsize=9)
+    _label_grid(axes, [PLANE_LETTERS[plane]] * n_r, col_titles, row_titles, row_fontsize=9)
     where = (f"{plane} slice through the LV centre" if point is not None and (at_mm is None or isinstance(at_mm, str))
              else (f"{plane} slice through the first image's centre of mass" if point is None
                    else f"{plane} slice through ({point[0]:.1f}, {point[1]:.1f}, {point[2]:.1f}) mm"))
