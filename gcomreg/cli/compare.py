@@ -23,10 +23,11 @@ import numpy as np
 from rich.table import Table
 
 from gcomreg.cli.console import out_console
-from gcomreg.cli.image_options import all_or_nothing
-from gcomreg.errors import InputError
+from gcomreg.cli.options import all_or_nothing, apply_options, quiet_option
+from gcomreg.errors import FileFormatError, InputError
+from gcomreg.io.frames import FrameRef
 from gcomreg.io.images import read_series, read_volume
-from gcomreg.io.motionfile import MotionSet, read_motion_file
+from gcomreg.io.motionfile import MotionSet, match_motions, read_motion_file
 from gcomreg.io.tables import save_figure, write_table
 from gcomreg.metrics import motion_error, relative_rmsd, rmsd
 from gcomreg.motion import RigidMotion
@@ -35,15 +36,12 @@ from gcomreg.volume import Volume, check_same_grid, grid_points_mm
 
 
 def table_outputs(f):
-    f = all_or_nothing("md_path", "csv_path", "json_path")(f)
-    for opt in (
+    return apply_options(all_or_nothing("md_path", "csv_path", "json_path")(f), [
         click.option("--md", "md_path", type=click.Path(path_type=Path), help="Also write the table as Markdown."),
         click.option("--csv", "csv_path", type=click.Path(path_type=Path), help="Also write the table as CSV."),
         click.option("--json", "json_path", type=click.Path(path_type=Path), help="Also write the table as JSON."),
-        click.option("-q", "--quiet", is_flag=True, help="Do not print the table."),
-    ):
-        f = opt(f)
-    return f
+        quiet_option,
+    ])
 
 
 def emit(table: ResultTable, *, md_path: Path | None, csv_path: Path | None, json_path: Path | None,
@@ -67,11 +65,11 @@ def emit(table: ResultTable, *, md_path: Path | None, csv_path: Path | None, jso
 
 
 def labelled_frames(paths: tuple[Path, ...]) -> list[tuple[str, Volume]]:
+    """Every frame of every input with its label for tables: file name, ``#k`` for a 4-D file's frames."""
     out = []
     for p in paths:
         series = read_series(p)
-        for k, v in enumerate(series):
-            out.append((p.name if len(series) == 1 else f"{p.name}#{k}", v))
+        out += [(ref.display, v) for ref, v in zip(FrameRef.of_series(p, len(series)), series, strict=True)]
     return out
 
 
@@ -116,26 +114,20 @@ def compare_images(reference: Path, images: tuple[Path, ...], mask: Path | None,
     emit(table, md_path=md_path, csv_path=csv_path, json_path=json_path, quiet=quiet)
 
 
-def _pair_frames(est: MotionSet, truth: MotionSet) -> list[tuple[int, str, RigidMotion, RigidMotion, str]]:
-    """Match estimated and true frames: by moving-image file name, else in order."""
-    def key(m: str | None) -> str:
-        return Path(str(m).split("#")[0]).name + ("#" + str(m).split("#")[1] if m and "#" in m else "")
-
-    t_by_name = {key(f.moving): f for f in truth.frames if f.moving}
-    pairs = []
-    if all(f.moving and key(f.moving) in t_by_name for f in est.frames):
-        for f in est.frames:
-            t = t_by_name[key(f.moving)]
-            pairs.append((f.index, key(f.moving), f.motion, t.motion, f.method))
-        return pairs
-    if len(est.frames) != len(truth.frames):
-        raise InputError(
-            f"the estimate has {len(est.frames)} frames and the truth {len(truth.frames)}, and their "
-            "moving-image names do not match"
-        )
-    for f, t in zip(est.frames, truth.frames, strict=True):
-        pairs.append((f.index, key(f.moving) if f.moving else str(f.index), f.motion, t.motion, f.method))
-    return pairs
+def _pair_frames(
+    est: MotionSet, truth: MotionSet, *, truth_path: Path
+) -> list[tuple[int, str, RigidMotion, RigidMotion, str]]:
+    """Each estimated frame with its true motion: the truth file's frame for the image the
+    estimate names, by the rule of :func:`gcomreg.io.motionfile.match_motions` (by name, else in order)."""
+    labels = [FrameRef.parse(f.moving) if f.moving else None for f in est.frames]
+    try:
+        true = match_motions(labels, truth, motion_file=truth_path)
+    except FileFormatError as exc:
+        raise InputError(f"{truth_path}: {exc}") from exc
+    return [
+        (f.index, lab.display if lab is not None else str(f.index), f.motion, t, f.method)
+        for f, lab, t in zip(est.frames, labels, true, strict=True)
+    ]
 
 
 @compare.command("motion", short_help="Estimated motion against the true motion.")
@@ -167,7 +159,7 @@ def compare_motion(estimate: Path, truth: Path, object_image: Path | None, thres
         raise InputError(f"{obj_path}: no voxel above the threshold; no object to measure displacements over")
     center = pts.mean(axis=0)
     rows = []
-    for index, name, m_est, m_true, method in _pair_frames(est, tru):
+    for index, name, m_est, m_true, method in _pair_frames(est, tru, truth_path=truth):
         e = motion_error(m_est, m_true, points_mm=pts, center_mm=center)
         te, tt = m_est.translation_mm(center), m_true.translation_mm(center)
         re, rt = m_est.euler_deg(), m_true.euler_deg()
@@ -195,11 +187,14 @@ def compare_motion(estimate: Path, truth: Path, object_image: Path | None, thres
          md_path=md_path, csv_path=csv_path, json_path=json_path, quiet=quiet, display=compact)
 
 
+def _check_lv_options(path: Path | None, label: str | None) -> None:
+    if path is None and label is not None:
+        raise click.UsageError("--lv-label names a label of the --lv-mask label image; give --lv-mask too")
+
+
 def _lv_mask(path: Path | None, label: str | None, like: Volume) -> np.ndarray | None:
     """The myocardium mask of ``--lv-mask`` (image > 0, or the ``--lv-label`` of a label image)."""
     if path is None:
-        if label is not None:
-            raise InputError("--lv-label names a label of the --lv-mask label image; give --lv-mask too")
         return None
     if label is not None:
         from gcomreg.io.labels import read_labels
@@ -285,17 +280,18 @@ def compare_slices(images: tuple[Path, ...], output: Path, titles: str | None, p
     saying how the panels are scaled."""
     from gcomreg.report.figures import cardiac_figure, slices_figure
 
+    if at_heart and at_mm is not None:
+        raise click.UsageError("give --at X Y Z or --at heart, not both")
+    if cardiac and at_mm is not None:
+        raise click.UsageError("--cardiac cuts through the LV's own axes; --at X Y Z does not apply")
+    _check_lv_options(lv_mask, lv_label)
     frames = labelled_frames(images)
     names = [t.strip() for t in titles.split(",")] if titles else [n for n, _ in frames]
     if len(names) != len(frames):
-        raise InputError(f"{len(names)} titles for {len(frames)} images")
-    if at_heart and at_mm is not None:
-        raise InputError("give --at X Y Z or --at heart, not both")
+        raise click.BadParameter(f"{len(names)} titles for {len(frames)} images", param_hint="--titles")
     vols = [v for _, v in frames]
     mask = _lv_mask(lv_mask, lv_label, vols[0])
     if cardiac:
-        if at_mm is not None:
-            raise InputError("--cardiac cuts through the LV's own axes; --at X Y Z does not apply")
         fig = cardiac_figure(vols, names, lv_mask=mask, n_short_axis=sa_slices, n_long_axis=la_slices, scale=scale,
                              vmax=vmax, cmap=cmap, suptitle=suptitle)
     else:
@@ -327,10 +323,12 @@ def compare_polar(images: tuple[Path, ...], output: Path, titles: str | None, no
     from gcomreg.report.figures import polar_figure
     from gcomreg.report.polar import SEGMENT_NAMES, find_lv, polar_map
 
+    _check_lv_options(lv_mask, lv_label)
     frames = labelled_frames(images)
     names = [t.strip() for t in titles.split(",")] if titles else [n for n, _ in frames]
     if len(names) != len(frames):
-        raise InputError(f"{len(names)} titles for {len(frames)} images")
+        raise click.BadParameter(f"{len(names)} titles for {len(frames)} images", param_hint="--titles")
+
     def lv_of(v: Volume, mask: np.ndarray | None) -> Any:
         # Without a mask: a hot, hollow region (find_lv_region), not the brightest one (the liver).
         if apex_dir is None:
