@@ -24,8 +24,10 @@ from gcomreg.report.figures import cardiac_figure, grid_figure
 from gcomreg.studies.common import (
     ObjectRegion,
     estimate_row,
-    image_rmse,
+    forward_model_line,
+    image_errors,
     md_table,
+    pose_columns,
     timing_lines,
     truth_line,
     write_outputs,
@@ -53,10 +55,7 @@ ROT_ERR = ("rot. err. (deg)", "rotation_error_deg")
 DISPL_ERR = ("mean displ. err. (mm)", "mean_displacement_error_mm")
 RMSD = ("RMSD (eq. 3)", "rmsd")
 ESTIMATE_COLUMNS: list[Column | Measure] = [
-    brief("Tx (cm)", lambda r: r["translation_cm"][0]),
-    brief("Ty (cm)", lambda r: r["translation_cm"][1]),
-    brief("Tz (cm)", lambda r: r["translation_cm"][2]),
-    brief("Rot y (deg)", lambda r: r["rotation_deg"][1]),
+    *pose_columns(("Tx (cm)", "Ty (cm)", "Tz (cm)"), {"Rot y (deg)": 1}),
     RMSD,
     ("rel. RMSD", "relative_rmsd"),
     ROT_ERR,
@@ -259,10 +258,8 @@ def report(ctx: Any) -> None:
         truth_img = read_volume(mc_true[(n, rep)])
         imgs = {"none": read_volume(mc_none[(n, rep)]), "gcom": read_volume(mc_est[(n, "gcom", rep)]),
                 "gcom+refine": read_volume(mc_est[(n, "refine", rep)])}
-        for k, img in imgs.items():
-            e, rel = image_rmse(img, truth_img)
-            rmse_results.append({"study": STUDY, "case": n, "replicate": int(rep), "reconstruction": k,
-                                 "truth": "true-motion recon-mc", "rmse": e, "relative_rmse": rel})
+        rmse_results += image_errors(truth_img, imgs, kind="reconstruction", truth_name="true-motion recon-mc",
+                                     measure="rmse", study=STUDY, case=n, replicate=int(rep))
         if rep == 0 and n == cardiac_case:
             cardiac_imgs = {"true motion": truth_img, "no compensation": imgs["none"], "GCOM motion": imgs["gcom"]}
         if rep == 0:
@@ -280,10 +277,8 @@ def report(ctx: Any) -> None:
         t_img = read_volume(s_true[(n, rep)])
         imgs = {"none": read_volume(s_none[(n, rep)]), "gcom": read_volume(sums[(n, "gcom", rep)]),
                 "gcom+refine": read_volume(sums[(n, "refine", rep)])}
-        for k, img in imgs.items():
-            e, rel = image_rmse(img, t_img)
-            sum_results.append({"study": STUDY, "case": n, "replicate": int(rep), "sum": k,
-                                "truth": "sum with the true motion", "rmsd": e, "relative_rmsd": rel})
+        sum_results += image_errors(t_img, imgs, kind="sum", truth_name="sum with the true motion", measure="rmsd",
+                                    study=STUDY, case=n, replicate=int(rep))
         if rep == 0:
             fig1_cols["no compensation"].append(imgs["none"])
             fig1_cols["GCOM compensation"].append(imgs["gcom"])
@@ -334,6 +329,8 @@ Grid {size}³ (400 mm field of view), one head, {p['views']} views over 180°, O
 and resolution compensation, {p['iterations']} iterations × {p['subsets']} subsets. Configuration 2
 is configuration 1 moved analytically. {truth_line(truth, region)} Errors are against that motion:
 the angle of the residual rotation and the mean displacement over the phantom's voxels.
+
+{forward_model_line(p.get('oversample', 1))}
 
 **Replicates.** Every noisy case ({', '.join(LABEL.get(n, n) for n in noisy)}) ran {n_rep} times, each
 replicate with its own Poisson seeds (`{p['seed']}-r<replicate>-<counts>-<acquisition>`) drawn on
@@ -419,7 +416,8 @@ configuration 1's LV-wall label; the figure states the slice spacing and the col
         "claims": [c.as_dict() for c in claims],
         "truth_matrix": truth.matrix.tolist(),
         "replicates": n_rep,
-        "parameters": {k: p[k] for k in ("size", "views", "iterations", "subsets", "noisy", "replicates", "seed")},
+        "parameters": {**{k: p[k] for k in ("size", "views", "iterations", "subsets", "noisy", "replicates", "seed")},
+                       "oversample": int(p.get("oversample", 1))},
     }
     write_outputs(ctx, study=STUDY, report_md=md, results=results, figures={"fig1": fig1, "fig2": fig2,
                                                                            "fig_cardiac": fig_cardiac})
