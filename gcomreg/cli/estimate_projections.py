@@ -51,6 +51,7 @@ def motion_set(result: object, *, source: str) -> MotionSet:
         "step_at_views": [int(v) for v in np.flatnonzero(labels[1:] != labels[:-1]) + 1],
         "rounds": [
             {"round": r.round, "seconds_reference": r.seconds_reference, "seconds_fit": r.seconds_fit,
+             "residual_mm": None if r.residual_mm != r.residual_mm else r.residual_mm,
              "matrices": [m.matrix.tolist() for m in r.motions]}
             for r in result.rounds
         ],
@@ -84,7 +85,7 @@ def motion_set(result: object, *, source: str) -> MotionSet:
               help="Write the schedule (segments and estimated states), ready for recon-mc --motion.")
 @click.option("--reference-image", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Starting reference image (first segment's pose) [default: the uncorrected OSEM].")
-@click.option("--rounds", type=click.IntRange(min=1), default=3, show_default=True,
+@click.option("--rounds", type=click.IntRange(min=1), default=6, show_default=True,
               help="Rounds of fit ⇄ motion-modelled OSEM.")
 @click.option("--min-step-mm", type=click.FloatRange(min=0), default=1.0, show_default=True,
               help="Detection: smallest translation change reported as a step (mm).")
