@@ -18,14 +18,15 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import click
 import pytest
-from workflow_helpers import provenance, run, statuses, write_workflow
+from workflow_helpers import provenance, run, statuses, write_pair, write_steps, write_workflow
 
 from gcomreg.cli.catalog import ClickCatalog, is_output_param
-from gcomreg.cli.main import cli
+from gcomreg.cli.main import cli, main
 from gcomreg.workflow.batch import read_subjects
 from gcomreg.workflow.errors import WorkflowError
 
@@ -78,115 +79,92 @@ steps:
 """
 
 
-def _setup_projection(d: Path) -> Path:
-    (d / "proj.nii.gz").write_bytes(b"\x1f\x8b fake counts")
-    (d / "proj.json").write_text('{"geometry": {"angles_deg": [0, 3], "radius_mm": [250, 250]}}')
-    return d / "proj.nii.gz"
+@dataclass(frozen=True)
+class Companion:
+    """Files a step reads beside (or inside) its main input, and the one edit that must rerun it."""
+
+    files: dict[str, str | bytes]  # path below the data folder → contents
+    main: str  # what the step is given
+    edit: tuple[str, str | bytes]  # path → new contents
+    changed: str  # what the rerun's reason must name
+    keep_mtime: bool = False  # restore the old mtime (to the nanosecond) after the edit
 
 
-def _edit_projection(d: Path) -> None:
-    (d / "proj.json").write_text('{"geometry": {"angles_deg": [0, 4], "radius_mm": [250, 250]}}')
+def _write(p: Path, data: str | bytes) -> None:
+    p.parent.mkdir(parents=True, exist_ok=True)
+    if isinstance(data, bytes):
+        p.write_bytes(data)
+    else:
+        p.write_text(data)
 
 
-def _setup_labels(d: Path) -> Path:
-    (d / "labels.nii.gz").write_bytes(b"\x1f\x8b fake labels")
-    (d / "labels.json").write_text('{"labels": [{"value": 9, "name": "lv_wall"}]}')
-    return d / "labels.nii.gz"
+def _setup(d: Path, case: Companion) -> Path:
+    for name, data in case.files.items():
+        _write(d / name, data)
+    return d / case.main
 
 
-def _edit_labels(d: Path) -> None:
-    (d / "labels.json").write_text('{"labels": [{"value": 9, "name": "rv_wall"}]}')
-
-
-def _setup_interfile_same_stem(d: Path) -> Path:
-    (d / "sino.h00").write_text("!INTERFILE :=\n!matrix size [1] := 4\n")
-    (d / "sino.a00").write_bytes(b"\0" * 64)
-    return d / "sino.h00"
-
-
-def _edit_interfile_same_stem(d: Path) -> None:
-    (d / "sino.a00").write_bytes(b"\0" * 63 + b"\1")
-
-
-def _setup_interfile_named(d: Path) -> Path:
-    (d / "img.hv").write_text("!INTERFILE :=\n!name of data file := voxels.bin\n")
-    (d / "voxels.bin").write_bytes(b"\0" * 64)
-    return d / "img.hv"
-
-
-def _edit_interfile_named(d: Path) -> None:
-    (d / "voxels.bin").write_bytes(b"\1" * 64)
-
-
-def _setup_dicom_folder(d: Path) -> Path:
-    series = d / "ct" / "series1"
-    series.mkdir(parents=True)
-    for i in range(3):
-        (series / f"IM{i:04d}").write_bytes(b"DICM" + bytes([i]) * 32)
-    return d / "ct"
-
-
-def _edit_dicom_folder(d: Path) -> None:
-    (d / "ct" / "series1" / "IM0001").write_bytes(b"DICM" + bytes([9]) * 32)
-
-
-def _setup_same_size_and_mtime(d: Path) -> Path:
-    (d / "motion.json").write_text('{"a": 1}')
-    return d / "motion.json"
-
-
-def _edit_same_size_and_mtime(d: Path) -> None:
-    p = d / "motion.json"
+def _edit(d: Path, case: Companion) -> None:
+    p = d / case.edit[0]
     st = p.stat()
-    p.write_text('{"a": 2}')  # same size
-    os.utime(p, ns=(st.st_atime_ns, st.st_mtime_ns))  # and the old mtime, to the nanosecond
+    _write(p, case.edit[1])
+    if case.keep_mtime:
+        os.utime(p, ns=(st.st_atime_ns, st.st_mtime_ns))
 
 
+GEOMETRY = '{{"geometry": {{"angles_deg": [0, {}], "radius_mm": [250, 250]}}}}'
+LABELS = '{{"labels": [{{"value": 9, "name": "{}"}}]}}'
+DICOM = {f"ct/series1/IM{i:04d}": b"DICM" + bytes([i]) * 32 for i in range(3)}
+INTERFILE_NAMED = "!INTERFILE :=\n!name of data file := voxels.bin\n"
+
+# case: Companion(files written, what the step reads, (file edited, its new contents), what the reason names)
+PROJECTION = Companion(
+    {"proj.nii.gz": b"\x1f\x8b fake counts", "proj.json": GEOMETRY.format(3)}, "proj.nii.gz",
+    ("proj.json", GEOMETRY.format(4)), "proj.json",
+)
 COMPANION_CASES = {
-    "projection sidecar": (_setup_projection, _edit_projection, "proj.json"),
-    "label table": (_setup_labels, _edit_labels, "labels.json"),
-    "interfile data file (same stem)": (
-        _setup_interfile_same_stem,
-        _edit_interfile_same_stem,
-        "sino.a00",
+    "projection sidecar": PROJECTION,
+    "label table": Companion(
+        {"labels.nii.gz": b"\x1f\x8b fake labels", "labels.json": LABELS.format("lv_wall")}, "labels.nii.gz",
+        ("labels.json", LABELS.format("rv_wall")), "labels.json",
     ),
-    "interfile data file (named in the header)": (
-        _setup_interfile_named,
-        _edit_interfile_named,
-        "voxels.bin",
+    "interfile data file (same stem)": Companion(
+        {"sino.h00": "!INTERFILE :=\n!matrix size [1] := 4\n", "sino.a00": b"\0" * 64}, "sino.h00",
+        ("sino.a00", b"\0" * 63 + b"\1"), "sino.a00",
     ),
-    "file deep inside a DICOM folder": (_setup_dicom_folder, _edit_dicom_folder, "ct"),
-    "rewrite keeping size and mtime": (
-        _setup_same_size_and_mtime,
-        _edit_same_size_and_mtime,
-        "motion.json",
+    "interfile data file (named in the header)": Companion(
+        {"img.hv": INTERFILE_NAMED, "voxels.bin": b"\0" * 64}, "img.hv", ("voxels.bin", b"\1" * 64), "voxels.bin"
+    ),
+    "file deep inside a DICOM folder": Companion(DICOM, "ct", ("ct/series1/IM0001", b"DICM" + bytes([9]) * 32), "ct"),
+    "rewrite keeping size and mtime": Companion(  # the same size, and the old mtime to the nanosecond
+        {"motion.json": '{"a": 1}'}, "motion.json", ("motion.json", '{"a": 2}'), "motion.json", keep_mtime=True
     ),
 }
 
 
 @pytest.mark.parametrize("case", list(COMPANION_CASES))
 def test_editing_any_file_a_step_reads_runs_it_again(tmp_path, case):
-    setup, edit, changed = COMPANION_CASES[case]
+    companion = COMPANION_CASES[case]
     data = tmp_path / "data"
     data.mkdir()
-    main_file = setup(data)
+    main_file = _setup(data, companion)
     wf = write_workflow(tmp_path, READER)
     out, log = tmp_path / "out", tmp_path / "calls.txt"
     args = (wf, "--out", out, "--set", f"data={main_file}", "--set", f"log={log}")
     assert run(*args) == 0
     assert run(*args) == 0
     assert statuses(out) == {"read": "skipped"}, "unchanged inputs are up to date"
-    edit(data)
+    _edit(data, companion)
     assert run(*args) == 0
     step = provenance(out)["steps"][0]
     assert step["status"] == "done", f"{case}: an edit must make the step run again"
-    assert changed in step["reason"]
+    assert companion.changed in step["reason"]
 
 
 def test_a_removed_sidecar_runs_the_step_again(tmp_path):
     data = tmp_path / "data"
     data.mkdir()
-    proj = _setup_projection(data)
+    proj = _setup(data, PROJECTION)
     wf = write_workflow(tmp_path, READER)
     out = tmp_path / "out"
     assert run(wf, "--out", out, "--set", f"data={proj}") == 0
@@ -196,11 +174,9 @@ def test_a_removed_sidecar_runs_the_step_again(tmp_path):
 
 
 def test_an_edited_sidecar_a_step_wrote_beside_its_output_runs_it_again(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    steps:
       - {id: make, python: hostile_steps:write_beside, outputs: {out: sim/p.nii.gz}}
       - {id: use, python: hostile_steps:copy_input, inputs: {data: sim/p.nii.gz},
          outputs: {out: use.txt}}
@@ -221,12 +197,9 @@ def test_an_edited_sidecar_a_step_wrote_beside_its_output_runs_it_again(tmp_path
 
 
 def test_a_segfault_fails_only_its_step_and_is_retried_alone(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    vars: {marker: ""}
-    steps:
       - {id: crash, python: hostile_steps:segfault_once, params: {marker: "${marker}"},
          outputs: {out: crash.txt}}
       - {id: slow, python: hostile_steps:sleep_then_write, params: {sleep: 1.0},
@@ -234,6 +207,7 @@ def test_a_segfault_fails_only_its_step_and_is_retried_alone(tmp_path):
       - {id: after, python: hostile_steps:sleep_then_write, params: {sleep: 0},
          inputs: {x: slow.txt}, outputs: {out: after.txt}}
     """,
+        variables={"marker": ""},
     )
     out = tmp_path / "out"
     assert run(wf, "--out", out, "--jobs", "2", "--set", f"marker={tmp_path / 'm'}") == 0
@@ -246,11 +220,9 @@ def test_a_segfault_fails_only_its_step_and_is_retried_alone(tmp_path):
 
 
 def test_a_worker_that_always_dies_says_how(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    steps:
       - {id: die, python: workflow_helpers:kill_always, outputs: {out: 1.txt}}
     """,
     )
@@ -262,11 +234,9 @@ def test_a_worker_that_always_dies_says_how(tmp_path):
 
 
 def test_a_step_over_its_timeout_fails_alone(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    steps:
       - {id: hang, python: hostile_steps:sleep_then_write, params: {sleep: 60},
          timeout: 0.5, outputs: {out: hang.txt}}
       - {id: fine, python: hostile_steps:sleep_then_write, params: {sleep: 0.2},
@@ -288,11 +258,9 @@ def test_a_step_over_its_timeout_fails_alone(tmp_path):
 
 
 def test_step_timeout_on_the_command_line(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    steps:
       - {id: hang, python: hostile_steps:sleep_then_write, params: {sleep: 60},
          outputs: {out: hang.txt}}
       - {id: own, python: hostile_steps:sleep_then_write, params: {sleep: 1.5}, timeout: 1m,
@@ -306,11 +274,9 @@ def test_step_timeout_on_the_command_line(tmp_path):
 
 @pytest.mark.parametrize("bad", ["0", "-3", "ten", "5 days"])
 def test_bad_time_limits_are_clean_errors(capsys, tmp_path, bad):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         f"""
-    schema: gcomreg-workflow/1
-    steps:
       - {{id: a, python: workflow_helpers:write_text, params: {{text: x}}, timeout: "{bad}",
          outputs: {{out: a.txt}}}}
     """,
@@ -392,16 +358,14 @@ def test_a_killed_runner_takes_its_workers_with_it(tmp_path):
 
 
 def test_a_failed_attempt_keeps_the_previous_good_outputs(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    vars: {text: v1, fail: false}
-    steps:
       - {id: make, python: hostile_steps:write_then_maybe_fail,
          params: {text: "${text}", fail: "${fail}"}, outputs: {a: a.txt, b: sub/b.txt}}
       - {id: use, python: workflow_helpers:concat, inputs: {parts: [a.txt]}, outputs: {out: c.txt}}
     """,
+        variables={"text": "v1", "fail": False},
     )
     out = tmp_path / "out"
     assert run(wf, "--out", out) == 0
@@ -414,11 +378,9 @@ def test_a_failed_attempt_keeps_the_previous_good_outputs(tmp_path):
 
 
 def test_clean_up_never_touches_files_the_step_did_not_write(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    steps:
       - {id: a, python: workflow_helpers:write_text, params: {text: x}, outputs: {out: a}}
       - {id: ab, python: hostile_steps:sleep_then_write, params: {sleep: 0}, outputs: {out: a.b}}
     """,
@@ -435,11 +397,9 @@ def test_clean_up_never_touches_files_the_step_did_not_write(tmp_path):
 
 
 def test_a_folder_the_workflow_did_not_write_is_never_replaced(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    steps:
       - id: phantom
         command: simulate phantom
         outputs: {output: ph}
@@ -461,8 +421,8 @@ def test_a_folder_the_workflow_did_not_write_is_never_replaced(tmp_path):
 # -- 5. a workflow writes only inside --out -------------------------------------------------
 
 
-def _plan_error(capsys, tmp_path, text: str) -> str:
-    wf = write_workflow(tmp_path, text)
+def _plan_error(capsys, tmp_path, steps: str) -> str:
+    wf = write_steps(tmp_path, steps)
     assert run(wf, "--out", tmp_path / "out", "--dry-run") == 1
     return _error_line(capsys)
 
@@ -471,17 +431,8 @@ def test_an_output_parameter_under_inputs_is_refused(capsys, tmp_path):
     target = tmp_path / "precious.json"
     target.write_text("{}")
     (tmp_path / "r.nii.gz").write_bytes(b"x")
-    line = _plan_error(
-        capsys,
-        tmp_path,
-        f"""
-    schema: gcomreg-workflow/1
-    steps:
-      - id: est
-        command: estimate
-        inputs: {{reference: r.nii.gz, moving: [r.nii.gz], output: {target}}}
-    """,
-    )
+    step = f"{{id: est, command: estimate, inputs: {{reference: r.nii.gz, moving: [r.nii.gz], output: {target}}}}}"
+    line = _plan_error(capsys, tmp_path, "- " + step)
     assert "'output' is a file 'gcomreg estimate' writes; declare it under outputs" in line
     assert target.read_text() == "{}"
 
@@ -493,31 +444,17 @@ def test_an_output_parameter_under_inputs_is_refused(capsys, tmp_path):
 def test_raw_args_may_write_only_declared_outputs(capsys, tmp_path, token):
     (tmp_path / "r.nii.gz").write_bytes(b"x")
     tokens = ["${inputs.ref}", "${inputs.ref}", "-q"] + (["-o", token] if not token.startswith("-") else [token])
-    line = _plan_error(
-        capsys,
-        tmp_path,
-        f"""
-    schema: gcomreg-workflow/1
-    steps:
-      - id: est
-        command: estimate
-        inputs: {{ref: r.nii.gz}}
-        outputs: {{motion: m.json}}
-        args: {json.dumps(tokens)}
-    """,
-    )
+    args = json.dumps(tokens)
+    step = f"{{id: est, command: estimate, inputs: {{ref: r.nii.gz}}, outputs: {{motion: m.json}}, args: {args}}}"
+    line = _plan_error(capsys, tmp_path, "- " + step)
     assert "is not a declared output" in line
 
 
 def test_raw_args_with_declared_outputs_are_staged_in_every_spelling(tmp_path):
-    from workflow_helpers import write_pair
-
     ref, mov, _ = write_pair(tmp_path / "data", size=16)
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         f"""
-    schema: gcomreg-workflow/1
-    steps:
       - id: est
         command: estimate
         inputs: {{ref: {ref}, mov: {mov}}}
@@ -538,11 +475,9 @@ def test_an_output_through_a_symbolic_link_out_of_the_folder_is_refused(capsys, 
     out = tmp_path / "out"
     out.mkdir()
     (out / "link").symlink_to(outside)
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    steps:
       - {id: a, python: workflow_helpers:write_text, params: {text: x}, outputs: {out: link/a.txt}}
     """,
     )
@@ -583,11 +518,9 @@ def step(ctx):
 
 def test_dry_run_and_planning_import_nothing(tmp_path, capsys):
     (tmp_path / "side_effect_mod_h11.py").write_text(MARKER_MODULE)
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    steps:
       - {id: a, python: side_effect_mod_h11:step, outputs: {out: a.txt}}
     """,
     )
@@ -717,14 +650,12 @@ def test_subject_folders_that_collide_are_refused_before_anything_runs(capsys, t
 
 
 def test_a_subject_reading_another_subjects_output_is_refused(capsys, tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    vars: {src: ""}
-    steps:
       - {id: a, python: workflow_helpers:concat, inputs: {parts: ["${src}"]}, outputs: {out: a.txt}}
     """,
+        variables={"src": ""},
     )
     out = tmp_path / "out"
     (out / "s1").mkdir(parents=True)
@@ -737,15 +668,13 @@ def test_a_subject_reading_another_subjects_output_is_refused(capsys, tmp_path):
 
 
 def test_sigterm_during_a_batch_still_writes_the_summary(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    vars: {pidfile: ""}
-    steps:
       - {id: slow, python: hostile_steps:sleep_then_write, params: {sleep: 2, pidfile: "${pidfile}"},
          outputs: {out: slow.txt}}
     """,
+        variables={"pidfile": ""},
     )
     pidfile = tmp_path / "worker.pid"
     csv_path = tmp_path / "subjects.csv"
@@ -767,18 +696,14 @@ def test_sigterm_during_a_batch_still_writes_the_summary(tmp_path):
 
 def test_an_edited_projection_sidecar_reconstructs_again_with_the_new_geometry(tmp_path):
     """The issue's own example: `reconstruct` must not stay "up to date" with a stale image."""
-    from gcomreg.cli.main import main
-
     data = tmp_path / "data"
     assert main(["simulate", "phantom", "mcat", "--size", "16", "-o", str(data / "ph"), "-q"]) == 0
     assert main(["simulate", "project", str(data / "ph" / "activity.nii.gz"), "--mu",
                  str(data / "ph" / "mu.nii.gz"), "--views", "8", "--counts-total", "100000",
                  "--noise-free", "-o", str(data / "p.nii.gz"), "-q"]) == 0
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    steps:
       - id: recon
         command: reconstruct
         inputs: {projections: data/p.nii.gz}
@@ -801,15 +726,13 @@ def test_an_edited_projection_sidecar_reconstructs_again_with_the_new_geometry(t
 
 
 def test_what_a_crashed_attempt_wrote_is_not_moved_into_place(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    vars: {marker: ""}
-    steps:
       - {id: a, python: hostile_steps:litter_then_die_once, params: {marker: "${marker}"},
          outputs: {out: a.txt}}
     """,
+        variables={"marker": ""},
     )
     out = tmp_path / "out"
     assert run(wf, "--out", out, "--set", f"marker={tmp_path / 'm'}") == 0
@@ -820,16 +743,10 @@ def test_what_a_crashed_attempt_wrote_is_not_moved_into_place(tmp_path):
 
 def test_a_dicom_folder_a_step_wrote_can_be_replaced_by_gcomreg_later(tmp_path):
     """Its ownership marker names where it ended up, not the staging folder it was written in."""
-    from workflow_helpers import write_pair
-
-    from gcomreg.cli.main import main
-
     ref, _, _ = write_pair(tmp_path / "data", size=16)
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         f"""
-    schema: gcomreg-workflow/1
-    steps:
       - {{id: dcm, command: convert, inputs: {{input_path: {ref}}}, outputs: {{output: ct}},
          args: {{format: dicom, quiet: true}}}}
     """,

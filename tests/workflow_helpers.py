@@ -141,6 +141,16 @@ def write_workflow(folder: Path, text: str, name: str = "wf.yaml") -> Path:
     return path
 
 
+def write_steps(folder: Path, steps: str, *, variables: dict | None = None, name: str = "wf.yaml") -> Path:
+    """Write a workflow of ``steps`` (the YAML list below ``steps:``; dedented) under the schema line
+    and, when given, ``vars:`` (``variables`` as a flow mapping); return its path."""
+    head = ["schema: gcomreg-workflow/1"]
+    if variables is not None:
+        head.append("vars: " + json.dumps(variables))
+    body = textwrap.indent(textwrap.dedent(steps).strip("\n"), "  ")
+    return write_workflow(folder, "\n".join([*head, "steps:", body]) + "\n", name)
+
+
 def run(*args: object) -> int:
     """``gcomreg run ARGS...`` in-process, quiet unless ``--dry-run``; the exit status."""
     argv = ["run", *(str(a) for a in args)]
