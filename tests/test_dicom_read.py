@@ -239,6 +239,11 @@ def _stored(n: int, rng: np.random.Generator) -> np.ndarray:
     return rng.integers(0, 4000, size=(n, 6, 5)).astype(np.uint16)
 
 
+def _write_axial(folder: Path, stored: np.ndarray, z_mm) -> None:
+    """One axial MR series of ``stored`` slices at LPS (0, 0, z) mm."""
+    write_mr_series(folder, stored, positions_lps=[np.array([0, 0, v]) for v in z_mm], iop=AXIAL)
+
+
 def test_shuffled_file_order_reads_identically(tmp_path: Path) -> None:
     rng = np.random.default_rng(3)
     stored = _stored(7, rng)
@@ -298,23 +303,12 @@ def test_rescale_per_slice(tmp_path: Path) -> None:
 def test_two_series_are_named(tmp_path: Path) -> None:
     stored = _stored(2, np.random.default_rng(6))
     pos = [np.array([0, 0, 0.0]), np.array([0, 0, 3.0])]
-    u1 = write_mr_series(
-        tmp_path,
-        stored,
-        positions_lps=pos,
-        iop=AXIAL,
-        names=["a1.dcm", "a2.dcm"],
-        series_number=3,
-        description="T1 axial",
-    )
-    u2 = write_mr_series(
-        tmp_path,
-        stored,
-        positions_lps=pos,
-        iop=AXIAL,
-        names=["b1.dcm", "b2.dcm"],
-        series_number=7,
-        description="NM recon",
+    u1, u2 = (
+        write_mr_series(
+            tmp_path, stored, positions_lps=pos, iop=AXIAL, names=[f"{p}1.dcm", f"{p}2.dcm"], series_number=n,
+            description=text,
+        )
+        for p, n, text in (("a", 3, "T1 axial"), ("b", 7, "NM recon"))
     )
     with pytest.raises(FileFormatError) as err:
         read_series(tmp_path)
@@ -326,27 +320,17 @@ def test_two_series_are_named(tmp_path: Path) -> None:
 def test_missing_slice_is_refused(tmp_path: Path) -> None:
     stored = _stored(5, np.random.default_rng(7))
     z = [0.0, 3.0, 6.0, 12.0, 15.0]  # 9 mm lost
-    write_mr_series(tmp_path, stored, positions_lps=[np.array([0, 0, v]) for v in z], iop=AXIAL)
+    _write_axial(tmp_path, stored, z)
     with pytest.raises(FileFormatError, match="missing slice"):
         read_series(tmp_path)
 
 
 def test_uneven_spacing_is_refused_and_jitter_warned(tmp_path: Path) -> None:
     stored = _stored(4, np.random.default_rng(8))
-    write_mr_series(
-        tmp_path / "uneven",
-        stored,
-        iop=AXIAL,
-        positions_lps=[np.array([0, 0, v]) for v in (0.0, 3.0, 7.0, 10.0)],
-    )
+    _write_axial(tmp_path / "uneven", stored, (0.0, 3.0, 7.0, 10.0))
     with pytest.raises(FileFormatError, match="uneven slice spacing"):
         read_series(tmp_path / "uneven")
-    write_mr_series(
-        tmp_path / "jitter",
-        stored,
-        iop=AXIAL,
-        positions_lps=[np.array([0, 0, v]) for v in (0.0, 3.05, 6.0, 9.0)],
-    )
+    _write_axial(tmp_path / "jitter", stored, (0.0, 3.05, 6.0, 9.0))
     with pytest.warns(MethodWarning, match="slice spacing varies"):
         vol = read_volume(tmp_path / "jitter")
     assert vol.affine[2, 2] == pytest.approx(3.0)

@@ -40,25 +40,28 @@ def _pair(tmp_path: Path, *, shared_frame: bool = False) -> tuple[Path, Path]:
     return ref, mov
 
 
-def test_matrix_maps_moving_points_to_reference_points(tmp_path: Path) -> None:
-    """PS3.3 C.20.2.1.1: the matrix maps item (moving) coordinates to registered (reference)
-    coordinates, LPS. gcomreg's M maps reference x to moving M·x (RAS)."""
-    ref, mov = _pair(tmp_path)
-    reg = write_dicom_registration(
+def _register(tmp_path: Path, ref: Path, mov: Path) -> Path:
+    """``reg.dcm``: MOTION registering ``mov`` to ``ref``."""
+    return write_dicom_registration(
         tmp_path / "reg.dcm",
         DicomSource.from_path(ref),
         [RegisteredSeries(DicomSource.from_path(mov), MOTION)],
     )
+
+
+def _stored_matrix(ds: pydicom.Dataset) -> np.ndarray:
+    """The 4×4 FrameOfReferenceTransformationMatrix of the moving item, as stored (LPS)."""
+    item = ds.RegistrationSequence[1].MatrixRegistrationSequence[0].MatrixSequence[0]
+    return np.array([float(v) for v in item.FrameOfReferenceTransformationMatrix]).reshape(4, 4)
+
+
+def test_matrix_maps_moving_points_to_reference_points(tmp_path: Path) -> None:
+    """PS3.3 C.20.2.1.1: the matrix maps item (moving) coordinates to registered (reference)
+    coordinates, LPS. gcomreg's M maps reference x to moving M·x (RAS)."""
+    ref, mov = _pair(tmp_path)
+    reg = _register(tmp_path, ref, mov)
     ds = pydicom.dcmread(str(reg))
-    t = np.array(
-        [
-            float(v)
-            for v in ds.RegistrationSequence[1]
-            .MatrixRegistrationSequence[0]
-            .MatrixSequence[0]
-            .FrameOfReferenceTransformationMatrix
-        ]
-    ).reshape(4, 4)
+    t = _stored_matrix(ds)
     x_ras = np.array([[10.0, -20.0, 30.0], [-5.0, 7.0, 0.0], [0.0, 0.0, 0.0]])
     y_ras = MOTION.apply(x_ras)
     x_lps, y_lps = x_ras * [-1, -1, 1], y_ras * [-1, -1, 1]  # by hand, not through gcomreg
@@ -73,11 +76,7 @@ def test_matrix_maps_moving_points_to_reference_points(tmp_path: Path) -> None:
 
 def test_round_trip(tmp_path: Path) -> None:
     ref, mov = _pair(tmp_path)
-    reg = write_dicom_registration(
-        tmp_path / "reg.dcm",
-        DicomSource.from_path(ref),
-        [RegisteredSeries(DicomSource.from_path(mov), MOTION)],
-    )
+    reg = _register(tmp_path, ref, mov)
     items = read_dicom_registration(reg)
     assert items[0].motion.allclose(RigidMotion.identity(), atol=1e-12)
     assert items[1].motion.allclose(MOTION, atol=1e-9)
@@ -87,21 +86,9 @@ def test_round_trip(tmp_path: Path) -> None:
 
 def test_simpleitk_lands_the_moving_image_with_the_stored_matrix(tmp_path: Path) -> None:
     ref, mov = _pair(tmp_path)
-    reg = write_dicom_registration(
-        tmp_path / "reg.dcm",
-        DicomSource.from_path(ref),
-        [RegisteredSeries(DicomSource.from_path(mov), MOTION)],
-    )
+    reg = _register(tmp_path, ref, mov)
     ds = pydicom.dcmread(str(reg))
-    t = np.array(
-        [
-            float(v)
-            for v in ds.RegistrationSequence[1]
-            .MatrixRegistrationSequence[0]
-            .MatrixSequence[0]
-            .FrameOfReferenceTransformationMatrix
-        ]
-    ).reshape(4, 4)
+    t = _stored_matrix(ds)
     # Resample samples the moving image at transform(reference point): moving = T⁻¹ · reference
     inv = np.linalg.inv(t)
     tx = sitk.AffineTransform(3)
@@ -118,11 +105,7 @@ def test_simpleitk_lands_the_moving_image_with_the_stored_matrix(tmp_path: Path)
 
 def test_shared_frame_of_reference_is_named_by_images(tmp_path: Path) -> None:
     ref, mov = _pair(tmp_path, shared_frame=True)
-    reg = write_dicom_registration(
-        tmp_path / "reg.dcm",
-        DicomSource.from_path(ref),
-        [RegisteredSeries(DicomSource.from_path(mov), MOTION)],
-    )
+    reg = _register(tmp_path, ref, mov)
     ds = pydicom.dcmread(str(reg))
     item = ds.RegistrationSequence[1]
     assert "FrameOfReferenceUID" not in item
