@@ -90,9 +90,7 @@ def test_axis_aligned_views_are_exact_permutations():
 def test_point_fwhm_grows_with_distance_as_configured(theta_deg):
     col = Collimator(fwhm_at_face_mm=4.0, fwhm_slope=0.05)
     radius = 180.0
-    g = AcquisitionGeometry(
-        angles_deg=(theta_deg,), radius_mm=(radius,), n_u=64, n_v=48, bin_mm=3.0, collimator=col
-    )
+    g = AcquisitionGeometry(angles_deg=(theta_deg,), radius_mm=(radius,), n_u=64, n_v=48, bin_mm=3.0, collimator=col)
     proj = SpectProjector(g)
     d_hat = np.array([np.sin(np.deg2rad(theta_deg)), np.cos(np.deg2rad(theta_deg)), 0.0])
     measured, expected = [], []
@@ -197,16 +195,8 @@ def test_attenuation_is_towards_the_detector():
 @pytest.mark.parametrize("resolution_model", [False, True])
 def test_backprojector_is_the_exact_adjoint(with_mu, resolution_model):
     # Two heads, 204 degrees in total, a non-circular orbit, n_u != n_v.
-    g = make_geometry(
-        n_u=24,
-        n_v=10,
-        bin_mm=5.0,
-        n_views=6,
-        arc_deg=102.0,
-        heads=2,
-        start_deg=7.0,
-        radius_mm=tuple(150.0 + 10.0 * np.sin(np.arange(12))),
-    )
+    radius = tuple(150.0 + 10.0 * np.sin(np.arange(12)))
+    g = make_geometry(n_u=24, n_v=10, bin_mm=5.0, n_views=6, arc_deg=102.0, heads=2, start_deg=7.0, radius_mm=radius)
     mu = cylinder(g, radius_mm=45.0, value=MU_WATER_CM) if with_mu else None
     proj = SpectProjector(g, mu_map_cm=mu, resolution_model=resolution_model)
     assert dot_test(proj.forward, proj.back, g.image_shape, proj.projection_shape) < 1e-5

@@ -132,9 +132,7 @@ def test_point_in_an_attenuating_cylinder_loses_exp_minus_mu_l():
 def test_point_fwhm_and_profile_follow_the_collimator_model_at_every_depth(theta_deg):
     col = Collimator(fwhm_at_face_mm=4.0, fwhm_slope=0.05)
     radius = 180.0
-    g = AcquisitionGeometry(
-        angles_deg=(theta_deg,), radius_mm=(radius,), n_u=40, n_v=24, bin_mm=4.0, collimator=col
-    )
+    g = AcquisitionGeometry(angles_deg=(theta_deg,), radius_mm=(radius,), n_u=40, n_v=24, bin_mm=4.0, collimator=col)
     rp = RayProjector(g, oversample=2)
     th = np.deg2rad(theta_deg)
     d_hat = np.array([np.sin(th), np.cos(th), 0.0])
