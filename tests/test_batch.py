@@ -6,7 +6,7 @@ import csv
 import json
 
 import pytest
-from workflow_helpers import calls, provenance, run, statuses, write_workflow
+from workflow_helpers import calls, provenance, run, statuses, write_steps, write_workflow
 
 from gcomreg.workflow.batch import json_pointer, read_subjects
 from gcomreg.workflow.errors import WorkflowError
@@ -20,15 +20,10 @@ summary:
   first: "result.json:/items/0"
   missing: result.json:/nope
 steps:
-  - id: a
-    python: workflow_helpers:write_text
-    params: {text: "${subject}-${text}", log: "${log}"}
-    outputs: {out: a.txt}
-  - id: r
-    python: workflow_helpers:json_result
-    inputs: {parts: [a.txt]}
-    params: {fail: "${fail}", log: "${log}"}
-    outputs: {out: result.json}
+  - {id: a, python: workflow_helpers:write_text, params: {text: "${subject}-${text}", log: "${log}"},
+     outputs: {out: a.txt}}
+  - {id: r, python: workflow_helpers:json_result, inputs: {parts: [a.txt]}, params: {fail: "${fail}", log: "${log}"},
+     outputs: {out: result.json}}
 """
 
 
@@ -109,14 +104,12 @@ def test_a_rerun_does_only_what_failed_or_changed(batch):
 
 
 def test_an_invalid_subject_is_recorded_and_the_others_run(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    vars: {src: ""}
-    steps:
       - {id: c, python: workflow_helpers:concat, inputs: {parts: "${src}"}, outputs: {out: c.txt}}
     """,
+        variables={"src": ""},
     )
     (tmp_path / "ok.txt").write_text("ok\n")
     subjects = write_csv(tmp_path / "s.csv", [["id", "src"], ["p1", "ok.txt"], ["p2", "gone.txt"]])

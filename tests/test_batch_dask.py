@@ -8,7 +8,7 @@ import json
 import sys
 
 import pytest
-from workflow_helpers import provenance, run, statuses, write_pair, write_workflow
+from workflow_helpers import provenance, run, statuses, write_pair, write_steps, write_workflow
 
 pytestmark = pytest.mark.xdist_group("dask")
 
@@ -117,11 +117,9 @@ def test_without_dask_the_runner_works_and_scheduler_says_what_to_install(
     capsys, monkeypatch, tmp_path
 ):
     monkeypatch.setitem(sys.modules, "distributed", None)  # 'import distributed' now fails
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    steps:
       - {id: a, python: workflow_helpers:write_text, params: {text: x}, outputs: {out: a.txt}}
     """,
     )
@@ -138,11 +136,9 @@ def test_without_dask_the_runner_works_and_scheduler_says_what_to_install(
 
 def test_an_unreachable_scheduler_is_one_error_line(capsys, monkeypatch, tmp_path):
     pytest.importorskip("distributed")
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    steps:
       - {id: a, python: workflow_helpers:write_text, params: {text: x}, outputs: {out: a.txt}}
     """,
     )
@@ -154,16 +150,14 @@ def test_an_unreachable_scheduler_is_one_error_line(capsys, monkeypatch, tmp_pat
 
 
 def test_a_step_whose_dask_worker_dies_is_run_again(scheduler, tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    vars: {marker: ""}
-    steps:
       - {id: once, python: workflow_helpers:kill_once, params: {marker: "${marker}"},
          outputs: {out: 1.txt}}
       - {id: fine, python: workflow_helpers:write_text, params: {text: ok}, outputs: {out: 2.txt}}
     """,
+        variables={"marker": ""},
     )
     out = tmp_path / "out"
     marker = tmp_path / "marker"

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from workflow_helpers import calls, provenance, run, statuses, write_pair, write_workflow
+from workflow_helpers import calls, provenance, run, statuses, write_pair, write_steps, write_workflow
 
 from gcomreg import __version__
 from gcomreg.io.motionfile import read_motion_file
@@ -112,11 +112,9 @@ def test_editing_a_helper_module_reruns_its_steps(tmp_path):
         "from gcomreg.io.atomic import atomic_write_text\n"
         "def go(ctx):\n    atomic_write_text(ctx.outputs['out'], 'v1')\n"
     )
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    steps:
       - {id: a, python: wf_local_helper_mod:go, outputs: {out: a.txt}}
     """,
     )
@@ -177,12 +175,9 @@ def test_the_summary_table_lists_every_step(capsys, tmp_path):
 
 
 def test_an_interrupted_run_resumes_where_it_stopped(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    vars: {marker: "", log: ""}
-    steps:
       - {id: first, python: workflow_helpers:write_text, params: {text: one, log: "${log}"},
          outputs: {out: 1.txt}}
       - id: flaky
@@ -194,6 +189,7 @@ def test_an_interrupted_run_resumes_where_it_stopped(tmp_path):
          params: {log: "${log}"},
          outputs: {out: 3.txt}}
     """,
+        variables={"marker": "", "log": ""},
     )
     out, log = tmp_path / "out", tmp_path / "calls.txt"
     sets = ("--set", f"marker={tmp_path / 'marker'}", "--set", f"log={log}")
@@ -206,11 +202,9 @@ def test_an_interrupted_run_resumes_where_it_stopped(tmp_path):
 
 
 def test_independent_steps_overlap_in_the_process_pool(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    steps:
       - {id: s1, python: workflow_helpers:write_text, params: {text: a, sleep: 0.6},
          outputs: {out: 1.txt}}
       - {id: s2, python: workflow_helpers:write_text, params: {text: b, sleep: 0.6},
@@ -232,17 +226,15 @@ def test_independent_steps_overlap_in_the_process_pool(tmp_path):
 
 
 def test_a_killed_worker_is_retried_once(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    vars: {marker: ""}
-    steps:
       - {id: once, python: workflow_helpers:kill_once, params: {marker: "${marker}"},
          outputs: {out: 1.txt}}
       - {id: always, python: workflow_helpers:kill_always, outputs: {out: 2.txt}}
       - {id: fine, python: workflow_helpers:write_text, params: {text: ok}, outputs: {out: 3.txt}}
     """,
+        variables={"marker": ""},
     )
     out = tmp_path / "out"
     assert run(wf, "--out", out, "--set", f"marker={tmp_path / 'marker'}") == 1
@@ -256,12 +248,9 @@ def test_a_killed_worker_is_retried_once(tmp_path):
 
 def test_estimate_steps_run_the_cli_code_and_recover_the_motion(tmp_path):
     _, _, truth = write_pair(tmp_path / "data")
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    vars: {method: gcom}
-    steps:
       - id: est
         command: estimate
         inputs: {reference: data/ref.nii.gz, moving: [data/mov.nii.gz]}
@@ -272,6 +261,7 @@ def test_estimate_steps_run_the_cli_code_and_recover_the_motion(tmp_path):
         inputs: {reference: data/ref.nii.gz, moving: [wf.yaml]}
         outputs: {output: bad.json}
     """,
+        variables={"method": "gcom"},
     )
     out = tmp_path / "out"
     assert run(wf, "--out", out) == 1
@@ -350,11 +340,9 @@ def test_dry_run_prints_the_plan_and_writes_nothing(capsys, tmp_path):
 
 
 def test_python_steps_receive_paths_params_and_the_matrix(tmp_path):
-    wf = write_workflow(
+    wf = write_steps(
         tmp_path,
         """
-    schema: gcomreg-workflow/1
-    steps:
       - {id: w, python: workflow_helpers:write_text, matrix: {n: [1, 2]}, params: {text: "${n}"},
          outputs: {out: "w/${n}.txt"}}
       - {id: d, python: workflow_helpers:describe_context, inputs: {parts: "${w.out}"},
