@@ -14,12 +14,10 @@ from __future__ import annotations
 
 import statistics
 import time
-from collections.abc import Callable
-from typing import Any
 
 import numpy as np
 from scipy import ndimage as ndi
-from timing import md_table
+from timing import md_table, median_time
 
 from gcomreg.geometry import AcquisitionGeometry, orbit
 from gcomreg.motion import RigidMotion
@@ -41,15 +39,6 @@ PYTOMOGRAPHY = {  # seconds, external reference (issue 4)
     "iter128": "about 30",
 }
 BASELINE_QUOTED = {"fwd64": "1.1–1.5", "fwd128": "6.5–13.5"}
-
-
-def _median(fn: Callable[[], Any], repeat: int) -> float:
-    ts = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
 
 
 def geometry(n: int, n_views: int, arc_deg: float) -> AcquisitionGeometry:
@@ -103,27 +92,26 @@ class PlainProjector:
         return out
 
 
-def bench_projection(n: int, n_views: int, arc_deg: float, repeat: int) -> dict[str, float]:
+def _projector(n: int, n_views: int, arc_deg: float) -> tuple[np.ndarray, SpectProjector, float, np.ndarray]:
+    """The phantom, its precomputed projector, the projector's set-up time (s) and its projections."""
     g = geometry(n, n_views, arc_deg)
     act, mu = phantom(g)
     t0 = time.perf_counter()
     p = SpectProjector(g, mu_map_cm=mu)
     p.precompute()
     setup = time.perf_counter() - t0
-    y = p.forward(act)
-    fwd = _median(lambda: p.forward(act), repeat)
-    back = _median(lambda: p.back(y), repeat)
+    return act, p, setup, p.forward(act)
+
+
+def bench_projection(n: int, n_views: int, arc_deg: float, repeat: int) -> dict[str, float]:
+    act, p, setup, y = _projector(n, n_views, arc_deg)
+    fwd = median_time(lambda: p.forward(act), repeat=repeat, warmup=0)[0]
+    back = median_time(lambda: p.back(y), repeat=repeat, warmup=0)[0]
     return {"setup": setup, "fwd": fwd, "back": back}
 
 
 def bench_osem(n: int, n_views: int, subsets: int, iterations: int) -> dict[str, float]:
-    g = geometry(n, n_views, 180.0)
-    act, mu = phantom(g)
-    t0 = time.perf_counter()
-    p = SpectProjector(g, mu_map_cm=mu)
-    p.precompute()
-    setup = time.perf_counter() - t0
-    y = p.forward(act)
+    _, p, setup, y = _projector(n, n_views, 180.0)
     res = osem(y, p, iterations=iterations, subsets=subsets)
     return {
         "setup": setup + res.seconds_setup,
@@ -132,11 +120,7 @@ def bench_osem(n: int, n_views: int, subsets: int, iterations: int) -> dict[str,
 
 
 def bench_recon_mc(n: int, n_views: int, subsets: int, iterations: int) -> dict[str, float]:
-    g = geometry(n, n_views, 180.0)
-    act, mu = phantom(g)
-    p = SpectProjector(g, mu_map_cm=mu)
-    p.precompute()
-    y = p.forward(act)
+    _, p, _, y = _projector(n, n_views, 180.0)
     plain = osem(y, p, iterations=iterations, subsets=subsets)
     out = {"plain": statistics.median(plain.seconds_per_iteration)}
     moved = RigidMotion.from_euler((2.0, -3.0, 6.0), translation_mm=(8.0, -5.0, 4.0))
@@ -158,7 +142,7 @@ def bench_baseline(n: int, n_views: int, repeat: int) -> dict[str, float]:
     g = geometry(n, n_views, 180.0)
     act, mu = phantom(g)
     base = PlainProjector(g, mu)
-    t = _median(lambda: base.forward(act), repeat)
+    t = median_time(lambda: base.forward(act), repeat=repeat, warmup=0)[0]
     ours = SpectProjector(g, mu_map_cm=mu).forward(act)
     ref = base.forward(act)
     diff = float(np.sqrt(np.mean((ours - ref) ** 2)) / np.sqrt(np.mean(ref**2)))

@@ -17,13 +17,11 @@ timings on a shared machine are inflated by other work.
 from __future__ import annotations
 
 import os
-import statistics
 import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from timing import md_table
+from timing import md_table, median_time
 
 from gcomreg.parallel import default_threads
 from gcomreg.phantoms import PAPER_ORBITS, make_phantom, paper_states
@@ -34,15 +32,6 @@ from gcomreg.simulate import acquisition_geometry, simulate_phantom_acquisition
 FOV_MM = 400.0
 RADIUS_MM = 250.0
 SUPERSAMPLE = 3
-
-
-def _median(fn: Callable[[], Any], repeat: int) -> tuple[float, float, float]:
-    ts = []
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts), min(ts), max(ts)
 
 
 def _geometry(n: int):  # type: ignore[no-untyped-def]
@@ -68,7 +57,7 @@ def bench_case(n: int, k: int, repeat: int) -> dict[str, float]:
     ref_proj = SpectProjector(g, mu_map_cm=coarse.mu.data)
     ref_proj.precompute()
     ref = ref_proj.forward(coarse.activity.data)
-    t_ref, _, _ = _median(lambda: ref_proj.forward(coarse.activity.data), repeat)
+    t_ref, _, _ = median_time(lambda: ref_proj.forward(coarse.activity.data), repeat=repeat, warmup=0)
     t0 = time.perf_counter()
     fine = (
         coarse
@@ -83,10 +72,10 @@ def bench_case(n: int, k: int, repeat: int) -> dict[str, float]:
     def fwd() -> None:
         res.append(rp.forward(fine.activity.data))
 
-    t, lo, hi = _median(fwd, repeat)
+    t, lo, hi = median_time(fwd, repeat=repeat, warmup=0)
     heart = fine.activity_of(organs=("heart",)).data
     rest = fine.activity.data - heart
-    t_two, _, _ = _median(lambda: rp.forward_many([heart, rest]), max(1, repeat - 1))
+    t_two, _, _ = median_time(lambda: rp.forward_many([heart, rest]), repeat=max(1, repeat - 1), warmup=0)
     out.update(fwd=t, lo=lo, hi=hi, two=t_two, ref=t_ref, eval=t_eval, rel_fine=_rel(res[-1], ref))
     if k > 1:
         rep = RayProjector(g, oversample=k, mu_map_cm=replicate(coarse.mu.data, k))

@@ -24,6 +24,8 @@ N_STEPS = 40
 
 
 def _workflow(folder: Path, n: int) -> Path:
+    from workflow_helpers import write_steps
+
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "trivial_steps_bench.py").write_text(
         textwrap.dedent("""
@@ -33,19 +35,17 @@ def _workflow(folder: Path, n: int) -> Path:
             atomic_write_text(ctx.outputs["out"], str(ctx.params["k"]))
     """)
     )
-    wf = folder / "bench.yaml"
-    wf.write_text(
-        textwrap.dedent(f"""
-        schema: gcomreg-workflow/1
-        steps:
+    return write_steps(
+        folder,
+        f"""
           - id: t
             python: trivial_steps_bench:touch
             matrix: {{k: {list(range(n))}}}
             params: {{k: "${{k}}"}}
             outputs: {{out: "t/${{k}}.txt"}}
-    """)
+    """,
+        name="bench.yaml",
     )
-    return wf
 
 
 def _run(wf: Path, out: Path, executor) -> float:  # type: ignore[no-untyped-def]
@@ -121,24 +121,15 @@ def run() -> str:
 
 
 def _estimate_rows(d: Path) -> list[list[object]]:
-    from workflow_helpers import write_pair
+    from workflow_helpers import write_pair, write_steps
 
     from gcomreg.cli.main import main
     from gcomreg.workflow.executors import LocalExecutor
 
     ref, mov, _ = write_pair(d / "data")
-    wf = d / "est.yaml"
-    wf.write_text(
-        textwrap.dedent(f"""
-        schema: gcomreg-workflow/1
-        steps:
-          - id: est
-            command: estimate
-            inputs: {{reference: {ref}, moving: [{mov}]}}
-            outputs: {{output: motion.json}}
-            args: {{refine: true, quiet: true}}
-    """)
-    )
+    inputs, args = f"{{reference: {ref}, moving: [{mov}]}}", "{refine: true, quiet: true}"
+    step = f"- {{id: est, command: estimate, inputs: {inputs}, outputs: {{output: motion.json}}, args: {args}}}"
+    wf = write_steps(d, step, name="est.yaml")
     main(["estimate", str(ref), str(mov), "-o", str(d / "warm.json"), "--refine", "-q"])
     t0 = time.perf_counter()
     main(["estimate", str(ref), str(mov), "-o", str(d / "direct.json"), "--refine", "-q"])

@@ -7,6 +7,8 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+from gcomreg.studies.common import md_table as studies_md_table
+
 
 def median_time(fn: Callable[[], Any], *, repeat: int = 5, warmup: int = 1) -> tuple[float, float, float]:
     """(median, min, max) wall-clock seconds of ``fn()`` over ``repeat`` runs after ``warmup``."""
@@ -21,11 +23,5 @@ def median_time(fn: Callable[[], Any], *, repeat: int = 5, warmup: int = 1) -> t
 
 
 def md_table(header: list[str], rows: list[list[Any]]) -> str:
-    def cell(v: Any) -> str:
-        if isinstance(v, float):
-            return f"{v:.3g}"
-        return str(v)
-
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(cell(v) for v in r) + " |" for r in rows]
-    return "\n".join(lines)
+    """A Markdown table, floats to 3 significant digits (the studies' table writer)."""
+    return studies_md_table(header, rows, digits=3)

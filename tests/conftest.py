@@ -38,3 +38,16 @@ def true_motion() -> RigidMotion:
 def smooth_pair():
     """Noise-free 48³ pair (4 mm voxels): reference and the object moved by TRUE_MOTION."""
     return blob_phantom((48, 48, 48)), blob_phantom((48, 48, 48), motion=TRUE_MOTION)
+
+
+@pytest.fixture(scope="module")
+def dask_scheduler():
+    """Address of a local two-worker Dask cluster (processes), one per test module; skip without dask."""
+    distributed = pytest.importorskip("distributed")  # the test extra installs it; CI has it
+    cluster = distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40
+    )
+    try:
+        yield cluster.scheduler_address
+    finally:
+        cluster.close()

@@ -38,18 +38,6 @@ steps:
 
 
 @pytest.fixture(scope="module")
-def scheduler():
-    distributed = pytest.importorskip("distributed")  # the test extra installs it; CI has it
-    cluster = distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40
-    )
-    try:
-        yield cluster.scheduler_address
-    finally:
-        cluster.close()
-
-
-@pytest.fixture(scope="module")
 def subjects(tmp_path_factory):
     root = tmp_path_factory.mktemp("dask_batch")
     rows = [["subject", "reference", "moving", "label", "fail"]]
@@ -70,12 +58,12 @@ def digest(path):
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
-def test_dask_batch_matches_the_local_pool_and_isolates_a_failure(capsys, scheduler, subjects):
+def test_dask_batch_matches_the_local_pool_and_isolates_a_failure(capsys, dask_scheduler, subjects):
     wf, csv_path, root = subjects
     local, remote = root / "local", root / "dask"
     assert run(wf, "--subjects", csv_path, "--out", local, "--jobs", "2") == 1
     capsys.readouterr()
-    assert run(wf, "--subjects", csv_path, "--out", remote, "--scheduler", scheduler) == 1
+    assert run(wf, "--subjects", csv_path, "--out", remote, "--scheduler", dask_scheduler) == 1
     assert "Error: 1 of 3 subjects did not finish (s3: failed)" in capsys.readouterr().err
     for sid in ("s1", "s2"):
         assert statuses(remote / sid) == {"est": "done", "note": "done", "result": "done"}
@@ -93,18 +81,18 @@ def test_dask_batch_matches_the_local_pool_and_isolates_a_failure(capsys, schedu
         assert rows[sid]["rotation_deg"] == local_rows[sid]["rotation_deg"] != ""
     assert abs(float(rows["s2"]["rotation_deg"]) - 9.0) < 0.5
     prov = provenance(remote / "s1")
-    assert prov["executor"].startswith(f"Dask scheduler {scheduler}")
+    assert prov["executor"].startswith(f"Dask scheduler {dask_scheduler}")
     workers = {s["worker"] for s in prov["steps"]}
     assert all(w.count(":") == 1 for w in workers)
     # the re-run on Dask does only what failed
-    assert run(wf, "--subjects", csv_path, "--out", remote, "--scheduler", scheduler) == 1
+    assert run(wf, "--subjects", csv_path, "--out", remote, "--scheduler", dask_scheduler) == 1
     assert statuses(remote / "s1") == {"est": "skipped", "note": "skipped", "result": "skipped"}
     assert statuses(remote / "s3") == {"est": "skipped", "note": "skipped", "result": "failed"}
 
 
-def test_dask_address_forms(scheduler, subjects, tmp_path):
+def test_dask_address_forms(dask_scheduler, subjects, tmp_path):
     wf, csv_path, _ = subjects
-    host_port = scheduler.removeprefix("tcp://")
+    host_port = dask_scheduler.removeprefix("tcp://")
     out = tmp_path / "out"
     assert run(wf, "--subjects", csv_path, "--out", out, "--scheduler", f"dask://{host_port}") == 1
     assert provenance(out / "s1")["status"] == "done"
@@ -149,7 +137,7 @@ def test_an_unreachable_scheduler_is_one_error_line(capsys, monkeypatch, tmp_pat
     assert capsys.readouterr().err.startswith("Error: cannot connect to the Dask scheduler")
 
 
-def test_a_step_whose_dask_worker_dies_is_run_again(scheduler, tmp_path):
+def test_a_step_whose_dask_worker_dies_is_run_again(dask_scheduler, tmp_path):
     wf = write_steps(
         tmp_path,
         """
@@ -161,7 +149,7 @@ def test_a_step_whose_dask_worker_dies_is_run_again(scheduler, tmp_path):
     )
     out = tmp_path / "out"
     marker = tmp_path / "marker"
-    assert run(wf, "--out", out, "--scheduler", scheduler, "--set", f"marker={marker}") == 0
+    assert run(wf, "--out", out, "--scheduler", dask_scheduler, "--set", f"marker={marker}") == 0
     assert marker.exists(), "the first attempt ran and killed its worker"
     assert statuses(out) == {"once": "done", "fine": "done"}
     assert (out / "1.txt").read_text() == "survived\n"

@@ -28,18 +28,6 @@ steps:
 """
 
 
-@pytest.fixture(scope="module")
-def address():
-    distributed = pytest.importorskip("distributed")
-    cluster = distributed.LocalCluster(
-        n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40
-    )
-    try:
-        yield cluster.scheduler_address
-    finally:
-        cluster.close()
-
-
 def _plan(tmp_path, limit: float):
     from gcomreg.workflow.variables import Override
 
@@ -48,11 +36,11 @@ def _plan(tmp_path, limit: float):
     return plan_run(load_workflow(wf), out_dir=tmp_path / "out", catalog=ClickCatalog(cli), overrides=[ov])
 
 
-def test_a_step_over_its_time_limit_is_cancelled_on_dask(tmp_path, address):
+def test_a_step_over_its_time_limit_is_cancelled_on_dask(tmp_path, dask_scheduler):
     from gcomreg.workflow.executors import DaskExecutor
 
     plan = _plan(tmp_path, 0.5)
-    with DaskExecutor(address) as ex:
+    with DaskExecutor(dask_scheduler) as ex:
         (result,) = execute([plan], executor=ex)
     by = {s.step_id: s for s in result.steps}
     assert by["slow"].status == "failed" and "timed out after 0.5 s" in by["slow"].message
@@ -67,11 +55,11 @@ class _StopWhenStarted(RunReporter):
             raise KeyboardInterrupt
 
 
-def test_an_interrupt_cancels_the_tasks_on_dask(tmp_path, address):
+def test_an_interrupt_cancels_the_tasks_on_dask(tmp_path, dask_scheduler):
     from gcomreg.workflow.executors import DaskExecutor
 
     plan = _plan(tmp_path, 60)
-    with pytest.raises(RunInterrupted) as info, DaskExecutor(address) as ex:
+    with pytest.raises(RunInterrupted) as info, DaskExecutor(dask_scheduler) as ex:
         execute([plan], executor=ex, reporter=_StopWhenStarted())
     (result,) = info.value.results
     assert {s.step_id: s.status for s in result.steps}["slow"] == "interrupted"
