@@ -30,7 +30,8 @@ import numpy as np
 import pydicom
 import pytest
 from dicom_for_tests import mr_slice
-from hypothesis import HealthCheck, given, settings
+from fuzz_helpers import fuzz_settings
+from hypothesis import given
 from hypothesis import strategies as st
 from pydicom.dataelem import RawDataElement
 from pydicom.dataset import Dataset
@@ -59,16 +60,6 @@ from gcomreg.volume import Volume
 N_NIFTI = 1000
 N_DICOM = 500
 N_JSON = 500
-
-
-def fuzz_settings(n: int) -> settings:
-    return settings(
-        max_examples=n,
-        deadline=None,
-        derandomize=True,
-        database=None,
-        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-    )
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -356,9 +347,8 @@ MOTION_BASE = {
 @fuzz_settings(N_JSON)
 @given(text=json_mutations(MOTION_BASE))
 def test_mutated_motion_file_is_read_or_refused_cleanly(workdir: Path, text: str) -> None:
-    path = workdir / "motion.json"
-    path.write_text(text)
-    _clean_or_fail(read_motion_file, path)
+    (workdir / "motion.json").write_text(text)
+    _clean_or_fail(read_motion_file, workdir / "motion.json")
 
 
 def _schedule_base() -> dict[str, Any]:
@@ -374,9 +364,8 @@ SCHEDULE_BASE = _schedule_base()
 @fuzz_settings(N_JSON)
 @given(text=json_mutations(SCHEDULE_BASE))
 def test_mutated_schedule_is_read_or_refused_cleanly(workdir: Path, text: str) -> None:
-    path = workdir / "schedule.json"
-    path.write_text(text)
-    _clean_or_fail(read_schedule, path)
+    (workdir / "schedule.json").write_text(text)
+    _clean_or_fail(read_schedule, workdir / "schedule.json")
 
 
 def _projection_base() -> tuple[bytes, dict[str, Any]]:

@@ -14,7 +14,8 @@ import time
 from pathlib import Path
 
 import pytest
-from hypothesis import HealthCheck, given, settings
+from fuzz_helpers import fuzz_settings
+from hypothesis import HealthCheck, given
 from hypothesis import strategies as st
 
 from gcomreg.cli.catalog import ClickCatalog
@@ -106,13 +107,7 @@ def test_seed_workflows_are_valid(folder):
         _plan_yaml(text, folder)
 
 
-@settings(
-    max_examples=N_YAML,
-    deadline=None,
-    derandomize=True,
-    database=None,
-    suppress_health_check=list(HealthCheck),
-)
+@fuzz_settings(N_YAML, suppress=list(HealthCheck))
 @given(data=st.data())
 def test_mutated_workflow_files_give_a_plan_or_a_clean_error(folder, data):
     text = _mutate(data, data.draw(st.sampled_from(SEEDS)))
@@ -146,13 +141,7 @@ def _csv_spec(folder: Path):
     return _SPECS[folder]
 
 
-@settings(
-    max_examples=N_CSV,
-    deadline=None,
-    derandomize=True,
-    database=None,
-    suppress_health_check=list(HealthCheck),
-)
+@fuzz_settings(N_CSV, suppress=list(HealthCheck))
 @given(data=st.data())
 def test_mutated_subjects_files_give_subjects_or_a_clean_error(folder, data):
     base = data.draw(st.sampled_from(CSV_SEEDS))
