@@ -4,7 +4,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 PIP    := $(BIN)/python -m pip
 
-.PHONY: demo example test bench peers lint reproduce clean
+.PHONY: demo example test test-fast bench peers lint reproduce clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -44,8 +44,14 @@ reproduce: $(VENV)/.installed-base
 	$(BIN)/gcomreg run workflows/gated_ed_es.yaml --out out/gated_ed_es --jobs 2
 	@echo "Reports: out/mcat_noise/report.md out/anthropomorphic/report.md out/gated_ed_es/report.md"
 
+# The whole suite, the slow study-level tests too (a few minutes on 2 cores), on both cores.
 test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+
+# Everything but the tests marked @pytest.mark.slow (whole studies and workflows, long numerical
+# checks): under a minute on 2 cores, for the edit-test loop. make test still runs them all.
+test-fast: $(VENV)/.installed-test
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m "not slow"
 
 # The peers' own environment for the side-by-side benchmark (PyTomography with the CPU build of
 # torch; kept out of .venv and out of the test extras). If it cannot be built the benchmark says so.

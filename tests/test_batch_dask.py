@@ -58,6 +58,7 @@ def digest(path):
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
 
+@pytest.mark.slow
 def test_dask_batch_matches_the_local_pool_and_isolates_a_failure(capsys, dask_scheduler, subjects):
     wf, csv_path, root = subjects
     local, remote = root / "local", root / "dask"

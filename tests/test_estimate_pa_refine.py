@@ -92,6 +92,7 @@ def test_refine_reaches_a_tenth_of_a_degree_and_millimetre(true_motion, shape, v
     assert res.rmsd_end < res.rmsd_start
 
 
+@pytest.mark.slow
 def test_gcom_plus_refine_is_accurate_and_no_worse(true_motion, smooth_pair):
     # Cubic interpolation: with trilinear, this phantom's 4 mm voxels bias the minimum of
     # eq. (3) itself by about 0.16 degrees, so refine (which never raises eq. 3) keeps GCOM's.

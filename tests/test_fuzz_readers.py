@@ -148,6 +148,7 @@ def nifti_mutations(draw: st.DrawFn) -> tuple[bytes, bool]:
     return out, gz
 
 
+@pytest.mark.slow
 @fuzz_settings(N_NIFTI)
 @given(case=nifti_mutations())
 def test_mutated_nifti_is_read_or_refused_cleanly(workdir: Path, case: tuple[bytes, bool]) -> None:
@@ -262,6 +263,7 @@ def _mutate_dicom(draw: st.DrawFn, base: bytes) -> bytes:
     return bytes(raw)
 
 
+@pytest.mark.slow
 @fuzz_settings(N_DICOM)
 @given(case=dicom_mutations())
 def test_mutated_dicom_is_read_or_refused_cleanly(workdir: Path, case: tuple[str, bytes]) -> None:
@@ -344,6 +346,7 @@ MOTION_BASE = {
 }
 
 
+@pytest.mark.slow
 @fuzz_settings(N_JSON)
 @given(text=json_mutations(MOTION_BASE))
 def test_mutated_motion_file_is_read_or_refused_cleanly(workdir: Path, text: str) -> None:
@@ -361,6 +364,7 @@ def _schedule_base() -> dict[str, Any]:
 SCHEDULE_BASE = _schedule_base()
 
 
+@pytest.mark.slow
 @fuzz_settings(N_JSON)
 @given(text=json_mutations(SCHEDULE_BASE))
 def test_mutated_schedule_is_read_or_refused_cleanly(workdir: Path, text: str) -> None:
@@ -380,6 +384,7 @@ def _projection_base() -> tuple[bytes, dict[str, Any]]:
 PROJ_DATA, PROJ_BASE = _projection_base()
 
 
+@pytest.mark.slow
 @fuzz_settings(N_JSON)
 @given(text=json_mutations(PROJ_BASE))
 def test_mutated_projection_sidecar_is_read_or_refused_cleanly(workdir: Path, text: str) -> None:
@@ -416,6 +421,7 @@ def itk_mutations(draw: st.DrawFn) -> bytes:
     return raw
 
 
+@pytest.mark.slow
 @fuzz_settings(N_JSON)
 @given(raw=itk_mutations())
 def test_mutated_itk_transform_is_read_or_refused_cleanly(workdir: Path, raw: bytes) -> None:

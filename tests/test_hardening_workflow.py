@@ -396,6 +396,7 @@ def test_clean_up_never_touches_files_the_step_did_not_write(tmp_path):
         assert k.read_text() == "not the runner's\n", k
 
 
+@pytest.mark.slow
 def test_a_folder_the_workflow_did_not_write_is_never_replaced(tmp_path):
     wf = write_steps(
         tmp_path,

@@ -145,6 +145,7 @@ def test_reconstruct_mu_motion_needs_mu(pair, capsys, tmp_path):
     _assert_error(code, err, "give --mu too")
 
 
+@pytest.mark.slow
 def test_realign_converges_and_ends_closer_to_the_truth_than_its_first_round(pair, capsys, tmp_path):
     """From the identity (the reference μ-map for both poses, the clinic without realignment),
     GCOM + refine on the 32³ pair: round 1 is 5 mm off (mean displacement); the rounds settle

@@ -173,6 +173,7 @@ def test_gated_study(tmp_path, capsys):
     assert (tmp_path / "gated" / "fig6_gated.png").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.xdist_group("studies")
 def test_patient_motion_study(tmp_path, capsys):
     res = run_study("patient_motion", tmp_path / "pm", capsys)

@@ -8,11 +8,13 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
 from workflow_helpers import run, statuses
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "batch"
 
 
+@pytest.mark.slow
 def test_the_batch_example_estimates_and_scores_every_subject(tmp_path):
     folder = tmp_path / "batch"
     shutil.copytree(EXAMPLE, folder, ignore=shutil.ignore_patterns("data", "__pycache__"))

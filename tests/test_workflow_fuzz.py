@@ -107,6 +107,7 @@ def test_seed_workflows_are_valid(folder):
         _plan_yaml(text, folder)
 
 
+@pytest.mark.slow
 @fuzz_settings(N_YAML, suppress=list(HealthCheck))
 @given(data=st.data())
 def test_mutated_workflow_files_give_a_plan_or_a_clean_error(folder, data):
@@ -141,6 +142,7 @@ def _csv_spec(folder: Path):
     return _SPECS[folder]
 
 
+@pytest.mark.slow
 @fuzz_settings(N_CSV, suppress=list(HealthCheck))
 @given(data=st.data())
 def test_mutated_subjects_files_give_subjects_or_a_clean_error(folder, data):
