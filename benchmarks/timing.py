@@ -7,7 +7,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from gcomreg.studies.common import md_table as studies_md_table
+from gcomreg.studies.common import md_table as _md_table
 
 
 def median_time(fn: Callable[[], Any], *, repeat: int = 5, warmup: int = 1) -> tuple[float, float, float]:
@@ -23,5 +23,5 @@ def median_time(fn: Callable[[], Any], *, repeat: int = 5, warmup: int = 1) -> t
 
 
 def md_table(header: list[str], rows: list[list[Any]]) -> str:
-    """A Markdown table, floats to 3 significant digits (the studies' table writer)."""
-    return studies_md_table(header, rows, digits=3)
+    """A Markdown table, floats to 3 significant digits (the studies' table, ``None`` as "–")."""
+    return _md_table(header, rows, digits=3)
