@@ -21,22 +21,44 @@ Conventions (docs/conventions.md, "SPECT geometry")
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from gcomreg.errors import InputError
+from gcomreg.errors import InputError, MethodWarning
 
 __all__ = [
+    "FWHM_PER_SIGMA",
     "PHOTOPEAK",
     "AcquisitionGeometry",
     "Collimator",
     "EnergyWindow",
     "ProjectionData",
+    "check_mu_map_units",
+    "fwhm_to_sigma",
     "image_affine",
     "orbit",
+    "sigma_to_fwhm",
 ]
+
+#: FWHM of a Gaussian in units of its standard deviation: ``2·sqrt(2·ln 2)`` ≈ 2.3548.
+FWHM_PER_SIGMA = 2.0 * np.sqrt(2.0 * np.log(2.0))
+
+
+def fwhm_to_sigma(fwhm: ArrayLike) -> NDArray[np.float64]:
+    """Standard deviation of a Gaussian of full width at half maximum ``fwhm`` (same unit).
+
+    >>> round(float(fwhm_to_sigma(2.3548200450309493)), 12)
+    1.0
+    """
+    return np.asarray(fwhm, dtype=float) / FWHM_PER_SIGMA
+
+
+def sigma_to_fwhm(sigma: ArrayLike) -> NDArray[np.float64]:
+    """Full width at half maximum of a Gaussian of standard deviation ``sigma`` (same unit)."""
+    return np.asarray(sigma, dtype=float) * FWHM_PER_SIGMA
 
 
 @dataclass(frozen=True)
@@ -51,7 +73,7 @@ class Collimator:
         return self.fwhm_at_face_mm + self.fwhm_slope * np.maximum(np.asarray(distance_mm, dtype=float), 0.0)
 
     def sigma_mm(self, distance_mm: NDArray[np.floating] | float) -> NDArray[np.float64]:
-        return self.fwhm_mm(distance_mm) / (2.0 * np.sqrt(2.0 * np.log(2.0)))
+        return fwhm_to_sigma(self.fwhm_mm(distance_mm))
 
 
 @dataclass(frozen=True)
@@ -144,6 +166,32 @@ class AcquisitionGeometry:
             angles_deg=tuple(self.angles_deg[i] for i in idx),
             radius_mm=tuple(self.radius_mm[i] for i in idx),
             head=tuple(self.head[i] for i in idx),
+        )
+
+
+#: The largest μ of a plausible μ-map at 140 keV (cm⁻¹): above it the map is not in cm⁻¹ (bone: 0.25).
+MU_MAX_PLAUSIBLE_CM = 1.0
+#: The smallest largest-μ of a plausible μ-map (cm⁻¹); below it (but above 0) the map looks like mm⁻¹.
+MU_MIN_PLAUSIBLE_CM = 0.03
+
+
+def check_mu_map_units(mu_map_cm: NDArray[np.floating], *, what: str) -> None:
+    """Warn (:class:`~gcomreg.errors.MethodWarning`) when a μ-map does not look like cm⁻¹ at 140 keV:
+    a largest value above 1 (water: 0.15 cm⁻¹), or between 0 and 0.03 (a map in mm⁻¹?).
+    ``what`` names the map in the message (e.g. its file)."""
+    mx = float(np.max(mu_map_cm)) if np.size(mu_map_cm) else 0.0
+    if mx > MU_MAX_PLAUSIBLE_CM:
+        warnings.warn(
+            f"{what}: the largest attenuation coefficient is {mx:.3g}; μ-maps are in cm⁻¹ (water at 140 keV: 0.15)",
+            MethodWarning,
+            stacklevel=2,
+        )
+    elif 0.0 < mx < MU_MIN_PLAUSIBLE_CM:
+        warnings.warn(
+            f"{what}: the largest attenuation coefficient is {mx:.3g} cm⁻¹; is the μ-map in mm⁻¹? "
+            "(water at 140 keV: 0.15 cm⁻¹)",
+            MethodWarning,
+            stacklevel=2,
         )
 
 

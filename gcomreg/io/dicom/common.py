@@ -1,8 +1,9 @@
 """Shared DICOM plumbing: the LPS ↔ RAS helper, file discovery, headers, identifiers, atomic output.
 
-The one LPS ↔ RAS conversion of the DICOM code is :func:`lps_ras`. DICOM patient coordinates
-are LPS+ (+x patient Left, +y Posterior, +z Superior); gcomreg's world is RAS+. Point maps
-(registration matrices) go through :func:`gcomreg.motion.ras_to_lps`, which owns that algebra.
+DICOM patient coordinates are LPS+ (+x patient Left, +y Posterior, +z Superior); gcomreg's world
+is RAS+. Both conversions, :func:`~gcomreg.io.lps.lps_ras` (affines, points) and
+:func:`~gcomreg.io.lps.ras_to_lps` (point maps such as registration matrices), live in
+:mod:`gcomreg.io.lps`, the one place LPS and RAS meet; ``lps_ras`` is re-exported here.
 """
 
 from __future__ import annotations
@@ -21,7 +22,6 @@ from typing import Any, TypeVar, cast
 
 import numpy as np
 import pydicom
-from numpy.typing import ArrayLike, NDArray
 from pydicom.dataset import Dataset, FileMetaDataset
 from pydicom.errors import BytesLengthException, InvalidDicomError
 from pydicom.uid import PYDICOM_IMPLEMENTATION_UID, UID, ExplicitVRLittleEndian, generate_uid
@@ -29,11 +29,12 @@ from pydicom.uid import PYDICOM_IMPLEMENTATION_UID, UID, ExplicitVRLittleEndian,
 from gcomreg import __version__
 from gcomreg.errors import FileFormatError, GcomregError, InputError
 from gcomreg.io.atomic import atomic_folder
-from gcomreg.motion import RAS_TO_LPS
+from gcomreg.io.lps import lps_ras
 
 __all__ = [
     "OUTPUT_MARKER",
     "DicomSource",
+    "Series",
     "atomic_dicom_folder",
     "base_dataset",
     "check_dicom_output",
@@ -43,6 +44,7 @@ __all__ = [
     "is_dicom_path",
     "is_folder_target",
     "lps_ras",
+    "new_series",
     "read_dicom_header",
     "read_header",
 ]
@@ -115,23 +117,6 @@ IDENTITY_KEYWORDS = (
 )
 
 
-def lps_ras(x: ArrayLike) -> NDArray[np.float64]:
-    """Convert between DICOM patient coordinates (LPS+) and gcomreg world coordinates (RAS+).
-
-    ``x`` is either a 4x4 voxel-to-world affine (the world side is converted: ``diag(−1, −1,
-    1, 1) @ x``) or points / directions with a last axis of length 3 (x and y change sign).
-    The map is its own inverse, so the same call goes either way. Point-to-point maps (motions,
-    registration matrices) are converted on both sides by :func:`gcomreg.motion.ras_to_lps`.
-
-    >>> lps_ras([10.0, 20.0, 30.0]).tolist()
-    [-10.0, -20.0, 30.0]
-    """
-    a = np.asarray(x, dtype=float)
-    if a.shape == (4, 4):
-        return RAS_TO_LPS @ a
-    if a.shape[-1:] != (3,):
-        raise ValueError(f"expected a 4x4 affine or (..., 3) coordinates, got shape {a.shape}")
-    return a * np.array([-1.0, -1.0, 1.0])
 
 
 def ds_str(value: float) -> str:
@@ -322,16 +307,37 @@ class DicomSource:
         return (self.instances[index],)
 
 
+@dataclass(frozen=True)
+class Series:
+    """The General Series and Frame of Reference attributes shared by every dataset of one new
+    series (``frame_of_reference_uid`` None: the dataset has no Frame of Reference module)."""
+
+    uid: str
+    number: int
+    description: str
+    frame_of_reference_uid: str | None
+
+
+def new_series(like: Dataset | None, *, description: str, number: int | None = None) -> Series:
+    """A new series beside the template ``like``: a new Series UID, the template's frame of
+    reference (or a new one), and ``number``, or else the template's Series Number + 1000
+    (1 without a template)."""
+    if number is None:
+        number = (
+            int(like.SeriesNumber) + 1000
+            if like is not None and like.get("SeriesNumber") not in (None, "")
+            else 1
+        )
+    return Series(generate_uid(), number, description, frame_of_reference_for(like))
+
+
 def base_dataset(
     sop_class_uid: str,
     *,
     like: Dataset | None,
     modality: str,
-    series_uid: str,
-    series_number: int,
-    series_description: str,
+    series: Series,
     instance_number: int,
-    frame_of_reference_uid: str | None,
 ) -> Dataset:
     """A dataset with the file meta, SOP Common, Patient, General Study, General Series,
     Frame of Reference and General Equipment attributes filled in.
@@ -374,16 +380,16 @@ def base_dataset(
             ds.SpecificCharacterSet = like.SpecificCharacterSet
     # General Series
     ds.Modality = modality
-    ds.SeriesInstanceUID = series_uid
-    ds.SeriesNumber = series_number
-    ds.SeriesDescription = series_description[:64]
+    ds.SeriesInstanceUID = series.uid
+    ds.SeriesNumber = series.number
+    ds.SeriesDescription = series.description[:64]
     ds.SeriesDate = date
     if "BodyPartExamined" not in ds:  # Laterality is type 2C: empty = unknown
         ds.Laterality = ""
     ds.SeriesTime = time
     # Frame of Reference
-    if frame_of_reference_uid is not None:
-        ds.FrameOfReferenceUID = frame_of_reference_uid
+    if series.frame_of_reference_uid is not None:
+        ds.FrameOfReferenceUID = series.frame_of_reference_uid
         ds.PositionReferenceIndicator = (
             like.get("PositionReferenceIndicator", "") if like is not None else ""
         )

@@ -31,6 +31,7 @@ from gcomreg.errors import FileFormatError, InputError
 from gcomreg.io.atomic import atomic_path
 from gcomreg.io.dicom.common import (
     DicomSource,
+    Series,
     base_dataset,
     check_dicom_output,
     dicom_errors,
@@ -39,8 +40,10 @@ from gcomreg.io.dicom.common import (
     read_header,
     save_dataset,
 )
+from gcomreg.io.frames import FrameRef
+from gcomreg.io.lps import ras_to_lps
 from gcomreg.io.motionfile import MotionRecord, MotionSet
-from gcomreg.motion import RigidMotion, ras_to_lps
+from gcomreg.motion import RigidMotion
 
 __all__ = [
     "RegisteredSeries",
@@ -124,11 +127,8 @@ def registration_dataset(
         SpatialRegistrationStorage,
         like=like,
         modality="REG",
-        series_uid=generate_uid(),
-        series_number=999,
-        series_description=description,
+        series=Series(generate_uid(), 999, description, reference.frame_of_reference_uid),
         instance_number=1,
-        frame_of_reference_uid=reference.frame_of_reference_uid,
     )
     ds.ContentLabel = "GCOMREG_MOTION"
     ds.ContentDescription = description[:64]
@@ -253,11 +253,10 @@ class RegistrationPlan:
 
 
 def split_volume_label(label: str) -> tuple[str, int | None]:
-    """A motion-file label: ``"gates#3"`` → ``("gates", 3)``, ``"a.dcm"`` → ``("a.dcm", None)``."""
-    head, sep, tail = label.rpartition("#")
-    if sep and tail.isdigit():
-        return head, int(tail)
-    return label, None
+    """A motion-file label: ``"gates#3"`` → ``("gates", 3)``, ``"a.dcm"`` → ``("a.dcm", None)``
+    (:class:`gcomreg.io.frames.FrameRef`)."""
+    ref = FrameRef.parse(label)
+    return ref.path, ref.frame
 
 
 def _resolve(label: str, base_dir: Path) -> Path:
