@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import platform
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,6 +20,7 @@ from gcomreg.io.motionfile import MotionRecord, _jsonable, read_motion_file
 from gcomreg.io.tables import save_figure
 from gcomreg.metrics import motion_error, relative_rmsd, rmsd
 from gcomreg.motion import RigidMotion
+from gcomreg.studies.replicates import Column, brief
 from gcomreg.volume import Volume, grid_points_mm
 
 __all__ = [
@@ -28,8 +29,11 @@ __all__ = [
     "ObjectRegion",
     "by_case",
     "estimate_row",
+    "forward_model_line",
+    "image_errors",
     "image_rmse",
     "md_table",
+    "pose_columns",
     "write_outputs",
 ]
 
@@ -126,6 +130,31 @@ def image_rmse(image: Volume, truth: Volume) -> tuple[float, float]:
     return e, relative_rmsd(e, truth.data)
 
 
+def image_errors(
+    truth: Volume, images: Mapping[str, Volume], *, kind: str, truth_name: str, measure: str, **keys: Any
+) -> list[dict[str, Any]]:
+    """One results.json record per image: ``keys`` (study, case, replicate, ...), the image's name
+    under ``kind`` ("reconstruction", "sum"), and its ``measure`` ("rmse" or "rmsd") against
+    ``truth`` with the relative value ``relative_<measure>`` (over the truth's mean voxel)."""
+    out = []
+    for name, img in images.items():
+        e, rel = image_rmse(img, truth)
+        out.append({**keys, kind: name, "truth": truth_name, measure: e, f"relative_{measure}": rel})
+    return out
+
+
+def pose_columns(translation: Sequence[str], rotation: Mapping[str, int]) -> list[Column]:
+    """mean ± SD table columns of an estimate's pose: ``translation`` titles for x, y, z
+    (``translation_cm``, about the object's centre of mass) and ``rotation`` title → Euler angle
+    index (``rotation_deg``, 0 = about x)."""
+    def component(key: str, i: int) -> Callable[[Mapping[str, Any]], float | None]:
+        return lambda r: r[key][i]
+
+    cols = [brief(t, component("translation_cm", i)) for i, t in enumerate(translation)]
+    cols += [brief(t, component("rotation_deg", i)) for t, i in rotation.items()]
+    return cols
+
+
 def md_table(header: Sequence[str], rows: Sequence[Sequence[Any]], *, digits: int = 4) -> str:
     def cell(v: Any) -> str:
         if v is None:
@@ -156,6 +185,19 @@ def timing_lines(rows: Sequence[EstimateRow], *, size: int) -> str:
     return (f"Estimation time per pair on this machine ({size}³, in-process, mean): " + "; ".join(parts)
             + f". The paper (2.8 GHz Xeon, 128³): GCOM {PAPER_TIMING_S['gcom']:.0f} s, principal axes "
             f"{PAPER_TIMING_S['pa']:.0f} s. 128³ figures for gcomreg are in docs/benchmarks.md.")
+
+
+def forward_model_line(oversample: int) -> str:
+    """The report's sentence on how the data were simulated (the workflows' ``oversample``)."""
+    k = int(oversample)
+    if k == 1:
+        return ("**Forward model.** Simulated with the reconstruction's own projector on its own grid "
+                "(`oversample: 1`, the \"inverse crime\": the data are exactly what the reconstruction "
+                "models, up to the noise).")
+    return (f"**Forward model.** Independent of the reconstruction's (`oversample: {k}`): the analytic phantom "
+            f"evaluated on a {k}× finer grid, projected by the ray-driven projector (`gcomreg.raytrace`: "
+            "attenuation along each ray, the collimator's response per depth) and binned to the detector; "
+            "the reconstruction uses its rotation-based projector on the coarse grid.")
 
 
 def write_outputs(ctx: Any, *, study: str, report_md: str, results: dict[str, Any],
