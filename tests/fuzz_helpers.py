@@ -1,17 +1,26 @@
-"""Settings shared by the fuzz tests: a fixed number of derandomised examples (the same inputs in
-every run, in CI too), no deadline and no example database."""
+"""The fuzz tests' common decorator: a fixed number of derandomised examples (the same inputs in
+every run, in CI too), no deadline, no example database, and the ``slow`` mark (``make test`` runs
+them, ``make test-fast`` does not)."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import TypeVar
 
+import pytest
 from hypothesis import HealthCheck, settings
 
+F = TypeVar("F", bound=Callable[..., object])
 
-def fuzz_settings(
+
+def fuzz_test(
     n: int, *, suppress: Sequence[HealthCheck] = (HealthCheck.too_slow, HealthCheck.data_too_large)
-) -> settings:
-    """``n`` derandomised examples; the health checks in ``suppress`` are off."""
-    return settings(
-        max_examples=n, deadline=None, derandomize=True, database=None, suppress_health_check=list(suppress)
-    )
+) -> Callable[[F], F]:
+    """Mark a Hypothesis test slow and give it ``n`` derandomised examples; the health checks in
+    ``suppress`` are off. Put it above ``@given``."""
+    s = settings(max_examples=n, deadline=None, derandomize=True, database=None, suppress_health_check=list(suppress))
+
+    def decorate(test: F) -> F:
+        return pytest.mark.slow(s(test))
+
+    return decorate

@@ -30,7 +30,7 @@ import numpy as np
 import pydicom
 import pytest
 from dicom_for_tests import mr_slice
-from fuzz_helpers import fuzz_settings
+from fuzz_helpers import fuzz_test
 from hypothesis import given
 from hypothesis import strategies as st
 from pydicom.dataelem import RawDataElement
@@ -148,8 +148,7 @@ def nifti_mutations(draw: st.DrawFn) -> tuple[bytes, bool]:
     return out, gz
 
 
-@pytest.mark.slow
-@fuzz_settings(N_NIFTI)
+@fuzz_test(N_NIFTI)
 @given(case=nifti_mutations())
 def test_mutated_nifti_is_read_or_refused_cleanly(workdir: Path, case: tuple[bytes, bool]) -> None:
     raw, gz = case
@@ -263,8 +262,7 @@ def _mutate_dicom(draw: st.DrawFn, base: bytes) -> bytes:
     return bytes(raw)
 
 
-@pytest.mark.slow
-@fuzz_settings(N_DICOM)
+@fuzz_test(N_DICOM)
 @given(case=dicom_mutations())
 def test_mutated_dicom_is_read_or_refused_cleanly(workdir: Path, case: tuple[str, bytes]) -> None:
     name, raw = case
@@ -346,8 +344,7 @@ MOTION_BASE = {
 }
 
 
-@pytest.mark.slow
-@fuzz_settings(N_JSON)
+@fuzz_test(N_JSON)
 @given(text=json_mutations(MOTION_BASE))
 def test_mutated_motion_file_is_read_or_refused_cleanly(workdir: Path, text: str) -> None:
     (workdir / "motion.json").write_text(text)
@@ -364,8 +361,7 @@ def _schedule_base() -> dict[str, Any]:
 SCHEDULE_BASE = _schedule_base()
 
 
-@pytest.mark.slow
-@fuzz_settings(N_JSON)
+@fuzz_test(N_JSON)
 @given(text=json_mutations(SCHEDULE_BASE))
 def test_mutated_schedule_is_read_or_refused_cleanly(workdir: Path, text: str) -> None:
     (workdir / "schedule.json").write_text(text)
@@ -384,8 +380,7 @@ def _projection_base() -> tuple[bytes, dict[str, Any]]:
 PROJ_DATA, PROJ_BASE = _projection_base()
 
 
-@pytest.mark.slow
-@fuzz_settings(N_JSON)
+@fuzz_test(N_JSON)
 @given(text=json_mutations(PROJ_BASE))
 def test_mutated_projection_sidecar_is_read_or_refused_cleanly(workdir: Path, text: str) -> None:
     (workdir / "p.nii").write_bytes(PROJ_DATA)
@@ -421,8 +416,7 @@ def itk_mutations(draw: st.DrawFn) -> bytes:
     return raw
 
 
-@pytest.mark.slow
-@fuzz_settings(N_JSON)
+@fuzz_test(N_JSON)
 @given(raw=itk_mutations())
 def test_mutated_itk_transform_is_read_or_refused_cleanly(workdir: Path, raw: bytes) -> None:
     (workdir / "t.tfm").write_bytes(raw)

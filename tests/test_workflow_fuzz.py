@@ -14,7 +14,7 @@ import time
 from pathlib import Path
 
 import pytest
-from fuzz_helpers import fuzz_settings
+from fuzz_helpers import fuzz_test
 from hypothesis import HealthCheck, given
 from hypothesis import strategies as st
 
@@ -107,8 +107,7 @@ def test_seed_workflows_are_valid(folder):
         _plan_yaml(text, folder)
 
 
-@pytest.mark.slow
-@fuzz_settings(N_YAML, suppress=list(HealthCheck))
+@fuzz_test(N_YAML, suppress=list(HealthCheck))
 @given(data=st.data())
 def test_mutated_workflow_files_give_a_plan_or_a_clean_error(folder, data):
     text = _mutate(data, data.draw(st.sampled_from(SEEDS)))
@@ -142,8 +141,7 @@ def _csv_spec(folder: Path):
     return _SPECS[folder]
 
 
-@pytest.mark.slow
-@fuzz_settings(N_CSV, suppress=list(HealthCheck))
+@fuzz_test(N_CSV, suppress=list(HealthCheck))
 @given(data=st.data())
 def test_mutated_subjects_files_give_subjects_or_a_clean_error(folder, data):
     base = data.draw(st.sampled_from(CSV_SEEDS))
