@@ -30,7 +30,8 @@ import numpy as np
 import pydicom
 import pytest
 from dicom_for_tests import mr_slice
-from hypothesis import HealthCheck, given, settings
+from fuzz_helpers import fuzz_test
+from hypothesis import given
 from hypothesis import strategies as st
 from pydicom.dataelem import RawDataElement
 from pydicom.dataset import Dataset
@@ -59,16 +60,6 @@ from gcomreg.volume import Volume
 N_NIFTI = 1000
 N_DICOM = 500
 N_JSON = 500
-
-
-def fuzz_settings(n: int) -> settings:
-    return settings(
-        max_examples=n,
-        deadline=None,
-        derandomize=True,
-        database=None,
-        suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-    )
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -157,7 +148,7 @@ def nifti_mutations(draw: st.DrawFn) -> tuple[bytes, bool]:
     return out, gz
 
 
-@fuzz_settings(N_NIFTI)
+@fuzz_test(N_NIFTI)
 @given(case=nifti_mutations())
 def test_mutated_nifti_is_read_or_refused_cleanly(workdir: Path, case: tuple[bytes, bool]) -> None:
     raw, gz = case
@@ -271,7 +262,7 @@ def _mutate_dicom(draw: st.DrawFn, base: bytes) -> bytes:
     return bytes(raw)
 
 
-@fuzz_settings(N_DICOM)
+@fuzz_test(N_DICOM)
 @given(case=dicom_mutations())
 def test_mutated_dicom_is_read_or_refused_cleanly(workdir: Path, case: tuple[str, bytes]) -> None:
     name, raw = case
@@ -353,12 +344,11 @@ MOTION_BASE = {
 }
 
 
-@fuzz_settings(N_JSON)
+@fuzz_test(N_JSON)
 @given(text=json_mutations(MOTION_BASE))
 def test_mutated_motion_file_is_read_or_refused_cleanly(workdir: Path, text: str) -> None:
-    path = workdir / "motion.json"
-    path.write_text(text)
-    _clean_or_fail(read_motion_file, path)
+    (workdir / "motion.json").write_text(text)
+    _clean_or_fail(read_motion_file, workdir / "motion.json")
 
 
 def _schedule_base() -> dict[str, Any]:
@@ -371,12 +361,11 @@ def _schedule_base() -> dict[str, Any]:
 SCHEDULE_BASE = _schedule_base()
 
 
-@fuzz_settings(N_JSON)
+@fuzz_test(N_JSON)
 @given(text=json_mutations(SCHEDULE_BASE))
 def test_mutated_schedule_is_read_or_refused_cleanly(workdir: Path, text: str) -> None:
-    path = workdir / "schedule.json"
-    path.write_text(text)
-    _clean_or_fail(read_schedule, path)
+    (workdir / "schedule.json").write_text(text)
+    _clean_or_fail(read_schedule, workdir / "schedule.json")
 
 
 def _projection_base() -> tuple[bytes, dict[str, Any]]:
@@ -391,7 +380,7 @@ def _projection_base() -> tuple[bytes, dict[str, Any]]:
 PROJ_DATA, PROJ_BASE = _projection_base()
 
 
-@fuzz_settings(N_JSON)
+@fuzz_test(N_JSON)
 @given(text=json_mutations(PROJ_BASE))
 def test_mutated_projection_sidecar_is_read_or_refused_cleanly(workdir: Path, text: str) -> None:
     (workdir / "p.nii").write_bytes(PROJ_DATA)
@@ -427,7 +416,7 @@ def itk_mutations(draw: st.DrawFn) -> bytes:
     return raw
 
 
-@fuzz_settings(N_JSON)
+@fuzz_test(N_JSON)
 @given(raw=itk_mutations())
 def test_mutated_itk_transform_is_read_or_refused_cleanly(workdir: Path, raw: bytes) -> None:
     (workdir / "t.tfm").write_bytes(raw)
