@@ -35,7 +35,10 @@ def ellipsoid(shape, semi_axes_mm, *, motion=None, voxel_mm=4.0):
 def test_inertia_axes_of_an_aligned_ellipsoid():
     vol = ellipsoid((40, 40, 40), (40.0, 25.0, 15.0))
     ax = principal_axes(vol)
-    np.testing.assert_allclose(ax.center_mm, 0.0, atol=1e-6)
+    # The image is float32 and its rows are reduced by a float32 BLAS product, whose rounding
+    # depends on the CPU's kernel (seen: -1.2e-6 mm on AMD EPYC, 0 on Intel Xeon): a few float32
+    # ulps of the 80 mm extent, so 1e-5 mm, not 1e-6.
+    np.testing.assert_allclose(ax.center_mm, 0.0, atol=1e-5)
     # Largest extent along x -> smallest moment of inertia about x.
     assert abs(ax.axes[:, 0] @ [1, 0, 0]) > 0.999
     assert abs(ax.axes[:, 2] @ [0, 0, 1]) > 0.999
