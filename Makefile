@@ -49,7 +49,7 @@ test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
 # Everything but the tests marked @pytest.mark.slow (whole studies and workflows, long numerical
-# checks): under a minute on 2 cores, for the edit-test loop. make test still runs them all.
+# checks): about 1.5 minutes on 2 cores (93 s idle), for the edit-test loop. make test still runs them all.
 test-fast: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m "not slow"
 
