@@ -37,7 +37,8 @@ demo: $(VENV)/.installed-base
 example: $(VENV)/.installed-base
 	$(BIN)/python examples/estimate_known_motion.py
 
-# The paper's three studies at the paper's sizes (128³; allow an hour or more on 2 cores).
+# The paper's three studies at the paper's sizes (128³, 20 replicates each; several hours on 2 cores:
+# docs/studies.md, "Time", gives each study's measured or extrapolated full-profile time).
 reproduce: $(VENV)/.installed-base
 	$(BIN)/gcomreg run workflows/mcat_noise.yaml --out out/mcat_noise --jobs 2
 	$(BIN)/gcomreg run workflows/anthropomorphic.yaml --out out/anthropomorphic --jobs 2
