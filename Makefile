@@ -71,6 +71,7 @@ bench: $(VENV)/.installed-test peers
 
 lint: $(VENV)/.installed-dev
 	$(BIN)/ruff check gcomreg tests benchmarks examples
+	$(BIN)/ruff format --check gcomreg tests benchmarks examples
 	$(BIN)/mypy
 
 clean:

@@ -138,14 +138,32 @@ def run() -> str:
     plain = plain_search(ref.data, ref.affine, mov.data, mov.affine, sigmas=DEFAULT_SIGMAS_VOX)
     t_plain = time.perf_counter() - t0
     best = plain[0][0]
-    rows.append(["GCOM search, gcomreg (12 sigmas x 10 triples)", f"{t_fast:.2f} ({t_min:.2f}-{t_max:.2f})",
-                 *[f"{v:.3f}" for v in err(fast.motion)], f"{fast.rmsd:.5g}"])
-    rows.append(["GCOM search, plain numpy/scipy reference (all 120 at full size)", f"{t_plain:.1f}",
-                 *[f"{v:.3f}" for v in err(RigidMotion(plain[0][3]))], f"{best:.5g}"])
+    rows.append(
+        [
+            "GCOM search, gcomreg (12 sigmas x 10 triples)",
+            f"{t_fast:.2f} ({t_min:.2f}-{t_max:.2f})",
+            *[f"{v:.3f}" for v in err(fast.motion)],
+            f"{fast.rmsd:.5g}",
+        ]
+    )
+    rows.append(
+        [
+            "GCOM search, plain numpy/scipy reference (all 120 at full size)",
+            f"{t_plain:.1f}",
+            *[f"{v:.3f}" for v in err(RigidMotion(plain[0][3]))],
+            f"{best:.5g}",
+        ]
+    )
     t_pa, pa_min, pa_max = median_time(lambda: estimate_principal_axes(ref, mov), repeat=5)
     pa = estimate_principal_axes(ref, mov)
-    rows.append(["principal axes, gcomreg", f"{t_pa:.3f} ({pa_min:.3f}-{pa_max:.3f})",
-                 *[f"{v:.3f}" for v in err(pa.motion)], "-"])
+    rows.append(
+        [
+            "principal axes, gcomreg",
+            f"{t_pa:.3f} ({pa_min:.3f}-{pa_max:.3f})",
+            *[f"{v:.3f}" for v in err(pa.motion)],
+            "-",
+        ]
+    )
     est = estimate_motion(ref, mov, method="gcom", refine=True)
     rows_cmd = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -153,18 +171,44 @@ def run() -> str:
         write_nifti(d / "ref.nii.gz", ref)
         write_nifti(d / "mov.nii.gz", mov)
         exe = shutil.which("gcomreg", path=str(Path(sys.executable).parent)) or "gcomreg"
-        cmd = [exe, "estimate", str(d / "ref.nii.gz"), str(d / "mov.nii.gz"), "-o", str(d / "m.json"),
-               "--method", "gcom", "--refine", "--quiet"]
+        cmd = [
+            exe,
+            "estimate",
+            str(d / "ref.nii.gz"),
+            str(d / "mov.nii.gz"),
+            "-o",
+            str(d / "m.json"),
+            "--method",
+            "gcom",
+            "--refine",
+            "--quiet",
+        ]
         times = sorted(run_cmd(cmd) for _ in range(3))
         ours = read_motion_file(d / "m.json").frames[0].motion
-        rows_cmd.append(["`gcomreg estimate --method gcom --refine` (whole command)",
-                         f"{times[1]:.2f} ({times[0]:.2f}-{times[2]:.2f})", *[f"{v:.3f}" for v in err(ours)]])
+        rows_cmd.append(
+            [
+                "`gcomreg estimate --method gcom --refine` (whole command)",
+                f"{times[1]:.2f} ({times[0]:.2f}-{times[2]:.2f})",
+                *[f"{v:.3f}" for v in err(ours)],
+            ]
+        )
         if shutil.which("elastix"):
             (d / "p.txt").write_text(ELASTIX_PARAMS)
             (d / "ex").mkdir()
             env = dict(os.environ)  # elastix uses its own threads (-threads 2)
-            ecmd = ["elastix", "-f", str(d / "ref.nii.gz"), "-m", str(d / "mov.nii.gz"), "-p", str(d / "p.txt"),
-                    "-out", str(d / "ex"), "-threads", "2"]
+            ecmd = [
+                "elastix",
+                "-f",
+                str(d / "ref.nii.gz"),
+                "-m",
+                str(d / "mov.nii.gz"),
+                "-p",
+                str(d / "p.txt"),
+                "-out",
+                str(d / "ex"),
+                "-threads",
+                "2",
+            ]
             et = []
             for _ in range(3):
                 t0 = time.perf_counter()
@@ -172,8 +216,14 @@ def run() -> str:
                 et.append(time.perf_counter() - t0)
             et.sort()
             e_rot, e_disp = err(elastix_motion(d / "ex"))
-            rows_cmd.append(["elastix 5 rigid (Euler, AdvancedMeanSquares, 3 levels, 4096 random samples)",
-                             f"{et[1]:.2f} ({et[0]:.2f}-{et[2]:.2f})", f"{e_rot:.3f}", f"{e_disp:.3f}"])
+            rows_cmd.append(
+                [
+                    "elastix 5 rigid (Euler, AdvancedMeanSquares, 3 levels, 4096 random samples)",
+                    f"{et[1]:.2f} ({et[0]:.2f}-{et[2]:.2f})",
+                    f"{e_rot:.3f}",
+                    f"{e_disp:.3f}",
+                ]
+            )
         else:
             rows_cmd.append(["elastix (not installed: scripts/install-system-tools.sh --bench)", "-", "-", "-"])
     chosen_ratio = fast.rmsd / best
@@ -199,7 +249,9 @@ def run() -> str:
         "",
         f"In-process `estimate_motion(..., refine=True)`: {est.seconds:.2f} s; refine levels "
         f"{est.refine.levels if est.refine else '-'}, iterations {est.refine.iterations if est.refine else '-'}, "
-        f"eq. 3 RMSD {est.refine.rmsd_start:.5g} → {est.refine.rmsd_end:.5g}." if est.refine else "",
+        f"eq. 3 RMSD {est.refine.rmsd_start:.5g} → {est.refine.rmsd_end:.5g}."
+        if est.refine
+        else "",
     ]
     return "\n".join(text)
 

@@ -54,8 +54,11 @@ SEED = 16
 
 
 def _motion(rng: np.random.Generator, center_mm: np.ndarray) -> RigidMotion:
-    return RigidMotion.from_euler(tuple(rng.uniform(-15.0, 15.0, 3)), translation_mm=tuple(rng.uniform(-10.0, 10.0, 3)),
-                                  center_mm=tuple(center_mm))
+    return RigidMotion.from_euler(
+        tuple(rng.uniform(-15.0, 15.0, 3)),
+        translation_mm=tuple(rng.uniform(-10.0, 10.0, 3)),
+        center_mm=tuple(center_mm),
+    )
 
 
 def _poisson(vol: Volume, scale: float, rng: np.random.Generator) -> Volume:
@@ -77,8 +80,14 @@ def _torso_pairs(rng: np.random.Generator, size: int, levels: tuple[float, ...],
         for _ in range(per_level):
             m = _motion(rng, pts_t.mean(axis=0))
             t_mov, _ = torso(m)
-            yield ("MCAT torso" + (f" {size}³" if size != SHAPE[0] else ""), f"LV wall {counts:g}",
-                   _poisson(t_ref, counts / lv_mean, rng), _poisson(t_mov, counts / lv_mean, rng), m, pts_t)
+            yield (
+                "MCAT torso" + (f" {size}³" if size != SHAPE[0] else ""),
+                f"LV wall {counts:g}",
+                _poisson(t_ref, counts / lv_mean, rng),
+                _poisson(t_mov, counts / lv_mean, rng),
+                m,
+                pts_t,
+            )
 
 
 def pairs():
@@ -92,8 +101,14 @@ def pairs():
         for _ in range(PAIRS_PER_LEVEL["blobs"]):
             m = _motion(rng, pts.mean(axis=0))
             mov0 = blob_phantom(SHAPE, voxel_mm=3.0, motion=m)
-            yield ("blobs", f"peak {peak:g}", _poisson(ref0, peak / float(ref0.data.max()), rng),
-                   _poisson(mov0, peak / float(ref0.data.max()), rng), m, pts)
+            yield (
+                "blobs",
+                f"peak {peak:g}",
+                _poisson(ref0, peak / float(ref0.data.max()), rng),
+                _poisson(mov0, peak / float(ref0.data.max()), rng),
+                m,
+                pts,
+            )
     yield from _torso_pairs(rng, SHAPE[0], MCAT_LV_COUNTS, PAIRS_PER_LEVEL["mcat"])
 
 
@@ -101,8 +116,9 @@ def large_pairs():
     yield from _torso_pairs(np.random.default_rng(SEED + 1), 128, LARGE_LV_COUNTS, LARGE_PAIRS_PER_LEVEL)
 
 
-def _compare(ref: Volume, mov: Volume, truth: RigidMotion, pts: np.ndarray, schedules: dict[str, int],
-             times: dict[str, float]) -> dict[str, dict]:
+def _compare(
+    ref: Volume, mov: Volume, truth: RigidMotion, pts: np.ndarray, schedules: dict[str, int], times: dict[str, float]
+) -> dict[str, dict]:
     """One pair: the exhaustive choice against the pruned one under each schedule
     (name → ``MIN_COARSE_VOXELS``)."""
     default_min = gcom_mod.MIN_COARSE_VOXELS
@@ -140,8 +156,12 @@ def _summary_row(label: str, rs: list[dict], size: int) -> list[str]:
     drot = np.array([abs(r["d_rot_deg"]) for r in diff]) if diff else np.zeros(1)
     ddisp = np.array([abs(r["d_disp_mm"]) for r in diff]) if diff else np.zeros(1)
     return [
-        label, rounds, f"{len(diff)} / {n} ({100.0 * len(diff) / n:.0f} %)", f"{gaps.max():.3f}",
-        f"{np.mean([r['gap_pct'] for r in diff]):.3f}" if diff else "-", f"{int((gaps <= 1.0).sum())} / {n}",
+        label,
+        rounds,
+        f"{len(diff)} / {n} ({100.0 * len(diff) / n:.0f} %)",
+        f"{gaps.max():.3f}",
+        f"{np.mean([r['gap_pct'] for r in diff]):.3f}" if diff else "-",
+        f"{int((gaps <= 1.0).sum())} / {n}",
         f"{drot.mean():.2f} (max {drot.max():.2f})" if diff else "-",
         f"{ddisp.mean():.2f} (max {ddisp.max():.2f})" if diff else "-",
     ]
@@ -154,11 +174,14 @@ def run() -> str:
     sched64 = {"default": gcom_mod.MIN_COARSE_VOXELS, "harsh": 4096}
     t64: dict[str, float] = {}
     t128: dict[str, float] = {}
-    rec64 = [{"object": obj, "level": level, **_compare(ref, mov, m, pts, sched64, t64)}
-             for obj, level, ref, mov, m, pts in pairs()]
-    rec128 = [{"object": obj, "level": level,
-               **_compare(ref, mov, m, pts, {"default": gcom_mod.MIN_COARSE_VOXELS}, t128)}
-              for obj, level, ref, mov, m, pts in large_pairs()]
+    rec64 = [
+        {"object": obj, "level": level, **_compare(ref, mov, m, pts, sched64, t64)}
+        for obj, level, ref, mov, m, pts in pairs()
+    ]
+    rec128 = [
+        {"object": obj, "level": level, **_compare(ref, mov, m, pts, {"default": gcom_mod.MIN_COARSE_VOXELS}, t128)}
+        for obj, level, ref, mov, m, pts in large_pairs()
+    ]
     elapsed = time.perf_counter() - t0
     n64, n128 = len(rec64), len(rec128)
     rows = [
@@ -171,23 +194,37 @@ def run() -> str:
         for obj in dict.fromkeys(r["object"] for r in recs):
             for level in dict.fromkeys(r["level"] for r in recs if r["object"] == obj):
                 rs = [r for r in recs if r["object"] == obj and r["level"] == level]
-                per_obj.append([obj, level, len(rs), sum(r["default"]["differs"] for r in rs),
-                                f"{max(r['default']['gap_pct'] for r in rs):.3f}",
-                                sum(r["harsh"]["differs"] for r in rs) if has_harsh else "-",
-                                f"{max(r['harsh']['gap_pct'] for r in rs):.3f}" if has_harsh else "-"])
-    header = ["pairs, schedule", "rounds (voxels scored in the first)", "pairs where the choice differs",
-              "largest RMSD gap (%)", "mean gap where it differs (%)", "pairs within 1 %",
-              "|Δ rotation error| where it differs (deg)", "|Δ mean displacement error| where it differs (mm)"]
+                per_obj.append(
+                    [
+                        obj,
+                        level,
+                        len(rs),
+                        sum(r["default"]["differs"] for r in rs),
+                        f"{max(r['default']['gap_pct'] for r in rs):.3f}",
+                        sum(r["harsh"]["differs"] for r in rs) if has_harsh else "-",
+                        f"{max(r['harsh']['gap_pct'] for r in rs):.3f}" if has_harsh else "-",
+                    ]
+                )
+    header = [
+        "pairs, schedule",
+        "rounds (voxels scored in the first)",
+        "pairs where the choice differs",
+        "largest RMSD gap (%)",
+        "mean gap where it differs (%)",
+        "pairs within 1 %",
+        "|Δ rotation error| where it differs (deg)",
+        "|Δ mean displacement error| where it differs (mm)",
+    ]
     return f"""## GCOM search: pruning against scoring every candidate (issue 16)
 
 `estimate_gcom` scores the 120 candidates (12 σ × 10 power triples) on sub-lattices first and
 keeps the best 20, then 3, for the full grid; `exhaustive=True` scores all on the full grid with
 the same scorer. {n64} noisy 64³ pairs (below 64³ the default search has one full-grid round, no
-pruning): {PAIRS_PER_LEVEL['blobs'] * len(BLOB_PEAKS)} of an asymmetric blob object (3 mm voxels,
-Poisson noise at peak counts {', '.join(f'{p:g}' for p in BLOB_PEAKS)}) and
-{PAIRS_PER_LEVEL['mcat'] * len(MCAT_LV_COUNTS)} of the MCAT torso (6.25 mm, blurred to FWHM 12 mm,
-mean {', '.join(f'{c:g}' for c in MCAT_LV_COUNTS)} counts in the LV wall); {n128} MCAT pairs at 128³
-(3.125 mm, FWHM 12 mm, {', '.join(f'{c:g}' for c in LARGE_LV_COUNTS)} counts in the LV wall). Each
+pruning): {PAIRS_PER_LEVEL["blobs"] * len(BLOB_PEAKS)} of an asymmetric blob object (3 mm voxels,
+Poisson noise at peak counts {", ".join(f"{p:g}" for p in BLOB_PEAKS)}) and
+{PAIRS_PER_LEVEL["mcat"] * len(MCAT_LV_COUNTS)} of the MCAT torso (6.25 mm, blurred to FWHM 12 mm,
+mean {", ".join(f"{c:g}" for c in MCAT_LV_COUNTS)} counts in the LV wall); {n128} MCAT pairs at 128³
+(3.125 mm, FWHM 12 mm, {", ".join(f"{c:g}" for c in LARGE_LV_COUNTS)} counts in the LV wall). Each
 pair is moved by a seeded random motion (±15° per axis, ±10 mm), both images noisy. At 64³ a
 harsher schedule is also run: the first round forced onto the 4× sub-lattice (16³ = 4096 voxels,
 against 32³ in the default first round at both sizes). RMSD gap = the pruned choice's full-grid
@@ -198,12 +235,24 @@ exhaustive).
 
 Per object and noise level (pairs where the choice differs; largest RMSD gap, %):
 
-{md_table(["object", "noise", "pairs", "differs (default)", "largest gap (default)", "differs (harsher)",
-           "largest gap (harsher)"], per_obj)}
+{
+        md_table(
+            [
+                "object",
+                "noise",
+                "pairs",
+                "differs (default)",
+                "largest gap (default)",
+                "differs (harsher)",
+                "largest gap (harsher)",
+            ],
+            per_obj,
+        )
+    }
 
-Time per pair: 64³ exhaustive {t64['exhaustive'] / n64:.2f} s, pruned {t64['default'] / n64:.2f} s
-(default), {t64['harsh'] / n64:.2f} s (harsher); 128³ exhaustive {t128['exhaustive'] / max(n128, 1):.1f} s,
-pruned {t128['default'] / max(n128, 1):.2f} s. Whole section {elapsed:.0f} s (1-minute load average
+Time per pair: 64³ exhaustive {t64["exhaustive"] / n64:.2f} s, pruned {t64["default"] / n64:.2f} s
+(default), {t64["harsh"] / n64:.2f} s (harsher); 128³ exhaustive {t128["exhaustive"] / max(n128, 1):.1f} s,
+pruned {t128["default"] / max(n128, 1):.2f} s. Whole section {elapsed:.0f} s (1-minute load average
 {load0:.1f} at the start, {os.getloadavg()[0]:.1f} at the end, on 2 cores: above 2 the times are inflated).
 """
 

@@ -79,14 +79,22 @@ def run_case(n: int, py: Path | None) -> dict[str, object]:
     c = g.collimator
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
-        np.savez(d / "in.npz", activity=to_pytomography_object(act), mu_cm=to_pytomography_object(mu),
-                 angles_deg=np.asarray(g.angles_deg), radii_cm=np.asarray(g.radius_mm) / 10.0,
-                 dx_cm=g.bin_mm / 10.0, psf_a=c.fwhm_slope * FWHM_TO_SIGMA,
-                 psf_b=c.fwhm_at_face_mm / 10.0 * FWHM_TO_SIGMA, projections=to_pytomography_projections(y),
-                 n_subsets=SUBSETS, n_iters=ITERATIONS[n], threads=default_threads())
+        np.savez(
+            d / "in.npz",
+            activity=to_pytomography_object(act),
+            mu_cm=to_pytomography_object(mu),
+            angles_deg=np.asarray(g.angles_deg),
+            radii_cm=np.asarray(g.radius_mm) / 10.0,
+            dx_cm=g.bin_mm / 10.0,
+            psf_a=c.fwhm_slope * FWHM_TO_SIGMA,
+            psf_b=c.fwhm_at_face_mm / 10.0 * FWHM_TO_SIGMA,
+            projections=to_pytomography_projections(y),
+            n_subsets=SUBSETS,
+            n_iters=ITERATIONS[n],
+            threads=default_threads(),
+        )
         t0 = time.perf_counter()
-        run = subprocess.run([str(py), str(WORKER), str(d / "in.npz"), str(d / "out")], capture_output=True,
-                             text=True)
+        run = subprocess.run([str(py), str(WORKER), str(d / "in.npz"), str(d / "out")], capture_output=True, text=True)
         wall = time.perf_counter() - t0
         if run.returncode != 0:
             out["error"] = (run.stderr.strip().splitlines() or ["failed"])[-1]
@@ -127,16 +135,34 @@ def run() -> str:
         assert isinstance(ours, dict)
         peer = case.get("pytomography")
         if isinstance(peer, dict):
-            versions = (f"PyTomography {peer['pytomography']}, torch {peer['torch']} ({peer['threads']} threads); "
-                        f"gcomreg threads {default_threads()}")
-            rows.append([f"{n}³ × {N_VIEWS} views", _iter(ours["iter_s"]), _iter(peer["osem_iteration_s"]),
-                         f"{statistics.median(peer['osem_iteration_s'][1:] or peer['osem_iteration_s']) / statistics.median(ours['iter_s'][1:] or ours['iter_s']):.1f}x",  # noqa: E501
-                         f"{ours['forward_s']:.2f} / {peer['forward_s']:.2f}",
-                         f"{100 * peer['rel_l2']:.2f} %", f"{peer['counts_ratio']:.4f}"])
+            versions = (
+                f"PyTomography {peer['pytomography']}, torch {peer['torch']} ({peer['threads']} threads); "
+                f"gcomreg threads {default_threads()}"
+            )
+            rows.append(
+                [
+                    f"{n}³ × {N_VIEWS} views",
+                    _iter(ours["iter_s"]),
+                    _iter(peer["osem_iteration_s"]),
+                    f"{statistics.median(peer['osem_iteration_s'][1:] or peer['osem_iteration_s']) / statistics.median(ours['iter_s'][1:] or ours['iter_s']):.1f}x",  # noqa: E501
+                    f"{ours['forward_s']:.2f} / {peer['forward_s']:.2f}",
+                    f"{100 * peer['rel_l2']:.2f} %",
+                    f"{peer['counts_ratio']:.4f}",
+                ]
+            )
         else:
             why = case.get("error", "not available")
-            rows.append([f"{n}³ × {N_VIEWS} views", _iter(ours["iter_s"]), f"- ({why})", "-",
-                         f"{ours['forward_s']:.2f} / -", "-", "-"])
+            rows.append(
+                [
+                    f"{n}³ × {N_VIEWS} views",
+                    _iter(ours["iter_s"]),
+                    f"- ({why})",
+                    "-",
+                    f"{ours['forward_s']:.2f} / -",
+                    "-",
+                    "-",
+                ]
+            )
     text = [
         "## Peers side by side (issue 15)",
         "",
@@ -149,8 +175,18 @@ def run() -> str:
         "noise-free projections of the same phantom, "
         "‖p_PyTomography − p_gcomreg‖ / ‖p_gcomreg‖, after mapping the axes and angles (docs/formats.md).",
         "",
-        md_table(["size", "gcomreg OSEM iter. (s)", "PyTomography OSEM iter. (s)", "ratio",
-                  "forward gcomreg / PyTomography (s)", "rel. L2 of projections", "counts ratio"], rows),
+        md_table(
+            [
+                "size",
+                "gcomreg OSEM iter. (s)",
+                "PyTomography OSEM iter. (s)",
+                "ratio",
+                "forward gcomreg / PyTomography (s)",
+                "rel. L2 of projections",
+                "counts ratio",
+            ],
+            rows,
+        ),
         "",
         f"Versions: {versions}; {elastix_version()} (its rigid registration against `gcomreg estimate` is timed "
         "in the motion estimation section of the same run). Load average at the start of this section "

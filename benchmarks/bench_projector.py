@@ -43,9 +43,7 @@ BASELINE_QUOTED = {"fwd64": "1.1–1.5", "fwd128": "6.5–13.5"}
 
 def geometry(n: int, n_views: int, arc_deg: float) -> AcquisitionGeometry:
     angles, heads = orbit(n_views=n_views, arc_deg=arc_deg)
-    return AcquisitionGeometry(
-        angles_deg=angles, radius_mm=(RADIUS_MM,), head=heads, n_u=n, n_v=n, bin_mm=FOV_MM / n
-    )
+    return AcquisitionGeometry(angles_deg=angles, radius_mm=(RADIUS_MM,), head=heads, n_u=n, n_v=n, bin_mm=FOV_MM / n)
 
 
 def phantom(g: AcquisitionGeometry) -> tuple[np.ndarray, np.ndarray]:
@@ -71,9 +69,7 @@ class PlainProjector:
         self.sigma = g.collimator.sigma_mm(RADIUS_MM - depth) / b
         self.att = []
         for a in g.angles_deg:
-            m = ndi.rotate(mu_cm, a, axes=(0, 1), reshape=False, order=1, mode="constant") * (
-                b / 10.0
-            )
+            m = ndi.rotate(mu_cm, a, axes=(0, 1), reshape=False, order=1, mode="constant") * (b / 10.0)
             tail = np.cumsum(m[:, ::-1], axis=1)[:, ::-1] - 0.5 * m
             self.att.append(np.exp(-tail).astype(np.float32))
 
@@ -85,9 +81,7 @@ class PlainProjector:
             r *= self.att[v]
             acc = np.zeros((g.n_u, g.n_v), np.float32)
             for c in range(g.n_u):
-                acc += ndi.gaussian_filter(
-                    r[:, c, :], self.sigma[c], mode="constant", truncate=DEFAULT_KERNEL_TRUNCATE
-                )
+                acc += ndi.gaussian_filter(r[:, c, :], self.sigma[c], mode="constant", truncate=DEFAULT_KERNEL_TRUNCATE)
             out[v] = acc
         return out
 

@@ -42,17 +42,26 @@ ROUNDS = {64: None, 128: 2}
 
 
 def _case(size: int, tmp: Path) -> dict[str, object]:
-    g = acquisition_geometry(n_u=size, n_v=size, bin_mm=400.0 / size, n_views=60, arc_deg=180.0, heads=1,
-                             start_deg=225.0, radius_mm=250.0)
+    g = acquisition_geometry(
+        n_u=size, n_v=size, bin_mm=400.0 / size, n_views=60, arc_deg=180.0, heads=1, start_deg=225.0, radius_mm=250.0
+    )
     base = SpectProjector(g)
 
     def factory(mu):  # type: ignore[no-untyped-def]
         return base.with_mu_map(mu.data)
 
     supersample = 2 if size <= 64 else 1
-    acq = simulate_phantom_acquisition("mcat", [("still", RigidMotion.identity()), ("moved", TRUTH)], g,
-                                       projector_for=factory, schedule_kind="step", step_at=[STEP],
-                                       supersample=supersample, counts_heart=1e6, seed=14)
+    acq = simulate_phantom_acquisition(
+        "mcat",
+        [("still", RigidMotion.identity()), ("moved", TRUTH)],
+        g,
+        projector_for=factory,
+        schedule_kind="step",
+        step_at=[STEP],
+        supersample=supersample,
+        counts_heart=1e6,
+        seed=14,
+    )
     ph = make_phantom("mcat", size=size, supersample=supersample)
     proj, mu = tmp / f"step{size}.nii.gz", tmp / f"mu{size}.nii.gz"
     out, seg = tmp / f"motion{size}.json", tmp / f"schedule{size}.json"
@@ -80,8 +89,16 @@ def _case(size: int, tmp: Path) -> dict[str, object]:
     rounds = info["rounds"]
     inner = float(info["seconds"])
     in_rounds = sum(r["seconds_fit"] + (r["seconds_reference"] if r["round"] > 1 else 0.0) for r in rounds)
-    return {"size": size, "rounds": rounds, "total": total, "start": inner - in_rounds, "io": total - inner,
-            "load": load, "err": err, "steps": info.get("detection", {}).get("step_at_time_steps", [])}
+    return {
+        "size": size,
+        "rounds": rounds,
+        "total": total,
+        "start": inner - in_rounds,
+        "io": total - inner,
+        "load": load,
+        "err": err,
+        "steps": info.get("detection", {}).get("step_at_time_steps", []),
+    }
 
 
 def run() -> str:
@@ -95,25 +112,39 @@ def run() -> str:
             assert isinstance(rounds, list)
             for r in rounds:
                 ref = r["seconds_reference"] if r["round"] > 1 else 0.0
-                rows.append([f"{size}³", r["round"], "–" if r["round"] == 1 else f"{ref:.1f}",
-                             f"{r['seconds_fit']:.1f}", f"{r['seconds_fit'] + ref:.1f}"])
+                rows.append(
+                    [
+                        f"{size}³",
+                        r["round"],
+                        "–" if r["round"] == 1 else f"{ref:.1f}",
+                        f"{r['seconds_fit']:.1f}",
+                        f"{r['seconds_fit'] + ref:.1f}",
+                    ]
+                )
             err = c["err"]
-            acc = ("; state 1 error " + f"{err.rotation_error_deg:.2f}° / {err.mean_displacement_error_mm:.2f} mm"
-                   if err is not None else "; wrong number of segments")
-            notes.append(f"- {size}³, {len(rounds)} rounds: whole command {c['total']:.1f} s (start: uncorrected "
-                         f"OSEM + detection {c['start']:.1f} s; reading and writing {c['io']:.1f} s), load average "
-                         f"{c['load']:.1f} at the start; detected step at {list(c['steps'])} (true {STEP}){acc}.")
+            acc = (
+                "; state 1 error " + f"{err.rotation_error_deg:.2f}° / {err.mean_displacement_error_mm:.2f} mm"
+                if err is not None
+                else "; wrong number of segments"
+            )
+            notes.append(
+                f"- {size}³, {len(rounds)} rounds: whole command {c['total']:.1f} s (start: uncorrected "
+                f"OSEM + detection {c['start']:.1f} s; reading and writing {c['io']:.1f} s), load average "
+                f"{c['load']:.1f} at the start; detected step at {list(c['steps'])} (true {STEP}){acc}."
+            )
     table = md_table(["grid", "round", "reference recon-mc (s)", "fit (s)", "round (s)"], rows)
-    return "\n".join([
-        "## Motion inside one acquisition: estimate-projections (issue 14)",
-        "",
-        __doc__.split("\n\n", 1)[1].strip() if __doc__ else "",
-        "",
-        table,
-        "",
-        *notes,
-        "",
-    ])
+    return "\n".join(
+        [
+            "## Motion inside one acquisition: estimate-projections (issue 14)",
+            "",
+            __doc__.split("\n\n", 1)[1].strip() if __doc__ else "",
+            "",
+            table,
+            "",
+            *notes,
+            "",
+        ]
+    )
 
 
 if __name__ == "__main__":

@@ -59,11 +59,7 @@ def bench_case(n: int, k: int, repeat: int) -> dict[str, float]:
     ref = ref_proj.forward(coarse.activity.data)
     t_ref, _, _ = median_time(lambda: ref_proj.forward(coarse.activity.data), repeat=repeat, warmup=0)
     t0 = time.perf_counter()
-    fine = (
-        coarse
-        if k == 1
-        else make_phantom("mcat", size=n * k, voxel_mm=FOV_MM / n / k, supersample=SUPERSAMPLE)
-    )
+    fine = coarse if k == 1 else make_phantom("mcat", size=n * k, voxel_mm=FOV_MM / n / k, supersample=SUPERSAMPLE)
     t_eval = time.perf_counter() - t0
     rp = RayProjector(g, oversample=k, mu_map_cm=fine.mu.data)
     out: dict[str, float] = {}

@@ -35,12 +35,34 @@ ITERATIONS, SUBSETS = 6, 10
 def _pair(d: Path, size: int) -> None:
     for c in (1, 2):
         ph = d / f"config{c}"
-        assert cli(["simulate", "phantom", "mcat", "--size", str(size), "--position", str(c),
-                    "-o", str(ph), "-q"]) == 0
-        assert cli(["simulate", "project", str(ph / "activity.nii.gz"), "--mu", str(ph / "mu.nii.gz"),
-                    "--heart", str(ph / "heart.nii.gz"), "--views", "60", "--arc-deg", "180",
-                    "--start-deg", "225", "--counts-heart", "1M", "--seed", f"bench-{c}",
-                    "-o", str(d / f"p{c}.nii.gz"), "-q"]) == 0
+        assert cli(["simulate", "phantom", "mcat", "--size", str(size), "--position", str(c), "-o", str(ph), "-q"]) == 0
+        assert (
+            cli(
+                [
+                    "simulate",
+                    "project",
+                    str(ph / "activity.nii.gz"),
+                    "--mu",
+                    str(ph / "mu.nii.gz"),
+                    "--heart",
+                    str(ph / "heart.nii.gz"),
+                    "--views",
+                    "60",
+                    "--arc-deg",
+                    "180",
+                    "--start-deg",
+                    "225",
+                    "--counts-heart",
+                    "1M",
+                    "--seed",
+                    f"bench-{c}",
+                    "-o",
+                    str(d / f"p{c}.nii.gz"),
+                    "-q",
+                ]
+            )
+            == 0
+        )
 
 
 def bench(size: int) -> dict[str, Any]:
@@ -61,14 +83,23 @@ def bench(size: int) -> dict[str, Any]:
         t_est = time.perf_counter() - t0
         rounds: list[RealignRound] = []
         t0 = time.perf_counter()
-        res = realign(p1, [p2], mu_map_cm=mu, refine=True, iterations=ITERATIONS, subsets=SUBSETS,
-                      on_round=rounds.append)
+        res = realign(
+            p1, [p2], mu_map_cm=mu, refine=True, iterations=ITERATIONS, subsets=SUBSETS, on_round=rounds.append
+        )
         total = time.perf_counter() - t0
         err = motion_error(res.motions[0], truth, points_mm=pts, center_mm=pts.mean(axis=0))
     per_round = [r.seconds for r in rounds[1:]]
-    return {"size": size, "start": rounds[0].seconds, "rounds": per_round, "total": total,
-            "converged": res.converged, "recon": t_recon, "estimate": t_est,
-            "deg": err.rotation_error_deg, "mm": err.mean_displacement_error_mm}
+    return {
+        "size": size,
+        "start": rounds[0].seconds,
+        "rounds": per_round,
+        "total": total,
+        "converged": res.converged,
+        "recon": t_recon,
+        "estimate": t_est,
+        "deg": err.rotation_error_deg,
+        "mm": err.mean_displacement_error_mm,
+    }
 
 
 def run() -> str:
@@ -78,19 +109,29 @@ def run() -> str:
     rows = []
     for r in results:
         rr = r["rounds"]
-        rows.append([
-            f"{r['size']}³ / 60 views",
-            r["start"],
-            " / ".join(f"{t:.3g}" for t in rr),
-            f"{len(rr)} ({'settled' if r['converged'] else 'not settled'})",
-            r["total"],
-            r["recon"],
-            r["estimate"],
-            f"{r['deg']:.2f}° / {r['mm']:.2f} mm",
-        ])
+        rows.append(
+            [
+                f"{r['size']}³ / 60 views",
+                r["start"],
+                " / ".join(f"{t:.3g}" for t in rr),
+                f"{len(rr)} ({'settled' if r['converged'] else 'not settled'})",
+                r["total"],
+                r["recon"],
+                r["estimate"],
+                f"{r['deg']:.2f}° / {r['mm']:.2f} mm",
+            ]
+        )
     table = md_table(
-        ["pair", "start: NAC recon x2 + estimate (s)", "each round (s)", "rounds", "total (s)",
-         "one reconstruction (s)", "one estimate (s)", "error vs truth"],
+        [
+            "pair",
+            "start: NAC recon x2 + estimate (s)",
+            "each round (s)",
+            "rounds",
+            "total (s)",
+            "one reconstruction (s)",
+            "one estimate (s)",
+            "error vs truth",
+        ],
         rows,
     )
     return f"""## Realign (one μ-map): time per round

@@ -76,9 +76,7 @@ def run() -> str:
         rows.append(["one step, a new pool", again, ""])
         for jobs in (1, 2):
             t = _run(wf, d / f"j{jobs}", LocalExecutor(jobs, preload=("gcomreg.cli.main",)))
-            rows.append(
-                [f"{N_STEPS} trivial steps, local pool, --jobs {jobs}", t, 1000 * t / N_STEPS]
-            )
+            rows.append([f"{N_STEPS} trivial steps, local pool, --jobs {jobs}", t, 1000 * t / N_STEPS])
         t = _run(wf, d / "j1", LocalExecutor(1))
         rows.append([f"{N_STEPS} steps all up to date (no-op run)", t, 1000 * t / N_STEPS])
         try:

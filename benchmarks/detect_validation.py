@@ -49,8 +49,9 @@ def _noise_free(states: list[RigidMotion], g, size: int) -> list[np.ndarray]:  #
 
     out = []
     for k, m in enumerate(states):
-        acq = simulate_phantom_acquisition("mcat", [(f"s{k}", m)], g, projector_for=factory, supersample=2,
-                                           counts_heart=1e6, noise=False)
+        acq = simulate_phantom_acquisition(
+            "mcat", [(f"s{k}", m)], g, projector_for=factory, supersample=2, counts_heart=1e6, noise=False
+        )
         out.append(np.asarray(acq.simulated.projections.photopeak, dtype=np.float64))
     return out
 
@@ -67,8 +68,9 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     load = os.getloadavg()[0]
     size = a.size
-    g = acquisition_geometry(n_u=size, n_v=size, bin_mm=400.0 / size, n_views=60, arc_deg=180.0, heads=1,
-                             start_deg=225.0, radius_mm=250.0)
+    g = acquisition_geometry(
+        n_u=size, n_v=size, bin_mm=400.0 / size, n_views=60, arc_deg=180.0, heads=1, start_deg=225.0, radius_mm=250.0
+    )
     ph = make_phantom("mcat", size=size, supersample=2)
     c = center_of_mass_mm(ph.activity_of(organs=("heart",)))
     m1 = RigidMotion.from_euler(STATE1["rotation_deg"], translation_mm=STATE1["translation_mm"], center_mm=c)
@@ -103,8 +105,10 @@ def main(argv: list[str] | None = None) -> int:
             false_acq += bool(found)
             false_steps += len(found)
             extra = len(found)
-        rows.append(f"| {i} | {kind} | {','.join(map(str, ks)) or '–'} | {','.join(map(str, found)) or 'none'} | "
-                    f"{', '.join(f'{v:.0f}' for v in det.chi2) or '–'} | {'yes' if ok else 'NO'} | {extra} |")
+        rows.append(
+            f"| {i} | {kind} | {','.join(map(str, ks)) or '–'} | {','.join(map(str, found)) or 'none'} | "
+            f"{', '.join(f'{v:.0f}' for v in det.chi2) or '–'} | {'yes' if ok else 'NO'} | {extra} |"
+        )
         print(rows[-1], flush=True)
     thr = float(det.threshold)
     lines = [

@@ -39,8 +39,11 @@ def table(k1: dict[str, Any], k2: dict[str, Any], *, by: str = "case", entries: 
             x = [a[r][field] for r in reps]
             y = [b[r][field] for r in reps]
             d = paired(y, x)
-            pair = (f"{d.mean_difference:+.3g} ({d.wins}/{d.n}, p = {d.p_value:.2g})" if d.n > 1
-                    else f"{d.mean_difference:+.3g}")
+            pair = (
+                f"{d.mean_difference:+.3g} ({d.wins}/{d.n}, p = {d.p_value:.2g})"
+                if d.n > 1
+                else f"{d.mean_difference:+.3g}"
+            )
             row += [summarize(x).text(), summarize(y).text(), pair]
         rows.append(row)
     return md_table(header, rows)

@@ -48,13 +48,38 @@ def make_pair(d: Path, *, size: int, seed: int, counts: str = "1M") -> None:
     for c in (1, 2):
         ph = d / f"config{c}"
         if not (ph / "mu.nii.gz").exists():
-            assert cli(["simulate", "phantom", "mcat", "--size", str(size), "--position", str(c),
-                        "-o", str(ph), "-q"]) == 0
+            assert (
+                cli(["simulate", "phantom", "mcat", "--size", str(size), "--position", str(c), "-o", str(ph), "-q"])
+                == 0
+            )
         out = d / f"s{seed}_config{c}.nii.gz"
-        assert cli(["simulate", "project", str(ph / "activity.nii.gz"), "--mu", str(ph / "mu.nii.gz"),
-                    "--heart", str(ph / "heart.nii.gz"), "--views", "60", "--arc-deg", "180",
-                    "--start-deg", "225", "--counts-heart", counts, "--seed", f"{seed}-config{c}",
-                    "-o", str(out), "-q"]) == 0
+        assert (
+            cli(
+                [
+                    "simulate",
+                    "project",
+                    str(ph / "activity.nii.gz"),
+                    "--mu",
+                    str(ph / "mu.nii.gz"),
+                    "--heart",
+                    str(ph / "heart.nii.gz"),
+                    "--views",
+                    "60",
+                    "--arc-deg",
+                    "180",
+                    "--start-deg",
+                    "225",
+                    "--counts-heart",
+                    counts,
+                    "--seed",
+                    f"{seed}-config{c}",
+                    "-o",
+                    str(out),
+                    "-q",
+                ]
+            )
+            == 0
+        )
 
 
 def main() -> int:
@@ -102,27 +127,49 @@ def main() -> int:
 
             for name in methods:
                 method, refine = METHODS[name]
-                for case, (a, b) in {"own": (r1, r2own), "reference": (r1, r2ref), "nac": (n1, n2),
-                                     "moved by the true motion": (r1, r2tm)}.items():
+                for case, (a, b) in {
+                    "own": (r1, r2own),
+                    "reference": (r1, r2ref),
+                    "nac": (n1, n2),
+                    "moved by the true motion": (r1, r2tm),
+                }.items():
                     e = estimate_motion(a, b, method=method, refine=refine)
                     deg, mm = err(e.motion)
                     rows.append({"seed": seed, "method": name, "case": case, "deg": deg, "mm": mm})
                 for start in starts:
                     t0 = time.perf_counter()
-                    res = realign(p1, [p2], mu_map_cm=mu1, start=start, rounds=args.rounds,
-                                  method=method, refine=refine, **kw)
+                    res = realign(
+                        p1, [p2], mu_map_cm=mu1, start=start, rounds=args.rounds, method=method, refine=refine, **kw
+                    )
                     deg, mm = err(res.motions[0])
                     per_round = [err(rr.motions[0]) for rr in res.rounds]
-                    rows.append({"seed": seed, "method": name, "case": f"realigned ({start})", "deg": deg,
-                                 "mm": mm, "rounds": res.n_rounds, "converged": res.converged,
-                                 "per_round": per_round, "seconds": time.perf_counter() - t0})
-                    print(f"seed {seed} {name:12s} {start:8s}: rounds {res.n_rounds} conv {res.converged} "
-                          + " ".join(f"r{i}:{a:.2f}°/{b:.2f}mm" for i, (a, b) in enumerate(per_round)),
-                          file=sys.stderr, flush=True)
+                    rows.append(
+                        {
+                            "seed": seed,
+                            "method": name,
+                            "case": f"realigned ({start})",
+                            "deg": deg,
+                            "mm": mm,
+                            "rounds": res.n_rounds,
+                            "converged": res.converged,
+                            "per_round": per_round,
+                            "seconds": time.perf_counter() - t0,
+                        }
+                    )
+                    print(
+                        f"seed {seed} {name:12s} {start:8s}: rounds {res.n_rounds} conv {res.converged} "
+                        + " ".join(f"r{i}:{a:.2f}°/{b:.2f}mm" for i, (a, b) in enumerate(per_round)),
+                        file=sys.stderr,
+                        flush=True,
+                    )
                 own = next(r for r in rows if r["seed"] == seed and r["method"] == name and r["case"] == "own")
                 ref = next(r for r in rows if r["seed"] == seed and r["method"] == name and r["case"] == "reference")
-                print(f"seed {seed} {name:12s} own {own['deg']:.2f}°/{own['mm']:.2f}mm  "
-                      f"reference {ref['deg']:.2f}°/{ref['mm']:.2f}mm", file=sys.stderr, flush=True)
+                print(
+                    f"seed {seed} {name:12s} own {own['deg']:.2f}°/{own['mm']:.2f}mm  "
+                    f"reference {ref['deg']:.2f}°/{ref['mm']:.2f}mm",
+                    file=sys.stderr,
+                    flush=True,
+                )
     text = table(rows, args)
     print(text)
     if args.out:
@@ -139,10 +186,13 @@ def _stat(x: list[float]) -> str:
 
 
 def table(rows: list[dict], args: argparse.Namespace) -> str:
-    lines = [f"MCAT pair {args.size}³, 1M counts in the heart, OSEM {args.iterations} it x 10 subsets, "
-             f"{args.seeds} seeds; mean ± SD (range)", "",
-             "| method | μ-map | rotation error (deg) | mean displacement error (mm) | rounds |",
-             "|---|---|---|---|---|"]
+    lines = [
+        f"MCAT pair {args.size}³, 1M counts in the heart, OSEM {args.iterations} it x 10 subsets, "
+        f"{args.seeds} seeds; mean ± SD (range)",
+        "",
+        "| method | μ-map | rotation error (deg) | mean displacement error (mm) | rounds |",
+        "|---|---|---|---|---|",
+    ]
     cases = list(dict.fromkeys(r["case"] for r in rows))
     for m in dict.fromkeys(r["method"] for r in rows):
         for c in cases:

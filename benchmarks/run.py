@@ -45,8 +45,10 @@ def machine() -> str:
     import numpy
     import scipy
 
-    return (f"{cpu}, {ncpu} cores{mem}; Python {platform.python_version()}, numpy {numpy.__version__}, "
-            f"scipy {scipy.__version__}; {platform.system()} {platform.release()}")
+    return (
+        f"{cpu}, {ncpu} cores{mem}; Python {platform.python_version()}, numpy {numpy.__version__}, "
+        f"scipy {scipy.__version__}; {platform.system()} {platform.release()}"
+    )
 
 
 def modules(only: str | None) -> list[Path]:

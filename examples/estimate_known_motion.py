@@ -32,15 +32,18 @@ def run() -> None:
         write_nifti(d / "mov.nii.gz", mov)
         print("True motion: 15 deg about y, translation (12, -6, 8) mm about the world origin\n")
         for extra in ([], ["--method", "pa"], ["--refine"]):
-            status = gcomreg(["estimate", str(d / "ref.nii.gz"), str(d / "mov.nii.gz"),
-                              "-o", str(d / "motion.json"), *extra])
+            status = gcomreg(
+                ["estimate", str(d / "ref.nii.gz"), str(d / "mov.nii.gz"), "-o", str(d / "motion.json"), *extra]
+            )
             if status:
                 raise SystemExit(status)
             est = read_motion_file(d / "motion.json").frames[0].motion
             pts = grid_points_mm(ref, ref.data > 0.1 * ref.data.max())
             err = motion_error(est, truth, points_mm=pts, center_mm=pts.mean(axis=0))
-            print(f"  -> rotation error {err.rotation_error_deg:.3f} deg, mean displacement error "
-                  f"{err.mean_displacement_error_mm:.3f} mm over the object\n")
+            print(
+                f"  -> rotation error {err.rotation_error_deg:.3f} deg, mean displacement error "
+                f"{err.mean_displacement_error_mm:.3f} mm over the object\n"
+            )
 
 
 if __name__ == "__main__":

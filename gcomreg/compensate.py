@@ -102,8 +102,14 @@ def sum_frames(
             moved = f.data
         else:
             moved = resample_volume(
-                f.data, moving_affine=f.affine, reference_shape=grid.shape, reference_affine=grid.affine,
-                motion=m, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox, threads=threads,
+                f.data,
+                moving_affine=f.affine,
+                reference_shape=grid.shape,
+                reference_affine=grid.affine,
+                motion=m,
+                interp=interp,
+                gaussian_sigma_vox=gaussian_sigma_vox,
+                threads=threads,
             )
         counts_in.append(float(f.data.sum(dtype=np.float64)))
         counts_moved.append(float(moved.sum(dtype=np.float64)))

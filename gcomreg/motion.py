@@ -189,9 +189,7 @@ class RigidMotion:
     ) -> RigidMotion:
         """Euler angles ``(rx, ry, rz)`` in degrees (``R = Rz·Ry·Rx``) about ``center_mm``,
         then ``translation_mm``."""
-        return cls.from_rotation(
-            euler_to_rotation(rotation_deg), center_mm=center_mm, translation_mm=translation_mm
-        )
+        return cls.from_rotation(euler_to_rotation(rotation_deg), center_mm=center_mm, translation_mm=translation_mm)
 
     @classmethod
     def from_translation(cls, translation_mm: ArrayLike) -> RigidMotion:
@@ -296,9 +294,7 @@ def rotation_error_deg(estimate: RigidMotion, truth: RigidMotion) -> float:
     return (truth.inverse() @ estimate).rotation_angle_deg
 
 
-def fit_rigid(
-    source_mm: ArrayLike, target_mm: ArrayLike, *, weights: Sequence[float] | None = None
-) -> RigidMotion:
+def fit_rigid(source_mm: ArrayLike, target_mm: ArrayLike, *, weights: Sequence[float] | None = None) -> RigidMotion:
     """Least-squares rigid motion sending ``source`` points onto ``target`` points.
 
     Arun, Huang & Blostein (1987) / Umeyama (1991): SVD of the cross-covariance,

@@ -145,9 +145,7 @@ def _local(points_mm: NDArray[np.float64], center: Vec3, axes: Axes) -> list[NDA
     return out
 
 
-def _box(
-    center: Vec3, axes: Axes, half_local: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _box(center: Vec3, axes: Axes, half_local: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """World box of a local box ``|q_j| ≤ half_local_j`` (conservative for the solids in it)."""
     a = np.asarray(axes)  # rows: local axes in world coordinates
     half = np.abs(a.T) @ half_local
@@ -325,15 +323,11 @@ class PhantomModel:
         """The same phantom with other concentrations for the named compartments."""
         unknown = set(activity) - {c.name for c in self.compartments}
         if unknown:
-            raise InputError(
-                f"no compartment {', '.join(sorted(unknown))} in the {self.name} phantom"
-            )
+            raise InputError(f"no compartment {', '.join(sorted(unknown))} in the {self.name} phantom")
         for k, v in activity.items():
             if not (math.isfinite(float(v)) and float(v) >= 0.0):
                 raise InputError(f"activity of {k} must be finite and >= 0, got {v!r}")
-        comps = tuple(
-            replace(c, activity=float(activity.get(c.name, c.activity))) for c in self.compartments
-        )
+        comps = tuple(replace(c, activity=float(activity.get(c.name, c.activity))) for c in self.compartments)
         return replace(self, compartments=comps)
 
 
@@ -374,15 +368,12 @@ class PhantomImages:
             if c.name == name:
                 return i
         raise InputError(
-            f"no compartment {name!r} in the {self.name} phantom "
-            f"(have {', '.join(c.name for c in self.compartments)})"
+            f"no compartment {name!r} in the {self.name} phantom (have {', '.join(c.name for c in self.compartments)})"
         )
 
     def fraction(self, name: str) -> NDArray[np.float32]:
         """Fraction (0..1) of each voxel that compartment ``name`` fills."""
-        return self.occupancy[self._index(name)].astype(np.float32) / np.float32(
-            self.supersample**3
-        )
+        return self.occupancy[self._index(name)].astype(np.float32) / np.float32(self.supersample**3)
 
     def mask(self, *names: str, min_fraction: float = 0.5) -> NDArray[np.bool_]:
         """Voxels at least ``min_fraction`` filled by the named compartments together."""
@@ -449,9 +440,7 @@ def _rasterise(
     k3 = supersample**3
     report = progress_or_noop(progress)
 
-    def world(
-        i: NDArray[np.float64], j: NDArray[np.float64], k: NDArray[np.float64]
-    ) -> NDArray[np.float64]:
+    def world(i: NDArray[np.float64], j: NDArray[np.float64], k: NDArray[np.float64]) -> NDArray[np.float64]:
         return np.stack([a[r, 0] * i + a[r, 1] * j + a[r, 2] * k + t[r] for r in range(3)])
 
     # 1. the owner of every voxel centre, slab by slab
@@ -490,9 +479,7 @@ def _rasterise(
     per_chunk = max(1, chunk_points // k3)
     for s0 in range(0, todo.size, per_chunk):
         ids = todo[s0 : s0 + per_chunk]
-        vi, vj, vk = (
-            np.asarray(v, dtype=np.float64)[:, None] for v in np.unravel_index(ids, shape)
-        )
+        vi, vj, vk = (np.asarray(v, dtype=np.float64)[:, None] for v in np.unravel_index(ids, shape))
         pts = world(
             (vi + offs[:, 0]).reshape(-1),
             (vj + offs[:, 1]).reshape(-1),
@@ -588,9 +575,7 @@ def compartment_volumes_ml(model: PhantomModel, *, step_mm: float = 2.5) -> dict
 
 
 @functools.lru_cache(maxsize=16)
-def _volumes_ml(
-    geometry: tuple[tuple[str, ShapeT], ...], step_mm: float
-) -> tuple[tuple[str, float], ...]:
+def _volumes_ml(geometry: tuple[tuple[str, ShapeT], ...], step_mm: float) -> tuple[tuple[str, float], ...]:
     model = PhantomModel(
         "volumes",
         tuple(Compartment(n, "body", s, 0.0, 0.0) for n, s in geometry),
@@ -670,9 +655,7 @@ def heart_center_mm() -> Vec3:
     return (float(c[0]), float(c[1]), float(c[2]))
 
 
-def _es_shell(
-    outer: Vec3, inner: Vec3, *, shortening: float, thickening: float
-) -> tuple[Vec3, Vec3]:
+def _es_shell(outer: Vec3, inner: Vec3, *, shortening: float, thickening: float) -> tuple[Vec3, Vec3]:
     """End-systolic semi-axes of a half-ellipsoidal shell (cut through its centre).
 
     The outer long semi-axis shortens by ``shortening``; every wall thickness (outer minus
@@ -714,13 +697,9 @@ def _heart(
     rvc3: Vec3 = (float(rvc[0]), float(rvc[1]), float(rvc[2]))
     ax = HEART_AXES
     return (
-        Compartment(
-            "rv_wall", "heart", Ellipsoid(rvc3, rv_o, ax, 0.0), wall_activity, SOFT_TISSUE_MU_CM
-        ),
+        Compartment("rv_wall", "heart", Ellipsoid(rvc3, rv_o, ax, 0.0), wall_activity, SOFT_TISSUE_MU_CM),
         Compartment("rv_cavity", "heart", Ellipsoid(rvc3, rv_i, ax, 0.0), 0.0, SOFT_TISSUE_MU_CM),
-        Compartment(
-            "lv_wall", "heart", Ellipsoid(lvc3, lv_o, ax, 0.0), wall_activity, SOFT_TISSUE_MU_CM
-        ),
+        Compartment("lv_wall", "heart", Ellipsoid(lvc3, lv_o, ax, 0.0), wall_activity, SOFT_TISSUE_MU_CM),
         Compartment("lv_cavity", "heart", Ellipsoid(lvc3, lv_i, ax, 0.0), 0.0, SOFT_TISSUE_MU_CM),
     )
 
@@ -735,18 +714,12 @@ def _mcat_torso() -> tuple[Compartment, ...]:
             0.0,
             SOFT_TISSUE_MU_CM,
         ),
-        Compartment(
-            "lung_right", "lung", Ellipsoid((85.0, -5.0, 45.0), (55.0, 75.0, 95.0)), 0.0, LUNG_MU_CM
-        ),
-        Compartment(
-            "lung_left", "lung", Ellipsoid((-85.0, -5.0, 45.0), (50.0, 70.0, 95.0)), 0.0, LUNG_MU_CM
-        ),
+        Compartment("lung_right", "lung", Ellipsoid((85.0, -5.0, 45.0), (55.0, 75.0, 95.0)), 0.0, LUNG_MU_CM),
+        Compartment("lung_left", "lung", Ellipsoid((-85.0, -5.0, 45.0), (50.0, 70.0, 95.0)), 0.0, LUNG_MU_CM),
     )
 
 
-_SPINE_MCAT = Compartment(
-    "spine", "bone", EllipticCylinder((0.0, -70.0, 0.0), (20.0, 18.0), 130.0), 0.0, BONE_MU_CM
-)
+_SPINE_MCAT = Compartment("spine", "bone", EllipticCylinder((0.0, -70.0, 0.0), (20.0, 18.0), 130.0), 0.0, BONE_MU_CM)
 _LIVER_MCAT = Ellipsoid((65.0, 10.0, -45.0), (85.0, 70.0, 60.0))
 
 #: Default MCAT concentrations (relative): myocardium 1, liver 0.75 (our choice; the paper
@@ -817,12 +790,8 @@ def _anthro_geometry() -> tuple[Compartment, ...]:
             0.0,
             SOFT_TISSUE_MU_CM,
         ),
-        Compartment(
-            "lung_right", "lung", Ellipsoid((80.0, -5.0, 25.0), (55.0, 75.0, 64.0)), 0.0, LUNG_MU_CM
-        ),
-        Compartment(
-            "lung_left", "lung", Ellipsoid((-85.0, -5.0, 25.0), (50.0, 70.0, 61.4)), 0.0, LUNG_MU_CM
-        ),
+        Compartment("lung_right", "lung", Ellipsoid((80.0, -5.0, 25.0), (55.0, 75.0, 64.0)), 0.0, LUNG_MU_CM),
+        Compartment("lung_left", "lung", Ellipsoid((-85.0, -5.0, 25.0), (50.0, 70.0, 61.4)), 0.0, LUNG_MU_CM),
         Compartment(
             "liver",
             "liver",
@@ -866,9 +835,7 @@ def anthropomorphic_model(*, activity_mci: Mapping[str, float] | None = None) ->
     if activity_mci:
         unknown = set(activity_mci) - set(mci)
         if unknown:
-            raise InputError(
-                f"activities are given for heart, liver and body, not {', '.join(sorted(unknown))}"
-            )
+            raise InputError(f"activities are given for heart, liver and body, not {', '.join(sorted(unknown))}")
         mci.update({k: float(v) for k, v in activity_mci.items()})
     geom = PhantomModel("anthropomorphic", _anthro_geometry(), "MBq/mL", heart_center_mm())
     vols = compartment_volumes_ml(geom)
@@ -971,9 +938,7 @@ def make_phantom(
             progress=progress,
         )
     front = mcat if name == "mcat" else anthropomorphic
-    return front(
-        size=size, voxel_mm=voxel_mm, motion=motion, supersample=supersample, progress=progress
-    )
+    return front(size=size, voxel_mm=voxel_mm, motion=motion, supersample=supersample, progress=progress)
 
 
 # --------------------------------------------------------------------------- the paper's motions
@@ -984,9 +949,7 @@ MCAT_MOTION = RigidMotion.from_euler((0.0, 15.0, 0.0), translation_mm=(8.0, -6.0
 
 #: Gated (sec. II.D): the ES image moved by an exaggerated 15° about y through the ED heart
 #: centre plus (25, 30, 20) mm (the paper's GCOM estimate was 24.7, 29.3, 19.9 mm, 11.6°).
-GATED_MOTION = RigidMotion.from_euler(
-    (0.0, 15.0, 0.0), translation_mm=(25.0, 30.0, 20.0), center_mm=heart_center_mm()
-)
+GATED_MOTION = RigidMotion.from_euler((0.0, 15.0, 0.0), translation_mm=(25.0, 30.0, 20.0), center_mm=heart_center_mm())
 
 #: Anthropomorphic (sec. II.C): four positions, translated and/or rotated between acquisitions
 #: (about the phantom centre, world origin). The paper's Table IV values did not survive the

@@ -94,9 +94,7 @@ MIN_KERNEL_TRUNCATE = 3.0
 _MU_PLAUSIBLE_MAX_CM = 2.0
 
 
-def collimator_kernel(
-    sigma_bins: float, *, truncate: float = DEFAULT_KERNEL_TRUNCATE
-) -> NDArray[np.float64]:
+def collimator_kernel(sigma_bins: float, *, truncate: float = DEFAULT_KERNEL_TRUNCATE) -> NDArray[np.float64]:
     """Bin-integrated Gaussian: weights for offsets ``−r … r`` bins (``r = max(1, ⌈truncate·σ⌉)``).
 
     ``w[m] = Φ((m + ½)/σ) − Φ((m − ½)/σ)`` (Φ the standard normal CDF, ``σ`` in bins),
@@ -154,9 +152,7 @@ class _Blur:
     ku_cat: NDArray[np.float32]  # (n_u, n_c·n_u): ku_cat[a, c·n_u + a'] = K_c[a, a']
 
 
-def _toeplitz_stack(
-    sigmas_bins: NDArray[np.float64], n: int, truncate: float
-) -> NDArray[np.float32]:
+def _toeplitz_stack(sigmas_bins: NDArray[np.float64], n: int, truncate: float) -> NDArray[np.float32]:
     """``(len(sigmas), n, n)`` symmetric banded matrices ``K[c, a, a'] = w_c[|a − a'|]``."""
     w = np.zeros((len(sigmas_bins), n), dtype=np.float64)
     for c, s in enumerate(sigmas_bins):
@@ -189,9 +185,7 @@ class _Operators:
         self.blur: dict[float, _Blur] = {}
         if resolution_model:
             radii = sorted(set(g.radius_mm))
-            for r, b in zip(
-                radii, thread_map(self._build_blur, radii, threads=threads), strict=True
-            ):
+            for r, b in zip(radii, thread_map(self._build_blur, radii, threads=threads), strict=True):
                 self.blur[r] = b
 
     def _build_view(self, view: int) -> _View:
@@ -262,8 +256,7 @@ class SpectProjector:
     ) -> None:
         if not kernel_truncate_sigma >= MIN_KERNEL_TRUNCATE:
             raise InputError(
-                f"kernel_truncate_sigma must be at least {MIN_KERNEL_TRUNCATE} sigmas "
-                f"(got {kernel_truncate_sigma})"
+                f"kernel_truncate_sigma must be at least {MIN_KERNEL_TRUNCATE} sigmas (got {kernel_truncate_sigma})"
             )
         self.threads = default_threads() if threads is None else max(1, int(threads))
         self._ops = _Operators(
@@ -339,16 +332,12 @@ class SpectProjector:
         mu = np.asarray(mu_map_cm, dtype=np.float32)
         if mu.shape != self.image_shape:
             raise InputError(
-                f"the μ-map has shape {mu.shape}, but the projections' image grid is "
-                f"{self.image_shape} "
-                "(n_u, n_u, n_v)"
+                f"the μ-map has shape {mu.shape}, but the projections' image grid is {self.image_shape} (n_u, n_u, n_v)"
             )
         if not np.all(np.isfinite(mu)):
             raise InputError("the μ-map holds NaN or Inf")
         if float(mu.min()) < 0:
-            raise InputError(
-                f"the μ-map has negative attenuation coefficients (min {float(mu.min()):.3g} cm⁻¹)"
-            )
+            raise InputError(f"the μ-map has negative attenuation coefficients (min {float(mu.min()):.3g} cm⁻¹)")
         if float(mu.max()) > _MU_PLAUSIBLE_MAX_CM:
             warnings.warn(
                 f"the μ-map reaches {float(mu.max()):.3g} cm⁻¹; attenuation coefficients at SPECT "
@@ -392,18 +381,14 @@ class SpectProjector:
     def _image2d(self, image: ArrayLike) -> NDArray[np.float32]:
         x = np.asarray(image, dtype=np.float32)
         if x.shape != self.image_shape:
-            raise InputError(
-                f"the image has shape {x.shape}, expected {self.image_shape} (n_u, n_u, n_v)"
-            )
+            raise InputError(f"the image has shape {x.shape}, expected {self.image_shape} (n_u, n_u, n_v)")
         return np.ascontiguousarray(x).reshape(-1, x.shape[2])
 
     def _check_projections(self, projections: ArrayLike, n: int) -> NDArray[np.float32]:
         g = self.geometry
         y = np.asarray(projections, dtype=np.float32)
         if y.shape != (n, g.n_u, g.n_v):
-            raise InputError(
-                f"the projections have shape {y.shape}, expected {(n, g.n_u, g.n_v)} (views, u, v)"
-            )
+            raise InputError(f"the projections have shape {y.shape}, expected {(n, g.n_u, g.n_v)} (views, u, v)")
         return y
 
     def forward(
@@ -437,9 +422,7 @@ class SpectProjector:
             p *= att.reshape(p.shape)
         return p
 
-    def _rotate_t(
-        self, q: NDArray[np.float32], view: int, weight: float | None
-    ) -> NDArray[np.float32]:
+    def _rotate_t(self, q: NDArray[np.float32], view: int, weight: float | None) -> NDArray[np.float32]:
         """``R_θᵀ A_θ (w·q)`` for ``q`` of shape ``(nc·n_u, n_v)`` (``q`` is not modified)."""
         op = self._ops.views[view]
         att = self._attenuation(view)
@@ -520,9 +503,7 @@ def _forward_terms(terms: list[_FwdTerm], idx: NDArray[np.int64]) -> NDArray[np.
     return out
 
 
-def _back_terms(
-    y: NDArray[np.float32], terms: list[_BackTerm], idx: NDArray[np.int64]
-) -> list[NDArray[np.float32]]:
+def _back_terms(y: NDArray[np.float32], terms: list[_BackTerm], idx: NDArray[np.int64]) -> list[NDArray[np.float32]]:
     """``[Σ_θ w_s[θ] R_θᵀ A_θ(μ_s) S_θᵀ y_θ for each term s]``, as ``(n_u², n_v)`` arrays."""
     base = terms[0][0]
     g = base.geometry
@@ -553,9 +534,7 @@ def _back_terms(
 def _check_siblings(base: SpectProjector, projectors: Sequence[SpectProjector]) -> None:
     for p in projectors:
         if p._ops is not base._ops:
-            raise InputError(
-                "the projectors of a mixture must be made from one another with with_mu_map()"
-            )
+            raise InputError("the projectors of a mixture must be made from one another with with_mu_map()")
 
 
 def forward_mixture(
@@ -580,9 +559,7 @@ def forward_mixture(
     idx = base._views(views)
     w = np.asarray(weights, dtype=np.float32)
     if w.shape != (len(idx), len(projectors)):
-        raise InputError(
-            f"weights must be (views, terms) = {(len(idx), len(projectors))}, got {w.shape}"
-        )
+        raise InputError(f"weights must be (views, terms) = {(len(idx), len(projectors))}, got {w.shape}")
     terms: list[_FwdTerm] = [
         (p, p._image2d(x), np.ascontiguousarray(w[:, s]))
         for s, (p, x) in enumerate(zip(projectors, images, strict=True))
@@ -610,8 +587,6 @@ def back_mixture(
     y = base._check_projections(projections, len(idx))
     w = np.asarray(weights, dtype=np.float32)
     if w.shape != (len(idx), len(projectors)):
-        raise InputError(
-            f"weights must be (views, terms) = {(len(idx), len(projectors))}, got {w.shape}"
-        )
+        raise InputError(f"weights must be (views, terms) = {(len(idx), len(projectors))}, got {w.shape}")
     terms: list[_BackTerm] = [(p, np.ascontiguousarray(w[:, s])) for s, p in enumerate(projectors)]
     return [a.reshape(base.image_shape) for a in _back_terms(y, terms, idx)]

@@ -225,8 +225,10 @@ class _Level:
         self.x = _bin_image(image, factor, mean=False)
         self.mu = None if mu is None else _bin_image(mu, factor, mean=True)
         self.affine = self.geometry.image_affine()
-        self.base = projector if projector is not None else SpectProjector(
-            self.geometry, resolution_model=resolution_model, threads=threads
+        self.base = (
+            projector
+            if projector is not None
+            else SpectProjector(self.geometry, resolution_model=resolution_model, threads=threads)
         )
         self.floor = np.float32(1e-3 * max(float(self.y.max()), 1e-12))
         self.total = float(self.y.sum(dtype=np.float64))
@@ -236,9 +238,7 @@ class _Level:
         mu_m = None if self.mu is None else move_image(self.mu, affine=self.affine, motion=mu_motion)
         return self.base.with_mu_map(mu_m)
 
-    def model(
-        self, motion: RigidMotion, projector: SpectProjector
-    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    def model(self, motion: RigidMotion, projector: SpectProjector) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         """ŷ (scaled to the segment's counts) and the moved image (scaled alike) for ``projector``."""
         xm = move_image(self.x, affine=self.affine, motion=motion)
         yhat = projector.forward(xm, views=self.views)
@@ -253,7 +253,10 @@ class _Level:
 
 
 def _jacobian(
-    level: _Level, xm: NDArray[np.float32], p: SpectProjector, c: NDArray[np.float64],
+    level: _Level,
+    xm: NDArray[np.float32],
+    p: SpectProjector,
+    c: NDArray[np.float64],
     yhat: NDArray[np.float32],
 ) -> NDArray[np.float64]:
     """``(n_meas, 6)``: derivatives of ŷ by (ω_x, ω_y, ω_z) rad about ``c`` and (t_x, t_y, t_z) mm."""
@@ -265,8 +268,9 @@ def _jacobian(
     r = [a[i, 0] * ijk[0] + a[i, 1] * ijk[1] + a[i, 2] * ijk[2] + a[i, 3] - c[i] for i in range(3)]
     cross = [r[1] * g[2] - r[2] * g[1], r[2] * g[0] - r[0] * g[2], r[0] * g[1] - r[1] * g[0]]
     cols = [*cross, *g]
-    jac = np.stack([-p.forward(np.asarray(col, dtype=np.float32), views=level.views).ravel() for col in cols],
-                   axis=1).astype(np.float64)
+    jac = np.stack(
+        [-p.forward(np.asarray(col, dtype=np.float32), views=level.views).ravel() for col in cols], axis=1
+    ).astype(np.float64)
     # With the scale profiled out (ŷ ← ŷ·Σy/Σŷ), each column loses its share of the total.
     y64 = yhat.ravel().astype(np.float64)
     tot = y64.sum()
@@ -426,13 +430,27 @@ def fit_segment_motion(
     yh_level = np.zeros(0, np.float32)
     for factor, n_it in zip(lv, iters, strict=True):
         cache = projectors if projectors is not None else {}
-        level = _Level(geometry, y[idx], idx, x, mu, factor, resolution_model=resolution_model,
-                       threads=threads, projector=cache.get(factor))
+        level = _Level(
+            geometry,
+            y[idx],
+            idx,
+            x,
+            mu,
+            factor,
+            resolution_model=resolution_model,
+            threads=threads,
+            projector=cache.get(factor),
+        )
         cache[factor] = level.base
-        motion, n, yh_level, fisher = _fit_level(level, motion, mu_offset=offset, center=c, max_iterations=n_it,
-                                                fresh_jacobian=(factor != 1 or len(lv) == 1) if fresh_jacobian is None
-                                                else fresh_jacobian,
-                                                mu_tolerance_mm=mu_tolerance_mm if factor == 1 else 0.0)
+        motion, n, yh_level, fisher = _fit_level(
+            level,
+            motion,
+            mu_offset=offset,
+            center=c,
+            max_iterations=n_it,
+            fresh_jacobian=(factor != 1 or len(lv) == 1) if fresh_jacobian is None else fresh_jacobian,
+            mu_tolerance_mm=mu_tolerance_mm if factor == 1 else 0.0,
+        )
         total_it += n
     assert level is not None
     try:
@@ -508,8 +526,7 @@ def _design(theta: NDArray[np.float64], labels: NDArray[np.int64], n_seg: int, h
     cols: list[NDArray[np.float64]] = []
     for s in range(n_seg):
         m = (labels == s).astype(np.float64)
-        cols += [np.concatenate([np.cos(theta) * m, z]), np.concatenate([np.sin(theta) * m, z]),
-                 np.concatenate([z, m])]
+        cols += [np.concatenate([np.cos(theta) * m, z]), np.concatenate([np.sin(theta) * m, z]), np.concatenate([z, m])]
     cols.append(np.concatenate([np.ones(n), z]))
     for k in range(2, harmonics + 1):
         cols += [np.concatenate([np.cos(k * theta), z]), np.concatenate([np.sin(k * theta), z])]
@@ -573,7 +590,7 @@ def detect_steps(
     # Noise beyond Poisson: the robust spread of the first differences (along time) of the
     # weighted residuals of the static track; a step is one outlier among the differences.
     _, p_static, _ = fit([])
-    res = (b - (_design(theta, np.zeros(theta.size, np.int64), 1, harmonics) * w[:, None]) @ p_static)
+    res = b - (_design(theta, np.zeros(theta.size, np.int64), 1, harmonics) * w[:, None]) @ p_static
     res = res.reshape(2, -1).T
     order = np.argsort(steps * 16 + np.asarray(geometry.head), kind="stable")
     dd = np.diff(res[order], axis=0) / np.sqrt(2.0)
@@ -601,7 +618,7 @@ def detect_steps(
                 gains[i] = (rss0 - rss1) / phi
                 # the new segment is seg + 1: the change of the track it implies, RMS over the views of
                 # the two segments (what the data see; a short arc cannot pin a 3-D centre on its own)
-                dp = p1[3 * (seg + 1): 3 * (seg + 2)] - p1[3 * seg: 3 * (seg + 1)]
+                dp = p1[3 * (seg + 1) : 3 * (seg + 2)] - p1[3 * seg : 3 * (seg + 1)]
                 near_views = (steps >= lo) & (steps < hi)
                 du = dp[0] * np.cos(theta[near_views]) + dp[1] * np.sin(theta[near_views])
                 shifts[i] = float(np.sqrt(np.mean(du**2) + dp[2] ** 2))
@@ -616,7 +633,7 @@ def detect_steps(
     labels = np.searchsorted(np.asarray(ks, dtype=np.int64), steps, side="right").astype(np.int64)
     _, p_final, _ = fit(ks)
     track = _design(theta, labels, len(ks) + 1, harmonics) @ p_final
-    resid = cy - np.stack([track[: theta.size], track[theta.size:]], axis=1)
+    resid = cy - np.stack([track[: theta.size], track[theta.size :]], axis=1)
     return StepDetection(
         step_at=tuple(ks),
         ranges=tuple(found[k][2] for k in ks),
@@ -635,9 +652,7 @@ def segments_from_schedule(schedule: MotionSchedule, geometry: AcquisitionGeomet
     from gcomreg.schedule import view_states
 
     if schedule.n_views != geometry.n_views:
-        raise InputError(
-            f"the schedule has {schedule.n_views} views but the projections have {geometry.n_views}"
-        )
+        raise InputError(f"the schedule has {schedule.n_views} views but the projections have {geometry.n_views}")
     labels = view_states(schedule)
     empty = [s for s in range(schedule.n_states) if not np.any(labels == s)]
     if empty:
@@ -650,15 +665,23 @@ def segments_from_schedule(schedule: MotionSchedule, geometry: AcquisitionGeomet
     return labels
 
 
-def step_schedule(labels: NDArray[np.integer], motions: Sequence[RigidMotion], *,
-                  names: Sequence[str] = (), metadata: dict[str, object] | None = None) -> MotionSchedule:
+def step_schedule(
+    labels: NDArray[np.integer],
+    motions: Sequence[RigidMotion],
+    *,
+    names: Sequence[str] = (),
+    metadata: dict[str, object] | None = None,
+) -> MotionSchedule:
     """A 0/1 schedule from per-view state labels and the states' motions."""
     lab = np.asarray(labels, dtype=np.int64)
     w = np.zeros((lab.size, len(motions)))
     w[np.arange(lab.size), lab] = 1.0
-    return MotionSchedule(states=tuple(motions), weights=w,
-                          names=tuple(names) or tuple(f"state{s}" for s in range(len(motions))),
-                          metadata=dict(metadata or {}))
+    return MotionSchedule(
+        states=tuple(motions),
+        weights=w,
+        names=tuple(names) or tuple(f"state{s}" for s in range(len(motions))),
+        metadata=dict(metadata or {}),
+    )
 
 
 # ---------------------------------------------------------------------- alternation
@@ -735,22 +758,30 @@ def estimate_projection_motion(
         raise InputError("the projections hold no counts")
     mu = None if mu_map_cm is None else np.asarray(mu_map_cm, dtype=np.float32)
     affine = g.image_affine()
-    rec_kw = dict(mu_map_cm=mu, resolution_model=resolution_model, iterations=iterations,
-                  subsets=subsets, threads=threads)
+    rec_kw = dict(
+        mu_map_cm=mu, resolution_model=resolution_model, iterations=iterations, subsets=subsets, threads=threads
+    )
     ts = time.perf_counter()
     uncorrected = reconstruct(data, **rec_kw).image  # type: ignore[arg-type]
     detection = None
     if labels is None:
-        static = SpectProjector(g, mu_map_cm=mu, resolution_model=resolution_model,
-                                threads=threads).forward(uncorrected)
-        detection = detect_steps(y, g, static_model=static, min_step_mm=min_step_mm,
-                                 min_segment_steps=min_segment_steps)
+        static = SpectProjector(g, mu_map_cm=mu, resolution_model=resolution_model, threads=threads).forward(
+            uncorrected
+        )
+        detection = detect_steps(
+            y, g, static_model=static, min_step_mm=min_step_mm, min_segment_steps=min_segment_steps
+        )
         lab = detection.labels
         if detection.step_at:
-            say("detected step(s) at time step " + ", ".join(
-                f"{k} (95% range {r[0]}-{r[1]}, Δχ² {c:.0f} > {detection.threshold:.0f}, {s:.1f} mm)"
-                for k, r, c, s in zip(detection.step_at, detection.ranges, detection.chi2, detection.shift_mm,
-                                      strict=True)))
+            say(
+                "detected step(s) at time step "
+                + ", ".join(
+                    f"{k} (95% range {r[0]}-{r[1]}, Δχ² {c:.0f} > {detection.threshold:.0f}, {s:.1f} mm)"
+                    for k, r, c, s in zip(
+                        detection.step_at, detection.ranges, detection.chi2, detection.shift_mm, strict=True
+                    )
+                )
+            )
         else:
             say(f"no step detected (threshold Δχ² {detection.threshold:.0f}, {min_step_mm:g} mm): no motion")
     else:
@@ -767,9 +798,15 @@ def estimate_projection_motion(
         sched = step_schedule(lab, [RigidMotion.identity()], names=state_names, metadata=meta)
         x0 = uncorrected if reference_image is None else np.asarray(reference_image, np.float32)
         return ProjectionMotionResult(
-            motions=(RigidMotion.identity(),), schedule=sched, reference_image=x0, detection=detection,
-            rounds=(), center_mm=tuple(float(v) for v in _center_of_mass(x0, affine)),  # type: ignore[arg-type]
-            fits=(), seconds=time.perf_counter() - t0)
+            motions=(RigidMotion.identity(),),
+            schedule=sched,
+            reference_image=x0,
+            detection=detection,
+            rounds=(),
+            center_mm=tuple(float(v) for v in _center_of_mass(x0, affine)),  # type: ignore[arg-type]
+            fits=(),
+            seconds=time.perf_counter() - t0,
+        )
     start_given = reference_image is not None
     x = np.asarray(reference_image, dtype=np.float32) if start_given else uncorrected
     if x.shape != g.image_shape:
@@ -807,15 +844,29 @@ def estimate_projection_motion(
         if n_it is None:
             n_it = (20 if last else 6) if not first else [10] * (len(_levels(g)) - 1) + [20 if last else 6]
         kw: dict[str, Any] = dict(
-            levels=None if first else [1], max_iterations=n_it, resolution_model=resolution_model,
-            threads=threads, projectors=cache, mu_tolerance_mm=mu_tolerance_mm, center_mm=center,
-            fresh_jacobian=None if first else False)
+            levels=None if first else [1],
+            max_iterations=n_it,
+            resolution_model=resolution_model,
+            threads=threads,
+            projectors=cache,
+            mu_tolerance_mm=mu_tolerance_mm,
+            center_mm=center,
+            fresh_jacobian=None if first else False,
+        )
         f0 = fit_segment_motion(y, g, x, views=segs[0], mu_map_cm=mu, mu_moves=False, **kw)
         m0_inv = f0.motion.inverse()
         fits = []
         for s in range(1, n_states):
-            fit = fit_segment_motion(y, g, x, views=segs[s], mu_map_cm=mu, mu_offset=m0_inv,
-                                     initial=None if first else motions[s] @ f0.motion, **kw)
+            fit = fit_segment_motion(
+                y,
+                g,
+                x,
+                views=segs[s],
+                mu_map_cm=mu,
+                mu_offset=m0_inv,
+                initial=None if first else motions[s] @ f0.motion,
+                **kw,
+            )
             fits.append(replace(fit, motion=fit.motion @ m0_inv))
             report("fit", (r + s / n_states) / rounds)
         fitted = np.concatenate([_log(f.motion, center) * _SCALE for f in fits])
@@ -838,22 +889,40 @@ def estimate_projection_motion(
             vec = _anderson(history_p, history_g) if accelerate else fitted
         new = [RigidMotion.identity()]
         for s in range(1, n_states):
-            v = vec[6 * (s - 1): 6 * s] / _SCALE
+            v = vec[6 * (s - 1) : 6 * s] / _SCALE
             new.append(_delta(v[:3], v[3:], center))
         motions = new
         if r == rounds - 1 and best[1]:
             # the answer: the fit of the most self-consistent round (smallest |G(p) − p|), not an
             # extrapolation no reference image has been reconstructed with
             motions = best[1]
-        rec = RoundRecord(round=r + 1, motions=tuple(motions), fits=tuple(fits), seconds_reference=t_ref,
-                          seconds_fit=time.perf_counter() - tf, residual_mm=residual)
+        rec = RoundRecord(
+            round=r + 1,
+            motions=tuple(motions),
+            fits=tuple(fits),
+            seconds_reference=t_ref,
+            seconds_fit=time.perf_counter() - tf,
+            residual_mm=residual,
+        )
         records.append(rec)
-        say(f"round {r + 1}/{rounds}: " + "; ".join(
-            f"state {s}: {m.rotation_angle_deg:.2f}°, {np.linalg.norm(m.translation_mm(center)):.2f} mm"
-            for s, m in enumerate(motions) if s > 0) + f" (reference {t_ref:.1f} s, fit {rec.seconds_fit:.1f} s)")
+        say(
+            f"round {r + 1}/{rounds}: "
+            + "; ".join(
+                f"state {s}: {m.rotation_angle_deg:.2f}°, {np.linalg.norm(m.translation_mm(center)):.2f} mm"
+                for s, m in enumerate(motions)
+                if s > 0
+            )
+            + f" (reference {t_ref:.1f} s, fit {rec.seconds_fit:.1f} s)"
+        )
         report("rounds", (r + 1) / rounds)
     sched = step_schedule(lab, motions, names=state_names, metadata=meta)
     return ProjectionMotionResult(
-        motions=tuple(motions), schedule=sched, reference_image=x, detection=detection, rounds=tuple(records),
-        center_mm=(float(center[0]), float(center[1]), float(center[2])), fits=tuple(fits),
-        seconds=time.perf_counter() - t0)
+        motions=tuple(motions),
+        schedule=sched,
+        reference_image=x,
+        detection=detection,
+        rounds=tuple(records),
+        center_mm=(float(center[0]), float(center[1]), float(center[2])),
+        fits=tuple(fits),
+        seconds=time.perf_counter() - t0,
+    )

@@ -283,9 +283,7 @@ class RayProjector:
         if not np.all(np.isfinite(mu)):
             raise InputError("the μ-map holds NaN or Inf")
         if float(mu.min()) < 0:
-            raise InputError(
-                f"the μ-map has negative attenuation coefficients (min {float(mu.min()):.3g} cm⁻¹)"
-            )
+            raise InputError(f"the μ-map has negative attenuation coefficients (min {float(mu.min()):.3g} cm⁻¹)")
         if float(mu.max()) > _MU_PLAUSIBLE_MAX_CM:
             warnings.warn(
                 f"the μ-map reaches {float(mu.max()):.3g} cm⁻¹; attenuation coefficients at SPECT "
@@ -327,8 +325,7 @@ class RayProjector:
             a = np.asarray(x, dtype=np.float32)
             if a.shape != shape:
                 raise InputError(
-                    f"the image has shape {a.shape}, expected the oversampled grid {shape} "
-                    "(K·n_u, K·n_u, K·n_v)"
+                    f"the image has shape {a.shape}, expected the oversampled grid {shape} (K·n_u, K·n_u, K·n_v)"
                 )
             parts.append(a.reshape(-1, 1, shape[2]))
         n_parts = len(parts)

@@ -161,9 +161,7 @@ class RealignResult:
         }
 
 
-def motion_change(
-    new: RigidMotion, old: RigidMotion, *, points_mm: ArrayLike
-) -> tuple[float, float]:
+def motion_change(new: RigidMotion, old: RigidMotion, *, points_mm: ArrayLike) -> tuple[float, float]:
     """``(angle_deg, mean_displacement_mm)`` between two motions: the rotation angle of
     ``new`` relative to ``old`` and the mean distance between where they send ``points_mm``."""
     return rotation_error_deg(new, old), mean_displacement_mm(new, old, points_mm)
@@ -186,9 +184,7 @@ def _check_inputs(
     g0 = reference.geometry
     affine = g0.image_affine()
     if mu.shape != g0.image_shape:
-        raise InputError(
-            f"the μ-map has shape {mu.shape}, but the acquisitions' image grid is {g0.image_shape}"
-        )
+        raise InputError(f"the μ-map has shape {mu.shape}, but the acquisitions' image grid is {g0.image_shape}")
     if not np.any(mu > 0):
         raise InputError("the μ-map has no positive voxel: nothing to realign")
     for k, d in enumerate(moving):
@@ -313,9 +309,7 @@ def realign(
 
     warned: set[str] = set()
 
-    def estimate_all(
-        ref_img: Volume, images: Sequence[Volume], bar: _RoundProgress
-    ) -> list[Estimate]:
+    def estimate_all(ref_img: Volume, images: Sequence[Volume], bar: _RoundProgress) -> list[Estimate]:
         out = []
         for k, img in enumerate(images):
             with warnings.catch_warnings(record=True) as caught:
@@ -331,9 +325,7 @@ def realign(
                     warnings.warn(text, w.category, stacklevel=3)
         return out
 
-    def changes(
-        new: Sequence[RigidMotion], old: Sequence[RigidMotion]
-    ) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    def changes(new: Sequence[RigidMotion], old: Sequence[RigidMotion]) -> tuple[tuple[float, ...], tuple[float, ...]]:
         c = [motion_change(a, b, points_mm=points_mm) for a, b in zip(new, old, strict=True)]
         return tuple(x for x, _ in c), tuple(y for _, y in c)
 

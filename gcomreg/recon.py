@@ -125,8 +125,7 @@ def subset_views(n_views: int, n_subsets: int) -> tuple[NDArray[np.int64], ...]:
     """Interleaved subsets: subset ``m`` holds views ``m, m + M, m + 2M, …`` (``M = n_subsets``)."""
     if not 1 <= n_subsets <= n_views:
         raise InputError(
-            f"the number of subsets must be between 1 and the number of views ({n_views}), "
-            f"got {n_subsets}"
+            f"the number of subsets must be between 1 and the number of views ({n_views}), got {n_subsets}"
         )
     return tuple(np.arange(m, n_views, n_subsets, dtype=np.int64) for m in range(n_subsets))
 
@@ -226,11 +225,7 @@ def osem(
     for n, m in enumerate(order):
         v = groups[m]
         s = system.back(np.ones((len(v), *y.shape[1:]), dtype=np.float32), views=v)
-        ok = (
-            s > _SENSITIVITY_FLOOR * float(s.max())
-            if s.size and float(s.max()) > 0
-            else np.zeros(s.shape, bool)
-        )
+        ok = s > _SENSITIVITY_FLOOR * float(s.max()) if s.size and float(s.max()) > 0 else np.zeros(s.shape, bool)
         inv = np.zeros(s.shape, dtype=np.float32)
         np.divide(np.float32(1.0), s, out=inv, where=ok)
         inv_sens.append(inv)
@@ -240,17 +235,13 @@ def osem(
         report("sensitivity", (n + 1) / len(order))
 
     if initial is None:
-        net = float(y.sum(dtype=np.float64)) - (
-            float(r.sum(dtype=np.float64)) if r is not None else 0.0
-        )
+        net = float(y.sum(dtype=np.float64)) - (float(r.sum(dtype=np.float64)) if r is not None else 0.0)
         level = net / total_sens if total_sens > 0 and net > 0 else 1.0
         x = np.where(seen, np.float32(level), np.float32(0.0)).astype(np.float32)
     else:
         x = np.array(initial, dtype=np.float32)
         if x.shape != system.image_shape:
-            raise InputError(
-                f"the initial image has shape {x.shape}, expected {system.image_shape}"
-            )
+            raise InputError(f"the initial image has shape {x.shape}, expected {system.image_shape}")
         _check_counts(x, "initial image")
     setup = time.perf_counter() - t0
 
@@ -286,18 +277,14 @@ def osem(
 
 
 # ---------------------------------------------------------------------- scatter, post-filter
-def scatter_estimate(
-    data: ProjectionData, *, method: str, dew_k: float = DEW_K_DEFAULT
-) -> NDArray[np.float32] | None:
+def scatter_estimate(data: ProjectionData, *, method: str, dew_k: float = DEW_K_DEFAULT) -> NDArray[np.float32] | None:
     """Scatter in the photopeak window, ``(n_views, n_u, n_v)`` counts (``None`` for ``none``).
 
     ``dew``: ``k · C_lower``; ``tew``: ``(C_lower/W_lower + C_upper/W_upper) · W_peak / 2``
     (window widths W in keV). The windows are named ``scatter_lower`` / ``scatter_upper``.
     """
     if method not in SCATTER_METHODS:
-        raise InputError(
-            f"unknown scatter correction {method!r}; choose from {', '.join(SCATTER_METHODS)}"
-        )
+        raise InputError(f"unknown scatter correction {method!r}; choose from {', '.join(SCATTER_METHODS)}")
     if method == "none":
         return None
     need = ("scatter_lower",) if method == "dew" else ("scatter_lower", "scatter_upper")
@@ -376,13 +363,10 @@ class MotionModelledSystem:
         gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
     ) -> None:
         if interp not in MOTION_INTERPOLATIONS:
-            raise InputError(
-                f"unknown interpolation {interp!r}; choose from {', '.join(MOTION_INTERPOLATIONS)}"
-            )
+            raise InputError(f"unknown interpolation {interp!r}; choose from {', '.join(MOTION_INTERPOLATIONS)}")
         if schedule.n_views != projector.n_views:
             raise InputError(
-                f"the motion schedule has {schedule.n_views} views but the projections have "
-                f"{projector.n_views}"
+                f"the motion schedule has {schedule.n_views} views but the projections have {projector.n_views}"
             )
         self.projector = projector
         self.schedule = schedule
@@ -440,9 +424,7 @@ class MotionModelledSystem:
         w = self._moves[state]
         if w is None:
             return x.copy()
-        return w.matvec(np.ascontiguousarray(x).ravel(), threads=self.projector.threads).reshape(
-            x.shape
-        )
+        return w.matvec(np.ascontiguousarray(x).ravel(), threads=self.projector.threads).reshape(x.shape)
 
     def move_adjoint(self, image: ArrayLike, *, state: int) -> NDArray[np.float32]:
         """``M_sᵀ b``: the exact transpose of :meth:`move`."""
@@ -450,9 +432,7 @@ class MotionModelledSystem:
         wt = self._moves_t[state]
         if wt is None:
             return b.copy()
-        return wt.matvec(np.ascontiguousarray(b).ravel(), threads=self.projector.threads).reshape(
-            b.shape
-        )
+        return wt.matvec(np.ascontiguousarray(b).ravel(), threads=self.projector.threads).reshape(b.shape)
 
     def _index(self, views: Sequence[int] | NDArray[np.integer] | None) -> NDArray[np.int64]:
         if views is None:
@@ -487,9 +467,7 @@ class MotionModelledSystem:
         g = self.projector.geometry
         y = np.asarray(projections, dtype=np.float32)
         if y.shape != (len(idx), g.n_u, g.n_v):
-            raise InputError(
-                f"the projections have shape {y.shape}, expected {(len(idx), g.n_u, g.n_v)}"
-            )
+            raise InputError(f"the projections have shape {y.shape}, expected {(len(idx), g.n_u, g.n_v)}")
         present, w = self._present(idx)
         acc = np.zeros(self.image_shape, dtype=np.float32)
         if not present:
@@ -618,9 +596,7 @@ def reconstruct(
     t0 = time.perf_counter()
     report("setup", 0.0)
     if mu_map_cm is not None and mu_motion is not None:
-        mu_map_cm = mu_map_in_pose(
-            mu_map_cm, affine=data.geometry.image_affine(), motion=mu_motion, threads=threads
-        )
+        mu_map_cm = mu_map_in_pose(mu_map_cm, affine=data.geometry.image_affine(), motion=mu_motion, threads=threads)
     proj, r = _prepare(
         data,
         mu_map_cm=mu_map_cm,
@@ -632,9 +608,22 @@ def reconstruct(
     )
     proj.precompute()
     report("setup", 1.0)
-    return _run(data, proj, proj, r, setup_s=time.perf_counter() - t0, iterations=iterations, subsets=subsets,
-                resolution_model=resolution_model, scatter=scatter, postfilter_fwhm_mm=postfilter_fwhm_mm,
-                motion_states=0, interp=None, progress=progress, callback=callback)
+    return _run(
+        data,
+        proj,
+        proj,
+        r,
+        setup_s=time.perf_counter() - t0,
+        iterations=iterations,
+        subsets=subsets,
+        resolution_model=resolution_model,
+        scatter=scatter,
+        postfilter_fwhm_mm=postfilter_fwhm_mm,
+        motion_states=0,
+        interp=None,
+        progress=progress,
+        callback=callback,
+    )
 
 
 def _run(
@@ -709,8 +698,7 @@ def reconstruct_motion(
     t0 = time.perf_counter()
     if schedule.n_views != data.geometry.n_views:
         raise InputError(
-            f"the motion schedule has {schedule.n_views} views but the projections have "
-            f"{data.geometry.n_views}"
+            f"the motion schedule has {schedule.n_views} views but the projections have {data.geometry.n_views}"
         )
     report("setup", 0.0)
     proj, r = _prepare(
@@ -722,13 +710,24 @@ def reconstruct_motion(
         kernel_truncate_sigma=kernel_truncate_sigma,
         threads=threads,
     )
-    system = MotionModelledSystem(
-        proj, schedule, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox
-    )
+    system = MotionModelledSystem(proj, schedule, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox)
     report("setup", 1.0)
-    rec = _run(data, system, proj, r, setup_s=time.perf_counter() - t0, iterations=iterations, subsets=subsets,
-               resolution_model=resolution_model, scatter=scatter, postfilter_fwhm_mm=postfilter_fwhm_mm,
-               motion_states=schedule.n_states, interp=interp, progress=progress, callback=callback)
+    rec = _run(
+        data,
+        system,
+        proj,
+        r,
+        setup_s=time.perf_counter() - t0,
+        iterations=iterations,
+        subsets=subsets,
+        resolution_model=resolution_model,
+        scatter=scatter,
+        postfilter_fwhm_mm=postfilter_fwhm_mm,
+        motion_states=schedule.n_states,
+        interp=interp,
+        progress=progress,
+        callback=callback,
+    )
     _warn_states_outside(system, rec.image)
     return rec
 

@@ -86,9 +86,7 @@ def voxel_map(
     ``ijk_moving = A_m⁻¹ · M · A_r · ijk_reference`` (M: reference point → moving point).
     """
     m = np.eye(4) if motion is None else motion.matrix
-    t = np.linalg.inv(np.asarray(moving_affine, dtype=float)) @ m @ np.asarray(
-        reference_affine, dtype=float
-    )
+    t = np.linalg.inv(np.asarray(moving_affine, dtype=float)) @ m @ np.asarray(reference_affine, dtype=float)
     return VoxelMap(t[:3, :3], t[:3, 3])
 
 
@@ -117,8 +115,13 @@ def resample(
     out_shape = tuple(-(-int(n) // stride) for n in output_shape)
     n_threads = default_threads() if threads is None else threads
     if interp == "gaussian":
-        return _gaussian_gather(np.asarray(moving, dtype=np.float32), vm, out_shape,  # type: ignore[arg-type]
-                                gaussian_sigma_vox, n_threads)
+        return _gaussian_gather(
+            np.asarray(moving, dtype=np.float32),
+            vm,
+            out_shape,  # type: ignore[arg-type]
+            gaussian_sigma_vox,
+            n_threads,
+        )
     order = _ORDER[interp]
     src = moving
     prefilter = False
@@ -126,8 +129,7 @@ def resample(
         src = (
             spline_coefficients
             if spline_coefficients is not None
-            else ndi.spline_filter(np.asarray(moving, dtype=np.float32), order, output=np.float32,
-                                   mode="constant")
+            else ndi.spline_filter(np.asarray(moving, dtype=np.float32), order, output=np.float32, mode="constant")
         )
     out = np.empty(out_shape, dtype=np.float32)
     parts = list(slabs(out_shape[0], n_threads if out_shape[0] * out_shape[1] > 4096 else 1))
@@ -271,9 +273,7 @@ def _axis_weights_linear(y: NDArray[np.float64]) -> tuple[NDArray[np.int64], NDA
     return idx, w
 
 
-def _axis_weights_gaussian(
-    y: NDArray[np.float64], sigma: float
-) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+def _axis_weights_gaussian(y: NDArray[np.float64], sigma: float) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
     base = np.rint(y)
     idx = base.astype(np.int64)[..., None] + np.array([-1, 0, 1])
     d = y[..., None] - idx
@@ -322,9 +322,7 @@ def interpolation_matrix(
         jj = idx[:, 1, None, :, None]
         kk = idx[:, 2, None, None, :]
         ww = w[:, 0, :, None, None] * w[:, 1, None, :, None] * w[:, 2, None, None, :]
-        inside = (
-            (ii >= 0) & (ii < nin[0]) & (jj >= 0) & (jj < nin[1]) & (kk >= 0) & (kk < nin[2])
-        )
+        inside = (ii >= 0) & (ii < nin[0]) & (jj >= 0) & (jj < nin[1]) & (kk >= 0) & (kk < nin[2])
         if interp == "linear":  # scipy's 'constant' mode: no sample beyond the edge voxels
             valid = np.all((y >= 0) & (y <= nin - 1), axis=1)
             inside = inside & valid[:, None, None, None]

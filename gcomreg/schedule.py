@@ -85,9 +85,7 @@ def check_steps(step_at: tuple[int, ...] | list[int], *, n_views: int, n_states:
     if not k:
         raise InputError("a step schedule needs at least one step view")
     if len(k) > n_states - 1:
-        raise InputError(
-            f"{len(k)} step(s) need {len(k) + 1} motion states, but there are {n_states}"
-        )
+        raise InputError(f"{len(k)} step(s) need {len(k) + 1} motion states, but there are {n_states}")
     if any(b <= a for a, b in itertools.pairwise(k)):
         raise InputError(f"the step views must be strictly increasing, got {', '.join(map(str, k))}")
     if k[0] < 1 or k[-1] > n_views - 1:

@@ -120,9 +120,7 @@ UPPER_SCATTER_WINDOW = EnergyWindow("scatter_upper", 158.0, 6.0)
 class Projector(Protocol):
     """A linear SPECT forward projector for one attenuation map."""
 
-    def forward(
-        self, image: NDArray[np.float32], *, views: NDArray[np.intp] | None = None
-    ) -> NDArray[np.floating]:
+    def forward(self, image: NDArray[np.float32], *, views: NDArray[np.intp] | None = None) -> NDArray[np.floating]:
         """Project ``image`` (on the geometry's image grid) for the given view indices
         (all views if None): ``(len(views), n_u, n_v)``."""
         ...
@@ -146,9 +144,7 @@ class ObjectState:
 
     @classmethod
     def from_phantom(cls, phantom: PhantomImages) -> ObjectState:
-        return cls(
-            activity=phantom.activity, mu=phantom.mu, heart=phantom.activity_of(organs=("heart",))
-        )
+        return cls(activity=phantom.activity, mu=phantom.mu, heart=phantom.activity_of(organs=("heart",)))
 
 
 @dataclass(frozen=True)
@@ -189,9 +185,7 @@ class ScatterModel:
         for w in (self.lower, self.upper):
             if w is not None and not w.width_kev > 0:
                 raise InputError(f"energy window {w.name} needs a positive width (keV)")
-        if self.lower.name != "scatter_lower" or (
-            self.upper is not None and self.upper.name != "scatter_upper"
-        ):
+        if self.lower.name != "scatter_lower" or (self.upper is not None and self.upper.name != "scatter_upper"):
             raise InputError("the scatter windows are named scatter_lower and scatter_upper")
 
     @property
@@ -364,9 +358,7 @@ def orbit_schedule(
         if period_steps < 1:
             raise InputError(f"the period must be at least one time step, got {period_steps}")
         steps = time_steps(geometry)
-        base = periodic(
-            st, n_views=int(steps.max()) + 1, period_views=period_steps, names=tuple(names)
-        )
+        base = periodic(st, n_views=int(steps.max()) + 1, period_views=period_steps, names=tuple(names))
         return MotionSchedule(states=st, weights=base.weights[steps], names=base.names)
     if kind == "step":
         steps = time_steps(geometry)
@@ -374,9 +366,7 @@ def orbit_schedule(
         label = np.searchsorted(np.asarray(k, dtype=np.int64), steps, side="right")
         w = np.zeros((geometry.n_views, len(st)))
         w[np.arange(geometry.n_views), label] = 1.0
-        return MotionSchedule(
-            states=st, weights=w, names=tuple(names), metadata={"step_at_views": list(k)}
-        )
+        return MotionSchedule(states=st, weights=w, names=tuple(names), metadata={"step_at_views": list(k)})
     raise InputError(f"unknown schedule {kind!r}; choose alternating, periodic or step")
 
 
@@ -394,9 +384,7 @@ def state_grid(
     return shape, image_affine(shape, geometry.bin_mm / k)
 
 
-def replicate_state(
-    state: ObjectState, geometry: AcquisitionGeometry, *, oversample: int
-) -> ObjectState:
+def replicate_state(state: ObjectState, geometry: AcquisitionGeometry, *, oversample: int) -> ObjectState:
     """A state on the acquisition's image grid moved to the K-times finer grid
     (:func:`state_grid`) by replication: every voxel becomes ``K³`` voxels of its value (for
     voxel inputs, which cannot be evaluated again; analytic phantoms are evaluated on the
@@ -416,9 +404,7 @@ def replicate_state(
     )
 
 
-def _check_state(
-    state: ObjectState, geometry: AcquisitionGeometry, index: int, *, oversample: int = 1
-) -> None:
+def _check_state(state: ObjectState, geometry: AcquisitionGeometry, index: int, *, oversample: int = 1) -> None:
     shape, affine = state_grid(geometry, oversample=oversample)
     for what, v in (
         ("activity", state.activity),
@@ -428,9 +414,7 @@ def _check_state(
         if v is None:
             continue
         if v.shape != shape:
-            raise InputError(
-                f"state {index}: the {what} is {v.shape}, the acquisition's image grid is {shape}"
-            )
+            raise InputError(f"state {index}: the {what} is {v.shape}, the acquisition's image grid is {shape}")
         if not np.allclose(v.affine, affine, atol=1e-3 * geometry.bin_mm):
             raise InputError(
                 f"state {index}: the {what} is not on the acquisition's image grid "
@@ -462,20 +446,13 @@ def project_states(
         raise InputError("nothing to project: no object states")
     if schedule is None:
         if len(states) != 1:
-            raise InputError(
-                f"{len(states)} object states need a schedule saying when each is present"
-            )
+            raise InputError(f"{len(states)} object states need a schedule saying when each is present")
         weights = np.ones((geometry.n_views, 1))
     else:
         if schedule.n_states != len(states):
-            raise InputError(
-                f"the schedule has {schedule.n_states} states but {len(states)} object "
-                "states were given"
-            )
+            raise InputError(f"the schedule has {schedule.n_states} states but {len(states)} object states were given")
         if schedule.n_views != geometry.n_views:
-            raise InputError(
-                f"the schedule has {schedule.n_views} views, the acquisition {geometry.n_views}"
-            )
+            raise InputError(f"the schedule has {schedule.n_views} views, the acquisition {geometry.n_views}")
         weights = schedule.weights
     for s, st in enumerate(states):
         _check_state(st, geometry, s, oversample=oversample)
@@ -533,9 +510,7 @@ def window_expectations(
     if scatter is None:
         return {"photopeak": p.copy()}
     sigma_bins = float(fwhm_to_sigma(scatter.kernel_fwhm_mm)) / geometry.bin_mm
-    s = scatter.fraction * ndi.gaussian_filter(
-        p, sigma=(0.0, sigma_bins, sigma_bins), mode="constant", cval=0.0
-    )
+    s = scatter.fraction * ndi.gaussian_filter(p, sigma=(0.0, sigma_bins, sigma_bins), mode="constant", cval=0.0)
     s = np.maximum(s, 0.0)
     w_peak = geometry.windows[0].width_kev
     rho = scatter.upper_to_lower
@@ -564,18 +539,14 @@ def counts_scale(
         raise InputError(f"the number of counts must be positive, got {target:g}")
     if counts_heart is not None:
         if primary.heart is None:
-            raise InputError(
-                "counts in the heart need the heart's activity (a phantom, or a heart-only image)"
-            )
+            raise InputError("counts in the heart need the heart's activity (a phantom, or a heart-only image)")
         base = float(primary.heart.sum())
         if not base > 0:
             raise InputError("the heart holds no activity that reaches the detector")
     else:
         base = float(np.asarray(windows["photopeak"]).sum())
         if not base > 0:
-            raise InputError(
-                "the object projects to zero counts (no activity in the field of view)"
-            )
+            raise InputError("the object projects to zero counts (no activity in the field of view)")
     return target / base
 
 
@@ -633,9 +604,7 @@ def simulate_acquisition(
         counts = poisson_counts(expected, seed=used_seed)
     else:
         counts = {k: v.astype(np.float32) for k, v in expected.items()}
-    out_geometry = geometry.with_windows(
-        (geometry.windows[0], *(scatter.windows if scatter else ()))
-    )
+    out_geometry = geometry.with_windows((geometry.windows[0], *(scatter.windows if scatter else ())))
     total_counts = float(expected["photopeak"].sum())
     meta: dict[str, object] = dict(metadata or {})
     meta.update(

@@ -30,9 +30,7 @@ def dciodvfy(path: Path) -> tuple[list[str], list[str]]:
     exe = require_tool("dciodvfy")
     res = subprocess.run([exe, str(path)], capture_output=True, text=True, timeout=60)
     lines = (res.stdout + res.stderr).splitlines()
-    return [x for x in lines if x.startswith("Error")], [
-        x for x in lines if x.startswith("Warning")
-    ]
+    return [x for x in lines if x.startswith("Error")], [x for x in lines if x.startswith("Warning")]
 
 
 def affine_from_tags(ipp, iop, pixel_spacing, step_lps) -> np.ndarray:

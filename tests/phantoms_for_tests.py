@@ -59,8 +59,19 @@ def noisy(volume, *, peak_counts, seed):
 __all__ = ["BLOBS", "RigidMotion", "blob_phantom", "blob_values", "grid_affine", "noisy"]
 
 
-def lv_shell(shape=(64, 64, 64), *, voxel_mm=4.0, apex_dir=(-0.5, 0.55, -0.67), center=(-10.0, 8.0, 5.0),
-             outer=(26.0, 45.0), inner=(16.0, 35.0), base_cut=-22.0, defect=None, blur_vox=1.5, supersample=3):
+def lv_shell(
+    shape=(64, 64, 64),
+    *,
+    voxel_mm=4.0,
+    apex_dir=(-0.5, 0.55, -0.67),
+    center=(-10.0, 8.0, 5.0),
+    outer=(26.0, 45.0),
+    inner=(16.0, 35.0),
+    base_cut=-22.0,
+    defect=None,
+    blur_vox=1.5,
+    supersample=3,
+):
     """A uniform LV: truncated thick ellipsoidal shell (semi-axes (radial, long) in mm), oblique.
 
     Evaluated with ``supersample``³ sub-samples per voxel (partial volume), then blurred by
@@ -89,8 +100,11 @@ def lv_shell(shape=(64, 64, 64), *, voxel_mm=4.0, apex_dir=(-0.5, 0.55, -0.67), 
                 w = (ijk + np.array([ox, oy, oz])) @ a[:3, :3].T + a[:3, 3] - np.asarray(center)
                 qz, qa, qs = w @ ax, w @ ant, w @ sep
                 rr2 = qa**2 + qs**2
-                wall = ((rr2 / outer[0] ** 2 + qz**2 / outer[1] ** 2 <= 1.0)
-                        & (rr2 / inner[0] ** 2 + qz**2 / inner[1] ** 2 > 1.0) & (qz >= base_cut))
+                wall = (
+                    (rr2 / outer[0] ** 2 + qz**2 / outer[1] ** 2 <= 1.0)
+                    & (rr2 / inner[0] ** 2 + qz**2 / inner[1] ** 2 > 1.0)
+                    & (qz >= base_cut)
+                )
                 v = wall.astype(float)
                 if defect is not None:
                     lo, hi, d0, d1, f = defect

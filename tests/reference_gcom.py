@@ -44,8 +44,7 @@ def plain_fit(src, dst):
 
 def plain_rmsd(ref, ref_affine, mov, mov_affine, m):
     t = np.linalg.inv(mov_affine) @ m @ ref_affine
-    moved = ndi.affine_transform(mov.astype(np.float64), t[:3, :3], offset=t[:3, 3], order=1,
-                                 mode="constant", cval=0.0)
+    moved = ndi.affine_transform(mov.astype(np.float64), t[:3, :3], offset=t[:3, 3], order=1, mode="constant", cval=0.0)
     return float(np.sqrt(np.mean((moved - ref) ** 2)))
 
 

@@ -95,9 +95,7 @@ def nearest_rotation(m: ArrayLike) -> NDArray[np.float64]:
     return u @ np.diag([1.0, 1.0, d]) @ vt
 
 
-def fit_rigid(
-    source_mm: ArrayLike, target_mm: ArrayLike, *, weights: ArrayLike | None = None
-) -> NDArray[np.float64]:
+def fit_rigid(source_mm: ArrayLike, target_mm: ArrayLike, *, weights: ArrayLike | None = None) -> NDArray[np.float64]:
     """4x4 least-squares rigid motion sending ``source`` points onto ``target`` points.
 
     Arun, Huang & Blostein (1987) / Umeyama (1991): SVD of the cross-covariance,

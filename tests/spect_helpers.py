@@ -83,9 +83,7 @@ def cylinder(geometry, *, radius_mm, center_mm=(0.0, 0.0), value=1.0, oversample
     frac = np.zeros((n, n))
     for dx in sub:
         for dy in sub:
-            frac += (xx + dx * b - center_mm[0]) ** 2 + (
-                yy + dy * b - center_mm[1]
-            ) ** 2 <= radius_mm**2
+            frac += (xx + dx * b - center_mm[0]) ** 2 + (yy + dy * b - center_mm[1]) ** 2 <= radius_mm**2
     frac /= oversample**2
     return np.repeat((value * frac)[:, :, None], nv, axis=2).astype(np.float32)
 

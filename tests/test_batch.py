@@ -63,13 +63,8 @@ def test_one_run_per_subject_a_summary_and_isolated_failures(capsys, batch):
     summary = read_summary(out / "summary.csv")
     assert list(summary) == ["s1", "s2", "s3"]
     assert summary["s1"]["status"] == "done" and summary["s3"]["status"] == "done"
-    assert (
-        summary["s1"]["length"] == str(len("s1-alpha\n")) and summary["s3"]["first"] == "s3-gamma"
-    )
-    assert (
-        summary["s1"]["missing"] == ""
-        and "missing: result.json has no /nope" in summary["s1"]["message"]
-    )
+    assert summary["s1"]["length"] == str(len("s1-alpha\n")) and summary["s3"]["first"] == "s3-gamma"
+    assert summary["s1"]["missing"] == "" and "missing: result.json has no /nope" in summary["s1"]["message"]
     assert summary["s2"]["status"] == "failed"
     assert "asked to fail" in summary["s2"]["message"]
     assert summary["s2"]["done"] == "1" and summary["s2"]["failed"] == "1"
@@ -136,17 +131,13 @@ def test_subjects_files_are_checked(capsys, tmp_path):
     ]
     for rows, message in cases:
         write_csv(tmp_path / "s.csv", rows)
-        assert (
-            run(wf, "--subjects", tmp_path / "s.csv", "--out", tmp_path / "out", "--dry-run") == 1
-        )
+        assert run(wf, "--subjects", tmp_path / "s.csv", "--out", tmp_path / "out", "--dry-run") == 1
         assert message in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
 
 def test_subject_cells_are_typed_like_the_defaults(tmp_path):
-    path = write_csv(
-        tmp_path / "s.csv", [["subject", "n"], ["007", "12"], [" s2 ", " 3 "], ["", ""]]
-    )
+    path = write_csv(tmp_path / "s.csv", [["subject", "n"], ["007", "12"], [" s2 ", " 3 "], ["", ""]])
     subjects = read_subjects(path)
     assert [(s.id, s.line, s.values) for s in subjects] == [
         ("007", 2, {"n": "12"}),

@@ -68,9 +68,7 @@ def test_dask_batch_matches_the_local_pool_and_isolates_a_failure(capsys, dask_s
     assert "Error: 1 of 3 subjects did not finish (s3: failed)" in capsys.readouterr().err
     for sid in ("s1", "s2"):
         assert statuses(remote / sid) == {"est": "done", "note": "done", "result": "done"}
-        assert motion_matrix(remote / sid / "est/motion.json") == motion_matrix(
-            local / sid / "est/motion.json"
-        )
+        assert motion_matrix(remote / sid / "est/motion.json") == motion_matrix(local / sid / "est/motion.json")
         for name in ("note.txt", "result.json"):
             assert digest(remote / sid / name) == digest(local / sid / name)
     assert statuses(remote / "s3") == {"est": "done", "note": "done", "result": "failed"}
@@ -97,14 +95,10 @@ def test_dask_address_forms(dask_scheduler, subjects, tmp_path):
     out = tmp_path / "out"
     assert run(wf, "--subjects", csv_path, "--out", out, "--scheduler", f"dask://{host_port}") == 1
     assert provenance(out / "s1")["status"] == "done"
-    assert provenance(out / "s1")["executor"].startswith(
-        f"Dask scheduler tcp://{host_port} (2 workers"
-    )
+    assert provenance(out / "s1")["executor"].startswith(f"Dask scheduler tcp://{host_port} (2 workers")
 
 
-def test_without_dask_the_runner_works_and_scheduler_says_what_to_install(
-    capsys, monkeypatch, tmp_path
-):
+def test_without_dask_the_runner_works_and_scheduler_says_what_to_install(capsys, monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "distributed", None)  # 'import distributed' now fails
     wf = write_steps(
         tmp_path,
@@ -116,10 +110,7 @@ def test_without_dask_the_runner_works_and_scheduler_says_what_to_install(
     assert (tmp_path / "out" / "a.txt").read_text() == "x\n"
     assert run(wf, "--out", tmp_path / "out2", "--scheduler", "tcp://127.0.0.1:1") == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == [
-        "Error: --scheduler needs the optional dependency dask[distributed]: "
-        'pip install "gcomreg[dask]"'
-    ]
+    assert err == ['Error: --scheduler needs the optional dependency dask[distributed]: pip install "gcomreg[dask]"']
     assert not (tmp_path / "out2").exists()
 
 

@@ -64,7 +64,7 @@ def test_short_axis_runs_from_the_apex_to_the_base(mcat_lv):
     sa = v["short_axis"]
     assert np.all(np.diff(sa.offsets_mm) < 0)  # along the apex direction, decreasing: apex first
     c = sa.slices.shape[1] // 2
-    centre = sa.slices[:, c - 1:c + 2, c - 1:c + 2].mean(axis=(1, 2))
+    centre = sa.slices[:, c - 1 : c + 2, c - 1 : c + 2].mean(axis=(1, 2))
     peak = sa.slices.max(axis=(1, 2))
     # The first slice cuts the apical wall (counts at the centre); mid and basal slices the
     # cavity (a ring with a cold centre).
@@ -79,12 +79,12 @@ def test_long_axis_views_put_the_apex_right_vla_and_top_hla(mcat_lv):
     hla = v["horizontal_long_axis"].slices[2]
     n = vla.shape[0]
     c = n // 2
-    row = vla[c - 1:c + 2].mean(axis=0)  # along the long axis, base (left) to apex (right)
-    col = hla[:, c - 1:c + 2].mean(axis=1)  # along the long axis, apex (top) to base (bottom)
+    row = vla[c - 1 : c + 2].mean(axis=0)  # along the long axis, base (left) to apex (right)
+    col = hla[:, c - 1 : c + 2].mean(axis=1)  # along the long axis, apex (top) to base (bottom)
     assert int(np.argmax(row)) > c and row[int(np.argmax(row))] > 0.5 * vla.max()
     assert row[: c // 2].max() < 0.3 * row.max()  # the open base: no wall crossed on the axis
     assert int(np.argmax(col)) < c and col[int(np.argmax(col))] > 0.5 * hla.max()
-    assert col[c + c // 2:].max() < 0.3 * col.max()
+    assert col[c + c // 2 :].max() < 0.3 * col.max()
 
 
 @pytest.mark.parametrize(
@@ -103,7 +103,7 @@ def test_walls_are_where_the_guideline_puts_them(defect, view, cold_side):
     mid = v.slices[len(v.slices) // 2] if view != "short_axis" else v.slices[3]
     h, w = mid.shape[0] // 2, mid.shape[0] // 12  # narrow bands from the centre to each edge
     band = slice(h - w, h + w + 1)
-    bands = {"top": mid[:h, band], "bottom": mid[h + 1:, band], "left": mid[band, :h], "right": mid[band, h + 1:]}
+    bands = {"top": mid[:h, band], "bottom": mid[h + 1 :, band], "left": mid[band, :h], "right": mid[band, h + 1 :]}
     other = {"top": "bottom", "left": "right"}[cold_side]
     assert bands[cold_side].max() < 0.8 * bands[other].max()  # the wall's peak count in that band
 
@@ -141,17 +141,21 @@ def test_scale_total_gives_panels_with_equal_sums(three_totals):
     sums = [f * float(v.data.sum(dtype=np.float64)) for f, v in zip(s.factors, vols, strict=True)]
     np.testing.assert_allclose(sums, sums[0], rtol=1e-6)
     # slices_figure: rows of panels, the three images side by side in each row.
-    ortho = [float(np.sum(p, dtype=np.float64)) for p in _panels(
-        slices_figure(vols, ["a", "b", "c"], scale="total", plane="orthogonal"))]
+    ortho = [
+        float(np.sum(p, dtype=np.float64))
+        for p in _panels(slices_figure(vols, ["a", "b", "c"], scale="total", plane="orthogonal"))
+    ]
     rows = np.asarray(ortho).reshape(3, 3)
     np.testing.assert_allclose(rows, np.broadcast_to(rows[:, :1], rows.shape), rtol=1e-5)
     # cardiac_figure: per view, one row of slices per image (7 short-axis, 5 + 5 long-axis slices).
-    card = [float(np.sum(p, dtype=np.float64)) for p in _panels(
-        cardiac_figure(vols, ["a", "b", "c"], lv_mask=mask, scale="total"))]
+    card = [
+        float(np.sum(p, dtype=np.float64))
+        for p in _panels(cardiac_figure(vols, ["a", "b", "c"], lv_mask=mask, scale="total"))
+    ]
     assert len(card) == 3 * (7 + 5 + 5)
     start = 0
     for n_sl in (7, 5, 5):
-        g = np.asarray(card[start:start + 3 * n_sl]).reshape(3, n_sl)
+        g = np.asarray(card[start : start + 3 * n_sl]).reshape(3, n_sl)
         np.testing.assert_allclose(g, np.broadcast_to(g[0], g.shape), rtol=1e-5)
         assert g[0].min() > 0
         start += 3 * n_sl
@@ -204,17 +208,36 @@ def test_compare_slices_cardiac_and_at_heart(tmp_path, capsys, three_totals):
     write_image(tmp_path / "a.nii.gz", vols[0])
     write_image(tmp_path / "b.nii.gz", vols[1])
     write_image(tmp_path / "m.nii.gz", vols[0].with_data(mask.astype(np.float32)))
-    code, _, err = run(["compare", "slices", tmp_path / "a.nii.gz", tmp_path / "b.nii.gz", "-o", tmp_path / "c.png",
-                        "--cardiac", "--lv-mask", tmp_path / "m.nii.gz", "--scale", "total", "--sa-slices", "4"],
-                       capsys)
+    code, _, err = run(
+        [
+            "compare",
+            "slices",
+            tmp_path / "a.nii.gz",
+            tmp_path / "b.nii.gz",
+            "-o",
+            tmp_path / "c.png",
+            "--cardiac",
+            "--lv-mask",
+            tmp_path / "m.nii.gz",
+            "--scale",
+            "total",
+            "--sa-slices",
+            "4",
+        ],
+        capsys,
+    )
     assert code == 0, err
     assert imread(tmp_path / "c.png").shape[0] > 300
     for at in (["--at", "heart"], ["--at=heart"], ["--at", "-3.5", "2", "1"]):
-        code, _, err = run(["compare", "slices", tmp_path / "a.nii.gz", "-o", tmp_path / "h.png", *at,
-                            "--plane", "orthogonal"], capsys)
+        code, _, err = run(
+            ["compare", "slices", tmp_path / "a.nii.gz", "-o", tmp_path / "h.png", *at, "--plane", "orthogonal"], capsys
+        )
         assert code == 0, err
-    for bad, msg in ((["--at", "1", "2"], "requires 3"), (["--lv-label", "lv_wall"], "--lv-mask"),
-                     (["--cardiac", "--at", "1", "2", "3"], "does not apply")):
+    for bad, msg in (
+        (["--at", "1", "2"], "requires 3"),
+        (["--lv-label", "lv_wall"], "--lv-mask"),
+        (["--cardiac", "--at", "1", "2", "3"], "does not apply"),
+    ):
         code, _, err = run(["compare", "slices", tmp_path / "a.nii.gz", "-o", tmp_path / "x.png", *bad], capsys)
         assert code != 0 and err.startswith("Error:") and msg in err
         assert not (tmp_path / "x.png").exists()

@@ -54,8 +54,25 @@ def test_stdout_json_for_pipelines(pair, capsys):
 
 
 def test_refine_itk_and_options(pair, capsys):
-    code, out, err = run(["estimate", pair / "ref.nii.gz", pair / "mov.nii.gz", "-o", pair / "m.json", "--refine",
-                          "--itk-out", pair / "t.tfm", "--points", "all", "--powers", "4", *SIGMAS, "-q"], capsys)
+    code, out, err = run(
+        [
+            "estimate",
+            pair / "ref.nii.gz",
+            pair / "mov.nii.gz",
+            "-o",
+            pair / "m.json",
+            "--refine",
+            "--itk-out",
+            pair / "t.tfm",
+            "--points",
+            "all",
+            "--powers",
+            "4",
+            *SIGMAS,
+            "-q",
+        ],
+        capsys,
+    )
     assert code == 0, err
     assert out == ""
     ms = read_motion_file(pair / "m.json")
@@ -67,8 +84,22 @@ def test_refine_itk_and_options(pair, capsys):
 
 
 def test_several_moving_images_and_itk_names(pair, capsys):
-    code, _, err = run(["estimate", pair / "ref.nii.gz", pair / "mov.nii.gz", pair / "ref.nii.gz",
-                        "-o", pair / "m.json", "--method", "pa", "--itk-out", pair / "t.tfm", "-q"], capsys)
+    code, _, err = run(
+        [
+            "estimate",
+            pair / "ref.nii.gz",
+            pair / "mov.nii.gz",
+            pair / "ref.nii.gz",
+            "-o",
+            pair / "m.json",
+            "--method",
+            "pa",
+            "--itk-out",
+            pair / "t.tfm",
+            "-q",
+        ],
+        capsys,
+    )
     assert code == 0, err
     ms = read_motion_file(pair / "m.json")
     assert [f.index for f in ms.frames] == [0, 1]
@@ -80,8 +111,9 @@ def test_4d_reference_estimates_every_frame_against_frame_0(tmp_path, capsys, tr
     ref = blob_phantom((40, 40, 40))
     mov = blob_phantom((40, 40, 40), motion=true_motion)
     write_nifti(tmp_path / "gates.nii.gz", [ref, mov, ref])
-    code, _, err = run(["estimate", tmp_path / "gates.nii.gz", "-o", tmp_path / "m.json", "--method", "pa", "-q"],
-                       capsys)
+    code, _, err = run(
+        ["estimate", tmp_path / "gates.nii.gz", "-o", tmp_path / "m.json", "--method", "pa", "-q"], capsys
+    )
     assert code == 0, err
     ms = read_motion_file(tmp_path / "m.json")
     assert [f.index for f in ms.frames] == [0, 1, 2]
@@ -112,8 +144,9 @@ def test_bad_input_one_error_line_nothing_written(pair, capsys, make, args, mess
         write_nifti(pair / "zero.nii.gz", Volume(np.zeros((40, 40, 40), np.float32), a))
     elif make == "voxel":
         write_nifti(pair / "big.nii.gz", Volume(np.ones((40, 40, 40), np.float32), grid_affine((40, 40, 40), 5.0)))
-    code, _, err = run(["estimate", *[pair / x if x.endswith(".nii.gz") else x for x in args],
-                          "-o", pair / "m.json"], capsys)
+    code, _, err = run(
+        ["estimate", *[pair / x if x.endswith(".nii.gz") else x for x in args], "-o", pair / "m.json"], capsys
+    )
     assert code == status
     lines = [ln for ln in err.strip().splitlines() if not ln.startswith("Warning:")]
     assert len(lines) == 1 and lines[0].startswith("Error:"), err
@@ -128,8 +161,9 @@ def test_warnings_are_one_line_each(pair, capsys, smooth_pair):
     d = ref.data.copy()
     d[:, :, 0] = d.max()
     write_nifti(pair / "edge.nii.gz", ref.with_data(d))
-    code, _, err = run(["estimate", pair / "edge.nii.gz", pair / "mov.nii.gz", "-o", pair / "m.json", "--method",
-                        "pa", "-q"], capsys)
+    code, _, err = run(
+        ["estimate", pair / "edge.nii.gz", pair / "mov.nii.gz", "-o", pair / "m.json", "--method", "pa", "-q"], capsys
+    )
     assert code == 0
     warn = [ln for ln in err.splitlines() if ln.startswith("Warning:")]
     assert warn and "edge of the field of view" in warn[0]
@@ -137,7 +171,19 @@ def test_warnings_are_one_line_each(pair, capsys, smooth_pair):
 
 def test_console_script_exit_status(pair):
     # The installed entry point, in a real subprocess: non-zero status and one Error: line.
-    r = subprocess.run([sys.executable, "-m", "gcomreg.cli.main", "estimate", str(pair / "nope.nii"),
-                        str(pair / "mov.nii.gz"), "-o", str(pair / "m.json")], capture_output=True, text=True)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gcomreg.cli.main",
+            "estimate",
+            str(pair / "nope.nii"),
+            str(pair / "mov.nii.gz"),
+            "-o",
+            str(pair / "m.json"),
+        ],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 1
     assert r.stderr.startswith("Error:") and "Traceback" not in r.stderr

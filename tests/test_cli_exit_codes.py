@@ -13,8 +13,17 @@ from gcomreg.cli.main import COMMANDS, main
 
 #: A command line of every (sub)command whose first input file does not exist.
 MISSING_INPUT = {
-    "simulate project": ["simulate", "project", "NO.nii.gz", "--mu", "NO_mu.nii.gz", "--counts-total", "1e5",
-                         "-o", "OUT.nii.gz"],
+    "simulate project": [
+        "simulate",
+        "project",
+        "NO.nii.gz",
+        "--mu",
+        "NO_mu.nii.gz",
+        "--counts-total",
+        "1e5",
+        "-o",
+        "OUT.nii.gz",
+    ],
     "simulate noise": ["simulate", "noise", "NO.nii.gz", "--seed", "1", "-o", "OUT.nii.gz"],
     "simulate acquisition": ["simulate", "acquisition", "mcat", "--states", "NO.json", "-o", "OUT.nii.gz"],
     "reconstruct": ["reconstruct", "NO.nii.gz", "-o", "OUT.nii.gz"],
@@ -39,8 +48,17 @@ MISSING_INPUT = {
 USAGE = {
     "simulate phantom": ["simulate", "phantom", "mcat", "-o", "OUT", "--position", "2", "--rotate-deg", "1", "0", "0"],
     "simulate project": ["simulate", "project", "NO.nii.gz", "--mu", "NO.nii.gz", "-o", "OUT.nii.gz"],
-    "simulate acquisition": ["simulate", "acquisition", "mcat", "--counts-heart", "1", "--counts-total", "1",
-                             "-o", "OUT.nii.gz"],
+    "simulate acquisition": [
+        "simulate",
+        "acquisition",
+        "mcat",
+        "--counts-heart",
+        "1",
+        "--counts-total",
+        "1",
+        "-o",
+        "OUT.nii.gz",
+    ],
     "reconstruct": ["reconstruct", "NO.nii.gz", "--mu-motion", "NO.json", "-o", "OUT.nii.gz"],
     "recon-mc": ["recon-mc", "NO.nii.gz", "-o", "OUT.nii.gz"],
     "estimate": ["estimate", "NO.nii.gz", "-o", "OUT.json", "--sigmas", "1:2"],

@@ -32,9 +32,28 @@ def test_the_default_sigmas_parse_to_the_estimator_default():
         assert opt.type_cast_value(click.Context(click.Command("x")), opt.default) == DEFAULT_SIGMAS_VOX
 
 
-@pytest.mark.parametrize("option", ["--quiet", "--threads", "--format", "--like", "--overwrite", "--iterations",
-                                    "--subsets", "--no-ac", "--no-resolution-model", "--dew-k", "--size",
-                                    "--voxel-mm", "--supersample", "--mu", "--sigmas", "--powers", "--method"])
+@pytest.mark.parametrize(
+    "option",
+    [
+        "--quiet",
+        "--threads",
+        "--format",
+        "--like",
+        "--overwrite",
+        "--iterations",
+        "--subsets",
+        "--no-ac",
+        "--no-resolution-model",
+        "--dew-k",
+        "--size",
+        "--voxel-mm",
+        "--supersample",
+        "--mu",
+        "--sigmas",
+        "--powers",
+        "--method",
+    ],
+)
 def test_a_shared_option_has_one_help_text_everywhere(option):
     # (--scatter is two ideas: simulate adds scatter, the reconstructions correct for it.)
     helps = {}

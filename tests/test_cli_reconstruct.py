@@ -53,15 +53,11 @@ def files(tmp_path_factory):
     )
     # A 3-window acquisition for TEW, and projections holding a NaN / a negative count.
     tew = {"photopeak": y, "scatter_lower": 0.05 * y, "scatter_upper": 0.02 * y}
-    write_projections(
-        d / "tew.nii.gz", ProjectionData(geometry=g.with_windows(TEW_WINDOWS), windows=tew)
-    )
+    write_projections(d / "tew.nii.gz", ProjectionData(geometry=g.with_windows(TEW_WINDOWS), windows=tew))
     for name, value in (("nan", np.nan), ("neg", -1.0)):
         bad = y.copy()
         bad[3, 5, 4] = value
-        write_projections(
-            d / f"{name}.nii.gz", ProjectionData(geometry=g, windows={"photopeak": bad})
-        )
+        write_projections(d / f"{name}.nii.gz", ProjectionData(geometry=g, windows={"photopeak": bad}))
     write_image(d / "mu_small.nii.gz", Volume(mu[:, :, :7], g.image_affine()))
     shifted = g.image_affine()
     shifted[0, 3] += 6.0
@@ -194,15 +190,11 @@ def test_tew_scatter_runs_on_three_windows(files, capsys, tmp_path):
         (["--mu", "missing.nii.gz"], "no such file"),
     ],
 )
-def test_reconstruct_bad_input_is_one_error_line_and_nothing_written(
-    files, capsys, tmp_path, extra, match
-):
+def test_reconstruct_bad_input_is_one_error_line_and_nothing_written(files, capsys, tmp_path, extra, match):
     d, _ = files
     out = tmp_path / "x.nii.gz"
     extra = [d / e if e.endswith(".nii.gz") else e for e in extra]
-    code, _, err = _run(
-        capsys, ["reconstruct", d / "proj.nii.gz", "-o", out, "--iterations", 1, *extra]
-    )
+    code, _, err = _run(capsys, ["reconstruct", d / "proj.nii.gz", "-o", out, "--iterations", 1, *extra])
     _assert_error(code, err, match)
     assert not out.exists()
     assert list(tmp_path.iterdir()) == []
@@ -284,9 +276,7 @@ def test_recon_mc_bad_input(files, capsys, tmp_path, extra, match):
 
 def test_usage_errors_exit_2(files, capsys, tmp_path):
     d, _ = files
-    code, _, err = _run(
-        capsys, ["reconstruct", d / "proj.nii.gz", "-o", tmp_path / "o.nii", "--scatter", "x"]
-    )
+    code, _, err = _run(capsys, ["reconstruct", d / "proj.nii.gz", "-o", tmp_path / "o.nii", "--scatter", "x"])
     assert code == 2 and err.startswith("Error:")
     code, _, err = _run(capsys, ["recon-mc", d / "mixed.nii.gz", "-o", tmp_path / "o.nii"])
     assert code == 2 and "--motion" in err
@@ -300,13 +290,37 @@ def test_reconstruct_warns_of_a_mu_map_in_the_wrong_unit_as_simulate_does(files,
     for cmd in (["reconstruct", d / "proj.nii.gz"], ["recon-mc", d / "mixed.nii.gz", "--motion", d / "schedule.json"]):
         code, _, err = _run(
             capsys,
-            [*cmd, "--mu", tmp_path / "mu_bad.nii.gz", "-o", tmp_path / "o.nii", "--iterations", 1, "--subsets", 2,
-             "-q"],
+            [
+                *cmd,
+                "--mu",
+                tmp_path / "mu_bad.nii.gz",
+                "-o",
+                tmp_path / "o.nii",
+                "--iterations",
+                1,
+                "--subsets",
+                2,
+                "-q",
+            ],
         )
         assert code == 0, err
         assert err.startswith("Warning:") and match in err and "mu_bad.nii.gz" in err
-    code, _, err = _run(capsys, ["reconstruct", d / "proj.nii.gz", "--mu", d / "mu.nii.gz", "-o",
-                                 tmp_path / "o.nii", "--iterations", 1, "--subsets", 2, "-q"])
+    code, _, err = _run(
+        capsys,
+        [
+            "reconstruct",
+            d / "proj.nii.gz",
+            "--mu",
+            d / "mu.nii.gz",
+            "-o",
+            tmp_path / "o.nii",
+            "--iterations",
+            1,
+            "--subsets",
+            2,
+            "-q",
+        ],
+    )
     assert code == 0 and "Warning" not in err  # a μ-map in cm⁻¹ passes quietly
 
 

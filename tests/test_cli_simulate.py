@@ -33,16 +33,12 @@ def run(args, capsys):
 
 @pytest.fixture()
 def stand_in(monkeypatch):
-    monkeypatch.setattr(
-        core_simulate, "spect_projector_factory", lambda geometry: sum_projector_factory(geometry)
-    )
+    monkeypatch.setattr(core_simulate, "spect_projector_factory", lambda geometry: sum_projector_factory(geometry))
 
 
 @pytest.fixture()
 def mcat_dir(tmp_path, capsys):
-    code, _, err = run(
-        ["simulate", "phantom", "mcat", "-o", tmp_path / "ph", "--size", "24", "-q"], capsys
-    )
+    code, _, err = run(["simulate", "phantom", "mcat", "-o", tmp_path / "ph", "--size", "24", "-q"], capsys)
     assert code == 0, err
     return tmp_path / "ph"
 
@@ -84,17 +80,13 @@ def test_phantom_writes_images_labels_and_true_motion(tmp_path, capsys):
     np.testing.assert_array_equal(act.data, want.activity.data)
     np.testing.assert_allclose(act.affine, want.activity.affine)
     np.testing.assert_array_equal(read_volume(d / "mu.nii.gz").data, want.mu.data)
-    np.testing.assert_allclose(
-        read_volume(d / "heart.nii.gz").data, want.activity_of(organs=("heart",)).data
-    )
+    np.testing.assert_allclose(read_volume(d / "heart.nii.gz").data, want.activity_of(organs=("heart",)).data)
     labels = read_labels(d / "labels.nii.gz")
     np.testing.assert_array_equal(labels.mask("lv_wall"), want.labels.data == P.LABELS["lv_wall"])
     entry = {e["name"]: e for e in labels.table}["liver"]
     assert entry["organ"] == "liver" and entry["concentration"] == 0.75 and entry["mu_cm"] == 0.15
     assert entry["volume_ml"] == pytest.approx(1493, rel=0.01)
-    assert labels.metadata["phantom"] == "mcat" and labels.metadata["activity_unit"].startswith(
-        "relative"
-    )
+    assert labels.metadata["phantom"] == "mcat" and labels.metadata["activity_unit"].startswith("relative")
     ms = read_motion_file(d / "motion.json")
     fr = ms.frames[0]
     assert fr.method == "truth" and fr.moving == "activity.nii.gz"
@@ -162,17 +154,12 @@ def test_project_writes_projections_and_sidecar(mcat_dir, tmp_path, capsys, stan
     assert "Wrote" in out and "seed 4" in out
     data = read_projections(out_p)
     g = data.geometry
-    assert (g.n_views, g.n_u, g.n_v) == (8, 24, 24) and g.bin_mm == pytest.approx(
-        400.0 / 24
-    )  # float32 affine
+    assert (g.n_views, g.n_u, g.n_v) == (8, 24, 24) and g.bin_mm == pytest.approx(400.0 / 24)  # float32 affine
     assert data.photopeak.shape == (8, 24, 24)
     md = data.metadata
     assert md["seed"] == 4 and md["noise"] == "poisson" and md["counts_heart_requested"] == 1e5
     assert md["expected_primary_counts_heart"] == pytest.approx(1e5)
-    assert (
-        md["heart"].endswith("heart.nii.gz")
-        and md["projector"] == "gcomreg.projector.SpectProjector"
-    )
+    assert md["heart"].endswith("heart.nii.gz") and md["projector"] == "gcomreg.projector.SpectProjector"
     assert np.array_equal(data.photopeak, np.round(data.photopeak))
 
 
@@ -215,18 +202,13 @@ def test_project_noise_free_total_counts_and_scatter_windows(mcat_dir, tmp_path,
     assert data.windows["scatter_upper"].sum() > 0
     assert data.geometry.head == (0,) * 6 + (1,) * 6
     assert data.metadata["seed"] is None and data.metadata["noise"] == "none"
-    assert (
-        json.loads((tmp_path / "p.json").read_text())["metadata"]["scatter"]["upper_to_lower"]
-        == 0.1
-    )
+    assert json.loads((tmp_path / "p.json").read_text())["metadata"]["scatter"]["upper_to_lower"] == 0.1
 
 
 def test_project_errors(mcat_dir, tmp_path, capsys, stand_in):
     act, mu, heart = mcat_dir / "activity.nii.gz", mcat_dir / "mu.nii.gz", mcat_dir / "heart.nii.gz"
     out_p = tmp_path / "p.nii.gz"
-    code, _, err = run(
-        ["simulate", "phantom", "mcat", "-o", tmp_path / "other", "--size", "16", "-q"], capsys
-    )
+    code, _, err = run(["simulate", "phantom", "mcat", "-o", tmp_path / "other", "--size", "16", "-q"], capsys)
     assert code == 0, err
     cases = [
         (["--mu", mu, "-o", out_p], 2, "give the counts"),
@@ -305,20 +287,17 @@ def test_project_warns_about_a_mu_map_in_mm(mcat_dir, tmp_path, capsys, stand_in
 
 def test_acquisition_mcat_writes_projections_schedule_and_tracker(tmp_path, capsys, stand_in):
     out_p = tmp_path / "mixed.nii.gz"
-    code, out, err = run(
-        ["simulate", "acquisition", "mcat", "-o", out_p, *SMALL, "--seed", "1"], capsys
-    )
+    code, out, err = run(["simulate", "acquisition", "mcat", "-o", out_p, *SMALL, "--seed", "1"], capsys)
     assert code == 0, err
     assert "alternating schedule" in out
     data = read_projections(out_p)
-    assert (
-        data.geometry.n_views == 60 and data.geometry.angles_deg[:2] == (225.0, 228.0)
+    assert data.geometry.n_views == 60 and data.geometry.angles_deg[:2] == (
+        225.0,
+        228.0,
     )  # the paper's 60 views over 180°
     md = data.metadata
     assert md["counts_heart_requested"] == 1e6 and md["phantom"] == "mcat"
-    assert (
-        md["schedule_file"] == "mixed_schedule.json" and md["tracker_file"] == "mixed_tracker.json"
-    )
+    assert md["schedule_file"] == "mixed_schedule.json" and md["tracker_file"] == "mixed_tracker.json"
     sched = read_schedule(tmp_path / "mixed_schedule.json")
     assert sched.names == ("config1", "config2")
     np.testing.assert_array_equal(sched.weights, np.full((60, 2), 0.5))
@@ -364,9 +343,7 @@ def test_acquisition_anthropomorphic_periodic_with_jitter_and_scatter(tmp_path, 
     np.testing.assert_array_equal(sched.weights.argmax(axis=1), steps % 4)
     tracker = read_motion_file(tmp_path / "polaris.json")
     assert len(tracker.frames) == 4
-    for fr, (_, truth) in zip(
-        tracker.frames[1:], P.paper_states("anthropomorphic")[1:], strict=True
-    ):
+    for fr, (_, truth) in zip(tracker.frames[1:], P.paper_states("anthropomorphic")[1:], strict=True):
         err_motion = truth.inverse() @ fr.motion
         assert 0 < err_motion.rotation_angle_deg < 1.0
         assert np.allclose(fr.extra["truth_matrix"], truth.matrix, atol=1e-9)
@@ -438,18 +415,14 @@ def test_acquisition_single_position_and_states_file(tmp_path, capsys, stand_in)
 )
 def test_acquisition_errors(tmp_path, capsys, stand_in, args, code, message):
     out_p = tmp_path / "a.nii.gz"
-    got, _, err = run(
-        ["simulate", "acquisition", *args, "-o", out_p, *SMALL, "--views", "4"], capsys
-    )
+    got, _, err = run(["simulate", "acquisition", *args, "-o", out_p, *SMALL, "--views", "4"], capsys)
     assert got == code, err
     assert err.startswith("Error:") and message in err
     assert list(tmp_path.iterdir()) == []
 
 
 def test_acquisition_refuses_a_bad_output_name(tmp_path, capsys, stand_in):
-    got, _, err = run(
-        ["simulate", "acquisition", "mcat", "-o", tmp_path / "a.json", *SMALL], capsys
-    )
+    got, _, err = run(["simulate", "acquisition", "mcat", "-o", tmp_path / "a.json", *SMALL], capsys)
     assert got == 1 and ".nii or .nii.gz" in err  # a file name, not an option: an input error (1)
 
 

@@ -47,9 +47,10 @@ def test_sum_refuses_frames_on_other_grids(smooth_pair):
 
 def test_match_motions_by_name_reference_and_order(tmp_path):
     a, b = RigidMotion.from_translation((1, 0, 0)), RigidMotion.from_translation((0, 2, 0))
-    ms = MotionSet(frames=[MotionRecord(motion=a, moving="x/m1.nii.gz"), MotionRecord(motion=b, moving="x/m2.nii.gz",
-                                                                                    index=1)],
-                   reference="x/ref.nii.gz")
+    ms = MotionSet(
+        frames=[MotionRecord(motion=a, moving="x/m1.nii.gz"), MotionRecord(motion=b, moving="x/m2.nii.gz", index=1)],
+        reference="x/ref.nii.gz",
+    )
     got = match_motions(["x/ref.nii.gz", "x/m2.nii.gz", "x/m1.nii.gz"], ms)
     assert got[0].allclose(RigidMotion.identity()) and got[1].allclose(b) and got[2].allclose(a)
     assert [m.allclose(n) for m, n in zip(match_motions(["p", "q"], ms), [a, b], strict=True)] == [True, True]
@@ -182,8 +183,10 @@ def files(tmp_path, smooth_pair, true_motion):
     write_nifti(tmp_path / "ref.nii.gz", ref)
     write_nifti(tmp_path / "mov.nii.gz", mov)
     write_nifti(tmp_path / "gates.nii.gz", [ref, mov])
-    truth = MotionSet(frames=[MotionRecord(motion=true_motion, moving=str(tmp_path / "mov.nii.gz"), method="truth")],
-                      reference=str(tmp_path / "ref.nii.gz"))
+    truth = MotionSet(
+        frames=[MotionRecord(motion=true_motion, moving=str(tmp_path / "mov.nii.gz"), method="truth")],
+        reference=str(tmp_path / "ref.nii.gz"),
+    )
     write_motion_file(tmp_path / "truth.json", truth)
     return tmp_path
 
@@ -191,11 +194,13 @@ def files(tmp_path, smooth_pair, true_motion):
 def test_sum_command_and_4d_input(files, capsys, smooth_pair):
     ref, _ = smooth_pair
     d = files
-    code, _, err = run(["sum", d / "ref.nii.gz", d / "mov.nii.gz", "--motion", d / "truth.json", "-o", d / "s.nii.gz"],
-                       capsys)
+    code, _, err = run(
+        ["sum", d / "ref.nii.gz", d / "mov.nii.gz", "--motion", d / "truth.json", "-o", d / "s.nii.gz"], capsys
+    )
     assert code == 0, err
-    code, _, err = run(["sum", d / "ref.nii.gz", d / "mov.nii.gz", "--no-compensation", "-o", d / "u.nii.gz", "-q"],
-                       capsys)
+    code, _, err = run(
+        ["sum", d / "ref.nii.gz", d / "mov.nii.gz", "--no-compensation", "-o", d / "u.nii.gz", "-q"], capsys
+    )
     assert code == 0, err
     from gcomreg.io.images import read_volume
 
@@ -213,31 +218,67 @@ def test_sum_command_and_4d_input(files, capsys, smooth_pair):
 
 def test_compare_commands_write_tables_and_figures(files, capsys):
     d = files
-    code, out, err = run(["compare", "images", d / "ref.nii.gz", d / "mov.nii.gz", d / "ref.nii.gz",
-                          "--md", d / "t.md", "--csv", d / "t.csv", "--json", d / "t.json"], capsys)
+    code, out, err = run(
+        [
+            "compare",
+            "images",
+            d / "ref.nii.gz",
+            d / "mov.nii.gz",
+            d / "ref.nii.gz",
+            "--md",
+            d / "t.md",
+            "--csv",
+            d / "t.csv",
+            "--json",
+            d / "t.json",
+        ],
+        capsys,
+    )
     assert code == 0, err
     assert "relative RMSD" in out
     rows = json.loads((d / "t.json").read_text())["rows"]
     assert rows[1][1] == 0.0 and rows[0][1] > 0
     assert (d / "t.csv").read_text().startswith("image,RMSD")
-    est = MotionSet(frames=[MotionRecord(motion=RigidMotion.identity(), moving=str(d / "mov.nii.gz"))],
-                    reference=str(d / "ref.nii.gz"))
+    est = MotionSet(
+        frames=[MotionRecord(motion=RigidMotion.identity(), moving=str(d / "mov.nii.gz"))],
+        reference=str(d / "ref.nii.gz"),
+    )
     write_motion_file(d / "est.json", est)
-    code, out, err = run(["compare", "motion", d / "est.json", "--truth", d / "truth.json", "--json", d / "m.json"],
-                         capsys)
+    code, out, err = run(
+        ["compare", "motion", d / "est.json", "--truth", d / "truth.json", "--json", d / "m.json"], capsys
+    )
     assert code == 0, err
-    rec = dict(zip(json.loads((d / "m.json").read_text())["columns"], json.loads((d / "m.json").read_text())["rows"][0],
-                   strict=True))
+    rec = dict(
+        zip(
+            json.loads((d / "m.json").read_text())["columns"],
+            json.loads((d / "m.json").read_text())["rows"][0],
+            strict=True,
+        )
+    )
     assert rec["rotation error (deg)"] == pytest.approx(15.0 + 0.0, abs=1.5)
     assert rec["Tx (cm)"] == pytest.approx(rec["Tx (mm)"] / 10)
-    code, _, err = run(["compare", "slices", d / "ref.nii.gz", d / "mov.nii.gz", "-o", d / "f.png",
-                        "--plane", "orthogonal"], capsys)
+    code, _, err = run(
+        ["compare", "slices", d / "ref.nii.gz", d / "mov.nii.gz", "-o", d / "f.png", "--plane", "orthogonal"], capsys
+    )
     assert code == 0, err
     assert (d / "f.png").stat().st_size > 1000
     vol, _ = lv_shell()
     write_nifti(d / "lv.nii.gz", vol)
-    code, _, err = run(["compare", "polar", d / "lv.nii.gz", d / "lv.nii.gz", "-o", d / "p.png",
-                        "--segments-csv", d / "seg.csv", "--titles", "a,b"], capsys)
+    code, _, err = run(
+        [
+            "compare",
+            "polar",
+            d / "lv.nii.gz",
+            d / "lv.nii.gz",
+            "-o",
+            d / "p.png",
+            "--segments-csv",
+            d / "seg.csv",
+            "--titles",
+            "a,b",
+        ],
+        capsys,
+    )
     assert code == 0, err
     assert len((d / "seg.csv").read_text().splitlines()) == 18
 
@@ -246,8 +287,10 @@ def test_compare_commands_write_tables_and_figures(files, capsys):
     ("args", "message"),
     [
         (["sum", "ref.nii.gz", "odd.nii.gz", "--no-compensation", "-o", "OUT.nii.gz"], "different grids"),
-        (["sum", "ref.nii.gz", "mov.nii.gz", "ref2.nii.gz", "--motion", "truth.json", "-o", "OUT.nii.gz"],
-         "no frame for"),
+        (
+            ["sum", "ref.nii.gz", "mov.nii.gz", "ref2.nii.gz", "--motion", "truth.json", "-o", "OUT.nii.gz"],
+            "no frame for",
+        ),
         (["sum", "ref.nii.gz", "mov.nii.gz", "-o", "OUT.nii.gz"], "--motion"),
         (["compare", "images", "ref.nii.gz", "small.nii.gz", "--json", "OUT.json"], "different grids"),
         (["compare", "slices", "ref.nii.gz", "mov.nii.gz", "-o", "OUT.png", "--titles", "one"], "1 titles for 2"),

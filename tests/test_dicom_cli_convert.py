@@ -23,8 +23,7 @@ SHAPE = (12, 10, 8)
 def _nifti(tmp_path: Path, frames: int = 1) -> Path:
     a = grid_affine(SHAPE, 3.0, oblique_deg=(5.0, 10.0, -20.0))
     vols = [
-        blob_phantom(SHAPE, affine=a).with_data(blob_phantom(SHAPE, affine=a).data * (k + 1))
-        for k in range(frames)
+        blob_phantom(SHAPE, affine=a).with_data(blob_phantom(SHAPE, affine=a).data * (k + 1)) for k in range(frames)
     ]
     return write_nifti(tmp_path / "img.nii.gz", vols if frames > 1 else vols[0])
 
@@ -53,9 +52,7 @@ def test_image_round_trip_with_like(tmp_path: Path, capsys) -> None:
     assert main(["convert", str(tmp_path / "img.dcm"), str(tmp_path / "back.nii.gz"), "-q"]) == 0
     a, b = read_volume(src), read_volume(tmp_path / "back.nii.gz")
     np.testing.assert_allclose(b.affine, a.affine, atol=1e-6)
-    assert (
-        np.abs(b.data - a.data).max() <= float(ds.RescaleSlope) / 2 + float(a.data.max()) * 2.0**-23
-    )
+    assert np.abs(b.data - a.data).max() <= float(ds.RescaleSlope) / 2 + float(a.data.max()) * 2.0**-23
 
 
 def test_series_to_folder_and_back(tmp_path: Path) -> None:
@@ -69,9 +66,7 @@ def test_series_to_folder_and_back(tmp_path: Path) -> None:
 
 def test_projections_round_trip(tmp_path: Path) -> None:
     angles, head = orbit(n_views=6, arc_deg=180.0)
-    g = AcquisitionGeometry(
-        angles_deg=angles, radius_mm=(210.0,), head=head, n_u=8, n_v=6, bin_mm=5.0
-    )
+    g = AcquisitionGeometry(angles_deg=angles, radius_mm=(210.0,), head=head, n_u=8, n_v=6, bin_mm=5.0)
     counts = np.random.default_rng(50).poisson(20.0, (6, 8, 6)).astype(np.float32)
     write_projections(tmp_path / "p.nii.gz", ProjectionData(g, {"photopeak": counts}))
     assert main(["convert", str(tmp_path / "p.nii.gz"), str(tmp_path / "p.dcm"), "-q"]) == 0

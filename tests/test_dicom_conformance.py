@@ -64,13 +64,9 @@ def _projections(*, heads: int, windows: int, clockwise: bool = False) -> Projec
     if clockwise:
         angles = tuple((20.0 - a) % 360.0 for a in angles)
     wins = (PHOTOPEAK, EnergyWindow("scatter_lower", 120.0, 14.0))[:windows]
-    g = AcquisitionGeometry(
-        angles_deg=angles, radius_mm=(230.0,), head=head, n_u=10, n_v=8, bin_mm=4.8, windows=wins
-    )
+    g = AcquisitionGeometry(angles_deg=angles, radius_mm=(230.0,), head=head, n_u=10, n_v=8, bin_mm=4.8, windows=wins)
     rng = np.random.default_rng(30)
-    return ProjectionData(
-        g, {w.name: rng.poisson(30.0, (g.n_views, 10, 8)).astype(np.float32) for w in wins}
-    )
+    return ProjectionData(g, {w.name: rng.poisson(30.0, (g.n_views, 10, 8)).astype(np.float32) for w in wins})
 
 
 def test_nm_recon_tomo_passes_dciodvfy(tmp_path: Path) -> None:
@@ -90,15 +86,9 @@ def test_nm_recon_series_folder_passes_dciodvfy(tmp_path: Path) -> None:
         _check(f)
 
 
-@pytest.mark.parametrize(
-    ("heads", "windows", "clockwise"), [(1, 1, False), (2, 2, False), (2, 1, True)]
-)
+@pytest.mark.parametrize(("heads", "windows", "clockwise"), [(1, 1, False), (2, 2, False), (2, 1, True)])
 def test_nm_tomo_passes_dciodvfy(tmp_path: Path, heads: int, windows: int, clockwise: bool) -> None:
-    _check(
-        write_dicom_projections(
-            tmp_path / "p.dcm", _projections(heads=heads, windows=windows, clockwise=clockwise)
-        )
-    )
+    _check(write_dicom_projections(tmp_path / "p.dcm", _projections(heads=heads, windows=windows, clockwise=clockwise)))
 
 
 def test_spatial_registration_passes_dciodvfy(tmp_path: Path) -> None:

@@ -111,9 +111,7 @@ def test_rtdose_and_ct_agree_with_simpleitk() -> None:
         path = pydicom_file(name)
         vol = read_volume(path)
         img = sitk.ReadImage(str(path))
-        np.testing.assert_allclose(
-            img.GetOrigin(), (vol.affine @ [0, 0, 0, 1])[:3] * [-1, -1, 1], atol=1e-4
-        )
+        np.testing.assert_allclose(img.GetOrigin(), (vol.affine @ [0, 0, 0, 1])[:3] * [-1, -1, 1], atol=1e-4)
         np.testing.assert_allclose(img.GetSpacing(), vol.spacing_mm, atol=1e-4)
         arr = sitk.GetArrayFromImage(img).transpose(2, 1, 0)
         scale = float(pydicom.dcmread(str(path)).get("DoseGridScaling", 1.0))
@@ -158,9 +156,7 @@ def test_nibabel_oblique_with_rescale(tmp_path: Path) -> None:
     )
     np.testing.assert_allclose(vol.affine, want, atol=1e-9)
     stored = ds.pixel_array.astype(float).T
-    np.testing.assert_allclose(
-        vol.data[:, :, 0], stored * float(ds.RescaleSlope) + float(ds.RescaleIntercept)
-    )
+    np.testing.assert_allclose(vol.data[:, :, 0], stored * float(ds.RescaleSlope) + float(ds.RescaleIntercept))
     assert float(ds.RescaleIntercept) == -4096 and np.all(vol.data == -4096)
 
 
@@ -184,9 +180,7 @@ def test_nibabel_enhanced_multiframe(tmp_path: Path) -> None:
     path = nibabel_file("philips_mprage.dcm.gz", tmp_path)
     ds = pydicom.dcmread(str(path))
     per = ds.PerFrameFunctionalGroupsSequence
-    pos = np.array(
-        [[float(v) for v in fg.PlanePositionSequence[0].ImagePositionPatient] for fg in per]
-    )
+    pos = np.array([[float(v) for v in fg.PlanePositionSequence[0].ImagePositionPatient] for fg in per])
     iop = [float(v) for v in per[0].PlaneOrientationSequence[0].ImageOrientationPatient]
     sp = [float(v) for v in per[0].PixelMeasuresSequence[0].PixelSpacing]
     s = pos @ _normal(iop)
@@ -223,9 +217,7 @@ def test_nibabel_siemens_mosaic(tmp_path: Path) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # nibabel calls its DICOM readers experimental
         nib_lps = dicomwrappers.wrapper_from_data(ds).affine
-    np.testing.assert_allclose(
-        vol.affine, (np.diag([-1.0, -1.0, 1.0, 1.0]) @ nib_lps)[:, [1, 0, 2, 3]], atol=1e-3
-    )
+    np.testing.assert_allclose(vol.affine, (np.diag([-1.0, -1.0, 1.0, 1.0]) @ nib_lps)[:, [1, 0, 2, 3]], atol=1e-3)
 
 
 def test_nibabel_truncated_mosaic_is_refused(tmp_path: Path) -> None:
@@ -305,7 +297,12 @@ def test_two_series_are_named(tmp_path: Path) -> None:
     pos = [np.array([0, 0, 0.0]), np.array([0, 0, 3.0])]
     u1, u2 = (
         write_mr_series(
-            tmp_path, stored, positions_lps=pos, iop=AXIAL, names=[f"{p}1.dcm", f"{p}2.dcm"], series_number=n,
+            tmp_path,
+            stored,
+            positions_lps=pos,
+            iop=AXIAL,
+            names=[f"{p}1.dcm", f"{p}2.dcm"],
+            series_number=n,
             description=text,
         )
         for p, n, text in (("a", 3, "T1 axial"), ("b", 7, "NM recon"))
@@ -366,9 +363,7 @@ def test_nm_recon_tomo_negative_spacing(tmp_path: Path) -> None:
         SpacingBetweenSlices="-4.0",
         RescaleSlope="0.25",
         RescaleIntercept="0",
-        DetectorInformationSequence=seq(
-            item(ImagePositionPatient=list(ipp), ImageOrientationPatient=list(iop))
-        ),
+        DetectorInformationSequence=seq(item(ImagePositionPatient=list(ipp), ImageOrientationPatient=list(iop))),
     )
     vol = read_volume(save(ds, tmp_path / "nm.dcm"))
     # stacked from the last frame (z = 40 - 12) upwards
@@ -399,9 +394,7 @@ def test_nm_recon_gated_gives_one_volume_per_time_slot(tmp_path: Path) -> None:
         SliceVector=[1, 2, 3, 1, 2, 3],
         NumberOfSlices=3,
         SpacingBetweenSlices="4",
-        DetectorInformationSequence=seq(
-            item(ImagePositionPatient=[0, 0, 0], ImageOrientationPatient=list(AXIAL))
-        ),
+        DetectorInformationSequence=seq(item(ImagePositionPatient=[0, 0, 0], ImageOrientationPatient=list(AXIAL))),
     )
     vols = read_series(save(ds, tmp_path / "g.dcm"))
     assert len(vols) == 2
@@ -416,9 +409,7 @@ def test_nm_tomo_is_not_an_image(tmp_path: Path) -> None:
 
 def test_file_list_input(tmp_path: Path) -> None:
     stored = _stored(3, np.random.default_rng(14))
-    write_mr_series(
-        tmp_path, stored, iop=AXIAL, positions_lps=[np.array([0, 0, 2.0 * k]) for k in range(3)]
-    )
+    write_mr_series(tmp_path, stored, iop=AXIAL, positions_lps=[np.array([0, 0, 2.0 * k]) for k in range(3)])
     files = sorted(tmp_path.glob("*.dcm"), reverse=True)
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -25,18 +25,14 @@ from gcomreg.io.motionfile import read_motion_file
 from gcomreg.motion import RigidMotion
 
 SHAPE = (40, 40, 40)
-MOTION = RigidMotion.from_euler(
-    (4.0, -6.0, 9.0), translation_mm=(5.0, -3.0, 4.0), center_mm=(2.0, 1.0, -3.0)
-)
+MOTION = RigidMotion.from_euler((4.0, -6.0, 9.0), translation_mm=(5.0, -3.0, 4.0), center_mm=(2.0, 1.0, -3.0))
 
 
 def _pair(tmp_path: Path, *, shared_frame: bool = False) -> tuple[Path, Path]:
     a = grid_affine(SHAPE, 4.0)
     ref = write_dicom_image(tmp_path / "ref.dcm", blob_phantom(SHAPE, affine=a))
     like = ref if shared_frame else None
-    mov = write_dicom_image(
-        tmp_path / "mov.dcm", blob_phantom(SHAPE, affine=a, motion=MOTION), like=like
-    )
+    mov = write_dicom_image(tmp_path / "mov.dcm", blob_phantom(SHAPE, affine=a, motion=MOTION), like=like)
     return ref, mov
 
 
@@ -67,10 +63,7 @@ def test_matrix_maps_moving_points_to_reference_points(tmp_path: Path) -> None:
     x_lps, y_lps = x_ras * [-1, -1, 1], y_ras * [-1, -1, 1]  # by hand, not through gcomreg
     np.testing.assert_allclose(y_lps @ t[:3, :3].T + t[:3, 3], x_lps, atol=1e-9)
     assert ds.FrameOfReferenceUID == pydicom.dcmread(str(ref)).FrameOfReferenceUID
-    assert (
-        ds.RegistrationSequence[1].FrameOfReferenceUID
-        == pydicom.dcmread(str(mov)).FrameOfReferenceUID
-    )
+    assert ds.RegistrationSequence[1].FrameOfReferenceUID == pydicom.dcmread(str(mov)).FrameOfReferenceUID
     assert ds.Modality == "REG"
 
 
@@ -109,15 +102,8 @@ def test_shared_frame_of_reference_is_named_by_images(tmp_path: Path) -> None:
     ds = pydicom.dcmread(str(reg))
     item = ds.RegistrationSequence[1]
     assert "FrameOfReferenceUID" not in item
-    assert (
-        item.ReferencedImageSequence[0].ReferencedSOPInstanceUID
-        == pydicom.dcmread(str(mov)).SOPInstanceUID
-    )
-    referenced = {
-        r.ReferencedSOPInstanceUID
-        for s in ds.ReferencedSeriesSequence
-        for r in s.ReferencedInstanceSequence
-    }
+    assert item.ReferencedImageSequence[0].ReferencedSOPInstanceUID == pydicom.dcmread(str(mov)).SOPInstanceUID
+    referenced = {r.ReferencedSOPInstanceUID for s in ds.ReferencedSeriesSequence for r in s.ReferencedInstanceSequence}
     assert len(referenced) == 2
     assert read_dicom_registration(reg)[1].motion.allclose(MOTION, atol=1e-9)
 
@@ -140,18 +126,12 @@ def test_estimate_on_dicom_then_convert_to_a_registration(tmp_path: Path, capsys
         == 0
     )
     ms = read_motion_file(tmp_path / "m.json")
-    assert ms.frames[0].motion.rotation_angle_deg == pytest.approx(
-        MOTION.rotation_angle_deg, abs=1.0
-    )
+    assert ms.frames[0].motion.rotation_angle_deg == pytest.approx(MOTION.rotation_angle_deg, abs=1.0)
     assert main(["convert", str(tmp_path / "m.json"), str(tmp_path / "reg.dcm"), "-q"]) == 0
     items = read_dicom_registration(tmp_path / "reg.dcm")
     assert items[1].motion.allclose(ms.frames[0].motion, atol=1e-6)
     assert main(["convert", str(tmp_path / "reg.dcm"), str(tmp_path / "back.json"), "-q"]) == 0
-    assert (
-        read_motion_file(tmp_path / "back.json")
-        .frames[0]
-        .motion.allclose(ms.frames[0].motion, atol=1e-6)
-    )
+    assert read_motion_file(tmp_path / "back.json").frames[0].motion.allclose(ms.frames[0].motion, atol=1e-6)
 
 
 def test_a_reference_without_dicom_is_refused(tmp_path: Path, capsys) -> None:

@@ -23,9 +23,7 @@ from gcomreg.geometry import (
 from gcomreg.io.dicom import lps_ras, read_dicom_projections, write_dicom_projections
 from gcomreg.io.images import read_projection_file, write_projection_file
 
-VECTORS = [
-    Tag(k) for k in ("EnergyWindowVector", "DetectorVector", "RotationVector", "AngularViewVector")
-]
+VECTORS = [Tag(k) for k in ("EnergyWindowVector", "DetectorVector", "RotationVector", "AngularViewVector")]
 
 
 def _data(angles, head, *, windows=(PHOTOPEAK,), n_u=12, n_v=9, counts=True, seed=40):
@@ -54,21 +52,15 @@ def test_round_trip_keeps_geometry_and_counts(tmp_path: Path, start: float) -> N
     data = _data(angles, head, windows=(PHOTOPEAK, EnergyWindow("scatter_lower", 118.0, 12.0)))
     back = read_dicom_projections(write_dicom_projections(tmp_path / "p.dcm", data))
     g, h = data.geometry, back.geometry
-    np.testing.assert_allclose(
-        np.unwrap(np.deg2rad(h.angles_deg)), np.unwrap(np.deg2rad(g.angles_deg)), atol=1e-9
-    )
+    np.testing.assert_allclose(np.unwrap(np.deg2rad(h.angles_deg)), np.unwrap(np.deg2rad(g.angles_deg)), atol=1e-9)
     np.testing.assert_allclose(h.radius_mm, g.radius_mm)
     assert h.head == g.head and (h.n_u, h.n_v) == (g.n_u, g.n_v)
     assert h.bin_mm == pytest.approx(g.bin_mm) and h.collimator == g.collimator
     assert [w.name for w in h.windows] == [w.name for w in g.windows]
     for w, v in zip(g.windows, h.windows, strict=True):
-        assert v.center_kev == pytest.approx(w.center_kev) and v.width_kev == pytest.approx(
-            w.width_kev
-        )
+        assert v.center_kev == pytest.approx(w.center_kev) and v.width_kev == pytest.approx(w.width_kev)
     for name in data.windows:
-        np.testing.assert_array_equal(
-            back.windows[name], data.windows[name]
-        )  # integer counts: exact
+        np.testing.assert_array_equal(back.windows[name], data.windows[name])  # integer counts: exact
     assert back.metadata == data.metadata
 
 
@@ -85,9 +77,7 @@ def test_round_trip_through_the_nifti_projection_format(tmp_path: Path) -> None:
     np.testing.assert_allclose(back.geometry.angles_deg, data.geometry.angles_deg, atol=1e-9)
 
 
-def _tomo_file(
-    tmp_path: Path, *, direction: str, step: float = 30.0, iop=None, radial=True
-) -> Path:
+def _tomo_file(tmp_path: Path, *, direction: str, step: float = 30.0, iop=None, radial=True) -> Path:
     """Two heads (start 0 and 180), 3 views each, one window; pixel value = 100·head + view."""
     frames = np.zeros((6, 5, 4), dtype=np.uint16)
     for h in range(2):
@@ -117,9 +107,7 @@ def _tomo_file(
         EnergyWindowInformationSequence=seq(
             item(
                 EnergyWindowName="EM",
-                EnergyWindowRangeSequence=seq(
-                    item(EnergyWindowLowerLimit="126", EnergyWindowUpperLimit="154")
-                ),
+                EnergyWindowRangeSequence=seq(item(EnergyWindowLowerLimit="126", EnergyWindowUpperLimit="154")),
             )
         ),
         DetectorInformationSequence=seq(*dets),
@@ -160,9 +148,7 @@ def test_angle_convention_matches_the_standards_words() -> None:
     increases (CC) with the normal turning towards the patient's left, seen from the feet.
     gcomreg's detector direction d(θ) points from the axis to the detector, so the normal
     (detector → axis) is −d(θ)."""
-    g = AcquisitionGeometry(
-        angles_deg=(0.0, 90.0, 180.0, 270.0), radius_mm=(200.0,), n_u=4, n_v=4, bin_mm=4.0
-    )
+    g = AcquisitionGeometry(angles_deg=(0.0, 90.0, 180.0, 270.0), radius_mm=(200.0,), n_u=4, n_v=4, bin_mm=4.0)
     normal_lps = lps_ras(-g.detector_direction())
     np.testing.assert_allclose(normal_lps[0], [0, 1, 0], atol=1e-12)  # towards the back (+y LPS)
     np.testing.assert_allclose(normal_lps[1], [1, 0, 0], atol=1e-12)  # towards the left (+x LPS)
@@ -184,9 +170,7 @@ def test_pixel_orientation(tmp_path: Path) -> None:
     u_world = g.detector_u()[0] * (a - (g.n_u - 1) / 2) * g.bin_mm
     assert u_world[0] > 0  # RAS +x: the patient's right
     # a file whose detector rows run the other way (towards the patient's right) is flipped
-    flipped = read_dicom_projections(
-        _tomo_file(tmp_path / "f", direction="CC", iop=(-1, 0, 0, 0, 0, -1))
-    )
+    flipped = read_dicom_projections(_tomo_file(tmp_path / "f", direction="CC", iop=(-1, 0, 0, 0, 0, -1)))
     a2, b2 = np.unravel_index(np.argmax(flipped.photopeak[0]), flipped.photopeak[0].shape)
     assert (a2, b2) == (0, g.n_v - 1)
 

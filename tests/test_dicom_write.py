@@ -209,9 +209,7 @@ def test_write_dicom_image_returns_the_path(tmp_path: Path) -> None:
 
 
 def test_pet_series_round_trip_with_a_slope_per_slice(tmp_path: Path) -> None:
-    vols = [
-        _phantom(grid_affine(SHAPE, 3.0, oblique_deg=(5.0, 0.0, 30.0)), scale=s) for s in (1.0, 4.0)
-    ]
+    vols = [_phantom(grid_affine(SHAPE, 3.0, oblique_deg=(5.0, 0.0, 30.0)), scale=s) for s in (1.0, 4.0)]
     out = write_image(tmp_path / "pet", vols, modality="PT")
     headers = [pydicom.dcmread(str(f)) for f in sorted(out.glob("*.dcm"))]
     assert len(headers) == 2 * SHAPE[2] and {h.Modality for h in headers} == {"PT"}

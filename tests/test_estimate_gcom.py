@@ -66,8 +66,9 @@ def test_fft_presmoothing_equals_ndimage_constant_mode():
 def test_points_match_the_plain_implementation():
     vol = noisy(blob_phantom((32, 30, 28)), peak_counts=30, seed=3)
     for s in (0.0, 1.0, 4.5):
-        np.testing.assert_allclose(gcom_points(vol, sigma_vox=s), plain_points(vol.data, vol.affine, sigma=s),
-                                   atol=1e-4)
+        np.testing.assert_allclose(
+            gcom_points(vol, sigma_vox=s), plain_points(vol.data, vol.affine, sigma=s), atol=1e-4
+        )
 
 
 def test_scoring_rounds():

@@ -68,8 +68,11 @@ def test_pa_recovers_known_motion(true_motion):
     est = estimate_motion(ref, mov, method="pa")
     err = motion_error(est.motion, true_motion, points_mm=object_points(ref), center_mm=est.center_mm)
     assert err.rotation_error_deg < 1.0 and err.mean_displacement_error_mm < 1.0
-    np.testing.assert_allclose(est.motion.translation_mm(est.center_mm),
-                               est.pa.moving_axes.center_mm - est.pa.reference_axes.center_mm, atol=1e-9)
+    np.testing.assert_allclose(
+        est.motion.translation_mm(est.center_mm),
+        est.pa.moving_axes.center_mm - est.pa.reference_axes.center_mm,
+        atol=1e-9,
+    )
 
 
 def test_degenerate_eigenvalues_warn():

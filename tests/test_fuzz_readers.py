@@ -163,13 +163,18 @@ def _dicom_bases() -> list[tuple[str, bytes]]:
     rng = np.random.default_rng(0)
     vol = Volume(rng.random((6, 5, 4)).astype(np.float32) * 100, np.diag([2.0, 2.0, 3.0, 1.0]))
     write_dicom_image(d / "recon.dcm", vol)
-    g = acquisition_geometry(n_u=6, n_v=4, bin_mm=4.0, n_views=8, arc_deg=360.0, heads=2,
-                             start_deg=0.0, radius_mm=200.0)
+    g = acquisition_geometry(
+        n_u=6, n_v=4, bin_mm=4.0, n_views=8, arc_deg=360.0, heads=2, start_deg=0.0, radius_mm=200.0
+    )
     proj = ProjectionData(g, {"photopeak": rng.poisson(5.0, (g.n_views, 6, 4)).astype(np.float32)})
     write_dicom_projections(d / "tomo.dcm", proj)
-    mr = mr_slice(rng.integers(0, 500, (5, 6)).astype(np.uint16), ipp=(1.0, 2.0, 3.0),
-                  iop=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0), series_uid=pydicom.uid.generate_uid(),
-                  thickness=2.0)
+    mr = mr_slice(
+        rng.integers(0, 500, (5, 6)).astype(np.uint16),
+        ipp=(1.0, 2.0, 3.0),
+        iop=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0),
+        series_uid=pydicom.uid.generate_uid(),
+        thickness=2.0,
+    )
     mr.save_as(str(d / "mr.dcm"), enforce_file_format=True)
     return [(n, (d / f"{n}.dcm").read_bytes()) for n in ("recon", "tomo", "mr")]
 
@@ -178,15 +183,35 @@ DICOM_BASES = _dicom_bases()
 
 #: Elements that the readers interpret: (keyword, VR); ``Seq.Keyword`` is inside item 0.
 DICOM_TARGETS = [
-    ("NumberOfFrames", "IS"), ("Rows", "US"), ("Columns", "US"), ("BitsAllocated", "US"),
-    ("BitsStored", "US"), ("PixelRepresentation", "US"), ("SamplesPerPixel", "US"),
-    ("PixelSpacing", "DS"), ("SliceThickness", "DS"), ("SpacingBetweenSlices", "DS"),
-    ("RescaleSlope", "DS"), ("RescaleIntercept", "DS"), ("ImagePositionPatient", "DS"),
-    ("ImageOrientationPatient", "DS"), ("SliceVector", "US"), ("EnergyWindowVector", "US"),
-    ("DetectorVector", "US"), ("RotationVector", "US"), ("AngularViewVector", "US"),
-    ("InstanceNumber", "IS"), ("SeriesNumber", "IS"), ("ImageType", "CS"), ("Modality", "CS"),
-    ("SOPClassUID", "UI"), ("NumberOfSlices", "US"), ("PixelData", "OW"),
-    ("ImageComments", "LT"), ("PhotometricInterpretation", "CS"), ("NumberOfDetectors", "US"),
+    ("NumberOfFrames", "IS"),
+    ("Rows", "US"),
+    ("Columns", "US"),
+    ("BitsAllocated", "US"),
+    ("BitsStored", "US"),
+    ("PixelRepresentation", "US"),
+    ("SamplesPerPixel", "US"),
+    ("PixelSpacing", "DS"),
+    ("SliceThickness", "DS"),
+    ("SpacingBetweenSlices", "DS"),
+    ("RescaleSlope", "DS"),
+    ("RescaleIntercept", "DS"),
+    ("ImagePositionPatient", "DS"),
+    ("ImageOrientationPatient", "DS"),
+    ("SliceVector", "US"),
+    ("EnergyWindowVector", "US"),
+    ("DetectorVector", "US"),
+    ("RotationVector", "US"),
+    ("AngularViewVector", "US"),
+    ("InstanceNumber", "IS"),
+    ("SeriesNumber", "IS"),
+    ("ImageType", "CS"),
+    ("Modality", "CS"),
+    ("SOPClassUID", "UI"),
+    ("NumberOfSlices", "US"),
+    ("PixelData", "OW"),
+    ("ImageComments", "LT"),
+    ("PhotometricInterpretation", "CS"),
+    ("NumberOfDetectors", "US"),
     ("DetectorInformationSequence.ImagePositionPatient", "DS"),
     ("DetectorInformationSequence.ImageOrientationPatient", "DS"),
     ("DetectorInformationSequence.StartAngle", "DS"),
@@ -213,8 +238,14 @@ def dicom_values(draw: st.DrawFn, vr: str) -> bytes | None:
     if kind == 1:
         return b""
     if kind == 2:
-        nums = draw(st.lists(st.sampled_from(["0", "1", "-1", "65535", "1e308", "-1e308", "nan",
-                                              "inf", "2", "3", "0.5", "99999999"]), max_size=7))
+        nums = draw(
+            st.lists(
+                st.sampled_from(
+                    ["0", "1", "-1", "65535", "1e308", "-1e308", "nan", "inf", "2", "3", "0.5", "99999999"]
+                ),
+                max_size=7,
+            )
+        )
         text = "\\".join(nums)
     else:
         text = draw(_garbage_text)
@@ -278,8 +309,11 @@ def test_mutated_dicom_is_read_or_refused_cleanly(workdir: Path, case: tuple[str
 
 # ----------------------------------------------------------------------------- JSON files
 json_leaves = st.one_of(
-    st.none(), st.booleans(), st.integers(-(2**70), 2**70),
-    st.floats(allow_nan=True, allow_infinity=True), st.text(max_size=8),
+    st.none(),
+    st.booleans(),
+    st.integers(-(2**70), 2**70),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=8),
 )
 json_values = st.recursive(
     json_leaves,
@@ -335,10 +369,17 @@ MOTION_BASE = {
     "schema": "gcomreg-motion/1",
     "reference": "ref.nii.gz",
     "frames": [
-        {"moving": "mov.nii.gz", "index": 0, "method": "gcom",
-         "matrix": RigidMotion.from_euler([3, -2, 5], translation_mm=[1, 2, 3]).matrix.tolist(),
-         "center_mm": [1.0, 2.0, 3.0], "rotation_deg": [3, -2, 5], "translation_mm": [1, 2, 3],
-         "rmsd": 0.5, "relative_rmsd": 0.01},
+        {
+            "moving": "mov.nii.gz",
+            "index": 0,
+            "method": "gcom",
+            "matrix": RigidMotion.from_euler([3, -2, 5], translation_mm=[1, 2, 3]).matrix.tolist(),
+            "center_mm": [1.0, 2.0, 3.0],
+            "rotation_deg": [3, -2, 5],
+            "translation_mm": [1, 2, 3],
+            "rmsd": 0.5,
+            "relative_rmsd": 0.01,
+        },
         {"moving": "mov2.nii.gz", "index": 1, "matrix": np.eye(4).tolist()},
     ],
 }
@@ -370,8 +411,9 @@ def test_mutated_schedule_is_read_or_refused_cleanly(workdir: Path, text: str) -
 
 def _projection_base() -> tuple[bytes, dict[str, Any]]:
     d = Path(tempfile.mkdtemp(prefix="gcomreg-fuzz-base-"))
-    g = acquisition_geometry(n_u=6, n_v=4, bin_mm=4.0, n_views=8, arc_deg=360.0, heads=1,
-                             start_deg=0.0, radius_mm=200.0)
+    g = acquisition_geometry(
+        n_u=6, n_v=4, bin_mm=4.0, n_views=8, arc_deg=360.0, heads=1, start_deg=0.0, radius_mm=200.0
+    )
     rng = np.random.default_rng(1)
     write_projections(d / "p.nii", ProjectionData(g, {"photopeak": rng.random((8, 6, 4)).astype(np.float32)}))
     return (d / "p.nii").read_bytes(), json.loads((d / "p.json").read_text())
@@ -441,7 +483,7 @@ def _hostile_cli_cases(d: Path, ok: dict[str, Path]) -> list[list[str]]:
     struct.pack_into("<4h", big, 40, 3, 600, 600, 600)  # 600³ float32 claimed ...
     (d / "claims600.nii").write_bytes(bytes(big[:352]) + b"\0" * 100)  # ... in a tiny file
     (d / "trunc.nii.gz").write_bytes(gzip.compress(BASE_NIFTI[0])[:60])
-    (d / "notjson.json").write_text("{\"schema\": \"gcomreg-motion/1\", \"frames\": [")
+    (d / "notjson.json").write_text('{"schema": "gcomreg-motion/1", "frames": [')
     (d / "badtypes.json").write_text(json.dumps({**MOTION_BASE, "frames": [{"matrix": "eye"}]}))
     (d / "badsched.json").write_text(json.dumps({**SCHEDULE_BASE, "weights": [[1.0]] * 3}))
     (d / "bad.dcm").write_bytes(DICOM_BASES[0][1][:400])

@@ -54,8 +54,13 @@ def _clinical_series(folder: Path, n: int = 3) -> dict[str, bytes]:
     folder.mkdir(parents=True)
     uid = pydicom.uid.generate_uid()
     for k in range(n):
-        ds = mr_slice(np.full((4, 5), 100 + k, np.uint16), ipp=(0.0, 0.0, 2.0 * k),
-                      iop=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0), series_uid=uid, instance=k + 1)
+        ds = mr_slice(
+            np.full((4, 5), 100 + k, np.uint16),
+            ipp=(0.0, 0.0, 2.0 * k),
+            iop=(1.0, 0.0, 0.0, 0.0, 1.0, 0.0),
+            series_uid=uid,
+            instance=k + 1,
+        )
         ds.save_as(str(folder / f"IM{k:04d}"), enforce_file_format=True)
     return {f.name: f.read_bytes() for f in folder.iterdir()}
 
@@ -125,8 +130,9 @@ def test_a_copied_output_folder_is_not_ours_at_its_new_path(tmp_path):
 
 def test_an_existing_dicom_file_is_replaced_only_if_gcomreg_wrote_it(tmp_path, capsys):
     foreign = tmp_path / "slice.dcm"
-    ds = mr_slice(np.ones((4, 5), np.uint16), ipp=(0.0, 0.0, 0.0), iop=(1, 0, 0, 0, 1, 0),
-                  series_uid=pydicom.uid.generate_uid())
+    ds = mr_slice(
+        np.ones((4, 5), np.uint16), ipp=(0.0, 0.0, 0.0), iop=(1, 0, 0, 0, 1, 0), series_uid=pydicom.uid.generate_uid()
+    )
     ds.save_as(str(foreign), enforce_file_format=True)
     before = foreign.read_bytes()
     with pytest.raises(InputError, match="not written by gcomreg"):
@@ -222,9 +228,19 @@ def test_estimate_with_an_unwritable_itk_path_fails_first_and_writes_nothing(tmp
     write_nifti(tmp_path / "ref.nii.gz", _vol())
     (tmp_path / "afile").write_text("a file, not a folder")
     t0 = time.perf_counter()
-    code, err = _run(["estimate", str(tmp_path / "ref.nii.gz"), str(tmp_path / "ref.nii.gz"),
-                      "-o", str(tmp_path / "m.json"), "--itk-out", str(tmp_path / "afile" / "x.tfm"),
-                      "-q"], capsys)
+    code, err = _run(
+        [
+            "estimate",
+            str(tmp_path / "ref.nii.gz"),
+            str(tmp_path / "ref.nii.gz"),
+            "-o",
+            str(tmp_path / "m.json"),
+            "--itk-out",
+            str(tmp_path / "afile" / "x.tfm"),
+            "-q",
+        ],
+        capsys,
+    )
     seconds = time.perf_counter() - t0
     assert code == 1 and "afile" in err and err.startswith("Error:") and "internal" not in err
     assert seconds < 5.0
@@ -273,8 +289,21 @@ def test_a_failing_commit_puts_the_earlier_files_back(tmp_path, monkeypatch):
 def test_simulate_acquisition_writes_its_four_files_or_none(tmp_path, capsys):
     (tmp_path / "afile").write_text("x")
     bad = tmp_path / "afile" / "s.json"
-    code, err = _run(["simulate", "acquisition", "mcat", "--size", "16", "-o",
-                      str(tmp_path / "p.nii.gz"), "--schedule-out", str(bad), "-q"], capsys)
+    code, err = _run(
+        [
+            "simulate",
+            "acquisition",
+            "mcat",
+            "--size",
+            "16",
+            "-o",
+            str(tmp_path / "p.nii.gz"),
+            "--schedule-out",
+            str(bad),
+            "-q",
+        ],
+        capsys,
+    )
     assert code == 1 and "afile" in err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
 
@@ -384,8 +413,10 @@ def test_non_numeric_dicom_integers_and_truncated_pixels_are_named(tmp_path):
 
 
 def test_motion_file_fields_of_the_wrong_type_are_named(tmp_path):
-    doc = ('{"schema": "gcomreg-motion/1", "frames": [{"matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,0],'
-           '[0,0,0,1]], "center_mm": [1, 2], "index": "zero"}]}')
+    doc = (
+        '{"schema": "gcomreg-motion/1", "frames": [{"matrix": [[1,0,0,0],[0,1,0,0],[0,0,1,0],'
+        '[0,0,0,1]], "center_mm": [1, 2], "index": "zero"}]}'
+    )
     (tmp_path / "m.json").write_text(doc)
     with pytest.raises(FileFormatError, match="'index' must be an integer"):
         read_motion_file(tmp_path / "m.json")
@@ -410,13 +441,11 @@ def test_recon_mc_warns_when_a_motion_state_leaves_the_grid():
     data = ProjectionData(geometry=g, windows={"photopeak": y})
     far = RigidMotion.from_translation((200.0, 0.0, 0.0))  # the grid is 64 mm wide
     with pytest.warns(MethodWarning, match=r"motion state 2 .*outside the image grid"):
-        reconstruct_motion(data, alternating((RigidMotion.identity(), far), n_views=6),
-                           iterations=1, subsets=2)
+        reconstruct_motion(data, alternating((RigidMotion.identity(), far), n_views=6), iterations=1, subsets=2)
     near = RigidMotion.from_translation((2.0, 0.0, 0.0))
     with warnings.catch_warnings():
         warnings.simplefilter("error", MethodWarning)
-        reconstruct_motion(data, alternating((RigidMotion.identity(), near), n_views=6),
-                           iterations=1, subsets=2)
+        reconstruct_motion(data, alternating((RigidMotion.identity(), near), n_views=6), iterations=1, subsets=2)
 
 
 def test_atomic_module_never_calls_umask():
@@ -439,14 +468,16 @@ def test_commands_refuse_a_foreign_dicom_output_before_computing(tmp_path, capsy
     g = make_geometry(n_u=8, n_v=6, n_views=4)
     from gcomreg.io.projections import write_projections
 
-    write_projections(tmp_path / "p.nii.gz",
-                      ProjectionData(geometry=g, windows={"photopeak": np.ones((4, 8, 6), np.float32)}))
+    write_projections(
+        tmp_path / "p.nii.gz", ProjectionData(geometry=g, windows={"photopeak": np.ones((4, 8, 6), np.float32)})
+    )
     import gcomreg.cli.simulate as sim
 
     monkeypatch.setattr(sim, "simulate_acquisition", never)
     foreign = tmp_path / "f.dcm"
-    mr_slice(np.ones((4, 5), np.uint16), ipp=(0.0, 0.0, 0.0), iop=(1, 0, 0, 0, 1, 0),
-             series_uid=pydicom.uid.generate_uid()).save_as(str(foreign), enforce_file_format=True)
+    mr_slice(
+        np.ones((4, 5), np.uint16), ipp=(0.0, 0.0, 0.0), iop=(1, 0, 0, 0, 1, 0), series_uid=pydicom.uid.generate_uid()
+    ).save_as(str(foreign), enforce_file_format=True)
     foreign_bytes = foreign.read_bytes()
     g16 = Volume(np.ones((16, 16, 16), np.float32), np.diag([4.0, 4.0, 4.0, 1.0]))
     write_nifti(tmp_path / "act.nii.gz", g16)
@@ -455,8 +486,17 @@ def test_commands_refuse_a_foreign_dicom_output_before_computing(tmp_path, capsy
         ["sum", str(tmp_path / "a.nii.gz"), "--no-compensation", "-o", str(ct)],
         ["reconstruct", str(tmp_path / "p.nii.gz"), "-o", str(ct)],
         ["reconstruct", str(tmp_path / "p.nii.gz"), "-o", str(ct / "IM0000"), "--format", "dicom"],
-        ["simulate", "project", str(tmp_path / "act.nii.gz"), "--mu", str(tmp_path / "mu.nii.gz"),
-         "--counts-total", "1000", "-o", str(foreign)],
+        [
+            "simulate",
+            "project",
+            str(tmp_path / "act.nii.gz"),
+            "--mu",
+            str(tmp_path / "mu.nii.gz"),
+            "--counts-total",
+            "1000",
+            "-o",
+            str(foreign),
+        ],
         ["convert", str(tmp_path / "a.nii.gz"), str(foreign)],
     ]
     for args in cases:
@@ -469,25 +509,38 @@ def test_commands_refuse_a_foreign_dicom_output_before_computing(tmp_path, capsy
 def test_simulate_phantom_dicom_into_a_folder_with_a_foreign_file_writes_nothing(tmp_path, capsys):
     out = tmp_path / "ph"
     out.mkdir()
-    foreign = mr_slice(np.ones((4, 5), np.uint16), ipp=(0.0, 0.0, 0.0), iop=(1, 0, 0, 0, 1, 0),
-                       series_uid=pydicom.uid.generate_uid())
+    foreign = mr_slice(
+        np.ones((4, 5), np.uint16), ipp=(0.0, 0.0, 0.0), iop=(1, 0, 0, 0, 1, 0), series_uid=pydicom.uid.generate_uid()
+    )
     foreign.save_as(str(out / "mu.dcm"), enforce_file_format=True)
     before = _contents(out)
-    code, err = _run(["simulate", "phantom", "mcat", "--size", "16", "--format", "dicom", "-o", str(out),
-                      "-q"], capsys)
+    code, err = _run(["simulate", "phantom", "mcat", "--size", "16", "--format", "dicom", "-o", str(out), "-q"], capsys)
     assert code == 1 and "mu.dcm" in err and "--overwrite" in err
     assert _contents(out) == before  # not even activity.dcm, which had no conflict
-    code, err = _run(["simulate", "phantom", "mcat", "--size", "16", "--format", "dicom", "-o", str(out),
-                      "-q", "--overwrite"], capsys)
+    code, err = _run(
+        ["simulate", "phantom", "mcat", "--size", "16", "--format", "dicom", "-o", str(out), "-q", "--overwrite"],
+        capsys,
+    )
     assert code == 0, err
     assert {"activity.dcm", "mu.dcm", "heart.dcm", "labels.nii.gz", "labels.json", "motion.json"} <= {
-        p.name for p in out.iterdir()}
+        p.name for p in out.iterdir()
+    }
 
 
 def test_compare_polar_checks_its_csv_before_drawing(tmp_path, capsys):
     write_nifti(tmp_path / "a.nii.gz", _vol())
     (tmp_path / "afile").write_text("x")
-    code, err = _run(["compare", "polar", str(tmp_path / "a.nii.gz"), "-o", str(tmp_path / "p.png"),
-                      "--segments-csv", str(tmp_path / "afile" / "s.csv")], capsys)
+    code, err = _run(
+        [
+            "compare",
+            "polar",
+            str(tmp_path / "a.nii.gz"),
+            "-o",
+            str(tmp_path / "p.png"),
+            "--segments-csv",
+            str(tmp_path / "afile" / "s.csv"),
+        ],
+        capsys,
+    )
     assert code == 1 and "afile" in err
     assert not (tmp_path / "p.png").exists()

@@ -119,18 +119,24 @@ INTERFILE_NAMED = "!INTERFILE :=\n!name of data file := voxels.bin\n"
 
 # case: Companion(files written, what the step reads, (file edited, its new contents), what the reason names)
 PROJECTION = Companion(
-    {"proj.nii.gz": b"\x1f\x8b fake counts", "proj.json": GEOMETRY.format(3)}, "proj.nii.gz",
-    ("proj.json", GEOMETRY.format(4)), "proj.json",
+    {"proj.nii.gz": b"\x1f\x8b fake counts", "proj.json": GEOMETRY.format(3)},
+    "proj.nii.gz",
+    ("proj.json", GEOMETRY.format(4)),
+    "proj.json",
 )
 COMPANION_CASES = {
     "projection sidecar": PROJECTION,
     "label table": Companion(
-        {"labels.nii.gz": b"\x1f\x8b fake labels", "labels.json": LABELS.format("lv_wall")}, "labels.nii.gz",
-        ("labels.json", LABELS.format("rv_wall")), "labels.json",
+        {"labels.nii.gz": b"\x1f\x8b fake labels", "labels.json": LABELS.format("lv_wall")},
+        "labels.nii.gz",
+        ("labels.json", LABELS.format("rv_wall")),
+        "labels.json",
     ),
     "interfile data file (same stem)": Companion(
-        {"sino.h00": "!INTERFILE :=\n!matrix size [1] := 4\n", "sino.a00": b"\0" * 64}, "sino.h00",
-        ("sino.a00", b"\0" * 63 + b"\1"), "sino.a00",
+        {"sino.h00": "!INTERFILE :=\n!matrix size [1] := 4\n", "sino.a00": b"\0" * 64},
+        "sino.h00",
+        ("sino.a00", b"\0" * 63 + b"\1"),
+        "sino.a00",
     ),
     "interfile data file (named in the header)": Companion(
         {"img.hv": INTERFILE_NAMED, "voxels.bin": b"\0" * 64}, "img.hv", ("voxels.bin", b"\1" * 64), "voxels.bin"
@@ -307,8 +313,20 @@ def _start_run(tmp_path: Path) -> tuple[subprocess.Popen, Path, Path, Path]:
     out, pidfile, late = tmp_path / "out", tmp_path / "worker.pid", tmp_path / "late.txt"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.Popen(
-        [sys.executable, "-c", "from gcomreg.cli.main import entry; entry()", "run", str(wf), "--out", str(out), "-q",
-         "--set", f"pidfile={pidfile}", "--set", f"late={late}"],
+        [
+            sys.executable,
+            "-c",
+            "from gcomreg.cli.main import entry; entry()",
+            "run",
+            str(wf),
+            "--out",
+            str(out),
+            "-q",
+            "--set",
+            f"pidfile={pidfile}",
+            "--set",
+            f"late={late}",
+        ],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -495,12 +513,26 @@ def test_every_file_parameter_of_every_command_is_classified():
         for p in catalog._command(name).params:
             if isinstance(p.type, click.Path | click.File):
                 (written if is_output_param(p) else read).add(f"{name}:{p.name}")
-    for must in ("estimate:output", "estimate:itk_out", "compare images:csv_path",
-                 "compare motion:json_path", "compare polar:segments_csv",
-                 "simulate phantom:outdir", "simulate acquisition:schedule_out", "convert:output"):
+    for must in (
+        "estimate:output",
+        "estimate:itk_out",
+        "compare images:csv_path",
+        "compare motion:json_path",
+        "compare polar:segments_csv",
+        "simulate phantom:outdir",
+        "simulate acquisition:schedule_out",
+        "convert:output",
+    ):
         assert must in written, must
-    for must in ("estimate:reference", "estimate:moving", "sum:like", "reconstruct:mu_path",
-                 "convert:input_path", "recon-mc:schedule_path", "compare motion:truth"):
+    for must in (
+        "estimate:reference",
+        "estimate:moving",
+        "sum:like",
+        "reconstruct:mu_path",
+        "convert:input_path",
+        "recon-mc:schedule_path",
+        "compare motion:truth",
+    ):
         assert must in read, must
     for item in read:  # a name that reads like an output must be classified as one
         pname = item.split(":")[1]
@@ -575,8 +607,8 @@ HOSTILE_YAML = {
     "binary junk": ("schema: \x00\x01\x02", "not valid YAML"),
     "variable doubling bomb": (
         "schema: gcomreg-workflow/1\nvars:\n  v0: x\n"
-        + "".join(f"  v{i}: \"${{v{i - 1}}}${{v{i - 1}}}\"\n" for i in range(1, 40))
-        + "steps:\n  - {id: a, python: workflow_helpers:write_text, params: {t: \"${v39}\"}, outputs: {o: a}}\n",
+        + "".join(f'  v{i}: "${{v{i - 1}}}${{v{i - 1}}}"\n' for i in range(1, 40))
+        + 'steps:\n  - {id: a, python: workflow_helpers:write_text, params: {t: "${v39}"}, outputs: {o: a}}\n',
         "grows beyond",
     ),
     "matrix explosion": (
@@ -683,9 +715,22 @@ def test_sigterm_during_a_batch_still_writes_the_summary(tmp_path):
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.Popen(
-        [sys.executable, "-c", "from gcomreg.cli.main import entry; entry()", "run", str(wf),
-         "--subjects", str(csv_path), "--out", str(out), "-q"],
-        env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-c",
+            "from gcomreg.cli.main import entry; entry()",
+            "run",
+            str(wf),
+            "--subjects",
+            str(csv_path),
+            "--out",
+            str(out),
+            "-q",
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     assert _wait_for(lambda: pidfile.exists() and pidfile.read_text().strip())
     proc.send_signal(signal.SIGTERM)
@@ -699,9 +744,26 @@ def test_an_edited_projection_sidecar_reconstructs_again_with_the_new_geometry(t
     """The issue's own example: `reconstruct` must not stay "up to date" with a stale image."""
     data = tmp_path / "data"
     assert main(["simulate", "phantom", "mcat", "--size", "16", "-o", str(data / "ph"), "-q"]) == 0
-    assert main(["simulate", "project", str(data / "ph" / "activity.nii.gz"), "--mu",
-                 str(data / "ph" / "mu.nii.gz"), "--views", "8", "--counts-total", "100000",
-                 "--noise-free", "-o", str(data / "p.nii.gz"), "-q"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "project",
+                str(data / "ph" / "activity.nii.gz"),
+                "--mu",
+                str(data / "ph" / "mu.nii.gz"),
+                "--views",
+                "8",
+                "--counts-total",
+                "100000",
+                "--noise-free",
+                "-o",
+                str(data / "p.nii.gz"),
+                "-q",
+            ]
+        )
+        == 0
+    )
     wf = write_steps(
         tmp_path,
         """

@@ -32,7 +32,8 @@ def test_elastix_default_euler_order_is_read(tmp_path):
     rx, ry, rz = 0.1, -0.2, 0.3
     (tmp_path / "tp.txt").write_text(
         '(Transform "EulerTransform")\n(NumberOfParameters 6)\n'
-        f"(TransformParameters {rx} {ry} {rz} 1 2 3)\n(CenterOfRotationPoint 0 0 0)\n")
+        f"(TransformParameters {rx} {ry} {rz} 1 2 3)\n(CenterOfRotationPoint 0 0 0)\n"
+    )
     m = read_elastix_transform(tmp_path / "tp.txt")
     c, s = np.cos, np.sin
     rxm = np.array([[1, 0, 0], [0, c(rx), -s(rx)], [0, s(rx), c(rx)]])
@@ -43,7 +44,7 @@ def test_elastix_default_euler_order_is_read(tmp_path):
     np.testing.assert_allclose(m.matrix[:3, 3], f @ [1, 2, 3], atol=1e-12)
 
 
-@pytest.mark.parametrize("text", ['(Transform "AffineTransform")\n', "(Transform \"EulerTransform\")\n"])
+@pytest.mark.parametrize("text", ['(Transform "AffineTransform")\n', '(Transform "EulerTransform")\n'])
 def test_elastix_bad_files(tmp_path, text):
     (tmp_path / "tp.txt").write_text(text)
     with pytest.raises(FileFormatError):
@@ -61,13 +62,22 @@ def test_transformix_lands_moving_on_reference(tmp_path, flip):
     write_nifti(tmp_path / "mov.nii.gz", mov)
     write_elastix_transform(tmp_path / "tp.txt", TRUTH, ref)
     (tmp_path / "out").mkdir()
-    subprocess.run([exe, "-in", str(tmp_path / "mov.nii.gz"), "-tp", str(tmp_path / "tp.txt"),
-                    "-out", str(tmp_path / "out")], check=True, capture_output=True)
+    subprocess.run(
+        [exe, "-in", str(tmp_path / "mov.nii.gz"), "-tp", str(tmp_path / "tp.txt"), "-out", str(tmp_path / "out")],
+        check=True,
+        capture_output=True,
+    )
     (landed,) = read_nifti_series(tmp_path / "out" / "result.nii.gz")
     assert landed.shape == ref_shape
     np.testing.assert_allclose(landed.affine, ref_aff, atol=1e-3)
-    ours = resample_volume(mov.data, moving_affine=mov_aff, reference_shape=ref_shape, reference_affine=ref_aff,
-                           motion=TRUTH, interp="linear")
+    ours = resample_volume(
+        mov.data,
+        moving_affine=mov_aff,
+        reference_shape=ref_shape,
+        reference_affine=ref_aff,
+        motion=TRUTH,
+        interp="linear",
+    )
     # Compare where M·x falls at least one voxel inside the moving grid (the two tools treat
     # the half-voxel rim at the edge of the field of view differently).
     world = grid_points_mm(ref)
@@ -79,8 +89,11 @@ def test_transformix_lands_moving_on_reference(tmp_path, flip):
     assert np.abs(landed.data[inner] - ref.data[inner]).max() < 0.2 * peak
     # The inverse motion (wrong direction) does not land it.
     write_elastix_transform(tmp_path / "bad.txt", TRUTH.inverse(), ref)
-    subprocess.run([exe, "-in", str(tmp_path / "mov.nii.gz"), "-tp", str(tmp_path / "bad.txt"),
-                    "-out", str(tmp_path / "out")], check=True, capture_output=True)
+    subprocess.run(
+        [exe, "-in", str(tmp_path / "mov.nii.gz"), "-tp", str(tmp_path / "bad.txt"), "-out", str(tmp_path / "out")],
+        check=True,
+        capture_output=True,
+    )
     (bad,) = read_nifti_series(tmp_path / "out" / "result.nii.gz")
     assert np.abs(bad.data[inner] - ref.data[inner]).max() > 0.5 * peak
 
@@ -93,15 +106,36 @@ def test_estimate_elastix_out_then_transformix(tmp_path, smooth_pair):
     ref, mov = smooth_pair
     write_nifti(tmp_path / "ref.nii.gz", ref)
     write_nifti(tmp_path / "mov.nii.gz", mov)
-    code = main(["estimate", str(tmp_path / "ref.nii.gz"), str(tmp_path / "mov.nii.gz"), "-o",
-                 str(tmp_path / "m.json"), "--method", "pa", "-q", "--elastix-out", str(tmp_path / "tp.txt")])
+    code = main(
+        [
+            "estimate",
+            str(tmp_path / "ref.nii.gz"),
+            str(tmp_path / "mov.nii.gz"),
+            "-o",
+            str(tmp_path / "m.json"),
+            "--method",
+            "pa",
+            "-q",
+            "--elastix-out",
+            str(tmp_path / "tp.txt"),
+        ]
+    )
     assert code == 0
     est = read_motion_file(tmp_path / "m.json").frames[0].motion
     assert read_elastix_transform(tmp_path / "tp.txt").allclose(est, atol=1e-7)
-    subprocess.run([exe, "-in", str(tmp_path / "mov.nii.gz"), "-tp", str(tmp_path / "tp.txt"),
-                    "-out", str(tmp_path)], check=True, capture_output=True)
+    subprocess.run(
+        [exe, "-in", str(tmp_path / "mov.nii.gz"), "-tp", str(tmp_path / "tp.txt"), "-out", str(tmp_path)],
+        check=True,
+        capture_output=True,
+    )
     (landed,) = read_nifti_series(tmp_path / "result.nii.gz")
-    ours = resample_volume(mov.data, moving_affine=mov.affine, reference_shape=ref.shape,
-                           reference_affine=ref.affine, motion=est, interp="linear")
+    ours = resample_volume(
+        mov.data,
+        moving_affine=mov.affine,
+        reference_shape=ref.shape,
+        reference_affine=ref.affine,
+        motion=est,
+        interp="linear",
+    )
     inner = (slice(6, -6),) * 3
     assert np.abs(landed.data[inner] - ours[inner]).max() < 1e-3 * float(ref.data.max())

@@ -56,16 +56,19 @@ def test_frame_ref_is_a_small_value_type():
 
 
 def test_images_match_frames_by_name_in_any_order_and_the_reference_gets_the_identity():
-    ms = MotionSet(frames=[MotionRecord(motion=A, moving="x/m1.nii.gz"), MotionRecord(motion=B, moving="x/m2.nii.gz")],
-                   reference="x/ref.nii.gz")
+    ms = MotionSet(
+        frames=[MotionRecord(motion=A, moving="x/m1.nii.gz"), MotionRecord(motion=B, moving="x/m2.nii.gz")],
+        reference="x/ref.nii.gz",
+    )
     assert _same(match_motions(["x/ref.nii.gz", "x/m2.nii.gz", "x/m1.nii.gz"], ms), [I, B, A])
     assert _same(match_motions(["elsewhere/m2.nii.gz"], ms), [B])  # then by file name
 
 
 def test_a_hash_inside_a_path_and_frame_numbers_match():
     # The old sum rule split at the first '#': 'dir#1/g.nii.gz#1' was file 'dir', frame '1/g.nii.gz#1'.
-    ms = MotionSet(frames=[MotionRecord(motion=A, moving="dir#1/g.nii.gz#0"),
-                           MotionRecord(motion=B, moving="dir#1/g.nii.gz#1")])
+    ms = MotionSet(
+        frames=[MotionRecord(motion=A, moving="dir#1/g.nii.gz#0"), MotionRecord(motion=B, moving="dir#1/g.nii.gz#1")]
+    )
     assert _same(match_motions(["dir#1/g.nii.gz#1", "dir#1/g.nii.gz#0"], ms), [B, A])
     # Frames compare as numbers ('#01' is frame 1), and a lone image is frame 0 of its file.
     assert _same(match_motions(["dir#1/g.nii.gz#01"], ms), [B])
@@ -75,8 +78,11 @@ def test_a_hash_inside_a_path_and_frame_numbers_match():
 def test_a_relative_moving_path_is_taken_against_the_motion_files_folder(tmp_path):
     (tmp_path / "sub").mkdir()
     ms = MotionSet(frames=[MotionRecord(motion=A, moving="m.nii.gz"), MotionRecord(motion=B, moving="other.nii.gz")])
-    got = match_motions([tmp_path / "sub" / "other.nii.gz", tmp_path / "sub" / "m.nii.gz"], ms,
-                        motion_file=tmp_path / "sub" / "motion.json")
+    got = match_motions(
+        [tmp_path / "sub" / "other.nii.gz", tmp_path / "sub" / "m.nii.gz"],
+        ms,
+        motion_file=tmp_path / "sub" / "motion.json",
+    )
     assert _same(got, [B, A])
 
 
@@ -102,11 +108,19 @@ def test_recon_mc_states_from_matches_the_schedule_states_by_name():
 
     schedule = alternating((I, A, B), n_views=6, names=("s0", "s1", "s2"))
     # A tracker-like file naming the states, written in another order: matched by name.
-    named = MotionSet(frames=[MotionRecord(motion=B, moving="s2"), MotionRecord(motion=I, moving="s0"),
-                              MotionRecord(motion=A, moving="s1")], reference="s0")
+    named = MotionSet(
+        frames=[
+            MotionRecord(motion=B, moving="s2"),
+            MotionRecord(motion=I, moving="s0"),
+            MotionRecord(motion=A, moving="s1"),
+        ],
+        reference="s0",
+    )
     got = states_from(named, schedule, source=Path("t.json"))
     assert _same(list(got.states), [I, A, B])
     # An estimate's file (one frame fewer, naming images): in order, state 1 the reference.
-    est = MotionSet(frames=[MotionRecord(motion=B, moving="m1.nii.gz"), MotionRecord(motion=A, moving="m2.nii.gz")],
-                    reference="ref.nii.gz")
+    est = MotionSet(
+        frames=[MotionRecord(motion=B, moving="m1.nii.gz"), MotionRecord(motion=A, moving="m2.nii.gz")],
+        reference="ref.nii.gz",
+    )
     assert _same(list(states_from(est, schedule, source=Path("e.json")).states), [I, B, A])

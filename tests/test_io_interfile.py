@@ -26,8 +26,11 @@ from gcomreg.io.interfile import companion_files, read_interfile_projections, re
 from gcomreg.volume import Volume
 
 REPO = Path(__file__).resolve().parents[1]
-WINDOWS = (EnergyWindow("photopeak", 140.5, 28.1), EnergyWindow("scatter_lower", 120.0, 6.0),
-           EnergyWindow("scatter_upper", 158.0, 6.0))
+WINDOWS = (
+    EnergyWindow("photopeak", 140.5, 28.1),
+    EnergyWindow("scatter_lower", 120.0, 6.0),
+    EnergyWindow("scatter_upper", 158.0, 6.0),
+)
 
 
 def acquisition(*, n_views=12, step=30.0, start=30.0, radii=None, windows=WINDOWS, seed=0):
@@ -35,8 +38,11 @@ def acquisition(*, n_views=12, step=30.0, start=30.0, radii=None, windows=WINDOW
     r = radii if radii is not None else (200.0,)
     g = AcquisitionGeometry(angles_deg=angles, radius_mm=r, n_u=8, n_v=6, bin_mm=4.5, windows=windows)
     rng = np.random.default_rng(seed)
-    return ProjectionData(g, {w.name: rng.poisson(5.0, (n_views, 8, 6)).astype(np.float32) for w in windows},
-                          metadata={"phantom": "test", "seed": seed, "counts": 1.5e6})
+    return ProjectionData(
+        g,
+        {w.name: rng.poisson(5.0, (n_views, 8, 6)).astype(np.float32) for w in windows},
+        metadata={"phantom": "test", "seed": seed, "counts": 1.5e6},
+    )
 
 
 def assert_same(a: ProjectionData, b: ProjectionData) -> None:
@@ -54,8 +60,9 @@ def assert_same(a: ProjectionData, b: ProjectionData) -> None:
 
 
 @pytest.mark.parametrize("suffix", [".h00", ".hs"])
-@pytest.mark.parametrize(("step", "radii"), [(30.0, None), (-30.0, tuple(180.0 + 5 * np.arange(12)))],
-                         ids=["ccw-circular", "cw-noncircular"])
+@pytest.mark.parametrize(
+    ("step", "radii"), [(30.0, None), (-30.0, tuple(180.0 + 5 * np.arange(12)))], ids=["ccw-circular", "cw-noncircular"]
+)
 def test_projection_round_trip(tmp_path, suffix, step, radii):
     data = acquisition(step=step, radii=radii)
     write_projection_file(tmp_path / f"acq{suffix}", data)
@@ -72,41 +79,79 @@ def test_projection_round_trip(tmp_path, suffix, step, radii):
 def test_projection_writers_refuse_what_interfile_cannot_hold(tmp_path):
     data = acquisition()
     g = data.geometry
-    uneven = ProjectionData(AcquisitionGeometry(angles_deg=(0, 10, 30), radius_mm=(200,), n_u=8, n_v=6, bin_mm=4.5),
-                            {"photopeak": np.zeros((3, 8, 6), np.float32)})
+    uneven = ProjectionData(
+        AcquisitionGeometry(angles_deg=(0, 10, 30), radius_mm=(200,), n_u=8, n_v=6, bin_mm=4.5),
+        {"photopeak": np.zeros((3, 8, 6), np.float32)},
+    )
     with pytest.raises(InputError, match="equally spaced"):
         write_projection_file(tmp_path / "u.h00", uneven)
     with pytest.raises(InputError, match="whole number"):
         write_projection_file(tmp_path / "f.hs", acquisition(start=12.5))
-    two_heads = ProjectionData(AcquisitionGeometry(angles_deg=g.angles_deg, radius_mm=(200,), head=(0,) * 6 + (1,) * 6,
-                                                   n_u=8, n_v=6, bin_mm=4.5), {"photopeak": data.photopeak})
+    two_heads = ProjectionData(
+        AcquisitionGeometry(
+            angles_deg=g.angles_deg, radius_mm=(200,), head=(0,) * 6 + (1,) * 6, n_u=8, n_v=6, bin_mm=4.5
+        ),
+        {"photopeak": data.photopeak},
+    )
     with pytest.raises(InputError, match="one head"):
         write_projection_file(tmp_path / "h.h00", two_heads)
     assert not list(tmp_path.iterdir())
 
 
 def _simind_header(name, *, lower, upper, number_format="short float", nbytes=4, extra=()):
-    return "\n".join([
-        "!INTERFILE :=", "!imaging modality := nucmed", "!originating system := simind", "!version of keys := 3.3",
-        "program author := M Ljungberg, Lund University", "program version := V7.0.1", "!GENERAL DATA :=",
-        "!data offset in bytes := 0", f"!name of data file := {name}.a00", "!GENERAL IMAGE DATA :=",
-        "!type of data := tomographic", "imagedata byte order := LITTLEENDIAN",
-        f";energy window lower level := {lower}", f";energy window upper level := {upper}",
-        "!number of energy windows := 1", "!total number of images := 8", "!SPECT STUDY (General) :=",
-        "!matrix size [1] := 6", "!matrix size [2] := 4", f"!number format := {number_format}",
-        f"!number of bytes per pixel := {nbytes}", "scaling factor (mm/pixel) [1] := 4.4196",
-        "scaling factor (mm/pixel) [2] := 4.4196", "!extent of rotation := 360", "!process status := acquired",
-        "!number of projections := 8", "!SPECT STUDY (acquired data) :=", "!direction of rotation := CW",
-        "start angle := 180.000", "orbit := circular", ";#Radius := 15.0", *extra,
-        ";# SIMIND-SPECIFIC PARAMETERS :=", ";# SIMIND: Photon Energy := 140.500", "!END OF INTERFILE :=", ""])
+    return "\n".join(
+        [
+            "!INTERFILE :=",
+            "!imaging modality := nucmed",
+            "!originating system := simind",
+            "!version of keys := 3.3",
+            "program author := M Ljungberg, Lund University",
+            "program version := V7.0.1",
+            "!GENERAL DATA :=",
+            "!data offset in bytes := 0",
+            f"!name of data file := {name}.a00",
+            "!GENERAL IMAGE DATA :=",
+            "!type of data := tomographic",
+            "imagedata byte order := LITTLEENDIAN",
+            f";energy window lower level := {lower}",
+            f";energy window upper level := {upper}",
+            "!number of energy windows := 1",
+            "!total number of images := 8",
+            "!SPECT STUDY (General) :=",
+            "!matrix size [1] := 6",
+            "!matrix size [2] := 4",
+            f"!number format := {number_format}",
+            f"!number of bytes per pixel := {nbytes}",
+            "scaling factor (mm/pixel) [1] := 4.4196",
+            "scaling factor (mm/pixel) [2] := 4.4196",
+            "!extent of rotation := 360",
+            "!process status := acquired",
+            "!number of projections := 8",
+            "!SPECT STUDY (acquired data) :=",
+            "!direction of rotation := CW",
+            "start angle := 180.000",
+            "orbit := circular",
+            ";#Radius := 15.0",
+            *extra,
+            ";# SIMIND-SPECIFIC PARAMETERS :=",
+            ";# SIMIND: Photon Energy := 140.500",
+            "!END OF INTERFILE :=",
+            "",
+        ]
+    )
 
 
 def test_simind_header_with_energy_window_files(tmp_path):
     # SIMIND scattwin output: one file per window; w1 photopeak, w2 below, w3 above (V7: radius in cm).
     stored = {}
-    for k, (lo, hi, fmt, nb, dt) in enumerate([(126.45, 154.55, "short float", 4, "<f4"),
-                                               (115.0, 126.45, "unsigned integer", 2, "<u2"),
-                                               (154.55, 165.0, "short float", 4, "<f4")], start=1):
+    for k, (lo, hi, fmt, nb, dt) in enumerate(
+        [
+            (126.45, 154.55, "short float", 4, "<f4"),
+            (115.0, 126.45, "unsigned integer", 2, "<u2"),
+            (154.55, 165.0, "short float", 4, "<f4"),
+        ],
+        start=1,
+    ):
         name = f"scan_tot_w{k}"
         raw = np.zeros((8, 4, 6), dtype=dt)  # (view, row from the top = +z, column)
         for v in range(8):
@@ -138,12 +183,39 @@ def test_dew_reconstruction_reads_simind_windows_and_density_map(tmp_path, capsy
     write_projection_file(tmp_path / "acq.h00", data)
     # A SIMIND density map on the acquisition's grid (8 × 8 × 6 voxels of 4.5 mm) is the μ-map grid.
     np.full((6, 8, 8), 0.15, "<f4").tofile(tmp_path / "mu.ict")
-    (tmp_path / "mu.hct").write_text("\n".join([
-        "!INTERFILE :=", "!name of data file := mu.ict", "!matrix size [1] := 8", "!matrix size [2] := 8",
-        "!matrix size [3] := 6", *[f"scaling factor (mm/pixel) [{i}] := 4.5" for i in (1, 2, 3)],
-        "!number format := short float", "!number of bytes per pixel := 4", "!END OF INTERFILE :=", ""]))
-    code = main(["reconstruct", str(tmp_path / "acq.h00"), "--mu", str(tmp_path / "mu.hct"), "--scatter", "dew",
-                 "--iterations", "1", "--subsets", "2", "-o", str(tmp_path / "r.hv"), "-q"])
+    (tmp_path / "mu.hct").write_text(
+        "\n".join(
+            [
+                "!INTERFILE :=",
+                "!name of data file := mu.ict",
+                "!matrix size [1] := 8",
+                "!matrix size [2] := 8",
+                "!matrix size [3] := 6",
+                *[f"scaling factor (mm/pixel) [{i}] := 4.5" for i in (1, 2, 3)],
+                "!number format := short float",
+                "!number of bytes per pixel := 4",
+                "!END OF INTERFILE :=",
+                "",
+            ]
+        )
+    )
+    code = main(
+        [
+            "reconstruct",
+            str(tmp_path / "acq.h00"),
+            "--mu",
+            str(tmp_path / "mu.hct"),
+            "--scatter",
+            "dew",
+            "--iterations",
+            "1",
+            "--subsets",
+            "2",
+            "-o",
+            str(tmp_path / "r.hv"),
+            "-q",
+        ]
+    )
     assert code == 0, capsys.readouterr().err
     vol = read_volume(tmp_path / "r.hv")
     np.testing.assert_allclose(vol.affine, data.geometry.image_affine(), atol=1e-9)
@@ -159,8 +231,11 @@ def test_simind_noncircular_orbit_file_and_version_units(tmp_path):
     np.testing.assert_allclose(g.radius_mm, 150.0 + 5.0 * np.arange(8))
     assert tmp_path / "nc.cor" in companion_files(tmp_path / "nc.h00")
     # V8 and later: Radius in mm (a two-digit major version is not read as V1).
-    text = _simind_header("nc", lower=126, upper=154).replace("V7.0.1", "V10.1").replace(";#Radius := 15.0",
-                                                                                        "Radius := 150.0")
+    text = (
+        _simind_header("nc", lower=126, upper=154)
+        .replace("V7.0.1", "V10.1")
+        .replace(";#Radius := 15.0", "Radius := 150.0")
+    )
     (tmp_path / "v10.h00").write_text(text)
     assert read_interfile_projections(tmp_path / "v10.h00").geometry.radius_mm[0] == 150.0
 
@@ -220,8 +295,11 @@ def test_stir_hs_errors(tmp_path, capsys):
     with pytest.raises(FileFormatError, match="negative"):
         read_projection_file(tmp_path / "p.hs")
     np.zeros(6 * 4 * 5, "<f4").tofile(tmp_path / "p.s")
-    (tmp_path / "bad.hs").write_text(STIR_HS.format(name="p", order="LITTLEENDIAN", direction="CW").replace(
-        "radii := {150, 151, 153, 156, 160, 165}", "radii := {150, 151}"))
+    (tmp_path / "bad.hs").write_text(
+        STIR_HS.format(name="p", order="LITTLEENDIAN", direction="CW").replace(
+            "radii := {150, 151, 153, 156, 160, 165}", "radii := {150, 151}"
+        )
+    )
     with pytest.raises(FileFormatError, match="2 radii for 6"):
         read_projection_file(tmp_path / "bad.hs")
     (tmp_path / "x.hs").write_text("not interfile\n")
@@ -233,8 +311,10 @@ def test_stir_hs_errors(tmp_path, capsys):
 
 def test_stir_hv_round_trip_and_hand_written(tmp_path):
     rng = np.random.default_rng(1)
-    vol = Volume(rng.random((5, 6, 7)).astype(np.float32), np.array(
-        [[-2.0, 0, 0, 10.0], [0, -2.5, 0, -4.0], [0, 0, 3.0, 7.0], [0, 0, 0, 1]]))
+    vol = Volume(
+        rng.random((5, 6, 7)).astype(np.float32),
+        np.array([[-2.0, 0, 0, 10.0], [0, -2.5, 0, -4.0], [0, 0, 3.0, 7.0], [0, 0, 0, 1]]),
+    )
     write_image(tmp_path / "v.hv", vol)
     back = read_volume(tmp_path / "v.hv")
     assert np.array_equal(back.data, vol.data) and np.array_equal(back.affine, vol.affine)
@@ -260,16 +340,39 @@ def test_stir_hv_round_trip_and_hand_written(tmp_path):
     # A header as STIR writes it (no gcomreg key): x fastest, LPS axes, first pixel offset.
     raw = np.arange(4 * 5 * 6, dtype="<f4")
     raw.tofile(tmp_path / "s.v")
-    (tmp_path / "s.hv").write_text("\n".join([
-        "!INTERFILE  :=", "name of data file := s.v", "!GENERAL DATA :=", "!GENERAL IMAGE DATA :=",
-        "!type of data := PET", "imagedata byte order := LITTLEENDIAN", "!PET STUDY (General) :=",
-        "!PET data type := Image", "process status := Reconstructed", "!number format := float",
-        "!number of bytes per pixel := 4", "number of dimensions := 3", "matrix axis label [1] := x",
-        "!matrix size [1] := 4", "scaling factor (mm/pixel) [1] := 2", "matrix axis label [2] := y",
-        "!matrix size [2] := 5", "scaling factor (mm/pixel) [2] := 2", "matrix axis label [3] := z",
-        "!matrix size [3] := 6", "scaling factor (mm/pixel) [3] := 3.27", "first pixel offset (mm) [1] := -3",
-        "first pixel offset (mm) [2] := -4", "first pixel offset (mm) [3] := 0", "number of time frames := 1",
-        "!END OF INTERFILE :=", ""]))
+    (tmp_path / "s.hv").write_text(
+        "\n".join(
+            [
+                "!INTERFILE  :=",
+                "name of data file := s.v",
+                "!GENERAL DATA :=",
+                "!GENERAL IMAGE DATA :=",
+                "!type of data := PET",
+                "imagedata byte order := LITTLEENDIAN",
+                "!PET STUDY (General) :=",
+                "!PET data type := Image",
+                "process status := Reconstructed",
+                "!number format := float",
+                "!number of bytes per pixel := 4",
+                "number of dimensions := 3",
+                "matrix axis label [1] := x",
+                "!matrix size [1] := 4",
+                "scaling factor (mm/pixel) [1] := 2",
+                "matrix axis label [2] := y",
+                "!matrix size [2] := 5",
+                "scaling factor (mm/pixel) [2] := 2",
+                "matrix axis label [3] := z",
+                "!matrix size [3] := 6",
+                "scaling factor (mm/pixel) [3] := 3.27",
+                "first pixel offset (mm) [1] := -3",
+                "first pixel offset (mm) [2] := -4",
+                "first pixel offset (mm) [3] := 0",
+                "number of time frames := 1",
+                "!END OF INTERFILE :=",
+                "",
+            ]
+        )
+    )
     s_vol = read_interfile_volume(tmp_path / "s.hv")
     assert s_vol.shape == (4, 5, 6)
     # STIR voxel (x=1, y=2, z=3) at LPS (−3 + 2, −4 + 4, 3·3.27), i.e. RAS (1, 0, 9.81); gcomreg
@@ -282,19 +385,35 @@ def test_stir_hv_round_trip_and_hand_written(tmp_path):
 def test_simind_density_map_hct(tmp_path):
     raw = np.arange(4 * 5 * 6, dtype="<f4").reshape(6, 5, 4)  # (image, row, column) as stored
     raw.tofile(tmp_path / "d.ict")
-    (tmp_path / "d.hct").write_text("\n".join([
-        "!INTERFILE :=", "!originating system := simind", "program version := V8.0", "!name of data file := d.ict",
-        "!matrix size [1] := 4", "!matrix size [2] := 5", "!matrix size [3] := 6",
-        "scaling factor (mm/pixel) [1] := 4.0", "scaling factor (mm/pixel) [2] := 4.0",
-        "scaling factor (mm/pixel) [3] := 4.0", "!number format := short float", "!number of bytes per pixel := 4",
-        "imagedata byte order := LITTLEENDIAN", "!END OF INTERFILE :=", ""]))
+    (tmp_path / "d.hct").write_text(
+        "\n".join(
+            [
+                "!INTERFILE :=",
+                "!originating system := simind",
+                "program version := V8.0",
+                "!name of data file := d.ict",
+                "!matrix size [1] := 4",
+                "!matrix size [2] := 5",
+                "!matrix size [3] := 6",
+                "scaling factor (mm/pixel) [1] := 4.0",
+                "scaling factor (mm/pixel) [2] := 4.0",
+                "scaling factor (mm/pixel) [3] := 4.0",
+                "!number format := short float",
+                "!number of bytes per pixel := 4",
+                "imagedata byte order := LITTLEENDIAN",
+                "!END OF INTERFILE :=",
+                "",
+            ]
+        )
+    )
     vol = read_volume(tmp_path / "d.hct")
     assert vol.shape == (4, 5, 6)
     # PyTomography's "mu" layout: object (L, P, S) = stored (column, row, reversed image); gcomreg's
     # array runs along +R, +A: voxel (i, j, k) is PyTomography's (3 − i, 4 − j, k).
     assert vol.data[2, 2, 0] == raw[5, 2, 1]
-    np.testing.assert_allclose(vol.affine, np.array([[4.0, 0, 0, -6.0], [0, 4.0, 0, -8.0], [0, 0, 4.0, -10.0],
-                                                     [0, 0, 0, 1]]))
+    np.testing.assert_allclose(
+        vol.affine, np.array([[4.0, 0, 0, -6.0], [0, 4.0, 0, -8.0], [0, 0, 4.0, -10.0], [0, 0, 0, 1]])
+    )
 
 
 def test_convert_and_simulate_write_interfile(tmp_path, capsys, smooth_pair):
@@ -334,18 +453,24 @@ def test_pytomography_reads_our_h00(tmp_path):
     cases = [(0.0, 30.0), (30.0, 30.0), (200.0, -6.0)]
     args, geoms = [], []
     for i, (start, step) in enumerate(cases):
-        g = AcquisitionGeometry(angles_deg=tuple((start + step * np.arange(12)) % 360), radius_mm=(150.0,), n_u=n,
-                                n_v=n, bin_mm=4.0)
+        g = AcquisitionGeometry(
+            angles_deg=tuple((start + step * np.arange(12)) % 360), radius_mm=(150.0,), n_u=n, n_v=n, bin_mm=4.0
+        )
         x = np.zeros((n, n, n), np.float32)
         x[17, 8, 5], x[16, 8, 5], x[9, 15, 19] = 1.0, 0.5, 0.7
         d = tmp_path / f"c{i}"
-        write_projection_file(d / "acq.h00",
-                              ProjectionData(g, {"photopeak": SpectProjector(g, resolution_model=False).forward(x)}))
+        write_projection_file(
+            d / "acq.h00", ProjectionData(g, {"photopeak": SpectProjector(g, resolution_model=False).forward(x)})
+        )
         np.save(d / "object.npy", np.ascontiguousarray(x[::-1, ::-1, :]))
         args += [str(d / "acq.h00"), str(d / "object.npy")]
         geoms.append(g)
-    out = subprocess.run([str(py), str(REPO / "benchmarks" / "peers" / "pytomography_simind_check.py"), *args],
-                         capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        [str(py), str(REPO / "benchmarks" / "peers" / "pytomography_simind_check.py"), *args],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     results = [json.loads(line) for line in out.stdout.strip().splitlines() if line.startswith("{")]
     assert len(results) == len(cases)
     for res, g in zip(results, geoms, strict=True):
@@ -377,19 +502,34 @@ def test_estimate_reads_hv_images(tmp_path, capsys, smooth_pair):
     ref, mov = smooth_pair
     write_image(tmp_path / "ref.hv", ref)
     write_image(tmp_path / "mov.hv", mov)
-    code = main(["estimate", str(tmp_path / "ref.hv"), str(tmp_path / "mov.hv"), "-o", str(tmp_path / "m.json"),
-                 "--method", "pa", "-q"])
+    code = main(
+        [
+            "estimate",
+            str(tmp_path / "ref.hv"),
+            str(tmp_path / "mov.hv"),
+            "-o",
+            str(tmp_path / "m.json"),
+            "--method",
+            "pa",
+            "-q",
+        ]
+    )
     assert code == 0, capsys.readouterr().err
 
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
-@given(start=st.floats(0, 359.9), step=st.sampled_from([-30.0, -6.0, -3.0, 2.0, 3.0, 7.5, 45.0]),
-       n=st.integers(2, 16), suffix=st.sampled_from([".h00", ".hs"]))
+@given(
+    start=st.floats(0, 359.9),
+    step=st.sampled_from([-30.0, -6.0, -3.0, 2.0, 3.0, 7.5, 45.0]),
+    n=st.integers(2, 16),
+    suffix=st.sampled_from([".h00", ".hs"]),
+)
 def test_orbit_round_trip_property(tmp_path_factory, start, step, n, suffix):
     if suffix == ".hs":
         start = float(round(start))  # STIR's start angle is a whole number
-    g = AcquisitionGeometry(angles_deg=tuple((start + step * np.arange(n)) % 360), radius_mm=(210.0,), n_u=3,
-                            n_v=2, bin_mm=3.0)
+    g = AcquisitionGeometry(
+        angles_deg=tuple((start + step * np.arange(n)) % 360), radius_mm=(210.0,), n_u=3, n_v=2, bin_mm=3.0
+    )
     data = ProjectionData(g, {"photopeak": np.arange(n * 6, dtype=np.float32).reshape(n, 3, 2)})
     d = tmp_path_factory.mktemp("orbit")
     write_projection_file(d / f"p{suffix}", data)
@@ -404,12 +544,24 @@ def test_written_headers_have_the_keys_the_readers_need(tmp_path):
     write_projection_file(tmp_path / "a.hs", data)
     write_projection_file(tmp_path / "a.h00", data)
     stir = (tmp_path / "a.hs").read_text().splitlines()
-    need = {"name of data file": "a.s", "!number of projections": "12", "!extent of rotation": "360",
-            "!direction of rotation": "CW", "start angle": "30", "orbit": "circular", "Radius": "200",
-            "!matrix size [1]": "8", "!matrix size [2]": "6", "!scaling factor (mm/pixel) [1]": "4.5",
-            "!scaling factor (mm/pixel) [2]": "4.5", "!number format": "float", "!number of bytes per pixel": "4",
-            "imagedata byte order": "LITTLEENDIAN", "matrix axis label [1]": "bin coordinate",
-            "matrix axis label [2]": "axial coordinate"}
+    need = {
+        "name of data file": "a.s",
+        "!number of projections": "12",
+        "!extent of rotation": "360",
+        "!direction of rotation": "CW",
+        "start angle": "30",
+        "orbit": "circular",
+        "Radius": "200",
+        "!matrix size [1]": "8",
+        "!matrix size [2]": "6",
+        "!scaling factor (mm/pixel) [1]": "4.5",
+        "!scaling factor (mm/pixel) [2]": "4.5",
+        "!number format": "float",
+        "!number of bytes per pixel": "4",
+        "imagedata byte order": "LITTLEENDIAN",
+        "matrix axis label [1]": "bin coordinate",
+        "matrix axis label [2]": "axial coordinate",
+    }
     for key, value in need.items():
         lines = [ln for ln in stir if ln.split(":=")[0].strip().lstrip("!").lower() == key.lstrip("!").lower()]
         assert lines and lines[0].split(":=")[1].strip() == value, (key, lines)

@@ -18,8 +18,16 @@ from gcomreg.resample import resample_volume
 
 def test_motion_file_round_trip_and_views(tmp_path):
     m = RigidMotion.from_euler((1.0, 15.0, -2.0), translation_mm=(5.0, -3.0, 2.0), center_mm=(10, 20, 30))
-    rec = MotionRecord(motion=m, index=0, moving="mov.nii.gz", method="gcom", center_mm=(10, 20, 30),
-                       rmsd=1.5, relative_rmsd=0.1, extra={"gcom": {"sigma_vox": 2.0, "powers": [1, 2, 3]}})
+    rec = MotionRecord(
+        motion=m,
+        index=0,
+        moving="mov.nii.gz",
+        method="gcom",
+        center_mm=(10, 20, 30),
+        rmsd=1.5,
+        relative_rmsd=0.1,
+        extra={"gcom": {"sigma_vox": 2.0, "powers": [1, 2, 3]}},
+    )
     write_motion_file(tmp_path / "m.json", MotionSet(frames=[rec], reference="ref.nii.gz"))
     raw = json.loads((tmp_path / "m.json").read_text())
     assert raw["schema"] == "gcomreg-motion/1"
@@ -39,8 +47,10 @@ def test_motion_file_round_trip_and_views(tmp_path):
         ('{"schema": "other/1", "frames": []}', "schema"),
         ('{"schema": "gcomreg-motion/1", "frames": []}', "non-empty"),
         ('{"schema": "gcomreg-motion/1", "frames": [{"index": 0}]}', "no 'matrix'"),
-        ('{"schema": "gcomreg-motion/1", "frames": [{"matrix": [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]}',
-         "bad matrix"),
+        (
+            '{"schema": "gcomreg-motion/1", "frames": [{"matrix": [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}]}',
+            "bad matrix",
+        ),
     ],
 )
 def test_bad_motion_files(tmp_path, content, message):
@@ -73,8 +83,9 @@ def test_simpleitk_resample_lands_moving_on_reference(tmp_path, flip):
     landed = sitk.GetArrayFromImage(out).transpose(2, 1, 0)  # sitk arrays are (k, j, i)
     inner = (slice(6, -6),) * 3
     # Identical (to float32 round-off) to gcomreg's own resampling with the same motion ...
-    ours = resample_volume(mov.data, moving_affine=affine, reference_shape=shape, reference_affine=affine,
-                           motion=truth, interp="linear")
+    ours = resample_volume(
+        mov.data, moving_affine=affine, reference_shape=shape, reference_affine=affine, motion=truth, interp="linear"
+    )
     assert np.abs(landed[inner] - ours[inner]).max() < 1e-5 * ref.data.max()
     # ... and on the reference up to trilinear interpolation error of this small-blob phantom.
     err = np.abs(landed[inner] - ref.data[inner]).max() / ref.data.max()
@@ -82,7 +93,6 @@ def test_simpleitk_resample_lands_moving_on_reference(tmp_path, flip):
     assert err < 0.15, err
     assert unmoved > 0.5  # the check would catch a wrong direction
     # The inverse transform (wrong direction) must not land it.
-    bad = sitk.Resample(moving, fixed, sitk.ReadTransform(str(tmp_path / "t.tfm")).GetInverse(),
-                        sitk.sitkLinear, 0.0)
+    bad = sitk.Resample(moving, fixed, sitk.ReadTransform(str(tmp_path / "t.tfm")).GetInverse(), sitk.sitkLinear, 0.0)
     bad_err = np.abs(sitk.GetArrayFromImage(bad).transpose(2, 1, 0)[inner] - ref.data[inner]).max()
     assert bad_err / ref.data.max() > 0.5

@@ -17,9 +17,7 @@ from gcomreg.simulate import center_of_mass_mm
 from gcomreg.volume import grid_points_mm
 
 #: An oblique motion that touches every axis (not a multiple of a voxel).
-OBLIQUE = RigidMotion.from_euler(
-    (4.0, -7.0, 9.0), translation_mm=(11.0, -6.5, 8.3), center_mm=(5.0, 10.0, -3.0)
-)
+OBLIQUE = RigidMotion.from_euler((4.0, -7.0, 9.0), translation_mm=(11.0, -6.5, 8.3), center_mm=(5.0, 10.0, -3.0))
 
 
 @pytest.fixture(scope="module")
@@ -64,9 +62,7 @@ def test_moved_phantom_equals_reference_resampled_away_from_edges(mcat40):
         )
         got = getattr(moved, field).data
         lab = moved.labels.data
-        interior = ndi.maximum_filter(lab, 5) == ndi.minimum_filter(
-            lab, 5
-        )  # ≥ 2 voxels from any edge
+        interior = ndi.maximum_filter(lab, 5) == ndi.minimum_filter(lab, 5)  # ≥ 2 voxels from any edge
         assert interior.sum() > 0.3 * lab.size
         np.testing.assert_allclose(got[interior], want[interior], atol=1e-6)
         # everywhere else the two differ only by the interpolation blur of the edges
@@ -76,9 +72,7 @@ def test_moved_phantom_equals_reference_resampled_away_from_edges(mcat40):
 def test_adaptive_supersampling_equals_full_supersampling():
     model = P.mcat_model()
     fast = P.evaluate(model, size=40, motion=OBLIQUE, supersample=2)
-    full = P.evaluate(
-        model, size=40, motion=OBLIQUE, supersample=2, adaptive=False, chunk_points=50_000
-    )
+    full = P.evaluate(model, size=40, motion=OBLIQUE, supersample=2, adaptive=False, chunk_points=50_000)
     np.testing.assert_array_equal(fast.occupancy, full.occupancy)
     np.testing.assert_array_equal(fast.activity.data, full.activity.data)
 
@@ -98,9 +92,7 @@ def test_partial_volume_fractions_sum_to_one_and_grade_edges(mcat40):
 
 @pytest.mark.parametrize("name", P.PHANTOM_NAMES)
 def test_mu_and_activity_per_compartment(name):
-    ph = P.make_phantom(
-        name, size=48, voxel_mm=4.0, motion=OBLIQUE
-    )  # fine enough for the 6 mm RV wall
+    ph = P.make_phantom(name, size=48, voxel_mm=4.0, motion=OBLIQUE)  # fine enough for the 6 mm RV wall
     expected_mu = {"body": 0.15, "lung": 0.05, "bone": 0.25, "liver": 0.15, "heart": 0.15}
     for c in ph.compartments:
         full = ph.fraction(c.name) == 1.0
@@ -149,39 +141,23 @@ def test_torso_fits_a_400_mm_field_of_view_in_every_paper_pose():
         for _, m in P.paper_states(name):
             ph = P.make_phantom(name, size=32, motion=m, supersample=1)
             src = ph.activity.data > 0
-            assert (
-                not src[[0, -1]].any()
-                and not src[:, [0, -1]].any()
-                and not src[:, :, [0, -1]].any()
-            )
+            assert not src[[0, -1]].any() and not src[:, [0, -1]].any() and not src[:, :, [0, -1]].any()
 
 
 def test_volumes_match_the_analytic_solids():
     vols = P.compartment_volumes_ml(P.mcat_model())
     lv = P.LV_OUTER_MM, P.LV_INNER_MM
-    half_shell = (
-        2.0
-        / 3.0
-        * math.pi
-        * (lv[0][0] * lv[0][1] * lv[0][2] - lv[1][0] * lv[1][1] * lv[1][2])
-        / 1000
-    )
+    half_shell = 2.0 / 3.0 * math.pi * (lv[0][0] * lv[0][1] * lv[0][2] - lv[1][0] * lv[1][1] * lv[1][2]) / 1000
     assert vols["lv_wall"] == pytest.approx(half_shell, rel=0.005)
-    assert vols["lv_cavity"] == pytest.approx(
-        P.Ellipsoid((0, 0, 0), lv[1], min_w_mm=0.0).volume_ml(), rel=0.005
-    )
+    assert vols["lv_cavity"] == pytest.approx(P.Ellipsoid((0, 0, 0), lv[1], min_w_mm=0.0).volume_ml(), rel=0.005)
     model = P.anthropomorphic_model()
     avols = P.compartment_volumes_ml(model)
     comp = {c.name: c for c in model.compartments}
     wall = comp["lv_wall"].shape.volume_ml() - comp["lv_cavity"].shape.volume_ml()
     assert wall == pytest.approx(110.48, abs=0.01)
     assert avols["lv_wall"] == pytest.approx(wall, rel=0.005)
-    assert avols["liver"] == pytest.approx(
-        comp["liver"].shape.volume_ml(), rel=0.005
-    )  # nothing paints over it
-    assert avols["spine"] == pytest.approx(
-        comp["spine"].shape.volume_ml(), rel=0.01
-    )  # a thin upright cylinder
+    assert avols["liver"] == pytest.approx(comp["liver"].shape.volume_ml(), rel=0.005)  # nothing paints over it
+    assert avols["spine"] == pytest.approx(comp["spine"].shape.volume_ml(), rel=0.01)  # a thin upright cylinder
     # painted volumes add up to the body outline
     assert sum(avols.values()) == pytest.approx(comp["body"].shape.volume_ml(), rel=0.002)
 
@@ -202,9 +178,7 @@ def test_anthropomorphic_concentrations_follow_the_paper_activities():
     ph = P.evaluate(model, size=64)
     ml = ph.activity.voxel_volume_ml
     for organ, mci in (("heart", 1.0), ("liver", 10.2), ("body", 6.3)):
-        assert ph.activity_of(organs=(organ,)).data.sum() * ml == pytest.approx(
-            mci * 37.0, rel=0.01
-        )
+        assert ph.activity_of(organs=(organ,)).data.sum() * ml == pytest.approx(mci * 37.0, rel=0.01)
     assert ph.activity_unit == "MBq/mL"
 
 
@@ -241,9 +215,7 @@ def test_gated_end_systole_shortens_the_lv_and_thickens_its_wall():
     assert apex_es == pytest.approx(10.0 * P.ES_THICKENING, abs=0.1)
     v_ed, v_es = P.compartment_volumes_ml(ed), P.compartment_volumes_ml(es)
     assert v_es["lv_wall"] == pytest.approx(v_ed["lv_wall"], rel=0.005)  # myocardium conserved
-    assert v_es["rv_wall"] == pytest.approx(
-        v_ed["rv_wall"], rel=0.05
-    )  # approximately (clipped by the LV)
+    assert v_es["rv_wall"] == pytest.approx(v_ed["rv_wall"], rel=0.05)  # approximately (clipped by the LV)
     ejection = 1 - v_es["lv_cavity"] / v_ed["lv_cavity"]
     assert 0.5 < ejection < 0.7
 
@@ -272,9 +244,7 @@ def test_gated_motion_moves_the_heart_centre_by_the_paper_translation():
     assert P.GATED_MOTION.euler_deg() == pytest.approx([0.0, 15.0, 0.0])
     es = P.gated(size=40, state="es")
     es_moved = P.gated(size=40, state="es", motion=P.GATED_MOTION)
-    err = P.GATED_MOTION.apply(center_of_mass_mm(es.activity)) - center_of_mass_mm(
-        es_moved.activity
-    )
+    err = P.GATED_MOTION.apply(center_of_mass_mm(es.activity)) - center_of_mass_mm(es_moved.activity)
     assert np.abs(err).max() < 0.5
 
 

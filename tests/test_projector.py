@@ -112,19 +112,13 @@ def test_source_nearer_the_detector_is_blurred_less_at_every_angle():
         d_hat = np.array([np.sin(theta), np.cos(theta), 0.0])
         near = np.rint(np.array([19.5, 19.5, 4]) + np.r_[d_hat[:2] * 12, 0]).astype(int)
         far = np.rint(np.array([19.5, 19.5, 4]) - np.r_[d_hat[:2] * 12, 0]).astype(int)
-        w_near = fwhm_from_variance(
-            proj.forward(point(g, near), views=[view])[0].sum(axis=0), g.bin_mm
-        )
-        w_far = fwhm_from_variance(
-            proj.forward(point(g, far), views=[view])[0].sum(axis=0), g.bin_mm
-        )
+        w_near = fwhm_from_variance(proj.forward(point(g, near), views=[view])[0].sum(axis=0), g.bin_mm)
+        w_far = fwhm_from_variance(proj.forward(point(g, far), views=[view])[0].sum(axis=0), g.bin_mm)
         assert w_near < 0.8 * w_far
 
 
 def test_radius_per_view_sets_the_blur():
-    g = AcquisitionGeometry(
-        angles_deg=(0.0, 0.0), radius_mm=(120.0, 260.0), n_u=32, n_v=32, bin_mm=4.0
-    )
+    g = AcquisitionGeometry(angles_deg=(0.0, 0.0), radius_mm=(120.0, 260.0), n_u=32, n_v=32, bin_mm=4.0)
     pr = SpectProjector(g).forward(point(g, (16, 16, 16)))
     w = [fwhm_from_variance(pr[v].sum(axis=0), g.bin_mm) for v in range(2)]
     y = world_of(g, (16, 16, 16))[1]
@@ -184,9 +178,7 @@ def test_attenuation_is_towards_the_detector():
     mu = np.zeros(g.image_shape, np.float32)
     mu[:, 20:28, :] = 0.2  # a slab on the anterior side (+y)
     proj = SpectProjector(g, mu_map_cm=mu, resolution_model=False).forward(point(g, (16, 10, 2)))
-    assert proj[0].sum() == pytest.approx(
-        np.exp(-0.02 * 8 * g.bin_mm), rel=1e-5
-    )  # through the slab
+    assert proj[0].sum() == pytest.approx(np.exp(-0.02 * 8 * g.bin_mm), rel=1e-5)  # through the slab
     assert proj[1].sum() == pytest.approx(1.0, rel=1e-6)  # posterior view: nothing in between
 
 
@@ -245,9 +237,7 @@ def test_mixture_is_the_weighted_sum_of_single_projections_and_has_an_exact_adjo
     views = [0, 3, 4]
     w = np.array([[0.5, 0.5], [1.0, 0.0], [0.25, 0.75]], np.float32)
     mix = forward_mixture([base, other], xs, weights=w, views=views)
-    ref = w[:, :1, None] * base.forward(xs[0], views=views) + w[:, 1:, None] * other.forward(
-        xs[1], views=views
-    )
+    ref = w[:, :1, None] * base.forward(xs[0], views=views) + w[:, 1:, None] * other.forward(xs[1], views=views)
     assert np.allclose(mix, ref, rtol=1e-5, atol=1e-6)
     y = rng.random((3, g.n_u, g.n_v)).astype(np.float32)
     b0, b1 = back_mixture([base, other], y, weights=w, views=views)

@@ -45,8 +45,9 @@ def run(args, capsys):
 def tiny():
     """The MCAT phantom at 32³ and a 30-view cardiac arc (LPO 45° → RAO 45°)."""
     ph = make_phantom("mcat", size=32, supersample=1)
-    g = acquisition_geometry(n_u=32, n_v=32, bin_mm=12.5, n_views=30, arc_deg=180.0, heads=1,
-                             start_deg=225.0, radius_mm=250.0)
+    g = acquisition_geometry(
+        n_u=32, n_v=32, bin_mm=12.5, n_views=30, arc_deg=180.0, heads=1, start_deg=225.0, radius_mm=250.0
+    )
     return ph.activity.data, ph.mu.data, g
 
 
@@ -63,17 +64,20 @@ def _step_data(x, mu, g, motion, k):
 # ---------------------------------------------------------------------- schedules
 def test_step_views_are_checked():
     assert check_steps([10, 20], n_views=30, n_states=3) == (10, 20)
-    for bad, msg in (([20, 10], "increasing"), ([0], "between 1"), ([30], "between 1"),
-                     ([5, 10, 15], "need 4 motion states"), ([], "at least one")):
+    for bad, msg in (
+        ([20, 10], "increasing"),
+        ([0], "between 1"),
+        ([30], "between 1"),
+        ([5, 10, 15], "need 4 motion states"),
+        ([], "at least one"),
+    ):
         with pytest.raises(InputError, match=msg):
             check_steps(bad, n_views=30, n_states=3)
 
 
 def test_step_schedule_moves_all_heads_together():
-    g = acquisition_geometry(n_u=8, n_v=8, bin_mm=4.0, n_views=6, arc_deg=90.0, heads=2,
-                             start_deg=0.0, radius_mm=100.0)
-    s = orbit_schedule([RigidMotion.identity(), RigidMotion.from_translation((1, 0, 0))], g, kind="step",
-                       step_at=[4])
+    g = acquisition_geometry(n_u=8, n_v=8, bin_mm=4.0, n_views=6, arc_deg=90.0, heads=2, start_deg=0.0, radius_mm=100.0)
+    s = orbit_schedule([RigidMotion.identity(), RigidMotion.from_translation((1, 0, 0))], g, kind="step", step_at=[4])
     lab = view_states(s)
     assert lab.tolist() == [0, 0, 0, 0, 1, 1] * 2  # head 0's views, then head 1's
     assert step_views(lab[:6]) == (4,)
@@ -81,8 +85,9 @@ def test_step_schedule_moves_all_heads_together():
 
 def test_mixed_schedule_is_refused_for_segments(tiny):
     _, _, g = tiny
-    mixed = MotionSchedule(states=(RigidMotion.identity(), RigidMotion.identity()),
-                           weights=np.full((g.n_views, 2), 0.5))
+    mixed = MotionSchedule(
+        states=(RigidMotion.identity(), RigidMotion.identity()), weights=np.full((g.n_views, 2), 0.5)
+    )
     with pytest.raises(InputError, match="one state per view"):
         segments_from_schedule(mixed, g)
     short = step_schedule(np.zeros(g.n_views - 1, int), [RigidMotion.identity()])
@@ -170,8 +175,12 @@ def test_mu_map_moved_lazily_ends_where_moving_it_for_every_candidate(tiny):
     truth = RigidMotion.from_euler((2.0, -3.0, 4.0), translation_mm=(6.0, -5.0, 4.0), center_mm=c)
     y = _step_data(x, mu, g, truth, 12)
     views = np.arange(12, g.n_views)
-    fits = [fit_segment_motion(y, g, x, views=views, mu_map_cm=mu, center_mm=c, mu_tolerance_mm=tol,
-                               max_iterations=[10, 20]) for tol in (0.0, 0.5)]
+    fits = [
+        fit_segment_motion(
+            y, g, x, views=views, mu_map_cm=mu, center_mm=c, mu_tolerance_mm=tol, max_iterations=[10, 20]
+        )
+        for tol in (0.0, 0.5)
+    ]
     for f in fits:
         assert rotation_error_deg(f.motion, truth) < 0.1
         assert np.linalg.norm(f.motion.apply(c[None])[0] - truth.apply(c[None])[0]) < 0.1
@@ -200,13 +209,32 @@ def test_detection_finds_a_step_and_none_in_a_static_acquisition(tiny):
 
 # ---------------------------------------------------------------------- CLI
 def test_cli_simulate_step_and_round_trip_into_recon_mc(tmp_path, capsys):
-    states = MotionSet(frames=[MotionRecord(motion=RigidMotion.identity(), index=0, moving="still"),
-                               MotionRecord(motion=RigidMotion.from_euler((0, 0, 4), translation_mm=(6, -4, 3)),
-                                            index=1, moving="moved")])
+    states = MotionSet(
+        frames=[
+            MotionRecord(motion=RigidMotion.identity(), index=0, moving="still"),
+            MotionRecord(motion=RigidMotion.from_euler((0, 0, 4), translation_mm=(6, -4, 3)), index=1, moving="moved"),
+        ]
+    )
     write_motion_file(tmp_path / "states.json", states)
     proj = tmp_path / "step.nii.gz"
-    common = ["simulate", "acquisition", "mcat", "--states", tmp_path / "states.json", "--schedule", "step",
-              "--size", "16", "--supersample", "1", "--views", "24", "-q", "--seed", "4"]
+    common = [
+        "simulate",
+        "acquisition",
+        "mcat",
+        "--states",
+        tmp_path / "states.json",
+        "--schedule",
+        "step",
+        "--size",
+        "16",
+        "--supersample",
+        "1",
+        "--views",
+        "24",
+        "-q",
+        "--seed",
+        "4",
+    ]
     for bad, msg in (("12,6", "need 3 motion states"), ("30", "between 1"), ("0", "between 1"), ("x", "comma")):
         code, _, err = run([*common, "--step-at-views", bad, "-o", tmp_path / "bad.nii.gz"], capsys)
         assert code != 0 and err.startswith("Error:") and msg in err
@@ -215,13 +243,29 @@ def test_cli_simulate_step_and_round_trip_into_recon_mc(tmp_path, capsys):
     assert code == 0, err
     sched = read_schedule(tmp_path / "step_schedule.json")
     assert view_states(sched).tolist() == [0] * 10 + [1] * 14
-    code, _, err = run(["simulate", "phantom", "mcat", "--size", "16", "--supersample", "1", "-o",
-                        tmp_path / "ph", "-q"], capsys)
+    code, _, err = run(
+        ["simulate", "phantom", "mcat", "--size", "16", "--supersample", "1", "-o", tmp_path / "ph", "-q"], capsys
+    )
     assert code == 0, err
     mu = tmp_path / "ph" / "mu.nii.gz"
     out = tmp_path / "motion.json"
-    code, stdout, err = run(["estimate-projections", proj, "--mu", mu, "--schedule", tmp_path / "step_schedule.json",
-                             "--rounds", "1", "--schedule-out", tmp_path / "seg.json", "-o", out], capsys)
+    code, stdout, err = run(
+        [
+            "estimate-projections",
+            proj,
+            "--mu",
+            mu,
+            "--schedule",
+            tmp_path / "step_schedule.json",
+            "--rounds",
+            "1",
+            "--schedule-out",
+            tmp_path / "seg.json",
+            "-o",
+            out,
+        ],
+        capsys,
+    )
     assert code == 0, err
     assert "round 1/1" in stdout
     ms = read_motion_file(out)
@@ -229,16 +273,31 @@ def test_cli_simulate_step_and_round_trip_into_recon_mc(tmp_path, capsys):
     assert ms.frames[0].motion.allclose(RigidMotion.identity())
     info = json.loads(out.read_text())["estimate_projections"]
     assert info["segments"] == "given" and info["step_at_views"] == [10]
-    code, _, err = run(["recon-mc", proj, "--motion", tmp_path / "step_schedule.json", "--states-from", out,
-                        "--mu", mu, "--iterations", "1", "-o", tmp_path / "mc.nii.gz", "-q"], capsys)
+    code, _, err = run(
+        [
+            "recon-mc",
+            proj,
+            "--motion",
+            tmp_path / "step_schedule.json",
+            "--states-from",
+            out,
+            "--mu",
+            mu,
+            "--iterations",
+            "1",
+            "-o",
+            tmp_path / "mc.nii.gz",
+            "-q",
+        ],
+        capsys,
+    )
     assert code == 0, err
     written = read_schedule(tmp_path / "seg.json")
     assert np.allclose(written.states[1].matrix, ms.frames[1].motion.matrix)
     # a schedule that does not fit the projections: a clean error, no output
     bad = tmp_path / "bad_schedule.json"
     write_schedule(bad, step_schedule(np.zeros(20, int), [RigidMotion.identity()]))
-    code, _, err = run(["estimate-projections", proj, "--mu", mu, "--schedule", bad, "-o", tmp_path / "x.json"],
-                       capsys)
+    code, _, err = run(["estimate-projections", proj, "--mu", mu, "--schedule", bad, "-o", tmp_path / "x.json"], capsys)
     assert code == 1 and err.startswith("Error:") and "20 views" in err
     assert not (tmp_path / "x.json").exists()
     data = read_projection_file(proj)

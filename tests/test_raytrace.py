@@ -160,9 +160,7 @@ def test_radius_per_view_sets_the_blur():
     pr = rp.forward(fine_point(rp, ijk))
     w = [fwhm_from_variance(pr[v].sum(axis=0), g.bin_mm) for v in range(2)]
     want = [
-        fwhm_from_variance(
-            model_profile(z, float(g.collimator.sigma_mm(r - y)), g.n_v, g.bin_mm), g.bin_mm
-        )
+        fwhm_from_variance(model_profile(z, float(g.collimator.sigma_mm(r - y)), g.n_v, g.bin_mm), g.bin_mm)
         for r in (120.0, 260.0)
     ]
     assert w == pytest.approx(want, rel=0.005)

@@ -93,14 +93,40 @@ def pair(tmp_path_factory):
     d = tmp_path_factory.mktemp("realign")
     for c in (1, 2):
         ph = d / f"config{c}"
-        assert main(["simulate", "phantom", "mcat", "--size", "32", "--position", str(c), "-o", str(ph),
-                     "-q"]) == 0
-        assert main(["simulate", "project", str(ph / "activity.nii.gz"), "--mu", str(ph / "mu.nii.gz"),
-                     "--heart", str(ph / "heart.nii.gz"), "--views", "60", "--arc-deg", "180",
-                     "--start-deg", "225", "--counts-heart", "1M", "--seed", f"13-{c}",
-                     "-o", str(d / f"p{c}.nii.gz"), "-q"]) == 0
-    write_motion_file(d / "truth2.json", MotionSet(frames=[
-        MotionRecord(motion=RigidMotion.identity(), index=0), MotionRecord(motion=MCAT_MOTION, index=1)]))
+        assert main(["simulate", "phantom", "mcat", "--size", "32", "--position", str(c), "-o", str(ph), "-q"]) == 0
+        assert (
+            main(
+                [
+                    "simulate",
+                    "project",
+                    str(ph / "activity.nii.gz"),
+                    "--mu",
+                    str(ph / "mu.nii.gz"),
+                    "--heart",
+                    str(ph / "heart.nii.gz"),
+                    "--views",
+                    "60",
+                    "--arc-deg",
+                    "180",
+                    "--start-deg",
+                    "225",
+                    "--counts-heart",
+                    "1M",
+                    "--seed",
+                    f"13-{c}",
+                    "-o",
+                    str(d / f"p{c}.nii.gz"),
+                    "-q",
+                ]
+            )
+            == 0
+        )
+    write_motion_file(
+        d / "truth2.json",
+        MotionSet(
+            frames=[MotionRecord(motion=RigidMotion.identity(), index=0), MotionRecord(motion=MCAT_MOTION, index=1)]
+        ),
+    )
     return d
 
 
@@ -108,14 +134,29 @@ def test_reconstruct_mu_motion_moves_the_mu_map_before_attenuation_correction(pa
     """``--mu mu1 --mu-motion truth.json#1`` is the reconstruction with the moved μ-map itself."""
     d = pair
     out = tmp_path / "r.nii.gz"
-    code, _, err = _run(capsys, ["reconstruct", d / "p2.nii.gz", "--mu", d / "config1/mu.nii.gz",
-                                      "--mu-motion", f"{d / 'truth2.json'}#1", "-o", out,
-                                      "--iterations", 1, "--subsets", 10])
+    code, _, err = _run(
+        capsys,
+        [
+            "reconstruct",
+            d / "p2.nii.gz",
+            "--mu",
+            d / "config1/mu.nii.gz",
+            "--mu-motion",
+            f"{d / 'truth2.json'}#1",
+            "-o",
+            out,
+            "--iterations",
+            1,
+            "--subsets",
+            10,
+        ],
+    )
     assert code == 0, err
     data = read_projection_file(d / "p2.nii.gz")
     mu1 = read_volume(d / "config1/mu.nii.gz")
-    expected = reconstruct(data, mu_map_cm=move_image(mu1.data, affine=mu1.affine, motion=MCAT_MOTION),
-                           iterations=1, subsets=10)
+    expected = reconstruct(
+        data, mu_map_cm=move_image(mu1.data, affine=mu1.affine, motion=MCAT_MOTION), iterations=1, subsets=10
+    )
     assert np.allclose(read_volume(out).data, expected.image, rtol=1e-5, atol=1e-6 * expected.image.max())
     unmoved = reconstruct(data, mu_map_cm=mu1.data, iterations=1, subsets=10)
     assert not np.allclose(unmoved.image, expected.image, rtol=1e-3)
@@ -133,15 +174,18 @@ def test_reconstruct_mu_motion_moves_the_mu_map_before_attenuation_correction(pa
 def test_reconstruct_mu_motion_bad_specs_are_one_line_errors(pair, capsys, tmp_path, spec, extra, match):
     d = pair
     out = tmp_path / "r.nii.gz"
-    code, _, err = _run(capsys, ["reconstruct", d / "p2.nii.gz", "--mu", d / "config1/mu.nii.gz",
-                                 "--mu-motion", d / spec, "-o", out, *extra])
+    code, _, err = _run(
+        capsys,
+        ["reconstruct", d / "p2.nii.gz", "--mu", d / "config1/mu.nii.gz", "--mu-motion", d / spec, "-o", out, *extra],
+    )
     _assert_error(code, err, match)
     assert not out.exists()
 
 
 def test_reconstruct_mu_motion_needs_mu(pair, capsys, tmp_path):
-    code, _, err = _run(capsys, ["reconstruct", pair / "p2.nii.gz", "--mu-motion", pair / "truth2.json#1",
-                                 "-o", tmp_path / "r.nii.gz"])
+    code, _, err = _run(
+        capsys, ["reconstruct", pair / "p2.nii.gz", "--mu-motion", pair / "truth2.json#1", "-o", tmp_path / "r.nii.gz"]
+    )
     _assert_error(code, err, "give --mu too")
 
 
@@ -154,10 +198,33 @@ def test_realign_converges_and_ends_closer_to_the_truth_than_its_first_round(pai
     d = pair
     out = tmp_path / "motion.json"
     rec = tmp_path / "rec"
-    code, stdout, err = _run(capsys, ["realign", d / "p1.nii.gz", d / "p2.nii.gz", "--mu", d / "config1/mu.nii.gz",
-                                      "-o", out, "--refine", "--start", "identity", "--rounds", 10,
-                                      "--tol-deg", 0.1, "--tol-mm", 0.1, "--iterations", 2, "--subsets", 10,
-                                      "--recon-dir", rec])
+    code, stdout, err = _run(
+        capsys,
+        [
+            "realign",
+            d / "p1.nii.gz",
+            d / "p2.nii.gz",
+            "--mu",
+            d / "config1/mu.nii.gz",
+            "-o",
+            out,
+            "--refine",
+            "--start",
+            "identity",
+            "--rounds",
+            10,
+            "--tol-deg",
+            0.1,
+            "--tol-mm",
+            0.1,
+            "--iterations",
+            2,
+            "--subsets",
+            10,
+            "--recon-dir",
+            rec,
+        ],
+    )
     assert code == 0, err
     assert "round 1: change" in err and "(settled)" in err
     assert "realign: settled after" in stdout
@@ -178,8 +245,9 @@ def test_realign_converges_and_ends_closer_to_the_truth_than_its_first_round(pai
     pts = grid_points_mm(obj, obj.data > 0)
 
     def err_deg_mm(matrix):
-        e = motion_error(RigidMotion.from_matrix(matrix, orthonormalize=True), MCAT_MOTION,
-                         points_mm=pts, center_mm=pts.mean(axis=0))
+        e = motion_error(
+            RigidMotion.from_matrix(matrix, orthonormalize=True), MCAT_MOTION, points_mm=pts, center_mm=pts.mean(axis=0)
+        )
         return e.rotation_error_deg, e.mean_displacement_error_mm
 
     first = err_deg_mm(rounds[1]["frames"][0]["matrix"])
@@ -198,8 +266,9 @@ def test_realign_core_nac_start_and_history(pair):
     p1, p2 = read_projection_file(d / "p1.nii.gz"), read_projection_file(d / "p2.nii.gz")
     mu = read_volume(d / "config1/mu.nii.gz").data
     seen = []
-    res = realign(p1, [p2], mu_map_cm=mu, start="nac", rounds=1, method="pa", iterations=1, subsets=10,
-                  on_round=seen.append)
+    res = realign(
+        p1, [p2], mu_map_cm=mu, start="nac", rounds=1, method="pa", iterations=1, subsets=10, on_round=seen.append
+    )
     assert [r.round for r in seen] == [0, 1] and res.n_rounds == 1
     assert seen[0].rmsd and seen[0].max_change_deg > 5.0  # the start is already near the 15° motion
     assert res.rounds[1].mu_motions[0].allclose(res.rounds[0].motions[0])
@@ -221,12 +290,14 @@ def test_realign_refuses_inputs_it_cannot_use(pair, capsys, tmp_path):
         realign(p1, [p1], mu_map_cm=mu.data, start="psychic")
     write_image(tmp_path / "mu_small.nii.gz", Volume(mu.data[:, :, :30], mu.affine))
     out = tmp_path / "m.json"
-    code, _, err = _run(capsys, ["realign", d / "p1.nii.gz", d / "p2.nii.gz", "--mu", tmp_path / "mu_small.nii.gz",
-                                 "-o", out])
+    code, _, err = _run(
+        capsys, ["realign", d / "p1.nii.gz", d / "p2.nii.gz", "--mu", tmp_path / "mu_small.nii.gz", "-o", out]
+    )
     _assert_error(code, err, "mu_small.nii.gz")
     assert not out.exists()
-    code, _, err = _run(capsys, ["realign", d / "p1.nii.gz", tmp_path / "nothing.nii.gz", "--mu",
-                                 d / "config1/mu.nii.gz", "-o", out])
+    code, _, err = _run(
+        capsys, ["realign", d / "p1.nii.gz", tmp_path / "nothing.nii.gz", "--mu", d / "config1/mu.nii.gz", "-o", out]
+    )
     _assert_error(code, err, "nothing.nii.gz")
     assert not out.exists()
 
@@ -234,10 +305,11 @@ def test_realign_refuses_inputs_it_cannot_use(pair, capsys, tmp_path):
 def test_recon_paths_are_unique():
     from pathlib import Path
 
-    assert recon_paths(Path("r"), [Path("a/p1.nii.gz"), Path("b/p2.dcm")]) == [Path("r/p1.nii.gz"),
-                                                                               Path("r/p2.nii.gz")]
-    assert recon_paths(Path("r"), [Path("a/p.nii.gz"), Path("b/p.nii.gz")]) == [Path("r/0_p.nii.gz"),
-                                                                               Path("r/1_p.nii.gz")]
+    assert recon_paths(Path("r"), [Path("a/p1.nii.gz"), Path("b/p2.dcm")]) == [Path("r/p1.nii.gz"), Path("r/p2.nii.gz")]
+    assert recon_paths(Path("r"), [Path("a/p.nii.gz"), Path("b/p.nii.gz")]) == [
+        Path("r/0_p.nii.gz"),
+        Path("r/1_p.nii.gz"),
+    ]
 
 
 def test_recon_mc_moves_the_mu_map_with_each_state_from_an_estimated_motion_file():
@@ -263,9 +335,12 @@ def test_recon_mc_moves_the_mu_map_with_each_state_from_an_estimated_motion_file
     schedule = states_from(MotionSet(frames=[MotionRecord(motion=estimated)]), schedule, source=Path("motion.json"))
     system = MotionModelledSystem(SpectProjector(g, mu_map_cm=mu), schedule, interp="gaussian")
     affine = g.image_affine()
-    w = interpolation_matrix(input_shape=mu.shape, output_shape=mu.shape, interp="gaussian",
-                             vmap=voxel_map(reference_affine=affine, moving_affine=affine,
-                                            motion=estimated.inverse()))
+    w = interpolation_matrix(
+        input_shape=mu.shape,
+        output_shape=mu.shape,
+        interp="gaussian",
+        vmap=voxel_map(reference_affine=affine, moving_affine=affine, motion=estimated.inverse()),
+    )
     mu_state = system._projectors[1].mu_map_cm
     assert mu_state is not None
     assert np.allclose(mu_state, (w @ mu.ravel()).reshape(mu.shape), atol=1e-6)
@@ -281,9 +356,29 @@ def test_realign_handles_several_moving_acquisitions_in_order(pair, capsys, tmp_
     each, in order; the second stays near the identity; --recon-dir names clash-free files."""
     d = pair
     out = tmp_path / "m.json"
-    code, _, err = _run(capsys, ["realign", d / "p1.nii.gz", d / "p2.nii.gz", d / "p1.nii.gz", "--mu",
-                                 d / "config1/mu.nii.gz", "-o", out, "--method", "pa", "--no-refine", "--rounds", 1,
-                                 "--iterations", 1, "-q", "--recon-dir", tmp_path / "rec"])
+    code, _, err = _run(
+        capsys,
+        [
+            "realign",
+            d / "p1.nii.gz",
+            d / "p2.nii.gz",
+            d / "p1.nii.gz",
+            "--mu",
+            d / "config1/mu.nii.gz",
+            "-o",
+            out,
+            "--method",
+            "pa",
+            "--no-refine",
+            "--rounds",
+            1,
+            "--iterations",
+            1,
+            "-q",
+            "--recon-dir",
+            tmp_path / "rec",
+        ],
+    )
     assert code == 0, err
     ms = read_motion_file(out)
     assert [f.index for f in ms.frames] == [0, 1]

@@ -64,12 +64,8 @@ def _small_phantom(g, motion=None):
     body = dict(center_mm=(0.0, 0.0, 0.0), semi_axes_mm=(48.0, 36.0, 56.0))
     act = (
         ellipsoid(g, value=1.0, motion=motion, **body)
-        + ellipsoid(
-            g, center_mm=(14.0, 8.0, 4.0), semi_axes_mm=(12.0, 10.0, 14.0), value=4.0, motion=motion
-        )
-        - ellipsoid(
-            g, center_mm=(-16.0, -6.0, -8.0), semi_axes_mm=(9.0, 9.0, 9.0), value=0.8, motion=motion
-        )
+        + ellipsoid(g, center_mm=(14.0, 8.0, 4.0), semi_axes_mm=(12.0, 10.0, 14.0), value=4.0, motion=motion)
+        - ellipsoid(g, center_mm=(-16.0, -6.0, -8.0), semi_axes_mm=(9.0, 9.0, 9.0), value=0.8, motion=motion)
     )
     mu = ellipsoid(g, value=MU_WATER_CM, motion=motion, **body)
     return act, mu
@@ -172,9 +168,7 @@ def test_postfilter_has_the_requested_fwhm():
     g = make_geometry(n_u=32, n_v=32, n_views=1)
     out = postfilter(point(g, (16, 16, 16)), fwhm_mm=12.0, voxel_mm=g.bin_mm)
     assert out.sum() == pytest.approx(1.0, rel=1e-5)
-    assert fwhm_from_variance(out.sum(axis=(0, 1)), g.bin_mm, sheppard=False) == pytest.approx(
-        12.0, rel=0.02
-    )
+    assert fwhm_from_variance(out.sum(axis=(0, 1)), g.bin_mm, sheppard=False) == pytest.approx(12.0, rel=0.02)
     with pytest.raises(InputError):
         postfilter(out, fwhm_mm=-1.0, voxel_mm=4.0)
 
@@ -208,16 +202,12 @@ def test_dew_and_tew_estimates_follow_their_formulas():
     data = _windows_data(g, np.full(shape, 100.0, np.float32), lower, upper)
     assert np.allclose(scatter_estimate(data, method="dew"), 0.5 * 7.0)
     assert np.allclose(scatter_estimate(data, method="dew", dew_k=0.8), 0.8 * 7.0)
-    assert np.allclose(
-        scatter_estimate(data, method="tew"), (7.0 / 3.5 + 3.0 / 3.5) * 28.1 / 2.0, rtol=1e-6
-    )
+    assert np.allclose(scatter_estimate(data, method="tew"), (7.0 / 3.5 + 3.0 / 3.5) * 28.1 / 2.0, rtol=1e-6)
     assert scatter_estimate(data, method="none") is None
 
 
 def test_missing_scatter_windows_are_a_clear_error():
-    g = make_geometry(
-        n_u=8, n_v=4, n_views=2, windows=(PHOTOPEAK, EnergyWindow("scatter_lower", 120.0, 10.0))
-    )
+    g = make_geometry(n_u=8, n_v=4, n_views=2, windows=(PHOTOPEAK, EnergyWindow("scatter_lower", 120.0, 10.0)))
     data = _windows_data(g, np.ones((2, 8, 4), np.float32), np.ones((2, 8, 4), np.float32))
     with pytest.raises(InputError, match="scatter_upper"):
         scatter_estimate(data, method="tew")
@@ -317,9 +307,7 @@ def test_motion_operators_and_the_whole_system_have_exact_adjoints(interp):
 def test_states_with_zero_weight_are_skipped():
     g = make_geometry(n_u=16, n_v=6, n_views=4)
     m = RigidMotion.from_translation((8.0, 0.0, 0.0))
-    sched = MotionSchedule(
-        states=(RigidMotion.identity(), m), weights=np.array([[1, 0], [1, 0], [0, 1], [0, 1]])
-    )
+    sched = MotionSchedule(states=(RigidMotion.identity(), m), weights=np.array([[1, 0], [1, 0], [0, 1], [0, 1]]))
     proj = SpectProjector(g)
     system = MotionModelledSystem(proj, sched, interp="linear")
     x = np.random.default_rng(1).random(g.image_shape).astype(np.float32)
@@ -332,18 +320,14 @@ def test_recon_mc_puts_a_moved_point_source_at_the_reference_position():
     g = make_geometry(n_u=32, n_v=16, bin_mm=4.0, n_views=24, arc_deg=360.0, radius_mm=150.0)
     ref_ijk, moved_ijk = (12, 18, 8), (15, 9, 9)  # moved_ijk = M·ref_ijk for _rot90_motion()
     m = _rot90_motion()
-    sched = periodic(
-        (RigidMotion.identity(), m), n_views=g.n_views
-    )  # views alternate between the states
+    sched = periodic((RigidMotion.identity(), m), n_views=g.n_views)  # views alternate between the states
     proj = SpectProjector(g)
     # Projections simulated view by view from the image in that view's pose.
     pose = [point(g, ref_ijk), point(g, moved_ijk)]
     state = np.argmax(sched.weights, axis=1)
     y = np.stack([proj.forward(pose[state[v]], views=[v])[0] for v in range(g.n_views)])
     for interp in ("gaussian", "linear"):
-        img = osem(
-            y, MotionModelledSystem(proj, sched, interp=interp), iterations=8, subsets=4
-        ).image
+        img = osem(y, MotionModelledSystem(proj, sched, interp=interp), iterations=8, subsets=4).image
         assert np.unravel_index(np.argmax(img), img.shape) == ref_ijk
         near = img[
             ref_ijk[0] - 2 : ref_ijk[0] + 3,
@@ -351,9 +335,7 @@ def test_recon_mc_puts_a_moved_point_source_at_the_reference_position():
             ref_ijk[2] - 2 : ref_ijk[2] + 3,
         ]
         assert near.sum() > 0.8 * img.sum()
-    plain = osem(
-        y, proj, iterations=8, subsets=4
-    ).image  # without the motion model: two blurred sources
+    plain = osem(y, proj, iterations=8, subsets=4).image  # without the motion model: two blurred sources
     assert plain[moved_ijk] > 0.3 * plain[ref_ijk]
 
 
@@ -364,22 +346,14 @@ def test_recon_mc_of_mixed_data_is_closer_to_the_true_motion_reconstruction(coun
     act1, mu1 = _small_phantom(g)
     act2, mu2 = _small_phantom(g, motion=m)  # drawn analytically in the moved pose
     p1 = SpectProjector(g, mu_map_cm=mu1)
-    clean = 0.5 * p1.forward(act1) + 0.5 * p1.with_mu_map(mu2).forward(
-        act2
-    )  # back and forth at every view
-    y = (
-        np.random.default_rng(int(counts))
-        .poisson(clean * (counts / clean.sum()))
-        .astype(np.float32)
-    )
+    clean = 0.5 * p1.forward(act1) + 0.5 * p1.with_mu_map(mu2).forward(act2)  # back and forth at every view
+    y = np.random.default_rng(int(counts)).poisson(clean * (counts / clean.sum())).astype(np.float32)
     sched = alternating((RigidMotion.identity(), m), n_views=g.n_views)
     # An estimate 1.5° and 1.4 mm off the true motion, as a GCOM estimate might be.
     estimate = m @ RigidMotion.from_euler((0.0, 0.0, 1.5), translation_mm=(1.0, 1.0, 0.0))
     kw = dict(iterations=4, subsets=6)
     truth = osem(y, MotionModelledSystem(p1, sched), **kw).image
-    compensated = osem(
-        y, MotionModelledSystem(p1, sched.with_states((RigidMotion.identity(), estimate))), **kw
-    ).image
+    compensated = osem(y, MotionModelledSystem(p1, sched.with_states((RigidMotion.identity(), estimate))), **kw).image
     uncompensated = osem(y, p1, **kw).image
     assert rmse(compensated, truth) < 0.5 * rmse(uncompensated, truth)
 

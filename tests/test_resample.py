@@ -25,10 +25,22 @@ def test_brings_moving_back_onto_reference():
     truth = RigidMotion.from_euler((3.0, 10.0, -4.0), translation_mm=(5.0, -3.0, 2.0))
     ref = blob_phantom((40, 40, 40))
     mov = blob_phantom((40, 40, 40), motion=truth)
-    back = resample_volume(mov.data, moving_affine=mov.affine, reference_shape=ref.shape,
-                           reference_affine=ref.affine, motion=truth, interp="cubic")
-    wrong = resample_volume(mov.data, moving_affine=mov.affine, reference_shape=ref.shape,
-                            reference_affine=ref.affine, motion=truth.inverse(), interp="cubic")
+    back = resample_volume(
+        mov.data,
+        moving_affine=mov.affine,
+        reference_shape=ref.shape,
+        reference_affine=ref.affine,
+        motion=truth,
+        interp="cubic",
+    )
+    wrong = resample_volume(
+        mov.data,
+        moving_affine=mov.affine,
+        reference_shape=ref.shape,
+        reference_affine=ref.affine,
+        motion=truth.inverse(),
+        interp="cubic",
+    )
     peak = ref.data.max()
     assert np.abs(back - ref.data).max() < 0.05 * peak
     assert np.abs(wrong - ref.data).max() > 0.5 * peak
@@ -38,8 +50,11 @@ def test_brings_moving_back_onto_reference():
 def test_stride_is_an_exact_sub_lattice(stride):
     rng = np.random.default_rng(2)
     img = rng.random((21, 18, 17), dtype=np.float32)
-    vm = voxel_map(reference_affine=np.eye(4), moving_affine=np.eye(4),
-                   motion=RigidMotion.from_euler((4, -3, 7), translation_mm=(0.3, -0.7, 1.1)))
+    vm = voxel_map(
+        reference_affine=np.eye(4),
+        moving_affine=np.eye(4),
+        motion=RigidMotion.from_euler((4, -3, 7), translation_mm=(0.3, -0.7, 1.1)),
+    )
     full = resample(img, vm, output_shape=img.shape, interp="linear")
     sub = resample(img, vm, output_shape=img.shape, interp="linear", stride=stride)
     np.testing.assert_allclose(sub, full[::stride, ::stride, ::stride], atol=1e-6)
@@ -58,8 +73,11 @@ def test_threads_do_not_change_the_result():
 def test_linear_matrix_equals_ndimage_path():
     rng = np.random.default_rng(4)
     img = rng.random((14, 13, 12), dtype=np.float32)
-    vm = voxel_map(reference_affine=np.eye(4), moving_affine=np.eye(4),
-                   motion=RigidMotion.from_euler((8, -5, 12), translation_mm=(0.4, 1.3, -0.8), center_mm=(6, 6, 6)))
+    vm = voxel_map(
+        reference_affine=np.eye(4),
+        moving_affine=np.eye(4),
+        motion=RigidMotion.from_euler((8, -5, 12), translation_mm=(0.4, 1.3, -0.8), center_mm=(6, 6, 6)),
+    )
     w = interpolation_matrix(input_shape=img.shape, output_shape=img.shape, vmap=vm, interp="linear")
     via_matrix = (w @ img.ravel()).reshape(img.shape)
     via_ndimage = resample(img, vm, output_shape=img.shape, interp="linear")
@@ -70,8 +88,11 @@ def test_linear_matrix_equals_ndimage_path():
 def test_matrix_adjoint_dot_product(interp):
     rng = np.random.default_rng(5)
     shape_in, shape_out = (11, 12, 13), (10, 9, 14)
-    vm = voxel_map(reference_affine=np.eye(4), moving_affine=np.eye(4),
-                   motion=RigidMotion.from_euler((10, 20, -15), translation_mm=(0.5, -1.5, 1.0), center_mm=(5, 5, 6)))
+    vm = voxel_map(
+        reference_affine=np.eye(4),
+        moving_affine=np.eye(4),
+        motion=RigidMotion.from_euler((10, 20, -15), translation_mm=(0.5, -1.5, 1.0), center_mm=(5, 5, 6)),
+    )
     w = interpolation_matrix(input_shape=shape_in, output_shape=shape_out, vmap=vm, interp=interp)
     x = rng.random(np.prod(shape_in))
     y = rng.random(np.prod(shape_out))
@@ -93,16 +114,23 @@ def test_gaussian_interpolation_properties():
     assert out.sum() == pytest.approx(1.0, rel=1e-5)  # a unit impulse keeps its mass
     # A constant image stays constant away from the border (normalised weights).
     const = np.full((9, 9, 9), 3.0, np.float32)
-    vm2 = voxel_map(reference_affine=np.eye(4), moving_affine=np.eye(4),
-                    motion=RigidMotion.from_euler((0, 0, 10), translation_mm=(0.3, 0.2, 0.1), center_mm=(4, 4, 4)))
+    vm2 = voxel_map(
+        reference_affine=np.eye(4),
+        moving_affine=np.eye(4),
+        motion=RigidMotion.from_euler((0, 0, 10), translation_mm=(0.3, 0.2, 0.1), center_mm=(4, 4, 4)),
+    )
     moved = resample(const, vm2, output_shape=const.shape, interp="gaussian")
     np.testing.assert_allclose(moved[2:-2, 2:-2, 2:-2], 3.0, rtol=1e-5)
 
 
 def test_unknown_interpolation():
     with pytest.raises(ValueError, match="unknown interpolation"):
-        resample(np.zeros((4, 4, 4), np.float32), voxel_map(reference_affine=np.eye(4), moving_affine=np.eye(4)),
-                 output_shape=(4, 4, 4), interp="sinc")
+        resample(
+            np.zeros((4, 4, 4), np.float32),
+            voxel_map(reference_affine=np.eye(4), moving_affine=np.eye(4)),
+            output_shape=(4, 4, 4),
+            interp="sinc",
+        )
 
 
 def test_center_of_mass_is_the_weighted_mean_of_voxel_centres():

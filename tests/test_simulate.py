@@ -31,16 +31,11 @@ def geometry():
 
 @pytest.fixture(scope="module")
 def mcat_states():
-    return [
-        S.ObjectState.from_phantom(P.mcat(size=N, motion=m, supersample=2))
-        for _, m in P.paper_states("mcat")
-    ]
+    return [S.ObjectState.from_phantom(P.mcat(size=N, motion=m, supersample=2)) for _, m in P.paper_states("mcat")]
 
 
 def simulate(states, geometry, **kw):
-    return S.simulate_acquisition(
-        states, geometry, projector_for=sum_projector_factory(geometry), **kw
-    )
+    return S.simulate_acquisition(states, geometry, projector_for=sum_projector_factory(geometry), **kw)
 
 
 def test_counts_in_the_heart_scale_exactly(mcat_states, geometry):
@@ -53,15 +48,11 @@ def test_counts_in_the_heart_scale_exactly(mcat_states, geometry):
     # heart and rest projected separately add up to the whole object
     whole = SumProjector(geometry).forward(mcat_states[0].activity.data).astype(np.float64)
     np.testing.assert_allclose(sim.expected["photopeak"], sim.scale * whole, rtol=1e-4, atol=1e-6)
-    assert sim.projections.photopeak.sum(dtype=np.float64) == pytest.approx(
-        sim.total_counts, rel=1e-5
-    )
+    assert sim.projections.photopeak.sum(dtype=np.float64) == pytest.approx(sim.total_counts, rel=1e-5)
     for c in (5e5, 1e5):
         other = simulate(mcat_states[:1], geometry, counts_heart=c, noise=False)
         assert other.heart_counts == pytest.approx(c, rel=1e-12)
-        np.testing.assert_allclose(
-            other.expected["photopeak"], sim.expected["photopeak"] * (c / 1e6), rtol=1e-12
-        )
+        np.testing.assert_allclose(other.expected["photopeak"], sim.expected["photopeak"] * (c / 1e6), rtol=1e-12)
 
 
 @pytest.mark.parametrize("scatter", [None, S.ScatterModel()])
@@ -69,9 +60,7 @@ def test_total_counts_scale_exactly(mcat_states, geometry, scatter):
     sim = simulate(
         mcat_states,
         geometry,
-        schedule=S.orbit_schedule(
-            [RigidMotion.identity(), P.MCAT_MOTION], geometry, kind="alternating"
-        ),
+        schedule=S.orbit_schedule([RigidMotion.identity(), P.MCAT_MOTION], geometry, kind="alternating"),
         counts_total=2.5e6,
         scatter=scatter,
         noise=False,
@@ -113,12 +102,8 @@ def test_alternating_schedule_mixes_the_states_at_every_view(mcat_states, geomet
         noise=False,
     )
     assert mixed.scale == 1.0
-    singles = [
-        SumProjector(geometry).forward(s.activity.data).astype(np.float64) for s in mcat_states
-    ]
-    np.testing.assert_allclose(
-        mixed.expected["photopeak"], 0.5 * singles[0] + 0.5 * singles[1], rtol=1e-4, atol=1e-5
-    )
+    singles = [SumProjector(geometry).forward(s.activity.data).astype(np.float64) for s in mcat_states]
+    np.testing.assert_allclose(mixed.expected["photopeak"], 0.5 * singles[0] + 0.5 * singles[1], rtol=1e-4, atol=1e-5)
     # one projector per state, built with that state's (moved) μ-map
     assert len(log) == 2
     for proj, st in zip(log, mcat_states, strict=True):
@@ -138,10 +123,7 @@ def test_periodic_schedule_follows_time_steps_on_two_heads():
     slow = S.orbit_schedule(motions, g, kind="periodic", period_steps=2)
     np.testing.assert_array_equal(slow.weights.argmax(axis=1), (steps // 2) % 4)
     # each state is projected only at its own views
-    states = [
-        S.ObjectState.from_phantom(P.anthropomorphic(size=N, motion=m, supersample=1))
-        for m in motions
-    ]
+    states = [S.ObjectState.from_phantom(P.anthropomorphic(size=N, motion=m, supersample=1)) for m in motions]
     log = []
     sim = S.simulate_acquisition(
         states,
@@ -170,22 +152,16 @@ def test_scatter_windows_follow_the_tew_model(mcat_states, geometry):
     names = [w.name for w in sim.projections.geometry.windows]
     assert names == ["photopeak", "scatter_lower", "scatter_upper"]
     e = sim.expected
-    primary = sim.scale * SumProjector(geometry).forward(mcat_states[0].activity.data).astype(
-        np.float64
-    )
+    primary = sim.scale * SumProjector(geometry).forward(mcat_states[0].activity.data).astype(np.float64)
     scatter = e["photopeak"] - primary
     w_pk, w_lo, w_up = 28.1, 6.0, 6.0
     tew = (e["scatter_lower"] / w_lo + e["scatter_upper"] / w_up) * w_pk / 2.0
     np.testing.assert_allclose(tew, scatter, rtol=1e-3, atol=1e-3 * scatter.max())
     assert 0.8 * 0.3 * primary.sum() < scatter.sum() <= 0.3 * primary.sum() * (1 + 1e-9)
     # dual window: with no upper scatter, k · C_lower with k = w_peak / (2 w_lower) is exact
-    dew = simulate(
-        mcat_states[:1], geometry, counts_total=1e6, scatter=S.ScatterModel(), noise=False
-    )
+    dew = simulate(mcat_states[:1], geometry, counts_total=1e6, scatter=S.ScatterModel(), noise=False)
     assert [w.name for w in dew.projections.geometry.windows] == ["photopeak", "scatter_lower"]
-    prim = dew.scale * SumProjector(geometry).forward(mcat_states[0].activity.data).astype(
-        np.float64
-    )
+    prim = dew.scale * SumProjector(geometry).forward(mcat_states[0].activity.data).astype(np.float64)
     k = w_pk / (2 * w_lo)
     np.testing.assert_allclose(
         k * dew.expected["scatter_lower"],
@@ -297,11 +273,7 @@ def test_simulate_phantom_acquisition(geometry):
     assert sim.total_counts == pytest.approx(1e5)
     assert acq.schedule.names == ("unmoved", "moved")
     md = sim.projections.metadata
-    assert (
-        md["phantom"] == "gated"
-        and md["cardiac_state"] == "es"
-        and md["schedule_kind"] == "alternating"
-    )
+    assert md["phantom"] == "gated" and md["cardiac_state"] == "es" and md["schedule_kind"] == "alternating"
     ref = P.gated(state="es", size=N, supersample=1)
     np.testing.assert_allclose(acq.baseline_center_mm, S.center_of_mass_mm(ref.activity))
 
@@ -353,9 +325,7 @@ def test_geometry_from_image_grid_and_orbit_clearance():
     tight = S.geometry_for_image(ph.activity, n_views=4, arc_deg=360.0, radius_mm=120.0)
     with pytest.raises(InputError, match="radius of rotation above"):
         S.check_orbit_clearance([ph.mu], tight)
-    oblique = Volume(
-        ph.activity.data, RigidMotion.from_euler((0, 0, 10)).matrix @ ph.activity.affine
-    )
+    oblique = Volume(ph.activity.data, RigidMotion.from_euler((0, 0, 10)).matrix @ ph.activity.affine)
     with pytest.raises(InputError, match="axis-aligned"):
         S.geometry_for_image(oblique, n_views=4, arc_deg=180.0)
     slab = Volume(np.zeros((N, N // 2, N), np.float32), image_affine((N, N // 2, N), BIN))

@@ -24,9 +24,7 @@ from gcomreg.volume import Volume
 
 
 def geometry(n=16, views=8):
-    return acquisition_geometry(
-        n_u=n, n_v=n, bin_mm=400.0 / n, n_views=views, arc_deg=180.0, start_deg=225.0
-    )
+    return acquisition_geometry(n_u=n, n_v=n, bin_mm=400.0 / n, n_views=views, arc_deg=180.0, start_deg=225.0)
 
 
 def factory_for(g, k):
@@ -78,9 +76,7 @@ def test_oversampled_acquisition_moves_the_phantom_per_view_like_the_reconstruct
     kw = dict(schedule_kind="periodic", period_steps=2, supersample=2, counts_heart=1e5, noise=False)
     fine = simulate_phantom_acquisition("mcat", states, g, projector_for=factory_for(g, 2), oversample=2, **kw)
     own = simulate_phantom_acquisition("mcat", states, g, projector_for=factory_for(g, 1), **kw)
-    swapped = simulate_phantom_acquisition(
-        "mcat", states[::-1], g, projector_for=factory_for(g, 1), **kw
-    )
+    swapped = simulate_phantom_acquisition("mcat", states[::-1], g, projector_for=factory_for(g, 1), **kw)
     sim = fine.simulated
     assert sim.heart_counts == pytest.approx(1e5)
     assert sim.projections.metadata["oversample"] == 2
@@ -111,9 +107,25 @@ def test_cli_project_and_acquisition_with_oversampling(tmp_path, capsys):
     for k in (1, 2):
         out = tmp_path / f"p{k}.nii.gz"
         code, _, err = run(
-            ["simulate", "project", ph / "activity.nii.gz", "--mu", ph / "mu.nii.gz",
-             "--heart", ph / "heart.nii.gz", "--counts-heart", "1e5", "--views", "6",
-             "--noise-free", "--oversample", k, "-o", out, "-q"],
+            [
+                "simulate",
+                "project",
+                ph / "activity.nii.gz",
+                "--mu",
+                ph / "mu.nii.gz",
+                "--heart",
+                ph / "heart.nii.gz",
+                "--counts-heart",
+                "1e5",
+                "--views",
+                "6",
+                "--noise-free",
+                "--oversample",
+                k,
+                "-o",
+                out,
+                "-q",
+            ],
             capsys,
         )
         assert code == 0, err
@@ -125,8 +137,24 @@ def test_cli_project_and_acquisition_with_oversampling(tmp_path, capsys):
     assert outs[2].photopeak.shape == outs[1].photopeak.shape == (6, 16, 16)
     assert rel_l2(outs[2].photopeak, outs[1].photopeak) < 0.08
     code, _, err = run(
-        ["simulate", "acquisition", "mcat", "--size", "16", "--supersample", "1", "--views", "6",
-         "--oversample", "2", "--seed", "3", "-o", tmp_path / "m.nii.gz", "-q"],
+        [
+            "simulate",
+            "acquisition",
+            "mcat",
+            "--size",
+            "16",
+            "--supersample",
+            "1",
+            "--views",
+            "6",
+            "--oversample",
+            "2",
+            "--seed",
+            "3",
+            "-o",
+            tmp_path / "m.nii.gz",
+            "-q",
+        ],
         capsys,
     )
     assert code == 0, err
@@ -134,8 +162,7 @@ def test_cli_project_and_acquisition_with_oversampling(tmp_path, capsys):
     assert m.metadata["projector"] == "gcomreg.raytrace.RayProjector"
     assert m.metadata["oversample"] == 2 and m.geometry.n_views == 6
     code, _, err = run(
-        ["simulate", "acquisition", "mcat", "--size", "16", "--oversample", "5",
-         "-o", tmp_path / "x.nii.gz", "-q"],
+        ["simulate", "acquisition", "mcat", "--size", "16", "--oversample", "5", "-o", tmp_path / "x.nii.gz", "-q"],
         capsys,
     )
     assert code == 2 and "--oversample" in err
@@ -211,8 +238,7 @@ def test_an_oversampled_phantom_acquisition_projects_the_fine_evaluation_not_rep
     direct = ray.forward(fine.activity.data) * sim.scale
     assert np.allclose(sim.expected["photopeak"], direct, rtol=1e-4, atol=1e-5 * direct.max())
     coarse = ObjectState.from_phantom(make_phantom("mcat", size=16, motion=state[0][1], supersample=2))
-    rep = project_states([replicate_state(coarse, g, oversample=2)], g, projector_for=factory_for(g, 2),
-                         oversample=2)
+    rep = project_states([replicate_state(coarse, g, oversample=2)], g, projector_for=factory_for(g, 2), oversample=2)
     err = rel_l2(rep.total * sim.scale, sim.expected["photopeak"])
     assert err > 0.01  # another object, not the same voxels copied
 
@@ -229,8 +255,7 @@ def test_a_fine_evaluated_uniform_cylinder_projects_to_the_analytic_attenuated_l
     r_mm, mu_cm, k = 50.0, 0.15, 2
     model = PhantomModel(
         name="cylinder",
-        compartments=(Compartment("body", "body", EllipticCylinder((0.0, 0.0, 0.0), (r_mm, r_mm), 100.0),
-                                  1.0, mu_cm),),
+        compartments=(Compartment("body", "body", EllipticCylinder((0.0, 0.0, 0.0), (r_mm, r_mm), 100.0), 1.0, mu_cm),),
         activity_unit="relative",
         heart_center_mm=(0.0, 0.0, 0.0),
     )

@@ -57,8 +57,13 @@ def test_one_estimate_per_position_method_and_replicate_against_the_exact_motion
         assert truth.allclose(exact[case], atol=1e-9)  # position 1 is the identity
         got = RigidMotion.from_matrix(e["matrix"], orthonormalize=True)
         assert e["rotation_error_deg"] == pytest.approx(rotation_error_deg(got, truth), abs=1e-6)
-        for key in ("rotation_error_deg", "mean_displacement_error_mm", "rotation_error_vs_tracker_deg",
-                    "mean_displacement_error_vs_tracker_mm", "displacement_error_at_center_mm"):
+        for key in (
+            "rotation_error_deg",
+            "mean_displacement_error_mm",
+            "rotation_error_vs_tracker_deg",
+            "mean_displacement_error_vs_tracker_mm",
+            "displacement_error_at_center_mm",
+        ):
             assert math.isfinite(e[key]) and e[key] >= 0.0, (case, key)
     # The replicates are different noise draws: different estimates.
     assert est[("position2", "gcom", 0)]["matrix"] != est[("position2", "gcom", 1)]["matrix"]
@@ -112,8 +117,10 @@ def test_compensation_beats_no_compensation(results):
         polar = _by([r for r in results["polar_maps"] if r["replicate"] == rep], "reconstruction")
         assert set(polar) == {"tracker", "none", "gcom", "gcom+refine", "exact"}
         assert polar["tracker"]["mean_abs_shape_difference_vs_tracker_pct"] == 0.0
-        assert (polar["gcom"]["max_abs_shape_difference_vs_tracker_pct"]
-                < 0.5 * polar["none"]["mean_abs_shape_difference_vs_tracker_pct"])
+        assert (
+            polar["gcom"]["max_abs_shape_difference_vs_tracker_pct"]
+            < 0.5 * polar["none"]["mean_abs_shape_difference_vs_tracker_pct"]
+        )
         for p in polar.values():
             means = np.array([p["segment_means"][str(s)] for s in range(1, 18)])
             assert np.all(np.isfinite(means)) and np.all(means > 0)
@@ -123,23 +130,30 @@ def test_compensation_beats_no_compensation(results):
 def test_statistics_follow_from_the_replicates(results):
     """Table IV's mean ± SD (min–max) and the paired comparisons, recomputed from the estimates."""
     title = {"GCOM": "gcom", "PA": "pa", "GCOM + refine": "gcom+refine"}
-    keys = {"rot. err. (deg)": "rotation_error_deg", "mean displ. err. (mm)": "mean_displacement_error_mm",
-            "displ. vs Polaris (mm)": "mean_displacement_error_vs_tracker_mm", "RMSD": "rmsd"}
+    keys = {
+        "rot. err. (deg)": "rotation_error_deg",
+        "mean displ. err. (mm)": "mean_displacement_error_mm",
+        "displ. vs Polaris (mm)": "mean_displacement_error_vs_tracker_mm",
+        "RMSD": "rmsd",
+    }
     est = results["estimates"]
     checked = 0
     for s in results["statistics"]["table_iv"]:
         if s["motion"] not in title or s["measure"] not in keys:
             continue
-        vals = np.array([e[keys[s["measure"]]] for e in est
-                         if e["dataset"] == s["dataset"] and e["method"] == title[s["motion"]]])
+        vals = np.array(
+            [e[keys[s["measure"]]] for e in est if e["dataset"] == s["dataset"] and e["method"] == title[s["motion"]]]
+        )
         assert vals.size == s["n"] == 2
         assert s["mean"] == pytest.approx(vals.mean()) and s["sd"] == pytest.approx(vals.std(ddof=1))
         assert (s["min"], s["max"]) == (pytest.approx(vals.min()), pytest.approx(vals.max()))
         checked += 1
     assert checked == 3 * 3 * 4
     for c in results["statistics"]["comparisons"]:
-        side = {m: {e["replicate"]: e[keys[c["measure"]]] for e in est
-                    if e["dataset"] == c["dataset"] and e["method"] == m} for m in (c["a"], c["b"])}
+        side = {
+            m: {e["replicate"]: e[keys[c["measure"]]] for e in est if e["dataset"] == c["dataset"] and e["method"] == m}
+            for m in (c["a"], c["b"])
+        }
         d = np.array([side[c["a"]][r] - side[c["b"]][r] for r in (0, 1)])
         assert c["mean_difference"] == pytest.approx(d.mean()) and c["wins"] == int(np.sum(d < 0))
         assert c["p_value"] == pytest.approx(float(sps.wilcoxon(d[d != 0], method="exact").pvalue))
@@ -167,8 +181,15 @@ def test_one_mu_map_reference_and_realigned_beside_own(study, results):
     with position 1's (reference) and realigned; realigned only for PA and GCOM + refine."""
     mu = results["mu_estimates"]
     assert {(e["mu"], e["method"]) for e in mu} == {
-        ("own", "gcom"), ("own", "pa"), ("own", "gcom+refine"), ("reference", "gcom"), ("reference", "pa"),
-        ("reference", "gcom+refine"), ("realigned", "pa"), ("realigned", "gcom+refine")}
+        ("own", "gcom"),
+        ("own", "pa"),
+        ("own", "gcom+refine"),
+        ("reference", "gcom"),
+        ("reference", "pa"),
+        ("reference", "gcom+refine"),
+        ("realigned", "pa"),
+        ("realigned", "gcom+refine"),
+    }
     for m in ("pa", "gcom+refine"):
         for mu_map in ("own", "reference", "realigned"):
             got = {(e["dataset"], e["replicate"]) for e in mu if e["mu"] == mu_map and e["method"] == m}

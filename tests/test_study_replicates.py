@@ -47,13 +47,23 @@ def test_a_matrix_count_expands_to_replicates_0_to_n_minus_1(tmp_path):
     assert [s.matrix for s in sims] == [{"replicate": r, "noise": n} for r in (0, 1, 2) for n in ("1M", "0.1M")]
     assert sims[0].id == "sim[replicate=0,noise=1M]" and sims[-1].params["seed"] == "7-r2-0.1M"
     assert [s.matrix["k"] for s in p.steps if s.base_id == "fixed"] == [0, 1]
-    one = plan_run(load_workflow(wf), out_dir=tmp_path / "out", catalog=ClickCatalog(cli),
-                   overrides=[parse_override("replicates=1")])
-    assert [s.id for s in one.steps if s.base_id == "sim"] == ["sim[replicate=0,noise=1M]",
-                                                             "sim[replicate=0,noise=0.1M]"]
+    one = plan_run(
+        load_workflow(wf),
+        out_dir=tmp_path / "out",
+        catalog=ClickCatalog(cli),
+        overrides=[parse_override("replicates=1")],
+    )
+    assert [s.id for s in one.steps if s.base_id == "sim"] == [
+        "sim[replicate=0,noise=1M]",
+        "sim[replicate=0,noise=0.1M]",
+    ]
     with pytest.raises(WorkflowValidationError, match=r"0\.\.N-1"):
-        plan_run(load_workflow(wf), out_dir=tmp_path / "out", catalog=ClickCatalog(cli),
-                 overrides=[parse_override("replicates=0")])
+        plan_run(
+            load_workflow(wf),
+            out_dir=tmp_path / "out",
+            catalog=ClickCatalog(cli),
+            overrides=[parse_override("replicates=0")],
+        )
     bad = write_workflow(tmp_path / "bad", REPLICATED.replace("{k: 2}", "{k: 0}"))
     with pytest.raises(WorkflowValidationError, match=r"0\.\.N-1"):
         load_workflow(bad)
@@ -69,18 +79,52 @@ def phantom(tmp_path_factory) -> Path:
 def _project(d: Path, name: str, *extra: str) -> Path:
     out = d / f"{name}.nii.gz"
     ph = d / "ph"
-    assert main(["simulate", "project", str(ph / "activity.nii.gz"), "--mu", str(ph / "mu.nii.gz"), "--heart",
-                 str(ph / "heart.nii.gz"), "--views", "8", "-o", str(out), "-q", *extra]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "project",
+                str(ph / "activity.nii.gz"),
+                "--mu",
+                str(ph / "mu.nii.gz"),
+                "--heart",
+                str(ph / "heart.nii.gz"),
+                "--views",
+                "8",
+                "-o",
+                str(out),
+                "-q",
+                *extra,
+            ]
+        )
+        == 0
+    )
     return out
 
 
 def test_noise_on_shared_projections_is_the_direct_simulation(phantom):
     d = phantom
     nf = _project(d, "nf", "--counts-heart", "1M", "--noise-free", "--scatter", "--upper-window")
-    direct = read_projections(_project(d, "direct", "--counts-heart", "0.1M", "--seed", "2006-r1",
-                                       "--scatter", "--upper-window"))
-    assert main(["simulate", "noise", str(nf), "--counts-heart", "0.1M", "--seed", "2006-r1", "-o",
-                 str(d / "noisy.nii.gz"), "-q"]) == 0
+    direct = read_projections(
+        _project(d, "direct", "--counts-heart", "0.1M", "--seed", "2006-r1", "--scatter", "--upper-window")
+    )
+    assert (
+        main(
+            [
+                "simulate",
+                "noise",
+                str(nf),
+                "--counts-heart",
+                "0.1M",
+                "--seed",
+                "2006-r1",
+                "-o",
+                str(d / "noisy.nii.gz"),
+                "-q",
+            ]
+        )
+        == 0
+    )
     noisy = read_projections(d / "noisy.nii.gz")
     assert list(noisy.windows) == ["photopeak", "scatter_lower", "scatter_upper"]
     # The same expectation and the same draws (one default_rng, one draw per window in order):
@@ -109,21 +153,56 @@ def test_noise_refuses_noisy_input_and_two_counts(phantom, capsys):
     nf = _project(d, "nf_total", "--counts-total", "1M", "--noise-free")
     assert main(["simulate", "noise", str(nf), "--counts-heart", "1M", "--seed", "1", "-o", str(out)]) == 1
     assert "expected counts from the heart" in capsys.readouterr().err and not out.exists()
-    assert main(["simulate", "noise", str(nf), "--counts-heart", "1M", "--counts-total", "1M", "--seed", "1",
-                 "-o", str(out)]) == 2
+    assert (
+        main(
+            [
+                "simulate",
+                "noise",
+                str(nf),
+                "--counts-heart",
+                "1M",
+                "--counts-total",
+                "1M",
+                "--seed",
+                "1",
+                "-o",
+                str(out),
+            ]
+        )
+        == 2
+    )
     assert main(["simulate", "noise", str(nf), "--counts-total", "2M", "--seed", "1", "-o", str(out), "-q"]) == 0
     assert read_projections(out).photopeak.sum() == pytest.approx(2e6, rel=0.01)
 
 
 def test_tracker_redraws_the_measurement_error_per_seed(tmp_path):
     d = tmp_path
-    assert main(["simulate", "acquisition", "anthropomorphic", "--size", "16", "--supersample", "1", "--views", "4",
-                 "--noise-free", "-o", str(d / "mixed.nii.gz"), "-q"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "acquisition",
+                "anthropomorphic",
+                "--size",
+                "16",
+                "--supersample",
+                "1",
+                "--views",
+                "4",
+                "--noise-free",
+                "-o",
+                str(d / "mixed.nii.gz"),
+                "-q",
+            ]
+        )
+        == 0
+    )
     poses = d / "mixed_tracker.json"
 
     def draw(seed: str, name: str):
-        ctx = types.SimpleNamespace(inputs={"poses": poses}, outputs={"motion": d / name},
-                                    params={"jitter": [0.1, 0.1], "seed": seed})
+        ctx = types.SimpleNamespace(
+            inputs={"poses": poses}, outputs={"motion": d / name}, params={"jitter": [0.1, 0.1], "seed": seed}
+        )
         tracker(ctx)
         return read_motion_file(d / name)
 

@@ -22,8 +22,9 @@ def reference_signed_rank_p(d: np.ndarray) -> float:
         return 1.0
     ranks = np.argsort(np.argsort(np.abs(d))) + 1.0
     observed = ranks[d > 0].sum()
-    totals = np.array([sum(r for r, s in zip(ranks, signs, strict=True) if s)
-                       for signs in itertools.product([False, True], repeat=n)])
+    totals = np.array(
+        [sum(r for r, s in zip(ranks, signs, strict=True) if s) for signs in itertools.product([False, True], repeat=n)]
+    )
     lower = np.mean(totals <= observed + 1e-9)
     upper = np.mean(totals >= observed - 1e-9)
     return min(1.0, 2.0 * min(lower, upper))
@@ -85,8 +86,14 @@ def test_paired_by_groups_and_pairs_on_the_replicate():
     fn = paired_by(rec, keys=("case",), contrast="method", a="pa", b="gcom", value=lambda r: 2 * r["err"])
     assert fn[("0.1M",)].mean_difference == pytest.approx(-16.0) and fn[("0.1M",)].wins == 3
     with pytest.raises(ValueError, match="replicate"):
-        paired_by([*rec, {"case": "1M", "method": "pa", "replicate": 7, "err": 1.0}], keys=("case",),
-                  contrast="method", a="gcom", b="pa", value="err")
+        paired_by(
+            [*rec, {"case": "1M", "method": "pa", "replicate": 7, "err": 1.0}],
+            keys=("case",),
+            contrast="method",
+            a="gcom",
+            b="pa",
+            value="err",
+        )
     # An extra dimension is one more key.
     two = group_by([{**r, "mu": m} for r in rec for m in ("own", "reference")], ("mu", "case"))
     assert set(two) == {("own", "1M"), ("own", "0.1M"), ("reference", "1M"), ("reference", "0.1M")}

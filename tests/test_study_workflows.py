@@ -16,11 +16,22 @@ from gcomreg.cli.main import main
 from gcomreg.io.projections import read_projections
 
 WORKFLOWS = Path(__file__).resolve().parent.parent / "workflows"
-ESTIMATE_KEYS = {"study", "case", "method", "matrix", "truth_matrix", "rotation_error_deg",
-                 "mean_displacement_error_mm"}
+ESTIMATE_KEYS = {
+    "study",
+    "case",
+    "method",
+    "matrix",
+    "truth_matrix",
+    "rotation_error_deg",
+    "mean_displacement_error_mm",
+}
 #: Measure titles of the report tables → results.json keys.
-MEASURE_KEYS = {"rot. err. (deg)": "rotation_error_deg", "mean displ. err. (mm)": "mean_displacement_error_mm",
-                "RMSD (eq. 3)": "rmsd", "RMSD": "rmsd"}
+MEASURE_KEYS = {
+    "rot. err. (deg)": "rotation_error_deg",
+    "mean displ. err. (mm)": "mean_displacement_error_mm",
+    "RMSD (eq. 3)": "rmsd",
+    "RMSD": "rmsd",
+}
 
 
 def run_study(name: str, out: Path, capsys) -> dict:
@@ -54,8 +65,9 @@ def check_statistics(results: dict, *, group: tuple[str, ...], summaries: list[d
         if key is None:
             continue
         method = s.get("method")
-        vals = np.array([e[key] for e in est
-                         if all(e[g] == s[g] for g in group) and (method is None or e["method"] == method)])
+        vals = np.array(
+            [e[key] for e in est if all(e[g] == s[g] for g in group) and (method is None or e["method"] == method)]
+        )
         assert s["n"] == vals.size
         assert s["mean"] == pytest.approx(vals.mean(), rel=1e-12)
         assert s["min"] == pytest.approx(vals.min()) and s["max"] == pytest.approx(vals.max())
@@ -100,7 +112,8 @@ def test_mcat_noise_study(tmp_path, capsys):
     assert {c for c, _ in reps} == {"nf", "1M", "0.5M", "0.1M"}
     for key in ("rmse", "rmsd"):
         assert {(r["case"], r["replicate"]) for r in res[key]} == {("nf", 0)} | {
-            (c, r) for c in ("1M", "0.5M", "0.1M") for r in (0, 1)}
+            (c, r) for c in ("1M", "0.5M", "0.1M") for r in (0, 1)
+        }
     # Even at 32³ the estimates are of the right size (the true rotation is 15 degrees).
     for e in res["estimates"]:
         assert e["rotation_error_deg"] < 10.0 and e["mean_displacement_error_mm"] < 10.0
@@ -110,14 +123,24 @@ def test_mcat_noise_study(tmp_path, capsys):
     assert all(e["rotation_error_deg"] < 5.0 and e["mean_displacement_error_mm"] < 5.0 for e in refine)
     for r in res["rmse"]:
         if r["reconstruction"] == "gcom":
-            none = next(x for x in res["rmse"] if x["reconstruction"] == "none" and x["case"] == r["case"]
-                        and x["replicate"] == r["replicate"])
+            none = next(
+                x
+                for x in res["rmse"]
+                if x["reconstruction"] == "none" and x["case"] == r["case"] and x["replicate"] == r["replicate"]
+            )
             assert r["relative_rmse"] < none["relative_rmse"]  # Table III: compensation helps
     # The μ-map dimension (issue 13): own / reference / realigned at 1M, every replicate.
     mu = res["mu_estimates"]
     assert {(e["mu"], e["method"]) for e in mu} == {
-        ("own", "gcom"), ("own", "pa"), ("own", "gcom+refine"), ("reference", "gcom"), ("reference", "pa"),
-        ("reference", "gcom+refine"), ("realigned", "pa"), ("realigned", "gcom+refine")}
+        ("own", "gcom"),
+        ("own", "pa"),
+        ("own", "gcom+refine"),
+        ("reference", "gcom"),
+        ("reference", "pa"),
+        ("reference", "gcom+refine"),
+        ("realigned", "pa"),
+        ("realigned", "gcom+refine"),
+    }
     assert {(e["case"], e["replicate"]) for e in mu} == {("1M", 0), ("1M", 1)}
     assert all(1 <= e["rounds"] <= 4 for e in mu if e["mu"] == "realigned")
 
@@ -136,9 +159,10 @@ def test_mcat_noise_study(tmp_path, capsys):
     # Claims: the verdict follows from the paired differences.
     claims = {c["source"]: c for c in res["claims"]}
     acc = claims["sec. III.A, Tables I-II"]
-    assert acc["holds"] == all(v["rotation_error_deg"]["mean_difference"] > 0
-                               and v["mean_displacement_error_mm"]["mean_difference"] > 0
-                               for v in acc["numbers"].values())
+    assert acc["holds"] == all(
+        v["rotation_error_deg"]["mean_difference"] > 0 and v["mean_displacement_error_mm"]["mean_difference"] > 0
+        for v in acc["numbers"].values()
+    )
     assert claims["sec. III.A, Table III, Fig. 2"]["holds"]  # compensation: RMSE ratio < 0.5
     md = (out / "report.md").read_text(encoding="utf-8")
     assert "## The paper's claims, tested" in md and " ± " in md and "replicate 0" in md

@@ -126,10 +126,10 @@ steps:
      inputs: {x: "${src}"}, outputs: {out: a.txt}}
 """
 CSV_SEEDS = [
-    "subject,text,n\ns01,alpha,1\ns02,\"be,ta\",2\n\ns03,gamma,3\n",
+    'subject,text,n\ns01,alpha,1\ns02,"be,ta",2\n\ns03,gamma,3\n',
     "id,src\r\nA.1,in.nii.gz\r\nB-2,in.nii.gz\r\n",
 ]
-CSV_SPECIALS = [*",\"\n\r;\t =.-_/\\\x00\xff", "\ufeff", "summary.csv", "S01", "..", "${", "[1, 2]"]
+CSV_SPECIALS = [*',"\n\r;\t =.-_/\\\x00\xff', "\ufeff", "summary.csv", "S01", "..", "${", "[1, 2]"]
 
 
 _SPECS: dict[Path, object] = {}

@@ -83,9 +83,7 @@ def test_profile_and_set_override_in_order_with_types(tmp_path):
     p = plan(tmp_path, STUDY, "profile=quick")
     assert [s.id for s in p.steps] == ["sim[noise=nf,config=1]", "sim[noise=nf,config=2]", "table"]
     assert p.steps[0].params["size"] == 64 and p.variables["tag"] == "s64"
-    p = plan(
-        tmp_path, STUDY, "profile=quick", "size=32", "configs=[3]", "refine=true", "noises=[1M]"
-    )
+    p = plan(tmp_path, STUDY, "profile=quick", "size=32", "configs=[3]", "refine=true", "noises=[1M]")
     assert [s.id for s in p.steps] == ["sim[noise=1M,config=3]", "table"]
     assert p.steps[0].params == {"text": "1M/3/32", "size": 32, "seed": 7, "flag": True}
     assert p.overrides == {"size": 32, "configs": [3], "refine": True, "noises": ["1M"]}

@@ -215,10 +215,7 @@ def test_independent_steps_overlap_in_the_process_pool(tmp_path):
     assert run(wf, "--out", out, "--jobs", "2") == 0
     steps = {s["id"]: s for s in provenance(out)["steps"]}
     assert steps["s1"]["worker"] != steps["s2"]["worker"]
-    assert (
-        steps["s1"]["started"] < steps["s2"]["ended"]
-        and steps["s2"]["started"] < steps["s1"]["ended"]
-    )
+    assert steps["s1"]["started"] < steps["s2"]["ended"] and steps["s2"]["started"] < steps["s1"]["ended"]
     out1 = tmp_path / "out1"
     assert run(wf, "--out", out1, "--jobs", "1") == 0
     steps = {s["id"]: s for s in provenance(out1)["steps"]}

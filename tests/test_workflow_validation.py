@@ -186,13 +186,9 @@ def test_estimate_arguments_are_checked_against_the_click_command(capsys, tmp_pa
     assert "wf.yaml:9: steps[0].args.powerz: 'gcomreg estimate' has no parameter 'powerz'" in line
     assert "did you mean 'powers'" in line
     assert (
-        "wf.yaml:10: steps[1]: 'gcomreg estimate' needs --output "
-        "(declare 'output' under inputs or outputs)"
+        "wf.yaml:10: steps[1]: 'gcomreg estimate' needs --output (declare 'output' under inputs or outputs)"
     ) in line
-    assert (
-        "wf.yaml:14: steps[1].args.method: Invalid value for '--method': 'bogus' is not one of"
-        in line
-    )
+    assert "wf.yaml:14: steps[1].args.method: Invalid value for '--method': 'bogus' is not one of" in line
     assert "wf.yaml:15: steps[1].args.refine: --refine is a flag: write true or false" in line
     assert "wf.yaml:16: steps[1].args.itk_out: 'itk_out' is a file parameter" in line
 
@@ -220,9 +216,7 @@ def test_matrix_error_names_the_expansion(capsys, tmp_path):
     )
     (tmp_path / "in_1.txt").write_text("1")
     line = error_of(capsys, tmp_path, text)
-    assert (
-        "wf.yaml:6: steps[0].inputs.parts (a[k=2]): 'in_2.txt' is not produced by any step" in line
-    )
+    assert "wf.yaml:6: steps[0].inputs.parts (a[k=2]): 'in_2.txt' is not produced by any step" in line
     assert "a[k=1]" not in line
 
 

@@ -178,7 +178,5 @@ def json_result(ctx) -> None:
     if ctx.params.get("fail"):
         raise InputError(f"{ctx.step_id}: asked to fail")
     parts = ctx.inputs["parts"]
-    text = "".join(
-        p.read_text(encoding="utf-8") for p in (parts if isinstance(parts, list) else [parts])
-    )
+    text = "".join(p.read_text(encoding="utf-8") for p in (parts if isinstance(parts, list) else [parts]))
     atomic_write_text(ctx.outputs["out"], json.dumps({"length": len(text), "items": text.split()}))

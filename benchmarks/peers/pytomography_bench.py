@@ -53,13 +53,20 @@ def main() -> None:
     n = act.shape
     dx = float(d["dx_cm"])
     object_meta = SPECTObjectMeta((dx, dx, dx), tuple(int(s) for s in n))
-    proj_meta = SPECTProjMeta((int(n[0]), int(n[2])), (dx, dx), np.asarray(d["angles_deg"], dtype=np.float32),
-                              np.asarray(d["radii_cm"], dtype=np.float32))
+    proj_meta = SPECTProjMeta(
+        (int(n[0]), int(n[2])),
+        (dx, dx),
+        np.asarray(d["angles_deg"], dtype=np.float32),
+        np.asarray(d["radii_cm"], dtype=np.float32),
+    )
     psf = SPECTPSFMeta((float(d["psf_a"]), float(d["psf_b"])), sigma_fit=lambda r, a, b: a * r + b, min_sigmas=4)
     t0 = time.perf_counter()
     system = SPECTSystemMatrix(
         obj2obj_transforms=[SPECTAttenuationTransform(attenuation_map=mu), SPECTPSFTransform(psf)],
-        proj2proj_transforms=[], object_meta=object_meta, proj_meta=proj_meta)
+        proj2proj_transforms=[],
+        object_meta=object_meta,
+        proj_meta=proj_meta,
+    )
     setup = time.perf_counter() - t0
     forward = system.forward(act)
     t0 = time.perf_counter()
@@ -75,9 +82,17 @@ def main() -> None:
     stamps = [t0, *clock.stamps]
     per_iter = [b - a for a, b in itertools.pairwise(stamps)]
     with open(out + ".json", "w", encoding="utf-8") as f:
-        json.dump({"pytomography": pytomography.__version__ if hasattr(pytomography, "__version__") else "?",
-                   "torch": torch.__version__, "threads": torch.get_num_threads(), "setup_s": setup,
-                   "forward_s": t_fwd, "osem_iteration_s": per_iter}, f)
+        json.dump(
+            {
+                "pytomography": pytomography.__version__ if hasattr(pytomography, "__version__") else "?",
+                "torch": torch.__version__,
+                "threads": torch.get_num_threads(),
+                "setup_s": setup,
+                "forward_s": t_fwd,
+                "osem_iteration_s": per_iter,
+            },
+            f,
+        )
 
 
 if __name__ == "__main__":

@@ -29,13 +29,20 @@ def check(header: str, obj_path: str) -> None:
     object_meta, proj_meta = simind.get_metadata(header)
     read = simind.get_projections(header).numpy()
     obj = torch.tensor(np.load(obj_path), dtype=torch.float32)
-    h = SPECTSystemMatrix(obj2obj_transforms=[], proj2proj_transforms=[], object_meta=object_meta,
-                          proj_meta=proj_meta)
+    h = SPECTSystemMatrix(obj2obj_transforms=[], proj2proj_transforms=[], object_meta=object_meta, proj_meta=proj_meta)
     own = h.forward(obj).numpy()
     d = centroids(read) - centroids(own)
-    print(json.dumps({"angles": [float(a) for a in proj_meta.angles], "radii_cm": [float(r) for r in proj_meta.radii],
-                      "dr_cm": [float(x) for x in object_meta.dr], "max_centroid_offset_bins": float(np.abs(d).max()),
-                      "shape": list(read.shape)}))
+    print(
+        json.dumps(
+            {
+                "angles": [float(a) for a in proj_meta.angles],
+                "radii_cm": [float(r) for r in proj_meta.radii],
+                "dr_cm": [float(x) for x in object_meta.dr],
+                "max_centroid_offset_bins": float(np.abs(d).max()),
+                "shape": list(read.shape),
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -24,9 +24,7 @@ def score(ctx) -> None:  # type: ignore[no-untyped-def]
     error (mm) over the reference object's voxels (counts above 10 % of the maximum)."""
     ref = read_volume(ctx.inputs["reference"])
     points = grid_points_mm(ref, ref.data > 0.1 * ref.data.max())
-    truth = RigidMotion.from_matrix(
-        np.asarray(json.loads(ctx.inputs["truth"].read_text())["matrix"])
-    )
+    truth = RigidMotion.from_matrix(np.asarray(json.loads(ctx.inputs["truth"].read_text())["matrix"]))
     scores = {}
     for path, case in zip(ctx.inputs["motions"], ctx.input_matrix["motions"], strict=True):
         est = read_motion_file(path).frames[0].motion

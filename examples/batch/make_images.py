@@ -34,9 +34,7 @@ SUBJECTS = {
 }
 
 
-def phantom(
-    motion: RigidMotion, rng: np.random.Generator, *, shape: int = 32, voxel_mm: float = 6.0
-) -> Volume:
+def phantom(motion: RigidMotion, rng: np.random.Generator, *, shape: int = 32, voxel_mm: float = 6.0) -> Volume:
     affine = np.diag([voxel_mm, voxel_mm, voxel_mm, 1.0])
     affine[:3, 3] = -voxel_mm * (shape - 1) / 2.0
     ijk = np.indices((shape,) * 3, dtype=float).reshape(3, -1).T
@@ -50,9 +48,7 @@ def phantom(
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--out", type=Path, default=HERE / "data", help="folder for the images")
     args = ap.parse_args()
     for k, (sid, (euler, shift)) in enumerate(SUBJECTS.items()):

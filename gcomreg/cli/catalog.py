@@ -159,18 +159,13 @@ class ClickCatalog:
                         ArgvProblem(
                             section,
                             key,
-                            f"'gcomreg {command}' has no parameter "
-                            f"'{key}'{hint} (parameters: {', '.join(known)})",
+                            f"'gcomreg {command}' has no parameter '{key}'{hint} (parameters: {', '.join(known)})",
                         )
                     )
                     continue
                 name = param.name  # one key per parameter, whichever spelling was used
                 if name in given:
-                    problems.append(
-                        ArgvProblem(
-                            section, key, f"'{key}' is given twice (also under {given[name][0]})"
-                        )
-                    )
+                    problems.append(ArgvProblem(section, key, f"'{key}' is given twice (also under {given[name][0]})"))
                     continue
                 if section == "inputs" and is_output_param(param):
                     problems.append(
@@ -215,9 +210,7 @@ class ClickCatalog:
             except ValueError as exc:
                 problems.append(ArgvProblem(section, key, str(exc)))
                 continue
-            if not _is_file_param(p) and not (
-                isinstance(p, click.Option) and (p.is_flag or p.count)
-            ):
+            if not _is_file_param(p) and not (isinstance(p, click.Option) and (p.is_flag or p.count)):
                 for item in _scalars(value):
                     try:
                         p.type.convert(_text(item), p, None)

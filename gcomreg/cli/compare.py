@@ -36,16 +36,26 @@ from gcomreg.volume import Volume, check_same_grid, grid_points_mm
 
 
 def table_outputs(f):
-    return apply_options(all_or_nothing("md_path", "csv_path", "json_path")(f), [
-        click.option("--md", "md_path", type=click.Path(path_type=Path), help="Also write the table as Markdown."),
-        click.option("--csv", "csv_path", type=click.Path(path_type=Path), help="Also write the table as CSV."),
-        click.option("--json", "json_path", type=click.Path(path_type=Path), help="Also write the table as JSON."),
-        quiet_option,
-    ])
+    return apply_options(
+        all_or_nothing("md_path", "csv_path", "json_path")(f),
+        [
+            click.option("--md", "md_path", type=click.Path(path_type=Path), help="Also write the table as Markdown."),
+            click.option("--csv", "csv_path", type=click.Path(path_type=Path), help="Also write the table as CSV."),
+            click.option("--json", "json_path", type=click.Path(path_type=Path), help="Also write the table as JSON."),
+            quiet_option,
+        ],
+    )
 
 
-def emit(table: ResultTable, *, md_path: Path | None, csv_path: Path | None, json_path: Path | None,
-         quiet: bool, display: ResultTable | None = None) -> None:
+def emit(
+    table: ResultTable,
+    *,
+    md_path: Path | None,
+    csv_path: Path | None,
+    json_path: Path | None,
+    quiet: bool,
+    display: ResultTable | None = None,
+) -> None:
     """Write ``table`` to the requested files and print it (or the compact ``display`` version)."""
     for path, fmt in ((md_path, "md"), (csv_path, "csv"), (json_path, "json")):
         if path is not None:
@@ -81,12 +91,23 @@ def compare() -> None:
 @compare.command("images", short_help="RMSD / relative RMSD of images against a reference or truth.")
 @click.argument("reference", type=click.Path(path_type=Path))
 @click.argument("images", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("--mask", type=click.Path(path_type=Path),
-              help="Restrict the comparison to voxels where this image is > 0 (e.g. a heart label image).")
+@click.option(
+    "--mask",
+    type=click.Path(path_type=Path),
+    help="Restrict the comparison to voxels where this image is > 0 (e.g. a heart label image).",
+)
 @click.option("--title", default="RMSD against the reference (eq. 3)", show_default=True)
 @table_outputs
-def compare_images(reference: Path, images: tuple[Path, ...], mask: Path | None, title: str,
-                   md_path: Path | None, csv_path: Path | None, json_path: Path | None, quiet: bool) -> None:
+def compare_images(
+    reference: Path,
+    images: tuple[Path, ...],
+    mask: Path | None,
+    title: str,
+    md_path: Path | None,
+    csv_path: Path | None,
+    json_path: Path | None,
+    quiet: bool,
+) -> None:
     """RMSD (paper eq. 3) of each IMAGE against REFERENCE, and the relative RMSD (RMSD divided by
     the reference's mean voxel value). With a truth image as REFERENCE this is the paper's RMSE
     (Table III)."""
@@ -107,10 +128,15 @@ def compare_images(reference: Path, images: tuple[Path, ...], mask: Path | None,
         a, b = (ref.data, img.data) if sel is None else (ref.data[sel], img.data[sel])
         r = rmsd(b, a)
         rows.append((name, r, relative_rmsd(r, a), float(b.mean()), float(img.data.sum(dtype=np.float64))))
-    table = ResultTable(title=title, columns=("image", "RMSD", "relative RMSD", "mean (per voxel)", "total counts"),
-                        rows=tuple(rows),
-                        notes=(f"reference: {reference.name}" + (f"; voxels where {mask.name} > 0" if mask else ""),
-                               "relative RMSD = RMSD / mean reference voxel value (dimensionless)"))
+    table = ResultTable(
+        title=title,
+        columns=("image", "RMSD", "relative RMSD", "mean (per voxel)", "total counts"),
+        rows=tuple(rows),
+        notes=(
+            f"reference: {reference.name}" + (f"; voxels where {mask.name} > 0" if mask else ""),
+            "relative RMSD = RMSD / mean reference voxel value (dimensionless)",
+        ),
+    )
     emit(table, md_path=md_path, csv_path=csv_path, json_path=json_path, quiet=quiet)
 
 
@@ -133,14 +159,32 @@ def _pair_frames(
 @compare.command("motion", short_help="Estimated motion against the true motion.")
 @click.argument("estimate", type=click.Path(path_type=Path))
 @click.option("--truth", required=True, type=click.Path(path_type=Path), help="Motion file with the true motion.")
-@click.option("--object", "object_image", type=click.Path(path_type=Path),
-              help="Image whose voxels above --threshold × max are the object (default: the estimate's reference).")
-@click.option("--threshold", type=click.FloatRange(0, 1), default=0.1, show_default=True,
-              help="Object voxels: at least this fraction of the object image's maximum.")
+@click.option(
+    "--object",
+    "object_image",
+    type=click.Path(path_type=Path),
+    help="Image whose voxels above --threshold × max are the object (default: the estimate's reference).",
+)
+@click.option(
+    "--threshold",
+    type=click.FloatRange(0, 1),
+    default=0.1,
+    show_default=True,
+    help="Object voxels: at least this fraction of the object image's maximum.",
+)
 @click.option("--title", default="Estimated against true motion", show_default=True)
 @table_outputs
-def compare_motion(estimate: Path, truth: Path, object_image: Path | None, threshold: float, title: str,
-                   md_path: Path | None, csv_path: Path | None, json_path: Path | None, quiet: bool) -> None:
+def compare_motion(
+    estimate: Path,
+    truth: Path,
+    object_image: Path | None,
+    threshold: float,
+    title: str,
+    md_path: Path | None,
+    csv_path: Path | None,
+    json_path: Path | None,
+    quiet: bool,
+) -> None:
     """Per-axis translations (mm and cm, about the object's centre of mass) and Euler rotations
     (deg) of ESTIMATE and the truth, the angle of the rotation between them, the translation error
     and the mean displacement error over the object's voxels."""
@@ -169,31 +213,82 @@ def compare_motion(estimate: Path, truth: Path, object_image: Path | None, thres
         rec |= {f"true T{a} (mm)": float(v) for a, v in zip("xyz", tt, strict=True)}
         rec |= {f"R{a} (deg)": float(v) for a, v in zip("xyz", re, strict=True)}
         rec |= {f"true R{a} (deg)": float(v) for a, v in zip("xyz", rt, strict=True)}
-        rec |= {"rotation error (deg)": e.rotation_error_deg, "translation error (mm)": e.translation_error_mm,
-                "mean displacement error (mm)": e.mean_displacement_error_mm, "index": index}
+        rec |= {
+            "rotation error (deg)": e.rotation_error_deg,
+            "translation error (mm)": e.translation_error_mm,
+            "mean displacement error (mm)": e.mean_displacement_error_mm,
+            "index": index,
+        }
         records.append(rec)
-    cols = ("frame", "method", "Tx (mm)", "Ty (mm)", "Tz (mm)", "Tx (cm)", "Ty (cm)", "Tz (cm)", "true Tx (mm)",
-            "true Ty (mm)", "true Tz (mm)", "Rx (deg)", "Ry (deg)", "Rz (deg)", "true Rx (deg)", "true Ry (deg)",
-            "true Rz (deg)", "rotation error (deg)", "translation error (mm)", "mean displacement error (mm)",
-            "index")
+    cols = (
+        "frame",
+        "method",
+        "Tx (mm)",
+        "Ty (mm)",
+        "Tz (mm)",
+        "Tx (cm)",
+        "Ty (cm)",
+        "Tz (cm)",
+        "true Tx (mm)",
+        "true Ty (mm)",
+        "true Tz (mm)",
+        "Rx (deg)",
+        "Ry (deg)",
+        "Rz (deg)",
+        "true Rx (deg)",
+        "true Ry (deg)",
+        "true Rz (deg)",
+        "rotation error (deg)",
+        "translation error (mm)",
+        "mean displacement error (mm)",
+        "index",
+    )
     rows = [tuple(r[c] for c in cols) for r in records]
-    notes = (f"translations about the object's centre of mass {np.round(center, 2).tolist()} mm; Euler Rz·Ry·Rx",
-             f"object: {len(pts)} voxels of {obj_path.name} at or above {threshold:g} × max")
+    notes = (
+        f"translations about the object's centre of mass {np.round(center, 2).tolist()} mm; Euler Rz·Ry·Rx",
+        f"object: {len(pts)} voxels of {obj_path.name} at or above {threshold:g} × max",
+    )
 
     def xyz(r: dict[str, Any], fmt: str) -> str:
         return " ".join(f"{r[fmt.format(a)]:+.2f}" for a in "xyz")
 
     compact = ResultTable(
         title=title,
-        columns=("frame", "method", "T (mm)", "true T (mm)", "R (deg)", "true R (deg)", "rot. err. (deg)",
-                 "trans. err. (mm)", "mean displ. err. (mm)"),
-        rows=tuple((r["frame"], r["method"], xyz(r, "T{} (mm)"), xyz(r, "true T{} (mm)"), xyz(r, "R{} (deg)"),
-                    xyz(r, "true R{} (deg)"), r["rotation error (deg)"], r["translation error (mm)"],
-                    r["mean displacement error (mm)"]) for r in records),
+        columns=(
+            "frame",
+            "method",
+            "T (mm)",
+            "true T (mm)",
+            "R (deg)",
+            "true R (deg)",
+            "rot. err. (deg)",
+            "trans. err. (mm)",
+            "mean displ. err. (mm)",
+        ),
+        rows=tuple(
+            (
+                r["frame"],
+                r["method"],
+                xyz(r, "T{} (mm)"),
+                xyz(r, "true T{} (mm)"),
+                xyz(r, "R{} (deg)"),
+                xyz(r, "true R{} (deg)"),
+                r["rotation error (deg)"],
+                r["translation error (mm)"],
+                r["mean displacement error (mm)"],
+            )
+            for r in records
+        ),
         notes=(*notes, "--md/--csv/--json files hold every column (also cm)"),
     )
-    emit(ResultTable(title=title, columns=cols, rows=tuple(rows), notes=notes),
-         md_path=md_path, csv_path=csv_path, json_path=json_path, quiet=quiet, display=compact)
+    emit(
+        ResultTable(title=title, columns=cols, rows=tuple(rows), notes=notes),
+        md_path=md_path,
+        csv_path=csv_path,
+        json_path=json_path,
+        quiet=quiet,
+        display=compact,
+    )
 
 
 def _check_lv_options(path: Path | None, label: str | None) -> None:
@@ -221,12 +316,15 @@ def _lv_mask(path: Path | None, label: str | None, like: Volume) -> np.ndarray |
 
 
 lv_mask_option = click.option(
-    "--lv-mask", type=click.Path(path_type=Path),
+    "--lv-mask",
+    type=click.Path(path_type=Path),
     help="Myocardium mask on the first image's grid (voxels > 0; or a label image with --lv-label) for the "
-         "LV axis and centre (default: found in the first image).")
+    "LV axis and centre (default: found in the first image).",
+)
 lv_label_option = click.option(
-    "--lv-label", help="With --lv-mask LABELS.nii.gz: the label (name from its .json sidecar, e.g. lv_wall) "
-                       "that is the myocardium.")
+    "--lv-label",
+    help="With --lv-mask LABELS.nii.gz: the label (name from its .json sidecar, e.g. lv_wall) that is the myocardium.",
+)
 
 
 class _SlicesCommand(click.Command):
@@ -250,39 +348,84 @@ class _SlicesCommand(click.Command):
         return super().parse_args(ctx, out)
 
 
-@compare.command("slices", cls=_SlicesCommand,
-                 short_help="Slices of several images side by side, or the cardiac standard views (PNG).")
+@compare.command(
+    "slices",
+    cls=_SlicesCommand,
+    short_help="Slices of several images side by side, or the cardiac standard views (PNG).",
+)
 @click.argument("images", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("-o", "--output", required=True, type=click.Path(path_type=Path), help="PNG file.")
 @click.option("--titles", help="Comma-separated panel titles (default: file names).")
-@click.option("--plane", type=click.Choice(["transaxial", "coronal", "sagittal", "orthogonal"]),
-              default="transaxial", show_default=True)
-@click.option("--cardiac", is_flag=True,
-              help="The cardiac standard views instead of a plane: short axis (apex to base), vertical long axis "
-                   "(septal to lateral), horizontal long axis (inferior to anterior), one row per image and view.")
-@click.option("--at", "at_mm", nargs=3, type=float, metavar="X Y Z | heart",
-              help="World point X Y Z (mm) the slices go through, or 'heart': the LV centre found as for polar maps "
-                   "(default: the LV centre with --lv-mask, else the first image's centre of mass).")
+@click.option(
+    "--plane",
+    type=click.Choice(["transaxial", "coronal", "sagittal", "orthogonal"]),
+    default="transaxial",
+    show_default=True,
+)
+@click.option(
+    "--cardiac",
+    is_flag=True,
+    help="The cardiac standard views instead of a plane: short axis (apex to base), vertical long axis "
+    "(septal to lateral), horizontal long axis (inferior to anterior), one row per image and view.",
+)
+@click.option(
+    "--at",
+    "at_mm",
+    nargs=3,
+    type=float,
+    metavar="X Y Z | heart",
+    help="World point X Y Z (mm) the slices go through, or 'heart': the LV centre found as for polar maps "
+    "(default: the LV centre with --lv-mask, else the first image's centre of mass).",
+)
 @click.option("--at-heart", is_flag=True, hidden=True)
 @lv_mask_option
 @lv_label_option
-@click.option("--scale", type=click.Choice(["auto", "shared", "each", "total"]), default="auto", show_default=True,
-              help="shared: one colour scale; each: every panel to its own maximum; total: every image scaled to the "
-                   "first one's total counts, then one scale; auto: total when the totals differ by more than 10%, "
-                   "else shared. The figure says which.")
-@click.option("--sa-slices", type=click.IntRange(1, 24), default=7, show_default=True,
-              help="--cardiac: short-axis slices, apex to base.")
-@click.option("--la-slices", type=click.IntRange(1, 24), default=5, show_default=True,
-              help="--cardiac: slices of each long-axis view.")
+@click.option(
+    "--scale",
+    type=click.Choice(["auto", "shared", "each", "total"]),
+    default="auto",
+    show_default=True,
+    help="shared: one colour scale; each: every panel to its own maximum; total: every image scaled to the "
+    "first one's total counts, then one scale; auto: total when the totals differ by more than 10%, "
+    "else shared. The figure says which.",
+)
+@click.option(
+    "--sa-slices",
+    type=click.IntRange(1, 24),
+    default=7,
+    show_default=True,
+    help="--cardiac: short-axis slices, apex to base.",
+)
+@click.option(
+    "--la-slices",
+    type=click.IntRange(1, 24),
+    default=5,
+    show_default=True,
+    help="--cardiac: slices of each long-axis view.",
+)
 @click.option("--vmax", type=float, help="Top of a shared colour scale (default: the brightest panel).")
 @click.option("--cmap", default="gray", show_default=True, help="matplotlib colour map.")
 @click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
 @click.option("--title", "suptitle", help="Figure title.")
 @all_or_nothing("output")
-def compare_slices(images: tuple[Path, ...], output: Path, titles: str | None, plane: str, cardiac: bool,
-                   at_mm: tuple[float, float, float] | None, at_heart: bool, lv_mask: Path | None,
-                   lv_label: str | None, scale: str, sa_slices: int, la_slices: int, vmax: float | None, cmap: str,
-                   dpi: int, suptitle: str | None) -> None:
+def compare_slices(
+    images: tuple[Path, ...],
+    output: Path,
+    titles: str | None,
+    plane: str,
+    cardiac: bool,
+    at_mm: tuple[float, float, float] | None,
+    at_heart: bool,
+    lv_mask: Path | None,
+    lv_label: str | None,
+    scale: str,
+    sa_slices: int,
+    la_slices: int,
+    vmax: float | None,
+    cmap: str,
+    dpi: int,
+    suptitle: str | None,
+) -> None:
     """Side-by-side slices in radiological orientation (paper Figs. 1–4, 6), or with --cardiac the
     short-axis, vertical and horizontal long-axis views in the orientation of the AHA/ASNC
     guidelines (docs/compare.md). Orientation letters on every panel, one colour bar, and a line
@@ -301,12 +444,22 @@ def compare_slices(images: tuple[Path, ...], output: Path, titles: str | None, p
     vols = [v for _, v in frames]
     mask = _lv_mask(lv_mask, lv_label, vols[0])
     if cardiac:
-        fig = cardiac_figure(vols, names, lv_mask=mask, n_short_axis=sa_slices, n_long_axis=la_slices, scale=scale,
-                             vmax=vmax, cmap=cmap, suptitle=suptitle)
+        fig = cardiac_figure(
+            vols,
+            names,
+            lv_mask=mask,
+            n_short_axis=sa_slices,
+            n_long_axis=la_slices,
+            scale=scale,
+            vmax=vmax,
+            cmap=cmap,
+            suptitle=suptitle,
+        )
     else:
         at: Any = "heart" if at_heart else at_mm
-        fig = slices_figure(vols, names, plane=plane, at_mm=at, lv_mask=mask, scale=scale, vmax=vmax, cmap=cmap,
-                            suptitle=suptitle)
+        fig = slices_figure(
+            vols, names, plane=plane, at_mm=at, lv_mask=mask, scale=scale, vmax=vmax, cmap=cmap, suptitle=suptitle
+        )
     save_figure(output, fig, dpi=dpi)
 
 
@@ -314,19 +467,34 @@ def compare_slices(images: tuple[Path, ...], output: Path, titles: str | None, p
 @click.argument("images", nargs=-1, required=True, type=click.Path(path_type=Path))
 @click.option("-o", "--output", required=True, type=click.Path(path_type=Path), help="PNG file.")
 @click.option("--titles", help="Comma-separated panel titles (default: file names).")
-@click.option("--normalize", type=click.Choice(["max", "none"]), default="max", show_default=True,
-              help="max: each map in percent of its maximum; none: counts on one shared scale.")
+@click.option(
+    "--normalize",
+    type=click.Choice(["max", "none"]),
+    default="max",
+    show_default=True,
+    help="max: each map in percent of its maximum; none: counts on one shared scale.",
+)
 @lv_mask_option
 @lv_label_option
 @click.option("--apex-dir", nargs=3, type=float, help="Long-axis direction towards the apex (world RAS).")
-@click.option("--per-image-axis", is_flag=True,
-              help="Find the LV axis in every image (default: in the first, used for all).")
+@click.option(
+    "--per-image-axis", is_flag=True, help="Find the LV axis in every image (default: in the first, used for all)."
+)
 @click.option("--segments-csv", type=click.Path(path_type=Path), help="Also write the 17 segment means as CSV.")
 @click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
 @all_or_nothing("output", "segments_csv")
-def compare_polar(images: tuple[Path, ...], output: Path, titles: str | None, normalize: str, lv_mask: Path | None,
-                  lv_label: str | None, apex_dir: tuple[float, float, float] | None, per_image_axis: bool,
-                  segments_csv: Path | None, dpi: int) -> None:
+def compare_polar(
+    images: tuple[Path, ...],
+    output: Path,
+    titles: str | None,
+    normalize: str,
+    lv_mask: Path | None,
+    lv_label: str | None,
+    apex_dir: tuple[float, float, float] | None,
+    per_image_axis: bool,
+    segments_csv: Path | None,
+    dpi: int,
+) -> None:
     """Bull's-eye maps of the LV, maximum-count sampling, apex at the centre (paper Fig. 5)."""
     from gcomreg.report.cardiac import find_lv_geometry, find_lv_region
     from gcomreg.report.figures import polar_figure
@@ -353,6 +521,11 @@ def compare_polar(images: tuple[Path, ...], output: Path, titles: str | None, no
         rows = []
         for seg in range(1, 18):
             rows.append((seg, SEGMENT_NAMES[seg], *[pm.segment_means()[seg] for pm in maps]))
-        write_table(segments_csv, ResultTable(title="Polar-map segment means (maximum counts)",
-                                              columns=("segment", "name", *names), rows=tuple(rows)), fmt="csv")
+        write_table(
+            segments_csv,
+            ResultTable(
+                title="Polar-map segment means (maximum counts)", columns=("segment", "name", *names), rows=tuple(rows)
+            ),
+            fmt="csv",
+        )
     save_figure(output, polar_figure(maps, names, normalize=normalize), dpi=dpi)

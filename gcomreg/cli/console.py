@@ -16,6 +16,7 @@ from gcomreg.errors import MethodWarning
 
 __all__ = ["err_console", "out_console", "progress_bar", "route_warnings"]
 
+
 def _console(*, stderr: bool) -> Console:
     stream = sys.stderr if stderr else sys.stdout
     tty = bool(getattr(stream, "isatty", lambda: False)())

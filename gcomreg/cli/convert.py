@@ -50,8 +50,7 @@ from gcomreg.io.motionfile import read_motion_file, write_motion_file
     "--reference",
     type=click.Path(path_type=Path),
     default=None,
-    help="Motion → registration: the reference DICOM series (default: the motion "
-    "file's 'reference').",
+    help="Motion → registration: the reference DICOM series (default: the motion file's 'reference').",
 )
 @click.option(
     "--moving",
@@ -114,9 +113,7 @@ def convert(
             what = f"{g.n_views} views x {len(g.windows)} window(s)"
         elif kind == "motion":
             if not str(output).lower().endswith(".dcm"):
-                raise InputError(
-                    f"{output}: a motion file converts to a DICOM Spatial Registration (.dcm)"
-                )
+                raise InputError(f"{output}: a motion file converts to a DICOM Spatial Registration (.dcm)")
             ms = read_motion_file(input_path)
             plan = registration_from_motions(
                 ms, base_dir=input_path.parent, reference=reference, moving=list(moving) or None
@@ -137,6 +134,4 @@ def convert(
             write_motion_file(output, motions_from_registration(items, source=str(input_path)))
             what = f"{max(len(items) - 1, 1)} motion(s)"
     if not quiet and str(output) != "-":
-        err_console().print(
-            f"{input_path} -> {output}: {kind}, {what}", markup=False, highlight=False
-        )
+        err_console().print(f"{input_path} -> {output}: {kind}, {what}", markup=False, highlight=False)

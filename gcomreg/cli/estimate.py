@@ -31,10 +31,13 @@ def itk_paths(path: Path, n: int) -> list[Path]:
 def _table(estimates: list[tuple[str, Estimate]]) -> Table:
     """One row per moving image; rotations (Euler, deg) and translations (mm) about the
     reference centre of mass."""
-    t = Table(title="Estimated motion (moving relative to reference)", title_justify="left",
-              caption="angles: Euler Rz·Ry·Rx (deg); translations (mm) about the reference centre of mass; "
-                      "RMSD: eq. 3 (image units); rel.: RMSD / mean reference voxel",
-              caption_justify="left")
+    t = Table(
+        title="Estimated motion (moving relative to reference)",
+        title_justify="left",
+        caption="angles: Euler Rz·Ry·Rx (deg); translations (mm) about the reference centre of mass; "
+        "RMSD: eq. 3 (image units); rel.: RMSD / mean reference voxel",
+        caption_justify="left",
+    )
     for col in ("moving", "method", "Rx", "Ry", "Rz", "Tx", "Ty", "Tz", "RMSD", "rel.", "s"):
         t.add_column(col, justify="left" if col in ("moving", "method") else "right", no_wrap=True)
     for name, e in estimates:
@@ -44,26 +47,54 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
         method = e.method
         if e.gcom is not None:
             method += f" σ={e.gcom.sigma_vox:g} n={''.join(map(str, e.gcom.powers))}"
-        t.add_row(FrameRef.parse(name).display, method,
-                  *rot, *tr, f"{e.rmsd:.4g}", f"{e.relative_rmsd:.3g}", f"{e.seconds:.1f}")
+        t.add_row(
+            FrameRef.parse(name).display,
+            method,
+            *rot,
+            *tr,
+            f"{e.rmsd:.4g}",
+            f"{e.relative_rmsd:.3g}",
+            f"{e.seconds:.1f}",
+        )
     return t
 
 
 @click.command(short_help="Estimate rigid motion (GCOM points, principal axes, refinement).")
 @click.argument("reference", type=click.Path(dir_okay=True, path_type=Path))
 @click.argument("moving", nargs=-1, type=click.Path(dir_okay=True, path_type=Path))
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path),
-              help="Motion file (JSON, gcomreg-motion/1); '-' writes it to stdout.")
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Motion file (JSON, gcomreg-motion/1); '-' writes it to stdout.",
+)
 @estimation_options(refine_default=False)
-@click.option("--itk-out", type=click.Path(path_type=Path),
-              help="Also write an ITK transform (.tfm); with several moving images, FILE_<k>.tfm.")
-@click.option("--elastix-out", type=click.Path(path_type=Path),
-              help="Also write an elastix TransformParameters file for transformix (EulerTransform on the "
-                   "reference grid); with several moving images, FILE_<k>.txt.")
-@click.option("--points", type=click.Choice(["best3", "all"]), default="best3", show_default=True,
-              help="best3: best triple of powers by RMSD; all: least squares on all N points.")
-@click.option("--interp", type=click.Choice(["linear", "cubic"]), default="linear", show_default=True,
-              help="Interpolation used to move the moving image for the RMSD.")
+@click.option(
+    "--itk-out",
+    type=click.Path(path_type=Path),
+    help="Also write an ITK transform (.tfm); with several moving images, FILE_<k>.tfm.",
+)
+@click.option(
+    "--elastix-out",
+    type=click.Path(path_type=Path),
+    help="Also write an elastix TransformParameters file for transformix (EulerTransform on the "
+    "reference grid); with several moving images, FILE_<k>.txt.",
+)
+@click.option(
+    "--points",
+    type=click.Choice(["best3", "all"]),
+    default="best3",
+    show_default=True,
+    help="best3: best triple of powers by RMSD; all: least squares on all N points.",
+)
+@click.option(
+    "--interp",
+    type=click.Choice(["linear", "cubic"]),
+    default="linear",
+    show_default=True,
+    help="Interpolation used to move the moving image for the RMSD.",
+)
 @threads_option
 @quiet_option
 @all_or_nothing("output", "itk_out", "elastix_out")  # checked now, renamed into place together at the end
@@ -106,24 +137,45 @@ def estimate(
         if len(frames) < 2:
             raise InputError(f"{reference}: give MOVING images, or a 4-D REFERENCE with two or more frames")
         ref = frames[0]
-        records.append(MotionRecord(motion=RigidMotion.identity(), index=0, moving=str(FrameRef(str(reference), 0)),
-                                    method="baseline", rmsd=0.0, relative_rmsd=0.0))
+        records.append(
+            MotionRecord(
+                motion=RigidMotion.identity(),
+                index=0,
+                moving=str(FrameRef(str(reference), 0)),
+                method="baseline",
+                rmsd=0.0,
+                relative_rmsd=0.0,
+            )
+        )
         pairs = [(str(FrameRef(str(reference), k)), k, vol) for k, vol in enumerate(frames) if k > 0]
     results: list[tuple[str, Estimate]] = []
     with progress_bar(enabled=not quiet) as bar:
         for label, index, vol in pairs:
             try:
                 est = estimate_motion(
-                    ref, vol, **estimation.kwargs(), points=points, interp=interp, threads=threads, progress=bar,
+                    ref,
+                    vol,
+                    **estimation.kwargs(),
+                    points=points,
+                    interp=interp,
+                    threads=threads,
+                    progress=bar,
                 )
             except InputError as exc:
                 raise InputError(f"{label}: {exc}") from exc
             results.append((label, est))
-            records.append(MotionRecord(
-                motion=est.motion, index=index, moving=label, method=est.method,
-                center_mm=tuple(est.center_mm), rmsd=est.rmsd, relative_rmsd=est.relative_rmsd,
-                extra=est.details(),
-            ))
+            records.append(
+                MotionRecord(
+                    motion=est.motion,
+                    index=index,
+                    moving=label,
+                    method=est.method,
+                    center_mm=tuple(est.center_mm),
+                    rmsd=est.rmsd,
+                    relative_rmsd=est.relative_rmsd,
+                    extra=est.details(),
+                )
+            )
     ms = MotionSet(frames=records, reference=str(reference))
     write_motion_file(output, ms)  # staged: renamed into place with the transforms, at the end
     if itk_out is not None:

@@ -43,16 +43,28 @@ def motion_set(result: object, *, source: str) -> MotionSet:
             extra["sd_rotation_deg"] = list(fits[k].sd_rotation_deg)
             extra["sd_translation_mm"] = list(fits[k].sd_translation_mm)
             extra["deviance_per_view"] = fits[k].deviance_per_view
-        frames.append(MotionRecord(motion=m, index=k, moving=name, method="baseline" if k == 0 else "projections",
-                                   center_mm=result.center_mm, extra=extra))
+        frames.append(
+            MotionRecord(
+                motion=m,
+                index=k,
+                moving=name,
+                method="baseline" if k == 0 else "projections",
+                center_mm=result.center_mm,
+                extra=extra,
+            )
+        )
     det = result.detection
     info: dict[str, object] = {
         "segments": "detected" if det is not None else "given",
         "step_at_views": [int(v) for v in np.flatnonzero(labels[1:] != labels[:-1]) + 1],
         "rounds": [
-            {"round": r.round, "seconds_reference": r.seconds_reference, "seconds_fit": r.seconds_fit,
-             "residual_mm": None if r.residual_mm != r.residual_mm else r.residual_mm,
-             "matrices": [m.matrix.tolist() for m in r.motions]}
+            {
+                "round": r.round,
+                "seconds_reference": r.seconds_reference,
+                "seconds_fit": r.seconds_fit,
+                "residual_mm": None if r.residual_mm != r.residual_mm else r.residual_mm,
+                "matrices": [m.matrix.tolist() for m in r.motions],
+            }
             for r in result.rounds
         ],
         "seconds": result.seconds,
@@ -66,8 +78,7 @@ def motion_set(result: object, *, source: str) -> MotionSet:
             "shift_mm": list(det.shift_mm),
             "noise_inflation": det.noise_inflation,
         }
-    return MotionSet(frames=frames, reference=sched.names[0],
-                     extra={"source": source, "estimate_projections": info})
+    return MotionSet(frames=frames, reference=sched.names[0], extra={"source": source, "estimate_projections": info})
 
 
 @click.command(
@@ -76,21 +87,50 @@ def motion_set(result: object, *, source: str) -> MotionSet:
 )
 @click.argument("projections", type=click.Path(path_type=Path))
 @mu_option(required=False, pose="in the pose of the first segment [default: no attenuation]")
-@click.option("-o", "--output", required=True, type=click.Path(dir_okay=False, path_type=Path),
-              help="Motion file (gcomreg-motion/1): one frame per state, frame 0 the identity.")
-@click.option("--schedule", "schedule_path", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Schedule (gcomreg-schedule/1) whose timing gives the segments (0/1 weights; its "
-                   "states are ignored) [default: detect the steps].")
-@click.option("--schedule-out", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Write the schedule (segments and estimated states), ready for recon-mc --motion.")
-@click.option("--reference-image", type=click.Path(dir_okay=False, path_type=Path), default=None,
-              help="Starting reference image (first segment's pose) [default: the uncorrected OSEM].")
-@click.option("--rounds", type=click.IntRange(min=1), default=6, show_default=True,
-              help="Rounds of fit ⇄ motion-modelled OSEM.")
-@click.option("--min-step-mm", type=click.FloatRange(min=0), default=1.0, show_default=True,
-              help="Detection: smallest translation change reported as a step (mm).")
-@click.option("--min-segment", type=click.IntRange(min=1), default=3, show_default=True,
-              help="Detection: shortest segment (time steps).")
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(dir_okay=False, path_type=Path),
+    help="Motion file (gcomreg-motion/1): one frame per state, frame 0 the identity.",
+)
+@click.option(
+    "--schedule",
+    "schedule_path",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Schedule (gcomreg-schedule/1) whose timing gives the segments (0/1 weights; its "
+    "states are ignored) [default: detect the steps].",
+)
+@click.option(
+    "--schedule-out",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Write the schedule (segments and estimated states), ready for recon-mc --motion.",
+)
+@click.option(
+    "--reference-image",
+    type=click.Path(dir_okay=False, path_type=Path),
+    default=None,
+    help="Starting reference image (first segment's pose) [default: the uncorrected OSEM].",
+)
+@click.option(
+    "--rounds", type=click.IntRange(min=1), default=6, show_default=True, help="Rounds of fit ⇄ motion-modelled OSEM."
+)
+@click.option(
+    "--min-step-mm",
+    type=click.FloatRange(min=0),
+    default=1.0,
+    show_default=True,
+    help="Detection: smallest translation change reported as a step (mm).",
+)
+@click.option(
+    "--min-segment",
+    type=click.IntRange(min=1),
+    default=3,
+    show_default=True,
+    help="Detection: shortest segment (time steps).",
+)
 @recon_options(ac=False, scatter=False)
 @threads_option
 @quiet_option
@@ -141,8 +181,11 @@ def estimate_projections(
     ref = None
     if reference_image is not None:
         vol = read_volume(reference_image)
-        check_same_grid(vol, Volume(np.zeros(g.image_shape, np.float32), g.image_affine()),
-                        what=f"reference image {reference_image.name} and the projections' image grid")
+        check_same_grid(
+            vol,
+            Volume(np.zeros(g.image_shape, np.float32), g.image_affine()),
+            what=f"reference image {reference_image.name} and the projections' image grid",
+        )
         ref = vol.data
     console = out_console()
 
@@ -152,9 +195,21 @@ def estimate_projections(
 
     with progress_bar(enabled=not quiet) as bar:
         result = estimate_projection_motion(
-            data, mu_map_cm=mu, labels=labels, reference_image=ref, rounds=rounds, iterations=osem.iterations,
-            subsets=osem.subsets, resolution_model=osem.resolution_model, min_step_mm=min_step_mm,
-            min_segment_steps=min_segment, names=names, progress=bar, log=log, threads=threads)
+            data,
+            mu_map_cm=mu,
+            labels=labels,
+            reference_image=ref,
+            rounds=rounds,
+            iterations=osem.iterations,
+            subsets=osem.subsets,
+            resolution_model=osem.resolution_model,
+            min_step_mm=min_step_mm,
+            min_segment_steps=min_segment,
+            names=names,
+            progress=bar,
+            log=log,
+            threads=threads,
+        )
     write_motion_file(output, motion_set(result, source=str(projections)))
     if schedule_out is not None:
         write_schedule(schedule_out, result.schedule)
@@ -166,5 +221,6 @@ def estimate_projections(
                 f"state {k}: rotation {m.rotation_angle_deg:.2f}° (Euler "
                 f"{', '.join(f'{v:+.2f}' for v in d['rotation_deg'])}), translation "  # type: ignore[union-attr]
                 f"{', '.join(f'{v:+.2f}' for v in d['translation_mm'])} mm about the centre of mass",  # type: ignore[union-attr]
-                markup=False)
+                markup=False,
+            )
         console.print(f"{output}: {len(result.motions)} state(s); {result.seconds:.1f} s", markup=False)

@@ -68,8 +68,6 @@ def cli(ctx: click.Context, verbose: int, debug: bool) -> None:
     ctx.obj["debug"] = debug
 
 
-
-
 def _one_line(msg: str) -> str:
     return " ".join(str(msg).split())
 

@@ -39,8 +39,14 @@ def _center_after(rec: MotionRecord) -> tuple[float, float, float]:
 def invert_motion_set(ms: MotionSet) -> MotionSet:
     """Every frame inverted; the centre (reporting point) is carried to the moving pose."""
     frames = [
-        MotionRecord(motion=r.motion.inverse(), index=r.index, moving=ms.reference, method=f"inverse({r.method})",
-                     center_mm=_center_after(r), extra={"inverse_of": r.moving})
+        MotionRecord(
+            motion=r.motion.inverse(),
+            index=r.index,
+            moving=ms.reference,
+            method=f"inverse({r.method})",
+            center_mm=_center_after(r),
+            extra={"inverse_of": r.moving},
+        )
         for r in ms.frames
     ]
     ref = ms.frames[0].moving if len(ms.frames) == 1 else None
@@ -57,9 +63,16 @@ def compose_motion_sets(first: MotionSet, second: MotionSet) -> MotionSet:
     for k in range(n):
         a = first.frames[k if n1 > 1 else 0]
         b = second.frames[k if n2 > 1 else 0]
-        frames.append(MotionRecord(motion=b.motion @ a.motion, index=k, moving=b.moving,
-                                   method=f"compose({a.method}, {b.method})", center_mm=a.center_mm,
-                                   extra={"first": a.moving, "second": b.moving}))
+        frames.append(
+            MotionRecord(
+                motion=b.motion @ a.motion,
+                index=k,
+                moving=b.moving,
+                method=f"compose({a.method}, {b.method})",
+                center_mm=a.center_mm,
+                extra={"first": a.moving, "second": b.moving},
+            )
+        )
     return MotionSet(frames=frames, reference=first.reference, extra={"motion_op": "compose"})
 
 
@@ -80,8 +93,9 @@ def motion() -> None:
 
 @motion.command("invert")
 @click.argument("motion_file", type=click.Path(path_type=Path))
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path),
-              help="Motion file of the inverses ('-': stdout).")
+@click.option(
+    "-o", "--output", required=True, type=click.Path(path_type=Path), help="Motion file of the inverses ('-': stdout)."
+)
 @click.option("--frame", type=click.IntRange(min=0), default=None, help="Only frame K (from 0).")
 def invert_cmd(motion_file: Path, output: Path, frame: int | None) -> None:
     """Invert every frame of MOTION_FILE: the motion from the moving image back to the reference.
@@ -98,8 +112,13 @@ def invert_cmd(motion_file: Path, output: Path, frame: int | None) -> None:
 @motion.command("compose")
 @click.argument("first", type=click.Path(path_type=Path))
 @click.argument("second", type=click.Path(path_type=Path))
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path),
-              help="Motion file of the compositions ('-': stdout).")
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Motion file of the compositions ('-': stdout).",
+)
 def compose_cmd(first: Path, second: Path, output: Path) -> None:
     """Apply FIRST, then SECOND: each output frame is SECOND_k @ FIRST_k.
 
@@ -115,16 +134,33 @@ def compose_cmd(first: Path, second: Path, output: Path) -> None:
 
 @motion.command("export")
 @click.argument("motion_file", type=click.Path(path_type=Path))
-@click.option("--ants", "ants_out", type=click.Path(path_type=Path),
-              help="ITK MATLAB transform (.mat, MatrixOffsetTransformBase_double_3_3) for antsApplyTransforms.")
+@click.option(
+    "--ants",
+    "ants_out",
+    type=click.Path(path_type=Path),
+    help="ITK MATLAB transform (.mat, MatrixOffsetTransformBase_double_3_3) for antsApplyTransforms.",
+)
 @click.option("--itk", "itk_out", type=click.Path(path_type=Path), help="ITK text transform (.tfm).")
-@click.option("--elastix", "elastix_out", type=click.Path(path_type=Path),
-              help="elastix TransformParameters file for transformix (needs --reference).")
-@click.option("--reference", type=click.Path(path_type=Path),
-              help="The reference image (its grid is the output grid of transformix).")
+@click.option(
+    "--elastix",
+    "elastix_out",
+    type=click.Path(path_type=Path),
+    help="elastix TransformParameters file for transformix (needs --reference).",
+)
+@click.option(
+    "--reference",
+    type=click.Path(path_type=Path),
+    help="The reference image (its grid is the output grid of transformix).",
+)
 @click.option("--frame", type=click.IntRange(min=0), default=None, help="Only frame K (from 0).")
-def export_cmd(motion_file: Path, ants_out: Path | None, itk_out: Path | None, elastix_out: Path | None,
-               reference: Path | None, frame: int | None) -> None:
+def export_cmd(
+    motion_file: Path,
+    ants_out: Path | None,
+    itk_out: Path | None,
+    elastix_out: Path | None,
+    reference: Path | None,
+    frame: int | None,
+) -> None:
     """Write the motions of MOTION_FILE for other registration tools (one file per frame:
     NAME_<k>.ext with several frames).
 

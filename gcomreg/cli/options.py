@@ -139,9 +139,7 @@ def image_output_options(f: F) -> F:
     return apply_options(wrapped, [format_option, like_option, overwrite_option])
 
 
-def image_write_options(
-    image_format: str | None, like: Path | None, *, overwrite: bool = False
-) -> dict[str, Any]:
+def image_write_options(image_format: str | None, like: Path | None, *, overwrite: bool = False) -> dict[str, Any]:
     """Keyword arguments for :func:`gcomreg.io.images.write_image` from the options."""
     options: dict[str, Any] = {"image_format": image_format}
     if like is not None:

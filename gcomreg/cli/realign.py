@@ -46,35 +46,67 @@ def _round_line(r: RealignRound, tol_deg: float, tol_mm: float) -> str:
     if r.round == 0:
         if not r.rmsd:
             return "start: identity (the μ-map as given for every acquisition)"
-        return (f"start: estimate from images without attenuation correction, "
-                f"{r.max_change_deg:.2f}° / {r.max_change_mm:.2f} mm from the identity; {r.seconds:.1f} s")
+        return (
+            f"start: estimate from images without attenuation correction, "
+            f"{r.max_change_deg:.2f}° / {r.max_change_mm:.2f} mm from the identity; {r.seconds:.1f} s"
+        )
     ok = r.max_change_deg < tol_deg and r.max_change_mm < tol_mm
     rmsd = ", ".join(f"{v:.4g}" for v in r.rmsd)
-    return (f"round {r.round}: change {r.max_change_deg:.3f}° / {r.max_change_mm:.3f} mm"
-            f"{' (settled)' if ok else ''}; RMSD {rmsd}; {r.seconds:.1f} s")
+    return (
+        f"round {r.round}: change {r.max_change_deg:.3f}° / {r.max_change_mm:.3f} mm"
+        f"{' (settled)' if ok else ''}; RMSD {rmsd}; {r.seconds:.1f} s"
+    )
 
 
 @click.command(short_help="One μ-map for all poses: reconstruct and estimate until the motion settles.")
 @click.argument("reference", type=click.Path(path_type=Path))
 @click.argument("moving", nargs=-1, required=True, type=click.Path(path_type=Path))
 @mu_option(required=True, pose="in the REFERENCE acquisition's pose, for every acquisition")
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path),
-              help="Motion file (JSON, gcomreg-motion/1; one frame per moving acquisition, plus the "
-              "'realign' history); '-' writes it to stdout.")
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Motion file (JSON, gcomreg-motion/1; one frame per moving acquisition, plus the "
+    "'realign' history); '-' writes it to stdout.",
+)
 @estimation_options(refine_default=True)
-@click.option("--start", type=click.Choice(STARTS), default=DEFAULT_START, show_default=True,
-              help="First motion: nac estimates it from images without attenuation correction; "
-              "identity starts from the μ-map as given (see docs/reconstruction.md for why nac).")
-@click.option("--rounds", type=click.IntRange(min=1), default=DEFAULT_ROUNDS, show_default=True,
-              help="At most this many rounds of reconstruct + estimate.")
-@click.option("--tol-deg", type=click.FloatRange(min=0), default=DEFAULT_TOL_DEG, show_default=True,
-              help="Stop when no motion's rotation changed by this many degrees in a round ...")
-@click.option("--tol-mm", type=click.FloatRange(min=0), default=DEFAULT_TOL_MM, show_default=True,
-              help="... and no motion moved the μ-map's voxels by this many mm on average.")
+@click.option(
+    "--start",
+    type=click.Choice(STARTS),
+    default=DEFAULT_START,
+    show_default=True,
+    help="First motion: nac estimates it from images without attenuation correction; "
+    "identity starts from the μ-map as given (see docs/reconstruction.md for why nac).",
+)
+@click.option(
+    "--rounds",
+    type=click.IntRange(min=1),
+    default=DEFAULT_ROUNDS,
+    show_default=True,
+    help="At most this many rounds of reconstruct + estimate.",
+)
+@click.option(
+    "--tol-deg",
+    type=click.FloatRange(min=0),
+    default=DEFAULT_TOL_DEG,
+    show_default=True,
+    help="Stop when no motion's rotation changed by this many degrees in a round ...",
+)
+@click.option(
+    "--tol-mm",
+    type=click.FloatRange(min=0),
+    default=DEFAULT_TOL_MM,
+    show_default=True,
+    help="... and no motion moved the μ-map's voxels by this many mm on average.",
+)
 @recon_options(ac=False)
-@click.option("--recon-dir", type=click.Path(file_okay=False, path_type=Path),
-              help="Keep the last round's reconstructions here (DIR/<stem>.nii.gz per acquisition); "
-              "the motion file then names them.")
+@click.option(
+    "--recon-dir",
+    type=click.Path(file_okay=False, path_type=Path),
+    help="Keep the last round's reconstructions here (DIR/<stem>.nii.gz per acquisition); "
+    "the motion file then names them.",
+)
 @threads_option
 @quiet_option
 def realign_cmd(
@@ -123,8 +155,17 @@ def realign_cmd(
         with progress_bar(enabled=not quiet) as bar:
             try:
                 res = realign(
-                    ref_data, mov_data, mu_map_cm=mu, start=start, rounds=rounds, tol_deg=tol_deg,
-                    tol_mm=tol_mm, **estimation.kwargs(), **osem.kwargs(), threads=threads, progress=bar,
+                    ref_data,
+                    mov_data,
+                    mu_map_cm=mu,
+                    start=start,
+                    rounds=rounds,
+                    tol_deg=tol_deg,
+                    tol_mm=tol_mm,
+                    **estimation.kwargs(),
+                    **osem.kwargs(),
+                    threads=threads,
+                    progress=bar,
                     on_round=on_round,
                 )
             except InputError as exc:
@@ -139,8 +180,13 @@ def realign_cmd(
             ref_label, mov_labels = str(kept[0]), [str(p) for p in kept[1:]]
         records = [
             MotionRecord(
-                motion=e.motion, index=k, moving=label, method=e.method, center_mm=tuple(e.center_mm),
-                rmsd=e.rmsd, relative_rmsd=e.relative_rmsd,
+                motion=e.motion,
+                index=k,
+                moving=label,
+                method=e.method,
+                center_mm=tuple(e.center_mm),
+                rmsd=e.rmsd,
+                relative_rmsd=e.relative_rmsd,
                 extra={"projections": str(proj), **e.details()},
             )
             for k, (label, proj, e) in enumerate(zip(mov_labels, moving, res.estimates, strict=True))
@@ -151,7 +197,10 @@ def realign_cmd(
         write_motion_file(output, MotionSet(frames=records, reference=ref_label, extra={"realign": history}))
     if not quiet:
         out = err_console() if str(output) == "-" else out_console()
-        status = (f"settled after {res.n_rounds} round(s)" if res.converged
-                  else f"not settled after {res.n_rounds} round(s) (--rounds {rounds}); the last estimate is written")
+        status = (
+            f"settled after {res.n_rounds} round(s)"
+            if res.converged
+            else f"not settled after {res.n_rounds} round(s) (--rounds {rounds}); the last estimate is written"
+        )
         out.print(f"realign: {status}, {res.seconds:.1f} s", markup=False)
         out.print(_table(list(zip(mov_labels, res.estimates, strict=True))))

@@ -97,14 +97,13 @@ def _check_output(output: Path, image_out: ImageOutput) -> None:
     the reconstruction, which then writes them all or none (:func:`output_transaction`)."""
     s = str(output).lower()
     if image_out.image_format is None and not (s.endswith((".nii", ".nii.gz", ".dcm", ".hv")) or not Path(s).suffix):
-        raise InputError(f"{output}: the output image must be .nii, .nii.gz, .hv (STIR Interfile), .dcm or a "
-                         "folder (DICOM)")
+        raise InputError(
+            f"{output}: the output image must be .nii, .nii.gz, .hv (STIR Interfile), .dcm or a folder (DICOM)"
+        )
     check_output(output, image_format=image_out.image_format, overwrite=image_out.overwrite)
 
 
-def _saver(
-    output: Path, every: int | None, affine: np.ndarray
-) -> Callable[[int, np.ndarray], None] | None:
+def _saver(output: Path, every: int | None, affine: np.ndarray) -> Callable[[int, np.ndarray], None] | None:
     if every is None:
         return None
 
@@ -158,9 +157,7 @@ def _run_osem(
             callback=_saver(output, save_every, data.geometry.image_affine()),
             threads=threads,
         )
-        write_image(
-            output, Volume(rec.image, rec.affine), **image_out.write_options()
-        )
+        write_image(output, Volume(rec.image, rec.affine), **image_out.write_options())
     if not quiet:
         moved = f"; μ-map moved by {mu_moved_by}" if mu_moved_by is not None and mu is not None else ""
         out_console().print(_summary(rec, output) + moved, markup=False)
@@ -207,9 +204,7 @@ def reconstruct_cmd(projections: Path, mu_motion_spec: str | None, **common: Any
     _run_osem(projections, solver, mu_moved_by=mu_motion_spec, **common)
 
 
-@click.command(
-    "recon-mc", short_help="OSEM that models known rigid motion per view (motion compensation)."
-)
+@click.command("recon-mc", short_help="OSEM that models known rigid motion per view (motion compensation).")
 @click.argument("projections", type=click.Path(path_type=Path))
 @click.option(
     "--motion",
@@ -233,9 +228,7 @@ def reconstruct_cmd(projections: Path, mu_motion_spec: str | None, **common: Any
     help="Interpolation that moves the image: 3-D Gaussian (paper ref. [20]) or trilinear.",
 )
 @_osem_options
-def recon_mc_cmd(
-    projections: Path, schedule_path: Path, states_path: Path | None, interp: str, **common: Any
-) -> None:
+def recon_mc_cmd(projections: Path, schedule_path: Path, states_path: Path | None, interp: str, **common: Any) -> None:
     """Reconstruct motion-present PROJECTIONS in the reference pose, modelling the motion.
 
     The forward model of view θ is Σ_s w_θs H_θ(μ_s) M_s x with the schedule's states M_s

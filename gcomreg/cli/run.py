@@ -133,9 +133,7 @@ def _run_table(result: RunResult) -> Table:
     return t
 
 
-def _batch_table(
-    rows: Sequence[SubjectSummary], figure_names: Sequence[str], out_dir: Path
-) -> Table:
+def _batch_table(rows: Sequence[SubjectSummary], figure_names: Sequence[str], out_dir: Path) -> Table:
     t = Table(title=escape(f"Batch → {out_dir}"))
     t.add_column("subject")
     t.add_column("status")
@@ -146,11 +144,7 @@ def _batch_table(
     t.add_column("message")
     for r in rows:
         c = r.counts
-        counts = (
-            "/".join(str(c.get(k, 0)) for k in ("done", "skipped", "failed", "blocked"))
-            if c
-            else ""
-        )
+        counts = "/".join(str(c.get(k, 0)) for k in ("done", "skipped", "failed", "blocked")) if c else ""
         figs = [
             f"{v:.4g}" if isinstance(v, float) else ("" if v is None else str(v))
             for v in (r.figures.get(n) for n in figure_names)
@@ -216,17 +210,14 @@ def _command_line(
     return argv
 
 
-def _stop_after_interrupt(
-    exc: RunInterrupted, results: Sequence[RunResult], *, summary: Path | None = None
-) -> None:
+def _stop_after_interrupt(exc: RunInterrupted, results: Sequence[RunResult], *, summary: Path | None = None) -> None:
     """One ``Error:`` line saying what the signal stopped, then exit 128 + the signal number."""
     n = sum(r.counts()["interrupted"] for r in results)
     name = signal.Signals(exc.signum).name
     where = summary if summary is not None else (results[0].provenance if results else None)
     err_console().print(
         f"Error: interrupted by {name}: {n} running step(s) ended and recorded as "
-        "interrupted; finished steps are kept, run again to resume"
-        + (f" (see {where})" if where else ""),
+        "interrupted; finished steps are kept, run again to resume" + (f" (see {where})" if where else ""),
         markup=False,
     )
     raise click.exceptions.Exit(exc.exit_status)
@@ -264,9 +255,7 @@ def _executor(scheduler: str | None, jobs: int | None, catalog: ClickCatalog) ->
     "uses every CPU). With --scheduler: steps in flight (default: no limit).",
 )
 @click.option("--force", is_flag=True, help="Run every step, even those that are up to date.")
-@click.option(
-    "--dry-run", is_flag=True, help="Validate, print the plan (run or skip, and why), exit."
-)
+@click.option("--dry-run", is_flag=True, help="Validate, print the plan (run or skip, and why), exit.")
 @click.option(
     "--subjects",
     type=click.Path(dir_okay=False, path_type=Path),

@@ -93,9 +93,7 @@ def _orbit_options(defaults: bool) -> Callable[[Callable[..., Any]], Callable[..
     """Orbit options; with ``defaults`` False they default to the phantom's paper orbit."""
 
     def note(value: object) -> str:
-        return (
-            f" [default: {value}]" if defaults else " [default: the paper's orbit for the phantom]"
-        )
+        return f" [default: {value}]" if defaults else " [default: the paper's orbit for the phantom]"
 
     opts = [
         click.option(
@@ -185,9 +183,7 @@ def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
             default=None,
             help="Expected photopeak counts (primary + scatter), summed over all views.",
         ),
-        click.option(
-            "--noise-free", is_flag=True, help="Write the expected counts (no Poisson noise)."
-        ),
+        click.option("--noise-free", is_flag=True, help="Write the expected counts (no Poisson noise)."),
         click.option(
             "--seed",
             type=Seed(),
@@ -227,8 +223,17 @@ def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
             help="Scatter spectrum height in the upper window relative to the lower one.",
         ),
     ]
-    keys = ("counts_heart", "counts_total", "noise_free", "seed", "scatter", "scatter_fraction", "scatter_fwhm_mm",
-            "upper_window", "upper_to_lower")
+    keys = (
+        "counts_heart",
+        "counts_total",
+        "noise_free",
+        "seed",
+        "scatter",
+        "scatter_fraction",
+        "scatter_fwhm_mm",
+        "upper_window",
+        "upper_to_lower",
+    )
     return apply_options(bundle("counts", _counts, keys)(f), [*opts, quiet_option])
 
 
@@ -244,8 +249,13 @@ class _Counts:
 
     def kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`gcomreg.simulate.simulate_acquisition` and its phantom variant."""
-        return {"counts_heart": self.counts_heart, "counts_total": self.counts_total, "scatter": self.scatter,
-                "noise": self.noise, "seed": self.seed}
+        return {
+            "counts_heart": self.counts_heart,
+            "counts_total": self.counts_total,
+            "scatter": self.scatter,
+            "noise": self.noise,
+            "seed": self.seed,
+        }
 
 
 def _counts(
@@ -265,9 +275,7 @@ def _counts(
     return _Counts(counts_heart, counts_total, not noise_free, seed, model)
 
 
-def _scatter_model(
-    scatter: bool, fraction: float, fwhm: float, upper: bool, ratio: float
-) -> ScatterModel | None:
+def _scatter_model(scatter: bool, fraction: float, fwhm: float, upper: bool, ratio: float) -> ScatterModel | None:
     if not scatter:
         if upper:
             raise click.UsageError("--upper-window needs --scatter")
@@ -314,9 +322,7 @@ def _motion_option(
 def _paper_position(name: str, position: int) -> tuple[str, RigidMotion]:
     states = paper_states(name)
     if not 1 <= position <= len(states):
-        raise click.BadParameter(
-            f"the {name} phantom has positions 1 to {len(states)}", param_hint="--position"
-        )
+        raise click.BadParameter(f"the {name} phantom has positions 1 to {len(states)}", param_hint="--position")
     return states[position - 1]
 
 
@@ -335,9 +341,7 @@ def simulate() -> None:
     """
 
 
-@simulate.command(
-    "phantom", short_help="Write a phantom's activity, μ-map, labels and true motion."
-)
+@simulate.command("phantom", short_help="Write a phantom's activity, μ-map, labels and true motion.")
 @click.argument("name", type=click.Choice(PHANTOM_NAMES))
 @click.option(
     "-o",
@@ -407,9 +411,7 @@ def phantom(
     if cardiac_state is not None and name != "gated":
         raise click.UsageError(f"--state applies to the gated phantom only, not {name}")
     if position is not None and (rotate_deg is not None or translate_mm is not None):
-        raise click.UsageError(
-            "--position replaces --rotate-deg/--translate-mm; give one or the other"
-        )
+        raise click.UsageError("--position replaces --rotate-deg/--translate-mm; give one or the other")
     if position is not None:
         pose_name, motion = _paper_position(name, position)
     else:
@@ -424,8 +426,9 @@ def phantom(
         check_output(f, overwrite=overwrite)
     tx_files = [*files, outdir / "labels.nii.gz", outdir / "labels.json", outdir / "motion.json"]
     with output_transaction(tx_files):  # every file of the folder, or none
-        _phantom_files(name, outdir, ext, motion, pose_name, size, voxel_mm, supersample,
-                       state, image_format, quiet, overwrite)
+        _phantom_files(
+            name, outdir, ext, motion, pose_name, size, voxel_mm, supersample, state, image_format, quiet, overwrite
+        )
 
 
 def _phantom_files(
@@ -479,9 +482,7 @@ def _phantom_files(
         extra={"phantom": name, "cardiac_state": ph.cardiac_state},
     )
     dicom_options: dict[str, Any] = (
-        {"series_description": f"gcomreg {name} phantom", "overwrite": overwrite}
-        if image_format == "dicom"
-        else {}
+        {"series_description": f"gcomreg {name} phantom", "overwrite": overwrite} if image_format == "dicom" else {}
     )
     write_image(outdir / f"activity{ext}", ph.activity, **dicom_options)
     write_image(outdir / f"mu{ext}", ph.mu, **dicom_options)
@@ -507,8 +508,7 @@ def _phantom_files(
     "heart_path",
     type=click.Path(dir_okay=False, path_type=Path),
     default=None,
-    help="The heart's part of the activity (heart.nii.gz of 'simulate phantom'), for "
-    "--counts-heart.",
+    help="The heart's part of the activity (heart.nii.gz of 'simulate phantom'), for --counts-heart.",
 )
 @click.option(
     "-o",
@@ -540,9 +540,7 @@ def project(
     Counts: --counts-heart C (with --heart) or --counts-total C.
     """
     if counts.counts_heart is None and counts.counts_total is None:
-        raise click.UsageError(
-            "give the counts: --counts-heart C (with --heart) or --counts-total C"
-        )
+        raise click.UsageError("give the counts: --counts-heart C (with --heart) or --counts-total C")
     if counts.counts_heart is not None and heart_path is None:
         raise click.UsageError(
             "--counts-heart needs --heart HEART.nii.gz (the heart's activity, which "
@@ -558,9 +556,7 @@ def project(
         heart = read_volume(heart_path)
         check_same_grid(act, heart, what=f"activity {activity.name} and heart {heart_path.name}")
     check_mu_map_units(mu.data, what=str(mu_path))
-    geometry = geometry_for_image(
-        act, **orbit
-    )
+    geometry = geometry_for_image(act, **orbit)
     check_orbit_clearance([act, mu], geometry)
     state = ObjectState(activity=act, mu=mu, heart=heart)
     if oversample > 1:
@@ -756,9 +752,7 @@ def acquisition(
             center_mm=acq.baseline_center_mm,
             seed=jitter_seed,
         )
-        tracker = _tracker_file(
-            name, states, measured, acq.baseline_center_mm, rot_sd, trans_sd, jitter_seed
-        )
+        tracker = _tracker_file(name, states, measured, acq.baseline_center_mm, rot_sd, trans_sd, jitter_seed)
         sim.projections.metadata.update(
             {
                 "schedule_file": schedule_path.name,
@@ -832,9 +826,7 @@ def _tracker_file(
     )
 
 
-def _summary(
-    output: Path, total: float, heart: float | None, seed: int | None, g: AcquisitionGeometry
-) -> None:
+def _summary(output: Path, total: float, heart: float | None, seed: int | None, g: AcquisitionGeometry) -> None:
     heart_txt = "" if heart is None else f", {heart:.4g} from the heart"
     seed_txt = "noise-free" if seed is None else f"Poisson noise, seed {seed}"
     out_console().print(

@@ -30,17 +30,39 @@ def load_frames(paths: tuple[Path, ...]) -> tuple[list[FrameRef], list[Volume]]:
 
 @click.command(name="sum", short_help="Sum frames after moving them back with their motion.")
 @click.argument("frames", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("--motion", "motion_file", type=click.Path(path_type=Path),
-              help="Motion file (gcomreg-motion/1) with a frame for every input image.")
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path),
-              help="Summed image: .nii/.nii.gz, or .dcm / a folder for DICOM NM.")
-@click.option("--interp", type=click.Choice(["gaussian", "linear", "cubic"]), default="gaussian", show_default=True,
-              help="Interpolation used to move the frames (gaussian: 3-D Gaussian, the paper's ref. [20]).")
-@click.option("--gaussian-sigma", type=click.FloatRange(min=0.05), default=GAUSSIAN_SIGMA_VOX, show_default=True,
-              help="Width (voxels) of the Gaussian interpolation kernel.")
+@click.option(
+    "--motion",
+    "motion_file",
+    type=click.Path(path_type=Path),
+    help="Motion file (gcomreg-motion/1) with a frame for every input image.",
+)
+@click.option(
+    "-o",
+    "--output",
+    required=True,
+    type=click.Path(path_type=Path),
+    help="Summed image: .nii/.nii.gz, or .dcm / a folder for DICOM NM.",
+)
+@click.option(
+    "--interp",
+    type=click.Choice(["gaussian", "linear", "cubic"]),
+    default="gaussian",
+    show_default=True,
+    help="Interpolation used to move the frames (gaussian: 3-D Gaussian, the paper's ref. [20]).",
+)
+@click.option(
+    "--gaussian-sigma",
+    type=click.FloatRange(min=0.05),
+    default=GAUSSIAN_SIGMA_VOX,
+    show_default=True,
+    help="Width (voxels) of the Gaussian interpolation kernel.",
+)
 @click.option("--no-compensation", is_flag=True, help="Sum the frames as they are (the uncompensated sum).")
-@click.option("--reference", type=click.Path(path_type=Path),
-              help="Image whose grid the sum is on (default: the first frame's grid).")
+@click.option(
+    "--reference",
+    type=click.Path(path_type=Path),
+    help="Image whose grid the sum is on (default: the first frame's grid).",
+)
 @threads_option
 @quiet_option
 @image_output_options
@@ -87,4 +109,6 @@ def sum_command(
         what = f"compensated ({interp})" if res.compensated else "uncompensated"
         err_console().print(
             f"{output}: {what} sum of {len(vols)} frames; total counts {sum(res.counts_moved):.6g} "
-            f"({100 * res.count_change:+.2f}% from moving)", markup=False)
+            f"({100 * res.count_change:+.2f}% from moving)",
+            markup=False,
+        )

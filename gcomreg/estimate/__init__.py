@@ -67,9 +67,7 @@ class Estimate:
                 "points_reference_mm": self.gcom.points_reference_mm.tolist(),
                 "points_moving_mm": self.gcom.points_moving_mm.tolist(),
                 "conditioning_mm": self.gcom.conditioning_mm,
-                "spread_mm": point_set_spread(
-                    self.gcom.points_reference_mm[[p - 1 for p in self.gcom.powers]]
-                ),
+                "spread_mm": point_set_spread(self.gcom.points_reference_mm[[p - 1 for p in self.gcom.powers]]),
                 "candidates": len(self.gcom.candidates),
                 "scored_full_grid": self.gcom.n_scored_full,
             }
@@ -129,8 +127,15 @@ def estimate_motion(
         if method == "gcom":
             keep = tuple(refine_presmoothing(reference.shape, refine_sigma_vox)) if refine else ()
             gres = estimate_gcom(
-                reference, moving, n_powers=n_powers, sigmas_vox=sigmas_vox, points=points,
-                interp=interp, keep_smoothed=keep, threads=threads, progress=progress,
+                reference,
+                moving,
+                n_powers=n_powers,
+                sigmas_vox=sigmas_vox,
+                points=points,
+                interp=interp,
+                keep_smoothed=keep,
+                threads=threads,
+                progress=progress,
             )
             motion = gres.motion
         else:
@@ -140,10 +145,16 @@ def estimate_motion(
         center = center_of_mass_mm(reference.with_data(ref_w), what="reference image")
         if refine:
             rres = refine_motion(
-                reference, moving, motion, sigma_vox=refine_sigma_vox, interp=interp,
-                center_mm=center, rmsd_start=gres.rmsd if gres is not None else None,
+                reference,
+                moving,
+                motion,
+                sigma_vox=refine_sigma_vox,
+                interp=interp,
+                center_mm=center,
+                rmsd_start=gres.rmsd if gres is not None else None,
                 presmoothed=gres.smoothed if gres is not None else None,
-                threads=threads, progress=progress,
+                threads=threads,
+                progress=progress,
             )
             motion = rres.motion
         scorer = RmsdScorer(reference, moving, interp=interp, threads=threads)

@@ -33,6 +33,7 @@ GAUSSIAN_TRUNCATE = 4.0
 #: Below this (relative to a maximum of 1), values are 0 in powers n >= 2 (see power_centroids).
 SUBNORMAL_GUARD = np.float32(2e-8)
 
+
 def warn(message: str) -> None:
     warnings.warn(message, MethodWarning, stacklevel=3)
 
@@ -181,9 +182,7 @@ class Moments:
     cov_ijk: NDArray[np.float64] | None
 
 
-def weighted_moments(
-    w: NDArray[np.floating], *, second: bool = False, threads: int | None = None
-) -> Moments:
+def weighted_moments(w: NDArray[np.floating], *, second: bool = False, threads: int | None = None) -> Moments:
     """Moments of ``w`` over its voxel grid, without looping over voxels.
 
     The last axis is reduced by one matrix product against ``[1, k, k²]`` (BLAS),
@@ -269,8 +268,6 @@ def power_centroids(
         if mass <= 0:
             out.append(Moments(0.0, np.full(3, np.nan), None))
             continue
-        mean = np.array(
-            [float(ii @ s0.sum(axis=1)), float(s0.sum(axis=0) @ jj), float(red[n, ..., 1].sum())]
-        ) / mass
+        mean = np.array([float(ii @ s0.sum(axis=1)), float(s0.sum(axis=0) @ jj), float(red[n, ..., 1].sum())]) / mass
         out.append(Moments(mass, mean, None))
     return out

@@ -161,8 +161,16 @@ class GcomResult:
 
 
 def _point_table(
-    vol: Volume, *, sigmas: tuple[float, ...], n_powers: int, threads: int, name: str, progress: Progress,
-    stage_offset: float, stage_span: float, keep: tuple[float, ...] = (),
+    vol: Volume,
+    *,
+    sigmas: tuple[float, ...],
+    n_powers: int,
+    threads: int,
+    name: str,
+    progress: Progress,
+    stage_offset: float,
+    stage_span: float,
+    keep: tuple[float, ...] = (),
 ) -> tuple[dict[float, NDArray[np.float64]], dict[float, NDArray[np.float32]]]:
     """GCOM points at every sigma, and the presmoothed images for the sigmas in ``keep``."""
     w = nonnegative_weights(vol.data, name=name)
@@ -199,9 +207,7 @@ def candidate_motions(
         groups = [tuple(range(n))] if points == "all" else list(itertools.combinations(range(n), 3))
         for g in groups:
             idx = list(g)
-            cands.append(
-                GcomCandidate(sigma_vox=s, powers=tuple(i + 1 for i in g), motion=fit_rigid(pr[idx], pm[idx]))
-            )
+            cands.append(GcomCandidate(sigma_vox=s, powers=tuple(i + 1 for i in g), motion=fit_rigid(pr[idx], pm[idx])))
     return cands
 
 
@@ -227,9 +233,7 @@ class RmsdScorer:
         return self._ref_sub[stride]
 
     def vmap(self, motion: RigidMotion) -> VoxelMap:
-        return voxel_map(
-            reference_affine=self.reference.affine, moving_affine=self.moving.affine, motion=motion
-        )
+        return voxel_map(reference_affine=self.reference.affine, moving_affine=self.moving.affine, motion=motion)
 
     def moved(self, motion: RigidMotion, *, stride: int = 1, threads: int | None = None) -> NDArray[np.float32]:
         return resample(
@@ -317,8 +321,17 @@ def estimate_gcom(
             done[which] = fraction
             prog(stage, 0.5 * (done[0] + done[1]))
 
-        return _point_table(vol, sigmas=sig, n_powers=n_powers, threads=inner, name=name, progress=report,
-                            stage_offset=0.0, stage_span=1.0, keep=tuple(keep_smoothed))
+        return _point_table(
+            vol,
+            sigmas=sig,
+            n_powers=n_powers,
+            threads=inner,
+            name=name,
+            progress=report,
+            stage_offset=0.0,
+            stage_span=1.0,
+            keep=tuple(keep_smoothed),
+        )
 
     (pref, kept_ref), (pmov, kept_mov) = thread_map(points_of, [0, 1], threads=outer)
     spread = max(float(np.linalg.norm(p - p[0], axis=1).max()) for p in pref.values())
@@ -348,7 +361,8 @@ def estimate_gcom(
     idx = [p - 1 for p in best.powers]
     cond = point_set_conditioning(pref[best.sigma_vox][idx])
     widest = max(
-        point_set_conditioning(p[list(tri)]) for p in pref.values()
+        point_set_conditioning(p[list(tri)])
+        for p in pref.values()
         for tri in itertools.combinations(range(n_powers), 3)
     )
     voxel = float(reference.spacing_mm.min())
@@ -372,4 +386,3 @@ def estimate_gcom(
         n_scored_full=len(finalists),
         smoothed={**{("ref", s): v for s, v in kept_ref.items()}, **{("mov", s): v for s, v in kept_mov.items()}},
     )
-

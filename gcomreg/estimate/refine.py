@@ -64,6 +64,7 @@ def default_levels(shape: tuple[int, ...]) -> tuple[int, ...]:
         levels.remove(1)
     return tuple(levels)
 
+
 _MAX_ITER = {4: 25, 2: 15, 1: 10}
 _ROT_TOL_RAD = 2e-5  # stop when a step rotates by less than this ...
 _TRANS_TOL_MM = 2e-3  # ... and translates by less than this
@@ -111,9 +112,9 @@ def _objective(level: _Level, motion: RigidMotion, interp: str, threads: int) ->
     return float(np.sqrt(np.mean(np.square(d, dtype=np.float32), dtype=np.float64))), w
 
 
-def _arm(shape: tuple[int, ...], affine: NDArray[np.float64], center: NDArray[np.float64]) -> tuple[
-    NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]
-]:
+def _arm(
+    shape: tuple[int, ...], affine: NDArray[np.float64], center: NDArray[np.float64]
+) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
     """World coordinates (mm) of every voxel minus ``center``, one ``shape`` array per axis."""
     ii, jj, kk = (np.arange(n, dtype=np.float32) for n in shape)
     out = []
@@ -250,24 +251,32 @@ def refine_motion(
         ra = _scale_affine(reference.affine, factor)
         return _Level(factor, ref, ra, smooth("mov", sigma), moving.affine, _arm(ref.shape, ra, center))
 
-    plain = _Level(1, np.asarray(reference.data, np.float32), reference.affine,
-                   np.asarray(moving.data, np.float32), moving.affine, _arm(reference.shape, reference.affine, center))
+    plain = _Level(
+        1,
+        np.asarray(reference.data, np.float32),
+        reference.affine,
+        np.asarray(moving.data, np.float32),
+        moving.affine,
+        _arm(reference.shape, reference.affine, center),
+    )
     if rmsd_start is None:
         rmsd_start, _ = _objective(plain, start, interp, n_threads)
     motion = start
     iters = []
     objectives = []
     for li, f in enumerate(levels):
-        motion, c0, c1, it = _optimise_level(build(f, level_sigma[f]), motion, center, interp=interp,
-                                             threads=n_threads, max_iter=_MAX_ITER.get(f, 15))
+        motion, c0, c1, it = _optimise_level(
+            build(f, level_sigma[f]), motion, center, interp=interp, threads=n_threads, max_iter=_MAX_ITER.get(f, 15)
+        )
         iters.append(it)
         objectives.append((c0, c1))
         prog("refine", (li + 1) / len(levels))
     rmsd_end, _ = _objective(plain, motion, interp, n_threads)
     polished = False
     if rmsd_end > rmsd_start and sigma_vox > 0:
-        motion, c0, rmsd_end, it = _optimise_level(plain, motion, center, interp=interp, threads=n_threads,
-                                                   max_iter=_MAX_ITER[1])
+        motion, c0, rmsd_end, it = _optimise_level(
+            plain, motion, center, interp=interp, threads=n_threads, max_iter=_MAX_ITER[1]
+        )
         iters.append(it)
         objectives.append((c0, rmsd_end))
         polished = True

@@ -53,7 +53,7 @@ def full_suffix(path: Path) -> str:
     name = path.name
     for multi in (".nii.gz", ".tar.gz"):
         if name.lower().endswith(multi):
-            return name[-len(multi):]
+            return name[-len(multi) :]
     return path.suffix
 
 
@@ -171,9 +171,7 @@ def check_writable(path: str | os.PathLike[str], *, folder: bool = False) -> Non
     try:
         fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     except OSError as exc:
-        raise InputError(
-            f"{p}: cannot write here (the {where} {anc}: {exc.strerror or exc})"
-        ) from exc
+        raise InputError(f"{p}: cannot write here (the {where} {anc}: {exc.strerror or exc})") from exc
     os.close(fd)
     with contextlib.suppress(OSError):
         os.unlink(probe)

@@ -71,9 +71,7 @@ def read_series(path: str | os.PathLike[str]) -> list[Volume]:
         return _dicom().read_dicom_series(p)
     if not p.exists():
         raise FileFormatError(f"{p}: no such file")
-    raise FileFormatError(
-        f"{p}: unknown image format (expected .nii, .nii.gz, .hv, .hct, .dcm or a DICOM folder)"
-    )
+    raise FileFormatError(f"{p}: unknown image format (expected .nii, .nii.gz, .hv, .hct, .dcm or a DICOM folder)")
 
 
 def read_volume(path: str | os.PathLike[str]) -> Volume:
@@ -109,9 +107,7 @@ def _output_format(p: Path, image_format: str | None) -> str:
         if image_format == "nifti" and not is_nifti_path(p):
             raise FileFormatError(f"{p}: NIfTI output needs a .nii or .nii.gz path")
         if image_format == "dicom" and is_nifti_path(p):
-            raise FileFormatError(
-                f"{p}: DICOM output needs a .dcm path or a folder, not a NIfTI name"
-            )
+            raise FileFormatError(f"{p}: DICOM output needs a .dcm path or a folder, not a NIfTI name")
         return image_format
     if is_nifti_path(p):
         return "nifti"
@@ -119,9 +115,7 @@ def _output_format(p: Path, image_format: str | None) -> str:
         return "interfile"
     if _dicom().is_dicom_output(p):
         return "dicom"
-    raise FileFormatError(
-        f"{p}: unknown output format (use .nii, .nii.gz, .hv, .dcm or a folder for DICOM)"
-    )
+    raise FileFormatError(f"{p}: unknown output format (use .nii, .nii.gz, .hv, .dcm or a folder for DICOM)")
 
 
 def write_image(
@@ -168,18 +162,14 @@ def check_output(
     if path is None or str(path) == "-":
         return
     p = Path(path)
-    dicom = image_format == "dicom" or (
-        image_format is None and not is_nifti_path(p) and _dicom().is_dicom_output(p)
-    )
+    dicom = image_format == "dicom" or (image_format is None and not is_nifti_path(p) and _dicom().is_dicom_output(p))
     folder = dicom and _dicom().is_folder_target(p) and p.suffix.lower() not in (".dcm", ".dicom")
     check_writable(p, folder=folder)
     if dicom:
         _dicom().check_dicom_output(p, overwrite=overwrite)
 
 
-def read_projection_file(
-    path: str | os.PathLike[str], *, radius_mm: float | None = None
-) -> ProjectionData:
+def read_projection_file(path: str | os.PathLike[str], *, radius_mm: float | None = None) -> ProjectionData:
     """Projections from ``name.nii.gz`` + ``name.json`` or from an NM TOMO ``.dcm`` (or folder).
 
     ``radius_mm`` is used only for a DICOM file without Radial Position.
@@ -193,14 +183,10 @@ def read_projection_file(
         return _dicom().read_dicom_projections(p, radius_mm=radius_mm)
     if not p.exists():
         raise FileFormatError(f"{p}: no such projection file")
-    raise FileFormatError(
-        f"{p}: unknown projection format (expected .nii.gz + .json, .h00, .hs or NM TOMO .dcm)"
-    )
+    raise FileFormatError(f"{p}: unknown projection format (expected .nii.gz + .json, .h00, .hs or NM TOMO .dcm)")
 
 
-def write_projection_file(
-    path: str | os.PathLike[str], data: ProjectionData, **options: Any
-) -> Path:
+def write_projection_file(path: str | os.PathLike[str], data: ProjectionData, **options: Any) -> Path:
     """Write projections as ``.nii``/``.nii.gz`` + sidecar, or as NM TOMO (``.dcm`` or a folder)."""
     unknown = set(options) - DICOM_OPTIONS
     if unknown:
@@ -234,9 +220,7 @@ def data_kind(path: str | os.PathLike[str]) -> str:
         if schema == MOTION_SCHEMA:
             return "motion"
         if schema == PROJECTIONS_SCHEMA:
-            raise FileFormatError(
-                f"{p}: a projection sidecar; give its data file ({p.stem}.nii.gz)"
-            )
+            raise FileFormatError(f"{p}: a projection sidecar; give its data file ({p.stem}.nii.gz)")
         raise FileFormatError(f"{p}: JSON with schema {schema!r}, not a motion file")
     if is_nifti_path(p):
         side = sidecar_path(p)
@@ -251,6 +235,4 @@ def data_kind(path: str | os.PathLike[str]) -> str:
         return "projections" if interfile.is_interfile_projection_path(p) else "image"
     if _dicom().is_dicom_path(p):
         return _dicom().dicom_kind(p)
-    raise FileFormatError(
-        f"{p}: unknown format (expected .nii, .nii.gz, .dcm, a DICOM folder or a motion .json)"
-    )
+    raise FileFormatError(f"{p}: unknown format (expected .nii, .nii.gz, .dcm, a DICOM folder or a motion .json)")

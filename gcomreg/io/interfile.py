@@ -74,7 +74,6 @@ VOLUME_SUFFIXES = (".hv", ".hct")
 _DATA_SUFFIX = {".h00": ".a00", ".hs": ".s", ".hv": ".v", ".hct": ".ict"}
 
 
-
 # --------------------------------------------------------------------------- header parsing
 def _norm_key(key: str) -> str:
     k = key.strip().lstrip("!;# ").strip().lower()
@@ -359,8 +358,12 @@ def _assign_windows(headers: list[InterfileHeader]) -> list[tuple[str, Interfile
             used.add(i)
     ignored = [str(named[i][0].path.name) for i in range(len(named)) if i not in used]
     if ignored:
-        warnings.warn(f"energy windows not used (only the photopeak and the nearest scatter window below "
-                      f"and above are): {', '.join(ignored)}", MethodWarning, stacklevel=3)
+        warnings.warn(
+            f"energy windows not used (only the photopeak and the nearest scatter window below "
+            f"and above are): {', '.join(ignored)}",
+            MethodWarning,
+            stacklevel=3,
+        )
     return out
 
 
@@ -383,8 +386,12 @@ def _single_projection(h: InterfileHeader, *, simind: bool) -> tuple[Acquisition
     if min(n_u, n_v, n) < 1 or bu <= 0:
         raise FileFormatError(f"{h.path}: bad matrix size, pixel size or number of projections")
     geom = AcquisitionGeometry(
-        angles_deg=_angles(h, n, simind=simind), radius_mm=_radii(h, n, simind=simind),
-        n_u=n_u, n_v=n_v, bin_mm=bu, collimator=_collimator(h),
+        angles_deg=_angles(h, n, simind=simind),
+        radius_mm=_radii(h, n, simind=simind),
+        n_u=n_u,
+        n_v=n_v,
+        bin_mm=bu,
+        collimator=_collimator(h),
     )
     raw = _read_data(h, n * n_u * n_v).reshape(n, n_v, n_u)  # (view, row, column)
     if simind:
@@ -409,8 +416,7 @@ def read_interfile_projections(
     simind = _is_simind(h) and p.suffix.lower() != ".hs"
     files = [p, *[Path(w) for w in windows]] if windows is not None else simind_window_files(p)
     headers = [h] + [read_interfile_header(f) for f in files[1:]]
-    assigned = _assign_windows(headers) if len(headers) > 1 else [
-        ("photopeak", h, _assign_windows([h])[0][2])]
+    assigned = _assign_windows(headers) if len(headers) > 1 else [("photopeak", h, _assign_windows([h])[0][2])]
     geoms, arrays = {}, {}
     for role, hh, _ in assigned:
         g, arr = _single_projection(hh, simind=simind)
@@ -418,7 +424,8 @@ def read_interfile_projections(
     g0 = geoms["photopeak"]
     for role, g in geoms.items():
         if (g.n_u, g.n_v, g.n_views, g.bin_mm) != (g0.n_u, g0.n_v, g0.n_views, g0.bin_mm) or not np.allclose(
-                g.angles_deg, g0.angles_deg):
+            g.angles_deg, g0.angles_deg
+        ):
             raise FileFormatError(f"{p}: the {role} window's geometry differs from the photopeak's")
     for role, arr in arrays.items():
         if np.any(arr < 0):
@@ -432,8 +439,13 @@ def read_interfile_projections(
             meta.update(loaded if isinstance(loaded, dict) else {})
         except json.JSONDecodeError:
             warnings.warn(f"{p}: 'gcomreg metadata' is not JSON; ignored", MethodWarning, stacklevel=2)
-    meta.update({"source": str(p), "format": "simind" if simind else "stir",
-                 "window_files": {role: str(hh.path.name) for role, hh, _ in assigned}})
+    meta.update(
+        {
+            "source": str(p),
+            "format": "simind" if simind else "stir",
+            "window_files": {role: str(hh.path.name) for role, hh, _ in assigned},
+        }
+    )
     return ProjectionData(geometry=geometry, windows=arrays, metadata=meta)
 
 
@@ -446,8 +458,9 @@ def _orbit_params(g: AcquisitionGeometry, path: Path) -> tuple[float, float, flo
     d = np.mod(np.diff(a) + 180.0, 360.0) - 180.0
     step = float(np.mean(d))
     if not np.allclose(d, step, atol=1e-4) or abs(step) < 1e-9:
-        raise InputError(f"{path}: Interfile stores equally spaced views (one start angle and one step); "
-                         "these views are not")
+        raise InputError(
+            f"{path}: Interfile stores equally spaced views (one start angle and one step); these views are not"
+        )
     direction = "CCW" if step > 0 else "CW"
     return float(a[0]), abs(step), abs(step) * n, direction
 
@@ -456,8 +469,9 @@ def _fmt(x: float) -> str:
     return f"{x:.10g}"
 
 
-def _projection_lines(data: ProjectionData, window: EnergyWindow, data_name: str, *, simind: bool,
-                      path: Path) -> list[str]:
+def _projection_lines(
+    data: ProjectionData, window: EnergyWindow, data_name: str, *, simind: bool, path: Path
+) -> list[str]:
     g = data.geometry
     start, _step, extent, direction = _orbit_params(g, path)
     if simind:  # θ_k = −s + kΔ (CCW) or s − kΔ (CW), as PyTomography reads SIMIND
@@ -549,8 +563,8 @@ def _write_projections(path: str | os.PathLike[str], data: ProjectionData, *, si
     headers = _window_header_paths(p, len(g.windows))
     # Every header's text first (it validates the orbit), so a refusal leaves nothing behind.
     texts = [
-        "\n".join(_projection_lines(data, w, hp.with_suffix(".a00" if simind else ".s").name, simind=simind,
-                                    path=p)) + "\n"
+        "\n".join(_projection_lines(data, w, hp.with_suffix(".a00" if simind else ".s").name, simind=simind, path=p))
+        + "\n"
         for hp, w in zip(headers, g.windows, strict=True)
     ]
     r = np.asarray(g.radius_mm)
@@ -580,8 +594,9 @@ def write_stir_projections(path: str | os.PathLike[str], data: ProjectionData) -
     integer: a fractional start angle is refused."""
     start, _, _, _ = _orbit_params(data.geometry, Path(path))
     if abs(start - round(start)) > 1e-6:
-        raise InputError(f"{path}: STIR reads the start angle as a whole number of degrees; "
-                         f"this acquisition starts at {start:g}°")
+        raise InputError(
+            f"{path}: STIR reads the start angle as a whole number of degrees; this acquisition starts at {start:g}°"
+        )
     return _write_projections(path, data, simind=False)
 
 
@@ -611,8 +626,11 @@ def read_interfile_volume(path: str | os.PathLike[str]) -> Volume:
     centred grid is gcomreg's image grid.
     """
     h = read_interfile_header(path)
-    shape = (h.integer("matrix size [1]"), h.integer("matrix size [2]"),
-             h.integer("matrix size [3]", h.integer("number of slices", h.integer("total number of images", 1))))
+    shape = (
+        h.integer("matrix size [1]"),
+        h.integer("matrix size [2]"),
+        h.integer("matrix size [3]", h.integer("number of slices", h.integer("total number of images", 1))),
+    )
     if min(shape) < 1:
         raise FileFormatError(f"{path}: bad matrix size {shape}")
     raw = _read_data(h, int(np.prod(shape))).reshape(shape[::-1])  # (z, y, x)
@@ -666,8 +684,12 @@ def write_stir_volume(path: str | os.PathLike[str], volume: Volume) -> Path:
         for i in flips:
             data = np.flip(data, axis=i)
     else:
-        warnings.warn(f"{p}: the image grid is oblique or permuted; STIR's keys describe it as if it were "
-                      "axis-aligned (gcomreg reads the exact affine back)", MethodWarning, stacklevel=2)
+        warnings.warn(
+            f"{p}: the image grid is oblique or permuted; STIR's keys describe it as if it were "
+            "axis-aligned (gcomreg reads the exact affine back)",
+            MethodWarning,
+            stacklevel=2,
+        )
     stored = volume.affine.copy()
     for i in flips:
         stored[:3, 3] = stored[:3, 3] + stored[:3, i] * (volume.shape[i] - 1)

@@ -58,9 +58,7 @@ class LabelImage:
         for e in self.table:
             if e["name"] == name:
                 return int(e["value"])
-        raise InputError(
-            f"no label {name!r} (have {', '.join(str(e['name']) for e in self.table)})"
-        )
+        raise InputError(f"no label {name!r} (have {', '.join(str(e['name']) for e in self.table)})")
 
     def mask(self, *names: str) -> NDArray[np.bool_]:
         """Voxels whose label is one of ``names``."""

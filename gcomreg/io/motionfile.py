@@ -151,9 +151,7 @@ def read_motion_frame(spec: str | os.PathLike[str]) -> RigidMotion:
     n = len(ms.frames)
     if k is None:
         if n != 1:
-            raise FileFormatError(
-                f"{path}: the motion file has {n} frames; pick one with {path}#k (k = 0 … {n - 1})"
-            )
+            raise FileFormatError(f"{path}: the motion file has {n} frames; pick one with {path}#k (k = 0 … {n - 1})")
         k = 0
     if not 0 <= k < n:
         raise FileFormatError(f"{path}: no frame {k} (the motion file has {n}: 0 … {n - 1})")
@@ -229,8 +227,10 @@ def _optional_number(d: dict[str, Any], key: str, where: str) -> float | None:
 def _center(v: Any, where: str) -> tuple[float, float, float]:
     if v is None:
         return (0.0, 0.0, 0.0)
-    ok = isinstance(v, list) and len(v) == 3 and all(
-        isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v
+    ok = (
+        isinstance(v, list)
+        and len(v) == 3
+        and all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in v)
     )
     if not ok:
         raise FileFormatError(f"{where}: 'center_mm' must be 3 finite numbers (mm), got {v!r}")
@@ -283,8 +283,9 @@ def match_motions(
     bases: list[Path | None] = [None]
     if motion_file is not None:
         bases.append(Path(motion_file).resolve().parent)
-    records = [(f, _keys(FrameRef.parse(f.moving), bases), _name_key(FrameRef.parse(f.moving)))
-               for f in ms.frames if f.moving]
+    records = [
+        (f, _keys(FrameRef.parse(f.moving), bases), _name_key(FrameRef.parse(f.moving))) for f in ms.frames if f.moving
+    ]
     reference = FrameRef.parse(ms.reference) if ms.reference else None
     ref_keys = _keys(reference, bases) if reference is not None else set()
     out: list[RigidMotion | None] = []
@@ -303,9 +304,11 @@ def match_motions(
             return ms.motions()
         if len(labels) == len(ms.frames) + 1:
             return [RigidMotion.identity(), *ms.motions()]
-    missing = [str(lab) if lab is not None else f"image {k + 1}" for k, (lab, m) in enumerate(zip(refs, out,
-                                                                                                   strict=True))
-               if m is None]
+    missing = [
+        str(lab) if lab is not None else f"image {k + 1}"
+        for k, (lab, m) in enumerate(zip(refs, out, strict=True))
+        if m is None
+    ]
     if missing:
         raise FileFormatError(
             f"the motion file has no frame for {', '.join(missing)} "

@@ -83,28 +83,20 @@ def check_data_size(path: Path, header: Any) -> None:
     if not shape or any(n <= 0 for n in shape):
         raise FileFormatError(f"{path}: impossible image size {shape} in the NIfTI header")
     if dtype.kind not in "biuf" or dtype.fields is not None:
-        raise FileFormatError(
-            f"{path}: voxel type {dtype} is not supported (expected integers or floats)"
-        )
+        raise FileFormatError(f"{path}: voxel type {dtype} is not supported (expected integers or floats)")
     if offset < 0:
         raise FileFormatError(f"{path}: negative data offset {offset} in the NIfTI header")
     n_voxels = math.prod(shape)
     need = offset + n_voxels * dtype.itemsize
-    claim = (
-        f"the header claims {'x'.join(map(str, shape))} voxels of {dtype} "
-        f"({need} bytes with the header)"
-    )
+    claim = f"the header claims {'x'.join(map(str, shape))} voxels of {dtype} ({need} bytes with the header)"
     size = path.stat().st_size
     if not path.name.lower().endswith(".gz"):
         if need > size:
-            raise FileFormatError(
-                f"{path}: {claim} but the file holds {size} bytes (truncated, or a corrupt header)"
-            )
+            raise FileFormatError(f"{path}: {claim} but the file holds {size} bytes (truncated, or a corrupt header)")
         return
     if need > size * DEFLATE_MAX_RATIO + 4096:
         raise FileFormatError(
-            f"{path}: {claim} but {size} compressed bytes cannot hold that much "
-            "(truncated, or a corrupt header)"
+            f"{path}: {claim} but {size} compressed bytes cannot hold that much (truncated, or a corrupt header)"
         )
     isize = _gzip_isize(path)
     if isize is not None and need < 2**32 and isize >= need:
@@ -112,8 +104,7 @@ def check_data_size(path: Path, header: Any) -> None:
     seen = _gzip_holds_at_least(path, need)
     if seen < need:
         raise FileFormatError(
-            f"{path}: {claim} but the file holds {seen} bytes when decompressed "
-            "(truncated, or a corrupt header)"
+            f"{path}: {claim} but the file holds {seen} bytes when decompressed (truncated, or a corrupt header)"
         )
 
 
@@ -130,8 +121,7 @@ def load_nifti_array(path: str | os.PathLike[str]) -> tuple[NDArray[np.float32],
         raise FileFormatError(f"{p}: is a folder, not a NIfTI file")
     if not p.name.lower().endswith(".gz") and p.stat().st_size < NIFTI1_HEADER_BYTES:
         raise FileFormatError(
-            f"{p}: {p.stat().st_size} bytes, too short for a NIfTI header "
-            f"({NIFTI1_HEADER_BYTES} bytes)"
+            f"{p}: {p.stat().st_size} bytes, too short for a NIfTI header ({NIFTI1_HEADER_BYTES} bytes)"
         )
     try:
         img = nib.load(str(p))

@@ -56,11 +56,14 @@ def geometry_to_json(g: AcquisitionGeometry) -> dict[str, Any]:
         "n_u": g.n_u,
         "n_v": g.n_v,
         "bin_mm": g.bin_mm,
-        "collimator": {"name": g.collimator.name, "fwhm_at_face_mm": g.collimator.fwhm_at_face_mm,
-                       "fwhm_slope": g.collimator.fwhm_slope},
+        "collimator": {
+            "name": g.collimator.name,
+            "fwhm_at_face_mm": g.collimator.fwhm_at_face_mm,
+            "fwhm_slope": g.collimator.fwhm_slope,
+        },
         "windows": [{"name": w.name, "center_kev": w.center_kev, "width_kev": w.width_kev} for w in g.windows],
         "conventions": "angles: detector direction (sin t, cos t, 0) in world RAS; u = (cos t, -sin t, 0); "
-                       "v = +z; radius_mm: rotation axis to collimator face",
+        "v = +z; radius_mm: rotation axis to collimator face",
     }
 
 
@@ -78,9 +81,7 @@ def _integer(v: Any, what: str) -> int:
 
 
 def _numbers(v: Any, what: str) -> tuple[float, ...]:
-    if not isinstance(v, list) or not all(
-        isinstance(x, int | float) and not isinstance(x, bool) for x in v
-    ):
+    if not isinstance(v, list) or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v):
         raise ValueError(f"{what} must be a list of numbers")
     out = tuple(float(x) for x in v)
     if not all(np.isfinite(out)):
@@ -96,9 +97,7 @@ def geometry_from_json(d: dict[str, Any], *, source: str) -> AcquisitionGeometry
         if not isinstance(windows, list) or not all(isinstance(w, dict) for w in windows):
             raise ValueError("'windows' must be a list of objects")
         head = d.get("head", [])
-        if not isinstance(head, list) or not all(
-            isinstance(h, int) and not isinstance(h, bool) for h in head
-        ):
+        if not isinstance(head, list) or not all(isinstance(h, int) and not isinstance(h, bool) for h in head):
             raise ValueError("'head' must be a list of integers")
         return AcquisitionGeometry(
             angles_deg=_numbers(d["angles_deg"], "'angles_deg'"),
@@ -112,8 +111,7 @@ def geometry_from_json(d: dict[str, Any], *, source: str) -> AcquisitionGeometry
                 fwhm_slope=float(col.get("fwhm_slope", Collimator.fwhm_slope)),
                 name=str(col.get("name", "custom")),
             ),
-            windows=tuple(EnergyWindow(str(w["name"]), float(w["center_kev"]), float(w["width_kev"]))
-                          for w in windows),
+            windows=tuple(EnergyWindow(str(w["name"]), float(w["center_kev"]), float(w["width_kev"])) for w in windows),
         )
     except (KeyError, TypeError, ValueError, OverflowError, InputError) as exc:
         raise FileFormatError(f"{source}: bad acquisition geometry ({exc})") from exc
@@ -137,8 +135,13 @@ def write_projections(path: str | os.PathLike[str], data: ProjectionData) -> Pat
     img.header["descrip"] = b"gcomreg projections (u, v, view[, window])"
     with atomic_path(p) as tmp:
         nib.save(img, str(tmp))
-    side = {"schema": PROJECTIONS_SCHEMA, "data": p.name, "axes": ["u", "v", "view", "window"][: arr.ndim],
-            "geometry": geometry_to_json(g), "metadata": _jsonable(data.metadata)}
+    side = {
+        "schema": PROJECTIONS_SCHEMA,
+        "data": p.name,
+        "axes": ["u", "v", "view", "window"][: arr.ndim],
+        "geometry": geometry_to_json(g),
+        "metadata": _jsonable(data.metadata),
+    }
     atomic_write_text(sidecar_path(p), json.dumps(side, indent=2) + "\n")
     return p
 
@@ -204,7 +207,8 @@ def read_schedule(path: str | os.PathLike[str]) -> MotionSchedule:
         weights = np.asarray(d["weights"], dtype=float)
         if weights.ndim != 2:
             raise ValueError(f"'weights' must be a (views, states) table, got shape {weights.shape}")
-        return MotionSchedule(states=states, weights=weights, names=names,
-                              metadata=_object(d.get("metadata") or {}, "'metadata'", str(p)))
+        return MotionSchedule(
+            states=states, weights=weights, names=names, metadata=_object(d.get("metadata") or {}, "'metadata'", str(p))
+        )
     except (KeyError, TypeError, ValueError, OverflowError, InputError) as exc:
         raise FileFormatError(f"{p}: bad schedule ({exc})") from exc

@@ -62,8 +62,11 @@ VIEW_LETTERS: dict[str, tuple[str, str, str, str]] = {
     "horizontal_long_axis": ("APEX", "BASE", "SEPT", "LAT"),
 }
 
-_ORDER = {"short_axis": "apex → base", "vertical_long_axis": "septal → lateral",
-          "horizontal_long_axis": "inferior → anterior"}
+_ORDER = {
+    "short_axis": "apex → base",
+    "vertical_long_axis": "septal → lateral",
+    "horizontal_long_axis": "inferior → anterior",
+}
 _SHORT = {"short_axis": "SA", "vertical_long_axis": "VLA", "horizontal_long_axis": "HLA"}
 
 
@@ -241,16 +244,22 @@ def cardiac_views(
     center = lv_center_mm(g)
     u_apex = (g.radius_mm + g.length_mm) / 2.0  # apex mid-wall, from the centre along +a
     u_base = -u_apex  # the base
-    half = (u_apex + g.radius_mm + 2.0 * float(volume.spacing_mm.max())) if half_width_mm is None \
-        else float(half_width_mm)
+    half = (
+        (u_apex + g.radius_mm + 2.0 * float(volume.spacing_mm.max())) if half_width_mm is None else float(half_width_mm)
+    )
     n_px = max(int(np.ceil(half / px)), 1)
     s = (np.arange(-n_px, n_px + 1) * px).astype(np.float64)  # display coordinate, left→right / top→bottom
     r_wall = float(g.radius_mm)
 
-    def plane(offsets: NDArray[np.float64], normal: NDArray[np.float64], down: NDArray[np.float64],
-              right: NDArray[np.float64]) -> NDArray[np.float32]:
-        pts = (center[None, None, None, :] + offsets[:, None, None, None] * normal
-               + s[None, :, None, None] * down + s[None, None, :, None] * right)
+    def plane(
+        offsets: NDArray[np.float64], normal: NDArray[np.float64], down: NDArray[np.float64], right: NDArray[np.float64]
+    ) -> NDArray[np.float32]:
+        pts = (
+            center[None, None, None, :]
+            + offsets[:, None, None, None] * normal
+            + s[None, :, None, None] * down
+            + s[None, None, :, None] * right
+        )
         return sample_mm(volume, pts).astype(np.float32)
 
     def spacing(off: NDArray[np.float64]) -> float:
@@ -265,6 +274,7 @@ def cardiac_views(
     views["vertical_long_axis"] = CardiacView("vertical_long_axis", plane(off, sep, -ant, a), off, spacing(off), px)
     # Horizontal long axis: apex up, septal left; inferior → anterior.
     off = np.linspace(-r_wall, r_wall, n_long_axis)
-    views["horizontal_long_axis"] = CardiacView("horizontal_long_axis", plane(off, ant, -a, -sep), off,
-                                                spacing(off), px)
+    views["horizontal_long_axis"] = CardiacView(
+        "horizontal_long_axis", plane(off, ant, -a, -sep), off, spacing(off), px
+    )
     return views

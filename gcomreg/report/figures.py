@@ -113,8 +113,9 @@ def display_scaling(volumes: Sequence[Volume], *, scale: str = "auto") -> Displa
     why = ""
     if scale == "auto":
         mode = "total" if spread > TOTAL_TOLERANCE else "shared"
-        why = (f" (chosen: image totals differ by {100 * spread:.1f} %"
-               + (f" > {100 * TOTAL_TOLERANCE:.0f} %)" if mode == "total" else f" ≤ {100 * TOTAL_TOLERANCE:.0f} %)"))
+        why = f" (chosen: image totals differ by {100 * spread:.1f} %" + (
+            f" > {100 * TOTAL_TOLERANCE:.0f} %)" if mode == "total" else f" ≤ {100 * TOTAL_TOLERANCE:.0f} %)"
+        )
     if mode == "total":
         if any(t <= 0 for t in totals):
             raise InputError("--scale total needs images with positive total counts")
@@ -161,9 +162,18 @@ def _letters(ax, letters: tuple[str, str, str, str], *, fontsize: float = 6.0) -
     ax.text(0.985, 0.5, right, ha="right", va="center", **kw)
 
 
-def _show_panels(fig: Figure, axes, panels: list[list[NDArray[np.float32]]], groups: list[list[int]],
-                 scaling: DisplayScaling, *, cmap: str, aspects: list[float], vmax: float | None = None,
-                 cbar_label: str = "counts") -> None:
+def _show_panels(
+    fig: Figure,
+    axes,
+    panels: list[list[NDArray[np.float32]]],
+    groups: list[list[int]],
+    scaling: DisplayScaling,
+    *,
+    cmap: str,
+    aspects: list[float],
+    vmax: float | None = None,
+    cbar_label: str = "counts",
+) -> None:
     """Draw ``panels[r][c]`` (already multiplied by their image's factor) on ``axes``.
 
     ``groups`` lists the column indices that share one colour scale and bar (``'each'``: every
@@ -175,8 +185,14 @@ def _show_panels(fig: Figure, axes, panels: list[list[NDArray[np.float32]]], gro
         for r in range(n_r):
             for c, p in enumerate(panels[r]):
                 top = float(np.max(p))
-                im = axes[r][c].imshow(100.0 * p / (top if top > 0 else 1.0), cmap=cmap, vmin=0.0, vmax=100.0,
-                                       interpolation="nearest", aspect=aspects[r])
+                im = axes[r][c].imshow(
+                    100.0 * p / (top if top > 0 else 1.0),
+                    cmap=cmap,
+                    vmin=0.0,
+                    vmax=100.0,
+                    interpolation="nearest",
+                    aspect=aspects[r],
+                )
         if im is not None:
             cb = fig.colorbar(im, ax=np.asarray(axes).ravel().tolist(), shrink=0.8)
             cb.set_label("% of the panel's maximum", fontsize=8)
@@ -187,11 +203,16 @@ def _show_panels(fig: Figure, axes, panels: list[list[NDArray[np.float32]]], gro
         im = None
         for r in range(n_r):
             for c in cols:
-                im = axes[r][c].imshow(panels[r][c], cmap=cmap, vmin=0.0, vmax=top, interpolation="nearest",
-                                       aspect=aspects[r])
+                im = axes[r][c].imshow(
+                    panels[r][c], cmap=cmap, vmin=0.0, vmax=top, interpolation="nearest", aspect=aspects[r]
+                )
         if im is not None:
-            cb = fig.colorbar(im, ax=[axes[r][c] for r in range(n_r) for c in cols], shrink=0.8,
-                              location="right" if len(groups) == 1 else "bottom")
+            cb = fig.colorbar(
+                im,
+                ax=[axes[r][c] for r in range(n_r) for c in cols],
+                shrink=0.8,
+                location="right" if len(groups) == 1 else "bottom",
+            )
             cb.set_label(cbar_label + (" (× total factor)" if scaling.mode == "total" else ""), fontsize=7)
             cb.ax.tick_params(labelsize=6)
 
@@ -213,8 +234,9 @@ def _slice(data: NDArray[np.float32], plane: str, idx: int) -> NDArray[np.float3
     raise InputError(f"unknown plane {plane!r}; choose from {', '.join(PLANES)}")
 
 
-def _crop_box(panels: Sequence[NDArray[np.float32]], *, level: float = 0.02,
-              margin: float = 0.15) -> tuple[slice, slice]:
+def _crop_box(
+    panels: Sequence[NDArray[np.float32]], *, level: float = 0.02, margin: float = 0.15
+) -> tuple[slice, slice]:
     """Rows and columns that hold every panel's content (above ``level`` × its maximum), padded."""
     mask = np.zeros(panels[0].shape, dtype=bool)
     for p in panels:
@@ -228,8 +250,9 @@ def _crop_box(panels: Sequence[NDArray[np.float32]], *, level: float = 0.02,
     return (slice(max(rows[0] - pad, 0), rows[-1] + pad + 1), slice(max(cols[0] - pad, 0), cols[-1] + pad + 1))
 
 
-def _index(data: NDArray[np.float32], spacing: NDArray[np.float64], origin: NDArray[np.float64],
-           axis: int, at_mm: float | None) -> int:
+def _index(
+    data: NDArray[np.float32], spacing: NDArray[np.float64], origin: NDArray[np.float64], axis: int, at_mm: float | None
+) -> int:
     n = data.shape[axis]
     if at_mm is None:
         w = np.clip(data, 0, None).astype(np.float64)
@@ -248,8 +271,9 @@ def heart_point_mm(volume: Volume, *, lv_mask: NDArray[np.bool_] | None = None) 
     return lv_center_mm(find_lv_geometry(volume, mask=lv_mask))
 
 
-def _slice_point(volume: Volume, at_mm: ArrayLike | str | None,
-                 lv_mask: NDArray[np.bool_] | None) -> NDArray[np.float64] | None:
+def _slice_point(
+    volume: Volume, at_mm: ArrayLike | str | None, lv_mask: NDArray[np.bool_] | None
+) -> NDArray[np.float64] | None:
     if isinstance(at_mm, str):
         if at_mm != "heart":
             raise InputError(f"slices go through a point X Y Z (mm) or 'heart', got {at_mm!r}")
@@ -311,14 +335,20 @@ def slices_figure(
             row.append(_slice(data, pl, idx) * np.float32(f))
         panels.append(row)
     if crop:
-        panels = [[p[rs, cs] for p in row] for row, (rs, cs) in
-                  ((row, _crop_box(row)) for row in panels)]
+        panels = [[p[rs, cs] for p in row] for row, (rs, cs) in ((row, _crop_box(row)) for row in panels)]
     n = len(volumes)
-    where = ("through the LV centre" if point is not None and (isinstance(at_mm, str) or at_mm is None)
-             else ("through the first image's centre of mass" if point is None else
-                   f"through ({point[0]:.1f}, {point[1]:.1f}, {point[2]:.1f}) mm"))
-    fig = Figure(figsize=(panel_inches * n + 1.0, panel_inches * len(planes) + (0.8 if suptitle else 0.5)),
-                 layout="constrained")
+    where = (
+        "through the LV centre"
+        if point is not None and (isinstance(at_mm, str) or at_mm is None)
+        else (
+            "through the first image's centre of mass"
+            if point is None
+            else f"through ({point[0]:.1f}, {point[1]:.1f}, {point[2]:.1f}) mm"
+        )
+    )
+    fig = Figure(
+        figsize=(panel_inches * n + 1.0, panel_inches * len(planes) + (0.8 if suptitle else 0.5)), layout="constrained"
+    )
     axes = fig.subplots(len(planes), n, squeeze=False)
     aspects = []
     for pl in planes:
@@ -365,11 +395,17 @@ def cardiac_figure(
     per_image = [cardiac_views(v, g, n_short_axis=n_short_axis, n_long_axis=n_long_axis) for v in volumes]
     rows: list[tuple[str, int]] = [(view, k) for view in views for k in range(len(volumes))]
     n_c = max(per_image[0][view].slices.shape[0] for view in views)
-    panels = [[per_image[k][view].slices[c] * np.float32(scaling.factors[k])
-               for c in range(per_image[k][view].slices.shape[0])] for view, k in rows]
+    panels = [
+        [
+            per_image[k][view].slices[c] * np.float32(scaling.factors[k])
+            for c in range(per_image[k][view].slices.shape[0])
+        ]
+        for view, k in rows
+    ]
     # Rows with fewer slices than the widest view: pad with blank panels (not drawn).
-    fig = Figure(figsize=(panel_inches * n_c + 1.6, panel_inches * len(rows) + (0.8 if suptitle else 0.5)),
-                 layout="constrained")
+    fig = Figure(
+        figsize=(panel_inches * n_c + 1.6, panel_inches * len(rows) + (0.8 if suptitle else 0.5)), layout="constrained"
+    )
     axes = fig.subplots(len(rows), n_c, squeeze=False)
     for r, row in enumerate(panels):
         for c in range(len(row), n_c):
@@ -380,8 +416,9 @@ def cardiac_figure(
         for r, row in enumerate(panels):
             for c, p in enumerate(row):
                 top = float(np.max(p))
-                im = axes[r][c].imshow(100.0 * p / (top if top > 0 else 1.0), cmap=cmap, vmin=0.0, vmax=100.0,
-                                       interpolation="bilinear")
+                im = axes[r][c].imshow(
+                    100.0 * p / (top if top > 0 else 1.0), cmap=cmap, vmin=0.0, vmax=100.0, interpolation="bilinear"
+                )
         label = "% of the panel's maximum"
     else:
         top = vmax if vmax is not None else max(float(np.max(p)) for row in panels for p in row)
@@ -407,8 +444,11 @@ def cardiac_figure(
         axes[r][0].set_ylabel(f"{cv.short_name}\n{titles[k]}", fontsize=7)
     first = per_image[0]
     spacing = "; ".join(f"{first[v].short_name} {first[v].order}, {first[v].spacing_mm:.1f} mm apart" for v in views)
-    how = "LV frame from the mask" if (geometry is None and lv_mask is not None) else (
-        "LV frame given" if geometry is not None else "LV frame from the first image (no mask)")
+    how = (
+        "LV frame from the mask"
+        if (geometry is None and lv_mask is not None)
+        else ("LV frame given" if geometry is not None else "LV frame from the first image (no mask)")
+    )
     _footer(fig, f"{spacing}; {how}; {scaling.note}", width_in=float(fig.get_size_inches()[0]))
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)
@@ -428,8 +468,12 @@ def _segment_overlay(ax, pm: PolarMap, size: int, means: dict[int, float] | None
 
     def spoke(deg: float, r0: float, r1: float) -> None:
         a = np.deg2rad(deg)
-        ax.plot([c + r0 * c * np.cos(a), c + r1 * c * np.cos(a)], [c - r0 * c * np.sin(a), c - r1 * c * np.sin(a)],
-                color="white", lw=0.8)
+        ax.plot(
+            [c + r0 * c * np.cos(a), c + r1 * c * np.cos(a)],
+            [c - r0 * c * np.sin(a), c - r1 * c * np.sin(a)],
+            color="white",
+            lw=0.8,
+        )
 
     for deg in (45, 135, 225, 315):
         spoke(deg, r_cap, r_apical)
@@ -445,8 +489,15 @@ def _segment_overlay(ax, pm: PolarMap, size: int, means: dict[int, float] | None
         centres[1 + k] = ((r_mid + 1.0) / 2, deg)
     for seg, (rr, at_deg) in centres.items():
         a = np.deg2rad(at_deg)
-        ax.text(c + rr * c * np.cos(a), c - rr * c * np.sin(a), f"{seg}\n{means[seg] / scale:.0f}",
-                ha="center", va="center", fontsize=6, color="white")
+        ax.text(
+            c + rr * c * np.cos(a),
+            c - rr * c * np.sin(a),
+            f"{seg}\n{means[seg] / scale:.0f}",
+            ha="center",
+            va="center",
+            fontsize=6,
+            color="white",
+        )
 
 
 def polar_figure(
@@ -527,30 +578,45 @@ def grid_figure(
     flat = [v for row in rows for v in row]
     scaling = display_scaling(flat, scale="total" if scale == "total" else ("each" if scale == "each" else "shared"))
     if scale == "column":
-        scaling = DisplayScaling("shared", scaling.factors, scaling.totals,
-                                 "colour scale: one per column (the panels above each colour bar)")
+        scaling = DisplayScaling(
+            "shared", scaling.factors, scaling.totals, "colour scale: one per column (the panels above each colour bar)"
+        )
     elif scale == "all":
-        scaling = DisplayScaling("shared", scaling.factors, scaling.totals,
-                                 "colour scale: shared — one scale, 0 to the brightest panel")
+        scaling = DisplayScaling(
+            "shared", scaling.factors, scaling.totals, "colour scale: shared — one scale, 0 to the brightest panel"
+        )
     axis = {"transaxial": 2, "coronal": 1, "sagittal": 0}[plane]
     ref_data, ref_sp, ref_or = to_ras(rows[0][0])
     point = _slice_point(rows[0][0], at_mm, lv_mask)
     idx = _index(ref_data, ref_sp, ref_or, axis, None if point is None else float(point[axis]))
-    panels = [[_slice(to_ras(v)[0], plane, idx) * np.float32(scaling.factors[r * n_c + c]) for c, v in enumerate(row)]
-              for r, row in enumerate(rows)]
+    panels = [
+        [_slice(to_ras(v)[0], plane, idx) * np.float32(scaling.factors[r * n_c + c]) for c, v in enumerate(row)]
+        for r, row in enumerate(rows)
+    ]
     if crop:
         rs, cs = _crop_box([p for row in panels for p in row])
         panels = [[p[rs, cs] for p in row] for row in panels]
-    fig = Figure(figsize=(panel_inches * n_c + 1.0, panel_inches * n_r + (0.9 if suptitle else 0.6)
-                          + (0.5 if scale == "column" else 0.0)), layout="constrained")
+    fig = Figure(
+        figsize=(
+            panel_inches * n_c + 1.0,
+            panel_inches * n_r + (0.9 if suptitle else 0.6) + (0.5 if scale == "column" else 0.0),
+        ),
+        layout="constrained",
+    )
     axes = fig.subplots(n_r, n_c, squeeze=False)
     sp = _plane_spacing(ref_sp, plane)
     groups = [[c] for c in range(n_c)] if scale == "column" else [list(range(n_c))]
     _show_panels(fig, axes, panels, groups, scaling, cmap=cmap, aspects=[float(sp[1] / sp[0])] * n_r)
     _label_grid(axes, [PLANE_LETTERS[plane]] * n_r, col_titles, row_titles, row_fontsize=9)
-    where = (f"{plane} slice through the LV centre" if point is not None and (at_mm is None or isinstance(at_mm, str))
-             else (f"{plane} slice through the first image's centre of mass" if point is None
-                   else f"{plane} slice through ({point[0]:.1f}, {point[1]:.1f}, {point[2]:.1f}) mm"))
+    where = (
+        f"{plane} slice through the LV centre"
+        if point is not None and (at_mm is None or isinstance(at_mm, str))
+        else (
+            f"{plane} slice through the first image's centre of mass"
+            if point is None
+            else f"{plane} slice through ({point[0]:.1f}, {point[1]:.1f}, {point[2]:.1f}) mm"
+        )
+    )
     _footer(fig, f"{where}; {scaling.note}", width_in=float(fig.get_size_inches()[0]))
     if suptitle:
         fig.suptitle(suptitle, fontsize=10)

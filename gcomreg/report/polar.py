@@ -42,10 +42,23 @@ __all__ = [
 ]
 
 SEGMENT_NAMES = {
-    1: "basal anterior", 2: "basal anteroseptal", 3: "basal inferoseptal", 4: "basal inferior",
-    5: "basal inferolateral", 6: "basal anterolateral", 7: "mid anterior", 8: "mid anteroseptal",
-    9: "mid inferoseptal", 10: "mid inferior", 11: "mid inferolateral", 12: "mid anterolateral",
-    13: "apical anterior", 14: "apical septal", 15: "apical inferior", 16: "apical lateral", 17: "apex",
+    1: "basal anterior",
+    2: "basal anteroseptal",
+    3: "basal inferoseptal",
+    4: "basal inferior",
+    5: "basal inferolateral",
+    6: "basal anterolateral",
+    7: "mid anterior",
+    8: "mid anteroseptal",
+    9: "mid inferoseptal",
+    10: "mid inferior",
+    11: "mid inferolateral",
+    12: "mid anterolateral",
+    13: "apical anterior",
+    14: "apical septal",
+    15: "apical inferior",
+    16: "apical lateral",
+    17: "apex",
 }
 
 
@@ -161,8 +174,14 @@ def find_lv(
     anterior = _unit(np.array([0.0, 1.0, 0.0]) - axis * axis[1])
     right = np.array([1.0, 0.0, 0.0]) - axis * axis[0]
     septal = _unit(right - anterior * (right @ anterior))
-    return LvGeometry(cap_center_mm=cap_center, apex_dir=axis, anterior=anterior, septal=septal,
-                      radius_mm=radius, length_mm=max(length, 1.0))
+    return LvGeometry(
+        cap_center_mm=cap_center,
+        apex_dir=axis,
+        anterior=anterior,
+        septal=septal,
+        radius_mm=radius,
+        length_mm=max(length, 1.0),
+    )
 
 
 def _max_rays(volume: Volume, origins: NDArray[np.float64], dirs: NDArray[np.float64], r: NDArray[np.float64]):
@@ -227,10 +246,17 @@ def polar_map(
     total = cap_arc + length
     rho_cap = (np.arange(cap_rings) + 0.5) / cap_rings * cap_arc / total
     rho_body = (cap_arc + depth) / total
-    geom = LvGeometry(cap_center_mm=g.cap_center_mm, apex_dir=g.apex_dir, anterior=g.anterior, septal=g.septal,
-                      radius_mm=g.radius_mm, length_mm=length)
-    return PolarMap(values=values, rho=np.concatenate([rho_cap, rho_body]), psi_deg=psi, cap_rings=cap_rings,
-                    geometry=geom)
+    geom = LvGeometry(
+        cap_center_mm=g.cap_center_mm,
+        apex_dir=g.apex_dir,
+        anterior=g.anterior,
+        septal=g.septal,
+        radius_mm=g.radius_mm,
+        length_mm=length,
+    )
+    return PolarMap(
+        values=values, rho=np.concatenate([rho_cap, rho_body]), psi_deg=psi, cap_rings=cap_rings, geometry=geom
+    )
 
 
 def raster(pm: PolarMap, *, size: int = 256) -> NDArray[np.float64]:

@@ -37,8 +37,12 @@ class ResultTable:
                 raise ValueError(f"row {r!r} has {len(r)} values for {len(self.columns)} columns")
 
     def to_markdown(self, *, digits: int = 4) -> str:
-        lines = [f"**{self.title}**", "", "| " + " | ".join(self.columns) + " |",
-                 "|" + "|".join("---" for _ in self.columns) + "|"]
+        lines = [
+            f"**{self.title}**",
+            "",
+            "| " + " | ".join(self.columns) + " |",
+            "|" + "|".join("---" for _ in self.columns) + "|",
+        ]
         lines += ["| " + " | ".join(_fmt(v, digits) for v in r) + " |" for r in self.rows]
         if self.notes:
             lines += [""] + [f"_{n}_" for n in self.notes]
@@ -59,6 +63,10 @@ class ResultTable:
         def clean(v: Any) -> Any:
             return None if isinstance(v, float) and not math.isfinite(v) else v
 
-        doc = {"title": self.title, "columns": list(self.columns),
-               "rows": [[clean(v) for v in r] for r in self.rows], "notes": list(self.notes)}
+        doc = {
+            "title": self.title,
+            "columns": list(self.columns),
+            "rows": [[clean(v) for v in r] for r in self.rows],
+            "notes": list(self.notes),
+        }
         return json.dumps(doc, indent=2) + "\n"

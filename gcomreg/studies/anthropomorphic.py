@@ -61,8 +61,14 @@ STUDY = "anthropomorphic"
 
 #: Image-based methods of Table IV: motion-file input name → method label.
 METHODS = {"gcom": "gcom", "pa": "pa", "refine": "gcom+refine"}
-METHOD_TITLE = {"exact": "exact", "tracker": "Polaris (simulated)", "gcom": "GCOM", "pa": "PA",
-                "gcom+refine": "GCOM + refine", "none": "no compensation"}
+METHOD_TITLE = {
+    "exact": "exact",
+    "tracker": "Polaris (simulated)",
+    "gcom": "GCOM",
+    "pa": "PA",
+    "gcom+refine": "GCOM + refine",
+    "none": "no compensation",
+}
 
 PAPER_TABLE_IV = (
     "the generalized center-of-mass points method more closely approximated the motion as "
@@ -92,13 +98,20 @@ def exact_motion(ctx: Any) -> None:
     base = records[0]
     base_inv = base.motion.inverse()
     frames = [
-        MotionRecord(motion=rec.motion @ base_inv, index=k - 1, moving=f"position{k + 1}", method="exact",
-                     center_mm=base.center_mm)
+        MotionRecord(
+            motion=rec.motion @ base_inv,
+            index=k - 1,
+            moving=f"position{k + 1}",
+            method="exact",
+            center_mm=base.center_mm,
+        )
         for k, rec in enumerate(records)
         if k > 0
     ]
-    write_motion_file(ctx.outputs["motion"], MotionSet(frames=frames, reference="position1",
-                                                        extra={"source": "exact phantom motions"}))
+    write_motion_file(
+        ctx.outputs["motion"],
+        MotionSet(frames=frames, reference="position1", extra={"source": "exact phantom motions"}),
+    )
 
 
 @dataclass(frozen=True)
@@ -150,20 +163,35 @@ def _table_row(study_row: EstimateRow, tracker: RigidMotion, region: ObjectRegio
     return TableRow(row=study_row, vs_tracker=vs)
 
 
-def _exact_row(case: str, truth: MotionRecord, tracker: RigidMotion, region: ObjectRegion, *,
-               replicate: int) -> TableRow:
+def _exact_row(
+    case: str, truth: MotionRecord, tracker: RigidMotion, region: ObjectRegion, *, replicate: int
+) -> TableRow:
     t = truth.motion.translation_mm(region.center_mm)
     r = truth.motion.euler_deg()
     row = EstimateRow(
-        study=STUDY, case=case, method="exact", record=truth, truth=truth.motion, rotation_error_deg=0.0,
-        mean_displacement_error_mm=0.0, translation_mm=(float(t[0]), float(t[1]), float(t[2])),
-        rotation_deg=(float(r[0]), float(r[1]), float(r[2])), replicate=replicate,
+        study=STUDY,
+        case=case,
+        method="exact",
+        record=truth,
+        truth=truth.motion,
+        rotation_error_deg=0.0,
+        mean_displacement_error_mm=0.0,
+        translation_mm=(float(t[0]), float(t[1]), float(t[2])),
+        rotation_deg=(float(r[0]), float(r[1]), float(r[2])),
+        replicate=replicate,
     )
     return _table_row(row, tracker, region)
 
 
-def _polar(name: str, title: str, volume: Volume, *, geometry: LvGeometry, lv_wall: NDArray[np.bool_],
-           base_mm: float | None = None) -> PolarResult:
+def _polar(
+    name: str,
+    title: str,
+    volume: Volume,
+    *,
+    geometry: LvGeometry,
+    lv_wall: NDArray[np.bool_],
+    base_mm: float | None = None,
+) -> PolarResult:
     """Polar map of ``volume`` sampled within the LV wall mask (zero elsewhere): the rays reach two
     LV radii from the axis, and the hot liver lies within one voxel or two of the inferoseptal wall.
     ``base_mm``: the base's distance from the cap centre (default: found in this image)."""
@@ -192,12 +220,15 @@ def _check_tracker(tracker: MotionSet, exact: MotionSet, *, source: Path) -> Non
     for k, truth in enumerate(exact.frames):
         tm = tracker.frames[k + 1].extra.get("truth_matrix")
         if tm is None or not RigidMotion.from_matrix(tm, orthonormalize=True).allclose(truth.motion, atol=1e-6):
-            raise InputError(f"{source}: tracker frame {k + 1} is not the pose of {truth.moving} acquired "
-                             "separately (the acquisitions and the tracker must use the same states)")
+            raise InputError(
+                f"{source}: tracker frame {k + 1} is not the pose of {truth.moving} acquired "
+                "separately (the acquisitions and the tracker must use the same states)"
+            )
 
 
-def _table_iv_rows(exact: MotionSet, tracker_path: Path, paths: dict[str, Path], *,
-                   region: ObjectRegion, replicate: int) -> tuple[list[TableRow], list[dict[str, Any]]]:
+def _table_iv_rows(
+    exact: MotionSet, tracker_path: Path, paths: dict[str, Path], *, region: ObjectRegion, replicate: int
+) -> tuple[list[TableRow], list[dict[str, Any]]]:
     """Per dataset: the exact motion, the tracker's, and the estimates of ``paths`` (frame k of
     each motion file is dataset k + 2); and the tracker's errors against the exact motion."""
     tracker = read_motion_file(tracker_path)
@@ -207,17 +238,25 @@ def _table_iv_rows(exact: MotionSet, tracker_path: Path, paths: dict[str, Path],
         case = str(truth.moving)
         tracked = tracker.frames[k + 1].motion
         rows.append(_exact_row(case, truth, tracked, region, replicate=replicate))
-        tr = estimate_row(STUDY, case, "tracker", tracker_path, truth=truth.motion, region=region, frame=k + 1,
-                          replicate=replicate)
+        tr = estimate_row(
+            STUDY, case, "tracker", tracker_path, truth=truth.motion, region=region, frame=k + 1, replicate=replicate
+        )
         rows.append(_table_row(tr, tracked, region))
-        tracker_errors.append({"study": STUDY, "case": case, "replicate": replicate,
-                               "matrix": tr.record.motion.matrix.tolist(),
-                               "truth_matrix": truth.motion.matrix.tolist(),
-                               "rotation_error_deg": tr.rotation_error_deg,
-                               "mean_displacement_error_mm": tr.mean_displacement_error_mm})
+        tracker_errors.append(
+            {
+                "study": STUDY,
+                "case": case,
+                "replicate": replicate,
+                "matrix": tr.record.motion.matrix.tolist(),
+                "truth_matrix": truth.motion.matrix.tolist(),
+                "rotation_error_deg": tr.rotation_error_deg,
+                "mean_displacement_error_mm": tr.mean_displacement_error_mm,
+            }
+        )
         for key, method in METHODS.items():
-            er = estimate_row(STUDY, case, method, paths[key], truth=truth.motion, region=region, frame=k,
-                              replicate=replicate)
+            er = estimate_row(
+                STUDY, case, method, paths[key], truth=truth.motion, region=region, frame=k, replicate=replicate
+            )
             rows.append(_table_row(er, tracked, region))
     return rows, tracker_errors
 
@@ -231,9 +270,11 @@ def _eigenvalue_note(pa_path: Path) -> str:
     gap = min(b - a for a, b in itertools.pairwise(ev)) / ev[-1]
     if gap >= DEGENERACY_RTOL:
         return ""
-    return (f" The baseline image's inertia eigenvalues are {', '.join(f'{v:.0f}' for v in ev)} mm²: two differ by "
-            f"{100 * gap:.1f} % of the largest, so its principal axes are poorly defined and principal-axes "
-            "rotations follow the noise.")
+    return (
+        f" The baseline image's inertia eigenvalues are {', '.join(f'{v:.0f}' for v in ev)} mm²: two differ by "
+        f"{100 * gap:.1f} % of the largest, so its principal axes are poorly defined and principal-axes "
+        "rotations follow the noise."
+    )
 
 
 def tracker(ctx: Any) -> None:
@@ -254,14 +295,28 @@ def tracker(ctx: Any) -> None:
     rot_sd, trans_sd = (float(v) for v in ctx.params["jitter"])
     seed = seed_from_text(ctx.params["seed"])
     center = poses.frames[0].center_mm
-    measured = tracker_motions(truths, rotation_sd_deg=rot_sd, translation_sd_mm=trans_sd, center_mm=center,
-                               seed=seed)
-    frames = [MotionRecord(motion=m, index=k, moving=f.moving, method="baseline" if k == 0 else "tracker",
-                           center_mm=f.center_mm, extra={"truth_matrix": t.matrix})
-              for k, (f, m, t) in enumerate(zip(poses.frames, measured, truths, strict=True))]
-    extra = {**poses.extra, "source": "simulated tracker (gcomreg.studies.anthropomorphic:tracker)",
-             "jitter": {"rotation_sd_deg": rot_sd, "translation_sd_mm": trans_sd, "seed": seed,
-                        "model": "each pose measured with Gaussian errors; frame k = J_k T_k (J_0 T_0)^-1"}}
+    measured = tracker_motions(truths, rotation_sd_deg=rot_sd, translation_sd_mm=trans_sd, center_mm=center, seed=seed)
+    frames = [
+        MotionRecord(
+            motion=m,
+            index=k,
+            moving=f.moving,
+            method="baseline" if k == 0 else "tracker",
+            center_mm=f.center_mm,
+            extra={"truth_matrix": t.matrix},
+        )
+        for k, (f, m, t) in enumerate(zip(poses.frames, measured, truths, strict=True))
+    ]
+    extra = {
+        **poses.extra,
+        "source": "simulated tracker (gcomreg.studies.anthropomorphic:tracker)",
+        "jitter": {
+            "rotation_sd_deg": rot_sd,
+            "translation_sd_mm": trans_sd,
+            "seed": seed,
+            "model": "each pose measured with Gaussian errors; frame k = J_k T_k (J_0 T_0)^-1",
+        },
+    }
     write_motion_file(ctx.outputs["motion"], MotionSet(frames=frames, reference=poses.reference, extra=extra))
 
 
@@ -304,17 +359,34 @@ def _by_dataset(records: list[dict[str, Any]], a: str, b: str, key: str) -> dict
     return {g[0]: c for g, c in got.items()}
 
 
-def _datasets_claim(claim: str, source: str, comps: dict[str, PairedComparison], *, first: str, second: str,
-                    what: str, unit: str, need: int, paper: str) -> Claim:
+def _datasets_claim(
+    claim: str,
+    source: str,
+    comps: dict[str, PairedComparison],
+    *,
+    first: str,
+    second: str,
+    what: str,
+    unit: str,
+    need: int,
+    paper: str,
+) -> Claim:
     """Holds when ``first`` is lower than ``second`` on average (mean paired difference < 0) in
     at least ``need`` datasets."""
     better = [d for d, c in comps.items() if c.mean_difference < 0]
-    parts = [f"dataset {d}: {first} − {second} {c.mean_difference:+.3g} {unit} ({first} lower in {c.wins}/{c.n}, "
-             f"p = {c.p_value:.2g})" for d, c in comps.items()]
-    return Claim(claim=claim, source=source, holds=len(better) >= need,
-                 evidence=f"{what}: " + "; ".join(parts) + f". {first} lower on average in "
-                          f"{len(better)} of {len(comps)} datasets ({', '.join(better) or 'none'}); {paper}",
-                 numbers={d: c.as_dict() for d, c in comps.items()})
+    parts = [
+        f"dataset {d}: {first} − {second} {c.mean_difference:+.3g} {unit} ({first} lower in {c.wins}/{c.n}, "
+        f"p = {c.p_value:.2g})"
+        for d, c in comps.items()
+    ]
+    return Claim(
+        claim=claim,
+        source=source,
+        holds=len(better) >= need,
+        evidence=f"{what}: " + "; ".join(parts) + f". {first} lower on average in "
+        f"{len(better)} of {len(comps)} datasets ({', '.join(better) or 'none'}); {paper}",
+        numbers={d: c.as_dict() for d, c in comps.items()},
+    )
 
 
 def _per_replicate_counts(records: list[dict[str, Any]], key: str) -> str:
@@ -332,92 +404,169 @@ def _claims(table: list[dict[str, Any]], rmse: list[dict[str, Any]], polar: list
     closer_t = _by_dataset(table, "gcom", "pa", "translation_error_vs_tracker_mm")
     rot = _by_dataset(table, "pa", "gcom", "rotation_error_deg")
     claims = [
-        _datasets_claim("GCOM approximates the Polaris' motion more closely than principal axes in two of three "
-                        "datasets (here: lower mean displacement from the tracker's motion on average)",
-                        "sec. III.B, Table IV", closer, first="GCOM", second="PA",
-                        what="mean displacement from the Polaris (mm)", unit="mm", need=2,
-                        paper="the paper: datasets 2 and 4. Per replicate, GCOM was closer in "
-                              + _per_replicate_counts(table, "mean_displacement_error_vs_tracker_mm") + "."),
-        _datasets_claim("GCOM's translations agree better with the Polaris than principal axes' in two of three "
-                        "cases", "sec. IV", closer_t, first="GCOM", second="PA",
-                        what="translation difference from the Polaris (mm)", unit="mm", need=2,
-                        paper="the paper: two of three."),
-        _datasets_claim("Principal axes estimate the rotation more accurately than GCOM in most cases (here: lower "
-                        "rotation error against the exact motion on average in at least two of three datasets)",
-                        "sec. IV", rot, first="PA", second="GCOM", what="rotation error (deg)", unit="deg", need=2,
-                        paper="the paper compared with the Polaris; the exact motion is the truth here."),
+        _datasets_claim(
+            "GCOM approximates the Polaris' motion more closely than principal axes in two of three "
+            "datasets (here: lower mean displacement from the tracker's motion on average)",
+            "sec. III.B, Table IV",
+            closer,
+            first="GCOM",
+            second="PA",
+            what="mean displacement from the Polaris (mm)",
+            unit="mm",
+            need=2,
+            paper="the paper: datasets 2 and 4. Per replicate, GCOM was closer in "
+            + _per_replicate_counts(table, "mean_displacement_error_vs_tracker_mm")
+            + ".",
+        ),
+        _datasets_claim(
+            "GCOM's translations agree better with the Polaris than principal axes' in two of three cases",
+            "sec. IV",
+            closer_t,
+            first="GCOM",
+            second="PA",
+            what="translation difference from the Polaris (mm)",
+            unit="mm",
+            need=2,
+            paper="the paper: two of three.",
+        ),
+        _datasets_claim(
+            "Principal axes estimate the rotation more accurately than GCOM in most cases (here: lower "
+            "rotation error against the exact motion on average in at least two of three datasets)",
+            "sec. IV",
+            rot,
+            first="PA",
+            second="GCOM",
+            what="rotation error (deg)",
+            unit="deg",
+            need=2,
+            paper="the paper compared with the Polaris; the exact motion is the truth here.",
+        ),
     ]
     # "Compensation greatly reduced the motion artifact" (Fig. 5): the GCOM-compensated polar
     # map's largest segment difference from the tracker-compensated one at most half the
     # uncompensated map's on average over the replicates and below it in every replicate; the
     # same for the reconstruction's RMSE against the tracker-compensated one.
     pm = {(r["replicate"], r["reconstruction"]): r for r in polar}
-    ratio = [pm[(rep, "gcom")]["max_abs_shape_difference_vs_tracker_pct"]
-             / pm[(rep, "none")]["max_abs_shape_difference_vs_tracker_pct"] for rep, name in pm if name == "gcom"]
+    ratio = [
+        pm[(rep, "gcom")]["max_abs_shape_difference_vs_tracker_pct"]
+        / pm[(rep, "none")]["max_abs_shape_difference_vs_tracker_pct"]
+        for rep, name in pm
+        if name == "gcom"
+    ]
     mc = {(r["replicate"], r["reconstruction"]): r["relative_rmse"] for r in rmse}
     rratio = [mc[(rep, "gcom")] / mc[(rep, "none")] for rep, name in mc if name == "gcom"]
     sp, sr = summarize(ratio), summarize(rratio)
-    claims.append(Claim(
-        claim="Compensation for the rigid-body motion (GCOM motion modelled in OSEM) greatly reduces the motion "
-              "artefact on the polar maps (here: the largest segment difference from the Polaris-compensated map "
-              "at most half the uncompensated map's on average, and lower in every replicate; likewise the RMSE)",
-        source="sec. III.B, Fig. 5",
-        holds=sp.mean <= 0.5 and sp.max < 1.0 and sr.mean <= 0.5 and sr.max < 1.0,
-        evidence=f"ratio GCOM / none of the largest segment difference {sp.text(digits=2)}, of the relative RMSE "
-                 f"{sr.text(digits=2)} (mean ± SD (min–max) over {sp.n} replicates).",
-        numbers={"polar_ratio": sp.as_dict(), "rmse_ratio": sr.as_dict()},
-    ))
+    claims.append(
+        Claim(
+            claim="Compensation for the rigid-body motion (GCOM motion modelled in OSEM) greatly reduces the motion "
+            "artefact on the polar maps (here: the largest segment difference from the Polaris-compensated map "
+            "at most half the uncompensated map's on average, and lower in every replicate; likewise the RMSE)",
+            source="sec. III.B, Fig. 5",
+            holds=sp.mean <= 0.5 and sp.max < 1.0 and sr.mean <= 0.5 and sr.max < 1.0,
+            evidence=f"ratio GCOM / none of the largest segment difference {sp.text(digits=2)}, of the relative RMSE "
+            f"{sr.text(digits=2)} (mean ± SD (min–max) over {sp.n} replicates).",
+            numbers={"polar_ratio": sp.as_dict(), "rmse_ratio": sr.as_dict()},
+        )
+    )
     return claims
 
 
-def _one_replicate(ctx: Any, rep: int, *, exact: MotionSet, region: ObjectRegion, labels: Any,
-                   paths: dict[str, dict[Any, Path]]) -> dict[str, Any]:
+def _one_replicate(
+    ctx: Any, rep: int, *, exact: MotionSet, region: ObjectRegion, labels: Any, paths: dict[str, dict[Any, Path]]
+) -> dict[str, Any]:
     """Table IV rows, sum RMSDs, mixed-data RMSEs, polar maps and the figure images of replicate ``rep``."""
     tracker_path = paths["trackers"][rep]
     _check_tracker(read_motion_file(tracker_path), exact, source=tracker_path)
-    est = {"gcom": paths["estimates"][(rep, "gcom")], "pa": paths["estimates"][(rep, "pa")],
-           "refine": paths["refined"][rep]}
+    est = {
+        "gcom": paths["estimates"][(rep, "gcom")],
+        "pa": paths["estimates"][(rep, "pa")],
+        "refine": paths["refined"][rep],
+    }
     rows, tracker_errors = _table_iv_rows(exact, tracker_path, est, region=region, replicate=rep)
 
     sum_exact = read_volume(paths["sum_exact"][rep])
-    sum_imgs = {"none": read_volume(paths["sum_none"][rep]), "gcom": read_volume(paths["sums"][(rep, "gcom")]),
-                "pa": read_volume(paths["sums"][(rep, "pa")]),
-                "gcom+refine": read_volume(paths["sums"][(rep, "refine")]),
-                "tracker": read_volume(paths["sum_tracker"][rep])}
-    sums = image_errors(sum_exact, sum_imgs, kind="sum", truth_name="sum with the exact motion", measure="rmsd",
-                        study=STUDY, replicate=rep)
+    sum_imgs = {
+        "none": read_volume(paths["sum_none"][rep]),
+        "gcom": read_volume(paths["sums"][(rep, "gcom")]),
+        "pa": read_volume(paths["sums"][(rep, "pa")]),
+        "gcom+refine": read_volume(paths["sums"][(rep, "refine")]),
+        "tracker": read_volume(paths["sum_tracker"][rep]),
+    }
+    sums = image_errors(
+        sum_exact,
+        sum_imgs,
+        kind="sum",
+        truth_name="sum with the exact motion",
+        measure="rmsd",
+        study=STUDY,
+        replicate=rep,
+    )
 
     mc_tracker = read_volume(paths["mc_tracker"][rep])
-    mc_imgs = {"none": read_volume(paths["mc_none"][rep]), "gcom": read_volume(paths["mc_est"][(rep, "gcom")]),
-               "gcom+refine": read_volume(paths["mc_est"][(rep, "refine")]),
-               "exact": read_volume(paths["mc_exact"][rep])}
-    rmse = image_errors(mc_tracker, mc_imgs, kind="reconstruction", truth_name="recon-mc with the tracker's motion",
-                        measure="rmse", study=STUDY, replicate=rep)
+    mc_imgs = {
+        "none": read_volume(paths["mc_none"][rep]),
+        "gcom": read_volume(paths["mc_est"][(rep, "gcom")]),
+        "gcom+refine": read_volume(paths["mc_est"][(rep, "refine")]),
+        "exact": read_volume(paths["mc_exact"][rep]),
+    }
+    rmse = image_errors(
+        mc_tracker,
+        mc_imgs,
+        kind="reconstruction",
+        truth_name="recon-mc with the tracker's motion",
+        measure="rmse",
+        study=STUDY,
+        replicate=rep,
+    )
 
     # Polar maps: one LV geometry and one base per replicate, found on its tracker-compensated
     # image within the LV wall label (in the uncompensated one the base search stops near the apex).
     check_same_grid(labels.volume, mc_tracker, what="the label image and the reconstructions")
     lv_mask = labels.mask("lv_wall")
     geometry = find_lv(mc_tracker, mask=lv_mask)
-    polar_inputs = [("tracker", "Polaris motion", mc_tracker), ("none", "no compensation", mc_imgs["none"]),
-                    ("gcom", "GCOM motion", mc_imgs["gcom"]), ("gcom+refine", "GCOM + refine", mc_imgs["gcom+refine"]),
-                    ("exact", "exact motion", mc_imgs["exact"])]
+    polar_inputs = [
+        ("tracker", "Polaris motion", mc_tracker),
+        ("none", "no compensation", mc_imgs["none"]),
+        ("gcom", "GCOM motion", mc_imgs["gcom"]),
+        ("gcom+refine", "GCOM + refine", mc_imgs["gcom+refine"]),
+        ("exact", "exact motion", mc_imgs["exact"]),
+    ]
     first = _polar(*polar_inputs[0], geometry=geometry, lv_wall=lv_mask)
     base = first.map.geometry.length_mm
-    polars = [first, *[_polar(n, t, v, geometry=geometry, lv_wall=lv_mask, base_mm=base)
-                       for n, t, v in polar_inputs[1:]]]
+    polars = [
+        first,
+        *[_polar(n, t, v, geometry=geometry, lv_wall=lv_mask, base_mm=base) for n, t, v in polar_inputs[1:]],
+    ]
     polar = []
     for p in polars:
         mean_d, max_d = _shape_difference(p, polars[0])
-        polar.append({"study": STUDY, "replicate": rep, "reconstruction": p.name, "title": p.title,
-                      "segment_means": p.segment_means, "segment_percent_of_max": p.segment_percent,
-                      "segment_percent_of_mean": p.segment_shape, "cv_pct": p.cv_pct,
-                      "lowest_segment_pct_of_max": min(p.segment_percent.values()),
-                      "mean_abs_shape_difference_vs_tracker_pct": mean_d,
-                      "max_abs_shape_difference_vs_tracker_pct": max_d})
-    return {"rows": rows, "tracker": tracker_errors, "rmsd": sums, "rmse": rmse, "polar": polar, "polars": polars,
-            "sum_imgs": sum_imgs, "mc_tracker": mc_tracker, "mc_imgs": mc_imgs,
-            "at": grid_points_mm(labels.volume, lv_mask).mean(axis=0)}
+        polar.append(
+            {
+                "study": STUDY,
+                "replicate": rep,
+                "reconstruction": p.name,
+                "title": p.title,
+                "segment_means": p.segment_means,
+                "segment_percent_of_max": p.segment_percent,
+                "segment_percent_of_mean": p.segment_shape,
+                "cv_pct": p.cv_pct,
+                "lowest_segment_pct_of_max": min(p.segment_percent.values()),
+                "mean_abs_shape_difference_vs_tracker_pct": mean_d,
+                "max_abs_shape_difference_vs_tracker_pct": max_d,
+            }
+        )
+    return {
+        "rows": rows,
+        "tracker": tracker_errors,
+        "rmsd": sums,
+        "rmse": rmse,
+        "polar": polar,
+        "polars": polars,
+        "sum_imgs": sum_imgs,
+        "mc_tracker": mc_tracker,
+        "mc_imgs": mc_imgs,
+        "at": grid_points_mm(labels.volume, lv_mask).mean(axis=0),
+    }
 
 
 #: The μ-map dimension (issue 13): report input → (μ-map, method); ``None``: the method is a matrix key.
@@ -430,8 +579,9 @@ MU_INPUTS: dict[str, tuple[str, str | None]] = {
 MU_ORDER = {"own": 0, "reference": 1, "realigned": 2}
 
 
-def _mu_estimates(ctx: Any, own: list[dict[str, Any]], *, exact: MotionSet,
-                  region: ObjectRegion) -> list[dict[str, Any]]:
+def _mu_estimates(
+    ctx: Any, own: list[dict[str, Any]], *, exact: MotionSet, region: ObjectRegion
+) -> list[dict[str, Any]]:
     """Positions 2–4 with one μ-map (position 1's): ``reference`` (no realignment) and
     ``realigned`` (``gcomreg realign``, with its rounds), beside ``own`` (Table IV's estimates)."""
     out: list[dict[str, Any]] = [{**e, "mu": "own"} for e in own]
@@ -443,8 +593,9 @@ def _mu_estimates(ctx: Any, own: list[dict[str, Any]], *, exact: MotionSet,
             hist = read_motion_file(path).extra.get("realign", {}) if mu == "realigned" else {}
             for k, truth in enumerate(exact.frames):
                 case = str(truth.moving)
-                e = estimate_row(STUDY, case, m, path, truth=truth.motion, region=region, frame=k,
-                                 replicate=int(combo["replicate"])).results_entry()
+                e = estimate_row(
+                    STUDY, case, m, path, truth=truth.motion, region=region, frame=k, replicate=int(combo["replicate"])
+                ).results_entry()
                 e.update(mu=mu, dataset=case.replace("position", ""))
                 if hist:
                     e["rounds"] = hist.get("rounds_run")
@@ -461,9 +612,14 @@ def _mu_section(mu_rows: list[dict[str, Any]]) -> tuple[str, dict[str, Any]]:
     for method in ("gcom", "pa", "gcom+refine"):
         recs = [e for e in mu_rows if e["method"] == method]
         md, tables[method] = stats_table(
-            recs, by=[("dataset", "dataset"), ("μ-map", "mu")],
-            columns=[("rot. err. (deg)", "rotation_error_deg"), ("mean displ. err. (mm)", "mean_displacement_error_mm"),
-                     ("rounds", "rounds")])
+            recs,
+            by=[("dataset", "dataset"), ("μ-map", "mu")],
+            columns=[
+                ("rot. err. (deg)", "rotation_error_deg"),
+                ("mean displ. err. (mm)", "mean_displacement_error_mm"),
+                ("rounds", "rounds"),
+            ],
+        )
         parts.append(f"**{METHOD_TITLE.get(method, method)}**\n\n{md}")
     text = """## Beyond the paper — one μ-map for every position (own / reference / realigned)
 
@@ -484,8 +640,9 @@ def report(ctx: Any) -> None:
     exact = read_motion_file(Path(ctx.inputs["exact"]))
     labels = read_labels(ctx.inputs["labels"])
     paths: dict[str, dict[Any, Path]] = {
-        name: _replicate_paths(ctx, name) for name in ("trackers", "refined", "sum_exact", "sum_none", "sum_tracker",
-                                                       "mc_tracker", "mc_exact", "mc_none")}
+        name: _replicate_paths(ctx, name)
+        for name in ("trackers", "refined", "sum_exact", "sum_none", "sum_tracker", "mc_tracker", "mc_exact", "mc_none")
+    }
     paths["estimates"] = _replicate_paths(ctx, "estimates", "method")
     paths["sums"] = _replicate_paths(ctx, "sums", "motion")
     paths["mc_est"] = _replicate_paths(ctx, "mc_est", "motion")
@@ -507,69 +664,97 @@ def report(ctx: Any) -> None:
     by_dm = [("dataset", "dataset"), ("motion", "motion")]
     table_md, table_stats = stats_table(table, by=by_dm, columns=TABLE_IV_COLUMNS)
     comp_md, comparisons = comparison_table(
-        [e for e in table if e["method"] in METHODS.values()], by=[("dataset", "dataset")], contrast="method",
+        [e for e in table if e["method"] in METHODS.values()],
+        by=[("dataset", "dataset")],
+        contrast="method",
         pairs=[("gcom", "pa"), ("gcom+refine", "pa")],
-        measures=[("rot. err. (deg)", "rotation_error_deg"), ("mean displ. err. (mm)", "mean_displacement_error_mm"),
-                  ("displ. vs Polaris (mm)", "mean_displacement_error_vs_tracker_mm"), ("RMSD", "rmsd")],
-        title=lambda m: METHOD_TITLE.get(m, m))
+        measures=[
+            ("rot. err. (deg)", "rotation_error_deg"),
+            ("mean displ. err. (mm)", "mean_displacement_error_mm"),
+            ("displ. vs Polaris (mm)", "mean_displacement_error_vs_tracker_mm"),
+            ("RMSD", "rmsd"),
+        ],
+        title=lambda m: METHOD_TITLE.get(m, m),
+    )
     for e in sums:
         e["title"] = METHOD_TITLE[str(e["sum"])]
     for e in rmse:
         e["title"] = METHOD_TITLE[str(e["reconstruction"])]
-    sum_md, sum_stats = stats_table(sums, by=[("sum", "title")], columns=[("RMSD", "rmsd"),
-                                                                           ("relative RMSD", "relative_rmsd")])
-    mc_md, mc_stats = stats_table(rmse, by=[("reconstruction", "title")],
-                                  columns=[("RMSE", "rmse"), ("relative RMSE", "relative_rmse")])
+    sum_md, sum_stats = stats_table(
+        sums, by=[("sum", "title")], columns=[("RMSD", "rmsd"), ("relative RMSD", "relative_rmsd")]
+    )
+    mc_md, mc_stats = stats_table(
+        rmse, by=[("reconstruction", "title")], columns=[("RMSE", "rmse"), ("relative RMSE", "relative_rmse")]
+    )
     polar_md, polar_stats = stats_table(
-        polar, by=[("reconstruction", "title")],
-        columns=[("lowest segment (% of max)", "lowest_segment_pct_of_max"), ("segment CV (%)", "cv_pct"),
-                 ("mean abs. diff. vs Polaris (%)", "mean_abs_shape_difference_vs_tracker_pct"),
-                 ("max abs. diff. vs Polaris (%)", "max_abs_shape_difference_vs_tracker_pct")])
+        polar,
+        by=[("reconstruction", "title")],
+        columns=[
+            ("lowest segment (% of max)", "lowest_segment_pct_of_max"),
+            ("segment CV (%)", "cv_pct"),
+            ("mean abs. diff. vs Polaris (%)", "mean_abs_shape_difference_vs_tracker_pct"),
+            ("max abs. diff. vs Polaris (%)", "max_abs_shape_difference_vs_tracker_pct"),
+        ],
+    )
     polars0 = per[0]["polars"]
-    seg_table = md_table(["segment", *[q.title for q in polars0]],
-                         [[f"{s} {SEGMENT_NAMES[s]}", *[round(q.segment_percent[s], 1) for q in polars0]]
-                          for s in range(1, 18)])
+    seg_table = md_table(
+        ["segment", *[q.title for q in polars0]],
+        [[f"{s} {SEGMENT_NAMES[s]}", *[round(q.segment_percent[s], 1) for q in polars0]] for s in range(1, 18)],
+    )
 
     # Figures: replicate 0, transaxial slices through the LV wall's centre.
     r0 = per[0]
     baseline = read_volume(paths["recon"][(reps[0], min(p for _, p in paths["recon"]))])
     at = r0["at"]
-    fig3 = grid_figure([[baseline, r0["sum_imgs"]["none"], r0["sum_imgs"]["gcom"]]], row_titles=["transaxial"],
-                       col_titles=["baseline (position 1)", "sum, no compensation", "sum, GCOM compensation"],
-                       at_mm=at, suptitle="Fig. 3: baseline and the sums of the four positions, replicate 0; "
-                                          "no postsmoothing")
-    fig4 = grid_figure([[r0["mc_tracker"], r0["mc_imgs"]["none"], r0["mc_imgs"]["gcom"]]], row_titles=["transaxial"],
-                       col_titles=["Polaris motion", "no compensation", "GCOM motion"], at_mm=at, scale="all",
-                       suptitle="Fig. 4: OSEM of the motion-present data, replicate 0; no postsmoothing")
+    fig3 = grid_figure(
+        [[baseline, r0["sum_imgs"]["none"], r0["sum_imgs"]["gcom"]]],
+        row_titles=["transaxial"],
+        col_titles=["baseline (position 1)", "sum, no compensation", "sum, GCOM compensation"],
+        at_mm=at,
+        suptitle="Fig. 3: baseline and the sums of the four positions, replicate 0; no postsmoothing",
+    )
+    fig4 = grid_figure(
+        [[r0["mc_tracker"], r0["mc_imgs"]["none"], r0["mc_imgs"]["gcom"]]],
+        row_titles=["transaxial"],
+        col_titles=["Polaris motion", "no compensation", "GCOM motion"],
+        at_mm=at,
+        scale="all",
+        suptitle="Fig. 4: OSEM of the motion-present data, replicate 0; no postsmoothing",
+    )
     fig5 = polar_figure([q.map for q in polars0[:3]], [f"{q.title} (replicate 0)" for q in polars0[:3]])
     fig_cardiac = cardiac_figure(
         [r0["mc_tracker"], r0["mc_imgs"]["none"], r0["mc_imgs"]["gcom"]],
-        ["Polaris motion", "no compensation", "GCOM motion"], geometry=polars0[0].map.geometry,
-        n_short_axis=5, n_long_axis=3,
-        suptitle="Cardiac views of Fig. 4's reconstructions, replicate 0 (the polar maps' LV frame)")
+        ["Polaris motion", "no compensation", "GCOM motion"],
+        geometry=polars0[0].map.geometry,
+        n_short_axis=5,
+        n_long_axis=3,
+        suptitle="Cardiac views of Fig. 4's reconstructions, replicate 0 (the polar maps' LV frame)",
+    )
 
     p = ctx.params
     size = int(p["size"])
     eig_text = _eigenvalue_note(paths["estimates"][(reps[0], "pa")])
     jitter = p.get("jitter") or [0, 0]
-    orbit = (f"{float(p['arc']) / float(p['views']):.1f}° each ({float(p['arc']) * int(p['heads']):g}° in all, from "
-             f"{p['start']}° over the heart's side)")
+    orbit = (
+        f"{float(p['arc']) / float(p['views']):.1f}° each ({float(p['arc']) * int(p['heads']):g}° in all, from "
+        f"{p['start']}° over the heart's side)"
+    )
     md = f"""# Anthropomorphic phantom study (Feng et al. 2006, sec. II.C / III.B)
 
 The Data Spectrum-like torso with cardiac insert (docs/phantoms.md) on a {size}³ grid (400 mm field
-of view), acquired separately in each of its four positions: two heads, {p['views']} steps of
-{orbit}, {p['counts']} expected primary counts from
+of view), acquired separately in each of its four positions: two heads, {p["views"]} steps of
+{orbit}, {p["counts"]} expected primary counts from
 the heart per acquisition, scatter in the photopeak and in a lower (120 keV) and an upper window.
-OSEM, {p['iterations']} iterations × {p['subsets']} subsets, attenuation correction with each position's own μ-map,
+OSEM, {p["iterations"]} iterations × {p["subsets"]} subsets, attenuation correction with each position's own μ-map,
 resolution modelling, TEW scatter estimate; no postsmoothing. The motion-present acquisition takes a
 new position at every time step (periodic schedule), and a simulated Polaris measures the four
 positions with errors of SD {jitter[0]}° and {jitter[1]} mm per axis
 (each motion carries the errors of two measurements, the baseline's shared by all three).
 
-{forward_model_line(p.get('oversample', 1))}
+{forward_model_line(p.get("oversample", 1))}
 
 **Replicates.** The whole experiment ran {n_rep} times: every acquisition with its own Poisson
-seeds (`{p['seed']}-r<replicate>-pos<k>`, `...-mixed`) drawn on one set of noise-free projections,
+seeds (`{p["seed"]}-r<replicate>-pos<k>`, `...-mixed`) drawn on one set of noise-free projections,
 and the tracker with its own measurement errors (`...-tracker`). Cells are mean ± SD (min–max)
 over the replicates (poses: mean ± SD); `results.json` holds every replicate. The figures show
 replicate 0.
@@ -582,7 +767,7 @@ replicate 0.
 
 ## Table IV — motions of positions 2–4 from the baseline
 
-Translations (cm) of the phantom's centre ({', '.join(f'{v:.1f}' for v in region.center_mm)} mm, the
+Translations (cm) of the phantom's centre ({", ".join(f"{v:.1f}" for v in region.center_mm)} mm, the
 centre of its voxels) and Euler rotations (deg, R = Rz·Ry·Rx). Errors: against the exact motion of
 the phantom (residual rotation angle; mean displacement over the phantom's voxels); "vs Polaris":
 the same measures against the simulated tracker's motion (of the same replicate).
@@ -659,16 +844,42 @@ The paper: "{PAPER_FIG5}" (sec. III.B).
         "rmse": rmse,
         "rmsd": sums,
         "polar_maps": polar,
-        "statistics": {"table_iv": table_stats, "comparisons": comparisons, "rmsd": sum_stats, "rmse": mc_stats,
-                       "polar_maps": polar_stats},
+        "statistics": {
+            "table_iv": table_stats,
+            "comparisons": comparisons,
+            "rmsd": sum_stats,
+            "rmse": mc_stats,
+            "polar_maps": polar_stats,
+        },
         "claims": [c.as_dict() for c in claims],
         "replicates": n_rep,
-        "parameters": {**{k: p[k] for k in ("size", "views", "arc", "heads", "start", "iterations", "subsets",
-                                            "counts", "replicates", "seed", "jitter")},
-                       "oversample": int(p.get("oversample", 1))},
+        "parameters": {
+            **{
+                k: p[k]
+                for k in (
+                    "size",
+                    "views",
+                    "arc",
+                    "heads",
+                    "start",
+                    "iterations",
+                    "subsets",
+                    "counts",
+                    "replicates",
+                    "seed",
+                    "jitter",
+                )
+            },
+            "oversample": int(p.get("oversample", 1)),
+        },
     }
-    write_outputs(ctx, study=STUDY, report_md=md, results=results,
-                  figures={"fig3": fig3, "fig4": fig4, "fig5": fig5, "fig_cardiac": fig_cardiac})
+    write_outputs(
+        ctx,
+        study=STUDY,
+        report_md=md,
+        results=results,
+        figures={"fig3": fig3, "fig4": fig4, "fig5": fig5, "fig_cardiac": fig_cardiac},
+    )
 
 
 __all__ = ["exact_motion", "report", "tracker"]

@@ -107,7 +107,14 @@ class EstimateRow:
 
 
 def estimate_row(
-    study: str, case: str, method: str, path: Path, *, truth: RigidMotion, region: ObjectRegion, frame: int = -1,
+    study: str,
+    case: str,
+    method: str,
+    path: Path,
+    *,
+    truth: RigidMotion,
+    region: ObjectRegion,
+    frame: int = -1,
     replicate: int = 0,
 ) -> EstimateRow:
     """Read frame ``frame`` of a motion file and compare it with ``truth``."""
@@ -116,9 +123,15 @@ def estimate_row(
     t = rec.motion.translation_mm(region.center_mm)
     r = rec.motion.euler_deg()
     return EstimateRow(
-        study=study, case=case, method=method, record=rec, truth=truth,
-        rotation_error_deg=err.rotation_error_deg, mean_displacement_error_mm=err.mean_displacement_error_mm,
-        translation_mm=(float(t[0]), float(t[1]), float(t[2])), rotation_deg=(float(r[0]), float(r[1]), float(r[2])),
+        study=study,
+        case=case,
+        method=method,
+        record=rec,
+        truth=truth,
+        rotation_error_deg=err.rotation_error_deg,
+        mean_displacement_error_mm=err.mean_displacement_error_mm,
+        translation_mm=(float(t[0]), float(t[1]), float(t[2])),
+        rotation_deg=(float(r[0]), float(r[1]), float(r[2])),
         replicate=replicate,
     )
 
@@ -147,6 +160,7 @@ def pose_columns(translation: Sequence[str], rotation: Mapping[str, int]) -> lis
     """mean ± SD table columns of an estimate's pose: ``translation`` titles for x, y, z
     (``translation_cm``, about the object's centre of mass) and ``rotation`` title → Euler angle
     index (``rotation_deg``, 0 = about x)."""
+
     def component(key: str, i: int) -> Callable[[Mapping[str, Any]], float | None]:
         return lambda r: r[key][i]
 
@@ -171,8 +185,10 @@ def md_table(header: Sequence[str], rows: Sequence[Sequence[Any]], *, digits: in
 def truth_line(truth: RigidMotion, region: ObjectRegion) -> str:
     t = truth.translation_mm(region.center_mm) / 10.0
     e = truth.euler_deg()
-    return (f"True motion (about the object's centre of mass): translation ({t[0]:.3f}, {t[1]:.3f}, "
-            f"{t[2]:.3f}) cm, rotation ({e[0]:.2f}, {e[1]:.2f}, {e[2]:.2f}) deg (Euler Rz·Ry·Rx).")
+    return (
+        f"True motion (about the object's centre of mass): translation ({t[0]:.3f}, {t[1]:.3f}, "
+        f"{t[2]:.3f}) cm, rotation ({e[0]:.2f}, {e[1]:.2f}, {e[2]:.2f}) deg (Euler Rz·Ry·Rx)."
+    )
 
 
 def timing_lines(rows: Sequence[EstimateRow], *, size: int) -> str:
@@ -182,31 +198,42 @@ def timing_lines(rows: Sequence[EstimateRow], *, size: int) -> str:
         if isinstance(s, int | float):
             by.setdefault(r.method, []).append(float(s))
     parts = [f"{m}: {np.mean(v):.2f} s" for m, v in sorted(by.items())]
-    return (f"Estimation time per pair on this machine ({size}³, in-process, mean): " + "; ".join(parts)
-            + f". The paper (2.8 GHz Xeon, 128³): GCOM {PAPER_TIMING_S['gcom']:.0f} s, principal axes "
-            f"{PAPER_TIMING_S['pa']:.0f} s. 128³ figures for gcomreg are in docs/benchmarks.md.")
+    return (
+        f"Estimation time per pair on this machine ({size}³, in-process, mean): "
+        + "; ".join(parts)
+        + f". The paper (2.8 GHz Xeon, 128³): GCOM {PAPER_TIMING_S['gcom']:.0f} s, principal axes "
+        f"{PAPER_TIMING_S['pa']:.0f} s. 128³ figures for gcomreg are in docs/benchmarks.md."
+    )
 
 
 def forward_model_line(oversample: int) -> str:
     """The report's sentence on how the data were simulated (the workflows' ``oversample``)."""
     k = int(oversample)
     if k == 1:
-        return ("**Forward model.** Simulated with the reconstruction's own projector on its own grid "
-                "(`oversample: 1`, the \"inverse crime\": the data are exactly what the reconstruction "
-                "models, up to the noise).")
-    return (f"**Forward model.** Independent of the reconstruction's (`oversample: {k}`): the analytic phantom "
-            f"evaluated on a {k}× finer grid, projected by the ray-driven projector (`gcomreg.raytrace`: "
-            "attenuation along each ray, the collimator's response per depth) and binned to the detector; "
-            "the reconstruction uses its rotation-based projector on the coarse grid.")
+        return (
+            "**Forward model.** Simulated with the reconstruction's own projector on its own grid "
+            '(`oversample: 1`, the "inverse crime": the data are exactly what the reconstruction '
+            "models, up to the noise)."
+        )
+    return (
+        f"**Forward model.** Independent of the reconstruction's (`oversample: {k}`): the analytic phantom "
+        f"evaluated on a {k}× finer grid, projected by the ray-driven projector (`gcomreg.raytrace`: "
+        "attenuation along each ray, the collimator's response per depth) and binned to the detector; "
+        "the reconstruction uses its rotation-based projector on the coarse grid."
+    )
 
 
-def write_outputs(ctx: Any, *, study: str, report_md: str, results: dict[str, Any],
-                  figures: dict[str, Any]) -> None:
+def write_outputs(ctx: Any, *, study: str, report_md: str, results: dict[str, Any], figures: dict[str, Any]) -> None:
     """Write figures (PNG), results.json and report.md — each atomically, report last."""
     for name, fig in figures.items():
         save_figure(ctx.outputs[name], fig, dpi=90)
-    doc = {"schema": "gcomreg-results/1", "study": study, "gcomreg_version": __version__,
-           "python": platform.python_version(), **results}
+    doc = {
+        "schema": "gcomreg-results/1",
+        "study": study,
+        "gcomreg_version": __version__,
+        "python": platform.python_version(),
+        **results,
+    }
     atomic_write_text(ctx.outputs["results"], json.dumps(_jsonable(doc), indent=2) + "\n")
     atomic_write_text(ctx.outputs["report"], report_md)
 

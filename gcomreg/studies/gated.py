@@ -56,8 +56,11 @@ TABLE_COLUMNS: list[Column | Measure] = [
     ("mean displ. err. (mm)", "mean_displacement_error_mm"),
     brief("time (s)", "seconds"),
 ]
-MEASURES: list[Measure] = [("rot. err. (deg)", "rotation_error_deg"),
-                           ("mean displ. err. (mm)", "mean_displacement_error_mm"), ("RMSD", "rmsd")]
+MEASURES: list[Measure] = [
+    ("rot. err. (deg)", "rotation_error_deg"),
+    ("mean displ. err. (mm)", "mean_displacement_error_mm"),
+    ("RMSD", "rmsd"),
+]
 
 
 def _paths(ctx: Any, name: str, *keys: str) -> dict[Any, Path]:
@@ -82,10 +85,16 @@ def report(ctx: Any) -> None:
 
     rows, apparent, corrected = [], [], []
     for rep in reps:
-        moved = [estimate_row(STUDY, "ES moved", m, path(rep, "es", m), truth=truth, region=region, replicate=rep)
-                 for m in methods]
-        still = [estimate_row(STUDY, "ES not moved", m, path(rep, "es0", m), truth=truth.identity(), region=region,
-                              replicate=rep) for m in methods]
+        moved = [
+            estimate_row(STUDY, "ES moved", m, path(rep, "es", m), truth=truth, region=region, replicate=rep)
+            for m in methods
+        ]
+        still = [
+            estimate_row(
+                STUDY, "ES not moved", m, path(rep, "es0", m), truth=truth.identity(), region=region, replicate=rep
+            )
+            for m in methods
+        ]
         rows += moved
         apparent += still
         # The estimate with the non-rigid change's apparent motion removed: M_est · M_apparent⁻¹.
@@ -93,10 +102,19 @@ def report(ctx: Any) -> None:
             m = r.record.motion @ a.record.motion.inverse()
             t = m.translation_mm(region.center_mm) / 10.0
             err = motion_error(m, truth, points_mm=region.points_mm, center_mm=region.center_mm)
-            corrected.append({"study": STUDY, "case": "ES moved, apparent motion removed", "method": r.method,
-                              "replicate": rep, "matrix": m.matrix.tolist(), "translation_cm": t.tolist(),
-                              "rotation_deg": m.euler_deg().tolist(), "rotation_error_deg": err.rotation_error_deg,
-                              "mean_displacement_error_mm": err.mean_displacement_error_mm})
+            corrected.append(
+                {
+                    "study": STUDY,
+                    "case": "ES moved, apparent motion removed",
+                    "method": r.method,
+                    "replicate": rep,
+                    "matrix": m.matrix.tolist(),
+                    "translation_cm": t.tolist(),
+                    "rotation_deg": m.euler_deg().tolist(),
+                    "rotation_error_deg": err.rotation_error_deg,
+                    "mean_displacement_error_mm": err.mean_displacement_error_mm,
+                }
+            )
     entries = [r.results_entry() for r in rows]
     apparent_entries = [a.results_entry() for a in apparent]
 
@@ -105,11 +123,19 @@ def report(ctx: Any) -> None:
     truth_row = [["truth (this simulation)", *np.round(t_true, 3).tolist(), round(float(truth.euler_deg()[1]), 2)]]
     ours_md, ours_stats = stats_table(entries, by=[("method", "method")], columns=TABLE_COLUMNS)
     app_md, app_stats = stats_table(apparent_entries, by=[("method", "method")], columns=TABLE_COLUMNS)
-    corr_md, corr_stats = stats_table(corrected, by=[("method", "method")], columns=[
-        c for c in TABLE_COLUMNS if (c.title if isinstance(c, Column) else c[0]) not in ("RMSD", "time (s)")])
+    corr_md, corr_stats = stats_table(
+        corrected,
+        by=[("method", "method")],
+        columns=[c for c in TABLE_COLUMNS if (c.title if isinstance(c, Column) else c[0]) not in ("RMSD", "time (s)")],
+    )
     comp_md, comparisons = comparison_table(
-        entries, by=[("case", "case")], contrast="method", pairs=[("gcom", "pa"), ("gcom+refine", "pa")],
-        measures=MEASURES, title=lambda m: {"gcom": "GCOM", "pa": "PA", "gcom+refine": "GCOM + refine"}.get(m, m))
+        entries,
+        by=[("case", "case")],
+        contrast="method",
+        pairs=[("gcom", "pa"), ("gcom+refine", "pa")],
+        measures=MEASURES,
+        title=lambda m: {"gcom": "GCOM", "pa": "PA", "gcom+refine": "GCOM + refine"}.get(m, m),
+    )
 
     sum_paths = _paths(ctx, "sums", "motion")
     s_true, s_none = _paths(ctx, "sum_true"), _paths(ctx, "sum_none")
@@ -117,30 +143,47 @@ def report(ctx: Any) -> None:
     images0: dict[str, Any] = {}
     for rep in reps:
         t_img = read_volume(s_true[rep])
-        imgs = {"none": read_volume(s_none[rep]), "gcom": read_volume(sum_paths[(rep, "gcom")]),
-                "pa": read_volume(sum_paths[(rep, "pa")]), "gcom+refine": read_volume(sum_paths[(rep, "refine")])}
-        sum_results += image_errors(t_img, imgs, kind="sum", truth_name="sum with the true motion", measure="rmsd",
-                                    study=STUDY, case="ES moved", replicate=rep)
+        imgs = {
+            "none": read_volume(s_none[rep]),
+            "gcom": read_volume(sum_paths[(rep, "gcom")]),
+            "pa": read_volume(sum_paths[(rep, "pa")]),
+            "gcom+refine": read_volume(sum_paths[(rep, "refine")]),
+        }
+        sum_results += image_errors(
+            t_img,
+            imgs,
+            kind="sum",
+            truth_name="sum with the true motion",
+            measure="rmsd",
+            study=STUDY,
+            case="ES moved",
+            replicate=rep,
+        )
         if rep == reps[0]:
             images0 = imgs
-    sum_md, sum_stats = stats_table(sum_results, by=[("sum", "sum")],
-                                    columns=[("RMSD", "rmsd"), ("relative RMSD", "relative_rmsd")])
+    sum_md, sum_stats = stats_table(
+        sum_results, by=[("sum", "sum")], columns=[("RMSD", "rmsd"), ("relative RMSD", "relative_rmsd")]
+    )
     ed, es = read_volume(recon[(reps[0], "ed")]), read_volume(recon[(reps[0], "es")])
-    fig6 = grid_figure([[ed, es, images0["none"], images0["gcom"]]], row_titles=["transaxial"],
-                       col_titles=["ED", "ES (moved)", "ED + ES, no compensation", "ED + ES, GCOM compensation"],
-                       at_mm=hot_point_mm(ed), suptitle="Fig. 6: gated MCAT heart, ED and moved ES; replicate 0")
+    fig6 = grid_figure(
+        [[ed, es, images0["none"], images0["gcom"]]],
+        row_titles=["transaxial"],
+        col_titles=["ED", "ES (moved)", "ED + ES, no compensation", "ED + ES, GCOM compensation"],
+        at_mm=hot_point_mm(ed),
+        suptitle="Fig. 6: gated MCAT heart, ED and moved ES; replicate 0",
+    )
     size = int(ctx.params["size"])
     n_rep = len(reps)
     md = f"""# Gated ED/ES heart (Feng et al. 2006, sec. II.D / III.C)
 
-Grid {size}³, one head, {ctx.params['views']} views over 180°, OSEM {ctx.params['iterations']}
+Grid {size}³, one head, {ctx.params["views"]} views over 180°, OSEM {ctx.params["iterations"]}
 iterations. The ES frame differs from ED by LV shortening and wall thickening (non-rigid) and is
 moved by an exaggerated rigid motion. {truth_line(truth, region)}
 
-{forward_model_line(ctx.params.get('oversample', 1))}
+{forward_model_line(ctx.params.get("oversample", 1))}
 
 **Replicates.** Every acquisition ran {n_rep} times with its own Poisson seeds
-(`{ctx.params['seed']}-r<replicate>-<frame>`) drawn on one set of noise-free projections. Cells are
+(`{ctx.params["seed"]}-r<replicate>-<frame>`) drawn on one set of noise-free projections. Cells are
 mean ± SD (min–max) over the replicates (poses and times: mean ± SD); `results.json` holds every
 replicate. The figure shows replicate 0.
 
@@ -187,13 +230,20 @@ differences (as the paper notes); compensation removes the gross misregistration
         "apparent_nonrigid_motion": apparent_entries,
         "apparent_motion_removed": corrected,
         "rmsd": sum_results,
-        "statistics": {"estimates": ours_stats, "apparent_nonrigid_motion": app_stats,
-                       "apparent_motion_removed": corr_stats, "comparisons": comparisons, "rmsd": sum_stats},
+        "statistics": {
+            "estimates": ours_stats,
+            "apparent_nonrigid_motion": app_stats,
+            "apparent_motion_removed": corr_stats,
+            "comparisons": comparisons,
+            "rmsd": sum_stats,
+        },
         "paper": PAPER_ESTIMATES,
         "truth_matrix": truth.matrix.tolist(),
         "replicates": n_rep,
-        "parameters": {**{k: ctx.params[k] for k in ("size", "views", "iterations", "replicates", "seed")},
-                       "oversample": int(ctx.params.get("oversample", 1))},
+        "parameters": {
+            **{k: ctx.params[k] for k in ("size", "views", "iterations", "replicates", "seed")},
+            "oversample": int(ctx.params.get("oversample", 1)),
+        },
     }
     write_outputs(ctx, study=STUDY, report_md=md, results=results, figures={"fig6": fig6})
 

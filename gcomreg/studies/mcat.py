@@ -61,9 +61,12 @@ ESTIMATE_COLUMNS: list[Column | Measure] = [
     ROT_ERR,
     DISPL_ERR,
 ]
-GCOM_COLUMNS: list[Column | Measure] = [brief("σ (vox)", "sigma_vox"), *ESTIMATE_COLUMNS,
-                brief("points' spread (mm)", "points_spread_mm"),
-                ("points' distance from a line (mm)", "points_line_distance_mm")]
+GCOM_COLUMNS: list[Column | Measure] = [
+    brief("σ (vox)", "sigma_vox"),
+    *ESTIMATE_COLUMNS,
+    brief("points' spread (mm)", "points_spread_mm"),
+    ("points' distance from a line (mm)", "points_line_distance_mm"),
+]
 
 
 def _label(key: str, value: Any) -> str:
@@ -82,14 +85,19 @@ def _cases(ctx: Any, name: str, keys: Sequence[str]) -> dict[tuple[Any, ...], Pa
     return out
 
 
-def _level_claim(claim: str, source: str, cases: Sequence[str], checks: dict[str, tuple[bool, str]],
-                 numbers: dict[str, Any]) -> Claim:
+def _level_claim(
+    claim: str, source: str, cases: Sequence[str], checks: dict[str, tuple[bool, str]], numbers: dict[str, Any]
+) -> Claim:
     ok = all(checks[c][0] for c in cases)
     failing = [LABEL.get(c, c) for c in cases if not checks[c][0]]
     tail = "" if ok else f" Not at: {', '.join(failing)}."
-    return Claim(claim=claim, source=source, holds=ok,
-                 evidence="; ".join(f"{LABEL.get(c, c)}: {checks[c][1]}" for c in cases) + "." + tail,
-                 numbers=numbers)
+    return Claim(
+        claim=claim,
+        source=source,
+        holds=ok,
+        evidence="; ".join(f"{LABEL.get(c, c)}: {checks[c][1]}" for c in cases) + "." + tail,
+        numbers=numbers,
+    )
 
 
 def _claims(estimates: list[dict[str, Any]], rmse: list[dict[str, Any]], cases: Sequence[str]) -> list[Claim]:
@@ -106,21 +114,31 @@ def _claims(estimates: list[dict[str, Any]], rmse: list[dict[str, Any]], cases: 
     for c in cases:
         rot = paired(vals(c, "gcom", "rotation_error_deg"), vals(c, "pa", "rotation_error_deg"))
         md = paired(vals(c, "gcom", "mean_displacement_error_mm"), vals(c, "pa", "mean_displacement_error_mm"))
-        acc[c] = (rot.mean_difference > 0 and md.mean_difference > 0,
-                  f"GCOM − PA rotation error {rot.mean_difference:+.3g}° (PA lower in {rot.losses}/{rot.n}, "
-                  f"p = {rot.p_value:.2g}), mean displacement {md.mean_difference:+.3g} mm (PA lower in "
-                  f"{md.losses}/{md.n}, p = {md.p_value:.2g})")
+        acc[c] = (
+            rot.mean_difference > 0 and md.mean_difference > 0,
+            f"GCOM − PA rotation error {rot.mean_difference:+.3g}° (PA lower in {rot.losses}/{rot.n}, "
+            f"p = {rot.p_value:.2g}), mean displacement {md.mean_difference:+.3g} mm (PA lower in "
+            f"{md.losses}/{md.n}, p = {md.p_value:.2g})",
+        )
         acc_num[c] = {"rotation_error_deg": rot.as_dict(), "mean_displacement_error_mm": md.as_dict()}
         d = paired(vals(c, "gcom", "rmsd"), vals(c, "pa", "rmsd"))
-        rm[c] = (d.mean_difference < 0, f"GCOM − PA {d.mean_difference:+.3g} (GCOM lower in {d.wins}/{d.n}, "
-                                         f"p = {d.p_value:.2g})")
+        rm[c] = (
+            d.mean_difference < 0,
+            f"GCOM − PA {d.mean_difference:+.3g} (GCOM lower in {d.wins}/{d.n}, p = {d.p_value:.2g})",
+        )
         rm_num[c] = {"rmsd": d.as_dict()}
     claims = [
-        _level_claim("Principal axes estimate the motion more accurately than GCOM at every noise level "
-                     "(lower rotation error and lower mean displacement error on average over the replicates)",
-                     "sec. III.A, Tables I-II", cases, acc, acc_num),
-        _level_claim("GCOM's RMSD (eq. 3) is lower than principal axes' at every noise level", "sec. III.A", cases,
-                     rm, rm_num),
+        _level_claim(
+            "Principal axes estimate the motion more accurately than GCOM at every noise level "
+            "(lower rotation error and lower mean displacement error on average over the replicates)",
+            "sec. III.A, Tables I-II",
+            cases,
+            acc,
+            acc_num,
+        ),
+        _level_claim(
+            "GCOM's RMSD (eq. 3) is lower than principal axes' at every noise level", "sec. III.A", cases, rm, rm_num
+        ),
     ]
     # Table III, "greatly reduced": per noise level, the GCOM-modelled reconstruction's RMSE
     # (against the true-motion one) at most half the uncompensated one's on average over the
@@ -134,15 +152,19 @@ def _claims(estimates: list[dict[str, Any]], rmse: list[dict[str, Any]], cases: 
     holds = all(s.mean <= 0.5 and s.max < 1.0 for s in summaries.values())
     worst = max(s.max for s in summaries.values())
     parts = [f"{LABEL.get(c, c)} {summaries[c].text(digits=2)}" for c in cases]
-    claims.append(Claim(
-        claim="Modelling the estimated (GCOM) motion in OSEM greatly reduces the motion artefact against no "
-              "compensation (here: the relative RMSE against the true-motion reconstruction at most half the "
-              "uncompensated one's on average at every noise level, and lower in every replicate)",
-        source="sec. III.A, Table III, Fig. 2", holds=holds,
-        evidence="RMSE ratio GCOM / none, mean ± SD (min–max): " + "; ".join(parts)
-                 + f"; the worst replicate {worst:.2g}.",
-        numbers={c: summaries[c].as_dict() for c in cases},
-    ))
+    claims.append(
+        Claim(
+            claim="Modelling the estimated (GCOM) motion in OSEM greatly reduces the motion artefact against no "
+            "compensation (here: the relative RMSE against the true-motion reconstruction at most half the "
+            "uncompensated one's on average at every noise level, and lower in every replicate)",
+            source="sec. III.A, Table III, Fig. 2",
+            holds=holds,
+            evidence="RMSE ratio GCOM / none, mean ± SD (min–max): "
+            + "; ".join(parts)
+            + f"; the worst replicate {worst:.2g}.",
+            numbers={c: summaries[c].as_dict() for c in cases},
+        )
+    )
     return claims
 
 
@@ -158,8 +180,7 @@ def _conditioning(estimates: list[dict[str, Any]], cases: Sequence[str]) -> tupl
         line = spearman([r["points_line_distance_mm"] for r in recs], err)
         spread = spearman([r["points_spread_mm"] for r in recs], err)
         rows.append([LABEL.get(label, label), len(recs), line.text(), spread.text()])
-        out[label] = {"line_distance_vs_rotation_error": line.as_dict(),
-                      "spread_vs_rotation_error": spread.as_dict()}
+        out[label] = {"line_distance_vs_rotation_error": line.as_dict(), "spread_vs_rotation_error": spread.as_dict()}
     table = md_table(["noise", "n", "distance from a line vs rot. err.", "spread vs rot. err."], rows)
     return table, out
 
@@ -187,8 +208,9 @@ def _mu_estimates(
         paths = ctx.inputs[key] if isinstance(ctx.inputs[key], list) else [ctx.inputs[key]]
         for combo, path in labelled(paths, ctx.input_matrix.get(key, [])):
             m = method or str(combo["method"])
-            entry = estimate_row(STUDY, str(combo["noise"]), m, path, truth=truth, region=region,
-                                 replicate=int(combo["replicate"])).results_entry()
+            entry = estimate_row(
+                STUDY, str(combo["noise"]), m, path, truth=truth, region=region, replicate=int(combo["replicate"])
+            ).results_entry()
             entry["mu"] = mu
             if mu == "realigned":
                 hist = read_motion_file(path).extra.get("realign", {})
@@ -211,8 +233,11 @@ def _mu_section(mu_rows: list[dict[str, Any]]) -> tuple[str, dict[str, Any]]:
         if not recs:
             continue
         md, tables[method] = stats_table(
-            recs, by=[("noise", "case"), ("μ-map", "mu")],
-            columns=[ROT_ERR, DISPL_ERR, ("rounds", "rounds")], label=_label)
+            recs,
+            by=[("noise", "case"), ("μ-map", "mu")],
+            columns=[ROT_ERR, DISPL_ERR, ("rounds", "rounds")],
+            label=_label,
+        )
         parts.append(f"**{METHOD_TITLE.get(method, method)}**\n\n{md}")
     text = """## Beyond the paper — one μ-map for both poses (own / reference / realigned)
 
@@ -256,10 +281,21 @@ def report(ctx: Any) -> None:
     fig2_cols: dict[str, list[Any]] = {"true motion": [], "no compensation": [], "GCOM motion": []}
     for n, rep in sorted(mc_true, key=lambda k: (order[k[0]], k[1])):
         truth_img = read_volume(mc_true[(n, rep)])
-        imgs = {"none": read_volume(mc_none[(n, rep)]), "gcom": read_volume(mc_est[(n, "gcom", rep)]),
-                "gcom+refine": read_volume(mc_est[(n, "refine", rep)])}
-        rmse_results += image_errors(truth_img, imgs, kind="reconstruction", truth_name="true-motion recon-mc",
-                                     measure="rmse", study=STUDY, case=n, replicate=int(rep))
+        imgs = {
+            "none": read_volume(mc_none[(n, rep)]),
+            "gcom": read_volume(mc_est[(n, "gcom", rep)]),
+            "gcom+refine": read_volume(mc_est[(n, "refine", rep)]),
+        }
+        rmse_results += image_errors(
+            truth_img,
+            imgs,
+            kind="reconstruction",
+            truth_name="true-motion recon-mc",
+            measure="rmse",
+            study=STUDY,
+            case=n,
+            replicate=int(rep),
+        )
         if rep == 0 and n == cardiac_case:
             cardiac_imgs = {"true motion": truth_img, "no compensation": imgs["none"], "GCOM motion": imgs["gcom"]}
         if rep == 0:
@@ -275,26 +311,51 @@ def report(ctx: Any) -> None:
     fig1_cols: dict[str, list[Any]] = {"no compensation": [], "GCOM compensation": []}
     for n, rep in sorted(s_true, key=lambda k: (order[k[0]], k[1])):
         t_img = read_volume(s_true[(n, rep)])
-        imgs = {"none": read_volume(s_none[(n, rep)]), "gcom": read_volume(sums[(n, "gcom", rep)]),
-                "gcom+refine": read_volume(sums[(n, "refine", rep)])}
-        sum_results += image_errors(t_img, imgs, kind="sum", truth_name="sum with the true motion", measure="rmsd",
-                                    study=STUDY, case=n, replicate=int(rep))
+        imgs = {
+            "none": read_volume(s_none[(n, rep)]),
+            "gcom": read_volume(sums[(n, "gcom", rep)]),
+            "gcom+refine": read_volume(sums[(n, "refine", rep)]),
+        }
+        sum_results += image_errors(
+            t_img,
+            imgs,
+            kind="sum",
+            truth_name="sum with the true motion",
+            measure="rmsd",
+            study=STUDY,
+            case=n,
+            replicate=int(rep),
+        )
         if rep == 0:
             fig1_cols["no compensation"].append(imgs["none"])
             fig1_cols["GCOM compensation"].append(imgs["gcom"])
 
     lv_mask = read_labels(ctx.inputs["labels"]).mask("lv_wall")  # slices through the LV centre
     cols = [LABEL.get(n, n) for n in cases]
-    fig1 = grid_figure(list(fig1_cols.values()), row_titles=list(fig1_cols), col_titles=cols, lv_mask=lv_mask,
-                       suptitle="Fig. 1: summed images (configuration 2 moved back onto 1), replicate 0; "
-                                "no postsmoothing")
-    fig2 = grid_figure(list(fig2_cols.values()), row_titles=list(fig2_cols), col_titles=cols, lv_mask=lv_mask,
-                       suptitle="Fig. 2: OSEM of the mixed acquisition, modelling the motion or not; replicate 0")
+    fig1 = grid_figure(
+        list(fig1_cols.values()),
+        row_titles=list(fig1_cols),
+        col_titles=cols,
+        lv_mask=lv_mask,
+        suptitle="Fig. 1: summed images (configuration 2 moved back onto 1), replicate 0; no postsmoothing",
+    )
+    fig2 = grid_figure(
+        list(fig2_cols.values()),
+        row_titles=list(fig2_cols),
+        col_titles=cols,
+        lv_mask=lv_mask,
+        suptitle="Fig. 2: OSEM of the mixed acquisition, modelling the motion or not; replicate 0",
+    )
 
     fig_cardiac = cardiac_figure(
-        list(cardiac_imgs.values()), list(cardiac_imgs), lv_mask=lv_mask, n_short_axis=5, n_long_axis=3,
+        list(cardiac_imgs.values()),
+        list(cardiac_imgs),
+        lv_mask=lv_mask,
+        n_short_axis=5,
+        n_long_axis=3,
         suptitle=f"Cardiac views, {LABEL.get(cardiac_case, cardiac_case)}, replicate 0: OSEM of the mixed "
-                 "acquisition (the LV frame of configuration 1's LV wall)")
+        "acquisition (the LV frame of configuration 1's LV wall)",
+    )
 
     by_noise = [("noise", "case")]
     tables: dict[str, list[dict[str, Any]]] = {}
@@ -304,18 +365,39 @@ def report(ctx: Any) -> None:
         columns = GCOM_COLUMNS if method != "pa" else ESTIMATE_COLUMNS
         md_tables[method], tables[method] = stats_table(recs, by=by_noise, columns=columns, label=_label)
     comp_md, comparisons = comparison_table(
-        estimates, by=by_noise, contrast="method", pairs=[("gcom", "pa"), ("gcom+refine", "pa")],
-        measures=[ROT_ERR, DISPL_ERR, RMSD], label=_label, title=lambda m: METHOD_TITLE.get(m, m))
+        estimates,
+        by=by_noise,
+        contrast="method",
+        pairs=[("gcom", "pa"), ("gcom+refine", "pa")],
+        measures=[ROT_ERR, DISPL_ERR, RMSD],
+        label=_label,
+        title=lambda m: METHOD_TITLE.get(m, m),
+    )
     recon_values = [("none", "none"), ("GCOM", "gcom"), ("GCOM + refine", "gcom+refine")]
-    rmse_md = pivot_table(rmse_results, by=by_noise, across="reconstruction",
-                          values=[("rel. RMSE none", "none"), ("rel. RMSE GCOM", "gcom"),
-                                  ("rel. RMSE GCOM + refine", "gcom+refine")],
-                          measure="relative_rmse", label=_label)
-    rmse_abs_md = pivot_table(rmse_results, by=by_noise, across="reconstruction",
-                              values=[("RMSE " + t, v) for t, v in recon_values], measure="rmse", label=_label)
-    sum_md = pivot_table(sum_results, by=by_noise, across="sum",
-                         values=[("no compensation", "none"), ("GCOM", "gcom"), ("GCOM + refine", "gcom+refine")],
-                         measure="relative_rmsd", label=_label)
+    rmse_md = pivot_table(
+        rmse_results,
+        by=by_noise,
+        across="reconstruction",
+        values=[("rel. RMSE none", "none"), ("rel. RMSE GCOM", "gcom"), ("rel. RMSE GCOM + refine", "gcom+refine")],
+        measure="relative_rmse",
+        label=_label,
+    )
+    rmse_abs_md = pivot_table(
+        rmse_results,
+        by=by_noise,
+        across="reconstruction",
+        values=[("RMSE " + t, v) for t, v in recon_values],
+        measure="rmse",
+        label=_label,
+    )
+    sum_md = pivot_table(
+        sum_results,
+        by=by_noise,
+        across="sum",
+        values=[("no compensation", "none"), ("GCOM", "gcom"), ("GCOM + refine", "gcom+refine")],
+        measure="relative_rmsd",
+        label=_label,
+    )
     mu_rows = _mu_estimates(ctx, estimates, truth=truth, region=region)
     mu_md, mu_tables = _mu_section(mu_rows)
     claims = _claims(estimates, rmse_results, cases)
@@ -325,15 +407,15 @@ def report(ctx: Any) -> None:
     p = ctx.params
     md = f"""# MCAT noise study (Feng et al. 2006, sec. II.B / III.A)
 
-Grid {size}³ (400 mm field of view), one head, {p['views']} views over 180°, OSEM with attenuation
-and resolution compensation, {p['iterations']} iterations × {p['subsets']} subsets. Configuration 2
+Grid {size}³ (400 mm field of view), one head, {p["views"]} views over 180°, OSEM with attenuation
+and resolution compensation, {p["iterations"]} iterations × {p["subsets"]} subsets. Configuration 2
 is configuration 1 moved analytically. {truth_line(truth, region)} Errors are against that motion:
 the angle of the residual rotation and the mean displacement over the phantom's voxels.
 
-{forward_model_line(p.get('oversample', 1))}
+{forward_model_line(p.get("oversample", 1))}
 
-**Replicates.** Every noisy case ({', '.join(LABEL.get(n, n) for n in noisy)}) ran {n_rep} times, each
-replicate with its own Poisson seeds (`{p['seed']}-r<replicate>-<counts>-<acquisition>`) drawn on
+**Replicates.** Every noisy case ({", ".join(LABEL.get(n, n) for n in noisy)}) ran {n_rep} times, each
+replicate with its own Poisson seeds (`{p["seed"]}-r<replicate>-<counts>-<acquisition>`) drawn on
 one set of noise-free projections; the noise-free case is deterministic and ran once (n = 1).
 Cells are mean ± SD (min–max) over the replicates; `results.json` holds every replicate. The
 figures show replicate 0.
@@ -346,15 +428,15 @@ figures show replicate 0.
 
 ## Table I — GCOM points (σ and powers chosen by the lowest RMSD, eq. 3)
 
-{md_tables['gcom']}
+{md_tables["gcom"]}
 
 ## Table II — principal axes
 
-{md_tables['pa']}
+{md_tables["pa"]}
 
 ## Beyond the paper — GCOM followed by the intensity refinement
 
-{md_tables['gcom+refine']}
+{md_tables["gcom+refine"]}
 
 {timing_lines(rows, size=size)}
 
@@ -416,11 +498,18 @@ configuration 1's LV-wall label; the figure states the slice spacing and the col
         "claims": [c.as_dict() for c in claims],
         "truth_matrix": truth.matrix.tolist(),
         "replicates": n_rep,
-        "parameters": {**{k: p[k] for k in ("size", "views", "iterations", "subsets", "noisy", "replicates", "seed")},
-                       "oversample": int(p.get("oversample", 1))},
+        "parameters": {
+            **{k: p[k] for k in ("size", "views", "iterations", "subsets", "noisy", "replicates", "seed")},
+            "oversample": int(p.get("oversample", 1)),
+        },
     }
-    write_outputs(ctx, study=STUDY, report_md=md, results=results, figures={"fig1": fig1, "fig2": fig2,
-                                                                           "fig_cardiac": fig_cardiac})
+    write_outputs(
+        ctx,
+        study=STUDY,
+        report_md=md,
+        results=results,
+        figures={"fig1": fig1, "fig2": fig2, "fig_cardiac": fig_cardiac},
+    )
 
 
 __all__ = ["report"]

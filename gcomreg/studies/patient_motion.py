@@ -52,10 +52,14 @@ def states(ctx: Any) -> None:
     cc = (float(c[0]), float(c[1]), float(c[2]))
     m1, m2 = _motion(STATE1, c), _motion(STATE2, c)
     for key, motions in (("one", [RigidMotion.identity(), m1]), ("two", [RigidMotion.identity(), m1, m2])):
-        frames = [MotionRecord(motion=m, index=k, moving=f"pose{k}", method="truth", center_mm=cc)
-                  for k, m in enumerate(motions)]
-        write_motion_file(ctx.outputs[key], MotionSet(frames=frames, reference="pose0",
-                                                      extra={"source": "patient_motion study states"}))
+        frames = [
+            MotionRecord(motion=m, index=k, moving=f"pose{k}", method="truth", center_mm=cc)
+            for k, m in enumerate(motions)
+        ]
+        write_motion_file(
+            ctx.outputs[key],
+            MotionSet(frames=frames, reference="pose0", extra={"source": "patient_motion study states"}),
+        )
 
 
 def step_views(case: str, replicate: int, *, views: int, seed: int | str) -> tuple[int, ...]:
@@ -106,8 +110,16 @@ def acquire(ctx: Any) -> None:
     pr = ctx.params
     case, r = str(pr["case"]), int(pr["replicate"])
     size, views = int(pr["size"]), int(pr["views"])
-    g = acquisition_geometry(n_u=size, n_v=size, bin_mm=400.0 / size, n_views=views, arc_deg=float(pr["arc"]),
-                             heads=1, start_deg=float(pr["start"]), radius_mm=250.0)
+    g = acquisition_geometry(
+        n_u=size,
+        n_v=size,
+        bin_mm=400.0 / size,
+        n_views=views,
+        arc_deg=float(pr["arc"]),
+        heads=1,
+        start_deg=float(pr["start"]),
+        radius_mm=250.0,
+    )
     ks = step_views(case, r, views=views, seed=pr["seed"])
     if ks:
         frames = read_motion_file(ctx.inputs[case]).frames
@@ -116,9 +128,15 @@ def acquire(ctx: Any) -> None:
         states = [("config1", RigidMotion.identity())]
     base = SpectProjector(g)
     acq = simulate_phantom_acquisition(
-        "mcat", states, g, projector_for=lambda mu: base.with_mu_map(mu.data),
-        schedule_kind="step" if ks else "alternating", step_at=ks, counts_heart=_counts(pr["counts"]),
-        seed=text_seed(f"{pr['seed']}-{case}-r{r}"))
+        "mcat",
+        states,
+        g,
+        projector_for=lambda mu: base.with_mu_map(mu.data),
+        schedule_kind="step" if ks else "alternating",
+        step_at=ks,
+        counts_heart=_counts(pr["counts"]),
+        seed=text_seed(f"{pr['seed']}-{case}-r{r}"),
+    )
     write_projection_file(ctx.outputs["output"], acq.simulated.projections)
     write_schedule(ctx.outputs["schedule"], acq.schedule)
 
@@ -145,8 +163,10 @@ def report(ctx: Any) -> None:
     activity = read_volume(ctx.inputs["activity"]).data
 
     def get(name: str) -> dict[tuple[int, str], Path]:
-        return {(int(k[0]), str(k[1])): v
-                for k, v in by_case(ctx.inputs[name], ctx.input_matrix[name], ("replicate", "case")).items()}
+        return {
+            (int(k[0]), str(k[1])): v
+            for k, v in by_case(ctx.inputs[name], ctx.input_matrix[name], ("replicate", "case")).items()
+        }
 
     schedules, given, detect = get("schedule"), get("given"), get("detect")
     mcs = {m: get(f"{m}_mc") for m in ("none", "true", "given", "detect")}
@@ -168,49 +188,94 @@ def report(ctx: Any) -> None:
             info = ms.extra.get("estimate_projections", {})
             if mode == "detect":
                 found = [int(v) for v in info.get("step_at_views", [])]
-                ok = len(found) == len(true_steps) and all(abs(a - b) <= 1 for a, b in zip(found, true_steps,
-                                                                                            strict=True))
+                ok = len(found) == len(true_steps) and all(
+                    abs(a - b) <= 1 for a, b in zip(found, true_steps, strict=True)
+                )
                 det = info.get("detection", {})
-                detections.append({"study": STUDY, "case": f"{fam}-step", "replicate": r,
-                                   "true_steps": true_steps, "detected_steps": found, "within_one_view": ok,
-                                   "ranges_95": det.get("ranges_95"), "delta_chi2": det.get("delta_chi2")})
-                det_rows.append([case, ",".join(map(str, true_steps)), ",".join(map(str, found)) or "none",
-                                 "yes" if ok else "NO", ", ".join(f"{c:.0f}" for c in det.get("delta_chi2", []))])
+                detections.append(
+                    {
+                        "study": STUDY,
+                        "case": f"{fam}-step",
+                        "replicate": r,
+                        "true_steps": true_steps,
+                        "detected_steps": found,
+                        "within_one_view": ok,
+                        "ranges_95": det.get("ranges_95"),
+                        "delta_chi2": det.get("delta_chi2"),
+                    }
+                )
+                det_rows.append(
+                    [
+                        case,
+                        ",".join(map(str, true_steps)),
+                        ",".join(map(str, found)) or "none",
+                        "yes" if ok else "NO",
+                        ", ".join(f"{c:.0f}" for c in det.get("delta_chi2", [])),
+                    ]
+                )
                 if len(ms.frames) != len(truths):
                     continue  # a wrong number of segments: no state-by-state errors
             for s in range(1, len(truths)):
                 rec = ms.frames[s]
                 e = motion_error(rec.motion, truths[s], points_mm=region.points_mm, center_mm=region.center_mm)
                 n_views = int(rec.extra.get("views", 0))
-                estimates.append({"study": STUDY, "case": f"{fam}-step state {s}", "method": f"projections ({mode})",
-                                  "matrix": rec.motion.matrix, "truth_matrix": truths[s].matrix,
-                                  "rotation_error_deg": e.rotation_error_deg,
-                                  "mean_displacement_error_mm": e.mean_displacement_error_mm,
-                                  "segment_views": n_views, "step_at_views": true_steps, "replicate": r})
-                est_rows.append([case, s, mode, n_views, round(e.rotation_error_deg, 3),
-                                 round(e.mean_displacement_error_mm, 3)])
+                estimates.append(
+                    {
+                        "study": STUDY,
+                        "case": f"{fam}-step state {s}",
+                        "method": f"projections ({mode})",
+                        "matrix": rec.motion.matrix,
+                        "truth_matrix": truths[s].matrix,
+                        "rotation_error_deg": e.rotation_error_deg,
+                        "mean_displacement_error_mm": e.mean_displacement_error_mm,
+                        "segment_views": n_views,
+                        "step_at_views": true_steps,
+                        "replicate": r,
+                    }
+                )
+                est_rows.append(
+                    [case, s, mode, n_views, round(e.rotation_error_deg, 3), round(e.mean_displacement_error_mm, 3)]
+                )
                 if n_views >= int(ctx.params["views"]) / 3:
                     errs[f"{mode}_rot"].append(e.rotation_error_deg)
                     errs[f"{mode}_disp"].append(e.mean_displacement_error_mm)
                 if mode == "given":
                     sd_r = rec.extra.get("sd_rotation_deg") or [float("nan")] * 3
                     sd_t = rec.extra.get("sd_translation_mm") or [float("nan")] * 3
-                    weak_rows.append([case, s, n_views, *[round(float(v), 3) for v in sd_r],
-                                      *[round(float(v), 3) for v in sd_t]])
+                    weak_rows.append(
+                        [case, s, n_views, *[round(float(v), 3) for v in sd_r], *[round(float(v), 3) for v in sd_t]]
+                    )
         recs = {m: read_volume(mcs[m][(r, fam)]) for m in ("none", "true", "given", "detect")}
         row: list[Any] = [case]
         for m in ("none", "given", "detect"):
             err_abs, rel = image_rmse(recs[m], recs["true"])
-            rmse.append({"study": STUDY, "case": f"{fam}-step", "replicate": r, "reconstruction": m,
-                         "truth": "true-motion recon-mc", "rmse": err_abs, "relative_rmse": rel})
+            rmse.append(
+                {
+                    "study": STUDY,
+                    "case": f"{fam}-step",
+                    "replicate": r,
+                    "reconstruction": m,
+                    "truth": "true-motion recon-mc",
+                    "rmse": err_abs,
+                    "relative_rmse": rel,
+                }
+            )
             row.append(rel)
         # The goal: the corrected recon-mc's error against the phantom within 1.5x the true-motion one's.
         obj = {m: _object_rmse(recs[m], activity) for m in ("true", "none", "given", "detect")}
         for m in ("none", "given", "detect"):
             rmse_ratio[m].append(obj[m] / obj["true"])
-            rmse.append({"study": STUDY, "case": f"{fam}-step", "replicate": r, "reconstruction": m,
-                         "truth": "phantom activity (scaled)",
-                         "relative_rmse": obj[m], "ratio_to_true_motion": obj[m] / obj["true"]})
+            rmse.append(
+                {
+                    "study": STUDY,
+                    "case": f"{fam}-step",
+                    "replicate": r,
+                    "reconstruction": m,
+                    "truth": "phantom activity (scaled)",
+                    "relative_rmse": obj[m],
+                    "ratio_to_true_motion": obj[m] / obj["true"],
+                }
+            )
         row += [obj["true"], obj["none"] / obj["true"], obj["given"] / obj["true"], obj["detect"] / obj["true"]]
         rmse_rows.append(row)
         images.append((case, recs))
@@ -223,20 +288,34 @@ def report(ctx: Any) -> None:
         info = read_motion_file(path).extra.get("estimate_projections", {})
         found = [int(v) for v in info.get("step_at_views", [])]
         false_steps.append(found)
-        detections.append({"study": STUDY, "case": "motion-free", "true_steps": [], "detected_steps": found,
-                           "within_one_view": not found, "replicate": r})
-        det_rows.append([f"motion-free r{r}", "none", ",".join(map(str, found)) or "none", "yes" if not found else "NO",
-                         ""])
+        detections.append(
+            {
+                "study": STUDY,
+                "case": "motion-free",
+                "true_steps": [],
+                "detected_steps": found,
+                "within_one_view": not found,
+                "replicate": r,
+            }
+        )
+        det_rows.append(
+            [f"motion-free r{r}", "none", ",".join(map(str, found)) or "none", "yes" if not found else "NO", ""]
+        )
 
     # figures: transaxial slices through the heart, and LV polar maps, of the first case
     first_case, first = images[0]
     labels = read_labels(ctx.inputs["labels"])
     check_same_grid(labels.volume, first["true"], what="the label image and the reconstructions")
-    order = [("true", "true motion"), ("none", "no correction"), ("given", "segments given"),
-             ("detect", "segments detected")]
+    order = [
+        ("true", "true motion"),
+        ("none", "no correction"),
+        ("given", "segments given"),
+        ("detect", "segments detected"),
+    ]
     at = center_of_mass_mm(read_volume(ctx.inputs["object"]))
-    fig_slices = grid_figure([[first[m] for m, _ in order]], row_titles=[first_case],
-                             col_titles=[t for _, t in order], at_mm=at, scale="all")
+    fig_slices = grid_figure(
+        [[first[m] for m, _ in order]], row_titles=[first_case], col_titles=[t for _, t in order], at_mm=at, scale="all"
+    )
     lv_mask = labels.mask("lv_wall")
     geometry = find_lv(first["true"], mask=lv_mask)
     maps = []
@@ -292,8 +371,19 @@ def report(ctx: Any) -> None:
         "",
         "## recon-mc RMSE",
         "",
-        md_table(["case", "no correction", "segments given", "segments detected", "true motion vs phantom",
-                  "no corr. / true", "given / true", "detected / true"], rmse_rows),
+        md_table(
+            [
+                "case",
+                "no correction",
+                "segments given",
+                "segments detected",
+                "true motion vs phantom",
+                "no corr. / true",
+                "given / true",
+                "detected / true",
+            ],
+            rmse_rows,
+        ),
         "",
         "Columns 2–4: relative RMSE against the true-motion recon-mc. Columns 5–8: relative RMSE against the "
         "phantom's activity (least-squares scale) of the true-motion recon-mc, and each reconstruction's over it "
@@ -310,6 +400,10 @@ def report(ctx: Any) -> None:
         "Figures: fig_slices.png (transaxial slices through the heart, first case), fig_polar.png (LV polar maps).",
         "",
     ]
-    write_outputs(ctx, study=STUDY, report_md="\n".join(md),
-                  results={"estimates": estimates, "detections": detections, "rmse": rmse},
-                  figures={"slices": fig_slices, "polar": fig_polar})
+    write_outputs(
+        ctx,
+        study=STUDY,
+        report_md="\n".join(md),
+        results={"estimates": estimates, "detections": detections, "rmse": rmse},
+        figures={"slices": fig_slices, "polar": fig_polar},
+    )

@@ -154,12 +154,20 @@ def comparison_table(
     for group, items in found.items():
         for a, b, mtitle, key, c in items:
             sd = "" if c.n < 2 else f" ± {c.sd_difference:.{digits}g}"
-            rows.append([*[lab(k, v) for k, v in zip(keys, group, strict=True)], f"{name(a)} − {name(b)}", mtitle,
-                         f"{c.mean_difference:.{digits}g}{sd}", f"{c.wins}/{c.n}", f"{c.p_value:.2g}"])
-            out.append({**dict(zip(keys, group, strict=True)), "a": a, "b": b, "measure": mtitle, "key": key,
-                        **c.as_dict()})
-    header = [t for t, _ in by] + ["comparison", "measure", "mean difference ± SD", "wins of the first",
-                                   "Wilcoxon p"]
+            rows.append(
+                [
+                    *[lab(k, v) for k, v in zip(keys, group, strict=True)],
+                    f"{name(a)} − {name(b)}",
+                    mtitle,
+                    f"{c.mean_difference:.{digits}g}{sd}",
+                    f"{c.wins}/{c.n}",
+                    f"{c.p_value:.2g}",
+                ]
+            )
+            out.append(
+                {**dict(zip(keys, group, strict=True)), "a": a, "b": b, "measure": mtitle, "key": key, **c.as_dict()}
+            )
+    header = [t for t, _ in by] + ["comparison", "measure", "mean difference ± SD", "wins of the first", "Wilcoxon p"]
     return _md(header, rows), out
 
 
@@ -175,22 +183,30 @@ class Claim:
     numbers: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"claim": self.claim, "source": self.source, "holds": self.holds, "evidence": self.evidence,
-                "numbers": self.numbers}
+        return {
+            "claim": self.claim,
+            "source": self.source,
+            "holds": self.holds,
+            "evidence": self.evidence,
+            "numbers": self.numbers,
+        }
 
 
 def claims_markdown(claims: Sequence[Claim]) -> str:
     """The claims as a list: each **holds** / **does not hold**, with its evidence."""
-    return "\n".join(f"* {c.claim} ({c.source}): **{'holds' if c.holds else 'does not hold'}**. {c.evidence}"
-                     for c in claims)
+    return "\n".join(
+        f"* {c.claim} ({c.source}): **{'holds' if c.holds else 'does not hold'}**. {c.evidence}" for c in claims
+    )
 
 
 def replicate_note(n: int) -> str:
     """What N paired replicates can show (the Wilcoxon test's floor)."""
     floor = 2.0 / 2.0**n
-    return (f"With {n} replicate{'s' if n != 1 else ''} the smallest two-sided Wilcoxon p is {floor:.2g} (every "
-            f"pair one way){'; a p below 0.05 is out of reach' if floor >= 0.05 else ''}, so wins out of N and the "
-            "spread matter as much as p.")
+    return (
+        f"With {n} replicate{'s' if n != 1 else ''} the smallest two-sided Wilcoxon p is {floor:.2g} (every "
+        f"pair one way){'; a p below 0.05 is out of reach' if floor >= 0.05 else ''}, so wins out of N and the "
+        "spread matter as much as p."
+    )
 
 
 def _md(header: Sequence[str], rows: Sequence[Sequence[str]]) -> str:

@@ -74,8 +74,13 @@ class Summary:
         def clean(v: float) -> float | None:
             return v if math.isfinite(v) else None
 
-        return {"n": self.n, "mean": clean(self.mean), "sd": clean(self.sd), "min": clean(self.min),
-                "max": clean(self.max)}
+        return {
+            "n": self.n,
+            "mean": clean(self.mean),
+            "sd": clean(self.sd),
+            "min": clean(self.min),
+            "max": clean(self.max),
+        }
 
 
 def summarize(values: ArrayLike) -> Summary:
@@ -113,16 +118,22 @@ class PairedComparison:
         return self.n - self.wins - self.ties
 
     def text(self, *, digits: int = 3) -> str:
-        return (f"{_fmt(self.mean_difference, digits)} (wins {self.wins}/{self.n}, "
-                f"p = {_fmt(self.p_value, 2)})")
+        return f"{_fmt(self.mean_difference, digits)} (wins {self.wins}/{self.n}, p = {_fmt(self.p_value, 2)})"
 
     def as_dict(self) -> dict[str, float | int | None]:
         def clean(v: float) -> float | None:
             return v if math.isfinite(v) else None
 
-        return {"n": self.n, "mean_difference": clean(self.mean_difference),
-                "sd_difference": clean(self.sd_difference), "wins": self.wins, "ties": self.ties,
-                "losses": self.losses, "p_value": clean(self.p_value), "min_p": clean(self.min_p)}
+        return {
+            "n": self.n,
+            "mean_difference": clean(self.mean_difference),
+            "sd_difference": clean(self.sd_difference),
+            "wins": self.wins,
+            "ties": self.ties,
+            "losses": self.losses,
+            "p_value": clean(self.p_value),
+            "min_p": clean(self.min_p),
+        }
 
 
 def paired(a: ArrayLike, b: ArrayLike) -> PairedComparison:
@@ -148,8 +159,13 @@ def paired(a: ArrayLike, b: ArrayLike) -> PairedComparison:
             p = float(sps.wilcoxon(nonzero, zero_method="wilcox", alternative="two-sided", method=method).pvalue)
     sd = float(d.std(ddof=1)) if d.size > 1 else float("nan")
     return PairedComparison(
-        n=int(d.size), mean_difference=float(d.mean()), sd_difference=sd, wins=int(np.sum(d < 0)), ties=ties,
-        p_value=min(1.0, p), min_p=min(1.0, 2.0 / 2.0 ** nonzero.size) if nonzero.size else 1.0,
+        n=int(d.size),
+        mean_difference=float(d.mean()),
+        sd_difference=sd,
+        wins=int(np.sum(d < 0)),
+        ties=ties,
+        p_value=min(1.0, p),
+        min_p=min(1.0, 2.0 / 2.0**nonzero.size) if nonzero.size else 1.0,
     )
 
 
@@ -230,8 +246,10 @@ def paired_by(
         if not sides[a] and not sides[b]:
             continue
         if set(sides[a]) != set(sides[b]):
-            raise ValueError(f"paired_by: group {group}: {contrast}={a!r} has {pair_on} {sorted(sides[a])}, "
-                             f"{b!r} has {sorted(sides[b])}")
+            raise ValueError(
+                f"paired_by: group {group}: {contrast}={a!r} has {pair_on} {sorted(sides[a])}, "
+                f"{b!r} has {sorted(sides[b])}"
+            )
         reps = sorted(sides[a])
         out[group] = paired([sides[a][k] for k in reps], [sides[b][k] for k in reps])
     return out

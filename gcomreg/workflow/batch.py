@@ -127,9 +127,7 @@ def _parse_subjects(p: Path, text: str) -> list[Subject]:
             same = "also" if other == sid else f"the same folder as '{other}' (case differs)"
             raise WorkflowError(f"{p}:{line}: subject '{sid}' is {same} on line {other_line}")
         seen[folded] = (line, sid)
-        subjects.append(
-            Subject(id=sid, line=line, values={k: v for k, v in cells.items() if k != id_col})
-        )
+        subjects.append(Subject(id=sid, line=line, values={k: v for k, v in cells.items() if k != id_col}))
         if len(subjects) > MAX_SUBJECTS:
             raise WorkflowError(f"{p}: more than {MAX_SUBJECTS} subjects; split the batch")
     if not subjects:
@@ -181,9 +179,7 @@ def plan_batch(
     errors: list[WorkflowValidationError] = []
     for s in subjects:
         row = [
-            Override(
-                key=k, value=parse_yaml_value(v), text=v, origin=f"{subjects_label}:{s.line}: {k}"
-            )
+            Override(key=k, value=parse_yaml_value(v), text=v, origin=f"{subjects_label}:{s.line}: {k}")
             for k, v in s.values.items()
         ]
         if "subject" in spec.variables and "subject" not in s.values:
@@ -219,9 +215,7 @@ def _inside(path: Path, folder: Path) -> bool:
     return path == folder or folder in path.parents
 
 
-def _check_subject_folders(
-    spec: WorkflowSpec, subjects: Sequence[Subject], base: Path, *, subjects_label: str
-) -> None:
+def _check_subject_folders(spec: WorkflowSpec, subjects: Sequence[Subject], base: Path, *, subjects_label: str) -> None:
     """Refuse subjects whose folder would collide with files the batch does not own."""
     issues: list[Issue] = []
     csv_path = Path(os.path.abspath(subjects_label))
@@ -235,18 +229,14 @@ def _check_subject_folders(
             continue
         for what, f in (("the workflow file", spec.file), ("the subjects file", csv_path)):
             if _inside(Path(os.path.abspath(f)), folder):
-                issues.append(
-                    Issue(where, f"its output folder {folder} holds {what} {f}; choose another --out")
-                )
+                issues.append(Issue(where, f"its output folder {folder} holds {what} {f}; choose another --out"))
     if issues:
         raise WorkflowValidationError(issues)
 
 
 def _check_cross_subject_writes(plans: Sequence[Plan]) -> None:
     """Refuse a batch where one subject's outputs would replace another's input files."""
-    writers: dict[Path, str] = {
-        p: plan.label for plan in plans for step in plan.steps for p in step.output_paths()
-    }
+    writers: dict[Path, str] = {p: plan.label for plan in plans for step in plan.steps for p in step.output_paths()}
     issues: list[Issue] = []
     for plan in plans:
         for step in plan.steps:
@@ -297,9 +287,7 @@ class Figure:
 def read_figure(out_dir: Path, spec_text: str, *, variables: Mapping[str, Any]) -> Figure:
     """Read ``path.json:/pointer`` from a subject's output folder (``${...}`` filled in)."""
     try:
-        text = str(
-            interpolate(spec_text, lambda n: variables[n] if n in variables else _undefined(n))
-        )
+        text = str(interpolate(spec_text, lambda n: variables[n] if n in variables else _undefined(n)))
     except Unresolved as exc:
         return Figure(None, str(exc))
     rel, _, pointer = text.partition(":/")
@@ -333,9 +321,7 @@ class SubjectSummary:
     out_dir: Path
 
 
-def summarize_batch(
-    batch: BatchPlan, results: Sequence[RunResult], *, spec: WorkflowSpec
-) -> list[SubjectSummary]:
+def summarize_batch(batch: BatchPlan, results: Sequence[RunResult], *, spec: WorkflowSpec) -> list[SubjectSummary]:
     """One :class:`SubjectSummary` per subject, in CSV order, figures read from the outputs."""
     by_label = {r.plan.label: r for r in results}
     rows: list[SubjectSummary] = []
@@ -388,9 +374,7 @@ def _cell(value: Any) -> str:
     return json.dumps(value)
 
 
-def write_summary_csv(
-    path: Path, rows: Sequence[SubjectSummary], *, figure_names: Sequence[str]
-) -> None:
+def write_summary_csv(path: Path, rows: Sequence[SubjectSummary], *, figure_names: Sequence[str]) -> None:
     """``summary.csv``: subject, status, step counts, seconds, the figures, message, folder."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")

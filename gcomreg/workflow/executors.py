@@ -399,9 +399,7 @@ def _import_distributed() -> Any:
     try:
         import distributed
     except ImportError as exc:
-        raise DaskUnavailableError(
-            f"--scheduler needs the optional dependency dask[distributed]: {DASK_HINT}"
-        ) from exc
+        raise DaskUnavailableError(f"--scheduler needs the optional dependency dask[distributed]: {DASK_HINT}") from exc
     return distributed
 
 
@@ -413,9 +411,7 @@ class DaskExecutor(Executor):
     no cap; the scheduler queues them). The cluster is not ours: closing only disconnects.
     """
 
-    def __init__(
-        self, address: str, *, jobs: int | None = None, timeout_s: float | None = None
-    ) -> None:
+    def __init__(self, address: str, *, jobs: int | None = None, timeout_s: float | None = None) -> None:
         distributed = _import_distributed()
         self._distributed = distributed
         self.address = dask_address(address)
@@ -424,15 +420,10 @@ class DaskExecutor(Executor):
                 self.address, timeout=f"{timeout_s or CONNECT_TIMEOUT_S}s", set_as_default=False
             )
         except (OSError, TimeoutError) as exc:
-            raise WorkflowError(
-                f"cannot connect to the Dask scheduler at {self.address} ({exc})"
-            ) from exc
+            raise WorkflowError(f"cannot connect to the Dask scheduler at {self.address} ({exc})") from exc
         workers = self._client.nthreads()
         self.capacity = jobs if jobs is not None else 1_000_000
-        self.description = (
-            f"Dask scheduler {self.address} ({len(workers)} workers, "
-            f"{sum(workers.values())} threads)"
-        )
+        self.description = f"Dask scheduler {self.address} ({len(workers)} workers, {sum(workers.values())} threads)"
         self._token = uuid.uuid4().hex[:8]
         self._futures: dict[Any, StepTask] = {}
         self._submitted: dict[Any, float] = {}

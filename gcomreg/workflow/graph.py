@@ -71,9 +71,7 @@ def _sorter(deps: Mapping[str, frozenset[str] | set[str]], order: Sequence[str])
     return sorter
 
 
-def find_cycle(
-    deps: Mapping[str, frozenset[str] | set[str]], order: Sequence[str]
-) -> list[str] | None:
+def find_cycle(deps: Mapping[str, frozenset[str] | set[str]], order: Sequence[str]) -> list[str] | None:
     """One dependency cycle as ``[a, b, ..., a]`` (a waits for b ...), starting at the cycle's
     first step in ``order`` (file order), or None."""
     try:
@@ -88,9 +86,7 @@ def find_cycle(
     return None
 
 
-def topological_order(
-    deps: Mapping[str, frozenset[str] | set[str]], order: Sequence[str]
-) -> list[str]:
+def topological_order(deps: Mapping[str, frozenset[str] | set[str]], order: Sequence[str]) -> list[str]:
     """Steps with every dependency first; ties keep the order of ``order`` (file order).
 
     ``graphlib.TopologicalSorter`` tells which steps are ready; of those, the first in file

@@ -179,9 +179,7 @@ class HashCache:
             raw = json.loads(path.read_text(encoding="utf-8"))
             if raw.get("schema") != HASHES_SCHEMA:
                 return cls()
-            entries = {
-                k: FileDigest(str(v[0]), *(int(x) for x in v[1:6])) for k, v in raw["files"].items()
-            }
+            entries = {k: FileDigest(str(v[0]), *(int(x) for x in v[1:6])) for k, v in raw["files"].items()}
         except (OSError, ValueError, KeyError, TypeError, IndexError, AttributeError):
             entries = {}
         return cls(entries)
@@ -191,8 +189,7 @@ class HashCache:
         if prune:
             self.entries = {k: d for k, d in self.entries.items() if os.path.exists(k)}
         files = {
-            k: [d.sha256, d.size, d.mtime_ns, d.ctime_ns, d.ino, d.hashed_ns]
-            for k, d in sorted(self.entries.items())
+            k: [d.sha256, d.size, d.mtime_ns, d.ctime_ns, d.ino, d.hashed_ns] for k, d in sorted(self.entries.items())
         }
         atomic_write_text(path, json.dumps({"schema": HASHES_SCHEMA, "files": files}) + "\n")
 
@@ -228,9 +225,7 @@ class HashCache:
         after = path.stat()
         if (after.st_size, after.st_mtime_ns) != (st.st_size, st.st_mtime_ns):
             hashed_ns = 0  # changed while being read: never trust this entry
-        digest = FileDigest(
-            sha, after.st_size, after.st_mtime_ns, after.st_ctime_ns, after.st_ino, hashed_ns
-        )
+        digest = FileDigest(sha, after.st_size, after.st_mtime_ns, after.st_ctime_ns, after.st_ino, hashed_ns)
         self.entries[key] = digest
         self._new[key] = digest
         return digest.sha256

@@ -202,9 +202,7 @@ class _Draft:
 
 
 class _Planner:
-    def __init__(
-        self, spec: WorkflowSpec, *, out_dir: Path, catalog: CommandCatalog, label: str
-    ) -> None:
+    def __init__(self, spec: WorkflowSpec, *, out_dir: Path, catalog: CommandCatalog, label: str) -> None:
         self.spec = spec
         self.doc = spec.document
         self.out_dir = Path(os.path.abspath(out_dir))
@@ -220,9 +218,7 @@ class _Planner:
             raise WorkflowValidationError(self.issues)
 
     # -- variables -------------------------------------------------------------------------
-    def variables(
-        self, overrides: Sequence[Override]
-    ) -> tuple[dict[str, Any], str | None, dict[str, Any]]:
+    def variables(self, overrides: Sequence[Override]) -> tuple[dict[str, Any], str | None, dict[str, Any]]:
         spec = self.spec
         profile = spec.default_profile
         for ov in overrides:
@@ -234,8 +230,7 @@ class _Planner:
                 self.issues.append(
                     Issue(
                         ov.origin,
-                        f"{ov.text!r} is not a profile of this workflow "
-                        f"({', '.join(spec.profiles)})",
+                        f"{ov.text!r} is not a profile of this workflow ({', '.join(spec.profiles)})",
                     )
                 )
             else:
@@ -255,8 +250,7 @@ class _Planner:
                 self.issues.append(
                     Issue(
                         ov.origin,
-                        f"the workflow has no variable '{ov.key}' "
-                        f"(variables: {known}; or 'profile')",
+                        f"the workflow has no variable '{ov.key}' (variables: {known}; or 'profile')",
                     )
                 )
                 continue
@@ -345,18 +339,12 @@ class _Planner:
                     return combo[name]
                 return base_lookup(name)
 
-            drafts.append(
-                _Draft(
-                    spec=step, id=step_id, combo=combo, lookup=lookup, note=step_id if combo else ""
-                )
-            )
+            drafts.append(_Draft(spec=step, id=step_id, combo=combo, lookup=lookup, note=step_id if combo else ""))
         for d in drafts:
             self.outputs_args_params(d)
         return drafts
 
-    def interp(
-        self, d: _Draft, value: Any, path: tuple[str | int, ...], lookup: Callable[[str], Any]
-    ) -> Any:
+    def interp(self, d: _Draft, value: Any, path: tuple[str | int, ...], lookup: Callable[[str], Any]) -> Any:
         """Fill in placeholders key by key, so that a problem is reported at its own key."""
         if isinstance(value, dict):
             out = {k: self.interp(d, v, (*path, k), lookup) for k, v in value.items()}
@@ -410,11 +398,7 @@ class _Planner:
 
     def output_path(self, d: _Draft, text: str, path: tuple[str | int, ...]) -> Path | None:
         p = Path(os.path.normpath(self.out_dir / os.path.expanduser(text)))
-        if (
-            p != self.out_dir
-            and self.out_dir in p.parents
-            and STATE_DIR not in p.relative_to(self.out_dir).parts
-        ):
+        if p != self.out_dir and self.out_dir in p.parents and STATE_DIR not in p.relative_to(self.out_dir).parts:
             if not _resolves_inside(p, self.out_dir):
                 self.add(
                     path,
@@ -427,17 +411,14 @@ class _Planner:
             return p
         self.add(
             path,
-            f"{text!r}: outputs must lie inside the output folder {self.out_dir} "
-            f"(and outside {STATE_DIR}/)",
+            f"{text!r}: outputs must lie inside the output folder {self.out_dir} (and outside {STATE_DIR}/)",
             note=d.note,
         )
         d.ok = False
         return None
 
     # -- pass B: inputs (with step references), raw argument lists ---------------------------
-    def resolve_inputs(
-        self, d: _Draft, by_base: Mapping[str, list[_Draft]], produced: Mapping[str, str]
-    ) -> None:
+    def resolve_inputs(self, d: _Draft, by_base: Mapping[str, list[_Draft]], produced: Mapping[str, str]) -> None:
         step = d.spec
 
         def ref_value(base: str, name: str) -> list[str] | str:
@@ -447,8 +428,7 @@ class _Planner:
             if name not in producers[0].spec.outputs:
                 known = ", ".join(producers[0].spec.outputs) or "none"
                 raise Unresolved(
-                    f"${{{base}.{name}}}: step '{base}' declares no output '{name}' "
-                    f"(its outputs: {known})"
+                    f"${{{base}.{name}}}: step '{base}' declares no output '{name}' (its outputs: {known})"
                 )
             if any(name not in p.outputs for p in producers):
                 raise Unresolved(f"${{{base}.{name}}}: step '{base}' has errors in that output")
@@ -482,20 +462,14 @@ class _Planner:
                 continue
             d.inputs[key] = resolved if isinstance(value, list) else resolved[0]
             whole = _WHOLE_REF.match(raw) if isinstance(raw, str) else None
-            if (
-                whole
-                and whole.group(1) in by_base
-                and any(p.combo for p in by_base[whole.group(1)])
-            ):
+            if whole and whole.group(1) in by_base and any(p.combo for p in by_base[whole.group(1)]):
                 combos: list[dict[str, Any]] = []
                 for producer in by_base[whole.group(1)]:
                     v = producer.outputs[whole.group(2)]
                     combos.extend(dict(producer.combo) for _ in (v if isinstance(v, list) else [v]))
                 d.input_matrix[key] = combos
 
-    def input_path(
-        self, d: _Draft, text: str, path: tuple[str | int, ...], produced: Mapping[str, str]
-    ) -> Path | None:
+    def input_path(self, d: _Draft, text: str, path: tuple[str | int, ...], produced: Mapping[str, str]) -> Path | None:
         expanded = os.path.expanduser(text)
         if os.path.isabs(expanded):
             p = Path(os.path.normpath(expanded))
@@ -506,9 +480,7 @@ class _Planner:
             else:
                 p = Path(os.path.normpath(self.spec.directory / expanded))
         if producer_of(str(p), produced) is None and not p.exists():
-            self.add(
-                path, f"{text!r} is not produced by any step and does not exist ({p})", note=d.note
-            )
+            self.add(path, f"{text!r} is not produced by any step and does not exist ({p})", note=d.note)
             d.ok = False
             return None
         return p
@@ -525,8 +497,7 @@ class _Planner:
             hint = f"; did you mean '{close[0]}'?" if close else ""
             self.add(
                 (*step.path, "command"),
-                f"'{step.target}' is not a gcomreg subcommand{hint} "
-                f"(subcommands: {', '.join(sorted(names))})",
+                f"'{step.target}' is not a gcomreg subcommand{hint} (subcommands: {', '.join(sorted(names))})",
                 note=d.note,
             )
             d.ok = False
@@ -534,9 +505,7 @@ class _Planner:
         files_in = {k: _path_text(v) for k, v in d.inputs.items()}
         files_out = {k: _path_text(v) for k, v in d.outputs.items()}
         if isinstance(d.args, dict):
-            cl = self.catalog.build_argv(
-                step.target, inputs=files_in, outputs=files_out, args=d.args
-            )
+            cl = self.catalog.build_argv(step.target, inputs=files_in, outputs=files_out, args=d.args)
             for pr in cl.problems:
                 where = (*step.path, pr.section, pr.key) if pr.section else step.path
                 self.add(where, pr.message, note=d.note)
@@ -624,9 +593,7 @@ class _Planner:
             for i, base in enumerate(d.spec.after):
                 if base not in by_base:
                     self.add(
-                        (*d.spec.path, "after", i)
-                        if len(d.spec.after) > 1
-                        else (*d.spec.path, "after"),
+                        (*d.spec.path, "after", i) if len(d.spec.after) > 1 else (*d.spec.path, "after"),
                         f"no step has the id '{base}'",
                     )
                 elif base == d.spec.id:
@@ -787,9 +754,7 @@ def plan_run(
         first = next(d for d in drafts if d.id == cycle[0])
         pl.add(
             first.spec.path,
-            "steps depend on each other in a cycle: "
-            + " → ".join(cycle)
-            + " (each waits for the next)",
+            "steps depend on each other in a cycle: " + " → ".join(cycle) + " (each waits for the next)",
         )
         pl.check()
     bases = sorted(

@@ -193,9 +193,7 @@ def _stage_token(token: str, mapping: dict[str, str]) -> str:
     return token
 
 
-def _task(
-    plan: Plan, run_index: int, step: PlannedStep, code: str, *, timeout_s: float | None
-) -> StepTask:
+def _task(plan: Plan, run_index: int, step: PlannedStep, code: str, *, timeout_s: float | None) -> StepTask:
     """The task for one attempt, its outputs redirected into a fresh staging folder."""
     root = plan.state_dir / STAGE / f"{_safe_name(step.id)}.{uuid.uuid4().hex[:8]}"
     root.mkdir(parents=True, exist_ok=False)
@@ -205,8 +203,7 @@ def _task(
 
     mapping = {str(p): str(staged(p)) for p in step.output_paths()}
     outputs: dict[str, str | list[str]] = {
-        k: [str(staged(p)) for p in v] if isinstance(v, list) else str(staged(v))
-        for k, v in step.outputs.items()
+        k: [str(staged(p)) for p in v] if isinstance(v, list) else str(staged(v)) for k, v in step.outputs.items()
     }
     return StepTask(
         run_index=run_index,
@@ -250,9 +247,7 @@ def _inside_real(path: Path, real_out: str) -> bool:
     return real == real_out or real.startswith(real_out.rstrip(os.sep) + os.sep)
 
 
-def _promote(
-    plan: Plan, step: PlannedStep, task: StepTask, previous: StepRecord | None
-) -> list[tuple[str, Path]]:
+def _promote(plan: Plan, step: PlannedStep, task: StepTask, previous: StepRecord | None) -> list[tuple[str, Path]]:
     """Move a successful attempt's files from its staging folder into the output folder.
 
     Declared outputs replace what is there; a folder (or a file standing where the step
@@ -490,9 +485,7 @@ def execute(
             run.results[result.step_id] = result
             rep.step_finished(run.plan, result)
             if result.ok:
-                for dep in sorted(
-                    run.plan.graph.dependents[result.step_id], key=run.rank.__getitem__
-                ):
+                for dep in sorted(run.plan.graph.dependents[result.step_id], key=run.rank.__getitem__):
                     run.waiting[dep].discard(result.step_id)
                     if not run.waiting[dep] and dep not in run.results:
                         ready.append((ri, dep))
@@ -554,9 +547,7 @@ def execute(
                     except PromotionError as exc:
                         ok, message = False, str(exc)
                 else:
-                    run.cache.update(
-                        {k: v for k, v in outcome.digests.items() if not k.startswith(task.stage_dir)}
-                    )
+                    run.cache.update({k: v for k, v in outcome.digests.items() if not k.startswith(task.stage_dir)})
                 _discard_stage(task)
                 rec = StepRecord(
                     status="done" if ok else "failed",
@@ -610,9 +601,7 @@ def execute(
                             force=force,
                         )
                         if not decision.run:
-                            finish(
-                                ri, StepResult(step_id=sid, status="skipped", reason=decision.reason)
-                            )
+                            finish(ri, StepResult(step_id=sid, status="skipped", reason=decision.reason))
                             continue
                         run.decisions[sid] = decision
                         timeout = step.timeout_s if step.timeout_s is not None else step_timeout
@@ -674,9 +663,7 @@ def _rel(value: FileValue, out_dir: Path) -> str | list[str]:
     return path_key(value, out_dir)
 
 
-def run_provenance(
-    result: RunResult, *, executor: str, command_line: Sequence[str]
-) -> dict[str, Any]:
+def run_provenance(result: RunResult, *, executor: str, command_line: Sequence[str]) -> dict[str, Any]:
     """The ``provenance.json`` content of one run (see :mod:`gcomreg.workflow.provenance`)."""
     plan = result.plan
     steps = []

@@ -38,9 +38,7 @@ RESERVED_NAMESPACES = ("inputs", "outputs")
 NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
 STEP_ID_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*$")
 FILE_KEY_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*$")
-PYTHON_TARGET_RE = re.compile(
-    r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][A-Za-z0-9_]*$"
-)
+PYTHON_TARGET_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][A-Za-z0-9_]*$")
 WORKFLOW_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 
 TOP_KEYS = (
@@ -139,15 +137,11 @@ class _Checker:
             return {}
         return value
 
-    def unknown_keys(
-        self, value: Mapping[str, Any], allowed: tuple[str, ...], path: KeyPath, *, what: str
-    ) -> None:
+    def unknown_keys(self, value: Mapping[str, Any], allowed: tuple[str, ...], path: KeyPath, *, what: str) -> None:
         for key in value:
             if key not in allowed:
                 hint = _close_match(key, allowed)
-                self.add(
-                    (*path, key), f"unknown key in {what}{hint} (allowed: {', '.join(allowed)})"
-                )
+                self.add((*path, key), f"unknown key in {what}{hint} (allowed: {', '.join(allowed)})")
 
     def string(self, value: Any, path: KeyPath, *, what: str) -> str | None:
         if not isinstance(value, str):
@@ -188,9 +182,7 @@ def _file_section(chk: _Checker, value: Any, path: KeyPath, *, what: str) -> dic
         elif isinstance(v, list) and v and all(isinstance(x, str) for x in v):
             out[key] = v
         else:
-            chk.add(
-                (*path, key), f"a path (string) or a non-empty list of paths, got {_type_name(v)}"
-            )
+            chk.add((*path, key), f"a path (string) or a non-empty list of paths, got {_type_name(v)}")
     return out
 
 
@@ -207,21 +199,17 @@ def _parse_step(chk: _Checker, raw: Any, index: int) -> StepSpec | None:
     elif not isinstance(step_id, str) or not STEP_ID_RE.match(step_id):
         chk.add(
             (*path, "id"),
-            f"{step_id!r}: a step id is letters, digits, '_' and '-', "
-            "starting with a letter or '_'",
+            f"{step_id!r}: a step id is letters, digits, '_' and '-', starting with a letter or '_'",
         )
     elif step_id in RESERVED_NAMESPACES:
-        chk.add(
-            (*path, "id"), f"'{step_id}' is reserved (it names ${{{step_id}.NAME}} placeholders)"
-        )
+        chk.add((*path, "id"), f"'{step_id}' is reserved (it names ${{{step_id}.NAME}} placeholders)")
     has_cmd, has_py = "command" in raw, "python" in raw
     kind: Literal["command", "python"] = "command"
     target = ""
     if has_cmd == has_py:
         chk.add(
             path,
-            "a step needs exactly one of 'command' (a gcomreg subcommand) "
-            "or 'python' (module:function)",
+            "a step needs exactly one of 'command' (a gcomreg subcommand) or 'python' (module:function)",
         )
     elif has_cmd:
         target = chk.string(raw["command"], (*path, "command"), what="command") or ""
@@ -266,9 +254,7 @@ def _parse_step(chk: _Checker, raw: Any, index: int) -> StepSpec | None:
     matrix = chk.mapping(raw.get("matrix"), (*path, "matrix"), what="matrix")
     for key, values in matrix.items():
         if not NAME_RE.match(key):
-            chk.add(
-                (*path, "matrix", key), "a matrix key is a variable name (letters, digits, '_')"
-            )
+            chk.add((*path, "matrix", key), "a matrix key is a variable name (letters, digits, '_')")
         elif key in BUILTIN_VARIABLES:
             chk.add((*path, "matrix", key), f"'{key}' is a built-in variable")
         if isinstance(values, list):
@@ -350,11 +336,7 @@ def parse_workflow(doc: Document, *, file: str | os.PathLike[str]) -> WorkflowSp
     data = doc.data
     if not isinstance(data, dict):
         raise WorkflowValidationError(
-            [
-                doc.issue(
-                    (), f"a workflow is a mapping with at least 'schema: {SCHEMA}' and 'steps:'"
-                )
-            ]
+            [doc.issue((), f"a workflow is a mapping with at least 'schema: {SCHEMA}' and 'steps:'")]
         )
     chk.unknown_keys(data, TOP_KEYS, (), what="the workflow")
     schema = data.get("schema")
@@ -398,8 +380,7 @@ def parse_workflow(doc: Document, *, file: str | os.PathLike[str]) -> WorkflowSp
         if not isinstance(default_profile, str) or default_profile not in profiles:
             chk.add(
                 ("default_profile",),
-                f"{default_profile!r} is not one of the profiles "
-                f"({', '.join(profiles) or 'none declared'})",
+                f"{default_profile!r} is not one of the profiles ({', '.join(profiles) or 'none declared'})",
             )
             default_profile = None
     elif "full" in profiles:

@@ -73,9 +73,7 @@ MAX_FILE_BYTES = 4 << 20
 
 _MERGE_TAG = "tag:yaml.org,2002:merge"
 _TIMESTAMP_TAG = "tag:yaml.org,2002:timestamp"
-_PLAIN_TAGS = frozenset(
-    "tag:yaml.org,2002:" + t for t in ("str", "int", "float", "bool", "null", "seq", "map")
-)
+_PLAIN_TAGS = frozenset("tag:yaml.org,2002:" + t for t in ("str", "int", "float", "bool", "null", "seq", "map"))
 
 
 class _DocumentTooBig(Exception):
@@ -110,8 +108,7 @@ class _Builder:
         if self._count > MAX_VALUES:
             raise _DocumentTooBig(
                 line,
-                f"the document expands to more than {MAX_VALUES} values "
-                "(aliases of aliases: a YAML expansion bomb?)",
+                f"the document expands to more than {MAX_VALUES} values (aliases of aliases: a YAML expansion bomb?)",
             )
         if depth > MAX_DEPTH:
             raise _DocumentTooBig(line, f"values nest more than {MAX_DEPTH} levels deep")
@@ -222,9 +219,7 @@ def load_document(path: str | os.PathLike[str]) -> Document:
     p = Path(path)
     try:
         if p.stat().st_size > MAX_FILE_BYTES:
-            raise WorkflowError(
-                f"{p}: {p.stat().st_size} bytes; a workflow file is at most {MAX_FILE_BYTES} bytes"
-            )
+            raise WorkflowError(f"{p}: {p.stat().st_size} bytes; a workflow file is at most {MAX_FILE_BYTES} bytes")
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError as exc:
         raise WorkflowError(f"{p}: no such workflow file") from exc

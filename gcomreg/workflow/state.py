@@ -182,9 +182,7 @@ def lock_run_folder(state_dir: Path) -> Iterator[None]:
         try:
             fcntl.flock(handle.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
         except OSError as exc:
-            raise WorkflowError(
-                f"{state_dir.parent}: another gcomreg run is using this output folder"
-            ) from exc
+            raise WorkflowError(f"{state_dir.parent}: another gcomreg run is using this output folder") from exc
         handle.write(f"{os.getpid()}\n")
         handle.flush()
         yield

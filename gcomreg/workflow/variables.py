@@ -139,22 +139,14 @@ Lookup = Callable[[str], Any]
 
 def placeholders(text: str) -> list[str]:
     """The names of every ``${...}`` in ``text`` (escaped ``$${`` excluded)."""
-    return [
-        m.group(1).strip()
-        for m in _PLACEHOLDER.finditer(text)
-        if m.group(0) != "${" and m.group(1) is not None
-    ]
+    return [m.group(1).strip() for m in _PLACEHOLDER.finditer(text) if m.group(0) != "${" and m.group(1) is not None]
 
 
 def _interpolate_str(text: str, lookup: Lookup) -> Any:
     matches = list(_PLACEHOLDER.finditer(text))
     if not matches:
         return text
-    if (
-        len(matches) == 1
-        and matches[0].span() == (0, len(text))
-        and matches[0].group(1) is not None
-    ):
+    if len(matches) == 1 and matches[0].span() == (0, len(text)) and matches[0].group(1) is not None:
         return lookup(matches[0].group(1).strip())
 
     total = len(text)

@@ -239,10 +239,7 @@ def _run_locked(task: StepTask) -> StepOutcome:
     if here != task.code:
         code, message = (
             None,
-            (
-                f"this worker runs gcomreg {here}, the runner {task.code}; "
-                "install the same gcomreg on every worker"
-            ),
+            (f"this worker runs gcomreg {here}, the runner {task.code}; install the same gcomreg on every worker"),
         )
     else:
         try:
@@ -277,9 +274,7 @@ def _run_locked(task: StepTask) -> StepOutcome:
         f"step: {task.step_id}",
         f"attempt: {task.attempt}",
         f"worker: {worker}",
-        ("command: gcomreg " + " ".join(task.argv))
-        if task.kind == "command"
-        else f"python: {task.target}",
+        ("command: gcomreg " + " ".join(task.argv)) if task.kind == "command" else f"python: {task.target}",
         *([f"staged in: {task.stage_dir}"] if task.stage_dir else []),
         f"exit: {code}" + (f" ({message})" if message else ""),
         f"seconds: {seconds:.3f}",

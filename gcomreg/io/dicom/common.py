@@ -53,8 +53,17 @@ F = TypeVar("F", bound=Callable[..., Any])
 
 #: What pydicom and numpy raise for malformed files, values decoded lazily included.
 MALFORMED_ERRORS: tuple[type[BaseException], ...] = (
-    ValueError, TypeError, KeyError, IndexError, AttributeError, OverflowError,
-    NotImplementedError, EOFError, struct.error, ZeroDivisionError, RuntimeError,
+    ValueError,
+    TypeError,
+    KeyError,
+    IndexError,
+    AttributeError,
+    OverflowError,
+    NotImplementedError,
+    EOFError,
+    struct.error,
+    ZeroDivisionError,
+    RuntimeError,
     BytesLengthException,
 )
 
@@ -115,8 +124,6 @@ IDENTITY_KEYWORDS = (
     "BodyPartExamined",
     "Laterality",
 )
-
-
 
 
 def ds_str(value: float) -> str:
@@ -259,9 +266,7 @@ class DicomSource:
         headers = [read_header(f) for f in files]
         series = {str(h.get("SeriesInstanceUID", "")) for h in headers}
         if len(series) != 1:
-            raise FileFormatError(
-                f"{path}: holds {len(series)} series; a registration references one"
-            )
+            raise FileFormatError(f"{path}: holds {len(series)} series; a registration references one")
         headers.sort(key=lambda h: get_int(h, "InstanceNumber", 0, source=str(path)))
         h0 = headers[0]
         for key in ("StudyInstanceUID", "SeriesInstanceUID", "SOPClassUID", "SOPInstanceUID"):
@@ -282,16 +287,12 @@ class DicomSource:
             if key in h0:
                 patient[key] = h0[key]
         multi = all(
-            get_int(h, "NumberOfFrames", 1, source=str(path)) > 1
-            or str(h.get("Modality", "")) == "NM"
-            for h in headers
+            get_int(h, "NumberOfFrames", 1, source=str(path)) > 1 or str(h.get("Modality", "")) == "NM" for h in headers
         )
         return cls(
             study_uid=str(h0.StudyInstanceUID),
             series_uid=str(h0.SeriesInstanceUID),
-            frame_of_reference_uid=(
-                str(h0.FrameOfReferenceUID) if h0.get("FrameOfReferenceUID") else None
-            ),
+            frame_of_reference_uid=(str(h0.FrameOfReferenceUID) if h0.get("FrameOfReferenceUID") else None),
             instances=tuple((str(h.SOPClassUID), str(h.SOPInstanceUID)) for h in headers),
             patient=patient,
             volume_per_instance=multi,
@@ -323,11 +324,7 @@ def new_series(like: Dataset | None, *, description: str, number: int | None = N
     reference (or a new one), and ``number``, or else the template's Series Number + 1000
     (1 without a template)."""
     if number is None:
-        number = (
-            int(like.SeriesNumber) + 1000
-            if like is not None and like.get("SeriesNumber") not in (None, "")
-            else 1
-        )
+        number = int(like.SeriesNumber) + 1000 if like is not None and like.get("SeriesNumber") not in (None, "") else 1
     return Series(generate_uid(), number, description, frame_of_reference_for(like))
 
 
@@ -390,9 +387,7 @@ def base_dataset(
     # Frame of Reference
     if series.frame_of_reference_uid is not None:
         ds.FrameOfReferenceUID = series.frame_of_reference_uid
-        ds.PositionReferenceIndicator = (
-            like.get("PositionReferenceIndicator", "") if like is not None else ""
-        )
+        ds.PositionReferenceIndicator = like.get("PositionReferenceIndicator", "") if like is not None else ""
     # General Equipment
     ds.Manufacturer = "gcomreg"
     ds.SoftwareVersions = __version__
@@ -472,11 +467,7 @@ def check_dicom_output(path: str | os.PathLike[str], *, overwrite: bool = False)
         names = {e.name for e in entries} - {OUTPUT_MARKER}
         if ours is not None and names <= ours and all(e.is_file() for e in entries):
             return
-        other = sorted(
-            e.name
-            for e in entries
-            if e.name != OUTPUT_MARKER and not (e.is_file() and is_dicom_file(e))
-        )
+        other = sorted(e.name for e in entries if e.name != OUTPUT_MARKER and not (e.is_file() and is_dicom_file(e)))
         if other:
             raise InputError(
                 f"{p}: the folder holds files that are not gcomreg's DICOM output "
@@ -493,15 +484,12 @@ def check_dicom_output(path: str | os.PathLike[str], *, overwrite: bool = False)
         raise InputError(f"{p}: is a folder; give a .dcm file name or a folder path")
     if not overwrite and not _is_own_dicom_file(p):
         raise InputError(
-            f"{p}: exists and was not written by gcomreg; give a new file name, or "
-            "--overwrite to replace it"
+            f"{p}: exists and was not written by gcomreg; give a new file name, or --overwrite to replace it"
         )
 
 
 @contextlib.contextmanager
-def atomic_dicom_folder(
-    path: str | os.PathLike[str], *, overwrite: bool = False
-) -> Iterator[Path]:
+def atomic_dicom_folder(path: str | os.PathLike[str], *, overwrite: bool = False) -> Iterator[Path]:
     """Yield a temporary folder beside ``path``; on success it replaces ``path``.
 
     An existing ``path`` is replaced only as :func:`check_dicom_output` allows; the new folder
@@ -562,9 +550,7 @@ def get_int(ds: Dataset, keyword: str, default: int, *, source: str = "") -> int
         if len(v) == 0:
             return default
         if len(v) != 1:
-            raise FileFormatError(
-                f"{source or 'DICOM'}: {keyword} must be one integer, got {len(v)} values"
-            )
+            raise FileFormatError(f"{source or 'DICOM'}: {keyword} must be one integer, got {len(v)} values")
         v = v[0]
     if v is None or v == "":
         return default

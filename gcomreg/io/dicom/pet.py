@@ -40,8 +40,7 @@ def pet_datasets(
         frames = planes.frames
         if float(frames.min()) < 0:
             warnings.warn(
-                f"volume {t + 1} has negative values (down to {float(frames.min()):.4g}); "
-                "they are stored as 0",
+                f"volume {t + 1} has negative values (down to {float(frames.min()):.4g}); they are stored as 0",
                 MethodWarning,
                 stacklevel=3,
             )
@@ -65,9 +64,7 @@ def pet_datasets(
             # Image Plane
             position = planes.position_lps + k * planes.slice_spacing_mm * normal
             ds.ImagePositionPatient = [ds_str(v) for v in position]
-            ds.ImageOrientationPatient = [
-                ds_str(v) for v in (*planes.row_dir_lps, *planes.col_dir_lps)
-            ]
+            ds.ImageOrientationPatient = [ds_str(v) for v in (*planes.row_dir_lps, *planes.col_dir_lps)]
             ds.SliceThickness = ds_str(planes.slice_spacing_mm)
             ds.SliceLocation = ds_str(float(position @ normal))
             # PET Image

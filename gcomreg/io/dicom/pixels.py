@@ -91,16 +91,12 @@ def volume_planes(volume: Volume) -> VolumePlanes:
     di, dj, dk = spacing_mm(a)
     row, col, kdir = cols[:, 0] / di, cols[:, 1] / dj, cols[:, 2] / dk
     if abs(float(row @ col)) > 1e-6:
-        raise InputError(
-            "the image's i and j axes are not orthogonal (a sheared affine); "
-            "DICOM images cannot store it"
-        )
+        raise InputError("the image's i and j axes are not orthogonal (a sheared affine); DICOM images cannot store it")
     normal = np.cross(row, col)
     c = float(kdir @ normal)
     if abs(c) < 1 - 1e-6:
         raise InputError(
-            "the image's slice axis is not perpendicular to its planes (a sheared "
-            "affine); DICOM images cannot store it"
+            "the image's slice axis is not perpendicular to its planes (a sheared affine); DICOM images cannot store it"
         )
     data = volume.data
     origin = a[:3, 3].copy()

@@ -101,15 +101,12 @@ def _image_plane(ds: Dataset, source: str, *, missing: str) -> tuple[np.ndarray,
     return ipp, row, col
 
 
-def _orientation(
-    iop: NDArray[np.float64], source: str
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _orientation(iop: NDArray[np.float64], source: str) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     row, col = iop[:3], iop[3:]
     nr, nc = np.linalg.norm(row), np.linalg.norm(col)
     if abs(nr - 1) > 1e-3 or abs(nc - 1) > 1e-3 or abs(float(row @ col)) > 1e-3:
         raise FileFormatError(
-            f"{source}: Image Orientation (Patient) {iop.tolist()} is not two "
-            "orthogonal unit vectors"
+            f"{source}: Image Orientation (Patient) {iop.tolist()} is not two orthogonal unit vectors"
         )
     return row / nr, col / nc
 
@@ -161,8 +158,7 @@ def decode_pixels(ds: Dataset, source: str) -> NDArray[np.float64]:
         raise FileFormatError(f"{source}: holds no pixel data")
     if get_int(ds, "SamplesPerPixel", 1, source=source) != 1:
         raise FileFormatError(
-            f"{source}: colour images (Samples per Pixel "
-            f"{ds.SamplesPerPixel}) are not volumes of counts"
+            f"{source}: colour images (Samples per Pixel {ds.SamplesPerPixel}) are not volumes of counts"
         )
     ts = getattr(getattr(ds, "file_meta", None), "TransferSyntaxUID", None)
     _check_native_pixel_length(ds, ts, source)
@@ -170,9 +166,7 @@ def decode_pixels(ds: Dataset, source: str) -> NDArray[np.float64]:
         arr = np.asarray(ds.pixel_array, dtype=float)
     except Exception as exc:  # pydicom raises RuntimeError, NotImplementedError, ValueError...
         name = f"{ts.name} ({ts})" if ts is not None else "unknown transfer syntax"
-        first = (
-            str(exc).strip().splitlines()[0].rstrip(":") if str(exc).strip() else type(exc).__name__
-        )
+        first = str(exc).strip().splitlines()[0].rstrip(":") if str(exc).strip() else type(exc).__name__
         raise FileFormatError(
             f"{source}: cannot decode the pixel data, transfer syntax {name}: {first}; "
             "install a pydicom decoder for it (pylibjpeg, pyjpegls or gdcm) or decompress "
@@ -230,9 +224,7 @@ def _mosaic_frames(
     try:
         csa = csareader.get_csa_header(ds, "image")
     except Exception as exc:  # nibabel raises several types for a malformed CSA header
-        raise FileFormatError(
-            f"{source}: a Siemens mosaic with an unreadable CSA header ({exc})"
-        ) from exc
+        raise FileFormatError(f"{source}: a Siemens mosaic with an unreadable CSA header ({exc})") from exc
     n = csareader.get_n_mosaic(csa) if csa is not None else None
     if n is None and (0x0019, 0x100A) in ds:
         n = int(ds[0x0019, 0x100A].value)  # a malformed value: FileFormatError (dicom_errors)
@@ -243,9 +235,7 @@ def _mosaic_frames(
     normal_v = n_normal if normal is None else np.asarray(normal, dtype=float)
     normal_v = normal_v / np.linalg.norm(normal_v)
     if abs(abs(float(normal_v @ n_normal)) - 1) > 1e-3:
-        raise FileFormatError(
-            f"{source}: the mosaic's slice normal is not perpendicular to its rows"
-        )
+        raise FileFormatError(f"{source}: the mosaic's slice normal is not perpendicular to its rows")
     side = int(np.ceil(np.sqrt(n)))
     rows, cols = pix.shape
     if rows % side or cols % side:
@@ -257,10 +247,7 @@ def _mosaic_frames(
         raise FileFormatError(f"{source}: missing geometry: the mosaic has no slice spacing")
     rs, cs = spacing
     first = ipp + row * cs * (cols - tc) / 2 + col * rs * (rows - tr) / 2
-    return [
-        Frame(tiles[s].astype(np.float32), first + s * abs(step) * normal_v, row, col, spacing)
-        for s in range(n)
-    ]
+    return [Frame(tiles[s].astype(np.float32), first + s * abs(step) * normal_v, row, col, spacing) for s in range(n)]
 
 
 def _fg_value(per: Dataset | None, shared: Dataset | None, seq: str, keyword: str) -> Any:
@@ -274,15 +261,11 @@ def _fg_value(per: Dataset | None, shared: Dataset | None, seq: str, keyword: st
 
 def _enhanced_frames(ds: Dataset, source: str) -> tuple[list[Frame], float | None]:
     """Frames of an enhanced multi-frame image (Per-frame / Shared Functional Groups)."""
-    shared = (
-        ds.SharedFunctionalGroupsSequence[0] if ds.get("SharedFunctionalGroupsSequence") else None
-    )
+    shared = ds.SharedFunctionalGroupsSequence[0] if ds.get("SharedFunctionalGroupsSequence") else None
     per_seq = ds.get("PerFrameFunctionalGroupsSequence") or []
     pix = decode_pixels(ds, source)
     if len(per_seq) not in (0, pix.shape[0]):
-        raise FileFormatError(
-            f"{source}: {len(per_seq)} per-frame groups for {pix.shape[0]} frames"
-        )
+        raise FileFormatError(f"{source}: {len(per_seq)} per-frame groups for {pix.shape[0]} frames")
     frames: list[Frame] = []
     thickness = None
     for f in range(pix.shape[0]):
@@ -304,17 +287,9 @@ def _enhanced_frames(ds: Dataset, source: str) -> tuple[list[Frame], float | Non
         slope = _fg_value(per, shared, "PixelValueTransformationSequence", "RescaleSlope")
         intercept = _fg_value(per, shared, "PixelValueTransformationSequence", "RescaleIntercept")
         s = float(slope) if slope is not None else (get_float(ds, "RescaleSlope", 1.0) or 1.0)
-        b = (
-            float(intercept)
-            if intercept is not None
-            else (get_float(ds, "RescaleIntercept", 0.0) or 0.0)
-        )
+        b = float(intercept) if intercept is not None else (get_float(ds, "RescaleIntercept", 0.0) or 0.0)
         thick = _fg_value(per, shared, "PixelMeasuresSequence", "SpacingBetweenSlices")
-        thick = (
-            thick
-            if thick is not None
-            else _fg_value(per, shared, "PixelMeasuresSequence", "SliceThickness")
-        )
+        thick = thick if thick is not None else _fg_value(per, shared, "PixelMeasuresSequence", "SliceThickness")
         if thick is not None and thickness is None:
             thickness = abs(float(thick))
         stack = _fg_value(per, None, "FrameContentSequence", "StackID")
@@ -323,11 +298,7 @@ def _enhanced_frames(ds: Dataset, source: str) -> tuple[list[Frame], float | Non
             str(stack) if stack is not None else "",
             int(temporal) if temporal is not None else 0,
         )
-        frames.append(
-            Frame(
-                (pix[f] * s + b).astype(np.float32), ipp_a, row, col, _spacing(tmp, source), group
-            )
-        )
+        frames.append(Frame((pix[f] * s + b).astype(np.float32), ipp_a, row, col, _spacing(tmp, source), group))
     return frames, thickness
 
 
@@ -361,8 +332,7 @@ def _nm_recon_frames(ds: Dataset, source: str) -> tuple[list[Frame], float | Non
             thick = None  # a single slice: the stacker assumes 1 mm, with a warning
         elif n_frames > 1:
             warnings.warn(
-                f"{source}: no Spacing Between Slices; using Slice Thickness "
-                f"{thick:g} mm as the slice spacing",
+                f"{source}: no Spacing Between Slices; using Slice Thickness {thick:g} mm as the slice spacing",
                 MethodWarning,
                 stacklevel=3,
             )
@@ -407,27 +377,21 @@ def _rtdose_frames(ds: Dataset, source: str) -> list[Frame]:
     ipp = _vec(ds, "ImagePositionPatient", 3, source)
     iop = _vec(ds, "ImageOrientationPatient", 6, source)
     if ipp is None or iop is None:
-        raise FileFormatError(
-            f"{source}: missing geometry: no Image Position / Orientation (Patient)"
-        )
+        raise FileFormatError(f"{source}: missing geometry: no Image Position / Orientation (Patient)")
     row, col = _orientation(iop, source)
     slope, intercept = _rescale(ds)
     pix = decode_pixels(ds, source) * slope + intercept
     offsets = ds.get("GridFrameOffsetVector")
     if offsets is None or len(offsets) != pix.shape[0]:
         raise FileFormatError(
-            f"{source}: missing geometry: the Grid Frame Offset Vector must "
-            f"hold one offset per frame ({pix.shape[0]})"
+            f"{source}: missing geometry: the Grid Frame Offset Vector must hold one offset per frame ({pix.shape[0]})"
         )
     o = np.array([float(x) for x in offsets])
     # Offsets are relative to the first frame (first value 0) or absolute along the normal with
     # the first frame at Image Position (Patient): both are (o - o[0]) from that position.
     normal = np.cross(row, col)
     sp = _spacing(ds, source)
-    return [
-        Frame(pix[f].astype(np.float32), ipp + (o[f] - o[0]) * normal, row, col, sp)
-        for f in range(pix.shape[0])
-    ]
+    return [Frame(pix[f].astype(np.float32), ipp + (o[f] - o[0]) * normal, row, col, sp) for f in range(pix.shape[0])]
 
 
 def _multiframe_frames(ds: Dataset, source: str) -> tuple[list[Frame], float | None]:
@@ -449,8 +413,7 @@ def _multiframe_frames(ds: Dataset, source: str) -> tuple[list[Frame], float | N
     spacing = get_float(ds, "SpacingBetweenSlices")
     if spacing is None or _vec(ds, "ImagePositionPatient", 3, source) is None:
         raise FileFormatError(
-            f"{source}: missing geometry: a multi-frame image without per-frame "
-            "positions or Spacing Between Slices"
+            f"{source}: missing geometry: a multi-frame image without per-frame positions or Spacing Between Slices"
         )
     return _nm_recon_frames(ds, source)
 
@@ -476,9 +439,7 @@ def _same_positions(s: NDArray[np.float64]) -> list[list[int]]:
     return [sorted(c) for c in clusters]
 
 
-def _assemble(
-    frames: list[Frame], normal: NDArray[np.float64], *, source: str, thickness_mm: float | None
-) -> Volume:
+def _assemble(frames: list[Frame], normal: NDArray[np.float64], *, source: str, thickness_mm: float | None) -> Volume:
     f0 = frames[0]
     s = np.array([f.position_lps @ normal for f in frames])
     order = np.argsort(s, kind="stable")
@@ -488,8 +449,7 @@ def _assemble(
     if n == 1:
         if thickness_mm is None or not thickness_mm > 0:
             warnings.warn(
-                f"{source}: a single slice without Spacing Between Slices or Slice "
-                "Thickness; 1 mm assumed",
+                f"{source}: a single slice without Spacing Between Slices or Slice Thickness; 1 mm assumed",
                 MethodWarning,
                 stacklevel=3,
             )
@@ -511,12 +471,10 @@ def _assemble(
                 )
             if dev > SPACING_RTOL_WARN * med:
                 raise FileFormatError(
-                    f"{source}: uneven slice spacing ({d.min():.4g} to "
-                    f"{d.max():.4g} mm): not one regular volume"
+                    f"{source}: uneven slice spacing ({d.min():.4g} to {d.max():.4g} mm): not one regular volume"
                 )
             warnings.warn(
-                f"{source}: the slice spacing varies from {d.min():.4g} to {d.max():.4g} mm; "
-                "using the mean",
+                f"{source}: the slice spacing varies from {d.min():.4g} to {d.max():.4g} mm; using the mean",
                 MethodWarning,
                 stacklevel=3,
             )
@@ -539,9 +497,7 @@ def _assemble(
     return Volume(np.ascontiguousarray(np.transpose(data, (1, 0, 2)), dtype=np.float32), lps_ras(a))
 
 
-def stack_frames(
-    frames: Sequence[Frame], *, source: str, thickness_mm: float | None = None
-) -> list[Volume]:
+def stack_frames(frames: Sequence[Frame], *, source: str, thickness_mm: float | None = None) -> list[Volume]:
     """Stack placed frames into volumes: one per group key (and per repeated position).
 
     Frames are sorted by their position along the slice normal ``n = row × column``; the
@@ -554,20 +510,13 @@ def stack_frames(
     for f in frames[1:]:
         if f.pixels.shape != f0.pixels.shape:
             raise FileFormatError(
-                f"{source}: the slices differ in size ({f.pixels.shape} vs "
-                f"{f0.pixels.shape}); not one volume"
+                f"{source}: the slices differ in size ({f.pixels.shape} vs {f0.pixels.shape}); not one volume"
             )
-        if (
-            np.abs(f.row_dir_lps - f0.row_dir_lps).max() > 1e-4
-            or np.abs(f.col_dir_lps - f0.col_dir_lps).max() > 1e-4
-        ):
-            raise FileFormatError(
-                f"{source}: the slices have different orientations; not one volume"
-            )
+        if np.abs(f.row_dir_lps - f0.row_dir_lps).max() > 1e-4 or np.abs(f.col_dir_lps - f0.col_dir_lps).max() > 1e-4:
+            raise FileFormatError(f"{source}: the slices have different orientations; not one volume")
         if not np.allclose(f.pixel_spacing_mm, f0.pixel_spacing_mm, rtol=1e-4):
             raise FileFormatError(
-                f"{source}: the slices have different pixel spacings "
-                f"({f.pixel_spacing_mm} vs {f0.pixel_spacing_mm})"
+                f"{source}: the slices have different pixel spacings ({f.pixel_spacing_mm} vs {f0.pixel_spacing_mm})"
             )
     normal = np.cross(f0.row_dir_lps, f0.col_dir_lps)
     normal /= np.linalg.norm(normal)
@@ -601,10 +550,7 @@ def _one_series(headers: list[tuple[Path, Dataset]], source: str) -> None:
         series.setdefault(str(h.get("SeriesInstanceUID", "")), h)
     if len(series) > 1:
         names = "; ".join(describe_series(h) for h in series.values())
-        raise FileFormatError(
-            f"{source}: holds {len(series)} series ({names}); give the files "
-            "or folder of one series"
-        )
+        raise FileFormatError(f"{source}: holds {len(series)} series ({names}); give the files or folder of one series")
 
 
 @dicom_errors
@@ -618,32 +564,23 @@ def read_dicom_series(
     Instance Number order. See the module docstring for what is supported.
     """
     files = dicom_files(path)
-    source = (
-        str(path)
-        if isinstance(path, str | os.PathLike)
-        else f"{files[0].parent} ({len(files)} files)"
-    )
+    source = str(path) if isinstance(path, str | os.PathLike) else f"{files[0].parent} ({len(files)} files)"
     headers = [(f, read_header(f)) for f in files]
     _one_series(headers, source)
     multi = [(f, h) for f, h in headers if _is_multiframe(h)]
     single = [(f, h) for f, h in headers if not _is_multiframe(h)]
     if multi and single:
         raise FileFormatError(
-            f"{source}: mixes {len(multi)} multi-frame and {len(single)} "
-            "single-frame files in one series"
+            f"{source}: mixes {len(multi)} multi-frame and {len(single)} single-frame files in one series"
         )
     if single:
         single.sort(key=lambda fh: (get_int(fh[1], "InstanceNumber", 0, source=str(fh[0])), str(fh[0])))
-        frames = [
-            fr for f, _ in single for fr in _single_frames(read_header(f, pixels=True), str(f))
-        ]
+        frames = [fr for f, _ in single for fr in _single_frames(read_header(f, pixels=True), str(f))]
         h0 = single[0][1]
         thick = get_float(h0, "SpacingBetweenSlices") or get_float(h0, "SliceThickness")
         return stack_frames(frames, source=source, thickness_mm=abs(thick) if thick else None)
     volumes: list[Volume] = []
-    for f, _ in sorted(
-        multi, key=lambda fh: (get_int(fh[1], "InstanceNumber", 0, source=str(fh[0])), str(fh[0]))
-    ):
+    for f, _ in sorted(multi, key=lambda fh: (get_int(fh[1], "InstanceNumber", 0, source=str(fh[0])), str(fh[0]))):
         frames, thick = _multiframe_frames(read_header(f, pixels=True), str(f))
         volumes.extend(stack_frames(frames, source=str(f), thickness_mm=thick))
     return volumes

@@ -116,9 +116,7 @@ def registration_dataset(
     """The Spatial Registration dataset for ``moving`` series relative to ``reference``
     (its volume ``reference_volume``, or all of it)."""
     if reference.frame_of_reference_uid is None:
-        raise InputError(
-            "the reference series has no Frame of Reference UID; a Spatial Registration needs one"
-        )
+        raise InputError("the reference series has no Frame of Reference UID; a Spatial Registration needs one")
     like = Dataset()
     for elem in reference.patient:
         like.add(elem)
@@ -138,9 +136,7 @@ def registration_dataset(
     ref_item.FrameOfReferenceUID = reference.frame_of_reference_uid
     ref_pairs = list(reference.volume(reference_volume))
     ref_item.ReferencedImageSequence = _image_refs(ref_pairs)
-    ref_item.MatrixRegistrationSequence = DicomSequence(
-        [_matrix_item(np.eye(4), "reference, identity")]
-    )
+    ref_item.MatrixRegistrationSequence = DicomSequence([_matrix_item(np.eye(4), "reference, identity")])
     items.append(ref_item)
     referenced: dict[tuple[str, str], list[tuple[str, str]]] = {
         (reference.study_uid, reference.series_uid): list(ref_pairs)
@@ -152,9 +148,7 @@ def registration_dataset(
             it.FrameOfReferenceUID = m.source.frame_of_reference_uid
         it.ReferencedImageSequence = _image_refs(pairs)
         t = ras_to_lps(m.motion.inverse().matrix)
-        it.MatrixRegistrationSequence = DicomSequence(
-            [_matrix_item(t, f"moving {k + 1} to reference, LPS mm")]
-        )
+        it.MatrixRegistrationSequence = DicomSequence([_matrix_item(t, f"moving {k + 1} to reference, LPS mm")])
         items.append(it)
         bucket = referenced.setdefault((m.source.study_uid, m.source.series_uid), [])
         bucket.extend(p for p in pairs if p not in bucket)
@@ -197,9 +191,7 @@ def write_dicom_registration(
     check_dicom_output(path, overwrite=overwrite)
     if not moving:
         raise InputError("no moving series to register")
-    ds = registration_dataset(
-        reference, moving, reference_volume=reference_volume, description=description
-    )
+    ds = registration_dataset(reference, moving, reference_volume=reference_volume, description=description)
     out = Path(path)
     with atomic_path(out) as tmp:
         save_dataset(ds, tmp)
@@ -212,9 +204,7 @@ def read_dicom_registration(path: str | os.PathLike[str]) -> list[RegistrationIt
     p = Path(path)
     ds = read_header(p)
     if str(ds.get("SOPClassUID", "")) != SpatialRegistrationStorage:
-        raise FileFormatError(
-            f"{p}: not a Spatial Registration (SOP class {ds.get('SOPClassUID', '?')})"
-        )
+        raise FileFormatError(f"{p}: not a Spatial Registration (SOP class {ds.get('SOPClassUID', '?')})")
     out = []
     for i, item in enumerate(ds.get("RegistrationSequence") or []):
         try:
@@ -224,16 +214,12 @@ def read_dicom_registration(path: str | os.PathLike[str]) -> list[RegistrationIt
         except (AttributeError, IndexError, ValueError) as exc:
             raise FileFormatError(f"{p}: registration item {i + 1} has no 4x4 matrix") from exc
         if kind != "RIGID":
-            raise FileFormatError(
-                f"{p}: registration item {i + 1} is {kind or 'untyped'}, not RIGID"
-            )
+            raise FileFormatError(f"{p}: registration item {i + 1} is {kind or 'untyped'}, not RIGID")
         try:
             motion = RigidMotion.from_matrix(ras_to_lps(t), orthonormalize=True).inverse()
         except ValueError as exc:
             raise FileFormatError(f"{p}: registration item {i + 1}: {exc}") from exc
-        refs = tuple(
-            str(r.ReferencedSOPInstanceUID) for r in item.get("ReferencedImageSequence") or []
-        )
+        refs = tuple(str(r.ReferencedSOPInstanceUID) for r in item.get("ReferencedImageSequence") or [])
         uid = str(item.FrameOfReferenceUID) if item.get("FrameOfReferenceUID") else None
         out.append(RegistrationItem(uid, refs, t, motion))
     if not out:
@@ -284,9 +270,7 @@ def registration_from_motions(
     base = Path(base_dir)
     ref_label = str(reference) if reference is not None else motions.reference
     if not ref_label:
-        raise InputError(
-            "the motion file names no reference image; give the reference DICOM series"
-        )
+        raise InputError("the motion file names no reference image; give the reference DICOM series")
     ref_path, ref_volume = split_volume_label(ref_label)
     ref_file = _resolve(ref_path, base)
     if not (ref_file.exists() and is_dicom_path(ref_file)):
@@ -328,10 +312,6 @@ def motions_from_registration(items: Sequence[RegistrationItem], *, source: str)
     (the registered frame's own item), moving = the item's frame of reference or first image."""
     frames = []
     for k, item in enumerate(items[1:] if len(items) > 1 else items):
-        label = item.frame_of_reference_uid or (
-            item.referenced_instances[0] if item.referenced_instances else ""
-        )
-        frames.append(
-            MotionRecord(motion=item.motion, index=k, moving=label, method="dicom-registration")
-        )
+        label = item.frame_of_reference_uid or (item.referenced_instances[0] if item.referenced_instances else "")
+        frames.append(MotionRecord(motion=item.motion, index=k, moving=label, method="dicom-registration"))
     return MotionSet(frames=frames, reference=source)

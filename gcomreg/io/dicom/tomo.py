@@ -111,9 +111,7 @@ def _head_orbits(g: AcquisitionGeometry) -> tuple[list[int], list[list[int]], fl
             )
         steps.append(float(d[0]))
     if max(steps) - min(steps) > 1e-4:
-        raise InputError(
-            f"the heads have different angular steps ({', '.join(f'{s:g}' for s in steps)} deg)"
-        )
+        raise InputError(f"the heads have different angular steps ({', '.join(f'{s:g}' for s in steps)} deg)")
     return heads, views, steps[0]
 
 
@@ -171,9 +169,7 @@ def projections_dataset(
         th = np.deg2rad(t0)
         d_ras = np.array([np.sin(th), np.cos(th), 0.0])
         u_ras = np.array([np.cos(th), -np.sin(th), 0.0])
-        first_pixel_ras = (
-            g.radius_mm[idx[0]] * d_ras + half_u * u_ras + np.array([0.0, 0.0, half_v])
-        )
+        first_pixel_ras = g.radius_mm[idx[0]] * d_ras + half_u * u_ras + np.array([0.0, 0.0, half_v])
         det = Dataset()
         det.CollimatorGridName = g.collimator.name[:64]
         det.CollimatorType = "PARA"
@@ -259,11 +255,7 @@ def _tomo_file(path: str | os.PathLike[str]) -> Path:
     files = dicom_files(path)
     if len(files) == 1:
         return files[0]
-    tomo = [
-        f
-        for f in files
-        if [str(v).upper() for v in read_header(f).get("ImageType", [])][2:3] == ["TOMO"]
-    ]
+    tomo = [f for f in files if [str(v).upper() for v in read_header(f).get("ImageType", [])][2:3] == ["TOMO"]]
     if len(tomo) != 1:
         raise FileFormatError(f"{path}: holds {len(tomo)} NM TOMO files; give one")
     return tomo[0]
@@ -280,9 +272,7 @@ def _window_names(items: list[Dataset]) -> list[str]:
 
 
 @dicom_errors
-def read_dicom_projections(
-    path: str | os.PathLike[str], *, radius_mm: float | None = None
-) -> ProjectionData:
+def read_dicom_projections(path: str | os.PathLike[str], *, radius_mm: float | None = None) -> ProjectionData:
     """Read an NM TOMO file (or the one in a folder) as :class:`ProjectionData`.
 
     Angles follow the mapping in the module docstring (θ = DICOM angle). The radius per view
@@ -313,9 +303,7 @@ def read_dicom_projections(
     if given_views is not None:
         views = given_views
         if len(views) != n:
-            raise FileFormatError(
-                f"{src}: AngularViewVector has {len(views)} values for {n} frames"
-            )
+            raise FileFormatError(f"{src}: AngularViewVector has {len(views)} values for {n} frames")
     else:  # frames of one (window, detector, rotation) follow each other in view order
         seen: dict[tuple[int, int, int], int] = {}
         views = []
@@ -327,8 +315,7 @@ def read_dicom_projections(
     dets = list(ds.get("DetectorInformationSequence") or [])
     if not rots:
         raise FileFormatError(
-            f"{src}: missing geometry: no Rotation Information Sequence "
-            "(start angle, angular step, direction)"
+            f"{src}: missing geometry: no Rotation Information Sequence (start angle, angular step, direction)"
         )
     tilt = [get_float(d, "GantryDetectorTilt", 0.0) or 0.0 for d in dets]
     if any(abs(t) > 1e-3 for t in tilt):
@@ -344,9 +331,7 @@ def read_dicom_projections(
             stacklevel=2,
         )
     det0_start = get_float(dets[0], "StartAngle") if dets else None
-    keys = sorted(
-        {(vec["DetectorVector"][i], vec["RotationVector"][i], views[i]) for i in range(n)}
-    )
+    keys = sorted({(vec["DetectorVector"][i], vec["RotationVector"][i], views[i]) for i in range(n)})
     angles, radii, heads = [], [], []
     missing_radius = False
     for d, r, k in keys:
@@ -357,21 +342,14 @@ def read_dicom_projections(
         direction = str(ri.get("RotationDirection", "")).upper()
         if start is None or step is None or direction not in ("CW", "CC"):
             raise FileFormatError(
-                f"{src}: missing geometry: rotation {r} lacks Start Angle, "
-                "Angular Step or Rotation Direction (CW/CC)"
+                f"{src}: missing geometry: rotation {r} lacks Start Angle, Angular Step or Rotation Direction (CW/CC)"
             )
         det = dets[d - 1] if 1 <= d <= len(dets) else Dataset()
         det_start = get_float(det, "StartAngle")
-        head_start = (
-            start + (det_start - det0_start)
-            if det_start is not None and det0_start is not None
-            else start
-        )
+        head_start = start + (det_start - det0_start) if det_start is not None and det0_start is not None else start
         sign = 1.0 if direction == "CC" else -1.0
         angles.append((head_start + sign * (k - 1) * step) % 360.0)
-        per_rot = get_int(ri, "NumberOfFramesInRotation", 0, source=src) or max(
-            kk for _, rr, kk in keys if rr == r
-        )
+        per_rot = get_int(ri, "NumberOfFramesInRotation", 0, source=src) or max(kk for _, rr, kk in keys if rr == r)
         rad = _radius([det, ri], r - 1, k - 1, per_rot, len(rots))
         if rad is None:
             missing_radius = True
@@ -380,16 +358,13 @@ def read_dicom_projections(
         heads.append(d - 1)
     if missing_radius and radius_mm is None:
         raise FileFormatError(
-            f"{src}: missing geometry: no Radial Position (radius of rotation); "
-            "give the radius explicitly"
+            f"{src}: missing geometry: no Radial Position (radius of rotation); give the radius explicitly"
         )
     sp = ds.get("PixelSpacing")
     if sp is None or len(sp) != 2:
         raise FileFormatError(f"{src}: missing geometry: no Pixel Spacing")
     if abs(float(sp[0]) - float(sp[1])) > 1e-4 * float(sp[0]):
-        raise FileFormatError(
-            f"{src}: non-square detector bins ({float(sp[0]):g} x {float(sp[1]):g} mm)"
-        )
+        raise FileFormatError(f"{src}: non-square detector bins ({float(sp[0]):g} x {float(sp[1]):g} mm)")
     # the frames' orientation: gcomreg's convention unless the detector item says otherwise
     flip_cols = flip_rows = False
     if dets and dets[0].get("ImageOrientationPatient") not in (None, ""):
@@ -409,11 +384,7 @@ def read_dicom_projections(
     names = _window_names(ew_items[:n_windows])
     windows_def = []
     for item, name in zip(ew_items[:n_windows], names, strict=True):
-        rng = (
-            item.EnergyWindowRangeSequence[0]
-            if item.get("EnergyWindowRangeSequence")
-            else Dataset()
-        )
+        rng = item.EnergyWindowRangeSequence[0] if item.get("EnergyWindowRangeSequence") else Dataset()
         lo = get_float(rng, "EnergyWindowLowerLimit", 0.0) or 0.0
         hi = get_float(rng, "EnergyWindowUpperLimit", 0.0) or 0.0
         windows_def.append(EnergyWindow(name, (lo + hi) / 2, hi - lo))
@@ -428,11 +399,7 @@ def read_dicom_projections(
     collimator = Collimator(
         fwhm_at_face_mm=float(col_d.get("fwhm_at_face_mm", Collimator.fwhm_at_face_mm)),
         fwhm_slope=float(col_d.get("fwhm_slope", Collimator.fwhm_slope)),
-        name=str(
-            col_d.get(
-                "name", (dets[0].get("CollimatorGridName") if dets else None) or Collimator.name
-            )
-        ),
+        name=str(col_d.get("name", (dets[0].get("CollimatorGridName") if dets else None) or Collimator.name)),
     )
     order = sorted(range(n_windows), key=lambda i: names[i] != "photopeak")
     try:
@@ -449,10 +416,7 @@ def read_dicom_projections(
     except InputError as exc:
         raise FileFormatError(f"{src}: bad acquisition geometry ({exc})") from exc
     view_of = {key: i for i, key in enumerate(keys)}
-    stacks = {
-        w.name: np.zeros((len(keys), pix.shape[1], pix.shape[2]), dtype=np.float64)
-        for w in windows_def
-    }
+    stacks = {w.name: np.zeros((len(keys), pix.shape[1], pix.shape[2]), dtype=np.float64) for w in windows_def}
     filled = {w.name: np.zeros(len(keys), dtype=bool) for w in windows_def}
     for i in range(n):
         name = names[vec["EnergyWindowVector"][i] - 1]
@@ -462,9 +426,7 @@ def read_dicom_projections(
     out: dict[str, NDArray[np.float32]] = {}
     for name, frames in stacks.items():
         if not filled[name].all():
-            raise FileFormatError(
-                f"{src}: window {name!r} lacks {int((~filled[name]).sum())} of the views"
-            )
+            raise FileFormatError(f"{src}: window {name!r} lacks {int((~filled[name]).sum())} of the views")
         if flip_cols:
             frames = frames[:, :, ::-1]
         if flip_rows:

@@ -83,12 +83,8 @@ def nm_recon_dataset(
         if nm_like and like is not None and like.get("DetectorInformationSequence")
         else None
     )
-    det.CollimatorGridName = (
-        str(like_det.get("CollimatorGridName", "")) if like_det is not None else ""
-    )
-    det.CollimatorType = (
-        str(like_det.get("CollimatorType", "UNKN")) if like_det is not None else "UNKN"
-    )
+    det.CollimatorGridName = str(like_det.get("CollimatorGridName", "")) if like_det is not None else ""
+    det.CollimatorType = str(like_det.get("CollimatorType", "UNKN")) if like_det is not None else "UNKN"
     det.FocalDistance = like_det.get("FocalDistance", "") if like_det is not None else ""
     det.ImagePositionPatient = [ds_str(v) for v in planes.position_lps]
     det.ImageOrientationPatient = [ds_str(v) for v in (*planes.row_dir_lps, *planes.col_dir_lps)]
@@ -110,9 +106,7 @@ def _volumes_list(volumes: Volume | Sequence[Volume]) -> list[Volume]:
     return vols
 
 
-def write_datasets(
-    path: str | os.PathLike[str], datasets: list[Dataset], *, overwrite: bool = False
-) -> Path:
+def write_datasets(path: str | os.PathLike[str], datasets: list[Dataset], *, overwrite: bool = False) -> Path:
     """Write one dataset to a ``.dcm`` path, or datasets to a folder (``0001.dcm``, ...),
     atomically (temporary file or folder renamed into place).
 
@@ -127,8 +121,7 @@ def write_datasets(
         return out
     if len(datasets) != 1:
         raise InputError(
-            f"{out}: a .dcm file holds one volume; write {len(datasets)} volumes "
-            "to a folder (a path without suffix)"
+            f"{out}: a .dcm file holds one volume; write {len(datasets)} volumes to a folder (a path without suffix)"
         )
     check_dicom_output(out, overwrite=overwrite)
     with atomic_path(out) as tmp:
@@ -159,17 +152,13 @@ def write_dicom_image(
     vols = _volumes_list(volumes)
     check_dicom_output(path, overwrite=overwrite)
     if modality not in MODALITIES:
-        raise InputError(
-            f"cannot write DICOM modality {modality!r} (use {' or '.join(MODALITIES)})"
-        )
+        raise InputError(f"cannot write DICOM modality {modality!r} (use {' or '.join(MODALITIES)})")
     tmpl = as_like(like)
     series = new_series(tmpl, description=series_description, number=series_number)
     if modality == "PT":
         n_slices = sum(v.shape[2] for v in vols)
         if not is_folder_target(path) and n_slices > 1:
-            raise InputError(
-                f"{path}: PET images are one file per slice; give a folder (a path without suffix)"
-            )
+            raise InputError(f"{path}: PET images are one file per slice; give a folder (a path without suffix)")
         return write_datasets(path, pet_datasets(vols, like=tmpl, series=series), overwrite=overwrite)
     datasets = [nm_recon_dataset(v, like=tmpl, series=series, instance_number=k + 1) for k, v in enumerate(vols)]
     return write_datasets(path, datasets, overwrite=overwrite)
