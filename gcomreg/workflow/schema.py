@@ -1,25 +1,41 @@
 """The workflow file schema (``gcomreg-workflow/1``): structure checks and typed specs.
 
-This module checks the *shape* of a workflow document (known keys, required fields,
-types, names) and returns a :class:`WorkflowSpec` holding the raw values, ``${...}``
-placeholders still in place. Variables, matrix expansion and the dependency graph are
-resolved later by :mod:`gcomreg.workflow.plan`. The reference is docs/workflows.md.
+The shape of a workflow document (known keys, required fields, types, names) is data: the
+JSON Schema ``workflow.schema.json`` beside this module (draft 2020-12; an editor can use it
+for completion). :func:`parse_workflow` checks a document against it with ``jsonschema``,
+turns every error into an :class:`~gcomreg.workflow.errors.Issue` at the line of its key,
+adds the few rules a schema cannot say (:func:`_cross_checks`) and returns a
+:class:`WorkflowSpec` holding the raw values, ``${...}`` placeholders still in place.
+Variables, matrix expansion and the dependency graph are resolved later by
+:mod:`gcomreg.workflow.plan`. The reference is docs/workflows.md.
+
+The schema's own keys ``x-message`` (a message template, or one per failing keyword),
+``x-what`` (what an unknown key is in) and ``x-missing`` (the message for a missing required
+key) only word gcomreg's messages; other JSON Schema tools ignore them.
 """
 
 from __future__ import annotations
 
+import difflib
+import functools
+import json
 import os
 import re
-from collections.abc import Mapping
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
-from gcomreg.workflow.errors import Issue, WorkflowValidationError
+from gcomreg.workflow.errors import WorkflowValidationError
 from gcomreg.workflow.source import Document, KeyPath, load_document
+
+if TYPE_CHECKING:
+    from jsonschema import Draft202012Validator, ValidationError
 
 __all__ = [
     "BUILTIN_VARIABLES",
+    "JSON_SCHEMA",
     "SCHEMA",
     "StepSpec",
     "WorkflowSpec",
@@ -28,42 +44,25 @@ __all__ = [
     "parse_workflow",
 ]
 
-SCHEMA = "gcomreg-workflow/1"
+#: The JSON Schema of a workflow document (``workflow.schema.json``, package data).
+JSON_SCHEMA: dict[str, Any] = json.loads(
+    resources.files("gcomreg.workflow").joinpath("workflow.schema.json").read_text(encoding="utf-8")
+)
+_STEP = JSON_SCHEMA["$defs"]["step"]
 
+# The names the schema defines, for the modules that need them in Python.
+SCHEMA: str = JSON_SCHEMA["properties"]["schema"]["const"]
 #: Variables the runner defines; a workflow may not declare them.
-BUILTIN_VARIABLES = ("out", "workflow", "workflow_dir", "profile")
+BUILTIN_VARIABLES: tuple[str, ...] = tuple(_STEP["properties"]["matrix"]["propertyNames"]["not"]["enum"])
 #: Names reserved for ``${inputs.NAME}`` / ``${outputs.NAME}`` in raw argument lists.
-RESERVED_NAMESPACES = ("inputs", "outputs")
-
-NAME_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
-STEP_ID_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*$")
-FILE_KEY_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_-]*$")
-PYTHON_TARGET_RE = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*(\.[A-Za-z_][A-Za-z0-9_]*)*:[A-Za-z_][A-Za-z0-9_]*$")
-WORKFLOW_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
-
-TOP_KEYS = (
-    "schema",
-    "name",
-    "description",
-    "vars",
-    "profiles",
-    "default_profile",
-    "steps",
-    "summary",
-)
-STEP_KEYS = (
-    "id",
-    "description",
-    "command",
-    "python",
-    "inputs",
-    "outputs",
-    "args",
-    "params",
-    "matrix",
-    "after",
-    "timeout",
-)
+RESERVED_NAMESPACES: tuple[str, ...] = tuple(JSON_SCHEMA["$defs"]["step_id"]["not"]["enum"])
+NAME_RE = re.compile(JSON_SCHEMA["$defs"]["variable_name"]["pattern"])
+STEP_ID_RE = re.compile(JSON_SCHEMA["$defs"]["step_id"]["pattern"])
+FILE_KEY_RE = re.compile(JSON_SCHEMA["$defs"]["file_key"]["pattern"])
+PYTHON_TARGET_RE = re.compile(_STEP["properties"]["python"]["pattern"])
+WORKFLOW_NAME_RE = re.compile(JSON_SCHEMA["properties"]["name"]["pattern"])
+TOP_KEYS: tuple[str, ...] = tuple(JSON_SCHEMA["properties"])
+STEP_KEYS: tuple[str, ...] = tuple(_STEP["properties"])
 
 
 @dataclass(frozen=True)
@@ -121,35 +120,6 @@ class WorkflowSpec:
         raise KeyError(step_id)
 
 
-class _Checker:
-    def __init__(self, doc: Document) -> None:
-        self.doc = doc
-        self.issues: list[Issue] = []
-
-    def add(self, path: KeyPath, message: str) -> None:
-        self.issues.append(self.doc.issue(path, message))
-
-    def mapping(self, value: Any, path: KeyPath, *, what: str) -> dict[str, Any]:
-        if value is None:
-            return {}
-        if not isinstance(value, dict):
-            self.add(path, f"{what} must be a mapping (key: value), got {_type_name(value)}")
-            return {}
-        return value
-
-    def unknown_keys(self, value: Mapping[str, Any], allowed: tuple[str, ...], path: KeyPath, *, what: str) -> None:
-        for key in value:
-            if key not in allowed:
-                hint = _close_match(key, allowed)
-                self.add((*path, key), f"unknown key in {what}{hint} (allowed: {', '.join(allowed)})")
-
-    def string(self, value: Any, path: KeyPath, *, what: str) -> str | None:
-        if not isinstance(value, str):
-            self.add(path, f"{what} must be a string, got {_type_name(value)}")
-            return None
-        return value
-
-
 def _type_name(value: Any) -> str:
     if value is None:
         return "nothing (null)"
@@ -163,148 +133,133 @@ def _type_name(value: Any) -> str:
     }.get(type(value), type(value).__name__)
 
 
-def _close_match(key: str, allowed: tuple[str, ...]) -> str:
-    import difflib
+_JSON_TYPE_NAMES = {
+    "object": "a mapping",
+    "array": "a list",
+    "string": "a string",
+    "number": "a number",
+    "integer": "an integer",
+    "boolean": "a boolean",
+    "null": "nothing (null)",
+}
 
-    match = difflib.get_close_matches(key, allowed, n=1)
-    return f"; did you mean '{match[0]}'?" if match else ""
+
+@functools.cache
+def _validator() -> Draft202012Validator:
+    """The schema's validator, made on first use (``jsonschema`` takes a while to import)."""
+    from jsonschema import Draft202012Validator
+
+    return Draft202012Validator(JSON_SCHEMA)
 
 
-def _file_section(chk: _Checker, value: Any, path: KeyPath, *, what: str) -> dict[str, Any]:
-    section = chk.mapping(value, path, what=what)
-    out: dict[str, Any] = {}
-    for key, v in section.items():
-        if not FILE_KEY_RE.match(key):
-            chk.add((*path, key), "names are letters, digits, '_' and '-', starting with a letter")
+def _schema_nodes(schema_path: Sequence[str | int]) -> list[dict[str, Any]]:
+    """The schema nodes holding a failing keyword: the one it sits in and those ``$ref``-ing it.
+
+    ``jsonschema`` leaves ``$ref`` hops out of an error's schema path, so they are followed
+    here (local ``#/$defs/...`` references only). Outermost first.
+    """
+
+    def deref(node: dict[str, Any]) -> dict[str, Any]:
+        return JSON_SCHEMA["$defs"][node["$ref"].rsplit("/", 1)[-1]]
+
+    node: Any = JSON_SCHEMA
+    for part in schema_path[:-1]:
+        while isinstance(part, str) and part not in node and "$ref" in node:
+            node = deref(node)
+        node = node[part]
+    chain = [node]
+    while schema_path and schema_path[-1] not in chain[-1] and "$ref" in chain[-1]:
+        chain.append(deref(chain[-1]))
+    return chain
+
+
+def _message(error: ValidationError, path: KeyPath) -> str:
+    """gcomreg's wording of one schema error (``x-message`` where the schema has one)."""
+    nodes = _schema_nodes(list(error.absolute_schema_path))
+    for node in reversed(nodes):  # the innermost x-message for this keyword wins
+        template = node.get("x-message")
+        if isinstance(template, dict):
+            template = template.get(error.validator)
+        if template is not None:
+            key = next((p for p in reversed(path) if isinstance(p, str)), "")
+            return str(template).format(value=error.instance, type=_type_name(error.instance), key=key)
+    if error.validator == "type":
+        expected = error.validator_value if isinstance(error.validator_value, list) else [error.validator_value]
+        return f"must be {' or '.join(_JSON_TYPE_NAMES[t] for t in expected)}, got {_type_name(error.instance)}"
+    return error.message
+
+
+def _schema_issues(doc: Document) -> Iterator[tuple[KeyPath, str]]:
+    """Every schema error of the document, as (key path, message)."""
+    missing_seen: set[KeyPath] = set()
+    for error in _validator().iter_errors(doc.data):
+        path: KeyPath = tuple(error.absolute_path)
+        node = _schema_nodes(list(error.absolute_schema_path))[-1]
+        if error.validator == "additionalProperties":  # unknown keys, with a close match
+            allowed = tuple(node["properties"])
+            for key in error.instance:
+                if key not in allowed:
+                    match = difflib.get_close_matches(key, allowed, n=1)
+                    hint = f"; did you mean '{match[0]}'?" if match else ""
+                    yield (*path, key), f"unknown key in {node['x-what']}{hint} (allowed: {', '.join(allowed)})"
+        elif error.validator == "required":  # one error per missing key; said once per mapping
+            if path not in missing_seen:
+                missing_seen.add(path)
+                for key in error.validator_value:
+                    if key not in error.instance:
+                        default = f"missing required key '{key}'"
+                        yield path, node["properties"][key].get("x-missing", default)
+        elif "propertyNames" in error.absolute_schema_path:  # a bad key: point at the key itself
+            yield (*path, error.instance), _message(error, path)
+        else:
+            yield path, _message(error, path)
+
+
+def _mapping(value: Any) -> dict[str, Any]:
+    """``value`` if it is a mapping, else ``{}`` (the schema reports what else it is)."""
+    return value if isinstance(value, dict) else {}
+
+
+def _cross_checks(data: dict[str, Any]) -> Iterator[tuple[KeyPath, str]]:
+    """The rules the schema cannot say, each relating two or more values of the document."""
+    variables, profiles = _mapping(data.get("vars")), _mapping(data.get("profiles"))
+    for pname, values in profiles.items():  # profiles set declared variables only
+        for key in _mapping(values):
+            if key not in variables:
+                yield ("profiles", pname, key), f"profile '{pname}' sets '{key}', which is not declared under vars"
+    default_profile = data.get("default_profile")
+    if isinstance(default_profile, str) and default_profile not in profiles:
+        names = ", ".join(profiles) or "none declared"
+        yield ("default_profile",), f"{default_profile!r} is not one of the profiles ({names})"
+    steps = data.get("steps")
+    seen: dict[str, int] = {}
+    for index, raw in enumerate(steps if isinstance(steps, list) else ()):
+        if not isinstance(raw, dict):
             continue
-        if isinstance(v, str):
-            out[key] = v
-        elif isinstance(v, list) and v and all(isinstance(x, str) for x in v):
-            out[key] = v
-        else:
-            chk.add((*path, key), f"a path (string) or a non-empty list of paths, got {_type_name(v)}")
-    return out
-
-
-def _parse_step(chk: _Checker, raw: Any, index: int) -> StepSpec | None:
-    path: KeyPath = ("steps", index)
-    if not isinstance(raw, dict):
-        chk.add(path, f"a step must be a mapping, got {_type_name(raw)}")
-        return None
-    n_before = len(chk.issues)
-    chk.unknown_keys(raw, STEP_KEYS, path, what="a step")
-    step_id = raw.get("id")
-    if step_id is None:
-        chk.add(path, "missing required key 'id'")
-    elif not isinstance(step_id, str) or not STEP_ID_RE.match(step_id):
-        chk.add(
-            (*path, "id"),
-            f"{step_id!r}: a step id is letters, digits, '_' and '-', starting with a letter or '_'",
-        )
-    elif step_id in RESERVED_NAMESPACES:
-        chk.add((*path, "id"), f"'{step_id}' is reserved (it names ${{{step_id}.NAME}} placeholders)")
-    has_cmd, has_py = "command" in raw, "python" in raw
-    kind: Literal["command", "python"] = "command"
-    target = ""
-    if has_cmd == has_py:
-        chk.add(
-            path,
-            "a step needs exactly one of 'command' (a gcomreg subcommand) or 'python' (module:function)",
-        )
-    elif has_cmd:
-        target = chk.string(raw["command"], (*path, "command"), what="command") or ""
-    else:
-        kind = "python"
-        t = chk.string(raw["python"], (*path, "python"), what="python") or ""
-        if t and not PYTHON_TARGET_RE.match(t):
-            chk.add((*path, "python"), f"{t!r}: expected 'package.module:function'")
-        target = t
-    inputs = _file_section(chk, raw.get("inputs"), (*path, "inputs"), what="inputs")
-    outputs = _file_section(chk, raw.get("outputs"), (*path, "outputs"), what="outputs")
-    for key in inputs.keys() & outputs.keys():
-        chk.add((*path, "outputs", key), f"'{key}' is declared both as an input and an output")
-    args: dict[str, Any] | list[Any] = {}
-    if "args" in raw:
-        if kind == "python":
-            chk.add((*path, "args"), "a python step takes 'params' (a command step takes 'args')")
-        elif isinstance(raw["args"], list):
-            args = raw["args"]
-            for i, tok in enumerate(args):
-                if isinstance(tok, dict | list) or tok is None:
-                    chk.add(
-                        (*path, "args", i),
-                        f"a command-line token must be a scalar, got {_type_name(tok)}",
-                    )
-        elif isinstance(raw["args"], dict):
-            args = raw["args"]
-            for key in set(args) & (inputs.keys() | outputs.keys()):
-                chk.add((*path, "args", key), f"'{key}' is also declared under inputs or outputs")
-        else:
-            chk.add(
-                (*path, "args"),
-                "args must be a mapping of the subcommand's parameters "
-                f"or a list of command-line tokens, got {_type_name(raw['args'])}",
-            )
-    params: dict[str, Any] = {}
-    if "params" in raw:
-        if kind == "command":
-            chk.add((*path, "params"), "a command step takes 'args' (a python step takes 'params')")
-        else:
-            params = chk.mapping(raw["params"], (*path, "params"), what="params")
-    matrix = chk.mapping(raw.get("matrix"), (*path, "matrix"), what="matrix")
-    for key, values in matrix.items():
-        if not NAME_RE.match(key):
-            chk.add((*path, "matrix", key), "a matrix key is a variable name (letters, digits, '_')")
-        elif key in BUILTIN_VARIABLES:
-            chk.add((*path, "matrix", key), f"'{key}' is a built-in variable")
-        if isinstance(values, list):
-            if not values:
-                chk.add((*path, "matrix", key), "an empty list would remove the step")
-        elif isinstance(values, int) and not isinstance(values, bool):
-            if values < 1:
-                chk.add((*path, "matrix", key), f"a count N takes the values 0..N-1; got {values}")
-        elif not isinstance(values, str):
-            chk.add(
-                (*path, "matrix", key),
-                f"a list of values, a count, or '${{variable}}' holding one; got {_type_name(values)}",
-            )
-    after_raw = raw.get("after", [])
-    after: tuple[str, ...] = ()
-    if isinstance(after_raw, str):
-        after = (after_raw,)
-    elif isinstance(after_raw, list) and all(isinstance(a, str) for a in after_raw):
-        after = tuple(after_raw)
-    else:
-        chk.add((*path, "after"), f"a step id or a list of step ids, got {_type_name(after_raw)}")
-    description = raw.get("description", "")
-    if not isinstance(description, str):
-        chk.add((*path, "description"), "must be a string")
-        description = ""
-    timeout = raw.get("timeout")
-    if timeout is not None:
-        if isinstance(timeout, str) and "${" in timeout:
-            pass  # checked once interpolated
-        else:
+        path: KeyPath = ("steps", index)
+        step_id = raw.get("id")
+        if isinstance(step_id, str):  # step ids are unique
+            if step_id in seen:
+                yield (*path, "id"), f"duplicate step id '{step_id}' (also steps[{seen[step_id]}])"
+            seen.setdefault(step_id, index)
+        if ("command" in raw) == ("python" in raw):
+            yield path, "a step needs exactly one of 'command' (a gcomreg subcommand) or 'python' (module:function)"
+        elif "python" in raw and "args" in raw:
+            yield (*path, "args"), "a python step takes 'params' (a command step takes 'args')"
+        elif "command" in raw and "params" in raw:
+            yield (*path, "params"), "a command step takes 'args' (a python step takes 'params')"
+        inputs, outputs = _mapping(raw.get("inputs")), _mapping(raw.get("outputs"))
+        for key in sorted(inputs.keys() & outputs.keys()):  # a file is read or written, not both
+            yield (*path, "outputs", key), f"'{key}' is declared both as an input and an output"
+        if "command" in raw:  # a file parameter is declared once
+            for key in sorted(_mapping(raw.get("args")).keys() & (inputs.keys() | outputs.keys())):
+                yield (*path, "args", key), f"'{key}' is also declared under inputs or outputs"
+        timeout = raw.get("timeout")  # time limits: parsed here, unless written as a placeholder
+        if isinstance(timeout, int | float | str) and not isinstance(timeout, bool) and "${" not in str(timeout):
             try:
                 parse_duration(timeout)
             except ValueError as exc:
-                chk.add((*path, "timeout"), str(exc))
-    if len(chk.issues) > n_before or not isinstance(step_id, str):
-        return None
-    return StepSpec(
-        index=index,
-        id=step_id,
-        kind=kind,
-        target=target,
-        inputs=inputs,
-        outputs=outputs,
-        args=args,
-        params=params,
-        matrix=matrix,
-        after=after,
-        description=description,
-        timeout=timeout,
-    )
+                yield (*path, "timeout"), str(exc)
 
 
 _DURATION = re.compile(r"^\s*(\d+(?:\.\d*)?|\.\d+)\s*(s|m|min|h)?\s*$")
@@ -330,101 +285,51 @@ def parse_duration(value: Any) -> float:
 
 
 def parse_workflow(doc: Document, *, file: str | os.PathLike[str]) -> WorkflowSpec:
-    """Check the structure of a parsed workflow document; raise every problem found."""
-    chk = _Checker(doc)
+    """Check the structure of a parsed workflow document; raise every problem found, by line."""
     path = Path(file)
+    found = list(_schema_issues(doc))
     data = doc.data
-    if not isinstance(data, dict):
-        raise WorkflowValidationError(
-            [doc.issue((), f"a workflow is a mapping with at least 'schema: {SCHEMA}' and 'steps:'")]
-        )
-    chk.unknown_keys(data, TOP_KEYS, (), what="the workflow")
-    schema = data.get("schema")
-    if schema is None:
-        chk.add((), f"missing required key 'schema' (write 'schema: {SCHEMA}')")
-    elif schema != SCHEMA:
-        chk.add(("schema",), f"{schema!r} is not supported (this gcomreg reads {SCHEMA!r})")
-    name = data.get("name", path.stem)
-    if not isinstance(name, str) or not WORKFLOW_NAME_RE.match(name):
-        chk.add(("name",), f"{name!r}: a workflow name is letters, digits, '_', '-' and '.'")
-        name = path.stem
-    description = data.get("description", "")
-    if not isinstance(description, str):
-        chk.add(("description",), "must be a string")
-        description = ""
-    variables = chk.mapping(data.get("vars"), ("vars",), what="vars")
-    for key in variables:
-        if not NAME_RE.match(key):
-            chk.add(
-                ("vars", key),
-                "a variable name is letters, digits and '_', not starting with a digit",
-            )
-        elif key in BUILTIN_VARIABLES or key in RESERVED_NAMESPACES:
-            chk.add(
-                ("vars", key),
-                f"'{key}' is a built-in variable (built-ins: {', '.join(BUILTIN_VARIABLES)})",
-            )
-    profiles_raw = chk.mapping(data.get("profiles"), ("profiles",), what="profiles")
-    profiles: dict[str, dict[str, Any]] = {}
-    for pname, values in profiles_raw.items():
-        vals = chk.mapping(values, ("profiles", pname), what=f"profile '{pname}'")
-        for key in vals:
-            if key not in variables:
-                chk.add(
-                    ("profiles", pname, key),
-                    f"profile '{pname}' sets '{key}', which is not declared under vars",
-                )
-        profiles[pname] = dict(vals)
+    if isinstance(data, dict):
+        found += _cross_checks(data)
+    if found:
+        order = sorted(range(len(found)), key=lambda i: (doc.line(found[i][0]) or 0, i))
+        raise WorkflowValidationError([doc.issue(*found[i]) for i in order])
+    assert isinstance(data, dict)  # the schema says so
+    steps = [_step_spec(index, raw) for index, raw in enumerate(data["steps"])]
+    profiles = {name: dict(values or {}) for name, values in (data.get("profiles") or {}).items()}
     default_profile = data.get("default_profile")
-    if default_profile is not None:
-        if not isinstance(default_profile, str) or default_profile not in profiles:
-            chk.add(
-                ("default_profile",),
-                f"{default_profile!r} is not one of the profiles ({', '.join(profiles) or 'none declared'})",
-            )
-            default_profile = None
-    elif "full" in profiles:
+    if default_profile is None and "full" in profiles:
         default_profile = "full"
-    summary_raw = chk.mapping(data.get("summary"), ("summary",), what="summary")
-    summary: dict[str, str] = {}
-    for key, value in summary_raw.items():
-        if not isinstance(value, str) or ":/" not in value:
-            chk.add(("summary", key), "expected 'path/to/file.json:/json/pointer'")
-        else:
-            summary[key] = value
-    steps_raw = data.get("steps")
-    steps: list[StepSpec] = []
-    if steps_raw is None:
-        chk.add((), "missing required key 'steps'")
-    elif not isinstance(steps_raw, list) or not steps_raw:
-        chk.add(("steps",), "steps must be a non-empty list")
-    else:
-        seen: dict[str, int] = {}
-        for i, raw in enumerate(steps_raw):
-            step = _parse_step(chk, raw, i)
-            if step is None:
-                continue
-            if step.id in seen:
-                chk.add(
-                    ("steps", i, "id"),
-                    f"duplicate step id '{step.id}' (also steps[{seen[step.id]}])",
-                )
-                continue
-            seen[step.id] = i
-            steps.append(step)
-    if chk.issues:
-        raise WorkflowValidationError(chk.issues)
     return WorkflowSpec(
-        name=name,
-        description=description,
+        name=data.get("name", path.stem),
+        description=data.get("description", ""),
         file=path.resolve(),
         directory=path.resolve().parent,
-        variables=dict(variables),
+        variables=dict(data.get("vars") or {}),
         profiles=profiles,
         default_profile=default_profile,
         steps=tuple(steps),
-        summary=summary,
+        summary=dict(data.get("summary") or {}),
         document=doc,
+    )
+
+
+def _step_spec(index: int, raw: dict[str, Any]) -> StepSpec:
+    """The spec of one valid entry of ``steps:``."""
+    after = raw.get("after", [])
+    return StepSpec(
+        index=index,
+        id=raw["id"],
+        kind="command" if "command" in raw else "python",
+        target=raw.get("command", raw.get("python", "")),
+        inputs=dict(raw.get("inputs") or {}),
+        outputs=dict(raw.get("outputs") or {}),
+        args=raw.get("args", {}),
+        params=dict(raw.get("params") or {}),
+        matrix=dict(raw.get("matrix") or {}),
+        after=(after,) if isinstance(after, str) else tuple(after),
+        description=raw.get("description", ""),
+        timeout=raw.get("timeout"),
     )
 
 
