@@ -120,20 +120,8 @@ class WorkflowSpec:
         raise KeyError(step_id)
 
 
-def _type_name(value: Any) -> str:
-    if value is None:
-        return "nothing (null)"
-    return {
-        dict: "a mapping",
-        list: "a list",
-        str: "a string",
-        bool: "a boolean",
-        int: "an integer",
-        float: "a number",
-    }.get(type(value), type(value).__name__)
-
-
-_JSON_TYPE_NAMES = {
+#: How messages name the JSON Schema types, and the type of each YAML value.
+_TYPE_NAMES = {
     "object": "a mapping",
     "array": "a list",
     "string": "a string",
@@ -142,6 +130,14 @@ _JSON_TYPE_NAMES = {
     "boolean": "a boolean",
     "null": "nothing (null)",
 }
+_JSON_TYPES = {dict: "object", list: "array", str: "string", float: "number", int: "integer", bool: "boolean"}
+
+
+def _type_name(value: Any) -> str:
+    if value is None:
+        return _TYPE_NAMES["null"]
+    json_type = _JSON_TYPES.get(type(value))
+    return _TYPE_NAMES[json_type] if json_type else type(value).__name__
 
 
 @functools.cache
@@ -173,9 +169,8 @@ def _schema_nodes(schema_path: Sequence[str | int]) -> list[dict[str, Any]]:
     return chain
 
 
-def _message(error: ValidationError, path: KeyPath) -> str:
-    """gcomreg's wording of one schema error (``x-message`` where the schema has one)."""
-    nodes = _schema_nodes(list(error.absolute_schema_path))
+def _message(error: ValidationError, path: KeyPath, nodes: list[dict[str, Any]]) -> str:
+    """gcomreg's wording of one schema error (the ``x-message`` of its ``nodes`` if they have one)."""
     for node in reversed(nodes):  # the innermost x-message for this keyword wins
         template = node.get("x-message")
         if isinstance(template, dict):
@@ -185,7 +180,7 @@ def _message(error: ValidationError, path: KeyPath) -> str:
             return str(template).format(value=error.instance, type=_type_name(error.instance), key=key)
     if error.validator == "type":
         expected = error.validator_value if isinstance(error.validator_value, list) else [error.validator_value]
-        return f"must be {' or '.join(_JSON_TYPE_NAMES[t] for t in expected)}, got {_type_name(error.instance)}"
+        return f"must be {' or '.join(_TYPE_NAMES[t] for t in expected)}, got {_type_name(error.instance)}"
     return error.message
 
 
@@ -194,7 +189,8 @@ def _schema_issues(doc: Document) -> Iterator[tuple[KeyPath, str]]:
     missing_seen: set[KeyPath] = set()
     for error in _validator().iter_errors(doc.data):
         path: KeyPath = tuple(error.absolute_path)
-        node = _schema_nodes(list(error.absolute_schema_path))[-1]
+        nodes = _schema_nodes(list(error.absolute_schema_path))
+        node = nodes[-1]
         if error.validator == "additionalProperties":  # unknown keys, with a close match
             allowed = tuple(node["properties"])
             for key in error.instance:
@@ -210,9 +206,9 @@ def _schema_issues(doc: Document) -> Iterator[tuple[KeyPath, str]]:
                         default = f"missing required key '{key}'"
                         yield path, node["properties"][key].get("x-missing", default)
         elif "propertyNames" in error.absolute_schema_path:  # a bad key: point at the key itself
-            yield (*path, error.instance), _message(error, path)
+            yield (*path, error.instance), _message(error, path, nodes)
         else:
-            yield path, _message(error, path)
+            yield path, _message(error, path, nodes)
 
 
 def _mapping(value: Any) -> dict[str, Any]:
