@@ -22,8 +22,8 @@ import click
 import numpy as np
 from rich.table import Table
 
+from gcomreg.cli import options
 from gcomreg.cli.console import out_console
-from gcomreg.cli.options import all_or_nothing, apply_options, quiet_option
 from gcomreg.errors import FileFormatError, InputError
 from gcomreg.io.frames import FrameRef
 from gcomreg.io.images import read_series, read_volume
@@ -36,13 +36,13 @@ from gcomreg.volume import Volume, check_same_grid, grid_points_mm
 
 
 def table_outputs(f):
-    return apply_options(
-        all_or_nothing("md_path", "csv_path", "json_path")(f),
+    return options.apply_options(
+        options.all_or_nothing("md_path", "csv_path", "json_path")(f),
         [
-            click.option("--md", "md_path", type=click.Path(path_type=Path), help="Also write the table as Markdown."),
-            click.option("--csv", "csv_path", type=click.Path(path_type=Path), help="Also write the table as CSV."),
-            click.option("--json", "json_path", type=click.Path(path_type=Path), help="Also write the table as JSON."),
-            quiet_option,
+            click.option("--md", "md_path", type=options.PATH, help="Also write the table as Markdown."),
+            click.option("--csv", "csv_path", type=options.PATH, help="Also write the table as CSV."),
+            click.option("--json", "json_path", type=options.PATH, help="Also write the table as JSON."),
+            options.quiet_option,
         ],
     )
 
@@ -89,11 +89,11 @@ def compare() -> None:
 
 
 @compare.command("images", short_help="RMSD / relative RMSD of images against a reference or truth.")
-@click.argument("reference", type=click.Path(path_type=Path))
-@click.argument("images", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.argument("reference", type=options.PATH)
+@click.argument("images", nargs=-1, required=True, type=options.PATH)
 @click.option(
     "--mask",
-    type=click.Path(path_type=Path),
+    type=options.PATH,
     help="Restrict the comparison to voxels where this image is > 0 (e.g. a heart label image).",
 )
 @click.option("--title", default="RMSD against the reference (eq. 3)", show_default=True)
@@ -157,20 +157,16 @@ def _pair_frames(
 
 
 @compare.command("motion", short_help="Estimated motion against the true motion.")
-@click.argument("estimate", type=click.Path(path_type=Path))
-@click.option("--truth", required=True, type=click.Path(path_type=Path), help="Motion file with the true motion.")
+@click.argument("estimate", type=options.PATH)
+@click.option("--truth", required=True, type=options.PATH, help="Motion file with the true motion.")
 @click.option(
     "--object",
     "object_image",
-    type=click.Path(path_type=Path),
+    type=options.PATH,
     help="Image whose voxels above --threshold × max are the object (default: the estimate's reference).",
 )
-@click.option(
-    "--threshold",
-    type=click.FloatRange(0, 1),
-    default=0.1,
-    show_default=True,
-    help="Object voxels: at least this fraction of the object image's maximum.",
+@options.setting(
+    "--threshold", click.FloatRange(0, 1), 0.1, "Object voxels: at least this fraction of the object image's maximum."
 )
 @click.option("--title", default="Estimated against true motion", show_default=True)
 @table_outputs
@@ -317,7 +313,7 @@ def _lv_mask(path: Path | None, label: str | None, like: Volume) -> np.ndarray |
 
 lv_mask_option = click.option(
     "--lv-mask",
-    type=click.Path(path_type=Path),
+    type=options.PATH,
     help="Myocardium mask on the first image's grid (voxels > 0; or a label image with --lv-label) for the "
     "LV axis and centre (default: found in the first image).",
 )
@@ -353,8 +349,8 @@ class _SlicesCommand(click.Command):
     cls=_SlicesCommand,
     short_help="Slices of several images side by side, or the cardiac standard views (PNG).",
 )
-@click.argument("images", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), help="PNG file.")
+@click.argument("images", nargs=-1, required=True, type=options.PATH)
+@options.output_option("PNG file.")
 @click.option("--titles", help="Comma-separated panel titles (default: file names).")
 @click.option(
     "--plane",
@@ -380,34 +376,21 @@ class _SlicesCommand(click.Command):
 @click.option("--at-heart", is_flag=True, hidden=True)
 @lv_mask_option
 @lv_label_option
-@click.option(
+@options.setting(
     "--scale",
-    type=click.Choice(["auto", "shared", "each", "total"]),
-    default="auto",
-    show_default=True,
-    help="shared: one colour scale; each: every panel to its own maximum; total: every image scaled to the "
+    click.Choice(["auto", "shared", "each", "total"]),
+    "auto",
+    "shared: one colour scale; each: every panel to its own maximum; total: every image scaled to the "
     "first one's total counts, then one scale; auto: total when the totals differ by more than 10%, "
     "else shared. The figure says which.",
 )
-@click.option(
-    "--sa-slices",
-    type=click.IntRange(1, 24),
-    default=7,
-    show_default=True,
-    help="--cardiac: short-axis slices, apex to base.",
-)
-@click.option(
-    "--la-slices",
-    type=click.IntRange(1, 24),
-    default=5,
-    show_default=True,
-    help="--cardiac: slices of each long-axis view.",
-)
+@options.setting("--sa-slices", click.IntRange(1, 24), 7, "--cardiac: short-axis slices, apex to base.")
+@options.setting("--la-slices", click.IntRange(1, 24), 5, "--cardiac: slices of each long-axis view.")
 @click.option("--vmax", type=float, help="Top of a shared colour scale (default: the brightest panel).")
 @click.option("--cmap", default="gray", show_default=True, help="matplotlib colour map.")
 @click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
 @click.option("--title", "suptitle", help="Figure title.")
-@all_or_nothing("output")
+@options.all_or_nothing("output")
 def compare_slices(
     images: tuple[Path, ...],
     output: Path,
@@ -464,15 +447,14 @@ def compare_slices(
 
 
 @compare.command("polar", short_help="LV polar maps (bull's-eye) with the 17-segment overlay (PNG).")
-@click.argument("images", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), help="PNG file.")
+@click.argument("images", nargs=-1, required=True, type=options.PATH)
+@options.output_option("PNG file.")
 @click.option("--titles", help="Comma-separated panel titles (default: file names).")
-@click.option(
+@options.setting(
     "--normalize",
-    type=click.Choice(["max", "none"]),
-    default="max",
-    show_default=True,
-    help="max: each map in percent of its maximum; none: counts on one shared scale.",
+    click.Choice(["max", "none"]),
+    "max",
+    "max: each map in percent of its maximum; none: counts on one shared scale.",
 )
 @lv_mask_option
 @lv_label_option
@@ -480,9 +462,9 @@ def compare_slices(
 @click.option(
     "--per-image-axis", is_flag=True, help="Find the LV axis in every image (default: in the first, used for all)."
 )
-@click.option("--segments-csv", type=click.Path(path_type=Path), help="Also write the 17 segment means as CSV.")
+@click.option("--segments-csv", type=options.PATH, help="Also write the 17 segment means as CSV.")
 @click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
-@all_or_nothing("output", "segments_csv")
+@options.all_or_nothing("output", "segments_csv")
 def compare_polar(
     images: tuple[Path, ...],
     output: Path,

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import click
 
+from gcomreg.cli import options
 from gcomreg.cli.console import err_console
-from gcomreg.cli.options import ImageOutput, image_output_options, quiet_option
 from gcomreg.errors import InputError
 from gcomreg.io.atomic import output_transaction
 from gcomreg.io.dicom import (
@@ -28,15 +28,14 @@ from gcomreg.io.motionfile import read_motion_file, write_motion_file
 
 
 @click.command(short_help="Convert images, projections and motions between NIfTI/JSON, DICOM and Interfile.")
-@click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
-@click.argument("output", type=click.Path(path_type=Path))
-@image_output_options
-@click.option(
+@click.argument("input_path", metavar="INPUT", type=options.PATH)
+@click.argument("output", type=options.PATH)
+@options.image_output_options
+@options.setting(
     "--modality",
-    type=click.Choice(["NM", "PT"]),
-    default="NM",
-    show_default=True,
-    help="DICOM image output: NM (NM Image Storage, one multi-frame file per volume) "
+    click.Choice(["NM", "PT"]),
+    "NM",
+    "DICOM image output: NM (NM Image Storage, one multi-frame file per volume) "
     "or PT (PET Image Storage, one file per slice, into a folder).",
 )
 @click.option("--series-description", default=None, help="Series Description of DICOM output.")
@@ -48,22 +47,22 @@ from gcomreg.io.motionfile import read_motion_file, write_motion_file
 )
 @click.option(
     "--reference",
-    type=click.Path(path_type=Path),
+    type=options.PATH,
     default=None,
     help="Motion → registration: the reference DICOM series (default: the motion file's 'reference').",
 )
 @click.option(
     "--moving",
     multiple=True,
-    type=click.Path(path_type=Path),
+    type=options.PATH,
     help="Motion → registration: the moving DICOM series, one per motion frame "
     "(default: the motion file's 'moving'; PATH#K selects volume K).",
 )
-@quiet_option
+@options.quiet_option
 def convert(
     input_path: Path,
     output: Path,
-    image_out: ImageOutput,
+    image_out: options.ImageOutput,
     modality: str,
     series_description: str | None,
     radius_mm: float | None,

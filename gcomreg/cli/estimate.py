@@ -7,8 +7,8 @@ from pathlib import Path
 import click
 from rich.table import Table
 
+from gcomreg.cli import options
 from gcomreg.cli.console import err_console, out_console, progress_bar
-from gcomreg.cli.options import EstimationOptions, all_or_nothing, estimation_options, quiet_option, threads_option
 from gcomreg.errors import InputError
 from gcomreg.estimate import Estimate, estimate_motion
 from gcomreg.io.atomic import check_writable
@@ -60,49 +60,38 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
 
 
 @click.command(short_help="Estimate rigid motion (GCOM points, principal axes, refinement).")
-@click.argument("reference", type=click.Path(dir_okay=True, path_type=Path))
-@click.argument("moving", nargs=-1, type=click.Path(dir_okay=True, path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(path_type=Path),
-    help="Motion file (JSON, gcomreg-motion/1); '-' writes it to stdout.",
-)
-@estimation_options(refine_default=False)
+@click.argument("reference", type=options.PATH)
+@click.argument("moving", nargs=-1, type=options.PATH)
+@options.output_option("Motion file (JSON, gcomreg-motion/1); '-' writes it to stdout.")
+@options.estimation_options(refine_default=False)
 @click.option(
     "--itk-out",
-    type=click.Path(path_type=Path),
+    type=options.PATH,
     help="Also write an ITK transform (.tfm); with several moving images, FILE_<k>.tfm.",
 )
 @click.option(
     "--elastix-out",
-    type=click.Path(path_type=Path),
+    type=options.PATH,
     help="Also write an elastix TransformParameters file for transformix (EulerTransform on the "
     "reference grid); with several moving images, FILE_<k>.txt.",
 )
-@click.option(
+@options.setting(
     "--points",
-    type=click.Choice(["best3", "all"]),
-    default="best3",
-    show_default=True,
-    help="best3: best triple of powers by RMSD; all: least squares on all N points.",
+    click.Choice(["best3", "all"]),
+    "best3",
+    "best3: best triple of powers by RMSD; all: least squares on all N points.",
 )
-@click.option(
-    "--interp",
-    type=click.Choice(["linear", "cubic"]),
-    default="linear",
-    show_default=True,
-    help="Interpolation used to move the moving image for the RMSD.",
+@options.setting(
+    "--interp", click.Choice(["linear", "cubic"]), "linear", "Interpolation used to move the moving image for the RMSD."
 )
-@threads_option
-@quiet_option
-@all_or_nothing("output", "itk_out", "elastix_out")  # checked now, renamed into place together at the end
+@options.threads_option
+@options.quiet_option
+@options.all_or_nothing("output", "itk_out", "elastix_out")  # checked now, renamed into place together at the end
 def estimate(
     reference: Path,
     moving: tuple[Path, ...],
     output: Path,
-    estimation: EstimationOptions,
+    estimation: options.EstimationOptions,
     itk_out: Path | None,
     elastix_out: Path | None,
     points: str,

@@ -12,15 +12,8 @@ from pathlib import Path
 import click
 import numpy as np
 
+from gcomreg.cli import options
 from gcomreg.cli.console import out_console, progress_bar
-from gcomreg.cli.options import (
-    OsemOptions,
-    all_or_nothing,
-    mu_option,
-    quiet_option,
-    recon_options,
-    threads_option,
-)
 from gcomreg.errors import InputError
 from gcomreg.io.images import read_mu_map, read_projection_file, read_volume
 from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
@@ -85,56 +78,38 @@ def motion_set(result: object, *, source: str) -> MotionSet:
     "estimate-projections",
     short_help="Motion inside one acquisition: find the steps, fit each segment's pose.",
 )
-@click.argument("projections", type=click.Path(path_type=Path))
-@mu_option(required=False, pose="in the pose of the first segment [default: no attenuation]")
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Motion file (gcomreg-motion/1): one frame per state, frame 0 the identity.",
-)
+@click.argument("projections", type=options.PATH)
+@options.mu_option(required=False, pose="in the pose of the first segment [default: no attenuation]")
+@options.output_option("Motion file (gcomreg-motion/1): one frame per state, frame 0 the identity.", kind=options.FILE)
 @click.option(
     "--schedule",
     "schedule_path",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=options.FILE,
     default=None,
     help="Schedule (gcomreg-schedule/1) whose timing gives the segments (0/1 weights; its "
     "states are ignored) [default: detect the steps].",
 )
 @click.option(
     "--schedule-out",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=options.FILE,
     default=None,
     help="Write the schedule (segments and estimated states), ready for recon-mc --motion.",
 )
 @click.option(
     "--reference-image",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=options.FILE,
     default=None,
     help="Starting reference image (first segment's pose) [default: the uncorrected OSEM].",
 )
-@click.option(
-    "--rounds", type=click.IntRange(min=1), default=6, show_default=True, help="Rounds of fit ⇄ motion-modelled OSEM."
+@options.setting("--rounds", click.IntRange(min=1), 6, "Rounds of fit ⇄ motion-modelled OSEM.")
+@options.setting(
+    "--min-step-mm", click.FloatRange(min=0), 1.0, "Detection: smallest translation change reported as a step (mm)."
 )
-@click.option(
-    "--min-step-mm",
-    type=click.FloatRange(min=0),
-    default=1.0,
-    show_default=True,
-    help="Detection: smallest translation change reported as a step (mm).",
-)
-@click.option(
-    "--min-segment",
-    type=click.IntRange(min=1),
-    default=3,
-    show_default=True,
-    help="Detection: shortest segment (time steps).",
-)
-@recon_options(ac=False, scatter=False)
-@threads_option
-@quiet_option
-@all_or_nothing("output", "schedule_out")  # both checked before the search, written together
+@options.setting("--min-segment", click.IntRange(min=1), 3, "Detection: shortest segment (time steps).")
+@options.recon_options(ac=False, scatter=False)
+@options.threads_option
+@options.quiet_option
+@options.all_or_nothing("output", "schedule_out")  # both checked before the search, written together
 def estimate_projections(
     projections: Path,
     mu_path: Path | None,
@@ -145,7 +120,7 @@ def estimate_projections(
     rounds: int,
     min_step_mm: float,
     min_segment: int,
-    osem: OsemOptions,
+    osem: options.OsemOptions,
     threads: int | None,
     quiet: bool,
 ) -> None:

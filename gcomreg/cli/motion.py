@@ -19,6 +19,7 @@ from pathlib import Path
 
 import click
 
+from gcomreg.cli import options
 from gcomreg.errors import InputError
 from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
 
@@ -92,10 +93,8 @@ def motion() -> None:
 
 
 @motion.command("invert")
-@click.argument("motion_file", type=click.Path(path_type=Path))
-@click.option(
-    "-o", "--output", required=True, type=click.Path(path_type=Path), help="Motion file of the inverses ('-': stdout)."
-)
+@click.argument("motion_file", type=options.PATH)
+@options.output_option("Motion file of the inverses ('-': stdout).")
 @click.option("--frame", type=click.IntRange(min=0), default=None, help="Only frame K (from 0).")
 def invert_cmd(motion_file: Path, output: Path, frame: int | None) -> None:
     """Invert every frame of MOTION_FILE: the motion from the moving image back to the reference.
@@ -110,15 +109,9 @@ def invert_cmd(motion_file: Path, output: Path, frame: int | None) -> None:
 
 
 @motion.command("compose")
-@click.argument("first", type=click.Path(path_type=Path))
-@click.argument("second", type=click.Path(path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(path_type=Path),
-    help="Motion file of the compositions ('-': stdout).",
-)
+@click.argument("first", type=options.PATH)
+@click.argument("second", type=options.PATH)
+@options.output_option("Motion file of the compositions ('-': stdout).")
 def compose_cmd(first: Path, second: Path, output: Path) -> None:
     """Apply FIRST, then SECOND: each output frame is SECOND_k @ FIRST_k.
 
@@ -133,23 +126,23 @@ def compose_cmd(first: Path, second: Path, output: Path) -> None:
 
 
 @motion.command("export")
-@click.argument("motion_file", type=click.Path(path_type=Path))
+@click.argument("motion_file", type=options.PATH)
 @click.option(
     "--ants",
     "ants_out",
-    type=click.Path(path_type=Path),
+    type=options.PATH,
     help="ITK MATLAB transform (.mat, MatrixOffsetTransformBase_double_3_3) for antsApplyTransforms.",
 )
-@click.option("--itk", "itk_out", type=click.Path(path_type=Path), help="ITK text transform (.tfm).")
+@click.option("--itk", "itk_out", type=options.PATH, help="ITK text transform (.tfm).")
 @click.option(
     "--elastix",
     "elastix_out",
-    type=click.Path(path_type=Path),
+    type=options.PATH,
     help="elastix TransformParameters file for transformix (needs --reference).",
 )
 @click.option(
     "--reference",
-    type=click.Path(path_type=Path),
+    type=options.PATH,
     help="The reference image (its grid is the output grid of transformix).",
 )
 @click.option("--frame", type=click.IntRange(min=0), default=None, help="Only frame K (from 0).")

@@ -34,6 +34,9 @@ import click
 from gcomreg.io.atomic import output_transaction
 
 __all__ = [
+    "FILE",
+    "FOLDER",
+    "PATH",
     "EstimationOptions",
     "ImageOutput",
     "OsemOptions",
@@ -45,11 +48,13 @@ __all__ = [
     "image_output_options",
     "image_write_options",
     "mu_option",
+    "output_option",
     "overwrite_option",
     "parse_sigmas",
     "phantom_grid_options",
     "quiet_option",
     "recon_options",
+    "setting",
     "threads_option",
 ]
 
@@ -61,6 +66,27 @@ def apply_options(f: F, options: list[Callable[[Any], Any]]) -> F:
     for opt in reversed(options):
         f = opt(f)
     return f
+
+
+#: The types of file parameters (values :class:`pathlib.Path`): any path (a file, or a folder
+#: of DICOM files), a file (an existing folder is refused) and a folder (an existing file is refused).
+PATH = click.Path(path_type=Path)
+FILE = click.Path(dir_okay=False, path_type=Path)
+FOLDER = click.Path(file_okay=False, path_type=Path)
+
+
+def output_option(help: str, *, name: str = "output", kind: click.Path = PATH) -> Callable[[F], F]:
+    """``-o/--output`` (required): the command's main output, a ``kind`` path, as parameter ``name``."""
+    return click.option("-o", "--output", name, required=True, type=kind, help=help)
+
+
+def setting(decl: str, kind: click.ParamType, default: Any, help: str, *, name: str | None = None) -> Callable[[F], F]:
+    """An option taking a number or a choice, whose default ``--help`` shows:
+    ``setting("--rounds", click.IntRange(min=1), 6, "Rounds.")`` is ``click.option("--rounds",
+    type=click.IntRange(min=1), default=6, show_default=True, help="Rounds.")``; ``name`` is the
+    parameter's name where it is not the option's."""
+    decls = (decl,) if name is None else (decl, name)
+    return click.option(*decls, type=kind, default=default, show_default=True, help=help)
 
 
 #: ``-q/--quiet`` (parameter ``quiet``): results go to files only; errors and warnings still show.
@@ -98,7 +124,7 @@ format_option = click.option(
 #: ``--like DICOM``: the identifiers DICOM output carries.
 like_option = click.option(
     "--like",
-    type=click.Path(path_type=Path),
+    type=PATH,
     default=None,
     help="DICOM file or folder whose patient, study and frame of reference DICOM output "
     "carries (default: new identifiers).",
@@ -200,14 +226,8 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
     from gcomreg.recon import DEW_K_DEFAULT, SCATTER_METHODS  # only the commands that reconstruct load it
 
     opts: list[Callable[[Any], Any]] = [
-        click.option("--iterations", type=click.IntRange(min=1), default=6, show_default=True, help="OSEM iterations."),
-        click.option(
-            "--subsets",
-            type=click.IntRange(min=1),
-            default=10,
-            show_default=True,
-            help="OSEM subsets (1 = MLEM); at most the number of views.",
-        ),
+        setting("--iterations", click.IntRange(min=1), 6, "OSEM iterations."),
+        setting("--subsets", click.IntRange(min=1), 10, "OSEM subsets (1 = MLEM); at most the number of views."),
     ]
     if ac:
         opts.append(click.option("--no-ac", is_flag=True, help="No attenuation correction even if --mu is given."))
@@ -222,19 +242,14 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
     ]
     if scatter:
         opts += [
-            click.option(
+            setting(
                 "--scatter",
-                type=click.Choice(SCATTER_METHODS),
-                default="none",
-                show_default=True,
-                help="Scatter estimate added to the forward model: dual (dew) or triple (tew) energy window.",
+                click.Choice(SCATTER_METHODS),
+                "none",
+                "Scatter estimate added to the forward model: dual (dew) or triple (tew) energy window.",
             ),
-            click.option(
-                "--dew-k",
-                type=click.FloatRange(min=0),
-                default=DEW_K_DEFAULT,
-                show_default=True,
-                help="DEW factor k: scatter = k · lower-window counts.",
+            setting(
+                "--dew-k", click.FloatRange(min=0), DEW_K_DEFAULT, "DEW factor k: scatter = k · lower-window counts."
             ),
         ]
 
@@ -265,13 +280,7 @@ def phantom_grid_options(f: F) -> F:
     return apply_options(
         f,
         [
-            click.option(
-                "--size",
-                type=click.IntRange(min=8, max=512),
-                default=64,
-                show_default=True,
-                help="Grid of N×N×N voxels (and a detector of N×N bins).",
-            ),
+            setting("--size", click.IntRange(min=8, max=512), 64, "Grid of N×N×N voxels (and a detector of N×N bins)."),
             click.option(
                 "--voxel-mm",
                 type=click.FloatRange(min=0, min_open=True),
@@ -285,12 +294,11 @@ def phantom_grid_options(f: F) -> F:
                 default=None,
                 help="Cardiac state of the gated phantom [default: ed].",
             ),
-            click.option(
+            setting(
                 "--supersample",
-                type=click.IntRange(min=1, max=6),
-                default=3,
-                show_default=True,
-                help="Sub-samples per axis and voxel (partial volume at edges).",
+                click.IntRange(min=1, max=6),
+                3,
+                "Sub-samples per axis and voxel (partial volume at edges).",
             ),
         ],
     )
@@ -361,12 +369,11 @@ def estimation_options(*, refine_default: bool) -> Callable[[F], F]:
     return lambda f: apply_options(
         bundle("estimation", EstimationOptions, keys)(f),
         [
-            click.option(
+            setting(
                 "--method",
-                type=click.Choice(["gcom", "pa"]),
-                default="gcom",
-                show_default=True,
-                help="gcom: generalized centre-of-mass points (Feng 2006); pa: principal axes.",
+                click.Choice(["gcom", "pa"]),
+                "gcom",
+                "gcom: generalized centre-of-mass points (Feng 2006); pa: principal axes.",
             ),
             click.option(
                 "--refine/--no-refine",
@@ -374,26 +381,18 @@ def estimation_options(*, refine_default: bool) -> Callable[[F], F]:
                 show_default=True,
                 help="Refine the estimate by minimising the RMSD over the six rigid parameters.",
             ),
-            click.option(
+            setting(
                 "--refine-sigma",
-                type=click.FloatRange(min=0),
-                default=1.0,
-                show_default=True,
-                help="Presmoothing (voxels) of both images inside the refinement objective.",
+                click.FloatRange(min=0),
+                1.0,
+                "Presmoothing (voxels) of both images inside the refinement objective.",
             ),
-            click.option(
-                "--powers",
-                type=click.IntRange(min=3, max=12),
-                default=5,
-                show_default=True,
-                help="Number N of GCOM power functions I^1..I^N.",
-            ),
-            click.option(
+            setting("--powers", click.IntRange(min=3, max=12), 5, "Number N of GCOM power functions I^1..I^N."),
+            setting(
                 "--sigmas",
-                type=Sigmas(),
-                default="0:5.5:0.5",
-                show_default=True,
-                help="GCOM presmoothing sigmas in voxels: START:STOP:STEP or a comma list.",
+                Sigmas(),
+                "0:5.5:0.5",
+                "GCOM presmoothing sigmas in voxels: START:STOP:STEP or a comma list.",
             ),
         ],
     )
@@ -407,6 +406,6 @@ def mu_option(*, required: bool, pose: str) -> Callable[[F], F]:
         "--mu",
         "mu_path",
         required=required,
-        type=click.Path(dir_okay=False, path_type=Path),
+        type=FILE,
         help=f"μ-map in cm⁻¹ at 140 keV (any image format gcomreg reads) on the projections' image grid; {pose}.",
     )

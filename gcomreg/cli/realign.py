@@ -6,17 +6,9 @@ from pathlib import Path
 
 import click
 
+from gcomreg.cli import options
 from gcomreg.cli.console import err_console, out_console, progress_bar
 from gcomreg.cli.estimate import _table
-from gcomreg.cli.options import (
-    EstimationOptions,
-    OsemOptions,
-    estimation_options,
-    mu_option,
-    quiet_option,
-    recon_options,
-    threads_option,
-)
 from gcomreg.errors import InputError
 from gcomreg.io.atomic import full_suffix, output_transaction
 from gcomreg.io.images import read_mu_map, read_projection_file, write_image
@@ -59,67 +51,56 @@ def _round_line(r: RealignRound, tol_deg: float, tol_mm: float) -> str:
 
 
 @click.command(short_help="One μ-map for all poses: reconstruct and estimate until the motion settles.")
-@click.argument("reference", type=click.Path(path_type=Path))
-@click.argument("moving", nargs=-1, required=True, type=click.Path(path_type=Path))
-@mu_option(required=True, pose="in the REFERENCE acquisition's pose, for every acquisition")
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(path_type=Path),
-    help="Motion file (JSON, gcomreg-motion/1; one frame per moving acquisition, plus the "
-    "'realign' history); '-' writes it to stdout.",
+@click.argument("reference", type=options.PATH)
+@click.argument("moving", nargs=-1, required=True, type=options.PATH)
+@options.mu_option(required=True, pose="in the REFERENCE acquisition's pose, for every acquisition")
+@options.output_option(
+    "Motion file (JSON, gcomreg-motion/1; one frame per moving acquisition, plus the "
+    "'realign' history); '-' writes it to stdout."
 )
-@estimation_options(refine_default=True)
-@click.option(
+@options.estimation_options(refine_default=True)
+@options.setting(
     "--start",
-    type=click.Choice(STARTS),
-    default=DEFAULT_START,
-    show_default=True,
-    help="First motion: nac estimates it from images without attenuation correction; "
+    click.Choice(STARTS),
+    DEFAULT_START,
+    "First motion: nac estimates it from images without attenuation correction; "
     "identity starts from the μ-map as given (see docs/reconstruction.md for why nac).",
 )
-@click.option(
-    "--rounds",
-    type=click.IntRange(min=1),
-    default=DEFAULT_ROUNDS,
-    show_default=True,
-    help="At most this many rounds of reconstruct + estimate.",
+@options.setting(
+    "--rounds", click.IntRange(min=1), DEFAULT_ROUNDS, "At most this many rounds of reconstruct + estimate."
 )
-@click.option(
+@options.setting(
     "--tol-deg",
-    type=click.FloatRange(min=0),
-    default=DEFAULT_TOL_DEG,
-    show_default=True,
-    help="Stop when no motion's rotation changed by this many degrees in a round ...",
+    click.FloatRange(min=0),
+    DEFAULT_TOL_DEG,
+    "Stop when no motion's rotation changed by this many degrees in a round ...",
 )
-@click.option(
+@options.setting(
     "--tol-mm",
-    type=click.FloatRange(min=0),
-    default=DEFAULT_TOL_MM,
-    show_default=True,
-    help="... and no motion moved the μ-map's voxels by this many mm on average.",
+    click.FloatRange(min=0),
+    DEFAULT_TOL_MM,
+    "... and no motion moved the μ-map's voxels by this many mm on average.",
 )
-@recon_options(ac=False)
+@options.recon_options(ac=False)
 @click.option(
     "--recon-dir",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=options.FOLDER,
     help="Keep the last round's reconstructions here (DIR/<stem>.nii.gz per acquisition); "
     "the motion file then names them.",
 )
-@threads_option
-@quiet_option
+@options.threads_option
+@options.quiet_option
 def realign_cmd(
     reference: Path,
     moving: tuple[Path, ...],
     mu_path: Path,
     output: Path,
-    estimation: EstimationOptions,
+    estimation: options.EstimationOptions,
     start: str,
     rounds: int,
     tol_deg: float,
     tol_mm: float,
-    osem: OsemOptions,
+    osem: options.OsemOptions,
     recon_dir: Path | None,
     threads: int | None,
     quiet: bool,

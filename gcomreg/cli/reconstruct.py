@@ -10,17 +10,8 @@ from typing import Any
 import click
 import numpy as np
 
+from gcomreg.cli import options
 from gcomreg.cli.console import out_console, progress_bar
-from gcomreg.cli.options import (
-    ImageOutput,
-    OsemOptions,
-    apply_options,
-    image_output_options,
-    mu_option,
-    quiet_option,
-    recon_options,
-    threads_option,
-)
 from gcomreg.errors import FileFormatError, InputError
 from gcomreg.geometry import ProjectionData
 from gcomreg.io.atomic import full_suffix, output_transaction
@@ -34,26 +25,21 @@ from gcomreg.volume import Volume
 
 def _osem_options(fn: Callable[..., Any]) -> Callable[..., Any]:
     """Options of ``reconstruct`` and ``recon-mc``: the output, the μ-map and the shared blocks."""
-    return apply_options(
+    return options.apply_options(
         fn,
         [
-            click.option(
-                "-o",
-                "--output",
-                required=True,
-                type=click.Path(path_type=Path),
-                help="Output image on the acquisition's image grid: .nii/.nii.gz, .hv (STIR Interfile), or .dcm / "
-                "a folder for DICOM NM.",
+            options.output_option(
+                "Output image on the acquisition's image grid: .nii/.nii.gz, .hv (STIR Interfile), or .dcm / "
+                "a folder for DICOM NM."
             ),
-            mu_option(required=False, pose="enables attenuation correction"),
-            recon_options(),
-            click.option(
+            options.mu_option(required=False, pose="enables attenuation correction"),
+            options.recon_options(),
+            options.setting(
                 "--postfilter",
-                "postfilter_mm",
-                type=click.FloatRange(min=0),
-                default=0.0,
-                show_default=True,
-                help="Gaussian post-filter FWHM in mm (0: none).",
+                click.FloatRange(min=0),
+                0.0,
+                "Gaussian post-filter FWHM in mm (0: none).",
+                name="postfilter_mm",
             ),
             click.option(
                 "--save-every",
@@ -61,9 +47,9 @@ def _osem_options(fn: Callable[..., Any]) -> Callable[..., Any]:
                 default=None,
                 help="Also save every K-th iteration as OUTPUT_iterNNN.nii.gz (post-filtered).",
             ),
-            threads_option,
-            quiet_option,
-            image_output_options,
+            options.threads_option,
+            options.quiet_option,
+            options.image_output_options,
         ],
     )
 
@@ -92,7 +78,7 @@ def states_from(ms: MotionSet, schedule: MotionSchedule, *, source: Path) -> Mot
     return schedule.with_states(tuple(motions))
 
 
-def _check_output(output: Path, image_out: ImageOutput) -> None:
+def _check_output(output: Path, image_out: options.ImageOutput) -> None:
     """The output (and the ``--save-every`` files beside it) can be written: checked before
     the reconstruction, which then writes them all or none (:func:`output_transaction`)."""
     s = str(output).lower()
@@ -137,12 +123,12 @@ def _run_osem(
     mu_moved_by: str | None = None,
     output: Path,
     mu_path: Path | None,
-    osem: OsemOptions,
+    osem: options.OsemOptions,
     postfilter_mm: float,
     save_every: int | None,
     threads: int | None,
     quiet: bool,
-    image_out: ImageOutput,
+    image_out: options.ImageOutput,
 ) -> None:
     """The body both commands share: read, ``solver(data)(**osem kwargs)``, write all or nothing, summary."""
     data = read_projection_file(projections)
@@ -167,7 +153,7 @@ def _run_osem(
     "reconstruct",
     short_help="OSEM reconstruction with attenuation, resolution and scatter modelling.",
 )
-@click.argument("projections", type=click.Path(path_type=Path))
+@click.argument("projections", type=options.PATH)
 @click.option(
     "--mu-motion",
     "mu_motion_spec",
@@ -205,27 +191,26 @@ def reconstruct_cmd(projections: Path, mu_motion_spec: str | None, **common: Any
 
 
 @click.command("recon-mc", short_help="OSEM that models known rigid motion per view (motion compensation).")
-@click.argument("projections", type=click.Path(path_type=Path))
+@click.argument("projections", type=options.PATH)
 @click.option(
     "--motion",
     "schedule_path",
     required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=options.FILE,
     help="Motion schedule (JSON, gcomreg-schedule/1): states and per-view weights.",
 )
 @click.option(
     "--states-from",
     "states_path",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=options.FILE,
     help="Motion file (gcomreg-motion/1) whose frames replace the schedule's states, in order "
     "(with one frame fewer, state 1 is the motion file's reference).",
 )
-@click.option(
+@options.setting(
     "--interp",
-    type=click.Choice(["gaussian", "linear"]),
-    default="gaussian",
-    show_default=True,
-    help="Interpolation that moves the image: 3-D Gaussian (paper ref. [20]) or trilinear.",
+    click.Choice(["gaussian", "linear"]),
+    "gaussian",
+    "Interpolation that moves the image: 3-D Gaussian (paper ref. [20]) or trilinear.",
 )
 @_osem_options
 def recon_mc_cmd(projections: Path, schedule_path: Path, states_path: Path | None, interp: str, **common: Any) -> None:

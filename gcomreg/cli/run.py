@@ -20,9 +20,9 @@ from rich.progress import (
 )
 from rich.table import Table
 
+from gcomreg.cli import options
 from gcomreg.cli.catalog import ClickCatalog
 from gcomreg.cli.console import err_console, out_console
-from gcomreg.cli.options import quiet_option
 from gcomreg.workflow.batch import (
     SubjectSummary,
     plan_batch,
@@ -230,12 +230,12 @@ def _executor(scheduler: str | None, jobs: int | None, catalog: ClickCatalog) ->
 
 
 @click.command(short_help="Run a workflow (YAML): skipping, matrix, batches, Dask.")
-@click.argument("workflow", type=click.Path(dir_okay=False, path_type=Path))
+@click.argument("workflow", type=options.FILE)
 @click.option(
     "-o",
     "--out",
     "out_dir",
-    type=click.Path(file_okay=False, path_type=Path),
+    type=options.FOLDER,
     help="Output folder (default: out/<workflow name>); relative step paths resolve inside it.",
 )
 @click.option(
@@ -258,7 +258,7 @@ def _executor(scheduler: str | None, jobs: int | None, catalog: ClickCatalog) ->
 @click.option("--dry-run", is_flag=True, help="Validate, print the plan (run or skip, and why), exit.")
 @click.option(
     "--subjects",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=options.FILE,
     help="CSV with a 'subject' (or 'id') column: one run per row into OUT/<subject>/, the "
     "other columns setting workflow variables; writes OUT/summary.csv.",
 )
@@ -274,7 +274,7 @@ def _executor(scheduler: str | None, jobs: int | None, catalog: ClickCatalog) ->
     help="Time limit of every step without its own 'timeout:' (seconds, or 90s, 10m, 2h): a "
     "step running longer is ended and fails.",
 )
-@quiet_option
+@options.quiet_option
 def run(
     workflow: Path,
     out_dir: Path | None,

@@ -24,16 +24,8 @@ from typing import Any, ClassVar, Literal, cast
 import click
 import numpy as np
 
+from gcomreg.cli import options
 from gcomreg.cli.console import out_console, progress_bar
-from gcomreg.cli.options import (
-    apply_options,
-    bundle,
-    format_option,
-    mu_option,
-    overwrite_option,
-    phantom_grid_options,
-    quiet_option,
-)
 from gcomreg.errors import InputError
 from gcomreg.geometry import AcquisitionGeometry, check_mu_map_units
 from gcomreg.io.atomic import check_writable, full_suffix, output_transaction
@@ -79,13 +71,7 @@ _OVERSAMPLE_HELP = {
 
 
 def _oversample_option(command: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    return click.option(
-        "--oversample",
-        type=click.IntRange(min=1, max=4),
-        default=1,
-        show_default=True,
-        help=_OVERSAMPLE_HELP[command],
-    )
+    return options.setting("--oversample", click.IntRange(min=1, max=4), 1, _OVERSAMPLE_HELP[command])
 
 
 # --------------------------------------------------------------------------- shared options
@@ -122,17 +108,13 @@ def _orbit_options(defaults: bool) -> Callable[[Callable[..., Any]], Callable[..
             help="Gantry angle of the first view (0 = detector anterior, 90 = patient's right; "
             "a cardiac 180° arc from LPO 45° to RAO 45° starts at 225)." + note(0.0),
         ),
-        click.option(
-            "--radius-mm",
-            type=click.FloatRange(min=0, min_open=True),
-            default=250.0,
-            show_default=True,
-            help="Rotation axis to collimator face (mm).",
+        options.setting(
+            "--radius-mm", click.FloatRange(min=0, min_open=True), 250.0, "Rotation axis to collimator face (mm)."
         ),
     ]
 
     keys = ("n_views", "arc_deg", "heads", "start_deg", "radius_mm")
-    return lambda f: apply_options(bundle("orbit", dict, keys)(f), opts)
+    return lambda f: options.apply_options(options.bundle("orbit", dict, keys)(f), opts)
 
 
 class Counts(click.ParamType):
@@ -196,31 +178,23 @@ def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
             is_flag=True,
             help="Add photopeak scatter and a lower scatter window (120 keV, 5%).",
         ),
-        click.option(
-            "--scatter-fraction",
-            type=click.FloatRange(min=0),
-            default=0.3,
-            show_default=True,
-            help="Photopeak scatter over primary counts.",
-        ),
-        click.option(
+        options.setting("--scatter-fraction", click.FloatRange(min=0), 0.3, "Photopeak scatter over primary counts."),
+        options.setting(
             "--scatter-fwhm-mm",
-            type=click.FloatRange(min=0, min_open=True),
-            default=70.0,
-            show_default=True,
-            help="FWHM of the scatter blur in the detector plane (mm).",
+            click.FloatRange(min=0, min_open=True),
+            70.0,
+            "FWHM of the scatter blur in the detector plane (mm).",
         ),
         click.option(
             "--upper-window",
             is_flag=True,
             help="With --scatter, also an upper window (155-161 keV) for triple-window correction.",
         ),
-        click.option(
+        options.setting(
             "--upper-to-lower",
-            type=click.FloatRange(min=0),
-            default=0.0,
-            show_default=True,
-            help="Scatter spectrum height in the upper window relative to the lower one.",
+            click.FloatRange(min=0),
+            0.0,
+            "Scatter spectrum height in the upper window relative to the lower one.",
         ),
     ]
     keys = (
@@ -234,7 +208,7 @@ def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
         "upper_window",
         "upper_to_lower",
     )
-    return apply_options(bundle("counts", _counts, keys)(f), [*opts, quiet_option])
+    return options.apply_options(options.bundle("counts", _counts, keys)(f), [*opts, options.quiet_option])
 
 
 @dataclass(frozen=True)
@@ -343,15 +317,8 @@ def simulate() -> None:
 
 @simulate.command("phantom", short_help="Write a phantom's activity, μ-map, labels and true motion.")
 @click.argument("name", type=click.Choice(PHANTOM_NAMES))
-@click.option(
-    "-o",
-    "--output",
-    "outdir",
-    required=True,
-    type=click.Path(file_okay=False, path_type=Path),
-    help="Output folder (created if needed).",
-)
-@phantom_grid_options
+@options.output_option("Output folder (created if needed).", name="outdir", kind=options.FOLDER)
+@options.phantom_grid_options
 @click.option(
     "--rotate-deg",
     nargs=3,
@@ -383,9 +350,9 @@ def simulate() -> None:
     default=None,
     help="Use the paper's K-th pose of the phantom instead (1 = reference).",
 )
-@format_option
-@quiet_option
-@overwrite_option
+@options.format_option
+@options.quiet_option
+@options.overwrite_option
 def phantom(
     name: str,
     outdir: Path,
@@ -501,26 +468,23 @@ def _phantom_files(
 
 
 @simulate.command("project", short_help="Project activity images into SPECT projections.")
-@click.argument("activity", type=click.Path(dir_okay=False, path_type=Path))
-@mu_option(required=True, pose="the activity's grid")
+@click.argument("activity", type=options.FILE)
+@options.mu_option(required=True, pose="the activity's grid")
 @click.option(
     "--heart",
     "heart_path",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=options.FILE,
     default=None,
     help="The heart's part of the activity (heart.nii.gz of 'simulate phantom'), for --counts-heart.",
 )
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
+@options.output_option(
+    "Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
     ".h00 (SIMIND-style Interfile, data in .a00) or .hs (STIR Interfile, data in .s).",
+    kind=options.FILE,
 )
 @_orbit_options(True)
 @_counts_options
-@overwrite_option
+@options.overwrite_option
 @_oversample_option("project")
 def project(
     activity: Path,
@@ -587,18 +551,15 @@ def project(
 
 @simulate.command("acquisition", short_help="Simulate a (motion-present) acquisition of a phantom.")
 @click.argument("name", type=click.Choice(PHANTOM_NAMES))
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
+@options.output_option(
+    "Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
     ".h00 (SIMIND-style Interfile, data in .a00) or .hs (STIR Interfile, data in .s).",
+    kind=options.FILE,
 )
 @click.option(
     "--states",
     "states_path",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=options.FILE,
     default=None,
     help="Motion file whose frames are the motion states (reference → state) [default: the "
     "paper's states of the phantom].",
@@ -626,23 +587,17 @@ def project(
     help="With --schedule step: the time steps (views per head, from 0) at which the object "
     "moves to the next state; all heads move together.",
 )
-@click.option(
-    "--period-steps",
-    type=click.IntRange(min=1),
-    default=1,
-    show_default=True,
-    help="Time steps per state of the periodic schedule.",
-)
-@phantom_grid_options
+@options.setting("--period-steps", click.IntRange(min=1), 1, "Time steps per state of the periodic schedule.")
+@options.phantom_grid_options
 @click.option(
     "--schedule-out",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=options.FILE,
     default=None,
     help="Schedule file (gcomreg-schedule/1) [default: OUTPUT stem + _schedule.json].",
 )
 @click.option(
     "--tracker-out",
-    type=click.Path(dir_okay=False, path_type=Path),
+    type=options.FILE,
     default=None,
     help="Tracker-like motion file (gcomreg-motion/1) [default: OUTPUT stem + _tracker.json].",
 )
@@ -657,7 +612,7 @@ def project(
 )
 @_orbit_options(False)
 @_counts_options
-@overwrite_option
+@options.overwrite_option
 @_oversample_option("acquisition")
 def acquisition(
     name: str,
@@ -839,14 +794,8 @@ def _summary(output: Path, total: float, heart: float | None, seed: int | None, 
 
 
 @simulate.command("noise", short_help="Poisson noise on noise-free simulated projections.")
-@click.argument("projections", type=click.Path(path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Noisy projections: .nii.gz (+ .json sidecar) or .dcm (DICOM NM TOMO).",
-)
+@click.argument("projections", type=options.PATH)
+@options.output_option("Noisy projections: .nii.gz (+ .json sidecar) or .dcm (DICOM NM TOMO).", kind=options.FILE)
 @click.option(
     "--counts-heart",
     type=Counts(),
@@ -865,7 +814,7 @@ def _summary(output: Path, total: float, heart: float | None, seed: int | None, 
     required=True,
     help="Seed of the Poisson noise: an integer, or any text (hashed to an integer).",
 )
-@quiet_option
+@options.quiet_option
 def noise(
     projections: Path,
     output: Path,

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import click
 
+from gcomreg.cli import options
 from gcomreg.cli.console import err_console
-from gcomreg.cli.options import ImageOutput, image_output_options, quiet_option, threads_option
 from gcomreg.compensate import sum_frames
 from gcomreg.errors import InputError
 from gcomreg.io.frames import FrameRef
@@ -29,43 +29,35 @@ def load_frames(paths: tuple[Path, ...]) -> tuple[list[FrameRef], list[Volume]]:
 
 
 @click.command(name="sum", short_help="Sum frames after moving them back with their motion.")
-@click.argument("frames", nargs=-1, required=True, type=click.Path(path_type=Path))
+@click.argument("frames", nargs=-1, required=True, type=options.PATH)
 @click.option(
     "--motion",
     "motion_file",
-    type=click.Path(path_type=Path),
+    type=options.PATH,
     help="Motion file (gcomreg-motion/1) with a frame for every input image.",
 )
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(path_type=Path),
-    help="Summed image: .nii/.nii.gz, or .dcm / a folder for DICOM NM.",
-)
-@click.option(
+@options.output_option("Summed image: .nii/.nii.gz, or .dcm / a folder for DICOM NM.")
+@options.setting(
     "--interp",
-    type=click.Choice(["gaussian", "linear", "cubic"]),
-    default="gaussian",
-    show_default=True,
-    help="Interpolation used to move the frames (gaussian: 3-D Gaussian, the paper's ref. [20]).",
+    click.Choice(["gaussian", "linear", "cubic"]),
+    "gaussian",
+    "Interpolation used to move the frames (gaussian: 3-D Gaussian, the paper's ref. [20]).",
 )
-@click.option(
+@options.setting(
     "--gaussian-sigma",
-    type=click.FloatRange(min=0.05),
-    default=GAUSSIAN_SIGMA_VOX,
-    show_default=True,
-    help="Width (voxels) of the Gaussian interpolation kernel.",
+    click.FloatRange(min=0.05),
+    GAUSSIAN_SIGMA_VOX,
+    "Width (voxels) of the Gaussian interpolation kernel.",
 )
 @click.option("--no-compensation", is_flag=True, help="Sum the frames as they are (the uncompensated sum).")
 @click.option(
     "--reference",
-    type=click.Path(path_type=Path),
+    type=options.PATH,
     help="Image whose grid the sum is on (default: the first frame's grid).",
 )
-@threads_option
-@quiet_option
-@image_output_options
+@options.threads_option
+@options.quiet_option
+@options.image_output_options
 def sum_command(
     frames: tuple[Path, ...],
     motion_file: Path | None,
@@ -76,7 +68,7 @@ def sum_command(
     reference: Path | None,
     threads: int | None,
     quiet: bool,
-    image_out: ImageOutput,
+    image_out: options.ImageOutput,
 ) -> None:
     """Sum FRAMES on the reference grid, each moved back by its motion (paper Figs. 1, 3, 6).
 
