@@ -39,9 +39,9 @@ def table_outputs(f):
     return options.apply_options(
         options.all_or_nothing("md_path", "csv_path", "json_path")(f),
         [
-            click.option("--md", "md_path", type=options.PATH, help="Also write the table as Markdown."),
-            click.option("--csv", "csv_path", type=options.PATH, help="Also write the table as CSV."),
-            click.option("--json", "json_path", type=options.PATH, help="Also write the table as JSON."),
+            options.path_option("--md", "Also write the table as Markdown.", name="md_path"),
+            options.path_option("--csv", "Also write the table as CSV.", name="csv_path"),
+            options.path_option("--json", "Also write the table as JSON.", name="json_path"),
             options.quiet_option,
         ],
     )
@@ -91,11 +91,7 @@ def compare() -> None:
 @compare.command("images", short_help="RMSD / relative RMSD of images against a reference or truth.")
 @click.argument("reference", type=options.PATH)
 @click.argument("images", nargs=-1, required=True, type=options.PATH)
-@click.option(
-    "--mask",
-    type=options.PATH,
-    help="Restrict the comparison to voxels where this image is > 0 (e.g. a heart label image).",
-)
+@options.path_option("--mask", "Restrict the comparison to voxels where this image is > 0 (e.g. a heart label image).")
 @click.option("--title", default="RMSD against the reference (eq. 3)", show_default=True)
 @table_outputs
 def compare_images(
@@ -158,12 +154,11 @@ def _pair_frames(
 
 @compare.command("motion", short_help="Estimated motion against the true motion.")
 @click.argument("estimate", type=options.PATH)
-@click.option("--truth", required=True, type=options.PATH, help="Motion file with the true motion.")
-@click.option(
+@options.path_option("--truth", "Motion file with the true motion.", required=True)
+@options.path_option(
     "--object",
-    "object_image",
-    type=options.PATH,
-    help="Image whose voxels above --threshold × max are the object (default: the estimate's reference).",
+    "Image whose voxels above --threshold × max are the object (default: the estimate's reference).",
+    name="object_image",
 )
 @options.setting(
     "--threshold", click.FloatRange(0, 1), 0.1, "Object voxels: at least this fraction of the object image's maximum."
@@ -311,10 +306,9 @@ def _lv_mask(path: Path | None, label: str | None, like: Volume) -> np.ndarray |
     return mask
 
 
-lv_mask_option = click.option(
+lv_mask_option = options.path_option(
     "--lv-mask",
-    type=options.PATH,
-    help="Myocardium mask on the first image's grid (voxels > 0; or a label image with --lv-label) for the "
+    "Myocardium mask on the first image's grid (voxels > 0; or a label image with --lv-label) for the "
     "LV axis and centre (default: found in the first image).",
 )
 lv_label_option = click.option(
@@ -462,7 +456,7 @@ def compare_slices(
 @click.option(
     "--per-image-axis", is_flag=True, help="Find the LV axis in every image (default: in the first, used for all)."
 )
-@click.option("--segments-csv", type=options.PATH, help="Also write the 17 segment means as CSV.")
+@options.path_option("--segments-csv", "Also write the 17 segment means as CSV.")
 @click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
 @options.all_or_nothing("output", "segments_csv")
 def compare_polar(

@@ -45,18 +45,14 @@ from gcomreg.io.motionfile import read_motion_file, write_motion_file
     default=None,
     help="Radius of rotation (mm) for NM TOMO input that lacks Radial Position.",
 )
-@click.option(
-    "--reference",
-    type=options.PATH,
-    default=None,
-    help="Motion → registration: the reference DICOM series (default: the motion file's 'reference').",
+@options.path_option(
+    "--reference", "Motion → registration: the reference DICOM series (default: the motion file's 'reference')."
 )
-@click.option(
+@options.path_option(
     "--moving",
-    multiple=True,
-    type=options.PATH,
-    help="Motion → registration: the moving DICOM series, one per motion frame "
+    "Motion → registration: the moving DICOM series, one per motion frame "
     "(default: the motion file's 'moving'; PATH#K selects volume K).",
+    multiple=True,
 )
 @options.quiet_option
 def convert(

@@ -64,15 +64,10 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
 @click.argument("moving", nargs=-1, type=options.PATH)
 @options.output_option("Motion file (JSON, gcomreg-motion/1); '-' writes it to stdout.")
 @options.estimation_options(refine_default=False)
-@click.option(
-    "--itk-out",
-    type=options.PATH,
-    help="Also write an ITK transform (.tfm); with several moving images, FILE_<k>.tfm.",
-)
-@click.option(
+@options.path_option("--itk-out", "Also write an ITK transform (.tfm); with several moving images, FILE_<k>.tfm.")
+@options.path_option(
     "--elastix-out",
-    type=options.PATH,
-    help="Also write an elastix TransformParameters file for transformix (EulerTransform on the "
+    "Also write an elastix TransformParameters file for transformix (EulerTransform on the "
     "reference grid); with several moving images, FILE_<k>.txt.",
 )
 @options.setting(

@@ -81,25 +81,22 @@ def motion_set(result: object, *, source: str) -> MotionSet:
 @click.argument("projections", type=options.PATH)
 @options.mu_option(required=False, pose="in the pose of the first segment [default: no attenuation]")
 @options.output_option("Motion file (gcomreg-motion/1): one frame per state, frame 0 the identity.", kind=options.FILE)
-@click.option(
+@options.path_option(
     "--schedule",
-    "schedule_path",
-    type=options.FILE,
-    default=None,
-    help="Schedule (gcomreg-schedule/1) whose timing gives the segments (0/1 weights; its "
+    "Schedule (gcomreg-schedule/1) whose timing gives the segments (0/1 weights; its "
     "states are ignored) [default: detect the steps].",
+    name="schedule_path",
+    kind=options.FILE,
 )
-@click.option(
+@options.path_option(
     "--schedule-out",
-    type=options.FILE,
-    default=None,
-    help="Write the schedule (segments and estimated states), ready for recon-mc --motion.",
+    "Write the schedule (segments and estimated states), ready for recon-mc --motion.",
+    kind=options.FILE,
 )
-@click.option(
+@options.path_option(
     "--reference-image",
-    type=options.FILE,
-    default=None,
-    help="Starting reference image (first segment's pose) [default: the uncorrected OSEM].",
+    "Starting reference image (first segment's pose) [default: the uncorrected OSEM].",
+    kind=options.FILE,
 )
 @options.setting("--rounds", click.IntRange(min=1), 6, "Rounds of fit ⇄ motion-modelled OSEM.")
 @options.setting(

@@ -127,24 +127,16 @@ def compose_cmd(first: Path, second: Path, output: Path) -> None:
 
 @motion.command("export")
 @click.argument("motion_file", type=options.PATH)
-@click.option(
+@options.path_option(
     "--ants",
-    "ants_out",
-    type=options.PATH,
-    help="ITK MATLAB transform (.mat, MatrixOffsetTransformBase_double_3_3) for antsApplyTransforms.",
+    "ITK MATLAB transform (.mat, MatrixOffsetTransformBase_double_3_3) for antsApplyTransforms.",
+    name="ants_out",
 )
-@click.option("--itk", "itk_out", type=options.PATH, help="ITK text transform (.tfm).")
-@click.option(
-    "--elastix",
-    "elastix_out",
-    type=options.PATH,
-    help="elastix TransformParameters file for transformix (needs --reference).",
+@options.path_option("--itk", "ITK text transform (.tfm).", name="itk_out")
+@options.path_option(
+    "--elastix", "elastix TransformParameters file for transformix (needs --reference).", name="elastix_out"
 )
-@click.option(
-    "--reference",
-    type=options.PATH,
-    help="The reference image (its grid is the output grid of transformix).",
-)
+@options.path_option("--reference", "The reference image (its grid is the output grid of transformix).")
 @click.option("--frame", type=click.IntRange(min=0), default=None, help="Only frame K (from 0).")
 def export_cmd(
     motion_file: Path,

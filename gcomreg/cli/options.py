@@ -51,6 +51,7 @@ __all__ = [
     "output_option",
     "overwrite_option",
     "parse_sigmas",
+    "path_option",
     "phantom_grid_options",
     "quiet_option",
     "recon_options",
@@ -78,6 +79,15 @@ FOLDER = click.Path(file_okay=False, path_type=Path)
 def output_option(help: str, *, name: str = "output", kind: click.Path = PATH) -> Callable[[F], F]:
     """``-o/--output`` (required): the command's main output, a ``kind`` path, as parameter ``name``."""
     return click.option("-o", "--output", name, required=True, type=kind, help=help)
+
+
+def path_option(
+    decl: str, help: str, *, name: str | None = None, kind: click.Path = PATH, **extra: Any
+) -> Callable[[F], F]:
+    """An option naming a file or folder (a ``kind`` path; ``None`` when not given), as parameter
+    ``name`` where it is not the option's; ``extra``: further :func:`click.option` settings."""
+    decls = (decl,) if name is None else (decl, name)
+    return click.option(*decls, type=kind, help=help, **extra)
 
 
 def setting(decl: str, kind: click.ParamType, default: Any, help: str, *, name: str | None = None) -> Callable[[F], F]:

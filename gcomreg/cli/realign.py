@@ -82,11 +82,10 @@ def _round_line(r: RealignRound, tol_deg: float, tol_mm: float) -> str:
     "... and no motion moved the μ-map's voxels by this many mm on average.",
 )
 @options.recon_options(ac=False)
-@click.option(
+@options.path_option(
     "--recon-dir",
-    type=options.FOLDER,
-    help="Keep the last round's reconstructions here (DIR/<stem>.nii.gz per acquisition); "
-    "the motion file then names them.",
+    "Keep the last round's reconstructions here (DIR/<stem>.nii.gz per acquisition); the motion file then names them.",
+    kind=options.FOLDER,
 )
 @options.threads_option
 @options.quiet_option

@@ -192,19 +192,19 @@ def reconstruct_cmd(projections: Path, mu_motion_spec: str | None, **common: Any
 
 @click.command("recon-mc", short_help="OSEM that models known rigid motion per view (motion compensation).")
 @click.argument("projections", type=options.PATH)
-@click.option(
+@options.path_option(
     "--motion",
-    "schedule_path",
+    "Motion schedule (JSON, gcomreg-schedule/1): states and per-view weights.",
+    name="schedule_path",
+    kind=options.FILE,
     required=True,
-    type=options.FILE,
-    help="Motion schedule (JSON, gcomreg-schedule/1): states and per-view weights.",
 )
-@click.option(
+@options.path_option(
     "--states-from",
-    "states_path",
-    type=options.FILE,
-    help="Motion file (gcomreg-motion/1) whose frames replace the schedule's states, in order "
+    "Motion file (gcomreg-motion/1) whose frames replace the schedule's states, in order "
     "(with one frame fewer, state 1 is the motion file's reference).",
+    name="states_path",
+    kind=options.FILE,
 )
 @options.setting(
     "--interp",

@@ -256,11 +256,11 @@ def _executor(scheduler: str | None, jobs: int | None, catalog: ClickCatalog) ->
 )
 @click.option("--force", is_flag=True, help="Run every step, even those that are up to date.")
 @click.option("--dry-run", is_flag=True, help="Validate, print the plan (run or skip, and why), exit.")
-@click.option(
+@options.path_option(
     "--subjects",
-    type=options.FILE,
-    help="CSV with a 'subject' (or 'id') column: one run per row into OUT/<subject>/, the "
+    "CSV with a 'subject' (or 'id') column: one run per row into OUT/<subject>/, the "
     "other columns setting workflow variables; writes OUT/summary.csv.",
+    kind=options.FILE,
 )
 @click.option(
     "--scheduler",

@@ -470,12 +470,11 @@ def _phantom_files(
 @simulate.command("project", short_help="Project activity images into SPECT projections.")
 @click.argument("activity", type=options.FILE)
 @options.mu_option(required=True, pose="the activity's grid")
-@click.option(
+@options.path_option(
     "--heart",
-    "heart_path",
-    type=options.FILE,
-    default=None,
-    help="The heart's part of the activity (heart.nii.gz of 'simulate phantom'), for --counts-heart.",
+    "The heart's part of the activity (heart.nii.gz of 'simulate phantom'), for --counts-heart.",
+    name="heart_path",
+    kind=options.FILE,
 )
 @options.output_option(
     "Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
@@ -556,13 +555,11 @@ def project(
     ".h00 (SIMIND-style Interfile, data in .a00) or .hs (STIR Interfile, data in .s).",
     kind=options.FILE,
 )
-@click.option(
+@options.path_option(
     "--states",
-    "states_path",
-    type=options.FILE,
-    default=None,
-    help="Motion file whose frames are the motion states (reference → state) [default: the "
-    "paper's states of the phantom].",
+    "Motion file whose frames are the motion states (reference → state) [default: the paper's states of the phantom].",
+    name="states_path",
+    kind=options.FILE,
 )
 @click.option(
     "--position",
@@ -589,17 +586,13 @@ def project(
 )
 @options.setting("--period-steps", click.IntRange(min=1), 1, "Time steps per state of the periodic schedule.")
 @options.phantom_grid_options
-@click.option(
-    "--schedule-out",
-    type=options.FILE,
-    default=None,
-    help="Schedule file (gcomreg-schedule/1) [default: OUTPUT stem + _schedule.json].",
+@options.path_option(
+    "--schedule-out", "Schedule file (gcomreg-schedule/1) [default: OUTPUT stem + _schedule.json].", kind=options.FILE
 )
-@click.option(
+@options.path_option(
     "--tracker-out",
-    type=options.FILE,
-    default=None,
-    help="Tracker-like motion file (gcomreg-motion/1) [default: OUTPUT stem + _tracker.json].",
+    "Tracker-like motion file (gcomreg-motion/1) [default: OUTPUT stem + _tracker.json].",
+    kind=options.FILE,
 )
 @click.option(
     "--tracker-jitter",

@@ -30,11 +30,8 @@ def load_frames(paths: tuple[Path, ...]) -> tuple[list[FrameRef], list[Volume]]:
 
 @click.command(name="sum", short_help="Sum frames after moving them back with their motion.")
 @click.argument("frames", nargs=-1, required=True, type=options.PATH)
-@click.option(
-    "--motion",
-    "motion_file",
-    type=options.PATH,
-    help="Motion file (gcomreg-motion/1) with a frame for every input image.",
+@options.path_option(
+    "--motion", "Motion file (gcomreg-motion/1) with a frame for every input image.", name="motion_file"
 )
 @options.output_option("Summed image: .nii/.nii.gz, or .dcm / a folder for DICOM NM.")
 @options.setting(
@@ -50,11 +47,7 @@ def load_frames(paths: tuple[Path, ...]) -> tuple[list[FrameRef], list[Volume]]:
     "Width (voxels) of the Gaussian interpolation kernel.",
 )
 @click.option("--no-compensation", is_flag=True, help="Sum the frames as they are (the uncompensated sum).")
-@click.option(
-    "--reference",
-    type=options.PATH,
-    help="Image whose grid the sum is on (default: the first frame's grid).",
-)
+@options.path_option("--reference", "Image whose grid the sum is on (default: the first frame's grid).")
 @options.threads_option
 @options.quiet_option
 @options.image_output_options
