@@ -91,19 +91,19 @@ def convert(
     kind = data_kind(input_path)
     check_output(output, image_format=image_out.image_format, overwrite=image_out.overwrite)
     with output_transaction():  # projections: the data file and its sidecar, both or neither
-        options = image_out.write_options()
-        image_format = options.pop("image_format")
+        write_opts = image_out.write_options()
+        image_format = write_opts.pop("image_format")
         if series_description is not None:
-            options["series_description"] = series_description
+            write_opts["series_description"] = series_description
         if modality != "NM":
-            options["modality"] = modality
+            write_opts["modality"] = modality
         if kind == "image":
             volumes = read_series(input_path)
-            write_image(output, volumes, image_format=image_format, **options)
+            write_image(output, volumes, image_format=image_format, **write_opts)
             what = f"{len(volumes)} volume(s)"
         elif kind == "projections":
             data = read_projection_file(input_path, radius_mm=radius_mm)
-            write_projection_file(output, data, **options)
+            write_projection_file(output, data, **write_opts)
             g = data.geometry
             what = f"{g.n_views} views x {len(g.windows)} window(s)"
         elif kind == "motion":

@@ -9,6 +9,7 @@ from rich.table import Table
 
 from gcomreg.cli import options
 from gcomreg.cli.console import err_console, out_console, progress_bar
+from gcomreg.cli.records import estimate_record
 from gcomreg.errors import InputError
 from gcomreg.estimate import Estimate, estimate_motion
 from gcomreg.io.atomic import check_writable
@@ -148,18 +149,7 @@ def estimate(
             except InputError as exc:
                 raise InputError(f"{label}: {exc}") from exc
             results.append((label, est))
-            records.append(
-                MotionRecord(
-                    motion=est.motion,
-                    index=index,
-                    moving=label,
-                    method=est.method,
-                    center_mm=tuple(est.center_mm),
-                    rmsd=est.rmsd,
-                    relative_rmsd=est.relative_rmsd,
-                    extra=est.details(),
-                )
-            )
+            records.append(estimate_record(est, index=index, moving=label, extra=est.details()))
     ms = MotionSet(frames=records, reference=str(reference))
     write_motion_file(output, ms)  # staged: renamed into place with the transforms, at the end
     if itk_out is not None:

@@ -8,15 +8,17 @@ laid out; optionally the schedule with the estimated states).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 import numpy as np
 
 from gcomreg.cli import options
 from gcomreg.cli.console import out_console, progress_bar
+from gcomreg.cli.records import state_records
 from gcomreg.errors import InputError
 from gcomreg.io.images import read_mu_map, read_projection_file, read_volume
-from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
+from gcomreg.io.motionfile import MotionSet, write_motion_file
 from gcomreg.io.projections import read_schedule, write_schedule
 from gcomreg.volume import Volume, check_same_grid
 
@@ -29,23 +31,15 @@ def motion_set(result: object, *, source: str) -> MotionSet:
     sched = result.schedule
     labels = np.argmax(sched.weights, axis=1)
     fits = {s + 1: f for s, f in enumerate(result.fits)} if len(result.fits) == sched.n_states - 1 else {}
-    frames = []
-    for k, (name, m) in enumerate(zip(sched.names, result.motions, strict=True)):
-        extra: dict[str, object] = {"views": int(np.sum(labels == k))}
+    extras: list[dict[str, Any]] = []
+    for k in range(sched.n_states):
+        extra: dict[str, Any] = {"views": int(np.sum(labels == k))}
         if k in fits:
             extra["sd_rotation_deg"] = list(fits[k].sd_rotation_deg)
             extra["sd_translation_mm"] = list(fits[k].sd_translation_mm)
             extra["deviance_per_view"] = fits[k].deviance_per_view
-        frames.append(
-            MotionRecord(
-                motion=m,
-                index=k,
-                moving=name,
-                method="baseline" if k == 0 else "projections",
-                center_mm=result.center_mm,
-                extra=extra,
-            )
-        )
+        extras.append(extra)
+    frames = state_records(sched.names, result.motions, method="projections", center_mm=result.center_mm, extras=extras)
     det = result.detection
     info: dict[str, object] = {
         "segments": "detected" if det is not None else "given",
@@ -172,9 +166,7 @@ def estimate_projections(
             labels=labels,
             reference_image=ref,
             rounds=rounds,
-            iterations=osem.iterations,
-            subsets=osem.subsets,
-            resolution_model=osem.resolution_model,
+            **osem.kwargs(scatter=False),
             min_step_mm=min_step_mm,
             min_segment_steps=min_segment,
             names=names,

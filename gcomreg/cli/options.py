@@ -25,7 +25,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -47,6 +47,7 @@ __all__ = [
     "format_option",
     "image_output_options",
     "image_write_options",
+    "keyword_arguments",
     "mu_option",
     "output_option",
     "overwrite_option",
@@ -141,6 +142,12 @@ like_option = click.option(
 )
 
 
+def keyword_arguments(settings: Any, *, leave_out: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The fields of a settings dataclass (but ``leave_out``) as keyword arguments of a core
+    function, the values as they are (:func:`dataclasses.asdict` would turn dataclasses into dicts)."""
+    return {f.name: getattr(settings, f.name) for f in fields(settings) if f.name not in leave_out}
+
+
 def bundle(name: str, make: Callable[..., Any], keys: tuple[str, ...]) -> Callable[[F], F]:
     """Hand the command the parameters ``keys`` as one parameter ``name`` = ``make(**those)``."""
 
@@ -214,16 +221,12 @@ class OsemOptions:
     scatter: str
     dew_k: float
 
-    def kwargs(self) -> dict[str, Any]:
+    def kwargs(self, *, scatter: bool = True) -> dict[str, Any]:
         """Keyword arguments of :func:`gcomreg.recon.reconstruct` (and its relatives) but the μ-map,
-        which the command loads (only when ``attenuation_correction``)."""
-        return {
-            "iterations": self.iterations,
-            "subsets": self.subsets,
-            "resolution_model": self.resolution_model,
-            "scatter": self.scatter,
-            "dew_k": self.dew_k,
-        }
+        which the command loads (only when ``attenuation_correction``); without ``scatter`` those
+        of a core that models no scatter (no ``scatter``, ``dew_k``)."""
+        leave_out = ("attenuation_correction",) if scatter else ("attenuation_correction", "scatter", "dew_k")
+        return keyword_arguments(self, leave_out=leave_out)
 
 
 _RECON_NAMES = ("iterations", "subsets", "no_ac", "no_resolution_model", "scatter", "dew_k")
@@ -356,19 +359,19 @@ class EstimationOptions:
 
     method: str
     refine: bool
-    refine_sigma: float
-    powers: int
-    sigmas: tuple[float, ...]
+    refine_sigma_vox: float
+    n_powers: int
+    sigmas_vox: tuple[float, ...]
 
     def kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`gcomreg.estimate.estimate_motion` and :func:`gcomreg.realign.realign`."""
-        return {
-            "method": self.method,
-            "refine": self.refine,
-            "refine_sigma_vox": self.refine_sigma,
-            "n_powers": self.powers,
-            "sigmas_vox": self.sigmas,
-        }
+        return keyword_arguments(self)
+
+
+def _estimation(
+    method: str, refine: bool, refine_sigma: float, powers: int, sigmas: tuple[float, ...]
+) -> EstimationOptions:
+    return EstimationOptions(method, refine, refine_sigma, powers, sigmas)
 
 
 def estimation_options(*, refine_default: bool) -> Callable[[F], F]:
@@ -377,7 +380,7 @@ def estimation_options(*, refine_default: bool) -> Callable[[F], F]:
     images, handed to the command as one parameter ``estimation`` (:class:`EstimationOptions`)."""
     keys = ("method", "refine", "refine_sigma", "powers", "sigmas")
     return lambda f: apply_options(
-        bundle("estimation", EstimationOptions, keys)(f),
+        bundle("estimation", _estimation, keys)(f),
         [
             setting(
                 "--method",

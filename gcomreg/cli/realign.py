@@ -9,10 +9,11 @@ import click
 from gcomreg.cli import options
 from gcomreg.cli.console import err_console, out_console, progress_bar
 from gcomreg.cli.estimate import _table
+from gcomreg.cli.records import estimate_record
 from gcomreg.errors import InputError
 from gcomreg.io.atomic import full_suffix, output_transaction
 from gcomreg.io.images import read_mu_map, read_projection_file, write_image
-from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
+from gcomreg.io.motionfile import MotionSet, write_motion_file
 from gcomreg.realign import (
     DEFAULT_ROUNDS,
     DEFAULT_START,
@@ -159,16 +160,7 @@ def realign_cmd(
                 write_image(path, Volume(rec.image, rec.affine))
             ref_label, mov_labels = str(kept[0]), [str(p) for p in kept[1:]]
         records = [
-            MotionRecord(
-                motion=e.motion,
-                index=k,
-                moving=label,
-                method=e.method,
-                center_mm=tuple(e.center_mm),
-                rmsd=e.rmsd,
-                relative_rmsd=e.relative_rmsd,
-                extra={"projections": str(proj), **e.details()},
-            )
+            estimate_record(e, index=k, moving=label, extra={"projections": str(proj), **e.details()})
             for k, (label, proj, e) in enumerate(zip(mov_labels, moving, res.estimates, strict=True))
         ]
         history = res.history_json()

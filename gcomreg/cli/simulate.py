@@ -26,6 +26,7 @@ import numpy as np
 
 from gcomreg.cli import options
 from gcomreg.cli.console import out_console, progress_bar
+from gcomreg.cli.records import state_records
 from gcomreg.errors import InputError
 from gcomreg.geometry import AcquisitionGeometry, check_mu_map_units
 from gcomreg.io.atomic import check_writable, full_suffix, output_transaction
@@ -223,13 +224,7 @@ class _Counts:
 
     def kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`gcomreg.simulate.simulate_acquisition` and its phantom variant."""
-        return {
-            "counts_heart": self.counts_heart,
-            "counts_total": self.counts_total,
-            "scatter": self.scatter,
-            "noise": self.noise,
-            "seed": self.seed,
-        }
+        return options.keyword_arguments(self)
 
 
 def _counts(
@@ -746,18 +741,8 @@ def _tracker_file(
     seed: list[int],
 ) -> MotionSet:
     c = (float(center[0]), float(center[1]), float(center[2]))
-    frames = []
-    for k, ((state_name, truth), m) in enumerate(zip(states, measured, strict=True)):
-        frames.append(
-            MotionRecord(
-                motion=m,
-                index=k,
-                moving=state_name,
-                method="baseline" if k == 0 else "tracker",
-                center_mm=c,
-                extra={"truth_matrix": truth.relative_to(states[0][1]).matrix},
-            )
-        )
+    truth = [{"truth_matrix": m.relative_to(states[0][1]).matrix} for _, m in states]
+    frames = state_records([n for n, _ in states], measured, method="tracker", center_mm=c, extras=truth)
     return MotionSet(
         frames=frames,
         reference=states[0][0],
