@@ -15,6 +15,7 @@ Tables print on the terminal and can be written as Markdown, CSV and JSON (``--m
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -35,9 +36,22 @@ from gcomreg.report.tables import ResultTable
 from gcomreg.volume import Volume, check_same_grid, grid_points_mm
 
 
-def table_outputs(f):
+@dataclass(frozen=True)
+class TableOutput:
+    """``--md``, ``--csv``, ``--json`` and ``--quiet`` of the commands that make a table, as the
+    command's parameter ``tables``."""
+
+    md_path: Path | None
+    csv_path: Path | None
+    json_path: Path | None
+    quiet: bool
+
+
+def table_outputs(f: Any) -> Any:
+    """The table outputs (:class:`TableOutput`), written all together or none of them."""
+    keys = ("md_path", "csv_path", "json_path")
     return options.apply_options(
-        options.all_or_nothing("md_path", "csv_path", "json_path")(f),
+        options.all_or_nothing(*keys)(options.bundle("tables", TableOutput, (*keys, "quiet"))(f)),
         [
             options.path_option("--md", "Also write the table as Markdown.", name="md_path"),
             options.path_option("--csv", "Also write the table as CSV.", name="csv_path"),
@@ -47,20 +61,12 @@ def table_outputs(f):
     )
 
 
-def emit(
-    table: ResultTable,
-    *,
-    md_path: Path | None,
-    csv_path: Path | None,
-    json_path: Path | None,
-    quiet: bool,
-    display: ResultTable | None = None,
-) -> None:
+def emit(table: ResultTable, tables: TableOutput, *, display: ResultTable | None = None) -> None:
     """Write ``table`` to the requested files and print it (or the compact ``display`` version)."""
-    for path, fmt in ((md_path, "md"), (csv_path, "csv"), (json_path, "json")):
+    for path, fmt in ((tables.md_path, "md"), (tables.csv_path, "csv"), (tables.json_path, "json")):
         if path is not None:
             write_table(path, table, fmt=fmt)
-    if quiet:
+    if tables.quiet:
         return
     table = display if display is not None else table
     t = Table(title=table.title, title_justify="left")
@@ -99,10 +105,7 @@ def compare_images(
     images: tuple[Path, ...],
     mask: Path | None,
     title: str,
-    md_path: Path | None,
-    csv_path: Path | None,
-    json_path: Path | None,
-    quiet: bool,
+    tables: TableOutput,
 ) -> None:
     """RMSD (paper eq. 3) of each IMAGE against REFERENCE, and the relative RMSD (RMSD divided by
     the reference's mean voxel value). With a truth image as REFERENCE this is the paper's RMSE
@@ -133,7 +136,7 @@ def compare_images(
             "relative RMSD = RMSD / mean reference voxel value (dimensionless)",
         ),
     )
-    emit(table, md_path=md_path, csv_path=csv_path, json_path=json_path, quiet=quiet)
+    emit(table, tables)
 
 
 def _pair_frames(
@@ -171,10 +174,7 @@ def compare_motion(
     object_image: Path | None,
     threshold: float,
     title: str,
-    md_path: Path | None,
-    csv_path: Path | None,
-    json_path: Path | None,
-    quiet: bool,
+    tables: TableOutput,
 ) -> None:
     """Per-axis translations (mm and cm, about the object's centre of mass) and Euler rotations
     (deg) of ESTIMATE and the truth, the angle of the rotation between them, the translation error
@@ -272,14 +272,7 @@ def compare_motion(
         ),
         notes=(*notes, "--md/--csv/--json files hold every column (also cm)"),
     )
-    emit(
-        ResultTable(title=title, columns=cols, rows=tuple(rows), notes=notes),
-        md_path=md_path,
-        csv_path=csv_path,
-        json_path=json_path,
-        quiet=quiet,
-        display=compact,
-    )
+    emit(ResultTable(title=title, columns=cols, rows=tuple(rows), notes=notes), tables, display=compact)
 
 
 def _check_lv_options(path: Path | None, label: str | None) -> None:
@@ -317,6 +310,10 @@ lv_label_option = click.option(
 )
 
 
+titles_option = click.option("--titles", help="Comma-separated panel titles (default: file names).")
+dpi_option = click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
+
+
 class _SlicesCommand(click.Command):
     """``--at heart`` beside ``--at X Y Z``: the word is turned into the hidden ``--at-heart`` flag."""
 
@@ -345,7 +342,7 @@ class _SlicesCommand(click.Command):
 )
 @click.argument("images", nargs=-1, required=True, type=options.PATH)
 @options.output_option("PNG file.")
-@click.option("--titles", help="Comma-separated panel titles (default: file names).")
+@titles_option
 @click.option(
     "--plane",
     type=click.Choice(["transaxial", "coronal", "sagittal", "orthogonal"]),
@@ -382,7 +379,7 @@ class _SlicesCommand(click.Command):
 @options.setting("--la-slices", click.IntRange(1, 24), 5, "--cardiac: slices of each long-axis view.")
 @click.option("--vmax", type=float, help="Top of a shared colour scale (default: the brightest panel).")
 @click.option("--cmap", default="gray", show_default=True, help="matplotlib colour map.")
-@click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
+@dpi_option
 @click.option("--title", "suptitle", help="Figure title.")
 @options.all_or_nothing("output")
 def compare_slices(
@@ -443,7 +440,7 @@ def compare_slices(
 @compare.command("polar", short_help="LV polar maps (bull's-eye) with the 17-segment overlay (PNG).")
 @click.argument("images", nargs=-1, required=True, type=options.PATH)
 @options.output_option("PNG file.")
-@click.option("--titles", help="Comma-separated panel titles (default: file names).")
+@titles_option
 @options.setting(
     "--normalize",
     click.Choice(["max", "none"]),
@@ -457,7 +454,7 @@ def compare_slices(
     "--per-image-axis", is_flag=True, help="Find the LV axis in every image (default: in the first, used for all)."
 )
 @options.path_option("--segments-csv", "Also write the 17 segment means as CSV.")
-@click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
+@dpi_option
 @options.all_or_nothing("output", "segments_csv")
 def compare_polar(
     images: tuple[Path, ...],

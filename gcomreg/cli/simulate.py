@@ -28,7 +28,7 @@ from gcomreg.cli import options
 from gcomreg.cli.console import out_console, progress_bar
 from gcomreg.cli.records import state_records
 from gcomreg.errors import InputError
-from gcomreg.geometry import AcquisitionGeometry, check_mu_map_units
+from gcomreg.geometry import check_mu_map_units
 from gcomreg.io.atomic import check_writable, full_suffix, output_transaction
 from gcomreg.io.images import check_output, read_volume, write_image, write_projection_file
 from gcomreg.io.labels import LabelImage, write_labels
@@ -43,6 +43,7 @@ from gcomreg.simulate import (
     UPPER_SCATTER_WINDOW,
     ObjectState,
     ScatterModel,
+    SimulatedAcquisition,
     center_of_mass_mm,
     check_orbit_clearance,
     forward_model,
@@ -116,6 +117,22 @@ def _orbit_options(defaults: bool) -> Callable[[Callable[..., Any]], Callable[..
 
     keys = ("n_views", "arc_deg", "heads", "start_deg", "radius_mm")
     return lambda f: options.apply_options(options.bundle("orbit", dict, keys)(f), opts)
+
+
+#: ``-o/--output`` of the commands that write projections.
+_projections_output = options.output_option(
+    "Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
+    ".h00 (SIMIND-style Interfile, data in .a00) or .hs (STIR Interfile, data in .s).",
+    kind=options.FILE,
+)
+
+
+def _acquisition_options(command: str, *, orbit_defaults: bool) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """The orbit (parameter ``orbit``), counts (parameter ``counts``, and ``quiet``), ``--overwrite``
+    and ``--oversample`` of the commands that acquire projections (``project``, ``acquisition``)."""
+    return lambda f: options.apply_options(
+        f, [_orbit_options(orbit_defaults), _counts_options, options.overwrite_option, _oversample_option(command)]
+    )
 
 
 class Counts(click.ParamType):
@@ -471,15 +488,8 @@ def _phantom_files(
     name="heart_path",
     kind=options.FILE,
 )
-@options.output_option(
-    "Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
-    ".h00 (SIMIND-style Interfile, data in .a00) or .hs (STIR Interfile, data in .s).",
-    kind=options.FILE,
-)
-@_orbit_options(True)
-@_counts_options
-@options.overwrite_option
-@_oversample_option("project")
+@_projections_output
+@_acquisition_options("project", orbit_defaults=True)
 def project(
     activity: Path,
     mu_path: Path,
@@ -540,16 +550,12 @@ def project(
             )
         write_projection_file(output, sim.projections, overwrite=overwrite)
     if not quiet:
-        _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
+        _summary(output, sim)
 
 
 @simulate.command("acquisition", short_help="Simulate a (motion-present) acquisition of a phantom.")
 @click.argument("name", type=click.Choice(PHANTOM_NAMES))
-@options.output_option(
-    "Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
-    ".h00 (SIMIND-style Interfile, data in .a00) or .hs (STIR Interfile, data in .s).",
-    kind=options.FILE,
-)
+@_projections_output
 @options.path_option(
     "--states",
     "Motion file whose frames are the motion states (reference → state) [default: the paper's states of the phantom].",
@@ -598,10 +604,7 @@ def project(
     help="Measurement error of each tracker pose: SD per axis of rotation (deg) and "
     "translation (mm), e.g. 0.1 0.1 for a Polaris [default: exact].",
 )
-@_orbit_options(False)
-@_counts_options
-@options.overwrite_option
-@_oversample_option("acquisition")
+@_acquisition_options("acquisition", orbit_defaults=False)
 def acquisition(
     name: str,
     output: Path,
@@ -708,7 +711,7 @@ def acquisition(
         write_schedule(schedule_path, acq.schedule)
         write_motion_file(tracker_path, tracker)
     if not quiet:
-        _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
+        _summary(output, sim)
         out_console().print(
             f"{len(states)} state(s), {kind} schedule: {schedule_path}; tracker: {tracker_path}",
             markup=False,
@@ -759,13 +762,15 @@ def _tracker_file(
     )
 
 
-def _summary(output: Path, total: float, heart: float | None, seed: int | None, g: AcquisitionGeometry) -> None:
-    heart_txt = "" if heart is None else f", {heart:.4g} from the heart"
-    seed_txt = "noise-free" if seed is None else f"Poisson noise, seed {seed}"
+def _summary(output: Path, sim: SimulatedAcquisition) -> None:
+    """What ``project``, ``acquisition`` and ``noise`` wrote: the detector, windows and counts."""
+    g = sim.projections.geometry
+    heart_txt = "" if sim.heart_counts is None else f", {sim.heart_counts:.4g} from the heart"
+    seed_txt = "noise-free" if sim.seed is None else f"Poisson noise, seed {sim.seed}"
     out_console().print(
         f"Wrote {output} (+ sidecar): {g.n_views} views of {g.n_u}×{g.n_v} bins of "
         f"{g.bin_mm:g} mm, "
-        f"windows {', '.join(w.name for w in g.windows)}; expected photopeak counts {total:.4g}"
+        f"windows {', '.join(w.name for w in g.windows)}; expected photopeak counts {sim.total_counts:.4g}"
         f"{heart_txt}; {seed_txt}",
         markup=False,
     )
@@ -825,4 +830,4 @@ def noise(
     sim.projections.metadata["noise_free_source"] = str(projections)
     write_projection_file(output, sim.projections)
     if not quiet:
-        _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
+        _summary(output, sim)
