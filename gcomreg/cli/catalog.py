@@ -20,6 +20,9 @@ from gcomreg.workflow.variables import Unresolved, format_scalar
 
 __all__ = ["ClickCatalog", "is_output_param"]
 
+#: A step's file parameters: name → absolute path, or paths (``CommandCatalog.build_argv``).
+StepFiles = Mapping[str, str | list[str]]
+
 #: Subcommands a workflow step may not run (a workflow does not start workflows).
 EXCLUDED = frozenset({"run"})
 
@@ -127,13 +130,9 @@ class ClickCatalog:
         return out
 
     def build_argv(
-        self,
-        command: str,
-        *,
-        inputs: Mapping[str, str | list[str]],
-        outputs: Mapping[str, str | list[str]],
-        args: Mapping[str, Any],
+        self, command: str, *, inputs: StepFiles, outputs: StepFiles, args: Mapping[str, Any]
     ) -> CommandLine:
+        """:meth:`gcomreg.workflow.plan.CommandCatalog.build_argv`: the command line of ``command``."""
         cmd = self._command(command)
         # A parameter is named by its long option (``mu`` for --mu, ``states-from``) or by
         # click's name for it (``mu_path``); arguments by their name; '-' and '_' alike.

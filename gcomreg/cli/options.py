@@ -27,7 +27,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 import click
 
@@ -40,6 +40,7 @@ __all__ = [
     "EstimationOptions",
     "ImageOutput",
     "OsemOptions",
+    "PhantomGrid",
     "all_or_nothing",
     "apply_options",
     "bundle",
@@ -287,11 +288,30 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
 
 
 # --------------------------------------------------------------------------- phantoms
+@dataclass(frozen=True)
+class PhantomGrid:
+    """``--size``, ``--voxel-mm``, ``--state`` and ``--supersample``, as the command's parameter ``grid``."""
+
+    size: int
+    voxel_mm: float | None
+    cardiac_state: Literal["ed", "es"] | None
+    supersample: int
+
+    def check(self, phantom: str) -> None:
+        """Only the gated phantom has a cardiac state (a usage error otherwise)."""
+        if self.cardiac_state is not None and phantom != "gated":
+            raise click.UsageError(f"--state applies to the gated phantom only, not {phantom}")
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`gcomreg.phantoms.make_phantom`."""
+        return keyword_arguments(self)
+
+
 def phantom_grid_options(f: F) -> F:
-    """``--size``, ``--voxel-mm``, ``--state`` (parameter ``cardiac_state``) and ``--supersample``
-    of the commands that evaluate a phantom."""
+    """``--size``, ``--voxel-mm``, ``--state`` and ``--supersample`` of the commands that evaluate a
+    phantom, handed to the command as one parameter ``grid`` (:class:`PhantomGrid`)."""
     return apply_options(
-        f,
+        bundle("grid", PhantomGrid, ("size", "voxel_mm", "cardiac_state", "supersample"))(f),
         [
             setting("--size", click.IntRange(min=8, max=512), 64, "Grid of N×N×N voxels (and a detector of N×N bins)."),
             click.option(

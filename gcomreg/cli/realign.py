@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import click
@@ -33,6 +35,18 @@ def recon_paths(recon_dir: Path, projections: list[Path]) -> list[Path]:
     if len(set(stems)) != len(stems):
         stems = [f"{k}_{s}" for k, s in enumerate(stems)]
     return [recon_dir / f"{s}.nii.gz" for s in stems]
+
+
+@contextlib.contextmanager
+def _named_by_path(moving: tuple[Path, ...]) -> Iterator[None]:
+    """An input error of the core names "moving acquisition k"; the command names its file."""
+    try:
+        yield
+    except InputError as exc:
+        msg = str(exc)
+        for k, p in enumerate(moving, start=1):
+            msg = msg.replace(f"moving acquisition {k}:", f"{p}:")
+        raise InputError(msg) from exc
 
 
 def _round_line(r: RealignRound, tol_deg: float, tol_mm: float) -> str:
@@ -133,27 +147,21 @@ def realign_cmd(
             if not quiet:
                 console.print(_round_line(r, tol_deg, tol_mm), markup=False)
 
-        with progress_bar(enabled=not quiet) as bar:
-            try:
-                res = realign(
-                    ref_data,
-                    mov_data,
-                    mu_map_cm=mu,
-                    start=start,
-                    rounds=rounds,
-                    tol_deg=tol_deg,
-                    tol_mm=tol_mm,
-                    **estimation.kwargs(),
-                    **osem.kwargs(),
-                    threads=threads,
-                    progress=bar,
-                    on_round=on_round,
-                )
-            except InputError as exc:
-                msg = str(exc)
-                for k, p in enumerate(moving, start=1):
-                    msg = msg.replace(f"moving acquisition {k}:", f"{p}:")
-                raise InputError(msg) from exc
+        with progress_bar(enabled=not quiet) as bar, _named_by_path(moving):
+            res = realign(
+                ref_data,
+                mov_data,
+                mu_map_cm=mu,
+                start=start,
+                rounds=rounds,
+                tol_deg=tol_deg,
+                tol_mm=tol_mm,
+                **estimation.kwargs(),
+                **osem.kwargs(),
+                threads=threads,
+                progress=bar,
+                on_round=on_round,
+            )
         ref_label, mov_labels = str(reference), [str(p) for p in moving]
         if kept:
             for path, rec in zip(kept, (res.reference, *res.moving), strict=True):

@@ -36,7 +36,7 @@ from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, wri
 from gcomreg.io.nifti import is_nifti_path
 from gcomreg.io.projections import write_schedule
 from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import PAPER_SCHEDULES, PHANTOM_NAMES, make_phantom, paper_states
+from gcomreg.phantoms import PAPER_SCHEDULES, PHANTOM_NAMES, PhantomImages, make_phantom, paper_states
 from gcomreg.simulate import (
     DEFAULT_COUNTS_HEART,
     LOWER_SCATTER_WINDOW,
@@ -77,6 +77,12 @@ def _oversample_option(command: str) -> Callable[[Callable[..., Any]], Callable[
 
 
 # --------------------------------------------------------------------------- shared options
+def _xyz_option(decl: str, metavar: str, help: str, **extra: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """An option of three numbers (x, y, z; ``None`` when not given unless ``extra`` sets a default)."""
+    extra.setdefault("default", None)
+    return click.option(decl, nargs=3, type=float, metavar=metavar, help=help, **extra)
+
+
 def _orbit_options(defaults: bool) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """Orbit options; with ``defaults`` False they default to the phantom's paper orbit."""
 
@@ -128,10 +134,11 @@ _projections_output = options.output_option(
 
 
 def _acquisition_options(command: str, *, orbit_defaults: bool) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """The orbit (parameter ``orbit``), counts (parameter ``counts``, and ``quiet``), ``--overwrite``
-    and ``--oversample`` of the commands that acquire projections (``project``, ``acquisition``)."""
+    """The orbit, counts and ``--oversample`` (one parameter ``acquire``, :class:`_Acquire`), ``--quiet``
+    and ``--overwrite`` of the commands that acquire projections (``project``, ``acquisition``)."""
     return lambda f: options.apply_options(
-        f, [_orbit_options(orbit_defaults), _counts_options, options.overwrite_option, _oversample_option(command)]
+        options.bundle("acquire", _Acquire, ("orbit", "counts", "oversample"))(f),
+        [_orbit_options(orbit_defaults), _counts_options, options.overwrite_option, _oversample_option(command)],
     )
 
 
@@ -244,6 +251,21 @@ class _Counts:
         return options.keyword_arguments(self)
 
 
+@dataclass(frozen=True)
+class _Acquire:
+    """How ``project`` and ``acquisition`` acquire: the orbit (keyword arguments of the geometry),
+    the counts and the forward model's oversampling (parameter ``acquire``)."""
+
+    orbit: dict[str, Any]
+    counts: _Counts
+    oversample: int
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`gcomreg.simulate.simulate_acquisition` and its phantom
+        variant but the projector."""
+        return {**self.counts.kwargs(), "oversample": self.oversample}
+
+
 def _counts(
     *,
     counts_heart: float | None,
@@ -331,30 +353,10 @@ def simulate() -> None:
 @click.argument("name", type=click.Choice(PHANTOM_NAMES))
 @options.output_option("Output folder (created if needed).", name="outdir", kind=options.FOLDER)
 @options.phantom_grid_options
-@click.option(
-    "--rotate-deg",
-    nargs=3,
-    type=float,
-    default=None,
-    metavar="RX RY RZ",
-    help="Euler angles (deg, R = Rz·Ry·Rx) of the motion, about --center-mm.",
-)
-@click.option(
-    "--translate-mm",
-    nargs=3,
-    type=float,
-    default=None,
-    metavar="TX TY TZ",
-    help="Translation of the motion (mm).",
-)
-@click.option(
-    "--center-mm",
-    nargs=3,
-    type=float,
-    default=(0.0, 0.0, 0.0),
-    show_default=True,
-    metavar="CX CY CZ",
-    help="Centre of the rotation (world mm).",
+@_xyz_option("--rotate-deg", "RX RY RZ", "Euler angles (deg, R = Rz·Ry·Rx) of the motion, about --center-mm.")
+@_xyz_option("--translate-mm", "TX TY TZ", "Translation of the motion (mm).")
+@_xyz_option(
+    "--center-mm", "CX CY CZ", "Centre of the rotation (world mm).", default=(0.0, 0.0, 0.0), show_default=True
 )
 @click.option(
     "--position",
@@ -368,14 +370,11 @@ def simulate() -> None:
 def phantom(
     name: str,
     outdir: Path,
-    size: int,
-    voxel_mm: float | None,
+    grid: options.PhantomGrid,
     rotate_deg: tuple[float, float, float] | None,
     translate_mm: tuple[float, float, float] | None,
     center_mm: tuple[float, float, float],
     position: int | None,
-    cardiac_state: str | None,
-    supersample: int,
     image_format: str | None,
     quiet: bool,
     overwrite: bool,
@@ -387,8 +386,7 @@ def phantom(
     labels.nii.gz + labels.json, heart.nii.gz (the heart's activity, for --counts-heart) and
     motion.json (the true motion, gcomreg-motion/1, method "truth").
     """
-    if cardiac_state is not None and name != "gated":
-        raise click.UsageError(f"--state applies to the gated phantom only, not {name}")
+    grid.check(name)
     if position is not None and (rotate_deg is not None or translate_mm is not None):
         raise click.UsageError("--position replaces --rotate-deg/--translate-mm; give one or the other")
     if position is not None:
@@ -397,7 +395,6 @@ def phantom(
         moved = rotate_deg is not None or translate_mm is not None
         pose_name = "custom" if moved else "reference"
         motion = _motion_option(rotate_deg, translate_mm, center_mm)
-    state = cast(Literal["ed", "es"] | None, cardiac_state)
     ext = ".dcm" if image_format == "dicom" else ".nii.gz"
     files = [outdir / f"{stem}{ext}" for stem in ("activity", "mu", "heart")]
     check_writable(outdir, folder=True)
@@ -405,42 +402,40 @@ def phantom(
         check_output(f, overwrite=overwrite)
     tx_files = [*files, outdir / "labels.nii.gz", outdir / "labels.json", outdir / "motion.json"]
     with output_transaction(tx_files):  # every file of the folder, or none
-        _phantom_files(
-            name, outdir, ext, motion, pose_name, size, voxel_mm, supersample, state, image_format, quiet, overwrite
-        )
+        _phantom_files(name, grid, outdir, ext, motion, pose_name, image_format, quiet, overwrite)
+
+
+def _phantom_summary(name: str, ph: PhantomImages, pose_name: str, outdir: Path) -> None:
+    """What ``phantom`` wrote: the phantom, its pose, grid and activity unit, and the folder."""
+    vox = float(ph.activity.spacing_mm[0])
+    out_console().print(
+        f"{name} phantom ({ph.cardiac_state or 'static'}, pose {pose_name}) on "
+        f"{'×'.join(map(str, ph.activity.shape))} voxels of {vox:g} mm, activity in "
+        f"{ph.activity_unit}: wrote activity, mu, heart, labels (+json), motion.json in {outdir}",
+        markup=False,
+    )
 
 
 def _phantom_files(
     name: str,
+    grid: options.PhantomGrid,
     outdir: Path,
     ext: str,
     motion: RigidMotion,
     pose_name: str,
-    size: int,
-    voxel_mm: float | None,
-    supersample: int,
-    state: Literal["ed", "es"] | None,
     image_format: str | None,
     quiet: bool,
     overwrite: bool,
 ) -> None:
     with progress_bar(enabled=not quiet) as bar:
-        ph = make_phantom(
-            name,
-            size=size,
-            voxel_mm=voxel_mm,
-            motion=motion,
-            supersample=supersample,
-            cardiac_state=state,
-            progress=bar,
-        )
+        ph = make_phantom(name, **grid.kwargs(), motion=motion, progress=bar)
     heart = ph.activity_of(organs=("heart",))
     ref_com = motion.inverse().apply(center_of_mass_mm(ph.activity))
     meta = {
         "phantom": name,
         "cardiac_state": ph.cardiac_state,
         "pose": pose_name,
-        "supersample": supersample,
+        "supersample": grid.supersample,
         "activity_unit": ph.activity_unit,
         "motion_matrix": motion.matrix,
         "mu_unit": "cm^-1 at 140 keV",
@@ -469,14 +464,7 @@ def _phantom_files(
     write_labels(outdir / "labels.nii.gz", labels)
     write_motion_file(outdir / "motion.json", motion_set)
     if not quiet:
-        vox = float(ph.activity.spacing_mm[0])
-        out_console().print(
-            f"{name} phantom ({ph.cardiac_state or 'static'}, pose {pose_name}) on "
-            f"{'×'.join(map(str, ph.activity.shape))} voxels of {vox:g} mm, activity in "
-            f"{ph.activity_unit}: wrote activity, mu, heart, labels (+json), motion.json in "
-            f"{outdir}",
-            markup=False,
-        )
+        _phantom_summary(name, ph, pose_name, outdir)
 
 
 @simulate.command("project", short_help="Project activity images into SPECT projections.")
@@ -495,11 +483,9 @@ def project(
     mu_path: Path,
     heart_path: Path | None,
     output: Path,
-    orbit: dict[str, Any],
-    counts: _Counts,
+    acquire: _Acquire,
     quiet: bool,
     overwrite: bool,
-    oversample: int,
 ) -> None:
     """Project ACTIVITY (one motion state) with attenuation from --mu.
 
@@ -507,6 +493,7 @@ def project(
     as 'gcomreg simulate phantom' writes): the detector has n×m bins of the voxel size.
     Counts: --counts-heart C (with --heart) or --counts-total C.
     """
+    counts = acquire.counts
     if counts.counts_heart is None and counts.counts_total is None:
         raise click.UsageError("give the counts: --counts-heart C (with --heart) or --counts-total C")
     if counts.counts_heart is not None and heart_path is None:
@@ -524,18 +511,18 @@ def project(
         heart = read_volume(heart_path)
         check_same_grid(act, heart, what=f"activity {activity.name} and heart {heart_path.name}")
     check_mu_map_units(mu.data, what=str(mu_path))
-    geometry = geometry_for_image(act, **orbit)
+    geometry = geometry_for_image(act, **acquire.orbit)
     check_orbit_clearance([act, mu], geometry)
     state = ObjectState(activity=act, mu=mu, heart=heart)
-    if oversample > 1:
-        state = replicate_state(state, geometry, oversample=oversample)
-    factory, projector_name = forward_model(geometry, oversample=oversample)
+    if acquire.oversample > 1:
+        state = replicate_state(state, geometry, oversample=acquire.oversample)
+    factory, projector_name = forward_model(geometry, oversample=acquire.oversample)
     meta = {
         "activity": str(activity),
         "mu": str(mu_path),
         "heart": None if heart_path is None else str(heart_path),
         "projector": projector_name,
-        "fine_grid": "voxel images replicated" if oversample > 1 else None,
+        "fine_grid": "voxel images replicated" if acquire.oversample > 1 else None,
     }
     with output_transaction([output, _beside(output, ".json")]):  # data and sidecar together
         with progress_bar(enabled=not quiet) as bar:
@@ -543,8 +530,7 @@ def project(
                 [state],
                 geometry,
                 projector_for=factory,
-                oversample=oversample,
-                **counts.kwargs(),
+                **acquire.kwargs(),
                 metadata=meta,
                 progress=bar,
             )
@@ -613,18 +599,13 @@ def acquisition(
     schedule_kind: str | None,
     step_at_text: str | None,
     period_steps: int,
-    size: int,
-    voxel_mm: float | None,
-    cardiac_state: str | None,
-    supersample: int,
+    grid: options.PhantomGrid,
     schedule_out: Path | None,
     tracker_out: Path | None,
     tracker_jitter: tuple[float, float] | None,
-    orbit: dict[str, Any],
-    counts: _Counts,
+    acquire: _Acquire,
     quiet: bool,
     overwrite: bool,
-    oversample: int,
 ) -> None:
     """Acquire phantom NAME while it moves between motion states.
 
@@ -643,13 +624,12 @@ def acquisition(
       gcomreg simulate acquisition mcat --states moved.json --schedule step --step-at-views 25 \\
           -o mcat_step.nii.gz
     """
-    if counts.counts_heart is None and counts.counts_total is None:
-        counts = replace(counts, counts_heart=DEFAULT_COUNTS_HEART)
+    if acquire.counts.counts_heart is None and acquire.counts.counts_total is None:
+        acquire = replace(acquire, counts=replace(acquire.counts, counts_heart=DEFAULT_COUNTS_HEART))
     _check_projection_path(output)
     if states_path is not None and position is not None:
         raise click.UsageError("give --states or --position, not both")
-    if cardiac_state is not None and name != "gated":
-        raise click.UsageError(f"--state applies to the gated phantom only, not {name}")
+    grid.check(name)
     if states_path is not None:
         ms = read_motion_file(states_path)
         states = [(fr.moving or f"state{k}", fr.motion) for k, fr in enumerate(ms.frames)]
@@ -661,16 +641,11 @@ def acquisition(
     names = [n for n, _ in states]
     kind = schedule_kind or PAPER_SCHEDULES[name]
     step_at = _step_views_option(step_at_text, kind)
-    geometry = phantom_geometry(
-        name,
-        size=size,
-        voxel_mm=voxel_mm,
-        **orbit,
-    )
+    geometry = phantom_geometry(name, size=grid.size, voxel_mm=grid.voxel_mm, **acquire.orbit)
     schedule_path = schedule_out or _beside(output, "_schedule.json")
     tracker_path = tracker_out or _beside(output, "_tracker.json")
     check_output(output, overwrite=overwrite)
-    factory, projector_name = forward_model(geometry, oversample=oversample)
+    factory, projector_name = forward_model(geometry, oversample=acquire.oversample)
     outputs = [output, _beside(output, ".json"), schedule_path, tracker_path]
     with output_transaction(outputs):  # the four files are renamed into place together
         with progress_bar(enabled=not quiet) as bar:
@@ -682,15 +657,14 @@ def acquisition(
                 schedule_kind=cast(Literal["alternating", "periodic", "step"], kind),
                 period_steps=period_steps,
                 step_at=step_at,
-                cardiac_state=cast(Literal["ed", "es"] | None, cardiac_state),
-                supersample=supersample,
-                **counts.kwargs(),
-                oversample=oversample,
+                cardiac_state=grid.cardiac_state,
+                supersample=grid.supersample,
+                **acquire.kwargs(),
                 progress=bar,
             )
         sim = acq.simulated
         rot_sd, trans_sd = tracker_jitter or (0.0, 0.0)
-        jitter_seed = tracker_seed(sim.seed if sim.seed is not None else counts.seed)
+        jitter_seed = tracker_seed(sim.seed if sim.seed is not None else acquire.counts.seed)
         measured = tracker_motions(
             [m for _, m in states],
             rotation_sd_deg=rot_sd,
@@ -768,8 +742,7 @@ def _summary(output: Path, sim: SimulatedAcquisition) -> None:
     heart_txt = "" if sim.heart_counts is None else f", {sim.heart_counts:.4g} from the heart"
     seed_txt = "noise-free" if sim.seed is None else f"Poisson noise, seed {sim.seed}"
     out_console().print(
-        f"Wrote {output} (+ sidecar): {g.n_views} views of {g.n_u}×{g.n_v} bins of "
-        f"{g.bin_mm:g} mm, "
+        f"Wrote {output} (+ sidecar): {g.n_views} views of {g.n_u}×{g.n_v} bins of {g.bin_mm:g} mm, "
         f"windows {', '.join(w.name for w in g.windows)}; expected photopeak counts {sim.total_counts:.4g}"
         f"{heart_txt}; {seed_txt}",
         markup=False,
