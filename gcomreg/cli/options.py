@@ -1,18 +1,23 @@
 """The options several commands share, each declared once with one help text (rio's ``options.py``).
 
-A command takes an option by decorating itself with it; the parameter names below are what the
-command's function receives (and what a workflow step names in ``args:``)::
+A command module imports this module (``from gcomreg.cli import options``) and takes an option by
+decorating itself with it; the parameter names below are what the command's function receives (and
+what a workflow step names in ``args:``). Blocks of options arrive as one settings dataclass whose
+``kwargs()`` are the core function's keyword arguments; single options are declared with the
+factories :func:`output_option`, :func:`path_option` (types :data:`PATH`, :data:`FILE`,
+:data:`FOLDER`) and :func:`setting` (a number or a choice whose default ``--help`` shows)::
 
     @click.command()
-    @click.option("-o", "--output", required=True, type=click.Path(path_type=Path))
-    @recon_options()
-    @image_output_options
-    @threads_option
-    @quiet_option
-    def recon(output, osem, image_format, like, overwrite, threads, quiet):
+    @options.output_option("Output image.")
+    @options.recon_options()
+    @options.setting("--postfilter", click.FloatRange(min=0), 0.0, "FWHM in mm.", name="postfilter_mm")
+    @options.image_output_options
+    @options.threads_option
+    @options.quiet_option
+    def recon(output, osem, postfilter_mm, image_out, threads, quiet):
         ...
-        rec = reconstruct(data, **osem.kwargs(), threads=threads)
-        write_image(output, volume, **image_write_options(image_format, like, overwrite=overwrite))
+        rec = reconstruct(data, **osem.kwargs(), postfilter_fwhm_mm=postfilter_mm, threads=threads)
+        write_image(output, volume, **image_out.write_options())
 
 Exit codes (every command, docs/conventions.md): a usage error — a bad or missing option, options
 that exclude each other — raises :class:`click.UsageError` / :class:`click.BadParameter` and exits
