@@ -15,6 +15,7 @@ Tables print on the terminal and can be written as Markdown, CSV and JSON (``--m
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -22,8 +23,8 @@ import click
 import numpy as np
 from rich.table import Table
 
+from gcomreg.cli import options
 from gcomreg.cli.console import out_console
-from gcomreg.cli.options import all_or_nothing, apply_options, quiet_option
 from gcomreg.errors import FileFormatError, InputError
 from gcomreg.io.frames import FrameRef
 from gcomreg.io.images import read_series, read_volume
@@ -35,32 +36,37 @@ from gcomreg.report.tables import ResultTable
 from gcomreg.volume import Volume, check_same_grid, grid_points_mm
 
 
-def table_outputs(f):
-    return apply_options(
-        all_or_nothing("md_path", "csv_path", "json_path")(f),
+@dataclass(frozen=True)
+class TableOutput:
+    """``--md``, ``--csv``, ``--json`` and ``--quiet`` of the commands that make a table, as the
+    command's parameter ``tables``."""
+
+    md_path: Path | None
+    csv_path: Path | None
+    json_path: Path | None
+    quiet: bool
+
+
+def table_outputs(f: Any) -> Any:
+    """The table outputs (:class:`TableOutput`), written all together or none of them."""
+    keys = ("md_path", "csv_path", "json_path")
+    return options.apply_options(
+        options.all_or_nothing(*keys)(options.bundle("tables", TableOutput, (*keys, "quiet"))(f)),
         [
-            click.option("--md", "md_path", type=click.Path(path_type=Path), help="Also write the table as Markdown."),
-            click.option("--csv", "csv_path", type=click.Path(path_type=Path), help="Also write the table as CSV."),
-            click.option("--json", "json_path", type=click.Path(path_type=Path), help="Also write the table as JSON."),
-            quiet_option,
+            options.path_option("--md", "Also write the table as Markdown.", name="md_path"),
+            options.path_option("--csv", "Also write the table as CSV.", name="csv_path"),
+            options.path_option("--json", "Also write the table as JSON.", name="json_path"),
+            options.quiet_option,
         ],
     )
 
 
-def emit(
-    table: ResultTable,
-    *,
-    md_path: Path | None,
-    csv_path: Path | None,
-    json_path: Path | None,
-    quiet: bool,
-    display: ResultTable | None = None,
-) -> None:
+def emit(table: ResultTable, tables: TableOutput, *, display: ResultTable | None = None) -> None:
     """Write ``table`` to the requested files and print it (or the compact ``display`` version)."""
-    for path, fmt in ((md_path, "md"), (csv_path, "csv"), (json_path, "json")):
+    for path, fmt in ((tables.md_path, "md"), (tables.csv_path, "csv"), (tables.json_path, "json")):
         if path is not None:
             write_table(path, table, fmt=fmt)
-    if quiet:
+    if tables.quiet:
         return
     table = display if display is not None else table
     t = Table(title=table.title, title_justify="left")
@@ -89,13 +95,9 @@ def compare() -> None:
 
 
 @compare.command("images", short_help="RMSD / relative RMSD of images against a reference or truth.")
-@click.argument("reference", type=click.Path(path_type=Path))
-@click.argument("images", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option(
-    "--mask",
-    type=click.Path(path_type=Path),
-    help="Restrict the comparison to voxels where this image is > 0 (e.g. a heart label image).",
-)
+@click.argument("reference", type=options.PATH)
+@click.argument("images", nargs=-1, required=True, type=options.PATH)
+@options.path_option("--mask", "Restrict the comparison to voxels where this image is > 0 (e.g. a heart label image).")
 @click.option("--title", default="RMSD against the reference (eq. 3)", show_default=True)
 @table_outputs
 def compare_images(
@@ -103,10 +105,7 @@ def compare_images(
     images: tuple[Path, ...],
     mask: Path | None,
     title: str,
-    md_path: Path | None,
-    csv_path: Path | None,
-    json_path: Path | None,
-    quiet: bool,
+    tables: TableOutput,
 ) -> None:
     """RMSD (paper eq. 3) of each IMAGE against REFERENCE, and the relative RMSD (RMSD divided by
     the reference's mean voxel value). With a truth image as REFERENCE this is the paper's RMSE
@@ -137,7 +136,7 @@ def compare_images(
             "relative RMSD = RMSD / mean reference voxel value (dimensionless)",
         ),
     )
-    emit(table, md_path=md_path, csv_path=csv_path, json_path=json_path, quiet=quiet)
+    emit(table, tables)
 
 
 def _pair_frames(
@@ -157,20 +156,15 @@ def _pair_frames(
 
 
 @compare.command("motion", short_help="Estimated motion against the true motion.")
-@click.argument("estimate", type=click.Path(path_type=Path))
-@click.option("--truth", required=True, type=click.Path(path_type=Path), help="Motion file with the true motion.")
-@click.option(
+@click.argument("estimate", type=options.PATH)
+@options.path_option("--truth", "Motion file with the true motion.", required=True)
+@options.path_option(
     "--object",
-    "object_image",
-    type=click.Path(path_type=Path),
-    help="Image whose voxels above --threshold × max are the object (default: the estimate's reference).",
+    "Image whose voxels above --threshold × max are the object (default: the estimate's reference).",
+    name="object_image",
 )
-@click.option(
-    "--threshold",
-    type=click.FloatRange(0, 1),
-    default=0.1,
-    show_default=True,
-    help="Object voxels: at least this fraction of the object image's maximum.",
+@options.setting(
+    "--threshold", click.FloatRange(0, 1), 0.1, "Object voxels: at least this fraction of the object image's maximum."
 )
 @click.option("--title", default="Estimated against true motion", show_default=True)
 @table_outputs
@@ -180,10 +174,7 @@ def compare_motion(
     object_image: Path | None,
     threshold: float,
     title: str,
-    md_path: Path | None,
-    csv_path: Path | None,
-    json_path: Path | None,
-    quiet: bool,
+    tables: TableOutput,
 ) -> None:
     """Per-axis translations (mm and cm, about the object's centre of mass) and Euler rotations
     (deg) of ESTIMATE and the truth, the angle of the rotation between them, the translation error
@@ -281,14 +272,7 @@ def compare_motion(
         ),
         notes=(*notes, "--md/--csv/--json files hold every column (also cm)"),
     )
-    emit(
-        ResultTable(title=title, columns=cols, rows=tuple(rows), notes=notes),
-        md_path=md_path,
-        csv_path=csv_path,
-        json_path=json_path,
-        quiet=quiet,
-        display=compact,
-    )
+    emit(ResultTable(title=title, columns=cols, rows=tuple(rows), notes=notes), tables, display=compact)
 
 
 def _check_lv_options(path: Path | None, label: str | None) -> None:
@@ -315,16 +299,19 @@ def _lv_mask(path: Path | None, label: str | None, like: Volume) -> np.ndarray |
     return mask
 
 
-lv_mask_option = click.option(
+lv_mask_option = options.path_option(
     "--lv-mask",
-    type=click.Path(path_type=Path),
-    help="Myocardium mask on the first image's grid (voxels > 0; or a label image with --lv-label) for the "
+    "Myocardium mask on the first image's grid (voxels > 0; or a label image with --lv-label) for the "
     "LV axis and centre (default: found in the first image).",
 )
 lv_label_option = click.option(
     "--lv-label",
     help="With --lv-mask LABELS.nii.gz: the label (name from its .json sidecar, e.g. lv_wall) that is the myocardium.",
 )
+
+
+titles_option = click.option("--titles", help="Comma-separated panel titles (default: file names).")
+dpi_option = click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
 
 
 class _SlicesCommand(click.Command):
@@ -353,9 +340,9 @@ class _SlicesCommand(click.Command):
     cls=_SlicesCommand,
     short_help="Slices of several images side by side, or the cardiac standard views (PNG).",
 )
-@click.argument("images", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), help="PNG file.")
-@click.option("--titles", help="Comma-separated panel titles (default: file names).")
+@click.argument("images", nargs=-1, required=True, type=options.PATH)
+@options.output_option("PNG file.")
+@titles_option
 @click.option(
     "--plane",
     type=click.Choice(["transaxial", "coronal", "sagittal", "orthogonal"]),
@@ -380,34 +367,21 @@ class _SlicesCommand(click.Command):
 @click.option("--at-heart", is_flag=True, hidden=True)
 @lv_mask_option
 @lv_label_option
-@click.option(
+@options.setting(
     "--scale",
-    type=click.Choice(["auto", "shared", "each", "total"]),
-    default="auto",
-    show_default=True,
-    help="shared: one colour scale; each: every panel to its own maximum; total: every image scaled to the "
+    click.Choice(["auto", "shared", "each", "total"]),
+    "auto",
+    "shared: one colour scale; each: every panel to its own maximum; total: every image scaled to the "
     "first one's total counts, then one scale; auto: total when the totals differ by more than 10%, "
     "else shared. The figure says which.",
 )
-@click.option(
-    "--sa-slices",
-    type=click.IntRange(1, 24),
-    default=7,
-    show_default=True,
-    help="--cardiac: short-axis slices, apex to base.",
-)
-@click.option(
-    "--la-slices",
-    type=click.IntRange(1, 24),
-    default=5,
-    show_default=True,
-    help="--cardiac: slices of each long-axis view.",
-)
+@options.setting("--sa-slices", click.IntRange(1, 24), 7, "--cardiac: short-axis slices, apex to base.")
+@options.setting("--la-slices", click.IntRange(1, 24), 5, "--cardiac: slices of each long-axis view.")
 @click.option("--vmax", type=float, help="Top of a shared colour scale (default: the brightest panel).")
 @click.option("--cmap", default="gray", show_default=True, help="matplotlib colour map.")
-@click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
+@dpi_option
 @click.option("--title", "suptitle", help="Figure title.")
-@all_or_nothing("output")
+@options.all_or_nothing("output")
 def compare_slices(
     images: tuple[Path, ...],
     output: Path,
@@ -464,15 +438,14 @@ def compare_slices(
 
 
 @compare.command("polar", short_help="LV polar maps (bull's-eye) with the 17-segment overlay (PNG).")
-@click.argument("images", nargs=-1, required=True, type=click.Path(path_type=Path))
-@click.option("-o", "--output", required=True, type=click.Path(path_type=Path), help="PNG file.")
-@click.option("--titles", help="Comma-separated panel titles (default: file names).")
-@click.option(
+@click.argument("images", nargs=-1, required=True, type=options.PATH)
+@options.output_option("PNG file.")
+@titles_option
+@options.setting(
     "--normalize",
-    type=click.Choice(["max", "none"]),
-    default="max",
-    show_default=True,
-    help="max: each map in percent of its maximum; none: counts on one shared scale.",
+    click.Choice(["max", "none"]),
+    "max",
+    "max: each map in percent of its maximum; none: counts on one shared scale.",
 )
 @lv_mask_option
 @lv_label_option
@@ -480,9 +453,9 @@ def compare_slices(
 @click.option(
     "--per-image-axis", is_flag=True, help="Find the LV axis in every image (default: in the first, used for all)."
 )
-@click.option("--segments-csv", type=click.Path(path_type=Path), help="Also write the 17 segment means as CSV.")
-@click.option("--dpi", type=click.IntRange(30, 600), default=100, show_default=True)
-@all_or_nothing("output", "segments_csv")
+@options.path_option("--segments-csv", "Also write the 17 segment means as CSV.")
+@dpi_option
+@options.all_or_nothing("output", "segments_csv")
 def compare_polar(
     images: tuple[Path, ...],
     output: Path,

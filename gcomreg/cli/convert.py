@@ -6,8 +6,8 @@ from pathlib import Path
 
 import click
 
+from gcomreg.cli import options
 from gcomreg.cli.console import err_console
-from gcomreg.cli.options import ImageOutput, image_output_options, quiet_option
 from gcomreg.errors import InputError
 from gcomreg.io.atomic import output_transaction
 from gcomreg.io.dicom import (
@@ -28,15 +28,14 @@ from gcomreg.io.motionfile import read_motion_file, write_motion_file
 
 
 @click.command(short_help="Convert images, projections and motions between NIfTI/JSON, DICOM and Interfile.")
-@click.argument("input_path", metavar="INPUT", type=click.Path(path_type=Path))
-@click.argument("output", type=click.Path(path_type=Path))
-@image_output_options
-@click.option(
+@click.argument("input_path", metavar="INPUT", type=options.PATH)
+@click.argument("output", type=options.PATH)
+@options.image_output_options
+@options.setting(
     "--modality",
-    type=click.Choice(["NM", "PT"]),
-    default="NM",
-    show_default=True,
-    help="DICOM image output: NM (NM Image Storage, one multi-frame file per volume) "
+    click.Choice(["NM", "PT"]),
+    "NM",
+    "DICOM image output: NM (NM Image Storage, one multi-frame file per volume) "
     "or PT (PET Image Storage, one file per slice, into a folder).",
 )
 @click.option("--series-description", default=None, help="Series Description of DICOM output.")
@@ -46,24 +45,20 @@ from gcomreg.io.motionfile import read_motion_file, write_motion_file
     default=None,
     help="Radius of rotation (mm) for NM TOMO input that lacks Radial Position.",
 )
-@click.option(
-    "--reference",
-    type=click.Path(path_type=Path),
-    default=None,
-    help="Motion → registration: the reference DICOM series (default: the motion file's 'reference').",
+@options.path_option(
+    "--reference", "Motion → registration: the reference DICOM series (default: the motion file's 'reference')."
 )
-@click.option(
+@options.path_option(
     "--moving",
-    multiple=True,
-    type=click.Path(path_type=Path),
-    help="Motion → registration: the moving DICOM series, one per motion frame "
+    "Motion → registration: the moving DICOM series, one per motion frame "
     "(default: the motion file's 'moving'; PATH#K selects volume K).",
+    multiple=True,
 )
-@quiet_option
+@options.quiet_option
 def convert(
     input_path: Path,
     output: Path,
-    image_out: ImageOutput,
+    image_out: options.ImageOutput,
     modality: str,
     series_description: str | None,
     radius_mm: float | None,
@@ -96,19 +91,19 @@ def convert(
     kind = data_kind(input_path)
     check_output(output, image_format=image_out.image_format, overwrite=image_out.overwrite)
     with output_transaction():  # projections: the data file and its sidecar, both or neither
-        options = image_out.write_options()
-        image_format = options.pop("image_format")
+        write_opts = image_out.write_options()
+        image_format = write_opts.pop("image_format")
         if series_description is not None:
-            options["series_description"] = series_description
+            write_opts["series_description"] = series_description
         if modality != "NM":
-            options["modality"] = modality
+            write_opts["modality"] = modality
         if kind == "image":
             volumes = read_series(input_path)
-            write_image(output, volumes, image_format=image_format, **options)
+            write_image(output, volumes, image_format=image_format, **write_opts)
             what = f"{len(volumes)} volume(s)"
         elif kind == "projections":
             data = read_projection_file(input_path, radius_mm=radius_mm)
-            write_projection_file(output, data, **options)
+            write_projection_file(output, data, **write_opts)
             g = data.geometry
             what = f"{g.n_views} views x {len(g.windows)} window(s)"
         elif kind == "motion":

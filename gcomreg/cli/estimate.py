@@ -7,8 +7,9 @@ from pathlib import Path
 import click
 from rich.table import Table
 
+from gcomreg.cli import options
 from gcomreg.cli.console import err_console, out_console, progress_bar
-from gcomreg.cli.options import EstimationOptions, all_or_nothing, estimation_options, quiet_option, threads_option
+from gcomreg.cli.records import estimate_record
 from gcomreg.errors import InputError
 from gcomreg.estimate import Estimate, estimate_motion
 from gcomreg.io.atomic import check_writable
@@ -60,49 +61,33 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
 
 
 @click.command(short_help="Estimate rigid motion (GCOM points, principal axes, refinement).")
-@click.argument("reference", type=click.Path(dir_okay=True, path_type=Path))
-@click.argument("moving", nargs=-1, type=click.Path(dir_okay=True, path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(path_type=Path),
-    help="Motion file (JSON, gcomreg-motion/1); '-' writes it to stdout.",
-)
-@estimation_options(refine_default=False)
-@click.option(
-    "--itk-out",
-    type=click.Path(path_type=Path),
-    help="Also write an ITK transform (.tfm); with several moving images, FILE_<k>.tfm.",
-)
-@click.option(
+@click.argument("reference", type=options.PATH)
+@click.argument("moving", nargs=-1, type=options.PATH)
+@options.output_option("Motion file (JSON, gcomreg-motion/1); '-' writes it to stdout.")
+@options.estimation_options(refine_default=False)
+@options.path_option("--itk-out", "Also write an ITK transform (.tfm); with several moving images, FILE_<k>.tfm.")
+@options.path_option(
     "--elastix-out",
-    type=click.Path(path_type=Path),
-    help="Also write an elastix TransformParameters file for transformix (EulerTransform on the "
+    "Also write an elastix TransformParameters file for transformix (EulerTransform on the "
     "reference grid); with several moving images, FILE_<k>.txt.",
 )
-@click.option(
+@options.setting(
     "--points",
-    type=click.Choice(["best3", "all"]),
-    default="best3",
-    show_default=True,
-    help="best3: best triple of powers by RMSD; all: least squares on all N points.",
+    click.Choice(["best3", "all"]),
+    "best3",
+    "best3: best triple of powers by RMSD; all: least squares on all N points.",
 )
-@click.option(
-    "--interp",
-    type=click.Choice(["linear", "cubic"]),
-    default="linear",
-    show_default=True,
-    help="Interpolation used to move the moving image for the RMSD.",
+@options.setting(
+    "--interp", click.Choice(["linear", "cubic"]), "linear", "Interpolation used to move the moving image for the RMSD."
 )
-@threads_option
-@quiet_option
-@all_or_nothing("output", "itk_out", "elastix_out")  # checked now, renamed into place together at the end
+@options.threads_option
+@options.quiet_option
+@options.all_or_nothing("output", "itk_out", "elastix_out")  # checked now, renamed into place together at the end
 def estimate(
     reference: Path,
     moving: tuple[Path, ...],
     output: Path,
-    estimation: EstimationOptions,
+    estimation: options.EstimationOptions,
     itk_out: Path | None,
     elastix_out: Path | None,
     points: str,
@@ -164,18 +149,7 @@ def estimate(
             except InputError as exc:
                 raise InputError(f"{label}: {exc}") from exc
             results.append((label, est))
-            records.append(
-                MotionRecord(
-                    motion=est.motion,
-                    index=index,
-                    moving=label,
-                    method=est.method,
-                    center_mm=tuple(est.center_mm),
-                    rmsd=est.rmsd,
-                    relative_rmsd=est.relative_rmsd,
-                    extra=est.details(),
-                )
-            )
+            records.append(estimate_record(est, index=index, moving=label, extra=est.details()))
     ms = MotionSet(frames=records, reference=str(reference))
     write_motion_file(output, ms)  # staged: renamed into place with the transforms, at the end
     if itk_out is not None:

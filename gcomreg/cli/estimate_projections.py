@@ -8,22 +8,17 @@ laid out; optionally the schedule with the estimated states).
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 import numpy as np
 
+from gcomreg.cli import options
 from gcomreg.cli.console import out_console, progress_bar
-from gcomreg.cli.options import (
-    OsemOptions,
-    all_or_nothing,
-    mu_option,
-    quiet_option,
-    recon_options,
-    threads_option,
-)
+from gcomreg.cli.records import state_records
 from gcomreg.errors import InputError
 from gcomreg.io.images import read_mu_map, read_projection_file, read_volume
-from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
+from gcomreg.io.motionfile import MotionSet, write_motion_file
 from gcomreg.io.projections import read_schedule, write_schedule
 from gcomreg.volume import Volume, check_same_grid
 
@@ -36,23 +31,15 @@ def motion_set(result: object, *, source: str) -> MotionSet:
     sched = result.schedule
     labels = np.argmax(sched.weights, axis=1)
     fits = {s + 1: f for s, f in enumerate(result.fits)} if len(result.fits) == sched.n_states - 1 else {}
-    frames = []
-    for k, (name, m) in enumerate(zip(sched.names, result.motions, strict=True)):
-        extra: dict[str, object] = {"views": int(np.sum(labels == k))}
+    extras: list[dict[str, Any]] = []
+    for k in range(sched.n_states):
+        extra: dict[str, Any] = {"views": int(np.sum(labels == k))}
         if k in fits:
             extra["sd_rotation_deg"] = list(fits[k].sd_rotation_deg)
             extra["sd_translation_mm"] = list(fits[k].sd_translation_mm)
             extra["deviance_per_view"] = fits[k].deviance_per_view
-        frames.append(
-            MotionRecord(
-                motion=m,
-                index=k,
-                moving=name,
-                method="baseline" if k == 0 else "projections",
-                center_mm=result.center_mm,
-                extra=extra,
-            )
-        )
+        extras.append(extra)
+    frames = state_records(sched.names, result.motions, method="projections", center_mm=result.center_mm, extras=extras)
     det = result.detection
     info: dict[str, object] = {
         "segments": "detected" if det is not None else "given",
@@ -85,56 +72,35 @@ def motion_set(result: object, *, source: str) -> MotionSet:
     "estimate-projections",
     short_help="Motion inside one acquisition: find the steps, fit each segment's pose.",
 )
-@click.argument("projections", type=click.Path(path_type=Path))
-@mu_option(required=False, pose="in the pose of the first segment [default: no attenuation]")
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Motion file (gcomreg-motion/1): one frame per state, frame 0 the identity.",
-)
-@click.option(
+@click.argument("projections", type=options.PATH)
+@options.mu_option(required=False, pose="in the pose of the first segment [default: no attenuation]")
+@options.output_option("Motion file (gcomreg-motion/1): one frame per state, frame 0 the identity.", kind=options.FILE)
+@options.path_option(
     "--schedule",
-    "schedule_path",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Schedule (gcomreg-schedule/1) whose timing gives the segments (0/1 weights; its "
+    "Schedule (gcomreg-schedule/1) whose timing gives the segments (0/1 weights; its "
     "states are ignored) [default: detect the steps].",
+    name="schedule_path",
+    kind=options.FILE,
 )
-@click.option(
+@options.path_option(
     "--schedule-out",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Write the schedule (segments and estimated states), ready for recon-mc --motion.",
+    "Write the schedule (segments and estimated states), ready for recon-mc --motion.",
+    kind=options.FILE,
 )
-@click.option(
+@options.path_option(
     "--reference-image",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Starting reference image (first segment's pose) [default: the uncorrected OSEM].",
+    "Starting reference image (first segment's pose) [default: the uncorrected OSEM].",
+    kind=options.FILE,
 )
-@click.option(
-    "--rounds", type=click.IntRange(min=1), default=6, show_default=True, help="Rounds of fit ⇄ motion-modelled OSEM."
+@options.setting("--rounds", click.IntRange(min=1), 6, "Rounds of fit ⇄ motion-modelled OSEM.")
+@options.setting(
+    "--min-step-mm", click.FloatRange(min=0), 1.0, "Detection: smallest translation change reported as a step (mm)."
 )
-@click.option(
-    "--min-step-mm",
-    type=click.FloatRange(min=0),
-    default=1.0,
-    show_default=True,
-    help="Detection: smallest translation change reported as a step (mm).",
-)
-@click.option(
-    "--min-segment",
-    type=click.IntRange(min=1),
-    default=3,
-    show_default=True,
-    help="Detection: shortest segment (time steps).",
-)
-@recon_options(ac=False, scatter=False)
-@threads_option
-@quiet_option
-@all_or_nothing("output", "schedule_out")  # both checked before the search, written together
+@options.setting("--min-segment", click.IntRange(min=1), 3, "Detection: shortest segment (time steps).")
+@options.recon_options(ac=False, scatter=False)
+@options.threads_option
+@options.quiet_option
+@options.all_or_nothing("output", "schedule_out")  # both checked before the search, written together
 def estimate_projections(
     projections: Path,
     mu_path: Path | None,
@@ -145,7 +111,7 @@ def estimate_projections(
     rounds: int,
     min_step_mm: float,
     min_segment: int,
-    osem: OsemOptions,
+    osem: options.OsemOptions,
     threads: int | None,
     quiet: bool,
 ) -> None:
@@ -200,9 +166,7 @@ def estimate_projections(
             labels=labels,
             reference_image=ref,
             rounds=rounds,
-            iterations=osem.iterations,
-            subsets=osem.subsets,
-            resolution_model=osem.resolution_model,
+            **osem.kwargs(scatter=False),
             min_step_mm=min_step_mm,
             min_segment_steps=min_segment,
             names=names,

@@ -1,18 +1,23 @@
 """The options several commands share, each declared once with one help text (rio's ``options.py``).
 
-A command takes an option by decorating itself with it; the parameter names below are what the
-command's function receives (and what a workflow step names in ``args:``)::
+A command module imports this module (``from gcomreg.cli import options``) and takes an option by
+decorating itself with it; the parameter names below are what the command's function receives (and
+what a workflow step names in ``args:``). Blocks of options arrive as one settings dataclass whose
+``kwargs()`` are the core function's keyword arguments; single options are declared with the
+factories :func:`output_option`, :func:`path_option` (types :data:`PATH`, :data:`FILE`,
+:data:`FOLDER`) and :func:`setting` (a number or a choice whose default ``--help`` shows)::
 
     @click.command()
-    @click.option("-o", "--output", required=True, type=click.Path(path_type=Path))
-    @recon_options()
-    @image_output_options
-    @threads_option
-    @quiet_option
-    def recon(output, osem, image_format, like, overwrite, threads, quiet):
+    @options.output_option("Output image.")
+    @options.recon_options()
+    @options.setting("--postfilter", click.FloatRange(min=0), 0.0, "FWHM in mm.", name="postfilter_mm")
+    @options.image_output_options
+    @options.threads_option
+    @options.quiet_option
+    def recon(output, osem, postfilter_mm, image_out, threads, quiet):
         ...
-        rec = reconstruct(data, **osem.kwargs(), threads=threads)
-        write_image(output, volume, **image_write_options(image_format, like, overwrite=overwrite))
+        rec = reconstruct(data, **osem.kwargs(), postfilter_fwhm_mm=postfilter_mm, threads=threads)
+        write_image(output, volume, **image_out.write_options())
 
 Exit codes (every command, docs/conventions.md): a usage error — a bad or missing option, options
 that exclude each other — raises :class:`click.UsageError` / :class:`click.BadParameter` and exits
@@ -25,18 +30,22 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any, Literal, TypeVar
 
 import click
 
 from gcomreg.io.atomic import output_transaction
 
 __all__ = [
+    "FILE",
+    "FOLDER",
+    "PATH",
     "EstimationOptions",
     "ImageOutput",
     "OsemOptions",
+    "PhantomGrid",
     "all_or_nothing",
     "apply_options",
     "bundle",
@@ -44,12 +53,16 @@ __all__ = [
     "format_option",
     "image_output_options",
     "image_write_options",
+    "keyword_arguments",
     "mu_option",
+    "output_option",
     "overwrite_option",
     "parse_sigmas",
+    "path_option",
     "phantom_grid_options",
     "quiet_option",
     "recon_options",
+    "setting",
     "threads_option",
 ]
 
@@ -61,6 +74,36 @@ def apply_options(f: F, options: list[Callable[[Any], Any]]) -> F:
     for opt in reversed(options):
         f = opt(f)
     return f
+
+
+#: The types of file parameters (values :class:`pathlib.Path`): any path (a file, or a folder
+#: of DICOM files), a file (an existing folder is refused) and a folder (an existing file is refused).
+PATH = click.Path(path_type=Path)
+FILE = click.Path(dir_okay=False, path_type=Path)
+FOLDER = click.Path(file_okay=False, path_type=Path)
+
+
+def output_option(help: str, *, name: str = "output", kind: click.Path = PATH) -> Callable[[F], F]:
+    """``-o/--output`` (required): the command's main output, a ``kind`` path, as parameter ``name``."""
+    return click.option("-o", "--output", name, required=True, type=kind, help=help)
+
+
+def path_option(
+    decl: str, help: str, *, name: str | None = None, kind: click.Path = PATH, **extra: Any
+) -> Callable[[F], F]:
+    """An option naming a file or folder (a ``kind`` path; ``None`` when not given), as parameter
+    ``name`` where it is not the option's; ``extra``: further :func:`click.option` settings."""
+    decls = (decl,) if name is None else (decl, name)
+    return click.option(*decls, type=kind, help=help, **extra)
+
+
+def setting(decl: str, kind: click.ParamType, default: Any, help: str, *, name: str | None = None) -> Callable[[F], F]:
+    """An option taking a number or a choice, whose default ``--help`` shows:
+    ``setting("--rounds", click.IntRange(min=1), 6, "Rounds.")`` is ``click.option("--rounds",
+    type=click.IntRange(min=1), default=6, show_default=True, help="Rounds.")``; ``name`` is the
+    parameter's name where it is not the option's."""
+    decls = (decl,) if name is None else (decl, name)
+    return click.option(*decls, type=kind, default=default, show_default=True, help=help)
 
 
 #: ``-q/--quiet`` (parameter ``quiet``): results go to files only; errors and warnings still show.
@@ -98,11 +141,17 @@ format_option = click.option(
 #: ``--like DICOM``: the identifiers DICOM output carries.
 like_option = click.option(
     "--like",
-    type=click.Path(path_type=Path),
+    type=PATH,
     default=None,
     help="DICOM file or folder whose patient, study and frame of reference DICOM output "
     "carries (default: new identifiers).",
 )
+
+
+def keyword_arguments(settings: Any, *, leave_out: tuple[str, ...] = ()) -> dict[str, Any]:
+    """The fields of a settings dataclass (but ``leave_out``) as keyword arguments of a core
+    function, the values as they are (:func:`dataclasses.asdict` would turn dataclasses into dicts)."""
+    return {f.name: getattr(settings, f.name) for f in fields(settings) if f.name not in leave_out}
 
 
 def bundle(name: str, make: Callable[..., Any], keys: tuple[str, ...]) -> Callable[[F], F]:
@@ -178,16 +227,12 @@ class OsemOptions:
     scatter: str
     dew_k: float
 
-    def kwargs(self) -> dict[str, Any]:
+    def kwargs(self, *, scatter: bool = True) -> dict[str, Any]:
         """Keyword arguments of :func:`gcomreg.recon.reconstruct` (and its relatives) but the μ-map,
-        which the command loads (only when ``attenuation_correction``)."""
-        return {
-            "iterations": self.iterations,
-            "subsets": self.subsets,
-            "resolution_model": self.resolution_model,
-            "scatter": self.scatter,
-            "dew_k": self.dew_k,
-        }
+        which the command loads (only when ``attenuation_correction``); without ``scatter`` those
+        of a core that models no scatter (no ``scatter``, ``dew_k``)."""
+        leave_out = ("attenuation_correction",) if scatter else ("attenuation_correction", "scatter", "dew_k")
+        return keyword_arguments(self, leave_out=leave_out)
 
 
 _RECON_NAMES = ("iterations", "subsets", "no_ac", "no_resolution_model", "scatter", "dew_k")
@@ -200,14 +245,8 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
     from gcomreg.recon import DEW_K_DEFAULT, SCATTER_METHODS  # only the commands that reconstruct load it
 
     opts: list[Callable[[Any], Any]] = [
-        click.option("--iterations", type=click.IntRange(min=1), default=6, show_default=True, help="OSEM iterations."),
-        click.option(
-            "--subsets",
-            type=click.IntRange(min=1),
-            default=10,
-            show_default=True,
-            help="OSEM subsets (1 = MLEM); at most the number of views.",
-        ),
+        setting("--iterations", click.IntRange(min=1), 6, "OSEM iterations."),
+        setting("--subsets", click.IntRange(min=1), 10, "OSEM subsets (1 = MLEM); at most the number of views."),
     ]
     if ac:
         opts.append(click.option("--no-ac", is_flag=True, help="No attenuation correction even if --mu is given."))
@@ -222,19 +261,14 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
     ]
     if scatter:
         opts += [
-            click.option(
+            setting(
                 "--scatter",
-                type=click.Choice(SCATTER_METHODS),
-                default="none",
-                show_default=True,
-                help="Scatter estimate added to the forward model: dual (dew) or triple (tew) energy window.",
+                click.Choice(SCATTER_METHODS),
+                "none",
+                "Scatter estimate added to the forward model: dual (dew) or triple (tew) energy window.",
             ),
-            click.option(
-                "--dew-k",
-                type=click.FloatRange(min=0),
-                default=DEW_K_DEFAULT,
-                show_default=True,
-                help="DEW factor k: scatter = k · lower-window counts.",
+            setting(
+                "--dew-k", click.FloatRange(min=0), DEW_K_DEFAULT, "DEW factor k: scatter = k · lower-window counts."
             ),
         ]
 
@@ -259,19 +293,32 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
 
 
 # --------------------------------------------------------------------------- phantoms
+@dataclass(frozen=True)
+class PhantomGrid:
+    """``--size``, ``--voxel-mm``, ``--state`` and ``--supersample``, as the command's parameter ``grid``."""
+
+    size: int
+    voxel_mm: float | None
+    cardiac_state: Literal["ed", "es"] | None
+    supersample: int
+
+    def check(self, phantom: str) -> None:
+        """Only the gated phantom has a cardiac state (a usage error otherwise)."""
+        if self.cardiac_state is not None and phantom != "gated":
+            raise click.UsageError(f"--state applies to the gated phantom only, not {phantom}")
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`gcomreg.phantoms.make_phantom`."""
+        return keyword_arguments(self)
+
+
 def phantom_grid_options(f: F) -> F:
-    """``--size``, ``--voxel-mm``, ``--state`` (parameter ``cardiac_state``) and ``--supersample``
-    of the commands that evaluate a phantom."""
+    """``--size``, ``--voxel-mm``, ``--state`` and ``--supersample`` of the commands that evaluate a
+    phantom, handed to the command as one parameter ``grid`` (:class:`PhantomGrid`)."""
     return apply_options(
-        f,
+        bundle("grid", PhantomGrid, ("size", "voxel_mm", "cardiac_state", "supersample"))(f),
         [
-            click.option(
-                "--size",
-                type=click.IntRange(min=8, max=512),
-                default=64,
-                show_default=True,
-                help="Grid of N×N×N voxels (and a detector of N×N bins).",
-            ),
+            setting("--size", click.IntRange(min=8, max=512), 64, "Grid of N×N×N voxels (and a detector of N×N bins)."),
             click.option(
                 "--voxel-mm",
                 type=click.FloatRange(min=0, min_open=True),
@@ -285,12 +332,11 @@ def phantom_grid_options(f: F) -> F:
                 default=None,
                 help="Cardiac state of the gated phantom [default: ed].",
             ),
-            click.option(
+            setting(
                 "--supersample",
-                type=click.IntRange(min=1, max=6),
-                default=3,
-                show_default=True,
-                help="Sub-samples per axis and voxel (partial volume at edges).",
+                click.IntRange(min=1, max=6),
+                3,
+                "Sub-samples per axis and voxel (partial volume at edges).",
             ),
         ],
     )
@@ -338,19 +384,19 @@ class EstimationOptions:
 
     method: str
     refine: bool
-    refine_sigma: float
-    powers: int
-    sigmas: tuple[float, ...]
+    refine_sigma_vox: float
+    n_powers: int
+    sigmas_vox: tuple[float, ...]
 
     def kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`gcomreg.estimate.estimate_motion` and :func:`gcomreg.realign.realign`."""
-        return {
-            "method": self.method,
-            "refine": self.refine,
-            "refine_sigma_vox": self.refine_sigma,
-            "n_powers": self.powers,
-            "sigmas_vox": self.sigmas,
-        }
+        return keyword_arguments(self)
+
+
+def _estimation(
+    method: str, refine: bool, refine_sigma: float, powers: int, sigmas: tuple[float, ...]
+) -> EstimationOptions:
+    return EstimationOptions(method, refine, refine_sigma, powers, sigmas)
 
 
 def estimation_options(*, refine_default: bool) -> Callable[[F], F]:
@@ -359,14 +405,13 @@ def estimation_options(*, refine_default: bool) -> Callable[[F], F]:
     images, handed to the command as one parameter ``estimation`` (:class:`EstimationOptions`)."""
     keys = ("method", "refine", "refine_sigma", "powers", "sigmas")
     return lambda f: apply_options(
-        bundle("estimation", EstimationOptions, keys)(f),
+        bundle("estimation", _estimation, keys)(f),
         [
-            click.option(
+            setting(
                 "--method",
-                type=click.Choice(["gcom", "pa"]),
-                default="gcom",
-                show_default=True,
-                help="gcom: generalized centre-of-mass points (Feng 2006); pa: principal axes.",
+                click.Choice(["gcom", "pa"]),
+                "gcom",
+                "gcom: generalized centre-of-mass points (Feng 2006); pa: principal axes.",
             ),
             click.option(
                 "--refine/--no-refine",
@@ -374,26 +419,18 @@ def estimation_options(*, refine_default: bool) -> Callable[[F], F]:
                 show_default=True,
                 help="Refine the estimate by minimising the RMSD over the six rigid parameters.",
             ),
-            click.option(
+            setting(
                 "--refine-sigma",
-                type=click.FloatRange(min=0),
-                default=1.0,
-                show_default=True,
-                help="Presmoothing (voxels) of both images inside the refinement objective.",
+                click.FloatRange(min=0),
+                1.0,
+                "Presmoothing (voxels) of both images inside the refinement objective.",
             ),
-            click.option(
-                "--powers",
-                type=click.IntRange(min=3, max=12),
-                default=5,
-                show_default=True,
-                help="Number N of GCOM power functions I^1..I^N.",
-            ),
-            click.option(
+            setting("--powers", click.IntRange(min=3, max=12), 5, "Number N of GCOM power functions I^1..I^N."),
+            setting(
                 "--sigmas",
-                type=Sigmas(),
-                default="0:5.5:0.5",
-                show_default=True,
-                help="GCOM presmoothing sigmas in voxels: START:STOP:STEP or a comma list.",
+                Sigmas(),
+                "0:5.5:0.5",
+                "GCOM presmoothing sigmas in voxels: START:STOP:STEP or a comma list.",
             ),
         ],
     )
@@ -407,6 +444,6 @@ def mu_option(*, required: bool, pose: str) -> Callable[[F], F]:
         "--mu",
         "mu_path",
         required=required,
-        type=click.Path(dir_okay=False, path_type=Path),
+        type=FILE,
         help=f"μ-map in cm⁻¹ at 140 keV (any image format gcomreg reads) on the projections' image grid; {pose}.",
     )

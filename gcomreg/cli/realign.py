@@ -2,25 +2,20 @@
 
 from __future__ import annotations
 
+import contextlib
+from collections.abc import Iterator
 from pathlib import Path
 
 import click
 
+from gcomreg.cli import options
 from gcomreg.cli.console import err_console, out_console, progress_bar
 from gcomreg.cli.estimate import _table
-from gcomreg.cli.options import (
-    EstimationOptions,
-    OsemOptions,
-    estimation_options,
-    mu_option,
-    quiet_option,
-    recon_options,
-    threads_option,
-)
+from gcomreg.cli.records import estimate_record
 from gcomreg.errors import InputError
 from gcomreg.io.atomic import full_suffix, output_transaction
 from gcomreg.io.images import read_mu_map, read_projection_file, write_image
-from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
+from gcomreg.io.motionfile import MotionSet, write_motion_file
 from gcomreg.realign import (
     DEFAULT_ROUNDS,
     DEFAULT_START,
@@ -42,6 +37,18 @@ def recon_paths(recon_dir: Path, projections: list[Path]) -> list[Path]:
     return [recon_dir / f"{s}.nii.gz" for s in stems]
 
 
+@contextlib.contextmanager
+def _named_by_path(moving: tuple[Path, ...]) -> Iterator[None]:
+    """An input error of the core names "moving acquisition k"; the command names its file."""
+    try:
+        yield
+    except InputError as exc:
+        msg = str(exc)
+        for k, p in enumerate(moving, start=1):
+            msg = msg.replace(f"moving acquisition {k}:", f"{p}:")
+        raise InputError(msg) from exc
+
+
 def _round_line(r: RealignRound, tol_deg: float, tol_mm: float) -> str:
     if r.round == 0:
         if not r.rmsd:
@@ -59,67 +66,55 @@ def _round_line(r: RealignRound, tol_deg: float, tol_mm: float) -> str:
 
 
 @click.command(short_help="One μ-map for all poses: reconstruct and estimate until the motion settles.")
-@click.argument("reference", type=click.Path(path_type=Path))
-@click.argument("moving", nargs=-1, required=True, type=click.Path(path_type=Path))
-@mu_option(required=True, pose="in the REFERENCE acquisition's pose, for every acquisition")
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(path_type=Path),
-    help="Motion file (JSON, gcomreg-motion/1; one frame per moving acquisition, plus the "
-    "'realign' history); '-' writes it to stdout.",
+@click.argument("reference", type=options.PATH)
+@click.argument("moving", nargs=-1, required=True, type=options.PATH)
+@options.mu_option(required=True, pose="in the REFERENCE acquisition's pose, for every acquisition")
+@options.output_option(
+    "Motion file (JSON, gcomreg-motion/1; one frame per moving acquisition, plus the "
+    "'realign' history); '-' writes it to stdout."
 )
-@estimation_options(refine_default=True)
-@click.option(
+@options.estimation_options(refine_default=True)
+@options.setting(
     "--start",
-    type=click.Choice(STARTS),
-    default=DEFAULT_START,
-    show_default=True,
-    help="First motion: nac estimates it from images without attenuation correction; "
+    click.Choice(STARTS),
+    DEFAULT_START,
+    "First motion: nac estimates it from images without attenuation correction; "
     "identity starts from the μ-map as given (see docs/reconstruction.md for why nac).",
 )
-@click.option(
-    "--rounds",
-    type=click.IntRange(min=1),
-    default=DEFAULT_ROUNDS,
-    show_default=True,
-    help="At most this many rounds of reconstruct + estimate.",
+@options.setting(
+    "--rounds", click.IntRange(min=1), DEFAULT_ROUNDS, "At most this many rounds of reconstruct + estimate."
 )
-@click.option(
+@options.setting(
     "--tol-deg",
-    type=click.FloatRange(min=0),
-    default=DEFAULT_TOL_DEG,
-    show_default=True,
-    help="Stop when no motion's rotation changed by this many degrees in a round ...",
+    click.FloatRange(min=0),
+    DEFAULT_TOL_DEG,
+    "Stop when no motion's rotation changed by this many degrees in a round ...",
 )
-@click.option(
+@options.setting(
     "--tol-mm",
-    type=click.FloatRange(min=0),
-    default=DEFAULT_TOL_MM,
-    show_default=True,
-    help="... and no motion moved the μ-map's voxels by this many mm on average.",
+    click.FloatRange(min=0),
+    DEFAULT_TOL_MM,
+    "... and no motion moved the μ-map's voxels by this many mm on average.",
 )
-@recon_options(ac=False)
-@click.option(
+@options.recon_options(ac=False)
+@options.path_option(
     "--recon-dir",
-    type=click.Path(file_okay=False, path_type=Path),
-    help="Keep the last round's reconstructions here (DIR/<stem>.nii.gz per acquisition); "
-    "the motion file then names them.",
+    "Keep the last round's reconstructions here (DIR/<stem>.nii.gz per acquisition); the motion file then names them.",
+    kind=options.FOLDER,
 )
-@threads_option
-@quiet_option
+@options.threads_option
+@options.quiet_option
 def realign_cmd(
     reference: Path,
     moving: tuple[Path, ...],
     mu_path: Path,
     output: Path,
-    estimation: EstimationOptions,
+    estimation: options.EstimationOptions,
     start: str,
     rounds: int,
     tol_deg: float,
     tol_mm: float,
-    osem: OsemOptions,
+    osem: options.OsemOptions,
     recon_dir: Path | None,
     threads: int | None,
     quiet: bool,
@@ -152,43 +147,28 @@ def realign_cmd(
             if not quiet:
                 console.print(_round_line(r, tol_deg, tol_mm), markup=False)
 
-        with progress_bar(enabled=not quiet) as bar:
-            try:
-                res = realign(
-                    ref_data,
-                    mov_data,
-                    mu_map_cm=mu,
-                    start=start,
-                    rounds=rounds,
-                    tol_deg=tol_deg,
-                    tol_mm=tol_mm,
-                    **estimation.kwargs(),
-                    **osem.kwargs(),
-                    threads=threads,
-                    progress=bar,
-                    on_round=on_round,
-                )
-            except InputError as exc:
-                msg = str(exc)
-                for k, p in enumerate(moving, start=1):
-                    msg = msg.replace(f"moving acquisition {k}:", f"{p}:")
-                raise InputError(msg) from exc
+        with progress_bar(enabled=not quiet) as bar, _named_by_path(moving):
+            res = realign(
+                ref_data,
+                mov_data,
+                mu_map_cm=mu,
+                start=start,
+                rounds=rounds,
+                tol_deg=tol_deg,
+                tol_mm=tol_mm,
+                **estimation.kwargs(),
+                **osem.kwargs(),
+                threads=threads,
+                progress=bar,
+                on_round=on_round,
+            )
         ref_label, mov_labels = str(reference), [str(p) for p in moving]
         if kept:
             for path, rec in zip(kept, (res.reference, *res.moving), strict=True):
                 write_image(path, Volume(rec.image, rec.affine))
             ref_label, mov_labels = str(kept[0]), [str(p) for p in kept[1:]]
         records = [
-            MotionRecord(
-                motion=e.motion,
-                index=k,
-                moving=label,
-                method=e.method,
-                center_mm=tuple(e.center_mm),
-                rmsd=e.rmsd,
-                relative_rmsd=e.relative_rmsd,
-                extra={"projections": str(proj), **e.details()},
-            )
+            estimate_record(e, index=k, moving=label, extra={"projections": str(proj), **e.details()})
             for k, (label, proj, e) in enumerate(zip(mov_labels, moving, res.estimates, strict=True))
         ]
         history = res.history_json()

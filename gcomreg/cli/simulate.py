@@ -24,18 +24,11 @@ from typing import Any, ClassVar, Literal, cast
 import click
 import numpy as np
 
+from gcomreg.cli import options
 from gcomreg.cli.console import out_console, progress_bar
-from gcomreg.cli.options import (
-    apply_options,
-    bundle,
-    format_option,
-    mu_option,
-    overwrite_option,
-    phantom_grid_options,
-    quiet_option,
-)
+from gcomreg.cli.records import state_records
 from gcomreg.errors import InputError
-from gcomreg.geometry import AcquisitionGeometry, check_mu_map_units
+from gcomreg.geometry import check_mu_map_units
 from gcomreg.io.atomic import check_writable, full_suffix, output_transaction
 from gcomreg.io.images import check_output, read_volume, write_image, write_projection_file
 from gcomreg.io.labels import LabelImage, write_labels
@@ -43,13 +36,14 @@ from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, wri
 from gcomreg.io.nifti import is_nifti_path
 from gcomreg.io.projections import write_schedule
 from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import PAPER_SCHEDULES, PHANTOM_NAMES, make_phantom, paper_states
+from gcomreg.phantoms import PAPER_SCHEDULES, PHANTOM_NAMES, PhantomImages, make_phantom, paper_states
 from gcomreg.simulate import (
     DEFAULT_COUNTS_HEART,
     LOWER_SCATTER_WINDOW,
     UPPER_SCATTER_WINDOW,
     ObjectState,
     ScatterModel,
+    SimulatedAcquisition,
     center_of_mass_mm,
     check_orbit_clearance,
     forward_model,
@@ -79,16 +73,16 @@ _OVERSAMPLE_HELP = {
 
 
 def _oversample_option(command: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    return click.option(
-        "--oversample",
-        type=click.IntRange(min=1, max=4),
-        default=1,
-        show_default=True,
-        help=_OVERSAMPLE_HELP[command],
-    )
+    return options.setting("--oversample", click.IntRange(min=1, max=4), 1, _OVERSAMPLE_HELP[command])
 
 
 # --------------------------------------------------------------------------- shared options
+def _xyz_option(decl: str, metavar: str, help: str, **extra: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """An option of three numbers (x, y, z; ``None`` when not given unless ``extra`` sets a default)."""
+    extra.setdefault("default", None)
+    return click.option(decl, nargs=3, type=float, metavar=metavar, help=help, **extra)
+
+
 def _orbit_options(defaults: bool) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """Orbit options; with ``defaults`` False they default to the phantom's paper orbit."""
 
@@ -122,17 +116,30 @@ def _orbit_options(defaults: bool) -> Callable[[Callable[..., Any]], Callable[..
             help="Gantry angle of the first view (0 = detector anterior, 90 = patient's right; "
             "a cardiac 180° arc from LPO 45° to RAO 45° starts at 225)." + note(0.0),
         ),
-        click.option(
-            "--radius-mm",
-            type=click.FloatRange(min=0, min_open=True),
-            default=250.0,
-            show_default=True,
-            help="Rotation axis to collimator face (mm).",
+        options.setting(
+            "--radius-mm", click.FloatRange(min=0, min_open=True), 250.0, "Rotation axis to collimator face (mm)."
         ),
     ]
 
     keys = ("n_views", "arc_deg", "heads", "start_deg", "radius_mm")
-    return lambda f: apply_options(bundle("orbit", dict, keys)(f), opts)
+    return lambda f: options.apply_options(options.bundle("orbit", dict, keys)(f), opts)
+
+
+#: ``-o/--output`` of the commands that write projections.
+_projections_output = options.output_option(
+    "Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
+    ".h00 (SIMIND-style Interfile, data in .a00) or .hs (STIR Interfile, data in .s).",
+    kind=options.FILE,
+)
+
+
+def _acquisition_options(command: str, *, orbit_defaults: bool) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """The orbit, counts and ``--oversample`` (one parameter ``acquire``, :class:`_Acquire`), ``--quiet``
+    and ``--overwrite`` of the commands that acquire projections (``project``, ``acquisition``)."""
+    return lambda f: options.apply_options(
+        options.bundle("acquire", _Acquire, ("orbit", "counts", "oversample"))(f),
+        [_orbit_options(orbit_defaults), _counts_options, options.overwrite_option, _oversample_option(command)],
+    )
 
 
 class Counts(click.ParamType):
@@ -196,31 +203,23 @@ def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
             is_flag=True,
             help="Add photopeak scatter and a lower scatter window (120 keV, 5%).",
         ),
-        click.option(
-            "--scatter-fraction",
-            type=click.FloatRange(min=0),
-            default=0.3,
-            show_default=True,
-            help="Photopeak scatter over primary counts.",
-        ),
-        click.option(
+        options.setting("--scatter-fraction", click.FloatRange(min=0), 0.3, "Photopeak scatter over primary counts."),
+        options.setting(
             "--scatter-fwhm-mm",
-            type=click.FloatRange(min=0, min_open=True),
-            default=70.0,
-            show_default=True,
-            help="FWHM of the scatter blur in the detector plane (mm).",
+            click.FloatRange(min=0, min_open=True),
+            70.0,
+            "FWHM of the scatter blur in the detector plane (mm).",
         ),
         click.option(
             "--upper-window",
             is_flag=True,
             help="With --scatter, also an upper window (155-161 keV) for triple-window correction.",
         ),
-        click.option(
+        options.setting(
             "--upper-to-lower",
-            type=click.FloatRange(min=0),
-            default=0.0,
-            show_default=True,
-            help="Scatter spectrum height in the upper window relative to the lower one.",
+            click.FloatRange(min=0),
+            0.0,
+            "Scatter spectrum height in the upper window relative to the lower one.",
         ),
     ]
     keys = (
@@ -234,7 +233,7 @@ def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
         "upper_window",
         "upper_to_lower",
     )
-    return apply_options(bundle("counts", _counts, keys)(f), [*opts, quiet_option])
+    return options.apply_options(options.bundle("counts", _counts, keys)(f), [*opts, options.quiet_option])
 
 
 @dataclass(frozen=True)
@@ -249,13 +248,22 @@ class _Counts:
 
     def kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`gcomreg.simulate.simulate_acquisition` and its phantom variant."""
-        return {
-            "counts_heart": self.counts_heart,
-            "counts_total": self.counts_total,
-            "scatter": self.scatter,
-            "noise": self.noise,
-            "seed": self.seed,
-        }
+        return options.keyword_arguments(self)
+
+
+@dataclass(frozen=True)
+class _Acquire:
+    """How ``project`` and ``acquisition`` acquire: the orbit (keyword arguments of the geometry),
+    the counts and the forward model's oversampling (parameter ``acquire``)."""
+
+    orbit: dict[str, Any]
+    counts: _Counts
+    oversample: int
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`gcomreg.simulate.simulate_acquisition` and its phantom
+        variant but the projector."""
+        return {**self.counts.kwargs(), "oversample": self.oversample}
 
 
 def _counts(
@@ -343,39 +351,12 @@ def simulate() -> None:
 
 @simulate.command("phantom", short_help="Write a phantom's activity, μ-map, labels and true motion.")
 @click.argument("name", type=click.Choice(PHANTOM_NAMES))
-@click.option(
-    "-o",
-    "--output",
-    "outdir",
-    required=True,
-    type=click.Path(file_okay=False, path_type=Path),
-    help="Output folder (created if needed).",
-)
-@phantom_grid_options
-@click.option(
-    "--rotate-deg",
-    nargs=3,
-    type=float,
-    default=None,
-    metavar="RX RY RZ",
-    help="Euler angles (deg, R = Rz·Ry·Rx) of the motion, about --center-mm.",
-)
-@click.option(
-    "--translate-mm",
-    nargs=3,
-    type=float,
-    default=None,
-    metavar="TX TY TZ",
-    help="Translation of the motion (mm).",
-)
-@click.option(
-    "--center-mm",
-    nargs=3,
-    type=float,
-    default=(0.0, 0.0, 0.0),
-    show_default=True,
-    metavar="CX CY CZ",
-    help="Centre of the rotation (world mm).",
+@options.output_option("Output folder (created if needed).", name="outdir", kind=options.FOLDER)
+@options.phantom_grid_options
+@_xyz_option("--rotate-deg", "RX RY RZ", "Euler angles (deg, R = Rz·Ry·Rx) of the motion, about --center-mm.")
+@_xyz_option("--translate-mm", "TX TY TZ", "Translation of the motion (mm).")
+@_xyz_option(
+    "--center-mm", "CX CY CZ", "Centre of the rotation (world mm).", default=(0.0, 0.0, 0.0), show_default=True
 )
 @click.option(
     "--position",
@@ -383,20 +364,17 @@ def simulate() -> None:
     default=None,
     help="Use the paper's K-th pose of the phantom instead (1 = reference).",
 )
-@format_option
-@quiet_option
-@overwrite_option
+@options.format_option
+@options.quiet_option
+@options.overwrite_option
 def phantom(
     name: str,
     outdir: Path,
-    size: int,
-    voxel_mm: float | None,
+    grid: options.PhantomGrid,
     rotate_deg: tuple[float, float, float] | None,
     translate_mm: tuple[float, float, float] | None,
     center_mm: tuple[float, float, float],
     position: int | None,
-    cardiac_state: str | None,
-    supersample: int,
     image_format: str | None,
     quiet: bool,
     overwrite: bool,
@@ -408,8 +386,7 @@ def phantom(
     labels.nii.gz + labels.json, heart.nii.gz (the heart's activity, for --counts-heart) and
     motion.json (the true motion, gcomreg-motion/1, method "truth").
     """
-    if cardiac_state is not None and name != "gated":
-        raise click.UsageError(f"--state applies to the gated phantom only, not {name}")
+    grid.check(name)
     if position is not None and (rotate_deg is not None or translate_mm is not None):
         raise click.UsageError("--position replaces --rotate-deg/--translate-mm; give one or the other")
     if position is not None:
@@ -418,7 +395,6 @@ def phantom(
         moved = rotate_deg is not None or translate_mm is not None
         pose_name = "custom" if moved else "reference"
         motion = _motion_option(rotate_deg, translate_mm, center_mm)
-    state = cast(Literal["ed", "es"] | None, cardiac_state)
     ext = ".dcm" if image_format == "dicom" else ".nii.gz"
     files = [outdir / f"{stem}{ext}" for stem in ("activity", "mu", "heart")]
     check_writable(outdir, folder=True)
@@ -426,42 +402,40 @@ def phantom(
         check_output(f, overwrite=overwrite)
     tx_files = [*files, outdir / "labels.nii.gz", outdir / "labels.json", outdir / "motion.json"]
     with output_transaction(tx_files):  # every file of the folder, or none
-        _phantom_files(
-            name, outdir, ext, motion, pose_name, size, voxel_mm, supersample, state, image_format, quiet, overwrite
-        )
+        _phantom_files(name, grid, outdir, ext, motion, pose_name, image_format, quiet, overwrite)
+
+
+def _phantom_summary(name: str, ph: PhantomImages, pose_name: str, outdir: Path) -> None:
+    """What ``phantom`` wrote: the phantom, its pose, grid and activity unit, and the folder."""
+    vox = float(ph.activity.spacing_mm[0])
+    out_console().print(
+        f"{name} phantom ({ph.cardiac_state or 'static'}, pose {pose_name}) on "
+        f"{'×'.join(map(str, ph.activity.shape))} voxels of {vox:g} mm, activity in "
+        f"{ph.activity_unit}: wrote activity, mu, heart, labels (+json), motion.json in {outdir}",
+        markup=False,
+    )
 
 
 def _phantom_files(
     name: str,
+    grid: options.PhantomGrid,
     outdir: Path,
     ext: str,
     motion: RigidMotion,
     pose_name: str,
-    size: int,
-    voxel_mm: float | None,
-    supersample: int,
-    state: Literal["ed", "es"] | None,
     image_format: str | None,
     quiet: bool,
     overwrite: bool,
 ) -> None:
     with progress_bar(enabled=not quiet) as bar:
-        ph = make_phantom(
-            name,
-            size=size,
-            voxel_mm=voxel_mm,
-            motion=motion,
-            supersample=supersample,
-            cardiac_state=state,
-            progress=bar,
-        )
+        ph = make_phantom(name, **grid.kwargs(), motion=motion, progress=bar)
     heart = ph.activity_of(organs=("heart",))
     ref_com = motion.inverse().apply(center_of_mass_mm(ph.activity))
     meta = {
         "phantom": name,
         "cardiac_state": ph.cardiac_state,
         "pose": pose_name,
-        "supersample": supersample,
+        "supersample": grid.supersample,
         "activity_unit": ph.activity_unit,
         "motion_matrix": motion.matrix,
         "mu_unit": "cm^-1 at 140 keV",
@@ -490,48 +464,28 @@ def _phantom_files(
     write_labels(outdir / "labels.nii.gz", labels)
     write_motion_file(outdir / "motion.json", motion_set)
     if not quiet:
-        vox = float(ph.activity.spacing_mm[0])
-        out_console().print(
-            f"{name} phantom ({ph.cardiac_state or 'static'}, pose {pose_name}) on "
-            f"{'×'.join(map(str, ph.activity.shape))} voxels of {vox:g} mm, activity in "
-            f"{ph.activity_unit}: wrote activity, mu, heart, labels (+json), motion.json in "
-            f"{outdir}",
-            markup=False,
-        )
+        _phantom_summary(name, ph, pose_name, outdir)
 
 
 @simulate.command("project", short_help="Project activity images into SPECT projections.")
-@click.argument("activity", type=click.Path(dir_okay=False, path_type=Path))
-@mu_option(required=True, pose="the activity's grid")
-@click.option(
+@click.argument("activity", type=options.FILE)
+@options.mu_option(required=True, pose="the activity's grid")
+@options.path_option(
     "--heart",
-    "heart_path",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="The heart's part of the activity (heart.nii.gz of 'simulate phantom'), for --counts-heart.",
+    "The heart's part of the activity (heart.nii.gz of 'simulate phantom'), for --counts-heart.",
+    name="heart_path",
+    kind=options.FILE,
 )
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
-    ".h00 (SIMIND-style Interfile, data in .a00) or .hs (STIR Interfile, data in .s).",
-)
-@_orbit_options(True)
-@_counts_options
-@overwrite_option
-@_oversample_option("project")
+@_projections_output
+@_acquisition_options("project", orbit_defaults=True)
 def project(
     activity: Path,
     mu_path: Path,
     heart_path: Path | None,
     output: Path,
-    orbit: dict[str, Any],
-    counts: _Counts,
+    acquire: _Acquire,
     quiet: bool,
     overwrite: bool,
-    oversample: int,
 ) -> None:
     """Project ACTIVITY (one motion state) with attenuation from --mu.
 
@@ -539,6 +493,7 @@ def project(
     as 'gcomreg simulate phantom' writes): the detector has n×m bins of the voxel size.
     Counts: --counts-heart C (with --heart) or --counts-total C.
     """
+    counts = acquire.counts
     if counts.counts_heart is None and counts.counts_total is None:
         raise click.UsageError("give the counts: --counts-heart C (with --heart) or --counts-total C")
     if counts.counts_heart is not None and heart_path is None:
@@ -556,18 +511,18 @@ def project(
         heart = read_volume(heart_path)
         check_same_grid(act, heart, what=f"activity {activity.name} and heart {heart_path.name}")
     check_mu_map_units(mu.data, what=str(mu_path))
-    geometry = geometry_for_image(act, **orbit)
+    geometry = geometry_for_image(act, **acquire.orbit)
     check_orbit_clearance([act, mu], geometry)
     state = ObjectState(activity=act, mu=mu, heart=heart)
-    if oversample > 1:
-        state = replicate_state(state, geometry, oversample=oversample)
-    factory, projector_name = forward_model(geometry, oversample=oversample)
+    if acquire.oversample > 1:
+        state = replicate_state(state, geometry, oversample=acquire.oversample)
+    factory, projector_name = forward_model(geometry, oversample=acquire.oversample)
     meta = {
         "activity": str(activity),
         "mu": str(mu_path),
         "heart": None if heart_path is None else str(heart_path),
         "projector": projector_name,
-        "fine_grid": "voxel images replicated" if oversample > 1 else None,
+        "fine_grid": "voxel images replicated" if acquire.oversample > 1 else None,
     }
     with output_transaction([output, _beside(output, ".json")]):  # data and sidecar together
         with progress_bar(enabled=not quiet) as bar:
@@ -575,33 +530,23 @@ def project(
                 [state],
                 geometry,
                 projector_for=factory,
-                oversample=oversample,
-                **counts.kwargs(),
+                **acquire.kwargs(),
                 metadata=meta,
                 progress=bar,
             )
         write_projection_file(output, sim.projections, overwrite=overwrite)
     if not quiet:
-        _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
+        _summary(output, sim)
 
 
 @simulate.command("acquisition", short_help="Simulate a (motion-present) acquisition of a phantom.")
 @click.argument("name", type=click.Choice(PHANTOM_NAMES))
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Projections: .nii.gz (the .json sidecar is written beside it), .dcm (DICOM NM TOMO), "
-    ".h00 (SIMIND-style Interfile, data in .a00) or .hs (STIR Interfile, data in .s).",
-)
-@click.option(
+@_projections_output
+@options.path_option(
     "--states",
-    "states_path",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Motion file whose frames are the motion states (reference → state) [default: the "
-    "paper's states of the phantom].",
+    "Motion file whose frames are the motion states (reference → state) [default: the paper's states of the phantom].",
+    name="states_path",
+    kind=options.FILE,
 )
 @click.option(
     "--position",
@@ -626,25 +571,15 @@ def project(
     help="With --schedule step: the time steps (views per head, from 0) at which the object "
     "moves to the next state; all heads move together.",
 )
-@click.option(
-    "--period-steps",
-    type=click.IntRange(min=1),
-    default=1,
-    show_default=True,
-    help="Time steps per state of the periodic schedule.",
+@options.setting("--period-steps", click.IntRange(min=1), 1, "Time steps per state of the periodic schedule.")
+@options.phantom_grid_options
+@options.path_option(
+    "--schedule-out", "Schedule file (gcomreg-schedule/1) [default: OUTPUT stem + _schedule.json].", kind=options.FILE
 )
-@phantom_grid_options
-@click.option(
-    "--schedule-out",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Schedule file (gcomreg-schedule/1) [default: OUTPUT stem + _schedule.json].",
-)
-@click.option(
+@options.path_option(
     "--tracker-out",
-    type=click.Path(dir_okay=False, path_type=Path),
-    default=None,
-    help="Tracker-like motion file (gcomreg-motion/1) [default: OUTPUT stem + _tracker.json].",
+    "Tracker-like motion file (gcomreg-motion/1) [default: OUTPUT stem + _tracker.json].",
+    kind=options.FILE,
 )
 @click.option(
     "--tracker-jitter",
@@ -655,10 +590,7 @@ def project(
     help="Measurement error of each tracker pose: SD per axis of rotation (deg) and "
     "translation (mm), e.g. 0.1 0.1 for a Polaris [default: exact].",
 )
-@_orbit_options(False)
-@_counts_options
-@overwrite_option
-@_oversample_option("acquisition")
+@_acquisition_options("acquisition", orbit_defaults=False)
 def acquisition(
     name: str,
     output: Path,
@@ -667,18 +599,13 @@ def acquisition(
     schedule_kind: str | None,
     step_at_text: str | None,
     period_steps: int,
-    size: int,
-    voxel_mm: float | None,
-    cardiac_state: str | None,
-    supersample: int,
+    grid: options.PhantomGrid,
     schedule_out: Path | None,
     tracker_out: Path | None,
     tracker_jitter: tuple[float, float] | None,
-    orbit: dict[str, Any],
-    counts: _Counts,
+    acquire: _Acquire,
     quiet: bool,
     overwrite: bool,
-    oversample: int,
 ) -> None:
     """Acquire phantom NAME while it moves between motion states.
 
@@ -697,13 +624,12 @@ def acquisition(
       gcomreg simulate acquisition mcat --states moved.json --schedule step --step-at-views 25 \\
           -o mcat_step.nii.gz
     """
-    if counts.counts_heart is None and counts.counts_total is None:
-        counts = replace(counts, counts_heart=DEFAULT_COUNTS_HEART)
+    if acquire.counts.counts_heart is None and acquire.counts.counts_total is None:
+        acquire = replace(acquire, counts=replace(acquire.counts, counts_heart=DEFAULT_COUNTS_HEART))
     _check_projection_path(output)
     if states_path is not None and position is not None:
         raise click.UsageError("give --states or --position, not both")
-    if cardiac_state is not None and name != "gated":
-        raise click.UsageError(f"--state applies to the gated phantom only, not {name}")
+    grid.check(name)
     if states_path is not None:
         ms = read_motion_file(states_path)
         states = [(fr.moving or f"state{k}", fr.motion) for k, fr in enumerate(ms.frames)]
@@ -715,16 +641,11 @@ def acquisition(
     names = [n for n, _ in states]
     kind = schedule_kind or PAPER_SCHEDULES[name]
     step_at = _step_views_option(step_at_text, kind)
-    geometry = phantom_geometry(
-        name,
-        size=size,
-        voxel_mm=voxel_mm,
-        **orbit,
-    )
+    geometry = phantom_geometry(name, size=grid.size, voxel_mm=grid.voxel_mm, **acquire.orbit)
     schedule_path = schedule_out or _beside(output, "_schedule.json")
     tracker_path = tracker_out or _beside(output, "_tracker.json")
     check_output(output, overwrite=overwrite)
-    factory, projector_name = forward_model(geometry, oversample=oversample)
+    factory, projector_name = forward_model(geometry, oversample=acquire.oversample)
     outputs = [output, _beside(output, ".json"), schedule_path, tracker_path]
     with output_transaction(outputs):  # the four files are renamed into place together
         with progress_bar(enabled=not quiet) as bar:
@@ -736,15 +657,14 @@ def acquisition(
                 schedule_kind=cast(Literal["alternating", "periodic", "step"], kind),
                 period_steps=period_steps,
                 step_at=step_at,
-                cardiac_state=cast(Literal["ed", "es"] | None, cardiac_state),
-                supersample=supersample,
-                **counts.kwargs(),
-                oversample=oversample,
+                cardiac_state=grid.cardiac_state,
+                supersample=grid.supersample,
+                **acquire.kwargs(),
                 progress=bar,
             )
         sim = acq.simulated
         rot_sd, trans_sd = tracker_jitter or (0.0, 0.0)
-        jitter_seed = tracker_seed(sim.seed if sim.seed is not None else counts.seed)
+        jitter_seed = tracker_seed(sim.seed if sim.seed is not None else acquire.counts.seed)
         measured = tracker_motions(
             [m for _, m in states],
             rotation_sd_deg=rot_sd,
@@ -765,7 +685,7 @@ def acquisition(
         write_schedule(schedule_path, acq.schedule)
         write_motion_file(tracker_path, tracker)
     if not quiet:
-        _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
+        _summary(output, sim)
         out_console().print(
             f"{len(states)} state(s), {kind} schedule: {schedule_path}; tracker: {tracker_path}",
             markup=False,
@@ -798,18 +718,8 @@ def _tracker_file(
     seed: list[int],
 ) -> MotionSet:
     c = (float(center[0]), float(center[1]), float(center[2]))
-    frames = []
-    for k, ((state_name, truth), m) in enumerate(zip(states, measured, strict=True)):
-        frames.append(
-            MotionRecord(
-                motion=m,
-                index=k,
-                moving=state_name,
-                method="baseline" if k == 0 else "tracker",
-                center_mm=c,
-                extra={"truth_matrix": truth.relative_to(states[0][1]).matrix},
-            )
-        )
+    truth = [{"truth_matrix": m.relative_to(states[0][1]).matrix} for _, m in states]
+    frames = state_records([n for n, _ in states], measured, method="tracker", center_mm=c, extras=truth)
     return MotionSet(
         frames=frames,
         reference=states[0][0],
@@ -826,27 +736,22 @@ def _tracker_file(
     )
 
 
-def _summary(output: Path, total: float, heart: float | None, seed: int | None, g: AcquisitionGeometry) -> None:
-    heart_txt = "" if heart is None else f", {heart:.4g} from the heart"
-    seed_txt = "noise-free" if seed is None else f"Poisson noise, seed {seed}"
+def _summary(output: Path, sim: SimulatedAcquisition) -> None:
+    """What ``project``, ``acquisition`` and ``noise`` wrote: the detector, windows and counts."""
+    g = sim.projections.geometry
+    heart_txt = "" if sim.heart_counts is None else f", {sim.heart_counts:.4g} from the heart"
+    seed_txt = "noise-free" if sim.seed is None else f"Poisson noise, seed {sim.seed}"
     out_console().print(
-        f"Wrote {output} (+ sidecar): {g.n_views} views of {g.n_u}×{g.n_v} bins of "
-        f"{g.bin_mm:g} mm, "
-        f"windows {', '.join(w.name for w in g.windows)}; expected photopeak counts {total:.4g}"
+        f"Wrote {output} (+ sidecar): {g.n_views} views of {g.n_u}×{g.n_v} bins of {g.bin_mm:g} mm, "
+        f"windows {', '.join(w.name for w in g.windows)}; expected photopeak counts {sim.total_counts:.4g}"
         f"{heart_txt}; {seed_txt}",
         markup=False,
     )
 
 
 @simulate.command("noise", short_help="Poisson noise on noise-free simulated projections.")
-@click.argument("projections", type=click.Path(path_type=Path))
-@click.option(
-    "-o",
-    "--output",
-    required=True,
-    type=click.Path(dir_okay=False, path_type=Path),
-    help="Noisy projections: .nii.gz (+ .json sidecar) or .dcm (DICOM NM TOMO).",
-)
+@click.argument("projections", type=options.PATH)
+@options.output_option("Noisy projections: .nii.gz (+ .json sidecar) or .dcm (DICOM NM TOMO).", kind=options.FILE)
 @click.option(
     "--counts-heart",
     type=Counts(),
@@ -865,7 +770,7 @@ def _summary(output: Path, total: float, heart: float | None, seed: int | None, 
     required=True,
     help="Seed of the Poisson noise: an integer, or any text (hashed to an integer).",
 )
-@quiet_option
+@options.quiet_option
 def noise(
     projections: Path,
     output: Path,
@@ -898,4 +803,4 @@ def noise(
     sim.projections.metadata["noise_free_source"] = str(projections)
     write_projection_file(output, sim.projections)
     if not quiet:
-        _summary(output, sim.total_counts, sim.heart_counts, sim.seed, sim.projections.geometry)
+        _summary(output, sim)
