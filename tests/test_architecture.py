@@ -21,6 +21,7 @@ ONLY_IN = {
     "click": ("cli",),
     "rich": ("cli",),
     "yaml": ("workflow",),
+    "jsonschema": ("workflow",),
     "pydicom": ("io",),
     "nibabel": ("io", "volume"),
     "matplotlib": ("report",),
