@@ -11,6 +11,7 @@ one estimate of the same pair, the two pieces every round is made of.
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 import time
 import warnings
@@ -19,7 +20,6 @@ from typing import Any
 
 from timing import md_table
 
-from gcomreg.cli.main import main as cli
 from gcomreg.errors import MethodWarning
 from gcomreg.estimate import estimate_motion
 from gcomreg.io.images import read_projection_file, read_volume
@@ -29,40 +29,16 @@ from gcomreg.realign import RealignRound, realign
 from gcomreg.recon import reconstruct
 from gcomreg.volume import Volume, grid_points_mm
 
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))  # cli_helpers
+
 ITERATIONS, SUBSETS = 6, 10
 
 
 def _pair(d: Path, size: int) -> None:
-    for c in (1, 2):
-        ph = d / f"config{c}"
-        assert cli(["simulate", "phantom", "mcat", "--size", str(size), "--position", str(c), "-o", str(ph), "-q"]) == 0
-        assert (
-            cli(
-                [
-                    "simulate",
-                    "project",
-                    str(ph / "activity.nii.gz"),
-                    "--mu",
-                    str(ph / "mu.nii.gz"),
-                    "--heart",
-                    str(ph / "heart.nii.gz"),
-                    "--views",
-                    "60",
-                    "--arc-deg",
-                    "180",
-                    "--start-deg",
-                    "225",
-                    "--counts-heart",
-                    "1M",
-                    "--seed",
-                    f"bench-{c}",
-                    "-o",
-                    str(d / f"p{c}.nii.gz"),
-                    "-q",
-                ]
-            )
-            == 0
-        )
+    from cli_helpers import mcat_pair
+
+    mcat_pair(d, size=size, seed="bench-{c}")
 
 
 def bench(size: int) -> dict[str, Any]:

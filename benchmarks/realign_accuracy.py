@@ -31,7 +31,6 @@ from pathlib import Path
 
 import numpy as np
 
-from gcomreg.cli.main import main as cli
 from gcomreg.errors import MethodWarning
 from gcomreg.estimate import estimate_motion
 from gcomreg.io.images import read_projection_file, read_volume
@@ -41,45 +40,16 @@ from gcomreg.realign import realign
 from gcomreg.recon import reconstruct
 from gcomreg.volume import Volume, grid_points_mm
 
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))  # cli_helpers
+
 METHODS = {"gcom": ("gcom", False), "pa": ("pa", False), "gcom+refine": ("gcom", True)}
 
 
 def make_pair(d: Path, *, size: int, seed: int, counts: str = "1M") -> None:
-    for c in (1, 2):
-        ph = d / f"config{c}"
-        if not (ph / "mu.nii.gz").exists():
-            assert (
-                cli(["simulate", "phantom", "mcat", "--size", str(size), "--position", str(c), "-o", str(ph), "-q"])
-                == 0
-            )
-        out = d / f"s{seed}_config{c}.nii.gz"
-        assert (
-            cli(
-                [
-                    "simulate",
-                    "project",
-                    str(ph / "activity.nii.gz"),
-                    "--mu",
-                    str(ph / "mu.nii.gz"),
-                    "--heart",
-                    str(ph / "heart.nii.gz"),
-                    "--views",
-                    "60",
-                    "--arc-deg",
-                    "180",
-                    "--start-deg",
-                    "225",
-                    "--counts-heart",
-                    counts,
-                    "--seed",
-                    f"{seed}-config{c}",
-                    "-o",
-                    str(out),
-                    "-q",
-                ]
-            )
-            == 0
-        )
+    from cli_helpers import mcat_pair
+
+    mcat_pair(d, size=size, seed=f"{seed}-config{{c}}", out=f"s{seed}_config{{c}}.nii.gz", counts=counts)
 
 
 def main() -> int:

@@ -71,6 +71,10 @@ def _run(capsys, args):
     return code, cap.out, cap.err
 
 
+def _osem(iterations, subsets):
+    return ["--iterations", iterations, "--subsets", subsets]
+
+
 def _assert_error(code, err, match):
     assert code == 1
     lines = err.strip().splitlines()
@@ -82,23 +86,8 @@ def _assert_error(code, err, match):
 def test_reconstruct_writes_an_image_on_the_acquisition_grid(files, capsys, tmp_path):
     d, g = files
     out = tmp_path / "recon.nii.gz"
-    code, stdout, err = _run(
-        capsys,
-        [
-            "reconstruct",
-            d / "proj.nii.gz",
-            "--mu",
-            d / "mu.nii.gz",
-            "-o",
-            out,
-            "--iterations",
-            2,
-            "--subsets",
-            4,
-            "--postfilter",
-            6,
-        ],
-    )
+    args = ["reconstruct", d / "proj.nii.gz", "--mu", d / "mu.nii.gz", "-o", out, *_osem(2, 4), "--postfilter", 6]
+    code, stdout, err = _run(capsys, args)
     assert code == 0, err
     vol = read_volume(out)
     assert vol.shape == g.image_shape
@@ -110,23 +99,8 @@ def test_reconstruct_writes_an_image_on_the_acquisition_grid(files, capsys, tmp_
 def test_save_every_writes_intermediate_iterations(files, capsys, tmp_path):
     d, _ = files
     out = tmp_path / "r.nii"
-    code, _, err = _run(
-        capsys,
-        [
-            "reconstruct",
-            d / "proj.nii.gz",
-            "-o",
-            out,
-            "--iterations",
-            4,
-            "--subsets",
-            2,
-            "--save-every",
-            2,
-            "--no-rr",
-            "-q",
-        ],
-    )
+    args = ["reconstruct", d / "proj.nii.gz", "-o", out, *_osem(4, 2), "--save-every", 2, "--no-rr", "-q"]
+    code, _, err = _run(capsys, args)
     assert code == 0, err
     assert iteration_path(out, 2).name == "r_iter002.nii"
     assert iteration_path(out, 2).exists() and iteration_path(out, 4).exists()
@@ -138,22 +112,8 @@ def test_save_every_writes_intermediate_iterations(files, capsys, tmp_path):
 def test_no_ac_ignores_the_mu_map(files, capsys, tmp_path):
     d, _ = files
     out = tmp_path / "noac.nii.gz"
-    code, stdout, _ = _run(
-        capsys,
-        [
-            "reconstruct",
-            d / "proj.nii.gz",
-            "--mu",
-            d / "mu.nii.gz",
-            "--no-ac",
-            "-o",
-            out,
-            "--iterations",
-            1,
-            "--subsets",
-            2,
-        ],
-    )
+    args = ["reconstruct", d / "proj.nii.gz", "--mu", d / "mu.nii.gz", "--no-ac", "-o", out, *_osem(1, 2)]
+    code, stdout, _ = _run(capsys, args)
     assert code == 0
     assert "no AC" in stdout
 
@@ -161,21 +121,8 @@ def test_no_ac_ignores_the_mu_map(files, capsys, tmp_path):
 def test_tew_scatter_runs_on_three_windows(files, capsys, tmp_path):
     d, _ = files
     out = tmp_path / "tew.nii.gz"
-    code, stdout, err = _run(
-        capsys,
-        [
-            "reconstruct",
-            d / "tew.nii.gz",
-            "--scatter",
-            "tew",
-            "-o",
-            out,
-            "--iterations",
-            1,
-            "--subsets",
-            2,
-        ],
-    )
+    args = ["reconstruct", d / "tew.nii.gz", "--scatter", "tew", "-o", out, *_osem(1, 2)]
+    code, stdout, err = _run(capsys, args)
     assert code == 0, err
     assert "TEW scatter" in stdout
 
@@ -239,10 +186,7 @@ def test_recon_mc_runs_with_the_schedule_and_with_estimated_states(files, capsys
             d / "mu.nii.gz",
             "-o",
             out,
-            "--iterations",
-            2,
-            "--subsets",
-            2,
+            *_osem(2, 2),
             *extra,
         ]
         code, stdout, err = _run(capsys, args)
@@ -288,39 +232,12 @@ def test_reconstruct_warns_of_a_mu_map_in_the_wrong_unit_as_simulate_does(files,
     mu = read_volume(d / "mu.nii.gz")
     write_image(tmp_path / "mu_bad.nii.gz", mu.with_data(mu.data * scale))
     for cmd in (["reconstruct", d / "proj.nii.gz"], ["recon-mc", d / "mixed.nii.gz", "--motion", d / "schedule.json"]):
-        code, _, err = _run(
-            capsys,
-            [
-                *cmd,
-                "--mu",
-                tmp_path / "mu_bad.nii.gz",
-                "-o",
-                tmp_path / "o.nii",
-                "--iterations",
-                1,
-                "--subsets",
-                2,
-                "-q",
-            ],
-        )
+        args = [*cmd, "--mu", tmp_path / "mu_bad.nii.gz", "-o", tmp_path / "o.nii", *_osem(1, 2), "-q"]
+        code, _, err = _run(capsys, args)
         assert code == 0, err
         assert err.startswith("Warning:") and match in err and "mu_bad.nii.gz" in err
-    code, _, err = _run(
-        capsys,
-        [
-            "reconstruct",
-            d / "proj.nii.gz",
-            "--mu",
-            d / "mu.nii.gz",
-            "-o",
-            tmp_path / "o.nii",
-            "--iterations",
-            1,
-            "--subsets",
-            2,
-            "-q",
-        ],
-    )
+    args = ["reconstruct", d / "proj.nii.gz", "--mu", d / "mu.nii.gz", "-o", tmp_path / "o.nii", *_osem(1, 2), "-q"]
+    code, _, err = _run(capsys, args)
     assert code == 0 and "Warning" not in err  # a μ-map in cm⁻¹ passes quietly
 
 

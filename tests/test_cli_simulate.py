@@ -31,6 +31,13 @@ def run(args, capsys):
     return code, out, err
 
 
+def project(ph, *, mu=None, heart=True):
+    """``simulate project`` of the phantom folder ``ph`` (its μ-map unless ``mu``; its heart mask with ``heart``)."""
+    return ["simulate", "project", ph / "activity.nii.gz", "--mu", mu or ph / "mu.nii.gz"] + (
+        ["--heart", ph / "heart.nii.gz"] if heart else []
+    )
+
+
 @pytest.fixture()
 def stand_in(monkeypatch):
     monkeypatch.setattr(core_simulate, "spect_projector_factory", lambda geometry: sum_projector_factory(geometry))
@@ -131,24 +138,7 @@ def test_phantom_errors(tmp_path, capsys, args, code, message):
 def test_project_writes_projections_and_sidecar(mcat_dir, tmp_path, capsys, stand_in):
     out_p = tmp_path / "p.nii.gz"
     code, out, err = run(
-        [
-            "simulate",
-            "project",
-            mcat_dir / "activity.nii.gz",
-            "--mu",
-            mcat_dir / "mu.nii.gz",
-            "--heart",
-            mcat_dir / "heart.nii.gz",
-            "--counts-heart",
-            "1e5",
-            "--seed",
-            "4",
-            "--views",
-            "8",
-            "-o",
-            out_p,
-        ],
-        capsys,
+        [*project(mcat_dir), "--counts-heart", "1e5", "--seed", "4", "--views", "8", "-o", out_p], capsys
     )
     assert code == 0, err
     assert "Wrote" in out and "seed 4" in out
@@ -167,11 +157,7 @@ def test_project_noise_free_total_counts_and_scatter_windows(mcat_dir, tmp_path,
     out_p = tmp_path / "p.nii"
     code, _, err = run(
         [
-            "simulate",
-            "project",
-            mcat_dir / "activity.nii.gz",
-            "--mu",
-            mcat_dir / "mu.nii.gz",
+            *project(mcat_dir, heart=False),
             "--counts-total",
             "2e6",
             "--noise-free",
@@ -266,11 +252,7 @@ def test_project_warns_about_a_mu_map_in_mm(mcat_dir, tmp_path, capsys, stand_in
     write_image(tmp_path / "mu_mm.nii.gz", mu.with_data(mu.data / 10.0))
     code, _, err = run(
         [
-            "simulate",
-            "project",
-            mcat_dir / "activity.nii.gz",
-            "--mu",
-            tmp_path / "mu_mm.nii.gz",
+            *project(mcat_dir, heart=False, mu=tmp_path / "mu_mm.nii.gz"),
             "--counts-total",
             "1e5",
             "--views",
@@ -429,24 +411,7 @@ def test_acquisition_refuses_a_bad_output_name(tmp_path, capsys, stand_in):
 def test_project_and_acquisition_with_the_real_spect_projector(mcat_dir, tmp_path, capsys):
     out_p = tmp_path / "p.nii.gz"
     code, _, err = run(
-        [
-            "simulate",
-            "project",
-            mcat_dir / "activity.nii.gz",
-            "--mu",
-            mcat_dir / "mu.nii.gz",
-            "--heart",
-            mcat_dir / "heart.nii.gz",
-            "--counts-heart",
-            "1e5",
-            "--views",
-            "8",
-            "--noise-free",
-            "-o",
-            out_p,
-            "-q",
-        ],
-        capsys,
+        [*project(mcat_dir), "--counts-heart", "1e5", "--views", "8", "--noise-free", "-o", out_p, "-q"], capsys
     )
     assert code == 0, err
     data = read_projections(out_p)

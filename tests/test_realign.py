@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from cli_helpers import mcat_pair
 from scipy import ndimage as ndi
 
 from gcomreg.cli.main import main
@@ -91,36 +92,7 @@ def test_mu_map_in_pose_leaves_the_identity_alone(mcat_mu_pair):
 def pair(tmp_path_factory):
     """The MCAT pair at 32³: configurations 1 and 2, 60 views over 180°, 1M counts in the heart."""
     d = tmp_path_factory.mktemp("realign")
-    for c in (1, 2):
-        ph = d / f"config{c}"
-        assert main(["simulate", "phantom", "mcat", "--size", "32", "--position", str(c), "-o", str(ph), "-q"]) == 0
-        assert (
-            main(
-                [
-                    "simulate",
-                    "project",
-                    str(ph / "activity.nii.gz"),
-                    "--mu",
-                    str(ph / "mu.nii.gz"),
-                    "--heart",
-                    str(ph / "heart.nii.gz"),
-                    "--views",
-                    "60",
-                    "--arc-deg",
-                    "180",
-                    "--start-deg",
-                    "225",
-                    "--counts-heart",
-                    "1M",
-                    "--seed",
-                    f"13-{c}",
-                    "-o",
-                    str(d / f"p{c}.nii.gz"),
-                    "-q",
-                ]
-            )
-            == 0
-        )
+    mcat_pair(d, size=32, seed="13-{c}")
     write_motion_file(
         d / "truth2.json",
         MotionSet(
@@ -134,23 +106,9 @@ def test_reconstruct_mu_motion_moves_the_mu_map_before_attenuation_correction(pa
     """``--mu mu1 --mu-motion truth.json#1`` is the reconstruction with the moved μ-map itself."""
     d = pair
     out = tmp_path / "r.nii.gz"
-    code, _, err = _run(
-        capsys,
-        [
-            "reconstruct",
-            d / "p2.nii.gz",
-            "--mu",
-            d / "config1/mu.nii.gz",
-            "--mu-motion",
-            f"{d / 'truth2.json'}#1",
-            "-o",
-            out,
-            "--iterations",
-            1,
-            "--subsets",
-            10,
-        ],
-    )
+    mu_motion = f"{d / 'truth2.json'}#1"
+    args = ["reconstruct", d / "p2.nii.gz", "--mu", d / "config1/mu.nii.gz", "--mu-motion", mu_motion, "-o", out]
+    code, _, err = _run(capsys, [*args, "--iterations", 1, "--subsets", 10])
     assert code == 0, err
     data = read_projection_file(d / "p2.nii.gz")
     mu1 = read_volume(d / "config1/mu.nii.gz")
@@ -198,32 +156,10 @@ def test_realign_converges_and_ends_closer_to_the_truth_than_its_first_round(pai
     d = pair
     out = tmp_path / "motion.json"
     rec = tmp_path / "rec"
+    args = ["realign", d / "p1.nii.gz", d / "p2.nii.gz", "--mu", d / "config1/mu.nii.gz", "-o", out, "--recon-dir", rec]
+    stop = ["--rounds", 10, "--tol-deg", 0.1, "--tol-mm", 0.1]
     code, stdout, err = _run(
-        capsys,
-        [
-            "realign",
-            d / "p1.nii.gz",
-            d / "p2.nii.gz",
-            "--mu",
-            d / "config1/mu.nii.gz",
-            "-o",
-            out,
-            "--refine",
-            "--start",
-            "identity",
-            "--rounds",
-            10,
-            "--tol-deg",
-            0.1,
-            "--tol-mm",
-            0.1,
-            "--iterations",
-            2,
-            "--subsets",
-            10,
-            "--recon-dir",
-            rec,
-        ],
+        capsys, [*args, "--refine", "--start", "identity", *stop, "--iterations", 2, "--subsets", 10]
     )
     assert code == 0, err
     assert "round 1: change" in err and "(settled)" in err
@@ -356,29 +292,9 @@ def test_realign_handles_several_moving_acquisitions_in_order(pair, capsys, tmp_
     each, in order; the second stays near the identity; --recon-dir names clash-free files."""
     d = pair
     out = tmp_path / "m.json"
-    code, _, err = _run(
-        capsys,
-        [
-            "realign",
-            d / "p1.nii.gz",
-            d / "p2.nii.gz",
-            d / "p1.nii.gz",
-            "--mu",
-            d / "config1/mu.nii.gz",
-            "-o",
-            out,
-            "--method",
-            "pa",
-            "--no-refine",
-            "--rounds",
-            1,
-            "--iterations",
-            1,
-            "-q",
-            "--recon-dir",
-            tmp_path / "rec",
-        ],
-    )
+    inputs = [d / "p1.nii.gz", d / "p2.nii.gz", d / "p1.nii.gz"]
+    args = ["realign", *inputs, "--mu", d / "config1/mu.nii.gz", "-o", out, "--recon-dir", tmp_path / "rec"]
+    code, _, err = _run(capsys, [*args, "--method", "pa", "--no-refine", "--rounds", 1, "--iterations", 1, "-q"])
     assert code == 0, err
     ms = read_motion_file(out)
     assert [f.index for f in ms.frames] == [0, 1]

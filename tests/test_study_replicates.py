@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import simulate_project
 from workflow_helpers import write_workflow
 
 from gcomreg.cli.catalog import ClickCatalog
@@ -77,29 +78,12 @@ def phantom(tmp_path_factory) -> Path:
 
 
 def _project(d: Path, name: str, *extra: str) -> Path:
-    out = d / f"{name}.nii.gz"
-    ph = d / "ph"
-    assert (
-        main(
-            [
-                "simulate",
-                "project",
-                str(ph / "activity.nii.gz"),
-                "--mu",
-                str(ph / "mu.nii.gz"),
-                "--heart",
-                str(ph / "heart.nii.gz"),
-                "--views",
-                "8",
-                "-o",
-                str(out),
-                "-q",
-                *extra,
-            ]
-        )
-        == 0
-    )
-    return out
+    return simulate_project(d / "ph", d / f"{name}.nii.gz", "--views", "8", *extra)
+
+
+def _noise(nf: Path, out: Path, *extra: str) -> int:
+    """``gcomreg simulate noise`` of the noise-free projections ``nf`` to ``out``: the exit code."""
+    return main(["simulate", "noise", str(nf), *extra, "-o", str(out)])
 
 
 def test_noise_on_shared_projections_is_the_direct_simulation(phantom):
@@ -108,23 +92,7 @@ def test_noise_on_shared_projections_is_the_direct_simulation(phantom):
     direct = read_projections(
         _project(d, "direct", "--counts-heart", "0.1M", "--seed", "2006-r1", "--scatter", "--upper-window")
     )
-    assert (
-        main(
-            [
-                "simulate",
-                "noise",
-                str(nf),
-                "--counts-heart",
-                "0.1M",
-                "--seed",
-                "2006-r1",
-                "-o",
-                str(d / "noisy.nii.gz"),
-                "-q",
-            ]
-        )
-        == 0
-    )
+    assert _noise(nf, d / "noisy.nii.gz", "--counts-heart", "0.1M", "--seed", "2006-r1", "-q") == 0
     noisy = read_projections(d / "noisy.nii.gz")
     assert list(noisy.windows) == ["photopeak", "scatter_lower", "scatter_upper"]
     # The same expectation and the same draws (one default_rng, one draw per window in order):
@@ -137,7 +105,7 @@ def test_noise_on_shared_projections_is_the_direct_simulation(phantom):
     assert meta["expected_primary_counts_heart"] == pytest.approx(1e5)
     assert meta["expected_counts_photopeak"] == pytest.approx(direct.metadata["expected_counts_photopeak"], rel=1e-6)
     # Without counts: the file's own counts; another seed, another draw.
-    assert main(["simulate", "noise", str(nf), "--seed", "5", "-o", str(d / "own.nii.gz"), "-q"]) == 0
+    assert _noise(nf, d / "own.nii.gz", "--seed", "5", "-q") == 0
     own = read_projections(d / "own.nii.gz")
     expected = read_projections(nf).photopeak
     assert own.photopeak.sum() == pytest.approx(expected.sum(), rel=0.01)
@@ -148,30 +116,13 @@ def test_noise_refuses_noisy_input_and_two_counts(phantom, capsys):
     d = phantom
     noisy = _project(d, "noisy_in", "--counts-heart", "1M", "--seed", "1")
     out = d / "x.nii.gz"
-    assert main(["simulate", "noise", str(noisy), "--seed", "1", "-o", str(out)]) == 1
+    assert _noise(noisy, out, "--seed", "1") == 1
     assert "not a noise-free simulation" in capsys.readouterr().err and not out.exists()
     nf = _project(d, "nf_total", "--counts-total", "1M", "--noise-free")
-    assert main(["simulate", "noise", str(nf), "--counts-heart", "1M", "--seed", "1", "-o", str(out)]) == 1
+    assert _noise(nf, out, "--counts-heart", "1M", "--seed", "1") == 1
     assert "expected counts from the heart" in capsys.readouterr().err and not out.exists()
-    assert (
-        main(
-            [
-                "simulate",
-                "noise",
-                str(nf),
-                "--counts-heart",
-                "1M",
-                "--counts-total",
-                "1M",
-                "--seed",
-                "1",
-                "-o",
-                str(out),
-            ]
-        )
-        == 2
-    )
-    assert main(["simulate", "noise", str(nf), "--counts-total", "2M", "--seed", "1", "-o", str(out), "-q"]) == 0
+    assert _noise(nf, out, "--counts-heart", "1M", "--counts-total", "1M", "--seed", "1") == 2
+    assert _noise(nf, out, "--counts-total", "2M", "--seed", "1", "-q") == 0
     assert read_projections(out).photopeak.sum() == pytest.approx(2e6, rel=0.01)
 
 
