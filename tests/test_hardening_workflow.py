@@ -308,30 +308,23 @@ steps:
 """
 
 
-def _start_run(tmp_path: Path) -> tuple[subprocess.Popen, Path, Path, Path]:
-    wf = write_workflow(tmp_path, SLOW)
-    out, pidfile, late = tmp_path / "out", tmp_path / "worker.pid", tmp_path / "late.txt"
+def _popen_run(workflow: Path, *args: object) -> subprocess.Popen:
+    """``gcomreg run WORKFLOW ARGS`` in a child process (tests/ on its path), its output piped."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            "from gcomreg.cli.main import entry; entry()",
-            "run",
-            str(wf),
-            "--out",
-            str(out),
-            "-q",
-            "--set",
-            f"pidfile={pidfile}",
-            "--set",
-            f"late={late}",
-        ],
+    entry = "from gcomreg.cli.main import entry; entry()"
+    return subprocess.Popen(
+        [sys.executable, "-c", entry, "run", str(workflow), *map(str, args)],
         env=env,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
     )
+
+
+def _start_run(tmp_path: Path) -> tuple[subprocess.Popen, Path, Path, Path]:
+    wf = write_workflow(tmp_path, SLOW)
+    out, pidfile, late = tmp_path / "out", tmp_path / "worker.pid", tmp_path / "late.txt"
+    proc = _popen_run(wf, "--out", out, "-q", "--set", f"pidfile={pidfile}", "--set", f"late={late}")
     assert _wait_for(lambda: pidfile.exists() and pidfile.read_text().strip()), "the slow step started"
     return proc, out, pidfile, late
 
@@ -713,25 +706,7 @@ def test_sigterm_during_a_batch_still_writes_the_summary(tmp_path):
     csv_path = tmp_path / "subjects.csv"
     csv_path.write_text(f"subject,pidfile\ns1,{pidfile}\ns2,{pidfile}\n")
     out = tmp_path / "out"
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(HERE), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-c",
-            "from gcomreg.cli.main import entry; entry()",
-            "run",
-            str(wf),
-            "--subjects",
-            str(csv_path),
-            "--out",
-            str(out),
-            "-q",
-        ],
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
+    proc = _popen_run(wf, "--subjects", csv_path, "--out", out, "-q")
     assert _wait_for(lambda: pidfile.exists() and pidfile.read_text().strip())
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=20)

@@ -18,11 +18,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy import stats as sps
+from workflow_helpers import MU_ESTIMATE_KINDS
 
 from gcomreg.cli.main import main
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.motion import RigidMotion, rotation_error_deg
 from gcomreg.phantoms import paper_states
+from gcomreg.studies.anthropomorphic import METHOD_TITLE
 
 WORKFLOW = Path(__file__).resolve().parent.parent / "workflows" / "anthropomorphic.yaml"
 POSITIONS = ("position2", "position3", "position4")
@@ -129,7 +131,7 @@ def test_compensation_beats_no_compensation(results):
 @pytest.mark.slow
 def test_statistics_follow_from_the_replicates(results):
     """Table IV's mean ± SD (min–max) and the paired comparisons, recomputed from the estimates."""
-    title = {"GCOM": "gcom", "PA": "pa", "GCOM + refine": "gcom+refine"}
+    title = {METHOD_TITLE[m]: m for m in METHODS}  # Table IV's motion column → method
     keys = {
         "rot. err. (deg)": "rotation_error_deg",
         "mean displ. err. (mm)": "mean_displacement_error_mm",
@@ -180,16 +182,7 @@ def test_one_mu_map_reference_and_realigned_beside_own(study, results):
     """The μ-map dimension (issue 13): every position, method and replicate with its own μ-map,
     with position 1's (reference) and realigned; realigned only for PA and GCOM + refine."""
     mu = results["mu_estimates"]
-    assert {(e["mu"], e["method"]) for e in mu} == {
-        ("own", "gcom"),
-        ("own", "pa"),
-        ("own", "gcom+refine"),
-        ("reference", "gcom"),
-        ("reference", "pa"),
-        ("reference", "gcom+refine"),
-        ("realigned", "pa"),
-        ("realigned", "gcom+refine"),
-    }
+    assert {(e["mu"], e["method"]) for e in mu} == MU_ESTIMATE_KINDS
     for m in ("pa", "gcom+refine"):
         for mu_map in ("own", "reference", "realigned"):
             got = {(e["dataset"], e["replicate"]) for e in mu if e["mu"] == mu_map and e["method"] == m}

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy import stats as sps
+from workflow_helpers import MU_ESTIMATE_KINDS
 
 from gcomreg.cli.main import main
 from gcomreg.io.projections import read_projections
@@ -131,16 +132,7 @@ def test_mcat_noise_study(tmp_path, capsys):
             assert r["relative_rmse"] < none["relative_rmse"]  # Table III: compensation helps
     # The μ-map dimension (issue 13): own / reference / realigned at 1M, every replicate.
     mu = res["mu_estimates"]
-    assert {(e["mu"], e["method"]) for e in mu} == {
-        ("own", "gcom"),
-        ("own", "pa"),
-        ("own", "gcom+refine"),
-        ("reference", "gcom"),
-        ("reference", "pa"),
-        ("reference", "gcom+refine"),
-        ("realigned", "pa"),
-        ("realigned", "gcom+refine"),
-    }
+    assert {(e["mu"], e["method"]) for e in mu} == MU_ESTIMATE_KINDS
     assert {(e["case"], e["replicate"]) for e in mu} == {("1M", 0), ("1M", 1)}
     assert all(1 <= e["rounds"] <= 4 for e in mu if e["mu"] == "realigned")
 

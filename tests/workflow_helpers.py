@@ -23,6 +23,14 @@ from gcomreg.motion import RigidMotion
 
 HERE = Path(__file__).resolve().parent
 
+#: ``(mu, method)`` of a study's ``mu_estimates`` (issue 13): every method with its own and with the
+#: reference μ-map, realigned only for PA and GCOM + refine.
+MU_ESTIMATE_KINDS = {
+    *((mu, m) for mu in ("own", "reference") for m in ("gcom", "pa", "gcom+refine")),
+    ("realigned", "pa"),
+    ("realigned", "gcom+refine"),
+}
+
 
 def _note(ctx) -> None:
     log = ctx.params.get("log")
