@@ -33,12 +33,14 @@ from gcomreg.report.figures import cardiac_figure, grid_figure, polar_figure
 from gcomreg.report.polar import SEGMENT_NAMES, LvGeometry, PolarMap, find_lv, polar_map
 from gcomreg.simulate import seed_from_text, tracker_motions
 from gcomreg.studies.common import (
+    MU_ORDER,
     EstimateRow,
     ObjectRegion,
     estimate_row,
     forward_model_line,
     image_errors,
     md_table,
+    mu_map_estimates,
     pose_columns,
     timing_lines,
     write_outputs,
@@ -368,11 +370,11 @@ def _datasets_claim(
     second: str,
     what: str,
     unit: str,
-    need: int,
     paper: str,
+    need: int = 2,
 ) -> Claim:
     """Holds when ``first`` is lower than ``second`` on average (mean paired difference < 0) in
-    at least ``need`` datasets."""
+    at least ``need`` datasets (the paper's claims: two of three)."""
     better = [d for d, c in comps.items() if c.mean_difference < 0]
     parts = [
         f"dataset {d}: {first} − {second} {c.mean_difference:+.3g} {unit} ({first} lower in {c.wins}/{c.n}, "
@@ -413,7 +415,6 @@ def _claims(table: list[dict[str, Any]], rmse: list[dict[str, Any]], polar: list
             second="PA",
             what="mean displacement from the Polaris (mm)",
             unit="mm",
-            need=2,
             paper="the paper: datasets 2 and 4. Per replicate, GCOM was closer in "
             + _per_replicate_counts(table, "mean_displacement_error_vs_tracker_mm")
             + ".",
@@ -426,7 +427,6 @@ def _claims(table: list[dict[str, Any]], rmse: list[dict[str, Any]], polar: list
             second="PA",
             what="translation difference from the Polaris (mm)",
             unit="mm",
-            need=2,
             paper="the paper: two of three.",
         ),
         _datasets_claim(
@@ -438,7 +438,6 @@ def _claims(table: list[dict[str, Any]], rmse: list[dict[str, Any]], polar: list
             second="GCOM",
             what="rotation error (deg)",
             unit="deg",
-            need=2,
             paper="the paper compared with the Polaris; the exact motion is the truth here.",
         ),
     ]
@@ -492,15 +491,8 @@ def _one_replicate(
         "gcom+refine": read_volume(paths["sums"][(rep, "refine")]),
         "tracker": read_volume(paths["sum_tracker"][rep]),
     }
-    sums = image_errors(
-        sum_exact,
-        sum_imgs,
-        kind="sum",
-        truth_name="sum with the exact motion",
-        measure="rmsd",
-        study=STUDY,
-        replicate=rep,
-    )
+    keys: dict[str, Any] = {"study": STUDY, "replicate": rep}
+    sums = image_errors(sum_exact, sum_imgs, kind="sum", truth_name="sum with the exact motion", **keys)
 
     mc_tracker = read_volume(paths["mc_tracker"][rep])
     mc_imgs = {
@@ -510,13 +502,7 @@ def _one_replicate(
         "exact": read_volume(paths["mc_exact"][rep]),
     }
     rmse = image_errors(
-        mc_tracker,
-        mc_imgs,
-        kind="reconstruction",
-        truth_name="recon-mc with the tracker's motion",
-        measure="rmse",
-        study=STUDY,
-        replicate=rep,
+        mc_tracker, mc_imgs, kind="reconstruction", truth_name="recon-mc with the tracker's motion", **keys
     )
 
     # Polar maps: one LV geometry and one base per replicate, found on its tracker-compensated
@@ -569,38 +555,23 @@ def _one_replicate(
     }
 
 
-#: The μ-map dimension (issue 13): report input → (μ-map, method); ``None``: the method is a matrix key.
-MU_INPUTS: dict[str, tuple[str, str | None]] = {
-    "mu_reference": ("reference", None),
-    "mu_reference_refine": ("reference", "gcom+refine"),
-    "mu_realigned_pa": ("realigned", "pa"),
-    "mu_realigned_refine": ("realigned", "gcom+refine"),
-}
-MU_ORDER = {"own": 0, "reference": 1, "realigned": 2}
-
-
 def _mu_estimates(
     ctx: Any, own: list[dict[str, Any]], *, exact: MotionSet, region: ObjectRegion
 ) -> list[dict[str, Any]]:
     """Positions 2–4 with one μ-map (position 1's): ``reference`` (no realignment) and
     ``realigned`` (``gcomreg realign``, with its rounds), beside ``own`` (Table IV's estimates)."""
     out: list[dict[str, Any]] = [{**e, "mu": "own"} for e in own]
-    for key, (mu, method) in MU_INPUTS.items():
-        if key not in ctx.inputs:
-            continue
-        for combo, path in labelled(ctx.inputs[key], ctx.input_matrix[key]):
-            m = method or str(combo["method"])
-            hist = read_motion_file(path).extra.get("realign", {}) if mu == "realigned" else {}
-            for k, truth in enumerate(exact.frames):
-                case = str(truth.moving)
-                e = estimate_row(
-                    STUDY, case, m, path, truth=truth.motion, region=region, frame=k, replicate=int(combo["replicate"])
-                ).results_entry()
-                e.update(mu=mu, dataset=case.replace("position", ""))
-                if hist:
-                    e["rounds"] = hist.get("rounds_run")
-                    e["converged"] = hist.get("converged")
-                out.append(e)
+    for mu, m, combo, path, hist in mu_map_estimates(ctx):
+        for k, truth in enumerate(exact.frames):
+            case = str(truth.moving)
+            e = estimate_row(
+                STUDY, case, m, path, truth=truth.motion, region=region, frame=k, replicate=int(combo["replicate"])
+            ).results_entry()
+            e.update(mu=mu, dataset=case.replace("position", ""))
+            if hist:
+                e["rounds"] = hist.get("rounds_run")
+                e["converged"] = hist.get("converged")
+            out.append(e)
     out.sort(key=lambda e: (e["method"], e["dataset"], MU_ORDER[e["mu"]], e["replicate"]))
     return out
 

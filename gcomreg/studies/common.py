@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import platform
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,10 +20,13 @@ from gcomreg.io.motionfile import MotionRecord, _jsonable, read_motion_file
 from gcomreg.io.tables import save_figure
 from gcomreg.metrics import motion_error, relative_rmsd, rmsd
 from gcomreg.motion import RigidMotion
-from gcomreg.studies.replicates import Column, brief
+from gcomreg.studies.replicates import Column, brief, labelled
 from gcomreg.volume import Volume, grid_points_mm
 
 __all__ = [
+    "IMAGE_MEASURES",
+    "MU_INPUTS",
+    "MU_ORDER",
     "PAPER_TIMING_S",
     "EstimateRow",
     "ObjectRegion",
@@ -33,9 +36,34 @@ __all__ = [
     "image_errors",
     "image_rmse",
     "md_table",
+    "mu_map_estimates",
     "pose_columns",
     "write_outputs",
 ]
+
+#: The μ-map dimension (issue 13): report input → (μ-map, method); ``None``: the method is a matrix key.
+MU_INPUTS: dict[str, tuple[str, str | None]] = {
+    "mu_reference": ("reference", None),
+    "mu_reference_refine": ("reference", "gcom+refine"),
+    "mu_realigned_pa": ("realigned", "pa"),
+    "mu_realigned_refine": ("realigned", "gcom+refine"),
+}
+#: Row order of the μ-map dimension.
+MU_ORDER = {"own": 0, "reference": 1, "realigned": 2}
+
+
+def mu_map_estimates(ctx: Any) -> Iterator[tuple[str, str, dict[str, Any], Path, dict[str, Any] | None]]:
+    """The one-μ-map motion files a report step was given (:data:`MU_INPUTS`), each as ``(mu,
+    method, combo, path, realign)``: ``combo`` its matrix combination, ``realign`` the motion
+    file's ``realign`` history (``{}`` if it has none) for a realigned estimate, else ``None``."""
+    for key, (mu, method) in MU_INPUTS.items():
+        if key not in ctx.inputs:
+            continue
+        paths = ctx.inputs[key] if isinstance(ctx.inputs[key], list) else [ctx.inputs[key]]
+        for combo, path in labelled(paths, ctx.input_matrix.get(key, [])):
+            hist = read_motion_file(path).extra.get("realign", {}) if mu == "realigned" else None
+            yield mu, method or str(combo["method"]), combo, path, hist
+
 
 #: The paper's timings on a 2.8 GHz Xeon for a pair of 128³ images (sec. III.A).
 PAPER_TIMING_S = {"gcom": 50.0, "pa": 14.0}
@@ -143,12 +171,18 @@ def image_rmse(image: Volume, truth: Volume) -> tuple[float, float]:
     return e, relative_rmsd(e, truth.data)
 
 
+#: The error measure of each kind of image :func:`image_errors` compares.
+IMAGE_MEASURES = {"reconstruction": "rmse", "sum": "rmsd"}
+
+
 def image_errors(
-    truth: Volume, images: Mapping[str, Volume], *, kind: str, truth_name: str, measure: str, **keys: Any
+    truth: Volume, images: Mapping[str, Volume], *, kind: str, truth_name: str, **keys: Any
 ) -> list[dict[str, Any]]:
     """One results.json record per image: ``keys`` (study, case, replicate, ...), the image's name
-    under ``kind`` ("reconstruction", "sum"), and its ``measure`` ("rmse" or "rmsd") against
-    ``truth`` with the relative value ``relative_<measure>`` (over the truth's mean voxel)."""
+    under ``kind`` ("reconstruction", "sum"), and its measure (:data:`IMAGE_MEASURES` of ``kind``:
+    "rmse" or "rmsd") against ``truth`` with the relative value ``relative_<measure>`` (over the
+    truth's mean voxel)."""
+    measure = IMAGE_MEASURES[kind]
     out = []
     for name, img in images.items():
         e, rel = image_rmse(img, truth)

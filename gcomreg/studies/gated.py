@@ -149,16 +149,8 @@ def report(ctx: Any) -> None:
             "pa": read_volume(sum_paths[(rep, "pa")]),
             "gcom+refine": read_volume(sum_paths[(rep, "refine")]),
         }
-        sum_results += image_errors(
-            t_img,
-            imgs,
-            kind="sum",
-            truth_name="sum with the true motion",
-            measure="rmsd",
-            study=STUDY,
-            case="ES moved",
-            replicate=rep,
-        )
+        keys: dict[str, Any] = {"study": STUDY, "case": "ES moved", "replicate": rep}
+        sum_results += image_errors(t_img, imgs, kind="sum", truth_name="sum with the true motion", **keys)
         if rep == reps[0]:
             images0 = imgs
     sum_md, sum_stats = stats_table(

@@ -13,7 +13,8 @@ in pairs over the same replicates (:mod:`gcomreg.studies.stats`). Figures show r
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import functools
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,11 +23,13 @@ from gcomreg.io.labels import read_labels
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.report.figures import cardiac_figure, grid_figure
 from gcomreg.studies.common import (
+    MU_ORDER,
     ObjectRegion,
     estimate_row,
     forward_model_line,
     image_errors,
     md_table,
+    mu_map_estimates,
     pose_columns,
     timing_lines,
     truth_line,
@@ -45,6 +48,7 @@ from gcomreg.studies.replicates import (
     stats_table,
 )
 from gcomreg.studies.stats import group_by, paired, spearman, summarize
+from gcomreg.volume import Volume
 
 STUDY = "mcat_noise"
 LABEL = {"nf": "noise-free", "1M": "1M counts", "0.5M": "0.5M counts", "0.1M": "0.1M counts"}
@@ -83,6 +87,23 @@ def _cases(ctx: Any, name: str, keys: Sequence[str]) -> dict[tuple[Any, ...], Pa
         for combo, path in labelled(paths, ctx.input_matrix.get(key, []), **defaults):
             out[tuple(combo[k] for k in keys)] = path
     return out
+
+
+def _compared(
+    order: Mapping[str, int],
+    truth: Mapping[tuple[Any, ...], Path],
+    none: Mapping[tuple[Any, ...], Path],
+    compensated: Mapping[tuple[Any, ...], Path],
+) -> Iterator[tuple[dict[str, Any], Volume, dict[str, Volume]]]:
+    """Per noise level and replicate of ``truth`` (in ``order``, then by replicate): the results
+    keys (study, case, replicate), the truth image and the images compared with it: ``none``
+    and the ``compensated`` ones, by motion (GCOM, GCOM + refine)."""
+    for n, rep in sorted(truth, key=lambda k: (order[k[0]], k[1])):
+        images = {"none": read_volume(none[(n, rep)])}
+        images.update(
+            (m, read_volume(compensated[(n, k, rep)])) for m, k in (("gcom", "gcom"), ("gcom+refine", "refine"))
+        )
+        yield {"study": STUDY, "case": n, "replicate": int(rep)}, read_volume(truth[(n, rep)]), images
 
 
 def _level_claim(
@@ -185,16 +206,6 @@ def _conditioning(estimates: list[dict[str, Any]], cases: Sequence[str]) -> tupl
     return table, out
 
 
-#: The μ-map dimension (issue 13): report input → (μ-map, method); ``None``: the method is a matrix key.
-MU_INPUTS: dict[str, tuple[str, str | None]] = {
-    "mu_reference": ("reference", None),
-    "mu_reference_refine": ("reference", "gcom+refine"),
-    "mu_realigned_pa": ("realigned", "pa"),
-    "mu_realigned_refine": ("realigned", "gcom+refine"),
-}
-MU_ORDER = {"own": 0, "reference": 1, "realigned": 2}
-
-
 def _mu_estimates(
     ctx: Any, estimates: list[dict[str, Any]], *, truth: Any, region: ObjectRegion
 ) -> list[dict[str, Any]]:
@@ -202,21 +213,15 @@ def _mu_estimates(
     realignment) and ``realigned`` (``gcomreg realign``; with its rounds), beside ``own`` (the
     paper's, from ``estimates``) at the same noise levels and replicates."""
     out: list[dict[str, Any]] = []
-    for key, (mu, method) in MU_INPUTS.items():
-        if key not in ctx.inputs:
-            continue
-        paths = ctx.inputs[key] if isinstance(ctx.inputs[key], list) else [ctx.inputs[key]]
-        for combo, path in labelled(paths, ctx.input_matrix.get(key, [])):
-            m = method or str(combo["method"])
-            entry = estimate_row(
-                STUDY, str(combo["noise"]), m, path, truth=truth, region=region, replicate=int(combo["replicate"])
-            ).results_entry()
-            entry["mu"] = mu
-            if mu == "realigned":
-                hist = read_motion_file(path).extra.get("realign", {})
-                entry["rounds"] = hist.get("rounds_run")
-                entry["converged"] = hist.get("converged")
-            out.append(entry)
+    for mu, m, combo, path, hist in mu_map_estimates(ctx):
+        entry = estimate_row(
+            STUDY, str(combo["noise"]), m, path, truth=truth, region=region, replicate=int(combo["replicate"])
+        ).results_entry()
+        entry["mu"] = mu
+        if hist is not None:
+            entry["rounds"] = hist.get("rounds_run")
+            entry["converged"] = hist.get("converged")
+        out.append(entry)
     cases = {e["case"] for e in out}
     own = [{**e, "mu": "own"} for e in estimates if e["case"] in cases]
     rows = own + out
@@ -279,23 +284,9 @@ def report(ctx: Any) -> None:
     cardiac_case = cases[1] if len(cases) > 1 else cases[0]  # the first noisy level (1M in the paper)
     cardiac_imgs: dict[str, Any] = {}
     fig2_cols: dict[str, list[Any]] = {"true motion": [], "no compensation": [], "GCOM motion": []}
-    for n, rep in sorted(mc_true, key=lambda k: (order[k[0]], k[1])):
-        truth_img = read_volume(mc_true[(n, rep)])
-        imgs = {
-            "none": read_volume(mc_none[(n, rep)]),
-            "gcom": read_volume(mc_est[(n, "gcom", rep)]),
-            "gcom+refine": read_volume(mc_est[(n, "refine", rep)]),
-        }
-        rmse_results += image_errors(
-            truth_img,
-            imgs,
-            kind="reconstruction",
-            truth_name="true-motion recon-mc",
-            measure="rmse",
-            study=STUDY,
-            case=n,
-            replicate=int(rep),
-        )
+    for keys, truth_img, imgs in _compared(order, mc_true, mc_none, mc_est):
+        rmse_results += image_errors(truth_img, imgs, kind="reconstruction", truth_name="true-motion recon-mc", **keys)
+        rep, n = keys["replicate"], keys["case"]
         if rep == 0 and n == cardiac_case:
             cardiac_imgs = {"true motion": truth_img, "no compensation": imgs["none"], "GCOM motion": imgs["gcom"]}
         if rep == 0:
@@ -309,44 +300,23 @@ def report(ctx: Any) -> None:
     s_none = _cases(ctx, "sums_none", ("noise", "replicate"))
     sum_results: list[dict[str, Any]] = []
     fig1_cols: dict[str, list[Any]] = {"no compensation": [], "GCOM compensation": []}
-    for n, rep in sorted(s_true, key=lambda k: (order[k[0]], k[1])):
-        t_img = read_volume(s_true[(n, rep)])
-        imgs = {
-            "none": read_volume(s_none[(n, rep)]),
-            "gcom": read_volume(sums[(n, "gcom", rep)]),
-            "gcom+refine": read_volume(sums[(n, "refine", rep)]),
-        }
-        sum_results += image_errors(
-            t_img,
-            imgs,
-            kind="sum",
-            truth_name="sum with the true motion",
-            measure="rmsd",
-            study=STUDY,
-            case=n,
-            replicate=int(rep),
-        )
+    for keys, t_img, imgs in _compared(order, s_true, s_none, sums):
+        sum_results += image_errors(t_img, imgs, kind="sum", truth_name="sum with the true motion", **keys)
+        rep = keys["replicate"]
         if rep == 0:
             fig1_cols["no compensation"].append(imgs["none"])
             fig1_cols["GCOM compensation"].append(imgs["gcom"])
 
     lv_mask = read_labels(ctx.inputs["labels"]).mask("lv_wall")  # slices through the LV centre
     cols = [LABEL.get(n, n) for n in cases]
-    fig1 = grid_figure(
-        list(fig1_cols.values()),
-        row_titles=list(fig1_cols),
-        col_titles=cols,
-        lv_mask=lv_mask,
-        suptitle="Fig. 1: summed images (configuration 2 moved back onto 1), replicate 0; no postsmoothing",
-    )
-    fig2 = grid_figure(
-        list(fig2_cols.values()),
-        row_titles=list(fig2_cols),
-        col_titles=cols,
-        lv_mask=lv_mask,
-        suptitle="Fig. 2: OSEM of the mixed acquisition, modelling the motion or not; replicate 0",
-    )
-
+    grids = {
+        "fig1": (fig1_cols, "Fig. 1: summed images (configuration 2 moved back onto 1), replicate 0; no postsmoothing"),
+        "fig2": (fig2_cols, "Fig. 2: OSEM of the mixed acquisition, modelling the motion or not; replicate 0"),
+    }
+    figures = {
+        name: grid_figure(list(rows.values()), row_titles=list(rows), col_titles=cols, lv_mask=lv_mask, suptitle=title)
+        for name, (rows, title) in grids.items()
+    }
     fig_cardiac = cardiac_figure(
         list(cardiac_imgs.values()),
         list(cardiac_imgs),
@@ -373,31 +343,19 @@ def report(ctx: Any) -> None:
         label=_label,
         title=lambda m: METHOD_TITLE.get(m, m),
     )
+    pivot = functools.partial(pivot_table, by=by_noise, label=_label)
     recon_values = [("none", "none"), ("GCOM", "gcom"), ("GCOM + refine", "gcom+refine")]
-    rmse_md = pivot_table(
+    rmse_md = pivot(
         rmse_results,
-        by=by_noise,
         across="reconstruction",
-        values=[("rel. RMSE none", "none"), ("rel. RMSE GCOM", "gcom"), ("rel. RMSE GCOM + refine", "gcom+refine")],
+        values=[("rel. RMSE " + t, v) for t, v in recon_values],
         measure="relative_rmse",
-        label=_label,
     )
-    rmse_abs_md = pivot_table(
-        rmse_results,
-        by=by_noise,
-        across="reconstruction",
-        values=[("RMSE " + t, v) for t, v in recon_values],
-        measure="rmse",
-        label=_label,
+    rmse_abs_md = pivot(
+        rmse_results, across="reconstruction", values=[("RMSE " + t, v) for t, v in recon_values], measure="rmse"
     )
-    sum_md = pivot_table(
-        sum_results,
-        by=by_noise,
-        across="sum",
-        values=[("no compensation", "none"), ("GCOM", "gcom"), ("GCOM + refine", "gcom+refine")],
-        measure="relative_rmsd",
-        label=_label,
-    )
+    sum_values = [("no compensation", "none"), ("GCOM", "gcom"), ("GCOM + refine", "gcom+refine")]
+    sum_md = pivot(sum_results, across="sum", values=sum_values, measure="relative_rmsd")
     mu_rows = _mu_estimates(ctx, estimates, truth=truth, region=region)
     mu_md, mu_tables = _mu_section(mu_rows)
     claims = _claims(estimates, rmse_results, cases)
@@ -508,7 +466,7 @@ configuration 1's LV-wall label; the figure states the slice spacing and the col
         study=STUDY,
         report_md=md,
         results=results,
-        figures={"fig1": fig1, "fig2": fig2, "fig_cardiac": fig_cardiac},
+        figures={**figures, "fig_cardiac": fig_cardiac},
     )
 
 
