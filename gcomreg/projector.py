@@ -94,6 +94,38 @@ MIN_KERNEL_TRUNCATE = 3.0
 _MU_PLAUSIBLE_MAX_CM = 2.0
 
 
+def checked_mu_rows(mu_map_cm: ArrayLike, *, image_shape: tuple[int, int, int], grid: str) -> NDArray[np.float32]:
+    """A projector's μ-map (cm⁻¹) as contiguous float32 rows ``(n_x·n_y, n_z)``, checked: of shape
+    ``image_shape`` (``grid`` describes that grid in the error), finite and non-negative; a
+    warning above a plausible value (Hounsfield units?). Shared with :mod:`gcomreg.raytrace`;
+    the warning points at the caller of the projector method that called this one."""
+    mu = np.asarray(mu_map_cm, dtype=np.float32)
+    if mu.shape != image_shape:
+        raise InputError(f"the μ-map has shape {mu.shape}, but {grid}")
+    if not np.all(np.isfinite(mu)):
+        raise InputError("the μ-map holds NaN or Inf")
+    if float(mu.min()) < 0:
+        raise InputError(f"the μ-map has negative attenuation coefficients (min {float(mu.min()):.3g} cm⁻¹)")
+    if float(mu.max()) > _MU_PLAUSIBLE_MAX_CM:
+        warnings.warn(
+            f"the μ-map reaches {float(mu.max()):.3g} cm⁻¹; attenuation coefficients at SPECT "
+            "energies are below about 0.3 cm⁻¹ (is it in cm⁻¹, not Hounsfield units?)",
+            MethodWarning,
+            stacklevel=4,
+        )
+    return np.ascontiguousarray(mu.reshape(-1, mu.shape[2]))
+
+
+def view_indices(views: Sequence[int] | NDArray[np.integer] | None, n_views: int) -> NDArray[np.int64]:
+    """``views`` (``None``: all ``n_views``) as int64 indices, each checked to lie in ``0..n_views-1``."""
+    if views is None:
+        return np.arange(n_views, dtype=np.int64)
+    idx = np.asarray(views, dtype=np.int64).reshape(-1)
+    if idx.size and (idx.min() < 0 or idx.max() >= n_views):
+        raise InputError(f"view indices must lie in 0..{n_views - 1}")
+    return idx
+
+
 def collimator_kernel(sigma_bins: float, *, truncate: float = DEFAULT_KERNEL_TRUNCATE) -> NDArray[np.float64]:
     """Bin-integrated Gaussian: weights for offsets ``−r … r`` bins (``r = max(1, ⌈truncate·σ⌉)``).
 
@@ -326,26 +358,8 @@ class SpectProjector:
         return new
 
     def _set_mu(self, mu_map_cm: ArrayLike | None) -> None:
-        if mu_map_cm is None:
-            self._mu = None
-            return
-        mu = np.asarray(mu_map_cm, dtype=np.float32)
-        if mu.shape != self.image_shape:
-            raise InputError(
-                f"the μ-map has shape {mu.shape}, but the projections' image grid is {self.image_shape} (n_u, n_u, n_v)"
-            )
-        if not np.all(np.isfinite(mu)):
-            raise InputError("the μ-map holds NaN or Inf")
-        if float(mu.min()) < 0:
-            raise InputError(f"the μ-map has negative attenuation coefficients (min {float(mu.min()):.3g} cm⁻¹)")
-        if float(mu.max()) > _MU_PLAUSIBLE_MAX_CM:
-            warnings.warn(
-                f"the μ-map reaches {float(mu.max()):.3g} cm⁻¹; attenuation coefficients at SPECT "
-                "energies are below about 0.3 cm⁻¹ (is it in cm⁻¹, not Hounsfield units?)",
-                MethodWarning,
-                stacklevel=3,
-            )
-        self._mu = np.ascontiguousarray(mu.reshape(-1, mu.shape[2]))
+        grid = f"the projections' image grid is {self.image_shape} (n_u, n_u, n_v)"
+        self._mu = None if mu_map_cm is None else checked_mu_rows(mu_map_cm, image_shape=self.image_shape, grid=grid)
 
     def _attenuation(self, view: int) -> NDArray[np.float32] | None:
         """``(c1 − c0, n_u, n_v)`` factors ``exp(−∫μ)`` from each rotated voxel to the detector."""
@@ -371,12 +385,7 @@ class SpectProjector:
 
     # ------------------------------------------------------------------ projection
     def _views(self, views: Sequence[int] | NDArray[np.integer] | None) -> NDArray[np.int64]:
-        if views is None:
-            return np.arange(self.n_views, dtype=np.int64)
-        idx = np.asarray(views, dtype=np.int64).reshape(-1)
-        if idx.size and (idx.min() < 0 or idx.max() >= self.n_views):
-            raise InputError(f"view indices must lie in 0..{self.n_views - 1}")
-        return idx
+        return view_indices(views, self.n_views)
 
     def _image2d(self, image: ArrayLike) -> NDArray[np.float32]:
         x = np.asarray(image, dtype=np.float32)
@@ -434,32 +443,25 @@ class SpectProjector:
             q = q * np.float32(weight)
         return op.rot_t @ q
 
-    def _spread(self, p: NDArray[np.float32], view: int) -> NDArray[np.float32]:
-        """``S_θ p``: collimator blur of each depth plane and sum over depth → ``(n_u, n_v)``."""
+    def _spread(self, x: NDArray[np.float32], view: int, *, adjoint: bool = False) -> NDArray[np.float32]:
+        """``S_θ p``: collimator blur of each depth plane and sum over depth, ``(nc·n_u, n_v)`` →
+        ``(n_u, n_v)``; with ``adjoint``, ``S_θᵀ y`` → ``(nc·n_u, n_v)``, its exact transpose."""
         ops = self._ops
         op = ops.views[view]
         g = ops.geometry
         nc = op.c1 - op.c0
         if not ops.resolution_model:
-            return p.reshape(nc, g.n_u, g.n_v).sum(axis=0)
+            if adjoint:
+                return np.broadcast_to(x, (nc, g.n_u, g.n_v)).reshape(nc * g.n_u, g.n_v)
+            return x.reshape(nc, g.n_u, g.n_v).sum(axis=0)
         b = ops.blur[op.radius_mm]
-        q = np.matmul(p.reshape(nc, g.n_u, g.n_v), b.kv[op.c0 : op.c1])  # v blur per plane
         ku = b.ku_cat[:, op.c0 * g.n_u : op.c1 * g.n_u]
+        if adjoint:
+            q = ku.T @ x
+            p = np.matmul(q.reshape(nc, g.n_u, g.n_v), b.kv[op.c0 : op.c1])  # K_c is symmetric
+            return p.reshape(nc * g.n_u, g.n_v)
+        q = np.matmul(x.reshape(nc, g.n_u, g.n_v), b.kv[op.c0 : op.c1])  # v blur per plane
         return ku @ q.reshape(nc * g.n_u, g.n_v)  # u blur and sum over depth
-
-    def _spread_t(self, proj: NDArray[np.float32], view: int) -> NDArray[np.float32]:
-        """``S_θᵀ y`` → ``(nc·n_u, n_v)``: the exact transpose of :meth:`_spread`."""
-        ops = self._ops
-        op = ops.views[view]
-        g = ops.geometry
-        nc = op.c1 - op.c0
-        if not ops.resolution_model:
-            return np.broadcast_to(proj, (nc, g.n_u, g.n_v)).reshape(nc * g.n_u, g.n_v)
-        b = ops.blur[op.radius_mm]
-        ku = b.ku_cat[:, op.c0 * g.n_u : op.c1 * g.n_u]
-        q = ku.T @ proj
-        p = np.matmul(q.reshape(nc, g.n_u, g.n_v), b.kv[op.c0 : op.c1])  # K_c is symmetric
-        return p.reshape(nc * g.n_u, g.n_v)
 
 
 # ---------------------------------------------------------------------- several μ-maps at once
@@ -515,7 +517,7 @@ def _back_terms(y: NDArray[np.float32], terms: list[_BackTerm], idx: NDArray[np.
             ws = [None if w is None else float(w[pos]) for _, w in terms]
             if all(wv == 0.0 for wv in ws):
                 continue
-            q = base._spread_t(y[pos], view)
+            q = base._spread(y[pos], view, adjoint=True)
             for (proj, _), wv, acc in zip(terms, ws, accs, strict=True):
                 if wv == 0.0:
                     continue

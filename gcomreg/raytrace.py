@@ -73,7 +73,6 @@ Example
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -81,9 +80,10 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr
 
 from gcomreg.blas import single_threaded_blas
-from gcomreg.errors import InputError, MethodWarning
+from gcomreg.errors import InputError
 from gcomreg.geometry import AcquisitionGeometry, image_affine
 from gcomreg.parallel import default_threads, thread_map
+from gcomreg.projector import checked_mu_rows, view_indices
 
 __all__ = [
     "MAX_OVERSAMPLE",
@@ -101,9 +101,6 @@ _EPS_MAX = 0.25
 
 #: Samples gathered at once (bounds the memory of one view: about 16 bytes per sample).
 _CHUNK_SAMPLES = 1 << 22
-
-#: μ above this (cm⁻¹) is not a plausible linear attenuation coefficient at SPECT energies.
-_MU_PLAUSIBLE_MAX_CM = 2.0
 
 
 def _check_oversample(oversample: int) -> int:
@@ -271,36 +268,12 @@ class RayProjector:
         )
 
     def _set_mu(self, mu_map_cm: ArrayLike | None) -> None:
-        if mu_map_cm is None:
-            self._mu = None
-            return
-        mu = np.asarray(mu_map_cm, dtype=np.float32)
-        if mu.shape != self.image_shape:
-            raise InputError(
-                f"the μ-map has shape {mu.shape}, but the oversampled image grid is "
-                f"{self.image_shape} (K·n_u, K·n_u, K·n_v)"
-            )
-        if not np.all(np.isfinite(mu)):
-            raise InputError("the μ-map holds NaN or Inf")
-        if float(mu.min()) < 0:
-            raise InputError(f"the μ-map has negative attenuation coefficients (min {float(mu.min()):.3g} cm⁻¹)")
-        if float(mu.max()) > _MU_PLAUSIBLE_MAX_CM:
-            warnings.warn(
-                f"the μ-map reaches {float(mu.max()):.3g} cm⁻¹; attenuation coefficients at SPECT "
-                "energies are below about 0.3 cm⁻¹ (is it in cm⁻¹, not Hounsfield units?)",
-                MethodWarning,
-                stacklevel=3,
-            )
-        self._mu = np.ascontiguousarray(mu.reshape(-1, mu.shape[2]))
+        grid = f"the oversampled image grid is {self.image_shape} (K·n_u, K·n_u, K·n_v)"
+        self._mu = None if mu_map_cm is None else checked_mu_rows(mu_map_cm, image_shape=self.image_shape, grid=grid)
 
     # ------------------------------------------------------------------ projection
     def _views(self, views: Sequence[int] | NDArray[np.integer] | None) -> NDArray[np.int64]:
-        if views is None:
-            return np.arange(self.n_views, dtype=np.int64)
-        idx = np.asarray(views, dtype=np.int64).reshape(-1)
-        if idx.size and (idx.min() < 0 or idx.max() >= self.n_views):
-            raise InputError(f"view indices must lie in 0..{self.n_views - 1}")
-        return idx
+        return view_indices(views, self.n_views)
 
     def forward(
         self, image: ArrayLike, *, views: Sequence[int] | NDArray[np.integer] | None = None
