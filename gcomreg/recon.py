@@ -54,7 +54,7 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol, TypedDict
 
 import numpy as np
 import scipy.sparse as sp
@@ -70,13 +70,18 @@ from gcomreg.projector import DEFAULT_KERNEL_TRUNCATE, SpectProjector, back_mixt
 from gcomreg.resample import GAUSSIAN_SIGMA_VOX, interpolation_matrix, move_image, voxel_map
 from gcomreg.schedule import MotionSchedule
 
+if TYPE_CHECKING:  # PEP 692 keywords; typing.Unpack from Python 3.11
+    from typing_extensions import Unpack
+
 __all__ = [
     "DEW_K_DEFAULT",
     "MOTION_INTERPOLATIONS",
     "SCATTER_METHODS",
     "IterationCallback",
     "MotionModelledSystem",
+    "OsemOptions",
     "OsemResult",
+    "OsemSettings",
     "Reconstruction",
     "SystemModel",
     "mu_map_in_pose",
@@ -506,25 +511,53 @@ class Reconstruction:
         return self.seconds_setup + sum(self.seconds_per_iteration)
 
 
+class OsemOptions(TypedDict, total=False):
+    """The OSEM keywords :func:`reconstruct` and :func:`reconstruct_motion` take (and
+    :func:`gcomreg.realign.realign` passes on); their defaults are :class:`OsemSettings`'."""
+
+    resolution_model: bool
+    scatter: str
+    dew_k: float
+    iterations: int
+    subsets: int
+    postfilter_fwhm_mm: float
+    kernel_truncate_sigma: float
+    threads: int | None
+
+
+@dataclass(frozen=True)
+class OsemSettings:
+    """The OSEM settings of one reconstruction: the :class:`OsemOptions` with their defaults.
+
+    ``resolution_model``: the collimator response in the forward model; ``scatter``: ``none``,
+    ``dew`` or ``tew`` (with ``dew_k``); ``iterations`` x ``subsets``; ``postfilter_fwhm_mm``: 3-D
+    Gaussian post-filter (0: none); ``kernel_truncate_sigma``: the collimator kernels' extent;
+    ``threads``: projector threads (``None``: all CPUs).
+    """
+
+    resolution_model: bool = True
+    scatter: str = "none"
+    dew_k: float = DEW_K_DEFAULT
+    iterations: int = 6
+    subsets: int = 10
+    postfilter_fwhm_mm: float = 0.0
+    kernel_truncate_sigma: float = DEFAULT_KERNEL_TRUNCATE
+    threads: int | None = None
+
+
 def _prepare(
-    data: ProjectionData,
-    *,
-    mu_map_cm: ArrayLike | None,
-    resolution_model: bool,
-    scatter: str,
-    dew_k: float,
-    kernel_truncate_sigma: float,
-    threads: int | None,
+    data: ProjectionData, *, mu_map_cm: ArrayLike | None, settings: OsemSettings
 ) -> tuple[SpectProjector, NDArray[np.float32] | None]:
+    s = settings
     y = data.photopeak
     _check_counts(np.asarray(y), "projections")
     for name, arr in data.windows.items():
         if name != "photopeak":
             _check_counts(np.asarray(arr), f"{name} projections")
-    r = scatter_estimate(data, method=scatter, dew_k=dew_k)
+    r = scatter_estimate(data, method=s.scatter, dew_k=s.dew_k)
     if r is not None and float(r.sum()) > float(np.asarray(y).sum()):
         warnings.warn(
-            f"the {scatter.upper()} scatter estimate holds more counts than the photopeak window "
+            f"the {s.scatter.upper()} scatter estimate holds more counts than the photopeak window "
             "itself; check the energy windows",
             MethodWarning,
             stacklevel=3,
@@ -532,9 +565,9 @@ def _prepare(
     proj = SpectProjector(
         data.geometry,
         mu_map_cm=mu_map_cm,
-        resolution_model=resolution_model,
-        kernel_truncate_sigma=kernel_truncate_sigma,
-        threads=threads,
+        resolution_model=s.resolution_model,
+        kernel_truncate_sigma=s.kernel_truncate_sigma,
+        threads=s.threads,
     )
     return proj, r
 
@@ -572,58 +605,33 @@ def reconstruct(
     *,
     mu_map_cm: ArrayLike | None = None,
     mu_motion: RigidMotion | None = None,
-    resolution_model: bool = True,
-    scatter: str = "none",
-    dew_k: float = DEW_K_DEFAULT,
-    iterations: int = 6,
-    subsets: int = 10,
-    postfilter_fwhm_mm: float = 0.0,
-    kernel_truncate_sigma: float = DEFAULT_KERNEL_TRUNCATE,
     progress: Progress | None = None,
     callback: IterationCallback | None = None,
-    threads: int | None = None,
+    **options: Unpack[OsemOptions],
 ) -> Reconstruction:
     """OSEM of the photopeak window of ``data``.
 
     Attenuation correction when ``mu_map_cm`` (cm⁻¹ on ``data.geometry.image_affine()``'s grid)
     is given. ``mu_motion`` (reference point → this acquisition's point, world mm) says that
     the μ-map is in the reference pose and moves it into the acquisition's pose first
-    (:func:`mu_map_in_pose`, trilinear); ``resolution_model`` puts the collimator response in
-    the forward model (resolution modelling); ``scatter`` adds a DEW/TEW estimate to it.
+    (:func:`mu_map_in_pose`, trilinear). ``options`` (:class:`OsemOptions`, defaults
+    :class:`OsemSettings`): ``resolution_model`` puts the collimator response in the forward
+    model (resolution modelling); ``scatter`` adds a DEW/TEW estimate to it; ``iterations``,
+    ``subsets``, ``postfilter_fwhm_mm``, ``dew_k``, ``kernel_truncate_sigma``, ``threads``.
     ``callback(iteration, image)`` receives post-filtered copies.
     """
+    settings = OsemSettings(**options)
     report = progress_or_noop(progress)
     t0 = time.perf_counter()
     report("setup", 0.0)
     if mu_map_cm is not None and mu_motion is not None:
-        mu_map_cm = mu_map_in_pose(mu_map_cm, affine=data.geometry.image_affine(), motion=mu_motion, threads=threads)
-    proj, r = _prepare(
-        data,
-        mu_map_cm=mu_map_cm,
-        resolution_model=resolution_model,
-        scatter=scatter,
-        dew_k=dew_k,
-        kernel_truncate_sigma=kernel_truncate_sigma,
-        threads=threads,
-    )
+        affine = data.geometry.image_affine()
+        mu_map_cm = mu_map_in_pose(mu_map_cm, affine=affine, motion=mu_motion, threads=settings.threads)
+    proj, r = _prepare(data, mu_map_cm=mu_map_cm, settings=settings)
     proj.precompute()
     report("setup", 1.0)
-    return _run(
-        data,
-        proj,
-        proj,
-        r,
-        setup_s=time.perf_counter() - t0,
-        iterations=iterations,
-        subsets=subsets,
-        resolution_model=resolution_model,
-        scatter=scatter,
-        postfilter_fwhm_mm=postfilter_fwhm_mm,
-        motion_states=0,
-        interp=None,
-        progress=progress,
-        callback=callback,
-    )
+    setup_s = time.perf_counter() - t0
+    return _run(data, proj, proj, r, settings, setup_s=setup_s, interp=None, progress=progress, callback=callback)
 
 
 def _run(
@@ -631,39 +639,36 @@ def _run(
     system: SpectProjector | MotionModelledSystem,
     proj: SpectProjector,
     additive: NDArray[np.float32] | None,
+    settings: OsemSettings,
     *,
     setup_s: float,
-    iterations: int,
-    subsets: int,
-    resolution_model: bool,
-    scatter: str,
-    postfilter_fwhm_mm: float,
-    motion_states: int,
     interp: str | None,
     progress: Progress | None,
     callback: IterationCallback | None,
 ) -> Reconstruction:
-    """OSEM on ``system`` and the :class:`Reconstruction` record (shared by both front doors)."""
+    """OSEM on ``system`` and the :class:`Reconstruction` record (shared by both front doors);
+    ``interp`` is the motion interpolation (``None``: plain OSEM, no motion states)."""
     g = data.geometry
+    fwhm = settings.postfilter_fwhm_mm
     res = osem(
         data.photopeak,
         system,
-        iterations=iterations,
-        subsets=subsets,
+        iterations=settings.iterations,
+        subsets=settings.subsets,
         additive=additive,
         progress=progress,
-        callback=_filtered_callback(callback, fwhm_mm=postfilter_fwhm_mm, voxel_mm=g.bin_mm),
+        callback=_filtered_callback(callback, fwhm_mm=fwhm, voxel_mm=g.bin_mm),
     )
     return Reconstruction(
-        image=postfilter(res.image, fwhm_mm=postfilter_fwhm_mm, voxel_mm=g.bin_mm),
+        image=postfilter(res.image, fwhm_mm=fwhm, voxel_mm=g.bin_mm),
         affine=g.image_affine(),
         iterations=res.iterations,
         subsets=res.subsets,
         attenuation_correction=proj.attenuation,
-        resolution_model=resolution_model,
-        scatter=scatter,
-        postfilter_fwhm_mm=float(postfilter_fwhm_mm),
-        motion_states=motion_states,
+        resolution_model=settings.resolution_model,
+        scatter=settings.scatter,
+        postfilter_fwhm_mm=float(fwhm),
+        motion_states=system.schedule.n_states if isinstance(system, MotionModelledSystem) else 0,
         interp=interp,
         seconds_setup=setup_s + res.seconds_setup,
         seconds_per_iteration=res.seconds_per_iteration,
@@ -677,16 +682,9 @@ def reconstruct_motion(
     mu_map_cm: ArrayLike | None = None,
     interp: str = "gaussian",
     gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
-    resolution_model: bool = True,
-    scatter: str = "none",
-    dew_k: float = DEW_K_DEFAULT,
-    iterations: int = 6,
-    subsets: int = 10,
-    postfilter_fwhm_mm: float = 0.0,
-    kernel_truncate_sigma: float = DEFAULT_KERNEL_TRUNCATE,
     progress: Progress | None = None,
     callback: IterationCallback | None = None,
-    threads: int | None = None,
+    **options: Unpack[OsemOptions],
 ) -> Reconstruction:
     """Motion-modelled OSEM: the image in the reference pose from data acquired in motion.
 
@@ -694,6 +692,7 @@ def reconstruct_motion(
     the per-view time fractions; ``mu_map_cm`` is the μ-map in the reference pose.
     Other arguments as in :func:`reconstruct`.
     """
+    settings = OsemSettings(**options)
     report = progress_or_noop(progress)
     t0 = time.perf_counter()
     if schedule.n_views != data.geometry.n_views:
@@ -701,33 +700,11 @@ def reconstruct_motion(
             f"the motion schedule has {schedule.n_views} views but the projections have {data.geometry.n_views}"
         )
     report("setup", 0.0)
-    proj, r = _prepare(
-        data,
-        mu_map_cm=mu_map_cm,
-        resolution_model=resolution_model,
-        scatter=scatter,
-        dew_k=dew_k,
-        kernel_truncate_sigma=kernel_truncate_sigma,
-        threads=threads,
-    )
+    proj, r = _prepare(data, mu_map_cm=mu_map_cm, settings=settings)
     system = MotionModelledSystem(proj, schedule, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox)
     report("setup", 1.0)
-    rec = _run(
-        data,
-        system,
-        proj,
-        r,
-        setup_s=time.perf_counter() - t0,
-        iterations=iterations,
-        subsets=subsets,
-        resolution_model=resolution_model,
-        scatter=scatter,
-        postfilter_fwhm_mm=postfilter_fwhm_mm,
-        motion_states=schedule.n_states,
-        interp=interp,
-        progress=progress,
-        callback=callback,
-    )
+    setup_s = time.perf_counter() - t0
+    rec = _run(data, system, proj, r, settings, setup_s=setup_s, interp=interp, progress=progress, callback=callback)
     _warn_states_outside(system, rec.image)
     return rec
 
