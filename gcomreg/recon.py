@@ -425,19 +425,18 @@ class MotionModelledSystem:
 
     def move(self, image: ArrayLike, *, state: int) -> NDArray[np.float32]:
         """``M_s x``: the image content moved into state ``s`` (same grid)."""
-        x = np.asarray(image, dtype=np.float32)
-        w = self._moves[state]
-        if w is None:
-            return x.copy()
-        return w.matvec(np.ascontiguousarray(x).ravel(), threads=self.projector.threads).reshape(x.shape)
+        return self._apply(self._moves[state], image)
 
     def move_adjoint(self, image: ArrayLike, *, state: int) -> NDArray[np.float32]:
         """``M_sᵀ b``: the exact transpose of :meth:`move`."""
-        b = np.asarray(image, dtype=np.float32)
-        wt = self._moves_t[state]
-        if wt is None:
-            return b.copy()
-        return wt.matvec(np.ascontiguousarray(b).ravel(), threads=self.projector.threads).reshape(b.shape)
+        return self._apply(self._moves_t[state], image)
+
+    def _apply(self, matrix: _RowBlocks | None, image: ArrayLike) -> NDArray[np.float32]:
+        """``matrix`` (one of the state matrices; ``None``: the identity) times the image."""
+        x = np.asarray(image, dtype=np.float32)
+        if matrix is None:
+            return x.copy()
+        return matrix.matvec(np.ascontiguousarray(x).ravel(), threads=self.projector.threads).reshape(x.shape)
 
     def _index(self, views: Sequence[int] | NDArray[np.integer] | None) -> NDArray[np.int64]:
         if views is None:

@@ -14,7 +14,6 @@ volume_ml) are kept. See docs/formats.md.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,10 +23,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcomreg.errors import FileFormatError, InputError
-from gcomreg.io.atomic import atomic_write_text
 from gcomreg.io.images import read_volume, write_image
 from gcomreg.io.motionfile import _jsonable, read_json
-from gcomreg.io.projections import sidecar_path
+from gcomreg.io.projections import sidecar_path, write_sidecar
 from gcomreg.volume import Volume
 
 __all__ = ["LABELS_SCHEMA", "LabelImage", "read_labels", "write_labels"]
@@ -76,7 +74,7 @@ def write_labels(path: str | os.PathLike[str], labels: LabelImage) -> Path:
         "labels": _jsonable(list(labels.table)),
         "metadata": _jsonable(labels.metadata),
     }
-    atomic_write_text(sidecar_path(p), json.dumps(side, indent=2) + "\n")
+    write_sidecar(p, side)
     return p
 
 

@@ -36,6 +36,7 @@ __all__ = [
     "sidecar_path",
     "write_projections",
     "write_schedule",
+    "write_sidecar",
 ]
 
 PROJECTIONS_SCHEMA = "gcomreg-projections/1"
@@ -46,6 +47,11 @@ def sidecar_path(path: str | os.PathLike[str]) -> Path:
     p = Path(path)
     suffix = full_suffix(p)
     return p.with_name(p.name[: len(p.name) - len(suffix)] + ".json")
+
+
+def write_sidecar(path: str | os.PathLike[str], side: dict[str, Any]) -> None:
+    """Write ``side`` as the JSON sidecar of the file ``path`` (:func:`sidecar_path`), atomically."""
+    atomic_write_text(sidecar_path(path), json.dumps(side, indent=2) + "\n")
 
 
 def geometry_to_json(g: AcquisitionGeometry) -> dict[str, Any]:
@@ -142,7 +148,7 @@ def write_projections(path: str | os.PathLike[str], data: ProjectionData) -> Pat
         "geometry": geometry_to_json(g),
         "metadata": _jsonable(data.metadata),
     }
-    atomic_write_text(sidecar_path(p), json.dumps(side, indent=2) + "\n")
+    write_sidecar(p, side)
     return p
 
 

@@ -27,6 +27,7 @@ from gcomreg.workflow.errors import Issue, WorkflowError, WorkflowValidationErro
 from gcomreg.workflow.plan import CommandCatalog, Plan, plan_run
 from gcomreg.workflow.runner import RunResult
 from gcomreg.workflow.schema import WorkflowSpec
+from gcomreg.workflow.source import read_text_file
 from gcomreg.workflow.variables import Override, Unresolved, interpolate, parse_yaml_value
 
 __all__ = [
@@ -70,15 +71,7 @@ def read_subjects(path: str | os.PathLike[str]) -> list[Subject]:
     storage), and ids the batch uses for its own files (``summary.csv``, ``batch.json``).
     """
     p = Path(path)
-    try:
-        size = p.stat().st_size
-        if size > MAX_SUBJECTS_BYTES:
-            raise WorkflowError(f"{p}: {size} bytes; a subjects file is at most {MAX_SUBJECTS_BYTES} bytes")
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError as exc:
-        raise WorkflowError(f"{p}: no such subjects file") from exc
-    except (OSError, UnicodeDecodeError) as exc:
-        raise WorkflowError(f"{p}: cannot read the subjects file ({exc})") from exc
+    text = read_text_file(p, what="subjects", max_bytes=MAX_SUBJECTS_BYTES, encoding="utf-8-sig")
     if "\0" in text:
         line = text.count("\n", 0, text.index("\0")) + 1
         raise WorkflowError(f"{p}:{line}: a NUL character: not a text CSV file")

@@ -213,6 +213,11 @@ class _Planner:
     def add(self, path: tuple[str | int, ...], message: str, *, note: str = "") -> None:
         self.issues.append(self.doc.issue(path, message, note=note))
 
+    def refuse(self, d: _Draft, path: tuple[str | int, ...], message: str) -> None:
+        """An issue at ``path`` (with the step's note) that keeps step ``d`` out of the plan."""
+        self.add(path, message, note=d.note)
+        d.ok = False
+
     def check(self) -> None:
         if self.issues:
             raise WorkflowValidationError(self.issues)
@@ -355,8 +360,7 @@ class _Planner:
         try:
             return interpolate(value, lookup)
         except Unresolved as exc:
-            self.add(path, str(exc), note=d.note)
-            d.ok = False
+            self.refuse(d, path, str(exc))
             return None
 
     def outputs_args_params(self, d: _Draft) -> None:
@@ -382,8 +386,7 @@ class _Planner:
                 try:
                     d.timeout_s = parse_duration(value)
                 except ValueError as exc:
-                    self.add((*step.path, "timeout"), str(exc), note=d.note)
-                    d.ok = False
+                    self.refuse(d, (*step.path, "timeout"), str(exc))
 
     def file_texts(self, d: _Draft, value: Any, path: tuple[str | int, ...]) -> list[str]:
         items = value if isinstance(value, list) else [value]
@@ -391,8 +394,7 @@ class _Planner:
         for v in items:
             flat.extend(v if isinstance(v, list) else [v])
         if not flat or not all(isinstance(v, str) and v for v in flat):
-            self.add(path, f"expected a path or a list of paths, got {value!r}", note=d.note)
-            d.ok = False
+            self.refuse(d, path, f"expected a path or a list of paths, got {value!r}")
             return []
         return flat
 
@@ -400,21 +402,19 @@ class _Planner:
         p = Path(os.path.normpath(self.out_dir / os.path.expanduser(text)))
         if p != self.out_dir and self.out_dir in p.parents and STATE_DIR not in p.relative_to(self.out_dir).parts:
             if not _resolves_inside(p, self.out_dir):
-                self.add(
+                self.refuse(
+                    d,
                     path,
                     f"{text!r}: a symbolic link in the way leads outside the output folder "
                     f"{self.out_dir} ({os.path.realpath(p)})",
-                    note=d.note,
                 )
-                d.ok = False
                 return None
             return p
-        self.add(
+        self.refuse(
+            d,
             path,
             f"{text!r}: outputs must lie inside the output folder {self.out_dir} (and outside {STATE_DIR}/)",
-            note=d.note,
         )
-        d.ok = False
         return None
 
     # -- pass B: inputs (with step references), raw argument lists ---------------------------
@@ -480,8 +480,7 @@ class _Planner:
             else:
                 p = Path(os.path.normpath(self.spec.directory / expanded))
         if producer_of(str(p), produced) is None and not p.exists():
-            self.add(path, f"{text!r} is not produced by any step and does not exist ({p})", note=d.note)
-            d.ok = False
+            self.refuse(d, path, f"{text!r} is not produced by any step and does not exist ({p})")
             return None
         return p
 
@@ -495,12 +494,11 @@ class _Planner:
 
             close = difflib.get_close_matches(step.target, list(names), n=1)
             hint = f"; did you mean '{close[0]}'?" if close else ""
-            self.add(
+            self.refuse(
+                d,
                 (*step.path, "command"),
                 f"'{step.target}' is not a gcomreg subcommand{hint} (subcommands: {', '.join(sorted(names))})",
-                note=d.note,
             )
-            d.ok = False
             return
         files_in = {k: _path_text(v) for k, v in d.inputs.items()}
         files_out = {k: _path_text(v) for k, v in d.outputs.items()}
@@ -508,8 +506,7 @@ class _Planner:
             cl = self.catalog.build_argv(step.target, inputs=files_in, outputs=files_out, args=d.args)
             for pr in cl.problems:
                 where = (*step.path, pr.section, pr.key) if pr.section else step.path
-                self.add(where, pr.message, note=d.note)
-                d.ok = False
+                self.refuse(d, where, pr.message)
             d.argv = cl.argv
             return
         namespaces = {"inputs": files_in, "outputs": files_out}
@@ -535,24 +532,22 @@ class _Planner:
             return
         paths, problem = written(step.target, argv[len(step.target.split()) :])
         if problem:
-            self.add(
+            self.refuse(
+                d,
                 (*step.path, "args"),
                 f"cannot be parsed as 'gcomreg {step.target}' arguments: {problem}",
-                note=d.note,
             )
-            d.ok = False
             return
         declared = [str(p) for p in _flatten_files(d.outputs)]
         for option, text in paths:
             if not any(text == p or text.startswith(p + os.sep) for p in declared):
-                self.add(
+                self.refuse(
+                    d,
                     (*step.path, "args"),
                     f"{option} writes {text!r}, which is not a declared output; declare the file "
                     "under outputs and write '${outputs.NAME}' (a workflow writes only inside "
                     "its output folder)",
-                    note=d.note,
                 )
-                d.ok = False
 
     def check_python_targets(self, drafts: Sequence[_Draft]) -> None:
         problems: dict[str, str | None] = {}

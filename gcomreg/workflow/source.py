@@ -18,7 +18,7 @@ import yaml
 
 from gcomreg.workflow.errors import Issue, WorkflowError, WorkflowValidationError
 
-__all__ = ["Document", "KeyPath", "format_key_path", "load_document", "parse_document"]
+__all__ = ["Document", "KeyPath", "format_key_path", "load_document", "parse_document", "read_text_file"]
 
 KeyPath = tuple[str | int, ...]
 
@@ -214,15 +214,21 @@ def parse_document(text: str, *, label: str) -> Document:
     return Document(label=label, data=data, lines=builder.lines)
 
 
+def read_text_file(path: Path, *, what: str, max_bytes: int, encoding: str = "utf-8") -> str:
+    """The text of the ``what`` file (``workflow``, ``subjects``) at ``path``; a :class:`WorkflowError`
+    naming the file when it is missing, unreadable, not text in ``encoding`` or over ``max_bytes``."""
+    try:
+        size = path.stat().st_size
+        if size > max_bytes:
+            raise WorkflowError(f"{path}: {size} bytes; a {what} file is at most {max_bytes} bytes")
+        return path.read_text(encoding=encoding)
+    except FileNotFoundError as exc:
+        raise WorkflowError(f"{path}: no such {what} file") from exc
+    except (OSError, UnicodeDecodeError) as exc:
+        raise WorkflowError(f"{path}: cannot read the {what} file ({exc})") from exc
+
+
 def load_document(path: str | os.PathLike[str]) -> Document:
     """Read and parse a YAML file; the label in messages is the path as given."""
-    p = Path(path)
-    try:
-        if p.stat().st_size > MAX_FILE_BYTES:
-            raise WorkflowError(f"{p}: {p.stat().st_size} bytes; a workflow file is at most {MAX_FILE_BYTES} bytes")
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError as exc:
-        raise WorkflowError(f"{p}: no such workflow file") from exc
-    except (OSError, UnicodeDecodeError) as exc:
-        raise WorkflowError(f"{p}: cannot read the workflow file ({exc})") from exc
+    text = read_text_file(Path(path), what="workflow", max_bytes=MAX_FILE_BYTES)
     return parse_document(text, label=str(path))
