@@ -24,8 +24,8 @@ from numpy.typing import NDArray
 
 from gcomreg.errors import FileFormatError, InputError
 from gcomreg.io.images import read_volume, write_image
-from gcomreg.io.motionfile import _jsonable, read_json
-from gcomreg.io.projections import sidecar_path, write_sidecar
+from gcomreg.io.motionfile import _jsonable
+from gcomreg.io.projections import read_sidecar, write_sidecar
 from gcomreg.volume import Volume
 
 __all__ = ["LABELS_SCHEMA", "LabelImage", "read_labels", "write_labels"]
@@ -81,11 +81,7 @@ def write_labels(path: str | os.PathLike[str], labels: LabelImage) -> Path:
 def read_labels(path: str | os.PathLike[str]) -> LabelImage:
     """Read a label image and its sidecar; refuses non-integer labels and unknown values."""
     p = Path(path)
-    side_p = sidecar_path(p)
-    side = read_json(side_p, missing=f"{p}: the sidecar {side_p.name} naming the labels is missing")
-    if not isinstance(side, dict) or side.get("schema") != LABELS_SCHEMA:
-        got = side.get("schema") if isinstance(side, dict) else None
-        raise FileFormatError(f"{side_p}: schema {got!r}, expected {LABELS_SCHEMA!r}")
+    side = read_sidecar(p, schema=LABELS_SCHEMA, holding="naming the labels")
     vol = read_volume(p)
     try:
         table = tuple(dict(e) for e in side["labels"])

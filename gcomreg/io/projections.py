@@ -33,6 +33,7 @@ __all__ = [
     "SCHEDULE_SCHEMA",
     "read_projections",
     "read_schedule",
+    "read_sidecar",
     "sidecar_path",
     "write_projections",
     "write_schedule",
@@ -52,6 +53,19 @@ def sidecar_path(path: str | os.PathLike[str]) -> Path:
 def write_sidecar(path: str | os.PathLike[str], side: dict[str, Any]) -> None:
     """Write ``side`` as the JSON sidecar of the file ``path`` (:func:`sidecar_path`), atomically."""
     atomic_write_text(sidecar_path(path), json.dumps(side, indent=2) + "\n")
+
+
+def read_sidecar(path: str | os.PathLike[str], *, schema: str, holding: str) -> dict[str, Any]:
+    """The JSON sidecar of the file ``path``: an object of ``schema``, else a :class:`FileFormatError`
+    (``holding`` says what the sidecar holds, for the message when it is missing)."""
+    p = Path(path)
+    side_p = sidecar_path(p)
+    side = _object(
+        read_json(side_p, missing=f"{p}: the sidecar {side_p.name} {holding} is missing"), "the sidecar", str(side_p)
+    )
+    if side.get("schema") != schema:
+        raise FileFormatError(f"{side_p}: schema {side.get('schema')!r}, expected {schema!r}")
+    return side
 
 
 def geometry_to_json(g: AcquisitionGeometry) -> dict[str, Any]:
@@ -158,10 +172,7 @@ def read_projections(path: str | os.PathLike[str]) -> ProjectionData:
     side_p = sidecar_path(p)
     if not p.exists():
         raise FileFormatError(f"{p}: no such projection file")
-    side = read_json(side_p, missing=f"{p}: the sidecar {side_p.name} with the acquisition geometry is missing")
-    side = _object(side, "the sidecar", str(side_p))
-    if side.get("schema") != PROJECTIONS_SCHEMA:
-        raise FileFormatError(f"{side_p}: schema {side.get('schema')!r}, expected {PROJECTIONS_SCHEMA!r}")
+    side = read_sidecar(p, schema=PROJECTIONS_SCHEMA, holding="with the acquisition geometry")
     g = geometry_from_json(side.get("geometry", {}), source=str(side_p))
     arr, _ = load_nifti_array(p)
     if arr.ndim == 3:
