@@ -104,27 +104,16 @@ def test_estimate_elastix_out_then_transformix(tmp_path, smooth_pair):
 
     exe = require_tool("transformix")
     ref, mov = smooth_pair
-    write_nifti(tmp_path / "ref.nii.gz", ref)
-    write_nifti(tmp_path / "mov.nii.gz", mov)
-    code = main(
-        [
-            "estimate",
-            str(tmp_path / "ref.nii.gz"),
-            str(tmp_path / "mov.nii.gz"),
-            "-o",
-            str(tmp_path / "m.json"),
-            "--method",
-            "pa",
-            "-q",
-            "--elastix-out",
-            str(tmp_path / "tp.txt"),
-        ]
-    )
+    ref_p, mov_p, tp = tmp_path / "ref.nii.gz", tmp_path / "mov.nii.gz", tmp_path / "tp.txt"
+    write_nifti(ref_p, ref)
+    write_nifti(mov_p, mov)
+    args = ["estimate", ref_p, mov_p, "-o", tmp_path / "m.json", "--method", "pa", "-q", "--elastix-out", tp]
+    code = main([str(a) for a in args])
     assert code == 0
     est = read_motion_file(tmp_path / "m.json").frames[0].motion
-    assert read_elastix_transform(tmp_path / "tp.txt").allclose(est, atol=1e-7)
+    assert read_elastix_transform(tp).allclose(est, atol=1e-7)
     subprocess.run(
-        [exe, "-in", str(tmp_path / "mov.nii.gz"), "-tp", str(tmp_path / "tp.txt"), "-out", str(tmp_path)],
+        [exe, "-in", str(mov_p), "-tp", str(tp), "-out", str(tmp_path)],
         check=True,
         capture_output=True,
     )

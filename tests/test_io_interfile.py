@@ -26,6 +26,8 @@ from gcomreg.io.interfile import companion_files, read_interfile_projections, re
 from gcomreg.volume import Volume
 
 REPO = Path(__file__).resolve().parents[1]
+#: Headers as other programs write them (STIR, SIMIND), with the data files made in each test.
+DATA = REPO / "tests" / "data"
 WINDOWS = (
     EnergyWindow("photopeak", 140.5, 28.1),
     EnergyWindow("scatter_lower", 120.0, 6.0),
@@ -340,39 +342,7 @@ def test_stir_hv_round_trip_and_hand_written(tmp_path):
     # A header as STIR writes it (no gcomreg key): x fastest, LPS axes, first pixel offset.
     raw = np.arange(4 * 5 * 6, dtype="<f4")
     raw.tofile(tmp_path / "s.v")
-    (tmp_path / "s.hv").write_text(
-        "\n".join(
-            [
-                "!INTERFILE  :=",
-                "name of data file := s.v",
-                "!GENERAL DATA :=",
-                "!GENERAL IMAGE DATA :=",
-                "!type of data := PET",
-                "imagedata byte order := LITTLEENDIAN",
-                "!PET STUDY (General) :=",
-                "!PET data type := Image",
-                "process status := Reconstructed",
-                "!number format := float",
-                "!number of bytes per pixel := 4",
-                "number of dimensions := 3",
-                "matrix axis label [1] := x",
-                "!matrix size [1] := 4",
-                "scaling factor (mm/pixel) [1] := 2",
-                "matrix axis label [2] := y",
-                "!matrix size [2] := 5",
-                "scaling factor (mm/pixel) [2] := 2",
-                "matrix axis label [3] := z",
-                "!matrix size [3] := 6",
-                "scaling factor (mm/pixel) [3] := 3.27",
-                "first pixel offset (mm) [1] := -3",
-                "first pixel offset (mm) [2] := -4",
-                "first pixel offset (mm) [3] := 0",
-                "number of time frames := 1",
-                "!END OF INTERFILE :=",
-                "",
-            ]
-        )
-    )
+    (tmp_path / "s.hv").write_text((DATA / "stir_image.hv").read_text())
     s_vol = read_interfile_volume(tmp_path / "s.hv")
     assert s_vol.shape == (4, 5, 6)
     # STIR voxel (x=1, y=2, z=3) at LPS (−3 + 2, −4 + 4, 3·3.27), i.e. RAS (1, 0, 9.81); gcomreg
@@ -385,27 +355,7 @@ def test_stir_hv_round_trip_and_hand_written(tmp_path):
 def test_simind_density_map_hct(tmp_path):
     raw = np.arange(4 * 5 * 6, dtype="<f4").reshape(6, 5, 4)  # (image, row, column) as stored
     raw.tofile(tmp_path / "d.ict")
-    (tmp_path / "d.hct").write_text(
-        "\n".join(
-            [
-                "!INTERFILE :=",
-                "!originating system := simind",
-                "program version := V8.0",
-                "!name of data file := d.ict",
-                "!matrix size [1] := 4",
-                "!matrix size [2] := 5",
-                "!matrix size [3] := 6",
-                "scaling factor (mm/pixel) [1] := 4.0",
-                "scaling factor (mm/pixel) [2] := 4.0",
-                "scaling factor (mm/pixel) [3] := 4.0",
-                "!number format := short float",
-                "!number of bytes per pixel := 4",
-                "imagedata byte order := LITTLEENDIAN",
-                "!END OF INTERFILE :=",
-                "",
-            ]
-        )
-    )
+    (tmp_path / "d.hct").write_text((DATA / "simind_density.hct").read_text())
     vol = read_volume(tmp_path / "d.hct")
     assert vol.shape == (4, 5, 6)
     # PyTomography's "mu" layout: object (L, P, S) = stored (column, row, reversed image); gcomreg's
@@ -500,20 +450,10 @@ def test_simulate_acquisition_writes_h00_and_hs(tmp_path, capsys, monkeypatch):
 
 def test_estimate_reads_hv_images(tmp_path, capsys, smooth_pair):
     ref, mov = smooth_pair
-    write_image(tmp_path / "ref.hv", ref)
-    write_image(tmp_path / "mov.hv", mov)
-    code = main(
-        [
-            "estimate",
-            str(tmp_path / "ref.hv"),
-            str(tmp_path / "mov.hv"),
-            "-o",
-            str(tmp_path / "m.json"),
-            "--method",
-            "pa",
-            "-q",
-        ]
-    )
+    ref_p, mov_p = tmp_path / "ref.hv", tmp_path / "mov.hv"
+    write_image(ref_p, ref)
+    write_image(mov_p, mov)
+    code = main(["estimate", str(ref_p), str(mov_p), "-o", str(tmp_path / "m.json"), "--method", "pa", "-q"])
     assert code == 0, capsys.readouterr().err
 
 

@@ -13,6 +13,7 @@ the folder otherwise. Data travel as file paths only.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import importlib
 import io
 import logging
@@ -124,21 +125,31 @@ class StepOutcome:
     digests: dict[str, FileDigest] = field(default_factory=dict)
 
     @classmethod
-    def not_run(cls, task: StepTask, message: str, *, worker: str = "") -> StepOutcome:
-        """A failed attempt whose step never ran (refused, withdrawn, lost): no time, no outputs."""
-        now = time.time()
+    def of(
+        cls, task: StepTask, exit_code: int | None, message: str, *, times: tuple[float, float, float], worker: str
+    ) -> StepOutcome:
+        """The outcome of an attempt at ``task``: ok when ``exit_code`` is 0 (the message then
+        dropped); ``times``: ``(started, ended, seconds)``. No outputs (the caller adds them)."""
+        ok = exit_code == 0
+        started, ended, seconds = times
         return cls(
             run_index=task.run_index,
             step_id=task.step_id,
-            ok=False,
-            exit_code=None,
-            message=message,
-            started=now,
-            ended=now,
-            seconds=0.0,
+            ok=ok,
+            exit_code=exit_code,
+            message="" if ok else message,
+            started=started,
+            ended=ended,
+            seconds=seconds,
             worker=worker,
             attempt=task.attempt,
         )
+
+    @classmethod
+    def not_run(cls, task: StepTask, message: str, *, worker: str = "") -> StepOutcome:
+        """A failed attempt whose step never ran (refused, withdrawn, lost): no time, no outputs."""
+        now = time.time()
+        return cls.of(task, None, message, times=(now, now, 0.0), worker=worker)
 
 
 _STEP_LOCK = threading.Lock()  # steps capture the process's stdout/stderr: one at a time
@@ -282,17 +293,5 @@ def _run_locked(task: StepTask) -> StepOutcome:
     ]
     with contextlib.suppress(OSError):
         atomic_write_text(task.log_path, "\n".join(header) + buf.getvalue())
-    return StepOutcome(
-        run_index=task.run_index,
-        step_id=task.step_id,
-        ok=ok,
-        exit_code=code,
-        message=message if not ok else "",
-        started=started,
-        ended=ended,
-        seconds=seconds,
-        worker=worker,
-        attempt=task.attempt,
-        outputs=digests,
-        digests=cache.new_entries(),
-    )
+    outcome = StepOutcome.of(task, code, message, times=(started, ended, seconds), worker=worker)
+    return dataclasses.replace(outcome, outputs=digests, digests=cache.new_entries())
