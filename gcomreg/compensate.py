@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.motion import RigidMotion
-from gcomreg.resample import GAUSSIAN_SIGMA_VOX, INTERPOLATIONS, resample_volume
+from gcomreg.resample import GAUSSIAN_SIGMA_VOX, INTERPOLATIONS, resample_onto
 from gcomreg.volume import Volume, check_same_grid
 
 __all__ = ["KEPT_COUNTS_WARN", "SumResult", "sum_frames", "warn_counts_outside"]
@@ -101,15 +101,8 @@ def sum_frames(
         if m is None or m.allclose(RigidMotion.identity(), atol=1e-12):
             moved = f.data
         else:
-            moved = resample_volume(
-                f.data,
-                moving_affine=f.affine,
-                reference_shape=grid.shape,
-                reference_affine=grid.affine,
-                motion=m,
-                interp=interp,
-                gaussian_sigma_vox=gaussian_sigma_vox,
-                threads=threads,
+            moved = resample_onto(
+                f, grid, motion=m, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox, threads=threads
             )
         counts_in.append(float(f.data.sum(dtype=np.float64)))
         counts_moved.append(float(moved.sum(dtype=np.float64)))

@@ -39,6 +39,7 @@ from scipy import ndimage as ndi
 from gcomreg.geometry import fwhm_to_sigma
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import default_threads, slabs, thread_map
+from gcomreg.volume import Volume
 
 __all__ = [
     "GAUSSIAN_SIGMA_VOX",
@@ -47,6 +48,7 @@ __all__ = [
     "interpolation_matrix",
     "move_image",
     "resample",
+    "resample_onto",
     "resample_volume",
     "voxel_map",
 ]
@@ -169,6 +171,28 @@ def resample_volume(
         moving,
         vm,
         output_shape=reference_shape,
+        interp=interp,
+        gaussian_sigma_vox=gaussian_sigma_vox,
+        threads=threads,
+    )
+
+
+def resample_onto(
+    moving: Volume,
+    grid: Volume,
+    *,
+    motion: RigidMotion | None,
+    interp: str = "linear",
+    gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
+    threads: int | None = None,
+) -> NDArray[np.float32]:
+    """:func:`resample_volume` of the volume ``moving`` onto the grid of the volume ``grid``."""
+    return resample_volume(
+        moving.data,
+        moving_affine=moving.affine,
+        reference_shape=grid.shape,
+        reference_affine=grid.affine,
+        motion=motion,
         interp=interp,
         gaussian_sigma_vox=gaussian_sigma_vox,
         threads=threads,

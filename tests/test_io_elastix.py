@@ -13,7 +13,7 @@ from gcomreg.errors import FileFormatError
 from gcomreg.io.elastix import read_elastix_transform, write_elastix_transform
 from gcomreg.io.nifti import read_nifti_series, write_nifti
 from gcomreg.motion import RigidMotion
-from gcomreg.resample import resample_volume
+from gcomreg.resample import resample_onto, resample_volume
 from gcomreg.volume import grid_points_mm, voxel_to_world
 
 TRUTH = RigidMotion.from_euler((4.0, 12.0, -6.0), translation_mm=(9.0, -6.0, 5.0))
@@ -118,13 +118,6 @@ def test_estimate_elastix_out_then_transformix(tmp_path, smooth_pair):
         capture_output=True,
     )
     (landed,) = read_nifti_series(tmp_path / "result.nii.gz")
-    ours = resample_volume(
-        mov.data,
-        moving_affine=mov.affine,
-        reference_shape=ref.shape,
-        reference_affine=ref.affine,
-        motion=est,
-        interp="linear",
-    )
+    ours = resample_onto(mov, ref, motion=est, interp="linear")
     inner = (slice(6, -6),) * 3
     assert np.abs(landed.data[inner] - ours[inner]).max() < 1e-3 * float(ref.data.max())

@@ -7,7 +7,7 @@ import pytest
 from phantoms_for_tests import blob_phantom, grid_affine
 
 from gcomreg.motion import RigidMotion
-from gcomreg.resample import interpolation_matrix, resample, resample_volume, voxel_map
+from gcomreg.resample import interpolation_matrix, resample, resample_onto, resample_volume, voxel_map
 
 
 def test_translation_by_whole_voxels_is_exact():
@@ -25,22 +25,8 @@ def test_brings_moving_back_onto_reference():
     truth = RigidMotion.from_euler((3.0, 10.0, -4.0), translation_mm=(5.0, -3.0, 2.0))
     ref = blob_phantom((40, 40, 40))
     mov = blob_phantom((40, 40, 40), motion=truth)
-    back = resample_volume(
-        mov.data,
-        moving_affine=mov.affine,
-        reference_shape=ref.shape,
-        reference_affine=ref.affine,
-        motion=truth,
-        interp="cubic",
-    )
-    wrong = resample_volume(
-        mov.data,
-        moving_affine=mov.affine,
-        reference_shape=ref.shape,
-        reference_affine=ref.affine,
-        motion=truth.inverse(),
-        interp="cubic",
-    )
+    back = resample_onto(mov, ref, motion=truth, interp="cubic")
+    wrong = resample_onto(mov, ref, motion=truth.inverse(), interp="cubic")
     peak = ref.data.max()
     assert np.abs(back - ref.data).max() < 0.05 * peak
     assert np.abs(wrong - ref.data).max() > 0.5 * peak
