@@ -31,19 +31,21 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.estimate import METHODS, Estimate, estimate_motion
-from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX
+from gcomreg.estimate import METHODS, Estimate, EstimationOptions, estimate_motion
 from gcomreg.geometry import ProjectionData
 from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
 from gcomreg.progress import Progress, progress_or_noop
-from gcomreg.recon import DEW_K_DEFAULT, Reconstruction, reconstruct
+from gcomreg.recon import OsemOptions, OsemSettings, Reconstruction, reconstruct
 from gcomreg.volume import Volume, grid_points_mm
+
+if TYPE_CHECKING:  # PEP 692 keywords; typing.Unpack from Python 3.11
+    from typing_extensions import Unpack
 
 __all__ = [
     "DEFAULT_ROUNDS",
@@ -51,6 +53,7 @@ __all__ = [
     "DEFAULT_TOL_DEG",
     "DEFAULT_TOL_MM",
     "STARTS",
+    "RealignOptions",
     "RealignResult",
     "RealignRound",
     "motion_change",
@@ -222,6 +225,12 @@ class _RoundProgress:
         self.progress(self.stage, 1.0)
 
 
+class RealignOptions(OsemOptions, EstimationOptions, total=False):
+    """The keywords :func:`realign` hands on: to every reconstruction
+    (:class:`~gcomreg.recon.OsemOptions`) and to every estimate
+    (:class:`~gcomreg.estimate.EstimationOptions`); ``threads`` serves both."""
+
+
 def realign(
     reference: ProjectionData,
     moving: Sequence[ProjectionData],
@@ -233,20 +242,9 @@ def realign(
     tol_mm: float = DEFAULT_TOL_MM,
     method: str = "gcom",
     refine: bool = False,
-    iterations: int = 6,
-    subsets: int = 10,
-    resolution_model: bool = True,
-    scatter: str = "none",
-    dew_k: float = DEW_K_DEFAULT,
-    postfilter_fwhm_mm: float = 0.0,
-    n_powers: int = 5,
-    sigmas_vox: tuple[float, ...] = DEFAULT_SIGMAS_VOX,
-    points: str = "best3",
-    interp: str = "linear",
-    refine_sigma_vox: float = 1.0,
-    threads: int | None = None,
     progress: Progress | None = None,
     on_round: Callable[[RealignRound], None] | None = None,
+    **options: Unpack[RealignOptions],
 ) -> RealignResult:
     """Motion of each ``moving`` acquisition relative to ``reference`` with one μ-map.
 
@@ -255,8 +253,8 @@ def realign(
     ``nac`` (module docstring). Each round reconstructs every moving acquisition with the μ-map
     moved by its current motion (OSEM: ``iterations``, ``subsets``, ``resolution_model``,
     ``scatter``, ``dew_k``, ``postfilter_fwhm_mm`` as :func:`gcomreg.recon.reconstruct`) and
-    estimates its motion (``method``, ``refine`` and the rest as
-    :func:`gcomreg.estimate.estimate_motion`). Stops when every motion changed by less than
+    estimates its motion (``method``, ``refine`` and the rest of ``options``, :class:`RealignOptions`,
+    as :func:`gcomreg.estimate.estimate_motion`). Stops when every motion changed by less than
     ``tol_deg`` and ``tol_mm`` in a round, or after ``rounds`` rounds. ``progress(f"round r",
     fraction)`` per round; ``on_round(round)`` after the start and after every round.
     """
@@ -284,25 +282,12 @@ def realign(
     points_mm = _mu_points(mu, affine)
     n = len(moving)
 
-    recon_kw: dict[str, Any] = {
-        "resolution_model": resolution_model,
-        "scatter": scatter,
-        "dew_k": dew_k,
-        "iterations": iterations,
-        "subsets": subsets,
-        "postfilter_fwhm_mm": postfilter_fwhm_mm,
-        "threads": threads,
-    }
-    est_kw: dict[str, Any] = {
-        "method": method,
-        "refine": refine,
-        "n_powers": n_powers,
-        "sigmas_vox": sigmas_vox,
-        "points": points,
-        "interp": interp,
-        "refine_sigma_vox": refine_sigma_vox,
-        "threads": threads,
-    }
+    unknown = sorted(set(options) - RealignOptions.__optional_keys__)
+    if unknown:
+        raise TypeError(f"realign() got unexpected keyword arguments: {', '.join(unknown)}")
+    recon_kw: dict[str, Any] = {k: v for k, v in options.items() if k in OsemOptions.__optional_keys__}
+    est_kw: dict[str, Any] = {k: v for k, v in options.items() if k not in recon_kw}
+    est_kw.update(method=method, refine=refine, threads=options.get("threads"))
 
     def vol(rec: Reconstruction) -> Volume:
         return Volume(rec.image, rec.affine)
@@ -386,12 +371,13 @@ def realign(
             converged = True
             break
     assert ref_rec is not None
+    osem = OsemSettings(**recon_kw)
     settings = {
         "method": method + ("+refine" if refine else ""),
-        "iterations": iterations,
-        "subsets": subsets,
-        "resolution_model": resolution_model,
-        "scatter": scatter,
+        "iterations": osem.iterations,
+        "subsets": osem.subsets,
+        "resolution_model": osem.resolution_model,
+        "scatter": osem.scatter,
         "max_rounds": rounds,
     }
     return RealignResult(

@@ -14,7 +14,7 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,9 +29,21 @@ from gcomreg.motion import RigidMotion
 from gcomreg.progress import Progress
 from gcomreg.volume import Volume, center_of_mass_mm
 
-__all__ = ["METHODS", "Estimate", "estimate_motion"]
+__all__ = ["METHODS", "Estimate", "EstimationOptions", "estimate_motion"]
 
 METHODS = ("gcom", "pa")
+
+
+class EstimationOptions(TypedDict, total=False):
+    """The estimator keywords of :func:`estimate_motion` besides ``method``, ``refine`` and
+    ``threads``, as :func:`gcomreg.realign.realign` takes them; defaults as
+    :func:`estimate_motion`'s."""
+
+    n_powers: int
+    sigmas_vox: tuple[float, ...]
+    points: str
+    interp: str
+    refine_sigma_vox: float
 
 
 @dataclass(frozen=True)
