@@ -84,21 +84,9 @@ def test_refine_itk_and_options(pair, capsys):
 
 
 def test_several_moving_images_and_itk_names(pair, capsys):
+    inputs = [pair / "ref.nii.gz", pair / "mov.nii.gz", pair / "ref.nii.gz"]
     code, _, err = run(
-        [
-            "estimate",
-            pair / "ref.nii.gz",
-            pair / "mov.nii.gz",
-            pair / "ref.nii.gz",
-            "-o",
-            pair / "m.json",
-            "--method",
-            "pa",
-            "--itk-out",
-            pair / "t.tfm",
-            "-q",
-        ],
-        capsys,
+        ["estimate", *inputs, "-o", pair / "m.json", "--method", "pa", "--itk-out", pair / "t.tfm", "-q"], capsys
     )
     assert code == 0, err
     ms = read_motion_file(pair / "m.json")

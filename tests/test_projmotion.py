@@ -273,24 +273,8 @@ def test_cli_simulate_step_and_round_trip_into_recon_mc(tmp_path, capsys):
     assert ms.frames[0].motion.allclose(RigidMotion.identity())
     info = json.loads(out.read_text())["estimate_projections"]
     assert info["segments"] == "given" and info["step_at_views"] == [10]
-    code, _, err = run(
-        [
-            "recon-mc",
-            proj,
-            "--motion",
-            tmp_path / "step_schedule.json",
-            "--states-from",
-            out,
-            "--mu",
-            mu,
-            "--iterations",
-            "1",
-            "-o",
-            tmp_path / "mc.nii.gz",
-            "-q",
-        ],
-        capsys,
-    )
+    mc_args = ["--motion", tmp_path / "step_schedule.json", "--states-from", out, "--mu", mu, "--iterations", "1"]
+    code, _, err = run(["recon-mc", proj, *mc_args, "-o", tmp_path / "mc.nii.gz", "-q"], capsys)
     assert code == 0, err
     written = read_schedule(tmp_path / "seg.json")
     assert np.allclose(written.states[1].matrix, ms.frames[1].motion.matrix)

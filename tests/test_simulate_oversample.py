@@ -136,27 +136,8 @@ def test_cli_project_and_acquisition_with_oversampling(tmp_path, capsys):
     assert meta["expected_primary_counts_heart"] == pytest.approx(1e5)
     assert outs[2].photopeak.shape == outs[1].photopeak.shape == (6, 16, 16)
     assert rel_l2(outs[2].photopeak, outs[1].photopeak) < 0.08
-    code, _, err = run(
-        [
-            "simulate",
-            "acquisition",
-            "mcat",
-            "--size",
-            "16",
-            "--supersample",
-            "1",
-            "--views",
-            "6",
-            "--oversample",
-            "2",
-            "--seed",
-            "3",
-            "-o",
-            tmp_path / "m.nii.gz",
-            "-q",
-        ],
-        capsys,
-    )
+    acq = ["mcat", "--size", "16", "--supersample", "1", "--views", "6", "--oversample", "2", "--seed", "3"]
+    code, _, err = run(["simulate", "acquisition", *acq, "-o", tmp_path / "m.nii.gz", "-q"], capsys)
     assert code == 0, err
     m = read_projections(tmp_path / "m.nii.gz")
     assert m.metadata["projector"] == "gcomreg.raytrace.RayProjector"

@@ -44,6 +44,11 @@ __all__ = [
 Record = Mapping[str, Any]
 
 
+def _finite(v: float) -> float | None:
+    """``v``, or ``None`` (JSON null) for NaN and ±Inf."""
+    return v if math.isfinite(v) else None
+
+
 def _fmt(v: float, digits: int) -> str:
     if not math.isfinite(v):
         return "–"
@@ -71,15 +76,12 @@ class Summary:
         return core + (f" ({_fmt(self.min, digits)}–{_fmt(self.max, digits)})" if spread else "")
 
     def as_dict(self) -> dict[str, float | int | None]:
-        def clean(v: float) -> float | None:
-            return v if math.isfinite(v) else None
-
         return {
             "n": self.n,
-            "mean": clean(self.mean),
-            "sd": clean(self.sd),
-            "min": clean(self.min),
-            "max": clean(self.max),
+            "mean": _finite(self.mean),
+            "sd": _finite(self.sd),
+            "min": _finite(self.min),
+            "max": _finite(self.max),
         }
 
 
@@ -121,18 +123,15 @@ class PairedComparison:
         return f"{_fmt(self.mean_difference, digits)} (wins {self.wins}/{self.n}, p = {_fmt(self.p_value, 2)})"
 
     def as_dict(self) -> dict[str, float | int | None]:
-        def clean(v: float) -> float | None:
-            return v if math.isfinite(v) else None
-
         return {
             "n": self.n,
-            "mean_difference": clean(self.mean_difference),
-            "sd_difference": clean(self.sd_difference),
+            "mean_difference": _finite(self.mean_difference),
+            "sd_difference": _finite(self.sd_difference),
             "wins": self.wins,
             "ties": self.ties,
             "losses": self.losses,
-            "p_value": clean(self.p_value),
-            "min_p": clean(self.min_p),
+            "p_value": _finite(self.p_value),
+            "min_p": _finite(self.min_p),
         }
 
 
@@ -182,10 +181,7 @@ class Correlation:
         return f"ρ = {_fmt(self.rho, 2)} (p = {_fmt(self.p_value, 2)}, n = {self.n})"
 
     def as_dict(self) -> dict[str, float | int | None]:
-        def clean(v: float) -> float | None:
-            return v if math.isfinite(v) else None
-
-        return {"n": self.n, "rho": clean(self.rho), "p_value": clean(self.p_value)}
+        return {"n": self.n, "rho": _finite(self.rho), "p_value": _finite(self.p_value)}
 
 
 def spearman(x: ArrayLike, y: ArrayLike) -> Correlation:
