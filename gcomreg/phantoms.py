@@ -40,12 +40,13 @@ import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import Literal, TypedDict
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage as ndi
 
+from gcomreg.compat import Unpack
 from gcomreg.errors import InputError
 from gcomreg.geometry import image_affine
 from gcomreg.motion import RigidMotion
@@ -851,77 +852,41 @@ def anthropomorphic_model(*, activity_mci: Mapping[str, float] | None = None) ->
 
 
 # --------------------------------------------------------------------------- front doors
-def mcat(
-    *,
-    size: int | Sequence[int] = 64,
-    voxel_mm: float | None = None,
-    motion: RigidMotion | None = None,
-    supersample: int = 3,
-    activity: Mapping[str, float] | None = None,
-    progress: Progress | None = None,
-) -> PhantomImages:
+class GridOptions(TypedDict, total=False):
+    """The keywords each front door hands to :func:`evaluate` (defaults and meaning there):
+    ``size``, ``voxel_mm``, ``motion`` (the rigid motion the phantom is moved by),
+    ``supersample`` and ``progress``."""
+
+    size: int | Sequence[int]
+    voxel_mm: float | None
+    motion: RigidMotion | None
+    supersample: int
+    progress: Progress | None
+
+
+def mcat(*, activity: Mapping[str, float] | None = None, **grid: Unpack[GridOptions]) -> PhantomImages:
     """The MCAT-like torso moved by ``motion`` (see :func:`evaluate` for the grid options)."""
-    return evaluate(
-        mcat_model(activity=activity),
-        size=size,
-        voxel_mm=voxel_mm,
-        motion=motion,
-        supersample=supersample,
-        progress=progress,
-    )
+    return evaluate(mcat_model(activity=activity), **grid)
 
 
-def anthropomorphic(
-    *,
-    size: int | Sequence[int] = 64,
-    voxel_mm: float | None = None,
-    motion: RigidMotion | None = None,
-    supersample: int = 3,
-    activity_mci: Mapping[str, float] | None = None,
-    progress: Progress | None = None,
-) -> PhantomImages:
+def anthropomorphic(*, activity_mci: Mapping[str, float] | None = None, **grid: Unpack[GridOptions]) -> PhantomImages:
     """The anthropomorphic torso with cardiac insert moved by ``motion`` (MBq/mL)."""
-    return evaluate(
-        anthropomorphic_model(activity_mci=activity_mci),
-        size=size,
-        voxel_mm=voxel_mm,
-        motion=motion,
-        supersample=supersample,
-        progress=progress,
-    )
+    return evaluate(anthropomorphic_model(activity_mci=activity_mci), **grid)
 
 
 def gated(
     *,
     state: Literal["ed", "es"] = "ed",
-    size: int | Sequence[int] = 64,
-    voxel_mm: float | None = None,
-    motion: RigidMotion | None = None,
-    supersample: int = 3,
     shortening: float = ES_SHORTENING,
     thickening: float = ES_THICKENING,
-    progress: Progress | None = None,
+    **grid: Unpack[GridOptions],
 ) -> PhantomImages:
     """The gated heart at ``state`` (non-rigid ED → ES change), then moved rigidly by ``motion``."""
-    return evaluate(
-        gated_model(state, shortening=shortening, thickening=thickening),
-        size=size,
-        voxel_mm=voxel_mm,
-        motion=motion,
-        supersample=supersample,
-        progress=progress,
-    )
+    return evaluate(gated_model(state, shortening=shortening, thickening=thickening), **grid)
 
 
 def make_phantom(
-    name: str,
-    *,
-    size: int | Sequence[int] = 64,
-    voxel_mm: float | None = None,
-    motion: RigidMotion | None = None,
-    supersample: int = 3,
-    cardiac_state: Literal["ed", "es"] | None = None,
-    progress: Progress | None = None,
+    name: str, *, cardiac_state: Literal["ed", "es"] | None = None, **grid: Unpack[GridOptions]
 ) -> PhantomImages:
     """Any phantom by name (:data:`PHANTOM_NAMES`); ``cardiac_state`` applies to ``gated`` only."""
     if name not in PHANTOM_NAMES:
@@ -929,16 +894,9 @@ def make_phantom(
     if cardiac_state is not None and name != "gated":
         raise InputError(f"a cardiac state (ED/ES) applies to the gated phantom only, not {name}")
     if name == "gated":
-        return gated(
-            state=cardiac_state or "ed",
-            size=size,
-            voxel_mm=voxel_mm,
-            motion=motion,
-            supersample=supersample,
-            progress=progress,
-        )
+        return gated(state=cardiac_state or "ed", **grid)
     front = mcat if name == "mcat" else anthropomorphic
-    return front(size=size, voxel_mm=voxel_mm, motion=motion, supersample=supersample, progress=progress)
+    return front(**grid)
 
 
 # --------------------------------------------------------------------------- the paper's motions

@@ -31,11 +31,12 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gcomreg.compat import Unpack
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.estimate import METHODS, Estimate, EstimationOptions, estimate_motion
 from gcomreg.geometry import ProjectionData
@@ -43,9 +44,6 @@ from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
 from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.recon import OsemOptions, OsemSettings, Reconstruction, reconstruct
 from gcomreg.volume import Volume, grid_points_mm
-
-if TYPE_CHECKING:  # PEP 692 keywords; typing.Unpack from Python 3.11
-    from typing_extensions import Unpack
 
 __all__ = [
     "DEFAULT_ROUNDS",

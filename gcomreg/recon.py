@@ -54,13 +54,14 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol, TypedDict
+from typing import Protocol, TypedDict
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
+from gcomreg.compat import Unpack
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.geometry import ProjectionData, fwhm_to_sigma
 from gcomreg.motion import RigidMotion
@@ -69,9 +70,6 @@ from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.projector import DEFAULT_KERNEL_TRUNCATE, SpectProjector, back_mixture, forward_mixture
 from gcomreg.resample import GAUSSIAN_SIGMA_VOX, interpolation_matrix, move_image, voxel_map
 from gcomreg.schedule import MotionSchedule
-
-if TYPE_CHECKING:  # PEP 692 keywords; typing.Unpack from Python 3.11
-    from typing_extensions import Unpack
 
 __all__ = [
     "DEW_K_DEFAULT",
