@@ -705,19 +705,24 @@ def _heart(
     )
 
 
-def _mcat_torso() -> tuple[Compartment, ...]:
-    """Body (elliptical cylinder 320 × 210 × 260 mm), lungs and spine of the MCAT-like torso."""
+def _torso(
+    semi_axes_mm: tuple[float, float], half_length_mm: float, lung_right: Ellipsoid, lung_left: Ellipsoid
+) -> tuple[Compartment, ...]:
+    """A torso's body (an elliptical cylinder about the world origin, soft tissue) and lungs
+    (no activity: ``with_activity`` fills it in)."""
     return (
         Compartment(
-            "body",
-            "body",
-            EllipticCylinder((0.0, 0.0, 0.0), (160.0, 105.0), 130.0),
-            0.0,
-            SOFT_TISSUE_MU_CM,
+            "body", "body", EllipticCylinder((0.0, 0.0, 0.0), semi_axes_mm, half_length_mm), 0.0, SOFT_TISSUE_MU_CM
         ),
-        Compartment("lung_right", "lung", Ellipsoid((85.0, -5.0, 45.0), (55.0, 75.0, 95.0)), 0.0, LUNG_MU_CM),
-        Compartment("lung_left", "lung", Ellipsoid((-85.0, -5.0, 45.0), (50.0, 70.0, 95.0)), 0.0, LUNG_MU_CM),
+        Compartment("lung_right", "lung", lung_right, 0.0, LUNG_MU_CM),
+        Compartment("lung_left", "lung", lung_left, 0.0, LUNG_MU_CM),
     )
+
+
+def _mcat_torso() -> tuple[Compartment, ...]:
+    """Body (elliptical cylinder 320 × 210 × 260 mm) and lungs of the MCAT-like torso."""
+    right = Ellipsoid((85.0, -5.0, 45.0), (55.0, 75.0, 95.0))
+    return _torso((160.0, 105.0), 130.0, right, Ellipsoid((-85.0, -5.0, 45.0), (50.0, 70.0, 95.0)))
 
 
 _SPINE_MCAT = Compartment("spine", "bone", EllipticCylinder((0.0, -70.0, 0.0), (20.0, 18.0), 130.0), 0.0, BONE_MU_CM)
@@ -783,16 +788,9 @@ _INSERT_OUTER_R, _INSERT_INNER_R, _INSERT_LENGTH = 30.0, 20.0, 45.0
 
 def _anthro_geometry() -> tuple[Compartment, ...]:
     ax = HEART_AXES
+    right = Ellipsoid((80.0, -5.0, 25.0), (55.0, 75.0, 64.0))
     return (
-        Compartment(
-            "body",
-            "body",
-            EllipticCylinder((0.0, 0.0, 0.0), (155.0, 110.0), 100.0),
-            0.0,
-            SOFT_TISSUE_MU_CM,
-        ),
-        Compartment("lung_right", "lung", Ellipsoid((80.0, -5.0, 25.0), (55.0, 75.0, 64.0)), 0.0, LUNG_MU_CM),
-        Compartment("lung_left", "lung", Ellipsoid((-85.0, -5.0, 25.0), (50.0, 70.0, 61.4)), 0.0, LUNG_MU_CM),
+        *_torso((155.0, 110.0), 100.0, right, Ellipsoid((-85.0, -5.0, 25.0), (50.0, 70.0, 61.4))),
         Compartment(
             "liver",
             "liver",
