@@ -49,12 +49,13 @@ import hashlib
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal, Protocol, cast
+from typing import Literal, Protocol, TypedDict, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
+from gcomreg.compat import Unpack
 from gcomreg.errors import InputError
 from gcomreg.geometry import (
     AcquisitionGeometry,
@@ -78,6 +79,7 @@ __all__ = [
     "TRACKER_STREAM",
     "UPPER_SCATTER_WINDOW",
     "ObjectState",
+    "OrbitOptions",
     "PhantomAcquisition",
     "PrimaryProjections",
     "Projector",
@@ -277,15 +279,22 @@ def phantom_geometry(
     )
 
 
-def geometry_for_image(
-    volume: Volume,
-    *,
-    n_views: int,
-    arc_deg: float,
-    heads: int = 1,
-    start_deg: float = 0.0,
-    radius_mm: float = 250.0,
-) -> AcquisitionGeometry:
+class _OrbitRequired(TypedDict):
+    n_views: int
+    arc_deg: float
+
+
+class OrbitOptions(_OrbitRequired, total=False):
+    """The orbit keywords of :func:`acquisition_geometry` (defaults and meaning there) that
+    :func:`geometry_for_image` hands on: ``n_views`` and ``arc_deg`` (per head), ``heads``,
+    ``start_deg``, ``radius_mm``."""
+
+    heads: int
+    start_deg: float
+    radius_mm: float
+
+
+def geometry_for_image(volume: Volume, **orbit: Unpack[OrbitOptions]) -> AcquisitionGeometry:
     """The acquisition whose image grid is ``volume``'s; refuses grids that are not a SPECT
     image grid (``n × n × m`` cubic voxels, axis-aligned, centred on the rotation axis)."""
     nx, ny, nz = volume.shape
@@ -302,16 +311,7 @@ def geometry_for_image(
             "z centred); write images on gcomreg.geometry.image_affine, as "
             "'gcomreg simulate phantom' does"
         )
-    return acquisition_geometry(
-        n_u=nx,
-        n_v=nz,
-        bin_mm=float(sp[0]),
-        n_views=n_views,
-        arc_deg=arc_deg,
-        heads=heads,
-        start_deg=start_deg,
-        radius_mm=radius_mm,
-    )
+    return acquisition_geometry(n_u=nx, n_v=nz, bin_mm=float(sp[0]), **orbit)
 
 
 def check_orbit_clearance(volumes: Sequence[Volume], geometry: AcquisitionGeometry) -> None:
