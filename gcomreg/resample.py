@@ -30,12 +30,14 @@ For motion-modelled reconstruction the exact transposes are needed, so both
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypedDict
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
+from gcomreg.compat import Unpack
 from gcomreg.geometry import fwhm_to_sigma
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import default_threads, slabs, thread_map
@@ -44,6 +46,7 @@ from gcomreg.volume import Volume
 __all__ = [
     "GAUSSIAN_SIGMA_VOX",
     "INTERPOLATIONS",
+    "ResampleOptions",
     "VoxelMap",
     "interpolation_matrix",
     "move_image",
@@ -177,14 +180,17 @@ def resample_volume(
     )
 
 
+class ResampleOptions(TypedDict, total=False):
+    """The sampling keywords of :func:`resample_volume` (defaults and meaning there):
+    ``interp``, ``gaussian_sigma_vox``, ``threads``."""
+
+    interp: str
+    gaussian_sigma_vox: float
+    threads: int | None
+
+
 def resample_onto(
-    moving: Volume,
-    grid: Volume,
-    *,
-    motion: RigidMotion | None,
-    interp: str = "linear",
-    gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
-    threads: int | None = None,
+    moving: Volume, grid: Volume, *, motion: RigidMotion | None, **options: Unpack[ResampleOptions]
 ) -> NDArray[np.float32]:
     """:func:`resample_volume` of the volume ``moving`` onto the grid of the volume ``grid``."""
     return resample_volume(
@@ -193,9 +199,7 @@ def resample_onto(
         reference_shape=grid.shape,
         reference_affine=grid.affine,
         motion=motion,
-        interp=interp,
-        gaussian_sigma_vox=gaussian_sigma_vox,
-        threads=threads,
+        **options,
     )
 
 

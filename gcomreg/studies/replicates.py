@@ -10,7 +10,7 @@ passes one more key and the tables grow a column. Statistics come from
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, cast
 
@@ -183,13 +183,8 @@ class Claim:
     numbers: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
-        return {
-            "claim": self.claim,
-            "source": self.source,
-            "holds": self.holds,
-            "evidence": self.evidence,
-            "numbers": self.numbers,
-        }
+        """The results.json record: every field by name (``numbers`` as it is, not copied)."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 def claims_markdown(claims: Sequence[Claim]) -> str:
