@@ -850,7 +850,7 @@ def anthropomorphic_model(*, activity_mci: Mapping[str, float] | None = None) ->
 
 
 # --------------------------------------------------------------------------- front doors
-class GridOptions(TypedDict, total=False):
+class GridKeywords(TypedDict, total=False):
     """The keywords each front door hands to :func:`evaluate` (defaults and meaning there):
     ``size``, ``voxel_mm``, ``motion`` (the rigid motion the phantom is moved by),
     ``supersample`` and ``progress``."""
@@ -862,12 +862,12 @@ class GridOptions(TypedDict, total=False):
     progress: Progress | None
 
 
-def mcat(*, activity: Mapping[str, float] | None = None, **grid: Unpack[GridOptions]) -> PhantomImages:
+def mcat(*, activity: Mapping[str, float] | None = None, **grid: Unpack[GridKeywords]) -> PhantomImages:
     """The MCAT-like torso moved by ``motion`` (see :func:`evaluate` for the grid options)."""
     return evaluate(mcat_model(activity=activity), **grid)
 
 
-def anthropomorphic(*, activity_mci: Mapping[str, float] | None = None, **grid: Unpack[GridOptions]) -> PhantomImages:
+def anthropomorphic(*, activity_mci: Mapping[str, float] | None = None, **grid: Unpack[GridKeywords]) -> PhantomImages:
     """The anthropomorphic torso with cardiac insert moved by ``motion`` (MBq/mL)."""
     return evaluate(anthropomorphic_model(activity_mci=activity_mci), **grid)
 
@@ -877,14 +877,14 @@ def gated(
     state: Literal["ed", "es"] = "ed",
     shortening: float = ES_SHORTENING,
     thickening: float = ES_THICKENING,
-    **grid: Unpack[GridOptions],
+    **grid: Unpack[GridKeywords],
 ) -> PhantomImages:
     """The gated heart at ``state`` (non-rigid ED → ES change), then moved rigidly by ``motion``."""
     return evaluate(gated_model(state, shortening=shortening, thickening=thickening), **grid)
 
 
 def make_phantom(
-    name: str, *, cardiac_state: Literal["ed", "es"] | None = None, **grid: Unpack[GridOptions]
+    name: str, *, cardiac_state: Literal["ed", "es"] | None = None, **grid: Unpack[GridKeywords]
 ) -> PhantomImages:
     """Any phantom by name (:data:`PHANTOM_NAMES`); ``cardiac_state`` applies to ``gated`` only."""
     if name not in PHANTOM_NAMES:

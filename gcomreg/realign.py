@@ -38,11 +38,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from gcomreg.compat import Unpack
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.estimate import METHODS, Estimate, EstimationOptions, estimate_motion
+from gcomreg.estimate import METHODS, Estimate, EstimationKeywords, estimate_motion
 from gcomreg.geometry import ProjectionData
 from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
 from gcomreg.progress import Progress, progress_or_noop
-from gcomreg.recon import OsemOptions, OsemSettings, Reconstruction, reconstruct
+from gcomreg.recon import OsemKeywords, OsemSettings, Reconstruction, reconstruct
 from gcomreg.volume import Volume, grid_points_mm
 
 __all__ = [
@@ -51,7 +51,7 @@ __all__ = [
     "DEFAULT_TOL_DEG",
     "DEFAULT_TOL_MM",
     "STARTS",
-    "RealignOptions",
+    "RealignKeywords",
     "RealignResult",
     "RealignRound",
     "motion_change",
@@ -223,10 +223,10 @@ class _RoundProgress:
         self.progress(self.stage, 1.0)
 
 
-class RealignOptions(OsemOptions, EstimationOptions, total=False):
+class RealignKeywords(OsemKeywords, EstimationKeywords, total=False):
     """The keywords :func:`realign` hands on: to every reconstruction
-    (:class:`~gcomreg.recon.OsemOptions`) and to every estimate
-    (:class:`~gcomreg.estimate.EstimationOptions`); ``threads`` serves both."""
+    (:class:`~gcomreg.recon.OsemKeywords`) and to every estimate
+    (:class:`~gcomreg.estimate.EstimationKeywords`); ``threads`` serves both."""
 
 
 def realign(
@@ -242,7 +242,7 @@ def realign(
     refine: bool = False,
     progress: Progress | None = None,
     on_round: Callable[[RealignRound], None] | None = None,
-    **options: Unpack[RealignOptions],
+    **options: Unpack[RealignKeywords],
 ) -> RealignResult:
     """Motion of each ``moving`` acquisition relative to ``reference`` with one μ-map.
 
@@ -251,7 +251,7 @@ def realign(
     ``nac`` (module docstring). Each round reconstructs every moving acquisition with the μ-map
     moved by its current motion (OSEM: ``iterations``, ``subsets``, ``resolution_model``,
     ``scatter``, ``dew_k``, ``postfilter_fwhm_mm`` as :func:`gcomreg.recon.reconstruct`) and
-    estimates its motion (``method``, ``refine`` and the rest of ``options``, :class:`RealignOptions`,
+    estimates its motion (``method``, ``refine`` and the rest of ``options``, :class:`RealignKeywords`,
     as :func:`gcomreg.estimate.estimate_motion`). Stops when every motion changed by less than
     ``tol_deg`` and ``tol_mm`` in a round, or after ``rounds`` rounds. ``progress(f"round r",
     fraction)`` per round; ``on_round(round)`` after the start and after every round.
@@ -280,10 +280,10 @@ def realign(
     points_mm = _mu_points(mu, affine)
     n = len(moving)
 
-    unknown = sorted(set(options) - RealignOptions.__optional_keys__)
+    unknown = sorted(set(options) - RealignKeywords.__optional_keys__)
     if unknown:
         raise TypeError(f"realign() got unexpected keyword arguments: {', '.join(unknown)}")
-    recon_kw: dict[str, Any] = {k: v for k, v in options.items() if k in OsemOptions.__optional_keys__}
+    recon_kw: dict[str, Any] = {k: v for k, v in options.items() if k in OsemKeywords.__optional_keys__}
     est_kw: dict[str, Any] = {k: v for k, v in options.items() if k not in recon_kw}
     est_kw.update(method=method, refine=refine, threads=options.get("threads"))
 

@@ -77,7 +77,7 @@ __all__ = [
     "SCATTER_METHODS",
     "IterationCallback",
     "MotionModelledSystem",
-    "OsemOptions",
+    "OsemKeywords",
     "OsemResult",
     "OsemSettings",
     "Reconstruction",
@@ -508,7 +508,7 @@ class Reconstruction:
         return self.seconds_setup + sum(self.seconds_per_iteration)
 
 
-class OsemOptions(TypedDict, total=False):
+class OsemKeywords(TypedDict, total=False):
     """The OSEM keywords :func:`reconstruct` and :func:`reconstruct_motion` take (and
     :func:`gcomreg.realign.realign` passes on); their defaults are :class:`OsemSettings`'."""
 
@@ -524,7 +524,7 @@ class OsemOptions(TypedDict, total=False):
 
 @dataclass(frozen=True)
 class OsemSettings:
-    """The OSEM settings of one reconstruction: the :class:`OsemOptions` with their defaults.
+    """The OSEM settings of one reconstruction: the :class:`OsemKeywords` with their defaults.
 
     ``resolution_model``: the collimator response in the forward model; ``scatter``: ``none``,
     ``dew`` or ``tew`` (with ``dew_k``); ``iterations`` x ``subsets``; ``postfilter_fwhm_mm``: 3-D
@@ -604,14 +604,14 @@ def reconstruct(
     mu_motion: RigidMotion | None = None,
     progress: Progress | None = None,
     callback: IterationCallback | None = None,
-    **options: Unpack[OsemOptions],
+    **options: Unpack[OsemKeywords],
 ) -> Reconstruction:
     """OSEM of the photopeak window of ``data``.
 
     Attenuation correction when ``mu_map_cm`` (cm⁻¹ on ``data.geometry.image_affine()``'s grid)
     is given. ``mu_motion`` (reference point → this acquisition's point, world mm) says that
     the μ-map is in the reference pose and moves it into the acquisition's pose first
-    (:func:`mu_map_in_pose`, trilinear). ``options`` (:class:`OsemOptions`, defaults
+    (:func:`mu_map_in_pose`, trilinear). ``options`` (:class:`OsemKeywords`, defaults
     :class:`OsemSettings`): ``resolution_model`` puts the collimator response in the forward
     model (resolution modelling); ``scatter`` adds a DEW/TEW estimate to it; ``iterations``,
     ``subsets``, ``postfilter_fwhm_mm``, ``dew_k``, ``kernel_truncate_sigma``, ``threads``.
@@ -681,7 +681,7 @@ def reconstruct_motion(
     gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
     progress: Progress | None = None,
     callback: IterationCallback | None = None,
-    **options: Unpack[OsemOptions],
+    **options: Unpack[OsemKeywords],
 ) -> Reconstruction:
     """Motion-modelled OSEM: the image in the reference pose from data acquired in motion.
 

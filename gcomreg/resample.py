@@ -46,7 +46,7 @@ from gcomreg.volume import Volume
 __all__ = [
     "GAUSSIAN_SIGMA_VOX",
     "INTERPOLATIONS",
-    "ResampleOptions",
+    "ResampleKeywords",
     "VoxelMap",
     "interpolation_matrix",
     "move_image",
@@ -180,7 +180,7 @@ def resample_volume(
     )
 
 
-class ResampleOptions(TypedDict, total=False):
+class ResampleKeywords(TypedDict, total=False):
     """The sampling keywords of :func:`resample_volume` (defaults and meaning there):
     ``interp``, ``gaussian_sigma_vox``, ``threads``."""
 
@@ -190,7 +190,7 @@ class ResampleOptions(TypedDict, total=False):
 
 
 def resample_onto(
-    moving: Volume, grid: Volume, *, motion: RigidMotion | None, **options: Unpack[ResampleOptions]
+    moving: Volume, grid: Volume, *, motion: RigidMotion | None, **options: Unpack[ResampleKeywords]
 ) -> NDArray[np.float32]:
     """:func:`resample_volume` of the volume ``moving`` onto the grid of the volume ``grid``."""
     return resample_volume(

@@ -79,7 +79,7 @@ __all__ = [
     "TRACKER_STREAM",
     "UPPER_SCATTER_WINDOW",
     "ObjectState",
-    "OrbitOptions",
+    "OrbitKeywords",
     "PhantomAcquisition",
     "PrimaryProjections",
     "Projector",
@@ -284,7 +284,7 @@ class _OrbitRequired(TypedDict):
     arc_deg: float
 
 
-class OrbitOptions(_OrbitRequired, total=False):
+class OrbitKeywords(_OrbitRequired, total=False):
     """The orbit keywords of :func:`acquisition_geometry` (defaults and meaning there) that
     :func:`geometry_for_image` hands on: ``n_views`` and ``arc_deg`` (per head), ``heads``,
     ``start_deg``, ``radius_mm``."""
@@ -294,7 +294,7 @@ class OrbitOptions(_OrbitRequired, total=False):
     radius_mm: float
 
 
-def geometry_for_image(volume: Volume, **orbit: Unpack[OrbitOptions]) -> AcquisitionGeometry:
+def geometry_for_image(volume: Volume, **orbit: Unpack[OrbitKeywords]) -> AcquisitionGeometry:
     """The acquisition whose image grid is ``volume``'s; refuses grids that are not a SPECT
     image grid (``n × n × m`` cubic voxels, axis-aligned, centred on the rotation axis)."""
     nx, ny, nz = volume.shape

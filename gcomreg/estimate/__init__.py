@@ -29,12 +29,12 @@ from gcomreg.motion import RigidMotion
 from gcomreg.progress import Progress
 from gcomreg.volume import Volume, center_of_mass_mm
 
-__all__ = ["METHODS", "Estimate", "EstimationOptions", "estimate_motion"]
+__all__ = ["METHODS", "Estimate", "EstimationKeywords", "estimate_motion"]
 
 METHODS = ("gcom", "pa")
 
 
-class EstimationOptions(TypedDict, total=False):
+class EstimationKeywords(TypedDict, total=False):
     """The estimator keywords of :func:`estimate_motion` besides ``method``, ``refine`` and
     ``threads``, as :func:`gcomreg.realign.realign` takes them; defaults as
     :func:`estimate_motion`'s."""
