@@ -13,7 +13,7 @@ from gcomreg.errors import FileFormatError
 from gcomreg.io.elastix import read_elastix_transform, write_elastix_transform
 from gcomreg.io.nifti import read_nifti_series, write_nifti
 from gcomreg.motion import RigidMotion
-from gcomreg.resample import resample_volume
+from gcomreg.resample import resample_onto, resample_volume
 from gcomreg.volume import grid_points_mm, voxel_to_world
 
 TRUTH = RigidMotion.from_euler((4.0, 12.0, -6.0), translation_mm=(9.0, -6.0, 5.0))
@@ -104,38 +104,20 @@ def test_estimate_elastix_out_then_transformix(tmp_path, smooth_pair):
 
     exe = require_tool("transformix")
     ref, mov = smooth_pair
-    write_nifti(tmp_path / "ref.nii.gz", ref)
-    write_nifti(tmp_path / "mov.nii.gz", mov)
-    code = main(
-        [
-            "estimate",
-            str(tmp_path / "ref.nii.gz"),
-            str(tmp_path / "mov.nii.gz"),
-            "-o",
-            str(tmp_path / "m.json"),
-            "--method",
-            "pa",
-            "-q",
-            "--elastix-out",
-            str(tmp_path / "tp.txt"),
-        ]
-    )
+    ref_p, mov_p, tp = tmp_path / "ref.nii.gz", tmp_path / "mov.nii.gz", tmp_path / "tp.txt"
+    write_nifti(ref_p, ref)
+    write_nifti(mov_p, mov)
+    args = ["estimate", ref_p, mov_p, "-o", tmp_path / "m.json", "--method", "pa", "-q", "--elastix-out", tp]
+    code = main([str(a) for a in args])
     assert code == 0
     est = read_motion_file(tmp_path / "m.json").frames[0].motion
-    assert read_elastix_transform(tmp_path / "tp.txt").allclose(est, atol=1e-7)
+    assert read_elastix_transform(tp).allclose(est, atol=1e-7)
     subprocess.run(
-        [exe, "-in", str(tmp_path / "mov.nii.gz"), "-tp", str(tmp_path / "tp.txt"), "-out", str(tmp_path)],
+        [exe, "-in", str(mov_p), "-tp", str(tp), "-out", str(tmp_path)],
         check=True,
         capture_output=True,
     )
     (landed,) = read_nifti_series(tmp_path / "result.nii.gz")
-    ours = resample_volume(
-        mov.data,
-        moving_affine=mov.affine,
-        reference_shape=ref.shape,
-        reference_affine=ref.affine,
-        motion=est,
-        interp="linear",
-    )
+    ours = resample_onto(mov, ref, motion=est, interp="linear")
     inner = (slice(6, -6),) * 3
     assert np.abs(landed.data[inner] - ours[inner]).max() < 1e-3 * float(ref.data.max())

@@ -14,7 +14,6 @@ volume_ml) are kept. See docs/formats.md.
 
 from __future__ import annotations
 
-import json
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -24,10 +23,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcomreg.errors import FileFormatError, InputError
-from gcomreg.io.atomic import atomic_write_text
 from gcomreg.io.images import read_volume, write_image
-from gcomreg.io.motionfile import _jsonable, read_json
-from gcomreg.io.projections import sidecar_path
+from gcomreg.io.motionfile import _jsonable
+from gcomreg.io.projections import read_sidecar, write_sidecar
 from gcomreg.volume import Volume
 
 __all__ = ["LABELS_SCHEMA", "LabelImage", "read_labels", "write_labels"]
@@ -76,18 +74,14 @@ def write_labels(path: str | os.PathLike[str], labels: LabelImage) -> Path:
         "labels": _jsonable(list(labels.table)),
         "metadata": _jsonable(labels.metadata),
     }
-    atomic_write_text(sidecar_path(p), json.dumps(side, indent=2) + "\n")
+    write_sidecar(p, side)
     return p
 
 
 def read_labels(path: str | os.PathLike[str]) -> LabelImage:
     """Read a label image and its sidecar; refuses non-integer labels and unknown values."""
     p = Path(path)
-    side_p = sidecar_path(p)
-    side = read_json(side_p, missing=f"{p}: the sidecar {side_p.name} naming the labels is missing")
-    if not isinstance(side, dict) or side.get("schema") != LABELS_SCHEMA:
-        got = side.get("schema") if isinstance(side, dict) else None
-        raise FileFormatError(f"{side_p}: schema {got!r}, expected {LABELS_SCHEMA!r}")
+    side = read_sidecar(p, schema=LABELS_SCHEMA, holding="naming the labels")
     vol = read_volume(p)
     try:
         table = tuple(dict(e) for e in side["labels"])
