@@ -6,6 +6,11 @@ PIP    := $(BIN)/python -m pip
 
 .PHONY: demo example test test-fast bench peers lint reproduce clean
 
+# Byte-compiled files are cached (__pycache__, ignored by git) even where the environment turns
+# that off: without the cache pytest re-compiles and re-rewrites every test module at each run
+# (about 5 s of the collection on 2 cores).
+unexport PYTHONDONTWRITEBYTECODE
+
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(PIP) install -q --upgrade pip
@@ -49,8 +54,9 @@ reproduce: $(VENV)/.installed-base
 test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
 
-# Everything but the tests marked @pytest.mark.slow (whole studies and workflows, long numerical
-# checks): about 1.5 minutes on 2 cores (93 s idle), for the edit-test loop. make test still runs them all.
+# Everything but the tests marked @pytest.mark.slow (whole studies and workflows, process and Dask
+# tests, any test over about 1 s): under a minute on 2 cores (39 s idle), for the edit-test loop.
+# make test still runs them all.
 test-fast: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m "not slow"
 

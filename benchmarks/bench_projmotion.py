@@ -66,7 +66,7 @@ def _case(size: int, tmp: Path) -> dict[str, object]:
     proj, mu = tmp / f"step{size}.nii.gz", tmp / f"mu{size}.nii.gz"
     out, seg = tmp / f"motion{size}.json", tmp / f"schedule{size}.json"
     write_projection_file(proj, acq.simulated.projections)
-    write_nifti(mu, ph.mu)
+    write_nifti(mu, ph.mu_map_cm)
     argv = ["estimate-projections", str(proj), "--mu", str(mu), "-o", str(out), "--schedule-out", str(seg), "-q"]
     if ROUNDS.get(size):
         argv += ["--rounds", str(ROUNDS[size])]

@@ -54,14 +54,14 @@ def _rel(a: np.ndarray, b: np.ndarray) -> float:
 def bench_case(n: int, k: int, repeat: int) -> dict[str, float]:
     g = _geometry(n)
     coarse = make_phantom("mcat", size=n, supersample=SUPERSAMPLE)
-    ref_proj = SpectProjector(g, mu_map_cm=coarse.mu.data)
+    ref_proj = SpectProjector(g, mu_map_cm=coarse.mu_map_cm.data)
     ref_proj.precompute()
     ref = ref_proj.forward(coarse.activity.data)
     t_ref, _, _ = median_time(lambda: ref_proj.forward(coarse.activity.data), repeat=repeat, warmup=0)
     t0 = time.perf_counter()
     fine = coarse if k == 1 else make_phantom("mcat", size=n * k, voxel_mm=FOV_MM / n / k, supersample=SUPERSAMPLE)
     t_eval = time.perf_counter() - t0
-    rp = RayProjector(g, oversample=k, mu_map_cm=fine.mu.data)
+    rp = RayProjector(g, oversample=k, mu_map_cm=fine.mu_map_cm.data)
     out: dict[str, float] = {}
     res: list[np.ndarray] = []
 
@@ -74,7 +74,7 @@ def bench_case(n: int, k: int, repeat: int) -> dict[str, float]:
     t_two, _, _ = median_time(lambda: rp.forward_many([heart, rest]), repeat=max(1, repeat - 1), warmup=0)
     out.update(fwd=t, lo=lo, hi=hi, two=t_two, ref=t_ref, eval=t_eval, rel_fine=_rel(res[-1], ref))
     if k > 1:
-        rep = RayProjector(g, oversample=k, mu_map_cm=replicate(coarse.mu.data, k))
+        rep = RayProjector(g, oversample=k, mu_map_cm=replicate(coarse.mu_map_cm.data, k))
         out["rel_repl"] = _rel(rep.forward(replicate(coarse.activity.data, k)), ref)
     return out
 

@@ -88,8 +88,8 @@ def main(argv: list[str] | None = None) -> int:
         lam = np.stack([nf[s][v] for v, s in enumerate(lab)])
         y = rng.poisson(lam).astype(np.float32)
         data = ProjectionData(geometry=g, windows={"photopeak": y})
-        unc = reconstruct(data, mu_map_cm=ph.mu.data, iterations=6, subsets=10).image
-        static = SpectProjector(g, mu_map_cm=ph.mu.data).forward(unc)
+        unc = reconstruct(data, mu_map_cm=ph.mu_map_cm.data, iterations=6, subsets=10).image
+        static = SpectProjector(g, mu_map_cm=ph.mu_map_cm.data).forward(unc)
         det = detect_steps(y, g, static_model=static)
         found = list(det.step_at)
         if ks:

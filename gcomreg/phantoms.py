@@ -337,7 +337,7 @@ class PhantomModel:
 class PhantomImages:
     """A phantom evaluated on a grid at one pose.
 
-    ``activity`` (concentration, ``activity_unit``), ``mu`` (cm⁻¹) and ``labels`` (integers of
+    ``activity`` (concentration, ``activity_unit``), ``mu_map_cm`` (cm⁻¹) and ``labels`` (integers of
     :data:`LABELS`, stored as float32) share one grid. ``motion`` maps reference points to this
     pose (world mm). ``occupancy[c]`` counts the sub-samples of each voxel owned by
     ``compartments[c]`` (out of ``supersample³``).
@@ -346,7 +346,7 @@ class PhantomImages:
     name: str
     model: PhantomModel
     activity: Volume
-    mu: Volume
+    mu_map_cm: Volume
     labels: Volume
     motion: RigidMotion
     supersample: int
@@ -555,7 +555,7 @@ def evaluate(
         name=model.name,
         model=model,
         activity=Volume(act, affine),
-        mu=Volume(mu, affine),
+        mu_map_cm=Volume(mu, affine),
         labels=Volume(labels, affine),
         motion=m,
         supersample=k,

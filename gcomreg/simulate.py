@@ -136,17 +136,17 @@ ProjectorFactory = Callable[[Volume], Projector]
 class ObjectState:
     """The object in one motion state, on the acquisition's image grid.
 
-    ``activity`` in any unit (projections are scaled to counts afterwards), ``mu`` in cm⁻¹,
+    ``activity`` in any unit (projections are scaled to counts afterwards), ``mu_map_cm`` in cm⁻¹,
     ``heart`` the heart's part of ``activity`` (needed for ``counts_heart``), or None.
     """
 
     activity: Volume
-    mu: Volume
+    mu_map_cm: Volume
     heart: Volume | None = None
 
     @classmethod
     def from_phantom(cls, phantom: PhantomImages) -> ObjectState:
-        return cls(activity=phantom.activity, mu=phantom.mu, heart=phantom.activity_of(organs=("heart",)))
+        return cls(activity=phantom.activity, mu_map_cm=phantom.mu_map_cm, heart=phantom.activity_of(organs=("heart",)))
 
 
 @dataclass(frozen=True)
@@ -399,7 +399,7 @@ def replicate_state(state: ObjectState, geometry: AcquisitionGeometry, *, oversa
 
     return ObjectState(
         activity=fine(state.activity),
-        mu=fine(state.mu),
+        mu_map_cm=fine(state.mu_map_cm),
         heart=None if state.heart is None else fine(state.heart),
     )
 
@@ -408,7 +408,7 @@ def _check_state(state: ObjectState, geometry: AcquisitionGeometry, index: int, 
     shape, affine = state_grid(geometry, oversample=oversample)
     for what, v in (
         ("activity", state.activity),
-        ("mu-map", state.mu),
+        ("mu-map", state.mu_map_cm),
         ("heart activity", state.heart),
     ):
         if v is None:
@@ -469,7 +469,7 @@ def project_states(
         if views.size == 0:
             continue
         w = weights[views, s][:, None, None]
-        proj = projector_for(st.mu)
+        proj = projector_for(st.mu_map_cm)
         parts: list[tuple[NDArray[np.float32], bool]] = []
         if st.heart is not None:
             rest = np.maximum(st.activity.data - st.heart.data, np.float32(0))
@@ -585,7 +585,7 @@ def simulate_acquisition(
     rest only for ``counts_heart`` (otherwise ``heart_counts`` is None). ``oversample``: the
     states are on the K-times finer grid (:func:`project_states`)."""
     if counts_heart is None:
-        states = [ObjectState(activity=s.activity, mu=s.mu) for s in states]
+        states = [ObjectState(activity=s.activity, mu_map_cm=s.mu_map_cm) for s in states]
     primary = project_states(
         states,
         geometry,
@@ -867,7 +867,7 @@ def simulate_phantom_acquisition(
             cardiac_state=cardiac_state,
             progress=phantom_progress,
         )
-        check_orbit_clearance([ph.mu], geometry)
+        check_orbit_clearance([ph.mu_map_cm], geometry)
         objects.append(ObjectState.from_phantom(ph))
         if s == 0:
             baseline_com = center_of_mass_mm(ph.activity)

@@ -10,7 +10,10 @@ from __future__ import annotations
 import ast
 import graphlib
 from collections import defaultdict
+from dataclasses import dataclass
 from pathlib import Path
+
+import pytest
 
 PACKAGE = Path(__file__).resolve().parents[1] / "gcomreg"
 
@@ -115,30 +118,41 @@ def _third_party_violations(outer: dict[str, set[str]]) -> list[str]:
     return bad
 
 
-MODS = _modules()
-INNER, OUTER = _imports(MODS)
+@dataclass(frozen=True)
+class Graph:
+    """The package's modules and what each imports (built once per test session, not at collection)."""
+
+    mods: dict[str, Path]
+    inner: dict[str, set[str]]
+    outer: dict[str, set[str]]
 
 
-def test_the_graph_sees_the_package():
+@pytest.fixture(scope="module")
+def graph() -> Graph:
+    mods = _modules()
+    return Graph(mods, *_imports(mods))
+
+
+def test_the_graph_sees_the_package(graph):
     # Guards the test itself: a parser that found nothing would pass every rule below.
-    assert {"gcomreg.motion", "gcomreg.io.nifti", "gcomreg.cli.main", "gcomreg.workflow.graph"} <= set(MODS)
-    assert "gcomreg.motion" in INNER["gcomreg.estimate.gcom"]
-    assert "gcomreg.io.dicom.pet" in INNER["gcomreg.io.dicom.writing"]
-    assert "click" in OUTER["gcomreg.cli.main"]
+    assert {"gcomreg.motion", "gcomreg.io.nifti", "gcomreg.cli.main", "gcomreg.workflow.graph"} <= set(graph.mods)
+    assert "gcomreg.motion" in graph.inner["gcomreg.estimate.gcom"]
+    assert "gcomreg.io.dicom.pet" in graph.inner["gcomreg.io.dicom.writing"]
+    assert "click" in graph.outer["gcomreg.cli.main"]
 
 
-def test_no_module_imports_in_a_circle():
-    cycle = _cycle({m: INNER.get(m, set()) for m in MODS})
+def test_no_module_imports_in_a_circle(graph):
+    cycle = _cycle({m: graph.inner.get(m, set()) for m in graph.mods})
     assert not cycle, "import cycle: " + " -> ".join(cycle)
 
 
-def test_imports_point_down_the_layers():
-    bad = _layer_violations(INNER)
+def test_imports_point_down_the_layers(graph):
+    bad = _layer_violations(graph.inner)
     assert not bad, "\n".join(bad)
 
 
-def test_third_party_packages_stay_in_their_layer():
-    bad = _third_party_violations(OUTER)
+def test_third_party_packages_stay_in_their_layer(graph):
+    bad = _third_party_violations(graph.outer)
     assert not bad, "\n".join(bad)
 
 
@@ -152,7 +166,7 @@ def test_the_rules_catch_what_they_are_for():
     assert _cycle({"gcomreg.io.a": {"gcomreg.io.b"}, "gcomreg.io.b": {"gcomreg.io.a"}})
 
 
-def test_benchmarks_and_examples_import_only_names_gcomreg_has():
+def test_benchmarks_and_examples_import_only_names_gcomreg_has(graph):
     # They are not collected by pytest, so a name moved out of a module breaks them silently
     # (bench_estimate.py once imported ras_to_lps from gcomreg.motion after it moved to io.lps).
     import importlib
@@ -166,6 +180,6 @@ def test_benchmarks_and_examples_import_only_names_gcomreg_has():
                 missing += [
                     f"{path.relative_to(root)}: {node.module}.{a.name}"
                     for a in node.names
-                    if not hasattr(module, a.name) and f"{node.module}.{a.name}" not in MODS
+                    if not hasattr(module, a.name) and f"{node.module}.{a.name}" not in graph.mods
                 ]
     assert not missing, "\n".join(missing)

@@ -55,6 +55,7 @@ def batch(tmp_path):
     return wf, subjects, tmp_path / "out", log
 
 
+@pytest.mark.slow
 def test_one_run_per_subject_a_summary_and_isolated_failures(capsys, batch):
     wf, subjects, out, log = batch
     assert run(wf, "--subjects", subjects, "--out", out, "--set", f"log={log}", "--jobs", "2") == 1
@@ -76,6 +77,7 @@ def test_one_run_per_subject_a_summary_and_isolated_failures(capsys, batch):
     assert meta["environment"]["gcomreg"]["code_sha256"]
 
 
+@pytest.mark.slow
 def test_a_rerun_does_only_what_failed_or_changed(batch):
     wf, subjects, out, log = batch
     assert run(wf, "--subjects", subjects, "--out", out, "--set", f"log={log}") == 1
@@ -98,6 +100,7 @@ def test_a_rerun_does_only_what_failed_or_changed(batch):
     assert read_summary(out / "summary.csv")["s3"]["first"] == "s3-GAMMA"
 
 
+@pytest.mark.slow
 def test_an_invalid_subject_is_recorded_and_the_others_run(tmp_path):
     wf = write_steps(
         tmp_path,

@@ -89,6 +89,7 @@ def test_dask_batch_matches_the_local_pool_and_isolates_a_failure(capsys, dask_s
     assert statuses(remote / "s3") == {"est": "skipped", "note": "skipped", "result": "failed"}
 
 
+@pytest.mark.slow
 def test_dask_address_forms(dask_scheduler, subjects, tmp_path):
     wf, csv_path, _ = subjects
     host_port = dask_scheduler.removeprefix("tcp://")
@@ -98,6 +99,7 @@ def test_dask_address_forms(dask_scheduler, subjects, tmp_path):
     assert provenance(out / "s1")["executor"].startswith(f"Dask scheduler tcp://{host_port} (2 workers")
 
 
+@pytest.mark.slow
 def test_without_dask_the_runner_works_and_scheduler_says_what_to_install(capsys, monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "distributed", None)  # 'import distributed' now fails
     wf = write_steps(
@@ -114,6 +116,7 @@ def test_without_dask_the_runner_works_and_scheduler_says_what_to_install(capsys
     assert not (tmp_path / "out2").exists()
 
 
+@pytest.mark.slow
 def test_an_unreachable_scheduler_is_one_error_line(capsys, monkeypatch, tmp_path):
     pytest.importorskip("distributed")
     wf = write_steps(
@@ -129,6 +132,7 @@ def test_an_unreachable_scheduler_is_one_error_line(capsys, monkeypatch, tmp_pat
     assert capsys.readouterr().err.startswith("Error: cannot connect to the Dask scheduler")
 
 
+@pytest.mark.slow
 def test_a_step_whose_dask_worker_dies_is_run_again(dask_scheduler, tmp_path):
     wf = write_steps(
         tmp_path,

@@ -135,6 +135,7 @@ def three_totals():
     return [vol, vol.with_data(2.0 * vol.data), vol.with_data(0.5 * vol.data)], mask
 
 
+@pytest.mark.slow
 def test_scale_total_gives_panels_with_equal_sums(three_totals):
     vols, mask = three_totals
     s = display_scaling(vols, scale="total")
@@ -178,6 +179,7 @@ def _texts(ax):
     return {t.get_text() for t in ax.texts}
 
 
+@pytest.mark.slow
 def test_every_slice_panel_has_orientation_letters_and_a_colour_bar(three_totals):
     vols, mask = three_totals
     fig = slices_figure(vols, ["a", "b", "c"], plane="orthogonal")
@@ -203,6 +205,7 @@ def run(args, capsys):
     return code, out, err
 
 
+@pytest.mark.slow
 def test_compare_slices_cardiac_and_at_heart(tmp_path, capsys, three_totals):
     vols, mask = three_totals
     write_image(tmp_path / "a.nii.gz", vols[0])

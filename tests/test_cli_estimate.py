@@ -157,6 +157,7 @@ def test_warnings_are_one_line_each(pair, capsys, smooth_pair):
     assert warn and "edge of the field of view" in warn[0]
 
 
+@pytest.mark.slow
 def test_console_script_exit_status(pair):
     # The installed entry point, in a real subprocess: non-zero status and one Error: line.
     r = subprocess.run(

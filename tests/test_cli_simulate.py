@@ -86,7 +86,7 @@ def test_phantom_writes_images_labels_and_true_motion(tmp_path, capsys):
     act = read_volume(d / "activity.nii.gz")
     np.testing.assert_array_equal(act.data, want.activity.data)
     np.testing.assert_allclose(act.affine, want.activity.affine)
-    np.testing.assert_array_equal(read_volume(d / "mu.nii.gz").data, want.mu.data)
+    np.testing.assert_array_equal(read_volume(d / "mu.nii.gz").data, want.mu_map_cm.data)
     np.testing.assert_allclose(read_volume(d / "heart.nii.gz").data, want.activity_of(organs=("heart",)).data)
     labels = read_labels(d / "labels.nii.gz")
     np.testing.assert_array_equal(labels.mask("lv_wall"), want.labels.data == P.LABELS["lv_wall"])

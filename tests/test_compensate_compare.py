@@ -112,6 +112,7 @@ def test_lv_axis_found_from_the_image():
     assert abs(g.anterior @ g.apex_dir) < 1e-9 and abs(g.septal @ g.apex_dir) < 1e-9
 
 
+@pytest.mark.slow
 def test_uniform_lv_gives_a_uniform_polar_map():
     vol, _ = lv_shell()
     means = np.array(list(polar_map(vol).segment_means().values()))
@@ -119,6 +120,7 @@ def test_uniform_lv_gives_a_uniform_polar_map():
 
 
 @pytest.mark.parametrize(("psi", "segment"), [((250.0, 290.0), 10), ((60.0, 120.0), 7)])
+@pytest.mark.slow
 def test_defect_shows_in_its_segment(psi, segment):
     vol, _ = lv_shell(defect=(psi[0], psi[1], 0.55, 0.7, 0.3))
     means = polar_map(vol).segment_means()
@@ -128,6 +130,7 @@ def test_defect_shows_in_its_segment(psi, segment):
     assert means[segment] < 0.93 * others
 
 
+@pytest.mark.slow
 def test_a_given_base_makes_maps_of_two_images_sample_the_same_rays():
     # Regression: with a shared geometry, polar_map still searched the base in each image, so a
     # map of an image with a faint basal half covered a shorter LV and its segments other rays.
@@ -154,6 +157,7 @@ def test_to_ras_reorients_flipped_grids():
     np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.slow
 def test_figures_have_the_expected_pixel_size(tmp_path, smooth_pair):
     from gcomreg.io.tables import save_figure
 
@@ -216,6 +220,7 @@ def test_sum_command_and_4d_input(files, capsys, smooth_pair):
     np.testing.assert_allclose(read_volume(d / "s4.nii.gz").data, s.data, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_compare_commands_write_tables_and_figures(files, capsys):
     d = files
     code, out, err = run(

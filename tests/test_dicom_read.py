@@ -176,6 +176,7 @@ def test_nibabel_jpeg2000_oblique_without_thickness(tmp_path: Path) -> None:
     np.testing.assert_array_equal(vol.data[:, :, 0], arr)
 
 
+@pytest.mark.slow
 def test_nibabel_enhanced_multiframe(tmp_path: Path) -> None:
     path = nibabel_file("philips_mprage.dcm.gz", tmp_path)
     ds = pydicom.dcmread(str(path))

@@ -106,6 +106,7 @@ def test_exhaustive_flag_scores_everything(smooth_pair):
 
 
 @pytest.mark.parametrize(("points", "peak_counts"), [("best3", None), ("all", None), ("best3", 5000)])
+@pytest.mark.slow
 def test_recovers_known_motion(true_motion, points, peak_counts):
     """GCOM within 1 degree and 1 mm mean displacement: noise-free, and with Poisson noise.
 

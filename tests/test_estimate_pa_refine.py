@@ -84,6 +84,7 @@ def test_degenerate_eigenvalues_warn():
 
 
 @pytest.mark.parametrize(("shape", "voxel_mm", "interp"), [(64, 3.0, "linear"), (48, 4.0, "cubic")])
+@pytest.mark.slow
 def test_refine_reaches_a_tenth_of_a_degree_and_millimetre(true_motion, shape, voxel_mm, interp):
     # (With trilinear interpolation on 4 mm voxels, interpolating this phantom's small blobs
     # moves the minimum of the objective itself by about 0.1 degree.)
@@ -130,6 +131,7 @@ def test_refine_never_returns_a_worse_rmsd(true_motion, seed):
             assert res.motion is start
 
 
+@pytest.mark.slow
 def test_refine_keeps_the_start_when_eq3_cannot_improve(true_motion, smooth_pair):
     # Trilinear on 4 mm voxels: the start is (near) the minimum of eq. (3) itself.
     ref, mov = smooth_pair

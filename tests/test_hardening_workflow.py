@@ -202,6 +202,7 @@ def test_an_edited_sidecar_a_step_wrote_beside_its_output_runs_it_again(tmp_path
 # -- 3. one fault stays in its own step ------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_a_segfault_fails_only_its_step_and_is_retried_alone(tmp_path):
     wf = write_steps(
         tmp_path,
@@ -225,6 +226,7 @@ def test_a_segfault_fails_only_its_step_and_is_retried_alone(tmp_path):
     assert steps["slow"]["worker"] != steps["crash"]["worker"]
 
 
+@pytest.mark.slow
 def test_a_worker_that_always_dies_says_how(tmp_path):
     wf = write_steps(
         tmp_path,
@@ -263,6 +265,7 @@ def test_a_step_over_its_timeout_fails_alone(tmp_path):
     assert not (out / "hang.txt").exists()
 
 
+@pytest.mark.slow
 def test_step_timeout_on_the_command_line(tmp_path):
     wf = write_steps(
         tmp_path,
@@ -330,6 +333,7 @@ def _start_run(tmp_path: Path) -> tuple[subprocess.Popen, Path, Path, Path]:
 
 
 @pytest.mark.parametrize(("sig", "status"), [(signal.SIGTERM, 143), (signal.SIGINT, 130)])
+@pytest.mark.slow
 def test_a_signal_ends_the_workers_records_the_run_and_exits_128_plus_n(tmp_path, sig, status):
     proc, out, pidfile, late = _start_run(tmp_path)
     worker = int(pidfile.read_text())
@@ -356,6 +360,7 @@ def test_a_signal_ends_the_workers_records_the_run_and_exits_128_plus_n(tmp_path
     assert set(state["steps"]) == {"quick"}, "an interrupted step is not recorded as done"
 
 
+@pytest.mark.slow
 def test_a_killed_runner_takes_its_workers_with_it(tmp_path):
     if not sys.platform.startswith("linux"):
         pytest.skip("parent-death signal is Linux only")
@@ -368,6 +373,7 @@ def test_a_killed_runner_takes_its_workers_with_it(tmp_path):
     assert not late.exists() and not (out / "slow.txt").exists()
 
 
+@pytest.mark.slow
 def test_a_failed_attempt_keeps_the_previous_good_outputs(tmp_path):
     wf = write_steps(
         tmp_path,
@@ -388,6 +394,7 @@ def test_a_failed_attempt_keeps_the_previous_good_outputs(tmp_path):
     assert statuses(out)["make"] == "done"
 
 
+@pytest.mark.slow
 def test_clean_up_never_touches_files_the_step_did_not_write(tmp_path):
     wf = write_steps(
         tmp_path,
@@ -462,6 +469,7 @@ def test_raw_args_may_write_only_declared_outputs(capsys, tmp_path, token):
     assert "is not a declared output" in line
 
 
+@pytest.mark.slow
 def test_raw_args_with_declared_outputs_are_staged_in_every_spelling(tmp_path):
     ref, mov, _ = write_pair(tmp_path / "data", size=16)
     wf = write_steps(
@@ -614,6 +622,7 @@ HOSTILE_YAML = {
 
 
 @pytest.mark.parametrize("case", list(HOSTILE_YAML))
+@pytest.mark.slow
 def test_hostile_workflow_files_are_clean_errors_quickly(capsys, tmp_path, case):
     text, fragment = HOSTILE_YAML[case]
     wf = tmp_path / "wf.yaml"
@@ -693,6 +702,7 @@ def test_a_subject_reading_another_subjects_output_is_refused(capsys, tmp_path):
     assert "which subject s1's run would write" in _error_line(capsys)
 
 
+@pytest.mark.slow
 def test_sigterm_during_a_batch_still_writes_the_summary(tmp_path):
     wf = write_steps(
         tmp_path,
@@ -715,6 +725,7 @@ def test_sigterm_during_a_batch_still_writes_the_summary(tmp_path):
     assert "s1,interrupted" in summary and "s2,interrupted" in summary
 
 
+@pytest.mark.slow
 def test_an_edited_projection_sidecar_reconstructs_again_with_the_new_geometry(tmp_path):
     """The issue's own example: `reconstruct` must not stay "up to date" with a stale image."""
     data = tmp_path / "data"
@@ -779,6 +790,7 @@ def test_what_a_crashed_attempt_wrote_is_not_moved_into_place(tmp_path):
     assert not (out / "stray.txt").exists()
 
 
+@pytest.mark.slow
 def test_a_dicom_folder_a_step_wrote_can_be_replaced_by_gcomreg_later(tmp_path):
     """Its ownership marker names where it ended up, not the staging folder it was written in."""
     ref, _, _ = write_pair(tmp_path / "data", size=16)

@@ -51,7 +51,7 @@ def test_moved_phantom_equals_reference_resampled_away_from_edges(mcat40):
     moved = P.mcat(size=40, motion=OBLIQUE)
     a = ref.activity.affine
     # moved(y) = ref(M⁻¹ y): resample the reference with the inverse motion
-    for field in ("activity", "mu"):
+    for field in ("activity", "mu_map_cm"):
         want = resample_volume(
             getattr(ref, field).data,
             moving_affine=a,
@@ -98,12 +98,12 @@ def test_mu_and_activity_per_compartment(name):
         full = ph.fraction(c.name) == 1.0
         assert full.sum() > 0, c.name
         assert c.mu_cm == expected_mu[c.organ]
-        np.testing.assert_allclose(ph.mu.data[full], c.mu_cm, rtol=1e-6)
+        np.testing.assert_allclose(ph.mu_map_cm.data[full], c.mu_cm, rtol=1e-6)
         np.testing.assert_allclose(ph.activity.data[full], c.activity, rtol=1e-6)
         assert np.all(ph.labels.data[full] == P.LABELS[c.name])
     outside = ph.labels.data == 0
     assert outside.sum() > 0
-    assert np.all(ph.mu.data[ph.occupancy.sum(axis=0) == 0] == 0)
+    assert np.all(ph.mu_map_cm.data[ph.occupancy.sum(axis=0) == 0] == 0)
     assert np.all(ph.activity.data[ph.occupancy.sum(axis=0) == 0] == 0)
 
 
@@ -131,7 +131,7 @@ def test_grid_is_the_reconstruction_grid():
     ph = P.anthropomorphic(size=32)
     assert ph.activity.shape == (32, 32, 32)
     np.testing.assert_allclose(ph.activity.affine, image_affine((32, 32, 32), 12.5))
-    for v in (ph.mu, ph.labels):
+    for v in (ph.mu_map_cm, ph.labels):
         np.testing.assert_array_equal(v.affine, ph.activity.affine)
     assert P.mcat(size=(24, 24, 16), voxel_mm=15.0).activity.shape == (24, 24, 16)
 

@@ -48,7 +48,7 @@ def tiny():
     g = acquisition_geometry(
         n_u=32, n_v=32, bin_mm=12.5, n_views=30, arc_deg=180.0, heads=1, start_deg=225.0, radius_mm=250.0
     )
-    return ph.activity.data, ph.mu.data, g
+    return ph.activity.data, ph.mu_map_cm.data, g
 
 
 def _step_data(x, mu, g, motion, k):
@@ -132,6 +132,7 @@ def test_anderson_solves_a_slow_linear_fixed_point():
 
 
 # ---------------------------------------------------------------------- the fit
+@pytest.mark.slow
 def test_noise_free_step_motion_is_recovered_with_given_segments(tiny):
     """Given segments and the reference image: 0.1° / 0.1 mm from noise-free counts (32³)."""
     x, mu, g = tiny
@@ -152,6 +153,7 @@ def test_noise_free_step_motion_is_recovered_with_given_segments(tiny):
     assert step_views(view_states(res.schedule)) == (k,)
 
 
+@pytest.mark.slow
 def test_fit_without_the_mu_map_moving_is_worse(tiny):
     """The μ-map moves with the object: a fit that keeps it still is biased (guards mu_moves)."""
     x, mu, g = tiny
@@ -166,6 +168,7 @@ def test_fit_without_the_mu_map_moving_is_worse(tiny):
     assert err[1] > 2 * err[0]
 
 
+@pytest.mark.slow
 def test_mu_map_moved_lazily_ends_where_moving_it_for_every_candidate(tiny):
     """The μ-map moved only when a candidate strays 0.5 mm from where it was last moved, and put
     in place once the iterations converge: both within 0.1° / 0.1 mm of the truth (noise-free,

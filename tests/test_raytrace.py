@@ -227,7 +227,7 @@ def test_agrees_with_the_reconstruction_projector_on_the_same_grid():
 
     g = make_geometry(n_u=32, n_v=32, bin_mm=12.5, n_views=16, arc_deg=360.0, radius_mm=260.0)
     ph = make_phantom("mcat", size=32, supersample=2)
-    ref = SpectProjector(g, mu_map_cm=ph.mu.data).forward(ph.activity.data)
-    ray = RayProjector(g, oversample=1, mu_map_cm=ph.mu.data).forward(ph.activity.data)
+    ref = SpectProjector(g, mu_map_cm=ph.mu_map_cm.data).forward(ph.activity.data)
+    ray = RayProjector(g, oversample=1, mu_map_cm=ph.mu_map_cm.data).forward(ph.activity.data)
     rel = np.linalg.norm(ray - ref) / np.linalg.norm(ref)
     assert 1e-3 < rel < 0.04

@@ -59,7 +59,7 @@ def mcat_mu_pair():
     """The MCAT μ-map in configuration 1 and, simulated analytically, in configuration 2."""
     ref = make_phantom("mcat", size=64)
     moved = make_phantom("mcat", size=64, motion=MCAT_MOTION)
-    return ref.mu, moved.mu
+    return ref.mu_map_cm, moved.mu_map_cm
 
 
 def test_mu_motion_reproduces_the_mu_map_simulated_in_the_moved_pose(mcat_mu_pair):
@@ -195,6 +195,7 @@ def test_realign_converges_and_ends_closer_to_the_truth_than_its_first_round(pai
     assert read_volume(rec / "p2.nii.gz").data.max() > 0
 
 
+@pytest.mark.slow
 def test_realign_core_nac_start_and_history(pair):
     """The NAC start estimates round 0 without a μ-map; a one-round run reports no convergence
     unless the change is within the tolerances, and round 1's μ-map is the start's motion."""
@@ -287,6 +288,7 @@ def test_recon_mc_moves_the_mu_map_with_each_state_from_an_estimated_motion_file
     assert np.array_equal(system._projectors[0].mu_map_cm, mu)
 
 
+@pytest.mark.slow
 def test_realign_handles_several_moving_acquisitions_in_order(pair, capsys, tmp_path):
     """Two moving acquisitions (the moved pose and the reference's own projections): one frame
     each, in order; the second stays near the identity; --recon-dir names clash-free files."""

@@ -340,6 +340,7 @@ def test_recon_mc_puts_a_moved_point_source_at_the_reference_position():
 
 
 @pytest.mark.parametrize("counts", [2e6, 2e5])
+@pytest.mark.slow
 def test_recon_mc_of_mixed_data_is_closer_to_the_true_motion_reconstruction(counts):
     g = make_geometry(n_u=32, n_v=20, bin_mm=4.0, n_views=24, arc_deg=360.0, radius_mm=150.0)
     m = RigidMotion.from_euler((0.0, 4.0, 8.0), translation_mm=(6.0, -4.0, 3.0))

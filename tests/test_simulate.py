@@ -107,7 +107,7 @@ def test_alternating_schedule_mixes_the_states_at_every_view(mcat_states, geomet
     # one projector per state, built with that state's (moved) μ-map
     assert len(log) == 2
     for proj, st in zip(log, mcat_states, strict=True):
-        np.testing.assert_array_equal(proj.mu.data, st.mu.data)
+        np.testing.assert_array_equal(proj.mu.data, st.mu_map_cm.data)
     assert not np.array_equal(log[0].mu.data, log[1].mu.data)
     assert mixed.projections.metadata["schedule_states"] == ["config1", "config2"]
 
@@ -285,7 +285,7 @@ def test_bad_inputs_are_refused(mcat_states, geometry):
     with pytest.raises(InputError, match="positive"):
         simulate([st], geometry, counts_total=-5.0)
     with pytest.raises(InputError, match="heart"):
-        simulate([S.ObjectState(st.activity, st.mu)], geometry, counts_heart=1e5)
+        simulate([S.ObjectState(st.activity, st.mu_map_cm)], geometry, counts_heart=1e5)
     with pytest.raises(InputError, match="need a schedule"):
         simulate(mcat_states, geometry)
     wrong = S.orbit_schedule([RigidMotion.identity()] * 3, geometry, kind="alternating")
@@ -296,11 +296,11 @@ def test_bad_inputs_are_refused(mcat_states, geometry):
         simulate([S.ObjectState(small, small)], geometry)
     shifted = Volume(st.activity.data, st.activity.affine + _offset(5.0))
     with pytest.raises(InputError, match="not on the acquisition's image grid"):
-        simulate([S.ObjectState(shifted, st.mu)], geometry)
-    neg = st.mu.with_data(-st.mu.data)
+        simulate([S.ObjectState(shifted, st.mu_map_cm)], geometry)
+    neg = st.mu_map_cm.with_data(-st.mu_map_cm.data)
     with pytest.raises(InputError, match="negative"):
         simulate([S.ObjectState(st.activity, neg)], geometry)
-    empty = S.ObjectState(st.activity.with_data(np.zeros_like(st.activity.data)), st.mu)
+    empty = S.ObjectState(st.activity.with_data(np.zeros_like(st.activity.data)), st.mu_map_cm)
     with pytest.raises(InputError, match="zero counts"):
         simulate([empty], geometry, counts_total=1e5)
     with pytest.raises(InputError, match="scatter fraction"):
@@ -321,10 +321,10 @@ def test_geometry_from_image_grid_and_orbit_clearance():
     assert (g.n_u, g.n_v, g.bin_mm, g.n_views) == (N, N, BIN, 68)
     assert g.head == (0,) * 34 + (1,) * 34
     np.testing.assert_allclose(g.image_affine(), ph.activity.affine)
-    S.check_orbit_clearance([ph.activity, ph.mu], g)
+    S.check_orbit_clearance([ph.activity, ph.mu_map_cm], g)
     tight = S.geometry_for_image(ph.activity, n_views=4, arc_deg=360.0, radius_mm=120.0)
     with pytest.raises(InputError, match="radius of rotation above"):
-        S.check_orbit_clearance([ph.mu], tight)
+        S.check_orbit_clearance([ph.mu_map_cm], tight)
     oblique = Volume(ph.activity.data, RigidMotion.from_euler((0, 0, 10)).matrix @ ph.activity.affine)
     with pytest.raises(InputError, match="axis-aligned"):
         S.geometry_for_image(oblique, n_views=4, arc_deg=180.0)

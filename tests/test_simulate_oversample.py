@@ -63,7 +63,7 @@ def test_states_on_the_wrong_grid_are_refused():
     out = project_states([fine], g, projector_for=factory_for(g, 2), oversample=2)
     assert out.total.shape == (8, 16, 16) and out.heart is not None
     # the heart and the rest, projected in one pass, add up to the whole
-    whole = RayProjector(g, oversample=2, mu_map_cm=fine.mu.data).forward(fine.activity.data)
+    whole = RayProjector(g, oversample=2, mu_map_cm=fine.mu_map_cm.data).forward(fine.activity.data)
     assert np.allclose(out.total, whole, rtol=1e-4, atol=1e-5 * whole.max())
 
 
@@ -153,7 +153,7 @@ def test_cli_project_and_acquisition_with_oversampling(tmp_path, capsys):
 def test_replicated_voxel_image_is_projected_on_the_fine_grid():
     g = geometry(n=8, views=2)
     vol = Volume(np.ones((8, 8, 8), np.float32), g.image_affine())
-    st = replicate_state(ObjectState(activity=vol, mu=vol.with_data(np.zeros((8, 8, 8)))), g, oversample=3)
+    st = replicate_state(ObjectState(activity=vol, mu_map_cm=vol.with_data(np.zeros((8, 8, 8)))), g, oversample=3)
     assert st.activity.shape == (24, 24, 24) and st.heart is None
     with pytest.raises(InputError, match="image grid"):
         replicate_state(st, g, oversample=2)
@@ -194,7 +194,7 @@ def test_a_phantom_evaluated_on_the_fine_grid_differs_from_its_replicated_voxels
 
     coarse = make_phantom("mcat", size=32, supersample=3)
     fine = make_phantom("mcat", size=64, voxel_mm=400.0 / 64, supersample=3)
-    for name in ("activity", "mu"):
+    for name in ("activity", "mu_map_cm"):
         c = getattr(coarse, name).data
         f = getattr(fine, name).data
         rep = replicate(c, 2)
@@ -215,7 +215,7 @@ def test_an_oversampled_phantom_acquisition_projects_the_fine_evaluation_not_rep
     sim = acq.simulated
     assert sim.projections.metadata["fine_grid"] == "phantom evaluated analytically"
     fine = make_phantom("mcat", size=32, voxel_mm=12.5, motion=state[0][1], supersample=2)
-    ray = RayProjector(g, oversample=2, mu_map_cm=fine.mu.data)
+    ray = RayProjector(g, oversample=2, mu_map_cm=fine.mu_map_cm.data)
     direct = ray.forward(fine.activity.data) * sim.scale
     assert np.allclose(sim.expected["photopeak"], direct, rtol=1e-4, atol=1e-5 * direct.max())
     coarse = ObjectState.from_phantom(make_phantom("mcat", size=16, motion=state[0][1], supersample=2))
@@ -241,7 +241,7 @@ def test_a_fine_evaluated_uniform_cylinder_projects_to_the_analytic_attenuated_l
         heart_center_mm=(0.0, 0.0, 0.0),
     )
     ph = evaluate(model, size=state_grid(g, oversample=k)[0], voxel_mm=g.bin_mm / k, supersample=6)
-    rp = RayProjector(g, oversample=k, mu_map_cm=ph.mu.data, resolution_model=False)
+    rp = RayProjector(g, oversample=k, mu_map_cm=ph.mu_map_cm.data, resolution_model=False)
     prof = rp.forward(ph.activity.data)[0].mean(axis=1)
     expected, u = attenuated_cylinder_profile(g, radius_mm=r_mm, mu_cm=mu_cm, oversample=k)
     core = np.abs(u) <= 0.8 * r_mm

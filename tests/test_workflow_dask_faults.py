@@ -36,6 +36,7 @@ def _plan(tmp_path, limit: float):
     return plan_run(load_workflow(wf), out_dir=tmp_path / "out", catalog=ClickCatalog(cli), overrides=[ov])
 
 
+@pytest.mark.slow
 def test_a_step_over_its_time_limit_is_cancelled_on_dask(tmp_path, dask_scheduler):
     from gcomreg.workflow.executors import DaskExecutor
 
@@ -55,6 +56,7 @@ class _StopWhenStarted(RunReporter):
             raise KeyboardInterrupt
 
 
+@pytest.mark.slow
 def test_an_interrupt_cancels_the_tasks_on_dask(tmp_path, dask_scheduler):
     from gcomreg.workflow.executors import DaskExecutor
 

@@ -65,6 +65,7 @@ def test_steps_run_in_dependency_order_and_a_second_run_is_a_no_op(chain):
     assert len(calls(log)) == 4, "nothing may run the second time"
 
 
+@pytest.mark.slow
 def test_changing_an_input_reruns_only_its_dependents(chain):
     wf, out, log = chain
     assert run(wf, "--out", out, "--set", f"log={log}") == 0
@@ -79,6 +80,7 @@ def test_changing_an_input_reruns_only_its_dependents(chain):
     assert (out / "c.txt").read_text() == "hello\nchanged\n!"
 
 
+@pytest.mark.slow
 def test_changing_a_parameter_reruns_that_step_and_what_its_output_changes(chain):
     wf, out, _ = chain
     assert run(wf, "--out", out) == 0
@@ -95,6 +97,7 @@ def test_changing_a_parameter_reruns_that_step_and_what_its_output_changes(chain
     assert set(statuses(out).values()) == {"done"}
 
 
+@pytest.mark.slow
 def test_a_deleted_or_edited_output_is_made_again(chain):
     wf, out, _ = chain
     assert run(wf, "--out", out) == 0
@@ -140,6 +143,7 @@ steps:
 """
 
 
+@pytest.mark.slow
 def test_a_failure_blocks_only_its_dependents(capsys, tmp_path):
     wf = write_workflow(tmp_path, FAILING)
     out = tmp_path / "out"
@@ -174,6 +178,7 @@ def test_the_summary_table_lists_every_step(capsys, tmp_path):
     assert "5 steps: 2 done, 0 skipped, 1 failed, 2 blocked" in text
 
 
+@pytest.mark.slow
 def test_an_interrupted_run_resumes_where_it_stopped(tmp_path):
     wf = write_steps(
         tmp_path,
@@ -201,6 +206,7 @@ def test_an_interrupted_run_resumes_where_it_stopped(tmp_path):
     assert (out / "3.txt").read_text() == "one\nsecond time lucky\n"
 
 
+@pytest.mark.slow
 def test_independent_steps_overlap_in_the_process_pool(tmp_path):
     wf = write_steps(
         tmp_path,
@@ -222,6 +228,7 @@ def test_independent_steps_overlap_in_the_process_pool(tmp_path):
     assert steps["s1"]["ended"] <= steps["s2"]["started"], "--jobs 1 runs one step at a time"
 
 
+@pytest.mark.slow
 def test_a_killed_worker_is_retried_once(tmp_path):
     wf = write_steps(
         tmp_path,
@@ -243,6 +250,7 @@ def test_a_killed_worker_is_retried_once(tmp_path):
     assert (out / "1.txt").read_text() == "survived\n"
 
 
+@pytest.mark.slow
 def test_estimate_steps_run_the_cli_code_and_recover_the_motion(tmp_path):
     _, _, truth = write_pair(tmp_path / "data")
     wf = write_steps(

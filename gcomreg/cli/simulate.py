@@ -459,7 +459,7 @@ def _phantom_files(
         {"series_description": f"gcomreg {name} phantom", "overwrite": overwrite} if image_format == "dicom" else {}
     )
     write_image(outdir / f"activity{ext}", ph.activity, **dicom_options)
-    write_image(outdir / f"mu{ext}", ph.mu, **dicom_options)
+    write_image(outdir / f"mu{ext}", ph.mu_map_cm, **dicom_options)
     write_image(outdir / f"heart{ext}", heart, **dicom_options)
     write_labels(outdir / "labels.nii.gz", labels)
     write_motion_file(outdir / "motion.json", motion_set)
@@ -513,7 +513,7 @@ def project(
     check_mu_map_units(mu.data, what=str(mu_path))
     geometry = geometry_for_image(act, **acquire.orbit)
     check_orbit_clearance([act, mu], geometry)
-    state = ObjectState(activity=act, mu=mu, heart=heart)
+    state = ObjectState(activity=act, mu_map_cm=mu, heart=heart)
     if acquire.oversample > 1:
         state = replicate_state(state, geometry, oversample=acquire.oversample)
     factory, projector_name = forward_model(geometry, oversample=acquire.oversample)
