@@ -212,7 +212,7 @@ class _Level:
         counts: NDArray[np.float32],
         views: NDArray[np.int64],
         image: NDArray[np.float32],
-        mu: NDArray[np.float32] | None,
+        mu_map_cm: NDArray[np.float32] | None,
         factor: int,
         *,
         resolution_model: bool,
@@ -223,7 +223,7 @@ class _Level:
         self.views = views
         self.y = bin_projections(counts, factor)
         self.x = _bin_image(image, factor, mean=False)
-        self.mu = None if mu is None else _bin_image(mu, factor, mean=True)
+        self.mu_map_cm = None if mu_map_cm is None else _bin_image(mu_map_cm, factor, mean=True)
         self.affine = self.geometry.image_affine()
         self.base = (
             projector
@@ -235,7 +235,7 @@ class _Level:
 
     def projector(self, mu_motion: RigidMotion) -> SpectProjector:
         """The coarse projector with the μ-map moved by ``mu_motion`` (its factors made on use)."""
-        mu_m = None if self.mu is None else move_image(self.mu, affine=self.affine, motion=mu_motion)
+        mu_m = None if self.mu_map_cm is None else move_image(self.mu_map_cm, affine=self.affine, motion=mu_motion)
         return self.base.with_mu_map(mu_m)
 
     def model(self, motion: RigidMotion, projector: SpectProjector) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
