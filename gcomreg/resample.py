@@ -192,7 +192,9 @@ class ResampleKeywords(TypedDict, total=False):
 def resample_onto(
     moving: Volume, grid: Volume, *, motion: RigidMotion | None, **options: Unpack[ResampleKeywords]
 ) -> NDArray[np.float32]:
-    """:func:`resample_volume` of the volume ``moving`` onto the grid of the volume ``grid``."""
+    """:func:`resample_volume` of the volume ``moving`` onto the grid of the volume ``grid``: each
+    voxel centre ``x`` of ``grid`` (world mm) takes ``moving`` sampled at ``M·x``, ``M`` = ``motion``
+    (reference points → moving points, world mm; ``None``: the identity)."""
     return resample_volume(
         moving.data,
         moving_affine=moving.affine,

@@ -42,6 +42,7 @@ from gcomreg.studies.common import (
     md_table,
     mu_map_estimates,
     pose_columns,
+    study_parameters,
     timing_lines,
     write_outputs,
 )
@@ -84,6 +85,22 @@ PAPER_DISCUSSION = (
 PAPER_FIG5 = (
     "In each approach, compensation for the rigid-body motion greatly reduced the motion artifact, "
     "as shown on the polar maps in Fig. 5"
+)
+
+
+#: The workflow parameters results.json records (with ``oversample``).
+_RECORDED = (
+    "size",
+    "views",
+    "arc",
+    "heads",
+    "start",
+    "iterations",
+    "subsets",
+    "counts",
+    "replicates",
+    "seed",
+    "jitter",
 )
 
 
@@ -824,25 +841,7 @@ The paper: "{PAPER_FIG5}" (sec. III.B).
         },
         "claims": [c.as_dict() for c in claims],
         "replicates": n_rep,
-        "parameters": {
-            **{
-                k: p[k]
-                for k in (
-                    "size",
-                    "views",
-                    "arc",
-                    "heads",
-                    "start",
-                    "iterations",
-                    "subsets",
-                    "counts",
-                    "replicates",
-                    "seed",
-                    "jitter",
-                )
-            },
-            "oversample": int(p.get("oversample", 1)),
-        },
+        "parameters": study_parameters(p, _RECORDED),
     }
     write_outputs(
         ctx,

@@ -38,6 +38,7 @@ __all__ = [
     "md_table",
     "mu_map_estimates",
     "pose_columns",
+    "study_parameters",
     "write_outputs",
 ]
 
@@ -255,6 +256,12 @@ def forward_model_line(oversample: int) -> str:
         "attenuation along each ray, the collimator's response per depth) and binned to the detector; "
         "the reconstruction uses its rotation-based projector on the coarse grid."
     )
+
+
+def study_parameters(params: Mapping[str, Any], keys: Sequence[str]) -> dict[str, Any]:
+    """The workflow parameters a results.json records: ``keys`` as given, and ``oversample``
+    (the simulation's forward-model grid factor K, 1 when the study did not set it)."""
+    return {**{k: params[k] for k in keys}, "oversample": int(params.get("oversample", 1))}
 
 
 def write_outputs(ctx: Any, *, study: str, report_md: str, results: dict[str, Any], figures: dict[str, Any]) -> None:

@@ -26,6 +26,7 @@ from gcomreg.studies.common import (
     image_errors,
     md_table,
     pose_columns,
+    study_parameters,
     timing_lines,
     truth_line,
     write_outputs,
@@ -232,10 +233,7 @@ differences (as the paper notes); compensation removes the gross misregistration
         "paper": PAPER_ESTIMATES,
         "truth_matrix": truth.matrix.tolist(),
         "replicates": n_rep,
-        "parameters": {
-            **{k: ctx.params[k] for k in ("size", "views", "iterations", "replicates", "seed")},
-            "oversample": int(ctx.params.get("oversample", 1)),
-        },
+        "parameters": study_parameters(ctx.params, ("size", "views", "iterations", "replicates", "seed")),
     }
     write_outputs(ctx, study=STUDY, report_md=md, results=results, figures={"fig6": fig6})
 

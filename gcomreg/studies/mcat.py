@@ -31,6 +31,7 @@ from gcomreg.studies.common import (
     md_table,
     mu_map_estimates,
     pose_columns,
+    study_parameters,
     timing_lines,
     truth_line,
     write_outputs,
@@ -456,10 +457,7 @@ configuration 1's LV-wall label; the figure states the slice spacing and the col
         "claims": [c.as_dict() for c in claims],
         "truth_matrix": truth.matrix.tolist(),
         "replicates": n_rep,
-        "parameters": {
-            **{k: p[k] for k in ("size", "views", "iterations", "subsets", "noisy", "replicates", "seed")},
-            "oversample": int(p.get("oversample", 1)),
-        },
+        "parameters": study_parameters(p, ("size", "views", "iterations", "subsets", "noisy", "replicates", "seed")),
     }
     write_outputs(
         ctx,
