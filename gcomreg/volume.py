@@ -16,6 +16,7 @@ from nibabel.affines import apply_affine, voxel_sizes
 from numpy.typing import ArrayLike, NDArray
 
 from gcomreg.errors import InputError
+from gcomreg.fov import FieldOfView
 
 __all__ = [
     "Volume",
@@ -30,10 +31,13 @@ __all__ = [
 
 @dataclass(frozen=True)
 class Volume:
-    """An image (``data``, float32, 3-D) and its affine (4x4, voxel index → world mm RAS+)."""
+    """An image (``data``, float32, 3-D), its affine (4x4, voxel index → world mm RAS+) and its
+    field of view (:class:`~gcomreg.fov.FieldOfView`, world mm; ``None``: the grid box alone,
+    what an image with no other knowledge of where it was measured gets)."""
 
     data: NDArray[np.float32]
     affine: NDArray[np.float64]
+    fov: FieldOfView | None = None
 
     def __post_init__(self) -> None:
         d = np.asarray(self.data)
@@ -65,8 +69,18 @@ class Volume:
         return float(abs(np.linalg.det(self.affine[:3, :3])) / 1000.0)
 
     def with_data(self, data: ArrayLike) -> Volume:
-        """The same grid holding other values."""
-        return Volume(np.asarray(data, dtype=np.float32), self.affine)
+        """The same grid (and field of view) holding other values."""
+        return Volume(np.asarray(data, dtype=np.float32), self.affine, self.fov)
+
+    def with_fov(self, fov: FieldOfView | None) -> Volume:
+        """The same image with another field of view."""
+        return Volume(self.data, self.affine, fov)
+
+    def fov_mask(self) -> NDArray[np.bool_]:
+        """The voxels whose centre lies in the field of view (all of them when it is ``None``)."""
+        if self.fov is None or self.fov.is_unbounded:
+            return np.ones(self.shape, dtype=bool)
+        return self.fov.mask_on(self.shape, self.affine)
 
     def center_mm(self) -> NDArray[np.float64]:
         """World position (mm) of the geometric centre of the grid."""
