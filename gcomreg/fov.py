@@ -147,8 +147,8 @@ class FieldOfView:
         try:
             return cls(
                 radius_mm=d.get("radius_mm"),
-                center_xy_mm=tuple(d.get("center_xy_mm", (0.0, 0.0))),  # type: ignore[arg-type]
-                z_range_mm=None if d.get("z_range_mm") is None else tuple(d["z_range_mm"]),  # type: ignore[arg-type]
+                center_xy_mm=tuple(d.get("center_xy_mm", (0.0, 0.0))),
+                z_range_mm=None if d.get("z_range_mm") is None else tuple(d["z_range_mm"]),
             )
         except (TypeError, ValueError) as exc:
             if isinstance(exc, InputError):
