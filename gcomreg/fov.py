@@ -33,10 +33,10 @@ from numpy.typing import ArrayLike, NDArray
 
 from gcomreg.errors import InputError
 
-__all__ = ["FieldOfView", "grid_box_contains", "grid_coordinates_mm"]
+__all__ = ["FieldOfView", "acquisition_fov", "grid_box_contains", "grid_coordinates_mm"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class FieldOfView:
     """Where an image was measured, in world mm (RAS+); see the module docstring.
 
@@ -85,6 +85,18 @@ class FieldOfView:
             object.__setattr__(self, "mask", m)
             object.__setattr__(self, "mask_affine", a)
 
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, FieldOfView):
+            return NotImplemented
+        if self.as_dict() != other.as_dict() or (self.mask is None) != (other.mask is None):
+            return False
+        if self.mask is None or other.mask is None or self.mask_affine is None or other.mask_affine is None:
+            return True
+        return bool(np.array_equal(self.mask, other.mask) and np.array_equal(self.mask_affine, other.mask_affine))
+
+    def __hash__(self) -> int:
+        return hash((self.radius_mm, self.center_xy_mm, self.z_range_mm, self.mask is None))
+
     @property
     def is_unbounded(self) -> bool:
         """True when no test is given: the field of view is the grid box alone."""
@@ -128,6 +140,31 @@ class FieldOfView:
         reference voxels a moving image's field of view sees, for ``M`` reference → moving)."""
         x, y, z = grid_coordinates_mm(shape, affine, motion_matrix=motion_matrix)
         return self.contains_xyz(x, y, z)
+
+    def shrunk(self, margin_mm: float) -> FieldOfView | None:
+        """The points at least ``margin_mm`` inside (radius and axial range shrunk by it, a mask
+        eroded by it); ``None`` when nothing is left."""
+        if margin_mm <= 0:
+            return self
+        radius = None if self.radius_mm is None else self.radius_mm - margin_mm
+        if radius is not None and radius <= 0:
+            return None
+        z = None
+        if self.z_range_mm is not None:
+            z = (self.z_range_mm[0] + margin_mm, self.z_range_mm[1] - margin_mm)
+            if not z[0] < z[1]:
+                return None
+        mask = self.mask
+        if mask is not None and self.mask_affine is not None:
+            from scipy import ndimage as ndi
+
+            layers = int(np.ceil(margin_mm / float(np.min(np.linalg.norm(self.mask_affine[:3, :3], axis=0)))))
+            mask = ndi.binary_erosion(mask, iterations=layers, border_value=0)
+            if not mask.any():
+                return None
+        return FieldOfView(
+            radius_mm=radius, center_xy_mm=self.center_xy_mm, z_range_mm=z, mask=mask, mask_affine=self.mask_affine
+        )
 
     def as_dict(self) -> dict[str, Any]:
         """The analytic part as the sidecar writes it (a mask travels as its own image)."""
@@ -192,3 +229,18 @@ def grid_box_contains(
         v = r[0] * x + r[1] * y + r[2] * z + r[3]
         inside &= (v >= margin_vox - 1e-4) & (v <= shape[row] - 1 - margin_vox + 1e-4)
     return inside
+
+
+def acquisition_fov(geometry: Any) -> FieldOfView:
+    """The field of view of a SPECT acquisition's reconstruction (an
+    :class:`~gcomreg.geometry.AcquisitionGeometry`; gcomreg's conventions, docs/conventions.md).
+
+    Transaxially, the cylinder about the rotation axis (world x = y = 0) that every view sees:
+    radius the smaller of the detector's half width (``n_u · bin_mm / 2``, parallel holes) and
+    the smallest radius of rotation (nothing beyond the collimator face is inside the orbit).
+    Axially, the detector's extent (``n_v · bin_mm``, centred on z = 0, the image grid's centre).
+    """
+    half_width = 0.5 * float(geometry.n_u) * float(geometry.bin_mm)
+    radius = min(half_width, float(min(geometry.radius_mm)))
+    half_axial = 0.5 * float(geometry.n_v) * float(geometry.bin_mm)
+    return FieldOfView(radius_mm=radius, center_xy_mm=(0.0, 0.0), z_range_mm=(-half_axial, half_axial))

@@ -59,6 +59,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
 from gcomreg.errors import InputError
+from gcomreg.fixedpoint import LEVER_MM, anderson, motion_vector
 from gcomreg.geometry import AcquisitionGeometry, ProjectionData, time_steps
 from gcomreg.motion import RigidMotion
 from gcomreg.progress import Progress, progress_or_noop
@@ -148,36 +149,11 @@ def _center_of_mass(image: NDArray[np.float32], affine: NDArray[np.float64]) -> 
 
 def _log(m: RigidMotion, c: NDArray[np.float64]) -> NDArray[np.float64]:
     """``(ω, t)``: rotation vector (rad) about ``c`` and the displacement of ``c`` (mm)."""
-    return np.concatenate([m.rotation_vector_rad(), m.apply(c[None, :])[0] - c])
+    return motion_vector(m, c, lever_mm=1.0)
 
 
 #: Parameter vectors (ω rad, t mm) are compared with ω scaled by this (mm per rad: a 5 cm lever).
-_SCALE = np.array([50.0, 50.0, 50.0, 1.0, 1.0, 1.0])
-
-
-def _anderson(ps: list[NDArray[np.float64]], gs: list[NDArray[np.float64]], *, memory: int = 3) -> NDArray[np.float64]:
-    """Anderson acceleration of the fixed-point iteration ``p ← G(p)`` (Walker & Ni 2011).
-
-    ``ps[k]`` the iterates, ``gs[k] = G(ps[k])``. With residuals ``f_k = g_k − p_k`` the next
-    iterate is ``g_k − ΔG γ``, ``γ`` minimising ``|f_k − ΔF γ|`` over the last ``memory``
-    differences; the extrapolation is capped at ten times the plain step.
-    """
-    g = gs[-1]
-    f = [gk - pk for pk, gk in zip(ps, gs, strict=True)]
-    k = len(f)
-    if k < 2:
-        return g
-    lo = max(0, k - 1 - memory)
-    d_f = np.stack([f[i + 1] - f[i] for i in range(lo, k - 1)], axis=1)
-    d_g = np.stack([gs[i + 1] - gs[i] for i in range(lo, k - 1)], axis=1)
-    gamma = np.linalg.lstsq(d_f, f[-1], rcond=1e-8)[0]
-    nxt = g - d_g @ gamma
-    cap = 10.0 * float(np.linalg.norm(f[-1])) + 1e-9
-    jump = nxt - g
-    n = float(np.linalg.norm(jump))
-    if n > cap:
-        nxt = g + jump * (cap / n)
-    return nxt
+_SCALE = np.array([LEVER_MM] * 3 + [1.0] * 3)
 
 
 def _delta(omega_rad: NDArray[np.float64], t_mm: NDArray[np.float64], c: NDArray[np.float64]) -> RigidMotion:
@@ -886,7 +862,7 @@ def estimate_projection_motion(
                 best = (residual, [RigidMotion.identity(), *(f.motion for f in fits)])
             history_p.append(vec)
             history_g.append(fitted)
-            vec = _anderson(history_p, history_g) if accelerate else fitted
+            vec = anderson(history_p, history_g) if accelerate else fitted
         new = [RigidMotion.identity()]
         for s in range(1, n_states):
             v = vec[6 * (s - 1) : 6 * s] / _SCALE

@@ -288,7 +288,7 @@ def realign(
     est_kw.update(method=method, refine=refine, threads=options.get("threads"))
 
     def vol(rec: Reconstruction) -> Volume:
-        return Volume(rec.image, rec.affine)
+        return rec.volume
 
     warned: set[str] = set()
 

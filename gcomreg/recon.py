@@ -63,6 +63,7 @@ from scipy import ndimage as ndi
 
 from gcomreg.compat import Unpack
 from gcomreg.errors import InputError, MethodWarning
+from gcomreg.fov import FieldOfView, acquisition_fov
 from gcomreg.geometry import ProjectionData, fwhm_to_sigma
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import slabs, thread_map
@@ -70,6 +71,7 @@ from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.projector import DEFAULT_KERNEL_TRUNCATE, SpectProjector, back_mixture, forward_mixture
 from gcomreg.resample import GAUSSIAN_SIGMA_VOX, interpolation_matrix, move_image, voxel_map
 from gcomreg.schedule import MotionSchedule
+from gcomreg.volume import Volume
 
 __all__ = [
     "DEW_K_DEFAULT",
@@ -488,6 +490,8 @@ class Reconstruction:
     ``image``: ``(n_u, n_u, n_v)`` float32, post-filtered if asked; ``affine``:
     ``geometry.image_affine()`` (voxel → world mm RAS+). ``subsets``: views per subset in
     visiting order. ``motion_states``: number of motion states modelled (0 for plain OSEM).
+    ``fov``: where the image was measured (:func:`gcomreg.fov.acquisition_fov`: the cylinder
+    every view sees, within the detector's axial extent).
     """
 
     image: NDArray[np.float32]
@@ -502,10 +506,16 @@ class Reconstruction:
     interp: str | None
     seconds_setup: float
     seconds_per_iteration: tuple[float, ...]
+    fov: FieldOfView | None = None
 
     @property
     def seconds(self) -> float:
         return self.seconds_setup + sum(self.seconds_per_iteration)
+
+    @property
+    def volume(self) -> Volume:
+        """The image as a :class:`~gcomreg.volume.Volume` with its affine and field of view."""
+        return Volume(self.image, self.affine, self.fov)
 
 
 class OsemKeywords(TypedDict, total=False):
@@ -669,6 +679,7 @@ def _run(
         interp=interp,
         seconds_setup=setup_s + res.seconds_setup,
         seconds_per_iteration=res.seconds_per_iteration,
+        fov=acquisition_fov(g),
     )
 
 

@@ -1,10 +1,13 @@
 """A plain, slow implementation of the GCOM search, kept as a cross-check (not used by gcomreg).
 
-Straight from Feng et al. (2006) sec. II.A: smooth with scipy.ndimage.gaussian_filter (zero
-outside the field of view), compute p_n = Σ x I^n / Σ I^n with explicit voxel coordinates,
-fit every triple of powers by SVD, move the unsmoothed moving image with trilinear
-interpolation on the full grid, and keep the lowest RMSD. Deliberately shares no code with
-gcomreg.estimate.gcom except the 3x3 SVD fit, which has its own test.
+Straight from Feng et al. (2006) sec. II.A, with gcomreg's field-of-view rules for images whose
+field of view is their grid box (docs/methods.md, "Truncation and the field of view"): smooth
+with scipy.ndimage.gaussian_filter normalised inside the grid (``G∗I / G∗1``: beyond the grid
+nothing was measured), compute p_n = Σ x I^n / Σ I^n with explicit voxel coordinates, fit every
+triple of powers by SVD, move the unsmoothed moving image with trilinear interpolation, and keep
+the lowest RMSD over the reference voxels whose moved position lies inside the moving grid.
+Deliberately shares no code with gcomreg.estimate.gcom except the 3x3 SVD fit, which has its
+own test.
 """
 
 from __future__ import annotations
@@ -18,8 +21,9 @@ from scipy import ndimage as ndi
 def plain_points(data, affine, *, sigma, n_powers=5):
     img = np.clip(np.asarray(data, dtype=np.float64), 0, None)
     if sigma > 0:
-        img = ndi.gaussian_filter(img, sigma, mode="constant", cval=0.0, truncate=4.0)
-        img = np.clip(img, 0, None)
+        num = ndi.gaussian_filter(img, sigma, mode="constant", cval=0.0, truncate=4.0)
+        den = ndi.gaussian_filter(np.ones_like(img), sigma, mode="constant", cval=0.0, truncate=4.0)
+        img = np.clip(num / den, 0, None)
     img = img / img.max()
     ijk = np.indices(img.shape).reshape(3, -1).T.astype(np.float64)
     world = ijk @ affine[:3, :3].T + affine[:3, 3]
@@ -45,11 +49,14 @@ def plain_fit(src, dst):
 def plain_rmsd(ref, ref_affine, mov, mov_affine, m):
     t = np.linalg.inv(mov_affine) @ m @ ref_affine
     moved = ndi.affine_transform(mov.astype(np.float64), t[:3, :3], offset=t[:3, 3], order=1, mode="constant", cval=0.0)
-    return float(np.sqrt(np.mean((moved - ref) ** 2)))
+    ijk = np.indices(ref.shape).reshape(3, -1).astype(np.float64)
+    to = t[:3, :3] @ ijk + t[:3, 3:4]
+    inside = np.all((to >= -1e-4) & (to <= np.array(mov.shape)[:, None] - 1 + 1e-4), axis=0).reshape(ref.shape)
+    return float(np.sqrt(np.mean((moved - ref)[inside] ** 2)))
 
 
 def plain_search(ref, ref_affine, mov, mov_affine, *, sigmas, n_powers=5):
-    """All (sigma, triple) candidates with their full-grid RMSD, best first."""
+    """All (sigma, triple) candidates with their RMSD over the overlap, best first."""
     out = []
     for s in sigmas:
         pr = plain_points(ref, ref_affine, sigma=s, n_powers=n_powers)

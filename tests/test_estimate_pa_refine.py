@@ -147,7 +147,10 @@ def test_refine_with_plain_rmsd_objective(true_motion, smooth_pair):
     ref, mov = smooth_pair
     start = RigidMotion.from_euler((0, 1.0, 0), translation_mm=(1.0, 0, 0)) @ true_motion
     res = refine_motion(ref, mov, start, sigma_vox=0.0, levels=(2, 1))
-    assert res.level_objectives[-1][1] == pytest.approx(res.rmsd_end)
+    # the levels minimise eq. (3) over the overlap with weights that taper at its edge; the
+    # reported RMSD is eq. (3) over the overlap itself, as the GCOM search scores it
+    assert res.rmsd_end <= res.rmsd_start
+    assert res.rmsd_end == pytest.approx(RmsdScorer(ref, mov).score(res.motion), rel=1e-6)
     err = motion_error(res.motion, true_motion, points_mm=object_points(ref), center_mm=(0, 0, 0))
     assert err.rotation_error_deg < 0.2
 

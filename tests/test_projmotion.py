@@ -20,7 +20,6 @@ from gcomreg.motion import RigidMotion, rotation_error_deg
 from gcomreg.phantoms import make_phantom
 from gcomreg.projector import SpectProjector
 from gcomreg.projmotion import (
-    _anderson,
     _center_of_mass,
     bin_projections,
     coarse_geometry,
@@ -108,27 +107,6 @@ def test_binned_projections_match_the_coarse_projector(tiny):
     # same counts scale; the shapes differ by the coarser sampling only
     assert coarse.sum() == pytest.approx(binned.sum(), rel=0.05)
     assert np.linalg.norm(coarse - binned) / np.linalg.norm(binned) < 0.15
-
-
-def test_anderson_solves_a_slow_linear_fixed_point():
-    rng = np.random.default_rng(3)
-    q, _ = np.linalg.qr(rng.normal(size=(6, 6)))
-    a = q @ np.diag([0.95, 0.9, 0.8, 0.5, 0.3, 0.1]) @ q.T  # contraction rates up to 0.95
-    fixed = rng.normal(size=6)
-
-    def g(p):
-        return fixed + a @ (p - fixed)
-
-    ps, gs = [np.zeros(6)], [g(np.zeros(6))]
-    for _ in range(8):
-        nxt = _anderson(ps, gs, memory=6)
-        ps.append(nxt)
-        gs.append(g(nxt))
-    plain = np.zeros(6)
-    for _ in range(9):
-        plain = g(plain)
-    assert np.linalg.norm(ps[-1] - fixed) < 0.02 * np.linalg.norm(fixed)
-    assert np.linalg.norm(plain - fixed) > 10 * np.linalg.norm(ps[-1] - fixed)
 
 
 # ---------------------------------------------------------------------- the fit

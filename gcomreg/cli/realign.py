@@ -25,7 +25,6 @@ from gcomreg.realign import (
     RealignRound,
     realign,
 )
-from gcomreg.volume import Volume
 
 
 def recon_paths(recon_dir: Path, projections: list[Path]) -> list[Path]:
@@ -165,7 +164,7 @@ def realign_cmd(
         ref_label, mov_labels = str(reference), [str(p) for p in moving]
         if kept:
             for path, rec in zip(kept, (res.reference, *res.moving), strict=True):
-                write_image(path, Volume(rec.image, rec.affine))
+                write_image(path, rec.volume)
             ref_label, mov_labels = str(kept[0]), [str(p) for p in kept[1:]]
         records = [
             estimate_record(e, index=k, moving=label, extra={"projections": str(proj), **e.details()})

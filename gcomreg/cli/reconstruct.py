@@ -13,7 +13,8 @@ import numpy as np
 from gcomreg.cli import options
 from gcomreg.cli.console import out_console, progress_bar
 from gcomreg.errors import FileFormatError, InputError
-from gcomreg.geometry import ProjectionData
+from gcomreg.fov import acquisition_fov
+from gcomreg.geometry import AcquisitionGeometry, ProjectionData
 from gcomreg.io.atomic import full_suffix, output_transaction
 from gcomreg.io.images import check_output, read_mu_map, read_projection_file, write_image
 from gcomreg.io.motionfile import MotionSet, match_motions, read_motion_file, read_motion_frame
@@ -89,13 +90,14 @@ def _check_output(output: Path, image_out: options.ImageOutput) -> None:
     check_output(output, image_format=image_out.image_format, overwrite=image_out.overwrite)
 
 
-def _saver(output: Path, every: int | None, affine: np.ndarray) -> Callable[[int, np.ndarray], None] | None:
+def _saver(output: Path, every: int | None, geometry: AcquisitionGeometry) -> Callable[[int, np.ndarray], None] | None:
     if every is None:
         return None
+    affine, fov = geometry.image_affine(), acquisition_fov(geometry)
 
     def save(iteration: int, image: np.ndarray) -> None:
         if iteration % every == 0:
-            write_image(iteration_path(output, iteration), Volume(image, affine))
+            write_image(iteration_path(output, iteration), Volume(image, affine, fov))
 
     return save
 
@@ -140,10 +142,10 @@ def _run_osem(
             **osem.kwargs(),
             postfilter_fwhm_mm=postfilter_mm,
             progress=bar,
-            callback=_saver(output, save_every, data.geometry.image_affine()),
+            callback=_saver(output, save_every, data.geometry),
             threads=threads,
         )
-        write_image(output, Volume(rec.image, rec.affine), **image_out.write_options())
+        write_image(output, rec.volume, **image_out.write_options())
     if not quiet:
         moved = f"; μ-map moved by {mu_moved_by}" if mu_moved_by is not None and mu is not None else ""
         out_console().print(_summary(rec, output) + moved, markup=False)

@@ -225,9 +225,15 @@ def weighted_moments(w: NDArray[np.floating], *, second: bool = False, threads: 
 
 
 def power_centroids(
-    image: NDArray[np.float32], n_powers: int, *, threads: int | None = None, chunk_planes: int = 4
+    image: NDArray[np.float32],
+    n_powers: int,
+    *,
+    weights: NDArray[np.float32] | None = None,
+    threads: int | None = None,
+    chunk_planes: int = 4,
 ) -> list[Moments]:
-    """Mass and centroid (voxel indices) of ``image**n`` for ``n = 1..n_powers``.
+    """Mass and centroid (voxel indices) of ``image**n`` for ``n = 1..n_powers`` (of
+    ``weights · image**n`` when ``weights`` are given: a support, 0–1 per voxel).
 
     ``image`` should be non-negative and scaled to a maximum of 1. The volume is walked in
     blocks of a few planes so that the successive powers of a block stay in cache; each
@@ -248,14 +254,16 @@ def power_centroids(
     def work(group: list[slice]) -> None:
         for s in group:
             b = image[s]
-            red[0, s] = (b.reshape(-1, nz) @ basis).reshape(s.stop - s.start, ny, 2)
+            wb = None if weights is None else weights[s]
+            red[0, s] = ((b if wb is None else b * wb).reshape(-1, nz) @ basis).reshape(s.stop - s.start, ny, 2)
             if n_powers == 1:
                 continue
             bh = np.where(b < SUBNORMAL_GUARD, np.float32(0), b)
             w = bh.copy()
             for n in range(1, n_powers):
                 np.multiply(w, bh, out=w)
-                red[n, s] = (w.reshape(-1, nz) @ basis).reshape(s.stop - s.start, ny, 2)
+                ww = w if wb is None else w * wb
+                red[n, s] = (ww.reshape(-1, nz) @ basis).reshape(s.stop - s.start, ny, 2)
 
     groups = [blocks[i::n_threads] for i in range(n_threads)]
     thread_map(work, groups, threads=n_threads)

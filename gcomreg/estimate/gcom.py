@@ -16,6 +16,18 @@ exhaustive winner: the tests require the choice's full-grid RMSD within 1 % of t
 candidates (against the plain search in ``tests/reference_gcom.py``); docs/benchmarks.md counts
 how often the choice differs over many noisy pairs ("GCOM search: pruning against scoring every
 candidate").
+
+Field of view (docs/methods.md, "Truncation and the field of view"): where a field of view cuts
+the object, the points of the two images are centroids of different parts of it and no longer
+move with it; the RMSD likewise counts content that moved out of view as a difference. So the
+RMSD is taken over the overlap (:class:`RmsdScorer`), presmoothing is normalised inside each
+field of view, and when the common support of the two fields of view leaves out part of either
+image's mass, the points are computed on that support (each image weighted by the part of its
+field of view whose counterpart lies in the other's) of the current choice, and the search is
+run again on that support for as long as the choice's RMSD over the overlap falls
+(``GcomResult.support_rounds``). A fixed-point iteration of one triple's points is not used: the
+points of a triple are often nearly collinear, so their rotation amplifies noise, and the RMSD
+criterion of the search is what keeps the paper's method stable.
 """
 
 from __future__ import annotations
@@ -28,11 +40,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from gcomreg.errors import InputError
 from gcomreg.estimate.common import (
-    SmoothingBank,
     nonnegative_weights,
     power_centroids,
     warn,
 )
+from gcomreg.estimate.overlap import FovSmoother, overlap_mask, support_weights, truncated_mass_fraction
 from gcomreg.motion import RigidMotion, fit_rigid
 from gcomreg.parallel import default_threads, thread_map
 from gcomreg.progress import Progress, progress_or_noop
@@ -59,6 +71,12 @@ KEEP_LATER_ROUNDS = 3
 NEAR_SYMMETRIC_VOX = 0.05
 #: The first scoring round uses the coarsest sub-lattice with at least this many voxels.
 MIN_COARSE_VOXELS = 32768
+#: The common-support rounds run when the support leaves out more than this share of an image's
+#: mass, go on while the choice's RMSD falls by more than SUPPORT_RMSD_RTOL (relative), and are
+#: at most SUPPORT_ROUNDS searches.
+SUPPORT_MASS_TOL = 1e-4
+SUPPORT_RMSD_RTOL = 1e-3
+SUPPORT_ROUNDS = 4
 
 
 def scoring_strides(shape: tuple[int, ...]) -> list[int]:
@@ -77,14 +95,17 @@ def scoring_strides(shape: tuple[int, ...]) -> list[int]:
     return [s for s in (4, 2, 1) if s <= first]
 
 
-def _powers_of(image: NDArray[np.float32], n_powers: int, threads: int) -> list[NDArray[np.float64]]:
-    """Index-space centroids of ``image**n`` for ``n = 1..n_powers`` (image max normalised to 1)."""
-    mx = float(image.max())
+def _powers_of(
+    image: NDArray[np.float32], n_powers: int, threads: int, weights: NDArray[np.float32] | None = None
+) -> list[NDArray[np.float64]]:
+    """Index-space centroids of ``image**n`` (times ``weights``, a support) for ``n = 1..n_powers``
+    (the image divided by its largest value on the support first)."""
+    mx = float(image.max() if weights is None else (image * weights).max())
     if mx <= 0:
-        raise InputError("an image has no positive voxel after presmoothing")
+        raise InputError("an image has no positive voxel after presmoothing (on the common support)")
     base = image * np.float32(1.0 / mx)
     out = []
-    for n, m in enumerate(power_centroids(base, n_powers, threads=threads), start=1):
+    for n, m in enumerate(power_centroids(base, n_powers, weights=weights, threads=threads), start=1):
         if m.mass <= 0:
             raise InputError(f"power {n} of an image underflows to zero; use fewer powers")
         out.append(m.mean_ijk)
@@ -100,9 +121,7 @@ def gcom_points(
     (this does not change the points, and keeps ``I**5`` in floating-point range).
     """
     w = nonnegative_weights(volume.data, name="input")
-    if sigma_vox > 0:
-        w = SmoothingBank(w, max_sigma_vox=sigma_vox, threads=threads).smooth(sigma_vox)
-        np.maximum(w, 0, out=w)
+    w = FovSmoother(w, volume, max_sigma_vox=sigma_vox, threads=threads).smooth(sigma_vox)
     n_threads = default_threads() if threads is None else threads
     return voxel_to_world(volume.affine, np.array(_powers_of(w, n_powers, n_threads)))
 
@@ -158,33 +177,38 @@ class GcomResult:
     n_scored_full: int = 0
     #: Presmoothed (non-negative) images kept on request: ``{("ref" | "mov", sigma_vox): image}``.
     smoothed: dict[tuple[str, float], NDArray[np.float32]] = field(default_factory=dict, repr=False)
+    #: Rounds of the common-support iteration (0: both fields of view hold the whole object).
+    support_rounds: int = 0
+    #: The largest share of an image's mass outside the common support at ``motion``.
+    truncated_fraction: float = 0.0
+    #: The search's choice on the whole images (None when the support iteration did not run):
+    #: its difference from ``motion`` is the truncation bias the iteration removed.
+    whole_image_motion: RigidMotion | None = None
 
 
 def _point_table(
     vol: Volume,
+    image: NDArray[np.float32],
     *,
     sigmas: tuple[float, ...],
     n_powers: int,
     threads: int,
-    name: str,
     progress: Progress,
-    stage_offset: float,
-    stage_span: float,
     keep: tuple[float, ...] = (),
+    weights: NDArray[np.float32] | None = None,
 ) -> tuple[dict[float, NDArray[np.float64]], dict[float, NDArray[np.float32]]]:
-    """GCOM points at every sigma, and the presmoothed images for the sigmas in ``keep``."""
-    w = nonnegative_weights(vol.data, name=name)
-    bank = SmoothingBank(w, max_sigma_vox=max(sigmas), threads=threads) if max(sigmas) > 0 else None
+    """GCOM points (world mm) at every sigma of ``image`` (non-negative, on ``vol``'s grid),
+    presmoothed inside ``vol``'s field of view and weighted by ``weights`` (a support) if given;
+    and the presmoothed images for the sigmas in ``keep``."""
+    smoother = FovSmoother(image, vol, max_sigma_vox=max(sigmas), threads=threads)
     table: dict[float, NDArray[np.float64]] = {}
     kept: dict[float, NDArray[np.float32]] = {}
     for i, s in enumerate(sigmas):
-        img = w if s <= 0 or bank is None else bank.smooth(s)
-        if s > 0:
-            np.maximum(img, 0, out=img)  # FFT round-off can leave tiny negatives
+        img = smoother.smooth(s)
         if s in keep:
             kept[s] = img
-        table[s] = voxel_to_world(vol.affine, np.array(_powers_of(img, n_powers, threads)))
-        progress("GCOM points", stage_offset + stage_span * (i + 1) / len(sigmas))
+        table[s] = voxel_to_world(vol.affine, np.array(_powers_of(img, n_powers, threads, weights)))
+        progress("GCOM points", (i + 1) / len(sigmas))
     return table, kept
 
 
@@ -212,11 +236,15 @@ def candidate_motions(
 
 
 class RmsdScorer:
-    """RMSD (eq. 3) between the reference and the moved moving image, on sub-lattices or the full grid.
+    """RMSD (eq. 3) between the reference and the moved moving image over the overlap, on
+    sub-lattices or the full grid.
 
     ``score(motion, stride)`` samples the full-resolution moving image at ``M·x`` for the
-    reference voxels ``x`` with indices divisible by ``stride``, so stride 1 is the exact
-    full-grid RMSD and larger strides are exact RMSDs over a regular subset of voxels.
+    reference voxels ``x`` with indices divisible by ``stride`` that both fields of view see
+    (:func:`gcomreg.estimate.overlap.overlap_mask`), and divides the sum of squares by their
+    number: stride 1 is the exact RMSD over the overlap, larger strides exact RMSDs over a
+    regular subset of it. With both images whole inside their grids this is eq. (3) over the
+    voxels whose moved position stays on the moving grid.
     """
 
     def __init__(self, reference: Volume, moving: Volume, *, interp: str = "linear", threads: int | None = None):
@@ -247,7 +275,10 @@ class RmsdScorer:
 
     def score(self, motion: RigidMotion, *, stride: int = 1, threads: int | None = None) -> float:
         moved = self.moved(motion, stride=stride, threads=threads)
-        d = moved - self._ref(stride)
+        valid = overlap_mask(self.reference, self.moving, motion, stride=stride)
+        if not valid.any():
+            return float("inf")
+        d = (moved - self._ref(stride))[valid]
         return float(np.sqrt(np.mean(np.square(d, dtype=np.float32), dtype=np.float64)))
 
     def score_many(self, motions: list[RigidMotion], *, stride: int) -> list[float]:
@@ -308,56 +339,74 @@ def estimate_gcom(
     n_threads = default_threads() if threads is None else threads
     prog = progress_or_noop(progress)
     prog("GCOM points", 0.0)
+    raw = (nonnegative_weights(reference.data, name="reference"), nonnegative_weights(moving.data, name="moving"))
+    vols = (reference, moving)
     # The two images are independent: one thread each (FFT and reductions single-threaded
     # inside), which uses two cores better than splitting every FFT in two.
     outer = min(2, n_threads)
     inner = max(1, n_threads // outer)
-    done = [0.0, 0.0]
 
-    def points_of(which: int) -> tuple[dict[float, NDArray[np.float64]], dict[float, NDArray[np.float32]]]:
-        vol, name = ((reference, "reference"), (moving, "moving"))[which]
+    def tables(
+        weights: tuple[NDArray[np.float32], NDArray[np.float32]] | None, keep: tuple[float, ...], stage: str
+    ) -> list[tuple[dict[float, NDArray[np.float64]], dict[float, NDArray[np.float32]]]]:
+        done = [0.0, 0.0]
 
-        def report(stage: str, fraction: float) -> None:
-            done[which] = fraction
-            prog(stage, 0.5 * (done[0] + done[1]))
+        def points_of(which: int) -> tuple[dict[float, NDArray[np.float64]], dict[float, NDArray[np.float32]]]:
+            def report(_: str, fraction: float) -> None:
+                done[which] = fraction
+                prog(stage, 0.5 * (done[0] + done[1]))
 
-        return _point_table(
-            vol,
-            sigmas=sig,
-            n_powers=n_powers,
-            threads=inner,
-            name=name,
-            progress=report,
-            stage_offset=0.0,
-            stage_span=1.0,
-            keep=tuple(keep_smoothed),
-        )
+            return _point_table(
+                vols[which],
+                raw[which],
+                sigmas=sig,
+                n_powers=n_powers,
+                threads=inner,
+                progress=report,
+                keep=keep,
+                weights=None if weights is None else weights[which],
+            )
 
-    (pref, kept_ref), (pmov, kept_mov) = thread_map(points_of, [0, 1], threads=outer)
+        return thread_map(points_of, [0, 1], threads=outer)
+
+    (pref, kept_ref), (pmov, kept_mov) = tables(None, tuple(keep_smoothed), "GCOM points")
     spread = max(float(np.linalg.norm(p - p[0], axis=1).max()) for p in pref.values())
     if spread < 1e-3 * float(reference.spacing_mm.min()):
         raise InputError(
             "all generalized centre-of-mass points coincide (a binary or constant object), so "
             "GCOM cannot fix a rotation; use --method pa"
         )
-    cands = candidate_motions(pref, pmov, points=points)
     scorer = RmsdScorer(reference, moving, interp=interp, threads=n_threads)
-    uniq = _dedupe(cands)
-    prog("scoring", 0.0)
     strides = [1] if exhaustive else scoring_strides(reference.shape)
-    table = dict(enumerate(uniq))
-    alive = list(table)
-    for si, stride in enumerate(strides):
-        values = scorer.score_many([table[i].motion for i in alive], stride=stride)
-        field_name = {1: "rmsd", 2: "rmsd_medium"}.get(stride, "rmsd_coarse")
-        for i, v in zip(alive, values, strict=True):
-            table[i] = replace(table[i], **{field_name: v})  # type: ignore[arg-type]
-        if stride != 1:
-            keep = KEEP_FIRST_ROUND if si == 0 else KEEP_LATER_ROUNDS
-            alive = [alive[j] for j in np.argsort(values, kind="stable")[:keep]]
-        prog("scoring", (si + 1) / len(strides))
-    finalists = [table[i] for i in alive]
+    table, finalists = _search(pref, pmov, scorer, points=points, strides=strides, progress=prog)
     best = min(finalists, key=lambda c: c.rmsd)
+    n_full = len(finalists)
+
+    def supports(m: RigidMotion) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        return support_weights(reference, moving, m), support_weights(moving, reference, m.inverse())
+
+    def lost_mass(w: tuple[NDArray[np.float32], NDArray[np.float32]]) -> float:
+        return max(truncated_mass_fraction(reference, w[0]), truncated_mass_fraction(moving, w[1]))
+
+    rounds = 0
+    whole: RigidMotion | None = None
+    w = supports(best.motion)
+    lost = lost_mass(w)
+    if lost > SUPPORT_MASS_TOL:
+        # The search again with every candidate's points on the common support of the current
+        # choice, as long as the choice's RMSD over the overlap falls (a descent: it ends).
+        whole = best.motion
+        for _ in range(SUPPORT_ROUNDS):
+            (pref_s, _), (pmov_s, _) = tables(w, (), "GCOM points (common support)")
+            table_s, finalists_s = _search(pref_s, pmov_s, scorer, points=points, strides=strides, progress=prog)
+            n_full += len(finalists_s)
+            rounds += 1
+            cand = min(finalists_s, key=lambda c: c.rmsd)
+            if not cand.rmsd < best.rmsd * (1.0 - SUPPORT_RMSD_RTOL):
+                break
+            best, pref, pmov, table = cand, pref_s, pmov_s, table_s
+            w = supports(best.motion)
+        lost = lost_mass(w)
     idx = [p - 1 for p in best.powers]
     cond = point_set_conditioning(pref[best.sigma_vox][idx])
     widest = max(
@@ -383,6 +432,35 @@ def estimate_gcom(
         conditioning_mm=cond,
         widest_conditioning_mm=widest,
         candidates=tuple(table.values()),
-        n_scored_full=len(finalists),
+        n_scored_full=n_full,
         smoothed={**{("ref", s): v for s, v in kept_ref.items()}, **{("mov", s): v for s, v in kept_mov.items()}},
+        support_rounds=rounds,
+        truncated_fraction=lost,
+        whole_image_motion=whole,
     )
+
+
+def _search(
+    pref: dict[float, NDArray[np.float64]],
+    pmov: dict[float, NDArray[np.float64]],
+    scorer: RmsdScorer,
+    *,
+    points: str,
+    strides: list[int],
+    progress: Progress,
+) -> tuple[dict[int, GcomCandidate], list[GcomCandidate]]:
+    """Score every distinct candidate, pruning on the sub-lattices: ``(table, finalists)``."""
+    uniq = _dedupe(candidate_motions(pref, pmov, points=points))
+    progress("scoring", 0.0)
+    table = dict(enumerate(uniq))
+    alive = list(table)
+    for si, stride in enumerate(strides):
+        values = scorer.score_many([table[i].motion for i in alive], stride=stride)
+        field_name = {1: "rmsd", 2: "rmsd_medium"}.get(stride, "rmsd_coarse")
+        for i, v in zip(alive, values, strict=True):
+            table[i] = replace(table[i], **{field_name: v})  # type: ignore[arg-type]
+        if stride != 1:
+            keep = KEEP_FIRST_ROUND if si == 0 else KEEP_LATER_ROUNDS
+            alive = [alive[j] for j in np.argsort(values, kind="stable")[:keep]]
+        progress("scoring", (si + 1) / len(strides))
+    return table, [table[i] for i in alive]

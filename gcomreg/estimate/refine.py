@@ -15,8 +15,18 @@ Parameterisation: the update ``M ← M ∘ Δ(ω, v)``, with ``Δ(ω, v)·x = R(
 For the warped image ``W(x) = moving(M·x)`` and its gradient ``h(x) = ∇W(x)`` on the
 reference grid, the Jacobian of ``W`` in ``(ω, v)`` at zero is ``[(x − c) × h, h]``.
 
-Guarantee: the returned motion never has a higher RMSD (eq. 3, the unsmoothed images, full
-grid) than the start. Because the presmoothed objective's minimum and eq. (3)'s minimum
+Field of view (docs/methods.md, "Truncation and the field of view"): only samples that both
+fields of view see enter the objective — a reference voxel ``x`` inside the reference's field
+of view whose moved position ``M·x`` lies inside the moving image's field of view and grid box
+(:func:`gcomreg.estimate.overlap.overlap_mask`; one layer is eroded from that set so that the
+gradient's finite differences stay inside it) — and the sum of squares is divided by their
+number, as ITK's and elastix's mean-squares metrics do. Presmoothing is normalised inside each
+image's field of view (:func:`gcomreg.estimate.overlap.smooth_in_fov`): content cut off by the
+edge of a field of view is missing, not zero.
+
+Guarantee: the returned motion never has a higher RMSD over the overlap (eq. 3 on the
+unsmoothed images, over the reference voxels both fields of view see at that motion, divided by
+their number) than the start. Because the presmoothed objective's minimum and eq. (3)'s minimum
 differ slightly (the interpolation bias above), a result whose eq. (3) RMSD came out higher
 than the start's is polished by minimising eq. (3) itself from there (``polished``); if even
 that does not beat the start, the start is returned (``improved`` false).
@@ -29,10 +39,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from gcomreg.estimate.common import (
-    SmoothingBank,
-    nonnegative_weights,
-)
+from gcomreg.estimate.common import nonnegative_weights
+from gcomreg.estimate.overlap import overlap_mask, overlap_weights, smooth_in_fov
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import default_threads, slabs, thread_map
 from gcomreg.progress import Progress, progress_or_noop
@@ -65,6 +73,10 @@ def default_levels(shape: tuple[int, ...]) -> tuple[int, ...]:
     return tuple(levels)
 
 
+#: Samples nearer the edge of a field of view than this many presmoothing sigmas are left out of
+#: a level's objective: the edge changes their smoothed values, differently in the two images.
+EDGE_MARGIN_SIGMAS = 2.0
+
 _MAX_ITER = {4: 25, 2: 15, 1: 10}
 _ROT_TOL_RAD = 2e-5  # stop when a step rotates by less than this ...
 _TRANS_TOL_MM = 2e-3  # ... and translates by less than this
@@ -77,18 +89,22 @@ class RefineResult:
     motion: RigidMotion
     start: RigidMotion
     sigma_vox: float
-    rmsd_start: float  # eq. (3), unsmoothed images, full grid
-    rmsd_end: float  # eq. (3) at ``motion``; never above rmsd_start
+    rmsd_start: float  # eq. (3), unsmoothed images, over the overlap at ``start``
+    rmsd_end: float  # eq. (3) over the overlap at ``motion``; never above rmsd_start
     level_objectives: tuple[tuple[float, float], ...]  # per level: objective on entry and on exit
     improved: bool  # rmsd_end < rmsd_start
     polished: bool  # a final eq. (3) minimisation was needed (see the module docstring)
     iterations: tuple[int, ...]  # per level (and the polish, if any)
     levels: tuple[int, ...]  # sub-lattice factors, coarse to fine
+    overlap_fraction: float = 1.0  # reference voxels both fields of view see at ``motion`` (share of the grid)
 
 
 @dataclass
 class _Level:
-    """One pyramid level: the reference on a sub-lattice, the moving image at full resolution."""
+    """One pyramid level: the reference on a sub-lattice, the moving image at full resolution.
+
+    ``reference``/``moving`` are the input volumes: their grids and fields of view decide which
+    samples count and how much (:func:`gcomreg.estimate.overlap.overlap_weights`)."""
 
     factor: int
     ref: NDArray[np.float32]  # presmoothed reference, every ``factor``-th voxel
@@ -96,6 +112,10 @@ class _Level:
     mov: NDArray[np.float32]  # presmoothed moving image, full grid
     mov_affine: NDArray[np.float64]
     arm: tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]  # world x, y, z − centre (mm)
+    reference: Volume
+    moving: Volume
+    margin_vox: float = 1.0  # samples nearer an edge than this (full-grid voxels) weigh 0
+    hard: bool = False  # the 0/1 overlap (margin 0) of the reported RMSD instead of soft weights
 
 
 def _scale_affine(affine: NDArray[np.float64], factor: int) -> NDArray[np.float64]:
@@ -105,11 +125,39 @@ def _scale_affine(affine: NDArray[np.float64], factor: int) -> NDArray[np.float6
     return a
 
 
-def _objective(level: _Level, motion: RigidMotion, interp: str, threads: int) -> tuple[float, NDArray[np.float32]]:
+@dataclass(frozen=True)
+class _Eval:
+    """The objective at one motion: weighted RMSD over the overlap, the warped image, the weights."""
+
+    cost: float
+    warped: NDArray[np.float32]
+    weights: NDArray[np.float32]
+
+
+def _objective(level: _Level, motion: RigidMotion, interp: str, threads: int) -> _Eval:
+    """``sqrt(Σ w (W − ref)² / Σ w)`` with ``w`` the overlap weights of the level (soft while
+    optimising, :func:`overlap_weights`; the 0/1 overlap for the reported RMSD)."""
     vm = voxel_map(reference_affine=level.ref_affine, moving_affine=level.mov_affine, motion=motion)
     w = resample(level.mov, vm, output_shape=level.ref.shape, interp=interp, threads=threads)
+    if level.hard:
+        weights = overlap_mask(
+            level.reference, level.moving, motion, shape=level.ref.shape, affine=level.ref_affine
+        ).astype(np.float32)
+    else:
+        weights = overlap_weights(
+            level.reference,
+            level.moving,
+            motion,
+            shape=level.ref.shape,
+            affine=level.ref_affine,
+            margin_vox=level.margin_vox,
+        )
+    total = float(weights.sum(dtype=np.float64))
+    if not total > 0:
+        return _Eval(float("inf"), w, weights)
     d = w - level.ref
-    return float(np.sqrt(np.mean(np.square(d, dtype=np.float32), dtype=np.float64))), w
+    d *= d
+    return _Eval(float(np.sqrt(float(np.vdot(weights.ravel(), d.ravel())) / total)), w, weights)
 
 
 def _arm(
@@ -125,14 +173,15 @@ def _arm(
     return out[0], out[1], out[2]
 
 
-def _normal_equations(
-    level: _Level, warped: NDArray[np.float32], threads: int
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """``H = JᵀJ`` and ``b = Jᵀr`` for the residual ``r = W − ref`` (6 parameters).
+def _normal_equations(level: _Level, ev: _Eval, threads: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``H = JᵀJ`` and ``b = Jᵀr`` over the valid samples, for the residual ``r = W − ref`` (6
+    parameters), both divided by the number of valid samples.
 
     The Jacobian rows are ``[(x − c) × h, h]`` with ``h`` the world-mm gradient of the warped
     image (central differences; one-sided at the grid's faces, as ``np.gradient``).
     """
+    warped = ev.warped
+    weights = ev.weights
     g = np.linalg.inv(level.ref_affine[:3, :3]).T.astype(np.float32)  # index gradient -> world gradient
     nx = warped.shape[0]
     ax, ay, az = level.arm
@@ -149,11 +198,17 @@ def _normal_equations(
         x, y, z = ax[s], ay[s], az[s]
         jac = np.stack([y * hz - z * hy, z * hx - x * hz, x * hy - y * hx, hx, hy, hz]).reshape(6, -1)
         r = (warped[s] - level.ref[s]).reshape(-1)
-        return (jac @ jac.T).astype(np.float64), (jac @ r).astype(np.float64)
+        v = weights[s].reshape(-1)
+        keep = v > 0
+        if not keep.all():
+            jac, r, v = jac[:, keep], r[keep], v[keep]
+        jw = jac * v
+        return (jw @ jac.T).astype(np.float64), (jw @ r).astype(np.float64)
 
     parts = thread_map(part, list(slabs(nx, threads)), threads=threads)
-    hess = np.sum([p[0] for p in parts], axis=0)
-    grad = np.sum([p[1] for p in parts], axis=0)
+    n = max(float(weights.sum(dtype=np.float64)), 1e-12)
+    hess = np.sum([p[0] for p in parts], axis=0) / n
+    grad = np.sum([p[1] for p in parts], axis=0) / n
     return hess, grad
 
 
@@ -165,12 +220,15 @@ def _optimise_level(
     level: _Level, start: RigidMotion, center: NDArray[np.float64], *, interp: str, threads: int, max_iter: int
 ) -> tuple[RigidMotion, float, float, int]:
     motion = start
-    cost, warped = _objective(level, motion, interp, threads)
+    ev = _objective(level, motion, interp, threads)
+    cost = ev.cost
     cost_start = cost
+    if not np.isfinite(cost):
+        return motion, cost_start, cost, 0
     lam = 1e-3
     it = 0
     for it in range(1, max_iter + 1):  # noqa: B007 - the count is returned
-        hess, grad = _normal_equations(level, warped, threads)
+        hess, grad = _normal_equations(level, ev, threads)
         accepted = False
         for _ in range(8):
             a = hess + lam * np.diag(np.diag(hess) + 1e-12 * np.trace(hess))
@@ -180,11 +238,11 @@ def _optimise_level(
                 lam *= 10
                 continue
             trial = _step(motion, delta, center)
-            tcost, twarped = _objective(level, trial, interp, threads)
-            if tcost < cost:
+            tev = _objective(level, trial, interp, threads)
+            if tev.cost < cost:
                 accepted = True
                 lam = max(lam / 3, 1e-7)
-                motion, cost, warped = trial, tcost, twarped
+                motion, cost, ev = trial, tev.cost, tev
                 break
             lam *= 4
         if not accepted:
@@ -230,37 +288,46 @@ def refine_motion(
         center_mm = center_of_mass_mm(reference.with_data(ref_raw), what="reference image")
     center = np.asarray(center_mm, dtype=float)
     smoothed: dict[tuple[str, float], NDArray[np.float32]] = dict(presmoothed or {})
-    banks: dict[str, SmoothingBank] = {}
-
-    def smooth(which: str, sigma: float) -> NDArray[np.float32]:
-        key = (which, sigma)
-        if key not in smoothed:
-            raw = ref_raw if which == "ref" else mov_raw
-            if sigma <= 0:
-                smoothed[key] = raw
-            else:
-                if which not in banks:
-                    banks[which] = SmoothingBank(raw, max_sigma_vox=max(level_sigma.values()), threads=n_threads)
-                smoothed[key] = banks[which].smooth(sigma)
-        return smoothed[key]
+    sources = {"ref": (ref_raw, reference), "mov": (mov_raw, moving)}
+    for which, (raw, vol) in sources.items():
+        need = tuple(sorted({sg for sg in level_sigma.values() if (which, sg) not in smoothed}))
+        if need:
+            for sg, img in smooth_in_fov(raw, vol, need, threads=n_threads).items():
+                smoothed[(which, sg)] = img
 
     def build(factor: int, sigma: float) -> _Level:
-        ref = smooth("ref", sigma)
+        ref = smoothed[("ref", sigma)]
         if factor > 1:
             ref = np.ascontiguousarray(ref[::factor, ::factor, ::factor])
         ra = _scale_affine(reference.affine, factor)
-        return _Level(factor, ref, ra, smooth("mov", sigma), moving.affine, _arm(ref.shape, ra, center))
+        return _Level(
+            factor,
+            ref,
+            ra,
+            smoothed[("mov", sigma)],
+            moving.affine,
+            _arm(ref.shape, ra, center),
+            reference,
+            moving,
+            margin_vox=max(1.0, EDGE_MARGIN_SIGMAS * sigma),
+        )
 
-    plain = _Level(
-        1,
-        np.asarray(reference.data, np.float32),
-        reference.affine,
-        np.asarray(moving.data, np.float32),
-        moving.affine,
-        _arm(reference.shape, reference.affine, center),
-    )
+    def plain(hard: bool) -> _Level:
+        return _Level(
+            1,
+            np.asarray(reference.data, np.float32),
+            reference.affine,
+            np.asarray(moving.data, np.float32),
+            moving.affine,
+            _arm(reference.shape, reference.affine, center),
+            reference,
+            moving,
+            hard=hard,
+        )
+
+    report = plain(True)  # eq. (3) over the overlap: what the guarantee is stated in
     if rmsd_start is None:
-        rmsd_start, _ = _objective(plain, start, interp, n_threads)
+        rmsd_start = _objective(report, start, interp, n_threads).cost
     motion = start
     iters = []
     objectives = []
@@ -271,18 +338,22 @@ def refine_motion(
         iters.append(it)
         objectives.append((c0, c1))
         prog("refine", (li + 1) / len(levels))
-    rmsd_end, _ = _objective(plain, motion, interp, n_threads)
+    end = _objective(report, motion, interp, n_threads)
+    rmsd_end = end.cost
     polished = False
     if rmsd_end > rmsd_start and sigma_vox > 0:
-        motion, c0, rmsd_end, it = _optimise_level(
-            plain, motion, center, interp=interp, threads=n_threads, max_iter=_MAX_ITER[1]
+        motion, c0, c1, it = _optimise_level(
+            plain(False), motion, center, interp=interp, threads=n_threads, max_iter=_MAX_ITER[1]
         )
         iters.append(it)
-        objectives.append((c0, rmsd_end))
+        objectives.append((c0, c1))
+        end = _objective(report, motion, interp, n_threads)
+        rmsd_end = end.cost
         polished = True
     improved = rmsd_end < rmsd_start
     if not improved:
         motion, rmsd_end = start, rmsd_start
+        end = _objective(report, motion, interp, n_threads)
     return RefineResult(
         motion=motion,
         start=start,
@@ -294,4 +365,5 @@ def refine_motion(
         polished=polished,
         iterations=tuple(iters),
         levels=levels,
+        overlap_fraction=float(end.weights.mean(dtype=np.float64)),
     )

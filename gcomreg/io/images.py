@@ -19,9 +19,11 @@ from typing import Any
 import numpy as np
 
 from gcomreg.errors import FileFormatError, InputError
+from gcomreg.fov import FieldOfView
 from gcomreg.geometry import AcquisitionGeometry, ProjectionData, check_mu_map_units
 from gcomreg.io import interfile
 from gcomreg.io.atomic import check_writable
+from gcomreg.io.fovfile import read_sidecar_fov, write_sidecar_fov
 from gcomreg.io.motionfile import SCHEMA as MOTION_SCHEMA
 from gcomreg.io.nifti import is_nifti_path, read_nifti_series, write_nifti
 from gcomreg.io.projections import (
@@ -36,6 +38,7 @@ __all__ = [
     "DICOM_OPTIONS",
     "check_output",
     "data_kind",
+    "read_fov_mask",
     "read_mu_map",
     "read_projection_file",
     "read_series",
@@ -64,7 +67,9 @@ def read_series(path: str | os.PathLike[str]) -> list[Volume]:
     """Every frame in an image file or DICOM folder (3-D → one frame, 4-D → one per frame)."""
     p = Path(path)
     if is_nifti_path(p):
-        return read_nifti_series(p)
+        frames = read_nifti_series(p)
+        fov = read_sidecar_fov(p)
+        return frames if fov is None else [f.with_fov(fov) for f in frames]
     if interfile.is_interfile_path(p) and not interfile.is_interfile_projection_path(p):
         return [interfile.read_interfile_volume(p)]
     if p.exists() and _dicom().is_dicom_path(p):
@@ -80,6 +85,22 @@ def read_volume(path: str | os.PathLike[str]) -> Volume:
     if len(frames) != 1:
         raise FileFormatError(f"{path}: expected a 3-D image, got {len(frames)} frames")
     return frames[0]
+
+
+def read_fov_mask(path: str | os.PathLike[str], volume: Volume | None = None) -> FieldOfView:
+    """A field of view from a mask image (``--fov``): its non-zero voxels, on the mask's own grid.
+
+    ``volume``, if given, is the image the mask belongs to: a mask that leaves none of its voxel
+    centres inside is refused.
+    """
+    mask_vol = read_volume(path)
+    mask = np.asarray(mask_vol.data) != 0
+    if not mask.any():
+        raise InputError(f"{path}: the field-of-view mask has no non-zero voxel")
+    fov = FieldOfView(mask=mask, mask_affine=mask_vol.affine)
+    if volume is not None and not fov.mask_on(volume.shape, volume.affine).any():
+        raise InputError(f"{path}: the field-of-view mask covers none of the image's voxels (another grid or frame?)")
+    return fov
 
 
 def read_mu_map(path: str | os.PathLike[str], geometry: AcquisitionGeometry) -> Volume:
@@ -137,13 +158,22 @@ def write_image(
     p = Path(path)
     fmt = _output_format(p, image_format)
     if fmt == "nifti":
-        return write_nifti(p, volumes)
+        out = write_nifti(p, volumes)
+        write_sidecar_fov(p, _common_fov(volumes))
+        return out
     if fmt == "interfile":
         vols = [volumes] if isinstance(volumes, Volume) else list(volumes)
         if len(vols) != 1:
             raise FileFormatError(f"{p}: a STIR .hv image holds one volume, got {len(vols)}")
         return interfile.write_stir_volume(p, vols[0])
     return _dicom().write_dicom_image(p, volumes, **options)
+
+
+def _common_fov(volumes: Volume | list[Volume]) -> FieldOfView | None:
+    """The field of view of a volume or of a series whose frames share one (else ``None``)."""
+    vols = [volumes] if isinstance(volumes, Volume) else list(volumes)
+    first = vols[0].fov if vols else None
+    return first if all(v.fov == first for v in vols) else None
 
 
 def check_output(
