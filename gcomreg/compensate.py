@@ -10,6 +10,13 @@ frames must be on one grid.
 Counts: the interpolations are normalised, so a rigid motion keeps the total counts of an object
 that stays inside the field of view (within about 0.5% for Gaussian and trilinear interpolation,
 tested); ``SumResult`` reports the totals before and after.
+
+Field of view (docs/conventions.md, "Field of view"): a reference voxel ``x`` is *covered* by
+frame ``k`` when ``M_k·x`` lies inside frame ``k``'s field of view and grid (one voxel inside,
+for the interpolations that read a 3x3x3 neighbourhood). Where every frame covers ``x`` the sum is
+the plain ``Σ_k frame_k(M_k·x)``; where only some do, it is their sum scaled by ``n / (number
+covering)``: what was not measured is not counted as zero activity. Outside the reference grid's
+own field of view the sum is 0, and the result carries that field of view.
 """
 
 from __future__ import annotations
@@ -21,11 +28,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcomreg.errors import InputError, MethodWarning
+from gcomreg.estimate.overlap import overlap_mask
 from gcomreg.motion import RigidMotion
 from gcomreg.resample import GAUSSIAN_SIGMA_VOX, INTERPOLATIONS, resample_onto
 from gcomreg.volume import Volume, check_same_grid
 
-__all__ = ["KEPT_COUNTS_WARN", "SumResult", "sum_frames", "warn_counts_outside"]
+__all__ = ["KEPT_COUNTS_WARN", "SumResult", "move_back", "sum_frames", "warn_counts_outside"]
 
 #: A moved frame (or motion state) that keeps less than this fraction of its counts inside the
 #: grid gets a warning: most of the object left the field of view, which a real patient motion
@@ -61,6 +69,7 @@ class SumResult:
     counts_moved: tuple[float, ...]  # Σ of each frame after moving it onto the reference grid
     compensated: bool
     interp: str
+    covered_by_all: float = 1.0  # share of the covered voxels that every frame covers
 
     @property
     def count_change(self) -> float:
@@ -95,24 +104,48 @@ def sum_frames(
     for k, f in enumerate(frames):
         check_same_grid(grid, f, what=f"reference grid and frame {k}")
     total: NDArray[np.float64] = np.zeros(grid.shape, dtype=np.float64)
+    cover = np.zeros(grid.shape, dtype=np.float64)
     counts_in, counts_moved = [], []
     for k, f in enumerate(frames):
         m = motions[k] if motions is not None else None
-        if m is None or m.allclose(RigidMotion.identity(), atol=1e-12):
-            moved = f.data
-        else:
-            moved = resample_onto(
-                f, grid, motion=m, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox, threads=threads
-            )
+        moved, covered = move_back(f, grid, m, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox, threads=threads)
         counts_in.append(float(f.data.sum(dtype=np.float64)))
         counts_moved.append(float(moved.sum(dtype=np.float64)))
         if m is not None:
             warn_counts_outside(f"frame {k}", counts_in[-1], counts_moved[-1], m)
         total += moved
+        cover += covered
+    n = len(frames)
+    partial = (cover > 0) & (cover < n)
+    total[partial] *= n / cover[partial]
     return SumResult(
         image=grid.with_data(total.astype(np.float32)),
         counts_in=tuple(counts_in),
         counts_moved=tuple(counts_moved),
         compensated=motions is not None,
         interp=interp,
+        covered_by_all=float(np.count_nonzero(cover == n)) / max(float(np.count_nonzero(cover)), 1.0),
     )
+
+
+def move_back(
+    frame: Volume,
+    grid: Volume,
+    motion: RigidMotion | None,
+    *,
+    interp: str = "gaussian",
+    gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
+    threads: int | None = None,
+) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+    """``frame`` moved back onto ``grid`` (sampled at ``M·x``; ``None``: as it is) and the voxels of
+    ``grid`` it covers (module docstring, "Field of view"); the moved image is 0 elsewhere."""
+    m = RigidMotion.identity() if motion is None else motion
+    if m.allclose(RigidMotion.identity(), atol=1e-12):
+        moved = np.asarray(frame.data, dtype=np.float32)
+    else:
+        moved = resample_onto(
+            frame, grid, motion=m, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox, threads=threads
+        )
+    margin = 0.0 if interp in ("nearest", "linear") else 1.0
+    covered = overlap_mask(grid, frame, m, margin_vox=margin)
+    return np.where(covered, moved, np.float32(0)), covered

@@ -6,6 +6,8 @@
   the mean voxel value of the reference image, ``rmsd · N / Σ_i I_i(t)``. Dimensionless; it
   compares noise levels with different total counts (a fraction, not percent).
 * ``rmse`` — the paper's Table III: the RMSD between an image and a truth image.
+* ``image_rmsd`` — the RMSD of two images on one grid over the voxels both fields of view hold
+  (:func:`fov_intersection`; docs/conventions.md, "Field of view"), and its relative value.
 * motion errors — estimate against truth: per-axis translation (mm) and Euler angles (deg), the
   angle of the residual rotation, and the mean displacement (mm) over the object's voxels.
 """
@@ -18,8 +20,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
+from gcomreg.volume import Volume, check_same_grid
 
-__all__ = ["MotionError", "motion_error", "relative_rmsd", "rmsd", "rmse"]
+__all__ = ["MotionError", "fov_intersection", "image_rmsd", "motion_error", "relative_rmsd", "rmsd", "rmse"]
 
 
 def rmsd(a: NDArray[np.floating], b: NDArray[np.floating]) -> float:
@@ -41,6 +44,29 @@ def relative_rmsd(rmsd_value: float, reference: NDArray[np.floating]) -> float:
 def rmse(image: NDArray[np.floating], truth: NDArray[np.floating]) -> float:
     """Root-mean-square error of ``image`` against ``truth`` (the paper's Table III)."""
     return rmsd(image, truth)
+
+
+def fov_intersection(a: Volume, b: Volume) -> NDArray[np.bool_] | None:
+    """The voxels of two images on one grid that both fields of view hold (``None``: every voxel,
+    both fields of view being the grid box)."""
+    check_same_grid(a, b, what="images")
+    if (a.fov is None or a.fov.is_unbounded) and (b.fov is None or b.fov.is_unbounded):
+        return None
+    return a.fov_mask() & b.fov_mask()
+
+
+def image_rmsd(image: Volume, reference: Volume, *, mask: NDArray[np.bool_] | None = None) -> tuple[float, float]:
+    """``(RMSD, relative RMSD)`` of ``image`` against ``reference`` (eq. 3; with a truth image as
+    reference, the RMSE of Table III) over the voxels both fields of view hold, and only those
+    in ``mask`` if given. The relative value divides by the reference's mean over those voxels."""
+    sel = fov_intersection(image, reference)
+    if mask is not None:
+        sel = mask if sel is None else sel & mask
+    a, b = (image.data, reference.data) if sel is None else (image.data[sel], reference.data[sel])
+    if a.size == 0:
+        return float("nan"), float("nan")
+    e = rmsd(a, b)
+    return e, relative_rmsd(e, b)
 
 
 @dataclass(frozen=True)

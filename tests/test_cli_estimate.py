@@ -154,7 +154,8 @@ def test_warnings_are_one_line_each(pair, capsys, smooth_pair):
     )
     assert code == 0
     warn = [ln for ln in err.splitlines() if ln.startswith("Warning:")]
-    assert warn and "edge of the field of view" in warn[0]
+    assert any("edge of the field of view" in w for w in warn)
+    assert len(warn) == len(set(warn))
 
 
 @pytest.mark.slow

@@ -30,7 +30,7 @@ from gcomreg.io.frames import FrameRef
 from gcomreg.io.images import read_series, read_volume
 from gcomreg.io.motionfile import MotionSet, match_motions, read_motion_file
 from gcomreg.io.tables import save_figure, write_table
-from gcomreg.metrics import motion_error, relative_rmsd, rmsd
+from gcomreg.metrics import fov_intersection, image_rmsd, motion_error
 from gcomreg.motion import RigidMotion
 from gcomreg.report.tables import ResultTable
 from gcomreg.volume import Volume, check_same_grid, grid_points_mm
@@ -98,18 +98,20 @@ def compare() -> None:
 @click.argument("reference", type=options.PATH)
 @click.argument("images", nargs=-1, required=True, type=options.PATH)
 @options.path_option("--mask", "Restrict the comparison to voxels where this image is > 0 (e.g. a heart label image).")
+@options.fov_option
 @click.option("--title", default="RMSD against the reference (eq. 3)", show_default=True)
 @table_outputs
 def compare_images(
     reference: Path,
     images: tuple[Path, ...],
     mask: Path | None,
+    fov: tuple[Path, Path] | None,
     title: str,
     tables: TableOutput,
 ) -> None:
     """RMSD (paper eq. 3) of each IMAGE against REFERENCE, and the relative RMSD (RMSD divided by
     the reference's mean voxel value). With a truth image as REFERENCE this is the paper's RMSE
-    (Table III)."""
+    (Table III). Only voxels that both fields of view hold count (and those of --mask)."""
     ref = read_volume(reference)
     sel = None
     if mask is not None:
@@ -118,21 +120,27 @@ def compare_images(
         sel = m.data > 0
         if not sel.any():
             raise InputError(f"{mask}: the mask selects no voxel")
+    frames = labelled_frames(images)
+    ref, moved = options.fov_masks(fov, ref, [img for _, img in frames])
     rows = []
-    for name, img in labelled_frames(images):
+    for (name, _), img in zip(frames, moved, strict=True):
         try:
             check_same_grid(ref, img, what=f"reference and {name}")
         except InputError as exc:
             raise InputError(f"{exc}; compare images on one grid") from exc
-        a, b = (ref.data, img.data) if sel is None else (ref.data[sel], img.data[sel])
-        r = rmsd(b, a)
-        rows.append((name, r, relative_rmsd(r, a), float(b.mean()), float(img.data.sum(dtype=np.float64))))
+        r, rel = image_rmsd(img, ref, mask=sel)
+        both = fov_intersection(img, ref)
+        keep = sel if both is None else (both if sel is None else both & sel)
+        b = img.data if keep is None else img.data[keep]
+        rows.append((name, r, rel, float(b.mean()) if b.size else float("nan"), float(img.data.sum(dtype=np.float64))))
     table = ResultTable(
         title=title,
         columns=("image", "RMSD", "relative RMSD", "mean (per voxel)", "total counts"),
         rows=tuple(rows),
         notes=(
-            f"reference: {reference.name}" + (f"; voxels where {mask.name} > 0" if mask else ""),
+            f"reference: {reference.name}"
+            + (f"; voxels where {mask.name} > 0" if mask else "")
+            + "; voxels inside both fields of view",
             "relative RMSD = RMSD / mean reference voxel value (dimensionless)",
         ),
     )

@@ -80,6 +80,7 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
 @options.setting(
     "--interp", click.Choice(["linear", "cubic"]), "linear", "Interpolation used to move the moving image for the RMSD."
 )
+@options.fov_option
 @options.threads_option
 @options.quiet_option
 @options.all_or_nothing("output", "itk_out", "elastix_out")  # checked now, renamed into place together at the end
@@ -92,6 +93,7 @@ def estimate(
     elastix_out: Path | None,
     points: str,
     interp: str,
+    fov: tuple[Path, Path] | None,
     threads: int | None,
     quiet: bool,
 ) -> None:
@@ -133,6 +135,8 @@ def estimate(
             )
         )
         pairs = [(str(FrameRef(str(reference), k)), k, vol) for k, vol in enumerate(frames) if k > 0]
+    ref, moved = options.fov_masks(fov, ref, [vol for _, _, vol in pairs])
+    pairs = [(label, index, vol) for (label, index, _), vol in zip(pairs, moved, strict=True)]
     results: list[tuple[str, Estimate]] = []
     with progress_bar(enabled=not quiet) as bar:
         for label, index, vol in pairs:

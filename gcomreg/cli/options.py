@@ -51,6 +51,8 @@ __all__ = [
     "bundle",
     "estimation_options",
     "format_option",
+    "fov_masks",
+    "fov_option",
     "image_output_options",
     "image_write_options",
     "keyword_arguments",
@@ -104,6 +106,42 @@ def setting(decl: str, kind: click.ParamType, default: Any, help: str, *, name: 
     parameter's name where it is not the option's."""
     decls = (decl,) if name is None else (decl, name)
     return click.option(*decls, type=kind, default=default, show_default=True, help=help)
+
+
+def _fov_paths(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[Path, Path] | None:
+    if value is None:
+        return None
+    parts = [p for p in value.split(",") if p]
+    if not 1 <= len(parts) <= 2:
+        raise click.BadParameter("give REF_MASK or REF_MASK,MOV_MASK (one or two mask images)", ctx, param)
+    return Path(parts[0]), Path(parts[-1])
+
+
+#: ``--fov REF_MASK[,MOV_MASK]`` (parameter ``fov``: ``(reference mask, moving mask)`` paths or
+#: ``None``): where the images were measured, for inputs that do not carry it (docs/conventions.md,
+#: "Field of view"). One mask serves both images (one scanner, the patient moved in it).
+fov_option = click.option(
+    "--fov",
+    "fov",
+    metavar="REF_MASK[,MOV_MASK]",
+    callback=_fov_paths,
+    default=None,
+    help="Field-of-view masks (non-zero: measured) for the reference and the moving images; one mask serves "
+    "both [default: each image's own field of view: its sidecar or DICOM Reconstruction Diameter, else its "
+    "grid box].",
+)
+
+
+def fov_masks(fov: tuple[Path, Path] | None, reference: Any, moving: list[Any]) -> tuple[Any, list[Any]]:
+    """The reference and moving volumes with the ``--fov`` masks as their fields of view (unchanged
+    when ``fov`` is ``None``)."""
+    if fov is None:
+        return reference, moving
+    from gcomreg.io.images import read_fov_mask
+
+    ref_fov = read_fov_mask(fov[0], reference)
+    mov_fov = ref_fov if fov[1] == fov[0] else read_fov_mask(fov[1], moving[0] if moving else None)
+    return reference.with_fov(ref_fov), [m.with_fov(mov_fov) for m in moving]
 
 
 #: ``-q/--quiet`` (parameter ``quiet``): results go to files only; errors and warnings still show.

@@ -48,6 +48,7 @@ def load_frames(paths: tuple[Path, ...]) -> tuple[list[FrameRef], list[Volume]]:
 )
 @click.option("--no-compensation", is_flag=True, help="Sum the frames as they are (the uncompensated sum).")
 @options.path_option("--reference", "Image whose grid the sum is on (default: the first frame's grid).")
+@options.fov_option
 @options.threads_option
 @options.quiet_option
 @options.image_output_options
@@ -59,6 +60,7 @@ def sum_command(
     gaussian_sigma: float,
     no_compensation: bool,
     reference: Path | None,
+    fov: tuple[Path, Path] | None,
     threads: int | None,
     quiet: bool,
     image_out: options.ImageOutput,
@@ -66,7 +68,9 @@ def sum_command(
     """Sum FRAMES on the reference grid, each moved back by its motion (paper Figs. 1, 3, 6).
 
     A 4-D file counts as its frames (path#0, path#1, ...). Each frame is matched to the motion
-    file's frame that names it (the motion file's reference gets the identity).
+    file's frame that names it (the motion file's reference gets the identity). Where a frame's
+    field of view does not cover a voxel after its move, the sum there is scaled from the frames
+    that do (what was not measured is not zero activity).
 
     \b
     Examples:
@@ -79,6 +83,12 @@ def sum_command(
     check_output(output, image_format=image_out.image_format, overwrite=image_out.overwrite)
     labels, vols = load_frames(frames)
     grid = read_volume(reference) if reference is not None else None
+    if fov is not None:  # REF_MASK: the sum's grid (the first frame's without --reference); MOV_MASK: the frames
+        if grid is not None:
+            grid, vols = options.fov_masks(fov, grid, vols)
+        else:
+            first, rest = options.fov_masks(fov, vols[0], vols[1:])
+            vols = [first, *rest]
     motions = None
     if not no_compensation:
         assert motion_file is not None

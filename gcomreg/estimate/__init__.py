@@ -20,14 +20,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.estimate.common import check_pair, nonnegative_weights
+from gcomreg.estimate.common import check_pair, nonnegative_weights, warn
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, GcomResult, RmsdScorer, estimate_gcom, point_set_spread
+from gcomreg.estimate.overlap import EDGE_WARN_FRACTION, edge_fraction
 from gcomreg.estimate.principal_axes import PaResult, estimate_principal_axes
 from gcomreg.estimate.refine import RefineResult, refine_motion, refine_presmoothing
-from gcomreg.metrics import relative_rmsd, rmsd
-from gcomreg.motion import RigidMotion
+from gcomreg.metrics import relative_rmsd
+from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
 from gcomreg.progress import Progress
-from gcomreg.volume import Volume, center_of_mass_mm
+from gcomreg.volume import Volume, center_of_mass_mm, grid_points_mm
 
 __all__ = ["METHODS", "Estimate", "EstimationKeywords", "estimate_motion"]
 
@@ -82,6 +83,8 @@ class Estimate:
                 "spread_mm": point_set_spread(self.gcom.points_reference_mm[[p - 1 for p in self.gcom.powers]]),
                 "candidates": len(self.gcom.candidates),
                 "scored_full_grid": self.gcom.n_scored_full,
+                "support_rounds": self.gcom.support_rounds,
+                "truncated_fraction": self.gcom.truncated_fraction,
             }
         if self.pa is not None:
             d["pa"] = {
@@ -89,6 +92,8 @@ class Estimate:
                 "center_moving_mm": self.pa.moving_axes.center_mm.tolist(),
                 "eigenvalues_reference_mm2": self.pa.reference_axes.eigenvalues_mm2.tolist(),
                 "eigenvalues_moving_mm2": self.pa.moving_axes.eigenvalues_mm2.tolist(),
+                "support_rounds": self.pa.support_rounds,
+                "truncated_fraction": self.pa.truncated_fraction,
             }
         if self.refine is not None:
             r = self.refine
@@ -102,6 +107,7 @@ class Estimate:
                 "levels": list(r.levels),
                 "iterations": list(r.iterations),
                 "start_matrix": r.start.matrix.tolist(),
+                "overlap_fraction": r.overlap_fraction,
             }
         if self.warnings:
             d["warnings"] = list(self.warnings)
@@ -176,8 +182,8 @@ def estimate_motion(
             rmsd_final = gres.rmsd
         else:
             rmsd_final = scorer.score(motion)
-        same_grid = reference.shape == moving.shape and np.allclose(reference.affine, moving.affine, atol=1e-9)
-        rmsd_unmoved = rmsd(reference.data, moving.data) if same_grid else scorer.score(RigidMotion.identity())
+        rmsd_unmoved = scorer.score(RigidMotion.identity())
+        _warn_if_cut(reference, moving, gres=gres, pres=pres)
     msgs = []
     for w in caught:
         if issubclass(w.category, MethodWarning):
@@ -196,3 +202,36 @@ def estimate_motion(
         refine=rres,
         warnings=tuple(dict.fromkeys(msgs)),
     )
+
+
+def _warn_if_cut(reference: Volume, moving: Volume, *, gres: GcomResult | None, pres: PaResult | None) -> None:
+    """Warn when a field of view cuts the object, with the bias the overlap rules removed.
+
+    The bias is the difference between the estimate from the whole images and the one on the
+    common support (rotation angle, and mean displacement over the reference object's voxels):
+    what a method that ignores the field of view would have got wrong, as far as the
+    common-support rounds can tell."""
+    cut = [
+        (name, f)
+        for name, v in (("reference", reference), ("moving", moving))
+        if (f := edge_fraction(v)) > EDGE_WARN_FRACTION
+    ]
+    if not cut:
+        return
+    where = " and ".join(f"the {name} image ({100 * f:.0f}% of its maximum on the edge)" for name, f in cut)
+    msg = (
+        f"the edge of the field of view cuts the object in {where}: the estimate uses only what both "
+        "fields of view see (the overlap; GCOM points and principal axes on the common support)"
+    )
+    for res, label in ((gres, "GCOM"), (pres, "principal-axes")):
+        whole = None if res is None else res.whole_image_motion
+        if res is None or whole is None:
+            continue
+        d = reference.data
+        pts = grid_points_mm(reference, d > 0.05 * float(d.max()))
+        msg += (
+            f"; the whole-image {label} estimate was {rotation_error_deg(whole, res.motion):.2g}° / "
+            f"{mean_displacement_mm(whole, res.motion, pts):.2g} mm away from it (the truncation bias removed, "
+            f"{res.support_rounds} common-support rounds)"
+        )
+    warn(msg)

@@ -44,9 +44,11 @@ def check_pair(reference: Volume, moving: Volume, *, names: tuple[str, str] = ("
     * all-zero (or all-negative) image → :class:`InputError`;
     * voxel sizes that differ → :class:`InputError` (presmoothing sigmas are in voxels);
       different shapes, positions and orientations are fine (everything is in world mm and
-      the moving image is resampled onto the reference grid);
-    * an object touching the border of the field of view → warning (the support changes with
-      motion, so the generalized centre-of-mass points no longer move exactly with the object).
+      the moving image is resampled onto the reference grid).
+
+    An object cut by the edge of a field of view is not refused: the estimators use what both
+    fields of view see (:mod:`gcomreg.estimate.overlap`), and :func:`gcomreg.estimate.estimate_motion`
+    warns with the size of the bias that removed.
     """
     for vol, name in zip((reference, moving), names, strict=True):
         if not np.any(vol.data > 0):
@@ -57,27 +59,10 @@ def check_pair(reference: Volume, moving: Volume, *, names: tuple[str, str] = ("
             f"the {names[0]} and {names[1]} images have different voxel sizes "
             f"({_fmt(sr)} mm vs {_fmt(sm)} mm); resample one onto the other's voxel size first"
         )
-    for vol, name in zip((reference, moving), names, strict=True):
-        frac = border_fraction(vol.data)
-        if frac > 0.05:
-            warn(
-                f"the {name} image reaches the edge of the field of view (border voxels up to "
-                f"{100 * frac:.0f}% of the maximum): the object's support changes as it moves, "
-                "so centre-of-mass points and principal axes are biased"
-            )
 
 
 def _fmt(v: NDArray[np.float64]) -> str:
     return " x ".join(f"{x:.4g}" for x in v)
-
-
-def border_fraction(data: NDArray[np.floating]) -> float:
-    """Largest value on the six faces of the grid, as a fraction of the image maximum."""
-    mx = float(data.max())
-    if mx <= 0:
-        return 0.0
-    faces = (data[0], data[-1], data[:, 0], data[:, -1], data[:, :, 0], data[:, :, -1])
-    return max(float(f.max()) for f in faces) / mx
 
 
 def nonnegative_weights(data: NDArray[np.floating], *, name: str) -> NDArray[np.float32]:

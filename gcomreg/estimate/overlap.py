@@ -31,7 +31,9 @@ from gcomreg.motion import RigidMotion
 from gcomreg.volume import Volume
 
 __all__ = [
+    "EDGE_WARN_FRACTION",
     "FovSmoother",
+    "edge_fraction",
     "fov_is_box",
     "overlap_mask",
     "overlap_weights",
@@ -39,6 +41,24 @@ __all__ = [
     "support_weights",
     "truncated_mass_fraction",
 ]
+
+
+#: An image whose values on the edge of its field of view reach this fraction of its maximum is
+#: cut by it (the estimators then warn, with the size of the bias the overlap rules removed).
+EDGE_WARN_FRACTION = 0.05
+
+
+def edge_fraction(volume: Volume) -> float:
+    """Largest value on the edge of the image's field of view (its outermost layer of voxels:
+    the grid's six faces, and the boundary of a cylinder, axial range or mask), as a fraction of
+    the largest value inside it."""
+    inside = volume.fov_mask()
+    d = np.where(inside, volume.data, np.float32(0))
+    mx = float(d.max())
+    if mx <= 0:
+        return 0.0
+    edge = inside & ~ndi.binary_erosion(inside, border_value=0)
+    return float(d[edge].max()) / mx if edge.any() else 0.0
 
 
 def fov_is_box(volume: Volume) -> bool:

@@ -18,7 +18,7 @@ from gcomreg.io.atomic import atomic_write_text
 from gcomreg.io.images import read_volume
 from gcomreg.io.motionfile import MotionRecord, _jsonable, read_motion_file
 from gcomreg.io.tables import save_figure
-from gcomreg.metrics import motion_error, relative_rmsd, rmsd
+from gcomreg.metrics import image_rmsd, motion_error
 from gcomreg.motion import RigidMotion
 from gcomreg.studies.replicates import Column, brief, labelled
 from gcomreg.volume import Volume, grid_points_mm
@@ -166,10 +166,10 @@ def estimate_row(
 
 
 def image_rmse(image: Volume, truth: Volume) -> tuple[float, float]:
-    """RMSE of an image against a truth image (paper Table III) and the relative RMSE
-    (RMSE divided by the truth's mean voxel value, "scaled by counts")."""
-    e = rmsd(image.data, truth.data)
-    return e, relative_rmsd(e, truth.data)
+    """RMSE of an image against a truth image (paper Table III) and the relative RMSE (RMSE
+    divided by the truth's mean voxel value, "scaled by counts"), over the voxels both fields of
+    view hold (:func:`gcomreg.metrics.image_rmsd`)."""
+    return image_rmsd(image, truth)
 
 
 #: The error measure of each kind of image :func:`image_errors` compares.
