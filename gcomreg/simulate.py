@@ -25,6 +25,16 @@ Counts (docs/phantoms.md, "Counts")
 Both scale the expected projections exactly; Poisson noise is then drawn with
 ``numpy.random.default_rng(seed)``, one draw per energy window in window order.
 
+Fields of view smaller than the body (beyond the paper)
+-------------------------------------------------------
+A camera's field of view cuts the torso: ``measured=(n_u, n_v)`` keeps only the central
+``n_u × n_v`` bins of the detector the object was projected onto. The states are evaluated and
+projected on the full grid, so the body continues beyond the cut: its attenuation acts on the
+measured bins and its activity outside the field of view reaches them through the collimator
+blur and the scatter, as a camera sees them; the measured data and the reconstruction grid
+(``n_u × n_u × n_v``) then hold only the cut (:func:`measured_detector`, :func:`crop_detector`).
+Counts (``counts_heart``, ``counts_total``) are those of the measured bins.
+
 Scatter (beyond the paper)
 --------------------------
 The photopeak's scatter is ``S = SF · G ⊗ P``: the primary projections ``P`` of each view
@@ -48,8 +58,8 @@ from __future__ import annotations
 import hashlib
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
-from typing import Literal, Protocol, TypedDict, cast
+from dataclasses import dataclass, field, replace
+from typing import Literal, Protocol, TypedDict, TypeVar, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -91,9 +101,11 @@ __all__ = [
     "center_of_mass_mm",
     "check_orbit_clearance",
     "counts_scale",
+    "crop_detector",
     "forward_model",
     "fresh_seed",
     "geometry_for_image",
+    "measured_detector",
     "orbit_schedule",
     "phantom_geometry",
     "poisson_counts",
@@ -112,6 +124,8 @@ __all__ = [
     "unique_state_names",
     "window_expectations",
 ]
+
+_F = TypeVar("_F", bound=np.floating)
 
 #: The paper's scatter window: 5 % wide at 120 keV.
 LOWER_SCATTER_WINDOW = EnergyWindow("scatter_lower", 120.0, 6.0)
@@ -521,6 +535,41 @@ def window_expectations(
     return out
 
 
+def measured_detector(
+    n_bins: int, bin_mm: float, *, axial_fov_mm: float | None = None, transaxial_fov_mm: float | None = None
+) -> tuple[int, int]:
+    """``(n_u, n_v)`` of the central part of an ``n_bins × n_bins`` detector (bins of ``bin_mm``)
+    that a field of view ``transaxial_fov_mm × axial_fov_mm`` wide measures (``None``: all of it).
+
+    Each count keeps the parity of ``n_bins`` (the bins and the image grid stay centred on the
+    rotation axis), rounds to the nearest such count, and is at least 2 (or 1 for an odd grid)."""
+
+    def count(fov_mm: float | None, what: str) -> int:
+        if fov_mm is None:
+            return n_bins
+        if not (math.isfinite(fov_mm) and fov_mm > 0):
+            raise InputError(f"the {what} field of view must be a positive number of mm, got {fov_mm!r}")
+        drop = max(0, round((n_bins * bin_mm - fov_mm) / (2.0 * bin_mm)))
+        return max(n_bins - 2 * drop, 2 - n_bins % 2)
+
+    return count(transaxial_fov_mm, "transaxial"), count(axial_fov_mm, "axial")
+
+
+def crop_detector(
+    projections: NDArray[_F], geometry: AcquisitionGeometry, *, n_u: int, n_v: int
+) -> tuple[NDArray[_F], AcquisitionGeometry]:
+    """The central ``n_u × n_v`` bins of ``(n_views, geometry.n_u, geometry.n_v)`` projections
+    and the geometry of that smaller detector (same views, bins and orbit)."""
+    du, dv = geometry.n_u - n_u, geometry.n_v - n_v
+    if du < 0 or dv < 0 or du % 2 or dv % 2:
+        raise InputError(
+            f"a {n_u}x{n_v} detector is not a central part of the {geometry.n_u}x{geometry.n_v} one "
+            "(the same parity, not larger)"
+        )
+    cropped = projections[:, du // 2 : geometry.n_u - du // 2, dv // 2 : geometry.n_v - dv // 2]
+    return cropped, replace(geometry, n_u=n_u, n_v=n_v)
+
+
 def counts_scale(
     primary: PrimaryProjections,
     windows: Mapping[str, NDArray[np.floating]],
@@ -577,13 +626,16 @@ def simulate_acquisition(
     seed: int | None = None,
     metadata: Mapping[str, object] | None = None,
     oversample: int = 1,
+    measured: tuple[int, int] | None = None,
     progress: Progress | None = None,
 ) -> SimulatedAcquisition:
     """Projections of one or several object states: project, scale to counts, add scatter
     windows, draw Poisson noise (module docstring). ``seed=None`` with noise draws a fresh
     seed, recorded in the result and the metadata. The heart is projected apart from the
     rest only for ``counts_heart`` (otherwise ``heart_counts`` is None). ``oversample``: the
-    states are on the K-times finer grid (:func:`project_states`)."""
+    states are on the K-times finer grid (:func:`project_states`). ``measured=(n_u, n_v)``:
+    the field of view keeps the central ``n_u × n_v`` bins of ``geometry``'s detector (module
+    docstring, "Fields of view smaller than the body"); the result's geometry is that detector's."""
     if counts_heart is None:
         states = [ObjectState(activity=s.activity, mu_map_cm=s.mu_map_cm) for s in states]
     primary = project_states(
@@ -595,6 +647,14 @@ def simulate_acquisition(
         progress=progress,
     )
     windows = window_expectations(primary.total, geometry, scatter=scatter)
+    if measured is not None and measured != (geometry.n_u, geometry.n_v):
+        full = geometry
+        windows = {k: crop_detector(v, full, n_u=measured[0], n_v=measured[1])[0] for k, v in windows.items()}
+        heart_part = (
+            None if primary.heart is None else crop_detector(primary.heart, full, n_u=measured[0], n_v=measured[1])[0]
+        )
+        total_part, geometry = crop_detector(primary.total, full, n_u=measured[0], n_v=measured[1])
+        primary = PrimaryProjections(total=total_part, heart=heart_part)
     scale = counts_scale(primary, windows, counts_heart=counts_heart, counts_total=counts_total)
     expected = {k: v * scale for k, v in windows.items()}
     heart_counts = None if primary.heart is None else float(primary.heart.sum() * scale)
@@ -621,6 +681,7 @@ def simulate_acquisition(
             "seed": used_seed,
             "oversample": int(oversample),
             "scatter": scatter.describe() if scatter else None,
+            "measured_detector": None if measured is None else list(measured),
             "n_states": len(states),
             "schedule_states": list(schedule.names) if schedule is not None else None,
         }
@@ -837,6 +898,7 @@ def simulate_phantom_acquisition(
     noise: bool = True,
     seed: int | None = None,
     oversample: int = 1,
+    measured: tuple[int, int] | None = None,
     progress: Progress | None = None,
 ) -> PhantomAcquisition:
     """The named phantom evaluated analytically at every state ``(name, reference → state)`` on
@@ -844,7 +906,9 @@ def simulate_phantom_acquisition(
 
     ``oversample=K`` evaluates every state on the K-times finer grid (:func:`state_grid`;
     ``supersample`` then counts sub-samples per fine voxel) for a ``projector_for`` that
-    projects that grid, such as :class:`gcomreg.raytrace.RayProjector`."""
+    projects that grid, such as :class:`gcomreg.raytrace.RayProjector`. ``measured=(n_u, n_v)``:
+    a field of view smaller than the body (:func:`simulate_acquisition`); ``geometry`` is then
+    the full detector the phantom is projected onto."""
     if not states:
         raise InputError("a phantom acquisition needs at least one motion state")
     if schedule_kind == "step":  # bad step views fail before the phantoms are made
@@ -901,6 +965,7 @@ def simulate_phantom_acquisition(
         seed=seed,
         metadata=meta,
         oversample=oversample,
+        measured=measured,
         progress=progress,
     )
     return PhantomAcquisition(simulated=sim, schedule=schedule, baseline_center_mm=baseline_com)

@@ -79,7 +79,7 @@ def test_refine_itk_and_options(pair, capsys):
     fr = ms.frames[0]
     assert fr.method == "gcom+refine"
     assert fr.extra["gcom"]["powers"] == [1, 2, 3, 4]
-    assert fr.extra["refine"]["rmsd_end"] <= fr.extra["refine"]["rmsd_start"]
+    assert fr.extra["refine"]["objective_end"] <= fr.extra["refine"]["objective_start"]
     assert read_itk_transform(pair / "t.tfm").allclose(fr.motion, atol=1e-9)
 
 

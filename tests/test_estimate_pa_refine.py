@@ -96,13 +96,13 @@ def test_refine_reaches_a_tenth_of_a_degree_and_millimetre(true_motion, shape, v
     assert err.rotation_error_deg < 0.1, err
     assert err.mean_displacement_error_mm < 0.1, err
     assert all(end <= start for start, end in res.level_objectives) and res.improved
-    assert res.rmsd_end < res.rmsd_start
+    assert res.objective_end < res.objective_start
 
 
 @pytest.mark.slow
 def test_gcom_plus_refine_is_accurate_and_no_worse(true_motion, smooth_pair):
     # Cubic interpolation: with trilinear, this phantom's 4 mm voxels bias the minimum of
-    # eq. (3) itself by about 0.16 degrees, so refine (which never raises eq. 3) keeps GCOM's.
+    # eq. (3) itself by about 0.16 degrees.
     ref, mov = smooth_pair
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
@@ -113,18 +113,19 @@ def test_gcom_plus_refine_is_accurate_and_no_worse(true_motion, smooth_pair):
     e1 = motion_error(refined.motion, true_motion, points_mm=pts, center_mm=refined.center_mm)
     assert e1.rotation_error_deg < 0.1 and e1.mean_displacement_error_mm < 0.1
     assert e1.mean_displacement_error_mm <= e0.mean_displacement_error_mm + 0.01
-    assert refined.rmsd <= plain.rmsd
+    assert refined.refine is not None
+    assert refined.refine.objective_end <= refined.refine.objective_start
     assert refined.method == "gcom+refine"
 
 
 @pytest.mark.parametrize("seed", [41, 42])
-def test_refine_never_returns_a_worse_rmsd(true_motion, seed):
+def test_refine_never_returns_a_worse_objective(true_motion, seed):
     ref = noisy(blob_phantom((40, 40, 40)), peak_counts=20, seed=seed)
     mov = noisy(blob_phantom((40, 40, 40), motion=true_motion), peak_counts=20, seed=seed + 1)
     scorer = RmsdScorer(ref, mov)
     for start in (true_motion, RigidMotion.from_euler((0, 4, 0)) @ true_motion):
         res = refine_motion(ref, mov, start, sigma_vox=1.0)
-        assert res.rmsd_end <= res.rmsd_start
+        assert res.objective_end <= res.objective_start
         assert res.rmsd_start == pytest.approx(scorer.score(start), rel=1e-6)
         assert res.rmsd_end == pytest.approx(scorer.score(res.motion), rel=1e-6)
         if not res.improved:
@@ -132,14 +133,14 @@ def test_refine_never_returns_a_worse_rmsd(true_motion, seed):
 
 
 @pytest.mark.slow
-def test_refine_keeps_the_start_when_eq3_cannot_improve(true_motion, smooth_pair):
+def test_refine_reports_eq3_at_its_result_and_never_a_worse_objective(true_motion, smooth_pair):
     # Trilinear on 4 mm voxels: the start is (near) the minimum of eq. (3) itself.
     ref, mov = smooth_pair
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
         est = estimate_motion(ref, mov, method="gcom", refine=True)
     assert est.refine is not None
-    assert est.refine.rmsd_end <= est.refine.rmsd_start
+    assert est.refine.objective_end <= est.refine.objective_start
     assert est.rmsd == est.refine.rmsd_end
 
 
@@ -147,9 +148,9 @@ def test_refine_with_plain_rmsd_objective(true_motion, smooth_pair):
     ref, mov = smooth_pair
     start = RigidMotion.from_euler((0, 1.0, 0), translation_mm=(1.0, 0, 0)) @ true_motion
     res = refine_motion(ref, mov, start, sigma_vox=0.0, levels=(2, 1))
-    # the levels minimise eq. (3) over the overlap with weights that taper at its edge; the
-    # reported RMSD is eq. (3) over the overlap itself, as the GCOM search scores it
-    assert res.rmsd_end <= res.rmsd_start
+    # with sigma 0 the objective is eq. (3) over the overlap (tapered at its edge); the reported
+    # RMSD is eq. (3) over the overlap itself, as the GCOM search scores it
+    assert res.objective_end <= res.objective_start
     assert res.rmsd_end == pytest.approx(RmsdScorer(ref, mov).score(res.motion), rel=1e-6)
     err = motion_error(res.motion, true_motion, points_mm=object_points(ref), center_mm=(0, 0, 0))
     assert err.rotation_error_deg < 0.2

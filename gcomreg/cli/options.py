@@ -333,28 +333,58 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
 # --------------------------------------------------------------------------- phantoms
 @dataclass(frozen=True)
 class PhantomGrid:
-    """``--size``, ``--voxel-mm``, ``--state`` and ``--supersample``, as the command's parameter ``grid``."""
+    """``--size``, ``--voxel-mm``, ``--state``, ``--supersample``, ``--axial-fov-mm`` and
+    ``--transaxial-fov-mm``, as the command's parameter ``grid``."""
 
     size: int
     voxel_mm: float | None
     cardiac_state: Literal["ed", "es"] | None
     supersample: int
+    axial_fov_mm: float | None = None
+    transaxial_fov_mm: float | None = None
 
     def check(self, phantom: str) -> None:
         """Only the gated phantom has a cardiac state (a usage error otherwise)."""
         if self.cardiac_state is not None and phantom != "gated":
             raise click.UsageError(f"--state applies to the gated phantom only, not {phantom}")
 
+    @property
+    def bin_mm(self) -> float:
+        """Voxel (and bin) size, mm: ``--voxel-mm`` or 400/N."""
+        from gcomreg.phantoms import DEFAULT_FOV_MM
+
+        return DEFAULT_FOV_MM / self.size if self.voxel_mm is None else float(self.voxel_mm)
+
+    def measured(self) -> tuple[int, int] | None:
+        """``(n_u, n_v)`` of the detector the field of view keeps (``None``: the whole N×N)."""
+        if self.axial_fov_mm is None and self.transaxial_fov_mm is None:
+            return None
+        from gcomreg.simulate import measured_detector
+
+        return measured_detector(
+            self.size, self.bin_mm, axial_fov_mm=self.axial_fov_mm, transaxial_fov_mm=self.transaxial_fov_mm
+        )
+
     def kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`gcomreg.phantoms.make_phantom`."""
-        return keyword_arguments(self)
+        """Keyword arguments of :func:`gcomreg.phantoms.make_phantom` (the grid the field of view
+        keeps: ``n_u × n_u × n_v`` voxels of the measured detector)."""
+        out = keyword_arguments(self, leave_out=("axial_fov_mm", "transaxial_fov_mm"))
+        cut = self.measured()
+        if cut is not None:
+            out["size"] = (cut[0], cut[0], cut[1])
+            out["voxel_mm"] = self.bin_mm
+        return out
 
 
 def phantom_grid_options(f: F) -> F:
     """``--size``, ``--voxel-mm``, ``--state`` and ``--supersample`` of the commands that evaluate a
     phantom, handed to the command as one parameter ``grid`` (:class:`PhantomGrid`)."""
     return apply_options(
-        bundle("grid", PhantomGrid, ("size", "voxel_mm", "cardiac_state", "supersample"))(f),
+        bundle(
+            "grid",
+            PhantomGrid,
+            ("size", "voxel_mm", "cardiac_state", "supersample", "axial_fov_mm", "transaxial_fov_mm"),
+        )(f),
         [
             setting("--size", click.IntRange(min=8, max=512), 64, "Grid of N×N×N voxels (and a detector of N×N bins)."),
             click.option(
@@ -375,6 +405,20 @@ def phantom_grid_options(f: F) -> F:
                 click.IntRange(min=1, max=6),
                 3,
                 "Sub-samples per axis and voxel (partial volume at edges).",
+            ),
+            click.option(
+                "--axial-fov-mm",
+                type=click.FloatRange(min=0, min_open=True),
+                default=None,
+                help="Axial field of view (mm) smaller than the grid: the camera measures the central rows only; "
+                "the body continues beyond the cut [default: the whole grid].",
+            ),
+            click.option(
+                "--transaxial-fov-mm",
+                type=click.FloatRange(min=0, min_open=True),
+                default=None,
+                help="Transaxial field of view (mm, detector width) smaller than the grid; the body continues "
+                "beyond it [default: the whole grid].",
             ),
         ],
     )

@@ -28,6 +28,7 @@ from gcomreg.cli import options
 from gcomreg.cli.console import out_console, progress_bar
 from gcomreg.cli.records import state_records
 from gcomreg.errors import InputError
+from gcomreg.fov import FieldOfView
 from gcomreg.geometry import check_mu_map_units
 from gcomreg.io.atomic import check_writable, full_suffix, output_transaction
 from gcomreg.io.images import check_output, read_volume, write_image, write_projection_file
@@ -429,6 +430,12 @@ def _phantom_files(
 ) -> None:
     with progress_bar(enabled=not quiet) as bar:
         ph = make_phantom(name, **grid.kwargs(), motion=motion, progress=bar)
+    if grid.measured() is not None:  # the field of view cuts the body: say where it was measured
+        n_u, _, n_v = ph.activity.shape
+        fov = FieldOfView(
+            radius_mm=0.5 * n_u * grid.bin_mm, z_range_mm=(-0.5 * n_v * grid.bin_mm, 0.5 * n_v * grid.bin_mm)
+        )
+        ph = replace(ph, activity=ph.activity.with_fov(fov), mu_map_cm=ph.mu_map_cm.with_fov(fov))
     heart = ph.activity_of(organs=("heart",))
     ref_com = motion.inverse().apply(center_of_mass_mm(ph.activity))
     meta = {
@@ -659,6 +666,7 @@ def acquisition(
                 step_at=step_at,
                 cardiac_state=grid.cardiac_state,
                 supersample=grid.supersample,
+                measured=grid.measured(),
                 **acquire.kwargs(),
                 progress=bar,
             )

@@ -37,6 +37,7 @@ __all__ = [
     "fov_is_box",
     "overlap_mask",
     "overlap_weights",
+    "relative_blur_vox",
     "smooth_in_fov",
     "support_weights",
     "truncated_mass_fraction",
@@ -315,3 +316,45 @@ def _separable_weight(mask: NDArray[np.bool_], sigma: float) -> NDArray[np.float
     rows = np.asarray(mask.any(axis=(0, 1)), dtype=np.float32)
     g2 = ndi.gaussian_filter(cols, sigma, mode="constant", cval=0.0, truncate=GAUSSIAN_TRUNCATE).astype(np.float32)
     return g2[:, :, None] * _smooth_1d(mask.shape[2], sigma, rows)[None, None, :]
+
+
+def _radial_power(bank: SmoothingBank, edges: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Mean power ``|F|²`` of the bank's image in bins of radial frequency (cycles per voxel)."""
+    lx, ly, lz = bank.padded
+    fx, fy = np.fft.fftfreq(lx), np.fft.fftfreq(ly)
+    fz = np.fft.rfftfreq(lz)
+    nu2 = (fx[:, None, None] ** 2 + fy[None, :, None] ** 2) + fz[None, None, :] ** 2
+    power = np.abs(bank._spectrum) ** 2
+    idx = np.digitize(np.sqrt(nu2).ravel(), edges) - 1
+    ok = (idx >= 0) & (idx < len(edges) - 1)
+    sums = np.bincount(idx[ok], weights=power.ravel()[ok], minlength=len(edges) - 1)
+    counts = np.bincount(idx[ok], minlength=len(edges) - 1)
+    return np.asarray(sums / np.maximum(counts, 1), dtype=np.float64)
+
+
+def relative_blur_vox(reference: FovSmoother, moving: FovSmoother) -> float:
+    """How much smoother the moving image is than the reference, as a Gaussian σ (voxels):
+    ``> 0`` the moving image is the smoother one (the reference needs that much more smoothing to
+    match it), ``< 0`` the reference is.
+
+    For ``g = G_s ∗ f`` the power spectra satisfy ``|G|² / |F|² = exp(−4π² s² ν²)`` (ν in cycles
+    per voxel), independent of where the object lies. ``ln(P_mov / P_ref)`` is fitted by
+    ``−4π² Δ ν²`` over the frequencies where both images stand above their noise floor (the
+    mean power at ν ≥ 0.4); ``Δ = s_mov² − s_ref²`` and the result is ``sign(Δ)·sqrt(|Δ|)``.
+    0 when either image has no such band (no smoothing difference can be told from noise).
+    """
+    if reference.bank is None or moving.bank is None:
+        return 0.0
+    edges = np.linspace(0.0, 0.5, 41)
+    centres = 0.5 * (edges[:-1] + edges[1:])
+    pr, pm = _radial_power(reference.bank, edges), _radial_power(moving.bank, edges)
+    floor_r, floor_m = (float(np.mean(p[centres >= 0.4])) for p in (pr, pm))
+    band = (centres > 0.02) & (pr > 10.0 * floor_r) & (pm > 10.0 * floor_m)
+    if np.count_nonzero(band) < 3:
+        return 0.0
+    nu2 = centres[band] ** 2
+    y = np.log(pm[band] / pr[band])
+    y = y - y[0]  # the ratio of the two images' total powers is not a blur
+    x = -4.0 * np.pi**2 * (nu2 - nu2[0])
+    delta = float(np.dot(x, y) / max(float(np.dot(x, x)), 1e-30))
+    return float(np.sign(delta) * np.sqrt(abs(delta)))

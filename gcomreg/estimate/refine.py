@@ -17,19 +17,25 @@ reference grid, the Jacobian of ``W`` in ``(ω, v)`` at zero is ``[(x − c) × 
 
 Field of view (docs/methods.md, "Truncation and the field of view"): only samples that both
 fields of view see enter the objective — a reference voxel ``x`` inside the reference's field
-of view whose moved position ``M·x`` lies inside the moving image's field of view and grid box
-(:func:`gcomreg.estimate.overlap.overlap_mask`; one layer is eroded from that set so that the
-gradient's finite differences stay inside it) — and the sum of squares is divided by their
-number, as ITK's and elastix's mean-squares metrics do. Presmoothing is normalised inside each
-image's field of view (:func:`gcomreg.estimate.overlap.smooth_in_fov`): content cut off by the
-edge of a field of view is missing, not zero.
+of view whose moved position ``M·x`` lies inside the moving image's field of view and grid box,
+at least ``2σ`` (the presmoothing) from either edge, where the edge has changed the smoothed
+values differently in the two images — and the sum of squares is divided by the sum of the
+samples' weights, as ITK's and elastix's mean-squares metrics divide by the number of valid
+samples. The samples are fixed for a round of iterations (taken with two voxels to spare, and
+taken again when the motion has moved them by more than one): a sample set that followed every
+trial motion would make the objective prefer motions that drop the samples whose residuals are
+large at the edge. Presmoothing is normalised inside each image's field of view
+(:func:`gcomreg.estimate.overlap.smooth_in_fov`): content cut off by the edge of a field of view
+is missing, not zero.
 
-Guarantee: the returned motion never has a higher RMSD over the overlap (eq. 3 on the
-unsmoothed images, over the reference voxels both fields of view see at that motion, divided by
-their number) than the start. Because the presmoothed objective's minimum and eq. (3)'s minimum
-differ slightly (the interpolation bias above), a result whose eq. (3) RMSD came out higher
-than the start's is polished by minimising eq. (3) itself from there (``polished``); if even
-that does not beat the start, the start is returned (``improved`` false).
+Guarantee: the returned motion never has a higher objective than the start — the finest level's
+RMSD of the presmoothed pair, over the samples both fields of view see at both motions
+(``objective_start``/``objective_end``); if the refinement does not lower it, the start is
+returned (``improved`` false). Eq. (3) itself, the RMSD of the *unsmoothed* pair, is reported
+(``rmsd_start``/``rmsd_end``, over the overlap) but not used as the criterion: interpolating a
+sharper image smooths it by an amount that depends on the sub-voxel shift, so between two
+reconstructions that differ in smoothing (one scan, truth the identity) eq. (3) prefers the
+shifts that smooth most, and a start chosen by it can be degrees off.
 """
 
 from __future__ import annotations
@@ -40,12 +46,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcomreg.estimate.common import nonnegative_weights
-from gcomreg.estimate.overlap import overlap_mask, overlap_weights, smooth_in_fov
+from gcomreg.estimate.gcom import RmsdScorer
+from gcomreg.estimate.overlap import FovSmoother, overlap_mask, overlap_weights, relative_blur_vox
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import default_threads, slabs, thread_map
 from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.resample import resample, voxel_map
-from gcomreg.volume import Volume, center_of_mass_mm
+from gcomreg.volume import Volume, center_of_mass_mm, voxel_to_world
 
 __all__ = ["DEFAULT_LEVELS", "RefineResult", "default_levels", "refine_motion"]
 
@@ -76,6 +83,19 @@ def default_levels(shape: tuple[int, ...]) -> tuple[int, ...]:
 #: Samples nearer the edge of a field of view than this many presmoothing sigmas are left out of
 #: a level's objective: the edge changes their smoothed values, differently in the two images.
 EDGE_MARGIN_SIGMAS = 2.0
+#: A level's samples are fixed for a round of iterations, taken this many voxels inside the
+#: overlap so that they stay in it while the motion moves them by less; a sample set that moved
+#: with every trial motion would make the objective prefer motions that drop samples with large
+#: residuals at the edge (a bias of 0.1° / 0.15 mm on a pair cut axially, truth the identity) ...
+SAMPLE_SAFETY_VOX = 2.0
+#: ... and rounds go on (at most this many) while a round moves the samples by more than half that.
+SAMPLE_ROUNDS = 4
+#: Smoothness matching at the finest level: a difference below this (σ, voxels) is left alone, one
+#: above BLUR_MAX_VOX is matched up to it.
+BLUR_MIN_VOX = 0.2
+BLUR_MAX_VOX = 3.0
+#: Multiples of the spectral estimate whose objective is compared (the best is kept).
+BLUR_TUNE = (0.85, 1.0, 1.15)
 
 _MAX_ITER = {4: 25, 2: 15, 1: 10}
 _ROT_TOL_RAD = 2e-5  # stop when a step rotates by less than this ...
@@ -84,19 +104,30 @@ _TRANS_TOL_MM = 2e-3  # ... and translates by less than this
 
 @dataclass(frozen=True)
 class RefineResult:
-    """Outcome of :func:`refine_motion`; objectives are RMSDs of the presmoothed pair (image units)."""
+    """Outcome of :func:`refine_motion`.
+
+    ``objective_start``/``objective_end``: the finest level's objective (the RMSD of the pair
+    presmoothed with ``sigma_vox``, over the samples both fields of view see at both motions,
+    image units) at ``start`` and at ``motion`` — the guarantee: never ``end > start``.
+    ``rmsd_start``/``rmsd_end``: eq. (3) on the unsmoothed images over the overlap at each motion,
+    for the paper's tables. ``level_objectives``: per level, its objective on entry and on exit.
+    """
 
     motion: RigidMotion
     start: RigidMotion
     sigma_vox: float
     rmsd_start: float  # eq. (3), unsmoothed images, over the overlap at ``start``
-    rmsd_end: float  # eq. (3) over the overlap at ``motion``; never above rmsd_start
-    level_objectives: tuple[tuple[float, float], ...]  # per level: objective on entry and on exit
-    improved: bool  # rmsd_end < rmsd_start
-    polished: bool  # a final eq. (3) minimisation was needed (see the module docstring)
-    iterations: tuple[int, ...]  # per level (and the polish, if any)
+    rmsd_end: float  # eq. (3), unsmoothed images, over the overlap at ``motion``
+    objective_start: float
+    objective_end: float  # never above objective_start
+    level_objectives: tuple[tuple[float, float], ...]
+    improved: bool  # objective_end < objective_start (else ``motion`` is ``start``)
+    iterations: tuple[int, ...]  # LM iterations per level
     levels: tuple[int, ...]  # sub-lattice factors, coarse to fine
-    overlap_fraction: float = 1.0  # reference voxels both fields of view see at ``motion`` (share of the grid)
+    overlap_fraction: float = 1.0  # share of the reference grid both fields of view see at ``motion``
+    #: extra presmoothing (voxels) of the sharper image at the finest level: > 0 the moving image,
+    #: < 0 the reference (0: none; module docstring, "Two reconstructions of different smoothness")
+    blur_match_vox: float = 0.0
 
 
 @dataclass
@@ -115,7 +146,6 @@ class _Level:
     reference: Volume
     moving: Volume
     margin_vox: float = 1.0  # samples nearer an edge than this (full-grid voxels) weigh 0
-    hard: bool = False  # the 0/1 overlap (margin 0) of the reported RMSD instead of soft weights
 
 
 def _scale_affine(affine: NDArray[np.float64], factor: int) -> NDArray[np.float64]:
@@ -127,37 +157,45 @@ def _scale_affine(affine: NDArray[np.float64], factor: int) -> NDArray[np.float6
 
 @dataclass(frozen=True)
 class _Eval:
-    """The objective at one motion: weighted RMSD over the overlap, the warped image, the weights."""
+    """The objective at one motion for a fixed set of sample weights, and the warped image."""
 
     cost: float
     warped: NDArray[np.float32]
     weights: NDArray[np.float32]
 
 
-def _objective(level: _Level, motion: RigidMotion, interp: str, threads: int) -> _Eval:
-    """``sqrt(Σ w (W − ref)² / Σ w)`` with ``w`` the overlap weights of the level (soft while
-    optimising, :func:`overlap_weights`; the 0/1 overlap for the reported RMSD)."""
+def _objective(level: _Level, motion: RigidMotion, weights: NDArray[np.float32], interp: str, threads: int) -> _Eval:
+    """``sqrt(Σ w (W − ref)² / Σ w)`` for the warped moving image ``W`` at ``motion``."""
     vm = voxel_map(reference_affine=level.ref_affine, moving_affine=level.mov_affine, motion=motion)
     w = resample(level.mov, vm, output_shape=level.ref.shape, interp=interp, threads=threads)
-    if level.hard:
-        weights = overlap_mask(
-            level.reference, level.moving, motion, shape=level.ref.shape, affine=level.ref_affine
-        ).astype(np.float32)
-    else:
-        weights = overlap_weights(
-            level.reference,
-            level.moving,
-            motion,
-            shape=level.ref.shape,
-            affine=level.ref_affine,
-            margin_vox=level.margin_vox,
-        )
     total = float(weights.sum(dtype=np.float64))
     if not total > 0:
         return _Eval(float("inf"), w, weights)
     d = w - level.ref
     d *= d
     return _Eval(float(np.sqrt(float(np.vdot(weights.ravel(), d.ravel())) / total)), w, weights)
+
+
+def _sample_weights(level: _Level, motion: RigidMotion, *, extra_vox: float) -> NDArray[np.float32]:
+    """The level's sample weights at ``motion``: :func:`overlap_weights` with the level's margin
+    plus ``extra_vox`` (full-grid voxels), so that they stay valid while the motion moves the
+    samples by less than that."""
+    return overlap_weights(
+        level.reference,
+        level.moving,
+        motion,
+        shape=level.ref.shape,
+        affine=level.ref_affine,
+        margin_vox=level.margin_vox + extra_vox,
+    )
+
+
+def _largest_shift_vox(a: RigidMotion, b: RigidMotion, reference: Volume) -> float:
+    """How far (in voxels of ``reference``) two motions place the reference grid's corners apart."""
+    n = np.array(reference.shape) - 1.0
+    corners = np.array([[i, j, k] for i in (0, n[0]) for j in (0, n[1]) for k in (0, n[2])], dtype=float)
+    pts = voxel_to_world(reference.affine, corners)
+    return float(np.linalg.norm(a.apply(pts) - b.apply(pts), axis=1).max() / float(np.min(reference.spacing_mm)))
 
 
 def _arm(
@@ -216,11 +254,19 @@ def _step(motion: RigidMotion, delta: NDArray[np.float64], center: NDArray[np.fl
     return motion @ RigidMotion.from_rotation_vector(delta[:3], translation_mm=delta[3:], center_mm=center)
 
 
-def _optimise_level(
-    level: _Level, start: RigidMotion, center: NDArray[np.float64], *, interp: str, threads: int, max_iter: int
+def _lm(
+    level: _Level,
+    start: RigidMotion,
+    weights: NDArray[np.float32],
+    center: NDArray[np.float64],
+    *,
+    interp: str,
+    threads: int,
+    max_iter: int,
 ) -> tuple[RigidMotion, float, float, int]:
+    """Levenberg–Marquardt on the level's objective with fixed sample weights."""
     motion = start
-    ev = _objective(level, motion, interp, threads)
+    ev = _objective(level, motion, weights, interp, threads)
     cost = ev.cost
     cost_start = cost
     if not np.isfinite(cost):
@@ -238,7 +284,7 @@ def _optimise_level(
                 lam *= 10
                 continue
             trial = _step(motion, delta, center)
-            tev = _objective(level, trial, interp, threads)
+            tev = _objective(level, trial, weights, interp, threads)
             if tev.cost < cost:
                 accepted = True
                 lam = max(lam / 3, 1e-7)
@@ -252,6 +298,29 @@ def _optimise_level(
     return motion, cost_start, cost, it
 
 
+def _optimise_level(
+    level: _Level, start: RigidMotion, center: NDArray[np.float64], *, interp: str, threads: int, max_iter: int
+) -> tuple[RigidMotion, float, float, int]:
+    """The level's minimum, in rounds of fixed samples: each round takes the samples valid at its
+    start motion with :data:`SAMPLE_SAFETY_VOX` to spare and keeps them; a new round starts when
+    the motion has moved the samples by more than half that (at most :data:`SAMPLE_ROUNDS`)."""
+    motion = start
+    first = float("nan")
+    cost = float("nan")
+    total = 0
+    for rnd in range(SAMPLE_ROUNDS):
+        weights = _sample_weights(level, motion, extra_vox=SAMPLE_SAFETY_VOX)
+        new, c0, cost, it = _lm(level, motion, weights, center, interp=interp, threads=threads, max_iter=max_iter)
+        if rnd == 0:
+            first = c0
+        total += it
+        shift = _largest_shift_vox(new, motion, level.reference)
+        motion = new
+        if shift < 0.5 * SAMPLE_SAFETY_VOX:
+            break
+    return motion, first, cost, total
+
+
 def refine_motion(
     reference: Volume,
     moving: Volume,
@@ -263,6 +332,7 @@ def refine_motion(
     center_mm: NDArray[np.float64] | None = None,
     rmsd_start: float | None = None,
     presmoothed: dict[tuple[str, float], NDArray[np.float32]] | None = None,
+    match_blur: bool = True,
     threads: int | None = None,
     progress: Progress | None = None,
 ) -> RefineResult:
@@ -289,14 +359,23 @@ def refine_motion(
     center = np.asarray(center_mm, dtype=float)
     smoothed: dict[tuple[str, float], NDArray[np.float32]] = dict(presmoothed or {})
     sources = {"ref": (ref_raw, reference), "mov": (mov_raw, moving)}
-    for which, (raw, vol) in sources.items():
-        need = tuple(sorted({sg for sg in level_sigma.values() if (which, sg) not in smoothed}))
-        if need:
-            for sg, img in smooth_in_fov(raw, vol, need, threads=n_threads).items():
-                smoothed[(which, sg)] = img
+    top = float(np.hypot(max(level_sigma.values()), BLUR_MAX_VOX if match_blur else 0.0))
+    smoothers: dict[str, FovSmoother] = {}
 
-    def build(factor: int, sigma: float) -> _Level:
-        ref = smoothed[("ref", sigma)]
+    def smoother(which: str) -> FovSmoother:
+        if which not in smoothers:
+            raw, vol = sources[which]
+            smoothers[which] = FovSmoother(raw, vol, max_sigma_vox=top, threads=n_threads)
+        return smoothers[which]
+
+    def smoothed_at(which: str, sigma: float) -> NDArray[np.float32]:
+        key = (which, round(float(sigma), 6))
+        if key not in smoothed:
+            smoothed[key] = smoother(which).smooth(key[1])
+        return smoothed[key]
+
+    def build(factor: int, sigma: float, *, extra_ref: float = 0.0, extra_mov: float = 0.0) -> _Level:
+        ref = smoothed_at("ref", float(np.hypot(sigma, extra_ref)))
         if factor > 1:
             ref = np.ascontiguousarray(ref[::factor, ::factor, ::factor])
         ra = _scale_affine(reference.affine, factor)
@@ -304,66 +383,77 @@ def refine_motion(
             factor,
             ref,
             ra,
-            smoothed[("mov", sigma)],
+            smoothed_at("mov", float(np.hypot(sigma, extra_mov))),
             moving.affine,
             _arm(ref.shape, ra, center),
             reference,
             moving,
-            margin_vox=max(1.0, EDGE_MARGIN_SIGMAS * sigma),
+            margin_vox=max(1.0, EDGE_MARGIN_SIGMAS * float(np.hypot(sigma, max(extra_ref, extra_mov)))),
         )
 
-    def plain(hard: bool) -> _Level:
-        return _Level(
-            1,
-            np.asarray(reference.data, np.float32),
-            reference.affine,
-            np.asarray(moving.data, np.float32),
-            moving.affine,
-            _arm(reference.shape, reference.affine, center),
-            reference,
-            moving,
-            hard=hard,
+    def matched(factor: int, sigma: float, motion: RigidMotion) -> tuple[_Level, float]:
+        """The level with the sharper image smoothed further to match the other (module docstring,
+        "Two reconstructions of different smoothness"), if that lowers the objective."""
+        plain = build(factor, sigma)
+        blur = relative_blur_vox(smoother("ref"), smoother("mov"))
+        if abs(blur) < BLUR_MIN_VOX:
+            return plain, 0.0
+        side = "ref" if blur > 0 else "mov"
+        wts = _sample_weights(
+            build(factor, sigma, **{f"extra_{side}": BLUR_MAX_VOX}), motion, extra_vox=SAMPLE_SAFETY_VOX
         )
+        best = (_objective(plain, motion, wts, interp, n_threads).cost, 0.0, plain)
+        # The spectra's estimate, and around it: a field of view's sharp edge, the same in both
+        # images, pulls the spectral ratio towards 1.
+        for k in BLUR_TUNE:
+            x = min(k * abs(blur), BLUR_MAX_VOX)
+            lv = build(factor, sigma, **{f"extra_{side}": x})
+            c = _objective(lv, motion, wts, interp, n_threads).cost
+            if c < best[0]:
+                best = (c, -x if side == "ref" else x, lv)
+        return best[2], best[1]
 
-    report = plain(True)  # eq. (3) over the overlap: what the guarantee is stated in
+    scorer = RmsdScorer(reference, moving, interp=interp, threads=n_threads)
     if rmsd_start is None:
-        rmsd_start = _objective(report, start, interp, n_threads).cost
+        rmsd_start = scorer.score(start)
     motion = start
     iters = []
     objectives = []
+    finest = None
+    blur = 0.0
     for li, f in enumerate(levels):
+        if match_blur and li == len(levels) - 1:
+            finest, blur = matched(f, level_sigma[f], motion)
+        else:
+            finest = build(f, level_sigma[f])
         motion, c0, c1, it = _optimise_level(
-            build(f, level_sigma[f]), motion, center, interp=interp, threads=n_threads, max_iter=_MAX_ITER.get(f, 15)
+            finest, motion, center, interp=interp, threads=n_threads, max_iter=_MAX_ITER.get(f, 15)
         )
         iters.append(it)
         objectives.append((c0, c1))
         prog("refine", (li + 1) / len(levels))
-    end = _objective(report, motion, interp, n_threads)
-    rmsd_end = end.cost
-    polished = False
-    if rmsd_end > rmsd_start and sigma_vox > 0:
-        motion, c0, c1, it = _optimise_level(
-            plain(False), motion, center, interp=interp, threads=n_threads, max_iter=_MAX_ITER[1]
-        )
-        iters.append(it)
-        objectives.append((c0, c1))
-        end = _objective(report, motion, interp, n_threads)
-        rmsd_end = end.cost
-        polished = True
-    improved = rmsd_end < rmsd_start
+    assert finest is not None
+    # The guarantee, on one set of samples: those valid at both motions.
+    both = _sample_weights(finest, start, extra_vox=0.0) * _sample_weights(finest, motion, extra_vox=0.0)
+    obj_start = _objective(finest, start, both, interp, n_threads).cost
+    obj_end = _objective(finest, motion, both, interp, n_threads).cost
+    improved = obj_end < obj_start
     if not improved:
-        motion, rmsd_end = start, rmsd_start
-        end = _objective(report, motion, interp, n_threads)
+        motion, obj_end = start, obj_start
+    rmsd_end = rmsd_start if not improved else scorer.score(motion)
+    overlap = overlap_mask(reference, moving, motion)
     return RefineResult(
         motion=motion,
         start=start,
         sigma_vox=sigma_vox,
         rmsd_start=rmsd_start,
         rmsd_end=rmsd_end,
+        objective_start=obj_start,
+        objective_end=obj_end,
         level_objectives=tuple(objectives),
         improved=improved,
-        polished=polished,
         iterations=tuple(iters),
         levels=levels,
-        overlap_fraction=float(end.weights.mean(dtype=np.float64)),
+        overlap_fraction=float(np.count_nonzero(overlap)) / float(overlap.size),
+        blur_match_vox=blur,
     )
