@@ -17,10 +17,17 @@ Conventions (docs/conventions.md, "SPECT geometry")
   high-resolution parallel hole, Tc-99m, intrinsic resolution about 3.8 mm included).
 * The reconstruction / phantom grid (``image_affine``) is ``n_u × n_u × n_v`` cubic voxels of
   ``bin_mm``, centred on the rotation axis and on the axial centre of the detector.
+
+Physical ranges (:data:`LIMITS`, docs/reliability.md "Acquisition geometry"): every number of an
+acquisition geometry is finite and within the range of its kind, checked where it enters (each
+reader calls :func:`check_number` with the file and the key, so the ``Error:`` line names both)
+and again when an :class:`AcquisitionGeometry`, :class:`Collimator` or :class:`EnergyWindow` is
+made (whoever makes it). Readers check projection counts with :func:`check_counts`.
 """
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field, replace
 
@@ -31,12 +38,17 @@ from gcomreg.errors import InputError, MethodWarning
 
 __all__ = [
     "FWHM_PER_SIGMA",
+    "LIMITS",
     "PHOTOPEAK",
     "AcquisitionGeometry",
     "Collimator",
     "EnergyWindow",
+    "Limit",
     "ProjectionData",
+    "check_counts",
     "check_mu_map_units",
+    "check_number",
+    "check_numbers",
     "fwhm_to_sigma",
     "image_affine",
     "orbit",
@@ -62,6 +74,119 @@ def sigma_to_fwhm(sigma: ArrayLike) -> NDArray[np.float64]:
     return np.asarray(sigma, dtype=float) * FWHM_PER_SIGMA
 
 
+# --------------------------------------------------------------------------- physical ranges
+@dataclass(frozen=True)
+class Limit:
+    """The physical range of one kind of number of an acquisition geometry.
+
+    ``low`` ≤ value ≤ ``high`` (``low`` excluded when ``low_open``), finite; ``integer``: a whole
+    number. ``what`` and ``unit`` name it in messages.
+    """
+
+    what: str
+    unit: str
+    low: float
+    high: float
+    low_open: bool = False
+    integer: bool = False
+
+    def contains(self, x: float) -> bool:
+        if not math.isfinite(x) or x > self.high or x < self.low or (self.low_open and x == self.low):
+            return False
+        return not self.integer or x == round(x)
+
+    def text(self) -> str:
+        """``"a finite number of mm, above 0 and at most 100"`` and alike."""
+        kind = "a whole number" if self.integer else "a finite number" + (f" of {self.unit}" if self.unit else "")
+        if self.low_open:
+            return f"{kind} above {self.low:g} and at most {self.high:g}"
+        return f"{kind} from {self.low:g} to {self.high:g}"
+
+
+#: The ranges every reader and constructor checks (docs/reliability.md, "Acquisition geometry").
+#: They are wide: a clinical or small-animal camera is well inside them; a value outside is a
+#: corrupt header, a wrong unit (m for mm, cm for mm) or a typo.
+LIMITS: dict[str, Limit] = {
+    "bin_mm": Limit("detector bin size", "mm", 0.01, 100.0),
+    "radius_mm": Limit("radius of rotation", "mm", 1.0, 1000.0),
+    "angle_deg": Limit("view angle", "degrees", -3600.0, 3600.0),
+    "arc_deg": Limit("extent of rotation", "degrees", 1.0, 3600.0),
+    "step_deg": Limit("angular step", "degrees", 0.01, 360.0),
+    "n_bins": Limit("number of detector bins", "", 1, 1024, integer=True),
+    "n_views": Limit("number of views", "", 1, 10_000, integer=True),
+    "head": Limit("detector head index", "", 0, 63, integer=True),
+    "fwhm_at_face_mm": Limit("collimator FWHM at the collimator face", "mm", 0.0, 100.0, low_open=True),
+    "fwhm_slope": Limit("collimator FWHM slope (mm of FWHM per mm of distance)", "", 0.0, 1.0),
+    "energy_kev": Limit("energy", "keV", 0.0, 2000.0),
+    # image grids read from headers (Interfile volumes: μ-maps, reconstructions)
+    "voxel_mm": Limit("voxel size", "mm", 0.001, 1000.0),
+    "n_voxels": Limit("number of voxels along an axis", "", 1, 65535, integer=True),
+    "position_mm": Limit("position", "mm", -1e6, 1e6),
+}
+
+
+def _shown(value: object) -> str:
+    if isinstance(value, float):
+        return str(int(value)) if value.is_integer() and abs(value) < 1e15 else f"{value:g}"
+    text = repr(value)
+    return text if len(text) <= 40 else text[:37] + "..."
+
+
+def check_number(value: object, quantity: str, *, where: str) -> float:
+    """``value`` as a float, when it is a finite number within ``LIMITS[quantity]``; else an
+    :class:`InputError` ``"{where} = {value}: the {what} must be ..."`` (``where`` names the file
+    and the key, e.g. ``"proj.hs: 'Radius'"``).
+
+    >>> check_number("12.5", "bin_mm", where="p.json: bin_mm")
+    12.5
+    >>> check_number(float("inf"), "radius_mm", where="p.hs: 'Radius'")
+    Traceback (most recent call last):
+    ...
+    gcomreg.errors.InputError: p.hs: 'Radius' = inf: the radius of rotation must be a finite number of mm from 1 to 1000
+    """
+    lim = LIMITS[quantity]
+    if isinstance(value, bool):
+        raise InputError(f"{where} = {value}: the {lim.what} must be {lim.text()}, not true/false")
+    try:
+        x = float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError, OverflowError):
+        raise InputError(f"{where} = {_shown(value)}: the {lim.what} must be {lim.text()}") from None
+    if not lim.contains(x):
+        raise InputError(f"{where} = {_shown(x)}: the {lim.what} must be {lim.text()}")
+    return x
+
+
+def check_numbers(values: ArrayLike, quantity: str, *, where: str) -> tuple[float, ...]:
+    """Every value of a list checked as :func:`check_number`; the message names the first bad one
+    by its index (``where[k]``, counted from 0)."""
+    try:
+        arr = np.asarray(values, dtype=float).reshape(-1)
+    except (TypeError, ValueError, OverflowError):
+        items = list(values) if isinstance(values, list | tuple) else [values]
+        for k, v in enumerate(items):
+            check_number(v, quantity, where=f"{where}[{k}]")
+        raise InputError(f"{where}: not a list of numbers") from None
+    lim = LIMITS[quantity]
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(arr) & (arr <= lim.high) & ((arr > lim.low) if lim.low_open else (arr >= lim.low))
+        if lim.integer:
+            ok &= arr == np.round(arr)
+    if not ok.all():
+        k = int(np.flatnonzero(~ok)[0])
+        check_number(float(arr[k]), quantity, where=f"{where}[{k}]")
+    return tuple(float(v) for v in arr)
+
+
+def check_counts(counts: NDArray[np.floating], *, where: str) -> None:
+    """Projection counts must be finite and non-negative (``where`` names the file and window)."""
+    arr = np.asarray(counts)
+    finite = np.isfinite(arr)
+    if not finite.all():
+        raise InputError(f"{where}: {int(arr.size - np.count_nonzero(finite))} count(s) are NaN or Inf")
+    if arr.size and float(arr.min()) < 0:
+        raise InputError(f"{where}: negative counts (down to {float(arr.min()):g}); projections hold counts >= 0")
+
+
 @dataclass(frozen=True)
 class Collimator:
     """Distance-dependent Gaussian response: ``FWHM(d) = fwhm_at_face_mm + fwhm_slope · d`` (mm)."""
@@ -69,6 +194,10 @@ class Collimator:
     fwhm_at_face_mm: float = 4.0
     fwhm_slope: float = 0.035  # mm of FWHM per mm of distance from the collimator face
     name: str = "LEHR-like"
+
+    def __post_init__(self) -> None:
+        for key in ("fwhm_at_face_mm", "fwhm_slope"):
+            object.__setattr__(self, key, check_number(getattr(self, key), key, where=f"collimator {key}"))
 
     def fwhm_mm(self, distance_mm: NDArray[np.floating] | float) -> NDArray[np.float64]:
         return self.fwhm_at_face_mm + self.fwhm_slope * np.maximum(np.asarray(distance_mm, dtype=float), 0.0)
@@ -84,6 +213,17 @@ class EnergyWindow:
     name: str
     center_kev: float
     width_kev: float
+
+    def __post_init__(self) -> None:
+        c = check_number(self.center_kev, "energy_kev", where=f"energy window {self.name!r}: center_kev")
+        w = check_number(self.width_kev, "energy_kev", where=f"energy window {self.name!r}: width_kev")
+        if w / 2.0 > c:
+            raise InputError(
+                f"energy window {self.name!r}: {c:g} keV ± {w / 2.0:g} keV reaches below 0 keV "
+                "(its lower level is negative)"
+            )
+        object.__setattr__(self, "center_kev", c)
+        object.__setattr__(self, "width_kev", w)
 
 
 #: The Tc-99m photopeak window (20% wide at 140.5 keV).
@@ -111,23 +251,28 @@ class AcquisitionGeometry:
         n = len(self.angles_deg)
         if n == 0:
             raise InputError("an acquisition needs at least one view")
-        object.__setattr__(self, "angles_deg", tuple(float(a) for a in self.angles_deg))
-        r = tuple(float(x) for x in self.radius_mm)
+        check_number(n, "n_views", where="the acquisition geometry's views")
+        object.__setattr__(self, "angles_deg", check_numbers(self.angles_deg, "angle_deg", where="angles_deg"))
+        r = check_numbers(self.radius_mm, "radius_mm", where="radius_mm")
         if len(r) == 1 and n > 1:
             r = r * n
         if len(r) != n:
             raise InputError(f"radius_mm has {len(r)} entries for {n} views")
         object.__setattr__(self, "radius_mm", r)
-        h = tuple(int(x) for x in self.head) or (0,) * n
+        h = tuple(int(x) for x in check_numbers(self.head, "head", where="head")) or (0,) * n
         if len(h) != n:
             raise InputError(f"head has {len(h)} entries for {n} views")
         object.__setattr__(self, "head", h)
-        if self.n_u < 1 or self.n_v < 1 or not self.bin_mm > 0:
-            raise InputError("detector size and bin size must be positive")
-        if min(r) <= 0:
-            raise InputError("the radius of rotation must be positive (mm)")
+        object.__setattr__(self, "n_u", int(check_number(self.n_u, "n_bins", where="n_u")))
+        object.__setattr__(self, "n_v", int(check_number(self.n_v, "n_bins", where="n_v")))
+        object.__setattr__(self, "bin_mm", check_number(self.bin_mm, "bin_mm", where="bin_mm"))
+        if not isinstance(self.collimator, Collimator):
+            raise InputError("collimator must be a Collimator")
         if not self.windows or self.windows[0].name != "photopeak":
             raise InputError("the first energy window must be the photopeak")
+        names = [w.name for w in self.windows]
+        if len(set(names)) != len(names):
+            raise InputError(f"energy windows need distinct names, got {', '.join(names)}")
 
     @property
     def n_views(self) -> int:

@@ -387,6 +387,8 @@ def atomic_folder(path: str | os.PathLike[str]) -> Iterator[Path]:
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
+    """Write ``text`` (UTF-8) to ``path`` atomically. Characters that stand for undecodable bytes
+    of a file name (Python's surrogate escapes, e.g. a Latin-1 ``ü`` on a UTF-8 system) are
+    written as those very bytes, so the text names the file as the file system does."""
     with atomic_path(path) as tmp:
-        tmp.write_text(text, encoding="utf-8")
+        tmp.write_bytes(text.encode("utf-8", "surrogateescape"))

@@ -36,18 +36,26 @@ positions along +z (by the documents; STIR itself is not run here).
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gcomreg.errors import FileFormatError, InputError, MethodWarning
-from gcomreg.geometry import AcquisitionGeometry, Collimator, EnergyWindow, ProjectionData
+from gcomreg.geometry import (
+    AcquisitionGeometry,
+    Collimator,
+    EnergyWindow,
+    ProjectionData,
+    check_number,
+    check_numbers,
+)
 from gcomreg.io.atomic import atomic_path, atomic_write_text
 from gcomreg.io.lps import lps_ras
 from gcomreg.volume import Volume
@@ -89,6 +97,8 @@ class InterfileHeader:
 
     path: Path
     keys: dict[str, str]
+    spelled: dict[str, str] = field(default_factory=dict)  # normalised key → as the file writes it
+    encoding: str = "utf-8"  # how the text was decoded: "utf-8" or "latin-1" (decode_header)
 
     def get(self, key: str, default: str | None = None) -> str | None:
         return self.keys.get(_norm_key(key), default)
@@ -112,9 +122,18 @@ class InterfileHeader:
 
     def integer(self, key: str, default: int | None = None) -> int:
         value = self.number(key, None if default is None else float(default))
-        if value != int(value):
-            raise FileFormatError(f"{self.path}: {key!r} must be an integer, got {value}")
+        if not math.isfinite(value) or value != int(value):
+            raise FileFormatError(f"{self.path}: {key!r} := {self.get(key)} must be a whole number")
         return int(value)
+
+    def where(self, key: str) -> str:
+        """How a message names this header's key: ``"path: 'key'"``, the key as the file spells it."""
+        return f"{self.path}: {self.spelled.get(_norm_key(key), key)!r}"
+
+    def checked(self, key: str, quantity: str, default: float | None = None) -> float:
+        """A number checked against its physical range (:data:`gcomreg.geometry.LIMITS`); the
+        message names the file and the key."""
+        return _checked(self.number(key, default), quantity, self.where(key))
 
     def floats(self, key: str) -> list[float] | None:
         """A list value: ``{a, b, c}`` or ``a,b,c`` or ``a b c``."""
@@ -127,12 +146,20 @@ class InterfileHeader:
             raise FileFormatError(f"{self.path}: {key!r} is not a list of numbers") from exc
 
 
-def parse_interfile(text: str, *, path: Path) -> InterfileHeader:
+def _checked(value: float, quantity: str, where: str) -> float:
+    try:
+        return check_number(value, quantity, where=where)
+    except InputError as exc:
+        raise FileFormatError(str(exc)) from exc
+
+
+def parse_interfile(text: str, *, path: Path, encoding: str = "utf-8") -> InterfileHeader:
     lines = text.splitlines()
     if not any(_norm_key(line.partition(":=")[0]) == "interfile" for line in lines[:20] if ":=" in line):
         raise FileFormatError(f"{path}: not an Interfile header (no '!INTERFILE :=' line)")
     plain: dict[str, str] = {}
     comment: dict[str, str] = {}
+    spelled: dict[str, str] = {}
     for line in lines:
         if ":=" not in line:
             continue
@@ -141,19 +168,54 @@ def parse_interfile(text: str, *, path: Path) -> InterfileHeader:
         if not key:
             continue
         target = comment if raw_key.lstrip().startswith(";") else plain
-        target.setdefault(key, value.strip())
-    return InterfileHeader(path=path, keys={**comment, **plain})
+        if key not in target:
+            target[key] = value.strip()
+            if target is plain or key not in spelled:
+                spelled[key] = " ".join(raw_key.strip().lstrip("!;# ").split())
+    return InterfileHeader(path=path, keys={**comment, **plain}, spelled=spelled, encoding=encoding)
+
+
+#: An Interfile header is text of a few kB; a "header" above this size is another file.
+MAX_HEADER_BYTES = 1 << 24
+
+
+def decode_header(raw: bytes, *, path: Path) -> tuple[str, str]:
+    """The text of a header and its encoding: UTF-8 (what gcomreg writes; a byte-order mark is
+    dropped), else Latin-1 (ISO 8859-1, what older tools write for names such as ``Müller``), with a
+    :class:`~gcomreg.errors.MethodWarning` saying so. Pure ASCII is the same in both."""
+    try:
+        return raw.decode("utf-8-sig"), "utf-8"
+    except UnicodeDecodeError as exc:
+        warnings.warn(
+            f"{path}: the header is not UTF-8 (byte {exc.start}); read as Latin-1 (ISO 8859-1), "
+            "as older tools write it. Check names with accents; gcomreg writes UTF-8",
+            MethodWarning,
+            stacklevel=3,
+        )
+        return raw.decode("latin-1"), "latin-1"
 
 
 def read_interfile_header(path: str | os.PathLike[str]) -> InterfileHeader:
+    """Parse an Interfile header, UTF-8 (or Latin-1 with a warning: :func:`decode_header`)."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="latin-1")
+        if p.is_dir():
+            raise FileFormatError(f"{p}: is a folder, not an Interfile header")
+        size = p.stat().st_size
+        if size > MAX_HEADER_BYTES:
+            raise FileFormatError(
+                f"{p}: {size} bytes, too large for an Interfile header (at most {MAX_HEADER_BYTES}); "
+                "is it the data file?"
+            )
+        raw = p.read_bytes()
     except FileNotFoundError as exc:
         raise FileFormatError(f"{p}: no such file") from exc
     except OSError as exc:
-        raise FileFormatError(f"{p}: cannot read ({exc})") from exc
-    return parse_interfile(text, path=p)
+        raise FileFormatError(f"{p}: cannot read ({exc.strerror or exc})") from exc
+    if b"\0" in raw:
+        raise FileFormatError(f"{p}: holds NUL bytes; not an Interfile header (a binary file?)")
+    text, encoding = decode_header(raw, path=p)
+    return parse_interfile(text, path=p, encoding=encoding)
 
 
 def is_interfile_path(path: str | os.PathLike[str]) -> bool:
@@ -170,7 +232,13 @@ def _data_path(h: InterfileHeader) -> Path:
     if name:
         name = name.strip().strip('"')
         # SIMIND on Windows may write a path; the data file sits beside the header.
-        return h.path.parent / Path(name.replace("\\", "/")).name
+        found = h.path.parent / Path(name.replace("\\", "/")).name
+        if h.encoding == "latin-1" and not found.exists():
+            # a Latin-1 header beside a data file whose name is in the same bytes (a Latin-1 file system)
+            same_bytes = h.path.parent / os.fsdecode(found.name.encode("latin-1"))
+            if same_bytes.exists():
+                return same_bytes
+        return found
     guess = _DATA_SUFFIX.get(h.path.suffix.lower())
     if guess is None:
         raise FileFormatError(f"{h.path}: 'name of data file' is missing")
@@ -192,26 +260,57 @@ def _dtype(h: InterfileHeader) -> np.dtype:
         raise FileFormatError(f"{h.path}: unsupported number format {fmt!r}")
     if fmt == "long float":
         nbytes = 8
-    try:
-        return np.dtype(f"{endian}{kind}{nbytes}")
-    except TypeError as exc:
-        raise FileFormatError(f"{h.path}: unsupported {fmt!r} with {nbytes} bytes per pixel") from exc
+    if nbytes not in (1, 2, 4, 8) or (kind == "f" and nbytes < 4):
+        raise FileFormatError(f"{h.path}: unsupported {fmt!r} with {nbytes} bytes per pixel")
+    return np.dtype(f"{endian}{kind}{nbytes}")
 
 
-def _read_data(h: InterfileHeader, count: int) -> NDArray[np.float32]:
+@dataclass(frozen=True)
+class _DataLayout:
+    """Where a header's values are: ``count`` values of ``dtype`` from byte ``offset`` of ``path``,
+    checked to be there (:func:`_layout`) before anything is allocated."""
+
+    path: Path
+    dtype: np.dtype
+    offset: int
+    count: int
+
+
+def _layout(h: InterfileHeader, count: int, *, claim: str) -> _DataLayout:
+    """The data file's layout, refused (naming the file and key) when the header's claim — ``count``
+    values, described by ``claim`` for the message — does not fit the file; nothing is read."""
     dp = _data_path(h)
     dt = _dtype(h)
-    offset = h.integer("data offset in bytes", 0)
+    key = "data offset in bytes"
+    offset = h.integer(key, 0)
+    if offset < 0:
+        raise FileFormatError(f"{h.where(key)} := {offset}: a data offset must be 0 or more bytes")
     if not dp.exists():
         raise FileFormatError(f"{h.path}: data file {dp.name} is missing")
+    if dp.is_dir():
+        raise FileFormatError(f"{h.path}: data file {dp.name} is a folder")
     need = offset + count * dt.itemsize
     size = dp.stat().st_size
     if size < need:
-        raise FileFormatError(f"{dp}: {size} bytes, the header needs {need} ({count} values of {dt})")
-    arr = np.fromfile(dp, dtype=dt, count=count, offset=offset).astype(np.float32)
-    if not np.all(np.isfinite(arr)):
-        raise FileFormatError(f"{dp}: the data hold NaN or Inf")
-    return arr
+        raise FileFormatError(
+            f"{dp}: {size} bytes, but the header {h.path.name} claims {claim} of {dt} from byte {offset} "
+            f"({need} bytes): a truncated data file or a wrong header"
+        )
+    return _DataLayout(dp, dt, offset, count)
+
+
+def _read_data(layout: _DataLayout) -> NDArray[np.float32]:
+    try:
+        arr = np.fromfile(layout.path, dtype=layout.dtype, count=layout.count, offset=layout.offset)
+    except OSError as exc:
+        raise FileFormatError(f"{layout.path}: cannot read ({exc.strerror or exc})") from exc
+    if arr.size != layout.count:
+        raise FileFormatError(f"{layout.path}: holds {arr.size} values, the header claims {layout.count}")
+    with np.errstate(over="ignore"):
+        out = arr.astype(np.float32)
+    if not np.all(np.isfinite(out)):
+        raise FileFormatError(f"{layout.path}: the data hold NaN or Inf (or values beyond float32)")
+    return out
 
 
 def _write_data(path: Path, arr: NDArray[np.float32]) -> None:
@@ -231,8 +330,8 @@ def _is_simind(h: InterfileHeader) -> bool:
 
 
 def _angles(h: InterfileHeader, n: int, *, simind: bool) -> tuple[float, ...]:
-    extent = h.number("extent of rotation", 360.0 if simind else None)
-    start = h.number("start angle", 0.0)
+    extent = h.checked("extent of rotation", "arc_deg", 360.0 if simind else None)
+    start = h.checked("start angle", "angle_deg", 0.0)
     direction = (h.get("direction of rotation") or ("CCW" if simind else "CW")).strip().upper()
     if direction not in ("CW", "CCW"):
         raise FileFormatError(f"{h.path}: direction of rotation {direction!r} (expected CW or CCW)")
@@ -245,48 +344,64 @@ def _angles(h: InterfileHeader, n: int, *, simind: bool) -> tuple[float, ...]:
     return tuple(float(t) for t in np.mod(theta, 360.0))
 
 
+def _radius_list(values: Sequence[float], where: str, *, scale: float = 1.0) -> tuple[float, ...]:
+    try:
+        if len(values) == 1:
+            return (check_number(values[0] * scale, "radius_mm", where=where),)
+        return check_numbers([v * scale for v in values], "radius_mm", where=where)
+    except InputError as exc:
+        raise FileFormatError(str(exc) + (" (read in cm, times 10)" if scale != 1.0 else "")) from exc
+
+
 def _radii(h: InterfileHeader, n: int, *, simind: bool) -> tuple[float, ...]:
     orbit = re.sub(r"[\s_-]", "", (h.get("orbit") or "circular").lower())
     radii = h.floats("radii")
+    key = "radii"
     if radii is None and orbit == "noncircular":
         lst = h.floats("radius")
-        radii = lst if lst is not None and len(lst) > 1 else None
+        radii, key = (lst, "radius") if lst is not None and len(lst) > 1 else (None, key)
     if radii is not None:  # STIR's radii := {...} (also written by gcomreg into .h00), mm
         if len(radii) != n:
             raise FileFormatError(f"{h.path}: {len(radii)} radii for {n} projections")
-        return tuple(radii)
+        return _radius_list(radii, h.where(key))
     cor = h.get("non-uniform orbit file") if simind else None
     if simind and (cor or orbit == "noncircular"):
         cp = h.path.parent / Path((cor or h.path.with_suffix(".cor").name).strip()).name
-        if not cp.exists():
+        if not cp.is_file():
             raise FileFormatError(f"{h.path}: non-circular orbit, but the orbit file {cp.name} is missing")
+        if cp.stat().st_size > MAX_HEADER_BYTES:
+            raise FileFormatError(f"{cp}: {cp.stat().st_size} bytes, too large for an orbit file")
         try:
-            vals = np.loadtxt(cp, ndmin=2)[:, 0]
-        except ValueError as exc:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # numpy warns about empty files: refused below
+                vals = np.loadtxt(cp, ndmin=2)[:, 0]
+        except (ValueError, IndexError, UnicodeDecodeError) as exc:
             raise FileFormatError(f"{cp}: not a table of numbers ({exc})") from exc
         if vals.size != n:
             raise FileFormatError(f"{cp}: {vals.size} radii for {n} projections")
-        return tuple(float(v) * 10.0 for v in vals)  # cm → mm (PyTomography uses them as cm)
+        return _radius_list(list(vals), f"{cp}: the radius", scale=10.0)  # cm → mm (PyTomography: cm)
     r = h.floats("radius")
     if not r:
         raise FileFormatError(f"{h.path}: no radius of rotation ('Radius', 'radii' or an orbit file)")
     if len(r) == n and n > 1:
-        return tuple(r)
+        return _radius_list(r, h.where("radius"))
     major = _program_major(h)
     scale = 10.0 if simind and major is not None and major < 8 else 1.0  # SIMIND before V8: cm
-    return (r[0] * scale,)
+    return _radius_list(r[:1], h.where("radius"), scale=scale)
 
 
 def _window_levels(h: InterfileHeader) -> tuple[float, float] | None:
-    lo = h.get("energy window lower level") or h.get("energy window lower level [1]")
-    hi = h.get("energy window upper level") or h.get("energy window upper level [1]")
-    try:
-        if lo and hi and lo.strip() and hi.strip():
-            a, b = float(lo.split()[0]), float(hi.split()[0])
-            return (min(a, b), max(a, b))
-    except ValueError:
-        pass
-    return None
+    """The energy window's (lower, upper) levels in keV, or None when the header has none."""
+    levels = []
+    for side in ("lower", "upper"):
+        key = f"energy window {side} level"
+        if not (h.get(key) or "").strip():
+            key += " [1]"
+        v = (h.get(key) or "").strip()
+        if not v:
+            return None
+        levels.append(h.checked(key, "energy_kev"))
+    return (min(levels), max(levels))
 
 
 def simind_window_files(path: str | os.PathLike[str]) -> list[Path]:
@@ -323,6 +438,12 @@ def _assign_windows(headers: list[InterfileHeader]) -> list[tuple[str, Interfile
         lv = _window_levels(h)
         named.append((h, tag, lv))
     if all(tag for _, tag, _ in named):
+        tags = [tag for _, tag, _ in named]
+        if tags[0] != "photopeak" or len(set(tags)) != len(tags):
+            raise FileFormatError(
+                f"{headers[0].path}: 'gcomreg window' names {', '.join(tags)}: the first file must be the "
+                "photopeak and each window named once"
+            )
         out = []
         for h, tag, lv in named:
             lo, hi = lv if lv else (0.0, 0.0)
@@ -334,9 +455,10 @@ def _assign_windows(headers: list[InterfileHeader]) -> list[tuple[str, Interfile
         if e:
             try:
                 energy = float(e.split()[0])
-                break
-            except ValueError:
-                pass
+            except (ValueError, IndexError):
+                continue
+            energy = _checked(energy, "energy_kev", h.where("photon energy"))
+            break
     peak = 0
     if energy is not None:
         for i, (_, _, lv) in enumerate(named):
@@ -368,37 +490,65 @@ def _assign_windows(headers: list[InterfileHeader]) -> list[tuple[str, Interfile
 
 
 def _collimator(h: InterfileHeader) -> Collimator:
-    a = h.get("gcomreg collimator fwhm at face (mm)")
-    b = h.get("gcomreg collimator fwhm slope")
-    if a and b:
-        return Collimator(fwhm_at_face_mm=float(a), fwhm_slope=float(b), name=h.get("collimator") or "custom")
+    keys = ("gcomreg collimator fwhm at face (mm)", "gcomreg collimator fwhm slope")
+    if h.get(keys[0]) and h.get(keys[1]):
+        return Collimator(
+            fwhm_at_face_mm=h.checked(keys[0], "fwhm_at_face_mm"),
+            fwhm_slope=h.checked(keys[1], "fwhm_slope"),
+            name=h.get("collimator") or "custom",
+        )
     return Collimator()
 
 
-def _single_projection(h: InterfileHeader, *, simind: bool) -> tuple[AcquisitionGeometry, NDArray[np.float32]]:
-    n_u = h.integer("matrix size [1]")
-    n_v = h.integer("matrix size [2]")
-    n = h.integer("number of projections", h.integer("total number of images", 0) or None)
-    bu = h.number("scaling factor (mm/pixel) [1]")
-    bv = h.number("scaling factor (mm/pixel) [2]", bu)
+@dataclass(frozen=True)
+class _ProjectionHeader:
+    """One window's header, its numbers checked and its data file's size checked, nothing read."""
+
+    header: InterfileHeader
+    n_u: int
+    n_v: int
+    n_views: int
+    bin_mm: float
+    layout: _DataLayout
+
+
+def _projection_header(h: InterfileHeader) -> _ProjectionHeader:
+    """Sizes and bin size of a projection header, each checked against its physical range, then
+    the data file against the size they claim — before any per-view value is made."""
+    n_u = int(h.checked("matrix size [1]", "n_bins"))
+    n_v = int(h.checked("matrix size [2]", "n_bins"))
+    key = "number of projections" if h.get("number of projections") else "total number of images"
+    n = int(h.checked(key, "n_views"))
+    bu = h.checked("scaling factor (mm/pixel) [1]", "bin_mm")
+    bv = h.checked("scaling factor (mm/pixel) [2]", "bin_mm", bu)
     if abs(bu - bv) > 1e-3 * bu:
         raise FileFormatError(f"{h.path}: non-square detector pixels ({bu} x {bv} mm) are not supported")
-    if min(n_u, n_v, n) < 1 or bu <= 0:
-        raise FileFormatError(f"{h.path}: bad matrix size, pixel size or number of projections")
-    geom = AcquisitionGeometry(
-        angles_deg=_angles(h, n, simind=simind),
-        radius_mm=_radii(h, n, simind=simind),
-        n_u=n_u,
-        n_v=n_v,
-        bin_mm=bu,
-        collimator=_collimator(h),
-    )
-    raw = _read_data(h, n * n_u * n_v).reshape(n, n_v, n_u)  # (view, row, column)
+    layout = _layout(h, n * n_u * n_v, claim=f"{n} projections of {n_v}x{n_u} bins")
+    return _ProjectionHeader(h, n_u, n_v, n, bu, layout)
+
+
+def _projection_geometry(ph: _ProjectionHeader, *, simind: bool) -> AcquisitionGeometry:
+    h = ph.header
+    try:
+        return AcquisitionGeometry(
+            angles_deg=_angles(h, ph.n_views, simind=simind),
+            radius_mm=_radii(h, ph.n_views, simind=simind),
+            n_u=ph.n_u,
+            n_v=ph.n_v,
+            bin_mm=ph.bin_mm,
+            collimator=_collimator(h),
+        )
+    except InputError as exc:
+        raise FileFormatError(f"{h.path}: {exc}") from exc
+
+
+def _projection_counts(ph: _ProjectionHeader, *, simind: bool) -> NDArray[np.float32]:
+    raw = _read_data(ph.layout).reshape(ph.n_views, ph.n_v, ph.n_u)  # (view, row, column)
     if simind:
         proj = np.transpose(raw[:, ::-1, ::-1], (0, 2, 1))  # proj[k, a, b] = raw[k, n_v-1-b, n_u-1-a]
     else:
         proj = np.transpose(raw, (0, 2, 1))  # STIR: (view, axial, tangential) → (view, u, v)
-    return geom, np.ascontiguousarray(proj, dtype=np.float32)
+    return np.ascontiguousarray(proj, dtype=np.float32)
 
 
 def read_interfile_projections(
@@ -409,7 +559,8 @@ def read_interfile_projections(
     The energy windows of a SIMIND acquisition are separate files: by default the files of
     :func:`simind_window_files` are combined (photopeak plus the nearest scatter window below and
     above, by their energy levels), or ``windows`` lists the other windows' headers explicitly.
-    Negative counts are refused.
+    Every number is checked against its physical range, and every window's data file against the
+    size its header claims, before any data are read; negative counts are refused.
     """
     p = Path(path)
     h = read_interfile_header(p)
@@ -417,27 +568,33 @@ def read_interfile_projections(
     files = [p, *[Path(w) for w in windows]] if windows is not None else simind_window_files(p)
     headers = [h] + [read_interfile_header(f) for f in files[1:]]
     assigned = _assign_windows(headers) if len(headers) > 1 else [("photopeak", h, _assign_windows([h])[0][2])]
-    geoms, arrays = {}, {}
-    for role, hh, _ in assigned:
-        g, arr = _single_projection(hh, simind=simind)
-        geoms[role], arrays[role] = g, arr
+    parsed = {role: _projection_header(hh) for role, hh, _ in assigned}
+    geoms = {role: _projection_geometry(ph, simind=simind) for role, ph in parsed.items()}
     g0 = geoms["photopeak"]
     for role, g in geoms.items():
-        if (g.n_u, g.n_v, g.n_views, g.bin_mm) != (g0.n_u, g0.n_v, g0.n_views, g0.bin_mm) or not np.allclose(
-            g.angles_deg, g0.angles_deg
-        ):
-            raise FileFormatError(f"{p}: the {role} window's geometry differs from the photopeak's")
+        ph = parsed[role].header.path.name
+        if (g.n_u, g.n_v, g.n_views, g.bin_mm) != (g0.n_u, g0.n_v, g0.n_views, g0.bin_mm):
+            raise FileFormatError(
+                f"{p}: the {role} window ({ph}: {g.n_views} views of {g.n_u}x{g.n_v} bins of {g.bin_mm:g} mm) "
+                f"differs from the photopeak ({g0.n_views} views of {g0.n_u}x{g0.n_v} bins of {g0.bin_mm:g} mm)"
+            )
+        if not np.allclose(g.angles_deg, g0.angles_deg):
+            raise FileFormatError(f"{p}: the {role} window ({ph}) has other view angles than the photopeak")
+    arrays = {role: _projection_counts(ph, simind=simind) for role, ph in parsed.items()}
     for role, arr in arrays.items():
         if np.any(arr < 0):
-            raise FileFormatError(f"{p}: the {role} window holds negative counts")
-    geometry = g0.with_windows(tuple(w for _, _, w in assigned))
+            raise FileFormatError(f"{parsed[role].layout.path}: the {role} window holds negative counts")
+    try:
+        geometry = g0.with_windows(tuple(w for _, _, w in assigned))
+    except InputError as exc:
+        raise FileFormatError(f"{p}: {exc}") from exc
     meta: dict[str, object] = {}
     raw_meta = h.get("gcomreg metadata")
     if raw_meta:
         try:
             loaded = json.loads(raw_meta)
             meta.update(loaded if isinstance(loaded, dict) else {})
-        except json.JSONDecodeError:
+        except (json.JSONDecodeError, RecursionError):
             warnings.warn(f"{p}: 'gcomreg metadata' is not JSON; ignored", MethodWarning, stacklevel=2)
     meta.update(
         {
@@ -577,7 +734,7 @@ def _write_projections(path: str | os.PathLike[str], data: ProjectionData, *, si
         _write_data(hp.with_suffix(".a00" if simind else ".s"), stored)
         if simind and not np.allclose(r, r[0]):
             atomic_write_text(hp.with_suffix(".cor"), "".join(f"{v / 10.0:.6f}\n" for v in r))
-        atomic_write_text(hp, text)
+        atomic_write_text(hp, text)  # UTF-8
     return p
 
 
@@ -601,17 +758,30 @@ def write_stir_projections(path: str | os.PathLike[str], data: ProjectionData) -
 
 
 # --------------------------------------------------------------------------- volumes
+def _spacings(h: InterfileHeader) -> list[float]:
+    return [h.checked(f"scaling factor (mm/pixel) [{i}]", "voxel_mm", 1.0) for i in (1, 2, 3)]
+
+
 def _affine_from_stir_keys(h: InterfileHeader, shape: tuple[int, int, int]) -> np.ndarray:
-    sp = [h.number(f"scaling factor (mm/pixel) [{i}]", 1.0) for i in (1, 2, 3)]
+    sp = _spacings(h)
     if h.get("slice thickness (pixels)") and not h.get("scaling factor (mm/pixel) [3]"):
-        sp[2] = sp[0] * h.number("slice thickness (pixels)")
+        key = "slice thickness (pixels)"
+        sp[2] = _checked(sp[0] * h.number(key), "voxel_mm", h.where(key) + " (times the pixel size)")
     first = []
     for i in (1, 2, 3):
-        v = h.get(f"first pixel offset (mm) [{i}]")
-        first.append(float(v) if v not in (None, "") else -sp[i - 1] * (shape[i - 1] - 1) / 2.0)
+        key = f"first pixel offset (mm) [{i}]"
+        v = h.get(key)
+        first.append(h.checked(key, "position_mm") if v not in (None, "") else -sp[i - 1] * (shape[i - 1] - 1) / 2.0)
     lps = np.diag([*sp, 1.0])
     lps[:3, 3] = first
     return lps_ras(lps)  # STIR axes x, y, z taken as patient L, P, S (head-first supine)
+
+
+def _volume(data: NDArray[np.float32], affine: NDArray[np.float64], path: Path) -> Volume:
+    try:
+        return Volume(np.ascontiguousarray(data), affine)
+    except InputError as exc:
+        raise FileFormatError(f"{path}: {exc}") from exc
 
 
 def read_interfile_volume(path: str | os.PathLike[str]) -> Volume:
@@ -623,32 +793,41 @@ def read_interfile_volume(path: str | os.PathLike[str]) -> Volume:
     pixel offset`` is missing; for SIMIND's ``.hct`` PyTomography's layout (last axis reversed,
     LPS, centred), which matches the projections read from ``.h00``. Such volumes are returned
     with the x and y axes reversed (array along +R, +A; the same voxel centres), so that a
-    centred grid is gcomreg's image grid.
+    centred grid is gcomreg's image grid. Sizes, voxel sizes and offsets are checked against their
+    ranges, and the data file against the size they claim, before anything is read.
     """
-    h = read_interfile_header(path)
-    shape = (
-        h.integer("matrix size [1]"),
-        h.integer("matrix size [2]"),
-        h.integer("matrix size [3]", h.integer("number of slices", h.integer("total number of images", 1))),
+    p = Path(path)
+    h = read_interfile_header(p)
+    key3 = next(
+        (k for k in ("matrix size [3]", "number of slices", "total number of images") if h.get(k)), "matrix size [3]"
     )
-    if min(shape) < 1:
-        raise FileFormatError(f"{path}: bad matrix size {shape}")
-    raw = _read_data(h, int(np.prod(shape))).reshape(shape[::-1])  # (z, y, x)
+    shape = (
+        int(h.checked("matrix size [1]", "n_voxels")),
+        int(h.checked("matrix size [2]", "n_voxels")),
+        int(h.checked(key3, "n_voxels", 1)),
+    )
+    layout = _layout(h, math.prod(shape), claim="x".join(map(str, shape)) + " voxels")
+    if h.floats("gcomreg affine (ras mm)") is None:  # the grid keys are checked before the data are read
+        if p.suffix.lower() == ".hct":
+            _spacings(h)
+        else:
+            _affine_from_stir_keys(h, shape)
+    raw = _read_data(layout).reshape(shape[::-1])  # (z, y, x)
     data = np.ascontiguousarray(np.transpose(raw, (2, 1, 0)))
     own = h.floats("gcomreg affine (ras mm)")
     if own is not None:
         if len(own) != 16:
             raise FileFormatError(f"{path}: 'gcomreg affine (RAS mm)' needs 16 numbers")
         for axis in h.floats("gcomreg reversed axes") or []:
-            if int(axis) not in (1, 2, 3):
+            if axis not in (1, 2, 3):
                 raise FileFormatError(f"{path}: 'gcomreg reversed axes' lists axes 1, 2, 3 only")
             data = np.flip(data, axis=int(axis) - 1)
-        return Volume(np.ascontiguousarray(data), np.asarray(own).reshape(4, 4))
-    if Path(path).suffix.lower() == ".hct":
+        return _volume(data, np.asarray(own).reshape(4, 4), p)
+    if p.suffix.lower() == ".hct":
         # SIMIND density map, as PyTomography 3.4 reads it (simind.get_attenuation_map, "mu"
         # layout): the last axis reversed, object axes x, y, z = L, P, S, centred on the axis.
         data = data[:, :, ::-1]
-        sp = [h.number(f"scaling factor (mm/pixel) [{i}]", 1.0) for i in (1, 2, 3)]
+        sp = _spacings(h)
         lps = np.diag([*sp, 1.0])
         lps[:3, 3] = -np.asarray(sp) * (np.asarray(shape) - 1) / 2.0
         affine = lps_ras(lps)
@@ -661,7 +840,7 @@ def read_interfile_volume(path: str | os.PathLike[str]) -> Volume:
     flipped[:3, 3] = affine[:3, 3] + affine[:3, 0] * (shape[0] - 1) + affine[:3, 1] * (shape[1] - 1)
     flipped[:3, 0] = -affine[:3, 0]
     flipped[:3, 1] = -affine[:3, 1]
-    return Volume(data, flipped)
+    return _volume(data, flipped, p)
 
 
 def write_stir_volume(path: str | os.PathLike[str], volume: Volume) -> Path:

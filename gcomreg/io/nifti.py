@@ -136,10 +136,21 @@ def load_nifti_array(path: str | os.PathLike[str]) -> tuple[NDArray[np.float32],
             data = np.asarray(img.dataobj, dtype=np.float32)
         affine = np.asarray(img.affine, dtype=float)
     except MemoryError as exc:
-        raise FileFormatError(f"{p}: the image does not fit in memory ({exc})") from exc
+        shape = tuple(int(n) for n in img.header.get_data_shape())
+        raise FileFormatError(
+            f"{p}: the image does not fit in memory ({'x'.join(map(str, shape))} voxels as float32: "
+            f"{_size_text(4 * math.prod(shape))})"
+        ) from exc
     except Exception as exc:  # nibabel/numpy/gzip raise many types for corrupt files
         raise FileFormatError(f"{p}: cannot read as NIfTI ({_first_line(exc)})") from exc
     return data, affine
+
+
+def _size_text(nbytes: int) -> str:
+    """``480 bytes``, ``3.5 MB``, ``1.37 GB``: a size for a message."""
+    if nbytes < 10**6:
+        return f"{nbytes} bytes"
+    return f"{nbytes / 1e6:.3g} MB" if nbytes < 10**9 else f"{nbytes / 1e9:.3g} GB"
 
 
 def _first_line(exc: BaseException) -> str:

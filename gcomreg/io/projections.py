@@ -21,7 +21,14 @@ import nibabel as nib
 import numpy as np
 
 from gcomreg.errors import FileFormatError, InputError
-from gcomreg.geometry import AcquisitionGeometry, Collimator, EnergyWindow, ProjectionData
+from gcomreg.geometry import (
+    AcquisitionGeometry,
+    Collimator,
+    EnergyWindow,
+    ProjectionData,
+    check_number,
+    check_numbers,
+)
 from gcomreg.io.atomic import atomic_path, atomic_write_text, full_suffix
 from gcomreg.io.motionfile import _jsonable, read_json
 from gcomreg.io.nifti import load_nifti_array
@@ -93,23 +100,22 @@ def _object(v: Any, what: str, source: str) -> dict[str, Any]:
     return v
 
 
-def _integer(v: Any, what: str) -> int:
-    """A JSON integer (an integral float is accepted); anything else is a ValueError."""
-    if isinstance(v, bool) or not isinstance(v, int | float) or not float(v).is_integer():
-        raise ValueError(f"{what} must be an integer, got {v!r}")
-    return int(v)
-
-
-def _numbers(v: Any, what: str) -> tuple[float, ...]:
+def _numbers(v: Any, what: str, quantity: str, source: str) -> tuple[float, ...]:
     if not isinstance(v, list) or not all(isinstance(x, int | float) and not isinstance(x, bool) for x in v):
         raise ValueError(f"{what} must be a list of numbers")
-    out = tuple(float(x) for x in v)
-    if not all(np.isfinite(out)):
-        raise ValueError(f"{what} must be finite")
-    return out
+    return check_numbers(v, quantity, where=f"{source}: geometry.{what}")
+
+
+def _number(v: Any, what: str, quantity: str, source: str) -> float:
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        raise ValueError(f"{what} must be a number, got {v!r}")
+    return check_number(v, quantity, where=f"{source}: geometry.{what}")
 
 
 def geometry_from_json(d: dict[str, Any], *, source: str) -> AcquisitionGeometry:
+    """The acquisition geometry of a sidecar's ``geometry`` object, every number checked against
+    its physical range (:data:`gcomreg.geometry.LIMITS`): the message names ``source`` and the
+    key (``geometry.bin_mm``, ``geometry.radius_mm[3]``, ``geometry.collimator.fwhm_slope``)."""
     d = _object(d, "'geometry'", source)
     try:
         col = _object(d.get("collimator", {}), "'collimator'", source)
@@ -119,22 +125,36 @@ def geometry_from_json(d: dict[str, Any], *, source: str) -> AcquisitionGeometry
         head = d.get("head", [])
         if not isinstance(head, list) or not all(isinstance(h, int) and not isinstance(h, bool) for h in head):
             raise ValueError("'head' must be a list of integers")
+        check_numbers(head, "head", where=f"{source}: geometry.head")
+        angles = _numbers(d["angles_deg"], "angles_deg", "angle_deg", source)
+        check_number(len(angles), "n_views", where=f"{source}: geometry.angles_deg (its length)")
+        fwhm = col.get("fwhm_at_face_mm", Collimator.fwhm_at_face_mm)
+        slope = col.get("fwhm_slope", Collimator.fwhm_slope)
+        win = []
+        for k, w in enumerate(windows):
+            for key in ("center_kev", "width_kev"):
+                _number(w.get(key), f"windows[{k}].{key}", "energy_kev", source)
+            win.append(EnergyWindow(str(w["name"]), float(w["center_kev"]), float(w["width_kev"])))
         return AcquisitionGeometry(
-            angles_deg=_numbers(d["angles_deg"], "'angles_deg'"),
-            radius_mm=_numbers(d["radius_mm"], "'radius_mm'"),
+            angles_deg=angles,
+            radius_mm=_numbers(d["radius_mm"], "radius_mm", "radius_mm", source),
             head=tuple(head),
-            n_u=_integer(d["n_u"], "'n_u'"),
-            n_v=_integer(d["n_v"], "'n_v'"),
-            bin_mm=float(d["bin_mm"]),
+            n_u=int(_number(d["n_u"], "n_u", "n_bins", source)),
+            n_v=int(_number(d["n_v"], "n_v", "n_bins", source)),
+            bin_mm=_number(d["bin_mm"], "bin_mm", "bin_mm", source),
             collimator=Collimator(
-                fwhm_at_face_mm=float(col.get("fwhm_at_face_mm", Collimator.fwhm_at_face_mm)),
-                fwhm_slope=float(col.get("fwhm_slope", Collimator.fwhm_slope)),
+                fwhm_at_face_mm=_number(fwhm, "collimator.fwhm_at_face_mm", "fwhm_at_face_mm", source),
+                fwhm_slope=_number(slope, "collimator.fwhm_slope", "fwhm_slope", source),
                 name=str(col.get("name", "custom")),
             ),
-            windows=tuple(EnergyWindow(str(w["name"]), float(w["center_kev"]), float(w["width_kev"])) for w in windows),
+            windows=tuple(win),
         )
-    except (KeyError, TypeError, ValueError, OverflowError, InputError) as exc:
-        raise FileFormatError(f"{source}: bad acquisition geometry ({exc})") from exc
+    except InputError as exc:
+        msg = str(exc)
+        raise FileFormatError(msg if msg.startswith(source) else f"{source}: bad acquisition geometry ({msg})") from exc
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:
+        what = f"'{exc.args[0]}' is missing" if isinstance(exc, KeyError) else str(exc)
+        raise FileFormatError(f"{source}: bad acquisition geometry ({what})") from exc
 
 
 def write_projections(path: str | os.PathLike[str], data: ProjectionData) -> Path:
@@ -174,7 +194,13 @@ def read_projections(path: str | os.PathLike[str]) -> ProjectionData:
         raise FileFormatError(f"{p}: no such projection file")
     side = read_sidecar(p, schema=PROJECTIONS_SCHEMA, holding="with the acquisition geometry")
     g = geometry_from_json(side.get("geometry", {}), source=str(side_p))
-    arr, _ = load_nifti_array(p)
+    arr, affine = load_nifti_array(p)
+    pixdim = np.linalg.norm(affine[:3, :2], axis=0)
+    if not np.allclose(pixdim, g.bin_mm, rtol=1e-3):
+        raise FileFormatError(
+            f"{p}: the NIfTI's bin size ({pixdim[0]:g} x {pixdim[1]:g} mm, from its affine) differs from the "
+            f"sidecar's bin_mm ({g.bin_mm:g} mm in {side_p.name}); the two must agree"
+        )
     if arr.ndim == 3:
         arr = arr[..., None]
     if arr.ndim != 4 or arr.shape[:3] != (g.n_u, g.n_v, g.n_views) or arr.shape[3] != len(g.windows):

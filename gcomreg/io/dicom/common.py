@@ -89,7 +89,8 @@ def dicom_errors(fn: F) -> F:
         except GcomregError:
             raise
         except MemoryError as exc:
-            raise FileFormatError(f"{_source(args)}: does not fit in memory") from exc
+            why = f" ({exc})" if str(exc).strip() else ""
+            raise FileFormatError(f"{_source(args)}: does not fit in memory{why}") from exc
         except MALFORMED_ERRORS as exc:
             text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise FileFormatError(f"{_source(args)}: malformed DICOM ({text})") from exc

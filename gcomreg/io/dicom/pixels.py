@@ -7,21 +7,83 @@ a stored value ``q`` means ``q · slope`` and no voxel is off by more than ``slo
 
 from __future__ import annotations
 
+import io
+import os
 import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 from pydicom.dataset import Dataset
+from pydicom.encaps import parse_basic_offsets, parse_fragments
 from pydicom.sequence import Sequence as DicomSequence
 
-from gcomreg.errors import InputError, MethodWarning
-from gcomreg.io.dicom.common import ds_str, lps_ras
+from gcomreg.errors import FileFormatError, InputError, MethodWarning
+from gcomreg.io.dicom.common import ds_str, get_int, lps_ras
 from gcomreg.volume import Volume, spacing_mm
 
-__all__ = ["Quantized", "VolumePlanes", "nm_common_modules", "pixel_module", "quantize_uint16", "volume_planes"]
+__all__ = [
+    "Quantized",
+    "VolumePlanes",
+    "check_frames",
+    "memory_bytes",
+    "nm_common_modules",
+    "pixel_module",
+    "quantize_uint16",
+    "volume_planes",
+]
 
 UINT16_MAX = 65535
+
+
+def memory_bytes() -> int | None:
+    """This machine's physical memory in bytes (None where the system does not say)."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def _gb(n: int) -> str:
+    return f"{n / 1e9:.3g} GB"
+
+
+def check_frames(ds: Dataset, source: str) -> None:
+    """Check the frames a header claims before any pixel is decoded.
+
+    Number of Frames × Rows × Columns sizes the decoded array; a corrupt or hostile header can
+    claim far more than the file holds. Uncompressed Pixel Data are checked against their byte
+    count by the reader; encapsulated (compressed) Pixel Data must hold at least one fragment per
+    frame (DICOM PS3.5 A.4: a frame is one or more fragments). And the decoded array (float64)
+    must fit in this machine's memory. A failure is a :class:`FileFormatError` naming the file.
+    """
+    rows = get_int(ds, "Rows", 0, source=source)
+    cols = get_int(ds, "Columns", 0, source=source)
+    frames = get_int(ds, "NumberOfFrames", 1, source=source) or 1
+    if rows <= 0 or cols <= 0 or frames <= 0:
+        raise FileFormatError(
+            f"{source}: impossible image size in the header (Rows {rows}, Columns {cols}, Number of Frames {frames})"
+        )
+    ts = getattr(getattr(ds, "file_meta", None), "TransferSyntaxUID", None)
+    if "PixelData" in ds and ts is not None and getattr(ts, "is_encapsulated", False):
+        buf = io.BytesIO(ds.PixelData)
+        try:
+            parse_basic_offsets(buf)
+            fragments, _ = parse_fragments(buf)
+        except (ValueError, KeyError, EOFError) as exc:
+            raise FileFormatError(f"{source}: malformed encapsulated pixel data ({exc})") from exc
+        if fragments < frames:
+            raise FileFormatError(
+                f"{source}: the header claims {frames} frames but the compressed pixel data hold {fragments} "
+                "fragment(s), at least one per frame is needed (a truncated file or a wrong Number of Frames)"
+            )
+    need = rows * cols * frames * 8  # decoded as float64
+    have = memory_bytes()
+    if have is not None and need > have:
+        raise FileFormatError(
+            f"{source}: {frames} frame(s) of {rows}x{cols} pixels need {_gb(need)} in memory, more than this "
+            f"machine has ({_gb(have)})"
+        )
 
 
 @dataclass(frozen=True)

@@ -39,6 +39,7 @@ from gcomreg.io.dicom.common import (
     lps_ras,
     read_header,
 )
+from gcomreg.io.dicom.pixels import check_frames
 from gcomreg.volume import Volume
 
 __all__ = ["Frame", "decode_pixels", "read_dicom_series", "stack_frames"]
@@ -162,6 +163,7 @@ def decode_pixels(ds: Dataset, source: str) -> NDArray[np.float64]:
         )
     ts = getattr(getattr(ds, "file_meta", None), "TransferSyntaxUID", None)
     _check_native_pixel_length(ds, ts, source)
+    check_frames(ds, source)  # compressed frames and memory, before decoding
     try:
         arr = np.asarray(ds.pixel_array, dtype=float)
     except Exception as exc:  # pydicom raises RuntimeError, NotImplementedError, ValueError...

@@ -21,6 +21,7 @@ Bin ``(a, b)`` of gcomreg's ``(n_u, n_v)`` array is frame pixel ``(row n_vâˆ’1âˆ
 from __future__ import annotations
 
 import json
+import math
 import os
 import warnings
 from pathlib import Path
@@ -34,7 +35,14 @@ from pydicom.tag import Tag
 from pydicom.uid import NuclearMedicineImageStorage
 
 from gcomreg.errors import FileFormatError, InputError, MethodWarning
-from gcomreg.geometry import AcquisitionGeometry, Collimator, EnergyWindow, ProjectionData
+from gcomreg.geometry import (
+    AcquisitionGeometry,
+    Collimator,
+    EnergyWindow,
+    ProjectionData,
+    check_counts,
+    check_number,
+)
 from gcomreg.io.dicom.common import (
     Series,
     as_like,
@@ -239,16 +247,42 @@ def _values(item: Dataset, keyword: str) -> list[float]:
     return [float(x) for x in v]
 
 
-def _radius(items: list[Dataset], r: int, k: int, m: int, n_rot: int) -> float | None:
-    for item in items:
+def _radius(items: list[tuple[Dataset, str]], r: int, k: int, m: int, n_rot: int, src: str) -> float | None:
+    """The radius of view ``k`` of rotation ``r`` from the first item with a Radial Position, checked
+    against its range (``items``: the items with the names messages give them)."""
+    for item, name in items:
         rp = _values(item, "RadialPosition")
-        if len(rp) == 1:
-            return rp[0]
-        if len(rp) == m:
-            return rp[k]
-        if len(rp) == m * n_rot:
-            return rp[r * m + k]
+        if len(rp) in (1, m, m * n_rot):
+            i = 0 if len(rp) == 1 else (k if len(rp) == m else r * m + k)
+            where = f"{src}: {name}.RadialPosition" + (f"[{i}]" if len(rp) > 1 else "")
+            return _checked(rp[i], "radius_mm", where)
     return None
+
+
+def _checked(value: float | None, quantity: str, where: str) -> float:
+    """A number of the file checked against its physical range; the message names file and attribute."""
+    try:
+        return check_number(value, quantity, where=where)
+    except InputError as exc:
+        raise FileFormatError(str(exc)) from exc
+
+
+def _nth(values: Any, i: int) -> float | None:
+    try:
+        return float(values[i])
+    except (TypeError, ValueError, IndexError, OverflowError):
+        return None
+
+
+def _float(ds: Dataset, keyword: str, where: str) -> float | None:
+    """A numeric attribute, or None when absent; present but not a number is an error naming it."""
+    v = ds.get(keyword)
+    if v is None or v == "":
+        return None
+    got = get_float(ds, keyword)
+    if got is None:
+        raise FileFormatError(f"{where}.{keyword} = {str(v)[:40]!r} is not a number")
+    return got
 
 
 def _tomo_file(path: str | os.PathLike[str]) -> Path:
@@ -291,6 +325,10 @@ def read_dicom_projections(path: str | os.PathLike[str], *, radius_mm: float | N
         raise FileFormatError(f"{src}: NM Image Type {kind or '(none)'}, not TOMO projections")
     slope = get_float(ds, "RescaleSlope", 1.0) or 1.0
     intercept = get_float(ds, "RescaleIntercept", 0.0) or 0.0
+    if not (math.isfinite(slope) and math.isfinite(intercept) and slope > 0):
+        raise FileFormatError(
+            f"{src}: Rescale Slope {slope:g} and Intercept {intercept:g}: counts need a finite positive slope"
+        )
     pix = decode_pixels(ds, src) * slope + intercept
     n = pix.shape[0]
     vec: dict[str, list[int]] = {}
@@ -330,27 +368,40 @@ def read_dicom_projections(path: str | os.PathLike[str], *, radius_mm: float | N
             MethodWarning,
             stacklevel=2,
         )
-    det0_start = get_float(dets[0], "StartAngle") if dets else None
+    for kw, limit in (("DetectorVector", 64), ("RotationVector", len(rots)), ("EnergyWindowVector", n)):
+        bad = [v for v in vec[kw] if not 1 <= v <= limit]
+        if bad:
+            raise FileFormatError(f"{src}: {kw} holds {bad[0]}; its values run from 1 to {limit} here")
+    if any(not 1 <= v <= n for v in views):
+        raise FileFormatError(f"{src}: AngularViewVector holds {max(views, key=lambda v: abs(v))}; views run from 1")
+    det0_start = _float(dets[0], "StartAngle", f"{src}: DetectorInformationSequence[1]") if dets else None
+    if det0_start is not None:
+        _checked(det0_start, "angle_deg", f"{src}: DetectorInformationSequence[1].StartAngle")
     keys = sorted({(vec["DetectorVector"][i], vec["RotationVector"][i], views[i]) for i in range(n)})
+    _checked(len(keys), "n_views", f"{src}: the number of views (detector, rotation, angular view)")
     angles, radii, heads = [], [], []
     missing_radius = False
     for d, r, k in keys:
-        if not 1 <= r <= len(rots):
-            raise FileFormatError(f"{src}: rotation {r} has no Rotation Information item")
         ri = rots[r - 1]
-        start, step = get_float(ri, "StartAngle"), get_float(ri, "AngularStep")
+        rot = f"{src}: RotationInformationSequence[{r}]"
+        start, step = _float(ri, "StartAngle", rot), _float(ri, "AngularStep", rot)
         direction = str(ri.get("RotationDirection", "")).upper()
         if start is None or step is None or direction not in ("CW", "CC"):
             raise FileFormatError(
                 f"{src}: missing geometry: rotation {r} lacks Start Angle, Angular Step or Rotation Direction (CW/CC)"
             )
+        start = _checked(start, "angle_deg", f"{rot}.StartAngle")
+        step = _checked(step, "step_deg", f"{rot}.AngularStep")
         det = dets[d - 1] if 1 <= d <= len(dets) else Dataset()
-        det_start = get_float(det, "StartAngle")
+        det_start = _float(det, "StartAngle", f"{src}: DetectorInformationSequence[{d}]")
+        if det_start is not None:
+            det_start = _checked(det_start, "angle_deg", f"{src}: DetectorInformationSequence[{d}].StartAngle")
         head_start = start + (det_start - det0_start) if det_start is not None and det0_start is not None else start
         sign = 1.0 if direction == "CC" else -1.0
         angles.append((head_start + sign * (k - 1) * step) % 360.0)
         per_rot = get_int(ri, "NumberOfFramesInRotation", 0, source=src) or max(kk for _, rr, kk in keys if rr == r)
-        rad = _radius([det, ri], r - 1, k - 1, per_rot, len(rots))
+        items = [(det, f"DetectorInformationSequence[{d}]"), (ri, f"RotationInformationSequence[{r}]")]
+        rad = _radius(items, r - 1, k - 1, per_rot, len(rots), src)
         if rad is None:
             missing_radius = True
             rad = radius_mm if radius_mm is not None else 0.0
@@ -360,11 +411,14 @@ def read_dicom_projections(path: str | os.PathLike[str], *, radius_mm: float | N
         raise FileFormatError(
             f"{src}: missing geometry: no Radial Position (radius of rotation); give the radius explicitly"
         )
+    if missing_radius:
+        _checked(radius_mm, "radius_mm", f"{src}: the radius given for a file without Radial Position")
     sp = ds.get("PixelSpacing")
     if sp is None or len(sp) != 2:
         raise FileFormatError(f"{src}: missing geometry: no Pixel Spacing")
-    if abs(float(sp[0]) - float(sp[1])) > 1e-4 * float(sp[0]):
-        raise FileFormatError(f"{src}: non-square detector bins ({float(sp[0]):g} x {float(sp[1]):g} mm)")
+    spacing = [_checked(_nth(sp, i), "bin_mm", f"{src}: PixelSpacing[{i}]") for i in (0, 1)]
+    if abs(spacing[0] - spacing[1]) > 1e-4 * spacing[0]:
+        raise FileFormatError(f"{src}: non-square detector bins ({spacing[0]:g} x {spacing[1]:g} mm)")
     # the frames' orientation: gcomreg's convention unless the detector item says otherwise
     flip_cols = flip_rows = False
     if dets and dets[0].get("ImageOrientationPatient") not in (None, ""):
@@ -379,14 +433,24 @@ def read_dicom_projections(path: str | os.PathLike[str], *, radius_mm: float | N
         flip_cols, flip_rows = cr < 0, cc < 0
     ew_items = list(ds.get("EnergyWindowInformationSequence") or [])
     n_windows = max(vec["EnergyWindowVector"])
+    unused = sorted(set(range(1, n_windows + 1)) - set(vec["EnergyWindowVector"]))
+    if unused:
+        raise FileFormatError(f"{src}: EnergyWindowVector never names window {unused[0]} of 1 to {n_windows}")
     while len(ew_items) < n_windows:
         ew_items.append(Dataset())
     names = _window_names(ew_items[:n_windows])
     windows_def = []
-    for item, name in zip(ew_items[:n_windows], names, strict=True):
+    for i, (item, name) in enumerate(zip(ew_items[:n_windows], names, strict=True), start=1):
         rng = item.EnergyWindowRangeSequence[0] if item.get("EnergyWindowRangeSequence") else Dataset()
-        lo = get_float(rng, "EnergyWindowLowerLimit", 0.0) or 0.0
-        hi = get_float(rng, "EnergyWindowUpperLimit", 0.0) or 0.0
+        where = f"{src}: EnergyWindowInformationSequence[{i}].EnergyWindowRangeSequence[1]"
+        lo, hi = (_float(rng, kw, where) for kw in ("EnergyWindowLowerLimit", "EnergyWindowUpperLimit"))
+        lo = _checked(lo, "energy_kev", f"{where}.EnergyWindowLowerLimit") if lo is not None else 0.0
+        hi = _checked(hi, "energy_kev", f"{where}.EnergyWindowUpperLimit") if hi is not None else 0.0
+        if hi < lo:
+            if hi == 0.0:
+                hi = lo  # an upper limit missing: a window of unknown width
+            else:
+                raise FileFormatError(f"{where}: the energy window's upper limit {hi:g} keV is below its lower {lo:g}")
         windows_def.append(EnergyWindow(name, (lo + hi) / 2, hi - lo))
     extra: dict[str, Any] = {}
     comment = str(ds.get("ImageComments", "") or "")
@@ -396,37 +460,55 @@ def read_dicom_projections(path: str | os.PathLike[str], *, radius_mm: float | N
         except json.JSONDecodeError:
             extra = {}
     col_d = extra.get("collimator", {}) if isinstance(extra.get("collimator"), dict) else {}
+    where = f"{src}: ImageComments ({COMMENT_PREFIX.strip()}) collimator"
     collimator = Collimator(
-        fwhm_at_face_mm=float(col_d.get("fwhm_at_face_mm", Collimator.fwhm_at_face_mm)),
-        fwhm_slope=float(col_d.get("fwhm_slope", Collimator.fwhm_slope)),
+        fwhm_at_face_mm=_checked(
+            col_d.get("fwhm_at_face_mm", Collimator.fwhm_at_face_mm), "fwhm_at_face_mm", f"{where}.fwhm_at_face_mm"
+        ),
+        fwhm_slope=_checked(col_d.get("fwhm_slope", Collimator.fwhm_slope), "fwhm_slope", f"{where}.fwhm_slope"),
         name=str(col_d.get("name", (dets[0].get("CollimatorGridName") if dets else None) or Collimator.name)),
     )
     order = sorted(range(n_windows), key=lambda i: names[i] != "photopeak")
+    n_u = int(_checked(get_int(ds, "Columns", 0, source=src), "n_bins", f"{src}: Columns"))
+    n_v = int(_checked(get_int(ds, "Rows", 0, source=src), "n_bins", f"{src}: Rows"))
     try:
         geometry = AcquisitionGeometry(
             angles_deg=tuple(angles),
             radius_mm=tuple(radii),
             head=tuple(heads),
-            n_u=get_int(ds, "Columns", 0, source=src),
-            n_v=get_int(ds, "Rows", 0, source=src),
-            bin_mm=float(sp[0]),
+            n_u=n_u,
+            n_v=n_v,
+            bin_mm=spacing[0],
             collimator=collimator,
             windows=tuple(windows_def[i] for i in order),
         )
     except InputError as exc:
         raise FileFormatError(f"{src}: bad acquisition geometry ({exc})") from exc
+    # every (window, view) exactly once, checked before the windows' arrays are made
     view_of = {key: i for i, key in enumerate(keys)}
-    stacks = {w.name: np.zeros((len(keys), pix.shape[1], pix.shape[2]), dtype=np.float64) for w in windows_def}
-    filled = {w.name: np.zeros(len(keys), dtype=bool) for w in windows_def}
+    slot: dict[tuple[int, int], int] = {}
     for i in range(n):
-        name = names[vec["EnergyWindowVector"][i] - 1]
-        j = view_of[(vec["DetectorVector"][i], vec["RotationVector"][i], views[i])]
-        stacks[name][j] = pix[i]
-        filled[name][j] = True
+        w, j = vec["EnergyWindowVector"][i], view_of[(vec["DetectorVector"][i], vec["RotationVector"][i], views[i])]
+        if (w, j) in slot:
+            d, r, k = keys[j]
+            raise FileFormatError(
+                f"{src}: frames {slot[(w, j)] + 1} and {i + 1} are both energy window {w}, detector {d}, "
+                f"rotation {r}, view {k}"
+            )
+        slot[(w, j)] = i
+    for w in range(1, n_windows + 1):
+        have = sum(1 for ww, _ in slot if ww == w)
+        if have < len(keys):
+            raise FileFormatError(f"{src}: window {names[w - 1]!r} lacks {len(keys) - have} of the {len(keys)} views")
+    stacks = {w.name: np.zeros((len(keys), pix.shape[1], pix.shape[2]), dtype=np.float64) for w in windows_def}
+    for (w, j), i in slot.items():
+        stacks[names[w - 1]][j] = pix[i]
     out: dict[str, NDArray[np.float32]] = {}
     for name, frames in stacks.items():
-        if not filled[name].all():
-            raise FileFormatError(f"{src}: window {name!r} lacks {int((~filled[name]).sum())} of the views")
+        try:
+            check_counts(frames, where=f"{src}: the {name} window (stored values x Rescale Slope + Intercept)")
+        except InputError as exc:
+            raise FileFormatError(str(exc)) from exc
         if flip_cols:
             frames = frames[:, :, ::-1]
         if flip_rows:
