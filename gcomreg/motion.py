@@ -36,8 +36,12 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
+from gcomreg.errors import InputError
+
 __all__ = [
+    "RIGID_ATOL",
     "RigidMotion",
+    "check_rigid",
     "euler_to_rotation",
     "nearest_rotation",
     "rotation_matrix_to_vector",
@@ -45,8 +49,13 @@ __all__ = [
     "rotation_vector_to_matrix",
 ]
 
-#: Tolerance used when checking that a 3x3 block is a proper rotation.
+#: Tolerance used when checking that a 3x3 block is a proper rotation (a motion made in memory).
 ORTHONORMAL_ATOL = 1e-5
+
+#: Tolerance for a matrix read from a file (:meth:`RigidMotion.from_matrix` with ``orthonormalize``):
+#: the largest entry of ``R·Rᵀ − I``. A rotation written with five or more significant digits
+#: passes and is snapped to the nearest rotation; a scale of 1.001, a shear or a mirror does not.
+RIGID_ATOL = 1e-4
 
 #: scipy's Euler sequence for gcomreg's angles: intrinsic z-y'-x'' is the same matrix as the
 #: extrinsic x, y, z rotations of the convention (``R = Rz·Ry·Rx``); scipy returns the angles
@@ -113,6 +122,49 @@ def _align(
     return np.asarray(rot.as_matrix(), dtype=float)
 
 
+def _rigid_problem(m: NDArray[np.float64], atol: float) -> str | None:
+    """Why ``m`` is not a rigid motion (to within ``atol``), or None."""
+    if m.shape != (4, 4):
+        return f"shape {m.shape}; a 4x4 matrix is needed"
+    if not np.all(np.isfinite(m)):
+        return "it holds NaN or Inf"
+    if not np.allclose(m[3], [0.0, 0.0, 0.0, 1.0], atol=min(atol, 1e-6)):
+        return f"its last row is {' '.join(f'{v:g}' for v in m[3])}"
+    r = m[:3, :3]
+    det = float(np.linalg.det(r))
+    if det < 0:
+        return f"its 3x3 block mirrors: determinant {det:+.4g}"
+    if float(np.abs(r @ r.T - np.eye(3)).max()) > atol:
+        sv = np.linalg.svd(r, compute_uv=False)
+        return f"its 3x3 block scales or shears: singular values {', '.join(f'{v:.4g}' for v in sv)}"
+    return None
+
+
+def check_rigid(matrix: ArrayLike, *, atol: float = RIGID_ATOL) -> NDArray[np.float64]:
+    """``matrix`` as a float array when it is a rigid motion to within ``atol``, else an
+    :class:`~gcomreg.errors.InputError` with the one message every reader of motions gives
+    (the motion file, schedules, tracker files, DICOM Spatial Registration, ITK, ANTs and
+    elastix transforms): a scale, a shear or a mirror is refused, never snapped to a rotation.
+    Callers put the file and the frame in front.
+
+    >>> check_rigid(np.diag([2.0, 2.0, 2.0, 1.0]))  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    gcomreg.errors.InputError: not a rigid motion (its 3x3 block scales or shears: singular values 2, 2, 2): ...
+    """
+    try:
+        m = np.array(matrix, dtype=float)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise InputError(f"not a rigid motion (not a matrix of numbers: {exc})") from None
+    problem = _rigid_problem(m, atol)
+    if problem is not None:
+        raise InputError(
+            f"not a rigid motion ({problem}): a rigid motion is a proper rotation (orthonormal 3x3 block, "
+            f"determinant +1, to within {atol:g}) and a translation, last row 0 0 0 1"
+        )
+    return m
+
+
 def _as_vec3(v: ArrayLike, name: str) -> NDArray[np.float64]:
     a = np.asarray(v, dtype=float).reshape(-1)
     if a.shape != (3,) or not np.all(np.isfinite(a)):
@@ -131,20 +183,7 @@ class RigidMotion:
     matrix: NDArray[np.float64] = field(default_factory=lambda: np.eye(4))
 
     def __post_init__(self) -> None:
-        m = np.array(self.matrix, dtype=float)
-        if m.shape != (4, 4):
-            raise ValueError(f"a rigid motion needs a 4x4 matrix, got shape {m.shape}")
-        if not np.all(np.isfinite(m)):
-            raise ValueError("the motion matrix holds NaN or Inf")
-        if not np.allclose(m[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
-            raise ValueError(f"the last row of a rigid motion must be 0 0 0 1, got {m[3]}")
-        r = m[:3, :3]
-        if not np.allclose(r @ r.T, np.eye(3), atol=ORTHONORMAL_ATOL) or np.linalg.det(r) < 0:
-            raise ValueError(
-                "the 3x3 block of the motion matrix is not a proper rotation "
-                f"(orthonormality error {np.abs(r @ r.T - np.eye(3)).max():.2e}, "
-                f"det {np.linalg.det(r):+.4f})"
-            )
+        m = check_rigid(self.matrix, atol=ORTHONORMAL_ATOL)  # InputError, a ValueError
         m.setflags(write=False)
         object.__setattr__(self, "matrix", m)
 
@@ -155,11 +194,15 @@ class RigidMotion:
 
     @classmethod
     def from_matrix(cls, matrix: ArrayLike, *, orthonormalize: bool = False) -> RigidMotion:
-        """From a 4x4 matrix; with ``orthonormalize`` the 3x3 block is snapped to the
-        nearest rotation first (for matrices that went through text with few digits)."""
-        m = np.array(matrix, dtype=float)
-        if orthonormalize and m.shape == (4, 4):
-            m[:3, :3] = nearest_rotation(m[:3, :3])
+        """From a 4x4 matrix. With ``orthonormalize`` (every reader of motion files does this) the
+        matrix must be rigid to within :data:`RIGID_ATOL` (:func:`check_rigid`: a scale, shear or
+        mirror is refused) and its 3x3 block is then snapped to the nearest rotation (the
+        rounding of a matrix that went through text with few digits)."""
+        if not orthonormalize:
+            return cls(np.array(matrix, dtype=float))
+        m = check_rigid(matrix)
+        m[:3, :3] = nearest_rotation(m[:3, :3])
+        m[3] = (0.0, 0.0, 0.0, 1.0)
         return cls(m)
 
     @classmethod

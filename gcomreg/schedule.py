@@ -34,6 +34,10 @@ class MotionSchedule:
     metadata: dict[str, object] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        if not self.states:
+            raise InputError("a schedule needs at least one motion state")
+        if not all(isinstance(m, RigidMotion) for m in self.states):
+            raise InputError("schedule states must be rigid motions (RigidMotion), one per state")
         w = np.asarray(self.weights, dtype=float)
         if w.ndim != 2 or w.shape[1] != len(self.states):
             raise InputError(f"schedule weights must be (n_views, {len(self.states)}), got shape {w.shape}")

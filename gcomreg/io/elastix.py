@@ -131,6 +131,8 @@ def read_elastix_transform(path: str | os.PathLike[str]) -> RigidMotion:
         raise FileFormatError(f"{p}: malformed numbers ({exc})") from exc
     if par.size != 6 or center.size != 3:
         raise FileFormatError(f"{p}: expected 6 Euler parameters and a 3-D centre of rotation")
+    if not (np.all(np.isfinite(par)) and np.all(np.isfinite(center))):
+        raise FileFormatError(f"{p}: the transform parameters or the centre of rotation are not all finite")
     zyx = re.search(r'\(ComputeZYX\s+"true"\)', text) is not None
     rx, ry, rz = par[:3]
     if zyx:
@@ -143,4 +145,7 @@ def read_elastix_transform(path: str | os.PathLike[str]) -> RigidMotion:
     m = np.eye(4)
     m[:3, :3] = r
     m[:3, 3] = par[3:] + center - r @ center
-    return RigidMotion.from_matrix(ras_to_lps(m), orthonormalize=True)
+    try:
+        return RigidMotion.from_matrix(ras_to_lps(m), orthonormalize=True)  # gcomreg.motion.check_rigid
+    except ValueError as exc:
+        raise FileFormatError(f"{p}: {exc}") from exc

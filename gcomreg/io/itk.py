@@ -80,13 +80,16 @@ def read_itk_transform(path: str | os.PathLike[str]) -> RigidMotion:
     m = np.eye(4)
     m[:3, :3] = a
     m[:3, 3] = par[9:] + fix - a @ fix
+    return _rigid(m, p)
+
+
+def _rigid(m_lps: np.ndarray, p: Path) -> RigidMotion:
+    """The RAS motion of an LPS matrix read from ``p``: rigid (:func:`gcomreg.motion.check_rigid`)
+    or refused naming the file. An affine transform that scales, shears or mirrors is refused."""
     try:
-        motion = RigidMotion.from_matrix(ras_to_lps(m), orthonormalize=True)
+        return RigidMotion.from_matrix(ras_to_lps(m_lps), orthonormalize=True)
     except (ValueError, np.linalg.LinAlgError) as exc:
-        raise FileFormatError(f"{p}: not a rigid transform ({exc})") from exc
-    if not np.allclose(ras_to_lps(m)[:3, :3], motion.matrix[:3, :3], atol=1e-4):
-        raise FileFormatError(f"{p}: the 3x3 matrix is not a rotation (a scaling or shear?)")
-    return motion
+        raise FileFormatError(f"{p}: {exc}") from exc
 
 
 def write_itk_mat(path: str | os.PathLike[str], motion: RigidMotion) -> Path:
@@ -115,12 +118,17 @@ def read_itk_mat(path: str | os.PathLike[str]) -> RigidMotion:
     names = [k for k in d if not k.startswith("__") and k != "fixed"]
     if len(names) != 1 or not names[0].startswith(("MatrixOffsetTransformBase", "AffineTransform", "Euler3D")):
         raise FileFormatError(f"{p}: expected one ITK matrix-offset transform, found {names}")
-    par = np.asarray(d[names[0]], dtype=float).ravel()
-    fix = np.asarray(d.get("fixed", np.zeros(3)), dtype=float).ravel()
+    try:
+        par = np.asarray(d[names[0]], dtype=float).ravel()
+        fix = np.asarray(d.get("fixed", np.zeros(3)), dtype=float).ravel()
+    except (TypeError, ValueError) as exc:
+        raise FileFormatError(f"{p}: the transform parameters are not numbers ({exc})") from exc
     if par.size != 12 or fix.size != 3:
         raise FileFormatError(f"{p}: expected 12 parameters and a 3-D centre")
+    if not (np.all(np.isfinite(par)) and np.all(np.isfinite(fix))):
+        raise FileFormatError(f"{p}: the parameters are not all finite")
     a = par[:9].reshape(3, 3)
     m = np.eye(4)
     m[:3, :3] = a
     m[:3, 3] = par[9:] + fix - a @ fix
-    return RigidMotion.from_matrix(ras_to_lps(m), orthonormalize=True)
+    return _rigid(m, p)

@@ -172,12 +172,9 @@ def parse_motion_json(raw: Any, *, source: str = "<motion>") -> MotionSet:
         if not isinstance(fr, dict) or "matrix" not in fr:
             raise FileFormatError(f"{source}: frame {i} has no 'matrix'")
         try:
-            m = np.asarray(fr["matrix"], dtype=float)
-            motion = RigidMotion.from_matrix(m, orthonormalize=True)
-            if not np.allclose(m[:3, :3], motion.matrix[:3, :3], atol=1e-4):
-                raise ValueError("the 3x3 block is not a rotation (error above 1e-4)")
-        except (TypeError, ValueError, OverflowError) as exc:
-            raise FileFormatError(f"{source}: frame {i}: bad matrix ({exc})") from exc
+            motion = RigidMotion.from_matrix(fr["matrix"], orthonormalize=True)  # motion.check_rigid
+        except (TypeError, ValueError, OverflowError) as exc:  # InputError is a ValueError
+            raise FileFormatError(f"{source}: frame {i}: bad matrix: {exc}") from exc
         where = f"{source}: frame {i}"
         extra = {k: v for k, v in fr.items() if k not in _VIEW_KEYS | _CORE_KEYS}
         frames.append(

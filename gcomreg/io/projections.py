@@ -243,15 +243,21 @@ def read_schedule(path: str | os.PathLike[str]) -> MotionSchedule:
         raw_states = d["states"]
         if not isinstance(raw_states, list) or not raw_states or not all(isinstance(s, dict) for s in raw_states):
             raise ValueError("'states' must be a non-empty list of objects")
-        states = tuple(
-            RigidMotion.from_matrix(np.asarray(s["matrix"], dtype=float), orthonormalize=True) for s in raw_states
-        )
         names = tuple(str(s.get("name", f"state{i}")) for i, s in enumerate(raw_states))
+        states = []
+        for i, s in enumerate(raw_states):
+            try:  # a state that scales, shears or mirrors is refused (gcomreg.motion.check_rigid), not snapped
+                states.append(RigidMotion.from_matrix(s["matrix"], orthonormalize=True))
+            except InputError as exc:
+                raise FileFormatError(f"{p}: state {i} ({names[i]}): {exc}") from exc
         weights = np.asarray(d["weights"], dtype=float)
         if weights.ndim != 2:
             raise ValueError(f"'weights' must be a (views, states) table, got shape {weights.shape}")
         return MotionSchedule(
-            states=states, weights=weights, names=names, metadata=_object(d.get("metadata") or {}, "'metadata'", str(p))
+            states=tuple(states),
+            weights=weights,
+            names=names,
+            metadata=_object(d.get("metadata") or {}, "'metadata'", str(p)),
         )
     except (KeyError, TypeError, ValueError, OverflowError, InputError) as exc:
         raise FileFormatError(f"{p}: bad schedule ({exc})") from exc

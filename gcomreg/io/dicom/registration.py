@@ -211,14 +211,14 @@ def read_dicom_registration(path: str | os.PathLike[str]) -> list[RegistrationIt
             mat = item.MatrixRegistrationSequence[0].MatrixSequence[0]
             kind = str(mat.get("FrameOfReferenceTransformationMatrixType", ""))
             t = np.array([float(v) for v in mat.FrameOfReferenceTransformationMatrix]).reshape(4, 4)
-        except (AttributeError, IndexError, ValueError) as exc:
+        except (AttributeError, IndexError, ValueError, TypeError) as exc:
             raise FileFormatError(f"{p}: registration item {i + 1} has no 4x4 matrix") from exc
         if kind != "RIGID":
             raise FileFormatError(f"{p}: registration item {i + 1} is {kind or 'untyped'}, not RIGID")
-        try:
+        try:  # RIGID: "rotation and translation only" (PS3.3 C.20.2.1.2): a scale or a mirror is refused
             motion = RigidMotion.from_matrix(ras_to_lps(t), orthonormalize=True).inverse()
-        except ValueError as exc:
-            raise FileFormatError(f"{p}: registration item {i + 1}: {exc}") from exc
+        except ValueError as exc:  # gcomreg.motion.check_rigid's InputError
+            raise FileFormatError(f"{p}: registration item {i + 1} (RIGID): {exc}") from exc
         refs = tuple(str(r.ReferencedSOPInstanceUID) for r in item.get("ReferencedImageSequence") or [])
         uid = str(item.FrameOfReferenceUID) if item.get("FrameOfReferenceUID") else None
         out.append(RegistrationItem(uid, refs, t, motion))
