@@ -4,6 +4,10 @@ Policy: a user-facing problem (bad input, bad option, unreadable file) prints on
 ``Error: <message>`` on stderr and exits with status 1 (2 for usage errors), with no
 traceback. An unexpected internal failure prints ``Error: internal error ...`` and exits
 with status 3; ``--debug`` (or ``GCOMREG_DEBUG=1``) shows the traceback instead.
+
+Signals (:mod:`gcomreg.signals`): SIGINT, SIGTERM and SIGHUP stop the command; the outputs in
+progress (temporary files and folders) are removed, one ``Error: interrupted by SIGTERM ...``
+line is printed and the status is 128 + the signal number (130, 143, 129).
 """
 
 from __future__ import annotations
@@ -19,6 +23,7 @@ import click
 from gcomreg import __version__
 from gcomreg.cli.console import err_console, route_warnings
 from gcomreg.errors import GcomregError
+from gcomreg.signals import Interrupted, SignalHandlers, signal_name
 
 #: Subcommands, imported only when used (start-up time of a pipeline step matters).
 COMMANDS = {
@@ -72,10 +77,30 @@ def _one_line(msg: str) -> str:
     return " ".join(str(msg).split())
 
 
+def _interrupted(exc: BaseException) -> int:
+    """One ``Error:`` line for a signal (Ctrl-C without our handler is SIGINT); 128 + its number."""
+    signum = exc.signum if isinstance(exc, Interrupted) else 2  # SIGINT
+    err_console().print(
+        f"Error: interrupted by {signal_name(signum)}; the outputs in progress were removed", markup=False
+    )
+    return 128 + signum
+
+
 def main(args: Sequence[str] | None = None) -> int:
     """Run the CLI; returns (and, as a console script, exits with) the status code."""
     argv = list(sys.argv[1:] if args is None else args)
     debug = "--debug" in argv or os.environ.get("GCOMREG_DEBUG") == "1"
+    handlers = SignalHandlers()
+    try:
+        handlers.install()
+        return _run(argv, debug=debug)
+    except KeyboardInterrupt as exc:  # a signal after the command's own handling
+        return _interrupted(exc)
+    finally:
+        handlers.restore()
+
+
+def _run(argv: list[str], *, debug: bool) -> int:
     try:
         with route_warnings():
             rv = cli.main(args=argv, prog_name="gcomreg", standalone_mode=False)
@@ -83,7 +108,9 @@ def main(args: Sequence[str] | None = None) -> int:
         return rv if isinstance(rv, int) and not isinstance(rv, bool) else 0
     except click.exceptions.Exit as exc:
         return int(exc.exit_code or 0)
-    except click.exceptions.Abort:
+    except click.exceptions.Abort as exc:  # click's form of KeyboardInterrupt (and of EOF at a prompt)
+        if isinstance(exc.__cause__, KeyboardInterrupt):
+            return _interrupted(exc.__cause__)
         err_console().print("Error: aborted", markup=False)
         return 1
     except click.UsageError as exc:
@@ -98,12 +125,15 @@ def main(args: Sequence[str] | None = None) -> int:
     except GcomregError as exc:
         err_console().print(f"Error: {_one_line(str(exc))}", markup=False)
         return 1
-    except (OSError, MemoryError) as exc:
+    except MemoryError as exc:
+        why = _one_line(str(exc))
+        err_console().print(f"Error: not enough memory{f' ({why})' if why else ''}", markup=False)
+        return 1
+    except OSError as exc:
         err_console().print(f"Error: {_one_line(str(exc))}", markup=False)
         return 1
-    except KeyboardInterrupt:
-        err_console().print("Error: interrupted", markup=False)
-        return 130
+    except KeyboardInterrupt as exc:
+        return _interrupted(exc)
     except Exception as exc:  # the last line of defence: never a bare traceback
         if debug:
             raise

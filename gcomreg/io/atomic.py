@@ -20,6 +20,11 @@ Three guarantees (docs/formats.md, "Writing outputs"):
 
 The transaction is held in a :mod:`contextvars` variable: it is seen by the writers called in
 the same thread (or task) that opened it, and by no other.
+
+Signals (:mod:`gcomreg.signals`): SIGINT, SIGTERM and SIGHUP become an exception, which removes
+the temporaries like any other failure. Making a temporary and renaming finished outputs into
+place are critical sections: a signal arriving there waits until the section ends, so a
+temporary is always known to its clean-up and a commit is never cut half-way.
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from gcomreg.errors import InputError
+from gcomreg.signals import critical
 
 __all__ = [
     "OutputTransaction",
@@ -201,7 +207,12 @@ class OutputTransaction:
         self.staged.append(_Staged(tmp, final, folder))
 
     def commit(self) -> None:
-        """Rename every staged temporary onto its target; on a failure, undo what was done."""
+        """Rename every staged temporary onto its target; on a failure, undo what was done.
+        A signal waits until the renames (or their undoing) are done."""
+        with critical():
+            self._commit()
+
+    def _commit(self) -> None:
         done: list[tuple[_Staged, Path | None]] = []
         try:
             for s in self.staged:
@@ -344,19 +355,23 @@ def atomic_path(path: str | os.PathLike[str]) -> Iterator[Path]:
     :func:`output_transaction` the rename waits for the transaction's commit. On an exception
     the temporary file is removed and ``path`` is untouched.
     """
-    final, tx = _begin(path)
-    tmp = _new_temp_file(final)
+    tmp: Path | None = None
     try:
+        with critical():  # a signal cannot fall between making the temporary and knowing it
+            final, tx = _begin(path)
+            tmp = _new_temp_file(final)
         yield tmp
         fsync_file(tmp)
-        if tx is not None:
-            tx.stage(tmp, final)
-        else:
-            os.replace(tmp, final)
-            fsync_dir(final.parent)
+        with critical():
+            if tx is not None:
+                tx.stage(tmp, final)
+            else:
+                os.replace(tmp, final)
+                fsync_dir(final.parent)
     except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            tmp.unlink()
+        if tmp is not None:
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
         raise
 
 
@@ -368,21 +383,25 @@ def atomic_folder(path: str | os.PathLike[str]) -> Iterator[Path]:
     that the folder is gcomreg's own earlier output, :mod:`gcomreg.io.dicom.common`). The
     folder gets umask permissions; its files are synced before the rename.
     """
-    final, tx = _begin(path)
-    tmp = _new_temp_dir(final)
+    tmp: Path | None = None
     try:
+        with critical():
+            final, tx = _begin(path)
+            tmp = _new_temp_dir(final)
         yield tmp
         _fsync_tree(tmp)
-        s = _Staged(tmp, final, folder=True)
-        if tx is not None:
-            tx.stage(tmp, final, folder=True)
-        else:
-            backup = _commit_one(s)
-            if backup is not None:
-                shutil.rmtree(backup, ignore_errors=True)
-            fsync_dir(final.parent)
+        with critical():  # the old folder is moved aside, the new one in, the old one removed
+            s = _Staged(tmp, final, folder=True)
+            if tx is not None:
+                tx.stage(tmp, final, folder=True)
+            else:
+                backup = _commit_one(s)
+                if backup is not None:
+                    shutil.rmtree(backup, ignore_errors=True)
+                fsync_dir(final.parent)
     except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
+        if tmp is not None:
+            shutil.rmtree(tmp, ignore_errors=True)
         raise
 
 

@@ -38,6 +38,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from gcomreg.parallel import default_threads
+from gcomreg.signals import Interrupted, SignalHandlers, critical
 from gcomreg.workflow.errors import WorkflowError
 from gcomreg.workflow.worker import StepOutcome, StepTask, run_step_task
 
@@ -139,25 +140,40 @@ def _local_worker_main(
     which then ends the workers itself. A thread watches ``life``, a pipe only the runner
     holds open: when the runner ends in any way (``kill -9`` included), the worker and
     everything it started are killed at once, so no step writes after its runner has gone.
+
+    SIGTERM or SIGHUP sent to the worker itself (``kill PID``, a scheduler signalling every
+    process of a job) ends its step as the CLI ends a command (:mod:`gcomreg.signals`): the step's
+    temporaries are removed, the step is reported as failed with ``interrupted by SIGTERM``
+    (exit 128 + n), and the worker then exits with that status.
     """
     with contextlib.suppress(OSError, AttributeError):
         os.setpgid(0, 0)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    handlers = SignalHandlers().install()  # SIGTERM, SIGHUP (SIGINT stays ignored)
     _die_with_parent()
     threading.Thread(target=_watch_lifeline, args=(life,), daemon=True, name="lifeline").start()
-    _init_local_worker(sys_path, threads)
-    while True:
-        try:
-            task = conn.recv()
-        except (EOFError, OSError):
-            return
-        if task is None:
-            return
-        outcome = run_step_task(task)
-        try:
-            conn.send(outcome)
-        except (BrokenPipeError, OSError):
-            return
+    try:
+        _init_local_worker(sys_path, threads)
+        while handlers.pending is None:
+            try:
+                task = conn.recv()
+            except (EOFError, OSError):
+                return
+            if task is None:
+                return
+            try:
+                outcome = run_step_task(task)
+            except Interrupted as exc:  # the signal came after the step, while its outcome was made
+                outcome = StepOutcome.not_run(task, str(exc))
+            try:
+                with critical():
+                    conn.send(outcome)
+            except (BrokenPipeError, OSError):
+                return
+    except Interrupted:
+        pass  # a signal while idle (or starting): nothing of a step to clean up
+    if handlers.pending is not None:
+        sys.exit(128 + handlers.pending)
 
 
 def _mp_context(preload: Sequence[str]) -> multiprocessing.context.BaseContext:

@@ -21,16 +21,16 @@ import os
 import re
 import shutil
 import signal
-import threading
 import time
 import uuid
 from collections import deque
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from gcomreg.io.atomic import atomic_write_text
+from gcomreg.signals import Interrupted, SignalHandlers, critical
 from gcomreg.workflow.executors import Executor
 from gcomreg.workflow.hashing import HashCache, code_fingerprint
 from gcomreg.workflow.plan import FileValue, Plan, PlannedStep
@@ -331,59 +331,16 @@ def _clear_stale_stages(plan: Plan) -> None:
         _remove_tree(plan.state_dir / name)
 
 
-class RunInterrupted(KeyboardInterrupt):
-    """The run was stopped by a signal (``signum``: SIGINT or SIGTERM)."""
-
-    def __init__(self, signum: int) -> None:
-        super().__init__(signum)
-        self.signum = signum
-
-    @property
-    def exit_status(self) -> int:
-        """The shell's convention: 128 + the signal number (130 SIGINT, 143 SIGTERM)."""
-        return 128 + self.signum
+class RunInterrupted(Interrupted):
+    """The run was stopped by a signal (``signum``: SIGINT, SIGTERM or SIGHUP); ``exit_status``
+    is 128 + the signal number (130 SIGINT, 143 SIGTERM, 129 SIGHUP)."""
 
 
-class _Signals:
-    """SIGINT/SIGTERM → :class:`RunInterrupted`, held back inside critical sections.
-
-    Installed only in the main thread (signal handlers live there). Inside ``with
-    signals.critical():`` (moving outputs into place, saving the state) a signal is noted and
-    raised when the section ends, so the state never disagrees with the files.
-    """
-
-    def __init__(self) -> None:
-        self._old: dict[int, Any] = {}
-        self._depth = 0
-        self.pending: int | None = None
-        self.quiet = False
-
-    def _handler(self, signum: int, frame: object) -> None:
-        if self.pending is None:
-            self.pending = signum
-        if self._depth == 0 and not self.quiet:
-            raise RunInterrupted(signum)
-
-    def install(self) -> None:
-        if threading.current_thread() is not threading.main_thread():
-            return
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            self._old[sig] = signal.signal(sig, self._handler)
-
-    def restore(self) -> None:
-        for sig, old in self._old.items():
-            signal.signal(sig, old)
-        self._old.clear()
-
-    @contextlib.contextmanager
-    def critical(self) -> Iterator[None]:
-        self._depth += 1
-        try:
-            yield
-        finally:
-            self._depth -= 1
-        if self._depth == 0 and self.pending is not None and not self.quiet:
-            raise RunInterrupted(self.pending)
+def _signals() -> SignalHandlers:
+    """SIGINT/SIGTERM/SIGHUP → :class:`RunInterrupted` (:mod:`gcomreg.signals`), held back inside
+    :func:`gcomreg.signals.critical` sections (moving outputs into place, saving the state), so the
+    state never disagrees with the files. Installed only in the main thread."""
+    return SignalHandlers(exception=RunInterrupted)
 
 
 def preview(plans: Sequence[Plan], *, force: bool = False) -> list[PreviewItem]:
@@ -451,13 +408,13 @@ def execute(
     Each attempt writes into its own staging folder (``OUT/.gcomreg-run/stage/``); only
     when it succeeded are its files moved into place, so a failed, crashed, timed-out or
     interrupted attempt leaves the previous outputs as they were, and a worker can never
-    write into the output folder after the runner stopped. On SIGINT or SIGTERM (in the main
+    write into the output folder after the runner stopped. On SIGINT, SIGTERM or SIGHUP (in the main
     thread) the executor's steps are cancelled, the state and provenance are written, and
     :class:`RunInterrupted` is raised (a ``KeyboardInterrupt``).
     """
     rep = reporter or RunReporter()
     code = code_fingerprint().text
-    signals = _Signals()
+    signals = _signals()
     with contextlib.ExitStack() as locks:
         for plan in plans:
             locks.enter_context(lock_run_folder(plan.state_dir))
@@ -540,7 +497,7 @@ def execute(
             decision = run.decisions.pop(step.id)
             ok, message = outcome.ok, outcome.message
             outputs: dict[str, str] = {}
-            with signals.critical():
+            with critical():
                 if ok:
                     try:
                         outputs = promote(run, step, task, outcome)
@@ -615,8 +572,8 @@ def execute(
                         record(outcome)
             except RunInterrupted as exc:
                 interrupted = exc
-            except KeyboardInterrupt:
-                interrupted = RunInterrupted(signal.SIGINT)
+            except KeyboardInterrupt as exc:  # Python's own Ctrl-C, or the CLI's handlers (gcomreg.signals)
+                interrupted = RunInterrupted(getattr(exc, "signum", signal.SIGINT))
             if interrupted is not None:
                 signals.quiet = True  # a second Ctrl-C must not cut the clean-up short
                 executor.close(cancel=True)

@@ -31,6 +31,7 @@ from typing import Any
 
 from gcomreg.errors import GcomregError
 from gcomreg.io.atomic import atomic_write_text
+from gcomreg.signals import Interrupted
 from gcomreg.workflow.hashing import FileDigest, HashCache, code_fingerprint
 
 __all__ = ["StepContext", "StepOutcome", "StepTask", "resolve_callable", "run_step_task"]
@@ -256,8 +257,9 @@ def _run_locked(task: StepTask) -> StepOutcome:
         try:
             with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
                 code, message = _run(task, buf)
-        except KeyboardInterrupt:
-            code, message = 130, "interrupted"
+        except KeyboardInterrupt as exc:  # gcomreg.signals.Interrupted: SIGTERM/SIGHUP to the worker
+            code = int(getattr(exc, "exit_status", 130))
+            message = str(exc) if isinstance(exc, Interrupted) else "interrupted"
         except SystemExit as exc:
             code = exc.code if isinstance(exc.code, int) else 1
             message = f"exited with status {code}"
