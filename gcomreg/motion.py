@@ -128,7 +128,8 @@ def _rigid_problem(m: NDArray[np.float64], atol: float) -> str | None:
         return f"shape {m.shape}; a 4x4 matrix is needed"
     if not np.all(np.isfinite(m)):
         return "it holds NaN or Inf"
-    if not np.allclose(m[3], [0.0, 0.0, 0.0, 1.0], atol=min(atol, 1e-6)):
+    last_atol = 1e-9 if atol <= ORTHONORMAL_ATOL else 1e-6  # a matrix read from text: then set exactly
+    if not np.allclose(m[3], [0.0, 0.0, 0.0, 1.0], atol=last_atol):
         return f"its last row is {' '.join(f'{v:g}' for v in m[3])}"
     r = m[:3, :3]
     det = float(np.linalg.det(r))

@@ -356,9 +356,10 @@ def read_dicom_projections(path: str | os.PathLike[str], *, radius_mm: float | N
             f"{src}: missing geometry: no Rotation Information Sequence (start angle, angular step, direction)"
         )
     tilt = [get_float(d, "GantryDetectorTilt", 0.0) or 0.0 for d in dets]
-    if any(abs(t) > 1e-3 for t in tilt):
+    if any(not abs(t) <= 1e-3 for t in tilt):  # NaN too
+        tilted = next(t for t in tilt if not abs(t) <= 1e-3)
         raise FileFormatError(
-            f"{src}: detector tilt {max(tilt, key=abs):g} deg is not supported "
+            f"{src}: detector tilt {tilted:g} deg is not supported "
             "(the rotation axis must be parallel to the detector's v axis)"
         )
     cor = [get_float(d, "CenterOfRotationOffset", 0.0) or 0.0 for d in dets]
@@ -369,9 +370,9 @@ def read_dicom_projections(path: str | os.PathLike[str], *, radius_mm: float | N
             stacklevel=2,
         )
     for kw, limit in (("DetectorVector", 64), ("RotationVector", len(rots)), ("EnergyWindowVector", n)):
-        bad = [v for v in vec[kw] if not 1 <= v <= limit]
-        if bad:
-            raise FileFormatError(f"{src}: {kw} holds {bad[0]}; its values run from 1 to {limit} here")
+        outside = [v for v in vec[kw] if not 1 <= v <= limit]
+        if outside:
+            raise FileFormatError(f"{src}: {kw} holds {outside[0]}; its values run from 1 to {limit} here")
     if any(not 1 <= v <= n for v in views):
         raise FileFormatError(f"{src}: AngularViewVector holds {max(views, key=lambda v: abs(v))}; views run from 1")
     det0_start = _float(dets[0], "StartAngle", f"{src}: DetectorInformationSequence[1]") if dets else None
@@ -423,6 +424,11 @@ def read_dicom_projections(path: str | os.PathLike[str], *, radius_mm: float | N
     flip_cols = flip_rows = False
     if dets and dets[0].get("ImageOrientationPatient") not in (None, ""):
         iop = np.array([float(x) for x in dets[0].ImageOrientationPatient])
+        if iop.size != 6 or not np.all(np.isfinite(iop)):
+            raise FileFormatError(
+                f"{src}: DetectorInformationSequence[1].ImageOrientationPatient = {iop.tolist()}: "
+                "six finite direction cosines are needed"
+            )
         row, col = detector_orientation_lps(angles[0])
         cr, cc = float(iop[:3] @ row), float(iop[3:] @ col)
         if abs(abs(cr) - 1) > 1e-3 or abs(abs(cc) - 1) > 1e-3:
