@@ -178,13 +178,19 @@ def check_numbers(values: ArrayLike, quantity: str, *, where: str) -> tuple[floa
 
 
 def check_counts(counts: NDArray[np.floating], *, where: str) -> None:
-    """Projection counts must be finite and non-negative (``where`` names the file and window)."""
+    """Projection counts must be finite and non-negative (``where`` names the file and window);
+    projections without a single count are read with a :class:`~gcomreg.errors.MethodWarning`
+    (every reconstruction of them is zero: say so rather than write a silent zero image)."""
     arr = np.asarray(counts)
     finite = np.isfinite(arr)
     if not finite.all():
         raise InputError(f"{where}: {int(arr.size - np.count_nonzero(finite))} count(s) are NaN or Inf")
     if arr.size and float(arr.min()) < 0:
         raise InputError(f"{where}: negative counts (down to {float(arr.min()):g}); projections hold counts >= 0")
+    if arr.size and not np.any(arr):
+        warnings.warn(
+            f"{where}: holds no counts (every bin is 0); its reconstruction will be zero", MethodWarning, stacklevel=2
+        )
 
 
 @dataclass(frozen=True)

@@ -137,7 +137,7 @@ def _write_case(base: Path, d: Path, fmt: str, changes: list[tuple[Any, float]])
     if fmt == "p.nii.gz":
         doc = json.loads((d / "p.json").read_text())
         for key, value in changes:
-            _set_json(doc, key, int(value) if key == ("n_u",) and value.is_integer() else value)
+            _set_json(doc, key, int(value) if key == ("n_u",) and float(value).is_integer() else value)
         (d / "p.json").write_text(json.dumps(doc))
     elif fmt == "p.dcm":
         ds = pydicom.dcmread(str(d / "p.dcm"))

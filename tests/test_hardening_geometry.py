@@ -30,7 +30,7 @@ import pytest
 from pydicom.uid import RLELossless
 
 from gcomreg.cli.main import main
-from gcomreg.errors import FileFormatError, InputError
+from gcomreg.errors import FileFormatError, InputError, MethodWarning
 from gcomreg.geometry import LIMITS, AcquisitionGeometry, Collimator, EnergyWindow, ProjectionData, check_number
 from gcomreg.io.dicom import read_dicom_series
 from gcomreg.io.images import read_projection_file, read_volume, write_image, write_projection_file
@@ -225,7 +225,8 @@ DICOM = [  # (element, how the message names it, the values that must be refused
         "EnergyWindowLowerLimit",
         ["inf", "nan", "-10", "1e9"],
     ),
-    ("RescaleSlope", "Rescale Slope", ["inf", "nan", "-1"]),
+    ("RescaleSlope", "Rescale Slope", ["inf", "nan", "-1", "1e300", "1e-300"]),  # overflow, underflow of float32
+    ("RescaleIntercept", "Rescale Intercept", ["inf", "nan", "1e300"]),
 ]
 
 
@@ -258,6 +259,16 @@ def test_nm_tomo_frame_vectors_must_describe_complete_windows(base, tmp_path):
     ds.save_as(str(tmp_path / "k.dcm"))
     with pytest.raises(FileFormatError, match="AngularViewVector holds 60000"):
         read_projection_file(tmp_path / "k.dcm")
+
+
+@pytest.mark.parametrize("name", ["p.nii.gz", "p.hs", "p.h00"])
+def test_projections_without_a_single_count_are_read_with_a_warning(tmp_path, name):
+    """Every reconstruction of them is zero: a warning says so, rather than a silent zero image."""
+    data = _acquisition()
+    empty = ProjectionData(data.geometry, {"photopeak": np.zeros_like(data.photopeak)})
+    write_projection_file(tmp_path / name, empty)
+    with pytest.warns(MethodWarning, match="holds no counts"):
+        read_projection_file(tmp_path / name)
 
 
 # ----------------------------------------------------------------------------- the CLI

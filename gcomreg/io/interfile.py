@@ -53,6 +53,7 @@ from gcomreg.geometry import (
     Collimator,
     EnergyWindow,
     ProjectionData,
+    check_counts,
     check_number,
     check_numbers,
 )
@@ -584,6 +585,7 @@ def read_interfile_projections(
     for role, arr in arrays.items():
         if np.any(arr < 0):
             raise FileFormatError(f"{parsed[role].layout.path}: the {role} window holds negative counts")
+        check_counts(arr, where=f"{parsed[role].layout.path} ({role})")  # warns when it holds no counts
     try:
         geometry = g0.with_windows(tuple(w for _, _, w in assigned))
     except InputError as exc:

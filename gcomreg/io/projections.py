@@ -26,6 +26,7 @@ from gcomreg.geometry import (
     Collimator,
     EnergyWindow,
     ProjectionData,
+    check_counts,
     check_number,
     check_numbers,
 )
@@ -212,6 +213,7 @@ def read_projections(path: str | os.PathLike[str]) -> ProjectionData:
         raise FileFormatError(f"{p}: projections hold NaN or Inf")
     if np.any(arr < 0):
         raise FileFormatError(f"{p}: projections hold negative counts")
+    check_counts(arr, where=str(p))  # the warning for projections without counts
     windows = {w.name: np.ascontiguousarray(np.transpose(arr[..., i], (2, 0, 1))) for i, w in enumerate(g.windows)}
     metadata = side.get("metadata") or {}
     try:

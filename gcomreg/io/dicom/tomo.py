@@ -267,6 +267,25 @@ def _checked(value: float | None, quantity: str, where: str) -> float:
         raise FileFormatError(str(exc)) from exc
 
 
+def _rescaled(stored: NDArray[np.float64], slope: float, intercept: float, src: str) -> NDArray[np.float32]:
+    """Counts = stored × Rescale Slope + Intercept, as float32: a slope or intercept that makes them
+    overflow float32, or turns stored counts into values too small for float32 (0 after the
+    conversion: a silent zero image), is refused naming both."""
+    with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+        wide = stored * slope + intercept
+        counts = wide.astype(np.float32)
+    how = f"stored values x Rescale Slope {slope:g} + Rescale Intercept {intercept:g}"
+    if not np.all(np.isfinite(counts)):
+        raise FileFormatError(f"{src}: the counts ({how}) overflow float32 (beyond 3.4e38): a wrong Rescale Slope?")
+    lost = (wide != 0) & (np.abs(wide) < np.finfo(np.float32).tiny)
+    if np.any(lost):
+        raise FileFormatError(
+            f"{src}: the counts ({how}) fall below float32's smallest normal number (1.2e-38) for "
+            f"{int(lost.sum())} pixel(s): a wrong Rescale Slope?"
+        )
+    return counts
+
+
 def _nth(values: Any, i: int) -> float | None:
     try:
         return float(values[i])
@@ -327,9 +346,10 @@ def read_dicom_projections(path: str | os.PathLike[str], *, radius_mm: float | N
     intercept = get_float(ds, "RescaleIntercept", 0.0) or 0.0
     if not (math.isfinite(slope) and math.isfinite(intercept) and slope > 0):
         raise FileFormatError(
-            f"{src}: Rescale Slope {slope:g} and Intercept {intercept:g}: counts need a finite positive slope"
+            f"{src}: Rescale Slope {slope:g} and Rescale Intercept {intercept:g}: counts need a finite positive "
+            "slope and a finite intercept"
         )
-    pix = decode_pixels(ds, src) * slope + intercept
+    pix = _rescaled(decode_pixels(ds, src), slope, intercept, src)
     n = pix.shape[0]
     vec: dict[str, list[int]] = {}
     for kw in _FRAME_VECTORS[:3]:
@@ -506,7 +526,7 @@ def read_dicom_projections(path: str | os.PathLike[str], *, radius_mm: float | N
         have = sum(1 for ww, _ in slot if ww == w)
         if have < len(keys):
             raise FileFormatError(f"{src}: window {names[w - 1]!r} lacks {len(keys) - have} of the {len(keys)} views")
-    stacks = {w.name: np.zeros((len(keys), pix.shape[1], pix.shape[2]), dtype=np.float64) for w in windows_def}
+    stacks = {w.name: np.zeros((len(keys), pix.shape[1], pix.shape[2]), dtype=np.float32) for w in windows_def}
     for (w, j), i in slot.items():
         stacks[names[w - 1]][j] = pix[i]
     out: dict[str, NDArray[np.float32]] = {}
