@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gcomreg.motion import RigidMotion
 
-__all__ = ["LEVER_MM", "anderson", "iterate_motion", "motion_from_vector", "motion_vector"]
+__all__ = ["LEVER_MM", "anderson", "iterate_motion", "motion_from_vector", "motion_vector", "secant_step"]
 
 #: Rotations are compared with translations at this lever arm (mm per rad: a 5 cm lever).
 LEVER_MM = 50.0
@@ -96,3 +96,31 @@ def iterate_motion(
         gs.append(g)
         p = anderson(ps, gs, memory=memory)
     return last, max_rounds, False
+
+
+#: The largest contraction rate :func:`secant_step` extrapolates for (a step of at most 1 / (1 − 0.8) = 5 plain steps).
+SECANT_MAX_RATE = 0.8
+
+
+def secant_step(ps: list[NDArray[np.float64]], gs: list[NDArray[np.float64]]) -> NDArray[np.float64]:
+    """The next iterate of ``p ← G(p)`` by scalar secant (Aitken) extrapolation along the residual.
+
+    With residuals ``r_k = G(p_k) − p_k`` the contraction rate is estimated as
+    ``λ = (r_k · r_{k−1}) / (r_{k−1} · r_{k−1})`` (clipped to ``[0, SECANT_MAX_RATE]``) and the
+    next iterate is ``p_k + r_k / (1 − λ)``: where the error shrinks by ``λ`` a round (an
+    alternation whose image absorbs part of the motion's error), that lands on the fixed point.
+    One rate for every parameter makes it robust to noisy ``G`` where :func:`anderson`'s
+    least squares over several differences is not (an alternation of reconstruction and fit).
+
+    >>> g = lambda p: 0.75 * p + 0.5  # fixed point 2, rate 0.75
+    >>> ps = [np.array([0.0]), np.array([0.5])]
+    >>> float(secant_step(ps, [g(p) for p in ps])[0])
+    2.0
+    """
+    g = gs[-1]
+    if len(ps) < 2:
+        return np.asarray(g, dtype=np.float64)
+    r = g - ps[-1]
+    r0 = gs[-2] - ps[-2]
+    rate = float(np.clip(np.dot(r, r0) / max(float(np.dot(r0, r0)), 1e-300), 0.0, SECANT_MAX_RATE))
+    return np.asarray(ps[-1] + r / (1.0 - rate), dtype=np.float64)

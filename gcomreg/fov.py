@@ -239,13 +239,15 @@ def acquisition_fov(geometry: Any) -> FieldOfView:
     radius the smaller of the detector's half width (``n_u · bin_mm / 2``, parallel holes) and
     the smallest radius of rotation (nothing beyond the collimator face is inside the orbit).
     Axially, the detector's extent (``n_v · bin_mm``, centred on z = 0, the image grid's centre).
-    Both are shrunk by half the collimator's FWHM at the rotation axis: a detector row at the edge
-    also counts activity from beyond it (the collimator blur), which the reconstruction can only
-    put into the outermost slices, so those are not measured the way the rest is (on a 64³ MCAT
-    torso cut axially, the outermost slice came out 1.6 times too hot).
+    Both are shrunk by the collimator's FWHM at the rotation axis: a detector row at the edge also
+    counts activity from beyond it (the collimator blur), which the reconstruction can only put
+    into the outermost slices, and resolution recovery spreads that error over about one FWHM; so
+    those slices are not measured the way the rest is (on a 64³ MCAT torso cut axially, with
+    12.75 mm FWHM and 6.25 mm slices, the outermost slice came out 1.6 times too hot and the next
+    0.8 times too cold).
     """
     r_min = float(min(geometry.radius_mm))
-    blur = 0.5 * float(geometry.collimator.fwhm_mm(r_min))
+    blur = float(geometry.collimator.fwhm_mm(r_min))
     half_width = 0.5 * float(geometry.n_u) * float(geometry.bin_mm)
     radius = max(min(half_width, r_min) - blur, 0.5 * float(geometry.bin_mm))
     half_axial = max(0.5 * float(geometry.n_v) * float(geometry.bin_mm) - blur, 0.5 * float(geometry.bin_mm))

@@ -24,9 +24,21 @@ out of the Jacobian but kept in ŷ). The fit runs coarse to fine: detector bins 
 
 Alternation (``estimate_projection_motion``): the reference image is the motion-modelled OSEM
 of all the data with the current motions (:func:`gcomreg.recon.reconstruct_motion`), then the
-motions are refitted, ``rounds`` times. Round 0 starts from the uncorrected OSEM (a blend of
-all poses) and fits *every* segment to it, segment 0 included; the motions are then expressed
-relative to segment 0 (``M_s M_0⁻¹``), so the blend's pose does not bias the others.
+motions are refitted, round after round, until a round changes them by less than ``tol_mm``
+(the fixed-point residual ``|G(p) − p|``, rotations at 5 cm; ``ProjectionMotionResult.converged``)
+or ``rounds`` rounds have run. Round 1 starts from the uncorrected OSEM (a blend of all poses)
+and fits *every* segment to it, segment 0 included; the motions are then expressed relative to
+segment 0 (``M_s M_0⁻¹``), so the blend's pose does not bias the others. The reference image
+absorbs part of the motions' error every round, so plain alternation creeps towards the fixed
+point (on a SimSET acquisition 2.65° → 3.48° → 4.01° → 4.87° → 5.01° for a 6° step); the rounds
+are extrapolated by the secant rate of their residuals (:func:`gcomreg.fixedpoint.secant_step`).
+The first rounds run on the detector binned 2×2 (and the image grid alike: eight times less work)
+until they change the motions by less than 0.3 mm, then at the detector's own resolution.
+
+After every round's fits, neighbouring segments whose poses the data do not tell apart are
+merged (:meth:`_Stage.merge_segments`): the step between them must pass the detection's two
+tests again, now with the full projection model instead of a sinusoid. This removes the
+spurious steps that the sinusoid's leftover structure creates beside a large true step.
 
 Detection (:func:`detect_steps`)
 --------------------------------
@@ -59,7 +71,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
 from gcomreg.errors import InputError
-from gcomreg.fixedpoint import LEVER_MM, anderson, motion_vector
+from gcomreg.fixedpoint import LEVER_MM, motion_vector, secant_step
 from gcomreg.geometry import AcquisitionGeometry, ProjectionData, time_steps
 from gcomreg.motion import RigidMotion
 from gcomreg.progress import Progress, progress_or_noop
@@ -177,6 +189,12 @@ class SegmentFit:
     sd_rotation_deg: tuple[float, float, float]
     sd_translation_mm: tuple[float, float, float]
     seconds: float
+    informative_bins: int = 0  # detector bins (at the finest level fitted) whose model holds a count or more
+
+    @property
+    def deviance(self) -> float:
+        """The Poisson deviance of the segment's views at the solution (finest level fitted)."""
+        return self.deviance_per_view * len(self.views)
 
 
 class _Level:
@@ -445,6 +463,7 @@ def fit_segment_motion(
         sd_rotation_deg=tuple(float(v) for v in np.rad2deg(sd[:3])),  # type: ignore[arg-type]
         sd_translation_mm=tuple(float(v) for v in sd[3:]),  # type: ignore[arg-type]
         seconds=time.perf_counter() - t0,
+        informative_bins=int(np.count_nonzero(yh >= 1.0)),
     )
 
 
@@ -675,6 +694,8 @@ class RoundRecord:
     seconds_reference: float
     seconds_fit: float
     residual_mm: float = float("nan")
+    binning: int = 1  # detector bins merged (binning × binning) in this round; the image alike
+    merged: tuple[int, ...] = ()  # segments merged into their predecessor after this round's fits
 
 
 @dataclass(frozen=True)
@@ -692,6 +713,7 @@ class ProjectionMotionResult:
     center_mm: tuple[float, float, float]
     fits: tuple[SegmentFit, ...]
     seconds: float
+    converged: bool = False  # the last round, at full resolution, changed the motions by less than tol_mm
 
 
 def estimate_projection_motion(
@@ -709,6 +731,8 @@ def estimate_projection_motion(
     max_iterations: int | None = None,
     accelerate: bool = True,
     mu_tolerance_mm: float = 0.5,
+    tol_mm: float = 0.05,
+    coarse_rounds: bool = True,
     names: Sequence[str] = (),
     progress: Progress | None = None,
     log: Callable[[str], None] | None = None,
@@ -765,7 +789,6 @@ def estimate_projection_motion(
         if lab.shape != (g.n_views,):
             raise InputError(f"need one state label per view ({g.n_views}), got shape {lab.shape}")
     n_states = int(lab.max()) + 1
-    segs = [np.flatnonzero(lab == s) for s in range(n_states)]
     state_names = tuple(names) if len(names) == n_states else tuple(f"state{s}" for s in range(n_states))
     meta: dict[str, object] = {"source": "gcomreg estimate-projections"}
     if detection is not None:
@@ -789,89 +812,73 @@ def estimate_projection_motion(
         raise InputError(f"the reference image has shape {x.shape}, expected {g.image_shape}")
     center = _center_of_mass(x, affine)
     t_ref = time.perf_counter() - ts
+    fine = _Stage(data, y, mu, 1, rec_kw, resolution_model=resolution_model, threads=threads)
+    factor = _COARSE if (coarse_rounds and rounds >= 4 and not start_given and fine.can_bin(_COARSE)) else 1
+    stage = fine if factor == 1 else fine.binned(factor)
+    if factor > 1:  # the coarse rounds start from the uncorrected image at their resolution
+        x = _bin_image(x, factor, mean=False)
     motions: list[RigidMotion] = [RigidMotion.identity()] * n_states
-    cache: dict[int, SpectProjector] = {}
     records: list[RoundRecord] = []
     fits: list[SegmentFit] = []
     history_p: list[NDArray[np.float64]] = []
     history_g: list[NDArray[np.float64]] = []
-    history_r: list[float] = []
-    best: tuple[float, list[RigidMotion]] = (float("inf"), [])
+    best: tuple[float, list[RigidMotion], int] = (float("inf"), [], 1)
     vec = np.zeros(6 * (n_states - 1))
-    for r in range(rounds):
-        if r > 0:
+    fresh = True  # the next fit starts from the uncorrected image (a blend of all poses)
+    fine_rounds = 0
+    total = rounds + (_COARSE_ROUNDS if factor > 1 else 0)
+    for r in range(total):
+        if stage.factor == 1:
+            fine_rounds += 1
+        if r > 0 and not fresh:
             ts = time.perf_counter()
-            sched = step_schedule(lab, motions)
             # Trilinear, as the fit moves images: both steps then climb one joint likelihood.
-            x = reconstruct_motion(data, sched, interp="linear", **rec_kw).image  # type: ignore[arg-type]
+            x = stage.reference(lab, motions)
             t_ref = time.perf_counter() - ts
         tf = time.perf_counter()
-        # The first round searches from the identity, coarse to fine with a fresh Jacobian every
-        # iteration; later ones start near the answer: the finest level alone, one Jacobian per
-        # fit (a chord method).
-        first = r == 0
-        # Every segment is fitted to the reference image, segment 0 too, and the motions are then
-        # referred to segment 0 (M_s M_0⁻¹): the uncorrected image of round 1 is a blend of all
-        # poses, and a recon-mc image drifts from pose 0 by what it absorbs of the others' errors.
-        # The μ-map is in pose 0: it stays for segment 0 and moves by M_s M_0⁻¹ for the others.
-        # Early rounds only steer the alternation: a few chord iterations; the last one converges.
-        last = r == rounds - 1
         n_it: Sequence[int] | int | None = max_iterations
         if n_it is None:
-            n_it = (20 if last else 6) if not first else [10] * (len(_levels(g)) - 1) + [20 if last else 6]
-        kw: dict[str, Any] = dict(
-            levels=None if first else [1],
+            n_it = [10] * (len(_levels(stage.geometry)) - 1) + [20] if fresh else 20
+        raw = stage.fit_all(
+            lab,
+            x,
+            motions,
+            center=center,
+            first=fresh,
             max_iterations=n_it,
-            resolution_model=resolution_model,
-            threads=threads,
-            projectors=cache,
             mu_tolerance_mm=mu_tolerance_mm,
-            center_mm=center,
-            fresh_jacobian=None if first else False,
         )
-        f0 = fit_segment_motion(y, g, x, views=segs[0], mu_map_cm=mu, mu_moves=False, **kw)
-        m0_inv = f0.motion.inverse()
-        fits = []
-        for s in range(1, n_states):
-            fit = fit_segment_motion(
-                y,
-                g,
-                x,
-                views=segs[s],
-                mu_map_cm=mu,
-                mu_offset=m0_inv,
-                initial=None if first else motions[s] @ f0.motion,
-                **kw,
-            )
-            fits.append(replace(fit, motion=fit.motion @ m0_inv))
-            report("fit", (r + s / n_states) / rounds)
-        fitted = np.concatenate([_log(f.motion, center) * _SCALE for f in fits])
-        residual = float("nan")
-        if first and not start_given:
-            vec = fitted  # the start of the fixed-point iteration p ← G(p) (round 1 fits a blend of all poses)
-        else:
-            # |G(p) − p| (mm; rotations at 5 cm): how far the fit moved from the motions the
-            # reference was reconstructed with. Anderson's extrapolation can overshoot along the
-            # valley when the fits are noisy: when the residual grows, its memory is dropped.
-            residual = float(np.linalg.norm(fitted - vec))
-            if history_r and residual > history_r[-1]:
+        merged: tuple[int, ...] = ()
+        if detection is not None and n_states > 1:
+            lab, raw, merged = stage.merge_segments(lab, x, raw, detection=detection, min_step_mm=min_step_mm)
+            if merged:
+                n_states = int(lab.max()) + 1
+                state_names = tuple(f"state{s}" for s in range(n_states))
                 history_p.clear()
                 history_g.clear()
-            history_r.append(residual)
-            if residual < best[0]:
-                best = (residual, [RigidMotion.identity(), *(f.motion for f in fits)])
+                best = (float("inf"), [], 1)
+        m0_inv = raw[0].motion.inverse()
+        fits = [replace(f, motion=f.motion @ m0_inv) for f in raw[1:]]
+        report("fit", (r + 0.5) / rounds)
+        fitted = np.concatenate([_log(f.motion, center) * _SCALE for f in fits]) if fits else np.zeros(0)
+        residual = float("nan")
+        if (fresh and not start_given) or merged:
+            vec = fitted  # the start of the fixed-point iteration p ← G(p)
+        else:
+            # |G(p) − p| (mm; rotations at 5 cm): how far the fit moved from the motions the
+            # reference was reconstructed with
+            residual = float(np.linalg.norm(fitted - vec))
+            if residual < best[0] and stage.factor == 1:
+                best = (residual, [RigidMotion.identity(), *(f.motion for f in fits)], stage.factor)
             history_p.append(vec)
             history_g.append(fitted)
-            vec = anderson(history_p, history_g) if accelerate else fitted
-        new = [RigidMotion.identity()]
+            vec = secant_step(history_p, history_g) if accelerate else fitted
+        fresh = False
+        motions = [RigidMotion.identity()]
         for s in range(1, n_states):
             v = vec[6 * (s - 1) : 6 * s] / _SCALE
-            new.append(_delta(v[:3], v[3:], center))
-        motions = new
-        if r == rounds - 1 and best[1]:
-            # the answer: the fit of the most self-consistent round (smallest |G(p) − p|), not an
-            # extrapolation no reference image has been reconstructed with
-            motions = best[1]
+            motions.append(_delta(v[:3], v[3:], center))
+        converged = np.isfinite(residual) and residual < (tol_mm if stage.factor == 1 else _COARSE_TOL_MM)
         rec = RoundRecord(
             round=r + 1,
             motions=tuple(motions),
@@ -879,18 +886,41 @@ def estimate_projection_motion(
             seconds_reference=t_ref,
             seconds_fit=time.perf_counter() - tf,
             residual_mm=residual,
+            binning=stage.factor,
+            merged=merged,
         )
         records.append(rec)
+        if merged:
+            say(
+                f"round {r + 1}: merged segment(s) {', '.join(map(str, merged))} into the one before "
+                "(one pose explains both)"
+            )
         say(
-            f"round {r + 1}/{rounds}: "
+            f"round {r + 1}{_stage_note(stage.factor, fine_rounds, rounds)}: "
             + "; ".join(
                 f"state {s}: {m.rotation_angle_deg:.2f}°, {np.linalg.norm(m.translation_mm(center)):.2f} mm"
                 for s, m in enumerate(motions)
                 if s > 0
             )
+            + (f"; change {residual:.3f} mm" if np.isfinite(residual) else "")
             + f" (reference {t_ref:.1f} s, fit {rec.seconds_fit:.1f} s)"
         )
-        report("rounds", (r + 1) / rounds)
+        report("rounds", min(1.0, fine_rounds / rounds))
+        coarse_done = stage.factor > 1 and (converged or r + 1 >= _COARSE_ROUNDS)
+        if stage.factor == 1 and (converged or fine_rounds >= rounds):
+            break
+        if coarse_done:
+            # on to the detector's own resolution, from the coarse rounds' motions (the next
+            # round's reference is recon-mc at that resolution)
+            stage = fine
+            history_p.clear()
+            history_g.clear()
+    if best[1] and len(best[1]) == n_states:
+        # the answer: the fit of the most self-consistent round (smallest |G(p) − p|), not an
+        # extrapolation no reference image has been reconstructed with
+        motions = best[1]
+    elif fits:
+        motions = [RigidMotion.identity(), *(f.motion for f in fits)]
     sched = step_schedule(lab, motions, names=state_names, metadata=meta)
     return ProjectionMotionResult(
         motions=tuple(motions),
@@ -901,4 +931,191 @@ def estimate_projection_motion(
         center_mm=(float(center[0]), float(center[1]), float(center[2])),
         fits=tuple(fits),
         seconds=time.perf_counter() - t0,
+        converged=bool(records and records[-1].binning == 1 and records[-1].residual_mm < tol_mm),
     )
+
+
+#: The coarse rounds merge this many detector bins per axis (and image voxels alike) ...
+_COARSE = 2
+#: ... and hand over to the full resolution once a round changes the motions by less than this
+#: (mm; rotations at 5 cm), or after this many rounds.
+_COARSE_TOL_MM = 0.3
+_COARSE_ROUNDS = 8
+#: Rounds after the first fit by the chord method (one Jacobian per fit).
+_CHORD = True
+
+
+def _stage_note(factor: int, fine_rounds: int, rounds: int) -> str:
+    return f" (detector binned {factor}x{factor})" if factor > 1 else f" ({fine_rounds}/{rounds} at full resolution)"
+
+
+class _Stage:
+    """The alternation at one resolution: the data (detector bins merged ``factor × factor``),
+    the μ-map and image grid alike, the projectors (cached), recon-mc and the segment fits."""
+
+    def __init__(
+        self,
+        data: ProjectionData,
+        counts: NDArray[np.float32],
+        mu_map_cm: NDArray[np.float32] | None,
+        factor: int,
+        rec_kw: dict[str, Any],
+        *,
+        resolution_model: bool,
+        threads: int | None,
+    ) -> None:
+        self.data = data
+        self.geometry = data.geometry
+        self.y = counts
+        self.mu = mu_map_cm
+        self.factor = factor
+        self.rec_kw = {**rec_kw, "mu_map_cm": mu_map_cm}
+        self.resolution_model = resolution_model
+        self.threads = threads
+        self.cache: dict[int, SpectProjector] = {}
+
+    def can_bin(self, factor: int) -> bool:
+        g = self.geometry
+        return g.n_u % factor == 0 and g.n_v % factor == 0 and g.n_u // factor >= 32 and g.n_v // factor >= 8
+
+    def binned(self, factor: int) -> _Stage:
+        g = coarse_geometry(self.geometry, factor)
+        y = bin_projections(self.y, factor)
+        data = ProjectionData(g.with_windows(g.windows[:1]), {"photopeak": y}, {})
+        mu = None if self.mu is None else _bin_image(self.mu, factor, mean=True)
+        kw = {k: v for k, v in self.rec_kw.items() if k != "mu_map_cm"}
+        return _Stage(data, y, mu, factor, kw, resolution_model=self.resolution_model, threads=self.threads)
+
+    def reference(self, labels: NDArray[np.int64], motions: Sequence[RigidMotion]) -> NDArray[np.float32]:
+        """recon-mc of all the data with the motions (trilinear, as the fit moves images)."""
+        return reconstruct_motion(self.data, step_schedule(labels, motions), interp="linear", **self.rec_kw).image
+
+    def fit(
+        self,
+        views: NDArray[np.int64],
+        x: NDArray[np.float32],
+        *,
+        initial: RigidMotion | None,
+        mu_offset: RigidMotion | None,
+        center: NDArray[np.float64],
+        first: bool,
+        max_iterations: Sequence[int] | int,
+        mu_tolerance_mm: float,
+    ) -> SegmentFit:
+        return fit_segment_motion(
+            self.y,
+            self.geometry,
+            x,
+            views=views,
+            mu_map_cm=self.mu,
+            mu_offset=mu_offset,
+            mu_moves=mu_offset is not None,
+            initial=initial,
+            levels=None if first else [1],
+            max_iterations=max_iterations,
+            resolution_model=self.resolution_model,
+            threads=self.threads,
+            projectors=self.cache,
+            mu_tolerance_mm=mu_tolerance_mm,
+            center_mm=center,
+            fresh_jacobian=None if first else not _CHORD,
+        )
+
+    def fit_all(
+        self,
+        labels: NDArray[np.int64],
+        x: NDArray[np.float32],
+        motions: Sequence[RigidMotion],
+        *,
+        center: NDArray[np.float64],
+        first: bool,
+        max_iterations: Sequence[int] | int,
+        mu_tolerance_mm: float,
+    ) -> list[SegmentFit]:
+        """Every segment fitted to the reference image ``x``, segment 0 too (raw motions: the
+        caller refers them to segment 0's, ``M_s M_0⁻¹``). The uncorrected image of the first
+        round is a blend of all poses, and a recon-mc image drifts from pose 0 by what it absorbs
+        of the others' errors. The μ-map is in pose 0: it stays for segment 0 and moves by
+        ``M_s M_0⁻¹`` for the others."""
+        n = int(labels.max()) + 1
+        kw: dict[str, Any] = dict(
+            center=center, first=first, max_iterations=max_iterations, mu_tolerance_mm=mu_tolerance_mm
+        )
+        f0 = self.fit(np.flatnonzero(labels == 0), x, initial=None, mu_offset=None, **kw)
+        m0_inv = f0.motion.inverse()
+        out = [f0]
+        for s in range(1, n):
+            start = None if first else motions[s] @ f0.motion
+            out.append(self.fit(np.flatnonzero(labels == s), x, initial=start, mu_offset=m0_inv, **kw))
+        return out
+
+    def merge_segments(
+        self,
+        labels: NDArray[np.int64],
+        x: NDArray[np.float32],
+        raw: list[SegmentFit],
+        *,
+        detection: StepDetection,
+        min_step_mm: float,
+    ) -> tuple[NDArray[np.int64], list[SegmentFit], tuple[int, ...]]:
+        """Merge neighbouring segments whose fitted poses the data do not tell apart.
+
+        For a pair ``(s, s + 1)`` the centres of mass of the measured views are compared with those
+        of the model — the reference image moved by each segment's pose, μ-map along, projected —
+        and with those of the pair at one pose (the better of the two). The step between them
+        stands if the data prefer the two poses by more than the detection's threshold
+        (``Δχ²``, the detection's noise inflation) **and** the two poses move the tracks apart by
+        more than ``min_step_mm``, the tests a step passed to be detected (:func:`detect_steps`),
+        now with the full projection model in place of the sinusoid; otherwise the later segment
+        joins the earlier one (the one with the weakest case first, then the test again). This
+        is what removes spurious steps beside a large true one, where the sinusoid with shared
+        harmonics leaves structure that the step test takes for motion. Returns the new labels,
+        the fits (the merged segment keeps the earlier one's) and the merged segments' indices."""
+        lab = labels.copy()
+        fits = list(raw)
+        merged: list[int] = []
+        bin_mm = self.geometry.bin_mm
+        cy, var = _centres(self.y, bin_mm)
+        var = np.maximum(var, (1e-3 * bin_mm) ** 2) * detection.noise_inflation
+        cache: dict[tuple[int, int], NDArray[np.float64]] = {}
+
+        def track(s: int, pose: int) -> NDArray[np.float64]:
+            """Model centres (u, v) of segment ``s``'s views with segment ``pose``'s motion."""
+            if (s, pose) not in cache:
+                views = np.flatnonzero(lab == s)
+                level = _Level(
+                    self.geometry, self.y[views], views, x, self.mu, 1,
+                    resolution_model=self.resolution_model, threads=self.threads, projector=self.cache.get(1),
+                )  # fmt: skip
+                self.cache[1] = level.base
+                m = fits[pose].motion
+                mu_motion = RigidMotion.identity() if pose == 0 else m @ fits[0].motion.inverse()
+                yhat, _ = level.model(m, level.projector(mu_motion))
+                cache[(s, pose)] = _centres(yhat, bin_mm)[0]
+            return cache[(s, pose)]
+
+        while len(fits) > 1:
+            weakest: tuple[float, int] | None = None
+            for s in range(len(fits) - 1):
+                va, vb = np.flatnonzero(lab == s), np.flatnonzero(lab == s + 1)
+                two = np.concatenate([track(s, s), track(s + 1, s + 1)])
+                meas = np.concatenate([cy[va], cy[vb]])
+                w = 1.0 / np.concatenate([var[va], var[vb]])
+                chi_two = float(np.sum(w * (meas - two) ** 2))
+                chi_one = min(
+                    float(np.sum(w * (meas - np.concatenate([track(s, p), track(s + 1, p)])) ** 2)) for p in (s, s + 1)
+                )
+                gain = chi_one - chi_two
+                apart = np.concatenate([track(s, s) - track(s, s + 1), track(s + 1, s) - track(s + 1, s + 1)])
+                shift = float(np.sqrt(np.mean(np.sum(apart**2, axis=1))))
+                if (gain <= detection.threshold or shift <= min_step_mm) and (weakest is None or gain < weakest[0]):
+                    weakest = (gain, s)
+            if weakest is None:
+                break
+            s = weakest[1]
+            merged.append(s + 1 + sum(1 for m in merged if m <= s + 1))
+            lab[lab == s + 1] = s
+            lab[lab > s + 1] -= 1
+            fits = [*fits[: s + 1], *fits[s + 2 :]]
+            cache.clear()
+        return lab, fits, tuple(merged)
