@@ -1,9 +1,14 @@
 """Format dispatch for images: every subcommand reads and writes images through here.
 
-NIfTI (``.nii``, ``.nii.gz``) is handled by :mod:`gcomreg.io.nifti`; DICOM (a ``.dcm`` file,
-a folder of one series, or a file with the DICM marker) by :mod:`gcomreg.io.dicom`. Writing
-chooses by the path: ``.nii``/``.nii.gz`` → NIfTI; ``.dcm`` or a folder (an existing
-directory, a path ending in a separator, or a path without suffix) → DICOM NM images.
+Images are read and written by :mod:`gcomreg.io.dynamic` (one reader and one writer for
+every image format; :func:`read_series` is its frames without the times and metadata):
+NIfTI (``.nii``, ``.nii.gz``, with a BIDS-PET sidecar if there is one) by
+:mod:`gcomreg.io.nifti`; DICOM (a ``.dcm`` file, a folder of one series, or a file with the
+DICM marker) by :mod:`gcomreg.io.dicom`; ECAT 7 (``.v``) by :mod:`gcomreg.io.ecat`; STIR
+Interfile (``.hv``) by :mod:`gcomreg.io.interfile`. Writing chooses by the path:
+``.nii``/``.nii.gz`` → NIfTI; ``.hv`` → Interfile; ``.dcm`` or a folder (an existing
+directory, a path ending in a separator, or a path without suffix) → DICOM NM images (PT with
+``modality="PT"``).
 Projections (``ProjectionData``) dispatch the same way: ``.nii``/``.nii.gz`` plus the JSON
 sidecar, or NM TOMO ``.dcm``.
 """
@@ -22,8 +27,9 @@ from gcomreg.errors import FileFormatError, InputError
 from gcomreg.geometry import AcquisitionGeometry, ProjectionData, check_mu_map_units
 from gcomreg.io import interfile
 from gcomreg.io.atomic import check_writable
+from gcomreg.io.dynamic import is_ecat_path
 from gcomreg.io.motionfile import SCHEMA as MOTION_SCHEMA
-from gcomreg.io.nifti import is_nifti_path, read_nifti_series, write_nifti
+from gcomreg.io.nifti import is_nifti_path
 from gcomreg.io.projections import (
     PROJECTIONS_SCHEMA,
     read_projections,
@@ -36,6 +42,7 @@ __all__ = [
     "DICOM_OPTIONS",
     "check_output",
     "data_kind",
+    "output_format",
     "read_mu_map",
     "read_projection_file",
     "read_series",
@@ -61,17 +68,12 @@ def _dicom() -> ModuleType:
 
 
 def read_series(path: str | os.PathLike[str]) -> list[Volume]:
-    """Every frame in an image file or DICOM folder (3-D → one frame, 4-D → one per frame)."""
-    p = Path(path)
-    if is_nifti_path(p):
-        return read_nifti_series(p)
-    if interfile.is_interfile_path(p) and not interfile.is_interfile_projection_path(p):
-        return [interfile.read_interfile_volume(p)]
-    if p.exists() and _dicom().is_dicom_path(p):
-        return _dicom().read_dicom_series(p)
-    if not p.exists():
-        raise FileFormatError(f"{p}: no such file")
-    raise FileFormatError(f"{p}: unknown image format (expected .nii, .nii.gz, .hv, .hct, .dcm or a DICOM folder)")
+    """Every frame in an image file, DICOM series or ECAT file (3-D → one frame, 4-D → one per
+    frame): the frames of :func:`gcomreg.io.dynamic.read_dynamic`, which also gives their times
+    and metadata."""
+    from gcomreg.io.dynamic import read_dynamic
+
+    return read_dynamic(path).volumes
 
 
 def read_volume(path: str | os.PathLike[str]) -> Volume:
@@ -100,7 +102,9 @@ def read_mu_map(path: str | os.PathLike[str], geometry: AcquisitionGeometry) -> 
     return mu
 
 
-def _output_format(p: Path, image_format: str | None) -> str:
+def output_format(p: Path, image_format: str | None) -> str:
+    """The output format a path names (``"nifti"``, ``"dicom"``, ``"interfile"``), or the one
+    ``image_format`` forces (checked against the path)."""
     if image_format is not None:
         if image_format not in FORMATS:
             raise InputError(f"unknown image format {image_format!r} (use {' or '.join(FORMATS)})")
@@ -134,16 +138,12 @@ def write_image(
     unknown = set(options) - DICOM_OPTIONS
     if unknown:
         raise TypeError(f"write_image got unknown options {sorted(unknown)}")
-    p = Path(path)
-    fmt = _output_format(p, image_format)
-    if fmt == "nifti":
-        return write_nifti(p, volumes)
-    if fmt == "interfile":
-        vols = [volumes] if isinstance(volumes, Volume) else list(volumes)
-        if len(vols) != 1:
-            raise FileFormatError(f"{p}: a STIR .hv image holds one volume, got {len(vols)}")
-        return interfile.write_stir_volume(p, vols[0])
-    return _dicom().write_dicom_image(p, volumes, **options)
+    from gcomreg.io.dynamic import DynamicSeries, write_dynamic
+
+    vols = [volumes] if isinstance(volumes, Volume) else list(volumes)
+    if not vols:
+        raise InputError("nothing to write")
+    return write_dynamic(path, DynamicSeries(vols), image_format=image_format, **options)
 
 
 def check_output(
@@ -231,8 +231,12 @@ def data_kind(path: str | os.PathLike[str]) -> str:
             except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
                 pass
         return "image"
+    if is_ecat_path(p):
+        return "image"
     if interfile.is_interfile_path(p):
         return "projections" if interfile.is_interfile_projection_path(p) else "image"
     if _dicom().is_dicom_path(p):
         return _dicom().dicom_kind(p)
-    raise FileFormatError(f"{p}: unknown format (expected .nii, .nii.gz, .dcm, a DICOM folder or a motion .json)")
+    raise FileFormatError(
+        f"{p}: unknown format (expected .nii, .nii.gz, .hv, .v (ECAT 7), .dcm, a DICOM folder or a motion .json)"
+    )

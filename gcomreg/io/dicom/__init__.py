@@ -6,6 +6,7 @@ multi-frame RECON TOMO, projections as NM TOMO, motions as Spatial Registration.
 patient coordinates meet gcomreg's RAS+ world in :func:`~gcomreg.io.dicom.common.lps_ras`.
 """
 
+from gcomreg.io.dicom.assembly import DicomDynamic, read_dicom_dynamic
 from gcomreg.io.dicom.common import (
     DicomSource,
     check_dicom_output,
@@ -29,6 +30,7 @@ from gcomreg.io.dicom.tomo import read_dicom_projections, write_dicom_projection
 from gcomreg.io.dicom.writing import write_dicom_image
 
 __all__ = [
+    "DicomDynamic",
     "DicomSource",
     "RegisteredSeries",
     "RegistrationItem",
@@ -40,6 +42,7 @@ __all__ = [
     "lps_ras",
     "motions_from_registration",
     "quantize_uint16",
+    "read_dicom_dynamic",
     "read_dicom_header",
     "read_dicom_projections",
     "read_dicom_registration",

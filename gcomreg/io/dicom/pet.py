@@ -10,7 +10,8 @@ series of volumes is written as a DYNAMIC series (Image Index = time slice · sl
 from __future__ import annotations
 
 import warnings
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from pydicom.dataset import Dataset
@@ -19,6 +20,7 @@ from pydicom.uid import PositronEmissionTomographyImageStorage
 from gcomreg.errors import MethodWarning
 from gcomreg.io.dicom.common import Series, base_dataset, ds_str
 from gcomreg.io.dicom.pixels import nm_common_modules, pixel_module, quantize_uint16, volume_planes
+from gcomreg.timing import FrameTimes
 from gcomreg.volume import Volume
 
 __all__ = ["pet_datasets"]
@@ -29,6 +31,8 @@ def pet_datasets(
     *,
     like: Dataset | None,
     series: Series,
+    times: FrameTimes | None = None,
+    metadata: Mapping[str, Any] | None = None,
 ) -> list[Dataset]:
     """One PET Image Storage dataset per slice of every volume (volume-major order)."""
     n_vol = len(volumes)

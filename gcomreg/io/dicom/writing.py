@@ -10,15 +10,17 @@ is off by more than ``slope / 2`` (:mod:`gcomreg.io.dicom.pixels`, shared with t
 from __future__ import annotations
 
 import os
-from collections.abc import Sequence
+import warnings
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from pydicom.dataset import Dataset
 from pydicom.sequence import Sequence as DicomSequence
 from pydicom.tag import Tag
 from pydicom.uid import NuclearMedicineImageStorage
 
-from gcomreg.errors import InputError
+from gcomreg.errors import InputError, MethodWarning
 from gcomreg.io.atomic import atomic_path
 from gcomreg.io.dicom.common import (
     Series,
@@ -40,6 +42,7 @@ from gcomreg.io.dicom.pixels import (
     quantize_uint16,
     volume_planes,
 )
+from gcomreg.timing import FrameTimes
 from gcomreg.volume import Volume
 
 __all__ = ["Quantized", "VolumePlanes", "quantize_uint16", "volume_planes", "write_datasets", "write_dicom_image"]
@@ -138,6 +141,8 @@ def write_dicom_image(
     series_number: int | None = None,
     modality: str = "NM",
     overwrite: bool = False,
+    times: FrameTimes | None = None,
+    metadata: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write volumes as DICOM images of one new series.
 
@@ -159,6 +164,13 @@ def write_dicom_image(
         n_slices = sum(v.shape[2] for v in vols)
         if not is_folder_target(path) and n_slices > 1:
             raise InputError(f"{path}: PET images are one file per slice; give a folder (a path without suffix)")
-        return write_datasets(path, pet_datasets(vols, like=tmpl, series=series), overwrite=overwrite)
+        datasets = pet_datasets(vols, like=tmpl, series=series, times=times, metadata=metadata)
+        return write_datasets(path, datasets, overwrite=overwrite)
+    if times is not None:
+        warnings.warn(
+            "NM Image Storage does not carry PET frame times; write modality PT to keep them",
+            MethodWarning,
+            stacklevel=2,
+        )
     datasets = [nm_recon_dataset(v, like=tmpl, series=series, instance_number=k + 1) for k, v in enumerate(vols)]
     return write_datasets(path, datasets, overwrite=overwrite)
