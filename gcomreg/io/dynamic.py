@@ -46,20 +46,32 @@ from gcomreg.errors import FileFormatError, InputError, MethodWarning
 from gcomreg.io import interfile
 from gcomreg.io.atomic import output_transaction
 from gcomreg.io.bidspet import check_metadata, read_pet_sidecar, sidecar_for, unit_info, write_pet_sidecar
+from gcomreg.io.ecat import read_ecat
 from gcomreg.io.nifti import is_nifti_path, read_nifti_series, write_nifti
 from gcomreg.timing import FrameTimes
 from gcomreg.volume import Volume
 
 __all__ = [
+    "DICOM_OPTIONS",
+    "FORMATS",
     "SOURCES",
     "DynamicSeries",
     "is_ecat_path",
+    "output_format",
     "read_dynamic",
     "write_dynamic",
 ]
 
 #: Where a series was read from (:attr:`DynamicSeries.source`); ``"memory"`` for one built in code.
 SOURCES = ("nifti", "dicom", "ecat", "interfile", "memory")
+
+#: Keyword options of :func:`write_dynamic` (and :func:`gcomreg.io.images.write_image`) that only
+#: DICOM output uses (NIfTI ignores them): ``like`` (a DICOM dataset, file or folder whose patient, study and frame of reference are
+#: carried over), ``series_description``, ``series_number``, ``modality`` (``"NM"``: NM Image
+#: Storage, one multi-frame file per volume; ``"PT"``: PET Image Storage, one file per slice),
+#: ``overwrite`` (replace an existing file or folder that gcomreg did not write).
+DICOM_OPTIONS = frozenset({"like", "series_description", "series_number", "modality", "overwrite"})
+FORMATS = ("nifti", "dicom", "interfile")
 
 #: Voxel grids of two frames closer than this (mm, in any affine entry) are the same grid.
 SAME_GRID_MM = 1e-3
@@ -166,6 +178,26 @@ class DynamicSeries:
         )
 
 
+def output_format(p: Path, image_format: str | None) -> str:
+    """The output format a path names (``"nifti"``, ``"dicom"``, ``"interfile"``), or the one
+    ``image_format`` forces (checked against the path)."""
+    if image_format is not None:
+        if image_format not in FORMATS:
+            raise InputError(f"unknown image format {image_format!r} (use {' or '.join(FORMATS)})")
+        if image_format == "nifti" and not is_nifti_path(p):
+            raise FileFormatError(f"{p}: NIfTI output needs a .nii or .nii.gz path")
+        if image_format == "dicom" and is_nifti_path(p):
+            raise FileFormatError(f"{p}: DICOM output needs a .dcm path or a folder, not a NIfTI name")
+        return image_format
+    if is_nifti_path(p):
+        return "nifti"
+    if p.suffix.lower() == ".hv":
+        return "interfile"
+    if _dicom().is_dicom_output(p):
+        return "dicom"
+    raise FileFormatError(f"{p}: unknown output format (use .nii, .nii.gz, .hv, .dcm or a folder for DICOM)")
+
+
 def _dicom() -> ModuleType:
     """gcomreg.io.dicom, imported on first use (pydicom is not needed for NIfTI-only work)."""
     from gcomreg.io import dicom
@@ -200,9 +232,8 @@ def read_dynamic(path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]
     if is_nifti_path(p):
         return _read_nifti(p)
     if is_ecat_path(p):
-        from gcomreg.io.ecat import read_ecat
-
-        return read_ecat(p)
+        got = read_ecat(p)
+        return _wrap(got.volumes, got.times, got.metadata, "ecat", str(p), "")
     if interfile.is_interfile_path(p) and not interfile.is_interfile_projection_path(p):
         vol = interfile.read_interfile_volume(p)
         return DynamicSeries(
@@ -217,22 +248,26 @@ def read_dynamic(path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]
     )
 
 
+def _wrap(
+    volumes: Sequence[Volume], times: FrameTimes | None, metadata: dict[str, Any], source: str, where: str, reason: str
+) -> DynamicSeries:
+    """A reader's result as a series; what the series refuses is a problem of the file."""
+    try:
+        return DynamicSeries(list(volumes), times, dict(metadata), source, where, reason)
+    except InputError as exc:
+        raise FileFormatError(str(exc)) from exc
+
+
 def _read_nifti(p: Path) -> DynamicSeries:
     vols = read_nifti_series(p)
     side = read_pet_sidecar(p, n_frames=len(vols), image=p.name)
-    try:
-        return DynamicSeries(vols, side.times, side.metadata, "nifti", str(p), side.reason)
-    except InputError as exc:
-        raise FileFormatError(str(exc)) from exc
+    return _wrap(vols, side.times, side.metadata, "nifti", str(p), side.reason)
 
 
 def _read_dicom(path: Path | list[Any]) -> DynamicSeries:
     got = _dicom().read_dicom_dynamic(path)
     where = str(path) if isinstance(path, Path) else got.source
-    try:
-        return DynamicSeries(list(got.volumes), got.times, dict(got.metadata), "dicom", where, got.no_times_reason)
-    except InputError as exc:
-        raise FileFormatError(str(exc)) from exc
+    return _wrap(got.volumes, got.times, got.metadata, "dicom", where, got.no_times_reason)
 
 
 def _series_of(series: DynamicSeries | Volume | Sequence[Volume]) -> DynamicSeries:
@@ -269,11 +304,9 @@ def write_dynamic(
     """
     s = _series_of(series)
     p = Path(path)
-    from gcomreg.io.images import output_format
-
     fmt = output_format(p, image_format)
     if fmt == "nifti":
-        unknown = set(dicom_options) - _dicom_option_names()
+        unknown = set(dicom_options) - DICOM_OPTIONS
         if unknown:
             raise TypeError(f"write_dynamic got unknown options {sorted(unknown)}")
         with output_transaction():
@@ -304,9 +337,3 @@ def _has_frame_times(side: Path) -> bool:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
         return False
     return isinstance(doc, dict) and ("FrameTimesStart" in doc or "FrameDuration" in doc)
-
-
-def _dicom_option_names() -> frozenset[str]:
-    from gcomreg.io.images import DICOM_OPTIONS
-
-    return DICOM_OPTIONS

@@ -26,6 +26,7 @@ import datetime
 import itertools
 import os
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -36,7 +37,7 @@ from gcomreg.io.bidspet import canonical_radionuclide, format_clock, unit_info
 from gcomreg.timing import FrameTimes
 from gcomreg.volume import Volume
 
-__all__ = ["read_ecat"]
+__all__ = ["EcatSeries", "read_ecat"]
 
 
 def _text(value: Any) -> str:
@@ -50,12 +51,20 @@ def _number(value: Any) -> float:
     return float(value.item() if hasattr(value, "item") else value)
 
 
-def read_ecat(path: str | os.PathLike[str]) -> Any:
-    """The :class:`~gcomreg.io.dynamic.DynamicSeries` of an ECAT 7 image file (see the module
-    docstring); a file nibabel cannot read, or whose frames are inconsistent, is a
-    :class:`~gcomreg.errors.FileFormatError` naming the file and frame."""
-    from gcomreg.io.dynamic import DynamicSeries
+@dataclass(frozen=True)
+class EcatSeries:
+    """The frames of an ECAT 7 file in time order (3-D volumes on one grid), their times (s,
+    relative to ``metadata["TimeZero"]``) and the BIDS-PET metadata read from the headers."""
 
+    volumes: list[Volume]
+    times: FrameTimes
+    metadata: dict[str, Any]
+
+
+def read_ecat(path: str | os.PathLike[str]) -> EcatSeries:
+    """The frames, times and metadata of an ECAT 7 image file (see the module docstring); a
+    file nibabel cannot read, or whose frames are inconsistent, is a
+    :class:`~gcomreg.errors.FileFormatError` naming the file and frame."""
     p = Path(path)
     try:
         from nibabel import ecat
@@ -107,11 +116,7 @@ def read_ecat(path: str | os.PathLike[str]) -> Any:
         times = FrameTimes.from_lists([starts_ms[k] / 1000.0 for k in order], [durs_ms[k] / 1000.0 for k in order])
     except InputError as exc:
         raise FileFormatError(f"{p}: {exc} (ECAT frame_start_time / frame_duration)") from exc
-    volumes = [Volume(data[k], affines[0]) for k in order]
-    try:
-        return DynamicSeries(volumes, times, metadata, "ecat", str(p))
-    except InputError as exc:
-        raise FileFormatError(str(exc)) from exc
+    return EcatSeries([Volume(data[k], affines[0]) for k in order], times, metadata)
 
 
 def _metadata(hdr: Any, decay: list[float]) -> dict[str, Any]:

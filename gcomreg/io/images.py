@@ -27,7 +27,14 @@ from gcomreg.errors import FileFormatError, InputError
 from gcomreg.geometry import AcquisitionGeometry, ProjectionData, check_mu_map_units
 from gcomreg.io import interfile
 from gcomreg.io.atomic import check_writable
-from gcomreg.io.dynamic import is_ecat_path
+from gcomreg.io.dynamic import (
+    DICOM_OPTIONS,
+    DynamicSeries,
+    is_ecat_path,
+    output_format,
+    read_dynamic,
+    write_dynamic,
+)
 from gcomreg.io.motionfile import SCHEMA as MOTION_SCHEMA
 from gcomreg.io.nifti import is_nifti_path
 from gcomreg.io.projections import (
@@ -51,14 +58,6 @@ __all__ = [
     "write_projection_file",
 ]
 
-#: Keyword options of :func:`write_image` that only DICOM output uses (NIfTI ignores them):
-#: ``like`` (a DICOM dataset, file or folder whose patient, study and frame of reference are
-#: carried over), ``series_description``, ``series_number``, ``modality`` (``"NM"``: NM Image
-#: Storage, one multi-frame file per volume; ``"PT"``: PET Image Storage, one file per slice),
-#: ``overwrite`` (replace an existing file or folder that gcomreg did not write).
-DICOM_OPTIONS = frozenset({"like", "series_description", "series_number", "modality", "overwrite"})
-FORMATS = ("nifti", "dicom", "interfile")
-
 
 def _dicom() -> ModuleType:
     """gcomreg.io.dicom, imported on first use (pydicom is not needed for NIfTI-only work)."""
@@ -71,8 +70,6 @@ def read_series(path: str | os.PathLike[str]) -> list[Volume]:
     """Every frame in an image file, DICOM series or ECAT file (3-D → one frame, 4-D → one per
     frame): the frames of :func:`gcomreg.io.dynamic.read_dynamic`, which also gives their times
     and metadata."""
-    from gcomreg.io.dynamic import read_dynamic
-
     return read_dynamic(path).volumes
 
 
@@ -102,26 +99,6 @@ def read_mu_map(path: str | os.PathLike[str], geometry: AcquisitionGeometry) -> 
     return mu
 
 
-def output_format(p: Path, image_format: str | None) -> str:
-    """The output format a path names (``"nifti"``, ``"dicom"``, ``"interfile"``), or the one
-    ``image_format`` forces (checked against the path)."""
-    if image_format is not None:
-        if image_format not in FORMATS:
-            raise InputError(f"unknown image format {image_format!r} (use {' or '.join(FORMATS)})")
-        if image_format == "nifti" and not is_nifti_path(p):
-            raise FileFormatError(f"{p}: NIfTI output needs a .nii or .nii.gz path")
-        if image_format == "dicom" and is_nifti_path(p):
-            raise FileFormatError(f"{p}: DICOM output needs a .dcm path or a folder, not a NIfTI name")
-        return image_format
-    if is_nifti_path(p):
-        return "nifti"
-    if p.suffix.lower() == ".hv":
-        return "interfile"
-    if _dicom().is_dicom_output(p):
-        return "dicom"
-    raise FileFormatError(f"{p}: unknown output format (use .nii, .nii.gz, .hv, .dcm or a folder for DICOM)")
-
-
 def write_image(
     path: str | os.PathLike[str],
     volumes: Volume | list[Volume],
@@ -138,8 +115,6 @@ def write_image(
     unknown = set(options) - DICOM_OPTIONS
     if unknown:
         raise TypeError(f"write_image got unknown options {sorted(unknown)}")
-    from gcomreg.io.dynamic import DynamicSeries, write_dynamic
-
     vols = [volumes] if isinstance(volumes, Volume) else list(volumes)
     if not vols:
         raise InputError("nothing to write")
