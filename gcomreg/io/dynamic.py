@@ -65,11 +65,12 @@ __all__ = [
 #: Where a series was read from (:attr:`DynamicSeries.source`); ``"memory"`` for one built in code.
 SOURCES = ("nifti", "dicom", "ecat", "interfile", "memory")
 
-#: Keyword options of :func:`write_dynamic` (and :func:`gcomreg.io.images.write_image`) that only
-#: DICOM output uses (NIfTI ignores them): ``like`` (a DICOM dataset, file or folder whose
-#: patient, study and frame of reference are carried over), ``series_description``, ``series_number``, ``modality`` (``"NM"``: NM Image
-#: Storage, one multi-frame file per volume; ``"PT"``: PET Image Storage, one file per slice),
-#: ``overwrite`` (replace an existing file or folder that gcomreg did not write).
+#: Keyword options of :func:`write_dynamic` (and :func:`gcomreg.io.images.write_image`) that
+#: only DICOM output uses (NIfTI ignores them): ``like`` (a DICOM dataset, file or folder whose
+#: patient, study and frame of reference are carried over), ``series_description``,
+#: ``series_number``, ``modality`` (``"NM"``: NM Image Storage, one multi-frame file per volume;
+#: ``"PT"``: PET Image Storage, one file per slice), ``overwrite`` (replace an existing file or
+#: folder that gcomreg did not write).
 DICOM_OPTIONS = frozenset({"like", "series_description", "series_number", "modality", "overwrite"})
 FORMATS = ("nifti", "dicom", "interfile")
 
