@@ -335,12 +335,24 @@ def test_uneven_spacing_is_refused_and_jitter_warned(tmp_path: Path) -> None:
 
 
 def test_repeated_positions_are_several_volumes(tmp_path: Path) -> None:
+    """Two passes over 3 positions are two volumes when an attribute (here Acquisition Number)
+    says which pass each slice belongs to; without one they are refused (docs/dicom.md, rule 3),
+    never split by counting "two of each"."""
     stored = _stored(6, np.random.default_rng(9))
     pos = [np.array([0, 0, 2.0 * (k % 3)]) for k in range(6)]  # two passes over 3 positions
-    write_mr_series(tmp_path, stored, positions_lps=pos, iop=AXIAL)
-    vols = read_series(tmp_path)
+    write_mr_series(tmp_path / "plain", stored, positions_lps=pos, iop=AXIAL)
+    with pytest.raises(FileFormatError, match=r"slice_0\.dcm and .*slice_3\.dcm are different instances at the same"):
+        read_series(tmp_path / "plain")
+    write_mr_series(tmp_path / "numbered", stored, positions_lps=pos, iop=AXIAL)
+    for k in range(6):
+        f = tmp_path / "numbered" / f"slice_{k}.dcm"
+        ds = pydicom.dcmread(str(f))
+        ds.AcquisitionNumber = 2 - k // 3  # the second pass is acquisition 1: order by the attribute
+        ds.save_as(str(f))
+    vols = read_series(tmp_path / "numbered")
     assert len(vols) == 2
-    np.testing.assert_array_equal(vols[1].data[:, :, 2], stored[5].T)
+    np.testing.assert_array_equal(vols[0].data[:, :, 2], stored[5].T)
+    np.testing.assert_array_equal(vols[1].data[:, :, 0], stored[0].T)
 
 
 def _nm_recon(stored, **attrs):

@@ -183,6 +183,21 @@ def known_units_text() -> str:
 
 
 # ----------------------------------------------------------------------------- radionuclides
+#: DICOM codes of the radionuclides above: CID 4020 (PET Radionuclide), SNOMED CT (scheme
+#: ``SCT``; the SNOMED-RT codes, scheme ``SRT``, are deprecated), as DCMTK's generated CID 4020.
+RADIONUCLIDE_CODES = {
+    "C11": ("40565003", "^11^Carbon"),
+    "N13": ("21576001", "^13^Nitrogen"),
+    "O15": ("129504001", "^15^Oxygen"),
+    "F18": ("77004003", "^18^Fluorine"),
+    "Cu64": ("3932008", "^64^Copper"),
+    "Ga68": ("35337001", "^68^Gallium"),
+    "Br76": ("79523006", "^76^Bromine"),
+    "Rb82": ("79197006", "^82^Rubidium"),
+    "Zr89": ("63360001", "^89^Zirconium"),
+    "I124": ("40937006", "^124^Iodine"),
+}
+
 #: Half-lives (s) of PET radionuclides (NNDC / Laboratoire National Henri Becquerel values).
 HALF_LIFE_S = {
     "F18": 6586.2,
@@ -212,25 +227,26 @@ _ELEMENTS = {
 
 
 def canonical_radionuclide(text: str) -> str | None:
-    """``"F18"`` for ``"F-18"``, ``"18F"``, ``"^18^Fluorine"``, ``"F18"``; ``None`` if not a
-    radionuclide name.
+    """``"F18"`` for ``"F-18"``, ``"18F"``, ``"^18^Fluorine"``, ``"F^18^[^18^Fluorine]"`` (a
+    DICOM code meaning seen in GE exports), ``"Fluorine-18"``; ``None`` if not a radionuclide.
 
-    >>> [canonical_radionuclide(s) for s in ("F-18", "^18^Fluorine", "11C", "Ga68", "water")]
-    ['F18', 'F18', 'C11', 'Ga68', None]
+    >>> [canonical_radionuclide(s) for s in ("F-18", "^18^Fluorine", "11C", "Ga68", "F^18^[^18^Fluorine]", "water")]
+    ['F18', 'F18', 'C11', 'Ga68', 'F18', None]
     """
-    s = str(text).strip()
-    m = re.match(r"^\^?(\d{1,3})\^?\s*-?\s*([A-Za-z]+)$", s)
-    if m:
-        mass, el = m.group(1), m.group(2)
-    else:
-        m = re.match(r"^([A-Za-z]{1,2})\s*-?\s*(\d{1,3})$", s)
-        if not m:
-            return None
-        el, mass = m.group(1), m.group(2)
-    el = _ELEMENTS.get(el.lower(), el)
-    if len(el) > 2:
-        return None
-    return f"{el[0].upper()}{el[1:].lower()}{int(mass)}"
+    for part in re.split(r"[\[\]]", str(text)):
+        s = part.replace("^", " ").strip()
+        m = re.match(r"^(\d{1,3})\s*-?\s*([A-Za-z]+)$", s)
+        if m:
+            mass, el = m.group(1), m.group(2)
+        else:
+            m = re.match(r"^([A-Za-z]+)\s*-?\s*(\d{1,3})$", s)
+            if not m:
+                continue
+            el, mass = m.group(1), m.group(2)
+        el = _ELEMENTS.get(el.lower(), el)
+        if len(el) <= 2:
+            return f"{el[0].upper()}{el[1:].lower()}{int(mass)}"
+    return None
 
 
 def half_life_s(radionuclide: str | None) -> float | None:

@@ -6,7 +6,7 @@ multi-frame RECON TOMO, projections as NM TOMO, motions as Spatial Registration.
 patient coordinates meet gcomreg's RAS+ world in :func:`~gcomreg.io.dicom.common.lps_ras`.
 """
 
-from gcomreg.io.dicom.assembly import DicomDynamic, read_dicom_dynamic
+from gcomreg.io.dicom.assembly import DicomDynamic, read_dicom_dynamic, read_dicom_series
 from gcomreg.io.dicom.common import (
     DicomSource,
     check_dicom_output,
@@ -17,7 +17,6 @@ from gcomreg.io.dicom.common import (
     read_dicom_header,
 )
 from gcomreg.io.dicom.pixels import quantize_uint16
-from gcomreg.io.dicom.reading import read_dicom_series
 from gcomreg.io.dicom.registration import (
     RegisteredSeries,
     RegistrationItem,

@@ -1,5 +1,8 @@
-"""Reading DICOM image series into :class:`~gcomreg.volume.Volume` objects.
+"""Reading DICOM frames and stacking them into :class:`~gcomreg.volume.Volume` objects.
 
+Which files of a series make which volume, in which order and with which times, is the series
+assembly of :mod:`gcomreg.io.dicom.assembly` (:func:`~gcomreg.io.dicom.assembly.read_dicom_series`);
+this module places each file's frames in patient space and stacks the frames of one volume.
 What is read (docs/dicom.md):
 
 * single-frame slices (CT, MR, NM, PT, ...): one series, stacked by position along the slice
@@ -17,11 +20,9 @@ DICOM's LPS+ by :func:`gcomreg.io.dicom.common.lps_ras`).
 
 from __future__ import annotations
 
-import os
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -30,18 +31,14 @@ from pydicom.dataset import Dataset
 
 from gcomreg.errors import FileFormatError, MethodWarning
 from gcomreg.io.dicom.common import (
-    describe_series,
-    dicom_errors,
-    dicom_files,
     get_float,
     get_int,
     int_values,
     lps_ras,
-    read_header,
 )
 from gcomreg.volume import Volume
 
-__all__ = ["Frame", "decode_pixels", "read_dicom_series", "stack_frames"]
+__all__ = ["Frame", "decode_pixels", "stack_frames"]
 
 #: Positions closer than this along the normal (mm) are the same slice.
 SAME_POSITION_MM = 0.01
@@ -541,46 +538,4 @@ def stack_frames(frames: Sequence[Frame], *, source: str, thickness_mm: float | 
                     thickness_mm=thickness_mm,
                 )
             )
-    return volumes
-
-
-def _one_series(headers: list[tuple[Path, Dataset]], source: str) -> None:
-    series: dict[str, Dataset] = {}
-    for _, h in headers:
-        series.setdefault(str(h.get("SeriesInstanceUID", "")), h)
-    if len(series) > 1:
-        names = "; ".join(describe_series(h) for h in series.values())
-        raise FileFormatError(f"{source}: holds {len(series)} series ({names}); give the files or folder of one series")
-
-
-@dicom_errors
-def read_dicom_series(
-    path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
-) -> list[Volume]:
-    """Every volume in a DICOM file, folder or list of files of one series.
-
-    Single-frame slices become one volume (several if positions repeat, e.g. time frames);
-    multi-frame files give one volume each (one per energy window / time slot / stack), in
-    Instance Number order. See the module docstring for what is supported.
-    """
-    files = dicom_files(path)
-    source = str(path) if isinstance(path, str | os.PathLike) else f"{files[0].parent} ({len(files)} files)"
-    headers = [(f, read_header(f)) for f in files]
-    _one_series(headers, source)
-    multi = [(f, h) for f, h in headers if _is_multiframe(h)]
-    single = [(f, h) for f, h in headers if not _is_multiframe(h)]
-    if multi and single:
-        raise FileFormatError(
-            f"{source}: mixes {len(multi)} multi-frame and {len(single)} single-frame files in one series"
-        )
-    if single:
-        single.sort(key=lambda fh: (get_int(fh[1], "InstanceNumber", 0, source=str(fh[0])), str(fh[0])))
-        frames = [fr for f, _ in single for fr in _single_frames(read_header(f, pixels=True), str(f))]
-        h0 = single[0][1]
-        thick = get_float(h0, "SpacingBetweenSlices") or get_float(h0, "SliceThickness")
-        return stack_frames(frames, source=source, thickness_mm=abs(thick) if thick else None)
-    volumes: list[Volume] = []
-    for f, _ in sorted(multi, key=lambda fh: (get_int(fh[1], "InstanceNumber", 0, source=str(fh[0])), str(fh[0]))):
-        frames, thick = _multiframe_frames(read_header(f, pixels=True), str(f))
-        volumes.extend(stack_frames(frames, source=str(f), thickness_mm=thick))
     return volumes
