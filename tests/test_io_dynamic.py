@@ -10,6 +10,7 @@ from pathlib import Path
 import nibabel as nib
 import numpy as np
 import pytest
+from ecat_for_tests import write_ecat7
 from phantoms_for_tests import blob_phantom, grid_affine
 
 from gcomreg.errors import FileFormatError, InputError, MethodWarning
@@ -251,3 +252,66 @@ def test_subset_and_with_volumes_keep_times_and_metadata() -> None:
     assert sub.times.start_s.tolist() == [10.0, 50.0] and sub.metadata == {"Units": "Bq/mL"}
     again = s.with_volumes([v.with_data(v.data * 2) for v in s.volumes])
     assert again.times == s.times and len(again) == 4
+
+
+# ----------------------------------------------------------------------------- ECAT 7
+def _ecat_frames(n: int, shape=(6, 5, 4)) -> list[np.ndarray]:
+    rng = np.random.default_rng(3)
+    return [rng.integers(0, 4000, shape).astype(np.float64) * 0.25 * (k + 1) for k in range(n)]
+
+
+def test_ecat_frames_times_and_metadata(tmp_path: Path) -> None:
+    fr = _ecat_frames(3)
+    p = write_ecat7(tmp_path / "scan.v", fr, [0, 10000, 30000], [10000, 20000, 60000])
+    s = read_dynamic(p)
+    assert s.source == "ecat" and len(s) == 3
+    for a, b in zip(s.volumes, fr, strict=True):
+        np.testing.assert_array_equal(a.data, b.astype(np.float32))
+    assert s.times.start_s.tolist() == [0.0, 10.0, 30.0] and s.times.duration_s.tolist() == [10.0, 20.0, 60.0]
+    np.testing.assert_allclose(np.diag(s.volumes[0].affine)[:3], [2.0, 2.0, 3.0])  # cm in the header, mm here
+    m = s.metadata
+    assert (m["Units"], m["TracerName"], m["TracerRadionuclide"]) == ("Bq/mL", "FDG", "F18")
+    assert m["TimeZero"] == "22:13:20" and m["ScanStart"] == 0.0 and m["InjectionStart"] == -60.0
+    assert m["ImageDecayCorrected"] is True and m["ImageDecayCorrectionTime"] == 0.0
+    assert read_series(p)[2].shape == (6, 5, 4)
+
+
+def test_ecat_values_are_nibabels_and_frames_stored_out_of_order_come_in_time_order(tmp_path: Path) -> None:
+    fr = _ecat_frames(3)
+    p = write_ecat7(
+        tmp_path / "hfs.v", fr, [30000, 0, 10000], [60000, 10000, 20000], calibration=2.0, patient_orientation=3
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        peer = nib.ecat.load(str(p)).get_fdata()
+    s = read_dynamic(p)
+    assert s.times.start_s.tolist() == [0.0, 10.0, 30.0]
+    for t, stored_as in enumerate([1, 2, 0]):  # the frame that starts at 0 s is stored second
+        np.testing.assert_allclose(s.volumes[t].data, peer[..., stored_as], rtol=1e-6)
+
+
+def test_ecat_bad_input_is_refused_naming_the_file(tmp_path: Path) -> None:
+    fr = _ecat_frames(2)
+    p = write_ecat7(tmp_path / "overlap.v", fr, [0, 5000], [10000, 10000])
+    with pytest.raises(FileFormatError, match=r"overlap\.v: frames 0 and 1 overlap"):
+        read_dynamic(p)
+    p = write_ecat7(tmp_path / "same.v", fr, [0, 0], [10000, 10000])
+    with pytest.raises(FileFormatError, match=r"same\.v: frames 0 and 1 both start at 0 s"):
+        read_dynamic(p)
+    p = write_ecat7(tmp_path / "zero.v", fr, [0, 10000], [10000, 0])
+    with pytest.raises(FileFormatError, match=r"zero\.v: frame 1: duration 0 s"):
+        read_dynamic(p)
+    p = write_ecat7(tmp_path / "units.v", fr, [0, 10000], [10000, 10000], data_units=b"furlongs")
+    assert "Units" not in read_dynamic(p).metadata  # ECAT's free text: unknown units are left out
+    p = write_ecat7(tmp_path / "grid.v", [fr[0], fr[1][:, :, :3]], [0, 10000], [10000, 10000])
+    with pytest.raises(FileFormatError, match=r"grid\.v: frame 1 has shape \(6, 5, 3\), frame 0 \(6, 5, 4\)"):
+        read_dynamic(p)
+    (tmp_path / "cut.v").write_bytes((tmp_path / "overlap.v").read_bytes()[:1500])
+    with pytest.raises(FileFormatError, match=r"cut\.v: "):
+        read_dynamic(tmp_path / "cut.v")
+
+
+def test_a_stir_data_file_named_v_is_not_taken_for_ecat(tmp_path: Path) -> None:
+    (tmp_path / "image.v").write_bytes(np.zeros(64, np.float32).tobytes())
+    with pytest.raises(FileFormatError, match="unknown image format"):
+        read_dynamic(tmp_path / "image.v")
