@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import copy
 import io
+import itertools
 import shutil
 import tempfile
 import warnings
@@ -114,7 +115,7 @@ def oracle(plan: Plan) -> Expected:
     if len(sets) > 1:
         return Expected("gap")
     slices = sorted(next(iter(sets)))
-    if len({b - a for a, b in zip(slices, slices[1:], strict=False)}) > 1:
+    if len({b - a for a, b in itertools.pairwise(slices)}) > 1:
         return Expected("missing slice")  # 3 slices unevenly spaced: a slice missing inside
     frames = sorted(by_frame)
     if len(frames) == 1 and plan.time_mode in ("flat_acquisition", "content_only"):

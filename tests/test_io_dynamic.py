@@ -3,6 +3,8 @@ refusals of bad input, each one line naming the file and the frame or key."""
 
 from __future__ import annotations
 
+import doctest
+import importlib
 import json
 import warnings
 from pathlib import Path
@@ -315,3 +317,9 @@ def test_a_stir_data_file_named_v_is_not_taken_for_ecat(tmp_path: Path) -> None:
     (tmp_path / "image.v").write_bytes(np.zeros(64, np.float32).tobytes())
     with pytest.raises(FileFormatError, match="unknown image format"):
         read_dynamic(tmp_path / "image.v")
+
+
+@pytest.mark.parametrize("name", ["gcomreg.io.bidspet", "gcomreg.timing"])
+def test_docstring_examples(name: str) -> None:
+    result = doctest.testmod(importlib.import_module(name), optionflags=doctest.ELLIPSIS)
+    assert result.attempted > 0 and result.failed == 0
