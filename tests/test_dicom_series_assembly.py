@@ -355,3 +355,25 @@ def test_read_series_and_read_dicom_series_are_the_dynamic_frames(tmp_path: Path
     for t in range(len(stored)):
         np.testing.assert_array_equal(a[t].data, _expected(stored, t))
         np.testing.assert_array_equal(b[t].data, _expected(stored, t))
+
+
+def test_twelve_gates_of_an_nm_gated_recon_come_in_gate_order(tmp_path: Path) -> None:
+    """Group keys are sorted as numbers: gate 10 comes after gate 9, not after gate 1."""
+    from dicom_for_tests import item, nm_multiframe, save, seq
+
+    n_gates, n_slices = 12, 2
+    stored = np.stack([np.full((3, 4), 10 * g + k, np.uint16) for g in range(n_gates) for k in range(n_slices)])
+    ds = nm_multiframe(
+        stored,
+        image_type="RECON GATED TOMO",
+        FrameIncrementPointer=[pydicom.tag.Tag("TimeSlotVector"), pydicom.tag.Tag("SliceVector")],
+        TimeSlotVector=[g + 1 for g in range(n_gates) for _ in range(n_slices)],
+        SliceVector=[k + 1 for _ in range(n_gates) for k in range(n_slices)],
+        NumberOfSlices=n_slices,
+        SpacingBetweenSlices="4",
+        DetectorInformationSequence=seq(
+            item(ImagePositionPatient=[0, 0, 0], ImageOrientationPatient=[1, 0, 0, 0, 1, 0])
+        ),
+    )
+    vols = read_series(save(ds, tmp_path / "gated.dcm"))
+    assert [float(v.data[0, 0, 0]) for v in vols] == [10.0 * g for g in range(n_gates)]

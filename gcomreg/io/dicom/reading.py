@@ -494,6 +494,11 @@ def _assemble(frames: list[Frame], normal: NDArray[np.float64], *, source: str, 
     return Volume(np.ascontiguousarray(np.transpose(data, (1, 0, 2)), dtype=np.float32), lps_ras(a))
 
 
+def _group_order(group: tuple[Any, ...]) -> tuple[tuple[int, Any], ...]:
+    """Sort key of a frame group: numbers as numbers (gate 10 after gate 9), text as text."""
+    return tuple((0, float(v)) if isinstance(v, int | float) else (1, str(v)) for v in group)
+
+
 def stack_frames(frames: Sequence[Frame], *, source: str, thickness_mm: float | None = None) -> list[Volume]:
     """Stack placed frames into volumes: one per group key (and per repeated position).
 
@@ -518,7 +523,7 @@ def stack_frames(frames: Sequence[Frame], *, source: str, thickness_mm: float | 
     normal = np.cross(f0.row_dir_lps, f0.col_dir_lps)
     normal /= np.linalg.norm(normal)
     volumes: list[Volume] = []
-    for key in sorted({f.group for f in frames}, key=str):
+    for key in sorted({f.group for f in frames}, key=_group_order):
         members = [f for f in frames if f.group == key]
         s = np.array([f.position_lps @ normal for f in members])
         clusters = _same_positions(s)
