@@ -443,7 +443,8 @@ def frame_times(frames: list[list[_File]], source: str, *, key: str) -> _Timing:
     n = len(frames)
     h0 = frames[0][0].header
     natural = list(range(n))
-    series_type = str((h0.get("SeriesType") or [""])[0]).strip().upper()
+    value = h0.get("SeriesType") or ""
+    series_type = str(value if isinstance(value, str) else (list(value) or [""])[0]).strip().upper()
     if series_type == "GATED":
         return _Timing(None, "a GATED series: its frames are gates of one acquisition, not time frames", None, natural)
     dur_s = _frame_durations(frames, source)
