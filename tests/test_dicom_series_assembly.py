@@ -377,3 +377,73 @@ def test_twelve_gates_of_an_nm_gated_recon_come_in_gate_order(tmp_path: Path) ->
     )
     vols = read_series(save(ds, tmp_path / "gated.dcm"))
     assert [float(v.data[0, 0, 0]) for v in vols] == [10.0 * g for g in range(n_gates)]
+
+
+def test_frames_across_midnight_and_a_one_frame_static_keep_their_times(tmp_path: Path) -> None:
+    s = _series()
+    late = DynamicSeries(s.volumes, s.times, {**s.metadata, "TimeZero": "23:58:30", "InjectionStart": -20.0})
+    back = read_dynamic(write_dynamic(tmp_path / "midnight", late))
+    np.testing.assert_allclose(back.times.start_s, late.times.start_s, atol=1e-6)
+    assert back.metadata["TimeZero"] == "23:58:30"
+    headers = [pydicom.dcmread(str(f), stop_before_pixels=True) for f in sorted((tmp_path / "midnight").glob("*.dcm"))]
+    assert len({h.AcquisitionDate for h in headers}) == 2  # the last frames start the next day
+    static = DynamicSeries(s.volumes[:1], FrameTimes([3000.0], [1200.0]), s.metadata)
+    back = read_dynamic(write_dynamic(tmp_path / "static", static))
+    assert back.times.start_s.tolist() == [3000.0] and back.times.duration_s.tolist() == [1200.0]
+    h = pydicom.dcmread(str(sorted((tmp_path / "static").glob("*.dcm"))[0]), stop_before_pixels=True)
+    assert h.SeriesType[0] == "STATIC"
+
+
+def test_enhanced_pet_frames_take_their_times_from_the_frame_content(tmp_path: Path) -> None:
+    """Enhanced PET Image Storage (one multi-frame file): volumes by Temporal Position Index,
+    times from each frame's Frame Acquisition DateTime and Duration, frames stored in any order."""
+    from dicom_for_tests import item, save, seq
+    from pydicom.dataset import Dataset, FileMetaDataset
+    from pydicom.uid import ExplicitVRLittleEndian, generate_uid
+
+    starts, durs, n_slices = [0.0, 30.0, 90.0], [30.0, 60.0, 120.0], 3
+    order = [(t, k) for k in range(n_slices) for t in (2, 0, 1)]  # stored neither by time nor slice
+    pix = np.stack([np.full((4, 5), 100 * t + k, np.uint16) for t, k in order])
+    ds = Dataset()
+    ds.file_meta = FileMetaDataset()
+    ds.file_meta.MediaStorageSOPClassUID = ds.SOPClassUID = "1.2.840.10008.5.1.4.1.1.130"
+    ds.file_meta.MediaStorageSOPInstanceUID = ds.SOPInstanceUID = generate_uid()
+    ds.file_meta.TransferSyntaxUID = ExplicitVRLittleEndian
+    ds.Modality, ds.StudyInstanceUID, ds.SeriesInstanceUID = "PT", generate_uid(), generate_uid()
+    ds.SeriesDate, ds.SeriesTime = "20250314", "101500"
+    ds.NumberOfFrames = len(order)
+    ds.Rows, ds.Columns = 4, 5
+    ds.SamplesPerPixel, ds.PhotometricInterpretation = 1, "MONOCHROME2"
+    ds.BitsAllocated, ds.BitsStored, ds.HighBit, ds.PixelRepresentation = 16, 16, 15, 0
+    ds.SharedFunctionalGroupsSequence = seq(
+        item(
+            PlaneOrientationSequence=seq(item(ImageOrientationPatient=[1, 0, 0, 0, 1, 0])),
+            PixelMeasuresSequence=seq(item(PixelSpacing=[2.0, 2.0], SliceThickness=3.0)),
+            PixelValueTransformationSequence=seq(item(RescaleSlope=1.0, RescaleIntercept=0.0)),
+        )
+    )
+    per = []
+    for t, k in order:
+        clock = 10 * 3600 + 15 * 60 + starts[t]
+        dt = f"20250314{int(clock // 3600):02d}{int(clock % 3600 // 60):02d}{int(clock % 60):02d}.000000"
+        per.append(
+            item(
+                PlanePositionSequence=seq(item(ImagePositionPatient=[0.0, 0.0, 3.0 * k])),
+                FrameContentSequence=seq(
+                    item(
+                        TemporalPositionIndex=t + 1,
+                        FrameAcquisitionDateTime=dt,
+                        FrameAcquisitionDuration=durs[t] * 1000.0,
+                    )
+                ),
+            )
+        )
+    ds.PerFrameFunctionalGroupsSequence = seq(*per)
+    ds.PixelData = pix.tobytes()
+    s = read_dynamic(save(ds, tmp_path / "enhanced.dcm"))
+    assert len(s) == 3
+    np.testing.assert_allclose(s.times.start_s, starts)
+    np.testing.assert_allclose(s.times.duration_s, durs)
+    for t in range(3):
+        np.testing.assert_array_equal(s.volumes[t].data[0, 0, :], [100 * t + k for k in range(n_slices)])
+    assert s.metadata["TimeZero"] == "10:15:00"

@@ -38,7 +38,9 @@ The rules (docs/dicom.md, "Series assembly"), in the order they are applied:
    times (``no_times_reason`` says so).
 
 Multi-frame files (NM RECON TOMO, enhanced, RT Dose) give one or more volumes each, in Instance
-Number order, as before; rule 2 applies to them too.
+Number order and then frame-group order, as before; rule 2 applies to them too. Enhanced PET
+volumes take their times from the per-frame Frame Content (Frame Acquisition DateTime and
+Duration), and come in time order.
 """
 
 from __future__ import annotations
@@ -66,6 +68,7 @@ from gcomreg.io.dicom.reading import (
     _multiframe_frames,
     _single_frames,
     _vec,
+    group_order,
     stack_frames,
 )
 from gcomreg.timing import FrameTimes
@@ -470,7 +473,18 @@ def frame_times(frames: list[list[_File]], source: str, *, key: str) -> _Timing:
                 f"{source}: frames overlap: {frames[a][0].path.name} runs {_hms(starts[a])}-{_hms(end)} and "
                 f"{frames[b][0].path.name} starts at {_hms(starts[b])} (from {how} and Actual Frame Duration)"
             )
-    first = starts[order[0]]
+    ref = _time_zero(h0, starts[order[0]], source)
+    try:
+        # DICOM times have microseconds: keep no more than that of the epoch arithmetic
+        times = FrameTimes.from_lists([round(starts[k] - ref, 6) for k in order], [dur_s[k] for k in order])
+    except InputError as exc:
+        raise FileFormatError(f"{source}: {exc} (frame times from {how} and Actual Frame Duration)") from exc
+    return _Timing(times, "", ref, order)
+
+
+def _time_zero(h0: Dataset, first: float, source: str) -> float:
+    """The series' time zero (epoch s, whole seconds): its Series Date/Time, or the first frame's
+    start when the Series Time is missing or after it (warned)."""
     ref = series_time(h0)
     if ref is None:
         ref = first
@@ -479,16 +493,46 @@ def frame_times(frames: list[list[_File]], source: str, *, key: str) -> _Timing:
             f"{source}: the Series Time is {ref - first:.4g} s after the first frame's start (a series re-saved "
             "later?); the frame times are given from the first frame's start",
             MethodWarning,
-            stacklevel=3,
+            stacklevel=4,
         )
         ref = first
-    ref = float(np.floor(ref))  # TimeZero is hh:mm:ss: the starts stay exact relative to it
+    return float(np.floor(ref))  # TimeZero is hh:mm:ss: the starts stay exact relative to it
+
+
+def _multiframe_series(multi: list[_File], source: str, *, modality: str) -> tuple[list[Volume], _Timing]:
+    """The volumes of multi-frame files (Instance Number order, then frame group order) and, for
+    PT, their times from the per-frame Frame Content (Frame Acquisition DateTime and Duration,
+    enhanced PET), in time order."""
+    volumes: list[Volume] = []
+    timing: list[tuple[float, float] | None] = []
+    for f in sorted(multi, key=_instance_order):
+        frames, thick = _multiframe_frames(read_header(f.path, pixels=True), str(f.path))
+        vols = stack_frames(frames, source=str(f.path), thickness_mm=thick)
+        keys = sorted({fr.group for fr in frames}, key=group_order)
+        for i in range(len(vols)):
+            members = [fr for fr in frames if fr.group == keys[i]] if len(keys) == len(vols) else []
+            starts = [fr.start_s for fr in members if fr.start_s is not None]
+            durs = [fr.duration_s for fr in members if fr.duration_s is not None]
+            complete = bool(members) and len(starts) == len(durs) == len(members)
+            if complete and max(durs) - min(durs) <= 1e-3:
+                timing.append((min(starts), durs[0]))
+            else:
+                timing.append(None)
+        volumes.extend(vols)
+    natural = list(range(len(volumes)))
+    if modality != "PT" or not timing or any(t is None for t in timing):
+        why = "the multi-frame files give no Frame Acquisition DateTime and Duration for every volume"
+        return volumes, _Timing(None, why, None, natural)
+    known_times = [t for t in timing if t is not None]
+    order = sorted(natural, key=lambda k: known_times[k][0])
+    ref = _time_zero(multi[0].header, known_times[order[0]][0], source)
     try:
-        # DICOM times have microseconds: keep no more than that of the epoch arithmetic
-        times = FrameTimes.from_lists([round(starts[k] - ref, 6) for k in order], [dur_s[k] for k in order])
+        times = FrameTimes.from_lists(
+            [round(known_times[k][0] - ref, 6) for k in order], [known_times[k][1] for k in order]
+        )
     except InputError as exc:
-        raise FileFormatError(f"{source}: {exc} (frame times from {how} and Actual Frame Duration)") from exc
-    return _Timing(times, "", ref, order)
+        raise FileFormatError(f"{source}: {exc} (frame times from Frame Acquisition DateTime and Duration)") from exc
+    return [volumes[k] for k in order], _Timing(times, "", ref, order)
 
 
 def _hms(epoch_s: float) -> str:
@@ -532,12 +576,9 @@ def read_dicom_dynamic(path: str | os.PathLike[str] | Sequence[str | os.PathLike
     h0 = files[0].header
     modality = str(h0.get("Modality", "") or "").upper()
     if multi:
-        volumes: list[Volume] = []
-        for f in sorted(multi, key=_instance_order):
-            frames, thick = _multiframe_frames(read_header(f.path, pixels=True), str(f.path))
-            volumes.extend(stack_frames(frames, source=str(f.path), thickness_mm=thick))
-        meta = pet_metadata(h0, reference_s=None, source=source) if modality == "PT" else {}
-        return DicomDynamic(volumes, None, meta, "multi-frame DICOM files carry no PET frame times here", source)
+        volumes, mtiming = _multiframe_series(multi, source, modality=modality)
+        meta = pet_metadata(h0, reference_s=mtiming.reference_s, source=source) if modality == "PT" else {}
+        return DicomDynamic(volumes, mtiming.times, meta, mtiming.reason, source)
     framing = frame_files(single, source, modality=modality)
     groups = [sorted((single[i] for i in fr), key=_instance_order) for fr in framing.frames]
     timing = (

@@ -36,9 +36,10 @@ from gcomreg.io.dicom.common import (
     int_values,
     lps_ras,
 )
+from gcomreg.io.dicom.dicomtime import parse_dt
 from gcomreg.volume import Volume
 
-__all__ = ["Frame", "decode_pixels", "stack_frames"]
+__all__ = ["Frame", "decode_pixels", "group_order", "stack_frames"]
 
 #: Positions closer than this along the normal (mm) are the same slice.
 SAME_POSITION_MM = 0.01
@@ -67,6 +68,8 @@ class Frame:
     col_dir_lps: NDArray[np.float64]
     pixel_spacing_mm: tuple[float, float]
     group: tuple[Any, ...] = ()
+    start_s: float | None = None  # Frame Acquisition DateTime (epoch s, gcomreg.io.dicom.dicomtime)
+    duration_s: float | None = None  # Frame Acquisition Duration (s)
 
 
 def _vec(ds: Dataset, keyword: str, n: int, source: str) -> NDArray[np.float64] | None:
@@ -295,7 +298,24 @@ def _enhanced_frames(ds: Dataset, source: str) -> tuple[list[Frame], float | Non
             str(stack) if stack is not None else "",
             int(temporal) if temporal is not None else 0,
         )
-        frames.append(Frame((pix[f] * s + b).astype(np.float32), ipp_a, row, col, _spacing(tmp, source), group))
+        start = parse_dt(_fg_value(per, None, "FrameContentSequence", "FrameAcquisitionDateTime"))
+        duration = _fg_value(per, None, "FrameContentSequence", "FrameAcquisitionDuration")
+        try:
+            dur_s = float(duration) / 1000.0 if duration is not None else None
+        except (TypeError, ValueError):
+            dur_s = None
+        frames.append(
+            Frame(
+                (pix[f] * s + b).astype(np.float32),
+                ipp_a,
+                row,
+                col,
+                _spacing(tmp, source),
+                group,
+                start,
+                dur_s if dur_s is not None and np.isfinite(dur_s) else None,
+            )
+        )
     return frames, thickness
 
 
@@ -494,7 +514,7 @@ def _assemble(frames: list[Frame], normal: NDArray[np.float64], *, source: str, 
     return Volume(np.ascontiguousarray(np.transpose(data, (1, 0, 2)), dtype=np.float32), lps_ras(a))
 
 
-def _group_order(group: tuple[Any, ...]) -> tuple[tuple[int, Any], ...]:
+def group_order(group: tuple[Any, ...]) -> tuple[tuple[int, Any], ...]:
     """Sort key of a frame group: numbers as numbers (gate 10 after gate 9), text as text."""
     return tuple((0, float(v)) if isinstance(v, int | float) else (1, str(v)) for v in group)
 
@@ -523,7 +543,7 @@ def stack_frames(frames: Sequence[Frame], *, source: str, thickness_mm: float | 
     normal = np.cross(f0.row_dir_lps, f0.col_dir_lps)
     normal /= np.linalg.norm(normal)
     volumes: list[Volume] = []
-    for key in sorted({f.group for f in frames}, key=_group_order):
+    for key in sorted({f.group for f in frames}, key=group_order):
         members = [f for f in frames if f.group == key]
         s = np.array([f.position_lps @ normal for f in members])
         clusters = _same_positions(s)
