@@ -74,14 +74,20 @@ def test_nifti_round_trip_keeps_frames_times_and_every_key(tmp_path: Path) -> No
     assert back.source == "nifti" and len(back) == 5
     np.testing.assert_array_equal(back.times.start_s, s.times.start_s)
     np.testing.assert_array_equal(back.times.duration_s, s.times.duration_s)
-    assert back.metadata == meta  # unknown keys too, nothing lost
+    # unknown keys too, nothing lost; the field of view is the frames' (Volume.fov), not metadata
+    assert back.metadata == {k: v for k, v in meta.items() if k != "field_of_view"}
+    assert {v.fov.radius_mm for v in back.volumes} == {300.0}
     for a, b in zip(back.volumes, s.volumes, strict=True):
         np.testing.assert_array_equal(a.data, b.data)
         np.testing.assert_allclose(a.affine, b.affine, atol=1e-6)
     side = json.loads((tmp_path / "sub-01_pet.json").read_text())
     assert side["FrameTimesStart"] == [0.0, 10.0, 20.0, 50.0, 110.0]
     assert side["FrameDuration"] == [10.0, 10.0, 30.0, 60.0, 120.0]
-    assert missing_required(side) == []
+    assert missing_required(side) == [] and side["field_of_view"]["radius_mm"] == 300.0
+    again = write_dynamic(tmp_path / "again_pet.nii.gz", back)
+    side_again = json.loads(again.with_name("again_pet.json").read_text())
+    assert side_again.pop("field_of_view")["radius_mm"] == side.pop("field_of_view")["radius_mm"] == 300.0
+    assert side_again == side
 
 
 def test_three_d_image_is_a_one_frame_series(tmp_path: Path) -> None:

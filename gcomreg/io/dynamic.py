@@ -43,10 +43,12 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from gcomreg.errors import FileFormatError, InputError, MethodWarning
+from gcomreg.fov import FieldOfView
 from gcomreg.io import interfile
 from gcomreg.io.atomic import output_transaction
 from gcomreg.io.bidspet import check_metadata, read_pet_sidecar, sidecar_for, unit_info, write_pet_sidecar
 from gcomreg.io.ecat import read_ecat
+from gcomreg.io.fovfile import FOV_KEY, read_sidecar_fov, write_sidecar_fov
 from gcomreg.io.nifti import is_nifti_path, read_nifti_series, write_nifti
 from gcomreg.timing import FrameTimes
 from gcomreg.volume import Volume
@@ -262,7 +264,11 @@ def _wrap(
 def _read_nifti(p: Path) -> DynamicSeries:
     vols = read_nifti_series(p)
     side = read_pet_sidecar(p, n_frames=len(vols), image=p.name)
-    return _wrap(vols, side.times, side.metadata, "nifti", str(p), side.reason)
+    fov = read_sidecar_fov(p)
+    if fov is not None:
+        vols = [v.with_fov(fov) for v in vols]
+    metadata = {k: v for k, v in side.metadata.items() if k != FOV_KEY}  # it is the volumes' fov
+    return _wrap(vols, side.times, metadata, "nifti", str(p), side.reason)
 
 
 def _read_dicom(path: Path | list[Any]) -> DynamicSeries:
@@ -293,9 +299,11 @@ def write_dynamic(
 
     * ``.nii`` / ``.nii.gz``: 3-D (one frame) or 4-D NIfTI, and its sidecar (same name,
       ``.json``) holding the metadata and ``FrameTimesStart`` / ``FrameDuration``; both files or
-      neither (one output transaction). A series with neither times nor metadata gets no
-      sidecar. A file named as BIDS names PET images (``*_pet.nii.gz``) warns about the BIDS
-      REQUIRED keys the metadata lacks.
+      neither (one output transaction); the frames' common field of view goes into the sidecar's
+      ``field_of_view`` key (:mod:`gcomreg.io.fovfile`). A series with neither times nor
+      metadata gets only that key (other keys of an existing sidecar kept). A file named as
+      BIDS names PET images (``*_pet.nii.gz``) warns about the BIDS REQUIRED keys the metadata
+      lacks.
     * a folder or ``.dcm`` (or ``image_format="dicom"``): DICOM; ``modality="PT"`` (the default
       for a series with times) writes PET Image Storage, one file per slice, a DYNAMIC series
       with the frame timing attributes; ``dicom_options`` are those of
@@ -310,11 +318,18 @@ def write_dynamic(
         unknown = set(dicom_options) - DICOM_OPTIONS
         if unknown:
             raise TypeError(f"write_dynamic got unknown options {sorted(unknown)}")
+        fov = _common_fov(s.volumes)
         with output_transaction():
             write_nifti(p, s.volumes)
             if s.times is not None or s.metadata:
-                write_pet_sidecar(p, s.metadata, s.times, warn_missing=_is_bids_pet_name(p))
-            elif _has_frame_times(sidecar_for(p)):
+                meta = dict(s.metadata)
+                entry = fov.as_dict() if fov is not None else {}
+                if entry:
+                    meta[FOV_KEY] = entry  # the frames' field of view wins over a key in the metadata
+                write_pet_sidecar(p, meta, s.times, warn_missing=_is_bids_pet_name(p))
+            else:
+                write_sidecar_fov(p, fov)  # a plain image: only the field of view, other keys kept
+            if s.times is None and not s.metadata and _has_frame_times(sidecar_for(p)):
                 warnings.warn(
                     f"{sidecar_for(p)} (from before) gives frame times; it stays beside the new {p.name}, "
                     "which it may not describe",
@@ -330,6 +345,12 @@ def write_dynamic(
     if s.times is not None:
         options.setdefault("modality", "PT")
     return _dicom().write_dicom_image(p, s.volumes, times=s.times, metadata=s.metadata, **options)
+
+
+def _common_fov(volumes: Sequence[Volume]) -> FieldOfView | None:
+    """The field of view the frames share (``None`` when they have none, or differ)."""
+    first = volumes[0].fov
+    return first if all(v.fov == first for v in volumes) else None
 
 
 def _has_frame_times(side: Path) -> bool:

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from gcomreg.errors import FileFormatError, InputError
+from gcomreg.fov import FieldOfView
 from gcomreg.geometry import AcquisitionGeometry, ProjectionData, check_mu_map_units
 from gcomreg.io import interfile
 from gcomreg.io.atomic import check_writable
@@ -50,6 +51,7 @@ __all__ = [
     "check_output",
     "data_kind",
     "output_format",
+    "read_fov_mask",
     "read_mu_map",
     "read_projection_file",
     "read_series",
@@ -79,6 +81,22 @@ def read_volume(path: str | os.PathLike[str]) -> Volume:
     if len(frames) != 1:
         raise FileFormatError(f"{path}: expected a 3-D image, got {len(frames)} frames")
     return frames[0]
+
+
+def read_fov_mask(path: str | os.PathLike[str], volume: Volume | None = None) -> FieldOfView:
+    """A field of view from a mask image (``--fov``): its non-zero voxels, on the mask's own grid.
+
+    ``volume``, if given, is the image the mask belongs to: a mask that leaves none of its voxel
+    centres inside is refused.
+    """
+    mask_vol = read_volume(path)
+    mask = np.asarray(mask_vol.data) != 0
+    if not mask.any():
+        raise InputError(f"{path}: the field-of-view mask has no non-zero voxel")
+    fov = FieldOfView(mask=mask, mask_affine=mask_vol.affine)
+    if volume is not None and not fov.mask_on(volume.shape, volume.affine).any():
+        raise InputError(f"{path}: the field-of-view mask covers none of the image's voxels (another grid or frame?)")
+    return fov
 
 
 def read_mu_map(path: str | os.PathLike[str], geometry: AcquisitionGeometry) -> Volume:
