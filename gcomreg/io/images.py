@@ -1,9 +1,14 @@
 """Format dispatch for images: every subcommand reads and writes images through here.
 
-NIfTI (``.nii``, ``.nii.gz``) is handled by :mod:`gcomreg.io.nifti`; DICOM (a ``.dcm`` file,
-a folder of one series, or a file with the DICM marker) by :mod:`gcomreg.io.dicom`. Writing
-chooses by the path: ``.nii``/``.nii.gz`` → NIfTI; ``.dcm`` or a folder (an existing
-directory, a path ending in a separator, or a path without suffix) → DICOM NM images.
+Images are read and written by :mod:`gcomreg.io.dynamic` (one reader and one writer for
+every image format; :func:`read_series` is its frames without the times and metadata):
+NIfTI (``.nii``, ``.nii.gz``, with a BIDS-PET sidecar if there is one) by
+:mod:`gcomreg.io.nifti`; DICOM (a ``.dcm`` file, a folder of one series, or a file with the
+DICM marker) by :mod:`gcomreg.io.dicom`; ECAT 7 (``.v``) by :mod:`gcomreg.io.ecat`; STIR
+Interfile (``.hv``) by :mod:`gcomreg.io.interfile`. Writing chooses by the path:
+``.nii``/``.nii.gz`` → NIfTI; ``.hv`` → Interfile; ``.dcm`` or a folder (an existing
+directory, a path ending in a separator, or a path without suffix) → DICOM NM images (PT with
+``modality="PT"``).
 Projections (``ProjectionData``) dispatch the same way: ``.nii``/``.nii.gz`` plus the JSON
 sidecar, or NM TOMO ``.dcm``.
 """
@@ -23,9 +28,16 @@ from gcomreg.fov import FieldOfView
 from gcomreg.geometry import AcquisitionGeometry, ProjectionData, check_mu_map_units
 from gcomreg.io import interfile
 from gcomreg.io.atomic import check_writable
-from gcomreg.io.fovfile import read_sidecar_fov, write_sidecar_fov
+from gcomreg.io.dynamic import (
+    DICOM_OPTIONS,
+    DynamicSeries,
+    is_ecat_path,
+    output_format,
+    read_dynamic,
+    write_dynamic,
+)
 from gcomreg.io.motionfile import SCHEMA as MOTION_SCHEMA
-from gcomreg.io.nifti import is_nifti_path, read_nifti_series, write_nifti
+from gcomreg.io.nifti import is_nifti_path
 from gcomreg.io.projections import (
     PROJECTIONS_SCHEMA,
     read_projections,
@@ -38,6 +50,7 @@ __all__ = [
     "DICOM_OPTIONS",
     "check_output",
     "data_kind",
+    "output_format",
     "read_fov_mask",
     "read_mu_map",
     "read_projection_file",
@@ -46,14 +59,6 @@ __all__ = [
     "write_image",
     "write_projection_file",
 ]
-
-#: Keyword options of :func:`write_image` that only DICOM output uses (NIfTI ignores them):
-#: ``like`` (a DICOM dataset, file or folder whose patient, study and frame of reference are
-#: carried over), ``series_description``, ``series_number``, ``modality`` (``"NM"``: NM Image
-#: Storage, one multi-frame file per volume; ``"PT"``: PET Image Storage, one file per slice),
-#: ``overwrite`` (replace an existing file or folder that gcomreg did not write).
-DICOM_OPTIONS = frozenset({"like", "series_description", "series_number", "modality", "overwrite"})
-FORMATS = ("nifti", "dicom", "interfile")
 
 
 def _dicom() -> ModuleType:
@@ -64,19 +69,10 @@ def _dicom() -> ModuleType:
 
 
 def read_series(path: str | os.PathLike[str]) -> list[Volume]:
-    """Every frame in an image file or DICOM folder (3-D → one frame, 4-D → one per frame)."""
-    p = Path(path)
-    if is_nifti_path(p):
-        frames = read_nifti_series(p)
-        fov = read_sidecar_fov(p)
-        return frames if fov is None else [f.with_fov(fov) for f in frames]
-    if interfile.is_interfile_path(p) and not interfile.is_interfile_projection_path(p):
-        return [interfile.read_interfile_volume(p)]
-    if p.exists() and _dicom().is_dicom_path(p):
-        return _dicom().read_dicom_series(p)
-    if not p.exists():
-        raise FileFormatError(f"{p}: no such file")
-    raise FileFormatError(f"{p}: unknown image format (expected .nii, .nii.gz, .hv, .hct, .dcm or a DICOM folder)")
+    """Every frame in an image file, DICOM series or ECAT file (3-D → one frame, 4-D → one per
+    frame): the frames of :func:`gcomreg.io.dynamic.read_dynamic`, which also gives their times
+    and metadata."""
+    return read_dynamic(path).volumes
 
 
 def read_volume(path: str | os.PathLike[str]) -> Volume:
@@ -121,24 +117,6 @@ def read_mu_map(path: str | os.PathLike[str], geometry: AcquisitionGeometry) -> 
     return mu
 
 
-def _output_format(p: Path, image_format: str | None) -> str:
-    if image_format is not None:
-        if image_format not in FORMATS:
-            raise InputError(f"unknown image format {image_format!r} (use {' or '.join(FORMATS)})")
-        if image_format == "nifti" and not is_nifti_path(p):
-            raise FileFormatError(f"{p}: NIfTI output needs a .nii or .nii.gz path")
-        if image_format == "dicom" and is_nifti_path(p):
-            raise FileFormatError(f"{p}: DICOM output needs a .dcm path or a folder, not a NIfTI name")
-        return image_format
-    if is_nifti_path(p):
-        return "nifti"
-    if p.suffix.lower() == ".hv":
-        return "interfile"
-    if _dicom().is_dicom_output(p):
-        return "dicom"
-    raise FileFormatError(f"{p}: unknown output format (use .nii, .nii.gz, .hv, .dcm or a folder for DICOM)")
-
-
 def write_image(
     path: str | os.PathLike[str],
     volumes: Volume | list[Volume],
@@ -155,25 +133,10 @@ def write_image(
     unknown = set(options) - DICOM_OPTIONS
     if unknown:
         raise TypeError(f"write_image got unknown options {sorted(unknown)}")
-    p = Path(path)
-    fmt = _output_format(p, image_format)
-    if fmt == "nifti":
-        out = write_nifti(p, volumes)
-        write_sidecar_fov(p, _common_fov(volumes))
-        return out
-    if fmt == "interfile":
-        vols = [volumes] if isinstance(volumes, Volume) else list(volumes)
-        if len(vols) != 1:
-            raise FileFormatError(f"{p}: a STIR .hv image holds one volume, got {len(vols)}")
-        return interfile.write_stir_volume(p, vols[0])
-    return _dicom().write_dicom_image(p, volumes, **options)
-
-
-def _common_fov(volumes: Volume | list[Volume]) -> FieldOfView | None:
-    """The field of view of a volume or of a series whose frames share one (else ``None``)."""
     vols = [volumes] if isinstance(volumes, Volume) else list(volumes)
-    first = vols[0].fov if vols else None
-    return first if all(v.fov == first for v in vols) else None
+    if not vols:
+        raise InputError("nothing to write")
+    return write_dynamic(path, DynamicSeries(vols), image_format=image_format, **options)
 
 
 def check_output(
@@ -261,8 +224,12 @@ def data_kind(path: str | os.PathLike[str]) -> str:
             except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
                 pass
         return "image"
+    if is_ecat_path(p):
+        return "image"
     if interfile.is_interfile_path(p):
         return "projections" if interfile.is_interfile_projection_path(p) else "image"
     if _dicom().is_dicom_path(p):
         return _dicom().dicom_kind(p)
-    raise FileFormatError(f"{p}: unknown format (expected .nii, .nii.gz, .dcm, a DICOM folder or a motion .json)")
+    raise FileFormatError(
+        f"{p}: unknown format (expected .nii, .nii.gz, .hv, .v (ECAT 7), .dcm, a DICOM folder or a motion .json)"
+    )

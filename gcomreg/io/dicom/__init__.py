@@ -6,6 +6,7 @@ multi-frame RECON TOMO, projections as NM TOMO, motions as Spatial Registration.
 patient coordinates meet gcomreg's RAS+ world in :func:`~gcomreg.io.dicom.common.lps_ras`.
 """
 
+from gcomreg.io.dicom.assembly import DicomDynamic, read_dicom_dynamic, read_dicom_series
 from gcomreg.io.dicom.common import (
     DicomSource,
     check_dicom_output,
@@ -16,7 +17,6 @@ from gcomreg.io.dicom.common import (
     read_dicom_header,
 )
 from gcomreg.io.dicom.pixels import quantize_uint16
-from gcomreg.io.dicom.reading import read_dicom_series
 from gcomreg.io.dicom.registration import (
     RegisteredSeries,
     RegistrationItem,
@@ -29,6 +29,7 @@ from gcomreg.io.dicom.tomo import read_dicom_projections, write_dicom_projection
 from gcomreg.io.dicom.writing import write_dicom_image
 
 __all__ = [
+    "DicomDynamic",
     "DicomSource",
     "RegisteredSeries",
     "RegistrationItem",
@@ -40,6 +41,7 @@ __all__ = [
     "lps_ras",
     "motions_from_registration",
     "quantize_uint16",
+    "read_dicom_dynamic",
     "read_dicom_header",
     "read_dicom_projections",
     "read_dicom_registration",

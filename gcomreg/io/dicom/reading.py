@@ -1,5 +1,8 @@
-"""Reading DICOM image series into :class:`~gcomreg.volume.Volume` objects.
+"""Reading DICOM frames and stacking them into :class:`~gcomreg.volume.Volume` objects.
 
+Which files of a series make which volume, in which order and with which times, is the series
+assembly of :mod:`gcomreg.io.dicom.assembly` (:func:`~gcomreg.io.dicom.assembly.read_dicom_series`);
+this module places each file's frames in patient space and stacks the frames of one volume.
 What is read (docs/dicom.md):
 
 * single-frame slices (CT, MR, NM, PT, ...): one series, stacked by position along the slice
@@ -17,11 +20,9 @@ DICOM's LPS+ by :func:`gcomreg.io.dicom.common.lps_ras`).
 
 from __future__ import annotations
 
-import os
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -30,19 +31,16 @@ from pydicom.dataset import Dataset
 
 from gcomreg.errors import FileFormatError, MethodWarning
 from gcomreg.io.dicom.common import (
-    describe_series,
-    dicom_errors,
-    dicom_files,
     get_float,
     get_int,
     int_values,
     lps_ras,
-    read_header,
 )
+from gcomreg.io.dicom.dicomtime import parse_dt
 from gcomreg.io.dicom.pixels import check_frames
 from gcomreg.volume import Volume
 
-__all__ = ["Frame", "decode_pixels", "read_dicom_series", "stack_frames"]
+__all__ = ["Frame", "decode_pixels", "group_order", "stack_frames"]
 
 #: Positions closer than this along the normal (mm) are the same slice.
 SAME_POSITION_MM = 0.01
@@ -71,6 +69,8 @@ class Frame:
     col_dir_lps: NDArray[np.float64]
     pixel_spacing_mm: tuple[float, float]
     group: tuple[Any, ...] = ()
+    start_s: float | None = None  # Frame Acquisition DateTime (epoch s, gcomreg.io.dicom.dicomtime)
+    duration_s: float | None = None  # Frame Acquisition Duration (s)
 
 
 def _vec(ds: Dataset, keyword: str, n: int, source: str) -> NDArray[np.float64] | None:
@@ -300,7 +300,24 @@ def _enhanced_frames(ds: Dataset, source: str) -> tuple[list[Frame], float | Non
             str(stack) if stack is not None else "",
             int(temporal) if temporal is not None else 0,
         )
-        frames.append(Frame((pix[f] * s + b).astype(np.float32), ipp_a, row, col, _spacing(tmp, source), group))
+        start = parse_dt(_fg_value(per, None, "FrameContentSequence", "FrameAcquisitionDateTime"))
+        duration = _fg_value(per, None, "FrameContentSequence", "FrameAcquisitionDuration")
+        try:
+            dur_s = float(duration) / 1000.0 if duration is not None else None
+        except (TypeError, ValueError):
+            dur_s = None
+        frames.append(
+            Frame(
+                (pix[f] * s + b).astype(np.float32),
+                ipp_a,
+                row,
+                col,
+                _spacing(tmp, source),
+                group,
+                start,
+                dur_s if dur_s is not None and np.isfinite(dur_s) else None,
+            )
+        )
     return frames, thickness
 
 
@@ -499,6 +516,11 @@ def _assemble(frames: list[Frame], normal: NDArray[np.float64], *, source: str, 
     return Volume(np.ascontiguousarray(np.transpose(data, (1, 0, 2)), dtype=np.float32), lps_ras(a))
 
 
+def group_order(group: tuple[Any, ...]) -> tuple[tuple[int, Any], ...]:
+    """Sort key of a frame group: numbers as numbers (gate 10 after gate 9), text as text."""
+    return tuple((0, float(v)) if isinstance(v, int | float) else (1, str(v)) for v in group)
+
+
 def stack_frames(frames: Sequence[Frame], *, source: str, thickness_mm: float | None = None) -> list[Volume]:
     """Stack placed frames into volumes: one per group key (and per repeated position).
 
@@ -523,7 +545,7 @@ def stack_frames(frames: Sequence[Frame], *, source: str, thickness_mm: float | 
     normal = np.cross(f0.row_dir_lps, f0.col_dir_lps)
     normal /= np.linalg.norm(normal)
     volumes: list[Volume] = []
-    for key in sorted({f.group for f in frames}, key=str):
+    for key in sorted({f.group for f in frames}, key=group_order):
         members = [f for f in frames if f.group == key]
         s = np.array([f.position_lps @ normal for f in members])
         clusters = _same_positions(s)
@@ -543,46 +565,4 @@ def stack_frames(frames: Sequence[Frame], *, source: str, thickness_mm: float | 
                     thickness_mm=thickness_mm,
                 )
             )
-    return volumes
-
-
-def _one_series(headers: list[tuple[Path, Dataset]], source: str) -> None:
-    series: dict[str, Dataset] = {}
-    for _, h in headers:
-        series.setdefault(str(h.get("SeriesInstanceUID", "")), h)
-    if len(series) > 1:
-        names = "; ".join(describe_series(h) for h in series.values())
-        raise FileFormatError(f"{source}: holds {len(series)} series ({names}); give the files or folder of one series")
-
-
-@dicom_errors
-def read_dicom_series(
-    path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
-) -> list[Volume]:
-    """Every volume in a DICOM file, folder or list of files of one series.
-
-    Single-frame slices become one volume (several if positions repeat, e.g. time frames);
-    multi-frame files give one volume each (one per energy window / time slot / stack), in
-    Instance Number order. See the module docstring for what is supported.
-    """
-    files = dicom_files(path)
-    source = str(path) if isinstance(path, str | os.PathLike) else f"{files[0].parent} ({len(files)} files)"
-    headers = [(f, read_header(f)) for f in files]
-    _one_series(headers, source)
-    multi = [(f, h) for f, h in headers if _is_multiframe(h)]
-    single = [(f, h) for f, h in headers if not _is_multiframe(h)]
-    if multi and single:
-        raise FileFormatError(
-            f"{source}: mixes {len(multi)} multi-frame and {len(single)} single-frame files in one series"
-        )
-    if single:
-        single.sort(key=lambda fh: (get_int(fh[1], "InstanceNumber", 0, source=str(fh[0])), str(fh[0])))
-        frames = [fr for f, _ in single for fr in _single_frames(read_header(f, pixels=True), str(f))]
-        h0 = single[0][1]
-        thick = get_float(h0, "SpacingBetweenSlices") or get_float(h0, "SliceThickness")
-        return stack_frames(frames, source=source, thickness_mm=abs(thick) if thick else None)
-    volumes: list[Volume] = []
-    for f, _ in sorted(multi, key=lambda fh: (get_int(fh[1], "InstanceNumber", 0, source=str(fh[0])), str(fh[0]))):
-        frames, thick = _multiframe_frames(read_header(f, pixels=True), str(f))
-        volumes.extend(stack_frames(frames, source=str(f), thickness_mm=thick))
     return volumes
