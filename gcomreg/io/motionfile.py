@@ -24,6 +24,7 @@ from gcomreg.errors import FileFormatError
 from gcomreg.io.atomic import atomic_write_text
 from gcomreg.io.frames import FrameRef
 from gcomreg.motion import RigidMotion
+from gcomreg.timing import FrameTimes
 
 __all__ = [
     "SCHEMA",
@@ -37,7 +38,7 @@ __all__ = [
 
 SCHEMA = "gcomreg-motion/1"
 _VIEW_KEYS = {"matrix", "center_mm", "rotation_deg", "translation_mm", "rotation_angle_deg"}
-_CORE_KEYS = {"moving", "index", "method", "rmsd", "relative_rmsd"}
+_CORE_KEYS = {"moving", "index", "method", "rmsd", "relative_rmsd", "start_s", "duration_s"}
 
 
 @dataclass
@@ -52,14 +53,21 @@ class MotionRecord:
     rmsd: float | None = None
     relative_rmsd: float | None = None
     extra: dict[str, Any] = field(default_factory=dict)
+    #: The frame's start (s from the series' time zero) and duration (s) when the image is a time
+    #: frame of a dynamic series (docs/formats.md); written only when known.
+    start_s: float | None = None
+    duration_s: float | None = None
 
     def to_json(self) -> dict[str, Any]:
         d: dict[str, Any] = {
             "moving": self.moving,
             "index": self.index,
             "method": self.method,
-            "matrix": [[float(v) for v in row] for row in self.motion.matrix],
         }
+        if self.start_s is not None and self.duration_s is not None:
+            d["start_s"] = float(self.start_s)
+            d["duration_s"] = float(self.duration_s)
+        d["matrix"] = [[float(v) for v in row] for row in self.motion.matrix]
         d.update(self.motion.describe(self.center_mm))
         d["rmsd"] = _num(self.rmsd)
         d["relative_rmsd"] = _num(self.relative_rmsd)
@@ -83,6 +91,12 @@ class MotionSet:
 
     def motions(self) -> list[RigidMotion]:
         return [f.motion for f in self.frames]
+
+    def frame_times(self) -> FrameTimes | None:
+        """The frames' times (validated: sorted, not overlapping) when every frame has them, else ``None``."""
+        if not self.frames or any(f.start_s is None or f.duration_s is None for f in self.frames):
+            return None
+        return FrameTimes.from_lists([f.start_s for f in self.frames], [f.duration_s for f in self.frames])
 
 
 def _num(v: float | None) -> float | None:
@@ -190,6 +204,8 @@ def parse_motion_json(raw: Any, *, source: str = "<motion>") -> MotionSet:
                 rmsd=_optional_number(fr, "rmsd", where),
                 relative_rmsd=_optional_number(fr, "relative_rmsd", where),
                 extra=extra,
+                start_s=_optional_number(fr, "start_s", where),
+                duration_s=_optional_number(fr, "duration_s", where),
             )
         )
     reference = raw.get("reference")
