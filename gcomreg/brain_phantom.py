@@ -291,9 +291,7 @@ def region_fractions(
     for i0 in range(0, nx, rows):
         i1 = min(nx, i0 + rows)
         ii = np.repeat(np.arange(i0, i1, dtype=np.float64), ny * nz)
-        owner[i0:i1] = _owner(world(ii, np.tile(jj, i1 - i0), np.tile(kk, i1 - i0)), regions).reshape(
-            i1 - i0, ny, nz
-        )
+        owner[i0:i1] = _owner(world(ii, np.tile(jj, i1 - i0), np.tile(kk, i1 - i0)), regions).reshape(i1 - i0, ny, nz)
     frac = np.zeros((n_r + 1, nx * ny * nz), dtype=np.float32)
     flat = owner.reshape(-1)
     edge = ndi.maximum_filter(owner, size=3, mode="nearest") != ndi.minimum_filter(owner, size=3, mode="nearest")
@@ -310,7 +308,9 @@ def region_fractions(
         vi, vj, vk = (np.asarray(v, dtype=np.float64)[:, None] for v in np.unravel_index(ids, shape))
         pts = world((vi + offs[:, 0]).reshape(-1), (vj + offs[:, 1]).reshape(-1), (vk + offs[:, 2]).reshape(-1))
         own = _owner(pts, regions).reshape(ids.size, k3)
-        counts = np.bincount((np.arange(ids.size)[:, None] * (n_r + 1) + own).reshape(-1), minlength=ids.size * (n_r + 1))
+        counts = np.bincount(
+            (np.arange(ids.size)[:, None] * (n_r + 1) + own).reshape(-1), minlength=ids.size * (n_r + 1)
+        )
         frac[:, ids] = (counts.reshape(ids.size, n_r + 1).T / k3).astype(np.float32)
     return frac[1:].reshape(n_r, nx, ny, nz)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 from rich.table import Table
@@ -18,7 +19,6 @@ from gcomreg.io.frames import FrameRef
 from gcomreg.io.images import read_series, read_volume
 from gcomreg.io.itk import write_itk_transform
 from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
-from gcomreg.motion import RigidMotion
 from gcomreg.volume import Volume
 
 
@@ -80,9 +80,66 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
 @options.setting(
     "--interp", click.Choice(["linear", "cubic"]), "linear", "Interpolation used to move the moving image for the RMSD."
 )
+@click.option(
+    "--reference",
+    "frame_reference",
+    default=None,
+    metavar="INDEX|late-mean|max-uptake",
+    help="Series (4-D or dynamic input, no MOVING): the reference, a frame index (negative from the end), "
+    "late-mean (the late frames aligned and averaged) or max-uptake (the reliable frame of highest uptake) "
+    "[default: 0].",
+)
+@options.path_option("--reference-image", "Series: estimate every frame against this image instead.", kind=options.FILE)
+@click.option(
+    "--late-start-s",
+    type=click.FloatRange(min=0),
+    default=None,
+    help="late-mean: the late frames start at or after this time (s) [default: half the scan].",
+)
+@click.option(
+    "--start-s",
+    type=click.FloatRange(min=0),
+    default=None,
+    help="Series: frames starting before this time (s) are not estimated; they take the motion of the "
+    "nearest estimated frame.",
+)
+@click.option(
+    "--min-counts",
+    type=click.FloatRange(min=0),
+    default=None,
+    help="Series: frames with fewer counts (the decays the image accounts for: value × mL × s, from the "
+    "BIDS Units and frame times) are not estimated.",
+)
+@click.option(
+    "--min-similarity",
+    type=click.FloatRange(min=-1, max=1),
+    default=None,
+    help="Series: reject an estimate whose frame, aligned, correlates less than this with the reference "
+    "(both smoothed; an early bolus frame), the frame takes the nearest estimated frame's motion; -1 keeps all "
+    "[default: 0.9].",
+)
+@click.option(
+    "--exclude-frames",
+    default=None,
+    metavar="K1,K2,...",
+    help="Series: frames left out of the estimation (they take the nearest estimated frame's motion).",
+)
+@options.path_option(
+    "--confounds-out",
+    "Series: the confounds table (.tsv: trans_x … rot_z, framewise_displacement, as fMRIPrep/PETPrep) and its .json.",
+    kind=options.FILE,
+)
+@options.path_option(
+    "--plot-out", "Series: the motion traces over time (.png), carried and excluded frames marked.", kind=options.FILE
+)
+@options.path_option(
+    "--reference-out", "Series: the reference image used (NIfTI), e.g. a late mean.", kind=options.FILE
+)
 @options.threads_option
 @options.quiet_option
-@options.all_or_nothing("output", "itk_out", "elastix_out")  # checked now, renamed into place together at the end
+@options.all_or_nothing(
+    "output", "itk_out", "elastix_out", "confounds_out", "plot_out", "reference_out"
+)  # checked now, renamed into place together at the end
 def estimate(
     reference: Path,
     moving: tuple[Path, ...],
@@ -92,13 +149,26 @@ def estimate(
     elastix_out: Path | None,
     points: str,
     interp: str,
+    frame_reference: str | None,
+    reference_image: Path | None,
+    late_start_s: float | None,
+    start_s: float | None,
+    min_counts: float | None,
+    min_similarity: float | None,
+    exclude_frames: str | None,
+    confounds_out: Path | None,
+    plot_out: Path | None,
+    reference_out: Path | None,
     threads: int | None,
     quiet: bool,
 ) -> None:
     """Estimate the motion of each MOVING image relative to REFERENCE.
 
-    A 4-D REFERENCE with no MOVING estimates every frame against frame 0 (the baseline);
-    the motion file then has one frame per input frame, frame 0 being the identity.
+    A series (a 4-D NIfTI with or without its BIDS-PET sidecar, a DICOM PT dynamic series, ECAT 7)
+    given as REFERENCE with no MOVING estimates every frame against the reference that --reference
+    or --reference-image names, with the early-frame rule (--start-s, --min-counts,
+    --min-similarity, --exclude-frames; docs/methods.md): the motion file has one frame per input
+    frame with its times and status (reference, estimated, carried, excluded).
     Motions map reference points to moving points (world mm, RAS+).
 
     \b
@@ -108,31 +178,54 @@ def estimate(
       gcomreg estimate ref.nii.gz mov.nii.gz -o motion.json --elastix-out tp.txt
         && transformix -in mov.nii.gz -tp tp.txt -out landed/
       gcomreg estimate gates.nii.gz -o - --method pa --quiet | jq '.frames[].translation_mm'
+      gcomreg estimate pet.nii.gz --reference late-mean --refine -o motion.json
+        --confounds-out confounds.tsv --itk-out xfm/ --plot-out motion.png
     """
+    series_opts = {
+        "--reference": frame_reference,
+        "--reference-image": reference_image,
+        "--late-start-s": late_start_s,
+        "--start-s": start_s,
+        "--min-counts": min_counts,
+        "--min-similarity": min_similarity,
+        "--exclude-frames": exclude_frames,
+        "--confounds-out": confounds_out,
+        "--plot-out": plot_out,
+        "--reference-out": reference_out,
+    }
+    if moving:
+        given = [k for k, v in series_opts.items() if v is not None]
+        if given:
+            raise click.UsageError(f"{', '.join(given)} apply to a series (one 4-D or dynamic input, no MOVING)")
+    else:
+        return _estimate_series(
+            reference,
+            output=output,
+            estimation=estimation,
+            itk_out=itk_out,
+            elastix_out=elastix_out,
+            points=points,
+            interp=interp,
+            frame_reference=frame_reference,
+            reference_image=reference_image,
+            late_start_s=late_start_s,
+            start_s=start_s,
+            min_counts=min_counts,
+            min_similarity=min_similarity,
+            exclude_frames=exclude_frames,
+            confounds_out=confounds_out,
+            plot_out=plot_out,
+            reference_out=reference_out,
+            threads=threads,
+            quiet=quiet,
+        )
     pairs: list[tuple[str, int, Volume]] = []
     records: list[MotionRecord] = []
-    if moving:
-        ref = read_volume(reference)
-        for p in moving:
-            frames = read_series(p)
-            for frame_ref, vol in zip(FrameRef.of_series(p, len(frames)), frames, strict=True):
-                pairs.append((str(frame_ref), len(pairs), vol))
-    else:
-        frames = read_series(reference)
-        if len(frames) < 2:
-            raise InputError(f"{reference}: give MOVING images, or a 4-D REFERENCE with two or more frames")
-        ref = frames[0]
-        records.append(
-            MotionRecord(
-                motion=RigidMotion.identity(),
-                index=0,
-                moving=str(FrameRef(str(reference), 0)),
-                method="baseline",
-                rmsd=0.0,
-                relative_rmsd=0.0,
-            )
-        )
-        pairs = [(str(FrameRef(str(reference), k)), k, vol) for k, vol in enumerate(frames) if k > 0]
+    ref = read_volume(reference)
+    for p in moving:
+        frames = read_series(p)
+        for frame_ref, vol in zip(FrameRef.of_series(p, len(frames)), frames, strict=True):
+            pairs.append((str(frame_ref), len(pairs), vol))
     results: list[tuple[str, Estimate]] = []
     with progress_bar(enabled=not quiet) as bar:
         for label, index, vol in pairs:
@@ -163,3 +256,239 @@ def estimate(
     if not quiet:
         console = err_console() if str(output) == "-" else out_console()
         console.print(_table(results))
+
+
+def _parse_exclude(text: str | None) -> tuple[int, ...]:
+    if not text:
+        return ()
+    try:
+        return tuple(int(t) for t in text.replace(" ", "").split(",") if t)
+    except ValueError as exc:
+        raise click.BadParameter(f"{text!r}: frame indices separated by commas", param_hint="--exclude-frames") from exc
+
+
+def series_counts(series: Any) -> tuple[Any, str]:
+    """Each frame's counts from a :class:`~gcomreg.io.dynamic.DynamicSeries` (the decays its images
+    account for, :func:`gcomreg.estimate.frames.frame_counts`), or ``None`` and why not."""
+    import numpy as np
+
+    from gcomreg.estimate.frames import frame_counts
+    from gcomreg.io.bidspet import half_life_s, unit_info
+
+    if series.times is None:
+        return None, f"the series has no frame times ({series.no_times_reason})"
+    units = series.metadata.get("Units")
+    info = unit_info(units) if isinstance(units, str) else None
+    if info is None:
+        return None, "the series' Units are not known (BIDS sidecar Units, DICOM Units)"
+    if info.kind == "counts":
+        return np.array([float(np.clip(v.data, 0, None).sum(dtype=np.float64)) for v in series.volumes]), ""
+    if info.kind == "rate":
+        return np.array(
+            [
+                float(np.clip(v.data, 0, None).sum(dtype=np.float64)) * d
+                for v, d in zip(series.volumes, series.times.duration_s, strict=True)
+            ]
+        ), ""
+    if info.kind != "concentration" or info.to_bq_per_ml is None:
+        return None, f"counts cannot be derived from images in {info.name}"
+    hl = half_life_s(series.metadata.get("TracerRadionuclide")) if series.metadata.get("ImageDecayCorrected") else None
+    return frame_counts(series.volumes, series.times, unit_scale=info.to_bq_per_ml, half_life_s=hl), ""
+
+
+def _estimate_series(
+    path: Path,
+    *,
+    output: Path,
+    estimation: options.EstimationOptions,
+    itk_out: Path | None,
+    elastix_out: Path | None,
+    points: str,
+    interp: str,
+    frame_reference: str | None,
+    reference_image: Path | None,
+    late_start_s: float | None,
+    start_s: float | None,
+    min_counts: float | None,
+    min_similarity: float | None,
+    exclude_frames: str | None,
+    confounds_out: Path | None,
+    plot_out: Path | None,
+    reference_out: Path | None,
+    threads: int | None,
+    quiet: bool,
+) -> None:
+    """``gcomreg estimate SERIES``: every frame against one reference (gcomreg.estimate.frames)."""
+    from gcomreg.estimate.frames import DEFAULT_MIN_SIMILARITY, FrameRule, estimate_frames, parse_reference
+    from gcomreg.io.dynamic import read_dynamic
+
+    if frame_reference is not None and reference_image is not None:
+        raise click.UsageError("give --reference or --reference-image, not both")
+    for opt, path_ in (("--confounds-out", confounds_out), ("--plot-out", plot_out)):
+        want = ".tsv" if opt == "--confounds-out" else ".png"
+        if path_ is not None and path_.suffix.lower() != want:
+            raise click.BadParameter(f"{path_}: expected a {want} file", param_hint=opt)
+    series = read_dynamic(path)
+    n = len(series)
+    if n < 2:
+        raise InputError(f"{path}: give MOVING images, or a series (4-D or dynamic) with two or more frames")
+    ref: Any
+    if reference_image is not None:
+        ref = read_volume(reference_image)
+    else:
+        ref = parse_reference(frame_reference or "0")
+        if isinstance(ref, str) and ref not in ("late-mean", "max-uptake"):
+            raise click.BadParameter(
+                f"{frame_reference!r}: a frame index, late-mean or max-uptake (an image: --reference-image FILE)",
+                param_hint="--reference",
+            )
+    times = series.times
+    if start_s is not None:
+        times = series.require_times("--start-s")
+    if ref == "late-mean":
+        times = series.require_times("--reference late-mean")
+    counts, why = series_counts(series)
+    if min_counts is not None and counts is None:
+        raise InputError(f"{path}: --min-counts needs each frame's counts, but {why}")
+    rule = FrameRule(
+        start_s=start_s,
+        min_counts=min_counts,
+        min_similarity=DEFAULT_MIN_SIMILARITY
+        if min_similarity is None
+        else (None if min_similarity <= -1 else min_similarity),
+        exclude=_parse_exclude(exclude_frames),
+    )
+    with progress_bar(enabled=not quiet) as bar:
+        try:
+            res = estimate_frames(
+                series.volumes,
+                times=times,
+                counts=counts,
+                reference=ref,
+                rule=rule,
+                late_start_s=late_start_s,
+                **estimation.kwargs(),
+                points=points,
+                interp=interp,
+                threads=threads,
+                progress=bar,
+            )
+        except InputError as exc:
+            raise InputError(f"{path}: {exc}") from exc
+    from gcomreg.volume import center_of_mass_mm
+
+    center = center_of_mass_mm(res.reference, what="reference image")
+    records = []
+    for f in res.frames:
+        label = str(FrameRef(str(path), f.index))
+        extra: dict[str, Any] = {"status": f.status, "reason": f.reason}
+        if f.counts is not None:
+            extra["counts"] = f.counts
+        if f.similarity is not None:
+            extra["similarity"] = f.similarity
+        if f.source is not None:
+            extra["source_frame"] = f.source
+        if f.estimate is not None:
+            extra.update(f.estimate.details())
+        t = series.times
+        method = {"reference": "baseline", "carried": "carried", "excluded": "excluded"}.get(f.status, res.method)
+        rec = MotionRecord(
+            motion=f.motion,
+            index=f.index,
+            moving=label,
+            method=method,
+            center_mm=(float(center[0]), float(center[1]), float(center[2])),
+            rmsd=f.estimate.rmsd if f.status == "estimated" and f.estimate is not None else None,
+            relative_rmsd=f.estimate.relative_rmsd if f.status == "estimated" and f.estimate is not None else None,
+            extra=extra,
+            start_s=None if t is None else float(t.start_s[f.index]),
+            duration_s=None if t is None else float(t.duration_s[f.index]),
+        )
+        records.append(rec)
+    info = {
+        "reference_policy": res.reference_policy,
+        "reference_frame": res.reference_frame,
+        "late_frames": list(res.late_frames),
+        "reference_description": res.describe_reference(),
+        "rule": res.rule.as_dict(),
+        "method": res.method,
+        "seconds": round(res.seconds, 3),
+        "statuses": {s: res.statuses().count(s) for s in ("reference", "estimated", "carried", "excluded")},
+    }
+    if reference_image is not None:
+        info["reference_image"] = str(reference_image)
+    ms = MotionSet(
+        frames=records,
+        reference=str(reference_image) if reference_image is not None else str(path),
+        extra={"series": info},
+    )
+    write_motion_file(output, ms)
+    motions = res.motions()
+    if itk_out is not None:
+        from gcomreg.io.itk import itk_frame_paths, write_itk_frames
+
+        if itk_out.suffix.lower() in (".tfm", ".txt"):
+            for p, m in zip(itk_paths(itk_out, n), motions, strict=True):
+                check_writable(p)
+                write_itk_transform(p, m)
+        else:
+            for p in itk_frame_paths(itk_out, n):
+                check_writable(p)
+            write_itk_frames(itk_out, motions)
+    if elastix_out is not None:
+        for p, m in zip(itk_paths(elastix_out, n), motions, strict=True):
+            check_writable(p)
+            write_elastix_transform(p, m, res.reference)
+    if confounds_out is not None:
+        from gcomreg.io.confounds import write_confounds
+
+        write_confounds(confounds_out, motions, center_mm=center, times=series.times, statuses=res.statuses())
+    if plot_out is not None:
+        from gcomreg.io.confounds import confound_parameters, framewise_displacement
+        from gcomreg.io.tables import save_figure
+        from gcomreg.report.frames import motion_traces_figure
+
+        params = confound_parameters(motions, center_mm=center)
+        t = series.times
+        fig = motion_traces_figure(
+            params,
+            start_s=None if t is None else t.start_s,
+            duration_s=None if t is None else t.duration_s,
+            statuses=res.statuses(),
+            framewise_displacement_mm=framewise_displacement(params),
+            title=f"{path.name}: {res.method} against {res.describe_reference()}",
+        )
+        save_figure(plot_out, fig)
+    if reference_out is not None:
+        from gcomreg.io.nifti import write_nifti
+
+        write_nifti(reference_out, res.reference)
+    if not quiet:
+        console = err_console() if str(output) == "-" else out_console()
+        console.print(_series_table(res, path, center))
+
+
+def _series_table(res: Any, path: Path, center: Any) -> Table:
+    t = Table(
+        title=f"Motion per frame of {path.name} ({res.method}; reference: {res.describe_reference()})",
+        title_justify="left",
+        caption="angles: Euler Rz·Ry·Rx (deg); translations (mm) about the reference centre of mass; "
+        "carried/excluded frames take the motion of the frame named",
+        caption_justify="left",
+    )
+    for col in ("frame", "start s", "status", "Rx", "Ry", "Rz", "Tx", "Ty", "Tz", "similarity", "note"):
+        t.add_column(col, justify="left" if col in ("status", "note") else "right", no_wrap=col != "note")
+    for f in res.frames:
+        v = f.motion.describe(center)
+        st = "" if res.times is None else f"{float(res.times.start_s[f.index]):g}"
+        note = "" if f.status in ("estimated", "reference") else f.reason
+        t.add_row(
+            str(f.index),
+            st,
+            f.status,
+            *[f"{x:+.2f}" for x in v["rotation_deg"]],  # type: ignore[union-attr]
+            *[f"{x:+.2f}" for x in v["translation_mm"]],  # type: ignore[union-attr]
+            "" if f.similarity is None else f"{f.similarity:.3f}",
+            note,
+        )
+    return t

@@ -804,3 +804,9 @@ def noise(
     write_projection_file(output, sim.projections)
     if not quiet:
         _summary(output, sim)
+
+
+# the dynamic brain PET phantom (issue 23): its own module, heavy imports inside the command
+from gcomreg.cli.simulate_pet import pet_brain  # noqa: E402
+
+simulate.add_command(pet_brain)

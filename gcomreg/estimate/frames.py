@@ -62,7 +62,6 @@ from gcomreg.volume import Volume, check_same_grid
 
 __all__ = [
     "DEFAULT_MIN_SIMILARITY",
-    "HALF_LIVES_S",
     "REFERENCE_POLICIES",
     "SIMILARITY_FWHM_MM",
     "STATUSES",
@@ -85,17 +84,6 @@ SIMILARITY_FWHM_MM = 12.0
 DEFAULT_MIN_SIMILARITY = 0.9
 #: The head support of the similarity: voxels where the smoothed reference exceeds this fraction of its maximum.
 SUPPORT_FRACTION = 0.05
-#: Half-lives (s) of the common PET radionuclides, by their BIDS ``TracerRadionuclide`` spelling.
-HALF_LIVES_S: dict[str, float] = {
-    "F18": 109.77 * 60,
-    "C11": 20.364 * 60,
-    "O15": 122.24,
-    "N13": 9.965 * 60,
-    "GA68": 67.71 * 60,
-    "CU64": 12.701 * 3600,
-    "ZR89": 78.41 * 3600,
-    "RB82": 75.0,
-}
 
 
 @dataclass(frozen=True)
@@ -246,7 +234,7 @@ class _Smoothed:
     def __init__(self, reference: Volume) -> None:
         vox = float(reference.spacing_mm.mean())
         self.sigma_vox = float(fwhm_to_sigma(SIMILARITY_FWHM_MM)) / vox
-        self.stride = max(1, int(round(2.0 * self.sigma_vox / 2.0)))
+        self.stride = max(1, round(self.sigma_vox))
         sm = ndi.gaussian_filter(np.asarray(reference.data, np.float32), self.sigma_vox, mode="constant")
         self.shape = reference.shape
         self.affine = reference.affine
@@ -413,10 +401,15 @@ def estimate_frames(
 
     # ---- 4. statuses, then carry
     out: dict[int, FrameMotion] = {}
-    c = (lambda k: None if cnt is None else float(cnt[k]))  # noqa: E731
+    c = lambda k: None if cnt is None else float(cnt[k])  # noqa: E731
     if policy in ("frame", "max-uptake") and ref_frame is not None:
         out[ref_frame] = FrameMotion(
-            ref_frame, RigidMotion.identity(), "reference", f"the reference ({policy})", counts=c(ref_frame), similarity=1.0
+            ref_frame,
+            RigidMotion.identity(),
+            "reference",
+            f"the reference ({policy})",
+            counts=c(ref_frame),
+            similarity=1.0,
         )
     for k, (est, err, sim) in results.items():
         if est is None:
@@ -426,7 +419,8 @@ def estimate_frames(
                 k,
                 est.motion,
                 "carried",
-                f"distribution differs from the reference (similarity {sim:.3f} < {rule.min_similarity:g} after alignment)",
+                f"distribution differs from the reference (similarity {sim:.3f} < {rule.min_similarity:g} "
+                "after alignment)",
                 estimate=est,
                 counts=c(k),
                 similarity=sim,

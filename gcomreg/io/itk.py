@@ -29,7 +29,15 @@ from gcomreg.io.atomic import atomic_path, atomic_write_text
 from gcomreg.io.lps import ras_to_lps
 from gcomreg.motion import RigidMotion
 
-__all__ = ["ITK_MAT_TRANSFORM", "read_itk_mat", "read_itk_transform", "write_itk_mat", "write_itk_transform"]
+__all__ = [
+    "ITK_MAT_TRANSFORM",
+    "itk_frame_paths",
+    "read_itk_mat",
+    "read_itk_transform",
+    "write_itk_frames",
+    "write_itk_mat",
+    "write_itk_transform",
+]
 
 #: The transform class name ANTs writes for rigid and affine ``.mat`` files.
 ITK_MAT_TRANSFORM = "MatrixOffsetTransformBase_double_3_3"
@@ -50,6 +58,22 @@ def format_itk_transform(motion: RigidMotion) -> str:
 def write_itk_transform(path: str | os.PathLike[str], motion: RigidMotion) -> None:
     """Write ``motion`` as an ITK text transform (fixed = reference → moving, LPS)."""
     atomic_write_text(path, format_itk_transform(motion))
+
+
+def itk_frame_paths(folder: str | os.PathLike[str], n_frames: int) -> list[Path]:
+    """The transform files of a series' frames in ``folder``: ``frame-0000.tfm``, ``frame-0001.tfm`` …"""
+    return [Path(folder) / f"frame-{k:04d}.tfm" for k in range(n_frames)]
+
+
+def write_itk_frames(folder: str | os.PathLike[str], motions: list[RigidMotion]) -> list[Path]:
+    """One ITK text transform per frame (:func:`itk_frame_paths`; the folder is made if needed), each
+    mapping reference (fixed) points to that frame's points, so that resampling frame ``k`` with its
+    file lands it on the reference."""
+    paths = itk_frame_paths(folder, len(motions))
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    for p, m in zip(paths, motions, strict=True):
+        write_itk_transform(p, m)
+    return paths
 
 
 def read_itk_transform(path: str | os.PathLike[str]) -> RigidMotion:

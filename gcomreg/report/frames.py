@@ -102,7 +102,9 @@ def error_counts_figure(
     ax = fig.subplots()
     markers = "osd^v<>px*"
     for i, (name, (c, e)) in enumerate(series.items()):
-        ax.scatter(np.asarray(c, float), np.asarray(e, float), s=12, marker=markers[i % len(markers)], label=name, alpha=0.7)
+        ax.scatter(
+            np.asarray(c, float), np.asarray(e, float), s=12, marker=markers[i % len(markers)], label=name, alpha=0.7
+        )
     ax.set_xscale("log")
     ax.set_yscale("log")
     if threshold_counts is not None:
