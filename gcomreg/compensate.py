@@ -25,7 +25,7 @@ from gcomreg.motion import RigidMotion
 from gcomreg.resample import GAUSSIAN_SIGMA_VOX, INTERPOLATIONS, resample_onto
 from gcomreg.volume import Volume, check_same_grid
 
-__all__ = ["KEPT_COUNTS_WARN", "SumResult", "sum_frames", "warn_counts_outside"]
+__all__ = ["KEPT_COUNTS_WARN", "CorrectedSeries", "SumResult", "correct_series", "sum_frames", "warn_counts_outside"]
 
 #: A moved frame (or motion state) that keeps less than this fraction of its counts inside the
 #: grid gets a warning: most of the object left the field of view, which a real patient motion
@@ -115,4 +115,71 @@ def sum_frames(
         counts_moved=tuple(counts_moved),
         compensated=motions is not None,
         interp=interp,
+    )
+
+
+@dataclass(frozen=True)
+class CorrectedSeries:
+    """Every frame of a series moved back onto the reference grid (``frames``, in frame order), and
+    their duration-weighted mean ``summed`` (``Σ d_k·frame_k / Σ d_k``: the image a static scan over
+    the same time gives, in the frames' units) or, without durations, their plain sum."""
+
+    frames: tuple[Volume, ...]
+    summed: Volume
+    weighting: str  # "duration" or "none"
+    counts_in: tuple[float, ...]
+    counts_moved: tuple[float, ...]
+
+
+def correct_series(
+    frames: list[Volume],
+    motions: list[RigidMotion],
+    *,
+    durations_s: NDArray[np.float64] | list[float] | None = None,
+    reference: Volume | None = None,
+    interp: str = "gaussian",
+    gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
+    threads: int | None = None,
+) -> CorrectedSeries:
+    """Move every frame of a dynamic series back by its motion (reference → frame, world mm) onto the
+    reference grid (default: the first frame's), and sum them: duration-weighted
+    (``Σ d_k·f_k / Σ d_k``) when ``durations_s`` are given — frames of a concentration (Bq/mL) are
+    means over their duration — else a plain sum. A frame whose motion is the identity is kept as
+    it is (no interpolation); one whose move leaves most counts outside the grid is warned about."""
+    if not frames:
+        raise InputError("no frames to correct")
+    if len(motions) != len(frames):
+        raise InputError(f"{len(frames)} frames but {len(motions)} motions")
+    if interp not in INTERPOLATIONS:
+        raise InputError(f"unknown interpolation {interp!r}; choose from {', '.join(INTERPOLATIONS)}")
+    grid = reference if reference is not None else frames[0]
+    for k, f in enumerate(frames):
+        check_same_grid(grid, f, what=f"reference grid and frame {k}")
+    w = None
+    if durations_s is not None:
+        w = np.asarray(durations_s, dtype=np.float64).reshape(-1)
+        if len(w) != len(frames) or not np.all(w > 0):
+            raise InputError(f"{len(frames)} frames need {len(frames)} positive durations")
+    out, cin, cmov = [], [], []
+    total = np.zeros(grid.shape, dtype=np.float64)
+    for k, (f, m) in enumerate(zip(frames, motions, strict=True)):
+        if m.allclose(RigidMotion.identity(), atol=1e-12):
+            moved = np.asarray(f.data, dtype=np.float32)
+        else:
+            moved = resample_onto(
+                f, grid, motion=m, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox, threads=threads
+            )
+        cin.append(float(f.data.sum(dtype=np.float64)))
+        cmov.append(float(moved.sum(dtype=np.float64)))
+        warn_counts_outside(f"frame {k}", cin[-1], cmov[-1], m)
+        out.append(grid.with_data(moved))
+        total += moved * (1.0 if w is None else w[k])
+    if w is not None:
+        total /= float(w.sum())
+    return CorrectedSeries(
+        frames=tuple(out),
+        summed=grid.with_data(total.astype(np.float32)),
+        weighting="none" if w is None else "duration",
+        counts_in=tuple(cin),
+        counts_moved=tuple(cmov),
     )

@@ -48,9 +48,22 @@ def load_frames(paths: tuple[Path, ...]) -> tuple[list[FrameRef], list[Volume]]:
 )
 @click.option("--no-compensation", is_flag=True, help="Sum the frames as they are (the uncompensated sum).")
 @options.path_option("--reference", "Image whose grid the sum is on (default: the first frame's grid).")
+@options.path_option(
+    "--corrected-out",
+    "A series: also write every frame moved back, as a series with its frame times (4-D NIfTI + BIDS-PET "
+    "sidecar, or a DICOM PT folder), for kinetic modelling.",
+)
+@options.setting(
+    "--weighting",
+    click.Choice(["auto", "duration", "none"]),
+    "auto",
+    "duration: the duration-weighted mean Σ d·frame / Σ d (frames in Bq/mL: the static image of the whole "
+    "time); none: the plain sum; auto: duration when the frames have times and a concentration or rate unit.",
+)
 @options.threads_option
 @options.quiet_option
 @options.image_output_options
+@options.all_or_nothing("output", "corrected_out")
 def sum_command(
     frames: tuple[Path, ...],
     motion_file: Path | None,
@@ -59,6 +72,8 @@ def sum_command(
     gaussian_sigma: float,
     no_compensation: bool,
     reference: Path | None,
+    corrected_out: Path | None,
+    weighting: str,
     threads: int | None,
     quiet: bool,
     image_out: options.ImageOutput,
@@ -73,7 +88,29 @@ def sum_command(
       gcomreg estimate ref.nii.gz mov.nii.gz -o motion.json
       gcomreg sum ref.nii.gz mov.nii.gz --motion motion.json -o summed.nii.gz
       gcomreg sum ref.nii.gz mov.nii.gz --no-compensation -o uncompensated.nii.gz
+      gcomreg sum pet.nii.gz --motion motion.json -o pet_sum.nii.gz --corrected-out pet_mc.nii.gz
     """
+    if len(frames) == 1 and (corrected_out is not None or weighting != "none"):
+        done = _sum_series(
+            frames[0],
+            motion_file=motion_file,
+            output=output,
+            interp=interp,
+            gaussian_sigma=gaussian_sigma,
+            no_compensation=no_compensation,
+            reference=reference,
+            corrected_out=corrected_out,
+            weighting=weighting,
+            threads=threads,
+            quiet=quiet,
+            image_out=image_out,
+        )
+        if done:
+            return
+    elif corrected_out is not None:
+        raise click.UsageError("--corrected-out needs one series (a 4-D or dynamic input)")
+    elif weighting == "duration":
+        raise click.UsageError("--weighting duration needs one series with frame times")
     if not no_compensation and motion_file is None:
         raise click.UsageError("give --motion FILE, or --no-compensation for a plain sum")
     check_output(output, image_format=image_out.image_format, overwrite=image_out.overwrite)
@@ -97,3 +134,98 @@ def sum_command(
             f"({100 * res.count_change:+.2f}% from moving)",
             markup=False,
         )
+
+
+def _sum_series(
+    path: Path,
+    *,
+    motion_file: Path | None,
+    output: Path,
+    interp: str,
+    gaussian_sigma: float,
+    no_compensation: bool,
+    reference: Path | None,
+    corrected_out: Path | None,
+    weighting: str,
+    threads: int | None,
+    quiet: bool,
+    image_out: options.ImageOutput,
+) -> bool:
+    """``gcomreg sum SERIES``: a dynamic series moved back frame by frame (and summed, weighted by
+    duration). Returns False when the input is not a series this applies to (``auto`` weighting of a
+    series without times or with a counts unit and no --corrected-out: the plain sum does it)."""
+    from gcomreg.compensate import correct_series
+    from gcomreg.io.dynamic import read_dynamic, write_dynamic
+    from gcomreg.motion import RigidMotion
+
+    if not no_compensation and motion_file is None:
+        raise click.UsageError("give --motion FILE, or --no-compensation for a plain sum")
+    series = read_dynamic(path)
+    kind = series.units_kind
+    by_duration = weighting == "duration" or (
+        weighting == "auto" and series.times is not None and kind in ("concentration", "rate", "suv")
+    )
+    if weighting == "auto" and not by_duration and corrected_out is None:
+        return False
+    if by_duration:
+        series.require_times("--weighting duration")
+    check_output(output, image_format=image_out.image_format, overwrite=image_out.overwrite)
+    if corrected_out is not None:
+        check_output(corrected_out, overwrite=image_out.overwrite)
+    labels = FrameRef.of_series(path, len(series))
+    if no_compensation:
+        motions = [RigidMotion.identity() for _ in labels]
+    else:
+        assert motion_file is not None
+        ms = read_motion_file(motion_file)
+        motions = match_motions(labels, ms, motion_file=motion_file)
+        mt = ms.frame_times()
+        if mt is not None and series.times is not None:
+            import numpy as np
+
+            if len(mt) == len(series.times) and not (
+                np.allclose(mt.start_s, series.times.start_s, atol=1e-3)
+                and np.allclose(mt.duration_s, series.times.duration_s, atol=1e-3)
+            ):
+                raise InputError(
+                    f"{motion_file}: its frame times differ from those of {path} (a motion file of another series?)"
+                )
+    grid = read_volume(reference) if reference is not None else None
+    res = correct_series(
+        series.volumes,
+        motions,
+        durations_s=series.times.duration_s if by_duration and series.times is not None else None,
+        reference=grid,
+        interp=interp,
+        gaussian_sigma_vox=gaussian_sigma,
+        threads=threads,
+    )
+    opts = image_out.write_options()
+    if series.source == "dicom" and not str(output).lower().endswith((".nii", ".nii.gz")):
+        opts.setdefault("modality", "PT")
+    write_image(output, res.summed, **opts)
+    if corrected_out is not None:
+        meta = dict(series.metadata)
+        desc = "motion-corrected by gcomreg" if not no_compensation else "frames as they were"
+        meta["gcomreg_correction"] = {
+            "motion_file": None if motion_file is None else str(motion_file),
+            "interpolation": interp,
+            "description": desc,
+        }
+        corrected = series.with_volumes(list(res.frames))
+        corrected = type(series)(
+            corrected.volumes, corrected.times, meta, series.source, series.path, series.no_times_reason
+        )
+        write_dynamic(
+            corrected_out, corrected, **{k: v for k, v in image_out.write_options().items() if k != "image_format"}
+        )
+    if not quiet:
+        what = "duration-weighted mean" if res.weighting == "duration" else "sum"
+        change = 100 * (sum(res.counts_moved) / max(sum(res.counts_in), 1e-300) - 1)
+        err_console().print(
+            f"{output}: {'compensated' if not no_compensation else 'uncompensated'} {what} of {len(series)} frames "
+            f"({interp}); counts {change:+.2f}% from moving"
+            + (f"; corrected series {corrected_out}" if corrected_out is not None else ""),
+            markup=False,
+        )
+    return True
