@@ -381,13 +381,15 @@ def simulate_brain_pet(
     times = frame_times(protocol)
     n = len(times)
     report = progress_or_noop(progress)
+    ms: int | None = None
     if motions is not None:
         poses = tuple(motions)
         if len(poses) != n:
             raise InputError(f"{len(poses)} poses for {n} frames")
     elif motion:
         ms = seed if motion_seed is None else motion_seed
-        poses = tuple(head_motion(times, seed=0 if ms is None else ms))
+        ms = 0 if ms is None else int(ms)
+        poses = tuple(head_motion(times, seed=ms))
     else:
         poses = tuple(RigidMotion.identity() for _ in range(n))
     shape = (int(size),) * 3
@@ -439,7 +441,7 @@ def simulate_brain_pet(
         half_life_s=float(half_life_s),
         total_counts=float(total_counts),
         seed=None if seed is None else int(seed),  # type: ignore[call-overload]
-        motion_seed=None if not motion or motions is not None else int(seed if motion_seed is None else motion_seed),  # type: ignore[call-overload]
+        motion_seed=ms if motion and motions is None else None,
     )
 
 

@@ -52,6 +52,7 @@ from gcomreg.blas import single_threaded_blas
 from gcomreg.compat import Unpack
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.estimate import Estimate, EstimationKeywords, estimate_motion
+from gcomreg.fov import grid_box_contains, grid_coordinates_mm
 from gcomreg.geometry import fwhm_to_sigma
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import default_threads, thread_map
@@ -235,19 +236,26 @@ class _Smoothed:
         vox = float(reference.spacing_mm.mean())
         self.sigma_vox = float(fwhm_to_sigma(SIMILARITY_FWHM_MM)) / vox
         self.stride = max(1, round(self.sigma_vox))
+        #: voxels this close to a grid face are left out: the smoothing there sees the cut (the neck)
+        self.margin_vox = math.ceil(2.0 * self.sigma_vox) + 1.0
         sm = ndi.gaussian_filter(np.asarray(reference.data, np.float32), self.sigma_vox, mode="constant")
         self.shape = reference.shape
         self.affine = reference.affine
         s = self.stride
-        sub = sm[::s, ::s, ::s]
-        self.support = sub > SUPPORT_FRACTION * float(sub.max())
-        self.values = sub[self.support].astype(np.float64)
+        self.sub = sm[::s, ::s, ::s]
+        self.sub_affine = reference.affine.copy()
+        self.sub_affine[:3, :3] = self.sub_affine[:3, :3] * s
+        x, y, z = grid_coordinates_mm(self.sub.shape, self.sub_affine)
+        inner = grid_box_contains(x, y, z, shape=self.shape, affine=self.affine, margin_vox=self.margin_vox)
+        self.support = (self.sub > SUPPORT_FRACTION * float(self.sub.max())) & inner
 
 
 def frame_similarity(reference: Volume, frame: Volume, motion: RigidMotion) -> float:
     """Pearson correlation of ``reference`` and ``frame`` moved back by ``motion``, both smoothed with
     a Gaussian of :data:`SIMILARITY_FWHM_MM`, over the voxels where the smoothed reference exceeds
-    :data:`SUPPORT_FRACTION` of its maximum (1: the same distribution up to a scale)."""
+    :data:`SUPPORT_FRACTION` of its maximum and that lie, in both images, farther than twice the
+    smoothing width from the grid's faces (so that content cut by the grid, such as the neck, does
+    not count as a difference); 1: the same distribution up to a scale."""
     return _similarity(_Smoothed(reference), frame, motion)
 
 
@@ -255,8 +263,12 @@ def _similarity(ref: _Smoothed, frame: Volume, motion: RigidMotion) -> float:
     sm = ndi.gaussian_filter(np.asarray(frame.data, np.float32), ref.sigma_vox, mode="constant")
     vm = voxel_map(reference_affine=ref.affine, moving_affine=frame.affine, motion=motion)
     moved = resample(sm, vm, output_shape=ref.shape, interp="linear", stride=ref.stride, threads=1)
-    b = moved[ref.support].astype(np.float64)
-    a = ref.values
+    x, y, z = grid_coordinates_mm(ref.sub.shape, ref.sub_affine, motion_matrix=motion.matrix)
+    keep = ref.support & grid_box_contains(x, y, z, shape=frame.shape, affine=frame.affine, margin_vox=ref.margin_vox)
+    if keep.sum() < 10:
+        return 0.0
+    a = ref.sub[keep].astype(np.float64)
+    b = moved[keep].astype(np.float64)
     da, db = a - a.mean(), b - b.mean()
     den = math.sqrt(float(da @ da) * float(db @ db))
     return float(da @ db) / den if den > 0 else 0.0
