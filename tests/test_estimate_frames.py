@@ -95,7 +95,12 @@ def test_the_rule_carries_early_and_low_count_frames_from_the_nearest_estimated_
     # frame 2 (mid 170 s) is nearer frame 1 (mid 15 s) than frame 3 (mid 750 s)
     assert res.frames[2].source == 1 and "excluded by the user" in res.frames[2].reason
     only_counts = estimate_frames(
-        frames, times=times, counts=counts, reference=3, rule=FrameRule(min_counts=1e4, min_similarity=None), method="pa"
+        frames,
+        times=times,
+        counts=counts,
+        reference=3,
+        rule=FrameRule(min_counts=1e4, min_similarity=None),
+        method="pa",
     )
     assert only_counts.statuses()[0] == "carried" and "below min-counts" in only_counts.frames[0].reason
 

@@ -351,6 +351,12 @@ def estimate_frames(
         if isinstance(reference, Volume):
             if not np.any(reference.data > 0):
                 raise InputError("the reference image has no positive voxel")
+            if not np.allclose(reference.spacing_mm, frames[0].spacing_mm, rtol=1e-3):
+                raise InputError(
+                    "the reference image and the frames have different voxel sizes "
+                    f"({' x '.join(f'{v:.4g}' for v in reference.spacing_mm)} mm vs "
+                    f"{' x '.join(f'{v:.4g}' for v in frames[0].spacing_mm)} mm); resample it onto the frames' grid"
+                )
             ref_img, policy, ref_frame = reference, "image", None
         elif isinstance(reference, int | np.integer) and not isinstance(reference, bool):
             r = int(reference)
@@ -443,7 +449,12 @@ def estimate_frames(
         out[k] = FrameMotion(k, RigidMotion.identity(), status, why, counts=c(k))
     good = [k for k, f in out.items() if f.status in ("estimated", "reference")]
     if not good:
-        raise InputError("no frame could be estimated reliably (every estimate was rejected or failed)")
+        first = next((f.reason for f in out.values() if f.reason.startswith("estimation failed")), "")
+        raise InputError(
+            "no frame could be estimated reliably (every estimate was rejected or failed"
+            + (f"; {first}" if first else "")
+            + ")"
+        )
     when = times.mid_s if times is not None else np.arange(n, dtype=np.float64)
     good_t = np.array([when[k] for k in good])
     for k in range(n):
