@@ -397,7 +397,7 @@ def estimate_frames(
 
         # ---- 3. estimate the reliable frames
         todo = [k for k in reliable if not (policy in ("frame", "max-uptake") and k == ref_frame)]
-        smoothed = _Smoothed(ref_img) if rule.min_similarity is not None else None
+        smoothed = _Smoothed(ref_img)
         done = [0]
         lock = threading.Lock()
 
@@ -406,7 +406,7 @@ def estimate_frames(
                 est = one(ref_img, k)
             except InputError as exc:
                 return None, str(exc), None
-            sim = _similarity(smoothed, frames[k], est.motion) if smoothed is not None else None
+            sim = _similarity(smoothed, frames[k], est.motion)
             with lock:
                 done[0] += 1
                 report("frames", done[0] / max(len(todo), 1))
