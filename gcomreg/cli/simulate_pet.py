@@ -70,7 +70,8 @@ def pet_brain(
     quiet: bool,
 ) -> None:
     """Simulate a dynamic FDG-like brain PET series: 30 frames of 10 s to 5 min over 75 min, the head
-    moving (slow drift and sudden jumps), in the image domain (no sinograms: docs/phantoms.md).
+    moving (slow drift and sudden jumps), in the image domain (no sinograms; docs/studies.md,
+    "Dynamic PET head motion").
 
     \b
     Examples:

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from gcomreg.errors import InputError
 
-__all__ = ["error_counts_figure", "motion_traces_figure"]
+__all__ = ["error_counts_figure", "motion_traces_figure", "tac_figure"]
 
 _AXES = ("x", "y", "z")
 _COLORS = ("tab:red", "tab:green", "tab:blue")
@@ -116,5 +116,36 @@ def error_counts_figure(
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    return fig
+
+
+def tac_figure(
+    time_min: ArrayLike,
+    curves: dict[str, dict[str, ArrayLike]],
+    *,
+    regions: Sequence[str],
+    title: str = "Region time-activity curves",
+) -> Figure:
+    """One panel per region: each curve set (``curves[label][region]``, e.g. motion-free, uncorrected,
+    corrected) against the frames' mid-times ``time_min`` (minutes); the first set solid black."""
+    t = np.asarray(time_min, dtype=np.float64)
+    fig = Figure(figsize=(4.5 * len(regions), 4.0))
+    axes = np.atleast_1d(fig.subplots(1, len(regions)))
+    styles = ("k-", "r:", "b--", "g-.", "m-", "c--")
+    for ax, region in zip(axes, regions, strict=True):
+        for i, (label, c) in enumerate(curves.items()):
+            ax.plot(
+                t,
+                np.asarray(c[region], dtype=np.float64),
+                styles[i % len(styles)],
+                lw=1.5 if i == 0 else 1.2,
+                label=label,
+            )
+        ax.set_xlabel("time (min)")
+        ax.set_ylabel("region mean (image units)")
+        ax.set_title(region.replace("_", " "), fontsize=9)
+        ax.legend(fontsize=7)
+    fig.suptitle(title, fontsize=10)
     fig.tight_layout()
     return fig

@@ -32,8 +32,8 @@ from gcomreg.io.atomic import atomic_write_text
 from gcomreg.io.dynamic import read_dynamic
 from gcomreg.io.lps import ras_to_lps
 from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
-from gcomreg.motion import RigidMotion, mean_displacement_mm
-from gcomreg.report.frames import error_counts_figure, motion_traces_figure
+from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
+from gcomreg.report.frames import error_counts_figure, motion_traces_figure, tac_figure
 from gcomreg.studies.common import study_parameters, write_outputs
 from gcomreg.studies.replicates import comparison_table, labelled, replicate_note, stats_table
 from gcomreg.studies.stats import group_by, summarize
@@ -280,11 +280,7 @@ def report(ctx: Any) -> None:
             a_pose = true_poses[a_m] if method != "none" else A
             for k, m in enumerate(motions):
                 rel_truth = true_poses[k] @ a_pose.inverse()
-                err = (
-                    mean_displacement_mm(m, rel_truth, pts)
-                    if method != "none"
-                    else mean_displacement_mm(RigidMotion.identity(), true_poses[k] @ A.inverse(), pts)
-                )
+                err = mean_displacement_mm(m, rel_truth, pts)
                 frame_rows.append(
                     {
                         "replicate": r,
@@ -295,6 +291,9 @@ def report(ctx: Any) -> None:
                         "start_s": float(series.times.start_s[k]),
                         "status": statuses[k],
                         "mean_displacement_error_mm": err,
+                        "rotation_error_deg": rotation_error_deg(m, rel_truth),
+                        "matrix": m.matrix.tolist(),
+                        "truth_matrix": rel_truth.matrix.tolist(),
                     }
                 )
             if method in ("none", "refine", "elastix", "pa", "gcom"):
@@ -468,7 +467,7 @@ def _summaries(frame_rows, tac_rows, series_rows, example, p, notes):  # type: i
     )
     results = {
         "parameters": study_parameters(p, ["size", "replicates", "doses", "seed"]),
-        "frames": frame_rows,
+        "frames": [{k: v for k, v in x.items() if k not in ("matrix", "truth_matrix")} for x in frame_rows],
         "goal_frames": goal_all,
         "goal_frames_estimated": goal_est,
         "comparisons": cmp,
@@ -481,6 +480,9 @@ def _summaries(frame_rows, tac_rows, series_rows, example, p, notes):  # type: i
                 "case": f"{x['dose']}-frame{x['frame']}",
                 "method": x["method"],
                 "replicate": x["replicate"],
+                "matrix": x["matrix"],
+                "truth_matrix": x["truth_matrix"],
+                "rotation_error_deg": x["rotation_error_deg"],
                 "mean_displacement_error_mm": x["mean_displacement_error_mm"],
             }
             for x in frame_rows
@@ -490,23 +492,16 @@ def _summaries(frame_rows, tac_rows, series_rows, example, p, notes):  # type: i
 
 
 def _tac_figure(example: dict[str, Any]) -> Any:
-    from matplotlib.figure import Figure
-
-    t = example["times"]
-    fig = Figure(figsize=(9, 4))
-    axes = fig.subplots(1, 2)
-    for ax, region in zip(axes, ("grey_matter", "white_matter"), strict=True):
-        ax.plot(t.mid_s / 60, example["still"][region], "k-", lw=1.5, label="motion-free")
-        for method, style in (("none", "r:"), ("refine", "b--"), ("elastix", "g-.")):
-            if method in example:
-                ax.plot(t.mid_s / 60, example[method][0][region], style, lw=1.2, label=method)
-        ax.set_xlabel("time (min)")
-        ax.set_ylabel("region mean (Bq/mL)")
-        ax.set_title(region.replace("_", " "), fontsize=9)
-        ax.legend(fontsize=7)
-    fig.suptitle("Replicate 0: region TACs, corrected against motion-free", fontsize=10)
-    fig.tight_layout()
-    return fig
+    curves = {"motion-free": example["still"]}
+    for method in ("none", "refine", "elastix"):
+        if method in example:
+            curves[method] = example[method][0]
+    return tac_figure(
+        example["times"].mid_s / 60.0,
+        curves,
+        regions=("grey_matter", "white_matter"),
+        title="Replicate 0: region TACs, corrected against motion-free",
+    )
 
 
 __all__ = ["ELASTIX_PARAMS", "STUDY", "ants_frames", "elastix_frames", "report", "summarize"]
