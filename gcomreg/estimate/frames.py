@@ -37,6 +37,7 @@ docs/methods.md ("Dynamic PET: reference policy and early-frame rule").
 from __future__ import annotations
 
 import math
+import re
 import threading
 import time
 import warnings
@@ -414,7 +415,8 @@ def estimate_frames(
 
         results = dict(zip(todo, thread_map(work, todo, threads=n_threads), strict=True))
         caught_msgs = [str(w.message) for w in caught if issubclass(w.category, MethodWarning)]
-    for msg in dict.fromkeys(caught_msgs):
+    caught_msgs = _collapse(caught_msgs)
+    for msg in caught_msgs:
         warnings.warn(msg, MethodWarning, stacklevel=2)
 
     # ---- 4. statuses, then carry
@@ -483,5 +485,14 @@ def estimate_frames(
         method=method + ("+refine" if refine else ""),
         rule=rule,
         seconds=time.perf_counter() - t0,
-        warnings=tuple(dict.fromkeys(caught_msgs)),
+        warnings=tuple(caught_msgs),
     )
+
+
+def _collapse(messages: Sequence[str]) -> list[str]:
+    """One warning per kind (the text with its numbers left out), the first one's numbers kept and
+    how many frames gave that kind said: a 30-frame series does not print 30 near-identical lines."""
+    kinds: dict[str, list[str]] = {}
+    for m in messages:
+        kinds.setdefault(re.sub(r"[-+]?\d[\d.e+-]*", "#", m), []).append(m)
+    return [v[0] if len(v) == 1 else f"{v[0]} (and {len(v) - 1} more like it)" for v in kinds.values()]
