@@ -195,7 +195,8 @@ def _frame_integrals(
     t = np.arange(0.0, end + 2 * step_s, step_s)
     curves = kinetic_tacs(t, delay_s=delay_s)
     decay = np.exp(-math.log(2.0) * t / half_life_s)
-    means, decayed = {}, {}
+    means: dict[str, NDArray[np.float64]] = {}
+    decayed: dict[str, NDArray[np.float64]] = {}
     for name, c in curves.items():
         for target, values in ((means, c), (decayed, c * decay)):
             cum = np.concatenate([[0.0], np.cumsum(0.5 * (values[1:] + values[:-1]) * step_s)])
@@ -440,7 +441,7 @@ def simulate_brain_pet(
         fwhm_mm=float(fwhm_mm),
         half_life_s=float(half_life_s),
         total_counts=float(total_counts),
-        seed=None if seed is None else int(seed),  # type: ignore[call-overload]
+        seed=None if seed is None else int(seed),
         motion_seed=ms if motion and motions is None else None,
     )
 

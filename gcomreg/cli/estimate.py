@@ -486,8 +486,8 @@ def _series_table(res: Any, path: Path, center: Any) -> Table:
             str(f.index),
             st,
             f.status,
-            *[f"{x:+.2f}" for x in v["rotation_deg"]],  # type: ignore[union-attr]
-            *[f"{x:+.2f}" for x in v["translation_mm"]],  # type: ignore[union-attr]
+            *[f"{x:+.2f}" for x in v["rotation_deg"]],
+            *[f"{x:+.2f}" for x in v["translation_mm"]],
             "" if f.similarity is None else f"{f.similarity:.3f}",
             note,
         )

@@ -130,9 +130,10 @@ def pet_brain(
             }
         },
     )
-    table = [{"value": v, "name": n} for v, n in sim.label_names.items()]
-    for e in table[1:]:
-        e["tissue"] = BRAIN_REGIONS[int(e["value"]) - 1].tissue
+    table: list[dict[str, Any]] = [{"value": v, "name": n} for v, n in sim.label_names.items()]
+    for v, e in zip(sim.label_names, table, strict=True):
+        if v > 0:
+            e["tissue"] = BRAIN_REGIONS[v - 1].tissue
     with output_transaction():
         out.mkdir(parents=True, exist_ok=True)
         write_dynamic(out / "pet.nii.gz", series)

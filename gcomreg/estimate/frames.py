@@ -431,27 +431,27 @@ def estimate_frames(
             counts=c(ref_frame),
             similarity=1.0,
         )
-    for k, (est, err, sim) in results.items():
-        if est is None:
+    for k, (e_k, err, sim) in results.items():
+        if e_k is None:
             out[k] = FrameMotion(k, RigidMotion.identity(), "excluded", f"estimation failed: {err}", counts=c(k))
         elif rule.min_similarity is not None and sim is not None and sim < rule.min_similarity:
             out[k] = FrameMotion(
                 k,
-                est.motion,
+                e_k.motion,
                 "carried",
                 f"distribution differs from the reference (similarity {sim:.3f} < {rule.min_similarity:g} "
                 "after alignment)",
-                estimate=est,
+                estimate=e_k,
                 counts=c(k),
                 similarity=sim,
             )
         else:
-            out[k] = FrameMotion(k, est.motion, "estimated", "estimated", estimate=est, counts=c(k), similarity=sim)
+            out[k] = FrameMotion(k, e_k.motion, "estimated", "estimated", estimate=e_k, counts=c(k), similarity=sim)
     for k, (status, why) in pre.items():
         out[k] = FrameMotion(k, RigidMotion.identity(), status, why, counts=c(k))
-    good = [k for k, f in out.items() if f.status in ("estimated", "reference")]
+    good = [k for k, fm in out.items() if fm.status in ("estimated", "reference")]
     if not good:
-        first = next((f.reason for f in out.values() if f.reason.startswith("estimation failed")), "")
+        first = next((fm.reason for fm in out.values() if fm.reason.startswith("estimation failed")), "")
         raise InputError(
             "no frame could be estimated reliably (every estimate was rejected or failed"
             + (f"; {first}" if first else "")
@@ -460,19 +460,19 @@ def estimate_frames(
     when = times.mid_s if times is not None else np.arange(n, dtype=np.float64)
     good_t = np.array([when[k] for k in good])
     for k in range(n):
-        f = out[k]
-        if f.status in ("carried", "excluded"):
+        fm = out[k]
+        if fm.status in ("carried", "excluded"):
             d = np.abs(good_t - when[k])
             near = [g for g, dd in zip(good, d, strict=True) if dd <= d.min() + 1e-9]
             src = max(near)
             out[k] = FrameMotion(
                 k,
                 out[src].motion,
-                f.status,
-                f"{f.reason}; motion of frame {src}",
-                estimate=f.estimate,
-                counts=f.counts,
-                similarity=f.similarity,
+                fm.status,
+                f"{fm.reason}; motion of frame {src}",
+                estimate=fm.estimate,
+                counts=fm.counts,
+                similarity=fm.similarity,
                 source=src,
             )
     return SeriesMotion(

@@ -94,9 +94,11 @@ class MotionSet:
 
     def frame_times(self) -> FrameTimes | None:
         """The frames' times (validated: sorted, not overlapping) when every frame has them, else ``None``."""
-        if not self.frames or any(f.start_s is None or f.duration_s is None for f in self.frames):
+        starts = [f.start_s for f in self.frames if f.start_s is not None]
+        durations = [f.duration_s for f in self.frames if f.duration_s is not None]
+        if not self.frames or len(starts) != len(self.frames) or len(durations) != len(self.frames):
             return None
-        return FrameTimes.from_lists([f.start_s for f in self.frames], [f.duration_s for f in self.frames])
+        return FrameTimes.from_lists(starts, durations)
 
 
 def _num(v: float | None) -> float | None:

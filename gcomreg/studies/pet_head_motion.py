@@ -177,7 +177,7 @@ def ants_frames(ctx: Any) -> None:
 
     out = Path(ctx.outputs["motion"])
     try:
-        import ants  # type: ignore[import-not-found]
+        import ants
     except ImportError:
         _unavailable(out, "ants", "antspyx is not installed (pip install antspyx: an optional peer)")
         return
@@ -238,6 +238,7 @@ def report(ctx: Any) -> None:
     for case, folder in sims:
         r, dose = case["replicate"], case["dose"]
         series = read_dynamic(folder / "pet.nii.gz")
+        times = series.require_times("the study")
         truth = read_motion_file(folder / "motion.json")
         true_poses = truth.motions()
         counts = [float(f.extra.get("counts", 0.0)) for f in truth.frames]
@@ -288,7 +289,7 @@ def report(ctx: Any) -> None:
                         "method": method,
                         "frame": k,
                         "counts": counts[k],
-                        "start_s": float(series.times.start_s[k]),
+                        "start_s": float(times.start_s[k]),
                         "status": statuses[k],
                         "mean_displacement_error_mm": err,
                         "rotation_error_deg": rotation_error_deg(m, rel_truth),
@@ -345,7 +346,14 @@ def _goal_records(frame_rows: list[dict[str, Any]], *, estimated_only: bool) -> 
     return out
 
 
-def _summaries(frame_rows, tac_rows, series_rows, example, p, notes):  # type: ignore[no-untyped-def]
+def _summaries(
+    frame_rows: list[dict[str, Any]],
+    tac_rows: list[dict[str, Any]],
+    series_rows: list[dict[str, Any]],
+    example: dict[str, Any],
+    p: dict[str, Any],
+    notes: list[str],
+) -> tuple[dict[str, Any], str, dict[str, Any]]:
     goal_all = _goal_records(frame_rows, estimated_only=False)
     goal_est = _goal_records(frame_rows, estimated_only=True)
     by = [("dose (scan counts)", "dose"), ("method", "method")]
@@ -403,7 +411,7 @@ def _summaries(frame_rows, tac_rows, series_rows, example, p, notes):  # type: i
                 f"1 mm (replicates {g['min']:.3f}–{g['max']:.3f}): goal ≥ 0.95 **{'met' if ok else 'missed'}**"
             )
     figs = {}
-    series_for_fig = {}
+    series_for_fig: dict[str, tuple[Any, Any]] = {}
     for method in ("none", "pa", "refine", "elastix"):
         rows = [x for x in frame_rows if x["method"] == method]
         if rows:
