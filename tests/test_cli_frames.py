@@ -7,6 +7,7 @@ nothing written."""
 from __future__ import annotations
 
 import json
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -113,10 +114,13 @@ def test_sum_writes_the_corrected_series_and_the_duration_weighted_mean(sim, est
 
 
 def bids_validator() -> list[str] | None:
-    """The BIDS validator's command (the npm package, installed by the project's test set-up)."""
-    for cand in (shutil.which("bids-validator"), REPO / "node_modules" / ".bin" / "bids-validator"):
+    """The BIDS validator (npm), as scripts/install-system-tools.sh installs it into .tools/node/, or
+    one on the PATH; ``None`` without one (a failure when GCOMREG_REQUIRE_TOOLS is set, as in CI)."""
+    for cand in (REPO / ".tools" / "node" / "node_modules" / ".bin" / "bids-validator", shutil.which("bids-validator")):
         if cand and Path(cand).exists():
             return [str(cand)]
+    if os.environ.get("GCOMREG_REQUIRE_TOOLS"):
+        pytest.fail("bids-validator is required (GCOMREG_REQUIRE_TOOLS is set) but not installed")
     return None
 
 
@@ -129,8 +133,10 @@ def test_the_bids_validator_passes_a_dataset_made_from_sums_output(sim, estimate
     pet = ds / "sub-01" / "pet"
     pet.mkdir(parents=True)
     (ds / "dataset_description.json").write_text(
-        json.dumps({"Name": "gcomreg motion-corrected phantom", "BIDSVersion": "1.10.0"}) + "\n"
+        json.dumps({"Name": "gcomreg motion-corrected phantom", "BIDSVersion": "1.9.0", "DatasetType": "raw"}) + "\n"
     )
+    (ds / "README").write_text("A dynamic brain phantom, motion-corrected by gcomreg sum (test suite).\n" * 4)
+    (ds / "participants.tsv").write_text("participant_id\nsub-01\n")
     assert run(
         "sum", sim / "pet.nii.gz", "--motion", estimated / "motion.json", "-o", tmp_path / "sum.nii.gz",
         "--corrected-out", pet / "sub-01_rec-mc_pet.nii.gz", "-q",

@@ -42,7 +42,13 @@ PHANTOM_METADATA: dict[str, Any] = {
 
 @click.command("pet-brain", short_help="Write a dynamic brain PET series with head motion (image domain).")
 @options.output_option("Output folder: pet.nii.gz + pet.json (BIDS-PET), motion.json (true poses), labels.nii.gz.")
-@click.option("--size", type=click.IntRange(min=8), default=64, show_default=True, help="Grid N³ (256 mm cube).")
+@click.option(
+    "--size",
+    type=click.IntRange(min=8, max=512),
+    default=64,
+    show_default=True,
+    help="Grid of N×N×N voxels (and a detector of N×N bins).",
+)
 @click.option(
     "--total-counts",
     type=click.FloatRange(min=1, min_open=False),
@@ -69,7 +75,8 @@ def pet_brain(
     motion_seed: str | None,
     quiet: bool,
 ) -> None:
-    """Simulate a dynamic FDG-like brain PET series: 30 frames of 10 s to 5 min over 75 min, the head
+    """Simulate a dynamic FDG-like brain PET series on an N³ grid spanning a 256 mm cube (no detector:
+    the image domain): 30 frames of 10 s to 5 min over 75 min, the head
     moving (slow drift and sudden jumps), in the image domain (no sinograms; docs/studies.md,
     "Dynamic PET head motion").
 

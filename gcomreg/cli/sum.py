@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -63,7 +64,6 @@ def load_frames(paths: tuple[Path, ...]) -> tuple[list[FrameRef], list[Volume]]:
 @options.threads_option
 @options.quiet_option
 @options.image_output_options
-@options.all_or_nothing("output", "corrected_out")
 def sum_command(
     frames: tuple[Path, ...],
     motion_file: Path | None,
@@ -155,7 +155,7 @@ def _sum_series(
     duration). Returns False when the input is not a series this applies to (``auto`` weighting of a
     series without times or with a counts unit and no --corrected-out: the plain sum does it)."""
     from gcomreg.compensate import correct_series
-    from gcomreg.io.dynamic import read_dynamic, write_dynamic
+    from gcomreg.io.dynamic import read_dynamic
     from gcomreg.motion import RigidMotion
 
     if not no_compensation and motion_file is None:
@@ -203,22 +203,12 @@ def _sum_series(
     opts = image_out.write_options()
     if series.source == "dicom" and not str(output).lower().endswith((".nii", ".nii.gz")):
         opts.setdefault("modality", "PT")
-    write_image(output, res.summed, **opts)
-    if corrected_out is not None:
-        meta = dict(series.metadata)
-        desc = "motion-corrected by gcomreg" if not no_compensation else "frames as they were"
-        meta["gcomreg_correction"] = {
-            "motion_file": None if motion_file is None else str(motion_file),
-            "interpolation": interp,
-            "description": desc,
-        }
-        corrected = series.with_volumes(list(res.frames))
-        corrected = type(series)(
-            corrected.volumes, corrected.times, meta, series.source, series.path, series.no_times_reason
-        )
-        write_dynamic(
-            corrected_out, corrected, **{k: v for k, v in image_out.write_options().items() if k != "image_format"}
-        )
+    from gcomreg.io.atomic import output_transaction
+
+    with output_transaction():  # the sum and the corrected series land together, or neither
+        write_image(output, res.summed, **opts)
+        if corrected_out is not None:
+            _write_corrected(corrected_out, series, res, motion_file, interp, no_compensation, image_out)
     if not quiet:
         what = "duration-weighted mean" if res.weighting == "duration" else "sum"
         change = 100 * (sum(res.counts_moved) / max(sum(res.counts_in), 1e-300) - 1)
@@ -229,3 +219,25 @@ def _sum_series(
             markup=False,
         )
     return True
+
+
+def _write_corrected(
+    path: Path,
+    series: Any,
+    res: Any,
+    motion_file: Path | None,
+    interp: str,
+    no_compensation: bool,
+    image_out: options.ImageOutput,
+) -> None:
+    """The frames moved back, as a series with the input's times and metadata (and how they were moved)."""
+    from gcomreg.io.dynamic import write_dynamic
+
+    meta = dict(series.metadata)
+    meta["gcomreg_correction"] = {
+        "motion_file": None if motion_file is None else str(motion_file),
+        "interpolation": interp,
+        "description": "motion-corrected by gcomreg" if not no_compensation else "frames as they were",
+    }
+    corrected = type(series)(list(res.frames), series.times, meta, series.source, series.path, series.no_times_reason)
+    write_dynamic(path, corrected, **{k: v for k, v in image_out.write_options().items() if k != "image_format"})
