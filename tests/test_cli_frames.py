@@ -216,6 +216,12 @@ def test_a_motion_file_of_another_series_and_wrong_options_are_refused(sim, esti
     assert ".tsv" in error_line(capsys)
     assert run("estimate", sim / "pet.nii.gz", "--reference", "first", "-o", tmp_path / "m.json") == 2
     assert "late-mean" in error_line(capsys)
+    assert run("estimate", sim / "pet.nii.gz", "--exclude-frames", "a,b", "-o", tmp_path / "m.json") == 2
+    assert "frame indices" in error_line(capsys)
+    assert run("estimate", sim / "pet.nii.gz", "--reference", "40", "-o", tmp_path / "m.json", "-q") == 1
+    assert "reference frame 40" in error_line(capsys)
+    assert run("estimate", sim / "pet.nii.gz", "--reference-out", tmp_path / "r.dcm", "-o", tmp_path / "m.json") == 2
+    assert ".nii" in error_line(capsys)
     assert run("estimate", sim / "pet.nii.gz", sim / "pet.nii.gz", "--start-s", "5", "-o", tmp_path / "m.json") == 2
     assert "apply to a series" in error_line(capsys)
     assert not (tmp_path / "m.json").exists() and not (tmp_path / "s.nii.gz").exists()

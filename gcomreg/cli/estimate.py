@@ -328,6 +328,8 @@ def _estimate_series(
         want = ".tsv" if opt == "--confounds-out" else ".png"
         if path_ is not None and path_.suffix.lower() != want:
             raise click.BadParameter(f"{path_}: expected a {want} file", param_hint=opt)
+    if reference_out is not None and not str(reference_out).lower().endswith((".nii", ".nii.gz")):
+        raise click.BadParameter(f"{reference_out}: expected a .nii or .nii.gz file", param_hint="--reference-out")
     series = read_dynamic(path)
     n = len(series)
     if n < 2:
