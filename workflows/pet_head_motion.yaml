@@ -15,7 +15,7 @@ vars:
   doses: ["3e8", "3e7"]    # counts of the whole 75-min scan on the grid (frames from about 1e4 to 2e7)
   replicates: 10       # replicate r: noise seed "${seed}-r<r>-<dose>", head motion "${seed}-r<r>"
   seed: 2023
-  interp: linear       # interpolation that moves the frames back for the TACs
+  interp: cubic        # interpolation that moves the frames back for the TACs (linear/gaussian blur thin grey matter by ~5 %)
   elastix_iterations: 250   # per resolution (3 resolutions)
 
 profiles:
