@@ -148,13 +148,15 @@ def move_back(
     """``frame`` moved back onto ``grid`` (sampled at ``M·x``; ``None``: as it is) and the voxels of
     ``grid`` it covers (module docstring, "Field of view"); the moved image is 0 elsewhere."""
     m = RigidMotion.identity() if motion is None else motion
-    if m.allclose(RigidMotion.identity(), atol=1e-12):
+    still = m.allclose(RigidMotion.identity(), atol=1e-12)
+    if still:
         moved = np.asarray(frame.data, dtype=np.float32)
     else:
         moved = resample_onto(
             frame, grid, motion=m, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox, threads=threads
         )
-    margin = 0.0 if interp in ("nearest", "linear") else 1.0
+    # a 3x3x3 kernel reads one voxel beyond the sample: it covers only one voxel inside the data
+    margin = 0.0 if still or interp in ("nearest", "linear") else 1.0
     covered = overlap_mask(grid, frame, m, margin_vox=margin)
     return np.where(covered, moved, np.float32(0)), covered
 

@@ -248,7 +248,7 @@ def test_cli_simulate_step_and_round_trip_into_recon_mc(tmp_path, capsys):
         capsys,
     )
     assert code == 0, err
-    assert "round 1/1" in stdout
+    assert "round 1 (1/1 at full resolution)" in stdout
     ms = read_motion_file(out)
     assert len(ms.frames) == 2 and ms.frames[0].method == "baseline"
     assert ms.frames[0].motion.allclose(RigidMotion.identity())
