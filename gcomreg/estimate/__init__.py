@@ -30,7 +30,7 @@ from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
 from gcomreg.progress import Progress
 from gcomreg.volume import Volume, center_of_mass_mm, grid_points_mm
 
-__all__ = ["METHODS", "Estimate", "EstimationKeywords", "estimate_motion"]
+__all__ = ["METHODS", "Estimate", "EstimationKeywords", "estimate_motion", "intensity_scale"]
 
 METHODS = ("gcom", "pa")
 
@@ -68,15 +68,20 @@ class Estimate:
     pa: PaResult | None = None
     refine: RefineResult | None = None
     warnings: tuple[str, ...] = field(default=())
+    #: The images were divided by this before estimating (:func:`intensity_scale`); ``rmsd`` and
+    #: ``rmsd_unmoved`` are in the images' own units, the methods' internals (``gcom``, ``refine``)
+    #: in units of the divided images, which :meth:`details` multiplies back.
+    intensity_scale: float = 1.0
 
     def details(self) -> dict[str, Any]:
         """Method details for the motion file (JSON-friendly)."""
+        k = self.intensity_scale
         d: dict[str, Any] = {"rmsd_unmoved": self.rmsd_unmoved, "seconds": round(self.seconds, 4)}
         if self.gcom is not None:
             d["gcom"] = {
                 "sigma_vox": self.gcom.sigma_vox,
                 "powers": list(self.gcom.powers),
-                "rmsd": self.gcom.rmsd,
+                "rmsd": self.gcom.rmsd * k,
                 "points_reference_mm": self.gcom.points_reference_mm.tolist(),
                 "points_moving_mm": self.gcom.points_moving_mm.tolist(),
                 "conditioning_mm": self.gcom.conditioning_mm,
@@ -99,11 +104,11 @@ class Estimate:
             r = self.refine
             d["refine"] = {
                 "sigma_vox": r.sigma_vox,
-                "rmsd_start": r.rmsd_start,
-                "rmsd_end": r.rmsd_end,
-                "objective_start": r.objective_start,
-                "objective_end": r.objective_end,
-                "level_objectives": [list(v) for v in r.level_objectives],
+                "rmsd_start": r.rmsd_start * k,
+                "rmsd_end": r.rmsd_end * k,
+                "objective_start": r.objective_start * k,
+                "objective_end": r.objective_end * k,
+                "level_objectives": [[v * k for v in pair] for pair in r.level_objectives],
                 "improved": r.improved,
                 "levels": list(r.levels),
                 "iterations": list(r.iterations),
@@ -113,6 +118,47 @@ class Estimate:
         if self.warnings:
             d["warnings"] = list(self.warnings)
         return d
+
+
+#: The smallest largest-value an image may have (float32's smallest normal number, times 2**24 so
+#: that its values keep a float32's precision), and the largest ratio of the two images' scales.
+SMALLEST_SCALE = float(np.finfo(np.float32).tiny) * 2.0**24
+LARGEST_SCALE_RATIO = 1e30
+
+
+def intensity_scale(reference: Volume, moving: Volume) -> float:
+    """The factor both images are divided by before estimating: the larger of their largest
+    absolute values, so that every estimator works with values of order 1 whatever the unit
+    (counts, Bq/mL, MBq/mL, SUV; no square of a value overflows or underflows float32).
+
+    The motion is invariant to one common scale of both images (RMSD, centres of mass and moments
+    all are), so nothing changes but the range. Refused (:class:`InputError`), naming the image:
+    non-finite values, an image whose largest value is subnormal (below ``SMALLEST_SCALE``: its
+    values have already lost precision), and two images whose scales differ by more than
+    ``LARGEST_SCALE_RATIO`` (the smaller would underflow when divided).
+    """
+    peaks = []
+    for vol, name in ((reference, "reference"), (moving, "moving")):
+        d = vol.data
+        if not np.all(np.isfinite(d)):
+            raise InputError(f"the {name} image holds NaN or infinite values")
+        peak = float(np.max(np.abs(d))) if d.size else 0.0
+        if 0.0 < peak < SMALLEST_SCALE:
+            raise InputError(
+                f"the {name} image's values are too small to compute with (largest |value| {peak:.3g}, below "
+                f"{SMALLEST_SCALE:.3g}: float32 has lost their precision); rescale the image, e.g. to counts or Bq/mL"
+            )
+        peaks.append(peak)
+    top = max(peaks)
+    if top <= 0:
+        return 1.0
+    low = min(p for p in peaks if p > 0) if any(p > 0 for p in peaks) else top
+    if top / low > LARGEST_SCALE_RATIO:
+        raise InputError(
+            f"the reference and moving images differ in scale by {top / low:.3g} (largest values {peaks[0]:.3g} and "
+            f"{peaks[1]:.3g}): not two images of one kind; rescale one of them"
+        )
+    return top
 
 
 def estimate_motion(
@@ -139,6 +185,9 @@ def estimate_motion(
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     t0 = time.perf_counter()
+    scale = intensity_scale(reference, moving)
+    reference = reference.with_data(reference.data * np.float32(1.0 / scale))
+    moving = moving.with_data(moving.data * np.float32(1.0 / scale))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MethodWarning)
         check_pair(reference, moving)
@@ -194,9 +243,10 @@ def estimate_motion(
         motion=motion,
         method=method + ("+refine" if refine else ""),
         center_mm=center,
-        rmsd=rmsd_final,
+        rmsd=rmsd_final * scale,
         relative_rmsd=relative_rmsd(rmsd_final, reference.data),
-        rmsd_unmoved=rmsd_unmoved,
+        rmsd_unmoved=rmsd_unmoved * scale,
+        intensity_scale=scale,
         seconds=time.perf_counter() - t0,
         gcom=gres,
         pa=pres,
