@@ -122,6 +122,8 @@ __all__ = [
     "tracker_motions",
     "tracker_seed",
     "unique_state_names",
+    "view_shift_motion",
+    "view_shift_step",
     "window_expectations",
 ]
 
@@ -1002,3 +1004,63 @@ def forward_model(geometry: AcquisitionGeometry, *, oversample: int = 1) -> tupl
     if oversample == 1:
         return spect_projector_factory(geometry), SPECT_PROJECTOR
     return ray_projector_factory(geometry, oversample=oversample), RAY_PROJECTOR
+
+
+# --------------------------------------------------------------------------- exact steps from data
+def _full_circle_step_deg(geometry: AcquisitionGeometry) -> float:
+    """The angle (deg) between successive views of a circular orbit of equally spaced views over
+    360° (one head); refused otherwise."""
+    a = np.asarray(geometry.angles_deg, dtype=np.float64)
+    n = a.size
+    if n < 2 or len(set(geometry.head)) != 1:
+        raise InputError("a view shift needs one head and at least two views")
+    step = ((a[1] - a[0] + 180.0) % 360.0) - 180.0
+    expect = (a[0] + step * np.arange(n)) % 360.0
+    if not np.allclose(((a - expect + 180.0) % 360.0) - 180.0, 0.0, atol=1e-6) or not np.isclose(abs(step) * n, 360.0):
+        raise InputError("a view shift needs equally spaced views over exactly 360°")
+    if not np.allclose(geometry.radius_mm, geometry.radius_mm[0]):
+        raise InputError("a view shift needs a circular orbit (one radius of rotation)")
+    return float(step)
+
+
+def view_shift_motion(geometry: AcquisitionGeometry, *, views: int, rows: int) -> RigidMotion:
+    """The rigid motion (reference point → moved point, world mm) that shifting the views by
+    ``views`` and the rows by ``rows`` makes (:func:`view_shift_step`): a rotation about the scanner
+    axis (world z through x = y = 0) by ``views`` times the angle between views, then a translation
+    of ``rows`` bins along z."""
+    step = _full_circle_step_deg(geometry)
+    return RigidMotion.from_euler((0.0, 0.0, views * step), translation_mm=(0.0, 0.0, rows * geometry.bin_mm))
+
+
+def view_shift_step(data: ProjectionData, steps: Sequence[tuple[int, int, int]]) -> ProjectionData:
+    """An acquisition in which the object moves, made exactly from a motion-free one.
+
+    For a circular orbit of equally spaced views over 360°, the object rotated about the scanner
+    axis by a whole number ``k`` of views is the acquisition with its views shifted by ``k``
+    (view ``i`` holds view ``i + k``), and a translation along the axis by a whole number ``r`` of
+    rows is a shift of the rows (the rows that enter are empty: the object moves that far out of
+    the field of view). ``steps`` holds ``(first_view, k, r)``: from ``first_view`` on, the views
+    come from the copy shifted by ``k`` views and ``r`` rows (absolute states, not increments);
+    :func:`view_shift_motion` gives each state's motion. Every window is shifted alike, so
+    whatever physics made the data (Monte Carlo scatter, attenuation, the collimator) stays intact.
+    """
+    g = data.geometry
+    _full_circle_step_deg(g)
+    out: dict[str, NDArray[np.float32]] = {}
+    for name, y in data.windows.items():
+        moved = np.array(y, dtype=np.float32, copy=True)
+        for first, k, r in steps:
+            if not 0 < first < g.n_views:
+                raise InputError(f"a step at view {first}: the views are 0 to {g.n_views - 1}")
+            if abs(r) >= g.n_v:
+                raise InputError(f"a shift of {r} rows leaves nothing of {g.n_v}")
+            shifted = np.roll(y, -k, axis=0)
+            if r > 0:
+                shifted = np.concatenate([np.zeros_like(shifted[:, :, :r]), shifted[:, :, :-r]], axis=2)
+            elif r < 0:
+                shifted = np.concatenate([shifted[:, :, -r:], np.zeros_like(shifted[:, :, :-r])], axis=2)
+            moved[first:] = shifted[first:]
+        out[name] = moved
+    meta = dict(data.metadata)
+    meta["view_shift_steps"] = [list(st) for st in steps]
+    return ProjectionData(geometry=g, windows=out, metadata=meta)

@@ -245,7 +245,7 @@ def estimate(
                     progress=bar,
                 )
             except InputError as exc:
-                raise InputError(f"{label}: {exc}") from exc
+                raise InputError(f"{label} against {reference}: {exc}") from exc
             results.append((label, est))
             records.append(estimate_record(est, index=index, moving=label, extra=est.details()))
     ms = MotionSet(frames=records, reference=str(reference))

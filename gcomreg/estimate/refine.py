@@ -18,11 +18,11 @@ reference grid, the Jacobian of ``W`` in ``(ω, v)`` at zero is ``[(x − c) × 
 Field of view (docs/methods.md, "Truncation and the field of view"): only samples that both
 fields of view see enter the objective — a reference voxel ``x`` inside the reference's field
 of view whose moved position ``M·x`` lies inside the moving image's field of view and grid box,
-at least ``2σ`` (the presmoothing) from either edge, where the edge has changed the smoothed
+at least ``σ`` (the presmoothing) from either edge, where the edge has changed the smoothed
 values differently in the two images — and the sum of squares is divided by the sum of the
 samples' weights, as ITK's and elastix's mean-squares metrics divide by the number of valid
-samples. The samples are fixed for a round of iterations (taken with two voxels to spare, and
-taken again when the motion has moved them by more than one): a sample set that followed every
+samples. The samples are fixed for a round of iterations (taken with one voxel to spare, and
+taken again when the motion has moved them by more than half a voxel): a sample set that followed every
 trial motion would make the objective prefer motions that drop the samples whose residuals are
 large at the edge. Presmoothing is normalised inside each image's field of view
 (:func:`gcomreg.estimate.overlap.smooth_in_fov`): content cut off by the edge of a field of view
@@ -82,12 +82,14 @@ def default_levels(shape: tuple[int, ...]) -> tuple[int, ...]:
 
 #: Samples nearer the edge of a field of view than this many presmoothing sigmas are left out of
 #: a level's objective: the edge changes their smoothed values, differently in the two images.
-EDGE_MARGIN_SIGMAS = 2.0
+EDGE_MARGIN_SIGMAS = 1.0
 #: A level's samples are fixed for a round of iterations, taken this many voxels inside the
 #: overlap so that they stay in it while the motion moves them by less; a sample set that moved
 #: with every trial motion would make the objective prefer motions that drop samples with large
 #: residuals at the edge (a bias of 0.1° / 0.15 mm on a pair cut axially, truth the identity) ...
-SAMPLE_SAFETY_VOX = 2.0
+SAMPLE_SAFETY_VOX = 1.0
+#: (Wider margins leave fewer samples, whose trilinear kinks stop the iterations short: on a slab
+#: of 14 slices a margin of 2σ + 2 voxels ended 0.35 mm from the minimum, σ + 1 within 0.05 mm.)
 #: ... and rounds go on (at most this many) while a round moves the samples by more than half that.
 SAMPLE_ROUNDS = 4
 #: Smoothness matching at the finest level: a difference below this (σ, voxels) is left alone, one

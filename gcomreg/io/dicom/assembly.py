@@ -61,6 +61,7 @@ from gcomreg.errors import FileFormatError, InputError, MethodWarning
 from gcomreg.io.bidspet import decay_weighted_offset_s, format_clock
 from gcomreg.io.dicom.common import describe_series, dicom_errors, dicom_files, get_float, get_int, read_header
 from gcomreg.io.dicom.dicomtime import acquisition_time, content_time, series_time
+from gcomreg.io.dicom.fov import with_dicom_fov
 from gcomreg.io.dicom.pet import pet_metadata, radionuclide_half_life_s
 from gcomreg.io.dicom.reading import (
     SAME_POSITION_MM,
@@ -578,7 +579,7 @@ def read_dicom_dynamic(path: str | os.PathLike[str] | Sequence[str | os.PathLike
     if multi:
         volumes, mtiming = _multiframe_series(multi, source, modality=modality)
         meta = pet_metadata(h0, reference_s=mtiming.reference_s, source=source) if modality == "PT" else {}
-        return DicomDynamic(volumes, mtiming.times, meta, mtiming.reason, source)
+        return DicomDynamic(with_dicom_fov(volumes, h0), mtiming.times, meta, mtiming.reason, source)
     framing = frame_files(single, source, modality=modality)
     groups = [sorted((single[i] for i in fr), key=_instance_order) for fr in framing.frames]
     timing = (
@@ -597,7 +598,7 @@ def read_dicom_dynamic(path: str | os.PathLike[str] | Sequence[str | os.PathLike
             raise FileFormatError(f"{source}: frame {len(volumes)} does not make one volume ({len(stacked)})")
         volumes.append(stacked[0])
     meta = pet_metadata(h0, reference_s=timing.reference_s, source=source) if modality == "PT" else {}
-    return DicomDynamic(volumes, timing.times, meta, timing.reason, source)
+    return DicomDynamic(with_dicom_fov(volumes, h0), timing.times, meta, timing.reason, source)
 
 
 def read_dicom_series(path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]]) -> list[Volume]:

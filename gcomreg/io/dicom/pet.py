@@ -48,6 +48,7 @@ from gcomreg.io.bidspet import (
 )
 from gcomreg.io.dicom.common import Series, base_dataset, ds_str, get_float
 from gcomreg.io.dicom.dicomtime import dicom_date_time, epoch_to_da_tm, parse_dt, series_time
+from gcomreg.io.dicom.fov import fov_to_dicom
 from gcomreg.io.dicom.pixels import nm_common_modules, pixel_module, quantize_uint16, volume_planes
 from gcomreg.timing import FrameTimes
 from gcomreg.volume import Volume
@@ -286,6 +287,7 @@ def pet_datasets(
                 ds.NumberOfTimeSlices = n_vol
             if isinstance(diameter, int | float) and math.isfinite(diameter) and diameter > 0:
                 ds.ReconstructionDiameter = ds_str(float(diameter))
+            fov_to_dicom(ds, vol.fov)  # the frames' own field of view, where they have one
             # Image Plane
             position = planes.position_lps + k * planes.slice_spacing_mm * normal
             ds.ImagePositionPatient = [ds_str(v) for v in position]

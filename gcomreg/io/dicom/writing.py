@@ -33,6 +33,7 @@ from gcomreg.io.dicom.common import (
     new_series,
     save_dataset,
 )
+from gcomreg.io.dicom.fov import fov_to_dicom
 from gcomreg.io.dicom.pet import pet_datasets
 from gcomreg.io.dicom.pixels import (
     Quantized,
@@ -99,6 +100,7 @@ def nm_recon_dataset(
     # NM Reconstruction
     ds.SpacingBetweenSlices = ds_str(planes.slice_spacing_mm)
     ds.SliceThickness = ds_str(planes.slice_spacing_mm)
+    fov_to_dicom(ds, volume.fov)
     return ds
 
 
