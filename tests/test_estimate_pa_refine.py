@@ -141,7 +141,7 @@ def test_refine_reports_eq3_at_its_result_and_never_a_worse_objective(true_motio
         est = estimate_motion(ref, mov, method="gcom", refine=True)
     assert est.refine is not None
     assert est.refine.objective_end <= est.refine.objective_start
-    assert est.rmsd == est.refine.rmsd_end
+    assert est.rmsd == pytest.approx(est.refine.rmsd_end * est.intensity_scale)  # the refinement works on scaled images
 
 
 def test_refine_with_plain_rmsd_objective(true_motion, smooth_pair):
