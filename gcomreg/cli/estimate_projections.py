@@ -50,10 +50,13 @@ def motion_set(result: object, *, source: str) -> MotionSet:
                 "seconds_reference": r.seconds_reference,
                 "seconds_fit": r.seconds_fit,
                 "residual_mm": None if r.residual_mm != r.residual_mm else r.residual_mm,
+                "detector_binning": r.binning,
+                "merged_segments": list(r.merged),
                 "matrices": [m.matrix.tolist() for m in r.motions],
             }
             for r in result.rounds
         ],
+        "converged": result.converged,
         "seconds": result.seconds,
     }
     if det is not None:
