@@ -51,7 +51,7 @@ STEPS: tuple[tuple[str, list[tuple[int, int, int]]], ...] = (
     ("one step: 6° (2 views), 6.6 mm (2 rows) at view 60", [(60, 2, 2)]),
     ("one step: 3° (1 view), 10 mm (3 rows) at view 40", [(40, 1, 3)]),
     ("one step: 9° (3 views), 3.3 mm (1 row) at view 80", [(80, 3, 1)]),
-    ("one step: 9° (3 views), −6.6 mm (−2 rows) at view 50", [(50, 3, -2)]),
+    ("one step: 9° (3 views), -6.6 mm (-2 rows) at view 50", [(50, 3, -2)]),
     ("two steps: 3° / 3.3 mm at view 40, 9° / 6.6 mm at view 80", [(40, 1, 1), (80, 3, 2)]),
     ("no motion", []),
 )
@@ -108,10 +108,7 @@ def run() -> str:
         lines += [
             "### estimate-projections on step acquisitions (whole command)",
             "",
-            md_table(
-                ["case", "true steps (view)", "found", "segments' error (rot. / mean displ.)", "rounds' change (mm)", "time (s)"],
-                rows,
-            ),
+            md_table(["case", "true steps (view)", "found", "segments' error", "rounds' change (mm)", "time (s)"], rows),
             "",
         ]  # fmt: skip
         res: dict[str, dict[str, list[float]]] = {}

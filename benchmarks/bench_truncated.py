@@ -110,13 +110,15 @@ def _pair_files(d: Path, size: int, replicates: int) -> list[dict[str, Path]]:
         files: dict[str, Path] = {}
         for k in (1, 2):
             proj = d / f"r{r}_p{k}.nii.gz"
-            _gcomreg("simulate", "noise", d / f"nf{k}.nii.gz", "--counts-heart", COUNTS, "--seed", f"trunc-{size}-{r}-{k}",
-                     "-o", proj, "-q")  # fmt: skip
+            seed = f"trunc-{size}-{r}-{k}"
+            _gcomreg(
+                "simulate", "noise", d / f"nf{k}.nii.gz", "--counts-heart", COUNTS, "--seed", seed, "-o", proj, "-q"
+            )
             files[f"recon{k}"] = d / f"r{r}_recon{k}.nii.gz"
             _gcomreg("reconstruct", proj, "--mu", d / f"ph{k}" / "mu.nii.gz", "-o", files[f"recon{k}"], "-q")
         files["smooth1"] = d / f"r{r}_recon1_pf8.nii.gz"
-        _gcomreg("reconstruct", d / f"r{r}_p1.nii.gz", "--mu", d / "ph1" / "mu.nii.gz", "--postfilter", 8, "-o",
-                 files["smooth1"], "-q")  # fmt: skip
+        mu1 = d / "ph1" / "mu.nii.gz"
+        _gcomreg("reconstruct", d / f"r{r}_p1.nii.gz", "--mu", mu1, "--postfilter", 8, "-o", files["smooth1"], "-q")
         out.append(files)
     return out
 
@@ -190,12 +192,14 @@ def run() -> str:
                 e = np.asarray(res["elastix"]["disp"])
                 ours = np.asarray(res["refine"]["disp"])
                 pc = paired(ours, e)
+                per_pair = ", ".join(f"{a / max(b, 1e-12):.2f}" for a, b in zip(ours, e, strict=True))
+                t_ratio = np.median(res["refine"]["s"]) / np.median(res["elastix"]["s"])
                 notes.append(
                     f"refine against elastix (mean displacement error, paired): ratio of means "
-                    f"{ours.mean() / max(e.mean(), 1e-12):.2f}, per pair {', '.join(f'{a / max(b, 1e-12):.2f}' for a, b in zip(ours, e, strict=True))}; "
-                    f"refine lower in {pc.wins} of {pc.n} (Wilcoxon p = {pc.p_value:.2g}, the smallest possible {pc.min_p:.2g}); "
-                    f"time ratio refine / elastix (medians) {np.median(res['refine']['s']) / np.median(res['elastix']['s']):.2f}."
-                )  # fmt: skip
+                    f"{ours.mean() / max(e.mean(), 1e-12):.2f}, per pair {per_pair}; refine lower in {pc.wins} of "
+                    f"{pc.n} (Wilcoxon p = {pc.p_value:.2g}, the smallest possible {pc.min_p:.2g}); time ratio refine / "
+                    f"elastix (medians) {t_ratio:.2f}."
+                )
             for name in ("gcom", "pa"):
                 before = res.get(f"{name} (before)")
                 if before is not None:
