@@ -108,9 +108,9 @@ def run() -> str:
         lines += [
             "### estimate-projections on step acquisitions (whole command)",
             "",
-            md_table(["case", "true steps (view)", "found", "segments' error", "rounds' change (mm)", "time (s)"], rows),
+            md_table(["case", "true steps", "found", "segments' error", "rounds' change (mm)", "time (s)"], rows),
             "",
-        ]  # fmt: skip
+        ]
         res: dict[str, dict[str, list[float]]] = {}
         for k, r in MOVES:
             moved = view_shift_step(data, [(1, k, r)])  # every view but the first: the whole acquisition moved

@@ -197,7 +197,7 @@ def run() -> str:
                 notes.append(
                     f"refine against elastix (mean displacement error, paired): ratio of means "
                     f"{ours.mean() / max(e.mean(), 1e-12):.2f}, per pair {per_pair}; refine lower in {pc.wins} of "
-                    f"{pc.n} (Wilcoxon p = {pc.p_value:.2g}, the smallest possible {pc.min_p:.2g}); time ratio refine / "
+                    f"{pc.n} (Wilcoxon p = {pc.p_value:.2g}, smallest possible {pc.min_p:.2g}); time ratio refine / "
                     f"elastix (medians) {t_ratio:.2f}."
                 )
             for name in ("gcom", "pa"):
