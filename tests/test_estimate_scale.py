@@ -2,8 +2,8 @@
 
 Issue 25 ("Numerical range"): an image multiplied by 1e20 once gave a NaN translation under
 ``--refine``, and one of subnormal values (×1e-40) made GCOM's SVD fail. Both images are now
-divided by one common scale first (:func:`gcomreg.estimate.intensity_scale`), which leaves the
-motion unchanged; values float32 has already lost are refused.
+divided by the reference's scale first (:class:`gcomreg.estimate.prepared.PreparedReference`),
+which leaves the motion unchanged; values float32 has already lost are refused.
 """
 
 from __future__ import annotations
@@ -15,7 +15,8 @@ import pytest
 from phantoms_for_tests import blob_phantom
 
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.estimate import estimate_motion, intensity_scale
+from gcomreg.estimate import estimate_motion
+from gcomreg.estimate.prepared import PreparedReference
 from gcomreg.motion import RigidMotion, mean_displacement_mm
 
 MOTION = RigidMotion.from_euler((3.0, -2.0, 4.0), translation_mm=(4.0, -3.0, 2.0))
@@ -69,8 +70,22 @@ def test_refine_at_the_extremes_of_the_range(pair):
 def test_images_of_wildly_different_scale_and_non_finite_values_are_refused(pair):
     ref, mov = pair
     with pytest.raises(InputError, match="differ in scale"):
-        intensity_scale(ref.with_data(ref.data * np.float32(1e-20)), mov.with_data(mov.data * np.float32(1e20)))
+        PreparedReference(ref.with_data(ref.data * np.float32(1e-10))).moving(mov.with_data(mov.data * np.float32(1e10)))
     bad = ref.data.copy()
     bad[3, 3, 3] = np.inf
     with pytest.raises(InputError, match="NaN or infinite"):
-        intensity_scale(ref.with_data(bad), mov)
+        PreparedReference(ref.with_data(bad))
+
+
+def test_the_reference_side_is_kept_for_the_next_image_and_changes_nothing(pair):
+    from gcomreg.estimate.prepared import prepared
+
+    ref, mov = pair
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", MethodWarning)
+        first = estimate_motion(ref, mov, method="gcom", refine=True, sigmas_vox=(0.0, 1.0))
+        again = estimate_motion(ref, mov, method="gcom", refine=True, sigmas_vox=(0.0, 1.0))
+        fresh = estimate_motion(ref.with_data(ref.data.copy()), mov, method="gcom", refine=True, sigmas_vox=(0.0, 1.0))
+    assert prepared(ref) is prepared(ref)
+    assert np.array_equal(first.motion.matrix, again.motion.matrix)
+    assert np.array_equal(first.motion.matrix, fresh.motion.matrix)

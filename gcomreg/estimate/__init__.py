@@ -23,6 +23,7 @@ from gcomreg.errors import InputError, MethodWarning
 from gcomreg.estimate.common import check_pair, nonnegative_weights, warn
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, GcomResult, RmsdScorer, estimate_gcom, point_set_spread
 from gcomreg.estimate.overlap import EDGE_WARN_FRACTION, edge_fraction
+from gcomreg.estimate.prepared import prepared
 from gcomreg.estimate.principal_axes import PaResult, estimate_principal_axes
 from gcomreg.estimate.refine import RefineResult, refine_motion, refine_presmoothing
 from gcomreg.metrics import relative_rmsd
@@ -30,7 +31,7 @@ from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
 from gcomreg.progress import Progress
 from gcomreg.volume import Volume, center_of_mass_mm, grid_points_mm
 
-__all__ = ["METHODS", "Estimate", "EstimationKeywords", "estimate_motion", "intensity_scale"]
+__all__ = ["METHODS", "Estimate", "EstimationKeywords", "estimate_motion"]
 
 METHODS = ("gcom", "pa")
 
@@ -68,7 +69,8 @@ class Estimate:
     pa: PaResult | None = None
     refine: RefineResult | None = None
     warnings: tuple[str, ...] = field(default=())
-    #: The images were divided by this before estimating (:func:`intensity_scale`); ``rmsd`` and
+    #: The images were divided by this before estimating (the reference's largest value,
+    #: :class:`gcomreg.estimate.prepared.PreparedReference`); ``rmsd`` and
     #: ``rmsd_unmoved`` are in the images' own units, the methods' internals (``gcom``, ``refine``)
     #: in units of the divided images, which :meth:`details` multiplies back.
     intensity_scale: float = 1.0
@@ -120,47 +122,6 @@ class Estimate:
         return d
 
 
-#: The smallest largest-value an image may have (float32's smallest normal number, times 2**24 so
-#: that its values keep a float32's precision), and the largest ratio of the two images' scales.
-SMALLEST_SCALE = float(np.finfo(np.float32).tiny) * 2.0**24
-LARGEST_SCALE_RATIO = 1e30
-
-
-def intensity_scale(reference: Volume, moving: Volume) -> float:
-    """The factor both images are divided by before estimating: the larger of their largest
-    absolute values, so that every estimator works with values of order 1 whatever the unit
-    (counts, Bq/mL, MBq/mL, SUV; no square of a value overflows or underflows float32).
-
-    The motion is invariant to one common scale of both images (RMSD, centres of mass and moments
-    all are), so nothing changes but the range. Refused (:class:`InputError`), naming the image:
-    non-finite values, an image whose largest value is subnormal (below ``SMALLEST_SCALE``: its
-    values have already lost precision), and two images whose scales differ by more than
-    ``LARGEST_SCALE_RATIO`` (the smaller would underflow when divided).
-    """
-    peaks = []
-    for vol, name in ((reference, "reference"), (moving, "moving")):
-        d = vol.data
-        if not np.all(np.isfinite(d)):
-            raise InputError(f"the {name} image holds NaN or infinite values")
-        peak = float(np.max(np.abs(d))) if d.size else 0.0
-        if 0.0 < peak < SMALLEST_SCALE:
-            raise InputError(
-                f"the {name} image's values are too small to compute with (largest |value| {peak:.3g}, below "
-                f"{SMALLEST_SCALE:.3g}: float32 has lost their precision); rescale the image, e.g. to counts or Bq/mL"
-            )
-        peaks.append(peak)
-    top = max(peaks)
-    if top <= 0:
-        return 1.0
-    low = min(p for p in peaks if p > 0) if any(p > 0 for p in peaks) else top
-    if top / low > LARGEST_SCALE_RATIO:
-        raise InputError(
-            f"the reference and moving images differ in scale by {top / low:.3g} (largest values {peaks[0]:.3g} and "
-            f"{peaks[1]:.3g}): not two images of one kind; rescale one of them"
-        )
-    return top
-
-
 def estimate_motion(
     reference: Volume,
     moving: Volume,
@@ -185,9 +146,13 @@ def estimate_motion(
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     t0 = time.perf_counter()
-    scale = intensity_scale(reference, moving)
-    reference = reference.with_data(reference.data * np.float32(1.0 / scale))
-    moving = moving.with_data(moving.data * np.float32(1.0 / scale))
+    # Both images divided by the reference's scale (gcomreg.estimate.prepared): every estimator
+    # works with values of order 1 whatever the unit, and the reference's own work is kept for
+    # the next image estimated against it.
+    prep = prepared(reference)
+    scale = prep.scale
+    reference = prep.volume
+    moving = prep.moving(moving)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always", MethodWarning)
         check_pair(reference, moving)
@@ -204,10 +169,11 @@ def estimate_motion(
                 keep_smoothed=keep,
                 threads=threads,
                 progress=progress,
+                cache=prep,
             )
             motion = gres.motion
         else:
-            pres = estimate_principal_axes(reference, moving, threads=threads)
+            pres = estimate_principal_axes(reference, moving, threads=threads, cache=prep)
             motion = pres.motion
         ref_w = nonnegative_weights(reference.data, name="reference")
         center = center_of_mass_mm(reference.with_data(ref_w), what="reference image")
@@ -223,9 +189,10 @@ def estimate_motion(
                 presmoothed=gres.smoothed if gres is not None else None,
                 threads=threads,
                 progress=progress,
+                cache=prep,
             )
             motion = rres.motion
-        scorer = RmsdScorer(reference, moving, interp=interp, threads=threads)
+        scorer = RmsdScorer(reference, moving, interp=interp, threads=threads, cache=prep)
         if rres is not None:
             rmsd_final = rres.rmsd_end
         elif gres is not None:

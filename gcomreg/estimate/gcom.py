@@ -45,6 +45,7 @@ from gcomreg.estimate.common import (
     warn,
 )
 from gcomreg.estimate.overlap import FovSmoother, overlap_mask, support_weights, truncated_mass_fraction
+from gcomreg.estimate.prepared import PreparedReference
 from gcomreg.motion import RigidMotion, fit_rigid
 from gcomreg.parallel import default_threads, thread_map
 from gcomreg.progress import Progress, progress_or_noop
@@ -247,17 +248,32 @@ class RmsdScorer:
     voxels whose moved position stays on the moving grid.
     """
 
-    def __init__(self, reference: Volume, moving: Volume, *, interp: str = "linear", threads: int | None = None):
+    def __init__(
+        self,
+        reference: Volume,
+        moving: Volume,
+        *,
+        interp: str = "linear",
+        threads: int | None = None,
+        cache: PreparedReference | None = None,
+    ):
         self.reference = reference
         self.moving = moving
         self.interp = interp
         self.threads = default_threads() if threads is None else threads
-        self._ref_sub: dict[int, NDArray[np.float32]] = {}
+        self._cache = cache
 
     def _ref(self, stride: int) -> NDArray[np.float32]:
-        if stride not in self._ref_sub:
+        def make() -> NDArray[np.float32]:
             r = self.reference.data
-            self._ref_sub[stride] = np.ascontiguousarray(r[::stride, ::stride, ::stride])
+            return np.ascontiguousarray(r[::stride, ::stride, ::stride])
+
+        if self._cache is not None and self._cache.volume is self.reference:
+            return self._cache.get(("sub-lattice", stride), make)
+        if not hasattr(self, "_ref_sub"):
+            self._ref_sub: dict[int, NDArray[np.float32]] = {}
+        if stride not in self._ref_sub:
+            self._ref_sub[stride] = make()
         return self._ref_sub[stride]
 
     def vmap(self, motion: RigidMotion) -> VoxelMap:
@@ -313,6 +329,7 @@ def estimate_gcom(
     keep_smoothed: tuple[float, ...] = (),
     threads: int | None = None,
     progress: Progress | None = None,
+    cache: PreparedReference | None = None,
 ) -> GcomResult:
     """The GCOM motion estimate of ``moving`` relative to ``reference`` (paper sec. II.A).
 
@@ -321,7 +338,9 @@ def estimate_gcom(
     used to move the moving image when scoring (trilinear by default). ``exhaustive`` scores
     every candidate on the full grid (the plain search; slow, for checking). ``keep_smoothed``
     lists presmoothing sigmas whose smoothed images the result keeps (``smoothed``), so a
-    refinement that presmooths with them need not smooth again.
+    refinement that presmooths with them need not smooth again. ``cache`` (the reference's
+    :class:`~gcomreg.estimate.prepared.PreparedReference`, whose ``volume`` is ``reference``) keeps
+    the reference's points and smoothed images for the next image estimated against it.
     """
     if n_powers < 3:
         raise InputError(f"at least three powers are needed to fix a rotation, got {n_powers}")
@@ -356,6 +375,13 @@ def estimate_gcom(
                 done[which] = fraction
                 prog(stage, 0.5 * (done[0] + done[1]))
 
+            if which == 0 and weights is None and cache is not None and cache.volume is reference:
+                return cache.get(
+                    ("gcom points", sig, n_powers, tuple(keep)),
+                    lambda: _point_table(
+                        vols[0], raw[0], sigmas=sig, n_powers=n_powers, threads=inner, progress=report, keep=keep
+                    ),
+                )
             return _point_table(
                 vols[which],
                 raw[which],
@@ -376,7 +402,7 @@ def estimate_gcom(
             "all generalized centre-of-mass points coincide (a binary or constant object), so "
             "GCOM cannot fix a rotation; use --method pa"
         )
-    scorer = RmsdScorer(reference, moving, interp=interp, threads=n_threads)
+    scorer = RmsdScorer(reference, moving, interp=interp, threads=n_threads, cache=cache)
     strides = [1] if exhaustive else scoring_strides(reference.shape)
     table, finalists = _search(pref, pmov, scorer, points=points, strides=strides, progress=prog)
     best = min(finalists, key=lambda c: c.rmsd)

@@ -27,6 +27,7 @@ from numpy.typing import NDArray
 from gcomreg.errors import InputError
 from gcomreg.estimate.common import nonnegative_weights, warn, weighted_moments
 from gcomreg.estimate.overlap import support_weights, truncated_mass_fraction
+from gcomreg.estimate.prepared import PreparedReference
 from gcomreg.fixedpoint import iterate_motion
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import default_threads
@@ -116,10 +117,16 @@ def _from_axes(ar: Axes, am: Axes) -> RigidMotion:
     return RigidMotion.from_rotation(rot, center_mm=ar.center_mm, translation_mm=am.center_mm - ar.center_mm)
 
 
-def estimate_principal_axes(reference: Volume, moving: Volume, *, threads: int | None = None) -> PaResult:
+def estimate_principal_axes(
+    reference: Volume, moving: Volume, *, threads: int | None = None, cache: PreparedReference | None = None
+) -> PaResult:
     """Motion of ``moving`` relative to ``reference`` by principal axes (paper eqs. 4–6), on the
-    common support of the two fields of view (module docstring)."""
-    ar = principal_axes(reference, threads=threads)
+    common support of the two fields of view (module docstring). ``cache``: the reference's
+    :class:`~gcomreg.estimate.prepared.PreparedReference` keeps its whole-image axes."""
+    if cache is not None and cache.volume is reference:
+        ar = cache.get(("principal axes",), lambda: principal_axes(reference, threads=threads))
+    else:
+        ar = principal_axes(reference, threads=threads)
     am = principal_axes(moving, threads=threads)
     for ax, name in ((ar, "reference"), (am, "moving")):
         if ax.min_relative_gap < DEGENERACY_RTOL:

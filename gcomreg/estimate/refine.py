@@ -48,6 +48,7 @@ from numpy.typing import NDArray
 from gcomreg.estimate.common import nonnegative_weights
 from gcomreg.estimate.gcom import RmsdScorer
 from gcomreg.estimate.overlap import FovSmoother, overlap_mask, overlap_weights, relative_blur_vox
+from gcomreg.estimate.prepared import PreparedReference
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import default_threads, slabs, thread_map
 from gcomreg.progress import Progress, progress_or_noop
@@ -337,6 +338,7 @@ def refine_motion(
     match_blur: bool = True,
     threads: int | None = None,
     progress: Progress | None = None,
+    cache: PreparedReference | None = None,
 ) -> RefineResult:
     """Refine ``start`` (reference point → moving point, world mm) by minimising the RMSD.
 
@@ -364,16 +366,25 @@ def refine_motion(
     top = float(np.hypot(max(level_sigma.values()), BLUR_MAX_VOX if match_blur else 0.0))
     smoothers: dict[str, FovSmoother] = {}
 
+    shared = cache if cache is not None and cache.volume is reference else None
+
     def smoother(which: str) -> FovSmoother:
         if which not in smoothers:
             raw, vol = sources[which]
-            smoothers[which] = FovSmoother(raw, vol, max_sigma_vox=top, threads=n_threads)
+
+            def make() -> FovSmoother:
+                return FovSmoother(raw, vol, max_sigma_vox=top, threads=n_threads)
+
+            smoothers[which] = shared.get(("refine smoother", top), make) if which == "ref" and shared else make()
         return smoothers[which]
 
     def smoothed_at(which: str, sigma: float) -> NDArray[np.float32]:
         key = (which, round(float(sigma), 6))
         if key not in smoothed:
-            smoothed[key] = smoother(which).smooth(key[1])
+            if which == "ref" and shared is not None:
+                smoothed[key] = shared.get(("refine smoothed", key[1]), lambda: smoother("ref").smooth(key[1]))
+            else:
+                smoothed[key] = smoother(which).smooth(key[1])
         return smoothed[key]
 
     def build(factor: int, sigma: float, *, extra_ref: float = 0.0, extra_mov: float = 0.0) -> _Level:
@@ -415,7 +426,7 @@ def refine_motion(
                 best = (c, -x if side == "ref" else x, lv)
         return best[2], best[1]
 
-    scorer = RmsdScorer(reference, moving, interp=interp, threads=n_threads)
+    scorer = RmsdScorer(reference, moving, interp=interp, threads=n_threads, cache=cache)
     if rmsd_start is None:
         rmsd_start = scorer.score(start)
     motion = start
