@@ -29,6 +29,19 @@ def load_frames(paths: tuple[Path, ...]) -> tuple[list[FrameRef], list[Volume]]:
     return labels, frames
 
 
+def _with_fov(
+    fov: tuple[Path, Path] | None, grid: Volume | None, frames: list[Volume]
+) -> tuple[Volume | None, list[Volume]]:
+    """``--fov REF_MASK[,MOV_MASK]``: REF_MASK on the sum's grid (the first frame without
+    --reference), MOV_MASK on the frames."""
+    if fov is None:
+        return grid, frames
+    if grid is not None:
+        return options.fov_masks(fov, grid, frames)
+    first, rest = options.fov_masks(fov, frames[0], frames[1:])
+    return None, [first, *rest]
+
+
 @click.command(name="sum", short_help="Sum frames after moving them back with their motion.")
 @click.argument("frames", nargs=-1, required=True, type=options.PATH)
 @options.path_option(
@@ -121,12 +134,7 @@ def sum_command(
     check_output(output, image_format=image_out.image_format, overwrite=image_out.overwrite)
     labels, vols = load_frames(frames)
     grid = read_volume(reference) if reference is not None else None
-    if fov is not None:  # REF_MASK: the sum's grid (the first frame's without --reference); MOV_MASK: the frames
-        if grid is not None:
-            grid, vols = options.fov_masks(fov, grid, vols)
-        else:
-            first, rest = options.fov_masks(fov, vols[0], vols[1:])
-            vols = [first, *rest]
+    grid, vols = _with_fov(fov, grid, vols)
     motions = None
     if not no_compensation:
         assert motion_file is not None
@@ -203,13 +211,7 @@ def _sum_series(
                     f"{motion_file}: its frame times differ from those of {path} (a motion file of another series?)"
                 )
     grid = read_volume(reference) if reference is not None else None
-    volumes = list(series.volumes)
-    if fov is not None:  # REF_MASK: the sum's grid (the first frame's without --reference); MOV_MASK: the frames
-        if grid is not None:
-            grid, volumes = options.fov_masks(fov, grid, volumes)
-        else:
-            first, rest = options.fov_masks(fov, volumes[0], volumes[1:])
-            volumes = [first, *rest]
+    grid, volumes = _with_fov(fov, grid, list(series.volumes))
     res = correct_series(
         volumes,
         motions,
