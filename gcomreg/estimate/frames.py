@@ -51,6 +51,7 @@ from scipy import ndimage as ndi
 
 from gcomreg.blas import single_threaded_blas
 from gcomreg.compat import Unpack
+from gcomreg.compensate import move_back
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.estimate import Estimate, EstimationKeywords, estimate_motion
 from gcomreg.fov import grid_box_contains, grid_coordinates_mm
@@ -58,7 +59,7 @@ from gcomreg.geometry import fwhm_to_sigma
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import default_threads, thread_map
 from gcomreg.progress import Progress, progress_or_noop
-from gcomreg.resample import resample, resample_onto, voxel_map
+from gcomreg.resample import resample, voxel_map
 from gcomreg.timing import FrameTimes
 from gcomreg.volume import Volume, check_same_grid
 
@@ -384,12 +385,15 @@ def estimate_frames(
             anchor = frames[ref_frame]
             others = [k for k in late if k != ref_frame]
             pass1 = thread_map(lambda k: one(anchor, k), others, threads=n_threads)
+            # the duration-weighted mean of the aligned late frames; where a frame's field of view
+            # does not cover a voxel after its move, the frames that do stand in for it
             acc = np.asarray(anchor.data, np.float64) * float(times.duration_s[ref_frame])
+            cover = np.full(anchor.shape, float(times.duration_s[ref_frame]))
             for k, est in zip(others, pass1, strict=True):
-                acc += resample_onto(frames[k], anchor, motion=est.motion, interp="linear", threads=1) * float(
-                    times.duration_s[k]
-                )
-            ref_img = anchor.with_data(acc / float(sum(times.duration_s[k] for k in late)))
+                moved, covered = move_back(frames[k], anchor, est.motion, interp="linear", threads=1)
+                acc += moved * float(times.duration_s[k])
+                cover += covered * float(times.duration_s[k])
+            ref_img = anchor.with_data(np.divide(acc, cover, out=np.zeros_like(acc), where=cover > 0))
             policy = "late-mean"
         else:
             raise InputError(
