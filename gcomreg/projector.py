@@ -74,6 +74,8 @@ from gcomreg.errors import InputError, MethodWarning
 from gcomreg.geometry import AcquisitionGeometry, Collimator
 from gcomreg.parallel import default_threads, thread_map
 from gcomreg.resample import VoxelMap, interpolation_matrix
+from gcomreg.sparse_products import CsrArrays, add_product, add_transposed_product
+from gcomreg.system_cache import array_digest, system_cache
 
 __all__ = [
     "DEFAULT_KERNEL_TRUNCATE",
@@ -165,39 +167,95 @@ def _snap(x: float) -> float:
     return x
 
 
+#: Detector bins per block of the banded collimator products (docs/reconstruction.md, "Speed").
+BLUR_BLOCK_BINS = 32
+#: Floats of one chunk of depth planes, processed together while they stay in the CPU cache.
+CHUNK_FLOATS = 1 << 16
+
+
 @dataclass(frozen=True)
-class _View:
-    """One view's geometric operators: the rotation (planes ``c0 ≤ c < c1``) and its transpose."""
+class _Rotation:
+    """One view's rotation into the detector frame (planes ``c0 ≤ c < c1``, those any voxel reaches).
+
+    ``matrix``: CSR ``((c1 − c0)·n_u, n_u²)``, image rows ``i·n_u + j`` → rotated rows
+    ``(c − c0)·n_u + a``. Its transpose is read from the same arrays (no copy).
+    """
 
     c0: int
     c1: int
-    rot: sp.csr_matrix  # ((c1 − c0)·n_u, n_u²): image rows (i·n_u + j) → rotated rows (c·n_u + a)
-    rot_t: sp.csr_matrix  # its transpose, stored as CSR for a fast product
-    radius_mm: float
+    matrix: CsrArrays
+
+
+def _build_rotation(n_u: int, angle_deg: float) -> _Rotation:
+    n = n_u
+    n_c = len(depth_planes_mm(n, 1.0))
+    th = np.deg2rad(angle_deg)
+    s, co = _snap(float(np.sin(th))), _snap(float(np.cos(th)))
+    h = (n - 1) / 2.0
+    hc = (n_c - 1) / 2.0
+    # Rotated sample (c, a) sits at p = u_a·u(θ) + t_c·d(θ); in image voxel indices:
+    # i = (a − h)·cos θ + (c − hc)·sin θ + h,  j = −(a − h)·sin θ + (c − hc)·cos θ + h.
+    mat = np.array([[s, co, 0.0], [co, -s, 0.0], [0.0, 0.0, 0.0]])
+    off = np.array([h - hc * s - h * co, h - hc * co + h * s, 0.0])
+    full = interpolation_matrix(
+        input_shape=(n, n, 1),
+        output_shape=(n_c, n, 1),
+        vmap=VoxelMap(mat, off),
+        interp="linear",
+    )
+    used = np.flatnonzero(np.diff(full.indptr).reshape(n_c, n).any(axis=1))
+    c0, c1 = (int(used[0]), int(used[-1]) + 1) if len(used) else (0, 1)
+    rot = sp.csr_matrix(full[c0 * n : c1 * n], dtype=np.float32)
+    rot.sort_indices()
+    return _Rotation(c0=c0, c1=c1, matrix=CsrArrays(rot))
 
 
 @dataclass(frozen=True)
 class _Blur:
-    """Collimator kernels of one radius: ``kv[c]`` (n_v × n_v), ``ku_cat`` = [K_0 … K_{n_c−1}]."""
+    """Collimator kernels of one radius, as banded blocks.
 
-    kv: NDArray[np.float32]  # (n_c, n_v, n_v), each exactly symmetric
-    ku_cat: NDArray[np.float32]  # (n_u, n_c·n_u): ku_cat[a, c·n_u + a'] = K_c[a, a']
+    ``t[c, i, j] = w_c[i − reach − j]`` (``(n_c, block + 2·reach, block)``): rows ``lo … hi`` of
+    it are the columns ``j0 … j0 + block`` of plane ``c``'s symmetric Toeplitz matrix ``K_c``
+    restricted to the rows within ``reach`` of the block (every other entry of those columns is
+    0). ``r[c]``: plane ``c``'s kernel radius in bins (at most ``reach``).
+    """
+
+    t: NDArray[np.float32]
+    r: NDArray[np.int64]
+    reach: int
+    block: int
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.t.nbytes + self.r.nbytes)
 
 
-def _toeplitz_stack(sigmas_bins: NDArray[np.float64], n: int, truncate: float) -> NDArray[np.float32]:
-    """``(len(sigmas), n, n)`` symmetric banded matrices ``K[c, a, a'] = w_c[|a − a'|]``."""
-    w = np.zeros((len(sigmas_bins), n), dtype=np.float64)
-    for c, s in enumerate(sigmas_bins):
-        k = collimator_kernel(float(s), truncate=truncate)
-        r = (len(k) - 1) // 2
-        m = min(r, n - 1)
-        w[c, : m + 1] = k[r : r + m + 1]
-    idx = np.abs(np.arange(n)[:, None] - np.arange(n)[None, :])
-    return np.ascontiguousarray(w[:, idx], dtype=np.float32)
+def _build_blur(
+    n_u: int, n_v: int, bin_mm: float, radius_mm: float, collimator: Collimator, truncate: float, *, block: int
+) -> _Blur:
+    depth = depth_planes_mm(n_u, bin_mm)
+    sig = collimator.sigma_mm(radius_mm - depth) / bin_mm
+    kernels = [collimator_kernel(float(s), truncate=truncate) for s in sig]
+    n_max = max(n_u, n_v)
+    radii = np.array([min((len(k) - 1) // 2, n_max - 1) for k in kernels], dtype=np.int64)
+    reach = int(radii.max())
+    offset = np.arange(block + 2 * reach)[:, None] - reach - np.arange(block)[None, :]  # i − reach − j
+    t = np.zeros((len(kernels), block + 2 * reach, block), dtype=np.float64)
+    for c, k in enumerate(kernels):
+        rk, m = (len(k) - 1) // 2, int(radii[c])
+        inside = np.abs(offset) <= m
+        t[c][inside] = k[rk + offset[inside]]
+    return _Blur(t=np.ascontiguousarray(t, dtype=np.float32), r=radii, reach=reach, block=block)
+
+
+def _blocks(n: int, block: int) -> list[tuple[int, int]]:
+    return [(a, min(n, a + block)) for a in range(0, n, block)]
 
 
 class _Operators:
-    """The μ-independent part of a projector: rotations per view and collimator kernels."""
+    """The μ-independent part of a projector: the views' rotations, the collimator kernels and
+    the chunks of depth planes each view is processed in. Rotations and kernels come from
+    :data:`gcomreg.system_cache.system_cache` (built on a miss)."""
 
     def __init__(
         self,
@@ -213,45 +271,129 @@ class _Operators:
         self.truncate = kernel_truncate_sigma
         self.depth_mm = depth_planes_mm(g.n_u, g.bin_mm)
         self.n_c = len(self.depth_mm)
-        self.views: list[_View] = thread_map(self._build_view, range(g.n_views), threads=threads)
+        self.plane = g.n_u * g.n_v
+        self.chunk_planes = max(1, CHUNK_FLOATS // self.plane)
+        self.block = min(BLUR_BLOCK_BINS, max(g.n_u, g.n_v))
+        self.views: list[_Rotation] = thread_map(self._rotation, list(g.angles_deg), threads=threads)
         self.blur: dict[float, _Blur] = {}
         if resolution_model:
             radii = sorted(set(g.radius_mm))
-            for r, b in zip(radii, thread_map(self._build_blur, radii, threads=threads), strict=True):
+            for r, b in zip(radii, thread_map(self._kernels, radii, threads=threads), strict=True):
                 self.blur[r] = b
+        self.u_blocks = _blocks(g.n_u, self.block)
+        self.v_blocks = _blocks(g.n_v, self.block)
+        # per view: (p0, p1, reach) for each chunk of planes p0 ≤ c < p1
+        self.chunks: list[list[tuple[int, int, int]]] = []
+        for view, op in enumerate(self.views):
+            b = self.blur.get(g.radius_mm[view])
+            parts = []
+            for p0 in range(op.c0, op.c1, self.chunk_planes):
+                p1 = min(op.c1, p0 + self.chunk_planes)
+                parts.append((p0, p1, int(b.r[p0:p1].max()) if b is not None else 0))
+            self.chunks.append(parts)
 
-    def _build_view(self, view: int) -> _View:
-        g = self.geometry
-        n = g.n_u
-        th = np.deg2rad(g.angles_deg[view])
-        s, co = _snap(float(np.sin(th))), _snap(float(np.cos(th)))
-        h = (n - 1) / 2.0
-        hc = (self.n_c - 1) / 2.0
-        # Rotated sample (c, a) sits at p = u_a·u(θ) + t_c·d(θ); in image voxel indices:
-        # i = (a − h)·cos θ + (c − hc)·sin θ + h,  j = −(a − h)·sin θ + (c − hc)·cos θ + h.
-        mat = np.array([[s, co, 0.0], [co, -s, 0.0], [0.0, 0.0, 0.0]])
-        off = np.array([h - hc * s - h * co, h - hc * co + h * s, 0.0])
-        full = interpolation_matrix(
-            input_shape=(n, n, 1),
-            output_shape=(self.n_c, n, 1),
-            vmap=VoxelMap(mat, off),
-            interp="linear",
+    def _rotation(self, angle_deg: float) -> _Rotation:
+        n_u = self.geometry.n_u
+        return system_cache.get_or_build(
+            ("rotation", n_u, float(angle_deg)),
+            lambda: _build_rotation(n_u, angle_deg),
+            nbytes=lambda r: r.matrix.nbytes,
         )
-        used = np.flatnonzero(np.diff(full.indptr).reshape(self.n_c, n).any(axis=1))
-        c0, c1 = (int(used[0]), int(used[-1]) + 1) if len(used) else (0, 1)
-        rot = sp.csr_matrix(full[c0 * n : c1 * n], dtype=np.float32)
-        rot.sort_indices()
-        rot_t = sp.csr_matrix(rot.T, dtype=np.float32)
-        rot_t.sort_indices()
-        return _View(c0=c0, c1=c1, rot=rot, rot_t=rot_t, radius_mm=float(g.radius_mm[view]))
 
-    def _build_blur(self, radius_mm: float) -> _Blur:
+    def _kernels(self, radius_mm: float) -> _Blur:
         g = self.geometry
-        sig = g.collimator.sigma_mm(radius_mm - self.depth_mm) / g.bin_mm
-        kv = _toeplitz_stack(sig, g.n_v, self.truncate)
-        ku = kv if g.n_u == g.n_v else _toeplitz_stack(sig, g.n_u, self.truncate)
-        ku_cat = np.ascontiguousarray(ku.transpose(1, 0, 2).reshape(g.n_u, self.n_c * g.n_u))
-        return _Blur(kv=kv, ku_cat=ku_cat)
+        c = g.collimator
+        key = ("blur", g.n_u, g.n_v, g.bin_mm, float(radius_mm), c.fwhm_at_face_mm, c.fwhm_slope, self.truncate, self.block)
+        return system_cache.get_or_build(
+            key,
+            lambda: _build_blur(g.n_u, g.n_v, g.bin_mm, radius_mm, c, self.truncate, block=self.block),
+            nbytes=lambda b: b.nbytes,
+        )
+
+    def buffers(self) -> _Buffers:
+        return _Buffers(self.chunk_planes * self.plane, self.chunk_planes * self.block * self.geometry.n_v)
+
+    # ------------------------------------------------------------------ collimator, one chunk
+    def blur_chunk(
+        self, q: NDArray[np.float32], view: int, chunk: tuple[int, int, int], out: NDArray[np.float32], work: _Buffers
+    ) -> None:
+        """``out += Σ_c K_c q_c K_c`` over the chunk's planes (``q``: ``(p1 − p0, n_u, n_v)``): the
+        blur in v and u of each depth plane and the sum over depth (``out`` ``(n_u, n_v)``)."""
+        g = self.geometry
+        p0, p1, r = chunk
+        if not self.resolution_model:
+            out += q.sum(axis=0)
+            return
+        b = self.blur[g.radius_mm[view]]
+        t = b.t[p0:p1]
+        big = b.reach
+        v = work.v[: q.size].reshape(q.shape)
+        for j0, j1 in self.v_blocks:  # v blur: v[c, :, J] = q[c, :, band] K_c[band, J]
+            lo, hi = max(0, j0 - r), min(g.n_v, j1 + r)
+            np.matmul(q[:, :, lo:hi], t[:, lo - j0 + big : hi - j0 + big, : j1 - j0], out=v[:, :, j0:j1])
+        for a0, a1 in self.u_blocks:  # u blur and depth sum: out[A] += Σ_c K_c[A, band] v[c, band, :]
+            lo, hi = max(0, a0 - r), min(g.n_u, a1 + r)
+            z = work.z[: (p1 - p0) * (a1 - a0) * g.n_v].reshape(p1 - p0, a1 - a0, g.n_v)
+            np.matmul(t[:, lo - a0 + big : hi - a0 + big, : a1 - a0].transpose(0, 2, 1), v[:, lo:hi, :], out=z)
+            out[a0:a1] += z.sum(axis=0)
+
+    def blur_chunk_adjoint(
+        self, y: NDArray[np.float32], view: int, chunk: tuple[int, int, int], out: NDArray[np.float32], work: _Buffers
+    ) -> None:
+        """``out[c] = K_c y K_c`` for the chunk's planes (``out`` ``(p1 − p0, n_u, n_v)``): the exact
+        transpose of :meth:`blur_chunk` (every ``K_c`` is symmetric)."""
+        g = self.geometry
+        p0, p1, r = chunk
+        if not self.resolution_model:
+            out[...] = y
+            return
+        b = self.blur[g.radius_mm[view]]
+        t = b.t[p0:p1]
+        big = b.reach
+        v = work.v[: out.size].reshape(out.shape)
+        for a0, a1 in self.u_blocks:  # u: v[c, A, :] = K_c[A, band] y[band, :]
+            lo, hi = max(0, a0 - r), min(g.n_u, a1 + r)
+            np.matmul(t[:, lo - a0 + big : hi - a0 + big, : a1 - a0].transpose(0, 2, 1), y[lo:hi, :], out=v[:, a0:a1, :])
+        for j0, j1 in self.v_blocks:  # v: out[c, :, J] = v[c, :, band] K_c[band, J]
+            lo, hi = max(0, j0 - r), min(g.n_v, j1 + r)
+            np.matmul(v[:, :, lo:hi], t[:, lo - j0 + big : hi - j0 + big, : j1 - j0], out=out[:, :, j0:j1])
+
+
+class _Buffers:
+    """One worker thread's scratch arrays for the chunks of a view (reused view after view)."""
+
+    def __init__(self, chunk_floats: int, z_floats: int) -> None:
+        self.q = np.empty(chunk_floats, dtype=np.float32)
+        self.tmp = np.empty(chunk_floats, dtype=np.float32)
+        self.v = np.empty(chunk_floats, dtype=np.float32)
+        self.z = np.empty(z_floats, dtype=np.float32)
+
+
+def _attenuation_factors(rot: _Rotation, mu_rows: NDArray[np.float32], *, n_u: int, n_v: int, bin_mm: float) -> NDArray[np.float32]:
+    """``((c1 − c0)·n_u, n_v)`` factors ``exp(−∫μ)`` from each rotated voxel to the detector.
+
+    The optical depth of plane ``c`` is ``bin_mm·(μ_c/2 + Σ_{c' > c} μ_c')`` (μ in cm⁻¹ → mm⁻¹),
+    summed plane by plane from the detector side in float32: the same additions, in the same
+    order, as a cumulative sum over the reversed planes, without its strided passes.
+    """
+    nc = rot.c1 - rot.c0
+    tau = np.zeros((nc * n_u, n_v), dtype=np.float32)
+    add_product(rot.matrix, mu_rows, tau, rows=(0, nc * n_u))
+    tau3 = tau.reshape(nc, n_u, n_v)
+    tau3 *= np.float32(bin_mm / 10.0)
+    att = np.empty_like(tau3)
+    run = np.zeros((n_u, n_v), dtype=np.float32)
+    half = np.empty((n_u, n_v), dtype=np.float32)
+    for c in range(nc - 1, -1, -1):
+        if c == nc - 1:
+            run[...] = tau3[c]
+        else:
+            run += tau3[c]  # Σ_{c' ≥ c}
+        np.multiply(np.float32(0.5), tau3[c], out=half)
+        np.subtract(run, half, out=att[c])
+        np.negative(att[c], out=att[c])
+        np.exp(att[c], out=att[c])
+    return att.reshape(nc * n_u, n_v)
 
 
 class SpectProjector:
@@ -272,9 +414,14 @@ class SpectProjector:
     threads:
         Worker threads over views (default :func:`gcomreg.parallel.default_threads`).
 
-    Memory: the rotations take about ``16·n_c·n_u`` bytes per view, the attenuation factors
-    ``4·n_c·n_u·n_v`` bytes per view, the collimator kernels ``8·n_c·n_u²`` bytes per distinct
-    radius (``n_c ≈ 1.41·n_u``): about 0.7 GB for the factors at 128³ with 60 views.
+    Set-up is shared: the rotations, kernels and attenuation factors come from the process's
+    system-model cache (:mod:`gcomreg.system_cache`), so a second projector of the same geometry
+    (and μ-map) is made in milliseconds.
+
+    Memory: the rotations take about ``8·n_c·n_u`` bytes per view, the attenuation factors
+    ``4·n_c·n_u·n_v`` bytes per view (``n_c ≈ 1.41·n_u``): about 0.7 GB for the factors at 128³
+    with 60 views; the kernels ``4·n_c·(b + 2r)·b`` bytes per distinct radius (blocks of
+    ``b = 32`` bins, ``r`` the widest kernel's radius in bins).
     """
 
     def __init__(
@@ -298,7 +445,8 @@ class SpectProjector:
             threads=self.threads,
         )
         self._mu: NDArray[np.float32] | None = None
-        self._att: list[NDArray[np.float32] | None] = [None] * geometry.n_views
+        self._att: dict[float, NDArray[np.float32]] = {}
+        self._att_key: tuple[object, ...] | None = None
         self._set_mu(mu_map_cm)
 
     # ------------------------------------------------------------------ properties
@@ -353,29 +501,33 @@ class SpectProjector:
     def with_mu_map(self, mu_map_cm: ArrayLike | None) -> SpectProjector:
         """A projector with another μ-map that shares this one's rotations and kernels."""
         new = copy.copy(self)
-        new._att = [None] * self.n_views
         new._set_mu(mu_map_cm)
         return new
 
     def _set_mu(self, mu_map_cm: ArrayLike | None) -> None:
         grid = f"the projections' image grid is {self.image_shape} (n_u, n_u, n_v)"
         self._mu = None if mu_map_cm is None else checked_mu_rows(mu_map_cm, image_shape=self.image_shape, grid=grid)
+        self._att = {}
+        self._att_key = None
+        if self._mu is not None:
+            # The factors of each view angle, shared by every projector of this grid and μ-map.
+            g = self.geometry
+            key = ("attenuation", g.n_u, g.n_v, g.bin_mm, array_digest(self._mu))
+            self._att_key = key
+            self._att = system_cache.put(key, self._att, nbytes=0)
 
     def _attenuation(self, view: int) -> NDArray[np.float32] | None:
-        """``(c1 − c0, n_u, n_v)`` factors ``exp(−∫μ)`` from each rotated voxel to the detector."""
+        """``((c1 − c0)·n_u, n_v)`` factors ``exp(−∫μ)`` from each rotated voxel to the detector."""
         if self._mu is None:
             return None
-        att = self._att[view]
+        g = self.geometry
+        angle = g.angles_deg[view]
+        att = self._att.get(angle)
         if att is None:
-            op = self._ops.views[view]
-            g = self.geometry
-            # μ in cm⁻¹ → mm⁻¹, times the plane spacing: optical depth of each rotated voxel.
-            tau = (op.rot @ self._mu).reshape(op.c1 - op.c0, g.n_u, g.n_v)
-            tau *= np.float32(g.bin_mm / 10.0)
-            tail = np.cumsum(tau[::-1], axis=0, dtype=np.float32)[::-1]  # Σ_{c' ≥ c}
-            tail -= np.float32(0.5) * tau
-            att = np.ascontiguousarray(np.exp(-tail), dtype=np.float32)
-            self._att[view] = att
+            att = _attenuation_factors(self._ops.views[view], self._mu, n_u=g.n_u, n_v=g.n_v, bin_mm=g.bin_mm)
+            if self._att.setdefault(angle, att) is att and self._att_key is not None:
+                system_cache.grow(self._att_key, att.nbytes)
+            att = self._att[angle]
         return att
 
     def precompute(self, *, views: Sequence[int] | NDArray[np.integer] | None = None) -> None:
@@ -421,50 +573,10 @@ class SpectProjector:
         y = self._check_projections(projections, len(idx))
         return _back_terms(y, [(self, None)], idx)[0].reshape(self.image_shape)
 
-    # per-view pieces: H_θ = S_θ · A_θ · R_θ (S: collimator blur and depth sum, A: attenuation)
-    def _rotate(self, x2: NDArray[np.float32], view: int) -> NDArray[np.float32]:
-        """``A_θ R_θ x``: the rotated, attenuated image ``(nc·n_u, n_v)`` (a new array)."""
-        op = self._ops.views[view]
-        p: NDArray[np.float32] = op.rot @ x2
-        att = self._attenuation(view)
-        if att is not None:
-            p *= att.reshape(p.shape)
-        return p
-
-    def _rotate_t(self, q: NDArray[np.float32], view: int, weight: float | None) -> NDArray[np.float32]:
-        """``R_θᵀ A_θ (w·q)`` for ``q`` of shape ``(nc·n_u, n_v)`` (``q`` is not modified)."""
-        op = self._ops.views[view]
-        att = self._attenuation(view)
-        if att is not None:
-            q = q * att.reshape(q.shape)
-            if weight is not None:
-                q *= np.float32(weight)
-        elif weight is not None:
-            q = q * np.float32(weight)
-        return op.rot_t @ q
-
-    def _spread(self, x: NDArray[np.float32], view: int, *, adjoint: bool = False) -> NDArray[np.float32]:
-        """``S_θ p``: collimator blur of each depth plane and sum over depth, ``(nc·n_u, n_v)`` →
-        ``(n_u, n_v)``; with ``adjoint``, ``S_θᵀ y`` → ``(nc·n_u, n_v)``, its exact transpose."""
-        ops = self._ops
-        op = ops.views[view]
-        g = ops.geometry
-        nc = op.c1 - op.c0
-        if not ops.resolution_model:
-            if adjoint:
-                return np.broadcast_to(x, (nc, g.n_u, g.n_v)).reshape(nc * g.n_u, g.n_v)
-            return x.reshape(nc, g.n_u, g.n_v).sum(axis=0)
-        b = ops.blur[op.radius_mm]
-        ku = b.ku_cat[:, op.c0 * g.n_u : op.c1 * g.n_u]
-        if adjoint:
-            q = ku.T @ x
-            p = np.matmul(q.reshape(nc, g.n_u, g.n_v), b.kv[op.c0 : op.c1])  # K_c is symmetric
-            return p.reshape(nc * g.n_u, g.n_v)
-        q = np.matmul(x.reshape(nc, g.n_u, g.n_v), b.kv[op.c0 : op.c1])  # v blur per plane
-        return ku @ q.reshape(nc * g.n_u, g.n_v)  # u blur and sum over depth
-
 
 # ---------------------------------------------------------------------- several μ-maps at once
+# per view: H_θ = S_θ · A_θ · R_θ (R: rotation, A: attenuation, S: collimator blur and depth sum),
+# applied chunk of depth planes by chunk so that the intermediate planes stay in the CPU cache.
 _FwdTerm = tuple[SpectProjector, NDArray[np.float32], NDArray[np.float32] | None]
 _BackTerm = tuple[SpectProjector, NDArray[np.float32] | None]
 
@@ -474,31 +586,56 @@ def _groups(n: int, threads: int) -> list[list[int]]:
     return [list(range(w, n, t)) for w in range(t)]
 
 
+def _forward_view(
+    ops: _Operators,
+    view: int,
+    terms: list[tuple[NDArray[np.float32] | None, NDArray[np.float32], float | None]],
+    out: NDArray[np.float32],
+    work: _Buffers,
+) -> None:
+    """``out = S_θ Σ_s w_s A_θ(μ_s) R_θ x_s`` for one view (``terms``: (factors, image rows, w))."""
+    g = ops.geometry
+    rot = ops.views[view]
+    out[...] = 0.0
+    for chunk in ops.chunks[view]:
+        p0, p1, _ = chunk
+        rows = ((p0 - rot.c0) * g.n_u, (p1 - rot.c0) * g.n_u)
+        size = (rows[1] - rows[0]) * g.n_v
+        q = work.q[:size].reshape(rows[1] - rows[0], g.n_v)
+        for s, (att, x2, w) in enumerate(terms):
+            p = q if s == 0 else work.tmp[:size].reshape(q.shape)
+            p.fill(0.0)
+            add_product(rot.matrix, x2, p, rows=rows)
+            if att is not None:
+                p *= att[rows[0] : rows[1]]
+            if w is not None and w != 1.0:
+                p *= np.float32(w)
+            if s > 0:
+                q += p
+        ops.blur_chunk(q.reshape(p1 - p0, g.n_u, g.n_v), view, chunk, out, work)
+
+
 def _forward_terms(terms: list[_FwdTerm], idx: NDArray[np.int64]) -> NDArray[np.float32]:
     """``Σ_s w_s[view] S_θ A_θ(μ_s) R_θ x_s``: one collimator blur per view for all terms."""
     base = terms[0][0]
-    g = base.geometry
+    ops = base._ops
+    g = ops.geometry
     out = np.empty((len(idx), g.n_u, g.n_v), dtype=np.float32)
 
     def work(positions: list[int]) -> None:
+        buffers = ops.buffers()
         for pos in positions:
             view = int(idx[pos])
-            acc: NDArray[np.float32] | None = None
+            active = []
             for proj, x2, w in terms:
                 wv = None if w is None else float(w[pos])
                 if wv == 0.0:
                     continue
-                p = proj._rotate(x2, view)
-                if wv is not None and wv != 1.0:
-                    p *= np.float32(wv)
-                if acc is None:
-                    acc = p
-                else:
-                    acc += p
-            if acc is None:
+                active.append((proj._attenuation(view), x2, wv))
+            if not active:
                 out[pos] = 0.0
             else:
-                out[pos] = base._spread(acc, view)
+                _forward_view(ops, view, active, out[pos], buffers)
 
     with single_threaded_blas():
         thread_map(work, _groups(len(idx), base.threads), threads=base.threads)
@@ -508,20 +645,40 @@ def _forward_terms(terms: list[_FwdTerm], idx: NDArray[np.int64]) -> NDArray[np.
 def _back_terms(y: NDArray[np.float32], terms: list[_BackTerm], idx: NDArray[np.int64]) -> list[NDArray[np.float32]]:
     """``[Σ_θ w_s[θ] R_θᵀ A_θ(μ_s) S_θᵀ y_θ for each term s]``, as ``(n_u², n_v)`` arrays."""
     base = terms[0][0]
-    g = base.geometry
+    ops = base._ops
+    g = ops.geometry
 
     def work(positions: list[int]) -> list[NDArray[np.float32]]:
         accs = [np.zeros((g.n_u * g.n_u, g.n_v), dtype=np.float32) for _ in terms]
+        buffers = ops.buffers()
         for pos in positions:
             view = int(idx[pos])
             ws = [None if w is None else float(w[pos]) for _, w in terms]
             if all(wv == 0.0 for wv in ws):
                 continue
-            q = base._spread(y[pos], view, adjoint=True)
-            for (proj, _), wv, acc in zip(terms, ws, accs, strict=True):
-                if wv == 0.0:
-                    continue
-                acc += proj._rotate_t(q, view, None if wv == 1.0 else wv)
+            atts = [None if wv == 0.0 else proj._attenuation(view) for (proj, _), wv in zip(terms, ws, strict=True)]
+            yv = np.ascontiguousarray(y[pos])
+            rot = ops.views[view]
+            for chunk in ops.chunks[view]:
+                p0, p1, _ = chunk
+                rows = ((p0 - rot.c0) * g.n_u, (p1 - rot.c0) * g.n_u)
+                size = (rows[1] - rows[0]) * g.n_v
+                q3 = buffers.q[:size].reshape(p1 - p0, g.n_u, g.n_v)
+                ops.blur_chunk_adjoint(yv, view, chunk, q3, buffers)
+                q2 = q3.reshape(rows[1] - rows[0], g.n_v)
+                for wv, att, acc in zip(ws, atts, accs, strict=True):
+                    if wv == 0.0:
+                        continue
+                    p = q2
+                    if att is not None:
+                        p = buffers.tmp[:size].reshape(q2.shape)
+                        np.multiply(q2, att[rows[0] : rows[1]], out=p)
+                        if wv is not None and wv != 1.0:
+                            p *= np.float32(wv)
+                    elif wv is not None and wv != 1.0:
+                        p = buffers.tmp[:size].reshape(q2.shape)
+                        np.multiply(q2, np.float32(wv), out=p)
+                    add_transposed_product(rot.matrix, p, acc, rows=rows)
         return accs
 
     with single_threaded_blas():

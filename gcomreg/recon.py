@@ -70,6 +70,8 @@ from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.projector import DEFAULT_KERNEL_TRUNCATE, SpectProjector, back_mixture, forward_mixture
 from gcomreg.resample import GAUSSIAN_SIGMA_VOX, interpolation_matrix, move_image, voxel_map
 from gcomreg.schedule import MotionSchedule
+from gcomreg.sparse_products import CsrArrays, add_product
+from gcomreg.system_cache import system_cache
 
 __all__ = [
     "DEW_K_DEFAULT",
@@ -326,26 +328,72 @@ def postfilter(image: ArrayLike, *, fwhm_mm: float, voxel_mm: float) -> NDArray[
 
 # ---------------------------------------------------------------------- motion
 class _RowBlocks:
-    """A CSR matrix split into row blocks that are multiplied on worker threads.
+    """A CSR matrix whose row blocks are multiplied on worker threads (``out = A @ x``).
 
-    scipy.sparse releases the GIL in its matrix-vector product, so the blocks run in
-    parallel (1.6x faster on two cores for a 64³ Gaussian interpolation matrix, measured once
-    when this was written; not in a benchmark).
+    scipy's sparse loops release the GIL, so the blocks run in parallel; each block adds into
+    its own slice of the result (:func:`gcomreg.sparse_products.add_product`, no temporaries).
     """
 
-    def __init__(self, matrix: sp.csr_matrix, *, parts: int) -> None:
+    def __init__(self, matrix: CsrArrays, *, parts: int) -> None:
+        self.matrix = matrix
         self.shape = matrix.shape
         self.slices = list(slabs(int(matrix.shape[0]), parts))
-        self.blocks = [sp.csr_matrix(matrix[s]) for s in self.slices]
 
     def matvec(self, x: NDArray[np.float32], *, threads: int) -> NDArray[np.float32]:
-        out = np.empty(self.shape[0], dtype=np.float32)
+        out = np.zeros(self.shape[0], dtype=np.float32)
 
         def work(k: int) -> None:
-            out[self.slices[k]] = self.blocks[k] @ x
+            s = self.slices[k]
+            add_product(self.matrix, x, out[s], rows=(s.start, s.stop))
 
-        thread_map(work, range(len(self.blocks)), threads=threads)
+        thread_map(work, range(len(self.slices)), threads=threads)
         return out
+
+
+@dataclass(frozen=True)
+class _StateMatrices:
+    """One motion state's interpolation matrix ``W`` (moved image = ``W x``) and ``Wᵀ``, as CSR."""
+
+    move: CsrArrays
+    move_t: CsrArrays
+
+    @property
+    def nbytes(self) -> int:
+        return self.move.nbytes + self.move_t.nbytes
+
+
+def _state_matrices(
+    shape: tuple[int, int, int],
+    affine: NDArray[np.float64],
+    motion: RigidMotion,
+    *,
+    interp: str,
+    gaussian_sigma_vox: float,
+) -> _StateMatrices:
+    """``W`` and ``Wᵀ`` of ``motion`` on the grid, from the system-model cache (built on a miss:
+    the key is the grid, the affine, the motion's matrix and the kernel, all exact)."""
+
+    def build() -> _StateMatrices:
+        # Moving content by M: the moved image at y is the reference image at M⁻¹·y.
+        vmap = voxel_map(reference_affine=affine, moving_affine=affine, motion=motion.inverse())
+        w = interpolation_matrix(
+            input_shape=shape,
+            output_shape=shape,
+            vmap=vmap,
+            interp=interp,
+            gaussian_sigma_vox=gaussian_sigma_vox,
+        )
+        return _StateMatrices(CsrArrays(w), CsrArrays(sp.csr_matrix(w.T)))
+
+    key = (
+        "motion",
+        tuple(int(n) for n in shape),
+        tuple(float(v) for v in np.asarray(affine, dtype=np.float64).ravel()),
+        tuple(float(v) for v in np.asarray(motion.matrix, dtype=np.float64).ravel()),
+        interp,
+        float(gaussian_sigma_vox) if interp == "gaussian" else None,
+    )
+    return system_cache.get_or_build(key, build, nbytes=lambda m: m.nbytes)
 
 
 class MotionModelledSystem:
@@ -390,21 +438,13 @@ class MotionModelledSystem:
                 self._projectors.append(projector)
                 projector.precompute(views=used)
                 continue
-            # Moving content by M: the moved image at y is the reference image at M⁻¹·y.
-            vmap = voxel_map(reference_affine=affine, moving_affine=affine, motion=motion.inverse())
-            w = interpolation_matrix(
-                input_shape=shape,
-                output_shape=shape,
-                vmap=vmap,
-                interp=interp,
-                gaussian_sigma_vox=gaussian_sigma_vox,
-            )
-            self._moves.append(_RowBlocks(w, parts=threads))
-            self._moves_t.append(_RowBlocks(sp.csr_matrix(w.T), parts=threads))
+            mats = _state_matrices(shape, affine, motion, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox)
+            self._moves.append(_RowBlocks(mats.move, parts=threads))
+            self._moves_t.append(_RowBlocks(mats.move_t, parts=threads))
             if mu is None:
                 self._projectors.append(projector)
             else:
-                mu_s = (w @ np.ravel(mu)).reshape(shape)
+                mu_s = self._moves[-1].matvec(np.ravel(mu), threads=threads).reshape(shape)  # type: ignore[union-attr]
                 p_s = projector.with_mu_map(mu_s)
                 p_s.precompute(views=used)
                 self._projectors.append(p_s)
