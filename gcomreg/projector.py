@@ -285,11 +285,11 @@ class _Operators:
         # per view: (p0, p1, reach) for each chunk of planes p0 ≤ c < p1
         self.chunks: list[list[tuple[int, int, int]]] = []
         for view, op in enumerate(self.views):
-            b = self.blur.get(g.radius_mm[view])
+            radii_c = self.blur[g.radius_mm[view]].r if resolution_model else None
             parts = []
             for p0 in range(op.c0, op.c1, self.chunk_planes):
                 p1 = min(op.c1, p0 + self.chunk_planes)
-                parts.append((p0, p1, int(b.r[p0:p1].max()) if b is not None else 0))
+                parts.append((p0, p1, int(radii_c[p0:p1].max()) if radii_c is not None else 0))
             self.chunks.append(parts)
 
     def _rotation(self, angle_deg: float) -> _Rotation:
@@ -303,7 +303,17 @@ class _Operators:
     def _kernels(self, radius_mm: float) -> _Blur:
         g = self.geometry
         c = g.collimator
-        key = ("blur", g.n_u, g.n_v, g.bin_mm, float(radius_mm), c.fwhm_at_face_mm, c.fwhm_slope, self.truncate, self.block)
+        key = (
+            "blur",
+            g.n_u,
+            g.n_v,
+            g.bin_mm,
+            float(radius_mm),
+            c.fwhm_at_face_mm,
+            c.fwhm_slope,
+            self.truncate,
+            self.block,
+        )
         return system_cache.get_or_build(
             key,
             lambda: _build_blur(g.n_u, g.n_v, g.bin_mm, radius_mm, c, self.truncate, block=self.block),
@@ -353,7 +363,9 @@ class _Operators:
         v = work.v[: out.size].reshape(out.shape)
         for a0, a1 in self.u_blocks:  # u: v[c, A, :] = K_c[A, band] y[band, :]
             lo, hi = max(0, a0 - r), min(g.n_u, a1 + r)
-            np.matmul(t[:, lo - a0 + big : hi - a0 + big, : a1 - a0].transpose(0, 2, 1), y[lo:hi, :], out=v[:, a0:a1, :])
+            np.matmul(
+                t[:, lo - a0 + big : hi - a0 + big, : a1 - a0].transpose(0, 2, 1), y[lo:hi, :], out=v[:, a0:a1, :]
+            )
         for j0, j1 in self.v_blocks:  # v: out[c, :, J] = v[c, :, band] K_c[band, J]
             lo, hi = max(0, j0 - r), min(g.n_v, j1 + r)
             np.matmul(v[:, :, lo:hi], t[:, lo - j0 + big : hi - j0 + big, : j1 - j0], out=out[:, :, j0:j1])
@@ -369,7 +381,9 @@ class _Buffers:
         self.z = np.empty(z_floats, dtype=np.float32)
 
 
-def _attenuation_factors(rot: _Rotation, mu_rows: NDArray[np.float32], *, n_u: int, n_v: int, bin_mm: float) -> NDArray[np.float32]:
+def _attenuation_factors(
+    rot: _Rotation, mu_rows: NDArray[np.float32], *, n_u: int, n_v: int, bin_mm: float
+) -> NDArray[np.float32]:
     """``((c1 − c0)·n_u, n_v)`` factors ``exp(−∫μ)`` from each rotated voxel to the detector.
 
     The optical depth of plane ``c`` is ``bin_mm·(μ_c/2 + Σ_{c' > c} μ_c')`` (μ in cm⁻¹ → mm⁻¹),
@@ -665,18 +679,19 @@ def _back_terms(y: NDArray[np.float32], terms: list[_BackTerm], idx: NDArray[np.
                 size = (rows[1] - rows[0]) * g.n_v
                 q3 = buffers.q[:size].reshape(p1 - p0, g.n_u, g.n_v)
                 ops.blur_chunk_adjoint(yv, view, chunk, q3, buffers)
-                q2 = q3.reshape(rows[1] - rows[0], g.n_v)
+                q2: NDArray[np.float32] = q3.reshape(rows[1] - rows[0], g.n_v)
+                tmp: NDArray[np.float32] = buffers.tmp[:size].reshape(q2.shape)
                 for wv, att, acc in zip(ws, atts, accs, strict=True):
                     if wv == 0.0:
                         continue
-                    p = q2
+                    p: NDArray[np.float32] = q2
                     if att is not None:
-                        p = buffers.tmp[:size].reshape(q2.shape)
+                        p = tmp
                         np.multiply(q2, att[rows[0] : rows[1]], out=p)
                         if wv is not None and wv != 1.0:
                             p *= np.float32(wv)
                     elif wv is not None and wv != 1.0:
-                        p = buffers.tmp[:size].reshape(q2.shape)
+                        p = tmp
                         np.multiply(q2, np.float32(wv), out=p)
                     add_transposed_product(rot.matrix, p, acc, rows=rows)
         return accs

@@ -72,7 +72,7 @@ def budget_bytes() -> int:
 def array_digest(a: NDArray[Any]) -> tuple[str, tuple[int, ...], str]:
     """``(dtype, shape, BLAKE2b-128 hex digest of the C-ordered bytes)``: a content key for ``a``."""
     c = np.ascontiguousarray(a)
-    h = hashlib.blake2b(memoryview(c).cast("B"), digest_size=16)
+    h = hashlib.blake2b(c.view(np.uint8).reshape(-1).data, digest_size=16)
     return (c.dtype.str, tuple(int(n) for n in c.shape), h.hexdigest())
 
 
@@ -130,7 +130,7 @@ class SystemCache:
         """
         hit = self.get(key)
         if hit is not None:
-            return hit  # type: ignore[no-any-return]
+            return hit
         value = build()
         return self.put(key, value, nbytes=nbytes(value))
 
@@ -143,7 +143,7 @@ class SystemCache:
             if old is not None:
                 self._entries.move_to_end(key)
                 self._hits += 1
-                return old.value  # type: ignore[no-any-return]
+                return old.value
             self._misses += 1
             cap = self.budget
             if nbytes > cap:

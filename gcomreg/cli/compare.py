@@ -17,23 +17,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
-import numpy as np
-from rich.table import Table
 
 from gcomreg.cli import options
 from gcomreg.cli.console import out_console
 from gcomreg.errors import FileFormatError, InputError
-from gcomreg.io.frames import FrameRef
-from gcomreg.io.images import read_series, read_volume
-from gcomreg.io.motionfile import MotionSet, match_motions, read_motion_file
-from gcomreg.io.tables import save_figure, write_table
-from gcomreg.metrics import motion_error, relative_rmsd, rmsd
-from gcomreg.motion import RigidMotion
-from gcomreg.report.tables import ResultTable
-from gcomreg.volume import Volume, check_same_grid, grid_points_mm
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from gcomreg.io.motionfile import MotionSet
+    from gcomreg.motion import RigidMotion
+    from gcomreg.report.tables import ResultTable
+    from gcomreg.volume import Volume
 
 
 @dataclass(frozen=True)
@@ -63,6 +61,10 @@ def table_outputs(f: Any) -> Any:
 
 def emit(table: ResultTable, tables: TableOutput, *, display: ResultTable | None = None) -> None:
     """Write ``table`` to the requested files and print it (or the compact ``display`` version)."""
+    from rich.table import Table
+
+    from gcomreg.io.tables import write_table
+
     for path, fmt in ((tables.md_path, "md"), (tables.csv_path, "csv"), (tables.json_path, "json")):
         if path is not None:
             write_table(path, table, fmt=fmt)
@@ -82,6 +84,9 @@ def emit(table: ResultTable, tables: TableOutput, *, display: ResultTable | None
 
 def labelled_frames(paths: tuple[Path, ...]) -> list[tuple[str, Volume]]:
     """Every frame of every input with its label for tables: file name, ``#k`` for a 4-D file's frames."""
+    from gcomreg.io.frames import FrameRef
+    from gcomreg.io.images import read_series
+
     out = []
     for p in paths:
         series = read_series(p)
@@ -110,6 +115,13 @@ def compare_images(
     """RMSD (paper eq. 3) of each IMAGE against REFERENCE, and the relative RMSD (RMSD divided by
     the reference's mean voxel value). With a truth image as REFERENCE this is the paper's RMSE
     (Table III)."""
+    import numpy as np
+
+    from gcomreg.io.images import read_volume
+    from gcomreg.metrics import relative_rmsd, rmsd
+    from gcomreg.report.tables import ResultTable
+    from gcomreg.volume import check_same_grid
+
     ref = read_volume(reference)
     sel = None
     if mask is not None:
@@ -144,6 +156,9 @@ def _pair_frames(
 ) -> list[tuple[int, str, RigidMotion, RigidMotion, str]]:
     """Each estimated frame with its true motion: the truth file's frame for the image the
     estimate names, by the rule of :func:`gcomreg.io.motionfile.match_motions` (by name, else in order)."""
+    from gcomreg.io.frames import FrameRef
+    from gcomreg.io.motionfile import match_motions
+
     labels = [FrameRef.parse(f.moving) if f.moving else None for f in est.frames]
     try:
         true = match_motions(labels, truth, motion_file=truth_path)
@@ -179,6 +194,14 @@ def compare_motion(
     """Per-axis translations (mm and cm, about the object's centre of mass) and Euler rotations
     (deg) of ESTIMATE and the truth, the angle of the rotation between them, the translation error
     and the mean displacement error over the object's voxels."""
+    import numpy as np
+
+    from gcomreg.io.images import read_volume
+    from gcomreg.io.motionfile import read_motion_file
+    from gcomreg.metrics import motion_error
+    from gcomreg.report.tables import ResultTable
+    from gcomreg.volume import grid_points_mm
+
     est = read_motion_file(estimate)
     tru = read_motion_file(truth)
     obj_path = object_image
@@ -282,6 +305,9 @@ def _check_lv_options(path: Path | None, label: str | None) -> None:
 
 def _lv_mask(path: Path | None, label: str | None, like: Volume) -> np.ndarray | None:
     """The myocardium mask of ``--lv-mask`` (image > 0, or the ``--lv-label`` of a label image)."""
+    from gcomreg.io.images import read_volume
+    from gcomreg.volume import check_same_grid
+
     if path is None:
         return None
     if label is not None:
@@ -404,6 +430,7 @@ def compare_slices(
     short-axis, vertical and horizontal long-axis views in the orientation of the AHA/ASNC
     guidelines (docs/compare.md). Orientation letters on every panel, one colour bar, and a line
     saying how the panels are scaled."""
+    from gcomreg.io.tables import save_figure
     from gcomreg.report.figures import cardiac_figure, slices_figure
 
     if at_heart and at_mm is not None:
@@ -469,9 +496,11 @@ def compare_polar(
     dpi: int,
 ) -> None:
     """Bull's-eye maps of the LV, maximum-count sampling, apex at the centre (paper Fig. 5)."""
+    from gcomreg.io.tables import save_figure, write_table
     from gcomreg.report.cardiac import find_lv_geometry, find_lv_region
     from gcomreg.report.figures import polar_figure
     from gcomreg.report.polar import SEGMENT_NAMES, find_lv, polar_map
+    from gcomreg.report.tables import ResultTable
 
     _check_lv_options(lv_mask, lv_label)
     frames = labelled_frames(images)

@@ -1,4 +1,8 @@
-"""Terminal output shared by the subcommands: rich consoles, progress bars, warnings."""
+"""Terminal output shared by the subcommands: rich consoles, progress bars, warnings.
+
+rich is imported when a console or a bar is made, not with this module: ``gcomreg --help`` and
+``gcomreg CMD --help`` never draw with it (tests/test_startup.py).
+"""
 
 from __future__ import annotations
 
@@ -8,16 +12,21 @@ import threading
 import time
 import warnings
 from collections.abc import Iterator
-
-from rich.console import Console
-from rich.progress import BarColumn, Progress, TaskID, TextColumn, TimeElapsedColumn
+from typing import TYPE_CHECKING
 
 from gcomreg.errors import MethodWarning
+
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.progress import Progress, TaskID
+
 
 __all__ = ["err_console", "out_console", "progress_bar", "route_warnings"]
 
 
 def _console(*, stderr: bool) -> Console:
+    from rich.console import Console
+
     stream = sys.stderr if stderr else sys.stdout
     tty = bool(getattr(stream, "isatty", lambda: False)())
     # Files and pipes get wide lines instead of tables squeezed into 80 columns.
@@ -91,6 +100,8 @@ def progress_bar(*, enabled: bool = True, delay_s: float = 0.5) -> Iterator[_Bar
     """Yield a progress callback; the bar appears only if the work lasts more than ``delay_s``
     and stderr is a terminal (nothing is drawn in pipelines, logs or CI)."""
     show = enabled and sys.stderr.isatty()
+    if show:
+        from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
     prog = (
         Progress(
             TextColumn("{task.description:<14}"),

@@ -10,21 +10,6 @@ from gcomreg.cli import options
 from gcomreg.cli.console import err_console
 from gcomreg.errors import InputError
 from gcomreg.io.atomic import output_transaction
-from gcomreg.io.dicom import (
-    motions_from_registration,
-    read_dicom_registration,
-    registration_from_motions,
-    write_dicom_registration,
-)
-from gcomreg.io.images import (
-    check_output,
-    data_kind,
-    read_projection_file,
-    read_series,
-    write_image,
-    write_projection_file,
-)
-from gcomreg.io.motionfile import read_motion_file, write_motion_file
 
 
 @click.command(short_help="Convert images, projections and motions between NIfTI/JSON, DICOM and Interfile.")
@@ -88,6 +73,22 @@ def convert(
       gcomreg convert proj.nii.gz proj.dcm && gcomreg convert proj.dcm proj2.nii.gz
       gcomreg convert motion.json registration.dcm
     """
+    from gcomreg.io.dicom import (
+        motions_from_registration,
+        read_dicom_registration,
+        registration_from_motions,
+        write_dicom_registration,
+    )
+    from gcomreg.io.images import (
+        check_output,
+        data_kind,
+        read_projection_file,
+        read_series,
+        write_image,
+        write_projection_file,
+    )
+    from gcomreg.io.motionfile import read_motion_file, write_motion_file
+
     kind = data_kind(input_path)
     check_output(output, image_format=image_out.image_format, overwrite=image_out.overwrite)
     with output_transaction():  # projections: the data file and its sidecar, both or neither

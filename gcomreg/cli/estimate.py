@@ -3,23 +3,21 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
-from rich.table import Table
 
 from gcomreg.cli import options
 from gcomreg.cli.console import err_console, out_console, progress_bar
-from gcomreg.cli.records import estimate_record
 from gcomreg.errors import InputError
-from gcomreg.estimate import Estimate, estimate_motion
 from gcomreg.io.atomic import check_writable
-from gcomreg.io.elastix import write_elastix_transform
-from gcomreg.io.frames import FrameRef
-from gcomreg.io.images import read_series, read_volume
-from gcomreg.io.itk import write_itk_transform
-from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
-from gcomreg.motion import RigidMotion
-from gcomreg.volume import Volume
+
+if TYPE_CHECKING:
+    from rich.table import Table
+
+    from gcomreg.estimate import Estimate
+    from gcomreg.io.motionfile import MotionRecord
+    from gcomreg.volume import Volume
 
 
 def itk_paths(path: Path, n: int) -> list[Path]:
@@ -32,6 +30,10 @@ def itk_paths(path: Path, n: int) -> list[Path]:
 def _table(estimates: list[tuple[str, Estimate]]) -> Table:
     """One row per moving image; rotations (Euler, deg) and translations (mm) about the
     reference centre of mass."""
+    from rich.table import Table
+
+    from gcomreg.io.frames import FrameRef
+
     t = Table(
         title="Estimated motion (moving relative to reference)",
         title_justify="left",
@@ -109,6 +111,15 @@ def estimate(
         && transformix -in mov.nii.gz -tp tp.txt -out landed/
       gcomreg estimate gates.nii.gz -o - --method pa --quiet | jq '.frames[].translation_mm'
     """
+    from gcomreg.cli.records import estimate_record
+    from gcomreg.estimate import estimate_motion
+    from gcomreg.io.elastix import write_elastix_transform
+    from gcomreg.io.frames import FrameRef
+    from gcomreg.io.images import read_series, read_volume
+    from gcomreg.io.itk import write_itk_transform
+    from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
+    from gcomreg.motion import RigidMotion
+
     pairs: list[tuple[str, int, Volume]] = []
     records: list[MotionRecord] = []
     if moving:

@@ -8,23 +8,24 @@ laid out; optionally the schedule with the estimated states).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
-import numpy as np
 
 from gcomreg.cli import options
 from gcomreg.cli.console import out_console, progress_bar
-from gcomreg.cli.records import state_records
 from gcomreg.errors import InputError
-from gcomreg.io.images import read_mu_map, read_projection_file, read_volume
-from gcomreg.io.motionfile import MotionSet, write_motion_file
-from gcomreg.io.projections import read_schedule, write_schedule
-from gcomreg.volume import Volume, check_same_grid
+
+if TYPE_CHECKING:
+    from gcomreg.io.motionfile import MotionSet
 
 
 def motion_set(result: object, *, source: str) -> MotionSet:
     """The motion file of a :class:`~gcomreg.projmotion.ProjectionMotionResult`."""
+    import numpy as np
+
+    from gcomreg.cli.records import state_records
+    from gcomreg.io.motionfile import MotionSet
     from gcomreg.projmotion import ProjectionMotionResult
 
     assert isinstance(result, ProjectionMotionResult)
@@ -130,7 +131,13 @@ def estimate_projections(
       gcomreg estimate-projections step.nii.gz --mu mu.nii.gz --schedule step_schedule.json -o m.json
       gcomreg recon-mc step.nii.gz --motion seg.json --states-from motion.json --mu mu.nii.gz -o mc.nii.gz
     """
+    import numpy as np
+
+    from gcomreg.io.images import read_mu_map, read_projection_file, read_volume
+    from gcomreg.io.motionfile import write_motion_file
+    from gcomreg.io.projections import read_schedule, write_schedule
     from gcomreg.projmotion import estimate_projection_motion, segments_from_schedule
+    from gcomreg.volume import Volume, check_same_grid
 
     data = read_projection_file(projections)
     g = data.geometry

@@ -16,7 +16,6 @@ from collections.abc import Sequence
 
 import click
 
-from gcomreg import __version__
 from gcomreg.cli.console import err_console, route_warnings
 from gcomreg.errors import GcomregError
 
@@ -35,6 +34,22 @@ COMMANDS = {
     "run": "gcomreg.cli.run:run",
 }
 
+#: Each subcommand's ``short_help``, for ``gcomreg --help`` without importing the subcommands
+#: (their modules import the cores); tests/test_startup.py checks them against the commands.
+COMMAND_HELP = {
+    "compare": "Compare images and motions; figures and polar maps.",
+    "convert": "Convert images, projections and motions between NIfTI/JSON, DICOM and Interfile.",
+    "estimate": "Estimate rigid motion (GCOM points, principal axes, refinement).",
+    "estimate-projections": "Motion inside one acquisition: find the steps, fit each segment's pose.",
+    "motion": "Invert, compose and export motion files.",
+    "realign": "One μ-map for all poses: reconstruct and estimate until the motion settles.",
+    "recon-mc": "OSEM that models known rigid motion per view (motion compensation).",
+    "reconstruct": "OSEM reconstruction with attenuation, resolution and scatter modelling.",
+    "run": "Run a workflow (YAML): skipping, matrix, batches, Dask.",
+    "simulate": "Simulate analytic phantoms and SPECT acquisitions.",
+    "sum": "Sum frames after moving them back with their motion.",
+}
+
 
 class LazyGroup(click.Group):
     """A click group whose subcommands are imported on first use (``COMMANDS``)."""
@@ -49,9 +64,41 @@ class LazyGroup(click.Group):
             self.add_command(cmd, cmd_name)
         return super().get_command(ctx, cmd_name)
 
+    def format_commands(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        """The command list of ``--help`` from :data:`COMMAND_HELP`, importing no subcommand."""
+        names = [n for n in self.list_commands(ctx) if n in COMMAND_HELP or n in self.commands]
+        if not names:
+            return
+        limit = formatter.width - 6 - max(len(n) for n in names)
+        rows = []
+        for n in names:
+            cmd = self.commands.get(n)
+            if cmd is not None and cmd.hidden:
+                continue
+            rows.append((n, cmd.get_short_help_str(limit) if cmd is not None else COMMAND_HELP[n]))
+        with formatter.section("Commands"):
+            formatter.write_dl(rows)
+
+
+def _print_version(ctx: click.Context, _param: click.Parameter, value: bool) -> None:
+    """``--version``: the package version, read only when asked (start-up time of every command)."""
+    if not value or ctx.resilient_parsing:
+        return
+    from gcomreg import __version__
+
+    click.echo(f"gcomreg, version {__version__}")
+    ctx.exit()
+
 
 @click.group(cls=LazyGroup, context_settings={"help_option_names": ["-h", "--help"], "max_content_width": 100})
-@click.version_option(__version__, prog_name="gcomreg")
+@click.option(
+    "--version",
+    is_flag=True,
+    expose_value=False,
+    is_eager=True,
+    callback=_print_version,
+    help="Show the version and exit.",
+)
 @click.option("-v", "--verbose", count=True, help="More log output (repeatable).")
 @click.option("--debug", is_flag=True, envvar="GCOMREG_DEBUG", help="Show tracebacks of internal errors.")
 @click.pass_context

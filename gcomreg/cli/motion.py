@@ -16,12 +16,15 @@ this module only reads, pairs frames and writes.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from gcomreg.cli import options
 from gcomreg.errors import InputError
-from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
+
+if TYPE_CHECKING:
+    from gcomreg.io.motionfile import MotionRecord, MotionSet
 
 
 def _frames(ms: MotionSet, frame: int | None, source: Path) -> list[MotionRecord]:
@@ -39,6 +42,8 @@ def _center_after(rec: MotionRecord) -> tuple[float, float, float]:
 
 def invert_motion_set(ms: MotionSet) -> MotionSet:
     """Every frame inverted; the centre (reporting point) is carried to the moving pose."""
+    from gcomreg.io.motionfile import MotionRecord, MotionSet
+
     frames = [
         MotionRecord(
             motion=r.motion.inverse(),
@@ -56,6 +61,8 @@ def invert_motion_set(ms: MotionSet) -> MotionSet:
 
 def compose_motion_sets(first: MotionSet, second: MotionSet) -> MotionSet:
     """Frame ``k``: ``second_k @ first_k`` (first applied first); a one-frame set is broadcast."""
+    from gcomreg.io.motionfile import MotionRecord, MotionSet
+
     n1, n2 = len(first.frames), len(second.frames)
     if n1 != n2 and 1 not in (n1, n2):
         raise InputError(f"cannot pair {n1} frames with {n2} frames (give equal counts, or one frame)")
@@ -103,6 +110,8 @@ def invert_cmd(motion_file: Path, output: Path, frame: int | None) -> None:
     Example:
       gcomreg motion invert mov_to_ref.json -o ref_to_mov.json
     """
+    from gcomreg.io.motionfile import MotionSet, read_motion_file, write_motion_file
+
     ms = read_motion_file(motion_file)
     ms = MotionSet(frames=_frames(ms, frame, motion_file), reference=ms.reference)
     write_motion_file(output, invert_motion_set(ms))
@@ -122,6 +131,8 @@ def compose_cmd(first: Path, second: Path, output: Path) -> None:
     Example:
       gcomreg motion compose ref_to_1.json 1_to_2.json -o ref_to_2.json
     """
+    from gcomreg.io.motionfile import read_motion_file, write_motion_file
+
     write_motion_file(output, compose_motion_sets(read_motion_file(first), read_motion_file(second)))
 
 
@@ -163,6 +174,7 @@ def export_cmd(
     from gcomreg.io.elastix import write_elastix_transform
     from gcomreg.io.images import read_volume
     from gcomreg.io.itk import write_itk_mat, write_itk_transform
+    from gcomreg.io.motionfile import read_motion_file
 
     if ants_out is None and itk_out is None and elastix_out is None:
         raise click.UsageError("give at least one of --ants, --itk, --elastix")

@@ -36,6 +36,7 @@ from typing import Any, Literal, TypeVar
 
 import click
 
+from gcomreg.cli.defaults import DEW_K_DEFAULT, SCATTER_METHODS
 from gcomreg.io.atomic import output_transaction
 
 __all__ = [
@@ -242,8 +243,6 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
     """The reconstruction options block: ``--iterations``, ``--subsets``, ``--no-ac`` (with ``ac``),
     ``--no-resolution-model`` (old spelling ``--no-rr`` still accepted), ``--scatter`` and ``--dew-k``
     (with ``scatter``). The command receives them as one parameter ``osem`` (:class:`OsemOptions`)."""
-    from gcomreg.recon import DEW_K_DEFAULT, SCATTER_METHODS  # only the commands that reconstruct load it
-
     opts: list[Callable[[Any], Any]] = [
         setting("--iterations", click.IntRange(min=1), 6, "OSEM iterations."),
         setting("--subsets", click.IntRange(min=1), 10, "OSEM subsets (1 = MLEM); at most the number of views."),

@@ -5,27 +5,18 @@ from __future__ import annotations
 import contextlib
 from collections.abc import Iterator
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from gcomreg.cli import options
 from gcomreg.cli.console import err_console, out_console, progress_bar
-from gcomreg.cli.estimate import _table
-from gcomreg.cli.records import estimate_record
+from gcomreg.cli.defaults import DEFAULT_ROUNDS, DEFAULT_START, DEFAULT_TOL_DEG, DEFAULT_TOL_MM, STARTS
 from gcomreg.errors import InputError
 from gcomreg.io.atomic import full_suffix, output_transaction
-from gcomreg.io.images import read_mu_map, read_projection_file, write_image
-from gcomreg.io.motionfile import MotionSet, write_motion_file
-from gcomreg.realign import (
-    DEFAULT_ROUNDS,
-    DEFAULT_START,
-    DEFAULT_TOL_DEG,
-    DEFAULT_TOL_MM,
-    STARTS,
-    RealignRound,
-    realign,
-)
-from gcomreg.volume import Volume
+
+if TYPE_CHECKING:
+    from gcomreg.realign import RealignRound
 
 
 def recon_paths(recon_dir: Path, projections: list[Path]) -> list[Path]:
@@ -135,6 +126,13 @@ def realign_cmd(
       gcomreg realign ref.dcm mov.dcm --mu ct_mu.nii.gz -o motion.json --recon-dir recon/
       gcomreg recon-mc mixed.nii.gz --motion schedule.json --states-from motion.json --mu mu1.nii.gz -o mc.nii.gz
     """
+    from gcomreg.cli.estimate import _table
+    from gcomreg.cli.records import estimate_record
+    from gcomreg.io.images import read_mu_map, read_projection_file, write_image
+    from gcomreg.io.motionfile import MotionSet, write_motion_file
+    from gcomreg.realign import realign
+    from gcomreg.volume import Volume
+
     kept = recon_paths(recon_dir, [reference, *moving]) if recon_dir is not None else []
     # every output is checked now and renamed into place together at the end (all or nothing)
     with output_transaction([output, *kept], folders=[recon_dir]):

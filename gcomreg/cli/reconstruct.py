@@ -5,22 +5,22 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
-import numpy as np
 
 from gcomreg.cli import options
 from gcomreg.cli.console import out_console, progress_bar
 from gcomreg.errors import FileFormatError, InputError
-from gcomreg.geometry import ProjectionData
 from gcomreg.io.atomic import full_suffix, output_transaction
-from gcomreg.io.images import check_output, read_mu_map, read_projection_file, write_image
-from gcomreg.io.motionfile import MotionSet, match_motions, read_motion_file, read_motion_frame
-from gcomreg.io.projections import read_schedule
-from gcomreg.recon import Reconstruction, reconstruct, reconstruct_motion
-from gcomreg.schedule import MotionSchedule
-from gcomreg.volume import Volume
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from gcomreg.geometry import ProjectionData
+    from gcomreg.io.motionfile import MotionSet
+    from gcomreg.recon import Reconstruction
+    from gcomreg.schedule import MotionSchedule
 
 
 def _osem_options(fn: Callable[..., Any]) -> Callable[..., Any]:
@@ -68,6 +68,8 @@ def states_from(ms: MotionSet, schedule: MotionSchedule, *, source: Path) -> Mot
     ``n_states`` frames one for one, or ``n_states − 1`` (what ``gcomreg estimate REF MOV1 … MOVk``
     writes: state 1 is the motion file's reference pose, the identity, and the reconstruction's pose).
     """
+    from gcomreg.io.motionfile import match_motions
+
     try:
         motions = match_motions(list(schedule.names), ms, motion_file=source)
     except FileFormatError as exc:
@@ -81,6 +83,8 @@ def states_from(ms: MotionSet, schedule: MotionSchedule, *, source: Path) -> Mot
 def _check_output(output: Path, image_out: options.ImageOutput) -> None:
     """The output (and the ``--save-every`` files beside it) can be written: checked before
     the reconstruction, which then writes them all or none (:func:`output_transaction`)."""
+    from gcomreg.io.images import check_output
+
     s = str(output).lower()
     if image_out.image_format is None and not (s.endswith((".nii", ".nii.gz", ".dcm", ".hv")) or not Path(s).suffix):
         raise InputError(
@@ -90,6 +94,9 @@ def _check_output(output: Path, image_out: options.ImageOutput) -> None:
 
 
 def _saver(output: Path, every: int | None, affine: np.ndarray) -> Callable[[int, np.ndarray], None] | None:
+    from gcomreg.io.images import write_image
+    from gcomreg.volume import Volume
+
     if every is None:
         return None
 
@@ -131,6 +138,9 @@ def _run_osem(
     image_out: options.ImageOutput,
 ) -> None:
     """The body both commands share: read, ``solver(data)(**osem kwargs)``, write all or nothing, summary."""
+    from gcomreg.io.images import read_mu_map, read_projection_file, write_image
+    from gcomreg.volume import Volume
+
     data = read_projection_file(projections)
     solve = solver(data)
     mu = read_mu_map(mu_path, data.geometry).data if mu_path is not None and osem.attenuation_correction else None
@@ -179,6 +189,9 @@ def reconstruct_cmd(projections: Path, mu_motion_spec: str | None, **common: Any
       gcomreg reconstruct proj.nii.gz --no-resolution-model --iterations 10 --subsets 1 -o mlem.nii.gz
       gcomreg reconstruct proj2.nii.gz --mu mu1.nii.gz --mu-motion motion.json#0 -o recon2.nii.gz
     """
+    from gcomreg.io.motionfile import read_motion_frame
+    from gcomreg.recon import reconstruct
+
     _check_output(common["output"], common["image_out"])
     if mu_motion_spec is not None and common["mu_path"] is None:
         raise click.UsageError("--mu-motion moves the --mu map: give --mu too")
@@ -227,6 +240,10 @@ def recon_mc_cmd(projections: Path, schedule_path: Path, states_path: Path | Non
       gcomreg recon-mc mixed.nii.gz --motion schedule.json --mu mu.nii.gz -o mc.nii.gz
       gcomreg recon-mc mixed.nii.gz --motion schedule.json --states-from motion.json -o mc.nii.gz
     """
+    from gcomreg.io.motionfile import read_motion_file
+    from gcomreg.io.projections import read_schedule
+    from gcomreg.recon import reconstruct_motion
+
     _check_output(common["output"], common["image_out"])
 
     def solver(data: ProjectionData) -> Callable[..., Reconstruction]:

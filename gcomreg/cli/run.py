@@ -7,18 +7,9 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
-from rich.markup import escape
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TaskID,
-    TextColumn,
-    TimeElapsedColumn,
-)
-from rich.table import Table
 
 from gcomreg.cli import options
 from gcomreg.cli.catalog import ClickCatalog
@@ -47,6 +38,11 @@ from gcomreg.workflow.schema import load_workflow, parse_duration
 from gcomreg.workflow.state import path_key
 from gcomreg.workflow.variables import Override, parse_override
 
+if TYPE_CHECKING:
+    from rich.progress import Progress
+    from rich.table import Table
+
+
 _STYLE = {
     "done": "green",
     "skipped": "cyan",
@@ -62,12 +58,16 @@ class RichReporter(RunReporter):
     """One progress bar over every step of the run, naming the steps in flight (TTY only)."""
 
     def __init__(self, *, enabled: bool) -> None:
+        from rich.progress import TaskID
+
         self._progress: Progress | None = None
         self._task = TaskID(0)
         self._running: dict[tuple[str, str], float] = {}
         self._enabled = enabled
 
     def run_started(self, plans: Sequence[Plan], *, executor: str) -> None:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
         if not self._enabled:
             return
         self._progress = Progress(
@@ -83,6 +83,8 @@ class RichReporter(RunReporter):
         self._progress.start()
 
     def _describe(self) -> str:
+        from rich.markup import escape
+
         names = [f"{label}/{sid}" if label else sid for label, sid in self._running]
         more = f" +{len(names) - 3}" if len(names) > 3 else ""
         return escape(", ".join(names[:3]) + more)
@@ -115,6 +117,9 @@ def _note(r: StepResult) -> str:
 
 
 def _run_table(result: RunResult) -> Table:
+    from rich.markup import escape
+    from rich.table import Table
+
     t = Table(title=escape(f"Workflow {result.plan.spec.name} → {result.plan.out_dir}"))
     for col, justify in (
         ("step", "left"),
@@ -134,6 +139,9 @@ def _run_table(result: RunResult) -> Table:
 
 
 def _batch_table(rows: Sequence[SubjectSummary], figure_names: Sequence[str], out_dir: Path) -> Table:
+    from rich.markup import escape
+    from rich.table import Table
+
     t = Table(title=escape(f"Batch → {out_dir}"))
     t.add_column("subject")
     t.add_column("status")
@@ -161,6 +169,9 @@ def _batch_table(rows: Sequence[SubjectSummary], figure_names: Sequence[str], ou
 
 
 def _plan_table(items: Sequence[PreviewItem], *, batch: bool) -> Table:
+    from rich.markup import escape
+    from rich.table import Table
+
     t = Table(title="Plan (dry run: nothing is run or written)")
     t.add_column("#", justify="right")
     if batch:

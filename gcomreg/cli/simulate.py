@@ -19,45 +19,24 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any, ClassVar, Literal, cast
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, cast
 
 import click
-import numpy as np
 
 from gcomreg.cli import options
 from gcomreg.cli.console import out_console, progress_bar
-from gcomreg.cli.records import state_records
+from gcomreg.cli.defaults import PHANTOM_NAMES
 from gcomreg.errors import InputError
-from gcomreg.geometry import check_mu_map_units
 from gcomreg.io.atomic import check_writable, full_suffix, output_transaction
-from gcomreg.io.images import check_output, read_volume, write_image, write_projection_file
-from gcomreg.io.labels import LabelImage, write_labels
-from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
-from gcomreg.io.nifti import is_nifti_path
-from gcomreg.io.projections import write_schedule
-from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import PAPER_SCHEDULES, PHANTOM_NAMES, PhantomImages, make_phantom, paper_states
-from gcomreg.simulate import (
-    DEFAULT_COUNTS_HEART,
-    LOWER_SCATTER_WINDOW,
-    UPPER_SCATTER_WINDOW,
-    ObjectState,
-    ScatterModel,
-    SimulatedAcquisition,
-    center_of_mass_mm,
-    check_orbit_clearance,
-    forward_model,
-    geometry_for_image,
-    phantom_geometry,
-    replicate_state,
-    seed_from_text,
-    simulate_acquisition,
-    simulate_phantom_acquisition,
-    tracker_motions,
-    tracker_seed,
-    unique_state_names,
-)
-from gcomreg.volume import check_same_grid
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from gcomreg.io.motionfile import MotionSet
+    from gcomreg.motion import RigidMotion
+    from gcomreg.phantoms import PhantomImages
+    from gcomreg.simulate import ScatterModel, SimulatedAcquisition
+
 
 _OVERSAMPLE_HELP = {
     "project": "Simulate with a forward model independent of the reconstruction: ACTIVITY, --mu "
@@ -169,6 +148,8 @@ class Seed(click.ParamType):
     name = "SEED"
 
     def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> int:
+        from gcomreg.simulate import seed_from_text
+
         try:
             return seed_from_text(value)
         except InputError as exc:
@@ -284,6 +265,8 @@ def _counts(
 
 
 def _scatter_model(scatter: bool, fraction: float, fwhm: float, upper: bool, ratio: float) -> ScatterModel | None:
+    from gcomreg.simulate import LOWER_SCATTER_WINDOW, UPPER_SCATTER_WINDOW, ScatterModel
+
     if not scatter:
         if upper:
             raise click.UsageError("--upper-window needs --scatter")
@@ -303,6 +286,8 @@ def _check_counts(counts_heart: float | None, counts_total: float | None) -> Non
 
 
 def _check_projection_path(output: Path) -> None:
+    from gcomreg.io.nifti import is_nifti_path
+
     if not (is_nifti_path(output) or output.suffix.lower() in (".dcm", ".h00", ".hs")):
         raise InputError(
             f"{output}: projections are written as .nii or .nii.gz (plus a .json sidecar), "
@@ -320,6 +305,8 @@ def _motion_option(
     translate_mm: tuple[float, float, float] | None,
     center_mm: tuple[float, float, float],
 ) -> RigidMotion:
+    from gcomreg.motion import RigidMotion
+
     return RigidMotion.from_euler(
         rotate_deg or (0.0, 0.0, 0.0),
         translation_mm=translate_mm or (0.0, 0.0, 0.0),
@@ -328,6 +315,8 @@ def _motion_option(
 
 
 def _paper_position(name: str, position: int) -> tuple[str, RigidMotion]:
+    from gcomreg.phantoms import paper_states
+
     states = paper_states(name)
     if not 1 <= position <= len(states):
         raise click.BadParameter(f"the {name} phantom has positions 1 to {len(states)}", param_hint="--position")
@@ -386,6 +375,8 @@ def phantom(
     labels.nii.gz + labels.json, heart.nii.gz (the heart's activity, for --counts-heart) and
     motion.json (the true motion, gcomreg-motion/1, method "truth").
     """
+    from gcomreg.io.images import check_output
+
     grid.check(name)
     if position is not None and (rotate_deg is not None or translate_mm is not None):
         raise click.UsageError("--position replaces --rotate-deg/--translate-mm; give one or the other")
@@ -427,6 +418,12 @@ def _phantom_files(
     quiet: bool,
     overwrite: bool,
 ) -> None:
+    from gcomreg.io.images import write_image
+    from gcomreg.io.labels import LabelImage, write_labels
+    from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
+    from gcomreg.phantoms import make_phantom
+    from gcomreg.simulate import center_of_mass_mm
+
     with progress_bar(enabled=not quiet) as bar:
         ph = make_phantom(name, **grid.kwargs(), motion=motion, progress=bar)
     heart = ph.activity_of(organs=("heart",))
@@ -493,6 +490,18 @@ def project(
     as 'gcomreg simulate phantom' writes): the detector has n×m bins of the voxel size.
     Counts: --counts-heart C (with --heart) or --counts-total C.
     """
+    from gcomreg.geometry import check_mu_map_units
+    from gcomreg.io.images import check_output, read_volume, write_projection_file
+    from gcomreg.simulate import (
+        ObjectState,
+        check_orbit_clearance,
+        forward_model,
+        geometry_for_image,
+        replicate_state,
+        simulate_acquisition,
+    )
+    from gcomreg.volume import check_same_grid
+
     counts = acquire.counts
     if counts.counts_heart is None and counts.counts_total is None:
         raise click.UsageError("give the counts: --counts-heart C (with --heart) or --counts-total C")
@@ -624,6 +633,20 @@ def acquisition(
       gcomreg simulate acquisition mcat --states moved.json --schedule step --step-at-views 25 \\
           -o mcat_step.nii.gz
     """
+    from gcomreg.io.images import check_output, write_projection_file
+    from gcomreg.io.motionfile import read_motion_file, write_motion_file
+    from gcomreg.io.projections import write_schedule
+    from gcomreg.phantoms import PAPER_SCHEDULES, paper_states
+    from gcomreg.simulate import (
+        DEFAULT_COUNTS_HEART,
+        forward_model,
+        phantom_geometry,
+        simulate_phantom_acquisition,
+        tracker_motions,
+        tracker_seed,
+        unique_state_names,
+    )
+
     if acquire.counts.counts_heart is None and acquire.counts.counts_total is None:
         acquire = replace(acquire, counts=replace(acquire.counts, counts_heart=DEFAULT_COUNTS_HEART))
     _check_projection_path(output)
@@ -717,6 +740,9 @@ def _tracker_file(
     trans_sd: float,
     seed: list[int],
 ) -> MotionSet:
+    from gcomreg.cli.records import state_records
+    from gcomreg.io.motionfile import MotionSet
+
     c = (float(center[0]), float(center[1]), float(center[2]))
     truth = [{"truth_matrix": m.relative_to(states[0][1]).matrix} for _, m in states]
     frames = state_records([n for n, _ in states], measured, method="tracker", center_mm=c, extras=truth)
@@ -793,7 +819,7 @@ def noise(
           --counts-heart 1M --noise-free -o nf.nii.gz
       gcomreg simulate noise nf.nii.gz --counts-heart 0.1M --seed 2006-r3 -o r3.nii.gz
     """
-    from gcomreg.io.images import read_projection_file
+    from gcomreg.io.images import read_projection_file, write_projection_file
     from gcomreg.simulate import add_poisson_noise
 
     _check_counts(counts_heart, counts_total)

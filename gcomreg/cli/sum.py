@@ -3,22 +3,25 @@
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
 
 from gcomreg.cli import options
 from gcomreg.cli.console import err_console
-from gcomreg.compensate import sum_frames
+from gcomreg.cli.defaults import GAUSSIAN_SIGMA_VOX
 from gcomreg.errors import InputError
-from gcomreg.io.frames import FrameRef
-from gcomreg.io.images import check_output, read_series, read_volume, write_image
-from gcomreg.io.motionfile import match_motions, read_motion_file
-from gcomreg.resample import GAUSSIAN_SIGMA_VOX
-from gcomreg.volume import Volume
+
+if TYPE_CHECKING:
+    from gcomreg.io.frames import FrameRef
+    from gcomreg.volume import Volume
 
 
 def load_frames(paths: tuple[Path, ...]) -> tuple[list[FrameRef], list[Volume]]:
     """Every frame of every input, labelled ``path`` (3-D) or ``path#k`` (frame k of a 4-D file)."""
+    from gcomreg.io.frames import FrameRef
+    from gcomreg.io.images import read_series
+
     labels: list[FrameRef] = []
     frames: list[Volume] = []
     for p in paths:
@@ -74,6 +77,10 @@ def sum_command(
       gcomreg sum ref.nii.gz mov.nii.gz --motion motion.json -o summed.nii.gz
       gcomreg sum ref.nii.gz mov.nii.gz --no-compensation -o uncompensated.nii.gz
     """
+    from gcomreg.compensate import sum_frames
+    from gcomreg.io.images import check_output, read_volume, write_image
+    from gcomreg.io.motionfile import match_motions, read_motion_file
+
     if not no_compensation and motion_file is None:
         raise click.UsageError("give --motion FILE, or --no-compensation for a plain sum")
     check_output(output, image_format=image_out.image_format, overwrite=image_out.overwrite)
