@@ -80,7 +80,7 @@ def add_product(a: CsrArrays, x: NDArray[np.float32], out: NDArray[np.float32], 
         raise ValueError(f"x has {x.shape[0]} rows, the matrix {a.shape[1]} columns")
     xs = np.ascontiguousarray(x, dtype=np.float32).ravel()
     kernel = _CSR_MATVEC if x.ndim == 1 else _CSR_MATVECS
-    if kernel is None:  # pragma: no cover - only without scipy's private loops
+    if kernel is None:  # without scipy's private loops
         out += a.rows(r0, r1) @ x
         return
     ptr = a.indptr[r0 : r1 + 1]
@@ -103,7 +103,7 @@ def add_transposed_product(
         raise ValueError(f"y has {y.shape[0]} rows for {r1 - r0} matrix rows")
     ys = np.ascontiguousarray(y, dtype=np.float32).ravel()
     kernel = _CSC_MATVEC if y.ndim == 1 else _CSC_MATVECS
-    if kernel is None:  # pragma: no cover - only without scipy's private loops
+    if kernel is None:  # without scipy's private loops
         out += a.rows(r0, r1).T @ y
         return
     ptr = a.indptr[r0 : r1 + 1]

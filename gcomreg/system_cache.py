@@ -146,7 +146,7 @@ class SystemCache:
                 return old.value
             self._misses += 1
             cap = self.budget
-            if nbytes > cap:
+            if cap <= 0 or nbytes > cap:
                 return value
             self._evict(cap - nbytes)
             self._entries[key] = _Entry(value, int(nbytes))
