@@ -22,9 +22,10 @@ from timing import md_table, median_time
 from gcomreg.geometry import AcquisitionGeometry, orbit
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import default_threads
-from gcomreg.projector import DEFAULT_KERNEL_TRUNCATE, SpectProjector, depth_planes_mm
+from gcomreg.projector import BLUR_BLOCK_BINS, DEFAULT_KERNEL_TRUNCATE, SpectProjector, depth_planes_mm
 from gcomreg.recon import MotionModelledSystem, osem
 from gcomreg.schedule import alternating
+from gcomreg.system_cache import system_cache
 
 RADIUS_MM = 250.0
 FOV_MM = 409.6  # 64 × 6.4 mm or 128 × 3.2 mm
@@ -87,7 +88,9 @@ class PlainProjector:
 
 
 def _projector(n: int, n_views: int, arc_deg: float) -> tuple[np.ndarray, SpectProjector, float, np.ndarray]:
-    """The phantom, its precomputed projector, the projector's set-up time (s) and its projections."""
+    """The phantom, its precomputed projector, the projector's set-up time (s, uncached: the
+    system-model cache is emptied first) and its projections."""
+    system_cache.clear()
     g = geometry(n, n_views, arc_deg)
     act, mu = phantom(g)
     t0 = time.perf_counter()
@@ -219,12 +222,14 @@ Projector model (gcomreg.projector): bilinear transaxial rotation (one sparse ma
 applied to all axial slices at once), attenuation exp(−∫μ) to the detector (factors computed once
 per view), distance-dependent Gaussian collimator response FWHM(d) = 4.0 mm + 0.035·d
 (LEHR-like), **bin-integrated and truncated at {DEFAULT_KERNEL_TRUNCATE:g} σ**, per depth plane,
-applied as BLAS products; {n_c64} (64³) and {n_c128} (128³) depth planes cover the whole square
+applied as banded BLAS products in blocks of {BLUR_BLOCK_BINS} bins on chunks of planes;
+{n_c64} (64³) and {n_c128} (128³) depth planes cover the whole square
 grid; float32; {threads} threads over views with OpenBLAS single-threaded. Geometry: radius
 {RADIUS_MM:g} mm, detector {FOV_MM:g} mm wide ({FOV_MM / 64:g} mm bins at 64, {FOV_MM / 128:g} mm at
 128); 60 views over 180° (the MCAT study) unless 120 views (360°); an elliptical water phantom
 (μ = {MU_CM} cm⁻¹). Median of 3–5 runs (one for the 128³ baseline); setup (rotation matrices,
-kernels, attenuation factors) not included: {p64["setup"]:.2g} s at 64³ / 60 views,
+kernels, attenuation factors; uncached, the system-model cache emptied first) not included:
+{p64["setup"]:.2g} s at 64³ / 60 views,
 {p128["setup"]:.2g} s at 128³ / 120 views, {o128["setup"]:.2g} s at 128³ / 60 views including the
 8 sensitivity images.
 
@@ -244,8 +249,8 @@ the bins.
 Motion-modelled OSEM (recon-mc), two motion states present at every view with weight 0.5 (the
 paper's MCAT mixed acquisition), 3-D Gaussian interpolation (27 taps) as sparse matrices split
 over the threads; "ref+moved": one state is the reference pose (not resampled), "both moved":
-neither is. The collimator blur is applied once per view for both states. Goal: at most 2.5x the
-plain reconstruction.
+neither is. The collimator blur is applied once per view for both states. Goals: at most 2.5x the
+plain reconstruction (issue 4), 2.0x with both states moved (issue 24).
 
 {mc_table}
 """

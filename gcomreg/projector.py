@@ -22,8 +22,8 @@ Model, for one view
    ``t_c = (c − (n_c − 1)/2)·bin_mm`` along ``d(θ)``. ``n_c ≈ √2·n_u`` covers the whole
    square image at every angle. Because the rotation is the same for every axial slice, it is
    one sparse ``(n_c·n_u, n_u²)`` matrix per view applied to the image reshaped as
-   ``(n_u², n_v)``; its transpose is the exact adjoint. Planes that no image voxel reaches at a
-   view are dropped for that view.
+   ``(n_u², n_v)``; its transpose, read from the same CSR arrays as a CSC matrix, is the exact
+   adjoint. Planes that no image voxel reaches at a view are dropped for that view.
 2. **Attenuation**: voxel ``(c, a, k)`` is weighted by ``exp(−∫μ)`` from its centre to the
    detector face, ``∫μ ≈ bin_mm·(μ_c/2 + Σ_{c' > c} μ_c')`` (trapezoid rule along the rotated
    μ-map, which is rotated with the same matrix). The μ-map is in **cm⁻¹** on the image grid
@@ -35,15 +35,24 @@ Model, for one view
    (point source at a voxel centre, bin-integrated response), truncated at
    ``kernel_truncate_sigma`` sigmas (default 4, at least 3) and normalised to sum 1; the
    detector edge is a hard edge (counts blurred off the detector are lost). Each plane's
-   kernel is a symmetric banded matrix ``K_c``; the v blur is a batched product with ``K_c``
-   and the u blur plus the sum over depth is one matrix product with ``[K_0 … K_{n_c−1}]``.
-   Both are exactly symmetric, so the backprojector is the exact adjoint.
+   kernel is a symmetric banded Toeplitz matrix ``K_c``, and the blur with the sum over depth is
+   ``Σ_c K_c Q_c K_c``. It is computed in blocks of :data:`BLUR_BLOCK_BINS` bins: a block of
+   output bins needs only the input bins within the kernel's radius, so each block is one BLAS
+   product with a slice of a stored band (``(block + 2r) × block``), batched over planes. Every
+   ``K_c`` is exactly symmetric, so the backprojector (the same blocks, transposed) is the
+   exact adjoint.
 4. **Sum over depth** onto the ``(n_u, n_v)`` detector.
 
-The backprojector applies the transposes in reverse order. Forward and back run over views
-on :mod:`gcomreg.parallel` threads (BLAS and scipy.sparse release the GIL), with OpenBLAS
-kept single-threaded meanwhile (:mod:`gcomreg.blas`). Arrays are
+Per view the planes are processed in chunks of about :data:`CHUNK_FLOATS` floats, from the
+rotation to the sum, so the intermediate planes stay in the CPU cache. The backprojector
+applies the transposes in reverse order, adding into the image. Forward and back run over views
+on :mod:`gcomreg.parallel` threads (BLAS and scipy.sparse release the GIL), each with its own
+buffers, with OpenBLAS kept single-threaded meanwhile (:mod:`gcomreg.blas`). Arrays are
 float32; the dot-product test ``<H x, y> = <x, Hᵀ y>`` holds to about 1e-6 relative.
+
+Rotations, kernels and attenuation factors come from the process's system-model cache
+(:mod:`gcomreg.system_cache`): a second projector of the same geometry, or of the same μ-map,
+reuses them (bit-identical results).
 
 Example
 -------
@@ -78,6 +87,8 @@ from gcomreg.sparse_products import CsrArrays, add_product, add_transposed_produ
 from gcomreg.system_cache import array_digest, system_cache
 
 __all__ = [
+    "BLUR_BLOCK_BINS",
+    "CHUNK_FLOATS",
     "DEFAULT_KERNEL_TRUNCATE",
     "MIN_KERNEL_TRUNCATE",
     "SpectProjector",

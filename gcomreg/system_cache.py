@@ -21,12 +21,13 @@ Keys hold exact floats (no rounding), so a hit returns the very arrays a fresh b
 results are bit-identical with and without the cache.
 
 The cache lives in memory within one process (a workflow's worker process keeps it from step to
-step). Its size is bounded: ``GCOMREG_SYSTEM_CACHE_MB`` (default 1024 MB; ``0`` turns caching
-off) caps the bytes it holds; when a new entry would pass the cap, the least recently used
-entries are dropped first, so the cache never adds more than the cap to a process's memory
-(an entry still in use by a projector stays alive there; the cache just forgets it). A
-cross-process cache on disk was measured and left out: reading the factors back costs about as
-much as computing them (docs/reconstruction.md, "Set-up and the system-model cache").
+step). Its size is bounded: ``GCOMREG_SYSTEM_CACHE_MB`` (default 2048 MB, or a quarter of the
+machine's memory where that is less; ``0`` turns caching off) caps the bytes it holds; when a
+new entry would pass the cap, the least recently used entries are dropped first, so the cache
+never adds more than the cap to a process's memory (an entry still in use by a projector stays
+alive there; the cache just forgets it). A cross-process cache on disk was measured and left
+out: reading the factors back cost about as much as computing them (docs/reconstruction.md,
+"Set-up and the system-model cache"), and it would put file I/O into a numerical core.
 """
 
 from __future__ import annotations
@@ -53,14 +54,24 @@ __all__ = [
 
 T = TypeVar("T")
 
-#: Default cap of the cache (MB), when ``GCOMREG_SYSTEM_CACHE_MB`` is not set.
-CACHE_MB_DEFAULT = 1024.0
+#: Default cap of the cache (MB) when ``GCOMREG_SYSTEM_CACHE_MB`` is not set: this, or a quarter of
+#: the machine's memory where that is less. At 128³ it holds a recon-mc's two state matrices
+#: (0.9 GB each, the slowest part to build) or two μ-maps' attenuation factors (0.65 GB each).
+CACHE_MB_DEFAULT = 2048.0
+
+
+def _memory_mb() -> float | None:
+    try:
+        return float(os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")) / 2**20
+    except (AttributeError, ValueError, OSError):  # not POSIX
+        return None
 
 
 def budget_bytes() -> int:
     """The cap in bytes: ``$GCOMREG_SYSTEM_CACHE_MB`` (MB; 0 = no caching) or the default."""
     env = os.environ.get("GCOMREG_SYSTEM_CACHE_MB", "").strip()
-    mb = CACHE_MB_DEFAULT
+    mem = _memory_mb()
+    mb = CACHE_MB_DEFAULT if mem is None else min(CACHE_MB_DEFAULT, mem / 4.0)
     if env:
         try:
             mb = max(0.0, float(env))
