@@ -219,7 +219,7 @@ def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path):
 
 # ============================================================ 3. all or nothing
 def test_estimate_with_an_unwritable_itk_path_fails_first_and_writes_nothing(tmp_path, capsys, monkeypatch):
-    import gcomreg.cli.estimate as est
+    import gcomreg.estimate as est  # the command imports its core when it runs
 
     def never(*_a, **_k):  # proves the check happens before the search
         raise AssertionError("the estimation ran although an output cannot be written")
@@ -454,8 +454,8 @@ def test_atomic_module_never_calls_umask():
 
 
 def test_commands_refuse_a_foreign_dicom_output_before_computing(tmp_path, capsys, monkeypatch):
-    import gcomreg.cli.reconstruct as rc
-    import gcomreg.cli.sum as sm
+    import gcomreg.compensate as sm  # the commands import their cores when they run
+    import gcomreg.recon as rc
 
     def never(*_a, **_k):
         raise AssertionError("the computation ran although the output would be refused")
@@ -471,7 +471,7 @@ def test_commands_refuse_a_foreign_dicom_output_before_computing(tmp_path, capsy
     write_projections(
         tmp_path / "p.nii.gz", ProjectionData(geometry=g, windows={"photopeak": np.ones((4, 8, 6), np.float32)})
     )
-    import gcomreg.cli.simulate as sim
+    import gcomreg.simulate as sim
 
     monkeypatch.setattr(sim, "simulate_acquisition", never)
     foreign = tmp_path / "f.dcm"
