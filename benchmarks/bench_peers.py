@@ -94,10 +94,10 @@ def run_case(n: int, py: Path | None) -> dict[str, object]:
             threads=default_threads(),
         )
         t0 = time.perf_counter()
-        run = subprocess.run([str(py), str(WORKER), str(d / "in.npz"), str(d / "out")], capture_output=True, text=True)
+        code, stderr, maxrss_mb = run_measured([str(py), str(WORKER), str(d / "in.npz"), str(d / "out")], d)
         wall = time.perf_counter() - t0
-        if run.returncode != 0:
-            out["error"] = (run.stderr.strip().splitlines() or ["failed"])[-1]
+        if code != 0:
+            out["error"] = (stderr.strip().splitlines() or ["failed"])[-1]
             return out
         peer = json.loads((d / "out.json").read_text())
         theirs = np.load(d / "out_forward.npy")
@@ -105,8 +105,20 @@ def run_case(n: int, py: Path | None) -> dict[str, object]:
     peer["rel_l2"] = float(np.linalg.norm(theirs - ref) / np.linalg.norm(ref))
     peer["counts_ratio"] = float(theirs.sum() / ref.sum())
     peer["wall_s"] = wall
+    peer["maxrss_mb"] = maxrss_mb
     out["pytomography"] = peer
     return out
+
+
+def run_measured(cmd: list[str], workdir: Path) -> tuple[int, str, float]:
+    """Run ``cmd``; its exit status, its stderr and its peak resident memory (MB, the kernel's
+    accounting of the finished child, from ``wait4``)."""
+    err_path = workdir / "stderr.txt"
+    with open(workdir / "stdout.txt", "wb") as out, open(err_path, "wb") as err:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=err)
+        _, status, usage = os.wait4(proc.pid, 0)
+    proc.returncode = os.waitstatus_to_exitcode(status)
+    return proc.returncode, err_path.read_text(errors="replace"), usage.ru_maxrss / 1024.0
 
 
 def _iter(ts: list[float]) -> str:
@@ -148,6 +160,7 @@ def run() -> str:
                     f"{ours['forward_s']:.2f} / {peer['forward_s']:.2f}",
                     f"{100 * peer['rel_l2']:.2f} %",
                     f"{peer['counts_ratio']:.4f}",
+                    f"{peer['maxrss_mb']:.0f}",
                 ]
             )
         else:
@@ -159,6 +172,7 @@ def run() -> str:
                     f"- ({why})",
                     "-",
                     f"{ours['forward_s']:.2f} / -",
+                    "-",
                     "-",
                     "-",
                 ]
@@ -184,6 +198,7 @@ def run() -> str:
                 "forward gcomreg / PyTomography (s)",
                 "rel. L2 of projections",
                 "counts ratio",
+                "PyTomography peak RSS (MB)",
             ],
             rows,
         ),
@@ -193,6 +208,7 @@ def run() -> str:
         f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (1 / 5 / 15 min): timings on a loaded machine are inflated.",
         "",
         "PyTomography runs through `benchmarks/peers/pytomography_bench.py` in `.venv-peers` "
-        "(`PEERS_PYTHON=...` points elsewhere).",
+        "(`PEERS_PYTHON=...` points elsewhere); its peak resident memory is the worker process's own "
+        "(gcomreg's is in the \"Speed at the paper's sizes\" section).",
     ]
     return "\n".join(text)

@@ -4,9 +4,10 @@ Each round runs one child process per checkout, in alternating order (ABBA…), 
 checkout's own ``.venv`` and its own ``benchmarks/`` modules, and times:
 
 * projector forward and back at 64³ (60 views over 180°, attenuation + collimator PSF; median of 5)
-  and at 128³ / 60 views (median of 3);
-* an OSEM iteration at 64³ / 10 subsets (median of 5 iterations) and recon-mc with two states
-  (one moved, both moved; median of 4);
+  and at 128³ / 60 views (median of 3), and the 128³ projector's set-up (its first build in the
+  child process);
+* an OSEM iteration at 64³ / 10 subsets (median of 5 iterations) and at 128³ / 10 subsets
+  (median of 2), and recon-mc with two states at 64³ (one moved, both moved; median of 4);
 * the MCAT phantom evaluated at 64³ (median of 3);
 * the GCOM search and ``estimate_motion(method="gcom", refine=True)`` on bench_estimate's 128³
   pair (median of 3 each, after one untimed call).
@@ -50,6 +51,7 @@ def med(fn, n):
 p64 = bp.bench_projection(64, 60, 180.0, repeat=5)
 p128 = bp.bench_projection(128, 60, 180.0, repeat=3)
 o64 = bp.bench_osem(64, 60, 10, iterations=5)
+o128 = bp.bench_osem(128, 60, 10, iterations=2)
 mc = bp.bench_recon_mc(64, 60, 10, iterations=4)
 ref, mov, _ = be.make_pair()
 be.estimate_motion(ref, mov, method="gcom", refine=True)
@@ -58,7 +60,9 @@ out = {
     "back 64³ / 60 views": p64["back"],
     "forward 128³ / 60 views": p128["fwd"],
     "back 128³ / 60 views": p128["back"],
+    "set-up 128³ / 60 views (first in the process)": p128["setup"],
     "OSEM iteration 64³, 10 subsets": o64["iter"],
+    "OSEM iteration 128³, 10 subsets": o128["iter"],
     "recon-mc iteration 64³, ref+moved": mc["ref+moved"],
     "recon-mc iteration 64³, both moved": mc["both moved"],
     "MCAT phantom 64³": med(lambda: make_phantom("mcat", size=64), 3),
