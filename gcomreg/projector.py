@@ -522,6 +522,12 @@ class SpectProjector:
         v.setflags(write=False)
         return v
 
+    @property
+    def cache_key(self) -> tuple[object, ...]:
+        """What this projector's system matrix depends on (geometry, collimator model, μ-map by
+        content): the key of things derived from it, such as OSEM's sensitivity images."""
+        return ("projector", self.geometry, self.resolution_model, self.kernel_truncate_sigma, self._att_key)
+
     # ------------------------------------------------------------------ attenuation
     def with_mu_map(self, mu_map_cm: ArrayLike | None) -> SpectProjector:
         """A projector with another μ-map that shares this one's rotations and kernels."""

@@ -71,7 +71,7 @@ from gcomreg.projector import DEFAULT_KERNEL_TRUNCATE, SpectProjector, back_mixt
 from gcomreg.resample import GAUSSIAN_SIGMA_VOX, interpolation_matrix, move_image, voxel_map
 from gcomreg.schedule import MotionSchedule
 from gcomreg.sparse_products import CsrArrays, add_product
-from gcomreg.system_cache import system_cache
+from gcomreg.system_cache import array_digest, system_cache
 
 __all__ = [
     "DEW_K_DEFAULT",
@@ -168,6 +168,66 @@ def subset_order(n_subsets: int) -> tuple[int, ...]:
 
 # ---------------------------------------------------------------------- OSEM
 @dataclass(frozen=True)
+class _Sensitivities:
+    """Per subset (in visiting order): ``1 / s_m`` where the subset sees a voxel (0 elsewhere) and
+    the flat indices it does not see; ``seen``: voxels some subset sees; ``total``: ``Σ_m Σ s_m``."""
+
+    inverse: list[NDArray[np.float32]]
+    unseen: list[NDArray[np.intp]]
+    seen: NDArray[np.bool_]
+    total: float
+
+    @property
+    def nbytes(self) -> int:
+        return int(sum(a.nbytes for a in self.inverse) + sum(a.nbytes for a in self.unseen) + self.seen.nbytes)
+
+
+def _subset_sensitivities(
+    system: SystemModel,
+    groups: tuple[NDArray[np.int64], ...],
+    order: tuple[int, ...],
+    *,
+    bins: tuple[int, int],
+    progress: Callable[[str, float], None],
+) -> _Sensitivities:
+    """The subsets' sensitivity images ``s_m = H_mᵀ 1``, from the system-model cache when the
+    system has a ``cache_key`` (a projector or a motion-modelled system: they depend on the
+    system and the subsets only, not on the counts)."""
+    key = getattr(system, "cache_key", None)
+    ckey = None if key is None else ("sensitivity", key, bins, tuple(tuple(int(v) for v in groups[m]) for m in order))
+    if ckey is not None:
+        hit = system_cache.get(ckey)
+        if hit is not None:
+            for n in range(len(order)):  # the same progress as when they are computed
+                progress("sensitivity", (n + 1) / len(order))
+            return hit
+    g_shape = system.image_shape
+    inv_sens: list[NDArray[np.float32]] = []
+    unseen: list[NDArray[np.intp]] = []  # flat indices a subset does not see: left unchanged
+    seen = np.zeros(g_shape, dtype=bool)
+    total_sens = 0.0
+    for n, m in enumerate(order):
+        v = groups[m]
+        ones = np.ones((len(v), *bins), dtype=np.float32)
+        s = system.back(ones, views=v)
+        ok = s > _SENSITIVITY_FLOOR * float(s.max()) if s.size and float(s.max()) > 0 else np.zeros(s.shape, bool)
+        inv = np.zeros(s.shape, dtype=np.float32)
+        np.divide(np.float32(1.0), s, out=inv, where=ok)
+        inv_sens.append(inv)
+        unseen.append(np.flatnonzero(~ok))
+        seen |= ok
+        total_sens += float(s.sum(dtype=np.float64))
+        progress("sensitivity", (n + 1) / len(order))
+    arrays: list[NDArray[np.generic]] = [*inv_sens, *unseen, seen]
+    for a in arrays:
+        a.setflags(write=False)  # shared through the cache: read only
+    out = _Sensitivities(inv_sens, unseen, seen, total_sens)
+    if ckey is not None:
+        out = system_cache.put(ckey, out, nbytes=out.nbytes)
+    return out
+
+
+@dataclass(frozen=True)
 class OsemResult:
     """The OSEM estimate (``(n_u, n_u, n_v)`` float32, unfiltered) and how it was obtained.
 
@@ -223,21 +283,8 @@ def osem(
     order = subset_order(subsets)
     t0 = time.perf_counter()
 
-    inv_sens: list[NDArray[np.float32]] = []
-    unseen: list[NDArray[np.intp]] = []  # flat indices a subset does not see: left unchanged
-    seen = np.zeros(system.image_shape, dtype=bool)
-    total_sens = 0.0
-    for n, m in enumerate(order):
-        v = groups[m]
-        s = system.back(np.ones((len(v), *y.shape[1:]), dtype=np.float32), views=v)
-        ok = s > _SENSITIVITY_FLOOR * float(s.max()) if s.size and float(s.max()) > 0 else np.zeros(s.shape, bool)
-        inv = np.zeros(s.shape, dtype=np.float32)
-        np.divide(np.float32(1.0), s, out=inv, where=ok)
-        inv_sens.append(inv)
-        unseen.append(np.flatnonzero(~ok))
-        seen |= ok
-        total_sens += float(s.sum(dtype=np.float64))
-        report("sensitivity", (n + 1) / len(order))
+    sens = _subset_sensitivities(system, groups, order, bins=(int(y.shape[1]), int(y.shape[2])), progress=report)
+    inv_sens, unseen, seen, total_sens = sens.inverse, sens.unseen, sens.seen, sens.total
 
     if initial is None:
         net = float(y.sum(dtype=np.float64)) - (float(r.sum(dtype=np.float64)) if r is not None else 0.0)
@@ -422,6 +469,7 @@ class MotionModelledSystem:
         self.projector = projector
         self.schedule = schedule
         self.interp = interp
+        self._sigma = float(gaussian_sigma_vox)
         shape = projector.image_shape
         affine = projector.image_affine()
         self._weights = np.asarray(schedule.weights, dtype=np.float32)
@@ -460,6 +508,19 @@ class MotionModelledSystem:
     @property
     def n_states(self) -> int:
         return self.schedule.n_states
+
+    @property
+    def cache_key(self) -> tuple[object, ...]:
+        """What the system depends on (the projector's key, the states' motions, the weights and
+        the kernel): the key of its sensitivity images in the system-model cache."""
+        return (
+            "motion-system",
+            self.projector.cache_key,
+            tuple(tuple(float(v) for v in np.ravel(m.matrix)) for m in self.schedule.states),
+            array_digest(self._weights),
+            self.interp,
+            self._sigma if self.interp == "gaussian" else None,
+        )
 
     def move(self, image: ArrayLike, *, state: int) -> NDArray[np.float32]:
         """``M_s x``: the image content moved into state ``s`` (same grid)."""

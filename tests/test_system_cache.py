@@ -9,7 +9,7 @@ from spect_helpers import cylinder, make_geometry
 
 from gcomreg.motion import RigidMotion
 from gcomreg.projector import SpectProjector
-from gcomreg.recon import MotionModelledSystem
+from gcomreg.recon import MotionModelledSystem, osem
 from gcomreg.schedule import alternating
 from gcomreg.system_cache import SystemCache, array_digest, system_cache
 
@@ -164,3 +164,34 @@ def test_motion_state_matrices_are_built_once_per_motion():
     assert np.array_equal(a.forward(x), b.forward(x))
     c = MotionModelledSystem(SpectProjector(g, mu_map_cm=mu), sched, interp="linear")
     assert c._moves[0].matrix is not a._moves[0].matrix  # type: ignore[union-attr]
+
+
+# ---------------------------------------------------------------------- OSEM's sensitivity images
+def test_osem_reuses_the_sensitivity_images_of_the_same_system():
+    g = _geometry()
+    mu = cylinder(g, radius_mm=30.0, value=MU_WATER_CM)
+    x = _image(g, seed=2)
+    y = SpectProjector(g, mu_map_cm=mu).forward(x)
+    first = osem(y, SpectProjector(g, mu_map_cm=mu), iterations=2, subsets=3)
+    calls: list[tuple[str, float]] = []
+    second = osem(
+        y, SpectProjector(g, mu_map_cm=mu.copy()), iterations=2, subsets=3, progress=lambda s, f: calls.append((s, f))
+    )
+    assert np.array_equal(first.image, second.image)
+    assert [f for s, f in calls if s == "sensitivity"] == pytest.approx([1 / 3, 2 / 3, 1.0])  # as when computed
+    keys = [k for k in system_cache._entries if k[0] == "sensitivity"]
+    assert len(keys) == 1
+    osem(y, SpectProjector(g, mu_map_cm=mu), iterations=1, subsets=2)  # other subsets: other images
+    osem(y, SpectProjector(g, mu_map_cm=mu * np.float32(0.9)), iterations=1, subsets=3)  # another μ-map
+    assert len([k for k in system_cache._entries if k[0] == "sensitivity"]) == 3
+
+
+def test_the_motion_system_key_follows_its_motions_and_weights():
+    g = make_geometry(n_u=16, n_v=8, n_views=6, arc_deg=180.0)
+    p = SpectProjector(g)
+    a = (RigidMotion.identity(), RigidMotion.from_translation((4.0, 0.0, 0.0)))
+    b = (RigidMotion.identity(), RigidMotion.from_translation((4.0, 0.0, 1e-9)))
+    key = MotionModelledSystem(p, alternating(a, n_views=6)).cache_key
+    assert MotionModelledSystem(p, alternating(a, n_views=6)).cache_key == key
+    assert MotionModelledSystem(p, alternating(b, n_views=6)).cache_key != key
+    assert MotionModelledSystem(p, alternating(a, n_views=6), interp="linear").cache_key != key
