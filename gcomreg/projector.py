@@ -178,10 +178,12 @@ def _snap(x: float) -> float:
     return x
 
 
-#: Detector bins per block of the banded collimator products (docs/reconstruction.md, "Speed").
-BLUR_BLOCK_BINS = 32
-#: Floats of one chunk of depth planes, processed together while they stay in the CPU cache.
-CHUNK_FLOATS = 1 << 16
+#: Detector bins per block of the banded collimator products (chosen by alternating timings of 16,
+#: 24, 32 and 48 at 64³ and 128³; docs/reconstruction.md, "The projector").
+BLUR_BLOCK_BINS = 24
+#: Floats of one chunk of depth planes, processed together while they stay in the CPU cache (8
+#: planes at 128³; chosen like the block size, from 2^15 to 2^22).
+CHUNK_FLOATS = 1 << 17
 
 
 @dataclass(frozen=True)
@@ -446,7 +448,7 @@ class SpectProjector:
     Memory: the rotations take about ``8·n_c·n_u`` bytes per view, the attenuation factors
     ``4·n_c·n_u·n_v`` bytes per view (``n_c ≈ 1.41·n_u``): about 0.7 GB for the factors at 128³
     with 60 views; the kernels ``4·n_c·(b + 2r)·b`` bytes per distinct radius (blocks of
-    ``b = 32`` bins, ``r`` the widest kernel's radius in bins).
+    ``b =`` :data:`BLUR_BLOCK_BINS` bins, ``r`` the widest kernel's radius in bins).
     """
 
     def __init__(
