@@ -60,6 +60,7 @@ def test_gcomreg_help_imports_no_heavy_library():
     assert found == {"--help": []}
 
 
+@pytest.mark.slow  # imports every command module in a fresh interpreter (about 1 s quiet)
 def test_every_command_help_imports_no_heavy_library():
     paths = _command_paths()
     found = _imports_of(*paths)
