@@ -28,7 +28,7 @@ Model, for one view
    detector face, ``∫μ ≈ bin_mm·(μ_c/2 + Σ_{c' > c} μ_c')`` (trapezoid rule along the rotated
    μ-map, which is rotated with the same matrix). The μ-map is in **cm⁻¹** on the image grid
    (converted to mm⁻¹ here). The factors are computed once per view and reused by forward
-   and back projection.
+   and back projection; planes in front of the μ-map (factor exactly 1) are left out.
 3. **Collimator response** (``resolution_model=True``): each depth plane is blurred by a
    separable Gaussian in u and v whose FWHM is ``collimator.fwhm_mm(radius − t_c)``
    (``FWHM(d) = a + b·d``). The 1-D kernel is the Gaussian integrated over each detector bin
@@ -397,22 +397,29 @@ class _Buffers:
 def _attenuation_factors(
     rot: _Rotation, mu_rows: NDArray[np.float32], *, n_u: int, n_v: int, bin_mm: float
 ) -> NDArray[np.float32]:
-    """``((c1 − c0)·n_u, n_v)`` factors ``exp(−∫μ)`` from each rotated voxel to the detector.
+    """``(k·n_u, n_v)`` factors ``exp(−∫μ)`` from each rotated voxel to the detector, for the
+    view's first ``k`` planes ``c0 … c0 + k − 1``: those up to the last one the μ-map reaches. The
+    factor of every plane nearer the detector is exactly 1 (nothing attenuates in front of it), so
+    it is neither stored nor applied.
 
     The optical depth of plane ``c`` is ``bin_mm·(μ_c/2 + Σ_{c' > c} μ_c')`` (μ in cm⁻¹ → mm⁻¹),
     summed plane by plane from the detector side in float32: the same additions, in the same
-    order, as a cumulative sum over the reversed planes, without its strided passes.
+    order, as a cumulative sum over the reversed planes (adding the zeros in front changes
+    nothing), without its strided passes.
     """
     nc = rot.c1 - rot.c0
     tau = np.zeros((nc * n_u, n_v), dtype=np.float32)
     add_product(rot.matrix, mu_rows, tau, rows=(0, nc * n_u))
     tau3 = tau.reshape(nc, n_u, n_v)
+    reached = np.flatnonzero(tau3.reshape(nc, -1).any(axis=1))
+    k = int(reached[-1]) + 1 if len(reached) else 0
+    tau3 = tau3[:k]
     tau3 *= np.float32(bin_mm / 10.0)
     att = np.empty_like(tau3)
     run = np.zeros((n_u, n_v), dtype=np.float32)
     half = np.empty((n_u, n_v), dtype=np.float32)
-    for c in range(nc - 1, -1, -1):
-        if c == nc - 1:
+    for c in range(k - 1, -1, -1):
+        if c == k - 1:
             run[...] = tau3[c]
         else:
             run += tau3[c]  # Σ_{c' ≥ c}
@@ -420,7 +427,7 @@ def _attenuation_factors(
         np.subtract(run, half, out=att[c])
         np.negative(att[c], out=att[c])
         np.exp(att[c], out=att[c])
-    return att.reshape(nc * n_u, n_v)
+    return np.ascontiguousarray(att.reshape(k * n_u, n_v))
 
 
 class SpectProjector:
@@ -550,7 +557,8 @@ class SpectProjector:
             self._att = system_cache.put(key, self._att, nbytes=0)
 
     def _attenuation(self, view: int) -> NDArray[np.float32] | None:
-        """``((c1 − c0)·n_u, n_v)`` factors ``exp(−∫μ)`` from each rotated voxel to the detector."""
+        """``(k·n_u, n_v)`` factors ``exp(−∫μ)`` from each rotated voxel of the view's first ``k``
+        planes to the detector (those the μ-map reaches; the factor beyond is 1)."""
         if self._mu is None:
             return None
         g = self.geometry
@@ -639,8 +647,10 @@ def _forward_view(
             p = q if s == 0 else work.tmp[:size].reshape(q.shape)
             p.fill(0.0)
             add_product(rot.matrix, x2, p, rows=rows)
-            if att is not None:
-                p *= att[rows[0] : rows[1]]
+            if att is not None:  # the rows past the factors' end have the factor 1
+                k = min(rows[1], att.shape[0]) - rows[0]
+                if k > 0:
+                    p[:k] *= att[rows[0] : rows[0] + k]
             if w is not None and w != 1.0:
                 p *= np.float32(w)
             if s > 0:
@@ -704,9 +714,11 @@ def _back_terms(y: NDArray[np.float32], terms: list[_BackTerm], idx: NDArray[np.
                     if wv == 0.0:
                         continue
                     p: NDArray[np.float32] = q2
-                    if att is not None:
+                    k = 0 if att is None else min(rows[1], att.shape[0]) - rows[0]
+                    if att is not None and k > 0:  # the rows past the factors' end have the factor 1
                         p = tmp
-                        np.multiply(q2, att[rows[0] : rows[1]], out=p)
+                        np.multiply(q2[:k], att[rows[0] : rows[0] + k], out=p[:k])
+                        p[k:] = q2[k:]
                         if wv is not None and wv != 1.0:
                             p *= np.float32(wv)
                     elif wv is not None and wv != 1.0:

@@ -39,8 +39,9 @@ def _dense_forward(p: SpectProjector, x: np.ndarray) -> np.ndarray:
         rot = p._ops.views[view]
         q = (rot.matrix.rows(0, rot.matrix.shape[0]).astype(np.float64) @ x2).reshape(-1, g.n_u, g.n_v)
         att = p._attenuation(view)
-        if att is not None:
-            q *= att.reshape(q.shape)
+        if att is not None:  # factors for the planes the μ-map reaches; 1 in front of them
+            q2 = q.reshape(-1, g.n_v)
+            q2[: len(att)] *= att
         if p.resolution_model:
             ku = _dense_kernels(p, g.radius_mm[view], g.n_u)[rot.c0 : rot.c1]
             kv = _dense_kernels(p, g.radius_mm[view], g.n_v)[rot.c0 : rot.c1]

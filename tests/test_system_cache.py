@@ -145,8 +145,11 @@ def test_the_attenuation_factors_are_those_of_the_reversed_cumulative_sum():
         tau *= np.float32(g.bin_mm / 10.0)
         tail = np.cumsum(tau[::-1], axis=0, dtype=np.float32)[::-1]
         tail -= np.float32(0.5) * tau
-        ref = np.exp(-tail).astype(np.float32)
-        assert np.array_equal(p._attenuation(view), ref.reshape(-1, g.n_v)), view
+        ref = np.exp(-tail).astype(np.float32).reshape(-1, g.n_v)
+        att = p._attenuation(view)
+        assert 0 < len(att) < len(ref), view  # the planes in front of the μ-map are left out ...
+        assert np.array_equal(att, ref[: len(att)]), view
+        assert np.all(ref[len(att) :] == 1.0), view  # ... for their factor is exactly 1
 
 
 # ---------------------------------------------------------------------- recon-mc
