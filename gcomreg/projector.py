@@ -534,8 +534,16 @@ class SpectProjector:
     @property
     def cache_key(self) -> tuple[object, ...]:
         """What this projector's system matrix depends on (geometry, collimator model, μ-map by
-        content): the key of things derived from it, such as OSEM's sensitivity images."""
-        return ("projector", self.geometry, self.resolution_model, self.kernel_truncate_sigma, self._att_key)
+        content), and its thread count (a back projection adds the threads' parts, so its last bits
+        depend on it): the key of things derived from it, such as OSEM's sensitivity images."""
+        return (
+            "projector",
+            self.geometry,
+            self.resolution_model,
+            self.kernel_truncate_sigma,
+            self._att_key,
+            self.threads,
+        )
 
     # ------------------------------------------------------------------ attenuation
     def with_mu_map(self, mu_map_cm: ArrayLike | None) -> SpectProjector:
