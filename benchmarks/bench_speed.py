@@ -170,6 +170,7 @@ def measure_system(trees: dict[str, Path], rounds: int) -> dict[str, dict[str, l
         for key, args in jobs:
             for name in order:
                 got = child(trees[name], *args)
+                print(f"[speed] round {r + 1} {name} {key}: {got}", file=sys.stderr, flush=True)
                 for k, v in got.items():
                     res[name].setdefault(f"{key}.{k}", []).append(v)
                 res[name].setdefault(f"{key}.load", []).append(os.getloadavg()[0])
