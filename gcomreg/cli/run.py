@@ -7,40 +7,23 @@ import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from gcomreg.cli import options
-from gcomreg.cli.catalog import ClickCatalog
 from gcomreg.cli.console import err_console, out_console
-from gcomreg.workflow.batch import (
-    SubjectSummary,
-    plan_batch,
-    read_subjects,
-    summarize_batch,
-    write_summary_csv,
-)
-from gcomreg.workflow.errors import WorkflowError
-from gcomreg.workflow.executors import DaskExecutor, Executor, LocalExecutor
-from gcomreg.workflow.plan import Plan, PlannedStep, plan_run
-from gcomreg.workflow.provenance import environment, workflow_file_digest, write_json
-from gcomreg.workflow.runner import (
-    PreviewItem,
-    RunInterrupted,
-    RunReporter,
-    RunResult,
-    StepResult,
-    execute,
-    preview,
-)
-from gcomreg.workflow.schema import load_workflow, parse_duration
-from gcomreg.workflow.state import path_key
-from gcomreg.workflow.variables import Override, parse_override
 
 if TYPE_CHECKING:
     from rich.progress import Progress
     from rich.table import Table
+
+    from gcomreg.cli.catalog import ClickCatalog
+    from gcomreg.workflow.batch import SubjectSummary
+    from gcomreg.workflow.executors import Executor
+    from gcomreg.workflow.plan import Plan, PlannedStep
+    from gcomreg.workflow.runner import PreviewItem, RunInterrupted, RunResult, StepResult
+    from gcomreg.workflow.variables import Override
 
 
 _STYLE = {
@@ -54,55 +37,63 @@ _STYLE = {
 }
 
 
-class RichReporter(RunReporter):
-    """One progress bar over every step of the run, naming the steps in flight (TTY only)."""
+def _rich_reporter(*, enabled: bool) -> Any:
+    """A ``RichReporter`` (a :class:`~gcomreg.workflow.runner.RunReporter` with a ``stop()``); the
+    class is made here, so that ``gcomreg run --help`` does not import the workflow machinery
+    (its base class lives there)."""
+    from gcomreg.workflow.runner import RunReporter
 
-    def __init__(self, *, enabled: bool) -> None:
-        from rich.progress import TaskID
+    class RichReporter(RunReporter):
+        """One progress bar over every step of the run, naming the steps in flight (TTY only)."""
 
-        self._progress: Progress | None = None
-        self._task = TaskID(0)
-        self._running: dict[tuple[str, str], float] = {}
-        self._enabled = enabled
+        def __init__(self, *, enabled: bool) -> None:
+            from rich.progress import TaskID
 
-    def run_started(self, plans: Sequence[Plan], *, executor: str) -> None:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+            self._progress: Progress | None = None
+            self._task = TaskID(0)
+            self._running: dict[tuple[str, str], float] = {}
+            self._enabled = enabled
 
-        if not self._enabled:
-            return
-        self._progress = Progress(
-            TextColumn("steps"),
-            BarColumn(),
-            MofNCompleteColumn(),
-            TimeElapsedColumn(),
-            TextColumn("{task.description}"),
-            console=err_console(),
-            transient=True,
-        )
-        self._task = self._progress.add_task("", total=sum(len(p.steps) for p in plans))
-        self._progress.start()
+        def run_started(self, plans: Sequence[Plan], *, executor: str) -> None:
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    def _describe(self) -> str:
-        from rich.markup import escape
+            if not self._enabled:
+                return
+            self._progress = Progress(
+                TextColumn("steps"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                TextColumn("{task.description}"),
+                console=err_console(),
+                transient=True,
+            )
+            self._task = self._progress.add_task("", total=sum(len(p.steps) for p in plans))
+            self._progress.start()
 
-        names = [f"{label}/{sid}" if label else sid for label, sid in self._running]
-        more = f" +{len(names) - 3}" if len(names) > 3 else ""
-        return escape(", ".join(names[:3]) + more)
+        def _describe(self) -> str:
+            from rich.markup import escape
 
-    def step_started(self, plan: Plan, step: PlannedStep) -> None:
-        self._running[(plan.label, step.id)] = time.monotonic()
-        if self._progress is not None:
-            self._progress.update(self._task, description=self._describe())
+            names = [f"{label}/{sid}" if label else sid for label, sid in self._running]
+            more = f" +{len(names) - 3}" if len(names) > 3 else ""
+            return escape(", ".join(names[:3]) + more)
 
-    def step_finished(self, plan: Plan, result: StepResult) -> None:
-        self._running.pop((plan.label, result.step_id), None)
-        if self._progress is not None:
-            self._progress.update(self._task, advance=1, description=self._describe())
+        def step_started(self, plan: Plan, step: PlannedStep) -> None:
+            self._running[(plan.label, step.id)] = time.monotonic()
+            if self._progress is not None:
+                self._progress.update(self._task, description=self._describe())
 
-    def stop(self) -> None:
-        if self._progress is not None:
-            self._progress.stop()
-            self._progress = None
+        def step_finished(self, plan: Plan, result: StepResult) -> None:
+            self._running.pop((plan.label, result.step_id), None)
+            if self._progress is not None:
+                self._progress.update(self._task, advance=1, description=self._describe())
+
+        def stop(self) -> None:
+            if self._progress is not None:
+                self._progress.stop()
+                self._progress = None
+
+    return RichReporter(enabled=enabled)
 
 
 def _short(text: str, out_dir: Path) -> str:
@@ -235,6 +226,8 @@ def _stop_after_interrupt(exc: RunInterrupted, results: Sequence[RunResult], *, 
 
 
 def _executor(scheduler: str | None, jobs: int | None, catalog: ClickCatalog) -> Executor:
+    from gcomreg.workflow.executors import DaskExecutor, LocalExecutor
+
     if scheduler:
         return DaskExecutor(scheduler, jobs=jobs)
     return LocalExecutor(jobs or 1, preload=(catalog.entry_point.partition(":")[0],))
@@ -313,6 +306,16 @@ def run(
       gcomreg run examples/batch/workflow.yaml --subjects examples/batch/subjects.csv
       gcomreg run study.yaml --subjects subjects.csv --scheduler tcp://head:8786
     """
+    from gcomreg.cli.catalog import ClickCatalog
+    from gcomreg.workflow.batch import plan_batch, read_subjects, summarize_batch, write_summary_csv
+    from gcomreg.workflow.errors import WorkflowError
+    from gcomreg.workflow.plan import plan_run
+    from gcomreg.workflow.provenance import environment, workflow_file_digest, write_json
+    from gcomreg.workflow.runner import RunInterrupted, execute, preview
+    from gcomreg.workflow.schema import load_workflow, parse_duration
+    from gcomreg.workflow.state import path_key
+    from gcomreg.workflow.variables import parse_override
+
     timeout_s = None
     if step_timeout is not None:
         try:
@@ -351,7 +354,7 @@ def run(
         out_console().print(f"{n_run} step(s) would run, {len(items) - n_run} would be skipped.")
         return
     executor = _executor(scheduler, jobs, catalog)
-    reporter = RichReporter(enabled=not quiet and sys.stderr.isatty())
+    reporter = _rich_reporter(enabled=not quiet and sys.stderr.isatty())
     command_line = _command_line(workflow, out, settings, jobs, force, subjects, scheduler)
     if step_timeout is not None:
         command_line += ["--step-timeout", step_timeout]
