@@ -17,6 +17,10 @@ class InputError(GcomregError, ValueError):
     """An input that a method cannot use; the message says why and what to do."""
 
 
+class GeometryError(InputError):
+    """An acquisition geometry that a method cannot use (the CLI names the file it came from)."""
+
+
 class FileFormatError(GcomregError):
     """A file that cannot be read as the format it claims, or holds unusable content."""
 

@@ -71,6 +71,8 @@ from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.projector import DEFAULT_KERNEL_TRUNCATE, SpectProjector, back_mixture, forward_mixture
 from gcomreg.resample import GAUSSIAN_SIGMA_VOX, interpolation_matrix, move_image, voxel_map
 from gcomreg.schedule import MotionSchedule
+from gcomreg.sparse_products import CsrArrays, add_product
+from gcomreg.system_cache import array_digest, system_cache
 from gcomreg.volume import Volume
 
 __all__ = [
@@ -168,6 +170,66 @@ def subset_order(n_subsets: int) -> tuple[int, ...]:
 
 # ---------------------------------------------------------------------- OSEM
 @dataclass(frozen=True)
+class _Sensitivities:
+    """Per subset (in visiting order): ``1 / s_m`` where the subset sees a voxel (0 elsewhere) and
+    the flat indices it does not see; ``seen``: voxels some subset sees; ``total``: ``Σ_m Σ s_m``."""
+
+    inverse: list[NDArray[np.float32]]
+    unseen: list[NDArray[np.intp]]
+    seen: NDArray[np.bool_]
+    total: float
+
+    @property
+    def nbytes(self) -> int:
+        return int(sum(a.nbytes for a in self.inverse) + sum(a.nbytes for a in self.unseen) + self.seen.nbytes)
+
+
+def _subset_sensitivities(
+    system: SystemModel,
+    groups: tuple[NDArray[np.int64], ...],
+    order: tuple[int, ...],
+    *,
+    bins: tuple[int, int],
+    progress: Callable[[str, float], None],
+) -> _Sensitivities:
+    """The subsets' sensitivity images ``s_m = H_mᵀ 1``, from the system-model cache when the
+    system has a ``cache_key`` (a projector or a motion-modelled system: they depend on the
+    system and the subsets only, not on the counts)."""
+    key = getattr(system, "cache_key", None)
+    ckey = None if key is None else ("sensitivity", key, bins, tuple(tuple(int(v) for v in groups[m]) for m in order))
+    if ckey is not None:
+        hit = system_cache.get(ckey)
+        if hit is not None:
+            for n in range(len(order)):  # the same progress as when they are computed
+                progress("sensitivity", (n + 1) / len(order))
+            return hit
+    g_shape = system.image_shape
+    inv_sens: list[NDArray[np.float32]] = []
+    unseen: list[NDArray[np.intp]] = []  # flat indices a subset does not see: left unchanged
+    seen = np.zeros(g_shape, dtype=bool)
+    total_sens = 0.0
+    for n, m in enumerate(order):
+        v = groups[m]
+        ones = np.ones((len(v), *bins), dtype=np.float32)
+        s = system.back(ones, views=v)
+        ok = s > _SENSITIVITY_FLOOR * float(s.max()) if s.size and float(s.max()) > 0 else np.zeros(s.shape, bool)
+        inv = np.zeros(s.shape, dtype=np.float32)
+        np.divide(np.float32(1.0), s, out=inv, where=ok)
+        inv_sens.append(inv)
+        unseen.append(np.flatnonzero(~ok))
+        seen |= ok
+        total_sens += float(s.sum(dtype=np.float64))
+        progress("sensitivity", (n + 1) / len(order))
+    arrays: list[NDArray[np.generic]] = [*inv_sens, *unseen, seen]
+    for a in arrays:
+        a.setflags(write=False)  # shared through the cache: read only
+    out = _Sensitivities(inv_sens, unseen, seen, total_sens)
+    if ckey is not None:
+        out = system_cache.put(ckey, out, nbytes=out.nbytes)
+    return out
+
+
+@dataclass(frozen=True)
 class OsemResult:
     """The OSEM estimate (``(n_u, n_u, n_v)`` float32, unfiltered) and how it was obtained.
 
@@ -223,21 +285,8 @@ def osem(
     order = subset_order(subsets)
     t0 = time.perf_counter()
 
-    inv_sens: list[NDArray[np.float32]] = []
-    unseen: list[NDArray[np.intp]] = []  # flat indices a subset does not see: left unchanged
-    seen = np.zeros(system.image_shape, dtype=bool)
-    total_sens = 0.0
-    for n, m in enumerate(order):
-        v = groups[m]
-        s = system.back(np.ones((len(v), *y.shape[1:]), dtype=np.float32), views=v)
-        ok = s > _SENSITIVITY_FLOOR * float(s.max()) if s.size and float(s.max()) > 0 else np.zeros(s.shape, bool)
-        inv = np.zeros(s.shape, dtype=np.float32)
-        np.divide(np.float32(1.0), s, out=inv, where=ok)
-        inv_sens.append(inv)
-        unseen.append(np.flatnonzero(~ok))
-        seen |= ok
-        total_sens += float(s.sum(dtype=np.float64))
-        report("sensitivity", (n + 1) / len(order))
+    sens = _subset_sensitivities(system, groups, order, bins=(int(y.shape[1]), int(y.shape[2])), progress=report)
+    inv_sens, unseen, seen, total_sens = sens.inverse, sens.unseen, sens.seen, sens.total
 
     if initial is None:
         net = float(y.sum(dtype=np.float64)) - (float(r.sum(dtype=np.float64)) if r is not None else 0.0)
@@ -328,26 +377,72 @@ def postfilter(image: ArrayLike, *, fwhm_mm: float, voxel_mm: float) -> NDArray[
 
 # ---------------------------------------------------------------------- motion
 class _RowBlocks:
-    """A CSR matrix split into row blocks that are multiplied on worker threads.
+    """A CSR matrix whose row blocks are multiplied on worker threads (``out = A @ x``).
 
-    scipy.sparse releases the GIL in its matrix-vector product, so the blocks run in
-    parallel (1.6x faster on two cores for a 64³ Gaussian interpolation matrix, measured once
-    when this was written; not in a benchmark).
+    scipy's sparse loops release the GIL, so the blocks run in parallel; each block adds into
+    its own slice of the result (:func:`gcomreg.sparse_products.add_product`, no temporaries).
     """
 
-    def __init__(self, matrix: sp.csr_matrix, *, parts: int) -> None:
+    def __init__(self, matrix: CsrArrays, *, parts: int) -> None:
+        self.matrix = matrix
         self.shape = matrix.shape
         self.slices = list(slabs(int(matrix.shape[0]), parts))
-        self.blocks = [sp.csr_matrix(matrix[s]) for s in self.slices]
 
     def matvec(self, x: NDArray[np.float32], *, threads: int) -> NDArray[np.float32]:
-        out = np.empty(self.shape[0], dtype=np.float32)
+        out = np.zeros(self.shape[0], dtype=np.float32)
 
         def work(k: int) -> None:
-            out[self.slices[k]] = self.blocks[k] @ x
+            s = self.slices[k]
+            add_product(self.matrix, x, out[s], rows=(s.start, s.stop))
 
-        thread_map(work, range(len(self.blocks)), threads=threads)
+        thread_map(work, range(len(self.slices)), threads=threads)
         return out
+
+
+@dataclass(frozen=True)
+class _StateMatrices:
+    """One motion state's interpolation matrix ``W`` (moved image = ``W x``) and ``Wᵀ``, as CSR."""
+
+    move: CsrArrays
+    move_t: CsrArrays
+
+    @property
+    def nbytes(self) -> int:
+        return self.move.nbytes + self.move_t.nbytes
+
+
+def _state_matrices(
+    shape: tuple[int, int, int],
+    affine: NDArray[np.float64],
+    motion: RigidMotion,
+    *,
+    interp: str,
+    gaussian_sigma_vox: float,
+) -> _StateMatrices:
+    """``W`` and ``Wᵀ`` of ``motion`` on the grid, from the system-model cache (built on a miss:
+    the key is the grid, the affine, the motion's matrix and the kernel, all exact)."""
+
+    def build() -> _StateMatrices:
+        # Moving content by M: the moved image at y is the reference image at M⁻¹·y.
+        vmap = voxel_map(reference_affine=affine, moving_affine=affine, motion=motion.inverse())
+        w = interpolation_matrix(
+            input_shape=shape,
+            output_shape=shape,
+            vmap=vmap,
+            interp=interp,
+            gaussian_sigma_vox=gaussian_sigma_vox,
+        )
+        return _StateMatrices(CsrArrays(w), CsrArrays(sp.csr_matrix(w.T)))
+
+    key = (
+        "motion",
+        tuple(int(n) for n in shape),
+        tuple(float(v) for v in np.asarray(affine, dtype=np.float64).ravel()),
+        tuple(float(v) for v in np.asarray(motion.matrix, dtype=np.float64).ravel()),
+        interp,
+        float(gaussian_sigma_vox) if interp == "gaussian" else None,
+    )
+    return system_cache.get_or_build(key, build, nbytes=lambda m: m.nbytes)
 
 
 class MotionModelledSystem:
@@ -376,6 +471,7 @@ class MotionModelledSystem:
         self.projector = projector
         self.schedule = schedule
         self.interp = interp
+        self._sigma = float(gaussian_sigma_vox)
         shape = projector.image_shape
         affine = projector.image_affine()
         self._weights = np.asarray(schedule.weights, dtype=np.float32)
@@ -392,21 +488,13 @@ class MotionModelledSystem:
                 self._projectors.append(projector)
                 projector.precompute(views=used)
                 continue
-            # Moving content by M: the moved image at y is the reference image at M⁻¹·y.
-            vmap = voxel_map(reference_affine=affine, moving_affine=affine, motion=motion.inverse())
-            w = interpolation_matrix(
-                input_shape=shape,
-                output_shape=shape,
-                vmap=vmap,
-                interp=interp,
-                gaussian_sigma_vox=gaussian_sigma_vox,
-            )
-            self._moves.append(_RowBlocks(w, parts=threads))
-            self._moves_t.append(_RowBlocks(sp.csr_matrix(w.T), parts=threads))
+            mats = _state_matrices(shape, affine, motion, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox)
+            self._moves.append(_RowBlocks(mats.move, parts=threads))
+            self._moves_t.append(_RowBlocks(mats.move_t, parts=threads))
             if mu is None:
                 self._projectors.append(projector)
             else:
-                mu_s = (w @ np.ravel(mu)).reshape(shape)
+                mu_s = self._moves[-1].matvec(np.ravel(mu), threads=threads).reshape(shape)  # type: ignore[union-attr]
                 p_s = projector.with_mu_map(mu_s)
                 p_s.precompute(views=used)
                 self._projectors.append(p_s)
@@ -422,6 +510,19 @@ class MotionModelledSystem:
     @property
     def n_states(self) -> int:
         return self.schedule.n_states
+
+    @property
+    def cache_key(self) -> tuple[object, ...]:
+        """What the system depends on (the projector's key, the states' motions, the weights and
+        the kernel): the key of its sensitivity images in the system-model cache."""
+        return (
+            "motion-system",
+            self.projector.cache_key,
+            tuple(tuple(float(v) for v in np.ravel(m.matrix)) for m in self.schedule.states),
+            array_digest(self._weights),
+            self.interp,
+            self._sigma if self.interp == "gaussian" else None,
+        )
 
     def move(self, image: ArrayLike, *, state: int) -> NDArray[np.float32]:
         """``M_s x``: the image content moved into state ``s`` (same grid)."""

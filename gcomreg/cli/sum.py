@@ -3,23 +3,25 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import click
 
 from gcomreg.cli import options
 from gcomreg.cli.console import err_console
-from gcomreg.compensate import sum_frames
+from gcomreg.cli.defaults import GAUSSIAN_SIGMA_VOX
 from gcomreg.errors import InputError
-from gcomreg.io.frames import FrameRef
-from gcomreg.io.images import check_output, read_series, read_volume, write_image
-from gcomreg.io.motionfile import match_motions, read_motion_file
-from gcomreg.resample import GAUSSIAN_SIGMA_VOX
-from gcomreg.volume import Volume
+
+if TYPE_CHECKING:
+    from gcomreg.io.frames import FrameRef
+    from gcomreg.volume import Volume
 
 
 def load_frames(paths: tuple[Path, ...]) -> tuple[list[FrameRef], list[Volume]]:
     """Every frame of every input, labelled ``path`` (3-D) or ``path#k`` (frame k of a 4-D file)."""
+    from gcomreg.io.frames import FrameRef
+    from gcomreg.io.images import read_series
+
     labels: list[FrameRef] = []
     frames: list[Volume] = []
     for p in paths:
@@ -129,6 +131,10 @@ def sum_command(
         raise click.UsageError("--corrected-out needs one series (a 4-D or dynamic input)")
     elif weighting == "duration":
         raise click.UsageError("--weighting duration needs one series with frame times")
+    from gcomreg.compensate import sum_frames
+    from gcomreg.io.images import check_output, read_volume, write_image
+    from gcomreg.io.motionfile import match_motions, read_motion_file
+
     if not no_compensation and motion_file is None:
         raise click.UsageError("give --motion FILE, or --no-compensation for a plain sum")
     check_output(output, image_format=image_out.image_format, overwrite=image_out.overwrite)
@@ -176,6 +182,9 @@ def _sum_series(
     series without times or with a counts unit and no --corrected-out: the plain sum does it)."""
     from gcomreg.compensate import correct_series
     from gcomreg.io.dynamic import read_dynamic
+    from gcomreg.io.frames import FrameRef
+    from gcomreg.io.images import check_output, read_volume, write_image
+    from gcomreg.io.motionfile import match_motions, read_motion_file
     from gcomreg.motion import RigidMotion
 
     if not no_compensation and motion_file is None:
