@@ -70,7 +70,9 @@ def test_refine_at_the_extremes_of_the_range(pair):
 def test_images_of_wildly_different_scale_and_non_finite_values_are_refused(pair):
     ref, mov = pair
     with pytest.raises(InputError, match="differ in scale"):
-        PreparedReference(ref.with_data(ref.data * np.float32(1e-10))).moving(mov.with_data(mov.data * np.float32(1e10)))
+        PreparedReference(ref.with_data(ref.data * np.float32(1e-10))).moving(
+            mov.with_data(mov.data * np.float32(1e10))
+        )
     bad = ref.data.copy()
     bad[3, 3, 3] = np.inf
     with pytest.raises(InputError, match="NaN or infinite"):

@@ -341,7 +341,7 @@ def _estimate_series(
     from gcomreg.io.frames import FrameRef
     from gcomreg.io.images import read_volume
     from gcomreg.io.itk import write_itk_transform
-    from gcomreg.io.motionfile import MotionSet, write_motion_file
+    from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
 
     if frame_reference is not None and reference_image is not None:
         raise click.UsageError("give --reference or --reference-image, not both")
@@ -497,6 +497,8 @@ def _estimate_series(
 
 
 def _series_table(res: Any, path: Path, center: Any) -> Table:
+    from rich.table import Table
+
     t = Table(
         title=f"Motion per frame of {path.name} ({res.method}; reference: {res.describe_reference()})",
         title_justify="left",
