@@ -9,8 +9,19 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy import stats as sps
 
-from gcomreg.studies.stats import group_by, paired, paired_by, spearman, summarize
+from gcomreg.studies.stats import (
+    cluster_bootstrap_mean,
+    group_by,
+    hodges_lehmann,
+    holm,
+    paired,
+    paired_by,
+    signed_rank_cdf,
+    spearman,
+    summarize,
+)
 
 
 def reference_signed_rank_p(d: np.ndarray) -> float:
@@ -121,3 +132,164 @@ def test_gcom_point_spread_and_line_distance():
     assert point_set_spread(line) == pytest.approx(2.5 * math.sqrt(3))
     assert point_set_conditioning(line) == pytest.approx(0.0, abs=1e-12)
     assert point_set_conditioning(pts) > 0.5
+
+
+# --------------------------------------------------------------------------- Hodges–Lehmann, Holm, clusters
+def reference_signed_rank_counts(n: int) -> np.ndarray:
+    """How many of the 2**n sign patterns give each signed-rank sum 0 … n(n+1)/2 (enumerated)."""
+    m = n * (n + 1) // 2
+    counts = np.zeros(m + 1)
+    for signs in itertools.product([0, 1], repeat=n):
+        counts[sum(r for r, s in zip(range(1, n + 1), signs, strict=True) if s)] += 1
+    return counts
+
+
+@pytest.mark.parametrize("n", [0, 1, 2, 5, 8, 11])
+def test_signed_rank_distribution_matches_enumeration(n):
+    cdf = signed_rank_cdf(n)
+    assert cdf == pytest.approx(np.cumsum(reference_signed_rank_counts(n)) / 2.0**n, abs=1e-15)
+    assert cdf[-1] == 1.0
+
+
+def test_hodges_lehmann_hand_computed():
+    # 8 differences 0.5, 1.0, …, 4.0. Hollander & Wolfe's table for n = 8, two-sided 0.05: reject when
+    # V ≤ 3, so the interval runs from the 4th to the 33rd of the 36 Walsh averages. The smallest
+    # averages: 0.5, 0.75, 1.0 (1 + 1), 1.0 (0.5 + 1.5); the largest 4.0, 3.75, 3.5, 3.5.
+    # P(V ≤ 3) = (1 + 1 + 1 + 2) / 256, so the interval's confidence is 1 − 10/256.
+    d = np.arange(1, 9) * 0.5
+    hl = hodges_lehmann(d)
+    assert (hl.n, hl.estimate, hl.low, hl.high) == (8, 2.25, 1.0, 3.5)
+    assert hl.confidence == pytest.approx(1 - 10 / 256) and hl.method == "exact"
+    # Five pairs cannot reach 95 %: the widest interval (the range), at 1 − 2/32.
+    five = hodges_lehmann([5.0, 1.0, 4.0, 2.0, 3.0])
+    assert (five.estimate, five.low, five.high) == (3.0, 1.0, 5.0)
+    assert five.confidence == pytest.approx(0.9375) and five.confidence < five.requested
+    assert five.text(digits=3, unit="mm") == "3 mm (93.8 % CI 1 to 5)"
+    # Zero differences are Walsh averages like any other; no differences, no interval.
+    assert hodges_lehmann([0.0, 0.0, 0.0]).estimate == 0.0
+    assert math.isnan(hodges_lehmann([]).estimate)
+    with pytest.raises(ValueError, match="finite"):
+        hodges_lehmann([1.0, float("inf")])
+    with pytest.raises(ValueError, match="confidence"):
+        hodges_lehmann([1.0, 2.0], confidence=1.0)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(6, 30), st.sampled_from([0.8, 0.9, 0.95, 0.99]), st.integers(0, 2**31 - 1))
+def test_hodges_lehmann_interval_inverts_scipys_signed_rank_test(n, confidence, seed):
+    """The interval is the set of shifts θ the exact two-sided test of d − θ (scipy) does not
+    reject at the interval's own level: just outside its ends p is at most 1 − confidence, just
+    inside above it; the estimate is the median of the Walsh averages."""
+    rng = np.random.default_rng(seed)
+    d = rng.standard_t(3, size=n) + rng.normal()
+    hl = hodges_lehmann(d, confidence=confidence)
+    i, j = np.triu_indices(n)
+    walsh = np.unique(0.5 * (d[i] + d[j]))
+    assert hl.estimate == pytest.approx(float(np.median(0.5 * (d[i] + d[j]))))
+
+    def p_at(theta: float) -> float:
+        return float(sps.wilcoxon(d - theta, method="exact").pvalue)
+
+    level = 1.0 - hl.confidence
+    for end, outward in ((hl.low, -1), (hl.high, 1)):
+        k = int(np.searchsorted(walsh, end))
+        assert walsh[k] == end
+        outside = 0.5 * (end + walsh[k + outward]) if 0 <= k + outward < walsh.size else end + outward
+        inside = 0.5 * (end + walsh[k - outward])
+        assert p_at(outside) <= level + 1e-12
+        assert p_at(inside) > level
+    if n >= 10:  # enough pairs for the asked confidence: achieved at least it
+        assert hl.confidence >= confidence - 1e-12
+
+
+def test_hodges_lehmann_normal_approximation_agrees_with_exact(monkeypatch):
+    import gcomreg.studies.stats as stats_module
+
+    d = np.random.default_rng(3).normal(0.2, 1.0, size=80)
+    exact = hodges_lehmann(d)
+    monkeypatch.setattr(stats_module, "EXACT_MAX_N", 10)
+    approx = hodges_lehmann(d)
+    assert approx.method == "normal" and approx.estimate == exact.estimate
+    assert approx.confidence == pytest.approx(exact.confidence, abs=0.003)
+    assert approx.low == pytest.approx(exact.low, abs=0.02) and approx.high == pytest.approx(exact.high, abs=0.02)
+
+
+def test_holm_hand_computed_and_step_down():
+    # sorted 0.005 (×4 = 0.02), 0.01 (×3 = 0.03), 0.03 (×2 = 0.06), 0.04 (×1 = 0.04 → 0.06, monotone)
+    assert holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert holm([0.5, 0.9]) == pytest.approx([1.0, 1.0]) and holm([]) == []
+    assert holm([0.2]) == [0.2]
+    with pytest.raises(ValueError):
+        holm([0.1, float("nan")])
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(0.0, 1.0), min_size=1, max_size=12), st.sampled_from([0.01, 0.05, 0.1]))
+def test_holm_rejects_what_the_step_down_procedure_rejects(ps, alpha):
+    """Holm's procedure as published: walk the sorted ps, reject while p₍ₖ₎ ≤ α / (m − k + 1)."""
+    m = len(ps)
+    rejected = set()
+    for k, i in enumerate(sorted(range(m), key=lambda i: ps[i])):
+        if ps[i] > alpha / (m - k):
+            break
+        rejected.add(i)
+    adj = holm(ps)
+    assert {i for i in range(m) if adj[i] <= alpha} == rejected
+    assert all(a >= p - 1e-15 for a, p in zip(adj, ps, strict=True)) and max(adj) <= 1.0
+
+
+def test_paired_one_sided_ps_and_interval():
+    rng = np.random.default_rng(11)
+    a, b = rng.normal(0.0, 1.0, 12), rng.normal(0.6, 1.0, 12)
+    c = paired(a, b)
+    d = a - b
+    assert c.p_less == pytest.approx(float(sps.wilcoxon(d, alternative="less", method="exact").pvalue))
+    assert c.p_greater == pytest.approx(float(sps.wilcoxon(d, alternative="greater", method="exact").pvalue))
+    assert c.p_value == pytest.approx(min(1.0, 2 * min(c.p_less, c.p_greater)))
+    assert c.interval == hodges_lehmann(d)
+    got = c.as_dict()
+    assert got["hodges_lehmann"]["estimate"] == c.interval.estimate and got["p_less"] == c.p_less
+
+
+def reference_cluster_bootstrap(values, clusters, *, confidence, resamples, seed):
+    """The cluster bootstrap written out: draw C clusters with replacement, pool their values."""
+    names = list(dict.fromkeys(clusters))
+    groups = {c: [v for v, k in zip(values, clusters, strict=True) if k == c] for c in names}
+    rng = np.random.default_rng(seed)
+    means = []
+    for _ in range(resamples):
+        pick = rng.integers(0, len(names), size=len(names))
+        pooled = [v for i in pick for v in groups[names[i]]]
+        means.append(np.mean(pooled))
+    return np.quantile(means, [0.5 * (1 - confidence), 0.5 * (1 + confidence)])
+
+
+def test_cluster_bootstrap_matches_the_written_out_procedure():
+    values = [1.0, 1.4, 0.2, 3.0, 2.5, 2.7, 0.1, 0.9, 5.0]
+    clusters = ["a", "a", "b", "c", "c", "c", "d", "e", "e"]  # unequal sizes
+    ci = cluster_bootstrap_mean(values, clusters, confidence=0.9, resamples=500, seed=4)
+    ref = reference_cluster_bootstrap(values, clusters, confidence=0.9, resamples=500, seed=4)
+    assert (ci.low, ci.high) == (pytest.approx(ref[0]), pytest.approx(ref[1]))
+    assert ci.estimate == pytest.approx(np.mean(values)) and (ci.n_values, ci.n_clusters) == (9, 5)
+    with pytest.raises(ValueError, match="labels"):
+        cluster_bootstrap_mean([1.0, 2.0], ["a"])
+
+
+def test_cluster_bootstrap_is_as_wide_as_the_clusters_not_the_values():
+    """Ten copies of each of 5 cluster values: the interval is that of the 5 values (the same
+    draws), far wider than a bootstrap that took the 50 values as independent."""
+    base = np.array([0.3, 1.1, 0.7, 2.0, 0.5])
+    values = np.repeat(base, 10)
+    clusters = np.repeat(np.arange(5), 10).tolist()
+    clustered = cluster_bootstrap_mean(values, clusters, seed=1)
+    of_means = cluster_bootstrap_mean(base, list(range(5)), seed=1)
+    naive = cluster_bootstrap_mean(values, list(range(50)), seed=1)
+    assert (clustered.low, clustered.high) == (pytest.approx(of_means.low), pytest.approx(of_means.high))
+    assert naive.high - naive.low < 0.5 * (clustered.high - clustered.low)
+
+
+def test_cluster_bootstrap_of_singletons_is_the_percentile_bootstrap():
+    x = np.random.default_rng(5).exponential(1.0, 40)
+    ours = cluster_bootstrap_mean(x, list(range(40)), resamples=20000, seed=2)
+    ref = sps.bootstrap((x,), np.mean, method="percentile", n_resamples=20000, random_state=9).confidence_interval
+    assert ours.low == pytest.approx(ref.low, abs=0.03) and ours.high == pytest.approx(ref.high, abs=0.03)

@@ -10,7 +10,10 @@ description: >
   replicate with its own Poisson seeds; what does not depend on the noise (the phantoms, the
   noise-free projections, the noise-free case itself) is computed once and shared. The report gives
   mean ± SD and min-max over the replicates, paired comparisons of the methods (Wilcoxon signed-rank)
-  and tests the paper's claims.
+  and tests the paper's claims (Hodges-Lehmann intervals, Holm across the claims, a verdict rule stated
+  in the report). Beyond the paper: one mu-map for both poses (`mu_noise`), and the field of view
+  (`fov_noise`): the camera's axial field of view (`axial_fov_mm`, 150 mm) cuts the torso, the body
+  continuing beyond the cut, estimated by GCOM, principal axes and GCOM + refine beside the whole case.
   Simulated with a forward model independent of the reconstruction's (`oversample`, default 2): the
   analytic phantom evaluated on a 2x finer grid and projected by the ray-driven projector;
   `--set oversample=1` simulates with the reconstruction's own projector and grid.
@@ -25,6 +28,8 @@ vars:
   noisy: [1M, 0.5M, 0.1M]      # counts in the heart (Poisson noise); the noise-free case (nf) always runs
   replicates: 20       # noise replicates per noisy case (replicate r: seeds "${seed}-r<r>-...")
   mu_noise: [1M]       # noise levels of the mu dimension: own / reference / realigned mu-map (issue 13)
+  fov_noise: [1M]      # noise levels of the fov dimension (issue 22): whole / cut by the camera's axial field of view
+  axial_fov_mm: 150    # the cut case's axial field of view (mm; the grid is 400 mm): the body continues beyond it
   seed: 2006
   oversample: 2        # forward model of the simulation: the analytic phantom evaluated on a K-times finer grid
                        # and projected by the ray-driven projector (simulate --oversample K); 1 = the
@@ -260,6 +265,64 @@ steps:
     outputs: {output: "motion/r${replicate}/${noise}/realigned_refine.json"}
     args: {method: gcom, refine: true, iterations: "${iterations}", subsets: "${subsets}", quiet: true}
 
+  # ---- the fov dimension (beyond the paper; issue 22): the camera's axial field of view cuts the body ----
+  - id: phantom_cut
+    description: >
+      configurations 1 and 2 on the grid the cut field of view keeps (the central axial rows: the mu-maps of
+      the cut reconstructions, and the truth; the body is the same, cut)
+    command: simulate phantom
+    matrix: {config: [1, 2]}
+    outputs: {output: "phantom_cut/config${config}"}
+    args: {name: mcat, size: "${size}", position: "${config}", axial-fov-mm: "${axial_fov_mm}", quiet: true}
+
+  - id: project_nf_cut
+    description: >
+      noise-free projections with an axial field of view of axial_fov_mm: the body continues beyond it
+      (its attenuation and its activity outside the field of view are simulated), the detector keeps the
+      central rows; projected once, with the study's forward model
+    command: simulate acquisition
+    matrix: {config: [1, 2]}
+    outputs:
+      output: "proj/nf_cut/config${config}.nii.gz"
+      schedule-out: "proj/nf_cut/config${config}_schedule.json"
+      tracker-out: "proj/nf_cut/config${config}_tracker.json"
+    args: {name: mcat, size: "${size}", position: "${config}", views: "${views}", arc-deg: "${arc}",
+           start-deg: "${start}", counts-heart: 1M, noise-free: true, oversample: "${oversample}",
+           axial-fov-mm: "${axial_fov_mm}", quiet: true}
+
+  - id: project_cut
+    description: Poisson noise on the cut noise-free projections (its own seeds)
+    command: simulate noise
+    matrix: {replicate: "${replicates}", noise: "${fov_noise}", config: [1, 2]}
+    inputs: {projections: "proj/nf_cut/config${config}.nii.gz"}
+    outputs: {output: "proj/r${replicate}/${noise}_cut/config${config}.nii.gz"}
+    args: {counts-heart: "${noise}", seed: "${seed}-r${replicate}-${noise}-cut-config${config}", quiet: true}
+
+  - id: recon_cut
+    description: OSEM of the cut acquisition with the cut mu-map (its field of view travels in the sidecar)
+    command: reconstruct
+    matrix: {replicate: "${replicates}", noise: "${fov_noise}", config: [1, 2]}
+    inputs: {projections: "proj/r${replicate}/${noise}_cut/config${config}.nii.gz",
+             mu: "phantom_cut/config${config}/mu.nii.gz"}
+    outputs: {output: "recon/r${replicate}/${noise}_cut/config${config}.nii.gz"}
+    args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
+
+  - id: estimate_cut
+    command: estimate
+    matrix: {replicate: "${replicates}", noise: "${fov_noise}", method: [gcom, pa]}
+    inputs: {reference: "recon/r${replicate}/${noise}_cut/config1.nii.gz",
+             moving: ["recon/r${replicate}/${noise}_cut/config2.nii.gz"]}
+    outputs: {output: "motion/r${replicate}/${noise}_cut/${method}.json"}
+    args: {method: "${method}", quiet: true}
+
+  - id: estimate_refine_cut
+    command: estimate
+    matrix: {replicate: "${replicates}", noise: "${fov_noise}"}
+    inputs: {reference: "recon/r${replicate}/${noise}_cut/config1.nii.gz",
+             moving: ["recon/r${replicate}/${noise}_cut/config2.nii.gz"]}
+    outputs: {output: "motion/r${replicate}/${noise}_cut/refine.json"}
+    args: {method: gcom, refine: true, quiet: true}
+
   - id: report
     python: gcomreg.studies.mcat:report
     inputs:
@@ -286,8 +349,12 @@ steps:
       mu_reference_refine: "${estimate_refine_refmu.output}"
       mu_realigned_pa: "${realign_pa.output}"
       mu_realigned_refine: "${realign_refine.output}"
+      truth_cut: phantom_cut/config2/motion.json
+      estimates_cut: "${estimate_cut.output}"
+      refined_cut: "${estimate_refine_cut.output}"
     params: {noisy: "${noisy}", replicates: "${replicates}", size: "${size}", views: "${views}",
-             iterations: "${iterations}", subsets: "${subsets}", seed: "${seed}", oversample: "${oversample}"}
+             iterations: "${iterations}", subsets: "${subsets}", seed: "${seed}", oversample: "${oversample}",
+             axial_fov_mm: "${axial_fov_mm}"}
     outputs:
       report: report.md
       results: results.json

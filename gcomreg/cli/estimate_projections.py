@@ -35,8 +35,10 @@ def motion_set(result: object, *, source: str) -> MotionSet:
     for k in range(sched.n_states):
         extra: dict[str, Any] = {"views": int(np.sum(labels == k))}
         if k in fits:
-            extra["sd_rotation_deg"] = list(fits[k].sd_rotation_deg)
-            extra["sd_translation_mm"] = list(fits[k].sd_translation_mm)
+            # Cramér–Rao lower bounds of the segment's fit with the reference image held fixed, not the
+            # error's SD: the errors measured are 10–25x larger (docs/methods.md); named for what they are.
+            extra["cramer_rao_sd_rotation_deg"] = list(fits[k].sd_rotation_deg)
+            extra["cramer_rao_sd_translation_mm"] = list(fits[k].sd_translation_mm)
             extra["deviance_per_view"] = fits[k].deviance_per_view
         extras.append(extra)
     frames = state_records(sched.names, result.motions, method="projections", center_mm=result.center_mm, extras=extras)

@@ -47,17 +47,22 @@ from gcomreg.studies.common import (
     write_outputs,
 )
 from gcomreg.studies.replicates import (
+    COMPARISON_NOTE,
     Claim,
     Column,
+    Component,
     Measure,
     brief,
+    claim_test,
     claims_markdown,
     comparison_table,
+    decide,
     labelled,
     replicate_note,
     stats_table,
+    verdict_rule,
 )
-from gcomreg.studies.stats import PairedComparison, group_by, paired_by, summarize
+from gcomreg.studies.stats import PairedComparison, group_by, paired, paired_by, summarize
 from gcomreg.volume import Volume, check_same_grid, grid_points_mm
 
 STUDY = "anthropomorphic"
@@ -390,20 +395,19 @@ def _datasets_claim(
     paper: str,
     need: int = 2,
 ) -> Claim:
-    """Holds when ``first`` is lower than ``second`` on average (mean paired difference < 0) in
-    at least ``need`` datasets (the paper's claims: two of three)."""
-    better = [d for d, c in comps.items() if c.mean_difference < 0]
-    parts = [
-        f"dataset {d}: {first} − {second} {c.mean_difference:+.3g} {unit} ({first} lower in {c.wins}/{c.n}, "
-        f"p = {c.p_value:.2g})"
-        for d, c in comps.items()
-    ]
+    """The claim that ``first`` is lower than ``second`` in at least ``need`` datasets (the
+    paper's claims: two of three): one component per dataset (``first − second``), combined by
+    :func:`gcomreg.studies.replicates.claim_test`."""
+    components = [Component(f"dataset {d}", c, unit) for d, c in comps.items()]
+    better = [d for d, c in comps.items() if c.interval is not None and c.interval.estimate < 0]
     return Claim(
         claim=claim,
         source=source,
-        holds=len(better) >= need,
-        evidence=f"{what}: " + "; ".join(parts) + f". {first} lower on average in "
-        f"{len(better)} of {len(comps)} datasets ({', '.join(better) or 'none'}); {paper}",
+        test=claim_test(components, need=min(need, len(components))),
+        evidence=f"{what}, {first} − {second}: "
+        + "; ".join(comp.text(first=first) for comp in components)
+        + f". {first} lower (Hodges–Lehmann estimate below 0) in {len(better)} of {len(comps)} datasets "
+        f"({', '.join(better) or 'none'}); {paper}",
         numbers={d: c.as_dict() for d, c in comps.items()},
     )
 
@@ -460,31 +464,57 @@ def _claims(table: list[dict[str, Any]], rmse: list[dict[str, Any]], polar: list
     ]
     # "Compensation greatly reduced the motion artifact" (Fig. 5): the GCOM-compensated polar
     # map's largest segment difference from the tracker-compensated one at most half the
-    # uncompensated map's on average over the replicates and below it in every replicate; the
-    # same for the reconstruction's RMSE against the tracker-compensated one.
+    # uncompensated map's, and the same for the reconstruction's RMSE against the
+    # tracker-compensated one: log(GCOM) − log(none / 2) below 0 for both (two components).
     pm = {(r["replicate"], r["reconstruction"]): r for r in polar}
-    ratio = [
-        pm[(rep, "gcom")]["max_abs_shape_difference_vs_tracker_pct"]
-        / pm[(rep, "none")]["max_abs_shape_difference_vs_tracker_pct"]
-        for rep, name in pm
-        if name == "gcom"
-    ]
     mc = {(r["replicate"], r["reconstruction"]): r["relative_rmse"] for r in rmse}
-    rratio = [mc[(rep, "gcom")] / mc[(rep, "none")] for rep, name in mc if name == "gcom"]
+    reps = sorted(rep for rep, name in pm if name == "gcom")
+    key = "max_abs_shape_difference_vs_tracker_pct"
+    ratio = [pm[(rep, "gcom")][key] / pm[(rep, "none")][key] for rep in reps]
+    rreps = sorted(rep for rep, name in mc if name == "gcom")
+    rratio = [mc[(rep, "gcom")] / mc[(rep, "none")] for rep in rreps]
+    great = [
+        Component(
+            "largest polar-map segment difference",
+            paired(np.log([pm[(r, "gcom")][key] for r in reps]), np.log([0.5 * pm[(r, "none")][key] for r in reps])),
+            "(log of the ratio to 0.5)",
+        ),
+        Component(
+            "relative RMSE",
+            paired(np.log([mc[(r, "gcom")] for r in rreps]), np.log([0.5 * mc[(r, "none")] for r in rreps])),
+            "(log of the ratio to 0.5)",
+        ),
+    ]
     sp, sr = summarize(ratio), summarize(rratio)
+
+    def ratio_text(comp: Component) -> str:
+        c, hl = comp.comparison, comp.comparison.interval
+        assert hl is not None
+        return (
+            f"{comp.label} {0.5 * np.exp(hl.estimate):.2g} ({100 * hl.confidence:.3g} % CI "
+            f"{0.5 * np.exp(hl.low):.2g} to {0.5 * np.exp(hl.high):.2g}), below 0.5 in {c.wins}/{c.n}, "
+            f"one-sided p = {c.p_less:.2g}"
+        )
+
     claims.append(
         Claim(
             claim="Compensation for the rigid-body motion (GCOM motion modelled in OSEM) greatly reduces the motion "
             "artefact on the polar maps (here: the largest segment difference from the Polaris-compensated map "
-            "at most half the uncompensated map's on average, and lower in every replicate; likewise the RMSE)",
+            "at most half the uncompensated map's, and likewise the RMSE: log(ratio / 0.5) below 0 for both)",
             source="sec. III.B, Fig. 5",
-            holds=sp.mean <= 0.5 and sp.max < 1.0 and sr.mean <= 0.5 and sr.max < 1.0,
-            evidence=f"ratio GCOM / none of the largest segment difference {sp.text(digits=2)}, of the relative RMSE "
-            f"{sr.text(digits=2)} (mean ± SD (min–max) over {sp.n} replicates).",
-            numbers={"polar_ratio": sp.as_dict(), "rmse_ratio": sr.as_dict()},
+            test=claim_test(great),
+            evidence="ratio GCOM / none (Hodges–Lehmann on the log scale): "
+            + "; ".join(ratio_text(c) for c in great)
+            + f"; mean ± SD (min–max) over {sp.n} replicates: segment difference {sp.text(digits=2)}, relative "
+            f"RMSE {sr.text(digits=2)}.",
+            numbers={
+                "polar_ratio": sp.as_dict(),
+                "rmse_ratio": sr.as_dict(),
+                **{c.label: c.comparison.as_dict() for c in great},
+            },
         )
     )
-    return claims
+    return decide(claims)
 
 
 def _one_replicate(
@@ -747,7 +777,16 @@ and the tracker with its own measurement errors (`...-tracker`). Cells are mean 
 over the replicates (poses: mean ± SD); `results.json` holds every replicate. The figures show
 replicate 0.
 
+**Unit of replication: the replicate** (one Poisson draw of each of the five acquisitions and
+one draw of the tracker's errors). The three datasets of one replicate share its baseline
+acquisition and the tracker's baseline measurement, so they are not independent samples: every
+comparison is per dataset, with one difference per replicate (n = {n_rep}), and a claim over
+datasets combines the per-dataset tests (verdict rule), never pools datasets as if they were
+replicates.
+
 ## The paper's claims, tested
+
+{verdict_rule()}
 
 {claims_markdown(claims)}
 
@@ -772,8 +811,7 @@ The paper also notes sub-pixel translations left unreported for its datasets 3 a
 
 ## Paired comparisons (same replicates; lower is better)
 
-Mean of the paired differences (first − second) ± their SD, the replicates in which the first
-method is lower ("wins"), and the two-sided Wilcoxon signed-rank p (zero differences dropped).
+{COMPARISON_NOTE}
 
 {comp_md}
 

@@ -32,6 +32,7 @@ from gcomreg.studies.common import (
     write_outputs,
 )
 from gcomreg.studies.replicates import (
+    COMPARISON_NOTE,
     Column,
     Measure,
     brief,
@@ -180,6 +181,11 @@ moved by an exaggerated rigid motion. {truth_line(truth, region)}
 mean ± SD (min–max) over the replicates (poses and times: mean ± SD); `results.json` holds every
 replicate. The figure shows replicate 0.
 
+**Unit of replication: the replicate** (one Poisson draw of each of the ED, moved-ES and unmoved-ES
+acquisitions); the methods are compared in pairs within a replicate, one difference per replicate
+(n = {n_rep}). The paper states no qualitative claim for this study, so the report gives no
+verdict: the comparisons below are descriptive, with their intervals and Holm-adjusted ps.
+
 ## Estimated rigid motion, ED → moved ES
 
 Translations X, Y, Z (cm) about the ED heart's centre of mass; rotation about Y (deg).
@@ -191,8 +197,7 @@ not survive in the text we have); ours are for this simulation:
 
 {ours_md}
 
-Paired comparisons (same replicates; mean of the differences first − second ± SD, wins of the
-first, two-sided Wilcoxon signed-rank p; lower is better). {replicate_note(n_rep)}
+Paired comparisons (same replicates; lower is better). {COMPARISON_NOTE} {replicate_note(n_rep)}
 
 {comp_md}
 

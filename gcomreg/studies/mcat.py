@@ -18,6 +18,8 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from gcomreg.io.images import read_volume
 from gcomreg.io.labels import read_labels
 from gcomreg.io.motionfile import read_motion_file
@@ -37,16 +39,21 @@ from gcomreg.studies.common import (
     write_outputs,
 )
 from gcomreg.studies.replicates import (
+    COMPARISON_NOTE,
     Claim,
     Column,
+    Component,
     Measure,
     brief,
+    claim_test,
     claims_markdown,
     comparison_table,
+    decide,
     labelled,
     pivot_table,
     replicate_note,
     stats_table,
+    verdict_rule,
 )
 from gcomreg.studies.stats import group_by, paired, spearman, summarize
 from gcomreg.volume import Volume
@@ -107,87 +114,104 @@ def _compared(
         yield {"study": STUDY, "case": n, "replicate": int(rep)}, read_volume(truth[(n, rep)]), images
 
 
-def _level_claim(
-    claim: str, source: str, cases: Sequence[str], checks: dict[str, tuple[bool, str]], numbers: dict[str, Any]
-) -> Claim:
-    ok = all(checks[c][0] for c in cases)
-    failing = [LABEL.get(c, c) for c in cases if not checks[c][0]]
-    tail = "" if ok else f" Not at: {', '.join(failing)}."
-    return Claim(
-        claim=claim,
-        source=source,
-        holds=ok,
-        evidence="; ".join(f"{LABEL.get(c, c)}: {checks[c][1]}" for c in cases) + "." + tail,
-        numbers=numbers,
-    )
-
-
 def _claims(estimates: list[dict[str, Any]], rmse: list[dict[str, Any]], cases: Sequence[str]) -> list[Claim]:
+    """The paper's three claims of sec. III.A, each a combined test over the noisy levels
+    (:func:`gcomreg.studies.replicates.verdict_rule`), Holm-adjusted together; the noise-free
+    case (one run) is the deterministic check. ``estimates``: the whole-field-of-view entries."""
     by = group_by(estimates, ("case", "method"))
+    noisy = [c for c in cases if c != "nf"]
+    has_nf = "nf" in cases
 
     def vals(case: str, method: str, key: str) -> list[float]:
         recs = sorted(by[(case, method)], key=lambda r: r["replicate"])
         return [float(r[key]) for r in recs]
 
-    acc: dict[str, tuple[bool, str]] = {}
-    acc_num: dict[str, Any] = {}
-    rm: dict[str, tuple[bool, str]] = {}
-    rm_num: dict[str, Any] = {}
-    for c in cases:
-        rot = paired(vals(c, "gcom", "rotation_error_deg"), vals(c, "pa", "rotation_error_deg"))
-        md = paired(vals(c, "gcom", "mean_displacement_error_mm"), vals(c, "pa", "mean_displacement_error_mm"))
-        acc[c] = (
-            rot.mean_difference > 0 and md.mean_difference > 0,
-            f"GCOM − PA rotation error {rot.mean_difference:+.3g}° (PA lower in {rot.losses}/{rot.n}, "
-            f"p = {rot.p_value:.2g}), mean displacement {md.mean_difference:+.3g} mm (PA lower in "
-            f"{md.losses}/{md.n}, p = {md.p_value:.2g})",
-        )
-        acc_num[c] = {"rotation_error_deg": rot.as_dict(), "mean_displacement_error_mm": md.as_dict()}
-        d = paired(vals(c, "gcom", "rmsd"), vals(c, "pa", "rmsd"))
-        rm[c] = (
-            d.mean_difference < 0,
-            f"GCOM − PA {d.mean_difference:+.3g} (GCOM lower in {d.wins}/{d.n}, p = {d.p_value:.2g})",
-        )
-        rm_num[c] = {"rmsd": d.as_dict()}
-    claims = [
-        _level_claim(
-            "Principal axes estimate the motion more accurately than GCOM at every noise level "
-            "(lower rotation error and lower mean displacement error on average over the replicates)",
-            "sec. III.A, Tables I-II",
-            cases,
-            acc,
-            acc_num,
-        ),
-        _level_claim(
-            "GCOM's RMSD (eq. 3) is lower than principal axes' at every noise level", "sec. III.A", cases, rm, rm_num
-        ),
+    errors = (
+        ("rotation error", "rotation_error_deg", "deg"),
+        ("mean displacement error", "mean_displacement_error_mm", "mm"),
+    )
+    # 1. Principal axes more accurate than GCOM: PA − GCOM below 0, on both errors, at every level.
+    acc = [
+        Component(f"{LABEL.get(c, c)}, {title}", paired(vals(c, "pa", key), vals(c, "gcom", key)), unit)
+        for c in noisy
+        for title, key, unit in errors
     ]
-    # Table III, "greatly reduced": per noise level, the GCOM-modelled reconstruction's RMSE
-    # (against the true-motion one) at most half the uncompensated one's on average over the
-    # replicates, and below it in every replicate.
+    acc_nf = {
+        f"{title} {vals('nf', 'pa', key)[0] - vals('nf', 'gcom', key)[0]:+.3g} {unit}": vals("nf", "pa", key)[0]
+        - vals("nf", "gcom", key)[0]
+        for title, key, unit in (errors if has_nf else ())
+    }
+    # 2. GCOM's RMSD lower than PA's: GCOM − PA below 0 at every level.
+    rm = [Component(LABEL.get(c, c), paired(vals(c, "gcom", "rmsd"), vals(c, "pa", "rmsd"))) for c in noisy]
+    rm_nf = vals("nf", "gcom", "rmsd")[0] - vals("nf", "pa", "rmsd")[0] if has_nf else None
+    # 3. Table III, "greatly reduced": the GCOM-modelled reconstruction's relative RMSE (against
+    # the true-motion one) at most half the uncompensated one's: log(GCOM) − log(none / 2) below 0.
     rel = {(r["case"], r["replicate"], r["reconstruction"]): r["relative_rmse"] for r in rmse}
-    ratios: dict[str, list[float]] = {c: [] for c in cases}
-    for (c, rep, name), v in rel.items():
-        if name == "gcom":
-            ratios[c].append(v / rel[(c, rep, "none")])
+    reps = {c: sorted(rep for (cc, rep, name) in rel if cc == c and name == "gcom") for c in cases}
+    ratios = {c: [rel[(c, r, "gcom")] / rel[(c, r, "none")] for r in reps[c]] for c in cases}
+    great = [
+        Component(
+            LABEL.get(c, c),
+            paired(
+                np.log([rel[(c, r, "gcom")] for r in reps[c]]),
+                np.log([0.5 * rel[(c, r, "none")] for r in reps[c]]),
+            ),
+            "(log of the ratio to 0.5)",
+        )
+        for c in noisy
+    ]
     summaries = {c: summarize(ratios[c]) for c in cases}
-    holds = all(s.mean <= 0.5 and s.max < 1.0 for s in summaries.values())
-    worst = max(s.max for s in summaries.values())
-    parts = [f"{LABEL.get(c, c)} {summaries[c].text(digits=2)}" for c in cases]
-    claims.append(
+
+    def ratio_text(comp: Component) -> str:
+        c, hl = comp.comparison, comp.comparison.interval
+        assert hl is not None
+        return (
+            f"{comp.label}: {0.5 * np.exp(hl.estimate):.2g} ({100 * hl.confidence:.3g} % CI "
+            f"{0.5 * np.exp(hl.low):.2g} to {0.5 * np.exp(hl.high):.2g}), below 0.5 in {c.wins}/{c.n}, "
+            f"one-sided p = {c.p_less:.2g}"
+        )
+
+    claims = [
+        Claim(
+            claim="Principal axes estimate the motion more accurately than GCOM at every noise level "
+            "(PA − GCOM below 0 for the rotation error and for the mean displacement error at every noisy level)",
+            source="sec. III.A, Tables I-II",
+            test=claim_test(acc),
+            evidence="PA − GCOM: "
+            + "; ".join(comp.text(first="PA") for comp in acc)
+            + (f"; noise-free (one run): {', '.join(acc_nf)}." if has_nf else "."),
+            numbers={comp.label: comp.comparison.as_dict() for comp in acc},
+            deterministic=all(v < 0 for v in acc_nf.values()) if has_nf else None,
+        ),
+        Claim(
+            claim="GCOM's RMSD (eq. 3) is lower than principal axes' at every noise level",
+            source="sec. III.A",
+            test=claim_test(rm),
+            evidence="GCOM − PA RMSD: "
+            + "; ".join(comp.text(first="GCOM") for comp in rm)
+            + (f"; noise-free (one run): {rm_nf:+.3g}." if rm_nf is not None else "."),
+            numbers={comp.label: comp.comparison.as_dict() for comp in rm},
+            deterministic=None if rm_nf is None else rm_nf < 0,
+        ),
         Claim(
             claim="Modelling the estimated (GCOM) motion in OSEM greatly reduces the motion artefact against no "
             "compensation (here: the relative RMSE against the true-motion reconstruction at most half the "
-            "uncompensated one's on average at every noise level, and lower in every replicate)",
+            "uncompensated one's, at every noisy level: log(ratio / 0.5) below 0)",
             source="sec. III.A, Table III, Fig. 2",
-            holds=holds,
-            evidence="RMSE ratio GCOM / none, mean ± SD (min–max): "
-            + "; ".join(parts)
-            + f"; the worst replicate {worst:.2g}.",
-            numbers={c: summaries[c].as_dict() for c in cases},
-        )
-    )
-    return claims
+            test=claim_test(great),
+            evidence="RMSE ratio GCOM / none (Hodges–Lehmann on the log scale): "
+            + "; ".join(ratio_text(comp) for comp in great)
+            + "; mean ± SD (min–max): "
+            + "; ".join(f"{LABEL.get(c, c)} {summaries[c].text(digits=2)}" for c in cases)
+            + ".",
+            numbers={
+                "ratio_summary": {c: summaries[c].as_dict() for c in cases},
+                **{comp.label: comp.comparison.as_dict() for comp in great},
+            },
+            deterministic=bool(summaries["nf"].mean <= 0.5) if has_nf else None,
+        ),
+    ]
+    return decide(claims)
 
 
 def _conditioning(estimates: list[dict[str, Any]], cases: Sequence[str]) -> tuple[str, dict[str, Any]]:
@@ -219,6 +243,7 @@ def _mu_estimates(
             STUDY, str(combo["noise"]), m, path, truth=truth, region=region, replicate=int(combo["replicate"])
         ).results_entry()
         entry["mu"] = mu
+        entry["fov"] = "whole"
         if hist is not None:
             entry["rounds"] = hist.get("rounds_run")
             entry["converged"] = hist.get("converged")
@@ -258,6 +283,89 @@ how many it ran). GCOM alone is not realigned: it diverges in the loop (docs/met
     return text, tables
 
 
+def _cut_rows(ctx: Any, *, truth: Any, region: ObjectRegion) -> list[Any]:
+    """The estimates of the cut field of view (``estimates_cut``, ``refined_cut``; none when the
+    workflow has no fov dimension), against the same truth and over the same (whole) object's
+    voxels as the whole-field-of-view ones, so that the two are compared on one measure."""
+    if "estimates_cut" not in ctx.inputs:
+        return []
+    cut_truth = read_motion_file(ctx.inputs["truth_cut"]).frames[0].motion
+    if not np.allclose(cut_truth.matrix, truth.matrix, atol=1e-9):
+        raise ValueError("mcat report: the cut phantom's motion differs from the whole phantom's")
+    rows = []
+    for key, method in (("estimates_cut", None), ("refined_cut", "gcom+refine")):
+        paths = ctx.inputs[key] if isinstance(ctx.inputs[key], list) else [ctx.inputs[key]]
+        for combo, path in labelled(paths, ctx.input_matrix.get(key, [])):
+            m = method or str(combo["method"])
+            rows.append(
+                estimate_row(
+                    STUDY, str(combo["noise"]), m, path, truth=truth, region=region, replicate=int(combo["replicate"])
+                )
+            )
+    return rows
+
+
+def _fov_section(
+    whole: list[dict[str, Any]], cut: list[dict[str, Any]], *, axial_fov_mm: float
+) -> tuple[str, dict[str, Any]]:
+    """Errors with the whole and the cut field of view side by side (per method and noise level:
+    mean ± SD (min–max) over the replicates), the paired differences cut − whole (same replicate
+    index; independent noise draws), and the methods against each other on the cut data."""
+    if not cut:
+        return "", {}
+    levels = {e["case"] for e in cut}
+    recs = [e for e in whole if e["case"] in levels] + cut
+    parts, tables = [], {}
+    for method in ("gcom", "pa", "gcom+refine"):
+        sel = [e for e in recs if e["method"] == method]
+        if not sel:
+            continue
+        md, tables[method] = stats_table(
+            sel, by=[("noise", "case"), ("field of view", "fov")], columns=[ROT_ERR, DISPL_ERR], label=_label
+        )
+        parts.append(f"**{METHOD_TITLE.get(method, method)}**\n\n{md}")
+    fov_md, fov_comp = comparison_table(
+        recs,
+        by=[("noise", "case"), ("method", "method")],
+        contrast="fov",
+        pairs=[("cut", "whole")],
+        measures=[ROT_ERR, DISPL_ERR],
+        label=lambda k, v: _label(k, v) if k == "case" else METHOD_TITLE.get(str(v), str(v)),
+    )
+    cut_md, cut_comp = comparison_table(
+        cut,
+        by=[("noise", "case")],
+        contrast="method",
+        pairs=[("gcom", "pa"), ("gcom+refine", "pa"), ("gcom+refine", "gcom")],
+        measures=[ROT_ERR, DISPL_ERR],
+        label=_label,
+        title=lambda m: METHOD_TITLE.get(m, m),
+    )
+    n_rep = len({e["replicate"] for e in cut})
+    text = f"""## Beyond the paper — the field of view cuts the body (whole / cut)
+
+*whole*: the tables above (the torso inside the 400 mm grid). *cut*: the camera's axial field of
+view is {axial_fov_mm:g} mm: the body continues beyond it (its attenuation and its activity outside
+the field of view are simulated; the liver is cut), the detector keeps the central rows, each
+configuration is reconstructed on the grid the field of view keeps with its cut μ-map, and the
+reconstruction's field of view travels in its sidecar; every estimator uses only what both fields
+of view see. Same truth and same error measures (over the whole phantom's voxels) as *whole*;
+{n_rep} replicates with their own Poisson seeds (`…-r<replicate>-<counts>-cut-<acquisition>`), so a
+replicate's cut and whole draws are independent: the pairs below match replicate indices, the
+pairing removes no noise, and the signed-rank test is valid as for any independent pairs.
+
+{chr(10).join(p + chr(10) for p in parts)}
+Cut − whole, per method (paired on the replicate index; lower: the cut case's error is lower):
+
+{fov_md}
+
+The methods against each other on the cut data (same replicates):
+
+{cut_md}
+"""
+    return text, {"estimates": tables, "cut_minus_whole": fov_comp, "methods_cut": cut_comp}
+
+
 def report(ctx: Any) -> None:
     noisy = [str(v) for v in ctx.params["noisy"]]
     cases = ["nf", *noisy]
@@ -275,7 +383,10 @@ def report(ctx: Any) -> None:
     order = {c: i for i, c in enumerate(cases)}
     morder = {"gcom": 0, "pa": 1, "gcom+refine": 2}
     rows.sort(key=lambda r: (morder[r.method], order[r.case], r.replicate))
-    estimates = [r.results_entry() for r in rows]
+    estimates = [{**r.results_entry(), "fov": "whole"} for r in rows]
+    cut_rows = _cut_rows(ctx, truth=truth, region=region)
+    cut_rows.sort(key=lambda r: (morder[r.method], r.case, r.replicate))
+    cut_estimates = [{**r.results_entry(), "fov": "cut"} for r in cut_rows]
 
     # Table III: RMSE of the motion-present reconstructions against the true-motion one.
     mc_none = _cases(ctx, "mc_none", ("noise", "replicate"))
@@ -286,7 +397,9 @@ def report(ctx: Any) -> None:
     cardiac_imgs: dict[str, Any] = {}
     fig2_cols: dict[str, list[Any]] = {"true motion": [], "no compensation": [], "GCOM motion": []}
     for keys, truth_img, imgs in _compared(order, mc_true, mc_none, mc_est):
-        rmse_results += image_errors(truth_img, imgs, kind="reconstruction", truth_name="true-motion recon-mc", **keys)
+        rmse_results += image_errors(
+            truth_img, imgs, kind="reconstruction", truth_name="true-motion recon-mc", fov="whole", **keys
+        )
         rep, n = keys["replicate"], keys["case"]
         if rep == 0 and n == cardiac_case:
             cardiac_imgs = {"true motion": truth_img, "no compensation": imgs["none"], "GCOM motion": imgs["gcom"]}
@@ -302,7 +415,7 @@ def report(ctx: Any) -> None:
     sum_results: list[dict[str, Any]] = []
     fig1_cols: dict[str, list[Any]] = {"no compensation": [], "GCOM compensation": []}
     for keys, t_img, imgs in _compared(order, s_true, s_none, sums):
-        sum_results += image_errors(t_img, imgs, kind="sum", truth_name="sum with the true motion", **keys)
+        sum_results += image_errors(t_img, imgs, kind="sum", truth_name="sum with the true motion", fov="whole", **keys)
         rep = keys["replicate"]
         if rep == 0:
             fig1_cols["no compensation"].append(imgs["none"])
@@ -335,6 +448,7 @@ def report(ctx: Any) -> None:
         recs = [e for e in estimates if e["method"] == method]
         columns = GCOM_COLUMNS if method != "pa" else ESTIMATE_COLUMNS
         md_tables[method], tables[method] = stats_table(recs, by=by_noise, columns=columns, label=_label)
+        tables[method] = [{**t, "fov": "whole"} for t in tables[method]]
     comp_md, comparisons = comparison_table(
         estimates,
         by=by_noise,
@@ -344,6 +458,7 @@ def report(ctx: Any) -> None:
         label=_label,
         title=lambda m: METHOD_TITLE.get(m, m),
     )
+    comparisons = [{**c, "fov": "whole"} for c in comparisons]
     pivot = functools.partial(pivot_table, by=by_noise, label=_label)
     recon_values = [("none", "none"), ("GCOM", "gcom"), ("GCOM + refine", "gcom+refine")]
     rmse_md = pivot(
@@ -359,6 +474,7 @@ def report(ctx: Any) -> None:
     sum_md = pivot(sum_results, across="sum", values=sum_values, measure="relative_rmsd")
     mu_rows = _mu_estimates(ctx, estimates, truth=truth, region=region)
     mu_md, mu_tables = _mu_section(mu_rows)
+    fov_md, fov_stats = _fov_section(estimates, cut_estimates, axial_fov_mm=float(ctx.params.get("axial_fov_mm", 0)))
     claims = _claims(estimates, rmse_results, cases)
     cond_md, cond = _conditioning(estimates, cases)
 
@@ -379,7 +495,15 @@ one set of noise-free projections; the noise-free case is deterministic and ran 
 Cells are mean ± SD (min–max) over the replicates; `results.json` holds every replicate. The
 figures show replicate 0.
 
+**Unit of replication: the noise replicate.** One replicate of a noise level is one Poisson draw
+of each of its acquisitions (configurations 1 and 2, the mixed acquisition); every estimate,
+sum and reconstruction of that level and replicate comes from those draws, so the methods are
+compared in pairs within a replicate, and each comparison has one difference per replicate
+(n = {n_rep}). Different noise levels are different draws on the same noise-free projections.
+
 ## The paper's claims, tested
+
+{verdict_rule()}
 
 {claims_markdown(claims)}
 
@@ -401,10 +525,11 @@ figures show replicate 0.
 
 {mu_md}
 
+{fov_md}
+
 ## Paired comparisons (same replicates; lower is better)
 
-Mean of the paired differences (first − second) ± their SD, the replicates in which the first
-method is lower ("wins"), and the two-sided Wilcoxon signed-rank p (zero differences dropped).
+{COMPARISON_NOTE}
 
 {comp_md}
 
@@ -447,17 +572,21 @@ configuration 1's LV-wall label; the figure states the slice spacing and the col
 ![Cardiac views](fig_cardiac.png)
 """
     results = {
-        "estimates": estimates,
+        "estimates": estimates + cut_estimates,
         "rmse": rmse_results,
         "rmsd": sum_results,
         "statistics": {"estimates": tables, "comparisons": comparisons},
         "conditioning": cond,
         "mu_estimates": mu_rows,
         "mu_statistics": mu_tables,
+        "fov_statistics": fov_stats,
         "claims": [c.as_dict() for c in claims],
         "truth_matrix": truth.matrix.tolist(),
         "replicates": n_rep,
-        "parameters": study_parameters(p, ("size", "views", "iterations", "subsets", "noisy", "replicates", "seed")),
+        "parameters": {
+            **study_parameters(p, ("size", "views", "iterations", "subsets", "noisy", "replicates", "seed")),
+            "axial_fov_mm": p.get("axial_fov_mm"),
+        },
     }
     write_outputs(
         ctx,

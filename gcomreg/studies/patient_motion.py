@@ -5,8 +5,10 @@ The MCAT phantom steps once (about 1 cm and 5°) or twice during one 180° acqui
 drawn per replicate (:func:`step_views`); ``gcomreg estimate-projections`` estimates each
 segment's motion from the projections with the segments given or detected. The report gives the
 motion errors per replicate (mean ± SD, range), the detected step views, the false steps on
-motion-free data, the recon-mc RMSE against the true-motion reconstruction, the Cramér–Rao SDs
-of the fit (which degrees of freedom the segment's arc leaves weak), slices and LV polar maps.
+motion-free data, the recon-mc RMSE against the true-motion reconstruction, the Cramér–Rao lower
+bounds of the fit (which degrees of freedom the segment's arc leaves weak; lower bounds, not the
+errors' size: the report gives the measured ratio), slices and LV polar maps. The unit of
+replication is the acquisition: the segments of one acquisition are clustered in every interval.
 """
 
 from __future__ import annotations
@@ -30,10 +32,21 @@ from gcomreg.report.polar import find_lv, polar_map
 from gcomreg.schedule import step_views as schedule_step_views
 from gcomreg.schedule import view_states
 from gcomreg.simulate import center_of_mass_mm
-from gcomreg.studies.common import ObjectRegion, by_case, image_rmse, md_table, write_outputs
+from gcomreg.studies.common import ObjectRegion, by_case, image_rmse, md_table, study_parameters, write_outputs
+from gcomreg.studies.stats import cluster_bootstrap_mean
 from gcomreg.volume import check_same_grid
 
 STUDY = "patient_motion"
+#: The seed of the report's cluster-bootstrap intervals (reproducible reports).
+CI_SEED = 2006
+#: How the data are simulated: always with the reconstruction's own projector (the study has no
+#: ``oversample`` variable yet), which the report states.
+FORWARD_MODEL = (
+    "**Forward model: the reconstruction's own projector** (the inverse crime; `oversample: 1` in the other "
+    "studies' terms). The acquisition step projects the phantom (3³ sub-samples per voxel) with the "
+    "reconstruction's rotation-based projector on the reconstruction's grid; this study has no `oversample` "
+    "variable, so its figures are not measured at the default independent forward model (`oversample: 2`)."
+)
 
 #: The moves, about the heart's centre of mass: state 1 about 1 cm and 5° from the reference pose;
 #: state 2 (the two-step variant) a further move back and sideways.
@@ -175,7 +188,10 @@ def report(ctx: Any) -> None:
     detections: list[dict[str, Any]] = []
     rmse: list[dict[str, Any]] = []
     est_rows, det_rows, rmse_rows, weak_rows = [], [], [], []
-    errs: dict[str, list[float]] = {"given_rot": [], "given_disp": [], "detect_rot": [], "detect_disp": []}
+    errs: dict[str, list[Any]] = {
+        f"{mode}_{what}": [] for mode in ("given", "detect") for what in ("rot", "disp", "acq")
+    }
+    bounds: list[dict[str, Any]] = []
     rmse_ratio: dict[str, list[float]] = {"none": [], "given": [], "detect": []}
     images: list[tuple[str, dict[str, Any]]] = []
     for r, fam in cases:
@@ -239,11 +255,40 @@ def report(ctx: Any) -> None:
                 if n_views >= int(ctx.params["views"]) / 3:
                     errs[f"{mode}_rot"].append(e.rotation_error_deg)
                     errs[f"{mode}_disp"].append(e.mean_displacement_error_mm)
+                    errs[f"{mode}_acq"].append(f"{fam}-r{r}")
                 if mode == "given":
-                    sd_r = rec.extra.get("sd_rotation_deg") or [float("nan")] * 3
-                    sd_t = rec.extra.get("sd_translation_mm") or [float("nan")] * 3
+                    sd_r = rec.extra.get("cramer_rao_sd_rotation_deg") or [float("nan")] * 3
+                    sd_t = rec.extra.get("cramer_rao_sd_translation_mm") or [float("nan")] * 3
+                    c = np.asarray(
+                        rec.center_mm, dtype=float
+                    )  # the fit's centre: the bounds' translations are about it
+                    t_err = float(np.linalg.norm(rec.motion.apply(c) - truths[s].apply(c)))
+                    bound_r = float(np.sqrt(np.sum(np.square(sd_r))))
+                    bound_t = float(np.sqrt(np.sum(np.square(sd_t))))
+                    ratio_r, ratio_t = e.rotation_error_deg / bound_r, t_err / bound_t
+                    bounds.append(
+                        {
+                            "case": f"{fam}-step state {s}",
+                            "replicate": r,
+                            "segment_views": n_views,
+                            "cramer_rao_sd_rotation_deg": [float(v) for v in sd_r],
+                            "cramer_rao_sd_translation_mm": [float(v) for v in sd_t],
+                            "rotation_error_deg": e.rotation_error_deg,
+                            "translation_error_at_center_mm": t_err,
+                            "rotation_error_over_bound": ratio_r,
+                            "translation_error_over_bound": ratio_t,
+                        }
+                    )
                     weak_rows.append(
-                        [case, s, n_views, *[round(float(v), 3) for v in sd_r], *[round(float(v), 3) for v in sd_t]]
+                        [
+                            case,
+                            s,
+                            n_views,
+                            *[round(float(v), 3) for v in sd_r],
+                            *[round(float(v), 3) for v in sd_t],
+                            round(ratio_r, 1),
+                            round(ratio_t, 1),
+                        ]
                     )
         recs = {m: read_volume(mcs[m][(r, fam)]) for m in ("none", "true", "given", "detect")}
         row: list[Any] = [case]
@@ -330,15 +375,52 @@ def report(ctx: Any) -> None:
     n_false = sum(1 for f in false_steps if f)
     n_det_ok = sum(1 for d in detections if d["true_steps"] and d["within_one_view"])
     n_det = sum(1 for d in detections if d["true_steps"])
+    min_views = int(np.ceil(int(ctx.params["views"]) / 3))
+
+    def cluster_line(mode: str, what: str, unit: str, goal: float) -> tuple[str, dict[str, Any]]:
+        v, acq = errs[f"{mode}_{what}"], errs[f"{mode}_acq"]
+        if not v:
+            return "–", {}
+        mean = cluster_bootstrap_mean(v, acq, seed=CI_SEED)
+        within = cluster_bootstrap_mean([float(x <= goal) for x in v], acq, seed=CI_SEED)
+        rec = {"mean": mean.as_dict(), "fraction_within_goal": within.as_dict(), "goal": goal, "unit": unit}
+        text = (
+            f"{_summary(v)} {unit}; mean {mean.text()} {unit} (95 % cluster-bootstrap CI over "
+            f"{mean.n_clusters} acquisitions, {mean.n_values} segments); within {goal:g} {unit} "
+            f"{sum(x <= goal for x in v)} of {len(v)} (fraction {within.text()})"
+        )
+        return text, rec
+
+    goal_records: dict[str, Any] = {}
+    goal_lines = []
+    for mode, title in (("given", "Segments given"), ("detect", "Segments detected")):
+        for what, unit, goal, name in (
+            ("rot", "deg", 1.0, "rotation error"),
+            ("disp", "mm", 1.0, "mean displacement error"),
+        ):
+            text, goal_records[f"{mode}_{what}"] = cluster_line(mode, what, unit, goal)
+            v = errs[f"{mode}_{what}"]
+            verdict = (
+                ""
+                if not v
+                else (" **met**" if all(x <= goal for x in v) else f" **missed** in {sum(x > goal for x in v)} of {len(v)}")
+            )
+            goal_lines.append(
+                f"- {title}, {name} of each moving segment of ≥ {min_views} views (goal ≤ {goal:g} {unit}):"
+                f"{verdict}. {text}."
+            )
+    ratios_r = [b["rotation_error_over_bound"] for b in bounds if np.isfinite(b["rotation_error_over_bound"])]
+    ratios_t = [b["translation_error_over_bound"] for b in bounds if np.isfinite(b["translation_error_over_bound"])]
+    bound_line = (
+        f"- Errors over the Cramér–Rao bounds (segments given, every moving segment): rotation error / √(Σ σ²) "
+        f"median {np.median(ratios_r):.3g} (range {min(ratios_r):.3g}–{max(ratios_r):.3g}), translation error at the "
+        f"fit's centre / √(Σ σ²) median {np.median(ratios_t):.3g} (range {min(ratios_t):.3g}–{max(ratios_t):.3g}); "
+        "1 would mean the bounds were the errors' size."
+        if ratios_r and ratios_t
+        else "- Errors over the Cramér–Rao bounds: –"
+    )
     goals = [
-        f"- Segments given, moving segments of at least a third of the views: rotation error "
-        f"{_summary(errs['given_rot'])}°, mean displacement error {_summary(errs['given_disp'])} mm "
-        f"(goal 1° / 1 mm, aim 0.5° / 0.5 mm; n = {len(errs['given_rot'])}): within 1° "
-        f"{sum(v <= 1.0 for v in errs['given_rot'])}, within 1 mm {sum(v <= 1.0 for v in errs['given_disp'])}, "
-        f"within 0.5° {sum(v <= 0.5 for v in errs['given_rot'])}, within 0.5 mm "
-        f"{sum(v <= 0.5 for v in errs['given_disp'])}.",
-        f"- Segments detected: rotation error {_summary(errs['detect_rot'])}°, mean displacement error "
-        f"{_summary(errs['detect_disp'])} mm (n = {len(errs['detect_rot'])}).",
+        *goal_lines,
         f"- Detection within ±1 view of every true step: {n_det_ok} of {n_det} acquisitions; false steps on "
         f"motion-free data: {n_false} of {n_static} replicates.",
         f"- recon-mc relative RMSE against the true-motion recon-mc: no correction "
@@ -347,6 +429,7 @@ def report(ctx: Any) -> None:
         f"- RMSE against the phantom over that of the true-motion recon-mc (goal ≤ 1.5): no correction "
         f"{_summary(rmse_ratio['none'])}, segments given {_summary(rmse_ratio['given'])}, segments detected "
         f"{_summary(rmse_ratio['detect'])}.",
+        bound_line,
     ]
     md = [
         "# Patient motion inside one acquisition (estimate-projections)",
@@ -357,7 +440,16 @@ def report(ctx: Any) -> None:
         f"centre of mass; state 2 (two-step variant): {STATE2['rotation_deg']}°, {STATE2['translation_mm']} mm. "
         "Errors: rotation angle of R_trueᵀR_est, mean displacement over the heart's voxels.",
         "",
-        "## Summary (mean ± SD (range) over the replicates)",
+        FORWARD_MODEL,
+        "",
+        "**Unit of replication: the acquisition.** Each replicate has three acquisitions (one step, two steps, "
+        "motion-free), each with its own Poisson seed and step views: they are independent. The segments of one "
+        "acquisition are not: they share its noise and its reference image, estimated jointly. So the intervals "
+        "below resample whole acquisitions (cluster bootstrap, percentile, 10 000 resamples, seed "
+        f"{CI_SEED}); a goal on every segment is **met** when every segment of the run meets it, and the "
+        "interval on the fraction within the goal says how far that generalises.",
+        "",
+        "## Summary (mean ± SD (range) over the segments; intervals over the acquisitions)",
         "",
         *goals,
         "",
@@ -389,13 +481,32 @@ def report(ctx: Any) -> None:
         "phantom's activity (least-squares scale) of the true-motion recon-mc, and each reconstruction's over it "
         "(the goal: at most 1.5 with the estimated motion).",
         "",
-        "## What the arc leaves weak: Cramér–Rao SDs of the final fit (segments given)",
+        "## What the arc leaves weak: Cramér–Rao lower bounds of the final fit (segments given)",
         "",
-        "SDs of the rotation vector (deg, about x, y, z) and of the translation (mm) at the solution, for the "
-        "segment's views with the reference image held fixed; the profile over the reference image is wider "
-        "(the image can absorb part of a segment's motion along the directions its arc does not see).",
+        "Cramér–Rao SDs of the rotation vector (deg, about x, y, z) and of the translation (mm, about the fit's "
+        "centre) at the solution, for the segment's views with the reference image held fixed "
+        "(`cramer_rao_sd_rotation_deg`, `cramer_rao_sd_translation_mm` in the motion file). They are **lower "
+        "bounds**, not the errors' SDs: the reference image is estimated from the same data and can absorb part of "
+        "a segment's motion along the directions its arc does not see, so the errors are larger. They rank the "
+        "weak degrees of freedom. The last two columns: the measured error over the bound (rotation angle / "
+        "√(Σ σ²), translation error at the fit's centre / √(Σ σ²)).",
         "",
-        md_table(["case", "state", "views", "σ rot x", "σ rot y", "σ rot z", "σ tx", "σ ty", "σ tz"], weak_rows),
+        md_table(
+            [
+                "case",
+                "state",
+                "views",
+                "σ rot x",
+                "σ rot y",
+                "σ rot z",
+                "σ tx",
+                "σ ty",
+                "σ tz",
+                "rot. err. / bound",
+                "transl. err. / bound",
+            ],
+            weak_rows,
+        ),
         "",
         "Figures: fig_slices.png (transaxial slices through the heart, first case), fig_polar.png (LV polar maps).",
         "",
@@ -404,6 +515,14 @@ def report(ctx: Any) -> None:
         ctx,
         study=STUDY,
         report_md="\n".join(md),
-        results={"estimates": estimates, "detections": detections, "rmse": rmse},
+        results={
+            "estimates": estimates,
+            "detections": detections,
+            "rmse": rmse,
+            "goals": goal_records,
+            "cramer_rao_bounds": bounds,
+            "unit_of_replication": "acquisition",
+            "parameters": study_parameters(ctx.params, ("size", "views", "rounds")),
+        },
         figures={"slices": fig_slices, "polar": fig_polar},
     )

@@ -35,8 +35,20 @@ from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, wri
 from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
 from gcomreg.report.frames import error_counts_figure, motion_traces_figure, tac_figure
 from gcomreg.studies.common import study_parameters, write_outputs
-from gcomreg.studies.replicates import comparison_table, labelled, replicate_note, stats_table
-from gcomreg.studies.stats import group_by, summarize
+from gcomreg.studies.replicates import (
+    COMPARISON_NOTE,
+    Claim,
+    Component,
+    claim_test,
+    claims_markdown,
+    comparison_table,
+    decide,
+    labelled,
+    replicate_note,
+    stats_table,
+    verdict_rule,
+)
+from gcomreg.studies.stats import cluster_bootstrap_mean, group_by, paired_by, summarize
 from gcomreg.volume import grid_points_mm
 
 STUDY = "pet_head_motion"
@@ -45,6 +57,8 @@ GOAL_COUNTS = 4e5
 GOAL_MM = 1.0
 GOAL_FRACTION = 0.95
 GOAL_TAC_PERCENT = 2.0
+#: The seed of the report's cluster-bootstrap intervals (reproducible reports).
+CI_SEED = 2023
 #: Regions whose time-activity curves are compared.
 TAC_REGIONS = ("grey_matter", "white_matter", "cerebellum", "striatum_left", "thalamus_right")
 #: Brain regions (labels) whose voxels the mean displacement is averaged over.
@@ -346,6 +360,57 @@ def _goal_records(frame_rows: list[dict[str, Any]], *, estimated_only: bool) -> 
     return out
 
 
+def _goal1_verdicts(
+    frame_rows: list[dict[str, Any]], summaries: list[dict[str, Any]]
+) -> tuple[list[str], list[dict[str, Any]]]:
+    """Goal 1 per dose and gcomreg method: the pooled fraction of frames of ≥ 4·10⁵ counts within
+    1 mm, with a cluster-bootstrap interval over the series (replicates), and its verdict."""
+    lines, out = [], []
+    per_rep = {(g["dose"], g["method"]): g for g in summaries if g["measure"].startswith("within")}
+    for (dose, method), rows in group_by(frame_rows, ["dose", "method"]).items():
+        if method not in ("gcom", "pa", "refine"):
+            continue
+        sel = [x for x in rows if x["counts"] >= GOAL_COUNTS]
+        if not sel:
+            continue
+        ci = cluster_bootstrap_mean(
+            [float(x["mean_displacement_error_mm"] <= GOAL_MM) for x in sel],
+            [x["replicate"] for x in sel],
+            seed=CI_SEED,
+        )
+        verdict = "met" if ci.low >= GOAL_FRACTION else ("missed" if ci.high < GOAL_FRACTION else "undecided")
+        g = per_rep.get((dose, method))
+        spread = f"; per series {g['min']:.3f}–{g['max']:.3f}" if g else ""
+        lines.append(
+            f"* {method} at dose {dose}: {ci.estimate:.3f} of the {ci.n_values} frames of ≥ 4·10⁵ counts within 1 mm "
+            f"(95 % CI {ci.low:.3f}–{ci.high:.3f} over {ci.n_clusters} series{spread}): goal ≥ 0.95 **{verdict}**"
+        )
+        out.append({"dose": dose, "method": method, "verdict": verdict, **ci.as_dict()})
+    return lines, out
+
+
+def _goal3_claims(goal_all: list[dict[str, Any]]) -> list[Claim]:
+    """Goal 3 as claims: each gcomreg method more accurate than elastix (its mean error over a
+    series' frames of ≥ 4·10⁵ counts lower), at every dose; Holm across the three methods."""
+    claims = []
+    for method in ("gcom", "pa", "refine"):
+        got = paired_by(goal_all, keys=("dose",), contrast="method", a=method, b="elastix", value="mean_error_mm")
+        if not got:
+            continue
+        comps = [Component(f"dose {g[0]}", c, "mm") for g, c in got.items()]
+        claims.append(
+            Claim(
+                claim=f"{method} estimates the frames more accurately than elastix at every dose (lower mean "
+                "displacement error over the frames of ≥ 4·10⁵ counts of a series)",
+                source="issue 23, goal 3",
+                test=claim_test(comps),
+                evidence=f"{method} − elastix: " + "; ".join(c.text(first=method) for c in comps) + ".",
+                numbers={c.label: c.comparison.as_dict() for c in comps},
+            )
+        )
+    return decide(claims) if claims else []
+
+
 def _summaries(
     frame_rows: list[dict[str, Any]],
     tac_rows: list[dict[str, Any]],
@@ -402,14 +467,8 @@ def _summaries(
         series_rows, by=[("dose", "dose"), ("method", "method")], columns=[("s per series", "seconds")]
     )
     n_rep = len({x["replicate"] for x in frame_rows})
-    verdict = []
-    for g in s_all:
-        if g["measure"].startswith("within") and g["method"] in ("gcom", "pa", "refine"):
-            ok = g["mean"] >= GOAL_FRACTION
-            verdict.append(
-                f"* {g['method']} at dose {g['dose']}: {g['mean']:.3f} of the frames of ≥ 4·10⁵ counts within "
-                f"1 mm (replicates {g['min']:.3f}–{g['max']:.3f}): goal ≥ 0.95 **{'met' if ok else 'missed'}**"
-            )
+    verdict, goal1 = _goal1_verdicts(frame_rows, s_all)
+    claims = _goal3_claims(goal_all)
     figs = {}
     series_for_fig: dict[str, tuple[Any, Any]] = {}
     for method in ("none", "pa", "refine", "elastix"):
@@ -443,6 +502,14 @@ def _summaries(
             "",
             "## Goal 1: frames of ≥ 4·10⁵ counts within 1 mm mean displacement in ≥ 95 % of frames",
             "",
+            "**Unit of replication: the series** (one replicate at one dose: its own noise and its own head "
+            "motion). The frames of one series share its motion, its reference image and its estimates' "
+            "errors, so they are not independent samples: every comparison uses one value per series, and the "
+            "interval on the fraction of frames within 1 mm resamples whole series (cluster bootstrap, "
+            f"percentile, 10 000 resamples, seed {CI_SEED}). Rule (fixed before the runs): the goal is **met** "
+            "when the interval's lower end is at least 0.95, **missed** when its upper end is below 0.95, and "
+            "**undecided** otherwise.",
+            "",
             "All frames of ≥ 4·10⁵ counts (carried frames with the motion they were given):",
             "",
             t_all,
@@ -454,6 +521,18 @@ def _summaries(
             *verdict,
             "",
             "## Goal 3: never less accurate than elastix (paired over replicates)",
+            "",
+            "Each gcomreg method against elastix on the same series: the mean error over the frames of "
+            "≥ 4·10⁵ counts of each series (one value per series), paired over the replicates at each dose. "
+            "The goal is missed where a claim below is **refuted** (the method significantly less accurate "
+            "than elastix at some dose); **confirmed** means significantly more accurate at every dose, "
+            "**inconclusive** that neither could be shown.",
+            "",
+            verdict_rule(),
+            "",
+            claims_markdown(claims) if claims else "(elastix not available: no claim tested)",
+            "",
+            COMPARISON_NOTE,
             "",
             cmp_md,
             "",
@@ -479,6 +558,9 @@ def _summaries(
         "goal_frames": goal_all,
         "goal_frames_estimated": goal_est,
         "comparisons": cmp,
+        "goal_frames_pooled": goal1,
+        "claims": [c.as_dict() for c in claims],
+        "unit_of_replication": "series (replicate x dose)",
         "tacs": tac_sum,
         "timing": series_rows,
         "notes": list(dict.fromkeys(notes)),

@@ -10,23 +10,31 @@ passes one more key and the tables grow a column. Statistics come from
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, cast
 
-from gcomreg.studies.stats import PairedComparison, Summary, group_by, paired_by, summarize
+from gcomreg.studies.stats import PairedComparison, Summary, group_by, holm, paired_by, summarize
 
 __all__ = [
+    "ALPHA",
+    "COMPARISON_NOTE",
+    "VERDICTS",
     "Claim",
+    "ClaimTest",
     "Column",
+    "Component",
     "Measure",
     "brief",
+    "claim_test",
     "claims_markdown",
     "comparison_table",
+    "decide",
     "labelled",
     "pivot_table",
     "replicate_note",
     "stats_table",
+    "verdict_rule",
 ]
 
 Record = Mapping[str, Any]
@@ -138,9 +146,12 @@ def comparison_table(
 ) -> tuple[str, list[dict[str, Any]]]:
     """Paired comparisons, per group of ``by``, of each ``(a, b)`` of ``pairs`` (values of
     ``contrast``, e.g. methods) on each measure (lower is better): mean paired difference a − b
-    ± its SD, wins of ``a`` out of N, two-sided Wilcoxon signed-rank p. Returns the Markdown
-    table and the comparisons as records (``{by keys..., "a", "b", "measure", "key", n,
-    mean_difference, sd_difference, wins, ties, losses, p_value, min_p}``)."""
+    ± its SD, the Hodges–Lehmann estimate of a − b with its exact 95 % interval, wins of ``a``
+    out of N, the two-sided Wilcoxon signed-rank p and that p Holm-adjusted over the table's
+    testable rows (those with at least two non-zero differences; one family per table). Returns
+    the Markdown table and the comparisons as records (``{by keys..., "a", "b", "measure",
+    "key", n, mean_difference, sd_difference, wins, ties, losses, p_value, p_less, p_greater,
+    min_p, hodges_lehmann, p_holm}``; ``p_holm`` ``None`` for an untestable row)."""
     keys = [k for _, k in by]
     lab = label or (lambda key, v: str(v))
     name = title or str
@@ -150,57 +161,220 @@ def comparison_table(
             got = paired_by(records, keys=keys, contrast=contrast, a=a, b=b, value=cast(Any, value))
             for group, c in got.items():
                 found.setdefault(group, []).append((a, b, mtitle, value if isinstance(value, str) else mtitle, c))
+    flat = [(group, item) for group, items in found.items() for item in items]
+    testable = [i for i, (_, item) in enumerate(flat) if item[4].min_p < 1.0]
+    adjusted = dict(zip(testable, holm([flat[i][1][4].p_value for i in testable]), strict=True))
     rows, out = [], []
-    for group, items in found.items():
-        for a, b, mtitle, key, c in items:
-            sd = "" if c.n < 2 else f" ± {c.sd_difference:.{digits}g}"
-            rows.append(
-                [
-                    *[lab(k, v) for k, v in zip(keys, group, strict=True)],
-                    f"{name(a)} − {name(b)}",
-                    mtitle,
-                    f"{c.mean_difference:.{digits}g}{sd}",
-                    f"{c.wins}/{c.n}",
-                    f"{c.p_value:.2g}",
-                ]
-            )
-            out.append(
-                {**dict(zip(keys, group, strict=True)), "a": a, "b": b, "measure": mtitle, "key": key, **c.as_dict()}
-            )
-    header = [t for t, _ in by] + ["comparison", "measure", "mean difference ± SD", "wins of the first", "Wilcoxon p"]
+    for i, (group, (a, b, mtitle, key, c)) in enumerate(flat):
+        sd = "" if c.n < 2 else f" ± {c.sd_difference:.{digits}g}"
+        ph = adjusted.get(i)
+        rows.append(
+            [
+                *[lab(k, v) for k, v in zip(keys, group, strict=True)],
+                f"{name(a)} − {name(b)}",
+                mtitle,
+                f"{c.mean_difference:.{digits}g}{sd}",
+                c.interval_text(digits=digits) if c.n > 1 else "–",
+                f"{c.wins}/{c.n}",
+                f"{c.p_value:.2g}",
+                "–" if ph is None else f"{ph:.2g}",
+            ]
+        )
+        out.append(
+            {
+                **dict(zip(keys, group, strict=True)),
+                "a": a,
+                "b": b,
+                "measure": mtitle,
+                "key": key,
+                **c.as_dict(),
+                "p_holm": ph,
+            }
+        )
+    header = [t for t, _ in by] + [
+        "comparison",
+        "measure",
+        "mean difference ± SD",
+        "Hodges–Lehmann (exact CI)",
+        "wins of the first",
+        "Wilcoxon p",
+        "Holm p (this table)",
+    ]
     return _md(header, rows), out
+
+
+COMPARISON_NOTE = (
+    "Mean of the paired differences (first − second) ± their SD; the Hodges–Lehmann estimate of "
+    "the difference (the median of the Walsh averages) with its exact distribution-free interval "
+    "for 95 % asked (the shifts the signed-rank test does not reject; the cell gives the confidence "
+    "it achieves: 95.2 % with 20 pairs; with 5 pairs at most 93.8 %, the range of the differences); the "
+    'replicates in which the first is lower ("wins"); the two-sided Wilcoxon signed-rank p (zero '
+    "differences dropped) and that p Holm-adjusted over the rows of the table that can be tested."
+)
+
+#: The family-wise level of a study's claims: Holm's adjustment across the claims of one study.
+ALPHA = 0.05
+#: The verdicts a claim can get.
+VERDICTS = ("confirmed", "refuted", "inconclusive")
+
+
+def verdict_rule(*, alpha: float = ALPHA) -> str:
+    """The verdict rule, in words (every report states it above its claims; it does not depend
+    on the numbers, and docs/studies.md states it for the runs to come)."""
+    return (
+        "**Verdict rule** (fixed before the runs; the same for every study and profile). Each claim rests "
+        "on paired comparisons over the noise replicates (its *components*: a noise level, a dataset, a "
+        "measure), each arranged as *claimed-better − other* (lower is better), with the exact one-sided "
+        "Wilcoxon signed-rank ps for a shift below 0 (*for*) and above 0 (*against*). A claim that needs "
+        'k of its m components (k = m for "at every level") gets p_for = (m − k + 1) × the k-th smallest '
+        "*for* p and p_against = k × the (m − k + 1)-th smallest *against* p (both at most 1; for k = m the "
+        "intersection–union test and a Bonferroni bound), and p = min(1, 2 × min(p_for, p_against)). The "
+        "ps of a study's claims are Holm-adjusted together. A claim is **confirmed** when its adjusted p "
+        f"is below α = {alpha:g} and p_for is the smaller, **refuted** when it is below α and p_against is "
+        "the smaller, and **inconclusive** otherwise — also when the replicates cannot reach α at all "
+        "(5 pairs: no one-sided p below 1/32). Where a claim also covers the noise-free case (one "
+        "deterministic run, no replicates, not tested), a confirmation needs that case to point the "
+        "claimed way too, or it is inconclusive. Each component is shown with its Hodges–Lehmann estimate "
+        "and its exact interval (95 % asked; the confidence it achieves is given)."
+    )
+
+
+@dataclass(frozen=True)
+class Component:
+    """One comparison a claim rests on: ``comparison`` of *claimed-better − other* (the claim
+    says it is below 0), its ``label`` (``"1M, rotation error"``) and the difference's ``unit``."""
+
+    label: str
+    comparison: PairedComparison
+    unit: str = ""
+
+    def text(self, *, first: str = "first") -> str:
+        """``label: HL estimate (CI), wins, one-sided p`` for the evidence sentence."""
+        c = self.comparison
+        return (
+            f"{self.label}: {c.interval_text(unit=self.unit)}, {first} lower in {c.wins}/{c.n}, "
+            f"one-sided p = {c.p_less:.2g}"
+        )
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"label": self.label, "unit": self.unit, **self.comparison.as_dict()}
+
+
+@dataclass(frozen=True)
+class ClaimTest:
+    """The combined test of a claim over its ``components`` (:func:`verdict_rule`): ``need`` of
+    them must hold; ``p_for`` / ``p_against`` the combined one-sided ps, ``p_value`` the claim's
+    p before the study's Holm adjustment, ``min_p`` the smallest ``p_value`` these replicates
+    could give (every difference one way)."""
+
+    components: tuple[Component, ...]
+    need: int
+    p_for: float
+    p_against: float
+    p_value: float
+    min_p: float
+
+
+def claim_test(components: Sequence[Component], *, need: int | None = None) -> ClaimTest:
+    """Combine the components of a claim that needs ``need`` of them (default: all)."""
+    m = len(components)
+    if m == 0:
+        raise ValueError("claim_test: a claim needs at least one component")
+    k = m if need is None else int(need)
+    if not 1 <= k <= m:
+        raise ValueError(f"claim_test: need must be in 1..{m}, got {k}")
+    p_for_sorted = sorted(c.comparison.p_less for c in components)
+    p_against_sorted = sorted(c.comparison.p_greater for c in components)
+    p_for = min(1.0, (m - k + 1) * p_for_sorted[k - 1])
+    p_against = min(1.0, k * p_against_sorted[m - k])
+    floor = sorted(0.5 * c.comparison.min_p for c in components)  # the smallest one-sided p of each
+    min_p = min(1.0, 2.0 * min((m - k + 1) * floor[k - 1], k * floor[m - k]))
+    return ClaimTest(
+        components=tuple(components),
+        need=k,
+        p_for=p_for,
+        p_against=p_against,
+        p_value=min(1.0, 2.0 * min(p_for, p_against)),
+        min_p=min_p,
+    )
 
 
 @dataclass(frozen=True)
 class Claim:
-    """One of the paper's qualitative claims, tested on the replicates: ``holds`` and the
-    numbers behind the verdict (``evidence``, one sentence; ``numbers``, for results.json)."""
+    """One of the paper's qualitative claims, tested on the replicates (:func:`verdict_rule`):
+    its ``test``, the ``evidence`` (one sentence), ``numbers`` for results.json, ``p_holm``
+    (set by :func:`decide`, Holm across the study's claims), ``alpha`` and ``deterministic``:
+    whether the noise-free case points the claimed way (``None`` when the claim has none)."""
 
     claim: str
     source: str
-    holds: bool
+    test: ClaimTest
     evidence: str
     numbers: dict[str, Any] = field(default_factory=dict)
+    p_holm: float | None = None
+    alpha: float = ALPHA
+    deterministic: bool | None = None
+
+    @property
+    def verdict(self) -> str:
+        """``confirmed``, ``refuted`` or ``inconclusive`` (:func:`verdict_rule`)."""
+        if self.p_holm is None:
+            raise ValueError("Claim.verdict: not decided yet (decide() sets the Holm-adjusted p)")
+        if self.p_holm >= self.alpha:
+            return "inconclusive"
+        if self.test.p_for <= self.test.p_against:
+            return "confirmed" if self.deterministic is not False else "inconclusive"
+        return "refuted"
 
     def as_dict(self) -> dict[str, Any]:
-        """The results.json record: every field by name (``numbers`` as it is, not copied)."""
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """The results.json record."""
+        t = self.test
+        return {
+            "claim": self.claim,
+            "source": self.source,
+            "verdict": self.verdict,
+            "alpha": self.alpha,
+            "p_value": t.p_value,
+            "p_holm": self.p_holm,
+            "p_for": t.p_for,
+            "p_against": t.p_against,
+            "min_p": t.min_p,
+            "need": t.need,
+            "components": [c.as_dict() for c in t.components],
+            "noise_free_agrees": self.deterministic,
+            "evidence": self.evidence,
+            "numbers": self.numbers,
+        }
+
+
+def decide(claims: Sequence[Claim]) -> list[Claim]:
+    """The claims of one study with their Holm-adjusted ps (one family: the study's claims)."""
+    adjusted = holm([c.test.p_value for c in claims])
+    return [replace(c, p_holm=p) for c, p in zip(claims, adjusted, strict=True)]
 
 
 def claims_markdown(claims: Sequence[Claim]) -> str:
-    """The claims as a list: each **holds** / **does not hold**, with its evidence."""
-    return "\n".join(
-        f"* {c.claim} ({c.source}): **{'holds' if c.holds else 'does not hold'}**. {c.evidence}" for c in claims
-    )
+    """The claims as a list: each **confirmed** / **refuted** / **inconclusive** with its
+    Holm-adjusted p, and its evidence."""
+    lines = []
+    for c in claims:
+        v = c.verdict
+        why = f"Holm-adjusted p = {c.p_holm:.2g}"
+        if v == "inconclusive" and c.test.min_p >= c.alpha:
+            why += f"; the smallest p these replicates allow is {c.test.min_p:.2g}, not below α = {c.alpha:g}"
+        if v == "inconclusive" and (c.p_holm or 1.0) < c.alpha:
+            why += "; the noise-free case points the other way"
+        lines.append(f"* {c.claim} ({c.source}): **{v}** ({why}). {c.evidence}")
+    return "\n".join(lines)
 
 
 def replicate_note(n: int) -> str:
     """What N paired replicates can show (the Wilcoxon test's floor)."""
     floor = 2.0 / 2.0**n
+    reach = "; a p below 0.05 is out of reach, so no claim can be confirmed or refuted" if floor >= 0.05 else ""
     return (
         f"With {n} replicate{'s' if n != 1 else ''} the smallest two-sided Wilcoxon p is {floor:.2g} (every "
-        f"pair one way){'; a p below 0.05 is out of reach' if floor >= 0.05 else ''}, so wins out of N and the "
-        "spread matter as much as p."
+        f"pair one way){reach}, and wins out of N, the intervals and the spread matter as much as p."
     )
 
 
