@@ -160,8 +160,13 @@ def test_statistics_follow_from_the_replicates(results):
         assert c["mean_difference"] == pytest.approx(d.mean()) and c["wins"] == int(np.sum(d < 0))
         assert c["p_value"] == pytest.approx(float(sps.wilcoxon(d[d != 0], method="exact").pvalue))
     claim = next(c for c in results["claims"] if c["source"] == "sec. III.B, Table IV")
-    closer = sum(1 for v in claim["numbers"].values() if v["mean_difference"] < 0)
-    assert claim["holds"] == (closer >= 2)
+    # one component per dataset (GCOM − PA), two of three needed; two replicates cannot reach α
+    assert [x["label"] for x in claim["components"]] == ["dataset 2", "dataset 3", "dataset 4"] and claim["need"] == 2
+    for comp in claim["components"]:
+        assert comp == claim["numbers"][comp["label"].split()[-1]] | {"label": comp["label"], "unit": "mm"}
+    ps = sorted(x["p_less"] for x in claim["components"])
+    assert claim["p_for"] == pytest.approx(min(1.0, 2 * ps[1]))
+    assert all(c["verdict"] == "inconclusive" for c in results["claims"])
 
 
 @pytest.mark.slow
@@ -169,7 +174,10 @@ def test_report_and_figures_are_written(study, results):
     md = (study / "report.md").read_text(encoding="utf-8")
     assert "## Table IV" in md and "datasets 2 and 4" in md and "## The paper's claims, tested" in md
     assert " ± " in md and "replicate 0" in md
-    assert md.count("**holds**") + md.count("**does not hold**") == len(results["claims"]) == 4
+    assert sum(md.count(f"**{v}**") for v in ("confirmed", "refuted", "inconclusive")) == len(results["claims"]) == 4
+    assert "**Verdict rule**" in md and "**Unit of replication: the replicate**" in md
+    for c in results["statistics"]["comparisons"]:
+        assert c["hodges_lehmann"]["n"] == c["n"] and (c["p_holm"] is None) == (c["min_p"] >= 1.0)
     for name in ("fig3_sums.png", "fig4_mc.png", "fig5_polar.png", "fig_cardiac.png"):
         assert f"]({name})" in md
         data = (study / name).read_bytes()

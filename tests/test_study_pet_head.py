@@ -57,3 +57,22 @@ def test_tiny_profile_runs_with_replicates_peers_and_goals(tmp_path, capsys):
     # correcting helps: gcom + refine is nearer the truth than no correction on the same frames
     mean = {g["method"]: g["mean_error_mm"] for g in res["goal_frames"]}
     assert mean["refine"] < mean["none"]
+    # goal 1 pools the frames of a series and resamples whole series (the unit of replication)
+    assert res["unit_of_replication"].startswith("series")
+    for g in res["goal_frames_pooled"]:
+        sel = [
+            f["mean_displacement_error_mm"] <= 1.0
+            for f in res["frames"]
+            if f["method"] == g["method"] and f["dose"] == g["dose"] and f["counts"] >= 4e5
+        ]
+        assert g["n_values"] == len(sel) and g["n_clusters"] == 1
+        assert g["estimate"] == pytest.approx(float(np.mean(sel))) and g["low"] == g["high"] == g["estimate"]
+        want = "met" if g["low"] >= 0.95 else ("missed" if g["high"] < 0.95 else "undecided")
+        assert g["verdict"] == want
+    # goal 3 as claims, one per gcomreg method, Holm across them; one replicate cannot decide any
+    claims = res["claims"]
+    if any(g["method"] == "elastix" for g in res["goal_frames"]):
+        assert [c["claim"].split()[0] for c in claims] == ["gcom", "pa", "refine"]
+        assert all(c["verdict"] == "inconclusive" for c in claims)
+        md = (out / "report.md").read_text()
+        assert "**Verdict rule**" in md and "**Unit of replication: the series**" in md

@@ -54,11 +54,28 @@ def check_estimates(results: dict, *, replicates: bool = False) -> None:
         assert len(e["matrix"]) == 4 and len(e["truth_matrix"]) == 4
 
 
+def reference_hodges_lehmann(d: np.ndarray) -> float:
+    """The median of the Walsh averages (dᵢ + dⱼ)/2, i ≤ j, written out."""
+    return float(np.median([(d[i] + d[j]) / 2 for i in range(d.size) for j in range(i, d.size)]))
+
+
+def reference_holm(ps: list[float]) -> list[float]:
+    """Holm's adjusted ps, written out."""
+    m = len(ps)
+    order = sorted(range(m), key=lambda i: ps[i])
+    out, running = [0.0] * m, 0.0
+    for k, i in enumerate(order):
+        running = max(running, min(1.0, (m - k) * ps[i]))
+        out[i] = running
+    return out
+
+
 def check_statistics(results: dict, *, group: tuple[str, ...], summaries: list[dict]) -> int:
     """Every summary of an error or RMSD measure equals mean, sample SD, min and max recomputed
     from the per-replicate entries of its group; every paired comparison equals the mean paired
-    difference, wins and scipy's Wilcoxon p recomputed from the same entries. Returns how many
-    numbers were checked."""
+    difference, wins, scipy's Wilcoxon p and the Hodges–Lehmann estimate recomputed from the same
+    entries, and the table's Holm-adjusted ps follow from its ps. Returns how many numbers were
+    checked."""
     est = results["estimates"]
     checked = 0
     for s in summaries:
@@ -92,8 +109,39 @@ def check_statistics(results: dict, *, group: tuple[str, ...], summaries: list[d
         nz = d[d != 0]
         p = 1.0 if nz.size == 0 else float(sps.wilcoxon(nz, method="exact").pvalue)
         assert c["p_value"] == pytest.approx(p)
+        assert c["hodges_lehmann"]["estimate"] == pytest.approx(reference_hodges_lehmann(d), abs=1e-12)
+        hl = c["hodges_lehmann"]
+        assert hl["low"] <= hl["estimate"] <= hl["high"] and d.min() <= hl["low"] and hl["high"] <= d.max()
         checked += 1
+    table = results["statistics"]["comparisons"]
+    testable = [c for c in table if c["min_p"] < 1.0]
+    assert [c["p_holm"] for c in testable] == pytest.approx(reference_holm([c["p_value"] for c in testable]))
+    assert all(c["p_holm"] is None for c in table if c["min_p"] >= 1.0)
     return checked
+
+
+def check_claims(results: dict, md: str, *, n_claims: int) -> None:
+    """Each claim's p follows from its components as the verdict rule says, the Holm adjustment
+    across the study's claims from those ps, and the verdict from the adjusted p."""
+    claims = results["claims"]
+    assert len(claims) == n_claims
+    for c in claims:
+        comps, k = c["components"], c["need"]
+        m = len(comps)
+        p_for = min(1.0, (m - k + 1) * sorted(x["p_less"] for x in comps)[k - 1])
+        p_against = min(1.0, k * sorted(x["p_greater"] for x in comps)[m - k])
+        assert (c["p_for"], c["p_against"]) == (pytest.approx(p_for), pytest.approx(p_against))
+        assert c["p_value"] == pytest.approx(min(1.0, 2 * min(p_for, p_against)))
+    assert [c["p_holm"] for c in claims] == pytest.approx(reference_holm([c["p_value"] for c in claims]))
+    for c in claims:
+        if c["p_holm"] >= c["alpha"]:
+            assert c["verdict"] == "inconclusive"
+        elif c["p_for"] <= c["p_against"]:
+            assert c["verdict"] == ("inconclusive" if c["noise_free_agrees"] is False else "confirmed")
+        else:
+            assert c["verdict"] == "refuted"
+    assert "**Verdict rule**" in md
+    assert sum(md.count(f"**{v}**") for v in ("confirmed", "refuted", "inconclusive")) >= n_claims
 
 
 @pytest.mark.slow
@@ -104,8 +152,16 @@ def test_mcat_noise_study(tmp_path, capsys):
     check_estimates(res, replicates=True)
     assert res["replicates"] == 2
     assert {e["method"] for e in res["estimates"]} == {"gcom", "pa", "gcom+refine"}
-    reps = {(e["case"], e["method"]): set() for e in res["estimates"]}
-    for e in res["estimates"]:
+    # The fov dimension (issue 22): every entry says which field of view; the cut case at fov_noise (1M).
+    assert {e["fov"] for e in res["estimates"]} == {"whole", "cut"}
+    assert all(r["fov"] == "whole" for key in ("rmse", "rmsd", "mu_estimates") for r in res[key])
+    cut = [e for e in res["estimates"] if e["fov"] == "cut"]
+    assert {(e["case"], e["method"], e["replicate"]) for e in cut} == {
+        ("1M", m, r) for m in ("gcom", "pa", "gcom+refine") for r in (0, 1)
+    }
+    res_whole = {**res, "estimates": [e for e in res["estimates"] if e["fov"] == "whole"]}
+    reps = {(e["case"], e["method"]): set() for e in res_whole["estimates"]}
+    for e in res_whole["estimates"]:
         reps[(e["case"], e["method"])].add(e["replicate"])
     # The noise-free case runs once; every noisy case once per replicate.
     for (case, _), got in reps.items():
@@ -145,21 +201,51 @@ def test_mcat_noise_study(tmp_path, capsys):
     for e in res["estimates"]:
         if e["method"] != "pa":
             assert e["points_spread_mm"] > 0 and e["points_line_distance_mm"] >= 0
-    # Statistics recomputed from the per-replicate values.
+    # Statistics recomputed from the per-replicate values (the whole field of view's tables).
     summaries = [s | {"method": m} for m, ss in res["statistics"]["estimates"].items() for s in ss]
-    assert check_statistics(res, group=("case",), summaries=summaries) > 30
-    # Claims: the verdict follows from the paired differences.
+    assert all(s["fov"] == "whole" for s in summaries)
+    assert check_statistics(res_whole, group=("case",), summaries=summaries) > 30
+    # Claims: the components, the Holm adjustment and the verdict follow from the paired differences.
+    md = (out / "report.md").read_text(encoding="utf-8")
+    check_claims(res, md, n_claims=3)
     claims = {c["source"]: c for c in res["claims"]}
     acc = claims["sec. III.A, Tables I-II"]
-    assert acc["holds"] == all(
-        v["rotation_error_deg"]["mean_difference"] > 0 and v["mean_displacement_error_mm"]["mean_difference"] > 0
-        for v in acc["numbers"].values()
-    )
-    assert claims["sec. III.A, Table III, Fig. 2"]["holds"]  # compensation: RMSE ratio < 0.5
-    md = (out / "report.md").read_text(encoding="utf-8")
+    assert [x["label"] for x in acc["components"]] == [
+        f"{lv} counts, {what}"
+        for lv in ("1M", "0.5M", "0.1M")
+        for what in ("rotation error", "mean displacement error")
+    ]
+    # PA − GCOM on the rotation error at 1M, recomputed from the estimates
+    at_1m = [e for e in res_whole["estimates"] if e["case"] == "1M"]
+    pa = {e["replicate"]: e["rotation_error_deg"] for e in at_1m if e["method"] == "pa"}
+    gc = {e["replicate"]: e["rotation_error_deg"] for e in at_1m if e["method"] == "gcom"}
+    assert acc["components"][0]["mean_difference"] == pytest.approx(np.mean([pa[r] - gc[r] for r in (0, 1)]))
+    # Two replicates cannot reach α: every claim is inconclusive at the tiny profile.
+    assert all(c["verdict"] == "inconclusive" and c["min_p"] >= 0.05 for c in res["claims"])
+    ratios = claims["sec. III.A, Table III, Fig. 2"]["numbers"]["ratio_summary"]
+    assert all(v["max"] < 1.0 for v in ratios.values())  # compensation: RMSE ratio below 1 everywhere
     assert "## The paper's claims, tested" in md and " ± " in md and "replicate 0" in md
     assert "one μ-map for both poses (own / reference / realigned)" in md
-    assert md.count("**holds**") + md.count("**does not hold**") == len(res["claims"]) == 3
+    assert "**Unit of replication: the noise replicate.**" in md
+    # The fov section: both fields of view side by side, cut − whole paired per method and replicate.
+    assert "## Beyond the paper — the field of view cuts the body (whole / cut)" in md
+    fov = res["fov_statistics"]
+    assert {(s["case"], s["fov"]) for s in fov["estimates"]["pa"]} == {("1M", "whole"), ("1M", "cut")}
+    for c in fov["cut_minus_whole"]:
+        key = MEASURE_KEYS[c["measure"]]
+        side = {
+            f: {e["replicate"]: e[key] for e in res["estimates"] if e["fov"] == f and e["method"] == c["method"]
+                and e["case"] == c["case"]}
+            for f in ("cut", "whole")
+        }  # fmt: skip
+        assert c["n"] == 2 and c["mean_difference"] == pytest.approx(
+            np.mean([side["cut"][r] - side["whole"][r] for r in (0, 1)])
+        )
+    assert res["parameters"]["axial_fov_mm"] == 150
+    # The cut acquisitions keep the central rows of the detector; their reconstructions the grid they see.
+    whole_rows = read_projections(out / "proj/nf/config1.nii.gz").data.shape
+    cut_rows = read_projections(out / "proj/nf_cut/config1.nii.gz").data.shape
+    assert cut_rows[0] == whole_rows[0] and cut_rows[1] == 12 < whole_rows[1] == 32, (cut_rows, whole_rows)
     # Replicates have their own seeds; the noise-free projections are shared (projected once).
     seeds = {read_projections(out / f"proj/r{r}/1M/config1.nii.gz").metadata["seed"] for r in (0, 1)}
     assert len(seeds) == 2
@@ -215,3 +301,23 @@ def test_patient_motion_study(tmp_path, capsys):
     assert all(det[("motion-free", r)]["detected_steps"] == [] for r in (0, 1))
     assert {r["reconstruction"] for r in res["rmse"]} == {"none", "given", "detect"}
     assert (tmp_path / "pm" / "fig_polar.png").stat().st_size > 1000
+    # The motion files name the Cramér–Rao SDs for what they are: lower bounds (no sd_* key left).
+    frame = json.loads((tmp_path / "pm" / "motion" / "one_r0_given.json").read_text())["frames"][1]
+    assert len(frame["cramer_rao_sd_rotation_deg"]) == 3 and len(frame["cramer_rao_sd_translation_mm"]) == 3
+    assert not any(k.startswith("sd_") for k in frame)
+    bounds = res["cramer_rao_bounds"]
+    assert bounds and all(b["rotation_error_over_bound"] > 0 for b in bounds)
+    b0 = next(b for b in bounds if b["case"] == "one-step state 1" and b["replicate"] == 0)
+    assert b0["cramer_rao_sd_rotation_deg"] == frame["cramer_rao_sd_rotation_deg"]
+    assert b0["rotation_error_over_bound"] == pytest.approx(
+        b0["rotation_error_deg"] / float(np.linalg.norm(frame["cramer_rao_sd_rotation_deg"]))
+    )
+    # Segments of one acquisition are clustered: the intervals count acquisitions, not segments.
+    goal = res["goals"]["given_rot"]
+    given = [e for e in res["estimates"] if e["method"] == "projections (given)" and e["segment_views"] >= 8]
+    n_acq = len({(e["case"].split()[0], e["replicate"]) for e in given})
+    assert goal["mean"]["n_clusters"] == n_acq and goal["mean"]["n_values"] >= n_acq
+    assert goal["mean"]["low"] <= goal["mean"]["estimate"] <= goal["mean"]["high"]
+    md = (tmp_path / "pm" / "report.md").read_text(encoding="utf-8")
+    assert "**Unit of replication: the acquisition.**" in md and "the reconstruction's own projector" in md
+    assert res["unit_of_replication"] == "acquisition" and res["parameters"]["oversample"] == 1
