@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 from phantoms_for_tests import blob_phantom, grid_affine, noisy
-from reference_gcom import plain_points, plain_search
+from reference_gcom import is_cut, plain_points, plain_search
 from scipy import ndimage as ndi
 
 from gcomreg.errors import InputError, MethodWarning
@@ -64,11 +64,15 @@ def test_fft_presmoothing_equals_ndimage_constant_mode():
 
 
 def test_points_match_the_plain_implementation():
-    vol = noisy(blob_phantom((32, 30, 28)), peak_counts=30, seed=3)
-    for s in (0.0, 1.0, 4.5):
-        np.testing.assert_allclose(
-            gcom_points(vol, sigma_vox=s), plain_points(vol.data, vol.affine, sigma=s), atol=1e-4
-        )
+    """Whole inside the grid (zeros beyond it), and cut by it (smoothing normalised inside)."""
+    whole = noisy(blob_phantom((32, 30, 28)), peak_counts=30, seed=3)
+    cut = whole.with_data(np.ascontiguousarray(whole.data[6:, :, 5:]))
+    assert not is_cut(whole.data) and is_cut(cut.data)
+    for vol, is_cut_ in ((whole, False), (cut, True)):
+        for s in (0.0, 1.0, 4.5):
+            np.testing.assert_allclose(
+                gcom_points(vol, sigma_vox=s), plain_points(vol.data, vol.affine, sigma=s, cut=is_cut_), atol=1e-4
+            )
 
 
 def test_scoring_rounds():

@@ -51,7 +51,8 @@ def test_every_scale_gives_the_same_motion_or_a_clear_refusal(pair, at_scale_one
         assert "too small to compute with" in str(exc)
         return
     base = at_scale_one[method]
-    assert mean_displacement_mm(est.motion, base.motion, pts.T) < 1e-3
+    # the same motion to a few µm: the scaled image rounds to other float32 values (about 1e-7)
+    assert mean_displacement_mm(est.motion, base.motion, pts.T) < 5e-3
     assert est.rmsd == pytest.approx(base.rmsd * scale, rel=1e-3)
     assert np.isfinite(est.relative_rmsd) and est.relative_rmsd == pytest.approx(base.relative_rmsd, rel=1e-3)
 

@@ -44,7 +44,14 @@ from gcomreg.estimate.common import (
     power_centroids,
     warn,
 )
-from gcomreg.estimate.overlap import FovSmoother, overlap_mask, support_weights, truncated_mass_fraction
+from gcomreg.estimate.overlap import (
+    EDGE_WARN_FRACTION,
+    FovSmoother,
+    edge_fraction,
+    overlap_mask,
+    support_weights,
+    truncated_mass_fraction,
+)
 from gcomreg.estimate.prepared import PreparedReference
 from gcomreg.motion import RigidMotion, fit_rigid
 from gcomreg.parallel import default_threads, thread_map
@@ -78,6 +85,10 @@ MIN_COARSE_VOXELS = 32768
 SUPPORT_MASS_TOL = 1e-4
 SUPPORT_RMSD_RTOL = 1e-3
 SUPPORT_ROUNDS = 4
+#: ... and only when the common support moves some GCOM point by at least this much (voxels);
+#: below it the truncation does not bias the points, and the paper's search (eq. 3 over the whole
+#: grid) stands.
+SUPPORT_SHIFT_VOX = 0.1
 
 
 def scoring_strides(shape: tuple[int, ...]) -> list[int]:
@@ -254,12 +265,14 @@ class RmsdScorer:
         moving: Volume,
         *,
         interp: str = "linear",
+        overlap: bool = True,
         threads: int | None = None,
         cache: PreparedReference | None = None,
     ):
         self.reference = reference
         self.moving = moving
         self.interp = interp
+        self.overlap = overlap
         self.threads = default_threads() if threads is None else threads
         self._cache = cache
 
@@ -291,6 +304,9 @@ class RmsdScorer:
 
     def score(self, motion: RigidMotion, *, stride: int = 1, threads: int | None = None) -> float:
         moved = self.moved(motion, stride=stride, threads=threads)
+        if not self.overlap:  # eq. (3) over the whole grid, content moved off the grid counting as 0
+            d0 = moved - self._ref(stride)
+            return float(np.sqrt(np.mean(np.square(d0, dtype=np.float32), dtype=np.float64)))
         valid = overlap_mask(self.reference, self.moving, motion, stride=stride)
         if not valid.any():
             return float("inf")
@@ -359,7 +375,12 @@ def estimate_gcom(
     prog = progress_or_noop(progress)
     prog("GCOM points", 0.0)
     raw = (nonnegative_weights(reference.data, name="reference"), nonnegative_weights(moving.data, name="moving"))
-    vols = (reference, moving)
+    # Where no field-of-view edge cuts either object (the rule of the truncation warning), the
+    # paper's method on the whole images: the field of view plays no part (a reconstruction's
+    # cylinder, shrunk by the collimator blur, may pass through the body's faint edge, and
+    # masking it there would move the points for nothing).
+    cut = max(edge_fraction(reference), edge_fraction(moving)) > EDGE_WARN_FRACTION
+    vols = (reference, moving) if cut else (reference.with_fov(None), moving.with_fov(None))
     # The two images are independent: one thread each (FFT and reductions single-threaded
     # inside), which uses two cores better than splitting every FFT in two.
     outer = min(2, n_threads)
@@ -377,7 +398,7 @@ def estimate_gcom(
 
             if which == 0 and weights is None and cache is not None and cache.volume is reference:
                 return cache.get(
-                    ("gcom points", sig, n_powers, tuple(keep)),
+                    ("gcom points", sig, n_powers, tuple(keep), cut),
                     lambda: _point_table(
                         vols[0], raw[0], sigmas=sig, n_powers=n_powers, threads=inner, progress=report, keep=keep
                     ),
@@ -402,7 +423,8 @@ def estimate_gcom(
             "all generalized centre-of-mass points coincide (a binary or constant object), so "
             "GCOM cannot fix a rotation; use --method pa"
         )
-    scorer = RmsdScorer(reference, moving, interp=interp, threads=n_threads, cache=cache)
+    # First the paper's search: eq. (3) over the whole grid, points over the whole images.
+    scorer = RmsdScorer(vols[0], vols[1], interp=interp, overlap=False, threads=n_threads, cache=cache)
     strides = [1] if exhaustive else scoring_strides(reference.shape)
     table, finalists = _search(pref, pmov, scorer, points=points, strides=strides, progress=prog)
     best = min(finalists, key=lambda c: c.rmsd)
@@ -418,12 +440,25 @@ def estimate_gcom(
     whole: RigidMotion | None = None
     w = supports(best.motion)
     lost = lost_mass(w)
-    if lost > SUPPORT_MASS_TOL:
+    support_tables = None
+    if cut and lost > SUPPORT_MASS_TOL:
+        # Does the common support move the points? If not (by less than SUPPORT_SHIFT_VOX), the
+        # truncation cannot bias them and the paper's answer stands.
+        support_tables = tables(w, (), "GCOM points (common support)")
+        (pref_s, _), (pmov_s, _) = support_tables
+        shift = max(float(np.abs(a[s] - b[s]).max()) for a, b in ((pref, pref_s), (pmov, pmov_s)) for s in pref)
+        if shift < SUPPORT_SHIFT_VOX * float(reference.spacing_mm.min()):
+            support_tables = None
+    if support_tables is not None:
         # The search again with every candidate's points on the common support of the current
-        # choice, as long as the choice's RMSD over the overlap falls (a descent: it ends).
+        # choice, scored over the overlap of the fields of view, as long as the choice's RMSD
+        # over the overlap falls (a descent: it ends).
         whole = best.motion
+        scorer = RmsdScorer(reference, moving, interp=interp, overlap=True, threads=n_threads, cache=cache)
+        best = replace(best, rmsd=scorer.score(best.motion))
         for _ in range(SUPPORT_ROUNDS):
-            (pref_s, _), (pmov_s, _) = tables(w, (), "GCOM points (common support)")
+            (pref_s, _), (pmov_s, _) = support_tables or tables(w, (), "GCOM points (common support)")
+            support_tables = None
             table_s, finalists_s = _search(pref_s, pmov_s, scorer, points=points, strides=strides, progress=prog)
             n_full += len(finalists_s)
             rounds += 1

@@ -53,8 +53,11 @@ def edge_fraction(volume: Volume) -> float:
     """Largest value on the edge of the image's field of view (its outermost layer of voxels:
     the grid's six faces, and the boundary of a cylinder, axial range or mask), as a fraction of
     the largest value inside it."""
-    inside = volume.fov_mask()
-    d = np.where(inside, volume.data, np.float32(0))
+    return _edge_fraction(volume.data, volume.fov_mask())
+
+
+def _edge_fraction(image: NDArray[np.floating], inside: NDArray[np.bool_]) -> float:
+    d = np.where(inside, image, np.float32(0))
     mx = float(d.max())
     if mx <= 0:
         return 0.0
@@ -244,19 +247,33 @@ class FovSmoother:
     all ones on the grid, zero beyond), and 0 outside the field of view. Where the whole kernel
     lies inside the field of view this equals plain smoothing; near its edge it is the
     Gaussian-weighted mean of the measured voxels only, instead of counting the unmeasured ones
-    beyond the edge as zeros. The kernel is ``scipy.ndimage``'s (truncated at 4σ, σ in voxels);
+    beyond the edge as zeros. That holds where the edge cuts the object; where it does not
+    (``normalise=None``, the default: the largest value on the edge is at most
+    :data:`EDGE_WARN_FRACTION` of the largest inside, the rule of the truncation warning) the
+    zeros beyond the edge are the truth, and ``smooth(σ)`` is plain smoothing ``G∗(I·m)``.
+    The kernel is ``scipy.ndimage``'s (truncated at 4σ, σ in voxels);
     ``σ = 0`` gives the masked image itself. One FFT of the image is shared by every σ
     (:class:`~gcomreg.estimate.common.SmoothingBank`); the mask's own smoothing is separable
     for the grid box and for a cylinder times an axial range (the usual fields of view).
     """
 
     def __init__(
-        self, image: NDArray[np.floating], volume: Volume, *, max_sigma_vox: float, threads: int | None = None
+        self,
+        image: NDArray[np.floating],
+        volume: Volume,
+        *,
+        max_sigma_vox: float,
+        normalise: bool | None = None,
+        threads: int | None = None,
     ):
         self.shape = volume.shape
         self.mask = None if fov_is_box(volume) else volume.fov_mask()
         img = np.asarray(image, dtype=np.float32)
         self.src = img if self.mask is None else np.where(self.mask, img, np.float32(0))
+        if normalise is None:
+            inside = np.ones(self.shape, bool) if self.mask is None else self.mask
+            normalise = _edge_fraction(self.src, inside) > EDGE_WARN_FRACTION
+        self.normalise = bool(normalise)
         self.bank = SmoothingBank(self.src, max_sigma_vox=max_sigma_vox, threads=threads) if max_sigma_vox > 0 else None
         self.mask_bank = None
         if self.mask is not None and self.bank is not None and not _separable(self.mask):
@@ -267,6 +284,9 @@ class FovSmoother:
         if sigma_vox <= 0 or self.bank is None:
             return np.array(self.src, dtype=np.float32, copy=True)
         num = self.bank.smooth(sigma_vox)
+        if not self.normalise:  # nothing cut at the edge: plain smoothing, zeros beyond the field of view
+            out = num if self.mask is None else np.where(self.mask, num, np.float32(0))
+            return np.maximum(out, 0, out=out)
         if self.mask is None:
             den = _box_weight(self.shape, sigma_vox)
         elif self.mask_bank is None:
