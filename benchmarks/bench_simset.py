@@ -17,6 +17,9 @@ assumes (Gaussian, σ = 1.466 mm + 0.0163·d, d from the collimator face) and no
 
 Errors: rotation angle (deg) and mean displacement over the object (reconstruction ≥ 0.2 × max,
 mm). One Monte Carlo realisation: the spread is over the cases, not over noise replicates.
+Training and test: the first case (6° / 6.6 mm at view 60, the issue's own example) and the README
+tour's 15° step chose the coarse rounds and the tolerances of `estimate-projections`; its row is a
+training figure, the other rows are fresh cases.
 """
 
 from __future__ import annotations
