@@ -174,7 +174,9 @@ def test_report_and_figures_are_written(study, results):
     md = (study / "report.md").read_text(encoding="utf-8")
     assert "## Table IV" in md and "datasets 2 and 4" in md and "## The paper's claims, tested" in md
     assert " ± " in md and "replicate 0" in md
-    assert sum(md.count(f"**{v}**") for v in ("confirmed", "refuted", "inconclusive")) == len(results["claims"]) == 4
+    # each claim's verdict is in the report (the verdict rule names the three words too)
+    assert len(results["claims"]) == 4 and all(f"**{c['verdict']}**" in md for c in results["claims"])
+    assert sum(md.count(f"**{v}**") for v in ("confirmed", "refuted", "inconclusive")) >= 4
     assert "**Verdict rule**" in md and "**Unit of replication: the replicate**" in md
     for c in results["statistics"]["comparisons"]:
         assert c["hodges_lehmann"]["n"] == c["n"] and (c["p_holm"] is None) == (c["min_p"] >= 1.0)

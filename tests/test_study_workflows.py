@@ -243,9 +243,12 @@ def test_mcat_noise_study(tmp_path, capsys):
         )
     assert res["parameters"]["axial_fov_mm"] == 150
     # The cut acquisitions keep the central rows of the detector; their reconstructions the grid they see.
-    whole_rows = read_projections(out / "proj/nf/config1.nii.gz").data.shape
-    cut_rows = read_projections(out / "proj/nf_cut/config1.nii.gz").data.shape
-    assert cut_rows[0] == whole_rows[0] and cut_rows[1] == 12 < whole_rows[1] == 32, (cut_rows, whole_rows)
+    whole_rows = read_projections(out / "proj/nf/config1.nii.gz").photopeak.shape
+    cut_rows = read_projections(out / "proj/nf_cut/config1.nii.gz").photopeak.shape
+    assert cut_rows[0] == whole_rows[0] and cut_rows[1] == whole_rows[1] and cut_rows[2] == 12 < whole_rows[2] == 32, (
+        cut_rows,
+        whole_rows,
+    )
     # Replicates have their own seeds; the noise-free projections are shared (projected once).
     seeds = {read_projections(out / f"proj/r{r}/1M/config1.nii.gz").metadata["seed"] for r in (0, 1)}
     assert len(seeds) == 2

@@ -179,7 +179,7 @@ class ShiftInterval:
             "high": _finite(self.high),
             "confidence": _finite(self.confidence),
             "requested_confidence": self.requested,
-            "method": self.method,
+            "interval_method": self.method,
         }
 
 
@@ -366,7 +366,7 @@ class ClusterInterval:
             "confidence": self.confidence,
             "resamples": self.resamples,
             "seed": self.seed,
-            "method": "cluster bootstrap, percentile",
+            "interval_method": "cluster bootstrap, percentile",
         }
 
 
