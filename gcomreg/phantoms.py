@@ -40,13 +40,12 @@ import functools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Literal, TypedDict
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage as ndi
 
-from gcomreg.compat import Unpack
 from gcomreg.errors import InputError
 from gcomreg.geometry import image_affine
 from gcomreg.motion import RigidMotion
@@ -850,26 +849,48 @@ def anthropomorphic_model(*, activity_mci: Mapping[str, float] | None = None) ->
 
 
 # --------------------------------------------------------------------------- front doors
-class GridKeywords(TypedDict, total=False):
-    """The keywords each front door hands to :func:`evaluate` (defaults and meaning there):
-    ``size``, ``voxel_mm``, ``motion`` (the rigid motion the phantom is moved by),
-    ``supersample`` and ``progress``."""
-
-    size: int | Sequence[int]
-    voxel_mm: float | None
-    motion: RigidMotion | None
-    supersample: int
-    progress: Progress | None
-
-
-def mcat(*, activity: Mapping[str, float] | None = None, **grid: Unpack[GridKeywords]) -> PhantomImages:
+# Every front door hands its grid keywords on to :func:`evaluate` (meaning there): ``size``
+# (N or (nx, ny, nz) voxels), ``voxel_mm`` (mm; default 400/N), ``motion`` (the rigid motion the
+# phantom is moved by), ``supersample`` (sub-samples per axis and voxel) and ``progress``.
+def mcat(
+    *,
+    activity: Mapping[str, float] | None = None,
+    size: int | Sequence[int] = 64,
+    voxel_mm: float | None = None,
+    motion: RigidMotion | None = None,
+    supersample: int = 3,
+    progress: Progress | None = None,
+) -> PhantomImages:
     """The MCAT-like torso moved by ``motion`` (see :func:`evaluate` for the grid options)."""
-    return evaluate(mcat_model(activity=activity), **grid)
+    return evaluate(
+        mcat_model(activity=activity),
+        size=size,
+        voxel_mm=voxel_mm,
+        motion=motion,
+        supersample=supersample,
+        progress=progress,
+    )
 
 
-def anthropomorphic(*, activity_mci: Mapping[str, float] | None = None, **grid: Unpack[GridKeywords]) -> PhantomImages:
-    """The anthropomorphic torso with cardiac insert moved by ``motion`` (MBq/mL)."""
-    return evaluate(anthropomorphic_model(activity_mci=activity_mci), **grid)
+def anthropomorphic(
+    *,
+    activity_mci: Mapping[str, float] | None = None,
+    size: int | Sequence[int] = 64,
+    voxel_mm: float | None = None,
+    motion: RigidMotion | None = None,
+    supersample: int = 3,
+    progress: Progress | None = None,
+) -> PhantomImages:
+    """The anthropomorphic torso with cardiac insert moved by ``motion`` (MBq/mL; grid options as
+    :func:`evaluate`)."""
+    return evaluate(
+        anthropomorphic_model(activity_mci=activity_mci),
+        size=size,
+        voxel_mm=voxel_mm,
+        motion=motion,
+        supersample=supersample,
+        progress=progress,
+    )
 
 
 def gated(
@@ -877,24 +898,51 @@ def gated(
     state: Literal["ed", "es"] = "ed",
     shortening: float = ES_SHORTENING,
     thickening: float = ES_THICKENING,
-    **grid: Unpack[GridKeywords],
+    size: int | Sequence[int] = 64,
+    voxel_mm: float | None = None,
+    motion: RigidMotion | None = None,
+    supersample: int = 3,
+    progress: Progress | None = None,
 ) -> PhantomImages:
-    """The gated heart at ``state`` (non-rigid ED → ES change), then moved rigidly by ``motion``."""
-    return evaluate(gated_model(state, shortening=shortening, thickening=thickening), **grid)
+    """The gated heart at ``state`` (non-rigid ED → ES change), then moved rigidly by ``motion``
+    (grid options as :func:`evaluate`)."""
+    return evaluate(
+        gated_model(state, shortening=shortening, thickening=thickening),
+        size=size,
+        voxel_mm=voxel_mm,
+        motion=motion,
+        supersample=supersample,
+        progress=progress,
+    )
 
 
 def make_phantom(
-    name: str, *, cardiac_state: Literal["ed", "es"] | None = None, **grid: Unpack[GridKeywords]
+    name: str,
+    *,
+    cardiac_state: Literal["ed", "es"] | None = None,
+    size: int | Sequence[int] = 64,
+    voxel_mm: float | None = None,
+    motion: RigidMotion | None = None,
+    supersample: int = 3,
+    progress: Progress | None = None,
 ) -> PhantomImages:
-    """Any phantom by name (:data:`PHANTOM_NAMES`); ``cardiac_state`` applies to ``gated`` only."""
+    """Any phantom by name (:data:`PHANTOM_NAMES`); ``cardiac_state`` applies to ``gated`` only
+    (grid options as :func:`evaluate`)."""
     if name not in PHANTOM_NAMES:
         raise InputError(f"unknown phantom {name!r}; choose from {', '.join(PHANTOM_NAMES)}")
     if cardiac_state is not None and name != "gated":
         raise InputError(f"a cardiac state (ED/ES) applies to the gated phantom only, not {name}")
     if name == "gated":
-        return gated(state=cardiac_state or "ed", **grid)
+        return gated(
+            state=cardiac_state or "ed",
+            size=size,
+            voxel_mm=voxel_mm,
+            motion=motion,
+            supersample=supersample,
+            progress=progress,
+        )
     front = mcat if name == "mcat" else anthropomorphic
-    return front(**grid)
+    return front(size=size, voxel_mm=voxel_mm, motion=motion, supersample=supersample, progress=progress)
 
 
 # --------------------------------------------------------------------------- the paper's motions

@@ -76,7 +76,7 @@ from gcomreg.geometry import AcquisitionGeometry, ProjectionData, time_steps
 from gcomreg.motion import RigidMotion
 from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.projector import SpectProjector
-from gcomreg.recon import reconstruct, reconstruct_motion
+from gcomreg.recon import OsemSettings, reconstruct, reconstruct_motion
 from gcomreg.resample import move_image
 from gcomreg.schedule import MotionSchedule
 from gcomreg.volume import Volume, center_of_mass_mm
@@ -758,9 +758,8 @@ def estimate_projection_motion(
         raise InputError("the projections hold no counts")
     mu = None if mu_map_cm is None else np.asarray(mu_map_cm, dtype=np.float32)
     affine = g.image_affine()
-    rec_kw = dict(
-        mu_map_cm=mu, resolution_model=resolution_model, iterations=iterations, subsets=subsets, threads=threads
-    )
+    osem = OsemSettings(iterations=iterations, subsets=subsets, resolution_model=resolution_model)
+    rec_kw = dict(mu_map_cm=mu, osem=osem, threads=threads)
     ts = time.perf_counter()
     uncorrected = reconstruct(data, **rec_kw).image  # type: ignore[arg-type]
     detection = None

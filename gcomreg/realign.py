@@ -36,13 +36,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gcomreg.compat import Unpack
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.estimate import METHODS, Estimate, EstimationKeywords, estimate_motion
+from gcomreg.estimate import DEFAULT_ESTIMATION, Estimate, EstimationSettings, estimate_motion
 from gcomreg.geometry import ProjectionData
 from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
 from gcomreg.progress import Progress, progress_or_noop
-from gcomreg.recon import OsemKeywords, OsemSettings, Reconstruction, reconstruct
+from gcomreg.recon import DEFAULT_OSEM, OsemSettings, Reconstruction, reconstruct
 from gcomreg.volume import Volume, grid_points_mm
 
 __all__ = [
@@ -51,7 +50,6 @@ __all__ = [
     "DEFAULT_TOL_DEG",
     "DEFAULT_TOL_MM",
     "STARTS",
-    "RealignKeywords",
     "RealignResult",
     "RealignRound",
     "motion_change",
@@ -223,43 +221,66 @@ class _RoundProgress:
         self.progress(self.stage, 1.0)
 
 
-class RealignKeywords(OsemKeywords, EstimationKeywords, total=False):
-    """The keywords :func:`realign` hands on: to every reconstruction
-    (:class:`~gcomreg.recon.OsemKeywords`) and to every estimate
-    (:class:`~gcomreg.estimate.EstimationKeywords`); ``threads`` serves both."""
-
-
 def realign(
     reference: ProjectionData,
     moving: Sequence[ProjectionData],
-    *,
     mu_map_cm: ArrayLike,
+    *,
     start: str = DEFAULT_START,
     rounds: int = DEFAULT_ROUNDS,
     tol_deg: float = DEFAULT_TOL_DEG,
     tol_mm: float = DEFAULT_TOL_MM,
-    method: str = "gcom",
-    refine: bool = False,
+    osem: OsemSettings = DEFAULT_OSEM,
+    estimation: EstimationSettings = DEFAULT_ESTIMATION,
+    threads: int | None = None,
     progress: Progress | None = None,
     on_round: Callable[[RealignRound], None] | None = None,
-    **options: Unpack[RealignKeywords],
 ) -> RealignResult:
     """Motion of each ``moving`` acquisition relative to ``reference`` with one μ-map.
 
-    ``mu_map_cm`` (cm⁻¹) is in the reference acquisition's pose, on the image grid every
-    acquisition reconstructs on (``geometry.image_affine()``). ``start``: ``identity`` or
-    ``nac`` (module docstring). Each round reconstructs every moving acquisition with the μ-map
-    moved by its current motion (OSEM: ``iterations``, ``subsets``, ``resolution_model``,
-    ``scatter``, ``dew_k``, ``postfilter_fwhm_mm`` as :func:`gcomreg.recon.reconstruct`) and
-    estimates its motion (``method``, ``refine`` and the rest of ``options``, :class:`RealignKeywords`,
-    as :func:`gcomreg.estimate.estimate_motion`). Stops when every motion changed by less than
-    ``tol_deg`` and ``tol_mm`` in a round, or after ``rounds`` rounds. ``progress(f"round r",
-    fraction)`` per round; ``on_round(round)`` after the start and after every round.
+    Each round reconstructs every moving acquisition with the μ-map moved by its current
+    motion and estimates its motion against the reference reconstruction (module docstring).
+
+    Parameters
+    ----------
+    reference : ProjectionData
+        The reference acquisition (projections in counts, and its geometry).
+    moving : sequence of ProjectionData
+        The moving acquisitions (at least one), each reconstructing on the reference's image grid.
+    mu_map_cm : array_like
+        μ-map (cm⁻¹) in the reference acquisition's pose, on the image grid every acquisition
+        reconstructs on (``geometry.image_affine()``).
+    start : str
+        Round 0: ``"identity"`` (no motion) or ``"nac"`` (the motions estimated from images
+        reconstructed without attenuation correction).
+    rounds : int
+        At most this many rounds after the start (≥ 1).
+    tol_deg : float
+        Stop once every motion's rotation changed by less than this in a round (deg, ≥ 0) …
+    tol_mm : float
+        … and its mean displacement over the μ-map's voxels by less than this (mm, ≥ 0).
+    osem : OsemSettings
+        Every reconstruction's OSEM settings (:class:`gcomreg.recon.OsemSettings`).
+    estimation : EstimationSettings
+        Every estimate's settings (:class:`gcomreg.estimate.EstimationSettings`); GCOM points
+        without refinement are unstable here (a warning says so): use ``refine=True`` or ``pa``.
+    threads : int or None
+        Threads of the projector and of the estimator (``None``: every CPU).
+    progress : callable or None
+        ``progress(f"round {r}", fraction)`` per round (``"start (no AC)"`` for round 0).
+    on_round : callable or None
+        ``on_round(round)`` with each :class:`RealignRound`, after the start and after every round.
+
+    Returns
+    -------
+    RealignResult
+        The final estimates (``motion``: reference point → moving point, world mm), the reference
+        and last-round reconstructions (counts per voxel), every round's motions and changes
+        (deg, mm), whether it converged, and the time (s).
     """
+    method, refine = estimation.method, estimation.refine
     if start not in STARTS:
         raise InputError(f"unknown start {start!r}; choose from {', '.join(STARTS)}")
-    if method not in METHODS:
-        raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
     if rounds < 1:
         raise InputError(f"realign needs at least one round, got {rounds}")
     if not (tol_deg >= 0 and tol_mm >= 0):
@@ -280,13 +301,6 @@ def realign(
     points_mm = _mu_points(mu, affine)
     n = len(moving)
 
-    unknown = sorted(set(options) - RealignKeywords.__optional_keys__)
-    if unknown:
-        raise TypeError(f"realign() got unexpected keyword arguments: {', '.join(unknown)}")
-    recon_kw: dict[str, Any] = {k: v for k, v in options.items() if k in OsemKeywords.__optional_keys__}
-    est_kw: dict[str, Any] = {k: v for k, v in options.items() if k not in recon_kw}
-    est_kw.update(method=method, refine=refine, threads=options.get("threads"))
-
     def vol(rec: Reconstruction) -> Volume:
         return rec.volume
 
@@ -298,7 +312,9 @@ def realign(
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always", MethodWarning)
                 try:
-                    out.append(estimate_motion(ref_img, img, progress=bar.next(), **est_kw))
+                    out.append(
+                        estimate_motion(ref_img, img, estimation=estimation, threads=threads, progress=bar.next())
+                    )
                 except InputError as exc:
                     raise InputError(f"moving acquisition {k + 1}: {exc}") from exc
             for w in caught:  # each round repeats the estimator's warnings: show each once
@@ -319,8 +335,8 @@ def realign(
     t0 = time.perf_counter()
     if start == "nac":
         bar = _RoundProgress(report, "start (no AC)", 2 * (n + 1))
-        nac_ref = vol(reconstruct(reference, mu_map_cm=None, progress=bar.next(), **recon_kw))
-        nac = [vol(reconstruct(d, mu_map_cm=None, progress=bar.next(), **recon_kw)) for d in moving]
+        nac_ref = vol(reconstruct(reference, mu_map_cm=None, osem=osem, threads=threads, progress=bar.next()))
+        nac = [vol(reconstruct(d, mu_map_cm=None, osem=osem, threads=threads, progress=bar.next())) for d in moving]
         est0 = estimate_all(nac_ref, nac, bar)
         bar.done()
         current = tuple(e.motion for e in est0)
@@ -341,10 +357,10 @@ def realign(
         t0 = time.perf_counter()
         bar = _RoundProgress(report, f"round {r}", 2 * n + (1 if ref_rec is None else 0))
         if ref_rec is None:
-            ref_rec = reconstruct(reference, mu_map_cm=mu, progress=bar.next(), **recon_kw)
+            ref_rec = reconstruct(reference, mu_map_cm=mu, osem=osem, threads=threads, progress=bar.next())
         mu_motions = current
         recs = [
-            reconstruct(d, mu_map_cm=mu, mu_motion=m, progress=bar.next(), **recon_kw)
+            reconstruct(d, mu_map_cm=mu, mu_motion=m, osem=osem, threads=threads, progress=bar.next())
             for d, m in zip(moving, mu_motions, strict=True)
         ]
         estimates = estimate_all(vol(ref_rec), [vol(x) for x in recs], bar)
@@ -369,9 +385,8 @@ def realign(
             converged = True
             break
     assert ref_rec is not None
-    osem = OsemSettings(**recon_kw)
     settings = {
-        "method": method + ("+refine" if refine else ""),
+        "method": estimation.label,
         "iterations": osem.iterations,
         "subsets": osem.subsets,
         "resolution_model": osem.resolution_model,

@@ -54,14 +54,13 @@ import time
 import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Protocol, TypedDict
+from typing import Protocol
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
-from gcomreg.compat import Unpack
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.fov import FieldOfView, acquisition_fov
 from gcomreg.geometry import ProjectionData, fwhm_to_sigma
@@ -76,12 +75,12 @@ from gcomreg.system_cache import array_digest, system_cache
 from gcomreg.volume import Volume
 
 __all__ = [
+    "DEFAULT_OSEM",
     "DEW_K_DEFAULT",
     "MOTION_INTERPOLATIONS",
     "SCATTER_METHODS",
     "IterationCallback",
     "MotionModelledSystem",
-    "OsemKeywords",
     "OsemResult",
     "OsemSettings",
     "Reconstruction",
@@ -619,42 +618,65 @@ class Reconstruction:
         return Volume(self.image, self.affine, self.fov)
 
 
-class OsemKeywords(TypedDict, total=False):
-    """The OSEM keywords :func:`reconstruct` and :func:`reconstruct_motion` take (and
-    :func:`gcomreg.realign.realign` passes on); their defaults are :class:`OsemSettings`'."""
-
-    resolution_model: bool
-    scatter: str
-    dew_k: float
-    iterations: int
-    subsets: int
-    postfilter_fwhm_mm: float
-    kernel_truncate_sigma: float
-    threads: int | None
-
-
 @dataclass(frozen=True)
 class OsemSettings:
-    """The OSEM settings of one reconstruction: the :class:`OsemKeywords` with their defaults.
+    """The settings of one OSEM reconstruction, with their defaults (the one place they are set).
 
-    ``resolution_model``: the collimator response in the forward model; ``scatter``: ``none``,
-    ``dew`` or ``tew`` (with ``dew_k``); ``iterations`` x ``subsets``; ``postfilter_fwhm_mm``: 3-D
-    Gaussian post-filter (0: none); ``kernel_truncate_sigma``: the collimator kernels' extent;
-    ``threads``: projector threads (``None``: all CPUs).
+    :func:`reconstruct`, :func:`reconstruct_motion` and :func:`gcomreg.realign.realign` take one
+    as ``osem=``; the CLI's reconstruction options (``--iterations``, ``--subsets``,
+    ``--no-resolution-model``, ``--scatter``, ``--dew-k``, ``--postfilter``) build one.
+
+    Parameters
+    ----------
+    iterations : int
+        OSEM iterations (≥ 1; each visits every subset once).
+    subsets : int
+        Ordered subsets (≥ 1; 1 is MLEM), at most the number of views; subset ``m`` holds the
+        views ``m, m + M, …`` (:func:`subset_views`).
+    resolution_model : bool
+        Put the collimator's depth-dependent response (Gaussian, FWHM in mm from the
+        collimator) in the forward model (resolution modelling); ``False``: ideal parallel holes.
+    scatter : str
+        Scatter estimate added to the forward model, never subtracted from the data: ``"none"``,
+        ``"dew"`` (dual energy window, ``dew_k`` · lower-window counts) or ``"tew"`` (triple
+        energy window); :func:`scatter_estimate`.
+    dew_k : float
+        DEW factor ``k`` (dimensionless, ≥ 0): scatter in the photopeak = k · lower-window counts.
+    postfilter_fwhm_mm : float
+        FWHM (mm, ≥ 0) of the 3-D Gaussian post-filter applied to the final image; 0: none.
+    kernel_truncate_sigma : float
+        Extent of the collimator kernels, in standard deviations (> 0).
     """
 
+    iterations: int = 6
+    subsets: int = 10
     resolution_model: bool = True
     scatter: str = "none"
     dew_k: float = DEW_K_DEFAULT
-    iterations: int = 6
-    subsets: int = 10
     postfilter_fwhm_mm: float = 0.0
     kernel_truncate_sigma: float = DEFAULT_KERNEL_TRUNCATE
-    threads: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.iterations < 1:
+            raise InputError(f"need at least one iteration, got {self.iterations}")
+        if self.subsets < 1:
+            raise InputError(f"need at least one subset, got {self.subsets}")
+        if self.scatter not in SCATTER_METHODS:
+            raise InputError(f"unknown scatter correction {self.scatter!r}; choose from {', '.join(SCATTER_METHODS)}")
+        if not self.dew_k >= 0:
+            raise InputError(f"the DEW factor k must be >= 0, got {self.dew_k}")
+        if not self.postfilter_fwhm_mm >= 0:
+            raise InputError(f"the post-filter FWHM must be >= 0 mm, got {self.postfilter_fwhm_mm}")
+        if not self.kernel_truncate_sigma > 0:
+            raise InputError(f"the kernel truncation must be > 0 standard deviations, got {self.kernel_truncate_sigma}")
+
+
+#: :class:`OsemSettings` with every default.
+DEFAULT_OSEM = OsemSettings()
 
 
 def _prepare(
-    data: ProjectionData, *, mu_map_cm: ArrayLike | None, settings: OsemSettings
+    data: ProjectionData, *, mu_map_cm: ArrayLike | None, settings: OsemSettings, threads: int | None
 ) -> tuple[SpectProjector, NDArray[np.float32] | None]:
     s = settings
     y = data.photopeak
@@ -675,7 +697,7 @@ def _prepare(
         mu_map_cm=mu_map_cm,
         resolution_model=s.resolution_model,
         kernel_truncate_sigma=s.kernel_truncate_sigma,
-        threads=s.threads,
+        threads=threads,
     )
     return proj, r
 
@@ -713,33 +735,56 @@ def reconstruct(
     *,
     mu_map_cm: ArrayLike | None = None,
     mu_motion: RigidMotion | None = None,
+    osem: OsemSettings = DEFAULT_OSEM,
+    threads: int | None = None,
     progress: Progress | None = None,
     callback: IterationCallback | None = None,
-    **options: Unpack[OsemKeywords],
 ) -> Reconstruction:
     """OSEM of the photopeak window of ``data``.
 
-    Attenuation correction when ``mu_map_cm`` (cm⁻¹ on ``data.geometry.image_affine()``'s grid)
-    is given. ``mu_motion`` (reference point → this acquisition's point, world mm) says that
-    the μ-map is in the reference pose and moves it into the acquisition's pose first
-    (:func:`mu_map_in_pose`, trilinear). ``options`` (:class:`OsemKeywords`, defaults
-    :class:`OsemSettings`): ``resolution_model`` puts the collimator response in the forward
-    model (resolution modelling); ``scatter`` adds a DEW/TEW estimate to it; ``iterations``,
-    ``subsets``, ``postfilter_fwhm_mm``, ``dew_k``, ``kernel_truncate_sigma``, ``threads``.
-    ``callback(iteration, image)`` receives post-filtered copies.
+    Parameters
+    ----------
+    data : ProjectionData
+        The projections (counts, ``(n_views, n_u, n_v)`` per energy window) and their
+        acquisition geometry; the image grid is ``data.geometry.image_affine()`` (voxel → world
+        mm, RAS+), cubic voxels of the bin size (mm).
+    mu_map_cm : array_like or None
+        μ-map (cm⁻¹ at the photopeak energy) on the image grid, for attenuation correction;
+        ``None``: no attenuation correction.
+    mu_motion : RigidMotion or None
+        The μ-map is in a reference pose and this motion (reference point → this
+        acquisition's point, world mm) moves it into the acquisition's pose first
+        (:func:`mu_map_in_pose`, trilinear); ``None``: the μ-map is in the acquisition's pose.
+    osem : OsemSettings
+        Iterations, subsets, resolution model, scatter correction, post-filter (FWHM, mm) and
+        kernel extent (:class:`OsemSettings`; its defaults: 6 iterations x 10 subsets,
+        resolution model on, no scatter correction, no post-filter).
+    threads : int or None
+        Projector threads (``None``: every CPU). The result does not depend on it.
+    progress : callable or None
+        ``progress(stage, fraction)`` with ``stage`` ``"setup"``, ``"sensitivity"`` or
+        ``"osem"`` and ``fraction`` in [0, 1].
+    callback : callable or None
+        ``callback(iteration, image)`` after each iteration (1-based), with a post-filtered copy
+        of the image.
+
+    Returns
+    -------
+    Reconstruction
+        The image (float32, counts per voxel on the image grid, post-filtered), its affine
+        (voxel → world mm), field of view, the settings used and the timings (s).
     """
-    settings = OsemSettings(**options)
     report = progress_or_noop(progress)
     t0 = time.perf_counter()
     report("setup", 0.0)
     if mu_map_cm is not None and mu_motion is not None:
         affine = data.geometry.image_affine()
-        mu_map_cm = mu_map_in_pose(mu_map_cm, affine=affine, motion=mu_motion, threads=settings.threads)
-    proj, r = _prepare(data, mu_map_cm=mu_map_cm, settings=settings)
+        mu_map_cm = mu_map_in_pose(mu_map_cm, affine=affine, motion=mu_motion, threads=threads)
+    proj, r = _prepare(data, mu_map_cm=mu_map_cm, settings=osem, threads=threads)
     proj.precompute()
     report("setup", 1.0)
     setup_s = time.perf_counter() - t0
-    return _run(data, proj, proj, r, settings, setup_s=setup_s, interp=None, progress=progress, callback=callback)
+    return _run(data, proj, proj, r, osem, setup_s=setup_s, interp=None, progress=progress, callback=callback)
 
 
 def _run(
@@ -791,17 +836,40 @@ def reconstruct_motion(
     mu_map_cm: ArrayLike | None = None,
     interp: str = "gaussian",
     gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
+    osem: OsemSettings = DEFAULT_OSEM,
+    threads: int | None = None,
     progress: Progress | None = None,
     callback: IterationCallback | None = None,
-    **options: Unpack[OsemKeywords],
 ) -> Reconstruction:
     """Motion-modelled OSEM: the image in the reference pose from data acquired in motion.
 
-    ``schedule`` holds the motion states (reference point → state point, world mm RAS+) and
-    the per-view time fractions; ``mu_map_cm`` is the μ-map in the reference pose.
-    Other arguments as in :func:`reconstruct`.
+    Parameters
+    ----------
+    data : ProjectionData
+        The projections (counts) and their acquisition geometry, as in :func:`reconstruct`.
+    schedule : MotionSchedule
+        The motion states (reference point → state point, world mm, RAS+) and the per-view
+        time fractions (dimensionless, each view's summing to at most 1).
+    mu_map_cm : array_like or None
+        μ-map (cm⁻¹) in the reference pose on the image grid; ``None``: no attenuation correction.
+    interp : str
+        How the states move the image: ``"gaussian"`` (3-D Gaussian kernel, the paper's ref.
+        [20]) or ``"linear"`` (trilinear).
+    gaussian_sigma_vox : float
+        σ of the Gaussian kernel, voxels (default: FWHM = 1 voxel).
+    osem : OsemSettings
+        The OSEM settings, as in :func:`reconstruct`.
+    threads : int or None
+        Projector threads (``None``: every CPU).
+    progress, callback : callable or None
+        As in :func:`reconstruct`.
+
+    Returns
+    -------
+    Reconstruction
+        The image in the reference pose (counts per voxel), with ``motion_states`` and
+        ``interp`` recorded.
     """
-    settings = OsemSettings(**options)
     report = progress_or_noop(progress)
     t0 = time.perf_counter()
     if schedule.n_views != data.geometry.n_views:
@@ -809,11 +877,11 @@ def reconstruct_motion(
             f"the motion schedule has {schedule.n_views} views but the projections have {data.geometry.n_views}"
         )
     report("setup", 0.0)
-    proj, r = _prepare(data, mu_map_cm=mu_map_cm, settings=settings)
+    proj, r = _prepare(data, mu_map_cm=mu_map_cm, settings=osem, threads=threads)
     system = MotionModelledSystem(proj, schedule, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox)
     report("setup", 1.0)
     setup_s = time.perf_counter() - t0
-    rec = _run(data, system, proj, r, settings, setup_s=setup_s, interp=interp, progress=progress, callback=callback)
+    rec = _run(data, system, proj, r, osem, setup_s=setup_s, interp=interp, progress=progress, callback=callback)
     _warn_states_outside(system, rec.image)
     return rec
 

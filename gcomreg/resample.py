@@ -30,14 +30,12 @@ For motion-modelled reconstruction the exact transposes are needed, so both
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TypedDict
 
 import numpy as np
 import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
-from gcomreg.compat import Unpack
 from gcomreg.geometry import fwhm_to_sigma
 from gcomreg.motion import RigidMotion
 from gcomreg.parallel import default_threads, slabs, thread_map
@@ -46,7 +44,6 @@ from gcomreg.volume import Volume
 __all__ = [
     "GAUSSIAN_SIGMA_VOX",
     "INTERPOLATIONS",
-    "ResampleKeywords",
     "VoxelMap",
     "interpolation_matrix",
     "move_image",
@@ -180,28 +177,28 @@ def resample_volume(
     )
 
 
-class ResampleKeywords(TypedDict, total=False):
-    """The sampling keywords of :func:`resample_volume` (defaults and meaning there):
-    ``interp``, ``gaussian_sigma_vox``, ``threads``."""
-
-    interp: str
-    gaussian_sigma_vox: float
-    threads: int | None
-
-
 def resample_onto(
-    moving: Volume, grid: Volume, *, motion: RigidMotion | None, **options: Unpack[ResampleKeywords]
+    moving: Volume,
+    grid: Volume,
+    *,
+    motion: RigidMotion | None,
+    interp: str = "linear",
+    gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
+    threads: int | None = None,
 ) -> NDArray[np.float32]:
     """:func:`resample_volume` of the volume ``moving`` onto the grid of the volume ``grid``: each
     voxel centre ``x`` of ``grid`` (world mm) takes ``moving`` sampled at ``M·x``, ``M`` = ``motion``
-    (reference points → moving points, world mm; ``None``: the identity)."""
+    (reference points → moving points, world mm; ``None``: the identity). ``interp``,
+    ``gaussian_sigma_vox`` (voxels) and ``threads`` as :func:`resample_volume`."""
     return resample_volume(
         moving.data,
         moving_affine=moving.affine,
         reference_shape=grid.shape,
         reference_affine=grid.affine,
         motion=motion,
-        **options,
+        interp=interp,
+        gaussian_sigma_vox=gaussian_sigma_vox,
+        threads=threads,
     )
 
 

@@ -59,13 +59,12 @@ import hashlib
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Literal, Protocol, TypedDict, TypeVar, cast
+from typing import Literal, Protocol, TypeVar, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
-from gcomreg.compat import Unpack
 from gcomreg.errors import InputError
 from gcomreg.geometry import (
     AcquisitionGeometry,
@@ -89,7 +88,6 @@ __all__ = [
     "TRACKER_STREAM",
     "UPPER_SCATTER_WINDOW",
     "ObjectState",
-    "OrbitKeywords",
     "PhantomAcquisition",
     "PrimaryProjections",
     "Projector",
@@ -295,24 +293,21 @@ def phantom_geometry(
     )
 
 
-class _OrbitRequired(TypedDict):
-    n_views: int
-    arc_deg: float
-
-
-class OrbitKeywords(_OrbitRequired, total=False):
-    """The orbit keywords of :func:`acquisition_geometry` (defaults and meaning there) that
-    :func:`geometry_for_image` hands on: ``n_views`` and ``arc_deg`` (per head), ``heads``,
-    ``start_deg``, ``radius_mm``."""
-
-    heads: int
-    start_deg: float
-    radius_mm: float
-
-
-def geometry_for_image(volume: Volume, **orbit: Unpack[OrbitKeywords]) -> AcquisitionGeometry:
+def geometry_for_image(
+    volume: Volume,
+    *,
+    n_views: int,
+    arc_deg: float,
+    heads: int = 1,
+    start_deg: float = 0.0,
+    radius_mm: float = 250.0,
+) -> AcquisitionGeometry:
     """The acquisition whose image grid is ``volume``'s; refuses grids that are not a SPECT
-    image grid (``n × n × m`` cubic voxels, axis-aligned, centred on the rotation axis)."""
+    image grid (``n × n × m`` cubic voxels, axis-aligned, centred on the rotation axis).
+
+    The orbit (:func:`acquisition_geometry`): ``n_views`` views per head over ``arc_deg`` (deg)
+    per head, ``heads`` heads on adjacent arcs, the first at ``start_deg`` (deg), on a circle of
+    ``radius_mm`` (mm)."""
     nx, ny, nz = volume.shape
     sp = volume.spacing_mm
     if nx != ny or not np.allclose(sp, sp[0], rtol=1e-5):
@@ -327,7 +322,16 @@ def geometry_for_image(volume: Volume, **orbit: Unpack[OrbitKeywords]) -> Acquis
             "z centred); write images on gcomreg.geometry.image_affine, as "
             "'gcomreg simulate phantom' does"
         )
-    return acquisition_geometry(n_u=nx, n_v=nz, bin_mm=float(sp[0]), **orbit)
+    return acquisition_geometry(
+        n_u=nx,
+        n_v=nz,
+        bin_mm=float(sp[0]),
+        n_views=n_views,
+        arc_deg=arc_deg,
+        heads=heads,
+        start_deg=start_deg,
+        radius_mm=radius_mm,
+    )
 
 
 def check_orbit_clearance(volumes: Sequence[Volume], geometry: AcquisitionGeometry) -> None:
@@ -619,7 +623,7 @@ def simulate_acquisition(
     states: Sequence[ObjectState],
     geometry: AcquisitionGeometry,
     *,
-    projector_for: ProjectorFactory,
+    projector_for: ProjectorFactory | None = None,
     schedule: MotionSchedule | None = None,
     counts_heart: float | None = None,
     counts_total: float | None = None,
@@ -632,12 +636,57 @@ def simulate_acquisition(
     progress: Progress | None = None,
 ) -> SimulatedAcquisition:
     """Projections of one or several object states: project, scale to counts, add scatter
-    windows, draw Poisson noise (module docstring). ``seed=None`` with noise draws a fresh
-    seed, recorded in the result and the metadata. The heart is projected apart from the
-    rest only for ``counts_heart`` (otherwise ``heart_counts`` is None). ``oversample``: the
-    states are on the K-times finer grid (:func:`project_states`). ``measured=(n_u, n_v)``:
-    the field of view keeps the central ``n_u × n_v`` bins of ``geometry``'s detector (module
-    docstring, "Fields of view smaller than the body"); the result's geometry is that detector's."""
+    windows, draw Poisson noise (module docstring).
+
+    Parameters
+    ----------
+    states : sequence of ObjectState
+        The object in each motion state: activity (any unit), μ-map (cm⁻¹) and, for
+        ``counts_heart``, the heart's part of the activity, each on ``geometry``'s image grid
+        (or on its ``oversample``-times finer grid, :func:`state_grid`).
+    geometry : AcquisitionGeometry
+        The orbit (view angles in deg, radii in mm), the detector (bins of ``bin_mm`` mm) and
+        the energy windows (keV).
+    projector_for : callable or None
+        Builds the projector for a state's μ-map (:data:`ProjectorFactory`); ``None``: the
+        reconstruction's own projector for ``oversample = 1``, else the ray-driven projector of
+        the finer grid (:func:`forward_model`).
+    schedule : MotionSchedule or None
+        Which state each view sees, as per-view time fractions; ``None``: one state, at every view.
+    counts_heart : float or None
+        Expected primary photopeak counts from the heart (the scale of the paper's studies);
+        the heart is then projected apart from the rest.
+    counts_total : float or None
+        Expected photopeak counts of the whole acquisition (used when ``counts_heart`` is
+        ``None``); neither: the projector's units, unscaled.
+    scatter : ScatterModel or None
+        Scatter in the photopeak and the side windows (fraction, kernel FWHM in mm, windows in
+        keV); ``None``: no scatter, photopeak only.
+    noise : bool
+        Draw Poisson counts; ``False``: the noise-free expectation.
+    seed : int or None
+        Seed of the Poisson draws; ``None`` with noise draws a fresh one, recorded in the result
+        and the metadata.
+    metadata : mapping or None
+        Extra keys for the projections' sidecar.
+    oversample : int
+        K ≥ 1: the states are on the K-times finer grid (:func:`project_states`).
+    measured : (int, int) or None
+        ``(n_u, n_v)``: the field of view keeps the central ``n_u × n_v`` bins of ``geometry``'s
+        detector (module docstring, "Fields of view smaller than the body"); the result's
+        geometry is then that detector's. ``None``: the whole detector.
+    progress : callable or None
+        ``progress(stage, fraction)``, ``fraction`` in [0, 1].
+
+    Returns
+    -------
+    SimulatedAcquisition
+        The projections (counts per window, float32, with the geometry and metadata), the
+        noise-free expectation, the scale (counts per projector unit), the expected heart and
+        total photopeak counts, and the seed used.
+    """
+    if projector_for is None:
+        projector_for = forward_model(geometry, oversample=oversample)[0]
     if counts_heart is None:
         states = [ObjectState(activity=s.activity, mu_map_cm=s.mu_map_cm) for s in states]
     primary = project_states(
@@ -888,7 +937,7 @@ def simulate_phantom_acquisition(
     states: Sequence[tuple[str, RigidMotion]],
     geometry: AcquisitionGeometry,
     *,
-    projector_for: ProjectorFactory,
+    projector_for: ProjectorFactory | None = None,
     schedule_kind: Literal["alternating", "periodic", "step"] = "alternating",
     period_steps: int = 1,
     step_at: Sequence[int] = (),

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -15,7 +16,7 @@ from gcomreg.io.atomic import check_writable
 if TYPE_CHECKING:
     from rich.table import Table
 
-    from gcomreg.estimate import Estimate
+    from gcomreg.estimate import Estimate, EstimationSettings
     from gcomreg.io.motionfile import MotionRecord
     from gcomreg.volume import Volume
 
@@ -147,7 +148,7 @@ def estimate(
     reference: Path,
     moving: tuple[Path, ...],
     output: Path,
-    estimation: options.EstimationOptions,
+    estimation: EstimationSettings,
     itk_out: Path | None,
     elastix_out: Path | None,
     points: str,
@@ -248,9 +249,7 @@ def estimate(
                 est = estimate_motion(
                     ref,
                     vol,
-                    **estimation.kwargs(),
-                    points=points,
-                    interp=interp,
+                    estimation=dataclasses.replace(estimation, points=points, interp=interp),
                     threads=threads,
                     progress=bar,
                 )
@@ -315,7 +314,7 @@ def _estimate_series(
     path: Path,
     *,
     output: Path,
-    estimation: options.EstimationOptions,
+    estimation: EstimationSettings,
     itk_out: Path | None,
     elastix_out: Path | None,
     points: str,
@@ -395,9 +394,7 @@ def _estimate_series(
                 reference=ref,
                 rule=rule,
                 late_start_s=late_start_s,
-                **estimation.kwargs(),
-                points=points,
-                interp=interp,
+                estimation=dataclasses.replace(estimation, points=points, interp=interp),
                 threads=threads,
                 progress=bar,
             )

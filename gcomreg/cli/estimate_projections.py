@@ -18,6 +18,7 @@ from gcomreg.errors import InputError
 
 if TYPE_CHECKING:
     from gcomreg.io.motionfile import MotionSet
+    from gcomreg.recon import OsemSettings
 
 
 def motion_set(result: object, *, source: str) -> MotionSet:
@@ -117,7 +118,7 @@ def estimate_projections(
     rounds: int,
     min_step_mm: float,
     min_segment: int,
-    osem: options.OsemOptions,
+    osem: OsemSettings,
     threads: int | None,
     quiet: bool,
 ) -> None:
@@ -178,7 +179,9 @@ def estimate_projections(
             labels=labels,
             reference_image=ref,
             rounds=rounds,
-            **osem.kwargs(scatter=False),
+            iterations=osem.iterations,
+            subsets=osem.subsets,
+            resolution_model=osem.resolution_model,
             min_step_mm=min_step_mm,
             min_segment_steps=min_segment,
             names=names,

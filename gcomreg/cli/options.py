@@ -2,8 +2,9 @@
 
 A command module imports this module (``from gcomreg.cli import options``) and takes an option by
 decorating itself with it; the parameter names below are what the command's function receives (and
-what a workflow step names in ``args:``). Blocks of options arrive as one settings dataclass whose
-``kwargs()`` are the core function's keyword arguments; single options are declared with the
+what a workflow step names in ``args:``). Blocks of options arrive as the core's own settings object
+(:class:`gcomreg.recon.OsemSettings`, :class:`gcomreg.estimate.EstimationSettings`), built here from
+the options and passed on as it is; single options are declared with the
 factories :func:`output_option`, :func:`path_option` (types :data:`PATH`, :data:`FILE`,
 :data:`FOLDER`) and :func:`setting` (a number or a choice whose default ``--help`` shows)::
 
@@ -14,9 +15,10 @@ factories :func:`output_option`, :func:`path_option` (types :data:`PATH`, :data:
     @options.image_output_options
     @options.threads_option
     @options.quiet_option
-    def recon(output, osem, postfilter_mm, image_out, threads, quiet):
+    def recon(output, osem, attenuation_correction, postfilter_mm, image_out, threads, quiet):
         ...
-        rec = reconstruct(data, **osem.kwargs(), postfilter_fwhm_mm=postfilter_mm, threads=threads)
+        osem = dataclasses.replace(osem, postfilter_fwhm_mm=postfilter_mm)
+        rec = reconstruct(data, mu_map_cm=mu, osem=osem, threads=threads)
         write_image(output, volume, **image_out.write_options())
 
 Exit codes (every command, docs/conventions.md): a usage error — a bad or missing option, options
@@ -32,20 +34,21 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, Literal, TypeVar
 
 import click
 
 from gcomreg.cli.defaults import DEW_K_DEFAULT, SCATTER_METHODS
 from gcomreg.io.atomic import output_transaction
 
+if TYPE_CHECKING:
+    from gcomreg.estimate import EstimationSettings
+
 __all__ = [
     "FILE",
     "FOLDER",
     "PATH",
-    "EstimationOptions",
     "ImageOutput",
-    "OsemOptions",
     "PhantomGrid",
     "all_or_nothing",
     "apply_options",
@@ -255,32 +258,16 @@ def all_or_nothing(*keys: str) -> Any:
 
 
 # --------------------------------------------------------------------------- reconstruction
-@dataclass(frozen=True)
-class OsemOptions:
-    """The reconstruction options block, as the command's parameter ``osem``."""
-
-    iterations: int
-    subsets: int
-    attenuation_correction: bool
-    resolution_model: bool
-    scatter: str
-    dew_k: float
-
-    def kwargs(self, *, scatter: bool = True) -> dict[str, Any]:
-        """Keyword arguments of :func:`gcomreg.recon.reconstruct` (and its relatives) but the μ-map,
-        which the command loads (only when ``attenuation_correction``); without ``scatter`` those
-        of a core that models no scatter (no ``scatter``, ``dew_k``)."""
-        leave_out = ("attenuation_correction",) if scatter else ("attenuation_correction", "scatter", "dew_k")
-        return keyword_arguments(self, leave_out=leave_out)
-
-
 _RECON_NAMES = ("iterations", "subsets", "no_ac", "no_resolution_model", "scatter", "dew_k")
 
 
 def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
     """The reconstruction options block: ``--iterations``, ``--subsets``, ``--no-ac`` (with ``ac``),
     ``--no-resolution-model`` (old spelling ``--no-rr`` still accepted), ``--scatter`` and ``--dew-k``
-    (with ``scatter``). The command receives them as one parameter ``osem`` (:class:`OsemOptions`)."""
+    (with ``scatter``). The command receives them as one parameter ``osem``, the
+    :class:`gcomreg.recon.OsemSettings` they make (without ``scatter``: the settings' own
+    ``scatter`` and ``dew_k``), and, with ``ac``, the parameter ``attenuation_correction``
+    (``False`` for ``--no-ac``)."""
     opts: list[Callable[[Any], Any]] = [
         setting("--iterations", click.IntRange(min=1), 6, "OSEM iterations."),
         setting("--subsets", click.IntRange(min=1), 10, "OSEM subsets (1 = MLEM); at most the number of views."),
@@ -312,16 +299,22 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
     def deco(f: F) -> F:
         @functools.wraps(f)
         def wrapper(**kwargs: Any) -> Any:
+            from gcomreg.recon import OsemSettings  # imported when the command runs: start-up time
+
             no_rr = kwargs.pop("no_rr")
             got = {k: kwargs.pop(k, None) for k in _RECON_NAMES}
-            osem = OsemOptions(
+            block: dict[str, Any] = {}
+            if scatter:
+                block["scatter"] = got["scatter"] or "none"
+                block["dew_k"] = DEW_K_DEFAULT if got["dew_k"] is None else got["dew_k"]
+            osem = OsemSettings(
                 iterations=got["iterations"],
                 subsets=got["subsets"],
-                attenuation_correction=not got["no_ac"],
                 resolution_model=not (got["no_resolution_model"] or no_rr),
-                scatter=got["scatter"] or "none",
-                dew_k=DEW_K_DEFAULT if got["dew_k"] is None else got["dew_k"],
+                **block,
             )
+            if ac:
+                kwargs["attenuation_correction"] = not got["no_ac"]
             return f(osem=osem, **kwargs)
 
         return apply_options(wrapper, opts)  # type: ignore[return-value]
@@ -458,32 +451,21 @@ def parse_sigmas(text: str) -> tuple[float, ...]:
     return Sigmas().convert(text, None, None)
 
 
-@dataclass(frozen=True)
-class EstimationOptions:
-    """``--method``, ``--refine``, ``--refine-sigma``, ``--powers`` and ``--sigmas`` as the
-    command's parameter ``estimation``."""
-
-    method: str
-    refine: bool
-    refine_sigma_vox: float
-    n_powers: int
-    sigmas_vox: tuple[float, ...]
-
-    def kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`gcomreg.estimate.estimate_motion` and :func:`gcomreg.realign.realign`."""
-        return keyword_arguments(self)
-
-
 def _estimation(
     method: str, refine: bool, refine_sigma: float, powers: int, sigmas: tuple[float, ...]
-) -> EstimationOptions:
-    return EstimationOptions(method, refine, refine_sigma, powers, sigmas)
+) -> EstimationSettings:
+    from gcomreg.estimate import EstimationSettings  # imported when the command runs: start-up time
+
+    return EstimationSettings(
+        method=method, refine=refine, refine_sigma_vox=refine_sigma, n_powers=powers, sigmas_vox=sigmas
+    )
 
 
 def estimation_options(*, refine_default: bool) -> Callable[[F], F]:
     """``--method``, ``--refine/--no-refine`` (default ``refine_default``), ``--refine-sigma``,
     ``--powers`` and ``--sigmas`` (a tuple of voxels) of the commands that estimate motion from
-    images, handed to the command as one parameter ``estimation`` (:class:`EstimationOptions`)."""
+    images, handed to the command as one parameter ``estimation``, the
+    :class:`gcomreg.estimate.EstimationSettings` they make (its other fields at their defaults)."""
     keys = ("method", "refine", "refine_sigma", "powers", "sigmas")
     return lambda f: apply_options(
         bundle("estimation", _estimation, keys)(f),

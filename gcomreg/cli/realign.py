@@ -16,7 +16,9 @@ from gcomreg.errors import InputError
 from gcomreg.io.atomic import full_suffix, output_transaction
 
 if TYPE_CHECKING:
+    from gcomreg.estimate import EstimationSettings
     from gcomreg.realign import RealignRound
+    from gcomreg.recon import OsemSettings
 
 
 def recon_paths(recon_dir: Path, projections: list[Path]) -> list[Path]:
@@ -100,12 +102,12 @@ def realign_cmd(
     moving: tuple[Path, ...],
     mu_path: Path,
     output: Path,
-    estimation: options.EstimationOptions,
+    estimation: EstimationSettings,
     start: str,
     rounds: int,
     tol_deg: float,
     tol_mm: float,
-    osem: options.OsemOptions,
+    osem: OsemSettings,
     recon_dir: Path | None,
     threads: int | None,
     quiet: bool,
@@ -153,8 +155,8 @@ def realign_cmd(
                 rounds=rounds,
                 tol_deg=tol_deg,
                 tol_mm=tol_mm,
-                **estimation.kwargs(),
-                **osem.kwargs(),
+                osem=osem,
+                estimation=estimation,
                 threads=threads,
                 progress=bar,
                 on_round=on_round,

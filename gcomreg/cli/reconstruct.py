@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Callable
 from pathlib import Path
@@ -19,7 +20,7 @@ if TYPE_CHECKING:
 
     from gcomreg.geometry import AcquisitionGeometry, ProjectionData
     from gcomreg.io.motionfile import MotionSet
-    from gcomreg.recon import Reconstruction
+    from gcomreg.recon import OsemSettings, Reconstruction
     from gcomreg.schedule import MotionSchedule
 
 
@@ -132,25 +133,25 @@ def _run_osem(
     mu_moved_by: str | None = None,
     output: Path,
     mu_path: Path | None,
-    osem: options.OsemOptions,
+    osem: OsemSettings,
+    attenuation_correction: bool,
     postfilter_mm: float,
     save_every: int | None,
     threads: int | None,
     quiet: bool,
     image_out: options.ImageOutput,
 ) -> None:
-    """The body both commands share: read, ``solver(data)(**osem kwargs)``, write all or nothing, summary."""
+    """The body both commands share: read, ``solver(data)(osem=…)``, write all or nothing, summary."""
     from gcomreg.io.images import read_mu_map, read_projection_file, write_image
 
     data = read_projection_file(projections)
     solve = solver(data)
-    mu = read_mu_map(mu_path, data.geometry).data if mu_path is not None and osem.attenuation_correction else None
+    mu = read_mu_map(mu_path, data.geometry).data if mu_path is not None and attenuation_correction else None
     with output_transaction(), progress_bar(enabled=not quiet) as bar:
         try:
             rec = solve(
                 mu_map_cm=mu,
-                **osem.kwargs(),
-                postfilter_fwhm_mm=postfilter_mm,
+                osem=dataclasses.replace(osem, postfilter_fwhm_mm=postfilter_mm),
                 progress=bar,
                 callback=_saver(output, save_every, data.geometry),
                 threads=threads,

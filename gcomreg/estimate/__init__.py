@@ -14,7 +14,7 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass, field
-from typing import Any, TypedDict
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,21 +31,72 @@ from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
 from gcomreg.progress import Progress
 from gcomreg.volume import Volume, center_of_mass_mm, grid_points_mm
 
-__all__ = ["METHODS", "Estimate", "EstimationKeywords", "estimate_motion"]
+__all__ = ["DEFAULT_ESTIMATION", "METHODS", "Estimate", "EstimationSettings", "estimate_motion"]
 
 METHODS = ("gcom", "pa")
 
 
-class EstimationKeywords(TypedDict, total=False):
-    """The estimator keywords of :func:`estimate_motion` besides ``method``, ``refine`` and
-    ``threads``, as :func:`gcomreg.realign.realign` takes them; defaults as
-    :func:`estimate_motion`'s."""
+@dataclass(frozen=True)
+class EstimationSettings:
+    """How :func:`estimate_motion` estimates a rigid motion, with the defaults (the one place
+    they are set).
 
-    n_powers: int
-    sigmas_vox: tuple[float, ...]
-    points: str
-    interp: str
-    refine_sigma_vox: float
+    :func:`estimate_motion`, :func:`gcomreg.realign.realign` and
+    :func:`gcomreg.estimate.frames.estimate_frames` take one as ``estimation=``; the CLI's
+    estimation options (``--method``, ``--refine``, ``--refine-sigma``, ``--powers``,
+    ``--sigmas``) build one.
+
+    Parameters
+    ----------
+    method : str
+        ``"gcom"``: generalized centre-of-mass points (Feng et al. 2006, the paper's method);
+        ``"pa"``: principal axes (paper eqs. 4–6).
+    refine : bool
+        Then minimise the RMSD (paper eq. 3) over the six rigid parameters (rotation in deg,
+        translation in mm), starting from the method's estimate.
+    n_powers : int
+        Number N (≥ 3) of GCOM power functions ``I¹ … Iᴺ``, one centre-of-mass point each.
+    sigmas_vox : tuple of float
+        GCOM presmoothing widths (Gaussian σ, voxels, ≥ 0) tried; the one with the lowest
+        RMSD wins.
+    points : str
+        ``"best3"``: every triple of the N points, the one of lowest RMSD; ``"all"``: a
+        least-squares fit of all N points at once.
+    interp : str
+        Interpolation that moves the moving image when scoring and refining: ``"linear"``
+        (trilinear), ``"nearest"``, ``"cubic"`` or ``"gaussian"``.
+    refine_sigma_vox : float
+        Gaussian presmoothing (σ, voxels, ≥ 0) of both images inside the refinement objective.
+    """
+
+    method: str = "gcom"
+    refine: bool = False
+    n_powers: int = 5
+    sigmas_vox: tuple[float, ...] = DEFAULT_SIGMAS_VOX
+    points: str = "best3"
+    interp: str = "linear"
+    refine_sigma_vox: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise InputError(f"unknown method {self.method!r}; choose from {', '.join(METHODS)}")
+        if self.points not in ("best3", "all"):
+            raise InputError(f"points must be 'best3' or 'all', got {self.points!r}")
+        if self.n_powers < 3:
+            raise InputError(f"at least three powers are needed to fix a rotation, got {self.n_powers}")
+        if not self.refine_sigma_vox >= 0:
+            raise InputError(f"the refinement's presmoothing must be >= 0 voxels, got {self.refine_sigma_vox}")
+        # A list given for the widths is kept as a tuple: the settings stay hashable and frozen.
+        object.__setattr__(self, "sigmas_vox", tuple(float(v) for v in self.sigmas_vox))
+
+    @property
+    def label(self) -> str:
+        """The method as the motion files and reports name it: ``gcom``, ``pa``, ``gcom+refine`` …"""
+        return self.method + ("+refine" if self.refine else "")
+
+
+#: :class:`EstimationSettings` with every default.
+DEFAULT_ESTIMATION = EstimationSettings()
 
 
 @dataclass(frozen=True)
@@ -126,25 +177,38 @@ def estimate_motion(
     reference: Volume,
     moving: Volume,
     *,
-    method: str = "gcom",
-    refine: bool = False,
-    n_powers: int = 5,
-    sigmas_vox: tuple[float, ...] = DEFAULT_SIGMAS_VOX,
-    points: str = "best3",
-    interp: str = "linear",
-    refine_sigma_vox: float = 1.0,
+    estimation: EstimationSettings = DEFAULT_ESTIMATION,
     threads: int | None = None,
     progress: Progress | None = None,
 ) -> Estimate:
     """Estimate the rigid motion of ``moving`` relative to ``reference``.
 
-    ``method``: ``gcom`` (generalized centre-of-mass points, the paper's method) or ``pa``
-    (principal axes). ``refine`` then minimises the RMSD over the six parameters, starting
-    from that estimate. Warnings about weak assumptions are issued as
-    :class:`~gcomreg.errors.MethodWarning` and also kept in ``Estimate.warnings``.
+    Warnings about weak assumptions (a cut object, a near-symmetric one, little overlap) are
+    issued as :class:`~gcomreg.errors.MethodWarning` and also kept in ``Estimate.warnings``.
+
+    Parameters
+    ----------
+    reference, moving : Volume
+        The two images (any non-negative unit, the same for both) with their affines (voxel →
+        world mm, RAS+) and fields of view; the grids may differ.
+    estimation : EstimationSettings
+        Method (``gcom`` or ``pa``), refinement, GCOM powers, presmoothing widths (voxels),
+        point selection, interpolation and the refinement's presmoothing (voxels); defaults:
+        GCOM points, no refinement (:class:`EstimationSettings`).
+    threads : int or None
+        Threads (``None``: every CPU). The result does not depend on it.
+    progress : callable or None
+        ``progress(stage, fraction)``, ``fraction`` in [0, 1].
+
+    Returns
+    -------
+    Estimate
+        ``motion`` (reference point → moving point, world mm), the method's label, the
+        reference's centre of mass (mm), the RMSD before and after (images' units), the time
+        (s), each method's details and the warnings issued.
     """
-    if method not in METHODS:
-        raise InputError(f"unknown method {method!r}; choose from {', '.join(METHODS)}")
+    e = estimation
+    method, refine, interp = e.method, e.refine, e.interp
     t0 = time.perf_counter()
     # Both images divided by the reference's scale (gcomreg.estimate.prepared): every estimator
     # works with values of order 1 whatever the unit, and the reference's own work is kept for
@@ -158,13 +222,13 @@ def estimate_motion(
         check_pair(reference, moving)
         gres = pres = rres = None
         if method == "gcom":
-            keep = tuple(refine_presmoothing(reference.shape, refine_sigma_vox)) if refine else ()
+            keep = tuple(refine_presmoothing(reference.shape, e.refine_sigma_vox)) if refine else ()
             gres = estimate_gcom(
                 reference,
                 moving,
-                n_powers=n_powers,
-                sigmas_vox=sigmas_vox,
-                points=points,
+                n_powers=e.n_powers,
+                sigmas_vox=e.sigmas_vox,
+                points=e.points,
                 interp=interp,
                 keep_smoothed=keep,
                 threads=threads,
@@ -182,7 +246,7 @@ def estimate_motion(
                 reference,
                 moving,
                 motion,
-                sigma_vox=refine_sigma_vox,
+                sigma_vox=e.refine_sigma_vox,
                 interp=interp,
                 center_mm=center,
                 rmsd_start=gres.rmsd if gres is not None else None,
@@ -208,7 +272,7 @@ def estimate_motion(
         warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return Estimate(
         motion=motion,
-        method=method + ("+refine" if refine else ""),
+        method=e.label,
         center_mm=center,
         rmsd=rmsd_final * scale,
         relative_rmsd=relative_rmsd(rmsd_final, reference.data),

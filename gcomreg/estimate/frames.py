@@ -50,10 +50,9 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
 from gcomreg.blas import single_threaded_blas
-from gcomreg.compat import Unpack
 from gcomreg.compensate import move_back
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.estimate import Estimate, EstimationKeywords, estimate_motion
+from gcomreg.estimate import DEFAULT_ESTIMATION, Estimate, EstimationSettings, estimate_motion
 from gcomreg.fov import grid_box_contains, grid_coordinates_mm
 from gcomreg.geometry import fwhm_to_sigma
 from gcomreg.motion import RigidMotion
@@ -284,18 +283,16 @@ def estimate_frames(
     reference: int | str | Volume = 0,
     rule: FrameRule | None = None,
     late_start_s: float | None = None,
-    method: str = "gcom",
-    refine: bool = False,
+    estimation: EstimationSettings = DEFAULT_ESTIMATION,
     threads: int | None = None,
     progress: Progress | None = None,
-    **estimator: Unpack[EstimationKeywords],
 ) -> SeriesMotion:
     """Estimate the motion of every frame of ``frames`` (one grid) against the reference that
     ``reference`` names, with the early-frame ``rule`` (module docstring).
 
     ``times`` (frame starts and durations, s) are needed by ``rule.start_s`` and ``"late-mean"``;
     ``counts`` (one number per frame, e.g. :func:`frame_counts`) by ``rule.min_counts``.
-    ``method``/``refine``/``estimator`` are :func:`~gcomreg.estimate.estimate_motion`'s. The frames
+    ``estimation`` (:class:`~gcomreg.estimate.EstimationSettings`) is each estimate's. The frames
     are estimated on ``threads`` threads (default: all CPUs), one frame per thread, each frame
     single-threaded inside and BLAS limited to one thread. ``progress("frames", fraction)`` is
     called as frames finish (from worker threads).
@@ -343,7 +340,7 @@ def estimate_frames(
 
     # ---- 2. the reference
     def one(ref: Volume, k: int) -> Estimate:
-        return estimate_motion(ref, frames[k], method=method, refine=refine, threads=inner, **estimator)
+        return estimate_motion(ref, frames[k], estimation=estimation, threads=inner)
 
     late: tuple[int, ...] = ()
     inner = 1 if n_threads > 1 else None
@@ -486,7 +483,7 @@ def estimate_frames(
         reference_frame=ref_frame,
         late_frames=late,
         times=times,
-        method=method + ("+refine" if refine else ""),
+        method=estimation.label,
         rule=rule,
         seconds=time.perf_counter() - t0,
         warnings=tuple(caught_msgs),

@@ -403,7 +403,11 @@ def report(ctx: Any) -> None:
             verdict = (
                 ""
                 if not v
-                else (" **met**" if all(x <= goal for x in v) else f" **missed** in {sum(x > goal for x in v)} of {len(v)}")
+                else (
+                    " **met**"
+                    if all(x <= goal for x in v)
+                    else f" **missed** in {sum(x > goal for x in v)} of {len(v)}"
+                )
             )
             goal_lines.append(
                 f"- {title}, {name} of each moving segment of ≥ {min_views} views (goal ≤ {goal:g} {unit}):"
