@@ -24,7 +24,7 @@ from scipy import ndimage as ndi
 from timing import md_table, median_time
 
 from gcomreg.errors import MethodWarning
-from gcomreg.estimate import estimate_motion
+from gcomreg.estimate import EstimationSettings, estimate_motion
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, estimate_gcom
 from gcomreg.estimate.principal_axes import estimate_principal_axes
 from gcomreg.io.lps import ras_to_lps
@@ -164,7 +164,7 @@ def run() -> str:
             "-",
         ]
     )
-    est = estimate_motion(ref, mov, method="gcom", refine=True)
+    est = estimate_motion(ref, mov, estimation=EstimationSettings(method="gcom", refine=True))
     rows_cmd = []
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)

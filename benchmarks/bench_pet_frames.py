@@ -24,6 +24,7 @@ from timing import md_table
 
 from gcomreg.brain_phantom import simulate_brain_pet
 from gcomreg.errors import MethodWarning
+from gcomreg.estimate import EstimationSettings
 from gcomreg.estimate.frames import estimate_frames, frame_counts
 from gcomreg.io.nifti import write_nifti
 from gcomreg.motion import mean_displacement_mm
@@ -58,9 +59,13 @@ def run() -> str:
         for name, method, refine in METHODS:
             t0 = time.perf_counter()
             res = estimate_frames(
-                list(sim.frames), times=sim.times, counts=counts, reference="late-mean", method=method, refine=refine,
+                list(sim.frames),
+                times=sim.times,
+                counts=counts,
+                reference="late-mean",
                 threads=2,
-            )  # fmt: skip
+                estimation=EstimationSettings(method=method, refine=refine),
+            )
             t = time.perf_counter() - t0
             n_est = sum(f.estimate is not None for f in res.frames) + len(res.late_frames) - 1
             rows.append(

@@ -21,12 +21,12 @@ from typing import Any
 from timing import md_table
 
 from gcomreg.errors import MethodWarning
-from gcomreg.estimate import estimate_motion
+from gcomreg.estimate import EstimationSettings, estimate_motion
 from gcomreg.io.images import read_projection_file, read_volume
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.metrics import motion_error
 from gcomreg.realign import RealignRound, realign
-from gcomreg.recon import reconstruct
+from gcomreg.recon import OsemSettings, reconstruct
 from gcomreg.volume import Volume, grid_points_mm
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -51,16 +51,23 @@ def bench(size: int) -> dict[str, Any]:
         obj = read_volume(d / "config1" / "activity.nii.gz")
         pts = grid_points_mm(obj, obj.data > 0)
         t0 = time.perf_counter()
-        rec = reconstruct(p2, mu_map_cm=mu, iterations=ITERATIONS, subsets=SUBSETS)
+        rec = reconstruct(p2, mu_map_cm=mu, osem=OsemSettings(iterations=ITERATIONS, subsets=SUBSETS))
         t_recon = time.perf_counter() - t0
-        ref = reconstruct(p1, mu_map_cm=mu, iterations=ITERATIONS, subsets=SUBSETS)
+        ref = reconstruct(p1, mu_map_cm=mu, osem=OsemSettings(iterations=ITERATIONS, subsets=SUBSETS))
         t0 = time.perf_counter()
-        estimate_motion(Volume(ref.image, ref.affine), Volume(rec.image, rec.affine), refine=True)
+        estimate_motion(
+            Volume(ref.image, ref.affine), Volume(rec.image, rec.affine), estimation=EstimationSettings(refine=True)
+        )
         t_est = time.perf_counter() - t0
         rounds: list[RealignRound] = []
         t0 = time.perf_counter()
         res = realign(
-            p1, [p2], mu_map_cm=mu, refine=True, iterations=ITERATIONS, subsets=SUBSETS, on_round=rounds.append
+            p1,
+            [p2],
+            mu_map_cm=mu,
+            on_round=rounds.append,
+            osem=OsemSettings(iterations=ITERATIONS, subsets=SUBSETS),
+            estimation=EstimationSettings(refine=True),
         )
         total = time.perf_counter() - t0
         err = motion_error(res.motions[0], truth, points_mm=pts, center_mm=pts.mean(axis=0))

@@ -36,7 +36,7 @@ from gcomreg.motion import RigidMotion
 from gcomreg.phantoms import make_phantom
 from gcomreg.projector import SpectProjector
 from gcomreg.projmotion import detect_steps
-from gcomreg.recon import reconstruct
+from gcomreg.recon import OsemSettings, reconstruct
 from gcomreg.simulate import acquisition_geometry, center_of_mass_mm, simulate_phantom_acquisition
 from gcomreg.studies.patient_motion import STATE1, STATE2
 
@@ -88,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         lam = np.stack([nf[s][v] for v, s in enumerate(lab)])
         y = rng.poisson(lam).astype(np.float32)
         data = ProjectionData(geometry=g, windows={"photopeak": y})
-        unc = reconstruct(data, mu_map_cm=ph.mu_map_cm.data, iterations=6, subsets=10).image
+        unc = reconstruct(data, mu_map_cm=ph.mu_map_cm.data, osem=OsemSettings(iterations=6, subsets=10)).image
         static = SpectProjector(g, mu_map_cm=ph.mu_map_cm.data).forward(unc)
         det = detect_steps(y, g, static_model=static)
         found = list(det.step_at)

@@ -19,6 +19,7 @@ import numpy as np
 
 from gcomreg.brain_phantom import simulate_brain_pet
 from gcomreg.errors import MethodWarning
+from gcomreg.estimate import EstimationSettings
 from gcomreg.estimate.frames import FrameRule, estimate_frames, frame_counts
 from gcomreg.motion import mean_displacement_mm
 from gcomreg.simulate import seed_from_text
@@ -31,9 +32,13 @@ def rows_for(size: int, seed: str, total: float) -> list[dict[str, object]]:
     )
     cnt = frame_counts(s.frames, s.times, half_life_s=s.half_life_s)
     res = estimate_frames(
-        list(s.frames), times=s.times, counts=cnt, reference="late-mean", method="pa", refine=True,
+        list(s.frames),
+        times=s.times,
+        counts=cnt,
+        reference="late-mean",
         rule=FrameRule(min_similarity=None),
-    )  # fmt: skip
+        estimation=EstimationSettings(method="pa", refine=True),
+    )
     lab = s.labels.data
     pts = grid_points_mm(s.labels, (lab >= 6) & (lab <= 15))
     a = s.motions[res.reference_frame]

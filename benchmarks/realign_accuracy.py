@@ -32,12 +32,12 @@ from pathlib import Path
 import numpy as np
 
 from gcomreg.errors import MethodWarning
-from gcomreg.estimate import estimate_motion
+from gcomreg.estimate import EstimationSettings, estimate_motion
 from gcomreg.io.images import read_projection_file, read_volume
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.metrics import motion_error
 from gcomreg.realign import realign
-from gcomreg.recon import reconstruct
+from gcomreg.recon import OsemSettings, reconstruct
 from gcomreg.volume import Volume, grid_points_mm
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -79,7 +79,7 @@ def main() -> int:
             mu2 = read_volume(d / "config2" / "mu.nii.gz").data
             p1 = read_projection_file(d / f"s{seed}_config1.nii.gz")
             p2 = read_projection_file(d / f"s{seed}_config2.nii.gz")
-            kw = {"iterations": args.iterations, "subsets": 10}
+            kw = {"osem": OsemSettings(iterations=args.iterations, subsets=10)}
 
             def v(rec):  # type: ignore[no-untyped-def]
                 return Volume(rec.image, rec.affine)
@@ -103,13 +103,19 @@ def main() -> int:
                     "nac": (n1, n2),
                     "moved by the true motion": (r1, r2tm),
                 }.items():
-                    e = estimate_motion(a, b, method=method, refine=refine)
+                    e = estimate_motion(a, b, estimation=EstimationSettings(method=method, refine=refine))
                     deg, mm = err(e.motion)
                     rows.append({"seed": seed, "method": name, "case": case, "deg": deg, "mm": mm})
                 for start in starts:
                     t0 = time.perf_counter()
                     res = realign(
-                        p1, [p2], mu_map_cm=mu1, start=start, rounds=args.rounds, method=method, refine=refine, **kw
+                        p1,
+                        [p2],
+                        mu_map_cm=mu1,
+                        start=start,
+                        rounds=args.rounds,
+                        **kw,
+                        estimation=EstimationSettings(method=method, refine=refine),
                     )
                     deg, mm = err(res.motions[0])
                     per_round = [err(rr.motions[0]) for rr in res.rounds]

@@ -11,6 +11,7 @@ import pytest
 
 from gcomreg.brain_phantom import HEAD_CENTER_MM, simulate_brain_pet
 from gcomreg.errors import InputError, MethodWarning
+from gcomreg.estimate import EstimationSettings
 from gcomreg.estimate.frames import (
     FrameRule,
     estimate_frames,
@@ -48,7 +49,12 @@ def brain_points(s):
 
 @pytest.mark.parametrize(("method", "refine"), [("pa", True), pytest.param("gcom", True, marks=pytest.mark.slow)])
 def test_a_known_per_frame_motion_is_recovered_at_the_tiny_size(late_series, method, refine):
-    res = estimate_frames(list(late_series.frames), times=late_series.times, reference=0, method=method, refine=refine)
+    res = estimate_frames(
+        list(late_series.frames),
+        times=late_series.times,
+        reference=0,
+        estimation=EstimationSettings(method=method, refine=refine),
+    )
     assert res.statuses() == ["reference", "estimated", "estimated", "estimated"]
     pts = brain_points(late_series)
     voxel = float(late_series.frames[0].spacing_mm[0])
@@ -60,19 +66,27 @@ def test_a_known_per_frame_motion_is_recovered_at_the_tiny_size(late_series, met
 
 def test_reference_policies(late_series):
     frames = list(late_series.frames)
-    up = estimate_frames(frames, times=late_series.times, reference="max-uptake", method="pa")
+    up = estimate_frames(
+        frames, times=late_series.times, reference="max-uptake", estimation=EstimationSettings(method="pa")
+    )
     sums = [float(f.data.sum()) for f in frames]
     assert up.reference_frame == int(np.argmax(sums)) and up.frames[up.reference_frame].status == "reference"
-    late = estimate_frames(frames, times=late_series.times, reference="late-mean", late_start_s=2700.0, method="pa")
+    late = estimate_frames(
+        frames,
+        times=late_series.times,
+        reference="late-mean",
+        late_start_s=2700.0,
+        estimation=EstimationSettings(method="pa"),
+    )
     assert late.reference_policy == "late-mean" and set(late.late_frames) == {1, 2, 3}
     assert late.reference_frame in late.late_frames
     # the mean has the anchor's pose: the anchor's own motion against it is small
     anchor = late.frames[late.reference_frame]
     assert anchor.status == "estimated" and anchor.motion.rotation_angle_deg < 1.0
-    given = estimate_frames(frames, reference=frames[2], method="pa")
+    given = estimate_frames(frames, reference=frames[2], estimation=EstimationSettings(method="pa"))
     assert given.reference_policy == "image" and given.reference_frame is None
     assert all(f.status == "estimated" for f in given.frames)
-    last = estimate_frames(frames, reference=-1, method="pa")
+    last = estimate_frames(frames, reference=-1, estimation=EstimationSettings(method="pa"))
     assert last.reference_frame == 3
 
 
@@ -86,7 +100,7 @@ def test_the_rule_carries_early_and_low_count_frames_from_the_nearest_estimated_
         counts=counts,
         reference=3,
         rule=FrameRule(start_s=5.0, min_counts=1e4, min_similarity=None, exclude=(2,)),
-        method="pa",
+        estimation=EstimationSettings(method="pa"),
     )
     st = res.statuses()
     assert st == ["carried", "estimated", "excluded", "reference"]
@@ -100,7 +114,7 @@ def test_the_rule_carries_early_and_low_count_frames_from_the_nearest_estimated_
         counts=counts,
         reference=3,
         rule=FrameRule(min_counts=1e4, min_similarity=None),
-        method="pa",
+        estimation=EstimationSettings(method="pa"),
     )
     assert only_counts.statuses()[0] == "carried" and "below min-counts" in only_counts.frames[0].reason
 
@@ -110,7 +124,9 @@ def test_an_empty_frame_is_excluded_and_a_dissimilar_one_is_carried(late_series)
     frames[1] = frames[1].with_data(np.zeros(frames[1].shape, np.float32))
     rng = np.random.default_rng(0)
     frames[2] = frames[2].with_data(rng.exponential(1.0, frames[2].shape).astype(np.float32))  # no head in it
-    res = estimate_frames(frames, reference=0, method="pa", rule=FrameRule(min_similarity=0.9))
+    res = estimate_frames(
+        frames, reference=0, rule=FrameRule(min_similarity=0.9), estimation=EstimationSettings(method="pa")
+    )
     assert res.statuses() == ["reference", "excluded", "carried", "estimated"]
     assert "empty" in res.frames[1].reason and "distribution differs" in res.frames[2].reason
     assert res.frames[2].estimate is not None and res.frames[2].similarity < 0.9

@@ -11,7 +11,7 @@ from reference_gcom import plain_points, plain_search
 from scipy import ndimage as ndi
 
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.estimate import estimate_motion
+from gcomreg.estimate import EstimationSettings, estimate_motion
 from gcomreg.estimate import gcom as gcom_mod
 from gcomreg.estimate.common import SmoothingBank, gaussian_kernel_1d
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, estimate_gcom, gcom_points, scoring_strides
@@ -120,7 +120,7 @@ def test_recovers_known_motion(true_motion, points, peak_counts):
         mov = noisy(mov, peak_counts=peak_counts, seed=22)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
-        est = estimate_motion(ref, mov, method="gcom", points=points)
+        est = estimate_motion(ref, mov, estimation=EstimationSettings(method="gcom", points=points))
     err = motion_error(est.motion, true_motion, points_mm=object_points(ref), center_mm=est.center_mm)
     assert err.rotation_error_deg < 1.0
     assert err.mean_displacement_error_mm < 1.0
@@ -137,7 +137,7 @@ def test_oblique_and_flipped_grids_give_world_motion(true_motion):
     mov = blob_phantom(shape, affine=a_mov, motion=true_motion)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
-        est = estimate_motion(ref, mov, method="gcom")
+        est = estimate_motion(ref, mov, estimation=EstimationSettings(method="gcom"))
     err = motion_error(est.motion, true_motion, points_mm=object_points(ref), center_mm=est.center_mm)
     assert err.rotation_error_deg < 1.0 and err.mean_displacement_error_mm < 1.0
 
@@ -180,11 +180,11 @@ def test_border_and_negative_values_warn(smooth_pair):
     d = ref.data.copy()
     d[0, :, :] = d.max()  # object touching the edge of the field of view
     with pytest.warns(MethodWarning, match="edge of the field of view"):
-        estimate_motion(ref.with_data(d), mov, method="pa")
+        estimate_motion(ref.with_data(d), mov, estimation=EstimationSettings(method="pa"))
     n = mov.data.copy()
     n[10:14, 10:14, 10:14] = -0.2
     with pytest.warns(MethodWarning, match="negative voxels"):
-        estimate_motion(ref, mov.with_data(n), method="gcom", sigmas_vox=(0.0, 1.0))
+        estimate_motion(ref, mov.with_data(n), estimation=EstimationSettings(method="gcom", sigmas_vox=(0.0, 1.0)))
 
 
 def test_bad_inputs(smooth_pair):
@@ -198,7 +198,7 @@ def test_bad_inputs(smooth_pair):
     with pytest.raises(InputError, match="at least three powers"):
         estimate_gcom(ref, mov, n_powers=2)
     with pytest.raises(InputError, match="unknown method"):
-        estimate_motion(ref, mov, method="icp")
+        estimate_motion(ref, mov, estimation=EstimationSettings(method="icp"))
 
 
 def test_different_grids_with_equal_voxels_are_resampled(true_motion):
@@ -209,6 +209,6 @@ def test_different_grids_with_equal_voxels_are_resampled(true_motion):
     mov = blob_phantom((40, 46, 44), affine=a_mov, motion=true_motion)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
-        est = estimate_motion(ref, mov, method="pa")
+        est = estimate_motion(ref, mov, estimation=EstimationSettings(method="pa"))
     err = motion_error(est.motion, true_motion, points_mm=object_points(ref), center_mm=est.center_mm)
     assert err.mean_displacement_error_mm < 1.0

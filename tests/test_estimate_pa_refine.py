@@ -9,7 +9,7 @@ import pytest
 from phantoms_for_tests import blob_phantom, grid_affine, noisy
 
 from gcomreg.errors import MethodWarning
-from gcomreg.estimate import estimate_motion
+from gcomreg.estimate import EstimationSettings, estimate_motion
 from gcomreg.estimate.gcom import RmsdScorer
 from gcomreg.estimate.principal_axes import estimate_principal_axes, match_axes, principal_axes
 from gcomreg.estimate.refine import refine_motion
@@ -65,7 +65,7 @@ def test_rotation_maps_axes(true_motion):
 def test_pa_recovers_known_motion(true_motion):
     ref = noisy(blob_phantom((48, 48, 48)), peak_counts=200, seed=31)
     mov = noisy(blob_phantom((48, 48, 48), motion=true_motion), peak_counts=200, seed=32)
-    est = estimate_motion(ref, mov, method="pa")
+    est = estimate_motion(ref, mov, estimation=EstimationSettings(method="pa"))
     err = motion_error(est.motion, true_motion, points_mm=object_points(ref), center_mm=est.center_mm)
     assert err.rotation_error_deg < 1.0 and err.mean_displacement_error_mm < 1.0
     np.testing.assert_allclose(
@@ -106,8 +106,8 @@ def test_gcom_plus_refine_is_accurate_and_no_worse(true_motion, smooth_pair):
     ref, mov = smooth_pair
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
-        plain = estimate_motion(ref, mov, method="gcom", interp="cubic")
-        refined = estimate_motion(ref, mov, method="gcom", refine=True, interp="cubic")
+        plain = estimate_motion(ref, mov, estimation=EstimationSettings(method="gcom", interp="cubic"))
+        refined = estimate_motion(ref, mov, estimation=EstimationSettings(method="gcom", refine=True, interp="cubic"))
     pts = object_points(ref)
     e0 = motion_error(plain.motion, true_motion, points_mm=pts, center_mm=plain.center_mm)
     e1 = motion_error(refined.motion, true_motion, points_mm=pts, center_mm=refined.center_mm)
@@ -138,7 +138,7 @@ def test_refine_reports_eq3_at_its_result_and_never_a_worse_objective(true_motio
     ref, mov = smooth_pair
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
-        est = estimate_motion(ref, mov, method="gcom", refine=True)
+        est = estimate_motion(ref, mov, estimation=EstimationSettings(method="gcom", refine=True))
     assert est.refine is not None
     assert est.refine.objective_end <= est.refine.objective_start
     assert est.rmsd == pytest.approx(est.refine.rmsd_end * est.intensity_scale)  # the refinement works on scaled images

@@ -15,7 +15,7 @@ import pytest
 from phantoms_for_tests import blob_phantom
 
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.estimate import estimate_motion
+from gcomreg.estimate import EstimationSettings, estimate_motion
 from gcomreg.estimate.prepared import PreparedReference
 from gcomreg.motion import RigidMotion, mean_displacement_mm
 
@@ -33,7 +33,10 @@ def at_scale_one(pair):
     ref, mov = pair
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
-        return {m: estimate_motion(ref, mov, method=m, sigmas_vox=(0.0, 1.0)) for m in ("gcom", "pa")}
+        return {
+            m: estimate_motion(ref, mov, estimation=EstimationSettings(method=m, sigmas_vox=(0.0, 1.0)))
+            for m in ("gcom", "pa")
+        }
 
 
 @pytest.mark.parametrize("scale", SCALES)
@@ -45,7 +48,7 @@ def test_every_scale_gives_the_same_motion_or_a_clear_refusal(pair, at_scale_one
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", MethodWarning)
-            est = estimate_motion(r, m, method=method, sigmas_vox=(0.0, 1.0))
+            est = estimate_motion(r, m, estimation=EstimationSettings(method=method, sigmas_vox=(0.0, 1.0)))
     except InputError as exc:
         assert scale < 1e-30, f"refused at scale {scale:g}: {exc}"
         assert "too small to compute with" in str(exc)
@@ -62,7 +65,7 @@ def test_refine_at_the_extremes_of_the_range(pair):
         r, m = ref.with_data(ref.data * np.float32(scale)), mov.with_data(mov.data * np.float32(scale))
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", MethodWarning)
-            est = estimate_motion(r, m, method="pa", refine=True)
+            est = estimate_motion(r, m, estimation=EstimationSettings(method="pa", refine=True))
         assert np.all(np.isfinite(est.motion.matrix))
         assert est.refine is not None and np.isfinite(est.details()["refine"]["objective_end"])
 
@@ -85,9 +88,17 @@ def test_the_reference_side_is_kept_for_the_next_image_and_changes_nothing(pair)
     ref, mov = pair
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
-        first = estimate_motion(ref, mov, method="gcom", refine=True, sigmas_vox=(0.0, 1.0))
-        again = estimate_motion(ref, mov, method="gcom", refine=True, sigmas_vox=(0.0, 1.0))
-        fresh = estimate_motion(ref.with_data(ref.data.copy()), mov, method="gcom", refine=True, sigmas_vox=(0.0, 1.0))
+        first = estimate_motion(
+            ref, mov, estimation=EstimationSettings(method="gcom", refine=True, sigmas_vox=(0.0, 1.0))
+        )
+        again = estimate_motion(
+            ref, mov, estimation=EstimationSettings(method="gcom", refine=True, sigmas_vox=(0.0, 1.0))
+        )
+        fresh = estimate_motion(
+            ref.with_data(ref.data.copy()),
+            mov,
+            estimation=EstimationSettings(method="gcom", refine=True, sigmas_vox=(0.0, 1.0)),
+        )
     assert prepared(ref) is prepared(ref)
     assert np.array_equal(first.motion.matrix, again.motion.matrix)
     assert np.array_equal(first.motion.matrix, fresh.motion.matrix)

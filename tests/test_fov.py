@@ -13,7 +13,7 @@ from reference_refine import full_grid_refine
 from scipy import ndimage as ndi
 
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.estimate import estimate_motion
+from gcomreg.estimate import EstimationSettings, estimate_motion
 from gcomreg.estimate.overlap import FovSmoother, overlap_mask, overlap_weights, support_weights
 from gcomreg.fov import FieldOfView, acquisition_fov
 from gcomreg.geometry import image_affine
@@ -159,7 +159,7 @@ def test_a_truncated_pair_is_refined_to_a_tenth_of_what_the_full_grid_rmsd_gives
     old = RigidMotion.from_matrix(full_grid_refine(ref, mov, start.matrix), orthonormalize=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
-        new = estimate_motion(ref, mov, method="pa", refine=True)
+        new = estimate_motion(ref, mov, estimation=EstimationSettings(method="pa", refine=True))
     old_err = mean_displacement_mm(old, MOTION, pts)
     new_err = mean_displacement_mm(new.motion, MOTION, pts)
     assert old_err > 0.5  # the content moved out of view pulls the full-grid objective
@@ -171,7 +171,7 @@ def test_principal_axes_on_the_common_support_remove_most_of_the_truncation_bias
     ref, mov = _cut_pair()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
-        est = estimate_motion(ref, mov, method="pa")
+        est = estimate_motion(ref, mov, estimation=EstimationSettings(method="pa"))
     assert est.pa is not None and est.pa.support_rounds > 0 and est.pa.whole_image_motion is not None
     pts = _object(ref)
     whole = mean_displacement_mm(est.pa.whole_image_motion, MOTION, pts)
@@ -181,7 +181,7 @@ def test_principal_axes_on_the_common_support_remove_most_of_the_truncation_bias
 def test_the_cut_is_reported_with_the_bias_it_removed():
     ref, mov = _cut_pair()
     with pytest.warns(MethodWarning, match=r"edge of the field of view cuts the object.*away from it"):
-        estimate_motion(ref, mov, method="pa")
+        estimate_motion(ref, mov, estimation=EstimationSettings(method="pa"))
 
 
 @pytest.mark.parametrize("sharp_is_reference", [True, False])
@@ -199,7 +199,7 @@ def test_two_smoothings_of_one_image_are_the_identity(sharp_is_reference):
     a, b = (sharp, smooth) if sharp_is_reference else (smooth, sharp)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
-        est = estimate_motion(a, b, method="pa", refine=True)
+        est = estimate_motion(a, b, estimation=EstimationSettings(method="pa", refine=True))
     pts = _object(ref)
     assert rotation_error_deg(est.motion, RigidMotion.identity()) < 0.05
     assert mean_displacement_mm(est.motion, RigidMotion.identity(), pts) < 0.1

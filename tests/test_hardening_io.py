@@ -38,7 +38,7 @@ from gcomreg.io.images import write_image
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.io.nifti import read_nifti_series, write_nifti
 from gcomreg.motion import RigidMotion
-from gcomreg.recon import reconstruct_motion
+from gcomreg.recon import OsemSettings, reconstruct_motion
 from gcomreg.schedule import alternating
 from gcomreg.volume import Volume
 
@@ -441,11 +441,15 @@ def test_recon_mc_warns_when_a_motion_state_leaves_the_grid():
     data = ProjectionData(geometry=g, windows={"photopeak": y})
     far = RigidMotion.from_translation((200.0, 0.0, 0.0))  # the grid is 64 mm wide
     with pytest.warns(MethodWarning, match=r"motion state 2 .*outside the image grid"):
-        reconstruct_motion(data, alternating((RigidMotion.identity(), far), n_views=6), iterations=1, subsets=2)
+        reconstruct_motion(
+            data, alternating((RigidMotion.identity(), far), n_views=6), osem=OsemSettings(iterations=1, subsets=2)
+        )
     near = RigidMotion.from_translation((2.0, 0.0, 0.0))
     with warnings.catch_warnings():
         warnings.simplefilter("error", MethodWarning)
-        reconstruct_motion(data, alternating((RigidMotion.identity(), near), n_views=6), iterations=1, subsets=2)
+        reconstruct_motion(
+            data, alternating((RigidMotion.identity(), near), n_views=6), osem=OsemSettings(iterations=1, subsets=2)
+        )
 
 
 def test_atomic_module_never_calls_umask():

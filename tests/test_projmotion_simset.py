@@ -19,7 +19,7 @@ from gcomreg.io.images import read_projection_file
 from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
 from gcomreg.projector import SpectProjector
 from gcomreg.projmotion import estimate_projection_motion
-from gcomreg.recon import reconstruct
+from gcomreg.recon import OsemSettings, reconstruct
 from gcomreg.resample import move_image
 from gcomreg.simulate import view_shift_motion, view_shift_step
 from gcomreg.volume import Volume, grid_points_mm
@@ -36,7 +36,7 @@ def test_a_view_shift_is_the_rotation_the_projector_sees(simset):
     # The sign convention of view_shift_motion, checked with gcomreg's own projector: the
     # projections of an image moved by the motion are the image's projections shifted by views.
     g = simset.geometry
-    x = reconstruct(simset, iterations=2, subsets=10).image
+    x = reconstruct(simset, osem=OsemSettings(iterations=2, subsets=10)).image
     m = view_shift_motion(g, views=3, rows=0)
     proj = SpectProjector(g)
     moved = proj.forward(move_image(x, affine=g.image_affine(), motion=m))

@@ -13,13 +13,14 @@ from scipy import ndimage as ndi
 from gcomreg.cli.main import main
 from gcomreg.cli.realign import recon_paths
 from gcomreg.errors import InputError
+from gcomreg.estimate import EstimationSettings
 from gcomreg.io.images import read_projection_file, read_volume, write_image
 from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
 from gcomreg.metrics import motion_error
 from gcomreg.motion import RigidMotion
 from gcomreg.phantoms import MCAT_MOTION, make_phantom
 from gcomreg.realign import motion_change, realign
-from gcomreg.recon import mu_map_in_pose, reconstruct
+from gcomreg.recon import OsemSettings, mu_map_in_pose, reconstruct
 from gcomreg.resample import move_image
 from gcomreg.volume import Volume, grid_points_mm
 
@@ -113,10 +114,12 @@ def test_reconstruct_mu_motion_moves_the_mu_map_before_attenuation_correction(pa
     data = read_projection_file(d / "p2.nii.gz")
     mu1 = read_volume(d / "config1/mu.nii.gz")
     expected = reconstruct(
-        data, mu_map_cm=move_image(mu1.data, affine=mu1.affine, motion=MCAT_MOTION), iterations=1, subsets=10
+        data,
+        mu_map_cm=move_image(mu1.data, affine=mu1.affine, motion=MCAT_MOTION),
+        osem=OsemSettings(iterations=1, subsets=10),
     )
     assert np.allclose(read_volume(out).data, expected.image, rtol=1e-5, atol=1e-6 * expected.image.max())
-    unmoved = reconstruct(data, mu_map_cm=mu1.data, iterations=1, subsets=10)
+    unmoved = reconstruct(data, mu_map_cm=mu1.data, osem=OsemSettings(iterations=1, subsets=10))
     assert not np.allclose(unmoved.image, expected.image, rtol=1e-3)
 
 
@@ -204,7 +207,14 @@ def test_realign_core_nac_start_and_history(pair):
     mu = read_volume(d / "config1/mu.nii.gz").data
     seen = []
     res = realign(
-        p1, [p2], mu_map_cm=mu, start="nac", rounds=1, method="pa", iterations=1, subsets=10, on_round=seen.append
+        p1,
+        [p2],
+        mu_map_cm=mu,
+        start="nac",
+        rounds=1,
+        on_round=seen.append,
+        osem=OsemSettings(iterations=1, subsets=10),
+        estimation=EstimationSettings(method="pa"),
     )
     assert [r.round for r in seen] == [0, 1] and res.n_rounds == 1
     assert seen[0].rmsd and seen[0].max_change_deg > 5.0  # the start is already near the 15° motion

@@ -24,6 +24,7 @@ from gcomreg.motion import RigidMotion
 from gcomreg.projector import SpectProjector
 from gcomreg.recon import (
     MotionModelledSystem,
+    OsemSettings,
     osem,
     postfilter,
     reconstruct,
@@ -151,10 +152,9 @@ def test_progress_is_reported_per_subset_and_iterations_are_called_back():
     its: list[int] = []
     rec = reconstruct(
         data,
-        iterations=2,
-        subsets=3,
         progress=lambda st, f: calls.append((st, f)),
         callback=lambda it, img: its.append(it),
+        osem=OsemSettings(iterations=2, subsets=3),
     )
     osem_steps = [f for st, f in calls if st == "osem"]
     assert osem_steps == pytest.approx([k / 6 for k in range(1, 7)])
@@ -216,7 +216,7 @@ def test_missing_scatter_windows_are_a_clear_error():
         windows={"photopeak": np.ones((2, 8, 4), np.float32)},
     )
     with pytest.raises(InputError, match="scatter_lower"):
-        reconstruct(only_peak, scatter="dew")
+        reconstruct(only_peak, osem=OsemSettings(scatter="dew"))
 
 
 def test_scatter_is_modelled_as_an_additive_term():
@@ -235,8 +235,8 @@ def test_scatter_is_modelled_as_an_additive_term():
             "scatter_upper": np.zeros_like(lower),
         },
     )
-    with_dew = reconstruct(data, mu_map_cm=mu, scatter="dew", iterations=6, subsets=4).image
-    without = reconstruct(data, mu_map_cm=mu, scatter="none", iterations=6, subsets=4).image
+    with_dew = reconstruct(data, mu_map_cm=mu, osem=OsemSettings(scatter="dew", iterations=6, subsets=4)).image
+    without = reconstruct(data, mu_map_cm=mu, osem=OsemSettings(scatter="none", iterations=6, subsets=4)).image
     assert with_dew.sum() == pytest.approx(act.sum(), rel=0.03)
     assert without.sum() > 1.15 * act.sum()
     x, yy, _ = voxel_centres_mm(g)
@@ -369,9 +369,7 @@ def test_reconstruct_motion_checks_the_schedule_and_returns_the_grid():
     rec = reconstruct_motion(
         data,
         alternating((RigidMotion.identity(), RigidMotion.from_translation((4, 0, 0))), n_views=6),
-        iterations=1,
-        subsets=2,
-        postfilter_fwhm_mm=6.0,
+        osem=OsemSettings(iterations=1, subsets=2, postfilter_fwhm_mm=6.0),
     )
     assert rec.image.shape == g.image_shape
     assert np.array_equal(rec.affine, g.image_affine())
