@@ -14,8 +14,8 @@ import pytest
 from click.testing import CliRunner
 
 from gcomreg.cli import options
-from gcomreg.estimate import DEFAULT_ESTIMATION, EstimationSettings, estimate_motion
 from gcomreg.errors import InputError
+from gcomreg.estimate import DEFAULT_ESTIMATION, EstimationSettings, estimate_motion
 from gcomreg.realign import realign
 from gcomreg.recon import DEFAULT_OSEM, OsemSettings, reconstruct, reconstruct_motion
 from gcomreg.simulate import simulate_acquisition
@@ -137,10 +137,8 @@ def _received(decorator: Any, argv: list[str]) -> dict[str, Any]:
 def test_the_recon_options_build_osem_settings_with_the_core_defaults() -> None:
     got = _received(options.recon_options(), [])
     assert got["osem"] == OsemSettings() and got["attenuation_correction"] is True
-    got = _received(
-        options.recon_options(),
-        ["--iterations", "3", "--subsets", "5", "--no-resolution-model", "--scatter", "dew", "--dew-k", "0.4", "--no-ac"],
-    )
+    argv = "--iterations 3 --subsets 5 --no-resolution-model --scatter dew --dew-k 0.4 --no-ac".split()
+    got = _received(options.recon_options(), argv)
     assert got["osem"] == OsemSettings(iterations=3, subsets=5, resolution_model=False, scatter="dew", dew_k=0.4)
     assert got["attenuation_correction"] is False
     assert set(_received(options.recon_options(ac=False, scatter=False), [])) == {"osem"}
