@@ -247,7 +247,8 @@ def run() -> str:
         "",
         md_table(["command", "time (s)", "rot. err. (deg)", "mean displ. err. (mm)"], rows_cmd),
         "",
-        f"In-process `estimate_motion(..., refine=True)`: {est.seconds:.2f} s; refine levels "
+        "In-process `estimate_motion(..., estimation=EstimationSettings(refine=True))`: "
+        f"{est.seconds:.2f} s; refine levels "
         f"{est.refine.levels if est.refine else '-'}, iterations {est.refine.iterations if est.refine else '-'}, "
         f"eq. 3 RMSD {est.refine.rmsd_start:.5g} → {est.refine.rmsd_end:.5g}."
         if est.refine
