@@ -933,16 +933,17 @@ def make_phantom(
     if cardiac_state is not None and name != "gated":
         raise InputError(f"a cardiac state (ED/ES) applies to the gated phantom only, not {name}")
     if name == "gated":
-        return gated(
-            state=cardiac_state or "ed",
-            size=size,
-            voxel_mm=voxel_mm,
-            motion=motion,
-            supersample=supersample,
-            progress=progress,
-        )
-    front = mcat if name == "mcat" else anthropomorphic
-    return front(size=size, voxel_mm=voxel_mm, motion=motion, supersample=supersample, progress=progress)
+        model = gated_model(cardiac_state or "ed")
+    else:
+        model = mcat_model() if name == "mcat" else anthropomorphic_model()
+    return evaluate(
+        model,
+        size=size,
+        voxel_mm=voxel_mm,
+        motion=motion,
+        supersample=supersample,
+        progress=progress,
+    )
 
 
 # --------------------------------------------------------------------------- the paper's motions

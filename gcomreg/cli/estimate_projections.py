@@ -172,6 +172,11 @@ def estimate_projections(
         if not quiet:
             console.print(line, markup=False)
 
+    osem_kw: dict[str, Any] = {
+        "iterations": osem.iterations,
+        "subsets": osem.subsets,
+        "resolution_model": osem.resolution_model,
+    }
     with progress_bar(enabled=not quiet) as bar:
         result = estimate_projection_motion(
             data,
@@ -179,9 +184,7 @@ def estimate_projections(
             labels=labels,
             reference_image=ref,
             rounds=rounds,
-            iterations=osem.iterations,
-            subsets=osem.subsets,
-            resolution_model=osem.resolution_model,
+            **osem_kw,
             min_step_mm=min_step_mm,
             min_segment_steps=min_segment,
             names=names,
