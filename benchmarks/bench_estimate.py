@@ -24,7 +24,7 @@ from scipy import ndimage as ndi
 from timing import md_table, median_time
 
 from gcomreg.errors import MethodWarning
-from gcomreg.estimate import estimate_motion
+from gcomreg.estimate import EstimationSettings, estimate_motion
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, estimate_gcom
 from gcomreg.estimate.principal_axes import estimate_principal_axes
 from gcomreg.io.lps import ras_to_lps
@@ -164,7 +164,7 @@ def run() -> str:
             "-",
         ]
     )
-    est = estimate_motion(ref, mov, method="gcom", refine=True)
+    est = estimate_motion(ref, mov, estimation=EstimationSettings(method="gcom", refine=True))
     rows_cmd = []
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
@@ -247,7 +247,8 @@ def run() -> str:
         "",
         md_table(["command", "time (s)", "rot. err. (deg)", "mean displ. err. (mm)"], rows_cmd),
         "",
-        f"In-process `estimate_motion(..., refine=True)`: {est.seconds:.2f} s; refine levels "
+        "In-process `estimate_motion(..., estimation=EstimationSettings(refine=True))`: "
+        f"{est.seconds:.2f} s; refine levels "
         f"{est.refine.levels if est.refine else '-'}, iterations {est.refine.iterations if est.refine else '-'}, "
         f"eq. 3 RMSD {est.refine.rmsd_start:.5g} → {est.refine.rmsd_end:.5g}."
         if est.refine
