@@ -54,7 +54,18 @@ o64 = bp.bench_osem(64, 60, 10, iterations=5)
 o128 = bp.bench_osem(128, 60, 10, iterations=2)
 mc = bp.bench_recon_mc(64, 60, 10, iterations=4)
 ref, mov, _ = be.make_pair()
-be.estimate_motion(ref, mov, method="gcom", refine=True)
+try:  # the settings objects (issue 26); older checkouts take the keywords
+    from gcomreg.estimate import EstimationSettings
+
+    def refine_call():
+        return be.estimate_motion(ref, mov, estimation=EstimationSettings(method="gcom", refine=True))
+except ImportError:
+
+    def refine_call():
+        return be.estimate_motion(ref, mov, method="gcom", refine=True)
+
+
+refine_call()
 out = {
     "forward 64³ / 60 views": p64["fwd"],
     "back 64³ / 60 views": p64["back"],
@@ -67,7 +78,7 @@ out = {
     "recon-mc iteration 64³, both moved": mc["both moved"],
     "MCAT phantom 64³": med(lambda: make_phantom("mcat", size=64), 3),
     "GCOM search 128³": med(lambda: be.estimate_gcom(ref, mov), 3),
-    "estimate --refine 128³ (in-process)": med(lambda: be.estimate_motion(ref, mov, method="gcom", refine=True), 3),
+    "estimate --refine 128³ (in-process)": med(refine_call, 3),
 }
 print(json.dumps(out))
 """
