@@ -52,7 +52,7 @@ reproduce: $(VENV)/.installed-base
 
 # The whole suite, the slow study-level tests too (a few minutes on 2 cores), on both cores.
 test: $(VENV)/.installed-test
-	$(BIN)/python -m pytest -q -n 2 --dist loadgroup
+	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=25
 
 # Everything but the tests marked @pytest.mark.slow (whole studies and workflows, process and Dask
 # tests, any test over about 1 s): under a minute on 2 cores (39 s idle), for the edit-test loop.

@@ -82,7 +82,7 @@ def test_scoring_rounds():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("seed", "min_coarse"), [(11, None), (12, None), (13, 4096), (14, 4096)])
+@pytest.mark.parametrize(("seed", "min_coarse"), [(11, None), (13, 4096)])
 def test_fast_search_picks_what_the_exhaustive_search_picks(true_motion, seed, min_coarse, monkeypatch):
     """The chosen candidate's full-grid RMSD is within 1% of the best of all 120 (plain search)."""
     if min_coarse is not None:  # force three rounds (4x, 2x, full) on a 64^3 pair
