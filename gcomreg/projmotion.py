@@ -848,10 +848,11 @@ def estimate_projection_motion(
             mu_tolerance_mm=mu_tolerance_mm,
         )
         merged: tuple[int, ...] = ()
-        # Merges are tested once the reference was reconstructed with the current motions: the
-        # first fits, against the uncorrected image (a blend of every pose), draw the segments'
-        # poses towards each other, so a small true step beside a large one would merge away.
-        if detection is not None and n_states > 1 and not fresh:
+        # Merges are tested at the detector's own resolution, once the reference was reconstructed
+        # with the current motions: the first fits, against the uncorrected image (a blend of every
+        # pose), draw the segments' poses towards each other, and binned rows blur a step of one
+        # row, so a small true step beside a large one would merge away (SimSET: 3°/3.3 mm beside 9°).
+        if detection is not None and n_states > 1 and not fresh and stage.factor == 1:
             lab, raw, merged = stage.merge_segments(lab, x, raw, detection=detection, min_step_mm=min_step_mm)
             if merged:
                 n_states = int(lab.max()) + 1
