@@ -944,6 +944,8 @@ _COARSE = 2
 #: (mm; rotations at 5 cm), or after this many rounds.
 _COARSE_TOL_MM = 0.3
 _COARSE_ROUNDS = 8
+#: Shared smooth terms of the step tests (detection and merges): harmonics up to this order.
+_HARMONICS = 4
 #: Rounds after the first fit by the chord method (one Jacobian per fit).
 _CHORD = True
 
@@ -1063,17 +1065,20 @@ class _Stage:
     ) -> tuple[NDArray[np.int64], list[SegmentFit], tuple[int, ...]]:
         """Merge neighbouring segments whose fitted poses the data do not tell apart.
 
-        For a pair ``(s, s + 1)`` the centres of mass of the measured views are compared with those
-        of the model — the reference image moved by each segment's pose, μ-map along, projected —
-        and with those of the pair at one pose (the better of the two). The step between them
-        stands if the data prefer the two poses by more than the detection's threshold
-        (``Δχ²``, the detection's noise inflation) **and** the two poses move the tracks apart by
-        more than ``min_step_mm``, the tests a step passed to be detected (:func:`detect_steps`),
-        now with the full projection model in place of the sinusoid; otherwise the later segment
-        joins the earlier one (the one with the weakest case first, then the test again). This
-        is what removes spurious steps beside a large true one, where the sinusoid with shared
-        harmonics leaves structure that the step test takes for motion. Returns the new labels,
-        the fits (the merged segment keeps the earlier one's) and the merged segments' indices."""
+        For a pair ``(s, s + 1)`` the model — the reference image moved by each segment's pose,
+        μ-map along, projected — is evaluated with the pair at one pose (the better of the two)
+        and every other segment at its own; the measured centres of mass minus that model are
+        then tested for the step as :func:`detect_steps` tests a split (a rigid shift of the
+        segment whose pose was not used, against the smooth terms all views share). The step
+        stands if it still gains more than the detection's threshold (``Δχ²``, the detection's
+        noise inflation) **and** moves the track by more than ``min_step_mm``; otherwise the later
+        segment joins the earlier one (the one with the weakest case first, then the test again).
+        The model takes out what the sinusoid of the detection could not (the attenuation and
+        blur of a large true step, whose leftovers the step test took for motion beside it), and
+        the shared terms take out what the model leaves (scatter, a missing μ-map: on Monte
+        Carlo data a 3°/3.3 mm step beside a 9° one merged away when the model's residual itself
+        was scored). Returns the new labels, the fits (the merged segment keeps the earlier one's)
+        and the merged segments' indices."""
         lab = labels.copy()
         fits = list(raw)
         merged: list[int] = []
@@ -1097,20 +1102,39 @@ class _Stage:
                 cache[(s, pose)] = _centres(yhat, bin_mm)[0]
             return cache[(s, pose)]
 
+        theta = np.deg2rad(np.asarray(self.geometry.angles_deg))
+        wt = 1.0 / np.sqrt(np.concatenate([var[:, 0], var[:, 1]]))
+
+        def step_left(s: int) -> tuple[float, float]:
+            """``(Δχ², shift mm)`` of the step between segments ``s`` and ``s + 1`` that the data
+            still hold once the pair is modelled at one pose (the better of the two) and every
+            other segment at its own: the measured centres minus that model, fitted as the
+            detection fits them (a rigid shift of the segment whose pose was not used, against
+            the smooth terms all views share, which take up what the model leaves out: scatter,
+            a missing μ-map)."""
+            va, vb = np.flatnonzero(lab == s), np.flatnonzero(lab == s + 1)
+            meas = np.concatenate([cy[va], cy[vb]])
+            w = 1.0 / np.concatenate([var[va], var[vb]])
+            chi = [float(np.sum(w * (meas - np.concatenate([track(s, p), track(s + 1, p)])) ** 2)) for p in (s, s + 1)]
+            pose = s if chi[0] <= chi[1] else s + 1
+            other = s + 1 if pose == s else s
+            model = np.zeros_like(cy)
+            for q in range(len(fits)):
+                model[lab == q] = track(q, pose if q in (s, s + 1) else q)
+            r = cy - model
+            b = np.concatenate([r[:, 0], r[:, 1]]) * wt
+            ind = (lab == other).astype(np.int64)
+            rss0, _ = _wls(_design(theta, np.zeros_like(ind), 1, _HARMONICS) * wt[:, None], b)
+            rss1, p1 = _wls(_design(theta, ind, 2, _HARMONICS) * wt[:, None], b)
+            dp = p1[3:6] - p1[0:3]
+            views = lab == other
+            du = dp[0] * np.cos(theta[views]) + dp[1] * np.sin(theta[views])
+            return rss0 - rss1, float(np.sqrt(np.mean(du**2) + dp[2] ** 2))
+
         while len(fits) > 1:
             weakest: tuple[float, int] | None = None
             for s in range(len(fits) - 1):
-                va, vb = np.flatnonzero(lab == s), np.flatnonzero(lab == s + 1)
-                two = np.concatenate([track(s, s), track(s + 1, s + 1)])
-                meas = np.concatenate([cy[va], cy[vb]])
-                w = 1.0 / np.concatenate([var[va], var[vb]])
-                chi_two = float(np.sum(w * (meas - two) ** 2))
-                chi_one = min(
-                    float(np.sum(w * (meas - np.concatenate([track(s, p), track(s + 1, p)])) ** 2)) for p in (s, s + 1)
-                )
-                gain = chi_one - chi_two
-                apart = np.concatenate([track(s, s) - track(s, s + 1), track(s + 1, s) - track(s + 1, s + 1)])
-                shift = float(np.sqrt(np.mean(np.sum(apart**2, axis=1))))
+                gain, shift = step_left(s)
                 if (gain <= detection.threshold or shift <= min_step_mm) and (weakest is None or gain < weakest[0]):
                     weakest = (gain, s)
             if weakest is None:
