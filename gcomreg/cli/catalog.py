@@ -65,7 +65,7 @@ def _is_file_param(param: click.Parameter) -> bool:
 
 
 #: Click names of file parameters that a command writes although their name does not say so.
-_WRITTEN = frozenset({"json_path", "csv_path", "md_path", "outdir", "out_dir", "out"})
+_WRITTEN = frozenset({"json_path", "csv_path", "md_path"})
 
 
 def is_output_param(param: click.Parameter) -> bool:
@@ -77,6 +77,7 @@ def is_output_param(param: click.Parameter) -> bool:
     (``--json/--csv/--md``), a file opened for writing, or its help begins "Also write" or
     "Output". tests/test_hardening_workflow.py checks every file parameter of every command.
     """
+    param = getattr(param, "new", param)  # an old spelling (options.OldSpelling) is its new option's
     if not _is_file_param(param):
         return False
     if isinstance(param.type, click.File):
@@ -151,7 +152,7 @@ class ClickCatalog:
                 name = key.replace("-", "_")
                 param = params.get(name)
                 if param is None:
-                    known = [_public_name(p) for p in cmd.params if p.name]
+                    known = [_public_name(p) for p in cmd.params if p.name and not getattr(p, "hidden", False)]
                     close = difflib.get_close_matches(key.replace("_", "-"), known, n=1)
                     hint = f"; did you mean '{close[0]}'?" if close else ""
                     problems.append(
@@ -162,7 +163,8 @@ class ClickCatalog:
                         )
                     )
                     continue
-                name = param.name  # one key per parameter, whichever spelling was used
+                # one key per parameter, whichever spelling was used (an old one: options.OldSpelling)
+                name = getattr(param, "new", param).name
                 if name in given:
                     problems.append(ArgvProblem(section, key, f"'{key}' is given twice (also under {given[name][0]})"))
                     continue
@@ -187,7 +189,7 @@ class ClickCatalog:
                         )
                     )
                     continue
-                given[name] = (section, key, value)
+                given[name] = (section, key, value, param)
         for p in cmd.params:
             if p.required and p.name not in given:
                 where = "inputs or outputs" if _is_file_param(p) else "args"
@@ -200,10 +202,10 @@ class ClickCatalog:
                 )
         options: list[str] = []
         positional: list[str] = []
-        for p in cmd.params:
-            if p.name not in given:
+        for p0 in cmd.params:
+            if p0.name not in given:
                 continue
-            section, key, value = given[p.name]
+            section, key, value, p = given[p0.name]
             try:
                 tokens = self._tokens(p, value)
             except ValueError as exc:

@@ -414,7 +414,7 @@ class _SlicesCommand(click.Command):
 @click.option("--vmax", type=float, help="Top of a shared colour scale (default: the brightest panel).")
 @click.option("--cmap", default="gray", show_default=True, help="matplotlib colour map.")
 @dpi_option
-@click.option("--title", "suptitle", help="Figure title.")
+@click.option("--title", help="Figure title.")
 @options.all_or_nothing("output")
 def compare_slices(
     images: tuple[Path, ...],
@@ -432,7 +432,7 @@ def compare_slices(
     vmax: float | None,
     cmap: str,
     dpi: int,
-    suptitle: str | None,
+    title: str | None,
 ) -> None:
     """Side-by-side slices in radiological orientation (paper Figs. 1–4, 6), or with --cardiac the
     short-axis, vertical and horizontal long-axis views in the orientation of the AHA/ASNC
@@ -462,12 +462,12 @@ def compare_slices(
             scale=scale,
             vmax=vmax,
             cmap=cmap,
-            suptitle=suptitle,
+            suptitle=title,
         )
     else:
         at: Any = "heart" if at_heart else at_mm
         fig = slices_figure(
-            vols, names, plane=plane, at_mm=at, lv_mask=mask, scale=scale, vmax=vmax, cmap=cmap, suptitle=suptitle
+            vols, names, plane=plane, at_mm=at, lv_mask=mask, scale=scale, vmax=vmax, cmap=cmap, suptitle=title
         )
     save_figure(output, fig, dpi=dpi)
 

@@ -83,14 +83,17 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
     "--interp", click.Choice(["linear", "cubic"]), "linear", "Interpolation used to move the moving image for the RMSD."
 )
 @options.fov_option
-@click.option(
+@options.renamed(
     "--reference",
-    "frame_reference",
-    default=None,
+    click.option(
+        "--reference-frame",
+        "frame_reference",
+        default=None,
     metavar="INDEX|late-mean|max-uptake",
-    help="Series (4-D or dynamic input, no MOVING): the reference, a frame index (negative from the end), "
-    "late-mean (the late frames aligned and averaged) or max-uptake (the reliable frame of highest uptake) "
-    "[default: 0].",
+        help="Series (4-D or dynamic input, no MOVING): the reference frame, an index (negative from the end), "
+        "late-mean (the late frames aligned and averaged) or max-uptake (the reliable frame of highest uptake) "
+        "[default: 0].",
+    ),
 )
 @options.path_option("--reference-image", "Series: estimate every frame against this image instead.", kind=options.FILE)
 @click.option(
@@ -182,11 +185,11 @@ def estimate(
       gcomreg estimate ref.nii.gz mov.nii.gz -o motion.json --elastix-out tp.txt
         && transformix -in mov.nii.gz -tp tp.txt -out landed/
       gcomreg estimate gates.nii.gz -o - --method pa --quiet | jq '.frames[].translation_mm'
-      gcomreg estimate pet.nii.gz --reference late-mean --refine -o motion.json
+      gcomreg estimate pet.nii.gz --reference-frame late-mean --refine -o motion.json
         --confounds-out confounds.tsv --itk-out xfm/ --plot-out motion.png
     """
     series_opts = {
-        "--reference": frame_reference,
+        "--reference-frame": frame_reference,
         "--reference-image": reference_image,
         "--late-start-s": late_start_s,
         "--start-s": start_s,
@@ -368,7 +371,7 @@ def _estimate_series(
         if isinstance(ref, str) and ref not in ("late-mean", "max-uptake"):
             raise click.BadParameter(
                 f"{frame_reference!r}: a frame index, late-mean or max-uptake (an image: --reference-image FILE)",
-                param_hint="--reference",
+                param_hint="--reference-frame",
             )
     times = series.times
     if start_s is not None:

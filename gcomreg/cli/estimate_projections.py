@@ -90,7 +90,7 @@ def motion_set(result: object, *, source: str) -> MotionSet:
 )
 @options.path_option(
     "--schedule-out",
-    "Write the schedule (segments and estimated states), ready for recon-mc --motion.",
+    "Write the schedule (segments and estimated states), ready for recon-mc --schedule.",
     kind=options.FILE,
 )
 @options.path_option(
@@ -102,7 +102,16 @@ def motion_set(result: object, *, source: str) -> MotionSet:
 @options.setting(
     "--min-step-mm", click.FloatRange(min=0), 1.0, "Detection: smallest translation change reported as a step (mm)."
 )
-@options.setting("--min-segment", click.IntRange(min=1), 3, "Detection: shortest segment (time steps).")
+@options.renamed(
+    "--min-segment",
+    options.setting(
+        "--min-segment-steps",
+        click.IntRange(min=1),
+        3,
+        "Detection: shortest segment (time steps).",
+        name="min_segment",
+    ),
+)
 @options.recon_options(ac=False, scatter=False)
 @options.threads_option
 @options.quiet_option

@@ -138,14 +138,19 @@ def compose_cmd(first: Path, second: Path, output: Path) -> None:
 
 @motion.command("export")
 @click.argument("motion_file", type=options.PATH)
-@options.path_option(
+@options.renamed(
     "--ants",
-    "ITK MATLAB transform (.mat, MatrixOffsetTransformBase_double_3_3) for antsApplyTransforms.",
-    name="ants_out",
+    options.path_option(
+        "--ants-out",
+        "ITK MATLAB transform (.mat, MatrixOffsetTransformBase_double_3_3) for antsApplyTransforms.",
+    ),
 )
-@options.path_option("--itk", "ITK text transform (.tfm).", name="itk_out")
-@options.path_option(
-    "--elastix", "elastix TransformParameters file for transformix (needs --reference).", name="elastix_out"
+@options.renamed("--itk", options.path_option("--itk-out", "ITK text transform (.tfm)."))
+@options.renamed(
+    "--elastix",
+    options.path_option(
+        "--elastix-out", "elastix TransformParameters file for transformix (needs --reference)."
+    ),
 )
 @options.path_option("--reference", "The reference image (its grid is the output grid of transformix).")
 @click.option("--frame", type=click.IntRange(min=0), default=None, help="Only frame K (from 0).")
@@ -169,7 +174,7 @@ def export_cmd(
 
     \b
     Example:
-      gcomreg motion export motion.json --ants motion.mat --elastix tp.txt --reference ref.nii.gz
+      gcomreg motion export motion.json --ants-out motion.mat --elastix-out tp.txt --reference ref.nii.gz
     """
     from gcomreg.io.elastix import write_elastix_transform
     from gcomreg.io.images import read_volume
@@ -177,11 +182,11 @@ def export_cmd(
     from gcomreg.io.motionfile import read_motion_file
 
     if ants_out is None and itk_out is None and elastix_out is None:
-        raise click.UsageError("give at least one of --ants, --itk, --elastix")
+        raise click.UsageError("give at least one of --ants-out, --itk-out, --elastix-out")
     if elastix_out is not None and reference is None:
-        raise click.UsageError("--elastix needs --reference (the grid transformix resamples onto)")
+        raise click.UsageError("--elastix-out needs --reference (the grid transformix resamples onto)")
     if ants_out is not None and ants_out.suffix.lower() != ".mat":
-        raise click.BadParameter(f"{ants_out}: use a .mat name", param_hint="--ants")
+        raise click.BadParameter(f"{ants_out}: use a .mat name", param_hint="--ants-out")
     records = _frames(read_motion_file(motion_file), frame, motion_file)
     ref = read_volume(reference) if elastix_out is not None and reference is not None else None
     if ants_out is not None:

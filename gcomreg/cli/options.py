@@ -10,7 +10,7 @@ factories :func:`output_option`, :func:`path_option` (types :data:`PATH`, :data:
     @click.command()
     @options.output_option("Output image.")
     @options.recon_options()
-    @options.setting("--postfilter", click.FloatRange(min=0), 0.0, "FWHM in mm.", name="postfilter_mm")
+    @options.setting("--postfilter-fwhm-mm", click.FloatRange(min=0), 0.0, "FWHM.", name="postfilter_mm")
     @options.image_output_options
     @options.threads_option
     @options.quiet_option
@@ -32,18 +32,22 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, Literal, TypeVar
+from typing import Any, ClassVar, Literal, TypeVar
 
 import click
 
 from gcomreg.cli.defaults import DEW_K_DEFAULT, SCATTER_METHODS
+from gcomreg.errors import InputError
 from gcomreg.io.atomic import output_transaction
 
 __all__ = [
     "FILE",
     "FOLDER",
+    "Counts",
+    "Seed",
     "PATH",
     "EstimationOptions",
+    "OldSpelling",
     "ImageOutput",
     "OsemOptions",
     "PhantomGrid",
@@ -65,7 +69,9 @@ __all__ = [
     "phantom_grid_options",
     "quiet_option",
     "recon_options",
+    "renamed",
     "setting",
+    "shown_default",
     "threads_option",
 ]
 
@@ -86,9 +92,10 @@ FILE = click.Path(dir_okay=False, path_type=Path)
 FOLDER = click.Path(file_okay=False, path_type=Path)
 
 
-def output_option(help: str, *, name: str = "output", kind: click.Path = PATH) -> Callable[[F], F]:
-    """``-o/--output`` (required): the command's main output, a ``kind`` path, as parameter ``name``."""
-    return click.option("-o", "--output", name, required=True, type=kind, help=help)
+def output_option(help: str, *, kind: click.Path = PATH) -> Callable[[F], F]:
+    """``-o/--output PATH`` (required): the command's main output, a ``kind`` path (a file or a
+    folder, which ``help`` says), as parameter ``output``."""
+    return click.option("-o", "--output", "output", required=True, type=kind, metavar="PATH", help=help)
 
 
 def path_option(
@@ -100,13 +107,80 @@ def path_option(
     return click.option(*decls, type=kind, help=help, **extra)
 
 
+def shown_default(value: Any) -> bool | str:
+    """What ``--help`` shows as a default: a float rounded to 4 significant digits
+    (``0.42466090014400953`` shows as ``0.4247``), anything else as click shows it."""
+    if isinstance(value, float) and not isinstance(value, bool):
+        short = f"{value:.4g}"
+        return True if float(short) == value else short
+    return True
+
+
 def setting(decl: str, kind: click.ParamType, default: Any, help: str, *, name: str | None = None) -> Callable[[F], F]:
-    """An option taking a number or a choice, whose default ``--help`` shows:
-    ``setting("--rounds", click.IntRange(min=1), 6, "Rounds.")`` is ``click.option("--rounds",
-    type=click.IntRange(min=1), default=6, show_default=True, help="Rounds.")``; ``name`` is the
-    parameter's name where it is not the option's."""
+    """An option taking a number or a choice, whose default ``--help`` shows (rounded,
+    :func:`shown_default`): ``setting("--rounds", click.IntRange(min=1), 6, "Rounds.")`` is
+    ``click.option("--rounds", type=click.IntRange(min=1), default=6, show_default=True,
+    help="Rounds.")``; ``name`` is the parameter's name where it is not the option's."""
     decls = (decl,) if name is None else (decl, name)
-    return click.option(*decls, type=kind, default=default, show_default=True, help=help)
+    return click.option(*decls, type=kind, default=default, show_default=shown_default(default), help=help)
+
+
+# --------------------------------------------------------------------------- old spellings
+#: The last release that accepts the old spellings of the options issue 26 renamed.
+OLD_SPELLINGS_UNTIL = "0.2"
+
+
+class OldSpelling(click.Option):
+    """A renamed option's old spelling, kept for one release (:func:`renamed`): hidden from
+    ``--help``; given on the command line it prints one ``Warning:`` line on stderr naming the
+    new spelling and hands its value to the new option, as if the new spelling had been typed.
+    Giving both spellings is a usage error."""
+
+    def __init__(self, old: str, new: click.Option) -> None:
+        self.old = old
+        self.new = new
+        self.new_spelling = max((o for o in new.opts if o.startswith("--")), key=len)
+        super().__init__(
+            [old, f"old_{(new.name or '').strip('_')}_{old.lstrip('-').replace('-', '_')}"],
+            type=None if new.is_flag else new.type,
+            nargs=1 if new.is_flag else new.nargs,
+            is_flag=True if new.is_flag else None,
+            multiple=new.multiple,
+            metavar=new.metavar,
+            hidden=True,
+            is_eager=True,  # before the new spelling, whose value (and required check) it sets
+            expose_value=False,
+            help=f"Old spelling of {self.new_spelling}.",
+        )
+
+    def handle_parse_result(self, ctx: click.Context, opts: Any, args: list[str]) -> tuple[Any, list[str]]:
+        given = self.name in opts
+        if given and self.new.name in opts and not ctx.resilient_parsing:
+            raise click.UsageError(f"give {self.new_spelling} or its old spelling {self.old}, not both", ctx)
+        value, args = super().handle_parse_result(ctx, opts, args)
+        if given and not ctx.resilient_parsing:
+            click.echo(
+                f"Warning: {self.old} is deprecated (kept until release {OLD_SPELLINGS_UNTIL}); "
+                f"use {self.new_spelling}",
+                err=True,
+            )
+            ctx.default_map = {**(ctx.default_map or {}), self.new.name or "": opts[self.name]}
+        return value, args
+
+
+def renamed(old: str, option: Callable[[F], F]) -> Callable[[F], F]:
+    """``option`` (a :func:`click.option` decorator) with its old spelling ``old`` kept for one
+    release (:class:`OldSpelling`): ``renamed("--postfilter", setting("--postfilter-fwhm-mm", ...))``."""
+
+    def deco(f: F) -> F:
+        f = option(f)
+        new = f.__click_params__[-1]  # type: ignore[attr-defined]
+        if not isinstance(new, click.Option):
+            raise TypeError(f"{old}: the old spelling of an option, not of {new!r}")
+        f.__click_params__.append(OldSpelling(old, new))  # type: ignore[attr-defined]
+        return f
+
+    return deco
 
 
 def _fov_paths(ctx: click.Context, param: click.Parameter, value: str | None) -> tuple[Path, Path] | None:
@@ -279,30 +353,38 @@ _RECON_NAMES = ("iterations", "subsets", "no_ac", "no_resolution_model", "scatte
 
 def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
     """The reconstruction options block: ``--iterations``, ``--subsets``, ``--no-ac`` (with ``ac``),
-    ``--no-resolution-model`` (old spelling ``--no-rr`` still accepted), ``--scatter`` and ``--dew-k``
-    (with ``scatter``). The command receives them as one parameter ``osem`` (:class:`OsemOptions`)."""
+    ``--no-resolution-model`` (old spelling ``--no-rr``), ``--scatter-correction`` (old spelling
+    ``--scatter``) and ``--dew-k`` (with ``scatter``). The command receives them as one parameter
+    ``osem`` (:class:`OsemOptions`)."""
     opts: list[Callable[[Any], Any]] = [
         setting("--iterations", click.IntRange(min=1), 6, "OSEM iterations."),
         setting("--subsets", click.IntRange(min=1), 10, "OSEM subsets (1 = MLEM); at most the number of views."),
     ]
     if ac:
         opts.append(click.option("--no-ac", is_flag=True, help="No attenuation correction even if --mu is given."))
-    opts += [
-        click.option(
-            "--no-resolution-model",
-            "no_resolution_model",
-            is_flag=True,
-            help="No resolution modelling (the collimator response is not in the forward model).",
-        ),
-        click.option("--no-rr", "no_rr", is_flag=True, hidden=True, help="Old name of --no-resolution-model."),
-    ]
+    opts.append(
+        renamed(
+            "--no-rr",
+            click.option(
+                "--no-resolution-model",
+                "no_resolution_model",
+                is_flag=True,
+                help="No resolution modelling (the collimator response is not in the forward model).",
+            ),
+        )
+    )
     if scatter:
         opts += [
-            setting(
+            renamed(
                 "--scatter",
-                click.Choice(SCATTER_METHODS),
-                "none",
-                "Scatter estimate added to the forward model: dual (dew) or triple (tew) energy window.",
+                setting(
+                    "--scatter-correction",
+                    click.Choice(SCATTER_METHODS),
+                    "none",
+                    "Scatter correction: an estimate from the dual (dew) or triple (tew) energy window "
+                    "added to the forward model.",
+                    name="scatter",
+                ),
             ),
             setting(
                 "--dew-k", click.FloatRange(min=0), DEW_K_DEFAULT, "DEW factor k: scatter = k · lower-window counts."
@@ -312,13 +394,12 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
     def deco(f: F) -> F:
         @functools.wraps(f)
         def wrapper(**kwargs: Any) -> Any:
-            no_rr = kwargs.pop("no_rr")
             got = {k: kwargs.pop(k, None) for k in _RECON_NAMES}
             osem = OsemOptions(
                 iterations=got["iterations"],
                 subsets=got["subsets"],
                 attenuation_correction=not got["no_ac"],
-                resolution_model=not (got["no_resolution_model"] or no_rr),
+                resolution_model=not got["no_resolution_model"],
                 scatter=got["scatter"] or "none",
                 dew_k=DEW_K_DEFAULT if got["dew_k"] is None else got["dew_k"],
             )
@@ -332,8 +413,8 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
 # --------------------------------------------------------------------------- phantoms
 @dataclass(frozen=True)
 class PhantomGrid:
-    """``--size``, ``--voxel-mm``, ``--state``, ``--supersample``, ``--axial-fov-mm`` and
-    ``--transaxial-fov-mm``, as the command's parameter ``grid``."""
+    """``--size``, ``--voxel-mm``, ``--cardiac-phase``, ``--voxel-subsamples``, ``--axial-fov-mm``
+    and ``--transaxial-fov-mm``, as the command's parameter ``grid``."""
 
     size: int
     voxel_mm: float | None
@@ -345,7 +426,7 @@ class PhantomGrid:
     def check(self, phantom: str) -> None:
         """Only the gated phantom has a cardiac state (a usage error otherwise)."""
         if self.cardiac_state is not None and phantom != "gated":
-            raise click.UsageError(f"--state applies to the gated phantom only, not {phantom}")
+            raise click.UsageError(f"--cardiac-phase applies to the gated phantom only, not {phantom}")
 
     @property
     def bin_mm(self) -> float:
@@ -376,8 +457,9 @@ class PhantomGrid:
 
 
 def phantom_grid_options(f: F) -> F:
-    """``--size``, ``--voxel-mm``, ``--state`` and ``--supersample`` of the commands that evaluate a
-    phantom, handed to the command as one parameter ``grid`` (:class:`PhantomGrid`)."""
+    """``--size``, ``--voxel-mm``, ``--cardiac-phase`` (old spelling ``--state``), ``--voxel-subsamples``
+    (old spelling ``--supersample``) and the field of view of the commands that evaluate a phantom,
+    handed to the command as one parameter ``grid`` (:class:`PhantomGrid`)."""
     return apply_options(
         bundle(
             "grid",
@@ -392,18 +474,25 @@ def phantom_grid_options(f: F) -> F:
                 default=None,
                 help="Voxel (and bin) size in mm [default: 400/N, a 400 mm field of view].",
             ),
-            click.option(
+            renamed(
                 "--state",
-                "cardiac_state",
-                type=click.Choice(["ed", "es"]),
-                default=None,
-                help="Cardiac state of the gated phantom [default: ed].",
+                click.option(
+                    "--cardiac-phase",
+                    "cardiac_state",
+                    type=click.Choice(["ed", "es"]),
+                    default=None,
+                    help="Cardiac phase of the gated phantom: end-diastole or end-systole [default: ed].",
+                ),
             ),
-            setting(
+            renamed(
                 "--supersample",
-                click.IntRange(min=1, max=6),
-                3,
-                "Sub-samples per axis and voxel (partial volume at edges).",
+                setting(
+                    "--voxel-subsamples",
+                    click.IntRange(min=1, max=6),
+                    3,
+                    "Sub-samples per axis in each voxel when the phantom is evaluated (partial volume at edges).",
+                    name="supersample",
+                ),
             ),
             click.option(
                 "--axial-fov-mm",
@@ -460,7 +549,7 @@ def parse_sigmas(text: str) -> tuple[float, ...]:
 
 @dataclass(frozen=True)
 class EstimationOptions:
-    """``--method``, ``--refine``, ``--refine-sigma``, ``--powers`` and ``--sigmas`` as the
+    """``--method``, ``--refine``, ``--refine-sigma-vox``, ``--powers`` and ``--sigmas-vox`` as the
     command's parameter ``estimation``."""
 
     method: str
@@ -481,9 +570,10 @@ def _estimation(
 
 
 def estimation_options(*, refine_default: bool) -> Callable[[F], F]:
-    """``--method``, ``--refine/--no-refine`` (default ``refine_default``), ``--refine-sigma``,
-    ``--powers`` and ``--sigmas`` (a tuple of voxels) of the commands that estimate motion from
-    images, handed to the command as one parameter ``estimation`` (:class:`EstimationOptions`)."""
+    """``--method``, ``--refine/--no-refine`` (default ``refine_default``), ``--refine-sigma-vox``,
+    ``--powers`` and ``--sigmas-vox`` (a tuple of voxels; old spellings ``--refine-sigma``,
+    ``--sigmas``) of the commands that estimate motion from images, handed to the command as one
+    parameter ``estimation`` (:class:`EstimationOptions`)."""
     keys = ("method", "refine", "refine_sigma", "powers", "sigmas")
     return lambda f: apply_options(
         bundle("estimation", _estimation, keys)(f),
@@ -500,21 +590,65 @@ def estimation_options(*, refine_default: bool) -> Callable[[F], F]:
                 show_default=True,
                 help="Refine the estimate by minimising the RMSD over the six rigid parameters.",
             ),
-            setting(
+            renamed(
                 "--refine-sigma",
-                click.FloatRange(min=0),
-                1.0,
-                "Presmoothing (voxels) of both images inside the refinement objective.",
+                setting(
+                    "--refine-sigma-vox",
+                    click.FloatRange(min=0),
+                    1.0,
+                    "Presmoothing sigma (voxels) of both images inside the refinement objective.",
+                    name="refine_sigma",
+                ),
             ),
             setting("--powers", click.IntRange(min=3, max=12), 5, "Number N of GCOM power functions I^1..I^N."),
-            setting(
+            renamed(
                 "--sigmas",
-                Sigmas(),
-                "0:5.5:0.5",
-                "GCOM presmoothing sigmas in voxels: START:STOP:STEP or a comma list.",
+                setting(
+                    "--sigmas-vox",
+                    Sigmas(),
+                    "0:5.5:0.5",
+                    "GCOM presmoothing sigmas (voxels): START:STOP:STEP or a comma list.",
+                    name="sigmas",
+                ),
             ),
         ],
     )
+
+
+# --------------------------------------------------------------------------- counts and seeds
+class Counts(click.ParamType):
+    """A positive number of counts: ``1e6``, ``500000``, or with a suffix ``1M``, ``0.5M``, ``100k``."""
+
+    name = "COUNTS"
+    _SUFFIX: ClassVar[dict[str, float]] = {"k": 1e3, "K": 1e3, "m": 1e6, "M": 1e6, "g": 1e9, "G": 1e9}
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> float:
+        if isinstance(value, int | float):
+            v = float(value)
+        else:
+            text = str(value).strip()
+            scale = self._SUFFIX.get(text[-1:], 1.0)
+            try:
+                v = float(text[:-1] if scale != 1.0 else text) * scale
+            except ValueError:
+                self.fail(f"{value!r} is not a number of counts (e.g. 1e6, 1M, 0.5M, 100k)", param, ctx)
+        if not v > 0:
+            self.fail(f"{value!r}: counts must be positive", param, ctx)
+        return v
+
+
+class Seed(click.ParamType):
+    """A random seed: a non-negative integer, or text (:func:`gcomreg.simulate.seed_from_text`)."""
+
+    name = "SEED"
+
+    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> int:
+        from gcomreg.simulate import seed_from_text
+
+        try:
+            return seed_from_text(value)
+        except InputError as exc:
+            self.fail(str(exc), param, ctx)
 
 
 # --------------------------------------------------------------------------- inputs
@@ -528,3 +662,169 @@ def mu_option(*, required: bool, pose: str) -> Callable[[F], F]:
         type=FILE,
         help=f"μ-map in cm⁻¹ at 140 keV (any image format gcomreg reads) on the projections' image grid; {pose}.",
     )
+
+
+# --------------------------------------------------------------------------- the vocabulary
+@dataclass(frozen=True)
+class Term:
+    """What one option name means, the same in every command that takes it.
+
+    ``kind``: the value's type (``flag``, ``int``, ``float``, ``text``, ``path``, ``choice``, or a
+    gcomreg type: ``counts``, ``seed``, ``sigmas``; ``float×3`` for three numbers); ``metavar``:
+    what ``--help`` shows after the name (``None`` for flags and choices); ``dest``: the name of the
+    parameter the command (and a workflow step's ``args``) receives; ``meaning``: one line, with the
+    unit; ``choices``: the choices a command may offer (each command offers some of them).
+    tests/test_cli_vocabulary.py checks every option of every command against this table."""
+
+    kind: str
+    metavar: str | None
+    dest: str
+    meaning: str
+    choices: tuple[str, ...] = ()
+
+
+#: Every option name of the CLI (old spellings aside: :class:`OldSpelling`). A new option takes
+#: a name here, or a new entry; one name never means two things.
+VOCABULARY: dict[str, Term] = {
+    # ---- inputs and outputs
+    "--output": Term("path", "PATH", "output", "The command's main output: a file or a folder, as the command says."),
+    "--quiet": Term("flag", None, "quiet", "No summary, table or progress display."),
+    "--threads": Term("int", "INTEGER RANGE", "threads", "Threads of this one process."),
+    "--overwrite": Term("flag", None, "overwrite", "DICOM output may replace DICOM files gcomreg did not write."),
+    "--format": Term("choice", None, "image_format", "Image output format.", ("nifti", "dicom")),
+    "--like": Term("path", "PATH", "like", "DICOM whose patient, study and frame of reference the output carries."),
+    "--mu": Term("path", "FILE", "mu_path", "μ-map, cm⁻¹ at 140 keV, on the projections' image grid."),
+    "--mu-motion": Term("text", "MOTION.json[#k]", "mu_motion_spec", "Motion (a motion file's frame) that moves the μ-map."),
+    "--fov": Term("text", "REF_MASK[,MOV_MASK]", "fov", "Field-of-view masks of the reference and moving images."),
+    "--reference": Term("path", "PATH", "reference", "The reference image (its grid, its pose)."),
+    "--reference-image": Term("path", "FILE", "reference_image", "An image to estimate against (the reference pose)."),
+    "--reference-frame": Term("text", "INDEX|late-mean|max-uptake", "frame_reference", "A series' reference frame."),
+    "--reference-out": Term("path", "FILE", "reference_out", "Write the reference image used."),
+    "--moving": Term("path", "PATH", "moving", "The moving DICOM series of a registration."),
+    "--motion": Term("path", "PATH", "motion_file", "A motion file (gcomreg-motion/1)."),
+    "--states": Term("path", "FILE", "states_path", "A motion file whose frames are the motion states."),
+    "--states-from": Term("path", "FILE", "states_path", "A motion file whose frames replace the schedule's states."),
+    "--schedule": Term("path", "FILE", "schedule_path", "A schedule file (gcomreg-schedule/1)."),
+    "--schedule-out": Term("path", "FILE", "schedule_out", "Write a schedule file (gcomreg-schedule/1)."),
+    "--tracker-out": Term("path", "FILE", "tracker_out", "Write the tracker-like motion file."),
+    "--itk-out": Term("path", "PATH", "itk_out", "Write an ITK text transform (.tfm)."),
+    "--elastix-out": Term("path", "PATH", "elastix_out", "Write an elastix TransformParameters file."),
+    "--ants-out": Term("path", "PATH", "ants_out", "Write an ITK MATLAB transform (.mat) for ANTs."),
+    "--confounds-out": Term("path", "FILE", "confounds_out", "Write the confounds table (.tsv)."),
+    "--plot-out": Term("path", "FILE", "plot_out", "Write the motion traces (.png)."),
+    "--corrected-out": Term("path", "PATH", "corrected_out", "Write every frame moved back, as a series."),
+    "--recon-dir": Term("path", "DIRECTORY", "recon_dir", "Keep the last round's reconstructions in this folder."),
+    "--heart": Term("path", "FILE", "heart_path", "The heart's part of the activity."),
+    "--csv": Term("path", "PATH", "csv_path", "Also write the table as CSV."),
+    "--json": Term("path", "PATH", "json_path", "Also write the table as JSON."),
+    "--md": Term("path", "PATH", "md_path", "Also write the table as Markdown."),
+    "--segments-csv": Term("path", "PATH", "segments_csv", "Also write the 17 segment means as CSV."),
+    "--subjects": Term("path", "FILE", "subjects", "CSV of subjects, one run each."),
+    "--truth": Term("path", "PATH", "truth", "Motion file of the true motion."),
+    "--object": Term("path", "PATH", "object_image", "Image whose bright voxels are the object."),
+    "--mask": Term("path", "PATH", "mask", "Image whose voxels > 0 are compared."),
+    "--lv-mask": Term("path", "PATH", "lv_mask", "Myocardium mask (or label image)."),
+    "--lv-label": Term("text", "TEXT", "lv_label", "The myocardium's label in --lv-mask."),
+    "--modality": Term("choice", None, "modality", "DICOM image output modality.", ("NM", "PT")),
+    "--series-description": Term("text", "TEXT", "series_description", "Series Description of DICOM output."),
+    # ---- phantoms and acquisitions
+    "--size": Term("int", "INTEGER RANGE", "size", "Grid of N×N×N voxels."),
+    "--voxel-mm": Term("float", "FLOAT RANGE", "voxel_mm", "Voxel (and bin) size, mm."),
+    "--cardiac-phase": Term("choice", None, "cardiac_state", "Cardiac phase of the gated phantom.", ("ed", "es")),
+    "--voxel-subsamples": Term("int", "INTEGER RANGE", "supersample", "Sub-samples per axis in each voxel."),
+    "--grid-oversample": Term("int", "INTEGER RANGE", "oversample", "Simulation grid K times finer than the image grid."),
+    "--axial-fov-mm": Term("float", "FLOAT RANGE", "axial_fov_mm", "Axial field of view, mm."),
+    "--transaxial-fov-mm": Term("float", "FLOAT RANGE", "transaxial_fov_mm", "Transaxial field of view, mm."),
+    "--position": Term("int", "INTEGER RANGE", "position", "The paper's K-th pose of the phantom."),
+    "--rotate-deg": Term("float×3", "RX RY RZ", "rotate_deg", "Euler angles of a motion, deg."),
+    "--translate-mm": Term("float×3", "TX TY TZ", "translate_mm", "Translation of a motion, mm."),
+    "--center-mm": Term("float×3", "CX CY CZ", "center_mm", "Centre of a rotation, world mm."),
+    "--views": Term("int", "INTEGER RANGE", "n_views", "Views per detector head."),
+    "--arc-deg": Term("float", "FLOAT RANGE", "arc_deg", "Arc per detector head, deg."),
+    "--heads": Term("int", "INTEGER RANGE", "heads", "Detector heads."),
+    "--start-deg": Term("float", "FLOAT", "start_deg", "Gantry angle of the first view, deg."),
+    "--radius-mm": Term("float", "FLOAT RANGE", "radius_mm", "Radius of rotation, mm."),
+    "--counts-heart": Term("counts", "COUNTS", "counts_heart", "Expected primary counts from the heart."),
+    "--counts-total": Term("counts", "COUNTS", "counts_total", "Expected counts of the whole acquisition."),
+    "--noise-free": Term("flag", None, "noise_free", "The expectation, no Poisson noise."),
+    "--seed": Term("seed", "SEED", "seed", "Seed of the Poisson noise."),
+    "--motion-seed": Term("seed", "SEED", "motion_seed", "Seed of the simulated head motion."),
+    "--no-motion": Term("flag", None, "no_motion", "Every frame at the reference pose."),
+    "--fwhm-mm": Term("float", "FLOAT RANGE", "fwhm", "Resolution FWHM, mm."),
+    "--scatter-model": Term("flag", None, "scatter", "Simulate scatter: photopeak scatter and a lower window."),
+    "--scatter-fraction": Term("float", "FLOAT RANGE", "scatter_fraction", "Photopeak scatter over primary counts."),
+    "--scatter-fwhm-mm": Term("float", "FLOAT RANGE", "scatter_fwhm_mm", "FWHM of the simulated scatter blur, mm."),
+    "--upper-window": Term("flag", None, "upper_window", "Simulate an upper scatter window too."),
+    "--upper-to-lower": Term("float", "FLOAT RANGE", "upper_to_lower", "Scatter height, upper over lower window."),
+    "--schedule-kind": Term(
+        "choice", None, "schedule_kind", "How the motion states follow in time.", ("alternating", "periodic", "step")
+    ),
+    "--step-at-views": Term("text", "K1[,K2...]", "step_at_text", "Time steps at which a step schedule moves."),
+    "--period-steps": Term("int", "INTEGER RANGE", "period_steps", "Time steps per state of a periodic schedule."),
+    "--tracker-jitter": Term("float×2", "DEG MM", "tracker_jitter", "Tracker error SD: rotation (deg), translation (mm)."),
+    # ---- reconstruction
+    "--iterations": Term("int", "INTEGER RANGE", "iterations", "OSEM iterations."),
+    "--subsets": Term("int", "INTEGER RANGE", "subsets", "OSEM subsets."),
+    "--no-ac": Term("flag", None, "no_ac", "No attenuation correction."),
+    "--no-resolution-model": Term("flag", None, "no_resolution_model", "No collimator response in the forward model."),
+    "--scatter-correction": Term(
+        "choice", None, "scatter", "Scatter correction from energy windows.", SCATTER_METHODS
+    ),
+    "--dew-k": Term("float", "FLOAT RANGE", "dew_k", "DEW factor k (scatter = k · lower-window counts)."),
+    "--postfilter-fwhm-mm": Term("float", "FLOAT RANGE", "postfilter_mm", "Gaussian post-filter FWHM, mm."),
+    "--save-every": Term("int", "INTEGER RANGE", "save_every", "Also save every K-th iteration."),
+    "--interp": Term("choice", None, "interp", "Interpolation that moves an image.", ("gaussian", "linear", "cubic")),
+    "--gaussian-sigma-vox": Term("float", "FLOAT RANGE", "gaussian_sigma", "Sigma of the Gaussian interpolation, voxels."),
+    # ---- estimation
+    "--method": Term("choice", None, "method", "Motion estimator.", ("gcom", "pa")),
+    "--refine": Term("flag", None, "refine", "Refine the estimate by minimising the RMSD."),
+    "--no-refine": Term("flag", None, "refine", "Do not refine the estimate."),
+    "--refine-sigma-vox": Term("float", "FLOAT RANGE", "refine_sigma", "Presmoothing sigma of the refinement, voxels."),
+    "--powers": Term("int", "INTEGER RANGE", "powers", "Number N of GCOM power functions."),
+    "--sigmas-vox": Term("sigmas", "SIGMAS", "sigmas", "GCOM presmoothing sigmas, voxels."),
+    "--points": Term("choice", None, "points", "Which GCOM points the fit uses.", ("best3", "all")),
+    "--late-start-s": Term("float", "FLOAT RANGE", "late_start_s", "Start of the late frames, s."),
+    "--start-s": Term("float", "FLOAT RANGE", "start_s", "Frames starting before this time are not estimated, s."),
+    "--min-counts": Term("float", "FLOAT RANGE", "min_counts", "Frames with fewer counts are not estimated."),
+    "--min-similarity": Term("float", "FLOAT RANGE", "min_similarity", "Reject estimates less similar than this."),
+    "--exclude-frames": Term("text", "K1,K2,...", "exclude_frames", "Frames left out of the estimation."),
+    "--min-step-mm": Term("float", "FLOAT RANGE", "min_step_mm", "Smallest step detected, mm."),
+    "--min-segment-steps": Term("int", "INTEGER RANGE", "min_segment", "Shortest segment detected, time steps."),
+    "--rounds": Term("int", "INTEGER RANGE", "rounds", "At most this many rounds of estimate ⇄ reconstruct."),
+    "--start": Term("choice", None, "start", "First motion of realign.", ("identity", "nac")),
+    "--tol-deg": Term("float", "FLOAT RANGE", "tol_deg", "Convergence: rotation change, deg."),
+    "--tol-mm": Term("float", "FLOAT RANGE", "tol_mm", "Convergence: mean voxel displacement, mm."),
+    # ---- sums, comparisons, figures, motion files
+    "--no-compensation": Term("flag", None, "no_compensation", "Sum the frames as they are."),
+    "--weighting": Term("choice", None, "weighting", "How the frames are weighted.", ("auto", "duration", "none")),
+    "--frame": Term("int", "INTEGER RANGE", "frame", "Only frame K (from 0) of a motion file."),
+    "--threshold": Term("float", "FLOAT RANGE", "threshold", "Object voxels: this fraction of the maximum or more."),
+    "--title": Term("text", "TEXT", "title", "Title of the table or figure."),
+    "--titles": Term("text", "TEXT", "titles", "Panel titles, comma-separated."),
+    "--plane": Term("choice", None, "plane", "Slice plane.", ("transaxial", "coronal", "sagittal", "orthogonal")),
+    "--cardiac": Term("flag", None, "cardiac", "The cardiac standard views."),
+    "--at": Term("float×3", "X Y Z | heart", "at_mm", "World point the slices go through, mm (or 'heart')."),
+    "--at-heart": Term("flag", None, "at_heart", "Internal: '--at heart' (hidden)."),
+    "--scale": Term("choice", None, "scale", "Colour scale of the panels.", ("auto", "shared", "each", "total")),
+    "--sa-slices": Term("int", "INTEGER RANGE", "sa_slices", "Short-axis slices."),
+    "--la-slices": Term("int", "INTEGER RANGE", "la_slices", "Slices of each long-axis view."),
+    "--vmax": Term("float", "FLOAT", "vmax", "Top of the colour scale, image units."),
+    "--cmap": Term("text", "TEXT", "cmap", "matplotlib colour map."),
+    "--dpi": Term("int", "INTEGER RANGE", "dpi", "Figure resolution, dots per inch."),
+    "--normalize": Term("choice", None, "normalize", "Polar-map scale.", ("max", "none")),
+    "--apex-dir": Term("float×3", "FLOAT...", "apex_dir", "Long-axis direction towards the apex (world RAS)."),
+    "--per-image-axis": Term("flag", None, "per_image_axis", "Find the LV axis in every image."),
+    # ---- workflows
+    "--set": Term("text", "KEY=VALUE", "settings", "Set a workflow variable."),
+    "--jobs": Term("int", "INTEGER RANGE", "jobs", "Steps at once (worker processes)."),
+    "--force": Term("flag", None, "force", "Run every step, up to date or not."),
+    "--dry-run": Term("flag", None, "dry_run", "Print the plan, run nothing."),
+    "--scheduler": Term("text", "ADDRESS", "scheduler", "Dask scheduler address."),
+    "--step-timeout": Term("text", "SECONDS", "step_timeout", "Time limit of a step (90, 90s, 10m, 2h)."),
+}
+
+#: The short options, each the short form of one long option everywhere.
+SHORT_OPTIONS: dict[str, str] = {"-o": "--output", "-q": "--quiet", "-j": "--jobs"}
+
+#: Hidden options that are not old spellings (what they do is internal).
+INTERNAL_OPTIONS = frozenset({"--at-heart"})

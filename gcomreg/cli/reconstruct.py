@@ -34,12 +34,15 @@ def _osem_options(fn: Callable[..., Any]) -> Callable[..., Any]:
             ),
             options.mu_option(required=False, pose="enables attenuation correction"),
             options.recon_options(),
-            options.setting(
+            options.renamed(
                 "--postfilter",
-                click.FloatRange(min=0),
-                0.0,
-                "Gaussian post-filter FWHM in mm (0: none).",
-                name="postfilter_mm",
+                options.setting(
+                    "--postfilter-fwhm-mm",
+                    click.FloatRange(min=0),
+                    0.0,
+                    "Gaussian post-filter FWHM in mm (0: none).",
+                    name="postfilter_mm",
+                ),
             ),
             click.option(
                 "--save-every",
@@ -129,7 +132,7 @@ def _run_osem(
     projections: Path,
     solver: Callable[[ProjectionData], Callable[..., Reconstruction]],
     *,
-    mu_moved_by: str | None = None,
+    mu_motion_spec: str | None = None,
     output: Path,
     mu_path: Path | None,
     osem: options.OsemOptions,
@@ -159,7 +162,7 @@ def _run_osem(
             raise InputError(f"{projections}: {exc}") from exc
         write_image(output, rec.volume, **image_out.write_options())
     if not quiet:
-        moved = f"; μ-map moved by {mu_moved_by}" if mu_moved_by is not None and mu is not None else ""
+        moved = f"; μ-map moved by {mu_motion_spec}" if mu_motion_spec is not None and mu is not None else ""
         out_console().print(_summary(rec, output) + moved, markup=False)
 
 
@@ -189,7 +192,7 @@ def reconstruct_cmd(projections: Path, mu_motion_spec: str | None, **common: Any
     \b
     Examples:
       gcomreg reconstruct proj.nii.gz --mu mu.nii.gz -o recon.nii.gz
-      gcomreg reconstruct proj.nii.gz --mu mu.nii.gz --scatter tew --postfilter 8 -o recon.nii.gz
+      gcomreg reconstruct proj.nii.gz --mu mu.nii.gz --scatter-correction tew --postfilter-fwhm-mm 8 -o recon.nii.gz
       gcomreg reconstruct proj.nii.gz --no-resolution-model --iterations 10 --subsets 1 -o mlem.nii.gz
       gcomreg reconstruct proj2.nii.gz --mu mu1.nii.gz --mu-motion motion.json#0 -o recon2.nii.gz
     """
@@ -204,17 +207,20 @@ def reconstruct_cmd(projections: Path, mu_motion_spec: str | None, **common: Any
     def solver(data: ProjectionData) -> Callable[..., Reconstruction]:
         return functools.partial(reconstruct, data, mu_motion=mu_motion)
 
-    _run_osem(projections, solver, mu_moved_by=mu_motion_spec, **common)
+    _run_osem(projections, solver, mu_motion_spec=mu_motion_spec, **common)
 
 
 @click.command("recon-mc", short_help="OSEM that models known rigid motion per view (motion compensation).")
 @click.argument("projections", type=options.PATH)
-@options.path_option(
+@options.renamed(
     "--motion",
-    "Motion schedule (JSON, gcomreg-schedule/1): states and per-view weights.",
-    name="schedule_path",
-    kind=options.FILE,
-    required=True,
+    options.path_option(
+        "--schedule",
+        "Motion schedule (JSON, gcomreg-schedule/1): states and per-view weights.",
+        name="schedule_path",
+        kind=options.FILE,
+        required=True,
+    ),
 )
 @options.path_option(
     "--states-from",
@@ -241,8 +247,8 @@ def recon_mc_cmd(projections: Path, schedule_path: Path, states_path: Path | Non
 
     \b
     Examples:
-      gcomreg recon-mc mixed.nii.gz --motion schedule.json --mu mu.nii.gz -o mc.nii.gz
-      gcomreg recon-mc mixed.nii.gz --motion schedule.json --states-from motion.json -o mc.nii.gz
+      gcomreg recon-mc mixed.nii.gz --schedule schedule.json --mu mu.nii.gz -o mc.nii.gz
+      gcomreg recon-mc mixed.nii.gz --schedule schedule.json --states-from motion.json -o mc.nii.gz
     """
     from gcomreg.io.motionfile import read_motion_file
     from gcomreg.io.projections import read_schedule

@@ -198,7 +198,7 @@ def _command_line(
     scheduler: str | None,
 ) -> list[str]:
     """The run's options as a command line, for the provenance record."""
-    argv = ["gcomreg", "run", str(workflow), "--out", str(out)]
+    argv = ["gcomreg", "run", str(workflow), "--output", str(out)]
     for item in settings:
         argv += ["--set", item]
     if jobs is not None:
@@ -235,12 +235,16 @@ def _executor(scheduler: str | None, jobs: int | None, catalog: ClickCatalog) ->
 
 @click.command(short_help="Run a workflow (YAML): skipping, matrix, batches, Dask.")
 @click.argument("workflow", type=options.FILE)
-@click.option(
-    "-o",
+@options.renamed(
     "--out",
-    "out_dir",
-    type=options.FOLDER,
-    help="Output folder (default: out/<workflow name>); relative step paths resolve inside it.",
+    click.option(
+        "-o",
+        "--output",
+        "output",
+        type=options.FOLDER,
+        metavar="PATH",
+        help="Output folder (default: out/<workflow name>); relative step paths resolve inside it.",
+    ),
 )
 @click.option(
     "--set",
@@ -281,7 +285,7 @@ def _executor(scheduler: str | None, jobs: int | None, catalog: ClickCatalog) ->
 @options.quiet_option
 def run(
     workflow: Path,
-    out_dir: Path | None,
+    output: Path | None,
     settings: tuple[str, ...],
     jobs: int | None,
     force: bool,
@@ -329,7 +333,7 @@ def run(
             overrides.append(parse_override(item))
         except ValueError as exc:
             raise click.BadParameter(str(exc), param_hint="--set") from exc
-    out = out_dir if out_dir is not None else Path("out") / spec.name
+    out = output if output is not None else Path("out") / spec.name
     catalog = ClickCatalog(click.get_current_context().find_root().command)  # type: ignore[arg-type]
     batch = None
     if subjects is not None:

@@ -19,7 +19,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, ClassVar, Literal, cast
+from typing import TYPE_CHECKING, Any, Literal, cast
 
 import click
 
@@ -43,16 +43,21 @@ _OVERSAMPLE_HELP = {
     "and --heart (voxel images, which cannot be evaluated again) replicated onto a K-times finer "
     "grid (each voxel becomes K³ of its value), projected by the ray-driven projector and binned "
     "to the detector; 1 = the reconstruction's projector. For a phantom, 'simulate acquisition "
-    "NAME --position P --oversample K' evaluates it analytically on the finer grid instead.",
+    "NAME --position P --grid-oversample K' evaluates it analytically on the finer grid instead.",
     "acquisition": "Simulate with a forward model independent of the reconstruction: the "
-    "phantom evaluated analytically on a K-times finer grid (activity and μ-map, --supersample "
+    "phantom evaluated analytically on a K-times finer grid (activity and μ-map, --voxel-subsamples "
     "sub-samples per fine voxel), projected by the ray-driven projector and binned to the "
     "detector; 1 = the reconstruction's projector and grid.",
 }
 
 
 def _oversample_option(command: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    return options.setting("--oversample", click.IntRange(min=1, max=4), 1, _OVERSAMPLE_HELP[command])
+    return options.renamed(
+        "--oversample",
+        options.setting(
+            "--grid-oversample", click.IntRange(min=1, max=4), 1, _OVERSAMPLE_HELP[command], name="oversample"
+        ),
+    )
 
 
 # --------------------------------------------------------------------------- shared options
@@ -113,7 +118,7 @@ _projections_output = options.output_option(
 
 
 def _acquisition_options(command: str, *, orbit_defaults: bool) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """The orbit, counts and ``--oversample`` (one parameter ``acquire``, :class:`_Acquire`), ``--quiet``
+    """The orbit, counts and ``--grid-oversample`` (one parameter ``acquire``, :class:`_Acquire`), ``--quiet``
     and ``--overwrite`` of the commands that acquire projections (``project``, ``acquisition``)."""
     return lambda f: options.apply_options(
         options.bundle("acquire", _Acquire, ("orbit", "counts", "oversample"))(f),
@@ -121,39 +126,8 @@ def _acquisition_options(command: str, *, orbit_defaults: bool) -> Callable[[Cal
     )
 
 
-class Counts(click.ParamType):
-    """A positive number of counts: ``1e6``, ``500000``, or with a suffix ``1M``, ``0.5M``, ``100k``."""
-
-    name = "COUNTS"
-    _SUFFIX: ClassVar[dict[str, float]] = {"k": 1e3, "K": 1e3, "m": 1e6, "M": 1e6, "g": 1e9, "G": 1e9}
-
-    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> float:
-        if isinstance(value, int | float):
-            v = float(value)
-        else:
-            text = str(value).strip()
-            scale = self._SUFFIX.get(text[-1:], 1.0)
-            try:
-                v = float(text[:-1] if scale != 1.0 else text) * scale
-            except ValueError:
-                self.fail(f"{value!r} is not a number of counts (e.g. 1e6, 1M, 0.5M, 100k)", param, ctx)
-        if not v > 0:
-            self.fail(f"{value!r}: counts must be positive", param, ctx)
-        return v
-
-
-class Seed(click.ParamType):
-    """A random seed: a non-negative integer, or text (:func:`gcomreg.simulate.seed_from_text`)."""
-
-    name = "SEED"
-
-    def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> int:
-        from gcomreg.simulate import seed_from_text
-
-        try:
-            return seed_from_text(value)
-        except InputError as exc:
-            self.fail(str(exc), param, ctx)
+Counts = options.Counts
+Seed = options.Seed
 
 
 def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
@@ -179,10 +153,14 @@ def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
             help="Seed of the Poisson noise: an integer, or any text (hashed to an integer, so "
             "workflows can write '2006-1M-config1'); default: a fresh one. Recorded in the sidecar.",
         ),
-        click.option(
+        options.renamed(
             "--scatter",
-            is_flag=True,
-            help="Add photopeak scatter and a lower scatter window (120 keV, 5%).",
+            click.option(
+                "--scatter-model",
+                "scatter",
+                is_flag=True,
+                help="Add photopeak scatter and a lower scatter window (120 keV, 5%).",
+            ),
         ),
         options.setting("--scatter-fraction", click.FloatRange(min=0), 0.3, "Photopeak scatter over primary counts."),
         options.setting(
@@ -194,7 +172,7 @@ def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
         click.option(
             "--upper-window",
             is_flag=True,
-            help="With --scatter, also an upper window (155-161 keV) for triple-window correction.",
+            help="With --scatter-model, also an upper window (155-161 keV) for triple-window correction.",
         ),
         options.setting(
             "--upper-to-lower",
@@ -269,7 +247,7 @@ def _scatter_model(scatter: bool, fraction: float, fwhm: float, upper: bool, rat
 
     if not scatter:
         if upper:
-            raise click.UsageError("--upper-window needs --scatter")
+            raise click.UsageError("--upper-window needs --scatter-model")
         return None
     return ScatterModel(
         fraction=fraction,
@@ -340,7 +318,7 @@ def simulate() -> None:
 
 @simulate.command("phantom", short_help="Write a phantom's activity, μ-map, labels and true motion.")
 @click.argument("name", type=click.Choice(PHANTOM_NAMES))
-@options.output_option("Output folder (created if needed).", name="outdir", kind=options.FOLDER)
+@options.output_option("Output folder (created if needed).", kind=options.FOLDER)
 @options.phantom_grid_options
 @_xyz_option("--rotate-deg", "RX RY RZ", "Euler angles (deg, R = Rz·Ry·Rx) of the motion, about --center-mm.")
 @_xyz_option("--translate-mm", "TX TY TZ", "Translation of the motion (mm).")
@@ -358,7 +336,7 @@ def simulate() -> None:
 @options.overwrite_option
 def phantom(
     name: str,
-    outdir: Path,
+    output: Path,
     grid: options.PhantomGrid,
     rotate_deg: tuple[float, float, float] | None,
     translate_mm: tuple[float, float, float] | None,
@@ -377,6 +355,7 @@ def phantom(
     """
     from gcomreg.io.images import check_output
 
+    outdir = output
     grid.check(name)
     if position is not None and (rotate_deg is not None or translate_mm is not None):
         raise click.UsageError("--position replaces --rotate-deg/--translate-mm; give one or the other")
@@ -571,21 +550,24 @@ def project(
     default=None,
     help="Only the paper's K-th pose (a motion-free acquisition of that pose).",
 )
-@click.option(
+@options.renamed(
     "--schedule",
-    "schedule_kind",
-    type=click.Choice(["alternating", "periodic", "step"]),
-    default=None,
-    help="alternating: every state at every view (MCAT); periodic: state (step // P) mod n at "
-    "time step step (anthropomorphic); step: state 0 until --step-at-views K1, state 1 until "
-    "K2, ... (patient motion) [default: the paper's for the phantom].",
+    click.option(
+        "--schedule-kind",
+        "schedule_kind",
+        type=click.Choice(["alternating", "periodic", "step"]),
+        default=None,
+        help="alternating: every state at every view (MCAT); periodic: state (step // P) mod n at "
+        "time step step (anthropomorphic); step: state 0 until --step-at-views K1, state 1 until "
+        "K2, ... (patient motion) [default: the paper's for the phantom].",
+    ),
 )
 @click.option(
     "--step-at-views",
     "step_at_text",
     default=None,
     metavar="K1[,K2...]",
-    help="With --schedule step: the time steps (views per head, from 0) at which the object "
+    help="With --schedule-kind step: the time steps (views per head, from 0) at which the object "
     "moves to the next state; all heads move together.",
 )
 @options.setting("--period-steps", click.IntRange(min=1), 1, "Time steps per state of the periodic schedule.")
@@ -635,10 +617,10 @@ def acquisition(
     Examples:
       gcomreg simulate acquisition mcat --seed 1 -o mcat_mixed.nii.gz
       gcomreg simulate acquisition mcat --position 2 --counts-heart 1e5 -o mcat_cfg2.nii.gz
-      gcomreg simulate acquisition mcat --oversample 2 --seed 1 -o mcat_mixed_k2.nii.gz
-      gcomreg simulate acquisition anthropomorphic --scatter --tracker-jitter 0.1 0.1 \\
+      gcomreg simulate acquisition mcat --grid-oversample 2 --seed 1 -o mcat_mixed_k2.nii.gz
+      gcomreg simulate acquisition anthropomorphic --scatter-model --tracker-jitter 0.1 0.1 \\
           -o anthro.nii.gz
-      gcomreg simulate acquisition mcat --states moved.json --schedule step --step-at-views 25 \\
+      gcomreg simulate acquisition mcat --states moved.json --schedule-kind step --step-at-views 25 \\
           -o mcat_step.nii.gz
     """
     from gcomreg.io.images import check_output, write_projection_file
@@ -725,13 +707,13 @@ def acquisition(
 
 
 def _step_views_option(text: str | None, kind: str) -> tuple[int, ...]:
-    """``--step-at-views 20,40`` → ``(20, 40)``; only with ``--schedule step``, which needs it."""
+    """``--step-at-views 20,40`` → ``(20, 40)``; only with ``--schedule-kind step``, which needs it."""
     if kind != "step":
         if text is not None:
-            raise click.UsageError("--step-at-views needs --schedule step")
+            raise click.UsageError("--step-at-views needs --schedule-kind step")
         return ()
     if text is None:
-        raise click.UsageError("--schedule step needs --step-at-views K1[,K2...]")
+        raise click.UsageError("--schedule-kind step needs --step-at-views K1[,K2...]")
     try:
         return tuple(int(t) for t in text.replace(" ", "").split(",") if t)
     except ValueError:

@@ -49,30 +49,46 @@ PHANTOM_METADATA: dict[str, Any] = {
     show_default=True,
     help="Grid of N×N×N voxels (and a detector of N×N bins).",
 )
-@click.option(
+@options.renamed(
     "--total-counts",
-    type=click.FloatRange(min=1, min_open=False),
-    default=3e8,
-    show_default=True,
-    help="Counts of the whole scan on the grid, shared among the frames by their activity.",
+    click.option(
+        "--counts-total",
+        "counts_total",
+        type=options.Counts(),
+        default=3e8,
+        show_default=True,
+        help="Expected counts of the whole scan on the grid, shared among the frames by their activity.",
+    ),
 )
-@click.option("--fwhm", type=click.FloatRange(min=0), default=4.5, show_default=True, help="Resolution FWHM (mm).")
+@options.renamed(
+    "--fwhm",
+    options.setting("--fwhm-mm", click.FloatRange(min=0), 4.5, "Resolution FWHM (mm).", name="fwhm"),
+)
 @click.option("--no-motion", is_flag=True, help="Every frame at the reference pose (the motion-free series).")
 @click.option("--noise-free", is_flag=True, help="No Poisson noise (the expected images).")
-@click.option("--seed", type=str, default="0", show_default=True, help="Seed of the Poisson noise (integer or text).")
 @click.option(
-    "--motion-seed", type=str, default=None, help="Seed of the head motion (integer or text) [default: --seed]."
+    "--seed",
+    type=options.Seed(),
+    default=0,
+    show_default=True,
+    help="Seed of the Poisson noise: an integer, or any text (hashed to an integer).",
+)
+@click.option(
+    "--motion-seed",
+    type=options.Seed(),
+    default=None,
+    help="Seed of the head motion: an integer, or any text [default: --seed].",
 )
 @options.quiet_option
 def pet_brain(
     output: Path,
     size: int,
-    total_counts: float,
+    counts_total: float,
     fwhm: float,
     no_motion: bool,
     noise_free: bool,
-    seed: str,
-    motion_seed: str | None,
+    seed: int,
+    motion_seed: int | None,
     quiet: bool,
 ) -> None:
     """Simulate a dynamic FDG-like brain PET series on an N³ grid spanning a 256 mm cube (no detector:
@@ -102,11 +118,11 @@ def pet_brain(
         motion=not no_motion,
         seed=None if noise_free else noise_seed,
         motion_seed=ms,
-        total_counts=total_counts,
+        total_counts=counts_total,
         fwhm_mm=fwhm,
     )
     meta = dict(PHANTOM_METADATA, ReconFilterSize=fwhm)
-    meta["gcomreg_phantom"] = {"name": "brain", "size": size, "total_counts": total_counts, "motion": not no_motion}
+    meta["gcomreg_phantom"] = {"name": "brain", "size": size, "total_counts": counts_total, "motion": not no_motion}
     series = DynamicSeries(list(sim.frames), sim.times, meta)
     center = center_of_mass_mm(sim.frames[-1], what="phantom")
     records = [
@@ -130,7 +146,7 @@ def pet_brain(
                 "name": "brain",
                 "size": size,
                 "fwhm_mm": fwhm,
-                "total_counts": total_counts,
+                "total_counts": counts_total,
                 "seed": None if noise_free else noise_seed,
                 "motion_seed": None if no_motion else ms,
                 "region_tacs_bq_ml": sim.region_tacs,

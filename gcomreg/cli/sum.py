@@ -56,11 +56,15 @@ def _with_fov(
     "gaussian",
     "Interpolation used to move the frames (gaussian: 3-D Gaussian, the paper's ref. [20]).",
 )
-@options.setting(
+@options.renamed(
     "--gaussian-sigma",
-    click.FloatRange(min=0.05),
-    GAUSSIAN_SIGMA_VOX,
-    "Width (voxels) of the Gaussian interpolation kernel.",
+    options.setting(
+        "--gaussian-sigma-vox",
+        click.FloatRange(min=0.05),
+        GAUSSIAN_SIGMA_VOX,
+        "Sigma (voxels) of the Gaussian interpolation kernel (the default: FWHM = 1 voxel).",
+        name="gaussian_sigma",
+    ),
 )
 @click.option("--no-compensation", is_flag=True, help="Sum the frames as they are (the uncompensated sum).")
 @options.path_option("--reference", "Image whose grid the sum is on (default: the first frame's grid).")
