@@ -405,9 +405,8 @@ class _SlicesCommand(click.Command):
     "--scale",
     click.Choice(["auto", "shared", "each", "total"]),
     "auto",
-    "shared: one colour scale; each: every panel to its own maximum; total: every image scaled to the "
-    "first one's total counts, then one scale; auto: total when the totals differ by more than 10%, "
-    "else shared. The figure says which.",
+    "shared: one colour scale; each: every panel its own; total: every image scaled to the first one's "
+    "total counts; auto: total when the totals differ by over 10%, else shared.",
 )
 @options.setting("--sa-slices", click.IntRange(1, 24), 7, "--cardiac: short-axis slices, apex to base.")
 @options.setting("--la-slices", click.IntRange(1, 24), 5, "--cardiac: slices of each long-axis view.")
@@ -437,7 +436,7 @@ def compare_slices(
     """Side-by-side slices in radiological orientation (paper Figs. 1–4, 6), or with --cardiac the
     short-axis, vertical and horizontal long-axis views in the orientation of the AHA/ASNC
     guidelines (docs/compare.md). Orientation letters on every panel, one colour bar, and a line
-    saying how the panels are scaled."""
+    saying how the panels are scaled (--scale)."""
     from gcomreg.io.tables import save_figure
     from gcomreg.report.figures import cardiac_figure, slices_figure
 

@@ -90,9 +90,8 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
         "frame_reference",
         default=None,
     metavar="INDEX|late-mean|max-uptake",
-        help="Series (4-D or dynamic input, no MOVING): the reference frame, an index (negative from the end), "
-        "late-mean (the late frames aligned and averaged) or max-uptake (the reliable frame of highest uptake) "
-        "[default: 0].",
+        help="Series (no MOVING): the reference frame, an index (negative from the end), late-mean (the late "
+        "frames aligned and averaged) or max-uptake (the reliable frame of highest uptake) [default: 0].",
     ),
 )
 @options.path_option("--reference-image", "Series: estimate every frame against this image instead.", kind=options.FILE)
@@ -120,9 +119,8 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
     "--min-similarity",
     type=click.FloatRange(min=-1, max=1),
     default=None,
-    help="Series: reject an estimate whose frame, aligned, correlates less than this with the reference "
-    "(both smoothed; an early bolus frame), the frame takes the nearest estimated frame's motion; -1 keeps all "
-    "[default: 0.9].",
+    help="Series: reject an estimate whose aligned frame correlates less than this with the reference; "
+    "the frame takes the nearest estimate's motion; -1 keeps all [default: 0.9].",
 )
 @click.option(
     "--exclude-frames",

@@ -201,9 +201,8 @@ fov_option = click.option(
     metavar="REF_MASK[,MOV_MASK]",
     callback=_fov_paths,
     default=None,
-    help="Field-of-view masks (non-zero: measured) for the reference and the moving images; one mask serves "
-    "both [default: each image's own field of view: its sidecar or DICOM Reconstruction Diameter, else its "
-    "grid box].",
+    help="Field-of-view masks (non-zero: measured) of the reference and the moving images; one mask serves "
+    "both [default: each image's own: its sidecar, DICOM Reconstruction Diameter or grid box].",
 )
 
 

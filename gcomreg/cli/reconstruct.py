@@ -175,10 +175,8 @@ def _run_osem(
     "--mu-motion",
     "mu_motion_spec",
     metavar="MOTION.json[#k]",
-    help="The --mu map is in the reference pose: move it by this motion (frame k of a "
-    "gcomreg-motion/1 file, from 0; default its only frame; reference point → this "
-    "acquisition's point) into the acquisition's pose before attenuation correction "
-    "(trilinear resampling).",
+    help="The --mu map is in the reference pose: move it into this acquisition's pose by this motion "
+    "(frame k of a motion file, from 0 [default: its only frame]; reference → this acquisition).",
 )
 @_osem_options
 def reconstruct_cmd(projections: Path, mu_motion_spec: str | None, **common: Any) -> None:

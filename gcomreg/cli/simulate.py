@@ -39,15 +39,10 @@ if TYPE_CHECKING:
 
 
 _OVERSAMPLE_HELP = {
-    "project": "Simulate with a forward model independent of the reconstruction: ACTIVITY, --mu "
-    "and --heart (voxel images, which cannot be evaluated again) replicated onto a K-times finer "
-    "grid (each voxel becomes K³ of its value), projected by the ray-driven projector and binned "
-    "to the detector; 1 = the reconstruction's projector. For a phantom, 'simulate acquisition "
-    "NAME --position P --grid-oversample K' evaluates it analytically on the finer grid instead.",
-    "acquisition": "Simulate with a forward model independent of the reconstruction: the "
-    "phantom evaluated analytically on a K-times finer grid (activity and μ-map, --voxel-subsamples "
-    "sub-samples per fine voxel), projected by the ray-driven projector and binned to the "
-    "detector; 1 = the reconstruction's projector and grid.",
+    "project": "K > 1: a forward model independent of the reconstruction: the images replicated onto a "
+    "K-times finer grid, ray-driven projector; 1: the reconstruction's projector.",
+    "acquisition": "K > 1: a forward model independent of the reconstruction: the phantom evaluated on a "
+    "K-times finer grid, ray-driven projector; 1: the reconstruction's projector and grid.",
 }
 
 
@@ -475,7 +470,11 @@ def project(
 
     ACTIVITY must be on a SPECT image grid (n×n×m cubic voxels centred on the rotation axis,
     as 'gcomreg simulate phantom' writes): the detector has n×m bins of the voxel size.
-    Counts: --counts-heart C (with --heart) or --counts-total C.
+    Counts: --counts-heart C (with --heart) or --counts-total C. --grid-oversample K > 1
+    replicates ACTIVITY, --mu and --heart (voxel images, which cannot be evaluated again) onto a
+    K-times finer grid (each voxel becomes K³ of its value), projects them with the ray-driven
+    projector and bins them to the detector. For a phantom, 'simulate acquisition NAME
+    --position P --grid-oversample K' evaluates it analytically on the finer grid instead.
     """
     from gcomreg.geometry import check_mu_map_units
     from gcomreg.io.images import check_output, read_volume, write_projection_file
@@ -557,9 +556,8 @@ def project(
         "schedule_kind",
         type=click.Choice(["alternating", "periodic", "step"]),
         default=None,
-        help="alternating: every state at every view (MCAT); periodic: state (step // P) mod n at "
-        "time step step (anthropomorphic); step: state 0 until --step-at-views K1, state 1 until "
-        "K2, ... (patient motion) [default: the paper's for the phantom].",
+        help="alternating: every state at every view; periodic: the next state every --period-steps; "
+        "step: the next state at each --step-at-views [default: the paper's for the phantom].",
     ),
 )
 @click.option(
@@ -612,6 +610,13 @@ def acquisition(
     together); each view is Σ_s w_θs · projection of state s. Writes OUTPUT (+ .json), the
     schedule (for recon-mc) and a tracker-like motion file: frame k is state k relative to
     state 0 (the baseline), as a Polaris would report it. Counts default to 1e6 in the heart.
+
+    Schedules (--schedule-kind): alternating, every state at every view (the paper's MCAT);
+    periodic, state (step // P) mod n at time step step (anthropomorphic); step, state 0 until
+    --step-at-views K1, state 1 until K2, ... (patient motion). --grid-oversample K > 1 evaluates
+    the phantom analytically on a K-times finer grid (activity and μ-map, --voxel-subsamples
+    sub-samples per fine voxel), projects it with the ray-driven projector and bins it to the
+    detector: a forward model independent of the reconstruction's (docs/phantoms.md).
 
     \b
     Examples:

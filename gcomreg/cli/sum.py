@@ -78,8 +78,8 @@ def _with_fov(
     "--weighting",
     click.Choice(["auto", "duration", "none"]),
     "auto",
-    "duration: the duration-weighted mean Σ d·frame / Σ d (frames in Bq/mL: the static image of the whole "
-    "time); none: the plain sum; auto: duration when the frames have times and a concentration or rate unit.",
+    "duration: the mean Σ d·frame / Σ d (frames in Bq/mL); none: the plain sum; auto: duration when the "
+    "frames have times and a concentration or rate unit.",
 )
 @options.threads_option
 @options.quiet_option
