@@ -35,7 +35,7 @@ DEMO_REPLICATES ?= 2
 demo: $(VENV)/.installed-base
 	@echo "Quick MCAT study with $(DEMO_REPLICATES) noise replicates (the quick profile has 5; make demo DEMO_REPLICATES=5)"
 	$(BIN)/gcomreg run workflows/mcat_noise.yaml --set profile=quick --set replicates=$(DEMO_REPLICATES) \
-		--out out/mcat_noise-quick --jobs 2
+		--output out/mcat_noise-quick --jobs 2
 	@echo "Report: out/mcat_noise-quick/report.md (results.json, figures and provenance.json beside it)"
 
 # Estimate a known motion between two images the example makes (a few seconds).
@@ -45,9 +45,9 @@ example: $(VENV)/.installed-base
 # The paper's three studies at the paper's sizes (128³, 20 replicates each; several hours on 2 cores:
 # docs/studies.md, "Time", gives each study's measured or extrapolated full-profile time).
 reproduce: $(VENV)/.installed-base
-	$(BIN)/gcomreg run workflows/mcat_noise.yaml --out out/mcat_noise --jobs 2
-	$(BIN)/gcomreg run workflows/anthropomorphic.yaml --out out/anthropomorphic --jobs 2
-	$(BIN)/gcomreg run workflows/gated_ed_es.yaml --out out/gated_ed_es --jobs 2
+	$(BIN)/gcomreg run workflows/mcat_noise.yaml --output out/mcat_noise --jobs 2
+	$(BIN)/gcomreg run workflows/anthropomorphic.yaml --output out/anthropomorphic --jobs 2
+	$(BIN)/gcomreg run workflows/gated_ed_es.yaml --output out/gated_ed_es --jobs 2
 	@echo "Reports: out/mcat_noise/report.md out/anthropomorphic/report.md out/gated_ed_es/report.md"
 
 # The whole suite, the slow study-level tests too (a few minutes on 2 cores), on both cores.

@@ -8,9 +8,9 @@ gcomreg.projector.SpectProjector on the coarse grid in the same run. Agreement: 
 difference of the noise-free projections from the SpectProjector's of the phantom evaluated on
 the coarse grid — with the same image (K = 1), the coarse image replicated K times (the two
 projectors' discretisations alone) and the phantom evaluated on the fine grid (what
-``--oversample K`` simulates). Also times the whole noise-free motion-present MCAT acquisition
+``--grid-oversample K`` simulates). Also times the whole noise-free motion-present MCAT acquisition
 at 64³ (two states, both evaluated, heart and rest projected), as ``gcomreg simulate
-acquisition mcat --oversample K`` runs it. Load averages are recorded before and after, because
+acquisition mcat --grid-oversample K`` runs it. Load averages are recorded before and after, because
 timings on a shared machine are inflated by other work.
 """
 
@@ -141,7 +141,7 @@ def run() -> str:
     )
     return f"""## Independent forward model (ray-driven, oversampled)
 
-gcomreg.raytrace.RayProjector (`simulate project|acquisition --oversample K`): the MCAT phantom
+gcomreg.raytrace.RayProjector (`simulate project|acquisition --grid-oversample K`): the MCAT phantom
 evaluated on a K-times finer grid (supersample {SUPERSAMPLE} per fine voxel), Joseph sampling
 with one ray per fine bin, attenuation integrated along each ray, the collimator's Gaussian
 (FWHM 4.0 mm + 0.035·d) applied per depth slab incrementally, binned to the detector. 60 views
@@ -158,7 +158,7 @@ fine grid, isolating the two discretisations of one model.
 
 Whole noise-free motion-present MCAT acquisition at 64³ (both states evaluated and projected,
 heart and rest apart, as `gcomreg simulate acquisition mcat` does): {acq[1]:.3g} s with the
-reconstruction's projector (K = 1), {acq[2]:.3g} s with `--oversample 2` (128³ evaluation).
+reconstruction's projector (K = 1), {acq[2]:.3g} s with `--grid-oversample 2` (128³ evaluation).
 
 Load average (1, 5, 15 min) before the section: {load_before}; after: {load_after}. On this
 shared 2-core machine, loads above 2 inflate the timings.

@@ -133,7 +133,7 @@ def run() -> str:
                 rr["rot"].append(rotation_error_deg(m, truth))
                 rr["disp"].append(mean_displacement_mm(m, truth, pts))
                 rr["s"].append(t)
-        _gcomreg("reconstruct", d / "still.nii.gz", "--postfilter", 8, "-o", d / "still_pf8.nii.gz", "-q")
+        _gcomreg("reconstruct", d / "still.nii.gz", "--postfilter-fwhm-mm", 8, "-o", d / "still_pf8.nii.gz", "-q")
         ident = []
         for a, b in (("still_recon", "still_pf8"), ("still_pf8", "still_recon")):
             _gcomreg("estimate", d / f"{a}.nii.gz", d / f"{b}.nii.gz", "-o", d / "i.json", "--refine", "-q")

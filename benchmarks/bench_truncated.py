@@ -4,7 +4,7 @@ The MCAT-like torso (the paper's two configurations: 15° about y plus a transla
 a camera whose axial field of view (150 mm) is shorter than the body: the liver is cut, and the
 body continues beyond the cut (``simulate acquisition --axial-fov-mm``: attenuation and the
 activity outside the field of view are simulated, the detector keeps the central rows). Each
-configuration is simulated noise-free once with the independent forward model (``--oversample
+configuration is simulated noise-free once with the independent forward model (``--grid-oversample
 2``), then given Poisson noise at 1M counts in the heart per replicate, and reconstructed with
 its own μ-map (OSEM 6 x 10, attenuation and collimator response). On every pair, in the same run:
 
@@ -103,7 +103,7 @@ def _pair_files(d: Path, size: int, replicates: int) -> list[dict[str, Path]]:
         _gcomreg("simulate", "phantom", "mcat", "--size", size, "--position", k, *fov, "-o", d / f"ph{k}", "-q")
         _gcomreg(
             "simulate", "acquisition", "mcat", "--size", size, "--position", k, *fov, "--counts-heart", COUNTS,
-            "--noise-free", "--oversample", 2, "-o", d / f"nf{k}.nii.gz", "-q",
+            "--noise-free", "--grid-oversample", 2, "-o", d / f"nf{k}.nii.gz", "-q",
         )  # fmt: skip
     out = []
     for r in range(replicates):
@@ -118,7 +118,9 @@ def _pair_files(d: Path, size: int, replicates: int) -> list[dict[str, Path]]:
             _gcomreg("reconstruct", proj, "--mu", d / f"ph{k}" / "mu.nii.gz", "-o", files[f"recon{k}"], "-q")
         files["smooth1"] = d / f"r{r}_recon1_pf8.nii.gz"
         mu1 = d / "ph1" / "mu.nii.gz"
-        _gcomreg("reconstruct", d / f"r{r}_p1.nii.gz", "--mu", mu1, "--postfilter", 8, "-o", files["smooth1"], "-q")
+        _gcomreg(
+            "reconstruct", d / f"r{r}_p1.nii.gz", "--mu", mu1, "--postfilter-fwhm-mm", 8, "-o", files["smooth1"], "-q"
+        )
         out.append(files)
     return out
 

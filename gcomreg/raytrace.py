@@ -1,7 +1,7 @@
 """An independent SPECT forward model: ray-driven (Joseph) projection of a K-times finer image.
 
 This is the simulation's forward model when ``gcomreg simulate project|acquisition`` get
-``--oversample K`` with K ≥ 2: the object is evaluated on a grid K times finer than the
+``--grid-oversample K`` with K ≥ 2: the object is evaluated on a grid K times finer than the
 reconstruction's and projected here, by a different discretisation and a different code path
 from the rotation-based :class:`gcomreg.projector.SpectProjector` that ``reconstruct`` uses, so
 that simulated data are not made by the reconstruction's own system model (the "inverse crime").

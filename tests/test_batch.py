@@ -58,7 +58,7 @@ def batch(tmp_path):
 @pytest.mark.slow
 def test_one_run_per_subject_a_summary_and_isolated_failures(capsys, batch):
     wf, subjects, out, log = batch
-    assert run(wf, "--subjects", subjects, "--out", out, "--set", f"log={log}", "--jobs", "2") == 1
+    assert run(wf, "--subjects", subjects, "--output", out, "--set", f"log={log}", "--jobs", "2") == 1
     err = capsys.readouterr().err
     assert "Error: 1 of 3 subjects did not finish (s2: failed)" in err
     summary = read_summary(out / "summary.csv")
@@ -80,7 +80,7 @@ def test_one_run_per_subject_a_summary_and_isolated_failures(capsys, batch):
 @pytest.mark.slow
 def test_a_rerun_does_only_what_failed_or_changed(batch):
     wf, subjects, out, log = batch
-    assert run(wf, "--subjects", subjects, "--out", out, "--set", f"log={log}") == 1
+    assert run(wf, "--subjects", subjects, "--output", out, "--set", f"log={log}") == 1
     assert sorted(calls(log)) == ["a", "a", "a", "r", "r", "r"]
     write_csv(
         subjects,
@@ -92,7 +92,7 @@ def test_a_rerun_does_only_what_failed_or_changed(batch):
         ],
     )
     log.unlink()
-    assert run(wf, "--subjects", subjects, "--out", out, "--set", f"log={log}") == 0
+    assert run(wf, "--subjects", subjects, "--output", out, "--set", f"log={log}") == 0
     assert statuses(out / "s1") == {"a": "skipped", "r": "skipped"}
     assert statuses(out / "s2") == {"a": "skipped", "r": "done"}
     assert statuses(out / "s3") == {"a": "done", "r": "done"}
@@ -112,7 +112,7 @@ def test_an_invalid_subject_is_recorded_and_the_others_run(tmp_path):
     (tmp_path / "ok.txt").write_text("ok\n")
     subjects = write_csv(tmp_path / "s.csv", [["id", "src"], ["p1", "ok.txt"], ["p2", "gone.txt"]])
     out = tmp_path / "out"
-    assert run(wf, "--subjects", subjects, "--out", out) == 1
+    assert run(wf, "--subjects", subjects, "--output", out) == 1
     summary = read_summary(out / "summary.csv")
     assert summary["p1"]["status"] == "done" and (out / "p1" / "c.txt").read_text() == "ok\n"
     assert summary["p2"]["status"] == "invalid"
@@ -134,7 +134,7 @@ def test_subjects_files_are_checked(capsys, tmp_path):
     ]
     for rows, message in cases:
         write_csv(tmp_path / "s.csv", rows)
-        assert run(wf, "--subjects", tmp_path / "s.csv", "--out", tmp_path / "out", "--dry-run") == 1
+        assert run(wf, "--subjects", tmp_path / "s.csv", "--output", tmp_path / "out", "--dry-run") == 1
         assert message in capsys.readouterr().err
     assert not (tmp_path / "out").exists()
 
@@ -152,7 +152,7 @@ def test_subject_cells_are_typed_like_the_defaults(tmp_path):
 
 def test_dry_run_of_a_batch_lists_every_subject(capsys, batch):
     wf, subjects, out, _ = batch
-    assert run(wf, "--subjects", subjects, "--out", out, "--dry-run") == 0
+    assert run(wf, "--subjects", subjects, "--output", out, "--dry-run") == 0
     text = capsys.readouterr().out
     assert "6 step(s) would run, 0 would be skipped." in text
     assert all(s in text for s in ("s1", "s2", "s3"))

@@ -62,9 +62,9 @@ def digest(path):
 def test_dask_batch_matches_the_local_pool_and_isolates_a_failure(capsys, dask_scheduler, subjects):
     wf, csv_path, root = subjects
     local, remote = root / "local", root / "dask"
-    assert run(wf, "--subjects", csv_path, "--out", local, "--jobs", "2") == 1
+    assert run(wf, "--subjects", csv_path, "--output", local, "--jobs", "2") == 1
     capsys.readouterr()
-    assert run(wf, "--subjects", csv_path, "--out", remote, "--scheduler", dask_scheduler) == 1
+    assert run(wf, "--subjects", csv_path, "--output", remote, "--scheduler", dask_scheduler) == 1
     assert "Error: 1 of 3 subjects did not finish (s3: failed)" in capsys.readouterr().err
     for sid in ("s1", "s2"):
         assert statuses(remote / sid) == {"est": "done", "note": "done", "result": "done"}
@@ -84,7 +84,7 @@ def test_dask_batch_matches_the_local_pool_and_isolates_a_failure(capsys, dask_s
     workers = {s["worker"] for s in prov["steps"]}
     assert all(w.count(":") == 1 for w in workers)
     # the re-run on Dask does only what failed
-    assert run(wf, "--subjects", csv_path, "--out", remote, "--scheduler", dask_scheduler) == 1
+    assert run(wf, "--subjects", csv_path, "--output", remote, "--scheduler", dask_scheduler) == 1
     assert statuses(remote / "s1") == {"est": "skipped", "note": "skipped", "result": "skipped"}
     assert statuses(remote / "s3") == {"est": "skipped", "note": "skipped", "result": "failed"}
 
@@ -94,7 +94,7 @@ def test_dask_address_forms(dask_scheduler, subjects, tmp_path):
     wf, csv_path, _ = subjects
     host_port = dask_scheduler.removeprefix("tcp://")
     out = tmp_path / "out"
-    assert run(wf, "--subjects", csv_path, "--out", out, "--scheduler", f"dask://{host_port}") == 1
+    assert run(wf, "--subjects", csv_path, "--output", out, "--scheduler", f"dask://{host_port}") == 1
     assert provenance(out / "s1")["status"] == "done"
     assert provenance(out / "s1")["executor"].startswith(f"Dask scheduler tcp://{host_port} (2 workers")
 
@@ -108,9 +108,9 @@ def test_without_dask_the_runner_works_and_scheduler_says_what_to_install(capsys
       - {id: a, python: workflow_helpers:write_text, params: {text: x}, outputs: {out: a.txt}}
     """,
     )
-    assert run(wf, "--out", tmp_path / "out") == 0
+    assert run(wf, "--output", tmp_path / "out") == 0
     assert (tmp_path / "out" / "a.txt").read_text() == "x\n"
-    assert run(wf, "--out", tmp_path / "out2", "--scheduler", "tcp://127.0.0.1:1") == 1
+    assert run(wf, "--output", tmp_path / "out2", "--scheduler", "tcp://127.0.0.1:1") == 1
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ['Error: --scheduler needs the optional dependency dask[distributed]: pip install "gcomreg[dask]"']
     assert not (tmp_path / "out2").exists()
@@ -128,7 +128,7 @@ def test_an_unreachable_scheduler_is_one_error_line(capsys, monkeypatch, tmp_pat
     from gcomreg.workflow import executors
 
     monkeypatch.setattr(executors, "CONNECT_TIMEOUT_S", 1.0)
-    assert run(wf, "--out", tmp_path / "out", "--scheduler", "tcp://127.0.0.1:9") == 1
+    assert run(wf, "--output", tmp_path / "out", "--scheduler", "tcp://127.0.0.1:9") == 1
     assert capsys.readouterr().err.startswith("Error: cannot connect to the Dask scheduler")
 
 
@@ -145,7 +145,7 @@ def test_a_step_whose_dask_worker_dies_is_run_again(dask_scheduler, tmp_path):
     )
     out = tmp_path / "out"
     marker = tmp_path / "marker"
-    assert run(wf, "--out", out, "--scheduler", dask_scheduler, "--set", f"marker={marker}") == 0
+    assert run(wf, "--output", out, "--scheduler", dask_scheduler, "--set", f"marker={marker}") == 0
     assert marker.exists(), "the first attempt ran and killed its worker"
     assert statuses(out) == {"once": "done", "fine": "done"}
     assert (out / "1.txt").read_text() == "survived\n"

@@ -16,7 +16,7 @@ from gcomreg.io.motionfile import read_motion_file
 from gcomreg.io.nifti import write_nifti
 from gcomreg.volume import Volume
 
-SIGMAS = ["--sigmas", "0,1,2"]  # a short grid keeps the tests quick
+SIGMAS = ["--sigmas-vox", "0,1,2"]  # a short grid keeps the tests quick
 
 
 @pytest.fixture()
@@ -118,7 +118,7 @@ def test_4d_reference_estimates_every_frame_against_frame_0(tmp_path, capsys, tr
         ("zero", ["zero.nii.gz", "mov.nii.gz"], "no positive voxel", 1),
         ("voxel", ["ref.nii.gz", "big.nii.gz"], "different voxel sizes", 1),
         ("none", ["ref.nii.gz"], "give MOVING images", 1),
-        ("none", ["ref.nii.gz", "mov.nii.gz", "--sigmas", "a:b"], "START:STOP:STEP", 2),
+        ("none", ["ref.nii.gz", "mov.nii.gz", "--sigmas-vox", "a:b"], "START:STOP:STEP", 2),
         ("none", ["ref.nii.gz", "mov.nii.gz", "--method", "icp"], "icp", 2),
     ],
 )

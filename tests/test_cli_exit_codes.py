@@ -27,7 +27,7 @@ MISSING_INPUT = {
     "simulate noise": ["simulate", "noise", "NO.nii.gz", "--seed", "1", "-o", "OUT.nii.gz"],
     "simulate acquisition": ["simulate", "acquisition", "mcat", "--states", "NO.json", "-o", "OUT.nii.gz"],
     "reconstruct": ["reconstruct", "NO.nii.gz", "-o", "OUT.nii.gz"],
-    "recon-mc": ["recon-mc", "NO.nii.gz", "--motion", "NO.json", "-o", "OUT.nii.gz"],
+    "recon-mc": ["recon-mc", "NO.nii.gz", "--schedule", "NO.json", "-o", "OUT.nii.gz"],
     "estimate": ["estimate", "NO.nii.gz", "NO2.nii.gz", "-o", "OUT.json"],
     "estimate-projections": ["estimate-projections", "NO.nii.gz", "-o", "OUT.json"],
     "realign": ["realign", "NO.nii.gz", "NO2.nii.gz", "--mu", "NO_mu.nii.gz", "-o", "OUT.json"],
@@ -40,8 +40,8 @@ MISSING_INPUT = {
     "convert --like": ["convert", "NO.nii.gz", "OUT.dcm", "--like", "NO_dicom"],
     "motion invert": ["motion", "invert", "NO.json", "-o", "OUT.json"],
     "motion compose": ["motion", "compose", "NO.json", "NO2.json", "-o", "OUT.json"],
-    "motion export": ["motion", "export", "NO.json", "--itk", "OUT.tfm"],
-    "run": ["run", "NO.yaml", "--out", "OUT"],
+    "motion export": ["motion", "export", "NO.json", "--itk-out", "OUT.tfm"],
+    "run": ["run", "NO.yaml", "--output", "OUT"],
 }
 
 #: A command line of every command that is wrong before any file is read.
@@ -61,7 +61,7 @@ USAGE = {
     ],
     "reconstruct": ["reconstruct", "NO.nii.gz", "--mu-motion", "NO.json", "-o", "OUT.nii.gz"],
     "recon-mc": ["recon-mc", "NO.nii.gz", "-o", "OUT.nii.gz"],
-    "estimate": ["estimate", "NO.nii.gz", "-o", "OUT.json", "--sigmas", "1:2"],
+    "estimate": ["estimate", "NO.nii.gz", "-o", "OUT.json", "--sigmas-vox", "1:2"],
     "realign": ["realign", "NO.nii.gz", "NO2.nii.gz", "-o", "OUT.json"],
     "estimate-projections": ["estimate-projections", "NO.nii.gz", "-o", "OUT.json", "--rounds", "0"],
     "sum": ["sum", "NO.nii.gz", "-o", "OUT.nii.gz"],

@@ -41,7 +41,7 @@ def estimated(sim: Path) -> Path:
     out = sim.parent / "est"
     out.mkdir()
     code = run(
-        "estimate", sim / "pet.nii.gz", "--reference", "late-mean", "--method", "pa", "--refine",
+        "estimate", sim / "pet.nii.gz", "--reference-frame", "late-mean", "--method", "pa", "--refine",
         "-o", out / "motion.json", "--confounds-out", out / "confounds.tsv", "--itk-out", out / "xfm",
         "--plot-out", out / "motion.png", "--reference-out", out / "ref.nii.gz", "-q",
     )  # fmt: skip
@@ -179,7 +179,7 @@ def test_missing_timing_where_needed_is_refused(sim, tmp_path, capsys):
     shutil.copy(sim / "pet.nii.gz", bare)  # a 4-D NIfTI without its sidecar
     for extra, needs in (
         (["--start-s", "60"], "--start-s"),
-        (["--reference", "late-mean"], "late-mean"),
+        (["--reference-frame", "late-mean"], "late-mean"),
         (["--min-counts", "1e5"], "--min-counts"),
     ):
         assert run("estimate", bare, "-o", tmp_path / "m.json", "--method", "pa", *extra, "-q") == 1
@@ -214,11 +214,11 @@ def test_a_motion_file_of_another_series_and_wrong_options_are_refused(sim, esti
     assert "frame times differ" in error_line(capsys)
     assert run("estimate", sim / "pet.nii.gz", "--confounds-out", tmp_path / "c.csv", "-o", tmp_path / "m.json") == 2
     assert ".tsv" in error_line(capsys)
-    assert run("estimate", sim / "pet.nii.gz", "--reference", "first", "-o", tmp_path / "m.json") == 2
+    assert run("estimate", sim / "pet.nii.gz", "--reference-frame", "first", "-o", tmp_path / "m.json") == 2
     assert "late-mean" in error_line(capsys)
     assert run("estimate", sim / "pet.nii.gz", "--exclude-frames", "a,b", "-o", tmp_path / "m.json") == 2
     assert "frame indices" in error_line(capsys)
-    assert run("estimate", sim / "pet.nii.gz", "--reference", "40", "-o", tmp_path / "m.json", "-q") == 1
+    assert run("estimate", sim / "pet.nii.gz", "--reference-frame", "40", "-o", tmp_path / "m.json", "-q") == 1
     assert "reference frame 40" in error_line(capsys)
     assert run("estimate", sim / "pet.nii.gz", "--reference-out", tmp_path / "r.dcm", "-o", tmp_path / "m.json") == 2
     assert ".nii" in error_line(capsys)

@@ -70,9 +70,9 @@ def test_motion_errors(tmp_path, capsys):
     assert not (tmp_path / "x.json").exists()
     code, err = run(["motion", "invert", tmp_path / "a.json", "--frame", "5", "-o", tmp_path / "x.json"], capsys)
     assert code == 1 and "out of range" in err
-    code, err = run(["motion", "export", tmp_path / "a.json", "--elastix", tmp_path / "tp.txt"], capsys)
+    code, err = run(["motion", "export", tmp_path / "a.json", "--elastix-out", tmp_path / "tp.txt"], capsys)
     assert code == 2 and "--reference" in err
-    code, err = run(["motion", "export", tmp_path / "a.json", "--ants", tmp_path / "a.txt"], capsys)
+    code, err = run(["motion", "export", tmp_path / "a.json", "--ants-out", tmp_path / "a.txt"], capsys)
     assert code == 2
 
 
@@ -102,11 +102,11 @@ def test_export_ants_mat_read_by_simpleitk_lands_moving(tmp_path, capsys):
             tmp_path / "a.json",
             "--frame",
             "1",
-            "--ants",
+            "--ants-out",
             tmp_path / "a.mat",
-            "--itk",
+            "--itk-out",
             tmp_path / "a.tfm",
-            "--elastix",
+            "--elastix-out",
             tmp_path / "tp.txt",
             "--reference",
             tmp_path / "ref.nii.gz",
@@ -132,7 +132,7 @@ def test_export_ants_mat_read_by_simpleitk_lands_moving(tmp_path, capsys):
     assert np.abs(landed[inner] - ours[inner]).max() < 1e-5 * peak
     assert np.abs(mov.data[inner] - ref.data[inner]).max() > 0.5 * peak  # the motion matters
     # several frames without --frame: one file per frame
-    code, err = run(["motion", "export", tmp_path / "a.json", "--ants", tmp_path / "f.mat"], capsys)
+    code, err = run(["motion", "export", tmp_path / "a.json", "--ants-out", tmp_path / "f.mat"], capsys)
     assert code == 0, err
     assert read_itk_mat(tmp_path / "f_0.mat").allclose(B, atol=1e-12)
     assert read_itk_mat(tmp_path / "f_1.mat").allclose(A, atol=1e-12)

@@ -47,15 +47,15 @@ def test_the_default_sigmas_parse_to_the_estimator_default():
         "--dew-k",
         "--size",
         "--voxel-mm",
-        "--supersample",
+        "--voxel-subsamples",
         "--mu",
-        "--sigmas",
+        "--sigmas-vox",
         "--powers",
         "--method",
     ],
 )
 def test_a_shared_option_has_one_help_text_everywhere(option):
-    # (--scatter is two ideas: simulate adds scatter, the reconstructions correct for it.)
+    # (--scatter was two ideas; now --scatter-model in simulate, --scatter-correction in the reconstructions.)
     helps = {}
     for name, cmd in _commands():
         for p in cmd.params:

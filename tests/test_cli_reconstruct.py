@@ -86,7 +86,17 @@ def _assert_error(code, err, match):
 def test_reconstruct_writes_an_image_on_the_acquisition_grid(files, capsys, tmp_path):
     d, g = files
     out = tmp_path / "recon.nii.gz"
-    args = ["reconstruct", d / "proj.nii.gz", "--mu", d / "mu.nii.gz", "-o", out, *_osem(2, 4), "--postfilter", 6]
+    args = [
+        "reconstruct",
+        d / "proj.nii.gz",
+        "--mu",
+        d / "mu.nii.gz",
+        "-o",
+        out,
+        *_osem(2, 4),
+        "--postfilter-fwhm-mm",
+        6,
+    ]
     code, stdout, err = _run(capsys, args)
     assert code == 0, err
     vol = read_volume(out)
@@ -99,7 +109,7 @@ def test_reconstruct_writes_an_image_on_the_acquisition_grid(files, capsys, tmp_
 def test_save_every_writes_intermediate_iterations(files, capsys, tmp_path):
     d, _ = files
     out = tmp_path / "r.nii"
-    args = ["reconstruct", d / "proj.nii.gz", "-o", out, *_osem(4, 2), "--save-every", 2, "--no-rr", "-q"]
+    args = ["reconstruct", d / "proj.nii.gz", "-o", out, *_osem(4, 2), "--save-every", 2, "--no-resolution-model", "-q"]
     code, _, err = _run(capsys, args)
     assert code == 0, err
     assert iteration_path(out, 2).name == "r_iter002.nii"
@@ -121,7 +131,7 @@ def test_no_ac_ignores_the_mu_map(files, capsys, tmp_path):
 def test_tew_scatter_runs_on_three_windows(files, capsys, tmp_path):
     d, _ = files
     out = tmp_path / "tew.nii.gz"
-    args = ["reconstruct", d / "tew.nii.gz", "--scatter", "tew", "-o", out, *_osem(1, 2)]
+    args = ["reconstruct", d / "tew.nii.gz", "--scatter-correction", "tew", "-o", out, *_osem(1, 2)]
     code, stdout, err = _run(capsys, args)
     assert code == 0, err
     assert "TEW scatter" in stdout
@@ -132,7 +142,7 @@ def test_tew_scatter_runs_on_three_windows(files, capsys, tmp_path):
     [
         (["--mu", "mu_small.nii.gz"], "different grids"),
         (["--mu", "mu_shifted.nii.gz"], "affines differ"),
-        (["--scatter", "dew"], "scatter_lower"),
+        (["--scatter-correction", "dew"], "scatter_lower"),
         (["--subsets", "9"], "subsets"),
         (["--mu", "missing.nii.gz"], "no such file"),
     ],
@@ -203,10 +213,10 @@ def test_recon_mc_runs_with_the_schedule_and_with_estimated_states(files, capsys
 @pytest.mark.parametrize(
     ("extra", "match"),
     [
-        (["--motion", "schedule6.json"], "the schedule has 6 views"),
-        (["--motion", "schedule.json", "--states-from", "motion3.json"], "3 motion frames"),
-        (["--motion", "nope.json"], "no such schedule"),
-        (["--motion", "schedule.json", "--mu", "mu_small.nii.gz"], "different grids"),
+        (["--schedule", "schedule6.json"], "the schedule has 6 views"),
+        (["--schedule", "schedule.json", "--states-from", "motion3.json"], "3 motion frames"),
+        (["--schedule", "nope.json"], "no such schedule"),
+        (["--schedule", "schedule.json", "--mu", "mu_small.nii.gz"], "different grids"),
     ],
 )
 def test_recon_mc_bad_input(files, capsys, tmp_path, extra, match):
@@ -220,7 +230,9 @@ def test_recon_mc_bad_input(files, capsys, tmp_path, extra, match):
 
 def test_usage_errors_exit_2(files, capsys, tmp_path):
     d, _ = files
-    code, _, err = _run(capsys, ["reconstruct", d / "proj.nii.gz", "-o", tmp_path / "o.nii", "--scatter", "x"])
+    code, _, err = _run(
+        capsys, ["reconstruct", d / "proj.nii.gz", "-o", tmp_path / "o.nii", "--scatter-correction", "x"]
+    )
     assert code == 2 and err.startswith("Error:")
     code, _, err = _run(capsys, ["recon-mc", d / "mixed.nii.gz", "-o", tmp_path / "o.nii"])
     assert code == 2 and "--motion" in err
@@ -231,7 +243,10 @@ def test_reconstruct_warns_of_a_mu_map_in_the_wrong_unit_as_simulate_does(files,
     d, _ = files
     mu = read_volume(d / "mu.nii.gz")
     write_image(tmp_path / "mu_bad.nii.gz", mu.with_data(mu.data * scale))
-    for cmd in (["reconstruct", d / "proj.nii.gz"], ["recon-mc", d / "mixed.nii.gz", "--motion", d / "schedule.json"]):
+    for cmd in (
+        ["reconstruct", d / "proj.nii.gz"],
+        ["recon-mc", d / "mixed.nii.gz", "--schedule", d / "schedule.json"],
+    ):
         args = [*cmd, "--mu", tmp_path / "mu_bad.nii.gz", "-o", tmp_path / "o.nii", *_osem(1, 2), "-q"]
         code, _, err = _run(capsys, args)
         assert code == 0, err

@@ -22,7 +22,7 @@ from gcomreg.io.projections import read_projections, read_schedule
 from gcomreg.motion import RigidMotion
 from gcomreg.simulate import center_of_mass_mm
 
-SMALL = ["--size", "16", "--supersample", "1"]
+SMALL = ["--size", "16", "--voxel-subsamples", "1"]
 
 
 def run(args, capsys):
@@ -105,7 +105,7 @@ def test_phantom_writes_images_labels_and_true_motion(tmp_path, capsys):
 def test_phantom_paper_position_and_cardiac_state(tmp_path, capsys):
     d = tmp_path / "es"
     code, out, err = run(
-        ["simulate", "phantom", "gated", "--state", "es", "--position", "2", "-o", d, *SMALL, "-q"],
+        ["simulate", "phantom", "gated", "--cardiac-phase", "es", "--position", "2", "-o", d, *SMALL, "-q"],
         capsys,
     )
     assert code == 0, err
@@ -120,11 +120,11 @@ def test_phantom_paper_position_and_cardiac_state(tmp_path, capsys):
     ("args", "code", "message"),
     [
         (["mcat", "--position", "2", "--rotate-deg", "0", "1", "0"], 2, "--position replaces"),
-        (["mcat", "--state", "es"], 2, "gated phantom only"),
+        (["mcat", "--cardiac-phase", "es"], 2, "gated phantom only"),
         (["mcat", "--position", "3"], 2, "positions 1 to 2"),
         (["xcat"], 2, "Invalid value"),
         (["mcat", "--size", "4"], 2, "--size"),
-        (["mcat", "--supersample", "9"], 2, "--supersample"),
+        (["mcat", "--voxel-subsamples", "9"], 2, "--voxel-subsamples"),
     ],
 )
 def test_phantom_errors(tmp_path, capsys, args, code, message):
@@ -161,7 +161,7 @@ def test_project_noise_free_total_counts_and_scatter_windows(mcat_dir, tmp_path,
             "--counts-total",
             "2e6",
             "--noise-free",
-            "--scatter",
+            "--scatter-model",
             "--upper-window",
             "--upper-to-lower",
             "0.1",
@@ -234,7 +234,7 @@ def test_project_errors(mcat_dir, tmp_path, capsys, stand_in):
         (
             ["--mu", mu, "--counts-total", "1e5", "--upper-window", "-o", out_p],
             2,
-            "--upper-window needs --scatter",
+            "--upper-window needs --scatter-model",
         ),
         (["--mu", mu, "--counts-total", "-3", "-o", out_p], 2, "--counts-total"),
     ]
@@ -307,7 +307,7 @@ def test_acquisition_anthropomorphic_periodic_with_jitter_and_scatter(tmp_path, 
             "--tracker-jitter",
             "0.1",
             "0.1",
-            "--scatter",
+            "--scatter-model",
             "--counts-total",
             "1e6",
             "-q",
@@ -366,7 +366,7 @@ def test_acquisition_single_position_and_states_file(tmp_path, capsys, stand_in)
             "mcat",
             "--states",
             tmp_path / "ph" / "motion.json",
-            "--schedule",
+            "--schedule-kind",
             "periodic",
             "-o",
             tmp_path / "s.nii.gz",
@@ -386,9 +386,9 @@ def test_acquisition_single_position_and_states_file(tmp_path, capsys, stand_in)
 @pytest.mark.parametrize(
     ("args", "code", "message"),
     [
-        (["mcat", "--state", "es"], 2, "gated phantom only"),
+        (["mcat", "--cardiac-phase", "es"], 2, "gated phantom only"),
         (["mcat", "--position", "1", "--states", "x.json"], 2, "not both"),
-        (["mcat", "--upper-window"], 2, "--upper-window needs --scatter"),
+        (["mcat", "--upper-window"], 2, "--upper-window needs --scatter-model"),
         (["mcat", "--radius-mm", "150"], 1, "radius of rotation above"),
         (["mcat", "--position", "7"], 2, "positions 1 to 2"),
         (["mcat", "--states", "missing.json"], 1, "no such motion file"),

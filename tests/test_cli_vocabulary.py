@@ -57,7 +57,12 @@ def kind_of(p: click.Option) -> str:
     if p.count:
         return "count"
     t = p.type
-    for cls, k in ((click.IntRange, "int"), (click.FloatRange, "float"), (click.Choice, "choice"), (click.Path, "path")):
+    for cls, k in (
+        (click.IntRange, "int"),
+        (click.FloatRange, "float"),
+        (click.Choice, "choice"),
+        (click.Path, "path"),
+    ):
         if isinstance(t, cls):
             kind = k
             break

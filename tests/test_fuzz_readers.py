@@ -495,7 +495,7 @@ def _hostile_cli_cases(d: Path, ok: dict[str, Path]) -> list[list[str]]:
         ["estimate", str(ok["ref"]), str(d / "trunc.nii.gz"), "-o", str(d / "m.json"), "-q"],
         ["sum", str(ok["ref"]), "--motion", str(d / "notjson.json"), "-o", str(d / "s.nii.gz")],
         ["sum", str(ok["ref"]), "--motion", str(d / "badtypes.json"), "-o", str(d / "s.nii.gz")],
-        ["recon-mc", str(ok["proj"]), "--motion", str(d / "badsched.json"), "-o", str(d / "r.nii")],
+        ["recon-mc", str(ok["proj"]), "--schedule", str(d / "badsched.json"), "-o", str(d / "r.nii")],
         ["reconstruct", str(d / "badproj.nii"), "-o", str(d / "r.nii")],
         ["convert", str(d / "bad.dcm"), str(d / "c.nii.gz")],
         ["convert", str(d / "claims600.nii"), str(d / "c.dcm")],

@@ -232,7 +232,7 @@ def acquisition(tmp_path_factory: pytest.TempPathFactory) -> Path:
             "16",
             "--views",
             "8",
-            "--supersample",
+            "--voxel-subsamples",
             "1",
             "--seed",
             "1",
@@ -261,7 +261,7 @@ def test_every_command_that_takes_a_motion_refuses_a_non_rigid_one(acquisition, 
     write_motion_file(tmp_path / "two.json", MotionSet(frames=[MotionRecord(motion=MOTION)] * n_states))
     out = tmp_path / "out.nii.gz"
     runs = {
-        "recon-mc schedule": ["recon-mc", d / "p.nii.gz", "--motion", tmp_path / "s.json", "-o", out],
+        "recon-mc schedule": ["recon-mc", d / "p.nii.gz", "--schedule", tmp_path / "s.json", "-o", out],
         "recon-mc --states-from tracker": [
             "recon-mc",
             d / "p.nii.gz",

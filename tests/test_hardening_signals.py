@@ -95,7 +95,7 @@ def _hidden(folder: Path) -> list[str]:
 def acquisition(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("acq")
     args = ["simulate", "acquisition", "mcat", "--position", "1", "--size", "32", "--views", "30"]
-    assert main([*args, "--supersample", "1", "--seed", "1", "-o", str(d / "p.nii.gz"), "-q"]) == 0
+    assert main([*args, "--voxel-subsamples", "1", "--seed", "1", "-o", str(d / "p.nii.gz"), "-q"]) == 0
     return d / "p.nii.gz"
 
 
@@ -232,7 +232,7 @@ def _start_slow_run(tmp_path: Path) -> tuple[subprocess.Popen[str], Path, int, P
     proc = _gcomreg(
         "run",
         wf,
-        "--out",
+        "--output",
         out,
         "-q",
         "--set",
@@ -293,7 +293,7 @@ def test_a_command_step_whose_worker_is_sent_sigterm_ends_as_the_cli_does(acquis
         """,
     )
     out = tmp_path / "out"
-    proc = _gcomreg("run", wf, "--out", out, "-q")
+    proc = _gcomreg("run", wf, "--output", out, "-q")
     stage = out / ".gcomreg-run" / "stage"
     assert _wait_for(lambda: stage.exists() and len(_hidden(stage)) >= 2), "the step did not start writing"
     worker = _worker_of(proc.pid)

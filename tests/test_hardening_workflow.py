@@ -4,7 +4,7 @@
   files deep inside folders, rewrites that restore size and mtime;
 * a fault stays in its step: crashed workers, time limits, SIGTERM/SIGINT, a killed runner;
 * a failed attempt keeps the previous good outputs; clean-up never touches other files;
-* a workflow writes only inside --out; --dry-run imports nothing;
+* a workflow writes only inside --output; --dry-run imports nothing;
 * subject ids that collide with the batch's own files are refused before anything runs.
 
 Signal tests run `gcomreg run` in a subprocess with timeouts; no sleep is longer than 2 s.
@@ -156,7 +156,7 @@ def test_editing_any_file_a_step_reads_runs_it_again(tmp_path, case):
     main_file = _setup(data, companion)
     wf = write_workflow(tmp_path, READER)
     out, log = tmp_path / "out", tmp_path / "calls.txt"
-    args = (wf, "--out", out, "--set", f"data={main_file}", "--set", f"log={log}")
+    args = (wf, "--output", out, "--set", f"data={main_file}", "--set", f"log={log}")
     assert run(*args) == 0
     assert run(*args) == 0
     assert statuses(out) == {"read": "skipped"}, "unchanged inputs are up to date"
@@ -173,9 +173,9 @@ def test_a_removed_sidecar_runs_the_step_again(tmp_path):
     proj = _setup(data, PROJECTION)
     wf = write_workflow(tmp_path, READER)
     out = tmp_path / "out"
-    assert run(wf, "--out", out, "--set", f"data={proj}") == 0
+    assert run(wf, "--output", out, "--set", f"data={proj}") == 0
     (data / "proj.json").unlink()
-    assert run(wf, "--out", out, "--set", f"data={proj}") == 0
+    assert run(wf, "--output", out, "--set", f"data={proj}") == 0
     assert provenance(out)["steps"][0]["reason"] == "input removed: " + str(data / "proj.json")
 
 
@@ -189,12 +189,12 @@ def test_an_edited_sidecar_a_step_wrote_beside_its_output_runs_it_again(tmp_path
     """,
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out) == 0
+    assert run(wf, "--output", out) == 0
     assert (out / "sim" / "p.json").exists(), "the undeclared sidecar is moved into place too"
-    assert run(wf, "--out", out) == 0
+    assert run(wf, "--output", out) == 0
     assert statuses(out) == {"make": "skipped", "use": "skipped"}
     (out / "sim" / "p.json").write_text('{"sidecar": 2}\n')
-    assert run(wf, "--out", out) == 0
+    assert run(wf, "--output", out) == 0
     steps = {s["id"]: s for s in provenance(out)["steps"]}
     assert steps["make"]["status"] == "done" and "sim/p.json" in steps["make"]["reason"]
 
@@ -217,7 +217,7 @@ def test_a_segfault_fails_only_its_step_and_is_retried_alone(tmp_path):
         variables={"marker": ""},
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out, "--jobs", "2", "--set", f"marker={tmp_path / 'm'}") == 0
+    assert run(wf, "--output", out, "--jobs", "2", "--set", f"marker={tmp_path / 'm'}") == 0
     steps = {s["id"]: s for s in provenance(out)["steps"]}
     assert steps["crash"]["attempts"] == 2, "the crashed step is retried"
     assert steps["slow"]["attempts"] == 1, "a step running beside the crash keeps its attempt"
@@ -235,7 +235,7 @@ def test_a_worker_that_always_dies_says_how(tmp_path):
     """,
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out) == 1
+    assert run(wf, "--output", out) == 1
     step = provenance(out)["steps"][0]
     assert step["status"] == "failed" and step["attempts"] == 2
     assert "exited with status 17" in step["message"]
@@ -255,7 +255,7 @@ def test_a_step_over_its_timeout_fails_alone(tmp_path):
     )
     out = tmp_path / "out"
     t0 = time.monotonic()
-    assert run(wf, "--out", out, "--jobs", "2") == 1
+    assert run(wf, "--output", out, "--jobs", "2") == 1
     assert time.monotonic() - t0 < 20
     steps = {s["id"]: s for s in provenance(out)["steps"]}
     assert steps["hang"]["status"] == "failed" and "timed out after 0.5 s" in steps["hang"]["message"]
@@ -277,7 +277,7 @@ def test_step_timeout_on_the_command_line(tmp_path):
     """,
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out, "--step-timeout", "1s", "--jobs", "2") == 1
+    assert run(wf, "--output", out, "--step-timeout", "1s", "--jobs", "2") == 1
     assert statuses(out) == {"hang": "failed", "own": "done"}, "a step's own timeout wins"
 
 
@@ -290,9 +290,9 @@ def test_bad_time_limits_are_clean_errors(capsys, tmp_path, bad):
          outputs: {{out: a.txt}}}}
     """,
     )
-    assert run(wf, "--out", tmp_path / "out") == 1
+    assert run(wf, "--output", tmp_path / "out") == 1
     assert "timeout" in _error_line(capsys)
-    assert run(wf, "--out", tmp_path / "out", "--step-timeout", bad) == 2
+    assert run(wf, "--output", tmp_path / "out", "--step-timeout", bad) == 2
     assert "--step-timeout" in _error_line(capsys)
 
 
@@ -327,7 +327,7 @@ def _popen_run(workflow: Path, *args: object) -> subprocess.Popen:
 def _start_run(tmp_path: Path) -> tuple[subprocess.Popen, Path, Path, Path]:
     wf = write_workflow(tmp_path, SLOW)
     out, pidfile, late = tmp_path / "out", tmp_path / "worker.pid", tmp_path / "late.txt"
-    proc = _popen_run(wf, "--out", out, "-q", "--set", f"pidfile={pidfile}", "--set", f"late={late}")
+    proc = _popen_run(wf, "--output", out, "-q", "--set", f"pidfile={pidfile}", "--set", f"late={late}")
     assert _wait_for(lambda: pidfile.exists() and pidfile.read_text().strip()), "the slow step started"
     return proc, out, pidfile, late
 
@@ -385,12 +385,12 @@ def test_a_failed_attempt_keeps_the_previous_good_outputs(tmp_path):
         variables={"text": "v1", "fail": False},
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out) == 0
-    assert run(wf, "--out", out, "--set", "text=v2", "--set", "fail=true") == 1
+    assert run(wf, "--output", out) == 0
+    assert run(wf, "--output", out, "--set", "text=v2", "--set", "fail=true") == 1
     assert statuses(out) == {"make": "failed", "use": "blocked"}
     assert (out / "a.txt").read_text() == "v1\n", "the good output of the last attempt stays"
     assert (out / "sub" / "b.txt").read_text() == "v1\n"
-    assert run(wf, "--out", out) == 0  # the failure is remembered: it runs again
+    assert run(wf, "--output", out) == 0  # the failure is remembered: it runs again
     assert statuses(out)["make"] == "done"
 
 
@@ -408,8 +408,8 @@ def test_clean_up_never_touches_files_the_step_did_not_write(tmp_path):
     keep = [out / ".a.b.123.tmp.b", out / ".a.xyz.tmp", out / "notes.txt"]
     for k in keep:
         k.write_text("not the runner's\n")
-    assert run(wf, "--out", out) == 0
-    assert run(wf, "--out", out, "--force") == 0
+    assert run(wf, "--output", out) == 0
+    assert run(wf, "--output", out, "--force") == 0
     for k in keep:
         assert k.read_text() == "not the runner's\n", k
 
@@ -428,21 +428,21 @@ def test_a_folder_the_workflow_did_not_write_is_never_replaced(tmp_path):
     out = tmp_path / "out"
     (out / "ph").mkdir(parents=True)
     (out / "ph" / "clinical.dcm").write_bytes(b"precious")
-    assert run(wf, "--out", out) == 1
+    assert run(wf, "--output", out) == 1
     assert "did not write" in provenance(out)["steps"][0]["message"]
     assert (out / "ph" / "clinical.dcm").read_bytes() == b"precious"
     (out / "ph" / "clinical.dcm").unlink()
-    assert run(wf, "--out", out) == 0, "an empty folder may be filled"
+    assert run(wf, "--output", out) == 0, "an empty folder may be filled"
     assert (out / "ph" / "activity.nii.gz").exists()
-    assert run(wf, "--out", out, "--force") == 0, "its own earlier output is replaced"
+    assert run(wf, "--output", out, "--force") == 0, "its own earlier output is replaced"
 
 
-# -- 5. a workflow writes only inside --out -------------------------------------------------
+# -- 5. a workflow writes only inside --output -------------------------------------------------
 
 
 def _plan_error(capsys, tmp_path, steps: str) -> str:
     wf = write_steps(tmp_path, steps)
-    assert run(wf, "--out", tmp_path / "out", "--dry-run") == 1
+    assert run(wf, "--output", tmp_path / "out", "--dry-run") == 1
     return _error_line(capsys)
 
 
@@ -484,7 +484,7 @@ def test_raw_args_with_declared_outputs_are_staged_in_every_spelling(tmp_path):
     """,
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out) == 0
+    assert run(wf, "--output", out) == 0
     assert json.loads((out / "m.json").read_text())["schema"] == "gcomreg-motion/1"
     assert (out / "t.tfm").read_text().startswith("#Insight Transform File")
 
@@ -501,7 +501,7 @@ def test_an_output_through_a_symbolic_link_out_of_the_folder_is_refused(capsys, 
       - {id: a, python: workflow_helpers:write_text, params: {text: x}, outputs: {out: link/a.txt}}
     """,
     )
-    assert run(wf, "--out", out) == 1
+    assert run(wf, "--output", out) == 1
     assert "symbolic link" in _error_line(capsys)
     assert not list(outside.iterdir())
 
@@ -520,7 +520,7 @@ def test_every_file_parameter_of_every_command_is_classified():
         "compare images:csv_path",
         "compare motion:json_path",
         "compare polar:segments_csv",
-        "simulate phantom:outdir",
+        "simulate phantom:output",
         "simulate acquisition:schedule_out",
         "convert:output",
     ):
@@ -558,10 +558,10 @@ def test_dry_run_and_planning_import_nothing(tmp_path, capsys):
       - {id: a, python: side_effect_mod_h11:step, outputs: {out: a.txt}}
     """,
     )
-    assert run(wf, "--out", tmp_path / "out", "--dry-run") == 0
+    assert run(wf, "--output", tmp_path / "out", "--dry-run") == 0
     assert "side_effect_mod_h11" not in sys.modules
     assert not (tmp_path / "imported.txt").exists(), "--dry-run ran the workflow's code"
-    assert run(wf, "--out", tmp_path / "out") == 0  # the worker imports it, the runner does not
+    assert run(wf, "--output", tmp_path / "out") == 0  # the worker imports it, the runner does not
     assert "side_effect_mod_h11" not in sys.modules
     assert (tmp_path / "out" / "a.txt").read_text() == "ran\n"
     (tmp_path / "imported.txt").unlink()
@@ -574,7 +574,7 @@ def test_dry_run_and_planning_import_nothing(tmp_path, capsys):
     """,
         name="bad.yaml",
     )
-    assert run(bad, "--out", tmp_path / "out2", "--dry-run") == 1
+    assert run(bad, "--output", tmp_path / "out2", "--dry-run") == 1
     assert "has no function 'nope'" in _error_line(capsys)
     assert not (tmp_path / "imported.txt").exists()
 
@@ -628,7 +628,7 @@ def test_hostile_workflow_files_are_clean_errors_quickly(capsys, tmp_path, case)
     wf = tmp_path / "wf.yaml"
     wf.write_text(text, encoding="utf-8", errors="surrogateescape")
     t0 = time.monotonic()
-    assert run(wf, "--out", tmp_path / "out", "--dry-run") == 1
+    assert run(wf, "--output", tmp_path / "out", "--dry-run") == 1
     assert time.monotonic() - t0 < 10
     assert fragment in _error_line(capsys)
 
@@ -672,14 +672,14 @@ def test_subject_folders_that_collide_are_refused_before_anything_runs(capsys, t
     wf = write_workflow(tmp_path / "s1", BATCH)  # the workflow lives where subject s1 would write
     csv_path = tmp_path / "subjects.csv"
     csv_path.write_text("subject,text\ns1,a\ns2,b\n")
-    assert run(wf, "--subjects", csv_path, "--out", tmp_path) == 1
+    assert run(wf, "--subjects", csv_path, "--output", tmp_path) == 1
     assert "holds the workflow file" in _error_line(capsys)
     assert not (tmp_path / "s2").exists(), "nothing ran"
     out = tmp_path / "cohort"
     out.mkdir()
     (out / "s2").write_text("a file where the subject's folder would be\n")
     wf2 = write_workflow(tmp_path, BATCH, name="wf2.yaml")
-    assert run(wf2, "--subjects", csv_path, "--out", out) == 1
+    assert run(wf2, "--subjects", csv_path, "--output", out) == 1
     assert "exists and is not a folder" in _error_line(capsys)
     assert not (out / "s1").exists()
 
@@ -698,7 +698,7 @@ def test_a_subject_reading_another_subjects_output_is_refused(capsys, tmp_path):
     (tmp_path / "in.txt").write_text("input\n")
     csv_path = tmp_path / "subjects.csv"
     csv_path.write_text(f"subject,src\ns1,{tmp_path / 'in.txt'}\ns2,{out / 's1' / 'a.txt'}\n")
-    assert run(wf, "--subjects", csv_path, "--out", out) == 1
+    assert run(wf, "--subjects", csv_path, "--output", out) == 1
     assert "which subject s1's run would write" in _error_line(capsys)
 
 
@@ -716,7 +716,7 @@ def test_sigterm_during_a_batch_still_writes_the_summary(tmp_path):
     csv_path = tmp_path / "subjects.csv"
     csv_path.write_text(f"subject,pidfile\ns1,{pidfile}\ns2,{pidfile}\n")
     out = tmp_path / "out"
-    proc = _popen_run(wf, "--subjects", csv_path, "--out", out, "-q")
+    proc = _popen_run(wf, "--subjects", csv_path, "--output", out, "-q")
     assert _wait_for(lambda: pidfile.exists() and pidfile.read_text().strip())
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=20)
@@ -761,14 +761,14 @@ def test_an_edited_projection_sidecar_reconstructs_again_with_the_new_geometry(t
     """,
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out) == 0
-    assert run(wf, "--out", out) == 0 and statuses(out) == {"recon": "skipped"}
+    assert run(wf, "--output", out) == 0
+    assert run(wf, "--output", out) == 0 and statuses(out) == {"recon": "skipped"}
     first = (out / "img.nii.gz").read_bytes()
     sidecar = data / "p.json"
     side = json.loads(sidecar.read_text())
     side["geometry"]["radius_mm"] = [r + 100.0 for r in side["geometry"]["radius_mm"]]
     sidecar.write_text(json.dumps(side, indent=2) + "\n")
-    assert run(wf, "--out", out) == 0
+    assert run(wf, "--output", out) == 0
     step = provenance(out)["steps"][0]
     assert step["status"] == "done" and step["reason"] == f"input changed: {sidecar}"
     assert (out / "img.nii.gz").read_bytes() != first, "the new geometry gives a new image"
@@ -784,7 +784,7 @@ def test_what_a_crashed_attempt_wrote_is_not_moved_into_place(tmp_path):
         variables={"marker": ""},
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out, "--set", f"marker={tmp_path / 'm'}") == 0
+    assert run(wf, "--output", out, "--set", f"marker={tmp_path / 'm'}") == 0
     assert provenance(out)["steps"][0]["attempts"] == 2
     assert (out / "a.txt").read_text() == "second attempt\n"
     assert not (out / "stray.txt").exists()
@@ -802,8 +802,8 @@ def test_a_dicom_folder_a_step_wrote_can_be_replaced_by_gcomreg_later(tmp_path):
     """,
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out) == 0
+    assert run(wf, "--output", out) == 0
     marker = json.loads((out / "ct" / ".gcomreg-output.json").read_text())
     assert marker["path"] == str(out / "ct")
-    assert run(wf, "--out", out) == 0 and statuses(out) == {"dcm": "skipped"}
+    assert run(wf, "--output", out) == 0 and statuses(out) == {"dcm": "skipped"}
     assert main(["convert", str(ref), str(out / "ct"), "--format", "dicom", "-q"]) == 0

@@ -207,7 +207,7 @@ def test_dew_reconstruction_reads_simind_windows_and_density_map(tmp_path, capsy
             str(tmp_path / "acq.h00"),
             "--mu",
             str(tmp_path / "mu.hct"),
-            "--scatter",
+            "--scatter-correction",
             "dew",
             "--iterations",
             "1",
@@ -437,7 +437,7 @@ def test_simulate_acquisition_writes_h00_and_hs(tmp_path, capsys, monkeypatch):
     from gcomreg import simulate as core_simulate
 
     monkeypatch.setattr(core_simulate, "spect_projector_factory", lambda geometry: sum_projector_factory(geometry))
-    small = ["--size", "16", "--supersample", "1", "--seed", "1"]
+    small = ["--size", "16", "--voxel-subsamples", "1", "--seed", "1"]
     assert main(["simulate", "acquisition", "mcat", "-o", str(tmp_path / "ref.nii.gz"), *small, "-q"]) == 0
     for name in ("acq.h00", "acq.hs"):
         code = main(["simulate", "acquisition", "mcat", "-o", str(tmp_path / name), *small, "-q"])

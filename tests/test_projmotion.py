@@ -204,11 +204,11 @@ def test_cli_simulate_step_and_round_trip_into_recon_mc(tmp_path, capsys):
         "mcat",
         "--states",
         tmp_path / "states.json",
-        "--schedule",
+        "--schedule-kind",
         "step",
         "--size",
         "16",
-        "--supersample",
+        "--voxel-subsamples",
         "1",
         "--views",
         "24",
@@ -225,7 +225,7 @@ def test_cli_simulate_step_and_round_trip_into_recon_mc(tmp_path, capsys):
     sched = read_schedule(tmp_path / "step_schedule.json")
     assert view_states(sched).tolist() == [0] * 10 + [1] * 14
     code, _, err = run(
-        ["simulate", "phantom", "mcat", "--size", "16", "--supersample", "1", "-o", tmp_path / "ph", "-q"], capsys
+        ["simulate", "phantom", "mcat", "--size", "16", "--voxel-subsamples", "1", "-o", tmp_path / "ph", "-q"], capsys
     )
     assert code == 0, err
     mu = tmp_path / "ph" / "mu.nii.gz"
@@ -254,7 +254,7 @@ def test_cli_simulate_step_and_round_trip_into_recon_mc(tmp_path, capsys):
     assert ms.frames[0].motion.allclose(RigidMotion.identity())
     info = json.loads(out.read_text())["estimate_projections"]
     assert info["segments"] == "given" and info["step_at_views"] == [10]
-    mc_args = ["--motion", tmp_path / "step_schedule.json", "--states-from", out, "--mu", mu, "--iterations", "1"]
+    mc_args = ["--schedule", tmp_path / "step_schedule.json", "--states-from", out, "--mu", mu, "--iterations", "1"]
     code, _, err = run(["recon-mc", proj, *mc_args, "-o", tmp_path / "mc.nii.gz", "-q"], capsys)
     assert code == 0, err
     written = read_schedule(tmp_path / "seg.json")

@@ -98,7 +98,7 @@ def run(args, capsys):
 
 def test_cli_project_and_acquisition_with_oversampling(tmp_path, capsys):
     code, _, err = run(
-        ["simulate", "phantom", "mcat", "-o", tmp_path / "ph", "--size", "16", "--supersample", "1", "-q"],
+        ["simulate", "phantom", "mcat", "-o", tmp_path / "ph", "--size", "16", "--voxel-subsamples", "1", "-q"],
         capsys,
     )
     assert code == 0, err
@@ -120,7 +120,7 @@ def test_cli_project_and_acquisition_with_oversampling(tmp_path, capsys):
                 "--views",
                 "6",
                 "--noise-free",
-                "--oversample",
+                "--grid-oversample",
                 k,
                 "-o",
                 out,
@@ -136,17 +136,28 @@ def test_cli_project_and_acquisition_with_oversampling(tmp_path, capsys):
     assert meta["expected_primary_counts_heart"] == pytest.approx(1e5)
     assert outs[2].photopeak.shape == outs[1].photopeak.shape == (6, 16, 16)
     assert rel_l2(outs[2].photopeak, outs[1].photopeak) < 0.08
-    acq = ["mcat", "--size", "16", "--supersample", "1", "--views", "6", "--oversample", "2", "--seed", "3"]
+    acq = ["mcat", "--size", "16", "--voxel-subsamples", "1", "--views", "6", "--grid-oversample", "2", "--seed", "3"]
     code, _, err = run(["simulate", "acquisition", *acq, "-o", tmp_path / "m.nii.gz", "-q"], capsys)
     assert code == 0, err
     m = read_projections(tmp_path / "m.nii.gz")
     assert m.metadata["projector"] == "gcomreg.raytrace.RayProjector"
     assert m.metadata["oversample"] == 2 and m.geometry.n_views == 6
     code, _, err = run(
-        ["simulate", "acquisition", "mcat", "--size", "16", "--oversample", "5", "-o", tmp_path / "x.nii.gz", "-q"],
+        [
+            "simulate",
+            "acquisition",
+            "mcat",
+            "--size",
+            "16",
+            "--grid-oversample",
+            "5",
+            "-o",
+            tmp_path / "x.nii.gz",
+            "-q",
+        ],
         capsys,
     )
-    assert code == 2 and "--oversample" in err
+    assert code == 2 and "--grid-oversample" in err
     assert not (tmp_path / "x.nii.gz").exists()
 
 
@@ -171,7 +182,7 @@ def test_a_workflow_step_turns_oversampling_on_with_the_oversample_arg():
         args={"name": "mcat", "oversample": 2, "noise-free": True},
     )
     assert not ok.problems
-    i = ok.argv.index("--oversample")
+    i = ok.argv.index("--grid-oversample")
     assert ok.argv[i + 1] == "2"
     bad = catalog.build_argv(
         "simulate project",

@@ -34,7 +34,7 @@ METHODS = ("gcom", "pa", "gcom+refine")
 @pytest.fixture(scope="module")
 def study(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("anthropomorphic")
-    assert main(["run", str(WORKFLOW), "--out", str(out), "--set", "profile=tiny", "--jobs", "2", "-q"]) == 0
+    assert main(["run", str(WORKFLOW), "--output", str(out), "--set", "profile=tiny", "--jobs", "2", "-q"]) == 0
     return out
 
 

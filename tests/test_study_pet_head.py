@@ -20,7 +20,7 @@ WORKFLOW = Path(__file__).resolve().parent.parent / "workflows" / "pet_head_moti
     "profile", ["tiny", pytest.param("quick", marks=pytest.mark.slow), pytest.param("full", marks=pytest.mark.slow)]
 )
 def test_every_profile_validates(profile, tmp_path, capsys):
-    assert main(["run", str(WORKFLOW), "--set", f"profile={profile}", "--out", str(tmp_path), "--dry-run"]) == 0
+    assert main(["run", str(WORKFLOW), "--set", f"profile={profile}", "--output", str(tmp_path), "--dry-run"]) == 0
     out = capsys.readouterr().out
     assert "simulate pet-brain" in out or "simulate" in out
 
@@ -29,7 +29,7 @@ def test_every_profile_validates(profile, tmp_path, capsys):
 def test_tiny_profile_runs_with_replicates_peers_and_goals(tmp_path, capsys):
     out = tmp_path / "run"
     code = main(
-        ["run", str(WORKFLOW), "--set", "profile=tiny", "--set", "replicates=1", "--out", str(out), "--jobs", "2"]
+        ["run", str(WORKFLOW), "--set", "profile=tiny", "--set", "replicates=1", "--output", str(out), "--jobs", "2"]
     )
     _, err = capsys.readouterr()
     assert code == 0, err

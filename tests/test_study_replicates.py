@@ -73,7 +73,9 @@ def test_a_matrix_count_expands_to_replicates_0_to_n_minus_1(tmp_path):
 @pytest.fixture(scope="module")
 def phantom(tmp_path_factory) -> Path:
     d = tmp_path_factory.mktemp("noise")
-    assert main(["simulate", "phantom", "mcat", "--size", "16", "--supersample", "1", "-o", str(d / "ph"), "-q"]) == 0
+    assert (
+        main(["simulate", "phantom", "mcat", "--size", "16", "--voxel-subsamples", "1", "-o", str(d / "ph"), "-q"]) == 0
+    )
     return d
 
 
@@ -88,9 +90,9 @@ def _noise(nf: Path, out: Path, *extra: str) -> int:
 
 def test_noise_on_shared_projections_is_the_direct_simulation(phantom):
     d = phantom
-    nf = _project(d, "nf", "--counts-heart", "1M", "--noise-free", "--scatter", "--upper-window")
+    nf = _project(d, "nf", "--counts-heart", "1M", "--noise-free", "--scatter-model", "--upper-window")
     direct = read_projections(
-        _project(d, "direct", "--counts-heart", "0.1M", "--seed", "2006-r1", "--scatter", "--upper-window")
+        _project(d, "direct", "--counts-heart", "0.1M", "--seed", "2006-r1", "--scatter-model", "--upper-window")
     )
     assert _noise(nf, d / "noisy.nii.gz", "--counts-heart", "0.1M", "--seed", "2006-r1", "-q") == 0
     noisy = read_projections(d / "noisy.nii.gz")
@@ -136,7 +138,7 @@ def test_tracker_redraws_the_measurement_error_per_seed(tmp_path):
                 "anthropomorphic",
                 "--size",
                 "16",
-                "--supersample",
+                "--voxel-subsamples",
                 "1",
                 "--views",
                 "4",

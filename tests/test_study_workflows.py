@@ -36,7 +36,7 @@ MEASURE_KEYS = {
 
 
 def run_study(name: str, out: Path, capsys) -> dict:
-    code = main(["run", str(WORKFLOWS / f"{name}.yaml"), "--out", str(out), "--set", "profile=tiny", "--jobs", "2"])
+    code = main(["run", str(WORKFLOWS / f"{name}.yaml"), "--output", str(out), "--set", "profile=tiny", "--jobs", "2"])
     _, err = capsys.readouterr()
     assert code == 0, err
     assert (out / "report.md").stat().st_size > 500
@@ -252,7 +252,7 @@ def test_mcat_noise_study(tmp_path, capsys):
     prov = json.loads((out / "provenance.json").read_text())
     assert sum(1 for s in prov["steps"] if s.get("command") == "simulate acquisition") == 3
     # The default forward model is independent of the reconstruction's: the analytic phantom
-    # evaluated on the 2x finer grid and projected by the ray-driven projector (--oversample 2).
+    # evaluated on the 2x finer grid and projected by the ray-driven projector (--grid-oversample 2).
     for nf in ("proj/nf/config1.nii.gz", "proj/nf/config2.nii.gz", "mixed/nf.nii.gz"):
         meta = read_projections(out / nf).metadata
         assert meta["projector"] == "gcomreg.raytrace.RayProjector" and meta["oversample"] == 2
@@ -261,7 +261,9 @@ def test_mcat_noise_study(tmp_path, capsys):
     for fig in ("fig1_sums.png", "fig2_mc.png", "fig_cardiac.png"):
         assert (out / fig).stat().st_size > 5000
     # A second run is a no-op.
-    code = main(["run", str(WORKFLOWS / "mcat_noise.yaml"), "--out", str(out), "--set", "profile=tiny", "--jobs", "2"])
+    code = main(
+        ["run", str(WORKFLOWS / "mcat_noise.yaml"), "--output", str(out), "--set", "profile=tiny", "--jobs", "2"]
+    )
     text, _ = capsys.readouterr()
     assert code == 0 and "0 done" in text and "skipped" in text
 

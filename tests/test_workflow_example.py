@@ -24,7 +24,7 @@ def test_the_batch_example_estimates_and_scores_every_subject(tmp_path):
         capture_output=True,
     )
     out = tmp_path / "out"
-    args = (folder / "workflow.yaml", "--subjects", folder / "subjects.csv", "--out", out)
+    args = (folder / "workflow.yaml", "--subjects", folder / "subjects.csv", "--output", out)
     assert run(*args, "--jobs", "2") == 0
     with (out / "summary.csv").open(newline="") as f:
         rows = list(csv.DictReader(f))

@@ -54,13 +54,13 @@ def chain(tmp_path):
 
 def test_steps_run_in_dependency_order_and_a_second_run_is_a_no_op(chain):
     wf, out, log = chain
-    assert run(wf, "--out", out, "--set", f"log={log}") == 0
+    assert run(wf, "--output", out, "--set", f"log={log}") == 0
     assert (out / "c.txt").read_text() == "hello\nextra\n!"
     prov = provenance(out)
     times = {s["id"]: (s["started"], s["ended"]) for s in prov["steps"]}
     assert times["a"][1] <= times["b"][0] and times["b"][1] <= times["c"][0]
     assert sorted(calls(log)) == ["a", "b", "c", "side"]
-    assert run(wf, "--out", out, "--set", f"log={log}") == 0
+    assert run(wf, "--output", out, "--set", f"log={log}") == 0
     assert set(statuses(out).values()) == {"skipped"}
     assert len(calls(log)) == 4, "nothing may run the second time"
 
@@ -68,12 +68,12 @@ def test_steps_run_in_dependency_order_and_a_second_run_is_a_no_op(chain):
 @pytest.mark.slow
 def test_changing_an_input_reruns_only_its_dependents(chain):
     wf, out, log = chain
-    assert run(wf, "--out", out, "--set", f"log={log}") == 0
+    assert run(wf, "--output", out, "--set", f"log={log}") == 0
     os.utime(wf.parent / "extra.txt")  # a new mtime, the same bytes: nothing changes
-    assert run(wf, "--out", out, "--set", f"log={log}") == 0
+    assert run(wf, "--output", out, "--set", f"log={log}") == 0
     assert set(statuses(out).values()) == {"skipped"}
     (wf.parent / "extra.txt").write_text("changed\n")
-    assert run(wf, "--out", out, "--set", f"log={log}") == 0
+    assert run(wf, "--output", out, "--set", f"log={log}") == 0
     assert statuses(out) == {"a": "skipped", "b": "done", "c": "done", "side": "skipped"}
     reasons = {s["id"]: s["reason"] for s in provenance(out)["steps"]}
     assert reasons["b"] == f"input changed: {wf.parent / 'extra.txt'}"
@@ -83,8 +83,8 @@ def test_changing_an_input_reruns_only_its_dependents(chain):
 @pytest.mark.slow
 def test_changing_a_parameter_reruns_that_step_and_what_its_output_changes(chain):
     wf, out, _ = chain
-    assert run(wf, "--out", out) == 0
-    assert run(wf, "--out", out, "--set", "suffix=?") == 0
+    assert run(wf, "--output", out) == 0
+    assert run(wf, "--output", out, "--set", "suffix=?") == 0
     assert statuses(out) == {"a": "skipped", "b": "done", "c": "done", "side": "skipped"}
     reasons = {s["id"]: s["reason"] for s in provenance(out)["steps"]}
     assert reasons == {
@@ -93,17 +93,17 @@ def test_changing_a_parameter_reruns_that_step_and_what_its_output_changes(chain
         "c": "input changed: b.txt",
         "side": "up to date",
     }
-    assert run(wf, "--out", out, "--set", "suffix=?", "--force") == 0
+    assert run(wf, "--output", out, "--set", "suffix=?", "--force") == 0
     assert set(statuses(out).values()) == {"done"}
 
 
 @pytest.mark.slow
 def test_a_deleted_or_edited_output_is_made_again(chain):
     wf, out, _ = chain
-    assert run(wf, "--out", out) == 0
+    assert run(wf, "--output", out) == 0
     (out / "a.txt").unlink()
     (out / "side.txt").write_text("tampered\n")
-    assert run(wf, "--out", out) == 0
+    assert run(wf, "--output", out) == 0
     # a's output is rebuilt byte-identical, so b and c stay skipped
     assert statuses(out) == {"a": "done", "b": "skipped", "c": "skipped", "side": "done"}
     assert (out / "side.txt").read_text() == "independent\n"
@@ -122,10 +122,10 @@ def test_editing_a_helper_module_reruns_its_steps(tmp_path):
     """,
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out) == 0 and (out / "a.txt").read_text() == "v1"
-    assert run(wf, "--out", out) == 0 and statuses(out) == {"a": "skipped"}
+    assert run(wf, "--output", out) == 0 and (out / "a.txt").read_text() == "v1"
+    assert run(wf, "--output", out) == 0 and statuses(out) == {"a": "skipped"}
     helper.write_text(helper.read_text() + "# edited\n")
-    assert run(wf, "--out", out) == 0 and statuses(out) == {"a": "done"}
+    assert run(wf, "--output", out) == 0 and statuses(out) == {"a": "done"}
 
 
 FAILING = """
@@ -147,7 +147,7 @@ steps:
 def test_a_failure_blocks_only_its_dependents(capsys, tmp_path):
     wf = write_workflow(tmp_path, FAILING)
     out = tmp_path / "out"
-    assert run(wf, "--out", out) == 1
+    assert run(wf, "--output", out) == 1
     err = capsys.readouterr().err
     assert "Error: 1 step(s) failed and 2 blocked; first: bad: deliberate failure" in err
     assert statuses(out) == {
@@ -163,7 +163,7 @@ def test_a_failure_blocks_only_its_dependents(capsys, tmp_path):
     assert "deliberate failure" in log
     state = json.loads((out / ".gcomreg-run" / "state.json").read_text())
     assert state["steps"]["bad"]["status"] == "failed"
-    assert run(wf, "--out", out) == 1  # a failed step is not marked done: it runs again
+    assert run(wf, "--output", out) == 1  # a failed step is not marked done: it runs again
     assert statuses(out)["bad"] == "failed" and statuses(out)["good"] == "skipped"
 
 
@@ -171,7 +171,7 @@ def test_the_summary_table_lists_every_step(capsys, tmp_path):
     wf = write_workflow(tmp_path, FAILING)
     from gcomreg.cli.main import main
 
-    assert main(["run", str(wf), "--out", str(tmp_path / "out")]) == 1
+    assert main(["run", str(wf), "--output", str(tmp_path / "out")]) == 1
     text = capsys.readouterr().out
     for sid, status in (("bad", "failed"), ("after_bad", "blocked"), ("good", "done")):
         assert any(sid in ln and status in ln for ln in text.splitlines()), text
@@ -198,9 +198,9 @@ def test_an_interrupted_run_resumes_where_it_stopped(tmp_path):
     )
     out, log = tmp_path / "out", tmp_path / "calls.txt"
     sets = ("--set", f"marker={tmp_path / 'marker'}", "--set", f"log={log}")
-    assert run(wf, "--out", out, *sets) == 1
+    assert run(wf, "--output", out, *sets) == 1
     assert statuses(out) == {"first": "done", "flaky": "failed", "last": "blocked"}
-    assert run(wf, "--out", out, *sets) == 0
+    assert run(wf, "--output", out, *sets) == 0
     assert statuses(out) == {"first": "skipped", "flaky": "done", "last": "done"}
     assert calls(log) == ["first", "flaky", "flaky", "last"]
     assert (out / "3.txt").read_text() == "one\nsecond time lucky\n"
@@ -218,12 +218,12 @@ def test_independent_steps_overlap_in_the_process_pool(tmp_path):
     """,
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out, "--jobs", "2") == 0
+    assert run(wf, "--output", out, "--jobs", "2") == 0
     steps = {s["id"]: s for s in provenance(out)["steps"]}
     assert steps["s1"]["worker"] != steps["s2"]["worker"]
     assert steps["s1"]["started"] < steps["s2"]["ended"] and steps["s2"]["started"] < steps["s1"]["ended"]
     out1 = tmp_path / "out1"
-    assert run(wf, "--out", out1, "--jobs", "1") == 0
+    assert run(wf, "--output", out1, "--jobs", "1") == 0
     steps = {s["id"]: s for s in provenance(out1)["steps"]}
     assert steps["s1"]["ended"] <= steps["s2"]["started"], "--jobs 1 runs one step at a time"
 
@@ -241,7 +241,7 @@ def test_a_killed_worker_is_retried_once(tmp_path):
         variables={"marker": ""},
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out, "--set", f"marker={tmp_path / 'marker'}") == 1
+    assert run(wf, "--output", out, "--set", f"marker={tmp_path / 'marker'}") == 1
     steps = {s["id"]: s for s in provenance(out)["steps"]}
     assert steps["once"]["status"] == "done" and steps["once"]["attempts"] == 2
     assert steps["always"]["status"] == "failed"
@@ -269,7 +269,7 @@ def test_estimate_steps_run_the_cli_code_and_recover_the_motion(tmp_path):
         variables={"method": "gcom"},
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out) == 1
+    assert run(wf, "--output", out) == 1
     steps = {s["id"]: s for s in provenance(out)["steps"]}
     assert steps["est"]["status"] == "done" and steps["est"]["exit_code"] == 0
     assert steps["est"]["argv"][:3] == ["gcomreg", "estimate", "--output"]
@@ -282,7 +282,7 @@ def test_estimate_steps_run_the_cli_code_and_recover_the_motion(tmp_path):
     assert err.rotation_error_deg < 0.5 and err.mean_displacement_error_mm < 0.5
     assert (out / "mov.tfm").read_text().startswith("#Insight Transform File")
     assert "Estimated motion" in (out / ".gcomreg-run" / "logs" / "est.log").read_text()
-    assert run(wf, "--out", out, "--set", "method=gcom") == 1
+    assert run(wf, "--output", out, "--set", "method=gcom") == 1
     assert statuses(out) == {"est": "skipped", "bad": "failed"}
 
 
@@ -303,7 +303,7 @@ def test_provenance_records_code_environment_variables_and_steps(tmp_path):
     """,
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out, "--set", "profile=quick", "--set", "seed=12") == 0
+    assert run(wf, "--output", out, "--set", "profile=quick", "--set", "seed=12") == 0
     prov = provenance(out)
     assert prov["schema"] == "gcomreg-provenance/1"
     assert prov["environment"]["gcomreg"]["version"] == __version__
@@ -331,14 +331,14 @@ def test_dry_run_prints_the_plan_and_writes_nothing(capsys, tmp_path):
     (tmp_path / "extra.txt").write_text("extra\n")
     wf = write_workflow(tmp_path, CHAIN)
     out = tmp_path / "out"
-    assert run(wf, "--out", out, "--dry-run") == 0
+    assert run(wf, "--output", out, "--dry-run") == 0
     text = capsys.readouterr().out
     assert not out.exists()
     assert "4 step(s) would run, 0 would be skipped." in text
-    assert run(wf, "--out", out) == 0
+    assert run(wf, "--output", out) == 0
     (tmp_path / "extra.txt").write_text("changed\n")
     capsys.readouterr()
-    assert run(wf, "--out", out, "--dry-run") == 0
+    assert run(wf, "--output", out, "--dry-run") == 0
     text = capsys.readouterr().out
     assert "2 step(s) would run, 2 would be skipped." in text
     assert "after b runs" in text
@@ -355,7 +355,7 @@ def test_python_steps_receive_paths_params_and_the_matrix(tmp_path):
     """,
     )
     out = tmp_path / "out"
-    assert run(wf, "--out", out) == 0
+    assert run(wf, "--output", out) == 0
     ctx = json.loads((out / "d.json").read_text())
     assert ctx["inputs"] == {"parts": [str(out / "w/1.txt"), str(out / "w/2.txt")]}
     assert ctx["input_matrix"] == {"parts": [{"n": 1}, {"n": 2}]}

@@ -10,7 +10,7 @@ HEAD = "schema: gcomreg-workflow/1\n"
 
 def error_of(capsys, tmp_path, text: str, *extra: str) -> str:
     wf = write_workflow(tmp_path, text)
-    status = run(wf, "--out", tmp_path / "out", "--dry-run", *extra)
+    status = run(wf, "--output", tmp_path / "out", "--dry-run", *extra)
     err = capsys.readouterr().err
     assert status != 0, err
     assert not (tmp_path / "out").exists(), "validation must not write anything"

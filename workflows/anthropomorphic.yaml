@@ -42,7 +42,7 @@ vars:
   replicates: 20       # noise replicates (replicate r: Poisson and tracker seeds "${seed}-r<r>-...")
   seed: 2006
   oversample: 2        # forward model of the simulation: the analytic phantom evaluated on a K-times finer grid
-                       # and projected by the ray-driven projector (simulate --oversample K); 1 = the
+                       # and projected by the ray-driven projector (simulate --grid-oversample K); 1 = the
                        # reconstruction's own projector and grid (the "inverse crime"; docs/studies.md)
 
 profiles:
@@ -71,8 +71,8 @@ steps:
       schedule-out: "proj/nf/pos${position}_schedule.json"
       tracker-out: "proj/nf/pos${position}_tracker.json"
     args: {name: anthropomorphic, size: "${size}", position: "${position}", views: "${views}", arc-deg: "${arc}",
-           heads: "${heads}", start-deg: "${start}", counts-heart: "${counts}", noise-free: true, scatter: true,
-           upper-window: true, oversample: "${oversample}", quiet: true}
+           heads: "${heads}", start-deg: "${start}", counts-heart: "${counts}", noise-free: true, scatter-model: true,
+           upper-window: true, grid-oversample: "${oversample}", quiet: true}
 
   - id: exact_motion
     description: the exact motions of positions 2-4 from position 1, as one motion file
@@ -92,8 +92,8 @@ steps:
       schedule-out: mixed/schedule.json
       tracker-out: mixed/nf_tracker.json
     args: {name: anthropomorphic, size: "${size}", views: "${views}", arc-deg: "${arc}", heads: "${heads}",
-           start-deg: "${start}", schedule: periodic, counts-heart: "${counts}", noise-free: true,
-           scatter: true, upper-window: true, oversample: "${oversample}", quiet: true}
+           start-deg: "${start}", schedule-kind: periodic, counts-heart: "${counts}", noise-free: true,
+           scatter-model: true, upper-window: true, grid-oversample: "${oversample}", quiet: true}
 
   # ---- per replicate ----
   - id: project
@@ -110,7 +110,7 @@ steps:
     matrix: {replicate: "${replicates}", position: [1, 2, 3, 4]}
     inputs: {projections: "proj/r${replicate}/pos${position}.nii.gz", mu: "phantom/pos${position}/mu.nii.gz"}
     outputs: {output: "recon/r${replicate}/pos${position}.nii.gz"}
-    args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+    args: {iterations: "${iterations}", subsets: "${subsets}", scatter-correction: tew, quiet: true}
 
   - id: estimate
     description: positions 2-4 against the baseline, one frame each (Table IV)
@@ -192,18 +192,18 @@ steps:
     description: the mixed data, OSEM modelling the tracker's motion (the truth of Fig. 4)
     command: recon-mc
     matrix: {replicate: "${replicates}"}
-    inputs: {projections: "mixed/r${replicate}/mixed.nii.gz", motion: mixed/schedule.json,
+    inputs: {projections: "mixed/r${replicate}/mixed.nii.gz", schedule: mixed/schedule.json,
              states-from: "mixed/r${replicate}/tracker.json", mu: phantom/pos1/mu.nii.gz}
     outputs: {output: "mc/r${replicate}/tracker.nii.gz"}
-    args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+    args: {iterations: "${iterations}", subsets: "${subsets}", scatter-correction: tew, quiet: true}
 
   - id: mc_exact
     description: beyond the paper - modelling the exact motion (the schedule's own states)
     command: recon-mc
     matrix: {replicate: "${replicates}"}
-    inputs: {projections: "mixed/r${replicate}/mixed.nii.gz", motion: mixed/schedule.json, mu: phantom/pos1/mu.nii.gz}
+    inputs: {projections: "mixed/r${replicate}/mixed.nii.gz", schedule: mixed/schedule.json, mu: phantom/pos1/mu.nii.gz}
     outputs: {output: "mc/r${replicate}/exact.nii.gz"}
-    args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+    args: {iterations: "${iterations}", subsets: "${subsets}", scatter-correction: tew, quiet: true}
 
   - id: mc_none
     description: the mixed data reconstructed without motion compensation
@@ -211,16 +211,16 @@ steps:
     matrix: {replicate: "${replicates}"}
     inputs: {projections: "mixed/r${replicate}/mixed.nii.gz", mu: phantom/pos1/mu.nii.gz}
     outputs: {output: "mc/r${replicate}/none.nii.gz"}
-    args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+    args: {iterations: "${iterations}", subsets: "${subsets}", scatter-correction: tew, quiet: true}
 
   - id: mc_est
     description: OSEM modelling the estimated motion (GCOM; GCOM + refinement beyond the paper)
     command: recon-mc
     matrix: {replicate: "${replicates}", motion: [gcom, refine]}
-    inputs: {projections: "mixed/r${replicate}/mixed.nii.gz", motion: mixed/schedule.json,
+    inputs: {projections: "mixed/r${replicate}/mixed.nii.gz", schedule: mixed/schedule.json,
              states-from: "motion/r${replicate}/${motion}.json", mu: phantom/pos1/mu.nii.gz}
     outputs: {output: "mc/r${replicate}/${motion}.nii.gz"}
-    args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+    args: {iterations: "${iterations}", subsets: "${subsets}", scatter-correction: tew, quiet: true}
 
   # ---- the mu dimension (beyond the paper): one mu-map (position 1's, one CT) for every position ----
   - id: recon_refmu
@@ -229,7 +229,7 @@ steps:
     matrix: {replicate: "${replicates}", position: [2, 3, 4]}
     inputs: {projections: "proj/r${replicate}/pos${position}.nii.gz", mu: phantom/pos1/mu.nii.gz}
     outputs: {output: "recon/r${replicate}/pos${position}_refmu.nii.gz"}
-    args: {iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+    args: {iterations: "${iterations}", subsets: "${subsets}", scatter-correction: tew, quiet: true}
 
   - id: estimate_refmu
     command: estimate
@@ -258,7 +258,7 @@ steps:
       moving: ["proj/r${replicate}/pos2.nii.gz", "proj/r${replicate}/pos3.nii.gz", "proj/r${replicate}/pos4.nii.gz"]
       mu: phantom/pos1/mu.nii.gz
     outputs: {output: "motion/r${replicate}/realigned_pa.json"}
-    args: {method: pa, refine: false, iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+    args: {method: pa, refine: false, iterations: "${iterations}", subsets: "${subsets}", scatter-correction: tew, quiet: true}
 
   - id: realign_refine
     description: gcomreg realign with GCOM + refine (GCOM alone diverges in the loop, docs/methods.md)
@@ -269,7 +269,7 @@ steps:
       moving: ["proj/r${replicate}/pos2.nii.gz", "proj/r${replicate}/pos3.nii.gz", "proj/r${replicate}/pos4.nii.gz"]
       mu: phantom/pos1/mu.nii.gz
     outputs: {output: "motion/r${replicate}/realigned_refine.json"}
-    args: {method: gcom, refine: true, iterations: "${iterations}", subsets: "${subsets}", scatter: tew, quiet: true}
+    args: {method: gcom, refine: true, iterations: "${iterations}", subsets: "${subsets}", scatter-correction: tew, quiet: true}
 
   - id: report
     python: gcomreg.studies.anthropomorphic:report

@@ -24,7 +24,7 @@ vars:
   replicates: 20      # noise replicates (replicate r: seeds "${seed}-r<r>-<frame>")
   seed: 2006
   oversample: 2       # forward model of the simulation: the analytic phantom evaluated on a K-times finer grid
-                      # and projected by the ray-driven projector (simulate --oversample K); 1 = the
+                      # and projected by the ray-driven projector (simulate --grid-oversample K); 1 = the
                       # reconstruction's own projector and grid (the "inverse crime"; docs/studies.md)
 
 profiles:
@@ -37,19 +37,19 @@ steps:
     description: end-diastole, the reference
     command: simulate phantom
     outputs: {output: phantom/ed}
-    args: {name: gated, size: "${size}", state: ed, quiet: true}
+    args: {name: gated, size: "${size}", cardiac-phase: ed, quiet: true}
 
   - id: phantom_es
     description: end-systole moved by the paper's exaggerated rigid motion (position 2)
     command: simulate phantom
     outputs: {output: phantom/es}
-    args: {name: gated, size: "${size}", state: es, position: 2, quiet: true}
+    args: {name: gated, size: "${size}", cardiac-phase: es, position: 2, quiet: true}
 
   - id: phantom_es0
     description: end-systole not moved (the non-rigid change alone)
     command: simulate phantom
     outputs: {output: phantom/es0}
-    args: {name: gated, size: "${size}", state: es, quiet: true}
+    args: {name: gated, size: "${size}", cardiac-phase: es, quiet: true}
 
   # Noise-free projections of each frame (once): the analytic phantom evaluated on the simulation grid
   # (K-times finer with oversample K), not the phantom steps' voxels; proj/nf/<frame>.nii.gz
@@ -57,22 +57,22 @@ steps:
     description: noise-free projections of end-diastole (once)
     command: simulate acquisition
     outputs: {output: proj/nf/ed.nii.gz, schedule-out: proj/nf/ed_schedule.json, tracker-out: proj/nf/ed_tracker.json}
-    args: &project_nf {name: gated, size: "${size}", state: ed, position: 1, views: "${views}", arc-deg: "${arc}",
-                       start-deg: "${start}", counts-heart: "${counts}", noise-free: true, oversample: "${oversample}",
+    args: &project_nf {name: gated, size: "${size}", cardiac-phase: ed, position: 1, views: "${views}", arc-deg: "${arc}",
+                       start-deg: "${start}", counts-heart: "${counts}", noise-free: true, grid-oversample: "${oversample}",
                        quiet: true}
 
   - id: project_nf_es
     description: noise-free projections of end-systole moved by the rigid motion (once)
     command: simulate acquisition
     outputs: {output: proj/nf/es.nii.gz, schedule-out: proj/nf/es_schedule.json, tracker-out: proj/nf/es_tracker.json}
-    args: {<<: *project_nf, state: es, position: 2}
+    args: {<<: *project_nf, cardiac-phase: es, position: 2}
 
   - id: project_nf_es0
     description: noise-free projections of end-systole not moved (once)
     command: simulate acquisition
     outputs: {output: proj/nf/es0.nii.gz, schedule-out: proj/nf/es0_schedule.json,
               tracker-out: proj/nf/es0_tracker.json}
-    args: {<<: *project_nf, state: es, position: 1}
+    args: {<<: *project_nf, cardiac-phase: es, position: 1}
 
   - id: project
     description: Poisson noise per replicate on the noise-free projections

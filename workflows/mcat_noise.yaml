@@ -32,7 +32,7 @@ vars:
   axial_fov_mm: 150    # the cut case's axial field of view (mm; the grid is 400 mm): the body continues beyond it
   seed: 2006
   oversample: 2        # forward model of the simulation: the analytic phantom evaluated on a K-times finer grid
-                       # and projected by the ray-driven projector (simulate --oversample K); 1 = the
+                       # and projected by the ray-driven projector (simulate --grid-oversample K); 1 = the
                        # reconstruction's own projector and grid (the "inverse crime"; docs/studies.md)
 
 profiles:
@@ -61,7 +61,7 @@ steps:
       schedule-out: "proj/nf/config${config}_schedule.json"
       tracker-out: "proj/nf/config${config}_tracker.json"
     args: {name: mcat, size: "${size}", position: "${config}", views: "${views}", arc-deg: "${arc}",
-           start-deg: "${start}", counts-heart: 1M, noise-free: true, oversample: "${oversample}", quiet: true}
+           start-deg: "${start}", counts-heart: 1M, noise-free: true, grid-oversample: "${oversample}", quiet: true}
 
   - id: mixed_nf
     description: the motion-present acquisition, back and forth between the configurations at every view (noise-free)
@@ -70,8 +70,8 @@ steps:
       output: mixed/nf.nii.gz
       schedule-out: mixed/nf_schedule.json
       tracker-out: mixed/nf_tracker.json
-    args: {name: mcat, size: "${size}", views: "${views}", arc-deg: "${arc}", start-deg: "${start}", schedule: alternating,
-           counts-heart: 1M, noise-free: true, oversample: "${oversample}", quiet: true}
+    args: {name: mcat, size: "${size}", views: "${views}", arc-deg: "${arc}", start-deg: "${start}", schedule-kind: alternating,
+           counts-heart: 1M, noise-free: true, grid-oversample: "${oversample}", quiet: true}
 
   - id: recon_nf
     description: OSEM with attenuation (the configuration's own mu-map) and resolution recovery
@@ -121,14 +121,14 @@ steps:
 
   - id: mc_true_nf
     command: recon-mc
-    inputs: {projections: mixed/nf.nii.gz, motion: mixed/nf_schedule.json, mu: phantom/config1/mu.nii.gz}
+    inputs: {projections: mixed/nf.nii.gz, schedule: mixed/nf_schedule.json, mu: phantom/config1/mu.nii.gz}
     outputs: {output: mc/nf/true.nii.gz}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
 
   - id: mc_est_nf
     command: recon-mc
     matrix: {motion: [gcom, refine]}
-    inputs: {projections: mixed/nf.nii.gz, motion: mixed/nf_schedule.json, states-from: "motion/nf/${motion}.json",
+    inputs: {projections: mixed/nf.nii.gz, schedule: mixed/nf_schedule.json, states-from: "motion/nf/${motion}.json",
              mu: phantom/config1/mu.nii.gz}
     outputs: {output: "mc/nf/${motion}.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
@@ -210,7 +210,7 @@ steps:
     description: OSEM modelling the true motion at every view (the truth of Table III)
     command: recon-mc
     matrix: {replicate: "${replicates}", noise: "${noisy}"}
-    inputs: {projections: "mixed/r${replicate}/${noise}.nii.gz", motion: mixed/nf_schedule.json,
+    inputs: {projections: "mixed/r${replicate}/${noise}.nii.gz", schedule: mixed/nf_schedule.json,
              mu: phantom/config1/mu.nii.gz}
     outputs: {output: "mc/r${replicate}/${noise}/true.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
@@ -219,7 +219,7 @@ steps:
     description: OSEM modelling the estimated motion (GCOM, and GCOM + refinement)
     command: recon-mc
     matrix: {replicate: "${replicates}", noise: "${noisy}", motion: [gcom, refine]}
-    inputs: {projections: "mixed/r${replicate}/${noise}.nii.gz", motion: mixed/nf_schedule.json,
+    inputs: {projections: "mixed/r${replicate}/${noise}.nii.gz", schedule: mixed/nf_schedule.json,
              states-from: "motion/r${replicate}/${noise}/${motion}.json", mu: phantom/config1/mu.nii.gz}
     outputs: {output: "mc/r${replicate}/${noise}/${motion}.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
@@ -287,7 +287,7 @@ steps:
       schedule-out: "proj/nf_cut/config${config}_schedule.json"
       tracker-out: "proj/nf_cut/config${config}_tracker.json"
     args: {name: mcat, size: "${size}", position: "${config}", views: "${views}", arc-deg: "${arc}",
-           start-deg: "${start}", counts-heart: 1M, noise-free: true, oversample: "${oversample}",
+           start-deg: "${start}", counts-heart: 1M, noise-free: true, grid-oversample: "${oversample}",
            axial-fov-mm: "${axial_fov_mm}", quiet: true}
 
   - id: project_cut

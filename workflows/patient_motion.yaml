@@ -82,7 +82,7 @@ steps:
   - id: mc_true
     command: recon-mc
     matrix: {replicate: "${replicates}", case: [one, two]}
-    inputs: {projections: "acq/${case}_r${replicate}.nii.gz", motion: "acq/${case}_r${replicate}_schedule.json",
+    inputs: {projections: "acq/${case}_r${replicate}.nii.gz", schedule: "acq/${case}_r${replicate}_schedule.json",
              mu: phantom/mu.nii.gz}
     outputs: {output: "mc/${case}_r${replicate}_true.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
@@ -90,7 +90,7 @@ steps:
   - id: mc_given
     command: recon-mc
     matrix: {replicate: "${replicates}", case: [one, two]}
-    inputs: {projections: "acq/${case}_r${replicate}.nii.gz", motion: "acq/${case}_r${replicate}_schedule.json",
+    inputs: {projections: "acq/${case}_r${replicate}.nii.gz", schedule: "acq/${case}_r${replicate}_schedule.json",
              states-from: "motion/${case}_r${replicate}_given.json", mu: phantom/mu.nii.gz}
     outputs: {output: "mc/${case}_r${replicate}_given.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
@@ -99,7 +99,7 @@ steps:
     command: recon-mc
     matrix: {replicate: "${replicates}", case: [one, two]}
     inputs: {projections: "acq/${case}_r${replicate}.nii.gz",
-             motion: "motion/${case}_r${replicate}_detect_schedule.json", mu: phantom/mu.nii.gz}
+             schedule: "motion/${case}_r${replicate}_detect_schedule.json", mu: phantom/mu.nii.gz}
     outputs: {output: "mc/${case}_r${replicate}_detect.nii.gz"}
     args: {iterations: "${iterations}", subsets: "${subsets}", quiet: true}
 

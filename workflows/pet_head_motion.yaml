@@ -45,7 +45,7 @@ steps:
     matrix: {replicate: "${replicates}", dose: "${doses}", method: [gcom, pa]}
     inputs: {reference: "sim/r${replicate}/${dose}/pet.nii.gz"}
     outputs: {output: "motion/r${replicate}/${dose}/${method}.json"}
-    args: {method: "${method}", frame_reference: late-mean, quiet: true}
+    args: {method: "${method}", reference-frame: late-mean, quiet: true}
 
   - id: estimate_refine
     description: gcom + refine; its reference image is the peers' reference
@@ -56,7 +56,7 @@ steps:
       output: "motion/r${replicate}/${dose}/refine.json"
       reference-out: "motion/r${replicate}/${dose}/reference.nii.gz"
       confounds-out: "motion/r${replicate}/${dose}/refine_confounds.tsv"
-    args: {method: gcom, refine: true, frame_reference: late-mean, quiet: true}
+    args: {method: gcom, refine: true, reference-frame: late-mean, quiet: true}
 
   - id: elastix
     description: elastix rigid (Euler, normalised correlation) of every frame to the same reference image

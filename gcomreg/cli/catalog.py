@@ -146,7 +146,7 @@ class ClickCatalog:
                 if opt.startswith("--"):
                     params.setdefault(opt[2:].replace("-", "_"), p)
         problems: list[ArgvProblem] = []
-        given: dict[str, tuple[str, str, Any]] = {}
+        given: dict[str, tuple[str, str, Any, click.Parameter]] = {}
         for section, mapping in (("inputs", inputs), ("outputs", outputs), ("args", args)):
             for key, value in mapping.items():
                 name = key.replace("-", "_")

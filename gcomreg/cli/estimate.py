@@ -89,7 +89,7 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
         "--reference-frame",
         "frame_reference",
         default=None,
-    metavar="INDEX|late-mean|max-uptake",
+        metavar="INDEX|late-mean|max-uptake",
         help="Series (no MOVING): the reference frame, an index (negative from the end), late-mean (the late "
         "frames aligned and averaged) or max-uptake (the reliable frame of highest uptake) [default: 0].",
     ),
@@ -375,7 +375,7 @@ def _estimate_series(
     if start_s is not None:
         times = series.require_times("--start-s")
     if ref == "late-mean":
-        times = series.require_times("--reference late-mean")
+        times = series.require_times("--reference-frame late-mean")
     counts, why = series_counts(series)
     if min_counts is not None and counts is None:
         raise InputError(f"{path}: --min-counts needs each frame's counts, but {why}")

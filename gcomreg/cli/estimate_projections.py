@@ -137,13 +137,13 @@ def estimate_projections(
     forward projection of the reference image, μ-map moved along, best explains the segment's
     counts (Poisson likelihood); the reference image is then reconstructed again modelling the
     motions (recon-mc), for --rounds rounds. The motion file has one frame per state (frame 0
-    the identity), for 'recon-mc --motion SCHEDULE --states-from MOTION.json'.
+    the identity), for 'recon-mc --schedule SCHEDULE --states-from MOTION.json'.
 
     \b
     Examples:
       gcomreg estimate-projections step.nii.gz --mu mu.nii.gz --schedule-out seg.json -o motion.json
       gcomreg estimate-projections step.nii.gz --mu mu.nii.gz --schedule step_schedule.json -o m.json
-      gcomreg recon-mc step.nii.gz --motion seg.json --states-from motion.json --mu mu.nii.gz -o mc.nii.gz
+      gcomreg recon-mc step.nii.gz --schedule seg.json --states-from motion.json --mu mu.nii.gz -o mc.nii.gz
     """
     import numpy as np
 

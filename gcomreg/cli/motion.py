@@ -148,9 +148,7 @@ def compose_cmd(first: Path, second: Path, output: Path) -> None:
 @options.renamed("--itk", options.path_option("--itk-out", "ITK text transform (.tfm)."))
 @options.renamed(
     "--elastix",
-    options.path_option(
-        "--elastix-out", "elastix TransformParameters file for transformix (needs --reference)."
-    ),
+    options.path_option("--elastix-out", "elastix TransformParameters file for transformix (needs --reference)."),
 )
 @options.path_option("--reference", "The reference image (its grid is the output grid of transformix).")
 @click.option("--frame", type=click.IntRange(min=0), default=None, help="Only frame K (from 0).")

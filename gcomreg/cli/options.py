@@ -43,14 +43,19 @@ from gcomreg.io.atomic import output_transaction
 __all__ = [
     "FILE",
     "FOLDER",
-    "Counts",
-    "Seed",
+    "INTERNAL_OPTIONS",
+    "OLD_SPELLINGS_UNTIL",
     "PATH",
+    "SHORT_OPTIONS",
+    "VOCABULARY",
+    "Counts",
     "EstimationOptions",
-    "OldSpelling",
     "ImageOutput",
+    "OldSpelling",
     "OsemOptions",
     "PhantomGrid",
+    "Seed",
+    "Term",
     "all_or_nothing",
     "apply_options",
     "bundle",
@@ -693,7 +698,9 @@ VOCABULARY: dict[str, Term] = {
     "--format": Term("choice", None, "image_format", "Image output format.", ("nifti", "dicom")),
     "--like": Term("path", "PATH", "like", "DICOM whose patient, study and frame of reference the output carries."),
     "--mu": Term("path", "FILE", "mu_path", "μ-map, cm⁻¹ at 140 keV, on the projections' image grid."),
-    "--mu-motion": Term("text", "MOTION.json[#k]", "mu_motion_spec", "Motion (a motion file's frame) that moves the μ-map."),
+    "--mu-motion": Term(
+        "text", "MOTION.json[#k]", "mu_motion_spec", "Motion (a motion file's frame) that moves the μ-map."
+    ),
     "--fov": Term("text", "REF_MASK[,MOV_MASK]", "fov", "Field-of-view masks of the reference and moving images."),
     "--reference": Term("path", "PATH", "reference", "The reference image (its grid, its pose)."),
     "--reference-image": Term("path", "FILE", "reference_image", "An image to estimate against (the reference pose)."),
@@ -731,7 +738,9 @@ VOCABULARY: dict[str, Term] = {
     "--voxel-mm": Term("float", "FLOAT RANGE", "voxel_mm", "Voxel (and bin) size, mm."),
     "--cardiac-phase": Term("choice", None, "cardiac_state", "Cardiac phase of the gated phantom.", ("ed", "es")),
     "--voxel-subsamples": Term("int", "INTEGER RANGE", "supersample", "Sub-samples per axis in each voxel."),
-    "--grid-oversample": Term("int", "INTEGER RANGE", "oversample", "Simulation grid K times finer than the image grid."),
+    "--grid-oversample": Term(
+        "int", "INTEGER RANGE", "oversample", "Simulation grid K times finer than the image grid."
+    ),
     "--axial-fov-mm": Term("float", "FLOAT RANGE", "axial_fov_mm", "Axial field of view, mm."),
     "--transaxial-fov-mm": Term("float", "FLOAT RANGE", "transaxial_fov_mm", "Transaxial field of view, mm."),
     "--position": Term("int", "INTEGER RANGE", "position", "The paper's K-th pose of the phantom."),
@@ -760,20 +769,22 @@ VOCABULARY: dict[str, Term] = {
     ),
     "--step-at-views": Term("text", "K1[,K2...]", "step_at_text", "Time steps at which a step schedule moves."),
     "--period-steps": Term("int", "INTEGER RANGE", "period_steps", "Time steps per state of a periodic schedule."),
-    "--tracker-jitter": Term("float×2", "DEG MM", "tracker_jitter", "Tracker error SD: rotation (deg), translation (mm)."),
+    "--tracker-jitter": Term(
+        "float×2", "DEG MM", "tracker_jitter", "Tracker error SD: rotation (deg), translation (mm)."
+    ),
     # ---- reconstruction
     "--iterations": Term("int", "INTEGER RANGE", "iterations", "OSEM iterations."),
     "--subsets": Term("int", "INTEGER RANGE", "subsets", "OSEM subsets."),
     "--no-ac": Term("flag", None, "no_ac", "No attenuation correction."),
     "--no-resolution-model": Term("flag", None, "no_resolution_model", "No collimator response in the forward model."),
-    "--scatter-correction": Term(
-        "choice", None, "scatter", "Scatter correction from energy windows.", SCATTER_METHODS
-    ),
+    "--scatter-correction": Term("choice", None, "scatter", "Scatter correction from energy windows.", SCATTER_METHODS),
     "--dew-k": Term("float", "FLOAT RANGE", "dew_k", "DEW factor k (scatter = k · lower-window counts)."),
     "--postfilter-fwhm-mm": Term("float", "FLOAT RANGE", "postfilter_mm", "Gaussian post-filter FWHM, mm."),
     "--save-every": Term("int", "INTEGER RANGE", "save_every", "Also save every K-th iteration."),
     "--interp": Term("choice", None, "interp", "Interpolation that moves an image.", ("gaussian", "linear", "cubic")),
-    "--gaussian-sigma-vox": Term("float", "FLOAT RANGE", "gaussian_sigma", "Sigma of the Gaussian interpolation, voxels."),
+    "--gaussian-sigma-vox": Term(
+        "float", "FLOAT RANGE", "gaussian_sigma", "Sigma of the Gaussian interpolation, voxels."
+    ),
     # ---- estimation
     "--method": Term("choice", None, "method", "Motion estimator.", ("gcom", "pa")),
     "--refine": Term("flag", None, "refine", "Refine the estimate by minimising the RMSD."),

@@ -124,7 +124,7 @@ def realign_cmd(
       gcomreg realign proj1.nii.gz proj2.nii.gz --mu mu1.nii.gz -o motion.json
       gcomreg realign proj1.nii.gz proj2.nii.gz --mu mu1.nii.gz -o motion.json --method pa --no-refine
       gcomreg realign ref.dcm mov.dcm --mu ct_mu.nii.gz -o motion.json --recon-dir recon/
-      gcomreg recon-mc mixed.nii.gz --motion schedule.json --states-from motion.json --mu mu1.nii.gz -o mc.nii.gz
+      gcomreg recon-mc mixed.nii.gz --schedule schedule.json --states-from motion.json --mu mu1.nii.gz -o mc.nii.gz
     """
     from gcomreg.cli.estimate import _table
     from gcomreg.cli.records import estimate_record

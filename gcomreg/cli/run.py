@@ -306,7 +306,7 @@ def run(
     \b
     Examples:
       gcomreg run workflows/mcat_noise.yaml --set profile=quick
-      gcomreg run study.yaml --out out/study --jobs 2 --set size=64 --dry-run
+      gcomreg run study.yaml --output out/study --jobs 2 --set size=64 --dry-run
       gcomreg run examples/batch/workflow.yaml --subjects examples/batch/subjects.csv
       gcomreg run study.yaml --subjects subjects.csv --scheduler tcp://head:8786
     """

@@ -111,7 +111,7 @@ def text_seed(text: str) -> int:
 
 def acquire(ctx: Any) -> None:
     """The acquisition of one replicate (``params``: replicate, case one | two | static, size,
-    views, arc, start, counts, seed), as ``simulate acquisition mcat --schedule step
+    views, arc, start, counts, seed), as ``simulate acquisition mcat --schedule-kind step
     --step-at-views K…`` makes it (supersample 3, the reconstruction's projector, seed
     ``SEED-CASE-rR``), with the step views of :func:`step_views`: writes the projections
     (``outputs["output"]``) and the schedule (``outputs["schedule"]``; its states are the true
@@ -403,7 +403,11 @@ def report(ctx: Any) -> None:
             verdict = (
                 ""
                 if not v
-                else (" **met**" if all(x <= goal for x in v) else f" **missed** in {sum(x > goal for x in v)} of {len(v)}")
+                else (
+                    " **met**"
+                    if all(x <= goal for x in v)
+                    else f" **missed** in {sum(x > goal for x in v)} of {len(v)}"
+                )
             )
             goal_lines.append(
                 f"- {title}, {name} of each moving segment of ≥ {min_views} views (goal ≤ {goal:g} {unit}):"

@@ -217,12 +217,12 @@ def _check_subject_folders(spec: WorkflowSpec, subjects: Sequence[Subject], base
         where = f"{subjects_label}:{s.line}: subject '{s.id}'"
         if folder.exists() and not folder.is_dir():
             issues.append(
-                Issue(where, f"{folder} exists and is not a folder; rename the subject or choose another --out")
+                Issue(where, f"{folder} exists and is not a folder; rename the subject or choose another --output")
             )
             continue
         for what, f in (("the workflow file", spec.file), ("the subjects file", csv_path)):
             if _inside(Path(os.path.abspath(f)), folder):
-                issues.append(Issue(where, f"its output folder {folder} holds {what} {f}; choose another --out"))
+                issues.append(Issue(where, f"its output folder {folder} holds {what} {f}; choose another --output"))
     if issues:
         raise WorkflowValidationError(issues)
 
