@@ -190,7 +190,7 @@ def test_recon_mc_runs_with_the_schedule_and_with_estimated_states(files, capsys
         args = [
             "recon-mc",
             d / "mixed.nii.gz",
-            "--motion",
+            "--schedule",
             d / "schedule.json",
             "--mu",
             d / "mu.nii.gz",
@@ -235,7 +235,7 @@ def test_usage_errors_exit_2(files, capsys, tmp_path):
     )
     assert code == 2 and err.startswith("Error:")
     code, _, err = _run(capsys, ["recon-mc", d / "mixed.nii.gz", "-o", tmp_path / "o.nii"])
-    assert code == 2 and "--motion" in err
+    assert code == 2 and "--schedule" in err
 
 
 @pytest.mark.parametrize(("scale", "match"), [(10.0, "μ-maps are in cm⁻¹"), (0.1, "in mm⁻¹?")])

@@ -336,6 +336,8 @@ def test_the_docs_use_no_old_spelling():
         if not f.is_file() or f.suffix not in ("", ".md", ".yaml", ".py", ".sh", ".csv"):
             continue
         text = f.read_text(encoding="utf-8", errors="replace")
+        if f.name == "conventions.md":  # its table of renames names the old spellings
+            text = re.sub(r"## Option names.*?(?=\n## )", "", text, flags=re.S)
         for old in olds:
             if re.search(rf"(?<![\w-]){re.escape(old)}(?![\w-])", text):
                 found.append(f"{f.relative_to(root)}: {old}")

@@ -265,7 +265,7 @@ def test_every_command_that_takes_a_motion_refuses_a_non_rigid_one(acquisition, 
         "recon-mc --states-from tracker": [
             "recon-mc",
             d / "p.nii.gz",
-            "--motion",
+            "--schedule",
             d / "p_schedule.json",
             "--states-from",
             tmp_path / "tracker.json",
