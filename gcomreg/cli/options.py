@@ -32,13 +32,16 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any, ClassVar, Literal, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Literal, TypeVar
 
 import click
 
 from gcomreg.cli.defaults import DEW_K_DEFAULT, SCATTER_METHODS
 from gcomreg.errors import InputError
 from gcomreg.io.atomic import output_transaction
+
+if TYPE_CHECKING:
+    from gcomreg.simulate import ScatterModel
 
 __all__ = [
     "FILE",
@@ -48,7 +51,9 @@ __all__ = [
     "PATH",
     "SHORT_OPTIONS",
     "VOCABULARY",
+    "AcquisitionOptions",
     "Counts",
+    "CountsOptions",
     "EstimationOptions",
     "ImageOutput",
     "OldSpelling",
@@ -56,9 +61,11 @@ __all__ = [
     "PhantomGrid",
     "Seed",
     "Term",
+    "acquisition_options",
     "all_or_nothing",
     "apply_options",
     "bundle",
+    "check_counts",
     "estimation_options",
     "format_option",
     "fov_masks",
@@ -78,6 +85,7 @@ __all__ = [
     "setting",
     "shown_default",
     "threads_option",
+    "xyz_option",
 ]
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -449,6 +457,17 @@ class PhantomGrid:
             self.size, self.bin_mm, axial_fov_mm=self.axial_fov_mm, transaxial_fov_mm=self.transaxial_fov_mm
         )
 
+    def acquisition_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`gcomreg.acquire.acquire_phantom`: the grid, the phase, the
+        sub-samples and the measured detector."""
+        return {
+            "size": self.size,
+            "voxel_mm": self.voxel_mm,
+            "cardiac_state": self.cardiac_state,
+            "supersample": self.supersample,
+            "measured": self.measured(),
+        }
+
     def kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`gcomreg.phantoms.make_phantom` (the grid the field of view
         keeps: ``n_u × n_u × n_v`` voxels of the measured detector)."""
@@ -653,6 +672,213 @@ class Seed(click.ParamType):
             return seed_from_text(value)
         except InputError as exc:
             self.fail(str(exc), param, ctx)
+
+
+# --------------------------------------------------------------------------- acquisitions
+_OVERSAMPLE_HELP = {
+    "project": "K > 1: a forward model independent of the reconstruction: the images replicated onto a "
+    "K-times finer grid, ray-driven projector; 1: the reconstruction's projector.",
+    "acquisition": "K > 1: a forward model independent of the reconstruction: the phantom evaluated on a "
+    "K-times finer grid, ray-driven projector; 1: the reconstruction's projector and grid.",
+}
+
+
+def _oversample_option(command: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    return renamed(
+        "--oversample",
+        setting("--grid-oversample", click.IntRange(min=1, max=4), 1, _OVERSAMPLE_HELP[command], name="oversample"),
+    )
+
+
+# --------------------------------------------------------------------------- shared options
+def xyz_option(decl: str, metavar: str, help: str, **extra: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """An option of three numbers (x, y, z; ``None`` when not given unless ``extra`` sets a default)."""
+    extra.setdefault("default", None)
+    return click.option(decl, nargs=3, type=float, metavar=metavar, help=help, **extra)
+
+
+def _orbit_options(defaults: bool) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """Orbit options; with ``defaults`` False they default to the phantom's paper orbit."""
+
+    def note(value: object) -> str:
+        return f" [default: {value}]" if defaults else " [default: the paper's orbit for the phantom]"
+
+    opts = [
+        click.option(
+            "--views",
+            "n_views",
+            type=click.IntRange(min=1),
+            default=60 if defaults else None,
+            help="Views per head." + note(60),
+        ),
+        click.option(
+            "--arc-deg",
+            type=click.FloatRange(min=0, min_open=True, max=360),
+            default=180.0 if defaults else None,
+            help="Arc per head (degrees)." + note(180),
+        ),
+        click.option(
+            "--heads",
+            type=click.IntRange(min=1, max=4),
+            default=1 if defaults else None,
+            help="Detector heads, on adjacent arcs." + note(1),
+        ),
+        click.option(
+            "--start-deg",
+            type=float,
+            default=0.0 if defaults else None,
+            help="Gantry angle of the first view (0 = detector anterior, 90 = patient's right; "
+            "a cardiac 180° arc from LPO 45° to RAO 45° starts at 225)." + note(0.0),
+        ),
+        setting("--radius-mm", click.FloatRange(min=0, min_open=True), 250.0, "Rotation axis to collimator face (mm)."),
+    ]
+
+    keys = ("n_views", "arc_deg", "heads", "start_deg", "radius_mm")
+    return lambda f: apply_options(bundle("orbit", dict, keys)(f), opts)
+
+
+def acquisition_options(command: str, *, orbit_defaults: bool) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """The orbit, counts and ``--grid-oversample`` (one parameter ``acquire``, :class:`AcquisitionOptions`), ``--quiet``
+    and ``--overwrite`` of the commands that acquire projections (``project``, ``acquisition``)."""
+    return lambda f: apply_options(
+        bundle("acquire", AcquisitionOptions, ("orbit", "counts", "oversample"))(f),
+        [_orbit_options(orbit_defaults), _counts_options, overwrite_option, _oversample_option(command)],
+    )
+
+
+def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
+    opts = [
+        click.option(
+            "--counts-heart",
+            type=Counts(),
+            default=None,
+            help="Expected primary photopeak counts from the heart, all views (the paper: "
+            "1M, 0.5M, 0.1M; suffixes k and M allowed).",
+        ),
+        click.option(
+            "--counts-total",
+            type=Counts(),
+            default=None,
+            help="Expected photopeak counts (primary + scatter), summed over all views.",
+        ),
+        click.option("--noise-free", is_flag=True, help="Write the expected counts (no Poisson noise)."),
+        click.option(
+            "--seed",
+            type=Seed(),
+            default=None,
+            help="Seed of the Poisson noise: an integer, or any text (hashed to an integer, so "
+            "workflows can write '2006-1M-config1'); default: a fresh one. Recorded in the sidecar.",
+        ),
+        renamed(
+            "--scatter",
+            click.option(
+                "--scatter-model",
+                "scatter",
+                is_flag=True,
+                help="Add photopeak scatter and a lower scatter window (120 keV, 5%).",
+            ),
+        ),
+        setting("--scatter-fraction", click.FloatRange(min=0), 0.3, "Photopeak scatter over primary counts."),
+        setting(
+            "--scatter-fwhm-mm",
+            click.FloatRange(min=0, min_open=True),
+            70.0,
+            "FWHM of the scatter blur in the detector plane (mm).",
+        ),
+        click.option(
+            "--upper-window",
+            is_flag=True,
+            help="With --scatter-model, also an upper window (155-161 keV) for triple-window correction.",
+        ),
+        setting(
+            "--upper-to-lower",
+            click.FloatRange(min=0),
+            0.0,
+            "Scatter spectrum height in the upper window relative to the lower one.",
+        ),
+    ]
+    keys = (
+        "counts_heart",
+        "counts_total",
+        "noise_free",
+        "seed",
+        "scatter",
+        "scatter_fraction",
+        "scatter_fwhm_mm",
+        "upper_window",
+        "upper_to_lower",
+    )
+    return apply_options(bundle("counts", _counts, keys)(f), [*opts, quiet_option])
+
+
+@dataclass(frozen=True)
+class CountsOptions:
+    """The counts, noise and scatter options of ``project`` and ``acquisition`` (parameter ``counts``)."""
+
+    counts_heart: float | None
+    counts_total: float | None
+    noise: bool
+    seed: int | None
+    scatter: ScatterModel | None
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`gcomreg.simulate.simulate_acquisition` and its phantom variant."""
+        return keyword_arguments(self)
+
+
+@dataclass(frozen=True)
+class AcquisitionOptions:
+    """How ``project`` and ``acquisition`` acquire: the orbit (keyword arguments of the geometry),
+    the counts and the forward model's oversampling (parameter ``acquire``)."""
+
+    orbit: dict[str, Any]
+    counts: CountsOptions
+    oversample: int
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`gcomreg.acquire.acquire_phantom` and
+        :func:`gcomreg.acquire.acquire_images`: the orbit, counts, noise, scatter and oversampling."""
+        from gcomreg.acquire import Orbit
+
+        return {"orbit": Orbit(**self.orbit), **self.counts.kwargs(), "oversample": self.oversample}
+
+
+def _counts(
+    *,
+    counts_heart: float | None,
+    counts_total: float | None,
+    noise_free: bool,
+    seed: int | None,
+    scatter: bool,
+    scatter_fraction: float,
+    scatter_fwhm_mm: float,
+    upper_window: bool,
+    upper_to_lower: float,
+) -> CountsOptions:
+    check_counts(counts_heart, counts_total)
+    model = _scatter_model(scatter, scatter_fraction, scatter_fwhm_mm, upper_window, upper_to_lower)
+    return CountsOptions(counts_heart, counts_total, not noise_free, seed, model)
+
+
+def _scatter_model(scatter: bool, fraction: float, fwhm: float, upper: bool, ratio: float) -> ScatterModel | None:
+    from gcomreg.simulate import LOWER_SCATTER_WINDOW, UPPER_SCATTER_WINDOW, ScatterModel
+
+    if not scatter:
+        if upper:
+            raise click.UsageError("--upper-window needs --scatter-model")
+        return None
+    return ScatterModel(
+        fraction=fraction,
+        kernel_fwhm_mm=fwhm,
+        lower=LOWER_SCATTER_WINDOW,
+        upper=UPPER_SCATTER_WINDOW if upper else None,
+        upper_to_lower=ratio,
+    )
+
+
+def check_counts(counts_heart: float | None, counts_total: float | None) -> None:
+    if counts_heart is not None and counts_total is not None:
+        raise click.UsageError("give --counts-heart or --counts-total, not both")
 
 
 # --------------------------------------------------------------------------- inputs

@@ -16,8 +16,6 @@ projects, so ``simulate phantom`` works without it.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, cast
 
@@ -30,78 +28,11 @@ from gcomreg.errors import InputError
 from gcomreg.io.atomic import check_writable, full_suffix, output_transaction
 
 if TYPE_CHECKING:
-    import numpy as np
-
+    from gcomreg.acquire import TrackerPoses
     from gcomreg.io.motionfile import MotionSet
     from gcomreg.motion import RigidMotion
     from gcomreg.phantoms import PhantomImages
-    from gcomreg.simulate import ScatterModel, SimulatedAcquisition
-
-
-_OVERSAMPLE_HELP = {
-    "project": "K > 1: a forward model independent of the reconstruction: the images replicated onto a "
-    "K-times finer grid, ray-driven projector; 1: the reconstruction's projector.",
-    "acquisition": "K > 1: a forward model independent of the reconstruction: the phantom evaluated on a "
-    "K-times finer grid, ray-driven projector; 1: the reconstruction's projector and grid.",
-}
-
-
-def _oversample_option(command: str) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    return options.renamed(
-        "--oversample",
-        options.setting(
-            "--grid-oversample", click.IntRange(min=1, max=4), 1, _OVERSAMPLE_HELP[command], name="oversample"
-        ),
-    )
-
-
-# --------------------------------------------------------------------------- shared options
-def _xyz_option(decl: str, metavar: str, help: str, **extra: Any) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """An option of three numbers (x, y, z; ``None`` when not given unless ``extra`` sets a default)."""
-    extra.setdefault("default", None)
-    return click.option(decl, nargs=3, type=float, metavar=metavar, help=help, **extra)
-
-
-def _orbit_options(defaults: bool) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """Orbit options; with ``defaults`` False they default to the phantom's paper orbit."""
-
-    def note(value: object) -> str:
-        return f" [default: {value}]" if defaults else " [default: the paper's orbit for the phantom]"
-
-    opts = [
-        click.option(
-            "--views",
-            "n_views",
-            type=click.IntRange(min=1),
-            default=60 if defaults else None,
-            help="Views per head." + note(60),
-        ),
-        click.option(
-            "--arc-deg",
-            type=click.FloatRange(min=0, min_open=True, max=360),
-            default=180.0 if defaults else None,
-            help="Arc per head (degrees)." + note(180),
-        ),
-        click.option(
-            "--heads",
-            type=click.IntRange(min=1, max=4),
-            default=1 if defaults else None,
-            help="Detector heads, on adjacent arcs." + note(1),
-        ),
-        click.option(
-            "--start-deg",
-            type=float,
-            default=0.0 if defaults else None,
-            help="Gantry angle of the first view (0 = detector anterior, 90 = patient's right; "
-            "a cardiac 180° arc from LPO 45° to RAO 45° starts at 225)." + note(0.0),
-        ),
-        options.setting(
-            "--radius-mm", click.FloatRange(min=0, min_open=True), 250.0, "Rotation axis to collimator face (mm)."
-        ),
-    ]
-
-    keys = ("n_views", "arc_deg", "heads", "start_deg", "radius_mm")
-    return lambda f: options.apply_options(options.bundle("orbit", dict, keys)(f), opts)
+    from gcomreg.simulate import SimulatedAcquisition
 
 
 #: ``-o/--output`` of the commands that write projections.
@@ -110,152 +41,6 @@ _projections_output = options.output_option(
     ".h00 (SIMIND-style Interfile, data in .a00) or .hs (STIR Interfile, data in .s).",
     kind=options.FILE,
 )
-
-
-def _acquisition_options(command: str, *, orbit_defaults: bool) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
-    """The orbit, counts and ``--grid-oversample`` (one parameter ``acquire``, :class:`_Acquire`), ``--quiet``
-    and ``--overwrite`` of the commands that acquire projections (``project``, ``acquisition``)."""
-    return lambda f: options.apply_options(
-        options.bundle("acquire", _Acquire, ("orbit", "counts", "oversample"))(f),
-        [_orbit_options(orbit_defaults), _counts_options, options.overwrite_option, _oversample_option(command)],
-    )
-
-
-Counts = options.Counts
-Seed = options.Seed
-
-
-def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
-    opts = [
-        click.option(
-            "--counts-heart",
-            type=Counts(),
-            default=None,
-            help="Expected primary photopeak counts from the heart, all views (the paper: "
-            "1M, 0.5M, 0.1M; suffixes k and M allowed).",
-        ),
-        click.option(
-            "--counts-total",
-            type=Counts(),
-            default=None,
-            help="Expected photopeak counts (primary + scatter), summed over all views.",
-        ),
-        click.option("--noise-free", is_flag=True, help="Write the expected counts (no Poisson noise)."),
-        click.option(
-            "--seed",
-            type=Seed(),
-            default=None,
-            help="Seed of the Poisson noise: an integer, or any text (hashed to an integer, so "
-            "workflows can write '2006-1M-config1'); default: a fresh one. Recorded in the sidecar.",
-        ),
-        options.renamed(
-            "--scatter",
-            click.option(
-                "--scatter-model",
-                "scatter",
-                is_flag=True,
-                help="Add photopeak scatter and a lower scatter window (120 keV, 5%).",
-            ),
-        ),
-        options.setting("--scatter-fraction", click.FloatRange(min=0), 0.3, "Photopeak scatter over primary counts."),
-        options.setting(
-            "--scatter-fwhm-mm",
-            click.FloatRange(min=0, min_open=True),
-            70.0,
-            "FWHM of the scatter blur in the detector plane (mm).",
-        ),
-        click.option(
-            "--upper-window",
-            is_flag=True,
-            help="With --scatter-model, also an upper window (155-161 keV) for triple-window correction.",
-        ),
-        options.setting(
-            "--upper-to-lower",
-            click.FloatRange(min=0),
-            0.0,
-            "Scatter spectrum height in the upper window relative to the lower one.",
-        ),
-    ]
-    keys = (
-        "counts_heart",
-        "counts_total",
-        "noise_free",
-        "seed",
-        "scatter",
-        "scatter_fraction",
-        "scatter_fwhm_mm",
-        "upper_window",
-        "upper_to_lower",
-    )
-    return options.apply_options(options.bundle("counts", _counts, keys)(f), [*opts, options.quiet_option])
-
-
-@dataclass(frozen=True)
-class _Counts:
-    """The counts, noise and scatter options of ``project`` and ``acquisition`` (parameter ``counts``)."""
-
-    counts_heart: float | None
-    counts_total: float | None
-    noise: bool
-    seed: int | None
-    scatter: ScatterModel | None
-
-    def kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`gcomreg.simulate.simulate_acquisition` and its phantom variant."""
-        return options.keyword_arguments(self)
-
-
-@dataclass(frozen=True)
-class _Acquire:
-    """How ``project`` and ``acquisition`` acquire: the orbit (keyword arguments of the geometry),
-    the counts and the forward model's oversampling (parameter ``acquire``)."""
-
-    orbit: dict[str, Any]
-    counts: _Counts
-    oversample: int
-
-    def kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`gcomreg.simulate.simulate_acquisition` and its phantom
-        variant but the projector."""
-        return {**self.counts.kwargs(), "oversample": self.oversample}
-
-
-def _counts(
-    *,
-    counts_heart: float | None,
-    counts_total: float | None,
-    noise_free: bool,
-    seed: int | None,
-    scatter: bool,
-    scatter_fraction: float,
-    scatter_fwhm_mm: float,
-    upper_window: bool,
-    upper_to_lower: float,
-) -> _Counts:
-    _check_counts(counts_heart, counts_total)
-    model = _scatter_model(scatter, scatter_fraction, scatter_fwhm_mm, upper_window, upper_to_lower)
-    return _Counts(counts_heart, counts_total, not noise_free, seed, model)
-
-
-def _scatter_model(scatter: bool, fraction: float, fwhm: float, upper: bool, ratio: float) -> ScatterModel | None:
-    from gcomreg.simulate import LOWER_SCATTER_WINDOW, UPPER_SCATTER_WINDOW, ScatterModel
-
-    if not scatter:
-        if upper:
-            raise click.UsageError("--upper-window needs --scatter-model")
-        return None
-    return ScatterModel(
-        fraction=fraction,
-        kernel_fwhm_mm=fwhm,
-        lower=LOWER_SCATTER_WINDOW,
-        upper=UPPER_SCATTER_WINDOW if upper else None,
-        upper_to_lower=ratio,
-    )
-
-
-def _check_counts(counts_heart: float | None, counts_total: float | None) -> None:
-    if counts_heart is not None and counts_total is not None:
-        raise click.UsageError("give --counts-heart or --counts-total, not both")
 
 
 def _check_projection_path(output: Path) -> None:
@@ -315,9 +100,9 @@ def simulate() -> None:
 @click.argument("name", type=click.Choice(PHANTOM_NAMES))
 @options.output_option("Output folder (created if needed).", kind=options.FOLDER)
 @options.phantom_grid_options
-@_xyz_option("--rotate-deg", "RX RY RZ", "Euler angles (deg, R = Rz·Ry·Rx) of the motion, about --center-mm.")
-@_xyz_option("--translate-mm", "TX TY TZ", "Translation of the motion (mm).")
-@_xyz_option(
+@options.xyz_option("--rotate-deg", "RX RY RZ", "Euler angles (deg, R = Rz·Ry·Rx) of the motion, about --center-mm.")
+@options.xyz_option("--translate-mm", "TX TY TZ", "Translation of the motion (mm).")
+@options.xyz_option(
     "--center-mm", "CX CY CZ", "Centre of the rotation (world mm).", default=(0.0, 0.0, 0.0), show_default=True
 )
 @click.option(
@@ -392,24 +177,14 @@ def _phantom_files(
     quiet: bool,
     overwrite: bool,
 ) -> None:
+    from gcomreg.acquire import phantom_at_pose
     from gcomreg.io.images import write_image
     from gcomreg.io.labels import LabelImage, write_labels
     from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
-    from gcomreg.phantoms import make_phantom
-    from gcomreg.simulate import center_of_mass_mm
 
     with progress_bar(enabled=not quiet) as bar:
-        ph = make_phantom(name, **grid.kwargs(), motion=motion, progress=bar)
-    if grid.measured() is not None:  # the field of view cuts the body: say where it was measured
-        from gcomreg.fov import FieldOfView
-
-        n_u, _, n_v = ph.activity.shape
-        fov = FieldOfView(
-            radius_mm=0.5 * n_u * grid.bin_mm, z_range_mm=(-0.5 * n_v * grid.bin_mm, 0.5 * n_v * grid.bin_mm)
-        )
-        ph = replace(ph, activity=ph.activity.with_fov(fov), mu_map_cm=ph.mu_map_cm.with_fov(fov))
-    heart = ph.activity_of(organs=("heart",))
-    ref_com = motion.inverse().apply(center_of_mass_mm(ph.activity))
+        at = phantom_at_pose(name, motion=motion, **grid.acquisition_kwargs(), progress=bar)
+    ph = at.images
     meta = {
         "phantom": name,
         "cardiac_state": ph.cardiac_state,
@@ -423,25 +198,21 @@ def _phantom_files(
     labels = LabelImage(volume=ph.labels, table=tuple(ph.label_table()), metadata=meta)
     record = MotionRecord(
         motion=motion,
-        index=0,
         moving=f"activity{ext}",
         method="truth",
-        center_mm=(float(ref_com[0]), float(ref_com[1]), float(ref_com[2])),
+        center_mm=at.reference_center_mm,
         extra={"pose": pose_name},
     )
-    motion_set = MotionSet(
+    truth = MotionSet(
         frames=[record],
         reference=f"{name} phantom, reference pose",
         extra={"phantom": name, "cardiac_state": ph.cardiac_state},
     )
-    dicom_options: dict[str, Any] = (
-        {"series_description": f"gcomreg {name} phantom", "overwrite": overwrite} if image_format == "dicom" else {}
-    )
-    write_image(outdir / f"activity{ext}", ph.activity, **dicom_options)
-    write_image(outdir / f"mu{ext}", ph.mu_map_cm, **dicom_options)
-    write_image(outdir / f"heart{ext}", heart, **dicom_options)
+    dicom: dict[str, Any] = {"series_description": f"gcomreg {name} phantom", "overwrite": overwrite}
+    for stem, image in (("activity", ph.activity), ("mu", ph.mu_map_cm), ("heart", at.heart)):
+        write_image(outdir / f"{stem}{ext}", image, **(dicom if image_format == "dicom" else {}))
     write_labels(outdir / "labels.nii.gz", labels)
-    write_motion_file(outdir / "motion.json", motion_set)
+    write_motion_file(outdir / "motion.json", truth)
     if not quiet:
         _phantom_summary(name, ph, pose_name, outdir)
 
@@ -456,13 +227,13 @@ def _phantom_files(
     kind=options.FILE,
 )
 @_projections_output
-@_acquisition_options("project", orbit_defaults=True)
+@options.acquisition_options("project", orbit_defaults=True)
 def project(
     activity: Path,
     mu_path: Path,
     heart_path: Path | None,
     output: Path,
-    acquire: _Acquire,
+    acquire: options.AcquisitionOptions,
     quiet: bool,
     overwrite: bool,
 ) -> None:
@@ -476,16 +247,9 @@ def project(
     projector and bins them to the detector. For a phantom, 'simulate acquisition NAME
     --position P --grid-oversample K' evaluates it analytically on the finer grid instead.
     """
+    from gcomreg.acquire import acquire_images
     from gcomreg.geometry import check_mu_map_units
     from gcomreg.io.images import check_output, read_volume, write_projection_file
-    from gcomreg.simulate import (
-        ObjectState,
-        check_orbit_clearance,
-        forward_model,
-        geometry_for_image,
-        replicate_state,
-        simulate_acquisition,
-    )
     from gcomreg.volume import check_same_grid
 
     counts = acquire.counts
@@ -498,37 +262,16 @@ def project(
         )
     _check_projection_path(output)
     check_output(output, overwrite=overwrite)
-    act = read_volume(activity)
-    mu = read_volume(mu_path)
+    act, mu = read_volume(activity), read_volume(mu_path)
     check_same_grid(act, mu, what=f"activity {activity.name} and μ-map {mu_path.name}")
-    heart = None
-    if heart_path is not None:
-        heart = read_volume(heart_path)
-        check_same_grid(act, heart, what=f"activity {activity.name} and heart {heart_path.name}")
+    heart = None if heart_path is None else read_volume(heart_path)
+    if heart is not None:
+        check_same_grid(act, heart, what=f"activity {activity.name} and heart {heart_path}")
     check_mu_map_units(mu.data, what=str(mu_path))
-    geometry = geometry_for_image(act, **acquire.orbit)
-    check_orbit_clearance([act, mu], geometry)
-    state = ObjectState(activity=act, mu_map_cm=mu, heart=heart)
-    if acquire.oversample > 1:
-        state = replicate_state(state, geometry, oversample=acquire.oversample)
-    factory, projector_name = forward_model(geometry, oversample=acquire.oversample)
-    meta = {
-        "activity": str(activity),
-        "mu": str(mu_path),
-        "heart": None if heart_path is None else str(heart_path),
-        "projector": projector_name,
-        "fine_grid": "voxel images replicated" if acquire.oversample > 1 else None,
-    }
+    meta = {"activity": str(activity), "mu": str(mu_path), "heart": None if heart_path is None else str(heart_path)}
     with output_transaction([output, _beside(output, ".json")]):  # data and sidecar together
         with progress_bar(enabled=not quiet) as bar:
-            sim = simulate_acquisition(
-                [state],
-                geometry,
-                projector_for=factory,
-                **acquire.kwargs(),
-                metadata=meta,
-                progress=bar,
-            )
+            sim = acquire_images(act, mu, heart=heart, **acquire.kwargs(), metadata=meta, progress=bar)
         write_projection_file(output, sim.projections, overwrite=overwrite)
     if not quiet:
         _summary(output, sim)
@@ -587,7 +330,7 @@ def project(
     help="Measurement error of each tracker pose: SD per axis of rotation (deg) and "
     "translation (mm), e.g. 0.1 0.1 for a Polaris [default: exact].",
 )
-@_acquisition_options("acquisition", orbit_defaults=False)
+@options.acquisition_options("acquisition", orbit_defaults=False)
 def acquisition(
     name: str,
     output: Path,
@@ -600,7 +343,7 @@ def acquisition(
     schedule_out: Path | None,
     tracker_out: Path | None,
     tracker_jitter: tuple[float, float] | None,
-    acquire: _Acquire,
+    acquire: options.AcquisitionOptions,
     quiet: bool,
     overwrite: bool,
 ) -> None:
@@ -628,85 +371,49 @@ def acquisition(
       gcomreg simulate acquisition mcat --states moved.json --schedule-kind step --step-at-views 25 \\
           -o mcat_step.nii.gz
     """
+    from gcomreg.acquire import acquire_phantom
     from gcomreg.io.images import check_output, write_projection_file
     from gcomreg.io.motionfile import read_motion_file, write_motion_file
     from gcomreg.io.projections import write_schedule
-    from gcomreg.phantoms import PAPER_SCHEDULES, paper_states
-    from gcomreg.simulate import (
-        DEFAULT_COUNTS_HEART,
-        forward_model,
-        phantom_geometry,
-        simulate_phantom_acquisition,
-        tracker_motions,
-        tracker_seed,
-        unique_state_names,
-    )
+    from gcomreg.phantoms import PAPER_SCHEDULES
 
-    if acquire.counts.counts_heart is None and acquire.counts.counts_total is None:
-        acquire = replace(acquire, counts=replace(acquire.counts, counts_heart=DEFAULT_COUNTS_HEART))
     _check_projection_path(output)
     if states_path is not None and position is not None:
         raise click.UsageError("give --states or --position, not both")
     grid.check(name)
+    states = None
     if states_path is not None:
-        ms = read_motion_file(states_path)
-        states = [(fr.moving or f"state{k}", fr.motion) for k, fr in enumerate(ms.frames)]
+        states = [(fr.moving or f"state{k}", fr.motion) for k, fr in enumerate(read_motion_file(states_path).frames)]
     elif position is not None:
         states = [_paper_position(name, position)]
-    else:
-        states = list(paper_states(name))
-    states = unique_state_names(states)
-    names = [n for n, _ in states]
-    kind = schedule_kind or PAPER_SCHEDULES[name]
-    step_at = _step_views_option(step_at_text, kind)
-    geometry = phantom_geometry(name, size=grid.size, voxel_mm=grid.voxel_mm, **acquire.orbit)
+    step_at = _step_views_option(step_at_text, schedule_kind or PAPER_SCHEDULES[name])
     schedule_path = schedule_out or _beside(output, "_schedule.json")
     tracker_path = tracker_out or _beside(output, "_tracker.json")
     check_output(output, overwrite=overwrite)
-    factory, projector_name = forward_model(geometry, oversample=acquire.oversample)
-    outputs = [output, _beside(output, ".json"), schedule_path, tracker_path]
-    with output_transaction(outputs):  # the four files are renamed into place together
+    rot_sd, trans_sd = tracker_jitter or (0.0, 0.0)
+    with output_transaction([output, _beside(output, ".json"), schedule_path, tracker_path]):  # all four, or none
         with progress_bar(enabled=not quiet) as bar:
-            acq = simulate_phantom_acquisition(
+            acq = acquire_phantom(
                 name,
-                states,
-                geometry,
-                projector_for=factory,
-                schedule_kind=cast(Literal["alternating", "periodic", "step"], kind),
+                states=states,
+                schedule_kind=cast(Literal["alternating", "periodic", "step"] | None, schedule_kind),
                 period_steps=period_steps,
                 step_at=step_at,
-                cardiac_state=grid.cardiac_state,
-                supersample=grid.supersample,
-                measured=grid.measured(),
+                **grid.acquisition_kwargs(),
                 **acquire.kwargs(),
+                tracker_rotation_sd_deg=rot_sd,
+                tracker_translation_sd_mm=trans_sd,
                 progress=bar,
             )
         sim = acq.simulated
-        rot_sd, trans_sd = tracker_jitter or (0.0, 0.0)
-        jitter_seed = tracker_seed(sim.seed if sim.seed is not None else acquire.counts.seed)
-        measured = tracker_motions(
-            [m for _, m in states],
-            rotation_sd_deg=rot_sd,
-            translation_sd_mm=trans_sd,
-            center_mm=acq.baseline_center_mm,
-            seed=jitter_seed,
-        )
-        tracker = _tracker_file(name, states, measured, acq.baseline_center_mm, rot_sd, trans_sd, jitter_seed)
-        sim.projections.metadata.update(
-            {
-                "schedule_file": schedule_path.name,
-                "tracker_file": tracker_path.name,
-                "states": names,
-                "projector": projector_name,
-            }
-        )
+        sim.projections.metadata.update({"schedule_file": schedule_path.name, "tracker_file": tracker_path.name})
         write_projection_file(output, sim.projections, overwrite=overwrite)
         write_schedule(schedule_path, acq.schedule)
-        write_motion_file(tracker_path, tracker)
+        write_motion_file(tracker_path, _tracker_file(name, acq.tracker))
     if not quiet:
         _summary(output, sim)
         out_console().print(
-            f"{len(states)} state(s), {kind} schedule: {schedule_path}; tracker: {tracker_path}",
+            f"{len(acq.states)} state(s), {acq.schedule_kind} schedule: {schedule_path}; tracker: {tracker_path}",
             markup=False,
         )
 
@@ -727,31 +434,25 @@ def _step_views_option(text: str | None, kind: str) -> tuple[int, ...]:
         ) from None
 
 
-def _tracker_file(
-    name: str,
-    states: list[tuple[str, RigidMotion]],
-    measured: tuple[RigidMotion, ...],
-    center: np.ndarray,
-    rot_sd: float,
-    trans_sd: float,
-    seed: list[int],
-) -> MotionSet:
+def _tracker_file(name: str, tracker: TrackerPoses) -> MotionSet:
+    """The tracker-like motion file (gcomreg-motion/1) of ``simulate acquisition``."""
     from gcomreg.cli.records import state_records
     from gcomreg.io.motionfile import MotionSet
 
-    c = (float(center[0]), float(center[1]), float(center[2]))
-    truth = [{"truth_matrix": m.relative_to(states[0][1]).matrix} for _, m in states]
-    frames = state_records([n for n, _ in states], measured, method="tracker", center_mm=c, extras=truth)
+    truth = [{"truth_matrix": m.matrix} for m in tracker.truth]
+    frames = state_records(
+        list(tracker.names), tracker.measured, method="tracker", center_mm=tracker.center_mm, extras=truth
+    )
     return MotionSet(
         frames=frames,
-        reference=states[0][0],
+        reference=tracker.names[0],
         extra={
             "phantom": name,
             "source": "simulated tracker (gcomreg simulate acquisition)",
             "jitter": {
-                "rotation_sd_deg": rot_sd,
-                "translation_sd_mm": trans_sd,
-                "seed": seed,
+                "rotation_sd_deg": tracker.rotation_sd_deg,
+                "translation_sd_mm": tracker.translation_sd_mm,
+                "seed": tracker.seed,
                 "model": "each pose measured with Gaussian errors; frame k = J_k T_k (J_0 T_0)^-1",
             },
         },
@@ -776,19 +477,19 @@ def _summary(output: Path, sim: SimulatedAcquisition) -> None:
 @options.output_option("Noisy projections: .nii.gz (+ .json sidecar) or .dcm (DICOM NM TOMO).", kind=options.FILE)
 @click.option(
     "--counts-heart",
-    type=Counts(),
+    type=options.Counts(),
     default=None,
     help="Rescale to these expected primary counts from the heart first (1M, 0.5M, ...).",
 )
 @click.option(
     "--counts-total",
-    type=Counts(),
+    type=options.Counts(),
     default=None,
     help="Rescale to these expected photopeak counts first.",
 )
 @click.option(
     "--seed",
-    type=Seed(),
+    type=options.Seed(),
     required=True,
     help="Seed of the Poisson noise: an integer, or any text (hashed to an integer).",
 )
@@ -818,7 +519,7 @@ def noise(
     from gcomreg.io.images import read_projection_file, write_projection_file
     from gcomreg.simulate import add_poisson_noise
 
-    _check_counts(counts_heart, counts_total)
+    options.check_counts(counts_heart, counts_total)
     _check_projection_path(output)
     data = read_projection_file(projections)
     sim = add_poisson_noise(data, counts_heart=counts_heart, counts_total=counts_total, seed=seed)
