@@ -15,7 +15,7 @@ the schedule (gcomreg-schedule/1) and the tracker's motion file (gcomreg-motion/
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -278,7 +278,7 @@ def acquire_images(
     noise: bool = True,
     seed: int | None = None,
     oversample: int = 1,
-    metadata: dict[str, object] | None = None,
+    metadata: Mapping[str, object] | None = None,
     progress: Progress | None = None,
 ) -> SimulatedAcquisition:
     """Project images of one motion state: ``activity`` with attenuation by ``mu_map_cm``

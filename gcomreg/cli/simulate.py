@@ -264,9 +264,10 @@ def project(
     check_output(output, overwrite=overwrite)
     act, mu = read_volume(activity), read_volume(mu_path)
     check_same_grid(act, mu, what=f"activity {activity.name} and μ-map {mu_path.name}")
-    heart = None if heart_path is None else read_volume(heart_path)
-    if heart is not None:
-        check_same_grid(act, heart, what=f"activity {activity.name} and heart {heart_path}")
+    heart = None
+    if heart_path is not None:
+        heart = read_volume(heart_path)
+        check_same_grid(act, heart, what=f"activity {activity.name} and heart {heart_path.name}")
     check_mu_map_units(mu.data, what=str(mu_path))
     meta = {"activity": str(activity), "mu": str(mu_path), "heart": None if heart_path is None else str(heart_path)}
     with output_transaction([output, _beside(output, ".json")]):  # data and sidecar together
