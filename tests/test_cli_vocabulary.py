@@ -285,6 +285,12 @@ def test_a_workflow_step_with_an_old_key_still_builds():
     assert any("given twice" in p.message for p in both.problems)
 
 
+def test_the_runner_sees_what_an_old_spelling_writes():
+    # A raw command line in a workflow: the runner checks every file it writes (inside --output).
+    written, problem = ClickCatalog(cli).written_paths("motion export", ["m.json", "--itk", "/out/t.tfm"])
+    assert not problem and written == [("--itk-out", "/out/t.tfm")]
+
+
 # --------------------------------------------------------------------------- help texts
 def _options_section(help_text: str) -> str:
     return help_text.split("\nOptions:\n", 1)[-1]

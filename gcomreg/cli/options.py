@@ -171,13 +171,14 @@ class OldSpelling(click.Option):
         if given and self.new.name in opts and not ctx.resilient_parsing:
             raise click.UsageError(f"give {self.new_spelling} or its old spelling {self.old}, not both", ctx)
         value, args = super().handle_parse_result(ctx, opts, args)
-        if given and not ctx.resilient_parsing:
-            click.echo(
-                f"Warning: {self.old} is deprecated (kept until release {OLD_SPELLINGS_UNTIL}); "
-                f"use {self.new_spelling}",
-                err=True,
-            )
+        if given:  # also when parsing resiliently: the workflow runner reads what a command line writes
             ctx.default_map = {**(ctx.default_map or {}), self.new.name or "": opts[self.name]}
+            if not ctx.resilient_parsing:
+                click.echo(
+                    f"Warning: {self.old} is deprecated (kept until release {OLD_SPELLINGS_UNTIL}); "
+                    f"use {self.new_spelling}",
+                    err=True,
+                )
         return value, args
 
 
