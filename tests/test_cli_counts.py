@@ -3,7 +3,7 @@
 import click
 import pytest
 
-from gcomreg.cli.simulate import Counts
+from gcomreg.cli.options import Counts
 
 
 @pytest.mark.parametrize(("text", "value"), [("1e6", 1e6), ("1M", 1e6), ("0.5M", 5e5), ("100k", 1e5), (250, 250.0)])
@@ -18,7 +18,7 @@ def test_counts_refused(text):
 
 
 def test_seed_text_is_hashed_reproducibly():
-    from gcomreg.cli.simulate import Seed
+    from gcomreg.cli.options import Seed
 
     s = Seed()
     assert s.convert("17", None, None) == 17 and s.convert(5, None, None) == 5
