@@ -7,11 +7,11 @@ import warnings
 import numpy as np
 import pytest
 from phantoms_for_tests import blob_phantom, grid_affine, noisy
-from reference_gcom import plain_points, plain_search
+from reference_gcom import is_cut, plain_points, plain_search
 from scipy import ndimage as ndi
 
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.estimate import estimate_motion
+from gcomreg.estimate import EstimationSettings, estimate_motion
 from gcomreg.estimate import gcom as gcom_mod
 from gcomreg.estimate.common import SmoothingBank, gaussian_kernel_1d
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, estimate_gcom, gcom_points, scoring_strides
@@ -64,11 +64,15 @@ def test_fft_presmoothing_equals_ndimage_constant_mode():
 
 
 def test_points_match_the_plain_implementation():
-    vol = noisy(blob_phantom((32, 30, 28)), peak_counts=30, seed=3)
-    for s in (0.0, 1.0, 4.5):
-        np.testing.assert_allclose(
-            gcom_points(vol, sigma_vox=s), plain_points(vol.data, vol.affine, sigma=s), atol=1e-4
-        )
+    """Whole inside the grid (zeros beyond it), and cut by it (smoothing normalised inside)."""
+    whole = noisy(blob_phantom((32, 30, 28)), peak_counts=30, seed=3)
+    cut = whole.with_data(np.ascontiguousarray(whole.data[6:, :, 5:]))
+    assert not is_cut(whole.data) and is_cut(cut.data)
+    for vol, is_cut_ in ((whole, False), (cut, True)):
+        for s in (0.0, 1.0, 4.5):
+            np.testing.assert_allclose(
+                gcom_points(vol, sigma_vox=s), plain_points(vol.data, vol.affine, sigma=s, cut=is_cut_), atol=1e-4
+            )
 
 
 def test_scoring_rounds():
@@ -120,7 +124,7 @@ def test_recovers_known_motion(true_motion, points, peak_counts):
         mov = noisy(mov, peak_counts=peak_counts, seed=22)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
-        est = estimate_motion(ref, mov, method="gcom", points=points)
+        est = estimate_motion(ref, mov, estimation=EstimationSettings(method="gcom", points=points))
     err = motion_error(est.motion, true_motion, points_mm=object_points(ref), center_mm=est.center_mm)
     assert err.rotation_error_deg < 1.0
     assert err.mean_displacement_error_mm < 1.0
@@ -137,7 +141,7 @@ def test_oblique_and_flipped_grids_give_world_motion(true_motion):
     mov = blob_phantom(shape, affine=a_mov, motion=true_motion)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
-        est = estimate_motion(ref, mov, method="gcom")
+        est = estimate_motion(ref, mov, estimation=EstimationSettings(method="gcom"))
     err = motion_error(est.motion, true_motion, points_mm=object_points(ref), center_mm=est.center_mm)
     assert err.rotation_error_deg < 1.0 and err.mean_displacement_error_mm < 1.0
 
@@ -180,11 +184,11 @@ def test_border_and_negative_values_warn(smooth_pair):
     d = ref.data.copy()
     d[0, :, :] = d.max()  # object touching the edge of the field of view
     with pytest.warns(MethodWarning, match="edge of the field of view"):
-        estimate_motion(ref.with_data(d), mov, method="pa")
+        estimate_motion(ref.with_data(d), mov, estimation=EstimationSettings(method="pa"))
     n = mov.data.copy()
     n[10:14, 10:14, 10:14] = -0.2
     with pytest.warns(MethodWarning, match="negative voxels"):
-        estimate_motion(ref, mov.with_data(n), method="gcom", sigmas_vox=(0.0, 1.0))
+        estimate_motion(ref, mov.with_data(n), estimation=EstimationSettings(method="gcom", sigmas_vox=(0.0, 1.0)))
 
 
 def test_bad_inputs(smooth_pair):
@@ -198,7 +202,7 @@ def test_bad_inputs(smooth_pair):
     with pytest.raises(InputError, match="at least three powers"):
         estimate_gcom(ref, mov, n_powers=2)
     with pytest.raises(InputError, match="unknown method"):
-        estimate_motion(ref, mov, method="icp")
+        estimate_motion(ref, mov, estimation=EstimationSettings(method="icp"))
 
 
 def test_different_grids_with_equal_voxels_are_resampled(true_motion):
@@ -209,6 +213,6 @@ def test_different_grids_with_equal_voxels_are_resampled(true_motion):
     mov = blob_phantom((40, 46, 44), affine=a_mov, motion=true_motion)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", MethodWarning)
-        est = estimate_motion(ref, mov, method="pa")
+        est = estimate_motion(ref, mov, estimation=EstimationSettings(method="pa"))
     err = motion_error(est.motion, true_motion, points_mm=object_points(ref), center_mm=est.center_mm)
     assert err.mean_displacement_error_mm < 1.0
