@@ -405,16 +405,15 @@ class _SlicesCommand(click.Command):
     "--scale",
     click.Choice(["auto", "shared", "each", "total"]),
     "auto",
-    "shared: one colour scale; each: every panel to its own maximum; total: every image scaled to the "
-    "first one's total counts, then one scale; auto: total when the totals differ by more than 10%, "
-    "else shared. The figure says which.",
+    "shared: one colour scale; each: every panel its own; total: every image scaled to the first one's "
+    "total counts; auto: total when the totals differ by over 10%, else shared.",
 )
 @options.setting("--sa-slices", click.IntRange(1, 24), 7, "--cardiac: short-axis slices, apex to base.")
 @options.setting("--la-slices", click.IntRange(1, 24), 5, "--cardiac: slices of each long-axis view.")
 @click.option("--vmax", type=float, help="Top of a shared colour scale (default: the brightest panel).")
 @click.option("--cmap", default="gray", show_default=True, help="matplotlib colour map.")
 @dpi_option
-@click.option("--title", "suptitle", help="Figure title.")
+@click.option("--title", help="Figure title.")
 @options.all_or_nothing("output")
 def compare_slices(
     images: tuple[Path, ...],
@@ -432,12 +431,12 @@ def compare_slices(
     vmax: float | None,
     cmap: str,
     dpi: int,
-    suptitle: str | None,
+    title: str | None,
 ) -> None:
     """Side-by-side slices in radiological orientation (paper Figs. 1–4, 6), or with --cardiac the
     short-axis, vertical and horizontal long-axis views in the orientation of the AHA/ASNC
     guidelines (docs/compare.md). Orientation letters on every panel, one colour bar, and a line
-    saying how the panels are scaled."""
+    saying how the panels are scaled (--scale)."""
     from gcomreg.io.tables import save_figure
     from gcomreg.report.figures import cardiac_figure, slices_figure
 
@@ -462,12 +461,12 @@ def compare_slices(
             scale=scale,
             vmax=vmax,
             cmap=cmap,
-            suptitle=suptitle,
+            suptitle=title,
         )
     else:
         at: Any = "heart" if at_heart else at_mm
         fig = slices_figure(
-            vols, names, plane=plane, at_mm=at, lv_mask=mask, scale=scale, vmax=vmax, cmap=cmap, suptitle=suptitle
+            vols, names, plane=plane, at_mm=at, lv_mask=mask, scale=scale, vmax=vmax, cmap=cmap, suptitle=title
         )
     save_figure(output, fig, dpi=dpi)
 

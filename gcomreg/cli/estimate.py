@@ -84,14 +84,16 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
     "--interp", click.Choice(["linear", "cubic"]), "linear", "Interpolation used to move the moving image for the RMSD."
 )
 @options.fov_option
-@click.option(
+@options.renamed(
     "--reference",
-    "frame_reference",
-    default=None,
-    metavar="INDEX|late-mean|max-uptake",
-    help="Series (4-D or dynamic input, no MOVING): the reference, a frame index (negative from the end), "
-    "late-mean (the late frames aligned and averaged) or max-uptake (the reliable frame of highest uptake) "
-    "[default: 0].",
+    click.option(
+        "--reference-frame",
+        "frame_reference",
+        default=None,
+        metavar="INDEX|late-mean|max-uptake",
+        help="Series (no MOVING): the reference frame, an index (negative from the end), late-mean (the late "
+        "frames aligned and averaged) or max-uptake (the reliable frame of highest uptake) [default: 0].",
+    ),
 )
 @options.path_option("--reference-image", "Series: estimate every frame against this image instead.", kind=options.FILE)
 @click.option(
@@ -118,9 +120,8 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
     "--min-similarity",
     type=click.FloatRange(min=-1, max=1),
     default=None,
-    help="Series: reject an estimate whose frame, aligned, correlates less than this with the reference "
-    "(both smoothed; an early bolus frame), the frame takes the nearest estimated frame's motion; -1 keeps all "
-    "[default: 0.9].",
+    help="Series: reject an estimate whose aligned frame correlates less than this with the reference; "
+    "the frame takes the nearest estimate's motion; -1 keeps all [default: 0.9].",
 )
 @click.option(
     "--exclude-frames",
@@ -183,11 +184,11 @@ def estimate(
       gcomreg estimate ref.nii.gz mov.nii.gz -o motion.json --elastix-out tp.txt
         && transformix -in mov.nii.gz -tp tp.txt -out landed/
       gcomreg estimate gates.nii.gz -o - --method pa --quiet | jq '.frames[].translation_mm'
-      gcomreg estimate pet.nii.gz --reference late-mean --refine -o motion.json
+      gcomreg estimate pet.nii.gz --reference-frame late-mean --refine -o motion.json
         --confounds-out confounds.tsv --itk-out xfm/ --plot-out motion.png
     """
     series_opts = {
-        "--reference": frame_reference,
+        "--reference-frame": frame_reference,
         "--reference-image": reference_image,
         "--late-start-s": late_start_s,
         "--start-s": start_s,
@@ -367,13 +368,13 @@ def _estimate_series(
         if isinstance(ref, str) and ref not in ("late-mean", "max-uptake"):
             raise click.BadParameter(
                 f"{frame_reference!r}: a frame index, late-mean or max-uptake (an image: --reference-image FILE)",
-                param_hint="--reference",
+                param_hint="--reference-frame",
             )
     times = series.times
     if start_s is not None:
         times = series.require_times("--start-s")
     if ref == "late-mean":
-        times = series.require_times("--reference late-mean")
+        times = series.require_times("--reference-frame late-mean")
     counts, why = series_counts(series)
     if min_counts is not None and counts is None:
         raise InputError(f"{path}: --min-counts needs each frame's counts, but {why}")

@@ -91,7 +91,7 @@ def motion_set(result: object, *, source: str) -> MotionSet:
 )
 @options.path_option(
     "--schedule-out",
-    "Write the schedule (segments and estimated states), ready for recon-mc --motion.",
+    "Write the schedule (segments and estimated states), ready for recon-mc --schedule.",
     kind=options.FILE,
 )
 @options.path_option(
@@ -103,7 +103,16 @@ def motion_set(result: object, *, source: str) -> MotionSet:
 @options.setting(
     "--min-step-mm", click.FloatRange(min=0), 1.0, "Detection: smallest translation change reported as a step (mm)."
 )
-@options.setting("--min-segment", click.IntRange(min=1), 3, "Detection: shortest segment (time steps).")
+@options.renamed(
+    "--min-segment",
+    options.setting(
+        "--min-segment-steps",
+        click.IntRange(min=1),
+        3,
+        "Detection: shortest segment (time steps).",
+        name="min_segment",
+    ),
+)
 @options.recon_options(ac=False, scatter=False)
 @options.threads_option
 @options.quiet_option
@@ -129,13 +138,13 @@ def estimate_projections(
     forward projection of the reference image, μ-map moved along, best explains the segment's
     counts (Poisson likelihood); the reference image is then reconstructed again modelling the
     motions (recon-mc), for --rounds rounds. The motion file has one frame per state (frame 0
-    the identity), for 'recon-mc --motion SCHEDULE --states-from MOTION.json'.
+    the identity), for 'recon-mc --schedule SCHEDULE --states-from MOTION.json'.
 
     \b
     Examples:
       gcomreg estimate-projections step.nii.gz --mu mu.nii.gz --schedule-out seg.json -o motion.json
       gcomreg estimate-projections step.nii.gz --mu mu.nii.gz --schedule step_schedule.json -o m.json
-      gcomreg recon-mc step.nii.gz --motion seg.json --states-from motion.json --mu mu.nii.gz -o mc.nii.gz
+      gcomreg recon-mc step.nii.gz --schedule seg.json --states-from motion.json --mu mu.nii.gz -o mc.nii.gz
     """
     import numpy as np
 
