@@ -253,7 +253,8 @@ def test_mcat_noise_study(tmp_path, capsys):
     seeds = {read_projections(out / f"proj/r{r}/1M/config1.nii.gz").metadata["seed"] for r in (0, 1)}
     assert len(seeds) == 2
     prov = json.loads((out / "provenance.json").read_text())
-    assert sum(1 for s in prov["steps"] if s.get("command") == "simulate acquisition") == 3
+    # the two poses whole, the mixed acquisition, and the two poses cut by the axial field of view
+    assert sum(1 for s in prov["steps"] if s.get("command") == "simulate acquisition") == 5
     # The default forward model is independent of the reconstruction's: the analytic phantom
     # evaluated on the 2x finer grid and projected by the ray-driven projector (--grid-oversample 2).
     for nf in ("proj/nf/config1.nii.gz", "proj/nf/config2.nii.gz", "mixed/nf.nii.gz"):
