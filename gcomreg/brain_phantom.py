@@ -192,7 +192,7 @@ def _frame_integrals(
     """Per tissue class: the frame means of the curves (decay-corrected), and their frame integrals
     of the decaying activity (kBq·s/mL, what the counts follow)."""
     end = float(times.end_s[-1])
-    t = np.arange(0.0, end + 2 * step_s, step_s)
+    t = np.arange(0.0, end + 2 * step_s, step_s, dtype=np.float64)
     curves = kinetic_tacs(t, delay_s=delay_s)
     decay = np.exp(-math.log(2.0) * t / half_life_s)
     means: dict[str, NDArray[np.float64]] = {}

@@ -211,7 +211,7 @@ def polar_map(
     g = geometry if geometry is not None else find_lv(volume)
     step = 0.5 * float(volume.spacing_mm.min())
     reach = 2.0 * g.radius_mm + 2.0 * float(volume.spacing_mm.max())
-    r = np.arange(0.0, reach, step)
+    r = np.arange(0.0, reach, step, dtype=np.float64)
     psi = (np.arange(n_angles) + 0.5) * 360.0 / n_angles
     pr = np.deg2rad(psi)
     # In-plane unit directions for each display angle: psi=90 anterior, psi=180 septal.
