@@ -321,7 +321,15 @@ def _popen_run(workflow: Path, *args: object) -> subprocess.Popen:
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
+        preexec_fn=_default_signals,
     )
+
+
+def _default_signals() -> None:
+    """The child starts with the default signal dispositions: a suite started in the background
+    (``cmd &``) inherits SIGINT ignored, which gcomreg keeps ignored on purpose (nohup's rule)."""
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, signal.SIG_DFL)
 
 
 def _start_run(tmp_path: Path) -> tuple[subprocess.Popen, Path, Path, Path]:
