@@ -1,6 +1,6 @@
 """Benchmark for motion estimation (issue 2): GCOM search, principal axes, estimate --refine vs elastix.
 
-The pair: the MCAT-like torso phantom (gcomreg.phantoms.mcat) at 128³, 3.125 mm voxels, blurred
+The pair: the MCAT-like torso phantom (gcomreg.simulate.phantoms.mcat) at 128³, 3.125 mm voxels, blurred
 to a SPECT-like resolution (Gaussian, FWHM 8 mm) and given Poisson noise with a mean of 123
 counts in the LV wall (about 9% noise there); the moving image is the phantom moved
 analytically by the paper's MCAT motion (15 degrees about y plus a translation), with its own
@@ -75,7 +75,7 @@ ELASTIX_PARAMS = """
 
 
 def make_pair(size: int = 128, seed: int = 2006) -> tuple[Volume, Volume, np.ndarray]:
-    from gcomreg.phantoms import mcat
+    from gcomreg.simulate.phantoms import mcat
 
     ref_ph = mcat(size=size)
     mov_ph = mcat(size=size, motion=TRUTH)

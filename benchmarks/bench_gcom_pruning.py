@@ -10,7 +10,7 @@ the exhaustive best (the test suite requires within 1 %: tests/test_estimate_gco
 Pairs (64³ and 128³; below 64³ the default search has a single full-grid round, i.e. no pruning):
 * an asymmetric sum of Gaussian blobs (tests/phantoms_for_tests.py), 3 mm voxels, Poisson noise
   at peak counts 20, 40, 100 and 400;
-* the MCAT-like torso (gcomreg.phantoms.mcat), 6.25 mm voxels, blurred (FWHM 12 mm), Poisson noise
+* the MCAT-like torso (gcomreg.simulate.phantoms.mcat), 6.25 mm voxels, blurred (FWHM 12 mm), Poisson noise
   at a mean of 10, 30 and 100 counts in the LV wall;
 * at 128³ (3.125 mm voxels, the paper's grid) a few MCAT torso pairs, where the default schedule has
   three rounds (4× sub-lattice: 32³ voxels, 2×, full);
@@ -33,12 +33,12 @@ from scipy import ndimage as ndi
 from timing import md_table
 
 import gcomreg.estimate.gcom as gcom_mod
-from gcomreg import phantoms
 from gcomreg.errors import MethodWarning
 from gcomreg.estimate.gcom import estimate_gcom, scoring_strides
 from gcomreg.geometry import fwhm_to_sigma
 from gcomreg.metrics import motion_error
 from gcomreg.motion import RigidMotion
+from gcomreg.simulate import phantoms
 from gcomreg.volume import Volume, grid_points_mm
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -30,10 +30,10 @@ import numpy as np
 from bench_projector import geometry, phantom
 from timing import md_table
 
+from gcomreg._helpers import default_threads
 from gcomreg.geometry import AcquisitionGeometry
-from gcomreg.parallel import default_threads
-from gcomreg.projector import SpectProjector
-from gcomreg.recon import osem
+from gcomreg.recon.osem import osem
+from gcomreg.system.projector import SpectProjector
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent

@@ -1,6 +1,6 @@
 """Benchmark for dynamic PET (issue 23): time per frame and for a 30-frame series, gcomreg and elastix.
 
-The series: the dynamic brain phantom (gcomreg.brain_phantom), 30 frames of 10 s to 5 min, head drift
+The series: the dynamic brain phantom (gcomreg.simulate.brain_phantom), 30 frames of 10 s to 5 min, head drift
 and jumps, 3·10⁸ counts over the scan, at 64³ (4 mm) and 128³ (2 mm). gcomreg: ``estimate_frames``
 against the late-mean reference, with the early-frame rule, on 2 threads (one frame per thread);
 per-frame time is the series time over the frames estimated. elastix: the same frames registered one
@@ -22,12 +22,12 @@ from pathlib import Path
 import numpy as np
 from timing import md_table
 
-from gcomreg.brain_phantom import simulate_brain_pet
 from gcomreg.errors import MethodWarning
 from gcomreg.estimate import EstimationSettings
 from gcomreg.estimate.frames import estimate_frames, frame_counts
 from gcomreg.io.nifti import write_nifti
 from gcomreg.motion import mean_displacement_mm
+from gcomreg.simulate.brain_phantom import simulate_brain_pet
 from gcomreg.volume import grid_points_mm
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))

@@ -1,6 +1,6 @@
 """Benchmark: evaluating the analytic phantoms on a grid (docs/phantoms.md quotes it).
 
-``gcomreg.phantoms.make_phantom(name, size=n)`` at the default 3³ sub-samples per boundary voxel
+``gcomreg.simulate.phantoms.make_phantom(name, size=n)`` at the default 3³ sub-samples per boundary voxel
 (activity, μ-map, labels), for the three phantoms at 64³ and 128³ (400 mm field of view).
 """
 
@@ -11,7 +11,7 @@ import time
 
 from timing import md_table, median_time
 
-from gcomreg.phantoms import PHANTOM_NAMES, make_phantom
+from gcomreg.simulate.phantoms import PHANTOM_NAMES, make_phantom
 
 
 def run() -> str:

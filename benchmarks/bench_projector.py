@@ -1,6 +1,6 @@
 """SPECT projector, OSEM and motion-modelled OSEM: speed, against a plain numpy/scipy baseline.
 
-Times gcomreg.projector (attenuation + distance-dependent Gaussian collimator response) for
+Times gcomreg.system.projector (attenuation + distance-dependent Gaussian collimator response) for
 one forward and one back projection at 64³ / 60 views and 128³ / 120 views, one OSEM
 iteration at 64³ / 60 views (10 and 8 subsets) and 128³ / 60 views (8 subsets), recon-mc
 with two motion states against plain OSEM, and a plain rotate–attenuate–blur–sum forward
@@ -19,13 +19,13 @@ import numpy as np
 from scipy import ndimage as ndi
 from timing import md_table, median_time
 
+from gcomreg._helpers import default_threads
 from gcomreg.geometry import AcquisitionGeometry, orbit
 from gcomreg.motion import RigidMotion
-from gcomreg.parallel import default_threads
-from gcomreg.projector import BLUR_BLOCK_BINS, DEFAULT_KERNEL_TRUNCATE, SpectProjector, depth_planes_mm
-from gcomreg.recon import MotionModelledSystem, osem
+from gcomreg.recon.osem import MotionModelledSystem, osem
 from gcomreg.schedule import alternating
-from gcomreg.system_cache import system_cache
+from gcomreg.system.cache import system_cache
+from gcomreg.system.projector import BLUR_BLOCK_BINS, DEFAULT_KERNEL_TRUNCATE, SpectProjector, depth_planes_mm
 
 RADIUS_MM = 250.0
 FOV_MM = 409.6  # 64 × 6.4 mm or 128 × 3.2 mm
@@ -218,7 +218,7 @@ def run() -> str:
     )
     return f"""## SPECT projector and OSEM
 
-Projector model (gcomreg.projector): bilinear transaxial rotation (one sparse matrix per view,
+Projector model (gcomreg.system.projector): bilinear transaxial rotation (one sparse matrix per view,
 applied to all axial slices at once), attenuation exp(−∫μ) to the detector (factors computed once
 per view), distance-dependent Gaussian collimator response FWHM(d) = 4.0 mm + 0.035·d
 (LEHR-like), **bin-integrated and truncated at {DEFAULT_KERNEL_TRUNCATE:g} σ**, per depth plane,

@@ -30,9 +30,9 @@ from gcomreg.io.images import write_projection_file
 from gcomreg.io.nifti import write_nifti
 from gcomreg.metrics import motion_error
 from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import make_phantom
-from gcomreg.projector import SpectProjector
-from gcomreg.simulate import acquisition_geometry, simulate_phantom_acquisition
+from gcomreg.simulate.acquisition import acquisition_geometry, simulate_phantom_acquisition
+from gcomreg.simulate.phantoms import make_phantom
+from gcomreg.system.projector import SpectProjector
 from gcomreg.volume import grid_points_mm
 
 TRUTH = RigidMotion.from_euler((0.0, 3.0, 4.0), translation_mm=(6.0, -6.0, 5.0), center_mm=(0.0, 0.0, 0.0))

@@ -1,10 +1,10 @@
-"""The independent forward model (gcomreg.raytrace): speed, and agreement with the reconstruction's.
+"""The independent forward model (gcomreg.simulate.raytrace): speed, and agreement with the reconstruction's.
 
 Times the ray-driven projector (Joseph sampling of a K-times finer image, attenuation along each
 ray, incremental depth-dependent collimator blur, binned to the detector) on the MCAT phantom
 with the paper's orbit (60 views over 180° from 225°, radius 250 mm, 400 mm field of view), at
 64³ with K = 1 and 2 and at 128³ with K = 2 (a 256³ evaluation), against the rotation-based
-gcomreg.projector.SpectProjector on the coarse grid in the same run. Agreement: relative L2
+gcomreg.system.projector.SpectProjector on the coarse grid in the same run. Agreement: relative L2
 difference of the noise-free projections from the SpectProjector's of the phantom evaluated on
 the coarse grid — with the same image (K = 1), the coarse image replicated K times (the two
 projectors' discretisations alone) and the phantom evaluated on the fine grid (what
@@ -23,11 +23,11 @@ from typing import Any
 import numpy as np
 from timing import md_table, median_time
 
-from gcomreg.parallel import default_threads
-from gcomreg.phantoms import PAPER_ORBITS, make_phantom, paper_states
-from gcomreg.projector import SpectProjector
-from gcomreg.raytrace import RayProjector, replicate
-from gcomreg.simulate import acquisition_geometry, simulate_phantom_acquisition
+from gcomreg._helpers import default_threads
+from gcomreg.simulate.acquisition import acquisition_geometry, simulate_phantom_acquisition
+from gcomreg.simulate.phantoms import PAPER_ORBITS, make_phantom, paper_states
+from gcomreg.simulate.raytrace import RayProjector, replicate
+from gcomreg.system.projector import SpectProjector
 
 FOV_MM = 400.0
 RADIUS_MM = 250.0
@@ -141,7 +141,7 @@ def run() -> str:
     )
     return f"""## Independent forward model (ray-driven, oversampled)
 
-gcomreg.raytrace.RayProjector (`simulate project|acquisition --grid-oversample K`): the MCAT phantom
+gcomreg.simulate.raytrace.RayProjector (`simulate project|acquisition --grid-oversample K`): the MCAT phantom
 evaluated on a K-times finer grid (supersample {SUPERSAMPLE} per fine voxel), Joseph sampling
 with one ray per fine bin, attenuation integrated along each ray, the collimator's Gaussian
 (FWHM 4.0 mm + 0.035·d) applied per depth slab incrementally, binned to the detector. 60 views

@@ -22,11 +22,11 @@ from timing import md_table
 
 from gcomreg.errors import MethodWarning
 from gcomreg.estimate import EstimationSettings, estimate_motion
+from gcomreg.estimate.realign import RealignRound, realign
 from gcomreg.io.images import read_projection_file, read_volume
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.metrics import motion_error
-from gcomreg.realign import RealignRound, realign
-from gcomreg.recon import OsemSettings, reconstruct
+from gcomreg.recon.osem import OsemSettings, reconstruct
 from gcomreg.volume import Volume, grid_points_mm
 
 ROOT = Path(__file__).resolve().parent.parent

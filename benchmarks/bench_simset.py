@@ -2,7 +2,7 @@
 
 The data: a SimSET Monte Carlo SPECT acquisition distributed with STIR (../shared/data/simset_spect:
 128 × 64 bins of 3.32 mm, 120 views over 360°, radius 150 mm; attenuation and scatter simulated,
-no μ-map given). Steps are made exactly in projection space (``gcomreg.simulate.view_shift_step``:
+no μ-map given). Steps are made exactly in projection space (``gcomreg.simulate.acquisition.view_shift_step``:
 the views after the step come from the copy shifted by k views and r rows: a rotation about the
 scanner axis by 3k° and a translation of 3.32·r mm along it), so the Monte Carlo physics stays
 intact. Reconstructed and fitted with the collimator response STIR's reconstruction of these data
@@ -41,7 +41,7 @@ from gcomreg.io.interfile import read_interfile_projections
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.io.projections import write_projections
 from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
-from gcomreg.simulate import view_shift_motion, view_shift_step
+from gcomreg.simulate.acquisition import view_shift_motion, view_shift_step
 from gcomreg.studies.stats import summarize
 from gcomreg.volume import grid_points_mm
 

@@ -68,8 +68,8 @@ warnings.simplefilter("ignore")
 import numpy as np
 import bench_projector as bp
 from gcomreg.motion import RigidMotion
-from gcomreg.projector import SpectProjector
-from gcomreg.recon import MotionModelledSystem, osem
+from gcomreg.system.projector import SpectProjector
+from gcomreg.recon.osem import MotionModelledSystem, osem
 from gcomreg.schedule import alternating
 
 MOVED = (RigidMotion.from_euler((-2.0, 1.0, -4.0), translation_mm=(-6.0, 3.0, -2.0)),

@@ -1,6 +1,6 @@
 """Step detection of ``estimate-projections`` on data that did not tune it (issue 14).
 
-The rule (:func:`gcomreg.projmotion.detect_steps`: harmonics to order 4, Bonferroni χ²₃ at
+The rule (:func:`gcomreg.estimate.projections.detect_steps`: harmonics to order 4, Bonferroni χ²₃ at
 α = 10⁻³, 1 mm) was chosen on the quick patient-motion study of an earlier session (seeds
 ``2006-one-20/30/40``, ``2006-two-18,40``, ``2006-static-0..2``; steps at views 20, 30, 40 and
 18, 40). Here: fresh seeds (``--seed``, default 9014) and step views drawn uniformly, on the
@@ -16,7 +16,7 @@ Each state's noise-free projections are simulated once (the phantom evaluated an
 the pose, supersampled 2×, 1M heart counts); an acquisition takes state s's views over its
 segment and draws Poisson counts. Detection runs as ``estimate-projections`` runs it: the
 uncorrected OSEM (AC + RR, 6 × 10), its forward projection as the static track, then
-:func:`~gcomreg.projmotion.detect_steps` with the defaults. Reported: steps found within ±1 view
+:func:`~gcomreg.estimate.projections.detect_steps` with the defaults. Reported: steps found within ±1 view
 of the true one, acquisitions with exactly the true number of steps all within ±1, false steps
 on the motion-free data. Not part of ``make bench`` (no ``bench_`` prefix)::
 
@@ -31,14 +31,14 @@ import time
 
 import numpy as np
 
+from gcomreg.estimate.projections import detect_steps
 from gcomreg.geometry import ProjectionData
 from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import make_phantom
-from gcomreg.projector import SpectProjector
-from gcomreg.projmotion import detect_steps
-from gcomreg.recon import OsemSettings, reconstruct
-from gcomreg.simulate import acquisition_geometry, center_of_mass_mm, simulate_phantom_acquisition
+from gcomreg.recon.osem import OsemSettings, reconstruct
+from gcomreg.simulate.acquisition import acquisition_geometry, center_of_mass_mm, simulate_phantom_acquisition
+from gcomreg.simulate.phantoms import make_phantom
 from gcomreg.studies.patient_motion import STATE1, STATE2
+from gcomreg.system.projector import SpectProjector
 
 
 def _noise_free(states: list[RigidMotion], g, size: int) -> list[np.ndarray]:  # type: ignore[no-untyped-def]

@@ -34,7 +34,11 @@ import json, statistics, sys, time, warnings
 sys.path.insert(0, sys.argv[1] + "/benchmarks")
 import bench_estimate as be
 import bench_projector as bp
-from gcomreg.phantoms import make_phantom
+
+try:  # the stage folders (issue 26); older checkouts have gcomreg/phantoms.py
+    from gcomreg.simulate.phantoms import make_phantom
+except ImportError:
+    from gcomreg.phantoms import make_phantom
 
 warnings.simplefilter("ignore")
 

@@ -17,12 +17,12 @@ import warnings
 
 import numpy as np
 
-from gcomreg.brain_phantom import simulate_brain_pet
 from gcomreg.errors import MethodWarning
 from gcomreg.estimate import EstimationSettings
 from gcomreg.estimate.frames import FrameRule, estimate_frames, frame_counts
 from gcomreg.motion import mean_displacement_mm
-from gcomreg.simulate import seed_from_text
+from gcomreg.simulate.acquisition import seed_from_text
+from gcomreg.simulate.brain_phantom import simulate_brain_pet
 from gcomreg.volume import grid_points_mm
 
 

@@ -11,7 +11,7 @@ several noise seeds. For each seed and method (GCOM, principal axes, GCOM + refi
 * ``moved by the true motion``: the reference μ-map moved by the exact motion (trilinear,
   as realign moves it): what the resampling of the μ-map alone costs;
 * ``nac``: both poses reconstructed without attenuation correction (the ``nac`` start);
-* ``realigned``: :func:`gcomreg.realign.realign` from the identity and from the NAC estimate.
+* ``realigned``: :func:`gcomreg.estimate.realign.realign` from the identity and from the NAC estimate.
 
 Errors against the phantom's exact motion: rotation angle (deg) and mean displacement over
 the configuration-1 activity's voxels (mm). Not part of ``make bench`` (no ``bench_`` prefix):
@@ -33,11 +33,11 @@ import numpy as np
 
 from gcomreg.errors import MethodWarning
 from gcomreg.estimate import EstimationSettings, estimate_motion
+from gcomreg.estimate.realign import realign
 from gcomreg.io.images import read_projection_file, read_volume
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.metrics import motion_error
-from gcomreg.realign import realign
-from gcomreg.recon import OsemSettings, reconstruct
+from gcomreg.recon.osem import OsemSettings, reconstruct
 from gcomreg.volume import Volume, grid_points_mm
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -16,11 +16,11 @@ from pathlib import Path
 import compensate  # stage 4, beside this script
 import simulate_acquisition
 
-from gcomreg.compensate import sum_frames
+from gcomreg.compensate.summation import sum_frames
 from gcomreg.io.images import read_volume
 from gcomreg.metrics import image_rmsd
 from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import MCAT_MOTION
+from gcomreg.simulate.phantoms import MCAT_MOTION
 
 
 def run(out: Path) -> dict[str, float]:

@@ -1,6 +1,6 @@
 """Stage 4 of 5 — compensate: sum the two reconstructions with and without the estimated motion.
 
-:func:`gcomreg.compensate.sum_frames` moves each image back onto the reference grid by its motion
+:func:`gcomreg.compensate.summation.sum_frames` moves each image back onto the reference grid by its motion
 (sampled at ``M·x``; 3-D Gaussian interpolation) before adding it; without motions it adds the
 images as they are. Reads stage 3's motion file and writes both sums::
 
@@ -14,7 +14,7 @@ from pathlib import Path
 import estimate_motion  # stage 3, beside this script
 import simulate_acquisition
 
-from gcomreg.compensate import sum_frames
+from gcomreg.compensate.summation import sum_frames
 from gcomreg.io.images import read_volume, write_image
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.motion import RigidMotion

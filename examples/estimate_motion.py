@@ -21,7 +21,7 @@ from gcomreg.estimate import EstimationSettings, estimate_motion
 from gcomreg.io.images import read_volume
 from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
 from gcomreg.metrics import motion_error
-from gcomreg.phantoms import MCAT_MOTION
+from gcomreg.simulate.phantoms import MCAT_MOTION
 from gcomreg.volume import grid_points_mm
 
 METHODS = {

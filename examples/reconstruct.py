@@ -1,7 +1,7 @@
 """Stage 2 of 5 — reconstruct: OSEM of each acquisition with its own μ-map.
 
-:func:`gcomreg.recon.reconstruct` takes the OSEM settings as one object,
-:class:`gcomreg.recon.OsemSettings` (iterations, subsets, resolution model, scatter correction,
+:func:`gcomreg.recon.osem.reconstruct` takes the OSEM settings as one object,
+:class:`gcomreg.recon.osem.OsemSettings` (iterations, subsets, resolution model, scatter correction,
 post-filter FWHM in mm; ``help(OsemSettings)`` lists them with their defaults). Reads stage 1's
 projections (running stage 1 first if they are missing) and writes
 one image per pose::
@@ -16,7 +16,7 @@ from pathlib import Path
 import simulate_acquisition  # stage 1, beside this script
 
 from gcomreg.io.images import read_projection_file, read_volume, write_image
-from gcomreg.recon import OsemSettings, reconstruct
+from gcomreg.recon.osem import OsemSettings, reconstruct
 
 POSES = ("config1", "config2")
 OSEM = OsemSettings(iterations=4, subsets=6)  # the rest at their defaults: resolution model, no scatter

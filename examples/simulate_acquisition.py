@@ -1,8 +1,8 @@
 """Stage 1 of 5 — simulate: the MCAT torso at the paper's two poses, one SPECT acquisition each.
 
-Calls the library (no command line): :func:`gcomreg.phantoms.make_phantom` evaluates the
+Calls the library (no command line): :func:`gcomreg.simulate.phantoms.make_phantom` evaluates the
 phantom analytically at each pose (activity, μ-map in cm⁻¹), and
-:func:`gcomreg.simulate.simulate_acquisition` projects it with the reconstruction's own
+:func:`gcomreg.simulate.acquisition.simulate_acquisition` projects it with the reconstruction's own
 projector, scales it to counts and draws Poisson noise (fixed seeds). Small on purpose: a 32³
 grid of 12.5 mm voxels and 30 views, a few seconds.
 
@@ -20,8 +20,8 @@ from pathlib import Path
 
 from gcomreg.io.images import write_image, write_projection_file
 from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import MCAT_MOTION, make_phantom
-from gcomreg.simulate import ObjectState, phantom_geometry, simulate_acquisition
+from gcomreg.simulate.acquisition import ObjectState, phantom_geometry, simulate_acquisition
+from gcomreg.simulate.phantoms import MCAT_MOTION, make_phantom
 
 SIZE = 32  # voxels per axis (and detector bins per row)
 VIEWS = 30  # over the MCAT orbit's 180°

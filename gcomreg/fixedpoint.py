@@ -1,7 +1,7 @@
 """Fixed-point iterations over rigid motions: a motion as a 6-vector, and Anderson acceleration.
 
 Several estimators alternate two steps until the motion stops changing: the projection-space
-fit and the motion-modelled reconstruction (:mod:`gcomreg.projmotion`), realignment's
+fit and the motion-modelled reconstruction (:mod:`gcomreg.estimate.projections`), realignment's
 reconstruction and estimation, the common-support moments of principal axes and GCOM points
 (:mod:`gcomreg.estimate.overlap`). Each is a map ``p ← G(p)`` on motions; written on 6-vectors
 ``(ω·lever, t)`` — the rotation vector about a centre ``c`` (rad) times a lever arm (mm), and the

@@ -29,6 +29,7 @@ For motion-modelled reconstruction the exact transposes are needed, so both
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
@@ -36,14 +37,16 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
+from gcomreg._helpers import default_threads, slabs, thread_map
+from gcomreg.errors import MethodWarning
 from gcomreg.geometry import fwhm_to_sigma
 from gcomreg.motion import RigidMotion
-from gcomreg.parallel import default_threads, slabs, thread_map
 from gcomreg.volume import Volume
 
 __all__ = [
     "GAUSSIAN_SIGMA_VOX",
     "INTERPOLATIONS",
+    "KEPT_COUNTS_WARN",
     "VoxelMap",
     "interpolation_matrix",
     "move_image",
@@ -51,6 +54,7 @@ __all__ = [
     "resample_onto",
     "resample_volume",
     "voxel_map",
+    "warn_counts_outside",
 ]
 
 INTERPOLATIONS = ("nearest", "linear", "cubic", "gaussian")
@@ -370,3 +374,28 @@ def interpolation_matrix(
     indptr = np.zeros(n_out + 1, dtype=np.int64)
     np.cumsum(np.bincount(rows, minlength=n_out), out=indptr[1:])
     return sp.csr_matrix((vals, cols, indptr), shape=(n_out, int(np.prod(input_shape))))
+
+
+#: A moved frame (or motion state) that keeps less than this fraction of its counts inside the
+#: grid gets a warning: most of the object left the field of view, which a real patient motion
+#: does not do; the motion is most likely wrong (units, direction, the wrong file).
+KEPT_COUNTS_WARN = 0.5
+
+
+def warn_counts_outside(what: str, counts_before: float, counts_after: float, motion: RigidMotion) -> None:
+    """Warn (MethodWarning) when moving ``what`` by ``motion`` kept less than
+    :data:`KEPT_COUNTS_WARN` of its counts on the grid."""
+    if not counts_before > 0:
+        return
+    kept = counts_after / counts_before
+    if kept < KEPT_COUNTS_WARN:
+        shift = float(np.linalg.norm(motion.matrix[:3, 3]))
+        angle = float(np.degrees(np.arccos(np.clip((np.trace(motion.matrix[:3, :3]) - 1) / 2, -1, 1))))
+        warnings.warn(
+            f"{what}: its motion ({angle:.3g} deg, {shift:.4g} mm at the world origin) leaves "
+            f"{100 * (1 - kept):.0f}% of its counts outside the image grid; a patient does not "
+            "leave the field of view, so the motion is probably wrong (units, direction, or the "
+            "wrong motion file)",
+            MethodWarning,
+            stacklevel=3,
+        )

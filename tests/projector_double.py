@@ -1,4 +1,4 @@
-"""A test double for ``gcomreg.projector.SpectProjector``: NOT a SPECT projector.
+"""A test double for ``gcomreg.system.projector.SpectProjector``: NOT a SPECT projector.
 
 ``SumProjector`` sums the image along lines parallel to the detector direction ``d(θ)``
 (trilinear samples one bin apart), with no attenuation and no collimator blur. It follows the

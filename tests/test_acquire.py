@@ -1,4 +1,4 @@
-"""gcomreg.acquire: the front doors that ``simulate acquisition|project|phantom`` call.
+"""gcomreg.simulate.acquire: the front doors that ``simulate acquisition|project|phantom`` call.
 
 The front door is the orchestration the command used to hold (states, schedule, counts default,
 tracker); these tests pin it to the cores it composes, so that the command (parse → this call →
@@ -12,24 +12,24 @@ import doctest
 import numpy as np
 import pytest
 
-import gcomreg.acquire
-from gcomreg.acquire import Orbit, acquire_images, acquire_phantom, check_step_views, phantom_at_pose
+import gcomreg.simulate.acquire
 from gcomreg.errors import InputError
 from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import paper_states
-from gcomreg.simulate import (
+from gcomreg.simulate.acquire import Orbit, acquire_images, acquire_phantom, check_step_views, phantom_at_pose
+from gcomreg.simulate.acquisition import (
     DEFAULT_COUNTS_HEART,
     phantom_geometry,
     simulate_phantom_acquisition,
     spect_projector_factory,
 )
+from gcomreg.simulate.phantoms import paper_states
 from gcomreg.volume import center_of_mass_mm
 
 SMALL = {"size": 16, "supersample": 1, "orbit": Orbit(n_views=6)}
 
 
 def test_the_module_example_runs():
-    result = doctest.testmod(gcomreg.acquire, optionflags=doctest.ELLIPSIS)
+    result = doctest.testmod(gcomreg.simulate.acquire, optionflags=doctest.ELLIPSIS)
     assert result.attempted > 0 and result.failed == 0
 
 
@@ -110,7 +110,7 @@ def test_images_acquire_like_the_phantom_at_one_pose():
         at.images.activity, at.images.mu_map_cm, heart=at.heart, orbit=Orbit(n_views=6), counts_heart=1e5, noise=False
     )
     assert sim.heart_counts == pytest.approx(1e5) and sim.projections.photopeak.shape == (6, 16, 16)
-    assert sim.projections.metadata["projector"] == "gcomreg.projector.SpectProjector"
+    assert sim.projections.metadata["projector"] == "gcomreg.system.projector.SpectProjector"
     with pytest.raises(InputError, match="give the counts"):
         acquire_images(at.images.activity, at.images.mu_map_cm)
     with pytest.raises(InputError, match="needs the heart"):

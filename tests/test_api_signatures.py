@@ -16,9 +16,9 @@ from click.testing import CliRunner
 from gcomreg.cli import options
 from gcomreg.errors import InputError
 from gcomreg.estimate import DEFAULT_ESTIMATION, EstimationSettings, estimate_motion
-from gcomreg.realign import realign
-from gcomreg.recon import DEFAULT_OSEM, OsemSettings, reconstruct, reconstruct_motion
-from gcomreg.simulate import simulate_acquisition
+from gcomreg.estimate.realign import realign
+from gcomreg.recon.osem import DEFAULT_OSEM, OsemSettings, reconstruct, reconstruct_motion
+from gcomreg.simulate.acquisition import simulate_acquisition
 
 #: Each public front door and the number of leading data parameters (positional, no default).
 FRONT_DOORS = [

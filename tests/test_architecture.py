@@ -1,4 +1,5 @@
-"""The layering of docs/architecture.md, read from the source: no import cycles, imports point down.
+"""The layering of docs/architecture.md, read from the source: no import cycles, imports point down,
+and no stage imports a later one (simulate → recon → estimate → compensate, over the foundation).
 
 The import graph is built from every ``import`` statement of every module in gcomreg (also those
 inside functions: a lazy import that closes a circle is still a circle), so the rules hold for the
@@ -30,10 +31,15 @@ ONLY_IN = {
     "matplotlib": ("report",),
     "dask": ("workflow",),
     "distributed": ("workflow",),
-    "threadpoolctl": ("blas",),
+    "threadpoolctl": ("_helpers",),
 }
+#: The numerical stages in pipeline order (sub-packages of gcomreg); the other core modules
+#: (motion, volume, resample, system, _helpers, ...) are the foundation below all of them.
+STAGES = ("simulate", "recon", "estimate", "compensate")
+_UPPER_LAYERS = {"io", "report", "studies", "workflow", "cli"}
 FORBIDDEN = {
-    "cores": {"io", "report", "studies", "workflow", "cli"},
+    "foundation": _UPPER_LAYERS | set(STAGES),
+    **{stage: _UPPER_LAYERS | set(STAGES[i + 1 :]) for i, stage in enumerate(STAGES)},
     "io": {"studies", "workflow", "cli"},
     "report": {"io", "studies", "workflow", "cli"},
     "studies": {"workflow", "cli"},
@@ -86,8 +92,9 @@ def _imports(mods: dict[str, Path]) -> tuple[dict[str, set[str]], dict[str, set[
 
 
 def _layer(mod: str) -> str:
+    """The layer above the cores (io, report, ...), the core stage (simulate, ...), or foundation."""
     parts = mod.split(".")
-    return parts[1] if len(parts) > 1 and parts[1] in UPPER else "cores"
+    return parts[1] if len(parts) > 1 and parts[1] in (*UPPER, *STAGES) else "foundation"
 
 
 def _cycle(inner: dict[str, set[str]]) -> list[str]:
@@ -158,10 +165,16 @@ def test_third_party_packages_stay_in_their_layer(graph):
 
 def test_the_rules_catch_what_they_are_for():
     # A made-up core that reads NIfTI through io and uses click, and two modules in a circle.
-    inner = {"gcomreg.recon": {"gcomreg.io.nifti"}, "gcomreg.io.nifti": {"gcomreg.volume"}}
-    assert _layer_violations(inner) == ["gcomreg.recon (cores) imports gcomreg.io.nifti (io)"]
-    assert _third_party_violations({"gcomreg.recon": {"click", "numpy"}}) == [
-        "gcomreg.recon imports click (only cli may)"
+    inner = {"gcomreg.recon.osem": {"gcomreg.io.nifti"}, "gcomreg.io.nifti": {"gcomreg.volume"}}
+    assert _layer_violations(inner) == ["gcomreg.recon.osem (recon) imports gcomreg.io.nifti (io)"]
+    # A stage that imports a later one, and the foundation importing a stage.
+    inner = {"gcomreg.recon.osem": {"gcomreg.compensate.summation"}, "gcomreg.resample": {"gcomreg.recon.osem"}}
+    assert _layer_violations(inner) == [
+        "gcomreg.recon.osem (recon) imports gcomreg.compensate.summation (compensate)",
+        "gcomreg.resample (foundation) imports gcomreg.recon.osem (recon)",
+    ]
+    assert _third_party_violations({"gcomreg.recon.osem": {"click", "numpy"}}) == [
+        "gcomreg.recon.osem imports click (only cli may)"
     ]
     assert _cycle({"gcomreg.io.a": {"gcomreg.io.b"}, "gcomreg.io.b": {"gcomreg.io.a"}})
 

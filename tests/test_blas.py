@@ -1,4 +1,4 @@
-"""gcomreg.blas: BLAS limited to one thread inside the block, nested and concurrent blocks
+"""gcomreg._helpers: BLAS limited to one thread inside the block, nested and concurrent blocks
 reference-counted, the previous setting restored after the last one."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import threading
 import pytest
 from threadpoolctl import threadpool_limits
 
-from gcomreg.blas import blas_threads, single_threaded_blas
+from gcomreg._helpers import blas_threads, single_threaded_blas
 
 
 @pytest.fixture

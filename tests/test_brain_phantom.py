@@ -1,4 +1,4 @@
-"""The dynamic brain phantom (gcomreg.brain_phantom): frame times, counts that the images give back,
+"""The dynamic brain phantom (gcomreg.simulate.brain_phantom): frame times, counts that the images give back,
 early frames blood-dominated and late frames uptake-dominated, the neck cut by the grid, poses."""
 
 from __future__ import annotations
@@ -6,7 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gcomreg.brain_phantom import (
+from gcomreg.errors import InputError
+from gcomreg.estimate.frames import frame_counts
+from gcomreg.geometry import image_affine
+from gcomreg.motion import RigidMotion
+from gcomreg.simulate.brain_phantom import (
     BRAIN_REGIONS,
     DEFAULT_PROTOCOL,
     frame_times,
@@ -15,10 +19,6 @@ from gcomreg.brain_phantom import (
     region_fractions,
     simulate_brain_pet,
 )
-from gcomreg.errors import InputError
-from gcomreg.estimate.frames import frame_counts
-from gcomreg.geometry import image_affine
-from gcomreg.motion import RigidMotion
 
 SHORT = ((2, 30.0), (2, 300.0))
 

@@ -9,7 +9,6 @@ from matplotlib.image import imread
 from phantoms_for_tests import lv_shell
 from scipy import ndimage as ndi
 
-from gcomreg import phantoms
 from gcomreg.cli.main import main
 from gcomreg.errors import InputError
 from gcomreg.io.images import write_image
@@ -24,6 +23,7 @@ from gcomreg.report.figures import (
     slices_figure,
 )
 from gcomreg.report.polar import find_lv
+from gcomreg.simulate import phantoms
 
 HEART_AXIS = np.asarray(phantoms.HEART_AXES[2])
 HEART_CENTER = np.asarray(phantoms.heart_center_mm())

@@ -14,8 +14,8 @@ from gcomreg.io.images import read_volume, write_image
 from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
 from gcomreg.io.projections import sidecar_path, write_projections, write_schedule
 from gcomreg.motion import RigidMotion
-from gcomreg.projector import SpectProjector
 from gcomreg.schedule import alternating
+from gcomreg.system.projector import SpectProjector
 from gcomreg.volume import Volume
 
 MOTION = RigidMotion.from_euler((0.0, 0.0, 6.0), translation_mm=(4.0, -4.0, 0.0))

@@ -1,7 +1,7 @@
 """`gcomreg simulate` end to end, in-process: files, exit codes, messages.
 
 The projecting commands run with the stand-in projector of tests/projector_double.py
-(monkeypatched in); one test runs them with the real ``gcomreg.projector.SpectProjector``.
+(monkeypatched in); one test runs them with the real ``gcomreg.system.projector.SpectProjector``.
 """
 
 from __future__ import annotations
@@ -12,15 +12,15 @@ import numpy as np
 import pytest
 from projector_double import sum_projector_factory
 
-from gcomreg import phantoms as P
-from gcomreg import simulate as core_simulate
 from gcomreg.cli.main import main
 from gcomreg.io.images import read_volume
 from gcomreg.io.labels import read_labels
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.io.projections import read_projections, read_schedule
 from gcomreg.motion import RigidMotion
-from gcomreg.simulate import center_of_mass_mm
+from gcomreg.simulate import acquisition as core_simulate
+from gcomreg.simulate import phantoms as P
+from gcomreg.simulate.acquisition import center_of_mass_mm
 
 SMALL = ["--size", "16", "--voxel-subsamples", "1"]
 
@@ -149,7 +149,7 @@ def test_project_writes_projections_and_sidecar(mcat_dir, tmp_path, capsys, stan
     md = data.metadata
     assert md["seed"] == 4 and md["noise"] == "poisson" and md["counts_heart_requested"] == 1e5
     assert md["expected_primary_counts_heart"] == pytest.approx(1e5)
-    assert md["heart"].endswith("heart.nii.gz") and md["projector"] == "gcomreg.projector.SpectProjector"
+    assert md["heart"].endswith("heart.nii.gz") and md["projector"] == "gcomreg.system.projector.SpectProjector"
     assert np.array_equal(data.photopeak, np.round(data.photopeak))
 
 

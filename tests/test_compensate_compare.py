@@ -10,7 +10,7 @@ from matplotlib.image import imread
 from phantoms_for_tests import blob_phantom, grid_affine, lv_shell
 
 from gcomreg.cli.main import main
-from gcomreg.compensate import sum_frames
+from gcomreg.compensate.summation import sum_frames
 from gcomreg.errors import InputError
 from gcomreg.io.motionfile import MotionRecord, MotionSet, match_motions, write_motion_file
 from gcomreg.io.nifti import write_nifti

@@ -9,7 +9,6 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from gcomreg.brain_phantom import HEAD_CENTER_MM, simulate_brain_pet
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.estimate import EstimationSettings
 from gcomreg.estimate.frames import (
@@ -21,6 +20,7 @@ from gcomreg.estimate.frames import (
 )
 from gcomreg.metrics import motion_error
 from gcomreg.motion import RigidMotion
+from gcomreg.simulate.brain_phantom import HEAD_CENTER_MM, simulate_brain_pet
 from gcomreg.timing import FrameTimes
 from gcomreg.volume import Volume, grid_points_mm
 

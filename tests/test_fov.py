@@ -19,7 +19,7 @@ from gcomreg.fov import FieldOfView, acquisition_fov
 from gcomreg.geometry import image_affine
 from gcomreg.io.images import read_fov_mask, read_volume, write_image
 from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
-from gcomreg.simulate import acquisition_geometry, measured_detector
+from gcomreg.simulate.acquisition import acquisition_geometry, measured_detector
 from gcomreg.volume import Volume
 
 MOTION = RigidMotion.from_euler((4.0, -6.0, 3.0), translation_mm=(3.0, -2.0, 4.0))

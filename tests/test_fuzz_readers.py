@@ -53,7 +53,7 @@ from gcomreg.io.nifti import read_nifti_series
 from gcomreg.io.projections import read_projections, read_schedule, write_projections, write_schedule
 from gcomreg.motion import RigidMotion
 from gcomreg.schedule import alternating
-from gcomreg.simulate import acquisition_geometry
+from gcomreg.simulate.acquisition import acquisition_geometry
 from gcomreg.volume import Volume
 
 #: Examples per fuzz test (derandomised). The per-reader volume is the sum over its tests.

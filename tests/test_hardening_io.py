@@ -27,7 +27,7 @@ from dicom_for_tests import mr_slice
 from spect_helpers import make_geometry
 
 from gcomreg.cli.main import main
-from gcomreg.compensate import sum_frames
+from gcomreg.compensate.summation import sum_frames
 from gcomreg.errors import FileFormatError, InputError, MethodWarning
 from gcomreg.geometry import ProjectionData
 from gcomreg.io import atomic
@@ -38,7 +38,7 @@ from gcomreg.io.images import write_image
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.io.nifti import read_nifti_series, write_nifti
 from gcomreg.motion import RigidMotion
-from gcomreg.recon import OsemSettings, reconstruct_motion
+from gcomreg.recon.osem import OsemSettings, reconstruct_motion
 from gcomreg.schedule import alternating
 from gcomreg.volume import Volume
 
@@ -458,8 +458,8 @@ def test_atomic_module_never_calls_umask():
 
 
 def test_commands_refuse_a_foreign_dicom_output_before_computing(tmp_path, capsys, monkeypatch):
-    import gcomreg.compensate as sm  # the commands import their cores when they run
-    import gcomreg.recon as rc
+    import gcomreg.compensate.summation as sm  # the commands import their cores when they run
+    import gcomreg.recon.osem as rc
 
     def never(*_a, **_k):
         raise AssertionError("the computation ran although the output would be refused")
@@ -475,7 +475,7 @@ def test_commands_refuse_a_foreign_dicom_output_before_computing(tmp_path, capsy
     write_projections(
         tmp_path / "p.nii.gz", ProjectionData(geometry=g, windows={"photopeak": np.ones((4, 8, 6), np.float32)})
     )
-    import gcomreg.simulate as sim
+    import gcomreg.simulate.acquisition as sim
 
     monkeypatch.setattr(sim, "simulate_acquisition", never)
     foreign = tmp_path / "f.dcm"

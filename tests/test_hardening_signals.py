@@ -25,9 +25,9 @@ import numpy as np
 import pytest
 from workflow_helpers import provenance, write_workflow
 
+from gcomreg._helpers import HANDLED, Interrupted, SignalHandlers, critical
 from gcomreg.cli.main import main
 from gcomreg.io.images import write_image
-from gcomreg.signals import HANDLED, Interrupted, SignalHandlers, critical
 from gcomreg.volume import Volume
 
 HERE = Path(__file__).resolve().parent
@@ -146,7 +146,7 @@ def test_a_signal_while_the_outputs_are_renamed_waits_for_the_renames(tmp_path):
     """Inside a transaction's commit (a critical section) a signal is held back: all outputs are
     in place, none half-renamed and no backup left, and only then does the command stop."""
     code = (
-        "import os, signal, sys, pathlib; from gcomreg.io import atomic; from gcomreg.signals import SignalHandlers\n"
+        "import os, signal, sys, pathlib; from gcomreg.io import atomic; from gcomreg._helpers import SignalHandlers\n"
         "h = SignalHandlers().install(); d = pathlib.Path(sys.argv[1]); real = atomic._commit_one\n"
         "def commit_one(s):\n"
         "    b = real(s); os.kill(os.getpid(), signal.SIGTERM); return b\n"
@@ -279,7 +279,7 @@ def test_a_worker_sent_a_signal_ends_its_step_cleanly_and_exits(tmp_path, sig):
 
 @pytest.mark.slow
 def test_a_command_step_whose_worker_is_sent_sigterm_ends_as_the_cli_does(acquisition, tmp_path):
-    """A gcomreg command inside a worker: its own handlers (gcomreg.signals) take over from the
+    """A gcomreg command inside a worker: its own handlers (gcomreg._helpers) take over from the
     worker's, remove its outputs in progress and return 143, which the step reports."""
     wf = write_workflow(
         tmp_path,

@@ -397,7 +397,7 @@ def test_pytomography_reads_our_h00(tmp_path):
     py = _peers_python()
     if py is None:
         pytest.skip("PyTomography peers environment (.venv-peers) not built; `make peers` builds it")
-    from gcomreg.projector import SpectProjector
+    from gcomreg.system.projector import SpectProjector
 
     n = 24
     cases = [(0.0, 30.0), (30.0, 30.0), (200.0, -6.0)]
@@ -434,7 +434,7 @@ def test_pytomography_reads_our_h00(tmp_path):
 def test_simulate_acquisition_writes_h00_and_hs(tmp_path, capsys, monkeypatch):
     from projector_double import sum_projector_factory
 
-    from gcomreg import simulate as core_simulate
+    from gcomreg.simulate import acquisition as core_simulate
 
     monkeypatch.setattr(core_simulate, "spect_projector_factory", lambda geometry: sum_projector_factory(geometry))
     small = ["--size", "16", "--voxel-subsamples", "1", "--seed", "1"]

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 from scipy import ndimage as ndi
 
-from gcomreg import phantoms as P
 from gcomreg.errors import InputError
 from gcomreg.geometry import image_affine
 from gcomreg.motion import RigidMotion
 from gcomreg.resample import resample_volume
-from gcomreg.simulate import center_of_mass_mm
+from gcomreg.simulate import phantoms as P
+from gcomreg.simulate.acquisition import center_of_mass_mm
 from gcomreg.volume import grid_points_mm
 
 #: An oblique motion that touches every axis (not a multiple of a voxel).

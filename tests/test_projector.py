@@ -16,7 +16,7 @@ from spect_helpers import (
 
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.geometry import AcquisitionGeometry, Collimator
-from gcomreg.projector import (
+from gcomreg.system.projector import (
     SpectProjector,
     back_mixture,
     collimator_kernel,

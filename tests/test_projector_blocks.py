@@ -2,7 +2,7 @@
 
 The projector applies each depth plane's Toeplitz kernels in blocks of bins (only the band a
 block reaches) and the planes in chunks; these tests rebuild the model densely, plane by plane,
-from :func:`gcomreg.projector.collimator_kernel` (every kernel an ``n × n`` matrix, as the
+from :func:`gcomreg.system.projector.collimator_kernel` (every kernel an ``n × n`` matrix, as the
 projector did before the blocks) and compare, for geometries whose blocks and chunks do not
 divide the detector evenly and whose kernels are wider than the detector.
 """
@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from spect_helpers import cylinder, make_geometry
 
-from gcomreg.projector import SpectProjector, collimator_kernel
+from gcomreg.system.projector import SpectProjector, collimator_kernel
 
 
 def _dense_kernels(p: SpectProjector, radius_mm: float, n: int) -> np.ndarray:

@@ -12,14 +12,7 @@ import pytest
 
 from gcomreg.cli.main import main
 from gcomreg.errors import InputError
-from gcomreg.geometry import ProjectionData
-from gcomreg.io.images import read_projection_file
-from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
-from gcomreg.io.projections import read_schedule, write_schedule
-from gcomreg.motion import RigidMotion, rotation_error_deg
-from gcomreg.phantoms import make_phantom
-from gcomreg.projector import SpectProjector
-from gcomreg.projmotion import (
+from gcomreg.estimate.projections import (
     _center_of_mass,
     bin_projections,
     coarse_geometry,
@@ -30,8 +23,15 @@ from gcomreg.projmotion import (
     segments_from_schedule,
     step_schedule,
 )
+from gcomreg.geometry import ProjectionData
+from gcomreg.io.images import read_projection_file
+from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
+from gcomreg.io.projections import read_schedule, write_schedule
+from gcomreg.motion import RigidMotion, rotation_error_deg
 from gcomreg.schedule import MotionSchedule, check_steps, step_views, view_states
-from gcomreg.simulate import acquisition_geometry, orbit_schedule
+from gcomreg.simulate.acquisition import acquisition_geometry, orbit_schedule
+from gcomreg.simulate.phantoms import make_phantom
+from gcomreg.system.projector import SpectProjector
 
 
 def run(args, capsys):

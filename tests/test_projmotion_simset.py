@@ -2,7 +2,7 @@
 
 The acquisition (tests/data/README.md) is a water cylinder with cold rods simulated by SimSET,
 attenuation and scatter included; steps are made exactly in projection space
-(:func:`gcomreg.simulate.view_shift_step`), so the data keep the Monte Carlo physics. The
+(:func:`gcomreg.simulate.acquisition.view_shift_step`), so the data keep the Monte Carlo physics. The
 collimator response is the one STIR's own reconstruction of these data assumes; no μ-map exists
 for them, so the fit models no attenuation (the cylinder turns about its own axis, where
 attenuation does not change).
@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from gcomreg.estimate.projections import estimate_projection_motion
 from gcomreg.io.images import read_projection_file
 from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
-from gcomreg.projector import SpectProjector
-from gcomreg.projmotion import estimate_projection_motion
-from gcomreg.recon import OsemSettings, reconstruct
+from gcomreg.recon.osem import OsemSettings, reconstruct
 from gcomreg.resample import move_image
-from gcomreg.simulate import view_shift_motion, view_shift_step
+from gcomreg.simulate.acquisition import view_shift_motion, view_shift_step
+from gcomreg.system.projector import SpectProjector
 from gcomreg.volume import Volume, grid_points_mm
 
 DATA = Path(__file__).parent / "data" / "simset_spect_2x.nii.gz"

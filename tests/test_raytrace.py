@@ -1,4 +1,4 @@
-"""The independent ray-driven forward model (gcomreg.raytrace) against analytic cases."""
+"""The independent ray-driven forward model (gcomreg.simulate.raytrace) against analytic cases."""
 
 from __future__ import annotations
 
@@ -9,8 +9,8 @@ from spect_helpers import attenuated_cylinder_profile, centroid, fwhm_from_varia
 
 from gcomreg.errors import InputError
 from gcomreg.geometry import AcquisitionGeometry, Collimator
-from gcomreg.projector import SpectProjector
-from gcomreg.raytrace import RayProjector, oversampled_affine, oversampled_shape, replicate
+from gcomreg.simulate.raytrace import RayProjector, oversampled_affine, oversampled_shape, replicate
+from gcomreg.system.projector import SpectProjector
 
 MU_CM = 0.15
 
@@ -223,7 +223,7 @@ def test_forward_many_and_view_subsets_match_single_projections():
 
 def test_agrees_with_the_reconstruction_projector_on_the_same_grid():
     """Two discretisations of one model: a smooth attenuating object differs by a few %."""
-    from gcomreg.phantoms import make_phantom
+    from gcomreg.simulate.phantoms import make_phantom
 
     g = make_geometry(n_u=32, n_v=32, bin_mm=12.5, n_views=16, arc_deg=360.0, radius_mm=260.0)
     ph = make_phantom("mcat", size=32, supersample=2)

@@ -14,14 +14,14 @@ from gcomreg.cli.main import main
 from gcomreg.cli.realign import recon_paths
 from gcomreg.errors import InputError
 from gcomreg.estimate import EstimationSettings
+from gcomreg.estimate.realign import motion_change, realign
 from gcomreg.io.images import read_projection_file, read_volume, write_image
 from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
 from gcomreg.metrics import motion_error
 from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import MCAT_MOTION, make_phantom
-from gcomreg.realign import motion_change, realign
-from gcomreg.recon import OsemSettings, mu_map_in_pose, reconstruct
+from gcomreg.recon.osem import OsemSettings, mu_map_in_pose, reconstruct
 from gcomreg.resample import move_image
+from gcomreg.simulate.phantoms import MCAT_MOTION, make_phantom
 from gcomreg.volume import Volume, grid_points_mm
 
 
@@ -269,10 +269,10 @@ def test_recon_mc_moves_the_mu_map_with_each_state_from_an_estimated_motion_file
     from spect_helpers import ellipsoid, make_geometry
 
     from gcomreg.cli.reconstruct import states_from
-    from gcomreg.projector import SpectProjector
-    from gcomreg.recon import MotionModelledSystem
+    from gcomreg.recon.osem import MotionModelledSystem
     from gcomreg.resample import interpolation_matrix, voxel_map
     from gcomreg.schedule import alternating
+    from gcomreg.system.projector import SpectProjector
 
     g = make_geometry(n_u=16, n_v=8, bin_mm=6.0, n_views=8)
     mu = ellipsoid(g, center_mm=(0, 0, 0), semi_axes_mm=(40, 28, 20), value=0.15)

@@ -21,8 +21,7 @@ from gcomreg.errors import InputError
 from gcomreg.geometry import PHOTOPEAK, AcquisitionGeometry, EnergyWindow, ProjectionData
 from gcomreg.metrics import rmse
 from gcomreg.motion import RigidMotion
-from gcomreg.projector import SpectProjector
-from gcomreg.recon import (
+from gcomreg.recon.osem import (
     MotionModelledSystem,
     OsemSettings,
     osem,
@@ -34,6 +33,7 @@ from gcomreg.recon import (
     subset_views,
 )
 from gcomreg.schedule import MotionSchedule, alternating, periodic
+from gcomreg.system.projector import SpectProjector
 
 MU_WATER_CM = 0.15
 

@@ -8,8 +8,6 @@ import numpy as np
 import pytest
 from projector_double import SumProjector, sum_projector_factory
 
-from gcomreg import phantoms as P
-from gcomreg import simulate as S
 from gcomreg.errors import InputError
 from gcomreg.geometry import image_affine
 from gcomreg.io.projections import (
@@ -19,6 +17,8 @@ from gcomreg.io.projections import (
     write_schedule,
 )
 from gcomreg.motion import RigidMotion
+from gcomreg.simulate import acquisition as S
+from gcomreg.simulate import phantoms as P
 from gcomreg.volume import Volume
 
 N, BIN = 24, 400.0 / 24  # a coarse 24³ grid keeps these tests quick

@@ -9,10 +9,7 @@ from spect_helpers import attenuated_cylinder_profile
 from gcomreg.cli.main import main
 from gcomreg.errors import InputError
 from gcomreg.io.projections import read_projections
-from gcomreg.phantoms import make_phantom, paper_states
-from gcomreg.projector import SpectProjector
-from gcomreg.raytrace import RayProjector
-from gcomreg.simulate import (
+from gcomreg.simulate.acquisition import (
     ObjectState,
     acquisition_geometry,
     project_states,
@@ -20,6 +17,9 @@ from gcomreg.simulate import (
     simulate_phantom_acquisition,
     state_grid,
 )
+from gcomreg.simulate.phantoms import make_phantom, paper_states
+from gcomreg.simulate.raytrace import RayProjector
+from gcomreg.system.projector import SpectProjector
 from gcomreg.volume import Volume
 
 
@@ -131,8 +131,8 @@ def test_cli_project_and_acquisition_with_oversampling(tmp_path, capsys):
         assert code == 0, err
         outs[k] = read_projections(out)
     meta = outs[2].metadata
-    assert meta["projector"] == "gcomreg.raytrace.RayProjector" and meta["oversample"] == 2
-    assert outs[1].metadata["projector"] == "gcomreg.projector.SpectProjector"
+    assert meta["projector"] == "gcomreg.simulate.raytrace.RayProjector" and meta["oversample"] == 2
+    assert outs[1].metadata["projector"] == "gcomreg.system.projector.SpectProjector"
     assert meta["expected_primary_counts_heart"] == pytest.approx(1e5)
     assert outs[2].photopeak.shape == outs[1].photopeak.shape == (6, 16, 16)
     assert rel_l2(outs[2].photopeak, outs[1].photopeak) < 0.08
@@ -140,7 +140,7 @@ def test_cli_project_and_acquisition_with_oversampling(tmp_path, capsys):
     code, _, err = run(["simulate", "acquisition", *acq, "-o", tmp_path / "m.nii.gz", "-q"], capsys)
     assert code == 0, err
     m = read_projections(tmp_path / "m.nii.gz")
-    assert m.metadata["projector"] == "gcomreg.raytrace.RayProjector"
+    assert m.metadata["projector"] == "gcomreg.simulate.raytrace.RayProjector"
     assert m.metadata["oversample"] == 2 and m.geometry.n_views == 6
     code, _, err = run(
         [
@@ -201,7 +201,7 @@ def test_a_phantom_evaluated_on_the_fine_grid_differs_from_its_replicated_voxels
     same integral)."""
     from scipy import ndimage as ndi
 
-    from gcomreg.raytrace import replicate
+    from gcomreg.simulate.raytrace import replicate
 
     coarse = make_phantom("mcat", size=32, supersample=3)
     fine = make_phantom("mcat", size=64, voxel_mm=400.0 / 64, supersample=3)
@@ -241,7 +241,7 @@ def test_a_fine_evaluated_uniform_cylinder_projects_to_the_analytic_attenuated_l
     and projected without the collimator blur: p(u) = (1 − e^{−μL(u)})/μ / bin_mm with
     L = 2√(R² − u²), averaged over each bin's two fine rays."""
     from gcomreg.geometry import AcquisitionGeometry
-    from gcomreg.phantoms import Compartment, EllipticCylinder, PhantomModel, evaluate
+    from gcomreg.simulate.phantoms import Compartment, EllipticCylinder, PhantomModel, evaluate
 
     g = AcquisitionGeometry(angles_deg=(theta_deg,), radius_mm=(200.0,), n_u=32, n_v=4, bin_mm=4.0)
     r_mm, mu_cm, k = 50.0, 0.15, 2

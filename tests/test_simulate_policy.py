@@ -8,8 +8,7 @@ import pytest
 
 from gcomreg.errors import InputError
 from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import PAPER_ORBITS, PAPER_SCHEDULES
-from gcomreg.simulate import (
+from gcomreg.simulate.acquisition import (
     RAY_PROJECTOR,
     SPECT_PROJECTOR,
     TRACKER_STREAM,
@@ -20,6 +19,7 @@ from gcomreg.simulate import (
     tracker_seed,
     unique_state_names,
 )
+from gcomreg.simulate.phantoms import PAPER_ORBITS, PAPER_SCHEDULES
 
 
 def test_text_seeds_are_hashed_and_digits_are_the_number():

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-import gcomreg.sparse_products as spp
-from gcomreg.sparse_products import CsrArrays, add_product, add_transposed_product
+import gcomreg.system.sparse_products as spp
+from gcomreg.system.sparse_products import CsrArrays, add_product, add_transposed_product
 
 
 @pytest.fixture(params=["compiled", "public"])

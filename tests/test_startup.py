@@ -92,15 +92,15 @@ def test_the_listed_help_is_each_commands_own():
 @pytest.mark.parametrize(
     ("name", "owner"),
     [
-        ("PHANTOM_NAMES", "gcomreg.phantoms"),
+        ("PHANTOM_NAMES", "gcomreg.simulate.phantoms"),
         ("GAUSSIAN_SIGMA_VOX", "gcomreg.resample"),
-        ("SCATTER_METHODS", "gcomreg.recon"),
-        ("DEW_K_DEFAULT", "gcomreg.recon"),
-        ("STARTS", "gcomreg.realign"),
-        ("DEFAULT_ROUNDS", "gcomreg.realign"),
-        ("DEFAULT_START", "gcomreg.realign"),
-        ("DEFAULT_TOL_DEG", "gcomreg.realign"),
-        ("DEFAULT_TOL_MM", "gcomreg.realign"),
+        ("SCATTER_METHODS", "gcomreg.recon.osem"),
+        ("DEW_K_DEFAULT", "gcomreg.recon.osem"),
+        ("STARTS", "gcomreg.estimate.realign"),
+        ("DEFAULT_ROUNDS", "gcomreg.estimate.realign"),
+        ("DEFAULT_START", "gcomreg.estimate.realign"),
+        ("DEFAULT_TOL_DEG", "gcomreg.estimate.realign"),
+        ("DEFAULT_TOL_MM", "gcomreg.estimate.realign"),
     ],
 )
 def test_the_help_defaults_are_the_cores(name, owner):

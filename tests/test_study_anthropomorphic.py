@@ -23,7 +23,7 @@ from workflow_helpers import MU_ESTIMATE_KINDS
 from gcomreg.cli.main import main
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.motion import RigidMotion, rotation_error_deg
-from gcomreg.phantoms import paper_states
+from gcomreg.simulate.phantoms import paper_states
 from gcomreg.studies.anthropomorphic import METHOD_TITLE
 
 WORKFLOW = Path(__file__).resolve().parent.parent / "workflows" / "anthropomorphic.yaml"

@@ -16,7 +16,7 @@ from gcomreg.cli.main import cli, main
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.io.projections import read_projections
 from gcomreg.motion import RigidMotion, rotation_error_deg
-from gcomreg.simulate import seed_from_text
+from gcomreg.simulate.acquisition import seed_from_text
 from gcomreg.studies.anthropomorphic import tracker
 from gcomreg.workflow import load_workflow, plan_run
 from gcomreg.workflow.errors import WorkflowValidationError

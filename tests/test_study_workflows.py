@@ -259,7 +259,7 @@ def test_mcat_noise_study(tmp_path, capsys):
     # evaluated on the 2x finer grid and projected by the ray-driven projector (--grid-oversample 2).
     for nf in ("proj/nf/config1.nii.gz", "proj/nf/config2.nii.gz", "mixed/nf.nii.gz"):
         meta = read_projections(out / nf).metadata
-        assert meta["projector"] == "gcomreg.raytrace.RayProjector" and meta["oversample"] == 2
+        assert meta["projector"] == "gcomreg.simulate.raytrace.RayProjector" and meta["oversample"] == 2
         assert meta["fine_grid"] == "phantom evaluated analytically"
     assert res["parameters"]["oversample"] == 2
     for fig in ("fig1_sums.png", "fig2_mc.png", "fig_cardiac.png"):

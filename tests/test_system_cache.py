@@ -8,10 +8,10 @@ import pytest
 from spect_helpers import cylinder, make_geometry
 
 from gcomreg.motion import RigidMotion
-from gcomreg.projector import SpectProjector
-from gcomreg.recon import MotionModelledSystem, osem
+from gcomreg.recon.osem import MotionModelledSystem, osem
 from gcomreg.schedule import alternating
-from gcomreg.system_cache import SystemCache, array_digest, system_cache
+from gcomreg.system.cache import SystemCache, array_digest, system_cache
+from gcomreg.system.projector import SpectProjector
 
 MU_WATER_CM = 0.15
 

@@ -21,14 +21,14 @@ __all__ = [
     "STARTS",
 ]
 
-#: :data:`gcomreg.phantoms.PHANTOM_NAMES`
+#: :data:`gcomreg.simulate.phantoms.PHANTOM_NAMES`
 PHANTOM_NAMES = ("mcat", "anthropomorphic", "gated")
 #: :data:`gcomreg.resample.GAUSSIAN_SIGMA_VOX` (FWHM = 1 voxel), voxels
 GAUSSIAN_SIGMA_VOX = 0.42466090014400953
-#: :data:`gcomreg.recon.SCATTER_METHODS` and :data:`gcomreg.recon.DEW_K_DEFAULT`
+#: :data:`gcomreg.recon.osem.SCATTER_METHODS` and :data:`gcomreg.recon.osem.DEW_K_DEFAULT`
 SCATTER_METHODS = ("none", "dew", "tew")
 DEW_K_DEFAULT = 0.5
-#: :data:`gcomreg.realign.STARTS`, ``DEFAULT_ROUNDS``, ``DEFAULT_START``, ``DEFAULT_TOL_DEG`` (deg),
+#: :data:`gcomreg.estimate.realign.STARTS`, ``DEFAULT_ROUNDS``, ``DEFAULT_START``, ``DEFAULT_TOL_DEG`` (deg),
 #: ``DEFAULT_TOL_MM`` (mm)
 STARTS = ("identity", "nac")
 DEFAULT_ROUNDS = 4

@@ -1,6 +1,6 @@
 """``gcomreg estimate-projections``: step motion inside one acquisition, from its projections.
 
-Load → :func:`gcomreg.projmotion.estimate_projection_motion` → save (the motion file, one
+Load → :func:`gcomreg.estimate.projections.estimate_projection_motion` → save (the motion file, one
 frame per state with frame 0 the identity, as the tracker file of ``simulate acquisition`` is
 laid out; optionally the schedule with the estimated states).
 """
@@ -18,16 +18,16 @@ from gcomreg.errors import InputError
 
 if TYPE_CHECKING:
     from gcomreg.io.motionfile import MotionSet
-    from gcomreg.recon import OsemSettings
+    from gcomreg.recon.osem import OsemSettings
 
 
 def motion_set(result: object, *, source: str) -> MotionSet:
-    """The motion file of a :class:`~gcomreg.projmotion.ProjectionMotionResult`."""
+    """The motion file of a :class:`~gcomreg.estimate.projections.ProjectionMotionResult`."""
     import numpy as np
 
     from gcomreg.cli.records import state_records
+    from gcomreg.estimate.projections import ProjectionMotionResult
     from gcomreg.io.motionfile import MotionSet
-    from gcomreg.projmotion import ProjectionMotionResult
 
     assert isinstance(result, ProjectionMotionResult)
     sched = result.schedule
@@ -148,10 +148,10 @@ def estimate_projections(
     """
     import numpy as np
 
+    from gcomreg.estimate.projections import estimate_projection_motion, segments_from_schedule
     from gcomreg.io.images import read_mu_map, read_projection_file, read_volume
     from gcomreg.io.motionfile import write_motion_file
     from gcomreg.io.projections import read_schedule, write_schedule
-    from gcomreg.projmotion import estimate_projection_motion, segments_from_schedule
     from gcomreg.volume import Volume, check_same_grid
 
     data = read_projection_file(projections)

@@ -5,7 +5,7 @@ Policy: a user-facing problem (bad input, bad option, unreadable file) prints on
 traceback. An unexpected internal failure prints ``Error: internal error ...`` and exits
 with status 3; ``--debug`` (or ``GCOMREG_DEBUG=1``) shows the traceback instead.
 
-Signals (:mod:`gcomreg.signals`): SIGINT, SIGTERM and SIGHUP stop the command; the outputs in
+Signals (:mod:`gcomreg._helpers`): SIGINT, SIGTERM and SIGHUP stop the command; the outputs in
 progress (temporary files and folders) are removed, one ``Error: interrupted by SIGTERM ...``
 line is printed and the status is 128 + the signal number (130, 143, 129).
 """
@@ -20,9 +20,9 @@ from collections.abc import Sequence
 
 import click
 
+from gcomreg._helpers import Interrupted, SignalHandlers, signal_name
 from gcomreg.cli.console import err_console, route_warnings
 from gcomreg.errors import GcomregError
-from gcomreg.signals import Interrupted, SignalHandlers, signal_name
 
 #: Subcommands, imported only when used (start-up time of a pipeline step matters).
 COMMANDS = {

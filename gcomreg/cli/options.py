@@ -3,7 +3,7 @@
 A command module imports this module (``from gcomreg.cli import options``) and takes an option by
 decorating itself with it; the parameter names below are what the command's function receives (and
 what a workflow step names in ``args:``). Blocks of options arrive as the core's own settings object
-(:class:`gcomreg.recon.OsemSettings`, :class:`gcomreg.estimate.EstimationSettings`), built here from
+(:class:`gcomreg.recon.osem.OsemSettings`, :class:`gcomreg.estimate.EstimationSettings`), built here from
 the options and passed on as it is; single options are declared with the
 factories :func:`output_option`, :func:`path_option` (types :data:`PATH`, :data:`FILE`,
 :data:`FOLDER`) and :func:`setting` (a number or a choice whose default ``--help`` shows)::
@@ -44,7 +44,7 @@ from gcomreg.io.atomic import output_transaction
 
 if TYPE_CHECKING:
     from gcomreg.estimate import EstimationSettings
-    from gcomreg.simulate import ScatterModel
+    from gcomreg.simulate.acquisition import ScatterModel
 
 __all__ = [
     "FILE",
@@ -350,7 +350,7 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
     """The reconstruction options block: ``--iterations``, ``--subsets``, ``--no-ac`` (with ``ac``),
     ``--no-resolution-model`` (old spelling ``--no-rr``), ``--scatter-correction`` (old spelling
     ``--scatter``) and ``--dew-k`` (with ``scatter``). The command receives them as one parameter
-    ``osem``, the :class:`gcomreg.recon.OsemSettings` they make (without ``scatter``: the settings'
+    ``osem``, the :class:`gcomreg.recon.osem.OsemSettings` they make (without ``scatter``: the settings'
     own ``scatter`` and ``dew_k``), and, with ``ac``, the parameter ``attenuation_correction``
     (``False`` for ``--no-ac``)."""
     opts: list[Callable[[Any], Any]] = [
@@ -391,7 +391,7 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
     def deco(f: F) -> F:
         @functools.wraps(f)
         def wrapper(**kwargs: Any) -> Any:
-            from gcomreg.recon import OsemSettings  # imported when the command runs: start-up time
+            from gcomreg.recon.osem import OsemSettings  # imported when the command runs: start-up time
 
             got = {k: kwargs.pop(k, None) for k in _RECON_NAMES}
             block: dict[str, Any] = {}
@@ -434,7 +434,7 @@ class PhantomGrid:
     @property
     def bin_mm(self) -> float:
         """Voxel (and bin) size, mm: ``--voxel-mm`` or 400/N."""
-        from gcomreg.phantoms import DEFAULT_FOV_MM
+        from gcomreg.simulate.phantoms import DEFAULT_FOV_MM
 
         return DEFAULT_FOV_MM / self.size if self.voxel_mm is None else float(self.voxel_mm)
 
@@ -442,14 +442,14 @@ class PhantomGrid:
         """``(n_u, n_v)`` of the detector the field of view keeps (``None``: the whole N×N)."""
         if self.axial_fov_mm is None and self.transaxial_fov_mm is None:
             return None
-        from gcomreg.simulate import measured_detector
+        from gcomreg.simulate.acquisition import measured_detector
 
         return measured_detector(
             self.size, self.bin_mm, axial_fov_mm=self.axial_fov_mm, transaxial_fov_mm=self.transaxial_fov_mm
         )
 
     def acquisition_kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`gcomreg.acquire.acquire_phantom`: the grid, the phase, the
+        """Keyword arguments of :func:`gcomreg.simulate.acquire.acquire_phantom`: the grid, the phase, the
         sub-samples and the measured detector."""
         return {
             "size": self.size,
@@ -460,7 +460,7 @@ class PhantomGrid:
         }
 
     def kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`gcomreg.phantoms.make_phantom` (the grid the field of view
+        """Keyword arguments of :func:`gcomreg.simulate.phantoms.make_phantom` (the grid the field of view
         keeps: ``n_u × n_u × n_v`` voxels of the measured detector)."""
         out = keyword_arguments(self, leave_out=("axial_fov_mm", "transaxial_fov_mm"))
         cut = self.measured()
@@ -641,12 +641,12 @@ class Counts(click.ParamType):
 
 
 class Seed(click.ParamType):
-    """A random seed: a non-negative integer, or text (:func:`gcomreg.simulate.seed_from_text`)."""
+    """A random seed: a non-negative integer, or text (:func:`gcomreg.simulate.acquisition.seed_from_text`)."""
 
     name = "SEED"
 
     def convert(self, value: Any, param: click.Parameter | None, ctx: click.Context | None) -> int:
-        from gcomreg.simulate import seed_from_text
+        from gcomreg.simulate.acquisition import seed_from_text
 
         try:
             return seed_from_text(value)
@@ -802,7 +802,7 @@ class CountsOptions:
     scatter: ScatterModel | None
 
     def kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`gcomreg.simulate.simulate_acquisition` and its phantom variant."""
+        """Keyword arguments of :func:`gcomreg.simulate.acquisition.simulate_acquisition` and its phantom variant."""
         return keyword_arguments(self)
 
 
@@ -816,9 +816,9 @@ class AcquisitionOptions:
     oversample: int
 
     def kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`gcomreg.acquire.acquire_phantom` and
-        :func:`gcomreg.acquire.acquire_images`: the orbit, counts, noise, scatter and oversampling."""
-        from gcomreg.acquire import Orbit
+        """Keyword arguments of :func:`gcomreg.simulate.acquire.acquire_phantom` and
+        :func:`gcomreg.simulate.acquire.acquire_images`: the orbit, counts, noise, scatter and oversampling."""
+        from gcomreg.simulate.acquire import Orbit
 
         return {"orbit": Orbit(**self.orbit), **self.counts.kwargs(), "oversample": self.oversample}
 
@@ -841,7 +841,7 @@ def _counts(
 
 
 def _scatter_model(scatter: bool, fraction: float, fwhm: float, upper: bool, ratio: float) -> ScatterModel | None:
-    from gcomreg.simulate import LOWER_SCATTER_WINDOW, UPPER_SCATTER_WINDOW, ScatterModel
+    from gcomreg.simulate.acquisition import LOWER_SCATTER_WINDOW, UPPER_SCATTER_WINDOW, ScatterModel
 
     if not scatter:
         if upper:

@@ -17,8 +17,8 @@ from gcomreg.io.atomic import full_suffix, output_transaction
 
 if TYPE_CHECKING:
     from gcomreg.estimate import EstimationSettings
-    from gcomreg.realign import RealignRound
-    from gcomreg.recon import OsemSettings
+    from gcomreg.estimate.realign import RealignRound
+    from gcomreg.recon.osem import OsemSettings
 
 
 def recon_paths(recon_dir: Path, projections: list[Path]) -> list[Path]:
@@ -130,9 +130,9 @@ def realign_cmd(
     """
     from gcomreg.cli.estimate import _table
     from gcomreg.cli.records import estimate_record
+    from gcomreg.estimate.realign import realign
     from gcomreg.io.images import read_mu_map, read_projection_file, write_image
     from gcomreg.io.motionfile import MotionSet, write_motion_file
-    from gcomreg.realign import realign
 
     kept = recon_paths(recon_dir, [reference, *moving]) if recon_dir is not None else []
     # every output is checked now and renamed into place together at the end (all or nothing)

@@ -20,7 +20,7 @@ if TYPE_CHECKING:
 
     from gcomreg.geometry import AcquisitionGeometry, ProjectionData
     from gcomreg.io.motionfile import MotionSet
-    from gcomreg.recon import OsemSettings, Reconstruction
+    from gcomreg.recon.osem import OsemSettings, Reconstruction
     from gcomreg.schedule import MotionSchedule
 
 
@@ -196,7 +196,7 @@ def reconstruct_cmd(projections: Path, mu_motion_spec: str | None, **common: Any
       gcomreg reconstruct proj2.nii.gz --mu mu1.nii.gz --mu-motion motion.json#0 -o recon2.nii.gz
     """
     from gcomreg.io.motionfile import read_motion_frame
-    from gcomreg.recon import reconstruct
+    from gcomreg.recon.osem import reconstruct
 
     _check_output(common["output"], common["image_out"])
     if mu_motion_spec is not None and common["mu_path"] is None:
@@ -251,7 +251,7 @@ def recon_mc_cmd(projections: Path, schedule_path: Path, states_path: Path | Non
     """
     from gcomreg.io.motionfile import read_motion_file
     from gcomreg.io.projections import read_schedule
-    from gcomreg.recon import reconstruct_motion
+    from gcomreg.recon.osem import reconstruct_motion
 
     _check_output(common["output"], common["image_out"])
 

@@ -10,7 +10,7 @@ Three commands, each load → pure core → save:
   motion state and acquired with a schedule (the paper's motion-present data), plus the
   schedule file that ``recon-mc`` reads and a tracker-like motion file.
 
-The SPECT projector (``gcomreg.projector.SpectProjector``) is imported when a command
+The SPECT projector (``gcomreg.system.projector.SpectProjector``) is imported when a command
 projects, so ``simulate phantom`` works without it.
 """
 
@@ -28,11 +28,11 @@ from gcomreg.errors import InputError
 from gcomreg.io.atomic import check_writable, full_suffix, output_transaction
 
 if TYPE_CHECKING:
-    from gcomreg.acquire import TrackerPoses
     from gcomreg.io.motionfile import MotionSet
     from gcomreg.motion import RigidMotion
-    from gcomreg.phantoms import PhantomImages
-    from gcomreg.simulate import SimulatedAcquisition
+    from gcomreg.simulate.acquire import TrackerPoses
+    from gcomreg.simulate.acquisition import SimulatedAcquisition
+    from gcomreg.simulate.phantoms import PhantomImages
 
 
 #: ``-o/--output`` of the commands that write projections.
@@ -73,7 +73,7 @@ def _motion_option(
 
 
 def _paper_position(name: str, position: int) -> tuple[str, RigidMotion]:
-    from gcomreg.phantoms import paper_states
+    from gcomreg.simulate.phantoms import paper_states
 
     states = paper_states(name)
     if not 1 <= position <= len(states):
@@ -177,10 +177,10 @@ def _phantom_files(
     quiet: bool,
     overwrite: bool,
 ) -> None:
-    from gcomreg.acquire import phantom_at_pose
     from gcomreg.io.images import write_image
     from gcomreg.io.labels import LabelImage, write_labels
     from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
+    from gcomreg.simulate.acquire import phantom_at_pose
 
     with progress_bar(enabled=not quiet) as bar:
         at = phantom_at_pose(name, motion=motion, **grid.acquisition_kwargs(), progress=bar)
@@ -247,9 +247,9 @@ def project(
     projector and bins them to the detector. For a phantom, 'simulate acquisition NAME
     --position P --grid-oversample K' evaluates it analytically on the finer grid instead.
     """
-    from gcomreg.acquire import acquire_images
     from gcomreg.geometry import check_mu_map_units
     from gcomreg.io.images import check_output, read_volume, write_projection_file
+    from gcomreg.simulate.acquire import acquire_images
     from gcomreg.volume import check_same_grid
 
     counts = acquire.counts
@@ -372,11 +372,11 @@ def acquisition(
       gcomreg simulate acquisition mcat --states moved.json --schedule-kind step --step-at-views 25 \\
           -o mcat_step.nii.gz
     """
-    from gcomreg.acquire import acquire_phantom
     from gcomreg.io.images import check_output, write_projection_file
     from gcomreg.io.motionfile import read_motion_file, write_motion_file
     from gcomreg.io.projections import write_schedule
-    from gcomreg.phantoms import PAPER_SCHEDULES
+    from gcomreg.simulate.acquire import acquire_phantom
+    from gcomreg.simulate.phantoms import PAPER_SCHEDULES
 
     _check_projection_path(output)
     if states_path is not None and position is not None:
@@ -518,7 +518,7 @@ def noise(
       gcomreg simulate noise nf.nii.gz --counts-heart 0.1M --seed 2006-r3 -o r3.nii.gz
     """
     from gcomreg.io.images import read_projection_file, write_projection_file
-    from gcomreg.simulate import add_poisson_noise
+    from gcomreg.simulate.acquisition import add_poisson_noise
 
     options.check_counts(counts_heart, counts_total)
     _check_projection_path(output)

@@ -1,4 +1,4 @@
-"""``gcomreg simulate pet-brain``: the dynamic brain PET phantom with head motion (gcomreg.brain_phantom)."""
+"""``gcomreg simulate pet-brain``: the dynamic brain PET phantom with head motion (gcomreg.simulate.brain_phantom)."""
 
 from __future__ import annotations
 
@@ -101,12 +101,12 @@ def pet_brain(
       gcomreg simulate pet-brain -o sim/ --size 64 --seed 1
       gcomreg simulate pet-brain -o still/ --size 64 --seed 1 --no-motion
     """
-    from gcomreg.brain_phantom import BRAIN_REGIONS, simulate_brain_pet
     from gcomreg.io.atomic import check_writable, output_transaction
     from gcomreg.io.dynamic import DynamicSeries, write_dynamic
     from gcomreg.io.labels import LabelImage, write_labels
     from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
-    from gcomreg.simulate import seed_from_text
+    from gcomreg.simulate.acquisition import seed_from_text
+    from gcomreg.simulate.brain_phantom import BRAIN_REGIONS, simulate_brain_pet
     from gcomreg.volume import center_of_mass_mm
 
     out = Path(output)

@@ -135,7 +135,7 @@ def sum_command(
         raise click.UsageError("--corrected-out needs one series (a 4-D or dynamic input)")
     elif weighting == "duration":
         raise click.UsageError("--weighting duration needs one series with frame times")
-    from gcomreg.compensate import sum_frames
+    from gcomreg.compensate.summation import sum_frames
     from gcomreg.io.images import check_output, read_volume, write_image
     from gcomreg.io.motionfile import match_motions, read_motion_file
 
@@ -184,7 +184,7 @@ def _sum_series(
     """``gcomreg sum SERIES``: a dynamic series moved back frame by frame (and summed, weighted by
     duration). Returns False when the input is not a series this applies to (``auto`` weighting of a
     series without times or with a counts unit and no --corrected-out: the plain sum does it)."""
-    from gcomreg.compensate import correct_series
+    from gcomreg.compensate.summation import correct_series
     from gcomreg.io.dynamic import read_dynamic
     from gcomreg.io.frames import FrameRef
     from gcomreg.io.images import check_output, read_volume, write_image

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from gcomreg._helpers import Progress
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.estimate.common import check_pair, nonnegative_weights, warn
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, GcomResult, RmsdScorer, estimate_gcom, point_set_spread
@@ -28,7 +29,6 @@ from gcomreg.estimate.principal_axes import PaResult, estimate_principal_axes
 from gcomreg.estimate.refine import RefineResult, refine_motion, refine_presmoothing
 from gcomreg.metrics import relative_rmsd
 from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
-from gcomreg.progress import Progress
 from gcomreg.volume import Volume, center_of_mass_mm, grid_points_mm
 
 __all__ = ["DEFAULT_ESTIMATION", "METHODS", "Estimate", "EstimationSettings", "estimate_motion"]
@@ -41,7 +41,7 @@ class EstimationSettings:
     """How :func:`estimate_motion` estimates a rigid motion, with the defaults (the one place
     they are set).
 
-    :func:`estimate_motion`, :func:`gcomreg.realign.realign` and
+    :func:`estimate_motion`, :func:`gcomreg.estimate.realign.realign` and
     :func:`gcomreg.estimate.frames.estimate_frames` take one as ``estimation=``; the CLI's
     estimation options (``--method``, ``--refine``, ``--refine-sigma``, ``--powers``,
     ``--sigmas``) build one.

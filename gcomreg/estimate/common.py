@@ -14,8 +14,8 @@ import numpy as np
 import scipy.fft as sfft
 from numpy.typing import NDArray
 
+from gcomreg._helpers import default_threads, slabs, thread_map
 from gcomreg.errors import InputError, MethodWarning
-from gcomreg.parallel import default_threads, slabs, thread_map
 from gcomreg.volume import Volume
 
 __all__ = [

@@ -49,15 +49,13 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
-from gcomreg.blas import single_threaded_blas
-from gcomreg.compensate import move_back
+from gcomreg._helpers import Progress, default_threads, progress_or_noop, single_threaded_blas, thread_map
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.estimate import DEFAULT_ESTIMATION, Estimate, EstimationSettings, estimate_motion
+from gcomreg.estimate.overlap import move_back
 from gcomreg.fov import grid_box_contains, grid_coordinates_mm
 from gcomreg.geometry import fwhm_to_sigma
 from gcomreg.motion import RigidMotion
-from gcomreg.parallel import default_threads, thread_map
-from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.resample import resample, voxel_map
 from gcomreg.timing import FrameTimes
 from gcomreg.volume import Volume, check_same_grid

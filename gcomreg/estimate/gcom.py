@@ -38,6 +38,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gcomreg._helpers import Progress, default_threads, progress_or_noop, thread_map
 from gcomreg.errors import InputError
 from gcomreg.estimate.common import (
     nonnegative_weights,
@@ -54,8 +55,6 @@ from gcomreg.estimate.overlap import (
 )
 from gcomreg.estimate.prepared import PreparedReference
 from gcomreg.motion import RigidMotion, fit_rigid
-from gcomreg.parallel import default_threads, thread_map
-from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.resample import VoxelMap, resample, voxel_map
 from gcomreg.volume import Volume, voxel_to_world
 

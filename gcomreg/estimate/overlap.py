@@ -28,6 +28,7 @@ from scipy import ndimage as ndi
 from gcomreg.estimate.common import GAUSSIAN_TRUNCATE, SmoothingBank
 from gcomreg.fov import FieldOfView, grid_box_contains, grid_coordinates_mm
 from gcomreg.motion import RigidMotion
+from gcomreg.resample import GAUSSIAN_SIGMA_VOX, resample_onto
 from gcomreg.volume import Volume
 
 __all__ = [
@@ -35,6 +36,7 @@ __all__ = [
     "FovSmoother",
     "edge_fraction",
     "fov_is_box",
+    "move_back",
     "overlap_mask",
     "overlap_weights",
     "relative_blur_vox",
@@ -378,3 +380,28 @@ def relative_blur_vox(reference: FovSmoother, moving: FovSmoother) -> float:
     x = -4.0 * np.pi**2 * (nu2 - nu2[0])
     delta = float(np.dot(x, y) / max(float(np.dot(x, x)), 1e-30))
     return float(np.sign(delta) * np.sqrt(abs(delta)))
+
+
+def move_back(
+    frame: Volume,
+    grid: Volume,
+    motion: RigidMotion | None,
+    *,
+    interp: str = "gaussian",
+    gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
+    threads: int | None = None,
+) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+    """``frame`` moved back onto ``grid`` (sampled at ``M·x``; ``None``: as it is) and the voxels of
+    ``grid`` it covers (gcomreg.compensate.summation's docstring, "Field of view"); the moved image is 0 elsewhere."""
+    m = RigidMotion.identity() if motion is None else motion
+    still = m.allclose(RigidMotion.identity(), atol=1e-12)
+    if still:
+        moved = np.asarray(frame.data, dtype=np.float32)
+    else:
+        moved = resample_onto(
+            frame, grid, motion=m, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox, threads=threads
+        )
+    # a 3x3x3 kernel reads one voxel beyond the sample: it covers only one voxel inside the data
+    margin = 0.0 if still or interp in ("nearest", "linear") else 1.0
+    covered = overlap_mask(grid, frame, m, margin_vox=margin)
+    return np.where(covered, moved, np.float32(0)), covered

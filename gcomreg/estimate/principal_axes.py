@@ -24,13 +24,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from gcomreg._helpers import default_threads
 from gcomreg.errors import InputError
 from gcomreg.estimate.common import nonnegative_weights, warn, weighted_moments
 from gcomreg.estimate.overlap import support_weights, truncated_mass_fraction
 from gcomreg.estimate.prepared import PreparedReference
 from gcomreg.fixedpoint import iterate_motion
 from gcomreg.motion import RigidMotion
-from gcomreg.parallel import default_threads
 from gcomreg.volume import Volume, voxel_to_world
 
 __all__ = ["Axes", "PaResult", "estimate_principal_axes", "principal_axes"]

@@ -45,13 +45,12 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from gcomreg._helpers import Progress, default_threads, progress_or_noop, slabs, thread_map
 from gcomreg.estimate.common import nonnegative_weights
 from gcomreg.estimate.gcom import RmsdScorer
 from gcomreg.estimate.overlap import FovSmoother, overlap_mask, overlap_weights, relative_blur_vox
 from gcomreg.estimate.prepared import PreparedReference
 from gcomreg.motion import RigidMotion
-from gcomreg.parallel import default_threads, slabs, thread_map
-from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.resample import resample, voxel_map
 from gcomreg.volume import Volume, center_of_mass_mm, voxel_to_world
 

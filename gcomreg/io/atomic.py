@@ -21,7 +21,7 @@ Three guarantees (docs/formats.md, "Writing outputs"):
 The transaction is held in a :mod:`contextvars` variable: it is seen by the writers called in
 the same thread (or task) that opened it, and by no other.
 
-Signals (:mod:`gcomreg.signals`): SIGINT, SIGTERM and SIGHUP become an exception, which removes
+Signals (:mod:`gcomreg._helpers`): SIGINT, SIGTERM and SIGHUP become an exception, which removes
 the temporaries like any other failure. Making a temporary and renaming finished outputs into
 place are critical sections: a signal arriving there waits until the section ends, so a
 temporary is always known to its clean-up and a commit is never cut half-way.
@@ -39,8 +39,8 @@ from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from gcomreg._helpers import critical
 from gcomreg.errors import InputError
-from gcomreg.signals import critical
 
 __all__ = [
     "OutputTransaction",

@@ -31,7 +31,7 @@ from gcomreg.metrics import MotionError, motion_error
 from gcomreg.motion import RigidMotion, mean_displacement_mm
 from gcomreg.report.figures import cardiac_figure, grid_figure, polar_figure
 from gcomreg.report.polar import SEGMENT_NAMES, LvGeometry, PolarMap, find_lv, polar_map
-from gcomreg.simulate import seed_from_text, tracker_motions
+from gcomreg.simulate.acquisition import seed_from_text, tracker_motions
 from gcomreg.studies.common import (
     MU_ORDER,
     EstimateRow,
@@ -307,7 +307,7 @@ def tracker(ctx: Any) -> None:
     baseline) with a fresh measurement error per replicate: ``params["jitter"]`` = (SD of the
     rotation per axis in deg, SD of the translation per axis in mm), ``params["seed"]`` an
     integer or text. The model is ``simulate acquisition --tracker-jitter``'s
-    (:func:`gcomreg.simulate.tracker_motions`, about the frames' centre, the baseline's centre of
+    (:func:`gcomreg.simulate.acquisition.tracker_motions`, about the frames' centre, the baseline's centre of
     mass); the file has the same layout, so ``recon-mc --states-from`` and ``sum`` read it."""
     poses = read_motion_file(ctx.inputs["poses"])
     truths = []
@@ -803,7 +803,7 @@ the same measures against the simulated tracker's motion (of the same replicate)
 
 The paper: "{PAPER_TABLE_IV}" (sec. III.B), and "{PAPER_DISCUSSION}" (sec. IV).{eig_text}
 The paper also notes sub-pixel translations left unreported for its datasets 3 and 4; our positions
-(gcomreg.phantoms.paper_states) all translate by 1.5–3 cm.
+(gcomreg.simulate.phantoms.paper_states) all translate by 1.5–3 cm.
 
 {timing_lines([r.row for r in estimated], size=size)}
 

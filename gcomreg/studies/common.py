@@ -252,7 +252,7 @@ def forward_model_line(oversample: int) -> str:
         )
     return (
         f"**Forward model.** Independent of the reconstruction's (`oversample: {k}`): the analytic phantom "
-        f"evaluated on a {k}× finer grid, projected by the ray-driven projector (`gcomreg.raytrace`: "
+        f"evaluated on a {k}× finer grid, projected by the ray-driven projector (`gcomreg.simulate.raytrace`: "
         "attenuation along each ray, the collimator's response per depth) and binned to the detector; "
         "the reconstruction uses its rotation-based projector on the coarse grid."
     )

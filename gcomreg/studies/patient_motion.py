@@ -31,7 +31,7 @@ from gcomreg.report.figures import grid_figure, polar_figure
 from gcomreg.report.polar import find_lv, polar_map
 from gcomreg.schedule import step_views as schedule_step_views
 from gcomreg.schedule import view_states
-from gcomreg.simulate import center_of_mass_mm
+from gcomreg.simulate.acquisition import center_of_mass_mm
 from gcomreg.studies.common import ObjectRegion, by_case, image_rmse, md_table, study_parameters, write_outputs
 from gcomreg.studies.stats import cluster_bootstrap_mean
 from gcomreg.volume import check_same_grid
@@ -117,8 +117,8 @@ def acquire(ctx: Any) -> None:
     (``outputs["output"]``) and the schedule (``outputs["schedule"]``; its states are the true
     motions). ``inputs[case]``: the states file of the one- and two-step cases."""
     from gcomreg.io.projections import write_schedule
-    from gcomreg.projector import SpectProjector
-    from gcomreg.simulate import acquisition_geometry, simulate_phantom_acquisition
+    from gcomreg.simulate.acquisition import acquisition_geometry, simulate_phantom_acquisition
+    from gcomreg.system.projector import SpectProjector
 
     pr = ctx.params
     case, r = str(pr["case"]), int(pr["replicate"])

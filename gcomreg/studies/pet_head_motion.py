@@ -1,6 +1,6 @@
 """Report of the dynamic PET head-motion study (``workflows/pet_head_motion.yaml``), and its peers.
 
-The data: the dynamic brain phantom (:mod:`gcomreg.brain_phantom`; image domain, no PET physics),
+The data: the dynamic brain phantom (:mod:`gcomreg.simulate.brain_phantom`; image domain, no PET physics),
 30 frames of 10 s to 5 min, the head drifting and jumping, at two count levels (``doses``), each
 replicate with its own noise and its own head motion; the same phantom motion-free for the
 time-activity curves. Every method estimates every frame against the late-mean reference (each
@@ -26,14 +26,14 @@ from typing import Any
 
 import numpy as np
 
-from gcomreg.brain_phantom import BRAIN_REGIONS, HEAD_CENTER_MM, region_fractions
-from gcomreg.compensate import correct_series
+from gcomreg.compensate.summation import correct_series
 from gcomreg.io.atomic import atomic_write_text
 from gcomreg.io.dynamic import read_dynamic
 from gcomreg.io.lps import ras_to_lps
 from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
 from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
 from gcomreg.report.frames import error_counts_figure, motion_traces_figure, tac_figure
+from gcomreg.simulate.brain_phantom import BRAIN_REGIONS, HEAD_CENTER_MM, region_fractions
 from gcomreg.studies.common import study_parameters, write_outputs
 from gcomreg.studies.replicates import (
     COMPARISON_NOTE,

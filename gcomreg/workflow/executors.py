@@ -37,8 +37,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from typing import Any
 
-from gcomreg.parallel import default_threads
-from gcomreg.signals import Interrupted, SignalHandlers, critical
+from gcomreg._helpers import Interrupted, SignalHandlers, critical, default_threads
 from gcomreg.workflow.errors import WorkflowError
 from gcomreg.workflow.worker import StepOutcome, StepTask, run_step_task
 
@@ -142,7 +141,7 @@ def _local_worker_main(
     everything it started are killed at once, so no step writes after its runner has gone.
 
     SIGTERM or SIGHUP sent to the worker itself (``kill PID``, a scheduler signalling every
-    process of a job) ends its step as the CLI ends a command (:mod:`gcomreg.signals`): the step's
+    process of a job) ends its step as the CLI ends a command (:mod:`gcomreg._helpers`): the step's
     temporaries are removed, the step is reported as failed with ``interrupted by SIGTERM``
     (exit 128 + n), and the worker then exits with that status.
     """

@@ -29,8 +29,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gcomreg._helpers import Interrupted, SignalHandlers, critical
 from gcomreg.io.atomic import atomic_write_text
-from gcomreg.signals import Interrupted, SignalHandlers, critical
 from gcomreg.workflow.executors import Executor
 from gcomreg.workflow.hashing import HashCache, code_fingerprint
 from gcomreg.workflow.plan import FileValue, Plan, PlannedStep
@@ -337,8 +337,8 @@ class RunInterrupted(Interrupted):
 
 
 def _signals() -> SignalHandlers:
-    """SIGINT/SIGTERM/SIGHUP → :class:`RunInterrupted` (:mod:`gcomreg.signals`), held back inside
-    :func:`gcomreg.signals.critical` sections (moving outputs into place, saving the state), so the
+    """SIGINT/SIGTERM/SIGHUP → :class:`RunInterrupted` (:mod:`gcomreg._helpers`), held back inside
+    :func:`gcomreg._helpers.critical` sections (moving outputs into place, saving the state), so the
     state never disagrees with the files. Installed only in the main thread."""
     return SignalHandlers(exception=RunInterrupted)
 
@@ -572,7 +572,7 @@ def execute(
                         record(outcome)
             except RunInterrupted as exc:
                 interrupted = exc
-            except KeyboardInterrupt as exc:  # Python's own Ctrl-C, or the CLI's handlers (gcomreg.signals)
+            except KeyboardInterrupt as exc:  # Python's own Ctrl-C, or the CLI's handlers (gcomreg._helpers)
                 interrupted = RunInterrupted(getattr(exc, "signum", signal.SIGINT))
             if interrupted is not None:
                 signals.quiet = True  # a second Ctrl-C must not cut the clean-up short

@@ -29,9 +29,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from gcomreg._helpers import Interrupted
 from gcomreg.errors import GcomregError
 from gcomreg.io.atomic import atomic_write_text
-from gcomreg.signals import Interrupted
 from gcomreg.workflow.hashing import FileDigest, HashCache, code_fingerprint
 
 __all__ = ["StepContext", "StepOutcome", "StepTask", "resolve_callable", "run_step_task"]
@@ -257,7 +257,7 @@ def _run_locked(task: StepTask) -> StepOutcome:
         try:
             with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
                 code, message = _run(task, buf)
-        except KeyboardInterrupt as exc:  # gcomreg.signals.Interrupted: SIGTERM/SIGHUP to the worker
+        except KeyboardInterrupt as exc:  # gcomreg._helpers.Interrupted: SIGTERM/SIGHUP to the worker
             code = int(getattr(exc, "exit_status", 130))
             message = str(exc) if isinstance(exc, Interrupted) else "interrupted"
         except SystemExit as exc:

@@ -5,7 +5,7 @@ radius, the attenuation factors of a μ-map, the motion matrices of recon-mc's s
 only on the geometry, the collimator, the μ-map and the motion, never on the counts. A study
 reconstructs the same geometry dozens of times (every replicate, every round of ``realign``
 and ``estimate-projections``, every subject of a batch that a worker process runs), so
-:mod:`gcomreg.projector` and :mod:`gcomreg.recon` look each part up here by what it depends
+:mod:`gcomreg.system.projector` and :mod:`gcomreg.recon.osem` look each part up here by what it depends
 on and build it only when it is missing:
 
 * a view's rotation: by ``n_u`` and the view angle (deg);

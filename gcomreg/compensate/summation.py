@@ -21,16 +21,15 @@ own field of view the sum is 0, and the result carries that field of view.
 
 from __future__ import annotations
 
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from gcomreg.errors import InputError, MethodWarning
-from gcomreg.estimate.overlap import overlap_mask
+from gcomreg.errors import InputError
+from gcomreg.estimate.overlap import move_back
 from gcomreg.motion import RigidMotion
-from gcomreg.resample import GAUSSIAN_SIGMA_VOX, INTERPOLATIONS, resample_onto
+from gcomreg.resample import GAUSSIAN_SIGMA_VOX, INTERPOLATIONS, KEPT_COUNTS_WARN, warn_counts_outside
 from gcomreg.volume import Volume, check_same_grid
 
 __all__ = [
@@ -42,30 +41,6 @@ __all__ = [
     "sum_frames",
     "warn_counts_outside",
 ]
-
-#: A moved frame (or motion state) that keeps less than this fraction of its counts inside the
-#: grid gets a warning: most of the object left the field of view, which a real patient motion
-#: does not do; the motion is most likely wrong (units, direction, the wrong file).
-KEPT_COUNTS_WARN = 0.5
-
-
-def warn_counts_outside(what: str, counts_before: float, counts_after: float, motion: RigidMotion) -> None:
-    """Warn (MethodWarning) when moving ``what`` by ``motion`` kept less than
-    :data:`KEPT_COUNTS_WARN` of its counts on the grid."""
-    if not counts_before > 0:
-        return
-    kept = counts_after / counts_before
-    if kept < KEPT_COUNTS_WARN:
-        shift = float(np.linalg.norm(motion.matrix[:3, 3]))
-        angle = float(np.degrees(np.arccos(np.clip((np.trace(motion.matrix[:3, :3]) - 1) / 2, -1, 1))))
-        warnings.warn(
-            f"{what}: its motion ({angle:.3g} deg, {shift:.4g} mm at the world origin) leaves "
-            f"{100 * (1 - kept):.0f}% of its counts outside the image grid; a patient does not "
-            "leave the field of view, so the motion is probably wrong (units, direction, or the "
-            "wrong motion file)",
-            MethodWarning,
-            stacklevel=3,
-        )
 
 
 @dataclass(frozen=True)
@@ -134,31 +109,6 @@ def sum_frames(
         interp=interp,
         covered_by_all=float(np.count_nonzero(cover == n)) / max(float(np.count_nonzero(cover)), 1.0),
     )
-
-
-def move_back(
-    frame: Volume,
-    grid: Volume,
-    motion: RigidMotion | None,
-    *,
-    interp: str = "gaussian",
-    gaussian_sigma_vox: float = GAUSSIAN_SIGMA_VOX,
-    threads: int | None = None,
-) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
-    """``frame`` moved back onto ``grid`` (sampled at ``M·x``; ``None``: as it is) and the voxels of
-    ``grid`` it covers (module docstring, "Field of view"); the moved image is 0 elsewhere."""
-    m = RigidMotion.identity() if motion is None else motion
-    still = m.allclose(RigidMotion.identity(), atol=1e-12)
-    if still:
-        moved = np.asarray(frame.data, dtype=np.float32)
-    else:
-        moved = resample_onto(
-            frame, grid, motion=m, interp=interp, gaussian_sigma_vox=gaussian_sigma_vox, threads=threads
-        )
-    # a 3x3x3 kernel reads one voxel beyond the sample: it covers only one voxel inside the data
-    margin = 0.0 if still or interp in ("nearest", "linear") else 1.0
-    covered = overlap_mask(grid, frame, m, margin_vox=margin)
-    return np.where(covered, moved, np.float32(0)), covered
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ image is biased. :func:`realign` removes the bias by alternation:
    without attenuation correction (``start="nac"``: no μ-map, hence no mismatch, but the
    images are biased differently);
 2. **round r = 1, 2, …**: reconstruct acquisition ``k`` with the μ-map moved into its pose by
-   ``M_k`` (:func:`gcomreg.recon.mu_map_in_pose`: ``μ_k(y) = μ(M_k⁻¹·y)``, trilinear), estimate
+   ``M_k`` (:func:`gcomreg.recon.osem.mu_map_in_pose`: ``μ_k(y) = μ(M_k⁻¹·y)``, trilinear), estimate
    the motion of that image against the reference reconstruction (which uses the μ-map as it
    is, once), and take the estimates as the new ``M_k``;
 3. **stop** after the round in which every motion changed by less than ``tol_deg`` (rotation
@@ -36,12 +36,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from gcomreg._helpers import Progress, progress_or_noop
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.estimate import DEFAULT_ESTIMATION, Estimate, EstimationSettings, estimate_motion
 from gcomreg.geometry import ProjectionData
 from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
-from gcomreg.progress import Progress, progress_or_noop
-from gcomreg.recon import DEFAULT_OSEM, OsemSettings, Reconstruction, reconstruct
+from gcomreg.recon.osem import DEFAULT_OSEM, OsemSettings, Reconstruction, reconstruct
 from gcomreg.volume import Volume, grid_points_mm
 
 __all__ = [
@@ -260,7 +260,7 @@ def realign(
     tol_mm : float
         … and its mean displacement over the μ-map's voxels by less than this (mm, ≥ 0).
     osem : OsemSettings
-        Every reconstruction's OSEM settings (:class:`gcomreg.recon.OsemSettings`).
+        Every reconstruction's OSEM settings (:class:`gcomreg.recon.osem.OsemSettings`).
     estimation : EstimationSettings
         Every estimate's settings (:class:`gcomreg.estimate.EstimationSettings`); GCOM points
         without refinement are unstable here (a warning says so): use ``refine=True`` or ``pa``.

@@ -3,7 +3,7 @@
 The projector is a parameter. Anything with ``forward(image, *, views=None)`` returning
 ``(n_views, n_u, n_v)`` projections of an image on ``geometry.image_affine()`` works
 (:class:`Projector`); a :data:`ProjectorFactory` builds one for a given μ-map (cm⁻¹), because
-the attenuation moves with the object. ``gcomreg.projector.SpectProjector`` is the real one.
+the attenuation moves with the object. ``gcomreg.system.projector.SpectProjector`` is the real one.
 
 Forward model of a motion-present acquisition (docs/conventions.md, "SPECT geometry")::
 
@@ -65,6 +65,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
+from gcomreg._helpers import Progress, progress_or_noop
 from gcomreg.errors import InputError
 from gcomreg.geometry import (
     AcquisitionGeometry,
@@ -77,9 +78,8 @@ from gcomreg.geometry import (
     time_steps,
 )
 from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import DEFAULT_FOV_MM, PAPER_ORBITS, PhantomImages, make_phantom
-from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.schedule import MotionSchedule, alternating, check_steps, periodic
+from gcomreg.simulate.phantoms import DEFAULT_FOV_MM, PAPER_ORBITS, PhantomImages, make_phantom
 from gcomreg.volume import Volume, center_of_mass_mm, grid_points_mm
 
 __all__ = [
@@ -279,7 +279,7 @@ def phantom_geometry(
 ) -> AcquisitionGeometry:
     """The acquisition of phantom ``name`` on an N×N×N grid (``size``): a detector of N×N bins of
     the voxel size (default ``DEFAULT_FOV_MM / N``, a 400 mm field of view), and the paper's orbit
-    for the phantom (:data:`gcomreg.phantoms.PAPER_ORBITS`) for each orbit value not given."""
+    for the phantom (:data:`gcomreg.simulate.phantoms.PAPER_ORBITS`) for each orbit value not given."""
     paper = PAPER_ORBITS[name]
     return acquisition_geometry(
         n_u=size,
@@ -396,7 +396,7 @@ def state_grid(
 ) -> tuple[tuple[int, int, int], NDArray[np.float64]]:
     """Shape and affine of the grid the object states live on: the acquisition's image grid,
     or with ``oversample=K`` the K-times finer grid of the same field of view
-    (``K·n_u × K·n_u × K·n_v`` voxels of ``bin_mm / K``, :mod:`gcomreg.raytrace`)."""
+    (``K·n_u × K·n_u × K·n_v`` voxels of ``bin_mm / K``, :mod:`gcomreg.simulate.raytrace`)."""
     k = int(oversample)
     if k != oversample or k < 1:
         raise InputError(f"the oversampling factor must be a positive integer, got {oversample}")
@@ -409,7 +409,7 @@ def replicate_state(state: ObjectState, geometry: AcquisitionGeometry, *, oversa
     (:func:`state_grid`) by replication: every voxel becomes ``K³`` voxels of its value (for
     voxel inputs, which cannot be evaluated again; analytic phantoms are evaluated on the
     fine grid instead, :func:`simulate_phantom_acquisition`)."""
-    from gcomreg.raytrace import replicate
+    from gcomreg.simulate.raytrace import replicate
 
     _check_state(state, geometry, 0)
     _, affine = state_grid(geometry, oversample=oversample)
@@ -459,7 +459,7 @@ def project_states(
     per state (its μ-map); state ``s`` is projected only at the views where ``w_θs > 0``.
     With ``oversample=K`` the states are on the K-times finer grid (:func:`state_grid`) and
     ``projector_for`` must project that grid onto the acquisition's detector (e.g.
-    :class:`gcomreg.raytrace.RayProjector`). A projector with ``forward_many(images, *,
+    :class:`gcomreg.simulate.raytrace.RayProjector`). A projector with ``forward_many(images, *,
     views)`` projects the heart and the rest of a state in one pass.
     """
     if not states:
@@ -957,7 +957,7 @@ def simulate_phantom_acquisition(
 
     ``oversample=K`` evaluates every state on the K-times finer grid (:func:`state_grid`;
     ``supersample`` then counts sub-samples per fine voxel) for a ``projector_for`` that
-    projects that grid, such as :class:`gcomreg.raytrace.RayProjector`. ``measured=(n_u, n_v)``:
+    projects that grid, such as :class:`gcomreg.simulate.raytrace.RayProjector`. ``measured=(n_u, n_v)``:
     a field of view smaller than the body (:func:`simulate_acquisition`); ``geometry`` is then
     the full detector the phantom is projected onto."""
     if not states:
@@ -1024,14 +1024,14 @@ def simulate_phantom_acquisition(
 
 # --------------------------------------------------------------------------- forward models
 #: Names of the two forward models, as the sidecar's ``projector`` records them.
-SPECT_PROJECTOR = "gcomreg.projector.SpectProjector"
-RAY_PROJECTOR = "gcomreg.raytrace.RayProjector"
+SPECT_PROJECTOR = "gcomreg.system.projector.SpectProjector"
+RAY_PROJECTOR = "gcomreg.simulate.raytrace.RayProjector"
 
 
 def spect_projector_factory(geometry: AcquisitionGeometry) -> ProjectorFactory:
     """The reconstruction's SPECT projector for ``geometry``, one per μ-map; all share rotations
     and kernels. (Imported when used: ``simulate phantom`` needs no projector.)"""
-    from gcomreg.projector import SpectProjector
+    from gcomreg.system.projector import SpectProjector
 
     base = SpectProjector(geometry)
     return lambda mu: cast(Projector, base.with_mu_map(mu.data))
@@ -1039,7 +1039,7 @@ def spect_projector_factory(geometry: AcquisitionGeometry) -> ProjectorFactory:
 
 def ray_projector_factory(geometry: AcquisitionGeometry, *, oversample: int) -> ProjectorFactory:
     """The independent ray-driven projector of the ``oversample``-times finer grid."""
-    from gcomreg.raytrace import RayProjector
+    from gcomreg.simulate.raytrace import RayProjector
 
     base = RayProjector(geometry, oversample=oversample)
     return lambda mu: cast(Projector, base.with_mu_map(mu.data))

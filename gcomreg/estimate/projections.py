@@ -23,7 +23,7 @@ out of the Jacobian but kept in ŷ). The fit runs coarse to fine: detector bins 
 2×2 (counts stay Poisson), the image summed over 4³ and 2³ voxels, the μ-map averaged.
 
 Alternation (``estimate_projection_motion``): the reference image is the motion-modelled OSEM
-of all the data with the current motions (:func:`gcomreg.recon.reconstruct_motion`), then the
+of all the data with the current motions (:func:`gcomreg.recon.osem.reconstruct_motion`), then the
 motions are refitted, round after round, until a round changes them by less than ``tol_mm``
 (the fixed-point residual ``|G(p) − p|``, rotations at 5 cm; ``ProjectionMotionResult.converged``)
 or ``rounds`` rounds have run. Round 1 starts from the uncorrected OSEM (a blend of all poses)
@@ -70,15 +70,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import stats
 
+from gcomreg._helpers import Progress, progress_or_noop
 from gcomreg.errors import InputError
 from gcomreg.fixedpoint import LEVER_MM, motion_vector, secant_step
 from gcomreg.geometry import AcquisitionGeometry, ProjectionData, time_steps
 from gcomreg.motion import RigidMotion
-from gcomreg.progress import Progress, progress_or_noop
-from gcomreg.projector import SpectProjector
-from gcomreg.recon import OsemSettings, reconstruct, reconstruct_motion
+from gcomreg.recon.osem import OsemSettings, reconstruct, reconstruct_motion
 from gcomreg.resample import move_image
 from gcomreg.schedule import MotionSchedule
+from gcomreg.system.projector import SpectProjector
 from gcomreg.volume import Volume, center_of_mass_mm
 
 __all__ = [

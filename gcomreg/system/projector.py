@@ -46,12 +46,12 @@ Model, for one view
 Per view the planes are processed in chunks of about :data:`CHUNK_FLOATS` floats, from the
 rotation to the sum, so the intermediate planes stay in the CPU cache. The backprojector
 applies the transposes in reverse order, adding into the image. Forward and back run over views
-on :mod:`gcomreg.parallel` threads (BLAS and scipy.sparse release the GIL), each with its own
-buffers, with OpenBLAS kept single-threaded meanwhile (:mod:`gcomreg.blas`). Arrays are
+on :mod:`gcomreg._helpers` threads (BLAS and scipy.sparse release the GIL), each with its own
+buffers, with OpenBLAS kept single-threaded meanwhile (:mod:`gcomreg._helpers`). Arrays are
 float32; the dot-product test ``<H x, y> = <x, Hᵀ y>`` holds to about 1e-6 relative.
 
 Rotations, kernels and attenuation factors come from the process's system-model cache
-(:mod:`gcomreg.system_cache`): a second projector of the same geometry, or of the same μ-map,
+(:mod:`gcomreg.system.cache`): a second projector of the same geometry, or of the same μ-map,
 reuses them (bit-identical results).
 
 Example
@@ -78,13 +78,12 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr
 
-from gcomreg.blas import single_threaded_blas
+from gcomreg._helpers import default_threads, single_threaded_blas, thread_map
 from gcomreg.errors import GeometryError, InputError, MethodWarning
 from gcomreg.geometry import AcquisitionGeometry, Collimator
-from gcomreg.parallel import default_threads, thread_map
 from gcomreg.resample import VoxelMap, interpolation_matrix
-from gcomreg.sparse_products import CsrArrays, add_product, add_transposed_product
-from gcomreg.system_cache import array_digest, system_cache
+from gcomreg.system.cache import array_digest, system_cache
+from gcomreg.system.sparse_products import CsrArrays, add_product, add_transposed_product
 
 __all__ = [
     "BLUR_BLOCK_BINS",
@@ -110,7 +109,7 @@ _MU_PLAUSIBLE_MAX_CM = 2.0
 def checked_mu_rows(mu_map_cm: ArrayLike, *, image_shape: tuple[int, int, int], grid: str) -> NDArray[np.float32]:
     """A projector's μ-map (cm⁻¹) as contiguous float32 rows ``(n_x·n_y, n_z)``, checked: of shape
     ``image_shape`` (``grid`` describes that grid in the error), finite and non-negative; a
-    warning above a plausible value (Hounsfield units?). Shared with :mod:`gcomreg.raytrace`;
+    warning above a plausible value (Hounsfield units?). Shared with :mod:`gcomreg.simulate.raytrace`;
     the warning points at the caller of the projector method that called this one."""
     mu = np.asarray(mu_map_cm, dtype=np.float32)
     if mu.shape != image_shape:
@@ -268,7 +267,7 @@ def _blocks(n: int, block: int) -> list[tuple[int, int]]:
 class _Operators:
     """The μ-independent part of a projector: the views' rotations, the collimator kernels and
     the chunks of depth planes each view is processed in. Rotations and kernels come from
-    :data:`gcomreg.system_cache.system_cache` (built on a miss)."""
+    :data:`gcomreg.system.cache.system_cache` (built on a miss)."""
 
     def __init__(
         self,
@@ -452,10 +451,10 @@ class SpectProjector:
     kernel_truncate_sigma:
         Collimator kernels reach this many sigmas (at least 3; default 4).
     threads:
-        Worker threads over views (default :func:`gcomreg.parallel.default_threads`).
+        Worker threads over views (default :func:`gcomreg._helpers.default_threads`).
 
     Set-up is shared: the rotations, kernels and attenuation factors come from the process's
-    system-model cache (:mod:`gcomreg.system_cache`), so a second projector of the same geometry
+    system-model cache (:mod:`gcomreg.system.cache`), so a second projector of the same geometry
     (and μ-map) is made in milliseconds.
 
     Memory: the rotations take about ``8·n_c·n_u`` bytes per view, the attenuation factors

@@ -3,11 +3,11 @@
 This is the simulation's forward model when ``gcomreg simulate project|acquisition`` get
 ``--grid-oversample K`` with K ≥ 2: the object is evaluated on a grid K times finer than the
 reconstruction's and projected here, by a different discretisation and a different code path
-from the rotation-based :class:`gcomreg.projector.SpectProjector` that ``reconstruct`` uses, so
+from the rotation-based :class:`gcomreg.system.projector.SpectProjector` that ``reconstruct`` uses, so
 that simulated data are not made by the reconstruction's own system model (the "inverse crime").
 Pure numpy/scipy; no file I/O.
 
-Geometry (docs/conventions.md, "SPECT geometry"; the same as :mod:`gcomreg.projector`)
+Geometry (docs/conventions.md, "SPECT geometry"; the same as :mod:`gcomreg.system.projector`)
 -----------------------------------------------------------------------------------
 * The coarse geometry is an :class:`~gcomreg.geometry.AcquisitionGeometry` (``n_u × n_v``
   bins of ``bin_mm``). The fine image grid is ``K·n_u × K·n_u × K·n_v`` cubic voxels of
@@ -79,11 +79,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import ndtr
 
-from gcomreg.blas import single_threaded_blas
+from gcomreg._helpers import default_threads, single_threaded_blas, thread_map
 from gcomreg.errors import InputError
 from gcomreg.geometry import AcquisitionGeometry, image_affine
-from gcomreg.parallel import default_threads, thread_map
-from gcomreg.projector import checked_mu_rows, view_indices
+from gcomreg.system.projector import checked_mu_rows, view_indices
 
 __all__ = [
     "MAX_OVERSAMPLE",
@@ -207,7 +206,7 @@ class RayProjector:
     resolution_model:
         Apply the collimator's depth-dependent Gaussian response.
     threads:
-        Worker threads over views (default :func:`gcomreg.parallel.default_threads`).
+        Worker threads over views (default :func:`gcomreg._helpers.default_threads`).
 
     Memory per thread: one view's attenuated samples, ``4·P·(K n_u)²·K n_v`` bytes for ``P``
     images, plus the Joseph temporaries of at most ``_CHUNK_SAMPLES`` samples (about 70 MB):

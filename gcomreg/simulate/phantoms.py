@@ -46,10 +46,10 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy import ndimage as ndi
 
+from gcomreg._helpers import Progress, progress_or_noop
 from gcomreg.errors import InputError
 from gcomreg.geometry import image_affine
 from gcomreg.motion import RigidMotion
-from gcomreg.progress import Progress, progress_or_noop
 from gcomreg.volume import Volume
 
 __all__ = [

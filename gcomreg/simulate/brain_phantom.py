@@ -7,7 +7,7 @@ What it is, and what it is not
   an outer layer of cerebrospinal fluid (CSF), a cortical grey-matter shell, white matter, deep grey
   nuclei (striatum, thalamus), the lateral ventricles, the cerebellum and the brain stem, the carotid
   arteries in the neck and the superior sagittal sinus. Each is an analytic solid from
-  :mod:`gcomreg.phantoms` (ellipsoids, elliptic cylinders), painted in order (a later region replaces
+  :mod:`gcomreg.simulate.phantoms` (ellipsoids, elliptic cylinders), painted in order (a later region replaces
   an earlier one where they overlap), with partial volume by sub-sampling the voxels at the edges.
   The neck goes on below the grid, so the axial field of view cuts it, as in a real head PET.
 * **Tracer** (FDG-like): a plasma input function (Feng et al. 1993) and, per tissue, a two-tissue
@@ -44,11 +44,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
+from gcomreg._helpers import Progress, progress_or_noop
 from gcomreg.errors import InputError
 from gcomreg.geometry import fwhm_to_sigma, image_affine
 from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import Ellipsoid, EllipticCylinder
-from gcomreg.progress import Progress, progress_or_noop
+from gcomreg.simulate.phantoms import Ellipsoid, EllipticCylinder
 from gcomreg.timing import FrameTimes
 from gcomreg.volume import Volume
 

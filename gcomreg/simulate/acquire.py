@@ -4,7 +4,7 @@ images, to the projections with their schedule and a tracker's poses.
 ``gcomreg simulate acquisition`` and ``gcomreg simulate project`` are parse → one call here →
 write; a script calls the same functions::
 
-    >>> from gcomreg.acquire import Orbit, acquire_phantom
+    >>> from gcomreg.simulate.acquire import Orbit, acquire_phantom
     >>> acq = acquire_phantom("mcat", size=16, supersample=1, orbit=Orbit(n_views=6), seed=1)
     >>> acq.schedule_kind, acq.tracker.names, acq.simulated.projections.photopeak.shape
     ('alternating', ('config1', 'config2'), (6, 16, 16))
@@ -22,14 +22,13 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from gcomreg._helpers import Progress
 from gcomreg.errors import InputError
 from gcomreg.fov import FieldOfView
 from gcomreg.geometry import AcquisitionGeometry
 from gcomreg.motion import RigidMotion
-from gcomreg.phantoms import DEFAULT_FOV_MM, PAPER_SCHEDULES, PhantomImages, make_phantom, paper_states
-from gcomreg.progress import Progress
 from gcomreg.schedule import MotionSchedule
-from gcomreg.simulate import (
+from gcomreg.simulate.acquisition import (
     DEFAULT_COUNTS_HEART,
     ObjectState,
     ScatterModel,
@@ -45,6 +44,7 @@ from gcomreg.simulate import (
     tracker_seed,
     unique_state_names,
 )
+from gcomreg.simulate.phantoms import DEFAULT_FOV_MM, PAPER_SCHEDULES, PhantomImages, make_phantom, paper_states
 from gcomreg.volume import Volume, center_of_mass_mm, check_same_grid
 
 __all__ = [
@@ -58,7 +58,7 @@ __all__ = [
     "phantom_at_pose",
 ]
 
-#: How the motion states follow one another in time (:func:`gcomreg.simulate.orbit_schedule`).
+#: How the motion states follow one another in time (:func:`gcomreg.simulate.acquisition.orbit_schedule`).
 ScheduleKind = Literal["alternating", "periodic", "step"]
 SCHEDULE_KINDS: tuple[ScheduleKind, ...] = ("alternating", "periodic", "step")
 
@@ -68,7 +68,7 @@ class Orbit:
     """A step-and-shoot circular orbit: ``n_views`` per head over ``arc_deg`` (deg) per head,
     ``heads`` on adjacent arcs, the first view at gantry angle ``start_deg`` (deg; 0 = detector
     anterior), the collimator face ``radius_mm`` (mm) from the rotation axis. ``None``: the paper's
-    orbit of the phantom (:data:`gcomreg.phantoms.PAPER_ORBITS`), or for images 60 views over
+    orbit of the phantom (:data:`gcomreg.simulate.phantoms.PAPER_ORBITS`), or for images 60 views over
     180° from 0° with one head."""
 
     n_views: int | None = None
@@ -174,7 +174,7 @@ def acquire_phantom(
     Parameters
     ----------
     name
-        ``mcat``, ``anthropomorphic`` or ``gated`` (:data:`gcomreg.phantoms.PHANTOM_NAMES`).
+        ``mcat``, ``anthropomorphic`` or ``gated`` (:data:`gcomreg.simulate.phantoms.PHANTOM_NAMES`).
     states
         ``(name, reference → state motion)`` (world mm) of every state, the reference first;
         default the paper's states of the phantom. Names shared by two states become
@@ -186,7 +186,7 @@ def acquire_phantom(
     size, voxel_mm, cardiac_state, supersample, measured
         The grid (N³ voxels of ``voxel_mm`` mm, default 400/N), the gated phantom's phase, the
         sub-samples per axis in each voxel, and a measured detector ``(n_u, n_v)`` smaller
-        than the body (:func:`gcomreg.simulate.measured_detector`).
+        than the body (:func:`gcomreg.simulate.acquisition.measured_detector`).
     orbit
         The orbit (:class:`Orbit`; default the paper's for the phantom).
     counts_heart, counts_total, scatter, noise, seed

@@ -61,17 +61,16 @@ import scipy.sparse as sp
 from numpy.typing import ArrayLike, NDArray
 from scipy import ndimage as ndi
 
+from gcomreg._helpers import Progress, progress_or_noop, slabs, thread_map
 from gcomreg.errors import InputError, MethodWarning
 from gcomreg.fov import FieldOfView, acquisition_fov
 from gcomreg.geometry import ProjectionData, fwhm_to_sigma
 from gcomreg.motion import RigidMotion
-from gcomreg.parallel import slabs, thread_map
-from gcomreg.progress import Progress, progress_or_noop
-from gcomreg.projector import DEFAULT_KERNEL_TRUNCATE, SpectProjector, back_mixture, forward_mixture
-from gcomreg.resample import GAUSSIAN_SIGMA_VOX, interpolation_matrix, move_image, voxel_map
+from gcomreg.resample import GAUSSIAN_SIGMA_VOX, interpolation_matrix, move_image, voxel_map, warn_counts_outside
 from gcomreg.schedule import MotionSchedule
-from gcomreg.sparse_products import CsrArrays, add_product
-from gcomreg.system_cache import array_digest, system_cache
+from gcomreg.system.cache import array_digest, system_cache
+from gcomreg.system.projector import DEFAULT_KERNEL_TRUNCATE, SpectProjector, back_mixture, forward_mixture
+from gcomreg.system.sparse_products import CsrArrays, add_product
 from gcomreg.volume import Volume
 
 __all__ = [
@@ -379,7 +378,7 @@ class _RowBlocks:
     """A CSR matrix whose row blocks are multiplied on worker threads (``out = A @ x``).
 
     scipy's sparse loops release the GIL, so the blocks run in parallel; each block adds into
-    its own slice of the result (:func:`gcomreg.sparse_products.add_product`, no temporaries).
+    its own slice of the result (:func:`gcomreg.system.sparse_products.add_product`, no temporaries).
     """
 
     def __init__(self, matrix: CsrArrays, *, parts: int) -> None:
@@ -622,7 +621,7 @@ class Reconstruction:
 class OsemSettings:
     """The settings of one OSEM reconstruction, with their defaults (the one place they are set).
 
-    :func:`reconstruct`, :func:`reconstruct_motion` and :func:`gcomreg.realign.realign` take one
+    :func:`reconstruct`, :func:`reconstruct_motion` and :func:`gcomreg.estimate.realign.realign` take one
     as ``osem=``; the CLI's reconstruction options (``--iterations``, ``--subsets``,
     ``--no-resolution-model``, ``--scatter``, ``--dew-k``, ``--postfilter``) build one.
 
@@ -889,8 +888,6 @@ def reconstruct_motion(
 def _warn_states_outside(system: MotionModelledSystem, image: NDArray[np.float32]) -> None:
     """Warn for every used motion state that moves most of the reconstructed image's counts
     off the grid (those views then cannot be modelled: a wrong motion, most likely)."""
-    from gcomreg.compensate import warn_counts_outside
-
     total = float(np.sum(image, dtype=np.float64))
     used = np.flatnonzero(np.any(np.asarray(system.schedule.weights) > 0, axis=0))
     for s in used:
