@@ -5,10 +5,10 @@ sub-lattices of the reference grid first and keeps only the best (20 after the f
 after later ones) for the full grid; ``exhaustive=True`` scores every candidate on the full
 grid with the same code. Over many noisy pairs this section counts how often the two choose a
 different (sigma, powers) candidate, and by how much the pruned choice's full-grid RMSD exceeds
-the exhaustive best (the test suite requires within 1 %: tests/test_estimate_gcom.py).
+the exhaustive best (the test suite requires within 1 %: tests/estimate/test_gcom.py).
 
 Pairs (64³ and 128³; below 64³ the default search has a single full-grid round, i.e. no pruning):
-* an asymmetric sum of Gaussian blobs (tests/phantoms_for_tests.py), 3 mm voxels, Poisson noise
+* an asymmetric sum of Gaussian blobs (tests/helpers/phantoms.py), 3 mm voxels, Poisson noise
   at peak counts 20, 40, 100 and 400;
 * the MCAT-like torso (gcomreg.simulate.phantoms.mcat), 6.25 mm voxels, blurred (FWHM 12 mm), Poisson noise
   at a mean of 10, 30 and 100 counts in the LV wall;

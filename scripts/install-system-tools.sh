@@ -5,7 +5,7 @@
 #   nifti-bin:   nifti_tool                         elastix: transformix (elastix export test),
 #                                                    elastix (benchmark baseline)
 # and, from npm into the project's own git-ignored .tools/node/ (no root needed), the BIDS
-# validator the PET tests run on the dataset they write (tests/test_bids.py):
+# validator the PET tests run on the dataset they write (tests/io/test_bids.py):
 #   bids-validator (npm, pinned)
 set -uo pipefail
 here="$(cd "$(dirname "$0")/.." && pwd)"

@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 from scipy import ndimage as ndi
-from spect_helpers import make_geometry, point
 
 from gcomreg.system.projector import SpectProjector
+from tests.helpers.spect import make_geometry, point
 
 POSITIONS = [(16, 16, 4), (20, 13, 4), (9, 22, 4), (25, 25, 4), (12, 7, 4), (18, 21, 4), (5, 16, 4), (23, 9, 4)]
 

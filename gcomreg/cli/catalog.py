@@ -75,7 +75,7 @@ def is_output_param(param: click.Parameter) -> bool:
     is written when click names it ``output`` (``-o``), ``*_out`` (``--itk-out``,
     ``--schedule-out``), ``*_csv`` (``--segments-csv``), one of the table outputs
     (``--json/--csv/--md``), a file opened for writing, or its help begins "Also write" or
-    "Output". tests/test_hardening_workflow.py checks every file parameter of every command.
+    "Output". tests/workflow/test_hostile_workflows.py checks every file parameter of every command.
     """
     param = getattr(param, "new", param)  # an old spelling (options.OldSpelling) is its new option's
     if not _is_file_param(param):

@@ -1,7 +1,7 @@
 """Terminal output shared by the subcommands: rich consoles, progress bars, warnings.
 
 rich is imported when a console or a bar is made, not with this module: ``gcomreg --help`` and
-``gcomreg CMD --help`` never draw with it (tests/test_startup.py).
+``gcomreg CMD --help`` never draw with it (tests/cli/test_startup.py).
 """
 
 from __future__ import annotations

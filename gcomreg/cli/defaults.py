@@ -3,7 +3,7 @@
 ``gcomreg CMD --help`` must not import numpy or scipy (a batch script or a shell completion pays
 the start-up on every call; docs/architecture.md, "Start-up"). The click options need these
 values when a command module is imported, and the cores that own them import numpy, so they are
-repeated here; ``tests/test_startup.py`` checks that each one equals its owner's, so a change in
+repeated here; ``tests/cli/test_startup.py`` checks that each one equals its owner's, so a change in
 a core that is not made here fails the suite.
 """
 

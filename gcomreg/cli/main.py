@@ -40,7 +40,7 @@ COMMANDS = {
 }
 
 #: Each subcommand's ``short_help``, for ``gcomreg --help`` without importing the subcommands
-#: (their modules import the cores); tests/test_startup.py checks them against the commands.
+#: (their modules import the cores); tests/cli/test_startup.py checks them against the commands.
 COMMAND_HELP = {
     "compare": "Compare images and motions; figures and polar maps.",
     "convert": "Convert images, projections and motions between NIfTI/JSON, DICOM and Interfile.",

@@ -884,7 +884,7 @@ class Term:
     what ``--help`` shows after the name (``None`` for flags and choices); ``dest``: the name of the
     parameter the command (and a workflow step's ``args``) receives; ``meaning``: one line, with the
     unit; ``choices``: the choices a command may offer (each command offers some of them).
-    tests/test_cli_vocabulary.py checks every option of every command against this table."""
+    tests/cli/test_vocabulary.py checks every option of every command against this table."""
 
     kind: str
     metavar: str | None

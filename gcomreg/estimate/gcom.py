@@ -13,7 +13,7 @@ per power; the RMSD of every candidate is first computed on a sub-lattice of the
 (4x at 128³, 2x at 64³; exact RMSD of those voxels, full-resolution moving image), the best
 survivors on the next finer one, and only the finalists on the full grid. Pruning can lose the
 exhaustive winner: the tests require the choice's full-grid RMSD within 1 % of the best of all
-candidates (against the plain search in ``tests/reference_gcom.py``); docs/benchmarks.md counts
+candidates (against the plain search in ``tests/helpers/reference_gcom.py``); docs/benchmarks.md counts
 how often the choice differs over many noisy pairs ("GCOM search: pruning against scoring every
 candidate").
 

@@ -24,7 +24,7 @@ Which document each mapping follows (details and tables: docs/formats.md, "Inter
   exactly, oblique grids included.
 
 Mapping onto gcomreg's SPECT geometry (docs/conventions.md): for SIMIND, PyTomography's own
-geometry (checked against gcomreg's projector with point sources, tests/test_io_interfile.py)
+geometry (checked against gcomreg's projector with point sources, tests/io/test_interfile.py)
 has view angle β = gcomreg's θ, object axes x = patient left, y = posterior, and projection bin
 ``r = −u``; so SIMIND view ``k`` is at ``θ_k = −start + kΔ`` (CCW) or ``start − kΔ`` (CW),
 ``Δ = extent / N`` (as PyTomography computes it), and gcomreg's ``proj[k, a, b]`` is the stored

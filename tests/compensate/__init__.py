@@ -1,0 +1,1 @@
+"""Stage 4: summation, and the comparisons of compensated images."""

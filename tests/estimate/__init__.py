@@ -1,0 +1,1 @@
+"""Stage 3: GCOM, principal axes, refinement, frames, realign, motion from the projections."""

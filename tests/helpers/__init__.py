@@ -1,0 +1,1 @@
+"""Code the tests share: reference implementations, phantoms, file makers, workflow steps."""

@@ -1,0 +1,1 @@
+"""DICOM: reading, writing, conformance, series assembly."""

@@ -1,0 +1,1 @@
+"""Stage 2: OSEM and the motion-modelled system."""

@@ -1,0 +1,1 @@
+"""Stage 1: phantoms, acquisitions, the ray tracer, the front doors."""

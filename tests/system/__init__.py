@@ -1,0 +1,1 @@
+"""The SPECT system model: projector, sparse products, the system-matrix cache."""
