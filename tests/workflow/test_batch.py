@@ -22,8 +22,8 @@ summary:
 steps:
   - {id: a, python: tests.helpers.workflow:write_text, params: {text: "${subject}-${text}", log: "${log}"},
      outputs: {out: a.txt}}
-  - {id: r, python: tests.helpers.workflow:json_result, inputs: {parts: [a.txt]}, params: {fail: "${fail}", log: "${log}"},
-     outputs: {out: result.json}}
+  - {id: r, python: tests.helpers.workflow:json_result, inputs: {parts: [a.txt]},
+     params: {fail: "${fail}", log: "${log}"}, outputs: {out: result.json}}
 """
 
 
