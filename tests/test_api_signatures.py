@@ -16,6 +16,7 @@ from click.testing import CliRunner
 from gcomreg.cli import options
 from gcomreg.errors import InputError
 from gcomreg.estimate import DEFAULT_ESTIMATION, EstimationSettings, estimate_motion
+from gcomreg.estimate.projections import estimate_projection_motion
 from gcomreg.estimate.realign import realign
 from gcomreg.recon.osem import DEFAULT_OSEM, OsemSettings, reconstruct, reconstruct_motion
 from gcomreg.simulate.acquisition import simulate_acquisition
@@ -89,7 +90,7 @@ def test_settings_are_frozen_with_every_field_defaulted_and_documented(cls: Any)
 
 def test_the_front_doors_default_to_the_settings_defaults() -> None:
     assert DEFAULT_OSEM == OsemSettings() and DEFAULT_ESTIMATION == EstimationSettings()
-    for func in (reconstruct, reconstruct_motion, realign):
+    for func in (reconstruct, reconstruct_motion, realign, estimate_projection_motion):
         assert inspect.signature(func).parameters["osem"].default == OsemSettings()
     for func in (estimate_motion, realign):
         assert inspect.signature(func).parameters["estimation"].default == EstimationSettings()

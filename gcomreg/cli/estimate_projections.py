@@ -181,11 +181,6 @@ def estimate_projections(
         if not quiet:
             console.print(line, markup=False)
 
-    osem_kw: dict[str, Any] = {
-        "iterations": osem.iterations,
-        "subsets": osem.subsets,
-        "resolution_model": osem.resolution_model,
-    }
     with progress_bar(enabled=not quiet) as bar:
         result = estimate_projection_motion(
             data,
@@ -193,7 +188,7 @@ def estimate_projections(
             labels=labels,
             reference_image=ref,
             rounds=rounds,
-            **osem_kw,
+            osem=osem,
             min_step_mm=min_step_mm,
             min_segment_steps=min_segment,
             names=names,

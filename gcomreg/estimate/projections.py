@@ -75,13 +75,14 @@ from gcomreg.errors import InputError
 from gcomreg.fixedpoint import LEVER_MM, motion_vector, secant_step
 from gcomreg.geometry import AcquisitionGeometry, ProjectionData, time_steps
 from gcomreg.motion import RigidMotion
-from gcomreg.recon.osem import OsemSettings, reconstruct, reconstruct_motion
+from gcomreg.recon.osem import DEFAULT_OSEM, OsemSettings, reconstruct, reconstruct_motion
 from gcomreg.resample import move_image
 from gcomreg.schedule import MotionSchedule
 from gcomreg.system.projector import SpectProjector
 from gcomreg.volume import Volume, center_of_mass_mm
 
 __all__ = [
+    "REFERENCE_POSE",
     "ProjectionMotionResult",
     "RoundRecord",
     "SegmentFit",
@@ -96,6 +97,9 @@ __all__ = [
     "step_schedule",
     "time_steps",
 ]
+
+#: ``mu_to_reference`` of a μ-map in the reference pose (:func:`fit_segment_motion`): the identity.
+REFERENCE_POSE = RigidMotion.identity()
 
 #: A fit stops when the update is below this (rad and mm).
 _STEP_TOL = (2e-5, 2e-3)
@@ -277,7 +281,7 @@ def _fit_level(
     level: _Level,
     motion: RigidMotion,
     *,
-    mu_offset: RigidMotion | None,
+    mu_to_reference: RigidMotion | None,
     center: NDArray[np.float64],
     max_iterations: int,
     fresh_jacobian: bool = True,
@@ -285,7 +289,7 @@ def _fit_level(
 ) -> tuple[RigidMotion, int, NDArray[np.float32], NDArray[np.float64]]:
     """Levenberg–Marquardt on one level; returns motion, iterations, the final ŷ and the Fisher matrix.
 
-    The μ-map moves by ``M·mu_offset`` (``mu_offset=None``: it stays where it is). With
+    The μ-map moves by ``M·mu_to_reference`` (``mu_to_reference=None``: it stays where it is). With
     ``fresh_jacobian`` False the Jacobian of the first iterate is kept (a chord method: one
     projection per iteration instead of seven). ``mu_tolerance_mm``: the μ-map (and its
     attenuation factors) is moved again only when the motion has moved a point 5 cm from the
@@ -295,7 +299,7 @@ def _fit_level(
     (a step of about one Cramér–Rao SD), or when no damped step improves it."""
 
     def mu_motion(m: RigidMotion) -> RigidMotion:
-        return RigidMotion.identity() if mu_offset is None else m @ mu_offset
+        return RigidMotion.identity() if mu_to_reference is None else m @ mu_to_reference
 
     def moved_mm(a: RigidMotion, b: RigidMotion) -> float:
         d = _log(a @ b.inverse(), center) * _SCALE
@@ -354,7 +358,7 @@ def _fit_level(
                 lam *= 8.0
         small = np.linalg.norm(step[:3]) < _STEP_TOL[0] and np.linalg.norm(step[3:]) < _STEP_TOL[1]
         if converged or not accepted or small:
-            if mu_offset is None or refreshes >= 2 or moved_mm(motion, mu_at) < 0.1 * mu_tolerance_mm:
+            if mu_to_reference is None or refreshes >= 2 or moved_mm(motion, mu_at) < 0.1 * mu_tolerance_mm:
                 break
             refreshes += 1
             # converged with the μ-map where it was: move it into place and go on from there
@@ -373,8 +377,7 @@ def fit_segment_motion(
     views: Sequence[int] | NDArray[np.integer],
     mu_map_cm: ArrayLike | None,
     initial: RigidMotion | None = None,
-    mu_offset: RigidMotion | None = None,
-    mu_moves: bool = True,
+    mu_to_reference: RigidMotion | None = REFERENCE_POSE,
     center_mm: ArrayLike | None = None,
     levels: Sequence[int] | None = None,
     max_iterations: Sequence[int] | int | None = None,
@@ -388,9 +391,10 @@ def fit_segment_motion(
 
     ``counts``: all the acquisition's photopeak counts ``(n_views, n_u, n_v)``;
     ``reference_image``: the object in the reference pose on ``geometry.image_affine()``'s grid;
-    ``mu_map_cm``: the μ-map, cm⁻¹, in the pose ``mu_offset⁻¹`` relative to the reference
-    (default: the reference pose) — the model moves it by ``M·mu_offset`` (not at all with
-    ``mu_moves=False``: a μ-map already in the segment's pose). ``initial`` is the
+    ``mu_map_cm``: the μ-map, cm⁻¹, in the pose ``mu_to_reference⁻¹`` relative to the reference
+    (default :data:`REFERENCE_POSE`, the identity: the μ-map is in the reference pose) — the model
+    moves it by ``M·mu_to_reference`` for the segment's motion ``M`` (not at all with
+    ``mu_to_reference=None``: a μ-map already in the segment's pose). ``initial`` is the
     starting motion (default identity), ``center_mm`` the rotation centre of the update
     (default the image's centre of mass). ``levels``: bin factors coarse → fine (default down to
     16 bins, e.g. 4, 2, 1 at 64); ``max_iterations`` per level. ``projectors`` caches
@@ -417,7 +421,6 @@ def fit_segment_motion(
     else:
         iters = list(max_iterations)
     motion = initial or RigidMotion.identity()
-    offset = (mu_offset or RigidMotion.identity()) if mu_moves else None
     total_it = 0
     fisher = np.eye(6)
     level = None
@@ -439,7 +442,7 @@ def fit_segment_motion(
         motion, n, yh_level, fisher = _fit_level(
             level,
             motion,
-            mu_offset=offset,
+            mu_to_reference=mu_to_reference,
             center=c,
             max_iterations=n_it,
             fresh_jacobian=(factor != 1 or len(lv) == 1) if fresh_jacobian is None else fresh_jacobian,
@@ -723,9 +726,7 @@ def estimate_projection_motion(
     labels: NDArray[np.integer] | None = None,
     reference_image: ArrayLike | None = None,
     rounds: int = 6,
-    iterations: int = 6,
-    subsets: int = 10,
-    resolution_model: bool = True,
+    osem: OsemSettings = DEFAULT_OSEM,
     min_step_mm: float = 1.0,
     min_segment_steps: int = 3,
     max_iterations: int | None = None,
@@ -744,8 +745,8 @@ def estimate_projection_motion(
     ``mu_map_cm``: μ-map in the reference (first segment's) pose, cm⁻¹, or ``None`` (no
     attenuation). ``reference_image``: the starting reference image (reference pose); default
     the uncorrected OSEM. ``rounds``: fits after the start (each but the first preceded by a
-    recon-mc); ``iterations``/``subsets``: the OSEM of the reference images. ``log`` receives one
-    line per round.
+    recon-mc); ``osem``: the OSEM of the reference images (its ``resolution_model`` is the fit's
+    projector's too). ``log`` receives one line per round.
     """
     t0 = time.perf_counter()
     report = progress_or_noop(progress)
@@ -758,7 +759,7 @@ def estimate_projection_motion(
         raise InputError("the projections hold no counts")
     mu = None if mu_map_cm is None else np.asarray(mu_map_cm, dtype=np.float32)
     affine = g.image_affine()
-    osem = OsemSettings(iterations=iterations, subsets=subsets, resolution_model=resolution_model)
+    resolution_model = osem.resolution_model
     rec_kw = dict(mu_map_cm=mu, osem=osem, threads=threads)
     ts = time.perf_counter()
     uncorrected = reconstruct(data, **rec_kw).image  # type: ignore[arg-type]
@@ -1001,7 +1002,7 @@ class _Stage:
         x: NDArray[np.float32],
         *,
         initial: RigidMotion | None,
-        mu_offset: RigidMotion | None,
+        mu_to_reference: RigidMotion | None,
         center: NDArray[np.float64],
         first: bool,
         max_iterations: Sequence[int] | int,
@@ -1013,8 +1014,7 @@ class _Stage:
             x,
             views=views,
             mu_map_cm=self.mu,
-            mu_offset=mu_offset,
-            mu_moves=mu_offset is not None,
+            mu_to_reference=mu_to_reference,
             initial=initial,
             levels=None if first else [1],
             max_iterations=max_iterations,
@@ -1046,12 +1046,12 @@ class _Stage:
         kw: dict[str, Any] = dict(
             center=center, first=first, max_iterations=max_iterations, mu_tolerance_mm=mu_tolerance_mm
         )
-        f0 = self.fit(np.flatnonzero(labels == 0), x, initial=None, mu_offset=None, **kw)
+        f0 = self.fit(np.flatnonzero(labels == 0), x, initial=None, mu_to_reference=None, **kw)
         m0_inv = f0.motion.inverse()
         out = [f0]
         for s in range(1, n):
             start = None if first else motions[s] @ f0.motion
-            out.append(self.fit(np.flatnonzero(labels == s), x, initial=start, mu_offset=m0_inv, **kw))
+            out.append(self.fit(np.flatnonzero(labels == s), x, initial=start, mu_to_reference=m0_inv, **kw))
         return out
 
     def merge_segments(

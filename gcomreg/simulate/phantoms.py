@@ -751,7 +751,7 @@ def mcat_model(*, activity: Mapping[str, float] | None = None) -> PhantomModel:
 
 
 def gated_model(
-    state: Literal["ed", "es"] = "ed",
+    cardiac_state: Literal["ed", "es"] = "ed",
     *,
     shortening: float = ES_SHORTENING,
     thickening: float = ES_THICKENING,
@@ -759,20 +759,20 @@ def gated_model(
 ) -> PhantomModel:
     """The heart alone (LV and RV walls hold the activity) at end-diastole or end-systole,
     inside the MCAT-like torso's attenuation (body, lungs, spine)."""
-    if state not in ("ed", "es"):
-        raise InputError(f"the cardiac state is 'ed' or 'es', got {state!r}")
+    if cardiac_state not in ("ed", "es"):
+        raise InputError(f"the cardiac state is 'ed' or 'es', got {cardiac_state!r}")
     comps = (
         *_mcat_torso(),
         _SPINE_MCAT,
-        *_heart(state, shortening=shortening, thickening=thickening, wall_activity=1.0),
+        *_heart(cardiac_state, shortening=shortening, thickening=thickening, wall_activity=1.0),
     )
     model = PhantomModel(
         "gated",
         comps,
         "relative (myocardium = 1)",
         heart_center_mm(),
-        cardiac_state=state,
-        description=f"gated MCAT-like heart at {state.upper()}",
+        cardiac_state=cardiac_state,
+        description=f"gated MCAT-like heart at {cardiac_state.upper()}",
     )
     return model.with_activity(activity) if activity else model
 
@@ -895,7 +895,7 @@ def anthropomorphic(
 
 def gated(
     *,
-    state: Literal["ed", "es"] = "ed",
+    cardiac_state: Literal["ed", "es"] = "ed",
     shortening: float = ES_SHORTENING,
     thickening: float = ES_THICKENING,
     size: int | Sequence[int] = 64,
@@ -904,10 +904,10 @@ def gated(
     supersample: int = 3,
     progress: Progress | None = None,
 ) -> PhantomImages:
-    """The gated heart at ``state`` (non-rigid ED → ES change), then moved rigidly by ``motion``
-    (grid options as :func:`evaluate`)."""
+    """The gated heart at ``cardiac_state`` (``"ed"`` end-diastole, ``"es"`` end-systole: the
+    non-rigid ED → ES change), then moved rigidly by ``motion`` (grid options as :func:`evaluate`)."""
     return evaluate(
-        gated_model(state, shortening=shortening, thickening=thickening),
+        gated_model(cardiac_state, shortening=shortening, thickening=thickening),
         size=size,
         voxel_mm=voxel_mm,
         motion=motion,

@@ -133,13 +133,13 @@ def test_noise_free_step_motion_is_recovered_with_given_segments(tiny):
 
 @pytest.mark.slow
 def test_fit_without_the_mu_map_moving_is_worse(tiny):
-    """The μ-map moves with the object: a fit that keeps it still is biased (guards mu_moves)."""
+    """The μ-map moves with the object: a fit that keeps it still is biased (guards mu_to_reference=None)."""
     x, mu, g = tiny
     truth = RigidMotion.from_translation((0.0, 12.0, 0.0))
     y = _step_data(x, mu, g, truth, 0)
     views = np.arange(g.n_views)
     good = fit_segment_motion(y, g, x, views=views, mu_map_cm=mu)
-    still = fit_segment_motion(y, g, x, views=views, mu_map_cm=mu, mu_moves=False)
+    still = fit_segment_motion(y, g, x, views=views, mu_map_cm=mu, mu_to_reference=None)
     c = _center_of_mass(x, g.image_affine())
     err = [np.linalg.norm(f.motion.apply(c[None])[0] - truth.apply(c[None])[0]) for f in (good, still)]
     assert err[0] < 0.05

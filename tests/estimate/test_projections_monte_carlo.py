@@ -60,7 +60,7 @@ def test_view_shift_refuses_orbits_it_cannot_shift(simset):
 def test_a_monte_carlo_step_is_found_and_its_motion_recovered(simset):
     g = simset.geometry
     step = view_shift_step(simset, [(60, 2, 1)])  # 6° about the axis and 6.64 mm along it, at view 60
-    res = estimate_projection_motion(step, mu_map_cm=None, iterations=4)
+    res = estimate_projection_motion(step, mu_map_cm=None, osem=OsemSettings(iterations=4))
     assert res.detection is not None and res.detection.step_at == (60,)
     assert res.converged
     x = res.reference_image
@@ -74,6 +74,6 @@ def test_a_monte_carlo_step_is_found_and_its_motion_recovered(simset):
 
 @pytest.mark.slow
 def test_no_step_is_found_in_the_unmoved_monte_carlo_data(simset):
-    res = estimate_projection_motion(simset, mu_map_cm=None, iterations=4)
+    res = estimate_projection_motion(simset, mu_map_cm=None, osem=OsemSettings(iterations=4))
     assert res.detection is not None and res.detection.step_at == ()
     assert len(res.motions) == 1 and res.motions[0].allclose(RigidMotion.identity())

@@ -274,7 +274,7 @@ def test_simulate_phantom_acquisition(geometry):
     assert acq.schedule.names == ("unmoved", "moved")
     md = sim.projections.metadata
     assert md["phantom"] == "gated" and md["cardiac_state"] == "es" and md["schedule_kind"] == "alternating"
-    ref = P.gated(state="es", size=N, supersample=1)
+    ref = P.gated(cardiac_state="es", size=N, supersample=1)
     np.testing.assert_allclose(acq.baseline_center_mm, S.center_of_mass_mm(ref.activity))
 
 

@@ -230,7 +230,7 @@ def test_gated_ed_to_es_is_not_rigid():
         d = p - c
         return np.sort(np.linalg.eigvalsh((d * w[:, None]).T @ d / w.sum()))
 
-    ed, es = P.gated(size=64), P.gated(size=64, state="es")
+    ed, es = P.gated(size=64), P.gated(size=64, cardiac_state="es")
     ed_moved = P.gated(size=64, motion=OBLIQUE)
     np.testing.assert_allclose(eig(ed_moved), eig(ed), rtol=0.01)
     assert np.abs(eig(es) / eig(ed) - 1).max() > 0.05
@@ -242,8 +242,8 @@ def test_gated_motion_moves_the_heart_centre_by_the_paper_translation():
     c = np.asarray(P.heart_center_mm())
     assert P.GATED_MOTION.apply(c) - c == pytest.approx([25.0, 30.0, 20.0])
     assert P.GATED_MOTION.euler_deg() == pytest.approx([0.0, 15.0, 0.0])
-    es = P.gated(size=40, state="es")
-    es_moved = P.gated(size=40, state="es", motion=P.GATED_MOTION)
+    es = P.gated(size=40, cardiac_state="es")
+    es_moved = P.gated(size=40, cardiac_state="es", motion=P.GATED_MOTION)
     err = P.GATED_MOTION.apply(center_of_mass_mm(es.activity)) - center_of_mass_mm(es_moved.activity)
     assert np.abs(err).max() < 0.5
 
