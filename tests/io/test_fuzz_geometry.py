@@ -32,7 +32,7 @@ from gcomreg.cli.main import main
 from gcomreg.geometry import LIMITS
 from gcomreg.io.images import write_projection_file
 from gcomreg.io.nifti import read_nifti_series
-from tests.helpers.fuzz import fuzz_test
+from tests.helpers.fuzz import fuzz_test, print_the_record
 from tests.helpers.geometry import acquisition, dicom_set, set_json, set_key
 
 pytestmark = pytest.mark.xdist_group("fuzz_geometry")  # one worker: the counts are per process
@@ -205,14 +205,16 @@ class _Capture:
 def test_zz_the_geometry_fuzz_ran_its_cases(capsys: pytest.CaptureFixture[str]) -> None:
     """Both outcomes occur for every format (the drawn values reach the checks and also leave
     geometries that reconstruct); printed for the record (``pytest -s``)."""
-    if not RUNS:
-        pytest.skip("run together with the fuzz test of this file")
-    with capsys.disabled():
-        for fmt in KEYS:
-            print(
-                f"\ngeometry fuzz {fmt}: {RUNS[fmt]} cases, {OUTCOMES[(fmt, 0)]} reconstructed (finite, not zero), "
-                f"{OUTCOMES[(fmt, 1)]} refused with one Error line, {OUTCOMES[(fmt, 3)]} internal errors"
-            )
+    print_the_record(
+        capsys,
+        RUNS,
+        "the fuzz test",
+        (
+            f"geometry fuzz {fmt}: {RUNS[fmt]} cases, {OUTCOMES[(fmt, 0)]} reconstructed (finite, not zero), "
+            f"{OUTCOMES[(fmt, 1)]} refused with one Error line, {OUTCOMES[(fmt, 3)]} internal errors"
+            for fmt in KEYS
+        ),
+    )
     assert sum(RUNS.values()) >= N_CASES
     for fmt in KEYS:
         assert OUTCOMES[(fmt, 0)] > 0 and OUTCOMES[(fmt, 1)] > 0, fmt

@@ -33,7 +33,7 @@ from gcomreg.geometry import AcquisitionGeometry, EnergyWindow, ProjectionData
 from gcomreg.io.images import read_projection_file, read_volume, write_image, write_projection_file
 from gcomreg.io.interfile import _norm_key, companion_files, read_interfile_projections, read_interfile_volume
 from gcomreg.volume import Volume
-from tests.helpers.fuzz import fuzz_test
+from tests.helpers.fuzz import fuzz_test, print_the_record
 
 pytestmark = pytest.mark.xdist_group("fuzz_interfile")  # one worker: the counts are per process
 
@@ -197,49 +197,51 @@ def _folder(workdir: Path, reader: str) -> Path:
 
 
 # ----------------------------------------------------------------------------- the fuzz tests
+#: What each reader's case runs: (reader, file) in order.
+CALLS: dict[str, list[tuple[Any, str]]] = {
+    "h00": [
+        (read_interfile_projections, "p.h00"),
+        (read_interfile_projections, "p_w2.h00"),
+        (read_projection_file, "p.h00"),
+        (companion_files, "p.h00"),
+    ],
+    "hs": [(read_interfile_projections, "p.hs"), (read_projection_file, "p.hs"), (companion_files, "p.hs")],
+    "hv": [(call, name) for name in ("i.hv", "s.hv") for call in (read_interfile_volume, read_volume, companion_files)],
+    "hct": [(read_interfile_volume, "d.hct"), (companion_files, "d.hct")],
+}
+
+
+def _run_case(workdir: Path, reader: str, files: dict[str, bytes]) -> None:
+    """Lay out one case's files and run each of the reader's calls on them."""
+    d = _folder(workdir, reader)
+    _lay_out(d, files)
+    RUNS[reader] += 1
+    for call, name in CALLS[reader]:
+        _clean_or_fail(reader, call, d / name)
+
+
 @fuzz_test(N_CASES["h00"])
 @given(files=interfile_cases("h00"))
 def test_mutated_simind_projections_are_read_or_refused_cleanly(workdir: Path, files: dict[str, bytes]) -> None:
-    d = _folder(workdir, "h00")
-    _lay_out(d, files)
-    RUNS["h00"] += 1
-    _clean_or_fail("h00", read_interfile_projections, d / "p.h00")
-    _clean_or_fail("h00", read_interfile_projections, d / "p_w2.h00")
-    _clean_or_fail("h00", read_projection_file, d / "p.h00")
-    _clean_or_fail("h00", companion_files, d / "p.h00")
+    _run_case(workdir, "h00", files)
 
 
 @fuzz_test(N_CASES["hs"])
 @given(files=interfile_cases("hs"))
 def test_mutated_stir_projections_are_read_or_refused_cleanly(workdir: Path, files: dict[str, bytes]) -> None:
-    d = _folder(workdir, "hs")
-    _lay_out(d, files)
-    RUNS["hs"] += 1
-    _clean_or_fail("hs", read_interfile_projections, d / "p.hs")
-    _clean_or_fail("hs", read_projection_file, d / "p.hs")
-    _clean_or_fail("hs", companion_files, d / "p.hs")
+    _run_case(workdir, "hs", files)
 
 
 @fuzz_test(N_CASES["hv"])
 @given(files=interfile_cases("hv"))
 def test_mutated_stir_images_are_read_or_refused_cleanly(workdir: Path, files: dict[str, bytes]) -> None:
-    d = _folder(workdir, "hv")
-    _lay_out(d, files)
-    RUNS["hv"] += 1
-    for name in ("i.hv", "s.hv"):
-        _clean_or_fail("hv", read_interfile_volume, d / name)
-        _clean_or_fail("hv", read_volume, d / name)
-        _clean_or_fail("hv", companion_files, d / name)
+    _run_case(workdir, "hv", files)
 
 
 @fuzz_test(N_CASES["hct"])
 @given(files=interfile_cases("hct"))
 def test_mutated_simind_maps_are_read_or_refused_cleanly(workdir: Path, files: dict[str, bytes]) -> None:
-    d = _folder(workdir, "hct")
-    _lay_out(d, files)
-    RUNS["hct"] += 1
-    _clean_or_fail("hct", read_interfile_volume, d / "d.hct")
-    _clean_or_fail("hct", companion_files, d / "d.hct")
+    _run_case(workdir, "hct", files)
 
 
 @pytest.mark.slow
@@ -247,14 +249,16 @@ def test_zz_every_reader_ran_its_cases(capsys: pytest.CaptureFixture[str]) -> No
     """The fuzz tests above ran (in this process) their cases, and both outcomes occurred: the
     mutations reach the readers' checks and also leave files that still read. Printed for the
     record (``pytest -s``)."""
-    if not RUNS:
-        pytest.skip("run together with the fuzz tests of this file")
-    with capsys.disabled():
-        for reader in N_CASES:
-            print(
-                f"\nInterfile fuzz {reader}: {RUNS[reader]} cases, {OUTCOMES[(reader, 'read')]} reads, "
-                f"{OUTCOMES[(reader, 'refused')]} clean refusals, 0 internal errors"
-            )
+    print_the_record(
+        capsys,
+        RUNS,
+        "the fuzz tests",
+        (
+            f"Interfile fuzz {reader}: {RUNS[reader]} cases, {OUTCOMES[(reader, 'read')]} reads, "
+            f"{OUTCOMES[(reader, 'refused')]} clean refusals, 0 internal errors"
+            for reader in N_CASES
+        ),
+    )
     for reader, n in N_CASES.items():
         assert RUNS[reader] >= n, (reader, RUNS[reader])
         assert OUTCOMES[(reader, "read")] > 0 and OUTCOMES[(reader, "refused")] > 0, reader
