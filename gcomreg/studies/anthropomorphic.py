@@ -487,15 +487,6 @@ def _claims(table: list[dict[str, Any]], rmse: list[dict[str, Any]], polar: list
     ]
     sp, sr = summarize(ratio), summarize(rratio)
 
-    def ratio_text(comp: Component) -> str:
-        c, hl = comp.comparison, comp.comparison.interval
-        assert hl is not None
-        return (
-            f"{comp.label} {0.5 * np.exp(hl.estimate):.2g} ({100 * hl.confidence:.3g} % CI "
-            f"{0.5 * np.exp(hl.low):.2g} to {0.5 * np.exp(hl.high):.2g}), below 0.5 in {c.wins}/{c.n}, "
-            f"one-sided p = {c.p_less:.2g}"
-        )
-
     claims.append(
         Claim(
             claim="Compensation for the rigid-body motion (GCOM motion modelled in OSEM) greatly reduces the motion "
@@ -504,7 +495,7 @@ def _claims(table: list[dict[str, Any]], rmse: list[dict[str, Any]], polar: list
             source="sec. III.B, Fig. 5",
             test=claim_test(great),
             evidence="ratio GCOM / none (Hodges–Lehmann on the log scale): "
-            + "; ".join(ratio_text(c) for c in great)
+            + "; ".join(c.half_ratio_text(sep=" ") for c in great)
             + f"; mean ± SD (min–max) over {sp.n} replicates: segment difference {sp.text(digits=2)}, relative "
             f"RMSE {sr.text(digits=2)}.",
             numbers={

@@ -162,15 +162,6 @@ def _claims(estimates: list[dict[str, Any]], rmse: list[dict[str, Any]], cases: 
     ]
     summaries = {c: summarize(ratios[c]) for c in cases}
 
-    def ratio_text(comp: Component) -> str:
-        c, hl = comp.comparison, comp.comparison.interval
-        assert hl is not None
-        return (
-            f"{comp.label}: {0.5 * np.exp(hl.estimate):.2g} ({100 * hl.confidence:.3g} % CI "
-            f"{0.5 * np.exp(hl.low):.2g} to {0.5 * np.exp(hl.high):.2g}), below 0.5 in {c.wins}/{c.n}, "
-            f"one-sided p = {c.p_less:.2g}"
-        )
-
     claims = [
         Claim(
             claim="Principal axes estimate the motion more accurately than GCOM at every noise level "
@@ -200,7 +191,7 @@ def _claims(estimates: list[dict[str, Any]], rmse: list[dict[str, Any]], cases: 
             source="sec. III.A, Table III, Fig. 2",
             test=claim_test(great),
             evidence="RMSE ratio GCOM / none (Hodges–Lehmann on the log scale): "
-            + "; ".join(ratio_text(comp) for comp in great)
+            + "; ".join(comp.half_ratio_text() for comp in great)
             + "; mean ± SD (min–max): "
             + "; ".join(f"{LABEL.get(c, c)} {summaries[c].text(digits=2)}" for c in cases)
             + ".",

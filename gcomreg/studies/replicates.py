@@ -14,6 +14,8 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, cast
 
+import numpy as np
+
 from gcomreg.studies.stats import PairedComparison, Summary, group_by, holm, paired_by, summarize
 
 __all__ = [
@@ -253,6 +255,18 @@ class Component:
         c = self.comparison
         return (
             f"{self.label}: {c.interval_text(unit=self.unit)}, {first} lower in {c.wins}/{c.n}, "
+            f"one-sided p = {c.p_less:.2g}"
+        )
+
+    def half_ratio_text(self, *, sep: str = ": ") -> str:
+        """``label: ratio (CI), below 0.5 in wins/n, one-sided p`` for a comparison of
+        ``log(claimed / other)`` against ``log(0.5)``: the Hodges–Lehmann estimate and interval
+        back on the ratio scale (``sep`` between the label and the ratio)."""
+        c, hl = self.comparison, self.comparison.interval
+        assert hl is not None
+        return (
+            f"{self.label}{sep}{0.5 * np.exp(hl.estimate):.2g} ({100 * hl.confidence:.3g} % CI "
+            f"{0.5 * np.exp(hl.low):.2g} to {0.5 * np.exp(hl.high):.2g}), below 0.5 in {c.wins}/{c.n}, "
             f"one-sided p = {c.p_less:.2g}"
         )
 
