@@ -10,7 +10,6 @@ noise realisation. Times are wall-clock on this machine; accuracy is against the
 from __future__ import annotations
 
 import os
-import re
 import shutil
 import subprocess
 import sys
@@ -27,11 +26,12 @@ from gcomreg.errors import MethodWarning
 from gcomreg.estimate import EstimationSettings, estimate_motion
 from gcomreg.estimate.gcom import DEFAULT_SIGMAS_VOX, estimate_gcom
 from gcomreg.estimate.principal_axes import estimate_principal_axes
-from gcomreg.io.lps import ras_to_lps
+from gcomreg.io.elastix import RIGID_REGISTRATION
 from gcomreg.io.motionfile import read_motion_file
 from gcomreg.io.nifti import write_nifti
 from gcomreg.metrics import motion_error
 from gcomreg.motion import RigidMotion
+from gcomreg.studies.pet_head_motion import _elastix_motion
 from gcomreg.volume import Volume, grid_points_mm
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -41,37 +41,7 @@ TRUTH = RigidMotion.from_euler((0.0, 15.0, 0.0), translation_mm=(12.0, -8.0, 10.
 LV_WALL_COUNTS = 123.0  # mean counts per voxel in the LV wall: 1/sqrt(123) = 9% noise
 FWHM_MM = 8.0
 
-ELASTIX_PARAMS = """
-(FixedInternalImagePixelType "float")
-(MovingInternalImagePixelType "float")
-(FixedImageDimension 3)
-(MovingImageDimension 3)
-(UseDirectionCosines "true")
-(Registration "MultiResolutionRegistration")
-(Interpolator "BSplineInterpolator")
-(ResampleInterpolator "FinalBSplineInterpolator")
-(Resampler "DefaultResampler")
-(FixedImagePyramid "FixedSmoothingImagePyramid")
-(MovingImagePyramid "MovingSmoothingImagePyramid")
-(Optimizer "AdaptiveStochasticGradientDescent")
-(Transform "EulerTransform")
-(Metric "AdvancedMeanSquares")
-(AutomaticScalesEstimation "true")
-(AutomaticTransformInitialization "true")
-(AutomaticTransformInitializationMethod "CenterOfGravity")
-(HowToCombineTransforms "Compose")
-(NumberOfResolutions 3)
-(MaximumNumberOfIterations 250)
-(NumberOfSpatialSamples 4096)
-(NewSamplesEveryIteration "true")
-(ImageSampler "Random")
-(BSplineInterpolationOrder 1)
-(FinalBSplineInterpolationOrder 3)
-(DefaultPixelValue 0)
-(WriteResultImage "false")
-(ResultImagePixelType "float")
-(ResultImageFormat "nii")
-"""
+ELASTIX_PARAMS = RIGID_REGISTRATION.format(metric="AdvancedMeanSquares", iterations=250)
 
 
 def make_pair(size: int = 128, seed: int = 2006) -> tuple[Volume, Volume, np.ndarray]:
@@ -94,25 +64,7 @@ def make_pair(size: int = 128, seed: int = 2006) -> tuple[Volume, Volume, np.nda
 
 def elastix_motion(out_dir: Path) -> RigidMotion:
     """Read elastix's TransformParameters.0.txt (Euler, LPS, fixed -> moving) as a RAS motion."""
-    text = (out_dir / "TransformParameters.0.txt").read_text()
-
-    def values(key: str) -> list[float]:
-        m = re.search(rf"\({key} ([^)]*)\)", text)
-        assert m is not None, key
-        return [float(v) for v in m.group(1).split()]
-
-    rx, ry, rz, tx, ty, tz = values("TransformParameters")
-    center = np.array(values("CenterOfRotationPoint"))
-    zyx = re.search(r'\(ComputeZYX "true"\)', text) is not None
-    c, s = np.cos, np.sin
-    mx = np.array([[1, 0, 0], [0, c(rx), -s(rx)], [0, s(rx), c(rx)]])
-    my = np.array([[c(ry), 0, s(ry)], [0, 1, 0], [-s(ry), 0, c(ry)]])
-    mz = np.array([[c(rz), -s(rz), 0], [s(rz), c(rz), 0], [0, 0, 1]])
-    r = mz @ my @ mx if zyx else mz @ mx @ my  # itk::Euler3DTransform
-    m = np.eye(4)
-    m[:3, :3] = r
-    m[:3, 3] = np.array([tx, ty, tz]) + center - r @ center
-    return RigidMotion.from_matrix(ras_to_lps(m), orthonormalize=True)
+    return _elastix_motion(out_dir / "TransformParameters.0.txt")
 
 
 def run_cmd(args: list[str]) -> float:

@@ -30,7 +30,42 @@ from gcomreg.io.lps import lps_ras, ras_to_lps
 from gcomreg.motion import RigidMotion, euler_to_rotation, rotation_to_euler
 from gcomreg.volume import Volume, spacing_mm
 
-__all__ = ["format_elastix_transform", "read_elastix_transform", "write_elastix_transform"]
+__all__ = ["RIGID_REGISTRATION", "format_elastix_transform", "read_elastix_transform", "write_elastix_transform"]
+
+#: An elastix parameter file (``elastix -p``) for a rigid registration: Euler transform, three
+#: resolutions, 4096 random samples per iteration; ``{metric}`` and ``{iterations}`` to fill in
+#: (:meth:`str.format`).
+RIGID_REGISTRATION = """
+(FixedInternalImagePixelType "float")
+(MovingInternalImagePixelType "float")
+(FixedImageDimension 3)
+(MovingImageDimension 3)
+(UseDirectionCosines "true")
+(Registration "MultiResolutionRegistration")
+(Interpolator "BSplineInterpolator")
+(ResampleInterpolator "FinalBSplineInterpolator")
+(Resampler "DefaultResampler")
+(FixedImagePyramid "FixedSmoothingImagePyramid")
+(MovingImagePyramid "MovingSmoothingImagePyramid")
+(Optimizer "AdaptiveStochasticGradientDescent")
+(Transform "EulerTransform")
+(Metric "{metric}")
+(AutomaticScalesEstimation "true")
+(AutomaticTransformInitialization "true")
+(AutomaticTransformInitializationMethod "CenterOfGravity")
+(HowToCombineTransforms "Compose")
+(NumberOfResolutions 3)
+(MaximumNumberOfIterations {iterations})
+(NumberOfSpatialSamples 4096)
+(NewSamplesEveryIteration "true")
+(ImageSampler "Random")
+(BSplineInterpolationOrder 1)
+(FinalBSplineInterpolationOrder 3)
+(DefaultPixelValue 0)
+(WriteResultImage "false")
+(ResultImagePixelType "float")
+(ResultImageFormat "nii")
+"""
 
 
 def _nums(values: np.ndarray | list[float]) -> str:

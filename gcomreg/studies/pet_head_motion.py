@@ -29,6 +29,7 @@ import numpy as np
 from gcomreg.compensate.summation import correct_series
 from gcomreg.io.atomic import atomic_write_text
 from gcomreg.io.dynamic import read_dynamic
+from gcomreg.io.elastix import RIGID_REGISTRATION
 from gcomreg.io.lps import ras_to_lps
 from gcomreg.io.motionfile import MotionRecord, MotionSet, read_motion_file, write_motion_file
 from gcomreg.motion import RigidMotion, mean_displacement_mm, rotation_error_deg
@@ -77,37 +78,7 @@ BRAIN = (
 
 #: elastix rigid registration of one frame to the reference: Euler transform, normalised correlation
 #: (insensitive to the frames' different scales), three resolutions.
-ELASTIX_PARAMS = """
-(FixedInternalImagePixelType "float")
-(MovingInternalImagePixelType "float")
-(FixedImageDimension 3)
-(MovingImageDimension 3)
-(UseDirectionCosines "true")
-(Registration "MultiResolutionRegistration")
-(Interpolator "BSplineInterpolator")
-(ResampleInterpolator "FinalBSplineInterpolator")
-(Resampler "DefaultResampler")
-(FixedImagePyramid "FixedSmoothingImagePyramid")
-(MovingImagePyramid "MovingSmoothingImagePyramid")
-(Optimizer "AdaptiveStochasticGradientDescent")
-(Transform "EulerTransform")
-(Metric "AdvancedNormalizedCorrelation")
-(AutomaticScalesEstimation "true")
-(AutomaticTransformInitialization "true")
-(AutomaticTransformInitializationMethod "CenterOfGravity")
-(HowToCombineTransforms "Compose")
-(NumberOfResolutions 3)
-(MaximumNumberOfIterations {iterations})
-(NumberOfSpatialSamples 4096)
-(NewSamplesEveryIteration "true")
-(ImageSampler "Random")
-(BSplineInterpolationOrder 1)
-(FinalBSplineInterpolationOrder 3)
-(DefaultPixelValue 0)
-(WriteResultImage "false")
-(ResultImagePixelType "float")
-(ResultImageFormat "nii")
-"""
+ELASTIX_PARAMS = RIGID_REGISTRATION.format(metric="AdvancedNormalizedCorrelation", iterations="{iterations}")
 
 
 # ----------------------------------------------------------------------------- peers
