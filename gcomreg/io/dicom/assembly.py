@@ -226,29 +226,27 @@ OTHER_KEYS = (
 )
 
 
-def _position_mm(ds: Dataset, normal: np.ndarray, source: str) -> float:
-    ipp = _vec(ds, "ImagePositionPatient", 3, source)
-    if ipp is None:
+def _placing(ds: Dataset, key: str, n: int, source: str) -> np.ndarray:
+    """``key`` (Image Position or Orientation (Patient)) of the file, else of its first Detector
+    Information item (NM); a file with neither cannot be placed."""
+    v = _vec(ds, key, n, source)
+    if v is None:
         seq = ds.get("DetectorInformationSequence")
-        ipp = _vec(seq[0], "ImagePositionPatient", 3, source) if seq else None
-    if ipp is None:
+        v = _vec(seq[0], key, n, source) if seq else None
+    if v is None:
         raise FileFormatError(
             f"{source}: missing geometry: no Image Position / Image Orientation (Patient), "
             "so the slice cannot be placed"
         )
-    return float(ipp @ normal)
+    return v
+
+
+def _position_mm(ds: Dataset, normal: np.ndarray, source: str) -> float:
+    return float(_placing(ds, "ImagePositionPatient", 3, source) @ normal)
 
 
 def _normal(ds: Dataset, source: str) -> np.ndarray:
-    iop = _vec(ds, "ImageOrientationPatient", 6, source)
-    if iop is None:
-        seq = ds.get("DetectorInformationSequence")
-        iop = _vec(seq[0], "ImageOrientationPatient", 6, source) if seq else None
-    if iop is None:
-        raise FileFormatError(
-            f"{source}: missing geometry: no Image Position / Image Orientation (Patient), "
-            "so the slice cannot be placed"
-        )
+    iop = _placing(ds, "ImageOrientationPatient", 6, source)
     n = np.cross(iop[:3], iop[3:])
     norm = float(np.linalg.norm(n))
     if norm < 1e-6:
@@ -258,33 +256,30 @@ def _normal(ds: Dataset, source: str) -> np.ndarray:
     return n / norm
 
 
-def _position_clusters(s: np.ndarray) -> np.ndarray:
-    """Cluster label of each position (mm along the normal): equal within SAME_POSITION_MM."""
+def _clusters(s: np.ndarray, tolerance: float) -> np.ndarray:
+    """Cluster label of each value, in increasing value order: a value more than ``tolerance``
+    above the one before it (in sorted order) starts a new cluster."""
     order = np.argsort(s, kind="stable")
     labels = np.empty(len(s), dtype=int)
     last, label = -np.inf, -1
     for i in order:
-        if s[i] - last > SAME_POSITION_MM:
+        if s[i] - last > tolerance:
             label += 1
         labels[i] = label
         last = s[i]
     return labels
 
 
+def _position_clusters(s: np.ndarray) -> np.ndarray:
+    """Cluster label of each position (mm along the normal): equal within SAME_POSITION_MM."""
+    return _clusters(s, SAME_POSITION_MM)
+
+
 def _group_values(values: list[Any], *, time: bool) -> list[int]:
     """Frame label of each value: equal values (times within SAME_TIME_S) share a label, labels
     in increasing value order."""
     if time:
-        arr = np.asarray(values, dtype=float)
-        order = np.argsort(arr, kind="stable")
-        labels = np.empty(len(arr), dtype=int)
-        last, label = -np.inf, -1
-        for i in order:
-            if arr[i] - last > SAME_TIME_S:
-                label += 1
-            labels[i] = label
-            last = arr[i]
-        return labels.tolist()
+        return _clusters(np.asarray(values, dtype=float), SAME_TIME_S).tolist()
     distinct = sorted(set(values))
     index = {v: k for k, v in enumerate(distinct)}
     return [index[v] for v in values]
