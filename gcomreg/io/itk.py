@@ -96,6 +96,12 @@ def read_itk_transform(path: str | os.PathLike[str]) -> RigidMotion:
         fix = np.array(fields.get("FixedParameters", "0 0 0").split(), dtype=float)
     except (KeyError, ValueError) as exc:
         raise FileFormatError(f"{p}: malformed Parameters/FixedParameters") from exc
+    return _matrix_offset(par, fix, p)
+
+
+def _matrix_offset(par: np.ndarray, fix: np.ndarray, p: Path) -> RigidMotion:
+    """The RAS motion of an ITK matrix-offset transform read from ``p``: ``par`` the 3x3 matrix
+    (row by row) and the translation, ``fix`` the centre (LPS mm); checked, or refused naming the file."""
     if par.size != 12 or fix.size != 3:
         raise FileFormatError(f"{p}: expected 12 parameters and a 3-D centre")
     if not (np.all(np.isfinite(par)) and np.all(np.isfinite(fix))):
@@ -147,12 +153,4 @@ def read_itk_mat(path: str | os.PathLike[str]) -> RigidMotion:
         fix = np.asarray(d.get("fixed", np.zeros(3)), dtype=float).ravel()
     except (TypeError, ValueError) as exc:
         raise FileFormatError(f"{p}: the transform parameters are not numbers ({exc})") from exc
-    if par.size != 12 or fix.size != 3:
-        raise FileFormatError(f"{p}: expected 12 parameters and a 3-D centre")
-    if not (np.all(np.isfinite(par)) and np.all(np.isfinite(fix))):
-        raise FileFormatError(f"{p}: the parameters are not all finite")
-    a = par[:9].reshape(3, 3)
-    m = np.eye(4)
-    m[:3, :3] = a
-    m[:3, 3] = par[9:] + fix - a @ fix
-    return _rigid(m, p)
+    return _matrix_offset(par, fix, p)
