@@ -220,27 +220,14 @@ def test_elastix_parameters_that_are_not_finite_are_refused(tmp_path):
 
 
 # ----------------------------------------------------------------------------- the commands
+#: The small acquisition the commands are tried on (simulated once, and again with a bad motion).
+SIMULATE = ["simulate", "acquisition", "mcat", "--size", "16", "--views", "8"]
+
+
 @pytest.fixture(scope="module")
 def acquisition(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("acq")
-    code = main(
-        [
-            "simulate",
-            "acquisition",
-            "mcat",
-            "--size",
-            "16",
-            "--views",
-            "8",
-            "--voxel-subsamples",
-            "1",
-            "--seed",
-            "1",
-            "-o",
-            str(d / "p.nii.gz"),
-            "-q",
-        ]
-    )
+    code = main([*SIMULATE, "--voxel-subsamples", "1", "--seed", "1", "-o", str(d / "p.nii.gz"), "-q"])
     assert code == 0
     g = read_projection_file(d / "p.nii.gz").geometry
     write_image(d / "mu.nii.gz", Volume(np.full(g.image_shape, 0.15, np.float32), g.image_affine()))
@@ -282,19 +269,7 @@ def test_every_command_that_takes_a_motion_refuses_a_non_rigid_one(acquisition, 
             "-o",
             out,
         ],
-        "simulate --states": [
-            "simulate",
-            "acquisition",
-            "mcat",
-            "--size",
-            "16",
-            "--views",
-            "8",
-            "--states",
-            one,
-            "-o",
-            out,
-        ],
+        "simulate --states": [*SIMULATE, "--states", one, "-o", out],
     }
     for name, args in runs.items():
         code = main([str(a) for a in [*args, "-q"]])
