@@ -28,6 +28,7 @@ from gcomreg.cli.catalog import ClickCatalog, is_output_param
 from gcomreg.cli.main import cli, main
 from gcomreg.workflow.batch import read_subjects
 from gcomreg.workflow.errors import WorkflowError
+from tests.helpers.processes import alive, wait_for
 from tests.helpers.workflow import provenance, run, statuses, write_pair, write_steps, write_workflow
 
 HERE = Path(__file__).resolve().parents[2]  # the repository: tests.helpers is importable from it
@@ -39,30 +40,6 @@ def _error_line(capsys) -> str:
     assert err[-1].startswith("Error: "), err
     assert "internal error" not in err[-1]
     return err[-1]
-
-
-def _alive(pid: int) -> bool:
-    """Is ``pid`` a live process (a zombie counts as gone)?"""
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    try:
-        state = Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0]
-    except OSError:
-        return True
-    return state not in ("Z", "X")
-
-
-def _wait_for(pred, timeout: float = 15.0) -> bool:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        if pred():
-            return True
-        time.sleep(0.05)
-    return False
 
 
 # -- 2. the skip rule sees every byte a step depends on ------------------------------------
@@ -336,7 +313,7 @@ def _start_run(tmp_path: Path) -> tuple[subprocess.Popen, Path, Path, Path]:
     wf = write_workflow(tmp_path, SLOW)
     out, pidfile, late = tmp_path / "out", tmp_path / "worker.pid", tmp_path / "late.txt"
     proc = _popen_run(wf, "--output", out, "-q", "--set", f"pidfile={pidfile}", "--set", f"late={late}")
-    assert _wait_for(lambda: pidfile.exists() and pidfile.read_text().strip()), "the slow step started"
+    assert wait_for(lambda: pidfile.exists() and pidfile.read_text().strip()), "the slow step started"
     return proc, out, pidfile, late
 
 
@@ -353,7 +330,7 @@ def test_a_signal_ends_the_workers_records_the_run_and_exits_128_plus_n(tmp_path
         raise
     assert proc.returncode == status, err
     assert err.strip().splitlines()[-1].startswith(f"Error: interrupted by {sig.name}")
-    assert _wait_for(lambda: not _alive(worker), 5), "the worker was ended with the run"
+    assert wait_for(lambda: not alive(worker), 5), "the worker was ended with the run"
     prov = provenance(out)
     assert prov["status"] == "interrupted"
     assert {s["id"]: s["status"] for s in prov["steps"]} == {
@@ -376,7 +353,7 @@ def test_a_killed_runner_takes_its_workers_with_it(tmp_path):
     worker = int(pidfile.read_text())
     proc.kill()  # kill -9: no handler runs
     proc.communicate(timeout=10)
-    assert _wait_for(lambda: not _alive(worker), 10), "the worker outlived a killed runner"
+    assert wait_for(lambda: not alive(worker), 10), "the worker outlived a killed runner"
     time.sleep(2.2)
     assert not late.exists() and not (out / "slow.txt").exists()
 
@@ -725,7 +702,7 @@ def test_sigterm_during_a_batch_still_writes_the_summary(tmp_path):
     csv_path.write_text(f"subject,pidfile\ns1,{pidfile}\ns2,{pidfile}\n")
     out = tmp_path / "out"
     proc = _popen_run(wf, "--subjects", csv_path, "--output", out, "-q")
-    assert _wait_for(lambda: pidfile.exists() and pidfile.read_text().strip())
+    assert wait_for(lambda: pidfile.exists() and pidfile.read_text().strip())
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=20)
     assert proc.returncode == 143, err
