@@ -231,6 +231,10 @@ def estimate_motion(
                 points=e.points,
                 interp=interp,
                 keep_smoothed=keep,
+                # Before a refinement, the paper's search alone: the refinement's objective is
+                # over the overlap already, and from that start it ends where it ends from the
+                # common-support rounds' (docs/methods.md, "Truncation"), in a fifth of the time.
+                common_support=not refine,
                 threads=threads,
                 progress=progress,
                 cache=prep,
@@ -249,7 +253,8 @@ def estimate_motion(
                 sigma_vox=e.refine_sigma_vox,
                 interp=interp,
                 center_mm=center,
-                rmsd_start=gres.rmsd if gres is not None else None,
+                # GCOM's RMSD is over the overlap only after common-support rounds; else recomputed
+                rmsd_start=gres.rmsd if gres is not None and gres.support_rounds else None,
                 presmoothed=gres.smoothed if gres is not None else None,
                 threads=threads,
                 progress=progress,
@@ -264,7 +269,7 @@ def estimate_motion(
         else:
             rmsd_final = scorer.score(motion)
         rmsd_unmoved = scorer.score(RigidMotion.identity())
-        _warn_if_cut(reference, moving, gres=gres, pres=pres)
+        _warn_if_cut(reference, moving, gres=gres, pres=pres, refined=rres.motion if rres is not None else None)
     msgs = []
     for w in caught:
         if issubclass(w.category, MethodWarning):
@@ -286,13 +291,20 @@ def estimate_motion(
     )
 
 
-def _warn_if_cut(reference: Volume, moving: Volume, *, gres: GcomResult | None, pres: PaResult | None) -> None:
+def _warn_if_cut(
+    reference: Volume,
+    moving: Volume,
+    *,
+    gres: GcomResult | None,
+    pres: PaResult | None,
+    refined: RigidMotion | None = None,
+) -> None:
     """Warn when a field of view cuts the object, with the bias the overlap rules removed.
 
     The bias is the difference between the estimate from the whole images and the one on the
-    common support (rotation angle, and mean displacement over the reference object's voxels):
-    what a method that ignores the field of view would have got wrong, as far as the
-    common-support rounds can tell."""
+    common support, or the refined one over the overlap (rotation angle, and mean displacement
+    over the reference object's voxels): what a method that ignores the field of view would have
+    got wrong, as far as the common-support rounds or the refinement can tell."""
     cut = [
         (name, f)
         for name, v in (("reference", reference), ("moving", moving))
@@ -301,19 +313,30 @@ def _warn_if_cut(reference: Volume, moving: Volume, *, gres: GcomResult | None, 
     if not cut:
         return
     where = " and ".join(f"the {name} image ({100 * f:.0f}% of its maximum on the edge)" for name, f in cut)
+    how = (
+        "the refinement over the overlap"
+        if refined is not None
+        else "GCOM points and principal axes on the common support"
+    )
     msg = (
         f"the edge of the field of view cuts the object in {where}: the estimate uses only what both "
-        "fields of view see (the overlap; GCOM points and principal axes on the common support)"
+        f"fields of view see (the overlap; {how})"
     )
+    d = reference.data
+    pts = grid_points_mm(reference, d > 0.05 * float(d.max()))
     for res, label in ((gres, "GCOM"), (pres, "principal-axes")):
-        whole = None if res is None else res.whole_image_motion
-        if res is None or whole is None:
+        if res is None:
             continue
-        d = reference.data
-        pts = grid_points_mm(reference, d > 0.05 * float(d.max()))
+        whole = res.whole_image_motion or (res.motion if refined is not None else None)
+        if whole is None:
+            continue
+        final, why = (
+            (refined, "refined")
+            if refined is not None
+            else (res.motion, f"truncation bias removed, {res.support_rounds} common-support rounds")
+        )
         msg += (
-            f"; the whole-image {label} estimate was {rotation_error_deg(whole, res.motion):.2g}° / "
-            f"{mean_displacement_mm(whole, res.motion, pts):.2g} mm away from it (the truncation bias removed, "
-            f"{res.support_rounds} common-support rounds)"
+            f"; the whole-image {label} estimate was {rotation_error_deg(whole, final):.2g}° / "
+            f"{mean_displacement_mm(whole, final, pts):.2g} mm away from it ({why})"
         )
     warn(msg)

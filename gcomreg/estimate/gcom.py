@@ -342,6 +342,7 @@ def estimate_gcom(
     interp: str = "linear",
     exhaustive: bool = False,
     keep_smoothed: tuple[float, ...] = (),
+    common_support: bool = True,
     threads: int | None = None,
     progress: Progress | None = None,
     cache: PreparedReference | None = None,
@@ -353,7 +354,10 @@ def estimate_gcom(
     used to move the moving image when scoring (trilinear by default). ``exhaustive`` scores
     every candidate on the full grid (the plain search; slow, for checking). ``keep_smoothed``
     lists presmoothing sigmas whose smoothed images the result keeps (``smoothed``), so a
-    refinement that presmooths with them need not smooth again. ``cache`` (the reference's
+    refinement that presmooths with them need not smooth again. ``common_support``: where an edge
+    of a field of view cuts the object, search again on the common support (module docstring);
+    ``False``: the paper's search alone (what :func:`gcomreg.estimate.estimate_motion` does
+    before a refinement, whose objective is over the overlap already). ``cache`` (the reference's
     :class:`~gcomreg.estimate.prepared.PreparedReference`, whose ``volume`` is ``reference``) keeps
     the reference's points and smoothed images for the next image estimated against it.
     """
@@ -440,7 +444,7 @@ def estimate_gcom(
     w = supports(best.motion)
     lost = lost_mass(w)
     support_tables = None
-    if cut and lost > SUPPORT_MASS_TOL:
+    if common_support and cut and lost > SUPPORT_MASS_TOL:
         # Does the common support move the points? If not (by less than SUPPORT_SHIFT_VOX), the
         # truncation cannot bias them and the paper's answer stands.
         support_tables = tables(w, (), "GCOM points (common support)")

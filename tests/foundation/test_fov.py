@@ -184,6 +184,24 @@ def test_the_cut_is_reported_with_the_bias_it_removed():
         estimate_motion(ref, mov, estimation=EstimationSettings(method="pa"))
 
 
+def test_before_a_refinement_gcom_runs_the_papers_search_alone_and_the_refinement_removes_the_bias():
+    # The common-support rounds are for GCOM on its own; a refinement over the overlap starts from
+    # the paper's search (its own answer on the cut pair: biased) and the warning measures the bias
+    # against the refined estimate.
+    ref, mov = _cut_pair()
+    pts = _object(ref)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", MethodWarning)
+        alone = estimate_motion(ref, mov, estimation=EstimationSettings(method="gcom"))
+        refined = estimate_motion(ref, mov, estimation=EstimationSettings(method="gcom", refine=True))
+    assert alone.gcom is not None and refined.gcom is not None
+    assert refined.gcom.support_rounds == 0 and refined.gcom.whole_image_motion is None
+    start_err = mean_displacement_mm(refined.gcom.motion, MOTION, pts)
+    assert mean_displacement_mm(refined.motion, MOTION, pts) < min(0.2 * start_err, 0.2)
+    said = [str(w.message) for w in caught if "cuts the object" in str(w.message)]
+    assert any("the refinement over the overlap" in s and "(refined)" in s for s in said)
+
+
 @pytest.mark.parametrize("sharp_is_reference", [True, False])
 def test_two_smoothings_of_one_image_are_the_identity(sharp_is_reference):
     # One scan reconstructed twice with different smoothing (truth: no motion), cut by the field
