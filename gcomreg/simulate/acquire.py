@@ -33,9 +33,10 @@ from gcomreg.simulate.acquisition import (
     ObjectState,
     ScatterModel,
     SimulatedAcquisition,
+    acquisition_geometry,
     check_orbit_clearance,
     forward_model,
-    geometry_for_image,
+    image_detector,
     phantom_geometry,
     replicate_state,
     simulate_acquisition,
@@ -92,8 +93,8 @@ class Orbit:
 
     def for_image(self, volume: Volume) -> AcquisitionGeometry:
         """The geometry whose image grid is ``volume``'s (a SPECT image grid)."""
-        return geometry_for_image(
-            volume,
+        return acquisition_geometry(
+            **image_detector(volume),
             n_views=60 if self.n_views is None else self.n_views,
             arc_deg=180.0 if self.arc_deg is None else self.arc_deg,
             heads=1 if self.heads is None else self.heads,

@@ -59,7 +59,7 @@ import hashlib
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
-from typing import Literal, Protocol, TypeVar, cast
+from typing import Literal, Protocol, TypedDict, TypeVar, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -87,6 +87,7 @@ __all__ = [
     "LOWER_SCATTER_WINDOW",
     "TRACKER_STREAM",
     "UPPER_SCATTER_WINDOW",
+    "ImageDetector",
     "ObjectState",
     "PhantomAcquisition",
     "PrimaryProjections",
@@ -102,7 +103,7 @@ __all__ = [
     "crop_detector",
     "forward_model",
     "fresh_seed",
-    "geometry_for_image",
+    "image_detector",
     "measured_detector",
     "orbit_schedule",
     "phantom_geometry",
@@ -293,21 +294,30 @@ def phantom_geometry(
     )
 
 
-def geometry_for_image(
-    volume: Volume,
-    *,
-    n_views: int,
-    arc_deg: float,
-    heads: int = 1,
-    start_deg: float = 0.0,
-    radius_mm: float = 250.0,
-) -> AcquisitionGeometry:
-    """The acquisition whose image grid is ``volume``'s; refuses grids that are not a SPECT
-    image grid (``n × n × m`` cubic voxels, axis-aligned, centred on the rotation axis).
+class ImageDetector(TypedDict):
+    """The detector of a SPECT image grid (:func:`image_detector`): ``n_u × n_v`` bins of ``bin_mm`` (mm)."""
 
-    The orbit (:func:`acquisition_geometry`): ``n_views`` views per head over ``arc_deg`` (deg)
-    per head, ``heads`` heads on adjacent arcs, the first at ``start_deg`` (deg), on a circle of
-    ``radius_mm`` (mm)."""
+    n_u: int
+    n_v: int
+    bin_mm: float
+
+
+def image_detector(volume: Volume) -> ImageDetector:
+    """The detector whose image grid is ``volume``'s, as keyword arguments of
+    :func:`acquisition_geometry` (``acquisition_geometry(**image_detector(volume), n_views=60,
+    arc_deg=180.0)``); refuses grids that are not a SPECT image grid (``n × n × m`` cubic voxels,
+    axis-aligned, centred on the rotation axis).
+
+    Parameters
+    ----------
+    volume : Volume
+        An image (its grid in world mm).
+
+    Returns
+    -------
+    ImageDetector
+        ``n_u = n`` and ``n_v = m`` bins of the voxel size ``bin_mm`` (mm).
+    """
     nx, ny, nz = volume.shape
     sp = volume.spacing_mm
     if nx != ny or not np.allclose(sp, sp[0], rtol=1e-5):
@@ -322,16 +332,7 @@ def geometry_for_image(
             "z centred); write images on gcomreg.geometry.image_affine, as "
             "'gcomreg simulate phantom' does"
         )
-    return acquisition_geometry(
-        n_u=nx,
-        n_v=nz,
-        bin_mm=float(sp[0]),
-        n_views=n_views,
-        arc_deg=arc_deg,
-        heads=heads,
-        start_deg=start_deg,
-        radius_mm=radius_mm,
-    )
+    return {"n_u": nx, "n_v": nz, "bin_mm": float(sp[0])}
 
 
 def check_orbit_clearance(volumes: Sequence[Volume], geometry: AcquisitionGeometry) -> None:

@@ -317,20 +317,20 @@ def _offset(mm):
 
 def test_geometry_from_image_grid_and_orbit_clearance():
     ph = P.mcat(size=N, supersample=1)
-    g = S.geometry_for_image(ph.activity, n_views=34, arc_deg=102.0, heads=2, radius_mm=260.0)
+    g = S.acquisition_geometry(**S.image_detector(ph.activity), n_views=34, arc_deg=102.0, heads=2, radius_mm=260.0)
     assert (g.n_u, g.n_v, g.bin_mm, g.n_views) == (N, N, BIN, 68)
     assert g.head == (0,) * 34 + (1,) * 34
     np.testing.assert_allclose(g.image_affine(), ph.activity.affine)
     S.check_orbit_clearance([ph.activity, ph.mu_map_cm], g)
-    tight = S.geometry_for_image(ph.activity, n_views=4, arc_deg=360.0, radius_mm=120.0)
+    tight = S.acquisition_geometry(**S.image_detector(ph.activity), n_views=4, arc_deg=360.0, radius_mm=120.0)
     with pytest.raises(InputError, match="radius of rotation above"):
         S.check_orbit_clearance([ph.mu_map_cm], tight)
     oblique = Volume(ph.activity.data, RigidMotion.from_euler((0, 0, 10)).matrix @ ph.activity.affine)
     with pytest.raises(InputError, match="axis-aligned"):
-        S.geometry_for_image(oblique, n_views=4, arc_deg=180.0)
+        S.image_detector(oblique)
     slab = Volume(np.zeros((N, N // 2, N), np.float32), image_affine((N, N // 2, N), BIN))
     with pytest.raises(InputError, match="n×n×m"):
-        S.geometry_for_image(slab, n_views=4, arc_deg=180.0)
+        S.image_detector(slab)
 
 
 def test_the_heart_is_projected_apart_only_for_counts_in_the_heart(mcat_states, geometry):
