@@ -44,6 +44,7 @@ from gcomreg.io.atomic import output_transaction
 
 if TYPE_CHECKING:
     from gcomreg.estimate import EstimationSettings
+    from gcomreg.simulate.acquire import CountSettings
     from gcomreg.simulate.acquisition import ScatterModel
 
 __all__ = [
@@ -56,7 +57,6 @@ __all__ = [
     "VOCABULARY",
     "AcquisitionOptions",
     "Counts",
-    "CountsOptions",
     "ImageOutput",
     "OldSpelling",
     "PhantomGrid",
@@ -792,35 +792,21 @@ def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
 
 
 @dataclass(frozen=True)
-class CountsOptions:
-    """The counts, noise and scatter options of ``project`` and ``acquisition`` (parameter ``counts``)."""
-
-    counts_heart: float | None
-    counts_total: float | None
-    noise: bool
-    seed: int | None
-    scatter: ScatterModel | None
-
-    def kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`gcomreg.simulate.acquisition.simulate_acquisition` and its phantom variant."""
-        return keyword_arguments(self)
-
-
-@dataclass(frozen=True)
 class AcquisitionOptions:
     """How ``project`` and ``acquisition`` acquire: the orbit (keyword arguments of the geometry),
     the counts and the forward model's oversampling (parameter ``acquire``)."""
 
     orbit: dict[str, Any]
-    counts: CountsOptions
+    counts: CountSettings
     oversample: int
 
     def kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`gcomreg.simulate.acquire.acquire_phantom` and
-        :func:`gcomreg.simulate.acquire.acquire_images`: the orbit, counts, noise, scatter and oversampling."""
+        :func:`gcomreg.simulate.acquire.acquire_images`: the orbit, the counts (noise and scatter too)
+        and the oversampling."""
         from gcomreg.simulate.acquire import Orbit
 
-        return {"orbit": Orbit(**self.orbit), **self.counts.kwargs(), "oversample": self.oversample}
+        return {"orbit": Orbit(**self.orbit), "counts": self.counts, "oversample": self.oversample}
 
 
 def _counts(
@@ -834,10 +820,14 @@ def _counts(
     scatter_fwhm_mm: float,
     upper_window: bool,
     upper_to_lower: float,
-) -> CountsOptions:
+) -> CountSettings:
+    from gcomreg.simulate.acquire import CountSettings  # imported when the command runs: start-up time
+
     check_counts(counts_heart, counts_total)
     model = _scatter_model(scatter, scatter_fraction, scatter_fwhm_mm, upper_window, upper_to_lower)
-    return CountsOptions(counts_heart, counts_total, not noise_free, seed, model)
+    return CountSettings(
+        counts_heart=counts_heart, counts_total=counts_total, scatter=model, noise=not noise_free, seed=seed
+    )
 
 
 def _scatter_model(scatter: bool, fraction: float, fwhm: float, upper: bool, ratio: float) -> ScatterModel | None:

@@ -4,8 +4,8 @@ images, to the projections with their schedule and a tracker's poses.
 ``gcomreg simulate acquisition`` and ``gcomreg simulate project`` are parse → one call here →
 write; a script calls the same functions::
 
-    >>> from gcomreg.simulate.acquire import Orbit, acquire_phantom
-    >>> acq = acquire_phantom("mcat", size=16, supersample=1, orbit=Orbit(n_views=6), seed=1)
+    >>> from gcomreg.simulate.acquire import CountSettings, Orbit, acquire_phantom
+    >>> acq = acquire_phantom("mcat", size=16, supersample=1, orbit=Orbit(n_views=6), counts=CountSettings(seed=1))
     >>> acq.schedule_kind, acq.tracker.names, acq.simulated.projections.photopeak.shape
     ('alternating', ('config1', 'config2'), (6, 16, 16))
 
@@ -16,8 +16,8 @@ the schedule (gcomreg-schedule/1) and the tracker's motion file (gcomreg-motion/
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field, replace
-from typing import Literal
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,6 +49,8 @@ from gcomreg.simulate.phantoms import DEFAULT_FOV_MM, PAPER_SCHEDULES, PhantomIm
 from gcomreg.volume import Volume, center_of_mass_mm, check_same_grid
 
 __all__ = [
+    "DEFAULT_COUNTS",
+    "CountSettings",
     "Orbit",
     "PhantomAcquisitionResult",
     "PhantomAtPose",
@@ -101,6 +103,51 @@ class Orbit:
             start_deg=0.0 if self.start_deg is None else self.start_deg,
             radius_mm=self.radius_mm,
         )
+
+
+@dataclass(frozen=True)
+class CountSettings:
+    """How a simulated acquisition is counted: the count level, the scatter and the Poisson noise
+    (:func:`acquire_phantom` and :func:`acquire_images` take one as ``counts=``; the CLI's
+    ``--counts-heart``, ``--counts-total``, ``--scatter-model`` …, ``--noise-free`` and ``--seed`` build one).
+
+    Parameters
+    ----------
+    counts_heart : float or None
+        Expected primary photopeak counts from the heart over all views (the paper's 1e6, 5e5 and
+        1e5); the heart is then projected apart from the rest.
+    counts_total : float or None
+        Expected photopeak counts (primary + scatter) over all views, when ``counts_heart`` is
+        ``None``. Neither: :func:`acquire_phantom` takes 1e6 from the heart
+        (:data:`~gcomreg.simulate.acquisition.DEFAULT_COUNTS_HEART`); :func:`acquire_images` needs one.
+    scatter : ScatterModel or None
+        Scatter in the photopeak and the side windows (fraction, kernel FWHM in mm, windows in
+        keV); ``None``: no scatter, the photopeak window only.
+    noise : bool
+        Draw Poisson counts; ``False``: the noise-free expectation.
+    seed : int or None
+        Seed of the Poisson draws (and of a simulated tracker's errors, a stream of its own);
+        ``None`` with noise draws a fresh one, recorded in the metadata.
+    """
+
+    counts_heart: float | None = None
+    counts_total: float | None = None
+    scatter: ScatterModel | None = None
+    noise: bool = True
+    seed: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.counts_heart is not None and self.counts_total is not None:
+            raise InputError("give the counts in the heart or the total counts, not both")
+
+    def kwargs(self) -> dict[str, Any]:
+        """The settings as keyword arguments of :func:`~gcomreg.simulate.acquisition.simulate_acquisition`
+        and :func:`~gcomreg.simulate.acquisition.simulate_phantom_acquisition`."""
+        return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+#: The counts settings where none are given (the fields' defaults).
+DEFAULT_COUNTS = CountSettings()
 
 
 @dataclass(frozen=True)
@@ -160,11 +207,7 @@ def acquire_phantom(
     supersample: int = 3,
     measured: tuple[int, int] | None = None,
     orbit: Orbit | None = None,
-    counts_heart: float | None = None,
-    counts_total: float | None = None,
-    scatter: ScatterModel | None = None,
-    noise: bool = True,
-    seed: int | None = None,
+    counts: CountSettings = DEFAULT_COUNTS,
     oversample: int = 1,
     tracker_rotation_sd_deg: float = 0.0,
     tracker_translation_sd_mm: float = 0.0,
@@ -190,9 +233,9 @@ def acquire_phantom(
         than the body (:func:`gcomreg.simulate.acquisition.measured_detector`).
     orbit
         The orbit (:class:`Orbit`; default the paper's for the phantom).
-    counts_heart, counts_total, scatter, noise, seed
-        Expected primary counts from the heart (default 1e6 when neither is given) or expected
-        photopeak counts of all views; the scatter model; Poisson noise and its seed.
+    counts
+        The counts (:class:`CountSettings`; 1e6 expected primary counts from the heart when it
+        gives neither count), the scatter model, the Poisson noise and its seed.
     oversample
         K > 1: every state evaluated on a K-times finer grid and projected by the ray-driven
         projector (a forward model independent of the reconstruction's).
@@ -212,8 +255,8 @@ def acquire_phantom(
     chosen = unique_state_names(chosen)
     kind: ScheduleKind = PAPER_SCHEDULES[name] if schedule_kind is None else schedule_kind  # type: ignore[assignment]
     check_step_views(kind, step_at)
-    if counts_heart is None and counts_total is None:
-        counts_heart = DEFAULT_COUNTS_HEART
+    if counts.counts_heart is None and counts.counts_total is None:
+        counts = replace(counts, counts_heart=DEFAULT_COUNTS_HEART)
     geometry = orbit.for_phantom(name, size=size, voxel_mm=voxel_mm)
     factory, projector_name = forward_model(geometry, oversample=oversample)
     acq = simulate_phantom_acquisition(
@@ -226,17 +269,13 @@ def acquire_phantom(
         step_at=step_at,
         cardiac_state=cardiac_state,
         supersample=supersample,
-        counts_heart=counts_heart,
-        counts_total=counts_total,
-        scatter=scatter,
-        noise=noise,
-        seed=seed,
+        **counts.kwargs(),
         oversample=oversample,
         measured=measured,
         progress=progress,
     )
     sim = acq.simulated
-    jitter_seed = tracker_seed(sim.seed if sim.seed is not None else seed)
+    jitter_seed = tracker_seed(sim.seed if sim.seed is not None else counts.seed)
     motions = [m for _, m in chosen]
     tracked = tracker_motions(
         motions,
@@ -273,26 +312,42 @@ def acquire_images(
     *,
     heart: Volume | None = None,
     orbit: Orbit | None = None,
-    counts_heart: float | None = None,
-    counts_total: float | None = None,
-    scatter: ScatterModel | None = None,
-    noise: bool = True,
-    seed: int | None = None,
+    counts: CountSettings = DEFAULT_COUNTS,
     oversample: int = 1,
     metadata: Mapping[str, object] | None = None,
     progress: Progress | None = None,
 ) -> SimulatedAcquisition:
-    """Project images of one motion state: ``activity`` with attenuation by ``mu_map_cm``
-    (cm⁻¹), both (and ``heart``, the heart's part of the activity, needed by ``counts_heart``) on
-    one SPECT image grid (n×n×m cubic voxels centred on the rotation axis; the detector has n×m
-    bins of the voxel size). ``orbit`` (:class:`Orbit`; default 60 views over 180° from 0°);
-    counts, scatter, noise and seed as :func:`acquire_phantom` (one of ``counts_heart`` and
-    ``counts_total`` is needed). ``oversample`` K > 1 replicates the images onto a K-times finer
-    grid (each voxel becomes K³ of its value) for the ray-driven projector. The sidecar
-    metadata gets ``metadata`` and the projector's name."""
-    if counts_heart is None and counts_total is None:
+    """Project images of one motion state.
+
+    Parameters
+    ----------
+    activity, mu_map_cm
+        The activity (any unit) and the μ-map (cm⁻¹) on one SPECT image grid: n×n×m cubic voxels
+        (mm) centred on the rotation axis; the detector has n×m bins of the voxel size.
+    heart
+        The heart's part of the activity, on the same grid (needed by ``counts.counts_heart``).
+    orbit
+        The orbit (:class:`Orbit`; default 60 views over 180° from 0°, one head).
+    counts
+        The counts (:class:`CountSettings`, which must give ``counts_heart`` or ``counts_total``),
+        the scatter model, the Poisson noise and its seed.
+    oversample
+        K > 1: the images replicated onto a K-times finer grid (each voxel becomes K³ of its
+        value) for the ray-driven projector; 1: the reconstruction's projector.
+    metadata
+        Extra keys for the projections' sidecar (which also records the projector's name).
+    progress
+        ``progress(stage, fraction)``, ``fraction`` in [0, 1].
+
+    Returns
+    -------
+    SimulatedAcquisition
+        The projections (counts per window, with the geometry and metadata), the noise-free
+        expectation, the scale, the expected counts and the seed used.
+    """
+    if counts.counts_heart is None and counts.counts_total is None:
         raise InputError("give the counts: counts_heart (with the heart image) or counts_total")
-    if counts_heart is not None and heart is None:
+    if counts.counts_heart is not None and heart is None:
         raise InputError("counts_heart needs the heart's part of the activity (heart)")
     check_same_grid(activity, mu_map_cm, what="activity and μ-map")
     if heart is not None:
@@ -313,11 +368,7 @@ def acquire_images(
         [state],
         geometry,
         projector_for=factory,
-        counts_heart=counts_heart,
-        counts_total=counts_total,
-        scatter=scatter,
-        noise=noise,
-        seed=seed,
+        **counts.kwargs(),
         metadata=meta,
         oversample=oversample,
         progress=progress,

@@ -7,6 +7,7 @@ write) and a script get the same data.
 
 from __future__ import annotations
 
+import dataclasses
 import doctest
 
 import numpy as np
@@ -15,7 +16,14 @@ import pytest
 import gcomreg.simulate.acquire
 from gcomreg.errors import InputError
 from gcomreg.motion import RigidMotion
-from gcomreg.simulate.acquire import Orbit, acquire_images, acquire_phantom, check_step_views, phantom_at_pose
+from gcomreg.simulate.acquire import (
+    CountSettings,
+    Orbit,
+    acquire_images,
+    acquire_phantom,
+    check_step_views,
+    phantom_at_pose,
+)
 from gcomreg.simulate.acquisition import (
     DEFAULT_COUNTS_HEART,
     phantom_geometry,
@@ -34,7 +42,7 @@ def test_the_module_example_runs():
 
 
 def test_the_front_door_is_the_paper_acquisition_of_the_core():
-    acq = acquire_phantom("mcat", **SMALL, seed=5)
+    acq = acquire_phantom("mcat", **SMALL, counts=CountSettings(seed=5))
     geometry = phantom_geometry("mcat", size=16, n_views=6)
     core = simulate_phantom_acquisition(
         "mcat",
@@ -56,7 +64,9 @@ def test_the_front_door_is_the_paper_acquisition_of_the_core():
 def test_an_exact_tracker_reports_the_true_motions_relative_to_state_0():
     moved = RigidMotion.from_euler((0.0, 0.0, 5.0), translation_mm=(3.0, 0.0, 0.0))
     states = [("a", RigidMotion.from_euler((0.0, 2.0, 0.0))), ("b", moved)]
-    acq = acquire_phantom("mcat", states=states, schedule_kind="step", step_at=(3,), **SMALL, noise=False)
+    acq = acquire_phantom(
+        "mcat", states=states, schedule_kind="step", step_at=(3,), **SMALL, counts=CountSettings(noise=False)
+    )
     assert acq.tracker.names == ("a", "b") and acq.simulated.seed is None
     for got, truth in zip(acq.tracker.measured, acq.tracker.truth, strict=True):
         np.testing.assert_allclose(got.matrix, truth.matrix, atol=1e-12)
@@ -65,8 +75,9 @@ def test_an_exact_tracker_reports_the_true_motions_relative_to_state_0():
 
 
 def test_a_jittered_tracker_is_seeded_by_the_noise_and_differs_from_the_truth():
-    a = acquire_phantom("mcat", **SMALL, seed=3, tracker_rotation_sd_deg=0.5, tracker_translation_sd_mm=0.5)
-    b = acquire_phantom("mcat", **SMALL, seed=3, tracker_rotation_sd_deg=0.5, tracker_translation_sd_mm=0.5)
+    jitter = {"tracker_rotation_sd_deg": 0.5, "tracker_translation_sd_mm": 0.5}
+    a = acquire_phantom("mcat", **SMALL, counts=CountSettings(seed=3), **jitter)
+    b = acquire_phantom("mcat", **SMALL, counts=CountSettings(seed=3), **jitter)
     assert a.tracker.seed == b.tracker.seed == [3, 1]
     np.testing.assert_array_equal(a.tracker.measured[1].matrix, b.tracker.measured[1].matrix)
     assert not np.allclose(a.tracker.measured[1].matrix, a.tracker.truth[1].matrix, atol=1e-6)
@@ -74,7 +85,7 @@ def test_a_jittered_tracker_is_seeded_by_the_noise_and_differs_from_the_truth():
 
 def test_states_with_one_name_are_named_by_their_order():
     same = [("x", RigidMotion.identity()), ("x", RigidMotion.from_euler((0.0, 0.0, 3.0)))]
-    acq = acquire_phantom("mcat", states=same, **SMALL, noise=False)
+    acq = acquire_phantom("mcat", states=same, **SMALL, counts=CountSettings(noise=False))
     assert acq.tracker.names == ("state0", "state1") == acq.schedule.names
 
 
@@ -106,12 +117,22 @@ def test_phantom_at_pose_gives_the_centre_that_its_motion_moves():
 
 def test_images_acquire_like_the_phantom_at_one_pose():
     at = phantom_at_pose("mcat", size=16, supersample=1)
-    sim = acquire_images(
-        at.images.activity, at.images.mu_map_cm, heart=at.heart, orbit=Orbit(n_views=6), counts_heart=1e5, noise=False
-    )
+    counts = CountSettings(counts_heart=1e5, noise=False)
+    sim = acquire_images(at.images.activity, at.images.mu_map_cm, heart=at.heart, orbit=Orbit(n_views=6), counts=counts)
     assert sim.heart_counts == pytest.approx(1e5) and sim.projections.photopeak.shape == (6, 16, 16)
     assert sim.projections.metadata["projector"] == "gcomreg.system.projector.SpectProjector"
     with pytest.raises(InputError, match="give the counts"):
         acquire_images(at.images.activity, at.images.mu_map_cm)
     with pytest.raises(InputError, match="needs the heart"):
-        acquire_images(at.images.activity, at.images.mu_map_cm, counts_heart=1e5)
+        acquire_images(at.images.activity, at.images.mu_map_cm, counts=CountSettings(counts_heart=1e5))
+
+
+def test_count_settings_are_frozen_documented_keywords_of_the_core():
+    s = CountSettings(counts_total=2e5, noise=False, seed=4)
+    assert s.kwargs() == {"counts_heart": None, "counts_total": 2e5, "scatter": None, "noise": False, "seed": 4}
+    assert hash(s) == hash(CountSettings(counts_total=2e5, noise=False, seed=4))
+    assert all(f"{name} : " in (CountSettings.__doc__ or "") for name in s.kwargs())
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        s.__setattr__("seed", 5)
+    with pytest.raises(InputError, match="not both"):
+        CountSettings(counts_heart=1e5, counts_total=1e5)
