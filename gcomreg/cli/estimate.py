@@ -86,48 +86,44 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
 @options.fov_option
 @options.renamed(
     "--reference",
-    click.option(
+    options.optional(
         "--reference-frame",
-        "frame_reference",
-        default=None,
-        metavar="INDEX|late-mean|max-uptake",
-        help="Series (no MOVING): the reference frame, an index (negative from the end), late-mean (the late "
+        None,
+        "Series (no MOVING): the reference frame, an index (negative from the end), late-mean (the late "
         "frames aligned and averaged) or max-uptake (the reliable frame of highest uptake) [default: 0].",
+        name="frame_reference",
+        metavar="INDEX|late-mean|max-uptake",
     ),
 )
 @options.path_option("--reference-image", "Series: estimate every frame against this image instead.", kind=options.FILE)
-@click.option(
+@options.optional(
     "--late-start-s",
-    type=click.FloatRange(min=0),
-    default=None,
-    help="late-mean: the late frames start at or after this time (s) [default: half the scan].",
+    click.FloatRange(min=0),
+    "late-mean: the late frames start at or after this time (s) [default: half the scan].",
 )
-@click.option(
+@options.optional(
     "--start-s",
-    type=click.FloatRange(min=0),
-    default=None,
-    help="Series: frames starting before this time (s) are not estimated; they take the motion of the "
+    click.FloatRange(min=0),
+    "Series: frames starting before this time (s) are not estimated; they take the motion of the "
     "nearest estimated frame.",
 )
-@click.option(
+@options.optional(
     "--min-counts",
-    type=click.FloatRange(min=0),
-    default=None,
-    help="Series: frames with fewer counts (the decays the image accounts for: value × mL × s, from the "
+    click.FloatRange(min=0),
+    "Series: frames with fewer counts (the decays the image accounts for: value × mL × s, from the "
     "BIDS Units and frame times) are not estimated.",
 )
-@click.option(
+@options.optional(
     "--min-similarity",
-    type=click.FloatRange(min=-1, max=1),
-    default=None,
-    help="Series: reject an estimate whose aligned frame correlates less than this with the reference; "
+    click.FloatRange(min=-1, max=1),
+    "Series: reject an estimate whose aligned frame correlates less than this with the reference; "
     "the frame takes the nearest estimate's motion; -1 keeps all [default: 0.9].",
 )
-@click.option(
+@options.optional(
     "--exclude-frames",
-    default=None,
+    None,
+    "Series: frames left out of the estimation (they take the nearest estimated frame's motion).",
     metavar="K1,K2,...",
-    help="Series: frames left out of the estimation (they take the nearest estimated frame's motion).",
 )
 @options.path_option(
     "--confounds-out",

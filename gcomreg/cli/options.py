@@ -53,6 +53,7 @@ __all__ = [
     "INTERNAL_OPTIONS",
     "OLD_SPELLINGS_UNTIL",
     "PATH",
+    "SEED_HELP",
     "SHORT_OPTIONS",
     "VOCABULARY",
     "AcquisitionOptions",
@@ -75,6 +76,7 @@ __all__ = [
     "image_write_options",
     "keyword_arguments",
     "mu_option",
+    "optional",
     "output_option",
     "overwrite_option",
     "parse_sigmas",
@@ -85,6 +87,7 @@ __all__ = [
     "renamed",
     "setting",
     "shown_default",
+    "size_option",
     "threads_option",
     "xyz_option",
 ]
@@ -137,6 +140,18 @@ def setting(decl: str, kind: click.ParamType, default: Any, help: str, *, name: 
     help="Rounds.")``; ``name`` is the parameter's name where it is not the option's."""
     decls = (decl,) if name is None else (decl, name)
     return click.option(*decls, type=kind, default=default, show_default=shown_default(default), help=help)
+
+
+def optional(
+    decl: str, kind: click.ParamType | None, help: str, *, name: str | None = None, metavar: str | None = None
+) -> Callable[[F], F]:
+    """An option that is ``None`` when not given, a default ``--help`` does not show (the help says
+    what leaving it out means): ``optional("--start-s", click.FloatRange(min=0), "Start (s).")`` is
+    ``click.option("--start-s", type=click.FloatRange(min=0), default=None, help="Start (s).")``;
+    ``kind`` ``None``: text; ``name`` as for :func:`setting`; ``metavar``: what ``--help`` shows after the name."""
+    decls = (decl,) if name is None else (decl, name)
+    shown: dict[str, Any] = {} if metavar is None else {"metavar": metavar}
+    return click.option(*decls, type=kind, default=None, help=help, **shown)
 
 
 # --------------------------------------------------------------------------- old spellings
@@ -414,6 +429,15 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
 
 
 # --------------------------------------------------------------------------- phantoms
+#: A length (mm) greater than 0.
+_POSITIVE = click.FloatRange(min=0, min_open=True)
+
+#: ``--size N`` (parameter ``size``) of the commands that evaluate a phantom.
+size_option = setting(
+    "--size", click.IntRange(min=8, max=512), 64, "Grid of N×N×N voxels (and a detector of N×N bins)."
+)
+
+
 @dataclass(frozen=True)
 class PhantomGrid:
     """``--size``, ``--voxel-mm``, ``--cardiac-phase``, ``--voxel-subsamples``, ``--axial-fov-mm``
@@ -481,21 +505,15 @@ def phantom_grid_options(f: F) -> F:
             ("size", "voxel_mm", "cardiac_state", "supersample", "axial_fov_mm", "transaxial_fov_mm"),
         )(f),
         [
-            setting("--size", click.IntRange(min=8, max=512), 64, "Grid of N×N×N voxels (and a detector of N×N bins)."),
-            click.option(
-                "--voxel-mm",
-                type=click.FloatRange(min=0, min_open=True),
-                default=None,
-                help="Voxel (and bin) size in mm [default: 400/N, a 400 mm field of view].",
-            ),
+            size_option,
+            optional("--voxel-mm", _POSITIVE, "Voxel (and bin) size in mm [default: 400/N, a 400 mm field of view]."),
             renamed(
                 "--state",
-                click.option(
+                optional(
                     "--cardiac-phase",
-                    "cardiac_state",
-                    type=click.Choice(["ed", "es"]),
-                    default=None,
-                    help="Cardiac phase of the gated phantom: end-diastole or end-systole [default: ed].",
+                    click.Choice(["ed", "es"]),
+                    "Cardiac phase of the gated phantom: end-diastole or end-systole [default: ed].",
+                    name="cardiac_state",
                 ),
             ),
             renamed(
@@ -508,18 +526,16 @@ def phantom_grid_options(f: F) -> F:
                     name="supersample",
                 ),
             ),
-            click.option(
+            optional(
                 "--axial-fov-mm",
-                type=click.FloatRange(min=0, min_open=True),
-                default=None,
-                help="Axial field of view (mm) smaller than the grid: the camera measures the central rows only; "
+                _POSITIVE,
+                "Axial field of view (mm) smaller than the grid: the camera measures the central rows only; "
                 "the body continues beyond the cut [default: the whole grid].",
             ),
-            click.option(
+            optional(
                 "--transaxial-fov-mm",
-                type=click.FloatRange(min=0, min_open=True),
-                default=None,
-                help="Transaxial field of view (mm, detector width) smaller than the grid; the body continues "
+                _POSITIVE,
+                "Transaxial field of view (mm, detector width) smaller than the grid; the body continues "
                 "beyond it [default: the whole grid].",
             ),
         ],
@@ -640,6 +656,10 @@ class Counts(click.ParamType):
         return v
 
 
+#: The help of a ``--seed`` that seeds Poisson noise.
+SEED_HELP = "Seed of the Poisson noise: an integer, or any text (hashed to an integer)."
+
+
 class Seed(click.ParamType):
     """A random seed: a non-negative integer, or text (:func:`gcomreg.simulate.acquisition.seed_from_text`)."""
 
@@ -728,25 +748,18 @@ def acquisition_options(command: str, *, orbit_defaults: bool) -> Callable[[Call
 
 def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
     opts = [
-        click.option(
+        optional(
             "--counts-heart",
-            type=Counts(),
-            default=None,
-            help="Expected primary photopeak counts from the heart, all views (the paper: "
+            Counts(),
+            "Expected primary photopeak counts from the heart, all views (the paper: "
             "1M, 0.5M, 0.1M; suffixes k and M allowed).",
         ),
-        click.option(
-            "--counts-total",
-            type=Counts(),
-            default=None,
-            help="Expected photopeak counts (primary + scatter), summed over all views.",
-        ),
+        optional("--counts-total", Counts(), "Expected photopeak counts (primary + scatter), summed over all views."),
         click.option("--noise-free", is_flag=True, help="Write the expected counts (no Poisson noise)."),
-        click.option(
+        optional(
             "--seed",
-            type=Seed(),
-            default=None,
-            help="Seed of the Poisson noise: an integer, or any text (hashed to an integer, so "
+            Seed(),
+            "Seed of the Poisson noise: an integer, or any text (hashed to an integer, so "
             "workflows can write '2006-1M-config1'); default: a fresh one. Recorded in the sidecar.",
         ),
         renamed(

@@ -476,24 +476,13 @@ def _summary(output: Path, sim: SimulatedAcquisition) -> None:
 @simulate.command("noise", short_help="Poisson noise on noise-free simulated projections.")
 @click.argument("projections", type=options.PATH)
 @options.output_option("Noisy projections: .nii.gz (+ .json sidecar) or .dcm (DICOM NM TOMO).", kind=options.FILE)
-@click.option(
+@options.optional(
     "--counts-heart",
-    type=options.Counts(),
-    default=None,
-    help="Rescale to these expected primary counts from the heart first (1M, 0.5M, ...).",
+    options.Counts(),
+    "Rescale to these expected primary counts from the heart first (1M, 0.5M, ...).",
 )
-@click.option(
-    "--counts-total",
-    type=options.Counts(),
-    default=None,
-    help="Rescale to these expected photopeak counts first.",
-)
-@click.option(
-    "--seed",
-    type=options.Seed(),
-    required=True,
-    help="Seed of the Poisson noise: an integer, or any text (hashed to an integer).",
-)
+@options.optional("--counts-total", options.Counts(), "Rescale to these expected photopeak counts first.")
+@click.option("--seed", type=options.Seed(), required=True, help=options.SEED_HELP)
 @options.quiet_option
 def noise(
     projections: Path,

@@ -42,22 +42,15 @@ PHANTOM_METADATA: dict[str, Any] = {
 
 @click.command("pet-brain", short_help="Write a dynamic brain PET series with head motion (image domain).")
 @options.output_option("Output folder: pet.nii.gz + pet.json (BIDS-PET), motion.json (true poses), labels.nii.gz.")
-@click.option(
-    "--size",
-    type=click.IntRange(min=8, max=512),
-    default=64,
-    show_default=True,
-    help="Grid of N×N×N voxels (and a detector of N×N bins).",
-)
+@options.size_option
 @options.renamed(
     "--total-counts",
-    click.option(
+    options.setting(
         "--counts-total",
-        "counts_total",
-        type=options.Counts(),
-        default=3e8,
-        show_default=True,
-        help="Expected counts of the whole scan on the grid, shared among the frames by their activity.",
+        options.Counts(),
+        3e8,
+        "Expected counts of the whole scan on the grid, shared among the frames by their activity.",
+        name="counts_total",
     ),
 )
 @options.renamed(
@@ -66,18 +59,9 @@ PHANTOM_METADATA: dict[str, Any] = {
 )
 @click.option("--no-motion", is_flag=True, help="Every frame at the reference pose (the motion-free series).")
 @click.option("--noise-free", is_flag=True, help="No Poisson noise (the expected images).")
-@click.option(
-    "--seed",
-    type=options.Seed(),
-    default=0,
-    show_default=True,
-    help="Seed of the Poisson noise: an integer, or any text (hashed to an integer).",
-)
-@click.option(
-    "--motion-seed",
-    type=options.Seed(),
-    default=None,
-    help="Seed of the head motion: an integer, or any text [default: --seed].",
+@options.setting("--seed", options.Seed(), 0, options.SEED_HELP)
+@options.optional(
+    "--motion-seed", options.Seed(), "Seed of the head motion: an integer, or any text [default: --seed]."
 )
 @options.quiet_option
 def pet_brain(
