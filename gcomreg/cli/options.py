@@ -44,6 +44,7 @@ from gcomreg.io.atomic import output_transaction
 
 if TYPE_CHECKING:
     from gcomreg.estimate import EstimationSettings
+    from gcomreg.motion import RigidMotion
     from gcomreg.simulate.acquire import CountSettings
     from gcomreg.simulate.acquisition import ScatterModel
 
@@ -61,8 +62,11 @@ __all__ = [
     "ImageOutput",
     "OldSpelling",
     "PhantomGrid",
+    "PoseOptions",
+    "ScheduleOptions",
     "Seed",
     "Term",
+    "TrackerOptions",
     "acquisition_options",
     "all_or_nothing",
     "apply_options",
@@ -74,21 +78,26 @@ __all__ = [
     "fov_option",
     "image_output_options",
     "image_write_options",
+    "int_list",
     "keyword_arguments",
     "mu_option",
     "optional",
     "output_option",
     "overwrite_option",
+    "paper_position",
     "parse_sigmas",
     "path_option",
     "phantom_grid_options",
+    "pose_options",
     "quiet_option",
     "recon_options",
     "renamed",
+    "schedule_options",
     "setting",
     "shown_default",
     "size_option",
     "threads_option",
+    "tracker_options",
     "xyz_option",
 ]
 
@@ -540,6 +549,173 @@ def phantom_grid_options(f: F) -> F:
             ),
         ],
     )
+
+
+# --------------------------------------------------------------------------- schedules
+@dataclass(frozen=True)
+class ScheduleOptions:
+    """``--schedule-kind``, ``--step-at-views`` and ``--period-steps`` of ``simulate acquisition``,
+    as the command's parameter ``schedule``."""
+
+    schedule_kind: Literal["alternating", "periodic", "step"] | None
+    step_at_text: str | None
+    period_steps: int
+
+    def kwargs(self, phantom: str) -> dict[str, Any]:
+        """Keyword arguments of :func:`gcomreg.simulate.acquire.acquire_phantom`: the kind (``None``: the
+        paper's for ``phantom``), the period and the step views, ``--step-at-views 20,40`` → ``(20, 40)``,
+        which only a step schedule takes and needs (a usage error otherwise)."""
+        from gcomreg.simulate.phantoms import PAPER_SCHEDULES
+
+        text = self.step_at_text
+        if (self.schedule_kind or PAPER_SCHEDULES[phantom]) != "step":
+            if text is not None:
+                raise click.UsageError("--step-at-views needs --schedule-kind step")
+            step_at: tuple[int, ...] = ()
+        elif text is None:
+            raise click.UsageError("--schedule-kind step needs --step-at-views K1[,K2...]")
+        else:
+            step_at = int_list(text, "--step-at-views", " is not a comma-separated list of view numbers")
+        return {"schedule_kind": self.schedule_kind, "period_steps": self.period_steps, "step_at": step_at}
+
+
+def schedule_options(f: F) -> F:
+    """``--schedule-kind`` (old spelling ``--schedule``), ``--step-at-views`` and ``--period-steps`` of
+    ``simulate acquisition``, handed to the command as one parameter ``schedule`` (:class:`ScheduleOptions`)."""
+    return apply_options(
+        bundle("schedule", ScheduleOptions, ("schedule_kind", "step_at_text", "period_steps"))(f),
+        [
+            renamed(
+                "--schedule",
+                optional(
+                    "--schedule-kind",
+                    click.Choice(["alternating", "periodic", "step"]),
+                    "alternating: every state at every view; periodic: the next state every --period-steps; "
+                    "step: the next state at each --step-at-views [default: the paper's for the phantom].",
+                    name="schedule_kind",
+                ),
+            ),
+            optional(
+                "--step-at-views",
+                None,
+                "With --schedule-kind step: the time steps (views per head, from 0) at which the object "
+                "moves to the next state; all heads move together.",
+                name="step_at_text",
+                metavar="K1[,K2...]",
+            ),
+            setting("--period-steps", click.IntRange(min=1), 1, "Time steps per state of the periodic schedule."),
+        ],
+    )
+
+
+# --------------------------------------------------------------------------- poses and trackers
+def paper_position(phantom: str, position: int) -> tuple[str, RigidMotion]:
+    """``--position K``: the name and motion (reference → pose) of the paper's K-th pose of ``phantom``."""
+    from gcomreg.simulate.phantoms import paper_states
+
+    states = paper_states(phantom)
+    if not 1 <= position <= len(states):
+        raise click.BadParameter(f"the {phantom} phantom has positions 1 to {len(states)}", param_hint="--position")
+    return states[position - 1]
+
+
+@dataclass(frozen=True)
+class PoseOptions:
+    """``--rotate-deg``, ``--translate-mm``, ``--center-mm`` and ``--position`` of ``simulate phantom``,
+    as the command's parameter ``pose``."""
+
+    rotate_deg: tuple[float, float, float] | None
+    translate_mm: tuple[float, float, float] | None
+    center_mm: tuple[float, float, float]
+    position: int | None
+
+    def resolve(self, phantom: str) -> tuple[str, RigidMotion]:
+        """The pose's name and motion: the paper's ``--position`` of ``phantom``, or ``--rotate-deg`` and
+        ``--translate-mm`` about ``--center-mm`` (``custom``; neither: ``reference``)."""
+        from gcomreg.motion import RigidMotion
+
+        moved = self.rotate_deg is not None or self.translate_mm is not None
+        if self.position is not None and moved:
+            raise click.UsageError("--position replaces --rotate-deg/--translate-mm; give one or the other")
+        if self.position is not None:
+            return paper_position(phantom, self.position)
+        zero = (0.0, 0.0, 0.0)
+        motion = RigidMotion.from_euler(
+            self.rotate_deg or zero, translation_mm=self.translate_mm or zero, center_mm=self.center_mm
+        )
+        return "custom" if moved else "reference", motion
+
+
+def pose_options(f: F) -> F:
+    """``--rotate-deg``, ``--translate-mm``, ``--center-mm`` and ``--position`` of ``simulate phantom``,
+    handed to the command as one parameter ``pose`` (:class:`PoseOptions`)."""
+    return apply_options(
+        bundle("pose", PoseOptions, ("rotate_deg", "translate_mm", "center_mm", "position"))(f),
+        [
+            xyz_option(
+                "--rotate-deg", "RX RY RZ", "Euler angles (deg, R = Rz·Ry·Rx) of the motion, about --center-mm."
+            ),
+            xyz_option("--translate-mm", "TX TY TZ", "Translation of the motion (mm)."),
+            xyz_option(
+                "--center-mm",
+                "CX CY CZ",
+                "Centre of the rotation (world mm).",
+                default=(0.0, 0.0, 0.0),
+                show_default=True,
+            ),
+            optional(
+                "--position", click.IntRange(min=1), "Use the paper's K-th pose of the phantom instead (1 = reference)."
+            ),
+        ],
+    )
+
+
+@dataclass(frozen=True)
+class TrackerOptions:
+    """``--tracker-out`` and ``--tracker-jitter`` of ``simulate acquisition``, as the command's parameter
+    ``tracker``."""
+
+    tracker_out: Path | None
+    tracker_jitter: tuple[float, float] | None
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`gcomreg.simulate.acquire.acquire_phantom`: the tracker's measurement
+        error (deg, mm; 0: exact)."""
+        rot_sd, trans_sd = self.tracker_jitter or (0.0, 0.0)
+        return {"tracker_rotation_sd_deg": rot_sd, "tracker_translation_sd_mm": trans_sd}
+
+
+def tracker_options(f: F) -> F:
+    """``--tracker-out`` and ``--tracker-jitter`` of ``simulate acquisition``, handed to the command as one
+    parameter ``tracker`` (:class:`TrackerOptions`)."""
+    return apply_options(
+        bundle("tracker", TrackerOptions, ("tracker_out", "tracker_jitter"))(f),
+        [
+            path_option(
+                "--tracker-out",
+                "Tracker-like motion file (gcomreg-motion/1) [default: OUTPUT stem + _tracker.json].",
+                kind=FILE,
+            ),
+            click.option(
+                "--tracker-jitter",
+                nargs=2,
+                type=click.FloatRange(min=0),
+                default=None,
+                metavar="DEG MM",
+                help="Measurement error of each tracker pose: SD per axis of rotation (deg) and "
+                "translation (mm), e.g. 0.1 0.1 for a Polaris [default: exact].",
+            ),
+        ],
+    )
+
+
+def int_list(text: str, option: str, error: str) -> tuple[int, ...]:
+    """``"20, 40"`` → ``(20, 40)``: the integers of ``option``'s comma-separated value; otherwise a usage
+    error, ``repr(text)`` followed by ``error``."""
+    try:
+        return tuple(int(t) for t in text.replace(" ", "").split(",") if t)
+    except ValueError:
+        raise click.BadParameter(f"{text!r}{error}", param_hint=option) from None
 
 
 # --------------------------------------------------------------------------- estimation

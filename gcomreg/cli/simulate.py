@@ -17,7 +17,7 @@ projects, so ``simulate phantom`` works without it.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, cast
+from typing import TYPE_CHECKING, Any
 
 import click
 
@@ -28,9 +28,6 @@ from gcomreg.errors import InputError
 from gcomreg.io.atomic import check_writable, full_suffix, output_transaction
 
 if TYPE_CHECKING:
-    from gcomreg.io.motionfile import MotionSet
-    from gcomreg.motion import RigidMotion
-    from gcomreg.simulate.acquire import TrackerPoses
     from gcomreg.simulate.acquisition import SimulatedAcquisition
     from gcomreg.simulate.phantoms import PhantomImages
 
@@ -58,29 +55,6 @@ def _beside(output: Path, suffix: str) -> Path:
     return output.with_name(output.name[: len(output.name) - len(full_suffix(output))] + suffix)
 
 
-def _motion_option(
-    rotate_deg: tuple[float, float, float] | None,
-    translate_mm: tuple[float, float, float] | None,
-    center_mm: tuple[float, float, float],
-) -> RigidMotion:
-    from gcomreg.motion import RigidMotion
-
-    return RigidMotion.from_euler(
-        rotate_deg or (0.0, 0.0, 0.0),
-        translation_mm=translate_mm or (0.0, 0.0, 0.0),
-        center_mm=center_mm,
-    )
-
-
-def _paper_position(name: str, position: int) -> tuple[str, RigidMotion]:
-    from gcomreg.simulate.phantoms import paper_states
-
-    states = paper_states(name)
-    if not 1 <= position <= len(states):
-        raise click.BadParameter(f"the {name} phantom has positions 1 to {len(states)}", param_hint="--position")
-    return states[position - 1]
-
-
 # --------------------------------------------------------------------------- commands
 @click.group(short_help="Simulate analytic phantoms and SPECT acquisitions.")
 def simulate() -> None:
@@ -100,17 +74,7 @@ def simulate() -> None:
 @click.argument("name", type=click.Choice(PHANTOM_NAMES))
 @options.output_option("Output folder (created if needed).", kind=options.FOLDER)
 @options.phantom_grid_options
-@options.xyz_option("--rotate-deg", "RX RY RZ", "Euler angles (deg, R = Rz·Ry·Rx) of the motion, about --center-mm.")
-@options.xyz_option("--translate-mm", "TX TY TZ", "Translation of the motion (mm).")
-@options.xyz_option(
-    "--center-mm", "CX CY CZ", "Centre of the rotation (world mm).", default=(0.0, 0.0, 0.0), show_default=True
-)
-@click.option(
-    "--position",
-    type=click.IntRange(min=1),
-    default=None,
-    help="Use the paper's K-th pose of the phantom instead (1 = reference).",
-)
+@options.pose_options
 @options.format_option
 @options.quiet_option
 @options.overwrite_option
@@ -118,10 +82,7 @@ def phantom(
     name: str,
     output: Path,
     grid: options.PhantomGrid,
-    rotate_deg: tuple[float, float, float] | None,
-    translate_mm: tuple[float, float, float] | None,
-    center_mm: tuple[float, float, float],
-    position: int | None,
+    pose: options.PoseOptions,
     image_format: str | None,
     quiet: bool,
     overwrite: bool,
@@ -133,18 +94,15 @@ def phantom(
     labels.nii.gz + labels.json, heart.nii.gz (the heart's activity, for --counts-heart) and
     motion.json (the true motion, gcomreg-motion/1, method "truth").
     """
-    from gcomreg.io.images import check_output
+    from gcomreg.cli.records import truth_records
+    from gcomreg.io.images import check_output, write_image
+    from gcomreg.io.labels import LabelImage, write_labels
+    from gcomreg.io.motionfile import MotionSet, write_motion_file
+    from gcomreg.simulate.acquire import phantom_at_pose
 
     outdir = output
     grid.check(name)
-    if position is not None and (rotate_deg is not None or translate_mm is not None):
-        raise click.UsageError("--position replaces --rotate-deg/--translate-mm; give one or the other")
-    if position is not None:
-        pose_name, motion = _paper_position(name, position)
-    else:
-        moved = rotate_deg is not None or translate_mm is not None
-        pose_name = "custom" if moved else "reference"
-        motion = _motion_option(rotate_deg, translate_mm, center_mm)
+    pose_name, motion = pose.resolve(name)
     ext = ".dcm" if image_format == "dicom" else ".nii.gz"
     files = [outdir / f"{stem}{ext}" for stem in ("activity", "mu", "heart")]
     check_writable(outdir, folder=True)
@@ -152,67 +110,23 @@ def phantom(
         check_output(f, overwrite=overwrite)
     tx_files = [*files, outdir / "labels.nii.gz", outdir / "labels.json", outdir / "motion.json"]
     with output_transaction(tx_files):  # every file of the folder, or none
-        _phantom_files(name, grid, outdir, ext, motion, pose_name, image_format, quiet, overwrite)
-
-
-def _phantom_summary(name: str, ph: PhantomImages, pose_name: str, outdir: Path) -> None:
-    """What ``phantom`` wrote: the phantom, its pose, grid and activity unit, and the folder."""
-    vox = float(ph.activity.spacing_mm[0])
-    out_console().print(
-        f"{name} phantom ({ph.cardiac_state or 'static'}, pose {pose_name}) on "
-        f"{'×'.join(map(str, ph.activity.shape))} voxels of {vox:g} mm, activity in "
-        f"{ph.activity_unit}: wrote activity, mu, heart, labels (+json), motion.json in {outdir}",
-        markup=False,
-    )
-
-
-def _phantom_files(
-    name: str,
-    grid: options.PhantomGrid,
-    outdir: Path,
-    ext: str,
-    motion: RigidMotion,
-    pose_name: str,
-    image_format: str | None,
-    quiet: bool,
-    overwrite: bool,
-) -> None:
-    from gcomreg.io.images import write_image
-    from gcomreg.io.labels import LabelImage, write_labels
-    from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
-    from gcomreg.simulate.acquire import phantom_at_pose
-
-    with progress_bar(enabled=not quiet) as bar:
-        at = phantom_at_pose(name, motion=motion, **grid.acquisition_kwargs(), progress=bar)
-    ph = at.images
-    meta = {
-        "phantom": name,
-        "cardiac_state": ph.cardiac_state,
-        "pose": pose_name,
-        "supersample": grid.supersample,
-        "activity_unit": ph.activity_unit,
-        "motion_matrix": motion.matrix,
-        "mu_unit": "cm^-1 at 140 keV",
-        "description": ph.model.description,
-    }
-    labels = LabelImage(volume=ph.labels, table=tuple(ph.label_table()), metadata=meta)
-    record = MotionRecord(
-        motion=motion,
-        moving=f"activity{ext}",
-        method="truth",
-        center_mm=at.reference_center_mm,
-        extra={"pose": pose_name},
-    )
-    truth = MotionSet(
-        frames=[record],
-        reference=f"{name} phantom, reference pose",
-        extra={"phantom": name, "cardiac_state": ph.cardiac_state},
-    )
-    dicom: dict[str, Any] = {"series_description": f"gcomreg {name} phantom", "overwrite": overwrite}
-    for stem, image in (("activity", ph.activity), ("mu", ph.mu_map_cm), ("heart", at.heart)):
-        write_image(outdir / f"{stem}{ext}", image, **(dicom if image_format == "dicom" else {}))
-    write_labels(outdir / "labels.nii.gz", labels)
-    write_motion_file(outdir / "motion.json", truth)
+        with progress_bar(enabled=not quiet) as bar:
+            at = phantom_at_pose(name, motion=motion, **grid.acquisition_kwargs(), progress=bar)
+        ph = at.images
+        labels = LabelImage(volume=ph.labels, table=tuple(ph.label_table()), metadata=at.describe(pose=pose_name))
+        records = truth_records(
+            [f"activity{ext}"], [motion], center_mm=at.reference_center_mm, extras=[{"pose": pose_name}]
+        )
+        truth = MotionSet(
+            frames=records,
+            reference=f"{name} phantom, reference pose",
+            extra={"phantom": name, "cardiac_state": ph.cardiac_state},
+        )
+        dicom: dict[str, Any] = {"series_description": f"gcomreg {name} phantom", "overwrite": overwrite}
+        for stem, image in (("activity", ph.activity), ("mu", ph.mu_map_cm), ("heart", at.heart)):
+            write_image(outdir / f"{stem}{ext}", image, **(dicom if image_format == "dicom" else {}))
+        write_labels(outdir / "labels.nii.gz", labels)
+        write_motion_file(outdir / "motion.json", truth)
     if not quiet:
         _phantom_summary(name, ph, pose_name, outdir)
 
@@ -287,63 +201,25 @@ def project(
     name="states_path",
     kind=options.FILE,
 )
-@click.option(
-    "--position",
-    type=click.IntRange(min=1),
-    default=None,
-    help="Only the paper's K-th pose (a motion-free acquisition of that pose).",
+@options.optional(
+    "--position", click.IntRange(min=1), "Only the paper's K-th pose (a motion-free acquisition of that pose)."
 )
-@options.renamed(
-    "--schedule",
-    click.option(
-        "--schedule-kind",
-        "schedule_kind",
-        type=click.Choice(["alternating", "periodic", "step"]),
-        default=None,
-        help="alternating: every state at every view; periodic: the next state every --period-steps; "
-        "step: the next state at each --step-at-views [default: the paper's for the phantom].",
-    ),
-)
-@click.option(
-    "--step-at-views",
-    "step_at_text",
-    default=None,
-    metavar="K1[,K2...]",
-    help="With --schedule-kind step: the time steps (views per head, from 0) at which the object "
-    "moves to the next state; all heads move together.",
-)
-@options.setting("--period-steps", click.IntRange(min=1), 1, "Time steps per state of the periodic schedule.")
+@options.schedule_options
 @options.phantom_grid_options
 @options.path_option(
     "--schedule-out", "Schedule file (gcomreg-schedule/1) [default: OUTPUT stem + _schedule.json].", kind=options.FILE
 )
-@options.path_option(
-    "--tracker-out",
-    "Tracker-like motion file (gcomreg-motion/1) [default: OUTPUT stem + _tracker.json].",
-    kind=options.FILE,
-)
-@click.option(
-    "--tracker-jitter",
-    nargs=2,
-    type=click.FloatRange(min=0),
-    default=None,
-    metavar="DEG MM",
-    help="Measurement error of each tracker pose: SD per axis of rotation (deg) and "
-    "translation (mm), e.g. 0.1 0.1 for a Polaris [default: exact].",
-)
+@options.tracker_options
 @options.acquisition_options("acquisition", orbit_defaults=False)
 def acquisition(
     name: str,
     output: Path,
     states_path: Path | None,
     position: int | None,
-    schedule_kind: str | None,
-    step_at_text: str | None,
-    period_steps: int,
+    schedule: options.ScheduleOptions,
     grid: options.PhantomGrid,
     schedule_out: Path | None,
-    tracker_out: Path | None,
-    tracker_jitter: tuple[float, float] | None,
+    tracker: options.TrackerOptions,
     acquire: options.AcquisitionOptions,
     quiet: bool,
     overwrite: bool,
@@ -372,11 +248,11 @@ def acquisition(
       gcomreg simulate acquisition mcat --states moved.json --schedule-kind step --step-at-views 25 \\
           -o mcat_step.nii.gz
     """
+    from gcomreg.cli.records import tracker_file
     from gcomreg.io.images import check_output, write_projection_file
     from gcomreg.io.motionfile import read_motion_file, write_motion_file
     from gcomreg.io.projections import write_schedule
     from gcomreg.simulate.acquire import acquire_phantom
-    from gcomreg.simulate.phantoms import PAPER_SCHEDULES
 
     _check_projection_path(output)
     if states_path is not None and position is not None:
@@ -386,31 +262,27 @@ def acquisition(
     if states_path is not None:
         states = [(fr.moving or f"state{k}", fr.motion) for k, fr in enumerate(read_motion_file(states_path).frames)]
     elif position is not None:
-        states = [_paper_position(name, position)]
-    step_at = _step_views_option(step_at_text, schedule_kind or PAPER_SCHEDULES[name])
+        states = [options.paper_position(name, position)]
+    schedule_args = schedule.kwargs(name)
     schedule_path = schedule_out or _beside(output, "_schedule.json")
-    tracker_path = tracker_out or _beside(output, "_tracker.json")
+    tracker_path = tracker.tracker_out or _beside(output, "_tracker.json")
     check_output(output, overwrite=overwrite)
-    rot_sd, trans_sd = tracker_jitter or (0.0, 0.0)
     with output_transaction([output, _beside(output, ".json"), schedule_path, tracker_path]):  # all four, or none
         with progress_bar(enabled=not quiet) as bar:
             acq = acquire_phantom(
                 name,
                 states=states,
-                schedule_kind=cast(Literal["alternating", "periodic", "step"] | None, schedule_kind),
-                period_steps=period_steps,
-                step_at=step_at,
+                **schedule_args,
                 **grid.acquisition_kwargs(),
                 **acquire.kwargs(),
-                tracker_rotation_sd_deg=rot_sd,
-                tracker_translation_sd_mm=trans_sd,
+                **tracker.kwargs(),
                 progress=bar,
             )
         sim = acq.simulated
         sim.projections.metadata.update({"schedule_file": schedule_path.name, "tracker_file": tracker_path.name})
         write_projection_file(output, sim.projections, overwrite=overwrite)
         write_schedule(schedule_path, acq.schedule)
-        write_motion_file(tracker_path, _tracker_file(name, acq.tracker))
+        write_motion_file(tracker_path, tracker_file(name, acq.tracker))
     if not quiet:
         _summary(output, sim)
         out_console().print(
@@ -419,44 +291,14 @@ def acquisition(
         )
 
 
-def _step_views_option(text: str | None, kind: str) -> tuple[int, ...]:
-    """``--step-at-views 20,40`` → ``(20, 40)``; only with ``--schedule-kind step``, which needs it."""
-    if kind != "step":
-        if text is not None:
-            raise click.UsageError("--step-at-views needs --schedule-kind step")
-        return ()
-    if text is None:
-        raise click.UsageError("--schedule-kind step needs --step-at-views K1[,K2...]")
-    try:
-        return tuple(int(t) for t in text.replace(" ", "").split(",") if t)
-    except ValueError:
-        raise click.BadParameter(
-            f"{text!r} is not a comma-separated list of view numbers", param_hint="--step-at-views"
-        ) from None
-
-
-def _tracker_file(name: str, tracker: TrackerPoses) -> MotionSet:
-    """The tracker-like motion file (gcomreg-motion/1) of ``simulate acquisition``."""
-    from gcomreg.cli.records import state_records
-    from gcomreg.io.motionfile import MotionSet
-
-    truth = [{"truth_matrix": m.matrix} for m in tracker.truth]
-    frames = state_records(
-        list(tracker.names), tracker.measured, method="tracker", center_mm=tracker.center_mm, extras=truth
-    )
-    return MotionSet(
-        frames=frames,
-        reference=tracker.names[0],
-        extra={
-            "phantom": name,
-            "source": "simulated tracker (gcomreg simulate acquisition)",
-            "jitter": {
-                "rotation_sd_deg": tracker.rotation_sd_deg,
-                "translation_sd_mm": tracker.translation_sd_mm,
-                "seed": tracker.seed,
-                "model": "each pose measured with Gaussian errors; frame k = J_k T_k (J_0 T_0)^-1",
-            },
-        },
+def _phantom_summary(name: str, ph: PhantomImages, pose_name: str, outdir: Path) -> None:
+    """What ``phantom`` wrote: the phantom, its pose, grid and activity unit, and the folder."""
+    vox = float(ph.activity.spacing_mm[0])
+    out_console().print(
+        f"{name} phantom ({ph.cardiac_state or 'static'}, pose {pose_name}) on "
+        f"{'×'.join(map(str, ph.activity.shape))} voxels of {vox:g} mm, activity in "
+        f"{ph.activity_unit}: wrote activity, mu, heart, labels (+json), motion.json in {outdir}",
+        markup=False,
     )
 
 

@@ -85,10 +85,11 @@ def pet_brain(
       gcomreg simulate pet-brain -o sim/ --size 64 --seed 1
       gcomreg simulate pet-brain -o still/ --size 64 --seed 1 --no-motion
     """
+    from gcomreg.cli.records import truth_records
     from gcomreg.io.atomic import check_writable, output_transaction
     from gcomreg.io.dynamic import DynamicSeries, write_dynamic
     from gcomreg.io.labels import LabelImage, write_labels
-    from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
+    from gcomreg.io.motionfile import MotionSet, write_motion_file
     from gcomreg.simulate.acquisition import seed_from_text
     from gcomreg.simulate.brain_phantom import BRAIN_REGIONS, simulate_brain_pet
     from gcomreg.volume import center_of_mass_mm
@@ -109,19 +110,13 @@ def pet_brain(
     meta["gcomreg_phantom"] = {"name": "brain", "size": size, "total_counts": counts_total, "motion": not no_motion}
     series = DynamicSeries(list(sim.frames), sim.times, meta)
     center = center_of_mass_mm(sim.frames[-1], what="phantom")
-    records = [
-        MotionRecord(
-            motion=m,
-            index=k,
-            moving=f"pet.nii.gz#{k}",
-            method="truth",
-            center_mm=(float(center[0]), float(center[1]), float(center[2])),
-            extra={"counts": sim.counts[k]},
-            start_s=float(sim.times.start_s[k]),
-            duration_s=float(sim.times.duration_s[k]),
-        )
-        for k, m in enumerate(sim.motions)
-    ]
+    records = truth_records(
+        [f"pet.nii.gz#{k}" for k in range(len(sim.motions))],
+        sim.motions,
+        center_mm=(float(center[0]), float(center[1]), float(center[2])),
+        extras=[{"counts": c} for c in sim.counts],
+        times=sim.times,
+    )
     truth = MotionSet(
         frames=records,
         reference="reference pose (the phantom unmoved)",

@@ -167,6 +167,15 @@ class TrackerPoses:
     translation_sd_mm: float
     seed: list[int]
 
+    def describe(self) -> dict[str, object]:
+        """The measurement error, as a motion file records it."""
+        return {
+            "rotation_sd_deg": self.rotation_sd_deg,
+            "translation_sd_mm": self.translation_sd_mm,
+            "seed": self.seed,
+            "model": "each pose measured with Gaussian errors; frame k = J_k T_k (J_0 T_0)^-1",
+        }
+
 
 @dataclass(frozen=True)
 class PhantomAcquisitionResult:
@@ -386,6 +395,20 @@ class PhantomAtPose:
     heart: Volume
     motion: RigidMotion
     reference_center_mm: tuple[float, float, float]
+
+    def describe(self, *, pose: str) -> dict[str, object]:
+        """The phantom, its pose (named ``pose``) and its units, as the labels' sidecar records them."""
+        ph = self.images
+        return {
+            "phantom": ph.name,
+            "cardiac_state": ph.cardiac_state,
+            "pose": pose,
+            "supersample": ph.supersample,
+            "activity_unit": ph.activity_unit,
+            "motion_matrix": self.motion.matrix,
+            "mu_unit": "cm^-1 at 140 keV",
+            "description": ph.model.description,
+        }
 
 
 def phantom_at_pose(
