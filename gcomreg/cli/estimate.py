@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -17,6 +18,7 @@ if TYPE_CHECKING:
     from rich.table import Table
 
     from gcomreg.estimate import Estimate, EstimationSettings
+    from gcomreg.estimate.frames import FrameRule
     from gcomreg.io.motionfile import MotionRecord
     from gcomreg.volume import Volume
 
@@ -61,6 +63,56 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
             f"{e.seconds:.1f}",
         )
     return t
+
+
+#: The options that apply to a series (one 4-D or dynamic input, no MOVING): parameter → option.
+_SERIES_OPTIONS = {
+    "frame_reference": "--reference-frame",
+    "reference_image": "--reference-image",
+    "late_start_s": "--late-start-s",
+    "start_s": "--start-s",
+    "min_counts": "--min-counts",
+    "min_similarity": "--min-similarity",
+    "exclude_frames": "--exclude-frames",
+    "confounds_out": "--confounds-out",
+    "plot_out": "--plot-out",
+    "reference_out": "--reference-out",
+}
+
+
+@dataclass(frozen=True)
+class SeriesOptions:
+    """The options of ``estimate SERIES`` (:data:`_SERIES_OPTIONS`), as the command's parameter ``series``."""
+
+    frame_reference: str | None
+    reference_image: Path | None
+    late_start_s: float | None
+    start_s: float | None
+    min_counts: float | None
+    min_similarity: float | None
+    exclude_frames: str | None
+    confounds_out: Path | None
+    plot_out: Path | None
+    reference_out: Path | None
+
+    def given(self) -> list[str]:
+        """The series options given on the command line."""
+        return [opt for key, opt in _SERIES_OPTIONS.items() if getattr(self, key) is not None]
+
+    def rule(self) -> FrameRule:
+        """Which frames are estimated: ``--start-s``, ``--min-counts``, ``--min-similarity`` (-1: none)
+        and ``--exclude-frames``."""
+        from gcomreg.estimate.frames import DEFAULT_MIN_SIMILARITY, FrameRule
+
+        similarity = self.min_similarity
+        return FrameRule(
+            start_s=self.start_s,
+            min_counts=self.min_counts,
+            min_similarity=DEFAULT_MIN_SIMILARITY if similarity is None else (None if similarity <= -1 else similarity),
+            exclude=options.int_list(self.exclude_frames, "--exclude-frames", ": frame indices separated by commas")
+            if self.exclude_frames
+            else (),
+        )
 
 
 @click.command(short_help="Estimate rigid motion (GCOM points, principal axes, refinement).")
@@ -141,6 +193,7 @@ def _table(estimates: list[tuple[str, Estimate]]) -> Table:
 @options.all_or_nothing(
     "output", "itk_out", "elastix_out", "confounds_out", "plot_out", "reference_out"
 )  # checked now, renamed into place together at the end
+@options.bundle("series", SeriesOptions, tuple(_SERIES_OPTIONS))
 def estimate(
     reference: Path,
     moving: tuple[Path, ...],
@@ -151,16 +204,7 @@ def estimate(
     points: str,
     interp: str,
     fov: tuple[Path, Path] | None,
-    frame_reference: str | None,
-    reference_image: Path | None,
-    late_start_s: float | None,
-    start_s: float | None,
-    min_counts: float | None,
-    min_similarity: float | None,
-    exclude_frames: str | None,
-    confounds_out: Path | None,
-    plot_out: Path | None,
-    reference_out: Path | None,
+    series: SeriesOptions,
     threads: int | None,
     quiet: bool,
 ) -> None:
@@ -183,45 +227,21 @@ def estimate(
       gcomreg estimate pet.nii.gz --reference-frame late-mean --refine -o motion.json
         --confounds-out confounds.tsv --itk-out xfm/ --plot-out motion.png
     """
-    series_opts = {
-        "--reference-frame": frame_reference,
-        "--reference-image": reference_image,
-        "--late-start-s": late_start_s,
-        "--start-s": start_s,
-        "--min-counts": min_counts,
-        "--min-similarity": min_similarity,
-        "--exclude-frames": exclude_frames,
-        "--confounds-out": confounds_out,
-        "--plot-out": plot_out,
-        "--reference-out": reference_out,
-    }
-    if moving:
-        given = [k for k, v in series_opts.items() if v is not None]
-        if given:
-            raise click.UsageError(f"{', '.join(given)} apply to a series (one 4-D or dynamic input, no MOVING)")
-    else:
+    estimation = dataclasses.replace(estimation, points=points, interp=interp)
+    if not moving:
         return _estimate_series(
             reference,
+            series,
             output=output,
             estimation=estimation,
             itk_out=itk_out,
             elastix_out=elastix_out,
-            points=points,
-            interp=interp,
-            frame_reference=frame_reference,
-            reference_image=reference_image,
-            late_start_s=late_start_s,
-            start_s=start_s,
-            min_counts=min_counts,
-            min_similarity=min_similarity,
-            exclude_frames=exclude_frames,
-            confounds_out=confounds_out,
-            plot_out=plot_out,
-            reference_out=reference_out,
             fov=fov,
             threads=threads,
             quiet=quiet,
         )
+    if series.given():
+        raise click.UsageError(f"{', '.join(series.given())} apply to a series (one 4-D or dynamic input, no MOVING)")
     from gcomreg.cli.records import estimate_record
     from gcomreg.estimate import estimate_motion
     from gcomreg.io.elastix import write_elastix_transform
@@ -243,13 +263,7 @@ def estimate(
     with progress_bar(enabled=not quiet) as bar:
         for label, index, vol in pairs:
             try:
-                est = estimate_motion(
-                    ref,
-                    vol,
-                    estimation=dataclasses.replace(estimation, points=points, interp=interp),
-                    threads=threads,
-                    progress=bar,
-                )
+                est = estimate_motion(ref, vol, estimation=estimation, threads=threads, progress=bar)
             except InputError as exc:
                 raise InputError(f"{label} against {reference}: {exc}") from exc
             results.append((label, est))
@@ -267,15 +281,6 @@ def estimate(
     if not quiet:
         console = err_console() if str(output) == "-" else out_console()
         console.print(_table(results))
-
-
-def _parse_exclude(text: str | None) -> tuple[int, ...]:
-    if not text:
-        return ()
-    try:
-        return tuple(int(t) for t in text.replace(" ", "").split(",") if t)
-    except ValueError as exc:
-        raise click.BadParameter(f"{text!r}: frame indices separated by commas", param_hint="--exclude-frames") from exc
 
 
 def series_counts(series: Any) -> tuple[Any, str]:
@@ -309,29 +314,18 @@ def series_counts(series: Any) -> tuple[Any, str]:
 
 def _estimate_series(
     path: Path,
+    opts: SeriesOptions,
     *,
     output: Path,
     estimation: EstimationSettings,
     itk_out: Path | None,
     elastix_out: Path | None,
-    points: str,
-    interp: str,
-    frame_reference: str | None,
-    reference_image: Path | None,
-    late_start_s: float | None,
-    start_s: float | None,
-    min_counts: float | None,
-    min_similarity: float | None,
-    exclude_frames: str | None,
-    confounds_out: Path | None,
-    plot_out: Path | None,
-    reference_out: Path | None,
     fov: tuple[Path, Path] | None,
     threads: int | None,
     quiet: bool,
 ) -> None:
     """``gcomreg estimate SERIES``: every frame against one reference (gcomreg.estimate.frames)."""
-    from gcomreg.estimate.frames import DEFAULT_MIN_SIMILARITY, FrameRule, estimate_frames, parse_reference
+    from gcomreg.estimate.frames import estimate_frames, parse_reference
     from gcomreg.io.dynamic import read_dynamic
     from gcomreg.io.elastix import write_elastix_transform
     from gcomreg.io.frames import FrameRef
@@ -339,14 +333,14 @@ def _estimate_series(
     from gcomreg.io.itk import write_itk_transform
     from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
 
-    if frame_reference is not None and reference_image is not None:
+    if opts.frame_reference is not None and opts.reference_image is not None:
         raise click.UsageError("give --reference or --reference-image, not both")
-    for opt, path_ in (("--confounds-out", confounds_out), ("--plot-out", plot_out)):
+    for opt, path_ in (("--confounds-out", opts.confounds_out), ("--plot-out", opts.plot_out)):
         want = ".tsv" if opt == "--confounds-out" else ".png"
         if path_ is not None and path_.suffix.lower() != want:
             raise click.BadParameter(f"{path_}: expected a {want} file", param_hint=opt)
-    if reference_out is not None and not str(reference_out).lower().endswith((".nii", ".nii.gz")):
-        raise click.BadParameter(f"{reference_out}: expected a .nii or .nii.gz file", param_hint="--reference-out")
+    if opts.reference_out is not None and not str(opts.reference_out).lower().endswith((".nii", ".nii.gz")):
+        raise click.BadParameter(f"{opts.reference_out}: expected a .nii or .nii.gz file", param_hint="--reference-out")
     series = read_dynamic(path)
     n = len(series)
     if n < 2:
@@ -355,33 +349,26 @@ def _estimate_series(
     if fov is not None:  # REF_MASK: the reference (frame or image), MOV_MASK: the frames
         _, volumes = options.fov_masks((fov[1], fov[1]), volumes[0], volumes)
     ref: Any
-    if reference_image is not None:
-        ref = read_volume(reference_image)
+    if opts.reference_image is not None:
+        ref = read_volume(opts.reference_image)
         if fov is not None:
             ref, _ = options.fov_masks(fov, ref, [])
     else:
-        ref = parse_reference(frame_reference or "0")
+        ref = parse_reference(opts.frame_reference or "0")
         if isinstance(ref, str) and ref not in ("late-mean", "max-uptake"):
             raise click.BadParameter(
-                f"{frame_reference!r}: a frame index, late-mean or max-uptake (an image: --reference-image FILE)",
+                f"{opts.frame_reference!r}: a frame index, late-mean or max-uptake (an image: --reference-image FILE)",
                 param_hint="--reference-frame",
             )
     times = series.times
-    if start_s is not None:
+    if opts.start_s is not None:
         times = series.require_times("--start-s")
     if ref == "late-mean":
         times = series.require_times("--reference-frame late-mean")
     counts, why = series_counts(series)
-    if min_counts is not None and counts is None:
+    if opts.min_counts is not None and counts is None:
         raise InputError(f"{path}: --min-counts needs each frame's counts, but {why}")
-    rule = FrameRule(
-        start_s=start_s,
-        min_counts=min_counts,
-        min_similarity=DEFAULT_MIN_SIMILARITY
-        if min_similarity is None
-        else (None if min_similarity <= -1 else min_similarity),
-        exclude=_parse_exclude(exclude_frames),
-    )
+    rule = opts.rule()
     with progress_bar(enabled=not quiet) as bar:
         try:
             res = estimate_frames(
@@ -390,8 +377,8 @@ def _estimate_series(
                 counts=counts,
                 reference=ref,
                 rule=rule,
-                late_start_s=late_start_s,
-                estimation=dataclasses.replace(estimation, points=points, interp=interp),
+                late_start_s=opts.late_start_s,
+                estimation=estimation,
                 threads=threads,
                 progress=bar,
             )
@@ -437,11 +424,11 @@ def _estimate_series(
         "seconds": round(res.seconds, 3),
         "statuses": {s: res.statuses().count(s) for s in ("reference", "estimated", "carried", "excluded")},
     }
-    if reference_image is not None:
-        info["reference_image"] = str(reference_image)
+    if opts.reference_image is not None:
+        info["opts.reference_image"] = str(opts.reference_image)
     ms = MotionSet(
         frames=records,
-        reference=str(reference_image) if reference_image is not None else str(path),
+        reference=str(opts.reference_image) if opts.reference_image is not None else str(path),
         extra={"series": info},
     )
     write_motion_file(output, ms)
@@ -461,11 +448,11 @@ def _estimate_series(
         for p, m in zip(itk_paths(elastix_out, n), motions, strict=True):
             check_writable(p)
             write_elastix_transform(p, m, res.reference)
-    if confounds_out is not None:
+    if opts.confounds_out is not None:
         from gcomreg.io.confounds import write_confounds
 
-        write_confounds(confounds_out, motions, center_mm=center, times=series.times, statuses=res.statuses())
-    if plot_out is not None:
+        write_confounds(opts.confounds_out, motions, center_mm=center, times=series.times, statuses=res.statuses())
+    if opts.plot_out is not None:
         from gcomreg.io.confounds import confound_parameters, framewise_displacement
         from gcomreg.io.tables import save_figure
         from gcomreg.report.frames import motion_traces_figure
@@ -480,11 +467,11 @@ def _estimate_series(
             framewise_displacement_mm=framewise_displacement(params),
             title=f"{path.name}: {res.method} against {res.describe_reference()}",
         )
-        save_figure(plot_out, fig)
-    if reference_out is not None:
+        save_figure(opts.plot_out, fig)
+    if opts.reference_out is not None:
         from gcomreg.io.nifti import write_nifti
 
-        write_nifti(reference_out, res.reference)
+        write_nifti(opts.reference_out, res.reference)
     if not quiet:
         console = err_console() if str(output) == "-" else out_console()
         console.print(_series_table(res, path, center))
