@@ -393,6 +393,9 @@ def test_acquisition_single_position_and_states_file(tmp_path, capsys, stand_in)
         (["mcat", "--position", "7"], 2, "positions 1 to 2"),
         (["mcat", "--states", "missing.json"], 1, "no such motion file"),
         (["mcat", "--counts-heart", "1", "--counts-total", "1"], 2, "not both"),
+        (["mcat", "--step-at-views", "3"], 2, "--step-at-views needs --schedule-kind step"),
+        (["mcat", "--schedule-kind", "step"], 2, "--schedule-kind step needs --step-at-views"),
+        (["mcat", "--schedule-kind", "step", "--step-at-views", "3,x"], 2, "not a comma-separated list"),
     ],
 )
 def test_acquisition_errors(tmp_path, capsys, stand_in, args, code, message):
