@@ -3,7 +3,8 @@
 A command module imports this module (``from gcomreg.cli import options``) and takes an option by
 decorating itself with it; the parameter names below are what the command's function receives (and
 what a workflow step names in ``args:``). Blocks of options arrive as the core's own settings object
-(:class:`gcomreg.recon.osem.OsemSettings`, :class:`gcomreg.estimate.EstimationSettings`), built here from
+(:class:`gcomreg.recon.osem.OsemSettings`, :class:`gcomreg.estimate.EstimationSettings`,
+:class:`gcomreg.simulate.acquire.CountSettings`), built here from
 the options and passed on as it is; single options are declared with the
 factories :func:`output_option`, :func:`path_option` (types :data:`PATH`, :data:`FILE`,
 :data:`FOLDER`) and :func:`setting` (a number or a choice whose default ``--help`` shows)::
