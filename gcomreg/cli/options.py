@@ -3,7 +3,8 @@
 A command module imports this module (``from gcomreg.cli import options``) and takes an option by
 decorating itself with it; the parameter names below are what the command's function receives (and
 what a workflow step names in ``args:``). Blocks of options arrive as the core's own settings object
-(:class:`gcomreg.recon.osem.OsemSettings`, :class:`gcomreg.estimate.EstimationSettings`), built here from
+(:class:`gcomreg.recon.osem.OsemSettings`, :class:`gcomreg.estimate.EstimationSettings`,
+:class:`gcomreg.simulate.acquire.CountSettings`), built here from
 the options and passed on as it is; single options are declared with the
 factories :func:`output_option`, :func:`path_option` (types :data:`PATH`, :data:`FILE`,
 :data:`FOLDER`) and :func:`setting` (a number or a choice whose default ``--help`` shows)::
@@ -44,6 +45,8 @@ from gcomreg.io.atomic import output_transaction
 
 if TYPE_CHECKING:
     from gcomreg.estimate import EstimationSettings
+    from gcomreg.motion import RigidMotion
+    from gcomreg.simulate.acquire import CountSettings
     from gcomreg.simulate.acquisition import ScatterModel
 
 __all__ = [
@@ -52,16 +55,19 @@ __all__ = [
     "INTERNAL_OPTIONS",
     "OLD_SPELLINGS_UNTIL",
     "PATH",
+    "SEED_HELP",
     "SHORT_OPTIONS",
     "VOCABULARY",
     "AcquisitionOptions",
     "Counts",
-    "CountsOptions",
     "ImageOutput",
     "OldSpelling",
     "PhantomGrid",
+    "PoseOptions",
+    "ScheduleOptions",
     "Seed",
     "Term",
+    "TrackerOptions",
     "acquisition_options",
     "all_or_nothing",
     "apply_options",
@@ -73,19 +79,26 @@ __all__ = [
     "fov_option",
     "image_output_options",
     "image_write_options",
+    "int_list",
     "keyword_arguments",
     "mu_option",
+    "optional",
     "output_option",
     "overwrite_option",
+    "paper_position",
     "parse_sigmas",
     "path_option",
     "phantom_grid_options",
+    "pose_options",
     "quiet_option",
     "recon_options",
     "renamed",
+    "schedule_options",
     "setting",
     "shown_default",
+    "size_option",
     "threads_option",
+    "tracker_options",
     "xyz_option",
 ]
 
@@ -137,6 +150,18 @@ def setting(decl: str, kind: click.ParamType, default: Any, help: str, *, name: 
     help="Rounds.")``; ``name`` is the parameter's name where it is not the option's."""
     decls = (decl,) if name is None else (decl, name)
     return click.option(*decls, type=kind, default=default, show_default=shown_default(default), help=help)
+
+
+def optional(
+    decl: str, kind: click.ParamType | None, help: str, *, name: str | None = None, metavar: str | None = None
+) -> Callable[[F], F]:
+    """An option that is ``None`` when not given, a default ``--help`` does not show (the help says
+    what leaving it out means): ``optional("--start-s", click.FloatRange(min=0), "Start (s).")`` is
+    ``click.option("--start-s", type=click.FloatRange(min=0), default=None, help="Start (s).")``;
+    ``kind`` ``None``: text; ``name`` as for :func:`setting`; ``metavar``: what ``--help`` shows after the name."""
+    decls = (decl,) if name is None else (decl, name)
+    shown: dict[str, Any] = {} if metavar is None else {"metavar": metavar}
+    return click.option(*decls, type=kind, default=None, help=help, **shown)
 
 
 # --------------------------------------------------------------------------- old spellings
@@ -414,6 +439,15 @@ def recon_options(*, ac: bool = True, scatter: bool = True) -> Callable[[F], F]:
 
 
 # --------------------------------------------------------------------------- phantoms
+#: A length (mm) greater than 0.
+_POSITIVE = click.FloatRange(min=0, min_open=True)
+
+#: ``--size N`` (parameter ``size``) of the commands that evaluate a phantom.
+size_option = setting(
+    "--size", click.IntRange(min=8, max=512), 64, "Grid of N×N×N voxels (and a detector of N×N bins)."
+)
+
+
 @dataclass(frozen=True)
 class PhantomGrid:
     """``--size``, ``--voxel-mm``, ``--cardiac-phase``, ``--voxel-subsamples``, ``--axial-fov-mm``
@@ -481,21 +515,15 @@ def phantom_grid_options(f: F) -> F:
             ("size", "voxel_mm", "cardiac_state", "supersample", "axial_fov_mm", "transaxial_fov_mm"),
         )(f),
         [
-            setting("--size", click.IntRange(min=8, max=512), 64, "Grid of N×N×N voxels (and a detector of N×N bins)."),
-            click.option(
-                "--voxel-mm",
-                type=click.FloatRange(min=0, min_open=True),
-                default=None,
-                help="Voxel (and bin) size in mm [default: 400/N, a 400 mm field of view].",
-            ),
+            size_option,
+            optional("--voxel-mm", _POSITIVE, "Voxel (and bin) size in mm [default: 400/N, a 400 mm field of view]."),
             renamed(
                 "--state",
-                click.option(
+                optional(
                     "--cardiac-phase",
-                    "cardiac_state",
-                    type=click.Choice(["ed", "es"]),
-                    default=None,
-                    help="Cardiac phase of the gated phantom: end-diastole or end-systole [default: ed].",
+                    click.Choice(["ed", "es"]),
+                    "Cardiac phase of the gated phantom: end-diastole or end-systole [default: ed].",
+                    name="cardiac_state",
                 ),
             ),
             renamed(
@@ -508,22 +536,187 @@ def phantom_grid_options(f: F) -> F:
                     name="supersample",
                 ),
             ),
-            click.option(
+            optional(
                 "--axial-fov-mm",
-                type=click.FloatRange(min=0, min_open=True),
-                default=None,
-                help="Axial field of view (mm) smaller than the grid: the camera measures the central rows only; "
+                _POSITIVE,
+                "Axial field of view (mm) smaller than the grid: the camera measures the central rows only; "
                 "the body continues beyond the cut [default: the whole grid].",
             ),
-            click.option(
+            optional(
                 "--transaxial-fov-mm",
-                type=click.FloatRange(min=0, min_open=True),
-                default=None,
-                help="Transaxial field of view (mm, detector width) smaller than the grid; the body continues "
+                _POSITIVE,
+                "Transaxial field of view (mm, detector width) smaller than the grid; the body continues "
                 "beyond it [default: the whole grid].",
             ),
         ],
     )
+
+
+# --------------------------------------------------------------------------- schedules
+@dataclass(frozen=True)
+class ScheduleOptions:
+    """``--schedule-kind``, ``--step-at-views`` and ``--period-steps`` of ``simulate acquisition``,
+    as the command's parameter ``schedule``."""
+
+    schedule_kind: Literal["alternating", "periodic", "step"] | None
+    step_at_text: str | None
+    period_steps: int
+
+    def kwargs(self, phantom: str) -> dict[str, Any]:
+        """Keyword arguments of :func:`gcomreg.simulate.acquire.acquire_phantom`: the kind (``None``: the
+        paper's for ``phantom``), the period and the step views, ``--step-at-views 20,40`` → ``(20, 40)``,
+        which only a step schedule takes and needs (a usage error otherwise)."""
+        from gcomreg.simulate.phantoms import PAPER_SCHEDULES
+
+        text = self.step_at_text
+        if (self.schedule_kind or PAPER_SCHEDULES[phantom]) != "step":
+            if text is not None:
+                raise click.UsageError("--step-at-views needs --schedule-kind step")
+            step_at: tuple[int, ...] = ()
+        elif text is None:
+            raise click.UsageError("--schedule-kind step needs --step-at-views K1[,K2...]")
+        else:
+            step_at = int_list(text, "--step-at-views", " is not a comma-separated list of view numbers")
+        return {"schedule_kind": self.schedule_kind, "period_steps": self.period_steps, "step_at": step_at}
+
+
+def schedule_options(f: F) -> F:
+    """``--schedule-kind`` (old spelling ``--schedule``), ``--step-at-views`` and ``--period-steps`` of
+    ``simulate acquisition``, handed to the command as one parameter ``schedule`` (:class:`ScheduleOptions`)."""
+    return apply_options(
+        bundle("schedule", ScheduleOptions, ("schedule_kind", "step_at_text", "period_steps"))(f),
+        [
+            renamed(
+                "--schedule",
+                optional(
+                    "--schedule-kind",
+                    click.Choice(["alternating", "periodic", "step"]),
+                    "alternating: every state at every view; periodic: the next state every --period-steps; "
+                    "step: the next state at each --step-at-views [default: the paper's for the phantom].",
+                    name="schedule_kind",
+                ),
+            ),
+            optional(
+                "--step-at-views",
+                None,
+                "With --schedule-kind step: the time steps (views per head, from 0) at which the object "
+                "moves to the next state; all heads move together.",
+                name="step_at_text",
+                metavar="K1[,K2...]",
+            ),
+            setting("--period-steps", click.IntRange(min=1), 1, "Time steps per state of the periodic schedule."),
+        ],
+    )
+
+
+# --------------------------------------------------------------------------- poses and trackers
+def paper_position(phantom: str, position: int) -> tuple[str, RigidMotion]:
+    """``--position K``: the name and motion (reference → pose) of the paper's K-th pose of ``phantom``."""
+    from gcomreg.simulate.phantoms import paper_states
+
+    states = paper_states(phantom)
+    if not 1 <= position <= len(states):
+        raise click.BadParameter(f"the {phantom} phantom has positions 1 to {len(states)}", param_hint="--position")
+    return states[position - 1]
+
+
+@dataclass(frozen=True)
+class PoseOptions:
+    """``--rotate-deg``, ``--translate-mm``, ``--center-mm`` and ``--position`` of ``simulate phantom``,
+    as the command's parameter ``pose``."""
+
+    rotate_deg: tuple[float, float, float] | None
+    translate_mm: tuple[float, float, float] | None
+    center_mm: tuple[float, float, float]
+    position: int | None
+
+    def resolve(self, phantom: str) -> tuple[str, RigidMotion]:
+        """The pose's name and motion: the paper's ``--position`` of ``phantom``, or ``--rotate-deg`` and
+        ``--translate-mm`` about ``--center-mm`` (``custom``; neither: ``reference``)."""
+        from gcomreg.motion import RigidMotion
+
+        moved = self.rotate_deg is not None or self.translate_mm is not None
+        if self.position is not None and moved:
+            raise click.UsageError("--position replaces --rotate-deg/--translate-mm; give one or the other")
+        if self.position is not None:
+            return paper_position(phantom, self.position)
+        zero = (0.0, 0.0, 0.0)
+        motion = RigidMotion.from_euler(
+            self.rotate_deg or zero, translation_mm=self.translate_mm or zero, center_mm=self.center_mm
+        )
+        return "custom" if moved else "reference", motion
+
+
+def pose_options(f: F) -> F:
+    """``--rotate-deg``, ``--translate-mm``, ``--center-mm`` and ``--position`` of ``simulate phantom``,
+    handed to the command as one parameter ``pose`` (:class:`PoseOptions`)."""
+    return apply_options(
+        bundle("pose", PoseOptions, ("rotate_deg", "translate_mm", "center_mm", "position"))(f),
+        [
+            xyz_option(
+                "--rotate-deg", "RX RY RZ", "Euler angles (deg, R = Rz·Ry·Rx) of the motion, about --center-mm."
+            ),
+            xyz_option("--translate-mm", "TX TY TZ", "Translation of the motion (mm)."),
+            xyz_option(
+                "--center-mm",
+                "CX CY CZ",
+                "Centre of the rotation (world mm).",
+                default=(0.0, 0.0, 0.0),
+                show_default=True,
+            ),
+            optional(
+                "--position", click.IntRange(min=1), "Use the paper's K-th pose of the phantom instead (1 = reference)."
+            ),
+        ],
+    )
+
+
+@dataclass(frozen=True)
+class TrackerOptions:
+    """``--tracker-out`` and ``--tracker-jitter`` of ``simulate acquisition``, as the command's parameter
+    ``tracker``."""
+
+    tracker_out: Path | None
+    tracker_jitter: tuple[float, float] | None
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`gcomreg.simulate.acquire.acquire_phantom`: the tracker's measurement
+        error (deg, mm; 0: exact)."""
+        rot_sd, trans_sd = self.tracker_jitter or (0.0, 0.0)
+        return {"tracker_rotation_sd_deg": rot_sd, "tracker_translation_sd_mm": trans_sd}
+
+
+def tracker_options(f: F) -> F:
+    """``--tracker-out`` and ``--tracker-jitter`` of ``simulate acquisition``, handed to the command as one
+    parameter ``tracker`` (:class:`TrackerOptions`)."""
+    return apply_options(
+        bundle("tracker", TrackerOptions, ("tracker_out", "tracker_jitter"))(f),
+        [
+            path_option(
+                "--tracker-out",
+                "Tracker-like motion file (gcomreg-motion/1) [default: OUTPUT stem + _tracker.json].",
+                kind=FILE,
+            ),
+            click.option(
+                "--tracker-jitter",
+                nargs=2,
+                type=click.FloatRange(min=0),
+                default=None,
+                metavar="DEG MM",
+                help="Measurement error of each tracker pose: SD per axis of rotation (deg) and "
+                "translation (mm), e.g. 0.1 0.1 for a Polaris [default: exact].",
+            ),
+        ],
+    )
+
+
+def int_list(text: str, option: str, error: str) -> tuple[int, ...]:
+    """``"20, 40"`` → ``(20, 40)``: the integers of ``option``'s comma-separated value; otherwise a usage
+    error, ``repr(text)`` followed by ``error``."""
+    try:
+        return tuple(int(t) for t in text.replace(" ", "").split(",") if t)
+    except ValueError:
+        raise click.BadParameter(f"{text!r}{error}", param_hint=option) from None
 
 
 # --------------------------------------------------------------------------- estimation
@@ -640,6 +833,10 @@ class Counts(click.ParamType):
         return v
 
 
+#: The help of a ``--seed`` that seeds Poisson noise.
+SEED_HELP = "Seed of the Poisson noise: an integer, or any text (hashed to an integer)."
+
+
 class Seed(click.ParamType):
     """A random seed: a non-negative integer, or text (:func:`gcomreg.simulate.acquisition.seed_from_text`)."""
 
@@ -728,25 +925,18 @@ def acquisition_options(command: str, *, orbit_defaults: bool) -> Callable[[Call
 
 def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
     opts = [
-        click.option(
+        optional(
             "--counts-heart",
-            type=Counts(),
-            default=None,
-            help="Expected primary photopeak counts from the heart, all views (the paper: "
+            Counts(),
+            "Expected primary photopeak counts from the heart, all views (the paper: "
             "1M, 0.5M, 0.1M; suffixes k and M allowed).",
         ),
-        click.option(
-            "--counts-total",
-            type=Counts(),
-            default=None,
-            help="Expected photopeak counts (primary + scatter), summed over all views.",
-        ),
+        optional("--counts-total", Counts(), "Expected photopeak counts (primary + scatter), summed over all views."),
         click.option("--noise-free", is_flag=True, help="Write the expected counts (no Poisson noise)."),
-        click.option(
+        optional(
             "--seed",
-            type=Seed(),
-            default=None,
-            help="Seed of the Poisson noise: an integer, or any text (hashed to an integer, so "
+            Seed(),
+            "Seed of the Poisson noise: an integer, or any text (hashed to an integer, so "
             "workflows can write '2006-1M-config1'); default: a fresh one. Recorded in the sidecar.",
         ),
         renamed(
@@ -792,35 +982,21 @@ def _counts_options(f: Callable[..., Any]) -> Callable[..., Any]:
 
 
 @dataclass(frozen=True)
-class CountsOptions:
-    """The counts, noise and scatter options of ``project`` and ``acquisition`` (parameter ``counts``)."""
-
-    counts_heart: float | None
-    counts_total: float | None
-    noise: bool
-    seed: int | None
-    scatter: ScatterModel | None
-
-    def kwargs(self) -> dict[str, Any]:
-        """Keyword arguments of :func:`gcomreg.simulate.acquisition.simulate_acquisition` and its phantom variant."""
-        return keyword_arguments(self)
-
-
-@dataclass(frozen=True)
 class AcquisitionOptions:
     """How ``project`` and ``acquisition`` acquire: the orbit (keyword arguments of the geometry),
     the counts and the forward model's oversampling (parameter ``acquire``)."""
 
     orbit: dict[str, Any]
-    counts: CountsOptions
+    counts: CountSettings
     oversample: int
 
     def kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`gcomreg.simulate.acquire.acquire_phantom` and
-        :func:`gcomreg.simulate.acquire.acquire_images`: the orbit, counts, noise, scatter and oversampling."""
+        :func:`gcomreg.simulate.acquire.acquire_images`: the orbit, the counts (noise and scatter too)
+        and the oversampling."""
         from gcomreg.simulate.acquire import Orbit
 
-        return {"orbit": Orbit(**self.orbit), **self.counts.kwargs(), "oversample": self.oversample}
+        return {"orbit": Orbit(**self.orbit), "counts": self.counts, "oversample": self.oversample}
 
 
 def _counts(
@@ -834,10 +1010,14 @@ def _counts(
     scatter_fwhm_mm: float,
     upper_window: bool,
     upper_to_lower: float,
-) -> CountsOptions:
+) -> CountSettings:
+    from gcomreg.simulate.acquire import CountSettings  # imported when the command runs: start-up time
+
     check_counts(counts_heart, counts_total)
     model = _scatter_model(scatter, scatter_fraction, scatter_fwhm_mm, upper_window, upper_to_lower)
-    return CountsOptions(counts_heart, counts_total, not noise_free, seed, model)
+    return CountSettings(
+        counts_heart=counts_heart, counts_total=counts_total, scatter=model, noise=not noise_free, seed=seed
+    )
 
 
 def _scatter_model(scatter: bool, fraction: float, fwhm: float, upper: bool, ratio: float) -> ScatterModel | None:

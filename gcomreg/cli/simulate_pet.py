@@ -42,22 +42,15 @@ PHANTOM_METADATA: dict[str, Any] = {
 
 @click.command("pet-brain", short_help="Write a dynamic brain PET series with head motion (image domain).")
 @options.output_option("Output folder: pet.nii.gz + pet.json (BIDS-PET), motion.json (true poses), labels.nii.gz.")
-@click.option(
-    "--size",
-    type=click.IntRange(min=8, max=512),
-    default=64,
-    show_default=True,
-    help="Grid of N×N×N voxels (and a detector of N×N bins).",
-)
+@options.size_option
 @options.renamed(
     "--total-counts",
-    click.option(
+    options.setting(
         "--counts-total",
-        "counts_total",
-        type=options.Counts(),
-        default=3e8,
-        show_default=True,
-        help="Expected counts of the whole scan on the grid, shared among the frames by their activity.",
+        options.Counts(),
+        3e8,
+        "Expected counts of the whole scan on the grid, shared among the frames by their activity.",
+        name="counts_total",
     ),
 )
 @options.renamed(
@@ -66,18 +59,9 @@ PHANTOM_METADATA: dict[str, Any] = {
 )
 @click.option("--no-motion", is_flag=True, help="Every frame at the reference pose (the motion-free series).")
 @click.option("--noise-free", is_flag=True, help="No Poisson noise (the expected images).")
-@click.option(
-    "--seed",
-    type=options.Seed(),
-    default=0,
-    show_default=True,
-    help="Seed of the Poisson noise: an integer, or any text (hashed to an integer).",
-)
-@click.option(
-    "--motion-seed",
-    type=options.Seed(),
-    default=None,
-    help="Seed of the head motion: an integer, or any text [default: --seed].",
+@options.setting("--seed", options.Seed(), 0, options.SEED_HELP)
+@options.optional(
+    "--motion-seed", options.Seed(), "Seed of the head motion: an integer, or any text [default: --seed]."
 )
 @options.quiet_option
 def pet_brain(
@@ -101,10 +85,11 @@ def pet_brain(
       gcomreg simulate pet-brain -o sim/ --size 64 --seed 1
       gcomreg simulate pet-brain -o still/ --size 64 --seed 1 --no-motion
     """
+    from gcomreg.cli.records import truth_records
     from gcomreg.io.atomic import check_writable, output_transaction
     from gcomreg.io.dynamic import DynamicSeries, write_dynamic
     from gcomreg.io.labels import LabelImage, write_labels
-    from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
+    from gcomreg.io.motionfile import MotionSet, write_motion_file
     from gcomreg.simulate.acquisition import seed_from_text
     from gcomreg.simulate.brain_phantom import BRAIN_REGIONS, simulate_brain_pet
     from gcomreg.volume import center_of_mass_mm
@@ -125,19 +110,13 @@ def pet_brain(
     meta["gcomreg_phantom"] = {"name": "brain", "size": size, "total_counts": counts_total, "motion": not no_motion}
     series = DynamicSeries(list(sim.frames), sim.times, meta)
     center = center_of_mass_mm(sim.frames[-1], what="phantom")
-    records = [
-        MotionRecord(
-            motion=m,
-            index=k,
-            moving=f"pet.nii.gz#{k}",
-            method="truth",
-            center_mm=(float(center[0]), float(center[1]), float(center[2])),
-            extra={"counts": sim.counts[k]},
-            start_s=float(sim.times.start_s[k]),
-            duration_s=float(sim.times.duration_s[k]),
-        )
-        for k, m in enumerate(sim.motions)
-    ]
+    records = truth_records(
+        [f"pet.nii.gz#{k}" for k in range(len(sim.motions))],
+        sim.motions,
+        center_mm=(float(center[0]), float(center[1]), float(center[2])),
+        extras=[{"counts": c} for c in sim.counts],
+        times=sim.times,
+    )
     truth = MotionSet(
         frames=records,
         reference="reference pose (the phantom unmoved)",
