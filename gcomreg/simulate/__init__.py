@@ -15,11 +15,12 @@ The names below are the stage's front doors, re-exported.
 
 from __future__ import annotations
 
-from gcomreg.simulate.acquire import Orbit, PhantomAcquisitionResult, acquire_images, acquire_phantom
+from gcomreg.simulate.acquire import CountSettings, Orbit, PhantomAcquisitionResult, acquire_images, acquire_phantom
 from gcomreg.simulate.acquisition import SimulatedAcquisition, add_poisson_noise, simulate_acquisition
 from gcomreg.simulate.phantoms import make_phantom, paper_states
 
 __all__ = [
+    "CountSettings",
     "Orbit",
     "PhantomAcquisitionResult",
     "SimulatedAcquisition",
