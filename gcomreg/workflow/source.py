@@ -126,7 +126,8 @@ class _Builder:
             )
         try:
             return self._constructor.construct_object(node, deep=True)
-        except (yaml.YAMLError, ValueError, TypeError, ArithmeticError) as exc:
+        except (yaml.YAMLError, ValueError, TypeError, ArithmeticError, LookupError) as exc:
+            # LookupError: PyYAML's int constructor indexes the text (``!!int ''`` raised IndexError)
             raise _DocumentTooBig(
                 node.start_mark.line + 1, f"{node.value!r} is not a valid {node.tag.rsplit(':', 1)[-1]}"
             ) from exc

@@ -589,6 +589,9 @@ HOSTILE_YAML = {
     "deep nesting": ("schema: gcomreg-workflow/1\nvars: {a: " + "[" * 5000 + "]" * 5000 + "}\n", "nest"),
     "python tag": ("schema: gcomreg-workflow/1\nvars: {a: !!python/object/apply:os.system [ls]}\n", "not supported"),
     "bad int tag": ("schema: gcomreg-workflow/1\nvars: {a: !!int twelve}\n", "not a valid int"),
+    # PyYAML's int constructor indexes the text: an empty one raised IndexError (found by the fuzz test)
+    "empty int tag": ("schema: gcomreg-workflow/1\nvars: {a: !!int , b: 1}\n", "not a valid int"),
+    "empty int key": ("schema: gcomreg-workflow/1\nvars: {!!int : 1}\n", "not a valid int"),
     "complex key": ("schema: gcomreg-workflow/1\n? [a, b]\n: 1\n", "key must be a plain value"),
     "binary junk": ("schema: \x00\x01\x02", "not valid YAML"),
     "variable doubling bomb": (
