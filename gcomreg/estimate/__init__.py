@@ -253,8 +253,7 @@ def estimate_motion(
                 sigma_vox=e.refine_sigma_vox,
                 interp=interp,
                 center_mm=center,
-                # GCOM's RMSD is over the overlap only after common-support rounds; else recomputed
-                rmsd_start=gres.rmsd if gres is not None and gres.support_rounds else None,
+                rmsd_start=gres.rmsd if gres is not None else None,
                 presmoothed=gres.smoothed if gres is not None else None,
                 threads=threads,
                 progress=progress,

@@ -452,6 +452,14 @@ def estimate_gcom(
         shift = max(float(np.abs(a[s] - b[s]).max()) for a, b in ((pref, pref_s), (pmov, pmov_s)) for s in pref)
         if shift < SUPPORT_SHIFT_VOX * float(reference.spacing_mm.min()):
             support_tables = None
+    if cut and not common_support:
+        # A refinement follows and reports eq. (3) over the overlap: the start's RMSD there too
+        best = replace(
+            best,
+            rmsd=RmsdScorer(reference, moving, interp=interp, overlap=True, threads=n_threads, cache=cache).score(
+                best.motion
+            ),
+        )
     if support_tables is not None:
         # The search again with every candidate's points on the common support of the current
         # choice, scored over the overlap of the fields of view, as long as the choice's RMSD
