@@ -55,7 +55,7 @@ test: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup --durations=25
 
 # Everything but the tests marked @pytest.mark.slow (whole studies and workflows, process and Dask
-# tests, any test over about 1 s): under a minute on 2 cores (39 s idle), for the edit-test loop.
+# tests, any test over about 1 s): about 75 s on 2 cores (1198 tests, 2026-12-22), for the edit-test loop.
 # make test still runs them all.
 test-fast: $(VENV)/.installed-test
 	$(BIN)/python -m pytest -q -n 2 --dist loadgroup -m "not slow"
