@@ -240,8 +240,8 @@ def estimate(
             threads=threads,
             quiet=quiet,
         )
-    if series.given():
-        raise click.UsageError(f"{', '.join(series.given())} apply to a series (one 4-D or dynamic input, no MOVING)")
+    if given := series.given():
+        raise click.UsageError(f"{', '.join(given)} apply to a series (one 4-D or dynamic input, no MOVING)")
     from gcomreg.cli.records import estimate_record
     from gcomreg.estimate import estimate_motion
     from gcomreg.io.elastix import write_elastix_transform
@@ -334,7 +334,7 @@ def _estimate_series(
     from gcomreg.io.motionfile import MotionRecord, MotionSet, write_motion_file
 
     if opts.frame_reference is not None and opts.reference_image is not None:
-        raise click.UsageError("give --reference or --reference-image, not both")
+        raise click.UsageError("give --reference-frame or --reference-image, not both")
     for opt, path_ in (("--confounds-out", opts.confounds_out), ("--plot-out", opts.plot_out)):
         want = ".tsv" if opt == "--confounds-out" else ".png"
         if path_ is not None and path_.suffix.lower() != want:

@@ -92,10 +92,8 @@ __all__ = [
     "detect_steps",
     "estimate_projection_motion",
     "fit_segment_motion",
-    "move_image",
     "segments_from_schedule",
     "step_schedule",
-    "time_steps",
 ]
 
 #: ``mu_to_reference`` of a μ-map in the reference pose (:func:`fit_segment_motion`): the identity.

@@ -224,4 +224,7 @@ def test_a_motion_file_of_another_series_and_wrong_options_are_refused(sim, esti
     assert ".nii" in error_line(capsys)
     assert run("estimate", sim / "pet.nii.gz", sim / "pet.nii.gz", "--start-s", "5", "-o", tmp_path / "m.json") == 2
     assert "apply to a series" in error_line(capsys)
+    both = ("--reference-frame", "0", "--reference-image", sim / "pet.nii.gz")
+    assert run("estimate", sim / "pet.nii.gz", *both, "-o", tmp_path / "m.json") == 2
+    assert "give --reference-frame or --reference-image, not both" in error_line(capsys)
     assert not (tmp_path / "m.json").exists() and not (tmp_path / "s.nii.gz").exists()
